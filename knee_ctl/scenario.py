@@ -40,6 +40,10 @@ def default_scenario_text() -> str:
 class _Table:
     """Typed, named access to one TOML table; unknown keys are an error."""
 
+    #: When a set, every field read is added to it as its dotted name (the README's scenario
+    #: reference is checked against it).
+    fields_read: set[str] | None = None
+
     def __init__(self, data: Any, path: str):
         if not isinstance(data, dict):
             raise ScenarioError(f"{path}: must be a table")
@@ -50,6 +54,8 @@ class _Table:
 
     def get(self, key: str, default: Any = _MISSING) -> Any:
         self.used.add(key)
+        if _Table.fields_read is not None:
+            _Table.fields_read.add(self._name(key))
         if key in self.data:
             return self.data[key]
         if default is _MISSING:

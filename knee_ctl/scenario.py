@@ -273,7 +273,7 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
             kd_floor=(st.vec("kd_floor", 2, [1.0, 1.0], nonneg=True) * scale[:2]).tolist(),
             damping_ratio_min=st.num("damping_ratio_min", 0.5, lo=0.0, hi=1.0),
         )
-    elif name == "damping":
+    if name.startswith("damping"):
         # K_f in (m/s)/N; with units = "controller", the thesis's (mm/s)/gw (6.2.2: 0.02, 0.01).
         kf_scale = 1e-3 / 9.80665e-3 if units == "controller" else 1.0
         force_scale = 9.80665e-3 if units == "controller" else 1.0  # f1, f2 of Fig. 7.20 in gw
@@ -284,6 +284,17 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
             force_saturation_n=st.num("force_saturation", 15.0 / force_scale, positive=True) * force_scale,
             normal_feedforward=st.flag("normal_feedforward", True),
         )
+    # Eq. 5.32's decoupling feed-forward (M*θ̈_d + h* + f* + c*), from the host's model of the rig
+    # (knee_ctl.dynamics); always on for "damping-decoupled", optional for the others (Fig. 6.14).
+    strategy.update(
+        decoupling=st.flag("decoupling", name == "damping-decoupled"),
+        friction_compensation=st.num("friction_compensation", 1.0, lo=0.0, hi=1.0),
+        cutting_compensation_n_s_per_m=st.num("cutting_compensation_n_s_per_m", 0.0, lo=0.0, hi=1000.0),
+        model=rig,
+        ts1_s=ticks_per_host * ts2_s,
+    )
+    if name == "damping-decoupled" and not strategy["decoupling"]:
+        raise ScenarioError("strategy.decoupling = false: \"damping-decoupled\" is modified damping with decoupling; use name = \"damping\" instead")
         if strategy["force_saturation_n"] <= strategy["force_dead_zone_n"]:
             raise ScenarioError("strategy.force_saturation: must be above strategy.force_dead_zone (Fig. 7.20)")
     st.done()
@@ -337,6 +348,7 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
         },
         "io": io,
     }
+    strategy["effort_limit"] = effort_limit.tolist()
     interp = {
         "watchdog_s": watchdog_s,
         "effort_limit": effort_limit.tolist(),

@@ -1,0 +1,53 @@
+"""Nonlinear decoupling feed-forward (eq. 5.32; Figs. 6.14, 6.17), around any strategy.
+
+    τ = K_p(θ_d − θ) + K_d(θ̇_d − θ̇) + M*(θ) θ̈_d + h*(θ, θ̇) + f*(θ, θ̇) + c*(θ)      (5.32)
+
+The inner law already has the first two terms; the host computes the rest every Ts1 from its
+model of the arm (knee_ctl.dynamics) and sends it as τ_ff, held by the target for the cycle.
+With a perfect model the error obeys M ë + K_d ė + K_p e = Jᵀ F_s (5.33): the joints no longer
+drag each other (h), and friction no longer resists the hand (f). θ̈_d is the change of the
+wrapped strategy's θ̇_d over one cycle, clamped, so a step in θ̇_d (a zone change) does not
+become a torque spike. Optionally the mean cutting resistance (6.14, 6.18: B·RAND·Ẋ, mean B/2)
+is compensated too: τ_c* = b Jᵀ J θ̇.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from knee_ctl.dynamics import ArmDynamics
+from knee_ctl.strategies.base import LawParameters, Situation, Strategy
+
+
+class Decoupled:
+    """`inner`'s law plus the decoupling feed-forward of eq. 5.32."""
+
+    def __init__(self, inner: Strategy, model: ArmDynamics, ts1_s: float, *, friction_fraction: float = 1.0,
+                 cutting_b_n_s_per_m: float = 0.0, ddq_d_limit: np.ndarray | None = None, effort_fraction: float = 0.5,
+                 effort_limit: np.ndarray | None = None):
+        self.inner, self.model, self.ts1_s = inner, model, ts1_s
+        self.name = inner.name
+        self.friction_fraction = friction_fraction
+        self.cutting_b = cutting_b_n_s_per_m
+        self.ddq_d_limit = np.array([50.0, 50.0, 5.0]) if ddq_d_limit is None else np.asarray(ddq_d_limit, dtype=float)
+        #: τ_ff is kept within this fraction of the effort limit, so the feedback keeps authority.
+        self.tau_ff_max = effort_fraction * (np.array([8.0, 8.0, 60.0]) if effort_limit is None else np.asarray(effort_limit, dtype=float))
+        self._dq_d_prev: np.ndarray | None = None
+
+    def feedforward(self, s: Situation, dq_d: np.ndarray) -> np.ndarray:
+        m = self.model
+        prev = self._dq_d_prev if self._dq_d_prev is not None else dq_d
+        ddq_d = np.clip((dq_d - prev) / self.ts1_s, -self.ddq_d_limit, self.ddq_d_limit)
+        tau = m.mass_matrix(s.q) @ ddq_d + m.coriolis(s.q, s.dq) + m.gravity(s.q)  # M* θ̈_d + h* + c*
+        tau = tau + self.friction_fraction * m.friction(s.dq)  # f*
+        if self.cutting_b > 0.0:
+            j = s.jacobian
+            tau = tau + self.cutting_b * (j.T @ (j @ s.dq))  # 6.14's τ_c
+        return np.clip(tau, -self.tau_ff_max, self.tau_ff_max)
+
+    def parameters(self, s: Situation) -> LawParameters:
+        law = self.inner.parameters(s)
+        dq_d = np.asarray(law.dq_d, dtype=float)
+        law.tau_ff = np.asarray(law.tau_ff, dtype=float) + self.feedforward(s, dq_d)
+        self._dq_d_prev = dq_d.copy()
+        return law

@@ -145,15 +145,32 @@ def cmd_devices(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from knee_ctl.reproduce.report import run
+    import time
 
-    with console.status("reproducing") as status:
-        results = run(args.out, progress=lambda cid: status.update(f"reproducing {cid}"))
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from knee_ctl.reproduce.report import all_checks, run
+
+    t0 = time.perf_counter()
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task("reproducing", total=len(all_checks()))
+        started = []
+
+        def step(cid: str) -> None:
+            if started:
+                bar.advance(task)
+            started.append(cid)
+            bar.update(task, description=f"reproducing {cid}")
+
+        results = run(args.out, progress=step)
+        bar.advance(task)
+        bar.update(task, description="reproduced")
     for r in results:
         mark = "[green]pass[/]" if r["pass"] else "[red]FAIL[/]"
-        err = "" if r["rel_error"] is None else f" ({100 * r['rel_error']:.2f} %)"
-        console.print(f"{mark} {r['id']}: thesis {r['thesis']:.6g}, ours {r['ours']:.6g} {r['unit']}{err}", highlight=False)
-    console.print(f"[green]written:[/] {args.out / 'report.json'}, {args.out / 'report.md'}")
+        err = "" if r.get("rel_error") is None else f" ({100 * r['rel_error']:.2f} %)"
+        thesis, ours = (f"{v:.6g}" if isinstance(v, float) else str(v) for v in (r["thesis"], r["ours"]))
+        console.print(f"{mark} {r['id']}: thesis {thesis}, ours {ours} {r['unit']}{err}", highlight=False)
+    console.print(f"[green]written:[/] {args.out / 'report.json'}, {args.out / 'report.md'} ({time.perf_counter() - t0:.0f} s)")
     return 0 if all(r["pass"] for r in results) else 1
 
 
@@ -249,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive, default=None, metavar="SECONDS", help="stop after this long (default: run until Ctrl-C)")
     _can(p)
     p.set_defaults(func=cmd_devices)
-    p = sub.add_parser("reproduce", help="check our system against the thesis's equations (chapter 4 for now)", description="Run the thesis reproductions in lockstep and write DIR/report.json (id, thesis, ours, unit, pass per check) and DIR/report.md.")
+    p = sub.add_parser("reproduce", help="check our system against the thesis (chapter 4's equations, chapter 6's simulations, chapter 7's experiments)", description="Run the thesis reproductions in lockstep and write DIR/report.json (id, thesis, ours, unit, pass per check) and DIR/report.md.")
     p.add_argument("--out", type=Path, default=Path("runs/reproduce"), metavar="DIR", help="output folder (default: runs/reproduce)")
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser("layout", help="print the shared-memory (DPM) layout as a Markdown table", description="Print every field of the DPM structs with its byte offset, size, type and unit, from the compiled layout.")

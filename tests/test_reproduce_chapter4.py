@@ -16,7 +16,7 @@ def test_reproduce_writes_the_report(tmp_path):
 
     from knee_ctl.reproduce.report import run
 
-    results = run(tmp_path)
+    results = run(tmp_path, chapters=("chapter4",))
     on_disk = json.loads((tmp_path / "report.json").read_text())
     assert [r["id"] for r in on_disk] == [r["id"] for r in results]
     assert {"id", "thesis", "ours", "unit", "pass"} <= set(on_disk[0])

@@ -93,3 +93,60 @@ def test_modified_damping_is_more_accurate_than_implicit_control(tmp_path):
     implicit = run_sim(copy.deepcopy(scenario.load()), 4.0, tmp_path / "implicit")
     damping = run_sim(resolved_with("damping"), 4.0, tmp_path / "damping")
     assert damping["max_penetration_mm"] < implicit["max_penetration_mm"]
+
+
+def test_the_checking_rule_of_4_65_in_three_dof():
+    """After eq. 4.65: in zone III with the hand pushing out, K_f = −1/K_d on the normal force.
+    In 3 DOF that is θ̇_d2 = −K_d⁻¹ Jᵀ F_n (5.41): K_d θ̇_d2 cancels the hand's normal torque."""
+    r = resolved_with("damping", normal_feedforward=True)
+    interp = scenario.build_interpreter(r)
+    strat = Damping.from_config(r["strategy"])
+    f = np.array([6.0, 3.0, 0.0])
+    s3 = situation(interp, 3, normal=(1.0, 0.0, 0.0), force=f)
+    law = strat.parameters(s3)
+    fs = dead_zone_saturation(f, r["strategy"]["force_dead_zone_n"], r["strategy"]["force_saturation_n"])
+    f_n, f_t = np.array([fs[0], 0.0, 0.0]), np.array([0.0, fs[1], 0.0])
+    dq_d1 = np.linalg.solve(s3.jacobian, r["strategy"]["kf_boundary"] * f_t)  # 5.38
+    assert law.kd @ (law.dq_d - dq_d1) == pytest.approx(-(s3.jacobian.T @ f_n))  # 5.41
+    # Moving back in (F_s·n < 0): the whole force is followed with K_f (5.35), no cancelling term.
+    s_in = situation(interp, 3, normal=(1.0, 0.0, 0.0), force=-f)
+    assert strat.parameters(s_in).dq_d == pytest.approx(np.linalg.solve(s_in.jacobian, r["strategy"]["kf_boundary"] * -fs))
+
+
+@pytest.mark.parametrize("name", ["implicit-joint", "implicit-cartesian", "damping", "damping-decoupled"])
+def test_integral_only_in_zone_three_beyond_its_distance_and_clamped(name):
+    from knee_ctl.strategies import build
+
+    r = resolved_with(name, ki=[100.0, 100.0, 0.0], integral_distance_m=0.0005, integral_limit=[0.3, 0.3, 1.0])
+    strat = build(r["strategy"])
+    interp = scenario.build_interpreter(r)
+
+    def law(zone, distance):
+        s = situation(interp, zone)
+        s = Situation(**{**s.__dict__, "query": Query(zone, 1.2, distance, (1.0, 0.0, 0.0), (0.15, 0.15, 0.0), (0.15, 0.15, 0.0))})
+        return strat.parameters(s)
+
+    assert law(3, -0.001).integral_enable, "deep in zone III"
+    assert not law(3, -0.0002).integral_enable, "in zone III, but not beyond the set distance"
+    assert not law(2, 0.002).integral_enable and not law(1, 0.008).integral_enable
+    deep = law(3, -0.001)
+    assert deep.ki == pytest.approx(np.diag([100.0, 100.0, 0.0])) and deep.integral_limit == pytest.approx([0.3, 0.3, 1.0])
+
+
+def test_decoupling_feedforward_is_h_plus_f_at_steady_desired_velocity():
+    from knee_ctl.dynamics import ArmDynamics
+    from knee_ctl.strategies import Decoupled, build
+
+    r = resolved_with("damping-decoupled")
+    strat = build(r["strategy"])
+    assert isinstance(strat, Decoupled)
+    interp = scenario.build_interpreter(r)
+    model = ArmDynamics.from_rig(r["rig"])
+    dq = np.array([0.3, -0.2, 0.0])
+    s = situation(interp, 1, dq=dq)
+    strat.parameters(s)  # the first cycle sets θ̇_d's previous value
+    law = strat.parameters(s)
+    assert law.tau_ff == pytest.approx(model.coriolis(s.q, dq) + model.friction(dq))  # θ̈_d = 0
+    # A step in θ̇_d becomes a bounded M θ̈_d, and τ_ff stays within half the effort limit.
+    s2 = situation(interp, 1, dq=dq, force=(15.0, 0.0, 0.0))
+    assert np.all(np.abs(strat.parameters(s2).tau_ff) <= 0.5 * np.array(r["strategy"]["effort_limit"]) + 1e-12)

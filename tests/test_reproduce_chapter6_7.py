@@ -1,0 +1,70 @@
+"""Chapter 6's simulations and chapter 7's experiments, reproduced in lockstep (one test per
+report entry). Where ours does not reproduce the thesis, the test is a strict xfail with the
+reason, so a change that makes it agree (or a regression elsewhere) is seen."""
+
+import json
+
+import pytest
+
+from knee_ctl.reproduce import chapter6, chapter7
+
+#: Entries whose thesis claim ours does not reproduce, and why (the report says the same).
+DIFFERS = {
+    "fig6.15-error": "ours slides ~7× faster along the boundary than implicit control, and the error grows with speed",
+    "fig6.17": "with the full f* (friction and the mean cutting force) decoupling does not lower the peak error at M2 = 2 kg",
+    "fig7.21-error": "as fig6.15-error, on the 20 mm circle",
+}
+#: Each check runs 1–3 lockstep runs of 2–6 simulated seconds (~0.2 s of wall time each).
+SLOW = {"fig6.7-6.8", "fig6.12-6.14"}
+
+
+def _params():
+    out = []
+    for cid, f in chapter6.checks() + chapter7.checks():
+        marks = []
+        if cid in DIFFERS:
+            marks.append(pytest.mark.xfail(strict=True, reason=DIFFERS[cid]))
+        if cid in SLOW:
+            marks.append(pytest.mark.slow)
+        out.append(pytest.param(cid, f, id=cid, marks=marks))
+    return out
+
+
+@pytest.mark.parametrize("cid, check", _params())
+def test_reproduces_the_thesis(cid, check):
+    r = check()
+    assert {"id", "what", "thesis", "ours", "unit", "pass", "criterion", "thesis_text"} <= set(r)
+    assert r["id"] == cid
+    json.dumps(r)
+    assert r["pass"], f"{cid}: thesis {r['thesis']}, ours {r['ours']} {r['unit']} — {r['criterion']}"
+
+
+def test_instability_is_detected_and_would_be_missed_if_it_were_not_there():
+    """fig6.11's detector can fail: the same test on the stable Ts2 = 1 ms run says stable."""
+    from dataclasses import replace
+
+    from knee_ctl.reproduce.two_link import run
+
+    stable = run(replace(chapter6.FIG66, ts1_ms=10.0, duration_s=2.0))
+    assert stable.max_mm() < 1.0 and stable.safe_cause == "none"
+
+
+def test_report_has_the_figures_and_the_corrections(tmp_path):
+    from knee_ctl.reproduce.report import run
+
+    results = run(tmp_path, chapters=("chapter7",))
+    on_disk = json.loads((tmp_path / "report.json").read_text())
+    assert [r["id"] for r in on_disk] == [r["id"] for r in results] == [c for c, _ in chapter7.checks()]
+    md = (tmp_path / "report.md").read_text()
+    assert "| fig7.12 |" in md and "![fig7.12](fig7.12.png)" in md and (tmp_path / "fig7.12.png").stat().st_size > 1000
+    assert "| 6.10 |" in md and "| 6.16 (V) |" in md
+
+
+@pytest.mark.slow
+def test_the_whole_report(tmp_path):
+    from knee_ctl.reproduce.report import all_checks, run
+
+    results = run(tmp_path)
+    assert len(results) == len(all_checks())
+    failed = {r["id"] for r in results if not r["pass"]}
+    assert failed == set(DIFFERS)

@@ -74,3 +74,47 @@ def test_damping_decoupled_builds_with_the_feedforward():
 def test_decoupling_off_for_damping_decoupled_is_refused():
     with pytest.raises(scenario.ScenarioError, match="strategy.decoupling"):
         scenario.load(None, {"strategy": {"name": "damping-decoupled", "decoupling": False, "kp_free": [0, 0, 0], "kd_free": [2.7, 2.7, 300], "kp_boundary": [1350, 1350, 40000], "kd_boundary": [13.5, 10.8, 500]}})
+
+
+def test_host_model_predicts_the_simulated_plants_accelerations():
+    """Open loop (K_p = K_d = 0, τ_ff only) on the lockstep rig: the plant's true θ̈ over each
+    1 ms host period is M⁻¹(τ − h − c sgn θ̇) of the host model, at the period's midpoint."""
+    import tomllib
+    from pathlib import Path
+
+    from knee_ctl import _native
+    from knee_ctl.command import CMD, COL, Command, StateView
+
+    data = tomllib.loads(scenario.default_scenario_text())
+    data["rates"] = {"ts1_ms": 1.0, "ts2_us": 100.0}
+    data["target"]["velocity_window_us"] = 200.0
+    data["hand"] = {"model": "none"}
+    data["peripherals"] = {"can": "none"}
+    r = scenario.resolve(data, Path.cwd())
+    sim = _native.Lockstep(*scenario.native_args(r), 1)
+    model = ArmDynamics.from_rig(r["rig"])
+    rng = np.random.default_rng(7)
+    z = np.zeros((3, 3))
+    rows, tau = [], np.zeros(3)
+    for i in range(120):
+        if i % 20 == 0:
+            tau = np.array([*rng.uniform(-0.9, 0.9, 2), 0.0])
+        st = StateView(sim.state())
+        flags = CMD["SERVO_ENABLE"] | CMD["DEADMAN"] | (CMD["REARM"] if i < 3 else 0)
+        sim.step(Command(seq=i + 1, state_tick=st.tick, host_time_s=st.time_s, flags=flags, q_d=st.q.copy(), kp=z, kd=z, tau_ff=tau, effort_limit=np.array([8.0, 8.0, 60.0])).to_vector())
+        tr = sim.truth()
+        rows.append((tr["time_s"], np.array(tr["q"]), np.array(tr["dq"])))
+    tel = sim.drain()
+    checked = 0
+    for (t0, q0, d0), (t1, q1, d1) in zip(rows, rows[1:]):
+        span = tel[(tel[:, COL["time_s"]] >= t0 - 1e-9) & (tel[:, COL["time_s"]] <= t1 + 1e-9)]
+        efforts = span[:, COL["effort0"] : COL["effort0"] + 3]
+        if len(span) < 10 or np.any(d0[:2] * d1[:2] <= 0) or not np.all(efforts == efforts[0]) or np.any(span[:, COL["flags"]] != span[0, COL["flags"]]):
+            continue  # a joint stops or starts (stick–slip), the torque or the mode changes in the interval
+        effort = efforts[0]
+        qm, dm = (q0 + q1) / 2, (d0 + d1) / 2
+        pred = np.linalg.solve(model.mass_matrix(qm), effort - model.coriolis(qm, dm) - np.array(model.coulomb) * np.sign(dm))
+        measured = (d1 - d0) / (t1 - t0)
+        assert measured[:2] == pytest.approx(pred[:2], rel=2e-3, abs=0.05)
+        checked += 1
+    assert checked > 50

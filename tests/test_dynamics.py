@@ -118,3 +118,10 @@ def test_host_model_predicts_the_simulated_plants_accelerations():
         assert measured[:2] == pytest.approx(pred[:2], rel=2e-3, abs=0.05)
         checked += 1
     assert checked > 50
+
+
+@pytest.mark.parametrize("field, value", [("friction_compensation", 1.5), ("cutting_compensation_n_s_per_m", -1.0), ("decoupling", "yes")])
+def test_bad_decoupling_fields_are_refused_by_name(field, value):
+    s = {"name": "damping", "kp_free": [0, 0, 0], "kd_free": [2.7, 2.7, 300], "kp_boundary": [1350, 1350, 40000], "kd_boundary": [13.5, 10.8, 500], field: value}
+    with pytest.raises(scenario.ScenarioError, match=f"strategy.{field}"):
+        scenario.load(None, {"strategy": s})

@@ -71,7 +71,7 @@ def coupling(plot=None) -> dict:
     return {"id": "ch7.coupling", "what": "velocity-related (Coriolis/centrifugal) torques at θ2 = 90°, θ̇ = (1, 1) rad/s, from the host's dynamics model",
             "thesis": 0.033, "ours": _r(abs(h[0]), 4), "unit": "N·m", "rel_error": _r(abs(abs(h[0]) - 0.033) / 0.033, 4), "pass": bool(ok),
             "thesis_text": "7.3.2: 'velocity-related forces are equal to 0.033Nm and 0.011Nm for joints one and two … the velocity of the manipulator is equal to 0.44 m/sec'",
-            "criterion": f"joint 1 within 0.002 N·m of 0.033, joint 2 within 0.001 of 0.011 (ours {h[1]:.4f}); the speed is |J θ̇| = {v:.3f} m/s, not 0.44 "
+            "criterion": f"joint 1 within 0.002 N·m of 0.033, joint 2 within 0.001 of 0.011 (ours {h[1]:.4f}); the speed is ‖J θ̇‖ = {v:.3f} m/s, not 0.44 "
             "(0.44 = L1 + 2 L2, the links' tip speeds added, not the vector sum)",
             "figure": None, "ours_joint2_nm": _r(h[1], 4), "speed_m_s": _r(v, 4)}
 

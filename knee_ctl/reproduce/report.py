@@ -26,7 +26,7 @@ def all_checks(chapters: tuple[str, ...] = CHAPTERS) -> list[tuple[str, str, Cal
 def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:.6g}"
-    return str(v)
+    return str(v).replace("|", "\\|")
 
 
 def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tuple[str, ...] = CHAPTERS) -> list[dict]:
@@ -75,7 +75,7 @@ def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tupl
             "| --- | --- | --- | --- | --- | --- | --- |",
         ]
         for r in later:
-            lines.append(f"| {r['id']} | {r['what']} | {_fmt(r['thesis'])} | {_fmt(r['ours'])} | {r['unit']} | {r['criterion']} | {'yes' if r['pass'] else 'NO'} |")
+            lines.append(f"| {r['id']} | {_fmt(r['what'])} | {_fmt(r['thesis'])} | {_fmt(r['ours'])} | {r['unit']} | {_fmt(r['criterion'])} | {'yes' if r['pass'] else 'NO'} |")
         lines += ["", "### Figures", ""]
         for r in later:
             if r.get("figure"):

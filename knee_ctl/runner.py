@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from knee_ctl import _native
+from knee_ctl.scenario import ScenarioError
 
 
 class RunError(RuntimeError):
@@ -115,6 +116,8 @@ def _await_ready(proc: _Proc, timeout_s: float = 20.0) -> None:
 
 def run(resolved: dict[str, Any], duration_s: float, out: Path, progress: Callable[[dict[str, Any]], None] | None = None, prefix: str | None = None) -> dict[str, Any]:
     """Runs the scenario with real processes; returns the summary or raises RunError."""
+    if resolved["rates"].get("lockstep_only"):
+        raise ScenarioError("rates.allow_equal_rates: Ts2 = Ts1 is for the lockstep study of Fig. 6.11 (knee-ctl sim, knee-ctl reproduce); a real-time run needs Ts2 < Ts1")
     stale = _native.clean_stale_runs()  # what crashed runs left in shared memory
     prefix = prefix or new_prefix()
     out.mkdir(parents=True, exist_ok=True)

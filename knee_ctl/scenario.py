@@ -176,8 +176,11 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
     ts1_s = rates.num("ts1_ms", 5.0, positive=True) * 1e-3
     ts2_s = rates.num("ts2_us", 625.0, positive=True) * 1e-6
     delay = rates.integer("host_delay_ticks", 1, lo=1)
+    equal_rates = rates.flag("allow_equal_rates", False)
     rates.done()
-    if ts2_s >= ts1_s:
+    if equal_rates and abs(ts2_s - ts1_s) > 1e-12:
+        raise ScenarioError("rates.allow_equal_rates: only for Ts2 = Ts1 (Fig. 6.11's study); remove it or set ts2_us = 1000 × ts1_ms")
+    if ts2_s >= ts1_s and not equal_rates:
         raise ScenarioError(
             f"rates: Ts2 = {ts2_s * 1e6:g} µs is not shorter than Ts1 = {ts1_s * 1e3:g} ms; the inner loop must run "
             "faster than the host (with Ts2 = Ts1 the thesis's Fig. 6.11 goes unstable)"
@@ -381,7 +384,7 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
     return {
         "seed": seed,
         "duration_s": duration_s,
-        "rates": {"ts1_s": ticks_per_host * ts2_s, "ts2_s": ts2_s, "ticks_per_host": ticks_per_host, "host_delay_ticks": delay},
+        "rates": {"ts1_s": ticks_per_host * ts2_s, "ts2_s": ts2_s, "ticks_per_host": ticks_per_host, "host_delay_ticks": delay, "lockstep_only": equal_rates},
         "rig_toml": rig_toml,
         "rig": rig,
         "constraint": constraint,

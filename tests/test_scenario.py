@@ -110,3 +110,17 @@ def test_gains_outside_eqs_4_50_and_4_51_warn_or_refuse(tmp_path):
     stiff = edit("resonance_hz = 120.0", "resonance_hz = 40.0")
     with pytest.raises(ScenarioError, match=re.escape("eq. 4.51")):
         scenario.load(write(tmp_path, stiff.replace('gain_bounds = "warn"', 'gain_bounds = "refuse"')))
+
+
+def test_equal_rates_are_for_the_lockstep_study_only(tmp_path):
+    """Fig. 6.11's Ts2 = Ts1 needs `rates.allow_equal_rates`; the real-time launcher refuses it."""
+    from knee_ctl.runner import run
+
+    equal = edit("ts2_us = 625.0", "ts2_us = 5000.0\nallow_equal_rates = true").replace("velocity_filter_hz = 150.0", "velocity_filter_hz = 80.0").replace("velocity_window_us = 625.0", "velocity_window_us = 5000.0")
+    resolved = scenario.load(write(tmp_path, equal))
+    assert resolved["rates"]["ticks_per_host"] == 1 and resolved["rates"]["lockstep_only"]
+    with pytest.raises(ScenarioError, match="lockstep study of Fig. 6.11"):
+        run(resolved, 1.0, tmp_path / "run")
+    assert not (tmp_path / "run").exists(), "refused before anything started"
+    with pytest.raises(ScenarioError, match="rates.allow_equal_rates: only for Ts2 = Ts1"):
+        scenario.load(write(tmp_path, edit("ts2_us = 625.0", "ts2_us = 625.0\nallow_equal_rates = true")))

@@ -102,12 +102,13 @@ def fig6_7_8(plot: Plot | None = None) -> dict:
 
 
 def fig6_11(plot: Plot | None = None) -> dict:
-    """Instability, two ways. (1) Lockstep with Ts2 = 5 ms against Ts2 = 1 ms at the same Ts1
-    (10 ms: our target refuses Ts2 = Ts1, it needs Ts1 ≥ 2·Ts2): unstable = the penetration
-    grows past the zone II width / the position monitor stops the robot. (2) The sampled loop's
-    spectral radius (rust/stability: joint 1's inertia at θ2 = 90°, zone III gains, one sample of
-    computation delay) at exactly Ts2 = Ts1 = 5 ms and at 1 ms: > 1 is unstable."""
-    case = replace(FIG66, ts1_ms=10.0, duration_s=2.0)
+    """Instability, two ways. (1) Lockstep at Ts1 = 5 ms with Ts2 = Ts1 = 5 ms (the thesis's
+    extreme case: one inner tick per host period, the command landing one tick after the state
+    it used; `rates.allow_equal_rates`, lockstep only) against Ts2 = 1 ms: unstable = the
+    penetration grows past the zone II width / the position monitor stops the robot. (2) The
+    sampled loop's spectral radius (rust/stability: joint 1's inertia at θ2 = 90°, zone III
+    gains, one sample of computation delay) at Ts2 = 5 ms and at 1 ms: > 1 is unstable."""
+    case = replace(FIG66, duration_s=2.0)
     fast, slow = run(case), run(replace(case, ts2_us=5000.0))
     fast_cause, slow_cause = fast.safe_cause, slow.safe_cause
     model = ArmDynamics.from_rig(resolve(FIG64)["rig"])
@@ -117,11 +118,11 @@ def fig6_11(plot: Plot | None = None) -> dict:
     unstable = slow.max_mm() > FIG64.zone2_mm or slow_cause == "position"
     stable = fast.max_mm() < 1.0 and fast_cause != "position"
     ok = unstable and stable and rho[1] > 1.0 > rho[0]
-    return _entry("fig6.11", "Ts2 = 5 ms (= Ts1 in the thesis) unstable, Ts2 = 1 ms stable",
+    return _entry("fig6.11", "Ts2 = Ts1 = 5 ms unstable, Ts2 = 1 ms stable",
                   "unstable", f"{'unstable' if unstable else 'stable'}: peak {slow.max_mm():.2f} mm, stopped by '{slow_cause}'; ρ(5 ms) = {rho[1]:.3f}, ρ(1 ms) = {rho[0]:.3f}",
                   "", ok, "Fig. 6.11: 'in the extreme case when T_s2 = 0.005, which is equal to T_s1, the system becomes unstable'",
                   "lockstep Ts2 5 ms: peak > zone II width (5 mm) or the position monitor trips, Ts2 1 ms: peak < 1 mm; and ρ(5 ms) > 1 > ρ(1 ms)",
-                  {"Ts2 1 ms (Ts1 10 ms)": fast, "Ts2 5 ms (Ts1 10 ms)": slow}, plot,
+                  {"Ts2 1 ms (Ts1 5 ms)": fast, "Ts2 = Ts1 = 5 ms": slow}, plot,
                   spectral_radius={"ts2_1ms": _r(rho[0], 4), "ts2_5ms": _r(rho[1], 4)}, stopped_by={"ts2_1ms": fast_cause, "ts2_5ms": slow_cause})
 
 

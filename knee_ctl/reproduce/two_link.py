@@ -100,6 +100,8 @@ def resolve(case: Case) -> dict[str, Any]:
     data = tomllib.loads(scenario.default_scenario_text())
     data["seed"] = case.seed
     data["rates"] = {"ts1_ms": case.ts1_ms, "ts2_us": case.ts2_us, "host_delay_ticks": 1}
+    if case.ts2_us == 1000.0 * case.ts1_ms:
+        data["rates"]["allow_equal_rates"] = True  # Fig. 6.11's extreme case, lockstep only
     data["constraint"].update(radius_mm=case.radius_mm, zone2_width_mm=case.zone2_mm)
     data["strategy"] = dict(case.strategy)
     data["hand"] = {"model": "eq6.17", "force_n": case.hand_force_n, "noise_n": case.hand_noise_n, "start_s": 0.2, "resample_s": case.ts1_ms * 1e-3}
@@ -108,9 +110,9 @@ def resolve(case: Case) -> dict[str, Any]:
     data["safety"] = {"gain_bounds": "ignore", "force_limit_n": 60.0}
     data["target"]["velocity_window_us"] = max(625.0, case.ts2_us)
     data["target"]["velocity_filter_hz"] = min(150.0, 0.4e6 / case.ts2_us)
-    tmp = Path(tempfile.mkdtemp(prefix="knee-repro-"))
-    data["rig"] = {"file": _rig_file(case.m2_kg, tmp)}
-    return scenario.resolve(data, tmp)
+    with tempfile.TemporaryDirectory(prefix="knee-repro-") as tmp:
+        data["rig"] = {"file": _rig_file(case.m2_kg, Path(tmp))}
+        return scenario.resolve(data, Path(tmp))  # the rig's text is read here
 
 
 @dataclass

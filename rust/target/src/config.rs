@@ -33,8 +33,10 @@ impl TargetConfig {
         if !(self.ts2_s.is_finite() && self.ts2_s >= 20e-6 && self.ts2_s <= 0.01) {
             return Err(format!("ts2_s = {}: the inner period must be between 20 µs and 10 ms", self.ts2_s));
         }
-        if self.ticks_per_host < 2 {
-            return Err("ticks_per_host: Ts1 must be at least two inner periods (Ts2 < Ts1, Fig. 6.11)".into());
+        // One tick per host period (Ts2 = Ts1) is allowed for Fig. 6.11's study; the host's
+        // scenario check refuses it for real-time runs.
+        if self.ticks_per_host < 1 {
+            return Err("ticks_per_host: must be at least one inner period per host period".into());
         }
         if !(self.velocity_filter_hz.is_finite() && self.velocity_filter_hz > 0.0) {
             return Err("velocity_filter_hz: must be a positive frequency".into());

@@ -50,3 +50,22 @@ def densify(points, per_segment: int) -> tuple[np.ndarray, np.ndarray]:
     if np.any(norm < 1e-12):
         raise ValueError("constraint points: repeated points make the curve's tangent vanish; remove duplicates")
     return pts_a, tan_a / norm
+
+
+def densify_open(points, per_segment: int) -> np.ndarray:
+    """Points of the open uniform cubic B-spline through the path's end points (5.1.2).
+
+    The end control points are tripled, which makes the curve start at the first point and
+    end at the last (the knot (P + 4P + P)/6 = P); between them it is eq. 5.1 as above, in any
+    dimension. Returns (N, d) points, the last one the path's end.
+    """
+    p = np.asarray(points, dtype=float)
+    q = np.vstack((p[:1], p[:1], p, p[-1:], p[-1:]))
+    t = np.arange(per_segment) / per_segment
+    basis = np.column_stack((t**3, t**2, t, np.ones_like(t)))
+    pts = []
+    for i in range(1, len(q) - 2):
+        pm, p0, p1, p2 = q[i - 1], q[i], q[i + 1], q[i + 2]
+        c = np.array([(-pm + 3 * p0 - 3 * p1 + p2) / 6.0, (pm - 2 * p0 + p1) / 2.0, (-pm + p1) / 2.0, (pm + 4 * p0 + p1) / 6.0])
+        pts.append(basis @ c)
+    return np.vstack(pts + [p[-1:]])

@@ -8,30 +8,27 @@ ceiling bound the volume the same way, with a zone II of the same width inside t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from knee_ctl.constraint.polar_table import GeometryError, PolarTable, distance_to_polyline
+from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, Query, region
+from knee_ctl.constraint.polar_table import ROWS, GeometryError, PolarTable, distance_to_polyline
+
+__all__ = ["ClosedVolume", "Query"]
 
 
-@dataclass(frozen=True)
-class Query:
-    """Where a point is relative to the constraint."""
-
-    zone: int
-    #: Depth through zone II: 0 at the zone I/II boundary, 1 at the zone II/III boundary
-    #: (< 0 in zone I, > 1 in zone III).
-    depth: float
-    #: Distance inside the zone II/III boundary, m (negative: penetration into zone III).
-    distance_m: float
-    #: Unit outward normal of the nearest wall.
-    normal: tuple[float, float, float]
-    #: The nearest boundary point in zone III (eqs. 5.10–5.16 in the plane, clamped in z);
-    #: the point itself elsewhere.
-    boundary_point: tuple[float, float, float]
-    #: The boundary point on the ray from the centre through the point: [R°, θ, z] (5.2.1 i).
-    radial_point: tuple[float, float, float]
+def _nearest_on_curve(p: np.ndarray, poly: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For (n, 2) points: the nearest points on the closed polyline, the distances, and the
+    segment's unit tangent there."""
+    a = poly
+    ab = np.roll(poly, -1, axis=0) - a
+    ab2 = np.sum(ab * ab, axis=1)
+    t = np.clip(np.sum((p[:, None, :] - a[None]) * ab[None], axis=2) / ab2[None], 0.0, 1.0)
+    foot = a[None] + t[..., None] * ab[None]
+    dist = np.linalg.norm(p[:, None, :] - foot, axis=2)
+    k = np.argmin(dist, axis=1)
+    rows = np.arange(len(p))
+    return foot[rows, k], dist[rows, k], ab[k] / np.sqrt(ab2[k])[:, None]
 
 
 class ClosedVolume:
@@ -53,6 +50,11 @@ class ClosedVolume:
         self.z_high = float(zs[-1])
         self.zone2_width_m = zone2_width_m
         self.centre = (float(slices[0][1].centre[0]), float(slices[0][1].centre[1]))
+        if any(not np.allclose(t.centre, slices[0][1].centre) for _, t in slices):
+            raise GeometryError("constraint: every slice's table must share the volume's centre")
+        if self.z_high - self.z_low <= 2 * zone2_width_m:
+            raise GeometryError("constraint: the z range is no deeper than two zone II widths; widen it or narrow zone II")
+        self.multi = any(t.multi is not None for _, t in slices)
 
     @classmethod
     def prism(cls, points_m, centre_m, zone2_width_m: float, z_range_m, what: str = "constraint") -> ClosedVolume:
@@ -86,6 +88,8 @@ class ClosedVolume:
         return ((1.0 - f) * ra[0] + f * rb[0], (1.0 - f) * ra[1] + f * rb[1], (1.0 - f) * ra[2] + f * rb[2])
 
     def query(self, x: float, y: float, z: float) -> Query:
+        if self.multi:
+            return self._query_multi(x, y, z)
         cx, cy = self.centre
         dx, dy = x - cx, y - cy
         r = math.hypot(dx, dy)
@@ -117,6 +121,46 @@ class ClosedVolume:
             radial = (cx + r_out * math.cos(theta), cy + r_out * math.sin(theta), z)
         return Query(zone, depth, distance, normal, point, radial)
 
+    def _signed_many(self, table: PolarTable, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Signed distance to one slice's outer curve (< 0 inside), nearest points, tangents."""
+        d = xy - np.asarray(table.centre)
+        inside = table.inside_many(np.arctan2(d[:, 1], d[:, 0]), np.hypot(d[:, 0], d[:, 1]))
+        b, dist, tan = _nearest_on_curve(xy, table.outer_curve)
+        return np.where(inside, -dist, dist), b, tan
+
+    def _query_multi(self, x: float, y: float, z: float) -> Query:
+        """A slice with multi-intersection rows (5.1.1 note 1): inside from the row's crossings,
+        distance, normal and nearest point from the curve itself (exact, rather than 5.10–5.16,
+        which assume a single crossing per ray), linear between slices."""
+        a, b, f = self._slice_pair(z)
+        xy = np.array([[x, y]])
+        phi, near, tan = self._signed_many(a, xy)
+        if f > 0.0:
+            phi_b, near_b, tan_b = self._signed_many(b, xy)
+            phi, near, tan = (1 - f) * phi + f * phi_b, (1 - f) * near + f * near_b, (1 - f) * tan + f * tan_b
+        phi_xy = float(phi[0])
+        gap = np.array([x, y]) - near[0]
+        g = float(np.hypot(*gap))
+        if g > 1e-9:
+            n_xy = gap / g if phi_xy > 0 else -gap / g
+        else:
+            n_xy = np.array([tan[0, 1], -tan[0, 0]]) / max(float(np.hypot(*tan[0])), 1e-15)
+        d_floor, d_ceil = z - self.z_low, self.z_high - z
+        d_z = min(d_floor, d_ceil)
+        w = self.zone2_width_m
+        if -d_z > phi_xy:
+            normal = (0.0, 0.0, -1.0 if d_floor < d_ceil else 1.0)
+            phi_all = -d_z
+        else:
+            normal = (float(n_xy[0]), float(n_xy[1]), 0.0)
+            phi_all = phi_xy
+        outside = phi_xy >= 0.0 or d_z <= 0.0
+        zone = 3 if outside else (2 if phi_all > -w else 1)
+        zc = min(max(z, self.z_low), self.z_high)
+        bp = (float(near[0, 0]), float(near[0, 1]), zc) if phi_xy >= 0.0 else (x, y, zc)
+        radial = (float(near[0, 0]), float(near[0, 1]), z)
+        return Query(zone, 1.0 + phi_all / w, -phi_all, normal, bp if outside else (x, y, z), radial)
+
     def radial_point(self, x: float, y: float, z: float) -> tuple[float, float, float]:
         """The boundary point on the ray through (x, y): [R°, θ, z] of 5.2.1 (i)."""
         cx, cy = self.centre
@@ -140,37 +184,94 @@ class ClosedVolume:
         _, r_d, _ = self.radii(theta_d, z)
         return (cx + r_d * math.cos(theta_d), cy + r_d * math.sin(theta_d))
 
-    # Vectorised forms, for recordings.
+    # Vectorised forms, for recordings, plots and the live view.
+
+    def _pairs(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per point: the lower slice's index and the fraction toward the next (note 2)."""
+        if len(self.z) == 1:
+            return np.zeros(len(z), int), np.zeros(len(z))
+        h = (self.z_high - self.z_low) / (len(self.z) - 1)
+        u = np.clip((z - self.z_low) / h, 0.0, len(self.z) - 1)
+        i = np.minimum(u.astype(int), len(self.z) - 2)
+        return i, u - i
+
+    def _per_slice(self, xyz: np.ndarray, fn) -> np.ndarray:
+        """Blend fn(table, points) between each point's two slices."""
+        out = np.empty(len(xyz))
+        idx, frac = self._pairs(xyz[:, 2])
+        for i in np.unique(idx):
+            m = idx == i
+            lo = fn(self.slices[i][1], xyz[m])
+            if len(self.z) > 1 and self.slices[i + 1][1] is not self.slices[i][1] and np.any(frac[m] > 0):
+                lo = (1 - frac[m]) * lo + frac[m] * fn(self.slices[i + 1][1], xyz[m])
+            out[m] = lo
+        return out
+
+    def _signed_xy(self, table: PolarTable, pts: np.ndarray) -> np.ndarray:
+        """Exact signed distance to the slice's densified outer curve: what a surgeon would measure."""
+        out = np.empty(len(pts))
+        for s in range(0, len(pts), 512):
+            out[s : s + 512] = self._signed_many(table, pts[s : s + 512, :2])[0]
+        return out
 
     def penetration_many(self, xyz: np.ndarray) -> np.ndarray:
         """Distance past the zone II/III boundary for (n, 3) points, m (negative inside).
 
         In the plane it is the exact distance to the densified outer curve, not the radial
-        one: what a surgeon would measure.
+        one, linear between slices; the floor and ceiling bound it.
         """
         xyz = np.asarray(xyz, dtype=float)
-        out = np.empty(len(xyz))
-        c = np.array(self.centre)
-        for start in range(0, len(xyz), 512):
-            pts = xyz[start : start + 512]
-            table = self._nearest_slice(pts[:, 2])
-            d = pts[:, :2] - c
-            _, r_out = table.lookup_many(np.arctan2(d[:, 1], d[:, 0]))
-            sign = np.where(np.hypot(d[:, 0], d[:, 1]) >= r_out, 1.0, -1.0)
-            out[start : start + 512] = sign * distance_to_polyline(pts[:, :2], table.outer_curve)
+        if not len(xyz):
+            return np.zeros(0)
+        out = self._per_slice(xyz, self._signed_xy)
         z_out = np.maximum(self.z_low - xyz[:, 2], xyz[:, 2] - self.z_high)
         return np.maximum(out, z_out)
 
     def zones_many(self, xyz: np.ndarray) -> np.ndarray:
+        """Zones as query() gives them: radial (5.7–5.8) for single-crossing tables, from the
+        curve's distance for multi-intersection ones."""
         xyz = np.asarray(xyz, dtype=float)
-        d = xyz[:, :2] - np.array(self.centre)
-        r = np.hypot(d[:, 0], d[:, 1])
-        r_in, r_out = self._nearest_slice(xyz[:, 2]).lookup_many(np.arctan2(d[:, 1], d[:, 0]))
+        if not len(xyz):
+            return np.zeros(0, int)
         d_z = np.minimum(xyz[:, 2] - self.z_low, self.z_high - xyz[:, 2])
-        zone = np.where((r < r_in) & (d_z >= self.zone2_width_m), 1, 2)
+        w = self.zone2_width_m
+        if self.multi:
+            phi = self._per_slice(xyz, self._signed_xy)
+            zone = np.where((phi <= -w) & (d_z >= w), 1, 2)
+            return np.where((phi >= 0) | (d_z <= 0), 3, zone)
+        c = np.array(self.centre)
+        d = xyz[:, :2] - c
+        r = np.hypot(d[:, 0], d[:, 1])
+        theta = np.arctan2(d[:, 1], d[:, 0])
+        r_in = self._per_slice(np.column_stack((theta, theta, xyz[:, 2])), lambda t, p: t.lookup_many(p[:, 0])[0])
+        r_out = self._per_slice(np.column_stack((theta, theta, xyz[:, 2])), lambda t, p: t.lookup_many(p[:, 0])[1])
+        zone = np.where((r < r_in) & (d_z >= w), 1, 2)
         return np.where((r >= r_out) | (d_z <= 0), 3, zone)
 
-    def _nearest_slice(self, z: np.ndarray) -> PolarTable:
-        zm = float(np.median(z)) if len(z) else self.z_low
-        return self.slices[int(np.argmin(np.abs(self.z - zm)))][1]
+    def outline(self, z: float) -> list[tuple[str, np.ndarray]]:
+        """The slice at z: the zone II/III curve and, away from the floor and ceiling, the zone
+        I/II curve; each closed (last point = first). Between slices of single-crossing tables
+        the curves are those the queries use, from the interpolated rows."""
+        if not (self.z_low <= z <= self.z_high):
+            return []
+        a, b, f = self._slice_pair(z)
+        show_inner = min(z - self.z_low, self.z_high - z) >= self.zone2_width_m
+        close = lambda p: np.vstack((p, p[:1]))  # noqa: E731
+        if f == 0.0 or a.multi is not None or b.multi is not None:
+            t = a if f < 0.5 else b
+            out = [(ZONE_BOUNDARY, close(t.outer_curve))]
+            if show_inner:
+                out.append((ZONE_INNER, close(t.inner_curve)))
+            return out
+        rows = np.radians(np.arange(ROWS, dtype=float))
+        u = np.column_stack((np.cos(rows), np.sin(rows)))
+        c = np.asarray(a.centre)
+        out = [(ZONE_BOUNDARY, close(c + ((1 - f) * a.r_outer + f * b.r_outer)[:, None] * u))]
+        if show_inner:
+            out.append((ZONE_INNER, close(c + ((1 - f) * a.r_inner + f * b.r_inner)[:, None] * u)))
+        return out
 
+    def monitor_region(self) -> dict:
+        cx, cy = self.centre
+        radius = max(float(np.max(np.hypot(t.outer_curve[:, 0] - cx, t.outer_curve[:, 1] - cy))) for _, t in self.slices)
+        return region(self.centre, radius, self.z_low, self.z_high)

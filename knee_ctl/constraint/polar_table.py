@@ -59,6 +59,28 @@ def distance_to_polyline(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return np.min(np.linalg.norm(p[:, None, :] - closest, axis=2), axis=1)
 
 
+def _self_crossing(poly: np.ndarray) -> np.ndarray | None:
+    """A point where the closed polyline crosses itself (non-adjacent segments meet), or None."""
+    a = poly
+    e = np.roll(poly, -1, axis=0) - a
+    n = len(poly)
+    for i0 in range(0, n, 256):
+        ai, ei = a[i0 : i0 + 256, None, :], e[i0 : i0 + 256, None, :]
+        d = a[None] - ai
+        den = ei[..., 0] * e[None, :, 1] - ei[..., 1] * e[None, :, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (d[..., 0] * e[None, :, 1] - d[..., 1] * e[None, :, 0]) / den
+            u = (d[..., 0] * ei[..., 1] - d[..., 1] * ei[..., 0]) / den
+        idx = np.arange(i0, min(i0 + 256, n))[:, None]
+        gap = np.abs(idx - np.arange(n)[None]) % n
+        near = (gap <= 1) | (gap >= n - 1)
+        hit = (np.abs(den) > 1e-18) & (s > 1e-9) & (s < 1 - 1e-9) & (u > 1e-9) & (u < 1 - 1e-9) & ~near
+        if np.any(hit):
+            i, j = np.argwhere(hit)[0]
+            return a[i0 + i] + s[i, j] * e[i0 + i]
+    return None
+
+
 def _winding(centre: np.ndarray, poly: np.ndarray) -> float:
     d = poly - centre
     phi = np.arctan2(d[:, 1], d[:, 0])
@@ -76,6 +98,9 @@ class PolarTable:
     beta: np.ndarray
     outer_curve: np.ndarray
     inner_curve: np.ndarray
+    #: Rows with several intersections (5.1.1 note 1): per row, the crossings' radii (sorted)
+    #: and tangent angles relative to the ray; None when every ray crosses the curve once.
+    multi: tuple[tuple[np.ndarray, np.ndarray], ...] | None = None
 
     def __post_init__(self) -> None:
         # Plain lists: the per-cycle scalar lookup is several times faster on them than on arrays.
@@ -97,41 +122,55 @@ class PolarTable:
         outer, tangent = densify(p, per_segment)
         if abs(_winding(c, outer)) < 0.5:
             raise GeometryError(f"{what}: the curve does not enclose its centre; give a centre inside the curve")
+        crossing = _self_crossing(outer)
+        if crossing is not None:
+            raise GeometryError(
+                f"{what}: the curve crosses itself near ({crossing[0] * 1e3:.1f}, {crossing[1] * 1e3:.1f}) mm; "
+                "reorder the points so the curve goes round once without crossing"
+            )
         rows = np.radians(np.arange(ROWS, dtype=float))
         r_hits, along = _ray_hits(c, outer, rows)
         # A ray through a vertex meets both segments there: count crossings at distinct radii.
-        srt = np.sort(np.where(np.isfinite(r_hits), r_hits, 1e300), axis=1)
-        n_hits = np.sum(srt[:, :1] < 1e300, axis=1) + np.sum((srt[:, 1:] < 1e300) & (np.diff(srt, axis=1) > 1e-9), axis=1)
-        if np.any(n_hits != 1):
-            j = int(np.nonzero(n_hits != 1)[0][0])
-            raise GeometryError(
-                f"{what}: the ray from the centre at {j}° crosses the curve {int(n_hits[j])} times "
-                "(the curve crosses itself or is not star-shaped about its centre); move the centre "
-                "or simplify the curve"
-            )
-        seg = np.argmin(r_hits, axis=1)
-        r_outer = r_hits[np.arange(ROWS), seg]
+        order = np.argsort(np.where(np.isfinite(r_hits), r_hits, 1e300), axis=1)
+        srt = np.take_along_axis(np.where(np.isfinite(r_hits), r_hits, 1e300), order, axis=1)
+        distinct = (srt < 1e300) & np.concatenate((np.ones((ROWS, 1), bool), np.diff(srt, axis=1) > 1e-9), axis=1)
+        n_hits = np.sum(distinct, axis=1)
+        width = max(1, int(np.max(np.sum(srt < 1e300, axis=1))))  # every finite crossing's column
+        seg_all = order[:, :width]
+        f_all = np.take_along_axis(along, seg_all, axis=1)[..., None]
         # θ* of the outer curve where the ray crosses it, as an angle relative to the ray.
-        f = along[np.arange(ROWS), seg][:, None]
-        t = (1.0 - f) * tangent[seg] + f * tangent[(seg + 1) % len(outer)]
-        beta = (np.arctan2(t[:, 1], t[:, 0]) - rows + math.pi) % TAU - math.pi
+        t_all = (1.0 - f_all) * tangent[seg_all] + f_all * tangent[(seg_all + 1) % len(outer)]
+        beta_all = (np.arctan2(t_all[..., 1], t_all[..., 0]) - rows[:, None] + math.pi) % TAU - math.pi
+        srt, distinct = srt[:, :width], distinct[:, :width]
+        r_outer = srt[:, 0]
+        beta = beta_all[:, 0]
         # Eq. 5.3 with the normal's sign derived rather than printed: for a counter-clockwise
         # curve the inward normal is the tangent turned left, (−t_y, t_x).
         inner = outer + zone2_width_m * np.column_stack((-tangent[:, 1], tangent[:, 0]))
-        # Where the curve bends tighter than D the offset curve loops on itself; the zone I/II
-        # boundary is the loop-free part nearest the centre, so take the ray's first crossing.
-        r_inner = np.min(_ray_hits(c, inner, rows)[0], axis=1)
         too_wide = GeometryError(
             f"{what}: zone II ({zone2_width_m * 1e3:.2f} mm) is wider than the region allows; "
             "make zone II narrower or the region larger"
         )
-        if not np.all(np.isfinite(r_inner)) or np.any(r_inner >= r_outer):
+        if np.all(n_hits == 1):
+            # Where the curve bends tighter than D the offset curve loops on itself; the zone I/II
+            # boundary is the loop-free part nearest the centre, so take the ray's first crossing.
+            r_inner = np.min(_ray_hits(c, inner, rows)[0], axis=1)
+            if not np.all(np.isfinite(r_inner)) or np.any(r_inner >= r_outer):
+                raise too_wide
+            inner_rows = c + r_inner[:, None] * np.column_stack((np.cos(rows), np.sin(rows)))
+            if np.any(distance_to_polyline(inner_rows, outer) < 0.95 * zone2_width_m):
+                raise too_wide
+            return cls(c, r_inner, r_outer, beta, outer, inner)
+        # 5.1.1 note (1): some rays cross the curve several times. Each row keeps all its
+        # crossings [n, R°_1, θ_1, …, R°_n, θ_n]; inside means an odd number of them below r.
+        # The zone I/II boundary is the offset curve's part that lies D from the outer one
+        # (its loops at tight bends dropped), and distances are measured to the curve itself.
+        kept = distance_to_polyline(inner, outer) >= 0.99 * zone2_width_m
+        if not np.any(kept):
             raise too_wide
-        inner_rows = c + r_inner[:, None] * np.column_stack((np.cos(rows), np.sin(rows)))
-        if np.any(distance_to_polyline(inner_rows, outer) < 0.95 * zone2_width_m):
-            raise too_wide
-        return cls(c, r_inner, r_outer, beta, outer, inner)
-
+        multi = tuple((srt[j, distinct[j]], beta_all[j, distinct[j]]) for j in range(ROWS))
+        r_inner = np.full(ROWS, np.nan)
+        return cls(c, r_inner, r_outer, beta, outer, inner[kept], multi)
     def lookup(self, theta: float) -> tuple[float, float, float]:
         """Eqs. 5.7–5.9: (R*, R°, β) at angle θ (rad), interpolated between rows."""
         deg = math.degrees(theta) % 360.0
@@ -146,6 +185,27 @@ class PolarTable:
             (1.0 - f) * ro[j] + f * ro[j1],
             (1.0 - f) * b[j] + f * b[j1],
         )
+
+    def crossings(self, theta: float) -> tuple[np.ndarray, np.ndarray]:
+        """Multi-intersection row at θ: the crossings' radii and tangent angles (relative to the
+        ray), interpolated between rows j and j+1 when both have the same number (5.7–5.9 per
+        crossing), else the nearer row's; a row with an even count (a ray tangent to the curve)
+        gives way to its neighbour."""
+        deg = math.degrees(theta) % 360.0
+        j = int(deg) % ROWS
+        f = deg - int(deg)
+        j1 = (j + 1) % ROWS
+        (ra, ba), (rb, bb) = self.multi[j], self.multi[j1]  # type: ignore[index]
+        if len(ra) == len(rb) and len(ra) % 2 == 1:
+            return (1.0 - f) * ra + f * rb, (1.0 - f) * ba + f * bb
+        first, second = ((ra, ba), (rb, bb)) if f < 0.5 else ((rb, bb), (ra, ba))
+        return first if len(first[0]) % 2 == 1 else second
+
+    def inside_many(self, theta: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """Whether points at polar (r, θ) about the centre are inside the outer curve."""
+        if self.multi is None:
+            return r < self.lookup_many(theta)[1]
+        return np.array([int(np.sum(self.crossings(t)[0] <= ri)) % 2 == 0 for t, ri in zip(theta, r)], dtype=bool)
 
     def lookup_many(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(R*, R°) at an array of angles."""

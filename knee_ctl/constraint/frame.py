@@ -1,0 +1,67 @@
+"""A constraint given in its own frame, placed in the base frame by an origin and a rotation
+(5.1.1 note 3). The thesis transforms the constraint's points before building its table; for a
+rotation about z that is what the scenario does for a closed volume. Any other placement is
+exact this way: a rigid motion keeps distances, so the query point goes into the constraint's
+frame and the answer's points and normal come back.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from knee_ctl.constraint.base import Query, outline_from_field, region
+
+
+class Placed:
+    def __init__(self, inner, origin_m, rotation: np.ndarray):
+        self.inner = inner
+        self.origin = np.asarray(origin_m, dtype=float).reshape(3)
+        self.rotation = np.asarray(rotation, dtype=float).reshape(3, 3)
+        if not np.allclose(self.rotation @ self.rotation.T, np.eye(3), atol=1e-9) or np.linalg.det(self.rotation) < 0:
+            raise ValueError("frame: the rotation must be a proper rotation matrix")
+        self.zone2_width_m = inner.zone2_width_m
+        self.upright = abs(self.rotation[2, 2] - 1.0) < 1e-12
+        self.centre = tuple(float(v) for v in self.to_base(np.array([[*inner.monitor_region()["centre_m"], 0.0]]))[0, :2])
+
+    def to_local(self, p: np.ndarray) -> np.ndarray:
+        return (np.atleast_2d(p) - self.origin) @ self.rotation
+
+    def to_base(self, p: np.ndarray) -> np.ndarray:
+        return np.atleast_2d(p) @ self.rotation.T + self.origin
+
+    def _point(self, p) -> tuple[float, float, float]:
+        return tuple(float(v) for v in self.to_base(np.array(p))[0])  # type: ignore[return-value]
+
+    def query(self, x: float, y: float, z: float) -> Query:
+        local = self.to_local(np.array([x, y, z]))[0]
+        q = self.inner.query(*local)
+        return Query(
+            q.zone,
+            q.depth,
+            q.distance_m,
+            tuple(float(v) for v in self.rotation @ np.array(q.normal)),  # type: ignore[arg-type]
+            (float(x), float(y), float(z)) if q.zone != 3 else self._point(q.boundary_point),
+            self._point(q.radial_point),
+            None if q.desired_point is None else self._point(q.desired_point),
+        )
+
+    def penetration_many(self, xyz: np.ndarray) -> np.ndarray:
+        return self.inner.penetration_many(self.to_local(np.asarray(xyz, dtype=float)))
+
+    def zones_many(self, xyz: np.ndarray) -> np.ndarray:
+        return self.inner.zones_many(self.to_local(np.asarray(xyz, dtype=float)))
+
+    def outline(self, z: float) -> list[tuple[str, np.ndarray]]:
+        if not self.upright:  # a tilted constraint: its slices are not the base frame's
+            return outline_from_field(self, z, self.zone2_width_m)
+        r2 = self.rotation[:2, :2]
+        return [(label, line @ r2.T + self.origin[:2]) for label, line in self.inner.outline(z - self.origin[2])]
+
+    def monitor_region(self) -> dict:
+        m = self.inner.monitor_region()
+        h = (m["z_max_m"] - m["z_min_m"]) / 2
+        mid = self.to_base(np.array([[*m["centre_m"], m["z_min_m"] + h]]))[0]
+        if self.upright:
+            return region(mid[:2], m["radius_m"], mid[2] - h, mid[2] + h)
+        reach = float(np.hypot(m["radius_m"], h))  # the cylinder's bounding sphere
+        return region(mid[:2], reach, mid[2] - reach, mid[2] + reach)

@@ -1,0 +1,200 @@
+"""Solid primitives by signed distance, and their unions, intersections and differences.
+
+Every primitive of Figs. 7.28–7.30 is a solid of revolution about a vertical axis — column
+(cylinder), cone (or frustum), hemisphere, ball — so one exact construction serves them all:
+the signed distance to the solid is the 2-D signed distance, in the (r, z) half-plane, to the
+polygon of its profile (the edges on the axis are not boundary). Arcs are polygons with their
+vertices on the arc (a 20 mm sphere is off by at most 2 µm).
+
+``evaluate(p)`` of (n, 3) points returns (φ, nearest boundary point, unit outward normal), φ < 0
+inside. Set operations (φ = min for a union, max for an intersection, max(φa, −φb) for a
+difference) keep φ exact outside a union and inside an intersection; elsewhere |φ| is a lower
+bound of the distance (near a union's internal seam a point can look closer to the wall than
+it is, which only widens zone II there; an intersection's penetration at an edge is
+underestimated by at most the corner's rounding). The nearest point of an intersection in
+zone III is found by alternating projections onto its parts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+Evaluation = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+class Shape:
+    def evaluate(self, p: np.ndarray) -> Evaluation:
+        raise NotImplementedError
+
+    def bounds(self) -> tuple[np.ndarray, float, float, float] | None:
+        """(centre_xy, radius, z_min, z_max) of a vertical cylinder holding the solid; None if unbounded."""
+        raise NotImplementedError
+
+
+class Revolved(Shape):
+    """The solid swept by a counter-clockwise (r, z) profile polygon about the vertical axis
+    through `centre_xy` (m). Profile vertices have r ≥ 0; edges along r = 0 are the axis."""
+
+    def __init__(self, centre_xy, profile_rz):
+        v = np.asarray(profile_rz, dtype=float)
+        keep = np.ones(len(v), bool)
+        keep[1:] = np.any(np.abs(np.diff(v, axis=0)) > 1e-15, axis=1)
+        v = v[keep]
+        if np.allclose(v[0], v[-1]):
+            v = v[:-1]
+        x, y = v[:, 0], v[:, 1]
+        if 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) < 0:
+            v = v[::-1].copy()
+        self.centre = np.asarray(centre_xy, dtype=float)[:2]
+        self.v = v
+        a, b = v, np.roll(v, -1, axis=0)
+        on_axis = (np.abs(a[:, 0]) < 1e-15) & (np.abs(b[:, 0]) < 1e-15)
+        self.a, self.e = a[~on_axis], (b - a)[~on_axis]
+        self.e2 = np.sum(self.e**2, axis=1)
+        self.edge_normal = np.column_stack((self.e[:, 1], -self.e[:, 0])) / np.sqrt(self.e2)[:, None]
+        self.poly_a, self.poly_e = a, b - a
+
+    def bounds(self):
+        return self.centre, float(np.max(self.v[:, 0])), float(np.min(self.v[:, 1])), float(np.max(self.v[:, 1]))
+
+    def evaluate(self, p: np.ndarray) -> Evaluation:
+        p = np.atleast_2d(np.asarray(p, dtype=float))
+        d = p[:, :2] - self.centre
+        r = np.hypot(d[:, 0], d[:, 1])
+        safe = r > 1e-12
+        ux = np.where(safe, d[:, 0] / np.where(safe, r, 1.0), 1.0)
+        uy = np.where(safe, d[:, 1] / np.where(safe, r, 1.0), 0.0)
+        q = np.column_stack((r, p[:, 2]))
+        aq = q[:, None, :] - self.a[None]
+        t = np.clip(np.sum(aq * self.e[None], axis=2) / self.e2[None], 0.0, 1.0)
+        foot = self.a[None] + t[..., None] * self.e[None]
+        dist = np.linalg.norm(q[:, None, :] - foot, axis=2)
+        k = np.argmin(dist, axis=1)
+        rows = np.arange(len(p))
+        b = foot[rows, k]
+        dmin = dist[rows, k]
+        # Inside: an odd number of profile edges crossed by the ray from q toward +r.
+        a, e = self.poly_a, self.poly_e
+        z0, z1 = a[:, 1], a[:, 1] + e[:, 1]
+        straddle = (z0[None] > q[:, 1:2]) != (z1[None] > q[:, 1:2])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r_cross = a[None, :, 0] + (q[:, 1:2] - z0[None]) / e[None, :, 1] * e[None, :, 0]
+        inside = (np.sum(straddle & (r_cross > q[:, :1]), axis=1) % 2) == 1
+        phi = np.where(inside, -dmin, dmin)
+        away = q - b
+        with np.errstate(divide="ignore", invalid="ignore"):
+            n2 = np.where((dmin > 1e-9)[:, None], away / dmin[:, None] * np.where(inside, -1.0, 1.0)[:, None], self.edge_normal[k])
+        nearest = np.column_stack((self.centre[0] + b[:, 0] * ux, self.centre[1] + b[:, 0] * uy, b[:, 1]))
+        normal = np.column_stack((n2[:, 0] * ux, n2[:, 0] * uy, n2[:, 1]))
+        return phi, nearest, normal
+
+
+def column(centre_xy, radius_m: float, z_min_m: float, z_max_m: float) -> Revolved:
+    """A vertical cylinder with floor and ceiling (the column of Figs. 7.24–7.27, 7.29)."""
+    return Revolved(centre_xy, [(0.0, z_min_m), (radius_m, z_min_m), (radius_m, z_max_m), (0.0, z_max_m)])
+
+
+def cone(centre_xy, z_min_m: float, z_max_m: float, radius_bottom_m: float, radius_top_m: float) -> Revolved:
+    """A cone or frustum on a vertical axis (Fig. 7.28: the tip down, radius_bottom_m = 0)."""
+    return Revolved(centre_xy, [(0.0, z_min_m), (radius_bottom_m, z_min_m), (radius_top_m, z_max_m), (0.0, z_max_m)])
+
+
+def _arc(radius_m: float, zc: float, a0: float, a1: float, n: int) -> list[tuple[float, float]]:
+    return [(radius_m * math.cos(a), zc + radius_m * math.sin(a)) for a in np.linspace(a0, a1, n + 1)]
+
+
+def ball(centre_xyz, radius_m: float, segments: int = 128) -> Revolved:
+    c = np.asarray(centre_xyz, dtype=float)
+    return Revolved(c[:2], _arc(radius_m, c[2], -math.pi / 2, math.pi / 2, segments))
+
+
+def hemisphere(centre_xyz, radius_m: float, up: bool = True, segments: int = 64) -> Revolved:
+    """Half a ball: the flat face at the centre's height, the dome above it (up) or below."""
+    c = np.asarray(centre_xyz, dtype=float)
+    if up:
+        prof = [(0.0, c[2])] + _arc(radius_m, c[2], 0.0, math.pi / 2, segments)
+    else:
+        prof = _arc(radius_m, c[2], -math.pi / 2, 0.0, segments) + [(0.0, c[2])]
+    return Revolved(c[:2], prof)
+
+
+class Complement(Shape):
+    def __init__(self, shape: Shape):
+        self.shape = shape
+
+    def evaluate(self, p):
+        phi, b, n = self.shape.evaluate(p)
+        return -phi, b, -n
+
+    def bounds(self):
+        return None
+
+
+class Union(Shape):
+    def __init__(self, *shapes: Shape):
+        self.shapes = shapes
+
+    def evaluate(self, p):
+        ev = [s.evaluate(p) for s in self.shapes]
+        phi = np.column_stack([e[0] for e in ev])
+        k = np.argmin(phi, axis=1)
+        rows = np.arange(len(k))
+        return phi[rows, k], np.stack([e[1] for e in ev], 1)[rows, k], np.stack([e[2] for e in ev], 1)[rows, k]
+
+    def bounds(self):
+        bs = [s.bounds() for s in self.shapes]
+        if any(b is None for b in bs):
+            return None
+        c = bs[0][0]
+        return c, max(float(np.hypot(*(b[0] - c))) + b[1] for b in bs), min(b[2] for b in bs), max(b[3] for b in bs)
+
+
+class Intersection(Shape):
+    def __init__(self, *shapes: Shape):
+        self.shapes = shapes
+
+    def _once(self, p):
+        ev = [s.evaluate(p) for s in self.shapes]
+        phi = np.column_stack([e[0] for e in ev])
+        k = np.argmax(phi, axis=1)
+        rows = np.arange(len(k))
+        return phi[rows, k], np.stack([e[1] for e in ev], 1)[rows, k], np.stack([e[2] for e in ev], 1)[rows, k]
+
+    def evaluate(self, p):
+        phi, b, n = self._once(p)
+        # Outside, the active part's nearest point can lie outside another part: project again.
+        todo = phi > 0.0
+        for _ in range(12):
+            if not np.any(todo):
+                break
+            phi_b, b2, _ = self._once(b[todo])
+            off = phi_b > 1e-9
+            idx = np.nonzero(todo)[0]
+            b[idx[off]] = b2[off]
+            todo[idx[~off]] = False
+        if np.any(phi > 0.0):
+            out = phi > 0.0
+            gap = np.linalg.norm(np.atleast_2d(p)[out] - b[out], axis=1)
+            phi = phi.copy()
+            phi[out] = np.maximum(phi[out], gap)  # the projected point's distance is the true one's upper bound
+        return phi, b, n
+
+    def bounds(self):
+        bs = [b for b in (s.bounds() for s in self.shapes) if b is not None]
+        if not bs:
+            return None
+        smallest = min(bs, key=lambda b: b[1])
+        return smallest[0], smallest[1], max(b[2] for b in bs), min(b[3] for b in bs)
+
+
+def difference(a: Shape, b: Shape) -> Intersection:
+    return Intersection(a, Complement(b))
+
+
+def dome(centre_xy, radius_m: float, z_min_m: float, z_max_m: float, dome_radius_m: float) -> Intersection:
+    """Figs. 7.29–7.30: a circular column less a hemisphere standing on its floor. Cutting the
+    column's material outside the hemisphere leaves the dome; the hemisphere is zone III."""
+    c = np.asarray(centre_xy, dtype=float)
+    return difference(column(c, radius_m, z_min_m, z_max_m), hemisphere((c[0], c[1], z_min_m), dome_radius_m, up=True))

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from knee_ctl.command import CMD, SAFE_CAUSES, Command, StateView
-from knee_ctl.constraint import ClosedVolume
+from knee_ctl.constraint import Constraint
 from knee_ctl.kinematics import Arm, UnreachableError
 from knee_ctl.strategies import Situation, Strategy
 
@@ -45,7 +45,7 @@ class CycleRecord:
 
 
 class Interpreter:
-    def __init__(self, arm: Arm, constraint: ClosedVolume, strategy: Strategy, config: InterpreterConfig):
+    def __init__(self, arm: Arm, constraint: Constraint, strategy: Strategy, config: InterpreterConfig):
         self.arm = arm
         self.constraint = constraint
         self.strategy = strategy
@@ -54,8 +54,13 @@ class Interpreter:
         self.last: CycleRecord | None = None
 
     def desired_position(self, q: np.ndarray, x, query) -> np.ndarray:
-        """5.2.1: θ_d for the cutter at x (joint position q)."""
-        if query.zone == 3:
+        """5.2: θ_d for the cutter at x (joint position q). A constraint that prescribes its own
+        desired position (a trajectory's nearest path point clamped to its ends, 5.2.2; a point
+        constraint's point within its capture radius, 2.5) has it in query.desired_point;
+        otherwise 5.2.1: the boundary point in zone III, snapped to the boundary within Δr."""
+        if query.desired_point is not None:
+            target = query.desired_point
+        elif query.zone == 3:
             target = query.boundary_point
         elif query.distance_m <= self.config.delta_r_m:
             target = query.radial_point

@@ -12,25 +12,34 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from knee_ctl.command import COL  # noqa: E402
-from knee_ctl.constraint import ClosedVolume  # noqa: E402
+from knee_ctl.constraint import Constraint  # noqa: E402
 from knee_ctl.kinematics import Arm  # noqa: E402
 
 
-def plot_xy(path: Path, tel: np.ndarray, constraint: ClosedVolume, arm: Arm, summary: dict[str, Any]) -> None:
+def plot_xy(path: Path, tel: np.ndarray, constraint: Constraint, arm: Arm, summary: dict[str, Any]) -> None:
     """Left: the cutter's XY trace over the zones, coloured by its distance past the boundary
-    (Figs. 6.4, 7.14). Right: that distance against time."""
-    table = constraint.slices[0][1]
-    cx, cy = constraint.centre
+    (Figs. 6.4, 7.14), in the slice at the cutter's median height. Right: that distance
+    against time."""
+    from matplotlib.colors import ListedColormap
+
+    reg = constraint.monitor_region()
+    cx, cy = reg["centre_m"]
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11.0, 5.0), dpi=110, gridspec_kw={"width_ratios": [1.1, 1.0]})
-    outer = np.vstack((table.outer_curve, table.outer_curve[:1]))
-    inner = np.vstack((table.inner_curve, table.inner_curve[:1]))
-    to_mm = lambda p: ((p[:, 0] - cx) * 1e3, (p[:, 1] - cy) * 1e3)  # noqa: E731
-    ax.set_facecolor("#f6d5d0")  # zone III
-    ax.fill(*to_mm(outer), color="#f2e6c9", label="zone II")
-    ax.fill(*to_mm(inner), color="#dff0df", label="zone I")
-    ax.plot(*to_mm(outer), color="#8a5a00", lw=1.0, label="zone II/III boundary")
+    xyz = arm.forward_many(tel[:, COL["q0"] : COL["q0"] + 3]) if len(tel) else np.zeros((0, 3))
+    z = float(np.median(xyz[:, 2])) if len(xyz) else 0.5 * (reg["z_min_m"] + reg["z_max_m"])
+    span = reg["radius_m"] * 1.15
+    g = np.linspace(-span, span, 241)
+    gx, gy = np.meshgrid(g, g, indexing="xy")
+    zones = constraint.zones_many(np.column_stack((gx.ravel() + cx, gy.ravel() + cy, np.full(gx.size, z)))).reshape(gx.shape)
+    colours = ListedColormap(["#dff0df", "#f2e6c9", "#f6d5d0"])  # zones I, II, III
+    ax.imshow(zones, origin="lower", extent=(-span * 1e3, span * 1e3, -span * 1e3, span * 1e3), cmap=colours, vmin=1, vmax=3, interpolation="nearest")
+    styles = {"zone II/III": ("#8a5a00", 1.0), "zone I/II": ("#5f8f5f", 0.6)}
+    shown = set()
+    for label, line in constraint.outline(z):
+        colour, lw = styles.get(label, ("k", 0.6))
+        ax.plot((line[:, 0] - cx) * 1e3, (line[:, 1] - cy) * 1e3, color=colour, lw=lw, label=None if label in shown else f"{label} boundary")
+        shown.add(label)
     if len(tel):
-        xyz = arm.forward_many(tel[:, COL["q0"] : COL["q0"] + 3])
         pen_mm = constraint.penetration_many(xyz) * 1e3
         vmax = max(0.1, float(np.max(pen_mm)))
         sc = ax.scatter((xyz[:, 0] - cx) * 1e3, (xyz[:, 1] - cy) * 1e3, c=np.clip(pen_mm, 0, None), s=2, cmap="inferno_r", vmin=0.0, vmax=vmax)
@@ -39,10 +48,10 @@ def plot_xy(path: Path, tel: np.ndarray, constraint: ClosedVolume, arm: Arm, sum
         ax2.plot(t, pen_mm, lw=0.6, color="#5a2d82")
         ax2.axhline(0.0, color="#8a5a00", lw=0.8)
         ax2.set_ylim(-1.0, max(0.5, vmax * 1.3))  # the neighbourhood of the boundary
-    span = max(np.ptp(outer[:, 0]), np.ptp(outer[:, 1])) * 1e3 * 0.58
-    ax.set_xlim(-span, span)
-    ax.set_ylim(-span, span)
+    ax.set_xlim(-span * 1e3, span * 1e3)
+    ax.set_ylim(-span * 1e3, span * 1e3)
     ax.set_aspect("equal")
+    ax.set_title(f"slice at z = {z * 1e3:.1f} mm; zones I, II, III: green, sand, red", fontsize=8)
     ax.set_xlabel("x − x₀ (mm)")
     ax.set_ylabel("y − y₀ (mm)")
     ax.legend(loc="upper right", fontsize=7)

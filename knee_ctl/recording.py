@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from knee_ctl.command import COL, LAYOUT_VERSION, SAFE_CAUSES, STATE, STATE_COLUMNS
-from knee_ctl.constraint import ClosedVolume
+from knee_ctl.constraint import Constraint
 from knee_ctl.kinematics import Arm
 
 PARTIAL = "telemetry.partial"
@@ -104,7 +104,7 @@ def safe_state_entries(tel: np.ndarray) -> list[dict[str, Any]]:
     ]
 
 
-def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.ndarray, constraint: ClosedVolume, arm: Arm, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     rates = resolved["rates"]
     k = rates["ticks_per_host"]
     n = len(tel)
@@ -162,7 +162,7 @@ def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.nda
     return summary
 
 
-def write_run(out: Path, summary: dict[str, Any], resolved: dict[str, Any], tel: np.ndarray, host: np.ndarray, constraint: ClosedVolume, arm: Arm) -> None:
+def write_run(out: Path, summary: dict[str, Any], resolved: dict[str, Any], tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm) -> None:
     from knee_ctl.plots import plot_xy
 
     out.mkdir(parents=True, exist_ok=True)

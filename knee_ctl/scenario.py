@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.constraint import ClosedVolume, GeometryError
+from knee_ctl.constraint import ClosedVolume, Constraint, GeometryError
+from knee_ctl.constraint.spec import build_from_spec
 from knee_ctl.interpreter import Interpreter, InterpreterConfig
 from knee_ctl.kinematics import Arm
 from knee_ctl import strategies
@@ -161,6 +162,165 @@ def _circle_points(radius_m: float, n: int = 36) -> np.ndarray:
     return np.column_stack((rc * np.cos(a), rc * np.sin(a)))
 
 
+CONSTRAINT_TYPES = ("circle", "points", "slices", "trajectory", "point", "column", "cone", "hemisphere", "dome", "composite")
+PART_KINDS = ("column", "cone", "hemisphere", "ball")
+
+
+def _points_mm(t: _Table, key: str, dims: tuple[int, ...] = (2,), least: int = 1) -> np.ndarray:
+    """A list of [x, y] (or [x, y, z] where allowed) points in mm, returned in metres."""
+    v = t.get(key)
+    shape = " or ".join("[" + ", ".join("xyz"[:d]) + "]" for d in dims)
+    if not isinstance(v, list) or not v or not all(isinstance(p, list) and len(p) in dims for p in v):
+        raise ScenarioError(f"{t._name(key)}: give a list of {shape} points in mm, relative to the constraint's centre")
+    if len({len(p) for p in v}) != 1:
+        raise ScenarioError(f"{t._name(key)}: mixes points of {sorted({len(p) for p in v})} coordinates; give every point as {shape}")
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for p in v for x in p):
+        raise ScenarioError(f"{t._name(key)}: every coordinate must be a number")
+    a = np.array(v, dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise ScenarioError(f"{t._name(key)}: every coordinate must be finite (no nan or inf)")
+    if len(a) < least:
+        raise ScenarioError(f"{t._name(key)}: {len(a)} point(s) given; give at least {least}")
+    return a * 1e-3
+
+
+def _z_range(t: _Table, key: str = "z_range_mm", default: Any = (-25.0, 25.0)) -> list[float]:
+    z = t.vec(key, 2, list(default)) * 1e-3
+    if not z[1] > z[0]:
+        raise ScenarioError(f"{t._name(key)} = {(z * 1e3).tolist()}: must go from low to high")
+    return [float(z[0]), float(z[1])]
+
+
+def _part(t: _Table, kind: str) -> dict[str, Any]:
+    """One solid primitive's fields (mm), in the constraint's own frame."""
+    p: dict[str, Any] = {"kind": kind, "offset_m": (t.vec("offset_mm", 3, [0.0, 0.0, 0.0]) * 1e-3).tolist()}
+    if kind == "column":
+        p.update(radius_m=t.num("radius_mm", positive=True) * 1e-3, z_range_m=_z_range(t))
+    elif kind == "cone":
+        p.update(radius_top_m=t.num("radius_top_mm", positive=True) * 1e-3, radius_bottom_m=t.num("radius_bottom_mm", 0.0, lo=0.0) * 1e-3, z_range_m=_z_range(t))
+    elif kind == "hemisphere":
+        p.update(radius_m=t.num("radius_mm", positive=True) * 1e-3, up=t.choice("facing", ("up", "down"), "down") == "up")
+        p["offset_m"][2] += t.num("z_mm", 0.0) * 1e-3
+    elif kind == "ball":
+        p.update(radius_m=t.num("radius_mm", positive=True) * 1e-3)
+    return p
+
+
+def _constraint(con: _Table, start: np.ndarray, arm: Arm) -> tuple[dict[str, Any], Constraint, float | None]:
+    """[constraint]: any type, in its own frame (origin at `centre_mm` and the start height,
+    rotated by `rotation_deg`); returns its SI description, the object, and its radius (the
+    hand's default boundary radius) where it has one."""
+    ctype = con.choice("type", CONSTRAINT_TYPES)
+    centre_spec = con.get("centre_mm", "start")
+    if centre_spec == "start":
+        centre = (float(start[0]), float(start[1]))
+    else:
+        centre_v = con.vec("centre_mm", 2) * 1e-3
+        centre = (float(centre_v[0]), float(centre_v[1]))
+    origin = [centre[0], centre[1], float(start[2])]
+    rot = con.vec("rotation_deg", 3, [0.0, 0.0, 0.0])
+    if np.any(np.abs(rot) > 360.0):
+        raise ScenarioError(f"constraint.rotation_deg = {rot.tolist()}: give angles in degrees between -360 and 360")
+    width = con.num("zone2_width_mm", positive=True) * 1e-3
+    delta_r = con.num("delta_r_mm", 0.2, lo=0.0) * 1e-3
+    spec: dict[str, Any] = {"shape": ctype, "centre_m": list(centre), "zone2_width_m": width, "delta_r_m": delta_r}
+    frame = {"origin_m": origin, "rotation_deg": rot.tolist()}
+    radius = None
+    if ctype in ("circle", "points", "slices"):
+        # 5.1.1 note 3: the points are moved into the robot's frame before the table is built;
+        # a tilt leaves the slices no longer horizontal, so a tilted volume is placed instead.
+        tilted = bool(np.any(rot[:2] != 0.0))
+        yaw = math.radians(rot[2])
+        turn = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+        shift = np.zeros(2) if tilted else np.array(centre)
+        z0 = 0.0 if tilted else float(start[2])
+        place = (lambda rel: rel + shift) if tilted else (lambda rel: rel @ turn.T + shift)  # noqa: E731
+        spec.update(type="closed-volume", circle_radius_m=None, frame=frame if tilted else None)
+        if tilted:
+            spec["centre_m"] = [0.0, 0.0]
+        if ctype == "circle":
+            radius = con.num("radius_mm", positive=True) * 1e-3
+            if width >= radius:
+                raise ScenarioError(f"constraint: zone II ({width * 1e3:g} mm) is as wide as the circle's radius; make zone2_width_mm smaller than radius_mm")
+            spec["circle_radius_m"] = radius
+        if ctype in ("circle", "points"):
+            rel = _circle_points(radius) if ctype == "circle" else _points_mm(con, "points_mm")
+            z_rel = _z_range(con)
+            spec.update(points_m=place(rel).tolist(), z_range_m=[z0 + z_rel[0], z0 + z_rel[1]])
+        else:
+            raw = con.get("slices")
+            if not isinstance(raw, list) or len(raw) < 2:
+                raise ScenarioError("constraint.slices: give at least two [[constraint.slices]] tables, each with z_mm and points_mm (or radius_mm)")
+            slices = []
+            for i, item in enumerate(raw):
+                st = _Table(item, f"constraint.slices[{i}]")
+                z = st.num("z_mm") * 1e-3
+                if st.has("radius_mm") == st.has("points_mm"):
+                    raise ScenarioError(f"constraint.slices[{i}]: give either points_mm or radius_mm")
+                rel = _circle_points(st.num("radius_mm", positive=True) * 1e-3) if st.has("radius_mm") else _points_mm(st, "points_mm")
+                st.done()
+                slices.append({"z_m": z0 + z, "points_m": place(rel).tolist()})
+            zs = [sl["z_m"] for sl in slices]
+            if any(b <= a for a, b in zip(zs, zs[1:])):
+                raise ScenarioError("constraint.slices: give the slices in increasing z_mm")
+            gaps = np.diff(zs)
+            if np.ptp(gaps) > 1e-9:
+                raise ScenarioError(f"constraint.slices: z_mm must be equally spaced (5.1.1 note 2), got gaps of {np.round(gaps * 1e3, 3).tolist()} mm; respace them")
+            spec.update(slices=slices, z_range_m=[zs[0], zs[-1]])
+    elif ctype == "trajectory":
+        pts = _points_mm(con, "points_mm", (2, 3), least=2)
+        if pts.shape[1] == 2:
+            pts = np.column_stack((pts, np.zeros(len(pts))))
+        limit = con.num("length_limit_mm", positive=True) * 1e-3 if con.has("length_limit_mm") else None
+        spec.update(type="trajectory", path_m=pts.tolist(), width_m=con.num("width_mm", positive=True) * 1e-3,
+                    length_limit_m=limit, smooth=con.flag("smooth", True), frame=frame)
+    elif ctype == "point":
+        spec.update(type="point", point_m=(con.vec("point_mm", 3, [0.0, 0.0, 0.0]) * 1e-3).tolist(),
+                    capture_radius_m=con.num("capture_radius_mm", 1.0, positive=True) * 1e-3,
+                    free_radius_m=con.num("free_radius_mm", 30.0, positive=True) * 1e-3, frame=frame)
+    elif ctype == "dome":
+        radius = con.num("radius_mm", positive=True) * 1e-3
+        z_rel = _z_range(con)
+        dome_r = con.num("dome_radius_mm", positive=True) * 1e-3
+        if dome_r >= radius:
+            raise ScenarioError(f"constraint.dome_radius_mm = {dome_r * 1e3:g}: the dome is as wide as the column; make it smaller than radius_mm ({radius * 1e3:g})")
+        parts = [{"kind": "column", "offset_m": [0.0, 0.0, 0.0], "radius_m": radius, "z_range_m": z_rel},
+                 {"kind": "hemisphere", "offset_m": [0.0, 0.0, z_rel[0]], "radius_m": dome_r, "up": True}]
+        spec.update(type="solid", op="difference", parts=parts, frame=frame)
+    elif ctype == "composite":
+        op = con.choice("op", ("union", "intersection", "difference"))
+        raw = con.get("parts")
+        if not isinstance(raw, list) or len(raw) < 2:
+            raise ScenarioError("constraint.parts: give at least two [[constraint.parts]] tables, each with a kind (column, cone, hemisphere, ball) and its sizes")
+        parts = []
+        for i, item in enumerate(raw):
+            pt = _Table(item, f"constraint.parts[{i}]")
+            parts.append(_part(pt, pt.choice("kind", PART_KINDS)))
+            pt.done()
+        spec.update(type="solid", op=op, parts=parts, frame=frame)
+    else:  # a single primitive: column, cone, hemisphere
+        part = _part(con, ctype)
+        if ctype == "column":
+            radius = part["radius_m"]
+        spec.update(type="solid", op="union", parts=[part], frame=frame)
+    con.done()
+    try:
+        built = build_from_spec(spec)
+    except GeometryError as e:
+        raise ScenarioError(str(e)) from None
+    reg = built.monitor_region()
+    heights = np.linspace(reg["z_min_m"], reg["z_max_m"], 5)
+    for z in heights:
+        for _, line in built.outline(float(z)):
+            far = [p for p in line if not arm.reachable(p[0], p[1], margin_m=1e-3)]
+            if far:
+                raise ScenarioError(
+                    f"constraint: the boundary leaves the arm's reach (for example at ({far[0][0] * 1e3:.1f}, {far[0][1] * 1e3:.1f}) mm; "
+                    f"reach is {abs(arm.l1_m - arm.l2_m) * 1e3:.0f}–{(arm.l1_m + arm.l2_m) * 1e3:.0f} mm from the base); move or shrink it"
+                )
+    return spec, built, radius
+
+
 def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
     top = _Table(data, "")
     seed = top.integer("seed", 1, lo=0, hi=2**63 - 1)
@@ -196,53 +356,8 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
     q0 = [rig["arm"]["q0_rad"][0], rig["arm"]["q0_rad"][1], rig["z_axis"]["z0_m"]]
     start = arm.forward(q0)
 
-    con = top.table("constraint")
-    ctype = con.choice("type", ("circle", "points"))
-    centre_spec = con.get("centre_mm", "start")
-    if centre_spec == "start":
-        centre = (start[0], start[1])
-    else:
-        centre_v = con.vec("centre_mm", 2) * 1e-3
-        centre = (float(centre_v[0]), float(centre_v[1]))
-    width = con.num("zone2_width_mm", positive=True) * 1e-3
-    z_rel = con.vec("z_range_mm", 2, [-25.0, 25.0]) * 1e-3
-    delta_r = con.num("delta_r_mm", 0.2, lo=0.0) * 1e-3
-    radius = None
-    if ctype == "circle":
-        radius = con.num("radius_mm", positive=True) * 1e-3
-        if width >= radius:
-            raise ScenarioError(f"constraint: zone II ({width * 1e3:g} mm) is as wide as the circle's radius; make zone2_width_mm smaller than radius_mm")
-        rel = _circle_points(radius)
-    else:
-        pts = con.get("points_mm")
-        if not isinstance(pts, list) or not all(isinstance(p, list) and len(p) == 2 for p in pts):
-            raise ScenarioError("constraint.points_mm: give a list of [x, y] pairs in mm, relative to the centre")
-        try:
-            rel = np.array(pts, dtype=float) * 1e-3
-        except (TypeError, ValueError):
-            raise ScenarioError("constraint.points_mm: every coordinate must be a number") from None
-    con.done()
-    points = rel + np.array(centre)
-    z_range = (start[2] + float(z_rel[0]), start[2] + float(z_rel[1]))
-    try:
-        volume = ClosedVolume.prism(points, centre, width, z_range, what="constraint")
-    except GeometryError as e:
-        raise ScenarioError(str(e)) from None
-    far = [p for p in volume.slices[0][1].outer_curve if not arm.reachable(p[0], p[1], margin_m=1e-3)]
-    if far:
-        raise ScenarioError(
-            f"constraint: the boundary leaves the arm's reach (for example at ({far[0][0] * 1e3:.1f}, {far[0][1] * 1e3:.1f}) mm; "
-            f"reach is {abs(arm.l1_m - arm.l2_m) * 1e3:.0f}–{(arm.l1_m + arm.l2_m) * 1e3:.0f} mm from the base); move or shrink it"
-        )
-    constraint = {
-        "type": "closed-volume",
-        "points_m": points.tolist(),
-        "centre_m": list(centre),
-        "zone2_width_m": width,
-        "z_range_m": list(z_range),
-        "delta_r_m": delta_r,
-        "circle_radius_m": radius,
-    }
+    constraint, volume, radius = _constraint(top.table("constraint"), start, arm)
+    centre = tuple(constraint["centre_m"])
 
     io = rig["io"]
     per_unit = np.array(io["effort_per_volt"]) / UNITS_PER_VOLT  # effort per controller unit
@@ -299,7 +414,10 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
         elif radius is not None:
             hr = radius
         else:
-            raise ScenarioError("hand.boundary_radius_mm: eq. 6.17 needs the radius at which the hand turns along the boundary; give it")
+            raise ScenarioError(
+                f"hand.boundary_radius_mm: eq. 6.17 needs the radius at which the hand turns along the boundary, "
+                f"and a {constraint['shape']} constraint has no single radius; give it"
+            )
         hand = {
             "model": "eq6.17",
             "force_n": hand_t.num("force_n", 10.0, lo=0.0, hi=200.0),
@@ -447,16 +565,15 @@ def _gain_bounds(t: _Table, strategy: dict[str, Any], rig: dict[str, Any], q0: l
     return found if mode == "warn" else []
 
 
-def _monitor(t: _Table, volume: ClosedVolume, arm: Arm) -> dict[str, Any]:
+def _monitor(t: _Table, constraint: Constraint, arm: Arm) -> dict[str, Any]:
     """[safety]: the target's own checks (2.4 layers 1 and 3) — the force limit, and the position
-    monitor's region: a cylinder about the constraint, `monitor_margin_mm` beyond its widest point."""
+    monitor's region: the constraint's bounding cylinder, `monitor_margin_mm` beyond it."""
     force = t.num("force_limit_n", 25.0, positive=True, hi=200.0)
     margin = t.num("monitor_margin_mm", 3.0, positive=True, hi=100.0) * 1e-3
-    cx, cy = volume.centre
-    radius = float(max(np.max(np.hypot(s.outer_curve[:, 0] - cx, s.outer_curve[:, 1] - cy)) for _, s in volume.slices))
+    reg = constraint.monitor_region()
     return {
         "force_limit_n": force,
-        "region": {"centre_m": [cx, cy], "radius_m": radius + margin, "z_min_m": volume.z_low - margin, "z_max_m": volume.z_high + margin},
+        "region": {"centre_m": list(reg["centre_m"]), "radius_m": reg["radius_m"] + margin, "z_min_m": reg["z_min_m"] - margin, "z_max_m": reg["z_max_m"] + margin},
         "l1_m": arm.l1_m,
         "l2_m": arm.l2_m,
     }
@@ -491,9 +608,9 @@ def _realtime(t: _Table, ts2_s: float) -> dict[str, Any]:
     return rt
 
 
-def build_constraint(resolved: dict[str, Any]) -> ClosedVolume:
-    c = resolved["constraint"]
-    return ClosedVolume.prism(c["points_m"], c["centre_m"], c["zone2_width_m"], c["z_range_m"])
+def build_constraint(resolved: dict[str, Any]) -> Constraint:
+    """The constraint of a resolved scenario (any type), rebuilt from its SI description."""
+    return build_from_spec(resolved["constraint"])
 
 
 def build_arm(resolved: dict[str, Any]) -> Arm:
@@ -501,7 +618,7 @@ def build_arm(resolved: dict[str, Any]) -> Arm:
     return Arm(a["l1_m"], a["l2_m"])
 
 
-def build_interpreter(resolved: dict[str, Any], constraint: ClosedVolume | None = None) -> Interpreter:
+def build_interpreter(resolved: dict[str, Any], constraint: Constraint | None = None) -> Interpreter:
     strategy = strategies.build(resolved["strategy"])
     i = resolved["interpreter"]
     config = InterpreterConfig(

@@ -38,7 +38,8 @@ class Revolved(Shape):
     through `centre_xy` (m). Profile vertices have r ≥ 0; edges along r = 0 are the axis."""
 
     def __init__(self, centre_xy, profile_rz):
-        v = np.asarray(profile_rz, dtype=float)
+        v = np.asarray(profile_rz, dtype=float).copy()
+        v[np.abs(v[:, 0]) < 1e-12, 0] = 0.0  # on the axis (cos 90° is not quite 0)
         keep = np.ones(len(v), bool)
         keep[1:] = np.any(np.abs(np.diff(v, axis=0)) > 1e-15, axis=1)
         v = v[keep]

@@ -189,8 +189,8 @@ class PolarTable:
     def crossings(self, theta: float) -> tuple[np.ndarray, np.ndarray]:
         """Multi-intersection row at θ: the crossings' radii and tangent angles (relative to the
         ray), interpolated between rows j and j+1 when both have the same number (5.7–5.9 per
-        crossing), else the nearer row's; a row with an even count (a ray tangent to the curve)
-        gives way to its neighbour."""
+        crossing); where the counts differ (a ray tangent to the curve lies between the rows),
+        the crossings of this very ray, without tangents."""
         deg = math.degrees(theta) % 360.0
         j = int(deg) % ROWS
         f = deg - int(deg)
@@ -198,8 +198,11 @@ class PolarTable:
         (ra, ba), (rb, bb) = self.multi[j], self.multi[j1]  # type: ignore[index]
         if len(ra) == len(rb) and len(ra) % 2 == 1:
             return (1.0 - f) * ra + f * rb, (1.0 - f) * ba + f * bb
-        first, second = ((ra, ba), (rb, bb)) if f < 0.5 else ((rb, bb), (ra, ba))
-        return first if len(first[0]) % 2 == 1 else second
+        # Between rows whose counts differ a ray is tangent to the curve somewhere in the
+        # sector, and neither row is right: cross the curve along this ray itself.
+        hits = _ray_hits(self.centre, self.outer_curve, np.array([theta]))[0][0]
+        hits = np.unique(np.round(hits[np.isfinite(hits)], 12))
+        return hits, np.full(len(hits), np.nan)
 
     def inside_many(self, theta: np.ndarray, r: np.ndarray) -> np.ndarray:
         """Whether points at polar (r, θ) about the centre are inside the outer curve."""

@@ -32,6 +32,11 @@ class Shape:
         """(centre_xy, radius, z_min, z_max) of a vertical cylinder holding the solid; None if unbounded."""
         raise NotImplementedError
 
+    def level_circles(self, z: float, level: float) -> list[tuple[np.ndarray, float]]:
+        """Circles (centre_xy, radius) in the slice at z on which some part's φ equals `level`:
+        the candidates for the set's own level curve there."""
+        raise NotImplementedError
+
 
 class Revolved(Shape):
     """The solid swept by a counter-clockwise (r, z) profile polygon about the vertical axis
@@ -59,6 +64,23 @@ class Revolved(Shape):
 
     def bounds(self):
         return self.centre, float(np.max(self.v[:, 0])), float(np.min(self.v[:, 1])), float(np.max(self.v[:, 1]))
+
+    def level_circles(self, z: float, level: float) -> list[tuple[np.ndarray, float]]:
+        # The primitives are convex and symmetric about their axis, so along r at fixed z their φ
+        # never decreases: the level is one circle (or none), found by bisection.
+        def phi(r: np.ndarray) -> np.ndarray:
+            return self.evaluate(np.column_stack((self.centre[0] + r, np.full(len(r), self.centre[1]), np.full(len(r), z))))[0]
+
+        lo, hi = 0.0, float(np.max(self.v[:, 0])) + abs(level) + 1e-6
+        if phi(np.array([lo]))[0] > level:
+            return []
+        for _ in range(4):  # bracket the crossing on a grid, four times finer each pass
+            r = np.linspace(lo, hi, 129)
+            k = int(np.nonzero(phi(r) <= level)[0][-1])
+            if k == len(r) - 1:
+                return []
+            lo, hi = float(r[k]), float(r[k + 1])
+        return [(self.centre, 0.5 * (lo + hi))] if hi > 1e-12 else []
 
     def evaluate(self, p: np.ndarray) -> Evaluation:
         p = np.atleast_2d(np.asarray(p, dtype=float))
@@ -132,6 +154,9 @@ class Complement(Shape):
     def bounds(self):
         return None
 
+    def level_circles(self, z, level):
+        return self.shape.level_circles(z, -level)
+
 
 class Union(Shape):
     def __init__(self, *shapes: Shape):
@@ -150,6 +175,9 @@ class Union(Shape):
             return None
         c = bs[0][0]
         return c, max(float(np.hypot(*(b[0] - c))) + b[1] for b in bs), min(b[2] for b in bs), max(b[3] for b in bs)
+
+    def level_circles(self, z, level):
+        return [c for s in self.shapes for c in s.level_circles(z, level)]
 
 
 class Intersection(Shape):
@@ -189,6 +217,9 @@ class Intersection(Shape):
         smallest = min(bs, key=lambda b: b[1])
         return smallest[0], smallest[1], max(b[2] for b in bs), min(b[3] for b in bs)
 
+    def level_circles(self, z, level):
+        return [c for s in self.shapes for c in s.level_circles(z, level)]
+
 
 def difference(a: Shape, b: Shape) -> Intersection:
     return Intersection(a, Complement(b))
@@ -199,3 +230,32 @@ def dome(centre_xy, radius_m: float, z_min_m: float, z_max_m: float, dome_radius
     column's material outside the hemisphere leaves the dome; the hemisphere is zone III."""
     c = np.asarray(centre_xy, dtype=float)
     return difference(column(c, radius_m, z_min_m, z_max_m), hemisphere((c[0], c[1], z_min_m), dome_radius_m, up=True))
+
+
+def level_curves(shape: Shape, z: float, level: float, samples: int = 360) -> list[np.ndarray]:
+    """The curves in the slice at z where the set's φ equals `level`: the arcs of its parts'
+    level circles on which that part is the one that decides φ. Each (n, 2); closed ones end
+    where they start."""
+    out = []
+    a = np.linspace(0.0, 2 * math.pi, samples, endpoint=False)
+    for c, r in shape.level_circles(z, level):
+        pts = np.column_stack((c[0] + r * np.cos(a), c[1] + r * np.sin(a), np.full(samples, z)))
+        on = np.abs(shape.evaluate(pts)[0] - level) < 1e-7 + 1e-6 * r
+        if not np.any(on):
+            continue
+        if np.all(on):
+            out.append(np.vstack((pts[:, :2], pts[:1, :2])))
+            continue
+        # Runs of samples on the curve, cyclically: start after a sample that is off it.
+        k = int(np.nonzero(~on)[0][0])
+        order = np.roll(np.arange(samples), -k - 1)
+        run: list[int] = []
+        for i in order:
+            if on[i]:
+                run.append(i)
+            elif run:
+                out.append(pts[run, :2]) if len(run) > 1 else None
+                run = []
+        if len(run) > 1:
+            out.append(pts[run, :2])
+    return out

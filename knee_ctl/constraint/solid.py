@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from knee_ctl.constraint.base import Query, outline_from_field, query_from_phi, region, zones_from_phi
+from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, Query, query_from_phi, region, zones_from_phi
 from knee_ctl.constraint.polar_table import GeometryError
-from knee_ctl.constraint.shapes import Shape
+from knee_ctl.constraint.shapes import Shape, level_curves
 
 
 class SolidConstraint:
@@ -57,7 +57,8 @@ class SolidConstraint:
         return zones_from_phi(self.penetration_many(xyz), self.zone2_width_m)
 
     def outline(self, z: float) -> list[tuple[str, np.ndarray]]:
-        return outline_from_field(self, z, self.zone2_width_m)
+        """The slice's zone boundaries: arcs of the parts' circles at φ = 0 and φ = −D."""
+        return [(label, line) for label, level in ((ZONE_BOUNDARY, 0.0), (ZONE_INNER, -self.zone2_width_m)) for line in level_curves(self.shape, z, level)]
 
     def monitor_region(self) -> dict:
         return dict(self._region)

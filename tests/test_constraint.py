@@ -1,5 +1,6 @@
 """The polar look-up table (5.6–5.9), zones and desired positions (5.2.1), bad geometry."""
 
+import functools
 import math
 
 import numpy as np
@@ -13,6 +14,7 @@ from knee_ctl.scenario import _circle_points
 R, D = 0.020, 0.010
 
 
+@functools.lru_cache(maxsize=None)
 def circle_volume(centre=(0.0, 0.0)):
     pts = _circle_points(R) + np.array(centre)
     return ClosedVolume.prism(pts, centre, D, (-0.05, 0.05))
@@ -109,12 +111,16 @@ def test_bad_geometry_is_refused_with_the_reason():
         PolarTable.from_points([[0, 0], [1, float("nan")], [1, 1], [0, 1]], (0.5, 0.5), 0.1)
 
 
+@functools.lru_cache(maxsize=None)
+def both_ways():
+    pts = _circle_points(R)
+    return PolarTable.from_points(pts, (0, 0), D), PolarTable.from_points(pts[::-1], (0, 0), D)
+
+
 @settings(max_examples=50)
 @given(st.floats(-0.03, 0.03), st.floats(-0.03, 0.03))
 def test_clockwise_points_give_the_same_table(dx, dy):
-    pts = _circle_points(R)
-    a = PolarTable.from_points(pts, (0, 0), D)
-    b = PolarTable.from_points(pts[::-1], (0, 0), D)
+    a, b = both_ways()
     theta = math.atan2(dy, dx)
     assert a.lookup(theta) == pytest.approx(b.lookup(theta), abs=1e-9)
 

@@ -75,6 +75,8 @@ def _self_crossing(poly: np.ndarray) -> np.ndarray | None:
         gap = np.abs(idx - np.arange(n)[None]) % n
         near = (gap <= 1) | (gap >= n - 1)
         hit = (np.abs(den) > 1e-18) & (s > 1e-9) & (s < 1 - 1e-9) & (u > 1e-9) & (u < 1 - 1e-9) & ~near
+        # Two passes through one vertex (a crossing exactly at sample points) count too.
+        hit |= (np.linalg.norm(d, axis=2) < 1e-12) & ~near
         if np.any(hit):
             i, j = np.argwhere(hit)[0]
             return a[i0 + i] + s[i, j] * e[i0 + i]

@@ -72,14 +72,17 @@ def test_cone_of_fig_7_28():
 def test_hemisphere():
     h = SolidConstraint(shapes.hemisphere((0, 0, 0), 10 * MM, up=True), 2 * MM)
     q = h.query(*mm(0, 0, 12))
-    assert (q.zone, q.distance_m) == (3, pytest.approx(-2 * MM, abs=2e-6))
-    assert close(q.normal, (0, 0, 1), 1e-3) and close(q.boundary_point, mm(0, 0, 10), 2e-6)
+    assert (q.zone, q.distance_m) == (3, pytest.approx(-2 * MM, abs=1e-12))
+    assert close(q.normal, (0, 0, 1), 1e-12) and close(q.boundary_point, mm(0, 0, 10), 1e-12)
     q = h.query(*mm(3, 4, -1))  # under the flat face
     assert (q.zone, q.distance_m) == (3, pytest.approx(-1 * MM, abs=1e-9))
     assert close(q.normal, (0, 0, -1), 1e-9) and close(q.boundary_point, mm(3, 4, 0), 1e-9)
     q = h.query(*mm(6, 0, 6))  # 8.49 mm from the centre: 1.51 mm inside the sphere
-    assert q.zone == 2 and q.distance_m == pytest.approx((10 - math.hypot(6, 6)) * MM, abs=2e-6)
-    assert close(q.normal, (1 / math.sqrt(2), 0, 1 / math.sqrt(2)), 1e-2)
+    assert q.zone == 2 and q.distance_m == pytest.approx((10 - math.hypot(6, 6)) * MM, abs=1e-12)
+    assert close(q.normal, (1 / math.sqrt(2), 0, 1 / math.sqrt(2)), 1e-12)
+    q = h.query(*mm(13, 0, -4))  # beside and under the rim: the rim is nearest (3-4-5)
+    assert (q.zone, q.distance_m) == (3, pytest.approx(-5 * MM, abs=1e-12))
+    assert close(q.normal, (0.6, 0, -0.8), 1e-12) and close(q.boundary_point, mm(10, 0, 0), 1e-12)
 
 
 # Set operations: two columns 10 mm in radius whose axes are 15 mm apart.
@@ -131,10 +134,9 @@ def test_the_dome_of_figs_7_29_and_7_30():
     d = SolidConstraint(shapes.dome((0, 0), 20 * MM, 0.0, 20 * MM, 12 * MM), 2 * MM)
     q = d.query(*mm(0, 0, 11))  # 1 mm into the dome's top
     assert (q.zone, q.distance_m) == (3, pytest.approx(-1 * MM, abs=2e-6))
-    # The arc is a polygon of 0.7° edges: at its top the normal is that edge's, 0.7° off.
-    assert close(q.normal, (0, 0, -1), 2e-2) and close(q.boundary_point, mm(0, 0, 12), 2e-5)
+    assert close(q.normal, (0, 0, -1), 1e-12) and close(q.boundary_point, mm(0, 0, 12), 1e-12)
     q = d.query(*mm(0, 0, 13))
-    assert (q.zone, q.distance_m) == (2, pytest.approx(1 * MM, abs=2e-6))
+    assert (q.zone, q.distance_m) == (2, pytest.approx(1 * MM, abs=1e-12))
     q = d.query(*mm(15, 0, 1))  # 1 mm over the floor, 3 mm from the dome, 5 from the wall
     assert (q.zone, q.distance_m) == (2, pytest.approx(1 * MM, abs=1e-9))
     assert close(q.normal, (0, 0, -1), 1e-9)
@@ -144,8 +146,8 @@ def test_the_dome_of_figs_7_29_and_7_30():
     for label, line in d.outline(4 * MM):
         lines.setdefault(label, []).append(np.hypot(line[:, 0], line[:, 1]) / MM)
     radii = sorted(float(np.mean(r)) for r in lines["zone II/III"])
-    assert radii == pytest.approx([math.sqrt(128), 20.0], abs=1e-3)  # mm; the arc is a polygon
-    assert sorted(float(np.mean(r)) for r in lines["zone I/II"]) == pytest.approx([math.sqrt(14**2 - 16), 18.0], abs=1e-3)
+    assert radii == pytest.approx([math.sqrt(128), 20.0], abs=1e-6)
+    assert sorted(float(np.mean(r)) for r in lines["zone I/II"]) == pytest.approx([math.sqrt(14**2 - 16), 18.0], abs=1e-6)
 
 
 @settings(max_examples=60, deadline=None)
@@ -161,6 +163,29 @@ def test_a_solid_is_consistent_with_itself(x, y, z):
     assert abs(float(np.linalg.norm(q.normal)) - 1.0) < 1e-9
     if q.zone == 3:
         assert np.linalg.norm(np.subtract(p, q.boundary_point)) == pytest.approx(-q.distance_m, abs=1e-6)
+
+
+SHAPES = {
+    "column": shapes.column((0.001, 0.002), 0.015, -0.01, 0.01),
+    "cone": shapes.cone((0, 0), -0.01, 0.01, 0.0, 0.02),
+    "hemisphere down": shapes.hemisphere((0, 0, 0.002), 0.012, up=False),
+    "ball": shapes.ball((0.003, 0, 0), 0.01),
+    "union": shapes.Union(*pair()),
+    "dome": shapes.dome((0, 0), 0.02, 0.0, 0.02, 0.012),
+}
+
+
+@pytest.mark.parametrize("name", list(SHAPES))
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-30, 30), st.floats(-30, 30), st.floats(-30, 30))
+def test_the_one_point_path_agrees_with_the_vector_one(name, x, y, z):
+    shape = SHAPES[name]
+    phi, b, n = shape.evaluate(np.array([mm(x, y, z)]))
+    one = shape.evaluate_one(*mm(x, y, z))
+    assert one[0] == pytest.approx(float(phi[0]), abs=1e-12)
+    assert close(one[1], b[0], 1e-12)
+    if abs(one[0]) > 1e-6:  # on the surface itself the two may pick different neighbouring edges
+        assert close(one[2], n[0], 1e-9)
 
 
 @functools.lru_cache(maxsize=None)

@@ -133,18 +133,22 @@ class ClosedVolume:
         distance, normal and nearest point from the curve itself (exact, rather than 5.10–5.16,
         which assume a single crossing per ray), linear between slices."""
         a, b, f = self._slice_pair(z)
-        xy = np.array([[x, y]])
-        phi, near, tan = self._signed_many(a, xy)
+
+        def signed(t: PolarTable) -> tuple[float, float, float, float, float]:
+            bx, by, d, tx, ty = t.nearest_one(x, y)
+            return (-d if t.inside_one(x, y) else d), bx, by, tx, ty
+
+        phi_xy, bx, by, tx, ty = signed(a)
         if f > 0.0:
-            phi_b, near_b, tan_b = self._signed_many(b, xy)
-            phi, near, tan = (1 - f) * phi + f * phi_b, (1 - f) * near + f * near_b, (1 - f) * tan + f * tan_b
-        phi_xy = float(phi[0])
-        gap = np.array([x, y]) - near[0]
-        g = float(np.hypot(*gap))
+            other = signed(b)
+            phi_xy, bx, by, tx, ty = ((1 - f) * u + f * v for u, v in zip((phi_xy, bx, by, tx, ty), other))
+        g = math.hypot(x - bx, y - by)
         if g > 1e-9:
-            n_xy = gap / g if phi_xy > 0 else -gap / g
+            sgn = 1.0 if phi_xy > 0 else -1.0
+            n_xy = (sgn * (x - bx) / g, sgn * (y - by) / g)
         else:
-            n_xy = np.array([tan[0, 1], -tan[0, 0]]) / max(float(np.hypot(*tan[0])), 1e-15)
+            h = max(math.hypot(tx, ty), 1e-15)
+            n_xy = (ty / h, -tx / h)
         d_floor, d_ceil = z - self.z_low, self.z_high - z
         d_z = min(d_floor, d_ceil)
         w = self.zone2_width_m
@@ -157,8 +161,8 @@ class ClosedVolume:
         outside = phi_xy >= 0.0 or d_z <= 0.0
         zone = 3 if outside else (2 if phi_all > -w else 1)
         zc = min(max(z, self.z_low), self.z_high)
-        bp = (float(near[0, 0]), float(near[0, 1]), zc) if phi_xy >= 0.0 else (x, y, zc)
-        radial = (float(near[0, 0]), float(near[0, 1]), z)
+        bp = (float(bx), float(by), zc) if phi_xy >= 0.0 else (x, y, zc)
+        radial = (float(bx), float(by), z)
         return Query(zone, 1.0 + phi_all / w, -phi_all, normal, bp if outside else (x, y, z), radial)
 
     def radial_point(self, x: float, y: float, z: float) -> tuple[float, float, float]:

@@ -21,6 +21,8 @@ class Placed:
             raise ValueError("frame: the rotation must be a proper rotation matrix")
         self.zone2_width_m = inner.zone2_width_m
         self.upright = abs(self.rotation[2, 2] - 1.0) < 1e-12
+        self._r = [tuple(map(float, row)) for row in self.rotation]
+        self._o = tuple(map(float, self.origin))
         self.centre = tuple(float(v) for v in self.to_base(np.array([[*inner.monitor_region()["centre_m"], 0.0]]))[0, :2])
 
     def to_local(self, p: np.ndarray) -> np.ndarray:
@@ -29,17 +31,25 @@ class Placed:
     def to_base(self, p: np.ndarray) -> np.ndarray:
         return np.atleast_2d(p) @ self.rotation.T + self.origin
 
+    def _turn(self, v) -> tuple[float, float, float]:
+        r = self._r
+        return (r[0][0] * v[0] + r[0][1] * v[1] + r[0][2] * v[2], r[1][0] * v[0] + r[1][1] * v[1] + r[1][2] * v[2], r[2][0] * v[0] + r[2][1] * v[1] + r[2][2] * v[2])
+
     def _point(self, p) -> tuple[float, float, float]:
-        return tuple(float(v) for v in self.to_base(np.array(p))[0])  # type: ignore[return-value]
+        t, o = self._turn(p), self._o
+        return (t[0] + o[0], t[1] + o[1], t[2] + o[2])
 
     def query(self, x: float, y: float, z: float) -> Query:
-        local = self.to_local(np.array([x, y, z]))[0]
+        # Plain floats: the host's cycle pays numpy's per-call cost otherwise.
+        r, o = self._r, self._o
+        d = (x - o[0], y - o[1], z - o[2])
+        local = (r[0][0] * d[0] + r[1][0] * d[1] + r[2][0] * d[2], r[0][1] * d[0] + r[1][1] * d[1] + r[2][1] * d[2], r[0][2] * d[0] + r[1][2] * d[1] + r[2][2] * d[2])
         q = self.inner.query(*local)
         return Query(
             q.zone,
             q.depth,
             q.distance_m,
-            tuple(float(v) for v in self.rotation @ np.array(q.normal)),  # type: ignore[arg-type]
+            self._turn(q.normal),
             (float(x), float(y), float(z)) if q.zone != 3 else self._point(q.boundary_point),
             self._point(q.radial_point),
             None if q.desired_point is None else self._point(q.desired_point),

@@ -107,6 +107,28 @@ class PolarTable:
     def __post_init__(self) -> None:
         # Plain lists: the per-cycle scalar lookup is several times faster on them than on arrays.
         object.__setattr__(self, "_rows", (self.r_inner.tolist(), self.r_outer.tolist(), self.beta.tolist()))
+        ab = np.roll(self.outer_curve, -1, axis=0) - self.outer_curve
+        object.__setattr__(self, "segments", (self.outer_curve, ab, np.sum(ab * ab, axis=1)))
+
+    def nearest_one(self, x: float, y: float) -> tuple[float, float, float, float, float]:
+        """The nearest point of the outer curve to (x, y): (bx, by, distance, tx, ty), with the
+        unit tangent of its segment."""
+        a, ab, ab2 = self.segments  # type: ignore[attr-defined]
+        ax, ay = x - a[:, 0], y - a[:, 1]
+        t = np.clip((ax * ab[:, 0] + ay * ab[:, 1]) / ab2, 0.0, 1.0)
+        ex, ey = ax - t * ab[:, 0], ay - t * ab[:, 1]
+        k = int(np.argmin(ex * ex + ey * ey))
+        tk = float(t[k])
+        bx, by = float(a[k, 0] + tk * ab[k, 0]), float(a[k, 1] + tk * ab[k, 1])
+        norm = math.sqrt(float(ab2[k]))
+        return bx, by, math.hypot(x - bx, y - by), float(ab[k, 0]) / norm, float(ab[k, 1]) / norm
+
+    def inside_one(self, x: float, y: float) -> bool:
+        dx, dy = x - float(self.centre[0]), y - float(self.centre[1])
+        r = math.hypot(dx, dy)
+        if self.multi is None:
+            return r < self.lookup(math.atan2(dy, dx))[1]
+        return int(np.sum(self.crossings(math.atan2(dy, dx))[0] <= r)) % 2 == 0
 
     @classmethod
     def from_points(cls, points_m, centre_m, zone2_width_m: float, per_segment: int = 24, what: str = "constraint") -> PolarTable:

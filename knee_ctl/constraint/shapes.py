@@ -1,13 +1,13 @@
 """Solid primitives by signed distance, and their unions, intersections and differences.
 
-Every primitive of Figs. 7.28–7.30 is a solid of revolution about a vertical axis — column
-(cylinder), cone (or frustum), hemisphere, ball — so one exact construction serves them all:
-the signed distance to the solid is the 2-D signed distance, in the (r, z) half-plane, to the
-polygon of its profile (the edges on the axis are not boundary). Arcs are polygons with their
-vertices on the arc (a 20 mm sphere is off by at most 2 µm).
+Every primitive of Figs. 7.28–7.30 is a convex solid of revolution about a vertical axis.
+Columns (cylinders) and cones (or frusta) have a polygon profile: their signed distance is the
+2-D signed distance, in the (r, z) half-plane, to that polygon (the edges on the axis are not
+boundary). Balls and hemispheres have their own exact formulas.
 
 ``evaluate(p)`` of (n, 3) points returns (φ, nearest boundary point, unit outward normal), φ < 0
-inside. Set operations (φ = min for a union, max for an intersection, max(φa, −φb) for a
+inside; ``evaluate_one(x, y, z)`` is the same for one point in plain floats, for the host's
+cycle (numpy's per-call cost on one point is most of the work otherwise). Set operations (φ = min for a union, max for an intersection, max(φa, −φb) for a
 difference) keep φ exact outside a union and inside an intersection; elsewhere |φ| is a lower
 bound of the distance (near a union's internal seam a point can look closer to the wall than
 it is, which only widens zone II there; an intersection's penetration at an edge is
@@ -32,10 +32,33 @@ class Shape:
         """(centre_xy, radius, z_min, z_max) of a vertical cylinder holding the solid; None if unbounded."""
         raise NotImplementedError
 
+    def evaluate_one(self, x: float, y: float, z: float) -> tuple[float, tuple[float, float, float], tuple[float, float, float]]:
+        phi, b, n = self.evaluate(np.array([[x, y, z]]))
+        return float(phi[0]), tuple(b[0].tolist()), tuple(n[0].tolist())  # type: ignore[return-value]
+
     def level_circles(self, z: float, level: float) -> list[tuple[np.ndarray, float]]:
         """Circles (centre_xy, radius) in the slice at z on which some part's φ equals `level`:
-        the candidates for the set's own level curve there."""
-        raise NotImplementedError
+        the candidates for the set's own level curve there.
+
+        For a primitive (convex, symmetric about its axis) φ never decreases along r at fixed z,
+        so its level is one circle or none, bracketed on a grid four times over."""
+        b = self.bounds()
+        assert b is not None
+        centre, rmax = b[0], b[1]
+
+        def phi(r: np.ndarray) -> np.ndarray:
+            return self.evaluate(np.column_stack((centre[0] + r, np.full(len(r), centre[1]), np.full(len(r), z))))[0]
+
+        lo, hi = 0.0, rmax + abs(level) + 1e-6
+        if phi(np.array([lo]))[0] > level:
+            return []
+        for _ in range(4):
+            r = np.linspace(lo, hi, 129)
+            k = int(np.nonzero(phi(r) <= level)[0][-1])
+            if k == len(r) - 1:
+                return []
+            lo, hi = float(r[k]), float(r[k + 1])
+        return [(centre, 0.5 * (lo + hi))] if hi > 1e-12 else []
 
 
 class Revolved(Shape):
@@ -61,26 +84,36 @@ class Revolved(Shape):
         self.e2 = np.sum(self.e**2, axis=1)
         self.edge_normal = np.column_stack((self.e[:, 1], -self.e[:, 0])) / np.sqrt(self.e2)[:, None]
         self.poly_a, self.poly_e = a, b - a
+        self._edges = [tuple(map(float, (*a_, *e_, e2_, *n_))) for a_, e_, e2_, n_ in zip(self.a, self.e, self.e2, self.edge_normal)]
+        self._poly = [tuple(map(float, (*a_, *e_))) for a_, e_ in zip(self.poly_a, self.poly_e)]
+        self._c = (float(self.centre[0]), float(self.centre[1]))
+
+    def evaluate_one(self, x, y, z):
+        dx, dy = x - self._c[0], y - self._c[1]
+        r = math.hypot(dx, dy)
+        ux, uy = (dx / r, dy / r) if r > 1e-12 else (1.0, 0.0)
+        best = math.inf
+        for ar, az, er, ez, e2, nr, nz in self._edges:
+            t = min(max(((r - ar) * er + (z - az) * ez) / e2, 0.0), 1.0)
+            fr, fz = ar + t * er, az + t * ez
+            d2 = (r - fr) ** 2 + (z - fz) ** 2
+            if d2 < best:
+                best, br, bz, en = d2, fr, fz, (nr, nz)
+        crossings = 0
+        for ar, az, er, ez in self._poly:
+            if (az > z) != (az + ez > z) and ar + (z - az) / ez * er > r:
+                crossings += 1
+        inside = crossings % 2 == 1
+        d = math.sqrt(best)
+        if d > 1e-9:
+            sgn = -1.0 if inside else 1.0
+            n_r, n_z = sgn * (r - br) / d, sgn * (z - bz) / d
+        else:
+            n_r, n_z = en
+        return (-d if inside else d), (self._c[0] + br * ux, self._c[1] + br * uy, bz), (n_r * ux, n_r * uy, n_z)
 
     def bounds(self):
         return self.centre, float(np.max(self.v[:, 0])), float(np.min(self.v[:, 1])), float(np.max(self.v[:, 1]))
-
-    def level_circles(self, z: float, level: float) -> list[tuple[np.ndarray, float]]:
-        # The primitives are convex and symmetric about their axis, so along r at fixed z their φ
-        # never decreases: the level is one circle (or none), found by bisection.
-        def phi(r: np.ndarray) -> np.ndarray:
-            return self.evaluate(np.column_stack((self.centre[0] + r, np.full(len(r), self.centre[1]), np.full(len(r), z))))[0]
-
-        lo, hi = 0.0, float(np.max(self.v[:, 0])) + abs(level) + 1e-6
-        if phi(np.array([lo]))[0] > level:
-            return []
-        for _ in range(4):  # bracket the crossing on a grid, four times finer each pass
-            r = np.linspace(lo, hi, 129)
-            k = int(np.nonzero(phi(r) <= level)[0][-1])
-            if k == len(r) - 1:
-                return []
-            lo, hi = float(r[k]), float(r[k + 1])
-        return [(self.centre, 0.5 * (lo + hi))] if hi > 1e-12 else []
 
     def evaluate(self, p: np.ndarray) -> Evaluation:
         p = np.atleast_2d(np.asarray(p, dtype=float))
@@ -124,23 +157,74 @@ def cone(centre_xy, z_min_m: float, z_max_m: float, radius_bottom_m: float, radi
     return Revolved(centre_xy, [(0.0, z_min_m), (radius_bottom_m, z_min_m), (radius_top_m, z_max_m), (0.0, z_max_m)])
 
 
-def _arc(radius_m: float, zc: float, a0: float, a1: float, n: int) -> list[tuple[float, float]]:
-    return [(radius_m * math.cos(a), zc + radius_m * math.sin(a)) for a in np.linspace(a0, a1, n + 1)]
+class Ball(Shape):
+    """A ball: φ = |p − c| − R."""
+
+    def __init__(self, centre_xyz, radius_m: float):
+        self.c = np.asarray(centre_xyz, dtype=float).reshape(3)
+        self.radius = float(radius_m)
+
+    def bounds(self):
+        return self.c[:2], self.radius, float(self.c[2]) - self.radius, float(self.c[2]) + self.radius
+
+    def evaluate(self, p):
+        d = np.atleast_2d(np.asarray(p, dtype=float)) - self.c
+        rho = np.linalg.norm(d, axis=1)
+        u = np.where((rho > 1e-12)[:, None], d / np.maximum(rho, 1e-12)[:, None], np.array([0.0, 0.0, 1.0]))
+        return rho - self.radius, self.c + self.radius * u, u
+
+    def evaluate_one(self, x, y, z):
+        c = self.c
+        d = (x - c[0], y - c[1], z - c[2])
+        rho = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+        u = (d[0] / rho, d[1] / rho, d[2] / rho) if rho > 1e-12 else (0.0, 0.0, 1.0)
+        return rho - self.radius, (c[0] + self.radius * u[0], c[1] + self.radius * u[1], c[2] + self.radius * u[2]), u
 
 
-def ball(centre_xyz, radius_m: float, segments: int = 128) -> Revolved:
-    c = np.asarray(centre_xyz, dtype=float)
-    return Revolved(c[:2], _arc(radius_m, c[2], -math.pi / 2, math.pi / 2, segments))
+class Hemisphere(Shape):
+    """Half a ball: the flat face through the centre, the dome above it (up) or below."""
+
+    def __init__(self, centre_xyz, radius_m: float, up: bool = True):
+        self.c = np.asarray(centre_xyz, dtype=float).reshape(3)
+        self.radius = float(radius_m)
+        self.s = 1.0 if up else -1.0
+
+    def bounds(self):
+        z = float(self.c[2])
+        return self.c[:2], self.radius, (z if self.s > 0 else z - self.radius), (z + self.radius if self.s > 0 else z)
+
+    def evaluate(self, p):
+        p = np.atleast_2d(np.asarray(p, dtype=float))
+        out = [self.evaluate_one(*row) for row in p.tolist()]
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out]), np.array([o[2] for o in out])
+
+    def evaluate_one(self, x, y, z):
+        c, big, s = self.c, self.radius, self.s
+        dx, dy, dz = x - c[0], y - c[1], z - c[2]
+        w = s * dz  # height above the flat face, toward the dome
+        rho = math.sqrt(dx * dx + dy * dy + dz * dz)
+        r = math.hypot(dx, dy)
+        u = (dx / rho, dy / rho, dz / rho) if rho > 1e-12 else (0.0, 0.0, s)
+        on_sphere = (c[0] + big * u[0], c[1] + big * u[1], c[2] + big * u[2])
+        face = (x, y, float(c[2]))
+        down = (0.0, 0.0, -s)
+        if w >= 0.0 and rho <= big:  # inside: the nearer of the sphere and the face
+            return (rho - big, on_sphere, u) if big - rho < w else (-w, face, down)
+        if w >= 0.0:
+            return rho - big, on_sphere, u
+        if r <= big:  # under the face
+            return -w, face, down
+        rim = (c[0] + big * dx / r, c[1] + big * dy / r, float(c[2]))
+        d = math.hypot(r - big, w)
+        return d, rim, ((x - rim[0]) / d, (y - rim[1]) / d, (z - rim[2]) / d)
 
 
-def hemisphere(centre_xyz, radius_m: float, up: bool = True, segments: int = 64) -> Revolved:
-    """Half a ball: the flat face at the centre's height, the dome above it (up) or below."""
-    c = np.asarray(centre_xyz, dtype=float)
-    if up:
-        prof = [(0.0, c[2])] + _arc(radius_m, c[2], 0.0, math.pi / 2, segments)
-    else:
-        prof = _arc(radius_m, c[2], -math.pi / 2, 0.0, segments) + [(0.0, c[2])]
-    return Revolved(c[:2], prof)
+def ball(centre_xyz, radius_m: float) -> Ball:
+    return Ball(centre_xyz, radius_m)
+
+
+def hemisphere(centre_xyz, radius_m: float, up: bool = True) -> Hemisphere:
+    return Hemisphere(centre_xyz, radius_m, up)
 
 
 class Complement(Shape):
@@ -150,6 +234,10 @@ class Complement(Shape):
     def evaluate(self, p):
         phi, b, n = self.shape.evaluate(p)
         return -phi, b, -n
+
+    def evaluate_one(self, x, y, z):
+        phi, b, n = self.shape.evaluate_one(x, y, z)
+        return -phi, b, (-n[0], -n[1], -n[2])
 
     def bounds(self):
         return None
@@ -168,6 +256,9 @@ class Union(Shape):
         k = np.argmin(phi, axis=1)
         rows = np.arange(len(k))
         return phi[rows, k], np.stack([e[1] for e in ev], 1)[rows, k], np.stack([e[2] for e in ev], 1)[rows, k]
+
+    def evaluate_one(self, x, y, z):
+        return min((s.evaluate_one(x, y, z) for s in self.shapes), key=lambda e: e[0])
 
     def bounds(self):
         bs = [s.bounds() for s in self.shapes]
@@ -209,6 +300,17 @@ class Intersection(Shape):
             phi = phi.copy()
             phi[out] = np.maximum(phi[out], gap)  # the projected point's distance is the true one's upper bound
         return phi, b, n
+
+    def evaluate_one(self, x, y, z):
+        phi, b, n = max((s.evaluate_one(x, y, z) for s in self.shapes), key=lambda e: e[0])
+        if phi <= 0.0:
+            return phi, b, n
+        for _ in range(12):  # as evaluate(): project again while outside another part
+            phi_b, b2, _ = max((s.evaluate_one(*b) for s in self.shapes), key=lambda e: e[0])
+            if phi_b <= 1e-9:
+                break
+            b = b2
+        return max(phi, math.dist((x, y, z), b)), b, n
 
     def bounds(self):
         bs = [b for b in (s.bounds() for s in self.shapes) if b is not None]

@@ -42,9 +42,8 @@ class SolidConstraint:
             )
 
     def query(self, x: float, y: float, z: float) -> Query:
-        p = np.array([[x, y, z]])
-        phi, b, n = self.shape.evaluate(p)
-        return query_from_phi(p[0], float(phi[0]), n[0], b[0], self.zone2_width_m)
+        phi, b, n = self.shape.evaluate_one(x, y, z)
+        return query_from_phi((x, y, z), phi, n, b, self.zone2_width_m)
 
     def penetration_many(self, xyz: np.ndarray) -> np.ndarray:
         xyz = np.asarray(xyz, dtype=float)

@@ -71,6 +71,8 @@ class Trajectory:
                 path = np.vstack((path[:j], end))
                 s = np.concatenate((s[:j], [length_limit_m]))
         self.path = path
+        self._a, self._ab = path[:-1], np.diff(path, axis=0)
+        self._ab2 = np.sum(self._ab**2, axis=1)
         self.length_m = float(s[-1])
         self.half_width_m = width_m / 2
         self.zone2_width_m = float(zone2_width_m)
@@ -81,13 +83,19 @@ class Trajectory:
         self._region = region(c, r, path[:, 2].min() - self.half_width_m, path[:, 2].max() + self.half_width_m)
 
     def query(self, x: float, y: float, z: float) -> Query:
-        p = np.array([[x, y, z]])
-        foot, dist, seg = nearest_on_path(self.path, p)
-        c, d = foot[0], float(dist[0])
+        # Eqs. 5.17–5.18 on every segment, k clamped to [0, 1]; the nearest foot wins.
+        a, ab = self._a, self._ab
+        ax, ay, az = x - a[:, 0], y - a[:, 1], z - a[:, 2]
+        k = np.clip((ax * ab[:, 0] + ay * ab[:, 1] + az * ab[:, 2]) / self._ab2, 0.0, 1.0)
+        ex, ey, ez = ax - k * ab[:, 0], ay - k * ab[:, 1], az - k * ab[:, 2]
+        j = int(np.argmin(ex * ex + ey * ey + ez * ez))
+        c = a[j] + float(k[j]) * ab[j]
+        p0 = np.array([x, y, z])
+        d = float(np.linalg.norm(p0 - c))
         if d > 1e-9:
-            n = (p[0] - c) / d
+            n = (p0 - c) / d
         else:
-            t = self.path[seg[0] + 1] - self.path[seg[0]]
+            t = ab[j]
             h = math.hypot(t[0], t[1])
             n = np.array([-t[1] / h, t[0] / h, 0.0]) if h > 1e-12 else np.array([1.0, 0.0, 0.0])
         phi = d - self.half_width_m

@@ -47,7 +47,10 @@ def plot_xy(path: Path, tel: np.ndarray, constraint: Constraint, arm: Arm, summa
         t = tel[:, COL["time_s"]]
         ax2.plot(t, pen_mm, lw=0.6, color="#5a2d82")
         ax2.axhline(0.0, color="#8a5a00", lw=0.8)
-        ax2.set_ylim(-1.0, max(0.5, vmax * 1.3))  # the neighbourhood of the boundary
+        # The neighbourhood of the boundary, or of where the cutter mostly was (a groove's
+        # cutter can ride zone II the whole run).
+        low = max(min(-1.0, float(np.median(pen_mm)) - 0.5), -constraint.zone2_width_m * 1e3 - 0.5)
+        ax2.set_ylim(low, max(0.5, vmax * 1.3))
     ax.set_xlim(-span * 1e3, span * 1e3)
     ax.set_ylim(-span * 1e3, span * 1e3)
     ax.set_aspect("equal")

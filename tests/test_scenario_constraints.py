@@ -195,3 +195,23 @@ def test_bad_constraint_fields_are_named(tmp_path, body, message):
 def test_a_shape_without_one_radius_needs_the_hands_radius(tmp_path):
     with pytest.raises(ScenarioError, match=re.escape("hand.boundary_radius_mm") + ".*trajectory constraint has no single radius"):
         load(tmp_path, 'type = "trajectory"\npoints_mm = [[0, 0], [10, 0]]\nwidth_mm = 4.0\nzone2_width_mm = 1.0', hand="")
+
+
+@pytest.mark.parametrize(
+    "name, in_zone_three",
+    [("trajectory", False), ("dome", True), ("kidney", True)],
+)
+def test_the_examples_keep_the_cutter_inside(tmp_path, name, in_zone_three):
+    """2 s of each shipped example: the hand takes the cutter to the boundary (for the groove,
+    into its zone II, where the rising gains hold it off the wall) and no further than 1 mm."""
+    from knee_ctl.lockstep import run_sim
+
+    path = resources.files("knee_ctl").joinpath(f"scenarios/{name}.toml")
+    s = run_sim(scenario.load(Path(str(path))), 2.0, tmp_path)
+    assert s["max_penetration_mm"] < 1.0
+    assert [e["cause"] for e in s["safe_state_entries"]] == ["stop"], "the position monitor never tripped"
+    if in_zone_three:
+        assert s["time_in_zone_s"]["zone3"] > 0.2, "the hand pushes the cutter to the boundary"
+    else:
+        assert s["time_in_zone_s"]["zone2"] > 1.0, "the hand pushes the cutter against the groove's side"
+    assert (tmp_path / "xy.png").stat().st_size > 0

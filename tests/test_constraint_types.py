@@ -183,9 +183,12 @@ def test_the_one_point_path_agrees_with_the_vector_one(name, x, y, z):
     phi, b, n = shape.evaluate(np.array([mm(x, y, z)]))
     one = shape.evaluate_one(*mm(x, y, z))
     assert one[0] == pytest.approx(float(phi[0]), abs=1e-12)
-    assert close(one[1], b[0], 1e-12)
-    if abs(one[0]) > 1e-6:  # on the surface itself the two may pick different neighbouring edges
-        assert close(one[2], n[0], 1e-9)
+    assert close(one[1], b[0], 1e-9)  # at a rim either neighbouring edge may give the corner
+    # Where two walls are equally near the paths may name different ones; either is right if φ
+    # grows at unit rate along it.
+    for normal in (one[2], n[0]):
+        ahead = shape.evaluate(np.array([np.add(mm(x, y, z), 1e-7 * np.asarray(normal))]))[0][0]
+        assert ahead - one[0] == pytest.approx(1e-7, abs=2e-8)
 
 
 @functools.lru_cache(maxsize=None)
@@ -439,3 +442,25 @@ def test_every_type_meets_the_protocol(name):
     zones = c.zones_many(pts)
     assert zones.tolist() == [c.query(*p).zone for p in pts]
     assert set(zones.tolist()) <= {1, 2, 3}
+
+
+@functools.lru_cache(maxsize=None)
+def curved_groove():
+    return Trajectory([mm(0, 0, 0), mm(10, 10, 0), mm(20, 0, 0), mm(30, 5, 2)], 4 * MM, 1 * MM)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.floats(-15, 45), st.floats(-15, 20), st.floats(-5, 5))
+def test_the_trajectory_aims_at_the_nearest_path_point(x, y, z):
+    """Against brute force: the path resampled finely, the nearest sample."""
+    t = curved_groove()
+    p = np.array(mm(x, y, z))
+    fine = np.vstack([a + np.linspace(0, 1, 40)[:, None] * (b - a) for a, b in zip(t.path[:-1], t.path[1:])])
+    k = int(np.argmin(np.linalg.norm(fine - p, axis=1)))
+    q = t.query(*p)
+    assert np.linalg.norm(p - np.array(q.desired_point)) <= np.linalg.norm(p - fine[k]) + 1e-12
+    assert np.linalg.norm(np.array(q.desired_point) - fine[k]) < 0.5 * MM  # the same stretch of path
+    d = float(np.linalg.norm(p - np.array(q.desired_point)))
+    assert q.distance_m == pytest.approx(2 * MM - d, abs=1e-12)
+    assert q.zone == (3 if d >= 2 * MM else (2 if d > 1 * MM else 1))
+    assert t.zones_many(p[None])[0] == q.zone

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.constraint import ClosedVolume, Constraint, GeometryError
+from knee_ctl.constraint import Constraint, GeometryError
 from knee_ctl.constraint.spec import build_from_spec
 from knee_ctl.interpreter import Interpreter, InterpreterConfig
 from knee_ctl.kinematics import Arm

@@ -1,12 +1,10 @@
 """Scenario [constraint] types beyond the circle: each resolves to its SI description, rebuilds
 to the same object, places the position monitor about itself, and refuses bad fields by name."""
 
-import math
 import re
 from importlib import resources
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from knee_ctl import scenario

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, Query, region
-from knee_ctl.constraint.polar_table import ROWS, GeometryError, PolarTable, distance_to_polyline
+from knee_ctl.constraint.polar_table import ROWS, GeometryError, PolarTable
 
 __all__ = ["ClosedVolume", "Query"]
 
@@ -199,15 +199,16 @@ class ClosedVolume:
         i = np.minimum(u.astype(int), len(self.z) - 2)
         return i, u - i
 
-    def _per_slice(self, xyz: np.ndarray, fn) -> np.ndarray:
-        """Blend fn(table, points) between each point's two slices."""
-        out = np.empty(len(xyz))
-        idx, frac = self._pairs(xyz[:, 2])
+    def _per_slice(self, z: np.ndarray, fn) -> np.ndarray:
+        """Blend fn(table, mask) — a value for the points selected by mask — between each
+        point's two slices at heights z."""
+        out = np.empty(len(z))
+        idx, frac = self._pairs(z)
         for i in np.unique(idx):
             m = idx == i
-            lo = fn(self.slices[i][1], xyz[m])
+            lo = fn(self.slices[i][1], m)
             if len(self.z) > 1 and self.slices[i + 1][1] is not self.slices[i][1] and np.any(frac[m] > 0):
-                lo = (1 - frac[m]) * lo + frac[m] * fn(self.slices[i + 1][1], xyz[m])
+                lo = (1 - frac[m]) * lo + frac[m] * fn(self.slices[i + 1][1], m)
             out[m] = lo
         return out
 
@@ -227,7 +228,7 @@ class ClosedVolume:
         xyz = np.asarray(xyz, dtype=float)
         if not len(xyz):
             return np.zeros(0)
-        out = self._per_slice(xyz, self._signed_xy)
+        out = self._per_slice(xyz[:, 2], lambda t, m: self._signed_xy(t, xyz[m]))
         z_out = np.maximum(self.z_low - xyz[:, 2], xyz[:, 2] - self.z_high)
         return np.maximum(out, z_out)
 
@@ -240,15 +241,16 @@ class ClosedVolume:
         d_z = np.minimum(xyz[:, 2] - self.z_low, self.z_high - xyz[:, 2])
         w = self.zone2_width_m
         if self.multi:
-            phi = self._per_slice(xyz, self._signed_xy)
+            phi = self._per_slice(xyz[:, 2], lambda t, m: self._signed_xy(t, xyz[m]))
             zone = np.where((phi <= -w) & (d_z >= w), 1, 2)
             return np.where((phi >= 0) | (d_z <= 0), 3, zone)
         c = np.array(self.centre)
         d = xyz[:, :2] - c
         r = np.hypot(d[:, 0], d[:, 1])
         theta = np.arctan2(d[:, 1], d[:, 0])
-        r_in = self._per_slice(np.column_stack((theta, theta, xyz[:, 2])), lambda t, p: t.lookup_many(p[:, 0])[0])
-        r_out = self._per_slice(np.column_stack((theta, theta, xyz[:, 2])), lambda t, p: t.lookup_many(p[:, 0])[1])
+        # Eqs. 5.7–5.8 in each slice, linear between slices (note 2), as radii() does.
+        r_in = self._per_slice(xyz[:, 2], lambda t, m: t.lookup_many(theta[m])[0])
+        r_out = self._per_slice(xyz[:, 2], lambda t, m: t.lookup_many(theta[m])[1])
         zone = np.where((r < r_in) & (d_z >= w), 1, 2)
         return np.where((r >= r_out) | (d_z <= 0), 3, zone)
 

@@ -7,12 +7,14 @@ boundary). Balls and hemispheres have their own exact formulas.
 
 ``evaluate(p)`` of (n, 3) points returns (φ, nearest boundary point, unit outward normal), φ < 0
 inside; ``evaluate_one(x, y, z)`` is the same for one point in plain floats, for the host's
-cycle (numpy's per-call cost on one point is most of the work otherwise). Set operations (φ = min for a union, max for an intersection, max(φa, −φb) for a
-difference) keep φ exact outside a union and inside an intersection; elsewhere |φ| is a lower
-bound of the distance (near a union's internal seam a point can look closer to the wall than
-it is, which only widens zone II there; an intersection's penetration at an edge is
-underestimated by at most the corner's rounding). The nearest point of an intersection in
-zone III is found by alternating projections onto its parts.
+cycle (numpy's per-call cost on one point is most of the work otherwise).
+
+Set operations: φ = min for a union, max for an intersection, max(φa, −φb) for a difference.
+φ stays exact outside a union and inside an intersection. Inside a union |φ| can be less than
+the distance to the wall (near an internal seam), which only widens zone II there. Outside an
+intersection its nearest point is found by alternating projections onto the parts, and φ is
+the distance to that point: exact where one part decides, otherwise an upper bound (within
+0.1 mm of the true corner in the tests), so penetration is never underestimated there.
 """
 
 from __future__ import annotations
@@ -329,7 +331,12 @@ def difference(a: Shape, b: Shape) -> Intersection:
 
 def dome(centre_xy, radius_m: float, z_min_m: float, z_max_m: float, dome_radius_m: float) -> Intersection:
     """Figs. 7.29–7.30: a circular column less a hemisphere standing on its floor. Cutting the
-    column's material outside the hemisphere leaves the dome; the hemisphere is zone III."""
+    column's material outside the hemisphere leaves the dome; the hemisphere is zone III.
+
+    The thesis says only that the constraint "consists of a circular column and a half sphere"
+    and that "cutting off the shaded area" gives the dome; a dome left standing is the column
+    minus the hemisphere. (The other reading, a column over a hemispherical bowl, is a union:
+    type = "composite", op = "union" in a scenario.)"""
     c = np.asarray(centre_xy, dtype=float)
     return difference(column(c, radius_m, z_min_m, z_max_m), hemisphere((c[0], c[1], z_min_m), dome_radius_m, up=True))
 

@@ -28,6 +28,11 @@ from knee_ctl.strategies import NAMES as STRATEGY_NAMES
 UNITS_PER_VOLT = 10.0
 _MISSING = object()
 
+#: The spring hand of eq. 5.49 that `knee-ctl run --live` uses when the scenario has none:
+#: 1000 N/m pulls through the joints' stiction (≈ 3 N at the cutter) within 3 mm; the force
+#: limit stays below the target's default safe level (safety.force_limit_n = 25 N).
+SPRING_HAND = {"model": "spring", "stiffness_n_per_m": 1000.0, "damping_n_s_per_m": 5.0, "force_limit_n": 15.0}
+
 
 class ScenarioError(ValueError):
     """A scenario file or one of its fields is invalid; the message names it."""
@@ -289,9 +294,18 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
     st.done()
 
     hand_t = top.table("hand", {"model": "none"})
-    model = hand_t.choice("model", ("none", "eq6.17"))
+    model = hand_t.choice("model", ("none", "eq6.17", "spring", "eq5.49"))
     if model == "none":
         hand: dict[str, Any] = {"model": "none"}
+    elif model in ("spring", "eq5.49"):
+        # Eq. 5.49: a spring-damper toward the hand position X_E2, which the live view's
+        # mouse (or a script) sets at run time over the `hand` service.
+        hand = {
+            "model": "spring",
+            "stiffness_n_per_m": hand_t.num("stiffness_n_per_m", SPRING_HAND["stiffness_n_per_m"], positive=True, hi=1e5),
+            "damping_n_s_per_m": hand_t.num("damping_n_s_per_m", SPRING_HAND["damping_n_s_per_m"], lo=0.0, hi=1e4),
+            "force_limit_n": hand_t.num("force_limit_n", SPRING_HAND["force_limit_n"], positive=True, hi=200.0),
+        }
     else:
         hc = hand_t.vec("centre_mm", 2) * 1e-3 if hand_t.has("centre_mm") else np.array(centre)
         if hand_t.has("boundary_radius_mm"):
@@ -347,7 +361,12 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
     handpiece = _peripherals(top.table("peripherals", {}))
     safety = top.table("safety", {})
     target["monitor"] = _monitor(safety, volume, arm)
-    warnings = _gain_bounds(safety, strategy, rig, q0)
+    if hand["model"] == "spring" and hand["force_limit_n"] >= target["monitor"]["force_limit_n"]:
+        warnings_hand = [f"hand.force_limit_n = {hand['force_limit_n']:g} N reaches safety.force_limit_n = {target['monitor']['force_limit_n']:g} N: "
+                         "a hard pull will put the robot in the safe state (cause force); lower it to feel the constraint instead"]
+    else:
+        warnings_hand = []
+    warnings = _gain_bounds(safety, strategy, rig, q0) + warnings_hand
     safety.done()
     top.done()
     for key in ("kp_boundary", "kd_boundary", "kp_free", "kd_free"):
@@ -489,6 +508,17 @@ def _realtime(t: _Table, ts2_s: float) -> dict[str, Any]:
     }
     t.done()
     return rt
+
+
+def with_spring_hand(resolved: dict[str, Any]) -> tuple[dict[str, Any], str | None]:
+    """The scenario with the mouse's spring hand (eq. 5.49) for the live view: kept if the
+    scenario has one, else put in place of its hand. Returns it and a note when replaced."""
+    if resolved["hand"]["model"] == "spring":
+        return resolved, None
+    out = dict(resolved, hand=dict(SPRING_HAND))
+    return out, (f"live view: the scenario's hand ({resolved['hand']['model']}) is replaced by the mouse's spring hand of eq. 5.49 "
+                 f"({SPRING_HAND['stiffness_n_per_m']:g} N/m, {SPRING_HAND['damping_n_s_per_m']:g} N·s/m, at most {SPRING_HAND['force_limit_n']:g} N); "
+                 "set [hand] model = \"spring\" to choose its values")
 
 
 def build_constraint(resolved: dict[str, Any]) -> ClosedVolume:

@@ -5,7 +5,7 @@ use crate::hand::{CuttingConfig, HandConfig};
 use crate::one_dof::{OneDofParams, OneDofRig};
 use crate::params::RigParams;
 use crate::rig::{RigTruth, SimRig};
-use knee_hal::{IoConfig, Rig, RigInputs, RigOutputs};
+use knee_hal::{HandAnchor, IoConfig, OperatorHook, Rig, RigInputs, RigOutputs};
 
 pub enum AnyRig {
     Arm(SimRig),
@@ -57,6 +57,15 @@ impl Rig for AnyRig {
         match self {
             AnyRig::Arm(r) => r.write(time_s, outputs),
             AnyRig::OneDof(r) => r.write(time_s, outputs),
+        }
+    }
+}
+
+impl OperatorHook for AnyRig {
+    fn set_operator_hand(&mut self, hand: &HandAnchor) {
+        match self {
+            AnyRig::Arm(r) => r.set_operator_hand(hand),
+            AnyRig::OneDof(r) => r.set_operator_hand(hand),
         }
     }
 }

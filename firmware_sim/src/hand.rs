@@ -1,5 +1,6 @@
 //! The surgeon's hand and the cutting resistance.
 
+use knee_hal::HandAnchor;
 use nalgebra::Vector3;
 use rand::Rng;
 use rand_pcg::Pcg64;
@@ -22,6 +23,16 @@ pub enum HandConfig {
         boundary_radius_m: f64,
         start_s: f64,
         resample_s: f64,
+    },
+    /// Eq. 5.49: the operator's hand as a spring toward the hand position X_E2, with a damper,
+    /// F_s = −K_E2 (X − X_E2) − B_E2 Ẋ, limited to `force_limit_n` in magnitude (5.2 note 3).
+    /// X_E2 and "on the handle" are set at run time (the live view's mouse); off the handle,
+    /// and until the first anchor arrives, the hand applies no force.
+    #[serde(rename = "spring", alias = "eq5.49")]
+    Spring {
+        stiffness_n_per_m: f64,
+        damping_n_s_per_m: f64,
+        force_limit_n: f64,
     },
 }
 
@@ -49,6 +60,19 @@ impl HandConfig {
                 }
                 Ok(())
             }
+            HandConfig::Spring { stiffness_n_per_m, damping_n_s_per_m, force_limit_n } => {
+                let fields = [("hand.stiffness_n_per_m", *stiffness_n_per_m), ("hand.damping_n_s_per_m", *damping_n_s_per_m),
+                    ("hand.force_limit_n", *force_limit_n)];
+                for (name, v) in fields {
+                    if !(v.is_finite() && v >= 0.0) {
+                        return Err(format!("{name} = {v}: must be a finite number, zero or positive"));
+                    }
+                }
+                if *stiffness_n_per_m <= 0.0 || *force_limit_n <= 0.0 {
+                    return Err("hand.stiffness_n_per_m and hand.force_limit_n: must be positive (N/m, N)".into());
+                }
+                Ok(())
+            }
         }
     }
 }
@@ -58,17 +82,37 @@ pub struct Hand {
     config: HandConfig,
     rand: f64,
     next_draw_s: f64,
+    /// X_E2 and "on the handle" of the spring hand (eq. 5.49).
+    anchor: HandAnchor,
 }
 
 impl Hand {
     pub fn new(config: HandConfig) -> Hand {
-        Hand { config, rand: 0.0, next_draw_s: f64::NEG_INFINITY }
+        Hand { config, rand: 0.0, next_draw_s: f64::NEG_INFINITY, anchor: HandAnchor::default() }
     }
 
-    /// The hand's force (N, base frame) on the cutter at `x` (m) at time `t_s`.
-    pub fn force(&mut self, t_s: f64, x: &Vector3<f64>, rng: &mut Pcg64) -> Vector3<f64> {
+    /// Moves the spring hand's anchor X_E2 (the caller has validated it); other models ignore it.
+    pub fn set_anchor(&mut self, anchor: &HandAnchor) {
+        self.anchor = *anchor;
+    }
+
+    /// The hand's force (N, base frame) on the cutter at `x` (m) moving at `v` (m/s) at time `t_s`.
+    pub fn force(&mut self, t_s: f64, x: &Vector3<f64>, v: &Vector3<f64>, rng: &mut Pcg64) -> Vector3<f64> {
         match self.config {
             HandConfig::None => Vector3::zeros(),
+            HandConfig::Spring { stiffness_n_per_m, damping_n_s_per_m, force_limit_n } => {
+                if !self.anchor.on_handle {
+                    return Vector3::zeros();
+                }
+                // Eq. 5.49 with the hand's damping; the force input limited (5.2 note 3).
+                let f = -stiffness_n_per_m * (x - Vector3::from(self.anchor.x_m)) - damping_n_s_per_m * v;
+                let n = f.norm();
+                if n > force_limit_n {
+                    f * (force_limit_n / n)
+                } else {
+                    f
+                }
+            }
             HandConfig::Eq617 { force_n, noise_n, centre_m, boundary_radius_m, start_s, resample_s } => {
                 if t_s < start_s {
                     return Vector3::zeros();
@@ -90,6 +134,52 @@ impl Hand {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spring() -> Hand {
+        Hand::new(HandConfig::Spring { stiffness_n_per_m: 500.0, damping_n_s_per_m: 5.0, force_limit_n: 15.0 })
+    }
+
+    #[test]
+    fn spring_hand_pulls_toward_the_anchor_only_on_the_handle() {
+        let mut rng = Pcg64::new(1, 1);
+        let mut h = spring();
+        let x = Vector3::new(0.13, 0.157, 0.0);
+        let still = Vector3::zeros();
+        assert_eq!(h.force(0.0, &x, &still, &mut rng), Vector3::zeros(), "no force before the first anchor");
+        h.set_anchor(&HandAnchor { x_m: [0.14, 0.157, 0.0], on_handle: true });
+        // 10 mm at 500 N/m: 5 N toward the anchor (eq. 5.49).
+        let f = h.force(0.0, &x, &still, &mut rng);
+        assert!((f - Vector3::new(5.0, 0.0, 0.0)).norm() < 1e-9, "{f}");
+        // The damper opposes the cutter's velocity.
+        let f = h.force(0.0, &x, &Vector3::new(0.0, 0.2, 0.0), &mut rng);
+        assert!((f - Vector3::new(5.0, -1.0, 0.0)).norm() < 1e-9, "{f}");
+        h.set_anchor(&HandAnchor { x_m: [0.14, 0.157, 0.0], on_handle: false });
+        assert_eq!(h.force(0.0, &x, &still, &mut rng), Vector3::zeros(), "off the handle: no force");
+    }
+
+    #[test]
+    fn spring_hand_force_is_limited() {
+        let mut rng = Pcg64::new(1, 1);
+        let mut h = spring();
+        h.set_anchor(&HandAnchor { x_m: [0.13, 0.257, 0.0], on_handle: true });
+        let f = h.force(0.0, &Vector3::new(0.13, 0.157, 0.0), &Vector3::zeros(), &mut rng);
+        assert!((f.norm() - 15.0).abs() < 1e-9 && f[1] > 0.0, "{f}");
+    }
+
+    #[test]
+    fn spring_hand_config_is_checked_and_named() {
+        let bad = HandConfig::Spring { stiffness_n_per_m: f64::NAN, damping_n_s_per_m: 5.0, force_limit_n: 15.0 };
+        assert!(bad.validate().unwrap_err().contains("hand.stiffness_n_per_m"));
+        let bad = HandConfig::Spring { stiffness_n_per_m: 500.0, damping_n_s_per_m: -1.0, force_limit_n: 15.0 };
+        assert!(bad.validate().unwrap_err().contains("hand.damping_n_s_per_m"));
+        let parsed: HandConfig = toml::from_str("model = \"eq5.49\"\nstiffness_n_per_m = 1.0\ndamping_n_s_per_m = 0.0\nforce_limit_n = 1.0").unwrap();
+        assert!(matches!(parsed, HandConfig::Spring { .. }));
     }
 }
 

@@ -492,6 +492,9 @@ impl OneDofRig {
     }
 }
 
+/// Chapter 4's rig has no operator: its load is the rig file's (the hook's default ignores the hand).
+impl knee_hal::OperatorHook for OneDofRig {}
+
 impl Rig for OneDofRig {
     fn read(&mut self, time_s: f64) -> RigInputs {
         self.advance_to(time_s);

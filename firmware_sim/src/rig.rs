@@ -4,7 +4,7 @@ use crate::hand::{CuttingConfig, Hand, HandConfig};
 use crate::params::RigParams;
 use crate::plant::Plant;
 use crate::sensors;
-use knee_hal::{Rig, RigInputs, RigOutputs};
+use knee_hal::{HandAnchor, OperatorHook, Rig, RigInputs, RigOutputs};
 use nalgebra::Vector3;
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -89,7 +89,8 @@ impl SimRig {
         while self.steps_done < target {
             let t = self.time_s();
             let x = self.plant.forward(&self.plant.q);
-            self.hand_force = self.hand.force(t, &x, &mut self.hand_rng);
+            let v = self.plant.jacobian(&self.plant.q) * self.plant.dq;
+            self.hand_force = self.hand.force(t, &x, &v, &mut self.hand_rng);
             let b_cut = if self.outputs.cutter_on && self.cutting.b_n_s_per_m > 0.0 {
                 self.cutting.b_n_s_per_m * self.cut_rng.random::<f64>()
             } else {
@@ -122,6 +123,13 @@ impl Rig for SimRig {
 
     fn write(&mut self, _time_s: f64, outputs: &RigOutputs) {
         self.outputs = *outputs;
+    }
+}
+
+/// The spring hand's anchor (eq. 5.49), validated by the target before it gets here.
+impl OperatorHook for SimRig {
+    fn set_operator_hand(&mut self, hand: &HandAnchor) {
+        self.hand.set_anchor(hand);
     }
 }
 

@@ -47,6 +47,23 @@ pub trait Rig {
     fn write(&mut self, time_s: f64, outputs: &RigOutputs);
 }
 
+/// The simulated operator's hand (eq. 5.49's X_E2): where the hand is and whether it holds
+/// the handle. Not part of the robot's I/O: a simulated rig pulls its cutter toward it, a real
+/// rig has a real surgeon and ignores it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct HandAnchor {
+    /// X_E2 in the base frame, m.
+    pub x_m: [f64; JOINTS],
+    /// The hand is on the handle (no force when off).
+    pub on_handle: bool,
+}
+
+/// An optional hook beside [`Rig`]: a rig that simulates the operator takes the hand's
+/// position here. The default ignores it, as a real rig does.
+pub trait OperatorHook {
+    fn set_operator_hand(&mut self, _hand: &HandAnchor) {}
+}
+
 /// Scales of the raw I/O, shared by the rig (which produces codes) and the target (which
 /// converts them). The thesis's values (7.1, Appendix B) are in `firmware_sim/rigs/thesis_3dof.toml`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

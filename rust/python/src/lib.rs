@@ -3,7 +3,8 @@
 
 use core::time::Duration;
 use firmware_sim::{AnyRig, CuttingConfig, HandConfig, RigParams};
-use knee_target::dpm::{self, CommandWriter, HostPorts, TargetPorts};
+use knee_target::dpm::{self, CommandWriter, HandWriter, HostPorts, TargetPorts};
+use knee_target::hand_input::HandInput;
 use knee_target::layout::{self, command_flags, state_flags, Command, Rejection, SafeCause, State, COMMAND_FIELDS, STATE_COLUMNS};
 use knee_target::lockstep::Lockstep as CoreLockstep;
 use knee_target::realtime::{self, RealtimeOptions};
@@ -151,6 +152,7 @@ fn dpm_struct_sizes() -> Vec<(&'static str, usize)> {
 #[pyclass(unsendable, module = "knee_ctl._native")]
 struct Lockstep {
     inner: CoreLockstep<AnyRig>,
+    hand_seq: u64,
 }
 
 #[pymethods]
@@ -160,7 +162,7 @@ impl Lockstep {
         let cfg = TargetConfig::from_json(target_json).map_err(config_err)?;
         let rig = sim_rig(rig_toml, hand_json, cutting_json, seed, cfg.ts2_s)?;
         let core = target_core(target_json, &rig)?;
-        Ok(Lockstep { inner: CoreLockstep::new(core, rig, host_delay_ticks).map_err(config_err)? })
+        Ok(Lockstep { inner: CoreLockstep::new(core, rig, host_delay_ticks).map_err(config_err)?, hand_seq: 0 })
     }
 
     /// The latest state as a row of STATE_COLUMNS.
@@ -174,6 +176,13 @@ impl Lockstep {
         let cmd = command.as_ref().map(self::command).transpose()?;
         self.inner.step(cmd.as_ref());
         Ok(())
+    }
+
+    /// The simulated operator's hand (eq. 5.49's X_E2, m, base frame) from the next tick on,
+    /// through the target's checks (ValueError names what is wrong; nothing changes then).
+    fn set_hand(&mut self, anchor_m: [f64; 3], on_handle: bool) -> PyResult<()> {
+        self.hand_seq += 1;
+        self.inner.set_hand(&HandInput::new(self.hand_seq, anchor_m, on_handle)).map_err(|e| PyValueError::new_err(e.message()))
     }
 
     /// Ends the run: one last tick in the safe state.
@@ -199,6 +208,19 @@ impl Lockstep {
     }
 }
 
+/// A reference carried into `py.detach`, which runs its closure on this same thread: the
+/// iceoryx2 ports (single-threaded) never reach another thread.
+struct SameThread<'a, T>(&'a T);
+// SAFETY: `Python::detach` calls the closure on the calling thread and returns before the
+// reference's owner can be touched again; nothing is sent to another thread.
+unsafe impl<T> Send for SameThread<'_, T> {}
+unsafe impl<T> Sync for SameThread<'_, T> {}
+impl<T> SameThread<'_, T> {
+    fn get(&self) -> &T {
+        self.0
+    }
+}
+
 /// The host's ends of the DPM of run `prefix`.
 #[pyclass(unsendable, module = "knee_ctl._native")]
 struct HostPort {
@@ -215,12 +237,15 @@ impl HostPort {
         Ok(HostPort { inner: HostPorts::open(prefix, role).map_err(dpm_err)?, next_block: None, blocks_lost: 0 })
     }
 
-    /// Waits up to `timeout_s` for the target's wake-up; True if it came. Ctrl-C still works.
+    /// Waits up to `timeout_s` for the target's wake-up; True if it came. Ctrl-C still works,
+    /// and the GIL is released while waiting (the live view's server thread runs then).
     fn wait(&self, py: Python<'_>, timeout_s: f64) -> PyResult<bool> {
         let mut left = timeout_s.max(0.0);
+        let ports = SameThread(&self.inner);
         loop {
             let slice = left.min(0.05);
-            if self.inner.wait_wakeup(Duration::from_secs_f64(slice)).map_err(dpm_err)? {
+            let woke = py.detach(|| ports.get().wait_wakeup(Duration::from_secs_f64(slice)));
+            if woke.map_err(dpm_err)? {
                 return Ok(true);
             }
             left -= slice;
@@ -286,6 +311,29 @@ impl CommandPort {
     }
 }
 
+/// The simulated operator's hand on run `prefix` (host → target, the `hand` service, latest
+/// value): the live view's mouse, or a script. The target checks every sample.
+#[pyclass(unsendable, module = "knee_ctl._native")]
+struct HandPort {
+    inner: HandWriter,
+    seq: u64,
+}
+
+#[pymethods]
+impl HandPort {
+    #[new]
+    #[pyo3(signature = (prefix, role="knee-hand"))]
+    fn new(prefix: &str, role: &str) -> PyResult<Self> {
+        Ok(HandPort { inner: HandWriter::open(prefix, role).map_err(dpm_err)?, seq: 0 })
+    }
+
+    /// Publishes X_E2 (m, base frame) and whether the hand holds the handle.
+    fn publish(&mut self, anchor_m: [f64; 3], on_handle: bool) -> PyResult<()> {
+        self.seq += 1;
+        self.inner.publish(&HandInput::new(self.seq, anchor_m, on_handle)).map_err(dpm_err)
+    }
+}
+
 /// The target process: the fixed-rate loop over the DPM with the simulated rig.
 #[pyclass(unsendable, module = "knee_ctl._native")]
 struct Target {
@@ -321,6 +369,8 @@ impl Target {
         d.set_item("final_state", state_row(py, &report.final_state))?;
         d.set_item("timing", timing_dict(py, &report.timing)?)?;
         d.set_item("overruns", report.overruns)?;
+        d.set_item("hands_accepted", report.hands_accepted)?;
+        d.set_item("hands_rejected", report.hands_rejected)?;
         d.set_item("realtime", granted_dict(py, &granted)?)?;
         Ok(d)
     }
@@ -485,6 +535,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Lockstep>()?;
     m.add_class::<HostPort>()?;
     m.add_class::<CommandPort>()?;
+    m.add_class::<HandPort>()?;
     m.add_class::<Target>()?;
     Ok(())
 }

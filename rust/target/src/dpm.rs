@@ -1,11 +1,13 @@
 //! The dual-ported memory over iceoryx2 (DESIGN 4).
 //!
-//! Four services under a per-run prefix: `command` (host → target), `state` and `telemetry`
-//! (target → host) and the `wakeup` event. The prefix is also iceoryx2's file prefix, so the
+//! Five services under a per-run prefix: `command` (host → target), `state` and `telemetry`
+//! (target → host), the `wakeup` event, and `hand` (host → target: the simulated operator's
+//! hand of eq. 5.49, not part of the robot's command; a real rig ignores it). The prefix is also iceoryx2's file prefix, so the
 //! shared-memory files of one run carry its name and two runs can never meet. Publish–
 //! subscribe with a buffer of one and safe overflow is "latest value" memory: each sample is a
 //! whole snapshot, so no read is ever torn, and a slow reader never blocks the target.
 
+use crate::hand_input::HandInput;
 use crate::layout::{Command, State, TelemetryBlock};
 use core::time::Duration;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
@@ -142,6 +144,7 @@ struct Services {
     state: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, State, ()>,
     telemetry: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, TelemetryBlock, ()>,
     wakeup: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+    hand: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, HandInput, ()>,
 }
 
 fn node(prefix: &str, role: &str) -> Result<Node<ipc::Service>, String> {
@@ -218,7 +221,18 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
         .max_listeners(2)
         .open_or_create()
         .map_err(|e| err("wakeup event", e))?;
-    Ok(Services { command, state, telemetry, wakeup })
+    // Latest value: the target wants where the hand is now, not where it was.
+    let hand = node
+        .service_builder(&service_name(prefix, "hand")?)
+        .publish_subscribe::<HandInput>()
+        .subscriber_max_buffer_size(1)
+        .history_size(1)
+        .enable_safe_overflow(true)
+        .max_publishers(2)
+        .max_subscribers(2)
+        .open_or_create()
+        .map_err(|e| err("hand service", e))?;
+    Ok(Services { command, state, telemetry, wakeup, hand })
 }
 
 /// The target's ends of the DPM.
@@ -227,6 +241,7 @@ pub struct TargetPorts {
     state: Publisher<ipc::Service, State, ()>,
     telemetry: Publisher<ipc::Service, TelemetryBlock, ()>,
     wakeup: Notifier<ipc::Service>,
+    hand: Subscriber<ipc::Service, HandInput, ()>,
     _services: Services,
     _node: Node<ipc::Service>,
 }
@@ -240,6 +255,7 @@ impl TargetPorts {
             state: s.state.publisher_builder().create().map_err(|e| err("state publisher", e))?,
             telemetry: s.telemetry.publisher_builder().create().map_err(|e| err("telemetry publisher", e))?,
             wakeup: s.wakeup.notifier_builder().create().map_err(|e| err("wakeup notifier", e))?,
+            hand: s.hand.subscriber_builder().buffer_size(1).create().map_err(|e| err("hand subscriber", e))?,
             _services: s,
             _node: node,
         })
@@ -252,6 +268,16 @@ impl TargetPorts {
             f(&sample);
         }
         Ok(())
+    }
+
+    /// The newest hand sample, if one arrived since the last call (unvalidated).
+    #[inline]
+    pub fn latest_hand(&self) -> Result<Option<HandInput>, String> {
+        let mut last = None;
+        while let Some(sample) = self.hand.receive().map_err(|e| err("receiving hand", e))? {
+            last = Some(*sample);
+        }
+        Ok(last)
     }
 
     #[inline]
@@ -291,6 +317,29 @@ impl CommandWriter {
 
     pub fn publish(&self, c: &Command) -> Result<(), String> {
         self.command.send_copy(*c).map(|_| ()).map_err(|e| err("publishing command", e))
+    }
+}
+
+/// The simulated operator's end of the `hand` service (the live view's mouse, or a script).
+pub struct HandWriter {
+    hand: Publisher<ipc::Service, HandInput, ()>,
+    _services: Services,
+    _node: Node<ipc::Service>,
+}
+
+impl HandWriter {
+    pub fn open(prefix: &str, role: &str) -> Result<HandWriter, String> {
+        let node = node(prefix, role)?;
+        let s = services(&node, prefix)?;
+        Ok(HandWriter {
+            hand: s.hand.publisher_builder().create().map_err(|e| err("hand publisher", e))?,
+            _services: s,
+            _node: node,
+        })
+    }
+
+    pub fn publish(&self, h: &HandInput) -> Result<(), String> {
+        self.hand.send_copy(*h).map(|_| ()).map_err(|e| err("publishing hand", e))
     }
 }
 

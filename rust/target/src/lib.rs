@@ -4,6 +4,7 @@
 //! - [`emulation`]: encoder counts → θ, θ̇; ADC codes → calibrated force; effort → DAC code;
 //! - [`law`]: the PD/PID law with full 3×3 gains, integral clamp and effort limit;
 //! - [`validate`]: the checks every command passes before it is applied;
+//! - [`hand_input`]: the simulated operator's hand (eq. 5.49's X_E2), validated before the rig;
 //! - [`monitor`]: the target's own force and position checks;
 //! - [`core`]: one tick as a pure function of inputs, commands and time;
 //! - [`cycle`]: read → offer → tick → write, shared by both ways of running;
@@ -16,6 +17,7 @@ pub mod bench;
 pub mod cycle;
 pub mod dpm;
 pub mod emulation;
+pub mod hand_input;
 pub mod law;
 pub mod layout;
 pub mod lockstep;

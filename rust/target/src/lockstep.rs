@@ -5,8 +5,9 @@
 
 use crate::core::TargetCore;
 use crate::cycle::run_tick;
+use crate::hand_input::{HandInput, HandIntake, HandRejection};
 use crate::layout::{Command, State};
-use knee_hal::Rig;
+use knee_hal::{OperatorHook, Rig};
 
 pub struct Lockstep<R: Rig> {
     core: TargetCore,
@@ -15,6 +16,7 @@ pub struct Lockstep<R: Rig> {
     state: State,
     delay_ticks: u32,
     telemetry: Vec<State>,
+    hands: HandIntake,
 }
 
 impl<R: Rig> Lockstep<R> {
@@ -24,7 +26,7 @@ impl<R: Rig> Lockstep<R> {
         if delay_ticks < 1 || delay_ticks > k {
             return Err(format!("host_delay_ticks = {delay_ticks}: must be between 1 and ticks_per_host = {k}"));
         }
-        let mut ls = Lockstep { core, rig, tick: 0, state: State::zeroed(), delay_ticks, telemetry: Vec::with_capacity(1 << 16) };
+        let mut ls = Lockstep { core, rig, tick: 0, state: State::zeroed(), delay_ticks, telemetry: Vec::with_capacity(1 << 16), hands: HandIntake::default() };
         ls.run_one(None);
         Ok(ls)
     }
@@ -66,5 +68,18 @@ impl<R: Rig> Lockstep<R> {
     /// The states of every tick since the last drain.
     pub fn drain(&mut self) -> Vec<State> {
         core::mem::take(&mut self.telemetry)
+    }
+}
+
+impl<R: Rig + OperatorHook> Lockstep<R> {
+    /// The simulated operator's hand (eq. 5.49's X_E2) from the next tick on, through the same
+    /// checks as the real-time loop's `hand` service; an invalid sample changes nothing.
+    pub fn set_hand(&mut self, h: &HandInput) -> Result<(), HandRejection> {
+        self.hands.offer(h, &mut self.rig)
+    }
+
+    /// Hand samples applied and refused.
+    pub fn hand_counts(&self) -> (u64, u64) {
+        (self.hands.accepted, self.hands.rejected)
     }
 }

@@ -6,9 +6,10 @@
 use crate::core::TargetCore;
 use crate::cycle::{run_tick, TelemetryBuilder};
 use crate::dpm::TargetPorts;
+use crate::hand_input::HandIntake;
 use crate::layout::{state_flags, State};
 use crate::timing::{stop_requested, LoopTiming, Ticker};
-use knee_hal::Rig;
+use knee_hal::{OperatorHook, Rig};
 
 pub use crate::timing::install_stop_signals;
 
@@ -25,10 +26,14 @@ pub struct RunReport {
     pub final_state: State,
     pub timing: LoopTiming,
     pub overruns: u64,
+    /// Hand samples (the simulated operator's) applied and refused.
+    pub hands_accepted: u64,
+    pub hands_rejected: u64,
 }
 
 /// Runs the loop until the host's STOP command, a signal, or `max_ticks`.
-pub fn run<R: Rig>(core: &mut TargetCore, rig: &mut R, ports: &TargetPorts, opts: &RealtimeOptions) -> Result<RunReport, String> {
+/// Each tick it also hands the rig the newest valid hand sample, if any (a real rig ignores it).
+pub fn run<R: Rig + OperatorHook>(core: &mut TargetCore, rig: &mut R, ports: &TargetPorts, opts: &RealtimeOptions) -> Result<RunReport, String> {
     let ts2_s = core.config().ts2_s;
     let k = core.config().ticks_per_host as u64;
     let mut ticker = Ticker::new((ts2_s * 1e9).round() as i64, opts.spin_ns);
@@ -39,6 +44,7 @@ pub fn run<R: Rig>(core: &mut TargetCore, rig: &mut R, ports: &TargetPorts, opts
     let mut failure: Option<String> = None;
     let mut first = true;
     let mut ticks_run: u64 = 0;
+    let mut hands = HandIntake::default();
     loop {
         let wake = ticker.wait();
         timing.record_wake(&wake, first);
@@ -48,13 +54,20 @@ pub fn run<R: Rig>(core: &mut TargetCore, rig: &mut R, ports: &TargetPorts, opts
             core.finish();
         }
         let mut receive_error = None;
+        match ports.latest_hand() {
+            Ok(Some(h)) => {
+                let _ = hands.offer(&h, rig);
+            }
+            Ok(None) => {}
+            Err(e) => receive_error = Some(e),
+        }
         let rig_time_s = ticks_run as f64 * ts2_s;
         ticks_run += 1;
         let mut state = run_tick(core, rig, tick, time_s, rig_time_s, |core| {
             if let Err(e) = ports.receive_commands(|c| {
                 let _ = core.offer(c, tick, time_s);
             }) {
-                receive_error = Some(e);
+                receive_error.get_or_insert(e);
             }
         });
         state.period_s = if first { ts2_s } else { wake.period_ns as f64 * 1e-9 };
@@ -86,7 +99,7 @@ pub fn run<R: Rig>(core: &mut TargetCore, rig: &mut R, ports: &TargetPorts, opts
         if final_tick {
             return match failure {
                 Some(e) => Err(e),
-                None => Ok(RunReport { final_state: state, timing, overruns: ticker.overruns }),
+                None => Ok(RunReport { final_state: state, timing, overruns: ticker.overruns, hands_accepted: hands.accepted, hands_rejected: hands.rejected }),
             };
         }
         first = false;

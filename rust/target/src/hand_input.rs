@@ -1,0 +1,141 @@
+//! The simulated operator's hand over the DPM (eq. 5.49's X_E2): host → target, latest value.
+//!
+//! It is not part of the robot's command — a real robot has a real surgeon — so it has its own
+//! service (`hand`), its own sample type and version, and its own checks. The target validates
+//! every sample before the rig sees it (finite, inside [`HAND_BOX_HALF_WIDTH_M`], a flag of 0
+//! or 1, a sequence number that moves forward); an invalid one is counted and ignored, and the
+//! last valid anchor stays. Both ways of running take hands through [`HandIntake::offer`].
+
+use iceoryx2::prelude::ZeroCopySend;
+use knee_hal::{HandAnchor, OperatorHook};
+
+/// Bumped on any change to [`HandInput`].
+pub const HAND_LAYOUT_VERSION: u32 = 1;
+
+/// The anchor must lie within this distance of the robot's base on every axis, m (the arm
+/// reaches 0.287 m; anything far beyond is a host bug, not a hand).
+pub const HAND_BOX_HALF_WIDTH_M: f64 = 0.5;
+
+/// Host → target, whenever the operator's hand moves.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("knee_ctl.HandInput.v1")]
+pub struct HandInput {
+    pub layout_version: u32,
+    /// 1: the hand holds the handle; 0: it is off (no force).
+    pub on_handle: u32,
+    /// Strictly increasing.
+    pub seq: u64,
+    /// X_E2 in the base frame, m.
+    pub anchor_m: [f64; 3],
+}
+
+impl HandInput {
+    pub fn new(seq: u64, anchor_m: [f64; 3], on_handle: bool) -> HandInput {
+        HandInput { layout_version: HAND_LAYOUT_VERSION, on_handle: on_handle as u32, seq, anchor_m }
+    }
+}
+
+/// Why a hand sample was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HandRejection {
+    LayoutVersion,
+    NonFinite,
+    OutsideBox,
+    BadFlag,
+    StaleSequence,
+}
+
+impl HandRejection {
+    pub fn message(self) -> &'static str {
+        match self {
+            HandRejection::LayoutVersion => "hand: layout_version differs from the target's; rebuild both from one tree",
+            HandRejection::NonFinite => "hand.anchor_m: must be finite numbers (no NaN or Inf)",
+            HandRejection::OutsideBox => "hand.anchor_m: must lie within 0.5 m of the robot's base on every axis",
+            HandRejection::BadFlag => "hand.on_handle: must be 0 or 1",
+            HandRejection::StaleSequence => "hand.seq: must move forward",
+        }
+    }
+}
+
+/// The target's end of the hand: the checks and the count of refusals.
+#[derive(Clone, Debug, Default)]
+pub struct HandIntake {
+    last_seq: Option<u64>,
+    pub accepted: u64,
+    pub rejected: u64,
+}
+
+impl HandIntake {
+    /// The checks alone.
+    pub fn check(&self, h: &HandInput) -> Result<HandAnchor, HandRejection> {
+        if h.layout_version != HAND_LAYOUT_VERSION {
+            return Err(HandRejection::LayoutVersion);
+        }
+        if h.anchor_m.iter().any(|v| !v.is_finite()) {
+            return Err(HandRejection::NonFinite);
+        }
+        if h.anchor_m.iter().any(|v| v.abs() > HAND_BOX_HALF_WIDTH_M) {
+            return Err(HandRejection::OutsideBox);
+        }
+        if h.on_handle > 1 {
+            return Err(HandRejection::BadFlag);
+        }
+        if self.last_seq.is_some_and(|s| h.seq <= s) {
+            return Err(HandRejection::StaleSequence);
+        }
+        Ok(HandAnchor { x_m: h.anchor_m, on_handle: h.on_handle == 1 })
+    }
+
+    /// Validates `h` and, if it passes, hands it to the rig.
+    #[inline]
+    pub fn offer(&mut self, h: &HandInput, rig: &mut impl OperatorHook) -> Result<(), HandRejection> {
+        match self.check(h) {
+            Ok(anchor) => {
+                self.last_seq = Some(h.seq);
+                self.accepted += 1;
+                rig.set_operator_hand(&anchor);
+                Ok(())
+            }
+            Err(e) => {
+                self.rejected += 1;
+                Err(e)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Default)]
+    struct Recorder(Vec<HandAnchor>);
+    impl OperatorHook for Recorder {
+        fn set_operator_hand(&mut self, hand: &HandAnchor) {
+            self.0.push(*hand);
+        }
+    }
+
+    #[test]
+    fn invalid_hands_never_reach_the_rig() {
+        let mut intake = HandIntake::default();
+        let mut rig = Recorder::default();
+        assert!(intake.offer(&HandInput::new(1, [0.13, 0.157, 0.0], true), &mut rig).is_ok());
+        let bad = [
+            (HandInput::new(2, [f64::NAN, 0.0, 0.0], true), HandRejection::NonFinite),
+            (HandInput::new(3, [0.0, f64::INFINITY, 0.0], true), HandRejection::NonFinite),
+            (HandInput::new(4, [0.9, 0.0, 0.0], true), HandRejection::OutsideBox),
+            (HandInput { on_handle: 2, ..HandInput::new(5, [0.1, 0.1, 0.0], true) }, HandRejection::BadFlag),
+            (HandInput { layout_version: 99, ..HandInput::new(6, [0.1, 0.1, 0.0], true) }, HandRejection::LayoutVersion),
+            (HandInput::new(1, [0.1, 0.1, 0.0], true), HandRejection::StaleSequence),
+        ];
+        for (h, why) in bad {
+            assert_eq!(intake.offer(&h, &mut rig), Err(why), "{h:?}");
+        }
+        assert_eq!(rig.0.len(), 1, "only the valid hand reached the rig");
+        assert_eq!((intake.accepted, intake.rejected), (1, 6));
+        assert!(intake.offer(&HandInput::new(7, [0.12, 0.15, 0.01], false), &mut rig).is_ok());
+        assert_eq!(rig.0[1], HandAnchor { x_m: [0.12, 0.15, 0.01], on_handle: false });
+    }
+}

@@ -68,7 +68,10 @@ def _load(args):
     return resolved
 
 
-def _progress(duration: float) -> Progress:
+def _progress(duration: float | None) -> Progress:
+    if duration is None:  # until Ctrl-C: no bar to fill
+        return Progress(TextColumn("[bold]{task.description}"), TextColumn("{task.completed:7.1f} s"), TextColumn("{task.fields[status]}"),
+                        TimeElapsedColumn(), console=console, transient=False)
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -100,18 +103,31 @@ def cmd_sim(args) -> int:
 
 def cmd_run(args) -> int:
     from knee_ctl.runner import RunError, run
+    from knee_ctl.scenario import with_spring_hand
 
+    if args.port is not None and not args.live:
+        raise ScenarioError("--port: only with --live (the live view's port)")
     resolved = _load(args)
-    duration = args.duration or resolved["duration_s"]
+    if args.live:
+        resolved, note = with_spring_hand(resolved)
+        if note:
+            console.print("[yellow]note:[/] ", end="")
+            console.print(note, soft_wrap=True, highlight=False, markup=False)
+    # --live runs until Ctrl-C unless a duration is given.
+    duration = args.duration or (None if args.live else resolved["duration_s"])
     with _progress(duration) as bar:
         task = bar.add_task("run", total=duration, status="starting target")
 
         def show(msg: dict) -> None:
             status = f"zone {msg['zone']} · {msg['distance_mm']:+.2f} mm to boundary" + (" · SAFE" if msg.get("safe") else "")
-            bar.update(task, completed=min(msg["t"], duration), status=status)
+            bar.update(task, completed=msg["t"] if duration is None else min(msg["t"], duration), status=status)
+
+        def live(url: str) -> None:
+            console.print(f"[green]live view:[/] {url}", soft_wrap=True, highlight=False)
+            console.print("  (the token in the URL lets the page move the robot; Ctrl-C ends the run)", soft_wrap=True, highlight=False)
 
         try:
-            summary = run(resolved, duration, args.out, progress=show)
+            summary = run(resolved, duration, args.out, progress=show, live_port=(args.port or 0) if args.live else None, on_live=live)
         except RunError as e:
             error("knee-ctl run failed", str(e).splitlines()[0])
             for line in str(e).splitlines()[1:]:
@@ -122,7 +138,19 @@ def cmd_run(args) -> int:
         else:
             bar.update(task, completed=duration, status="done")
     _print_summary(summary, args.out)
+    if summary.get("interrupted") and args.live and args.duration is None:
+        return 0  # Ctrl-C is how a live run ends
     return 130 if summary.get("interrupted") else 0
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"{text}: give a port from 1 to 65535, or 0 for any free one")
+    return v
 
 
 def cmd_devices(args) -> int:
@@ -236,6 +264,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("run", help="run the target and host processes in real time on the simulated rig", description="Launch the target (Rust inner loop + simulated rig) and the host (interpreter) as two processes joined by iceoryx2 shared memory; stop at the end or on Ctrl-C with the robot in the safe state.")
     _common(p, "runs/run")
+    p.add_argument("--live", action="store_true",
+                   help="serve the live view (the thesis's screen, Fig. 7.34) on 127.0.0.1 and print its URL with the run's token; "
+                        "drag the cutter with the mouse, draw a constraint. With --live the run lasts until Ctrl-C unless --duration is given")
+    p.add_argument("--port", type=_port, default=None, metavar="N", help="the live view's port (default: any free one; only with --live)")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("sim", help="run the same scenario in lockstep on simulated time", description="Step the same interpreter, law, sensor emulation and plant in one process on simulated time; bit-reproducible for a seed.")
     _common(p, "runs/sim")

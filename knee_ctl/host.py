@@ -3,8 +3,11 @@
 It waits on the target's wake-up event (the target's clock is the master), reads the newest
 state, runs the interpreter, writes one command, and drains the full-rate telemetry. At the
 end it stops the target, collects the last telemetry and writes the run folder. It prints
-JSON progress lines on stdout for the launcher. Exit codes: 0 done, 3 shared-memory failure,
-4 target lost, 5 target refused to start (layout version), 6 the CAN bus would not open.
+JSON progress lines on stdout for the launcher. With ``--live-port`` it also serves the live
+view (knee_ctl.live) from threads of this process; the loop only leaves each cycle's state
+there and swaps in a checked constraint between two cycles. Exit codes: 0 done, 3 shared-memory failure,
+4 target lost, 5 target refused to start (layout version), 6 the CAN bus would not open,
+7 the live view could not start.
 """
 
 from __future__ import annotations
@@ -30,10 +33,16 @@ from knee_ctl.scenario import build_interpreter
 #: No wake-up for this long means the target is gone (the VMs here stall for up to ~0.1 s).
 TARGET_LOST_S = 2.0
 STARTUP_S = 10.0
+#: With the live view's threads in the process, hand the GIL back to the loop within this (s).
+LIVE_SWITCH_INTERVAL_S = 0.0005
 
 
 class TargetLost(RuntimeError):
     pass
+
+
+class LiveViewError(RuntimeError):
+    """The live view could not start (its port taken, say)."""
 
 
 class _Stop:
@@ -54,26 +63,42 @@ def _emit(**kw) -> None:
     print(json.dumps(kw), flush=True)
 
 
-def run_host(resolved: dict, prefix: str, out: Path, duration_s: float) -> dict:
+def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, live_port: int | None = None, live_token: str = "") -> dict:
     """The host's whole run: subscribe, cycle until the duration, stop the target, write the folder."""
     port = _native.HostPort(prefix)
     interp = build_interpreter(resolved)
     out.mkdir(parents=True, exist_ok=True)
     handpiece = open_handpiece(resolved, out)
+    live = None
     try:
-        return _cycle(resolved, port, interp, handpiece, out, duration_s, prefix)
+        if live_port is not None:
+            from knee_ctl.live.feed import LiveFeed
+            from knee_ctl.live.server import LiveServer
+
+            feed = LiveFeed(interp.constraint)
+            try:
+                live = LiveServer(feed, resolved, prefix, live_token, live_port, interp.arm)
+            except OSError as e:
+                raise LiveViewError(f"port {live_port} on 127.0.0.1: {e.strerror}; give another with --port, or --port 0 for any free one") from None
+            _emit(live=live.start())
+            sys.setswitchinterval(LIVE_SWITCH_INTERVAL_S)
+        return _cycle(resolved, port, interp, handpiece, out, duration_s, prefix, live.feed if live else None)
     finally:
+        if live:
+            live.stop()
+            if live.feed.history:
+                (out / "live_constraints.json").write_text(json.dumps([{"time_s": t, "points_m": p} for t, p in live.feed.history], indent=1) + "\n")
         if handpiece:
             handpiece.close()
 
 
-def _cycle(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str) -> dict:
+def _cycle(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, feed=None) -> dict:
     _emit(ready=prefix)  # subscribed: the telemetry will hold every tick from the target's first
     log = HostLog()
     stream = TelemetryStream(out)
     telemetry = _Telemetry(stream)
     try:
-        summary = _loop(resolved, port, interp, handpiece, out, duration_s, prefix, log, telemetry)
+        summary = _loop(resolved, port, interp, handpiece, out, duration_s, prefix, log, telemetry, feed)
     except BaseException:
         stream.close(remove=False)  # keep what was recorded
         raise
@@ -97,7 +122,7 @@ class _Telemetry:
         return np.vstack(self.chunks)
 
 
-def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry) -> dict:
+def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry, feed=None) -> dict:
     deadline = time.monotonic() + STARTUP_S
     row = None
     while row is None:
@@ -127,6 +152,8 @@ def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float,
             if handpiece:
                 handpiece.step_devices(state.time_s)
             t0 = time.perf_counter()
+            if feed is not None and feed.pending is not None:
+                feed.swap_pending(interp, state)  # between two cycles (live view)
             hp = handpiece.poll(state.time_s) if handpiece else None
             cmd = interp.update(state, time.monotonic(), hp)
             port.publish(cmd.to_vector())
@@ -135,6 +162,8 @@ def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float,
                 handpiece.after_command(state.time_s, state.safe, bool(cmd.flags & CMD["CUTTER"]), float(np.linalg.norm(state.force_n)))
             rec = interp.last
             log.add(state.tick, state.time_s, cmd.seq, compute, rec.zone, rec.distance_m, rec.rearm)
+            if feed is not None:
+                feed.after_cycle(row, rec.zone, rec.distance_m, compute)
             telemetry.add(port.drain())
             if state.final:
                 raise TargetLost("the target stopped on its own")
@@ -171,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", required=True, type=Path, help="resolved scenario (scenario.json)")
     ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
     ap.add_argument("--out", required=True, type=Path, help="run folder")
-    ap.add_argument("--duration", required=True, type=float, help="seconds of target time")
+    ap.add_argument("--duration", required=True, type=float, help="seconds of target time (inf: until SIGINT)")
+    ap.add_argument("--live-port", type=int, default=None, help="serve the live view on 127.0.0.1 at this port (0: any free one); token in $KNEE_LIVE_TOKEN")
     args = ap.parse_args(argv)
     _Stop.install()
     resolved = json.loads(args.config.read_text())
@@ -182,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         except OSError as e:
             print(f"knee-ctl host: warning: pinning to CPU {cpu} refused ({e.strerror})", file=sys.stderr, flush=True)
     try:
-        summary = run_host(resolved, args.prefix, args.out, args.duration)
+        summary = run_host(resolved, args.prefix, args.out, args.duration, args.live_port, os.environ.get("KNEE_LIVE_TOKEN", ""))
     except _native.DpmError as e:
         _emit(error=f"shared memory: {e}")
         return 3
@@ -192,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     except CanOpenError as e:
         _emit(error=f"CAN: {e}")
         return 6
+    except LiveViewError as e:
+        _emit(error=f"live view: {e}")
+        return 7
     except KeyboardInterrupt:
         _emit(error="interrupted before the target started")
         return 130

@@ -9,6 +9,7 @@ removes the run's shared-memory files and reports either process's failure.
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import secrets
@@ -68,13 +69,14 @@ def new_prefix() -> str:
     return f"r{os.getpid()}-{secrets.token_hex(4)}"
 
 
-def _spawn(name: str, module: str, args: list[str]) -> _Proc:
+def _spawn(name: str, module: str, args: list[str], env: dict[str, str] | None = None) -> _Proc:
     p = subprocess.Popen(
         [sys.executable, "-m", module, *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        env=None if env is None else {**os.environ, **env},
     )
     proc = _Proc(name, p)
     proc.start_readers()
@@ -96,7 +98,7 @@ def _stop(proc: _Proc, grace_s: float) -> None:
             continue
 
 
-def _await_ready(proc: _Proc, timeout_s: float = 20.0) -> None:
+def _await_ready(proc: _Proc, timeout_s: float = 20.0, on_live: Callable[[str], None] | None = None) -> None:
     deadline = time.monotonic() + timeout_s
     while True:
         try:
@@ -105,6 +107,8 @@ def _await_ready(proc: _Proc, timeout_s: float = 20.0) -> None:
             msg = None
         if msg and "ready" in msg:
             return
+        if msg and "live" in msg and on_live:
+            on_live(msg["live"])
         if msg and "error" in msg:
             raise RunError(f"{proc.name} refused to start: {msg['error']}")
         if proc.popen.poll() is not None:
@@ -113,23 +117,34 @@ def _await_ready(proc: _Proc, timeout_s: float = 20.0) -> None:
             raise RunError(f"{proc.name} did not open the shared memory within {timeout_s:.0f} s")
 
 
-def run(resolved: dict[str, Any], duration_s: float, out: Path, progress: Callable[[dict[str, Any]], None] | None = None, prefix: str | None = None) -> dict[str, Any]:
-    """Runs the scenario with real processes; returns the summary or raises RunError."""
+def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress: Callable[[dict[str, Any]], None] | None = None, prefix: str | None = None,
+        live_port: int | None = None, on_live: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Runs the scenario with real processes; returns the summary or raises RunError.
+
+    `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the host serves
+    the live view; `on_live` gets its URL, which carries the run's token."""
     stale = _native.clean_stale_runs()  # what crashed runs left in shared memory
     prefix = prefix or new_prefix()
     out.mkdir(parents=True, exist_ok=True)
     config = out / "scenario.json"
     config.write_text(json.dumps(resolved, indent=1))
-    host = _spawn("host", "knee_ctl.host", ["--config", str(config), "--prefix", prefix, "--out", str(out), "--duration", str(duration_s)])
+    host_args = ["--config", str(config), "--prefix", prefix, "--out", str(out), "--duration", str(duration_s if duration_s is not None else math.inf)]
+    env = None
+    if live_port is not None:
+        host_args += ["--live-port", str(live_port)]
+        # Through the environment, not the command line (which every user can read in ps).
+        env = {"KNEE_LIVE_TOKEN": secrets.token_urlsafe(18)}
+    host = _spawn("host", "knee_ctl.host", host_args, env)
     target: _Proc | None = None
     summary = None
     error = None
     interrupted = False
     try:
         # The host subscribes first, so the telemetry holds every tick from the target's first.
-        _await_ready(host)
+        _await_ready(host, on_live=on_live)
         # The target stops itself well after the host should have stopped it.
-        target = _spawn("target", "knee_ctl.target", ["--config", str(config), "--prefix", prefix, "--max-s", str(duration_s + 30.0)])
+        limit = [] if duration_s is None else ["--max-s", str(duration_s + 30.0)]
+        target = _spawn("target", "knee_ctl.target", ["--config", str(config), "--prefix", prefix, *limit])
         _await_ready(target)
         while True:
             try:
@@ -191,6 +206,8 @@ def run(resolved: dict[str, Any], duration_s: float, out: Path, progress: Callab
         timing = report.get("timing_us") or {}
         summary["target_timing_us"] = {k: {f: v for f, v in d.items() if f != "buckets"} for k, d in timing.items()}
         summary["realtime"] = report.get("realtime")
+        if report.get("hands", {}).get("accepted") or report.get("hands", {}).get("rejected"):
+            summary["hand_samples"] = report["hands"]  # the simulated operator's (live view)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 

@@ -52,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"knee-ctl target: warning: {w}", file=sys.stderr, flush=True)
     s = StateView(report["final_state"])
     print(json.dumps({"final_tick": s.tick, "safe_cause": s.safe_cause, "overruns": report["overruns"],
+                      "hands": {"accepted": report["hands_accepted"], "rejected": report["hands_rejected"]},
                       "timing_us": report["timing"], "realtime": report["realtime"]}), flush=True)
     return 0
 

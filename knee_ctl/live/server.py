@@ -1,0 +1,366 @@
+"""The live view's HTTP server: the standard library's ThreadingHTTPServer in threads of the
+host process, bound to 127.0.0.1 only.
+
+Threads: the server (one more per connection), the frame builder (reads the host loop's
+newest cycle at FRAME_HZ, builds one JSON frame for every page) and the hand relay (owns the
+`hand` publisher: iceoryx2 ports belong to one thread). The host loop never waits on any of
+them.
+
+GET  /                 the page (index.html, live.js, live.css)
+GET  /api/config       fixed facts of the run (monitor region, z-range, hand model)
+GET  /api/constraint   the constraint in force: zone boundaries at the cutter's height
+GET  /api/cut          every point of the cut region so far
+GET  /api/stream       Server-Sent Events, one frame per 1/FRAME_HZ s
+POST /api/hand         {"x_m", "y_m", ["z_m"], "on_handle"}: the mouse's hand (eq. 5.49's X_E2)
+POST /api/constraint   {"points_m": [[x, y], ...]}: a new closed constraint
+A POST needs the run's token in the X-Knee-Token header (else 403).
+"""
+
+from __future__ import annotations
+
+import hmac
+import json
+import math
+import threading
+import time
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from importlib import resources
+
+import numpy as np
+
+from knee_ctl import _native
+from knee_ctl.command import COL, STATE, StateView
+from knee_ctl.live.drawn import DrawError, build_drawn, parse_points
+from knee_ctl.live.feed import LiveFeed, SwapRequest
+from knee_ctl.live.outline import zone_outlines
+
+FRAME_HZ = 50.0
+#: A held hand that hears nothing from its page for this long lets go (a closed tab).
+HAND_TIMEOUT_S = 1.0
+#: The cut region keeps a point each time the cutter has moved this far with the spindle on, m.
+CUT_STEP_M = 0.25e-3
+CUT_MAX_POINTS = 50_000
+#: The hand's anchor must lie within this distance of the robot's base (the target's own box).
+HAND_BOX_M = 0.5
+STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
+          "/live.js": ("live.js", "text/javascript; charset=utf-8"), "/live.css": ("live.css", "text/css; charset=utf-8")}
+MAX_BODY = 64 * 1024
+
+
+class _Frames:
+    """The frame builder: the newest cycle → one JSON frame, and the cut region."""
+
+    def __init__(self, feed: LiveFeed, arm, hand):
+        self.feed, self.arm, self.hand = feed, arm, hand
+        self.cut: list[list[float]] = []
+        self.frame: bytes | None = None
+        self.seq = 0
+        self.ready = threading.Condition()
+        self._last_cycle = -1
+        self._prev_frame_cut = 0
+
+    def build(self) -> None:
+        c = self.feed.cycle
+        if c is None or c[4] == self._last_cycle:
+            return
+        row, zone, distance_m, compute_s, n = c
+        self._last_cycle = n
+        s = StateView(row)
+        x = [float(v) for v in self.arm.forward(s.q)]
+        if s.flags & STATE["CUTTER_ON"] and len(self.cut) < CUT_MAX_POINTS:
+            if not self.cut or math.dist(self.cut[-1], x) >= CUT_STEP_M:
+                self.cut.append([round(v, 6) for v in x])
+        ring = self.feed.compute_s[: min(self.feed.cycles, len(self.feed.compute_s))]
+        anchor, on = self.hand.shown()
+        frame = {
+            "t": round(s.time_s, 4),
+            "x_m": x,
+            "zone": zone,
+            "distance_m": distance_m,
+            "force_n": [round(float(v), 3) for v in s.force_n],
+            "safe": s.safe,
+            "safe_cause": s.safe_cause,
+            "cutter_on": bool(s.flags & STATE["CUTTER_ON"]),
+            "hand": {"anchor_m": anchor, "on_handle": on},
+            "timing_us": {
+                "host_compute": round(compute_s * 1e6, 1),
+                "host_compute_p99": round(float(np.percentile(ring, 99)) * 1e6, 1) if len(ring) else None,
+                "tick_period": round(float(row[COL["period_s"]]) * 1e6, 1),
+                "tick_lateness": round(float(row[COL["lateness_s"]]) * 1e6, 1),
+                "tick_compute": round(float(row[COL["compute_s"]]) * 1e6, 1),
+                "overruns": int(row[COL["overruns"]]),
+            },
+            "constraint_version": self.feed.constraint_version,
+            "cut_start": self._prev_frame_cut,
+            "cut": self.cut[self._prev_frame_cut :],
+        }
+        self._prev_frame_cut = len(self.cut)
+        data = json.dumps(frame, separators=(",", ":")).encode()
+        with self.ready:
+            self.frame, self.seq = data, self.seq + 1
+            self.ready.notify_all()
+
+    def wait_next(self, seen: int, timeout_s: float) -> tuple[int, bytes | None]:
+        with self.ready:
+            self.ready.wait_for(lambda: self.seq != seen, timeout=timeout_s)
+            return self.seq, self.frame
+
+
+class _HandRelay:
+    """Owns the `hand` publisher; the HTTP threads leave the newest hand here."""
+
+    def __init__(self, prefix: str):
+        self.prefix = prefix
+        self.wanted: tuple[list[float], bool, float] | None = None
+        self.sent: tuple[list[float], bool] = ([math.nan] * 3, False)
+        self.wake = threading.Event()
+        self.stopping = False
+        self.error: str | None = None
+
+    def request(self, anchor: list[float], on: bool) -> None:
+        self.wanted = (anchor, on, time.monotonic())
+        self.wake.set()
+
+    def shown(self) -> tuple[list[float] | None, bool]:
+        a, on = self.sent
+        return (None if math.isnan(a[0]) else a), on
+
+    def run(self) -> None:
+        try:
+            port = _native.HandPort(self.prefix, "knee-live-hand")
+        except _native.DpmError as e:
+            self.error = str(e)
+            return
+        last = None
+        while not self.stopping:
+            self.wake.wait(0.1)
+            self.wake.clear()
+            w = self.wanted
+            if w is None:
+                continue
+            anchor, on, when = w
+            if on and time.monotonic() - when > HAND_TIMEOUT_S:
+                on = False  # the page went quiet mid-drag: the hand lets go
+            if (anchor, on) != last:
+                port.publish(anchor, on)
+                last = (anchor, on)
+                self.sent = (anchor, on)
+        if last and last[1]:
+            port.publish(last[0], False)
+
+
+class LiveServer:
+    """The live view of one run. `start()` returns the URL (with the token)."""
+
+    def __init__(self, feed: LiveFeed, resolved: dict, prefix: str, token: str, port: int, arm):
+        if not token:
+            raise ValueError("live view: the token must not be empty")
+        self.feed, self.resolved, self.token, self.arm = feed, resolved, token, arm
+        self.region = resolved["target"]["monitor"]["region"]
+        self.hand = _HandRelay(prefix)
+        self.frames = _Frames(feed, arm, self.hand)
+        self.static = {p: (resources.files("knee_ctl.live").joinpath("static", f).read_bytes(), t) for p, (f, t) in STATIC.items()}
+        self.draw_lock = threading.Lock()
+        self.stopping = False
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", port), _handler(self))
+        self.httpd.daemon_threads = True
+        self.port = self.httpd.server_address[1]
+        self.threads: list[threading.Thread] = []
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}/?token={self.token}"
+
+    def start(self) -> str:
+        for name, fn in (("live-http", self.httpd.serve_forever), ("live-frames", self._frame_loop), ("live-hand", self.hand.run)):
+            t = threading.Thread(target=fn, name=name, daemon=True)
+            t.start()
+            self.threads.append(t)
+        return self.url
+
+    def stop(self) -> None:
+        self.stopping = True
+        self.hand.stopping = True
+        self.hand.wake.set()
+        self.httpd.shutdown()
+        self.httpd.server_close()
+        for t in self.threads:
+            t.join(timeout=2.0)
+
+    def _frame_loop(self) -> None:
+        period = 1.0 / FRAME_HZ
+        next_t = time.monotonic()
+        while not self.stopping:
+            self.frames.build()
+            next_t += period
+            time.sleep(max(0.0, next_t - time.monotonic()))
+
+    # What the handlers answer.
+
+    def config(self) -> dict:
+        c = self.feed.constraint
+        hand = self.resolved["hand"]
+        return {
+            "monitor_region": self.region,
+            "z_range_m": [c.z_low, c.z_high],
+            "zone2_width_m": c.zone2_width_m,
+            "hand": hand,
+            "ts1_s": self.resolved["rates"]["ts1_s"],
+            "ts2_s": self.resolved["rates"]["ts2_s"],
+            "frame_hz": FRAME_HZ,
+            "reach_m": [abs(self.arm.l1_m - self.arm.l2_m), self.arm.l1_m + self.arm.l2_m],
+        }
+
+    def constraint(self) -> dict:
+        c = self.feed.constraint
+        cyc = self.feed.cycle
+        z = float(cyc[0][COL["q2"]]) if cyc is not None else 0.5 * (c.z_low + c.z_high)
+        return {
+            "version": self.feed.constraint_version,
+            "z_m": z,
+            "centre_m": list(c.centre),
+            "z_range_m": [c.z_low, c.z_high],
+            "outlines": [{"label": label, "points_m": np.round(np.asarray(p), 7).tolist()} for label, p in zone_outlines(c, z)],
+        }
+
+    def cutter_m(self) -> list[float] | None:
+        cyc = self.feed.cycle
+        return None if cyc is None else [float(v) for v in self.arm.forward(StateView(cyc[0]).q)]
+
+    def set_hand(self, body: dict) -> tuple[int, dict]:
+        on = body.get("on_handle")
+        if not isinstance(on, bool):
+            return 400, {"error": "on_handle: give true (the hand holds the handle) or false"}
+        x = self.cutter_m()
+        anchor = []
+        for i, key in enumerate(("x_m", "y_m", "z_m")):
+            v = body.get(key)
+            if v is None and key == "z_m":
+                if x is None:
+                    return 409, {"error": "z_m: no state from the target yet; give it"}
+                v = x[2]  # the hand stays at the cutter's depth
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                return 400, {"error": f"{key}: give a finite number of metres"}
+            if abs(v) > HAND_BOX_M:
+                return 400, {"error": f"{key} = {v}: the hand must be within {HAND_BOX_M} m of the robot's base"}
+            anchor.append(float(v))
+        if self.hand.error:
+            return 503, {"error": f"hand service: {self.hand.error}"}
+        self.hand.request(anchor, on)
+        return 200, {"ok": True}
+
+    def set_constraint(self, body: dict) -> tuple[int, dict]:
+        try:
+            points = parse_points(body.get("points_m"))
+        except DrawError as e:
+            return 400, {"error": str(e)}
+        x = self.cutter_m()
+        if x is None:
+            return 409, {"error": "no state from the target yet; try again in a moment"}
+        if not self.draw_lock.acquire(blocking=False):
+            return 409, {"error": "another constraint is being applied; try again"}
+        try:
+            try:
+                volume = build_drawn(points, self.feed.constraint, self.region, self.arm, x)
+            except DrawError as e:
+                return 422, {"error": str(e)}
+            req = SwapRequest(volume, points.tolist())
+            self.feed.pending = req
+            if not req.done.wait(2.0):
+                self.feed.pending = None
+                return 503, {"error": "the host loop did not take the constraint within 2 s (is the run still going?)"}
+            return (200, {"ok": True, "message": req.message, "version": self.feed.constraint_version}) if req.ok else (422, {"error": req.message})
+        finally:
+            self.draw_lock.release()
+
+
+def _handler(live: LiveServer):
+    class Handler(BaseHTTPRequestHandler):
+        server_version = "knee-ctl-live"
+        protocol_version = "HTTP/1.1"
+
+        def log_message(self, format, *args):  # the terminal belongs to the progress display
+            pass
+
+        def _host_ok(self) -> bool:
+            # DNS rebinding: a page from elsewhere that resolves to 127.0.0.1 carries its own Host.
+            host = self.headers.get("Host", "")
+            return host in (f"127.0.0.1:{live.port}", f"localhost:{live.port}")
+
+        def _send(self, code: int, body: bytes, ctype: str) -> None:
+            self.send_response(code)
+            self.send_header("Content-Type", ctype)
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Cache-Control", "no-store")
+            self.send_header("X-Content-Type-Options", "nosniff")
+            self.end_headers()
+            self.wfile.write(body)
+
+        def _json(self, code: int, obj) -> None:
+            self._send(code, json.dumps(obj).encode(), "application/json")
+
+        def do_GET(self):
+            if not self._host_ok():
+                return self._json(403, {"error": "Host header: open the page at 127.0.0.1 or localhost"})
+            path = self.path.split("?", 1)[0]
+            if path in live.static:
+                body, ctype = live.static[path]
+                return self._send(200, body, ctype)
+            if path == "/api/config":
+                return self._json(200, live.config())
+            if path == "/api/constraint":
+                return self._json(200, live.constraint())
+            if path == "/api/cut":
+                return self._json(200, {"cut": list(live.frames.cut)})
+            if path == "/api/stream":
+                return self._stream()
+            return self._json(404, {"error": f"{path}: no such page"})
+
+        def _stream(self) -> None:
+            self.send_response(200)
+            self.send_header("Content-Type", "text/event-stream")
+            self.send_header("Cache-Control", "no-store")
+            self.send_header("Connection", "close")
+            self.end_headers()
+            self.close_connection = True
+            seen = -1
+            try:
+                while not live.stopping:
+                    seen, frame = live.frames.wait_next(seen, 1.0)
+                    if frame is None:
+                        self.wfile.write(b": waiting for the target\n\n")
+                    else:
+                        self.wfile.write(b"data: " + frame + b"\n\n")
+                    self.wfile.flush()
+            except (BrokenPipeError, ConnectionResetError, OSError):
+                return
+
+        def do_POST(self):
+            if not self._host_ok():
+                return self._json(403, {"error": "Host header: open the page at 127.0.0.1 or localhost"})
+            token = self.headers.get("X-Knee-Token", "")
+            if not hmac.compare_digest(token.encode(), live.token.encode()):
+                return self._json(403, {"error": "X-Knee-Token: missing or wrong; use the URL with ?token= printed by knee-ctl run --live"})
+            if not self.headers.get("Content-Type", "").startswith("application/json"):
+                return self._json(415, {"error": "Content-Type: send application/json"})
+            try:
+                n = int(self.headers.get("Content-Length", "0"))
+            except ValueError:
+                n = -1
+            if not 0 < n <= MAX_BODY:
+                return self._json(400, {"error": f"Content-Length: give a JSON body of 1 to {MAX_BODY} bytes"})
+            try:
+                body = json.loads(self.rfile.read(n))
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                return self._json(400, {"error": "body: not valid JSON"})
+            if not isinstance(body, dict):
+                return self._json(400, {"error": "body: give a JSON object"})
+            path = self.path.split("?", 1)[0]
+            if path == "/api/hand":
+                return self._json(*live.set_hand(body))
+            if path == "/api/constraint":
+                return self._json(*live.set_constraint(body))
+            return self._json(404, {"error": f"{path}: no such action"})
+
+    return Handler

@@ -225,6 +225,10 @@ function render() {
   ctx.beginPath(); ctx.moveTo(x[0], x[1]); ctx.lineTo(fx, fy); ctx.strokeStyle = "#b0127a"; ctx.lineWidth = 2.5; ctx.stroke();
   ctx.beginPath(); ctx.arc(x[0], x[1], 6, 0, 2 * Math.PI); ctx.fillStyle = frame.safe ? "#a3261a" : "#111"; ctx.fill();
   view.dataset.cutterPx = `${x[0].toFixed(1)},${x[1].toFixed(1)}`;
+  ctx.fillStyle = "#1d2327"; ctx.font = "13px system-ui, sans-serif";
+  ctx.fillText(`slice at z = ${(frame.x_m[2] * 1e3).toFixed(2)} mm · zone I green, II yellow, III red · dashed: position monitor`, 8, 18);
+  ctx.fillText("10 mm", 8, view.height - 12);
+  ctx.fillRect(8, view.height - 8, 10e-3 * mapping.pxPerM, 3);
   panels(frame);
   renderDepth(frame);
 }

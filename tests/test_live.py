@@ -110,6 +110,14 @@ def test_drag_the_cutter_and_draw_a_constraint_in_a_browser(tmp_path):
         wait = WebDriverWait(drv, 15, poll_frequency=0.05)
         canvas = drv.find_element(By.ID, "view")
         wait.until(lambda d: d.find_element(By.ID, "safe").text == "armed")
+        # At least 30 frames a second reach the page (the server sends 50).
+        def fps(d):
+            try:
+                return float(d.find_element(By.ID, "t-fps").text.split()[0])
+            except (ValueError, IndexError):
+                return 0.0
+
+        wait.until(lambda d: fps(d) >= 30)
         px_per_m = float(canvas.get_attribute("data-px-per-m"))
         w, h = canvas.size["width"], canvas.size["height"]
 

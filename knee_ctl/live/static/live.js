@@ -18,6 +18,7 @@ let frame = null;           // the newest frame
 let cut = [];               // the cut region's points [x, y, z] (m)
 let loadingConstraint = false;
 let framesSeen = 0, fps = 0, fpsSince = performance.now();
+let dirty = true;           // redraw only when something changed (a frame, a click, a reply)
 
 // View: metres <-> canvas pixels, about the position monitor's centre (y up on screen).
 const mapping = { cx: 0, cy: 0, pxPerM: 1 };
@@ -57,15 +58,17 @@ async function post(path, body) {
 async function loadConstraint() {
   if (loadingConstraint) return;
   loadingConstraint = true;
-  try { constraint = await getJson("/api/constraint"); } finally { loadingConstraint = false; }
+  try { constraint = await getJson("/api/constraint"); } finally { loadingConstraint = false; dirty = true; }
 }
 
 async function loadCut() {
   cut = (await getJson("/api/cut")).cut;
+  dirty = true;
 }
 
 function onFrame(f) {
   frame = f;
+  dirty = true;
   framesSeen += 1;
   if (constraint && f.constraint_version !== constraint.version) loadConstraint();
   if (f.cut_start > cut.length) {
@@ -107,7 +110,7 @@ function pointerPx(e) {
 view.addEventListener("pointerdown", (e) => {
   if (!frame || !config) return;
   const p = pointerPx(e);
-  if (draw.active) { draw.points.push(toM(p[0], p[1])); updateDrawButtons(); return; }
+  if (draw.active) { draw.points.push(toM(p[0], p[1])); updateDrawButtons(); dirty = true; return; }
   const c = toPx(frame.x_m[0], frame.x_m[1]);
   if (Math.hypot(p[0] - c[0], p[1] - c[1]) > GRAB_PX) { message("grab the cutter (the black disc) to drag it", ""); return; }
   view.setPointerCapture(e.pointerId);
@@ -140,6 +143,7 @@ window.addEventListener("blur", release);
 
 const draw = { active: false, points: [] };
 function updateDrawButtons() {
+  dirty = true;
   $("apply").disabled = !draw.active || draw.points.length < 4;
   $("cancel").disabled = !draw.active;
   $("draw").disabled = draw.active;
@@ -185,7 +189,8 @@ function render() {
   requestAnimationFrame(render);
   const now = performance.now();
   if (now - fpsSince >= 1000) { fps = framesSeen * 1000 / (now - fpsSince); framesSeen = 0; fpsSince = now; }
-  if (!config) return;
+  if (!config || !dirty) return;
+  dirty = false;
   ctx.fillStyle = css("--zone3");
   ctx.fillRect(0, 0, view.width, view.height);
   if (constraint) {

@@ -106,7 +106,8 @@ def cmd_run(args) -> int:
     from knee_ctl.scenario import with_spring_hand
 
     if args.port is not None and not args.live:
-        raise ScenarioError("--port: only with --live (the live view's port)")
+        error("knee-ctl run", "--port: only with --live (it is the live view's port); add --live or drop --port")
+        return 2
     resolved = _load(args)
     if args.live:
         resolved, note = with_spring_hand(resolved)

@@ -69,14 +69,22 @@ def new_prefix() -> str:
     return f"r{os.getpid()}-{secrets.token_hex(4)}"
 
 
+def _child_env(extra: dict[str, str] | None) -> dict[str, str]:
+    """The children import the launcher's own knee_ctl, whatever the working directory holds
+    (`python -m` would otherwise put the cwd, perhaps another checkout, first)."""
+    root = str(Path(__file__).resolve().parent.parent)
+    path = os.environ.get("PYTHONPATH")
+    return {**os.environ, **(extra or {}), "PYTHONPATH": root if not path else root + os.pathsep + path}
+
+
 def _spawn(name: str, module: str, args: list[str], env: dict[str, str] | None = None) -> _Proc:
     p = subprocess.Popen(
-        [sys.executable, "-m", module, *args],
+        [sys.executable, "-P", "-m", module, *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
-        env=None if env is None else {**os.environ, **env},
+        env=_child_env(env),
     )
     proc = _Proc(name, p)
     proc.start_readers()

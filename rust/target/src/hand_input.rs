@@ -118,6 +118,15 @@ mod tests {
     }
 
     #[test]
+    fn the_sample_layout_is_the_documented_one() {
+        // docs/live_view.md: u32 layout_version @0, u32 on_handle @4, u64 seq @8, f64[3] anchor_m @16.
+        assert_eq!(core::mem::size_of::<HandInput>(), 40);
+        assert_eq!(core::mem::offset_of!(HandInput, on_handle), 4);
+        assert_eq!(core::mem::offset_of!(HandInput, seq), 8);
+        assert_eq!(core::mem::offset_of!(HandInput, anchor_m), 16);
+    }
+
+    #[test]
     fn invalid_hands_never_reach_the_rig() {
         let mut intake = HandIntake::default();
         let mut rig = Recorder::default();

@@ -87,7 +87,7 @@ def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, live_por
         if live:
             live.stop()
             if live.feed.history:
-                (out / "live_constraints.json").write_text(json.dumps([{"time_s": t, "points_m": p} for t, p in live.feed.history], indent=1) + "\n")
+                (out / "live_constraints.json").write_text(json.dumps([{"time_s": t, "points_m": p} for t, p, _ in live.feed.history], indent=1) + "\n")
         if handpiece:
             handpiece.close()
 
@@ -191,6 +191,12 @@ def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float,
     tel = telemetry.rows()
     host = log.array()
     summary = summarize("run", resolved, tel, host, interp.constraint, interp.arm, {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix})
+    if feed is not None and feed.history:
+        from knee_ctl.live.feed import max_penetration_m
+
+        # Drawn in the live view: each tick against the constraint then in force.
+        summary["max_penetration_mm"] = round(max_penetration_m(tel, interp.arm, feed) * 1e3, 4)
+        summary["live_constraints"] = len(feed.history)
     write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)
     return summary
 

@@ -196,7 +196,8 @@ def test_drag_the_cutter_and_draw_a_constraint_in_a_browser(tmp_path):
     assert np.max(x) - x[0] > 8e-3, "the telemetry should show the cutter moved over 8 mm in +x"
     drawn = json.loads((out / "live_constraints.json").read_text())
     assert len(drawn) == 1 and len(drawn[0]["points_m"]) == 6
-    assert summary["max_penetration_mm"] < 1.0
+    assert summary["live_constraints"] == 1
+    assert summary["max_penetration_mm"] < 1.0, "measured against the constraint in force at each tick"
 
 
 def test_a_drawn_constraint_is_checked_before_the_host_may_use_it(default_resolved):

@@ -34,10 +34,11 @@ class LiveFeed:
         self.cycle = None
         self.compute_s = np.zeros(COMPUTE_RING)
         self.cycles = 0
+        self.initial = constraint
         self.constraint = constraint
         self.constraint_version = 0
-        #: Constraints swapped in: (target time s, control points m).
-        self.history: list[tuple[float, list]] = []
+        #: Constraints swapped in: (target time s, control points m, the volume).
+        self.history: list[tuple[float, list, object]] = []
         self.pending: SwapRequest | None = None
 
     # The host loop's side.
@@ -63,6 +64,24 @@ class LiveFeed:
             interp.constraint = req.volume
             self.constraint = req.volume
             self.constraint_version += 1
-            self.history.append((state.time_s, req.points_m))
+            self.history.append((state.time_s, req.points_m, req.volume))
             req.ok, req.message = True, f"new constraint in force from t = {state.time_s:.3f} s"
         req.done.set()
+
+
+def max_penetration_m(tel: np.ndarray, arm, feed: LiveFeed) -> float:
+    """The deepest penetration of a run whose constraint changed: each tick against the
+    constraint in force at its time (the summary's own figure uses the last one alone)."""
+    from knee_ctl.command import COL
+
+    t = tel[:, COL["time_s"]]
+    xyz = arm.forward_many(tel[:, COL["q0"] : COL["q0"] + 3])
+    starts = [-np.inf] + [h[0] for h in feed.history]
+    ends = starts[1:] + [np.inf]
+    volumes = [feed.initial] + [h[2] for h in feed.history]
+    worst = 0.0
+    for a, b, v in zip(starts, ends, volumes):
+        m = (t >= a) & (t < b)
+        if np.any(m):
+            worst = max(worst, float(np.max(v.penetration_many(xyz[m]))))
+    return worst

@@ -143,11 +143,18 @@ class _HandRelay:
             if on and time.monotonic() - when > HAND_TIMEOUT_S:
                 on = False  # the page went quiet mid-drag: the hand lets go
             if (anchor, on) != last:
-                port.publish(anchor, on)
+                try:
+                    port.publish(anchor, on)
+                except _native.DpmError as e:
+                    self.error = str(e)  # the page is told on its next hand request
+                    return
                 last = (anchor, on)
                 self.sent = (anchor, on)
         if last and last[1]:
-            port.publish(last[0], False)
+            try:
+                port.publish(last[0], False)
+            except _native.DpmError:
+                pass  # the run is ending: the target is going away with it
 
 
 class LiveServer:

@@ -358,7 +358,8 @@ impl Target {
     /// Asks for real-time service (each refusal becomes a warning in the result), then runs
     /// until the host stops it, SIGINT/SIGTERM, or `max_ticks`. Returns a dict: `final_state`
     /// (a STATE_COLUMNS row), `timing` (µs distributions of lateness, period and compute),
-    /// `overruns` and `realtime` (what was granted, with warnings).
+    /// `overruns`, `hands_accepted` and `hands_rejected` (the simulated operator's hand
+    /// samples over the `hand` service) and `realtime` (what was granted, with warnings).
     #[pyo3(signature = (spin_us=50.0, max_ticks=None, fifo_priority=None, cpu=None, lock_memory=false))]
     fn run<'py>(&mut self, py: Python<'py>, spin_us: f64, max_ticks: Option<u64>, fifo_priority: Option<i32>, cpu: Option<usize>, lock_memory: bool) -> PyResult<Bound<'py, PyDict>> {
         realtime::install_stop_signals();

@@ -1,0 +1,117 @@
+"""The live view's server without a browser: the host loop's part played by a lockstep loop
+(the same interpreter and feed), the server's guards and the constraint swap between cycles."""
+
+import http.client
+import json
+import math
+import os
+import threading
+import time
+import urllib.request
+
+import numpy as np
+import pytest
+
+from knee_ctl import _native
+from knee_ctl.command import StateView
+from knee_ctl.live.feed import LiveFeed
+from knee_ctl.live.server import LiveServer
+from knee_ctl.scenario import build_interpreter, native_args, with_spring_hand
+
+TOKEN = "test-token"
+
+
+@pytest.fixture
+def live(default_resolved):
+    r, _ = with_spring_hand(default_resolved)
+    interp = build_interpreter(r)
+    feed = LiveFeed(interp.constraint)
+    prefix = f"lv{os.getpid()}"
+    server = LiveServer(feed, r, prefix, TOKEN, 0, interp.arm)
+    server.start()
+    stop = threading.Event()
+
+    def host_loop():  # the host's cycle, on simulated time (a Lockstep stays in its thread)
+        sim = _native.Lockstep(*native_args(r), r["rates"]["host_delay_ticks"])
+        while not stop.is_set():
+            row = sim.state()
+            state = StateView(row)
+            if feed.pending is not None:
+                feed.swap_pending(interp, state)
+            cmd = interp.update(state, state.time_s)
+            sim.step(cmd.to_vector())
+            feed.after_cycle(row, interp.last.zone, interp.last.distance_m, 0.0)
+            time.sleep(0.002)
+
+    t = threading.Thread(target=host_loop, daemon=True)
+    t.start()
+    yield server, feed, interp, r
+    stop.set()
+    t.join(5)
+    server.stop()
+    _native.remove_run_files(prefix)
+
+
+def _request(server, method, path, body=None, token=TOKEN, host=None):
+    conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=5)
+    headers = {"Content-Type": "application/json"}
+    if token:
+        headers["X-Knee-Token"] = token
+    if host:
+        headers["Host"] = host
+    conn.request(method, path, body=None if body is None else json.dumps(body), headers=headers)
+    r = conn.getresponse()
+    data = r.read()
+    conn.close()
+    return r.status, data
+
+
+def _first_frame(server):
+    with urllib.request.urlopen(f"http://127.0.0.1:{server.port}/api/stream", timeout=5) as s:
+        for line in s:
+            if line.startswith(b"data: "):
+                return json.loads(line[6:])
+
+
+def test_the_page_and_its_frames_are_served(live):
+    server, feed, interp, r = live
+    code, page = _request(server, "GET", "/")
+    assert code == 200 and b"live.js" in page
+    f = _first_frame(server)
+    assert f["zone"] == 1 and len(f["x_m"]) == 3 and f["timing_us"]["tick_period"] > 0
+    c = json.loads(_request(server, "GET", "/api/constraint")[1])
+    assert [o["label"] for o in c["outlines"]] == ["zone I/II", "zone II/III"]
+    outer = np.array(c["outlines"][1]["points_m"])
+    assert np.allclose(np.hypot(*(outer - c["centre_m"]).T), 0.02, atol=1e-5)  # the 20 mm circle
+
+
+def test_actions_need_the_token_and_the_local_host(live):
+    server, feed, interp, r = live
+    hand = {"x_m": 0.14, "y_m": 0.157, "on_handle": True}
+    assert _request(server, "POST", "/api/hand", hand, token=None)[0] == 403
+    assert _request(server, "POST", "/api/hand", hand, token="nope")[0] == 403
+    assert _request(server, "POST", "/api/hand", hand, host=f"evil.example:{server.port}")[0] == 403
+    assert _request(server, "GET", "/api/config", host="evil.example")[0] == 403
+    code, body = _request(server, "POST", "/api/hand", {"x_m": 0.14, "y_m": 0.157, "on_handle": "yes"})
+    assert code == 400 and b"on_handle" in body
+    code, body = _request(server, "POST", "/api/hand", {"x_m": 3.0, "y_m": 0.157, "on_handle": True})
+    assert code == 400 and b"x_m" in body
+    assert _request(server, "POST", "/api/hand", hand)[0] == 200
+
+
+def test_a_drawn_constraint_is_swapped_in_between_cycles_or_refused(live):
+    server, feed, interp, r = live
+    _first_frame(server)
+    cx, cy = r["constraint"]["centre_m"]
+    hexagon = [[cx + 0.016 * math.cos(a), cy + 0.016 * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 6, endpoint=False)]
+    before = interp.constraint
+    code, body = _request(server, "POST", "/api/constraint", {"points_m": hexagon})
+    assert code == 200, body
+    assert interp.constraint is not before and feed.constraint_version == 1
+    assert json.loads(_request(server, "GET", "/api/constraint")[1])["version"] == 1
+    # Beyond the target's position-monitor region (fixed for the run).
+    code, body = _request(server, "POST", "/api/constraint", {"points_m": [[x + 0.02, y] for x, y in hexagon]})
+    assert code == 422 and b"monitor" in body
+    code, body = _request(server, "POST", "/api/constraint", {"points_m": hexagon[:3]})
+    assert code == 400 and b"at least 4" in body
+    assert feed.constraint_version == 1 and len(feed.history) == 1

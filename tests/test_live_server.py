@@ -80,8 +80,8 @@ def test_the_page_and_its_frames_are_served(live):
     f = _first_frame(server)
     assert f["zone"] == 1 and len(f["x_m"]) == 3 and f["timing_us"]["tick_period"] > 0
     c = json.loads(_request(server, "GET", "/api/constraint")[1])
-    assert [o["label"] for o in c["outlines"]] == ["zone I/II", "zone II/III"]
-    outer = np.array(c["outlines"][1]["points_m"])
+    assert sorted(o["label"] for o in c["outlines"]) == ["zone I/II", "zone II/III"]
+    outer = np.array(next(o["points_m"] for o in c["outlines"] if o["label"] == "zone II/III"))
     assert np.allclose(np.hypot(*(outer - c["centre_m"]).T), 0.02, atol=1e-5)  # the 20 mm circle
 
 

@@ -183,6 +183,15 @@ function polygon(points, close) {
   if (close) ctx.closePath();
 }
 
+function zoneFill(label, fill, stroke, width) {
+  const curves = constraint.outlines.filter((o) => o.label === label);
+  if (!curves.length) return;
+  ctx.beginPath();
+  curves.forEach((o) => o.points_m.forEach((p, i) => { const q = toPx(p[0], p[1]); if (i === 0) ctx.moveTo(q[0], q[1]); else ctx.lineTo(q[0], q[1]); }));
+  ctx.fillStyle = fill; ctx.fill("evenodd");
+  ctx.strokeStyle = stroke; ctx.lineWidth = width; ctx.stroke();
+}
+
 function css(name) { return getComputedStyle(document.documentElement).getPropertyValue(name).trim(); }
 
 function render() {
@@ -194,11 +203,10 @@ function render() {
   ctx.fillStyle = css("--zone3");
   ctx.fillRect(0, 0, view.width, view.height);
   if (constraint) {
-    const outer = constraint.outlines.find((o) => o.label === "zone II/III") || constraint.outlines[constraint.outlines.length - 1];
-    const inner = constraint.outlines.find((o) => o.label === "zone I/II");
-    polygon(outer.points_m, true); ctx.fillStyle = css("--zone2"); ctx.fill();
-    ctx.strokeStyle = "#8a3b12"; ctx.lineWidth = 2; ctx.stroke();
-    if (inner) { polygon(inner.points_m, true); ctx.fillStyle = css("--zone1"); ctx.fill(); ctx.strokeStyle = "#5b7f3a"; ctx.lineWidth = 1; ctx.stroke(); }
+    // A slice may have several curves per boundary (a dome's ring, a kidney's notch): fill
+    // each boundary's curves together by the even-odd rule, so holes stay holes.
+    zoneFill("zone II/III", css("--zone2"), "#8a3b12", 2);
+    zoneFill("zone I/II", css("--zone1"), "#5b7f3a", 1);
   }
   // The position monitor's region (the target's own check; fixed for the run).
   const r = config.monitor_region;

@@ -372,6 +372,13 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
 
     constraint, volume, radius = _constraint(top.table("constraint"), start, arm)
     centre = tuple(constraint["centre_m"])
+    at_start = volume.query(*start)
+    if at_start.zone == 3:
+        # The first cycle would pull the cutter onto the boundary: a jump.
+        raise ScenarioError(
+            f"constraint: the cutter's start ({start[0] * 1e3:.1f}, {start[1] * 1e3:.1f}, {start[2] * 1e3:.1f}) mm is in zone III, "
+            f"{-at_start.distance_m * 1e3:.2f} mm past the boundary; move the constraint (centre_mm, points_mm) so that the start is inside it"
+        )
 
     io = rig["io"]
     per_unit = np.array(io["effort_per_volt"]) / UNITS_PER_VOLT  # effort per controller unit
@@ -413,19 +420,20 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
             force_saturation_n=st.num("force_saturation", 15.0 / force_scale, positive=True) * force_scale,
             normal_feedforward=st.flag("normal_feedforward", True),
         )
+        if strategy["force_saturation_n"] <= strategy["force_dead_zone_n"]:
+            raise ScenarioError("strategy.force_saturation: must be above strategy.force_dead_zone (Fig. 7.20)")
     # Eq. 5.32's decoupling feed-forward (M*θ̈_d + h* + f* + c*), from the host's model of the rig
     # (knee_ctl.dynamics); always on for "damping-decoupled", optional for the others (Fig. 6.14).
     strategy.update(
         decoupling=st.flag("decoupling", name == "damping-decoupled"),
-        friction_compensation=st.num("friction_compensation", 1.0, lo=0.0, hi=1.0),
+        friction_compensation=st.num("friction_compensation", 1.0, lo=0.0, hi=1.0),  # of viscous + Coulomb
         cutting_compensation_n_s_per_m=st.num("cutting_compensation_n_s_per_m", 0.0, lo=0.0, hi=1000.0),
+        decoupling_filter_s=st.num("decoupling_filter_ms", 20.0, lo=0.0, hi=1000.0) * 1e-3,
         model=rig,
         ts1_s=ticks_per_host * ts2_s,
     )
     if name == "damping-decoupled" and not strategy["decoupling"]:
         raise ScenarioError("strategy.decoupling = false: \"damping-decoupled\" is modified damping with decoupling; use name = \"damping\" instead")
-        if strategy["force_saturation_n"] <= strategy["force_dead_zone_n"]:
-            raise ScenarioError("strategy.force_saturation: must be above strategy.force_dead_zone (Fig. 7.20)")
     st.done()
 
     hand_t = top.table("hand", {"model": "none"})
@@ -653,10 +661,13 @@ def with_spring_hand(resolved: dict[str, Any]) -> tuple[dict[str, Any], str | No
     scenario has one, else put in place of its hand. Returns it and a note when replaced."""
     if resolved["hand"]["model"] == "spring":
         return resolved, None
-    out = dict(resolved, hand=dict(SPRING_HAND))
+    hand = dict(SPRING_HAND)
+    # Below the target's force trip (2.4 layer 1), so a hard pull with the mouse does not trip it.
+    hand["force_limit_n"] = min(hand["force_limit_n"], 0.8 * resolved["target"]["monitor"]["force_limit_n"])
+    out = dict(resolved, hand=hand)
     return out, (f"live view: the scenario's hand ({resolved['hand']['model']}) is replaced by the mouse's spring hand of eq. 5.49 "
-                 f"({SPRING_HAND['stiffness_n_per_m']:g} N/m, {SPRING_HAND['damping_n_s_per_m']:g} N·s/m, at most {SPRING_HAND['force_limit_n']:g} N); "
-                 "set [hand] model = \"spring\" to choose its values")
+                 f"({hand['stiffness_n_per_m']:g} N/m, {hand['damping_n_s_per_m']:g} N·s/m, at most {hand['force_limit_n']:g} N, "
+                 f"below safety.force_limit_n); set [hand] model = \"spring\" to choose its values")
 
 
 def build_constraint(resolved: dict[str, Any]) -> Constraint:

@@ -135,3 +135,20 @@ def test_slices_are_interpolated_in_z():
     assert v.query(0.0, 0.027, 0.012).zone == 2
     with pytest.raises(GeometryError, match="equally spaced"):
         ClosedVolume([(0.0, small), (0.01, large), (0.05, large)], 0.005)
+
+
+@pytest.mark.parametrize("multi", [False, True])
+def test_near_the_floor_the_snap_is_onto_the_floor_not_the_side_wall(multi):
+    """5.2.1 (i) with the floor as the nearest wall: within Δr of it the desired position is
+    the point on the floor below the cutter; a side-wall point would be a jump across the region."""
+    pts = _circle_points(0.030)
+    if multi:  # a notch whose rays cross the curve three times takes the multi-intersection path
+        pts = np.array([[-20, -6], [0, -8], [20, -6], [24, 8], [20, 22], [10, 26], [2, 24], [5, 12],
+                        [0, 10], [-5, 12], [-2, 24], [-10, 26], [-20, 22], [-24, 8]]) * 1e-3
+    v = ClosedVolume.prism(pts, (0.0, 0.0), 0.004, (0.0, 0.05))
+    assert v.multi == multi
+    q = v.query(0.001, 0.0, 0.0001)
+    assert q.zone == 2 and q.distance_m == pytest.approx(0.0001, abs=1e-9) and q.normal == (0.0, 0.0, -1.0)
+    assert q.radial_point == pytest.approx((0.001, 0.0, 0.0), abs=1e-12)
+    top = v.query(0.001, 0.0, 0.0499)
+    assert top.radial_point == pytest.approx((0.001, 0.0, 0.05), abs=1e-12)

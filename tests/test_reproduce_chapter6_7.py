@@ -11,7 +11,6 @@ from knee_ctl.reproduce import chapter6, chapter7
 #: Entries whose thesis claim ours does not reproduce, and why (the report says the same).
 DIFFERS = {
     "fig6.15-error": "ours slides ~7× faster along the boundary than implicit control, and the error grows with speed",
-    "fig6.17": "with the full f* (friction and the mean cutting force) decoupling does not lower the peak error at M2 = 2 kg",
     "fig7.21-error": "as fig6.15-error, on the 20 mm circle",
 }
 #: Each check runs 1–3 lockstep runs of 2–6 simulated seconds (~0.2 s of wall time each).
@@ -39,14 +38,17 @@ def test_reproduces_the_thesis(cid, check):
     assert r["pass"], f"{cid}: thesis {r['thesis']}, ours {r['ours']} {r['unit']} — {r['criterion']}"
 
 
-def test_instability_is_detected_and_would_be_missed_if_it_were_not_there():
-    """fig6.11's detector can fail: the same test on the stable Ts2 = 1 ms run says stable."""
+def test_the_instability_detector_tells_stable_from_unstable():
+    """fig6.11's detector is not always true: a stable run (Ts2 = 1 ms) is not flagged, the
+    Ts2 = Ts1 run is."""
     from dataclasses import replace
 
     from knee_ctl.reproduce.two_link import run
 
-    stable = run(replace(chapter6.FIG66, ts1_ms=10.0, duration_s=2.0))
-    assert stable.max_mm() < 1.0 and stable.safe_cause == "none"
+    stable = run(replace(chapter6.FIG66, duration_s=2.0))
+    assert not chapter6.is_unstable(stable) and stable.safe_cause == "none"
+    unstable = run(replace(chapter6.FIG66, duration_s=2.0, ts2_us=5000.0))
+    assert chapter6.is_unstable(unstable)
 
 
 def test_report_has_the_figures_and_the_corrections(tmp_path):

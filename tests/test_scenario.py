@@ -124,3 +124,25 @@ def test_equal_rates_are_for_the_lockstep_study_only(tmp_path):
     assert not (tmp_path / "run").exists(), "refused before anything started"
     with pytest.raises(ScenarioError, match="rates.allow_equal_rates: only for Ts2 = Ts1"):
         scenario.load(write(tmp_path, edit("ts2_us = 625.0", "ts2_us = 625.0\nallow_equal_rates = true")))
+
+
+@pytest.mark.parametrize("name", ["damping", "damping-decoupled"])
+def test_a_force_filter_whose_saturation_is_below_its_dead_zone_is_refused(tmp_path, name):
+    """Fig. 7.20: saturation below the dead zone would turn the hand's push into a command
+    against it."""
+    text = edit('name = "implicit-joint"', f'name = "{name}"\nforce_dead_zone = 2.0\nforce_saturation = 0.1')
+    with pytest.raises(ScenarioError, match="strategy.force_saturation: must be above strategy.force_dead_zone"):
+        scenario.load(write(tmp_path, text))
+
+
+def test_the_live_views_spring_hand_stays_below_the_force_trip(tmp_path):
+    resolved = scenario.load(write(tmp_path, edit("force_limit_n = 25.0", "force_limit_n = 10.0")))
+    live, note = scenario.with_spring_hand(resolved)
+    assert live["hand"]["model"] == "spring" and live["hand"]["force_limit_n"] == pytest.approx(8.0)
+    assert "below safety.force_limit_n" in note
+
+
+def test_a_constraint_that_leaves_the_start_in_zone_iii_is_refused(tmp_path):
+    text = edit('centre_mm = "start"', "centre_mm = [160.0, 157.0]")  # the 20 mm circle 30 mm away
+    with pytest.raises(ScenarioError, match=r"constraint: the cutter's start \(130.0, 157.0, 0.0\) mm is in zone III"):
+        scenario.load(write(tmp_path, text))

@@ -128,17 +128,20 @@ rotation_deg = [0.0, 0.0, 90.0]
 
 
 def test_dome_and_composite(tmp_path):
-    r = load(tmp_path, """
+    dome = """
 type = "dome"
 radius_mm = 20.0
 z_range_mm = [-4.0, 16.0]
 dome_radius_mm = 12.0
 zone2_width_mm = 2.0
-""", hand="boundary_radius_mm = 15.0")
+"""
+    with pytest.raises(ScenarioError, match="start .* is in zone III"):
+        load(tmp_path, dome, hand="boundary_radius_mm = 15.0")  # the start would be inside the dome
+    r = load(tmp_path, dome + "centre_mm = [146.0, 157.0]\n", hand="boundary_radius_mm = 15.0")
     c = build_constraint(r)
     assert isinstance(c.inner, SolidConstraint)
-    assert c.query(START[0], START[1], 0.0).zone == 3  # the start is inside the dome
-    assert c.query(START[0] + 0.015, START[1], 0.0).zone == 1
+    assert c.query(START[0] + 0.016, START[1], 0.0).zone == 3  # on the axis: inside the dome
+    assert c.query(START[0], START[1], 0.0).zone == 1
     r = load(tmp_path, """
 type = "composite"
 op = "union"

@@ -115,7 +115,10 @@ class ClosedVolume:
         else:
             bx, by = x, y
         point = (bx, by, min(max(z, self.z_low), self.z_high))
-        if r > 1e-12:
+        if depth_z > depth_xy:
+            # The floor or ceiling is the nearer wall: Δr snaps onto it, not onto the side wall.
+            radial = (x, y, self.z_low if d_floor < d_ceil else self.z_high)
+        elif r > 1e-12:
             radial = (cx + r_out * dx / r, cy + r_out * dy / r, z)
         else:
             radial = (cx + r_out * math.cos(theta), cy + r_out * math.sin(theta), z)
@@ -155,14 +158,15 @@ class ClosedVolume:
         if -d_z > phi_xy:
             normal = (0.0, 0.0, -1.0 if d_floor < d_ceil else 1.0)
             phi_all = -d_z
+            radial = (x, y, self.z_low if d_floor < d_ceil else self.z_high)  # snap onto the floor/ceiling
         else:
             normal = (float(n_xy[0]), float(n_xy[1]), 0.0)
             phi_all = phi_xy
+            radial = (float(bx), float(by), z)
         outside = phi_xy >= 0.0 or d_z <= 0.0
         zone = 3 if outside else (2 if phi_all > -w else 1)
         zc = min(max(z, self.z_low), self.z_high)
         bp = (float(bx), float(by), zc) if phi_xy >= 0.0 else (x, y, zc)
-        radial = (float(bx), float(by), z)
         return Query(zone, 1.0 + phi_all / w, -phi_all, normal, bp if outside else (x, y, z), radial)
 
     def radial_point(self, x: float, y: float, z: float) -> tuple[float, float, float]:

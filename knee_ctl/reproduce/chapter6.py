@@ -101,6 +101,12 @@ def fig6_7_8(plot: Plot | None = None) -> dict:
                   "all three monotone in Ts1 (roughness: RMS of the speed along the boundary about its 0.1 s mean, over the mean)", runs, plot)
 
 
+def is_unstable(r) -> bool:
+    """Fig. 6.11's detector: the penetration grows past the zone II width, or the target's
+    position monitor stops the robot."""
+    return r.max_mm() > FIG64.zone2_mm or r.safe_cause == "position"
+
+
 def fig6_11(plot: Plot | None = None) -> dict:
     """Instability, two ways. (1) Lockstep at Ts1 = 5 ms with Ts2 = Ts1 = 5 ms (the thesis's
     extreme case: one inner tick per host period, the command landing one tick after the state
@@ -115,8 +121,8 @@ def fig6_11(plot: Plot | None = None) -> dict:
     m11 = float(model.mass_matrix([0.0, np.pi / 2, 0.0])[0, 0])
     kp, kd = JOINT_GAINS["kp_boundary"][0] * 0.135, JOINT_GAINS["kd_boundary"][0] * 0.135
     rho = _native.stability_map(m11, 0.0, np.array([1e-3, 5e-3]), np.array([kp]), np.array([kd]), 1, None)[:, 0, 0]
-    unstable = slow.max_mm() > FIG64.zone2_mm or slow_cause == "position"
-    stable = fast.max_mm() < 1.0 and fast_cause != "position"
+    unstable = is_unstable(slow)
+    stable = fast.max_mm() < 1.0 and not is_unstable(fast)
     ok = unstable and stable and rho[1] > 1.0 > rho[0]
     return _entry("fig6.11", "Ts2 = Ts1 = 5 ms unstable, Ts2 = 1 ms stable",
                   "unstable", f"{'unstable' if unstable else 'stable'}: peak {slow.max_mm():.2f} mm, stopped by '{slow_cause}'; ρ(5 ms) = {rho[1]:.3f}, ρ(1 ms) = {rho[0]:.3f}",
@@ -183,15 +189,20 @@ def fig6_17(plot: Plot | None = None) -> dict:
     # f* of 5.32 is 6.15's F = τ_fric + τ_c: friction and the cutting force's mean (B/2 of 6.18).
     dec = run(replace(heavy, strategy={**DAMPING, "name": "damping-decoupled", "cutting_compensation_n_s_per_m": 5.0}))
     no_cut = run(replace(heavy, strategy={**DAMPING, "name": "damping-decoupled"}))
+    # How much the result depends on the low-pass before θ̈_d (knee_ctl/strategies/decoupling.py).
+    filt = {ms: run(replace(heavy, strategy={**DAMPING, "name": "damping-decoupled", "cutting_compensation_n_s_per_m": 5.0,
+                                             "decoupling_filter_ms": ms})).max_mm() for ms in (0.0, 10.0, 40.0)}
     ok = dec.max_mm() < damp.max_mm()
     smoother = dec.roughness() < damp.roughness()
     return _entry("fig6.17", "M2 = 2 kg: modified damping with nonlinear decoupling (5.32) against without: smaller error (and smoother)",
                   "smaller, smoother", f"peak {dec.max_mm():.3f} vs {damp.max_mm():.3f} mm; roughness {dec.roughness():.3f} vs {damp.roughness():.3f} ({'smoother' if smoother else 'not smoother'})",
                   "mm", ok, "Fig. 6.17: 'the movement of the manipulator is more smooth and the position error is also smaller by using the decoupling method'",
-                  "peak penetration decoupled (full f*: friction and mean cutting force) < not; smoothness reported, not required. "
-                  f"Without the cutting term in f* the peak is {no_cut.max_mm():.3f} mm: the result hangs on that detail, so we count the full model's",
+                  "peak penetration decoupled (full f*: friction and mean cutting force; θ̇_d low-passed over 20 ms before θ̈_d) < not; "
+                  f"smoothness reported, not required. Without the cutting term in f* the peak is {no_cut.max_mm():.3f} mm. With the low-pass "
+                  f"at 0 / 10 / 40 ms: {filt[0.0]:.3f} / {filt[10.0]:.3f} / {filt[40.0]:.3f} mm: the peak depends on this filter (one seed)",
                   {"damping, M2 2 kg": damp, "damping-decoupled, M2 2 kg": dec, "decoupled without τ_c*": no_cut}, plot, smoother=smoother,
-                  peak_without_cutting_term_mm=_r(no_cut.max_mm()))
+                  peak_without_cutting_term_mm=_r(no_cut.max_mm()),
+                  peak_by_filter_ms={f"{ms:g}": _r(v) for ms, v in filt.items()})
 
 
 def checks() -> list[tuple[str, Callable[..., dict]]]:

@@ -209,7 +209,19 @@ class Run:
         }
 
 
+#: Runs already simulated, by case: several checks compare against the same baseline run, and
+#: lockstep is deterministic for a case (same inputs, bit-identical outputs).
+_RUNS: dict[str, Run] = {}
+
+
 def run(case: Case) -> Run:
+    key = repr(case)
+    if key not in _RUNS:
+        _RUNS[key] = _simulate(case)
+    return _RUNS[key]
+
+
+def _simulate(case: Case) -> Run:
     resolved = resolve(case)
     tel, _, interp = simulate(resolved, case.duration_s)
     q = tel[:, COL["q0"] : COL["q0"] + 3]

@@ -31,6 +31,7 @@ def build(config: dict) -> Strategy:
             config["ts1_s"],
             friction_fraction=config.get("friction_compensation", 1.0),
             cutting_b_n_s_per_m=config.get("cutting_compensation_n_s_per_m", 0.0),
+            ddq_d_filter_s=config.get("decoupling_filter_s", 0.02),
             effort_limit=np.array(config["effort_limit"]) if "effort_limit" in config else None,
         )
         d.name = config["name"]

@@ -24,7 +24,7 @@ class Decoupled:
 
     def __init__(self, inner: Strategy, model: ArmDynamics, ts1_s: float, *, friction_fraction: float = 1.0,
                  cutting_b_n_s_per_m: float = 0.0, ddq_d_limit: np.ndarray | None = None, effort_fraction: float = 0.5,
-                 effort_limit: np.ndarray | None = None):
+                 effort_limit: np.ndarray | None = None, ddq_d_filter_s: float = 0.02):
         self.inner, self.model, self.ts1_s = inner, model, ts1_s
         self.name = inner.name
         self.friction_fraction = friction_fraction
@@ -32,12 +32,19 @@ class Decoupled:
         self.ddq_d_limit = np.array([50.0, 50.0, 5.0]) if ddq_d_limit is None else np.asarray(ddq_d_limit, dtype=float)
         #: τ_ff is kept within this fraction of the effort limit, so the feedback keeps authority.
         self.tau_ff_max = effort_fraction * (np.array([8.0, 8.0, 60.0]) if effort_limit is None else np.asarray(effort_limit, dtype=float))
+        #: Time constant of the low-pass on θ̇_d before it is differenced, s.
+        self.ddq_d_filter_s = ddq_d_filter_s
         self._dq_d_prev: np.ndarray | None = None
 
     def feedforward(self, s: Situation, dq_d: np.ndarray) -> np.ndarray:
         m = self.model
+        # θ̈_d from a low-passed θ̇_d: modified damping's θ̇_d follows the measured force, and a
+        # one-cycle difference of its noise would be mostly noise torque through M*.
         prev = self._dq_d_prev if self._dq_d_prev is not None else dq_d
-        ddq_d = np.clip((dq_d - prev) / self.ts1_s, -self.ddq_d_limit, self.ddq_d_limit)
+        a = self.ts1_s / (self.ts1_s + self.ddq_d_filter_s)
+        smooth = prev + a * (dq_d - prev)
+        ddq_d = np.clip((smooth - prev) / self.ts1_s, -self.ddq_d_limit, self.ddq_d_limit)
+        self._dq_d_prev = smooth
         tau = m.mass_matrix(s.q) @ ddq_d + m.coriolis(s.q, s.dq) + m.gravity(s.q)  # M* θ̈_d + h* + c*
         tau = tau + self.friction_fraction * m.friction(s.dq)  # f*
         if self.cutting_b > 0.0:
@@ -49,5 +56,4 @@ class Decoupled:
         law = self.inner.parameters(s)
         dq_d = np.asarray(law.dq_d, dtype=float)
         law.tau_ff = np.asarray(law.tau_ff, dtype=float) + self.feedforward(s, dq_d)
-        self._dq_d_prev = dq_d.copy()
         return law

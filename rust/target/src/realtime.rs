@@ -36,6 +36,10 @@ pub struct RunReport {
 pub fn run<R: Rig + OperatorHook>(core: &mut TargetCore, rig: &mut R, ports: &TargetPorts, opts: &RealtimeOptions) -> Result<RunReport, String> {
     let ts2_s = core.config().ts2_s;
     let k = core.config().ticks_per_host as u64;
+    if k < 2 {
+        // Ts2 = Ts1 (Fig. 6.11's study) is for the lockstep simulation only: it goes unstable.
+        return Err("ticks_per_host = 1: a real-time run needs Ts2 < Ts1 (Ts2 = Ts1 is lockstep-only, Fig. 6.11)".into());
+    }
     let mut ticker = Ticker::new((ts2_s * 1e9).round() as i64, opts.spin_ns);
     let mut timing = LoopTiming::default();
     let mut telemetry = TelemetryBuilder::default();

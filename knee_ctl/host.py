@@ -65,6 +65,9 @@ def _emit(**kw) -> None:
 
 def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, live_port: int | None = None, live_token: str = "") -> dict:
     """The host's whole run: subscribe, cycle until the duration, stop the target, write the folder."""
+    if live_port is not None and not live_token:
+        raise LiveViewError("KNEE_LIVE_TOKEN is empty or unset: the live view needs a token for the page's actions; "
+                            "start the run with `knee-ctl run --live` (it makes one), or set KNEE_LIVE_TOKEN to a long random string")
     port = _native.HostPort(prefix)
     interp = build_interpreter(resolved)
     out.mkdir(parents=True, exist_ok=True)
@@ -192,10 +195,14 @@ def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float,
     host = log.array()
     summary = summarize("run", resolved, tel, host, interp.constraint, interp.arm, {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix})
     if feed is not None and feed.history:
-        from knee_ctl.live.feed import max_penetration_m
+        from knee_ctl.live.feed import live_figures
 
-        # Drawn in the live view: each tick against the constraint then in force.
-        summary["max_penetration_mm"] = round(max_penetration_m(tel, interp.arm, feed) * 1e3, 4)
+        # Drawn in the live view: each tick against the constraint then in force (as summarize
+        # computes them, which measures every tick against the last constraint alone).
+        f = live_figures(tel, interp.arm, feed, resolved["rates"]["ts2_s"])
+        summary["max_penetration_mm"] = round(f["max_penetration_m"] * 1e3, 4)
+        summary["time_in_zone_s"] = {k: round(v, 4) for k, v in f["time_in_zone_s"].items()}
+        summary["mean_free_zone_speed_mm_s"] = round(f["mean_free_zone_speed_m_s"] * 1e3, 3)
         summary["live_constraints"] = len(feed.history)
     write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)
     return summary

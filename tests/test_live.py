@@ -201,11 +201,15 @@ def test_drag_the_cutter_and_draw_a_constraint_in_a_browser(tmp_path):
 
 
 def test_a_drawn_constraint_is_checked_before_the_host_may_use_it(default_resolved):
-    from knee_ctl.live.drawn import DrawError, build_drawn, parse_points
+    from functools import partial
+
+    from knee_ctl.live import drawn
+    from knee_ctl.live.drawn import DrawError, parse_points
     from knee_ctl.scenario import build_arm, build_constraint
 
     current, arm = build_constraint(default_resolved), build_arm(default_resolved)
     region = default_resolved["target"]["monitor"]["region"]
+    build_drawn = partial(drawn.build_drawn, margin_m=drawn.monitor_margin_m(default_resolved, current))
     cx, cy = region["centre_m"]
     hexagon = [[cx + 0.016 * math.cos(a), cy + 0.016 * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 6, endpoint=False)]
     v = build_drawn(parse_points(hexagon), current, region, arm, (cx, cy, 0.0))

@@ -5,6 +5,7 @@ import http.client
 import json
 import math
 import os
+import socket
 import threading
 import time
 import urllib.request
@@ -115,3 +116,38 @@ def test_a_drawn_constraint_is_swapped_in_between_cycles_or_refused(live):
     code, body = _request(server, "POST", "/api/constraint", {"points_m": hexagon[:3]})
     assert code == 400 and b"at least 4" in body
     assert feed.constraint_version == 1 and len(feed.history) == 1
+
+
+def test_a_reply_before_the_body_is_read_closes_the_connection(live):
+    """HTTP/1.1 keep-alive: a refused POST's unread body must not be taken for a next request."""
+    server, feed, interp, r = live
+    host = f"127.0.0.1:{server.port}"
+    smuggled = f"GET /api/config HTTP/1.1\r\nHost: {host}\r\n\r\n".encode()
+    for headers in (
+        f"X-Knee-Token: wrong\r\nContent-Type: application/json\r\n",  # 403
+        f"X-Knee-Token: {TOKEN}\r\nContent-Type: text/plain\r\n",  # 415
+    ):
+        request = (f"POST /api/hand HTTP/1.1\r\nHost: {host}\r\n{headers}Content-Length: {len(smuggled)}\r\n\r\n").encode() + smuggled
+        with socket.create_connection(("127.0.0.1", server.port), timeout=3) as s:
+            s.sendall(request)
+            got = b""
+            try:
+                while chunk := s.recv(65536):
+                    got += chunk
+            except socket.timeout:
+                pytest.fail(f"the server kept the connection open after {got[:40]!r}")
+        assert got.startswith(b"HTTP/1.1 4") and got.count(b"HTTP/1.1 ") == 1, got
+
+
+def test_the_cut_region_is_served_whole_or_from_a_point(live):
+    server, feed, interp, r = live
+    end = time.monotonic() + 5
+    while len(server.frames.cut) == 0 and time.monotonic() < end:  # the spindle runs from the start
+        time.sleep(0.02)
+    whole = json.loads(_request(server, "GET", "/api/cut")[1])
+    n = whole["count"]
+    assert n >= 1 and whole["from"] == 0 and len(whole["cut"]) == n and len(whole["cut"][0]) == 3
+    part = json.loads(_request(server, "GET", f"/api/cut?from={n - 1}")[1])
+    assert part["from"] == n - 1 and part["cut"][0] == whole["cut"][n - 1]  # the region only grows
+    assert _request(server, "GET", "/api/cut?from=1000000000")[0] == 400
+    assert _request(server, "GET", "/api/cut?from=x")[0] == 400

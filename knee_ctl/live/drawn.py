@@ -1,7 +1,7 @@
 """A constraint drawn on the page: built into a look-up table (5.1.1) and checked before the
 host may swap it in. Refused: a curve the table cannot describe, one that would leave the
-cutter in zone III, and one that reaches beyond the target's position-monitor region (which
-is fixed for the run) or the arm's reach."""
+cutter in zone III, and one whose boundary comes closer than the monitor margin to the edge of
+the target's position-monitor region (which is fixed for the run), or leaves the arm's reach."""
 
 from __future__ import annotations
 
@@ -48,10 +48,23 @@ def parse_points(value) -> np.ndarray:
     return p
 
 
-def build_drawn(points_m: np.ndarray, current: Constraint, region: dict, arm: Arm, cutter_m) -> ClosedVolume:
+def monitor_margin_m(resolved: dict, scenario_constraint: Constraint) -> float:
+    """How far the target's position-monitor region reaches beyond the scenario's constraint
+    (safety.monitor_margin_mm): from the resolved scenario if it says, else the region's radius
+    less the constraint's own bounding radius (the region is built that way)."""
+    safety = resolved.get("safety")
+    if isinstance(safety, dict) and isinstance(safety.get("monitor_margin_mm"), (int, float)):
+        return max(0.0, float(safety["monitor_margin_mm"]) * 1e-3)
+    return max(0.0, resolved["target"]["monitor"]["region"]["radius_m"] - scenario_constraint.monitor_region()["radius_m"])
+
+
+def build_drawn(points_m: np.ndarray, current: Constraint, region: dict, arm: Arm, cutter_m, *, margin_m: float) -> ClosedVolume:
     """The drawn curve (B-spline control points, m) as a prism over the current constraint's
     z-range with its zone II width, about the polygon's centroid. `region` is the target's
-    position-monitor region (resolved["target"]["monitor"]["region"])."""
+    position-monitor region (resolved["target"]["monitor"]["region"]) and `margin_m` how far it
+    reaches beyond the scenario's constraint (`monitor_margin_m`): the drawn boundary must stay
+    that far inside it, as the scenario's own does, so that zone III does not begin where the
+    monitor trips."""
     centre = _centroid(points_m)
     extent = current.monitor_region()  # the current constraint's own z-range (no margin)
     try:
@@ -61,12 +74,14 @@ def build_drawn(points_m: np.ndarray, current: Constraint, region: dict, arm: Ar
     outer = volume.slices[0][1].outer_curve
     rc = np.array(region["centre_m"])
     reach = np.hypot(outer[:, 0] - rc[0], outer[:, 1] - rc[1])
-    if np.max(reach) > region["radius_m"]:
+    limit = region["radius_m"] - margin_m
+    if np.max(reach) > limit:
         k = int(np.argmax(reach))
         raise DrawError(
             f"drawn constraint: the boundary reaches {reach[k] * 1e3:.1f} mm from the position monitor's centre at "
             f"({outer[k, 0] * 1e3:.1f}, {outer[k, 1] * 1e3:.1f}) mm; the monitor's region (fixed for the run) ends at "
-            f"{region['radius_m'] * 1e3:.1f} mm: draw inside the dashed circle"
+            f"{region['radius_m'] * 1e3:.1f} mm and the boundary must stay its margin ({margin_m * 1e3:.1f} mm) inside it, "
+            f"within {limit * 1e3:.1f} mm: draw inside the dotted circle"
         )
     far = [p for p in outer if not arm.reachable(p[0], p[1], margin_m=1e-3)]
     if far:

@@ -1,13 +1,16 @@
-"""What the host loop shares with the live view's server, without locks.
+"""What the host loop shares with the live view's server.
 
 The loop writes one reference per cycle (`after_cycle`: the state row it used, the zone and
-the compute time; a Python assignment is atomic) and, between two cycles, takes a checked
-constraint the server has left for it (`swap_pending`). The server only reads, and waits on
-an Event for the swap's outcome. Nothing here is held across I/O.
+the compute time; a Python assignment is atomic, a deque's append too) and, between two
+cycles, takes a checked constraint the server has left for it (`swap_pending`). The server
+reads, and waits on an Event for the swap's outcome. The one lock (`_swap_lock`) guards only
+the hand-over of a pending swap: the loop holds it for two assignments, the server to leave
+or withdraw a request; nothing is held across I/O or a computation.
 """
 
 from __future__ import annotations
 
+import collections
 import threading
 from dataclasses import dataclass, field
 
@@ -17,6 +20,8 @@ from knee_ctl.live.drawn import DrawError, check_cutter
 
 #: Host compute times kept for the page's p99 (2.5 s at Ts1 = 5 ms).
 COMPUTE_RING = 512
+#: Host-cycle state rows kept for the frame builder's cut region (10 s at Ts1 = 5 ms).
+ROW_QUEUE = 2048
 
 
 @dataclass
@@ -32,6 +37,8 @@ class LiveFeed:
     def __init__(self, constraint):
         #: (state row, zone, distance_m, compute_s, cycle number), the newest cycle's.
         self.cycle = None
+        #: Every cycle's state row, for the frame builder to trace the cut region from.
+        self.rows: collections.deque = collections.deque(maxlen=ROW_QUEUE)
         self.compute_s = np.zeros(COMPUTE_RING)
         self.cycles = 0
         self.initial = constraint
@@ -40,48 +47,95 @@ class LiveFeed:
         #: Constraints swapped in: (target time s, control points m, the volume).
         self.history: list[tuple[float, list, object]] = []
         self.pending: SwapRequest | None = None
+        self._swap_lock = threading.Lock()
 
     # The host loop's side.
 
     def after_cycle(self, row, zone: int, distance_m: float, compute_s: float) -> None:
         self.compute_s[self.cycles % COMPUTE_RING] = compute_s
         self.cycles += 1
+        self.rows.append(row)
         self.cycle = (row, zone, distance_m, compute_s, self.cycles)
 
     def swap_pending(self, interp, state) -> None:
         """Between two cycles: swap in the waiting constraint, unless the cutter has moved
         into its zone III since the server checked it (in zones I–II θ_d is the measured θ,
-        so the swap cannot make the robot jump)."""
-        req = self.pending
+        so the swap cannot make the robot jump). Never raises: whatever goes wrong refuses
+        the swap (the constraint in force stays) and the server is always answered."""
+        with self._swap_lock:
+            req = self.pending
+            self.pending = None
         if req is None:
             return
-        self.pending = None
         try:
             check_cutter(req.volume, interp.arm.forward(state.q))
         except DrawError as e:
             req.ok, req.message = False, str(e)
+        except Exception as e:  # noqa: BLE001 — the real-time loop must not die of a drawn constraint
+            req.ok, req.message = False, f"drawn constraint: the check at the cutter failed ({type(e).__name__}: {e}); the constraint in force is kept"
         else:
             interp.constraint = req.volume
             self.constraint = req.volume
             self.constraint_version += 1
             self.history.append((state.time_s, req.points_m, req.volume))
             req.ok, req.message = True, f"new constraint in force from t = {state.time_s:.3f} s"
-        req.done.set()
+        finally:
+            req.done.set()
+
+    # The server's side.
+
+    def offer(self, req: SwapRequest) -> None:
+        """Leaves `req` for the host loop's next cycle."""
+        with self._swap_lock:
+            self.pending = req
+
+    def withdraw(self, req: SwapRequest) -> bool:
+        """Takes `req` back if the host loop has not taken it yet; False if it has (then it
+        sets `req.done` within its cycle, and `req.ok` says what became of it)."""
+        with self._swap_lock:
+            if self.pending is req:
+                self.pending = None
+                return True
+            return False
 
 
-def max_penetration_m(tel: np.ndarray, arm, feed: LiveFeed) -> float:
-    """The deepest penetration of a run whose constraint changed: each tick against the
-    constraint in force at its time (the summary's own figure uses the last one alone)."""
+def _intervals(tel: np.ndarray, feed: LiveFeed):
+    """(tick mask, constraint in force) for each constraint of the run."""
     from knee_ctl.command import COL
 
     t = tel[:, COL["time_s"]]
-    xyz = arm.forward_many(tel[:, COL["q0"] : COL["q0"] + 3])
     starts = [-np.inf] + [h[0] for h in feed.history]
     ends = starts[1:] + [np.inf]
     volumes = [feed.initial] + [h[2] for h in feed.history]
-    worst = 0.0
     for a, b, v in zip(starts, ends, volumes):
         m = (t >= a) & (t < b)
         if np.any(m):
-            worst = max(worst, float(np.max(v.penetration_many(xyz[m]))))
-    return worst
+            yield m, v
+
+
+def live_figures(tel: np.ndarray, arm, feed: LiveFeed, ts2_s: float) -> dict:
+    """The summary's constraint-dependent figures of a run whose constraint changed, each tick
+    against the constraint in force at its time, computed as knee_ctl.recording.summarize
+    does: the deepest penetration (m), the time in each zone (s) and the mean speed in zone I
+    with the servo on (m/s)."""
+    from knee_ctl.command import COL, STATE
+
+    n = len(tel)
+    if n == 0:
+        return {"max_penetration_m": 0.0, "time_in_zone_s": {f"zone{z}": 0.0 for z in (1, 2, 3)}, "mean_free_zone_speed_m_s": 0.0}
+    q = tel[:, COL["q0"] : COL["q0"] + 3]
+    dq = tel[:, COL["dq0"] : COL["dq0"] + 3]
+    xyz = arm.forward_many(q)
+    pen = np.zeros(n)
+    zones = np.zeros(n)
+    for m, v in _intervals(tel, feed):
+        pen[m] = v.penetration_many(xyz[m])
+        zones[m] = v.zones_many(xyz[m])
+    speed = np.linalg.norm(arm.velocity_many(q, dq), axis=1)
+    servo = (tel[:, COL["flags"]].astype(np.int64) & STATE["SERVO_ON"]) != 0
+    free = (zones == 1) & servo
+    return {
+        "max_penetration_m": float(max(np.max(pen), 0.0)),
+        "time_in_zone_s": {f"zone{z}": float(np.sum(zones == z)) * ts2_s for z in (1, 2, 3)},
+        "mean_free_zone_speed_m_s": float(np.mean(speed[free])) if np.any(free) else 0.0,
+    }

@@ -9,7 +9,7 @@ them.
 GET  /                 the page (index.html, live.js, live.css)
 GET  /api/config       fixed facts of the run (monitor region, z-range, hand model)
 GET  /api/constraint   the constraint in force: zone boundaries at the cutter's height
-GET  /api/cut          every point of the cut region so far
+GET  /api/cut[?from=N]  the cut region's points from the N-th on (all without from)
 GET  /api/stream       Server-Sent Events, one frame per 1/FRAME_HZ s
 POST /api/hand         {"x_m", "y_m", ["z_m"], "on_handle"}: the mouse's hand (eq. 5.49's X_E2)
 POST /api/constraint   {"points_m": [[x, y], ...]}: a new closed constraint
@@ -23,7 +23,6 @@ import json
 import math
 import threading
 import time
-from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 
@@ -31,16 +30,20 @@ import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.command import COL, STATE, StateView
-from knee_ctl.live.drawn import DrawError, build_drawn, parse_points
+from knee_ctl.live.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.live.feed import LiveFeed, SwapRequest
-from knee_ctl.live.outline import zone_outlines
 
 FRAME_HZ = 50.0
 #: A held hand that hears nothing from its page for this long lets go (a closed tab).
 HAND_TIMEOUT_S = 1.0
-#: The cut region keeps a point each time the cutter has moved this far with the spindle on, m.
+#: The cut region keeps a point every this far along the cutter's path with the spindle on, m
+#: (the path: the host cycles' states joined by straight segments).
 CUT_STEP_M = 0.25e-3
 CUT_MAX_POINTS = 50_000
+#: The cut region's points are kept JSON-encoded, joined in blocks of this many as they fill.
+CUT_BLOCK = 1024
+#: How long a drawn constraint waits for the host loop to take it, s.
+SWAP_WAIT_S = 2.0
 #: The hand's anchor must lie within this distance of the robot's base (the target's own box).
 HAND_BOX_M = 0.5
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
@@ -48,17 +51,107 @@ STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("inde
 MAX_BODY = 64 * 1024
 
 
+class _CutRegion:
+    """The region already cut: a point every CUT_STEP_M along the cutter's path while the
+    spindle runs, the path being the host cycles' states joined by straight segments (so the
+    spacing holds at any speed). Only the frame builder adds; each point is JSON-encoded once,
+    as it is added, and every CUT_BLOCK of them joined once, so that serving the region is a
+    few slices and short joins whatever its size (no long hold of the GIL per request)."""
+
+    def __init__(self):
+        self.points: list[list[float]] = []
+        self.encoded: list[bytes] = []
+        self.blocks: list[bytes] = []  # blocks[k]: b",".join(encoded[k*CUT_BLOCK:(k+1)*CUT_BLOCK])
+        self._prev: tuple[float, float, float] | None = None  # the last sample, while the spindle runs
+        self._carry = 0.0  # path travelled since the last point kept, m
+
+    def __len__(self) -> int:
+        return len(self.encoded)
+
+    def _add(self, p) -> None:
+        pt = [round(float(v), 6) for v in p]
+        self.points.append(pt)
+        self.encoded.append(json.dumps(pt, separators=(",", ":")).encode())
+        n = len(self.encoded)
+        if n % CUT_BLOCK == 0:
+            self.blocks.append(b",".join(self.encoded[n - CUT_BLOCK : n]))
+
+    def add_samples(self, xyz, on) -> None:
+        """The cutter's positions (m) at successive host cycles, and whether the spindle ran."""
+        for p, o in zip(xyz, on):
+            p = (float(p[0]), float(p[1]), float(p[2]))
+            if not o or len(self.encoded) >= CUT_MAX_POINTS:
+                self._prev = None
+                continue
+            if self._prev is None:  # the spindle starts: a new stroke
+                gap = math.dist(self.points[-1], p) if self.points else math.inf
+                if gap >= CUT_STEP_M:
+                    self._add(p)
+                    self._carry = 0.0
+                else:
+                    self._carry = gap
+                self._prev = p
+                continue
+            a = self._prev
+            length = math.dist(a, p)
+            d = CUT_STEP_M - self._carry  # along this segment, where the next point falls
+            while d <= length + 1e-9 and len(self.encoded) < CUT_MAX_POINTS:  # 1 nm: rounding
+                f = d / length
+                self._add((a[0] + f * (p[0] - a[0]), a[1] + f * (p[1] - a[1]), a[2] + f * (p[2] - a[2])))
+                d += CUT_STEP_M
+            self._carry = length - (d - CUT_STEP_M)
+            self._prev = p
+
+    def body(self, start: int) -> list[bytes]:
+        """The JSON reply {"from", "count", "cut"} for the points from `start` on, in pieces
+        to write one after another. ValueError: `start` beyond the points kept."""
+        n = len(self.encoded)
+        nb = min(len(self.blocks), n // CUT_BLOCK)  # the builder may be between a point and its block
+        if not 0 <= start <= n:
+            raise ValueError(start)
+        k0 = -(-start // CUT_BLOCK)  # the first whole block from `start` on
+        parts: list[bytes] = []
+        if k0 > nb:
+            parts.append(b",".join(self.encoded[start:n]))
+        else:
+            parts.append(b",".join(self.encoded[start : k0 * CUT_BLOCK]))
+            parts.extend(self.blocks[k0:nb])
+            parts.append(b",".join(self.encoded[nb * CUT_BLOCK : n]))
+        out = [b'{"from":%d,"count":%d,"cut":[' % (start, n - start)]
+        for part in parts:
+            if part:
+                if len(out) > 1:
+                    out.append(b",")
+                out.append(part)
+        out.append(b"]}")
+        return out
+
+
 class _Frames:
     """The frame builder: the newest cycle → one JSON frame, and the cut region."""
 
     def __init__(self, feed: LiveFeed, arm, hand):
         self.feed, self.arm, self.hand = feed, arm, hand
-        self.cut: list[list[float]] = []
+        self.cut = _CutRegion()
         self.frame: bytes | None = None
         self.seq = 0
         self.ready = threading.Condition()
         self._last_cycle = -1
         self._prev_frame_cut = 0
+
+    def _trace_cut(self) -> None:
+        rows = []
+        queue = self.feed.rows
+        while queue:
+            try:
+                rows.append(queue.popleft())
+            except IndexError:
+                break
+        if rows:
+            a = np.vstack(rows)
+            xyz = self.arm.forward_many(a[:, COL["q0"] : COL["q0"] + 3])
+            on = (a[:, COL["flags"]].astype(np.int64) & STATE["CUTTER_ON"]) != 0
+            self.cut.add_samples(xyz.tolist(), on.tolist())
 
     def build(self) -> None:
         c = self.feed.cycle
@@ -66,11 +159,9 @@ class _Frames:
             return
         row, zone, distance_m, compute_s, n = c
         self._last_cycle = n
+        self._trace_cut()
         s = StateView(row)
         x = [float(v) for v in self.arm.forward(s.q)]
-        if s.flags & STATE["CUTTER_ON"] and len(self.cut) < CUT_MAX_POINTS:
-            if not self.cut or math.dist(self.cut[-1], x) >= CUT_STEP_M:
-                self.cut.append([round(v, 6) for v in x])
         ring = self.feed.compute_s[: min(self.feed.cycles, len(self.feed.compute_s))]
         anchor, on = self.hand.shown()
         frame = {
@@ -93,7 +184,7 @@ class _Frames:
             },
             "constraint_version": self.feed.constraint_version,
             "cut_start": self._prev_frame_cut,
-            "cut": self.cut[self._prev_frame_cut :],
+            "cut": self.cut.points[self._prev_frame_cut :],
         }
         self._prev_frame_cut = len(self.cut)
         data = json.dumps(frame, separators=(",", ":")).encode()
@@ -165,6 +256,8 @@ class LiveServer:
             raise ValueError("live view: the token must not be empty")
         self.feed, self.resolved, self.token, self.arm = feed, resolved, token, arm
         self.region = resolved["target"]["monitor"]["region"]
+        #: A drawn boundary stays this far inside the monitor's region (as the scenario's does).
+        self.margin_m = monitor_margin_m(resolved, feed.initial)
         self.hand = _HandRelay(prefix)
         self.frames = _Frames(feed, arm, self.hand)
         self.static = {p: (resources.files("knee_ctl.live").joinpath("static", f).read_bytes(), t) for p, (f, t) in STATIC.items()}
@@ -211,6 +304,7 @@ class LiveServer:
         hand = self.resolved["hand"]
         return {
             "monitor_region": self.region,
+            "draw_radius_m": self.region["radius_m"] - self.margin_m,
             "z_range_m": [extent["z_min_m"], extent["z_max_m"]],
             "zone2_width_m": c.zone2_width_m,
             "hand": hand,
@@ -231,7 +325,7 @@ class LiveServer:
             "z_m": z,
             "centre_m": list(extent["centre_m"]),
             "z_range_m": z_range,
-            "outlines": [{"label": label, "points_m": np.round(np.asarray(p), 7).tolist()} for label, p in zone_outlines(c, z)],
+            "outlines": [{"label": label, "points_m": np.round(np.asarray(p), 7).tolist()} for label, p in c.outline(z)],
         }
 
     def cutter_m(self) -> list[float] | None:
@@ -272,14 +366,17 @@ class LiveServer:
             return 409, {"error": "another constraint is being applied; try again"}
         try:
             try:
-                volume = build_drawn(points, self.feed.constraint, self.region, self.arm, x)
+                volume = build_drawn(points, self.feed.constraint, self.region, self.arm, x, margin_m=self.margin_m)
             except DrawError as e:
                 return 422, {"error": str(e)}
             req = SwapRequest(volume, points.tolist())
-            self.feed.pending = req
-            if not req.done.wait(2.0):
-                self.feed.pending = None
-                return 503, {"error": "the host loop did not take the constraint within 2 s (is the run still going?)"}
+            self.feed.offer(req)
+            if not req.done.wait(SWAP_WAIT_S):
+                if self.feed.withdraw(req):
+                    return 503, {"error": f"the host loop did not take the constraint within {SWAP_WAIT_S:g} s (is the run still going?); it was not applied"}
+                # The loop took it just now: it answers within its cycle.
+                if not req.done.wait(SWAP_WAIT_S):
+                    return 503, {"error": "the host loop took the constraint but has not said whether it is in force (is the run still going?); reload the page to see the constraint in force"}
             return (200, {"ok": True, "message": req.message, "version": self.feed.constraint_version}) if req.ok else (422, {"error": req.message})
         finally:
             self.draw_lock.release()
@@ -298,21 +395,35 @@ def _handler(live: LiveServer):
             host = self.headers.get("Host", "")
             return host in (f"127.0.0.1:{live.port}", f"localhost:{live.port}")
 
-        def _send(self, code: int, body: bytes, ctype: str) -> None:
+        def _send(self, code: int, body: bytes | list[bytes], ctype: str, close: bool = False) -> None:
+            parts = [body] if isinstance(body, bytes) else body
             self.send_response(code)
             self.send_header("Content-Type", ctype)
-            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Content-Length", str(sum(len(p) for p in parts)))
             self.send_header("Cache-Control", "no-store")
             self.send_header("X-Content-Type-Options", "nosniff")
+            if close:
+                self.send_header("Connection", "close")  # sets close_connection: the request's body is not read
             self.end_headers()
-            self.wfile.write(body)
+            for p in parts:
+                self.wfile.write(p)
 
-        def _json(self, code: int, obj) -> None:
-            self._send(code, json.dumps(obj).encode(), "application/json")
+        def _json(self, code: int, obj, close: bool = False) -> None:
+            self._send(code, json.dumps(obj).encode(), "application/json", close)
+
+        def _refuse(self, code: int, error: str) -> None:
+            """A reply before the request's body is read: the connection closes after it, or
+            the unread body would be taken for the next request (HTTP/1.1 keep-alive)."""
+            self._json(code, {"error": error}, close=True)
+
+        def _has_body(self) -> bool:
+            return self.headers.get("Content-Length", "0").strip() not in ("", "0") or "Transfer-Encoding" in self.headers
 
         def do_GET(self):
+            if self._has_body():
+                self.close_connection = True  # a GET's body is never read
             if not self._host_ok():
-                return self._json(403, {"error": "Host header: open the page at 127.0.0.1 or localhost"})
+                return self._refuse(403, "Host header: open the page at 127.0.0.1 or localhost")
             path = self.path.split("?", 1)[0]
             if path in live.static:
                 body, ctype = live.static[path]
@@ -322,10 +433,26 @@ def _handler(live: LiveServer):
             if path == "/api/constraint":
                 return self._json(200, live.constraint())
             if path == "/api/cut":
-                return self._json(200, {"cut": list(live.frames.cut)})
+                return self._cut()
             if path == "/api/stream":
                 return self._stream()
             return self._json(404, {"error": f"{path}: no such page"})
+
+        def _cut(self) -> None:
+            query = self.path.split("?", 1)[1] if "?" in self.path else ""
+            start = 0
+            for item in query.split("&"):
+                key, _, value = item.partition("=")
+                if key == "from":
+                    try:
+                        start = int(value)
+                    except ValueError:
+                        start = -1
+            try:
+                body = live.frames.cut.body(start)
+            except ValueError:
+                return self._json(400, {"error": f"from={start}: give a point index from 0 to {len(live.frames.cut)}"})
+            return self._send(200, body, "application/json")
 
         def _stream(self) -> None:
             self.send_response(200)
@@ -348,18 +475,20 @@ def _handler(live: LiveServer):
 
         def do_POST(self):
             if not self._host_ok():
-                return self._json(403, {"error": "Host header: open the page at 127.0.0.1 or localhost"})
+                return self._refuse(403, "Host header: open the page at 127.0.0.1 or localhost")
             token = self.headers.get("X-Knee-Token", "")
             if not hmac.compare_digest(token.encode(), live.token.encode()):
-                return self._json(403, {"error": "X-Knee-Token: missing or wrong; use the URL with ?token= printed by knee-ctl run --live"})
+                return self._refuse(403, "X-Knee-Token: missing or wrong; use the URL with ?token= printed by knee-ctl run --live")
             if not self.headers.get("Content-Type", "").startswith("application/json"):
-                return self._json(415, {"error": "Content-Type: send application/json"})
+                return self._refuse(415, "Content-Type: send application/json")
+            if "Transfer-Encoding" in self.headers:
+                return self._refuse(411, "Transfer-Encoding: not accepted; send the body with a Content-Length")
             try:
                 n = int(self.headers.get("Content-Length", "0"))
             except ValueError:
                 n = -1
             if not 0 < n <= MAX_BODY:
-                return self._json(400, {"error": f"Content-Length: give a JSON body of 1 to {MAX_BODY} bytes"})
+                return self._refuse(400, f"Content-Length: give a JSON body of 1 to {MAX_BODY} bytes")
             try:
                 body = json.loads(self.rfile.read(n))
             except (json.JSONDecodeError, UnicodeDecodeError):

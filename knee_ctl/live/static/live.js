@@ -11,12 +11,14 @@ const dctx = depthCanvas.getContext("2d");
 const ZONE_NAMES = { 1: "I", 2: "II", 3: "III" };
 const GRAB_PX = 25;         // grab the cutter within this many pixels of it
 const HAND_RESEND_MS = 200; // keep a held hand alive (the server lets go after 1 s of silence)
+const CUT_RETRY_MS = 500;   // fetch the cut region's missing points at most this often
 
 let config = null;          // /api/config
 let constraint = null;      // /api/constraint
 let frame = null;           // the newest frame
 let cut = [];               // the cut region's points [x, y, z] (m)
 let loadingConstraint = false;
+let loadingCut = false, cutAskedAt = -Infinity;
 let framesSeen = 0, fps = 0, fpsSince = performance.now();
 let dirty = true;           // redraw only when something changed (a frame, a click, a reply)
 
@@ -61,9 +63,20 @@ async function loadConstraint() {
   try { constraint = await getJson("/api/constraint"); } finally { loadingConstraint = false; dirty = true; }
 }
 
+// The points the page lacks (it joined late or fell behind): one request at a time, at most
+// every CUT_RETRY_MS, from the first point it lacks.
 async function loadCut() {
-  cut = (await getJson("/api/cut")).cut;
-  dirty = true;
+  if (loadingCut) return;
+  const now = performance.now();
+  if (now - cutAskedAt < CUT_RETRY_MS) return;
+  loadingCut = true;
+  cutAskedAt = now;
+  try {
+    const r = await getJson(`/api/cut?from=${cut.length}`);
+    if (r.from <= cut.length) {
+      for (let i = cut.length - r.from; i < r.cut.length; i++) cut.push(r.cut[i]);
+    }
+  } finally { loadingCut = false; dirty = true; }
 }
 
 function onFrame(f) {
@@ -72,7 +85,7 @@ function onFrame(f) {
   framesSeen += 1;
   if (constraint && f.constraint_version !== constraint.version) loadConstraint();
   if (f.cut_start > cut.length) {
-    loadCut();  // a gap (the page joined late or fell behind): fetch the whole region
+    loadCut().catch(() => {});  // a gap (the page joined late or fell behind): fetch what is missing
   } else {
     for (let i = cut.length - f.cut_start; i < f.cut.length; i++) cut.push(f.cut[i]);
   }
@@ -154,7 +167,7 @@ $("draw").addEventListener("click", () => {
   draw.active = true;
   draw.points = [];
   updateDrawButtons();
-  message("Click at least 4 points around the cutter (B-spline control points, inside the dashed monitor circle), then Apply.", "");
+  message("Click at least 4 points around the cutter (B-spline control points, inside the dotted circle: the dashed monitor circle less its margin), then Apply.", "");
 });
 $("cancel").addEventListener("click", () => { draw.active = false; draw.points = []; updateDrawButtons(); message("", ""); });
 $("apply").addEventListener("click", async () => {
@@ -213,6 +226,11 @@ function render() {
   const c = toPx(r.centre_m[0], r.centre_m[1]);
   ctx.beginPath(); ctx.arc(c[0], c[1], r.radius_m * mapping.pxPerM, 0, 2 * Math.PI);
   ctx.setLineDash([6, 5]); ctx.strokeStyle = "#555"; ctx.lineWidth = 1; ctx.stroke(); ctx.setLineDash([]);
+  if (draw.active) {
+    // While drawing: a drawn boundary must stay the monitor's margin inside it (dotted).
+    ctx.beginPath(); ctx.arc(c[0], c[1], config.draw_radius_m * mapping.pxPerM, 0, 2 * Math.PI);
+    ctx.setLineDash([2, 4]); ctx.strokeStyle = "#1b4fd1"; ctx.lineWidth = 1; ctx.stroke(); ctx.setLineDash([]);
+  }
   // The region already cut: the cutter's path with the spindle on.
   if (cut.length) {
     ctx.strokeStyle = "rgba(90, 60, 40, 0.45)"; ctx.lineWidth = Math.max(2, 2e-3 * mapping.pxPerM);

@@ -94,7 +94,9 @@ pub fn remove_run_files(prefix: &str) -> Result<usize, String> {
     let cfg = iox_config(prefix)?;
     let mut alive = 0;
     Node::<ipc::Service>::list(&cfg, |state| {
-        if let NodeState::<ipc::Service>::Alive(_) = state {
+        // Only a node known to be dead is not attached: one being created (undefined) or
+        // another user's (inaccessible) may be alive.
+        if !matches!(state, NodeState::<ipc::Service>::Dead(_)) {
             alive += 1;
         }
         CallbackProgression::Continue

@@ -248,16 +248,21 @@ class Complement(Shape):
         return self.shape.level_circles(z, -level)
 
 
+def _pick(ev, choose):
+    """Per point, the part `choose` (argmin: union, argmax: intersection) selects by signed
+    distance: (φ, nearest point, normal) of that part."""
+    phi = np.column_stack([e[0] for e in ev])
+    k = choose(phi, axis=1)
+    rows = np.arange(len(k))
+    return phi[rows, k], np.stack([e[1] for e in ev], 1)[rows, k], np.stack([e[2] for e in ev], 1)[rows, k]
+
+
 class Union(Shape):
     def __init__(self, *shapes: Shape):
         self.shapes = shapes
 
     def evaluate(self, p):
-        ev = [s.evaluate(p) for s in self.shapes]
-        phi = np.column_stack([e[0] for e in ev])
-        k = np.argmin(phi, axis=1)
-        rows = np.arange(len(k))
-        return phi[rows, k], np.stack([e[1] for e in ev], 1)[rows, k], np.stack([e[2] for e in ev], 1)[rows, k]
+        return _pick([s.evaluate(p) for s in self.shapes], np.argmin)
 
     def evaluate_one(self, x, y, z):
         return min((s.evaluate_one(x, y, z) for s in self.shapes), key=lambda e: e[0])
@@ -278,11 +283,7 @@ class Intersection(Shape):
         self.shapes = shapes
 
     def _once(self, p):
-        ev = [s.evaluate(p) for s in self.shapes]
-        phi = np.column_stack([e[0] for e in ev])
-        k = np.argmax(phi, axis=1)
-        rows = np.arange(len(k))
-        return phi[rows, k], np.stack([e[1] for e in ev], 1)[rows, k], np.stack([e[2] for e in ev], 1)[rows, k]
+        return _pick([s.evaluate(p) for s in self.shapes], np.argmax)
 
     def evaluate(self, p):
         phi, b, n = self._once(p)

@@ -10,6 +10,10 @@ from knee_ctl.reproduce import chapter6, chapter7
 
 #: Entries whose thesis claim ours does not reproduce, and why (the report says the same).
 DIFFERS = {
+    "fig6.5": "first contact is 3 ms later on every seed, but the change of the overshoot at A is inside the seed-to-seed spread of the hand's random push",
+    "fig6.6": "the change of the overshoot at A with the cutting force is inside the seed-to-seed spread of the hand's random push",
+    "fig6.16": "the integral term (our gain: the thesis's has no unit) lowers the mean error on three seeds of four, within two standard errors",
+    "fig6.17": "decoupling is smoother on every seed, but the fall of the peak error is within two standard errors over four seeds",
     "fig6.15-error": "ours slides ~7× faster along the boundary than implicit control, and the error grows with speed",
     "fig7.21-error": "as fig6.15-error, on the 20 mm circle",
 }

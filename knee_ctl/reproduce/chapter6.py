@@ -10,7 +10,7 @@ so and why.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -45,6 +45,45 @@ CARTESIAN = cartesian_gains(1e5, (1080.0, 675.0), 13.5)
 
 Plot = Callable[[str, dict[str, Run], str], str]
 
+#: Seeds for the comparisons whose effect is small next to the eq. 6.17 hand's random push
+#: (Figs. 6.5, 6.6, 6.17): such a claim is judged on the paired difference over these seeds
+#: (same seed, same hand), not on one run.
+SEEDS = (1, 2, 3, 4)
+
+
+@dataclass(frozen=True)
+class Paired:
+    """measure(claim) − measure(baseline), seed by seed."""
+
+    diffs: tuple[float, ...]
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.diffs))
+
+    @property
+    def se(self) -> float:
+        return float(np.std(self.diffs, ddof=1) / np.sqrt(len(self.diffs)))
+
+    def below_zero(self) -> bool:
+        """Smaller in the claim: the mean difference is negative by more than two standard errors."""
+        return self.mean < -2.0 * self.se
+
+    def above_zero(self) -> bool:
+        return self.mean > 2.0 * self.se
+
+    def text(self, unit: str, n: int = 4) -> str:
+        each = ", ".join(f"{d:+.{n}f}" for d in self.diffs)
+        return f"{self.mean:+.{n}f} ± {self.se:.{n}f} {unit} (seeds {', '.join(map(str, SEEDS))}: {each})"
+
+
+def paired(claim: Case, baseline: Case, measure: Callable[[Run], float]) -> Paired:
+    return Paired(tuple(measure(run(replace(claim, seed=k))) - measure(run(replace(baseline, seed=k))) for k in SEEDS))
+
+
+def _contact_s(r: Run) -> float:
+    return float(r.t[r.contact_index]) if r.contact_index is not None else float("inf")
+
 
 def _entry(cid: str, what: str, thesis, ours, unit: str, ok: bool, quote: str, band: str, runs: dict[str, Run], plot: Plot | None, **extra) -> dict:
     fig = plot(cid, runs, what) if plot else None
@@ -72,20 +111,26 @@ def fig6_4(plot: Plot | None = None) -> dict:
 
 def fig6_5(plot: Plot | None = None) -> dict:
     light, heavy = run(FIG64), run(replace(FIG64, m2_kg=1.0))
-    ok = heavy.t[heavy.contact_index] > light.t[light.contact_index] and heavy.overshoot_a_mm() < light.overshoot_a_mm()
+    later = paired(replace(FIG64, m2_kg=1.0), FIG64, _contact_s)
+    smaller = paired(replace(FIG64, m2_kg=1.0), FIG64, Run.overshoot_a_mm)
+    ok = later.above_zero() and smaller.below_zero()
     return _entry("fig6.5", "M2 = 1 kg (inertia about ×2): rise to the boundary slower, overshoot at A slightly smaller",
-                  "slower, smaller A", f"contact {heavy.summary()['contact_s']} vs {light.summary()['contact_s']} s, A {heavy.overshoot_a_mm():.3f} vs {light.overshoot_a_mm():.3f} mm",
+                  "slower, smaller A", f"contact later by {later.text('s', 4)}; A changed by {smaller.text('mm')}",
                   "", ok, "Fig. 6.5: 'the rising time … is a little slower … However, the overshoot is slightly decreased'",
-                  "first contact later and A smaller with M2 = 1 kg", {"M2 0.51 kg": light, "M2 1 kg": heavy}, plot)
+                  f"over seeds {SEEDS}, paired: first contact later and A smaller, each by more than two standard errors",
+                  {"M2 0.51 kg": light, "M2 1 kg": heavy}, plot,
+                  contact_later_s={"mean": _r(later.mean, 5), "se": _r(later.se, 5)}, a_change_mm={"mean": _r(smaller.mean, 5), "se": _r(smaller.se, 5)})
 
 
 def fig6_6(plot: Plot | None = None) -> dict:
     dry, cut = run(FIG64), run(FIG66)
-    ok = cut.overshoot_a_mm() < dry.overshoot_a_mm()
+    smaller = paired(FIG66, FIG64, Run.overshoot_a_mm)
+    ok = smaller.below_zero()
     return _entry("fig6.6", "cutting force B·RAND·Ẋ, B = 10 N·s/m (eq. 6.18): smaller overshoot at A",
-                  "A smaller", _r(cut.overshoot_a_mm(), 4), "mm", ok,
+                  "A smaller", f"A changed by {smaller.text('mm')}", "mm", ok,
                   "Fig. 6.6: 'the position error at point A is reduced … the cutting force provides additional resistance'",
-                  f"A with cutting < A without ({dry.overshoot_a_mm():.4f} mm)", {"no cutting (6.4)": dry, "B = 10 (6.6)": cut}, plot)
+                  f"over seeds {SEEDS}, paired: A with cutting smaller than without by more than two standard errors",
+                  {"no cutting (6.4)": dry, "B = 10 (6.6)": cut}, plot, a_change_mm={"mean": _r(smaller.mean, 5), "se": _r(smaller.se, 5)})
 
 
 def fig6_7_8(plot: Plot | None = None) -> dict:
@@ -173,36 +218,44 @@ def fig6_15_error(plot: Plot | None = None) -> dict:
 
 
 def fig6_16(plot: Plot | None = None) -> dict:
-    plain = run(replace(FIG66, strategy=DAMPING))
-    integ = run(replace(FIG66, strategy={**DAMPING, **INTEGRAL}))
-    ok = integ.mean_zone3_mm() < plain.mean_zone3_mm()
+    plain_case = replace(FIG66, strategy=DAMPING)
+    integ_case = replace(FIG66, strategy={**DAMPING, **INTEGRAL})
+    plain, integ = run(plain_case), run(integ_case)
+    mean = paired(integ_case, plain_case, Run.mean_zone3_mm)
+    peak = paired(integ_case, plain_case, Run.max_mm)
+    ok = mean.below_zero()
     return _entry("fig6.16", "modified damping with integral action (zone III beyond 0.05 mm, clamped 0.5 N·m): smaller position error",
-                  "smaller", _r(integ.mean_zone3_mm(), 4), "mm", ok,
+                  "smaller", f"mean penetration changed by {mean.text('mm')}; peak by {peak.text('mm', 3)}", "mm", ok,
                   "Fig. 6.16: 'It can be seen that position error is reduced by the integral gain'",
-                  f"mean penetration while sliding along the boundary, with < without ({plain.mean_zone3_mm():.4f} mm); peaks {integ.max_mm():.3f} vs {plain.max_mm():.3f} mm",
-                  {"damping (6.15)": plain, "damping + integral (6.16)": integ}, plot)
+                  f"over seeds {SEEDS}, paired: the mean penetration while sliding along the boundary smaller with the integral than "
+                  "without by more than two standard errors",
+                  {"damping (6.15)": plain, "damping + integral (6.16)": integ}, plot,
+                  mean_change_mm={"mean": _r(mean.mean, 5), "se": _r(mean.se, 5)})
 
 
 def fig6_17(plot: Plot | None = None) -> dict:
     heavy = replace(FIG66, m2_kg=2.0)
-    damp = run(replace(heavy, strategy=DAMPING))
+    plain = replace(heavy, strategy=DAMPING)
     # f* of 5.32 is 6.15's F = τ_fric + τ_c: friction and the cutting force's mean (B/2 of 6.18).
-    dec = run(replace(heavy, strategy={**DAMPING, "name": "damping-decoupled", "cutting_compensation_n_s_per_m": 5.0}))
+    decoupled = replace(heavy, strategy={**DAMPING, "name": "damping-decoupled", "cutting_compensation_n_s_per_m": 5.0})
+    damp, dec = run(plain), run(decoupled)
     no_cut = run(replace(heavy, strategy={**DAMPING, "name": "damping-decoupled"}))
     # How much the result depends on the low-pass before θ̈_d (knee_ctl/strategies/decoupling.py).
-    filt = {ms: run(replace(heavy, strategy={**DAMPING, "name": "damping-decoupled", "cutting_compensation_n_s_per_m": 5.0,
-                                             "decoupling_filter_ms": ms})).max_mm() for ms in (0.0, 10.0, 40.0)}
-    ok = dec.max_mm() < damp.max_mm()
-    smoother = dec.roughness() < damp.roughness()
+    filt = {ms: run(replace(decoupled, strategy={**decoupled.strategy, "decoupling_filter_ms": ms})).max_mm() for ms in (0.0, 10.0, 40.0)}
+    error = paired(decoupled, plain, Run.max_mm)
+    rough = paired(decoupled, plain, Run.roughness)
+    ok = error.below_zero()
     return _entry("fig6.17", "M2 = 2 kg: modified damping with nonlinear decoupling (5.32) against without: smaller error (and smoother)",
-                  "smaller, smoother", f"peak {dec.max_mm():.3f} vs {damp.max_mm():.3f} mm; roughness {dec.roughness():.3f} vs {damp.roughness():.3f} ({'smoother' if smoother else 'not smoother'})",
+                  "smaller, smoother", f"peak error changed by {error.text('mm', 3)}; roughness by {rough.text('', 3)}",
                   "mm", ok, "Fig. 6.17: 'the movement of the manipulator is more smooth and the position error is also smaller by using the decoupling method'",
-                  "peak penetration decoupled (full f*: friction and mean cutting force; θ̇_d low-passed over 20 ms before θ̈_d) < not; "
-                  f"smoothness reported, not required. Without the cutting term in f* the peak is {no_cut.max_mm():.3f} mm. With the low-pass "
-                  f"at 0 / 10 / 40 ms: {filt[0.0]:.3f} / {filt[10.0]:.3f} / {filt[40.0]:.3f} mm: the peak depends on this filter (one seed)",
-                  {"damping, M2 2 kg": damp, "damping-decoupled, M2 2 kg": dec, "decoupled without τ_c*": no_cut}, plot, smoother=smoother,
-                  peak_without_cutting_term_mm=_r(no_cut.max_mm()),
-                  peak_by_filter_ms={f"{ms:g}": _r(v) for ms, v in filt.items()})
+                  f"over seeds {SEEDS}, paired: peak penetration decoupled (full f*: friction and mean cutting force; θ̇_d low-passed over "
+                  "20 ms before θ̈_d) smaller than without by more than two standard errors; smoothness reported, not required. Seed 1: "
+                  f"{dec.max_mm():.3f} vs {damp.max_mm():.3f} mm; without the cutting term in f* {no_cut.max_mm():.3f} mm; with the low-pass "
+                  f"at 0 / 10 / 40 ms {filt[0.0]:.3f} / {filt[10.0]:.3f} / {filt[40.0]:.3f} mm",
+                  {"damping, M2 2 kg": damp, "damping-decoupled, M2 2 kg": dec, "decoupled without τ_c*": no_cut}, plot,
+                  smoother=rough.below_zero(), peak_change_mm={"mean": _r(error.mean), "se": _r(error.se)},
+                  roughness_change={"mean": _r(rough.mean), "se": _r(rough.se)},
+                  peak_without_cutting_term_mm=_r(no_cut.max_mm()), peak_by_filter_ms={f"{ms:g}": _r(v) for ms, v in filt.items()})
 
 
 def checks() -> list[tuple[str, Callable[..., dict]]]:

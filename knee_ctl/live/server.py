@@ -138,6 +138,13 @@ class _Frames:
         self.ready = threading.Condition()
         self._last_cycle = -1
         self._prev_frame_cut = 0
+        #: Pages reading the stream; with none, no frame is built (the GIL stays with the host loop).
+        self.viewers = 0
+        self._viewers_lock = threading.Lock()
+
+    def viewer(self, delta: int) -> None:
+        with self._viewers_lock:
+            self.viewers += delta
 
     def _trace_cut(self) -> None:
         rows = []
@@ -160,6 +167,9 @@ class _Frames:
         row, zone, distance_m, compute_s, n = c
         self._last_cycle = n
         self._trace_cut()
+        if self.viewers == 0:
+            self._prev_frame_cut = len(self.cut)  # a page that opens later fetches these from /api/cut
+            return
         s = StateView(row)
         x = [float(v) for v in self.arm.forward(s.q)]
         ring = self.feed.compute_s[: min(self.feed.cycles, len(self.feed.compute_s))]
@@ -462,6 +472,7 @@ def _handler(live: LiveServer):
             self.end_headers()
             self.close_connection = True
             seen = -1
+            live.frames.viewer(+1)
             try:
                 while not live.stopping:
                     seen, frame = live.frames.wait_next(seen, 1.0)
@@ -472,6 +483,8 @@ def _handler(live: LiveServer):
                     self.wfile.flush()
             except (BrokenPipeError, ConnectionResetError, OSError):
                 return
+            finally:
+                live.frames.viewer(-1)
 
         def do_POST(self):
             if not self._host_ok():

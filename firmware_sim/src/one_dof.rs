@@ -289,10 +289,6 @@ impl OneDofRig {
         rig
     }
 
-    pub fn params(&self) -> &OneDofParams {
-        &self.params
-    }
-
     /// The I/O scales in effect ([`OneDofParams::io`]): give these to the target.
     pub fn io(&self) -> &IoConfig {
         &self.io

@@ -136,8 +136,9 @@ impl Plant {
         }
         // Release stuck joints whose holding torque would exceed break-away, the largest
         // excess first, until the remaining set can hold.
+        // The dynamics at the step's start: for the stick–slip decision and as RK4's first stage.
+        let e = self.evaluate(&self.q, &self.dq, tau, f_ext, b_cut);
         if stuck.iter().any(|&s| s) {
-            let e = self.evaluate(&self.q, &self.dq, tau, f_ext, b_cut);
             loop {
                 let acc = e.solve(&friction, &stuck, self.z_mass);
                 let hold = e.hold(&acc, self.z_mass); // friction that keeps the stuck joints still
@@ -167,7 +168,7 @@ impl Plant {
         };
         let (q, dq) = (self.q, self.dq);
         let k1v = dq;
-        let k1a = f(&q, &dq);
+        let k1a = e.solve(&friction, &stuck, self.z_mass); // = f(&q, &dq)
         let k2v = dq + k1a * (dt / 2.0);
         let k2a = f(&(q + k1v * (dt / 2.0)), &k2v);
         let k3v = dq + k2a * (dt / 2.0);

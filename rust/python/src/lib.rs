@@ -35,8 +35,7 @@ fn sim_rig(rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64, ts2_s
     AnyRig::from_toml(rig_toml, hand, cutting, seed, ts2_s).map_err(config_err)
 }
 
-fn target_core(target_json: &str, rig: &AnyRig) -> PyResult<TargetCore> {
-    let cfg = TargetConfig::from_json(target_json).map_err(config_err)?;
+fn target_core(cfg: TargetConfig, rig: &AnyRig) -> PyResult<TargetCore> {
     if &cfg.io != rig.io() {
         // One set of scales for both ends of the wire (a real rig's would come from its file).
         return Err(config_err("target io differs from the rig file's io; give the rig's [io] to both".into()));
@@ -161,7 +160,7 @@ impl Lockstep {
     fn new(target_json: &str, rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64, host_delay_ticks: u32) -> PyResult<Self> {
         let cfg = TargetConfig::from_json(target_json).map_err(config_err)?;
         let rig = sim_rig(rig_toml, hand_json, cutting_json, seed, cfg.ts2_s)?;
-        let core = target_core(target_json, &rig)?;
+        let core = target_core(cfg, &rig)?;
         Ok(Lockstep { inner: CoreLockstep::new(core, rig, host_delay_ticks).map_err(config_err)?, hand_seq: 0 })
     }
 
@@ -349,7 +348,7 @@ impl Target {
     fn new(target_json: &str, rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64, prefix: &str) -> PyResult<Self> {
         let cfg = TargetConfig::from_json(target_json).map_err(config_err)?;
         let rig = sim_rig(rig_toml, hand_json, cutting_json, seed, cfg.ts2_s)?;
-        let core = target_core(target_json, &rig)?;
+        let core = target_core(cfg, &rig)?;
         dpm::cleanup_dead_nodes(prefix).map_err(dpm_err)?;
         let ports = TargetPorts::open(prefix).map_err(dpm_err)?;
         Ok(Target { core, rig, ports })
@@ -442,12 +441,13 @@ fn bench_jitter<'py>(
     use knee_hal::Rig;
     use knee_target::bench::{floor_block, knee_block};
     let cfg = TargetConfig::from_json(target_json).map_err(config_err)?;
-    let mut rig = sim_rig(rig_toml, hand_json, cutting_json, seed, cfg.ts2_s)?;
-    let mut core = target_core(target_json, &rig)?;
+    let ts2_s = cfg.ts2_s;
+    let mut rig = sim_rig(rig_toml, hand_json, cutting_json, seed, ts2_s)?;
+    let mut core = target_core(cfg, &rig)?;
     let mut cmd = self::command(&command)?;
     let ports = TargetPorts::open(prefix).map_err(dpm_err)?;
     let granted = apply_realtime(&RealtimeSetup { fifo_priority, cpu, lock_memory });
-    let period_ns = (cfg.ts2_s * 1e9).round() as i64;
+    let period_ns = (ts2_s * 1e9).round() as i64;
     let (mut floor, mut knee) = (LoopTiming::default(), LoopTiming::default());
     let (mut floor_missed, mut knee_missed) = (0, 0);
     let mut outcome = Ok(());
@@ -466,7 +466,7 @@ fn bench_jitter<'py>(
     let (mut plant, mut law) = (LoopTiming::default(), LoopTiming::default());
     let t0 = rig.truth().time_s;
     for i in 1..=block_ticks.min(20_000) {
-        let t = t0 + i as f64 * cfg.ts2_s;
+        let t = t0 + i as f64 * ts2_s;
         let a = knee_target::timing::now_ns();
         let inputs = rig.read(t);
         let b = knee_target::timing::now_ns();

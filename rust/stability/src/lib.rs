@@ -207,19 +207,8 @@ pub fn is_stable(p: &LoopParams) -> bool {
     spectral_radius(p) < 1.0
 }
 
-/// Spectral radius over a grid, indexed `[ts2][kp][kd]`, for the DSP's loop (one sample of
-/// delay, no velocity filter). Invalid grid points give NaN; [`try_map`] names them instead.
-pub fn map(inertia: f64, viscous: f64, ts2_values: &[f64], kp_values: &[f64], kd_values: &[f64]) -> Vec<Vec<Vec<f64>>> {
-    map_with(&LoopParams::new(inertia, viscous, 0.0, 0.0, 1.0), ts2_values, kp_values, kd_values, false).unwrap_or_default()
-}
-
-/// As [`map`], but an invalid grid point is an error naming it.
-pub fn try_map(inertia: f64, viscous: f64, ts2_values: &[f64], kp_values: &[f64], kd_values: &[f64]) -> Result<Vec<Vec<Vec<f64>>>, ParamError> {
-    map_with(&LoopParams::new(inertia, viscous, 0.0, 0.0, 1.0), ts2_values, kp_values, kd_values, true)
-}
-
-/// As [`map`], with `base`'s inertia, viscous damping, delay and filter; `strict`: an invalid
-/// point is an error (else NaN).
+/// Spectral radius over a grid, indexed `[ts2][kp][kd]`, with `base`'s inertia, viscous
+/// damping, delay and filter; `strict`: an invalid point is an error naming it (else NaN).
 pub fn map_with(base: &LoopParams, ts2_values: &[f64], kp_values: &[f64], kd_values: &[f64], strict: bool) -> Result<Vec<Vec<Vec<f64>>>, ParamError> {
     let mut out = Vec::with_capacity(ts2_values.len());
     for &ts2 in ts2_values {

@@ -1,7 +1,7 @@
 //! The sampled loop's spectral radius against closed forms, the continuous limit, a
 //! time-domain simulation of the same loop, and the thesis's Figs. 6.10–6.11.
 
-use knee_stability::{closed_loop_matrix, eigenvalues, is_stable, map, map_with, max_stable_ts2, plant, simulate, spectral_radius, try_map, LoopParams};
+use knee_stability::{closed_loop_matrix, eigenvalues, is_stable, map_with, max_stable_ts2, plant, simulate, spectral_radius, LoopParams};
 
 /// Joint 2 of the thesis's arm (Table 6.1): (m_p2 + m_2/3) l2² = (0.51 + 0.072/3) · 0.157².
 const M2: f64 = 0.013_162;
@@ -192,7 +192,8 @@ fn map_is_the_radius_over_the_grid() {
     let ts = [625e-6, 2e-3, 5e-3];
     let kp = [0.0, 500.0, KP];
     let kd = [1.0, KD];
-    let m = map(M2, 0.0, &ts, &kp, &kd);
+    let dsp = LoopParams::new(M2, 0.0, 0.0, 0.0, 1.0); // one sample of delay, no velocity filter
+    let m = map_with(&dsp, &ts, &kp, &kd, false).unwrap();
     assert_eq!((m.len(), m[0].len(), m[0][0].len()), (3, 3, 2));
     for (i, &t) in ts.iter().enumerate() {
         for (j, &p) in kp.iter().enumerate() {
@@ -201,11 +202,11 @@ fn map_is_the_radius_over_the_grid() {
             }
         }
     }
-    let bad = map(M2, 0.0, &[-1e-3, 1e-3], &[KP], &[KD]);
+    let bad = map_with(&dsp, &[-1e-3, 1e-3], &[KP], &[KD], false).unwrap();
     assert!(bad[0][0][0].is_nan() && bad[1][0][0].is_finite());
-    let err = try_map(M2, 0.0, &[1e-3, f64::NAN], &[KP], &[KD]).unwrap_err();
+    let err = map_with(&dsp, &[1e-3, f64::NAN], &[KP], &[KD], true).unwrap_err();
     assert!(err.0.contains("ts2"), "{err}");
-    assert!(try_map(-1.0, 0.0, &[1e-3], &[KP], &[KD]).unwrap_err().0.contains("inertia"));
+    assert!(map_with(&LoopParams::new(-1.0, 0.0, 0.0, 0.0, 1.0), &[1e-3], &[KP], &[KD], true).unwrap_err().0.contains("inertia"));
     let filtered = map_with(&LoopParams::new(M2, 0.0, 0.0, 0.0, 1.0).with_velocity_filter(Some(150.0)), &ts, &kp, &kd, true).unwrap();
     assert_ne!(filtered, m);
 }

@@ -125,7 +125,7 @@ impl TargetCore {
     /// to publish. `period_s`, `lateness_s` and `compute_s` are the caller's measurements.
     pub fn tick(&mut self, inputs: &RigInputs, tick: u64, time_s: f64) -> (RigOutputs, State) {
         let ts2 = self.cfg.ts2_s;
-        let m = self.sensing.measure(inputs, ts2);
+        let m = self.sensing.measure(inputs);
         if !self.safe && time_s - self.last_fresh_s > self.active.watchdog_s {
             self.enter_safe(SafeCause::Watchdog);
         }
@@ -143,7 +143,7 @@ impl TargetCore {
             let tau = law::effort(cmd, &m.q, &m.dq, &mut self.integral, ts2);
             for j in 0..JOINTS {
                 out.dac_codes[j] = self.sensing.dac_code(j, tau[j]);
-                effort[j] = self.sensing.io().effort_of_code(j, out.dac_codes[j]);
+                effort[j] = self.sensing.effort_of_code(j, out.dac_codes[j]);
             }
             out.brake_on = false;
             out.cutter_on = cmd.flags & cf::CUTTER != 0;

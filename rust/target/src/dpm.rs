@@ -26,6 +26,31 @@ fn err(what: &str, e: impl core::fmt::Debug) -> String {
     format!("DPM: {what}: {e:?}")
 }
 
+type Sub<T> = Subscriber<ipc::Service, T, ()>;
+type Pub<T> = Publisher<ipc::Service, T, ()>;
+
+/// Hands every sample received since the last call to `f`, oldest first.
+#[inline]
+fn drain<T: core::fmt::Debug + ZeroCopySend>(sub: &Sub<T>, what: &str, mut f: impl FnMut(&T)) -> Result<(), String> {
+    while let Some(sample) = sub.receive().map_err(|e| err(what, e))? {
+        f(&sample);
+    }
+    Ok(())
+}
+
+/// The newest sample received since the last call, if any.
+#[inline]
+fn latest<T: core::fmt::Debug + ZeroCopySend + Copy>(sub: &Sub<T>, what: &str) -> Result<Option<T>, String> {
+    let mut last = None;
+    drain(sub, what, |s| last = Some(*s))?;
+    Ok(last)
+}
+
+#[inline]
+fn send<T: core::fmt::Debug + ZeroCopySend + Copy>(publisher: &Pub<T>, value: &T, what: &str) -> Result<(), String> {
+    publisher.send_copy(*value).map(|_| ()).map_err(|e| err(what, e))
+}
+
 /// Checks a run prefix: it names files, so letters, digits and '-' only ('_' separates the
 /// prefix from iceoryx2's own part of a file name, so no prefix can be the start of another).
 pub fn check_prefix(prefix: &str) -> Result<(), String> {
@@ -39,7 +64,7 @@ pub fn check_prefix(prefix: &str) -> Result<(), String> {
 pub fn iox_config(prefix: &str) -> Result<Config, String> {
     check_prefix(prefix)?;
     let mut cfg = Config::default();
-    cfg.global.prefix = FileName::new(format!("knee_{prefix}_").as_bytes()).map_err(|e| err("file prefix", e))?;
+    cfg.global.prefix = FileName::new(file_prefix(prefix).as_bytes()).map_err(|e| err("file prefix", e))?;
     Ok(cfg)
 }
 
@@ -265,26 +290,19 @@ impl TargetPorts {
 
     /// Hands every command received since the last call to `f`, oldest first.
     #[inline]
-    pub fn receive_commands(&self, mut f: impl FnMut(&Command)) -> Result<(), String> {
-        while let Some(sample) = self.command.receive().map_err(|e| err("receiving command", e))? {
-            f(&sample);
-        }
-        Ok(())
+    pub fn receive_commands(&self, f: impl FnMut(&Command)) -> Result<(), String> {
+        drain(&self.command, "receiving command", f)
     }
 
     /// The newest hand sample, if one arrived since the last call (unvalidated).
     #[inline]
     pub fn latest_hand(&self) -> Result<Option<HandInput>, String> {
-        let mut last = None;
-        while let Some(sample) = self.hand.receive().map_err(|e| err("receiving hand", e))? {
-            last = Some(*sample);
-        }
-        Ok(last)
+        latest(&self.hand, "receiving hand")
     }
 
     #[inline]
     pub fn publish_state(&self, s: &State) -> Result<(), String> {
-        self.state.send_copy(*s).map(|_| ()).map_err(|e| err("publishing state", e))
+        send(&self.state, s, "publishing state")
     }
 
     #[inline]
@@ -301,7 +319,7 @@ impl TargetPorts {
 
 /// A command publisher alone: for tools, benchmarks and fault tests that only write.
 pub struct CommandWriter {
-    command: Publisher<ipc::Service, Command, ()>,
+    command: Pub<Command>,
     _services: Services,
     _node: Node<ipc::Service>,
 }
@@ -318,13 +336,13 @@ impl CommandWriter {
     }
 
     pub fn publish(&self, c: &Command) -> Result<(), String> {
-        self.command.send_copy(*c).map(|_| ()).map_err(|e| err("publishing command", e))
+        send(&self.command, c, "publishing command")
     }
 }
 
 /// The simulated operator's end of the `hand` service (the live view's mouse, or a script).
 pub struct HandWriter {
-    hand: Publisher<ipc::Service, HandInput, ()>,
+    hand: Pub<HandInput>,
     _services: Services,
     _node: Node<ipc::Service>,
 }
@@ -341,13 +359,13 @@ impl HandWriter {
     }
 
     pub fn publish(&self, h: &HandInput) -> Result<(), String> {
-        self.hand.send_copy(*h).map(|_| ()).map_err(|e| err("publishing hand", e))
+        send(&self.hand, h, "publishing hand")
     }
 }
 
 /// The host's ends of the DPM.
 pub struct HostPorts {
-    command: Publisher<ipc::Service, Command, ()>,
+    command: Pub<Command>,
     state: Subscriber<ipc::Service, State, ()>,
     telemetry: Subscriber<ipc::Service, TelemetryBlock, ()>,
     wakeup: Listener<ipc::Service>,
@@ -386,22 +404,15 @@ impl HostPorts {
 
     /// The newest state, if one arrived since the last call.
     pub fn latest_state(&self) -> Result<Option<State>, String> {
-        let mut last = None;
-        while let Some(sample) = self.state.receive().map_err(|e| err("receiving state", e))? {
-            last = Some(*sample);
-        }
-        Ok(last)
+        latest(&self.state, "receiving state")
     }
 
     pub fn publish(&self, c: &Command) -> Result<(), String> {
-        self.command.send_copy(*c).map(|_| ()).map_err(|e| err("publishing command", e))
+        send(&self.command, c, "publishing command")
     }
 
     /// Every telemetry block received since the last call, oldest first.
-    pub fn drain_telemetry(&self, mut f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
-        while let Some(sample) = self.telemetry.receive().map_err(|e| err("receiving telemetry", e))? {
-            f(&sample);
-        }
-        Ok(())
+    pub fn drain_telemetry(&self, f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
+        drain(&self.telemetry, "receiving telemetry", f)
     }
 }

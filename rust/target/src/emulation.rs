@@ -29,6 +29,10 @@ pub struct Sensing {
     history: [[i64; JOINTS]; MAX_VELOCITY_WINDOW],
     seen: usize,
     dq: Vector3<f64>,
+    tick_s: f64,
+    /// Effort per DAC code on each joint, and the converter's code range (from `io`, once).
+    effort_per_code: [f64; JOINTS],
+    dac_range: (f64, f64),
 }
 
 impl Sensing {
@@ -37,15 +41,18 @@ impl Sensing {
     pub fn new(io: IoConfig, velocity_filter_hz: f64, velocity_window_s: f64, tick_s: f64) -> Sensing {
         let alpha = 1.0 - (-core::f64::consts::TAU * velocity_filter_hz * tick_s).exp();
         let window = ((velocity_window_s / tick_s).round() as usize).clamp(1, MAX_VELOCITY_WINDOW - 1);
-        Sensing { io, alpha, window, history: [[0; JOINTS]; MAX_VELOCITY_WINDOW], seen: 0, dq: Vector3::zeros() }
+        let effort_per_code = core::array::from_fn(|j| io.effort_of_code(j, 1));
+        let dac_range = (io.dac_min_code() as f64, io.dac_max_code() as f64);
+        Sensing { io, alpha, window, history: [[0; JOINTS]; MAX_VELOCITY_WINDOW], seen: 0, dq: Vector3::zeros(), tick_s, effort_per_code, dac_range }
     }
 
     pub fn io(&self) -> &IoConfig {
         &self.io
     }
 
-    /// One tick's measurement; `tick_s` is the time since the previous call.
-    pub fn measure(&mut self, inputs: &RigInputs, tick_s: f64) -> Measured {
+    /// One tick's measurement (calls are one tick apart).
+    pub fn measure(&mut self, inputs: &RigInputs) -> Measured {
+        let tick_s = self.tick_s;
         let counts = inputs.encoder_counts;
         let cpu = self.io.encoder_counts_per_unit;
         let q = Vector3::from_fn(|j, _| counts[j] as f64 / cpu[j]);
@@ -79,9 +86,12 @@ impl Sensing {
 
     /// The DAC code for an effort, rounded and clipped to the converter's range.
     pub fn dac_code(&self, joint: usize, effort: f64) -> i32 {
-        let per_code = self.io.dac_volts_per_code() * self.io.effort_per_volt[joint];
-        let code = (effort / per_code).round();
-        code.clamp(self.io.dac_min_code() as f64, self.io.dac_max_code() as f64) as i32
+        (effort / self.effort_per_code[joint]).round().clamp(self.dac_range.0, self.dac_range.1) as i32
+    }
+
+    /// The effort a DAC code commands on a joint (the inverse of `dac_code` up to rounding).
+    pub fn effort_of_code(&self, joint: usize, code: i32) -> f64 {
+        code as f64 * self.effort_per_code[joint]
     }
 }
 
@@ -98,7 +108,7 @@ mod tests {
     fn encoder_quantisation_is_one_count() {
         let mut s = sensing();
         let counts = [200_000 / 4, -1, 400];
-        let m = s.measure(&RigInputs { encoder_counts: counts, adc_codes: [0; 3] }, 625e-6);
+        let m = s.measure(&RigInputs { encoder_counts: counts, adc_codes: [0; 3] });
         assert!((m.q[0] - core::f64::consts::FRAC_PI_2).abs() < 1e-12);
         assert!((m.q[1] + core::f64::consts::TAU / 200_000.0).abs() < 1e-15);
         assert!((m.q[2] - 0.001).abs() < 1e-12, "400 counts = 1 mm of Z");
@@ -109,7 +119,7 @@ mod tests {
         let mut s = sensing();
         let mut m = None;
         for k in 0..400i64 {
-            m = Some(s.measure(&RigInputs { encoder_counts: [10 * k, 0, 0], adc_codes: [0; 3] }, 625e-6));
+            m = Some(s.measure(&RigInputs { encoder_counts: [10 * k, 0, 0], adc_codes: [0; 3] }));
         }
         let expect = 10.0 / RigParams::default().io.encoder_counts_per_unit[0] / 625e-6;
         assert!((m.unwrap().dq[0] - expect).abs() < 1e-9 * expect.max(1.0));
@@ -122,7 +132,7 @@ mod tests {
         let mut m = None;
         // One count per 0.5 ms at 10 kHz: a one-tick difference would jump 0 ↔ 0.31 rad/s.
         for k in 0..400i64 {
-            m = Some(fast.measure(&RigInputs { encoder_counts: [k / 5, 0, 0], adc_codes: [0; 3] }, 1e-4));
+            m = Some(fast.measure(&RigInputs { encoder_counts: [k / 5, 0, 0], adc_codes: [0; 3] }));
         }
         let expect = 2000.0 / RigParams::default().io.encoder_counts_per_unit[0];
         assert!((m.unwrap().dq[0] - expect).abs() < 0.11 * expect, "{:?}", m.unwrap().dq);

@@ -22,11 +22,12 @@ pub fn effort(cmd: &Command, q: &Vector3<f64>, dq: &Vector3<f64>, integral: &mut
         let ki = mat(&cmd.ki);
         let limit = Vector3::from(cmd.integral_limit);
         let candidate = *integral + e * tick_s;
-        let u = ki * candidate;
+        let mut u = ki * candidate;
         if (0..3).all(|i| u[i].abs() <= limit[i]) {
             *integral = candidate;
+        } else {
+            u = ki * *integral; // anti-windup: the integrator holds
         }
-        let u = ki * *integral;
         tau += Vector3::from_fn(|i, _| u[i].clamp(-limit[i], limit[i]));
     } else {
         *integral = Vector3::zeros();

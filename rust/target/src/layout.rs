@@ -75,23 +75,16 @@ pub enum SafeCause {
 }
 
 impl SafeCause {
+    /// Indexed by the discriminant (the names Python and the README use).
     pub const NAMES: [&'static str; 10] =
         ["none", "startup", "watchdog", "stop", "host_fault", "deadman", "estop", "force", "position", "heartbeat"];
-    pub fn name(self) -> &'static str {
-        Self::NAMES[self as usize]
-    }
+    /// The causes a host may ask for with the FAULT bit.
+    const HOST_FAULTS: [SafeCause; 6] =
+        [SafeCause::HostFault, SafeCause::Deadman, SafeCause::EStop, SafeCause::Force, SafeCause::Position, SafeCause::Heartbeat];
 
     /// The cause a host may ask for with the FAULT bit.
     pub fn from_fault_code(code: u32) -> Option<SafeCause> {
-        match code {
-            4 => Some(SafeCause::HostFault),
-            5 => Some(SafeCause::Deadman),
-            6 => Some(SafeCause::EStop),
-            7 => Some(SafeCause::Force),
-            8 => Some(SafeCause::Position),
-            9 => Some(SafeCause::Heartbeat),
-            _ => None,
-        }
+        Self::HOST_FAULTS.into_iter().find(|c| *c as u32 == code)
     }
 }
 
@@ -459,6 +452,16 @@ pub fn struct_sizes() -> [(&'static str, usize); 3] {
 #[cfg(test)]
 mod layout_tests {
     use super::*;
+
+    #[test]
+    fn the_name_tables_end_with_the_last_variant() {
+        assert_eq!(SafeCause::NAMES.len(), SafeCause::Heartbeat as usize + 1);
+        assert_eq!(Rejection::NAMES.len(), Rejection::UnknownFaultCode as usize + 1);
+        assert_eq!(SafeCause::NAMES[SafeCause::HostFault as usize], "host_fault");
+        assert_eq!(SafeCause::from_fault_code(SafeCause::Heartbeat as u32), Some(SafeCause::Heartbeat));
+        assert_eq!(SafeCause::from_fault_code(SafeCause::Watchdog as u32), None, "only the host's causes");
+        assert_eq!(SafeCause::from_fault_code(10), None);
+    }
 
     #[test]
     fn the_description_covers_every_byte_without_padding() {

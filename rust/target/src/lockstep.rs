@@ -26,7 +26,7 @@ impl<R: Rig> Lockstep<R> {
         if delay_ticks < 1 || delay_ticks > k {
             return Err(format!("host_delay_ticks = {delay_ticks}: must be between 1 and ticks_per_host = {k}"));
         }
-        let mut ls = Lockstep { core, rig, tick: 0, state: State::zeroed(), delay_ticks, telemetry: Vec::with_capacity(1 << 16), hands: HandIntake::default() };
+        let mut ls = Lockstep { core, rig, tick: 0, state: State::zeroed(), delay_ticks, telemetry: Vec::new(), hands: HandIntake::default() };
         ls.run_one(None);
         Ok(ls)
     }
@@ -67,7 +67,9 @@ impl<R: Rig> Lockstep<R> {
 
     /// The states of every tick since the last drain.
     pub fn drain(&mut self) -> Vec<State> {
-        core::mem::take(&mut self.telemetry)
+        // The next chunk is likely as long as this one: start it with that room.
+        let room = self.telemetry.len();
+        core::mem::replace(&mut self.telemetry, Vec::with_capacity(room))
     }
 }
 

@@ -53,9 +53,9 @@ impl MonitorConfig {
         if m.force_n.norm() > self.force_limit_n {
             return Some(SafeCause::Force);
         }
-        let (t1, t12) = (m.q[0], m.q[0] + m.q[1]);
-        let x = self.l1_m * t1.cos() + self.l2_m * t12.cos() - self.region.centre_m[0];
-        let y = self.l1_m * t1.sin() + self.l2_m * t12.sin() - self.region.centre_m[1];
+        let ((s1, c1), (s12, c12)) = (m.q[0].sin_cos(), (m.q[0] + m.q[1]).sin_cos());
+        let x = self.l1_m * c1 + self.l2_m * c12 - self.region.centre_m[0];
+        let y = self.l1_m * s1 + self.l2_m * s12 - self.region.centre_m[1];
         let z = m.q[2];
         if x * x + y * y > self.region.radius_m * self.region.radius_m || z < self.region.z_min_m || z > self.region.z_max_m {
             return Some(SafeCause::Position);

@@ -3,34 +3,20 @@
 
 use core::time::Duration;
 use firmware_sim::{CuttingConfig, HandConfig, RigParams, SimRig};
-use knee_target::dpm::{remove_run_files, HandWriter, TargetPorts};
+use knee_target::dpm::{remove_run_files, HandWriter, HostPorts, TargetPorts};
 use knee_target::hand_input::{HandInput, HandRejection};
 use knee_target::layout::command_flags;
 use knee_target::lockstep::Lockstep;
-use knee_target::monitor::{MonitorConfig, SafeRegion};
+use knee_target::monitor::SafeRegion;
 use knee_target::realtime::{run, RealtimeOptions};
-use knee_target::validate::CommandBounds;
 use knee_target::{Command, TargetConfig, TargetCore};
+
+mod common;
 
 const SPRING: HandConfig = HandConfig::Spring { stiffness_n_per_m: 500.0, damping_n_s_per_m: 5.0, force_limit_n: 15.0 };
 
 fn config(centre: [f64; 2]) -> TargetConfig {
-    let params = RigParams::default();
-    TargetConfig {
-        ts2_s: 625e-6,
-        ticks_per_host: 8,
-        velocity_filter_hz: 150.0,
-        velocity_window_s: 625e-6,
-        bounds: CommandBounds { kp_max: [5000.0, 5000.0, 1e5], kd_max: [50.0, 50.0, 2000.0], ki_max: [1e4, 1e4, 1e6],
-            effort_max: [13.0, 13.0, 100.0], watchdog_min_s: 0.002, watchdog_max_s: 1.0 },
-        monitor: MonitorConfig {
-            force_limit_n: 25.0,
-            region: SafeRegion { centre_m: centre, radius_m: 0.05, z_min_m: -0.05, z_max_m: 0.05 },
-            l1_m: 0.13,
-            l2_m: 0.157,
-        },
-        io: params.io,
-    }
+    common::target_config(SafeRegion { centre_m: centre, radius_m: 0.05, z_min_m: -0.05, z_max_m: 0.05 })
 }
 
 fn spring_rig() -> (SimRig, [f64; 3]) {
@@ -58,16 +44,34 @@ fn the_hand_service_carries_the_newest_anchor_into_the_loop() {
         let mut core = TargetCore::new(config([x0[0], x0[1]]));
         drop(writer);
         let p = prefix.clone();
+        // Paced by the loop's own ticks (read from its state), not by the wall clock, and ended
+        // by a STOP command once both samples have been through it.
         let hand_thread = std::thread::spawn(move || {
             let writer = HandWriter::open(&p, "test-hand-2").unwrap();
-            std::thread::sleep(Duration::from_millis(200));
+            let observer = HostPorts::open(&p, "test-observer").unwrap();
+            let mut tick = 0;
+            let mut wait_until = |t: u64| {
+                while tick < t {
+                    if let Some(s) = observer.latest_state().unwrap() {
+                        tick = s.tick;
+                    }
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                tick
+            };
+            let t = wait_until(50);
             writer.publish(&HandInput::new(10, [x0[0] + 0.01, x0[1], x0[2]], true)).unwrap();
-            std::thread::sleep(Duration::from_millis(200));
+            let t = wait_until(t + 300); // the spring's force settles in the sensor's filter
             writer.publish(&HandInput::new(11, [f64::NAN, 0.0, 0.0], true)).unwrap();
-            std::thread::sleep(Duration::from_millis(200));
+            wait_until(t + 50);
+            let mut stop = Command::safe();
+            stop.seq = 1;
+            stop.flags = command_flags::STOP;
+            observer.publish(&stop).unwrap();
         });
-        // The robot stays braked (no host arms it): the force sensor still feels the hand.
-        let report = run(&mut core, &mut rig, &target, &RealtimeOptions { spin_ns: 0, max_ticks: Some(1600) }).unwrap();
+        // The robot stays braked (no host arms it): the force sensor still feels the hand. The
+        // tick limit is only a safety net (16 s).
+        let report = run(&mut core, &mut rig, &target, &RealtimeOptions { spin_ns: 0, max_ticks: Some(25_600) }).unwrap();
         hand_thread.join().unwrap();
         drop(target);
         assert_eq!((report.hands_accepted, report.hands_rejected), (1, 1));

@@ -3,11 +3,12 @@
 use firmware_sim::{CuttingConfig, HandConfig, RigParams, SimRig};
 use knee_target::cycle::{run_tick, TelemetryBuilder};
 use knee_target::layout::command_flags;
-use knee_target::monitor::{MonitorConfig, SafeRegion};
-use knee_target::validate::CommandBounds;
-use knee_target::{Command, TargetConfig, TargetCore};
+use knee_target::monitor::SafeRegion;
+use knee_target::{Command, TargetCore};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
+
+mod common;
 
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
@@ -28,21 +29,7 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn a_tick_allocates_nothing() {
     let params = RigParams::default();
-    let cfg = TargetConfig {
-        ts2_s: 625e-6,
-        ticks_per_host: 8,
-        velocity_filter_hz: 150.0,
-        velocity_window_s: 625e-6,
-        bounds: CommandBounds { kp_max: [5000.0, 5000.0, 1e5], kd_max: [50.0, 50.0, 2000.0], ki_max: [1e4, 1e4, 1e6],
-            effort_max: [13.0, 13.0, 100.0], watchdog_min_s: 0.002, watchdog_max_s: 1.0 },
-        monitor: MonitorConfig {
-            force_limit_n: 25.0,
-            region: SafeRegion { centre_m: [0.13, 0.157], radius_m: 0.023, z_min_m: -0.03, z_max_m: 0.03 },
-            l1_m: 0.13,
-            l2_m: 0.157,
-        },
-        io: params.io.clone(),
-    };
+    let cfg = common::target_config(SafeRegion { centre_m: [0.13, 0.157], radius_m: 0.023, z_min_m: -0.03, z_max_m: 0.03 });
     let hand = HandConfig::Eq617 { force_n: 10.0, noise_n: 10.0, centre_m: [0.13, 0.157], boundary_radius_m: 0.02, start_s: 0.0, resample_s: 0.001 };
     let mut rig = SimRig::new(params, hand, CuttingConfig { b_n_s_per_m: 10.0 }, 1, 625e-6);
     let mut core = TargetCore::new(cfg);

@@ -15,7 +15,7 @@ import numpy as np
 from bench.common import default_resolved, dist_us
 from knee_ctl import _native, strategies
 from knee_ctl.command import COL, STATE_COLUMNS, StateView
-from knee_ctl.scenario import build_interpreter, resolve
+from knee_ctl.scenario import build_interpreter
 
 N = 4000
 
@@ -51,18 +51,12 @@ def _time(fn, args) -> np.ndarray:
 
 
 def _polygon_resolved() -> dict[str, Any]:
-    """The default scenario with a 12-point tibial-plateau-like curve instead of the circle."""
-    from knee_ctl.scenario import default_scenario_text
+    """The shipped 12-point tibial-plateau-like example (Fig. 7.14), without its hand."""
+    from importlib import resources
 
-    text = default_scenario_text().replace('type = "circle"', 'type = "points"').replace(
-        "radius_mm = 20.0",
-        "points_mm = [[-28, -4], [-22, -14], [-10, -18], [0, -12], [10, -18], [22, -14], [28, -4], [24, 8], [12, 14], [0, 12], [-12, 14], [-24, 8]]",
-    ).replace("zone2_width_mm = 10.0", "zone2_width_mm = 4.0").replace('model = "eq6.17"', 'model = "none"')
-    import tomllib
+    from knee_ctl import scenario
 
-    data = tomllib.loads(text)
-    data["hand"] = {"model": "none"}
-    return resolve(data, Path.cwd())
+    return scenario.load(resources.files("knee_ctl").joinpath("scenarios/plateau.toml"), {"hand": {"model": "none"}})
 
 
 def run(out: Path) -> dict[str, Any]:

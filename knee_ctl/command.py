@@ -31,6 +31,16 @@ def _slice3(name: str) -> slice:
 
 _Q, _DQ, _FORCE = (_slice3(n) for n in ("q", "dq", "force_n"))
 
+#: Where each Command field goes in the vector, from the compiled layout's field names.
+_CMD_INDEX = {name: i for i, name in enumerate(COMMAND_FIELDS)}
+_CMD_SCALARS = tuple((n, _CMD_INDEX[n]) for n in ("layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s", "watchdog_s"))
+_CMD_ARRAYS = tuple(
+    (n, slice(_CMD_INDEX[first], _CMD_INDEX[first] + size))
+    for n, first, size in (("q_d", "q_d0", 3), ("dq_d", "dq_d0", 3), ("kp", "kp00", 9), ("kd", "kd00", 9), ("ki", "ki00", 9),
+                           ("integral_limit", "integral_limit0", 3), ("tau_ff", "tau_ff0", 3), ("effort_limit", "effort_limit0", 3))
+)
+assert sum(sl.stop - sl.start for _, sl in _CMD_ARRAYS) + len(_CMD_SCALARS) == len(COMMAND_FIELDS), "a Command field is not mapped"
+
 
 class StateView:
     """Named access to one state row (units: rad, m, N·m, N, s)."""
@@ -104,19 +114,8 @@ class Command:
 
     def to_vector(self) -> np.ndarray:
         v = np.empty(len(COMMAND_FIELDS))
-        v[0] = self.layout_version
-        v[1] = self.flags
-        v[2] = self.fault_code
-        v[3] = self.seq
-        v[4] = self.state_tick
-        v[5] = self.host_time_s
-        v[6:9] = self.q_d
-        v[9:12] = self.dq_d
-        v[12:21] = np.ravel(self.kp)
-        v[21:30] = np.ravel(self.kd)
-        v[30:39] = np.ravel(self.ki)
-        v[39:42] = self.integral_limit
-        v[42:45] = self.tau_ff
-        v[45:48] = self.effort_limit
-        v[48] = self.watchdog_s
+        for name, i in _CMD_SCALARS:
+            v[i] = getattr(self, name)
+        for name, sl in _CMD_ARRAYS:
+            v[sl] = np.ravel(getattr(self, name))
         return v

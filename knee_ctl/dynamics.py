@@ -15,6 +15,7 @@ a mass on its own axis. The arm moves in the horizontal plane and the Z axis is 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -46,6 +47,10 @@ CORRECTIONS: list[dict[str, str]] = [
 ]
 
 
+#: v_0 of the smoothed Coulomb sign, per joint (rad/s, rad/s, m/s).
+FRICTION_SMOOTHING = np.array([0.02, 0.02, 0.002])
+
+
 @dataclass(frozen=True)
 class ArmDynamics:
     """M(q), h(q, q̇) and the friction model of the 3-DOF arm, SI."""
@@ -73,7 +78,7 @@ class ArmDynamics:
             coulomb=(float(a["coulomb_nm"][0]), float(a["coulomb_nm"][1]), float(z["coulomb_n"])),
         )
 
-    @property
+    @functools.cached_property
     def constants(self) -> tuple[float, float, float]:
         """(α, β, δ) of M(q) = [[α + 2β c_2, δ + β c_2], [δ + β c_2, δ]] (6.12), kg·m²."""
         (m1, m2), (p1, p2), l1, l2 = self.link_mass_kg, self.point_mass_kg, self.l1_m, self.l2_m
@@ -95,16 +100,16 @@ class ArmDynamics:
         s2 = math.sin(q[1])
         return np.array([-beta * s2 * (2 * dq[0] * dq[1] + dq[1] ** 2), beta * s2 * dq[0] ** 2, 0.0])
 
-    def friction(self, dq, smoothing=(0.02, 0.02, 0.002)) -> np.ndarray:
-        """f(q̇): viscous plus Coulomb (6.13). The Coulomb sign is smoothed, c·tanh(q̇/v_0), so the
-        compensation does not chatter at rest; `smoothing` is v_0 per joint (rad/s, rad/s, m/s)."""
-        dq = np.asarray(dq, dtype=float)
-        c, b, v0 = np.array(self.coulomb), np.array(self.viscous), np.array(smoothing)
-        return b * dq + c * np.tanh(dq / v0)
+    @functools.cached_property
+    def _friction_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array(self.coulomb), np.array(self.viscous)
 
-    def gravity(self, q) -> np.ndarray:
-        """c(q): zero — the arm is horizontal and Z counterbalanced (6.11, the plant has none)."""
-        return np.zeros(3)
+    def friction(self, dq) -> np.ndarray:
+        """f(q̇): viscous plus Coulomb (6.13). The Coulomb sign is smoothed, c·tanh(q̇/v_0), so the
+        compensation does not chatter at rest; v_0 is FRICTION_SMOOTHING per joint."""
+        dq = np.asarray(dq, dtype=float)
+        c, b = self._friction_arrays
+        return b * dq + c * np.tanh(dq / FRICTION_SMOOTHING)
 
     def kinetic_energy(self, q, dq) -> float:
         """T of eq. 6.7, straight from the geometry of 6.8–6.9 (not from M), for checking M and h."""
@@ -122,7 +127,7 @@ class ArmDynamics:
 
     def inverse(self, q, dq, ddq, f_ext=None, jacobian=None) -> np.ndarray:
         """τ that gives q̈ = `ddq` (5.19): M q̈ + h + f + c − Jᵀ F_ext."""
-        tau = self.mass_matrix(q) @ np.asarray(ddq, dtype=float) + self.coriolis(q, dq) + self.friction(dq) + self.gravity(q)
+        tau = self.mass_matrix(q) @ np.asarray(ddq, dtype=float) + self.coriolis(q, dq) + self.friction(dq)  # c(q) = 0
         if f_ext is not None:
             tau = tau - jacobian.T @ np.asarray(f_ext, dtype=float)
         return tau

@@ -8,9 +8,12 @@ and the lockstep simulation step it the same way.
 
 from __future__ import annotations
 
+import math
 import uuid
 from pathlib import Path
 from typing import Any
+
+from knee_ctl.command import CMD, Command, StateView
 
 from knee_ctl.peripherals import (
     CanRecorder,
@@ -91,17 +94,18 @@ class Handpiece:
         """Before the interpreter: read what the devices said."""
         return self.monitor.poll(now_s)
 
-    def after_command(self, now_s: float, safe: bool, cutter_on: bool, load_n: float) -> None:
-        """After the command: the host's heartbeat, the spindle command, the CAN log."""
+    def after_command(self, state: StateView, cmd: Command) -> None:
+        """After the command computed from `state`: the host's heartbeat, the spindle command,
+        the CAN log."""
+        now_s, safe = state.time_s, state.safe
         self.monitor.send_heartbeat(now_s, safe)
-        want = cutter_on and not safe
-        state = self.monitor.state
-        resend = want and not state.spindle_running and now_s - self._spindle_sent_s >= SPINDLE_RESEND_S
+        want = bool(cmd.flags & CMD["CUTTER"]) and not safe
+        resend = want and not self.monitor.state.spindle_running and now_s - self._spindle_sent_s >= SPINDLE_RESEND_S
         if want != self._spindle_on or resend:
             self.monitor.command_spindle(want, self.cfg["spindle_rpm"] if want else 0.0)
             self._spindle_on, self._spindle_sent_s = want, now_s
         if self.spindle is not None:
-            self.spindle.set_load_n(load_n)
+            self.spindle.set_load_n(math.hypot(*state.force_n))  # the emulated spindle's current rises with the load
         if self.recorder is not None:
             self.recorder.poll()
 

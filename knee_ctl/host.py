@@ -162,7 +162,7 @@ def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float,
             port.publish(cmd.to_vector())
             compute = time.perf_counter() - t0
             if handpiece:
-                handpiece.after_command(state.time_s, state.safe, bool(cmd.flags & CMD["CUTTER"]), float(np.linalg.norm(state.force_n)))
+                handpiece.after_command(state, cmd)
             rec = interp.last
             log.add(state.tick, state.time_s, cmd.seq, compute, rec.zone, rec.distance_m, rec.rearm)
             if feed is not None:

@@ -35,7 +35,7 @@ def simulate(resolved: dict[str, Any], duration_s: float, progress: Callable[[fl
             cmd = interp.update(state, state.time_s, hp)
             sim.step(cmd.to_vector())
             if handpiece:
-                handpiece.after_command(state.time_s, state.safe, bool(cmd.flags & CMD["CUTTER"]), float(np.linalg.norm(state.force_n)))
+                handpiece.after_command(state, cmd)
             rec = interp.last
             log.add(state.tick, state.time_s, cmd.seq, 0.0, rec.zone, rec.distance_m, rec.rearm)
             if progress is not None and i % 50 == 0:

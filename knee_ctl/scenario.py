@@ -581,12 +581,9 @@ def _peripherals(t: _Table) -> dict[str, Any]:
 
 def joint_inertias(rig: dict[str, Any], q: list[float]) -> list[float]:
     """The diagonal of M(q) (eq. 6.12) and the Z axis's mass: each joint's own inertia."""
-    a = rig["arm"]
-    (m1, m2), (pm1, pm2), l1, l2 = a["link_mass_kg"], a["point_mass_kg"], a["l1_m"], a["l2_m"]
-    alpha = (pm1 + pm2 + m1 / 3 + m2) * l1**2 + (pm2 + m2 / 3) * l2**2
-    beta = (pm2 + m2 / 2) * l1 * l2
-    delta = (pm2 + m2 / 3) * l2**2
-    return [alpha + 2 * beta * math.cos(q[1]), delta, rig["z_axis"]["moving_mass_kg"]]
+    from knee_ctl.dynamics import ArmDynamics
+
+    return np.diag(ArmDynamics.from_rig(rig).mass_matrix(q)).tolist()
 
 
 def _gain_bounds(t: _Table, strategy: dict[str, Any], rig: dict[str, Any], q0: list[float]) -> list[str]:

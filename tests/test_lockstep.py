@@ -59,7 +59,9 @@ def test_deadman_release_and_press_again_resumes_after_a_rearm(default_resolved,
     released = (t > 2.002) & (t < 3.0)
     assert safe[released].all() and not cutter[released].any()
     assert not safe[(t > 3.02) & (t < 3.9)].any(), "pressed again: the host re-armed"
-    assert host[:, 6].sum() >= 2, "a re-arm at start and one after the press"
+    from knee_ctl.recording import HOST_COLUMNS
+
+    assert host[:, HOST_COLUMNS.index("rearm")].sum() >= 2, "a re-arm at start and one after the press"
 
 
 def test_the_plateau_example_keeps_the_cutter_inside(tmp_path):

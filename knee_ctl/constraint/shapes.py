@@ -35,8 +35,8 @@ class Shape:
         raise NotImplementedError
 
     def evaluate_one(self, x: float, y: float, z: float) -> tuple[float, tuple[float, float, float], tuple[float, float, float]]:
-        phi, b, n = self.evaluate(np.array([[x, y, z]]))
-        return float(phi[0]), tuple(b[0].tolist()), tuple(n[0].tolist())  # type: ignore[return-value]
+        """`evaluate` for one point, without numpy (the host cycle's path)."""
+        raise NotImplementedError
 
     def level_circles(self, z: float, level: float) -> list[tuple[np.ndarray, float]]:
         """Circles (centre_xy, radius) in the slice at z on which some part's φ equals `level`:

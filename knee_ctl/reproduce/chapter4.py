@@ -12,7 +12,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from knee_ctl.command import COL
 from knee_ctl.reproduce.one_dof import OneDofCase, inertia, run, theta, viscous
 from knee_ctl.theory import chapter4 as th
 
@@ -142,4 +141,4 @@ def checks() -> list:
     ]
 
 
-__all__ = ["COL", "checks"]
+__all__ = ["checks"]

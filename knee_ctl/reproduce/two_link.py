@@ -86,9 +86,9 @@ class Case:
 
 def _rig_file(m2_kg: float, tmp: Path) -> str:
     """The shipped rig with the second point mass M_2 changed (Figs. 6.5, 6.17)."""
-    text = _native.default_rig_toml()
     if m2_kg == 0.51:
         return "thesis"
+    text = _native.default_rig_toml()
     text, n = re.subn(r"point_mass_kg = \[0\.51, 0\.51\]", f"point_mass_kg = [0.51, {m2_kg!r}]", text)
     assert n == 1, "the shipped rig's point masses moved; update _rig_file"
     p = tmp / f"rig_m2_{m2_kg:g}.toml"
@@ -122,7 +122,6 @@ class Run:
     xy_mm: np.ndarray  # relative to the circle's centre
     r_mm: np.ndarray
     force_n: np.ndarray
-    safe_entries: int
     radius_mm: float
     #: Why the target went to the safe state during the run, other than at the start and the
     #: end of the run ("startup", "stop"); "none" if it did not.
@@ -228,9 +227,8 @@ def _simulate(case: Case) -> Run:
     xyz = interp.arm.forward_many(q)
     c = np.array(resolved["constraint"]["centre_m"])
     xy = (xyz[:, :2] - c) * 1e3
-    safe = int(tel[-1, COL["safe_entries"]] - tel[0, COL["safe_entries"]]) if len(tel) else 0
     is_safe = (tel[:, COL["flags"]].astype(np.int64) & STATE["SAFE"]) != 0
     causes = [SAFE_CAUSES[int(c)] for c in np.unique(tel[is_safe, COL["safe_cause"]])]
     during = [c for c in causes if c not in ("startup", "stop", "none")]
     cause = during[0] if during else "none"
-    return Run(case, tel[:, COL["time_s"]], xy, np.hypot(xy[:, 0], xy[:, 1]), tel[:, COL["force_n0"] : COL["force_n0"] + 3], safe, case.radius_mm, cause)
+    return Run(case, tel[:, COL["time_s"]], xy, np.hypot(xy[:, 0], xy[:, 1]), tel[:, COL["force_n0"] : COL["force_n0"] + 3], case.radius_mm, cause)

@@ -1,6 +1,5 @@
 """Force-control strategies, selectable by name in the scenario file."""
 
-import numpy as np
 
 from knee_ctl.strategies.base import LawParameters, Situation, Strategy
 from knee_ctl.strategies.damping import Damping
@@ -22,17 +21,17 @@ NAMES = tuple(BUILDERS)
 
 def build(config: dict) -> Strategy:
     inner = BUILDERS[config["name"]](config)
-    if config["name"] == "damping-decoupled" or config.get("decoupling", False):
+    if config["decoupling"]:  # always true for "damping-decoupled" (the scenario sees to it)
         from knee_ctl.dynamics import ArmDynamics
 
         d = Decoupled(
             inner,
             ArmDynamics.from_rig(config["model"]),
             config["ts1_s"],
-            friction_fraction=config.get("friction_compensation", 1.0),
-            cutting_b_n_s_per_m=config.get("cutting_compensation_n_s_per_m", 0.0),
-            ddq_d_filter_s=config.get("decoupling_filter_s", 0.02),
-            effort_limit=np.array(config["effort_limit"]) if "effort_limit" in config else None,
+            config["effort_limit"],
+            friction_fraction=config["friction_compensation"],
+            cutting_b_n_s_per_m=config["cutting_compensation_n_s_per_m"],
+            ddq_d_filter_s=config["decoupling_filter_s"],
         )
         d.name = config["name"]
         return d

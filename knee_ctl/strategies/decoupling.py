@@ -19,19 +19,22 @@ from knee_ctl.dynamics import ArmDynamics
 from knee_ctl.strategies.base import LawParameters, Situation, Strategy
 
 
+#: θ̈_d is clamped to this (rad/s², rad/s², m/s²), so a step in θ̇_d is not a torque spike.
+DDQ_D_LIMIT = np.array([50.0, 50.0, 5.0])
+
+
 class Decoupled:
     """`inner`'s law plus the decoupling feed-forward of eq. 5.32."""
 
-    def __init__(self, inner: Strategy, model: ArmDynamics, ts1_s: float, *, friction_fraction: float = 1.0,
-                 cutting_b_n_s_per_m: float = 0.0, ddq_d_limit: np.ndarray | None = None, effort_fraction: float = 0.5,
-                 effort_limit: np.ndarray | None = None, ddq_d_filter_s: float = 0.02):
+    def __init__(self, inner: Strategy, model: ArmDynamics, ts1_s: float, effort_limit, *, friction_fraction: float = 1.0,
+                 cutting_b_n_s_per_m: float = 0.0, ddq_d_filter_s: float = 0.02):
         self.inner, self.model, self.ts1_s = inner, model, ts1_s
         self.name = inner.name
         self.friction_fraction = friction_fraction
         self.cutting_b = cutting_b_n_s_per_m
-        self.ddq_d_limit = np.array([50.0, 50.0, 5.0]) if ddq_d_limit is None else np.asarray(ddq_d_limit, dtype=float)
-        #: τ_ff is kept within this fraction of the effort limit, so the feedback keeps authority.
-        self.tau_ff_max = effort_fraction * (np.array([8.0, 8.0, 60.0]) if effort_limit is None else np.asarray(effort_limit, dtype=float))
+        self.ddq_d_limit = DDQ_D_LIMIT
+        #: τ_ff is kept within half the effort limit, so the feedback keeps authority.
+        self.tau_ff_max = 0.5 * np.asarray(effort_limit, dtype=float)
         #: Time constant of the low-pass on θ̇_d before it is differenced, s.
         self.ddq_d_filter_s = ddq_d_filter_s
         self._dq_d_prev: np.ndarray | None = None
@@ -45,7 +48,7 @@ class Decoupled:
         smooth = prev + a * (dq_d - prev)
         ddq_d = np.clip((smooth - prev) / self.ts1_s, -self.ddq_d_limit, self.ddq_d_limit)
         self._dq_d_prev = smooth
-        tau = m.mass_matrix(s.q) @ ddq_d + m.coriolis(s.q, s.dq) + m.gravity(s.q)  # M* θ̈_d + h* + c*
+        tau = m.mass_matrix(s.q) @ ddq_d + m.coriolis(s.q, s.dq)  # M* θ̈_d + h* (c* = 0: a horizontal arm, Z counterbalanced)
         tau = tau + self.friction_fraction * m.friction(s.dq)  # f*
         if self.cutting_b > 0.0:
             j = s.jacobian

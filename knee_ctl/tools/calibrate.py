@@ -56,8 +56,6 @@ THESIS_B6 = {"slope": 0.904, "intercept": -3.014}
 XY_COLUMNS = ("fx_gw", "fy_gw", "vx_code", "vy_code")
 Z_COLUMNS = ("fz_gw", "vz_code")
 METHODS = ("thesis", "direct")
-#: Gram-weight in newtons.
-GW_N = 9.80665e-3
 
 NOTES = [
     "B.4's k11 and k12 are reproduced to the printed precision (1.7808, -0.0457), k21 and k22 within "

@@ -24,8 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.command import CMD, COL, LAYOUT_VERSION, StateView
+from knee_ctl.command import COL, LAYOUT_VERSION, StateView
 from knee_ctl.handpiece import open_handpiece
+from knee_ctl.host_cycle import run_cycle
 from knee_ctl.peripherals import CanOpenError
 from knee_ctl.recording import HostLog, TelemetryStream, summarize, write_run
 from knee_ctl.scenario import build_interpreter
@@ -152,21 +153,9 @@ def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float,
             if row is None:
                 continue
             state = StateView(row)
-            if handpiece:
-                handpiece.step_devices(state.time_s)
-            t0 = time.perf_counter()
-            if feed is not None and feed.pending is not None:
-                feed.swap_pending(interp, state)  # between two cycles (live view)
-            hp = handpiece.poll(state.time_s) if handpiece else None
-            cmd = interp.update(state, time.monotonic(), hp)
-            port.publish(cmd.to_vector())
-            compute = time.perf_counter() - t0
-            if handpiece:
-                handpiece.after_command(state, cmd)
+            cmd, compute = run_cycle(interp, state, time.monotonic(), port.publish, handpiece, feed)
             rec = interp.last
             log.add(state.tick, state.time_s, cmd.seq, compute, rec.zone, rec.distance_m, rec.rearm)
-            if feed is not None:
-                feed.after_cycle(row, rec.zone, rec.distance_m, compute)
             telemetry.add(port.drain())
             if state.final:
                 raise TargetLost("the target stopped on its own")
@@ -193,17 +182,12 @@ def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float,
         raise TargetLost("the target did not confirm the stop")
     tel = telemetry.rows()
     host = log.array()
-    summary = summarize("run", resolved, tel, host, interp.constraint, interp.arm, {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix})
-    if feed is not None and feed.history:
-        from knee_ctl.live.feed import live_figures
-
-        # Drawn in the live view: each tick against the constraint then in force (as summarize
-        # computes them, which measures every tick against the last constraint alone).
-        f = live_figures(tel, interp.arm, feed, resolved["rates"]["ts2_s"])
-        summary["max_penetration_mm"] = round(f["max_penetration_m"] * 1e3, 4)
-        summary["time_in_zone_s"] = {k: round(v, 4) for k, v in f["time_in_zone_s"].items()}
-        summary["mean_free_zone_speed_mm_s"] = round(f["mean_free_zone_speed_m_s"] * 1e3, 3)
-        summary["live_constraints"] = len(feed.history)
+    if feed is None:
+        summary = summarize("run", resolved, tel, host, interp.constraint, interp.arm, {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix})
+    else:  # the constraints drawn in the live view, each in force from its swap
+        summary = summarize("run", resolved, tel, host, feed.initial, interp.arm,
+                            {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "live_constraints": len(feed.history)},
+                            swaps=[(t, c) for t, _, c in feed.history])
     write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)
     return summary
 

@@ -10,8 +10,9 @@ from typing import Any, Callable
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.command import CMD, StateView
+from knee_ctl.command import StateView
 from knee_ctl.handpiece import open_handpiece
+from knee_ctl.host_cycle import run_cycle
 from knee_ctl.recording import HostLog, summarize, write_run
 from knee_ctl.scenario import build_interpreter, native_args
 
@@ -29,13 +30,8 @@ def simulate(resolved: dict[str, Any], duration_s: float, progress: Callable[[fl
     try:
         for i in range(cycles):
             state = StateView(sim.state())
-            if handpiece:
-                handpiece.step_devices(state.time_s)
-            hp = handpiece.poll(state.time_s) if handpiece else None
-            cmd = interp.update(state, state.time_s, hp)
-            sim.step(cmd.to_vector())
-            if handpiece:
-                handpiece.after_command(state, cmd)
+            # The host's compute takes no simulated time (the log's 0.0 keeps runs bit-identical).
+            cmd, _ = run_cycle(interp, state, state.time_s, sim.step, handpiece)
             rec = interp.last
             log.add(state.tick, state.time_s, cmd.seq, 0.0, rec.zone, rec.distance_m, rec.rearm)
             if progress is not None and i % 50 == 0:

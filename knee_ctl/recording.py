@@ -104,15 +104,22 @@ def safe_state_entries(tel: np.ndarray) -> list[dict[str, Any]]:
     ]
 
 
-def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm,
+              extra: dict[str, Any] | None = None, swaps: list[tuple[float, Constraint]] = ()) -> dict[str, Any]:
+    """The run's summary.json. `swaps`: constraints swapped in during the run (the live view),
+    as (target time s, constraint); each tick is measured against the one in force then."""
     rates = resolved["rates"]
     k = rates["ticks_per_host"]
     n = len(tel)
     q = tel[:, COL["q0"] : COL["q0"] + 3]
     dq = tel[:, COL["dq0"] : COL["dq0"] + 3]
     xyz = arm.forward_many(q) if n else np.zeros((0, 3))
-    pen = constraint.penetration_many(xyz) if n else np.zeros(0)
-    zones = constraint.zones_many(xyz) if n else np.zeros(0)
+    pen, zones = np.zeros(n), np.zeros(n)
+    starts = [-np.inf] + [t for t, _ in swaps]
+    for a, b, c in zip(starts, starts[1:] + [np.inf], [constraint] + [c for _, c in swaps]):
+        m = (tel[:, COL["time_s"]] >= a) & (tel[:, COL["time_s"]] < b)
+        if np.any(m):
+            pen[m], zones[m] = c.penetration_many(xyz[m]), c.zones_many(xyz[m])
     speed = np.linalg.norm(arm.velocity_many(q, dq), axis=1) if n else np.zeros(0)
     servo = (tel[:, COL["flags"]].astype(np.int64) & STATE["SERVO_ON"]) != 0 if n else np.zeros(0, bool)
     free = (zones == 1) & servo

@@ -19,7 +19,7 @@ import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.constraint import Constraint, GeometryError
-from knee_ctl.constraint.spec import build_from_spec
+from knee_ctl.constraint.spec import build_from_spec, dome_parts
 from knee_ctl.interpreter import Interpreter, InterpreterConfig
 from knee_ctl.kinematics import Arm
 from knee_ctl import strategies
@@ -271,13 +271,8 @@ def _constraint(con: _Table, start: np.ndarray, arm: Arm) -> tuple[dict[str, Any
                 rel = _circle_points(st.num("radius_mm", positive=True) * 1e-3) if st.has("radius_mm") else _points_mm(st, "points_mm")
                 st.done()
                 slices.append({"z_m": z0 + z, "points_m": place(rel).tolist()})
-            zs = [sl["z_m"] for sl in slices]
-            if any(b <= a for a, b in zip(zs, zs[1:])):
-                raise ScenarioError("constraint.slices: give the slices in increasing z_mm")
-            gaps = np.diff(zs)
-            if np.ptp(gaps) > 1e-9:
-                raise ScenarioError(f"constraint.slices: z_mm must be equally spaced (5.1.1 note 2), got gaps of {np.round(gaps * 1e3, 3).tolist()} mm; respace them")
-            spec.update(slices=slices, z_range_m=[zs[0], zs[-1]])
+            # Order and spacing (5.1.1 note 2) are the closed volume's own checks, at build.
+            spec.update(slices=slices, z_range_m=[slices[0]["z_m"], slices[-1]["z_m"]])
     elif ctype == "trajectory":
         pts = _points_mm(con, "points_mm", (2, 3), least=2)
         if pts.shape[1] == 2:
@@ -295,9 +290,7 @@ def _constraint(con: _Table, start: np.ndarray, arm: Arm) -> tuple[dict[str, Any
         dome_r = con.num("dome_radius_mm", positive=True) * 1e-3
         if dome_r >= radius:
             raise ScenarioError(f"constraint.dome_radius_mm = {dome_r * 1e3:g}: the dome is as wide as the column; make it smaller than radius_mm ({radius * 1e3:g})")
-        parts = [{"kind": "column", "offset_m": [0.0, 0.0, 0.0], "radius_m": radius, "z_range_m": z_rel},
-                 {"kind": "hemisphere", "offset_m": [0.0, 0.0, z_rel[0]], "radius_m": dome_r, "up": True}]
-        spec.update(type="solid", op="difference", parts=parts, frame=frame)
+        spec.update(type="solid", op="difference", parts=dome_parts(radius, z_rel, dome_r), frame=frame)
     elif ctype == "composite":
         op = con.choice("op", ("union", "intersection", "difference"))
         raw = con.get("parts")

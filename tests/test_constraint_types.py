@@ -14,6 +14,7 @@ from matplotlib.path import Path
 from knee_ctl.constraint import ClosedVolume, GeometryError, Placed, PointConstraint, PolarTable, SolidConstraint, Trajectory, shapes
 from knee_ctl.constraint.base import rotation_matrix
 from knee_ctl.constraint.polar_table import distance_to_polyline
+from knee_ctl.constraint.spec import dome_parts, solid_shape
 from knee_ctl.scenario import _circle_points
 
 MM = 1e-3
@@ -131,7 +132,7 @@ def test_difference_makes_the_second_part_zone_three():
 
 def test_the_dome_of_figs_7_29_and_7_30():
     # A column of 20 mm radius, z 0–20 mm, less a hemisphere of 12 mm on its floor.
-    d = SolidConstraint(shapes.dome((0, 0), 20 * MM, 0.0, 20 * MM, 12 * MM), 2 * MM)
+    d = SolidConstraint(solid_shape("difference", dome_parts(20 * MM, (0.0, 20 * MM), 12 * MM)), 2 * MM)
     q = d.query(*mm(0, 0, 11))  # 1 mm into the dome's top
     assert (q.zone, q.distance_m) == (3, pytest.approx(-1 * MM, abs=2e-6))
     assert close(q.normal, (0, 0, -1), 1e-12) and close(q.boundary_point, mm(0, 0, 12), 1e-12)
@@ -171,7 +172,7 @@ SHAPES = {
     "hemisphere down": shapes.hemisphere((0, 0, 0.002), 0.012, up=False),
     "ball": shapes.ball((0.003, 0, 0), 0.01),
     "union": shapes.Union(*pair()),
-    "dome": shapes.dome((0, 0), 0.02, 0.0, 0.02, 0.012),
+    "dome": solid_shape("difference", dome_parts(0.02, (0.0, 0.02), 0.012)),
 }
 
 
@@ -193,7 +194,7 @@ def test_the_one_point_path_agrees_with_the_vector_one(name, x, y, z):
 
 @functools.lru_cache(maxsize=None)
 def dome_solid():
-    return SolidConstraint(shapes.dome((0, 0), 20 * MM, 0.0, 20 * MM, 12 * MM), 2 * MM)
+    return SolidConstraint(solid_shape("difference", dome_parts(20 * MM, (0.0, 20 * MM), 12 * MM)), 2 * MM)
 
 
 # Multi-intersection rows (5.1.1 note 1): a kidney whose notch's walls overhang its floor.

@@ -13,7 +13,8 @@ from knee_ctl import _native
 from knee_ctl.command import COL, STATE, STATE_COLUMNS, StateView
 from knee_ctl.live import server as server_mod
 from knee_ctl.live.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
-from knee_ctl.live.feed import LiveFeed, SwapRequest, live_figures
+from knee_ctl.live.feed import LiveFeed, SwapRequest
+from knee_ctl.recording import HOST_COLUMNS, summarize
 from knee_ctl.live.server import CUT_BLOCK, CUT_MAX_POINTS, CUT_STEP_M, LiveServer, _CutRegion
 from knee_ctl.scenario import build_arm, build_constraint, build_interpreter, native_args, with_spring_hand
 
@@ -189,11 +190,12 @@ def test_the_summary_figures_measure_each_tick_against_the_constraint_then_in_fo
     z_first, z_drawn = first.zones_many(xyz[:100]), drawn.zones_many(xyz[100:])
     assert set(z_first) == {1} and set(z_drawn) == {3}
     assert set(drawn.zones_many(xyz[:100])) == {2}  # measured against the last constraint alone, no tick is in zone I
-    f = live_figures(tel, arm, feed, 1e-3)
+    r = dict(r, rates=dict(r["rates"], ts2_s=1e-3))
+    f = summarize("run", r, tel, np.zeros((0, len(HOST_COLUMNS))), first, arm, swaps=[(t, c) for t, _, c in feed.history])
     assert f["time_in_zone_s"]["zone1"] == pytest.approx(0.1) and f["time_in_zone_s"]["zone3"] == pytest.approx(0.1)
     speed = np.linalg.norm(arm.velocity_many(tel[:, COL["q0"] : COL["q0"] + 3], tel[:, COL["dq0"] : COL["dq0"] + 3]), axis=1)
-    assert f["mean_free_zone_speed_m_s"] == pytest.approx(float(np.mean(speed[:100])))
-    assert f["max_penetration_m"] == pytest.approx(float(np.max(drawn.penetration_many(xyz[100:]))))
+    assert f["mean_free_zone_speed_mm_s"] == pytest.approx(float(np.mean(speed[:100])) * 1e3, abs=5e-4)  # 3 decimals
+    assert f["max_penetration_mm"] == pytest.approx(float(np.max(drawn.penetration_many(xyz[100:]))) * 1e3, abs=5e-5)  # 4 decimals
 
 
 # ---- the host

@@ -17,6 +17,7 @@ from knee_ctl import _native
 from knee_ctl.command import StateView
 from knee_ctl.live.feed import LiveFeed
 from knee_ctl.live.server import LiveServer
+from knee_ctl.host_cycle import run_cycle
 from knee_ctl.scenario import build_interpreter, native_args, with_spring_hand
 
 TOKEN = "test-token"
@@ -35,13 +36,8 @@ def live(default_resolved):
     def host_loop():  # the host's cycle, on simulated time (a Lockstep stays in its thread)
         sim = _native.Lockstep(*native_args(r), r["rates"]["host_delay_ticks"])
         while not stop.is_set():
-            row = sim.state()
-            state = StateView(row)
-            if feed.pending is not None:
-                feed.swap_pending(interp, state)
-            cmd = interp.update(state, state.time_s)
-            sim.step(cmd.to_vector())
-            feed.after_cycle(row, interp.last.zone, interp.last.distance_m, 0.0)
+            state = StateView(sim.state())
+            run_cycle(interp, state, state.time_s, sim.step, feed=feed)
             time.sleep(0.002)
 
     t = threading.Thread(target=host_loop, daemon=True)

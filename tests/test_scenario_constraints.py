@@ -183,6 +183,7 @@ offset_mm = [0.0, 0.0, -10.0]
         ('type = "composite"\nop = "union"\nzone2_width_mm = 1.0\n[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0\nradius_top_mm = 3\n[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0', "[constraint.parts[0]] has unknown field(s) radius_top_mm"),
         ('type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 0.0\nradius_mm = 10.0', "constraint.slices: give at least two"),
         ('type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 0.0\nradius_mm = 10.0\n[[constraint.slices]]\nz_mm = 5.0\nradius_mm = 10.0\n[[constraint.slices]]\nz_mm = 20.0\nradius_mm = 10.0', "equally spaced"),
+        ('type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 5.0\nradius_mm = 10.0\n[[constraint.slices]]\nz_mm = 0.0\nradius_mm = 10.0', "increasing z"),
         ('type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 0.0\n[[constraint.slices]]\nz_mm = 5.0\nradius_mm = 10.0', "constraint.slices[0]: give either points_mm or radius_mm"),
         ('type = "point"\nzone2_width_mm = 1.0\ncapture_radius_mm = 5.0\nfree_radius_mm = 5.0', "free radius"),
         ('type = "column"\nradius_mm = 10.0\nzone2_width_mm = 1.0\ncentre_mm = [400.0, 0.0]', "reach"),

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, Query, region
-from knee_ctl.constraint.polar_table import ROWS, GeometryError, PolarTable
+from knee_ctl.constraint.polar_table import ROWS, GeometryError, PolarTable, nearest_on_segments
 
 __all__ = ["ClosedVolume", "Query"]
 
@@ -20,15 +20,9 @@ __all__ = ["ClosedVolume", "Query"]
 def _nearest_on_curve(p: np.ndarray, poly: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For (n, 2) points: the nearest points on the closed polyline, the distances, and the
     segment's unit tangent there."""
-    a = poly
-    ab = np.roll(poly, -1, axis=0) - a
-    ab2 = np.sum(ab * ab, axis=1)
-    t = np.clip(np.sum((p[:, None, :] - a[None]) * ab[None], axis=2) / ab2[None], 0.0, 1.0)
-    foot = a[None] + t[..., None] * ab[None]
-    dist = np.linalg.norm(p[:, None, :] - foot, axis=2)
-    k = np.argmin(dist, axis=1)
-    rows = np.arange(len(p))
-    return foot[rows, k], dist[rows, k], ab[k] / np.sqrt(ab2[k])[:, None]
+    ab = np.roll(poly, -1, axis=0) - poly
+    foot, dist, k = nearest_on_segments(p, poly, ab)
+    return foot, dist, ab[k] / np.linalg.norm(ab[k], axis=1)[:, None]
 
 
 class ClosedVolume:
@@ -39,11 +33,11 @@ class ClosedVolume:
             raise GeometryError("constraint: no slices")
         zs = [z for z, _ in slices]
         if any(b <= a for a, b in zip(zs, zs[1:])):
-            raise GeometryError("constraint: slices must be given in increasing z")
+            raise GeometryError("constraint: give the slices in increasing z")
         if len(zs) > 2:
             gaps = np.diff(zs)
             if np.ptp(gaps) > 1e-9 * max(1.0, abs(gaps[0])):
-                raise GeometryError("constraint: slices must be equally spaced in z (5.1.1 note 2)")
+                raise GeometryError(f"constraint: slices must be equally spaced in z (5.1.1 note 2), got gaps of {np.round(gaps * 1e3, 3).tolist()} mm; respace them")
         self.slices = slices
         self.z = np.array(zs)
         self.z_low = float(zs[0])

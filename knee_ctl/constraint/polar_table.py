@@ -48,15 +48,21 @@ def _ray_hits(centre: np.ndarray, poly: np.ndarray, angles: np.ndarray) -> tuple
     return np.where(hit, r, np.inf), np.clip(s, 0.0, 1.0)
 
 
+def nearest_on_segments(p: np.ndarray, a: np.ndarray, ab: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For (n, d) points and segments from a[i] to a[i] + ab[i]: the nearest point on any of
+    them, its distance, and the segment's index."""
+    ab2 = np.sum(ab * ab, axis=1)
+    t = np.clip(np.sum((p[:, None, :] - a[None]) * ab[None], axis=2) / ab2[None], 0.0, 1.0)
+    foot = a[None] + t[..., None] * ab[None]
+    dist = np.linalg.norm(p[:, None, :] - foot, axis=2)
+    k = np.argmin(dist, axis=1)
+    rows = np.arange(len(p))
+    return foot[rows, k], dist[rows, k], k
+
+
 def distance_to_polyline(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """Distance from each point (n, 2) to a closed polyline (m, 2)."""
-    a = poly
-    ab = np.roll(poly, -1, axis=0) - a
-    ab2 = np.sum(ab * ab, axis=1)
-    ap = p[:, None, :] - a[None, :, :]
-    t = np.clip(np.sum(ap * ab[None], axis=2) / ab2[None], 0.0, 1.0)
-    closest = a[None] + t[..., None] * ab[None]
-    return np.min(np.linalg.norm(p[:, None, :] - closest, axis=2), axis=1)
+    return nearest_on_segments(p, poly, np.roll(poly, -1, axis=0) - poly)[1]
 
 
 def _self_crossing(poly: np.ndarray) -> np.ndarray | None:

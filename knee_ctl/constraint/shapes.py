@@ -326,20 +326,9 @@ class Intersection(Shape):
         return [c for s in self.shapes for c in s.level_circles(z, level)]
 
 
-def difference(a: Shape, b: Shape) -> Intersection:
-    return Intersection(a, Complement(b))
-
-
-def dome(centre_xy, radius_m: float, z_min_m: float, z_max_m: float, dome_radius_m: float) -> Intersection:
-    """Figs. 7.29–7.30: a circular column less a hemisphere standing on its floor. Cutting the
-    column's material outside the hemisphere leaves the dome; the hemisphere is zone III.
-
-    The thesis says only that the constraint "consists of a circular column and a half sphere"
-    and that "cutting off the shaded area" gives the dome; a dome left standing is the column
-    minus the hemisphere. (The other reading, a column over a hemispherical bowl, is a union:
-    type = "composite", op = "union" in a scenario.)"""
-    c = np.asarray(centre_xy, dtype=float)
-    return difference(column(c, radius_m, z_min_m, z_max_m), hemisphere((c[0], c[1], z_min_m), dome_radius_m, up=True))
+def difference(a: Shape, *bs: Shape) -> Intersection:
+    """`a` less each of `bs`."""
+    return Intersection(a, *[Complement(b) for b in bs])
 
 
 def level_curves(shape: Shape, z: float, level: float, samples: int = 360) -> list[np.ndarray]:

@@ -40,6 +40,32 @@ def solid_part(p: dict[str, Any]) -> shapes.Shape:
     raise GeometryError(f"constraint part: unknown kind {kind!r}; use column, cone, hemisphere or ball")
 
 
+def dome_parts(radius_m: float, z_range_m, dome_radius_m: float) -> list[dict[str, Any]]:
+    """Figs. 7.29–7.30 as a "difference" of parts: a circular column less a hemisphere standing
+    on its floor. Cutting the column's material outside the hemisphere leaves the dome; the
+    hemisphere is zone III. The thesis says only that the constraint "consists of a circular
+    column and a half sphere" and that "cutting off the shaded area" gives the dome; a dome
+    left standing is the column minus the hemisphere. (The other reading, a column over a
+    hemispherical bowl, is a union: type = "composite", op = "union" in a scenario.)"""
+    z0, z1 = float(z_range_m[0]), float(z_range_m[1])
+    return [{"kind": "column", "offset_m": [0.0, 0.0, 0.0], "radius_m": radius_m, "z_range_m": [z0, z1]},
+            {"kind": "hemisphere", "offset_m": [0.0, 0.0, z0], "radius_m": dome_radius_m, "up": True}]
+
+
+def solid_shape(op: str, parts: list[dict[str, Any]], what: str = "constraint") -> shapes.Shape:
+    """The set `op` (union, intersection, difference: the first less the rest) of the parts."""
+    solids = [solid_part(p) for p in parts]
+    if len(solids) == 1:
+        return solids[0]
+    if op == "union":
+        return shapes.Union(*solids)
+    if op == "intersection":
+        return shapes.Intersection(*solids)
+    if op == "difference":
+        return shapes.difference(solids[0], *solids[1:])
+    raise GeometryError(f"{what}.op = {op!r}: use union, intersection or difference")
+
+
 def build_from_spec(c: dict[str, Any], what: str = "constraint") -> Constraint:
     kind = c["type"]
     width = c["zone2_width_m"]
@@ -55,19 +81,7 @@ def build_from_spec(c: dict[str, Any], what: str = "constraint") -> Constraint:
     elif kind == "point":
         inner = PointConstraint(c["point_m"], c["capture_radius_m"], width, c["free_radius_m"], what=what)
     elif kind == "solid":
-        parts = [solid_part(p) for p in c["parts"]]
-        op = c.get("op", "union")
-        if len(parts) == 1:
-            shape = parts[0]
-        elif op == "union":
-            shape = shapes.Union(*parts)
-        elif op == "intersection":
-            shape = shapes.Intersection(*parts)
-        elif op == "difference":
-            shape = shapes.Intersection(parts[0], *[shapes.Complement(q) for q in parts[1:]])
-        else:
-            raise GeometryError(f"{what}.op = {op!r}: use union, intersection or difference")
-        inner = SolidConstraint(shape, width, what=what)
+        inner = SolidConstraint(solid_shape(c.get("op", "union"), c["parts"], what), width, what=what)
     else:
         raise GeometryError(f"{what}.type = {kind!r}: unknown constraint type")
     frame = c.get("frame")

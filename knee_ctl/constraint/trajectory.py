@@ -19,21 +19,13 @@ import numpy as np
 
 from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, Query, region, zone_of, zones_from_phi
 from knee_ctl.constraint.bspline import densify_open
-from knee_ctl.constraint.polar_table import GeometryError
+from knee_ctl.constraint.polar_table import GeometryError, nearest_on_segments
 
 
 def nearest_on_path(path: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For (n, 3) points: the nearest path points (n, 3), distances (n,) and segment indices."""
-    a = path[:-1]
-    ab = path[1:] - a
-    ab2 = np.sum(ab * ab, axis=1)
-    ap = p[:, None, :] - a[None]
-    k = np.clip(np.sum(ap * ab[None], axis=2) / ab2[None], 0.0, 1.0)  # eq. 5.18's k, clamped
-    foot = a[None] + k[..., None] * ab[None]
-    dist = np.linalg.norm(p[:, None, :] - foot, axis=2)
-    seg = np.argmin(dist, axis=1)
-    rows = np.arange(len(p))
-    return foot[rows, seg], dist[rows, seg], seg
+    """For (n, 3) points: the nearest path points (n, 3), distances (n,) and segment indices
+    (eqs. 5.17–5.18: the foot on each segment, its k clamped to the segment's ends)."""
+    return nearest_on_segments(p, path[:-1], np.diff(path, axis=0))
 
 
 class Trajectory:

@@ -4,17 +4,12 @@
 edge: a bad one is answered with a single line on stderr naming the flag (or the grid key,
 file, line and column) and exit code 2, before anything runs. A sweep that starts but cannot
 finish (scheduler unreachable, a worker died, a case failed) exits 1. Results go to stdout.
-
-There is no ``stability`` command yet: the Rust crate ``knee-stability`` is not reachable from
-Python until the binding (``rust/python``) exposes it; ``knee_ctl.tools.stability`` is the
-numpy reference of the same model.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -93,22 +88,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         grid[key] = values
     if not grid:
         return _fail("sweep", "--grid: give at least one KEY=V1,V2,... (e.g. --grid rates.ts1_ms=5,10)")
-    duration = None
-    if args.duration is not None:
-        try:
-            duration = float(args.duration)
-        except ValueError:
-            return _fail("sweep", f"--duration: {args.duration!r} is not a number of seconds")
-        if not (math.isfinite(duration) and 0 < duration < 1e6):
-            return _fail("sweep", f"--duration: {args.duration}: give a positive number of seconds")
-    workers = None
-    if args.workers is not None:
-        try:
-            workers = int(args.workers)
-        except ValueError:
-            return _fail("sweep", f"--workers: {args.workers!r} is not a whole number")
-        if workers < 1:
-            return _fail("sweep", f"--workers: {workers}: give at least 1")
+    # Only the text → number conversion here: sweep() checks the ranges (SweepError, below).
+    try:
+        duration = None if args.duration is None else float(args.duration)
+    except ValueError:
+        return _fail("sweep", f"--duration: {args.duration!r} is not a number of seconds")
+    try:
+        workers = None if args.workers is None else int(args.workers)
+    except ValueError:
+        return _fail("sweep", f"--workers: {args.workers!r} is not a whole number")
     try:
         rows = sweep(args.scenario, grid, duration, workers, args.out, scheduler=args.scheduler, progress=True)
     except SweepRunError as e:

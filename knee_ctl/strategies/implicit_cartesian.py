@@ -33,14 +33,13 @@ class ImplicitCartesian:
         self.kpc_boundary, self.kdc_boundary = np.array(s["kpc_boundary"]), np.array(s["kdc_boundary"])
         self.kp_floor, self.kd_floor = np.array(s["kp_floor"]), np.array(s["kd_floor"])
         self.damping_ratio_min = s["damping_ratio_min"]
-        self.inward_factor = s["inward_factor"]
 
     def cartesian_gains(self, zone: int, depth: float, outward: bool) -> tuple[float, float, float, float]:
         """(K_p normal, K_p tangent, K_d normal, K_d tangent), N/m and N·s/m."""
         if zone == 1:
             return self.kpc_free, self.kpc_free, self.kdc_free, self.kdc_free
         if zone == 2:
-            f = min(max(depth, 0.0), 1.0) * (1.0 if outward else self.inward_factor)
+            f = self.joint.blend(depth, outward)
             kp = self.kpc_free + f * (self.kpc_boundary[0] - self.kpc_free)
             kd = self.kdc_free + f * (self.kdc_boundary[0] - self.kdc_free)
             return kp, kp, kd, kd

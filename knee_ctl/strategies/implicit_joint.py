@@ -67,8 +67,13 @@ class ImplicitJoint:
             return g.kp_free, g.kd_free
         if zone == 3:
             return g.kp_boundary, g.kd_boundary
-        s = min(max(depth, 0.0), 1.0) * (1.0 if outward else g.inward_factor)
+        s = self.blend(depth, outward)
         return g.kp_free + s * (g.kp_boundary - g.kp_free), g.kd_free + s * (g.kd_boundary - g.kd_free)
+
+    def blend(self, depth: float, outward: bool) -> float:
+        """How far zone II's gains have risen from zone I's toward the boundary's (0–1): with
+        the depth, and only `inward_factor` as much moving back in (Fig. 5.7)."""
+        return min(max(depth, 0.0), 1.0) * (1.0 if outward else self.g.inward_factor)
 
     def parameters(self, s: Situation) -> LawParameters:
         q = s.query

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from knee_ctl import scenario
-from knee_ctl.command import CMD, Command
+from knee_ctl.config import scenario
+from knee_ctl.wire.messages import CMD, Command
 
 
 def dist_us(samples_us) -> dict[str, float]:

@@ -22,7 +22,7 @@ import numpy as np
 
 from bench.common import dist_us
 from knee_ctl import _native
-from knee_ctl.command import COL, COMMAND_FIELDS
+from knee_ctl.wire.messages import COL, COMMAND_FIELDS
 
 N = 3000
 INTERVAL_S = 0.0005
@@ -104,8 +104,8 @@ def _seqlock(tmp: Path) -> np.ndarray:
 def _command_age() -> dict[str, Any]:
     """The age of the command in force at each tick of a real 3 s run: tick time minus the
     time of the state the command was computed from."""
-    from knee_ctl.runner import run as run_real
-    from knee_ctl.scenario import load
+    from knee_ctl.processes.launcher import run as run_real
+    from knee_ctl.config.scenario import load
 
     resolved = load()
     with tempfile.TemporaryDirectory() as d:

@@ -14,8 +14,8 @@ import numpy as np
 
 from bench.common import default_resolved, dist_us
 from knee_ctl import _native, strategies
-from knee_ctl.command import COL, STATE_COLUMNS, StateView
-from knee_ctl.scenario import build_interpreter
+from knee_ctl.wire.messages import COL, STATE_COLUMNS, StateView
+from knee_ctl.config.scenario import build_interpreter
 
 N = 4000
 
@@ -54,7 +54,7 @@ def _polygon_resolved() -> dict[str, Any]:
     """The shipped 12-point tibial-plateau-like example (Fig. 7.14), without its hand."""
     from importlib import resources
 
-    from knee_ctl import scenario
+    from knee_ctl.config import scenario
 
     return scenario.load(resources.files("knee_ctl").joinpath("scenarios/plateau.toml"), {"hand": {"model": "none"}})
 

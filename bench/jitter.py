@@ -14,7 +14,7 @@ from typing import Any
 
 from bench.common import arming_command, at_rate, default_resolved, plot_histograms, strip
 from knee_ctl import _native
-from knee_ctl.scenario import native_args
+from knee_ctl.config.scenario import native_args
 
 
 def measure(resolved: dict[str, Any], rate_hz: float, seconds: float, blocks: int = 8) -> dict[str, Any]:

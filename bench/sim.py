@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from bench.common import default_resolved
-from knee_ctl.lockstep import simulate
+from knee_ctl.processes.lockstep import simulate
 
 
 def scipy_reference(resolved: dict[str, Any], duration_s: float) -> float:

@@ -1,7 +1,7 @@
 import pytest
 from hypothesis import settings
 
-from knee_ctl import scenario
+from knee_ctl.config import scenario
 
 # Tests check behaviour, not speed: these shared VMs stall for up to ~0.1 s, so hypothesis's
 # per-example deadline would turn a stall into a failure. Speed is measured in bench/.

@@ -13,9 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from knee_ctl import _native, scenario
-from knee_ctl.command import COL, StateView
-from knee_ctl.runner import new_prefix
+from knee_ctl import _native
+
+from knee_ctl.config import scenario
+from knee_ctl.wire.messages import COL, StateView
+from knee_ctl.processes.launcher import new_prefix
 
 
 class Run:
@@ -29,10 +31,10 @@ class Run:
         self.config = self.out / "scenario.json"
         self.config.write_text(json.dumps(self.resolved))
         py = sys.executable
-        self.host = subprocess.Popen([py, "-m", "knee_ctl.host", "--config", str(self.config), "--prefix", self.prefix,
+        self.host = subprocess.Popen([py, "-m", "knee_ctl.processes.host", "--config", str(self.config), "--prefix", self.prefix,
                                       "--out", str(self.out), "--duration", str(duration_s)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         _wait_ready(self.host)
-        self.target = subprocess.Popen([py, "-m", "knee_ctl.target", "--config", str(self.config), "--prefix", self.prefix,
+        self.target = subprocess.Popen([py, "-m", "knee_ctl.processes.target", "--config", str(self.config), "--prefix", self.prefix,
                                         "--max-s", str(duration_s + 30)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         _wait_ready(self.target)
         self.observer = _native.HostPort(self.prefix, "observer")

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from knee_ctl import scenario
-from knee_ctl.scenario import ScenarioError, default_scenario_text
+from knee_ctl.config import scenario
+from knee_ctl.config.scenario import ScenarioError, default_scenario_text
 
 DEFAULT = default_scenario_text()
 
@@ -19,7 +19,7 @@ DEFAULT = default_scenario_text()
 def _cli(tmp_path, content: bytes) -> subprocess.CompletedProcess:
     p = tmp_path / "s.toml"
     p.write_bytes(content)
-    return subprocess.run([sys.executable, "-m", "knee_ctl.cli", "sim", "--scenario", str(p), "--out", str(tmp_path / "o"), "--duration", "0.1"],
+    return subprocess.run([sys.executable, "-m", "knee_ctl.cli.main", "sim", "--scenario", str(p), "--out", str(tmp_path / "o"), "--duration", "0.1"],
                           capture_output=True, text=True, timeout=60)
 
 

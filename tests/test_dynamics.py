@@ -1,10 +1,10 @@
-"""The host's dynamics model (knee_ctl.dynamics) against an independent Lagrangian and 6.16."""
+"""The host's dynamics model (knee_ctl.control.dynamics) against an independent Lagrangian and 6.16."""
 
 import numpy as np
 import pytest
 
-from knee_ctl import scenario
-from knee_ctl.dynamics import ArmDynamics
+from knee_ctl.config import scenario
+from knee_ctl.control.dynamics import ArmDynamics
 from knee_ctl.strategies import Decoupled, build
 
 
@@ -83,7 +83,7 @@ def test_host_model_predicts_the_simulated_plants_accelerations():
     from pathlib import Path
 
     from knee_ctl import _native
-    from knee_ctl.command import CMD, COL, Command, StateView
+    from knee_ctl.wire.messages import CMD, COL, Command, StateView
 
     data = tomllib.loads(scenario.default_scenario_text())
     data["rates"] = {"ts1_ms": 1.0, "ts2_us": 100.0}

@@ -19,12 +19,14 @@ import numpy as np
 import pytest
 from faults import Run, cutter_mm
 
-from knee_ctl import _native, scenario
-from knee_ctl.command import COL, COMMAND_FIELDS, STATE
-from knee_ctl.lockstep import run_sim
+from knee_ctl import _native
+
+from knee_ctl.config import scenario
+from knee_ctl.wire.messages import COL, COMMAND_FIELDS, STATE
+from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.peripherals import frames as can_frames
 from knee_ctl.peripherals import read_can_log
-from knee_ctl.recording import load_telemetry
+from knee_ctl.run_folder.write import load_telemetry
 
 pytestmark = pytest.mark.realtime
 
@@ -129,7 +131,7 @@ def _with(resolved: dict, **changes) -> dict:
 
 def _run_cli(tmp_path, resolved: dict, duration: float):
     """knee-ctl run on a resolved scenario (written as the run folder's config)."""
-    from knee_ctl.runner import RunError, run
+    from knee_ctl.processes.launcher import RunError, run
 
     try:
         return run(resolved, duration, tmp_path / "run"), None
@@ -224,7 +226,7 @@ def test_a_dead_device_heartbeat_goes_safe(tmp_path):
     lost heartbeats take the robot to the safe state."""
     r = scenario.load()
     r["peripherals"].update(can="udp_multicast:239.74.163.2", devices="external")
-    devices = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli", "devices", "--can", r["peripherals"]["can"], "--duration", "60"],
+    devices = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "devices", "--can", r["peripherals"]["can"], "--duration", "60"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     run = Run(tmp_path, resolved=r)
     try:

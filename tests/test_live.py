@@ -44,7 +44,7 @@ class _Run:
 
     def __init__(self, out):
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "knee_ctl.cli", "run", "--live", "--port", "0", "--out", str(out)],
+            [sys.executable, "-m", "knee_ctl.cli.main", "run", "--live", "--port", "0", "--out", str(out)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )
         self.lines: "queue.Queue[str]" = queue.Queue()
@@ -205,7 +205,7 @@ def test_a_drawn_constraint_is_checked_before_the_host_may_use_it(default_resolv
 
     from knee_ctl.live import drawn
     from knee_ctl.live.drawn import DrawError, parse_points
-    from knee_ctl.scenario import build_arm, build_constraint
+    from knee_ctl.config.scenario import build_arm, build_constraint
 
     current, arm = build_constraint(default_resolved), build_arm(default_resolved)
     region = default_resolved["target"]["monitor"]["region"]

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from knee_ctl import _native
-from knee_ctl.command import COL, STATE, STATE_COLUMNS, StateView
+from knee_ctl.wire.messages import COL, STATE, STATE_COLUMNS, StateView
 from knee_ctl.live import server as server_mod
 from knee_ctl.live.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.live.feed import LiveFeed, SwapRequest
-from knee_ctl.recording import HOST_COLUMNS, summarize
+from knee_ctl.run_folder.write import HOST_COLUMNS, summarize
 from knee_ctl.live.server import CUT_BLOCK, CUT_MAX_POINTS, CUT_STEP_M, LiveServer, _CutRegion
-from knee_ctl.scenario import build_arm, build_constraint, build_interpreter, native_args, with_spring_hand
+from knee_ctl.config.scenario import build_arm, build_constraint, build_interpreter, native_args, with_spring_hand
 
 
 def _hexagon(cx, cy, r):
@@ -202,7 +202,7 @@ def test_the_summary_figures_measure_each_tick_against_the_constraint_then_in_fo
 
 
 def test_the_host_refuses_an_empty_live_token_with_exit_code_7(default_resolved, tmp_path, monkeypatch, capsys):
-    from knee_ctl import host
+    from knee_ctl.processes import host
 
     r = dict(default_resolved, realtime=dict(default_resolved["realtime"], host_cpu=None))
     config = tmp_path / "scenario.json"

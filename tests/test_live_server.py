@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from knee_ctl import _native
-from knee_ctl.command import StateView
+from knee_ctl.wire.messages import StateView
 from knee_ctl.live.feed import LiveFeed
 from knee_ctl.live.server import LiveServer
-from knee_ctl.host_cycle import run_cycle
-from knee_ctl.scenario import build_interpreter, native_args, with_spring_hand
+from knee_ctl.control.host_cycle import run_cycle
+from knee_ctl.config.scenario import build_interpreter, native_args, with_spring_hand
 
 TOKEN = "test-token"
 

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from knee_ctl.lockstep import run_sim, simulate
+from knee_ctl.processes.lockstep import run_sim, simulate
 
 
 def test_bit_identical_across_two_runs_with_one_seed(default_resolved):
@@ -34,7 +34,7 @@ def test_default_scenario_stays_inside(default_resolved, tmp_path):
 
 def test_the_hand_reaches_the_boundary_and_the_controller_pushes_back(default_resolved):
     tel, host, interp = simulate(default_resolved, 3.0)
-    from knee_ctl.command import COL
+    from knee_ctl.wire.messages import COL
 
     xyz = interp.arm.forward_many(tel[:, COL["q0"] : COL["q0"] + 3])
     pen = interp.constraint.penetration_many(xyz)
@@ -47,7 +47,7 @@ def test_the_hand_reaches_the_boundary_and_the_controller_pushes_back(default_re
 def test_deadman_release_and_press_again_resumes_after_a_rearm(default_resolved, tmp_path):
     import copy
 
-    from knee_ctl.command import COL, STATE
+    from knee_ctl.wire.messages import COL, STATE
 
     r = copy.deepcopy(default_resolved)
     r["peripherals"]["deadman"] = [[0.0, True], [2.0, False], [3.0, True]]
@@ -59,7 +59,7 @@ def test_deadman_release_and_press_again_resumes_after_a_rearm(default_resolved,
     released = (t > 2.002) & (t < 3.0)
     assert safe[released].all() and not cutter[released].any()
     assert not safe[(t > 3.02) & (t < 3.9)].any(), "pressed again: the host re-armed"
-    from knee_ctl.recording import HOST_COLUMNS
+    from knee_ctl.run_folder.write import HOST_COLUMNS
 
     assert host[:, HOST_COLUMNS.index("rearm")].sum() >= 2, "a re-arm at start and one after the press"
 
@@ -68,7 +68,7 @@ def test_the_plateau_example_keeps_the_cutter_inside(tmp_path):
     """The shipped tibial-plateau-like example (Fig. 7.14): a dozen points, B-spline densified."""
     from pathlib import Path
 
-    from knee_ctl import scenario
+    from knee_ctl.config import scenario
 
     path = Path(__file__).parent.parent / "knee_ctl" / "scenarios" / "plateau.toml"
     r = scenario.load(path)

@@ -2,8 +2,8 @@
 
 from pathlib import Path
 
-from knee_ctl.cli import build_parser
-from knee_ctl.dpm_layout import markdown
+from knee_ctl.cli.main import build_parser
+from knee_ctl.wire.layout_table import markdown
 
 README = (Path(__file__).parent.parent / "README.md").read_text()
 
@@ -33,7 +33,7 @@ def test_every_scenario_field_is_documented():
     the README's scenario reference, in the row of its table."""
     import re
 
-    from knee_ctl import scenario
+    from knee_ctl.config import scenario
     from knee_ctl.strategies import NAMES
 
     seen: set[str] = set()

@@ -14,7 +14,7 @@ pytestmark = pytest.mark.realtime
 def test_run_with_two_processes(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.run(
-        [sys.executable, "-m", "knee_ctl.cli", "run", "--duration", "3", "--out", str(out)],
+        [sys.executable, "-m", "knee_ctl.cli.main", "run", "--duration", "3", "--out", str(out)],
         capture_output=True,
         text=True,
         timeout=120,
@@ -38,7 +38,7 @@ def test_run_with_two_processes(tmp_path):
 def test_a_bad_scenario_fails_before_anything_starts(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("seed = 1\n[rates]\nts1_ms = 1.0\nts2_us = 2000.0\n")
-    proc = subprocess.run([sys.executable, "-m", "knee_ctl.cli", "run", "--scenario", str(bad), "--out", str(tmp_path / "o")],
+    proc = subprocess.run([sys.executable, "-m", "knee_ctl.cli.main", "run", "--scenario", str(bad), "--out", str(tmp_path / "o")],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "Ts2" in proc.stderr
@@ -53,7 +53,7 @@ def test_a_dead_target_fails_the_run_with_a_clear_message(tmp_path):
 
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "knee_ctl.cli", "run", "--duration", "30", "--out", str(out)],
+        [sys.executable, "-m", "knee_ctl.cli.main", "run", "--duration", "30", "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -62,7 +62,7 @@ def test_a_dead_target_fails_the_run_with_a_clear_message(tmp_path):
     deadline = time.monotonic() + 60
     while target is None and time.monotonic() < deadline:
         time.sleep(0.2)
-        ps = subprocess.run(["pgrep", "-af", f"knee_ctl.target --config {out}"], capture_output=True, text=True)
+        ps = subprocess.run(["pgrep", "-af", f"knee_ctl.processes.target --config {out}"], capture_output=True, text=True)
         target = ps.stdout.split() or None
     assert target is not None, "the target never started"
     pid, prefix = int(target[0]), target[target.index("--prefix") + 1]

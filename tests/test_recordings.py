@@ -12,14 +12,14 @@ import shutil
 import numpy as np
 import pytest
 
-from knee_ctl.cli_tools import add_commands
-from knee_ctl.lockstep import run_sim
-from knee_ctl.recordings import mcap_log
-from knee_ctl.recordings.export import export_csv
-from knee_ctl.recordings.mcap_log import HOST_TOPIC, STATE_TOPIC, SUMMARY_TOPIC, read_mcap, write_mcap
-from knee_ctl.recordings.plots import PLOT_FILES, plot_run, plot_timing
-from knee_ctl.recordings.run_folder import RunFolder
-from knee_ctl.report import write_report
+from knee_ctl.cli.run_folder import add_commands
+from knee_ctl.processes.lockstep import run_sim
+from knee_ctl.run_folder import mcap_log
+from knee_ctl.run_folder.export import export_csv
+from knee_ctl.run_folder.mcap_log import HOST_TOPIC, STATE_TOPIC, SUMMARY_TOPIC, read_mcap, write_mcap
+from knee_ctl.run_folder.plots import PLOT_FILES, plot_run, plot_timing
+from knee_ctl.run_folder.read import RunFolder
+from knee_ctl.run_folder.report import write_report
 
 try:
     import jsonschema

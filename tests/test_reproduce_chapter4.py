@@ -2,7 +2,7 @@
 
 import pytest
 
-from knee_ctl.reproduce.chapter4 import TOLERANCE, checks
+from knee_ctl.thesis.check_chapter4 import TOLERANCE, checks
 
 
 @pytest.mark.parametrize("cid, check", checks(), ids=[c for c, _ in checks()])
@@ -14,7 +14,7 @@ def test_lockstep_agrees_with_chapter_4(cid, check):
 def test_reproduce_writes_the_report(tmp_path):
     import json
 
-    from knee_ctl.reproduce.report import run
+    from knee_ctl.thesis.reproduce import run
 
     results = run(tmp_path, chapters=("chapter4",))
     on_disk = json.loads((tmp_path / "report.json").read_text())

@@ -6,7 +6,9 @@ import json
 
 import pytest
 
-from knee_ctl.reproduce import chapter6, chapter7
+from knee_ctl.thesis import check_chapter6 as chapter6
+
+from knee_ctl.thesis import check_chapter7 as chapter7
 
 #: Entries whose thesis claim ours does not reproduce, and why (the report says the same).
 DIFFERS = {
@@ -47,7 +49,7 @@ def test_the_instability_detector_tells_stable_from_unstable():
     Ts2 = Ts1 run is."""
     from dataclasses import replace
 
-    from knee_ctl.reproduce.two_link import run
+    from knee_ctl.thesis.two_link import run
 
     stable = run(replace(chapter6.FIG66, duration_s=2.0))
     assert not chapter6.is_unstable(stable) and stable.safe_cause == "none"
@@ -56,7 +58,7 @@ def test_the_instability_detector_tells_stable_from_unstable():
 
 
 def test_report_has_the_figures_and_the_corrections(tmp_path):
-    from knee_ctl.reproduce.report import run
+    from knee_ctl.thesis.reproduce import run
 
     results = run(tmp_path, chapters=("chapter7",))
     on_disk = json.loads((tmp_path / "report.json").read_text())
@@ -68,7 +70,7 @@ def test_report_has_the_figures_and_the_corrections(tmp_path):
 
 @pytest.mark.slow
 def test_the_whole_report(tmp_path):
-    from knee_ctl.reproduce.report import all_checks, run
+    from knee_ctl.thesis.reproduce import all_checks, run
 
     results = run(tmp_path)
     assert len(results) == len(all_checks())

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from knee_ctl import scenario
-from knee_ctl.scenario import ScenarioError, default_scenario_text
+from knee_ctl.config import scenario
+from knee_ctl.config.scenario import ScenarioError, default_scenario_text
 
 
 def write(tmp_path: Path, text: str) -> Path:
@@ -114,7 +114,7 @@ def test_gains_outside_eqs_4_50_and_4_51_warn_or_refuse(tmp_path):
 
 def test_equal_rates_are_for_the_lockstep_study_only(tmp_path):
     """Fig. 6.11's Ts2 = Ts1 needs `rates.allow_equal_rates`; the real-time launcher refuses it."""
-    from knee_ctl.runner import run
+    from knee_ctl.processes.launcher import run
 
     equal = edit("ts2_us = 625.0", "ts2_us = 5000.0\nallow_equal_rates = true").replace("velocity_filter_hz = 150.0", "velocity_filter_hz = 80.0").replace("velocity_window_us = 625.0", "velocity_window_us = 5000.0")
     resolved = scenario.load(write(tmp_path, equal))

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from knee_ctl import scenario
+from knee_ctl.config import scenario
 from knee_ctl.constraint import ClosedVolume, Placed, SolidConstraint, Trajectory
-from knee_ctl.scenario import ScenarioError, build_constraint, build_interpreter, default_scenario_text
+from knee_ctl.config.scenario import ScenarioError, build_constraint, build_interpreter, default_scenario_text
 from tests.test_interpreter import state_at
 
 START = (0.13, 0.157)
@@ -206,7 +206,7 @@ def test_a_shape_without_one_radius_needs_the_hands_radius(tmp_path):
 def test_the_examples_keep_the_cutter_inside(tmp_path, name, in_zone_three):
     """2 s of each shipped example: the hand takes the cutter to the boundary (for the groove,
     into its zone II, where the rising gains hold it off the wall) and no further than 1 mm."""
-    from knee_ctl.lockstep import run_sim
+    from knee_ctl.processes.lockstep import run_sim
 
     path = resources.files("knee_ctl").joinpath(f"scenarios/{name}.toml")
     s = run_sim(scenario.load(Path(str(path))), 2.0, tmp_path)

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from knee_ctl import _native
-from knee_ctl.command import StateView
-from knee_ctl.scenario import SPRING_HAND, ScenarioError, build_interpreter, load, native_args, with_spring_hand
+from knee_ctl.wire.messages import StateView
+from knee_ctl.config.scenario import SPRING_HAND, ScenarioError, build_interpreter, load, native_args, with_spring_hand
 
 
 def test_the_scenario_reads_the_spring_hand_with_si_defaults():

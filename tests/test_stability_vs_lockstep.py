@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from knee_ctl.reproduce.one_dof import OneDofCase, run, theta
+from knee_ctl.thesis.one_dof import OneDofCase, run, theta
 from knee_ctl.tools.stability_map import stability_map
 
 

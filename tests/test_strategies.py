@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from knee_ctl import scenario
+from knee_ctl.config import scenario
 from knee_ctl.constraint import Query
-from knee_ctl.lockstep import run_sim
+from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.strategies import Damping, ImplicitCartesian, Situation
 from knee_ctl.strategies.damping import dead_zone_saturation
 
@@ -134,7 +134,7 @@ def test_integral_only_in_zone_three_beyond_its_distance_and_clamped(name):
 
 
 def test_decoupling_feedforward_is_h_plus_f_at_steady_desired_velocity():
-    from knee_ctl.dynamics import ArmDynamics
+    from knee_ctl.control.dynamics import ArmDynamics
     from knee_ctl.strategies import Decoupled, build
 
     r = resolved_with("damping-decoupled")

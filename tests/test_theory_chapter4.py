@@ -1,4 +1,4 @@
-"""Chapter 4's closed forms (knee_ctl.theory.chapter4) against independent numerical solutions.
+"""Chapter 4's closed forms (knee_ctl.thesis.closed_form) against independent numerical solutions.
 
 The reference is the split-rate loop the derivation assumes, integrated here with
 scipy's solve_ivp: a continuous PD law on M Ẍ + (K_c + K_d) Ẋ + K_p (X − X_d) = F_s, with
@@ -16,7 +16,7 @@ import pytest
 from scipy.integrate import quad, solve_ivp
 from scipy.optimize import brentq
 
-from knee_ctl.theory import chapter4 as ch4
+from knee_ctl.thesis import closed_form as ch4
 
 M = ch4.J_KG_M2  # kg·m² (the link without the mass)
 M_LOADED = ch4.J_KG_M2 + 1.0 * ch4.LINK_M**2  # with the 1 kg mass at the tip

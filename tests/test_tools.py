@@ -17,8 +17,8 @@ import pytest
 
 from knee_ctl import _native
 from knee_ctl.tools import calibrate as cal
-from knee_ctl.tools import stability as st
-from knee_ctl.tools.cli import add_commands
+from knee_ctl.tools import stability_reference as st
+from knee_ctl.cli.tools import add_commands
 from knee_ctl.tools.sweep import SweepError, SweepRunError, parse_grid_arg, parse_value, split_values, sweep
 
 
@@ -375,7 +375,7 @@ def test_the_stability_map_in_rust_agrees_with_the_python_reference():
     """knee-ctl stability's map (Rust, faer) against the numpy reference of the same loop."""
     import numpy as np
 
-    from knee_ctl.tools import stability as ref
+    from knee_ctl.tools import stability_reference as ref
     from knee_ctl.tools.stability_map import stability_map
 
     ts2, kp, kd = [0.000625, 0.002, 0.005], [400.0, 1350.0], [2.7, 10.8]

@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from knee_ctl.constraint import ClosedVolume, Constraint, GeometryError
-from knee_ctl.kinematics import Arm
+from knee_ctl.control.kinematics import Arm
 
 #: At most this many clicked points.
 MAX_POINTS = 200

@@ -29,7 +29,7 @@ from importlib import resources
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.command import COL, STATE, StateView
+from knee_ctl.wire.messages import COL, STATE, StateView
 from knee_ctl.live.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.live.feed import LiveFeed, SwapRequest
 

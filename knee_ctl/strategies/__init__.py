@@ -22,7 +22,7 @@ NAMES = tuple(BUILDERS)
 def build(config: dict) -> Strategy:
     inner = BUILDERS[config["name"]](config)
     if config["decoupling"]:  # always true for "damping-decoupled" (the scenario sees to it)
-        from knee_ctl.dynamics import ArmDynamics
+        from knee_ctl.control.dynamics import ArmDynamics
 
         d = Decoupled(
             inner,

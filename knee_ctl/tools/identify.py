@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from knee_ctl.command import COL, STATE
-from knee_ctl.reproduce.one_dof import OneDofCase, run
-from knee_ctl.theory.chapter4 import step_response_coulomb
+from knee_ctl.wire.messages import COL, STATE
+from knee_ctl.thesis.one_dof import OneDofCase, run
+from knee_ctl.thesis.closed_form import step_response_coulomb
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ def identify_simulated(kp: float = 100.0, steps_rad: tuple[float, ...] = (0.04, 
     import json
 
     from knee_ctl import _native
-    from knee_ctl.reproduce.one_dof import rig_toml
+    from knee_ctl.thesis.one_dof import rig_toml
 
     data = []
     for step in steps_rad:
@@ -88,7 +88,7 @@ def identify_log(path, kp: float, step_rad: float | None = None) -> Identified:
     the step in θ_d it holds (or `step_rad`)."""
     from pathlib import Path
 
-    from knee_ctl.recording import load_telemetry
+    from knee_ctl.run_folder.write import load_telemetry
 
     p = Path(path)
     _, tel = load_telemetry(p if p.is_dir() else p.parent)

@@ -3,9 +3,9 @@
 A grid maps dotted paths into the scenario TOML (``"rates.ts1_ms"``, ``"strategy.kp_boundary"``,
 ``"hand.force_n"``) to lists of values; every combination (the Cartesian product, in the grid's
 key order) is one case. Each case is the base scenario with its values set, resolved and
-validated by :func:`knee_ctl.scenario.resolve` — all of them before any runs, so a bad key
+validated by :func:`knee_ctl.config.scenario.resolve` — all of them before any runs, so a bad key
 or value stops the sweep at the edge with the key and case named — and then run by
-:func:`knee_ctl.lockstep.run_sim` into ``out_dir/caseNNN``, on a local process pool or, with
+:func:`knee_ctl.processes.lockstep.run_sim` into ``out_dir/caseNNN``, on a local process pool or, with
 ``scheduler="tcp://host:port"``, on an existing Dask cluster. A row per case holds the grid
 values and, from its ``summary.json``, ``max_penetration_mm``, ``mean_free_zone_speed_mm_s``,
 ``safe_state_causes`` (the causes of ``safe_state_entries``, in order) and
@@ -45,7 +45,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from knee_ctl.scenario import ScenarioError, default_scenario_text, resolve
+from knee_ctl.config.scenario import ScenarioError, default_scenario_text, resolve
 
 #: The summary.json fields each row takes (and the row's name for them).
 SUMMARY_FIELDS = ("max_penetration_mm", "mean_free_zone_speed_mm_s", "safe_state_causes", "real_time_factor")
@@ -232,7 +232,7 @@ def prepare(base: str | Path | None, grid: dict[str, list[Any]], can: str | None
 def run_case(index: int, values: dict[str, Any], resolved: dict[str, Any], duration_s: float, case_dir: str) -> dict[str, Any]:
     """One case (in a worker process): run, and the row from its summary. An error in the
     run is the row's ``error`` (the other cases go on)."""
-    from knee_ctl.lockstep import run_sim
+    from knee_ctl.processes.lockstep import run_sim
 
     row: dict[str, Any] = {"case": index, **values, "warnings": list(resolved.get("warnings", []))}
     try:

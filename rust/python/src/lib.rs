@@ -3,13 +3,13 @@
 
 use core::time::Duration;
 use firmware_sim::{AnyRig, CuttingConfig, HandConfig, RigParams};
-use knee_target::dpm::{self, CommandWriter, HandWriter, HostPorts, TargetPorts};
-use knee_target::hand_input::HandInput;
-use knee_target::layout::{self, command_flags, state_flags, Command, Rejection, SafeCause, State, COMMAND_FIELDS, STATE_COLUMNS};
-use knee_target::lockstep::Lockstep as CoreLockstep;
-use knee_target::realtime::{self, RealtimeOptions};
-use knee_target::timing::{apply_realtime, LoopTiming, RealtimeGranted, RealtimeSetup};
-use knee_target::{TargetConfig, TargetCore};
+use knee_dsp::wire::ports::{self, CommandWriter, HandWriter, HostPorts, TargetPorts};
+use knee_dsp::tick::hand_input::HandInput;
+use knee_dsp::wire::layout::{self, command_flags, state_flags, Command, Rejection, SafeCause, State, COMMAND_FIELDS, STATE_COLUMNS};
+use knee_dsp::drive::lockstep::Lockstep as CoreLockstep;
+use knee_dsp::drive::realtime::{self, RealtimeOptions};
+use knee_dsp::drive::timing::{apply_realtime, LoopTiming, RealtimeGranted, RealtimeSetup};
+use knee_dsp::{TargetConfig, TargetCore};
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
@@ -101,19 +101,19 @@ fn check_target_config(target_json: &str) -> PyResult<()> {
 /// The shared-memory files of a run, by its prefix.
 #[pyfunction]
 fn run_files(prefix: &str) -> PyResult<Vec<String>> {
-    Ok(dpm::run_files(prefix).map_err(dpm_err)?.into_iter().map(|p| p.display().to_string()).collect())
+    Ok(ports::run_files(prefix).map_err(dpm_err)?.into_iter().map(|p| p.display().to_string()).collect())
 }
 
 /// Removes a finished run's shared-memory files; fails while a process of it is alive.
 #[pyfunction]
 fn remove_run_files(prefix: &str) -> PyResult<usize> {
-    dpm::remove_run_files(prefix).map_err(dpm_err)
+    ports::remove_run_files(prefix).map_err(dpm_err)
 }
 
 /// Removes the shared memory of crashed runs (no process of theirs alive); returns their prefixes.
 #[pyfunction]
 fn clean_stale_runs() -> PyResult<Vec<String>> {
-    dpm::clean_stale_runs().map_err(dpm_err)
+    ports::clean_stale_runs().map_err(dpm_err)
 }
 
 /// Spectral radius of the sampled PD inner loop (knee_stability) over a grid: float64 array
@@ -349,7 +349,7 @@ impl Target {
         let cfg = TargetConfig::from_json(target_json).map_err(config_err)?;
         let rig = sim_rig(rig_toml, hand_json, cutting_json, seed, cfg.ts2_s)?;
         let core = target_core(cfg, &rig)?;
-        dpm::cleanup_dead_nodes(prefix).map_err(dpm_err)?;
+        ports::cleanup_dead_nodes(prefix).map_err(dpm_err)?;
         let ports = TargetPorts::open(prefix).map_err(dpm_err)?;
         Ok(Target { core, rig, ports })
     }
@@ -407,7 +407,7 @@ fn granted_dict<'py>(py: Python<'py>, g: &RealtimeGranted) -> PyResult<Bound<'py
 /// commands or until `timeout_s`. Returns the latencies in ns.
 #[pyfunction]
 fn bench_dpm_receive<'py>(py: Python<'py>, prefix: &str, n: usize, timeout_s: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    use knee_target::timing::now_ns;
+    use knee_dsp::drive::timing::now_ns;
     let ports = TargetPorts::open(prefix).map_err(dpm_err)?;
     println!("{{\"ready\": true}}");
     use std::io::Write;
@@ -439,7 +439,7 @@ fn bench_jitter<'py>(
     command: PyReadonlyArray1<f64>, blocks: u32, block_ticks: u64, spin_us: f64, fifo_priority: Option<i32>, cpu: Option<usize>, lock_memory: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     use knee_hal::Rig;
-    use knee_target::bench::{floor_block, knee_block};
+    use knee_dsp::drive::bench::{floor_block, knee_block};
     let cfg = TargetConfig::from_json(target_json).map_err(config_err)?;
     let ts2_s = cfg.ts2_s;
     let mut rig = sim_rig(rig_toml, hand_json, cutting_json, seed, ts2_s)?;
@@ -467,16 +467,16 @@ fn bench_jitter<'py>(
     let t0 = rig.truth().time_s;
     for i in 1..=block_ticks.min(20_000) {
         let t = t0 + i as f64 * ts2_s;
-        let a = knee_target::timing::now_ns();
+        let a = knee_dsp::drive::timing::now_ns();
         let inputs = rig.read(t);
-        let b = knee_target::timing::now_ns();
+        let b = knee_dsp::drive::timing::now_ns();
         let (out, _) = core.tick(&inputs, i, t);
-        let c = knee_target::timing::now_ns();
+        let c = knee_dsp::drive::timing::now_ns();
         rig.write(t, &out);
         plant.record_compute(b - a);
         law.record_compute(c - b);
     }
-    knee_target::timing::release_realtime();
+    knee_dsp::drive::timing::release_realtime();
     outcome.map_err(dpm_err)?;
     let d = PyDict::new(py);
     d.set_item("floor", timing_dict(py, &floor)?)?;

@@ -5,7 +5,7 @@
 //! ```text
 //!     v_k = (θ_k − θ_{k−1}) / Ts2                  backward difference of the sampled position
 //!     w_k = w_{k−1} + α (v_k − w_{k−1})            optional first-order low-pass, cut-off f_c,
-//!                                                  α = 1 − e^{−2π f_c Ts2} (as knee-target does);
+//!                                                  α = 1 − e^{−2π f_c Ts2} (as knee-dsp does);
 //!                                                  without the filter w_k = v_k
 //!     τ_k = −K_p θ_k − K_d w_k                     regulation about θ_d = 0, θ̇_d = 0
 //!     u(t) = τ_{k−d}   for kTs2 ≤ t < (k+1)Ts2     zero-order hold, computation delay d samples

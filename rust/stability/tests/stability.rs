@@ -228,7 +228,7 @@ fn invalid_parameters_are_named() {
     }
 }
 
-/// The numpy reference (`knee_ctl/tools/stability.py`, `spectral_radius`) at four points,
+/// The numpy reference (`knee_ctl/tools/stability_reference.py`, `spectral_radius`) at four points,
 /// printed with repr(): the two implementations build the same matrix (the eigenvalue
 /// solvers, LAPACK and faer, differ in the last digits: 1e-11 at the 6×6 point).
 #[test]

@@ -1,0 +1,342 @@
+"""The ``knee-ctl`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from knee_ctl.cli.run_folder import add_commands
+from knee_ctl.cli.tools import add_commands as add_tool_commands
+from knee_ctl.peripherals import CanOpenError
+from knee_ctl.config.scenario import ScenarioError, load
+
+console = Console(stderr=True)
+
+
+def error(prefix: str, message: str) -> None:
+    """One line on stderr, never wrapped (scripts and tests read it)."""
+    console.print(f"[red]{prefix}:[/] ", end="")
+    console.print(str(message).replace("\n", " "), soft_wrap=True, markup=False, highlight=False)
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (v > 0 and v < 1e6):
+        raise argparse.ArgumentTypeError(f"{text}: give a positive number of seconds")
+    return v
+
+
+def _common(p: argparse.ArgumentParser, default_out: str) -> None:
+    p.add_argument("--scenario", type=Path, default=None, help="scenario TOML file (default: the built-in thesis scenario)")
+    p.add_argument("--duration", type=_positive, default=None, metavar="SECONDS", help="run length (default: the scenario's duration_s)")
+    p.add_argument("--out", type=Path, default=Path(default_out), metavar="DIR", help=f"run folder (default: {default_out})")
+    _can(p)
+    p.add_argument("--devices", choices=("emulated", "external"), default=None,
+                   help="handpiece devices: emulated in the host, or external (real ones, or `knee-ctl devices` in another process)")
+
+
+def _can(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--can", default=None, metavar="INTERFACE:CHANNEL",
+                   help="the handpiece's CAN bus, e.g. virtual:knee, udp_multicast:239.74.163.2, socketcan:can0 (default: the scenario's)")
+
+
+def _load(args):
+    """The scenario with the command line's overrides, all validated at the edge."""
+    resolved = load(args.scenario)
+    for w in resolved["warnings"]:
+        console.print(f"[yellow]warning:[/] {w}", soft_wrap=True, highlight=False)
+    p = resolved["peripherals"]
+    if getattr(args, "can", None) is not None:
+        from knee_ctl.peripherals import CanSpecError, parse_can_spec
+
+        if args.can not in ("none", "virtual"):
+            try:
+                parse_can_spec(args.can)
+            except CanSpecError as e:
+                raise ScenarioError(str(e)) from None
+        p["can"] = args.can
+    if getattr(args, "devices", None) is not None:
+        p["devices"] = args.devices
+    return resolved
+
+
+def _progress(duration: float | None) -> Progress:
+    if duration is None:  # until Ctrl-C: no bar to fill
+        return Progress(TextColumn("[bold]{task.description}"), TextColumn("{task.completed:7.1f} s"), TextColumn("{task.fields[status]}"),
+                        TimeElapsedColumn(), console=console, transient=False)
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed:5.1f}/{task.total:.0f} s"),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=False,
+    )
+
+
+def _print_summary(summary: dict, out: Path) -> None:
+    print(json.dumps(summary, indent=2))
+    console.print(f"[green]run folder:[/] {out}  (summary.json, telemetry.npz, host_cycles.npz, can.asc, xy.png)", soft_wrap=True)
+
+
+def cmd_sim(args) -> int:
+    from knee_ctl.processes.lockstep import run_sim
+
+    resolved = _load(args)
+    duration = args.duration or resolved["duration_s"]
+    with _progress(duration) as bar:
+        task = bar.add_task("sim", total=duration, status="")
+        summary = run_sim(resolved, duration, args.out, progress=lambda t, s: bar.update(task, completed=t))
+        bar.update(task, completed=duration)
+    _print_summary(summary, args.out)
+    return 0
+
+
+def cmd_run(args) -> int:
+    from knee_ctl.processes.launcher import RunError, run
+    from knee_ctl.config.scenario import with_spring_hand
+
+    if args.port is not None and not args.live:
+        error("knee-ctl run", "--port: only with --live (it is the live view's port); add --live or drop --port")
+        return 2
+    resolved = _load(args)
+    if args.live:
+        resolved, note = with_spring_hand(resolved)
+        if note:
+            console.print("[yellow]note:[/] ", end="")
+            console.print(note, soft_wrap=True, highlight=False, markup=False)
+    # --live runs until Ctrl-C unless a duration is given.
+    duration = args.duration or (None if args.live else resolved["duration_s"])
+    with _progress(duration) as bar:
+        task = bar.add_task("run", total=duration, status="starting target")
+
+        def show(msg: dict) -> None:
+            status = f"zone {msg['zone']} · {msg['distance_mm']:+.2f} mm to boundary" + (" · SAFE" if msg.get("safe") else "")
+            bar.update(task, completed=msg["t"] if duration is None else min(msg["t"], duration), status=status)
+
+        def live(url: str) -> None:
+            console.print(f"[green]live view:[/] {url}", soft_wrap=True, highlight=False)
+            console.print("  (the token in the URL lets the page move the robot; Ctrl-C ends the run)", soft_wrap=True, highlight=False)
+
+        try:
+            summary = run(resolved, duration, args.out, progress=show, live_port=(args.port or 0) if args.live else None, on_live=live)
+        except RunError as e:
+            error("knee-ctl run failed", str(e).splitlines()[0])
+            for line in str(e).splitlines()[1:]:
+                console.print(line, soft_wrap=True, markup=False, highlight=False)
+            return 1
+        if summary.get("interrupted"):
+            bar.update(task, status="interrupted: robot in the safe state")
+        else:
+            bar.update(task, completed=duration, status="done")
+    _print_summary(summary, args.out)
+    if summary.get("interrupted") and args.live and args.duration is None:
+        return 0  # Ctrl-C is how a live run ends
+    return 130 if summary.get("interrupted") else 0
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"{text}: give a port from 1 to 65535, or 0 for any free one")
+    return v
+
+
+def cmd_devices(args) -> int:
+    import signal
+
+    from knee_ctl.peripherals.handpiece import run_devices
+
+    resolved = _load(args)
+    spec = resolved["peripherals"]["can"]
+    if spec in ("none", "virtual"):
+        raise ScenarioError("devices: give a bus other processes can reach with --can (e.g. udp_multicast:239.74.163.2 or socketcan:can0)")
+    stop = {"now": False}
+    signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
+    console.print(f"emulated handle, spindle and e-stop on {spec}; Ctrl-C to stop", soft_wrap=True)
+    try:
+        run_devices(resolved["peripherals"], spec, args.duration or 1e9, should_stop=lambda: stop["now"])
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    import time
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from knee_ctl.thesis.reproduce import all_checks, run
+
+    t0 = time.perf_counter()
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task("reproducing", total=len(all_checks()))
+        started = []
+
+        def step(cid: str) -> None:
+            if started:
+                bar.advance(task)
+            started.append(cid)
+            bar.update(task, description=f"reproducing {cid}")
+
+        results = run(args.out, progress=step)
+        bar.advance(task)
+        bar.update(task, description="reproduced")
+    for r in results:
+        mark = "[green]pass[/]" if r["pass"] else "[red]FAIL[/]"
+        err = "" if r.get("rel_error") is None else f" ({100 * r['rel_error']:.2f} %)"
+        thesis, ours = (f"{v:.6g}" if isinstance(v, float) else str(v) for v in (r["thesis"], r["ours"]))
+        console.print(f"{mark} {r['id']}: thesis {thesis}, ours {ours} {r['unit']}{err}", highlight=False)
+    console.print(f"[green]written:[/] {args.out / 'report.json'}, {args.out / 'report.md'} ({time.perf_counter() - t0:.0f} s)")
+    return 0 if all(r["pass"] for r in results) else 1
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        v = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give comma-separated numbers") from None
+    if not v or not all(x > 0 and x < 1e9 for x in v):
+        raise argparse.ArgumentTypeError(f"{text!r}: give positive numbers")
+    return v
+
+
+def cmd_stability(args) -> int:
+    from knee_ctl import _native
+    from knee_ctl.tools.stability_map import write
+
+    try:
+        r = write(args.out, args.inertia, args.viscous, [t * 1e-6 for t in args.ts2_us], args.kp, args.kd, args.delay, args.velocity_filter_hz)
+    except _native.ConfigError as e:
+        error("stability", str(e))
+        return 2
+    import numpy as np
+
+    rho = np.array(r["spectral_radius"])
+    for i, kd in enumerate(args.kd):
+        edge = [f"K_p {kp:g} stable up to Ts2 = {max([t for t, ok in zip(args.ts2_us, rho[:, j, i] < 1) if ok], default=0):g} µs" for j, kp in enumerate(args.kp)]
+        console.print(f"K_d {kd:g}: " + "; ".join(edge), soft_wrap=True, highlight=False)
+    console.print(f"[green]written:[/] {args.out / 'stability.json'}, {args.out / 'stability.png'}")
+    return 0
+
+
+def cmd_identify(args) -> int:
+    from knee_ctl.tools.identify import identify_log, identify_simulated
+
+    if args.log is None:
+        est, truth = identify_simulated(kp=args.kp)
+    else:
+        if not args.log.exists():
+            error("identify", f"--log {args.log}: no such run folder or file")
+            return 2
+        try:
+            est, truth = identify_log(args.log, args.kp), None
+        except (ValueError, OSError, KeyError) as e:
+            error("identify", f"--log {args.log}: {e}")
+            return 2
+    rows = [("J", "kg·m²", est.j_kg_m2, "j_kg_m2"), ("B", "N·m·s/rad", est.b_nm_s_per_rad, "b_nm_s_per_rad"), ("τ_f", "N·m", est.tau_f_nm, "tau_f_nm")]
+    for name, unit, v, key in rows:
+        extra = f"  (rig file {truth[key]:.4g}: {100 * (v - truth[key]) / truth[key]:+.2f} %)" if truth else ""
+        print(f"{name:4} = {v:.5g} {unit}{extra}")
+    print(f"rms residual {est.rms_residual_rad:.3g} rad")
+    return 0
+
+
+def cmd_layout(args) -> int:
+    from knee_ctl.wire.layout_table import markdown
+
+    print(markdown())
+    return 0
+
+
+def cmd_bench(args) -> int:
+    root = Path(__file__).resolve().parent.parent
+    if not (root / "bench" / "run.py").exists():
+        console.print("[red]knee-ctl bench:[/] the benchmarks live in the source tree's bench/ folder; run from a checkout (make build)")
+        return 2
+    sys.path.insert(0, str(root))
+    from bench.run import KINDS, run
+
+    kinds = list(KINDS) if args.kind == "all" else [args.kind]
+    with console.status("benchmarking") as status:
+        result = run(kinds, args.out, progress=lambda k: status.update(f"benchmark: {k}"))
+    print(json.dumps({k: v for k, v in result.items() if k in kinds or (args.kind in ("all", "jitter") and k == "compute_growth") or k == "machine"}, indent=1))
+    console.print(f"[green]written:[/] {args.out / 'bench.json'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="knee-ctl", description="Active-constraint controller for a hand-guided surgical robot (two processes over shared memory).")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = sub.add_parser("run", help="run the target and host processes in real time on the simulated rig", description="Launch the target (Rust inner loop + simulated rig) and the host (interpreter) as two processes joined by iceoryx2 shared memory; stop at the end or on Ctrl-C with the robot in the safe state.")
+    _common(p, "runs/run")
+    p.add_argument("--live", action="store_true",
+                   help="serve the live view (the thesis's screen, Fig. 7.34) on 127.0.0.1 and print its URL with the run's token; "
+                        "drag the cutter with the mouse, draw a constraint. With --live the run lasts until Ctrl-C unless --duration is given")
+    p.add_argument("--port", type=_port, default=None, metavar="N", help="the live view's port (default: any free one; only with --live)")
+    p.set_defaults(func=cmd_run)
+    p = sub.add_parser("sim", help="run the same scenario in lockstep on simulated time", description="Step the same interpreter, law, sensor emulation and plant in one process on simulated time; bit-reproducible for a seed.")
+    _common(p, "runs/sim")
+    p.set_defaults(func=cmd_sim)
+    p = sub.add_parser("bench", help="benchmarks: loop jitter, DPM latency, host compute, lockstep speed", description="Measure knee-ctl against a baseline run in the same benchmark (a cyclictest-style loop, a UNIX socket and a seqlock, the host period, a scipy simulation); write DIR/bench.json and histogram plots.")
+    p.add_argument("kind", choices=("jitter", "dpm", "host", "sim", "all"), help="which benchmark")
+    p.add_argument("--out", type=Path, default=Path("runs/bench"), metavar="DIR", help="output folder (default: runs/bench)")
+    p.set_defaults(func=cmd_bench)
+    p = sub.add_parser("devices", help="run the emulated handpiece devices as their own process on a CAN bus", description="Run the emulated dead-man handle, spindle and e-stop of the scenario's [peripherals] on a CAN bus other processes reach; start `knee-ctl run --can SAME --devices external` beside it.")
+    p.add_argument("--scenario", type=Path, default=None, help="scenario TOML file for the devices' scripts (default: the built-in one)")
+    p.add_argument("--duration", type=_positive, default=None, metavar="SECONDS", help="stop after this long (default: run until Ctrl-C)")
+    _can(p)
+    p.set_defaults(func=cmd_devices)
+    p = sub.add_parser("reproduce", help="check our system against the thesis (chapter 4's equations, chapter 6's simulations, chapter 7's experiments)", description="Run the thesis reproductions in lockstep and write DIR/report.json (id, thesis, ours, unit, pass per check) and DIR/report.md.")
+    p.add_argument("--out", type=Path, default=Path("runs/reproduce"), metavar="DIR", help="output folder (default: runs/reproduce)")
+    p.set_defaults(func=cmd_reproduce)
+    p = sub.add_parser("layout", help="print the shared-memory (DPM) layout as a Markdown table", description="Print every field of the DPM structs with its byte offset, size, type and unit, from the compiled layout.")
+    p.set_defaults(func=cmd_layout)
+    add_commands(sub)
+    add_tool_commands(sub)
+    p = sub.add_parser("identify", help="estimate a joint's J, B and Coulomb friction from step responses (4.2.1)", description="Run the step experiments of 4.2.1 (a P loop stepping θ_d) on the simulated one-link rig, or read a recorded run with --log, and fit eq. 4.78 (J θ̈ + B θ̇ + K_p θ = K_p θ_d − τ_f) by least squares to the rise to the first peak.")
+    p.add_argument("--kp", type=_positive, default=100.0, help="K_p of the step experiment, N·m/rad (default 100)")
+    p.add_argument("--log", type=Path, default=None, metavar="RUN", help="a recorded run folder instead of the simulated rig (joint 0, one step)")
+    p.set_defaults(func=cmd_identify)
+    p = sub.add_parser("stability", help="map the inner loop's stability over (Ts2, K_p, K_d)", description="Eigenvalues of the sampled PD loop with its computation delay (Rust, faer) for a joint of given inertia; writes DIR/stability.json and DIR/stability.png. Defaults: joint 2 of Table 6.1 (M = 0.0132 kg·m²).")
+    p.add_argument("--inertia", type=_positive, default=0.0132, help="joint inertia, kg·m² (default 0.0132)")
+    p.add_argument("--viscous", type=float, default=0.0, help="viscous friction, N·m·s/rad (default 0)")
+    p.add_argument("--ts2-us", type=_floats, default=[100, 200, 300, 400, 500, 625, 750, 1000, 1500, 2000, 3000, 5000], metavar="LIST", help="inner periods, µs, comma-separated")
+    p.add_argument("--kp", type=_floats, default=[100, 200, 400, 700, 1000, 1350, 2000, 3000], metavar="LIST", help="K_p values, N·m/rad")
+    p.add_argument("--kd", type=_floats, default=[2.7, 10.8], metavar="LIST", help="K_d values, N·m·s/rad")
+    p.add_argument("--delay", type=int, default=1, choices=(0, 1, 2), help="computation delay in samples (default 1, as a DSP)")
+    p.add_argument("--velocity-filter-hz", type=float, default=None, help="low-pass on the velocity estimate (default none)")
+    p.add_argument("--out", type=Path, default=Path("runs/stability"), metavar="DIR")
+    p.set_defaults(func=cmd_stability)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ScenarioError as e:
+        error("scenario error", str(e))
+        return 2
+    except CanOpenError as e:
+        error("CAN error", str(e))
+        return 2
+    except KeyboardInterrupt:
+        console.print("[yellow]interrupted[/]")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,141 @@
+"""The interpreter: the host's cycle (DESIGN 7), from the newest state to one command.
+
+Every Ts1: forward kinematics and Jacobian (6.1, 6.4) of the measured position; where the
+cutter is relative to the constraint (5.1, 5.7–5.9); the desired position (5.2.1) and its
+inverse kinematics (6.2); the strategy's gains; the command. It reads no clock: time comes
+in with the state, so the real-time host and the lockstep simulation run the same code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from knee_ctl.wire.messages import CMD, SAFE_CAUSES, Command, StateView
+from knee_ctl.constraint import Constraint
+from knee_ctl.control.kinematics import Arm, UnreachableError
+from knee_ctl.strategies import Situation, Strategy
+
+#: Safe-state causes the host clears by itself once the handpiece is safe to move again (the
+#: dead-man pressed again); any other cause — e-stop, force, position, lost heartbeat, a host
+#: fault — stays latched until a person re-arms.
+AUTO_REARM = ("startup", "watchdog", "deadman")
+HEARTBEAT = SAFE_CAUSES.index("heartbeat")
+
+
+@dataclass(frozen=True)
+class InterpreterConfig:
+    #: Within this distance inside the boundary the desired position snaps onto it (5.2.1 i), m.
+    delta_r_m: float
+    watchdog_s: float
+    #: Per-joint saturation of the law's effort (N·m, N·m, N).
+    effort_limit: np.ndarray
+    #: Power the cutter while armed.
+    cutter: bool
+
+
+@dataclass(frozen=True)
+class CycleRecord:
+    """What one cycle decided, for the host-cycle log."""
+
+    zone: int
+    distance_m: float
+    rearm: bool
+
+
+class Interpreter:
+    def __init__(self, arm: Arm, constraint: Constraint, strategy: Strategy, config: InterpreterConfig):
+        self.arm = arm
+        self.constraint = constraint
+        self.strategy = strategy
+        self.config = config
+        self.seq = 0
+        self.last: CycleRecord | None = None
+
+    def desired_position(self, q: np.ndarray, x, query) -> np.ndarray:
+        """5.2: θ_d for the cutter at x (joint position q). A constraint that prescribes its own
+        desired position (a trajectory's nearest path point clamped to its ends, 5.2.2; a point
+        constraint's point within its capture radius, 2.5) has it in query.desired_point;
+        otherwise 5.2.1: the boundary point in zone III, snapped to the boundary within Δr."""
+        if query.desired_point is not None:
+            target = query.desired_point
+        elif query.zone == 3:
+            target = query.boundary_point
+        elif query.distance_m <= self.config.delta_r_m:
+            target = query.radial_point
+        else:
+            # Zones I–II: stay where the hand left the cutter.
+            return q.copy()
+        try:
+            return np.array(self.arm.inverse(target, elbow=q[1]))
+        except UnreachableError:
+            return q.copy()
+
+    def update(self, state: StateView, host_time_s: float, handpiece=None) -> Command:
+        """One cycle. `handpiece` is the CAN peripherals' state (a PeripheralState), or None for a
+        run without peripherals (then the dead-man counts as held)."""
+        q, dq = state.q, state.dq
+        x = self.arm.forward(q)
+        jac = self.arm.jacobian(q)
+        query = self.constraint.query(*x)
+        situation = Situation(q=q, dq=dq, x=x, v=jac @ dq, jacobian=jac, force_n=state.force_n, query=query)
+        law = self.strategy.parameters(situation)
+        q_d = self.desired_position(q, x, query)
+
+        flags = CMD["SERVO_ENABLE"]
+        fault = 0
+        if law.integral_enable:
+            flags |= CMD["INTEGRAL_ENABLE"]
+        if handpiece is None:
+            flags |= CMD["DEADMAN"] | (CMD["CUTTER"] if self.config.cutter else 0)
+            safe_to_move = True
+        else:
+            # 2.4 layer 2: the target acts on these bits in the tick that receives them.
+            if handpiece.deadman_pressed and handpiece.handle_alive:
+                flags |= CMD["DEADMAN"]
+            if handpiece.estop_pressed:
+                flags |= CMD["ESTOP"]
+            if not (handpiece.handle_alive and handpiece.estop_alive):
+                flags |= CMD["FAULT"]
+                fault = HEARTBEAT
+            if self.config.cutter and handpiece.safe_to_cut:
+                flags |= CMD["CUTTER"]
+            safe_to_move = handpiece.safe_to_move
+        rearm = state.safe and state.safe_cause in AUTO_REARM and safe_to_move
+        if rearm:
+            flags |= CMD["REARM"]
+            q_d = q.copy()  # resume without a jump
+        self.seq += 1
+        self.last = CycleRecord(query.zone, query.distance_m, rearm)
+        return Command(
+            seq=self.seq,
+            state_tick=state.tick,
+            host_time_s=host_time_s,
+            flags=flags,
+            q_d=q_d,
+            dq_d=law.dq_d,
+            kp=law.kp,
+            kd=law.kd,
+            ki=law.ki,
+            integral_limit=law.integral_limit,
+            tau_ff=law.tau_ff,
+            effort_limit=self.config.effort_limit,
+            watchdog_s=self.config.watchdog_s,
+            fault_code=fault,
+        )
+
+    def stop_command(self, state: StateView, host_time_s: float) -> Command:
+        """The end of the run: the target goes safe and stops."""
+        self.seq += 1
+        z = np.zeros((3, 3))
+        return Command(
+            seq=self.seq,
+            state_tick=state.tick,
+            host_time_s=host_time_s,
+            flags=CMD["STOP"],
+            q_d=state.q.copy(),
+            kp=z,
+            kd=z,
+            watchdog_s=self.config.watchdog_s,
+        )

@@ -1,0 +1,233 @@
+"""The host process (``python -m knee_ctl.processes.host``): the PC role.
+
+It waits on the target's wake-up event (the target's clock is the master), reads the newest
+state, runs the interpreter, writes one command, and drains the full-rate telemetry. At the
+end it stops the target, collects the last telemetry and writes the run folder. It prints
+JSON progress lines on stdout for the launcher. With ``--live-port`` it also serves the live
+view (knee_ctl.live) from threads of this process; the loop only leaves each cycle's state
+there and swaps in a checked constraint between two cycles. Exit codes: 0 done, 3 shared-memory failure,
+4 target lost, 5 target refused to start (layout version), 6 the CAN bus would not open,
+7 the live view could not start.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from knee_ctl import _native
+from knee_ctl.wire.messages import COL, LAYOUT_VERSION, StateView
+from knee_ctl.peripherals.handpiece import open_handpiece
+from knee_ctl.control.host_cycle import run_cycle
+from knee_ctl.peripherals import CanOpenError
+from knee_ctl.run_folder.write import HostLog, TelemetryStream, summarize, write_run
+from knee_ctl.config.scenario import build_interpreter
+
+#: No wake-up for this long means the target is gone (the VMs here stall for up to ~0.1 s).
+TARGET_LOST_S = 2.0
+STARTUP_S = 10.0
+#: With the live view's threads in the process, hand the GIL back to the loop within this (s).
+LIVE_SWITCH_INTERVAL_S = 0.0005
+
+
+class TargetLost(RuntimeError):
+    pass
+
+
+class LiveViewError(RuntimeError):
+    """The live view could not start (its port taken, say)."""
+
+
+class _Stop:
+    """Ctrl-C or SIGTERM: finish the run cleanly instead of dying mid-cycle."""
+
+    requested = False
+
+    @classmethod
+    def install(cls) -> None:
+        def handler(signum, frame):
+            cls.requested = True
+
+        signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGTERM, handler)
+
+
+def _emit(**kw) -> None:
+    print(json.dumps(kw), flush=True)
+
+
+def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, live_port: int | None = None, live_token: str = "") -> dict:
+    """The host's whole run: subscribe, cycle until the duration, stop the target, write the folder."""
+    if live_port is not None and not live_token:
+        raise LiveViewError("KNEE_LIVE_TOKEN is empty or unset: the live view needs a token for the page's actions; "
+                            "start the run with `knee-ctl run --live` (it makes one), or set KNEE_LIVE_TOKEN to a long random string")
+    port = _native.HostPort(prefix)
+    interp = build_interpreter(resolved)
+    out.mkdir(parents=True, exist_ok=True)
+    handpiece = open_handpiece(resolved, out)
+    live = None
+    try:
+        if live_port is not None:
+            from knee_ctl.live.feed import LiveFeed
+            from knee_ctl.live.server import LiveServer
+
+            feed = LiveFeed(interp.constraint)
+            try:
+                live = LiveServer(feed, resolved, prefix, live_token, live_port, interp.arm)
+            except OSError as e:
+                raise LiveViewError(f"port {live_port} on 127.0.0.1: {e.strerror}; give another with --port, or --port 0 for any free one") from None
+            _emit(live=live.start())
+            sys.setswitchinterval(LIVE_SWITCH_INTERVAL_S)
+        return _cycle(resolved, port, interp, handpiece, out, duration_s, prefix, live.feed if live else None)
+    finally:
+        if live:
+            live.stop()
+            if live.feed.history:
+                (out / "live_constraints.json").write_text(json.dumps([{"time_s": t, "points_m": p} for t, p, _ in live.feed.history], indent=1) + "\n")
+        if handpiece:
+            handpiece.close()
+
+
+def _cycle(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, feed=None) -> dict:
+    _emit(ready=prefix)  # subscribed: the telemetry will hold every tick from the target's first
+    log = HostLog()
+    stream = TelemetryStream(out)
+    telemetry = _Telemetry(stream)
+    try:
+        summary = _loop(resolved, port, interp, handpiece, out, duration_s, prefix, log, telemetry, feed)
+    except BaseException:
+        stream.close(remove=False)  # keep what was recorded
+        raise
+    stream.close(remove=True)
+    return summary
+
+
+class _Telemetry:
+    """The run's telemetry: kept for the summary, and streamed to disk as it comes."""
+
+    def __init__(self, stream: TelemetryStream):
+        self.stream = stream
+        self.chunks: list[np.ndarray] = []
+
+    def add(self, rows: np.ndarray) -> None:
+        if len(rows):
+            self.chunks.append(rows)
+            self.stream.append(rows, time.monotonic())
+
+    def rows(self) -> np.ndarray:
+        return np.vstack(self.chunks)
+
+
+def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry, feed=None) -> dict:
+    deadline = time.monotonic() + STARTUP_S
+    row = None
+    while row is None:
+        if time.monotonic() > deadline:
+            raise TargetLost(f"no state from the target within {STARTUP_S:.0f} s of start")
+        port.wait(0.1)
+        row = port.latest_state()
+        if _Stop.requested:
+            raise KeyboardInterrupt
+    first = StateView(row)
+    if first.layout_version != LAYOUT_VERSION:
+        raise SystemExit(f"target speaks DPM layout {first.layout_version}, this host {LAYOUT_VERSION}: rebuild both from one tree")
+    t_start = first.time_s
+    last_progress = 0.0
+    gc.collect()
+    gc.freeze()  # everything built so far stays out of the collector's way
+    gc.disable()
+    state = first
+    try:
+        while not _Stop.requested:
+            if not port.wait(TARGET_LOST_S):
+                raise TargetLost(f"no wake-up from the target for {TARGET_LOST_S:.1f} s")
+            row = port.latest_state()
+            if row is None:
+                continue
+            state = StateView(row)
+            cmd, compute = run_cycle(interp, state, time.monotonic(), port.publish, handpiece, feed)
+            rec = interp.last
+            log.add(state.tick, state.time_s, cmd.seq, compute, rec.zone, rec.distance_m, rec.rearm)
+            telemetry.add(port.drain())
+            if state.final:
+                raise TargetLost("the target stopped on its own")
+            elapsed = state.time_s - t_start
+            if elapsed - last_progress >= 0.25:
+                last_progress = elapsed
+                _emit(t=round(elapsed, 3), zone=rec.zone, distance_mm=round(rec.distance_m * 1e3, 3), safe=state.safe)
+                gc.collect(0)  # in the slack after the command is out
+            if elapsed >= duration_s:
+                break
+    finally:
+        gc.enable()
+    # Stop: the target goes safe, publishes its final state and flushes the telemetry.
+    final = None
+    give_up = time.monotonic() + 2.0
+    while final is None and time.monotonic() < give_up:
+        port.publish(interp.stop_command(state, time.monotonic()).to_vector())
+        port.wait(0.05)
+        part = port.drain()
+        telemetry.add(part)
+        if len(part) and part[-1, COL["flags"]].astype(np.int64) & _native.STATE_FLAGS["FINAL"]:
+            final = part[-1]
+    if final is None:
+        raise TargetLost("the target did not confirm the stop")
+    tel = telemetry.rows()
+    host = log.array()
+    if feed is None:
+        summary = summarize("run", resolved, tel, host, interp.constraint, interp.arm, {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix})
+    else:  # the constraints drawn in the live view, each in force from its swap
+        summary = summarize("run", resolved, tel, host, feed.initial, interp.arm,
+                            {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "live_constraints": len(feed.history)},
+                            swaps=[(t, c) for t, _, c in feed.history])
+    write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="knee_ctl.processes.host", description=__doc__)
+    ap.add_argument("--config", required=True, type=Path, help="resolved scenario (scenario.json)")
+    ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
+    ap.add_argument("--out", required=True, type=Path, help="run folder")
+    ap.add_argument("--duration", required=True, type=float, help="seconds of target time (inf: until SIGINT)")
+    ap.add_argument("--live-port", type=int, default=None, help="serve the live view on 127.0.0.1 at this port (0: any free one); token in $KNEE_LIVE_TOKEN")
+    args = ap.parse_args(argv)
+    _Stop.install()
+    resolved = json.loads(args.config.read_text())
+    cpu = resolved["realtime"]["host_cpu"]
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+        except OSError as e:
+            print(f"knee-ctl host: warning: pinning to CPU {cpu} refused ({e.strerror})", file=sys.stderr, flush=True)
+    try:
+        summary = run_host(resolved, args.prefix, args.out, args.duration, args.live_port, os.environ.get("KNEE_LIVE_TOKEN", ""))
+    except _native.DpmError as e:
+        _emit(error=f"shared memory: {e}")
+        return 3
+    except TargetLost as e:
+        _emit(error=f"target lost: {e}")
+        return 4
+    except CanOpenError as e:
+        _emit(error=f"CAN: {e}")
+        return 6
+    except LiveViewError as e:
+        _emit(error=f"live view: {e}")
+        return 7
+    except KeyboardInterrupt:
+        _emit(error="interrupted before the target started")
+        return 130
+    _emit(done=True, summary=summary)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,232 @@
+"""``knee-ctl run``: launches the target and host processes and watches them.
+
+The two processes share nothing but the run's DPM prefix. Each runs in its own session so
+that Ctrl-C reaches the launcher alone, which then asks the host to finish (the host stops
+the target, so the last word the robot hears is "safe state"). At the end the launcher
+removes the run's shared-memory files and reports either process's failure.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import queue
+import secrets
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from knee_ctl import _native
+from knee_ctl.config.scenario import ScenarioError
+
+
+class RunError(RuntimeError):
+    """The run failed; the message says which process and why."""
+
+
+@dataclass
+class _Proc:
+    name: str
+    popen: subprocess.Popen
+    lines: "queue.Queue[dict[str, Any]]" = field(default_factory=queue.Queue)
+    stderr: list[str] = field(default_factory=list)
+    readers: list[threading.Thread] = field(default_factory=list)
+
+    def start_readers(self) -> None:
+        def out() -> None:
+            for line in self.popen.stdout:  # type: ignore[union-attr]
+                try:
+                    self.lines.put(json.loads(line))
+                except json.JSONDecodeError:
+                    self.lines.put({"text": line.rstrip()})
+
+        def err() -> None:
+            for line in self.popen.stderr:  # type: ignore[union-attr]
+                self.stderr.append(line.rstrip())
+
+        self.readers = [threading.Thread(target=out, daemon=True), threading.Thread(target=err, daemon=True)]
+        for t in self.readers:
+            t.start()
+
+    def close(self) -> None:
+        """After the process has exited: let the readers reach the end, close the pipes."""
+        for t in self.readers:
+            t.join(timeout=2.0)
+        for f in (self.popen.stdout, self.popen.stderr):
+            if f is not None:
+                f.close()
+
+    def tail(self) -> str:
+        return "\n".join(self.stderr[-15:])
+
+
+def new_prefix() -> str:
+    return f"r{os.getpid()}-{secrets.token_hex(4)}"
+
+
+def _child_env(extra: dict[str, str] | None) -> dict[str, str]:
+    """The children import the launcher's own knee_ctl, whatever the working directory holds
+    (`python -m` would otherwise put the cwd, perhaps another checkout, first)."""
+    root = str(Path(__file__).resolve().parent.parent)
+    path = os.environ.get("PYTHONPATH")
+    return {**os.environ, **(extra or {}), "PYTHONPATH": root if not path else root + os.pathsep + path}
+
+
+def _spawn(name: str, module: str, args: list[str], env: dict[str, str] | None = None) -> _Proc:
+    p = subprocess.Popen(
+        [sys.executable, "-P", "-m", module, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        env=_child_env(env),
+    )
+    proc = _Proc(name, p)
+    proc.start_readers()
+    return proc
+
+
+def _stop(proc: _Proc, grace_s: float) -> None:
+    if proc.popen.poll() is not None:
+        return
+    for sig, wait in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 2.0)):
+        try:
+            proc.popen.send_signal(sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.popen.wait(wait)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def _await_ready(proc: _Proc, timeout_s: float = 20.0, on_live: Callable[[str], None] | None = None) -> None:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            msg = proc.lines.get(timeout=0.1)
+        except queue.Empty:
+            msg = None
+        if msg and "ready" in msg:
+            return
+        if msg and "live" in msg and on_live:
+            on_live(msg["live"])
+        if msg and "error" in msg:
+            raise RunError(f"{proc.name} refused to start: {msg['error']}")
+        if proc.popen.poll() is not None:
+            raise RunError(f"{proc.name} exited with code {proc.popen.returncode} before it was ready\n{proc.tail()}")
+        if time.monotonic() > deadline:
+            raise RunError(f"{proc.name} did not open the shared memory within {timeout_s:.0f} s")
+
+
+def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress: Callable[[dict[str, Any]], None] | None = None, prefix: str | None = None,
+        live_port: int | None = None, on_live: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Runs the scenario with real processes; returns the summary or raises RunError.
+
+    `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the host serves
+    the live view; `on_live` gets its URL, which carries the run's token."""
+    if resolved["rates"].get("lockstep_only"):
+        raise ScenarioError("rates.allow_equal_rates: Ts2 = Ts1 is for the lockstep study of Fig. 6.11 (knee-ctl sim, knee-ctl reproduce); a real-time run needs Ts2 < Ts1")
+    stale = _native.clean_stale_runs()  # what crashed runs left in shared memory
+    prefix = prefix or new_prefix()
+    out.mkdir(parents=True, exist_ok=True)
+    config = out / "scenario.json"
+    config.write_text(json.dumps(resolved, indent=1))
+    host_args = ["--config", str(config), "--prefix", prefix, "--out", str(out), "--duration", str(duration_s if duration_s is not None else math.inf)]
+    env = None
+    if live_port is not None:
+        host_args += ["--live-port", str(live_port)]
+        # Through the environment, not the command line (which every user can read in ps).
+        env = {"KNEE_LIVE_TOKEN": secrets.token_urlsafe(18)}
+    host = _spawn("host", "knee_ctl.processes.host", host_args, env)
+    target: _Proc | None = None
+    summary = None
+    error = None
+    interrupted = False
+    try:
+        # The host subscribes first, so the telemetry holds every tick from the target's first.
+        _await_ready(host, on_live=on_live)
+        # The target stops itself well after the host should have stopped it.
+        limit = [] if duration_s is None else ["--max-s", str(duration_s + 30.0)]
+        target = _spawn("target", "knee_ctl.processes.target", ["--config", str(config), "--prefix", prefix, *limit])
+        _await_ready(target)
+        while True:
+            try:
+                msg = host.lines.get(timeout=0.1)
+            except queue.Empty:
+                msg = None
+            except KeyboardInterrupt:
+                interrupted = True
+                host.popen.send_signal(signal.SIGINT)
+                continue
+            if msg:
+                if "done" in msg:
+                    summary = msg["summary"]
+                elif "error" in msg:
+                    error = error or f"host: {msg['error']}"
+                elif "t" in msg and progress:
+                    progress(msg)
+            if host.popen.poll() is not None and host.lines.empty():
+                break
+            if target.popen.poll() not in (None, 0) and error is None:
+                error = f"target exited with code {target.popen.returncode}\n{target.tail()}"
+                _stop(host, 3.0)
+    except KeyboardInterrupt:
+        interrupted = True
+        if host.popen.poll() is None:
+            host.popen.send_signal(signal.SIGINT)
+            try:
+                host.popen.wait(10)
+            except subprocess.TimeoutExpired:
+                pass
+    finally:
+        _stop(host, 5.0)
+        if target:
+            # After the host's STOP the target exits by itself; give it a moment, then insist.
+            try:
+                target.popen.wait(5.0)
+            except subprocess.TimeoutExpired:
+                _stop(target, 3.0)
+        host.close()
+        if target:
+            target.close()
+        try:
+            _native.remove_run_files(prefix)
+        except _native.DpmError as e:
+            error = error or f"cleaning the shared memory: {e}"
+    if host.popen.returncode not in (0, None) and error is None:
+        error = f"host exited with code {host.popen.returncode}\n{host.tail()}"
+    if target and target.popen.returncode not in (0, None) and error is None:
+        error = f"target exited with code {target.popen.returncode}\n{target.tail()}"
+    if error:
+        raise RunError(error)
+    if summary is None:
+        raise RunError("interrupted before the host wrote a summary" if interrupted else "the host ended without a summary")
+    summary["interrupted"] = interrupted
+    summary["stale_runs_cleaned"] = stale
+    report = _last_report(target)
+    if report:
+        # The target's own view of its loop: HDR histograms over every tick, and what the OS granted.
+        timing = report.get("timing_us") or {}
+        summary["target_timing_us"] = {k: {f: v for f, v in d.items() if f != "buckets"} for k, d in timing.items()}
+        summary["realtime"] = report.get("realtime")
+        if report.get("hands", {}).get("accepted") or report.get("hands", {}).get("rejected"):
+            summary["hand_samples"] = report["hands"]  # the simulated operator's (live view)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _last_report(proc: _Proc | None) -> dict[str, Any] | None:
+    report = None
+    while proc is not None and not proc.lines.empty():
+        msg = proc.lines.get_nowait()
+        if "final_tick" in msg:
+            report = msg
+    return report

@@ -1,0 +1,61 @@
+"""The target process (``python -m knee_ctl.processes.target``): the DSP role with the simulated rig.
+
+It opens the DPM, prints one JSON line ``{"ready": ...}`` on stdout, then runs the Rust
+fixed-rate loop until the host's STOP command, SIGINT/SIGTERM, or its own time limit, and
+prints a final JSON line with the last state. Exit codes: 0 done, 2 bad configuration,
+3 shared-memory failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from knee_ctl import _native
+from knee_ctl.wire.messages import StateView
+from knee_ctl.config.scenario import native_args
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="knee_ctl.processes.target", description=__doc__)
+    ap.add_argument("--config", required=True, type=Path, help="resolved scenario (scenario.json)")
+    ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
+    ap.add_argument("--max-s", type=float, default=None, help="stop on its own after this many seconds of target time")
+    args = ap.parse_args(argv)
+    resolved = json.loads(args.config.read_text())
+    target_json, rig_toml, hand_json, cutting_json, seed = native_args(resolved)
+    try:
+        target = _native.Target(target_json, rig_toml, hand_json, cutting_json, seed, args.prefix)
+    except _native.ConfigError as e:
+        print(json.dumps({"error": str(e)}), flush=True)
+        return 2
+    except _native.DpmError as e:
+        print(json.dumps({"error": str(e)}), flush=True)
+        return 3
+    print(json.dumps({"ready": args.prefix}), flush=True)
+    max_ticks = None if args.max_s is None else int(args.max_s / resolved["rates"]["ts2_s"])
+    rt = resolved["realtime"]
+    try:
+        report = target.run(
+            spin_us=rt["spin_us"],
+            max_ticks=max_ticks,
+            fifo_priority=rt["target_fifo_priority"],
+            cpu=rt["target_cpu"],
+            lock_memory=rt["lock_memory"],
+        )
+    except _native.DpmError as e:
+        print(json.dumps({"error": str(e)}), flush=True)
+        return 3
+    for w in report["realtime"]["warnings"]:
+        print(f"knee-ctl target: warning: {w}", file=sys.stderr, flush=True)
+    s = StateView(report["final_state"])
+    print(json.dumps({"final_tick": s.tick, "safe_cause": s.safe_cause, "overruns": report["overruns"],
+                      "hands": {"accepted": report["hands_accepted"], "rejected": report["hands_rejected"]},
+                      "timing_us": report["timing"], "realtime": report["realtime"]}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

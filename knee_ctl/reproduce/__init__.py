@@ -1,1 +1,0 @@
-"""Reproductions of the thesis's results on our own system (``knee-ctl reproduce``)."""

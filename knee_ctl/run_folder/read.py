@@ -1,0 +1,129 @@
+"""A finished run folder, read back (the layout is written by ``knee_ctl.run_folder.write``).
+
+Every tool here starts from the folder alone, so a run made yesterday, on another machine or
+by ``knee-ctl run`` as much as by ``knee-ctl sim`` can be exported, plotted and reported. The
+folder is checked once, at the edge, with a message that names what is missing.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from knee_ctl.control.kinematics import Arm
+from knee_ctl.run_folder.write import HOST_COLUMNS
+
+#: What every run folder has; the tools need nothing else, except as noted in ``load``.
+REQUIRED = ("summary.json", "telemetry.npz")
+
+
+class RunFolderError(ValueError):
+    """The folder is missing, is not a run folder, or one of its files cannot be read."""
+
+
+def check_run_folder(path: str | Path, also: tuple[str, ...] = ()) -> str | None:
+    """None if `path` is a run folder with `also` in it too, else a one-line reason."""
+    path = Path(path)
+    if not path.exists():
+        return f"{path}: no such folder"
+    if not path.is_dir():
+        return f"{path}: not a folder (give a run folder, such as runs/sim)"
+    missing = [f for f in (*REQUIRED, *also) if not (path / f).is_file()]
+    if missing:
+        names = missing[0] if len(missing) == 1 else f"{', '.join(missing[:-1])} or {missing[-1]}"
+        return f"{path}: not a complete run folder, it has no {names} (knee-ctl run or knee-ctl sim writes one)"
+    return None
+
+
+def _table(path: Path) -> tuple[list[str], np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            columns = [str(c) for c in z["columns"]]
+            data = np.asarray(z["data"], dtype=float)
+    except (OSError, ValueError, KeyError) as e:
+        raise RunFolderError(f"{path}: cannot be read as a knee-ctl table ({e})") from None
+    if data.ndim != 2 or data.shape[1] != len(columns):
+        raise RunFolderError(f"{path}: data of shape {data.shape} does not match its {len(columns)} columns")
+    return columns, data
+
+
+def _json(path: Path) -> dict[str, Any]:
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise RunFolderError(f"{path}: cannot be read as JSON ({e})") from None
+    if not isinstance(value, dict):
+        raise RunFolderError(f"{path}: expected a JSON object")
+    return value
+
+
+@dataclass
+class RunFolder:
+    """The contents of a run folder; tables keep their own column names."""
+
+    path: Path
+    summary: dict[str, Any]
+    columns: list[str]
+    telemetry: np.ndarray
+    host_columns: list[str]
+    host: np.ndarray
+    #: The resolved scenario (SI units), or None when the folder has no scenario.json.
+    scenario: dict[str, Any] | None
+
+    @classmethod
+    def load(cls, path: str | Path, need_scenario: bool = False) -> RunFolder:
+        """Reads the folder. A missing host_cycles.npz reads as no host cycles; a missing
+        scenario.json as None, unless `need_scenario` (kinematics and gains live there)."""
+        path = Path(path)
+        problem = check_run_folder(path, ("scenario.json",) if need_scenario else ())
+        if problem:
+            raise RunFolderError(problem)
+        summary = _json(path / "summary.json")
+        columns, tel = _table(path / "telemetry.npz")
+        if (path / "host_cycles.npz").is_file():
+            host_columns, host = _table(path / "host_cycles.npz")
+        else:
+            host_columns, host = list(HOST_COLUMNS), np.zeros((0, len(HOST_COLUMNS)))
+        scenario = _json(path / "scenario.json") if (path / "scenario.json").is_file() else None
+        return cls(path, summary, columns, tel, host_columns, host, scenario)
+
+    def col(self, name: str) -> np.ndarray:
+        """One telemetry column by name."""
+        return self.telemetry[:, self._index(self.columns, name, "telemetry.npz")]
+
+    def host_col(self, name: str) -> np.ndarray:
+        """One host-cycle column by name."""
+        return self.host[:, self._index(self.host_columns, name, "host_cycles.npz")]
+
+    def cols(self, *names: str) -> np.ndarray:
+        """Several telemetry columns, as an (n, len(names)) array."""
+        return self.telemetry[:, [self._index(self.columns, n, "telemetry.npz") for n in names]]
+
+    def _index(self, columns: list[str], name: str, file: str) -> int:
+        try:
+            return columns.index(name)
+        except ValueError:
+            raise RunFolderError(f"{self.path / file}: has no column {name!r} (layout version {self.summary.get('layout_version', '?')})") from None
+
+    @property
+    def ts2_s(self) -> float:
+        """The inner period Ts2, s."""
+        if "ts2_s" in self.summary:
+            return float(self.summary["ts2_s"])
+        if self.scenario is not None:
+            return float(self.scenario["rates"]["ts2_s"])
+        raise RunFolderError(f"{self.path / 'summary.json'}: has no ts2_s")
+
+    def arm(self) -> Arm | None:
+        """The arm's kinematics from scenario.json's rig, or None without a scenario."""
+        if self.scenario is None:
+            return None
+        try:
+            a = self.scenario["rig"]["arm"]
+            return Arm(float(a["l1_m"]), float(a["l2_m"]))
+        except (KeyError, TypeError, ValueError) as e:
+            raise RunFolderError(f"{self.path / 'scenario.json'}: no usable rig.arm.l1_m / l2_m ({e})") from None

@@ -1,0 +1,146 @@
+"""``DIR/report.html``: one page with a run's summary, its plots and its configuration.
+
+The page stands alone — plain HTML and CSS, the plots embedded as base64 ``data:`` URIs, no
+script, nothing fetched — so it can be mailed or attached to a ticket and still open. Every
+piece of text from the run folder is escaped with ``html.escape``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import os
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import knee_ctl
+from knee_ctl.run_folder.read import RunFolder
+
+#: What each plot shows, under it on the page.
+CAPTIONS = {
+    "xy.png": "The cutter's XY trace over the zones, coloured by its distance past the zone II/III boundary, and that distance against time (Figs. 6.4, 7.14).",
+    "force_displacement.png": "Hand force and cutter displacement from the start against time, X and Y (Figs. 7.11–7.13).",
+    "gains_profile.png": "The strategy's gains of joint 1 against the depth through zone II, moving out and coming back in (Fig. 5.7).",
+    "timing.png": "Tick lateness, tick compute and host compute per cycle (zero on simulated time).",
+}
+
+_CSS = """
+body { font: 14px/1.45 system-ui, -apple-system, "Segoe UI", sans-serif; color: #222; max-width: 1180px; margin: 2em auto; padding: 0 1em; }
+h1 { font-size: 1.5em; margin-bottom: .2em; } h2 { font-size: 1.15em; margin-top: 2em; border-bottom: 1px solid #ddd; }
+.sub { color: #666; margin-top: 0; }
+.headline { display: flex; flex-wrap: wrap; gap: .8em; margin: 1em 0; }
+.headline div { background: #f4f1ea; border-radius: 6px; padding: .5em .9em; }
+.headline b { display: block; font-size: 1.3em; }
+table { border-collapse: collapse; width: 100%; }
+td, th { text-align: left; vertical-align: top; padding: .25em .6em; border-bottom: 1px solid #eee; }
+th { width: 30%; font-weight: 600; font-family: ui-monospace, monospace; font-size: .92em; }
+figure { margin: 1.5em 0; } figure img { max-width: 100%; border: 1px solid #eee; }
+figcaption { color: #555; font-size: .92em; }
+pre { background: #f7f7f7; padding: .8em; overflow-x: auto; font-size: 12px; }
+pre.wrap { white-space: pre-wrap; word-break: break-word; }
+details { margin: .6em 0; } summary { cursor: pointer; font-weight: 600; }
+"""
+
+
+def _e(value: Any) -> str:
+    return html.escape(str(value))
+
+
+def _scalar(v: Any) -> bool:
+    return v is None or isinstance(v, (bool, int, float, str))
+
+
+def _text(v: Any) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return str(v)
+
+
+def _pairs(d: dict[str, Any]) -> str:
+    return " · ".join(f"{_e(k)} {_e(_text(v))}" for k, v in d.items())
+
+
+def _cell(v: Any) -> str:
+    """One summary value as HTML: scalars as text, small records on a line, the rest as JSON."""
+    if _scalar(v):
+        return _e(_text(v))
+    if isinstance(v, dict) and len(v) <= 8 and all(_scalar(x) for x in v.values()):
+        return _pairs(v)
+    if isinstance(v, list) and not v:
+        return "none"
+    if isinstance(v, list) and len(v) <= 12 and all(isinstance(x, dict) and all(_scalar(y) for y in x.values()) for x in v):
+        return "<br>".join(_pairs(x) for x in v)
+    return f'<details><summary>{_e(type(v).__name__)} of {len(v)}</summary><pre class="wrap">{_e(json.dumps(v))}</pre></details>'
+
+
+def _headline(summary: dict[str, Any]) -> str:
+    items = [
+        ("max penetration", summary.get("max_penetration_mm"), "mm"),
+        ("free-zone speed", summary.get("mean_free_zone_speed_mm_s"), "mm/s"),
+        ("duration", summary.get("duration_s"), "s"),
+        ("safe-state entries", len(summary.get("safe_state_entries") or []), ""),
+        ("commands rejected", summary.get("commands_rejected"), ""),
+        ("overruns", summary.get("overruns"), ""),
+    ]
+    return "".join(f"<div>{_e(name)}<b>{_e(' '.join(filter(None, (_text(v), unit))))}</b></div>" for name, v, unit in items if v is not None)
+
+
+def _image(path: Path) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    caption = CAPTIONS.get(path.name, path.name)
+    return f'<figure><img src="data:image/png;base64,{data}" alt="{_e(caption)}"><figcaption>{_e(path.name)}: {_e(caption)}</figcaption></figure>'
+
+
+def _files(run: RunFolder) -> str:
+    rows = "".join(f"<tr><th>{_e(p.name)}</th><td>{p.stat().st_size:,} bytes</td></tr>" for p in sorted(run.path.iterdir()) if p.is_file() and p.name != "report.html" and not p.name.endswith(".partial"))
+    return f"<table>{rows}</table>"
+
+
+def render(run: RunFolder, plots: list[Path]) -> str:
+    """The page, as text."""
+    s = run.summary
+    title = f"knee-ctl {s.get('mode', '?')} · {s.get('strategy', '?')} · {run.path.name}"
+    summary_rows = "".join(f"<tr><th>{_e(k)}</th><td>{_cell(v)}</td></tr>" for k, v in s.items())
+    config = json.dumps(run.scenario, indent=2, ensure_ascii=False)
+    rig = (run.scenario or {}).get("rig_toml")
+    written = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>",
+        f"<h1>{_e(title)}</h1>",
+        f'<p class="sub">Run folder {_e(run.path.resolve())} · report written {_e(written)} by knee-ctl {_e(knee_ctl.__version__)}</p>',
+        f'<div class="headline">{_headline(s)}</div>',
+        "<h2>Summary</h2>",
+        "<p>summary.json as the run wrote it; the keys are described in the README (Run folder).</p>",
+        f"<table>{summary_rows}</table>",
+        "<h2>Plots</h2>",
+        *(_image(p) for p in plots),
+        "<h2>Configuration</h2>",
+        f"<details><summary>scenario.json — the resolved scenario, SI units</summary><pre>{_e(config)}</pre></details>",
+    ]
+    if isinstance(rig, str):
+        parts.append(f"<details><summary>rig file (rig_toml above, as text)</summary><pre>{_e(rig)}</pre></details>")
+    parts += ["<h2>Files</h2>", _files(run), "</body></html>", ""]
+    return "\n".join(parts)
+
+
+def write_report(run_dir: str | Path) -> Path:
+    """Draws the run's plots (``plot_run``) and writes ``run_dir/report.html``; returns its path."""
+    from knee_ctl.run_folder.plots import plot_run
+
+    run = RunFolder.load(run_dir, need_scenario=True)
+    plots = plot_run(run.path)
+    path = run.path / "report.html"
+    tmp = path.with_name(path.name + ".partial")
+    try:
+        tmp.write_text(render(run, plots), encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path

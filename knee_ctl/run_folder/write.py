@@ -1,0 +1,180 @@
+"""The run folder: telemetry, host cycles, the summary and the XY plot.
+
+Layout of DIR:
+- ``summary.json``: the figures of the run (see ``summarize``);
+- ``telemetry.npz``: every tick's state; ``columns`` names the columns of ``data`` (the
+  target's ``STATE_COLUMNS``, units as in the README's DPM table);
+- ``host_cycles.npz``: one row per host cycle, columns named in ``columns``;
+- ``scenario.json``: the resolved scenario (SI units) that produced the run;
+- ``xy.png``: the cutter's trace over the zones.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from knee_ctl.wire.messages import COL, LAYOUT_VERSION, SAFE_CAUSES, STATE, STATE_COLUMNS
+from knee_ctl.constraint import Constraint
+from knee_ctl.control.kinematics import Arm
+
+PARTIAL = "telemetry.partial"
+
+
+class TelemetryStream:
+    """Appends telemetry rows to DIR/telemetry.partial as the run goes, so a run killed at any
+    moment leaves what it had recorded: a JSON header line (the columns), then float64 rows."""
+
+    def __init__(self, out: Path, flush_every_s: float = 0.25):
+        out.mkdir(parents=True, exist_ok=True)
+        self.path = out / PARTIAL
+        self.file = open(self.path, "wb")
+        self.file.write((json.dumps({"columns": STATE_COLUMNS, "dtype": "<f8"}) + "\n").encode())
+        self.file.flush()
+        self.flush_every_s = flush_every_s
+        self._last_flush = 0.0
+
+    def append(self, rows: np.ndarray, now_s: float) -> None:
+        if len(rows):
+            self.file.write(np.ascontiguousarray(rows, dtype="<f8").tobytes())
+        if now_s - self._last_flush >= self.flush_every_s:
+            self.file.flush()
+            self._last_flush = now_s
+
+    def close(self, remove: bool) -> None:
+        self.file.close()
+        if remove:
+            self.path.unlink(missing_ok=True)
+
+
+def load_telemetry(run_dir: Path) -> tuple[list[str], np.ndarray]:
+    """A run's telemetry: the final telemetry.npz, or what telemetry.partial holds of a run that
+    was killed (whole rows only)."""
+    npz = run_dir / "telemetry.npz"
+    if npz.exists():
+        with np.load(npz) as d:
+            return [str(c) for c in d["columns"]], d["data"]
+    raw = (run_dir / PARTIAL).read_bytes()
+    header, _, body = raw.partition(b"\n")
+    columns = json.loads(header)["columns"]
+    width = len(columns) * 8
+    rows = np.frombuffer(body[: len(body) // width * width], dtype="<f8").reshape(-1, len(columns))
+    return columns, rows
+
+
+HOST_COLUMNS = ["state_tick", "state_time_s", "seq", "compute_s", "zone", "distance_m", "rearm"]
+
+
+class HostLog:
+    """Host cycles, appended without allocation beyond a list of tuples."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[float, ...]] = []
+
+    def add(self, state_tick: int, state_time_s: float, seq: int, compute_s: float, zone: int, distance_m: float, rearm: bool) -> None:
+        self.rows.append((state_tick, state_time_s, seq, compute_s, zone, distance_m, float(rearm)))
+
+    def array(self) -> np.ndarray:
+        return np.array(self.rows, dtype=float).reshape(-1, len(HOST_COLUMNS))
+
+
+def _percentiles_us(x: np.ndarray) -> dict[str, float]:
+    if len(x) == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    p = np.percentile(x, [50, 99]) * 1e6
+    return {"p50": round(float(p[0]), 2), "p99": round(float(p[1]), 2), "max": round(float(np.max(x) * 1e6), 2)}
+
+
+def safe_state_entries(tel: np.ndarray) -> list[dict[str, Any]]:
+    """Each entry into the safe state after start-up, with its cause, from the full-rate log."""
+    if len(tel) == 0:
+        return []
+    entries = tel[:, COL["safe_entries"]]
+    rises = np.nonzero(np.diff(entries) > 0)[0] + 1
+    return [
+        {
+            "tick": int(tel[i, COL["tick"]]),
+            "time_s": round(float(tel[i, COL["time_s"]]), 6),
+            "cause": SAFE_CAUSES[int(tel[i, COL["safe_cause"]])],
+        }
+        for i in rises
+    ]
+
+
+def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm,
+              extra: dict[str, Any] | None = None, swaps: list[tuple[float, Constraint]] = ()) -> dict[str, Any]:
+    """The run's summary.json. `swaps`: constraints swapped in during the run (the live view),
+    as (target time s, constraint); each tick is measured against the one in force then."""
+    rates = resolved["rates"]
+    k = rates["ticks_per_host"]
+    n = len(tel)
+    q = tel[:, COL["q0"] : COL["q0"] + 3]
+    dq = tel[:, COL["dq0"] : COL["dq0"] + 3]
+    xyz = arm.forward_many(q) if n else np.zeros((0, 3))
+    pen, zones = np.zeros(n), np.zeros(n)
+    starts = [-np.inf] + [t for t, _ in swaps]
+    for a, b, c in zip(starts, starts[1:] + [np.inf], [constraint] + [c for _, c in swaps]):
+        m = (tel[:, COL["time_s"]] >= a) & (tel[:, COL["time_s"]] < b)
+        if np.any(m):
+            pen[m], zones[m] = c.penetration_many(xyz[m]), c.zones_many(xyz[m])
+    speed = np.linalg.norm(arm.velocity_many(q, dq), axis=1) if n else np.zeros(0)
+    servo = (tel[:, COL["flags"]].astype(np.int64) & STATE["SERVO_ON"]) != 0 if n else np.zeros(0, bool)
+    free = (zones == 1) & servo
+    ticks = tel[:, COL["tick"]] if n else np.zeros(0)
+    overruns = tel[:, COL["overruns"]] if n else np.zeros(0)
+    gaps = 0
+    if n:
+        span = int(ticks[-1] - ticks[0]) + 1
+        gaps = span - n - int(overruns[-1] - overruns[0])
+    missed = 0
+    if len(host) > 1:
+        steps = np.diff(host[:, 0])
+        missed = int(np.sum(np.maximum(np.round(steps / k) - 1, 0)))
+    seqs = tel[:, COL["cmd_seq"]] if n else np.zeros(0)
+    summary = {
+        "mode": mode,
+        "strategy": resolved["strategy"]["name"],
+        "duration_s": round(float(ticks[-1] - ticks[0]) * rates["ts2_s"], 6) if n else 0.0,
+        "ts1_s": rates["ts1_s"],
+        "ts2_s": rates["ts2_s"],
+        "seed": resolved["seed"],
+        "ticks": n,
+        "host_cycles": int(len(host)),
+        "max_penetration_mm": round(float(max(np.max(pen), 0.0)) * 1e3, 4) if n else 0.0,
+        "mean_free_zone_speed_mm_s": round(float(np.mean(speed[free])) * 1e3, 3) if np.any(free) else 0.0,
+        "overruns": int(overruns[-1]) if n else 0,
+        "missed_host_cycles": missed,
+        "safe_state_entries": safe_state_entries(tel),
+        "telemetry_gaps": int(gaps),
+        "layout_version": LAYOUT_VERSION,
+        "commands_accepted": int(tel[-1, COL["commands_accepted"]]) if n else 0,
+        "commands_rejected": int(tel[-1, COL["commands_rejected"]]) if n else 0,
+        "commands_in_force": int(len(np.unique(seqs[seqs > 0]))),
+        "time_in_zone_s": {f"zone{z}": round(float(np.sum(zones == z)) * rates["ts2_s"], 4) for z in (1, 2, 3)},
+        "host_compute_us": _percentiles_us(host[:, 3]) if len(host) else _percentiles_us(np.zeros(0)),
+    }
+    if mode == "run" and n:
+        summary["tick_lateness_us"] = _percentiles_us(tel[:, COL["lateness_s"]])
+        summary["tick_compute_us"] = _percentiles_us(tel[1:, COL["compute_s"]])
+        age_ticks = tel[:, COL["tick"]] - tel[:, COL["cmd_state_tick"]]
+        ok = seqs > 0
+        summary["command_age_ms"] = {
+            "p50": round(float(np.percentile(age_ticks[ok], 50)) * rates["ts2_s"] * 1e3, 3) if np.any(ok) else None,
+            "p99": round(float(np.percentile(age_ticks[ok], 99)) * rates["ts2_s"] * 1e3, 3) if np.any(ok) else None,
+        }
+    summary.update(extra or {})
+    return summary
+
+
+def write_run(out: Path, summary: dict[str, Any], resolved: dict[str, Any], tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm) -> None:
+    from knee_ctl.run_folder.trace_plot import plot_xy
+
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out / "telemetry.npz", columns=np.array(STATE_COLUMNS), data=tel)
+    np.savez_compressed(out / "host_cycles.npz", columns=np.array(HOST_COLUMNS), data=host)
+    (out / "scenario.json").write_text(json.dumps(resolved, indent=1))
+    plot_xy(out / "xy.png", tel, constraint, arm, summary)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

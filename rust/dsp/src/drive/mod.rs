@@ -1,0 +1,5 @@
+pub mod cycle;
+pub mod realtime;
+pub mod lockstep;
+pub mod bench;
+pub mod timing;

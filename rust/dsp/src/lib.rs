@@ -1,0 +1,25 @@
+//! The knee-ctl DSP: the target role of the thesis's split-rate controller (4.1.1, 7.1.2).
+//!
+//! Three layers, each a folder:
+//!
+//! - [`tick`]: one tick as a pure function of inputs, commands and time, and its parts:
+//!   - [`tick::config`]: the target's configuration and its limits;
+//!   - [`tick::emulation`]: encoder counts → θ, θ̇; ADC codes → calibrated force; effort → DAC code;
+//!   - [`tick::law`]: the PD/PID law with full 3×3 gains, integral clamp and effort limit;
+//!   - [`tick::validate`]: the checks every command passes before it is applied;
+//!   - [`tick::hand_input`]: the simulated operator's hand (eq. 5.49's X_E2), validated before the rig;
+//!   - [`tick::monitor`]: the target's own force and position checks;
+//!   - [`tick::core`]: the tick itself;
+//! - [`wire`]: the DPM: [`wire::layout`], the `#[repr(C)]` samples and their layout version,
+//!   and [`wire::ports`], the iceoryx2 services and each role's ends of them;
+//! - [`drive`]: the only places that own a clock: [`drive::cycle`] (read → offer → tick →
+//!   write), [`drive::realtime`] (the fixed-rate loop, timed by [`drive::timing`]),
+//!   [`drive::lockstep`] (simulated time) and [`drive::bench`].
+
+pub mod drive;
+pub mod tick;
+pub mod wire;
+
+pub use crate::tick::config::TargetConfig;
+pub use crate::tick::core::TargetCore;
+pub use crate::wire::layout::{Command, State, TelemetryBlock, LAYOUT_VERSION};

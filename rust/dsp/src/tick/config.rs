@@ -1,0 +1,59 @@
+//! The target's configuration (from the resolved scenario, as JSON).
+
+use crate::tick::monitor::MonitorConfig;
+use crate::tick::validate::CommandBounds;
+use knee_hal::IoConfig;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetConfig {
+    /// Inner period Ts2, s.
+    pub ts2_s: f64,
+    /// Ticks per host period: Ts1 = ticks_per_host × Ts2. The host's wake-up event fires
+    /// every `ticks_per_host` ticks.
+    pub ticks_per_host: u32,
+    /// Cut-off of the velocity filter, Hz.
+    pub velocity_filter_hz: f64,
+    /// Span of the encoder-count difference behind θ̇, s.
+    pub velocity_window_s: f64,
+    pub bounds: CommandBounds,
+    pub monitor: MonitorConfig,
+    pub io: IoConfig,
+}
+
+impl TargetConfig {
+    pub fn from_json(text: &str) -> Result<TargetConfig, String> {
+        let c: TargetConfig = serde_json::from_str(text).map_err(|e| format!("target config: {e}"))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.ts2_s.is_finite() && self.ts2_s >= 20e-6 && self.ts2_s <= 0.01) {
+            return Err(format!("ts2_s = {}: the inner period must be between 20 µs and 10 ms", self.ts2_s));
+        }
+        // One tick per host period (Ts2 = Ts1) is allowed for Fig. 6.11's study; the host's
+        // scenario check refuses it for real-time runs.
+        if self.ticks_per_host < 1 {
+            return Err("ticks_per_host: must be at least one inner period per host period".into());
+        }
+        if !(self.velocity_filter_hz.is_finite() && self.velocity_filter_hz > 0.0) {
+            return Err("velocity_filter_hz: must be a positive frequency".into());
+        }
+        if !(self.velocity_window_s.is_finite() && self.velocity_window_s > 0.0 && self.velocity_window_s <= 0.05) {
+            return Err("velocity_window_s: must be a positive time up to 50 ms".into());
+        }
+        let b = &self.bounds;
+        for (name, a) in [("kp_max", b.kp_max), ("kd_max", b.kd_max), ("ki_max", b.ki_max), ("effort_max", b.effort_max)] {
+            if a.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+                return Err(format!("bounds.{name}: every entry must be zero or positive"));
+            }
+        }
+        if !(b.watchdog_min_s > 0.0 && b.watchdog_min_s <= b.watchdog_max_s && b.watchdog_max_s.is_finite()) {
+            return Err("bounds.watchdog_min_s/watchdog_max_s: need 0 < min ≤ max".into());
+        }
+        self.monitor.validate()?;
+        self.io.validate()
+    }
+}

@@ -1,0 +1,349 @@
+//! One tick of the target, as a pure function of (rig inputs, commands offered, time).
+//!
+//! Each tick, in the order of DESIGN 5: measure (encoders, ADC), take the newest valid
+//! command, check the fast-loop safety, run the law, quantise through the DAC. I/O and the
+//! clock belong to the caller (the real-time loop or the lockstep simulation), so both run
+//! exactly this code.
+
+use crate::tick::config::TargetConfig;
+use crate::tick::emulation::Sensing;
+use crate::wire::layout::{command_flags as cf, state_flags as sf, Command, Rejection, SafeCause, State};
+use crate::tick::law;
+use crate::tick::validate::validate;
+use knee_hal::{RigInputs, RigOutputs, JOINTS};
+use nalgebra::Vector3;
+
+pub struct TargetCore {
+    cfg: TargetConfig,
+    sensing: Sensing,
+    integral: Vector3<f64>,
+    active: Command,
+    last_seq: Option<u64>,
+    /// Target time of the last accepted command, s.
+    last_fresh_s: f64,
+    cmd_accepted_tick: u64,
+    safe: bool,
+    cause: SafeCause,
+    safe_entries: u64,
+    accepted: u64,
+    rejected: u64,
+    last_rejection: Rejection,
+    final_tick: bool,
+    /// The monitor's verdict on the last tick (a re-arm needs it clear).
+    monitor_clear: bool,
+}
+
+impl TargetCore {
+    pub fn new(cfg: TargetConfig) -> TargetCore {
+        let sensing = Sensing::new(cfg.io.clone(), cfg.velocity_filter_hz, cfg.velocity_window_s, cfg.ts2_s);
+        TargetCore {
+            cfg,
+            sensing,
+            integral: Vector3::zeros(),
+            active: Command::safe(),
+            last_seq: None,
+            last_fresh_s: 0.0,
+            cmd_accepted_tick: 0,
+            safe: true,
+            cause: SafeCause::Startup,
+            safe_entries: 0,
+            accepted: 0,
+            rejected: 0,
+            last_rejection: Rejection::None,
+            final_tick: false,
+            monitor_clear: true,
+        }
+    }
+
+    pub fn config(&self) -> &TargetConfig {
+        &self.cfg
+    }
+
+    pub fn is_safe(&self) -> bool {
+        self.safe
+    }
+
+    pub fn safe_cause(&self) -> SafeCause {
+        self.cause
+    }
+
+    /// Latches the safe state (the first cause is kept until a re-arm).
+    pub fn enter_safe(&mut self, cause: SafeCause) {
+        if !self.safe {
+            self.safe = true;
+            self.cause = cause;
+            self.safe_entries += 1;
+            self.integral = Vector3::zeros();
+        }
+    }
+
+    /// Marks the coming tick as the run's last: safe state, FINAL flag.
+    pub fn finish(&mut self) {
+        self.enter_safe(SafeCause::Stop);
+        self.final_tick = true;
+    }
+
+    /// Offers a command received from the host; it is applied only if valid.
+    pub fn offer(&mut self, cmd: &Command, tick: u64, time_s: f64) -> Result<(), Rejection> {
+        if let Err(r) = validate(cmd, self.last_seq, &self.cfg.bounds) {
+            self.rejected += 1;
+            self.last_rejection = r;
+            return Err(r);
+        }
+        self.accepted += 1;
+        self.last_seq = Some(cmd.seq);
+        self.last_fresh_s = time_s;
+        self.cmd_accepted_tick = tick;
+        self.active = *cmd;
+        if cmd.flags & cf::STOP != 0 {
+            self.finish();
+        } else if cmd.flags & cf::FAULT != 0 {
+            self.enter_safe(SafeCause::from_fault_code(cmd.fault_code).unwrap_or(SafeCause::HostFault));
+        } else if let Some(cause) = Self::peripheral_cause(cmd.flags) {
+            // The host passes the peripherals on; the target acts in the same tick.
+            self.enter_safe(cause);
+        } else if self.safe && cmd.flags & cf::REARM != 0 && cmd.flags & cf::SERVO_ENABLE != 0 && !self.final_tick && self.monitor_clear {
+            self.safe = false;
+            self.cause = SafeCause::None;
+            self.integral = Vector3::zeros();
+        }
+        Ok(())
+    }
+
+    /// Dead-man released or emergency stop pressed, from a command's bits.
+    fn peripheral_cause(flags: u32) -> Option<SafeCause> {
+        if flags & cf::ESTOP != 0 {
+            Some(SafeCause::EStop)
+        } else if flags & cf::DEADMAN == 0 {
+            Some(SafeCause::Deadman)
+        } else {
+            None
+        }
+    }
+
+    /// Runs one tick at target time `time_s`; returns what to write to the rig and the state
+    /// to publish. `period_s`, `lateness_s` and `compute_s` are the caller's measurements.
+    pub fn tick(&mut self, inputs: &RigInputs, tick: u64, time_s: f64) -> (RigOutputs, State) {
+        let ts2 = self.cfg.ts2_s;
+        let m = self.sensing.measure(inputs);
+        if !self.safe && time_s - self.last_fresh_s > self.active.watchdog_s {
+            self.enter_safe(SafeCause::Watchdog);
+        }
+        // Layers 1 and 3 of 2.4, checked every tick whatever the host says.
+        let verdict = self.cfg.monitor.check(&m);
+        self.monitor_clear = verdict.is_none();
+        if let Some(cause) = verdict {
+            self.enter_safe(cause);
+        }
+        let cmd = &self.active;
+        let drive = !self.safe && cmd.flags & cf::SERVO_ENABLE != 0;
+        let mut out = RigOutputs::SAFE;
+        let mut effort = [0.0; JOINTS];
+        if drive {
+            let tau = law::effort(cmd, &m.q, &m.dq, &mut self.integral, ts2);
+            for j in 0..JOINTS {
+                out.dac_codes[j] = self.sensing.dac_code(j, tau[j]);
+                effort[j] = self.sensing.effort_of_code(j, out.dac_codes[j]);
+            }
+            out.brake_on = false;
+            out.cutter_on = cmd.flags & cf::CUTTER != 0;
+        } else {
+            self.integral = Vector3::zeros();
+        }
+        let mut flags = 0;
+        if self.safe {
+            flags |= sf::SAFE;
+        }
+        if drive {
+            flags |= sf::SERVO_ON;
+        }
+        if out.brake_on {
+            flags |= sf::BRAKE_ON;
+        }
+        if out.cutter_on {
+            flags |= sf::CUTTER_ON;
+        }
+        if self.final_tick {
+            flags |= sf::FINAL;
+        }
+        let mut s = State::zeroed();
+        s.flags = flags;
+        s.safe_cause = self.cause as u32;
+        s.last_rejection = self.last_rejection as u32;
+        s.tick = tick;
+        s.time_s = time_s;
+        s.q = m.q.into();
+        s.dq = m.dq.into();
+        s.q_d = cmd.q_d;
+        s.effort = effort;
+        s.force_n = m.force_n.into();
+        s.encoder_counts = inputs.encoder_counts;
+        s.adc_codes = inputs.adc_codes;
+        s.dac_codes = out.dac_codes;
+        s.cmd_seq = cmd.seq;
+        s.cmd_state_tick = cmd.state_tick;
+        s.cmd_accepted_tick = self.cmd_accepted_tick;
+        s.commands_accepted = self.accepted;
+        s.commands_rejected = self.rejected;
+        s.safe_entries = self.safe_entries;
+        s.period_s = ts2;
+        (out, s)
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::tick::validate::CommandBounds;
+    use firmware_sim::RigParams;
+
+    pub fn config() -> TargetConfig {
+        use crate::tick::monitor::{MonitorConfig, SafeRegion};
+        TargetConfig {
+            ts2_s: 625e-6,
+            ticks_per_host: 8,
+            velocity_filter_hz: 150.0,
+            velocity_window_s: 625e-6,
+            bounds: CommandBounds { kp_max: [5000.0, 5000.0, 1e5], kd_max: [50.0, 50.0, 2000.0], ki_max: [1e4, 1e4, 1e6],
+                effort_max: [13.0, 13.0, 100.0], watchdog_min_s: 0.002, watchdog_max_s: 1.0 },
+            monitor: MonitorConfig {
+                force_limit_n: 25.0,
+                // Large enough for the zero-count inputs these tests use (q = 0: the arm stretched along x).
+                region: SafeRegion { centre_m: [0.287, 0.0], radius_m: 0.05, z_min_m: -0.05, z_max_m: 0.05 },
+                l1_m: 0.13,
+                l2_m: 0.157,
+            },
+            io: RigParams::default().io,
+        }
+    }
+
+    pub fn arm_command(seq: u64) -> Command {
+        let mut c = Command::safe();
+        c.seq = seq;
+        c.flags = cf::SERVO_ENABLE | cf::REARM | cf::DEADMAN;
+        c.kp = [[100.0, 0.0, 0.0], [0.0, 100.0, 0.0], [0.0, 0.0, 1000.0]];
+        c.q_d = [0.1, 0.0, 0.0];
+        c.effort_limit = [5.0, 5.0, 50.0];
+        c
+    }
+
+    #[test]
+    fn starts_safe_and_arms_on_a_valid_command() {
+        let mut core = TargetCore::new(config());
+        let (out, s) = core.tick(&RigInputs::default(), 0, 0.0);
+        assert_eq!(out, RigOutputs::SAFE);
+        assert_eq!(s.safe_cause, SafeCause::Startup as u32);
+        core.offer(&arm_command(1), 1, 0.000625).unwrap();
+        let (out, s) = core.tick(&RigInputs::default(), 1, 0.000625);
+        assert!(!out.brake_on);
+        assert_eq!(s.flags & sf::SAFE, 0);
+        // 100 N·m/rad × 0.1 rad = 10 N·m, saturated at 5 N·m, quantised by the DAC.
+        assert!((s.effort[0] - 5.0).abs() < 0.01, "{:?}", s.effort);
+        assert_eq!(s.safe_entries, 0);
+    }
+
+    #[test]
+    fn watchdog_trips_and_rearm_clears_it() {
+        let mut core = TargetCore::new(config());
+        core.offer(&arm_command(1), 0, 0.0).unwrap();
+        let ts2 = 625e-6;
+        let mut k = 0;
+        // 30 ms of silence: still armed at 30 ms, safe once it is exceeded.
+        while (k as f64) * ts2 <= 0.03 {
+            let (_, s) = core.tick(&RigInputs::default(), k, k as f64 * ts2);
+            assert_eq!(s.flags & sf::SAFE, 0, "tripped early at tick {k}");
+            k += 1;
+        }
+        let (out, s) = core.tick(&RigInputs::default(), k, k as f64 * ts2);
+        assert_eq!(out, RigOutputs::SAFE);
+        assert_eq!(s.safe_cause, SafeCause::Watchdog as u32);
+        assert_eq!(s.safe_entries, 1);
+        // A fresh command without REARM does not clear the latch...
+        let mut c = arm_command(2);
+        c.flags = cf::SERVO_ENABLE | cf::DEADMAN;
+        core.offer(&c, k, k as f64 * ts2).unwrap();
+        let (out, _) = core.tick(&RigInputs::default(), k + 1, (k + 1) as f64 * ts2);
+        assert_eq!(out, RigOutputs::SAFE);
+        // ...a re-arm does.
+        core.offer(&arm_command(3), k + 1, (k + 1) as f64 * ts2).unwrap();
+        let (out, s) = core.tick(&RigInputs::default(), k + 2, (k + 2) as f64 * ts2);
+        assert!(!out.brake_on);
+        assert_eq!(s.safe_entries, 1);
+    }
+
+    #[test]
+    fn invalid_commands_are_counted_and_the_last_valid_stays() {
+        let mut core = TargetCore::new(config());
+        core.offer(&arm_command(5), 0, 0.0).unwrap();
+        let mut bad = arm_command(6);
+        bad.q_d[0] = f64::NAN;
+        assert_eq!(core.offer(&bad, 1, 0.0), Err(Rejection::NonFinite));
+        assert_eq!(core.offer(&arm_command(4), 1, 0.0), Err(Rejection::StaleSequence));
+        let mut huge = arm_command(7);
+        huge.kp[0][0] = 1e9;
+        assert_eq!(core.offer(&huge, 1, 0.0), Err(Rejection::GainOutOfBounds));
+        let (_, s) = core.tick(&RigInputs::default(), 1, 0.000625);
+        assert_eq!(s.cmd_seq, 5);
+        assert_eq!(s.commands_rejected, 3);
+        assert_eq!(s.q_d, [0.1, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn deadman_release_goes_safe_in_the_same_tick_and_estop_too() {
+        let mut core = TargetCore::new(config());
+        core.offer(&arm_command(1), 0, 0.0).unwrap();
+        assert!(!core.is_safe());
+        let mut released = arm_command(2);
+        released.flags &= !cf::DEADMAN;
+        core.offer(&released, 1, 0.0).unwrap();
+        let (out, s) = core.tick(&RigInputs::default(), 1, 0.000625);
+        assert_eq!(out, RigOutputs::SAFE);
+        assert_eq!(s.safe_cause, SafeCause::Deadman as u32);
+        // Pressed again with a re-arm: resumes.
+        core.offer(&arm_command(3), 2, 0.00125).unwrap();
+        assert!(!core.is_safe());
+        let mut estop = arm_command(4);
+        estop.flags |= cf::ESTOP;
+        core.offer(&estop, 3, 0.0).unwrap();
+        assert_eq!(core.safe_cause(), SafeCause::EStop);
+        let mut fault = arm_command(5);
+        fault.flags = cf::FAULT | cf::DEADMAN;
+        fault.fault_code = SafeCause::Heartbeat as u32;
+        core.offer(&fault, 4, 0.0).unwrap();
+        assert_eq!(core.safe_entries, 2, "already latched: the first cause stays");
+        assert_eq!(core.safe_cause(), SafeCause::EStop);
+    }
+
+    #[test]
+    fn the_monitor_trips_on_force_and_blocks_a_rearm_until_clear() {
+        let mut cfg = config();
+        cfg.monitor.force_limit_n = 1.0;
+        let mut core = TargetCore::new(cfg);
+        core.offer(&arm_command(1), 0, 0.0).unwrap();
+        // ADC codes of a few newtons: above the 1 N limit.
+        let pushed = RigInputs { encoder_counts: [0; 3], adc_codes: [300, 0, 0] };
+        let (out, s) = core.tick(&pushed, 1, 0.000625);
+        assert_eq!(out, RigOutputs::SAFE);
+        assert_eq!(s.safe_cause, SafeCause::Force as u32);
+        core.offer(&arm_command(2), 2, 0.00125).unwrap();
+        assert!(core.is_safe(), "no re-arm while the force is still too high");
+        core.tick(&RigInputs::default(), 2, 0.00125);
+        core.offer(&arm_command(3), 3, 0.001875).unwrap();
+        assert!(!core.is_safe());
+    }
+
+    #[test]
+    fn stop_ends_in_the_safe_state_for_good() {
+        let mut core = TargetCore::new(config());
+        core.offer(&arm_command(1), 0, 0.0).unwrap();
+        let mut stop = arm_command(2);
+        stop.flags |= cf::STOP;
+        core.offer(&stop, 1, 0.0).unwrap();
+        let (out, s) = core.tick(&RigInputs::default(), 1, 0.000625);
+        assert_eq!(out, RigOutputs::SAFE);
+        assert_ne!(s.flags & sf::FINAL, 0);
+        assert_eq!(s.safe_cause, SafeCause::Stop as u32);
+        core.offer(&arm_command(3), 2, 0.0).unwrap();
+        assert!(core.is_safe(), "no re-arm after the final stop");
+    }
+}

@@ -1,0 +1,129 @@
+//! Command validation: the target applies no command that fails these checks (DESIGN 4).
+
+use crate::wire::layout::{command_flags, Command, Rejection, SafeCause, LAYOUT_VERSION};
+use knee_hal::JOINTS;
+use serde::{Deserialize, Serialize};
+
+/// What the target accepts. Rows of the gain matrices are bounded per joint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandBounds {
+    /// Largest |K_p| entry in joint i's row, N·m/rad (N/m for Z).
+    pub kp_max: [f64; JOINTS],
+    pub kd_max: [f64; JOINTS],
+    pub ki_max: [f64; JOINTS],
+    /// Largest effort limit (and integral clamp) a command may ask for.
+    pub effort_max: [f64; JOINTS],
+    pub watchdog_min_s: f64,
+    pub watchdog_max_s: f64,
+}
+
+fn finite3(a: &[f64; 3]) -> bool {
+    a.iter().all(|x| x.is_finite())
+}
+
+fn gains_ok(m: &[[f64; 3]; 3], max: &[f64; 3]) -> bool {
+    (0..3).all(|i| m[i][i] >= 0.0 && (0..3).all(|j| m[i][j].abs() <= max[i]))
+}
+
+/// Checks `cmd` against the bounds and the last accepted sequence number.
+pub fn validate(cmd: &Command, last_seq: Option<u64>, b: &CommandBounds) -> Result<(), Rejection> {
+    if cmd.layout_version != LAYOUT_VERSION {
+        return Err(Rejection::LayoutVersion);
+    }
+    if cmd.flags & !command_flags::ALL != 0 {
+        return Err(Rejection::UnknownFlags);
+    }
+    if cmd.flags & command_flags::FAULT != 0 && SafeCause::from_fault_code(cmd.fault_code).is_none() {
+        return Err(Rejection::UnknownFaultCode);
+    }
+    let mats = [&cmd.kp, &cmd.kd, &cmd.ki];
+    let finite = cmd.host_time_s.is_finite()
+        && cmd.watchdog_s.is_finite()
+        && [&cmd.q_d, &cmd.dq_d, &cmd.integral_limit, &cmd.tau_ff, &cmd.effort_limit].iter().all(|a| finite3(a))
+        && mats.iter().all(|m| m.iter().all(finite3));
+    if !finite {
+        return Err(Rejection::NonFinite);
+    }
+    if !(gains_ok(&cmd.kp, &b.kp_max) && gains_ok(&cmd.kd, &b.kd_max) && gains_ok(&cmd.ki, &b.ki_max)) {
+        return Err(Rejection::GainOutOfBounds);
+    }
+    let within = |a: &[f64; 3]| (0..3).all(|i| a[i] >= 0.0 && a[i] <= b.effort_max[i]);
+    if !within(&cmd.effort_limit) || !within(&cmd.integral_limit) || !(0..3).all(|i| cmd.tau_ff[i].abs() <= b.effort_max[i]) {
+        return Err(Rejection::EffortLimitOutOfBounds);
+    }
+    if !(cmd.watchdog_s >= b.watchdog_min_s && cmd.watchdog_s <= b.watchdog_max_s) {
+        return Err(Rejection::WatchdogOutOfBounds);
+    }
+    if let Some(last) = last_seq {
+        if cmd.seq <= last {
+            return Err(Rejection::StaleSequence);
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn bounds() -> CommandBounds {
+        CommandBounds { kp_max: [5000.0, 5000.0, 1e5], kd_max: [50.0, 50.0, 2000.0], ki_max: [1e4, 1e4, 1e6],
+            effort_max: [13.0, 13.0, 100.0], watchdog_min_s: 0.002, watchdog_max_s: 1.0 }
+    }
+
+    fn good() -> Command {
+        let mut c = Command::safe();
+        c.seq = 10;
+        c.kp[0][0] = 1350.0;
+        c.effort_limit = [8.0, 8.0, 60.0];
+        c
+    }
+
+    #[test]
+    fn a_good_command_passes() {
+        assert_eq!(validate(&good(), Some(9), &bounds()), Ok(()));
+    }
+
+    #[test]
+    fn nan_and_inf_are_refused() {
+        let mut c = good();
+        c.kd[2][1] = f64::NAN;
+        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::NonFinite));
+        let mut c = good();
+        c.q_d[0] = f64::INFINITY;
+        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::NonFinite));
+    }
+
+    #[test]
+    fn out_of_bound_gains_and_limits_are_refused() {
+        let mut c = good();
+        c.kp[1][0] = 6000.0;
+        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::GainOutOfBounds));
+        let mut c = good();
+        c.kd[0][0] = -1.0;
+        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::GainOutOfBounds));
+        let mut c = good();
+        c.effort_limit[2] = 1000.0;
+        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::EffortLimitOutOfBounds));
+        let mut c = good();
+        c.watchdog_s = 10.0;
+        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::WatchdogOutOfBounds));
+    }
+
+    #[test]
+    fn stale_sequence_and_wrong_layout_are_refused() {
+        assert_eq!(validate(&good(), Some(10), &bounds()), Err(Rejection::StaleSequence));
+        assert_eq!(validate(&good(), Some(11), &bounds()), Err(Rejection::StaleSequence));
+        let mut c = good();
+        c.layout_version = 99;
+        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::LayoutVersion));
+        let mut c = good();
+        c.flags = 1 << 20;
+        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::UnknownFlags));
+        let mut c = good();
+        c.flags = command_flags::FAULT;
+        c.fault_code = 77;
+        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::UnknownFaultCode));
+    }
+}

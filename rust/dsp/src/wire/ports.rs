@@ -1,0 +1,418 @@
+//! The dual-ported memory over iceoryx2 (DESIGN 4).
+//!
+//! Five services under a per-run prefix: `command` (host → target), `state` and `telemetry`
+//! (target → host), the `wakeup` event, and `hand` (host → target: the simulated operator's
+//! hand of eq. 5.49, not part of the robot's command; a real rig ignores it). The prefix is also iceoryx2's file prefix, so the
+//! shared-memory files of one run carry its name and two runs can never meet. Publish–
+//! subscribe with a buffer of one and safe overflow is "latest value" memory: each sample is a
+//! whole snapshot, so no read is ever torn, and a slow reader never blocks the target.
+
+use crate::tick::hand_input::HandInput;
+use crate::wire::layout::{Command, State, TelemetryBlock};
+use core::time::Duration;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+
+/// Commands the target can receive between two ticks.
+pub const COMMAND_BUFFER: usize = 8;
+
+/// Telemetry blocks a subscriber can hold before the oldest is dropped (a gap, counted).
+pub const TELEMETRY_BUFFER: usize = 512;
+
+fn err(what: &str, e: impl core::fmt::Debug) -> String {
+    format!("DPM: {what}: {e:?}")
+}
+
+type Sub<T> = Subscriber<ipc::Service, T, ()>;
+type Pub<T> = Publisher<ipc::Service, T, ()>;
+
+/// Hands every sample received since the last call to `f`, oldest first.
+#[inline]
+fn drain<T: core::fmt::Debug + ZeroCopySend>(sub: &Sub<T>, what: &str, mut f: impl FnMut(&T)) -> Result<(), String> {
+    while let Some(sample) = sub.receive().map_err(|e| err(what, e))? {
+        f(&sample);
+    }
+    Ok(())
+}
+
+/// The newest sample received since the last call, if any.
+#[inline]
+fn latest<T: core::fmt::Debug + ZeroCopySend + Copy>(sub: &Sub<T>, what: &str) -> Result<Option<T>, String> {
+    let mut last = None;
+    drain(sub, what, |s| last = Some(*s))?;
+    Ok(last)
+}
+
+#[inline]
+fn send<T: core::fmt::Debug + ZeroCopySend + Copy>(publisher: &Pub<T>, value: &T, what: &str) -> Result<(), String> {
+    publisher.send_copy(*value).map(|_| ()).map_err(|e| err(what, e))
+}
+
+/// Checks a run prefix: it names files, so letters, digits and '-' only ('_' separates the
+/// prefix from iceoryx2's own part of a file name, so no prefix can be the start of another).
+pub fn check_prefix(prefix: &str) -> Result<(), String> {
+    if prefix.is_empty() || prefix.len() > 48 || !prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') {
+        return Err(format!("DPM prefix {prefix:?}: use 1 to 48 letters, digits or '-'"));
+    }
+    Ok(())
+}
+
+/// The iceoryx2 configuration of a run: the default one with the run's file prefix.
+pub fn iox_config(prefix: &str) -> Result<Config, String> {
+    check_prefix(prefix)?;
+    let mut cfg = Config::default();
+    cfg.global.prefix = FileName::new(file_prefix(prefix).as_bytes()).map_err(|e| err("file prefix", e))?;
+    Ok(cfg)
+}
+
+/// The file-name prefix of a run's shared-memory and bookkeeping files.
+pub fn file_prefix(prefix: &str) -> String {
+    format!("knee_{prefix}_")
+}
+
+/// Removes what crashed processes of this run's prefix left behind.
+pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize, String> {
+    let cfg = iox_config(prefix)?;
+    let mut removed = 0;
+    Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::<ipc::Service>::Dead(view) = state {
+            if view.try_remove_stale_resources().is_ok() {
+                removed += 1;
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| err("listing nodes", e))?;
+    Ok(removed)
+}
+
+/// Where iceoryx2 keeps a run's files: shared memory and its own bookkeeping.
+const RUN_FILE_DIRS: [&str; 2] = ["/dev/shm", "/tmp/iceoryx2"];
+
+/// Every file of a run (by its prefix) in iceoryx2's directories.
+pub fn run_files(prefix: &str) -> Result<Vec<std::path::PathBuf>, String> {
+    check_prefix(prefix)?;
+    let fp = file_prefix(prefix);
+    let mut found = vec![];
+    let mut stack: Vec<std::path::PathBuf> = RUN_FILE_DIRS.iter().map(Into::into).collect();
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if e.file_name().to_string_lossy().starts_with(&fp) {
+                found.push(p);
+            }
+        }
+    }
+    Ok(found)
+}
+
+/// After a run, removes what iceoryx2 leaves of it (dead nodes' resources and the run's
+/// management segment). Refuses while a node of the run is still alive.
+pub fn remove_run_files(prefix: &str) -> Result<usize, String> {
+    cleanup_dead_nodes(prefix)?;
+    let cfg = iox_config(prefix)?;
+    let mut alive = 0;
+    Node::<ipc::Service>::list(&cfg, |state| {
+        // Only a node known to be dead is not attached: one being created (undefined) or
+        // another user's (inaccessible) may be alive.
+        if !matches!(state, NodeState::<ipc::Service>::Dead(_)) {
+            alive += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| err("listing nodes", e))?;
+    if alive > 0 {
+        return Err(format!("DPM {prefix}: {alive} process(es) of the run are still attached; stop them first"));
+    }
+    let files = run_files(prefix)?;
+    for f in &files {
+        std::fs::remove_file(f).map_err(|e| format!("DPM: removing {}: {e}", f.display()))?;
+    }
+    Ok(files.len())
+}
+
+/// Prefixes of runs whose files are still here but none of whose processes is alive (a
+/// crashed run), after removing their files. Runs with a live process are left alone.
+pub fn clean_stale_runs() -> Result<Vec<String>, String> {
+    let mut prefixes = std::collections::BTreeSet::new();
+    let mut stack: Vec<std::path::PathBuf> = RUN_FILE_DIRS.iter().map(Into::into).collect();
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if let Some(rest) = e.file_name().to_string_lossy().strip_prefix("knee_") {
+                if let Some((prefix, _)) = rest.split_once('_') {
+                    if check_prefix(prefix).is_ok() {
+                        prefixes.insert(prefix.to_string());
+                    }
+                }
+            }
+        }
+    }
+    let mut cleaned = vec![];
+    for prefix in prefixes {
+        if remove_run_files(&prefix).is_ok() {
+            cleaned.push(prefix);
+        }
+    }
+    Ok(cleaned)
+}
+
+struct Services {
+    command: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, Command, ()>,
+    state: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, State, ()>,
+    telemetry: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, TelemetryBlock, ()>,
+    wakeup: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+    hand: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, HandInput, ()>,
+}
+
+fn node(prefix: &str, role: &str) -> Result<Node<ipc::Service>, String> {
+    let cfg = iox_config(prefix)?;
+    let name = NodeName::new(role).map_err(|e| err("node name", e))?;
+    let node = NodeBuilder::new()
+        .name(&name)
+        .config(&cfg)
+        // The process owns its signals (Python's Ctrl-C in the host, ours in the target).
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| err("creating node", e))?;
+    owner_only(prefix)?;
+    Ok(node)
+}
+
+/// The run's files are its owner's alone: iceoryx2 creates its node-id segment for everyone.
+fn owner_only(prefix: &str) -> Result<(), String> {
+    use std::os::unix::fs::PermissionsExt;
+    for f in run_files(prefix)? {
+        if let Ok(meta) = std::fs::metadata(&f) {
+            let mode = meta.permissions().mode();
+            if mode & 0o077 != 0 {
+                std::fs::set_permissions(&f, std::fs::Permissions::from_mode(mode & 0o700))
+                    .map_err(|e| format!("DPM: restricting {}: {e}", f.display()))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn service_name(prefix: &str, what: &str) -> Result<ServiceName, String> {
+    ServiceName::new(&format!("knee/{prefix}/{what}")).map_err(|e| err("service name", e))
+}
+
+fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String> {
+    // Both sides ask for the same settings, so either may create the services.
+    let command = node
+        .service_builder(&service_name(prefix, "command")?)
+        .publish_subscribe::<Command>()
+        // A few deep, so no command (a rogue's included) is lost unseen between two ticks:
+        // the target validates each and applies the newest valid one.
+        .subscriber_max_buffer_size(COMMAND_BUFFER)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .max_publishers(4)
+        .max_subscribers(2)
+        .open_or_create()
+        .map_err(|e| err("command service", e))?;
+    let state = node
+        .service_builder(&service_name(prefix, "state")?)
+        .publish_subscribe::<State>()
+        .subscriber_max_buffer_size(1)
+        .history_size(1)
+        .enable_safe_overflow(true)
+        .max_publishers(1)
+        .max_subscribers(4)
+        .open_or_create()
+        .map_err(|e| err("state service", e))?;
+    let telemetry = node
+        .service_builder(&service_name(prefix, "telemetry")?)
+        .publish_subscribe::<TelemetryBlock>()
+        .subscriber_max_buffer_size(TELEMETRY_BUFFER)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .max_publishers(1)
+        .max_subscribers(2)
+        .open_or_create()
+        .map_err(|e| err("telemetry service", e))?;
+    let wakeup = node
+        .service_builder(&service_name(prefix, "wakeup")?)
+        .event()
+        .max_notifiers(2)
+        .max_listeners(2)
+        .open_or_create()
+        .map_err(|e| err("wakeup event", e))?;
+    // Latest value: the target wants where the hand is now, not where it was.
+    let hand = node
+        .service_builder(&service_name(prefix, "hand")?)
+        .publish_subscribe::<HandInput>()
+        .subscriber_max_buffer_size(1)
+        .history_size(1)
+        .enable_safe_overflow(true)
+        .max_publishers(2)
+        .max_subscribers(2)
+        .open_or_create()
+        .map_err(|e| err("hand service", e))?;
+    Ok(Services { command, state, telemetry, wakeup, hand })
+}
+
+/// The target's ends of the DPM.
+pub struct TargetPorts {
+    command: Subscriber<ipc::Service, Command, ()>,
+    state: Publisher<ipc::Service, State, ()>,
+    telemetry: Publisher<ipc::Service, TelemetryBlock, ()>,
+    wakeup: Notifier<ipc::Service>,
+    hand: Subscriber<ipc::Service, HandInput, ()>,
+    _services: Services,
+    _node: Node<ipc::Service>,
+}
+
+impl TargetPorts {
+    pub fn open(prefix: &str) -> Result<TargetPorts, String> {
+        let node = node(prefix, "knee-target")?;
+        let s = services(&node, prefix)?;
+        Ok(TargetPorts {
+            command: s.command.subscriber_builder().buffer_size(COMMAND_BUFFER).create().map_err(|e| err("command subscriber", e))?,
+            state: s.state.publisher_builder().create().map_err(|e| err("state publisher", e))?,
+            telemetry: s.telemetry.publisher_builder().create().map_err(|e| err("telemetry publisher", e))?,
+            wakeup: s.wakeup.notifier_builder().create().map_err(|e| err("wakeup notifier", e))?,
+            hand: s.hand.subscriber_builder().buffer_size(1).create().map_err(|e| err("hand subscriber", e))?,
+            _services: s,
+            _node: node,
+        })
+    }
+
+    /// Hands every command received since the last call to `f`, oldest first.
+    #[inline]
+    pub fn receive_commands(&self, f: impl FnMut(&Command)) -> Result<(), String> {
+        drain(&self.command, "receiving command", f)
+    }
+
+    /// The newest hand sample, if one arrived since the last call (unvalidated).
+    #[inline]
+    pub fn latest_hand(&self) -> Result<Option<HandInput>, String> {
+        latest(&self.hand, "receiving hand")
+    }
+
+    #[inline]
+    pub fn publish_state(&self, s: &State) -> Result<(), String> {
+        send(&self.state, s, "publishing state")
+    }
+
+    #[inline]
+    pub fn publish_telemetry(&self, b: &TelemetryBlock) -> Result<(), String> {
+        let sample = self.telemetry.loan_uninit().map_err(|e| err("loaning telemetry", e))?;
+        sample.write_payload(*b).send().map(|_| ()).map_err(|e| err("publishing telemetry", e))
+    }
+
+    #[inline]
+    pub fn wake_host(&self) -> Result<(), String> {
+        self.wakeup.notify().map(|_| ()).map_err(|e| err("notifying host", e))
+    }
+}
+
+/// A command publisher alone: for tools, benchmarks and fault tests that only write.
+pub struct CommandWriter {
+    command: Pub<Command>,
+    _services: Services,
+    _node: Node<ipc::Service>,
+}
+
+impl CommandWriter {
+    pub fn open(prefix: &str, role: &str) -> Result<CommandWriter, String> {
+        let node = node(prefix, role)?;
+        let s = services(&node, prefix)?;
+        Ok(CommandWriter {
+            command: s.command.publisher_builder().create().map_err(|e| err("command publisher", e))?,
+            _services: s,
+            _node: node,
+        })
+    }
+
+    pub fn publish(&self, c: &Command) -> Result<(), String> {
+        send(&self.command, c, "publishing command")
+    }
+}
+
+/// The simulated operator's end of the `hand` service (the live view's mouse, or a script).
+pub struct HandWriter {
+    hand: Pub<HandInput>,
+    _services: Services,
+    _node: Node<ipc::Service>,
+}
+
+impl HandWriter {
+    pub fn open(prefix: &str, role: &str) -> Result<HandWriter, String> {
+        let node = node(prefix, role)?;
+        let s = services(&node, prefix)?;
+        Ok(HandWriter {
+            hand: s.hand.publisher_builder().create().map_err(|e| err("hand publisher", e))?,
+            _services: s,
+            _node: node,
+        })
+    }
+
+    pub fn publish(&self, h: &HandInput) -> Result<(), String> {
+        send(&self.hand, h, "publishing hand")
+    }
+}
+
+/// The host's ends of the DPM.
+pub struct HostPorts {
+    command: Pub<Command>,
+    state: Subscriber<ipc::Service, State, ()>,
+    telemetry: Subscriber<ipc::Service, TelemetryBlock, ()>,
+    wakeup: Listener<ipc::Service>,
+    _services: Services,
+    _node: Node<ipc::Service>,
+}
+
+impl HostPorts {
+    pub fn open(prefix: &str, role: &str) -> Result<HostPorts, String> {
+        let node = node(prefix, role)?;
+        let s = services(&node, prefix)?;
+        Ok(HostPorts {
+            command: s.command.publisher_builder().create().map_err(|e| err("command publisher", e))?,
+            state: s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?,
+            telemetry: s
+                .telemetry
+                .subscriber_builder()
+                .buffer_size(TELEMETRY_BUFFER)
+                .create()
+                .map_err(|e| err("telemetry subscriber", e))?,
+            wakeup: s.wakeup.listener_builder().create().map_err(|e| err("wakeup listener", e))?,
+            _services: s,
+            _node: node,
+        })
+    }
+
+    /// Waits up to `timeout` for the target's wake-up; true if it came. A signal ends the
+    /// wait early (false), so the caller can handle it.
+    pub fn wait_wakeup(&self, timeout: Duration) -> Result<bool, String> {
+        match self.wakeup.timed_wait(|_| {}, timeout) {
+            Ok(n) => Ok(n > 0),
+            Err(ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(err("waiting for wake-up", e)),
+        }
+    }
+
+    /// The newest state, if one arrived since the last call.
+    pub fn latest_state(&self) -> Result<Option<State>, String> {
+        latest(&self.state, "receiving state")
+    }
+
+    pub fn publish(&self, c: &Command) -> Result<(), String> {
+        send(&self.command, c, "publishing command")
+    }
+
+    /// Every telemetry block received since the last call, oldest first.
+    pub fn drain_telemetry(&self, f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
+        drain(&self.telemetry, "receiving telemetry", f)
+    }
+}

@@ -34,10 +34,17 @@ class Run:
         self.host = subprocess.Popen([py, "-m", "knee_ctl.processes.host", "--config", str(self.config), "--prefix", self.prefix,
                                       "--out", str(self.out), "--duration", str(duration_s)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         _wait_ready(self.host)
+        self.procs = [self.host]
+        if self.resolved["peripherals"]["can"] != "none":  # as the launcher does: the CAN bus in its own process
+            self.handpiece = subprocess.Popen([py, "-m", "knee_ctl.processes.handpiece", "--config", str(self.config), "--prefix", self.prefix,
+                                               "--out", str(self.out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            _wait_ready(self.handpiece)
+            self.procs.append(self.handpiece)
         self.target = subprocess.Popen([py, "-m", "knee_ctl.processes.target", "--config", str(self.config), "--prefix", self.prefix,
                                         "--max-s", str(duration_s + 30)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         _wait_ready(self.target)
-        self.observer = _native.HostPort(self.prefix, "observer")
+        self.procs.append(self.target)
+        self.observer = _native.ReaderPort(self.prefix, "observer")
 
     def state(self, timeout_s: float = 2.0) -> StateView:
         """The newest state (waits for one)."""
@@ -58,10 +65,10 @@ class Run:
         raise AssertionError(f"timed out waiting for {what}")
 
     def stop(self) -> None:
-        for p in (self.host, self.target):
+        for p in self.procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
-        for p in (self.host, self.target):
+        for p in self.procs:
             try:
                 p.wait(10)
             except subprocess.TimeoutExpired:

@@ -26,7 +26,7 @@ def _cli(tmp_path, content: bytes) -> subprocess.CompletedProcess:
 @pytest.mark.parametrize(
     "content",
     [
-        DEFAULT[: len(DEFAULT) // 3].encode(),  # truncated
+        DEFAULT[: DEFAULT.index("kd_boundary") + len("kd_bounda")].encode(),  # truncated mid-key
         b"\x00\xff\xfe random bytes \x13\x37",
         DEFAULT.replace("radius_mm = 20.0", 'radius_mm = "twenty"').encode(),  # wrong type
         DEFAULT.replace("[strategy]", "[strategy\n").encode(),  # malformed

@@ -178,8 +178,11 @@ def test_the_next_run_starts_cleanly_after_a_killed_target(tmp_path):
     print(f"\n[target SIGKILL] host exited with code {code} after {time.monotonic() - t0:.2f} s")
     assert code == 4
     run.target.wait(10)
+    # The handpiece ends by itself once the target has been silent a while.
+    for p in run.procs:
+        p.wait(15)
     # Leave the crashed run's shared memory behind, as a crash would.
-    for p in (run.host, run.target):
+    for p in run.procs:
         for f in (p.stdout, p.stderr):
             f.close()
     del run.observer
@@ -189,6 +192,26 @@ def test_the_next_run_starts_cleanly_after_a_killed_target(tmp_path):
     assert summary["telemetry_gaps"] == 0
     assert run.prefix in summary["stale_runs_cleaned"]
     assert _native.run_files(run.prefix) == [], "the next start cleaned them"
+
+
+def test_a_killed_handpiece_process_puts_the_target_in_the_safe_state_by_itself(tmp_path):
+    """The target reads the handpiece service every tick: when the handpiece process dies,
+    the service goes quiet and the target goes safe within its timeout, whatever the host's
+    commands still say (the host goes on commanding)."""
+    run = Run(tmp_path)
+    try:
+        run.wait_for(lambda s: not s.safe and s.time_s > 1.0, 15, "an armed robot")
+        os.kill(run.handpiece.pid, signal.SIGKILL)
+        killed = run.state()
+        safe = run.wait_for(lambda s: s.safe, 5, "the safe state")
+        assert safe.safe_cause == "handpiece", safe.safe_cause
+        timeout_s = run.resolved["peripherals"]["service_timeout_s"]
+        print(f"\n[handpiece SIGKILL] safe {(safe.time_s - killed.time_s) * 1e3:.0f} ms later (service timeout {timeout_s * 1e3:.0f} ms)")
+        later = run.wait_for(lambda s: s.time_s > safe.time_s + 0.5, 5, "half a second more")
+        assert later.safe, "no re-arm without a handpiece"
+        assert run.host.poll() is None, "the host keeps running; the target holds the robot safe"
+    finally:
+        run.stop()
 
 
 def test_a_killed_run_leaves_readable_telemetry(tmp_path):

@@ -17,7 +17,7 @@ from knee_ctl import _native
 from knee_ctl.wire.messages import StateView
 from knee_ctl.live.feed import LiveFeed
 from knee_ctl.live.server import LiveServer
-from knee_ctl.control.host_cycle import run_cycle
+from knee_ctl.processes.lockstep import LockstepWorld
 from knee_ctl.config.scenario import build_interpreter, native_args, with_spring_hand
 
 TOKEN = "test-token"
@@ -34,11 +34,11 @@ def live(default_resolved):
     stop = threading.Event()
 
     def host_loop():  # the host's cycle, on simulated time (a Lockstep stays in its thread)
-        sim = _native.Lockstep(*native_args(r), r["rates"]["host_delay_ticks"])
+        world = LockstepWorld(r)
         while not stop.is_set():
-            state = StateView(sim.state())
-            run_cycle(interp, state, state.time_s, sim.step, feed=feed)
+            world.cycle(interp, feed)
             time.sleep(0.002)
+        world.close()
 
     t = threading.Thread(target=host_loop, daemon=True)
     t.start()

@@ -64,6 +64,38 @@ def test_deadman_release_and_press_again_resumes_after_a_rearm(default_resolved,
     assert host[:, HOST_COLUMNS.index("rearm")].sum() >= 2, "a re-arm at start and one after the press"
 
 
+def test_deadman_release_reaches_the_safe_state_within_two_ticks_of_its_frame(default_resolved, tmp_path):
+    """The handle's frame that says "released" reaches the handpiece's step at some time; the
+    target, reading the handpiece service itself, is safe within two ticks of that time
+    (whatever the host's command says). Times come from the CAN log, stamped on simulated time."""
+    import copy
+
+    from knee_ctl.peripherals import frames
+    from knee_ctl.peripherals.recorder import read_can_log
+    from knee_ctl.wire.messages import COL, SAFE_CAUSES, STATE
+
+    r = copy.deepcopy(default_resolved)
+    ts2 = r["rates"]["ts2_s"]
+    release_s = 1.5 + 3 * ts2  # off the host period's grid: the frame waits for the next step
+    r["peripherals"]["deadman"] = [[0.0, True], [release_s, False]]
+    tel, _, _ = simulate(r, 2.0, run_dir=tmp_path)
+    released = [m.timestamp for m in read_can_log(tmp_path / "can.asc")
+                if (f := frames.decode(m)) is not None and f.name == frames.HANDLE_STATUS and not f.signals["deadman_pressed"]]
+    assert released, "the log holds the handle's release"
+    t_frame = released[0]
+    ts1 = r["rates"]["ts1_s"]
+    assert release_s <= t_frame < release_s + ts1 + 1e-9, f"the release frame at {t_frame} s, scripted at {release_s} s"
+    t = tel[:, COL["time_s"]]
+    safe = (tel[:, COL["flags"]].astype(int) & STATE["SAFE"]) != 0
+    cause = tel[:, COL["safe_cause"]].astype(int)
+    assert not safe[(t > 0.5) & (t < t_frame)].any(), "armed until the release"
+    first = int(np.argmax(safe & (t >= t_frame)))
+    assert SAFE_CAUSES[cause[first]] == "deadman"
+    ticks = round((t[first] - t_frame) / ts2)
+    print(f"\n[dead-man frame at {t_frame:.6f} s] safe at {t[first]:.6f} s: {ticks} tick(s) later")
+    assert 0 <= ticks <= 2, f"safe {ticks} ticks after the frame reached the handpiece"
+
+
 def test_the_plateau_example_keeps_the_cutter_inside(tmp_path):
     """The shipped tibial-plateau-like example (Fig. 7.14): a dozen points, B-spline densified."""
     from pathlib import Path

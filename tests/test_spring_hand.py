@@ -8,6 +8,7 @@ import pytest
 
 from knee_ctl import _native
 from knee_ctl.wire.messages import StateView
+from knee_ctl.processes.lockstep import LockstepWorld
 from knee_ctl.config.scenario import SPRING_HAND, ScenarioError, build_interpreter, load, native_args, with_spring_hand
 
 
@@ -31,23 +32,22 @@ def test_live_replaces_a_scripted_hand_and_keeps_a_spring_one(default_resolved):
 
 def test_the_mouse_hand_pulls_the_cutter_in_lockstep(default_resolved):
     r, _ = with_spring_hand(default_resolved)
-    target_json, rig_toml, hand_json, cutting_json, seed = native_args(r)
-    sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, 1)
+    world = LockstepWorld(r)
+    sim = world.sim
     interp = build_interpreter(r)
     x0 = interp.arm.forward(StateView(sim.state()).q)
     with pytest.raises(ValueError, match="hand.anchor_m"):
         sim.set_hand([float("inf"), 0.0, 0.0], True)
     sim.set_hand([x0[0] + 0.03, x0[1], x0[2]], True)  # 30 mm out: beyond the 20 mm boundary
     for _ in range(400):
-        state = StateView(sim.state())
-        sim.step(interp.update(state, state.time_s).to_vector())
+        world.cycle(interp)
     x = interp.arm.forward(StateView(sim.state()).q)
     r_mm = np.hypot(x[0] - x0[0], x[1] - x0[1]) * 1e3
     # The constraint holds it at its 20 mm boundary (Fig. 7.12), within the thesis's penetration.
     assert 19.0 < r_mm < 20.5, r_mm
     assert np.linalg.norm(sim.truth()["hand_force_n"]) > 5.0
     sim.set_hand([x0[0] + 0.03, x0[1], x0[2]], False)
-    state = StateView(sim.state())
-    sim.step(interp.update(state, state.time_s).to_vector())
+    world.cycle(interp)
     assert sim.truth()["hand_force_n"] == [0.0, 0.0, 0.0]
+    world.close()
     json.dumps(r)  # the resolved scenario stays JSON for the run folder

@@ -499,6 +499,8 @@ def resolve(data: dict[str, Any], base: Path) -> dict[str, Any]:
     tg.done()
     realtime = _realtime(top.table("realtime", {}), ts2_s)
     handpiece = _peripherals(top.table("peripherals", {}))
+    # The target reads the handpiece service itself (2.4, layer 2) when the run has one.
+    target["handpiece_timeout_s"] = None if handpiece["can"] == "none" else handpiece["service_timeout_s"]
     safety = top.table("safety", {})
     target["monitor"] = _monitor(safety, volume, arm)
     if hand["model"] == "spring" and hand["force_limit_n"] >= target["monitor"]["force_limit_n"]:
@@ -566,6 +568,9 @@ def _peripherals(t: _Table) -> dict[str, Any]:
         "deadman": _script(t, "deadman", [[0.0, True]]),
         "estop": _script(t, "estop", []),
         "heartbeat_timeout_s": t.num("heartbeat_timeout_ms", 100.0, lo=20.0, hi=2000.0) * 1e-3,
+        # The handpiece process publishes every host period and at once on a change; the target
+        # goes safe when its newest sample is older than this.
+        "service_timeout_s": t.num("service_timeout_ms", 50.0, lo=10.0, hi=1000.0) * 1e-3,
         "spindle_rpm": t.num("spindle_rpm", 12000.0, lo=0.0, hi=24000.0),
     }
     t.done()

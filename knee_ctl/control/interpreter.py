@@ -18,9 +18,9 @@ from knee_ctl.control.kinematics import Arm, UnreachableError
 from knee_ctl.strategies import Situation, Strategy
 
 #: Safe-state causes the host clears by itself once the handpiece is safe to move again (the
-#: dead-man pressed again); any other cause — e-stop, force, position, lost heartbeat, a host
-#: fault — stays latched until a person re-arms.
-AUTO_REARM = ("startup", "watchdog", "deadman")
+#: dead-man pressed again, the handpiece service fresh again); any other cause — e-stop,
+#: force, position, lost heartbeat, a host fault — stays latched until a person re-arms.
+AUTO_REARM = ("startup", "watchdog", "deadman", "handpiece")
 HEARTBEAT = SAFE_CAUSES.index("heartbeat")
 
 

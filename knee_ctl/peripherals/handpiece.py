@@ -1,19 +1,24 @@
-"""The run's handpiece peripherals over CAN, as the host cycle uses them (thesis 2.4).
+"""The run's handpiece over CAN, as the handpiece process and the lockstep step it (thesis 2.4).
 
-One object per run ties together the host's ``Peripherals`` monitor on the run's bus, the
-emulated devices (in this process, on the same bus, when the scenario asks for them), and the
-CAN log in the run folder. Time is injected (the state's target time), so the real-time host
-and the lockstep simulation step it the same way.
+One object per run ties together the ``Peripherals`` monitor on the run's bus, the emulated
+devices (on the same bus, when the scenario asks for them), and the CAN log in the run folder.
+Each ``step`` is one turn on injected time: the emulated devices act, every frame received so
+far is taken in, the host heartbeat and the spindle command follow the target's newest state,
+and the log is written with the step's time on every frame. What the devices said comes out as
+the flags of one ``handpiece`` sample, which the target acts on itself and the host reads.
+The real-time handpiece process (``knee_ctl.processes.handpiece``) and the lockstep simulation
+(``knee_ctl.processes.lockstep``) both run exactly this step.
 """
 
 from __future__ import annotations
 
 import math
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from knee_ctl.wire.messages import CMD, Command, StateView
+import can
 
 from knee_ctl.peripherals import (
     CanRecorder,
@@ -25,13 +30,14 @@ from knee_ctl.peripherals import (
     Peripherals,
     open_bus,
 )
+from knee_ctl.wire.messages import HANDPIECE, STATE, StateView
 
 #: Re-send the spindle command this often while it should run but does not (it cancels its
 #: enable whenever the host says "safe", so it never restarts by itself).
 SPINDLE_RESEND_S = 0.1
 
 
-def emulated_devices(bus, cfg: dict[str, Any]) -> tuple[DeviceGroup, EmulatedSpindle]:
+def emulated_devices(bus: can.BusABC, cfg: dict[str, Any]) -> tuple[DeviceGroup, EmulatedSpindle]:
     """The handle, e-stop and spindle of the scenario's [peripherals], on one bus object."""
     spindle = EmulatedSpindle(bus)
     handle = EmulatedHandle(bus, [tuple(p) for p in cfg["deadman"]])
@@ -39,7 +45,7 @@ def emulated_devices(bus, cfg: dict[str, Any]) -> tuple[DeviceGroup, EmulatedSpi
     return DeviceGroup(bus, [handle, estop, spindle]), spindle
 
 
-def run_devices(cfg: dict[str, Any], spec: str, duration_s: float, period_s: float = 0.005, should_stop=lambda: False) -> int:
+def run_devices(cfg: dict[str, Any], spec: str, duration_s: float, period_s: float = 0.005, should_stop: Callable[[], bool] = lambda: False) -> int:
     """``knee-ctl devices``: the emulated devices as their own process on bus `spec`, stepped
     every `period_s` on this process's monotonic clock (their scripts' times count from start).
     Returns the number of steps."""
@@ -62,6 +68,20 @@ def run_devices(cfg: dict[str, Any], spec: str, duration_s: float, period_s: flo
         bus.shutdown()
 
 
+def sample_flags(ps: PeripheralState) -> int:
+    """The ``handpiece`` sample's flags for one poll of the devices."""
+    bits = (
+        ("DEADMAN_HELD", ps.deadman_pressed),
+        ("ESTOP_PRESSED", ps.estop_pressed),
+        ("HANDLE_ALIVE", ps.handle_alive),
+        ("ESTOP_ALIVE", ps.estop_alive),
+        ("SPINDLE_ALIVE", ps.spindle_alive),
+        ("SPINDLE_RUNNING", ps.spindle_running),
+        ("SPINDLE_FAULT", ps.spindle_fault),
+    )
+    return sum(HANDPIECE[name] for name, on in bits if on)
+
+
 class Handpiece:
     def __init__(self, cfg: dict[str, Any], run_dir: Path | None = None):
         spec = cfg["can"]
@@ -69,7 +89,7 @@ class Handpiece:
             spec = f"virtual:knee-{uuid.uuid4().hex[:12]}"  # a private bus for this run
         self.spec = spec
         self.cfg = cfg
-        self._buses = []
+        self._buses: list[can.BusABC] = []
         self.bus = self._open(spec)
         self.monitor = Peripherals(self.bus, heartbeat_timeout_s=cfg["heartbeat_timeout_s"])
         self.group: DeviceGroup | None = None
@@ -80,45 +100,50 @@ class Handpiece:
         self._spindle_on: bool | None = None
         self._spindle_sent_s = float("-inf")
 
-    def _open(self, spec: str):
+    def _open(self, spec: str) -> can.BusABC:
         bus = open_bus(spec)
         self._buses.append(bus)
         return bus
 
-    def step_devices(self, now_s: float) -> None:
-        """The emulated devices' turn (part of the simulated world, not of the host's work)."""
+    def step(self, now_s: float, state: StateView | None) -> PeripheralState:
+        """One turn at `now_s`: the emulated devices (part of the simulated world), the frames
+        received so far, then the host's heartbeat and the spindle command from the target's
+        newest `state` (None before the first), then the CAN log. Returns the devices' state."""
         if self.group is not None:
             self.group.step(now_s)
+        ps = self.monitor.poll(now_s)
+        if state is not None:
+            self._follow(now_s, state, ps)
+        if self.recorder is not None:
+            self.recorder.poll(now_s)
+        return ps
 
-    def poll(self, now_s: float) -> PeripheralState:
-        """Before the interpreter: read what the devices said."""
-        return self.monitor.poll(now_s)
-
-    def after_command(self, state: StateView, cmd: Command) -> None:
-        """After the command computed from `state`: the host's heartbeat, the spindle command,
-        the CAN log."""
-        now_s, safe = state.time_s, state.safe
+    def _follow(self, now_s: float, state: StateView, ps: PeripheralState) -> None:
+        """The host's heartbeat (with the target's safe flag) and the spindle: on while the
+        target drives the cutter, re-sent while it should turn but does not."""
+        safe = state.safe
         self.monitor.send_heartbeat(now_s, safe)
-        want = bool(cmd.flags & CMD["CUTTER"]) and not safe
-        resend = want and not self.monitor.state.spindle_running and now_s - self._spindle_sent_s >= SPINDLE_RESEND_S
+        want = bool(state.flags & STATE["CUTTER_ON"]) and not safe
+        resend = want and not ps.spindle_running and now_s - self._spindle_sent_s >= SPINDLE_RESEND_S
         if want != self._spindle_on or resend:
             self.monitor.command_spindle(want, self.cfg["spindle_rpm"] if want else 0.0)
             self._spindle_on, self._spindle_sent_s = want, now_s
         if self.spindle is not None:
             self.spindle.set_load_n(math.hypot(*state.force_n))  # the emulated spindle's current rises with the load
-        if self.recorder is not None:
-            self.recorder.poll()
 
-    def close(self) -> None:
+    def wait_frame(self, timeout_s: float) -> None:
+        """Block until a frame reaches the monitor's bus or `timeout_s` passes (the next
+        ``step`` takes it in): the real-time process answers a frame at once."""
+        self.monitor.wait(timeout_s)
+
+    def close(self, now_s: float | None = None) -> None:
         if self.recorder is not None:
-            self.recorder.poll()
-            self.recorder.close()
+            self.recorder.close(now_s)
         for bus in self._buses:
             bus.shutdown()
         self._buses.clear()
 
 
-def open_handpiece(resolved: dict[str, Any], run_dir: Path | None) -> Handpiece | None:
-    """The run's handpiece from the resolved scenario, or None when it has no CAN bus."""
-    cfg = resolved["peripherals"]
-    return None if cfg["can"] == "none" else Handpiece(cfg, run_dir)
+def open_handpiece(peripherals: dict[str, Any], run_dir: Path | None) -> Handpiece | None:
+    """The run's handpiece from the resolved scenario's [peripherals], or None without a CAN bus."""
+    return None if peripherals["can"] == "none" else Handpiece(peripherals, run_dir)

@@ -74,11 +74,23 @@ class Peripherals:
         self.frames_received = 0
         self.frames_unknown = 0
         self.frames_bad = 0
+        self._waited: can.Message | None = None
         self.state = self._derive(float("-inf"))
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block until a frame arrives or `timeout_s` passes; True if one came (the next
+        ``poll`` takes it in first)."""
+        if self._waited is None:
+            self._waited = self.bus.recv(timeout=max(0.0, timeout_s))
+        return self._waited is not None
 
     def poll(self, now_s: float) -> PeripheralState:
         """Take in every frame received so far (stamped ``now_s``) and return the resulting state."""
-        for msg in drain(self.bus, self.max_frames_per_poll):
+        batch = drain(self.bus, self.max_frames_per_poll)
+        if self._waited is not None:
+            batch.insert(0, self._waited)
+            self._waited = None
+        for msg in batch:
             if msg.arbitration_id in self._own_ids and not msg.is_extended_id:
                 continue  # our own frame echoed back (udp_multicast always echoes)
             self._take(msg, now_s)

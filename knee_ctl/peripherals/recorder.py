@@ -5,7 +5,9 @@ socketcan, another member of the group on udp_multicast, another node on virtual
 sees the frames in bus order with the bus's timestamps, the host's own frames included.
 Frames the DBC says the host sends are written as Tx, the devices' as Rx. The file,
 ``can.asc`` in the run folder, opens in Vector tools and replays with ``python -m can.player``.
-It is drained when the caller says (``poll`` each host cycle): no thread, no hidden clock.
+It is drained when the caller says (``poll`` each handpiece step): no thread, no hidden clock.
+Given the step's time, every frame drained is stamped with it, so a lockstep run's log is a
+function of the scenario and the seed (only the header's date is the wall clock's).
 Adapters that allow a single handle per channel need the host's bus instead (not done here).
 """
 
@@ -33,19 +35,21 @@ class CanRecorder:
         self._host_ids = frames.sent_by(frames.HOST_NODE)
         self.frames = 0
 
-    def poll(self, max_frames: int = 10000) -> int:
-        """Write the frames received so far; returns how many."""
+    def poll(self, now_s: float | None = None, max_frames: int = 10000) -> int:
+        """Write the frames received so far, stamped `now_s` (s) when given; returns how many."""
         batch = drain(self.bus, max_frames)
         for msg in batch:
+            if now_s is not None:
+                msg.timestamp = now_s
             msg.is_rx = not (msg.arbitration_id in self._host_ids and not msg.is_extended_id)
             msg.channel = None  # one bus: the log's channel 1
             self._writer.on_message_received(msg)
         self.frames += len(batch)
         return len(batch)
 
-    def close(self) -> None:
+    def close(self, now_s: float | None = None) -> None:
         """Write what is left and close the file (the bus stays the caller's to shut down)."""
-        while self.poll():
+        while self.poll(now_s):
             pass
         self._writer.stop()
 

@@ -1,13 +1,13 @@
 """The host process (``python -m knee_ctl.processes.host``): the PC role.
 
 It waits on the target's wake-up event (the target's clock is the master), reads the newest
-state, runs the interpreter, writes one command, and drains the full-rate telemetry. At the
+state and the newest ``handpiece`` sample (the handpiece process owns the CAN bus), runs the
+interpreter, writes one command, and drains the full-rate telemetry. At the
 end it stops the target, collects the last telemetry and writes the run folder. It prints
 JSON progress lines on stdout for the launcher. With ``--live-port`` it also serves the live
 view (knee_ctl.live) from threads of this process; the loop only leaves each cycle's state
 there and swaps in a checked constraint between two cycles. Exit codes: 0 done, 3 shared-memory failure,
-4 target lost, 5 target refused to start (layout version), 6 the CAN bus would not open,
-7 the live view could not start.
+4 target lost, 5 target refused to start (layout version), 7 the live view could not start.
 """
 
 from __future__ import annotations
@@ -24,10 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.wire.messages import COL, LAYOUT_VERSION, StateView
-from knee_ctl.peripherals.handpiece import open_handpiece
 from knee_ctl.control.host_cycle import run_cycle
-from knee_ctl.peripherals import CanOpenError
+from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
 from knee_ctl.run_folder.write import HostLog, TelemetryStream, summarize, write_run
 from knee_ctl.config.scenario import build_interpreter
 
@@ -72,7 +70,8 @@ def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, live_por
     port = _native.HostPort(prefix)
     interp = build_interpreter(resolved)
     out.mkdir(parents=True, exist_ok=True)
-    handpiece = open_handpiece(resolved, out)
+    # Nothing heard yet from a run's handpiece is nothing alive (the dead-man not held).
+    handpiece = HandpieceView(0, 0.0, 0, 0.0, 0.0, 0) if resolved["peripherals"]["can"] != "none" else None
     live = None
     try:
         if live_port is not None:
@@ -92,8 +91,6 @@ def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, live_por
             live.stop()
             if live.feed.history:
                 (out / "live_constraints.json").write_text(json.dumps([{"time_s": t, "points_m": p} for t, p, _ in live.feed.history], indent=1) + "\n")
-        if handpiece:
-            handpiece.close()
 
 
 def _cycle(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, feed=None) -> dict:
@@ -153,8 +150,14 @@ def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float,
             if row is None:
                 continue
             state = StateView(row)
+            if handpiece is not None:
+                newest = port.latest_handpiece()
+                if newest is not None:
+                    handpiece = HandpieceView.from_tuple(newest)
             cmd, compute = run_cycle(interp, state, time.monotonic(), port.publish, handpiece, feed)
             rec = interp.last
+            # For the readers (live view, recorder), after the command is out.
+            port.publish_cycle(rec.zone, cmd.seq, state.tick, state.time_s, rec.distance_m, compute, feed.constraint_version if feed else 0, rec.rearm)
             log.add(state.tick, state.time_s, cmd.seq, compute, rec.zone, rec.distance_m, rec.rearm)
             telemetry.add(port.drain())
             if state.final:
@@ -216,9 +219,6 @@ def main(argv: list[str] | None = None) -> int:
     except TargetLost as e:
         _emit(error=f"target lost: {e}")
         return 4
-    except CanOpenError as e:
-        _emit(error=f"CAN: {e}")
-        return 6
     except LiveViewError as e:
         _emit(error=f"live view: {e}")
         return 7

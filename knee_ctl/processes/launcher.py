@@ -1,9 +1,10 @@
-"""``knee-ctl run``: launches the target and host processes and watches them.
+"""``knee-ctl run``: launches one process per role and watches them.
 
-The two processes share nothing but the run's DPM prefix. Each runs in its own session so
-that Ctrl-C reaches the launcher alone, which then asks the host to finish (the host stops
-the target, so the last word the robot hears is "safe state"). At the end the launcher
-removes the run's shared-memory files and reports either process's failure.
+The host, the handpiece (when the scenario has a CAN bus) and the target share nothing but
+the run's DPM prefix. Each runs in its own session so that Ctrl-C reaches the launcher alone,
+which then asks the host to finish (the host stops the target, so the last word the robot
+hears is "safe state"; the handpiece ends when it sees the target's final state). At the end
+the launcher removes the run's shared-memory files and reports any process's failure.
 """
 
 from __future__ import annotations
@@ -146,6 +147,7 @@ def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress:
         # Through the environment, not the command line (which every user can read in ps).
         env = {"KNEE_LIVE_TOKEN": secrets.token_urlsafe(18)}
     host = _spawn("host", "knee_ctl.processes.host", host_args, env)
+    handpiece: _Proc | None = None
     target: _Proc | None = None
     summary = None
     error = None
@@ -153,6 +155,9 @@ def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress:
     try:
         # The host subscribes first, so the telemetry holds every tick from the target's first.
         _await_ready(host, on_live=on_live)
+        if resolved["peripherals"]["can"] != "none":
+            handpiece = _spawn("handpiece", "knee_ctl.processes.handpiece", ["--config", str(config), "--prefix", prefix, "--out", str(out)])
+            _await_ready(handpiece)
         # The target stops itself well after the host should have stopped it.
         limit = [] if duration_s is None else ["--max-s", str(duration_s + 30.0)]
         target = _spawn("target", "knee_ctl.processes.target", ["--config", str(config), "--prefix", prefix, *limit])
@@ -178,6 +183,10 @@ def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress:
             if target.popen.poll() not in (None, 0) and error is None:
                 error = f"target exited with code {target.popen.returncode}\n{target.tail()}"
                 _stop(host, 3.0)
+            if handpiece and handpiece.popen.poll() not in (None, 0) and error is None:
+                # The target goes safe by itself when the handpiece falls silent; end the run.
+                error = f"handpiece exited with code {handpiece.popen.returncode}: {_error_line(handpiece)}"
+                host.popen.send_signal(signal.SIGINT)
     except KeyboardInterrupt:
         interrupted = True
         if host.popen.poll() is None:
@@ -188,15 +197,17 @@ def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress:
                 pass
     finally:
         _stop(host, 5.0)
-        if target:
-            # After the host's STOP the target exits by itself; give it a moment, then insist.
-            try:
-                target.popen.wait(5.0)
-            except subprocess.TimeoutExpired:
-                _stop(target, 3.0)
-        host.close()
-        if target:
-            target.close()
+        # After the host's STOP the target exits by itself, and then the handpiece; give them a
+        # moment, then insist.
+        for proc in (target, handpiece):
+            if proc:
+                try:
+                    proc.popen.wait(5.0)
+                except subprocess.TimeoutExpired:
+                    _stop(proc, 3.0)
+        for proc in (host, target, handpiece):
+            if proc:
+                proc.close()
         try:
             _native.remove_run_files(prefix)
         except _native.DpmError as e:
@@ -205,6 +216,8 @@ def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress:
         error = f"host exited with code {host.popen.returncode}\n{host.tail()}"
     if target and target.popen.returncode not in (0, None) and error is None:
         error = f"target exited with code {target.popen.returncode}\n{target.tail()}"
+    if handpiece and handpiece.popen.returncode not in (0, None) and error is None:
+        error = f"handpiece exited with code {handpiece.popen.returncode}: {_error_line(handpiece)}"
     if error:
         raise RunError(error)
     if summary is None:
@@ -219,8 +232,31 @@ def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress:
         summary["realtime"] = report.get("realtime")
         if report.get("hands", {}).get("accepted") or report.get("hands", {}).get("rejected"):
             summary["hand_samples"] = report["hands"]  # the simulated operator's (live view)
+        if handpiece:
+            summary["handpiece_samples"] = report.get("handpiece")  # as the target took them
+    hp_report = _last_message(handpiece, "handpiece")
+    if hp_report:
+        summary["handpiece"] = hp_report  # the handpiece process's own counts
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _error_line(proc: _Proc) -> str:
+    """The process's own error message, else its stderr's tail."""
+    while not proc.lines.empty():
+        msg = proc.lines.get_nowait()
+        if "error" in msg:
+            return str(msg["error"])
+    return proc.tail()
+
+
+def _last_message(proc: _Proc | None, key: str) -> Any:
+    found = None
+    while proc is not None and not proc.lines.empty():
+        msg = proc.lines.get_nowait()
+        if key in msg:
+            found = msg[key]
+    return found
 
 
 def _last_report(proc: _Proc | None) -> dict[str, Any] | None:

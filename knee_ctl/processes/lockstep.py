@@ -1,5 +1,9 @@
-"""Lockstep simulation (``knee-ctl sim``): the host's interpreter and the target's ticks
-stepped in one process on simulated time, bit-reproducible for a seed (DESIGN 3)."""
+"""Lockstep simulation (``knee-ctl sim``): the host's interpreter, the handpiece's step and the
+target's ticks stepped in one process on simulated time, bit-reproducible for a seed
+(docs/architecture.md). Each host period: the target's newest state; the handpiece's step at
+that state's time (its devices, its frames, its heartbeat and spindle command, its CAN log),
+whose sample reaches the target from the next tick on, as the ``handpiece`` service does; the
+host cycle on the same state and sample; then the period's ticks with the command."""
 
 from __future__ import annotations
 
@@ -10,39 +14,76 @@ from typing import Any, Callable
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.wire.messages import StateView
-from knee_ctl.peripherals.handpiece import open_handpiece
-from knee_ctl.control.host_cycle import run_cycle
-from knee_ctl.run_folder.write import HostLog, summarize, write_run
 from knee_ctl.config.scenario import build_interpreter, native_args
+from knee_ctl.control.host_cycle import run_cycle
+from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece, sample_flags
+from knee_ctl.run_folder.write import HostLog, summarize, write_run
+from knee_ctl.wire.messages import Command, HandpieceView, StateView
+
+
+class HandpieceStep:
+    """The handpiece's turn in lockstep: the real-time process's step on simulated time."""
+
+    def __init__(self, handpiece: Handpiece):
+        self.handpiece = handpiece
+        self.seq = 0
+
+    def __call__(self, state: StateView, deliver: Callable[..., object]) -> HandpieceView:
+        ps = self.handpiece.step(state.time_s, state)
+        self.seq += 1
+        view = HandpieceView(self.seq, state.time_s, sample_flags(ps), ps.spindle_speed_rpm, ps.spindle_current_a, self.handpiece.monitor.frames_received)
+        deliver(view.seq, view.time_s, view.flags, view.spindle_speed_rpm, view.spindle_current_a, view.frames_received)
+        return view
+
+
+class LockstepWorld:
+    """Everything but the host on simulated time: the target's ticks and the simulated rig
+    (``_native.Lockstep``) and the handpiece's step. ``cycle`` runs one host period with the
+    product's host cycle; ``simulate``, the reproductions' runs and the live view's tests all
+    go through it."""
+
+    def __init__(self, resolved: dict[str, Any], run_dir: Path | None = None):
+        target_json, rig_toml, hand_json, cutting_json, seed = native_args(resolved)
+        self.sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, resolved["rates"]["host_delay_ticks"])
+        self.handpiece = open_handpiece(resolved["peripherals"], run_dir)
+        self._step_handpiece = HandpieceStep(self.handpiece) if self.handpiece else None
+        self.state = StateView(self.sim.state())
+
+    def cycle(self, interp, feed=None) -> Command:
+        """One host period: the newest state, the handpiece's step at its time, the host
+        cycle (its compute takes no simulated time), then the period's ticks."""
+        state = self.state = StateView(self.sim.state())
+        hp = self._step_handpiece(state, self.sim.set_handpiece) if self._step_handpiece else None
+        cmd, _ = run_cycle(interp, state, state.time_s, self.sim.step, hp, feed)
+        return cmd
+
+    def close(self) -> None:
+        if self.handpiece:
+            self.handpiece.close(self.state.time_s)
 
 
 def simulate(resolved: dict[str, Any], duration_s: float, progress: Callable[[float, StateView], None] | None = None, run_dir: Path | None = None):
     """Runs the scenario for `duration_s` simulated seconds; returns (telemetry, host log,
     interpreter). With `run_dir`, the CAN log is written there."""
-    target_json, rig_toml, hand_json, cutting_json, seed = native_args(resolved)
-    sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, resolved["rates"]["host_delay_ticks"])
+    world = LockstepWorld(resolved, run_dir)
     interp = build_interpreter(resolved)
-    handpiece = open_handpiece(resolved, run_dir)
     log = HostLog()
     cycles = int(round(duration_s / resolved["rates"]["ts1_s"]))
     chunks = []
     try:
         for i in range(cycles):
-            state = StateView(sim.state())
-            # The host's compute takes no simulated time (the log's 0.0 keeps runs bit-identical).
-            cmd, _ = run_cycle(interp, state, state.time_s, sim.step, handpiece)
-            rec = interp.last
+            cmd = world.cycle(interp)
+            state, rec = world.state, interp.last
+            # The log's compute time 0.0 keeps runs bit-identical.
             log.add(state.tick, state.time_s, cmd.seq, 0.0, rec.zone, rec.distance_m, rec.rearm)
             if progress is not None and i % 50 == 0:
                 progress(state.time_s, state)
             if i % 2000 == 1999:
-                chunks.append(sim.drain())
+                chunks.append(world.sim.drain())
     finally:
-        if handpiece:
-            handpiece.close()
-    sim.finish()
-    chunks.append(sim.drain())
+        world.close()
+    world.sim.finish()
+    chunks.append(world.sim.drain())
     return np.vstack(chunks), log.array(), interp
 
 

@@ -53,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     s = StateView(report["final_state"])
     print(json.dumps({"final_tick": s.tick, "safe_cause": s.safe_cause, "overruns": report["overruns"],
                       "hands": {"accepted": report["hands_accepted"], "rejected": report["hands_rejected"]},
+                      "handpiece": {"accepted": report["handpiece_accepted"], "rejected": report["handpiece_rejected"]},
                       "timing_us": report["timing"], "realtime": report["realtime"]}), flush=True)
     return 0
 

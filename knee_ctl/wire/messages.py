@@ -119,3 +119,65 @@ class Command:
         for name, sl in _CMD_ARRAYS:
             v[sl] = np.ravel(getattr(self, name))
         return v
+
+
+#: Bits of a handpiece sample's flags (the Rust layout's).
+HANDPIECE = _native.HANDPIECE_FLAGS
+
+
+@dataclass(frozen=True, slots=True)
+class HandpieceView:
+    """One sample of the ``handpiece`` service: what the CAN devices said at the handpiece
+    process's poll (its time ``time_s``, s). The host's logic and display read this, not the
+    bus; the target reads the same sample and acts on it itself."""
+
+    seq: int
+    time_s: float
+    flags: int
+    spindle_speed_rpm: float
+    spindle_current_a: float
+    frames_received: int
+
+    @classmethod
+    def from_tuple(cls, t: tuple[int, float, int, float, float, int]) -> HandpieceView:
+        return cls(int(t[0]), float(t[1]), int(t[2]), float(t[3]), float(t[4]), int(t[5]))
+
+    def _bit(self, name: str) -> bool:
+        return bool(self.flags & HANDPIECE[name])
+
+    @property
+    def deadman_pressed(self) -> bool:
+        return self._bit("DEADMAN_HELD")
+
+    @property
+    def estop_pressed(self) -> bool:
+        return self._bit("ESTOP_PRESSED")
+
+    @property
+    def handle_alive(self) -> bool:
+        return self._bit("HANDLE_ALIVE")
+
+    @property
+    def estop_alive(self) -> bool:
+        return self._bit("ESTOP_ALIVE")
+
+    @property
+    def spindle_alive(self) -> bool:
+        return self._bit("SPINDLE_ALIVE")
+
+    @property
+    def spindle_running(self) -> bool:
+        return self._bit("SPINDLE_RUNNING")
+
+    @property
+    def spindle_fault(self) -> bool:
+        return self._bit("SPINDLE_FAULT")
+
+    @property
+    def safe_to_move(self) -> bool:
+        """Dead-man held, e-stop released, handle and e-stop alive (the target's own rule)."""
+        return self.deadman_pressed and not self.estop_pressed and self.handle_alive and self.estop_alive
+
+    @property
+    def safe_to_cut(self) -> bool:
+        return self.safe_to_move and self.spindle_alive and not self.spindle_fault

@@ -3,9 +3,13 @@
 
 use core::time::Duration;
 use firmware_sim::{AnyRig, CuttingConfig, HandConfig, RigParams};
-use knee_dsp::wire::ports::{self, CommandWriter, HandWriter, HostPorts, TargetPorts};
 use knee_dsp::tick::hand_input::HandInput;
-use knee_dsp::wire::layout::{self, command_flags, state_flags, Command, Rejection, SafeCause, State, COMMAND_FIELDS, STATE_COLUMNS};
+use knee_dsp::tick::handpiece_input::{handpiece_flags, HandpieceSample};
+use knee_dsp::wire::layout::{
+    self, command_flags, state_flags, Command, DrawnConstraint, HostCycle, Rejection, SafeCause, State, COMMAND_FIELDS, DRAWN_LAYOUT_VERSION,
+    DRAWN_MAX_POINTS, HOST_CYCLE_LAYOUT_VERSION, STATE_COLUMNS,
+};
+use knee_dsp::wire::ports::{self, CommandWriter, HandWriter, HandpiecePorts, HostPorts, ReaderPorts, TargetPorts};
 use knee_dsp::drive::lockstep::Lockstep as CoreLockstep;
 use knee_dsp::drive::realtime::{self, RealtimeOptions};
 use knee_dsp::drive::timing::{apply_realtime, LoopTiming, RealtimeGranted, RealtimeSetup};
@@ -184,6 +188,19 @@ impl Lockstep {
         self.inner.set_hand(&HandInput::new(self.hand_seq, anchor_m, on_handle)).map_err(|e| PyValueError::new_err(e.message()))
     }
 
+    /// The handpiece's sample (the `handpiece` service's fields) from the next tick on,
+    /// through the target's checks (ValueError names what is wrong; nothing changes then).
+    fn set_handpiece(&mut self, seq: u64, time_s: f64, flags: u32, spindle_speed_rpm: f64, spindle_current_a: f64, frames_received: u64) -> PyResult<()> {
+        let h = HandpieceSample { spindle_speed_rpm, spindle_current_a, frames_received, ..HandpieceSample::new(seq, time_s, flags) };
+        self.inner.set_handpiece(&h).map_err(|e| PyValueError::new_err(e.message()))
+    }
+
+    /// Handpiece samples taken and refused by the target.
+    #[getter]
+    fn handpiece_counts(&self) -> (u64, u64) {
+        self.inner.handpiece_counts()
+    }
+
     /// Ends the run: one last tick in the safe state.
     fn finish(&mut self) {
         self.inner.finish();
@@ -224,8 +241,49 @@ impl<T> SameThread<'_, T> {
 #[pyclass(unsendable, module = "knee_ctl._native")]
 struct HostPort {
     inner: HostPorts,
+    telemetry: TelemetryGaps,
+}
+
+/// Waits in slices of at most 50 ms with the GIL released, checking for signals between them.
+fn wait_interruptible(py: Python<'_>, timeout_s: f64, wait: impl Fn(Duration) -> Result<bool, String> + Sync) -> PyResult<bool> {
+    let mut left = timeout_s.max(0.0);
+    loop {
+        let slice = left.min(0.05);
+        let woke = py.detach(|| wait(Duration::from_secs_f64(slice)));
+        if woke.map_err(dpm_err)? {
+            return Ok(true);
+        }
+        left -= slice;
+        py.check_signals()?;
+        if left <= 0.0 {
+            return Ok(false);
+        }
+    }
+}
+
+/// A telemetry subscriber's bookkeeping: the blocks it should see next, and those it lost.
+#[derive(Default)]
+struct TelemetryGaps {
     next_block: Option<u64>,
     blocks_lost: u64,
+}
+
+impl TelemetryGaps {
+    fn drain<'py>(&mut self, py: Python<'py>, drain: impl FnOnce(&mut dyn FnMut(&layout::TelemetryBlock)) -> Result<(), String>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let mut states = Vec::new();
+        let (mut next, mut lost) = (self.next_block, 0);
+        drain(&mut |b| {
+            if let Some(n) = next {
+                lost += b.block_seq.saturating_sub(n);
+            }
+            next = Some(b.block_seq + 1);
+            states.extend_from_slice(&b.states[..b.count as usize]);
+        })
+        .map_err(dpm_err)?;
+        self.next_block = next;
+        self.blocks_lost += lost;
+        rows(py, states.into_iter())
+    }
 }
 
 #[pymethods]
@@ -233,26 +291,14 @@ impl HostPort {
     #[new]
     #[pyo3(signature = (prefix, role="knee-host"))]
     fn new(prefix: &str, role: &str) -> PyResult<Self> {
-        Ok(HostPort { inner: HostPorts::open(prefix, role).map_err(dpm_err)?, next_block: None, blocks_lost: 0 })
+        Ok(HostPort { inner: HostPorts::open(prefix, role).map_err(dpm_err)?, telemetry: TelemetryGaps::default() })
     }
 
     /// Waits up to `timeout_s` for the target's wake-up; True if it came. Ctrl-C still works,
     /// and the GIL is released while waiting (the live view's server thread runs then).
     fn wait(&self, py: Python<'_>, timeout_s: f64) -> PyResult<bool> {
-        let mut left = timeout_s.max(0.0);
         let ports = SameThread(&self.inner);
-        loop {
-            let slice = left.min(0.05);
-            let woke = py.detach(|| ports.get().wait_wakeup(Duration::from_secs_f64(slice)));
-            if woke.map_err(dpm_err)? {
-                return Ok(true);
-            }
-            left -= slice;
-            py.check_signals()?;
-            if left <= 0.0 {
-                return Ok(false);
-            }
-        }
+        wait_interruptible(py, timeout_s, |d| ports.get().wait_wakeup(d))
     }
 
     /// The newest state (a STATE_COLUMNS row) if one arrived since the last call, else None.
@@ -267,26 +313,142 @@ impl HostPort {
 
     /// Every telemetry tick received since the last call, one row per tick.
     fn drain<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let mut states = Vec::new();
-        let (mut next, mut lost) = (self.next_block, 0);
-        self.inner
-            .drain_telemetry(|b| {
-                if let Some(n) = next {
-                    lost += b.block_seq.saturating_sub(n);
-                }
-                next = Some(b.block_seq + 1);
-                states.extend_from_slice(&b.states[..b.count as usize]);
-            })
-            .map_err(dpm_err)?;
-        self.next_block = next;
-        self.blocks_lost += lost;
-        rows(py, states.into_iter())
+        let inner = &self.inner;
+        self.telemetry.drain(py, |f| inner.drain_telemetry(f))
     }
 
     /// Telemetry blocks dropped because the host read too late (each is TELEMETRY_BLOCK ticks).
     #[getter]
     fn blocks_lost(&self) -> u64 {
-        self.blocks_lost
+        self.telemetry.blocks_lost
+    }
+
+    /// The newest handpiece sample if one arrived since the last call: (seq, time_s, flags,
+    /// spindle_speed_rpm, spindle_current_a, frames_received).
+    fn latest_handpiece(&self) -> PyResult<Option<HandpieceTuple>> {
+        Ok(self.inner.latest_handpiece().map_err(dpm_err)?.as_ref().map(handpiece_tuple))
+    }
+
+    /// Publishes what this cycle decided, for the readers (live view, recorder).
+    #[allow(clippy::too_many_arguments)]
+    fn publish_cycle(&self, zone: u32, cmd_seq: u64, state_tick: u64, time_s: f64, distance_m: f64, compute_s: f64, constraint_swaps: u32, rearm: bool) -> PyResult<()> {
+        let c = HostCycle { layout_version: HOST_CYCLE_LAYOUT_VERSION, zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm: rearm as u32 };
+        self.inner.publish_cycle(&c).map_err(dpm_err)
+    }
+
+    /// The oldest drawn constraint not yet taken: (seq, points as an (n, 2) array, m), or None.
+    /// A sample of another layout version or with a bad count raises DpmError.
+    fn take_constraint<'py>(&self, py: Python<'py>) -> PyResult<Option<(u64, Bound<'py, PyArray2<f64>>)>> {
+        let Some(c) = self.inner.take_constraint().map_err(dpm_err)? else { return Ok(None) };
+        if c.layout_version != DRAWN_LAYOUT_VERSION || c.count as usize > DRAWN_MAX_POINTS {
+            return Err(dpm_err(format!("constraint: layout_version {} with {} points refused", c.layout_version, c.count)));
+        }
+        let pts: Vec<Vec<f64>> = c.points_m[..c.count as usize].iter().map(|p| p.to_vec()).collect();
+        Ok(Some((c.seq, PyArray2::from_vec2(py, &pts).map_err(|e| PyValueError::new_err(e.to_string()))?)))
+    }
+}
+
+type HandpieceTuple = (u64, f64, u32, f64, f64, u64);
+
+fn handpiece_tuple(h: &HandpieceSample) -> HandpieceTuple {
+    (h.seq, h.time_s, h.flags, h.spindle_speed_rpm, h.spindle_current_a, h.frames_received)
+}
+
+/// The handpiece process's ends of run `prefix`: it publishes the CAN devices' state on the
+/// `handpiece` service (the service allows this one publisher) and reads the target's state.
+#[pyclass(unsendable, module = "knee_ctl._native")]
+struct HandpiecePort {
+    inner: HandpiecePorts,
+    seq: u64,
+}
+
+#[pymethods]
+impl HandpiecePort {
+    #[new]
+    #[pyo3(signature = (prefix, role="knee-handpiece"))]
+    fn new(prefix: &str, role: &str) -> PyResult<Self> {
+        Ok(HandpiecePort { inner: HandpiecePorts::open(prefix, role).map_err(dpm_err)?, seq: 0 })
+    }
+
+    /// Publishes one sample (HANDPIECE_FLAGS bits); returns its sequence number.
+    fn publish(&mut self, time_s: f64, flags: u32, spindle_speed_rpm: f64, spindle_current_a: f64, frames_received: u64) -> PyResult<u64> {
+        self.seq += 1;
+        let h = HandpieceSample { spindle_speed_rpm, spindle_current_a, frames_received, ..HandpieceSample::new(self.seq, time_s, flags) };
+        self.inner.publish(&h).map_err(dpm_err)?;
+        Ok(self.seq)
+    }
+
+    /// The newest state (a STATE_COLUMNS row) if one arrived since the last call, else None.
+    fn latest_state<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+        Ok(self.inner.latest_state().map_err(dpm_err)?.map(|s| state_row(py, &s)))
+    }
+}
+
+/// A reader's ends of run `prefix` (live view, recorder, tools): the state, the host's
+/// cycles and the handpiece; with `draws`, the right to send drawn constraints to the host.
+#[pyclass(unsendable, module = "knee_ctl._native")]
+struct ReaderPort {
+    inner: ReaderPorts,
+    telemetry: TelemetryGaps,
+    seq: u64,
+}
+
+#[pymethods]
+impl ReaderPort {
+    #[new]
+    #[pyo3(signature = (prefix, role="knee-reader", draws=false))]
+    fn new(prefix: &str, role: &str, draws: bool) -> PyResult<Self> {
+        Ok(ReaderPort { inner: ReaderPorts::open(prefix, role, draws).map_err(dpm_err)?, telemetry: TelemetryGaps::default(), seq: 0 })
+    }
+
+    /// As HostPort.wait: the target's wake-up, every host period.
+    fn wait(&self, py: Python<'_>, timeout_s: f64) -> PyResult<bool> {
+        let ports = SameThread(&self.inner);
+        wait_interruptible(py, timeout_s, |d| ports.get().wait_wakeup(d))
+    }
+
+    /// Every telemetry tick received since the last call, one row per tick.
+    fn drain<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let inner = &self.inner;
+        self.telemetry.drain(py, |f| inner.drain_telemetry(f))
+    }
+
+    /// Telemetry blocks dropped because this reader read too late.
+    #[getter]
+    fn blocks_lost(&self) -> u64 {
+        self.telemetry.blocks_lost
+    }
+
+    /// The newest state (a STATE_COLUMNS row) if one arrived since the last call, else None.
+    fn latest_state<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+        Ok(self.inner.latest_state().map_err(dpm_err)?.map(|s| state_row(py, &s)))
+    }
+
+    /// The newest host cycle if one arrived since the last call: (zone, cmd_seq, state_tick,
+    /// time_s, distance_m, compute_s, constraint_swaps, rearm).
+    #[allow(clippy::type_complexity)]
+    fn latest_cycle(&self) -> PyResult<Option<(u32, u64, u64, f64, f64, f64, u32, bool)>> {
+        Ok(self.inner.latest_cycle().map_err(dpm_err)?.map(|c| (c.zone, c.cmd_seq, c.state_tick, c.time_s, c.distance_m, c.compute_s, c.constraint_swaps, c.rearm != 0)))
+    }
+
+    /// The newest handpiece sample if one arrived since the last call (as HostPort's).
+    fn latest_handpiece(&self) -> PyResult<Option<HandpieceTuple>> {
+        Ok(self.inner.latest_handpiece().map_err(dpm_err)?.as_ref().map(handpiece_tuple))
+    }
+
+    /// Sends a drawn closed curve ((n, 2) array, m) to the host; returns its sequence number.
+    fn publish_constraint(&mut self, points_m: numpy::PyReadonlyArray2<f64>) -> PyResult<u64> {
+        let a = points_m.as_array();
+        if a.ncols() != 2 || a.nrows() == 0 || a.nrows() > DRAWN_MAX_POINTS {
+            return Err(PyValueError::new_err(format!("points_m: need an (n, 2) array with 1 ≤ n ≤ {DRAWN_MAX_POINTS}, got {:?}", a.shape())));
+        }
+        self.seq += 1;
+        let mut c = DrawnConstraint { layout_version: DRAWN_LAYOUT_VERSION, count: a.nrows() as u32, seq: self.seq, points_m: [[0.0; 2]; DRAWN_MAX_POINTS] };
+        for (i, row) in a.rows().into_iter().enumerate() {
+            c.points_m[i] = [row[0], row[1]];
+        }
+        self.inner.publish_constraint(&c).map_err(dpm_err)?;
+        Ok(self.seq)
     }
 }
 
@@ -371,6 +533,8 @@ impl Target {
         d.set_item("overruns", report.overruns)?;
         d.set_item("hands_accepted", report.hands_accepted)?;
         d.set_item("hands_rejected", report.hands_rejected)?;
+        d.set_item("handpiece_accepted", report.handpiece_accepted)?;
+        d.set_item("handpiece_rejected", report.handpiece_rejected)?;
         d.set_item("realtime", granted_dict(py, &granted)?)?;
         Ok(d)
     }
@@ -518,6 +682,14 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
         flags_dict(py, &[("SAFE", state_flags::SAFE), ("SERVO_ON", state_flags::SERVO_ON), ("BRAKE_ON", state_flags::BRAKE_ON),
             ("CUTTER_ON", state_flags::CUTTER_ON), ("FINAL", state_flags::FINAL)])?,
     )?;
+    m.add(
+        "HANDPIECE_FLAGS",
+        flags_dict(py, &[("DEADMAN_HELD", handpiece_flags::DEADMAN_HELD), ("ESTOP_PRESSED", handpiece_flags::ESTOP_PRESSED),
+            ("HANDLE_ALIVE", handpiece_flags::HANDLE_ALIVE), ("ESTOP_ALIVE", handpiece_flags::ESTOP_ALIVE),
+            ("SPINDLE_ALIVE", handpiece_flags::SPINDLE_ALIVE), ("SPINDLE_RUNNING", handpiece_flags::SPINDLE_RUNNING),
+            ("SPINDLE_FAULT", handpiece_flags::SPINDLE_FAULT)])?,
+    )?;
+    m.add("DRAWN_MAX_POINTS", DRAWN_MAX_POINTS)?;
     m.add("ConfigError", py.get_type::<ConfigError>())?;
     m.add("DpmError", py.get_type::<DpmError>())?;
     m.add_function(wrap_pyfunction!(default_rig_toml, m)?)?;
@@ -537,6 +709,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<HostPort>()?;
     m.add_class::<CommandPort>()?;
     m.add_class::<HandPort>()?;
+    m.add_class::<HandpiecePort>()?;
+    m.add_class::<ReaderPort>()?;
     m.add_class::<Target>()?;
     Ok(())
 }

@@ -6,6 +6,7 @@
 use crate::tick::core::TargetCore;
 use crate::drive::cycle::run_tick;
 use crate::tick::hand_input::{HandInput, HandIntake, HandRejection};
+use crate::tick::handpiece_input::{HandpieceRejection, HandpieceSample};
 use crate::wire::layout::{Command, State};
 use knee_hal::{OperatorHook, Rig};
 
@@ -57,6 +58,18 @@ impl<R: Rig> Lockstep<R> {
         for i in 1..=k {
             self.run_one(if i == self.delay_ticks { cmd } else { None });
         }
+    }
+
+    /// The handpiece's state from the next tick on, through the same checks as the real-time
+    /// loop's `handpiece` service (it arrives at the next tick's time).
+    pub fn set_handpiece(&mut self, h: &HandpieceSample) -> Result<(), HandpieceRejection> {
+        let time_s = self.tick as f64 * self.core.config().ts2_s;
+        self.core.offer_handpiece(h, time_s)
+    }
+
+    /// Handpiece samples taken and refused.
+    pub fn handpiece_counts(&self) -> (u64, u64) {
+        self.core.handpiece().map_or((0, 0), |h| (h.accepted, h.rejected))
     }
 
     /// Ends the run: one last tick in the safe state with the FINAL flag.

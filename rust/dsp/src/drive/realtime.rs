@@ -29,6 +29,9 @@ pub struct RunReport {
     /// Hand samples (the simulated operator's) applied and refused.
     pub hands_accepted: u64,
     pub hands_rejected: u64,
+    /// Handpiece samples taken and refused (0, 0 for a run without a handpiece).
+    pub handpiece_accepted: u64,
+    pub handpiece_rejected: u64,
 }
 
 /// Runs the loop until the host's STOP command, a signal, or `max_ticks`.
@@ -64,6 +67,16 @@ pub fn run<R: Rig + OperatorHook>(core: &mut TargetCore, rig: &mut R, ports: &Ta
             }
             Ok(None) => {}
             Err(e) => receive_error = Some(e),
+        }
+        // Before the command: a released dead-man outranks whatever the host said (2.4).
+        match ports.latest_handpiece() {
+            Ok(Some(h)) => {
+                let _ = core.offer_handpiece(&h, time_s);
+            }
+            Ok(None) => {}
+            Err(e) => {
+                receive_error.get_or_insert(e);
+            }
         }
         let rig_time_s = ticks_run as f64 * ts2_s;
         ticks_run += 1;
@@ -103,7 +116,18 @@ pub fn run<R: Rig + OperatorHook>(core: &mut TargetCore, rig: &mut R, ports: &Ta
         if final_tick {
             return match failure {
                 Some(e) => Err(e),
-                None => Ok(RunReport { final_state: state, timing, overruns: ticker.overruns, hands_accepted: hands.accepted, hands_rejected: hands.rejected }),
+                None => {
+                    let (handpiece_accepted, handpiece_rejected) = core.handpiece().map_or((0, 0), |h| (h.accepted, h.rejected));
+                    Ok(RunReport {
+                        final_state: state,
+                        timing,
+                        overruns: ticker.overruns,
+                        hands_accepted: hands.accepted,
+                        hands_rejected: hands.rejected,
+                        handpiece_accepted,
+                        handpiece_rejected,
+                    })
+                }
             };
         }
         first = false;

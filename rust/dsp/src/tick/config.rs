@@ -17,6 +17,10 @@ pub struct TargetConfig {
     pub velocity_filter_hz: f64,
     /// Span of the encoder-count difference behind θ̇, s.
     pub velocity_window_s: f64,
+    /// With a handpiece on the run's CAN bus: the `handpiece` service must deliver a fresh
+    /// valid sample at least this often or the target goes safe, s. None: no handpiece.
+    #[serde(default)]
+    pub handpiece_timeout_s: Option<f64>,
     pub bounds: CommandBounds,
     pub monitor: MonitorConfig,
     pub io: IoConfig,
@@ -43,6 +47,11 @@ impl TargetConfig {
         }
         if !(self.velocity_window_s.is_finite() && self.velocity_window_s > 0.0 && self.velocity_window_s <= 0.05) {
             return Err("velocity_window_s: must be a positive time up to 50 ms".into());
+        }
+        if let Some(t) = self.handpiece_timeout_s {
+            if !(t.is_finite() && t >= 2.0 * self.ts2_s && t <= 1.0) {
+                return Err(format!("handpiece_timeout_s = {t}: must be between two inner periods and 1 s"));
+            }
         }
         let b = &self.bounds;
         for (name, a) in [("kp_max", b.kp_max), ("kd_max", b.kd_max), ("ki_max", b.ki_max), ("effort_max", b.effort_max)] {

@@ -7,6 +7,7 @@
 
 use crate::tick::config::TargetConfig;
 use crate::tick::emulation::Sensing;
+use crate::tick::handpiece_input::{HandpieceIntake, HandpieceRejection, HandpieceSample};
 use crate::wire::layout::{command_flags as cf, state_flags as sf, Command, Rejection, SafeCause, State};
 use crate::tick::law;
 use crate::tick::validate::validate;
@@ -31,12 +32,16 @@ pub struct TargetCore {
     final_tick: bool,
     /// The monitor's verdict on the last tick (a re-arm needs it clear).
     monitor_clear: bool,
+    /// The handpiece interlock, when the run has one (2.4, layer 2).
+    handpiece: Option<HandpieceIntake>,
 }
 
 impl TargetCore {
     pub fn new(cfg: TargetConfig) -> TargetCore {
         let sensing = Sensing::new(cfg.io.clone(), cfg.velocity_filter_hz, cfg.velocity_window_s, cfg.ts2_s);
+        let handpiece = cfg.handpiece_timeout_s.map(HandpieceIntake::new);
         TargetCore {
+            handpiece,
             cfg,
             sensing,
             integral: Vector3::zeros(),
@@ -102,12 +107,32 @@ impl TargetCore {
         } else if let Some(cause) = Self::peripheral_cause(cmd.flags) {
             // The host passes the peripherals on; the target acts in the same tick.
             self.enter_safe(cause);
-        } else if self.safe && cmd.flags & cf::REARM != 0 && cmd.flags & cf::SERVO_ENABLE != 0 && !self.final_tick && self.monitor_clear {
+        } else if self.safe
+            && cmd.flags & cf::REARM != 0
+            && cmd.flags & cf::SERVO_ENABLE != 0
+            && !self.final_tick
+            && self.monitor_clear
+            && self.handpiece.as_ref().is_none_or(|h| h.verdict(time_s).is_none())
+        {
             self.safe = false;
             self.cause = SafeCause::None;
             self.integral = Vector3::zeros();
         }
         Ok(())
+    }
+
+    /// Offers a handpiece sample received at target time `time_s`; only a valid one counts.
+    /// Without a handpiece in the configuration every sample is refused as unexpected.
+    pub fn offer_handpiece(&mut self, h: &HandpieceSample, time_s: f64) -> Result<(), HandpieceRejection> {
+        match self.handpiece.as_mut() {
+            Some(intake) => intake.offer(h, time_s),
+            None => Err(HandpieceRejection::NotConfigured),
+        }
+    }
+
+    /// The handpiece intake (None when the run has no handpiece).
+    pub fn handpiece(&self) -> Option<&HandpieceIntake> {
+        self.handpiece.as_ref()
     }
 
     /// Dead-man released or emergency stop pressed, from a command's bits.
@@ -133,6 +158,10 @@ impl TargetCore {
         let verdict = self.cfg.monitor.check(&m);
         self.monitor_clear = verdict.is_none();
         if let Some(cause) = verdict {
+            self.enter_safe(cause);
+        }
+        // Layer 2: the handpiece as the target itself reads it, not as the host passes it on.
+        if let Some(cause) = self.handpiece.as_ref().and_then(|h| h.verdict(time_s)) {
             self.enter_safe(cause);
         }
         let cmd = &self.active;
@@ -204,6 +233,7 @@ pub(crate) mod tests {
             ticks_per_host: 8,
             velocity_filter_hz: 150.0,
             velocity_window_s: 625e-6,
+            handpiece_timeout_s: None,
             bounds: CommandBounds { kp_max: [5000.0, 5000.0, 1e5], kd_max: [50.0, 50.0, 2000.0], ki_max: [1e4, 1e4, 1e6],
                 effort_max: [13.0, 13.0, 100.0], watchdog_min_s: 0.002, watchdog_max_s: 1.0 },
             monitor: MonitorConfig {
@@ -312,6 +342,49 @@ pub(crate) mod tests {
         core.offer(&fault, 4, 0.0).unwrap();
         assert_eq!(core.safe_entries, 2, "already latched: the first cause stays");
         assert_eq!(core.safe_cause(), SafeCause::EStop);
+    }
+
+    #[test]
+    fn the_handpiece_interlock_acts_in_the_tick_that_sees_it_whatever_the_command_says() {
+        use crate::tick::handpiece_input::handpiece_flags as hf;
+        const HELD: u32 = hf::DEADMAN_HELD | hf::HANDLE_ALIVE | hf::ESTOP_ALIVE;
+        let ts2 = 625e-6;
+        let mut cfg = config();
+        cfg.handpiece_timeout_s = Some(0.02);
+        let mut core = TargetCore::new(cfg);
+        // No handpiece yet: the host's command (dead-man bit set) cannot arm the target.
+        core.offer(&arm_command(1), 0, 0.0).unwrap();
+        assert!(core.is_safe(), "no re-arm before the handpiece has spoken");
+        core.offer_handpiece(&HandpieceSample::new(1, 0.0, HELD), 0.0).unwrap();
+        core.offer(&arm_command(2), 0, 0.0).unwrap();
+        assert!(!core.is_safe());
+        let (_, s) = core.tick(&RigInputs::default(), 1, ts2);
+        assert_eq!(s.flags & sf::SAFE, 0);
+        // Released: safe in the same tick, though every command still says "held".
+        core.offer_handpiece(&HandpieceSample::new(2, ts2, HELD & !hf::DEADMAN_HELD), 2.0 * ts2).unwrap();
+        core.offer(&arm_command(3), 2, 2.0 * ts2).unwrap();
+        let (out, s) = core.tick(&RigInputs::default(), 2, 2.0 * ts2);
+        assert_eq!(out, RigOutputs::SAFE);
+        assert_eq!(s.safe_cause, SafeCause::Deadman as u32);
+        core.offer(&arm_command(4), 3, 3.0 * ts2).unwrap();
+        assert!(core.is_safe(), "no re-arm while the dead-man is released");
+        // Held again: the host's re-arm passes.
+        core.offer_handpiece(&HandpieceSample::new(3, 3.0 * ts2, HELD), 3.0 * ts2).unwrap();
+        core.offer(&arm_command(5), 3, 3.0 * ts2).unwrap();
+        assert!(!core.is_safe());
+        // Then silence: safe once the last sample is older than the timeout, not before.
+        let mut k = 4;
+        while (k as f64) * ts2 - 3.0 * ts2 <= 0.02 {
+            core.offer(&arm_command(2 + k), k, k as f64 * ts2).unwrap();
+            let (_, s) = core.tick(&RigInputs::default(), k, k as f64 * ts2);
+            assert_eq!(s.flags & sf::SAFE, 0, "tripped early at tick {k}");
+            k += 1;
+        }
+        let (_, s) = core.tick(&RigInputs::default(), k, k as f64 * ts2);
+        assert_eq!(s.safe_cause, SafeCause::Handpiece as u32);
+        // An e-stop sample of a run without a handpiece is refused, not obeyed blindly.
+        let mut plain = TargetCore::new(config());
+        assert_eq!(plain.offer_handpiece(&HandpieceSample::new(1, 0.0, HELD), 0.0), Err(HandpieceRejection::NotConfigured));
     }
 
     #[test]

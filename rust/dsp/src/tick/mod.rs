@@ -2,6 +2,7 @@ pub mod config;
 pub mod core;
 pub mod emulation;
 pub mod hand_input;
+pub mod handpiece_input;
 pub mod law;
 pub mod monitor;
 pub mod validate;

@@ -70,14 +70,16 @@ pub enum SafeCause {
     Force = 7,
     /// The cutter left the position monitor's own safe region (2.4, layer 3; Fig. 2.4).
     Position = 8,
-    /// A CAN peripheral's heartbeat was lost (the host's fault code).
+    /// A CAN peripheral's heartbeat was lost (the handpiece's verdict, or the host's fault code).
     Heartbeat = 9,
+    /// The `handpiece` service went quiet for longer than its timeout (or never spoke).
+    Handpiece = 10,
 }
 
 impl SafeCause {
     /// Indexed by the discriminant (the names Python and the README use).
-    pub const NAMES: [&'static str; 10] =
-        ["none", "startup", "watchdog", "stop", "host_fault", "deadman", "estop", "force", "position", "heartbeat"];
+    pub const NAMES: [&'static str; 11] =
+        ["none", "startup", "watchdog", "stop", "host_fault", "deadman", "estop", "force", "position", "heartbeat", "handpiece"];
     /// The causes a host may ask for with the FAULT bit.
     const HOST_FAULTS: [SafeCause; 6] =
         [SafeCause::HostFault, SafeCause::Deadman, SafeCause::EStop, SafeCause::Force, SafeCause::Position, SafeCause::Heartbeat];
@@ -193,6 +195,54 @@ pub struct State {
     pub lateness_s: f64,
     /// Compute time of the previous tick (emulation, law, plant, publish), s (0 in lockstep).
     pub compute_s: f64,
+}
+
+/// Bumped on any change to [`HostCycle`].
+pub const HOST_CYCLE_LAYOUT_VERSION: u32 = 1;
+
+/// Bumped on any change to [`DrawnConstraint`].
+pub const DRAWN_LAYOUT_VERSION: u32 = 1;
+
+/// Host → readers (live view, recorder), once per host cycle: what the interpreter decided.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("knee_ctl.HostCycle.v1")]
+pub struct HostCycle {
+    pub layout_version: u32,
+    /// Zone of the cutter (1, 2 or 3; 0 before the first cycle).
+    pub zone: u32,
+    /// Sequence number of the command this cycle wrote.
+    pub cmd_seq: u64,
+    /// Tick of the state the cycle read.
+    pub state_tick: u64,
+    /// Target time of that state, s.
+    pub time_s: f64,
+    /// Signed distance to the zone II/III boundary, m (> 0 beyond it).
+    pub distance_m: f64,
+    /// The host's compute time for this cycle, s.
+    pub compute_s: f64,
+    /// Constraints swapped in so far (0: the scenario's own).
+    pub constraint_swaps: u32,
+    /// 1 when this cycle asked the target to re-arm.
+    pub rearm: u32,
+}
+
+/// Points a drawn constraint may carry.
+pub const DRAWN_MAX_POINTS: usize = 512;
+
+/// Live view → host: a closed curve drawn on the page, to become the constraint (5.1.1). The
+/// host builds and checks it itself before it swaps it in between two cycles.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("knee_ctl.DrawnConstraint.v1")]
+pub struct DrawnConstraint {
+    pub layout_version: u32,
+    /// Points used of `points_m`.
+    pub count: u32,
+    /// Strictly increasing.
+    pub seq: u64,
+    /// The curve's points in the base frame's XY plane, m.
+    pub points_m: [[f64; 2]; DRAWN_MAX_POINTS],
 }
 
 /// Target → host: [`TELEMETRY_BLOCK`] consecutive states, so the host records every tick.
@@ -455,12 +505,13 @@ mod layout_tests {
 
     #[test]
     fn the_name_tables_end_with_the_last_variant() {
-        assert_eq!(SafeCause::NAMES.len(), SafeCause::Heartbeat as usize + 1);
+        assert_eq!(SafeCause::NAMES.len(), SafeCause::Handpiece as usize + 1);
         assert_eq!(Rejection::NAMES.len(), Rejection::UnknownFaultCode as usize + 1);
         assert_eq!(SafeCause::NAMES[SafeCause::HostFault as usize], "host_fault");
         assert_eq!(SafeCause::from_fault_code(SafeCause::Heartbeat as u32), Some(SafeCause::Heartbeat));
         assert_eq!(SafeCause::from_fault_code(SafeCause::Watchdog as u32), None, "only the host's causes");
-        assert_eq!(SafeCause::from_fault_code(10), None);
+        assert_eq!(SafeCause::from_fault_code(SafeCause::Handpiece as u32), None, "the target's own verdict");
+        assert_eq!(SafeCause::from_fault_code(11), None);
     }
 
     #[test]

@@ -1,14 +1,18 @@
 //! The dual-ported memory over iceoryx2 (DESIGN 4).
 //!
-//! Five services under a per-run prefix: `command` (host → target), `state` and `telemetry`
-//! (target → host), the `wakeup` event, and `hand` (host → target: the simulated operator's
-//! hand of eq. 5.49, not part of the robot's command; a real rig ignores it). The prefix is also iceoryx2's file prefix, so the
+//! Eight services under a per-run prefix: `command` (host → target), `state` and `telemetry`
+//! (target → host and readers), the `wakeup` event, `handpiece` (handpiece process → target,
+//! host and readers: the CAN devices' state, which the target acts on itself), `cycle` (host →
+//! readers: what each host cycle decided), `constraint` (live view → host: a drawn curve) and
+//! `hand` (live view or script → target: the simulated operator's hand of eq. 5.49, not part
+//! of the robot's command; a real rig ignores it). The prefix is also iceoryx2's file prefix, so the
 //! shared-memory files of one run carry its name and two runs can never meet. Publish–
 //! subscribe with a buffer of one and safe overflow is "latest value" memory: each sample is a
 //! whole snapshot, so no read is ever torn, and a slow reader never blocks the target.
 
 use crate::tick::hand_input::HandInput;
-use crate::wire::layout::{Command, State, TelemetryBlock};
+use crate::tick::handpiece_input::HandpieceSample;
+use crate::wire::layout::{Command, DrawnConstraint, HostCycle, State, TelemetryBlock};
 use core::time::Duration;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -172,7 +176,13 @@ struct Services {
     telemetry: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, TelemetryBlock, ()>,
     wakeup: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
     hand: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, HandInput, ()>,
+    handpiece: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, HandpieceSample, ()>,
+    cycle: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, HostCycle, ()>,
+    constraint: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, DrawnConstraint, ()>,
 }
+
+/// Readers other than the host and the target a run may have (live view, recorder, tools).
+pub const MAX_READERS: usize = 4;
 
 fn node(prefix: &str, role: &str) -> Result<Node<ipc::Service>, String> {
     let cfg = iox_config(prefix)?;
@@ -228,7 +238,7 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
         .history_size(1)
         .enable_safe_overflow(true)
         .max_publishers(1)
-        .max_subscribers(4)
+        .max_subscribers(2 + MAX_READERS)
         .open_or_create()
         .map_err(|e| err("state service", e))?;
     let telemetry = node
@@ -238,14 +248,14 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
         .history_size(0)
         .enable_safe_overflow(true)
         .max_publishers(1)
-        .max_subscribers(2)
+        .max_subscribers(1 + MAX_READERS)
         .open_or_create()
         .map_err(|e| err("telemetry service", e))?;
     let wakeup = node
         .service_builder(&service_name(prefix, "wakeup")?)
         .event()
         .max_notifiers(2)
-        .max_listeners(2)
+        .max_listeners(1 + MAX_READERS)
         .open_or_create()
         .map_err(|e| err("wakeup event", e))?;
     // Latest value: the target wants where the hand is now, not where it was.
@@ -259,7 +269,39 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
         .max_subscribers(2)
         .open_or_create()
         .map_err(|e| err("hand service", e))?;
-    Ok(Services { command, state, telemetry, wakeup, hand })
+    // Latest value, one publisher: the handpiece process is the only voice of the devices.
+    let handpiece = node
+        .service_builder(&service_name(prefix, "handpiece")?)
+        .publish_subscribe::<HandpieceSample>()
+        .subscriber_max_buffer_size(1)
+        .history_size(1)
+        .enable_safe_overflow(true)
+        .max_publishers(1)
+        .max_subscribers(2 + MAX_READERS)
+        .open_or_create()
+        .map_err(|e| err("handpiece service", e))?;
+    let cycle = node
+        .service_builder(&service_name(prefix, "cycle")?)
+        .publish_subscribe::<HostCycle>()
+        .subscriber_max_buffer_size(1)
+        .history_size(1)
+        .enable_safe_overflow(true)
+        .max_publishers(1)
+        .max_subscribers(MAX_READERS)
+        .open_or_create()
+        .map_err(|e| err("cycle service", e))?;
+    // A few deep: a drawing is an event, not a latest value the host may skip.
+    let constraint = node
+        .service_builder(&service_name(prefix, "constraint")?)
+        .publish_subscribe::<DrawnConstraint>()
+        .subscriber_max_buffer_size(4)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .max_publishers(1)
+        .max_subscribers(1)
+        .open_or_create()
+        .map_err(|e| err("constraint service", e))?;
+    Ok(Services { command, state, telemetry, wakeup, hand, handpiece, cycle, constraint })
 }
 
 /// The target's ends of the DPM.
@@ -269,6 +311,7 @@ pub struct TargetPorts {
     telemetry: Publisher<ipc::Service, TelemetryBlock, ()>,
     wakeup: Notifier<ipc::Service>,
     hand: Subscriber<ipc::Service, HandInput, ()>,
+    handpiece: Subscriber<ipc::Service, HandpieceSample, ()>,
     _services: Services,
     _node: Node<ipc::Service>,
 }
@@ -283,9 +326,16 @@ impl TargetPorts {
             telemetry: s.telemetry.publisher_builder().create().map_err(|e| err("telemetry publisher", e))?,
             wakeup: s.wakeup.notifier_builder().create().map_err(|e| err("wakeup notifier", e))?,
             hand: s.hand.subscriber_builder().buffer_size(1).create().map_err(|e| err("hand subscriber", e))?,
+            handpiece: s.handpiece.subscriber_builder().buffer_size(1).create().map_err(|e| err("handpiece subscriber", e))?,
             _services: s,
             _node: node,
         })
+    }
+
+    /// The newest handpiece sample, if one arrived since the last call (unvalidated).
+    #[inline]
+    pub fn latest_handpiece(&self) -> Result<Option<HandpieceSample>, String> {
+        latest(&self.handpiece, "receiving handpiece")
     }
 
     /// Hands every command received since the last call to `f`, oldest first.
@@ -363,12 +413,23 @@ impl HandWriter {
     }
 }
 
+fn wait_on(listener: &Listener<ipc::Service>, timeout: Duration) -> Result<bool, String> {
+    match listener.timed_wait(|_| {}, timeout) {
+        Ok(n) => Ok(n > 0),
+        Err(ListenerWaitError::InterruptSignal) => Ok(false),
+        Err(e) => Err(err("waiting for wake-up", e)),
+    }
+}
+
 /// The host's ends of the DPM.
 pub struct HostPorts {
     command: Pub<Command>,
     state: Subscriber<ipc::Service, State, ()>,
     telemetry: Subscriber<ipc::Service, TelemetryBlock, ()>,
     wakeup: Listener<ipc::Service>,
+    handpiece: Sub<HandpieceSample>,
+    cycle: Pub<HostCycle>,
+    constraint: Sub<DrawnConstraint>,
     _services: Services,
     _node: Node<ipc::Service>,
 }
@@ -387,19 +448,32 @@ impl HostPorts {
                 .create()
                 .map_err(|e| err("telemetry subscriber", e))?,
             wakeup: s.wakeup.listener_builder().create().map_err(|e| err("wakeup listener", e))?,
+            handpiece: s.handpiece.subscriber_builder().buffer_size(1).create().map_err(|e| err("handpiece subscriber", e))?,
+            cycle: s.cycle.publisher_builder().create().map_err(|e| err("cycle publisher", e))?,
+            constraint: s.constraint.subscriber_builder().buffer_size(4).create().map_err(|e| err("constraint subscriber", e))?,
             _services: s,
             _node: node,
         })
     }
 
+    /// The newest handpiece sample, if one arrived since the last call.
+    pub fn latest_handpiece(&self) -> Result<Option<HandpieceSample>, String> {
+        latest(&self.handpiece, "receiving handpiece")
+    }
+
+    pub fn publish_cycle(&self, c: &HostCycle) -> Result<(), String> {
+        send(&self.cycle, c, "publishing cycle")
+    }
+
+    /// The oldest drawn constraint not yet taken, if any.
+    pub fn take_constraint(&self) -> Result<Option<DrawnConstraint>, String> {
+        Ok(self.constraint.receive().map_err(|e| err("receiving constraint", e))?.map(|s| *s))
+    }
+
     /// Waits up to `timeout` for the target's wake-up; true if it came. A signal ends the
     /// wait early (false), so the caller can handle it.
     pub fn wait_wakeup(&self, timeout: Duration) -> Result<bool, String> {
-        match self.wakeup.timed_wait(|_| {}, timeout) {
-            Ok(n) => Ok(n > 0),
-            Err(ListenerWaitError::InterruptSignal) => Ok(false),
-            Err(e) => Err(err("waiting for wake-up", e)),
-        }
+        wait_on(&self.wakeup, timeout)
     }
 
     /// The newest state, if one arrived since the last call.
@@ -414,5 +488,99 @@ impl HostPorts {
     /// Every telemetry block received since the last call, oldest first.
     pub fn drain_telemetry(&self, f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
         drain(&self.telemetry, "receiving telemetry", f)
+    }
+}
+
+/// The handpiece process's ends: it publishes the devices' state and reads the target's
+/// (for the host's heartbeat to the devices and the spindle command).
+pub struct HandpiecePorts {
+    handpiece: Pub<HandpieceSample>,
+    state: Sub<State>,
+    _services: Services,
+    _node: Node<ipc::Service>,
+}
+
+impl HandpiecePorts {
+    pub fn open(prefix: &str, role: &str) -> Result<HandpiecePorts, String> {
+        let node = node(prefix, role)?;
+        let s = services(&node, prefix)?;
+        Ok(HandpiecePorts {
+            handpiece: s.handpiece.publisher_builder().create().map_err(|e| err("handpiece publisher", e))?,
+            state: s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?,
+            _services: s,
+            _node: node,
+        })
+    }
+
+    pub fn publish(&self, h: &HandpieceSample) -> Result<(), String> {
+        send(&self.handpiece, h, "publishing handpiece")
+    }
+
+    /// The newest state, if one arrived since the last call.
+    pub fn latest_state(&self) -> Result<Option<State>, String> {
+        latest(&self.state, "receiving state")
+    }
+}
+
+/// A reader's ends (the live view, a recorder, a tool): it reads the state, the telemetry, the
+/// host's cycles and the handpiece, wakes with the host, and may send a drawn constraint to
+/// the host. It never commands the robot, and a reader attached when a run ends does not
+/// change how the run ends.
+pub struct ReaderPorts {
+    state: Sub<State>,
+    telemetry: Sub<TelemetryBlock>,
+    wakeup: Listener<ipc::Service>,
+    cycle: Sub<HostCycle>,
+    handpiece: Sub<HandpieceSample>,
+    constraint: Option<Pub<DrawnConstraint>>,
+    _services: Services,
+    _node: Node<ipc::Service>,
+}
+
+impl ReaderPorts {
+    /// With `draws`, this reader is the run's one source of drawn constraints.
+    pub fn open(prefix: &str, role: &str, draws: bool) -> Result<ReaderPorts, String> {
+        let node = node(prefix, role)?;
+        let s = services(&node, prefix)?;
+        let constraint = if draws { Some(s.constraint.publisher_builder().create().map_err(|e| err("constraint publisher", e))?) } else { None };
+        Ok(ReaderPorts {
+            state: s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?,
+            telemetry: s.telemetry.subscriber_builder().buffer_size(TELEMETRY_BUFFER).create().map_err(|e| err("telemetry subscriber", e))?,
+            wakeup: s.wakeup.listener_builder().create().map_err(|e| err("wakeup listener", e))?,
+            cycle: s.cycle.subscriber_builder().create().map_err(|e| err("cycle subscriber", e))?,
+            handpiece: s.handpiece.subscriber_builder().create().map_err(|e| err("handpiece subscriber", e))?,
+            constraint,
+            _services: s,
+            _node: node,
+        })
+    }
+
+    pub fn latest_state(&self) -> Result<Option<State>, String> {
+        latest(&self.state, "receiving state")
+    }
+
+    /// As [`HostPorts::wait_wakeup`].
+    pub fn wait_wakeup(&self, timeout: Duration) -> Result<bool, String> {
+        wait_on(&self.wakeup, timeout)
+    }
+
+    /// Every telemetry block received since the last call, oldest first.
+    pub fn drain_telemetry(&self, f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
+        drain(&self.telemetry, "receiving telemetry", f)
+    }
+
+    pub fn latest_cycle(&self) -> Result<Option<HostCycle>, String> {
+        latest(&self.cycle, "receiving cycle")
+    }
+
+    pub fn latest_handpiece(&self) -> Result<Option<HandpieceSample>, String> {
+        latest(&self.handpiece, "receiving handpiece")
+    }
+
+    pub fn publish_constraint(&self, c: &DrawnConstraint) -> Result<(), String> {
+        match &self.constraint {
+            Some(p) => send(p, c, "publishing constraint"),
+            None => Err("DPM: this reader was opened without the right to draw".into()),
+        }
     }
 }

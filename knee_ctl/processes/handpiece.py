@@ -1,0 +1,108 @@
+"""The handpiece process (``python -m knee_ctl.processes.handpiece``): the CAN bus and devices.
+
+It owns the run's CAN bus through python-can (and, with emulated devices, the devices on it),
+and publishes what they say on the ``handpiece`` service: at once when a frame changes it,
+and every host period otherwise, so the target can tell a quiet service from a quiet hand.
+The target acts on a released dead-man or a pressed e-stop itself; the host reads the same
+sample. From the target's newest state it sends the host heartbeat (with the safe flag) and
+the spindle command, and it writes the CAN log. Nothing here shares a process with the
+control cycle. It prints ``{"ready": ...}`` once the service is open, and a final
+``{"handpiece": {...}}`` report. Exit codes: 0 done, 3 shared-memory failure, 6 the CAN bus
+would not open.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+from knee_ctl import _native
+from knee_ctl.peripherals import CanOpenError
+from knee_ctl.peripherals.handpiece import Handpiece, sample_flags
+from knee_ctl.wire.messages import StateView
+
+#: Longest wait for a frame between two turns, s: the emulated devices' own frames are due
+#: on this grid, and the heartbeat and spindle follow the target's state this often.
+TURN_S = 0.001
+#: The run ends when the target's final state is seen, or after this long without any state.
+TARGET_LOST_S = 5.0
+
+
+class _Stop:
+    requested = False
+
+    @classmethod
+    def install(cls) -> None:
+        def handler(signum, frame):
+            cls.requested = True
+
+        signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGTERM, handler)
+
+
+def run_handpiece(peripherals: dict, prefix: str, out: Path | None, period_s: float) -> dict:
+    """Runs until the target's final state (or a signal); returns the counts for the report."""
+    port = _native.HandpiecePort(prefix)
+    hp = Handpiece(peripherals, out)
+    print(json.dumps({"ready": prefix}), flush=True)
+    # The handpiece's clock is the target's: the newest state's time plus what has passed since
+    # it came (before the first state, the wait from start). The devices' scripts count on it.
+    mono_at_state = time.monotonic()
+    state_time_s = 0.0
+    state: StateView | None = None
+    last_flags: int | None = None
+    next_due = 0.0
+    published = 0
+    now = 0.0
+    try:
+        while not _Stop.requested:
+            row = port.latest_state()
+            mono = time.monotonic()
+            if row is not None:
+                state = StateView(row)
+                state_time_s, mono_at_state = state.time_s, mono
+                if state.final:
+                    break
+            elif state is not None and mono - mono_at_state > TARGET_LOST_S:
+                break
+            now = max(now, state_time_s + (mono - mono_at_state) if state is not None else 0.0)
+            ps = hp.step(now, state)
+            flags = sample_flags(ps)
+            if flags != last_flags or now >= next_due:
+                port.publish(now, flags, ps.spindle_speed_rpm, ps.spindle_current_a, hp.monitor.frames_received)
+                published += 1
+                last_flags = flags
+                next_due = now + period_s
+            hp.wait_frame(TURN_S)
+    finally:
+        hp.close(now)
+    m = hp.monitor
+    return {"samples_published": published, "frames_received": m.frames_received, "frames_unknown": m.frames_unknown, "frames_bad": m.frames_bad}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="knee_ctl.processes.handpiece", description=__doc__)
+    ap.add_argument("--config", required=True, type=Path, help="resolved scenario (scenario.json)")
+    ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
+    ap.add_argument("--out", type=Path, default=None, help="run folder (the CAN log is written there)")
+    args = ap.parse_args(argv)
+    _Stop.install()
+    resolved = json.loads(args.config.read_text())
+    try:
+        report = run_handpiece(resolved["peripherals"], args.prefix, args.out, resolved["rates"]["ts1_s"])
+    except _native.DpmError as e:
+        print(json.dumps({"error": f"shared memory: {e}"}), flush=True)
+        return 3
+    except CanOpenError as e:
+        print(json.dumps({"error": f"CAN: {e}"}), flush=True)
+        return 6
+    print(json.dumps({"handpiece": report}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,45 +1,86 @@
-"""The README stays true: its DPM table is the compiled layout, its commands exist."""
+"""The README and the guide in docs/ stay true: the DPM page is the compiled layout, the
+scenario reference names every field, every command is documented, every link resolves."""
 
+import re
 from pathlib import Path
 
 from knee_ctl.cli.main import build_parser
 from knee_ctl.wire.layout_table import markdown
 
-README = (Path(__file__).parent.parent / "README.md").read_text()
+ROOT = Path(__file__).parent.parent
+DOCS = ROOT / "docs"
+README = (ROOT / "README.md").read_text()
+PAGES = {p.name: p.read_text() for p in sorted(DOCS.glob("*.md"))}
+README_MAX_BYTES = 20_000
 
 
-def test_the_readme_dpm_table_is_the_compiled_layout():
-    assert markdown() in README, "regenerate the README's DPM section with `knee-ctl layout`"
+def _page(name: str) -> str:
+    assert name in PAGES, f"docs/{name} is missing"
+    return PAGES[name]
+
+
+def _between(text: str, marker: str) -> str:
+    """The text between `<!-- marker:begin -->` and `<!-- marker:end -->`, each there once."""
+    begin, end = f"<!-- {marker}:begin -->", f"<!-- {marker}:end -->"
+    assert text.count(begin) == 1 and text.count(end) == 1, f"the page needs one {begin} and one {end}"
+    return text[text.index(begin) + len(begin) : text.index(end)].strip("\n")
+
+
+def _subcommands() -> list[str]:
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    return list(sub.choices)
+
+
+def _section(text: str, heading: str) -> str:
+    start = text.index(f"\n{heading}\n")
+    nxt = text.find("\n## ", start + 1)
+    return text[start : nxt if nxt >= 0 else len(text)]
+
+
+def test_the_dpm_page_is_the_compiled_layout():
+    assert _between(_page("dpm.md"), "dpm-layout") == markdown(), "regenerate docs/dpm.md's layout section with `knee-ctl layout`"
+
+
+def test_the_readme_command_table_names_every_subcommand():
+    rows = re.findall(r"^\| `knee-ctl ([a-z][a-z-]*)` \| (.+) \|$", _section(README, "## Command line"), re.M)
+    named = [name for name, _ in rows]
+    assert sorted(named) == sorted(_subcommands()), f"the README's command table names {sorted(named)}; the parser has {sorted(_subcommands())}"
+    assert all(len(what.strip()) > 10 for _, what in rows), "every command's row says what it does"
 
 
 def test_every_cli_command_is_documented():
-    sub = next(a for a in build_parser()._actions if a.dest == "command")
-    for name in sub.choices:
+    running = _page("running.md")
+    for name in _subcommands():
         assert f"knee-ctl {name}" in README, f"README does not document `knee-ctl {name}`"
+        assert f"`knee-ctl {name}" in _section(running, "## Command line"), f"docs/running.md's command line does not document `knee-ctl {name}`"
 
 
 def test_ci_calls_the_readme_test_command():
-    ci = (Path(__file__).parent.parent / ".ci" / "run").read_text()
+    ci = (ROOT / ".ci" / "run").read_text()
+    makefile = (ROOT / "Makefile").read_text()
     assert "make test" in ci and "make test" in README and "make demo" in README
+    # The README's wording of the two commands is true to the Makefile.
+    assert re.search(r"^demo: .*\n\t\$\(VENV\)/bin/knee-ctl run ", makefile, re.M), "make demo runs knee-ctl run"
+    assert re.search(r"^test: test-rust test-python$", makefile, re.M), "make test runs cargo test and pytest"
+    assert "cargo test" in README and "pytest" in README
 
 
-def _scenario_section() -> str:
-    start = README.index("## Scenario files")
-    return README[start : README.index("\n## ", start + 1)]
+def test_the_readme_is_a_front_door():
+    size = len(README.encode())
+    assert size < README_MAX_BYTES, f"README.md is {size} bytes; move detail into docs/ (at most {README_MAX_BYTES})"
 
 
 def test_every_scenario_field_is_documented():
     """Each field the parser reads, for every shipped scenario and every strategy, is named in
-    the README's scenario reference, in the row of its table."""
-    import re
-
+    docs/scenario.md's reference, in the row of its table."""
     from knee_ctl.config import scenario
     from knee_ctl.strategies import NAMES
 
     seen: set[str] = set()
     scenario._Table.fields_read = seen
     try:
-        files = sorted(Path(scenario.__file__).parent.joinpath("scenarios").glob("*.toml"))
+        files = sorted(Path(scenario.__file__).parent.parent.joinpath("scenarios").glob("*.toml"))
+        assert files, "no shipped scenarios found"
         for f in files:
             scenario.load(f)
         import tomllib
@@ -49,7 +90,7 @@ def test_every_scenario_field_is_documented():
             scenario.load(None, {"strategy": {**default["strategy"], "name": name}})
     finally:
         scenario._Table.fields_read = None
-    section = _scenario_section()
+    section = _between(_page("scenario.md"), "scenario-reference")
     rows: dict[str, str] = {}
     for line in section.splitlines():
         m = re.match(r"\| (top|`\[([a-z_]+)\]`)", line)
@@ -64,4 +105,87 @@ def test_every_scenario_field_is_documented():
             continue  # a table, with a row of its own
         if f"`{key}`" not in rows.get(table, ""):
             missing.append(dotted)
-    assert not missing, f"the README's scenario reference does not name: {', '.join(missing)}"
+    assert not missing, f"docs/scenario.md's scenario reference does not name: {', '.join(missing)}"
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor for a heading: lower case, punctuation dropped, spaces to hyphens."""
+    text = re.sub(r"[`*]", "", heading.strip().lower())
+    return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
+
+
+def _anchors(text: str) -> set[str]:
+    return {_slug(h) for h in re.findall(r"^#{1,6} (.+)$", text, re.M)}
+
+
+def test_every_link_resolves():
+    """Every relative link (and image) in the README and in docs/ names a file that exists and,
+    with a #fragment into a page, a heading of that page; every `docs/...` path they mention
+    exists."""
+    pages = {ROOT / "README.md": README, **{DOCS / n: t for n, t in PAGES.items()}}
+    broken = []
+    links = 0
+    for page, text in pages.items():
+        for target in re.findall(r"\]\(([^)\s]+)\)", text):
+            if re.match(r"[a-z]+:", target):
+                continue  # http(s), mailto: not ours to check
+            links += 1
+            path, _, fragment = target.partition("#")
+            file = (page.parent / path).resolve() if path else page
+            if not file.exists():
+                broken.append(f"{page.name}: {target} (no file {path})")
+            elif fragment and file.suffix == ".md" and fragment not in _anchors(file.read_text()):
+                broken.append(f"{page.name}: {target} (no heading #{fragment} in {file.name})")
+        for path in re.findall(r"`(docs/[^`\s]*)`", text):
+            if not (ROOT / path.split("#")[0].split(" ")[0]).exists():
+                broken.append(f"{page.name}: `{path}`")
+    assert links > 20, f"only {links} links found: is the link pattern still right?"
+    assert not broken, "broken links: " + "; ".join(broken)
+
+
+def test_the_readme_links_every_guide_page():
+    linked = set(re.findall(r"\]\(docs/([a-z_]+\.md)", README))
+    assert linked == set(PAGES), f"pages the README does not link: {sorted(set(PAGES) - linked)}"
+
+
+def _project_files():
+    for top in ("knee_ctl", "rust", "firmware_sim", "bench", "tests", "docs", ".ci"):
+        for p in sorted((ROOT / top).rglob("*")):
+            if p.is_file() and "target" not in p.relative_to(ROOT).parts and p.suffix in {"", ".py", ".pyi", ".rs", ".md", ".toml", ".html", ".js", ".css"}:
+                yield p
+    for name in ("README.md", "Makefile", "pyproject.toml", "Cargo.toml"):
+        yield ROOT / name
+
+
+def test_the_project_stands_alone():
+    """Nothing cites a design document outside the repository; the design is docs/architecture.md."""
+    me = Path(__file__).resolve()
+    cites = []
+    for p in _project_files():
+        if p.resolve() == me:
+            continue
+        for n, line in enumerate(p.read_text(errors="replace").splitlines(), 1):
+            if re.search(r"\bDESIGN\b", line):
+                cites.append(f"{p.relative_to(ROOT)}:{n}")
+    assert not cites, f"cite docs/architecture.md §N instead: {', '.join(cites)}"
+
+
+def test_every_architecture_citation_names_a_section():
+    sections = set(re.findall(r"^## §(\d+) ", _page("architecture.md"), re.M))
+    assert sections == {str(n) for n in range(1, len(sections) + 1)}, f"docs/architecture.md's sections are not numbered 1..N: {sorted(sections)}"
+    cited = {}
+    for p in _project_files():
+        for n in re.findall(r"docs/architecture\.md §(\d+)", p.read_text(errors="replace")):
+            cited.setdefault(n, str(p.relative_to(ROOT)))
+    assert len(cited) >= 4, f"the code cites docs/architecture.md only for §{sorted(cited)}"
+    unknown = {n: where for n, where in cited.items() if n not in sections}
+    assert not unknown, f"citations of sections docs/architecture.md does not have: {unknown}"
+
+
+def test_the_thesis_page_lists_every_chapter4_correction():
+    from knee_ctl.thesis.closed_form import CORRECTIONS
+
+    m = re.search(r"Chapter 4's (\d+) corrections \(([^)]*)\)", _page("thesis.md"))
+    assert m, "docs/thesis.md lists chapter 4's corrections"
+    listed = [e.strip() for e in m.group(2).replace("\n", " ").split(",")]
+    assert int(m.group(1)) == len(CORRECTIONS) and listed == [c["eq"] for c in CORRECTIONS], (m.group(1), listed)

@@ -54,7 +54,7 @@ pub struct SensorParams {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantParams {
-    /// Plant integration steps per inner tick (DESIGN: at least 10).
+    /// Plant integration steps per inner tick (at least 10: docs/architecture.md §6).
     pub substeps_per_tick: u32,
 }
 

@@ -1,4 +1,4 @@
-"""The interpreter: the host's cycle (DESIGN 7), from the newest state to one command.
+"""The interpreter: the host's cycle (docs/architecture.md §7), from the newest state to one command.
 
 Every Ts1: forward kinematics and Jacobian (6.1, 6.4) of the measured position; where the
 cutter is relative to the constraint (5.1, 5.7–5.9); the desired position (5.2.1) and its

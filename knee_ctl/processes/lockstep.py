@@ -1,5 +1,5 @@
 """Lockstep simulation (``knee-ctl sim``): the host's interpreter and the target's ticks
-stepped in one process on simulated time, bit-reproducible for a seed (DESIGN 3)."""
+stepped in one process on simulated time, bit-reproducible for a seed (docs/architecture.md §3)."""
 
 from __future__ import annotations
 

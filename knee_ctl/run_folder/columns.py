@@ -1,7 +1,7 @@
 """The unit and meaning of every column of ``telemetry.npz`` and ``host_cycles.npz``.
 
 One table, so that the CSV header, the MCAP schema's descriptions and the plots' labels agree
-with each other and with the README's DPM table. Joint vectors are [θ1, θ2, z]: the first two
+with each other and with the DPM table of docs/dpm.md. Joint vectors are [θ1, θ2, z]: the first two
 elements are rotations (rad), the third is the Z ball screw (m); hand forces are in the base
 frame (N).
 """

@@ -59,7 +59,7 @@ rearm                  —                   the cycle asked the target to re-ar
 =====================  ==================  ==========================================
 
 ``/knee/summary`` — one message at the last tick's time (schema ``knee_ctl.Summary``):
-summary.json as written by the run (its keys are documented in the README); the schema
+summary.json as written by the run (its keys are documented in docs/running.md); the schema
 names the keys every run has, a real-time run adds more.
 
 The file also holds scenario.json as an attachment (``application/json``) and the run's

@@ -3,7 +3,7 @@
 Layout of DIR:
 - ``summary.json``: the figures of the run (see ``summarize``);
 - ``telemetry.npz``: every tick's state; ``columns`` names the columns of ``data`` (the
-  target's ``STATE_COLUMNS``, units as in the README's DPM table);
+  target's ``STATE_COLUMNS``, units as in the DPM table of docs/dpm.md);
 - ``host_cycles.npz``: one row per host cycle, columns named in ``columns``;
 - ``scenario.json``: the resolved scenario (SI units) that produced the run;
 - ``xy.png``: the cutter's trace over the zones.

@@ -18,7 +18,7 @@ guard its top level with ``if __name__ == "__main__":`` (the ``knee-ctl`` comman
 do).
 
 Sweeps run without the CAN handpiece unless asked (``can="none"`` sets ``peripherals.can``,
-as the README's benchmark does, unless the grid sets it): python-can in every host cycle
+as the lockstep benchmark of docs/benchmarks.md does, unless the grid sets it): python-can in every host cycle
 costs more than the rest of a lockstep run.
 
 With Dask, the client resolves every case and sends the resolved scenario (plain data) to

@@ -1,5 +1,5 @@
 //! Lockstep: the target's ticks and the rig stepped in one process on simulated time
-//! (DESIGN 3). The host calls [`Lockstep::step`] once per host period with its command; the
+//! (docs/architecture.md §3). The host calls [`Lockstep::step`] once per host period with its command; the
 //! command reaches the target `delay_ticks` ticks into the period, as it does in the
 //! real-time run when the host takes less than a tick to answer its wake-up.
 

@@ -1,4 +1,4 @@
-//! The fixed-rate target loop (DESIGN 5) over the DPM. The schedule is the [`Ticker`]'s: a
+//! The fixed-rate target loop (docs/architecture.md §5) over the DPM. The schedule is the [`Ticker`]'s: a
 //! tick that overruns skips the deadlines it missed (counted). A simulated rig advances one
 //! tick per tick run: it lives in this process, so it stalls with it (a real robot would not;
 //! a real rig ignores the time it is given).

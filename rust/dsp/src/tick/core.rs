@@ -1,6 +1,6 @@
 //! One tick of the target, as a pure function of (rig inputs, commands offered, time).
 //!
-//! Each tick, in the order of DESIGN 5: measure (encoders, ADC), take the newest valid
+//! Each tick, in the order of docs/architecture.md §5: measure (encoders, ADC), take the newest valid
 //! command, check the fast-loop safety, run the law, quantise through the DAC. I/O and the
 //! clock belong to the caller (the real-time loop or the lockstep simulation), so both run
 //! exactly this code.

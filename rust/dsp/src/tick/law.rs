@@ -1,4 +1,4 @@
-//! The inner law (DESIGN 5, eqs. 5.23 and 5.31 with the integral of 5.3.1.2's note):
+//! The inner law (docs/architecture.md §5, eqs. 5.23 and 5.31 with the integral of 5.3.1.2's note):
 //!
 //!   τ = K_p (θ_d − θ) + K_d (θ̇_d − θ̇) + clamp(K_i ∫(θ_d − θ) dt) + τ_ff,   |τ_i| ≤ τ_max,i
 //!

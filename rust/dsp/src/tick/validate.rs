@@ -1,4 +1,4 @@
-//! Command validation: the target applies no command that fails these checks (DESIGN 4).
+//! Command validation: the target applies no command that fails these checks (docs/architecture.md §4).
 
 use crate::wire::layout::{command_flags, Command, Rejection, SafeCause, LAYOUT_VERSION};
 use knee_hal::JOINTS;

@@ -2,7 +2,7 @@
 //!
 //! All structs are `#[repr(C)]`, fixed-size and carry [`LAYOUT_VERSION`]; iceoryx2 also
 //! checks the type name (which includes the version), size and alignment when a port opens a
-//! service. The README documents the byte layout for clients in other languages.
+//! service. docs/dpm.md documents the byte layout for clients in other languages.
 //!
 //! For Python the command and state travel as flat `f64` vectors in the order of
 //! [`COMMAND_FIELDS`] and [`STATE_COLUMNS`]; integers are exact in an f64 up to 2^53.
@@ -75,7 +75,7 @@ pub enum SafeCause {
 }
 
 impl SafeCause {
-    /// Indexed by the discriminant (the names Python and the README use).
+    /// Indexed by the discriminant (the names Python and docs/dpm.md use).
     pub const NAMES: [&'static str; 10] =
         ["none", "startup", "watchdog", "stop", "host_fault", "deadman", "estop", "force", "position", "heartbeat"];
     /// The causes a host may ask for with the FAULT bit.

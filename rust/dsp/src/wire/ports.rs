@@ -1,4 +1,4 @@
-//! The dual-ported memory over iceoryx2 (DESIGN 4).
+//! The dual-ported memory over iceoryx2 (docs/architecture.md §4).
 //!
 //! Five services under a per-run prefix: `command` (host → target), `state` and `telemetry`
 //! (target → host), the `wakeup` event, and `hand` (host → target: the simulated operator's

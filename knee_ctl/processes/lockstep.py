@@ -1,6 +1,6 @@
 """Lockstep simulation (``knee-ctl sim``): the host's interpreter, the handpiece's step and the
 target's ticks stepped in one process on simulated time, bit-reproducible for a seed
-(docs/architecture.md). Each host period: the target's newest state; the handpiece's step at
+(docs/architecture.md §3). Each host period: the target's newest state; the handpiece's step at
 that state's time (its devices, its frames, its heartbeat and spindle command, its CAN log),
 whose sample reaches the target from the next tick on, as the ``handpiece`` service does; the
 host cycle on the same state and sample; then the period's ticks with the command."""

@@ -47,6 +47,30 @@ _DOCS = {
     ("TelemetryBlock", "count"): "valid states (the last block may be partial)",
     ("TelemetryBlock", "block_seq"): "+1 per block; a jump is a gap",
     ("TelemetryBlock", "states"): "consecutive ticks",
+    ("HandpieceSample", "layout_version"): "1 (its own version)",
+    ("HandpieceSample", "flags"): _bits(_native.HANDPIECE_FLAGS),
+    ("HandpieceSample", "seq"): "strictly increasing; stale numbers are refused",
+    ("HandpieceSample", "time_s"): "s, the handpiece process's clock at the poll",
+    ("HandpieceSample", "spindle_speed_rpm"): "rpm, as the spindle reports it",
+    ("HandpieceSample", "spindle_current_a"): "A, as the spindle reports it",
+    ("HandpieceSample", "frames_received"): "CAN frames taken in so far",
+    ("HostCycle", "layout_version"): "1 (its own version)",
+    ("HostCycle", "zone"): "1, 2 or 3",
+    ("HostCycle", "cmd_seq"): "seq of the command this cycle wrote",
+    ("HostCycle", "state_tick"): "tick of the state the cycle read",
+    ("HostCycle", "time_s"): "s, that state's target time",
+    ("HostCycle", "distance_m"): "m to the zone II/III boundary (> 0 beyond it)",
+    ("HostCycle", "compute_s"): "s, the host's compute for this cycle",
+    ("HostCycle", "constraint_swaps"): "drawn constraints swapped in so far",
+    ("HostCycle", "rearm"): "1 when the cycle asked for a re-arm",
+    ("DrawnConstraint", "layout_version"): "1 (its own version)",
+    ("DrawnConstraint", "count"): f"points used, at most {_native.DRAWN_MAX_POINTS}",
+    ("DrawnConstraint", "seq"): "strictly increasing",
+    ("DrawnConstraint", "points_m"): "the closed curve in the base frame's XY plane, m",
+    ("HandInput", "layout_version"): "1 (its own version)",
+    ("HandInput", "on_handle"): "1 holds the handle, 0 off",
+    ("HandInput", "seq"): "strictly increasing; stale numbers are refused",
+    ("HandInput", "anchor_m"): "X_E2 of eq. 5.49, base frame, m",
 }
 
 
@@ -55,7 +79,8 @@ def markdown() -> str:
     v = _native.LAYOUT_VERSION
     lines = [
         f"Layout version {v}; little-endian, `#[repr(C)]`, no padding; iceoryx2 type names "
-        f"`knee_ctl.Command.v{v}`, `knee_ctl.State.v{v}`, `knee_ctl.TelemetryBlock.v{v}`.",
+        f"`knee_ctl.Command.v{v}`, `knee_ctl.State.v{v}`, `knee_ctl.TelemetryBlock.v{v}`; the samples of the other services carry "
+        "versions of their own (`knee_ctl.Handpiece.v1`, `knee_ctl.HostCycle.v1`, `knee_ctl.DrawnConstraint.v1`, `knee_ctl.HandInput.v1`).",
         "",
         "| struct | field | offset | bytes | type | meaning |",
         "| --- | --- | ---: | ---: | --- | --- |",

@@ -2,11 +2,13 @@
 //!
 //! All structs are `#[repr(C)]`, fixed-size and carry [`LAYOUT_VERSION`]; iceoryx2 also
 //! checks the type name (which includes the version), size and alignment when a port opens a
-//! service. The README documents the byte layout for clients in other languages.
+//! service. docs/dpm.md documents the byte layout for clients in other languages.
 //!
 //! For Python the command and state travel as flat `f64` vectors in the order of
 //! [`COMMAND_FIELDS`] and [`STATE_COLUMNS`]; integers are exact in an f64 up to 2^53.
 
+use crate::tick::hand_input::HandInput;
+use crate::tick::handpiece_input::HandpieceSample;
 use iceoryx2::prelude::ZeroCopySend;
 use knee_hal::JOINTS;
 
@@ -77,7 +79,7 @@ pub enum SafeCause {
 }
 
 impl SafeCause {
-    /// Indexed by the discriminant (the names Python and the README use).
+    /// Indexed by the discriminant (the names Python and docs/dpm.md use).
     pub const NAMES: [&'static str; 11] =
         ["none", "startup", "watchdog", "stop", "host_fault", "deadman", "estop", "force", "position", "heartbeat", "handpiece"];
     /// The causes a host may ask for with the FAULT bit.
@@ -487,15 +489,23 @@ pub fn describe_layout() -> Vec<FieldInfo> {
         force_n, encoder_counts, adc_codes, dac_codes, cmd_seq, cmd_state_tick, cmd_accepted_tick, commands_accepted,
         commands_rejected, safe_entries, overruns, period_s, lateness_s, compute_s));
     v.extend(describe!(TelemetryBlock: layout_version, count, block_seq, states));
+    v.extend(describe!(HandpieceSample: layout_version, flags, seq, time_s, spindle_speed_rpm, spindle_current_a, frames_received));
+    v.extend(describe!(HostCycle: layout_version, zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm));
+    v.extend(describe!(DrawnConstraint: layout_version, count, seq, points_m));
+    v.extend(describe!(HandInput: layout_version, on_handle, seq, anchor_m));
     v
 }
 
 /// Size in bytes of each DPM struct.
-pub fn struct_sizes() -> [(&'static str, usize); 3] {
+pub fn struct_sizes() -> [(&'static str, usize); 7] {
     [
         ("Command", core::mem::size_of::<Command>()),
         ("State", core::mem::size_of::<State>()),
         ("TelemetryBlock", core::mem::size_of::<TelemetryBlock>()),
+        ("HandpieceSample", core::mem::size_of::<HandpieceSample>()),
+        ("HostCycle", core::mem::size_of::<HostCycle>()),
+        ("DrawnConstraint", core::mem::size_of::<DrawnConstraint>()),
+        ("HandInput", core::mem::size_of::<HandInput>()),
     ]
 }
 

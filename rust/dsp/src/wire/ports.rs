@@ -1,4 +1,4 @@
-//! The dual-ported memory over iceoryx2 (DESIGN 4).
+//! The dual-ported memory over iceoryx2 (docs/architecture.md §4).
 //!
 //! Eight services under a per-run prefix: `command` (host → target), `state` and `telemetry`
 //! (target → host and readers), the `wakeup` event, `handpiece` (handpiece process → target,

@@ -13,11 +13,12 @@ COMMAND_FLAGS: dict[str, int]
 STATE_FLAGS: dict[str, int]
 HANDPIECE_FLAGS: dict[str, int]
 DRAWN_MAX_POINTS: int
+DRAWN_RESULTS: dict[str, int]
 
 #: (seq, time_s, flags, spindle_speed_rpm, spindle_current_a, frames_received)
 HandpieceTuple = tuple[int, float, int, float, float, int]
-#: (zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm)
-CycleTuple = tuple[int, int, int, float, float, float, int, bool]
+#: (zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm, drawn_seq, drawn_result)
+CycleTuple = tuple[int, int, int, float, float, float, int, bool, int, int]
 
 class ConfigError(ValueError): ...
 class DpmError(RuntimeError): ...
@@ -55,7 +56,7 @@ class HostPort:
     @property
     def blocks_lost(self) -> int: ...
     def latest_handpiece(self) -> HandpieceTuple | None: ...
-    def publish_cycle(self, zone: int, cmd_seq: int, state_tick: int, time_s: float, distance_m: float, compute_s: float, constraint_swaps: int, rearm: bool) -> None: ...
+    def publish_cycle(self, zone: int, cmd_seq: int, state_tick: int, time_s: float, distance_m: float, compute_s: float, constraint_swaps: int, rearm: bool, drawn_seq: int = 0, drawn_result: int = 0) -> None: ...
     def take_constraint(self) -> tuple[int, npt.NDArray[np.float64]] | None: ...
 
 class HandpiecePort:

@@ -329,10 +329,28 @@ impl HostPort {
         Ok(self.inner.latest_handpiece().map_err(dpm_err)?.as_ref().map(handpiece_tuple))
     }
 
-    /// Publishes what this cycle decided, for the readers (live view, recorder).
+    /// Publishes what this cycle decided, for the readers (live view, recorder), with the
+    /// answer to the last drawn constraint taken (`drawn_seq`, a DRAWN_RESULTS code).
     #[allow(clippy::too_many_arguments)]
-    fn publish_cycle(&self, zone: u32, cmd_seq: u64, state_tick: u64, time_s: f64, distance_m: f64, compute_s: f64, constraint_swaps: u32, rearm: bool) -> PyResult<()> {
-        let c = HostCycle { layout_version: HOST_CYCLE_LAYOUT_VERSION, zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm: rearm as u32 };
+    #[pyo3(signature = (zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm, drawn_seq=0, drawn_result=0))]
+    fn publish_cycle(
+        &self, zone: u32, cmd_seq: u64, state_tick: u64, time_s: f64, distance_m: f64, compute_s: f64, constraint_swaps: u32, rearm: bool, drawn_seq: u64,
+        drawn_result: u32,
+    ) -> PyResult<()> {
+        let c = HostCycle {
+            layout_version: HOST_CYCLE_LAYOUT_VERSION,
+            zone,
+            cmd_seq,
+            state_tick,
+            time_s,
+            distance_m,
+            compute_s,
+            constraint_swaps,
+            rearm: rearm as u32,
+            drawn_seq,
+            drawn_result,
+            reserved: 0,
+        };
         self.inner.publish_cycle(&c).map_err(dpm_err)
     }
 
@@ -425,10 +443,12 @@ impl ReaderPort {
     }
 
     /// The newest host cycle if one arrived since the last call: (zone, cmd_seq, state_tick,
-    /// time_s, distance_m, compute_s, constraint_swaps, rearm).
+    /// time_s, distance_m, compute_s, constraint_swaps, rearm, drawn_seq, drawn_result).
     #[allow(clippy::type_complexity)]
-    fn latest_cycle(&self) -> PyResult<Option<(u32, u64, u64, f64, f64, f64, u32, bool)>> {
-        Ok(self.inner.latest_cycle().map_err(dpm_err)?.map(|c| (c.zone, c.cmd_seq, c.state_tick, c.time_s, c.distance_m, c.compute_s, c.constraint_swaps, c.rearm != 0)))
+    fn latest_cycle(&self) -> PyResult<Option<(u32, u64, u64, f64, f64, f64, u32, bool, u64, u32)>> {
+        Ok(self.inner.latest_cycle().map_err(dpm_err)?.map(|c| {
+            (c.zone, c.cmd_seq, c.state_tick, c.time_s, c.distance_m, c.compute_s, c.constraint_swaps, c.rearm != 0, c.drawn_seq, c.drawn_result)
+        }))
     }
 
     /// The newest handpiece sample if one arrived since the last call (as HostPort's).
@@ -690,6 +710,11 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
             ("SPINDLE_FAULT", handpiece_flags::SPINDLE_FAULT)])?,
     )?;
     m.add("DRAWN_MAX_POINTS", DRAWN_MAX_POINTS)?;
+    m.add(
+        "DRAWN_RESULTS",
+        flags_dict(py, &[("NONE", layout::drawn_result::NONE), ("IN_FORCE", layout::drawn_result::IN_FORCE),
+            ("REFUSED_CURVE", layout::drawn_result::REFUSED_CURVE), ("REFUSED_CUTTER", layout::drawn_result::REFUSED_CUTTER)])?,
+    )?;
     m.add("ConfigError", py.get_type::<ConfigError>())?;
     m.add("DpmError", py.get_type::<DpmError>())?;
     m.add_function(wrap_pyfunction!(default_rig_toml, m)?)?;

@@ -227,6 +227,23 @@ pub struct HostCycle {
     pub constraint_swaps: u32,
     /// 1 when this cycle asked the target to re-arm.
     pub rearm: u32,
+    /// `seq` of the last drawn constraint the host has answered (0: none yet).
+    pub drawn_seq: u64,
+    /// The answer: [`drawn_result`] codes.
+    pub drawn_result: u32,
+    pub reserved: u32,
+}
+
+/// Values of [`HostCycle::drawn_result`].
+pub mod drawn_result {
+    pub const NONE: u32 = 0;
+    /// Swapped in between two cycles.
+    pub const IN_FORCE: u32 = 1;
+    /// The curve fails the host's checks (the table cannot describe it, or it leaves the
+    /// monitor region's margin).
+    pub const REFUSED_CURVE: u32 = 2;
+    /// The cutter was in the new constraint's zone III at the swap.
+    pub const REFUSED_CUTTER: u32 = 3;
 }
 
 /// Points a drawn constraint may carry.
@@ -490,7 +507,8 @@ pub fn describe_layout() -> Vec<FieldInfo> {
         commands_rejected, safe_entries, overruns, period_s, lateness_s, compute_s));
     v.extend(describe!(TelemetryBlock: layout_version, count, block_seq, states));
     v.extend(describe!(HandpieceSample: layout_version, flags, seq, time_s, spindle_speed_rpm, spindle_current_a, frames_received));
-    v.extend(describe!(HostCycle: layout_version, zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm));
+    v.extend(describe!(HostCycle: layout_version, zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm, drawn_seq,
+        drawn_result, reserved));
     v.extend(describe!(DrawnConstraint: layout_version, count, seq, points_m));
     v.extend(describe!(HandInput: layout_version, on_handle, seq, anchor_m));
     v

@@ -5,4 +5,7 @@ and runs the interpreter every Ts1; the target (``knee_ctl._native``, Rust) play
 runs the inner law every Ts2. They share only the dual-ported memory (iceoryx2).
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import version
+
+#: The one source of the version is pyproject.toml's [project] version, as installed.
+__version__ = version("knee-ctl")

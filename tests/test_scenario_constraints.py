@@ -10,7 +10,7 @@ import pytest
 from knee_ctl.config import scenario
 from knee_ctl.constraint import ClosedVolume, Placed, SolidConstraint, Trajectory
 from knee_ctl.config.scenario import ScenarioError, build_constraint, build_interpreter, default_scenario_text
-from tests.test_interpreter import state_at
+from test_interpreter import state_at
 
 START = (0.13, 0.157)
 

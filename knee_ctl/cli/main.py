@@ -10,6 +10,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+import knee_ctl
 from knee_ctl.cli.run_folder import add_commands
 from knee_ctl.cli.tools import add_commands as add_tool_commands
 from knee_ctl.peripherals import CanOpenError
@@ -279,6 +280,7 @@ def cmd_bench(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="knee-ctl", description="Active-constraint controller for a hand-guided surgical robot (two processes over shared memory).")
+    ap.add_argument("--version", action="version", version=f"knee-ctl {knee_ctl.__version__}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("run", help="run the target and host processes in real time on the simulated rig", description="Launch the target (Rust inner loop + simulated rig) and the host (interpreter) as two processes joined by iceoryx2 shared memory; stop at the end or on Ctrl-C with the robot in the safe state.")
     _common(p, "runs/run")

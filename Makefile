@@ -1,5 +1,6 @@
 # knee-ctl: `make demo` runs the default scenario on the simulated rig in real time;
-# `make test` runs every test (cargo test + pytest). Both set everything up on first use.
+# `make test` runs every test (cargo test, the quick benchmarks, pytest); `make lint` the formatters,
+# linters and type checkers. All set everything up on first use.
 
 PYTHON ?= python3
 VENV := .venv
@@ -8,7 +9,7 @@ STAMP := $(VENV)/.deps-installed
 NATIVE := $(VENV)/.native-built
 RUST_SOURCES := $(shell find rust firmware_sim -name '*.rs' -o -name '*.toml' 2>/dev/null) Cargo.toml Cargo.lock
 
-.PHONY: demo sim test test-rust test-python test-all bench build clean
+.PHONY: demo sim test test-rust test-python test-all bench bench-quick lint build clean
 
 demo: $(NATIVE)
 	$(VENV)/bin/knee-ctl run --duration 10 --out runs/demo
@@ -16,7 +17,9 @@ demo: $(NATIVE)
 sim: $(NATIVE)
 	$(VENV)/bin/knee-ctl sim --duration 10 --out runs/sim
 
-test: test-rust test-python
+# The quick benchmarks run before pytest (so pytest's summary closes the run): a benchmark
+# that no longer runs fails the tests, rather than rotting until someone benchmarks.
+test: test-rust bench-quick test-python
 
 # Release profile, so the test build shares its compiled dependencies with the extension.
 test-rust:
@@ -33,6 +36,21 @@ build: $(NATIVE)
 bench: $(NATIVE)
 	$(VENV)/bin/knee-ctl bench all --out runs/bench
 
+# Every benchmark at a small size (under a minute), then a check that the report has each one.
+bench-quick: $(NATIVE)
+	rm -rf runs/bench-quick
+	$(VENV)/bin/knee-ctl bench all --quick --out runs/bench-quick
+	$(PY) -m bench.check runs/bench-quick
+
+# mypy reads its files and the strict core from pyproject.toml; stubtest needs the built extension.
+lint: $(NATIVE)
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
+	cargo fmt --check
+	cargo clippy --workspace -- -D warnings
+	$(PY) -m mypy.stubtest knee_ctl._native
+
 $(PY):
 	$(PYTHON) -m venv $(VENV)
 
@@ -40,7 +58,7 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "maturin>=1.9,<2.0" "numpy>=1.26" "matplotlib>=3.8" "rich>=13" \
 		"python-can[multicast]==4.6.1" "cantools>=45.1,<46" "mcap>=1.6" \
-		"pytest>=8" "pytest-timeout>=2.3" "hypothesis>=6.100" "selenium>=4.20" "scipy>=1.11" "dask[distributed]>=2026.11"
+		"pytest>=8" "pytest-timeout>=2.3" "hypothesis>=6.100" "selenium>=4.20" "ruff==0.17.5" "mypy==2.4.1" "scipy-stubs>=1.17.1,<2" "scipy>=1.11" "dask[distributed]>=2026.11"
 	touch $@
 
 $(NATIVE): $(STAMP) $(RUST_SOURCES) pyproject.toml

@@ -24,15 +24,17 @@ from bench.common import dist_us
 from knee_ctl import _native
 from knee_ctl.wire.messages import COL, COMMAND_FIELDS
 
-N = 3000
+#: Messages sent per transport (and the quick run's); the real run's length for the command age.
+N, N_QUICK = 3000, 1000
+RUN_S, RUN_QUICK_S = 3.0, 1.0
 INTERVAL_S = 0.0005
 _STAMP = COMMAND_FIELDS.index("state_tick")
 
 
-def _spawn_receiver(kind: str, name: str, out: Path) -> subprocess.Popen:
+def _spawn_receiver(kind: str, name: str, out: Path, n: int) -> subprocess.Popen[str]:
     root = Path(__file__).resolve().parent.parent
     env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    p = subprocess.Popen([sys.executable, "-m", "bench.dpm", kind, name, str(out)], stdout=subprocess.PIPE, text=True, env=env)
+    p = subprocess.Popen([sys.executable, "-m", "bench.dpm", kind, name, str(out), str(n)], stdout=subprocess.PIPE, text=True, env=env)
     line = p.stdout.readline()  # type: ignore[union-attr]
     if "ready" not in line:
         p.kill()
@@ -46,15 +48,15 @@ def _pace(i: int, t0: float) -> None:
         pass
 
 
-def _knee(tmp: Path) -> np.ndarray:
+def _knee(tmp: Path, n: int) -> np.ndarray:
     prefix = f"bench-dpm-{os.getpid()}"
     out = tmp / "knee.npy"
-    p = _spawn_receiver("knee", prefix, out)
+    p = _spawn_receiver("knee", prefix, out, n)
     port = _native.CommandPort(prefix, "bench-sender")
     v = np.zeros(len(COMMAND_FIELDS))
     time.sleep(0.05)
     t0 = time.perf_counter()
-    for i in range(N):
+    for i in range(n):
         _pace(i, t0)
         v[_STAMP] = time.monotonic_ns()
         port.publish(v)
@@ -64,14 +66,14 @@ def _knee(tmp: Path) -> np.ndarray:
     return np.load(out)
 
 
-def _uds(tmp: Path) -> np.ndarray:
+def _uds(tmp: Path, n: int) -> np.ndarray:
     path = str(tmp / "uds.sock")
     out = tmp / "uds.npy"
-    p = _spawn_receiver("uds", path, out)
+    p = _spawn_receiver("uds", path, out, n)
     s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     payload = bytearray(376)  # the size of a Command
     t0 = time.perf_counter()
-    for i in range(N):
+    for i in range(n):
         _pace(i, t0)
         struct.pack_into("<Q", payload, 0, time.monotonic_ns())
         s.sendto(payload, path)
@@ -80,15 +82,15 @@ def _uds(tmp: Path) -> np.ndarray:
     return np.load(out)
 
 
-def _seqlock(tmp: Path) -> np.ndarray:
+def _seqlock(tmp: Path, n: int) -> np.ndarray:
     shm = shared_memory.SharedMemory(create=True, size=8 + 376)
     out = tmp / "shm.npy"
     try:
-        p = _spawn_receiver("shm", shm.name, out)
+        p = _spawn_receiver("shm", shm.name, out, n)
         buf = shm.buf
         seq = 0
         t0 = time.perf_counter()
-        for i in range(N):
+        for i in range(n):
             _pace(i, t0)
             seq += 1
             struct.pack_into("<Q", buf, 0, 2 * seq - 1)  # odd: writing
@@ -101,15 +103,15 @@ def _seqlock(tmp: Path) -> np.ndarray:
         shm.unlink()
 
 
-def _command_age() -> dict[str, Any]:
-    """The age of the command in force at each tick of a real 3 s run: tick time minus the
-    time of the state the command was computed from."""
+def _command_age(run_s: float) -> dict[str, Any]:
+    """The age of the command in force at each tick of a real run: tick time minus the time
+    of the state the command was computed from."""
     from knee_ctl.processes.launcher import run as run_real
     from knee_ctl.config.scenario import load
 
     resolved = load()
     with tempfile.TemporaryDirectory() as d:
-        run_real(resolved, 3.0, Path(d))
+        run_real(resolved, run_s, Path(d))
         tel = np.load(Path(d) / "telemetry.npz")["data"]
     ok = tel[:, COL["cmd_seq"]] > 0
     age_us = (tel[ok, COL["tick"]] - tel[ok, COL["cmd_state_tick"]]) * resolved["rates"]["ts2_s"] * 1e6
@@ -124,31 +126,39 @@ def _pin(cpu: int) -> None:
         os.sched_setaffinity(0, {cpu % (os.cpu_count() or 1)})
 
 
-def run(out: Path) -> dict[str, Any]:
+def run(out: Path, quick: bool = False) -> dict[str, Any]:
+    n, run_s = (N_QUICK, RUN_QUICK_S) if quick else (N, RUN_S)
     # Sender and receivers on different CPUs, the same for all three.
     before = os.sched_getaffinity(0)
     _pin(0)
     try:
         with tempfile.TemporaryDirectory() as d:
             tmp = Path(d)
-            knee = _knee(tmp) / 1e3
-            uds = _uds(tmp) / 1e3
-            shm = _seqlock(tmp) / 1e3
+            knee = _knee(tmp, n) / 1e3
+            uds = _uds(tmp, n) / 1e3
+            shm = _seqlock(tmp, n) / 1e3
     finally:
         os.sched_setaffinity(0, before)
     res = {"knee": dist_us(knee), "uds": dist_us(uds), "shm_seqlock": dist_us(shm)}
     res["ratio_uds_p50"] = round(res["uds"]["p50"] / res["knee"]["p50"], 2)
     res["ratio_shm_p50"] = round(res["shm_seqlock"]["p50"] / res["knee"]["p50"], 2)
-    res["command_age"] = _command_age()
-    res["sent"] = N
+    res["command_age"] = _command_age(run_s)
+    res["sent"] = n
     return res
 
 
-def _receive(kind: str, name: str, out: str) -> None:
+def _receive_s(n: int) -> float:
+    """How long a receiver waits: the sender's n messages, and slack for its start. A receiver
+    descheduled while messages come in misses some (each transport keeps only the latest), so
+    waiting for n could wait for ever."""
+    return n * INTERVAL_S + 2.0
+
+
+def _receive(kind: str, name: str, out: str, n: int) -> None:
     _pin(1)
     lat: list[float] = []
     if kind == "knee":
-        arr = _native.bench_dpm_receive(name, N, 30.0)
+        arr = _native.bench_dpm_receive(name, n, _receive_s(n))
         np.save(out, arr)
         return
     if kind == "uds":
@@ -157,7 +167,7 @@ def _receive(kind: str, name: str, out: str) -> None:
         s.settimeout(10.0)
         print(json.dumps({"ready": True}), flush=True)
         try:
-            while len(lat) < N:
+            while len(lat) < n:
                 data = s.recv(1024)
                 lat.append(time.monotonic_ns() - struct.unpack_from("<Q", data, 0)[0])
         except TimeoutError:
@@ -172,8 +182,8 @@ def _receive(kind: str, name: str, out: str) -> None:
         buf = shm.buf
         print(json.dumps({"ready": True}), flush=True)
         last = 0
-        end = time.monotonic() + 30.0
-        while len(lat) < N and time.monotonic() < end:
+        end = time.monotonic() + _receive_s(n)
+        while time.monotonic() < end:
             s1 = struct.unpack_from("<Q", buf, 0)[0]
             if s1 == last or s1 & 1:
                 continue
@@ -182,10 +192,12 @@ def _receive(kind: str, name: str, out: str) -> None:
                 continue  # torn: the writer moved on while we read
             lat.append(time.monotonic_ns() - stamp)
             last = s1
+            if s1 == 2 * n:
+                break  # the writer's last message: those missed (overwritten unread) will not come
         del buf
         shm.close()
     np.save(out, np.array(lat, dtype=float))
 
 
 if __name__ == "__main__":
-    _receive(sys.argv[1], sys.argv[2], sys.argv[3])
+    _receive(sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]))

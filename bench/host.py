@@ -3,10 +3,10 @@ type, against the host period; and the look-up-table query alone."""
 
 from __future__ import annotations
 
-import copy
 import gc
 import math
 import time
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +17,9 @@ from knee_ctl import _native, strategies
 from knee_ctl.wire.messages import COL, STATE_COLUMNS, StateView
 from knee_ctl.config.scenario import build_interpreter
 
-N = 4000
+#: States timed per strategy and constraint; warm-up cycles before timing.
+N, N_QUICK = 4000, 1000
+WARM_UP, WARM_UP_QUICK = 200, 50
 
 
 def _states(interp, n: int, rng: np.random.Generator) -> list[StateView]:
@@ -59,26 +61,34 @@ def _polygon_resolved() -> dict[str, Any]:
     return scenario.load(resources.files("knee_ctl").joinpath("scenarios/plateau.toml"), {"hand": {"model": "none"}})
 
 
-def run(out: Path) -> dict[str, Any]:
+def _with_strategy(name: str) -> dict[str, Any]:
+    """The default scenario with its [strategy] table renamed, resolved by the scenario loader:
+    the strategy's own fields (and their defaults) come with it, as from a scenario file."""
+    from knee_ctl.config import scenario
+
+    table = tomllib.loads(scenario.default_scenario_text())["strategy"]
+    return scenario.load(None, {"strategy": dict(table, name=name)})
+
+
+def run(out: Path, quick: bool = False) -> dict[str, Any]:
+    n, warm_up = (N_QUICK, WARM_UP_QUICK) if quick else (N, WARM_UP)
     base = default_resolved()
     ts1_us = base["rates"]["ts1_s"] * 1e6
     rng = np.random.default_rng(7)
     res: dict[str, Any] = {"ts1_us": ts1_us, "strategies": {}, "constraints": {}}
     interp = build_interpreter(base)
-    states = _states(interp, N, rng)
+    states = _states(interp, n, rng)
     for name in strategies.NAMES:
-        r = copy.deepcopy(base)
-        r["strategy"]["name"] = name
-        it = build_interpreter(r)
-        for s in states[:200]:
+        it = build_interpreter(_with_strategy(name))
+        for s in states[:warm_up]:
             it.update(s, 0.0).to_vector()  # warm-up
         d = dist_us(_time(lambda s: it.update(s, 0.0).to_vector(), states))
         d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)
         res["strategies"][name] = d
     res["constraints"]["circle"] = res["strategies"][strategies.NAMES[0]]
     poly = build_interpreter(_polygon_resolved())
-    pstates = _states(poly, N, rng)
-    for s in pstates[:200]:
+    pstates = _states(poly, n, rng)
+    for s in pstates[:warm_up]:
         poly.update(s, 0.0)
     d = dist_us(_time(lambda s: poly.update(s, 0.0).to_vector(), pstates))
     d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)

@@ -44,12 +44,14 @@ def measure(resolved: dict[str, Any], rate_hz: float, seconds: float, blocks: in
     }
 
 
-def run(out: Path, seconds: float = 8.0) -> dict[str, Any]:
+def run(out: Path, quick: bool = False) -> dict[str, Any]:
+    # Seconds of loop per rate (target and floor blocks together), and per rate of the growth.
+    seconds, growth_s = (2.0, 0.5) if quick else (8.0, 2.0)
     resolved = default_resolved()
     results = [measure(resolved, rate, seconds) for rate in (1600.0, 10000.0)]
     growth = []
     for rate in (1000.0, 1600.0, 5000.0, 10000.0):
-        m = measure(resolved, rate, 2.0, blocks=2)
+        m = measure(resolved, rate, growth_s, blocks=2)
         growth.append({"rate_hz": rate, "compute": m["compute"], "plant": m["compute_parts"]["plant"], "core": m["compute_parts"]["core"]})
     for m in results:
         b = m.pop("_buckets")

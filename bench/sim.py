@@ -101,7 +101,9 @@ def _knee_wall(resolved: dict[str, Any], seconds: float) -> float:
     return time.perf_counter() - t0
 
 
-def run(out: Path, knee_s: float = 10.0, scipy_s: float = 1.0) -> dict[str, Any]:
+def run(out: Path, quick: bool = False) -> dict[str, Any]:
+    # Simulated seconds: the scipy reference is ~1000 times slower, so it simulates less.
+    knee_s, scipy_s = (2.0, 0.1) if quick else (10.0, 1.0)
     resolved = default_resolved()
     knee_wall = _knee_wall(resolved, knee_s)
     # The same scenario without the CAN handpiece (python-can and cantools in the host cycle),

@@ -263,7 +263,7 @@ def cmd_layout(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]  # the checkout: knee_ctl/cli/main.py -> .
     if not (root / "bench" / "run.py").exists():
         console.print("[red]knee-ctl bench:[/] the benchmarks live in the source tree's bench/ folder; run from a checkout (make build)")
         return 2
@@ -272,7 +272,7 @@ def cmd_bench(args) -> int:
 
     kinds = list(KINDS) if args.kind == "all" else [args.kind]
     with console.status("benchmarking") as status:
-        result = run(kinds, args.out, progress=lambda k: status.update(f"benchmark: {k}"))
+        result = run(kinds, args.out, progress=lambda k: status.update(f"benchmark: {k}"), quick=args.quick)
     print(json.dumps({k: v for k, v in result.items() if k in kinds or (args.kind in ("all", "jitter") and k == "compute_growth") or k == "machine"}, indent=1))
     console.print(f"[green]written:[/] {args.out / 'bench.json'}")
     return 0
@@ -295,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="benchmarks: loop jitter, DPM latency, host compute, lockstep speed", description="Measure knee-ctl against a baseline run in the same benchmark (a cyclictest-style loop, a UNIX socket and a seqlock, the host period, a scipy simulation); write DIR/bench.json and histogram plots.")
     p.add_argument("kind", choices=("jitter", "dpm", "host", "sim", "all"), help="which benchmark")
     p.add_argument("--out", type=Path, default=Path("runs/bench"), metavar="DIR", help="output folder (default: runs/bench)")
+    p.add_argument("--quick", action="store_true", help="each benchmark at a small size (all of them in under a minute): the same figures from fewer samples")
     p.set_defaults(func=cmd_bench)
     p = sub.add_parser("devices", help="run the emulated handpiece devices as their own process on a CAN bus", description="Run the emulated dead-man handle, spindle and e-stop of the scenario's [peripherals] on a CAN bus other processes reach; start `knee-ctl run --can SAME --devices external` beside it.")
     p.add_argument("--scenario", type=Path, default=None, help="scenario TOML file for the devices' scripts (default: the built-in one)")

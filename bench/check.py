@@ -1,0 +1,150 @@
+"""``python -m bench.check DIR``: DIR/bench.json holds every benchmark's section, each with its
+figures (distributions with samples in them, finite ratios against the same run's baseline)
+and its plots. `make test` runs it after ``knee-ctl bench all --quick``, so a benchmark that
+stops running, or stops reporting a figure, fails the tests. It checks what is reported, never
+how fast: timings belong in the report, not in a pass/fail.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from bench.run import KINDS
+from knee_ctl import strategies
+
+#: The figures of a distribution (bench.common.dist_us and the Rust timing's strip()).
+DIST = ("p50", "p99", "p999", "max", "count")
+#: Inner rates of the jitter benchmark and of its compute growth (bench/jitter.py).
+JITTER_RATES_HZ = (1600.0, 10000.0)
+GROWTH_RATES_HZ = (1000.0, 1600.0, 5000.0, 10000.0)
+
+
+class Missing(Exception):
+    """A section or figure is absent or empty; the message names it."""
+
+
+def _dist(d: Any, where: str) -> None:
+    if not isinstance(d, dict):
+        raise Missing(f"{where}: no distribution")
+    absent = [k for k in DIST if k not in d]
+    if absent:
+        raise Missing(f"{where}: no {', '.join(absent)}")
+    if d["count"] <= 0:
+        raise Missing(f"{where}: no samples (count {d['count']})")
+    for k in DIST[:-1]:
+        _finite(d[k], f"{where}.{k}")
+
+
+def _finite(v: Any, where: str) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise Missing(f"{where} = {v!r}: not a finite number")
+
+
+def _positive(v: Any, where: str) -> None:
+    _finite(v, where)
+    if v <= 0:
+        raise Missing(f"{where} = {v!r}: not positive")
+
+
+def _rates(rows: Any, rates: tuple[float, ...], where: str) -> list[dict[str, Any]]:
+    if not isinstance(rows, list) or [r.get("rate_hz") for r in rows] != list(rates):
+        got = [r.get("rate_hz") for r in rows] if isinstance(rows, list) else rows
+        raise Missing(f"{where}: rates {got}, expected {list(rates)} Hz")
+    return rows
+
+
+def _jitter(report: dict[str, Any], out: Path) -> str:
+    for m in _rates(report.get("jitter"), JITTER_RATES_HZ, "jitter"):
+        w = f"jitter[{m['rate_hz']:g} Hz]"
+        for part in ("target", "floor"):
+            _dist(m.get(part), f"{w}.{part}")
+            _dist(m["period"][part], f"{w}.period.{part}")
+        _positive(m.get("ratio_p99"), f"{w}.ratio_p99")
+        _dist(m.get("compute"), f"{w}.compute")
+        for part in ("plant", "core"):
+            _dist(m["compute_parts"][part], f"{w}.compute_parts.{part}")
+        for png in (f"jitter_{int(m['rate_hz'])}hz.png", f"compute_{int(m['rate_hz'])}hz.png"):
+            if not (out / png).is_file():
+                raise Missing(f"{w}: no plot {out / png}")
+    for g in _rates(report.get("compute_growth"), GROWTH_RATES_HZ, "compute_growth"):
+        for part in ("compute", "plant", "core"):
+            _dist(g.get(part), f"compute_growth[{g['rate_hz']:g} Hz].{part}")
+    return f"jitter ({len(JITTER_RATES_HZ)} rates, each against the floor loop), compute_growth ({len(GROWTH_RATES_HZ)} rates)"
+
+
+def _dpm(report: dict[str, Any], out: Path) -> str:
+    d = report.get("dpm")
+    if not isinstance(d, dict):
+        raise Missing("dpm: no section")
+    for part in ("knee", "uds", "shm_seqlock", "command_age"):
+        _dist(d.get(part), f"dpm.{part}")
+    for ratio in ("ratio_uds_p50", "ratio_shm_p50"):
+        _positive(d.get(ratio), f"dpm.{ratio}")
+    _positive(d["command_age"].get("bound_us"), "dpm.command_age.bound_us")
+    _positive(d.get("sent"), "dpm.sent")
+    return "dpm (knee against a UNIX socket and a seqlock, command age)"
+
+
+def _host(report: dict[str, Any], out: Path) -> str:
+    h = report.get("host")
+    if not isinstance(h, dict):
+        raise Missing("host: no section")
+    _positive(h.get("ts1_us"), "host.ts1_us")
+    for group, names in (("strategies", strategies.NAMES), ("constraints", ("circle", "points"))):
+        for name in names:
+            d = h.get(group, {}).get(name)
+            _dist(d, f"host.{group}.{name}")
+            _positive(d.get("p99_fraction_of_ts1"), f"host.{group}.{name}.p99_fraction_of_ts1")
+    _dist(h.get("lut_query"), "host.lut_query")
+    return f"host ({len(strategies.NAMES)} strategies, 2 constraints, the look-up table; against Ts1)"
+
+
+def _sim(report: dict[str, Any], out: Path) -> str:
+    s = report.get("sim")
+    if not isinstance(s, dict):
+        raise Missing("sim: no section")
+    for k in ("rtf", "rtf_without_can", "scipy_rtf", "speedup_vs_scipy", "speedup_vs_scipy_without_can"):
+        _positive(s.get(k), f"sim.{k}")
+    return "sim (lockstep against scipy solve_ivp)"
+
+
+#: One check per benchmark kind: a benchmark added to bench.run.KINDS needs one here.
+CHECKS: dict[str, Callable[[dict[str, Any], Path], str]] = {"jitter": _jitter, "dpm": _dpm, "host": _host, "sim": _sim}
+
+
+def check(out: Path) -> list[str]:
+    """What each section holds, one line per benchmark; raises Missing naming the first gap."""
+    if set(CHECKS) != set(KINDS):
+        raise Missing(f"bench.check has checks for {sorted(CHECKS)} but bench.run has {sorted(KINDS)}; add the missing check")
+    path = out / "bench.json"
+    if not path.is_file():
+        raise Missing(f"{path}: no report; run `knee-ctl bench all --quick --out {out}` first")
+    report = json.loads(path.read_text())
+    if not isinstance(report.get("machine"), dict):
+        raise Missing(f"{path}: no machine section")
+    return [CHECKS[kind](report, out) for kind in KINDS]
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 1:
+        print("usage: python -m bench.check DIR (the --out folder of `knee-ctl bench all`)", file=sys.stderr)
+        return 2
+    out = Path(argv[0])
+    try:
+        lines = check(out)
+    except Missing as e:
+        print(f"bench check failed: {e}", file=sys.stderr)
+        return 1
+    print(f"bench report {out / 'bench.json'}: every benchmark's section is there")
+    for line in lines:
+        print(f"  {line}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -18,7 +18,7 @@ def dist_us(samples_us) -> dict[str, float]:
     if len(x) == 0:
         return {"p50": float("nan"), "p99": float("nan"), "p999": float("nan"), "max": float("nan"), "count": 0}
     p = np.percentile(x, [50, 99, 99.9])
-    return {"p50": round(float(p[0]), 3), "p99": round(float(p[1]), 3), "p999": round(float(p[2]), 3), "max": round(float(x.max()), 3), "count": int(len(x))}
+    return {"p50": round(float(p[0]), 3), "p99": round(float(p[1]), 3), "p999": round(float(p[2]), 3), "max": round(float(x.max()), 3), "count": len(x)}
 
 
 def strip(d: dict[str, Any]) -> dict[str, Any]:
@@ -30,7 +30,7 @@ def at_rate(resolved: dict[str, Any], rate_hz: float, ts1_s: float = 0.005) -> d
     """The resolved scenario with its inner rate changed (Ts1 kept as close as a multiple allows)."""
     r = copy.deepcopy(resolved)
     ts2 = 1.0 / rate_hz
-    k = max(2, int(round(ts1_s / ts2)))
+    k = max(2, round(ts1_s / ts2))
     r["rates"].update(ts2_s=ts2, ticks_per_host=k, ts1_s=k * ts2)
     r["target"].update(ts2_s=ts2, ticks_per_host=k)
     r["target"]["velocity_filter_hz"] = min(r["target"]["velocity_filter_hz"], 0.4 * rate_hz)

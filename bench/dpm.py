@@ -88,11 +88,9 @@ def _seqlock(tmp: Path, n: int) -> np.ndarray:
     try:
         p = _spawn_receiver("shm", shm.name, out, n)
         buf = shm.buf
-        seq = 0
         t0 = time.perf_counter()
-        for i in range(n):
-            _pace(i, t0)
-            seq += 1
+        for seq in range(1, n + 1):
+            _pace(seq - 1, t0)
             struct.pack_into("<Q", buf, 0, 2 * seq - 1)  # odd: writing
             struct.pack_into("<Q", buf, 8, time.monotonic_ns())
             struct.pack_into("<Q", buf, 0, 2 * seq)  # even: done
@@ -106,8 +104,8 @@ def _seqlock(tmp: Path, n: int) -> np.ndarray:
 def _command_age(run_s: float) -> dict[str, Any]:
     """The age of the command in force at each tick of a real run: tick time minus the time
     of the state the command was computed from."""
-    from knee_ctl.processes.launcher import run as run_real
     from knee_ctl.config.scenario import load
+    from knee_ctl.processes.launcher import run as run_real
 
     resolved = load()
     with tempfile.TemporaryDirectory() as d:

@@ -14,8 +14,8 @@ import numpy as np
 
 from bench.common import default_resolved, dist_us
 from knee_ctl import _native, strategies
-from knee_ctl.wire.messages import COL, STATE_COLUMNS, StateView
 from knee_ctl.config.scenario import build_interpreter
+from knee_ctl.wire.messages import COL, STATE_COLUMNS, StateView
 
 #: States timed per strategy and constraint; warm-up cycles before timing.
 N, N_QUICK = 4000, 1000
@@ -82,7 +82,7 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
         it = build_interpreter(_with_strategy(name))
         for s in states[:warm_up]:
             it.update(s, 0.0).to_vector()  # warm-up
-        d = dist_us(_time(lambda s: it.update(s, 0.0).to_vector(), states))
+        d = dist_us(_time(lambda s, it=it: it.update(s, 0.0).to_vector(), states))
         d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)
         res["strategies"][name] = d
     res["constraints"]["circle"] = res["strategies"][strategies.NAMES[0]]

@@ -63,7 +63,7 @@ def scipy_reference(resolved: dict[str, Any], duration_s: float) -> float:
     y = np.array([rig["arm"]["q0_rad"][0], rig["arm"]["q0_rad"][1], 0.0, 0.0])
     t = 0.0
     wall0 = time.perf_counter()
-    for _ in range(int(round(duration_s / ts1))):
+    for _ in range(round(duration_s / ts1)):
         q, dq = y[:2], y[2:]
         x = fk(q)
         d = x - np.array([cx, cy])

@@ -14,10 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from knee_ctl import _native
-
 from knee_ctl.config import scenario
-from knee_ctl.wire.messages import COL, StateView
 from knee_ctl.processes.launcher import new_prefix
+from knee_ctl.wire.messages import COL, StateView
 
 
 class Run:

@@ -8,13 +8,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from knee_ctl.constraint import ClosedVolume, GeometryError, PolarTable
 from knee_ctl.config.scenario import _circle_points
+from knee_ctl.constraint import ClosedVolume, GeometryError, PolarTable
 
 R, D = 0.020, 0.010
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def circle_volume(centre=(0.0, 0.0)):
     pts = _circle_points(R) + np.array(centre)
     return ClosedVolume.prism(pts, centre, D, (-0.05, 0.05))
@@ -30,7 +30,7 @@ def test_the_table_of_a_circle_gives_its_radii():
 
 @given(st.floats(0, 2 * math.pi))
 def test_interpolation_between_rows_stays_on_the_circle(theta):
-    ri, ro, beta = circle_volume().slices[0][1].lookup(theta)
+    ri, ro, _beta = circle_volume().slices[0][1].lookup(theta)
     assert ro == pytest.approx(R, abs=1e-6)
     assert ri == pytest.approx(R - D, abs=1e-6)
 
@@ -111,7 +111,7 @@ def test_bad_geometry_is_refused_with_the_reason():
         PolarTable.from_points([[0, 0], [1, float("nan")], [1, 1], [0, 1]], (0.5, 0.5), 0.1)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def both_ways():
     pts = _circle_points(R)
     return PolarTable.from_points(pts, (0, 0), D), PolarTable.from_points(pts[::-1], (0, 0), D)

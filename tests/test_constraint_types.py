@@ -11,11 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path
 
+from knee_ctl.config.scenario import _circle_points
 from knee_ctl.constraint import ClosedVolume, GeometryError, Placed, PointConstraint, PolarTable, SolidConstraint, Trajectory, shapes
 from knee_ctl.constraint.base import rotation_matrix
 from knee_ctl.constraint.polar_table import distance_to_polyline
 from knee_ctl.constraint.spec import dome_parts, solid_shape
-from knee_ctl.config.scenario import _circle_points
 
 MM = 1e-3
 
@@ -143,7 +143,7 @@ def test_the_dome_of_figs_7_29_and_7_30():
     assert close(q.normal, (0, 0, -1), 1e-9)
     assert d.query(*mm(16, 0, 10)).zone == 1
     # In the slice 4 mm over the floor: the wall at 20 mm, the dome at √(144 − 16) mm.
-    lines = dict()
+    lines = {}
     for label, line in d.outline(4 * MM):
         lines.setdefault(label, []).append(np.hypot(line[:, 0], line[:, 1]) / MM)
     radii = sorted(float(np.mean(r)) for r in lines["zone II/III"])
@@ -192,7 +192,7 @@ def test_the_one_point_path_agrees_with_the_vector_one(name, x, y, z):
         assert ahead - one[0] == pytest.approx(1e-7, abs=2e-8)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def dome_solid():
     return SolidConstraint(solid_shape("difference", dome_parts(20 * MM, (0.0, 20 * MM), 12 * MM)), 2 * MM)
 
@@ -203,7 +203,7 @@ KIDNEY_MM = np.array([[-20, -6], [0, -8], [20, -6], [24, 8], [20, 22], [10, 26],
                       [0, 10], [-5, 12], [-2, 24], [-10, 26], [-20, 22], [-24, 8]], dtype=float)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def kidney():
     return ClosedVolume.prism(KIDNEY_MM * MM, (0.0, 0.0), 3 * MM, (-0.05, 0.05))
 
@@ -382,7 +382,7 @@ def test_penetration_and_outline_follow_the_slices():
 
 def test_a_curve_that_crosses_itself_is_refused():
     figure_eight = np.array([[-20, -10], [0, 0], [20, 10], [20, -10], [0, 0], [-20, 10], [-25, 0]], dtype=float) * MM
-    with pytest.raises(GeometryError, match="crosses itself near .* mm; reorder the points"):
+    with pytest.raises(GeometryError, match=r"crosses itself near .* mm; reorder the points"):
         PolarTable.from_points(figure_eight, (-0.015, 0.0), 0.002)
 
 
@@ -445,7 +445,7 @@ def test_every_type_meets_the_protocol(name):
     assert set(zones.tolist()) <= {1, 2, 3}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def curved_groove():
     return Trajectory([mm(0, 0, 0), mm(10, 10, 0), mm(20, 0, 0), mm(30, 5, 2)], 4 * MM, 1 * MM)
 
@@ -456,7 +456,7 @@ def test_the_trajectory_aims_at_the_nearest_path_point(x, y, z):
     """Against brute force: the path resampled finely, the nearest sample."""
     t = curved_groove()
     p = np.array(mm(x, y, z))
-    fine = np.vstack([a + np.linspace(0, 1, 40)[:, None] * (b - a) for a, b in zip(t.path[:-1], t.path[1:])])
+    fine = np.vstack([a + np.linspace(0, 1, 40)[:, None] * (b - a) for a, b in zip(t.path[:-1], t.path[1:], strict=True)])
     k = int(np.argmin(np.linalg.norm(fine - p, axis=1)))
     q = t.query(*p)
     assert np.linalg.norm(p - np.array(q.desired_point)) <= np.linalg.norm(p - fine[k]) + 1e-12

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 import tomllib
@@ -63,7 +64,5 @@ def test_random_scenarios_never_crash_the_loader(section, data):
         doc[section][key] = data.draw(_values)
     else:
         doc[section] = data.draw(_values)
-    try:
+    with contextlib.suppress(ScenarioError):
         scenario.resolve(doc, __import__("pathlib").Path.cwd())
-    except ScenarioError:
-        pass

@@ -1,5 +1,8 @@
 """The host's dynamics model (knee_ctl.control.dynamics) against an independent Lagrangian and 6.16."""
 
+import itertools
+import re
+
 import numpy as np
 import pytest
 
@@ -31,7 +34,7 @@ def test_mass_matrix_is_the_hessian_of_the_kinetic_energy(model):
         for i in range(3):
             for j in range(3):
                 ei, ej = np.eye(3)[i] * h, np.eye(3)[j] * h
-                t = lambda d: model.kinetic_energy(q, d)  # noqa: E731
+                t = lambda d, q=q: model.kinetic_energy(q, d)  # noqa: E731
                 hess[i, j] = (t(ei + ej) - t(ei - ej) - t(-ei + ej) + t(-ei - ej)) / (4 * h * h)
         assert np.allclose(hess, model.mass_matrix(q), rtol=1e-6, atol=1e-9)
 
@@ -41,17 +44,17 @@ def test_coriolis_is_the_lagrangian_remainder(model):
     rng = np.random.default_rng(4)
     for _ in range(10):
         q, dq = rng.uniform(-2, 2, 3), rng.uniform(-3, 3, 3)
-        dtdq = lambda qq: _grad(lambda d: model.kinetic_energy(qq, d), dq, h=1e-2)  # noqa: E731  (T is quadratic in q̇: exact)
+        dtdq = lambda qq, dq=dq: _grad(lambda d: model.kinetic_energy(qq, d), dq, h=1e-2)  # noqa: E731  (T is quadratic in q̇: exact)
         h = 1e-5
         mixed = np.column_stack([(dtdq(q + np.eye(3)[k] * h) - dtdq(q - np.eye(3)[k] * h)) / (2 * h) for k in range(3)])
-        lagrange = mixed @ dq - _grad(lambda qq: model.kinetic_energy(qq, dq), q)
+        lagrange = mixed @ dq - _grad(lambda qq, dq=dq: model.kinetic_energy(qq, dq), q)
         assert np.allclose(lagrange, model.coriolis(q, dq), atol=1e-6)
 
 
 def test_the_numbers_of_6_16_and_7_3_2(model):
     m = model.mass_matrix([0.0, np.pi / 2, 0.0])
     assert m[0, 0] == pytest.approx(0.032, abs=5e-4) and m[0, 1] == pytest.approx(0.0132, abs=5e-4)
-    alpha, beta, delta = model.constants
+    _alpha, beta, _delta = model.constants
     assert 2 * beta == pytest.approx(0.0223, abs=1e-4) and beta == pytest.approx(0.0111, abs=1e-4)
     # 7.3.2: at θ2 = 90°, θ̇ = (1, 1) rad/s the velocity terms are 0.033 and 0.011 N·m.
     h = model.coriolis([0.0, np.pi / 2, 0.0], [1.0, 1.0, 0.0])
@@ -72,8 +75,9 @@ def test_damping_decoupled_builds_with_the_feedforward():
 
 
 def test_decoupling_off_for_damping_decoupled_is_refused():
-    with pytest.raises(scenario.ScenarioError, match="strategy.decoupling"):
-        scenario.load(None, {"strategy": {"name": "damping-decoupled", "decoupling": False, "kp_free": [0, 0, 0], "kd_free": [2.7, 2.7, 300], "kp_boundary": [1350, 1350, 40000], "kd_boundary": [13.5, 10.8, 500]}})
+    with pytest.raises(scenario.ScenarioError, match=re.escape("strategy.decoupling")):
+        gains = {"kp_free": [0, 0, 0], "kd_free": [2.7, 2.7, 300], "kp_boundary": [1350, 1350, 40000], "kd_boundary": [13.5, 10.8, 500]}
+        scenario.load(None, {"strategy": {"name": "damping-decoupled", "decoupling": False, **gains}})
 
 
 def test_host_model_predicts_the_simulated_plants_accelerations():
@@ -106,7 +110,7 @@ def test_host_model_predicts_the_simulated_plants_accelerations():
         rows.append((tr["time_s"], np.array(tr["q"]), np.array(tr["dq"])))
     tel = sim.drain()
     checked = 0
-    for (t0, q0, d0), (t1, q1, d1) in zip(rows, rows[1:]):
+    for (t0, q0, d0), (t1, q1, d1) in itertools.pairwise(rows):
         span = tel[(tel[:, COL["time_s"]] >= t0 - 1e-9) & (tel[:, COL["time_s"]] <= t1 + 1e-9)]
         efforts = span[:, COL["effort0"] : COL["effort0"] + 3]
         if len(span) < 10 or np.any(d0[:2] * d1[:2] <= 0) or not np.all(efforts == efforts[0]) or np.any(span[:, COL["flags"]] != span[0, COL["flags"]]):

@@ -8,7 +8,6 @@ bounds: these VMs stall for up to ~100 ms, and timings belong in bench/.
 from __future__ import annotations
 
 import copy
-import json
 import os
 import signal
 import subprocess
@@ -17,16 +16,15 @@ import time
 
 import numpy as np
 import pytest
+
 from faults import Run, cutter_mm
-
 from knee_ctl import _native
-
 from knee_ctl.config import scenario
-from knee_ctl.wire.messages import COL, COMMAND_FIELDS, STATE
-from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.peripherals import frames as can_frames
 from knee_ctl.peripherals import read_can_log
+from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.run_folder.write import load_telemetry
+from knee_ctl.wire.messages import COL, COMMAND_FIELDS, STATE
 
 pytestmark = pytest.mark.realtime
 
@@ -146,7 +144,7 @@ def test_deadman_release_at_2s_goes_safe_cuts_the_cutter_and_is_logged(tmp_path)
     entries = [e for e in summary["safe_state_entries"] if e["cause"] == "deadman"]
     assert len(entries) == 1, summary["safe_state_entries"]
     latency_ms = (entries[0]["time_s"] - 2.0) * 1e3
-    columns, tel = load_telemetry(tmp_path / "run")
+    _columns, tel = load_telemetry(tmp_path / "run")
     after = tel[tel[:, COL["time_s"]] >= entries[0]["time_s"]]
     flags = after[:, COL["flags"]].astype(np.int64)
     assert np.all(flags & STATE["SAFE"]) and not np.any(flags & STATE["CUTTER_ON"])

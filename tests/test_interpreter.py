@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from knee_ctl import _native
-from knee_ctl.wire.messages import CMD, COL, COMMAND_FIELDS, STATE_COLUMNS, StateView
 from knee_ctl.config.scenario import build_interpreter
+from knee_ctl.wire.messages import CMD, COL, COMMAND_FIELDS, STATE_COLUMNS, StateView
 
 
 def state_at(interp, x, y, z=0.0, dq=(0.0, 0.0, 0.0), safe_cause=None, tick=100):

@@ -47,7 +47,7 @@ class _Run:
             [sys.executable, "-m", "knee_ctl.cli.main", "run", "--live", "--port", "0", "--out", str(out)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )
-        self.lines: "queue.Queue[str]" = queue.Queue()
+        self.lines: queue.Queue[str] = queue.Queue()
         self.err: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
 
@@ -179,9 +179,9 @@ def test_drag_the_cutter_and_draw_a_constraint_in_a_browser(tmp_path):
     finally:
         drv.quit()
         if run.proc.poll() is None:
-            code, stdout = run.interrupt()
+            code, _ = run.interrupt()
         else:
-            code, stdout = run.proc.returncode, run.proc.stdout.read()
+            code, _ = run.proc.returncode, run.proc.stdout.read()
         run.kill()
     assert code == 0, "".join(run.err)[-3000:]
     # The run's own record: the robot moved toward the mouse, stayed out of zone III beyond
@@ -203,9 +203,9 @@ def test_drag_the_cutter_and_draw_a_constraint_in_a_browser(tmp_path):
 def test_a_drawn_constraint_is_checked_before_the_host_may_use_it(default_resolved):
     from functools import partial
 
+    from knee_ctl.config.scenario import build_arm, build_constraint
     from knee_ctl.live import drawn
     from knee_ctl.live.drawn import DrawError, parse_points
-    from knee_ctl.config.scenario import build_arm, build_constraint
 
     current, arm = build_constraint(default_resolved), build_arm(default_resolved)
     region = default_resolved["target"]["monitor"]["region"]
@@ -221,7 +221,7 @@ def test_a_drawn_constraint_is_checked_before_the_host_may_use_it(default_resolv
     with pytest.raises(DrawError, match="at least 4"):
         parse_points(hexagon[:3])
     with pytest.raises(DrawError, match="finite"):
-        parse_points([[math.nan, 0.0]] + hexagon)
+        parse_points([[math.nan, 0.0], *hexagon])
     bowtie = [[cx - 0.01, cy - 0.01], [cx + 0.01, cy + 0.01], [cx + 0.01, cy - 0.01], [cx - 0.01, cy + 0.01]]
     with pytest.raises(DrawError):
         build_drawn(parse_points(bowtie), current, region, arm, (cx, cy, 0.0))

@@ -3,6 +3,7 @@ and the server (its race and its failures), the cut region, the drawn boundary's
 position monitor, the per-constraint figures of the summary and the host's refusal of an empty
 token."""
 
+import itertools
 import json
 import math
 
@@ -10,13 +11,13 @@ import numpy as np
 import pytest
 
 from knee_ctl import _native
-from knee_ctl.wire.messages import COL, STATE, STATE_COLUMNS, StateView
+from knee_ctl.config.scenario import build_arm, build_constraint, build_interpreter, native_args, with_spring_hand
 from knee_ctl.live import server as server_mod
 from knee_ctl.live.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.live.feed import LiveFeed, SwapRequest
-from knee_ctl.run_folder.write import HOST_COLUMNS, summarize
 from knee_ctl.live.server import CUT_BLOCK, CUT_MAX_POINTS, CUT_STEP_M, LiveServer, _CutRegion
-from knee_ctl.config.scenario import build_arm, build_constraint, build_interpreter, native_args, with_spring_hand
+from knee_ctl.run_folder.write import HOST_COLUMNS, summarize
+from knee_ctl.wire.messages import COL, STATE, STATE_COLUMNS, StateView
 
 
 def _hexagon(cx, cy, r):
@@ -41,7 +42,7 @@ class _BrokenVolume:
 
 
 def test_a_swap_whose_check_raises_is_refused_and_answered(parts):
-    r, interp, row, state = parts
+    _r, interp, _row, state = parts
     feed = LiveFeed(interp.constraint)
     before = interp.constraint
     req = SwapRequest(_BrokenVolume(), [[0.0, 0.0]] * 4)
@@ -136,7 +137,7 @@ def test_the_cut_region_keeps_a_point_every_step_of_travel_at_any_speed():
     cut.add_samples(arc, [True] * len(arc))
     q = np.array(cut.points[n:])
     assert q[0] == pytest.approx(arc[0], abs=1e-6)
-    chords = sum(math.dist(a, b) for a, b in zip(arc, arc[1:]))
+    chords = sum(math.dist(a, b) for a, b in itertools.pairwise(arc))
     assert abs(len(q) - (chords / CUT_STEP_M + 1)) <= 1
     assert np.all(np.linalg.norm(np.diff(q, axis=0), axis=1) <= CUT_STEP_M + 2e-6)
 

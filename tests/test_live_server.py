@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from knee_ctl import _native
-from knee_ctl.wire.messages import StateView
+from knee_ctl.config.scenario import build_interpreter, native_args, with_spring_hand
+from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.live.feed import LiveFeed
 from knee_ctl.live.server import LiveServer
-from knee_ctl.control.host_cycle import run_cycle
-from knee_ctl.config.scenario import build_interpreter, native_args, with_spring_hand
+from knee_ctl.wire.messages import StateView
 
 TOKEN = "test-token"
 
@@ -71,7 +71,7 @@ def _first_frame(server):
 
 
 def test_the_page_and_its_frames_are_served(live):
-    server, feed, interp, r = live
+    server, _feed, _interp, _r = live
     code, page = _request(server, "GET", "/")
     assert code == 200 and b"live.js" in page
     f = _first_frame(server)
@@ -83,7 +83,7 @@ def test_the_page_and_its_frames_are_served(live):
 
 
 def test_actions_need_the_token_and_the_local_host(live):
-    server, feed, interp, r = live
+    server, _feed, _interp, _r = live
     hand = {"x_m": 0.14, "y_m": 0.157, "on_handle": True}
     assert _request(server, "POST", "/api/hand", hand, token=None)[0] == 403
     assert _request(server, "POST", "/api/hand", hand, token="nope")[0] == 403
@@ -116,11 +116,11 @@ def test_a_drawn_constraint_is_swapped_in_between_cycles_or_refused(live):
 
 def test_a_reply_before_the_body_is_read_closes_the_connection(live):
     """HTTP/1.1 keep-alive: a refused POST's unread body must not be taken for a next request."""
-    server, feed, interp, r = live
+    server, _feed, _interp, _r = live
     host = f"127.0.0.1:{server.port}"
     smuggled = f"GET /api/config HTTP/1.1\r\nHost: {host}\r\n\r\n".encode()
     for headers in (
-        f"X-Knee-Token: wrong\r\nContent-Type: application/json\r\n",  # 403
+        "X-Knee-Token: wrong\r\nContent-Type: application/json\r\n",  # 403
         f"X-Knee-Token: {TOKEN}\r\nContent-Type: text/plain\r\n",  # 415
     ):
         request = (f"POST /api/hand HTTP/1.1\r\nHost: {host}\r\n{headers}Content-Length: {len(smuggled)}\r\n\r\n").encode() + smuggled
@@ -130,13 +130,13 @@ def test_a_reply_before_the_body_is_read_closes_the_connection(live):
             try:
                 while chunk := s.recv(65536):
                     got += chunk
-            except socket.timeout:
+            except TimeoutError:
                 pytest.fail(f"the server kept the connection open after {got[:40]!r}")
         assert got.startswith(b"HTTP/1.1 4") and got.count(b"HTTP/1.1 ") == 1, got
 
 
 def test_the_cut_region_is_served_whole_or_from_a_point(live):
-    server, feed, interp, r = live
+    server, _feed, _interp, _r = live
     end = time.monotonic() + 5
     while len(server.frames.cut) == 0 and time.monotonic() < end:  # the spindle runs from the start
         time.sleep(0.02)

@@ -3,7 +3,6 @@
 import json
 
 import numpy as np
-import pytest
 
 from knee_ctl.processes.lockstep import run_sim, simulate
 
@@ -33,7 +32,7 @@ def test_default_scenario_stays_inside(default_resolved, tmp_path):
 
 
 def test_the_hand_reaches_the_boundary_and_the_controller_pushes_back(default_resolved):
-    tel, host, interp = simulate(default_resolved, 3.0)
+    tel, _host, interp = simulate(default_resolved, 3.0)
     from knee_ctl.wire.messages import COL
 
     xyz = interp.arm.forward_many(tel[:, COL["q0"] : COL["q0"] + 3])

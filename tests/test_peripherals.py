@@ -7,6 +7,7 @@ injected (t = k/200 s, the host's 5 ms cycle), so every result is exact and repe
 
 from __future__ import annotations
 
+import itertools
 import socket
 import time
 import uuid
@@ -25,13 +26,13 @@ from knee_ctl.peripherals import (
     EmulatedEStop,
     EmulatedHandle,
     EmulatedSpindle,
-    PeripheralState,
     Peripherals,
+    PeripheralState,
+    frames,
     open_bus,
     parse_can_spec,
     read_can_log,
 )
-from knee_ctl.peripherals import frames
 from knee_ctl.peripherals.devices import EmulatedDevice
 
 HOST_HZ = 200  # Ts1 = 5 ms
@@ -111,7 +112,7 @@ def test_dbc_round_trips_every_frame(name):
     decoded = frames.decode(msg)
     assert decoded is not None and decoded.name == name
     assert decoded.signals == pytest.approx(SAMPLES[name])
-    zeros = frames.decode(frames.encode(name, {k: 0 for k in SAMPLES[name]}))
+    zeros = frames.decode(frames.encode(name, dict.fromkeys(SAMPLES[name], 0)))
     assert zeros is not None and all(v == 0 for v in zeros.signals.values())
 
 
@@ -331,7 +332,7 @@ def test_the_can_log_holds_every_frame_both_ways_in_bus_order_and_reads_back(mak
         assert (read.arbitration_id, bytes(read.data)) == (on_bus.arbitration_id, bytes(on_bus.data))
         assert read.is_rx == (read.arbitration_id not in host_ids)
     assert sum(not m.is_rx for m in back) == host_frames
-    assert all(b.timestamp >= a.timestamp for a, b in zip(back, back[1:]))
+    assert all(b.timestamp >= a.timestamp for a, b in itertools.pairwise(back))
     assert back[-1].timestamp - back[0].timestamp == pytest.approx(seen[-1].timestamp - seen[0].timestamp, abs=1e-5)
     names = set()
     for m in back:

@@ -7,7 +7,6 @@ import json
 import pytest
 
 from knee_ctl.thesis import check_chapter6 as chapter6
-
 from knee_ctl.thesis import check_chapter7 as chapter7
 
 #: Entries whose thesis claim ours does not reproduce, and why (the report says the same).

@@ -72,7 +72,7 @@ def test_a_bad_rig_file_is_named(tmp_path):
     from knee_ctl import _native
 
     rig.write_text(_native.default_rig_toml().replace("l2_m = 0.157", "l2_m = -0.157"))
-    with pytest.raises(ScenarioError, match="arm.l2_m"):
+    with pytest.raises(ScenarioError, match=re.escape("arm.l2_m")):
         scenario.load(write(tmp_path, edit('file = "thesis"', f'file = "{rig}"')))
 
 
@@ -116,13 +116,17 @@ def test_equal_rates_are_for_the_lockstep_study_only(tmp_path):
     """Fig. 6.11's Ts2 = Ts1 needs `rates.allow_equal_rates`; the real-time launcher refuses it."""
     from knee_ctl.processes.launcher import run
 
-    equal = edit("ts2_us = 625.0", "ts2_us = 5000.0\nallow_equal_rates = true").replace("velocity_filter_hz = 150.0", "velocity_filter_hz = 80.0").replace("velocity_window_us = 625.0", "velocity_window_us = 5000.0")
+    equal = (
+        edit("ts2_us = 625.0", "ts2_us = 5000.0\nallow_equal_rates = true")
+        .replace("velocity_filter_hz = 150.0", "velocity_filter_hz = 80.0")
+        .replace("velocity_window_us = 625.0", "velocity_window_us = 5000.0")
+    )
     resolved = scenario.load(write(tmp_path, equal))
     assert resolved["rates"]["ticks_per_host"] == 1 and resolved["rates"]["lockstep_only"]
-    with pytest.raises(ScenarioError, match="lockstep study of Fig. 6.11"):
+    with pytest.raises(ScenarioError, match=re.escape("lockstep study of Fig. 6.11")):
         run(resolved, 1.0, tmp_path / "run")
     assert not (tmp_path / "run").exists(), "refused before anything started"
-    with pytest.raises(ScenarioError, match="rates.allow_equal_rates: only for Ts2 = Ts1"):
+    with pytest.raises(ScenarioError, match=re.escape("rates.allow_equal_rates: only for Ts2 = Ts1")):
         scenario.load(write(tmp_path, edit("ts2_us = 625.0", "ts2_us = 625.0\nallow_equal_rates = true")))
 
 
@@ -131,7 +135,7 @@ def test_a_force_filter_whose_saturation_is_below_its_dead_zone_is_refused(tmp_p
     """Fig. 7.20: saturation below the dead zone would turn the hand's push into a command
     against it."""
     text = edit('name = "implicit-joint"', f'name = "{name}"\nforce_dead_zone = 2.0\nforce_saturation = 0.1')
-    with pytest.raises(ScenarioError, match="strategy.force_saturation: must be above strategy.force_dead_zone"):
+    with pytest.raises(ScenarioError, match=re.escape("strategy.force_saturation: must be above strategy.force_dead_zone")):
         scenario.load(write(tmp_path, text))
 
 

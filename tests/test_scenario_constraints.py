@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from knee_ctl.config import scenario
-from knee_ctl.constraint import ClosedVolume, Placed, SolidConstraint, Trajectory
 from knee_ctl.config.scenario import ScenarioError, build_constraint, build_interpreter, default_scenario_text
+from knee_ctl.constraint import ClosedVolume, Placed, SolidConstraint, Trajectory
 from test_interpreter import state_at
 
 START = (0.13, 0.157)
@@ -135,7 +135,7 @@ z_range_mm = [-4.0, 16.0]
 dome_radius_mm = 12.0
 zone2_width_mm = 2.0
 """
-    with pytest.raises(ScenarioError, match="start .* is in zone III"):
+    with pytest.raises(ScenarioError, match=r"start .* is in zone III"):
         load(tmp_path, dome, hand="boundary_radius_mm = 15.0")  # the start would be inside the dome
     r = load(tmp_path, dome + "centre_mm = [146.0, 157.0]\n", hand="boundary_radius_mm = 15.0")
     c = build_constraint(r)
@@ -180,9 +180,17 @@ offset_mm = [0.0, 0.0, -10.0]
         ('type = "composite"\nop = "union"\nzone2_width_mm = 1.0\n[[constraint.parts]]\nkind = "column"\nradius_mm = 5.0', "constraint.parts: give at least two"),
         ('type = "composite"\nop = "xor"\nzone2_width_mm = 1.0', "constraint.op = 'xor'"),
         ('type = "composite"\nop = "union"\nzone2_width_mm = 1.0\n[[constraint.parts]]\nkind = "torus"\n[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0', "constraint.parts[0].kind = 'torus'"),
-        ('type = "composite"\nop = "union"\nzone2_width_mm = 1.0\n[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0\nradius_top_mm = 3\n[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0', "[constraint.parts[0]] has unknown field(s) radius_top_mm"),
+        (
+            'type = "composite"\nop = "union"\nzone2_width_mm = 1.0\n[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0\nradius_top_mm = 3\n'
+            '[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0',
+            "[constraint.parts[0]] has unknown field(s) radius_top_mm",
+        ),
         ('type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 0.0\nradius_mm = 10.0', "constraint.slices: give at least two"),
-        ('type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 0.0\nradius_mm = 10.0\n[[constraint.slices]]\nz_mm = 5.0\nradius_mm = 10.0\n[[constraint.slices]]\nz_mm = 20.0\nradius_mm = 10.0', "equally spaced"),
+        (
+            'type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 0.0\nradius_mm = 10.0\n[[constraint.slices]]\nz_mm = 5.0\nradius_mm = 10.0\n'
+            '[[constraint.slices]]\nz_mm = 20.0\nradius_mm = 10.0',
+            "equally spaced",
+        ),
         ('type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 5.0\nradius_mm = 10.0\n[[constraint.slices]]\nz_mm = 0.0\nradius_mm = 10.0', "increasing z"),
         ('type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 0.0\n[[constraint.slices]]\nz_mm = 5.0\nradius_mm = 10.0', "constraint.slices[0]: give either points_mm or radius_mm"),
         ('type = "point"\nzone2_width_mm = 1.0\ncapture_radius_mm = 5.0\nfree_radius_mm = 5.0', "free radius"),

@@ -2,19 +2,20 @@
 (the same checks as the real-time loop's `hand` service)."""
 
 import json
+import re
 
 import numpy as np
 import pytest
 
 from knee_ctl import _native
-from knee_ctl.wire.messages import StateView
 from knee_ctl.config.scenario import SPRING_HAND, ScenarioError, build_interpreter, load, native_args, with_spring_hand
+from knee_ctl.wire.messages import StateView
 
 
 def test_the_scenario_reads_the_spring_hand_with_si_defaults():
     r = load(overrides={"hand": {"model": "eq5.49", "stiffness_n_per_m": 800.0}})
     assert r["hand"] == {"model": "spring", "stiffness_n_per_m": 800.0, "damping_n_s_per_m": 5.0, "force_limit_n": 15.0}
-    with pytest.raises(ScenarioError, match="hand.stiffness_n_per_m"):
+    with pytest.raises(ScenarioError, match=re.escape("hand.stiffness_n_per_m")):
         load(overrides={"hand": {"model": "spring", "stiffness_n_per_m": -1.0}})
     with pytest.raises(ScenarioError, match=r"\[hand\] has unknown field"):
         load(overrides={"hand": {"model": "spring", "stiffnes_n_per_m": 1.0}})
@@ -35,7 +36,7 @@ def test_the_mouse_hand_pulls_the_cutter_in_lockstep(default_resolved):
     sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, 1)
     interp = build_interpreter(r)
     x0 = interp.arm.forward(StateView(sim.state()).q)
-    with pytest.raises(ValueError, match="hand.anchor_m"):
+    with pytest.raises(ValueError, match=re.escape("hand.anchor_m")):
         sim.set_hand([float("inf"), 0.0, 0.0], True)
     sim.set_hand([x0[0] + 0.03, x0[1], x0[2]], True)  # 30 mm out: beyond the 20 mm boundary
     for _ in range(400):

@@ -97,7 +97,7 @@ def test_the_three_printed_stopping_distances():
     # 4.23: K_p = 0; M V0 / (K_c + K_d), whatever Δt.
     xs, _ = split_rate(M, 0.0, KC + KD, DT, v0=V0)
     assert ch4.stopping_distance_overdamped(V0, M, KD, kc=KC) == pytest.approx(M * V0 / (KC + KD), rel=1e-15)
-    assert M * V0 / (KC + KD) == pytest.approx(xs[-1], rel=RTOL)
+    assert pytest.approx(xs[-1], rel=RTOL) == M * V0 / (KC + KD)
     # 4.26: critical.
     c = KC + KD
     kp = c * c / (4 * M)
@@ -169,7 +169,7 @@ def test_the_printed_steady_velocities():
     # 4.40: F / (K_c + K_d).
     _, vs = split_rate(M, 0.0, KC + KD, DT, force=F, until=1e-12)
     assert ch4.steady_velocity_overdamped(F, M, KD, kc=KC) == pytest.approx(F / (KC + KD), rel=1e-15)
-    assert F / (KC + KD) == pytest.approx(vs[-1], rel=RTOL)
+    assert pytest.approx(vs[-1], rel=RTOL) == F / (KC + KD)
     # 4.43: critical.
     c = KC + KD
     a = c / (2 * M)
@@ -219,7 +219,7 @@ def test_interval_map_identities():
     for m, kp, c in CASES.values():
         imap = ch4.interval_map(m, kp, c, DT)
         assert imap.psi == pytest.approx(imap.g / m, rel=1e-12)
-        h, _ = quad(lambda t: ch4.interval_map(m, kp, c, t).psi if t > 0 else 0.0, 0.0, DT, epsabs=0, epsrel=1e-12)
+        h, _ = quad(lambda t, m=m, kp=kp, c=c: ch4.interval_map(m, kp, c, t).psi if t > 0 else 0.0, 0.0, DT, epsabs=0, epsrel=1e-12)
         assert imap.h == pytest.approx(h, rel=1e-9)
         d = 1e-7
         dg = (ch4.interval_map(m, kp, c, DT + d).g - ch4.interval_map(m, kp, c, DT - d).g) / (2 * d)
@@ -235,12 +235,12 @@ SCALES = (0.37, 3.1, 5.3)  # a new length, time and mass unit, in old units
 
 
 def _to_new_units(value, dim):
-    return value / math.prod(s**e for s, e in zip(SCALES, DIMS[dim]))
+    return value / math.prod(s**e for s, e in zip(SCALES, DIMS[dim], strict=True))
 
 
 def _invariant(fn, args, dims, out):
     old = fn(*args)
-    new = fn(*[_to_new_units(a, d) for a, d in zip(args, dims)])
+    new = fn(*[_to_new_units(a, d) for a, d in zip(args, dims, strict=True)])
     return new == pytest.approx(_to_new_units(old, out), rel=1e-10)
 
 
@@ -390,7 +390,7 @@ def test_eq_4_80_is_in_newton_metres_not_dac_units():
     assert abs(kd_dac - 23.0) > 3 * abs(kd_nm - 23.0)
     assert ch4.pd_damping_ratio(j, b, ch4.si_gain(4000), ch4.si_gain(kd_nm)) == pytest.approx(0.67, abs=0.015)
     # 4.2.3: the link did not move before the hand's force beat the friction, "about 3.5 N".
-    assert ch4.TAU_S_NM / ch4.LINK_M == pytest.approx(3.5, rel=0.03)
+    assert pytest.approx(3.5, rel=0.03) == ch4.TAU_S_NM / ch4.LINK_M
 
 
 # ------------------------------------------------------------------------------------------

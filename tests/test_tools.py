@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from knee_ctl import _native
+from knee_ctl.cli.tools import add_commands
 from knee_ctl.tools import calibrate as cal
 from knee_ctl.tools import stability_reference as st
-from knee_ctl.cli.tools import add_commands
 from knee_ctl.tools.sweep import SweepError, SweepRunError, parse_grid_arg, parse_value, split_values, sweep
 
 
@@ -246,7 +246,7 @@ def test_sweep_validates_at_the_edge(tmp_path):
     assert e.value.option == "duration"
     with pytest.raises(SweepError, match="workers") as e:
         sweep(None, GRID, 0.5, 0, tmp_path)
-    with pytest.raises(SweepError, match="tcp://127.0.0.1:8786") as e:
+    with pytest.raises(SweepError, match=re.escape("tcp://127.0.0.1:8786")) as e:
         sweep(None, GRID, 0.5, 1, tmp_path, scheduler="localhost")
     assert e.value.option == "scheduler"
     with pytest.raises(SweepError, match="cannot be read") as e:
@@ -300,7 +300,7 @@ def test_grid_arguments():
     ],
 )
 def test_sweep_cli_refuses_bad_options_with_one_line(capsys, tmp_path, argv, flag, text):
-    assert run_cli(argv + ["--out", str(tmp_path)]) == 2
+    assert run_cli([*argv, "--out", str(tmp_path)]) == 2
     line = one_line(capsys.readouterr().err)
     assert line.startswith(f"knee-ctl sweep: {flag}:") and text in line
 
@@ -373,7 +373,6 @@ def test_reference_refuses_bad_parameters():
 
 def test_the_stability_map_in_rust_agrees_with_the_python_reference():
     """knee-ctl stability's map (Rust, faer) against the numpy reference of the same loop."""
-    import numpy as np
 
     from knee_ctl.tools import stability_reference as ref
     from knee_ctl.tools.stability_map import stability_map

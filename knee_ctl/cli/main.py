@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -13,8 +14,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 import knee_ctl
 from knee_ctl.cli.run_folder import add_commands
 from knee_ctl.cli.tools import add_commands as add_tool_commands
-from knee_ctl.peripherals import CanOpenError
 from knee_ctl.config.scenario import ScenarioError, load
+from knee_ctl.peripherals import CanOpenError
 
 console = Console(stderr=True)
 
@@ -103,8 +104,8 @@ def cmd_sim(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from knee_ctl.processes.launcher import RunError, run
     from knee_ctl.config.scenario import with_spring_hand
+    from knee_ctl.processes.launcher import RunError, run
 
     if args.port is not None and not args.live:
         error("knee-ctl run", "--port: only with --live (it is the live view's port); add --live or drop --port")
@@ -167,10 +168,8 @@ def cmd_devices(args) -> int:
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
     console.print(f"emulated handle, spindle and e-stop on {spec}; Ctrl-C to stop", soft_wrap=True)
-    try:
+    with contextlib.suppress(KeyboardInterrupt):
         run_devices(resolved["peripherals"], spec, args.duration or 1e9, should_stop=lambda: stop["now"])
-    except KeyboardInterrupt:
-        pass
     return 0
 
 
@@ -227,7 +226,7 @@ def cmd_stability(args) -> int:
 
     rho = np.array(r["spectral_radius"])
     for i, kd in enumerate(args.kd):
-        edge = [f"K_p {kp:g} stable up to Ts2 = {max([t for t, ok in zip(args.ts2_us, rho[:, j, i] < 1) if ok], default=0):g} µs" for j, kp in enumerate(args.kp)]
+        edge = [f"K_p {kp:g} stable up to Ts2 = {max([t for t, ok in zip(args.ts2_us, rho[:, j, i] < 1, strict=True) if ok], default=0):g} µs" for j, kp in enumerate(args.kp)]
         console.print(f"K_d {kd:g}: " + "; ".join(edge), soft_wrap=True, highlight=False)
     console.print(f"[green]written:[/] {args.out / 'stability.json'}, {args.out / 'stability.png'}")
     return 0
@@ -282,38 +281,90 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="knee-ctl", description="Active-constraint controller for a hand-guided surgical robot (two processes over shared memory).")
     ap.add_argument("--version", action="version", version=f"knee-ctl {knee_ctl.__version__}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    p = sub.add_parser("run", help="run the target and host processes in real time on the simulated rig", description="Launch the target (Rust inner loop + simulated rig) and the host (interpreter) as two processes joined by iceoryx2 shared memory; stop at the end or on Ctrl-C with the robot in the safe state.")
+    p = sub.add_parser(
+        "run",
+        help="run the target and host processes in real time on the simulated rig",
+        description=(
+            "Launch the target (Rust inner loop + simulated rig) and the host (interpreter) as two processes joined by iceoryx2 shared memory; "
+            "stop at the end or on Ctrl-C with the robot in the safe state."
+        ),
+    )
     _common(p, "runs/run")
-    p.add_argument("--live", action="store_true",
-                   help="serve the live view (the thesis's screen, Fig. 7.34) on 127.0.0.1 and print its URL with the run's token; "
-                        "drag the cutter with the mouse, draw a constraint. With --live the run lasts until Ctrl-C unless --duration is given")
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help=(
+            "serve the live view (the thesis's screen, Fig. 7.34) on 127.0.0.1 and print its URL with the run's token; "
+            "drag the cutter with the mouse, draw a constraint. With --live the run lasts until Ctrl-C unless --duration is given"
+        ),
+    )
     p.add_argument("--port", type=_port, default=None, metavar="N", help="the live view's port (default: any free one; only with --live)")
     p.set_defaults(func=cmd_run)
-    p = sub.add_parser("sim", help="run the same scenario in lockstep on simulated time", description="Step the same interpreter, law, sensor emulation and plant in one process on simulated time; bit-reproducible for a seed.")
+    p = sub.add_parser(
+        "sim",
+        help="run the same scenario in lockstep on simulated time",
+        description="Step the same interpreter, law, sensor emulation and plant in one process on simulated time; bit-reproducible for a seed.",
+    )
     _common(p, "runs/sim")
     p.set_defaults(func=cmd_sim)
-    p = sub.add_parser("bench", help="benchmarks: loop jitter, DPM latency, host compute, lockstep speed", description="Measure knee-ctl against a baseline run in the same benchmark (a cyclictest-style loop, a UNIX socket and a seqlock, the host period, a scipy simulation); write DIR/bench.json and histogram plots.")
+    p = sub.add_parser(
+        "bench",
+        help="benchmarks: loop jitter, DPM latency, host compute, lockstep speed",
+        description=(
+            "Measure knee-ctl against a baseline run in the same benchmark (a cyclictest-style loop, a UNIX socket and a seqlock, the host period, a scipy simulation); "
+            "write DIR/bench.json and histogram plots."
+        ),
+    )
     p.add_argument("kind", choices=("jitter", "dpm", "host", "sim", "all"), help="which benchmark")
     p.add_argument("--out", type=Path, default=Path("runs/bench"), metavar="DIR", help="output folder (default: runs/bench)")
     p.add_argument("--quick", action="store_true", help="each benchmark at a small size (all of them in under a minute): the same figures from fewer samples")
     p.set_defaults(func=cmd_bench)
-    p = sub.add_parser("devices", help="run the emulated handpiece devices as their own process on a CAN bus", description="Run the emulated dead-man handle, spindle and e-stop of the scenario's [peripherals] on a CAN bus other processes reach; start `knee-ctl run --can SAME --devices external` beside it.")
+    p = sub.add_parser(
+        "devices",
+        help="run the emulated handpiece devices as their own process on a CAN bus",
+        description=(
+            "Run the emulated dead-man handle, spindle and e-stop of the scenario's [peripherals] on a CAN bus other processes reach; "
+            "start `knee-ctl run --can SAME --devices external` beside it."
+        ),
+    )
     p.add_argument("--scenario", type=Path, default=None, help="scenario TOML file for the devices' scripts (default: the built-in one)")
     p.add_argument("--duration", type=_positive, default=None, metavar="SECONDS", help="stop after this long (default: run until Ctrl-C)")
     _can(p)
     p.set_defaults(func=cmd_devices)
-    p = sub.add_parser("reproduce", help="check our system against the thesis (chapter 4's equations, chapter 6's simulations, chapter 7's experiments)", description="Run the thesis reproductions in lockstep and write DIR/report.json (id, thesis, ours, unit, pass per check) and DIR/report.md.")
+    p = sub.add_parser(
+        "reproduce",
+        help="check our system against the thesis (chapter 4's equations, chapter 6's simulations, chapter 7's experiments)",
+        description="Run the thesis reproductions in lockstep and write DIR/report.json (id, thesis, ours, unit, pass per check) and DIR/report.md.",
+    )
     p.add_argument("--out", type=Path, default=Path("runs/reproduce"), metavar="DIR", help="output folder (default: runs/reproduce)")
     p.set_defaults(func=cmd_reproduce)
-    p = sub.add_parser("layout", help="print the shared-memory (DPM) layout as a Markdown table", description="Print every field of the DPM structs with its byte offset, size, type and unit, from the compiled layout.")
+    p = sub.add_parser(
+        "layout",
+        help="print the shared-memory (DPM) layout as a Markdown table",
+        description="Print every field of the DPM structs with its byte offset, size, type and unit, from the compiled layout.",
+    )
     p.set_defaults(func=cmd_layout)
     add_commands(sub)
     add_tool_commands(sub)
-    p = sub.add_parser("identify", help="estimate a joint's J, B and Coulomb friction from step responses (4.2.1)", description="Run the step experiments of 4.2.1 (a P loop stepping θ_d) on the simulated one-link rig, or read a recorded run with --log, and fit eq. 4.78 (J θ̈ + B θ̇ + K_p θ = K_p θ_d − τ_f) by least squares to the rise to the first peak.")
+    p = sub.add_parser(
+        "identify",
+        help="estimate a joint's J, B and Coulomb friction from step responses (4.2.1)",
+        description=(
+            "Run the step experiments of 4.2.1 (a P loop stepping θ_d) on the simulated one-link rig, or read a recorded run with --log, and fit eq. "
+            "4.78 (J θ̈ + B θ̇ + K_p θ = K_p θ_d − τ_f) by least squares to the rise to the first peak."
+        ),
+    )
     p.add_argument("--kp", type=_positive, default=100.0, help="K_p of the step experiment, N·m/rad (default 100)")
     p.add_argument("--log", type=Path, default=None, metavar="RUN", help="a recorded run folder instead of the simulated rig (joint 0, one step)")
     p.set_defaults(func=cmd_identify)
-    p = sub.add_parser("stability", help="map the inner loop's stability over (Ts2, K_p, K_d)", description="Eigenvalues of the sampled PD loop with its computation delay (Rust, faer) for a joint of given inertia; writes DIR/stability.json and DIR/stability.png. Defaults: joint 2 of Table 6.1 (M = 0.0132 kg·m²).")
+    p = sub.add_parser(
+        "stability",
+        help="map the inner loop's stability over (Ts2, K_p, K_d)",
+        description=(
+            "Eigenvalues of the sampled PD loop with its computation delay (Rust, faer) for a joint of given inertia; "
+            "writes DIR/stability.json and DIR/stability.png. Defaults: joint 2 of Table 6.1 (M = 0.0132 kg·m²)."
+        ),
+    )
     p.add_argument("--inertia", type=_positive, default=0.0132, help="joint inertia, kg·m² (default 0.0132)")
     p.add_argument("--viscous", type=float, default=0.0, help="viscous friction, N·m·s/rad (default 0)")
     p.add_argument("--ts2-us", type=_floats, default=[100, 200, 300, 400, 500, 625, 750, 1000, 1500, 2000, 3000, 5000], metavar="LIST", help="inner periods, µs, comma-separated")

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from knee_ctl.run_folder.read import RunFolderError, check_run_folder
 
@@ -85,7 +85,10 @@ def add_commands(subparsers) -> None:
     p = subparsers.add_parser(
         "export",
         help="write a run's log as MCAP (Foxglove, PlotJuggler) and CSV",
-        description="Write RUN/run.mcap (every tick on /knee/state, every host cycle on /knee/host_cycle, the summary on /knee/summary; JSON with a JSON Schema per channel, units in its descriptions) and RUN/telemetry.csv, RUN/host_cycles.csv (header with units). Without --csv or --mcap, both.",
+        description=(
+            "Write RUN/run.mcap (every tick on /knee/state, every host cycle on /knee/host_cycle, the summary on /knee/summary; "
+            "JSON with a JSON Schema per channel, units in its descriptions) and RUN/telemetry.csv, RUN/host_cycles.csv (header with units). Without --csv or --mcap, both."
+        ),
     )
     p.add_argument("run", type=Path, metavar="RUN", help=_RUN_HELP)
     p.add_argument("--csv", action="store_true", help="write telemetry.csv and host_cycles.csv")
@@ -95,7 +98,10 @@ def add_commands(subparsers) -> None:
     p = subparsers.add_parser(
         "plot",
         help="draw a run's plots as PNGs in its folder",
-        description="Draw the thesis's plots of RUN into RUN: hand force and cutter displacement against time per axis (Figs. 7.11-7.13), the strategy's gains against position (Fig. 5.7), timing histograms; xy.png (Figs. 6.4, 7.14) is kept as the run wrote it. Needs RUN/scenario.json.",
+        description=(
+            "Draw the thesis's plots of RUN into RUN: hand force and cutter displacement against time per axis (Figs. 7.11-7.13), the strategy's gains against position (Fig. 5.7), timing histograms; "
+            "xy.png (Figs. 6.4, 7.14) is kept as the run wrote it. Needs RUN/scenario.json."
+        ),
     )
     p.add_argument("run", type=Path, metavar="RUN", help=_RUN_HELP)
     p.set_defaults(func=cmd_plot)

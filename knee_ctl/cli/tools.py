@@ -52,7 +52,7 @@ def _calibration_text(cal) -> str:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from knee_ctl.tools.calibrate import CalibrationError, Calibration, fit_xy, fit_z, read_table, rig_toml
+    from knee_ctl.tools.calibrate import Calibration, CalibrationError, fit_xy, fit_z, read_table, rig_toml
 
     fits: dict[str, Any] = {}
     for flag, kind, path, fit in (("--x-table", "xy", args.x_table, fit_xy), ("--z-table", "z", args.z_table, fit_z)):

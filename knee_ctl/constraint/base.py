@@ -119,7 +119,7 @@ def contour(field, xs: np.ndarray, ys: np.ndarray, level: float) -> list[np.ndar
 
     nbr: dict[tuple, list] = {}
     pos: dict[tuple, tuple[float, float]] = {}
-    for i, j in zip(*np.nonzero((code > 0) & (code < 15))):
+    for i, j in zip(*np.nonzero((code > 0) & (code < 15)), strict=True):
         for e0, e1 in _CASES[int(code[i, j])]:
             k0, k1 = key(i, j, e0), key(i, j, e1)
             nbr.setdefault(k0, []).append(k1)

@@ -68,4 +68,4 @@ def densify_open(points, per_segment: int) -> np.ndarray:
         pm, p0, p1, p2 = q[i - 1], q[i], q[i + 1], q[i + 2]
         c = np.array([(-pm + 3 * p0 - 3 * p1 + p2) / 6.0, (pm - 2 * p0 + p1) / 2.0, (-pm + p1) / 2.0, (pm + 4 * p0 + p1) / 6.0])
         pts.append(basis @ c)
-    return np.vstack(pts + [p[-1:]])
+    return np.vstack([*pts, p[-1:]])

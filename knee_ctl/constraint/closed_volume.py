@@ -7,6 +7,7 @@ ceiling bound the volume the same way, with a zone II of the same width inside t
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -32,7 +33,7 @@ class ClosedVolume:
         if not slices:
             raise GeometryError("constraint: no slices")
         zs = [z for z, _ in slices]
-        if any(b <= a for a, b in zip(zs, zs[1:])):
+        if any(b <= a for a, b in itertools.pairwise(zs)):
             raise GeometryError("constraint: give the slices in increasing z")
         if len(zs) > 2:
             gaps = np.diff(zs)
@@ -138,7 +139,7 @@ class ClosedVolume:
         phi_xy, bx, by, tx, ty = signed(a)
         if f > 0.0:
             other = signed(b)
-            phi_xy, bx, by, tx, ty = ((1 - f) * u + f * v for u, v in zip((phi_xy, bx, by, tx, ty), other))
+            phi_xy, bx, by, tx, ty = ((1 - f) * u + f * v for u, v in zip((phi_xy, bx, by, tx, ty), other, strict=True))
         g = math.hypot(x - bx, y - by)
         if g > 1e-9:
             sgn = 1.0 if phi_xy > 0 else -1.0

@@ -238,7 +238,7 @@ class PolarTable:
         """Whether points at polar (r, θ) about the centre are inside the outer curve."""
         if self.multi is None:
             return r < self.lookup_many(theta)[1]
-        return np.array([int(np.sum(self.crossings(t)[0] <= ri)) % 2 == 0 for t, ri in zip(theta, r)], dtype=bool)
+        return np.array([int(np.sum(self.crossings(t)[0] <= ri)) % 2 == 0 for t, ri in zip(theta, r, strict=True)], dtype=bool)
 
     def lookup_many(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(R*, R°) at an array of angles."""

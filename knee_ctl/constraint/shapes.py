@@ -86,8 +86,8 @@ class Revolved(Shape):
         self.e2 = np.sum(self.e**2, axis=1)
         self.edge_normal = np.column_stack((self.e[:, 1], -self.e[:, 0])) / np.sqrt(self.e2)[:, None]
         self.poly_a, self.poly_e = a, b - a
-        self._edges = [tuple(map(float, (*a_, *e_, e2_, *n_))) for a_, e_, e2_, n_ in zip(self.a, self.e, self.e2, self.edge_normal)]
-        self._poly = [tuple(map(float, (*a_, *e_))) for a_, e_ in zip(self.poly_a, self.poly_e)]
+        self._edges = [tuple(map(float, (*a_, *e_, e2_, *n_))) for a_, e_, e2_, n_ in zip(self.a, self.e, self.e2, self.edge_normal, strict=True)]
+        self._poly = [tuple(map(float, (*a_, *e_))) for a_, e_ in zip(self.poly_a, self.poly_e, strict=True)]
         self._c = (float(self.centre[0]), float(self.centre[1]))
 
     def evaluate_one(self, x, y, z):

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from knee_ctl.wire.messages import CMD, SAFE_CAUSES, Command, StateView
 from knee_ctl.constraint import Constraint
 from knee_ctl.control.kinematics import Arm, UnreachableError
 from knee_ctl.strategies import Situation, Strategy
+from knee_ctl.wire.messages import CMD, SAFE_CAUSES, Command, StateView
 
 #: Safe-state causes the host clears by itself once the handpiece is safe to move again (the
 #: dead-man pressed again); any other cause — e-stop, force, position, lost heartbeat, a host

@@ -11,7 +11,7 @@
 
 from knee_ctl.peripherals.bus import CanOpenError, CanSpecError, open_bus, parse_can_spec
 from knee_ctl.peripherals.devices import DeviceGroup, EmulatedEStop, EmulatedHandle, EmulatedSpindle
-from knee_ctl.peripherals.monitor import CAUSES, PeripheralState, Peripherals
+from knee_ctl.peripherals.monitor import CAUSES, Peripherals, PeripheralState
 from knee_ctl.peripherals.recorder import CAN_LOG_NAME, CanRecorder, read_can_log
 
 __all__ = [

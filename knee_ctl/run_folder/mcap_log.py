@@ -81,9 +81,9 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 import knee_ctl
-from knee_ctl.wire.messages import REJECTIONS, SAFE_CAUSES, STATE
 from knee_ctl.run_folder.columns import FLAG_BITS
 from knee_ctl.run_folder.read import RunFolder
+from knee_ctl.wire.messages import REJECTIONS, SAFE_CAUSES, STATE
 
 STATE_TOPIC = "/knee/state"
 HOST_TOPIC = "/knee/host_cycle"
@@ -281,7 +281,7 @@ def _host_messages(run: RunFolder) -> list[bytes]:
     dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
     return [
         dumps({"state_tick": i[0], "state_time_s": f[0], "seq": i[1], "compute_s": f[1], "zone": i[2], "distance_m": f[2], "rearm": i[3] != 0}).encode()
-        for i, f in zip(ints, floats)
+        for i, f in zip(ints, floats, strict=True)
     ]
 
 
@@ -328,7 +328,7 @@ def write_mcap(run_dir: str | Path, out: str | Path | None = None) -> Path:
             # and a viewer seeking to a time reads only the chunks it needs.
             state_ch, host_ch, add = ids[STATE_TOPIC], ids[HOST_TOPIC], w.add_message
             j, n_host = 0, len(host_msgs)
-            for t, tick, data in zip(state_times, ticks.astype(np.int64).tolist(), state_msgs):
+            for t, tick, data in zip(state_times, ticks.astype(np.int64).tolist(), state_msgs, strict=True):
                 while j < n_host and host_times[j] < t:
                     add(host_ch, log_time=host_times[j], data=host_msgs[j], publish_time=host_times[j], sequence=host_seqs[j] & 0xFFFFFFFF)
                     j += 1

@@ -21,8 +21,8 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from knee_ctl.wire.messages import STATE_COLUMNS
 from knee_ctl.run_folder.read import RunFolder, RunFolderError
+from knee_ctl.wire.messages import STATE_COLUMNS
 
 FORCE_COLOUR, MOVE_COLOUR = "#1f5fa8", "#b2411c"
 ZONE_COLOURS = {1: "#dff0df", 2: "#f2e6c9", 3: "#f6d5d0"}  # as in xy.png
@@ -171,8 +171,8 @@ def ensure_xy(run: RunFolder) -> Path:
         return path
     if run.scenario is None:
         raise RunFolderError(f"{run.path}: has no xy.png and no scenario.json to redraw it from")
-    from knee_ctl.run_folder.trace_plot import plot_xy
     from knee_ctl.config.scenario import build_constraint
+    from knee_ctl.run_folder.trace_plot import plot_xy
 
     plot_xy(path, run.cols(*STATE_COLUMNS), build_constraint(run.scenario), run.arm(), run.summary)
     return path

@@ -11,7 +11,7 @@ import base64
 import html
 import json
 import os
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -96,7 +96,8 @@ def _image(path: Path) -> str:
 
 
 def _files(run: RunFolder) -> str:
-    rows = "".join(f"<tr><th>{_e(p.name)}</th><td>{p.stat().st_size:,} bytes</td></tr>" for p in sorted(run.path.iterdir()) if p.is_file() and p.name != "report.html" and not p.name.endswith(".partial"))
+    files = [p for p in sorted(run.path.iterdir()) if p.is_file() and p.name != "report.html" and not p.name.endswith(".partial")]
+    rows = "".join(f"<tr><th>{_e(p.name)}</th><td>{p.stat().st_size:,} bytes</td></tr>" for p in files)
     return f"<table>{rows}</table>"
 
 
@@ -107,7 +108,7 @@ def render(run: RunFolder, plots: list[Path]) -> str:
     summary_rows = "".join(f"<tr><th>{_e(k)}</th><td>{_cell(v)}</td></tr>" for k, v in s.items())
     config = json.dumps(run.scenario, indent=2, ensure_ascii=False)
     rig = (run.scenario or {}).get("rig_toml")
-    written = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    written = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',

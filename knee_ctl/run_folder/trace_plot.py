@@ -8,12 +8,12 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from knee_ctl.wire.messages import COL  # noqa: E402
-from knee_ctl.constraint import Constraint  # noqa: E402
-from knee_ctl.control.kinematics import Arm  # noqa: E402
+from knee_ctl.constraint import Constraint
+from knee_ctl.control.kinematics import Arm
+from knee_ctl.wire.messages import COL
 
 
 def plot_xy(path: Path, tel: np.ndarray, constraint: Constraint, arm: Arm, summary: dict[str, Any]) -> None:

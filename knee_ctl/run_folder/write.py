@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from knee_ctl.wire.messages import COL, LAYOUT_VERSION, SAFE_CAUSES, STATE, STATE_COLUMNS
 from knee_ctl.constraint import Constraint
 from knee_ctl.control.kinematics import Arm
+from knee_ctl.wire.messages import COL, LAYOUT_VERSION, SAFE_CAUSES, STATE, STATE_COLUMNS
 
 PARTIAL = "telemetry.partial"
 
@@ -31,7 +31,7 @@ class TelemetryStream:
     def __init__(self, out: Path, flush_every_s: float = 0.25):
         out.mkdir(parents=True, exist_ok=True)
         self.path = out / PARTIAL
-        self.file = open(self.path, "wb")
+        self.file = open(self.path, "wb")  # noqa: SIM115 - the writer owns the file until close()
         self.file.write((json.dumps({"columns": STATE_COLUMNS, "dtype": "<f8"}) + "\n").encode())
         self.file.flush()
         self.flush_every_s = flush_every_s
@@ -116,7 +116,7 @@ def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.nda
     xyz = arm.forward_many(q) if n else np.zeros((0, 3))
     pen, zones = np.zeros(n), np.zeros(n)
     starts = [-np.inf] + [t for t, _ in swaps]
-    for a, b, c in zip(starts, starts[1:] + [np.inf], [constraint] + [c for _, c in swaps]):
+    for a, b, c in zip(starts, [*starts[1:], np.inf], [constraint] + [c for _, c in swaps], strict=True):
         m = (tel[:, COL["time_s"]] >= a) & (tel[:, COL["time_s"]] < b)
         if np.any(m):
             pen[m], zones[m] = c.penetration_many(xyz[m]), c.zones_many(xyz[m])
@@ -142,7 +142,7 @@ def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.nda
         "ts2_s": rates["ts2_s"],
         "seed": resolved["seed"],
         "ticks": n,
-        "host_cycles": int(len(host)),
+        "host_cycles": len(host),
         "max_penetration_mm": round(float(max(np.max(pen), 0.0)) * 1e3, 4) if n else 0.0,
         "mean_free_zone_speed_mm_s": round(float(np.mean(speed[free])) * 1e3, 3) if np.any(free) else 0.0,
         "overruns": int(overruns[-1]) if n else 0,
@@ -152,7 +152,7 @@ def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.nda
         "layout_version": LAYOUT_VERSION,
         "commands_accepted": int(tel[-1, COL["commands_accepted"]]) if n else 0,
         "commands_rejected": int(tel[-1, COL["commands_rejected"]]) if n else 0,
-        "commands_in_force": int(len(np.unique(seqs[seqs > 0]))),
+        "commands_in_force": len(np.unique(seqs[seqs > 0])),
         "time_in_zone_s": {f"zone{z}": round(float(np.sum(zones == z)) * rates["ts2_s"], 4) for z in (1, 2, 3)},
         "host_compute_us": _percentiles_us(host[:, 3]) if len(host) else _percentiles_us(np.zeros(0)),
     }

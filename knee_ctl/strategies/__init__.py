@@ -38,4 +38,4 @@ def build(config: dict) -> Strategy:
     return inner
 
 
-__all__ = ["BUILDERS", "NAMES", "Damping", "Decoupled", "ImplicitCartesian", "build", "ImplicitJoint", "ImplicitJointGains", "LawParameters", "Situation", "Strategy"]
+__all__ = ["BUILDERS", "NAMES", "Damping", "Decoupled", "ImplicitCartesian", "ImplicitJoint", "ImplicitJointGains", "LawParameters", "Situation", "Strategy", "build"]

@@ -18,7 +18,6 @@ import numpy as np
 from knee_ctl.control.dynamics import ArmDynamics
 from knee_ctl.strategies.base import LawParameters, Situation, Strategy
 
-
 #: θ̈_d is clamped to this (rad/s², rad/s², m/s²), so a step in θ̇_d is not a torque spike.
 DDQ_D_LIMIT = np.array([50.0, 50.0, 5.0])
 

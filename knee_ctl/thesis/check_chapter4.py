@@ -12,8 +12,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from knee_ctl.thesis.one_dof import OneDofCase, inertia, run, theta, viscous
 from knee_ctl.thesis import closed_form as th
+from knee_ctl.thesis.one_dof import OneDofCase, inertia, run, theta, viscous
 
 TOLERANCE = 0.02
 

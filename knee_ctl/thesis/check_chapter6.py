@@ -10,9 +10,8 @@ so and why.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -141,7 +140,8 @@ def fig6_7_8(plot: Plot | None = None) -> dict:
     speed = [r.tangential_speed_mm_s() for r in rs]
     ok = rough[0] < rough[1] < rough[2] and a[0] < a[1] < a[2] and speed[0] > speed[1] > speed[2]
     return _entry("fig6.7-6.8", "Ts1 = 5, 10, 20 ms: jerkier along the boundary, larger error at A, slower",
-                  "jerkier, larger A, slower", f"roughness {rough[0]:.2f}/{rough[1]:.2f}/{rough[2]:.2f}, A {a[0]:.3f}/{a[1]:.3f}/{a[2]:.3f} mm, speed {speed[0]:.2f}/{speed[1]:.2f}/{speed[2]:.2f} mm/s",
+                  "jerkier, larger A, slower",
+                  f"roughness {rough[0]:.2f}/{rough[1]:.2f}/{rough[2]:.2f}, A {a[0]:.3f}/{a[1]:.3f}/{a[2]:.3f} mm, speed {speed[0]:.2f}/{speed[1]:.2f}/{speed[2]:.2f} mm/s",
                   "", ok, "Figs. 6.7, 6.8: 'the movement … becomes less smooth along the boundary … the position error becomes higher at position A … The velocity … is also slower'",
                   "all three monotone in Ts1 (roughness: RMS of the speed along the boundary about its 0.1 s mean, over the mean)", runs, plot)
 
@@ -196,7 +196,9 @@ def fig6_15(plot: Plot | None = None) -> dict:
     ease = damp.tangential_speed_mm_s() / max(joint.tangential_speed_mm_s(), 1e-9)
     ok = ease > 2.0
     return _entry("fig6.15", "modified damping (K_f 0.02/0.01, K_p to 20000, K_d 10 in zone I): easier to move than implicit joint control",
-                  "easier", f"{ease:.1f}× faster along the boundary ({damp.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s) at hand force {damp.mean_hand_force_n():.1f} vs {joint.mean_hand_force_n():.1f} N",
+                  "easier",
+                  f"{ease:.1f}× faster along the boundary ({damp.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s) "
+                  f"at hand force {damp.mean_hand_force_n():.1f} vs {joint.mean_hand_force_n():.1f} N",
                   "", ok, "Fig. 6.15: 'the manipulator is easier to operate and the position error is also smaller'",
                   "speed along the boundary over the implicit joint control's > 2 at the same hand (the error is fig6.15-error)",
                   {"implicit joint (6.6)": joint, "damping, no θ̇_d2 (6.15)": damp, "damping with θ̇_d2": held}, plot,

@@ -10,8 +10,8 @@ push, √(FORCE² + NOISE²) = 20 N). The force sensor, its noise and the ADC ar
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Callable
 
 import numpy as np
 

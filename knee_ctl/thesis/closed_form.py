@@ -32,8 +32,8 @@ names the function that implements each equation.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 # --------------------------------------------------------------------------------------------
 # The one-link rig of 4.2 (eq. 4.80, Fig. 4.9, 4.71), SI.

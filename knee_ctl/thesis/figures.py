@@ -7,10 +7,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from knee_ctl.thesis.two_link import Run  # noqa: E402
+from knee_ctl.thesis.two_link import Run
 
 
 def plotter(out: Path):

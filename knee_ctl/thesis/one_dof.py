@@ -106,8 +106,7 @@ def run(case: OneDofCase) -> np.ndarray:
     length = tomllib.loads(toml_text)["link"]["length_m"]
     kp = np.diag([case.kp, 0.0, 0.0])
     kd = np.diag([case.kd, 0.0, 0.0])
-    seq = 0
-    for _ in range(int(round(case.duration_s / case.dt_s))):
+    for seq in range(1, round(case.duration_s / case.dt_s) + 1):
         s = StateView(sim.state())
         theta = s.q[0]
         # 4.1's interpreter: X_d = X in zones I–II, X_d = ±X2 in zone III.
@@ -121,7 +120,6 @@ def run(case: OneDofCase) -> np.ndarray:
         tau_s = length * (-np.sin(theta) * fx + np.cos(theta) * fy)
         in_zone3 = case.theta_d_rad is None and abs(theta) >= case.x2_rad
         dq_d = np.array([case.kf * tau_s if in_zone3 else 0.0, 0.0, 0.0])
-        seq += 1
         cmd = Command(seq=seq, state_tick=s.tick, host_time_s=s.time_s, q_d=np.array([theta_d, 0.0, 0.0]), kp=kp, kd=kd, dq_d=dq_d,
                       flags=CMD["SERVO_ENABLE"] | CMD["DEADMAN"] | (CMD["REARM"] if s.safe else 0),
                       effort_limit=np.array([13.0, 13.0, 100.0]), watchdog_s=0.5)

@@ -4,8 +4,8 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from knee_ctl.control.dynamics import CORRECTIONS as DYNAMICS_CORRECTIONS
 from knee_ctl.thesis import check_chapter4 as chapter4
@@ -84,7 +84,8 @@ def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tupl
         lines += ["", "### Figures", ""]
         for r in later:
             if r.get("figure"):
-                lines += [f"#### {r['id']}", "", f"Thesis: {r['thesis_text']}", "", f"Ours: {_fmt(r['ours'])} {r['unit']} — {'pass' if r['pass'] else 'NOT reproduced'}.", "", f"![{r['id']}]({r['figure']})", ""]
+                verdict = "pass" if r["pass"] else "NOT reproduced"
+                lines += [f"#### {r['id']}", "", f"Thesis: {r['thesis_text']}", "", f"Ours: {_fmt(r['ours'])} {r['unit']} — {verdict}.", "", f"![{r['id']}]({r['figure']})", ""]
     lines += ["## Corrections to the printed equations", "", "| eq. | printed | corrected | how we know |", "| --- | --- | --- | --- |"]
     for c in list(CORRECTIONS) + list(DYNAMICS_CORRECTIONS):
         lines.append(f"| {c['eq']} | {c['printed']} | {c['corrected']} | {c['how']} |")

@@ -19,10 +19,9 @@ from typing import Any
 import numpy as np
 
 from knee_ctl import _native
-
 from knee_ctl.config import scenario
-from knee_ctl.wire.messages import COL, SAFE_CAUSES, STATE
 from knee_ctl.processes.lockstep import simulate
+from knee_ctl.wire.messages import COL, SAFE_CAUSES, STATE
 
 #: 6.2.1.1 / Fig. 6.3, our choice of the same shape (the figure's curves are not in the text):
 #: per joint, K_p rises linearly with d/D through zone II from 0 to its zone III value 10000
@@ -190,7 +189,7 @@ class Run:
         arc = self.arc_mm()[j:]
         dt = float(self.t[1] - self.t[0])
         v = np.gradient(arc, dt)
-        n = max(int(round(window_s / dt)), 1)
+        n = max(round(window_s / dt), 1)
         mean = np.convolve(v, np.ones(n) / n, mode="same")
         core = slice(n, len(v) - n)
         return float(np.sqrt(np.mean((v[core] - mean[core]) ** 2)) / max(abs(np.mean(v[core])), 1e-9))

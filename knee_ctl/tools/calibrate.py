@@ -116,7 +116,8 @@ def parse_table(text: str, source: str, required: tuple[str, ...]) -> Table:
     index = {c: header.index(c) for c in required}
     values: dict[str, list[float]] = {c: [] for c in required}
     lines = []
-    for (lineno, _), row in zip(numbered[1:], rows[1:]):
+    # Fewer rows than lines only if a quoted field spans lines; the row-length check below reports those.
+    for (lineno, _), row in zip(numbered[1:], rows[1:], strict=False):
         if len(row) != len(header):
             raise CalibrationError(f"{source} line {lineno}: {len(row)} values for {len(header)} columns ({', '.join(header)})")
         for c in required:

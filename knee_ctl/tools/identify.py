@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from knee_ctl.wire.messages import COL, STATE
-from knee_ctl.thesis.one_dof import OneDofCase, run
 from knee_ctl.thesis.closed_form import step_response_coulomb
+from knee_ctl.thesis.one_dof import OneDofCase, run
+from knee_ctl.wire.messages import COL, STATE
 
 
 @dataclass(frozen=True)

@@ -27,8 +27,8 @@ torque held, the law step by step), independently of ``A_cl``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Sequence
 
 import numpy as np
 

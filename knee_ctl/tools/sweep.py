@@ -40,10 +40,11 @@ import re
 import time
 import tomllib
 import uuid
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 from knee_ctl.config.scenario import ScenarioError, default_scenario_text, resolve
 
@@ -208,7 +209,7 @@ def prepare(base: str | Path | None, grid: dict[str, list[Any]], can: str | None
     cases = []
     keys = list(grid)
     for combo in itertools.product(*(grid[k] for k in keys)):
-        values = dict(zip(keys, combo))
+        values = dict(zip(keys, combo, strict=True))
         d = copy.deepcopy(data)
         for k, v in values.items():
             set_dotted(d, k, v)
@@ -237,8 +238,8 @@ def run_case(index: int, values: dict[str, Any], resolved: dict[str, Any], durat
     row: dict[str, Any] = {"case": index, **values, "warnings": list(resolved.get("warnings", []))}
     try:
         summary = run_sim(resolved, duration_s, Path(case_dir))
-    except Exception as e:  # noqa: BLE001 - reported in the row, the sweep goes on
-        row.update({f: None for f in SUMMARY_FIELDS})
+    except Exception as e:  # any failure is reported in the row; the sweep goes on
+        row.update(dict.fromkeys(SUMMARY_FIELDS))
         row.update(run_dir=case_dir, error=f"{type(e).__name__}: {e}")
         return row
     row.update(
@@ -344,7 +345,8 @@ def sweep(
     bar = None
     if progress is True:
         from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress as Bar, TextColumn, TimeElapsedColumn
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+        from rich.progress import Progress as Bar
 
         bar = Bar(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[last]}", markup=False), TimeElapsedColumn(), console=Console(stderr=True))
         task = bar.add_task("sweep", total=len(jobs), last="")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from knee_ctl import _native
 
+
 def _bits(flags: dict) -> str:
     return ", ".join(f"{k} {v}" for k, v in flags.items())
 

@@ -7,12 +7,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from knee_ctl.config import scenario
 from knee_ctl.wire.messages import CMD, Command
 
 
-def dist_us(samples_us) -> dict[str, float]:
+def dist_us(samples_us: npt.ArrayLike) -> dict[str, float]:
     """p50, p99, p99.9 and max of samples given in µs."""
     x = np.asarray(samples_us, dtype=float)
     if len(x) == 0:

@@ -87,7 +87,7 @@ def _seqlock(tmp: Path, n: int) -> np.ndarray:
     out = tmp / "shm.npy"
     try:
         p = _spawn_receiver("shm", shm.name, out, n)
-        buf = shm.buf
+        buf = _buffer(shm)
         t0 = time.perf_counter()
         for seq in range(1, n + 1):
             _pace(seq - 1, t0)
@@ -101,6 +101,13 @@ def _seqlock(tmp: Path, n: int) -> np.ndarray:
         shm.unlink()
 
 
+def _buffer(shm: shared_memory.SharedMemory) -> memoryview:
+    buf = shm.buf
+    if buf is None:  # only once closed
+        raise RuntimeError(f"shared memory {shm.name}: closed")
+    return buf
+
+
 def _command_age(run_s: float) -> dict[str, Any]:
     """The age of the command in force at each tick of a real run: tick time minus the time
     of the state the command was computed from."""
@@ -108,9 +115,9 @@ def _command_age(run_s: float) -> dict[str, Any]:
     from knee_ctl.processes.launcher import run as run_real
 
     resolved = load()
-    with tempfile.TemporaryDirectory() as d:
-        run_real(resolved, run_s, Path(d))
-        tel = np.load(Path(d) / "telemetry.npz")["data"]
+    with tempfile.TemporaryDirectory() as tmp:
+        run_real(resolved, run_s, Path(tmp))
+        tel = np.load(Path(tmp) / "telemetry.npz")["data"]
     ok = tel[:, COL["cmd_seq"]] > 0
     age_us = (tel[ok, COL["tick"]] - tel[ok, COL["cmd_state_tick"]]) * resolved["rates"]["ts2_s"] * 1e6
     d = dist_us(age_us)
@@ -137,7 +144,7 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
             shm = _seqlock(tmp, n) / 1e3
     finally:
         os.sched_setaffinity(0, before)
-    res = {"knee": dist_us(knee), "uds": dist_us(uds), "shm_seqlock": dist_us(shm)}
+    res: dict[str, Any] = {"knee": dist_us(knee), "uds": dist_us(uds), "shm_seqlock": dist_us(shm)}
     res["ratio_uds_p50"] = round(res["uds"]["p50"] / res["knee"]["p50"], 2)
     res["ratio_shm_p50"] = round(res["shm_seqlock"]["p50"] / res["knee"]["p50"], 2)
     res["command_age"] = _command_age(run_s)
@@ -176,8 +183,8 @@ def _receive(kind: str, name: str, out: str, n: int) -> None:
         # Python < 3.13 would unlink the writer's segment when this reader exits.
         from multiprocessing import resource_tracker
 
-        resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
-        buf = shm.buf
+        resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]  # the private name the tracker registered
+        buf = _buffer(shm)
         print(json.dumps({"ready": True}), flush=True)
         last = 0
         end = time.monotonic() + _receive_s(n)

@@ -58,7 +58,8 @@ def _polygon_resolved() -> dict[str, Any]:
 
     from knee_ctl.config import scenario
 
-    return scenario.load(resources.files("knee_ctl").joinpath("scenarios/plateau.toml"), {"hand": {"model": "none"}})
+    with resources.as_file(resources.files("knee_ctl").joinpath("scenarios/plateau.toml")) as path:
+        return scenario.load(path, {"hand": {"model": "none"}})
 
 
 def _with_strategy(name: str) -> dict[str, Any]:

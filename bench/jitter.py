@@ -23,7 +23,8 @@ def measure(resolved: dict[str, Any], rate_hz: float, seconds: float, blocks: in
     rt = r["realtime"]
     prefix = f"bench-{os.getpid()}-{int(rate_hz)}"
     target_json, rig_toml, hand_json, cutting_json, seed = native_args(r)
-    res = _native.bench_jitter(
+    # Nested distributions (lateness, period, compute per loop; the parts of a tick) by name.
+    res: dict[str, Any] = _native.bench_jitter(
         target_json, rig_toml, hand_json, cutting_json, seed, prefix, arming_command(r), blocks, block_ticks, rt["spin_us"],
         fifo_priority=rt["target_fifo_priority"], cpu=rt["target_cpu"], lock_memory=False,
     )

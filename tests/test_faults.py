@@ -237,5 +237,5 @@ def test_a_dead_device_heartbeat_goes_safe(tmp_path):
               f"(heartbeat timeout {r['peripherals']['heartbeat_timeout_s'] * 1e3:.0f} ms)")
     finally:
         devices.wait(10)
-        devices.stderr.close()  # type: ignore[union-attr]
+        devices.stderr.close()
         run.stop()

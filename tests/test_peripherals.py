@@ -232,9 +232,9 @@ def test_the_monitor_counts_foreign_and_malformed_frames_and_carries_on(make_bus
 
 def test_device_scripts_are_checked():
     with pytest.raises(ValueError, match="non-decreasing"):
-        EmulatedHandle(None, [(1.0, True), (0.5, False)])  # type: ignore[arg-type]
+        EmulatedHandle(None, [(1.0, True), (0.5, False)])
     with pytest.raises(ValueError, match="True or False"):
-        EmulatedEStop(None, [(0.0, 1)])  # type: ignore[arg-type, list-item]
+        EmulatedEStop(None, [(0.0, 1)])
 
 
 def test_spindle_obeys_enable_and_speed_and_its_current_rises_with_the_load(make_bus):

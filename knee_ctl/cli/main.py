@@ -183,7 +183,7 @@ def cmd_reproduce(args) -> int:
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
         task = bar.add_task("reproducing", total=len(all_checks()))
-        started = []
+        started: list[str] = []
 
         def step(cid: str) -> None:
             if started:

@@ -20,12 +20,16 @@ zone I for φ ≤ −D, zone II for −D < φ < 0, zone III for φ ≥ 0; depth 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 Vec3 = tuple[float, float, float]
+#: ``dict(centre_m=[x, y], radius_m, z_min_m, z_max_m)``, m: see the module docstring.
+MonitorRegion = dict[str, Any]
 ZONE_BOUNDARY = "zone II/III"
 ZONE_INNER = "zone I/II"
 
@@ -67,7 +71,7 @@ class Constraint(Protocol):
 
     def outline(self, z: float) -> list[tuple[str, np.ndarray]]: ...
 
-    def monitor_region(self) -> dict: ...
+    def monitor_region(self) -> MonitorRegion: ...
 
 
 def zone_of(phi: float, width_m: float) -> int:
@@ -78,16 +82,21 @@ def zones_from_phi(phi: np.ndarray, width_m: float) -> np.ndarray:
     return np.where(phi >= 0.0, 3, np.where(phi > -width_m, 2, 1))
 
 
-def query_from_phi(p: np.ndarray, phi: float, normal: np.ndarray, nearest: np.ndarray, width_m: float, desired: Vec3 | None = None) -> Query:
+def _vec3(v: Sequence[float] | np.ndarray) -> Vec3:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def query_from_phi(
+    p: Sequence[float] | np.ndarray, phi: float, normal: Sequence[float] | np.ndarray, nearest: Sequence[float] | np.ndarray, width_m: float, desired: Vec3 | None = None
+) -> Query:
     """The Query of a point p with signed distance φ, outward normal and nearest boundary point."""
     zone = zone_of(phi, width_m)
-    n = tuple(float(v) for v in normal)
-    b = tuple(float(v) for v in nearest)
-    point = b if zone == 3 else (float(p[0]), float(p[1]), float(p[2]))
-    return Query(zone, 1.0 + phi / width_m, -phi, n, point, b, desired)  # type: ignore[arg-type]
+    b = _vec3(nearest)
+    point = b if zone == 3 else _vec3(p)
+    return Query(zone, 1.0 + phi / width_m, -phi, _vec3(normal), point, b, desired)
 
 
-def region(centre_xy, radius_m: float, z_min_m: float, z_max_m: float) -> dict:
+def region(centre_xy: Sequence[float] | np.ndarray, radius_m: float, z_min_m: float, z_max_m: float) -> MonitorRegion:
     return {"centre_m": [float(centre_xy[0]), float(centre_xy[1])], "radius_m": float(radius_m), "z_min_m": float(z_min_m), "z_max_m": float(z_max_m)}
 
 
@@ -101,7 +110,7 @@ _CASES = {  # edge pairs crossed, per corner sign pattern (bit i: corner i insid
 }
 
 
-def contour(field, xs: np.ndarray, ys: np.ndarray, level: float) -> list[np.ndarray]:
+def contour(field: npt.ArrayLike, xs: np.ndarray, ys: np.ndarray, level: float) -> list[np.ndarray]:
     """Polylines where the (len(xs), len(ys)) array `field` crosses `level` (linear in each cell)."""
     f = np.asarray(field, dtype=float) - level
     inside = f < 0.0
@@ -111,14 +120,15 @@ def contour(field, xs: np.ndarray, ys: np.ndarray, level: float) -> list[np.ndar
         a, b = [((i, j), (i + 1, j)), ((i + 1, j), (i + 1, j + 1)), ((i + 1, j + 1), (i, j + 1)), ((i, j + 1), (i, j))][edge]
         fa, fb = f[a], f[b]
         t = 0.5 if fa == fb else fa / (fa - fb)
-        return (xs[a[0]] + t * (xs[b[0]] - xs[a[0]]), ys[a[1]] + t * (ys[b[1]] - ys[a[1]]))
+        return (float(xs[a[0]] + t * (xs[b[0]] - xs[a[0]])), float(ys[a[1]] + t * (ys[b[1]] - ys[a[1]])))
 
     def key(i: int, j: int, edge: int) -> tuple[int, int, int]:
         # The same grid edge seen from both of its cells.
         return [(i, j, 0), (i + 1, j, 1), (i, j + 1, 0), (i, j, 1)][edge]
 
-    nbr: dict[tuple, list] = {}
-    pos: dict[tuple, tuple[float, float]] = {}
+    Key = tuple[int, int, int]
+    nbr: dict[Key, list[Key]] = {}
+    pos: dict[Key, tuple[float, float]] = {}
     for i, j in zip(*np.nonzero((code > 0) & (code < 15)), strict=True):
         for e0, e1 in _CASES[int(code[i, j])]:
             k0, k1 = key(i, j, e0), key(i, j, e1)
@@ -127,12 +137,13 @@ def contour(field, xs: np.ndarray, ys: np.ndarray, level: float) -> list[np.ndar
             pos[k0], pos[k1] = point(i, j, e0), point(i, j, e1)
     # Walk from the open ends first (on the grid's border), then around the closed loops.
     order = [k for k, v in nbr.items() if len(v) == 1] + list(nbr)
-    seen: set = set()
+    seen: set[Key] = set()
     lines = []
     for first in order:
         if first in seen:
             continue
-        chain, prev = [first], None
+        chain: list[Key] = [first]
+        prev: Key | None = None
         seen.add(first)
         while True:
             ahead = [k for k in nbr[chain[-1]] if k != prev and (k not in seen or (k == first and len(chain) > 2))]
@@ -148,7 +159,7 @@ def contour(field, xs: np.ndarray, ys: np.ndarray, level: float) -> list[np.ndar
     return lines
 
 
-def outline_from_field(constraint, z: float, width_m: float, cells: int = 160) -> list[tuple[str, np.ndarray]]:
+def outline_from_field(constraint: Constraint, z: float, width_m: float, cells: int = 160) -> list[tuple[str, np.ndarray]]:
     """outline(z) of any constraint from its penetration_many (its signed distance)."""
     reg = constraint.monitor_region()
     if not (reg["z_min_m"] <= z <= reg["z_max_m"]):
@@ -170,4 +181,5 @@ def rotation_matrix(roll_rad: float = 0.0, pitch_rad: float = 0.0, yaw_rad: floa
     rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    return rz @ ry @ rx
+    r: np.ndarray = rz @ ry @ rx
+    return r

@@ -11,6 +11,7 @@ Corrections to the printed equations (checked against the B-spline basis
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 
 def coefficients(p: np.ndarray, i: int) -> np.ndarray:
@@ -27,7 +28,7 @@ def coefficients(p: np.ndarray, i: int) -> np.ndarray:
     )
 
 
-def densify(points, per_segment: int) -> tuple[np.ndarray, np.ndarray]:
+def densify(points: npt.ArrayLike, per_segment: int) -> tuple[np.ndarray, np.ndarray]:
     """Points and unit tangents of the closed B-spline, `per_segment` per control segment.
 
     Eq. 5.1 with t = k/per_segment, k = 0 … per_segment−1, for every segment i (so segment i
@@ -52,7 +53,7 @@ def densify(points, per_segment: int) -> tuple[np.ndarray, np.ndarray]:
     return pts_a, tan_a / norm
 
 
-def densify_open(points, per_segment: int) -> np.ndarray:
+def densify_open(points: npt.ArrayLike, per_segment: int) -> np.ndarray:
     """Points of the open uniform cubic B-spline through the path's end points (5.1.2).
 
     The end control points are tripled, which makes the curve start at the first point and

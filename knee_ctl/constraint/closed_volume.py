@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
-from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, Query, region
+from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, MonitorRegion, Query, region
 from knee_ctl.constraint.polar_table import ROWS, GeometryError, PolarTable, nearest_on_segments
 
 __all__ = ["ClosedVolume", "Query"]
@@ -52,7 +54,7 @@ class ClosedVolume:
         self.multi = any(t.multi is not None for _, t in slices)
 
     @classmethod
-    def prism(cls, points_m, centre_m, zone2_width_m: float, z_range_m, what: str = "constraint") -> ClosedVolume:
+    def prism(cls, points_m: npt.ArrayLike, centre_m: npt.ArrayLike, zone2_width_m: float, z_range_m: Sequence[float], what: str = "constraint") -> ClosedVolume:
         """One curve extruded over a z-range."""
         z0, z1 = float(z_range_m[0]), float(z_range_m[1])
         if not (z1 > z0):
@@ -198,7 +200,7 @@ class ClosedVolume:
         i = np.minimum(u.astype(int), len(self.z) - 2)
         return i, u - i
 
-    def _per_slice(self, z: np.ndarray, fn) -> np.ndarray:
+    def _per_slice(self, z: np.ndarray, fn: Callable[[PolarTable, np.ndarray], np.ndarray]) -> np.ndarray:
         """Blend fn(table, mask) — a value for the points selected by mask — between each
         point's two slices at heights z."""
         out = np.empty(len(z))
@@ -229,7 +231,8 @@ class ClosedVolume:
             return np.zeros(0)
         out = self._per_slice(xyz[:, 2], lambda t, m: self._signed_xy(t, xyz[m]))
         z_out = np.maximum(self.z_low - xyz[:, 2], xyz[:, 2] - self.z_high)
-        return np.maximum(out, z_out)
+        depth: np.ndarray = np.maximum(out, z_out)
+        return depth
 
     def zones_many(self, xyz: np.ndarray) -> np.ndarray:
         """Zones as query() gives them: radial (5.7–5.8) for single-crossing tables, from the
@@ -261,7 +264,10 @@ class ClosedVolume:
             return []
         a, b, f = self._slice_pair(z)
         show_inner = min(z - self.z_low, self.z_high - z) >= self.zone2_width_m
-        close = lambda p: np.vstack((p, p[:1]))  # noqa: E731
+
+        def close(p: np.ndarray) -> np.ndarray:
+            return np.vstack((p, p[:1]))
+
         if f == 0.0 or a.multi is not None or b.multi is not None:
             t = a if f < 0.5 else b
             out = [(ZONE_BOUNDARY, close(t.outer_curve))]
@@ -276,7 +282,7 @@ class ClosedVolume:
             out.append((ZONE_INNER, close(c + ((1 - f) * a.r_inner + f * b.r_inner)[:, None] * u)))
         return out
 
-    def monitor_region(self) -> dict:
+    def monitor_region(self) -> MonitorRegion:
         cx, cy = self.centre
         radius = max(float(np.max(np.hypot(t.outer_curve[:, 0] - cx, t.outer_curve[:, 1] - cy))) for _, t in self.slices)
         return region(self.centre, radius, self.z_low, self.z_high)

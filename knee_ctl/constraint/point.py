@@ -11,13 +11,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 
-from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, Query, region, zone_of, zones_from_phi
+from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, MonitorRegion, Query, region, zone_of, zones_from_phi
 from knee_ctl.constraint.polar_table import GeometryError
 
 
 class PointConstraint:
-    def __init__(self, point_m, capture_radius_m: float, zone2_width_m: float, free_radius_m: float, what: str = "constraint"):
+    def __init__(self, point_m: npt.ArrayLike, capture_radius_m: float, zone2_width_m: float, free_radius_m: float, what: str = "constraint"):
         p = np.asarray(point_m, dtype=float)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise GeometryError(f"{what}: the point must be finite [x, y, z]")
@@ -39,13 +40,15 @@ class PointConstraint:
         u = d_vec / d if d > 1e-12 else np.array([0.0, 0.0, 1.0])
         phi = self.capture_radius_m - d
         zone = zone_of(phi, self.zone2_width_m)
-        b = tuple(float(v) for v in self.point + self.capture_radius_m * u)
-        target = tuple(float(v) for v in self.point) if zone == 3 else None
+        bv = self.point + self.capture_radius_m * u
+        b = (float(bv[0]), float(bv[1]), float(bv[2]))
+        target = (float(self.point[0]), float(self.point[1]), float(self.point[2])) if zone == 3 else None
         # radial_point is the point itself outside the capture: the Δr snap keeps the position.
-        return Query(zone, 1.0 + phi / self.zone2_width_m, -phi, tuple(float(v) for v in -u), b if zone == 3 else here, here, target)  # type: ignore[arg-type]
+        return Query(zone, 1.0 + phi / self.zone2_width_m, -phi, (float(-u[0]), float(-u[1]), float(-u[2])), b if zone == 3 else here, here, target)
 
     def penetration_many(self, xyz: np.ndarray) -> np.ndarray:
-        return self.capture_radius_m - np.linalg.norm(np.asarray(xyz, dtype=float) - self.point, axis=1)
+        depth: np.ndarray = self.capture_radius_m - np.linalg.norm(np.asarray(xyz, dtype=float) - self.point, axis=1)
+        return depth
 
     def zones_many(self, xyz: np.ndarray) -> np.ndarray:
         return zones_from_phi(self.penetration_many(xyz), self.zone2_width_m)
@@ -60,6 +63,6 @@ class PointConstraint:
                 out.append((label, np.column_stack((self.point[0] + r * np.cos(a), self.point[1] + r * np.sin(a)))))
         return out
 
-    def monitor_region(self) -> dict:
+    def monitor_region(self) -> MonitorRegion:
         f = self.free_radius_m
         return region(self.point[:2], f, self.point[2] - f, self.point[2] + f)

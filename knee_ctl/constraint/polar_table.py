@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from knee_ctl.constraint.bspline import densify
 
@@ -85,7 +86,8 @@ def _self_crossing(poly: np.ndarray) -> np.ndarray | None:
         hit |= (np.linalg.norm(d, axis=2) < 1e-12) & ~near
         if np.any(hit):
             i, j = np.argwhere(hit)[0]
-            return a[i0 + i] + s[i, j] * e[i0 + i]
+            crossing: np.ndarray = a[i0 + i] + s[i, j] * e[i0 + i]
+            return crossing
     return None
 
 
@@ -137,7 +139,7 @@ class PolarTable:
         return int(np.sum(self.crossings(math.atan2(dy, dx))[0] <= r)) % 2 == 0
 
     @classmethod
-    def from_points(cls, points_m, centre_m, zone2_width_m: float, per_segment: int = 24, what: str = "constraint") -> PolarTable:
+    def from_points(cls, points_m: npt.ArrayLike, centre_m: npt.ArrayLike, zone2_width_m: float, per_segment: int = 24, what: str = "constraint") -> PolarTable:
         """Builds the table of the closed curve through control points `points_m` (n, 2)."""
         p = np.asarray(points_m, dtype=float)
         c = np.asarray(centre_m, dtype=float)

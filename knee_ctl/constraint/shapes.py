@@ -20,21 +20,28 @@ the distance to that point: exact where one part decides, otherwise an upper bou
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 Evaluation = tuple[np.ndarray, np.ndarray, np.ndarray]
+Point = tuple[float, float, float]
+#: (φ, nearest boundary point, unit outward normal) of one point, in plain floats.
+EvaluationOne = tuple[float, Point, Point]
+#: (centre_xy, radius, z_min, z_max) of a vertical cylinder holding a solid.
+Bounds = tuple[np.ndarray, float, float, float]
 
 
 class Shape:
     def evaluate(self, p: np.ndarray) -> Evaluation:
         raise NotImplementedError
 
-    def bounds(self) -> tuple[np.ndarray, float, float, float] | None:
+    def bounds(self) -> Bounds | None:
         """(centre_xy, radius, z_min, z_max) of a vertical cylinder holding the solid; None if unbounded."""
         raise NotImplementedError
 
-    def evaluate_one(self, x: float, y: float, z: float) -> tuple[float, tuple[float, float, float], tuple[float, float, float]]:
+    def evaluate_one(self, x: float, y: float, z: float) -> EvaluationOne:
         """`evaluate` for one point, without numpy (the host cycle's path)."""
         raise NotImplementedError
 
@@ -67,7 +74,7 @@ class Revolved(Shape):
     """The solid swept by a counter-clockwise (r, z) profile polygon about the vertical axis
     through `centre_xy` (m). Profile vertices have r ≥ 0; edges along r = 0 are the axis."""
 
-    def __init__(self, centre_xy, profile_rz):
+    def __init__(self, centre_xy: npt.ArrayLike, profile_rz: npt.ArrayLike):
         v = np.asarray(profile_rz, dtype=float).copy()
         v[np.abs(v[:, 0]) < 1e-12, 0] = 0.0  # on the axis (cos 90° is not quite 0)
         keep = np.ones(len(v), bool)
@@ -86,15 +93,19 @@ class Revolved(Shape):
         self.e2 = np.sum(self.e**2, axis=1)
         self.edge_normal = np.column_stack((self.e[:, 1], -self.e[:, 0])) / np.sqrt(self.e2)[:, None]
         self.poly_a, self.poly_e = a, b - a
-        self._edges = [tuple(map(float, (*a_, *e_, e2_, *n_))) for a_, e_, e2_, n_ in zip(self.a, self.e, self.e2, self.edge_normal, strict=True)]
-        self._poly = [tuple(map(float, (*a_, *e_))) for a_, e_ in zip(self.poly_a, self.poly_e, strict=True)]
+        # (a_r, a_z, e_r, e_z, |e|², n_r, n_z) per boundary edge, and (a_r, a_z, e_r, e_z) per profile edge.
+        self._edges: list[tuple[float, float, float, float, float, float, float]] = [
+            (float(a_[0]), float(a_[1]), float(e_[0]), float(e_[1]), float(e2_), float(n_[0]), float(n_[1]))
+            for a_, e_, e2_, n_ in zip(self.a, self.e, self.e2, self.edge_normal, strict=True)
+        ]
+        self._poly: list[tuple[float, float, float, float]] = [(float(a_[0]), float(a_[1]), float(e_[0]), float(e_[1])) for a_, e_ in zip(self.poly_a, self.poly_e, strict=True)]
         self._c = (float(self.centre[0]), float(self.centre[1]))
 
-    def evaluate_one(self, x, y, z):
+    def evaluate_one(self, x: float, y: float, z: float) -> EvaluationOne:
         dx, dy = x - self._c[0], y - self._c[1]
         r = math.hypot(dx, dy)
         ux, uy = (dx / r, dy / r) if r > 1e-12 else (1.0, 0.0)
-        best = math.inf
+        best, br, bz, en = math.inf, 0.0, 0.0, (0.0, 0.0)
         for ar, az, er, ez, e2, nr, nz in self._edges:
             t = min(max(((r - ar) * er + (z - az) * ez) / e2, 0.0), 1.0)
             fr, fz = ar + t * er, az + t * ez
@@ -114,7 +125,7 @@ class Revolved(Shape):
             n_r, n_z = en
         return (-d if inside else d), (self._c[0] + br * ux, self._c[1] + br * uy, bz), (n_r * ux, n_r * uy, n_z)
 
-    def bounds(self):
+    def bounds(self) -> Bounds:
         return self.centre, float(np.max(self.v[:, 0])), float(np.min(self.v[:, 1])), float(np.max(self.v[:, 1]))
 
     def evaluate(self, p: np.ndarray) -> Evaluation:
@@ -149,12 +160,12 @@ class Revolved(Shape):
         return phi, nearest, normal
 
 
-def column(centre_xy, radius_m: float, z_min_m: float, z_max_m: float) -> Revolved:
+def column(centre_xy: npt.ArrayLike, radius_m: float, z_min_m: float, z_max_m: float) -> Revolved:
     """A vertical cylinder with floor and ceiling (the column of Figs. 7.24–7.27, 7.29)."""
     return Revolved(centre_xy, [(0.0, z_min_m), (radius_m, z_min_m), (radius_m, z_max_m), (0.0, z_max_m)])
 
 
-def cone(centre_xy, z_min_m: float, z_max_m: float, radius_bottom_m: float, radius_top_m: float) -> Revolved:
+def cone(centre_xy: npt.ArrayLike, z_min_m: float, z_max_m: float, radius_bottom_m: float, radius_top_m: float) -> Revolved:
     """A cone or frustum on a vertical axis (Fig. 7.28: the tip down, radius_bottom_m = 0)."""
     return Revolved(centre_xy, [(0.0, z_min_m), (radius_bottom_m, z_min_m), (radius_top_m, z_max_m), (0.0, z_max_m)])
 
@@ -162,21 +173,22 @@ def cone(centre_xy, z_min_m: float, z_max_m: float, radius_bottom_m: float, radi
 class Ball(Shape):
     """A ball: φ = |p − c| − R."""
 
-    def __init__(self, centre_xyz, radius_m: float):
+    def __init__(self, centre_xyz: npt.ArrayLike, radius_m: float):
         self.c = np.asarray(centre_xyz, dtype=float).reshape(3)
+        self._c = (float(self.c[0]), float(self.c[1]), float(self.c[2]))  # for evaluate_one
         self.radius = float(radius_m)
 
-    def bounds(self):
+    def bounds(self) -> Bounds:
         return self.c[:2], self.radius, float(self.c[2]) - self.radius, float(self.c[2]) + self.radius
 
-    def evaluate(self, p):
+    def evaluate(self, p: np.ndarray) -> Evaluation:
         d = np.atleast_2d(np.asarray(p, dtype=float)) - self.c
         rho = np.linalg.norm(d, axis=1)
         u = np.where((rho > 1e-12)[:, None], d / np.maximum(rho, 1e-12)[:, None], np.array([0.0, 0.0, 1.0]))
         return rho - self.radius, self.c + self.radius * u, u
 
-    def evaluate_one(self, x, y, z):
-        c = self.c
+    def evaluate_one(self, x: float, y: float, z: float) -> EvaluationOne:
+        c = self._c
         d = (x - c[0], y - c[1], z - c[2])
         rho = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
         u = (d[0] / rho, d[1] / rho, d[2] / rho) if rho > 1e-12 else (0.0, 0.0, 1.0)
@@ -186,29 +198,30 @@ class Ball(Shape):
 class Hemisphere(Shape):
     """Half a ball: the flat face through the centre, the dome above it (up) or below."""
 
-    def __init__(self, centre_xyz, radius_m: float, up: bool = True):
+    def __init__(self, centre_xyz: npt.ArrayLike, radius_m: float, up: bool = True):
         self.c = np.asarray(centre_xyz, dtype=float).reshape(3)
+        self._c = (float(self.c[0]), float(self.c[1]), float(self.c[2]))  # for evaluate_one
         self.radius = float(radius_m)
         self.s = 1.0 if up else -1.0
 
-    def bounds(self):
+    def bounds(self) -> Bounds:
         z = float(self.c[2])
         return self.c[:2], self.radius, (z if self.s > 0 else z - self.radius), (z + self.radius if self.s > 0 else z)
 
-    def evaluate(self, p):
+    def evaluate(self, p: np.ndarray) -> Evaluation:
         p = np.atleast_2d(np.asarray(p, dtype=float))
         out = [self.evaluate_one(*row) for row in p.tolist()]
         return np.array([o[0] for o in out]), np.array([o[1] for o in out]), np.array([o[2] for o in out])
 
-    def evaluate_one(self, x, y, z):
-        c, big, s = self.c, self.radius, self.s
+    def evaluate_one(self, x: float, y: float, z: float) -> EvaluationOne:
+        c, big, s = self._c, self.radius, self.s
         dx, dy, dz = x - c[0], y - c[1], z - c[2]
         w = s * dz  # height above the flat face, toward the dome
         rho = math.sqrt(dx * dx + dy * dy + dz * dz)
         r = math.hypot(dx, dy)
         u = (dx / rho, dy / rho, dz / rho) if rho > 1e-12 else (0.0, 0.0, s)
         on_sphere = (c[0] + big * u[0], c[1] + big * u[1], c[2] + big * u[2])
-        face = (x, y, float(c[2]))
+        face = (x, y, c[2])
         down = (0.0, 0.0, -s)
         if w >= 0.0 and rho <= big:  # inside: the nearer of the sphere and the face
             return (rho - big, on_sphere, u) if big - rho < w else (-w, face, down)
@@ -216,16 +229,16 @@ class Hemisphere(Shape):
             return rho - big, on_sphere, u
         if r <= big:  # under the face
             return -w, face, down
-        rim = (c[0] + big * dx / r, c[1] + big * dy / r, float(c[2]))
+        rim = (c[0] + big * dx / r, c[1] + big * dy / r, c[2])
         d = math.hypot(r - big, w)
         return d, rim, ((x - rim[0]) / d, (y - rim[1]) / d, (z - rim[2]) / d)
 
 
-def ball(centre_xyz, radius_m: float) -> Ball:
+def ball(centre_xyz: npt.ArrayLike, radius_m: float) -> Ball:
     return Ball(centre_xyz, radius_m)
 
 
-def hemisphere(centre_xyz, radius_m: float, up: bool = True) -> Hemisphere:
+def hemisphere(centre_xyz: npt.ArrayLike, radius_m: float, up: bool = True) -> Hemisphere:
     return Hemisphere(centre_xyz, radius_m, up)
 
 
@@ -233,22 +246,22 @@ class Complement(Shape):
     def __init__(self, shape: Shape):
         self.shape = shape
 
-    def evaluate(self, p):
+    def evaluate(self, p: np.ndarray) -> Evaluation:
         phi, b, n = self.shape.evaluate(p)
         return -phi, b, -n
 
-    def evaluate_one(self, x, y, z):
+    def evaluate_one(self, x: float, y: float, z: float) -> EvaluationOne:
         phi, b, n = self.shape.evaluate_one(x, y, z)
         return -phi, b, (-n[0], -n[1], -n[2])
 
-    def bounds(self):
+    def bounds(self) -> None:
         return None
 
-    def level_circles(self, z, level):
+    def level_circles(self, z: float, level: float) -> list[tuple[np.ndarray, float]]:
         return self.shape.level_circles(z, -level)
 
 
-def _pick(ev, choose):
+def _pick(ev: Sequence[Evaluation], choose: Callable[..., np.ndarray]) -> Evaluation:
     """Per point, the part `choose` (argmin: union, argmax: intersection) selects by signed
     distance: (φ, nearest point, normal) of that part."""
     phi = np.column_stack([e[0] for e in ev])
@@ -261,20 +274,20 @@ class Union(Shape):
     def __init__(self, *shapes: Shape):
         self.shapes = shapes
 
-    def evaluate(self, p):
+    def evaluate(self, p: np.ndarray) -> Evaluation:
         return _pick([s.evaluate(p) for s in self.shapes], np.argmin)
 
-    def evaluate_one(self, x, y, z):
+    def evaluate_one(self, x: float, y: float, z: float) -> EvaluationOne:
         return min((s.evaluate_one(x, y, z) for s in self.shapes), key=lambda e: e[0])
 
-    def bounds(self):
-        bs = [s.bounds() for s in self.shapes]
-        if any(b is None for b in bs):
+    def bounds(self) -> Bounds | None:
+        bs = [b for b in (s.bounds() for s in self.shapes) if b is not None]
+        if len(bs) < len(self.shapes):
             return None
         c = bs[0][0]
         return c, max(float(np.hypot(*(b[0] - c))) + b[1] for b in bs), min(b[2] for b in bs), max(b[3] for b in bs)
 
-    def level_circles(self, z, level):
+    def level_circles(self, z: float, level: float) -> list[tuple[np.ndarray, float]]:
         return [c for s in self.shapes for c in s.level_circles(z, level)]
 
 
@@ -282,10 +295,10 @@ class Intersection(Shape):
     def __init__(self, *shapes: Shape):
         self.shapes = shapes
 
-    def _once(self, p):
+    def _once(self, p: np.ndarray) -> Evaluation:
         return _pick([s.evaluate(p) for s in self.shapes], np.argmax)
 
-    def evaluate(self, p):
+    def evaluate(self, p: np.ndarray) -> Evaluation:
         phi, b, n = self._once(p)
         # Outside, the active part's nearest point can lie outside another part: project again.
         todo = phi > 0.0
@@ -304,7 +317,7 @@ class Intersection(Shape):
             phi[out] = np.maximum(phi[out], gap)  # the projected point's distance is the true one's upper bound
         return phi, b, n
 
-    def evaluate_one(self, x, y, z):
+    def evaluate_one(self, x: float, y: float, z: float) -> EvaluationOne:
         phi, b, n = max((s.evaluate_one(x, y, z) for s in self.shapes), key=lambda e: e[0])
         if phi <= 0.0:
             return phi, b, n
@@ -315,14 +328,14 @@ class Intersection(Shape):
             b = b2
         return max(phi, math.dist((x, y, z), b)), b, n
 
-    def bounds(self):
+    def bounds(self) -> Bounds | None:
         bs = [b for b in (s.bounds() for s in self.shapes) if b is not None]
         if not bs:
             return None
         smallest = min(bs, key=lambda b: b[1])
         return smallest[0], smallest[1], max(b[2] for b in bs), min(b[3] for b in bs)
 
-    def level_circles(self, z, level):
+    def level_circles(self, z: float, level: float) -> list[tuple[np.ndarray, float]]:
         return [c for s in self.shapes for c in s.level_circles(z, level)]
 
 
@@ -349,7 +362,7 @@ def level_curves(shape: Shape, z: float, level: float, samples: int = 360) -> li
         k = int(np.nonzero(~on)[0][0])
         order = np.roll(np.arange(samples), -k - 1)
         run: list[int] = []
-        for i in order:
+        for i in order.tolist():
             if on[i]:
                 run.append(i)
             elif run:

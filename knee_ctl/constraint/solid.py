@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, Query, query_from_phi, region, zones_from_phi
+from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, MonitorRegion, Query, query_from_phi, region, zones_from_phi
 from knee_ctl.constraint.polar_table import GeometryError
 from knee_ctl.constraint.shapes import Shape, level_curves
 
@@ -59,5 +59,5 @@ class SolidConstraint:
         """The slice's zone boundaries: arcs of the parts' circles at φ = 0 and φ = −D."""
         return [(label, line) for label, level in ((ZONE_BOUNDARY, 0.0), (ZONE_INNER, -self.zone2_width_m)) for line in level_curves(self.shape, z, level)]
 
-    def monitor_region(self) -> dict:
+    def monitor_region(self) -> MonitorRegion:
         return dict(self._region)

@@ -9,6 +9,7 @@ about y, about z]}`` placing the constraint's own frame in the base frame, 5.1.1
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -40,7 +41,7 @@ def solid_part(p: dict[str, Any]) -> shapes.Shape:
     raise GeometryError(f"constraint part: unknown kind {kind!r}; use column, cone, hemisphere or ball")
 
 
-def dome_parts(radius_m: float, z_range_m, dome_radius_m: float) -> list[dict[str, Any]]:
+def dome_parts(radius_m: float, z_range_m: Sequence[float], dome_radius_m: float) -> list[dict[str, Any]]:
     """Figs. 7.29–7.30 as a "difference" of parts: a circular column less a hemisphere standing
     on its floor. Cutting the column's material outside the hemisphere leaves the dome; the
     hemisphere is zone III. The thesis says only that the constraint "consists of a circular
@@ -69,7 +70,7 @@ def solid_shape(op: str, parts: list[dict[str, Any]], what: str = "constraint") 
 def build_from_spec(c: dict[str, Any], what: str = "constraint") -> Constraint:
     kind = c["type"]
     width = c["zone2_width_m"]
-    inner: Any
+    inner: Constraint
     if kind == "closed-volume":
         if c.get("slices"):
             tables = [(s["z_m"], PolarTable.from_points(s["points_m"], c["centre_m"], width, what=f"{what}.slices[{i}]")) for i, s in enumerate(c["slices"])]

@@ -16,8 +16,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 
-from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, Query, region, zone_of, zones_from_phi
+from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, MonitorRegion, Query, region, zone_of, zones_from_phi
 from knee_ctl.constraint.bspline import densify_open
 from knee_ctl.constraint.polar_table import GeometryError, nearest_on_segments
 
@@ -29,7 +30,7 @@ def nearest_on_path(path: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 class Trajectory:
-    def __init__(self, points_m, width_m: float, zone2_width_m: float, length_limit_m: float | None = None, smooth: bool = True, what: str = "constraint"):
+    def __init__(self, points_m: npt.ArrayLike, width_m: float, zone2_width_m: float, length_limit_m: float | None = None, smooth: bool = True, what: str = "constraint"):
         p = np.asarray(points_m, dtype=float)
         if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
             raise GeometryError(f"{what}: the path must be a list of finite [x, y, z] points")
@@ -138,5 +139,5 @@ class Trajectory:
         poly = np.vstack((left, end, right, start))
         return np.vstack((poly, poly[:1]))
 
-    def monitor_region(self) -> dict:
+    def monitor_region(self) -> MonitorRegion:
         return dict(self._region)

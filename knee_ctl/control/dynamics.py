@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from knee_ctl.control.kinematics import Vector
+
 #: Misprints in chapter 6's dynamics: printed form, corrected form, how we know.
 CORRECTIONS: list[dict[str, str]] = [
     {
@@ -87,14 +89,14 @@ class ArmDynamics:
         delta = (p2 + m2 / 3) * l2**2
         return alpha, beta, delta
 
-    def mass_matrix(self, q) -> np.ndarray:
+    def mass_matrix(self, q: Vector) -> np.ndarray:
         """M(q), eq. 6.12, with the Z axis's mass as the third diagonal entry."""
         alpha, beta, delta = self.constants
         c2 = math.cos(q[1])
         m12 = delta + beta * c2
         return np.array([[alpha + 2 * beta * c2, m12, 0.0], [m12, delta, 0.0], [0.0, 0.0, self.z_mass_kg]])
 
-    def coriolis(self, q, dq) -> np.ndarray:
+    def coriolis(self, q: Vector, dq: Vector) -> np.ndarray:
         """h(q, q̇): V(θ) of eq. 6.12 (with 6.16's s_2 restored)."""
         _, beta, _ = self.constants
         s2 = math.sin(q[1])
@@ -104,14 +106,15 @@ class ArmDynamics:
     def _friction_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self.coulomb), np.array(self.viscous)
 
-    def friction(self, dq) -> np.ndarray:
+    def friction(self, dq: Vector) -> np.ndarray:
         """f(q̇): viscous plus Coulomb (6.13). The Coulomb sign is smoothed, c·tanh(q̇/v_0), so the
         compensation does not chatter at rest; v_0 is FRICTION_SMOOTHING per joint."""
-        dq = np.asarray(dq, dtype=float)
+        v = np.asarray(dq, dtype=float)
         c, b = self._friction_arrays
-        return b * dq + c * np.tanh(dq / FRICTION_SMOOTHING)
+        f: np.ndarray = b * v + c * np.tanh(v / FRICTION_SMOOTHING)
+        return f
 
-    def kinetic_energy(self, q, dq) -> float:
+    def kinetic_energy(self, q: Vector, dq: Vector) -> float:
         """T of eq. 6.7, straight from the geometry of 6.8–6.9 (not from M), for checking M and h."""
         (m1, m2), (p1, p2), l1, l2 = self.link_mass_kg, self.point_mass_kg, self.l1_m, self.l2_m
         t1, t2 = q[0], q[0] + q[1]
@@ -123,16 +126,19 @@ class ArmDynamics:
         v_p2 = v_p1 + np.array([-l2 * math.sin(t2) * w2, l2 * math.cos(t2) * w2])
         i1, i2 = m1 * l1**2 / 12, m2 * l2**2 / 12
         t = p1 * v_p1 @ v_p1 + p2 * v_p2 @ v_p2 + m1 * v_c1 @ v_c1 + m2 * v_c2 @ v_c2 + i1 * w1**2 + i2 * w2**2
-        return 0.5 * float(t) + 0.5 * self.z_mass_kg * dq[2] ** 2
+        return 0.5 * float(t) + 0.5 * self.z_mass_kg * float(dq[2]) ** 2
 
-    def inverse(self, q, dq, ddq, f_ext=None, jacobian=None) -> np.ndarray:
+    def inverse(self, q: Vector, dq: Vector, ddq: Vector, f_ext: Vector | None = None, jacobian: np.ndarray | None = None) -> np.ndarray:
         """τ that gives q̈ = `ddq` (5.19): M q̈ + h + f + c − Jᵀ F_ext."""
-        tau = self.mass_matrix(q) @ np.asarray(ddq, dtype=float) + self.coriolis(q, dq) + self.friction(dq)  # c(q) = 0
+        tau: np.ndarray = self.mass_matrix(q) @ np.asarray(ddq, dtype=float) + self.coriolis(q, dq) + self.friction(dq)  # c(q) = 0
         if f_ext is not None:
+            if jacobian is None:
+                raise ValueError("ArmDynamics.inverse: an external force needs the jacobian it acts through")
             tau = tau - jacobian.T @ np.asarray(f_ext, dtype=float)
         return tau
 
-    def forward(self, q, dq, tau, friction=True) -> np.ndarray:
+    def forward(self, q: Vector, dq: Vector, tau: Vector, friction: bool = True) -> np.ndarray:
         """q̈ for torque τ (the plant's equation without stiction), for tests."""
         rhs = np.asarray(tau, dtype=float) - self.coriolis(q, dq) - (self.friction(dq) if friction else 0.0)
-        return np.linalg.solve(self.mass_matrix(q), rhs)
+        ddq: np.ndarray = np.linalg.solve(self.mass_matrix(q), rhs)
+        return ddq

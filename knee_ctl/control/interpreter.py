@@ -1,4 +1,4 @@
-"""The interpreter: the host's cycle (DESIGN 7), from the newest state to one command.
+"""The interpreter: the host's cycle, from the newest state to one command.
 
 Every Ts1: forward kinematics and Jacobian (6.1, 6.4) of the measured position; where the
 cutter is relative to the constraint (5.1, 5.7–5.9); the desired position (5.2.1) and its
@@ -9,10 +9,11 @@ in with the state, so the real-time host and the lockstep simulation run the sam
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from knee_ctl.constraint import Constraint
+from knee_ctl.constraint import Constraint, Query
 from knee_ctl.control.kinematics import Arm, UnreachableError
 from knee_ctl.strategies import Situation, Strategy
 from knee_ctl.wire.messages import CMD, SAFE_CAUSES, Command, StateView
@@ -20,6 +21,9 @@ from knee_ctl.wire.messages import CMD, SAFE_CAUSES, Command, StateView
 #: Safe-state causes the host clears by itself once the handpiece is safe to move again (the
 #: dead-man pressed again); any other cause — e-stop, force, position, lost heartbeat, a host
 #: fault — stays latched until a person re-arms.
+if TYPE_CHECKING:  # the peripherals import the wire format too; only the type is needed here
+    from knee_ctl.peripherals.monitor import PeripheralState
+
 AUTO_REARM = ("startup", "watchdog", "deadman")
 HEARTBEAT = SAFE_CAUSES.index("heartbeat")
 
@@ -53,7 +57,7 @@ class Interpreter:
         self.seq = 0
         self.last: CycleRecord | None = None
 
-    def desired_position(self, q: np.ndarray, x, query) -> np.ndarray:
+    def desired_position(self, q: np.ndarray, x: tuple[float, float, float], query: Query) -> np.ndarray:
         """5.2: θ_d for the cutter at x (joint position q). A constraint that prescribes its own
         desired position (a trajectory's nearest path point clamped to its ends, 5.2.2; a point
         constraint's point within its capture radius, 2.5) has it in query.desired_point;
@@ -72,7 +76,7 @@ class Interpreter:
         except UnreachableError:
             return q.copy()
 
-    def update(self, state: StateView, host_time_s: float, handpiece=None) -> Command:
+    def update(self, state: StateView, host_time_s: float, handpiece: PeripheralState | None = None) -> Command:
         """One cycle. `handpiece` is the CAN peripherals' state (a PeripheralState), or None for a
         run without peripherals (then the dead-man counts as held)."""
         q, dq = state.q, state.dq

@@ -169,12 +169,13 @@ def ensure_xy(run: RunFolder) -> Path:
     path = run.path / "xy.png"
     if path.is_file() and path.stat().st_size > 0:
         return path
-    if run.scenario is None:
+    arm = run.arm()
+    if run.scenario is None or arm is None:
         raise RunFolderError(f"{run.path}: has no xy.png and no scenario.json to redraw it from")
     from knee_ctl.config.scenario import build_constraint
     from knee_ctl.run_folder.trace_plot import plot_xy
 
-    plot_xy(path, run.cols(*STATE_COLUMNS), build_constraint(run.scenario), run.arm(), run.summary)
+    plot_xy(path, run.cols(*STATE_COLUMNS), build_constraint(run.scenario), arm, run.summary)
     return path
 
 

@@ -12,6 +12,7 @@ Layout of DIR:
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -105,7 +106,7 @@ def safe_state_entries(tel: np.ndarray) -> list[dict[str, Any]]:
 
 
 def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm,
-              extra: dict[str, Any] | None = None, swaps: list[tuple[float, Constraint]] = ()) -> dict[str, Any]:
+              extra: dict[str, Any] | None = None, swaps: Sequence[tuple[float, Constraint]] = ()) -> dict[str, Any]:
     """The run's summary.json. `swaps`: constraints swapped in during the run (the live view),
     as (target time s, constraint); each tick is measured against the one in force then."""
     rates = resolved["rates"]

@@ -1,5 +1,7 @@
 """Force-control strategies, selectable by name in the scenario file."""
 
+from collections.abc import Callable
+from typing import Any
 
 from knee_ctl.strategies.base import LawParameters, Situation, Strategy
 from knee_ctl.strategies.damping import Damping
@@ -10,7 +12,7 @@ from knee_ctl.strategies.implicit_joint import ImplicitJoint, ImplicitJointGains
 #: Each strategy by the name the scenario file gives it, built from the resolved [strategy].
 #: "damping-decoupled" is modified damping with eq. 5.32's decoupling feed-forward (Fig. 6.17);
 #: any other strategy gets the same feed-forward with `decoupling = true` (Fig. 6.14).
-BUILDERS = {
+BUILDERS: dict[str, Callable[[dict[str, Any]], Strategy]] = {
     ImplicitJoint.name: ImplicitJoint.from_config,
     ImplicitCartesian.name: ImplicitCartesian.from_config,
     Damping.name: Damping.from_config,
@@ -19,7 +21,7 @@ BUILDERS = {
 NAMES = tuple(BUILDERS)
 
 
-def build(config: dict) -> Strategy:
+def build(config: dict[str, Any]) -> Strategy:
     inner = BUILDERS[config["name"]](config)
     if config["decoupling"]:  # always true for "damping-decoupled" (the scenario sees to it)
         from knee_ctl.control.dynamics import ArmDynamics

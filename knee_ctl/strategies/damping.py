@@ -13,6 +13,8 @@ II–III value (6.2.2: 0.02 and 0.01 in the thesis's units).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from knee_ctl.strategies.base import LawParameters, Situation
@@ -32,10 +34,10 @@ class Damping:
     name = "damping"
 
     @classmethod
-    def from_config(cls, s: dict) -> Damping:
+    def from_config(cls, s: dict[str, Any]) -> Damping:
         return cls(s)
 
-    def __init__(self, s: dict):
+    def __init__(self, s: dict[str, Any]):
         self.joint = ImplicitJoint.from_config(s)
         self.kf_free, self.kf_boundary = s["kf_free"], s["kf_boundary"]
         self.dead_n, self.saturation_n = s["force_dead_zone_n"], s["force_saturation_n"]

@@ -13,6 +13,8 @@ is compensated too: τ_c* = b Jᵀ J θ̇.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from knee_ctl.control.dynamics import ArmDynamics
@@ -25,7 +27,7 @@ DDQ_D_LIMIT = np.array([50.0, 50.0, 5.0])
 class Decoupled:
     """`inner`'s law plus the decoupling feed-forward of eq. 5.32."""
 
-    def __init__(self, inner: Strategy, model: ArmDynamics, ts1_s: float, effort_limit, *, friction_fraction: float = 1.0,
+    def __init__(self, inner: Strategy, model: ArmDynamics, ts1_s: float, effort_limit: Sequence[float] | np.ndarray, *, friction_fraction: float = 1.0,
                  cutting_b_n_s_per_m: float = 0.0, ddq_d_filter_s: float = 0.02):
         self.inner, self.model, self.ts1_s = inner, model, ts1_s
         self.name = inner.name
@@ -52,7 +54,8 @@ class Decoupled:
         if self.cutting_b > 0.0:
             j = s.jacobian
             tau = tau + self.cutting_b * (j.T @ (j @ s.dq))  # 6.14's τ_c
-        return np.clip(tau, -self.tau_ff_max, self.tau_ff_max)
+        clipped: np.ndarray = np.clip(tau, -self.tau_ff_max, self.tau_ff_max)
+        return clipped
 
     def parameters(self, s: Situation) -> LawParameters:
         law = self.inner.parameters(s)

@@ -14,6 +14,8 @@ its floor.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from knee_ctl.strategies.base import LawParameters, Situation
@@ -24,10 +26,10 @@ class ImplicitCartesian:
     name = "implicit-cartesian"
 
     @classmethod
-    def from_config(cls, s: dict) -> ImplicitCartesian:
+    def from_config(cls, s: dict[str, Any]) -> ImplicitCartesian:
         return cls(s)
 
-    def __init__(self, s: dict):
+    def __init__(self, s: dict[str, Any]):
         self.joint = ImplicitJoint.from_config(s)  # Z, the integral, and the zone II direction rule
         self.kpc_free, self.kdc_free = s["kpc_free"], s["kdc_free"]
         self.kpc_boundary, self.kdc_boundary = np.array(s["kpc_boundary"]), np.array(s["kdc_boundary"])

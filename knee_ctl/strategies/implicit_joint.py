@@ -15,6 +15,7 @@ which way it moves. Per joint, diagonal gains:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -39,9 +40,12 @@ class ImplicitJoint:
     name = "implicit-joint"
 
     @classmethod
-    def from_config(cls, s: dict) -> ImplicitJoint:
+    def from_config(cls, s: dict[str, Any]) -> ImplicitJoint:
         """From the resolved scenario's [strategy] (SI units)."""
-        arr = lambda k: np.array(s[k], dtype=float)  # noqa: E731
+
+        def arr(k: str) -> np.ndarray:
+            return np.array(s[k], dtype=float)
+
         return cls(
             ImplicitJointGains(
                 kp_free=arr("kp_free"),

@@ -199,7 +199,7 @@ class Run:
         j = int(np.searchsorted(self.t, self.t[i] + after_s))
         return float(np.mean(np.linalg.norm(self.force_n[j:, :2], axis=1)))
 
-    def summary(self) -> dict[str, float]:
+    def summary(self) -> dict[str, float | None]:
         return {
             "overshoot_a_mm": round(self.overshoot_a_mm(), 4),
             "along_max_mm": round(self.along_max_mm(), 4),

@@ -300,7 +300,7 @@ def calibrate(x_table: str | Path | None = None, z_table: str | Path | None = No
     return Calibration(fit_xy(read_table(x_table, "xy"), method), fit_z(read_table(z_table, "z"), method))
 
 
-def _num(x: float) -> str:
+def _num(x: float | np.ndarray) -> str:
     return f"{float(x):.6g}"
 
 

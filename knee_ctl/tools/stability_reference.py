@@ -111,7 +111,7 @@ def closed_loop_matrix(p: LoopParams) -> np.ndarray:
     q0 = 3 + (filt is not None)
     w = np.zeros(n)  # w_k over z_k
     alpha = p.filter_alpha
-    if filt is not None:
+    if filt is not None and alpha is not None:
         w[th], w[prev], w[filt] = alpha / p.ts2, -alpha / p.ts2, 1.0 - alpha
     else:
         w[th], w[prev] = 1.0 / p.ts2, -1.0 / p.ts2
@@ -235,7 +235,7 @@ def simulate(p: LoopParams, z0: Sequence[float], samples: int = 2000, substeps: 
     log_scale = 0.0
     for k in range(samples):
         v = (theta - theta_prev) / t
-        w = w_prev + alpha * (v - w_prev) if filt else v
+        w = w_prev + alpha * (v - w_prev) if alpha is not None else v
         tau = -p.kp * theta - p.kd * w
         queue.append(tau)
         u = queue.pop(0)

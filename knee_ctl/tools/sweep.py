@@ -90,7 +90,9 @@ def parse_value(text: str) -> Any:
 
 def split_values(text: str) -> list[str]:
     """Splits ``V1,V2,...`` at the commas outside brackets and quotes."""
-    parts, depth, quote, cur = [], 0, "", []
+    parts: list[str] = []
+    cur: list[str] = []
+    depth, quote = 0, ""
     for ch in text:
         if quote:
             quote = "" if ch == quote else quote
@@ -196,9 +198,9 @@ def prepare(base: str | Path | None, grid: dict[str, list[Any]], can: str | None
         set_dotted(data, "peripherals.can", can)
     # A key the base does not hold must still be a scenario field: try it alone first, so
     # an unknown one is named as such rather than as a failing case.
-    for key, values in grid.items():
+    for key, key_values in grid.items():
         trial = copy.deepcopy(data)
-        set_dotted(trial, key, values[0])  # names a key that runs into a value
+        set_dotted(trial, key, key_values[0])  # names a key that runs into a value
         if _has(data, key):
             continue
         try:
@@ -206,7 +208,7 @@ def prepare(base: str | Path | None, grid: dict[str, list[Any]], can: str | None
         except ScenarioError as e:
             if "unknown field" in str(e):
                 raise SweepError(f"grid key {key!r}: not a scenario field ({e})") from None
-    cases = []
+    cases: list[tuple[dict[str, Any], dict[str, Any]]] = []
     keys = list(grid)
     for combo in itertools.product(*(grid[k] for k in keys)):
         values = dict(zip(keys, combo, strict=True))

@@ -5,11 +5,11 @@ from __future__ import annotations
 from knee_ctl import _native
 
 
-def _bits(flags: dict) -> str:
+def _bits(flags: dict[str, int]) -> str:
     return ", ".join(f"{k} {v}" for k, v in flags.items())
 
 
-def _codes(names: list) -> str:
+def _codes(names: list[str]) -> str:
     return ", ".join(f"{i} {n}" for i, n in enumerate(names))
 
 

@@ -102,8 +102,10 @@ def _knee_wall(resolved: dict[str, Any], seconds: float) -> float:
 
 
 def run(out: Path, quick: bool = False) -> dict[str, Any]:
-    # Simulated seconds: the scipy reference is ~1000 times slower, so it simulates less.
-    knee_s, scipy_s = (2.0, 0.1) if quick else (10.0, 1.0)
+    # Simulated seconds. The scipy reference is tens of times slower, so it simulates less; the
+    # quick run still reaches the hand's push on the boundary (the stiff part of its ODE), and
+    # the lockstep runs long enough that building the scenario does not dominate its speed.
+    knee_s, scipy_s = (5.0, 0.5) if quick else (10.0, 1.0)
     resolved = default_resolved()
     knee_wall = _knee_wall(resolved, knee_s)
     # The same scenario without the CAN handpiece (python-can and cantools in the host cycle),

@@ -1,0 +1,105 @@
+"""bench.check, which `make test` runs on the quick benchmarks' report: it passes a report with
+every section and fails, naming the gap, when a section, a figure, samples or a plot is missing."""
+
+from __future__ import annotations
+
+import copy
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from bench import check
+from knee_ctl import strategies
+
+DIST = {"p50": 2.0, "p99": 9.0, "p999": 20.0, "max": 31.0, "count": 100}
+
+
+def _report() -> dict[str, Any]:
+    """The shape `knee-ctl bench all` writes (bench/run.py), with made-up figures."""
+
+    def jitter(rate: float) -> dict[str, Any]:
+        return {
+            "rate_hz": rate,
+            "target": dict(DIST, missed=0),
+            "floor": dict(DIST, missed=0),
+            "ratio_p99": 0.8,
+            "period": {"target": DIST, "floor": DIST},
+            "compute": DIST,
+            "compute_parts": {"plant": DIST, "core": DIST},
+        }
+
+    timed = dict(DIST, p99_fraction_of_ts1=0.01)
+    return {
+        "machine": {"cpus": 2, "quick": True},
+        "jitter": [jitter(r) for r in check.JITTER_RATES_HZ],
+        "compute_growth": [{"rate_hz": r, "compute": DIST, "plant": DIST, "core": DIST} for r in check.GROWTH_RATES_HZ],
+        "dpm": {"knee": DIST, "uds": DIST, "shm_seqlock": DIST, "ratio_uds_p50": 10.0, "ratio_shm_p50": 0.5, "command_age": dict(DIST, bound_us=5625.0), "sent": 100},
+        "host": {"ts1_us": 5000.0, "strategies": dict.fromkeys(strategies.NAMES, timed), "constraints": {"circle": timed, "points": timed}, "lut_query": DIST},
+        "sim": {"rtf": 30.0, "rtf_without_can": 40.0, "scipy_rtf": 0.5, "speedup_vs_scipy": 60.0, "speedup_vs_scipy_without_can": 80.0},
+    }
+
+
+def _write(out: Path, report: dict[str, Any], plots: bool = True) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(json.dumps(report))
+    if plots:
+        for rate in check.JITTER_RATES_HZ:
+            for kind in ("jitter", "compute"):
+                (out / f"{kind}_{int(rate)}hz.png").write_bytes(b"\x89PNG")
+    return out
+
+
+def test_a_whole_report_passes(tmp_path: Path) -> None:
+    lines = check.check(_write(tmp_path, _report()))
+    assert len(lines) == len(check.CHECKS) == 4
+    assert check.main([str(tmp_path)]) == 0
+
+
+def _broken(edit: str) -> dict[str, Any]:
+    r = copy.deepcopy(_report())
+    if edit == "no host":
+        del r["host"]
+    elif edit == "a strategy missing":
+        del r["host"]["strategies"][strategies.NAMES[-1]]
+    elif edit == "no samples":
+        r["dpm"]["knee"] = dict(DIST, count=0)
+    elif edit == "nan ratio":
+        r["jitter"][1]["ratio_p99"] = float("nan")
+    elif edit == "a rate missing":
+        r["compute_growth"].pop()
+    elif edit == "no sim speed-up":
+        del r["sim"]["speedup_vs_scipy"]
+    return r
+
+
+@pytest.mark.parametrize(
+    ("edit", "named"),
+    [
+        ("no host", "host: no section"),
+        ("a strategy missing", f"host.strategies.{strategies.NAMES[-1]}"),
+        ("no samples", "dpm.knee: no samples"),
+        ("nan ratio", "jitter[10000 Hz].ratio_p99"),
+        ("a rate missing", "compute_growth: rates"),
+        ("no sim speed-up", "sim.speedup_vs_scipy"),
+    ],
+)
+def test_a_gap_fails_and_is_named(tmp_path: Path, edit: str, named: str) -> None:
+    with pytest.raises(check.Missing, match=re.escape(named)):
+        check.check(_write(tmp_path, _broken(edit)))
+    assert check.main([str(tmp_path)]) == 1
+
+
+def test_missing_plots_and_report_fail(tmp_path: Path) -> None:
+    with pytest.raises(check.Missing, match="no plot"):
+        check.check(_write(tmp_path / "a", _report(), plots=False))
+    with pytest.raises(check.Missing, match="no report"):
+        check.check(tmp_path / "empty")
+
+
+def test_every_benchmark_has_a_check() -> None:
+    from bench.run import KINDS
+
+    assert set(check.CHECKS) == set(KINDS)

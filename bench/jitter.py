@@ -23,7 +23,8 @@ def measure(resolved: dict[str, Any], rate_hz: float, seconds: float, blocks: in
     rt = r["realtime"]
     prefix = f"bench-{os.getpid()}-{int(rate_hz)}"
     target_json, rig_toml, hand_json, cutting_json, seed = native_args(r)
-    res = _native.bench_jitter(
+    # Nested distributions (lateness, period, compute per loop; the parts of a tick) by name.
+    res: dict[str, Any] = _native.bench_jitter(
         target_json, rig_toml, hand_json, cutting_json, seed, prefix, arming_command(r), blocks, block_ticks, rt["spin_us"],
         fifo_priority=rt["target_fifo_priority"], cpu=rt["target_cpu"], lock_memory=False,
     )
@@ -44,12 +45,14 @@ def measure(resolved: dict[str, Any], rate_hz: float, seconds: float, blocks: in
     }
 
 
-def run(out: Path, seconds: float = 8.0) -> dict[str, Any]:
+def run(out: Path, quick: bool = False) -> dict[str, Any]:
+    # Seconds of loop per rate (target and floor blocks together), and per rate of the growth.
+    seconds, growth_s = (2.0, 0.5) if quick else (8.0, 2.0)
     resolved = default_resolved()
     results = [measure(resolved, rate, seconds) for rate in (1600.0, 10000.0)]
     growth = []
     for rate in (1000.0, 1600.0, 5000.0, 10000.0):
-        m = measure(resolved, rate, 2.0, blocks=2)
+        m = measure(resolved, rate, growth_s, blocks=2)
         growth.append({"rate_hz": rate, "compute": m["compute"], "plant": m["compute_parts"]["plant"], "core": m["compute_parts"]["core"]})
     for m in results:
         b = m.pop("_buckets")

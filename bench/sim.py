@@ -63,7 +63,7 @@ def scipy_reference(resolved: dict[str, Any], duration_s: float) -> float:
     y = np.array([rig["arm"]["q0_rad"][0], rig["arm"]["q0_rad"][1], 0.0, 0.0])
     t = 0.0
     wall0 = time.perf_counter()
-    for _ in range(int(round(duration_s / ts1))):
+    for _ in range(round(duration_s / ts1)):
         q, dq = y[:2], y[2:]
         x = fk(q)
         d = x - np.array([cx, cy])
@@ -101,7 +101,11 @@ def _knee_wall(resolved: dict[str, Any], seconds: float) -> float:
     return time.perf_counter() - t0
 
 
-def run(out: Path, knee_s: float = 10.0, scipy_s: float = 1.0) -> dict[str, Any]:
+def run(out: Path, quick: bool = False) -> dict[str, Any]:
+    # Simulated seconds. The scipy reference is tens of times slower, so it simulates less; the
+    # quick run still reaches the hand's push on the boundary (the stiff part of its ODE), and
+    # the lockstep runs long enough that building the scenario does not dominate its speed.
+    knee_s, scipy_s = (5.0, 0.5) if quick else (10.0, 1.0)
     resolved = default_resolved()
     knee_wall = _knee_wall(resolved, knee_s)
     # The same scenario without the CAN handpiece (python-can and cantools in the host cycle),

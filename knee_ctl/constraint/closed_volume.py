@@ -7,11 +7,14 @@ ceiling bound the volume the same way, with a zone II of the same width inside t
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
-from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, Query, region
+from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, MonitorRegion, Query, region
 from knee_ctl.constraint.polar_table import ROWS, GeometryError, PolarTable, nearest_on_segments
 
 __all__ = ["ClosedVolume", "Query"]
@@ -32,7 +35,7 @@ class ClosedVolume:
         if not slices:
             raise GeometryError("constraint: no slices")
         zs = [z for z, _ in slices]
-        if any(b <= a for a, b in zip(zs, zs[1:])):
+        if any(b <= a for a, b in itertools.pairwise(zs)):
             raise GeometryError("constraint: give the slices in increasing z")
         if len(zs) > 2:
             gaps = np.diff(zs)
@@ -51,7 +54,7 @@ class ClosedVolume:
         self.multi = any(t.multi is not None for _, t in slices)
 
     @classmethod
-    def prism(cls, points_m, centre_m, zone2_width_m: float, z_range_m, what: str = "constraint") -> ClosedVolume:
+    def prism(cls, points_m: npt.ArrayLike, centre_m: npt.ArrayLike, zone2_width_m: float, z_range_m: Sequence[float], what: str = "constraint") -> ClosedVolume:
         """One curve extruded over a z-range."""
         z0, z1 = float(z_range_m[0]), float(z_range_m[1])
         if not (z1 > z0):
@@ -138,7 +141,7 @@ class ClosedVolume:
         phi_xy, bx, by, tx, ty = signed(a)
         if f > 0.0:
             other = signed(b)
-            phi_xy, bx, by, tx, ty = ((1 - f) * u + f * v for u, v in zip((phi_xy, bx, by, tx, ty), other))
+            phi_xy, bx, by, tx, ty = ((1 - f) * u + f * v for u, v in zip((phi_xy, bx, by, tx, ty), other, strict=True))
         g = math.hypot(x - bx, y - by)
         if g > 1e-9:
             sgn = 1.0 if phi_xy > 0 else -1.0
@@ -197,7 +200,7 @@ class ClosedVolume:
         i = np.minimum(u.astype(int), len(self.z) - 2)
         return i, u - i
 
-    def _per_slice(self, z: np.ndarray, fn) -> np.ndarray:
+    def _per_slice(self, z: np.ndarray, fn: Callable[[PolarTable, np.ndarray], np.ndarray]) -> np.ndarray:
         """Blend fn(table, mask) — a value for the points selected by mask — between each
         point's two slices at heights z."""
         out = np.empty(len(z))
@@ -228,7 +231,8 @@ class ClosedVolume:
             return np.zeros(0)
         out = self._per_slice(xyz[:, 2], lambda t, m: self._signed_xy(t, xyz[m]))
         z_out = np.maximum(self.z_low - xyz[:, 2], xyz[:, 2] - self.z_high)
-        return np.maximum(out, z_out)
+        depth: np.ndarray = np.maximum(out, z_out)
+        return depth
 
     def zones_many(self, xyz: np.ndarray) -> np.ndarray:
         """Zones as query() gives them: radial (5.7–5.8) for single-crossing tables, from the
@@ -260,7 +264,10 @@ class ClosedVolume:
             return []
         a, b, f = self._slice_pair(z)
         show_inner = min(z - self.z_low, self.z_high - z) >= self.zone2_width_m
-        close = lambda p: np.vstack((p, p[:1]))  # noqa: E731
+
+        def close(p: np.ndarray) -> np.ndarray:
+            return np.vstack((p, p[:1]))
+
         if f == 0.0 or a.multi is not None or b.multi is not None:
             t = a if f < 0.5 else b
             out = [(ZONE_BOUNDARY, close(t.outer_curve))]
@@ -275,7 +282,7 @@ class ClosedVolume:
             out.append((ZONE_INNER, close(c + ((1 - f) * a.r_inner + f * b.r_inner)[:, None] * u)))
         return out
 
-    def monitor_region(self) -> dict:
+    def monitor_region(self) -> MonitorRegion:
         cx, cy = self.centre
         radius = max(float(np.max(np.hypot(t.outer_curve[:, 0] - cx, t.outer_curve[:, 1] - cy))) for _, t in self.slices)
         return region(self.centre, radius, self.z_low, self.z_high)

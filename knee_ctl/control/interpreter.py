@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from knee_ctl.wire.messages import CMD, SAFE_CAUSES, Command, StateView
-from knee_ctl.constraint import Constraint
+from knee_ctl.constraint import Constraint, Query
 from knee_ctl.control.kinematics import Arm, UnreachableError
 from knee_ctl.strategies import Situation, Strategy
+from knee_ctl.wire.messages import CMD, SAFE_CAUSES, Command, HandpieceView, StateView
 
 #: Safe-state causes the host clears by itself once the handpiece is safe to move again (the
 #: dead-man pressed again, the handpiece service fresh again); any other cause — e-stop,
@@ -53,7 +53,7 @@ class Interpreter:
         self.seq = 0
         self.last: CycleRecord | None = None
 
-    def desired_position(self, q: np.ndarray, x, query) -> np.ndarray:
+    def desired_position(self, q: np.ndarray, x: tuple[float, float, float], query: Query) -> np.ndarray:
         """5.2: θ_d for the cutter at x (joint position q). A constraint that prescribes its own
         desired position (a trajectory's nearest path point clamped to its ends, 5.2.2; a point
         constraint's point within its capture radius, 2.5) has it in query.desired_point;
@@ -72,8 +72,8 @@ class Interpreter:
         except UnreachableError:
             return q.copy()
 
-    def update(self, state: StateView, host_time_s: float, handpiece=None) -> Command:
-        """One cycle. `handpiece` is the CAN peripherals' state (a PeripheralState), or None for a
+    def update(self, state: StateView, host_time_s: float, handpiece: HandpieceView | None = None) -> Command:
+        """One cycle. `handpiece` is the newest ``handpiece`` sample, or None for a
         run without peripherals (then the dead-man counts as held)."""
         q, dq = state.q, state.dq
         x = self.arm.forward(q)

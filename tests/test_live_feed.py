@@ -1,6 +1,7 @@
-"""The live view's parts without a browser or a running target: the swap between the host loop
-and the server (its race and its failures), the cut region, the drawn boundary's margin to the
-position monitor, the per-constraint figures of the summary and the host's refusal of an empty
+"""The live view's parts without a browser or a running target: a drawn constraint's swap at
+both ends (the host builds, checks and swaps it; the live view's server waits for the answer,
+its race and its failures), the cut region, the drawn boundary's margin to the position
+monitor, the per-constraint figures of the summary and the live view's refusal of an empty
 token."""
 
 import itertools
@@ -14,7 +15,8 @@ from knee_ctl import _native
 from knee_ctl.config.scenario import build_arm, build_constraint, build_interpreter, native_args, with_spring_hand
 from knee_ctl.live import server as server_mod
 from knee_ctl.live.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
-from knee_ctl.live.feed import LiveFeed, SwapRequest
+from knee_ctl.control.swaps import RESULT, ConstraintSwaps
+from knee_ctl.live.feed import LiveFeed
 from knee_ctl.live.server import CUT_BLOCK, CUT_MAX_POINTS, CUT_STEP_M, LiveServer, _CutRegion
 from knee_ctl.run_folder.write import HOST_COLUMNS, summarize
 from knee_ctl.wire.messages import COL, STATE, STATE_COLUMNS, StateView
@@ -33,7 +35,7 @@ def parts(default_resolved):
     return r, interp, row, StateView(row)
 
 
-# ---- the swap
+# ---- the swap: the host's end (ConstraintSwaps) and the live view's (LiveFeed)
 
 
 class _BrokenVolume:
@@ -41,17 +43,44 @@ class _BrokenVolume:
         raise RuntimeError("look-up table corrupt")
 
 
-def test_a_swap_whose_check_raises_is_refused_and_answered(parts):
-    _r, interp, _row, state = parts
-    feed = LiveFeed(interp.constraint)
+def _swaps(r, interp):
+    return ConstraintSwaps.for_run(r, interp.constraint)
+
+
+def test_the_host_builds_checks_and_swaps_a_drawing_in_between_two_cycles(parts):
+    r, interp, _row, state = parts
+    swaps = _swaps(r, interp)
     before = interp.constraint
-    req = SwapRequest(_BrokenVolume(), [[0.0, 0.0]] * 4)
-    feed.offer(req)
-    feed.swap_pending(interp, state)  # the host loop's call: it must not raise
-    assert req.done.is_set() and not req.ok
-    assert "RuntimeError" in req.message and "look-up table corrupt" in req.message
-    assert interp.constraint is before and feed.constraint is before and feed.constraint_version == 0
-    assert feed.pending is None and not feed.history
+    cx, cy = r["constraint"]["centre_m"]
+    x = interp.arm.forward(state.q)
+    swaps.take(7, np.array(_hexagon(cx, cy, 0.016)), interp.constraint, interp.arm, x)
+    assert swaps.pending is not None and interp.constraint is before, "built now, swapped in at the next cycle"
+    swaps.swap_pending(interp, state)
+    assert swaps.answer == (7, RESULT["IN_FORCE"]) and interp.constraint is not before
+    assert swaps.swaps == 1 and swaps.history[0][0] == state.time_s and swaps.pending is None
+
+
+def test_the_host_refuses_a_drawing_it_cannot_build_whatever_the_live_view_checked(parts):
+    r, interp, _row, state = parts
+    swaps = _swaps(r, interp)
+    before = interp.constraint
+    cx, cy = r["constraint"]["centre_m"]
+    x = interp.arm.forward(state.q)
+    for seq, points in ((1, [[cx + 0.2, cy]] * 6), (2, _hexagon(cx + 0.02, cy, 0.016)), (3, [[math.nan, 0.0]] * 5), (4, np.zeros((0, 2)))):
+        swaps.take(seq, np.array(points), interp.constraint, interp.arm, x)
+        assert swaps.answer == (seq, RESULT["REFUSED_CURVE"]) and swaps.pending is None, points
+    swaps.swap_pending(interp, state)
+    assert interp.constraint is before and not swaps.history
+
+
+def test_a_swap_whose_check_raises_is_refused_and_answered(parts):
+    r, interp, _row, state = parts
+    swaps = _swaps(r, interp)
+    before = interp.constraint
+    swaps.pending = (5, [[0.0, 0.0]] * 4, _BrokenVolume())
+    swaps.swap_pending(interp, state)  # the host loop's call: it must not raise
+    assert swaps.answer == (5, RESULT["REFUSED_CUTTER"])
+    assert interp.constraint is before and swaps.pending is None and not swaps.history
 
 
 def _server(r, interp, row, feed):
@@ -59,19 +88,20 @@ def _server(r, interp, row, feed):
     return LiveServer(feed, r, "lvfeedtest", "tok", 0, interp.arm)
 
 
-class _HostTakesItAtTheLastMoment(LiveFeed):
-    """The host loop's cycle runs just as the server gives up waiting."""
+class _HostAnswersAtTheLastMoment(LiveFeed):
+    """The pump sends the drawing and the host's answer comes just as the server gives up."""
 
     def withdraw(self, req):
-        self.swap_pending(self.interp, self.state)
+        taken = self.take_pending()
+        if taken is not None:
+            self.answer(taken, 1.25)
         return super().withdraw(req)
 
 
 def test_a_swap_taken_as_the_server_gives_up_is_reported_as_done(parts, monkeypatch):
-    r, interp, row, state = parts
+    r, interp, row, _state = parts
     monkeypatch.setattr(server_mod, "SWAP_WAIT_S", 0.05)
-    feed = _HostTakesItAtTheLastMoment(interp.constraint)
-    feed.interp, feed.state = interp, state
+    feed = _HostAnswersAtTheLastMoment(interp.constraint)
     server = _server(r, interp, row, feed)
     try:
         cx, cy = r["constraint"]["centre_m"]
@@ -79,14 +109,14 @@ def test_a_swap_taken_as_the_server_gives_up_is_reported_as_done(parts, monkeypa
     finally:
         server.httpd.server_close()
     assert code == 200, reply
-    assert feed.constraint_version == 1 and interp.constraint is feed.history[0][2]
+    assert feed.constraint_version == 1 and feed.constraint is feed.history[0][2] and feed.history[0][0] == 1.25
 
 
 def test_a_swap_no_host_takes_is_withdrawn(parts, monkeypatch):
-    r, interp, row, state = parts
+    r, interp, row, _state = parts
     monkeypatch.setattr(server_mod, "SWAP_WAIT_S", 0.05)
     feed = LiveFeed(interp.constraint)
-    before = interp.constraint
+    before = feed.constraint
     server = _server(r, interp, row, feed)
     try:
         cx, cy = r["constraint"]["centre_m"]
@@ -94,9 +124,8 @@ def test_a_swap_no_host_takes_is_withdrawn(parts, monkeypatch):
     finally:
         server.httpd.server_close()
     assert code == 503 and "not applied" in reply["error"]
-    assert feed.pending is None
-    feed.swap_pending(interp, state)  # a later cycle finds nothing to swap in
-    assert interp.constraint is before and feed.constraint_version == 0
+    assert feed.pending is None and feed.take_pending() is None, "nothing is left for the pump to send"
+    assert feed.constraint is before and feed.constraint_version == 0
 
 
 # ---- the drawn boundary and the position monitor
@@ -202,15 +231,14 @@ def test_the_summary_figures_measure_each_tick_against_the_constraint_then_in_fo
 # ---- the host
 
 
-def test_the_host_refuses_an_empty_live_token_with_exit_code_7(default_resolved, tmp_path, monkeypatch, capsys):
-    from knee_ctl.processes import host
+def test_the_live_view_refuses_an_empty_token_with_exit_code_7(default_resolved, tmp_path, monkeypatch, capsys):
+    from knee_ctl.processes import live
 
-    r = dict(default_resolved, realtime=dict(default_resolved["realtime"], host_cpu=None))
     config = tmp_path / "scenario.json"
-    config.write_text(json.dumps(r))
-    monkeypatch.setattr(host._Stop, "install", classmethod(lambda cls: None))
+    config.write_text(json.dumps(default_resolved))
+    monkeypatch.setattr(live._Stop, "install", classmethod(lambda cls: None))
     monkeypatch.setenv("KNEE_LIVE_TOKEN", "")
-    code = host.main(["--config", str(config), "--prefix", "lvnotoken", "--out", str(tmp_path / "run"), "--duration", "1", "--live-port", "0"])
+    code = live.main(["--config", str(config), "--prefix", "lvnotoken", "--port", "0"])
     out = capsys.readouterr().out
     assert code == 7, out
     assert "KNEE_LIVE_TOKEN" in json.loads(out.strip().splitlines()[-1])["error"]

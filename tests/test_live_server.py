@@ -1,58 +1,68 @@
-"""The live view's server without a browser: the host loop's part played by a lockstep loop
-(the same interpreter and feed), the server's guards and the constraint swap between cycles."""
+"""The live view's server without a browser, against a real run (`knee-ctl run --live`: the
+target, host, handpiece and live view as their own processes): the page and its frames, the
+server's guards, and a drawn constraint sent to the host, checked there and swapped in
+between two cycles, or refused."""
 
 import http.client
 import json
 import math
-import os
+import re
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
 import urllib.request
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
-from knee_ctl import _native
-from knee_ctl.config.scenario import build_interpreter, native_args, with_spring_hand
-from knee_ctl.control.host_cycle import run_cycle
-from knee_ctl.live.feed import LiveFeed
-from knee_ctl.live.server import LiveServer
-from knee_ctl.processes.lockstep import LockstepWorld
-from knee_ctl.wire.messages import StateView
+from knee_ctl.config import scenario
 
-TOKEN = "test-token"
+pytestmark = pytest.mark.realtime
 
 
-@pytest.fixture
-def live(default_resolved):
-    r, _ = with_spring_hand(default_resolved)
-    interp = build_interpreter(r)
-    feed = LiveFeed(interp.constraint)
-    prefix = f"lv{os.getpid()}"
-    server = LiveServer(feed, r, prefix, TOKEN, 0, interp.arm)
-    server.start()
-    stop = threading.Event()
-
-    def host_loop():  # the host's cycle, on simulated time (a Lockstep stays in its thread)
-        world = LockstepWorld(r)
-        while not stop.is_set():
-            world.cycle(interp, feed)
-            time.sleep(0.002)
-        world.close()
-
-    t = threading.Thread(target=host_loop, daemon=True)
-    t.start()
-    yield server, feed, interp, r
-    stop.set()
-    t.join(5)
-    server.stop()
-    _native.remove_run_files(prefix)
+@dataclass
+class _Live:
+    port: int
+    token: str
+    proc: subprocess.Popen
+    out: object
 
 
-def _request(server, method, path, body=None, token=TOKEN, host=None):
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    out = tmp_path_factory.mktemp("live") / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "run", "--live", "--port", "0", "--duration", "120", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    found: dict = {}
+    ready = threading.Event()
+
+    def read():
+        for line in proc.stderr:
+            m = re.search(r"http://127\.0\.0\.1:(\d+)/\?token=([\w-]+)", line)
+            if m and not ready.is_set():
+                found.update(port=int(m.group(1)), token=m.group(2))
+                ready.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    assert ready.wait(60), "no live-view URL"
+    live = _Live(found["port"], found["token"], proc, out)
+    yield live
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(60)
+    reader.join(10)
+    proc.stderr.close()
+
+
+def _request(server, method, path, body=None, token="", host=None):
     conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=5)
     headers = {"Content-Type": "application/json"}
+    token = server.token if token == "" else token
     if token:
         headers["X-Knee-Token"] = token
     if host:
@@ -65,14 +75,15 @@ def _request(server, method, path, body=None, token=TOKEN, host=None):
 
 
 def _first_frame(server):
-    with urllib.request.urlopen(f"http://127.0.0.1:{server.port}/api/stream", timeout=5) as s:
+    with urllib.request.urlopen(f"http://127.0.0.1:{server.port}/api/stream", timeout=10) as s:
         for line in s:
             if line.startswith(b"data: "):
                 return json.loads(line[6:])
+    return None
 
 
 def test_the_page_and_its_frames_are_served(live):
-    server, _feed, _interp, _r = live
+    server = live
     code, page = _request(server, "GET", "/")
     assert code == 200 and b"live.js" in page
     f = _first_frame(server)
@@ -84,7 +95,7 @@ def test_the_page_and_its_frames_are_served(live):
 
 
 def test_actions_need_the_token_and_the_local_host(live):
-    server, _feed, _interp, _r = live
+    server = live
     hand = {"x_m": 0.14, "y_m": 0.157, "on_handle": True}
     assert _request(server, "POST", "/api/hand", hand, token=None)[0] == 403
     assert _request(server, "POST", "/api/hand", hand, token="nope")[0] == 403
@@ -98,31 +109,33 @@ def test_actions_need_the_token_and_the_local_host(live):
 
 
 def test_a_drawn_constraint_is_swapped_in_between_cycles_or_refused(live):
-    server, feed, interp, r = live
+    server = live
     _first_frame(server)
-    cx, cy = r["constraint"]["centre_m"]
+    cx, cy = scenario.load()["constraint"]["centre_m"]
     hexagon = [[cx + 0.016 * math.cos(a), cy + 0.016 * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 6, endpoint=False)]
-    before = interp.constraint
     code, body = _request(server, "POST", "/api/constraint", {"points_m": hexagon})
     assert code == 200, body
-    assert interp.constraint is not before and feed.constraint_version == 1
-    assert json.loads(_request(server, "GET", "/api/constraint")[1])["version"] == 1
+    assert json.loads(body)["message"].startswith("new constraint in force from t = ")
+    c = json.loads(_request(server, "GET", "/api/constraint")[1])
+    assert c["version"] == 1
+    outer = np.array(next(o["points_m"] for o in c["outlines"] if o["label"] == "zone II/III"))
+    assert np.hypot(*(outer - [cx, cy]).T).max() < 0.0165, "the hexagon is the boundary now, not the 20 mm circle"
     # Beyond the target's position-monitor region (fixed for the run).
     code, body = _request(server, "POST", "/api/constraint", {"points_m": [[x + 0.02, y] for x, y in hexagon]})
     assert code == 422 and b"monitor" in body
     code, body = _request(server, "POST", "/api/constraint", {"points_m": hexagon[:3]})
     assert code == 400 and b"at least 4" in body
-    assert feed.constraint_version == 1 and len(feed.history) == 1
+    assert json.loads(_request(server, "GET", "/api/constraint")[1])["version"] == 1, "refused drawings change nothing"
 
 
 def test_a_reply_before_the_body_is_read_closes_the_connection(live):
     """HTTP/1.1 keep-alive: a refused POST's unread body must not be taken for a next request."""
-    server, _feed, _interp, _r = live
+    server = live
     host = f"127.0.0.1:{server.port}"
     smuggled = f"GET /api/config HTTP/1.1\r\nHost: {host}\r\n\r\n".encode()
     for headers in (
         "X-Knee-Token: wrong\r\nContent-Type: application/json\r\n",  # 403
-        f"X-Knee-Token: {TOKEN}\r\nContent-Type: text/plain\r\n",  # 415
+        f"X-Knee-Token: {server.token}\r\nContent-Type: text/plain\r\n",  # 415
     ):
         request = (f"POST /api/hand HTTP/1.1\r\nHost: {host}\r\n{headers}Content-Length: {len(smuggled)}\r\n\r\n").encode() + smuggled
         with socket.create_connection(("127.0.0.1", server.port), timeout=3) as s:
@@ -137,14 +150,25 @@ def test_a_reply_before_the_body_is_read_closes_the_connection(live):
 
 
 def test_the_cut_region_is_served_whole_or_from_a_point(live):
-    server, _feed, _interp, _r = live
+    server = live
     end = time.monotonic() + 5
-    while len(server.frames.cut) == 0 and time.monotonic() < end:  # the spindle runs from the start
-        time.sleep(0.02)
     whole = json.loads(_request(server, "GET", "/api/cut")[1])
+    while whole["count"] == 0 and time.monotonic() < end:  # the spindle runs from the start
+        time.sleep(0.05)
+        whole = json.loads(_request(server, "GET", "/api/cut")[1])
     n = whole["count"]
     assert n >= 1 and whole["from"] == 0 and len(whole["cut"]) == n and len(whole["cut"][0]) == 3
     part = json.loads(_request(server, "GET", f"/api/cut?from={n - 1}")[1])
     assert part["from"] == n - 1 and part["cut"][0] == whole["cut"][n - 1]  # the region only grows
     assert _request(server, "GET", "/api/cut?from=1000000000")[0] == 400
     assert _request(server, "GET", "/api/cut?from=x")[0] == 400
+
+
+def test_the_host_swapped_the_drawing_in_and_the_run_ends_well(live):
+    """Last: Ctrl-C ends the run with the live view attached; the host wrote the swap."""
+    live.proc.send_signal(signal.SIGINT)
+    assert live.proc.wait(60) == 130, "Ctrl-C: interrupted, with the summary written"
+    summary = json.loads((live.out / "summary.json").read_text())
+    assert summary["live_constraints"] == 1 and [e["cause"] for e in summary["safe_state_entries"]] == ["stop"]
+    assert "live_view_exit_code" not in summary
+    assert len(json.loads((live.out / "live_constraints.json").read_text())) == 1

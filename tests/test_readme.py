@@ -61,8 +61,9 @@ def test_ci_calls_the_readme_test_command():
     assert "make test" in ci and "make test" in README and "make demo" in README
     # The README's wording of the two commands is true to the Makefile.
     assert re.search(r"^demo: .*\n\t\$\(VENV\)/bin/knee-ctl run ", makefile, re.M), "make demo runs knee-ctl run"
-    assert re.search(r"^test: test-rust test-python$", makefile, re.M), "make test runs cargo test and pytest"
-    assert "cargo test" in README and "pytest" in README
+    assert re.search(r"^test: test-rust bench-quick test-python$", makefile, re.M), "make test runs cargo test, the quick benchmarks and pytest"
+    assert "cargo test" in README and "pytest" in README and "bench all --quick" in README
+    assert "make lint" in ci and "make lint" in README
 
 
 def test_the_readme_is_a_front_door():

@@ -15,16 +15,14 @@ import numpy as np
 from knee_ctl.wire.messages import Command, HandpieceView, StateView
 
 
-def run_cycle(interp, state: StateView, host_time_s: float, publish: Callable[[np.ndarray], object], handpiece: HandpieceView | None = None, feed=None) -> tuple[Command, float]:
+def run_cycle(interp, state: StateView, host_time_s: float, publish: Callable[[np.ndarray], object], handpiece: HandpieceView | None = None, swaps=None) -> tuple[Command, float]:
     """Runs one cycle on `state` with the newest handpiece sample (None for a run without a
     handpiece); `publish` sends the command vector. Returns the command and the host's
     compute time for it (s: from the swap check to the command out)."""
     t0 = time.perf_counter()
-    if feed is not None and feed.pending is not None:
-        feed.swap_pending(interp, state)  # between two cycles (live view)
+    if swaps is not None and swaps.pending is not None:
+        swaps.swap_pending(interp, state)  # a drawn constraint, between two cycles
     cmd = interp.update(state, host_time_s, handpiece)
     publish(cmd.to_vector())
     compute = time.perf_counter() - t0
-    if feed is not None:
-        feed.after_cycle(state.row, interp.last.zone, interp.last.distance_m, compute)
     return cmd, compute

@@ -1,11 +1,12 @@
-"""What the host loop shares with the live view's server.
+"""What the live view's DPM pump shares with its server, in the live view's process.
 
-The loop writes one reference per cycle (`after_cycle`: the state row it used, the zone and
-the compute time; a Python assignment is atomic, a deque's append too) and, between two
-cycles, takes a checked constraint the server has left for it (`swap_pending`). The server
-reads, and waits on an Event for the swap's outcome. The one lock (`_swap_lock`) guards only
-the hand-over of a pending swap: the loop holds it for two assignments, the server to leave
-or withdraw a request; nothing is held across I/O or a computation.
+The pump (knee_ctl.live.pump) writes one reference per host cycle (`after_cycle`: the newest
+state row, the zone and the host's compute time; a Python assignment is atomic, a deque's
+append too), takes a checked constraint the server has left for it (`take_pending`) to send
+it to the host, and gives the host's answer back (`answer`). The server reads, and waits on
+an Event for the answer. The one lock (`_swap_lock`) guards only the hand-over of a pending
+request: the pump holds it for two assignments, the server to leave or withdraw a request;
+nothing is held across I/O or a computation.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from knee_ctl.live.drawn import DrawError, check_cutter
 
 #: Host compute times kept for the page's p99 (2.5 s at Ts1 = 5 ms).
 COMPUTE_RING = 512
@@ -57,30 +57,22 @@ class LiveFeed:
         self.rows.append(row)
         self.cycle = (row, zone, distance_m, compute_s, self.cycles)
 
-    def swap_pending(self, interp, state) -> None:
-        """Between two cycles: swap in the waiting constraint, unless the cutter has moved
-        into its zone III since the server checked it (in zones I–II θ_d is the measured θ,
-        so the swap cannot make the robot jump). Never raises: whatever goes wrong refuses
-        the swap (the constraint in force stays) and the server is always answered."""
+    def take_pending(self) -> SwapRequest | None:
+        """The pump takes the waiting request to send it to the host (then it must answer it)."""
         with self._swap_lock:
-            req = self.pending
-            self.pending = None
-        if req is None:
-            return
-        try:
-            check_cutter(req.volume, interp.arm.forward(state.q))
-        except DrawError as e:
-            req.ok, req.message = False, str(e)
-        except Exception as e:  # noqa: BLE001 — the real-time loop must not die of a drawn constraint
-            req.ok, req.message = False, f"drawn constraint: the check at the cutter failed ({type(e).__name__}: {e}); the constraint in force is kept"
-        else:
-            interp.constraint = req.volume
+            req, self.pending = self.pending, None
+        return req
+
+    def answer(self, req: SwapRequest, in_force_from_s: float | None, refusal: str = "") -> None:
+        """The host's answer to `req`: in force from that target time, or refused (why)."""
+        if in_force_from_s is not None:
             self.constraint = req.volume
             self.constraint_version += 1
-            self.history.append((state.time_s, req.points_m, req.volume))
-            req.ok, req.message = True, f"new constraint in force from t = {state.time_s:.3f} s"
-        finally:
-            req.done.set()
+            self.history.append((in_force_from_s, req.points_m, req.volume))
+            req.ok, req.message = True, f"new constraint in force from t = {in_force_from_s:.3f} s"
+        else:
+            req.ok, req.message = False, refusal
+        req.done.set()
 
     # The server's side.
 

@@ -1,10 +1,10 @@
 """The live view's HTTP server: the standard library's ThreadingHTTPServer in threads of the
-host process, bound to 127.0.0.1 only.
+live view's own process (knee_ctl.processes.live), bound to 127.0.0.1 only.
 
-Threads: the server (one more per connection), the frame builder (reads the host loop's
-newest cycle at FRAME_HZ, builds one JSON frame for every page) and the hand relay (owns the
-`hand` publisher: iceoryx2 ports belong to one thread). The host loop never waits on any of
-them.
+Threads: the server (one more per connection), the frame builder (reads the newest host
+cycle the DPM pump left in the feed at FRAME_HZ, builds one JSON frame for every page) and the
+hand relay (owns the `hand` publisher: iceoryx2 ports belong to one thread). No page, however
+many, shares a process with the host's cycle.
 
 GET  /                 the page (index.html, live.js, live.css)
 GET  /api/config       fixed facts of the run (monitor region, z-range, hand model)
@@ -42,7 +42,7 @@ CUT_STEP_M = 0.25e-3
 CUT_MAX_POINTS = 50_000
 #: The cut region's points are kept JSON-encoded, joined in blocks of this many as they fill.
 CUT_BLOCK = 1024
-#: How long a drawn constraint waits for the host loop to take it, s.
+#: How long a drawn constraint waits for the host's answer, s.
 SWAP_WAIT_S = 2.0
 #: The hand's anchor must lie within this distance of the robot's base (the target's own box).
 HAND_BOX_M = 0.5
@@ -138,7 +138,7 @@ class _Frames:
         self.ready = threading.Condition()
         self._last_cycle = -1
         self._prev_frame_cut = 0
-        #: Pages reading the stream; with none, no frame is built (the GIL stays with the host loop).
+        #: Pages reading the stream; with none, no frame is built (the GIL stays with the DPM pump).
         self.viewers = 0
         self._viewers_lock = threading.Lock()
 
@@ -383,10 +383,10 @@ class LiveServer:
             self.feed.offer(req)
             if not req.done.wait(SWAP_WAIT_S):
                 if self.feed.withdraw(req):
-                    return 503, {"error": f"the host loop did not take the constraint within {SWAP_WAIT_S:g} s (is the run still going?); it was not applied"}
+                    return 503, {"error": f"the host did not take the constraint within {SWAP_WAIT_S:g} s (is the run still going?); it was not applied"}
                 # The loop took it just now: it answers within its cycle.
                 if not req.done.wait(SWAP_WAIT_S):
-                    return 503, {"error": "the host loop took the constraint but has not said whether it is in force (is the run still going?); reload the page to see the constraint in force"}
+                    return 503, {"error": "the constraint went to the host but it has not said whether it is in force (is the run still going?); reload the page to see the constraint in force"}
             return (200, {"ok": True, "message": req.message, "version": self.feed.constraint_version}) if req.ok else (422, {"error": req.message})
         finally:
             self.draw_lock.release()

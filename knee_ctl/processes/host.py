@@ -4,10 +4,10 @@ It waits on the target's wake-up event (the target's clock is the master), reads
 state and the newest ``handpiece`` sample (the handpiece process owns the CAN bus), runs the
 interpreter, writes one command, and drains the full-rate telemetry. At the
 end it stops the target, collects the last telemetry and writes the run folder. It prints
-JSON progress lines on stdout for the launcher. With ``--live-port`` it also serves the live
-view (knee_ctl.live) from threads of this process; the loop only leaves each cycle's state
-there and swaps in a checked constraint between two cycles. Exit codes: 0 done, 3 shared-memory failure,
-4 target lost, 5 target refused to start (layout version), 7 the live view could not start.
+JSON progress lines on stdout for the launcher. After each command it publishes the cycle's
+record for the readers; with ``--drawn`` it takes constraints drawn in the live view (its own
+process) from the DPM, checks them itself and swaps them in between two cycles. Exit codes: 0 done, 3 shared-memory failure,
+4 target lost, 5 target refused to start (layout version).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.control.host_cycle import run_cycle
+from knee_ctl.control.swaps import ConstraintSwaps
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
 from knee_ctl.run_folder.write import HostLog, TelemetryStream, summarize, write_run
 from knee_ctl.config.scenario import build_interpreter
@@ -32,16 +33,10 @@ from knee_ctl.config.scenario import build_interpreter
 #: No wake-up for this long means the target is gone (the VMs here stall for up to ~0.1 s).
 TARGET_LOST_S = 2.0
 STARTUP_S = 10.0
-#: With the live view's threads in the process, hand the GIL back to the loop within this (s).
-LIVE_SWITCH_INTERVAL_S = 0.0005
 
 
 class TargetLost(RuntimeError):
     pass
-
-
-class LiveViewError(RuntimeError):
-    """The live view could not start (its port taken, say)."""
 
 
 class _Stop:
@@ -62,44 +57,29 @@ def _emit(**kw) -> None:
     print(json.dumps(kw), flush=True)
 
 
-def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, live_port: int | None = None, live_token: str = "") -> dict:
-    """The host's whole run: subscribe, cycle until the duration, stop the target, write the folder."""
-    if live_port is not None and not live_token:
-        raise LiveViewError("KNEE_LIVE_TOKEN is empty or unset: the live view needs a token for the page's actions; "
-                            "start the run with `knee-ctl run --live` (it makes one), or set KNEE_LIVE_TOKEN to a long random string")
+def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, drawn: bool = False) -> dict:
+    """The host's whole run: subscribe, cycle until the duration, stop the target, write the
+    folder. With `drawn`, constraints drawn in the live view are taken from the DPM."""
     port = _native.HostPort(prefix)
     interp = build_interpreter(resolved)
     out.mkdir(parents=True, exist_ok=True)
     # Nothing heard yet from a run's handpiece is nothing alive (the dead-man not held).
     handpiece = HandpieceView(0, 0.0, 0, 0.0, 0.0, 0) if resolved["peripherals"]["can"] != "none" else None
-    live = None
+    swaps = ConstraintSwaps.for_run(resolved, interp.constraint) if drawn else None
     try:
-        if live_port is not None:
-            from knee_ctl.live.feed import LiveFeed
-            from knee_ctl.live.server import LiveServer
-
-            feed = LiveFeed(interp.constraint)
-            try:
-                live = LiveServer(feed, resolved, prefix, live_token, live_port, interp.arm)
-            except OSError as e:
-                raise LiveViewError(f"port {live_port} on 127.0.0.1: {e.strerror}; give another with --port, or --port 0 for any free one") from None
-            _emit(live=live.start())
-            sys.setswitchinterval(LIVE_SWITCH_INTERVAL_S)
-        return _cycle(resolved, port, interp, handpiece, out, duration_s, prefix, live.feed if live else None)
+        return _cycle(resolved, port, interp, handpiece, out, duration_s, prefix, swaps)
     finally:
-        if live:
-            live.stop()
-            if live.feed.history:
-                (out / "live_constraints.json").write_text(json.dumps([{"time_s": t, "points_m": p} for t, p, _ in live.feed.history], indent=1) + "\n")
+        if swaps and swaps.history:
+            (out / "live_constraints.json").write_text(json.dumps([{"time_s": t, "points_m": p} for t, p, _ in swaps.history], indent=1) + "\n")
 
 
-def _cycle(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, feed=None) -> dict:
+def _cycle(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, swaps: ConstraintSwaps | None) -> dict:
     _emit(ready=prefix)  # subscribed: the telemetry will hold every tick from the target's first
     log = HostLog()
     stream = TelemetryStream(out)
     telemetry = _Telemetry(stream)
     try:
-        summary = _loop(resolved, port, interp, handpiece, out, duration_s, prefix, log, telemetry, feed)
+        summary = _loop(resolved, port, interp, handpiece, out, duration_s, prefix, log, telemetry, swaps)
     except BaseException:
         stream.close(remove=False)  # keep what was recorded
         raise
@@ -123,7 +103,8 @@ class _Telemetry:
         return np.vstack(self.chunks)
 
 
-def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry, feed=None) -> dict:
+def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry,
+          swaps: ConstraintSwaps | None) -> dict:
     deadline = time.monotonic() + STARTUP_S
     row = None
     while row is None:
@@ -154,10 +135,15 @@ def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float,
                 newest = port.latest_handpiece()
                 if newest is not None:
                     handpiece = HandpieceView.from_tuple(newest)
-            cmd, compute = run_cycle(interp, state, time.monotonic(), port.publish, handpiece, feed)
+            cmd, compute = run_cycle(interp, state, time.monotonic(), port.publish, handpiece, swaps)
             rec = interp.last
             # For the readers (live view, recorder), after the command is out.
-            port.publish_cycle(rec.zone, cmd.seq, state.tick, state.time_s, rec.distance_m, compute, feed.constraint_version if feed else 0, rec.rearm)
+            if swaps is not None:
+                drawn_seq, drawn_result = swaps.answer
+                port.publish_cycle(rec.zone, cmd.seq, state.tick, state.time_s, rec.distance_m, compute, swaps.swaps, rec.rearm, drawn_seq, drawn_result)
+                _take_drawn(port, swaps, interp, state)  # built and checked now, swapped in at the next cycle
+            else:
+                port.publish_cycle(rec.zone, cmd.seq, state.tick, state.time_s, rec.distance_m, compute, 0, rec.rearm)
             log.add(state.tick, state.time_s, cmd.seq, compute, rec.zone, rec.distance_m, rec.rearm)
             telemetry.add(port.drain())
             if state.final:
@@ -185,14 +171,26 @@ def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float,
         raise TargetLost("the target did not confirm the stop")
     tel = telemetry.rows()
     host = log.array()
-    if feed is None:
+    if swaps is None:
         summary = summarize("run", resolved, tel, host, interp.constraint, interp.arm, {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix})
     else:  # the constraints drawn in the live view, each in force from its swap
-        summary = summarize("run", resolved, tel, host, feed.initial, interp.arm,
-                            {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "live_constraints": len(feed.history)},
-                            swaps=[(t, c) for t, _, c in feed.history])
+        summary = summarize("run", resolved, tel, host, swaps.initial, interp.arm,
+                            {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "live_constraints": swaps.swaps},
+                            swaps=[(t, c) for t, _, c in swaps.history])
     write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)
     return summary
+
+
+def _take_drawn(port, swaps: ConstraintSwaps, interp, state: StateView) -> None:
+    """A drawing from the live view, if one came: the host builds and checks it itself. A
+    sample that is not a drawing at all is ignored: the live view is a reader, not control."""
+    try:
+        taken = port.take_constraint()
+    except _native.DpmError:
+        return
+    if taken is not None:
+        seq, points = taken
+        swaps.take(seq, points, interp.constraint, interp.arm, interp.arm.forward(state.q))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -201,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
     ap.add_argument("--out", required=True, type=Path, help="run folder")
     ap.add_argument("--duration", required=True, type=float, help="seconds of target time (inf: until SIGINT)")
-    ap.add_argument("--live-port", type=int, default=None, help="serve the live view on 127.0.0.1 at this port (0: any free one); token in $KNEE_LIVE_TOKEN")
+    ap.add_argument("--drawn", action="store_true", help="take constraints drawn in the live view from the DPM's constraint service")
     args = ap.parse_args(argv)
     _Stop.install()
     resolved = json.loads(args.config.read_text())
@@ -212,16 +210,13 @@ def main(argv: list[str] | None = None) -> int:
         except OSError as e:
             print(f"knee-ctl host: warning: pinning to CPU {cpu} refused ({e.strerror})", file=sys.stderr, flush=True)
     try:
-        summary = run_host(resolved, args.prefix, args.out, args.duration, args.live_port, os.environ.get("KNEE_LIVE_TOKEN", ""))
+        summary = run_host(resolved, args.prefix, args.out, args.duration, args.drawn)
     except _native.DpmError as e:
         _emit(error=f"shared memory: {e}")
         return 3
     except TargetLost as e:
         _emit(error=f"target lost: {e}")
         return 4
-    except LiveViewError as e:
-        _emit(error=f"live view: {e}")
-        return 7
     except KeyboardInterrupt:
         _emit(error="interrupted before the target started")
         return 130

@@ -131,8 +131,8 @@ def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress:
         live_port: int | None = None, on_live: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Runs the scenario with real processes; returns the summary or raises RunError.
 
-    `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the host serves
-    the live view; `on_live` gets its URL, which carries the run's token."""
+    `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the live view
+    runs as its own process; `on_live` gets its URL, which carries the run's token."""
     if resolved["rates"].get("lockstep_only"):
         raise ScenarioError("rates.allow_equal_rates: Ts2 = Ts1 is for the lockstep study of Fig. 6.11 (knee-ctl sim, knee-ctl reproduce); a real-time run needs Ts2 < Ts1")
     stale = _native.clean_stale_runs()  # what crashed runs left in shared memory
@@ -143,18 +143,22 @@ def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress:
     host_args = ["--config", str(config), "--prefix", prefix, "--out", str(out), "--duration", str(duration_s if duration_s is not None else math.inf)]
     env = None
     if live_port is not None:
-        host_args += ["--live-port", str(live_port)]
+        host_args += ["--drawn"]
         # Through the environment, not the command line (which every user can read in ps).
         env = {"KNEE_LIVE_TOKEN": secrets.token_urlsafe(18)}
     host = _spawn("host", "knee_ctl.processes.host", host_args, env)
     handpiece: _Proc | None = None
+    live: _Proc | None = None
     target: _Proc | None = None
     summary = None
     error = None
     interrupted = False
     try:
         # The host subscribes first, so the telemetry holds every tick from the target's first.
-        _await_ready(host, on_live=on_live)
+        _await_ready(host)
+        if live_port is not None:
+            live = _spawn("live view", "knee_ctl.processes.live", ["--config", str(config), "--prefix", prefix, "--port", str(live_port)], env)
+            _await_ready(live, on_live=on_live)
         if resolved["peripherals"]["can"] != "none":
             handpiece = _spawn("handpiece", "knee_ctl.processes.handpiece", ["--config", str(config), "--prefix", prefix, "--out", str(out)])
             _await_ready(handpiece)
@@ -199,13 +203,13 @@ def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress:
         _stop(host, 5.0)
         # After the host's STOP the target exits by itself, and then the handpiece; give them a
         # moment, then insist.
-        for proc in (target, handpiece):
+        for proc in (target, handpiece, live):
             if proc:
                 try:
                     proc.popen.wait(5.0)
                 except subprocess.TimeoutExpired:
                     _stop(proc, 3.0)
-        for proc in (host, target, handpiece):
+        for proc in (host, target, handpiece, live):
             if proc:
                 proc.close()
         try:
@@ -234,6 +238,9 @@ def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress:
             summary["hand_samples"] = report["hands"]  # the simulated operator's (live view)
         if handpiece:
             summary["handpiece_samples"] = report.get("handpiece")  # as the target took them
+    if live is not None and live.popen.returncode not in (0, None):
+        # A reader is optional: its failure is reported, and a good run stays good.
+        summary["live_view_exit_code"] = live.popen.returncode
     hp_report = _last_message(handpiece, "handpiece")
     if hp_report:
         summary["handpiece"] = hp_report  # the handpiece process's own counts

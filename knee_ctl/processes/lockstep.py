@@ -49,12 +49,12 @@ class LockstepWorld:
         self._step_handpiece = HandpieceStep(self.handpiece) if self.handpiece else None
         self.state = StateView(self.sim.state())
 
-    def cycle(self, interp, feed=None) -> Command:
+    def cycle(self, interp, swaps=None) -> Command:
         """One host period: the newest state, the handpiece's step at its time, the host
         cycle (its compute takes no simulated time), then the period's ticks."""
         state = self.state = StateView(self.sim.state())
         hp = self._step_handpiece(state, self.sim.set_handpiece) if self._step_handpiece else None
-        cmd, _ = run_cycle(interp, state, state.time_s, self.sim.step, hp, feed)
+        cmd, _ = run_cycle(interp, state, state.time_s, self.sim.step, hp, swaps)
         return cmd
 
     def close(self) -> None:

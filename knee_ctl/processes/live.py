@@ -1,0 +1,92 @@
+"""The live view process (``python -m knee_ctl.processes.live``): the thesis's screen
+(Fig. 7.34) in a browser, as its own process on the DPM.
+
+It is a reader of the run: it reads the target's state and the host's cycles
+(knee_ctl.live.pump), publishes the mouse's spring hand straight to the simulated rig's
+``hand`` service, and sends drawn constraints to the host over the ``constraint`` service,
+which the host checks again and swaps in between two cycles. Its web server (127.0.0.1 only,
+token-guarded actions) shares no process with the control cycle, so no page, however many,
+can take time from the host. The token comes in ``$KNEE_LIVE_TOKEN`` (never on the command
+line, which every user can read). It prints ``{"live": URL}`` once serving and ends when the
+target's final state arrives or on SIGINT/SIGTERM. Exit codes: 0 done, 3 shared-memory
+failure, 7 the live view could not start (its port, its token).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+from pathlib import Path
+
+from knee_ctl import _native
+from knee_ctl.config.scenario import build_interpreter
+from knee_ctl.live.feed import LiveFeed
+from knee_ctl.live.pump import DpmPump
+from knee_ctl.live.server import LiveServer
+
+#: The longest wait for the target's wake-up in one turn, s.
+TURN_S = 0.05
+
+
+class LiveViewError(RuntimeError):
+    """The live view could not start (its port taken, no token)."""
+
+
+class _Stop:
+    requested = False
+
+    @classmethod
+    def install(cls) -> None:
+        def handler(signum, frame):
+            cls.requested = True
+
+        signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGTERM, handler)
+
+
+def run_live(resolved: dict, prefix: str, port: int, token: str) -> None:
+    if not token:
+        raise LiveViewError("KNEE_LIVE_TOKEN is empty or unset: the live view needs a token for the page's actions; "
+                            "start the run with `knee-ctl run --live` (it makes one), or set KNEE_LIVE_TOKEN to a long random string")
+    interp = build_interpreter(resolved)  # the constraint and the arm, as the host builds them
+    feed = LiveFeed(interp.constraint)
+    reader = _native.ReaderPort(prefix, "knee-live", draws=True)
+    try:
+        server = LiveServer(feed, resolved, prefix, token, port, interp.arm)
+    except OSError as e:
+        raise LiveViewError(f"port {port} on 127.0.0.1: {e.strerror}; give another with --port, or --port 0 for any free one") from None
+    print(json.dumps({"live": server.start()}), flush=True)
+    print(json.dumps({"ready": prefix}), flush=True)
+    pump = DpmPump(reader, feed)
+    try:
+        while not (_Stop.requested or pump.final):
+            pump.turn(TURN_S)
+    finally:
+        pump.close()
+        server.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="knee_ctl.processes.live", description=__doc__)
+    ap.add_argument("--config", required=True, type=Path, help="resolved scenario (scenario.json)")
+    ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
+    ap.add_argument("--port", required=True, type=int, help="serve on 127.0.0.1 at this port (0: any free one)")
+    args = ap.parse_args(argv)
+    _Stop.install()
+    resolved = json.loads(args.config.read_text())
+    try:
+        run_live(resolved, args.prefix, args.port, os.environ.get("KNEE_LIVE_TOKEN", ""))
+    except _native.DpmError as e:
+        print(json.dumps({"error": f"shared memory: {e}"}), flush=True)
+        return 3
+    except LiveViewError as e:
+        print(json.dumps({"error": f"live view: {e}"}), flush=True)
+        return 7
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -107,3 +107,25 @@ def test_the_plateau_example_keeps_the_cutter_inside(tmp_path):
     s = run_sim(r, 4.0, tmp_path)
     assert s["max_penetration_mm"] < 1.0
     assert s["time_in_zone_s"]["zone3"] > 0.5, "the hand takes the cutter to the boundary"
+
+
+def test_two_sims_with_one_seed_write_the_same_files_but_for_the_wall_clock(default_resolved, tmp_path):
+    """Every output of a lockstep run is a function of the scenario and the seed: the files of
+    two runs differ only in summary.json's wall-clock fields and the CAN log's date header."""
+    for name in ("a", "b"):
+        run_sim(default_resolved, 1.0, tmp_path / name)
+    files = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert files == sorted(p.name for p in (tmp_path / "b").iterdir())
+    assert {"can.asc", "summary.json", "telemetry.npz", "host_cycles.npz", "xy.png"} <= set(files)
+    wall_clock = {"wall_s", "real_time_factor"}
+    for name in files:
+        a, b = (tmp_path / "a" / name).read_bytes(), (tmp_path / "b" / name).read_bytes()
+        if name == "summary.json":
+            sa, sb = json.loads(a), json.loads(b)
+            assert {k: v for k, v in sa.items() if k not in wall_clock} == {k: v for k, v in sb.items() if k not in wall_clock}
+        elif name == "can.asc":
+            la, lb = a.split(b"\n"), b.split(b"\n")
+            assert la[0].startswith(b"date ") and la[1:] == lb[1:], "the CAN log differs beyond its date header"
+            assert len(la) > 100, "the log holds the handpiece's frames"
+        else:
+            assert a == b, f"{name} differs between two runs with one seed"

@@ -113,8 +113,25 @@ def _sim(report: dict[str, Any], out: Path) -> str:
     return "sim (lockstep against scipy solve_ivp)"
 
 
+def _processes(report: dict[str, Any], out: Path) -> str:
+    p = report.get("processes")
+    if not isinstance(p, dict):
+        raise Missing("processes: no section")
+    d = p.get("deadman", {})
+    _dist(d.get("frame_to_safe_us"), "processes.deadman.frame_to_safe_us")
+    if len(d.get("frame_to_safe_ticks", [])) != d.get("runs"):
+        raise Missing("processes.deadman.frame_to_safe_ticks: one figure per run")
+    load = p.get("live_load", {})
+    for part in ("baseline", "loaded"):
+        _positive(load.get(part, {}).get("host_cycles"), f"processes.live_load.{part}.host_cycles")
+        _dist(load[part].get("host_compute_us"), f"processes.live_load.{part}.host_compute_us")
+    _positive(load["loaded"].get("connections"), "processes.live_load.loaded.connections")
+    _positive(load.get("ratio_cycles"), "processes.live_load.ratio_cycles")
+    return f"processes (dead-man over {d['runs']} real run(s); the live view with {load['loaded']['connections']} stream connections against none)"
+
+
 #: One check per benchmark kind: a benchmark added to bench.run.KINDS needs one here.
-CHECKS: dict[str, Callable[[dict[str, Any], Path], str]] = {"jitter": _jitter, "dpm": _dpm, "host": _host, "sim": _sim}
+CHECKS: dict[str, Callable[[dict[str, Any], Path], str]] = {"jitter": _jitter, "dpm": _dpm, "host": _host, "sim": _sim, "processes": _processes}
 
 
 def check(out: Path) -> list[str]:

@@ -49,6 +49,13 @@ HAND_BOX_M = 0.5
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
           "/live.js": ("live.js", "text/javascript; charset=utf-8"), "/live.css": ("live.css", "text/css; charset=utf-8")}
 MAX_BODY = 64 * 1024
+#: Connections waiting to be accepted (the standard library's default is 5).
+LISTEN_BACKLOG = 128
+
+
+class _Server(ThreadingHTTPServer):
+    request_queue_size = LISTEN_BACKLOG
+    daemon_threads = True
 
 
 class _CutRegion:
@@ -273,8 +280,7 @@ class LiveServer:
         self.static = {p: (resources.files("knee_ctl.live").joinpath("static", f).read_bytes(), t) for p, (f, t) in STATIC.items()}
         self.draw_lock = threading.Lock()
         self.stopping = False
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", port), _handler(self))
-        self.httpd.daemon_threads = True
+        self.httpd = _Server(("127.0.0.1", port), _handler(self))
         self.port = self.httpd.server_address[1]
         self.threads: list[threading.Thread] = []
 

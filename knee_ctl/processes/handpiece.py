@@ -23,6 +23,7 @@ from pathlib import Path
 from knee_ctl import _native
 from knee_ctl.peripherals import CanOpenError
 from knee_ctl.peripherals.handpiece import Handpiece, sample_flags
+from knee_ctl.processes.cpus import keep_off_the_host_cpu
 from knee_ctl.wire.messages import StateView
 
 #: Longest wait for a frame between two turns, s: the emulated devices' own frames are due
@@ -92,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     _Stop.install()
     resolved = json.loads(args.config.read_text())
+    keep_off_the_host_cpu("handpiece", resolved["realtime"]["host_cpu"])
     try:
         report = run_handpiece(resolved["peripherals"], args.prefix, args.out, resolved["rates"]["ts1_s"])
     except _native.DpmError as e:

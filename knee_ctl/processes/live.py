@@ -26,9 +26,12 @@ from knee_ctl.config.scenario import build_interpreter
 from knee_ctl.live.feed import LiveFeed
 from knee_ctl.live.pump import DpmPump
 from knee_ctl.live.server import LiveServer
+from knee_ctl.processes.cpus import keep_off_the_host_cpu
 
 #: The longest wait for the target's wake-up in one turn, s.
 TURN_S = 0.05
+#: The live view's niceness: it gives way to every other process of the run.
+LIVE_NICE = 10
 
 
 class LiveViewError(RuntimeError):
@@ -77,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     _Stop.install()
     resolved = json.loads(args.config.read_text())
+    keep_off_the_host_cpu("live view", resolved["realtime"]["host_cpu"])
+    os.nice(LIVE_NICE)  # behind the handpiece as well: a page is the least urgent work of a run
     try:
         run_live(resolved, args.prefix, args.port, os.environ.get("KNEE_LIVE_TOKEN", ""))
     except _native.DpmError as e:

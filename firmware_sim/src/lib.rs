@@ -7,6 +7,7 @@
 //! and no iceoryx2 here.
 
 pub mod any_rig;
+pub mod files;
 pub mod hand;
 pub mod one_dof;
 pub mod params;
@@ -15,6 +16,7 @@ pub mod rig;
 pub mod sensors;
 
 pub use any_rig::AnyRig;
+pub use files::{one_dof_rig_json, rig_json, sim_rig};
 pub use hand::{CuttingConfig, HandConfig};
 pub use one_dof::{OneDofDetail, OneDofParams, OneDofRig, THESIS_1DOF_TOML};
 pub use params::{RigParams, DEFAULT_RIG_TOML};

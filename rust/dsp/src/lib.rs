@@ -3,7 +3,8 @@
 //! Three layers, each a folder:
 //!
 //! - [`tick`]: one tick as a pure function of inputs, commands and time, and its parts:
-//!   - [`tick::config`]: the target's configuration and its limits;
+//!   - [`tick::config`]: the target's configuration;
+//!   - [`tick::limits`]: every fixed limit the checks use (exported to Python as `LIMITS`);
 //!   - [`tick::emulation`]: encoder counts → θ, θ̇; ADC codes → calibrated force; effort → DAC code;
 //!   - [`tick::law`]: the PD/PID law with full 3×3 gains, integral clamp and effort limit;
 //!   - [`tick::validate`]: the checks every command passes before it is applied;
@@ -12,9 +13,11 @@
 //!   - [`tick::core`]: the tick itself;
 //! - [`wire`]: the DPM: [`wire::layout`], the `#[repr(C)]` samples and their layout version,
 //!   and [`wire::ports`], the iceoryx2 services and each role's ends of them;
-//! - [`drive`]: the only places that own a clock: [`drive::cycle`] (read → offer → tick →
-//!   write), [`drive::realtime`] (the fixed-rate loop, timed by [`drive::timing`]),
-//!   [`drive::lockstep`] (simulated time) and [`drive::bench`].
+//! - [`drive`]: the only places that own a clock: [`drive::driver`], the one tick driver
+//!   (side inputs → read → offer → tick → write → publish) that every mode runs, with a clock
+//!   and a link for each: [`drive::realtime`] (absolute deadlines, timed by [`drive::timing`],
+//!   over the DPM), [`drive::lockstep`] (simulated time, an in-process slot) and
+//!   [`drive::bench`] (the benchmarks, a synthetic host).
 
 pub mod drive;
 pub mod tick;

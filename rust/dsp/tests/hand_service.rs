@@ -6,6 +6,7 @@ use firmware_sim::{CuttingConfig, HandConfig, RigParams, SimRig};
 use knee_dsp::wire::ports::{remove_run_files, HandWriter, HostPorts, TargetPorts};
 use knee_dsp::tick::hand_input::{HandInput, HandRejection};
 use knee_dsp::wire::layout::command_flags;
+use knee_dsp::drive::driver::Driver;
 use knee_dsp::drive::lockstep::Lockstep;
 use knee_dsp::tick::monitor::SafeRegion;
 use knee_dsp::drive::realtime::{run, RealtimeOptions};
@@ -29,7 +30,7 @@ fn spring_rig() -> (SimRig, [f64; 3]) {
 fn the_hand_service_carries_the_newest_anchor_into_the_loop() {
     let prefix = format!("h{}", std::process::id());
     {
-        let (mut rig, x0) = spring_rig();
+        let (rig, x0) = spring_rig();
         let target = TargetPorts::open(&prefix).unwrap();
         let writer = HandWriter::open(&prefix, "test-hand").unwrap();
         // Latest value: of three samples the target sees the last.
@@ -41,7 +42,7 @@ fn the_hand_service_carries_the_newest_anchor_into_the_loop() {
         assert!(target.latest_hand().unwrap().is_none());
 
         // The loop: a valid anchor 10 mm beyond the cutter, then an invalid one that must not land.
-        let mut core = TargetCore::new(config([x0[0], x0[1]]));
+        let mut driver = Driver::new(TargetCore::new(config([x0[0], x0[1]])), rig);
         drop(writer);
         let p = prefix.clone();
         // Paced by the loop's own ticks (read from its state), not by the wall clock, and ended
@@ -71,13 +72,13 @@ fn the_hand_service_carries_the_newest_anchor_into_the_loop() {
         });
         // The robot stays braked (no host arms it): the force sensor still feels the hand. The
         // tick limit is only a safety net (16 s).
-        let report = run(&mut core, &mut rig, &target, &RealtimeOptions { spin_ns: 0, max_ticks: Some(25_600) }).unwrap();
+        let report = run(&mut driver, &target, &RealtimeOptions { spin_ns: 0, max_ticks: Some(25_600) }).unwrap();
         hand_thread.join().unwrap();
         drop(target);
         assert_eq!((report.hands_accepted, report.hands_rejected), (1, 1));
         let f = report.final_state.force_n;
         assert!((f[0] - 5.0).abs() < 0.5 && f[1].abs() < 0.5, "the sensor should read 500 N/m × 10 mm along +x: {f:?}");
-        assert!((rig.truth().hand_force_n[0] - 5.0).abs() < 1e-6);
+        assert!((driver.rig().truth().hand_force_n[0] - 5.0).abs() < 1e-6);
     }
     remove_run_files(&prefix).unwrap();
 }

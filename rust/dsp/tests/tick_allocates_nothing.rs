@@ -1,9 +1,12 @@
-//! The hot path — rig read, command offer, law, rig write, telemetry block — allocates nothing.
+//! The hot path — the driver's step: side inputs, rig read, command offer, law, rig write,
+//! state, telemetry block, wake-up — allocates nothing.
 
 use firmware_sim::{CuttingConfig, HandConfig, RigParams, SimRig};
-use knee_dsp::drive::cycle::{run_tick, TelemetryBuilder};
+use knee_dsp::drive::driver::{Clock, Driver, Link, NoProbe, SimClock};
+use knee_dsp::tick::hand_input::HandInput;
 use knee_dsp::wire::layout::command_flags;
 use knee_dsp::tick::monitor::SafeRegion;
+use knee_dsp::wire::layout::{State, TelemetryBlock};
 use knee_dsp::{Command, TargetCore};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -26,13 +29,47 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// A host in the same process: a new command and a new hand sample every tick; counts what
+/// the target sends.
+struct Host {
+    cmd: Command,
+    hand_seq: u64,
+    states: u64,
+    blocks: u64,
+    wakes: u64,
+}
+
+impl Link for Host {
+    fn latest_hand(&mut self) -> Result<Option<HandInput>, String> {
+        self.hand_seq += 1;
+        Ok(Some(HandInput::new(self.hand_seq, [0.13, 0.157, 0.0], self.hand_seq % 2 == 0)))
+    }
+    fn receive_commands(&mut self, tick: u64, mut f: impl FnMut(&Command)) -> Result<(), String> {
+        self.cmd.seq = tick + 1;
+        f(&self.cmd);
+        Ok(())
+    }
+    fn publish_state(&mut self, _state: &State) -> Result<(), String> {
+        self.states += 1;
+        Ok(())
+    }
+    fn publish_telemetry(&mut self, _block: &TelemetryBlock) -> Result<(), String> {
+        self.blocks += 1;
+        Ok(())
+    }
+    fn wake_host(&mut self) -> Result<(), String> {
+        self.wakes += 1;
+        Ok(())
+    }
+}
+
 #[test]
 fn a_tick_allocates_nothing() {
     let params = RigParams::default();
     let cfg = common::target_config(SafeRegion { centre_m: [0.13, 0.157], radius_m: 0.023, z_min_m: -0.03, z_max_m: 0.03 });
     let hand = HandConfig::Eq617 { force_n: 10.0, noise_n: 10.0, centre_m: [0.13, 0.157], boundary_radius_m: 0.02, start_s: 0.0, resample_s: 0.001 };
-    let mut rig = SimRig::new(params, hand, CuttingConfig { b_n_s_per_m: 10.0 }, 1, 625e-6);
-    let mut core = TargetCore::new(cfg);
+    let rig = SimRig::new(params, hand, CuttingConfig { b_n_s_per_m: 10.0 }, 1, 625e-6);
+    let core = TargetCore::new(cfg);
     let mut cmd = Command::safe();
     cmd.flags = command_flags::SERVO_ENABLE | command_flags::REARM | command_flags::CUTTER | command_flags::INTEGRAL_ENABLE | command_flags::DEADMAN;
     cmd.kp = [[1350.0, 0.0, 0.0], [0.0, 1350.0, 0.0], [0.0, 0.0, 2e4]];
@@ -40,19 +77,19 @@ fn a_tick_allocates_nothing() {
     cmd.integral_limit = [1.0; 3];
     cmd.effort_limit = [8.0, 8.0, 60.0];
     cmd.q_d = [0.0, core::f64::consts::FRAC_PI_2, 0.0];
-    let mut telemetry = TelemetryBuilder::default();
-    let mut sent = 0;
+    let mut driver = Driver::new(core, rig);
+    let mut host = Host { cmd, hand_seq: 0, states: 0, blocks: 0, wakes: 0 };
+    let mut clock = SimClock::new(0, 625e-6);
     let before = ALLOCATIONS.load(Ordering::SeqCst);
-    for tick in 0..1000u64 {
-        cmd.seq = tick + 1;
-        let t = tick as f64 * 625e-6;
-        let state = run_tick(&mut core, &mut rig, tick, t, t, |core| {
-            let _ = core.offer(&cmd, tick, t);
-        });
-        telemetry.push(&state, |_| sent += 1);
+    for _ in 0..1000u64 {
+        let beat = clock.wait();
+        driver.step(&beat, &mut host, &mut NoProbe);
+        clock.done();
     }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert_eq!(after - before, 0, "the hot path allocated");
-    assert!(!core.is_safe(), "the law must have run armed, not in the safe state");
-    assert!(sent > 0);
+    assert!(!driver.core().is_safe(), "the law must have run armed, not in the safe state");
+    assert_eq!(host.states, 1000);
+    assert!(host.blocks > 0 && host.wakes == 125, "blocks {} wakes {}", host.blocks, host.wakes);
+    assert_eq!(driver.hand_counts(), (1000, 0), "every hand sample went through the intake");
 }

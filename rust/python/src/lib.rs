@@ -1,66 +1,48 @@
-//! `knee_ctl._native`: the thin pyo3 layer over the target and the simulated rig. It only
-//! converts types and maps errors; the algorithms live in `knee-target` and `firmware-sim`.
+//! `knee_ctl._native`: the pyo3 layer over the target (`knee-dsp`), the simulated rig
+//! (`firmware-sim`) and the stability analysis (`knee-stability`). A pass-through: each
+//! function converts its arguments, calls one of theirs and maps the errors ([`errors`]).
+
+mod errors;
 
 use core::time::Duration;
-use firmware_sim::{AnyRig, CuttingConfig, HandConfig, RigParams};
-use knee_dsp::wire::ports::{self, CommandWriter, HandWriter, HostPorts, TargetPorts};
-use knee_dsp::tick::hand_input::HandInput;
-use knee_dsp::wire::layout::{self, command_flags, state_flags, Command, Rejection, SafeCause, State, COMMAND_FIELDS, STATE_COLUMNS};
+use firmware_sim::AnyRig;
+use knee_dsp::drive::bench::{self, JitterOptions};
+use knee_dsp::drive::driver::Driver;
 use knee_dsp::drive::lockstep::Lockstep as CoreLockstep;
 use knee_dsp::drive::realtime::{self, RealtimeOptions};
-use knee_dsp::drive::timing::{apply_realtime, LoopTiming, RealtimeGranted, RealtimeSetup};
+use knee_dsp::drive::timing::{apply_realtime, RealtimeSetup};
+use knee_dsp::tick::hand_input::HandNumbering;
+use knee_dsp::tick::limits;
+use knee_dsp::wire::host::{state_row, state_rows, wait_in_slices, TelemetryReader};
+use knee_dsp::wire::layout::{self, command_flags, state_flags, Command, Rejection, SafeCause, COMMAND_FIELDS, STATE_COLUMNS};
+use knee_dsp::wire::ports::{self, CommandWriter, HandWriter, HostPorts, TargetPorts};
 use knee_dsp::{TargetConfig, TargetCore};
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1};
-use pyo3::create_exception;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-create_exception!(_native, ConfigError, PyValueError, "A configuration (rig, target, hand) is invalid; the message names the field.");
-create_exception!(_native, DpmError, PyRuntimeError, "The shared memory (iceoryx2) failed.");
-
-fn config_err(e: String) -> PyErr {
-    ConfigError::new_err(e)
-}
-fn dpm_err(e: String) -> PyErr {
-    DpmError::new_err(e)
+/// JSON from the Rust side as Python objects (dicts, lists, numbers).
+fn from_json<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
+    py.import("json")?.call_method1("loads", (v.to_string(),))
 }
 
-/// The simulated rig its rig file describes (the 3-DOF arm, or chapter 4's one-link rig).
-fn sim_rig(rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64, ts2_s: f64) -> PyResult<AnyRig> {
-    let hand: HandConfig = serde_json::from_str(hand_json).map_err(|e| config_err(format!("hand: {e}")))?;
-    hand.validate().map_err(config_err)?;
-    let cutting: CuttingConfig = serde_json::from_str(cutting_json).map_err(|e| config_err(format!("cutting: {e}")))?;
-    cutting.validate().map_err(config_err)?;
-    AnyRig::from_toml(rig_toml, hand, cutting, seed, ts2_s).map_err(config_err)
+fn row<'py>(py: Python<'py>, s: &layout::State) -> Bound<'py, PyArray1<f64>> {
+    PyArray1::from_vec(py, state_row(s))
 }
 
-fn target_core(cfg: TargetConfig, rig: &AnyRig) -> PyResult<TargetCore> {
-    if &cfg.io != rig.io() {
-        // One set of scales for both ends of the wire (a real rig's would come from its file).
-        return Err(config_err("target io differs from the rig file's io; give the rig's [io] to both".into()));
-    }
-    Ok(TargetCore::new(cfg))
-}
-
-fn state_row<'py>(py: Python<'py>, s: &State) -> Bound<'py, PyArray1<f64>> {
-    let mut row = vec![0.0; STATE_COLUMNS.len()];
-    s.write_row(&mut row);
-    PyArray1::from_vec(py, row)
-}
-
-fn rows<'py>(py: Python<'py>, states: impl ExactSizeIterator<Item = State>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let n = states.len();
-    let w = STATE_COLUMNS.len();
-    let mut data = vec![0.0; n * w];
-    for (i, s) in states.enumerate() {
-        s.write_row(&mut data[i * w..(i + 1) * w]);
-    }
-    PyArray1::from_vec(py, data).reshape([n, w])
+fn rows<'py>(py: Python<'py>, states: &[layout::State]) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    PyArray1::from_vec(py, state_rows(states)).reshape([states.len(), STATE_COLUMNS.len()])
 }
 
 fn command(v: &PyReadonlyArray1<f64>) -> PyResult<Command> {
-    Command::from_slice(v.as_slice()?).map_err(PyValueError::new_err)
+    Command::from_slice(v.as_slice()?).map_err(errors::value)
+}
+
+/// The target core and the simulated rig of a run, from the host's configuration texts.
+fn sim_target(target_json: &str, rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64) -> PyResult<(TargetCore, AnyRig)> {
+    let cfg = TargetConfig::from_json(target_json).map_err(errors::config)?;
+    let rig = firmware_sim::sim_rig(rig_toml, hand_json, cutting_json, seed, cfg.ts2_s).map_err(errors::config)?;
+    Ok((TargetCore::new(cfg.for_rig(rig.io()).map_err(errors::config)?), rig))
 }
 
 /// The shipped thesis rig file (`firmware_sim/rigs/thesis_3dof.toml`).
@@ -72,18 +54,14 @@ fn default_rig_toml() -> &'static str {
 /// Parses and validates a rig file; returns it as JSON (ConfigError names a bad field).
 #[pyfunction]
 fn parse_rig(toml_text: &str) -> PyResult<String> {
-    let p = RigParams::from_toml(toml_text).map_err(config_err)?;
-    serde_json::to_string(&p).map_err(|e| config_err(e.to_string()))
+    firmware_sim::rig_json(toml_text).map_err(errors::config)
 }
 
 /// Parses and validates a one-link rig file (chapter 4); returns it as JSON, with `io` the
 /// scales in effect (ideal ones when `ideal_io` is set).
 #[pyfunction]
 fn parse_one_dof_rig(toml_text: &str) -> PyResult<String> {
-    let p = firmware_sim::OneDofParams::from_toml(toml_text).map_err(config_err)?;
-    let mut v = serde_json::to_value(&p).map_err(|e| config_err(e.to_string()))?;
-    v["io"] = serde_json::to_value(p.io()).map_err(|e| config_err(e.to_string()))?;
-    Ok(v.to_string())
+    firmware_sim::one_dof_rig_json(toml_text).map_err(errors::config)
 }
 
 /// The shipped one-link rig file of chapter 4 (`firmware_sim/rigs/thesis_1dof.toml`).
@@ -95,25 +73,25 @@ fn one_dof_rig_toml() -> &'static str {
 /// Validates a target configuration (JSON); ConfigError names a bad field.
 #[pyfunction]
 fn check_target_config(target_json: &str) -> PyResult<()> {
-    TargetConfig::from_json(target_json).map(|_| ()).map_err(config_err)
+    TargetConfig::from_json(target_json).map(|_| ()).map_err(errors::config)
 }
 
 /// The shared-memory files of a run, by its prefix.
 #[pyfunction]
 fn run_files(prefix: &str) -> PyResult<Vec<String>> {
-    Ok(ports::run_files(prefix).map_err(dpm_err)?.into_iter().map(|p| p.display().to_string()).collect())
+    Ok(ports::run_files(prefix).map_err(errors::dpm)?.into_iter().map(|p| p.display().to_string()).collect())
 }
 
 /// Removes a finished run's shared-memory files; fails while a process of it is alive.
 #[pyfunction]
 fn remove_run_files(prefix: &str) -> PyResult<usize> {
-    ports::remove_run_files(prefix).map_err(dpm_err)
+    ports::remove_run_files(prefix).map_err(errors::dpm)
 }
 
 /// Removes the shared memory of crashed runs (no process of theirs alive); returns their prefixes.
 #[pyfunction]
 fn clean_stale_runs() -> PyResult<Vec<String>> {
-    ports::clean_stale_runs().map_err(dpm_err)
+    ports::clean_stale_runs().map_err(errors::dpm)
 }
 
 /// Spectral radius of the sampled PD inner loop (knee_stability) over a grid: float64 array
@@ -125,13 +103,9 @@ fn stability_map<'py>(
     py: Python<'py>, inertia: f64, viscous: f64, ts2_values: PyReadonlyArray1<'py, f64>, kp_values: PyReadonlyArray1<'py, f64>,
     kd_values: PyReadonlyArray1<'py, f64>, delay_samples: usize, velocity_filter_hz: Option<f64>,
 ) -> PyResult<Bound<'py, PyArray3<f64>>> {
-    let base = knee_stability::LoopParams::new(inertia, viscous, 0.0, 0.0, 1.0)
-        .with_delay(delay_samples)
-        .with_velocity_filter(velocity_filter_hz);
-    let vec = |a: &PyReadonlyArray1<f64>| a.as_array().iter().copied().collect::<Vec<f64>>();
-    let (ts2, kp, kd) = (vec(&ts2_values), vec(&kp_values), vec(&kd_values));
-    let grid = py.detach(|| knee_stability::map_with(&base, &ts2, &kp, &kd, true)).map_err(|e| config_err(e.to_string()))?;
-    let flat: Vec<f64> = grid.into_iter().flatten().flatten().collect();
+    let base = knee_stability::LoopParams::new(inertia, viscous, 0.0, 0.0, 1.0).with_delay(delay_samples).with_velocity_filter(velocity_filter_hz);
+    let (ts2, kp, kd) = (ts2_values.to_vec()?, kp_values.to_vec()?, kd_values.to_vec()?);
+    let flat = py.detach(|| knee_stability::map_flat(&base, &ts2, &kp, &kd)).map_err(errors::config)?;
     PyArray1::from_vec(py, flat).reshape([ts2.len(), kp.len(), kd.len()])
 }
 
@@ -151,22 +125,20 @@ fn dpm_struct_sizes() -> Vec<(&'static str, usize)> {
 #[pyclass(unsendable, module = "knee_ctl._native")]
 struct Lockstep {
     inner: CoreLockstep<AnyRig>,
-    hand_seq: u64,
+    hands: HandNumbering,
 }
 
 #[pymethods]
 impl Lockstep {
     #[new]
     fn new(target_json: &str, rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64, host_delay_ticks: u32) -> PyResult<Self> {
-        let cfg = TargetConfig::from_json(target_json).map_err(config_err)?;
-        let rig = sim_rig(rig_toml, hand_json, cutting_json, seed, cfg.ts2_s)?;
-        let core = target_core(cfg, &rig)?;
-        Ok(Lockstep { inner: CoreLockstep::new(core, rig, host_delay_ticks).map_err(config_err)?, hand_seq: 0 })
+        let (core, rig) = sim_target(target_json, rig_toml, hand_json, cutting_json, seed)?;
+        Ok(Lockstep { inner: CoreLockstep::new(core, rig, host_delay_ticks).map_err(errors::config)?, hands: HandNumbering::default() })
     }
 
     /// The latest state as a row of STATE_COLUMNS.
     fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        state_row(py, self.inner.state())
+        row(py, self.inner.state())
     }
 
     /// One host period with `command` (a COMMAND_FIELDS vector) or none.
@@ -180,8 +152,7 @@ impl Lockstep {
     /// The simulated operator's hand (eq. 5.49's X_E2, m, base frame) from the next tick on,
     /// through the target's checks (ValueError names what is wrong; nothing changes then).
     fn set_hand(&mut self, anchor_m: [f64; 3], on_handle: bool) -> PyResult<()> {
-        self.hand_seq += 1;
-        self.inner.set_hand(&HandInput::new(self.hand_seq, anchor_m, on_handle)).map_err(|e| PyValueError::new_err(e.message()))
+        self.inner.set_hand(&self.hands.next(anchor_m, on_handle)).map_err(|e| errors::value(e.message()))
     }
 
     /// Ends the run: one last tick in the safe state.
@@ -191,19 +162,12 @@ impl Lockstep {
 
     /// Every tick's state since the last drain, one row per tick.
     fn drain<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        rows(py, self.inner.drain().into_iter())
+        rows(py, &self.inner.drain())
     }
 
     /// The simulation's ground truth (no real rig has it): time, q, dq, cutter position, hand force.
-    fn truth<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let t = self.inner.rig().truth();
-        let d = PyDict::new(py);
-        d.set_item("time_s", t.time_s)?;
-        d.set_item("q", t.q.to_vec())?;
-        d.set_item("dq", t.dq.to_vec())?;
-        d.set_item("x_m", t.x_m.to_vec())?;
-        d.set_item("hand_force_n", t.hand_force_n.to_vec())?;
-        Ok(d)
+    fn truth<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        from_json(py, &self.inner.rig().truth().to_json())
     }
 }
 
@@ -220,12 +184,14 @@ impl<T> SameThread<'_, T> {
     }
 }
 
+/// The longest the host's wait holds the GIL off and Ctrl-C unseen.
+const WAIT_SLICE: Duration = Duration::from_millis(50);
+
 /// The host's ends of the DPM of run `prefix`.
 #[pyclass(unsendable, module = "knee_ctl._native")]
 struct HostPort {
     inner: HostPorts,
-    next_block: Option<u64>,
-    blocks_lost: u64,
+    telemetry: TelemetryReader,
 }
 
 #[pymethods]
@@ -233,60 +199,35 @@ impl HostPort {
     #[new]
     #[pyo3(signature = (prefix, role="knee-host"))]
     fn new(prefix: &str, role: &str) -> PyResult<Self> {
-        Ok(HostPort { inner: HostPorts::open(prefix, role).map_err(dpm_err)?, next_block: None, blocks_lost: 0 })
+        Ok(HostPort { inner: HostPorts::open(prefix, role).map_err(errors::dpm)?, telemetry: TelemetryReader::default() })
     }
 
     /// Waits up to `timeout_s` for the target's wake-up; True if it came. Ctrl-C still works,
     /// and the GIL is released while waiting (the live view's server thread runs then).
     fn wait(&self, py: Python<'_>, timeout_s: f64) -> PyResult<bool> {
-        let mut left = timeout_s.max(0.0);
         let ports = SameThread(&self.inner);
-        loop {
-            let slice = left.min(0.05);
-            let woke = py.detach(|| ports.get().wait_wakeup(Duration::from_secs_f64(slice)));
-            if woke.map_err(dpm_err)? {
-                return Ok(true);
-            }
-            left -= slice;
-            py.check_signals()?;
-            if left <= 0.0 {
-                return Ok(false);
-            }
-        }
+        wait_in_slices(timeout_s, WAIT_SLICE, |d| py.detach(|| ports.get().wait_wakeup(d)).map_err(errors::dpm), || py.check_signals())
     }
 
     /// The newest state (a STATE_COLUMNS row) if one arrived since the last call, else None.
     fn latest_state<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
-        Ok(self.inner.latest_state().map_err(dpm_err)?.map(|s| state_row(py, &s)))
+        Ok(self.inner.latest_state().map_err(errors::dpm)?.map(|s| row(py, &s)))
     }
 
     /// Publishes a COMMAND_FIELDS vector.
     fn publish(&self, command: PyReadonlyArray1<f64>) -> PyResult<()> {
-        self.inner.publish(&self::command(&command)?).map_err(dpm_err)
+        self.inner.publish(&self::command(&command)?).map_err(errors::dpm)
     }
 
     /// Every telemetry tick received since the last call, one row per tick.
     fn drain<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let mut states = Vec::new();
-        let (mut next, mut lost) = (self.next_block, 0);
-        self.inner
-            .drain_telemetry(|b| {
-                if let Some(n) = next {
-                    lost += b.block_seq.saturating_sub(n);
-                }
-                next = Some(b.block_seq + 1);
-                states.extend_from_slice(&b.states[..b.count as usize]);
-            })
-            .map_err(dpm_err)?;
-        self.next_block = next;
-        self.blocks_lost += lost;
-        rows(py, states.into_iter())
+        rows(py, &self.telemetry.drain(&self.inner).map_err(errors::dpm)?)
     }
 
     /// Telemetry blocks dropped because the host read too late (each is TELEMETRY_BLOCK ticks).
     #[getter]
     fn blocks_lost(&self) -> u64 {
-        self.blocks_lost
+        self.telemetry.blocks_lost
     }
 }
 
@@ -301,12 +242,12 @@ impl CommandPort {
     #[new]
     #[pyo3(signature = (prefix, role="knee-writer"))]
     fn new(prefix: &str, role: &str) -> PyResult<Self> {
-        Ok(CommandPort { inner: CommandWriter::open(prefix, role).map_err(dpm_err)? })
+        Ok(CommandPort { inner: CommandWriter::open(prefix, role).map_err(errors::dpm)? })
     }
 
     /// Publishes a COMMAND_FIELDS vector.
     fn publish(&self, command: PyReadonlyArray1<f64>) -> PyResult<()> {
-        self.inner.publish(&self::command(&command)?).map_err(dpm_err)
+        self.inner.publish(&self::command(&command)?).map_err(errors::dpm)
     }
 }
 
@@ -315,7 +256,7 @@ impl CommandPort {
 #[pyclass(unsendable, module = "knee_ctl._native")]
 struct HandPort {
     inner: HandWriter,
-    seq: u64,
+    hands: HandNumbering,
 }
 
 #[pymethods]
@@ -323,21 +264,19 @@ impl HandPort {
     #[new]
     #[pyo3(signature = (prefix, role="knee-hand"))]
     fn new(prefix: &str, role: &str) -> PyResult<Self> {
-        Ok(HandPort { inner: HandWriter::open(prefix, role).map_err(dpm_err)?, seq: 0 })
+        Ok(HandPort { inner: HandWriter::open(prefix, role).map_err(errors::dpm)?, hands: HandNumbering::default() })
     }
 
     /// Publishes X_E2 (m, base frame) and whether the hand holds the handle.
     fn publish(&mut self, anchor_m: [f64; 3], on_handle: bool) -> PyResult<()> {
-        self.seq += 1;
-        self.inner.publish(&HandInput::new(self.seq, anchor_m, on_handle)).map_err(dpm_err)
+        self.inner.publish(&self.hands.next(anchor_m, on_handle)).map_err(errors::dpm)
     }
 }
 
 /// The target process: the fixed-rate loop over the DPM with the simulated rig.
 #[pyclass(unsendable, module = "knee_ctl._native")]
 struct Target {
-    core: TargetCore,
-    rig: AnyRig,
+    driver: Driver<AnyRig>,
     ports: TargetPorts,
 }
 
@@ -346,12 +285,9 @@ impl Target {
     /// Opens the DPM of run `prefix` (after cleaning what dead processes of it left).
     #[new]
     fn new(target_json: &str, rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64, prefix: &str) -> PyResult<Self> {
-        let cfg = TargetConfig::from_json(target_json).map_err(config_err)?;
-        let rig = sim_rig(rig_toml, hand_json, cutting_json, seed, cfg.ts2_s)?;
-        let core = target_core(cfg, &rig)?;
-        ports::cleanup_dead_nodes(prefix).map_err(dpm_err)?;
-        let ports = TargetPorts::open(prefix).map_err(dpm_err)?;
-        Ok(Target { core, rig, ports })
+        let (core, rig) = sim_target(target_json, rig_toml, hand_json, cutting_json, seed)?;
+        ports::cleanup_dead_nodes(prefix).map_err(errors::dpm)?;
+        Ok(Target { driver: Driver::new(core, rig), ports: TargetPorts::open(prefix).map_err(errors::dpm)? })
     }
 
     /// Asks for real-time service (each refusal becomes a warning in the result), then runs
@@ -360,46 +296,16 @@ impl Target {
     /// `overruns`, `hands_accepted` and `hands_rejected` (the simulated operator's hand
     /// samples over the `hand` service) and `realtime` (what was granted, with warnings).
     #[pyo3(signature = (spin_us=50.0, max_ticks=None, fifo_priority=None, cpu=None, lock_memory=false))]
-    fn run<'py>(&mut self, py: Python<'py>, spin_us: f64, max_ticks: Option<u64>, fifo_priority: Option<i32>, cpu: Option<usize>, lock_memory: bool) -> PyResult<Bound<'py, PyDict>> {
+    fn run<'py>(&mut self, py: Python<'py>, spin_us: f64, max_ticks: Option<u64>, fifo_priority: Option<i32>, cpu: Option<usize>, lock_memory: bool) -> PyResult<Bound<'py, PyAny>> {
         realtime::install_stop_signals();
         let granted = apply_realtime(&RealtimeSetup { fifo_priority, cpu, lock_memory });
         let opts = RealtimeOptions { spin_ns: (spin_us * 1e3) as i64, max_ticks };
-        let report = realtime::run(&mut self.core, &mut self.rig, &self.ports, &opts).map_err(dpm_err)?;
-        let d = PyDict::new(py);
-        d.set_item("final_state", state_row(py, &report.final_state))?;
-        d.set_item("timing", timing_dict(py, &report.timing)?)?;
-        d.set_item("overruns", report.overruns)?;
-        d.set_item("hands_accepted", report.hands_accepted)?;
-        d.set_item("hands_rejected", report.hands_rejected)?;
-        d.set_item("realtime", granted_dict(py, &granted)?)?;
+        let report = realtime::run(&mut self.driver, &self.ports, &opts).map_err(errors::dpm)?;
+        let d = from_json(py, &report.to_json())?;
+        d.set_item("final_state", row(py, &report.final_state))?;
+        d.set_item("realtime", from_json(py, &granted.to_json())?)?;
         Ok(d)
     }
-}
-
-fn timing_dict<'py>(py: Python<'py>, t: &LoopTiming) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    for ((name, dist), hist) in t.summary().into_iter().zip([&t.lateness, &t.period, &t.compute]) {
-        let e = PyDict::new(py);
-        // The histogram itself, for plots: (value µs, count) of every non-empty bucket.
-        let buckets: Vec<(f64, u64)> = hist.iter_recorded().map(|v| (v.value_iterated_to() as f64 * 1e-3, v.count_at_value())).collect();
-        e.set_item("buckets", buckets)?;
-        e.set_item("count", dist.count)?;
-        e.set_item("p50", dist.p50_us)?;
-        e.set_item("p99", dist.p99_us)?;
-        e.set_item("p999", dist.p999_us)?;
-        e.set_item("max", dist.max_us)?;
-        d.set_item(name, e)?;
-    }
-    Ok(d)
-}
-
-fn granted_dict<'py>(py: Python<'py>, g: &RealtimeGranted) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("fifo_priority", g.fifo_priority)?;
-    d.set_item("cpu", g.cpu)?;
-    d.set_item("memory_locked", g.memory_locked)?;
-    d.set_item("warnings", g.warnings.clone())?;
-    Ok(d)
 }
 
 /// The receiving end of the DPM latency benchmark: the target's command subscriber, polled
@@ -407,91 +313,33 @@ fn granted_dict<'py>(py: Python<'py>, g: &RealtimeGranted) -> PyResult<Bound<'py
 /// commands or until `timeout_s`. Returns the latencies in ns.
 #[pyfunction]
 fn bench_dpm_receive<'py>(py: Python<'py>, prefix: &str, n: usize, timeout_s: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    use knee_dsp::drive::timing::now_ns;
-    let ports = TargetPorts::open(prefix).map_err(dpm_err)?;
-    println!("{{\"ready\": true}}");
-    use std::io::Write;
-    let _ = std::io::stdout().flush();
-    let mut lat = Vec::with_capacity(n);
-    let end = now_ns() + (timeout_s * 1e9) as i64;
-    while lat.len() < n && now_ns() < end {
-        ports
-            .receive_commands(|c| {
-                let now = now_ns();
-                lat.push((now - c.state_tick as i64) as f64);
-            })
-            .map_err(dpm_err)?;
-        core::hint::spin_loop();
-    }
-    Ok(PyArray1::from_vec(py, lat))
+    Ok(PyArray1::from_vec(py, bench::dpm_receive(prefix, n, timeout_s).map_err(errors::dpm)?))
 }
 
 /// The jitter benchmark at the rate in `target_json`: `blocks` pairs of blocks of
-/// `block_ticks` ticks, the floor loop then the target's loop, in this thread with the given
-/// real-time setup (released afterwards). `command` arms the target and is re-offered every
-/// host period. Returns µs distributions for both loops, their missed deadlines, the
-/// per-part compute of a tick (plant, target core) and what the OS granted.
+/// `block_ticks` ticks, the floor loop then the target's loop (the shipped driver, a
+/// synthetic host re-offering `command` every host period), in this thread with the given
+/// real-time setup (released afterwards). Returns µs distributions for both loops, their
+/// missed deadlines, the compute of each part of a tick (`plant` and `core` among `parts`)
+/// and what the OS granted.
 #[pyfunction]
 #[pyo3(signature = (target_json, rig_toml, hand_json, cutting_json, seed, prefix, command, blocks, block_ticks, spin_us, fifo_priority=None, cpu=None, lock_memory=false))]
 #[allow(clippy::too_many_arguments)]
 fn bench_jitter<'py>(
     py: Python<'py>, target_json: &str, rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64, prefix: &str,
     command: PyReadonlyArray1<f64>, blocks: u32, block_ticks: u64, spin_us: f64, fifo_priority: Option<i32>, cpu: Option<usize>, lock_memory: bool,
-) -> PyResult<Bound<'py, PyDict>> {
-    use knee_hal::Rig;
-    use knee_dsp::drive::bench::{floor_block, knee_block};
-    let cfg = TargetConfig::from_json(target_json).map_err(config_err)?;
-    let ts2_s = cfg.ts2_s;
-    let mut rig = sim_rig(rig_toml, hand_json, cutting_json, seed, ts2_s)?;
-    let mut core = target_core(cfg, &rig)?;
-    let mut cmd = self::command(&command)?;
-    let ports = TargetPorts::open(prefix).map_err(dpm_err)?;
-    let granted = apply_realtime(&RealtimeSetup { fifo_priority, cpu, lock_memory });
-    let period_ns = (ts2_s * 1e9).round() as i64;
-    let (mut floor, mut knee) = (LoopTiming::default(), LoopTiming::default());
-    let (mut floor_missed, mut knee_missed) = (0, 0);
-    let mut outcome = Ok(());
-    for b in 0..blocks {
-        floor_missed += floor_block(period_ns, block_ticks, &mut floor);
-        match knee_block(&mut core, &mut rig, &ports, &mut cmd, b as u64 * block_ticks * 4, b as u64 * block_ticks, block_ticks, (spin_us * 1e3) as i64, &mut knee) {
-            Ok(m) => knee_missed += m,
-            Err(e) => {
-                outcome = Err(e);
-                break;
-            }
-        }
-    }
-    // The parts of a tick, without the clock's help: the plant (one tick of rig time) and the
-    // target core (emulation, validation, law, DAC).
-    let (mut plant, mut law) = (LoopTiming::default(), LoopTiming::default());
-    let t0 = rig.truth().time_s;
-    for i in 1..=block_ticks.min(20_000) {
-        let t = t0 + i as f64 * ts2_s;
-        let a = knee_dsp::drive::timing::now_ns();
-        let inputs = rig.read(t);
-        let b = knee_dsp::drive::timing::now_ns();
-        let (out, _) = core.tick(&inputs, i, t);
-        let c = knee_dsp::drive::timing::now_ns();
-        rig.write(t, &out);
-        plant.record_compute(b - a);
-        law.record_compute(c - b);
-    }
-    knee_dsp::drive::timing::release_realtime();
-    outcome.map_err(dpm_err)?;
-    let d = PyDict::new(py);
-    d.set_item("floor", timing_dict(py, &floor)?)?;
-    d.set_item("knee", timing_dict(py, &knee)?)?;
-    d.set_item("floor_missed", floor_missed)?;
-    d.set_item("knee_missed", knee_missed)?;
-    d.set_item("plant", timing_dict(py, &plant)?.get_item("compute")?)?;
-    d.set_item("core", timing_dict(py, &law)?.get_item("compute")?)?;
-    d.set_item("realtime", granted_dict(py, &granted)?)?;
-    Ok(d)
+) -> PyResult<Bound<'py, PyAny>> {
+    let (core, rig) = sim_target(target_json, rig_toml, hand_json, cutting_json, seed)?;
+    let cmd = self::command(&command)?;
+    let ports = TargetPorts::open(prefix).map_err(errors::dpm)?;
+    let opts = JitterOptions { blocks, block_ticks, spin_ns: (spin_us * 1e3) as i64, setup: RealtimeSetup { fifo_priority, cpu, lock_memory } };
+    let report = bench::jitter(&mut Driver::new(core, rig), &ports, cmd, &opts).map_err(errors::dpm)?;
+    from_json(py, &report.to_json())
 }
 
-fn flags_dict<'py>(py: Python<'py>, items: &[(&str, u32)]) -> PyResult<Bound<'py, PyDict>> {
+fn flags<'py>(py: Python<'py>, named: &[(&str, u32)]) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    for (k, v) in items {
+    for (k, v) in named {
         d.set_item(*k, *v)?;
     }
     Ok(d)
@@ -506,20 +354,11 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("STATE_COLUMNS", STATE_COLUMNS.to_vec())?;
     m.add("SAFE_CAUSES", SafeCause::NAMES.to_vec())?;
     m.add("REJECTIONS", Rejection::NAMES.to_vec())?;
-    m.add(
-        "COMMAND_FLAGS",
-        flags_dict(py, &[("SERVO_ENABLE", command_flags::SERVO_ENABLE), ("CUTTER", command_flags::CUTTER),
-            ("REARM", command_flags::REARM), ("INTEGRAL_ENABLE", command_flags::INTEGRAL_ENABLE),
-            ("STOP", command_flags::STOP), ("FAULT", command_flags::FAULT), ("DEADMAN", command_flags::DEADMAN),
-            ("ESTOP", command_flags::ESTOP)])?,
-    )?;
-    m.add(
-        "STATE_FLAGS",
-        flags_dict(py, &[("SAFE", state_flags::SAFE), ("SERVO_ON", state_flags::SERVO_ON), ("BRAKE_ON", state_flags::BRAKE_ON),
-            ("CUTTER_ON", state_flags::CUTTER_ON), ("FINAL", state_flags::FINAL)])?,
-    )?;
-    m.add("ConfigError", py.get_type::<ConfigError>())?;
-    m.add("DpmError", py.get_type::<DpmError>())?;
+    m.add("COMMAND_FLAGS", flags(py, &command_flags::NAMED)?)?;
+    m.add("STATE_FLAGS", flags(py, &state_flags::NAMED)?)?;
+    m.add("LIMITS", from_json(py, &limits::table())?)?;
+    m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
+    m.add("DpmError", py.get_type::<errors::DpmError>())?;
     m.add_function(wrap_pyfunction!(default_rig_toml, m)?)?;
     m.add_function(wrap_pyfunction!(parse_rig, m)?)?;
     m.add_function(wrap_pyfunction!(parse_one_dof_rig, m)?)?;

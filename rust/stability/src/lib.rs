@@ -230,6 +230,13 @@ pub fn map_with(base: &LoopParams, ts2_values: &[f64], kp_values: &[f64], kd_val
     Ok(out)
 }
 
+/// [`map_with`] (strict) flattened row-major, `[ts2][kp][kd]` (for an array of shape
+/// `(ts2_values.len(), kp_values.len(), kd_values.len())`), with `base`'s inertia, viscous
+/// damping, delay and filter.
+pub fn map_flat(base: &LoopParams, ts2_values: &[f64], kp_values: &[f64], kd_values: &[f64]) -> Result<Vec<f64>, ParamError> {
+    Ok(map_with(base, ts2_values, kp_values, kd_values, true)?.into_iter().flatten().flatten().collect())
+}
+
 /// The longest Ts2 in `(0, ts2_max]` below which the loop is stable, found by scanning
 /// `steps` points and bisecting the first stable→unstable change; `None` if stable at every
 /// scanned point. `p.ts2` is ignored.

@@ -1,7 +1,7 @@
 //! The sampled loop's spectral radius against closed forms, the continuous limit, a
 //! time-domain simulation of the same loop, and the thesis's Figs. 6.10–6.11.
 
-use knee_stability::{closed_loop_matrix, eigenvalues, is_stable, map_with, max_stable_ts2, plant, simulate, spectral_radius, LoopParams};
+use knee_stability::{closed_loop_matrix, eigenvalues, is_stable, map_flat, map_with, max_stable_ts2, plant, simulate, spectral_radius, LoopParams};
 
 /// Joint 2 of the thesis's arm (Table 6.1): (m_p2 + m_2/3) l2² = (0.51 + 0.072/3) · 0.157².
 const M2: f64 = 0.013_162;
@@ -209,6 +209,11 @@ fn map_is_the_radius_over_the_grid() {
     assert!(map_with(&LoopParams::new(-1.0, 0.0, 0.0, 0.0, 1.0), &[1e-3], &[KP], &[KD], true).unwrap_err().0.contains("inertia"));
     let filtered = map_with(&LoopParams::new(M2, 0.0, 0.0, 0.0, 1.0).with_velocity_filter(Some(150.0)), &ts, &kp, &kd, true).unwrap();
     assert_ne!(filtered, m);
+    // Flattened row-major, as the binding hands it to numpy.
+    let flat = map_flat(&dsp, &ts, &kp, &kd).unwrap();
+    assert_eq!(flat.len(), 3 * 3 * 2);
+    assert_eq!(flat[(2 * 3 + 1) * 2 + 1], m[2][1][1]);
+    assert!(map_flat(&dsp, &[1e-3, f64::NAN], &[KP], &[KD]).is_err(), "strict: an invalid point is an error");
 }
 
 #[test]

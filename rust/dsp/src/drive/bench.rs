@@ -1,13 +1,15 @@
 //! Benchmark loops (run by `knee-ctl bench`, never by the tests): the machine's timing floor,
 //! a cyclictest-style clock_nanosleep loop, interleaved in blocks with the target's own loop
-//! so both see the same machine.
+//! — the shipped [`Driver`] on the [`RealtimeClock`] — so both see the same machine.
 
-use crate::tick::core::TargetCore;
-use crate::drive::cycle::{run_tick, TelemetryBuilder};
+use crate::drive::driver::{Driver, Link, NoProbe, Part, Probe, SimClock};
+use crate::drive::realtime::RealtimeClock;
+use crate::drive::timing::{apply_realtime, now_ns, release_realtime, sleep_until_ns, LoopTiming, RealtimeGranted, RealtimeSetup};
+use crate::tick::hand_input::HandInput;
+use crate::wire::layout::{Command, State, TelemetryBlock};
 use crate::wire::ports::TargetPorts;
-use crate::wire::layout::Command;
-use crate::drive::timing::{now_ns, sleep_until_ns, LoopTiming, Ticker};
-use knee_hal::Rig;
+use hdrhistogram::Histogram;
+use knee_hal::{OperatorHook, Rig};
 
 /// The floor: sleep to each absolute deadline with clock_nanosleep, note how late it woke.
 /// A wake-up past the next deadline skips it (counted), as the target's loop does.
@@ -33,46 +35,194 @@ pub fn floor_block(period_ns: i64, ticks: u64, timing: &mut LoopTiming) -> u64 {
     missed
 }
 
-/// The target's loop for `ticks` ticks — rig, command intake, law, DPM publishing — with a
-/// synthetic host that offers `cmd` (with a new sequence number) every host period. The rig's
-/// world runs on from `rig_first_tick`, one tick per tick run, across blocks.
-#[allow(clippy::too_many_arguments)]
-pub fn knee_block<R: Rig>(core: &mut TargetCore, rig: &mut R, ports: &TargetPorts, cmd: &mut Command, first_tick: u64, rig_first_tick: u64, ticks: u64, spin_ns: i64, timing: &mut LoopTiming) -> Result<u64, String> {
-    let ts2_s = core.config().ts2_s;
-    let k = core.config().ticks_per_host as u64;
-    let mut ticker = Ticker::new((ts2_s * 1e9).round() as i64, spin_ns);
-    let mut telemetry = TelemetryBuilder::default();
-    let mut result = Ok(());
-    let mut done = 0;
-    while done < ticks {
-        let wake = ticker.wait();
-        timing.record_wake(&wake, done == 0);
-        let tick = first_tick + wake.tick;
-        let time_s = tick as f64 * ts2_s;
-        let rig_time_s = (rig_first_tick + done) as f64 * ts2_s;
-        let state = run_tick(core, rig, tick, time_s, rig_time_s, |core| {
-            if wake.tick % k == 1 {
-                cmd.seq += 1;
-                cmd.state_tick = tick - 1;
-                let _ = core.offer(cmd, tick, time_s);
-            }
-        });
-        if let Err(e) = ports.publish_state(&state) {
-            result = Err(e);
-        }
-        telemetry.push(&state, |b| {
-            if let Err(e) = ports.publish_telemetry(b) {
-                result = Err(e);
-            }
-        });
-        if wake.tick % k == 0 {
-            if let Err(e) = ports.wake_host() {
-                result = Err(e);
-            }
-        }
-        let compute = ticker.done(wake.woke_ns);
-        timing.record_compute(compute);
-        done += 1;
+/// A synthetic host over a link: it offers `command` (with a new sequence number, stamped
+/// with the previous tick) at the second tick of every host period, where a real host's
+/// answer to the wake-up lands; everything else goes through `inner`.
+pub struct SyntheticHost<L> {
+    pub inner: L,
+    command: Command,
+    ticks_per_host: u64,
+}
+
+impl<L: Link> SyntheticHost<L> {
+    pub fn new(inner: L, command: Command, ticks_per_host: u32) -> SyntheticHost<L> {
+        SyntheticHost { inner, command, ticks_per_host: ticks_per_host as u64 }
     }
-    result.map(|_| ticker.overruns)
+}
+
+impl<L: Link> Link for SyntheticHost<L> {
+    #[inline]
+    fn latest_hand(&mut self) -> Result<Option<HandInput>, String> {
+        self.inner.latest_hand()
+    }
+
+    #[inline]
+    fn receive_commands(&mut self, tick: u64, mut f: impl FnMut(&Command)) -> Result<(), String> {
+        self.inner.receive_commands(tick, &mut f)?;
+        if tick % self.ticks_per_host == 1 % self.ticks_per_host {
+            self.command.seq += 1;
+            self.command.state_tick = tick.saturating_sub(1);
+            f(&self.command);
+        }
+        Ok(())
+    }
+
+    #[inline]
+    fn publish_state(&mut self, state: &State) -> Result<(), String> {
+        self.inner.publish_state(state)
+    }
+
+    #[inline]
+    fn publish_telemetry(&mut self, block: &TelemetryBlock) -> Result<(), String> {
+        self.inner.publish_telemetry(block)
+    }
+
+    #[inline]
+    fn wake_host(&mut self) -> Result<(), String> {
+        self.inner.wake_host()
+    }
+}
+
+/// Times each [`Part`] of a tick into its own histogram (ns). Recording never allocates.
+pub struct PartTimer {
+    last_ns: i64,
+    histograms: [Histogram<u64>; 6],
+}
+
+impl Default for PartTimer {
+    fn default() -> Self {
+        let h = || Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).expect("valid histogram bounds");
+        PartTimer { last_ns: 0, histograms: [h(), h(), h(), h(), h(), h()] }
+    }
+}
+
+impl Probe for PartTimer {
+    #[inline]
+    fn begin(&mut self) {
+        self.last_ns = now_ns();
+    }
+
+    #[inline]
+    fn lap(&mut self, part: Part) {
+        let now = now_ns();
+        self.histograms[part as usize].saturating_record((now - self.last_ns).max(1) as u64);
+        self.last_ns = now;
+    }
+}
+
+impl PartTimer {
+    pub fn histogram(&self, part: Part) -> &Histogram<u64> {
+        &self.histograms[part as usize]
+    }
+
+    /// Each part's distribution (µs) by its name.
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut m = serde_json::Map::new();
+        for p in Part::ALL {
+            m.insert(p.name().into(), crate::drive::timing::histogram_json(self.histogram(p)));
+        }
+        serde_json::Value::Object(m)
+    }
+}
+
+/// The target's loop for `ticks` ticks on the real-time clock, the ticks numbered on from the
+/// driver's last. Returns the deadlines it missed.
+pub fn knee_block<R: Rig + OperatorHook, L: Link>(driver: &mut Driver<R>, link: &mut L, ticks: u64, spin_ns: i64, timing: &mut LoopTiming) -> Result<u64, String> {
+    let ts2_s = driver.core().config().ts2_s;
+    let mut clock = RealtimeClock::new(ts2_s, spin_ns, driver.next_tick(), timing);
+    driver.run(&mut clock, link, &mut NoProbe, Some(ticks))?;
+    Ok(clock.overruns())
+}
+
+/// The parts of `ticks` ticks back to back, without the clock's help (simulated time).
+pub fn parts_block<R: Rig + OperatorHook, L: Link>(driver: &mut Driver<R>, link: &mut L, ticks: u64, parts: &mut PartTimer) -> Result<(), String> {
+    let mut clock = SimClock::new(driver.next_tick(), driver.core().config().ts2_s);
+    driver.run(&mut clock, link, parts, Some(ticks)).map(|_| ())
+}
+
+/// How the jitter benchmark runs.
+pub struct JitterOptions {
+    /// Pairs of blocks: the floor, then the target's loop.
+    pub blocks: u32,
+    pub block_ticks: u64,
+    pub spin_ns: i64,
+    pub setup: RealtimeSetup,
+}
+
+/// What the jitter benchmark measured.
+pub struct JitterReport {
+    pub floor: LoopTiming,
+    pub knee: LoopTiming,
+    pub floor_missed: u64,
+    pub knee_missed: u64,
+    pub parts: PartTimer,
+    pub granted: RealtimeGranted,
+}
+
+impl JitterReport {
+    /// `floor` and `knee` (µs distributions with buckets), their missed deadlines, `plant`
+    /// and `core` (the two parts that dominate a tick), every part in `parts`, and `realtime`
+    /// (what the OS granted).
+    pub fn to_json(&self) -> serde_json::Value {
+        let parts = self.parts.to_json();
+        serde_json::json!({
+            "floor": self.floor.to_json(),
+            "knee": self.knee.to_json(),
+            "floor_missed": self.floor_missed,
+            "knee_missed": self.knee_missed,
+            "plant": parts[Part::Read.name()].clone(),
+            "core": parts[Part::Core.name()].clone(),
+            "parts": parts,
+            "realtime": self.granted.to_json(),
+        })
+    }
+}
+
+/// The jitter benchmark at the driver's rate, in this thread with `opts.setup` (released
+/// afterwards): `blocks` pairs of blocks, the floor loop then the target's, with a synthetic
+/// host offering `command` over the DPM `ports`; then the parts of one block's ticks.
+pub fn jitter<R: Rig + OperatorHook>(driver: &mut Driver<R>, ports: &TargetPorts, command: Command, opts: &JitterOptions) -> Result<JitterReport, String> {
+    let granted = apply_realtime(&opts.setup);
+    let cfg = driver.core().config();
+    let period_ns = (cfg.ts2_s * 1e9).round() as i64;
+    let mut host = SyntheticHost::new(ports, command, cfg.ticks_per_host);
+    let (mut floor, mut knee, mut parts) = (LoopTiming::default(), LoopTiming::default(), PartTimer::default());
+    let (mut floor_missed, mut knee_missed) = (0, 0);
+    let mut outcome = Ok(());
+    for _ in 0..opts.blocks {
+        floor_missed += floor_block(period_ns, opts.block_ticks, &mut floor);
+        match knee_block(driver, &mut host, opts.block_ticks, opts.spin_ns, &mut knee) {
+            Ok(m) => knee_missed += m,
+            Err(e) => {
+                outcome = Err(e);
+                break;
+            }
+        }
+    }
+    if outcome.is_ok() {
+        outcome = parts_block(driver, &mut host, opts.block_ticks.min(20_000), &mut parts);
+    }
+    release_realtime();
+    outcome.map(|_| JitterReport { floor, knee, floor_missed, knee_missed, parts, granted })
+}
+
+/// The receiving end of the DPM latency benchmark: the target's command subscriber on run
+/// `prefix`, polled in a spin, records now − `state_tick` (the sender puts CLOCK_MONOTONIC ns
+/// there) for `n` commands or until `timeout_s`. Once the subscriber is open it prints
+/// `{"ready": true}` on stdout (the sender waits for that line). Returns the latencies, ns.
+pub fn dpm_receive(prefix: &str, n: usize, timeout_s: f64) -> Result<Vec<f64>, String> {
+    use std::io::Write;
+    let ports = TargetPorts::open(prefix)?;
+    println!("{{\"ready\": true}}");
+    let _ = std::io::stdout().flush();
+    let mut lat = Vec::with_capacity(n);
+    let end = now_ns() + (timeout_s * 1e9) as i64;
+    while lat.len() < n && now_ns() < end {
+        ports.receive_commands(|c| {
+            let now = now_ns();
+            lat.push((now - c.state_tick as i64) as f64);
+        })?;
+        core::hint::spin_loop();
+    }
+    Ok(lat)
 }

@@ -1,32 +1,72 @@
-//! Lockstep: the target's ticks and the rig stepped in one process on simulated time
-//! (DESIGN 3). The host calls [`Lockstep::step`] once per host period with its command; the
-//! command reaches the target `delay_ticks` ticks into the period, as it does in the
-//! real-time run when the host takes less than a tick to answer its wake-up.
+//! Lockstep: the target's ticks and the rig stepped in one process on simulated time: the
+//! [`Driver`] on a [`SimClock`], with an in-process slot as its link. The host calls [`Lockstep::step`] once per host period with its command; the command
+//! reaches the target `delay_ticks` ticks into the period, as it does in the real-time run
+//! when the host takes less than a tick to answer its wake-up.
 
+use crate::drive::driver::{Clock, Driver, Link, NoProbe, SimClock};
 use crate::tick::core::TargetCore;
-use crate::drive::cycle::run_tick;
-use crate::tick::hand_input::{HandInput, HandIntake, HandRejection};
-use crate::wire::layout::{Command, State};
+use crate::tick::hand_input::{HandInput, HandRejection};
+use crate::wire::layout::{Command, State, TelemetryBlock};
 use knee_hal::{OperatorHook, Rig};
 
-pub struct Lockstep<R: Rig> {
-    core: TargetCore,
-    rig: R,
-    tick: u64,
-    state: State,
-    delay_ticks: u32,
-    telemetry: Vec<State>,
-    hands: HandIntake,
+/// The in-process link: the command due this tick, and every tick's state.
+#[derive(Default)]
+struct Slot {
+    command: Option<Command>,
+    states: Vec<State>,
 }
 
-impl<R: Rig> Lockstep<R> {
+impl Link for Slot {
+    /// The lockstep's hand arrives through [`Lockstep::set_hand`], checked at once.
+    #[inline]
+    fn latest_hand(&mut self) -> Result<Option<HandInput>, String> {
+        Ok(None)
+    }
+
+    #[inline]
+    fn receive_commands(&mut self, _tick: u64, mut f: impl FnMut(&Command)) -> Result<(), String> {
+        if let Some(c) = self.command.take() {
+            f(&c);
+        }
+        Ok(())
+    }
+
+    /// Every tick's state, not only the newest: the lockstep's telemetry loses nothing.
+    #[inline]
+    fn publish_state(&mut self, state: &State) -> Result<(), String> {
+        self.states.push(*state);
+        Ok(())
+    }
+
+    /// The blocks repeat the states already kept.
+    #[inline]
+    fn publish_telemetry(&mut self, _block: &TelemetryBlock) -> Result<(), String> {
+        Ok(())
+    }
+
+    /// The host's call to [`Lockstep::step`] is its wake-up.
+    #[inline]
+    fn wake_host(&mut self) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+pub struct Lockstep<R> {
+    driver: Driver<R>,
+    clock: SimClock,
+    slot: Slot,
+    state: State,
+    delay_ticks: u32,
+}
+
+impl<R: Rig + OperatorHook> Lockstep<R> {
     /// Starts at tick 0 (already run, so [`Lockstep::state`] is the first state).
     pub fn new(core: TargetCore, rig: R, delay_ticks: u32) -> Result<Lockstep<R>, String> {
-        let k = core.config().ticks_per_host;
+        let (k, ts2_s) = (core.config().ticks_per_host, core.config().ts2_s);
         if delay_ticks < 1 || delay_ticks > k {
             return Err(format!("host_delay_ticks = {delay_ticks}: must be between 1 and ticks_per_host = {k}"));
         }
-        let mut ls = Lockstep { core, rig, tick: 0, state: State::zeroed(), delay_ticks, telemetry: Vec::new(), hands: HandIntake::default() };
+        let mut ls = Lockstep { driver: Driver::new(core, rig), clock: SimClock::new(0, ts2_s), slot: Slot::default(), state: State::zeroed(), delay_ticks };
         ls.run_one(None);
         Ok(ls)
     }
@@ -36,24 +76,19 @@ impl<R: Rig> Lockstep<R> {
     }
 
     pub fn rig(&self) -> &R {
-        &self.rig
+        self.driver.rig()
     }
 
     fn run_one(&mut self, cmd: Option<&Command>) {
-        let time_s = self.tick as f64 * self.core.config().ts2_s;
-        let tick = self.tick;
-        self.state = run_tick(&mut self.core, &mut self.rig, tick, time_s, time_s, |core| {
-            if let Some(c) = cmd {
-                let _ = core.offer(c, tick, time_s);
-            }
-        });
-        self.telemetry.push(self.state);
-        self.tick += 1;
+        self.slot.command = cmd.copied();
+        let beat = self.clock.wait();
+        self.state = self.driver.step(&beat, &mut self.slot, &mut NoProbe);
+        self.clock.done();
     }
 
     /// One host period: `ticks_per_host` ticks, with `cmd` offered at the `delay_ticks`-th.
     pub fn step(&mut self, cmd: Option<&Command>) {
-        let k = self.core.config().ticks_per_host;
+        let k = self.driver.core().config().ticks_per_host;
         for i in 1..=k {
             self.run_one(if i == self.delay_ticks { cmd } else { None });
         }
@@ -61,27 +96,57 @@ impl<R: Rig> Lockstep<R> {
 
     /// Ends the run: one last tick in the safe state with the FINAL flag.
     pub fn finish(&mut self) {
-        self.core.finish();
+        self.driver.finish();
         self.run_one(None);
     }
 
     /// The states of every tick since the last drain.
     pub fn drain(&mut self) -> Vec<State> {
         // The next chunk is likely as long as this one: start it with that room.
-        let room = self.telemetry.len();
-        core::mem::replace(&mut self.telemetry, Vec::with_capacity(room))
+        let room = self.slot.states.len();
+        core::mem::replace(&mut self.slot.states, Vec::with_capacity(room))
     }
-}
 
-impl<R: Rig + OperatorHook> Lockstep<R> {
     /// The simulated operator's hand (eq. 5.49's X_E2) from the next tick on, through the same
     /// checks as the real-time loop's `hand` service; an invalid sample changes nothing.
     pub fn set_hand(&mut self, h: &HandInput) -> Result<(), HandRejection> {
-        self.hands.offer(h, &mut self.rig)
+        self.driver.offer_hand(h)
     }
 
     /// Hand samples applied and refused.
     pub fn hand_counts(&self) -> (u64, u64) {
-        (self.hands.accepted, self.hands.rejected)
+        self.driver.hand_counts()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tick::core::tests::{arm_command, config};
+    use knee_hal::{RigInputs, RigOutputs};
+
+    struct Still;
+    impl Rig for Still {
+        fn read(&mut self, _time_s: f64) -> RigInputs {
+            RigInputs::default()
+        }
+        fn write(&mut self, _time_s: f64, _outputs: &RigOutputs) {}
+    }
+    impl OperatorHook for Still {}
+
+    #[test]
+    fn the_command_lands_delay_ticks_into_the_period_and_every_tick_is_kept() {
+        let k = config().ticks_per_host as u64;
+        for delay in [1, 3] {
+            let mut ls = Lockstep::new(TargetCore::new(config()), Still, delay).unwrap();
+            ls.step(Some(&arm_command(1)));
+            let states = ls.drain();
+            assert_eq!(states.iter().map(|s| s.tick).collect::<Vec<_>>(), (0..=k).collect::<Vec<_>>());
+            assert_eq!(ls.state().cmd_accepted_tick, delay as u64, "host_delay_ticks = {delay}");
+            assert_eq!(states[delay as usize - 1].cmd_seq, 0, "not before its tick");
+            assert_eq!(states[delay as usize].cmd_seq, 1);
+        }
+        assert!(Lockstep::new(TargetCore::new(config()), Still, 0).is_err());
+        assert!(Lockstep::new(TargetCore::new(config()), Still, k as u32 + 1).is_err());
     }
 }

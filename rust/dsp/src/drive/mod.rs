@@ -1,5 +1,5 @@
-pub mod cycle;
-pub mod realtime;
-pub mod lockstep;
 pub mod bench;
+pub mod driver;
+pub mod lockstep;
+pub mod realtime;
 pub mod timing;

@@ -1,14 +1,12 @@
-//! The fixed-rate target loop (DESIGN 5) over the DPM. The schedule is the [`Ticker`]'s: a
-//! tick that overruns skips the deadlines it missed (counted). A simulated rig advances one
-//! tick per tick run: it lives in this process, so it stalls with it (a real robot would not;
-//! a real rig ignores the time it is given).
+//! The fixed-rate target loop over the DPM: the [`Driver`] on a
+//! [`RealtimeClock`], with the DPM ports as its link. The schedule is the [`Ticker`]'s: a tick
+//! that overruns skips the deadlines it missed (counted).
 
-use crate::tick::core::TargetCore;
-use crate::drive::cycle::{run_tick, TelemetryBuilder};
-use crate::wire::ports::TargetPorts;
-use crate::tick::hand_input::HandIntake;
-use crate::wire::layout::{state_flags, State};
+use crate::drive::driver::{Beat, Clock, Driver, NoProbe};
 use crate::drive::timing::{stop_requested, LoopTiming, Ticker};
+use crate::tick::limits::REALTIME_TICKS_PER_HOST_MIN;
+use crate::wire::layout::State;
+use crate::wire::ports::TargetPorts;
 use knee_hal::{OperatorHook, Rig};
 
 pub use crate::drive::timing::install_stop_signals;
@@ -18,6 +16,64 @@ pub struct RealtimeOptions {
     pub spin_ns: i64,
     /// Stop on its own after this many ticks (a safety net when the host never stops it).
     pub max_ticks: Option<u64>,
+}
+
+/// Absolute deadlines every Ts2 on CLOCK_MONOTONIC (the [`Ticker`]), with the loop's timing
+/// recorded in `timing`. A tick asks the run to stop on SIGINT/SIGTERM or at `max_tick`.
+pub struct RealtimeClock<'t> {
+    ticker: Ticker,
+    ts2_s: f64,
+    first_tick: u64,
+    max_tick: Option<u64>,
+    timing: &'t mut LoopTiming,
+    first: bool,
+    woke_ns: i64,
+    compute_s: f64,
+}
+
+impl<'t> RealtimeClock<'t> {
+    /// Starts one period from now, numbering ticks from `first_tick`.
+    pub fn new(ts2_s: f64, spin_ns: i64, first_tick: u64, timing: &'t mut LoopTiming) -> RealtimeClock<'t> {
+        let ticker = Ticker::new((ts2_s * 1e9).round() as i64, spin_ns);
+        RealtimeClock { ticker, ts2_s, first_tick, max_tick: None, timing, first: true, woke_ns: 0, compute_s: 0.0 }
+    }
+
+    /// Asks the run to stop at tick `max_tick`.
+    pub fn stop_at(mut self, max_tick: Option<u64>) -> RealtimeClock<'t> {
+        self.max_tick = max_tick;
+        self
+    }
+
+    /// Deadlines skipped so far.
+    pub fn overruns(&self) -> u64 {
+        self.ticker.overruns
+    }
+}
+
+impl Clock for RealtimeClock<'_> {
+    #[inline]
+    fn wait(&mut self) -> Beat {
+        let wake = self.ticker.wait();
+        self.timing.record_wake(&wake, self.first);
+        self.woke_ns = wake.woke_ns;
+        let tick = self.first_tick + wake.tick;
+        Beat {
+            tick,
+            period_s: if self.first { self.ts2_s } else { wake.period_ns as f64 * 1e-9 },
+            lateness_s: wake.lateness_ns as f64 * 1e-9,
+            compute_s: self.compute_s,
+            overruns: self.ticker.overruns,
+            stop: stop_requested() || self.max_tick.is_some_and(|m| tick >= m),
+        }
+    }
+
+    #[inline]
+    fn done(&mut self) {
+        let compute_ns = self.ticker.done(self.woke_ns);
+        self.timing.record_compute(compute_ns);
+        self.compute_s = compute_ns as f64 * 1e-9;
+        self.first = false;
+    }
 }
 
 /// How a run ended.
@@ -31,84 +87,34 @@ pub struct RunReport {
     pub hands_rejected: u64,
 }
 
+impl RunReport {
+    /// The report for the host (without the final state, which goes as a state row):
+    /// `timing` (µs distributions), `overruns`, `hands_accepted`, `hands_rejected`.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "timing": self.timing.to_json(),
+            "overruns": self.overruns,
+            "hands_accepted": self.hands_accepted,
+            "hands_rejected": self.hands_rejected,
+        })
+    }
+}
+
 /// Runs the loop until the host's STOP command, a signal, or `max_ticks`.
 /// Each tick it also hands the rig the newest valid hand sample, if any (a real rig ignores it).
-pub fn run<R: Rig + OperatorHook>(core: &mut TargetCore, rig: &mut R, ports: &TargetPorts, opts: &RealtimeOptions) -> Result<RunReport, String> {
-    let ts2_s = core.config().ts2_s;
-    let k = core.config().ticks_per_host as u64;
-    if k < 2 {
+pub fn run<R: Rig + OperatorHook>(driver: &mut Driver<R>, ports: &TargetPorts, opts: &RealtimeOptions) -> Result<RunReport, String> {
+    let cfg = driver.core().config();
+    if cfg.ticks_per_host < REALTIME_TICKS_PER_HOST_MIN {
         // Ts2 = Ts1 (Fig. 6.11's study) is for the lockstep simulation only: it goes unstable.
-        return Err("ticks_per_host = 1: a real-time run needs Ts2 < Ts1 (Ts2 = Ts1 is lockstep-only, Fig. 6.11)".into());
+        return Err(format!(
+            "ticks_per_host = {}: a real-time run needs at least {REALTIME_TICKS_PER_HOST_MIN} (Ts2 < Ts1; Ts2 = Ts1 is lockstep-only, Fig. 6.11)",
+            cfg.ticks_per_host
+        ));
     }
-    let mut ticker = Ticker::new((ts2_s * 1e9).round() as i64, opts.spin_ns);
     let mut timing = LoopTiming::default();
-    let mut telemetry = TelemetryBuilder::default();
-    let mut compute_s = 0.0;
-    let mut last_wake_period: Option<u64> = None;
-    let mut failure: Option<String> = None;
-    let mut first = true;
-    let mut ticks_run: u64 = 0;
-    let mut hands = HandIntake::default();
-    loop {
-        let wake = ticker.wait();
-        timing.record_wake(&wake, first);
-        let tick = wake.tick;
-        let time_s = tick as f64 * ts2_s;
-        if stop_requested() || opts.max_ticks.is_some_and(|m| tick >= m) || failure.is_some() {
-            core.finish();
-        }
-        let mut receive_error = None;
-        match ports.latest_hand() {
-            Ok(Some(h)) => {
-                let _ = hands.offer(&h, rig);
-            }
-            Ok(None) => {}
-            Err(e) => receive_error = Some(e),
-        }
-        let rig_time_s = ticks_run as f64 * ts2_s;
-        ticks_run += 1;
-        let mut state = run_tick(core, rig, tick, time_s, rig_time_s, |core| {
-            if let Err(e) = ports.receive_commands(|c| {
-                let _ = core.offer(c, tick, time_s);
-            }) {
-                receive_error.get_or_insert(e);
-            }
-        });
-        state.period_s = if first { ts2_s } else { wake.period_ns as f64 * 1e-9 };
-        state.lateness_s = wake.lateness_ns as f64 * 1e-9;
-        state.compute_s = compute_s;
-        state.overruns = ticker.overruns;
-        let final_tick = state.flags & state_flags::FINAL != 0;
-        let mut result = receive_error.map_or(Ok(()), Err).and(ports.publish_state(&state));
-        let mut send = |b: &_| {
-            if let Err(e) = ports.publish_telemetry(b) {
-                result = Err(e);
-            }
-        };
-        telemetry.push(&state, &mut send);
-        if final_tick {
-            telemetry.flush(&mut send);
-        }
-        let period = tick / k;
-        if final_tick || last_wake_period != Some(period) {
-            last_wake_period = Some(period);
-            if let Err(e) = ports.wake_host() {
-                result = Err(e);
-            }
-        }
-        if let Err(e) = result {
-            // The DPM failed under us: the robot goes safe on the next tick and the loop ends.
-            failure.get_or_insert(e);
-        }
-        if final_tick {
-            return match failure {
-                Some(e) => Err(e),
-                None => Ok(RunReport { final_state: state, timing, overruns: ticker.overruns, hands_accepted: hands.accepted, hands_rejected: hands.rejected }),
-            };
-        }
-        first = false;
-        let compute_ns = ticker.done(wake.woke_ns);
-        timing.record_compute(compute_ns);
-        compute_s = compute_ns as f64 * 1e-9;
-    }
+    let mut clock = RealtimeClock::new(cfg.ts2_s, opts.spin_ns, driver.next_tick(), &mut timing).stop_at(opts.max_ticks);
+    let final_state = driver.run(&mut clock, &mut &*ports, &mut NoProbe, None)?;
+    let overruns = clock.overruns();
+    let (hands_accepted, hands_rejected) = driver.hand_counts();
+    Ok(RunReport { final_state, timing, overruns, hands_accepted, hands_rejected })
 }

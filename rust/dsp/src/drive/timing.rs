@@ -69,6 +69,13 @@ fn os_error() -> String {
     std::io::Error::last_os_error().to_string()
 }
 
+impl RealtimeGranted {
+    /// `fifo_priority`, `cpu`, `memory_locked` and `warnings`.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({"fifo_priority": self.fifo_priority, "cpu": self.cpu, "memory_locked": self.memory_locked, "warnings": self.warnings})
+    }
+}
+
 /// Applies `setup` to the calling thread.
 pub fn apply_realtime(setup: &RealtimeSetup) -> RealtimeGranted {
     let mut g = RealtimeGranted::default();
@@ -210,7 +217,20 @@ fn distribution(h: &Histogram<u64>) -> Distribution {
     }
 }
 
+/// A histogram (ns) as the host reads it, µs: `count`, `p50`, `p99`, `p999`, `max`, and
+/// `buckets`, the histogram itself for plots: (value µs, count) of every non-empty bucket.
+pub fn histogram_json(h: &Histogram<u64>) -> serde_json::Value {
+    let d = distribution(h);
+    let buckets: Vec<(f64, u64)> = h.iter_recorded().map(|v| (v.value_iterated_to() as f64 * 1e-3, v.count_at_value())).collect();
+    serde_json::json!({"buckets": buckets, "count": d.count, "p50": d.p50_us, "p99": d.p99_us, "p999": d.p999_us, "max": d.max_us})
+}
+
 impl LoopTiming {
+    /// `lateness`, `period` and `compute`, each as [`histogram_json`].
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({"lateness": histogram_json(&self.lateness), "period": histogram_json(&self.period), "compute": histogram_json(&self.compute)})
+    }
+
     #[inline]
     pub fn record_wake(&mut self, w: &Wake, first: bool) {
         self.lateness.saturating_record(w.lateness_ns.max(1) as u64);

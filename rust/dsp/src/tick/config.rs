@@ -1,5 +1,6 @@
 //! The target's configuration (from the resolved scenario, as JSON).
 
+use crate::tick::limits::{COMMAND_BOUND_MIN, TICKS_PER_HOST_MIN, TS2_S_MAX, TS2_S_MIN, VELOCITY_FILTER_HZ_ABOVE, VELOCITY_WINDOW_S_ABOVE, VELOCITY_WINDOW_S_MAX, WATCHDOG_S_ABOVE};
 use crate::tick::monitor::MonitorConfig;
 use crate::tick::validate::CommandBounds;
 use knee_hal::IoConfig;
@@ -29,28 +30,37 @@ impl TargetConfig {
         Ok(c)
     }
 
+    /// This configuration for a rig with I/O scales `rig_io`: one set of scales for both ends
+    /// of the wire (a real rig's would come from its file).
+    pub fn for_rig(self, rig_io: &IoConfig) -> Result<TargetConfig, String> {
+        if &self.io != rig_io {
+            return Err("target io differs from the rig file's io; give the rig's [io] to both".into());
+        }
+        Ok(self)
+    }
+
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.ts2_s.is_finite() && self.ts2_s >= 20e-6 && self.ts2_s <= 0.01) {
-            return Err(format!("ts2_s = {}: the inner period must be between 20 µs and 10 ms", self.ts2_s));
+        if !(self.ts2_s.is_finite() && (TS2_S_MIN..=TS2_S_MAX).contains(&self.ts2_s)) {
+            return Err(format!("ts2_s = {}: the inner period must be between {:.0} µs and {:.0} ms", self.ts2_s, TS2_S_MIN * 1e6, TS2_S_MAX * 1e3));
         }
         // One tick per host period (Ts2 = Ts1) is allowed for Fig. 6.11's study; the host's
         // scenario check refuses it for real-time runs.
-        if self.ticks_per_host < 1 {
-            return Err("ticks_per_host: must be at least one inner period per host period".into());
+        if self.ticks_per_host < TICKS_PER_HOST_MIN {
+            return Err(format!("ticks_per_host: must be at least {TICKS_PER_HOST_MIN} inner period per host period"));
         }
-        if !(self.velocity_filter_hz.is_finite() && self.velocity_filter_hz > 0.0) {
+        if !(self.velocity_filter_hz.is_finite() && self.velocity_filter_hz > VELOCITY_FILTER_HZ_ABOVE) {
             return Err("velocity_filter_hz: must be a positive frequency".into());
         }
-        if !(self.velocity_window_s.is_finite() && self.velocity_window_s > 0.0 && self.velocity_window_s <= 0.05) {
-            return Err("velocity_window_s: must be a positive time up to 50 ms".into());
+        if !(self.velocity_window_s.is_finite() && self.velocity_window_s > VELOCITY_WINDOW_S_ABOVE && self.velocity_window_s <= VELOCITY_WINDOW_S_MAX) {
+            return Err(format!("velocity_window_s: must be a positive time up to {:.0} ms", VELOCITY_WINDOW_S_MAX * 1e3));
         }
         let b = &self.bounds;
         for (name, a) in [("kp_max", b.kp_max), ("kd_max", b.kd_max), ("ki_max", b.ki_max), ("effort_max", b.effort_max)] {
-            if a.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+            if a.iter().any(|x| !(x.is_finite() && *x >= COMMAND_BOUND_MIN)) {
                 return Err(format!("bounds.{name}: every entry must be zero or positive"));
             }
         }
-        if !(b.watchdog_min_s > 0.0 && b.watchdog_min_s <= b.watchdog_max_s && b.watchdog_max_s.is_finite()) {
+        if !(b.watchdog_min_s > WATCHDOG_S_ABOVE && b.watchdog_min_s <= b.watchdog_max_s && b.watchdog_max_s.is_finite()) {
             return Err("bounds.watchdog_min_s/watchdog_max_s: need 0 < min ≤ max".into());
         }
         self.monitor.validate()?;

@@ -12,9 +12,8 @@ use knee_hal::{HandAnchor, OperatorHook};
 /// Bumped on any change to [`HandInput`].
 pub const HAND_LAYOUT_VERSION: u32 = 1;
 
-/// The anchor must lie within this distance of the robot's base on every axis, m (the arm
-/// reaches 0.287 m; anything far beyond is a host bug, not a hand).
-pub const HAND_BOX_HALF_WIDTH_M: f64 = 0.5;
+/// The anchor's box (one of the target's limits, kept with them).
+pub use crate::tick::limits::HAND_BOX_HALF_WIDTH_M;
 
 /// Host → target, whenever the operator's hand moves.
 #[repr(C)]
@@ -33,6 +32,20 @@ pub struct HandInput {
 impl HandInput {
     pub fn new(seq: u64, anchor_m: [f64; 3], on_handle: bool) -> HandInput {
         HandInput { layout_version: HAND_LAYOUT_VERSION, on_handle: on_handle as u32, seq, anchor_m }
+    }
+}
+
+/// A sender's numbering of its hand samples: each gets the next sequence number.
+#[derive(Clone, Debug, Default)]
+pub struct HandNumbering {
+    last_seq: u64,
+}
+
+impl HandNumbering {
+    /// The next sample: X_E2 (m, base frame) and whether the hand holds the handle.
+    pub fn next(&mut self, anchor_m: [f64; 3], on_handle: bool) -> HandInput {
+        self.last_seq += 1;
+        HandInput::new(self.last_seq, anchor_m, on_handle)
     }
 }
 
@@ -145,6 +158,10 @@ mod tests {
         assert_eq!(rig.0.len(), 1, "only the valid hand reached the rig");
         assert_eq!((intake.accepted, intake.rejected), (1, 6));
         assert!(intake.offer(&HandInput::new(7, [0.12, 0.15, 0.01], false), &mut rig).is_ok());
+        let mut numbering = HandNumbering::default();
+        let (a, b) = (numbering.next([0.1, 0.1, 0.0], true), numbering.next([0.1, 0.1, 0.0], false));
+        assert!(b.seq > a.seq && b.on_handle == 0 && a.on_handle == 1);
+        assert!(HandRejection::OutsideBox.message().contains(&format!("within {HAND_BOX_HALF_WIDTH_M} m")), "the message states the limit");
         assert_eq!(rig.0[1], HandAnchor { x_m: [0.12, 0.15, 0.01], on_handle: false });
     }
 }

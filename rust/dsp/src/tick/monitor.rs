@@ -4,6 +4,7 @@
 //! the host interpreter's code path for deciding where the cutter is.
 
 use crate::tick::emulation::Measured;
+use crate::tick::limits::{FORCE_LIMIT_N_ABOVE, LENGTH_M_ABOVE};
 use crate::wire::layout::SafeCause;
 use serde::{Deserialize, Serialize};
 
@@ -35,13 +36,13 @@ impl MonitorConfig {
         if all.iter().any(|v| !v.is_finite()) {
             return Err("monitor: every value must be a finite number".into());
         }
-        if self.force_limit_n <= 0.0 {
+        if self.force_limit_n <= FORCE_LIMIT_N_ABOVE {
             return Err("monitor.force_limit_n: must be a positive force in newtons".into());
         }
-        if r.radius_m <= 0.0 || r.z_max_m <= r.z_min_m {
+        if r.radius_m <= LENGTH_M_ABOVE || r.z_max_m <= r.z_min_m {
             return Err("monitor.region: needs a positive radius and z_min_m < z_max_m".into());
         }
-        if self.l1_m <= 0.0 || self.l2_m <= 0.0 {
+        if self.l1_m <= LENGTH_M_ABOVE || self.l2_m <= LENGTH_M_ABOVE {
             return Err("monitor.l1_m/l2_m: link lengths must be positive".into());
         }
         Ok(())

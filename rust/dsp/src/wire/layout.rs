@@ -35,6 +35,9 @@ pub mod command_flags {
     /// The emergency stop is pressed.
     pub const ESTOP: u32 = 1 << 7;
     pub const ALL: u32 = (1 << 8) - 1;
+    /// Every bit by its name (exported to Python as `COMMAND_FLAGS`).
+    pub const NAMED: [(&str, u32); 8] = [("SERVO_ENABLE", SERVO_ENABLE), ("CUTTER", CUTTER), ("REARM", REARM), ("INTEGRAL_ENABLE", INTEGRAL_ENABLE),
+        ("STOP", STOP), ("FAULT", FAULT), ("DEADMAN", DEADMAN), ("ESTOP", ESTOP)];
 }
 
 /// Bits of [`State::flags`].
@@ -47,6 +50,8 @@ pub mod state_flags {
     pub const CUTTER_ON: u32 = 1 << 3;
     /// The last state of the run: the target has stopped.
     pub const FINAL: u32 = 1 << 4;
+    /// Every bit by its name (exported to Python as `STATE_FLAGS`).
+    pub const NAMED: [(&str, u32); 5] = [("SAFE", SAFE), ("SERVO_ON", SERVO_ON), ("BRAKE_ON", BRAKE_ON), ("CUTTER_ON", CUTTER_ON), ("FINAL", FINAL)];
 }
 
 /// Why the safe state was entered ([`State::safe_cause`]).

@@ -51,11 +51,14 @@ fn send<T: core::fmt::Debug + ZeroCopySend + Copy>(publisher: &Pub<T>, value: &T
     publisher.send_copy(*value).map(|_| ()).map_err(|e| err(what, e))
 }
 
+/// Longest run prefix (it names files, and iceoryx2 bounds a file name's length).
+pub const PREFIX_CHARS_MAX: usize = 48;
+
 /// Checks a run prefix: it names files, so letters, digits and '-' only ('_' separates the
 /// prefix from iceoryx2's own part of a file name, so no prefix can be the start of another).
 pub fn check_prefix(prefix: &str) -> Result<(), String> {
-    if prefix.is_empty() || prefix.len() > 48 || !prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') {
-        return Err(format!("DPM prefix {prefix:?}: use 1 to 48 letters, digits or '-'"));
+    if prefix.is_empty() || prefix.len() > PREFIX_CHARS_MAX || !prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') {
+        return Err(format!("DPM prefix {prefix:?}: use 1 to {PREFIX_CHARS_MAX} letters, digits or '-'"));
     }
     Ok(())
 }

@@ -1,0 +1,459 @@
+//! The one tick driver. [`Driver::step`] is the only place that runs a tick's sequence —
+//! side inputs → read the rig → offer the commands → the core's tick → write the rig →
+//! publish — for every way of running: real time ([`crate::drive::realtime`]), lockstep
+//! ([`crate::drive::lockstep`]) and the benchmarks ([`crate::drive::bench`]). They differ only
+//! in the [`Clock`] (absolute deadlines, or simulated time) and the [`Link`] (the DPM ports, an
+//! in-process slot, a synthetic host), so the benchmarks time the code that ships.
+
+use crate::tick::core::TargetCore;
+use crate::tick::hand_input::{HandInput, HandIntake, HandRejection};
+use crate::wire::layout::{state_flags, Command, State, TelemetryBlock, LAYOUT_VERSION, TELEMETRY_BLOCK};
+use crate::wire::ports::TargetPorts;
+use knee_hal::{OperatorHook, Rig};
+
+/// One tick as the clock gives it: its index and the clock's own measurements.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Beat {
+    /// The tick index: deadlines skipped by overruns included, so target time is tick × Ts2.
+    pub tick: u64,
+    /// Time since the previous tick began, s.
+    pub period_s: f64,
+    /// How late the tick began after its deadline, s.
+    pub lateness_s: f64,
+    /// The previous tick's compute, s.
+    pub compute_s: f64,
+    /// Deadlines skipped so far.
+    pub overruns: u64,
+    /// The run must end: this tick is its last (safe, FINAL).
+    pub stop: bool,
+}
+
+/// Where ticks come from.
+pub trait Clock {
+    /// Waits for the next tick.
+    fn wait(&mut self) -> Beat;
+    /// The tick's work is done.
+    fn done(&mut self);
+}
+
+/// Simulated time: one tick after another, no waiting, every period exactly Ts2.
+pub struct SimClock {
+    next_tick: u64,
+    ts2_s: f64,
+}
+
+impl SimClock {
+    pub fn new(first_tick: u64, ts2_s: f64) -> SimClock {
+        SimClock { next_tick: first_tick, ts2_s }
+    }
+}
+
+impl Clock for SimClock {
+    #[inline]
+    fn wait(&mut self) -> Beat {
+        Beat { tick: self.next_tick, period_s: self.ts2_s, lateness_s: 0.0, compute_s: 0.0, overruns: 0, stop: false }
+    }
+
+    #[inline]
+    fn done(&mut self) {
+        self.next_tick += 1;
+    }
+}
+
+/// Where commands and side inputs come from and where states go.
+pub trait Link {
+    /// The newest hand sample (eq. 5.49's X_E2) since the last tick, unvalidated.
+    fn latest_hand(&mut self) -> Result<Option<HandInput>, String>;
+    /// Hands every command received since the last tick to `f`, oldest first.
+    fn receive_commands(&mut self, tick: u64, f: impl FnMut(&Command)) -> Result<(), String>;
+    fn publish_state(&mut self, state: &State) -> Result<(), String>;
+    fn publish_telemetry(&mut self, block: &TelemetryBlock) -> Result<(), String>;
+    /// The host's wake-up, once per host period.
+    fn wake_host(&mut self) -> Result<(), String>;
+}
+
+/// The DPM: the target's ends of the iceoryx2 services.
+impl Link for &TargetPorts {
+    #[inline]
+    fn latest_hand(&mut self) -> Result<Option<HandInput>, String> {
+        TargetPorts::latest_hand(self)
+    }
+
+    #[inline]
+    fn receive_commands(&mut self, _tick: u64, f: impl FnMut(&Command)) -> Result<(), String> {
+        TargetPorts::receive_commands(self, f)
+    }
+
+    #[inline]
+    fn publish_state(&mut self, state: &State) -> Result<(), String> {
+        TargetPorts::publish_state(self, state)
+    }
+
+    #[inline]
+    fn publish_telemetry(&mut self, block: &TelemetryBlock) -> Result<(), String> {
+        TargetPorts::publish_telemetry(self, block)
+    }
+
+    #[inline]
+    fn wake_host(&mut self) -> Result<(), String> {
+        TargetPorts::wake_host(self)
+    }
+}
+
+/// The parts of a tick, in the order [`Driver::step`] runs them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Part {
+    /// The side inputs (the hand sample).
+    Intake,
+    /// Reading the rig (a simulated rig advances its physics here).
+    Read,
+    /// Receiving and validating commands.
+    Offer,
+    /// The core's tick: emulation, watchdog, monitor, law, DAC.
+    Core,
+    Write,
+    /// State, telemetry and wake-up.
+    Publish,
+}
+
+impl Part {
+    pub const ALL: [Part; 6] = [Part::Intake, Part::Read, Part::Offer, Part::Core, Part::Write, Part::Publish];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Part::Intake => "intake",
+            Part::Read => "plant",
+            Part::Offer => "offer",
+            Part::Core => "core",
+            Part::Write => "write",
+            Part::Publish => "publish",
+        }
+    }
+}
+
+/// Watches a tick's parts (the benchmark's part timer); [`NoProbe`] in every shipped run.
+pub trait Probe {
+    /// The tick begins.
+    #[inline]
+    fn begin(&mut self) {}
+    /// `part` has just ended.
+    #[inline]
+    fn lap(&mut self, _part: Part) {}
+}
+
+/// Watches nothing (compiles to nothing).
+pub struct NoProbe;
+impl Probe for NoProbe {}
+
+/// Gathers states into [`TelemetryBlock`]s without allocating.
+pub struct TelemetryBuilder {
+    block: TelemetryBlock,
+}
+
+impl Default for TelemetryBuilder {
+    fn default() -> Self {
+        TelemetryBuilder { block: TelemetryBlock { layout_version: LAYOUT_VERSION, count: 0, block_seq: 0, states: [State::zeroed(); TELEMETRY_BLOCK] } }
+    }
+}
+
+impl TelemetryBuilder {
+    /// Adds a state; when the block is full, `send` gets it and a new block starts.
+    #[inline]
+    pub fn push(&mut self, state: &State, send: impl FnOnce(&TelemetryBlock)) {
+        self.block.states[self.block.count as usize] = *state;
+        self.block.count += 1;
+        if self.block.count as usize == TELEMETRY_BLOCK {
+            self.flush(send);
+        }
+    }
+
+    /// Sends a partial block (the end of a run).
+    pub fn flush(&mut self, send: impl FnOnce(&TelemetryBlock)) {
+        if self.block.count > 0 {
+            send(&self.block);
+            self.block.count = 0;
+            self.block.block_seq += 1;
+        }
+    }
+}
+
+/// Keeps the first error of a tick.
+#[inline]
+fn note(first: &mut Option<String>, r: Result<(), String>) {
+    if let Err(e) = r {
+        first.get_or_insert(e);
+    }
+}
+
+/// The target with its rig: the core, the telemetry it gathers and its side inputs.
+pub struct Driver<R> {
+    core: TargetCore,
+    rig: R,
+    telemetry: TelemetryBuilder,
+    hands: HandIntake,
+    /// Ticks run: the simulated rig's own clock. When the process stalls, the target's clock
+    /// (deadlines) moves on, but the simulated world, which lives in the same process, cannot
+    /// have moved; it advances one tick per tick run (a real rig ignores the time it is given).
+    ticks_run: u64,
+    next_tick: u64,
+    last_wake_period: Option<u64>,
+    /// The DPM failed: the robot goes safe on the next tick and the run ends.
+    failure: Option<String>,
+}
+
+impl<R: Rig + OperatorHook> Driver<R> {
+    pub fn new(core: TargetCore, rig: R) -> Driver<R> {
+        Driver { core, rig, telemetry: TelemetryBuilder::default(), hands: HandIntake::default(), ticks_run: 0, next_tick: 0, last_wake_period: None, failure: None }
+    }
+
+    pub fn core(&self) -> &TargetCore {
+        &self.core
+    }
+
+    pub fn rig(&self) -> &R {
+        &self.rig
+    }
+
+    /// The index after the last tick run (where a new clock starts).
+    pub fn next_tick(&self) -> u64 {
+        self.next_tick
+    }
+
+    /// Hand samples applied and refused.
+    pub fn hand_counts(&self) -> (u64, u64) {
+        (self.hands.accepted, self.hands.rejected)
+    }
+
+    /// Makes the next tick the run's last: safe state, FINAL flag.
+    pub fn finish(&mut self) {
+        self.core.finish();
+    }
+
+    /// A hand sample through the target's checks; an invalid one changes nothing.
+    #[inline]
+    pub fn offer_hand(&mut self, h: &HandInput) -> Result<(), HandRejection> {
+        self.hands.offer(h, &mut self.rig)
+    }
+
+    /// The side inputs of a tick, before the rig is read: each is validated on its way to
+    /// the rig, and a refused one is counted and ignored (a real rig ignores them all).
+    #[inline]
+    fn take_side_inputs<L: Link>(&mut self, link: &mut L) -> Result<(), String> {
+        if let Some(h) = link.latest_hand()? {
+            let _ = self.offer_hand(&h);
+        }
+        Ok(())
+    }
+
+    /// One tick at `beat`. Allocates nothing (unless the link does).
+    #[inline]
+    pub fn step<L: Link, P: Probe>(&mut self, beat: &Beat, link: &mut L, probe: &mut P) -> State {
+        probe.begin();
+        let ts2_s = self.core.config().ts2_s;
+        if beat.stop || self.failure.is_some() {
+            self.core.finish();
+        }
+        let (tick, time_s) = (beat.tick, beat.tick as f64 * ts2_s);
+        let rig_time_s = self.ticks_run as f64 * ts2_s;
+        self.ticks_run += 1;
+        self.next_tick = tick + 1;
+        let mut error = None;
+        note(&mut error, self.take_side_inputs(link));
+        probe.lap(Part::Intake);
+        let inputs = self.rig.read(rig_time_s);
+        probe.lap(Part::Read);
+        let core = &mut self.core;
+        note(
+            &mut error,
+            link.receive_commands(tick, |c| {
+                let _ = core.offer(c, tick, time_s);
+            }),
+        );
+        probe.lap(Part::Offer);
+        let (outputs, mut state) = self.core.tick(&inputs, tick, time_s);
+        probe.lap(Part::Core);
+        self.rig.write(rig_time_s, &outputs);
+        probe.lap(Part::Write);
+        state.period_s = beat.period_s;
+        state.lateness_s = beat.lateness_s;
+        state.compute_s = beat.compute_s;
+        state.overruns = beat.overruns;
+        let final_tick = state.flags & state_flags::FINAL != 0;
+        note(&mut error, link.publish_state(&state));
+        let mut send = |b: &TelemetryBlock| note(&mut error, link.publish_telemetry(b));
+        self.telemetry.push(&state, &mut send);
+        if final_tick {
+            self.telemetry.flush(&mut send);
+        }
+        // The host's wake-up: at the first tick of each host period, and at the last tick.
+        let period = tick / self.core.config().ticks_per_host as u64;
+        if final_tick || self.last_wake_period != Some(period) {
+            self.last_wake_period = Some(period);
+            note(&mut error, link.wake_host());
+        }
+        if let Some(e) = error {
+            self.failure.get_or_insert(e);
+        }
+        probe.lap(Part::Publish);
+        state
+    }
+
+    /// Runs ticks on `clock` until the run's final tick or, with `ticks`, until that many
+    /// have run. Returns the last state, or the DPM failure that ended the run (after its
+    /// final, safe tick).
+    pub fn run<C: Clock, L: Link, P: Probe>(&mut self, clock: &mut C, link: &mut L, probe: &mut P, ticks: Option<u64>) -> Result<State, String> {
+        let mut last = None;
+        let mut n = 0;
+        while ticks.is_none_or(|t| n < t) {
+            let beat = clock.wait();
+            let state = self.step(&beat, link, probe);
+            clock.done();
+            n += 1;
+            last = Some(state);
+            if state.flags & state_flags::FINAL != 0 {
+                break;
+            }
+        }
+        match self.failure.take() {
+            Some(e) => Err(e),
+            None => last.ok_or_else(|| "no tick was run (ticks = 0)".into()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tick::core::tests::{arm_command, config};
+    use knee_hal::{HandAnchor, RigInputs, RigOutputs};
+
+    /// A rig that notes the times it is read at and the hands it is given.
+    #[derive(Default)]
+    struct NoteRig {
+        reads_s: Vec<f64>,
+        hands: Vec<HandAnchor>,
+    }
+    impl Rig for NoteRig {
+        fn read(&mut self, time_s: f64) -> RigInputs {
+            self.reads_s.push(time_s);
+            RigInputs::default()
+        }
+        fn write(&mut self, _time_s: f64, _outputs: &RigOutputs) {}
+    }
+    impl OperatorHook for NoteRig {
+        fn set_operator_hand(&mut self, hand: &HandAnchor) {
+            self.hands.push(*hand);
+        }
+    }
+
+    /// A link that records everything and can be told to fail or to offer a command or hand.
+    #[derive(Default)]
+    struct Recorder {
+        command: Option<Command>,
+        hand: Option<HandInput>,
+        states: Vec<State>,
+        blocks: Vec<(u64, u32)>,
+        wakes: Vec<u64>,
+        fail_publish_at: Option<u64>,
+    }
+    impl Link for Recorder {
+        fn latest_hand(&mut self) -> Result<Option<HandInput>, String> {
+            Ok(self.hand.take())
+        }
+        fn receive_commands(&mut self, _tick: u64, mut f: impl FnMut(&Command)) -> Result<(), String> {
+            if let Some(c) = self.command.take() {
+                f(&c);
+            }
+            Ok(())
+        }
+        fn publish_state(&mut self, state: &State) -> Result<(), String> {
+            self.states.push(*state);
+            if self.fail_publish_at == Some(state.tick) {
+                return Err("DPM: publishing state: gone".into());
+            }
+            Ok(())
+        }
+        fn publish_telemetry(&mut self, block: &TelemetryBlock) -> Result<(), String> {
+            self.blocks.push((block.block_seq, block.count));
+            Ok(())
+        }
+        fn wake_host(&mut self) -> Result<(), String> {
+            self.wakes.push(self.states.last().map_or(0, |s| s.tick));
+            Ok(())
+        }
+    }
+
+    /// A clock whose ticks are given (a real-time clock that skipped deadlines).
+    struct Skipping(std::vec::IntoIter<u64>, u64);
+    impl Clock for Skipping {
+        fn wait(&mut self) -> Beat {
+            let tick = self.0.next().expect("enough ticks");
+            let overruns = tick - self.1;
+            self.1 += 1;
+            Beat { tick, period_s: 1e-3, lateness_s: 2e-6, compute_s: 3e-6, overruns, stop: false }
+        }
+        fn done(&mut self) {}
+    }
+
+    fn driver() -> Driver<NoteRig> {
+        Driver::new(TargetCore::new(config()), NoteRig::default())
+    }
+
+    #[test]
+    fn the_rig_advances_one_tick_per_tick_run_when_deadlines_are_skipped() {
+        let mut d = driver();
+        let ts2 = d.core().config().ts2_s;
+        let mut clock = Skipping(vec![0, 1, 5, 6].into_iter(), 0);
+        let mut link = Recorder::default();
+        let last = d.run(&mut clock, &mut link, &mut NoProbe, Some(4)).unwrap();
+        assert_eq!(d.rig().reads_s, vec![0.0, ts2, 2.0 * ts2, 3.0 * ts2], "the rig's own time: one tick per tick run");
+        assert_eq!(link.states.iter().map(|s| s.time_s).collect::<Vec<_>>(), vec![0.0, ts2, 5.0 * ts2, 6.0 * ts2], "target time follows the deadlines");
+        assert_eq!((last.tick, last.overruns, last.period_s, last.lateness_s, last.compute_s), (6, 3, 1e-3, 2e-6, 3e-6), "the clock's measurements land in the state");
+        assert_eq!(d.next_tick(), 7);
+    }
+
+    #[test]
+    fn the_host_wakes_once_per_host_period_and_at_the_final_tick_with_a_flush() {
+        let mut d = driver();
+        let k = d.core().config().ticks_per_host as u64;
+        let mut link = Recorder::default();
+        let mut clock = SimClock::new(0, d.core().config().ts2_s);
+        d.run(&mut clock, &mut link, &mut NoProbe, Some(3 * k)).unwrap();
+        assert_eq!(link.wakes, vec![0, k, 2 * k]);
+        assert!(link.blocks.is_empty(), "no block is full yet");
+        d.finish();
+        let last = d.run(&mut clock, &mut link, &mut NoProbe, None).unwrap();
+        assert_ne!(last.flags & state_flags::FINAL, 0);
+        assert_ne!(last.flags & state_flags::SAFE, 0);
+        assert_eq!(*link.wakes.last().unwrap(), 3 * k, "the final tick wakes the host");
+        assert_eq!(link.blocks, vec![(0, 3 * k as u32 + 1)], "the final flush sends the partial block");
+    }
+
+    #[test]
+    fn a_dpm_failure_makes_the_next_tick_safe_and_final_and_is_returned() {
+        let mut d = driver();
+        let mut link = Recorder { command: Some(arm_command(1)), fail_publish_at: Some(4), ..Recorder::default() };
+        let mut clock = SimClock::new(0, d.core().config().ts2_s);
+        let err = d.run(&mut clock, &mut link, &mut NoProbe, Some(100)).unwrap_err();
+        assert!(err.contains("publishing state"), "{err}");
+        let ticks: Vec<u64> = link.states.iter().map(|s| s.tick).collect();
+        assert_eq!(ticks, vec![0, 1, 2, 3, 4, 5], "one more tick after the failure, then the run ends");
+        assert_eq!(link.states[4].flags & state_flags::SAFE, 0, "armed until the failure");
+        let last = link.states[5];
+        assert_ne!(last.flags & state_flags::SAFE, 0);
+        assert_ne!(last.flags & state_flags::FINAL, 0);
+    }
+
+    #[test]
+    fn a_stop_beat_ends_the_run_and_side_inputs_are_checked_before_the_rig() {
+        let mut d = driver();
+        let mut link = Recorder { hand: Some(HandInput::new(1, [0.1, 0.1, 0.0], true)), ..Recorder::default() };
+        let mut clock = SimClock::new(0, d.core().config().ts2_s);
+        d.run(&mut clock, &mut link, &mut NoProbe, Some(1)).unwrap();
+        link.hand = Some(HandInput::new(2, [f64::NAN, 0.0, 0.0], true));
+        let s = d.step(&Beat { stop: true, ..clock.wait() }, &mut link, &mut NoProbe);
+        assert_ne!(s.flags & state_flags::FINAL, 0);
+        assert_eq!(d.rig().hands.len(), 1, "the invalid hand never reached the rig");
+        assert_eq!(d.hand_counts(), (1, 1));
+    }
+}

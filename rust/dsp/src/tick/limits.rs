@@ -1,0 +1,92 @@
+//! The target's fixed limits, in one place: the checks of [`crate::tick::config`],
+//! [`crate::tick::monitor`] and [`crate::tick::hand_input`] use these, and the binding exports
+//! [`table`] to Python as `knee_ctl._native.LIMITS`, so the host's configuration checks the
+//! same numbers before it ever starts a target.
+//!
+//! A name ending in `_MIN`/`_MAX` is an inclusive bound; one ending in `_ABOVE` is exclusive
+//! (the value must be strictly greater).
+
+/// Shortest inner period Ts2, s: below it the tick's compute (a few µs) and the wake-up
+/// jitter of a general-purpose kernel take most of the period.
+pub const TS2_S_MIN: f64 = 20e-6;
+/// Longest inner period Ts2, s: the inner PD loop of 6.2 goes unstable well before 10 ms
+/// at the thesis's gains.
+pub const TS2_S_MAX: f64 = 0.01;
+/// Fewest ticks per host period (Ts1 = ticks_per_host × Ts2). One (Ts2 = Ts1) is for the
+/// lockstep study of Fig. 6.11 only.
+pub const TICKS_PER_HOST_MIN: u32 = 1;
+/// Fewest ticks per host period in a real-time run: it needs Ts2 < Ts1 (Fig. 6.11).
+pub const REALTIME_TICKS_PER_HOST_MIN: u32 = 2;
+/// The velocity filter's cut-off must be above this, Hz.
+pub const VELOCITY_FILTER_HZ_ABOVE: f64 = 0.0;
+/// The span of the encoder-count difference behind θ̇ must be above this, s...
+pub const VELOCITY_WINDOW_S_ABOVE: f64 = 0.0;
+/// ...and at most this, s (a longer window lags the velocity by more than the host period's
+/// worth of damping can tolerate).
+pub const VELOCITY_WINDOW_S_MAX: f64 = 0.05;
+/// Every entry of the command bounds (kp_max, kd_max, ki_max, effort_max) is at least this.
+pub const COMMAND_BOUND_MIN: f64 = 0.0;
+/// The watchdog bounds: 0 < watchdog_min_s ≤ watchdog_max_s, both finite, s.
+pub const WATCHDOG_S_ABOVE: f64 = 0.0;
+/// The monitor's force limit must be above this, N (chapter 8 recommends 25 N).
+pub const FORCE_LIMIT_N_ABOVE: f64 = 0.0;
+/// The monitor's region radius and link lengths must be above this, m.
+pub const LENGTH_M_ABOVE: f64 = 0.0;
+/// A hand anchor must lie within this distance of the robot's base on every axis, m (the arm
+/// reaches 0.287 m; anything far beyond is a host bug, not a hand).
+pub const HAND_BOX_HALF_WIDTH_M: f64 = 0.5;
+
+/// One limit's value: a count or a quantity in SI units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Limit {
+    Count(u32),
+    Si(f64),
+}
+
+/// Every limit by its exported name (SI units in the name), in the order above.
+pub const TABLE: [(&str, Limit); 14] = [
+    ("ts2_s_min", Limit::Si(TS2_S_MIN)),
+    ("ts2_s_max", Limit::Si(TS2_S_MAX)),
+    ("ticks_per_host_min", Limit::Count(TICKS_PER_HOST_MIN)),
+    ("realtime_ticks_per_host_min", Limit::Count(REALTIME_TICKS_PER_HOST_MIN)),
+    ("velocity_filter_hz_above", Limit::Si(VELOCITY_FILTER_HZ_ABOVE)),
+    ("velocity_window_s_above", Limit::Si(VELOCITY_WINDOW_S_ABOVE)),
+    ("velocity_window_s_max", Limit::Si(VELOCITY_WINDOW_S_MAX)),
+    ("command_bound_min", Limit::Si(COMMAND_BOUND_MIN)),
+    ("watchdog_s_above", Limit::Si(WATCHDOG_S_ABOVE)),
+    ("force_limit_n_above", Limit::Si(FORCE_LIMIT_N_ABOVE)),
+    ("region_radius_m_above", Limit::Si(LENGTH_M_ABOVE)),
+    ("link_length_m_above", Limit::Si(LENGTH_M_ABOVE)),
+    ("hand_box_half_width_m", Limit::Si(HAND_BOX_HALF_WIDTH_M)),
+    ("dpm_prefix_chars_max", Limit::Count(crate::wire::ports::PREFIX_CHARS_MAX as u32)),
+];
+
+/// [`TABLE`] as a JSON object (counts as integers, quantities as floats).
+pub fn table() -> serde_json::Value {
+    let mut m = serde_json::Map::new();
+    for (name, v) in TABLE {
+        let v = match v {
+            Limit::Count(n) => serde_json::Value::from(n),
+            Limit::Si(x) => serde_json::Value::from(x),
+        };
+        m.insert(name.to_string(), v);
+    }
+    serde_json::Value::Object(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_table_names_each_limit_once_with_its_value() {
+        let t = table();
+        let o = t.as_object().unwrap();
+        assert_eq!(o.len(), TABLE.len(), "a name appears twice");
+        assert_eq!(o["ts2_s_min"].as_f64(), Some(2e-5));
+        assert_eq!(o["ts2_s_max"].as_f64(), Some(0.01));
+        assert_eq!(o["velocity_window_s_max"].as_f64(), Some(0.05));
+        assert_eq!(o["realtime_ticks_per_host_min"].as_u64(), Some(2));
+        assert!(o["ticks_per_host_min"].is_u64(), "counts stay integers");
+    }
+}

@@ -4,7 +4,8 @@
 //! same numbers before it ever starts a target.
 //!
 //! A name ending in `_MIN`/`_MAX` is an inclusive bound; one ending in `_ABOVE` is exclusive
-//! (the value must be strictly greater).
+//! (the value must be strictly greater). The exported names say the same with `_min`,
+//! `_max` and `_above`.
 
 /// Shortest inner period Ts2, s: below it the tick's compute (a few µs) and the wake-up
 /// jitter of a general-purpose kernel take most of the period.
@@ -57,7 +58,7 @@ pub const TABLE: [(&str, Limit); 14] = [
     ("force_limit_n_above", Limit::Si(FORCE_LIMIT_N_ABOVE)),
     ("region_radius_m_above", Limit::Si(LENGTH_M_ABOVE)),
     ("link_length_m_above", Limit::Si(LENGTH_M_ABOVE)),
-    ("hand_box_half_width_m", Limit::Si(HAND_BOX_HALF_WIDTH_M)),
+    ("hand_anchor_m_abs_max", Limit::Si(HAND_BOX_HALF_WIDTH_M)),
     ("dpm_prefix_chars_max", Limit::Count(crate::wire::ports::PREFIX_CHARS_MAX as u32)),
 ];
 
@@ -88,5 +89,6 @@ mod tests {
         assert_eq!(o["velocity_window_s_max"].as_f64(), Some(0.05));
         assert_eq!(o["realtime_ticks_per_host_min"].as_u64(), Some(2));
         assert!(o["ticks_per_host_min"].is_u64(), "counts stay integers");
+        assert_eq!(o["hand_anchor_m_abs_max"].as_f64(), Some(HAND_BOX_HALF_WIDTH_M));
     }
 }

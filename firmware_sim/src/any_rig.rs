@@ -7,6 +7,9 @@ use crate::params::RigParams;
 use crate::rig::{RigTruth, SimRig};
 use knee_hal::{HandAnchor, IoConfig, OperatorHook, Rig, RigInputs, RigOutputs};
 
+// One rig per run, made once and never moved in the loop: boxing the larger variant would
+// only add an indirection to every tick's read.
+#[allow(clippy::large_enum_variant)]
 pub enum AnyRig {
     Arm(SimRig),
     OneDof(OneDofRig),

@@ -41,9 +41,15 @@ impl HandConfig {
         match self {
             HandConfig::None => Ok(()),
             HandConfig::Eq617 { force_n, noise_n, centre_m, boundary_radius_m, start_s, resample_s } => {
-                let fields = [("hand.force_n", *force_n), ("hand.noise_n", *noise_n), ("hand.centre_m[0]", centre_m[0]),
-                    ("hand.centre_m[1]", centre_m[1]), ("hand.boundary_radius_m", *boundary_radius_m),
-                    ("hand.start_s", *start_s), ("hand.resample_s", *resample_s)];
+                let fields = [
+                    ("hand.force_n", *force_n),
+                    ("hand.noise_n", *noise_n),
+                    ("hand.centre_m[0]", centre_m[0]),
+                    ("hand.centre_m[1]", centre_m[1]),
+                    ("hand.boundary_radius_m", *boundary_radius_m),
+                    ("hand.start_s", *start_s),
+                    ("hand.resample_s", *resample_s),
+                ];
                 for (name, v) in fields {
                     if !v.is_finite() {
                         return Err(format!("{name} = {v}: must be a finite number"));
@@ -61,8 +67,8 @@ impl HandConfig {
                 Ok(())
             }
             HandConfig::Spring { stiffness_n_per_m, damping_n_s_per_m, force_limit_n } => {
-                let fields = [("hand.stiffness_n_per_m", *stiffness_n_per_m), ("hand.damping_n_s_per_m", *damping_n_s_per_m),
-                    ("hand.force_limit_n", *force_limit_n)];
+                let fields =
+                    [("hand.stiffness_n_per_m", *stiffness_n_per_m), ("hand.damping_n_s_per_m", *damping_n_s_per_m), ("hand.force_limit_n", *force_limit_n)];
                 for (name, v) in fields {
                     if !(v.is_finite() && v >= 0.0) {
                         return Err(format!("{name} = {v}: must be a finite number, zero or positive"));

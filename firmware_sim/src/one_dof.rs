@@ -29,6 +29,7 @@
 //! gravity is +y); the tip is at L (cos θ, sin θ). The sensor reads the load's applied force
 //! (its weight), not its inertial reaction: the analysis's F_s with M = J + m L².
 
+use crate::params::{finite, non_negative, positive};
 use crate::params::{PlantParams, SensorParams};
 use crate::rig::RigTruth;
 use crate::sensors;
@@ -37,7 +38,6 @@ use nalgebra::Vector3;
 use rand::Rng;
 use rand_distr::StandardNormal;
 use rand_pcg::Pcg64;
-use crate::params::{finite, non_negative, positive};
 use serde::{Deserialize, Serialize};
 
 /// The thesis's one-link rig, as shipped in `firmware_sim/rigs/thesis_1dof.toml`.
@@ -218,7 +218,6 @@ impl OneDofParams {
     }
 }
 
-
 /// When and how the load left the link by `release_speed_rad_s` or `off_s`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LoadRelease {
@@ -304,13 +303,7 @@ impl OneDofRig {
         let t = self.time_s();
         let l = self.params.link.length_m;
         let (s, c) = self.theta.sin_cos();
-        RigTruth {
-            time_s: t,
-            q: [self.theta, 0.0, 0.0],
-            dq: [self.dtheta, 0.0, 0.0],
-            x_m: [l * c, l * s, 0.0],
-            hand_force_n: self.load_force(t).into(),
-        }
+        RigTruth { time_s: t, q: [self.theta, 0.0, 0.0], dq: [self.dtheta, 0.0, 0.0], x_m: [l * c, l * s, 0.0], hand_force_n: self.load_force(t).into() }
     }
 
     /// The one-link state in full.
@@ -345,11 +338,15 @@ impl OneDofRig {
     /// Whether the load is on the link at `t` (by the schedule and the speed latch).
     fn attached_at(&self, t: f64) -> bool {
         let l = &self.params.load;
-        l.mass_kg > 0.0 && !self.released_by_speed && t >= l.on_s && l.off_s.map_or(true, |off| t < off)
+        l.mass_kg > 0.0 && !self.released_by_speed && t >= l.on_s && l.off_s.is_none_or(|off| t < off)
     }
 
     fn load_force(&self, t: f64) -> Vector3<f64> {
-        if self.attached_at(t) { self.params.load_force_n(self.theta) } else { Vector3::zeros() }
+        if self.attached_at(t) {
+            self.params.load_force_n(self.theta)
+        } else {
+            Vector3::zeros()
+        }
     }
 
     /// The motor's torque from the DAC code in force; the amplifier is off with the brake on.
@@ -422,7 +419,11 @@ impl OneDofRig {
             let (mut lo, mut hi) = (0.0, h);
             for _ in 0..60 {
                 let mid = 0.5 * (lo + hi);
-                if self.rk4(q0, dq0, mid, attached, tau, friction).1.abs() >= v { hi = mid } else { lo = mid }
+                if self.rk4(q0, dq0, mid, attached, tau, friction).1.abs() >= v {
+                    hi = mid
+                } else {
+                    lo = mid
+                }
             }
             let (q, dq) = self.rk4(q0, dq0, hi, attached, tau, friction);
             self.theta = q;

@@ -83,7 +83,7 @@ impl RigParams {
             non_negative(&format!("arm.coulomb_nm[{i}]"), a.coulomb_nm[i])?;
             non_negative(&format!("arm.brake_nm[{i}]"), a.brake_nm[i])?;
             finite(&format!("arm.q0_rad[{i}]"), a.q0_rad[i])?;
-            if !(a.stiction_nm[i] >= a.coulomb_nm[i]) {
+            if !at_least(a.stiction_nm[i], a.coulomb_nm[i]) {
                 return Err(format!(
                     "arm.stiction_nm[{i}] = {}: must be at least arm.coulomb_nm[{i}] = {} (break-away exceeds sliding friction)",
                     a.stiction_nm[i], a.coulomb_nm[i]
@@ -99,7 +99,7 @@ impl RigParams {
         non_negative("z_axis.coulomb_n", z.coulomb_n)?;
         non_negative("z_axis.brake_n", z.brake_n)?;
         finite("z_axis.z0_m", z.z0_m)?;
-        if !(z.stiction_n >= z.coulomb_n) {
+        if !at_least(z.stiction_n, z.coulomb_n) {
             return Err("z_axis.stiction_n: must be at least z_axis.coulomb_n".into());
         }
         non_negative("sensor.force_noise_gw", self.sensor.force_noise_gw)?;
@@ -110,14 +110,31 @@ impl RigParams {
     }
 }
 
+/// `a ≥ b`, false when either is NaN.
+fn at_least(a: f64, b: f64) -> bool {
+    matches!(a.partial_cmp(&b), Some(core::cmp::Ordering::Greater | core::cmp::Ordering::Equal))
+}
+
 pub(crate) fn finite(name: &str, v: f64) -> Result<(), String> {
-    if v.is_finite() { Ok(()) } else { Err(format!("{name} = {v}: must be a finite number")) }
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(format!("{name} = {v}: must be a finite number"))
+    }
 }
 pub(crate) fn positive(name: &str, v: f64) -> Result<(), String> {
-    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("{name} = {v}: must be a positive number")) }
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(format!("{name} = {v}: must be a positive number"))
+    }
 }
 pub(crate) fn non_negative(name: &str, v: f64) -> Result<(), String> {
-    if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(format!("{name} = {v}: must be zero or positive")) }
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(format!("{name} = {v}: must be zero or positive"))
+    }
 }
 
 #[cfg(test)]

@@ -97,11 +97,7 @@ impl Plant {
     pub fn jacobian(&self, q: &Vector3<f64>) -> Matrix3<f64> {
         let (s1, c1) = q[0].sin_cos();
         let (s12, c12) = (q[0] + q[1]).sin_cos();
-        Matrix3::new(
-            -self.l1 * s1 - self.l2 * s12, -self.l2 * s12, 0.0,
-            self.l1 * c1 + self.l2 * c12, self.l2 * c12, 0.0,
-            0.0, 0.0, 1.0,
-        )
+        Matrix3::new(-self.l1 * s1 - self.l2 * s12, -self.l2 * s12, 0.0, self.l1 * c1 + self.l2 * c12, self.l2 * c12, 0.0, 0.0, 0.0, 1.0)
     }
 
     /// Kinetic energy ½ q̇ᵀ M q̇ (the plane arm has no potential energy; Z is counterbalanced).
@@ -146,7 +142,7 @@ impl Plant {
                 for i in 0..3 {
                     if stuck[i] {
                         let excess = hold[i].abs() - stiction[i];
-                        if excess > 0.0 && worst.map_or(true, |(_, x)| excess > x) {
+                        if excess > 0.0 && worst.is_none_or(|(_, x)| excess > x) {
                             worst = Some((i, excess));
                         }
                     }
@@ -163,9 +159,7 @@ impl Plant {
         }
         let dq0 = self.dq;
         // RK4 on (q, q̇) with the mode and sliding friction held.
-        let f = |q: &Vector3<f64>, dq: &Vector3<f64>| -> Vector3<f64> {
-            self.evaluate(q, dq, tau, f_ext, b_cut).solve(&friction, &stuck, self.z_mass)
-        };
+        let f = |q: &Vector3<f64>, dq: &Vector3<f64>| -> Vector3<f64> { self.evaluate(q, dq, tau, f_ext, b_cut).solve(&friction, &stuck, self.z_mass) };
         let (q, dq) = (self.q, self.dq);
         let k1v = dq;
         let k1a = e.solve(&friction, &stuck, self.z_mass); // = f(&q, &dq)
@@ -245,11 +239,7 @@ impl Evaluation {
     /// M q̈ − drive: the friction each joint needs to move with `acc`.
     #[inline]
     fn hold(&self, acc: &Vector3<f64>, z_mass: f64) -> [f64; 3] {
-        [
-            self.m11 * acc[0] + self.m12 * acc[1] - self.drive[0],
-            self.m12 * acc[0] + self.m22 * acc[1] - self.drive[1],
-            z_mass * acc[2] - self.drive[2],
-        ]
+        [self.m11 * acc[0] + self.m12 * acc[1] - self.drive[0], self.m12 * acc[0] + self.m22 * acc[1] - self.drive[1], z_mass * acc[2] - self.drive[2]]
     }
 }
 

@@ -115,10 +115,7 @@ impl Rig for SimRig {
             }
         }
         let q = self.plant.q;
-        RigInputs {
-            encoder_counts: sensors::encoder_counts(io, &q),
-            adc_codes: sensors::force_adc_codes(io, q[0] + q[1], &self.hand_force, &noise),
-        }
+        RigInputs { encoder_counts: sensors::encoder_counts(io, &q), adc_codes: sensors::force_adc_codes(io, q[0] + q[1], &self.hand_force, &noise) }
     }
 
     fn write(&mut self, _time_s: f64, outputs: &RigOutputs) {

@@ -2,8 +2,8 @@
 //! a wrong prefix sees nothing, and the shared-memory files go when the ports do.
 
 use core::time::Duration;
-use knee_dsp::wire::ports::{remove_run_files, run_files, HostPorts, TargetPorts};
 use knee_dsp::wire::layout::{TelemetryBlock, TELEMETRY_BLOCK};
+use knee_dsp::wire::ports::{remove_run_files, run_files, HostPorts, TargetPorts};
 use knee_dsp::{Command, State};
 
 #[test]

@@ -3,13 +3,13 @@
 
 use core::time::Duration;
 use firmware_sim::{CuttingConfig, HandConfig, RigParams, SimRig};
-use knee_dsp::wire::ports::{remove_run_files, HandWriter, HostPorts, TargetPorts};
-use knee_dsp::tick::hand_input::{HandInput, HandRejection};
-use knee_dsp::wire::layout::command_flags;
 use knee_dsp::drive::driver::Driver;
 use knee_dsp::drive::lockstep::Lockstep;
-use knee_dsp::tick::monitor::SafeRegion;
 use knee_dsp::drive::realtime::{run, RealtimeOptions};
+use knee_dsp::tick::hand_input::{HandInput, HandRejection};
+use knee_dsp::tick::monitor::SafeRegion;
+use knee_dsp::wire::layout::command_flags;
+use knee_dsp::wire::ports::{remove_run_files, HandWriter, HostPorts, TargetPorts};
 use knee_dsp::{Command, TargetConfig, TargetCore};
 
 mod common;

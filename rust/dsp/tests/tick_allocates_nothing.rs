@@ -4,11 +4,12 @@
 use firmware_sim::{CuttingConfig, HandConfig, RigParams, SimRig};
 use knee_dsp::drive::driver::{Clock, Driver, Link, NoProbe, SimClock};
 use knee_dsp::tick::hand_input::HandInput;
-use knee_dsp::wire::layout::command_flags;
 use knee_dsp::tick::monitor::SafeRegion;
+use knee_dsp::wire::layout::command_flags;
 use knee_dsp::wire::layout::{State, TelemetryBlock};
 use knee_dsp::{Command, TargetCore};
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 mod common;
@@ -16,9 +17,17 @@ mod common;
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Set on the thread that runs the hot path: the test harness's own threads allocate
+    /// (its output buffers) whenever they like, and are not the hot path.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        }
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -42,7 +51,7 @@ struct Host {
 impl Link for Host {
     fn latest_hand(&mut self) -> Result<Option<HandInput>, String> {
         self.hand_seq += 1;
-        Ok(Some(HandInput::new(self.hand_seq, [0.13, 0.157, 0.0], self.hand_seq % 2 == 0)))
+        Ok(Some(HandInput::new(self.hand_seq, [0.13, 0.157, 0.0], self.hand_seq.is_multiple_of(2))))
     }
     fn receive_commands(&mut self, tick: u64, mut f: impl FnMut(&Command)) -> Result<(), String> {
         self.cmd.seq = tick + 1;
@@ -81,11 +90,13 @@ fn a_tick_allocates_nothing() {
     let mut host = Host { cmd, hand_seq: 0, states: 0, blocks: 0, wakes: 0 };
     let mut clock = SimClock::new(0, 625e-6);
     let before = ALLOCATIONS.load(Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
     for _ in 0..1000u64 {
         let beat = clock.wait();
         driver.step(&beat, &mut host, &mut NoProbe);
         clock.done();
     }
+    COUNTING.with(|c| c.set(false));
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert_eq!(after - before, 0, "the hot path allocated");
     assert!(!driver.core().is_safe(), "the law must have run armed, not in the safe state");

@@ -149,11 +149,18 @@ impl IoConfig {
             return Err("io.dac_full_scale_v: must be a positive number of volts".into());
         }
         let f = &self.force;
-        let det = f.k_xy_gw_per_code[0][0] * f.k_xy_gw_per_code[1][1]
-            - f.k_xy_gw_per_code[0][1] * f.k_xy_gw_per_code[1][0];
-        let all = [f.k_xy_gw_per_code[0][0], f.k_xy_gw_per_code[0][1], f.k_xy_gw_per_code[1][0],
-            f.k_xy_gw_per_code[1][1], f.offset_xy_gw[0], f.offset_xy_gw[1], f.k_z_gw_per_code,
-            f.offset_z_gw, f.z_coupling];
+        let det = f.k_xy_gw_per_code[0][0] * f.k_xy_gw_per_code[1][1] - f.k_xy_gw_per_code[0][1] * f.k_xy_gw_per_code[1][0];
+        let all = [
+            f.k_xy_gw_per_code[0][0],
+            f.k_xy_gw_per_code[0][1],
+            f.k_xy_gw_per_code[1][0],
+            f.k_xy_gw_per_code[1][1],
+            f.offset_xy_gw[0],
+            f.offset_xy_gw[1],
+            f.k_z_gw_per_code,
+            f.offset_z_gw,
+            f.z_coupling,
+        ];
         if all.iter().any(|v| !v.is_finite()) {
             return Err("io.force: every calibration coefficient must be a finite number".into());
         }

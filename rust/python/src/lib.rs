@@ -100,8 +100,14 @@ fn clean_stale_runs() -> PyResult<Vec<String>> {
 #[pyo3(signature = (inertia, viscous, ts2_values, kp_values, kd_values, delay_samples=1, velocity_filter_hz=None))]
 #[allow(clippy::too_many_arguments)]
 fn stability_map<'py>(
-    py: Python<'py>, inertia: f64, viscous: f64, ts2_values: PyReadonlyArray1<'py, f64>, kp_values: PyReadonlyArray1<'py, f64>,
-    kd_values: PyReadonlyArray1<'py, f64>, delay_samples: usize, velocity_filter_hz: Option<f64>,
+    py: Python<'py>,
+    inertia: f64,
+    viscous: f64,
+    ts2_values: PyReadonlyArray1<'py, f64>,
+    kp_values: PyReadonlyArray1<'py, f64>,
+    kd_values: PyReadonlyArray1<'py, f64>,
+    delay_samples: usize,
+    velocity_filter_hz: Option<f64>,
 ) -> PyResult<Bound<'py, PyArray3<f64>>> {
     let base = knee_stability::LoopParams::new(inertia, viscous, 0.0, 0.0, 1.0).with_delay(delay_samples).with_velocity_filter(velocity_filter_hz);
     let (ts2, kp, kd) = (ts2_values.to_vec()?, kp_values.to_vec()?, kd_values.to_vec()?);
@@ -296,7 +302,15 @@ impl Target {
     /// `overruns`, `hands_accepted` and `hands_rejected` (the simulated operator's hand
     /// samples over the `hand` service) and `realtime` (what was granted, with warnings).
     #[pyo3(signature = (spin_us=50.0, max_ticks=None, fifo_priority=None, cpu=None, lock_memory=false))]
-    fn run<'py>(&mut self, py: Python<'py>, spin_us: f64, max_ticks: Option<u64>, fifo_priority: Option<i32>, cpu: Option<usize>, lock_memory: bool) -> PyResult<Bound<'py, PyAny>> {
+    fn run<'py>(
+        &mut self,
+        py: Python<'py>,
+        spin_us: f64,
+        max_ticks: Option<u64>,
+        fifo_priority: Option<i32>,
+        cpu: Option<usize>,
+        lock_memory: bool,
+    ) -> PyResult<Bound<'py, PyAny>> {
         realtime::install_stop_signals();
         let granted = apply_realtime(&RealtimeSetup { fifo_priority, cpu, lock_memory });
         let opts = RealtimeOptions { spin_ns: (spin_us * 1e3) as i64, max_ticks };
@@ -326,8 +340,20 @@ fn bench_dpm_receive<'py>(py: Python<'py>, prefix: &str, n: usize, timeout_s: f6
 #[pyo3(signature = (target_json, rig_toml, hand_json, cutting_json, seed, prefix, command, blocks, block_ticks, spin_us, fifo_priority=None, cpu=None, lock_memory=false))]
 #[allow(clippy::too_many_arguments)]
 fn bench_jitter<'py>(
-    py: Python<'py>, target_json: &str, rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64, prefix: &str,
-    command: PyReadonlyArray1<f64>, blocks: u32, block_ticks: u64, spin_us: f64, fifo_priority: Option<i32>, cpu: Option<usize>, lock_memory: bool,
+    py: Python<'py>,
+    target_json: &str,
+    rig_toml: &str,
+    hand_json: &str,
+    cutting_json: &str,
+    seed: u64,
+    prefix: &str,
+    command: PyReadonlyArray1<f64>,
+    blocks: u32,
+    block_ticks: u64,
+    spin_us: f64,
+    fifo_priority: Option<i32>,
+    cpu: Option<usize>,
+    lock_memory: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let (core, rig) = sim_target(target_json, rig_toml, hand_json, cutting_json, seed)?;
     let cmd = self::command(&command)?;

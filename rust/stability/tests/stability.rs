@@ -169,7 +169,12 @@ fn fig_6_11_joint_2() {
     let t_max_filtered = max_stable_ts2(&p(1.0).with_velocity_filter(Some(150.0)), 10e-3, 400).unwrap().unwrap();
     let t_max_no_delay = max_stable_ts2(&p(1.0).with_delay(0), 10e-3, 400).unwrap().unwrap();
     println!("joint 2 (M = {M2} kg·m², Kp = {KP}, Kd = {KD}): ρ(0.625 ms) = {fast:.5}, ρ(2 ms) = {fig_6_10:.4}, ρ(5 ms) = {slow:.4}");
-    println!("stable up to Ts2 = {:.4} ms (one-sample delay), {:.4} ms with the 150 Hz filter, {:.4} ms without delay", t_max * 1e3, t_max_filtered * 1e3, t_max_no_delay * 1e3);
+    println!(
+        "stable up to Ts2 = {:.4} ms (one-sample delay), {:.4} ms with the 150 Hz filter, {:.4} ms without delay",
+        t_max * 1e3,
+        t_max_filtered * 1e3,
+        t_max_no_delay * 1e3
+    );
     assert!(fast < 1.0, "0.625 ms must be stable: ρ = {fast}");
     assert!(slow > 1.0, "5 ms must be unstable: ρ = {slow}");
     // Beyond the thesis's claim, this model's: with these gains the DSP's loop (difference +

@@ -127,7 +127,13 @@ impl PartTimer {
 
 /// The target's loop for `ticks` ticks on the real-time clock, the ticks numbered on from the
 /// driver's last. Returns the deadlines it missed.
-pub fn knee_block<R: Rig + OperatorHook, L: Link>(driver: &mut Driver<R>, link: &mut L, ticks: u64, spin_ns: i64, timing: &mut LoopTiming) -> Result<u64, String> {
+pub fn knee_block<R: Rig + OperatorHook, L: Link>(
+    driver: &mut Driver<R>,
+    link: &mut L,
+    ticks: u64,
+    spin_ns: i64,
+    timing: &mut LoopTiming,
+) -> Result<u64, String> {
     let ts2_s = driver.core().config().ts2_s;
     let mut clock = RealtimeClock::new(ts2_s, spin_ns, driver.next_tick(), timing);
     driver.run(&mut clock, link, &mut NoProbe, Some(ticks))?;

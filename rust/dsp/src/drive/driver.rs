@@ -203,7 +203,16 @@ pub struct Driver<R> {
 
 impl<R: Rig + OperatorHook> Driver<R> {
     pub fn new(core: TargetCore, rig: R) -> Driver<R> {
-        Driver { core, rig, telemetry: TelemetryBuilder::default(), hands: HandIntake::default(), ticks_run: 0, next_tick: 0, last_wake_period: None, failure: None }
+        Driver {
+            core,
+            rig,
+            telemetry: TelemetryBuilder::default(),
+            hands: HandIntake::default(),
+            ticks_run: 0,
+            next_tick: 0,
+            last_wake_period: None,
+            failure: None,
+        }
     }
 
     pub fn core(&self) -> &TargetCore {
@@ -408,7 +417,11 @@ mod tests {
         let last = d.run(&mut clock, &mut link, &mut NoProbe, Some(4)).unwrap();
         assert_eq!(d.rig().reads_s, vec![0.0, ts2, 2.0 * ts2, 3.0 * ts2], "the rig's own time: one tick per tick run");
         assert_eq!(link.states.iter().map(|s| s.time_s).collect::<Vec<_>>(), vec![0.0, ts2, 5.0 * ts2, 6.0 * ts2], "target time follows the deadlines");
-        assert_eq!((last.tick, last.overruns, last.period_s, last.lateness_s, last.compute_s), (6, 3, 1e-3, 2e-6, 3e-6), "the clock's measurements land in the state");
+        assert_eq!(
+            (last.tick, last.overruns, last.period_s, last.lateness_s, last.compute_s),
+            (6, 3, 1e-3, 2e-6, 3e-6),
+            "the clock's measurements land in the state"
+        );
         assert_eq!(d.next_tick(), 7);
     }
 

@@ -1,6 +1,8 @@
 //! The target's configuration (from the resolved scenario, as JSON).
 
-use crate::tick::limits::{COMMAND_BOUND_MIN, TICKS_PER_HOST_MIN, TS2_S_MAX, TS2_S_MIN, VELOCITY_FILTER_HZ_ABOVE, VELOCITY_WINDOW_S_ABOVE, VELOCITY_WINDOW_S_MAX, WATCHDOG_S_ABOVE};
+use crate::tick::limits::{
+    COMMAND_BOUND_MIN, TICKS_PER_HOST_MIN, TS2_S_MAX, TS2_S_MIN, VELOCITY_FILTER_HZ_ABOVE, VELOCITY_WINDOW_S_ABOVE, VELOCITY_WINDOW_S_MAX, WATCHDOG_S_ABOVE,
+};
 use crate::tick::monitor::MonitorConfig;
 use crate::tick::validate::CommandBounds;
 use knee_hal::IoConfig;

@@ -7,9 +7,9 @@
 
 use crate::tick::config::TargetConfig;
 use crate::tick::emulation::Sensing;
-use crate::wire::layout::{command_flags as cf, state_flags as sf, Command, Rejection, SafeCause, State};
 use crate::tick::law;
 use crate::tick::validate::validate;
+use crate::wire::layout::{command_flags as cf, state_flags as sf, Command, Rejection, SafeCause, State};
 use knee_hal::{RigInputs, RigOutputs, JOINTS};
 use nalgebra::Vector3;
 
@@ -204,8 +204,14 @@ pub(crate) mod tests {
             ticks_per_host: 8,
             velocity_filter_hz: 150.0,
             velocity_window_s: 625e-6,
-            bounds: CommandBounds { kp_max: [5000.0, 5000.0, 1e5], kd_max: [50.0, 50.0, 2000.0], ki_max: [1e4, 1e4, 1e6],
-                effort_max: [13.0, 13.0, 100.0], watchdog_min_s: 0.002, watchdog_max_s: 1.0 },
+            bounds: CommandBounds {
+                kp_max: [5000.0, 5000.0, 1e5],
+                kd_max: [50.0, 50.0, 2000.0],
+                ki_max: [1e4, 1e4, 1e6],
+                effort_max: [13.0, 13.0, 100.0],
+                watchdog_min_s: 0.002,
+                watchdog_max_s: 1.0,
+            },
             monitor: MonitorConfig {
                 force_limit_n: 25.0,
                 // Large enough for the zero-count inputs these tests use (q = 0: the arm stretched along x).

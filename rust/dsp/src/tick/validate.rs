@@ -68,8 +68,14 @@ mod tests {
     use super::*;
 
     fn bounds() -> CommandBounds {
-        CommandBounds { kp_max: [5000.0, 5000.0, 1e5], kd_max: [50.0, 50.0, 2000.0], ki_max: [1e4, 1e4, 1e6],
-            effort_max: [13.0, 13.0, 100.0], watchdog_min_s: 0.002, watchdog_max_s: 1.0 }
+        CommandBounds {
+            kp_max: [5000.0, 5000.0, 1e5],
+            kd_max: [50.0, 50.0, 2000.0],
+            ki_max: [1e4, 1e4, 1e6],
+            effort_max: [13.0, 13.0, 100.0],
+            watchdog_min_s: 0.002,
+            watchdog_max_s: 1.0,
+        }
     }
 
     fn good() -> Command {

@@ -46,7 +46,12 @@ impl TelemetryReader {
 
 /// Waits up to `timeout_s` in slices of at most `slice`: `wait` waits one slice (true: the
 /// event came), `between` runs after each empty slice and may end the wait with its error.
-pub fn wait_in_slices<E>(timeout_s: f64, slice: Duration, mut wait: impl FnMut(Duration) -> Result<bool, E>, mut between: impl FnMut() -> Result<(), E>) -> Result<bool, E> {
+pub fn wait_in_slices<E>(
+    timeout_s: f64,
+    slice: Duration,
+    mut wait: impl FnMut(Duration) -> Result<bool, E>,
+    mut between: impl FnMut() -> Result<(), E>,
+) -> Result<bool, E> {
     let mut left = timeout_s.max(0.0);
     loop {
         let this = left.min(slice.as_secs_f64());
@@ -83,15 +88,31 @@ mod tests {
     #[test]
     fn the_wait_ends_on_the_event_on_the_timeout_or_on_an_error_between_slices() {
         let mut calls = vec![];
-        let got: Result<bool, ()> = wait_in_slices(0.12, Duration::from_millis(50), |d| {
-            calls.push(d.as_secs_f64());
-            Ok(false)
-        }, || Ok(()));
+        let got: Result<bool, ()> = wait_in_slices(
+            0.12,
+            Duration::from_millis(50),
+            |d| {
+                calls.push(d.as_secs_f64());
+                Ok(false)
+            },
+            || Ok(()),
+        );
         assert_eq!(got, Ok(false));
         assert_eq!(calls.len(), 3, "{calls:?}");
         assert!((calls[2] - 0.02).abs() < 1e-9, "the last slice is what is left: {calls:?}");
         let mut n = 0;
-        assert_eq!(wait_in_slices::<()>(1.0, Duration::from_millis(50), |_| { n += 1; Ok(n == 2) }, || Ok(())), Ok(true));
+        assert_eq!(
+            wait_in_slices::<()>(
+                1.0,
+                Duration::from_millis(50),
+                |_| {
+                    n += 1;
+                    Ok(n == 2)
+                },
+                || Ok(())
+            ),
+            Ok(true)
+        );
         assert_eq!(wait_in_slices(1.0, Duration::from_millis(50), |_| Ok(false), || Err("interrupted")), Err("interrupted"));
     }
 

@@ -36,8 +36,16 @@ pub mod command_flags {
     pub const ESTOP: u32 = 1 << 7;
     pub const ALL: u32 = (1 << 8) - 1;
     /// Every bit by its name (exported to Python as `COMMAND_FLAGS`).
-    pub const NAMED: [(&str, u32); 8] = [("SERVO_ENABLE", SERVO_ENABLE), ("CUTTER", CUTTER), ("REARM", REARM), ("INTEGRAL_ENABLE", INTEGRAL_ENABLE),
-        ("STOP", STOP), ("FAULT", FAULT), ("DEADMAN", DEADMAN), ("ESTOP", ESTOP)];
+    pub const NAMED: [(&str, u32); 8] = [
+        ("SERVO_ENABLE", SERVO_ENABLE),
+        ("CUTTER", CUTTER),
+        ("REARM", REARM),
+        ("INTEGRAL_ENABLE", INTEGRAL_ENABLE),
+        ("STOP", STOP),
+        ("FAULT", FAULT),
+        ("DEADMAN", DEADMAN),
+        ("ESTOP", ESTOP),
+    ];
 }
 
 /// Bits of [`State::flags`].
@@ -81,8 +89,7 @@ pub enum SafeCause {
 
 impl SafeCause {
     /// Indexed by the discriminant (the names Python and the README use).
-    pub const NAMES: [&'static str; 10] =
-        ["none", "startup", "watchdog", "stop", "host_fault", "deadman", "estop", "force", "position", "heartbeat"];
+    pub const NAMES: [&'static str; 10] = ["none", "startup", "watchdog", "stop", "host_fault", "deadman", "estop", "force", "position", "heartbeat"];
     /// The causes a host may ask for with the FAULT bit.
     const HOST_FAULTS: [SafeCause; 6] =
         [SafeCause::HostFault, SafeCause::Deadman, SafeCause::EStop, SafeCause::Force, SafeCause::Position, SafeCause::Heartbeat];
@@ -109,8 +116,17 @@ pub enum Rejection {
 }
 
 impl Rejection {
-    pub const NAMES: [&'static str; 9] = ["none", "layout_version", "non_finite", "gain_out_of_bounds",
-        "effort_limit_out_of_bounds", "watchdog_out_of_bounds", "stale_sequence", "unknown_flags", "unknown_fault_code"];
+    pub const NAMES: [&'static str; 9] = [
+        "none",
+        "layout_version",
+        "non_finite",
+        "gain_out_of_bounds",
+        "effort_limit_out_of_bounds",
+        "watchdog_out_of_bounds",
+        "stale_sequence",
+        "unknown_flags",
+        "unknown_fault_code",
+    ];
 }
 
 /// Host → target, every host cycle (Ts1). Joint units: rad for joints 1–2, m for Z; efforts
@@ -214,6 +230,7 @@ pub struct TelemetryBlock {
 }
 
 /// Names of the f64 vector that carries a [`Command`] across the Python boundary.
+#[rustfmt::skip] // laid out by field group
 pub const COMMAND_FIELDS: [&str; 49] = [
     "layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s",
     "q_d0", "q_d1", "q_d2", "dq_d0", "dq_d1", "dq_d2",
@@ -226,6 +243,7 @@ pub const COMMAND_FIELDS: [&str; 49] = [
 ];
 
 /// Names of the f64 row of a [`State`] (and of each telemetry row).
+#[rustfmt::skip] // laid out by field group
 pub const STATE_COLUMNS: [&str; 40] = [
     "tick", "time_s", "flags", "safe_cause", "last_rejection",
     "q0", "q1", "q2", "dq0", "dq1", "dq2", "q_d0", "q_d1", "q_d2",
@@ -365,8 +383,7 @@ impl State {
         self.encoder_counts.iter().for_each(|&x| put(x as f64));
         self.adc_codes.iter().for_each(|&x| put(x as f64));
         self.dac_codes.iter().for_each(|&x| put(x as f64));
-        for x in [self.cmd_seq, self.cmd_state_tick, self.cmd_accepted_tick, self.commands_accepted,
-            self.commands_rejected, self.safe_entries, self.overruns] {
+        for x in [self.cmd_seq, self.cmd_state_tick, self.cmd_accepted_tick, self.commands_accepted, self.commands_rejected, self.safe_entries, self.overruns] {
             put(x as f64);
         }
         put(self.period_s);
@@ -447,11 +464,7 @@ pub fn describe_layout() -> Vec<FieldInfo> {
 
 /// Size in bytes of each DPM struct.
 pub fn struct_sizes() -> [(&'static str, usize); 3] {
-    [
-        ("Command", core::mem::size_of::<Command>()),
-        ("State", core::mem::size_of::<State>()),
-        ("TelemetryBlock", core::mem::size_of::<TelemetryBlock>()),
-    ]
+    [("Command", core::mem::size_of::<Command>()), ("State", core::mem::size_of::<State>()), ("TelemetryBlock", core::mem::size_of::<TelemetryBlock>())]
 }
 
 #[cfg(test)]

@@ -198,8 +198,7 @@ fn owner_only(prefix: &str) -> Result<(), String> {
         if let Ok(meta) = std::fs::metadata(&f) {
             let mode = meta.permissions().mode();
             if mode & 0o077 != 0 {
-                std::fs::set_permissions(&f, std::fs::Permissions::from_mode(mode & 0o700))
-                    .map_err(|e| format!("DPM: restricting {}: {e}", f.display()))?;
+                std::fs::set_permissions(&f, std::fs::Permissions::from_mode(mode & 0o700)).map_err(|e| format!("DPM: restricting {}: {e}", f.display()))?;
             }
         }
     }
@@ -331,11 +330,7 @@ impl CommandWriter {
     pub fn open(prefix: &str, role: &str) -> Result<CommandWriter, String> {
         let node = node(prefix, role)?;
         let s = services(&node, prefix)?;
-        Ok(CommandWriter {
-            command: s.command.publisher_builder().create().map_err(|e| err("command publisher", e))?,
-            _services: s,
-            _node: node,
-        })
+        Ok(CommandWriter { command: s.command.publisher_builder().create().map_err(|e| err("command publisher", e))?, _services: s, _node: node })
     }
 
     pub fn publish(&self, c: &Command) -> Result<(), String> {
@@ -354,11 +349,7 @@ impl HandWriter {
     pub fn open(prefix: &str, role: &str) -> Result<HandWriter, String> {
         let node = node(prefix, role)?;
         let s = services(&node, prefix)?;
-        Ok(HandWriter {
-            hand: s.hand.publisher_builder().create().map_err(|e| err("hand publisher", e))?,
-            _services: s,
-            _node: node,
-        })
+        Ok(HandWriter { hand: s.hand.publisher_builder().create().map_err(|e| err("hand publisher", e))?, _services: s, _node: node })
     }
 
     pub fn publish(&self, h: &HandInput) -> Result<(), String> {
@@ -383,12 +374,7 @@ impl HostPorts {
         Ok(HostPorts {
             command: s.command.publisher_builder().create().map_err(|e| err("command publisher", e))?,
             state: s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?,
-            telemetry: s
-                .telemetry
-                .subscriber_builder()
-                .buffer_size(TELEMETRY_BUFFER)
-                .create()
-                .map_err(|e| err("telemetry subscriber", e))?,
+            telemetry: s.telemetry.subscriber_builder().buffer_size(TELEMETRY_BUFFER).create().map_err(|e| err("telemetry subscriber", e))?,
             wakeup: s.wakeup.listener_builder().create().map_err(|e| err("wakeup listener", e))?,
             _services: s,
             _node: node,

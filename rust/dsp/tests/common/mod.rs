@@ -12,8 +12,14 @@ pub fn target_config(region: SafeRegion) -> TargetConfig {
         ticks_per_host: 8,
         velocity_filter_hz: 150.0,
         velocity_window_s: 625e-6,
-        bounds: CommandBounds { kp_max: [5000.0, 5000.0, 1e5], kd_max: [50.0, 50.0, 2000.0], ki_max: [1e4, 1e4, 1e6],
-            effort_max: [13.0, 13.0, 100.0], watchdog_min_s: 0.002, watchdog_max_s: 1.0 },
+        bounds: CommandBounds {
+            kp_max: [5000.0, 5000.0, 1e5],
+            kd_max: [50.0, 50.0, 2000.0],
+            ki_max: [1e4, 1e4, 1e6],
+            effort_max: [13.0, 13.0, 100.0],
+            watchdog_min_s: 0.002,
+            watchdog_max_s: 1.0,
+        },
         monitor: MonitorConfig { force_limit_n: 25.0, region, l1_m: 0.13, l2_m: 0.157 },
         io: RigParams::default().io,
     }

@@ -72,7 +72,7 @@ fn the_hand_service_carries_the_newest_anchor_into_the_loop() {
         });
         // The robot stays braked (no host arms it): the force sensor still feels the hand. The
         // tick limit is only a safety net (16 s).
-        let report = run(&mut driver, &target, &RealtimeOptions { spin_ns: 0, max_ticks: Some(25_600) }).unwrap();
+        let report = run(&mut driver, &target, &RealtimeOptions { spin_ns: 0, max_ticks: Some(25_600), setup: Default::default() }).unwrap();
         hand_thread.join().unwrap();
         drop(target);
         assert_eq!((report.hands_accepted, report.hands_rejected), (1, 1));

@@ -10,7 +10,7 @@ use knee_dsp::drive::bench::{self, JitterOptions};
 use knee_dsp::drive::driver::Driver;
 use knee_dsp::drive::lockstep::Lockstep as CoreLockstep;
 use knee_dsp::drive::realtime::{self, RealtimeOptions};
-use knee_dsp::drive::timing::{apply_realtime, RealtimeSetup};
+use knee_dsp::drive::timing::RealtimeSetup;
 use knee_dsp::tick::hand_input::HandNumbering;
 use knee_dsp::tick::limits;
 use knee_dsp::wire::host::{state_row, state_rows, wait_in_slices, TelemetryReader};
@@ -312,12 +312,10 @@ impl Target {
         lock_memory: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
         realtime::install_stop_signals();
-        let granted = apply_realtime(&RealtimeSetup { fifo_priority, cpu, lock_memory });
-        let opts = RealtimeOptions { spin_ns: (spin_us * 1e3) as i64, max_ticks };
+        let opts = RealtimeOptions { spin_ns: (spin_us * 1e3) as i64, max_ticks, setup: RealtimeSetup { fifo_priority, cpu, lock_memory } };
         let report = realtime::run(&mut self.driver, &self.ports, &opts).map_err(errors::dpm)?;
         let d = from_json(py, &report.to_json())?;
         d.set_item("final_state", row(py, &report.final_state))?;
-        d.set_item("realtime", from_json(py, &granted.to_json())?)?;
         Ok(d)
     }
 }

@@ -3,7 +3,7 @@
 //! that overruns skips the deadlines it missed (counted).
 
 use crate::drive::driver::{Beat, Clock, Driver, NoProbe};
-use crate::drive::timing::{stop_requested, LoopTiming, Ticker};
+use crate::drive::timing::{apply_realtime, stop_requested, LoopTiming, RealtimeGranted, RealtimeSetup, Ticker};
 use crate::tick::limits::REALTIME_TICKS_PER_HOST_MIN;
 use crate::wire::layout::State;
 use crate::wire::ports::TargetPorts;
@@ -16,6 +16,8 @@ pub struct RealtimeOptions {
     pub spin_ns: i64,
     /// Stop on its own after this many ticks (a safety net when the host never stops it).
     pub max_ticks: Option<u64>,
+    /// The real-time service to ask for before the loop starts.
+    pub setup: RealtimeSetup,
 }
 
 /// Absolute deadlines every Ts2 on CLOCK_MONOTONIC (the [`Ticker`]), with the loop's timing
@@ -85,22 +87,27 @@ pub struct RunReport {
     /// Hand samples (the simulated operator's) applied and refused.
     pub hands_accepted: u64,
     pub hands_rejected: u64,
+    /// What the OS granted of [`RealtimeOptions::setup`], with a warning for each refusal.
+    pub granted: RealtimeGranted,
 }
 
 impl RunReport {
     /// The report for the host (without the final state, which goes as a state row):
-    /// `timing` (µs distributions), `overruns`, `hands_accepted`, `hands_rejected`.
+    /// `timing` (µs distributions), `overruns`, `hands_accepted`, `hands_rejected` and
+    /// `realtime` (what was granted).
     pub fn to_json(&self) -> serde_json::Value {
         serde_json::json!({
             "timing": self.timing.to_json(),
             "overruns": self.overruns,
             "hands_accepted": self.hands_accepted,
             "hands_rejected": self.hands_rejected,
+            "realtime": self.granted.to_json(),
         })
     }
 }
 
-/// Runs the loop until the host's STOP command, a signal, or `max_ticks`.
+/// Asks for `opts.setup` (each refusal becomes a warning in the report), then runs the loop
+/// until the host's STOP command, a signal, or `max_ticks`.
 /// Each tick it also hands the rig the newest valid hand sample, if any (a real rig ignores it).
 pub fn run<R: Rig + OperatorHook>(driver: &mut Driver<R>, ports: &TargetPorts, opts: &RealtimeOptions) -> Result<RunReport, String> {
     let cfg = driver.core().config();
@@ -111,10 +118,11 @@ pub fn run<R: Rig + OperatorHook>(driver: &mut Driver<R>, ports: &TargetPorts, o
             cfg.ticks_per_host
         ));
     }
+    let granted = apply_realtime(&opts.setup);
     let mut timing = LoopTiming::default();
     let mut clock = RealtimeClock::new(cfg.ts2_s, opts.spin_ns, driver.next_tick(), &mut timing).stop_at(opts.max_ticks);
     let final_state = driver.run(&mut clock, &mut &*ports, &mut NoProbe, None)?;
     let overruns = clock.overruns();
     let (hands_accepted, hands_rejected) = driver.hand_counts();
-    Ok(RunReport { final_state, timing, overruns, hands_accepted, hands_rejected })
+    Ok(RunReport { final_state, timing, overruns, hands_accepted, hands_rejected, granted })
 }

@@ -59,6 +59,7 @@ impl<L: Link> Link for SyntheticHost<L> {
     #[inline]
     fn receive_commands(&mut self, tick: u64, mut f: impl FnMut(&Command)) -> Result<(), String> {
         self.inner.receive_commands(tick, &mut f)?;
+        // The second tick of the period (every tick when a period is one tick).
         if tick % self.ticks_per_host == 1 % self.ticks_per_host {
             self.command.seq += 1;
             self.command.state_tick = tick.saturating_sub(1);

@@ -123,7 +123,9 @@ def _processes(report: dict[str, Any], out: Path) -> str:
         raise Missing("processes.deadman.frame_to_safe_ticks: one figure per run")
     load = p.get("live_load", {})
     for part in ("baseline", "loaded"):
-        _positive(load.get(part, {}).get("host_cycles"), f"processes.live_load.{part}.host_cycles")
+        if not isinstance(load.get(part), dict):
+            raise Missing(f"processes.live_load.{part}: no run")
+        _positive(load[part].get("host_cycles"), f"processes.live_load.{part}.host_cycles")
         _dist(load[part].get("host_compute_us"), f"processes.live_load.{part}.host_compute_us")
     _positive(load["loaded"].get("connections"), "processes.live_load.loaded.connections")
     _positive(load.get("ratio_cycles"), "processes.live_load.ratio_cycles")

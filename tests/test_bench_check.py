@@ -39,6 +39,16 @@ def _report() -> dict[str, Any]:
         "dpm": {"knee": DIST, "uds": DIST, "shm_seqlock": DIST, "ratio_uds_p50": 10.0, "ratio_shm_p50": 0.5, "command_age": dict(DIST, bound_us=5625.0), "sent": 100},
         "host": {"ts1_us": 5000.0, "strategies": dict.fromkeys(strategies.NAMES, timed), "constraints": {"circle": timed, "points": timed}, "lut_query": DIST},
         "sim": {"rtf": 30.0, "rtf_without_can": 40.0, "scipy_rtf": 0.5, "speedup_vs_scipy": 60.0, "speedup_vs_scipy_without_can": 80.0},
+        "processes": {
+            "deadman": {"runs": 2, "frame_to_safe_us": DIST, "frame_to_safe_ticks": [1.0, 1.0], "ts2_us": 625.0},
+            "live_load": {
+                "duration_s": 3.0,
+                "baseline": {"connections": 0, "host_cycles": 600, "host_compute_us": DIST},
+                "loaded": {"connections": 50, "host_cycles": 600, "host_compute_us": DIST},
+                "ratio_cycles": 1.0,
+                "ratio_compute_p99": 1.0,
+            },
+        },
     }
 
 
@@ -54,7 +64,7 @@ def _write(out: Path, report: dict[str, Any], plots: bool = True) -> Path:
 
 def test_a_whole_report_passes(tmp_path: Path) -> None:
     lines = check.check(_write(tmp_path, _report()))
-    assert len(lines) == len(check.CHECKS) == 4
+    assert len(lines) == len(check.CHECKS) == 5
     assert check.main([str(tmp_path)]) == 0
 
 
@@ -72,6 +82,10 @@ def _broken(edit: str) -> dict[str, Any]:
         r["compute_growth"].pop()
     elif edit == "no sim speed-up":
         del r["sim"]["speedup_vs_scipy"]
+    elif edit == "a dead-man run unreported":
+        r["processes"]["deadman"]["frame_to_safe_ticks"].pop()
+    elif edit == "no loaded live run":
+        del r["processes"]["live_load"]["loaded"]
     return r
 
 
@@ -84,6 +98,8 @@ def _broken(edit: str) -> dict[str, Any]:
         ("nan ratio", "jitter[10000 Hz].ratio_p99"),
         ("a rate missing", "compute_growth: rates"),
         ("no sim speed-up", "sim.speedup_vs_scipy"),
+        ("a dead-man run unreported", "processes.deadman.frame_to_safe_ticks"),
+        ("no loaded live run", "processes.live_load.loaded"),
     ],
 )
 def test_a_gap_fails_and_is_named(tmp_path: Path, edit: str, named: str) -> None:

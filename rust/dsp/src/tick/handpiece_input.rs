@@ -32,6 +32,16 @@ pub mod handpiece_flags {
     /// The spindle reports a fault.
     pub const SPINDLE_FAULT: u32 = 1 << 6;
     pub const ALL: u32 = (1 << 7) - 1;
+    /// Every bit by its name (exported to Python as `HANDPIECE_FLAGS`).
+    pub const NAMED: [(&str, u32); 7] = [
+        ("DEADMAN_HELD", DEADMAN_HELD),
+        ("ESTOP_PRESSED", ESTOP_PRESSED),
+        ("HANDLE_ALIVE", HANDLE_ALIVE),
+        ("ESTOP_ALIVE", ESTOP_ALIVE),
+        ("SPINDLE_ALIVE", SPINDLE_ALIVE),
+        ("SPINDLE_RUNNING", SPINDLE_RUNNING),
+        ("SPINDLE_FAULT", SPINDLE_FAULT),
+    ];
 }
 
 /// Handpiece process → target (and host, and any reader), on every change and every cycle.
@@ -56,15 +66,7 @@ pub struct HandpieceSample {
 
 impl HandpieceSample {
     pub fn new(seq: u64, time_s: f64, flags: u32) -> HandpieceSample {
-        HandpieceSample {
-            layout_version: HANDPIECE_LAYOUT_VERSION,
-            flags,
-            seq,
-            time_s,
-            spindle_speed_rpm: 0.0,
-            spindle_current_a: 0.0,
-            frames_received: 0,
-        }
+        HandpieceSample { layout_version: HANDPIECE_LAYOUT_VERSION, flags, seq, time_s, spindle_speed_rpm: 0.0, spindle_current_a: 0.0, frames_received: 0 }
     }
 
     /// Why this handpiece does not allow motion, most serious first; None when it does.

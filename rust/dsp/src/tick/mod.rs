@@ -4,5 +4,6 @@ pub mod emulation;
 pub mod hand_input;
 pub mod handpiece_input;
 pub mod law;
+pub mod limits;
 pub mod monitor;
 pub mod validate;

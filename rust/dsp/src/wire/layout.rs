@@ -37,6 +37,17 @@ pub mod command_flags {
     /// The emergency stop is pressed.
     pub const ESTOP: u32 = 1 << 7;
     pub const ALL: u32 = (1 << 8) - 1;
+    /// Every bit by its name (exported to Python as `COMMAND_FLAGS`).
+    pub const NAMED: [(&str, u32); 8] = [
+        ("SERVO_ENABLE", SERVO_ENABLE),
+        ("CUTTER", CUTTER),
+        ("REARM", REARM),
+        ("INTEGRAL_ENABLE", INTEGRAL_ENABLE),
+        ("STOP", STOP),
+        ("FAULT", FAULT),
+        ("DEADMAN", DEADMAN),
+        ("ESTOP", ESTOP),
+    ];
 }
 
 /// Bits of [`State::flags`].
@@ -49,6 +60,8 @@ pub mod state_flags {
     pub const CUTTER_ON: u32 = 1 << 3;
     /// The last state of the run: the target has stopped.
     pub const FINAL: u32 = 1 << 4;
+    /// Every bit by its name (exported to Python as `STATE_FLAGS`).
+    pub const NAMED: [(&str, u32); 5] = [("SAFE", SAFE), ("SERVO_ON", SERVO_ON), ("BRAKE_ON", BRAKE_ON), ("CUTTER_ON", CUTTER_ON), ("FINAL", FINAL)];
 }
 
 /// Why the safe state was entered ([`State::safe_cause`]).
@@ -108,8 +121,17 @@ pub enum Rejection {
 }
 
 impl Rejection {
-    pub const NAMES: [&'static str; 9] = ["none", "layout_version", "non_finite", "gain_out_of_bounds",
-        "effort_limit_out_of_bounds", "watchdog_out_of_bounds", "stale_sequence", "unknown_flags", "unknown_fault_code"];
+    pub const NAMES: [&'static str; 9] = [
+        "none",
+        "layout_version",
+        "non_finite",
+        "gain_out_of_bounds",
+        "effort_limit_out_of_bounds",
+        "watchdog_out_of_bounds",
+        "stale_sequence",
+        "unknown_flags",
+        "unknown_fault_code",
+    ];
 }
 
 /// Host → target, every host cycle (Ts1). Joint units: rad for joints 1–2, m for Z; efforts
@@ -244,6 +266,8 @@ pub mod drawn_result {
     pub const REFUSED_CURVE: u32 = 2;
     /// The cutter was in the new constraint's zone III at the swap.
     pub const REFUSED_CUTTER: u32 = 3;
+    /// Every code by its name (exported to Python as `DRAWN_RESULTS`).
+    pub const NAMED: [(&str, u32); 4] = [("NONE", NONE), ("IN_FORCE", IN_FORCE), ("REFUSED_CURVE", REFUSED_CURVE), ("REFUSED_CUTTER", REFUSED_CUTTER)];
 }
 
 /// Points a drawn constraint may carry.
@@ -264,6 +288,26 @@ pub struct DrawnConstraint {
     pub points_m: [[f64; 2]; DRAWN_MAX_POINTS],
 }
 
+impl DrawnConstraint {
+    /// A drawing of `points` (1 to [`DRAWN_MAX_POINTS`]); the host checks the curve itself.
+    pub fn new(seq: u64, points: &[[f64; 2]]) -> Result<DrawnConstraint, String> {
+        if points.is_empty() || points.len() > DRAWN_MAX_POINTS {
+            return Err(format!("points_m: give 1 to {DRAWN_MAX_POINTS} points, got {}", points.len()));
+        }
+        let mut c = DrawnConstraint { layout_version: DRAWN_LAYOUT_VERSION, count: points.len() as u32, seq, points_m: [[0.0; 2]; DRAWN_MAX_POINTS] };
+        c.points_m[..points.len()].copy_from_slice(points);
+        Ok(c)
+    }
+
+    /// The points used, if the sample is one this layout can read.
+    pub fn points(&self) -> Result<&[[f64; 2]], String> {
+        if self.layout_version != DRAWN_LAYOUT_VERSION || self.count as usize > DRAWN_MAX_POINTS {
+            return Err(format!("constraint: layout_version {} with {} points refused", self.layout_version, self.count));
+        }
+        Ok(&self.points_m[..self.count as usize])
+    }
+}
+
 /// Target → host: [`TELEMETRY_BLOCK`] consecutive states, so the host records every tick.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -278,6 +322,7 @@ pub struct TelemetryBlock {
 }
 
 /// Names of the f64 vector that carries a [`Command`] across the Python boundary.
+#[rustfmt::skip] // laid out by field group
 pub const COMMAND_FIELDS: [&str; 49] = [
     "layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s",
     "q_d0", "q_d1", "q_d2", "dq_d0", "dq_d1", "dq_d2",
@@ -290,6 +335,7 @@ pub const COMMAND_FIELDS: [&str; 49] = [
 ];
 
 /// Names of the f64 row of a [`State`] (and of each telemetry row).
+#[rustfmt::skip] // laid out by field group
 pub const STATE_COLUMNS: [&str; 40] = [
     "tick", "time_s", "flags", "safe_cause", "last_rejection",
     "q0", "q1", "q2", "dq0", "dq1", "dq2", "q_d0", "q_d1", "q_d2",
@@ -429,8 +475,7 @@ impl State {
         self.encoder_counts.iter().for_each(|&x| put(x as f64));
         self.adc_codes.iter().for_each(|&x| put(x as f64));
         self.dac_codes.iter().for_each(|&x| put(x as f64));
-        for x in [self.cmd_seq, self.cmd_state_tick, self.cmd_accepted_tick, self.commands_accepted,
-            self.commands_rejected, self.safe_entries, self.overruns] {
+        for x in [self.cmd_seq, self.cmd_state_tick, self.cmd_accepted_tick, self.commands_accepted, self.commands_rejected, self.safe_entries, self.overruns] {
             put(x as f64);
         }
         put(self.period_s);

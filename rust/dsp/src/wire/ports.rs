@@ -55,11 +55,14 @@ fn send<T: core::fmt::Debug + ZeroCopySend + Copy>(publisher: &Pub<T>, value: &T
     publisher.send_copy(*value).map(|_| ()).map_err(|e| err(what, e))
 }
 
+/// Longest run prefix (it names files, and iceoryx2 bounds a file name's length).
+pub const PREFIX_CHARS_MAX: usize = 48;
+
 /// Checks a run prefix: it names files, so letters, digits and '-' only ('_' separates the
 /// prefix from iceoryx2's own part of a file name, so no prefix can be the start of another).
 pub fn check_prefix(prefix: &str) -> Result<(), String> {
-    if prefix.is_empty() || prefix.len() > 48 || !prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') {
-        return Err(format!("DPM prefix {prefix:?}: use 1 to 48 letters, digits or '-'"));
+    if prefix.is_empty() || prefix.len() > PREFIX_CHARS_MAX || !prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') {
+        return Err(format!("DPM prefix {prefix:?}: use 1 to {PREFIX_CHARS_MAX} letters, digits or '-'"));
     }
     Ok(())
 }
@@ -205,8 +208,7 @@ fn owner_only(prefix: &str) -> Result<(), String> {
         if let Ok(meta) = std::fs::metadata(&f) {
             let mode = meta.permissions().mode();
             if mode & 0o077 != 0 {
-                std::fs::set_permissions(&f, std::fs::Permissions::from_mode(mode & 0o700))
-                    .map_err(|e| format!("DPM: restricting {}: {e}", f.display()))?;
+                std::fs::set_permissions(&f, std::fs::Permissions::from_mode(mode & 0o700)).map_err(|e| format!("DPM: restricting {}: {e}", f.display()))?;
             }
         }
     }
@@ -378,11 +380,7 @@ impl CommandWriter {
     pub fn open(prefix: &str, role: &str) -> Result<CommandWriter, String> {
         let node = node(prefix, role)?;
         let s = services(&node, prefix)?;
-        Ok(CommandWriter {
-            command: s.command.publisher_builder().create().map_err(|e| err("command publisher", e))?,
-            _services: s,
-            _node: node,
-        })
+        Ok(CommandWriter { command: s.command.publisher_builder().create().map_err(|e| err("command publisher", e))?, _services: s, _node: node })
     }
 
     pub fn publish(&self, c: &Command) -> Result<(), String> {
@@ -401,11 +399,7 @@ impl HandWriter {
     pub fn open(prefix: &str, role: &str) -> Result<HandWriter, String> {
         let node = node(prefix, role)?;
         let s = services(&node, prefix)?;
-        Ok(HandWriter {
-            hand: s.hand.publisher_builder().create().map_err(|e| err("hand publisher", e))?,
-            _services: s,
-            _node: node,
-        })
+        Ok(HandWriter { hand: s.hand.publisher_builder().create().map_err(|e| err("hand publisher", e))?, _services: s, _node: node })
     }
 
     pub fn publish(&self, h: &HandInput) -> Result<(), String> {
@@ -441,12 +435,7 @@ impl HostPorts {
         Ok(HostPorts {
             command: s.command.publisher_builder().create().map_err(|e| err("command publisher", e))?,
             state: s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?,
-            telemetry: s
-                .telemetry
-                .subscriber_builder()
-                .buffer_size(TELEMETRY_BUFFER)
-                .create()
-                .map_err(|e| err("telemetry subscriber", e))?,
+            telemetry: s.telemetry.subscriber_builder().buffer_size(TELEMETRY_BUFFER).create().map_err(|e| err("telemetry subscriber", e))?,
             wakeup: s.wakeup.listener_builder().create().map_err(|e| err("wakeup listener", e))?,
             handpiece: s.handpiece.subscriber_builder().buffer_size(1).create().map_err(|e| err("handpiece subscriber", e))?,
             cycle: s.cycle.publisher_builder().create().map_err(|e| err("cycle publisher", e))?,
@@ -542,7 +531,11 @@ impl ReaderPorts {
     pub fn open(prefix: &str, role: &str, draws: bool) -> Result<ReaderPorts, String> {
         let node = node(prefix, role)?;
         let s = services(&node, prefix)?;
-        let constraint = if draws { Some(s.constraint.publisher_builder().create().map_err(|e| err("constraint publisher", e))?) } else { None };
+        let constraint = if draws {
+            Some(s.constraint.publisher_builder().create().map_err(|e| err("constraint publisher", e))?)
+        } else {
+            None
+        };
         Ok(ReaderPorts {
             state: s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?,
             telemetry: s.telemetry.subscriber_builder().buffer_size(TELEMETRY_BUFFER).create().map_err(|e| err("telemetry subscriber", e))?,

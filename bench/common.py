@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from msgspec.structs import replace
 
 from knee_ctl.config import scenario
+from knee_ctl.config.resolved import Resolved
 from knee_ctl.wire.messages import CMD, Command
 
 
@@ -26,37 +27,35 @@ def strip(d: dict[str, Any]) -> dict[str, Any]:
     return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in d.items() if k != "buckets"}
 
 
-def at_rate(resolved: dict[str, Any], rate_hz: float, ts1_s: float = 0.005) -> dict[str, Any]:
+def at_rate(resolved: Resolved, rate_hz: float, ts1_s: float = 0.005) -> Resolved:
     """The resolved scenario with its inner rate changed (Ts1 kept as close as a multiple allows)."""
-    r = copy.deepcopy(resolved)
     ts2 = 1.0 / rate_hz
     k = max(2, int(round(ts1_s / ts2)))
-    r["rates"].update(ts2_s=ts2, ticks_per_host=k, ts1_s=k * ts2)
-    r["target"].update(ts2_s=ts2, ticks_per_host=k)
-    r["target"]["velocity_filter_hz"] = min(r["target"]["velocity_filter_hz"], 0.4 * rate_hz)
-    return r
+    rates = replace(resolved.rates, ts2_s=ts2, ticks_per_host=k, ts1_s=k * ts2)
+    target = replace(resolved.target, ts2_s=ts2, ticks_per_host=k, velocity_filter_hz=min(resolved.target.velocity_filter_hz, 0.4 * rate_hz))
+    return replace(resolved, rates=rates, target=target)
 
 
-def arming_command(resolved: dict[str, Any]) -> np.ndarray:
+def arming_command(resolved: Resolved) -> np.ndarray:
     """A realistic command: the boundary gains, holding the start position, armed."""
-    rig = resolved["rig"]
+    rig = resolved.rig
     q0 = np.array([rig["arm"]["q0_rad"][0], rig["arm"]["q0_rad"][1], rig["z_axis"]["z0_m"]])
-    s = resolved["strategy"]
+    s = resolved.strategy
     c = Command(
         seq=1,
         state_tick=0,
         host_time_s=0.0,
         flags=CMD["SERVO_ENABLE"] | CMD["REARM"],
         q_d=q0,
-        kp=np.diag(s["kp_boundary"]),
-        kd=np.diag(s["kd_boundary"]),
-        effort_limit=np.array(resolved["interpreter"]["effort_limit"]),
-        watchdog_s=resolved["interpreter"]["watchdog_s"],
+        kp=np.diag(s.kp_boundary),
+        kd=np.diag(s.kd_boundary),
+        effort_limit=np.array(resolved.interpreter.effort_limit),
+        watchdog_s=resolved.interpreter.watchdog_s,
     )
     return c.to_vector()
 
 
-def default_resolved() -> dict[str, Any]:
+def default_resolved() -> Resolved:
     return scenario.load()
 
 

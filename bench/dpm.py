@@ -112,9 +112,9 @@ def _command_age() -> dict[str, Any]:
         run_real(resolved, 3.0, Path(d))
         tel = np.load(Path(d) / "telemetry.npz")["data"]
     ok = tel[:, COL["cmd_seq"]] > 0
-    age_us = (tel[ok, COL["tick"]] - tel[ok, COL["cmd_state_tick"]]) * resolved["rates"]["ts2_s"] * 1e6
+    age_us = (tel[ok, COL["tick"]] - tel[ok, COL["cmd_state_tick"]]) * resolved.rates.ts2_s * 1e6
     d = dist_us(age_us)
-    d["bound_us"] = round((resolved["rates"]["ts1_s"] + resolved["rates"]["ts2_s"]) * 1e6, 1)
+    d["bound_us"] = round((resolved.rates.ts1_s + resolved.rates.ts2_s) * 1e6, 1)
     d["over_bound"] = int(np.sum(age_us > d["bound_us"] + 1e-6))
     return d
 

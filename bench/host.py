@@ -3,7 +3,6 @@ type, against the host period; and the look-up-table query alone."""
 
 from __future__ import annotations
 
-import copy
 import gc
 import math
 import time
@@ -15,7 +14,7 @@ import numpy as np
 from bench.common import default_resolved, dist_us
 from knee_ctl import _native, strategies
 from knee_ctl.wire.messages import COL, STATE_COLUMNS, StateView
-from knee_ctl.config.scenario import build_interpreter
+from knee_ctl.config.scenario import Resolved, build_interpreter, with_strategy
 
 N = 4000
 
@@ -50,7 +49,7 @@ def _time(fn, args) -> np.ndarray:
     return out / 1e3
 
 
-def _polygon_resolved() -> dict[str, Any]:
+def _polygon_resolved() -> Resolved:
     """The shipped 12-point tibial-plateau-like example (Fig. 7.14), without its hand."""
     from importlib import resources
 
@@ -61,15 +60,14 @@ def _polygon_resolved() -> dict[str, Any]:
 
 def run(out: Path) -> dict[str, Any]:
     base = default_resolved()
-    ts1_us = base["rates"]["ts1_s"] * 1e6
+    ts1_us = base.rates.ts1_s * 1e6
     rng = np.random.default_rng(7)
     res: dict[str, Any] = {"ts1_us": ts1_us, "strategies": {}, "constraints": {}}
     interp = build_interpreter(base)
     states = _states(interp, N, rng)
     for name in strategies.NAMES:
-        r = copy.deepcopy(base)
-        r["strategy"]["name"] = name
-        it = build_interpreter(r)
+        # Through the schema: the other strategy's own fields (kpc_free, kf_free, …) come with it.
+        it = build_interpreter(with_strategy(name))
         for s in states[:200]:
             it.update(s, 0.0).to_vector()  # warm-up
         d = dist_us(_time(lambda s: it.update(s, 0.0).to_vector(), states))

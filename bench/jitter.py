@@ -14,10 +14,10 @@ from typing import Any
 
 from bench.common import arming_command, at_rate, default_resolved, plot_histograms, strip
 from knee_ctl import _native
-from knee_ctl.config.scenario import native_args
+from knee_ctl.config.scenario import Resolved, native_args
 
 
-def measure(resolved: dict[str, Any], rate_hz: float, seconds: float, blocks: int = 8) -> dict[str, Any]:
+def measure(resolved: Resolved, rate_hz: float, seconds: float, blocks: int = 8) -> dict[str, Any]:
     r = at_rate(resolved, rate_hz)
     block_ticks = max(100, int(seconds * rate_hz / (2 * blocks)))
     rt = r["realtime"]

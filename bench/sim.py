@@ -12,17 +12,19 @@ import time
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from bench.common import default_resolved
+from knee_ctl.config.resolved import Resolved, ScriptedHandConfig
 from knee_ctl.processes.lockstep import simulate
 
 
-def scipy_reference(resolved: dict[str, Any], duration_s: float) -> float:
+def scipy_reference(resolved: Resolved, duration_s: float) -> float:
     """Runs the reference for `duration_s` of simulated time; returns wall seconds."""
     from scipy.integrate import solve_ivp
 
-    rig, s, c, h = resolved["rig"], resolved["strategy"], resolved["constraint"], resolved["hand"]
+    rig, s, c, h = resolved.rig, resolved.strategy, resolved.constraint, resolved.hand
     l1, l2 = rig["arm"]["l1_m"], rig["arm"]["l2_m"]
     m1, m2 = rig["arm"]["link_mass_kg"]
     pm1, pm2 = rig["arm"]["point_mass_kg"]
@@ -30,13 +32,13 @@ def scipy_reference(resolved: dict[str, Any], duration_s: float) -> float:
     alpha = (pm1 + pm2 + m1 / 3 + m2) * l1**2 + (pm2 + m2 / 3) * l2**2
     beta = (pm2 + m2 / 2) * l1 * l2
     delta = (pm2 + m2 / 3) * l2**2
-    ts1, ts2 = resolved["rates"]["ts1_s"], resolved["rates"]["ts2_s"]
+    ts1, ts2 = resolved.rates.ts1_s, resolved.rates.ts2_s
     cx, cy = c["centre_m"]
     R, D = c["circle_radius_m"], c["zone2_width_m"]
-    kpf, kdf = np.array(s["kp_free"][:2]), np.array(s["kd_free"][:2])
-    kpb, kdb = np.array(s["kp_boundary"][:2]), np.array(s["kd_boundary"][:2])
-    lim = np.array(resolved["interpreter"]["effort_limit"][:2])
-    rng = np.random.default_rng(resolved["seed"])
+    kpf, kdf = np.array(s.kp_free[:2]), np.array(s.kd_free[:2])
+    kpb, kdb = np.array(s.kp_boundary[:2]), np.array(s.kd_boundary[:2])
+    lim = np.array(resolved.interpreter.effort_limit[:2])
+    rng = np.random.default_rng(resolved.seed)
 
     def fk(q):
         return np.array([l1 * math.cos(q[0]) + l2 * math.cos(q[0] + q[1]), l1 * math.sin(q[0]) + l2 * math.sin(q[0] + q[1])])
@@ -75,18 +77,18 @@ def scipy_reference(resolved: dict[str, Any], duration_s: float) -> float:
         if r >= R:
             kp, kd, qd = kpb, kdb, ik(cx + R * u[0], cy + R * u[1])
         elif depth > 0:
-            f = depth * (1.0 if outward else s["inward_factor"])
+            f = depth * (1.0 if outward else s.inward_factor)
             kp, kd, qd = kpf + f * (kpb - kpf), kdf + f * (kdb - kdf), q.copy()
         else:
             kp, kd, qd = kpf, kdf, q.copy()
         # The hand, eq. 6.17.
-        if h["model"] == "none" or t < h["start_s"]:
+        if not isinstance(h, ScriptedHandConfig) or t < h.start_s:
             fh = np.zeros(2)
-        elif r >= h["boundary_radius_m"]:
-            fh = h["force_n"] * np.array([-u[1], u[0]]) + h["noise_n"] * rng.random() * u
+        elif r >= h.boundary_radius_m:
+            fh = h.force_n * np.array([-u[1], u[0]]) + h.noise_n * rng.random() * u
         else:
-            fh = h["force_n"] * u
-        for _ in range(resolved["rates"]["ticks_per_host"]):
+            fh = h.force_n * u
+        for _ in range(resolved.rates.ticks_per_host):
             tau = np.clip(kp * (qd - y[:2]) - kd * y[2:], -lim, lim)
             sol = solve_ivp(rhs, (t, t + ts2), y, args=(tau, fh), rtol=1e-6, atol=1e-9)
             y = sol.y[:, -1]
@@ -94,7 +96,7 @@ def scipy_reference(resolved: dict[str, Any], duration_s: float) -> float:
     return time.perf_counter() - wall0
 
 
-def _knee_wall(resolved: dict[str, Any], seconds: float) -> float:
+def _knee_wall(resolved: Resolved, seconds: float) -> float:
     simulate(resolved, 0.2)  # warm-up: imports and first calls
     t0 = time.perf_counter()
     simulate(resolved, seconds)
@@ -106,7 +108,7 @@ def run(out: Path, knee_s: float = 10.0, scipy_s: float = 1.0) -> dict[str, Any]
     knee_wall = _knee_wall(resolved, knee_s)
     # The same scenario without the CAN handpiece (python-can and cantools in the host cycle),
     # as a parameter sweep would run it; the scipy reference has no handpiece either.
-    bare = dict(resolved, peripherals=dict(resolved["peripherals"], can="none"))
+    bare = msgspec.structs.replace(resolved, peripherals=msgspec.structs.replace(resolved.peripherals, can="none"))
     bare_wall = _knee_wall(bare, knee_s)
     ref_wall = scipy_reference(resolved, scipy_s)
     rtf, bare_rtf, ref_rtf = knee_s / knee_wall, knee_s / bare_wall, scipy_s / ref_wall

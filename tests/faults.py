@@ -23,13 +23,13 @@ from knee_ctl.processes.launcher import new_prefix
 class Run:
     """A target and a host process of one run, and an observer on the run's DPM."""
 
-    def __init__(self, tmp: Path, duration_s: float = 30.0, resolved: dict | None = None):
+    def __init__(self, tmp: Path, duration_s: float = 30.0, resolved: scenario.Resolved | None = None):
         self.prefix = new_prefix()
         self.out = tmp / "run"
         self.out.mkdir(parents=True)
         self.resolved = resolved or scenario.load()
         self.config = self.out / "scenario.json"
-        self.config.write_text(json.dumps(self.resolved))
+        scenario.write_resolved(self.config, self.resolved)
         py = sys.executable
         self.host = subprocess.Popen([py, "-m", "knee_ctl.processes.host", "--config", str(self.config), "--prefix", self.prefix,
                                       "--out", str(self.out), "--duration", str(duration_s)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -84,8 +84,8 @@ def _wait_ready(p: subprocess.Popen, timeout_s: float = 30.0) -> None:
     raise AssertionError("process not ready")
 
 
-def cutter_mm(resolved: dict, s: StateView) -> np.ndarray:
-    a = resolved["rig"]["arm"]
+def cutter_mm(resolved: scenario.Resolved, s: StateView) -> np.ndarray:
+    a = resolved.rig["arm"]
     q = s.q
     return 1e3 * np.array([a["l1_m"] * np.cos(q[0]) + a["l2_m"] * np.cos(q[0] + q[1]),
                            a["l1_m"] * np.sin(q[0]) + a["l2_m"] * np.sin(q[0] + q[1]), q[2]])

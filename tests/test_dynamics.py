@@ -66,9 +66,9 @@ def test_inverse_and_forward_agree(model):
 
 def test_damping_decoupled_builds_with_the_feedforward():
     r = scenario.load(None, {"strategy": {"name": "damping-decoupled", "kp_free": [0, 0, 0], "kd_free": [2.7, 2.7, 300], "kp_boundary": [1350, 1350, 40000], "kd_boundary": [13.5, 10.8, 500]}})
-    s = build(r["strategy"])
+    s = build(r.strategy)
     assert isinstance(s, Decoupled) and s.name == "damping-decoupled"
-    assert r["strategy"]["decoupling"] is True
+    assert r.strategy.decoupling is True
 
 
 def test_decoupling_off_for_damping_decoupled_is_refused():
@@ -92,7 +92,7 @@ def test_host_model_predicts_the_simulated_plants_accelerations():
     data["peripherals"] = {"can": "none"}
     r = scenario.resolve(data, Path.cwd())
     sim = _native.Lockstep(*scenario.native_args(r), 1)
-    model = ArmDynamics.from_rig(r["rig"])
+    model = ArmDynamics.from_rig(r.rig)
     rng = np.random.default_rng(7)
     z = np.zeros((3, 3))
     rows, tau = [], np.zeros(3)

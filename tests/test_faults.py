@@ -17,9 +17,11 @@ import time
 
 import numpy as np
 import pytest
+from msgspec.structs import replace
 from faults import Run, cutter_mm
 
 from knee_ctl import _native
+from knee_ctl.config.scenario import Resolved
 
 from knee_ctl.config import scenario
 from knee_ctl.wire.messages import COL, COMMAND_FIELDS, STATE
@@ -45,10 +47,10 @@ def test_host_killed_target_goes_safe_within_its_watchdog(tmp_path):
         tel = run.observer.drain()
         assert run.observer.blocks_lost == 0
         went_safe = tel[(tel[:, COL["tick"]] > before.tick) & ((tel[:, COL["flags"]].astype(np.int64) & STATE["SAFE"]) != 0)][0]
-        ts2 = run.resolved["rates"]["ts2_s"]
+        ts2 = run.resolved.rates.ts2_s
         # Time from the last command the target accepted to the safe state, in target time.
         silence_s = (went_safe[COL["tick"]] - went_safe[COL["cmd_accepted_tick"]]) * ts2
-        watchdog = run.resolved["interpreter"]["watchdog_s"]
+        watchdog = run.resolved.interpreter.watchdog_s
         # The watchdog runs on tick time, which jumps over deadlines a stall made the loop skip:
         # it fires on the first tick past its timeout, one tick late at most (plus skipped ones).
         skipped = int(went_safe[COL["overruns"]] - before.row[COL["overruns"]])
@@ -121,15 +123,15 @@ def test_rogue_commands_are_refused_and_counted(tmp_path):
         run.stop()
 
 
-def _with(resolved: dict, **changes) -> dict:
-    r = copy.deepcopy(resolved)
+def _with(resolved: Resolved, **changes) -> Resolved:
+    r = resolved
     for path, value in changes.items():
         section, key = path.split("__")
-        r[section][key] = value
+        r = replace(r, **{section: replace(getattr(r, section), **{key: value})})
     return r
 
 
-def _run_cli(tmp_path, resolved: dict, duration: float):
+def _run_cli(tmp_path, resolved: Resolved, duration: float):
     """knee-ctl run on a resolved scenario (written as the run folder's config)."""
     from knee_ctl.processes.launcher import RunError, run
 
@@ -216,7 +218,8 @@ def test_lockstep_force_and_position_trips(tmp_path):
     s = run_sim(r, 1.5, tmp_path / "force")
     assert s["safe_state_entries"][0]["cause"] == "force"
     r = scenario.load()
-    r["target"]["monitor"]["region"]["radius_m"] = 0.015
+    monitor = replace(r.target.monitor, region=replace(r.target.monitor.region, radius_m=0.015))
+    r = replace(r, target=replace(r.target, monitor=monitor))
     s = run_sim(r, 1.5, tmp_path / "position")
     assert s["safe_state_entries"][0]["cause"] == "position"
 
@@ -225,8 +228,8 @@ def test_a_dead_device_heartbeat_goes_safe(tmp_path):
     """The handpiece devices in their own process on a cross-process bus; SIGKILL them and the
     lost heartbeats take the robot to the safe state."""
     r = scenario.load()
-    r["peripherals"].update(can="udp_multicast:239.74.163.2", devices="external")
-    devices = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "devices", "--can", r["peripherals"]["can"], "--duration", "60"],
+    r = replace(r, peripherals=replace(r.peripherals, can="udp_multicast:239.74.163.2", devices="external"))
+    devices = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "devices", "--can", r.peripherals.can, "--duration", "60"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     run = Run(tmp_path, resolved=r)
     try:

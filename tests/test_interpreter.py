@@ -31,7 +31,7 @@ def at_radius(interp, r_mm, angle_deg=30.0):
 
 def test_gains_rise_through_zone_two_and_are_higher_going_out(default_resolved):
     interp = build_interpreter(default_resolved)
-    s = default_resolved["strategy"]
+    s = default_resolved.strategy
     kp = lambda c: np.diag(c.kp)  # noqa: E731
     free = interp.update(state_at(interp, *at_radius(interp, 2.0)), 0.0)
     assert kp(free) == pytest.approx(s["kp_free"])

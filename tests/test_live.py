@@ -15,6 +15,7 @@ import time
 import urllib.error
 import urllib.request
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -208,7 +209,7 @@ def test_a_drawn_constraint_is_checked_before_the_host_may_use_it(default_resolv
     from knee_ctl.config.scenario import build_arm, build_constraint
 
     current, arm = build_constraint(default_resolved), build_arm(default_resolved)
-    region = default_resolved["target"]["monitor"]["region"]
+    region = msgspec.to_builtins(default_resolved.target.monitor.region)
     build_drawn = partial(drawn.build_drawn, margin_m=drawn.monitor_margin_m(default_resolved, current))
     cx, cy = region["centre_m"]
     hexagon = [[cx + 0.016 * math.cos(a), cy + 0.016 * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 6, endpoint=False)]

@@ -6,8 +6,10 @@ token."""
 import json
 import math
 
+import msgspec
 import numpy as np
 import pytest
+from msgspec.structs import replace
 
 from knee_ctl import _native
 from knee_ctl.wire.messages import COL, STATE, STATE_COLUMNS, StateView
@@ -16,7 +18,7 @@ from knee_ctl.live.drawn import DrawError, build_drawn, monitor_margin_m, parse_
 from knee_ctl.live.feed import LiveFeed, SwapRequest
 from knee_ctl.run_folder.write import HOST_COLUMNS, summarize
 from knee_ctl.live.server import CUT_BLOCK, CUT_MAX_POINTS, CUT_STEP_M, LiveServer, _CutRegion
-from knee_ctl.config.scenario import build_arm, build_constraint, build_interpreter, native_args, with_spring_hand
+from knee_ctl.config.scenario import build_arm, build_constraint, build_interpreter, native_args, with_spring_hand, write_resolved
 
 
 def _hexagon(cx, cy, r):
@@ -27,7 +29,7 @@ def _hexagon(cx, cy, r):
 def parts(default_resolved):
     r, _ = with_spring_hand(default_resolved)
     interp = build_interpreter(r)
-    sim = _native.Lockstep(*native_args(r), r["rates"]["host_delay_ticks"])
+    sim = _native.Lockstep(*native_args(r), r.rates.host_delay_ticks)
     row = sim.state()
     return r, interp, row, StateView(row)
 
@@ -73,7 +75,7 @@ def test_a_swap_taken_as_the_server_gives_up_is_reported_as_done(parts, monkeypa
     feed.interp, feed.state = interp, state
     server = _server(r, interp, row, feed)
     try:
-        cx, cy = r["constraint"]["centre_m"]
+        cx, cy = r.constraint["centre_m"]
         code, reply = server.set_constraint({"points_m": _hexagon(cx, cy, 0.016)})
     finally:
         server.httpd.server_close()
@@ -88,7 +90,7 @@ def test_a_swap_no_host_takes_is_withdrawn(parts, monkeypatch):
     before = interp.constraint
     server = _server(r, interp, row, feed)
     try:
-        cx, cy = r["constraint"]["centre_m"]
+        cx, cy = r.constraint["centre_m"]
         code, reply = server.set_constraint({"points_m": _hexagon(cx, cy, 0.016)})
     finally:
         server.httpd.server_close()
@@ -103,7 +105,7 @@ def test_a_swap_no_host_takes_is_withdrawn(parts, monkeypatch):
 
 def test_a_drawn_boundary_stays_the_monitor_margin_inside_the_monitor_region(default_resolved):
     current, arm = build_constraint(default_resolved), build_arm(default_resolved)
-    region = default_resolved["target"]["monitor"]["region"]
+    region = msgspec.to_builtins(default_resolved.target.monitor.region)
     margin = monitor_margin_m(default_resolved, current)
     assert margin == pytest.approx(3e-3)  # safety.monitor_margin_mm's default
     cx, cy = region["centre_m"]
@@ -173,8 +175,8 @@ def test_the_cut_region_is_served_from_its_encoding_made_as_it_grew(monkeypatch)
 def test_the_summary_figures_measure_each_tick_against_the_constraint_then_in_force(default_resolved):
     r = default_resolved
     first, arm = build_constraint(r), build_arm(r)
-    cx, cy = r["constraint"]["centre_m"]
-    drawn = build_drawn(parse_points(_hexagon(cx, cy, 0.012)), first, r["target"]["monitor"]["region"], arm, (cx, cy, 0.0), margin_m=3e-3)
+    cx, cy = r.constraint["centre_m"]
+    drawn = build_drawn(parse_points(_hexagon(cx, cy, 0.012)), first, msgspec.to_builtins(r.target.monitor.region), arm, (cx, cy, 0.0), margin_m=3e-3)
     # 100 ticks 5 mm from the centre (zone I of the first constraint, II of the drawn one), then
     # 100 at 12 mm (zone II of the first, III of the drawn); the swap is between them.
     n = 200
@@ -190,7 +192,7 @@ def test_the_summary_figures_measure_each_tick_against_the_constraint_then_in_fo
     z_first, z_drawn = first.zones_many(xyz[:100]), drawn.zones_many(xyz[100:])
     assert set(z_first) == {1} and set(z_drawn) == {3}
     assert set(drawn.zones_many(xyz[:100])) == {2}  # measured against the last constraint alone, no tick is in zone I
-    r = dict(r, rates=dict(r["rates"], ts2_s=1e-3))
+    r = replace(r, rates=replace(r.rates, ts2_s=1e-3))
     f = summarize("run", r, tel, np.zeros((0, len(HOST_COLUMNS))), first, arm, swaps=[(t, c) for t, _, c in feed.history])
     assert f["time_in_zone_s"]["zone1"] == pytest.approx(0.1) and f["time_in_zone_s"]["zone3"] == pytest.approx(0.1)
     speed = np.linalg.norm(arm.velocity_many(tel[:, COL["q0"] : COL["q0"] + 3], tel[:, COL["dq0"] : COL["dq0"] + 3]), axis=1)
@@ -204,9 +206,9 @@ def test_the_summary_figures_measure_each_tick_against_the_constraint_then_in_fo
 def test_the_host_refuses_an_empty_live_token_with_exit_code_7(default_resolved, tmp_path, monkeypatch, capsys):
     from knee_ctl.processes import host
 
-    r = dict(default_resolved, realtime=dict(default_resolved["realtime"], host_cpu=None))
+    r = replace(default_resolved, realtime=replace(default_resolved.realtime, host_cpu=None))
     config = tmp_path / "scenario.json"
-    config.write_text(json.dumps(r))
+    write_resolved(config, r)
     monkeypatch.setattr(host._Stop, "install", classmethod(lambda cls: None))
     monkeypatch.setenv("KNEE_LIVE_TOKEN", "")
     code = host.main(["--config", str(config), "--prefix", "lvnotoken", "--out", str(tmp_path / "run"), "--duration", "1", "--live-port", "0"])

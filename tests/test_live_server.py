@@ -34,7 +34,7 @@ def live(default_resolved):
     stop = threading.Event()
 
     def host_loop():  # the host's cycle, on simulated time (a Lockstep stays in its thread)
-        sim = _native.Lockstep(*native_args(r), r["rates"]["host_delay_ticks"])
+        sim = _native.Lockstep(*native_args(r), r.rates.host_delay_ticks)
         while not stop.is_set():
             state = StateView(sim.state())
             run_cycle(interp, state, state.time_s, sim.step, feed=feed)
@@ -99,7 +99,7 @@ def test_actions_need_the_token_and_the_local_host(live):
 def test_a_drawn_constraint_is_swapped_in_between_cycles_or_refused(live):
     server, feed, interp, r = live
     _first_frame(server)
-    cx, cy = r["constraint"]["centre_m"]
+    cx, cy = r.constraint["centre_m"]
     hexagon = [[cx + 0.016 * math.cos(a), cy + 0.016 * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 6, endpoint=False)]
     before = interp.constraint
     code, body = _request(server, "POST", "/api/constraint", {"points_m": hexagon})

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from msgspec.structs import replace
 
 from knee_ctl.processes.lockstep import run_sim, simulate
 
@@ -14,13 +15,13 @@ def test_bit_identical_across_two_runs_with_one_seed(default_resolved):
     assert a.shape == b.shape and a.shape[0] > 1000
     assert np.array_equal(a, b, equal_nan=True)
     assert np.array_equal(ha, hb)
-    other = dict(default_resolved, seed=default_resolved["seed"] + 1)
+    other = replace(default_resolved, seed=default_resolved.seed + 1)
     c, _, _ = simulate(other, 1.0)
     assert not np.array_equal(a, c), "the seed must change the hand's noise"
 
 
 def test_default_scenario_stays_inside(default_resolved, tmp_path):
-    summary = run_sim(default_resolved, default_resolved["duration_s"], tmp_path)
+    summary = run_sim(default_resolved, default_resolved.duration_s, tmp_path)
     assert summary["max_penetration_mm"] < 1.0
     assert summary["telemetry_gaps"] == 0
     assert summary["time_in_zone_s"]["zone1"] > 0, "the hand starts in zone I"
@@ -49,8 +50,7 @@ def test_deadman_release_and_press_again_resumes_after_a_rearm(default_resolved,
 
     from knee_ctl.wire.messages import COL, STATE
 
-    r = copy.deepcopy(default_resolved)
-    r["peripherals"]["deadman"] = [[0.0, True], [2.0, False], [3.0, True]]
+    r = replace(default_resolved, peripherals=replace(default_resolved.peripherals, deadman=((0.0, True), (2.0, False), (3.0, True))))
     tel, host, _ = simulate(r, 4.0, run_dir=tmp_path)
     t = tel[:, COL["time_s"]]
     safe = (tel[:, COL["flags"]].astype(int) & STATE["SAFE"]) != 0
@@ -72,7 +72,7 @@ def test_the_plateau_example_keeps_the_cutter_inside(tmp_path):
 
     path = Path(__file__).parent.parent / "knee_ctl" / "scenarios" / "plateau.toml"
     r = scenario.load(path)
-    assert len(r["constraint"]["points_m"]) == 12
+    assert len(r.constraint["points_m"]) == 12
     s = run_sim(r, 4.0, tmp_path)
     assert s["max_penetration_mm"] < 1.0
     assert s["time_in_zone_s"]["zone3"] > 0.5, "the hand takes the cutter to the boundary"

@@ -110,7 +110,7 @@ def test_mcap_holds_every_tick_with_its_values_and_target_times(run_dir):
     assert np.array_equal([m["force_n"] for m in states], run.cols("force_n0", "force_n1", "force_n2"))
     assert [m["cmd_seq"] for m in states] == run.col("cmd_seq").astype(int).tolist()
     assert states[0]["safe_cause"] == "startup" and states[-1]["safe"] and states[-1]["final"]
-    assert np.allclose([m["cutter_xyz_m"][:2] for m in states[:1]], [run.scenario["constraint"]["centre_m"]])
+    assert np.allclose([m["cutter_xyz_m"][:2] for m in states[:1]], [run.scenario.constraint["centre_m"]])
 
     times = np.array(log.log_times[STATE_TOPIC])
     assert np.all(np.diff(times) > 0)

@@ -24,9 +24,9 @@ def edit(old: str, new: str) -> str:
 
 def test_the_default_resolves_to_the_thesis_setup(default_resolved):
     r = default_resolved
-    assert r["rates"]["ticks_per_host"] == 8
-    assert r["rates"]["ts1_s"] == pytest.approx(0.005)
-    c = r["constraint"]
+    assert r.rates.ticks_per_host == 8
+    assert r.rates.ts1_s == pytest.approx(0.005)
+    c = r.constraint
     assert c["circle_radius_m"] == pytest.approx(0.020)
     assert c["zone2_width_m"] == pytest.approx(0.010)
     assert c["centre_m"] == pytest.approx([0.13, 0.157])
@@ -82,9 +82,9 @@ def test_controller_units_convert_at_the_edge(tmp_path):
     ).replace("kd_boundary = [13.5, 10.8, 500.0]", "kd_boundary = [80.0, 80.0, 400.0]")
     r = scenario.load(write(tmp_path, text))
     # 0.135 N·m per controller unit (eq. 4.71): K_p 10000 → 1350 N·m/rad, K_d 80 → 10.8 N·m·s/rad.
-    assert r["strategy"]["kp_boundary"][:2] == pytest.approx([1350.0, 1350.0])
-    assert r["strategy"]["kd_boundary"][:2] == pytest.approx([10.8, 10.8])
-    assert r["strategy"]["kp_boundary"][2] == pytest.approx(40000.0 * 1.0)
+    assert r.strategy.kp_boundary[:2] == pytest.approx([1350.0, 1350.0])
+    assert r.strategy.kd_boundary[:2] == pytest.approx([10.8, 10.8])
+    assert r.strategy.kp_boundary[2] == pytest.approx(40000.0 * 1.0)
 
 
 def test_a_polygon_constraint_from_points(tmp_path):
@@ -94,19 +94,19 @@ def test_a_polygon_constraint_from_points(tmp_path):
         "# centre_mm and boundary_radius_mm default to the circle's", "boundary_radius_mm = 15.0"
     )
     r = scenario.load(write(tmp_path, text))
-    assert r["constraint"]["circle_radius_m"] is None
-    assert len(r["constraint"]["points_m"]) == 6
-    assert not math.isnan(r["hand"]["boundary_radius_m"])
+    assert r.constraint["circle_radius_m"] is None
+    assert len(r.constraint["points_m"]) == 6
+    assert not math.isnan(r.hand.boundary_radius_m)
 
 
 def test_gains_outside_eqs_4_50_and_4_51_warn_or_refuse(tmp_path):
     # 7.3.1's K_d = 80 units (10.8 N·m·s/rad) is underdamped for joint 1 at θ2 = 90° (M = 0.032 kg·m²).
     thesis = edit("kd_boundary = [13.5, 10.8, 500.0]", "kd_boundary = [10.8, 10.8, 500.0]")
     r = scenario.load(write(tmp_path, thesis))
-    assert len(r["warnings"]) == 1 and "kd_boundary[0]" in r["warnings"][0] and "4.50" in r["warnings"][0]
+    assert len(r.warnings) == 1 and "kd_boundary[0]" in r.warnings[0] and "4.50" in r.warnings[0]
     with pytest.raises(ScenarioError, match=re.escape("eq. 4.50")):
         scenario.load(write(tmp_path, thesis.replace('gain_bounds = "warn"', 'gain_bounds = "refuse"')))
-    assert scenario.load(write(tmp_path, thesis.replace('gain_bounds = "warn"', 'gain_bounds = "ignore"')))["warnings"] == []
+    assert scenario.load(write(tmp_path, thesis.replace('gain_bounds = "warn"', 'gain_bounds = "ignore"'))).warnings == ()
     stiff = edit("resonance_hz = 120.0", "resonance_hz = 40.0")
     with pytest.raises(ScenarioError, match=re.escape("eq. 4.51")):
         scenario.load(write(tmp_path, stiff.replace('gain_bounds = "warn"', 'gain_bounds = "refuse"')))
@@ -118,7 +118,7 @@ def test_equal_rates_are_for_the_lockstep_study_only(tmp_path):
 
     equal = edit("ts2_us = 625.0", "ts2_us = 5000.0\nallow_equal_rates = true").replace("velocity_filter_hz = 150.0", "velocity_filter_hz = 80.0").replace("velocity_window_us = 625.0", "velocity_window_us = 5000.0")
     resolved = scenario.load(write(tmp_path, equal))
-    assert resolved["rates"]["ticks_per_host"] == 1 and resolved["rates"]["lockstep_only"]
+    assert resolved.rates.ticks_per_host == 1 and resolved.rates.lockstep_only
     with pytest.raises(ScenarioError, match="lockstep study of Fig. 6.11"):
         run(resolved, 1.0, tmp_path / "run")
     assert not (tmp_path / "run").exists(), "refused before anything started"
@@ -138,7 +138,7 @@ def test_a_force_filter_whose_saturation_is_below_its_dead_zone_is_refused(tmp_p
 def test_the_live_views_spring_hand_stays_below_the_force_trip(tmp_path):
     resolved = scenario.load(write(tmp_path, edit("force_limit_n = 25.0", "force_limit_n = 10.0")))
     live, note = scenario.with_spring_hand(resolved)
-    assert live["hand"]["model"] == "spring" and live["hand"]["force_limit_n"] == pytest.approx(8.0)
+    assert live.hand.model == "spring" and live.hand.force_limit_n == pytest.approx(8.0)
     assert "below safety.force_limit_n" in note
 
 

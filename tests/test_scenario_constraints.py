@@ -34,10 +34,10 @@ def test_the_shipped_examples_resolve(name):
     path = resources.files("knee_ctl").joinpath(f"scenarios/{name}.toml")
     r = scenario.load(Path(str(path)))
     c = build_constraint(r)
-    region = r["target"]["monitor"]["region"]
+    region = r.target.monitor.region
     own = c.monitor_region()
-    assert region["radius_m"] == pytest.approx(own["radius_m"] + 0.003)
-    assert region["z_min_m"] == pytest.approx(own["z_min_m"] - 0.003)
+    assert region.radius_m == pytest.approx(own["radius_m"] + 0.003)
+    assert region.z_min_m == pytest.approx(own["z_min_m"] - 0.003)
     # The cutter starts inside the constraint, out of zone III.
     q = c.query(*START, own["z_min_m"] + 0.5 * (own["z_max_m"] - own["z_min_m"]) if name != "dome" else 0.0)
     assert q.zone in (1, 2)
@@ -58,7 +58,7 @@ width_mm = 4.0
 length_limit_mm = 30.0
 zone2_width_mm = 1.5
 """)
-    c = r["constraint"]
+    c = r.constraint
     assert (c["type"], c["width_m"], c["length_limit_m"], c["smooth"]) == ("trajectory", 0.004, pytest.approx(0.03), True)
     built = build_constraint(r)
     assert isinstance(built, Placed) and isinstance(built.inner, Trajectory)
@@ -105,7 +105,7 @@ z_mm = 10.0
 radius_mm = 30.0
 """)
     c = build_constraint(r)
-    z0 = r["constraint"]["slices"][0]["z_m"] + 0.01  # the start height
+    z0 = r.constraint["slices"][0]["z_m"] + 0.01  # the start height
     assert c.query(START[0] + 0.024, START[1], z0).zone == 2
     assert c.query(START[0] + 0.026, START[1], z0).zone == 3
     assert c.monitor_region()["radius_m"] == pytest.approx(0.03, abs=1e-6)
@@ -158,7 +158,7 @@ offset_mm = [0.0, 0.0, -10.0]
     c = build_constraint(r)
     assert c.query(START[0], START[1], -0.016).zone != 3  # in the ball below the column
     assert c.query(START[0] + 0.009, START[1], -0.016).zone == 3
-    assert r["hand"]["boundary_radius_m"] == pytest.approx(0.015)
+    assert r.hand.boundary_radius_m == pytest.approx(0.015)
 
 
 @pytest.mark.parametrize(

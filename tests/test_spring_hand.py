@@ -1,31 +1,30 @@
 """The spring hand of eq. 5.49 from the scenario file to the simulated rig, in lockstep
 (the same checks as the real-time loop's `hand` service)."""
 
-import json
-
+import msgspec
 import numpy as np
 import pytest
 
 from knee_ctl import _native
 from knee_ctl.wire.messages import StateView
-from knee_ctl.config.scenario import SPRING_HAND, ScenarioError, build_interpreter, load, native_args, with_spring_hand
+from knee_ctl.config.scenario import SPRING_HAND, Resolved, ScenarioError, encode_json, build_interpreter, load, native_args, with_spring_hand
 
 
 def test_the_scenario_reads_the_spring_hand_with_si_defaults():
     r = load(overrides={"hand": {"model": "eq5.49", "stiffness_n_per_m": 800.0}})
-    assert r["hand"] == {"model": "spring", "stiffness_n_per_m": 800.0, "damping_n_s_per_m": 5.0, "force_limit_n": 15.0}
+    assert msgspec.to_builtins(r.hand) == {"model": "spring", "stiffness_n_per_m": 800.0, "damping_n_s_per_m": 5.0, "force_limit_n": 15.0}
     with pytest.raises(ScenarioError, match="hand.stiffness_n_per_m"):
         load(overrides={"hand": {"model": "spring", "stiffness_n_per_m": -1.0}})
     with pytest.raises(ScenarioError, match=r"\[hand\] has unknown field"):
         load(overrides={"hand": {"model": "spring", "stiffnes_n_per_m": 1.0}})
     r = load(overrides={"hand": {"model": "spring", "force_limit_n": 30.0}})
-    assert any("hand.force_limit_n" in w for w in r["warnings"])
+    assert any("hand.force_limit_n" in w for w in r.warnings)
 
 
 def test_live_replaces_a_scripted_hand_and_keeps_a_spring_one(default_resolved):
     r, note = with_spring_hand(default_resolved)
-    assert r["hand"] == SPRING_HAND and "eq6.17" in note
-    assert default_resolved["hand"]["model"] == "eq6.17", "the original is left alone"
+    assert r.hand == SPRING_HAND and "eq6.17" in note
+    assert default_resolved.hand.model == "eq6.17", "the original is left alone"
     assert with_spring_hand(r) == (r, None)
 
 
@@ -50,4 +49,5 @@ def test_the_mouse_hand_pulls_the_cutter_in_lockstep(default_resolved):
     state = StateView(sim.state())
     sim.step(interp.update(state, state.time_s).to_vector())
     assert sim.truth()["hand_force_n"] == [0.0, 0.0, 0.0]
-    json.dumps(r)  # the resolved scenario stays JSON for the run folder
+    # The resolved scenario stays JSON for the run folder, and reads back the same.
+    assert msgspec.json.decode(encode_json(r), type=Resolved) == r

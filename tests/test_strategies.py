@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from msgspec.structs import replace
 
 from knee_ctl.config import scenario
 from knee_ctl.constraint import Query
@@ -13,11 +14,10 @@ from knee_ctl.strategies import Damping, ImplicitCartesian, Situation
 from knee_ctl.strategies.damping import dead_zone_saturation
 
 
-def resolved_with(name: str, **strategy) -> dict:
+def resolved_with(name: str, **strategy) -> scenario.Resolved:
     text = scenario.default_scenario_text().replace('name = "implicit-joint"', f'name = "{name}"')
     r = scenario.resolve(__import__("tomllib").loads(text), __import__("pathlib").Path.cwd())
-    r["strategy"].update(strategy)
-    return r
+    return replace(r, strategy=replace(r.strategy, **strategy))
 
 
 def situation(interp, zone: int, normal=(1.0, 0.0, 0.0), force=(0.0, 0.0, 0.0), depth=1.2, dq=(0.0, 0.0, 0.0)) -> Situation:
@@ -30,12 +30,12 @@ def situation(interp, zone: int, normal=(1.0, 0.0, 0.0), force=(0.0, 0.0, 0.0), 
 def test_cartesian_gains_are_jt_k_j_in_the_boundary_frame():
     r = resolved_with("implicit-cartesian")
     interp = scenario.build_interpreter(r)
-    strat = ImplicitCartesian.from_config(r["strategy"])
+    strat = ImplicitCartesian.from_config(r.strategy)
     a = math.radians(30)
     s = situation(interp, 3, normal=(math.cos(a), math.sin(a), 0.0))
     law = strat.parameters(s)
     n, t = np.array([math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)])
-    kn, kt = r["strategy"]["kpc_boundary"]
+    kn, kt = r.strategy.kpc_boundary
     k_xy = kn * np.outer(n, n) + kt * np.outer(t, t)
     j = s.jacobian[:2, :2]
     assert law.kp[:2, :2] == pytest.approx(j.T @ k_xy @ j)  # eq. 5.31
@@ -47,7 +47,7 @@ def test_cartesian_gains_are_jt_k_j_in_the_boundary_frame():
 
 def test_cartesian_safeguards_of_7_3_2():
     r = resolved_with("implicit-cartesian", kdc_boundary=[675.0, 1.0], kp_floor=[1e6, 1e6], kd_floor=[3.0, 3.0])
-    strat = ImplicitCartesian.from_config(r["strategy"])
+    strat = ImplicitCartesian.from_config(r.strategy)
     _, _, kdn, kdt = strat.cartesian_gains(3, 1.2, True)
     assert kdt >= 0.5 * kdn, "the tangential damping is kept close to the normal one"
     interp = scenario.build_interpreter(r)
@@ -64,12 +64,12 @@ def test_dead_zone_and_saturation_of_fig_7_20():
 def test_damping_follows_the_hand_and_only_along_the_boundary_in_zone_three():
     r = resolved_with("damping", normal_feedforward=False)
     interp = scenario.build_interpreter(r)
-    strat = Damping.from_config(r["strategy"])
+    strat = Damping.from_config(r.strategy)
     f = np.array([5.0, 5.0, 0.0])
     free = strat.parameters(situation(interp, 1, force=f))
     v = situation(interp, 1).jacobian @ free.dq_d
-    kf = r["strategy"]["kf_free"]
-    assert v == pytest.approx(kf * dead_zone_saturation(f, r["strategy"]["force_dead_zone_n"], r["strategy"]["force_saturation_n"]))  # 5.35
+    kf = r.strategy.kf_free
+    assert v == pytest.approx(kf * dead_zone_saturation(f, r.strategy.force_dead_zone_n, r.strategy.force_saturation_n))  # 5.35
     s3 = situation(interp, 3, normal=(1.0, 0.0, 0.0), force=f)
     v3 = s3.jacobian @ strat.parameters(s3).dq_d
     assert v3[0] == pytest.approx(0.0, abs=1e-12), "no velocity command across the boundary (5.38)"
@@ -100,17 +100,17 @@ def test_the_checking_rule_of_4_65_in_three_dof():
     In 3 DOF that is θ̇_d2 = −K_d⁻¹ Jᵀ F_n (5.41): K_d θ̇_d2 cancels the hand's normal torque."""
     r = resolved_with("damping", normal_feedforward=True)
     interp = scenario.build_interpreter(r)
-    strat = Damping.from_config(r["strategy"])
+    strat = Damping.from_config(r.strategy)
     f = np.array([6.0, 3.0, 0.0])
     s3 = situation(interp, 3, normal=(1.0, 0.0, 0.0), force=f)
     law = strat.parameters(s3)
-    fs = dead_zone_saturation(f, r["strategy"]["force_dead_zone_n"], r["strategy"]["force_saturation_n"])
+    fs = dead_zone_saturation(f, r.strategy.force_dead_zone_n, r.strategy.force_saturation_n)
     f_n, f_t = np.array([fs[0], 0.0, 0.0]), np.array([0.0, fs[1], 0.0])
-    dq_d1 = np.linalg.solve(s3.jacobian, r["strategy"]["kf_boundary"] * f_t)  # 5.38
+    dq_d1 = np.linalg.solve(s3.jacobian, r.strategy.kf_boundary * f_t)  # 5.38
     assert law.kd @ (law.dq_d - dq_d1) == pytest.approx(-(s3.jacobian.T @ f_n))  # 5.41
     # Moving back in (F_s·n < 0): the whole force is followed with K_f (5.35), no cancelling term.
     s_in = situation(interp, 3, normal=(1.0, 0.0, 0.0), force=-f)
-    assert strat.parameters(s_in).dq_d == pytest.approx(np.linalg.solve(s_in.jacobian, r["strategy"]["kf_boundary"] * -fs))
+    assert strat.parameters(s_in).dq_d == pytest.approx(np.linalg.solve(s_in.jacobian, r.strategy.kf_boundary * -fs))
 
 
 @pytest.mark.parametrize("name", ["implicit-joint", "implicit-cartesian", "damping", "damping-decoupled"])
@@ -118,7 +118,7 @@ def test_integral_only_in_zone_three_beyond_its_distance_and_clamped(name):
     from knee_ctl.strategies import build
 
     r = resolved_with(name, ki=[100.0, 100.0, 0.0], integral_distance_m=0.0005, integral_limit=[0.3, 0.3, 1.0])
-    strat = build(r["strategy"])
+    strat = build(r.strategy)
     interp = scenario.build_interpreter(r)
 
     def law(zone, distance):
@@ -138,10 +138,10 @@ def test_decoupling_feedforward_is_h_plus_f_at_steady_desired_velocity():
     from knee_ctl.strategies import Decoupled, build
 
     r = resolved_with("damping-decoupled")
-    strat = build(r["strategy"])
+    strat = build(r.strategy)
     assert isinstance(strat, Decoupled)
     interp = scenario.build_interpreter(r)
-    model = ArmDynamics.from_rig(r["rig"])
+    model = ArmDynamics.from_rig(r.rig)
     dq = np.array([0.3, -0.2, 0.0])
     s = situation(interp, 1, dq=dq)
     strat.parameters(s)  # the first cycle sets θ̇_d's previous value
@@ -149,4 +149,4 @@ def test_decoupling_feedforward_is_h_plus_f_at_steady_desired_velocity():
     assert law.tau_ff == pytest.approx(model.coriolis(s.q, dq) + model.friction(dq))  # θ̈_d = 0
     # A step in θ̇_d becomes a bounded M θ̈_d, and τ_ff stays within half the effort limit.
     s2 = situation(interp, 1, dq=dq, force=(15.0, 0.0, 0.0))
-    assert np.all(np.abs(strat.parameters(s2).tau_ff) <= 0.5 * np.array(r["strategy"]["effort_limit"]) + 1e-12)
+    assert np.all(np.abs(strat.parameters(s2).tau_ff) <= 0.5 * np.array(r.strategy.effort_limit) + 1e-12)

@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+import msgspec
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -51,9 +52,9 @@ def _can(p: argparse.ArgumentParser) -> None:
 def _load(args):
     """The scenario with the command line's overrides, all validated at the edge."""
     resolved = load(args.scenario)
-    for w in resolved["warnings"]:
+    for w in resolved.warnings:
         console.print(f"[yellow]warning:[/] {w}", soft_wrap=True, highlight=False)
-    p = resolved["peripherals"]
+    p = resolved.peripherals
     if getattr(args, "can", None) is not None:
         from knee_ctl.peripherals import CanSpecError, parse_can_spec
 
@@ -62,10 +63,10 @@ def _load(args):
                 parse_can_spec(args.can)
             except CanSpecError as e:
                 raise ScenarioError(str(e)) from None
-        p["can"] = args.can
+        p = msgspec.structs.replace(p, can=args.can)
     if getattr(args, "devices", None) is not None:
-        p["devices"] = args.devices
-    return resolved
+        p = msgspec.structs.replace(p, devices=args.devices)
+    return msgspec.structs.replace(resolved, peripherals=p)
 
 
 def _progress(duration: float | None) -> Progress:
@@ -92,7 +93,7 @@ def cmd_sim(args) -> int:
     from knee_ctl.processes.lockstep import run_sim
 
     resolved = _load(args)
-    duration = args.duration or resolved["duration_s"]
+    duration = args.duration or resolved.duration_s
     with _progress(duration) as bar:
         task = bar.add_task("sim", total=duration, status="")
         summary = run_sim(resolved, duration, args.out, progress=lambda t, s: bar.update(task, completed=t))
@@ -115,7 +116,7 @@ def cmd_run(args) -> int:
             console.print("[yellow]note:[/] ", end="")
             console.print(note, soft_wrap=True, highlight=False, markup=False)
     # --live runs until Ctrl-C unless a duration is given.
-    duration = args.duration or (None if args.live else resolved["duration_s"])
+    duration = args.duration or (None if args.live else resolved.duration_s)
     with _progress(duration) as bar:
         task = bar.add_task("run", total=duration, status="starting target")
 
@@ -160,14 +161,14 @@ def cmd_devices(args) -> int:
     from knee_ctl.peripherals.handpiece import run_devices
 
     resolved = _load(args)
-    spec = resolved["peripherals"]["can"]
+    spec = resolved.peripherals.can
     if spec in ("none", "virtual"):
         raise ScenarioError("devices: give a bus other processes can reach with --can (e.g. udp_multicast:239.74.163.2 or socketcan:can0)")
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
     console.print(f"emulated handle, spindle and e-stop on {spec}; Ctrl-C to stop", soft_wrap=True)
     try:
-        run_devices(resolved["peripherals"], spec, args.duration or 1e9, should_stop=lambda: stop["now"])
+        run_devices(resolved.peripherals, spec, args.duration or 1e9, should_stop=lambda: stop["now"])
     except KeyboardInterrupt:
         pass
     return 0

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from knee_ctl.config.resolved import Resolved
 from knee_ctl.constraint import ClosedVolume, Constraint, GeometryError
 from knee_ctl.control.kinematics import Arm
 
@@ -48,14 +49,11 @@ def parse_points(value) -> np.ndarray:
     return p
 
 
-def monitor_margin_m(resolved: dict, scenario_constraint: Constraint) -> float:
+def monitor_margin_m(resolved: Resolved, scenario_constraint: Constraint) -> float:
     """How far the target's position-monitor region reaches beyond the scenario's constraint
-    (safety.monitor_margin_mm): from the resolved scenario if it says, else the region's radius
-    less the constraint's own bounding radius (the region is built that way)."""
-    safety = resolved.get("safety")
-    if isinstance(safety, dict) and isinstance(safety.get("monitor_margin_mm"), (int, float)):
-        return max(0.0, float(safety["monitor_margin_mm"]) * 1e-3)
-    return max(0.0, resolved["target"]["monitor"]["region"]["radius_m"] - scenario_constraint.monitor_region()["radius_m"])
+    (safety.monitor_margin_mm): the region's radius less the constraint's own bounding radius
+    (the region is built that way)."""
+    return max(0.0, resolved.target.monitor.region.radius_m - scenario_constraint.monitor_region()["radius_m"])
 
 
 def build_drawn(points_m: np.ndarray, current: Constraint, region: dict, arm: Arm, cutter_m, *, margin_m: float) -> ClosedVolume:

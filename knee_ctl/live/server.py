@@ -26,9 +26,11 @@ import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 
+import msgspec
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.config.resolved import Resolved
 from knee_ctl.wire.messages import COL, STATE, StateView
 from knee_ctl.live.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.live.feed import LiveFeed, SwapRequest
@@ -261,11 +263,11 @@ class _HandRelay:
 class LiveServer:
     """The live view of one run. `start()` returns the URL (with the token)."""
 
-    def __init__(self, feed: LiveFeed, resolved: dict, prefix: str, token: str, port: int, arm):
+    def __init__(self, feed: LiveFeed, resolved: Resolved, prefix: str, token: str, port: int, arm):
         if not token:
             raise ValueError("live view: the token must not be empty")
         self.feed, self.resolved, self.token, self.arm = feed, resolved, token, arm
-        self.region = resolved["target"]["monitor"]["region"]
+        self.region = msgspec.to_builtins(resolved.target.monitor.region)
         #: A drawn boundary stays this far inside the monitor's region (as the scenario's does).
         self.margin_m = monitor_margin_m(resolved, feed.initial)
         self.hand = _HandRelay(prefix)
@@ -311,15 +313,15 @@ class LiveServer:
     def config(self) -> dict:
         c = self.feed.constraint
         extent = c.monitor_region()
-        hand = self.resolved["hand"]
+        hand = msgspec.to_builtins(self.resolved.hand)
         return {
             "monitor_region": self.region,
             "draw_radius_m": self.region["radius_m"] - self.margin_m,
             "z_range_m": [extent["z_min_m"], extent["z_max_m"]],
             "zone2_width_m": c.zone2_width_m,
             "hand": hand,
-            "ts1_s": self.resolved["rates"]["ts1_s"],
-            "ts2_s": self.resolved["rates"]["ts2_s"],
+            "ts1_s": self.resolved.rates.ts1_s,
+            "ts2_s": self.resolved.rates.ts2_s,
             "frame_hz": FRAME_HZ,
             "reach_m": [abs(self.arm.l1_m - self.arm.l2_m), self.arm.l1_m + self.arm.l2_m],
         }

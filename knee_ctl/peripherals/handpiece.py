@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 import uuid
 from pathlib import Path
-from typing import Any
 
+from knee_ctl.config.resolved import PeripheralsConfig
 from knee_ctl.wire.messages import CMD, Command, StateView
 
 from knee_ctl.peripherals import (
@@ -31,15 +31,15 @@ from knee_ctl.peripherals import (
 SPINDLE_RESEND_S = 0.1
 
 
-def emulated_devices(bus, cfg: dict[str, Any]) -> tuple[DeviceGroup, EmulatedSpindle]:
+def emulated_devices(bus, cfg: PeripheralsConfig) -> tuple[DeviceGroup, EmulatedSpindle]:
     """The handle, e-stop and spindle of the scenario's [peripherals], on one bus object."""
     spindle = EmulatedSpindle(bus)
-    handle = EmulatedHandle(bus, [tuple(p) for p in cfg["deadman"]])
-    estop = EmulatedEStop(bus, [tuple(p) for p in cfg["estop"]])
+    handle = EmulatedHandle(bus, [tuple(p) for p in cfg.deadman])
+    estop = EmulatedEStop(bus, [tuple(p) for p in cfg.estop])
     return DeviceGroup(bus, [handle, estop, spindle]), spindle
 
 
-def run_devices(cfg: dict[str, Any], spec: str, duration_s: float, period_s: float = 0.005, should_stop=lambda: False) -> int:
+def run_devices(cfg: PeripheralsConfig, spec: str, duration_s: float, period_s: float = 0.005, should_stop=lambda: False) -> int:
     """``knee-ctl devices``: the emulated devices as their own process on bus `spec`, stepped
     every `period_s` on this process's monotonic clock (their scripts' times count from start).
     Returns the number of steps."""
@@ -63,18 +63,18 @@ def run_devices(cfg: dict[str, Any], spec: str, duration_s: float, period_s: flo
 
 
 class Handpiece:
-    def __init__(self, cfg: dict[str, Any], run_dir: Path | None = None):
-        spec = cfg["can"]
+    def __init__(self, cfg: PeripheralsConfig, run_dir: Path | None = None):
+        spec = cfg.can
         if spec == "virtual":
             spec = f"virtual:knee-{uuid.uuid4().hex[:12]}"  # a private bus for this run
         self.spec = spec
         self.cfg = cfg
         self._buses = []
         self.bus = self._open(spec)
-        self.monitor = Peripherals(self.bus, heartbeat_timeout_s=cfg["heartbeat_timeout_s"])
+        self.monitor = Peripherals(self.bus, heartbeat_timeout_s=cfg.heartbeat_timeout_s)
         self.group: DeviceGroup | None = None
         self.spindle: EmulatedSpindle | None = None
-        if cfg["devices"] == "emulated":
+        if cfg.devices == "emulated":
             self.group, self.spindle = emulated_devices(self._open(spec), cfg)
         self.recorder = CanRecorder(self._open(spec), run_dir) if run_dir is not None else None
         self._spindle_on: bool | None = None
@@ -102,7 +102,7 @@ class Handpiece:
         want = bool(cmd.flags & CMD["CUTTER"]) and not safe
         resend = want and not self.monitor.state.spindle_running and now_s - self._spindle_sent_s >= SPINDLE_RESEND_S
         if want != self._spindle_on or resend:
-            self.monitor.command_spindle(want, self.cfg["spindle_rpm"] if want else 0.0)
+            self.monitor.command_spindle(want, self.cfg.spindle_rpm if want else 0.0)
             self._spindle_on, self._spindle_sent_s = want, now_s
         if self.spindle is not None:
             self.spindle.set_load_n(math.hypot(*state.force_n))  # the emulated spindle's current rises with the load
@@ -118,7 +118,6 @@ class Handpiece:
         self._buses.clear()
 
 
-def open_handpiece(resolved: dict[str, Any], run_dir: Path | None) -> Handpiece | None:
-    """The run's handpiece from the resolved scenario, or None when it has no CAN bus."""
-    cfg = resolved["peripherals"]
-    return None if cfg["can"] == "none" else Handpiece(cfg, run_dir)
+def open_handpiece(cfg: PeripheralsConfig, run_dir: Path | None) -> Handpiece | None:
+    """The run's handpiece from the resolved scenario's [peripherals], or None when it has no CAN bus."""
+    return None if cfg.can == "none" else Handpiece(cfg, run_dir)

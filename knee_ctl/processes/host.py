@@ -29,7 +29,7 @@ from knee_ctl.peripherals.handpiece import open_handpiece
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.peripherals import CanOpenError
 from knee_ctl.run_folder.write import HostLog, TelemetryStream, summarize, write_run
-from knee_ctl.config.scenario import build_interpreter
+from knee_ctl.config.scenario import Resolved, build_interpreter, read_resolved
 
 #: No wake-up for this long means the target is gone (the VMs here stall for up to ~0.1 s).
 TARGET_LOST_S = 2.0
@@ -64,7 +64,7 @@ def _emit(**kw) -> None:
     print(json.dumps(kw), flush=True)
 
 
-def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, live_port: int | None = None, live_token: str = "") -> dict:
+def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, live_port: int | None = None, live_token: str = "") -> dict:
     """The host's whole run: subscribe, cycle until the duration, stop the target, write the folder."""
     if live_port is not None and not live_token:
         raise LiveViewError("KNEE_LIVE_TOKEN is empty or unset: the live view needs a token for the page's actions; "
@@ -72,7 +72,7 @@ def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, live_por
     port = _native.HostPort(prefix)
     interp = build_interpreter(resolved)
     out.mkdir(parents=True, exist_ok=True)
-    handpiece = open_handpiece(resolved, out)
+    handpiece = open_handpiece(resolved.peripherals, out)
     live = None
     try:
         if live_port is not None:
@@ -96,7 +96,7 @@ def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, live_por
             handpiece.close()
 
 
-def _cycle(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, feed=None) -> dict:
+def _cycle(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: float, prefix: str, feed=None) -> dict:
     _emit(ready=prefix)  # subscribed: the telemetry will hold every tick from the target's first
     log = HostLog()
     stream = TelemetryStream(out)
@@ -126,7 +126,7 @@ class _Telemetry:
         return np.vstack(self.chunks)
 
 
-def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry, feed=None) -> dict:
+def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry, feed=None) -> dict:
     deadline = time.monotonic() + STARTUP_S
     row = None
     while row is None:
@@ -201,8 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--live-port", type=int, default=None, help="serve the live view on 127.0.0.1 at this port (0: any free one); token in $KNEE_LIVE_TOKEN")
     args = ap.parse_args(argv)
     _Stop.install()
-    resolved = json.loads(args.config.read_text())
-    cpu = resolved["realtime"]["host_cpu"]
+    resolved = read_resolved(args.config)
+    cpu = resolved.realtime.host_cpu
     if cpu is not None:
         try:
             os.sched_setaffinity(0, {cpu})

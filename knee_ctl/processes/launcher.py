@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from knee_ctl import _native
-from knee_ctl.config.scenario import ScenarioError
+from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
 
 
 class RunError(RuntimeError):
@@ -126,19 +126,19 @@ def _await_ready(proc: _Proc, timeout_s: float = 20.0, on_live: Callable[[str], 
             raise RunError(f"{proc.name} did not open the shared memory within {timeout_s:.0f} s")
 
 
-def run(resolved: dict[str, Any], duration_s: float | None, out: Path, progress: Callable[[dict[str, Any]], None] | None = None, prefix: str | None = None,
+def run(resolved: Resolved, duration_s: float | None, out: Path, progress: Callable[[dict[str, Any]], None] | None = None, prefix: str | None = None,
         live_port: int | None = None, on_live: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Runs the scenario with real processes; returns the summary or raises RunError.
 
     `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the host serves
     the live view; `on_live` gets its URL, which carries the run's token."""
-    if resolved["rates"].get("lockstep_only"):
+    if resolved.rates.lockstep_only:
         raise ScenarioError("rates.allow_equal_rates: Ts2 = Ts1 is for the lockstep study of Fig. 6.11 (knee-ctl sim, knee-ctl reproduce); a real-time run needs Ts2 < Ts1")
     stale = _native.clean_stale_runs()  # what crashed runs left in shared memory
     prefix = prefix or new_prefix()
     out.mkdir(parents=True, exist_ok=True)
     config = out / "scenario.json"
-    config.write_text(json.dumps(resolved, indent=1))
+    write_resolved(config, resolved)
     host_args = ["--config", str(config), "--prefix", prefix, "--out", str(out), "--duration", str(duration_s if duration_s is not None else math.inf)]
     env = None
     if live_port is not None:

@@ -14,18 +14,18 @@ from knee_ctl.wire.messages import StateView
 from knee_ctl.peripherals.handpiece import open_handpiece
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.run_folder.write import HostLog, summarize, write_run
-from knee_ctl.config.scenario import build_interpreter, native_args
+from knee_ctl.config.scenario import Resolved, build_interpreter, native_args
 
 
-def simulate(resolved: dict[str, Any], duration_s: float, progress: Callable[[float, StateView], None] | None = None, run_dir: Path | None = None):
+def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, StateView], None] | None = None, run_dir: Path | None = None):
     """Runs the scenario for `duration_s` simulated seconds; returns (telemetry, host log,
     interpreter). With `run_dir`, the CAN log is written there."""
     target_json, rig_toml, hand_json, cutting_json, seed = native_args(resolved)
-    sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, resolved["rates"]["host_delay_ticks"])
+    sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, resolved.rates.host_delay_ticks)
     interp = build_interpreter(resolved)
-    handpiece = open_handpiece(resolved, run_dir)
+    handpiece = open_handpiece(resolved.peripherals, run_dir)
     log = HostLog()
-    cycles = int(round(duration_s / resolved["rates"]["ts1_s"]))
+    cycles = int(round(duration_s / resolved.rates.ts1_s))
     chunks = []
     try:
         for i in range(cycles):
@@ -46,7 +46,7 @@ def simulate(resolved: dict[str, Any], duration_s: float, progress: Callable[[fl
     return np.vstack(chunks), log.array(), interp
 
 
-def run_sim(resolved: dict[str, Any], duration_s: float, out: Path, progress=None) -> dict[str, Any]:
+def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     tel, host, interp = simulate(resolved, duration_s, progress, run_dir=out)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from knee_ctl import _native
 from knee_ctl.wire.messages import StateView
-from knee_ctl.config.scenario import native_args
+from knee_ctl.config.scenario import native_args, read_resolved
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -24,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
     ap.add_argument("--max-s", type=float, default=None, help="stop on its own after this many seconds of target time")
     args = ap.parse_args(argv)
-    resolved = json.loads(args.config.read_text())
+    resolved = read_resolved(args.config)
     target_json, rig_toml, hand_json, cutting_json, seed = native_args(resolved)
     try:
         target = _native.Target(target_json, rig_toml, hand_json, cutting_json, seed, args.prefix)
@@ -35,15 +35,15 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"error": str(e)}), flush=True)
         return 3
     print(json.dumps({"ready": args.prefix}), flush=True)
-    max_ticks = None if args.max_s is None else int(args.max_s / resolved["rates"]["ts2_s"])
-    rt = resolved["realtime"]
+    max_ticks = None if args.max_s is None else int(args.max_s / resolved.rates.ts2_s)
+    rt = resolved.realtime
     try:
         report = target.run(
-            spin_us=rt["spin_us"],
+            spin_us=rt.spin_us,
             max_ticks=max_ticks,
-            fifo_priority=rt["target_fifo_priority"],
-            cpu=rt["target_cpu"],
-            lock_memory=rt["lock_memory"],
+            fifo_priority=rt.target_fifo_priority,
+            cpu=rt.target_cpu,
+            lock_memory=rt.lock_memory,
         )
     except _native.DpmError as e:
         print(json.dumps({"error": str(e)}), flush=True)

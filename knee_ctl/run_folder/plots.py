@@ -88,16 +88,16 @@ def plot_gains_profile(run: RunFolder, path: Path) -> Path:
 
     if run.scenario is None:
         raise RunFolderError(f"{run.path}: has no scenario.json, so the strategy's gains are unknown")
-    config = run.scenario["strategy"]
+    config = run.scenario.strategy
     fig = _new_figure(8.0, 6.0)
     ax_kp, ax_kd = fig.subplots(2, 1, sharex=True)
-    if config.get("name") != ImplicitJoint.name:
+    if config.name != ImplicitJoint.name:
         for ax in (ax_kp, ax_kd):
-            _note(ax, f"no gain profile for strategy {config.get('name')!r}: Fig. 5.7 is the {ImplicitJoint.name} strategy's")
+            _note(ax, f"no gain profile for strategy {config.name!r}: Fig. 5.7 is the {ImplicitJoint.name} strategy's")
     else:
         strategy = ImplicitJoint.from_config(config)
-        width_mm = float(run.scenario["constraint"]["zone2_width_m"]) * 1e3
-        per_unit = float(run.scenario["rig"]["io"]["effort_per_volt"][0]) / UNITS_PER_VOLT  # N·m per controller unit
+        width_mm = float(run.scenario.constraint["zone2_width_m"]) * 1e3
+        per_unit = float(run.scenario.rig["io"]["effort_per_volt"][0]) / UNITS_PER_VOLT  # N·m per controller unit
         # Each zone drawn on its own, so the jumps at the boundaries show as jumps.
         spans = {1: (-0.25, 0.0), 2: (0.0, 1.0), 3: (1.0, 1.25)}
         for outward, style, label in ((True, "-", "moving out"), (False, "--", "coming back in")):

@@ -14,6 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from knee_ctl.config.errors import ScenarioError
+from knee_ctl.config.resolved import Resolved
+
 from knee_ctl.control.kinematics import Arm
 from knee_ctl.run_folder.write import HOST_COLUMNS
 
@@ -61,6 +64,15 @@ def _json(path: Path) -> dict[str, Any]:
     return value
 
 
+def _scenario(path: Path) -> Resolved:
+    from knee_ctl.config.load import read_resolved
+
+    try:
+        return read_resolved(path)
+    except ScenarioError as e:
+        raise RunFolderError(str(e)) from None
+
+
 @dataclass
 class RunFolder:
     """The contents of a run folder; tables keep their own column names."""
@@ -72,7 +84,7 @@ class RunFolder:
     host_columns: list[str]
     host: np.ndarray
     #: The resolved scenario (SI units), or None when the folder has no scenario.json.
-    scenario: dict[str, Any] | None
+    scenario: Resolved | None
 
     @classmethod
     def load(cls, path: str | Path, need_scenario: bool = False) -> RunFolder:
@@ -88,7 +100,7 @@ class RunFolder:
             host_columns, host = _table(path / "host_cycles.npz")
         else:
             host_columns, host = list(HOST_COLUMNS), np.zeros((0, len(HOST_COLUMNS)))
-        scenario = _json(path / "scenario.json") if (path / "scenario.json").is_file() else None
+        scenario = _scenario(path / "scenario.json") if (path / "scenario.json").is_file() else None
         return cls(path, summary, columns, tel, host_columns, host, scenario)
 
     def col(self, name: str) -> np.ndarray:
@@ -115,7 +127,7 @@ class RunFolder:
         if "ts2_s" in self.summary:
             return float(self.summary["ts2_s"])
         if self.scenario is not None:
-            return float(self.scenario["rates"]["ts2_s"])
+            return self.scenario.rates.ts2_s
         raise RunFolderError(f"{self.path / 'summary.json'}: has no ts2_s")
 
     def arm(self) -> Arm | None:
@@ -123,7 +135,7 @@ class RunFolder:
         if self.scenario is None:
             return None
         try:
-            a = self.scenario["rig"]["arm"]
+            a = self.scenario.rig["arm"]
             return Arm(float(a["l1_m"]), float(a["l2_m"]))
         except (KeyError, TypeError, ValueError) as e:
             raise RunFolderError(f"{self.path / 'scenario.json'}: no usable rig.arm.l1_m / l2_m ({e})") from None

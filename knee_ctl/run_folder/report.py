@@ -15,6 +15,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 import knee_ctl
 from knee_ctl.run_folder.read import RunFolder
 
@@ -105,8 +107,8 @@ def render(run: RunFolder, plots: list[Path]) -> str:
     s = run.summary
     title = f"knee-ctl {s.get('mode', '?')} · {s.get('strategy', '?')} · {run.path.name}"
     summary_rows = "".join(f"<tr><th>{_e(k)}</th><td>{_cell(v)}</td></tr>" for k, v in s.items())
-    config = json.dumps(run.scenario, indent=2, ensure_ascii=False)
-    rig = (run.scenario or {}).get("rig_toml")
+    config = json.dumps(msgspec.to_builtins(run.scenario), indent=2, ensure_ascii=False)
+    rig = run.scenario.rig_toml if run.scenario is not None else None
     written = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     parts = [
         "<!DOCTYPE html>",

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, SAFE_CAUSES, STATE, STATE_COLUMNS
+from knee_ctl.config.resolved import Resolved
 from knee_ctl.constraint import Constraint
 from knee_ctl.control.kinematics import Arm
 
@@ -104,12 +105,12 @@ def safe_state_entries(tel: np.ndarray) -> list[dict[str, Any]]:
     ]
 
 
-def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm,
+def summarize(mode: str, resolved: Resolved, tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm,
               extra: dict[str, Any] | None = None, swaps: list[tuple[float, Constraint]] = ()) -> dict[str, Any]:
     """The run's summary.json. `swaps`: constraints swapped in during the run (the live view),
     as (target time s, constraint); each tick is measured against the one in force then."""
-    rates = resolved["rates"]
-    k = rates["ticks_per_host"]
+    rates = resolved.rates
+    k = rates.ticks_per_host
     n = len(tel)
     q = tel[:, COL["q0"] : COL["q0"] + 3]
     dq = tel[:, COL["dq0"] : COL["dq0"] + 3]
@@ -136,11 +137,11 @@ def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.nda
     seqs = tel[:, COL["cmd_seq"]] if n else np.zeros(0)
     summary = {
         "mode": mode,
-        "strategy": resolved["strategy"]["name"],
-        "duration_s": round(float(ticks[-1] - ticks[0]) * rates["ts2_s"], 6) if n else 0.0,
-        "ts1_s": rates["ts1_s"],
-        "ts2_s": rates["ts2_s"],
-        "seed": resolved["seed"],
+        "strategy": resolved.strategy.name,
+        "duration_s": round(float(ticks[-1] - ticks[0]) * rates.ts2_s, 6) if n else 0.0,
+        "ts1_s": rates.ts1_s,
+        "ts2_s": rates.ts2_s,
+        "seed": resolved.seed,
         "ticks": n,
         "host_cycles": int(len(host)),
         "max_penetration_mm": round(float(max(np.max(pen), 0.0)) * 1e3, 4) if n else 0.0,
@@ -153,7 +154,7 @@ def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.nda
         "commands_accepted": int(tel[-1, COL["commands_accepted"]]) if n else 0,
         "commands_rejected": int(tel[-1, COL["commands_rejected"]]) if n else 0,
         "commands_in_force": int(len(np.unique(seqs[seqs > 0]))),
-        "time_in_zone_s": {f"zone{z}": round(float(np.sum(zones == z)) * rates["ts2_s"], 4) for z in (1, 2, 3)},
+        "time_in_zone_s": {f"zone{z}": round(float(np.sum(zones == z)) * rates.ts2_s, 4) for z in (1, 2, 3)},
         "host_compute_us": _percentiles_us(host[:, 3]) if len(host) else _percentiles_us(np.zeros(0)),
     }
     if mode == "run" and n:
@@ -162,19 +163,20 @@ def summarize(mode: str, resolved: dict[str, Any], tel: np.ndarray, host: np.nda
         age_ticks = tel[:, COL["tick"]] - tel[:, COL["cmd_state_tick"]]
         ok = seqs > 0
         summary["command_age_ms"] = {
-            "p50": round(float(np.percentile(age_ticks[ok], 50)) * rates["ts2_s"] * 1e3, 3) if np.any(ok) else None,
-            "p99": round(float(np.percentile(age_ticks[ok], 99)) * rates["ts2_s"] * 1e3, 3) if np.any(ok) else None,
+            "p50": round(float(np.percentile(age_ticks[ok], 50)) * rates.ts2_s * 1e3, 3) if np.any(ok) else None,
+            "p99": round(float(np.percentile(age_ticks[ok], 99)) * rates.ts2_s * 1e3, 3) if np.any(ok) else None,
         }
     summary.update(extra or {})
     return summary
 
 
-def write_run(out: Path, summary: dict[str, Any], resolved: dict[str, Any], tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm) -> None:
+def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm) -> None:
+    from knee_ctl.config.load import write_resolved
     from knee_ctl.run_folder.trace_plot import plot_xy
 
     out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out / "telemetry.npz", columns=np.array(STATE_COLUMNS), data=tel)
     np.savez_compressed(out / "host_cycles.npz", columns=np.array(HOST_COLUMNS), data=host)
-    (out / "scenario.json").write_text(json.dumps(resolved, indent=1))
+    write_resolved(out / "scenario.json", resolved)
     plot_xy(out / "xy.png", tel, constraint, arm, summary)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -1,6 +1,7 @@
 """Force-control strategies, selectable by name in the scenario file."""
 
 
+from knee_ctl.config.resolved import AnyStrategy
 from knee_ctl.strategies.base import LawParameters, Situation, Strategy
 from knee_ctl.strategies.damping import Damping
 from knee_ctl.strategies.decoupling import Decoupled
@@ -19,21 +20,21 @@ BUILDERS = {
 NAMES = tuple(BUILDERS)
 
 
-def build(config: dict) -> Strategy:
-    inner = BUILDERS[config["name"]](config)
-    if config["decoupling"]:  # always true for "damping-decoupled" (the scenario sees to it)
+def build(config: AnyStrategy) -> Strategy:
+    inner = BUILDERS[config.name](config)  # type: ignore[operator]
+    if config.decoupling:  # always true for "damping-decoupled" (the scenario sees to it)
         from knee_ctl.control.dynamics import ArmDynamics
 
         d = Decoupled(
             inner,
-            ArmDynamics.from_rig(config["model"]),
-            config["ts1_s"],
-            config["effort_limit"],
-            friction_fraction=config["friction_compensation"],
-            cutting_b_n_s_per_m=config["cutting_compensation_n_s_per_m"],
-            ddq_d_filter_s=config["decoupling_filter_s"],
+            ArmDynamics.from_rig(config.model),
+            config.ts1_s,
+            config.effort_limit,
+            friction_fraction=config.friction_compensation,
+            cutting_b_n_s_per_m=config.cutting_compensation_n_s_per_m,
+            ddq_d_filter_s=config.decoupling_filter_s,
         )
-        d.name = config["name"]
+        d.name = config.name
         return d
     return inner
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from knee_ctl.config.resolved import DampingConfig
 from knee_ctl.strategies.base import LawParameters, Situation
 from knee_ctl.strategies.implicit_joint import ImplicitJoint
 
@@ -32,14 +33,14 @@ class Damping:
     name = "damping"
 
     @classmethod
-    def from_config(cls, s: dict) -> Damping:
+    def from_config(cls, s: DampingConfig) -> Damping:
         return cls(s)
 
-    def __init__(self, s: dict):
+    def __init__(self, s: DampingConfig):
         self.joint = ImplicitJoint.from_config(s)
-        self.kf_free, self.kf_boundary = s["kf_free"], s["kf_boundary"]
-        self.dead_n, self.saturation_n = s["force_dead_zone_n"], s["force_saturation_n"]
-        self.normal_feedforward = s["normal_feedforward"]
+        self.kf_free, self.kf_boundary = s.kf_free, s.kf_boundary
+        self.dead_n, self.saturation_n = s.force_dead_zone_n, s.force_saturation_n
+        self.normal_feedforward = s.normal_feedforward
 
     def parameters(self, s: Situation) -> LawParameters:
         law = self.joint.parameters(s)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from knee_ctl.config.resolved import ImplicitCartesianConfig
 from knee_ctl.strategies.base import LawParameters, Situation
 from knee_ctl.strategies.implicit_joint import ImplicitJoint
 
@@ -24,15 +25,15 @@ class ImplicitCartesian:
     name = "implicit-cartesian"
 
     @classmethod
-    def from_config(cls, s: dict) -> ImplicitCartesian:
+    def from_config(cls, s: ImplicitCartesianConfig) -> ImplicitCartesian:
         return cls(s)
 
-    def __init__(self, s: dict):
+    def __init__(self, s: ImplicitCartesianConfig):
         self.joint = ImplicitJoint.from_config(s)  # Z, the integral, and the zone II direction rule
-        self.kpc_free, self.kdc_free = s["kpc_free"], s["kdc_free"]
-        self.kpc_boundary, self.kdc_boundary = np.array(s["kpc_boundary"]), np.array(s["kdc_boundary"])
-        self.kp_floor, self.kd_floor = np.array(s["kp_floor"]), np.array(s["kd_floor"])
-        self.damping_ratio_min = s["damping_ratio_min"]
+        self.kpc_free, self.kdc_free = s.kpc_free, s.kdc_free
+        self.kpc_boundary, self.kdc_boundary = np.array(s.kpc_boundary), np.array(s.kdc_boundary)
+        self.kp_floor, self.kd_floor = np.array(s.kp_floor), np.array(s.kd_floor)
+        self.damping_ratio_min = s.damping_ratio_min
 
     def cartesian_gains(self, zone: int, depth: float, outward: bool) -> tuple[float, float, float, float]:
         """(K_p normal, K_p tangent, K_d normal, K_d tangent), N/m and N·s/m."""

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from knee_ctl.config.resolved import StrategyConfig
 from knee_ctl.strategies.base import LawParameters, Situation
 
 
@@ -39,19 +40,19 @@ class ImplicitJoint:
     name = "implicit-joint"
 
     @classmethod
-    def from_config(cls, s: dict) -> ImplicitJoint:
+    def from_config(cls, s: StrategyConfig) -> ImplicitJoint:
         """From the resolved scenario's [strategy] (SI units)."""
-        arr = lambda k: np.array(s[k], dtype=float)  # noqa: E731
+        arr = lambda k: np.array(getattr(s, k), dtype=float)  # noqa: E731
         return cls(
             ImplicitJointGains(
                 kp_free=arr("kp_free"),
                 kd_free=arr("kd_free"),
                 kp_boundary=arr("kp_boundary"),
                 kd_boundary=arr("kd_boundary"),
-                inward_factor=s["inward_factor"],
+                inward_factor=s.inward_factor,
                 ki=arr("ki"),
                 integral_limit=arr("integral_limit"),
-                integral_distance_m=s["integral_distance_m"],
+                integral_distance_m=s.integral_distance_m,
             )
         )
 

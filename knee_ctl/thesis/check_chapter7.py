@@ -62,7 +62,7 @@ def fig7_21_error(plot=None) -> dict:
 
 def coupling(plot=None) -> dict:
     """7.3.2: at θ2 = 90° with θ̇1 = θ̇2 = 1 rad/s the velocity terms are 0.033 and 0.011 N·m."""
-    model = ArmDynamics.from_rig(scenario.load()["rig"])
+    model = ArmDynamics.from_rig(scenario.load().rig)
     q, dq = [0.0, math.pi / 2, 0.0], [1.0, 1.0, 0.0]
     h = model.coriolis(q, dq)
     arm = scenario.build_arm(scenario.load())

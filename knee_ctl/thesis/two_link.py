@@ -98,7 +98,7 @@ def _rig_file(m2_kg: float, tmp: Path) -> str:
     return str(p)
 
 
-def resolve(case: Case) -> dict[str, Any]:
+def resolve(case: Case) -> scenario.Resolved:
     data = tomllib.loads(scenario.default_scenario_text())
     data["seed"] = case.seed
     data["rates"] = {"ts1_ms": case.ts1_ms, "ts2_us": case.ts2_us, "host_delay_ticks": 1}
@@ -227,7 +227,7 @@ def _simulate(case: Case) -> Run:
     tel, _, interp = simulate(resolved, case.duration_s)
     q = tel[:, COL["q0"] : COL["q0"] + 3]
     xyz = interp.arm.forward_many(q)
-    c = np.array(resolved["constraint"]["centre_m"])
+    c = np.array(resolved.constraint["centre_m"])
     xy = (xyz[:, :2] - c) * 1e3
     is_safe = (tel[:, COL["flags"]].astype(np.int64) & STATE["SAFE"]) != 0
     causes = [SAFE_CAUSES[int(c)] for c in np.unique(tel[is_safe, COL["safe_cause"]])]

@@ -45,7 +45,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from knee_ctl.config.scenario import ScenarioError, default_scenario_text, resolve
+from knee_ctl.config.scenario import Resolved, ScenarioError, default_scenario_text, resolve
 
 #: The summary.json fields each row takes (and the row's name for them).
 SUMMARY_FIELDS = ("max_penetration_mm", "mean_free_zone_speed_mm_s", "safe_state_causes", "real_time_factor")
@@ -186,7 +186,7 @@ def _label(values: dict[str, Any]) -> str:
     return ", ".join(f"{k}={json.dumps(v, default=str)}" for k, v in values.items())
 
 
-def prepare(base: str | Path | None, grid: dict[str, list[Any]], can: str | None = "none") -> list[tuple[dict[str, Any], dict[str, Any]]]:
+def prepare(base: str | Path | None, grid: dict[str, list[Any]], can: str | None = "none") -> list[tuple[dict[str, Any], Resolved]]:
     """Every case as (grid values, resolved scenario), all validated; SweepError names the
     first bad key or case."""
     grid = check_grid(grid)
@@ -229,12 +229,12 @@ def prepare(base: str | Path | None, grid: dict[str, list[Any]], can: str | None
 # Running
 
 
-def run_case(index: int, values: dict[str, Any], resolved: dict[str, Any], duration_s: float, case_dir: str) -> dict[str, Any]:
+def run_case(index: int, values: dict[str, Any], resolved: Resolved, duration_s: float, case_dir: str) -> dict[str, Any]:
     """One case (in a worker process): run, and the row from its summary. An error in the
     run is the row's ``error`` (the other cases go on)."""
     from knee_ctl.processes.lockstep import run_sim
 
-    row: dict[str, Any] = {"case": index, **values, "warnings": list(resolved.get("warnings", []))}
+    row: dict[str, Any] = {"case": index, **values, "warnings": list(resolved.warnings)}
     try:
         summary = run_sim(resolved, duration_s, Path(case_dir))
     except Exception as e:  # noqa: BLE001 - reported in the row, the sweep goes on
@@ -334,7 +334,7 @@ def sweep(
     except OSError as e:
         raise SweepError(f"{out}: cannot be created ({e.strerror or e})", "out") from None
     jobs = [
-        (i, values, resolved, float(resolved["duration_s"] if duration_s is None else duration_s), str(out / f"case{i:03d}"))
+        (i, values, resolved, float(resolved.duration_s if duration_s is None else duration_s), str(out / f"case{i:03d}"))
         for i, (values, resolved) in enumerate(cases)
     ]
     rows: dict[int, dict[str, Any]] = {}

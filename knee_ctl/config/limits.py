@@ -1,0 +1,34 @@
+"""The target's limits: the one place in Python that names them.
+
+The Rust target checks its own configuration (`rust/dsp/src/tick/config.rs`) and every command
+(`rust/dsp/src/tick/validate.rs`, CommandBounds); the scenario schema takes its bounds from
+here so that the host refuses, with the field's name, what the target would refuse. The
+numbers below are the target's; they are meant to be read from the extension's exported
+limits when it exports them, so that both languages read one table.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+#: Ts2, the inner period the target accepts (config.rs: 20 µs to 10 ms).
+TS2_S_MIN: Final = 20e-6
+TS2_S_MAX: Final = 10e-3
+#: θ̇'s count-difference window (config.rs: up to 50 ms, and at most 63 ticks of history).
+VELOCITY_WINDOW_S_MAX: Final = 50e-3
+VELOCITY_WINDOW_TICKS_MAX: Final = 63
+#: The command watchdog a command may ask for (CommandBounds.watchdog_min_s / watchdog_max_s).
+WATCHDOG_S_MIN: Final = 2e-3
+WATCHDOG_S_MAX: Final = 1.0
+#: Per-joint gain bounds of CommandBounds: N·m/rad, N·m·s/rad, N·m/(rad·s) (N/m… for Z).
+KP_MAX: Final = (5000.0, 5000.0, 2e5)
+KD_MAX: Final = (60.0, 60.0, 5000.0)
+KI_MAX: Final = (1e5, 1e5, 1e6)
+
+
+def dac_effort_max(effort_per_volt: tuple[float, float, float] | list[float], dac_full_scale_v: float, dac_bits: int) -> tuple[float, float, float]:
+    """The largest effort the DAC can command per joint: full scale times the largest code's
+    fraction (2^(n−1) − 1)/2^(n−1) of a two's-complement n-bit converter."""
+    top = 2 ** (dac_bits - 1)
+    e = [float(effort_per_volt[j]) * dac_full_scale_v * (top - 1) / top for j in range(3)]
+    return (e[0], e[1], e[2])

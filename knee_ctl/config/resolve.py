@@ -1,0 +1,424 @@
+"""From the checked scenario file (its own units) to the resolved scenario (SI).
+
+The field checks are the schema's (:mod:`knee_ctl.config.check`); what is left here are the
+checks between fields (Ts2 against Ts1, the boundary against the arm's reach, the gains
+against eqs. 4.50/4.51 and the target's bounds) and the conversions: gains in controller units
+(the DAC input, 0.135 N·m each on joints 1–2, eq. 4.71) become SI.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from knee_ctl import _native
+from knee_ctl.config import limits
+from knee_ctl.config import resolved as r
+from knee_ctl.config import schema as s
+from knee_ctl.config.errors import ScenarioError
+from knee_ctl.constraint import Constraint, GeometryError
+from knee_ctl.constraint.spec import build_from_spec, dome_parts
+from knee_ctl.control.kinematics import Arm
+
+#: Controller units per DAC volt: the thesis's DAC input ±100 spans ±10 V.
+UNITS_PER_VOLT = 10.0
+#: Grams-weight in newtons: the thesis's force unit (6.2.2, Fig. 7.20).
+GW_N = 9.80665e-3
+
+
+def _vec3(a: Any) -> r.Vec3:
+    v = [float(x) for x in a]
+    return (v[0], v[1], v[2])
+
+
+def _vec2(a: Any) -> r.Vec2:
+    v = [float(x) for x in a]
+    return (v[0], v[1])
+
+
+def _rig_text(rig: s.Rig, base: Path) -> str:
+    if rig.file == "thesis":
+        return str(_native.default_rig_toml())
+    p = Path(rig.file) if Path(rig.file).is_absolute() else base / rig.file
+    try:
+        return p.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"rig.file = {rig.file!r}: cannot be read ({e}); check the path") from None
+
+
+def _circle_points(radius_m: float, n: int = 36) -> np.ndarray:
+    """Control points whose closed B-spline lies on the circle (knots exactly, between within ~1e-6 R).
+
+    A uniform cubic B-spline's knot is (P_{i−1} + 4P_i + P_{i+1})/6, so control points on a
+    circle of radius R·6/(4 + 2cos(2π/n)) put the knots on the circle of radius R.
+    """
+    a = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    rc = radius_m * 6.0 / (4.0 + 2.0 * math.cos(2 * math.pi / n))
+    return np.column_stack((rc * np.cos(a), rc * np.sin(a)))
+
+
+def _z_range(z_mm: tuple[float, float], name: str) -> list[float]:
+    if not z_mm[1] > z_mm[0]:
+        raise ScenarioError(f"{name} = {[float(z_mm[0]), float(z_mm[1])]}: must go from low to high")
+    return [z_mm[0] * 1e-3, z_mm[1] * 1e-3]
+
+
+def _points_m(points_mm: tuple[tuple[float, ...], ...]) -> np.ndarray:
+    return np.array(points_mm, dtype=float) * 1e-3
+
+
+def _part(p: s.PartBase | s.ConstraintBase, kind: str, name: str) -> dict[str, Any]:
+    """One solid primitive's SI description, in the constraint's own frame."""
+    offset = [x * 1e-3 for x in getattr(p, "offset_mm", (0.0, 0.0, 0.0))]
+    out: dict[str, Any] = {"kind": kind, "offset_m": offset}
+    if isinstance(p, (s.ColumnPart, s.Column)):
+        out.update(radius_m=p.radius_mm * 1e-3, z_range_m=_z_range(p.z_range_mm, f"{name}.z_range_mm"))
+    elif isinstance(p, (s.ConePart, s.Cone)):
+        out.update(radius_top_m=p.radius_top_mm * 1e-3, radius_bottom_m=p.radius_bottom_mm * 1e-3, z_range_m=_z_range(p.z_range_mm, f"{name}.z_range_mm"))
+    elif isinstance(p, (s.HemispherePart, s.Hemisphere)):
+        out.update(radius_m=p.radius_mm * 1e-3, up=p.facing == "up")
+        offset[2] += p.z_mm * 1e-3
+    elif isinstance(p, s.BallPart):
+        out.update(radius_m=p.radius_mm * 1e-3)
+    return out
+
+
+def _constraint(con: s.Constraint, start: np.ndarray, arm: Arm) -> tuple[dict[str, Any], Constraint, float | None]:
+    """[constraint]: any type, in its own frame (origin at `centre_mm` and the start height,
+    rotated by `rotation_deg`); returns its SI description, the object, and its radius (the
+    hand's default boundary radius) where it has one."""
+    ctype = str(type(con).__struct_config__.tag)
+    if con.centre_mm == "start":
+        centre = (float(start[0]), float(start[1]))
+    else:
+        centre = (con.centre_mm[0] * 1e-3, con.centre_mm[1] * 1e-3)
+    origin = [centre[0], centre[1], float(start[2])]
+    rot = np.array(con.rotation_deg, dtype=float)
+    width = con.zone2_width_mm * 1e-3
+    spec: dict[str, Any] = {"shape": ctype, "centre_m": list(centre), "zone2_width_m": width, "delta_r_m": con.delta_r_mm * 1e-3}
+    frame = {"origin_m": origin, "rotation_deg": rot.tolist()}
+    radius = None
+    if isinstance(con, (s.Circle, s.Polygon, s.Slices)):
+        # 5.1.1 note 3: the points are moved into the robot's frame before the table is built;
+        # a tilt leaves the slices no longer horizontal, so a tilted volume is placed instead.
+        tilted = bool(np.any(rot[:2] != 0.0))
+        yaw = math.radians(rot[2])
+        turn = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+        shift = np.zeros(2) if tilted else np.array(centre)
+        z0 = 0.0 if tilted else float(start[2])
+
+        def place(rel: np.ndarray) -> np.ndarray:
+            return rel + shift if tilted else rel @ turn.T + shift
+
+        spec.update(type="closed-volume", circle_radius_m=None, frame=frame if tilted else None)
+        if tilted:
+            spec["centre_m"] = [0.0, 0.0]
+        if isinstance(con, (s.Circle, s.Polygon)):
+            if isinstance(con, s.Circle):
+                radius = con.radius_mm * 1e-3
+                if width >= radius:
+                    raise ScenarioError(f"constraint: zone II ({width * 1e3:g} mm) is as wide as the circle's radius; make zone2_width_mm smaller than radius_mm")
+                spec["circle_radius_m"] = radius
+                rel = _circle_points(radius)
+            else:
+                rel = _points_m(con.points_mm)
+            z_rel = _z_range(con.z_range_mm, "constraint.z_range_mm")
+            spec.update(points_m=place(rel).tolist(), z_range_m=[z0 + z_rel[0], z0 + z_rel[1]])
+        else:
+            slices = []
+            for i, sl in enumerate(con.slices):
+                if (sl.radius_mm is None) == (sl.points_mm is None):
+                    raise ScenarioError(f"constraint.slices[{i}]: give either points_mm or radius_mm")
+                rel = _circle_points(sl.radius_mm * 1e-3) if sl.radius_mm is not None else _points_m(sl.points_mm or ())
+                slices.append({"z_m": z0 + sl.z_mm * 1e-3, "points_m": place(rel).tolist()})
+            # Order and spacing (5.1.1 note 2) are the closed volume's own checks, at build.
+            spec.update(slices=slices, z_range_m=[slices[0]["z_m"], slices[-1]["z_m"]])
+    elif isinstance(con, s.Trajectory):
+        pts = _points_m(con.points_mm)
+        if pts.shape[1] == 2:
+            pts = np.column_stack((pts, np.zeros(len(pts))))
+        limit = con.length_limit_mm * 1e-3 if con.length_limit_mm is not None else None
+        spec.update(type="trajectory", path_m=pts.tolist(), width_m=con.width_mm * 1e-3, length_limit_m=limit, smooth=con.smooth, frame=frame)
+    elif isinstance(con, s.Point):
+        spec.update(type="point", point_m=[x * 1e-3 for x in con.point_mm], capture_radius_m=con.capture_radius_mm * 1e-3,
+                    free_radius_m=con.free_radius_mm * 1e-3, frame=frame)
+    elif isinstance(con, s.Dome):
+        radius = con.radius_mm * 1e-3
+        z_rel = _z_range(con.z_range_mm, "constraint.z_range_mm")
+        dome_r = con.dome_radius_mm * 1e-3
+        if dome_r >= radius:
+            raise ScenarioError(f"constraint.dome_radius_mm = {dome_r * 1e3:g}: the dome is as wide as the column; make it smaller than radius_mm ({radius * 1e3:g})")
+        spec.update(type="solid", op="difference", parts=dome_parts(radius, z_rel, dome_r), frame=frame)
+    elif isinstance(con, s.Composite):
+        parts = [_part(p, str(type(p).__struct_config__.tag), f"constraint.parts[{i}]") for i, p in enumerate(con.parts)]
+        spec.update(type="solid", op=con.op, parts=parts, frame=frame)
+    else:  # a single primitive: column, cone, hemisphere
+        part = _part(con, ctype, "constraint")
+        if isinstance(con, s.Column):
+            radius = part["radius_m"]
+        spec.update(type="solid", op="union", parts=[part], frame=frame)
+    try:
+        built = build_from_spec(spec)
+    except GeometryError as e:
+        raise ScenarioError(str(e)) from None
+    reg = built.monitor_region()
+    for z in np.linspace(reg["z_min_m"], reg["z_max_m"], 5):
+        for _, line in built.outline(float(z)):
+            far = [p for p in line if not arm.reachable(p[0], p[1], margin_m=1e-3)]
+            if far:
+                raise ScenarioError(
+                    f"constraint: the boundary leaves the arm's reach (for example at ({far[0][0] * 1e3:.1f}, {far[0][1] * 1e3:.1f}) mm; "
+                    f"reach is {abs(arm.l1_m - arm.l2_m) * 1e3:.0f}–{(arm.l1_m + arm.l2_m) * 1e3:.0f} mm from the base); move or shrink it"
+                )
+    return spec, built, radius
+
+
+def _rates(rates: s.Rates) -> r.Rates:
+    ts1_s = rates.ts1_ms * 1e-3
+    ts2_s = rates.ts2_us * 1e-6
+    equal_rates = rates.allow_equal_rates
+    if equal_rates and abs(ts2_s - ts1_s) > 1e-12:
+        raise ScenarioError("rates.allow_equal_rates: only for Ts2 = Ts1 (Fig. 6.11's study); remove it or set ts2_us = 1000 × ts1_ms")
+    if ts2_s >= ts1_s and not equal_rates:
+        raise ScenarioError(
+            f"rates: Ts2 = {ts2_s * 1e6:g} µs is not shorter than Ts1 = {ts1_s * 1e3:g} ms; the inner loop must run "
+            "faster than the host (with Ts2 = Ts1 the thesis's Fig. 6.11 goes unstable)"
+        )
+    k = ts1_s / ts2_s
+    if abs(k - round(k)) > 1e-6:
+        raise ScenarioError(f"rates: Ts1 = {ts1_s * 1e3:g} ms is not a whole multiple of Ts2 = {ts2_s * 1e6:g} µs; choose Ts1 = k·Ts2")
+    ticks = int(round(k))
+    if rates.host_delay_ticks > ticks:
+        raise ScenarioError(f"rates.host_delay_ticks = {rates.host_delay_ticks}: must not exceed Ts1/Ts2 = {ticks}")
+    return r.Rates(ts1_s=ticks * ts2_s, ts2_s=ts2_s, ticks_per_host=ticks, host_delay_ticks=rates.host_delay_ticks, lockstep_only=equal_rates)
+
+
+def _at_most(name: str, v: float, hi: float) -> float:
+    if v > hi:
+        raise ScenarioError(f"strategy.{name} = {v}: must be at most {hi:g}")
+    return v
+
+
+def _strategy(st: s.Strategy, io: dict[str, Any], rig: dict[str, Any], ts1_s: float, effort_limit: r.Vec3) -> r.AnyStrategy:
+    per_unit = np.array(io["effort_per_volt"], dtype=float) / UNITS_PER_VOLT  # effort per controller unit (eq. 4.71)
+    scale = per_unit if st.units == "controller" else np.ones(3)
+
+    def joint(v: tuple[float, float, float]) -> r.Vec3:
+        return _vec3(np.array(v) * scale)
+
+    common: dict[str, Any] = dict(
+        kp_free=joint(st.kp_free), kd_free=joint(st.kd_free), kp_boundary=joint(st.kp_boundary), kd_boundary=joint(st.kd_boundary),
+        inward_factor=st.inward_factor, ki=joint(st.ki), integral_limit=_vec3(st.integral_limit),
+        integral_distance_m=st.integral_distance_mm * 1e-3,
+        # Eq. 5.32's decoupling feed-forward (M*θ̈_d + h* + f* + c*), from the host's model of the rig
+        # (knee_ctl.control.dynamics); always on for "damping-decoupled", optional for the others (Fig. 6.14).
+        decoupling=st.decoupling, friction_compensation=st.friction_compensation,
+        cutting_compensation_n_s_per_m=st.cutting_compensation_n_s_per_m, decoupling_filter_s=st.decoupling_filter_ms * 1e-3,
+        model=rig, ts1_s=ts1_s, effort_limit=effort_limit,
+    )
+    if isinstance(st, s.ImplicitCartesian):
+        # Cartesian gains, N/m and N·s/m ([normal, tangent] at the boundary), 5.3.1.2 / 7.3.2.
+        return r.ImplicitCartesianConfig(
+            **common, kpc_free=float(st.kpc_free * scale[0]), kdc_free=float(st.kdc_free * scale[0]),
+            kpc_boundary=_vec2(np.array(st.kpc_boundary) * scale[0]), kdc_boundary=_vec2(np.array(st.kdc_boundary) * scale[0]),
+            kp_floor=_vec2(np.array(st.kp_floor) * scale[:2]), kd_floor=_vec2(np.array(st.kd_floor) * scale[:2]),
+            damping_ratio_min=st.damping_ratio_min,
+        )
+    if isinstance(st, s.Damping):
+        if isinstance(st, s.DampingDecoupled) and not st.decoupling:
+            raise ScenarioError("strategy.decoupling = false: \"damping-decoupled\" is modified damping with decoupling; use name = \"damping\" instead")
+        # K_f in (m/s)/N; with units = "controller", the thesis's (mm/s)/gw (6.2.2: 0.02, 0.01).
+        controller = st.units == "controller"
+        kf_scale = 1e-3 / GW_N if controller else 1.0
+        force_scale = GW_N if controller else 1.0  # f1, f2 of Fig. 7.20 in gw
+        dead = st.force_dead_zone * force_scale if st.force_dead_zone is not None else s.FORCE_DEAD_ZONE_N
+        sat = st.force_saturation * force_scale if st.force_saturation is not None else s.FORCE_SATURATION_N
+        if sat <= dead:
+            raise ScenarioError("strategy.force_saturation: must be above strategy.force_dead_zone (Fig. 7.20)")
+        cls = r.DampingDecoupledConfig if isinstance(st, s.DampingDecoupled) else r.DampingConfig
+        return cls(**common, kf_free=_at_most("kf_free", st.kf_free, 1.0 / kf_scale) * kf_scale,
+                   kf_boundary=_at_most("kf_boundary", st.kf_boundary, 1.0 / kf_scale) * kf_scale,
+                   force_dead_zone_n=dead, force_saturation_n=sat, normal_feedforward=st.normal_feedforward)
+    return r.ImplicitJointConfig(**common)
+
+
+def _hand(h: s.Hand, centre: tuple[float, float], radius: float | None, shape: str) -> r.AnyHand:
+    if isinstance(h, s.SpringHand):  # and its alias eq5.49
+        # Eq. 5.49: a spring-damper toward the hand position X_E2, which the live view's
+        # mouse (or a script) sets at run time over the `hand` service.
+        return r.SpringHandConfig(stiffness_n_per_m=h.stiffness_n_per_m, damping_n_s_per_m=h.damping_n_s_per_m, force_limit_n=h.force_limit_n)
+    if isinstance(h, s.ScriptedHand):
+        hc = (h.centre_mm[0] * 1e-3, h.centre_mm[1] * 1e-3) if h.centre_mm is not None else centre
+        if h.boundary_radius_mm is not None:
+            hr = h.boundary_radius_mm * 1e-3
+        elif radius is not None:
+            hr = radius
+        else:
+            raise ScenarioError(
+                f"hand.boundary_radius_mm: eq. 6.17 needs the radius at which the hand turns along the boundary, "
+                f"and a {shape} constraint has no single radius; give it"
+            )
+        return r.ScriptedHandConfig(force_n=h.force_n, noise_n=h.noise_n, centre_m=(float(hc[0]), float(hc[1])), boundary_radius_m=hr,
+                                    start_s=h.start_s, resample_s=h.resample_s)
+    return r.NoHandConfig()
+
+
+def _peripherals(p: s.Peripherals) -> r.PeripheralsConfig:
+    """[peripherals]: the handpiece's CAN bus and, for the simulated rig, its emulated devices."""
+    from knee_ctl.peripherals import CanSpecError, parse_can_spec
+
+    if p.can not in ("none", "virtual"):
+        try:
+            parse_can_spec(p.can)
+        except CanSpecError as e:
+            raise ScenarioError(f"peripherals.can: {e}") from None
+    for name, script in (("deadman", p.deadman), ("estop", p.estop)):
+        if [t for t, _ in script] != sorted(t for t, _ in script):
+            raise ScenarioError(f"peripherals.{name}: give a list of [time_s, pressed] pairs in time order, e.g. [[0.0, true], [2.0, false]]")
+    return r.PeripheralsConfig(
+        can=p.can, devices=p.devices,
+        deadman=tuple((float(t), b) for t, b in p.deadman), estop=tuple((float(t), b) for t, b in p.estop),
+        heartbeat_timeout_s=p.heartbeat_timeout_ms * 1e-3, spindle_rpm=p.spindle_rpm,
+    )
+
+
+def _cpu(name: str, v: Any, auto: int | None) -> int | None:
+    if v == "auto":
+        return auto
+    if v == "none":
+        return None
+    n = os.cpu_count() or 1
+    if not 0 <= v < n:
+        raise ScenarioError(f"realtime.{name} = {v!r}: give \"auto\", \"none\" or a CPU number from 0 to {n - 1}")
+    return int(v)
+
+
+def _realtime(t: s.Realtime, ts2_s: float) -> r.RealtimeConfig:
+    """[realtime]: how the two processes ask the OS for real-time service (falls back with a
+    warning where refused). "auto" pins the target to the last CPU and the host to the first
+    when there are at least two."""
+    n = os.cpu_count() or 1
+    if t.spin_us > ts2_s * 1e6 * 0.9:
+        raise ScenarioError(f"realtime.spin_us = {t.spin_us}: must be at most {ts2_s * 1e6 * 0.9:g} (0.9 × Ts2)")
+    return r.RealtimeConfig(
+        target_fifo_priority=t.target_fifo_priority or None,
+        target_cpu=_cpu("target_cpu", t.target_cpu, n - 1 if n > 1 else None),
+        host_cpu=_cpu("host_cpu", t.host_cpu, 0 if n > 1 else None),
+        lock_memory=t.lock_memory, spin_us=t.spin_us,
+    )
+
+
+def joint_inertias(rig: dict[str, Any], q: list[float]) -> list[float]:
+    """The diagonal of M(q) (eq. 6.12) and the Z axis's mass: each joint's own inertia."""
+    from knee_ctl.control.dynamics import ArmDynamics
+
+    return [float(x) for x in np.diag(ArmDynamics.from_rig(rig).mass_matrix(q))]
+
+
+def _gain_bounds(safety: s.Safety, strategy: r.StrategyConfig, rig: dict[str, Any], q0: list[float]) -> list[str]:
+    """Eq. 4.50 (K_d ≥ 2√(M K_p) − K_c, no oscillation) and eq. 4.51 (K_p ≤ M ω_r²/4, the loop's
+    natural frequency below half the mechanism's resonance) for the boundary gains of each
+    joint, with M the joint's inertia at the start configuration. `gain_bounds` = "warn"
+    (default: print and go on), "refuse", or "ignore"."""
+    from knee_ctl.thesis.closed_form import critical_damping_min_kd, resonance_max_kp
+
+    omega_r = 2 * math.pi * safety.resonance_hz
+    viscous = rig["arm"]["viscous_nm_s_per_rad"] + [rig["z_axis"]["viscous_n_s_per_m"]]
+    found = []
+    for j, m in enumerate(joint_inertias(rig, q0)):
+        kp, kd = strategy.kp_boundary[j], strategy.kd_boundary[j]
+        kd_min = critical_damping_min_kd(m, kp, viscous[j])
+        kp_max = resonance_max_kp(m, omega_r)
+        if kd < kd_min * (1 - 1e-9):
+            found.append(f"strategy.kd_boundary[{j}] = {kd:g} is below eq. 4.50's damping bound {kd_min:.3g} (M = {m:.4g}): joint {j + 1} will oscillate; raise it")
+        if kp > kp_max * (1 + 1e-9):
+            found.append(f"strategy.kp_boundary[{j}] = {kp:g} is above eq. 4.51's resonance bound {kp_max:.4g} (M = {m:.4g}, resonance {omega_r / 2 / math.pi:g} Hz); lower it")
+    if safety.gain_bounds == "refuse" and found:
+        raise ScenarioError(found[0] + " (or set safety.gain_bounds = \"warn\")")
+    return found if safety.gain_bounds == "warn" else []
+
+
+def _monitor(safety: s.Safety, constraint: Constraint, arm: Arm) -> r.Monitor:
+    """[safety]: the target's own checks (2.4 layers 1 and 3) — the force limit, and the position
+    monitor's region: the constraint's bounding cylinder, `monitor_margin_mm` beyond it."""
+    margin = safety.monitor_margin_mm * 1e-3
+    reg = constraint.monitor_region()
+    region = r.Region(centre_m=_vec2(reg["centre_m"]), radius_m=float(reg["radius_m"]) + margin,
+                      z_min_m=float(reg["z_min_m"]) - margin, z_max_m=float(reg["z_max_m"]) + margin)
+    return r.Monitor(force_limit_n=safety.force_limit_n, region=region, l1_m=arm.l1_m, l2_m=arm.l2_m)
+
+
+def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor) -> r.TargetConfig:
+    ts2_s = rates.ts2_s
+    effort_max = limits.dac_effort_max(io["effort_per_volt"], io["dac_full_scale_v"], io["dac_bits"])
+    for j in range(3):
+        if tg.effort_limit[j] > effort_max[j]:
+            raise ScenarioError(f"target.effort_limit[{j}] = {tg.effort_limit[j]:g}: exceeds what the DAC can command ({effort_max[j]:.2f})")
+    if tg.velocity_filter_hz > 0.5 / ts2_s:
+        raise ScenarioError(f"target.velocity_filter_hz = {tg.velocity_filter_hz}: must be at most {0.5 / ts2_s:g} (half the inner rate, 1/(2·Ts2))")
+    lo_us, hi_us = ts2_s * 1e6, min(limits.VELOCITY_WINDOW_S_MAX, limits.VELOCITY_WINDOW_TICKS_MAX * ts2_s) * 1e6
+    if not lo_us <= tg.velocity_window_us <= hi_us:
+        raise ScenarioError(f"target.velocity_window_us = {tg.velocity_window_us}: must be between Ts2 = {lo_us:g} and {hi_us:g} µs "
+                            f"({limits.VELOCITY_WINDOW_TICKS_MAX} ticks, at most {limits.VELOCITY_WINDOW_S_MAX * 1e3:g} ms)")
+    bounds = r.Bounds(kp_max=limits.KP_MAX, kd_max=limits.KD_MAX, ki_max=limits.KI_MAX, effort_max=effort_max,
+                      watchdog_min_s=limits.WATCHDOG_S_MIN, watchdog_max_s=limits.WATCHDOG_S_MAX)
+    return r.TargetConfig(ts2_s=ts2_s, ticks_per_host=rates.ticks_per_host, velocity_filter_hz=tg.velocity_filter_hz,
+                          velocity_window_s=tg.velocity_window_us * 1e-6, bounds=bounds, io=io, monitor=monitor)
+
+
+def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
+    """The checked scenario file `sc` (relative paths from `base`) in SI, with the checks
+    between fields."""
+    rates = _rates(sc.rates)
+    rig_toml = _rig_text(sc.rig, base)
+    try:
+        rig: dict[str, Any] = json.loads(_native.parse_rig(rig_toml))
+    except _native.ConfigError as e:
+        raise ScenarioError(str(e)) from None
+    arm = Arm(rig["arm"]["l1_m"], rig["arm"]["l2_m"])
+    q0 = [rig["arm"]["q0_rad"][0], rig["arm"]["q0_rad"][1], rig["z_axis"]["z0_m"]]
+    start = arm.forward(q0)
+
+    constraint, volume, radius = _constraint(sc.constraint, start, arm)
+    at_start = volume.query(*start)
+    if at_start.zone == 3:
+        # The first cycle would pull the cutter onto the boundary: a jump.
+        raise ScenarioError(
+            f"constraint: the cutter's start ({start[0] * 1e3:.1f}, {start[1] * 1e3:.1f}, {start[2] * 1e3:.1f}) mm is in zone III, "
+            f"{-at_start.distance_m * 1e3:.2f} mm past the boundary; move the constraint (centre_mm, points_mm) so that the start is inside it"
+        )
+    io = rig["io"]
+    effort_limit = _vec3(sc.target.effort_limit)
+    strategy = _strategy(sc.strategy, io, rig, rates.ts1_s, effort_limit)
+    hand = _hand(sc.hand, (constraint["centre_m"][0], constraint["centre_m"][1]), radius, constraint["shape"])
+    monitor = _monitor(sc.safety, volume, arm)
+    target = _target(sc.target, rates, io, monitor)
+    realtime = _realtime(sc.realtime, rates.ts2_s)
+    peripherals = _peripherals(sc.peripherals)
+    warnings = []
+    if isinstance(hand, r.SpringHandConfig) and hand.force_limit_n >= monitor.force_limit_n:
+        warnings.append(f"hand.force_limit_n = {hand.force_limit_n:g} N reaches safety.force_limit_n = {monitor.force_limit_n:g} N: "
+                        "a hard pull will put the robot in the safe state (cause force); lower it to feel the constraint instead")
+    warnings = _gain_bounds(sc.safety, strategy, rig, q0) + warnings
+    for key, lim in (("kp_boundary", limits.KP_MAX), ("kd_boundary", limits.KD_MAX), ("kp_free", limits.KP_MAX), ("kd_free", limits.KD_MAX)):
+        gains = getattr(strategy, key)
+        for j in range(3):
+            if gains[j] > lim[j]:
+                raise ScenarioError(f"strategy.{key}[{j}] = {gains[j]:g} (SI): above the target's bound {lim[j]:g}; lower it")
+    from knee_ctl.config.load import encode_json
+
+    try:
+        _native.check_target_config(encode_json(target))
+    except _native.ConfigError as e:
+        raise ScenarioError(str(e)) from None
+    return r.Resolved(
+        seed=sc.seed, duration_s=sc.duration_s, rates=rates, rig_toml=rig_toml, rig=rig, constraint=constraint, strategy=strategy,
+        hand=hand, cutting=r.CuttingConfig(b_n_s_per_m=sc.cutting.b_n_s_per_m), target=target,
+        interpreter=r.InterpreterSettings(watchdog_s=sc.target.watchdog_ms * 1e-3, effort_limit=effort_limit, cutter=sc.target.cutter),
+        realtime=realtime, peripherals=peripherals, warnings=tuple(warnings),
+    )

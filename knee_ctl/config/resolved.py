@@ -1,0 +1,204 @@
+"""The resolved scenario: every field checked and in SI units, as frozen typed classes.
+
+This is what every module takes (`cfg.rates.ts1_s`), what the run folder stores as
+`scenario.json` and what the target and host processes read back from there
+(:func:`knee_ctl.config.load.read_resolved`, validated on the way in). The target's parts
+(:class:`TargetConfig`, the hand, the cutting model) encode to the JSON the Rust target reads.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import msgspec
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+
+class Frozen(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """An immutable part of the resolved scenario."""
+
+
+class Rates(Frozen, kw_only=True):
+    ts1_s: float
+    ts2_s: float
+    ticks_per_host: int
+    host_delay_ticks: int
+    lockstep_only: bool
+
+
+class StrategyConfig(Frozen, tag_field="name", kw_only=True):
+    """[strategy] in SI: joint gains N·m/rad, N·m·s/rad (N/m, N·s/m for Z)."""
+
+    kp_free: Vec3
+    kd_free: Vec3
+    kp_boundary: Vec3
+    kd_boundary: Vec3
+    inward_factor: float
+    ki: Vec3
+    integral_limit: Vec3
+    integral_distance_m: float
+    # Eq. 5.32's decoupling feed-forward from the host's model of the rig.
+    decoupling: bool
+    friction_compensation: float
+    cutting_compensation_n_s_per_m: float
+    decoupling_filter_s: float
+    model: dict[str, Any]  # the rig as the Rust parser returns it (knee_ctl.control.dynamics reads it)
+    ts1_s: float
+    effort_limit: Vec3
+
+    @property
+    def name(self) -> str:
+        """The strategy's name in the scenario file (its tag)."""
+        return str(type(self).__struct_config__.tag)
+
+
+class ImplicitJointConfig(StrategyConfig, tag="implicit-joint", kw_only=True):
+    pass
+
+
+class ImplicitCartesianConfig(StrategyConfig, tag="implicit-cartesian", kw_only=True):
+    """Cartesian gains, N/m and N·s/m ([normal, tangent] at the boundary), 5.3.1.2 / 7.3.2."""
+
+    kpc_free: float
+    kdc_free: float
+    kpc_boundary: Vec2
+    kdc_boundary: Vec2
+    kp_floor: Vec2
+    kd_floor: Vec2
+    damping_ratio_min: float
+
+
+class DampingConfig(StrategyConfig, tag="damping", kw_only=True):
+    """K_f in (m/s)/N (eq. 5.34), Fig. 7.20's force filter in N."""
+
+    kf_free: float
+    kf_boundary: float
+    force_dead_zone_n: float
+    force_saturation_n: float
+    normal_feedforward: bool
+
+
+class DampingDecoupledConfig(DampingConfig, tag="damping-decoupled", kw_only=True):
+    pass
+
+
+AnyStrategy = ImplicitJointConfig | ImplicitCartesianConfig | DampingConfig | DampingDecoupledConfig
+
+
+class HandConfig(Frozen, tag_field="model", kw_only=True):
+    @property
+    def model(self) -> str:
+        return str(type(self).__struct_config__.tag)
+
+
+class NoHandConfig(HandConfig, tag="none", kw_only=True):
+    pass
+
+
+class ScriptedHandConfig(HandConfig, tag="eq6.17", kw_only=True):
+    """Eq. 6.17's hand."""
+
+    force_n: float
+    noise_n: float
+    centre_m: Vec2
+    boundary_radius_m: float
+    start_s: float
+    resample_s: float
+
+
+class SpringHandConfig(HandConfig, tag="spring", kw_only=True):
+    """Eq. 5.49's spring–damper hand."""
+
+    stiffness_n_per_m: float
+    damping_n_s_per_m: float
+    force_limit_n: float
+
+
+AnyHand = NoHandConfig | ScriptedHandConfig | SpringHandConfig
+
+
+class CuttingConfig(Frozen, kw_only=True):
+    b_n_s_per_m: float  # eq. 6.18's B
+
+
+class Bounds(Frozen, kw_only=True):
+    """The target's CommandBounds (rust/dsp/src/tick/validate.rs)."""
+
+    kp_max: Vec3
+    kd_max: Vec3
+    ki_max: Vec3
+    effort_max: Vec3
+    watchdog_min_s: float
+    watchdog_max_s: float
+
+
+class Region(Frozen, kw_only=True):
+    """The position monitor's cylinder (2.4 layer 3)."""
+
+    centre_m: Vec2
+    radius_m: float
+    z_min_m: float
+    z_max_m: float
+
+
+class Monitor(Frozen, kw_only=True):
+    force_limit_n: float
+    region: Region
+    l1_m: float
+    l2_m: float
+
+
+class TargetConfig(Frozen, kw_only=True):
+    """The Rust target's configuration (rust/dsp/src/tick/config.rs), encoded as its JSON."""
+
+    ts2_s: float
+    ticks_per_host: int
+    velocity_filter_hz: float
+    velocity_window_s: float
+    bounds: Bounds
+    io: dict[str, Any]  # the rig's [io], as the Rust parser returns it
+    monitor: Monitor
+
+
+class InterpreterSettings(Frozen, kw_only=True):
+    watchdog_s: float
+    effort_limit: Vec3
+    cutter: bool
+
+
+class RealtimeConfig(Frozen, kw_only=True):
+    target_fifo_priority: int | None
+    target_cpu: int | None
+    host_cpu: int | None
+    lock_memory: bool
+    spin_us: float
+
+
+class PeripheralsConfig(Frozen, kw_only=True):
+    can: str
+    devices: Literal["emulated", "external"]
+    deadman: tuple[tuple[float, bool], ...]
+    estop: tuple[tuple[float, bool], ...]
+    heartbeat_timeout_s: float
+    spindle_rpm: float
+
+
+class Resolved(Frozen, kw_only=True):
+    """A whole resolved scenario."""
+
+    seed: int
+    duration_s: float
+    rates: Rates
+    rig_toml: str
+    rig: dict[str, Any]  # the rig as the Rust parser returns it (knee_ctl.control.dynamics reads it)
+    constraint: dict[str, Any]  # the constraint's SI description, for knee_ctl.constraint.spec.build_from_spec
+    strategy: AnyStrategy
+    hand: AnyHand
+    cutting: CuttingConfig
+    target: TargetConfig
+    interpreter: InterpreterSettings
+    realtime: RealtimeConfig
+    peripherals: PeripheralsConfig
+    warnings: tuple[str, ...]

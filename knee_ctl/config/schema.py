@@ -1,0 +1,418 @@
+"""The scenario file's schema: one frozen class per TOML table, in the file's own units.
+
+Each field is declared once, here: its type, unit (in its name, and in `unit` for the
+reference), default and bounds. The loader's checks (:mod:`knee_ctl.config.check`), the
+scenario reference (`docs/scenario.md`) and the JSON Schema for TOML editors
+(`knee-ctl schema`) are all read from these declarations. Bounds that depend on another field
+(Ts2 below Ts1, θ̇'s filter below Nyquist, …) are checked when the scenario is resolved
+(:mod:`knee_ctl.config.resolve`).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+import msgspec
+from msgspec import Meta
+
+from knee_ctl.config import limits
+
+
+def field(description: str, unit: str = "", *, message: str | None = None, check: dict[str, Any] | None = None,
+          default_text: str | None = None, **bounds: float) -> Meta:
+    """A field's description, unit and bounds. `message` replaces the generic one for any bad
+    value of the field; `check` names a check of its own (see `knee_ctl.config.check`);
+    `default_text` is the reference's default where it is not one value."""
+    extra: dict[str, Any] = {"unit": unit}
+    if message is not None:
+        extra["message"] = message
+    if check is not None:
+        extra["check"] = check
+    if default_text is not None:
+        extra["default_text"] = default_text
+    return Meta(description=description, extra=extra, **bounds)  # type: ignore[arg-type]
+
+
+class Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """A TOML table: immutable, unknown keys refused."""
+
+
+NonNeg = Annotated[float, Meta(ge=0.0)]
+Vec3 = tuple[float, float, float]
+Gains3 = tuple[NonNeg, NonNeg, NonNeg]
+Gains2 = tuple[NonNeg, NonNeg]
+Angle = Annotated[float, Meta(ge=-360.0, le=360.0)]
+
+
+# --- top level, [rates], [rig] ---------------------------------------------------------------
+
+
+class Rates(Table, kw_only=True):
+    ts1_ms: Annotated[float, field("Ts1, the host's period; a whole multiple of Ts2", "ms", gt=0.0)] = 5.0
+    ts2_us: Annotated[float, field("Ts2, the target's period, shorter than Ts1", "µs",
+                                   ge=limits.TS2_S_MIN * 1e6, le=limits.TS2_S_MAX * 1e6)] = 625.0
+    host_delay_ticks: Annotated[int, field("lockstep: the tick of the host period at which the command lands "
+                                           "(1 = as in the real-time run); at most Ts1/Ts2", "ticks", ge=1)] = 1
+    allow_equal_rates: Annotated[bool, field("permit Ts2 = Ts1 (one inner tick per host period) for the lockstep study "
+                                             "of Fig. 6.11, which goes unstable; `knee-ctl run` refuses it", "bool")] = False
+
+
+class Rig(Table, kw_only=True):
+    file: Annotated[str, field('`"thesis"` (`firmware_sim/rigs/thesis_3dof.toml`) or the path of a rig TOML '
+                               "(relative to the scenario file)", message='give "thesis" or the path of a rig TOML file')] = "thesis"
+
+
+# --- [constraint] ----------------------------------------------------------------------------
+
+ZRange = Annotated[tuple[float, float], field("floor and ceiling relative to the start height", "mm")]
+RadiusMm = Annotated[float, field("the zone II/III boundary's radius", "mm", gt=0.0)]
+OffsetMm = Annotated[Vec3, field("the shape's offset from the constraint's centre", "mm")]
+Points2 = Annotated[tuple[tuple[float, ...], ...], field("≥ 4 `[x, y]` pairs relative to the centre, densified by the B-spline of 5.1–5.2 "
+                                              "(a ray from the centre may cross the curve several times: 5.1.1 note 1)", "mm",
+                                              check={"points": [2], "least": 1})]
+Points23 = Annotated[tuple[tuple[float, ...], ...], field("≥ 2 `[x, y]` or `[x, y, z]` path points relative to the centre", "mm",
+                                               check={"points": [2, 3], "least": 2})]
+Z_RANGE_DEFAULT = (-25.0, 25.0)
+
+
+class Slice(Table, kw_only=True):
+    """One `[[constraint.slices]]`: a closed curve at a height."""
+
+    z_mm: Annotated[float, field("the slice's height relative to the start height (increasing, equally spaced)", "mm")]
+    radius_mm: Annotated[float, field("a circular slice's radius (instead of points_mm)", "mm", gt=0.0)] | None = None
+    points_mm: Points2 | None = None
+
+
+class PartBase(Table, tag_field="kind", kw_only=True):
+    """One `[[constraint.parts]]` of a composite: a solid primitive (mm) in the constraint's frame."""
+
+    offset_mm: OffsetMm = (0.0, 0.0, 0.0)
+
+
+class ColumnPart(PartBase, tag="column", kw_only=True):
+    radius_mm: RadiusMm
+    z_range_mm: ZRange = Z_RANGE_DEFAULT
+
+
+class ConePart(PartBase, tag="cone", kw_only=True):
+    radius_top_mm: Annotated[float, field("the cone's radius at the top of z_range_mm", "mm", gt=0.0)]
+    radius_bottom_mm: Annotated[float, field("the cone's radius at the bottom of z_range_mm", "mm", ge=0.0)] = 0.0
+    z_range_mm: ZRange = Z_RANGE_DEFAULT
+
+
+Facing = Annotated[Literal["down", "up"], field('`"down"` (a bowl) or `"up"`')]
+HemisphereZ = Annotated[float, field("the hemisphere's centre height", "mm")]
+
+
+class HemispherePart(PartBase, tag="hemisphere", kw_only=True):
+    radius_mm: RadiusMm
+    facing: Facing = "down"
+    z_mm: HemisphereZ = 0.0
+
+
+class BallPart(PartBase, tag="ball", kw_only=True):
+    radius_mm: RadiusMm
+
+
+Part = ColumnPart | ConePart | HemispherePart | BallPart
+
+
+class ConstraintBase(Table, tag_field="type", kw_only=True):
+    """[constraint]: any type, in its own frame (origin at `centre_mm` and the start height,
+    rotated by `rotation_deg`)."""
+
+    zone2_width_mm: Annotated[float, field("D, the width of zone II inside the boundary (5.1.1)", "mm", gt=0.0)]
+    centre_mm: Annotated[Literal["start"] | tuple[float, float],
+                         field('the origin of the constraint\'s frame (and the polar tables\' centre): `"start"` (the cutter\'s '
+                               "first position) or `[x, y]` in the base frame; its z is the start height", "mm",
+                               message='give "start" or a list of 2 numbers [x, y] in mm')] = "start"
+    rotation_deg: Annotated[tuple[Angle, Angle, Angle], field("the frame's rotation about x, y, z (R = R_z R_y R_x; 5.1.1 note 3)", "deg",
+                                                            message="give angles in degrees between -360 and 360")] = (0.0, 0.0, 0.0)
+    delta_r_mm: Annotated[float, field("Δr: inside the boundary by less than this, the desired position snaps onto it (5.2.1)",
+                                       "mm", ge=0.0)] = 0.2
+
+
+class Circle(ConstraintBase, tag="circle", kw_only=True):
+    """The circle of Fig. 7.12 (a closed volume, 5.1.1)."""
+
+    radius_mm: RadiusMm
+    z_range_mm: ZRange = Z_RANGE_DEFAULT
+
+
+class Polygon(ConstraintBase, tag="points", kw_only=True):
+    """A closed B-spline curve through points, extruded over z_range_mm (5.1.1)."""
+
+    points_mm: Points2
+    z_range_mm: ZRange = Z_RANGE_DEFAULT
+
+
+class Slices(ConstraintBase, tag="slices", kw_only=True):
+    """Closed curves at several heights, interpolated between them (5.1.1)."""
+
+    slices: Annotated[tuple[Slice, ...], field("≥ 2 `[[constraint.slices]]`, each with `z_mm` and `points_mm` or `radius_mm`",
+                                         message="give at least two [[constraint.slices]] tables, each with z_mm and points_mm (or radius_mm)",
+                                         min_length=2)]
+
+
+class Trajectory(ConstraintBase, tag="trajectory", kw_only=True):
+    """A groove along a path (5.1.2)."""
+
+    points_mm: Points23
+    width_mm: Annotated[float, field("the groove's width (its walls are width/2 from the path)", "mm", gt=0.0)]
+    length_limit_mm: Annotated[float, field("the path is cut at this length", "mm", gt=0.0, default_text="none")] | None = None
+    smooth: Annotated[bool, field("densify the path with the open B-spline (5.1.2), or keep the polyline", "bool")] = True
+
+
+class Point(ConstraintBase, tag="point", kw_only=True):
+    """A point held by position control, in a free region (2.5)."""
+
+    point_mm: Annotated[Vec3, field("the point, relative to the centre", "mm")] = (0.0, 0.0, 0.0)
+    capture_radius_mm: Annotated[float, field("the distance within which the robot holds the point (position control)", "mm", gt=0.0)] = 1.0
+    free_radius_mm: Annotated[float, field("the free region about the point (the monitor's)", "mm", gt=0.0)] = 30.0
+
+
+class Dome(ConstraintBase, tag="dome", kw_only=True):
+    """A column less a hemisphere standing on its floor (Figs. 7.29–7.30)."""
+
+    radius_mm: RadiusMm
+    z_range_mm: ZRange = Z_RANGE_DEFAULT
+    dome_radius_mm: Annotated[float, field("the hemisphere left standing on the column's floor (smaller than radius_mm)", "mm", gt=0.0)]
+
+
+class Composite(ConstraintBase, tag="composite", kw_only=True):
+    """A union, intersection or difference (the first part less the rest) of solid primitives."""
+
+    op: Annotated[Literal["union", "intersection", "difference"], field("how the parts combine")]
+    parts: Annotated[tuple[Part, ...], field("≥ 2 `[[constraint.parts]]`, each a `kind` with that kind's fields",
+                                       message="give at least two [[constraint.parts]] tables, each with a kind (column, cone, hemisphere, ball) and its sizes",
+                                       min_length=2)]
+
+
+class Column(ConstraintBase, tag="column", kw_only=True):
+    offset_mm: OffsetMm = (0.0, 0.0, 0.0)
+    radius_mm: RadiusMm
+    z_range_mm: ZRange = Z_RANGE_DEFAULT
+
+
+class Cone(ConstraintBase, tag="cone", kw_only=True):
+    """Fig. 7.28's cone."""
+
+    offset_mm: OffsetMm = (0.0, 0.0, 0.0)
+    radius_top_mm: Annotated[float, field("the cone's radius at the top of z_range_mm", "mm", gt=0.0)]
+    radius_bottom_mm: Annotated[float, field("the cone's radius at the bottom of z_range_mm", "mm", ge=0.0)] = 0.0
+    z_range_mm: ZRange = Z_RANGE_DEFAULT
+
+
+class Hemisphere(ConstraintBase, tag="hemisphere", kw_only=True):
+    offset_mm: OffsetMm = (0.0, 0.0, 0.0)
+    radius_mm: RadiusMm
+    facing: Facing = "down"
+    z_mm: HemisphereZ = 0.0
+
+
+Constraint = Circle | Polygon | Slices | Trajectory | Point | Column | Cone | Hemisphere | Dome | Composite
+CONSTRAINT_TYPES = ("circle", "points", "slices", "trajectory", "point", "column", "cone", "hemisphere", "dome", "composite")
+PART_KINDS = ("column", "cone", "hemisphere", "ball")
+
+
+# --- [strategy] ------------------------------------------------------------------------------
+
+JointGains = Annotated[Gains3, field("per joint [joint 1, joint 2, Z]", "N·m/rad or N·m·s/rad (N/m, N·s/m for Z)")]
+
+
+class StrategyBase(Table, tag_field="name", kw_only=True):
+    """[strategy]: the force-control law and its gains (5.3–5.4). With units = "controller" every
+    gain is in the thesis's DAC units (0.135 N·m each on joints 1–2, eq. 4.71)."""
+
+    units: Annotated[Literal["si", "controller"], field('`"si"` or `"controller"` for every gain of the table')] = "si"
+    kp_free: Annotated[Gains3, field("K_p in zone I, per joint", "N·m/rad (N/m for Z)")]
+    kd_free: Annotated[Gains3, field("K_d in zone I, per joint", "N·m·s/rad (N·s/m for Z)")]
+    kp_boundary: Annotated[Gains3, field("K_p in zone III (and at the zone II/III boundary), per joint", "N·m/rad (N/m for Z)")]
+    kd_boundary: Annotated[Gains3, field("K_d in zone III (and at the zone II/III boundary), per joint", "N·m·s/rad (N·s/m for Z)")]
+    inward_factor: Annotated[float, field("zone II gains moving back in, relative to moving out (Fig. 5.7)", "0–1", ge=0.0, le=1.0)] = 0.5
+    ki: Annotated[Gains3, field("integral gain, zone III only", "N·m/(rad·s) per joint")] = (0.0, 0.0, 0.0)
+    integral_limit: Annotated[Gains3, field("clamp of the integral term's output", "N·m, N·m, N")] = (0.5, 0.5, 5.0)
+    integral_distance_mm: Annotated[float, field("integral action only this far into zone III (5.3.1.2 note, Fig. 6.9)", "mm", ge=0.0)] = 0.2
+    decoupling: Annotated[bool, field("add eq. 5.32's feed-forward τ_ff = M*θ̈_d + h* + f* from the host's model of the rig "
+                                      "(`knee_ctl/control/dynamics.py`), every Ts1", "bool",
+                                      default_text="false (true for damping-decoupled)")] = False
+    friction_compensation: Annotated[float, field("decoupling: the fraction of the rig's friction (viscous and Coulomb) that f* cancels",
+                                                  "0–1", ge=0.0, le=1.0)] = 1.0
+    cutting_compensation_n_s_per_m: Annotated[float, field("decoupling: the mean cutting resistance f* cancels (B/2 for eq. 6.18's B × RAND)",
+                                                           "N·s/m", ge=0.0, le=1000.0)] = 0.0
+    decoupling_filter_ms: Annotated[float, field("decoupling: θ̇_d is low-passed with this time constant before M*θ̈_d is formed "
+                                                 "(0 = a plain one-cycle difference)", "ms", ge=0.0, le=1000.0)] = 20.0
+
+
+class ImplicitJoint(StrategyBase, tag="implicit-joint", kw_only=True):
+    """Implicit force control with independent joint gains (5.3.1.1)."""
+
+
+class ImplicitCartesian(StrategyBase, tag="implicit-cartesian", kw_only=True):
+    """Implicit force control with Cartesian gains, [normal, tangent] at the boundary (5.3.1.2, 7.3.2)."""
+
+    kpc_free: Annotated[float, field("Cartesian K_pc in zone I", "N/m", ge=0.0)] = 0.0
+    kdc_free: Annotated[float, field("Cartesian K_dc in zone I", "N·s/m", ge=0.0)] = 100.0
+    kpc_boundary: Annotated[Gains2, field("`[normal, tangent]` K_pc in zone III (7.3.2's Fig. 7.19)", "N/m")] = (16200.0, 13.5)
+    kdc_boundary: Annotated[Gains2, field("`[normal, tangent]` K_dc in zone III (7.3.2's Fig. 7.19)", "N·s/m")] = (675.0, 337.5)
+    kp_floor: Annotated[Gains2, field("no joint has both gains below these (7.3.2): K_p", "per joint 1–2")] = (50.0, 50.0)
+    kd_floor: Annotated[Gains2, field("no joint has both gains below these (7.3.2): K_d", "per joint 1–2")] = (1.0, 1.0)
+    damping_ratio_min: Annotated[float, field("the tangential K_dc at least this fraction of the normal one (7.3.2)", "0–1", ge=0.0, le=1.0)] = 0.5
+
+
+#: Fig. 7.20's force filter defaults, in newtons (converted to gw with units = "controller").
+FORCE_DEAD_ZONE_N = 0.3
+FORCE_SATURATION_N = 15.0
+
+
+class Damping(StrategyBase, tag="damping", kw_only=True):
+    """Modified damping (5.4): the hand's force sets the desired velocity."""
+
+    kf_free: Annotated[float, field("K_f of eq. 5.34 in zone I; (mm/s)/gw in controller units (6.2.2)", "(m/s)/N", ge=0.0)] = 0.002
+    kf_boundary: Annotated[float, field("K_f of eq. 5.34 in zones II–III; (mm/s)/gw in controller units (6.2.2)", "(m/s)/N", ge=0.0)] = 0.001
+    force_dead_zone: Annotated[float, field("Fig. 7.20's dead zone on the hand force (gw in controller units)", "N", ge=0.0,
+                                            default_text=f"{FORCE_DEAD_ZONE_N:g} N")] | None = None
+    force_saturation: Annotated[float, field("Fig. 7.20's saturation of the hand force (gw in controller units)", "N", gt=0.0,
+                                             default_text=f"{FORCE_SATURATION_N:g} N")] | None = None
+    normal_feedforward: Annotated[bool, field("cancel the normal force by θ̇_d2 (eq. 5.41), or leave it to position control", "bool")] = True
+
+
+class DampingDecoupled(Damping, tag="damping-decoupled", kw_only=True):
+    """Modified damping with eq. 5.32's decoupling feed-forward (Fig. 6.17); decoupling is always on."""
+
+    decoupling: Annotated[bool, field("always true: modified damping with decoupling (use name = \"damping\" without it)", "bool")] = True
+
+
+Strategy = ImplicitJoint | ImplicitCartesian | Damping | DampingDecoupled
+STRATEGY_NAMES = ("implicit-joint", "implicit-cartesian", "damping", "damping-decoupled")
+
+
+# --- [hand], [cutting] -----------------------------------------------------------------------
+
+
+class HandBase(Table, tag_field="model", kw_only=True):
+    """[hand]: the simulated operator's hand."""
+
+
+class NoHand(HandBase, tag="none", kw_only=True):
+    """No hand on the handle."""
+
+
+class ScriptedHand(HandBase, tag="eq6.17", kw_only=True):
+    """Eq. 6.17's scripted hand: toward the boundary, then along it with a random outward push."""
+
+    force_n: Annotated[float, field("the push toward the boundary, then along it", "N", ge=0.0, le=200.0)] = 10.0
+    noise_n: Annotated[float, field("the largest random outward push (× RAND)", "N", ge=0.0, le=200.0)] = 10.0
+    start_s: Annotated[float, field("the hand takes the handle", "s", ge=0.0)] = 0.2
+    resample_s: Annotated[float, field("RAND is redrawn this often", "s", gt=0.0)] = 0.005
+    centre_mm: Annotated[tuple[float, float], field("the centre it circles (base frame)", "mm", default_text="the constraint's")] | None = None
+    boundary_radius_mm: Annotated[float, field("the radius where it turns along the boundary", "mm", gt=0.0,
+                                               default_text="the circle's, column's or dome's")] | None = None
+
+
+#: The spring hand of eq. 5.49 that `knee-ctl run --live` uses when the scenario has none:
+#: 1000 N/m pulls through the joints' stiction (≈ 3 N at the cutter) within 3 mm; the force
+#: limit stays below the target's default safe level (safety.force_limit_n = 25 N).
+SPRING_STIFFNESS_N_PER_M = 1000.0
+SPRING_DAMPING_N_S_PER_M = 5.0
+SPRING_FORCE_LIMIT_N = 15.0
+
+
+class SpringHand(HandBase, tag="spring", kw_only=True):
+    """Eq. 5.49: a spring–damper toward the hand position X_E2, which the live view's mouse (or a
+    script) sets at run time over the `hand` service."""
+
+    stiffness_n_per_m: Annotated[float, field("K_E2 of eq. 5.49", "N/m", gt=0.0, le=1e5)] = SPRING_STIFFNESS_N_PER_M
+    damping_n_s_per_m: Annotated[float, field("the damper, on the cutter's velocity", "N·s/m", ge=0.0, le=1e4)] = SPRING_DAMPING_N_S_PER_M
+    force_limit_n: Annotated[float, field("the hand's force is at most this (warned about at or above safety.force_limit_n)", "N",
+                                          gt=0.0, le=200.0)] = SPRING_FORCE_LIMIT_N
+
+
+class SpringHandEq549(SpringHand, tag="eq5.49", kw_only=True):
+    """`model = "eq5.49"`: the same spring hand by its equation's number."""
+
+
+Hand = NoHand | ScriptedHand | SpringHand | SpringHandEq549
+HAND_MODELS = ("none", "eq6.17", "spring", "eq5.49")
+
+
+class Cutting(Table, kw_only=True):
+    b_n_s_per_m: Annotated[float, field("B of eq. 6.18, the cutting resistance while the spindle runs (the thesis's Fig. 6.6 uses 10)",
+                                        "N·s/m", ge=0.0)] = 0.0
+
+
+# --- [target], [safety], [peripherals], [realtime] -------------------------------------------
+
+
+class Target(Table, kw_only=True):
+    watchdog_ms: Annotated[float, field("no fresh command for this long: safe state", "ms",
+                                        ge=limits.WATCHDOG_S_MIN * 1e3, le=limits.WATCHDOG_S_MAX * 1e3)] = 30.0
+    velocity_filter_hz: Annotated[float, field("cut-off of θ̇'s first-order filter (below half the inner rate)", "Hz", gt=0.0)] = 150.0
+    velocity_window_us: Annotated[float, field(f"θ̇ is the count difference over this span, then the filter (Ts2 to "
+                                               f"{limits.VELOCITY_WINDOW_TICKS_MAX}·Ts2)", "µs",
+                                               le=limits.VELOCITY_WINDOW_S_MAX * 1e6)] = 625.0
+    effort_limit: Annotated[Gains3, field("the law's saturation per joint (at most what the DAC can command)", "N·m, N·m, N")] = (8.0, 8.0, 60.0)
+    cutter: Annotated[bool, field("power the cutter while armed", "bool")] = True
+
+
+class Safety(Table, kw_only=True):
+    """The target's own checks (thesis 2.4, layers 1 and 3) and the gain bounds of eqs. 4.50/4.51."""
+
+    force_limit_n: Annotated[float, field("hand force above this: cutter off, safe state (2.4 layer 1)", "N", gt=0.0, le=200.0)] = 25.0
+    monitor_margin_mm: Annotated[float, field("the independent position monitor's region reaches this far beyond the constraint (2.4 layer 3)",
+                                              "mm", gt=0.0, le=100.0)] = 3.0
+    gain_bounds: Annotated[Literal["warn", "refuse", "ignore"], field("eqs. 4.50/4.51 on the boundary gains")] = "warn"
+    resonance_hz: Annotated[float, field("the mechanism's lowest resonance, for eq. 4.51", "Hz", gt=0.0)] = 120.0
+
+
+Script = Annotated[tuple[tuple[NonNeg, bool], ...], field("the emulated switch's script: [time_s, pressed] changes in time order",
+                                                     "[[time_s, pressed], …]",
+                                                     message="give a list of [time_s, pressed] pairs in time order, e.g. [[0.0, true], [2.0, false]]")]
+
+
+class Peripherals(Table, kw_only=True):
+    """The handpiece over CAN (2.4, layer 2) and, for the simulated rig, its emulated devices."""
+
+    can: Annotated[str, field('`"virtual"` (a private in-process bus), `"none"`, or `INTERFACE:CHANNEL`',
+                              message='give "none", "virtual" or INTERFACE:CHANNEL')] = "virtual"
+    devices: Annotated[Literal["emulated", "external"], field("emulated handle, spindle and e-stop in the host, or external ones")] = "emulated"
+    deadman: Script = ((0.0, True),)
+    estop: Script = ()
+    heartbeat_timeout_ms: Annotated[float, field("a device silent for this long is lost: safe state (`heartbeat`)", "ms", ge=20.0, le=2000.0)] = 100.0
+    spindle_rpm: Annotated[float, field("the spindle speed commanded while cutting", "rpm", ge=0.0, le=24000.0)] = 12000.0
+
+
+Cpu = Annotated[Literal["auto", "none"] | Annotated[int, Meta(ge=0)],
+                field('`"auto"` (target on the last CPU, host on the first), `"none"`, or a CPU number',
+                      message='give "auto", "none" or a CPU number')]
+
+
+class Realtime(Table, kw_only=True):
+    """How the two processes ask the OS for real-time service; each request falls back with a
+    warning when the OS refuses it."""
+
+    target_fifo_priority: Annotated[int, field("SCHED_FIFO priority of the target loop; 0 for the normal scheduler", "0–99", ge=0, le=99)] = 80
+    target_cpu: Cpu = "auto"
+    host_cpu: Cpu = "auto"
+    lock_memory: Annotated[bool, field("mlockall in the target", "bool")] = True
+    spin_us: Annotated[float, field("sleep to this long before each deadline, then spin (below 0.9·Ts2)", "µs", ge=0.0)] = 50.0
+
+
+# --- the file --------------------------------------------------------------------------------
+
+
+class Scenario(Table, kw_only=True):
+    """A scenario file. TOML, SI units unless a field's name says otherwise."""
+
+    seed: Annotated[int, field("seeds the hand's and sensors' random draws; same seed, same lockstep run", "integer", ge=0, le=2**63 - 1)] = 1
+    duration_s: Annotated[float, field("run length (the CLI's `--duration` overrides it)", "s", gt=0.0)] = 10.0
+    rates: Rates = Rates()
+    rig: Rig = Rig()
+    constraint: Constraint
+    strategy: Strategy
+    hand: Hand = NoHand()
+    cutting: Cutting = Cutting()
+    target: Target = Target()
+    safety: Safety = Safety()
+    peripherals: Peripherals = Peripherals()
+    realtime: Realtime = Realtime()

@@ -39,8 +39,8 @@ $(PY):
 $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "maturin>=1.9,<2.0" "numpy>=1.26" "matplotlib>=3.8" "rich>=13" \
-		"python-can[multicast]==4.6.1" "cantools>=45.1,<46" "mcap>=1.6" \
-		"pytest>=8" "pytest-timeout>=2.3" "hypothesis>=6.100" "selenium>=4.20" "scipy>=1.11" "dask[distributed]>=2026.11"
+		"python-can[multicast]==4.6.1" "cantools>=45.1,<46" "mcap>=1.6" "msgspec>=0.22,<0.24" \
+		"pytest>=8" "pytest-timeout>=2.3" "hypothesis>=6.100" "selenium>=4.20" "jsonschema>=4.23,<5" "mypy>=1.19" "scipy>=1.11" "dask[distributed]>=2026.11"
 	touch $@
 
 $(NATIVE): $(STAMP) $(RUST_SOURCES) pyproject.toml

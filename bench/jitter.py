@@ -20,12 +20,12 @@ from knee_ctl.config.scenario import Resolved, native_args
 def measure(resolved: Resolved, rate_hz: float, seconds: float, blocks: int = 8) -> dict[str, Any]:
     r = at_rate(resolved, rate_hz)
     block_ticks = max(100, int(seconds * rate_hz / (2 * blocks)))
-    rt = r["realtime"]
+    rt = r.realtime
     prefix = f"bench-{os.getpid()}-{int(rate_hz)}"
     target_json, rig_toml, hand_json, cutting_json, seed = native_args(r)
     res = _native.bench_jitter(
-        target_json, rig_toml, hand_json, cutting_json, seed, prefix, arming_command(r), blocks, block_ticks, rt["spin_us"],
-        fifo_priority=rt["target_fifo_priority"], cpu=rt["target_cpu"], lock_memory=False,
+        target_json, rig_toml, hand_json, cutting_json, seed, prefix, arming_command(r), blocks, block_ticks, rt.spin_us,
+        fifo_priority=rt.target_fifo_priority, cpu=rt.target_cpu, lock_memory=False,
     )
     _native.remove_run_files(prefix)
     knee, floor = res["knee"], res["floor"]
@@ -37,7 +37,7 @@ def measure(resolved: Resolved, rate_hz: float, seconds: float, blocks: int = 8)
         "period": {"target": strip(knee["period"]), "floor": strip(floor["period"])},
         "compute": strip(knee["compute"]),
         "compute_parts": {"plant": strip(res["plant"]), "core": strip(res["core"])},
-        "spin_us": rt["spin_us"],
+        "spin_us": rt.spin_us,
         "realtime": res["realtime"],
         "_buckets": {"target lateness": knee["lateness"]["buckets"], "floor lateness": floor["lateness"]["buckets"],
                      "target compute": knee["compute"]["buckets"]},

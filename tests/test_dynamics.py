@@ -10,7 +10,7 @@ from knee_ctl.strategies import Decoupled, build
 
 @pytest.fixture(scope="module")
 def model():
-    return ArmDynamics.from_rig(scenario.load()["rig"])
+    return ArmDynamics.from_rig(scenario.load().rig)
 
 
 def _grad(f, x, h=1e-6):

@@ -34,8 +34,8 @@ def test_gains_rise_through_zone_two_and_are_higher_going_out(default_resolved):
     s = default_resolved.strategy
     kp = lambda c: np.diag(c.kp)  # noqa: E731
     free = interp.update(state_at(interp, *at_radius(interp, 2.0)), 0.0)
-    assert kp(free) == pytest.approx(s["kp_free"])
-    assert np.diag(free.kd) == pytest.approx(s["kd_free"])
+    assert kp(free) == pytest.approx(s.kp_free)
+    assert np.diag(free.kd) == pytest.approx(s.kd_free)
     # Moving outward at 15 mm (half-way through zone II) vs moving inward.
     x, y = at_radius(interp, 15.0)
     j = interp.arm.jacobian(interp.arm.inverse((x, y, 0.0)))
@@ -43,11 +43,11 @@ def test_gains_rise_through_zone_two_and_are_higher_going_out(default_resolved):
     dq_out = np.linalg.solve(j, 0.01 * out_dir)
     going_out = interp.update(state_at(interp, x, y, dq=dq_out), 0.0)
     coming_in = interp.update(state_at(interp, x, y, dq=-dq_out), 0.0)
-    half = np.array(s["kp_free"]) + 0.5 * (np.array(s["kp_boundary"]) - np.array(s["kp_free"]))
+    half = np.array(s.kp_free) + 0.5 * (np.array(s.kp_boundary) - np.array(s.kp_free))
     assert kp(going_out) == pytest.approx(half, rel=1e-3)
     assert np.all(kp(coming_in)[:2] < kp(going_out)[:2])
     beyond = interp.update(state_at(interp, *at_radius(interp, 21.0)), 0.0)
-    assert kp(beyond) == pytest.approx(s["kp_boundary"])
+    assert kp(beyond) == pytest.approx(s.kp_boundary)
 
 
 def test_desired_position_rules(default_resolved):

@@ -262,6 +262,23 @@ def cmd_layout(args) -> int:
     return 0
 
 
+def cmd_schema(args) -> int:
+    """The scenario file's JSON Schema (for TOML editors) or, with --markdown, its reference."""
+    from knee_ctl.config.reference import json_schema, markdown
+
+    text = markdown() if args.markdown else json.dumps(json_schema(), indent=1, ensure_ascii=False) + "\n"
+    if args.out is None:
+        print(text, end="")
+        return 0
+    try:
+        args.out.write_text(text, encoding="utf-8")
+    except OSError as e:
+        error("knee-ctl schema", f"--out {args.out}: cannot be written ({e.strerror}); check the folder")
+        return 2
+    console.print(f"[green]written:[/] {args.out}")
+    return 0
+
+
 def cmd_bench(args) -> int:
     root = Path(__file__).resolve().parent.parent
     if not (root / "bench" / "run.py").exists():
@@ -305,6 +322,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser("layout", help="print the shared-memory (DPM) layout as a Markdown table", description="Print every field of the DPM structs with its byte offset, size, type and unit, from the compiled layout.")
     p.set_defaults(func=cmd_layout)
+    p = sub.add_parser("schema", help="print the scenario file's JSON Schema (for TOML editors) or its reference",
+                       description="Print the JSON Schema (draft-07) of a scenario file, generated from the typed schema in knee_ctl/config/schema.py, "
+                                   "for TOML editors (Taplo, Even Better TOML: point their schema setting at the file); "
+                                   "--markdown prints the scenario reference of docs/scenario.md instead.")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE", help="write it to FILE (default: standard output)")
+    p.add_argument("--markdown", action="store_true", help="the scenario reference as a Markdown table instead of the JSON Schema")
+    p.set_defaults(func=cmd_schema)
     add_commands(sub)
     add_tool_commands(sub)
     p = sub.add_parser("identify", help="estimate a joint's J, B and Coulomb friction from step responses (4.2.1)", description="Run the step experiments of 4.2.1 (a P loop stepping θ_d) on the simulated one-link rig, or read a recorded run with --log, and fit eq. 4.78 (J θ̈ + B θ̇ + K_p θ = K_p θ_d − τ_f) by least squares to the rise to the first peak.")

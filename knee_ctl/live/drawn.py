@@ -59,7 +59,7 @@ def monitor_margin_m(resolved: Resolved, scenario_constraint: Constraint) -> flo
 def build_drawn(points_m: np.ndarray, current: Constraint, region: dict, arm: Arm, cutter_m, *, margin_m: float) -> ClosedVolume:
     """The drawn curve (B-spline control points, m) as a prism over the current constraint's
     z-range with its zone II width, about the polygon's centroid. `region` is the target's
-    position-monitor region (resolved["target"]["monitor"]["region"]) and `margin_m` how far it
+    position-monitor region (resolved.target.monitor.region) and `margin_m` how far it
     reaches beyond the scenario's constraint (`monitor_margin_m`): the drawn boundary must stay
     that far inside it, as the scenario's own does, so that zone III does not begin where the
     monitor trips."""

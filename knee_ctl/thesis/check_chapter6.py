@@ -162,7 +162,7 @@ def fig6_11(plot: Plot | None = None) -> dict:
     case = replace(FIG66, duration_s=2.0)
     fast, slow = run(case), run(replace(case, ts2_us=5000.0))
     fast_cause, slow_cause = fast.safe_cause, slow.safe_cause
-    model = ArmDynamics.from_rig(resolve(FIG64)["rig"])
+    model = ArmDynamics.from_rig(resolve(FIG64).rig)
     m11 = float(model.mass_matrix([0.0, np.pi / 2, 0.0])[0, 0])
     kp, kd = JOINT_GAINS["kp_boundary"][0] * 0.135, JOINT_GAINS["kd_boundary"][0] * 0.135
     rho = _native.stability_map(m11, 0.0, np.array([1e-3, 5e-3]), np.array([kp]), np.array([kd]), 1, None)[:, 0, 0]

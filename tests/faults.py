@@ -3,7 +3,6 @@ watch the target's state through a third DPM port, as any iceoryx2 client could.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess

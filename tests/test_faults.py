@@ -7,7 +7,6 @@ bounds: these VMs stall for up to ~100 ms, and timings belong in bench/.
 
 from __future__ import annotations
 
-import copy
 import json
 import os
 import signal

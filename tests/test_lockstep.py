@@ -46,8 +46,6 @@ def test_the_hand_reaches_the_boundary_and_the_controller_pushes_back(default_re
 
 
 def test_deadman_release_and_press_again_resumes_after_a_rearm(default_resolved, tmp_path):
-    import copy
-
     from knee_ctl.wire.messages import COL, STATE
 
     r = replace(default_resolved, peripherals=replace(default_resolved.peripherals, deadman=((0.0, True), (2.0, False), (3.0, True))))

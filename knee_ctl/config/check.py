@@ -208,7 +208,7 @@ T = TypeVar("T")
 
 
 @functools.cache
-def _info(cls: type) -> mi.StructType:
+def _info(cls: Any) -> mi.StructType:
     info = mi.type_info(cls)
     assert isinstance(info, mi.StructType)
     return info
@@ -216,7 +216,7 @@ def _info(cls: type) -> mi.StructType:
 
 def convert(data: dict[str, Any], cls: type[T]) -> T:
     """`data` checked against `cls` (messages above), then built as the typed, frozen object."""
-    check_struct(data, _info(cls), "")
+    check_struct(data, _info(cls), "")  # type: ignore[arg-type]  # a Struct class is hashable
     try:
         return msgspec.convert(data, cls)
     except msgspec.ValidationError as e:  # the checks above let nothing through that msgspec refuses

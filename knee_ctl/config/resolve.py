@@ -69,7 +69,8 @@ def _z_range(z_mm: tuple[float, float], name: str) -> list[float]:
 
 
 def _points_m(points_mm: tuple[tuple[float, ...], ...]) -> np.ndarray:
-    return np.array(points_mm, dtype=float) * 1e-3
+    m: np.ndarray = np.array(points_mm, dtype=float) * 1e-3
+    return m
 
 
 def _part(p: s.PartBase | s.ConstraintBase, kind: str, name: str) -> dict[str, Any]:
@@ -88,7 +89,7 @@ def _part(p: s.PartBase | s.ConstraintBase, kind: str, name: str) -> dict[str, A
     return out
 
 
-def _constraint(con: s.Constraint, start: np.ndarray, arm: Arm) -> tuple[dict[str, Any], Constraint, float | None]:
+def _constraint(con: s.Constraint, start: tuple[float, float, float], arm: Arm) -> tuple[dict[str, Any], Constraint, float | None]:
     """[constraint]: any type, in its own frame (origin at `centre_mm` and the start height,
     rotated by `rotation_deg`); returns its SI description, the object, and its radius (the
     hand's default boundary radius) where it has one."""
@@ -113,7 +114,8 @@ def _constraint(con: s.Constraint, start: np.ndarray, arm: Arm) -> tuple[dict[st
         z0 = 0.0 if tilted else float(start[2])
 
         def place(rel: np.ndarray) -> np.ndarray:
-            return rel + shift if tilted else rel @ turn.T + shift
+            out: np.ndarray = rel + shift if tilted else rel @ turn.T + shift
+            return out
 
         spec.update(type="closed-volume", circle_radius_m=None, frame=frame if tilted else None)
         if tilted:

@@ -20,7 +20,7 @@ class Frozen(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     """An immutable part of the resolved scenario."""
 
 
-class Rates(Frozen, kw_only=True):
+class Rates(Frozen, frozen=True, kw_only=True):
     ts1_s: float
     ts2_s: float
     ticks_per_host: int
@@ -28,7 +28,7 @@ class Rates(Frozen, kw_only=True):
     lockstep_only: bool
 
 
-class StrategyConfig(Frozen, tag_field="name", kw_only=True):
+class StrategyConfig(Frozen, tag_field="name", frozen=True, kw_only=True):
     """[strategy] in SI: joint gains N·m/rad, N·m·s/rad (N/m, N·s/m for Z)."""
 
     kp_free: Vec3
@@ -54,11 +54,11 @@ class StrategyConfig(Frozen, tag_field="name", kw_only=True):
         return str(type(self).__struct_config__.tag)
 
 
-class ImplicitJointConfig(StrategyConfig, tag="implicit-joint", kw_only=True):
+class ImplicitJointConfig(StrategyConfig, tag="implicit-joint", frozen=True, kw_only=True):
     pass
 
 
-class ImplicitCartesianConfig(StrategyConfig, tag="implicit-cartesian", kw_only=True):
+class ImplicitCartesianConfig(StrategyConfig, tag="implicit-cartesian", frozen=True, kw_only=True):
     """Cartesian gains, N/m and N·s/m ([normal, tangent] at the boundary), 5.3.1.2 / 7.3.2."""
 
     kpc_free: float
@@ -70,7 +70,7 @@ class ImplicitCartesianConfig(StrategyConfig, tag="implicit-cartesian", kw_only=
     damping_ratio_min: float
 
 
-class DampingConfig(StrategyConfig, tag="damping", kw_only=True):
+class DampingConfig(StrategyConfig, tag="damping", frozen=True, kw_only=True):
     """K_f in (m/s)/N (eq. 5.34), Fig. 7.20's force filter in N."""
 
     kf_free: float
@@ -80,24 +80,24 @@ class DampingConfig(StrategyConfig, tag="damping", kw_only=True):
     normal_feedforward: bool
 
 
-class DampingDecoupledConfig(DampingConfig, tag="damping-decoupled", kw_only=True):
+class DampingDecoupledConfig(DampingConfig, tag="damping-decoupled", frozen=True, kw_only=True):
     pass
 
 
 AnyStrategy = ImplicitJointConfig | ImplicitCartesianConfig | DampingConfig | DampingDecoupledConfig
 
 
-class HandConfig(Frozen, tag_field="model", kw_only=True):
+class HandConfig(Frozen, tag_field="model", frozen=True, kw_only=True):
     @property
     def model(self) -> str:
         return str(type(self).__struct_config__.tag)
 
 
-class NoHandConfig(HandConfig, tag="none", kw_only=True):
+class NoHandConfig(HandConfig, tag="none", frozen=True, kw_only=True):
     pass
 
 
-class ScriptedHandConfig(HandConfig, tag="eq6.17", kw_only=True):
+class ScriptedHandConfig(HandConfig, tag="eq6.17", frozen=True, kw_only=True):
     """Eq. 6.17's hand."""
 
     force_n: float
@@ -108,7 +108,7 @@ class ScriptedHandConfig(HandConfig, tag="eq6.17", kw_only=True):
     resample_s: float
 
 
-class SpringHandConfig(HandConfig, tag="spring", kw_only=True):
+class SpringHandConfig(HandConfig, tag="spring", frozen=True, kw_only=True):
     """Eq. 5.49's spring–damper hand."""
 
     stiffness_n_per_m: float
@@ -119,11 +119,11 @@ class SpringHandConfig(HandConfig, tag="spring", kw_only=True):
 AnyHand = NoHandConfig | ScriptedHandConfig | SpringHandConfig
 
 
-class CuttingConfig(Frozen, kw_only=True):
+class CuttingConfig(Frozen, frozen=True, kw_only=True):
     b_n_s_per_m: float  # eq. 6.18's B
 
 
-class Bounds(Frozen, kw_only=True):
+class Bounds(Frozen, frozen=True, kw_only=True):
     """The target's CommandBounds (rust/dsp/src/tick/validate.rs)."""
 
     kp_max: Vec3
@@ -134,7 +134,7 @@ class Bounds(Frozen, kw_only=True):
     watchdog_max_s: float
 
 
-class Region(Frozen, kw_only=True):
+class Region(Frozen, frozen=True, kw_only=True):
     """The position monitor's cylinder (2.4 layer 3)."""
 
     centre_m: Vec2
@@ -143,14 +143,14 @@ class Region(Frozen, kw_only=True):
     z_max_m: float
 
 
-class Monitor(Frozen, kw_only=True):
+class Monitor(Frozen, frozen=True, kw_only=True):
     force_limit_n: float
     region: Region
     l1_m: float
     l2_m: float
 
 
-class TargetConfig(Frozen, kw_only=True):
+class TargetConfig(Frozen, frozen=True, kw_only=True):
     """The Rust target's configuration (rust/dsp/src/tick/config.rs), encoded as its JSON."""
 
     ts2_s: float
@@ -162,13 +162,13 @@ class TargetConfig(Frozen, kw_only=True):
     monitor: Monitor
 
 
-class InterpreterSettings(Frozen, kw_only=True):
+class InterpreterSettings(Frozen, frozen=True, kw_only=True):
     watchdog_s: float
     effort_limit: Vec3
     cutter: bool
 
 
-class RealtimeConfig(Frozen, kw_only=True):
+class RealtimeConfig(Frozen, frozen=True, kw_only=True):
     target_fifo_priority: int | None
     target_cpu: int | None
     host_cpu: int | None
@@ -176,7 +176,7 @@ class RealtimeConfig(Frozen, kw_only=True):
     spin_us: float
 
 
-class PeripheralsConfig(Frozen, kw_only=True):
+class PeripheralsConfig(Frozen, frozen=True, kw_only=True):
     can: str
     devices: Literal["emulated", "external"]
     deadman: tuple[tuple[float, bool], ...]
@@ -185,7 +185,7 @@ class PeripheralsConfig(Frozen, kw_only=True):
     spindle_rpm: float
 
 
-class Resolved(Frozen, kw_only=True):
+class Resolved(Frozen, frozen=True, kw_only=True):
     """A whole resolved scenario."""
 
     seed: int

@@ -24,13 +24,14 @@ def field(description: str, unit: str = "", *, message: str | None = None, check
     value of the field; `check` names a check of its own (see `knee_ctl.config.check`);
     `default_text` is the reference's default where it is not one value."""
     extra: dict[str, Any] = {"unit": unit}
+    limits_: dict[str, Any] = dict(bounds)
     if message is not None:
         extra["message"] = message
     if check is not None:
         extra["check"] = check
     if default_text is not None:
         extra["default_text"] = default_text
-    return Meta(description=description, extra=extra, **bounds)  # type: ignore[arg-type]
+    return Meta(description=description, extra=extra, **limits_)
 
 
 class Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -47,7 +48,7 @@ Angle = Annotated[float, Meta(ge=-360.0, le=360.0)]
 # --- top level, [rates], [rig] ---------------------------------------------------------------
 
 
-class Rates(Table, kw_only=True):
+class Rates(Table, frozen=True, kw_only=True):
     ts1_ms: Annotated[float, field("Ts1, the host's period; a whole multiple of Ts2", "ms", gt=0.0)] = 5.0
     ts2_us: Annotated[float, field("Ts2, the target's period, shorter than Ts1", "µs",
                                    ge=limits.TS2_S_MIN * 1e6, le=limits.TS2_S_MAX * 1e6)] = 625.0
@@ -57,7 +58,7 @@ class Rates(Table, kw_only=True):
                                              "of Fig. 6.11, which goes unstable; `knee-ctl run` refuses it", "bool")] = False
 
 
-class Rig(Table, kw_only=True):
+class Rig(Table, frozen=True, kw_only=True):
     file: Annotated[str, field('`"thesis"` (`firmware_sim/rigs/thesis_3dof.toml`) or the path of a rig TOML '
                                "(relative to the scenario file)", message='give "thesis" or the path of a rig TOML file')] = "thesis"
 
@@ -75,7 +76,7 @@ Points23 = Annotated[tuple[tuple[float, ...], ...], field("≥ 2 `[x, y]` or `[x
 Z_RANGE_DEFAULT = (-25.0, 25.0)
 
 
-class Slice(Table, kw_only=True):
+class Slice(Table, frozen=True, kw_only=True):
     """One `[[constraint.slices]]`: a closed curve at a height."""
 
     z_mm: Annotated[float, field("the slice's height relative to the start height (increasing, equally spaced)", "mm")]
@@ -83,18 +84,18 @@ class Slice(Table, kw_only=True):
     points_mm: Points2 | None = None
 
 
-class PartBase(Table, tag_field="kind", kw_only=True):
+class PartBase(Table, tag_field="kind", frozen=True, kw_only=True):
     """One `[[constraint.parts]]` of a composite: a solid primitive (mm) in the constraint's frame."""
 
     offset_mm: OffsetMm = (0.0, 0.0, 0.0)
 
 
-class ColumnPart(PartBase, tag="column", kw_only=True):
+class ColumnPart(PartBase, tag="column", frozen=True, kw_only=True):
     radius_mm: RadiusMm
     z_range_mm: ZRange = Z_RANGE_DEFAULT
 
 
-class ConePart(PartBase, tag="cone", kw_only=True):
+class ConePart(PartBase, tag="cone", frozen=True, kw_only=True):
     radius_top_mm: Annotated[float, field("the cone's radius at the top of z_range_mm", "mm", gt=0.0)]
     radius_bottom_mm: Annotated[float, field("the cone's radius at the bottom of z_range_mm", "mm", ge=0.0)] = 0.0
     z_range_mm: ZRange = Z_RANGE_DEFAULT
@@ -104,20 +105,20 @@ Facing = Annotated[Literal["down", "up"], field('`"down"` (a bowl) or `"up"`')]
 HemisphereZ = Annotated[float, field("the hemisphere's centre height", "mm")]
 
 
-class HemispherePart(PartBase, tag="hemisphere", kw_only=True):
+class HemispherePart(PartBase, tag="hemisphere", frozen=True, kw_only=True):
     radius_mm: RadiusMm
     facing: Facing = "down"
     z_mm: HemisphereZ = 0.0
 
 
-class BallPart(PartBase, tag="ball", kw_only=True):
+class BallPart(PartBase, tag="ball", frozen=True, kw_only=True):
     radius_mm: RadiusMm
 
 
 Part = ColumnPart | ConePart | HemispherePart | BallPart
 
 
-class ConstraintBase(Table, tag_field="type", kw_only=True):
+class ConstraintBase(Table, tag_field="type", frozen=True, kw_only=True):
     """[constraint]: any type, in its own frame (origin at `centre_mm` and the start height,
     rotated by `rotation_deg`)."""
 
@@ -132,21 +133,21 @@ class ConstraintBase(Table, tag_field="type", kw_only=True):
                                        "mm", ge=0.0)] = 0.2
 
 
-class Circle(ConstraintBase, tag="circle", kw_only=True):
+class Circle(ConstraintBase, tag="circle", frozen=True, kw_only=True):
     """The circle of Fig. 7.12 (a closed volume, 5.1.1)."""
 
     radius_mm: RadiusMm
     z_range_mm: ZRange = Z_RANGE_DEFAULT
 
 
-class Polygon(ConstraintBase, tag="points", kw_only=True):
+class Polygon(ConstraintBase, tag="points", frozen=True, kw_only=True):
     """A closed B-spline curve through points, extruded over z_range_mm (5.1.1)."""
 
     points_mm: Points2
     z_range_mm: ZRange = Z_RANGE_DEFAULT
 
 
-class Slices(ConstraintBase, tag="slices", kw_only=True):
+class Slices(ConstraintBase, tag="slices", frozen=True, kw_only=True):
     """Closed curves at several heights, interpolated between them (5.1.1)."""
 
     slices: Annotated[tuple[Slice, ...], field("≥ 2 `[[constraint.slices]]`, each with `z_mm` and `points_mm` or `radius_mm`",
@@ -154,7 +155,7 @@ class Slices(ConstraintBase, tag="slices", kw_only=True):
                                          min_length=2)]
 
 
-class Trajectory(ConstraintBase, tag="trajectory", kw_only=True):
+class Trajectory(ConstraintBase, tag="trajectory", frozen=True, kw_only=True):
     """A groove along a path (5.1.2)."""
 
     points_mm: Points23
@@ -163,7 +164,7 @@ class Trajectory(ConstraintBase, tag="trajectory", kw_only=True):
     smooth: Annotated[bool, field("densify the path with the open B-spline (5.1.2), or keep the polyline", "bool")] = True
 
 
-class Point(ConstraintBase, tag="point", kw_only=True):
+class Point(ConstraintBase, tag="point", frozen=True, kw_only=True):
     """A point held by position control, in a free region (2.5)."""
 
     point_mm: Annotated[Vec3, field("the point, relative to the centre", "mm")] = (0.0, 0.0, 0.0)
@@ -171,7 +172,7 @@ class Point(ConstraintBase, tag="point", kw_only=True):
     free_radius_mm: Annotated[float, field("the free region about the point (the monitor's)", "mm", gt=0.0)] = 30.0
 
 
-class Dome(ConstraintBase, tag="dome", kw_only=True):
+class Dome(ConstraintBase, tag="dome", frozen=True, kw_only=True):
     """A column less a hemisphere standing on its floor (Figs. 7.29–7.30)."""
 
     radius_mm: RadiusMm
@@ -179,7 +180,7 @@ class Dome(ConstraintBase, tag="dome", kw_only=True):
     dome_radius_mm: Annotated[float, field("the hemisphere left standing on the column's floor (smaller than radius_mm)", "mm", gt=0.0)]
 
 
-class Composite(ConstraintBase, tag="composite", kw_only=True):
+class Composite(ConstraintBase, tag="composite", frozen=True, kw_only=True):
     """A union, intersection or difference (the first part less the rest) of solid primitives."""
 
     op: Annotated[Literal["union", "intersection", "difference"], field("how the parts combine")]
@@ -188,13 +189,13 @@ class Composite(ConstraintBase, tag="composite", kw_only=True):
                                        min_length=2)]
 
 
-class Column(ConstraintBase, tag="column", kw_only=True):
+class Column(ConstraintBase, tag="column", frozen=True, kw_only=True):
     offset_mm: OffsetMm = (0.0, 0.0, 0.0)
     radius_mm: RadiusMm
     z_range_mm: ZRange = Z_RANGE_DEFAULT
 
 
-class Cone(ConstraintBase, tag="cone", kw_only=True):
+class Cone(ConstraintBase, tag="cone", frozen=True, kw_only=True):
     """Fig. 7.28's cone."""
 
     offset_mm: OffsetMm = (0.0, 0.0, 0.0)
@@ -203,7 +204,7 @@ class Cone(ConstraintBase, tag="cone", kw_only=True):
     z_range_mm: ZRange = Z_RANGE_DEFAULT
 
 
-class Hemisphere(ConstraintBase, tag="hemisphere", kw_only=True):
+class Hemisphere(ConstraintBase, tag="hemisphere", frozen=True, kw_only=True):
     offset_mm: OffsetMm = (0.0, 0.0, 0.0)
     radius_mm: RadiusMm
     facing: Facing = "down"
@@ -220,7 +221,7 @@ PART_KINDS = ("column", "cone", "hemisphere", "ball")
 JointGains = Annotated[Gains3, field("per joint [joint 1, joint 2, Z]", "N·m/rad or N·m·s/rad (N/m, N·s/m for Z)")]
 
 
-class StrategyBase(Table, tag_field="name", kw_only=True):
+class StrategyBase(Table, tag_field="name", frozen=True, kw_only=True):
     """[strategy]: the force-control law and its gains (5.3–5.4). With units = "controller" every
     gain is in the thesis's DAC units (0.135 N·m each on joints 1–2, eq. 4.71)."""
 
@@ -244,11 +245,11 @@ class StrategyBase(Table, tag_field="name", kw_only=True):
                                                  "(0 = a plain one-cycle difference)", "ms", ge=0.0, le=1000.0)] = 20.0
 
 
-class ImplicitJoint(StrategyBase, tag="implicit-joint", kw_only=True):
+class ImplicitJoint(StrategyBase, tag="implicit-joint", frozen=True, kw_only=True):
     """Implicit force control with independent joint gains (5.3.1.1)."""
 
 
-class ImplicitCartesian(StrategyBase, tag="implicit-cartesian", kw_only=True):
+class ImplicitCartesian(StrategyBase, tag="implicit-cartesian", frozen=True, kw_only=True):
     """Implicit force control with Cartesian gains, [normal, tangent] at the boundary (5.3.1.2, 7.3.2)."""
 
     kpc_free: Annotated[float, field("Cartesian K_pc in zone I", "N/m", ge=0.0)] = 0.0
@@ -265,7 +266,7 @@ FORCE_DEAD_ZONE_N = 0.3
 FORCE_SATURATION_N = 15.0
 
 
-class Damping(StrategyBase, tag="damping", kw_only=True):
+class Damping(StrategyBase, tag="damping", frozen=True, kw_only=True):
     """Modified damping (5.4): the hand's force sets the desired velocity."""
 
     kf_free: Annotated[float, field("K_f of eq. 5.34 in zone I; (mm/s)/gw in controller units (6.2.2)", "(m/s)/N", ge=0.0)] = 0.002
@@ -277,7 +278,7 @@ class Damping(StrategyBase, tag="damping", kw_only=True):
     normal_feedforward: Annotated[bool, field("cancel the normal force by θ̇_d2 (eq. 5.41), or leave it to position control", "bool")] = True
 
 
-class DampingDecoupled(Damping, tag="damping-decoupled", kw_only=True):
+class DampingDecoupled(Damping, tag="damping-decoupled", frozen=True, kw_only=True):
     """Modified damping with eq. 5.32's decoupling feed-forward (Fig. 6.17); decoupling is always on."""
 
     decoupling: Annotated[bool, field("always true: modified damping with decoupling (use name = \"damping\" without it)", "bool")] = True
@@ -290,15 +291,15 @@ STRATEGY_NAMES = ("implicit-joint", "implicit-cartesian", "damping", "damping-de
 # --- [hand], [cutting] -----------------------------------------------------------------------
 
 
-class HandBase(Table, tag_field="model", kw_only=True):
+class HandBase(Table, tag_field="model", frozen=True, kw_only=True):
     """[hand]: the simulated operator's hand."""
 
 
-class NoHand(HandBase, tag="none", kw_only=True):
+class NoHand(HandBase, tag="none", frozen=True, kw_only=True):
     """No hand on the handle."""
 
 
-class ScriptedHand(HandBase, tag="eq6.17", kw_only=True):
+class ScriptedHand(HandBase, tag="eq6.17", frozen=True, kw_only=True):
     """Eq. 6.17's scripted hand: toward the boundary, then along it with a random outward push."""
 
     force_n: Annotated[float, field("the push toward the boundary, then along it", "N", ge=0.0, le=200.0)] = 10.0
@@ -318,7 +319,7 @@ SPRING_DAMPING_N_S_PER_M = 5.0
 SPRING_FORCE_LIMIT_N = 15.0
 
 
-class SpringHand(HandBase, tag="spring", kw_only=True):
+class SpringHand(HandBase, tag="spring", frozen=True, kw_only=True):
     """Eq. 5.49: a spring–damper toward the hand position X_E2, which the live view's mouse (or a
     script) sets at run time over the `hand` service."""
 
@@ -328,7 +329,7 @@ class SpringHand(HandBase, tag="spring", kw_only=True):
                                           gt=0.0, le=200.0)] = SPRING_FORCE_LIMIT_N
 
 
-class SpringHandEq549(SpringHand, tag="eq5.49", kw_only=True):
+class SpringHandEq549(SpringHand, tag="eq5.49", frozen=True, kw_only=True):
     """`model = "eq5.49"`: the same spring hand by its equation's number."""
 
 
@@ -336,7 +337,7 @@ Hand = NoHand | ScriptedHand | SpringHand | SpringHandEq549
 HAND_MODELS = ("none", "eq6.17", "spring", "eq5.49")
 
 
-class Cutting(Table, kw_only=True):
+class Cutting(Table, frozen=True, kw_only=True):
     b_n_s_per_m: Annotated[float, field("B of eq. 6.18, the cutting resistance while the spindle runs (the thesis's Fig. 6.6 uses 10)",
                                         "N·s/m", ge=0.0)] = 0.0
 
@@ -344,7 +345,7 @@ class Cutting(Table, kw_only=True):
 # --- [target], [safety], [peripherals], [realtime] -------------------------------------------
 
 
-class Target(Table, kw_only=True):
+class Target(Table, frozen=True, kw_only=True):
     watchdog_ms: Annotated[float, field("no fresh command for this long: safe state", "ms",
                                         ge=limits.WATCHDOG_S_MIN * 1e3, le=limits.WATCHDOG_S_MAX * 1e3)] = 30.0
     velocity_filter_hz: Annotated[float, field("cut-off of θ̇'s first-order filter (below half the inner rate)", "Hz", gt=0.0)] = 150.0
@@ -355,7 +356,7 @@ class Target(Table, kw_only=True):
     cutter: Annotated[bool, field("power the cutter while armed", "bool")] = True
 
 
-class Safety(Table, kw_only=True):
+class Safety(Table, frozen=True, kw_only=True):
     """The target's own checks (thesis 2.4, layers 1 and 3) and the gain bounds of eqs. 4.50/4.51."""
 
     force_limit_n: Annotated[float, field("hand force above this: cutter off, safe state (2.4 layer 1)", "N", gt=0.0, le=200.0)] = 25.0
@@ -370,7 +371,7 @@ Script = Annotated[tuple[tuple[NonNeg, bool], ...], field("the emulated switch's
                                                      message="give a list of [time_s, pressed] pairs in time order, e.g. [[0.0, true], [2.0, false]]")]
 
 
-class Peripherals(Table, kw_only=True):
+class Peripherals(Table, frozen=True, kw_only=True):
     """The handpiece over CAN (2.4, layer 2) and, for the simulated rig, its emulated devices."""
 
     can: Annotated[str, field('`"virtual"` (a private in-process bus), `"none"`, or `INTERFACE:CHANNEL`',
@@ -387,7 +388,7 @@ Cpu = Annotated[Literal["auto", "none"] | Annotated[int, Meta(ge=0)],
                       message='give "auto", "none" or a CPU number')]
 
 
-class Realtime(Table, kw_only=True):
+class Realtime(Table, frozen=True, kw_only=True):
     """How the two processes ask the OS for real-time service; each request falls back with a
     warning when the OS refuses it."""
 
@@ -401,7 +402,7 @@ class Realtime(Table, kw_only=True):
 # --- the file --------------------------------------------------------------------------------
 
 
-class Scenario(Table, kw_only=True):
+class Scenario(Table, frozen=True, kw_only=True):
     """A scenario file. TOML, SI units unless a field's name says otherwise."""
 
     seed: Annotated[int, field("seeds the hand's and sensors' random draws; same seed, same lockstep run", "integer", ge=0, le=2**63 - 1)] = 1

@@ -280,7 +280,7 @@ def cmd_schema(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]  # the checkout: knee_ctl/cli/main.py → ../../
     if not (root / "bench" / "run.py").exists():
         console.print("[red]knee-ctl bench:[/] the benchmarks live in the source tree's bench/ folder; run from a checkout (make build)")
         return 2

@@ -152,12 +152,12 @@ def _check_union(v: Any, t: mi.UnionType, path: str) -> None:
         tag_field = structs[0].tag_field
         assert tag_field is not None
         if not isinstance(v, dict):
-            raise ScenarioError(f"{path}: must be a table")
+            raise ScenarioError(f"{path} = {given(v)}: must be a table; write it as [{path}] with its fields")
         if tag_field not in v:
             raise ScenarioError(f"{path}.{tag_field}: missing; add it to the scenario file")
         tags = {s.tag: s for s in structs}
         tag = v[tag_field]
-        if isinstance(tag, bool) or tag not in tags:
+        if not isinstance(tag, str) or tag not in tags:
             raise ScenarioError(f"{path}.{tag_field} = {given(tag)}: must be one of {', '.join(map(str, tags))}")
         check_struct(v, tags[tag], path)
         return
@@ -174,7 +174,9 @@ def _check_union(v: Any, t: mi.UnionType, path: str) -> None:
 def check_struct(v: Any, t: mi.StructType, path: str) -> None:
     """A table: unknown keys first (a misspelt key is named as given), then each field in order."""
     if not isinstance(v, dict):
-        raise ScenarioError(f"{path or 'the scenario'}: must be a table")
+        if not path:
+            raise ScenarioError(f"the scenario = {given(v)}: must be a table of settings")
+        raise ScenarioError(f"{path} = {given(v)}: must be a table; write it as [{path}] with its fields")
     known = {f.encode_name for f in t.fields} | ({t.tag_field} if t.tag_field else set())
     unknown = sorted(str(k) for k in set(v) - known)
     if unknown:

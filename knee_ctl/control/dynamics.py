@@ -10,7 +10,7 @@ mass m_i, point masses M_i at the link ends; Table 6.1), which agrees with eq. 6
 numbers of 6.16 once the misprints listed in :data:`CORRECTIONS` are mended. The Z ball screw is
 a mass on its own axis. The arm moves in the horizontal plane and the Z axis is counterbalanced
 (firmware_sim's plant has no gravity), so c(q) = 0. The parameters come from the rig dict that
-`knee_ctl.config.scenario` parses (resolved["rig"]), the same one the simulated plant is built from.
+`knee_ctl.config.scenario` parses (`Resolved.rig`), the same one the simulated plant is built from.
 """
 
 from __future__ import annotations

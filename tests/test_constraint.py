@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from knee_ctl.constraint import ClosedVolume, GeometryError, PolarTable
-from knee_ctl.config.scenario import _circle_points
+from knee_ctl.config.resolve import circle_points as _circle_points
 
 R, D = 0.020, 0.010
 

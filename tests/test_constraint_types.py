@@ -15,7 +15,7 @@ from knee_ctl.constraint import ClosedVolume, GeometryError, Placed, PointConstr
 from knee_ctl.constraint.base import rotation_matrix
 from knee_ctl.constraint.polar_table import distance_to_polyline
 from knee_ctl.constraint.spec import dome_parts, solid_shape
-from knee_ctl.config.scenario import _circle_points
+from knee_ctl.config.resolve import circle_points as _circle_points
 
 MM = 1e-3
 

@@ -51,7 +51,7 @@ def _rig_text(rig: s.Rig, base: Path) -> str:
         raise ScenarioError(f"rig.file = {rig.file!r}: cannot be read ({e}); check the path") from None
 
 
-def _circle_points(radius_m: float, n: int = 36) -> np.ndarray:
+def circle_points(radius_m: float, n: int = 36) -> np.ndarray:
     """Control points whose closed B-spline lies on the circle (knots exactly, between within ~1e-6 R).
 
     A uniform cubic B-spline's knot is (P_{i−1} + 4P_i + P_{i+1})/6, so control points on a
@@ -126,7 +126,7 @@ def _constraint(con: s.Constraint, start: tuple[float, float, float], arm: Arm) 
                 if width >= radius:
                     raise ScenarioError(f"constraint: zone II ({width * 1e3:g} mm) is as wide as the circle's radius; make zone2_width_mm smaller than radius_mm")
                 spec["circle_radius_m"] = radius
-                rel = _circle_points(radius)
+                rel = circle_points(radius)
             else:
                 rel = _points_m(con.points_mm)
             z_rel = _z_range(con.z_range_mm, "constraint.z_range_mm")
@@ -136,7 +136,7 @@ def _constraint(con: s.Constraint, start: tuple[float, float, float], arm: Arm) 
             for i, sl in enumerate(con.slices):
                 if (sl.radius_mm is None) == (sl.points_mm is None):
                     raise ScenarioError(f"constraint.slices[{i}]: give either points_mm or radius_mm")
-                rel = _circle_points(sl.radius_mm * 1e-3) if sl.radius_mm is not None else _points_m(sl.points_mm or ())
+                rel = circle_points(sl.radius_mm * 1e-3) if sl.radius_mm is not None else _points_m(sl.points_mm or ())
                 slices.append({"z_m": z0 + sl.z_mm * 1e-3, "points_m": place(rel).tolist()})
             # Order and spacing (5.1.1 note 2) are the closed volume's own checks, at build.
             spec.update(slices=slices, z_range_m=[slices[0]["z_m"], slices[-1]["z_m"]])

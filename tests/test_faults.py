@@ -155,7 +155,7 @@ def test_deadman_release_at_2s_goes_safe_cuts_the_cutter_and_is_logged(tmp_path)
     handle = [m for m in frames if m.arbitration_id == can_frames.frame_id(can_frames.HANDLE_STATUS)]
     assert handle and handle[0].data[0] & 1 and not handle[-1].data[0] & 1, "the CAN log shows the release"
     print(f"\n[dead-man released at 2.000 s] safe state at {entries[0]['time_s']:.4f} s: {latency_ms:.1f} ms "
-          f"(host period {r['rates']['ts1_s'] * 1e3:.0f} ms); {len(frames)} CAN frames logged")
+          f"(host period {r.rates.ts1_s * 1e3:.0f} ms); {len(frames)} CAN frames logged")
     # How soon, in real time, depends on when the host gets the CPU (these VMs stall); the
     # bound is pinned in simulated time by test_lockstep's dead-man test and measured here only.
     assert latency_ms >= 0.0
@@ -238,7 +238,7 @@ def test_a_dead_device_heartbeat_goes_safe(tmp_path):
         safe = run.wait_for(lambda s: s.safe, 5, "the safe state")
         assert safe.safe_cause == "heartbeat", safe.safe_cause
         print(f"\n[devices SIGKILL] safe {(safe.time_s - killed.time_s) * 1e3:.0f} ms later "
-              f"(heartbeat timeout {r['peripherals']['heartbeat_timeout_s'] * 1e3:.0f} ms)")
+              f"(heartbeat timeout {r.peripherals.heartbeat_timeout_s * 1e3:.0f} ms)")
     finally:
         devices.wait(10)
         devices.stderr.close()  # type: ignore[union-attr]

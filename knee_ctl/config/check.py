@@ -216,9 +216,10 @@ def _info(cls: Any) -> mi.StructType:
     return info
 
 
-def convert(data: dict[str, Any], cls: type[T]) -> T:
-    """`data` checked against `cls` (messages above), then built as the typed, frozen object."""
-    check_struct(data, _info(cls), "")  # type: ignore[arg-type]  # a Struct class is hashable
+def convert(data: Any, cls: type[T], path: str = "") -> T:
+    """`data` (the table at dotted `path`) checked against `cls` (messages above), then built as
+    the typed, frozen object."""
+    check_struct(data, _info(cls), path)  # type: ignore[arg-type]  # a Struct class is hashable
     try:
         return msgspec.convert(data, cls)
     except msgspec.ValidationError as e:  # the checks above let nothing through that msgspec refuses

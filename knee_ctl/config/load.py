@@ -13,9 +13,9 @@ import msgspec
 
 from knee_ctl.config.check import convert
 from knee_ctl.config.errors import ScenarioError
-from knee_ctl.config.resolve import resolve_scenario
+from knee_ctl.config.resolve import resolve_rates, resolve_scenario
 from knee_ctl.config.resolved import Resolved
-from knee_ctl.config.schema import Scenario
+from knee_ctl.config.schema import Rates, Scenario
 
 #: A scenario file is a page of settings and a few point lists; anything larger or deeper is
 #: not one (and would only cost the parser time and stack).
@@ -59,6 +59,8 @@ def resolve(data: dict[str, Any], base: Path) -> Resolved:
         raise ScenarioError("the scenario: must be a table")
     if _depth(data, MAX_DEPTH + 1) > MAX_DEPTH:
         raise ScenarioError(f"the scenario: nested deeper than {MAX_DEPTH} levels; no scenario field is, check the arrays")
+    if "rates" in data:  # the rates first: every period and bound below depends on them
+        resolve_rates(convert(data["rates"], Rates, "rates"))
     return resolve_scenario(convert(data, Scenario), base)
 
 

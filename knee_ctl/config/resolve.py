@@ -180,7 +180,8 @@ def _constraint(con: s.Constraint, start: tuple[float, float, float], arm: Arm) 
     return spec, built, radius
 
 
-def _rates(rates: s.Rates) -> r.Rates:
+def resolve_rates(rates: s.Rates) -> r.Rates:
+    """[rates] in SI, with Ts1 a whole multiple of Ts2 and the host delay within it."""
     ts1_s = rates.ts1_ms * 1e-3
     ts2_s = rates.ts2_us * 1e-6
     equal_rates = rates.allow_equal_rates
@@ -376,7 +377,7 @@ def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor
 def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     """The checked scenario file `sc` (relative paths from `base`) in SI, with the checks
     between fields."""
-    rates = _rates(sc.rates)
+    rates = resolve_rates(sc.rates)
     rig_toml = _rig_text(sc.rig, base)
     try:
         rig: dict[str, Any] = json.loads(_native.parse_rig(rig_toml))

@@ -119,9 +119,9 @@ def _command_age(run_s: float) -> dict[str, Any]:
         run_real(resolved, run_s, Path(tmp))
         tel = np.load(Path(tmp) / "telemetry.npz")["data"]
     ok = tel[:, COL["cmd_seq"]] > 0
-    age_us = (tel[ok, COL["tick"]] - tel[ok, COL["cmd_state_tick"]]) * resolved["rates"]["ts2_s"] * 1e6
+    age_us = (tel[ok, COL["tick"]] - tel[ok, COL["cmd_state_tick"]]) * resolved.rates.ts2_s * 1e6
     d = dist_us(age_us)
-    d["bound_us"] = round((resolved["rates"]["ts1_s"] + resolved["rates"]["ts2_s"]) * 1e6, 1)
+    d["bound_us"] = round((resolved.rates.ts1_s + resolved.rates.ts2_s) * 1e6, 1)
     d["over_bound"] = int(np.sum(age_us > d["bound_us"] + 1e-6))
     return d
 

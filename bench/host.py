@@ -1,12 +1,12 @@
-"""``knee-ctl bench host``: the interpreter's compute per cycle, per strategy and constraint
-type, against the host period; and the look-up-table query alone."""
+"""``knee-ctl bench host``: the host cycle's compute (``knee_ctl.control.host_cycle.run_cycle``,
+the one the real-time host and the lockstep run, its command vector sent nowhere), per
+strategy and constraint type, against the host period; and the look-up-table query alone."""
 
 from __future__ import annotations
 
 import gc
 import math
 import time
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +14,8 @@ import numpy as np
 
 from bench.common import default_resolved, dist_us
 from knee_ctl import _native, strategies
-from knee_ctl.config.scenario import build_interpreter
+from knee_ctl.config.scenario import Resolved, build_interpreter, with_strategy
+from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.wire.messages import COL, STATE_COLUMNS, StateView
 
 #: States timed per strategy and constraint; warm-up cycles before timing.
@@ -52,7 +53,7 @@ def _time(fn, args) -> np.ndarray:
     return out / 1e3
 
 
-def _polygon_resolved() -> dict[str, Any]:
+def _polygon_resolved() -> Resolved:
     """The shipped 12-point tibial-plateau-like example (Fig. 7.14), without its hand."""
     from importlib import resources
 
@@ -62,36 +63,32 @@ def _polygon_resolved() -> dict[str, Any]:
         return scenario.load(path, {"hand": {"model": "none"}})
 
 
-def _with_strategy(name: str) -> dict[str, Any]:
-    """The default scenario with its [strategy] table renamed, resolved by the scenario loader:
-    the strategy's own fields (and their defaults) come with it, as from a scenario file."""
-    from knee_ctl.config import scenario
-
-    table = tomllib.loads(scenario.default_scenario_text())["strategy"]
-    return scenario.load(None, {"strategy": dict(table, name=name)})
+def _nowhere(command: np.ndarray) -> None:
+    """The command's way out in the benchmark (the DPM's send is timed by ``bench dpm``)."""
 
 
 def run(out: Path, quick: bool = False) -> dict[str, Any]:
     n, warm_up = (N_QUICK, WARM_UP_QUICK) if quick else (N, WARM_UP)
     base = default_resolved()
-    ts1_us = base["rates"]["ts1_s"] * 1e6
+    ts1_us = base.rates.ts1_s * 1e6
     rng = np.random.default_rng(7)
     res: dict[str, Any] = {"ts1_us": ts1_us, "strategies": {}, "constraints": {}}
     interp = build_interpreter(base)
     states = _states(interp, n, rng)
     for name in strategies.NAMES:
-        it = build_interpreter(_with_strategy(name))
+        # Through the schema: the other strategy's own fields (kpc_free, kf_free, …) come with it.
+        it = build_interpreter(with_strategy(name))
         for s in states[:warm_up]:
-            it.update(s, 0.0).to_vector()  # warm-up
-        d = dist_us(_time(lambda s, it=it: it.update(s, 0.0).to_vector(), states))
+            run_cycle(it, s, 0.0, _nowhere)  # warm-up
+        d = dist_us(_time(lambda s, it=it: run_cycle(it, s, 0.0, _nowhere), states))
         d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)
         res["strategies"][name] = d
     res["constraints"]["circle"] = res["strategies"][strategies.NAMES[0]]
     poly = build_interpreter(_polygon_resolved())
     pstates = _states(poly, n, rng)
     for s in pstates[:warm_up]:
-        poly.update(s, 0.0)
-    d = dist_us(_time(lambda s: poly.update(s, 0.0).to_vector(), pstates))
+        run_cycle(poly, s, 0.0, _nowhere)
+    d = dist_us(_time(lambda s: run_cycle(poly, s, 0.0, _nowhere), pstates))
     d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)
     res["constraints"]["points"] = d
     xs = [interp.arm.forward(s.q) for s in states]

@@ -14,19 +14,19 @@ from typing import Any
 
 from bench.common import arming_command, at_rate, default_resolved, plot_histograms, strip
 from knee_ctl import _native
-from knee_ctl.config.scenario import native_args
+from knee_ctl.config.scenario import Resolved, native_args
 
 
-def measure(resolved: dict[str, Any], rate_hz: float, seconds: float, blocks: int = 8) -> dict[str, Any]:
+def measure(resolved: Resolved, rate_hz: float, seconds: float, blocks: int = 8) -> dict[str, Any]:
     r = at_rate(resolved, rate_hz)
     block_ticks = max(100, int(seconds * rate_hz / (2 * blocks)))
-    rt = r["realtime"]
+    rt = r.realtime
     prefix = f"bench-{os.getpid()}-{int(rate_hz)}"
     target_json, rig_toml, hand_json, cutting_json, seed = native_args(r)
     # Nested distributions (lateness, period, compute per loop; the parts of a tick) by name.
     res: dict[str, Any] = _native.bench_jitter(
-        target_json, rig_toml, hand_json, cutting_json, seed, prefix, arming_command(r), blocks, block_ticks, rt["spin_us"],
-        fifo_priority=rt["target_fifo_priority"], cpu=rt["target_cpu"], lock_memory=False,
+        target_json, rig_toml, hand_json, cutting_json, seed, prefix, arming_command(r), blocks, block_ticks, rt.spin_us,
+        fifo_priority=rt.target_fifo_priority, cpu=rt.target_cpu, lock_memory=False,
     )
     _native.remove_run_files(prefix)
     knee, floor = res["knee"], res["floor"]
@@ -38,7 +38,7 @@ def measure(resolved: dict[str, Any], rate_hz: float, seconds: float, blocks: in
         "period": {"target": strip(knee["period"]), "floor": strip(floor["period"])},
         "compute": strip(knee["compute"]),
         "compute_parts": {"plant": strip(res["plant"]), "core": strip(res["core"])},
-        "spin_us": rt["spin_us"],
+        "spin_us": rt.spin_us,
         "realtime": res["realtime"],
         "_buckets": {"target lateness": knee["lateness"]["buckets"], "floor lateness": floor["lateness"]["buckets"],
                      "target compute": knee["compute"]["buckets"]},

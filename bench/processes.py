@@ -111,7 +111,7 @@ def _live_once(out: Path, duration_s: float, connections: int) -> dict[str, Any]
 def run(out: Path, quick: bool = False) -> dict[str, Any]:
     n = RUNS_QUICK if quick else RUNS
     latencies = [_deadman_once(out / "processes" / f"deadman{i}") for i in range(n)]
-    ts2 = scenario.load()["rates"]["ts2_s"]
+    ts2 = scenario.load().rates.ts2_s
     duration = LIVE_S_QUICK if quick else LIVE_S
     baseline = _live_once(out / "processes" / "live_idle", duration, 0)
     loaded = _live_once(out / "processes" / "live_loaded", duration, CONNECTIONS_QUICK if quick else CONNECTIONS)

@@ -8,6 +8,7 @@ bounds: these VMs stall for up to ~100 ms, and timings belong in bench/.
 from __future__ import annotations
 
 import copy
+import json
 import os
 import signal
 import subprocess
@@ -17,8 +18,11 @@ import time
 import numpy as np
 import pytest
 
+from msgspec.structs import replace
 from faults import Run, cutter_mm
 from knee_ctl import _native
+from knee_ctl.config.scenario import Resolved
+
 from knee_ctl.config import scenario
 from knee_ctl.peripherals import frames as can_frames
 from knee_ctl.peripherals import read_can_log
@@ -43,10 +47,10 @@ def test_host_killed_target_goes_safe_within_its_watchdog(tmp_path):
         tel = run.observer.drain()
         assert run.observer.blocks_lost == 0
         went_safe = tel[(tel[:, COL["tick"]] > before.tick) & ((tel[:, COL["flags"]].astype(np.int64) & STATE["SAFE"]) != 0)][0]
-        ts2 = run.resolved["rates"]["ts2_s"]
+        ts2 = run.resolved.rates.ts2_s
         # Time from the last command the target accepted to the safe state, in target time.
         silence_s = (went_safe[COL["tick"]] - went_safe[COL["cmd_accepted_tick"]]) * ts2
-        watchdog = run.resolved["interpreter"]["watchdog_s"]
+        watchdog = run.resolved.interpreter.watchdog_s
         # The watchdog runs on tick time, which jumps over deadlines a stall made the loop skip:
         # it fires on the first tick past its timeout, one tick late at most (plus skipped ones).
         skipped = int(went_safe[COL["overruns"]] - before.row[COL["overruns"]])
@@ -119,15 +123,15 @@ def test_rogue_commands_are_refused_and_counted(tmp_path):
         run.stop()
 
 
-def _with(resolved: dict, **changes) -> dict:
-    r = copy.deepcopy(resolved)
+def _with(resolved: Resolved, **changes) -> Resolved:
+    r = resolved
     for path, value in changes.items():
         section, key = path.split("__")
-        r[section][key] = value
+        r = replace(r, **{section: replace(getattr(r, section), **{key: value})})
     return r
 
 
-def _run_cli(tmp_path, resolved: dict, duration: float):
+def _run_cli(tmp_path, resolved: Resolved, duration: float):
     """knee-ctl run on a resolved scenario (written as the run folder's config)."""
     from knee_ctl.processes.launcher import RunError, run
 
@@ -152,7 +156,7 @@ def test_deadman_release_at_2s_goes_safe_cuts_the_cutter_and_is_logged(tmp_path)
     handle = [m for m in frames if m.arbitration_id == can_frames.frame_id(can_frames.HANDLE_STATUS)]
     assert handle and handle[0].data[0] & 1 and not handle[-1].data[0] & 1, "the CAN log shows the release"
     print(f"\n[dead-man released at 2.000 s] safe state at {entries[0]['time_s']:.4f} s: {latency_ms:.1f} ms "
-          f"(host period {r['rates']['ts1_s'] * 1e3:.0f} ms); {len(frames)} CAN frames logged")
+          f"(host period {r.rates.ts1_s * 1e3:.0f} ms); {len(frames)} CAN frames logged")
     # How soon, in real time, depends on when the host gets the CPU (these VMs stall); the
     # bound is pinned in simulated time by test_lockstep's dead-man test and measured here only.
     assert latency_ms >= 0.0
@@ -203,7 +207,7 @@ def test_a_killed_handpiece_process_puts_the_target_in_the_safe_state_by_itself(
         killed = run.state()
         safe = run.wait_for(lambda s: s.safe, 5, "the safe state")
         assert safe.safe_cause == "handpiece", safe.safe_cause
-        timeout_s = run.resolved["peripherals"]["service_timeout_s"]
+        timeout_s = run.resolved.peripherals.service_timeout_s
         print(f"\n[handpiece SIGKILL] safe {(safe.time_s - killed.time_s) * 1e3:.0f} ms later (service timeout {timeout_s * 1e3:.0f} ms)")
         later = run.wait_for(lambda s: s.time_s > safe.time_s + 0.5, 5, "half a second more")
         assert later.safe, "no re-arm without a handpiece"
@@ -237,7 +241,8 @@ def test_lockstep_force_and_position_trips(tmp_path):
     s = run_sim(r, 1.5, tmp_path / "force")
     assert s["safe_state_entries"][0]["cause"] == "force"
     r = scenario.load()
-    r["target"]["monitor"]["region"]["radius_m"] = 0.015
+    monitor = replace(r.target.monitor, region=replace(r.target.monitor.region, radius_m=0.015))
+    r = replace(r, target=replace(r.target, monitor=monitor))
     s = run_sim(r, 1.5, tmp_path / "position")
     assert s["safe_state_entries"][0]["cause"] == "position"
 
@@ -246,8 +251,8 @@ def test_a_dead_device_heartbeat_goes_safe(tmp_path):
     """The handpiece devices in their own process on a cross-process bus; SIGKILL them and the
     lost heartbeats take the robot to the safe state."""
     r = scenario.load()
-    r["peripherals"].update(can="udp_multicast:239.74.163.2", devices="external")
-    devices = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "devices", "--can", r["peripherals"]["can"], "--duration", "60"],
+    r = replace(r, peripherals=replace(r.peripherals, can="udp_multicast:239.74.163.2", devices="external"))
+    devices = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "devices", "--can", r.peripherals.can, "--duration", "60"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     run = Run(tmp_path, resolved=r)
     try:
@@ -257,7 +262,7 @@ def test_a_dead_device_heartbeat_goes_safe(tmp_path):
         safe = run.wait_for(lambda s: s.safe, 5, "the safe state")
         assert safe.safe_cause == "heartbeat", safe.safe_cause
         print(f"\n[devices SIGKILL] safe {(safe.time_s - killed.time_s) * 1e3:.0f} ms later "
-              f"(heartbeat timeout {r['peripherals']['heartbeat_timeout_s'] * 1e3:.0f} ms)")
+              f"(heartbeat timeout {r.peripherals.heartbeat_timeout_s * 1e3:.0f} ms)")
     finally:
         devices.wait(10)
         devices.stderr.close()

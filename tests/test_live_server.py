@@ -111,7 +111,7 @@ def test_actions_need_the_token_and_the_local_host(live):
 def test_a_drawn_constraint_is_swapped_in_between_cycles_or_refused(live):
     server = live
     _first_frame(server)
-    cx, cy = scenario.load()["constraint"]["centre_m"]
+    cx, cy = scenario.load().constraint["centre_m"]
     hexagon = [[cx + 0.016 * math.cos(a), cy + 0.016 * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 6, endpoint=False)]
     code, body = _request(server, "POST", "/api/constraint", {"points_m": hexagon})
     assert code == 200, body

@@ -3,6 +3,8 @@
 import json
 
 import numpy as np
+import pytest
+from msgspec.structs import replace
 
 from knee_ctl.processes.lockstep import run_sim, simulate
 
@@ -13,13 +15,13 @@ def test_bit_identical_across_two_runs_with_one_seed(default_resolved):
     assert a.shape == b.shape and a.shape[0] > 1000
     assert np.array_equal(a, b, equal_nan=True)
     assert np.array_equal(ha, hb)
-    other = dict(default_resolved, seed=default_resolved["seed"] + 1)
+    other = replace(default_resolved, seed=default_resolved.seed + 1)
     c, _, _ = simulate(other, 1.0)
     assert not np.array_equal(a, c), "the seed must change the hand's noise"
 
 
 def test_default_scenario_stays_inside(default_resolved, tmp_path):
-    summary = run_sim(default_resolved, default_resolved["duration_s"], tmp_path)
+    summary = run_sim(default_resolved, default_resolved.duration_s, tmp_path)
     assert summary["max_penetration_mm"] < 1.0
     assert summary["telemetry_gaps"] == 0
     assert summary["time_in_zone_s"]["zone1"] > 0, "the hand starts in zone I"
@@ -44,12 +46,9 @@ def test_the_hand_reaches_the_boundary_and_the_controller_pushes_back(default_re
 
 
 def test_deadman_release_and_press_again_resumes_after_a_rearm(default_resolved, tmp_path):
-    import copy
-
     from knee_ctl.wire.messages import COL, STATE
 
-    r = copy.deepcopy(default_resolved)
-    r["peripherals"]["deadman"] = [[0.0, True], [2.0, False], [3.0, True]]
+    r = replace(default_resolved, peripherals=replace(default_resolved.peripherals, deadman=((0.0, True), (2.0, False), (3.0, True))))
     tel, host, _ = simulate(r, 4.0, run_dir=tmp_path)
     t = tel[:, COL["time_s"]]
     safe = (tel[:, COL["flags"]].astype(int) & STATE["SAFE"]) != 0
@@ -67,22 +66,19 @@ def test_deadman_release_reaches_the_safe_state_within_two_ticks_of_its_frame(de
     """The handle's frame that says "released" reaches the handpiece's step at some time; the
     target, reading the handpiece service itself, is safe within two ticks of that time
     (whatever the host's command says). Times come from the CAN log, stamped on simulated time."""
-    import copy
-
     from knee_ctl.peripherals import frames
     from knee_ctl.peripherals.recorder import read_can_log
     from knee_ctl.wire.messages import COL, SAFE_CAUSES, STATE
 
-    r = copy.deepcopy(default_resolved)
-    ts2 = r["rates"]["ts2_s"]
+    ts2 = default_resolved.rates.ts2_s
     release_s = 1.5 + 3 * ts2  # off the host period's grid: the frame waits for the next step
-    r["peripherals"]["deadman"] = [[0.0, True], [release_s, False]]
+    r = replace(default_resolved, peripherals=replace(default_resolved.peripherals, deadman=((0.0, True), (release_s, False))))
     tel, _, _ = simulate(r, 2.0, run_dir=tmp_path)
     released = [m.timestamp for m in read_can_log(tmp_path / "can.asc")
                 if (f := frames.decode(m)) is not None and f.name == frames.HANDLE_STATUS and not f.signals["deadman_pressed"]]
     assert released, "the log holds the handle's release"
     t_frame = released[0]
-    ts1 = r["rates"]["ts1_s"]
+    ts1 = r.rates.ts1_s
     assert release_s <= t_frame < release_s + ts1 + 1e-9, f"the release frame at {t_frame} s, scripted at {release_s} s"
     t = tel[:, COL["time_s"]]
     safe = (tel[:, COL["flags"]].astype(int) & STATE["SAFE"]) != 0
@@ -103,7 +99,7 @@ def test_the_plateau_example_keeps_the_cutter_inside(tmp_path):
 
     path = Path(__file__).parent.parent / "knee_ctl" / "scenarios" / "plateau.toml"
     r = scenario.load(path)
-    assert len(r["constraint"]["points_m"]) == 12
+    assert len(r.constraint["points_m"]) == 12
     s = run_sim(r, 4.0, tmp_path)
     assert s["max_penetration_mm"] < 1.0
     assert s["time_in_zone_s"]["zone3"] > 0.5, "the hand takes the cutter to the boundary"

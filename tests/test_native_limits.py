@@ -4,9 +4,9 @@ the field named."""
 
 from __future__ import annotations
 
-import copy
 import json
 
+import msgspec
 import pytest
 
 from knee_ctl import _native
@@ -30,7 +30,7 @@ def test_the_limits_carry_their_units_and_the_documented_values():
     [("ts2_s", "ts2_s_min", 0.99), ("ts2_s", "ts2_s_max", 1.01), ("velocity_window_s", "velocity_window_s_max", 1.01)],
 )
 def test_a_value_at_a_bound_passes_and_just_past_it_is_refused(default_resolved, field, bound, past):
-    target = copy.deepcopy(default_resolved["target"])
+    target = msgspec.to_builtins(default_resolved.target)
     target[field] = L[bound]
     if field == "velocity_window_s":
         # The window spans whole ticks at the longest Ts2 the limits allow.
@@ -42,7 +42,7 @@ def test_a_value_at_a_bound_passes_and_just_past_it_is_refused(default_resolved,
 
 
 def test_the_watchdog_rule(default_resolved):
-    target = copy.deepcopy(default_resolved["target"])
+    target = msgspec.to_builtins(default_resolved.target)
     target["bounds"]["watchdog_min_s"] = L["watchdog_s_above"]
     with pytest.raises(_native.ConfigError, match="watchdog_min_s"):
         _check(target)

@@ -8,6 +8,7 @@ import json
 import sys
 from pathlib import Path
 
+import msgspec
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -53,9 +54,9 @@ def _can(p: argparse.ArgumentParser) -> None:
 def _load(args):
     """The scenario with the command line's overrides, all validated at the edge."""
     resolved = load(args.scenario)
-    for w in resolved["warnings"]:
+    for w in resolved.warnings:
         console.print(f"[yellow]warning:[/] {w}", soft_wrap=True, highlight=False)
-    p = resolved["peripherals"]
+    p = resolved.peripherals
     if getattr(args, "can", None) is not None:
         from knee_ctl.peripherals import CanSpecError, parse_can_spec
 
@@ -64,10 +65,10 @@ def _load(args):
                 parse_can_spec(args.can)
             except CanSpecError as e:
                 raise ScenarioError(str(e)) from None
-        p["can"] = args.can
+        p = msgspec.structs.replace(p, can=args.can)
     if getattr(args, "devices", None) is not None:
-        p["devices"] = args.devices
-    return resolved
+        p = msgspec.structs.replace(p, devices=args.devices)
+    return msgspec.structs.replace(resolved, peripherals=p)
 
 
 def _progress(duration: float | None) -> Progress:
@@ -94,7 +95,7 @@ def cmd_sim(args) -> int:
     from knee_ctl.processes.lockstep import run_sim
 
     resolved = _load(args)
-    duration = args.duration or resolved["duration_s"]
+    duration = args.duration or resolved.duration_s
     with _progress(duration) as bar:
         task = bar.add_task("sim", total=duration, status="")
         summary = run_sim(resolved, duration, args.out, progress=lambda t, s: bar.update(task, completed=t))
@@ -117,7 +118,7 @@ def cmd_run(args) -> int:
             console.print("[yellow]note:[/] ", end="")
             console.print(note, soft_wrap=True, highlight=False, markup=False)
     # --live runs until Ctrl-C unless a duration is given.
-    duration = args.duration or (None if args.live else resolved["duration_s"])
+    duration = args.duration or (None if args.live else resolved.duration_s)
     with _progress(duration) as bar:
         task = bar.add_task("run", total=duration, status="starting target")
 
@@ -162,14 +163,14 @@ def cmd_devices(args) -> int:
     from knee_ctl.peripherals.handpiece import run_devices
 
     resolved = _load(args)
-    spec = resolved["peripherals"]["can"]
+    spec = resolved.peripherals.can
     if spec in ("none", "virtual"):
         raise ScenarioError("devices: give a bus other processes can reach with --can (e.g. udp_multicast:239.74.163.2 or socketcan:can0)")
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
     console.print(f"emulated handle, spindle and e-stop on {spec}; Ctrl-C to stop", soft_wrap=True)
     with contextlib.suppress(KeyboardInterrupt):
-        run_devices(resolved["peripherals"], spec, args.duration or 1e9, should_stop=lambda: stop["now"])
+        run_devices(resolved.peripherals, spec, args.duration or 1e9, should_stop=lambda: stop["now"])
     return 0
 
 
@@ -261,6 +262,23 @@ def cmd_layout(args) -> int:
     return 0
 
 
+def cmd_schema(args) -> int:
+    """The scenario file's JSON Schema (for TOML editors) or, with --markdown, its reference."""
+    from knee_ctl.config.reference import json_schema, markdown
+
+    text = markdown() if args.markdown else json.dumps(json_schema(), indent=1, ensure_ascii=False) + "\n"
+    if args.out is None:
+        print(text, end="")
+        return 0
+    try:
+        args.out.write_text(text, encoding="utf-8")
+    except OSError as e:
+        error("knee-ctl schema", f"--out {args.out}: cannot be written ({e.strerror}); check the folder")
+        return 2
+    console.print(f"[green]written:[/] {args.out}")
+    return 0
+
+
 def cmd_bench(args) -> int:
     root = Path(__file__).resolve().parents[2]  # the checkout: knee_ctl/cli/main.py -> .
     if not (root / "bench" / "run.py").exists():
@@ -344,6 +362,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Print every field of the DPM structs with its byte offset, size, type and unit, from the compiled layout.",
     )
     p.set_defaults(func=cmd_layout)
+    p = sub.add_parser("schema", help="print the scenario file's JSON Schema (for TOML editors) or its reference",
+                       description="Print the JSON Schema (draft-07) of a scenario file, generated from the typed schema in knee_ctl/config/schema.py, "
+                                   "for TOML editors (Taplo, Even Better TOML: point their schema setting at the file); "
+                                   "--markdown prints the scenario reference of docs/scenario.md instead.")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE", help="write it to FILE (default: standard output)")
+    p.add_argument("--markdown", action="store_true", help="the scenario reference as a Markdown table instead of the JSON Schema")
+    p.set_defaults(func=cmd_schema)
     add_commands(sub)
     add_tool_commands(sub)
     p = sub.add_parser(

@@ -16,9 +16,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.config.resolved import Resolved
 from knee_ctl.constraint import Constraint
 from knee_ctl.control.kinematics import Arm
 from knee_ctl.live.drawn import DrawError, build_drawn, check_cutter, monitor_margin_m
@@ -41,8 +43,8 @@ class ConstraintSwaps:
     answer: tuple[int, int] = (0, RESULT["NONE"])
 
     @classmethod
-    def for_run(cls, resolved: dict[str, Any], constraint: Constraint) -> ConstraintSwaps:
-        return cls(constraint, resolved["target"]["monitor"]["region"], monitor_margin_m(resolved, constraint))
+    def for_run(cls, resolved: Resolved, constraint: Constraint) -> ConstraintSwaps:
+        return cls(constraint, msgspec.to_builtins(resolved.target.monitor.region), monitor_margin_m(resolved, constraint))
 
     @property
     def swaps(self) -> int:

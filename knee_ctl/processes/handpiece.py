@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 
 from knee_ctl import _native
+from knee_ctl.config.resolved import PeripheralsConfig
+from knee_ctl.config.scenario import read_resolved
 from knee_ctl.peripherals import CanOpenError
 from knee_ctl.peripherals.handpiece import Handpiece, sample_flags
 from knee_ctl.processes.cpus import keep_off_the_host_cpu
@@ -45,7 +47,7 @@ class _Stop:
         signal.signal(signal.SIGTERM, handler)
 
 
-def run_handpiece(peripherals: dict, prefix: str, out: Path | None, period_s: float) -> dict:
+def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None, period_s: float) -> dict:
     """Runs until the target's final state (or a signal); returns the counts for the report."""
     port = _native.HandpiecePort(prefix)
     hp = Handpiece(peripherals, out)
@@ -92,10 +94,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="run folder (the CAN log is written there)")
     args = ap.parse_args(argv)
     _Stop.install()
-    resolved = json.loads(args.config.read_text())
-    keep_off_the_host_cpu("handpiece", resolved["realtime"]["host_cpu"])
+    resolved = read_resolved(args.config)
+    keep_off_the_host_cpu("handpiece", resolved.realtime.host_cpu)
     try:
-        report = run_handpiece(resolved["peripherals"], args.prefix, args.out, resolved["rates"]["ts1_s"])
+        report = run_handpiece(resolved.peripherals, args.prefix, args.out, resolved.rates.ts1_s)
     except _native.DpmError as e:
         print(json.dumps({"error": f"shared memory: {e}"}), flush=True)
         return 3

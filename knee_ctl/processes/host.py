@@ -28,7 +28,7 @@ from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.control.swaps import ConstraintSwaps
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
 from knee_ctl.run_folder.write import HostLog, TelemetryStream, summarize, write_run
-from knee_ctl.config.scenario import build_interpreter
+from knee_ctl.config.scenario import Resolved, build_interpreter, read_resolved
 
 #: No wake-up for this long means the target is gone (the VMs here stall for up to ~0.1 s).
 TARGET_LOST_S = 2.0
@@ -57,14 +57,14 @@ def _emit(**kw) -> None:
     print(json.dumps(kw), flush=True)
 
 
-def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, drawn: bool = False) -> dict:
+def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, drawn: bool = False) -> dict:
     """The host's whole run: subscribe, cycle until the duration, stop the target, write the
     folder. With `drawn`, constraints drawn in the live view are taken from the DPM."""
     port = _native.HostPort(prefix)
     interp = build_interpreter(resolved)
     out.mkdir(parents=True, exist_ok=True)
     # Nothing heard yet from a run's handpiece is nothing alive (the dead-man not held).
-    handpiece = HandpieceView(0, 0.0, 0, 0.0, 0.0, 0) if resolved["peripherals"]["can"] != "none" else None
+    handpiece = HandpieceView(0, 0.0, 0, 0.0, 0.0, 0) if resolved.peripherals.can != "none" else None
     swaps = ConstraintSwaps.for_run(resolved, interp.constraint) if drawn else None
     try:
         return _cycle(resolved, port, interp, handpiece, out, duration_s, prefix, swaps)
@@ -73,7 +73,7 @@ def run_host(resolved: dict, prefix: str, out: Path, duration_s: float, drawn: b
             (out / "live_constraints.json").write_text(json.dumps([{"time_s": t, "points_m": p} for t, p, _ in swaps.history], indent=1) + "\n")
 
 
-def _cycle(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, swaps: ConstraintSwaps | None) -> dict:
+def _cycle(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: float, prefix: str, swaps: ConstraintSwaps | None) -> dict:
     _emit(ready=prefix)  # subscribed: the telemetry will hold every tick from the target's first
     log = HostLog()
     stream = TelemetryStream(out)
@@ -103,7 +103,7 @@ class _Telemetry:
         return np.vstack(self.chunks)
 
 
-def _loop(resolved: dict, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry,
+def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry,
           swaps: ConstraintSwaps | None) -> dict:
     deadline = time.monotonic() + STARTUP_S
     row = None
@@ -202,8 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--drawn", action="store_true", help="take constraints drawn in the live view from the DPM's constraint service")
     args = ap.parse_args(argv)
     _Stop.install()
-    resolved = json.loads(args.config.read_text())
-    cpu = resolved["realtime"]["host_cpu"]
+    resolved = read_resolved(args.config)
+    cpu = resolved.realtime.host_cpu
     if cpu is not None:
         try:
             os.sched_setaffinity(0, {cpu})

@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from knee_ctl import _native
-from knee_ctl.config.scenario import build_interpreter
+from knee_ctl.config.scenario import Resolved, build_interpreter, read_resolved
 from knee_ctl.live.feed import LiveFeed
 from knee_ctl.live.pump import DpmPump
 from knee_ctl.live.server import LiveServer
@@ -50,7 +50,7 @@ class _Stop:
         signal.signal(signal.SIGTERM, handler)
 
 
-def run_live(resolved: dict, prefix: str, port: int, token: str) -> None:
+def run_live(resolved: Resolved, prefix: str, port: int, token: str) -> None:
     if not token:
         raise LiveViewError("KNEE_LIVE_TOKEN is empty or unset: the live view needs a token for the page's actions; "
                             "start the run with `knee-ctl run --live` (it makes one), or set KNEE_LIVE_TOKEN to a long random string")
@@ -79,8 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", required=True, type=int, help="serve on 127.0.0.1 at this port (0: any free one)")
     args = ap.parse_args(argv)
     _Stop.install()
-    resolved = json.loads(args.config.read_text())
-    keep_off_the_host_cpu("live view", resolved["realtime"]["host_cpu"])
+    resolved = read_resolved(args.config)
+    keep_off_the_host_cpu("live view", resolved.realtime.host_cpu)
     os.nice(LIVE_NICE)  # behind the handpiece as well: a page is the least urgent work of a run
     try:
         run_live(resolved, args.prefix, args.port, os.environ.get("KNEE_LIVE_TOKEN", ""))

@@ -14,7 +14,7 @@ from typing import Any, Callable
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.config.scenario import build_interpreter, native_args
+from knee_ctl.config.scenario import Resolved, build_interpreter, native_args
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece, sample_flags
 from knee_ctl.run_folder.write import HostLog, summarize, write_run
@@ -42,10 +42,10 @@ class LockstepWorld:
     product's host cycle; ``simulate``, the reproductions' runs and the live view's tests all
     go through it."""
 
-    def __init__(self, resolved: dict[str, Any], run_dir: Path | None = None):
+    def __init__(self, resolved: Resolved, run_dir: Path | None = None):
         target_json, rig_toml, hand_json, cutting_json, seed = native_args(resolved)
-        self.sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, resolved["rates"]["host_delay_ticks"])
-        self.handpiece = open_handpiece(resolved["peripherals"], run_dir)
+        self.sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, resolved.rates.host_delay_ticks)
+        self.handpiece = open_handpiece(resolved.peripherals, run_dir)
         self._step_handpiece = HandpieceStep(self.handpiece) if self.handpiece else None
         self.state = StateView(self.sim.state())
 
@@ -62,13 +62,13 @@ class LockstepWorld:
             self.handpiece.close(self.state.time_s)
 
 
-def simulate(resolved: dict[str, Any], duration_s: float, progress: Callable[[float, StateView], None] | None = None, run_dir: Path | None = None):
+def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, StateView], None] | None = None, run_dir: Path | None = None):
     """Runs the scenario for `duration_s` simulated seconds; returns (telemetry, host log,
     interpreter). With `run_dir`, the CAN log is written there."""
     world = LockstepWorld(resolved, run_dir)
     interp = build_interpreter(resolved)
     log = HostLog()
-    cycles = int(round(duration_s / resolved["rates"]["ts1_s"]))
+    cycles = int(round(duration_s / resolved.rates.ts1_s))
     chunks = []
     try:
         for i in range(cycles):
@@ -87,7 +87,7 @@ def simulate(resolved: dict[str, Any], duration_s: float, progress: Callable[[fl
     return np.vstack(chunks), log.array(), interp
 
 
-def run_sim(resolved: dict[str, Any], duration_s: float, out: Path, progress=None) -> dict[str, Any]:
+def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     tel, host, interp = simulate(resolved, duration_s, progress, run_dir=out)

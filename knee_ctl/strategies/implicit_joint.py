@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from knee_ctl.config.resolved import StrategyConfig
 from knee_ctl.strategies.base import LawParameters, Situation
 
 
@@ -40,11 +41,11 @@ class ImplicitJoint:
     name = "implicit-joint"
 
     @classmethod
-    def from_config(cls, s: dict[str, Any]) -> ImplicitJoint:
+    def from_config(cls, s: StrategyConfig) -> ImplicitJoint:
         """From the resolved scenario's [strategy] (SI units)."""
 
         def arr(k: str) -> np.ndarray:
-            return np.array(s[k], dtype=float)
+            return np.array(getattr(s, k), dtype=float)
 
         return cls(
             ImplicitJointGains(
@@ -52,10 +53,10 @@ class ImplicitJoint:
                 kd_free=arr("kd_free"),
                 kp_boundary=arr("kp_boundary"),
                 kd_boundary=arr("kd_boundary"),
-                inward_factor=s["inward_factor"],
+                inward_factor=s.inward_factor,
                 ki=arr("ki"),
                 integral_limit=arr("integral_limit"),
-                integral_distance_m=s["integral_distance_m"],
+                integral_distance_m=s.integral_distance_m,
             )
         )
 

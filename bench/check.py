@@ -126,7 +126,9 @@ def _processes(report: dict[str, Any], out: Path) -> str:
         if not isinstance(load.get(part), dict):
             raise Missing(f"processes.live_load.{part}: no run")
         _positive(load[part].get("host_cycles"), f"processes.live_load.{part}.host_cycles")
-        _dist(load[part].get("host_compute_us"), f"processes.live_load.{part}.host_compute_us")
+        compute = load[part].get("host_compute_us")  # as the run's summary.json gives it
+        for k in ("p50", "p99", "max"):
+            _finite((compute or {}).get(k), f"processes.live_load.{part}.host_compute_us.{k}")
     _positive(load["loaded"].get("connections"), "processes.live_load.loaded.connections")
     _positive(load.get("ratio_cycles"), "processes.live_load.ratio_cycles")
     return f"processes (dead-man over {d['runs']} real run(s); the live view with {load['loaded']['connections']} stream connections against none)"

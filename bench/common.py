@@ -31,7 +31,7 @@ def strip(d: dict[str, Any]) -> dict[str, Any]:
 def at_rate(resolved: Resolved, rate_hz: float, ts1_s: float = 0.005) -> Resolved:
     """The resolved scenario with its inner rate changed (Ts1 kept as close as a multiple allows)."""
     ts2 = 1.0 / rate_hz
-    k = max(2, int(round(ts1_s / ts2)))
+    k = max(2, round(ts1_s / ts2))
     rates = replace(resolved.rates, ts2_s=ts2, ticks_per_host=k, ts1_s=k * ts2)
     target = replace(resolved.target, ts2_s=ts2, ticks_per_host=k, velocity_filter_hz=min(resolved.target.velocity_filter_hz, 0.4 * rate_hz))
     return replace(resolved, rates=rates, target=target)

@@ -25,8 +25,19 @@ def measure(resolved: Resolved, rate_hz: float, seconds: float, blocks: int = 8)
     target_json, rig_toml, hand_json, cutting_json, seed = native_args(r)
     # Nested distributions (lateness, period, compute per loop; the parts of a tick) by name.
     res: dict[str, Any] = _native.bench_jitter(
-        target_json, rig_toml, hand_json, cutting_json, seed, prefix, arming_command(r), blocks, block_ticks, rt.spin_us,
-        fifo_priority=rt.target_fifo_priority, cpu=rt.target_cpu, lock_memory=False,
+        target_json,
+        rig_toml,
+        hand_json,
+        cutting_json,
+        seed,
+        prefix,
+        arming_command(r),
+        blocks,
+        block_ticks,
+        rt.spin_us,
+        fifo_priority=rt.target_fifo_priority,
+        cpu=rt.target_cpu,
+        lock_memory=False,
     )
     _native.remove_run_files(prefix)
     knee, floor = res["knee"], res["floor"]
@@ -40,8 +51,7 @@ def measure(resolved: Resolved, rate_hz: float, seconds: float, blocks: int = 8)
         "compute_parts": {"plant": strip(res["plant"]), "core": strip(res["core"])},
         "spin_us": rt.spin_us,
         "realtime": res["realtime"],
-        "_buckets": {"target lateness": knee["lateness"]["buckets"], "floor lateness": floor["lateness"]["buckets"],
-                     "target compute": knee["compute"]["buckets"]},
+        "_buckets": {"target lateness": knee["lateness"]["buckets"], "floor lateness": floor["lateness"]["buckets"], "target compute": knee["compute"]["buckets"]},
     }
 
 

@@ -41,8 +41,7 @@ def _deadman_once(out: Path) -> float:
     """One run: seconds from the release frame reaching the handpiece to the safe state."""
     r = scenario.load(overrides={"peripherals": {"deadman": [[0.0, True], [RELEASE_S, False]]}})
     launch(r, RELEASE_S + 0.5, out)
-    released = [m.timestamp for m in read_can_log(out / "can.asc")
-                if (f := frames.decode(m)) is not None and f.name == frames.HANDLE_STATUS and not f.signals["deadman_pressed"]]
+    released = [m.timestamp for m in read_can_log(out / "can.asc") if (f := frames.decode(m)) is not None and f.name == frames.HANDLE_STATUS and not f.signals["deadman_pressed"]]
     tel = RunFolder.load(out).telemetry
     t = tel[:, COL["time_s"]]
     safe = (tel[:, COL["flags"]].astype(np.int64) & STATE["SAFE"]) != 0
@@ -54,6 +53,7 @@ def _deadman_once(out: Path) -> float:
 def _connect_streams(port: int, n: int, stop: threading.Event) -> dict[str, int]:
     """`n` stream connections with no token, read until `stop`; returns what they got."""
     sel = selectors.DefaultSelector()
+    socks: dict[int, socket.socket] = {}
     got = {"opened": 0, "bytes": 0, "refused": 0}
     for _ in range(n):
         try:
@@ -64,19 +64,22 @@ def _connect_streams(port: int, n: int, stop: threading.Event) -> dict[str, int]
         s.sendall(f"GET /api/stream HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode())
         s.setblocking(False)
         sel.register(s, selectors.EVENT_READ)
+        socks[s.fileno()] = s
         got["opened"] += 1
     while not stop.is_set():
         for key, _ in sel.select(timeout=0.1):
+            s = socks[key.fd]
             try:
-                data = key.fileobj.recv(65536)  # type: ignore[union-attr]
+                data = s.recv(65536)
             except OSError:
                 data = b""
             if not data:
-                sel.unregister(key.fileobj)
-                key.fileobj.close()
+                sel.unregister(s)
+                s.close()
+                del socks[key.fd]
             got["bytes"] += len(data)
-    for key in list(sel.get_map().values()):
-        key.fileobj.close()
+    for s in socks.values():
+        s.close()
     return got
 
 
@@ -104,8 +107,14 @@ def _live_once(out: Path, duration_s: float, connections: int) -> dict[str, Any]
     if connections:
         t.join(10)
     entries = [e["cause"] for e in summary["safe_state_entries"]]
-    return {"connections": connections, "streams": load, "host_cycles": summary["host_cycles"], "host_compute_us": summary["host_compute_us"],
-            "safe_state_entries": entries, "missed_host_cycles": summary["missed_host_cycles"]}
+    return {
+        "connections": connections,
+        "streams": load,
+        "host_cycles": summary["host_cycles"],
+        "host_compute_us": summary["host_compute_us"],
+        "safe_state_entries": entries,
+        "missed_host_cycles": summary["missed_host_cycles"],
+    }
 
 
 def run(out: Path, quick: bool = False) -> dict[str, Any]:
@@ -122,9 +131,13 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
             "frame_to_safe_ticks": [round(x / ts2, 2) for x in latencies],
             "ts2_us": ts2 * 1e6,
         },
-        "live_load": {"duration_s": duration, "baseline": baseline, "loaded": loaded,
-                      "ratio_cycles": round(loaded["host_cycles"] / max(1, baseline["host_cycles"]), 4),
-                      "ratio_compute_p99": round(loaded["host_compute_us"]["p99"] / baseline["host_compute_us"]["p99"], 3)},
+        "live_load": {
+            "duration_s": duration,
+            "baseline": baseline,
+            "loaded": loaded,
+            "ratio_cycles": round(loaded["host_cycles"] / max(1, baseline["host_cycles"]), 4),
+            "ratio_compute_p99": round(loaded["host_compute_us"]["p99"] / baseline["host_compute_us"]["p99"], 3),
+        },
     }
     (out / "processes.json").write_text(json.dumps(result, indent=1) + "\n")
     return result

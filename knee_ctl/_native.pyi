@@ -6,11 +6,40 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
-    "LAYOUT_VERSION", "TELEMETRY_BLOCK", "COMMAND_FIELDS", "STATE_COLUMNS", "SAFE_CAUSES", "REJECTIONS", "COMMAND_FLAGS",
-    "STATE_FLAGS", "HANDPIECE_FLAGS", "DRAWN_MAX_POINTS", "DRAWN_RESULTS", "LIMITS", "ConfigError", "DpmError", "default_rig_toml", "parse_rig", "parse_one_dof_rig",
-    "one_dof_rig_toml", "check_target_config", "run_files", "dpm_layout", "bench_jitter", "stability_map",
-    "bench_dpm_receive", "dpm_struct_sizes", "remove_run_files", "clean_stale_runs", "Lockstep", "HostPort",
-    "CommandPort", "HandPort", "HandpiecePort", "ReaderPort", "Target",
+    "COMMAND_FIELDS",
+    "COMMAND_FLAGS",
+    "DRAWN_MAX_POINTS",
+    "DRAWN_RESULTS",
+    "HANDPIECE_FLAGS",
+    "LAYOUT_VERSION",
+    "LIMITS",
+    "REJECTIONS",
+    "SAFE_CAUSES",
+    "STATE_COLUMNS",
+    "STATE_FLAGS",
+    "TELEMETRY_BLOCK",
+    "CommandPort",
+    "ConfigError",
+    "DpmError",
+    "HandPort",
+    "HandpiecePort",
+    "HostPort",
+    "Lockstep",
+    "ReaderPort",
+    "Target",
+    "bench_dpm_receive",
+    "bench_jitter",
+    "check_target_config",
+    "clean_stale_runs",
+    "default_rig_toml",
+    "dpm_layout",
+    "dpm_struct_sizes",
+    "one_dof_rig_toml",
+    "parse_one_dof_rig",
+    "parse_rig",
+    "remove_run_files",
+    "run_files",
+    "stability_map",
 ]
 
 LAYOUT_VERSION: int
@@ -46,8 +75,30 @@ def remove_run_files(prefix: str) -> int: ...
 def clean_stale_runs() -> list[str]: ...
 def dpm_layout() -> list[tuple[str, str, int, int, str]]: ...
 def dpm_struct_sizes() -> list[tuple[str, int]]: ...
-def bench_jitter(target_json: str, rig_toml: str, hand_json: str, cutting_json: str, seed: int, prefix: str, command: npt.NDArray[np.float64], blocks: int, block_ticks: int, spin_us: float, fifo_priority: int | None = None, cpu: int | None = None, lock_memory: bool = False) -> dict[str, object]: ...
-def stability_map(inertia: float, viscous: float, ts2_values: npt.NDArray[np.float64], kp_values: npt.NDArray[np.float64], kd_values: npt.NDArray[np.float64], delay_samples: int = 1, velocity_filter_hz: float | None = None) -> npt.NDArray[np.float64]: ...
+def bench_jitter(
+    target_json: str,
+    rig_toml: str,
+    hand_json: str,
+    cutting_json: str,
+    seed: int,
+    prefix: str,
+    command: npt.NDArray[np.float64],
+    blocks: int,
+    block_ticks: int,
+    spin_us: float,
+    fifo_priority: int | None = None,
+    cpu: int | None = None,
+    lock_memory: bool = False,
+) -> dict[str, object]: ...
+def stability_map(
+    inertia: float,
+    viscous: float,
+    ts2_values: npt.NDArray[np.float64],
+    kp_values: npt.NDArray[np.float64],
+    kd_values: npt.NDArray[np.float64],
+    delay_samples: int = 1,
+    velocity_filter_hz: float | None = None,
+) -> npt.NDArray[np.float64]: ...
 def bench_dpm_receive(prefix: str, n: int, timeout_s: float) -> npt.NDArray[np.float64]: ...
 
 @final
@@ -73,7 +124,9 @@ class HostPort:
     @property
     def blocks_lost(self) -> int: ...
     def latest_handpiece(self) -> _HandpieceTuple | None: ...
-    def publish_cycle(self, zone: int, cmd_seq: int, state_tick: int, time_s: float, distance_m: float, compute_s: float, constraint_swaps: int, rearm: bool, drawn_seq: int = 0, drawn_result: int = 0) -> None: ...
+    def publish_cycle(
+        self, zone: int, cmd_seq: int, state_tick: int, time_s: float, distance_m: float, compute_s: float, constraint_swaps: int, rearm: bool, drawn_seq: int = 0, drawn_result: int = 0
+    ) -> None: ...
     def take_constraint(self) -> tuple[int, npt.NDArray[np.float64]] | None: ...
 
 @final

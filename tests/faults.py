@@ -29,17 +29,23 @@ class Run:
         self.config = self.out / "scenario.json"
         scenario.write_resolved(self.config, self.resolved)
         py = sys.executable
-        self.host = subprocess.Popen([py, "-m", "knee_ctl.processes.host", "--config", str(self.config), "--prefix", self.prefix,
-                                      "--out", str(self.out), "--duration", str(duration_s)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.host = subprocess.Popen(
+            [py, "-m", "knee_ctl.processes.host", "--config", str(self.config), "--prefix", self.prefix, "--out", str(self.out), "--duration", str(duration_s)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         _wait_ready(self.host)
         self.procs = [self.host]
         if self.resolved.peripherals.can != "none":  # as the launcher does: the CAN bus in its own process
-            self.handpiece = subprocess.Popen([py, "-m", "knee_ctl.processes.handpiece", "--config", str(self.config), "--prefix", self.prefix,
-                                               "--out", str(self.out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            self.handpiece = subprocess.Popen(
+                [py, "-m", "knee_ctl.processes.handpiece", "--config", str(self.config), "--prefix", self.prefix, "--out", str(self.out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+            )
             _wait_ready(self.handpiece)
             self.procs.append(self.handpiece)
-        self.target = subprocess.Popen([py, "-m", "knee_ctl.processes.target", "--config", str(self.config), "--prefix", self.prefix,
-                                        "--max-s", str(duration_s + 30)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.target = subprocess.Popen(
+            [py, "-m", "knee_ctl.processes.target", "--config", str(self.config), "--prefix", self.prefix, "--max-s", str(duration_s + 30)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         _wait_ready(self.target)
         self.procs.append(self.target)
         self.observer = _native.ReaderPort(self.prefix, "observer")
@@ -92,8 +98,7 @@ def _wait_ready(p: subprocess.Popen, timeout_s: float = 30.0) -> None:
 def cutter_mm(resolved: scenario.Resolved, s: StateView) -> np.ndarray:
     a = resolved.rig["arm"]
     q = s.q
-    return 1e3 * np.array([a["l1_m"] * np.cos(q[0]) + a["l2_m"] * np.cos(q[0] + q[1]),
-                           a["l1_m"] * np.sin(q[0]) + a["l2_m"] * np.sin(q[0] + q[1]), q[2]])
+    return 1e3 * np.array([a["l1_m"] * np.cos(q[0]) + a["l2_m"] * np.cos(q[0] + q[1]), a["l1_m"] * np.sin(q[0]) + a["l2_m"] * np.sin(q[0] + q[1]), q[2]])
 
 
 def stop_process(p: subprocess.Popen) -> None:

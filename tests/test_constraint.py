@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from knee_ctl.constraint import ClosedVolume, GeometryError, PolarTable
 from knee_ctl.config.resolve import circle_points as _circle_points
+from knee_ctl.constraint import ClosedVolume, GeometryError, PolarTable
 
 R, D = 0.020, 0.010
 
@@ -77,8 +77,7 @@ def test_projection_5_15_corrected_lands_at_the_foot_of_the_perpendicular():
     # A wide rectangle: along its long straight side the nearest boundary point is straight
     # below/above, not on the ray from the centre. The printed sign of 5.15 would move it the
     # other way; the corrected one lands within the curve's approximation of the foot.
-    pts = np.array([[x, -0.015] for x in np.linspace(-0.06, 0.06, 13)] + [[0.06, 0.0]] +
-                   [[x, 0.015] for x in np.linspace(0.06, -0.06, 13)] + [[-0.06, 0.0]])
+    pts = np.array([[x, -0.015] for x in np.linspace(-0.06, 0.06, 13)] + [[0.06, 0.0]] + [[x, 0.015] for x in np.linspace(0.06, -0.06, 13)] + [[-0.06, 0.0]])
     v = ClosedVolume.prism(pts, (0.0, 0.0), 0.005, (-0.05, 0.05))
     y_edge = v.radial_point(0.0, -1.0, 0.0)[1]
     q = v.query(0.02, y_edge - 0.003, 0.0)
@@ -143,8 +142,7 @@ def test_near_the_floor_the_snap_is_onto_the_floor_not_the_side_wall(multi):
     the point on the floor below the cutter; a side-wall point would be a jump across the region."""
     pts = _circle_points(0.030)
     if multi:  # a notch whose rays cross the curve three times takes the multi-intersection path
-        pts = np.array([[-20, -6], [0, -8], [20, -6], [24, 8], [20, 22], [10, 26], [2, 24], [5, 12],
-                        [0, 10], [-5, 12], [-2, 24], [-10, 26], [-20, 22], [-24, 8]]) * 1e-3
+        pts = np.array([[-20, -6], [0, -8], [20, -6], [24, 8], [20, 22], [10, 26], [2, 24], [5, 12], [0, 10], [-5, 12], [-2, 24], [-10, 26], [-20, 22], [-24, 8]]) * 1e-3
     v = ClosedVolume.prism(pts, (0.0, 0.0), 0.004, (0.0, 0.05))
     assert v.multi == multi
     q = v.query(0.001, 0.0, 0.0001)

@@ -11,11 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path
 
+from knee_ctl.config.resolve import circle_points as _circle_points
 from knee_ctl.constraint import ClosedVolume, GeometryError, Placed, PointConstraint, PolarTable, SolidConstraint, Trajectory, shapes
 from knee_ctl.constraint.base import rotation_matrix
 from knee_ctl.constraint.polar_table import distance_to_polyline
 from knee_ctl.constraint.spec import dome_parts, solid_shape
-from knee_ctl.config.resolve import circle_points as _circle_points
 
 MM = 1e-3
 
@@ -199,8 +199,7 @@ def dome_solid():
 
 # Multi-intersection rows (5.1.1 note 1): a kidney whose notch's walls overhang its floor.
 
-KIDNEY_MM = np.array([[-20, -6], [0, -8], [20, -6], [24, 8], [20, 22], [10, 26], [2, 24], [5, 12],
-                      [0, 10], [-5, 12], [-2, 24], [-10, 26], [-20, 22], [-24, 8]], dtype=float)
+KIDNEY_MM = np.array([[-20, -6], [0, -8], [20, -6], [24, 8], [20, 22], [10, 26], [2, 24], [5, 12], [0, 10], [-5, 12], [-2, 24], [-10, 26], [-20, 22], [-24, 8]], dtype=float)
 
 
 @functools.cache

@@ -20,8 +20,7 @@ DEFAULT = default_scenario_text()
 def _cli(tmp_path, content: bytes) -> subprocess.CompletedProcess:
     p = tmp_path / "s.toml"
     p.write_bytes(content)
-    return subprocess.run([sys.executable, "-m", "knee_ctl.cli.main", "sim", "--scenario", str(p), "--out", str(tmp_path / "o"), "--duration", "0.1"],
-                          capture_output=True, text=True, timeout=60)
+    return subprocess.run([sys.executable, "-m", "knee_ctl.cli.main", "sim", "--scenario", str(p), "--out", str(tmp_path / "o"), "--duration", "0.1"], capture_output=True, text=True, timeout=60)
 
 
 @pytest.mark.parametrize(
@@ -47,7 +46,7 @@ def test_corrupt_scenarios_fail_in_one_line(tmp_path, content):
 
 
 _values = st.recursive(
-    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True) | st.text(max_size=8),
+    st.none() | st.booleans() | st.integers(-(10**6), 10**6) | st.floats(allow_nan=True) | st.text(max_size=8),
     lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=6), children, max_size=4),
     max_leaves=12,
 )

@@ -7,8 +7,6 @@ bounds: these VMs stall for up to ~100 ms, and timings belong in bench/.
 
 from __future__ import annotations
 
-import copy
-import json
 import os
 import signal
 import subprocess
@@ -17,13 +15,12 @@ import time
 
 import numpy as np
 import pytest
-
 from msgspec.structs import replace
+
 from faults import Run, cutter_mm
 from knee_ctl import _native
-from knee_ctl.config.scenario import Resolved
-
 from knee_ctl.config import scenario
+from knee_ctl.config.scenario import Resolved
 from knee_ctl.peripherals import frames as can_frames
 from knee_ctl.peripherals import read_can_log
 from knee_ctl.processes.lockstep import run_sim
@@ -57,8 +54,10 @@ def test_host_killed_target_goes_safe_within_its_watchdog(tmp_path):
         assert watchdog - 1e-9 <= silence_s <= watchdog + (skipped + 1) * ts2 + 1e-9, (silence_s, skipped)
         moved = float(np.linalg.norm(cutter_mm(run.resolved, after) - cutter_mm(run.resolved, safe)))
         moved_from_kill = float(np.linalg.norm(cutter_mm(run.resolved, after) - cutter_mm(run.resolved, before)))
-        print(f"\n[host SIGKILL] safe {silence_s * 1e3:.1f} ms after the last command (watchdog {watchdog * 1e3:.0f} ms); "
-              f"cutter moved {moved:.3f} mm in the 1 s after, {moved_from_kill:.3f} mm since the kill")
+        print(
+            f"\n[host SIGKILL] safe {silence_s * 1e3:.1f} ms after the last command (watchdog {watchdog * 1e3:.0f} ms); "
+            f"cutter moved {moved:.3f} mm in the 1 s after, {moved_from_kill:.3f} mm since the kill"
+        )
         assert moved < 0.5, "the brake must hold the cutter against the hand"
         assert after.safe and after.flags & STATE["BRAKE_ON"] and not after.flags & STATE["CUTTER_ON"]
     finally:
@@ -155,8 +154,7 @@ def test_deadman_release_at_2s_goes_safe_cuts_the_cutter_and_is_logged(tmp_path)
     frames = read_can_log(tmp_path / "run" / "can.asc")
     handle = [m for m in frames if m.arbitration_id == can_frames.frame_id(can_frames.HANDLE_STATUS)]
     assert handle and handle[0].data[0] & 1 and not handle[-1].data[0] & 1, "the CAN log shows the release"
-    print(f"\n[dead-man released at 2.000 s] safe state at {entries[0]['time_s']:.4f} s: {latency_ms:.1f} ms "
-          f"(host period {r.rates.ts1_s * 1e3:.0f} ms); {len(frames)} CAN frames logged")
+    print(f"\n[dead-man released at 2.000 s] safe state at {entries[0]['time_s']:.4f} s: {latency_ms:.1f} ms (host period {r.rates.ts1_s * 1e3:.0f} ms); {len(frames)} CAN frames logged")
     # How soon, in real time, depends on when the host gets the CPU (these VMs stall); the
     # bound is pinned in simulated time by test_lockstep's dead-man test and measured here only.
     assert latency_ms >= 0.0
@@ -252,8 +250,7 @@ def test_a_dead_device_heartbeat_goes_safe(tmp_path):
     lost heartbeats take the robot to the safe state."""
     r = scenario.load()
     r = replace(r, peripherals=replace(r.peripherals, can="udp_multicast:239.74.163.2", devices="external"))
-    devices = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "devices", "--can", r.peripherals.can, "--duration", "60"],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    devices = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "devices", "--can", r.peripherals.can, "--duration", "60"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     run = Run(tmp_path, resolved=r)
     try:
         run.wait_for(lambda s: not s.safe and s.time_s > 1.0, 20, "an armed robot (the devices heard)")
@@ -261,8 +258,7 @@ def test_a_dead_device_heartbeat_goes_safe(tmp_path):
         killed = run.state()
         safe = run.wait_for(lambda s: s.safe, 5, "the safe state")
         assert safe.safe_cause == "heartbeat", safe.safe_cause
-        print(f"\n[devices SIGKILL] safe {(safe.time_s - killed.time_s) * 1e3:.0f} ms later "
-              f"(heartbeat timeout {r.peripherals.heartbeat_timeout_s * 1e3:.0f} ms)")
+        print(f"\n[devices SIGKILL] safe {(safe.time_s - killed.time_s) * 1e3:.0f} ms later (heartbeat timeout {r.peripherals.heartbeat_timeout_s * 1e3:.0f} ms)")
     finally:
         devices.wait(10)
         devices.stderr.close()

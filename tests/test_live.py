@@ -46,7 +46,9 @@ class _Run:
     def __init__(self, out):
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "knee_ctl.cli.main", "run", "--live", "--port", "0", "--out", str(out)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
         )
         self.lines: queue.Queue[str] = queue.Queue()
         self.err: list[str] = []
@@ -111,6 +113,7 @@ def test_drag_the_cutter_and_draw_a_constraint_in_a_browser(tmp_path):
         wait = WebDriverWait(drv, 15, poll_frequency=0.05)
         canvas = drv.find_element(By.ID, "view")
         wait.until(lambda d: d.find_element(By.ID, "safe").text == "armed")
+
         # At least 30 frames a second reach the page (the server sends 50).
         def fps(d):
             try:

@@ -35,8 +35,9 @@ class _Live:
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
     out = tmp_path_factory.mktemp("live") / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "run", "--live", "--port", "0", "--duration", "120", "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "knee_ctl.cli.main", "run", "--live", "--port", "0", "--duration", "120", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     found: dict = {}
     ready = threading.Event()
 

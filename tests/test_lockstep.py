@@ -3,7 +3,6 @@
 import json
 
 import numpy as np
-import pytest
 from msgspec.structs import replace
 
 from knee_ctl.processes.lockstep import run_sim, simulate
@@ -74,8 +73,7 @@ def test_deadman_release_reaches_the_safe_state_within_two_ticks_of_its_frame(de
     release_s = 1.5 + 3 * ts2  # off the host period's grid: the frame waits for the next step
     r = replace(default_resolved, peripherals=replace(default_resolved.peripherals, deadman=((0.0, True), (release_s, False))))
     tel, _, _ = simulate(r, 2.0, run_dir=tmp_path)
-    released = [m.timestamp for m in read_can_log(tmp_path / "can.asc")
-                if (f := frames.decode(m)) is not None and f.name == frames.HANDLE_STATUS and not f.signals["deadman_pressed"]]
+    released = [m.timestamp for m in read_can_log(tmp_path / "can.asc") if (f := frames.decode(m)) is not None and f.name == frames.HANDLE_STATUS and not f.signals["deadman_pressed"]]
     assert released, "the log holds the handle's release"
     t_frame = released[0]
     ts1 = r.rates.ts1_s

@@ -63,8 +63,7 @@ def make_bus() -> Iterator[Callable[[], can.BusABC]]:
 class Bench:
     """Host monitor plus emulated devices, each on its own bus object, stepped together."""
 
-    def __init__(self, make_bus: Callable[[], can.BusABC], devices: list[Callable[[can.BusABC], EmulatedDevice]],
-                 **monitor_kwargs: object) -> None:
+    def __init__(self, make_bus: Callable[[], can.BusABC], devices: list[Callable[[can.BusABC], EmulatedDevice]], **monitor_kwargs: object) -> None:
         self.host = Peripherals(make_bus(), **monitor_kwargs)  # type: ignore[arg-type]
         self.devices = [d(make_bus()) for d in devices]
 
@@ -120,11 +119,9 @@ def test_frames_refuse_out_of_range_values_and_foreign_or_short_frames():
     with pytest.raises(cantools.database.EncodeError, match="speed_rpm"):
         frames.encode(frames.SPINDLE_COMMAND, {"enable": 1, "speed_rpm": 30001})
     assert frames.decode(can.Message(arbitration_id=0x7FF, data=b"\x00", is_extended_id=False)) is None
-    assert frames.decode(can.Message(arbitration_id=frames.frame_id(frames.HANDLE_STATUS), data=b"\x01",
-                                     is_extended_id=True)) is None
+    assert frames.decode(can.Message(arbitration_id=frames.frame_id(frames.HANDLE_STATUS), data=b"\x01", is_extended_id=True)) is None
     with pytest.raises(frames.FrameError, match="SpindleStatus"):
-        frames.decode(can.Message(arbitration_id=frames.frame_id(frames.SPINDLE_STATUS), data=b"\x01",
-                                  is_extended_id=False))
+        frames.decode(can.Message(arbitration_id=frames.frame_id(frames.SPINDLE_STATUS), data=b"\x01", is_extended_id=False))
 
 
 @pytest.mark.parametrize(
@@ -348,8 +345,7 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _wait_for(what: str, poll: Callable[[], PeripheralState], ok: Callable[[PeripheralState], bool],
-              timeout_s: float = 2.0) -> PeripheralState:
+def _wait_for(what: str, poll: Callable[[], PeripheralState], ok: Callable[[PeripheralState], bool], timeout_s: float = 2.0) -> PeripheralState:
     """Real waiting for datagrams in flight, bounded; the logic still runs on injected time."""
     deadline = time.monotonic() + timeout_s
     while not ok(s := poll()):
@@ -390,6 +386,7 @@ def test_devices_and_monitor_over_udp_multicast_on_this_machine():
             def step() -> PeripheralState:
                 group.step(t)
                 return host.poll(t)
+
             return step
 
         s = _wait_for("all three devices", at(0.0), lambda s: s.handle_alive and s.estop_alive and s.spindle_alive)

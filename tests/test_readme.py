@@ -28,7 +28,7 @@ def _between(text: str, marker: str) -> str:
 
 def _subcommands() -> list[str]:
     sub = next(a for a in build_parser()._actions if a.dest == "command")
-    return list(sub.choices)
+    return list(sub.choices or ())
 
 
 def _section(text: str, heading: str) -> str:
@@ -147,9 +147,7 @@ def test_every_link_resolves():
                 broken.append(f"{page.name}: {target} (no file {path})")
             elif fragment and file.suffix == ".md" and fragment not in _anchors(file.read_text()):
                 broken.append(f"{page.name}: {target} (no heading #{fragment} in {file.name})")
-        for path in re.findall(r"`(docs/[^`\s]*)`", text):
-            if not (ROOT / path.split("#")[0].split(" ")[0]).exists():
-                broken.append(f"{page.name}: `{path}`")
+        broken.extend(f"{page.name}: `{path}`" for path in re.findall(r"`(docs/[^`\s]*)`", text) if not (ROOT / path.split("#")[0].split(" ")[0]).exists())
     assert links > 20, f"only {links} links found: is the link pattern still right?"
     assert not broken, "broken links: " + "; ".join(broken)
 

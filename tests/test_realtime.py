@@ -38,8 +38,7 @@ def test_run_with_two_processes(tmp_path):
 def test_a_bad_scenario_fails_before_anything_starts(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("seed = 1\n[rates]\nts1_ms = 1.0\nts2_us = 2000.0\n")
-    proc = subprocess.run([sys.executable, "-m", "knee_ctl.cli.main", "run", "--scenario", str(bad), "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run([sys.executable, "-m", "knee_ctl.cli.main", "run", "--scenario", str(bad), "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "Ts2" in proc.stderr
     assert not (tmp_path / "o").exists()

@@ -77,9 +77,11 @@ def test_a_bad_rig_file_is_named(tmp_path):
 
 
 def test_controller_units_convert_at_the_edge(tmp_path):
-    text = edit('units = "si"', 'units = "controller"').replace(
-        "kp_boundary = [1350.0, 1350.0, 40000.0]", "kp_boundary = [10000.0, 10000.0, 40000.0]"
-    ).replace("kd_boundary = [13.5, 10.8, 500.0]", "kd_boundary = [80.0, 80.0, 400.0]")
+    text = (
+        edit('units = "si"', 'units = "controller"')
+        .replace("kp_boundary = [1350.0, 1350.0, 40000.0]", "kp_boundary = [10000.0, 10000.0, 40000.0]")
+        .replace("kd_boundary = [13.5, 10.8, 500.0]", "kd_boundary = [80.0, 80.0, 400.0]")
+    )
     r = scenario.load(write(tmp_path, text))
     # 0.135 N·m per controller unit (eq. 4.71): K_p 10000 → 1350 N·m/rad, K_d 80 → 10.8 N·m·s/rad.
     assert r.strategy.kp_boundary[:2] == pytest.approx([1350.0, 1350.0])
@@ -88,10 +90,11 @@ def test_controller_units_convert_at_the_edge(tmp_path):
 
 
 def test_a_polygon_constraint_from_points(tmp_path):
-    text = edit('type = "circle"', 'type = "points"').replace(
-        "radius_mm = 20.0", "points_mm = [[-20, -15], [20, -15], [25, 0], [20, 15], [-20, 15], [-25, 0]]"
-    ).replace("zone2_width_mm = 10.0", "zone2_width_mm = 5.0").replace(
-        "# centre_mm and boundary_radius_mm default to the circle's", "boundary_radius_mm = 15.0"
+    text = (
+        edit('type = "circle"', 'type = "points"')
+        .replace("radius_mm = 20.0", "points_mm = [[-20, -15], [20, -15], [25, 0], [20, 15], [-20, 15], [-25, 0]]")
+        .replace("zone2_width_mm = 10.0", "zone2_width_mm = 5.0")
+        .replace("# centre_mm and boundary_radius_mm default to the circle's", "boundary_radius_mm = 15.0")
     )
     r = scenario.load(write(tmp_path, text))
     assert r.constraint["circle_radius_m"] is None

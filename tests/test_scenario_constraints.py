@@ -51,13 +51,16 @@ def test_the_kidney_example_has_multi_intersection_rows():
 
 
 def test_a_trajectory_in_the_scenario(tmp_path):
-    r = load(tmp_path, """
+    r = load(
+        tmp_path,
+        """
 type = "trajectory"
 points_mm = [[-20.0, 0.0], [20.0, 0.0]]
 width_mm = 4.0
 length_limit_mm = 30.0
 zone2_width_mm = 1.5
-""")
+""",
+    )
     c = r.constraint
     assert (c["type"], c["width_m"], c["length_limit_m"], c["smooth"]) == ("trajectory", 0.004, pytest.approx(0.03), True)
     built = build_constraint(r)
@@ -67,24 +70,30 @@ zone2_width_mm = 1.5
 
 
 def test_the_interpreter_aims_at_the_trajectory_and_the_point(tmp_path):
-    r = load(tmp_path, """
+    r = load(
+        tmp_path,
+        """
 type = "trajectory"
 points_mm = [[-20.0, 0.0], [20.0, 0.0]]
 width_mm = 4.0
 zone2_width_mm = 1.5
-""")
+""",
+    )
     interp = build_interpreter(r)
     z = interp.arm.forward(state_at(interp, *START).q)[2]
     for x, y, aim in [(5.0, 1.0, (5.0, 0.0)), (25.0, 0.5, (20.0, 0.0)), (-26.0, -1.0, (-20.0, 0.0))]:
         st = state_at(interp, START[0] + x * 1e-3, START[1] + y * 1e-3, z)
         xd = interp.arm.forward(interp.update(st, 0.0).q_d)
         assert xd[:2] == pytest.approx((START[0] + aim[0] * 1e-3, START[1] + aim[1] * 1e-3), abs=1e-7)
-    r = load(tmp_path, """
+    r = load(
+        tmp_path,
+        """
 type = "point"
 point_mm = [5.0, 0.0, 0.0]
 capture_radius_mm = 1.0
 zone2_width_mm = 2.0
-""")
+""",
+    )
     interp = build_interpreter(r)
     near = state_at(interp, START[0] + 0.0055, START[1] + 0.0003, z)
     xd = interp.arm.forward(interp.update(near, 0.0).q_d)
@@ -94,7 +103,9 @@ zone2_width_mm = 2.0
 
 
 def test_slices_along_z(tmp_path):
-    r = load(tmp_path, """
+    r = load(
+        tmp_path,
+        """
 type = "slices"
 zone2_width_mm = 5.0
 [[constraint.slices]]
@@ -103,7 +114,8 @@ radius_mm = 20.0
 [[constraint.slices]]
 z_mm = 10.0
 radius_mm = 30.0
-""")
+""",
+    )
     c = build_constraint(r)
     z0 = r.constraint["slices"][0]["z_m"] + 0.01  # the start height
     assert c.query(START[0] + 0.024, START[1], z0).zone == 2
@@ -142,7 +154,9 @@ zone2_width_mm = 2.0
     assert isinstance(c.inner, SolidConstraint)
     assert c.query(START[0] + 0.016, START[1], 0.0).zone == 3  # on the axis: inside the dome
     assert c.query(START[0], START[1], 0.0).zone == 1
-    r = load(tmp_path, """
+    r = load(
+        tmp_path,
+        """
 type = "composite"
 op = "union"
 zone2_width_mm = 2.0
@@ -154,7 +168,8 @@ z_range_mm = [-10.0, 10.0]
 kind = "ball"
 radius_mm = 8.0
 offset_mm = [0.0, 0.0, -10.0]
-""")
+""",
+    )
     c = build_constraint(r)
     assert c.query(START[0], START[1], -0.016).zone != 3  # in the ball below the column
     assert c.query(START[0] + 0.009, START[1], -0.016).zone == 3
@@ -181,14 +196,13 @@ offset_mm = [0.0, 0.0, -10.0]
         ('type = "composite"\nop = "xor"\nzone2_width_mm = 1.0', "constraint.op = 'xor'"),
         ('type = "composite"\nop = "union"\nzone2_width_mm = 1.0\n[[constraint.parts]]\nkind = "torus"\n[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0', "constraint.parts[0].kind = 'torus'"),
         (
-            'type = "composite"\nop = "union"\nzone2_width_mm = 1.0\n[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0\nradius_top_mm = 3\n'
-            '[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0',
+            'type = "composite"\nop = "union"\nzone2_width_mm = 1.0\n[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0\nradius_top_mm = 3\n[[constraint.parts]]\nkind = "ball"\nradius_mm = 5.0',
             "[constraint.parts[0]] has unknown field(s) radius_top_mm",
         ),
         ('type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 0.0\nradius_mm = 10.0', "constraint.slices: give at least two"),
         (
             'type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 0.0\nradius_mm = 10.0\n[[constraint.slices]]\nz_mm = 5.0\nradius_mm = 10.0\n'
-            '[[constraint.slices]]\nz_mm = 20.0\nradius_mm = 10.0',
+            "[[constraint.slices]]\nz_mm = 20.0\nradius_mm = 10.0",
             "equally spaced",
         ),
         ('type = "slices"\nzone2_width_mm = 1.0\n[[constraint.slices]]\nz_mm = 5.0\nradius_mm = 10.0\n[[constraint.slices]]\nz_mm = 0.0\nradius_mm = 10.0', "increasing z"),

@@ -18,8 +18,8 @@ import pytest
 
 from knee_ctl.config import limits, scenario
 from knee_ctl.config.reference import BEGIN, END, json_schema, markdown, with_reference
-from knee_ctl.config.schema import Scenario
 from knee_ctl.config.scenario import Resolved, ScenarioError, build_interpreter, read_resolved, with_strategy, write_resolved
+from knee_ctl.config.schema import Scenario
 from knee_ctl.strategies import NAMES
 
 ROOT = Path(__file__).parent.parent
@@ -43,8 +43,7 @@ def _fields(t: mi.Type, table: str, out: set[tuple[str, str]]) -> None:
             inner = f.type
             while isinstance(inner, mi.Metadata):
                 inner = inner.type
-            nested = isinstance(inner, (mi.StructType, mi.UnionType)) and any(
-                isinstance(m, mi.StructType) for m in (inner.types if isinstance(inner, mi.UnionType) else (inner,)))
+            nested = isinstance(inner, (mi.StructType, mi.UnionType)) and any(isinstance(m, mi.StructType) for m in (inner.types if isinstance(inner, mi.UnionType) else (inner,)))
             if nested and table == "top":
                 _fields(inner, f"`[{f.encode_name}]`", out)
             elif isinstance(inner, (mi.ListType, mi.VarTupleType)) and isinstance(inner.item_type, (mi.StructType, mi.UnionType)):
@@ -81,8 +80,13 @@ def test_the_json_schema_accepts_the_shipped_scenarios_and_refuses_bad_ones():
         errors = [e.message for e in v.iter_errors(tomllib.loads(f.read_text()))]
         assert errors == [], f"{f.name}: {errors}"
     base = tomllib.loads(scenario.default_scenario_text())
-    for section, key, value in [("rates", "ts2_us", 5.0), ("strategy", "kp_fre", [0, 0, 0]), ("constraint", "radius_mm", "twenty"),
-                                ("strategy", "inward_factor", 1.5), ("rates", "ts2_us", limits.TS2_S_MAX * 1e6 * 2)]:
+    for section, key, value in [
+        ("rates", "ts2_us", 5.0),
+        ("strategy", "kp_fre", [0, 0, 0]),
+        ("constraint", "radius_mm", "twenty"),
+        ("strategy", "inward_factor", 1.5),
+        ("rates", "ts2_us", limits.TS2_S_MAX * 1e6 * 2),
+    ]:
         bad = json.loads(json.dumps(base))
         bad[section][key] = value
         assert not v.is_valid(bad), (section, key, value)
@@ -109,8 +113,12 @@ def test_the_target_bounds_come_from_the_limits_module():
             assert "5000.0, 5000.0, 2e5" not in text and "20e-6" not in text, p
     # The schema's Ts2 bounds are the target's: just inside them loads, just outside is refused by name.
     for ts2_us, ok in ((limits.TS2_S_MIN * 1e6, True), (limits.TS2_S_MIN * 1e6 * 0.5, False)):
-        overrides = {"rates": {"ts1_ms": ts2_us * 8e-3, "ts2_us": ts2_us}, "target": {"velocity_window_us": ts2_us, "velocity_filter_hz": 100.0},
-                     "realtime": {"spin_us": 0.0}, "peripherals": {"can": "none"}}
+        overrides = {
+            "rates": {"ts1_ms": ts2_us * 8e-3, "ts2_us": ts2_us},
+            "target": {"velocity_window_us": ts2_us, "velocity_filter_hz": 100.0},
+            "realtime": {"spin_us": 0.0},
+            "peripherals": {"can": "none"},
+        }
         if ok:
             assert scenario.load(None, overrides).rates.ts2_s == pytest.approx(ts2_us * 1e-6)
         else:
@@ -136,7 +144,7 @@ def test_swapping_the_strategy_goes_through_the_schema(name):
         ("cutter = true", 'cutter = "yes"', "target.cutter = 'yes': must be true or false"),
         ("ts1_ms = 5.0", "ts1_ms = nan", "rates.ts1_ms = nan: must be finite (no nan or inf)"),
         ("kd_free = [2.7, 2.7, 300.0]", "kd_free = [2.7, -2.7, 300.0]", "strategy.kd_free = [2.7, -2.7, 300.0]: entries must be zero or positive"),
-        ('target_cpu = "auto"', 'target_cpu = "some"', "realtime.target_cpu = 'some': give \"auto\", \"none\" or a CPU number"),
+        ('target_cpu = "auto"', 'target_cpu = "some"', 'realtime.target_cpu = \'some\': give "auto", "none" or a CPU number'),
         ("deadman = [[0.0, true]]", "deadman = [[0.0, 1]]", "peripherals.deadman[0][1] = 1: must be true or false"),
         ("[cutting]", "[cuting]", "the top level has unknown field(s) cuting; check the spelling against the scenario reference (docs/scenario.md)"),
         ('devices = "emulated"', 'devices = "imaginary"', "peripherals.devices = 'imaginary': must be one of emulated, external"),
@@ -168,7 +176,7 @@ def test_deep_or_oversized_toml_is_refused_in_one_line(tmp_path):
 
 def test_the_resolved_scenario_is_frozen_and_round_trips_through_scenario_json(tmp_path, default_resolved):
     with pytest.raises(AttributeError):
-        default_resolved.rates.ts1_s = 1.0  # type: ignore[misc]
+        default_resolved.rates.ts1_s = 1.0
     path = tmp_path / "scenario.json"
     write_resolved(path, default_resolved)
     assert read_resolved(path) == default_resolved

@@ -427,10 +427,19 @@ def test_every_registered_equation_is_documented_where_it_is_implemented():
         assert re.fullmatch(r"4\.\d{1,2}", eq), eq
         assert callable(fn) and fn.__module__ == ch4.__name__
         assert _mentions(fn, eq), f"{fn.__name__}'s docstring does not cite eq. {eq}"
-    for name in ["stopping_distance_underdamped", "stopping_distance_overdamped", "stopping_distance_critical",
-                 "steady_velocity_underdamped", "steady_velocity_overdamped", "steady_velocity_critical",
-                 "zone3_steady_error", "zone3_steady_error_modified_damping", "critical_damping_min_kd",
-                 "resonance_max_kp", "cutting_force"]:
+    for name in [
+        "stopping_distance_underdamped",
+        "stopping_distance_overdamped",
+        "stopping_distance_critical",
+        "steady_velocity_underdamped",
+        "steady_velocity_overdamped",
+        "steady_velocity_critical",
+        "zone3_steady_error",
+        "zone3_steady_error_modified_damping",
+        "critical_damping_min_kd",
+        "resonance_max_kp",
+        "cutting_force",
+    ]:
         doc = inspect.getdoc(getattr(ch4, name))
         assert doc and re.search(r"\[(m|m/s|N|N·s/m|N/m|kg|s)[^\]]*\]", doc), f"{name} gives no SI units"
     for note in ch4.NOTES:

@@ -119,9 +119,7 @@ def _write(tmp_path: Path, name: str, text: str) -> Path:
     return p
 
 
-XY_OK = "fx_gw,fy_gw,vx_code,vy_code\n" + "".join(f"{f},0,{f * 0.56:.0f},{f * 0.02:.0f}\n" for f in (100, 200, 300)) + "".join(
-    f"0,{f},{f * 0.01:.0f},{f * 0.57:.0f}\n" for f in (100, 200, 300)
-)
+XY_OK = "fx_gw,fy_gw,vx_code,vy_code\n" + "".join(f"{f},0,{f * 0.56:.0f},{f * 0.02:.0f}\n" for f in (100, 200, 300)) + "".join(f"0,{f},{f * 0.01:.0f},{f * 0.57:.0f}\n" for f in (100, 200, 300))
 
 
 @pytest.mark.parametrize(
@@ -138,15 +136,17 @@ XY_OK = "fx_gw,fy_gw,vx_code,vy_code\n" + "".join(f"{f},0,{f * 0.56:.0f},{f * 0.
         ("fz_gw,vz_code\n50,46\n100,46\n150,46\n", "z", "direct", r"singular fit: every row has the same vz_code"),
         ("fz_gw,vz_code\n50,46\n100,46\n150,46\n", "z", "thesis", r"singular fit: vz_code does not change"),
         (XY_OK.replace("300,0,", "300,5,"), "xy", "thesis", r"line 4: fx_gw and fy_gw are both non-zero"),
-        ("fx_gw,fy_gw,vx_code,vy_code\n100,0,56,2\n200,0,112,4\n0,100,1,57\n0,200,2,114\n0,300,3,171\n", "xy", "thesis",
-         r"too few rows: the thesis's method needs at least 3 pure-Fx \(fy_gw = 0\) rows, found 2"),
-        ("fx_gw,fy_gw,vx_code,vy_code\n100,0,56,2\n100,0,57,2\n100,0,55,3\n0,100,1,57\n0,200,2,114\n0,300,3,171\n", "xy", "thesis",
-         r"singular fit: every row of the pure-Fx rows has the same force"),
+        (
+            "fx_gw,fy_gw,vx_code,vy_code\n100,0,56,2\n200,0,112,4\n0,100,1,57\n0,200,2,114\n0,300,3,171\n",
+            "xy",
+            "thesis",
+            r"too few rows: the thesis's method needs at least 3 pure-Fx \(fy_gw = 0\) rows, found 2",
+        ),
+        ("fx_gw,fy_gw,vx_code,vy_code\n100,0,56,2\n100,0,57,2\n100,0,55,3\n0,100,1,57\n0,200,2,114\n0,300,3,171\n", "xy", "thesis", r"singular fit: every row of the pure-Fx rows has the same force"),
         ("fx_gw,fy_gw,vx_code,vy_code\n100,0,56,2\n200,0,112,4\n", "xy", "direct", r"too few rows: the 2-D least squares needs at least 4 rows, found 2"),
         ("fx_gw,fy_gw,vx_code,vy_code\n100,0,56,2\n200,0,112,4\n300,0,168,6\n400,0,224,8\n", "xy", "direct", r"singular fit: the readings \(vx_code, vy_code, 1\) are linearly dependent"),
         # Both bridges read the same whatever the direction: A of B.2 has equal columns.
-        ("fx_gw,fy_gw,vx_code,vy_code\n" + "".join(f"{f},0,{f // 2},{f // 2}\n0,{f},{f // 2},{f // 2}\n" for f in (100, 200, 300)), "xy", "thesis",
-         r"singular fit: the matrix A of B.2"),
+        ("fx_gw,fy_gw,vx_code,vy_code\n" + "".join(f"{f},0,{f // 2},{f // 2}\n0,{f},{f // 2},{f // 2}\n" for f in (100, 200, 300)), "xy", "thesis", r"singular fit: the matrix A of B.2"),
     ],
 )
 def test_bad_tables_are_refused_with_a_named_error(tmp_path, text, kind, method, pattern):
@@ -275,9 +275,8 @@ def test_sweep_with_an_unreachable_scheduler(tmp_path):
 
 def test_grid_arguments():
     assert parse_grid_arg("rates.ts1_ms=5,10") == ("rates.ts1_ms", [5, 10])
-    assert parse_grid_arg("strategy.kp_boundary=[1350,1350,40000],[900, 900, 40000]") == (
-        "strategy.kp_boundary", [[1350, 1350, 40000], [900, 900, 40000]])
-    assert parse_grid_arg("strategy.name=implicit-joint,\"implicit-cartesian\"") == ("strategy.name", ["implicit-joint", "implicit-cartesian"])
+    assert parse_grid_arg("strategy.kp_boundary=[1350,1350,40000],[900, 900, 40000]") == ("strategy.kp_boundary", [[1350, 1350, 40000], [900, 900, 40000]])
+    assert parse_grid_arg('strategy.name=implicit-joint,"implicit-cartesian"') == ("strategy.name", ["implicit-joint", "implicit-cartesian"])
     assert parse_grid_arg("safety.gain_bounds=warn") == ("safety.gain_bounds", ["warn"])
     assert parse_value("true") is True and parse_value("2.5") == 2.5
     assert split_values('[1,2],"a,b",3') == ["[1,2]", '"a,b"', "3"]

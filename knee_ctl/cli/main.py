@@ -42,13 +42,11 @@ def _common(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--duration", type=_positive, default=None, metavar="SECONDS", help="run length (default: the scenario's duration_s)")
     p.add_argument("--out", type=Path, default=Path(default_out), metavar="DIR", help=f"run folder (default: {default_out})")
     _can(p)
-    p.add_argument("--devices", choices=("emulated", "external"), default=None,
-                   help="handpiece devices: emulated in the host, or external (real ones, or `knee-ctl devices` in another process)")
+    p.add_argument("--devices", choices=("emulated", "external"), default=None, help="handpiece devices: emulated in the host, or external (real ones, or `knee-ctl devices` in another process)")
 
 
 def _can(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--can", default=None, metavar="INTERFACE:CHANNEL",
-                   help="the handpiece's CAN bus, e.g. virtual:knee, udp_multicast:239.74.163.2, socketcan:can0 (default: the scenario's)")
+    p.add_argument("--can", default=None, metavar="INTERFACE:CHANNEL", help="the handpiece's CAN bus, e.g. virtual:knee, udp_multicast:239.74.163.2, socketcan:can0 (default: the scenario's)")
 
 
 def _load(args):
@@ -73,8 +71,7 @@ def _load(args):
 
 def _progress(duration: float | None) -> Progress:
     if duration is None:  # until Ctrl-C: no bar to fill
-        return Progress(TextColumn("[bold]{task.description}"), TextColumn("{task.completed:7.1f} s"), TextColumn("{task.fields[status]}"),
-                        TimeElapsedColumn(), console=console, transient=False)
+        return Progress(TextColumn("[bold]{task.description}"), TextColumn("{task.completed:7.1f} s"), TextColumn("{task.fields[status]}"), TimeElapsedColumn(), console=console, transient=False)
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -341,8 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
         "devices",
         help="run the emulated handpiece devices as their own process on a CAN bus",
         description=(
-            "Run the emulated dead-man handle, spindle and e-stop of the scenario's [peripherals] on a CAN bus other processes reach; "
-            "start `knee-ctl run --can SAME --devices external` beside it."
+            "Run the emulated dead-man handle, spindle and e-stop of the scenario's [peripherals] on a CAN bus other processes reach; start `knee-ctl run --can SAME --devices external` beside it."
         ),
     )
     p.add_argument("--scenario", type=Path, default=None, help="scenario TOML file for the devices' scripts (default: the built-in one)")
@@ -362,10 +358,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Print every field of the DPM structs with its byte offset, size, type and unit, from the compiled layout.",
     )
     p.set_defaults(func=cmd_layout)
-    p = sub.add_parser("schema", help="print the scenario file's JSON Schema (for TOML editors) or its reference",
-                       description="Print the JSON Schema (draft-07) of a scenario file, generated from the typed schema in knee_ctl/config/schema.py, "
-                                   "for TOML editors (Taplo, Even Better TOML: point their schema setting at the file); "
-                                   "--markdown prints the scenario reference of docs/scenario.md instead.")
+    p = sub.add_parser(
+        "schema",
+        help="print the scenario file's JSON Schema (for TOML editors) or its reference",
+        description="Print the JSON Schema (draft-07) of a scenario file, generated from the typed schema in knee_ctl/config/schema.py, "
+        "for TOML editors (Taplo, Even Better TOML: point their schema setting at the file); "
+        "--markdown prints the scenario reference of docs/scenario.md instead.",
+    )
     p.add_argument("--out", type=Path, default=None, metavar="FILE", help="write it to FILE (default: standard output)")
     p.add_argument("--markdown", action="store_true", help="the scenario reference as a Markdown table instead of the JSON Schema")
     p.set_defaults(func=cmd_schema)

@@ -125,12 +125,14 @@ def add_commands(subparsers) -> None:
             "thesis's Tables B.1 and B.2 (shipped)."
         ),
     )
-    p.add_argument("--x-table", type=Path, default=None, metavar="CSV",
-                   help="two-axis readings: CSV with columns fx_gw, fy_gw, vx_code, vy_code (default: the thesis's Table B.1)")
-    p.add_argument("--z-table", type=Path, default=None, metavar="CSV",
-                   help="z-axis readings: CSV with columns fz_gw, vz_code (default: the thesis's Table B.2)")
-    p.add_argument("--method", choices=("thesis", "direct"), default="thesis",
-                   help="thesis: fit V on F per loading axis (B.2/B.3) and invert, as the thesis does (default); direct: 2-D least squares of F on V (B.1)")
+    p.add_argument("--x-table", type=Path, default=None, metavar="CSV", help="two-axis readings: CSV with columns fx_gw, fy_gw, vx_code, vy_code (default: the thesis's Table B.1)")
+    p.add_argument("--z-table", type=Path, default=None, metavar="CSV", help="z-axis readings: CSV with columns fz_gw, vz_code (default: the thesis's Table B.2)")
+    p.add_argument(
+        "--method",
+        choices=("thesis", "direct"),
+        default="thesis",
+        help="thesis: fit V on F per loading axis (B.2/B.3) and invert, as the thesis does (default); direct: 2-D least squares of F on V (B.1)",
+    )
     out = p.add_mutually_exclusive_group()
     out.add_argument("--toml", action="store_true", help="print only the [io.force] table (to paste into a rig file)")
     out.add_argument("--json", action="store_true", help="print everything as JSON, with the residual of every row")
@@ -146,9 +148,13 @@ def add_commands(subparsers) -> None:
         ),
     )
     p.add_argument("--scenario", type=Path, default=None, metavar="FILE", help="base scenario TOML (default: the built-in thesis scenario)")
-    p.add_argument("--grid", action="append", metavar="KEY=V1,V2,...",
-                   help="a dotted path into the scenario TOML and its values, e.g. rates.ts1_ms=5,10 or "
-                        "strategy.kp_boundary=[1350,1350,40000],[900,900,40000]; repeat for more keys (the cases are their product)")
+    p.add_argument(
+        "--grid",
+        action="append",
+        metavar="KEY=V1,V2,...",
+        help="a dotted path into the scenario TOML and its values, e.g. rates.ts1_ms=5,10 or "
+        "strategy.kp_boundary=[1350,1350,40000],[900,900,40000]; repeat for more keys (the cases are their product)",
+    )
     p.add_argument("--duration", default=None, metavar="S", help="simulated seconds per case (default: the scenario's duration_s)")
     p.add_argument("--workers", default=None, metavar="N", help="parallel processes (default: one per CPU; ignored with --scheduler)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (needs dask[distributed]; workers must see --out)")

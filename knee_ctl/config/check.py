@@ -76,8 +76,7 @@ def check(v: Any, t: mi.Type, path: str) -> None:
         except ScenarioError as e:
             if str(e).startswith((f"{path}[", f"[{path}[")):  # one of its entries, named by its own path
                 raise
-            raise ScenarioError(f"{path}: {message} (given {given(v)})" if isinstance(v, (list, dict))
-                                else f"{path} = {given(v)}: {message}") from None
+            raise ScenarioError(f"{path}: {message} (given {given(v)})" if isinstance(v, (list, dict)) else f"{path} = {given(v)}: {message}") from None
         return
     if isinstance(t, mi.StructType):
         check_struct(v, t, path)
@@ -131,7 +130,7 @@ def _check_tuple(v: Any, t: mi.TupleType, path: str) -> None:
             raise ScenarioError(f"{path} = {given(v)}: must be a list of {n} numbers")
         if not all(math.isfinite(float(x)) for x in v):
             raise ScenarioError(f"{path} = {given(v)}: every entry must be finite (no nan or inf)")
-        for i, (x, it) in enumerate(zip(v, items)):
+        for i, (x, it) in enumerate(zip(v, items, strict=True)):
             assert isinstance(it, mi.FloatType)
             problem = _bound_error(float(x), it)
             if problem:
@@ -141,7 +140,7 @@ def _check_tuple(v: Any, t: mi.TupleType, path: str) -> None:
         return
     if not isinstance(v, list) or len(v) != n:
         raise ScenarioError(f"{path} = {given(v)}: must be a list of {n} entries")
-    for i, (x, it) in enumerate(zip(v, t.item_types)):
+    for i, (x, it) in enumerate(zip(v, t.item_types, strict=True)):
         check(x, it, f"{path}[{i}]")
 
 

@@ -90,7 +90,7 @@ def with_strategy(name: str, path: str | Path | None = None) -> Resolved:
 
     text = default_scenario_text() if path is None else Path(path).read_text()
     st = dict(parse(text, "scenario")["strategy"])
-    shared = {f for f in StrategyBase.__struct_fields__}
+    shared = set(StrategyBase.__struct_fields__)
     kept = {k: v for k, v in st.items() if k in shared}
     return load(path, {"strategy": {**kept, "name": name}})
 

@@ -147,8 +147,7 @@ def _constraint(con: s.Constraint, start: tuple[float, float, float], arm: Arm) 
         limit = con.length_limit_mm * 1e-3 if con.length_limit_mm is not None else None
         spec.update(type="trajectory", path_m=pts.tolist(), width_m=con.width_mm * 1e-3, length_limit_m=limit, smooth=con.smooth, frame=frame)
     elif isinstance(con, s.Point):
-        spec.update(type="point", point_m=[x * 1e-3 for x in con.point_mm], capture_radius_m=con.capture_radius_mm * 1e-3,
-                    free_radius_m=con.free_radius_mm * 1e-3, frame=frame)
+        spec.update(type="point", point_m=[x * 1e-3 for x in con.point_mm], capture_radius_m=con.capture_radius_mm * 1e-3, free_radius_m=con.free_radius_mm * 1e-3, frame=frame)
     elif isinstance(con, s.Dome):
         radius = con.radius_mm * 1e-3
         z_rel = _z_range(con.z_range_mm, "constraint.z_range_mm")
@@ -189,13 +188,12 @@ def resolve_rates(rates: s.Rates) -> r.Rates:
         raise ScenarioError("rates.allow_equal_rates: only for Ts2 = Ts1 (Fig. 6.11's study); remove it or set ts2_us = 1000 × ts1_ms")
     if ts2_s >= ts1_s and not equal_rates:
         raise ScenarioError(
-            f"rates: Ts2 = {ts2_s * 1e6:g} µs is not shorter than Ts1 = {ts1_s * 1e3:g} ms; the inner loop must run "
-            "faster than the host (with Ts2 = Ts1 the thesis's Fig. 6.11 goes unstable)"
+            f"rates: Ts2 = {ts2_s * 1e6:g} µs is not shorter than Ts1 = {ts1_s * 1e3:g} ms; the inner loop must run faster than the host (with Ts2 = Ts1 the thesis's Fig. 6.11 goes unstable)"
         )
     k = ts1_s / ts2_s
     if abs(k - round(k)) > 1e-6:
         raise ScenarioError(f"rates: Ts1 = {ts1_s * 1e3:g} ms is not a whole multiple of Ts2 = {ts2_s * 1e6:g} µs; choose Ts1 = k·Ts2")
-    ticks = int(round(k))
+    ticks = round(k)
     if rates.host_delay_ticks > ticks:
         raise ScenarioError(f"rates.host_delay_ticks = {rates.host_delay_ticks}: must not exceed Ts1/Ts2 = {ticks}")
     return r.Rates(ts1_s=ticks * ts2_s, ts2_s=ts2_s, ticks_per_host=ticks, host_delay_ticks=rates.host_delay_ticks, lockstep_only=equal_rates)
@@ -214,27 +212,40 @@ def _strategy(st: s.Strategy, io: dict[str, Any], rig: dict[str, Any], ts1_s: fl
     def joint(v: tuple[float, float, float]) -> r.Vec3:
         return _vec3(np.array(v) * scale)
 
-    common: dict[str, Any] = dict(
-        kp_free=joint(st.kp_free), kd_free=joint(st.kd_free), kp_boundary=joint(st.kp_boundary), kd_boundary=joint(st.kd_boundary),
-        inward_factor=st.inward_factor, ki=joint(st.ki), integral_limit=_vec3(st.integral_limit),
-        integral_distance_m=st.integral_distance_mm * 1e-3,
+    common: dict[str, Any] = {
+        "kp_free": joint(st.kp_free),
+        "kd_free": joint(st.kd_free),
+        "kp_boundary": joint(st.kp_boundary),
+        "kd_boundary": joint(st.kd_boundary),
+        "inward_factor": st.inward_factor,
+        "ki": joint(st.ki),
+        "integral_limit": _vec3(st.integral_limit),
+        "integral_distance_m": st.integral_distance_mm * 1e-3,
         # Eq. 5.32's decoupling feed-forward (M*θ̈_d + h* + f* + c*), from the host's model of the rig
         # (knee_ctl.control.dynamics); always on for "damping-decoupled", optional for the others (Fig. 6.14).
-        decoupling=st.decoupling, friction_compensation=st.friction_compensation,
-        cutting_compensation_n_s_per_m=st.cutting_compensation_n_s_per_m, decoupling_filter_s=st.decoupling_filter_ms * 1e-3,
-        model=rig, ts1_s=ts1_s, effort_limit=effort_limit,
-    )
+        "decoupling": st.decoupling,
+        "friction_compensation": st.friction_compensation,
+        "cutting_compensation_n_s_per_m": st.cutting_compensation_n_s_per_m,
+        "decoupling_filter_s": st.decoupling_filter_ms * 1e-3,
+        "model": rig,
+        "ts1_s": ts1_s,
+        "effort_limit": effort_limit,
+    }
     if isinstance(st, s.ImplicitCartesian):
         # Cartesian gains, N/m and N·s/m ([normal, tangent] at the boundary), 5.3.1.2 / 7.3.2.
         return r.ImplicitCartesianConfig(
-            **common, kpc_free=float(st.kpc_free * scale[0]), kdc_free=float(st.kdc_free * scale[0]),
-            kpc_boundary=_vec2(np.array(st.kpc_boundary) * scale[0]), kdc_boundary=_vec2(np.array(st.kdc_boundary) * scale[0]),
-            kp_floor=_vec2(np.array(st.kp_floor) * scale[:2]), kd_floor=_vec2(np.array(st.kd_floor) * scale[:2]),
+            **common,
+            kpc_free=float(st.kpc_free * scale[0]),
+            kdc_free=float(st.kdc_free * scale[0]),
+            kpc_boundary=_vec2(np.array(st.kpc_boundary) * scale[0]),
+            kdc_boundary=_vec2(np.array(st.kdc_boundary) * scale[0]),
+            kp_floor=_vec2(np.array(st.kp_floor) * scale[:2]),
+            kd_floor=_vec2(np.array(st.kd_floor) * scale[:2]),
             damping_ratio_min=st.damping_ratio_min,
         )
     if isinstance(st, s.Damping):
         if isinstance(st, s.DampingDecoupled) and not st.decoupling:
-            raise ScenarioError("strategy.decoupling = false: \"damping-decoupled\" is modified damping with decoupling; use name = \"damping\" instead")
+            raise ScenarioError('strategy.decoupling = false: "damping-decoupled" is modified damping with decoupling; use name = "damping" instead')
         # K_f in (m/s)/N; with units = "controller", the thesis's (mm/s)/gw (6.2.2: 0.02, 0.01).
         controller = st.units == "controller"
         kf_scale = 1e-3 / GW_N if controller else 1.0
@@ -244,9 +255,14 @@ def _strategy(st: s.Strategy, io: dict[str, Any], rig: dict[str, Any], ts1_s: fl
         if sat <= dead:
             raise ScenarioError("strategy.force_saturation: must be above strategy.force_dead_zone (Fig. 7.20)")
         cls = r.DampingDecoupledConfig if isinstance(st, s.DampingDecoupled) else r.DampingConfig
-        return cls(**common, kf_free=_at_most("kf_free", st.kf_free, 1.0 / kf_scale) * kf_scale,
-                   kf_boundary=_at_most("kf_boundary", st.kf_boundary, 1.0 / kf_scale) * kf_scale,
-                   force_dead_zone_n=dead, force_saturation_n=sat, normal_feedforward=st.normal_feedforward)
+        return cls(
+            **common,
+            kf_free=_at_most("kf_free", st.kf_free, 1.0 / kf_scale) * kf_scale,
+            kf_boundary=_at_most("kf_boundary", st.kf_boundary, 1.0 / kf_scale) * kf_scale,
+            force_dead_zone_n=dead,
+            force_saturation_n=sat,
+            normal_feedforward=st.normal_feedforward,
+        )
     return r.ImplicitJointConfig(**common)
 
 
@@ -262,12 +278,8 @@ def _hand(h: s.Hand, centre: tuple[float, float], radius: float | None, shape: s
         elif radius is not None:
             hr = radius
         else:
-            raise ScenarioError(
-                f"hand.boundary_radius_mm: eq. 6.17 needs the radius at which the hand turns along the boundary, "
-                f"and a {shape} constraint has no single radius; give it"
-            )
-        return r.ScriptedHandConfig(force_n=h.force_n, noise_n=h.noise_n, centre_m=(float(hc[0]), float(hc[1])), boundary_radius_m=hr,
-                                    start_s=h.start_s, resample_s=h.resample_s)
+            raise ScenarioError(f"hand.boundary_radius_mm: eq. 6.17 needs the radius at which the hand turns along the boundary, and a {shape} constraint has no single radius; give it")
+        return r.ScriptedHandConfig(force_n=h.force_n, noise_n=h.noise_n, centre_m=(float(hc[0]), float(hc[1])), boundary_radius_m=hr, start_s=h.start_s, resample_s=h.resample_s)
     return r.NoHandConfig()
 
 
@@ -284,9 +296,13 @@ def _peripherals(p: s.Peripherals) -> r.PeripheralsConfig:
         if [t for t, _ in script] != sorted(t for t, _ in script):
             raise ScenarioError(f"peripherals.{name}: give a list of [time_s, pressed] pairs in time order, e.g. [[0.0, true], [2.0, false]]")
     return r.PeripheralsConfig(
-        can=p.can, devices=p.devices,
-        deadman=tuple((float(t), b) for t, b in p.deadman), estop=tuple((float(t), b) for t, b in p.estop),
-        heartbeat_timeout_s=p.heartbeat_timeout_ms * 1e-3, service_timeout_s=p.service_timeout_ms * 1e-3, spindle_rpm=p.spindle_rpm,
+        can=p.can,
+        devices=p.devices,
+        deadman=tuple((float(t), b) for t, b in p.deadman),
+        estop=tuple((float(t), b) for t, b in p.estop),
+        heartbeat_timeout_s=p.heartbeat_timeout_ms * 1e-3,
+        service_timeout_s=p.service_timeout_ms * 1e-3,
+        spindle_rpm=p.spindle_rpm,
     )
 
 
@@ -297,7 +313,7 @@ def _cpu(name: str, v: Any, auto: int | None) -> int | None:
         return None
     n = os.cpu_count() or 1
     if not 0 <= v < n:
-        raise ScenarioError(f"realtime.{name} = {v!r}: give \"auto\", \"none\" or a CPU number from 0 to {n - 1}")
+        raise ScenarioError(f'realtime.{name} = {v!r}: give "auto", "none" or a CPU number from 0 to {n - 1}')
     return int(v)
 
 
@@ -312,7 +328,8 @@ def _realtime(t: s.Realtime, ts2_s: float) -> r.RealtimeConfig:
         target_fifo_priority=t.target_fifo_priority or None,
         target_cpu=_cpu("target_cpu", t.target_cpu, n - 1 if n > 1 else None),
         host_cpu=_cpu("host_cpu", t.host_cpu, 0 if n > 1 else None),
-        lock_memory=t.lock_memory, spin_us=t.spin_us,
+        lock_memory=t.lock_memory,
+        spin_us=t.spin_us,
     )
 
 
@@ -342,7 +359,7 @@ def _gain_bounds(safety: s.Safety, strategy: r.StrategyConfig, rig: dict[str, An
         if kp > kp_max * (1 + 1e-9):
             found.append(f"strategy.kp_boundary[{j}] = {kp:g} is above eq. 4.51's resonance bound {kp_max:.4g} (M = {m:.4g}, resonance {omega_r / 2 / math.pi:g} Hz); lower it")
     if safety.gain_bounds == "refuse" and found:
-        raise ScenarioError(found[0] + " (or set safety.gain_bounds = \"warn\")")
+        raise ScenarioError(found[0] + ' (or set safety.gain_bounds = "warn")')
     return found if safety.gain_bounds == "warn" else []
 
 
@@ -351,8 +368,7 @@ def _monitor(safety: s.Safety, constraint: Constraint, arm: Arm) -> r.Monitor:
     monitor's region: the constraint's bounding cylinder, `monitor_margin_mm` beyond it."""
     margin = safety.monitor_margin_mm * 1e-3
     reg = constraint.monitor_region()
-    region = r.Region(centre_m=_vec2(reg["centre_m"]), radius_m=float(reg["radius_m"]) + margin,
-                      z_min_m=float(reg["z_min_m"]) - margin, z_max_m=float(reg["z_max_m"]) + margin)
+    region = r.Region(centre_m=_vec2(reg["centre_m"]), radius_m=float(reg["radius_m"]) + margin, z_min_m=float(reg["z_min_m"]) - margin, z_max_m=float(reg["z_max_m"]) + margin)
     return r.Monitor(force_limit_n=safety.force_limit_n, region=region, l1_m=arm.l1_m, l2_m=arm.l2_m)
 
 
@@ -366,15 +382,23 @@ def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor
         raise ScenarioError(f"target.velocity_filter_hz = {tg.velocity_filter_hz}: must be at most {0.5 / ts2_s:g} (half the inner rate, 1/(2·Ts2))")
     lo_us, hi_us = ts2_s * 1e6, min(limits.VELOCITY_WINDOW_S_MAX, limits.VELOCITY_WINDOW_TICKS_MAX * ts2_s) * 1e6
     if not lo_us <= tg.velocity_window_us <= hi_us:
-        raise ScenarioError(f"target.velocity_window_us = {tg.velocity_window_us}: must be between Ts2 = {lo_us:g} and {hi_us:g} µs "
-                            f"({limits.VELOCITY_WINDOW_TICKS_MAX} ticks, at most {limits.VELOCITY_WINDOW_S_MAX * 1e3:g} ms)")
-    bounds = r.Bounds(kp_max=limits.KP_MAX, kd_max=limits.KD_MAX, ki_max=limits.KI_MAX, effort_max=effort_max,
-                      watchdog_min_s=limits.WATCHDOG_S_MIN, watchdog_max_s=limits.WATCHDOG_S_MAX)
+        raise ScenarioError(
+            f"target.velocity_window_us = {tg.velocity_window_us}: must be between Ts2 = {lo_us:g} and {hi_us:g} µs "
+            f"({limits.VELOCITY_WINDOW_TICKS_MAX} ticks, at most {limits.VELOCITY_WINDOW_S_MAX * 1e3:g} ms)"
+        )
+    bounds = r.Bounds(kp_max=limits.KP_MAX, kd_max=limits.KD_MAX, ki_max=limits.KI_MAX, effort_max=effort_max, watchdog_min_s=limits.WATCHDOG_S_MIN, watchdog_max_s=limits.WATCHDOG_S_MAX)
     # The target reads the handpiece service itself (2.4, layer 2) when the run has one.
     handpiece_timeout_s = None if peripherals.can == "none" else peripherals.service_timeout_s
-    return r.TargetConfig(ts2_s=ts2_s, ticks_per_host=rates.ticks_per_host, velocity_filter_hz=tg.velocity_filter_hz,
-                          velocity_window_s=tg.velocity_window_us * 1e-6, handpiece_timeout_s=handpiece_timeout_s, bounds=bounds, io=io,
-                          monitor=monitor)
+    return r.TargetConfig(
+        ts2_s=ts2_s,
+        ticks_per_host=rates.ticks_per_host,
+        velocity_filter_hz=tg.velocity_filter_hz,
+        velocity_window_s=tg.velocity_window_us * 1e-6,
+        handpiece_timeout_s=handpiece_timeout_s,
+        bounds=bounds,
+        io=io,
+        monitor=monitor,
+    )
 
 
 def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
@@ -408,8 +432,10 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     realtime = _realtime(sc.realtime, rates.ts2_s)
     warnings = []
     if isinstance(hand, r.SpringHandConfig) and hand.force_limit_n >= monitor.force_limit_n:
-        warnings.append(f"hand.force_limit_n = {hand.force_limit_n:g} N reaches safety.force_limit_n = {monitor.force_limit_n:g} N: "
-                        "a hard pull will put the robot in the safe state (cause force); lower it to feel the constraint instead")
+        warnings.append(
+            f"hand.force_limit_n = {hand.force_limit_n:g} N reaches safety.force_limit_n = {monitor.force_limit_n:g} N: "
+            "a hard pull will put the robot in the safe state (cause force); lower it to feel the constraint instead"
+        )
     warnings = _gain_bounds(sc.safety, strategy, rig, q0) + warnings
     for key, lim in (("kp_boundary", limits.KP_MAX), ("kd_boundary", limits.KD_MAX), ("kp_free", limits.KP_MAX), ("kd_free", limits.KD_MAX)):
         gains = getattr(strategy, key)
@@ -423,8 +449,18 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     except _native.ConfigError as e:
         raise ScenarioError(str(e)) from None
     return r.Resolved(
-        seed=sc.seed, duration_s=sc.duration_s, rates=rates, rig_toml=rig_toml, rig=rig, constraint=constraint, strategy=strategy,
-        hand=hand, cutting=r.CuttingConfig(b_n_s_per_m=sc.cutting.b_n_s_per_m), target=target,
+        seed=sc.seed,
+        duration_s=sc.duration_s,
+        rates=rates,
+        rig_toml=rig_toml,
+        rig=rig,
+        constraint=constraint,
+        strategy=strategy,
+        hand=hand,
+        cutting=r.CuttingConfig(b_n_s_per_m=sc.cutting.b_n_s_per_m),
+        target=target,
         interpreter=r.InterpreterSettings(watchdog_s=sc.target.watchdog_ms * 1e-3, effort_limit=effort_limit, cutter=sc.target.cutter),
-        realtime=realtime, peripherals=peripherals, warnings=tuple(warnings),
+        realtime=realtime,
+        peripherals=peripherals,
+        warnings=tuple(warnings),
     )

@@ -22,8 +22,7 @@ from knee_ctl.control.interpreter import Interpreter, InterpreterConfig
 from knee_ctl.control.kinematics import Arm
 
 #: The spring hand of eq. 5.49 that `knee-ctl run --live` uses when the scenario has none.
-SPRING_HAND = r.SpringHandConfig(stiffness_n_per_m=SPRING_STIFFNESS_N_PER_M, damping_n_s_per_m=SPRING_DAMPING_N_S_PER_M,
-                                 force_limit_n=SPRING_FORCE_LIMIT_N)
+SPRING_HAND = r.SpringHandConfig(stiffness_n_per_m=SPRING_STIFFNESS_N_PER_M, damping_n_s_per_m=SPRING_DAMPING_N_S_PER_M, force_limit_n=SPRING_FORCE_LIMIT_N)
 
 
 def with_spring_hand(resolved: Resolved) -> tuple[Resolved, str | None]:
@@ -34,9 +33,11 @@ def with_spring_hand(resolved: Resolved) -> tuple[Resolved, str | None]:
     # Below the target's force trip (2.4 layer 1), so a hard pull with the mouse does not trip it.
     hand = msgspec.structs.replace(SPRING_HAND, force_limit_n=min(SPRING_HAND.force_limit_n, 0.8 * resolved.target.monitor.force_limit_n))
     out = msgspec.structs.replace(resolved, hand=hand)
-    return out, (f"live view: the scenario's hand ({resolved.hand.model}) is replaced by the mouse's spring hand of eq. 5.49 "
-                 f"({hand.stiffness_n_per_m:g} N/m, {hand.damping_n_s_per_m:g} N·s/m, at most {hand.force_limit_n:g} N, "
-                 f"below safety.force_limit_n); set [hand] model = \"spring\" to choose its values")
+    return out, (
+        f"live view: the scenario's hand ({resolved.hand.model}) is replaced by the mouse's spring hand of eq. 5.49 "
+        f"({hand.stiffness_n_per_m:g} N/m, {hand.damping_n_s_per_m:g} N·s/m, at most {hand.force_limit_n:g} N, "
+        f'below safety.force_limit_n); set [hand] model = "spring" to choose its values'
+    )
 
 
 def build_constraint(resolved: Resolved) -> Constraint:
@@ -75,7 +76,23 @@ def native_args(resolved: Resolved) -> tuple[str, str, str, str, int]:
 
 
 __all__ = [
-    "CONSTRAINT_TYPES", "PART_KINDS", "SPRING_HAND", "UNITS_PER_VOLT", "Resolved", "ScenarioError", "build_arm", "build_constraint",
-    "build_interpreter", "default_scenario_text", "encode_json", "joint_inertias", "load", "native_args", "read_resolved", "resolve",
-    "with_spring_hand", "with_strategy", "write_resolved",
+    "CONSTRAINT_TYPES",
+    "PART_KINDS",
+    "SPRING_HAND",
+    "UNITS_PER_VOLT",
+    "Resolved",
+    "ScenarioError",
+    "build_arm",
+    "build_constraint",
+    "build_interpreter",
+    "default_scenario_text",
+    "encode_json",
+    "joint_inertias",
+    "load",
+    "native_args",
+    "read_resolved",
+    "resolve",
+    "with_spring_hand",
+    "with_strategy",
+    "write_resolved",
 ]

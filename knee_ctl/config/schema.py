@@ -18,8 +18,7 @@ from msgspec import Meta
 from knee_ctl.config import limits
 
 
-def field(description: str, unit: str = "", *, message: str | None = None, check: dict[str, Any] | None = None,
-          default_text: str | None = None, **bounds: float) -> Meta:
+def field(description: str, unit: str = "", *, message: str | None = None, check: dict[str, Any] | None = None, default_text: str | None = None, **bounds: float) -> Meta:
     """A field's description, unit and bounds. `message` replaces the generic one for any bad
     value of the field; `check` names a check of its own (see `knee_ctl.config.check`);
     `default_text` is the reference's default where it is not one value."""
@@ -50,17 +49,15 @@ Angle = Annotated[float, Meta(ge=-360.0, le=360.0)]
 
 class Rates(Table, frozen=True, kw_only=True):
     ts1_ms: Annotated[float, field("Ts1, the host's period; a whole multiple of Ts2", "ms", gt=0.0)] = 5.0
-    ts2_us: Annotated[float, field("Ts2, the target's period, shorter than Ts1", "µs",
-                                   ge=limits.TS2_S_MIN * 1e6, le=limits.TS2_S_MAX * 1e6)] = 625.0
-    host_delay_ticks: Annotated[int, field("lockstep: the tick of the host period at which the command lands "
-                                           "(1 = as in the real-time run); at most Ts1/Ts2", "ticks", ge=1)] = 1
-    allow_equal_rates: Annotated[bool, field("permit Ts2 = Ts1 (one inner tick per host period) for the lockstep study "
-                                             "of Fig. 6.11, which goes unstable; `knee-ctl run` refuses it", "bool")] = False
+    ts2_us: Annotated[float, field("Ts2, the target's period, shorter than Ts1", "µs", ge=limits.TS2_S_MIN * 1e6, le=limits.TS2_S_MAX * 1e6)] = 625.0
+    host_delay_ticks: Annotated[int, field("lockstep: the tick of the host period at which the command lands (1 = as in the real-time run); at most Ts1/Ts2", "ticks", ge=1)] = 1
+    allow_equal_rates: Annotated[bool, field("permit Ts2 = Ts1 (one inner tick per host period) for the lockstep study of Fig. 6.11, which goes unstable; `knee-ctl run` refuses it", "bool")] = False
 
 
 class Rig(Table, frozen=True, kw_only=True):
-    file: Annotated[str, field('`"thesis"` (`firmware_sim/rigs/thesis_3dof.toml`) or the path of a rig TOML '
-                               "(relative to the scenario file)", message='give "thesis" or the path of a rig TOML file')] = "thesis"
+    file: Annotated[
+        str, field('`"thesis"` (`firmware_sim/rigs/thesis_3dof.toml`) or the path of a rig TOML (relative to the scenario file)', message='give "thesis" or the path of a rig TOML file')
+    ] = "thesis"
 
 
 # --- [constraint] ----------------------------------------------------------------------------
@@ -68,11 +65,15 @@ class Rig(Table, frozen=True, kw_only=True):
 ZRange = Annotated[tuple[float, float], field("floor and ceiling relative to the start height", "mm")]
 RadiusMm = Annotated[float, field("the zone II/III boundary's radius", "mm", gt=0.0)]
 OffsetMm = Annotated[Vec3, field("the shape's offset from the constraint's centre", "mm")]
-Points2 = Annotated[tuple[tuple[float, ...], ...], field("≥ 4 `[x, y]` pairs relative to the centre, densified by the B-spline of 5.1–5.2 "
-                                              "(a ray from the centre may cross the curve several times: 5.1.1 note 1)", "mm",
-                                              check={"points": [2], "least": 1})]
-Points23 = Annotated[tuple[tuple[float, ...], ...], field("≥ 2 `[x, y]` or `[x, y, z]` path points relative to the centre", "mm",
-                                               check={"points": [2, 3], "least": 2})]
+Points2 = Annotated[
+    tuple[tuple[float, ...], ...],
+    field(
+        "≥ 4 `[x, y]` pairs relative to the centre, densified by the B-spline of 5.1–5.2 (a ray from the centre may cross the curve several times: 5.1.1 note 1)",
+        "mm",
+        check={"points": [2], "least": 1},
+    ),
+]
+Points23 = Annotated[tuple[tuple[float, ...], ...], field("≥ 2 `[x, y]` or `[x, y, z]` path points relative to the centre", "mm", check={"points": [2, 3], "least": 2})]
 Z_RANGE_DEFAULT = (-25.0, 25.0)
 
 
@@ -123,14 +124,20 @@ class ConstraintBase(Table, tag_field="type", frozen=True, kw_only=True):
     rotated by `rotation_deg`)."""
 
     zone2_width_mm: Annotated[float, field("D, the width of zone II inside the boundary (5.1.1)", "mm", gt=0.0)]
-    centre_mm: Annotated[Literal["start"] | tuple[float, float],
-                         field('the origin of the constraint\'s frame (and the polar tables\' centre): `"start"` (the cutter\'s '
-                               "first position) or `[x, y]` in the base frame; its z is the start height", "mm",
-                               message='give "start" or a list of 2 numbers [x, y] in mm')] = "start"
-    rotation_deg: Annotated[tuple[Angle, Angle, Angle], field("the frame's rotation about x, y, z (R = R_z R_y R_x; 5.1.1 note 3)", "deg",
-                                                            message="give angles in degrees between -360 and 360")] = (0.0, 0.0, 0.0)
-    delta_r_mm: Annotated[float, field("Δr: inside the boundary by less than this, the desired position snaps onto it (5.2.1)",
-                                       "mm", ge=0.0)] = 0.2
+    centre_mm: Annotated[
+        Literal["start"] | tuple[float, float],
+        field(
+            "the origin of the constraint's frame (and the polar tables' centre): `\"start\"` (the cutter's first position) or `[x, y]` in the base frame; its z is the start height",
+            "mm",
+            message='give "start" or a list of 2 numbers [x, y] in mm',
+        ),
+    ] = "start"
+    rotation_deg: Annotated[tuple[Angle, Angle, Angle], field("the frame's rotation about x, y, z (R = R_z R_y R_x; 5.1.1 note 3)", "deg", message="give angles in degrees between -360 and 360")] = (
+        0.0,
+        0.0,
+        0.0,
+    )
+    delta_r_mm: Annotated[float, field("Δr: inside the boundary by less than this, the desired position snaps onto it (5.2.1)", "mm", ge=0.0)] = 0.2
 
 
 class Circle(ConstraintBase, tag="circle", frozen=True, kw_only=True):
@@ -150,9 +157,14 @@ class Polygon(ConstraintBase, tag="points", frozen=True, kw_only=True):
 class Slices(ConstraintBase, tag="slices", frozen=True, kw_only=True):
     """Closed curves at several heights, interpolated between them (5.1.1)."""
 
-    slices: Annotated[tuple[Slice, ...], field("≥ 2 `[[constraint.slices]]`, each with `z_mm` and `points_mm` or `radius_mm`",
-                                         message="give at least two [[constraint.slices]] tables, each with z_mm and points_mm (or radius_mm)",
-                                         min_length=2)]
+    slices: Annotated[
+        tuple[Slice, ...],
+        field(
+            "≥ 2 `[[constraint.slices]]`, each with `z_mm` and `points_mm` or `radius_mm`",
+            message="give at least two [[constraint.slices]] tables, each with z_mm and points_mm (or radius_mm)",
+            min_length=2,
+        ),
+    ]
 
 
 class Trajectory(ConstraintBase, tag="trajectory", frozen=True, kw_only=True):
@@ -184,9 +196,14 @@ class Composite(ConstraintBase, tag="composite", frozen=True, kw_only=True):
     """A union, intersection or difference (the first part less the rest) of solid primitives."""
 
     op: Annotated[Literal["union", "intersection", "difference"], field("how the parts combine")]
-    parts: Annotated[tuple[Part, ...], field("≥ 2 `[[constraint.parts]]`, each a `kind` with that kind's fields",
-                                       message="give at least two [[constraint.parts]] tables, each with a kind (column, cone, hemisphere, ball) and its sizes",
-                                       min_length=2)]
+    parts: Annotated[
+        tuple[Part, ...],
+        field(
+            "≥ 2 `[[constraint.parts]]`, each a `kind` with that kind's fields",
+            message="give at least two [[constraint.parts]] tables, each with a kind (column, cone, hemisphere, ball) and its sizes",
+            min_length=2,
+        ),
+    ]
 
 
 class Column(ConstraintBase, tag="column", frozen=True, kw_only=True):
@@ -234,15 +251,15 @@ class StrategyBase(Table, tag_field="name", frozen=True, kw_only=True):
     ki: Annotated[Gains3, field("integral gain, zone III only", "N·m/(rad·s) per joint")] = (0.0, 0.0, 0.0)
     integral_limit: Annotated[Gains3, field("clamp of the integral term's output", "N·m, N·m, N")] = (0.5, 0.5, 5.0)
     integral_distance_mm: Annotated[float, field("integral action only this far into zone III (5.3.1.2 note, Fig. 6.9)", "mm", ge=0.0)] = 0.2
-    decoupling: Annotated[bool, field("add eq. 5.32's feed-forward τ_ff = M*θ̈_d + h* + f* from the host's model of the rig "
-                                      "(`knee_ctl/control/dynamics.py`), every Ts1", "bool",
-                                      default_text="false (true for damping-decoupled)")] = False
-    friction_compensation: Annotated[float, field("decoupling: the fraction of the rig's friction (viscous and Coulomb) that f* cancels",
-                                                  "0–1", ge=0.0, le=1.0)] = 1.0
-    cutting_compensation_n_s_per_m: Annotated[float, field("decoupling: the mean cutting resistance f* cancels (B/2 for eq. 6.18's B × RAND)",
-                                                           "N·s/m", ge=0.0, le=1000.0)] = 0.0
-    decoupling_filter_ms: Annotated[float, field("decoupling: θ̇_d is low-passed with this time constant before M*θ̈_d is formed "
-                                                 "(0 = a plain one-cycle difference)", "ms", ge=0.0, le=1000.0)] = 20.0
+    decoupling: Annotated[
+        bool,
+        field(
+            "add eq. 5.32's feed-forward τ_ff = M*θ̈_d + h* + f* from the host's model of the rig (`knee_ctl/control/dynamics.py`), every Ts1", "bool", default_text="false (true for damping-decoupled)"
+        ),
+    ] = False
+    friction_compensation: Annotated[float, field("decoupling: the fraction of the rig's friction (viscous and Coulomb) that f* cancels", "0–1", ge=0.0, le=1.0)] = 1.0
+    cutting_compensation_n_s_per_m: Annotated[float, field("decoupling: the mean cutting resistance f* cancels (B/2 for eq. 6.18's B × RAND)", "N·s/m", ge=0.0, le=1000.0)] = 0.0
+    decoupling_filter_ms: Annotated[float, field("decoupling: θ̇_d is low-passed with this time constant before M*θ̈_d is formed (0 = a plain one-cycle difference)", "ms", ge=0.0, le=1000.0)] = 20.0
 
 
 class ImplicitJoint(StrategyBase, tag="implicit-joint", frozen=True, kw_only=True):
@@ -271,17 +288,15 @@ class Damping(StrategyBase, tag="damping", frozen=True, kw_only=True):
 
     kf_free: Annotated[float, field("K_f of eq. 5.34 in zone I; (mm/s)/gw in controller units (6.2.2)", "(m/s)/N", ge=0.0)] = 0.002
     kf_boundary: Annotated[float, field("K_f of eq. 5.34 in zones II–III; (mm/s)/gw in controller units (6.2.2)", "(m/s)/N", ge=0.0)] = 0.001
-    force_dead_zone: Annotated[float, field("Fig. 7.20's dead zone on the hand force (gw in controller units)", "N", ge=0.0,
-                                            default_text=f"{FORCE_DEAD_ZONE_N:g} N")] | None = None
-    force_saturation: Annotated[float, field("Fig. 7.20's saturation of the hand force (gw in controller units)", "N", gt=0.0,
-                                             default_text=f"{FORCE_SATURATION_N:g} N")] | None = None
+    force_dead_zone: Annotated[float, field("Fig. 7.20's dead zone on the hand force (gw in controller units)", "N", ge=0.0, default_text=f"{FORCE_DEAD_ZONE_N:g} N")] | None = None
+    force_saturation: Annotated[float, field("Fig. 7.20's saturation of the hand force (gw in controller units)", "N", gt=0.0, default_text=f"{FORCE_SATURATION_N:g} N")] | None = None
     normal_feedforward: Annotated[bool, field("cancel the normal force by θ̇_d2 (eq. 5.41), or leave it to position control", "bool")] = True
 
 
 class DampingDecoupled(Damping, tag="damping-decoupled", frozen=True, kw_only=True):
     """Modified damping with eq. 5.32's decoupling feed-forward (Fig. 6.17); decoupling is always on."""
 
-    decoupling: Annotated[bool, field("always true: modified damping with decoupling (use name = \"damping\" without it)", "bool")] = True
+    decoupling: Annotated[bool, field('always true: modified damping with decoupling (use name = "damping" without it)', "bool")] = True
 
 
 Strategy = ImplicitJoint | ImplicitCartesian | Damping | DampingDecoupled
@@ -307,8 +322,7 @@ class ScriptedHand(HandBase, tag="eq6.17", frozen=True, kw_only=True):
     start_s: Annotated[float, field("the hand takes the handle", "s", ge=0.0)] = 0.2
     resample_s: Annotated[float, field("RAND is redrawn this often", "s", gt=0.0)] = 0.005
     centre_mm: Annotated[tuple[float, float], field("the centre it circles (base frame)", "mm", default_text="the constraint's")] | None = None
-    boundary_radius_mm: Annotated[float, field("the radius where it turns along the boundary", "mm", gt=0.0,
-                                               default_text="the circle's, column's or dome's")] | None = None
+    boundary_radius_mm: Annotated[float, field("the radius where it turns along the boundary", "mm", gt=0.0, default_text="the circle's, column's or dome's")] | None = None
 
 
 #: The spring hand of eq. 5.49 that `knee-ctl run --live` uses when the scenario has none:
@@ -325,8 +339,7 @@ class SpringHand(HandBase, tag="spring", frozen=True, kw_only=True):
 
     stiffness_n_per_m: Annotated[float, field("K_E2 of eq. 5.49", "N/m", gt=0.0, le=1e5)] = SPRING_STIFFNESS_N_PER_M
     damping_n_s_per_m: Annotated[float, field("the damper, on the cutter's velocity", "N·s/m", ge=0.0, le=1e4)] = SPRING_DAMPING_N_S_PER_M
-    force_limit_n: Annotated[float, field("the hand's force is at most this (warned about at or above safety.force_limit_n)", "N",
-                                          gt=0.0, le=200.0)] = SPRING_FORCE_LIMIT_N
+    force_limit_n: Annotated[float, field("the hand's force is at most this (warned about at or above safety.force_limit_n)", "N", gt=0.0, le=200.0)] = SPRING_FORCE_LIMIT_N
 
 
 class SpringHandEq549(SpringHand, tag="eq5.49", frozen=True, kw_only=True):
@@ -338,20 +351,18 @@ HAND_MODELS = ("none", "eq6.17", "spring", "eq5.49")
 
 
 class Cutting(Table, frozen=True, kw_only=True):
-    b_n_s_per_m: Annotated[float, field("B of eq. 6.18, the cutting resistance while the spindle runs (the thesis's Fig. 6.6 uses 10)",
-                                        "N·s/m", ge=0.0)] = 0.0
+    b_n_s_per_m: Annotated[float, field("B of eq. 6.18, the cutting resistance while the spindle runs (the thesis's Fig. 6.6 uses 10)", "N·s/m", ge=0.0)] = 0.0
 
 
 # --- [target], [safety], [peripherals], [realtime] -------------------------------------------
 
 
 class Target(Table, frozen=True, kw_only=True):
-    watchdog_ms: Annotated[float, field("no fresh command for this long: safe state", "ms",
-                                        ge=limits.WATCHDOG_S_MIN * 1e3, le=limits.WATCHDOG_S_MAX * 1e3)] = 30.0
+    watchdog_ms: Annotated[float, field("no fresh command for this long: safe state", "ms", ge=limits.WATCHDOG_S_MIN * 1e3, le=limits.WATCHDOG_S_MAX * 1e3)] = 30.0
     velocity_filter_hz: Annotated[float, field("cut-off of θ̇'s first-order filter (below half the inner rate)", "Hz", gt=0.0)] = 150.0
-    velocity_window_us: Annotated[float, field(f"θ̇ is the count difference over this span, then the filter (Ts2 to "
-                                               f"{limits.VELOCITY_WINDOW_TICKS_MAX}·Ts2)", "µs",
-                                               le=limits.VELOCITY_WINDOW_S_MAX * 1e6)] = 625.0
+    velocity_window_us: Annotated[
+        float, field(f"θ̇ is the count difference over this span, then the filter (Ts2 to {limits.VELOCITY_WINDOW_TICKS_MAX}·Ts2)", "µs", le=limits.VELOCITY_WINDOW_S_MAX * 1e6)
+    ] = 625.0
     effort_limit: Annotated[Gains3, field("the law's saturation per joint (at most what the DAC can command)", "N·m, N·m, N")] = (8.0, 8.0, 60.0)
     cutter: Annotated[bool, field("power the cutter while armed", "bool")] = True
 
@@ -360,34 +371,36 @@ class Safety(Table, frozen=True, kw_only=True):
     """The target's own checks (thesis 2.4, layers 1 and 3) and the gain bounds of eqs. 4.50/4.51."""
 
     force_limit_n: Annotated[float, field("hand force above this: cutter off, safe state (2.4 layer 1)", "N", gt=0.0, le=200.0)] = 25.0
-    monitor_margin_mm: Annotated[float, field("the independent position monitor's region reaches this far beyond the constraint (2.4 layer 3)",
-                                              "mm", gt=0.0, le=100.0)] = 3.0
+    monitor_margin_mm: Annotated[float, field("the independent position monitor's region reaches this far beyond the constraint (2.4 layer 3)", "mm", gt=0.0, le=100.0)] = 3.0
     gain_bounds: Annotated[Literal["warn", "refuse", "ignore"], field("eqs. 4.50/4.51 on the boundary gains")] = "warn"
     resonance_hz: Annotated[float, field("the mechanism's lowest resonance, for eq. 4.51", "Hz", gt=0.0)] = 120.0
 
 
-Script = Annotated[tuple[tuple[NonNeg, bool], ...], field("the emulated switch's script: [time_s, pressed] changes in time order",
-                                                     "[[time_s, pressed], …]",
-                                                     message="give a list of [time_s, pressed] pairs in time order, e.g. [[0.0, true], [2.0, false]]")]
+Script = Annotated[
+    tuple[tuple[NonNeg, bool], ...],
+    field(
+        "the emulated switch's script: [time_s, pressed] changes in time order",
+        "[[time_s, pressed], …]",
+        message="give a list of [time_s, pressed] pairs in time order, e.g. [[0.0, true], [2.0, false]]",
+    ),
+]
 
 
 class Peripherals(Table, frozen=True, kw_only=True):
     """The handpiece over CAN (2.4, layer 2) and, for the simulated rig, its emulated devices."""
 
-    can: Annotated[str, field('`"virtual"` (a private in-process bus), `"none"`, or `INTERFACE:CHANNEL`',
-                              message='give "none", "virtual" or INTERFACE:CHANNEL')] = "virtual"
+    can: Annotated[str, field('`"virtual"` (a private in-process bus), `"none"`, or `INTERFACE:CHANNEL`', message='give "none", "virtual" or INTERFACE:CHANNEL')] = "virtual"
     devices: Annotated[Literal["emulated", "external"], field("emulated handle, spindle and e-stop in the handpiece process, or external ones")] = "emulated"
     deadman: Script = ((0.0, True),)
     estop: Script = ()
     heartbeat_timeout_ms: Annotated[float, field("a device silent for this long is lost: safe state (`heartbeat`)", "ms", ge=20.0, le=2000.0)] = 100.0
-    service_timeout_ms: Annotated[float, field("the target goes safe (`handpiece`) when the handpiece process has published nothing valid for this long",
-                                               "ms", ge=10.0, le=1000.0)] = 50.0
+    service_timeout_ms: Annotated[float, field("the target goes safe (`handpiece`) when the handpiece process has published nothing valid for this long", "ms", ge=10.0, le=1000.0)] = 50.0
     spindle_rpm: Annotated[float, field("the spindle speed commanded while cutting", "rpm", ge=0.0, le=24000.0)] = 12000.0
 
 
-Cpu = Annotated[Literal["auto", "none"] | Annotated[int, Meta(ge=0)],
-                field('`"auto"` (target on the last CPU, host on the first), `"none"`, or a CPU number',
-                      message='give "auto", "none" or a CPU number')]
+Cpu = Annotated[
+    Literal["auto", "none"] | Annotated[int, Meta(ge=0)], field('`"auto"` (target on the last CPU, host on the first), `"none"`, or a CPU number', message='give "auto", "none" or a CPU number')
+]
 
 
 class Realtime(Table, frozen=True, kw_only=True):

@@ -86,9 +86,7 @@ def _vec3(v: Sequence[float] | np.ndarray) -> Vec3:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def query_from_phi(
-    p: Sequence[float] | np.ndarray, phi: float, normal: Sequence[float] | np.ndarray, nearest: Sequence[float] | np.ndarray, width_m: float, desired: Vec3 | None = None
-) -> Query:
+def query_from_phi(p: Sequence[float] | np.ndarray, phi: float, normal: Sequence[float] | np.ndarray, nearest: Sequence[float] | np.ndarray, width_m: float, desired: Vec3 | None = None) -> Query:
     """The Query of a point p with signed distance φ, outward normal and nearest boundary point."""
     zone = zone_of(phi, width_m)
     b = _vec3(nearest)
@@ -105,8 +103,20 @@ def region(centre_xy: Sequence[float] | np.ndarray, radius_m: float, z_min_m: fl
 
 _CASES = {  # edge pairs crossed, per corner sign pattern (bit i: corner i inside), corners
     # 0 (i, j), 1 (i+1, j), 2 (i+1, j+1), 3 (i, j+1); edges 0: c0–c1, 1: c1–c2, 2: c2–c3, 3: c3–c0
-    1: [(3, 0)], 2: [(0, 1)], 3: [(3, 1)], 4: [(1, 2)], 5: [(3, 0), (1, 2)], 6: [(0, 2)], 7: [(3, 2)],
-    8: [(2, 3)], 9: [(2, 0)], 10: [(0, 1), (2, 3)], 11: [(2, 1)], 12: [(1, 3)], 13: [(1, 0)], 14: [(0, 3)],
+    1: [(3, 0)],
+    2: [(0, 1)],
+    3: [(3, 1)],
+    4: [(1, 2)],
+    5: [(3, 0), (1, 2)],
+    6: [(0, 2)],
+    7: [(3, 2)],
+    8: [(2, 3)],
+    9: [(2, 0)],
+    10: [(0, 1), (2, 3)],
+    11: [(2, 1)],
+    12: [(1, 3)],
+    13: [(1, 0)],
+    14: [(0, 3)],
 }
 
 

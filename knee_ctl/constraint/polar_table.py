@@ -156,10 +156,7 @@ class PolarTable:
             raise GeometryError(f"{what}: the curve does not enclose its centre; give a centre inside the curve")
         crossing = _self_crossing(outer)
         if crossing is not None:
-            raise GeometryError(
-                f"{what}: the curve crosses itself near ({crossing[0] * 1e3:.1f}, {crossing[1] * 1e3:.1f}) mm; "
-                "reorder the points so the curve goes round once without crossing"
-            )
+            raise GeometryError(f"{what}: the curve crosses itself near ({crossing[0] * 1e3:.1f}, {crossing[1] * 1e3:.1f}) mm; reorder the points so the curve goes round once without crossing")
         rows = np.radians(np.arange(ROWS, dtype=float))
         r_hits, along = _ray_hits(c, outer, rows)
         # A ray through a vertex meets both segments there: count crossings at distinct radii.
@@ -179,10 +176,7 @@ class PolarTable:
         # Eq. 5.3 with the normal's sign derived rather than printed: for a counter-clockwise
         # curve the inward normal is the tangent turned left, (−t_y, t_x).
         inner = outer + zone2_width_m * np.column_stack((-tangent[:, 1], tangent[:, 0]))
-        too_wide = GeometryError(
-            f"{what}: zone II ({zone2_width_m * 1e3:.2f} mm) is wider than the region allows; "
-            "make zone II narrower or the region larger"
-        )
+        too_wide = GeometryError(f"{what}: zone II ({zone2_width_m * 1e3:.2f} mm) is wider than the region allows; make zone II narrower or the region larger")
         if np.all(n_hits == 1):
             # Where the curve bends tighter than D the offset curve loops on itself; the zone I/II
             # boundary is the loop-free part nearest the centre, so take the ray's first crossing.
@@ -203,6 +197,7 @@ class PolarTable:
         multi = tuple((srt[j, distinct[j]], beta_all[j, distinct[j]]) for j in range(ROWS))
         r_inner = np.full(ROWS, np.nan)
         return cls(c, r_inner, r_outer, beta, outer, inner[kept], multi)
+
     def lookup(self, theta: float) -> tuple[float, float, float]:
         """Eqs. 5.7–5.9: (R*, R°, β) at angle θ (rad), interpolated between rows."""
         deg = math.degrees(theta) % 360.0

@@ -95,8 +95,7 @@ class Revolved(Shape):
         self.poly_a, self.poly_e = a, b - a
         # (a_r, a_z, e_r, e_z, |e|², n_r, n_z) per boundary edge, and (a_r, a_z, e_r, e_z) per profile edge.
         self._edges: list[tuple[float, float, float, float, float, float, float]] = [
-            (float(a_[0]), float(a_[1]), float(e_[0]), float(e_[1]), float(e2_), float(n_[0]), float(n_[1]))
-            for a_, e_, e2_, n_ in zip(self.a, self.e, self.e2, self.edge_normal, strict=True)
+            (float(a_[0]), float(a_[1]), float(e_[0]), float(e_[1]), float(e2_), float(n_[0]), float(n_[1])) for a_, e_, e2_, n_ in zip(self.a, self.e, self.e2, self.edge_normal, strict=True)
         ]
         self._poly: list[tuple[float, float, float, float]] = [(float(a_[0]), float(a_[1]), float(e_[0]), float(e_[1])) for a_, e_ in zip(self.poly_a, self.poly_e, strict=True)]
         self._c = (float(self.centre[0]), float(self.centre[1]))

@@ -37,8 +37,7 @@ class SolidConstraint:
             raise GeometryError(f"{what}: the region is empty (the shapes do not overlap); check their sizes and placement")
         if deepest < zone2_width_m:
             raise GeometryError(
-                f"{what}: zone II ({zone2_width_m * 1e3:.2f} mm) is wider than the region allows "
-                f"(its deepest point is {deepest * 1e3:.2f} mm inside); make zone II narrower or the region larger"
+                f"{what}: zone II ({zone2_width_m * 1e3:.2f} mm) is wider than the region allows (its deepest point is {deepest * 1e3:.2f} mm inside); make zone II narrower or the region larger"
             )
 
     def query(self, x: float, y: float, z: float) -> Query:

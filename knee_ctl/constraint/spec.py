@@ -49,8 +49,7 @@ def dome_parts(radius_m: float, z_range_m: Sequence[float], dome_radius_m: float
     left standing is the column minus the hemisphere. (The other reading, a column over a
     hemispherical bowl, is a union: type = "composite", op = "union" in a scenario.)"""
     z0, z1 = float(z_range_m[0]), float(z_range_m[1])
-    return [{"kind": "column", "offset_m": [0.0, 0.0, 0.0], "radius_m": radius_m, "z_range_m": [z0, z1]},
-            {"kind": "hemisphere", "offset_m": [0.0, 0.0, z0], "radius_m": dome_radius_m, "up": True}]
+    return [{"kind": "column", "offset_m": [0.0, 0.0, 0.0], "radius_m": radius_m, "z_range_m": [z0, z1]}, {"kind": "hemisphere", "offset_m": [0.0, 0.0, z0], "radius_m": dome_radius_m, "up": True}]
 
 
 def solid_shape(op: str, parts: list[dict[str, Any]], what: str = "constraint") -> shapes.Shape:

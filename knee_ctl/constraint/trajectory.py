@@ -29,6 +29,10 @@ def nearest_on_path(path: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.nda
     return nearest_on_segments(p, path[:-1], np.diff(path, axis=0))
 
 
+def _vec3(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
 class Trajectory:
     def __init__(self, points_m: npt.ArrayLike, width_m: float, zone2_width_m: float, length_limit_m: float | None = None, smooth: bool = True, what: str = "constraint"):
         p = np.asarray(points_m, dtype=float)
@@ -41,10 +45,7 @@ class Trajectory:
         if not (math.isfinite(zone2_width_m) and zone2_width_m > 0):
             raise GeometryError(f"{what}: zone II width must be a positive distance")
         if zone2_width_m > width_m / 2:
-            raise GeometryError(
-                f"{what}: zone II ({zone2_width_m * 1e3:.2f} mm) is wider than half the groove ({width_m * 5e2:.2f} mm); "
-                "make zone II narrower or the groove wider"
-            )
+            raise GeometryError(f"{what}: zone II ({zone2_width_m * 1e3:.2f} mm) is wider than half the groove ({width_m * 5e2:.2f} mm); make zone II narrower or the groove wider")
         keep = np.concatenate(([True], np.linalg.norm(np.diff(p, axis=0), axis=1) > 1e-9))
         p = p[keep]
         if len(p) < 2:
@@ -93,10 +94,9 @@ class Trajectory:
             n = np.array([-t[1] / h, t[0] / h, 0.0]) if h > 1e-12 else np.array([1.0, 0.0, 0.0])
         phi = d - self.half_width_m
         zone = zone_of(phi, self.zone2_width_m)
-        b = tuple(float(v) for v in c + self.half_width_m * n)
+        b = _vec3(c + self.half_width_m * n)
         here = (float(x), float(y), float(z))
-        return Query(zone, 1.0 + phi / self.zone2_width_m, -phi, tuple(float(v) for v in n), b if zone == 3 else here, b,  # type: ignore[arg-type]
-                     tuple(float(v) for v in c))  # type: ignore[arg-type]
+        return Query(zone, 1.0 + phi / self.zone2_width_m, -phi, _vec3(n), b if zone == 3 else here, b, _vec3(c))
 
     def penetration_many(self, xyz: np.ndarray) -> np.ndarray:
         xyz = np.asarray(xyz, dtype=float)

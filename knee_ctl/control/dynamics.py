@@ -37,8 +37,7 @@ CORRECTIONS: list[dict[str, str]] = [
         "eq": "6.16 (V)",
         "printed": "V_2 = 0.0111 θ̇_1²",
         "corrected": "V_2 = 0.0111 s_2 θ̇_1²",
-        "how": "6.12 has (M_2 + ½m_2) L_1 L_2 s_2 θ̇_1²; a centrifugal torque must vanish at θ_2 = 0 (links aligned), "
-        "and ∂T/∂θ_2 carries −s_2 from c_2 in 6.10.",
+        "how": "6.12 has (M_2 + ½m_2) L_1 L_2 s_2 θ̇_1²; a centrifugal torque must vanish at θ_2 = 0 (links aligned), and ∂T/∂θ_2 carries −s_2 from c_2 in 6.10.",
     },
     {
         "eq": "6.16 (Jᵀ)",

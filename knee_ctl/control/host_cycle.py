@@ -8,14 +8,26 @@ reads the CAN devices and publishes a ``handpiece`` sample, which the cycle take
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from knee_ctl.wire.messages import Command, HandpieceView, StateView
 
+if TYPE_CHECKING:  # the interpreter and the swaps import the configuration; only the types are needed
+    from knee_ctl.control.interpreter import Interpreter
+    from knee_ctl.control.swaps import ConstraintSwaps
 
-def run_cycle(interp, state: StateView, host_time_s: float, publish: Callable[[np.ndarray], object], handpiece: HandpieceView | None = None, swaps=None) -> tuple[Command, float]:
+
+def run_cycle(
+    interp: Interpreter,
+    state: StateView,
+    host_time_s: float,
+    publish: Callable[[np.ndarray], object],
+    handpiece: HandpieceView | None = None,
+    swaps: ConstraintSwaps | None = None,
+) -> tuple[Command, float]:
     """Runs one cycle on `state` with the newest handpiece sample (None for a run without a
     handpiece); `publish` sends the command vector. Returns the command and the host's
     compute time for it (s: from the swap check to the command out)."""

@@ -36,9 +36,7 @@ class Arm:
     def forward_many(self, q: np.ndarray) -> np.ndarray:
         """Eq. 6.1 for an (n, 3) array of joint positions; returns (n, 3) positions."""
         t1, t12 = q[:, 0], q[:, 0] + q[:, 1]
-        return np.column_stack(
-            (self.l1_m * np.cos(t1) + self.l2_m * np.cos(t12), self.l1_m * np.sin(t1) + self.l2_m * np.sin(t12), q[:, 2])
-        )
+        return np.column_stack((self.l1_m * np.cos(t1) + self.l2_m * np.cos(t12), self.l1_m * np.sin(t1) + self.l2_m * np.sin(t12), q[:, 2]))
 
     def jacobian(self, q: Vector) -> np.ndarray:
         """Eq. 6.4 (plus ∂z/∂q3 = 1): J = ∂x/∂q."""

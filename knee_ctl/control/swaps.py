@@ -21,7 +21,7 @@ import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.config.resolved import Resolved
-from knee_ctl.constraint import Constraint
+from knee_ctl.constraint import ClosedVolume, Constraint
 from knee_ctl.control.kinematics import Arm
 from knee_ctl.live.drawn import DrawError, build_drawn, check_cutter, monitor_margin_m
 
@@ -38,7 +38,7 @@ class ConstraintSwaps:
     #: Constraints swapped in: (target time s, the curve's points m, the constraint).
     history: list[tuple[float, list[list[float]], Constraint]] = field(default_factory=list)
     #: A checked drawing waiting for the next cycle: (seq, points, constraint).
-    pending: tuple[int, list[list[float]], Constraint] | None = None
+    pending: tuple[int, list[list[float]], ClosedVolume] | None = None
     #: The last answer: (seq of the drawing, a DRAWN_RESULTS code).
     answer: tuple[int, int] = (0, RESULT["NONE"])
 
@@ -57,7 +57,7 @@ class ConstraintSwaps:
         except DrawError:
             self.answer = (seq, RESULT["REFUSED_CURVE"])
             return
-        except Exception:  # noqa: BLE001 — a drawing, whatever it holds, must not end the run
+        except Exception:
             self.answer = (seq, RESULT["REFUSED_CURVE"])
             return
         self.pending = (seq, np.asarray(points_m, dtype=float).tolist(), volume)
@@ -72,7 +72,7 @@ class ConstraintSwaps:
         seq, points, volume = req
         try:
             check_cutter(volume, interp.arm.forward(state.q))
-        except Exception:  # noqa: BLE001 — DrawError, or a check that itself failed
+        except Exception:
             self.answer = (seq, RESULT["REFUSED_CUTTER"])
             return
         interp.constraint = volume

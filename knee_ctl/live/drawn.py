@@ -93,8 +93,7 @@ def check_cutter(volume: ClosedVolume, cutter_m) -> None:
     q = volume.query(float(cutter_m[0]), float(cutter_m[1]), float(cutter_m[2]))
     if q.zone == 3:
         raise DrawError(
-            f"drawn constraint: the cutter at ({cutter_m[0] * 1e3:.1f}, {cutter_m[1] * 1e3:.1f}) mm would be in zone III "
-            f"({-q.distance_m * 1e3:.1f} mm outside); draw the curve around the cutter"
+            f"drawn constraint: the cutter at ({cutter_m[0] * 1e3:.1f}, {cutter_m[1] * 1e3:.1f}) mm would be in zone III ({-q.distance_m * 1e3:.1f} mm outside); draw the curve around the cutter"
         )
     if not math.isfinite(q.distance_m):
         raise DrawError("drawn constraint: the cutter's distance to the boundary is undefined; redraw the curve")

@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
 #: Host compute times kept for the page's p99 (2.5 s at Ts1 = 5 ms).
 COMPUTE_RING = 512
 #: Host-cycle state rows kept for the frame builder's cut region (10 s at Ts1 = 5 ms).

@@ -18,6 +18,7 @@ A POST needs the run's token in the X-Knee-Token header (else 403).
 
 from __future__ import annotations
 
+import contextlib
 import hmac
 import json
 import math
@@ -31,9 +32,9 @@ import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.config.resolved import Resolved
-from knee_ctl.wire.messages import COL, STATE, StateView
 from knee_ctl.live.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.live.feed import LiveFeed, SwapRequest
+from knee_ctl.wire.messages import COL, STATE, StateView
 
 FRAME_HZ = 50.0
 #: A held hand that hears nothing from its page for this long lets go (a closed tab).
@@ -48,8 +49,12 @@ CUT_BLOCK = 1024
 SWAP_WAIT_S = 2.0
 #: The hand's anchor must lie within this distance of the robot's base (the target's own box).
 HAND_BOX_M = 0.5
-STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
-          "/live.js": ("live.js", "text/javascript; charset=utf-8"), "/live.css": ("live.css", "text/css; charset=utf-8")}
+STATIC = {
+    "/": ("index.html", "text/html; charset=utf-8"),
+    "/index.html": ("index.html", "text/html; charset=utf-8"),
+    "/live.js": ("live.js", "text/javascript; charset=utf-8"),
+    "/live.css": ("live.css", "text/css; charset=utf-8"),
+}
 MAX_BODY = 64 * 1024
 #: Connections waiting to be accepted (the standard library's default is 5).
 LISTEN_BACKLOG = 128
@@ -87,7 +92,7 @@ class _CutRegion:
 
     def add_samples(self, xyz, on) -> None:
         """The cutter's positions (m) at successive host cycles, and whether the spindle ran."""
-        for p, o in zip(xyz, on):
+        for p, o in zip(xyz, on, strict=True):
             p = (float(p[0]), float(p[1]), float(p[2]))
             if not o or len(self.encoded) >= CUT_MAX_POINTS:
                 self._prev = None
@@ -261,10 +266,8 @@ class _HandRelay:
                 last = (anchor, on)
                 self.sent = (anchor, on)
         if last and last[1]:
-            try:
+            with contextlib.suppress(_native.DpmError):  # the run is ending: the target is going away with it
                 port.publish(last[0], False)
-            except _native.DpmError:
-                pass  # the run is ending: the target is going away with it
 
 
 class LiveServer:
@@ -356,7 +359,7 @@ class LiveServer:
             return 400, {"error": "on_handle: give true (the hand holds the handle) or false"}
         x = self.cutter_m()
         anchor = []
-        for i, key in enumerate(("x_m", "y_m", "z_m")):
+        for key in ("x_m", "y_m", "z_m"):
             v = body.get(key)
             if v is None and key == "z_m":
                 if x is None:

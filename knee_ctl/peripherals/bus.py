@@ -36,8 +36,7 @@ def parse_can_spec(spec: str) -> tuple[str, str]:
         raise CanSpecError(f"--can {spec!r}: expected INTERFACE:CHANNEL, e.g. {EXAMPLES}")
     if interface not in VALID_INTERFACES:
         raise CanSpecError(
-            f"--can {spec!r}: unknown interface {interface!r}; use virtual, udp_multicast or socketcan "
-            f"(or another python-can interface: {', '.join(sorted(VALID_INTERFACES))}), e.g. {EXAMPLES}"
+            f"--can {spec!r}: unknown interface {interface!r}; use virtual, udp_multicast or socketcan (or another python-can interface: {', '.join(sorted(VALID_INTERFACES))}), e.g. {EXAMPLES}"
         )
     if interface == "udp_multicast":
         _check_ipv4_multicast(spec, channel)
@@ -54,10 +53,7 @@ def _check_ipv4_multicast(spec: str, channel: str) -> None:
     except ValueError:
         address = None
     if address is None or address.version != 4 or not address.is_multicast:
-        raise CanSpecError(
-            f"--can {spec!r}: udp_multicast needs an IPv4 multicast group (224.0.0.0/4; IPv6 is not supported "
-            f"here), e.g. --can udp_multicast:239.74.163.2"
-        )
+        raise CanSpecError(f"--can {spec!r}: udp_multicast needs an IPv4 multicast group (224.0.0.0/4; IPv6 is not supported here), e.g. --can udp_multicast:239.74.163.2")
 
 
 def open_bus(spec: str, *, receive_own_messages: bool = False, **bus_kwargs: Any) -> can.BusABC:

@@ -26,8 +26,8 @@ from knee_ctl.peripherals import (
     EmulatedEStop,
     EmulatedHandle,
     EmulatedSpindle,
-    PeripheralState,
     Peripherals,
+    PeripheralState,
     open_bus,
 )
 from knee_ctl.wire.messages import HANDPIECE, STATE, StateView
@@ -40,8 +40,8 @@ SPINDLE_RESEND_S = 0.1
 def emulated_devices(bus: can.BusABC, cfg: PeripheralsConfig) -> tuple[DeviceGroup, EmulatedSpindle]:
     """The handle, e-stop and spindle of the scenario's [peripherals], on one bus object."""
     spindle = EmulatedSpindle(bus)
-    handle = EmulatedHandle(bus, [tuple(p) for p in cfg.deadman])
-    estop = EmulatedEStop(bus, [tuple(p) for p in cfg.estop])
+    handle = EmulatedHandle(bus, list(cfg.deadman))
+    estop = EmulatedEStop(bus, list(cfg.estop))
     return DeviceGroup(bus, [handle, estop, spindle]), spindle
 
 

@@ -69,8 +69,7 @@ class Peripherals:
         self._heartbeat_counter = RollingCounter()
         self._heartbeat_cycle = Cycle(frames.period_s(frames.HOST_HEARTBEAT))
         self._last_safe_state: bool | None = None
-        self._values = {"deadman_pressed": False, "estop_pressed": False, "running": False,
-                        "speed_rpm": 0.0, "current_a": 0.0, "fault": False}
+        self._values = {"deadman_pressed": False, "estop_pressed": False, "running": False, "speed_rpm": 0.0, "current_a": 0.0, "fault": False}
         self.frames_received = 0
         self.frames_unknown = 0
         self.frames_bad = 0
@@ -116,8 +115,7 @@ class Peripherals:
             self._values["estop_pressed"] = bool(s["estop_pressed"])
         elif frame.name == frames.SPINDLE_STATUS:
             self.spindle.frame(int(s["counter"]), now_s)
-            self._values.update(running=bool(s["running"]), fault=bool(s["fault"]),
-                                speed_rpm=float(s["speed_rpm"]), current_a=float(s["current_a"]))
+            self._values.update(running=bool(s["running"]), fault=bool(s["fault"]), speed_rpm=float(s["speed_rpm"]), current_a=float(s["current_a"]))
 
     def _derive(self, now_s: float) -> PeripheralState:
         v = self._values

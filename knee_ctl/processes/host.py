@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.config.scenario import Resolved, build_interpreter, read_resolved
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.control.swaps import ConstraintSwaps
-from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
 from knee_ctl.run_folder.write import HostLog, TelemetryStream, summarize, write_run
-from knee_ctl.config.scenario import Resolved, build_interpreter, read_resolved
+from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
 
 #: No wake-up for this long means the target is gone (the VMs here stall for up to ~0.1 s).
 TARGET_LOST_S = 2.0
@@ -103,8 +103,7 @@ class _Telemetry:
         return np.vstack(self.chunks)
 
 
-def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry,
-          swaps: ConstraintSwaps | None) -> dict:
+def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry, swaps: ConstraintSwaps | None) -> dict:
     deadline = time.monotonic() + STARTUP_S
     row = None
     while row is None:
@@ -174,9 +173,16 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
     if swaps is None:
         summary = summarize("run", resolved, tel, host, interp.constraint, interp.arm, {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix})
     else:  # the constraints drawn in the live view, each in force from its swap
-        summary = summarize("run", resolved, tel, host, swaps.initial, interp.arm,
-                            {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "live_constraints": swaps.swaps},
-                            swaps=[(t, c) for t, _, c in swaps.history])
+        summary = summarize(
+            "run",
+            resolved,
+            tel,
+            host,
+            swaps.initial,
+            interp.arm,
+            {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "live_constraints": swaps.swaps},
+            swaps=[(t, c) for t, _, c in swaps.history],
+        )
     write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)
     return summary
 

@@ -9,6 +9,7 @@ the launcher removes the run's shared-memory files and reports any process's fai
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -19,9 +20,10 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
@@ -35,7 +37,7 @@ class RunError(RuntimeError):
 class _Proc:
     name: str
     popen: subprocess.Popen
-    lines: "queue.Queue[dict[str, Any]]" = field(default_factory=queue.Queue)
+    lines: queue.Queue[dict[str, Any]] = field(default_factory=queue.Queue)
     stderr: list[str] = field(default_factory=list)
     readers: list[threading.Thread] = field(default_factory=list)
 
@@ -127,8 +129,15 @@ def _await_ready(proc: _Proc, timeout_s: float = 20.0, on_live: Callable[[str], 
             raise RunError(f"{proc.name} did not open the shared memory within {timeout_s:.0f} s")
 
 
-def run(resolved: Resolved, duration_s: float | None, out: Path, progress: Callable[[dict[str, Any]], None] | None = None, prefix: str | None = None,
-        live_port: int | None = None, on_live: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run(
+    resolved: Resolved,
+    duration_s: float | None,
+    out: Path,
+    progress: Callable[[dict[str, Any]], None] | None = None,
+    prefix: str | None = None,
+    live_port: int | None = None,
+    on_live: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Runs the scenario with real processes; returns the summary or raises RunError.
 
     `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the live view
@@ -195,10 +204,8 @@ def run(resolved: Resolved, duration_s: float | None, out: Path, progress: Calla
         interrupted = True
         if host.popen.poll() is None:
             host.popen.send_signal(signal.SIGINT)
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 host.popen.wait(10)
-            except subprocess.TimeoutExpired:
-                pass
     finally:
         _stop(host, 5.0)
         # After the host's STOP the target exits by itself, and then the handpiece; give them a

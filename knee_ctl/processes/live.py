@@ -52,8 +52,10 @@ class _Stop:
 
 def run_live(resolved: Resolved, prefix: str, port: int, token: str) -> None:
     if not token:
-        raise LiveViewError("KNEE_LIVE_TOKEN is empty or unset: the live view needs a token for the page's actions; "
-                            "start the run with `knee-ctl run --live` (it makes one), or set KNEE_LIVE_TOKEN to a long random string")
+        raise LiveViewError(
+            "KNEE_LIVE_TOKEN is empty or unset: the live view needs a token for the page's actions; "
+            "start the run with `knee-ctl run --live` (it makes one), or set KNEE_LIVE_TOKEN to a long random string"
+        )
     interp = build_interpreter(resolved)  # the constraint and the arm, as the host builds them
     feed = LiveFeed(interp.constraint)
     reader = _native.ReaderPort(prefix, "knee-live", draws=True)

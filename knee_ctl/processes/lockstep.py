@@ -8,8 +8,9 @@ host cycle on the same state and sample; then the period's ticks with the comman
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -68,12 +69,13 @@ def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, S
     world = LockstepWorld(resolved, run_dir)
     interp = build_interpreter(resolved)
     log = HostLog()
-    cycles = int(round(duration_s / resolved.rates.ts1_s))
+    cycles = round(duration_s / resolved.rates.ts1_s)
     chunks = []
     try:
         for i in range(cycles):
             cmd = world.cycle(interp)
             state, rec = world.state, interp.last
+            assert rec is not None  # a cycle always leaves its record
             # The log's compute time 0.0 keeps runs bit-identical.
             log.add(state.tick, state.time_s, cmd.seq, 0.0, rec.zone, rec.distance_m, rec.rearm)
             if progress is not None and i % 50 == 0:

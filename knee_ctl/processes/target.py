@@ -12,10 +12,11 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from knee_ctl import _native
-from knee_ctl.wire.messages import StateView
 from knee_ctl.config.scenario import native_args, read_resolved
+from knee_ctl.wire.messages import StateView
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     max_ticks = None if args.max_s is None else int(args.max_s / resolved.rates.ts2_s)
     rt = resolved.realtime
     try:
-        report = target.run(
+        report: dict[str, Any] = target.run(
             spin_us=rt.spin_us,
             max_ticks=max_ticks,
             fifo_priority=rt.target_fifo_priority,
@@ -51,10 +52,20 @@ def main(argv: list[str] | None = None) -> int:
     for w in report["realtime"]["warnings"]:
         print(f"knee-ctl target: warning: {w}", file=sys.stderr, flush=True)
     s = StateView(report["final_state"])
-    print(json.dumps({"final_tick": s.tick, "safe_cause": s.safe_cause, "overruns": report["overruns"],
-                      "hands": {"accepted": report["hands_accepted"], "rejected": report["hands_rejected"]},
-                      "handpiece": {"accepted": report["handpiece_accepted"], "rejected": report["handpiece_rejected"]},
-                      "timing_us": report["timing"], "realtime": report["realtime"]}), flush=True)
+    print(
+        json.dumps(
+            {
+                "final_tick": s.tick,
+                "safe_cause": s.safe_cause,
+                "overruns": report["overruns"],
+                "hands": {"accepted": report["hands_accepted"], "rejected": report["hands_rejected"]},
+                "handpiece": {"accepted": report["handpiece_accepted"], "rejected": report["handpiece_rejected"]},
+                "timing_us": report["timing"],
+                "realtime": report["realtime"],
+            }
+        ),
+        flush=True,
+    )
     return 0
 
 

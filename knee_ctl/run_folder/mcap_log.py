@@ -279,10 +279,7 @@ def _host_messages(run: RunFolder) -> list[bytes]:
     ints = np.column_stack([run.host_col(c) for c in ("state_tick", "seq", "zone", "rearm")]).astype(np.int64).tolist()
     floats = _rows(np.column_stack([run.host_col(c) for c in ("state_time_s", "compute_s", "distance_m")]))
     dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
-    return [
-        dumps({"state_tick": i[0], "state_time_s": f[0], "seq": i[1], "compute_s": f[1], "zone": i[2], "distance_m": f[2], "rearm": i[3] != 0}).encode()
-        for i, f in zip(ints, floats, strict=True)
-    ]
+    return [dumps({"state_tick": i[0], "state_time_s": f[0], "seq": i[1], "compute_s": f[1], "zone": i[2], "distance_m": f[2], "rearm": i[3] != 0}).encode() for i, f in zip(ints, floats, strict=True)]
 
 
 def _finite(value: Any) -> Any:

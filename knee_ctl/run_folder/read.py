@@ -16,7 +16,6 @@ import numpy as np
 
 from knee_ctl.config.errors import ScenarioError
 from knee_ctl.config.resolved import Resolved
-
 from knee_ctl.control.kinematics import Arm
 from knee_ctl.run_folder.write import HOST_COLUMNS
 

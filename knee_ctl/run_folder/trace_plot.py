@@ -62,8 +62,7 @@ def plot_xy(path: Path, tel: np.ndarray, constraint: Constraint, arm: Arm, summa
     ax2.set_ylabel("distance past the zone II/III boundary (mm)")
     ax2.grid(alpha=0.3)
     fig.suptitle(
-        f"{summary['mode']} · {summary['strategy']} · {summary['duration_s']:.1f} s · "
-        f"max penetration {summary['max_penetration_mm']:.3f} mm",
+        f"{summary['mode']} · {summary['strategy']} · {summary['duration_s']:.1f} s · max penetration {summary['max_penetration_mm']:.3f} mm",
         fontsize=10,
     )
     fig.tight_layout()

@@ -106,8 +106,9 @@ def safe_state_entries(tel: np.ndarray) -> list[dict[str, Any]]:
     ]
 
 
-def summarize(mode: str, resolved: Resolved, tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm,
-              extra: dict[str, Any] | None = None, swaps: Sequence[tuple[float, Constraint]] = ()) -> dict[str, Any]:
+def summarize(
+    mode: str, resolved: Resolved, tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm, extra: dict[str, Any] | None = None, swaps: Sequence[tuple[float, Constraint]] = ()
+) -> dict[str, Any]:
     """The run's summary.json. `swaps`: constraints swapped in during the run (the live view),
     as (target time s, constraint); each tick is measured against the one in force then."""
     rates = resolved.rates
@@ -154,7 +155,7 @@ def summarize(mode: str, resolved: Resolved, tel: np.ndarray, host: np.ndarray, 
         "layout_version": LAYOUT_VERSION,
         "commands_accepted": int(tel[-1, COL["commands_accepted"]]) if n else 0,
         "commands_rejected": int(tel[-1, COL["commands_rejected"]]) if n else 0,
-        "commands_in_force": int(len(np.unique(seqs[seqs > 0]))),
+        "commands_in_force": len(np.unique(seqs[seqs > 0])),
         "time_in_zone_s": {f"zone{z}": round(float(np.sum(zones == z)) * rates.ts2_s, 4) for z in (1, 2, 3)},
         "host_compute_us": _percentiles_us(host[:, 3]) if len(host) else _percentiles_us(np.zeros(0)),
     }

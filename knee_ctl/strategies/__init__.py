@@ -13,7 +13,8 @@ from knee_ctl.strategies.implicit_joint import ImplicitJoint, ImplicitJointGains
 #: Each strategy by the name the scenario file gives it, built from the resolved [strategy].
 #: "damping-decoupled" is modified damping with eq. 5.32's decoupling feed-forward (Fig. 6.17);
 #: any other strategy gets the same feed-forward with `decoupling = true` (Fig. 6.14).
-BUILDERS: dict[str, Callable[[dict[str, Any]], Strategy]] = {
+#: (Each builder takes its own strategy's configuration class: the scenario picks it by name.)
+BUILDERS: dict[str, Callable[[Any], Strategy]] = {
     ImplicitJoint.name: ImplicitJoint.from_config,
     ImplicitCartesian.name: ImplicitCartesian.from_config,
     Damping.name: Damping.from_config,
@@ -23,7 +24,7 @@ NAMES = tuple(BUILDERS)
 
 
 def build(config: AnyStrategy) -> Strategy:
-    inner = BUILDERS[config.name](config)  # type: ignore[operator]
+    inner = BUILDERS[config.name](config)
     if config.decoupling:  # always true for "damping-decoupled" (the scenario sees to it)
         from knee_ctl.control.dynamics import ArmDynamics
 

@@ -13,8 +13,6 @@ II–III value (6.2.2: 0.02 and 0.01 in the thesis's units).
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from knee_ctl.config.resolved import DampingConfig

@@ -27,8 +27,17 @@ DDQ_D_LIMIT = np.array([50.0, 50.0, 5.0])
 class Decoupled:
     """`inner`'s law plus the decoupling feed-forward of eq. 5.32."""
 
-    def __init__(self, inner: Strategy, model: ArmDynamics, ts1_s: float, effort_limit: Sequence[float] | np.ndarray, *, friction_fraction: float = 1.0,
-                 cutting_b_n_s_per_m: float = 0.0, ddq_d_filter_s: float = 0.02):
+    def __init__(
+        self,
+        inner: Strategy,
+        model: ArmDynamics,
+        ts1_s: float,
+        effort_limit: Sequence[float] | np.ndarray,
+        *,
+        friction_fraction: float = 1.0,
+        cutting_b_n_s_per_m: float = 0.0,
+        ddq_d_filter_s: float = 0.02,
+    ):
         self.inner, self.model, self.ts1_s = inner, model, ts1_s
         self.name = inner.name
         self.friction_fraction = friction_fraction

@@ -14,8 +14,6 @@ its floor.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from knee_ctl.config.resolved import ImplicitCartesianConfig

@@ -15,7 +15,6 @@ which way it moves. Per joint, diagonal gains:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 

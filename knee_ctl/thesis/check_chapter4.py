@@ -94,8 +94,15 @@ def zone3_error_cancelled(cid: str = "eq4.65-check") -> dict:
     _, th_ = theta(run(case))
     plain = th.zone3_steady_error(case.load_nm, kp)
     ours = float(np.mean(th_[-2000:]) - case.x2_rad)
-    return {"id": cid, "what": "zone III steady error with K_f = −1/K_d, as a fraction of F_s/K_p (the thesis: 0; ours settles on the boundary, dipping into zone II where the rule does not apply)",
-            "thesis": 0.0, "ours": ours / plain, "unit": "of F_s/K_p", "rel_error": None, "pass": bool(abs(ours) < CANCELLED_BOUND * plain)}
+    return {
+        "id": cid,
+        "what": "zone III steady error with K_f = −1/K_d, as a fraction of F_s/K_p (the thesis: 0; ours settles on the boundary, dipping into zone II where the rule does not apply)",
+        "thesis": 0.0,
+        "ours": ours / plain,
+        "unit": "of F_s/K_p",
+        "rel_error": None,
+        "pass": bool(abs(ours) < CANCELLED_BOUND * plain),
+    }
 
 
 def critical_damping(cid: str = "eq4.50") -> dict:

@@ -86,8 +86,19 @@ def _contact_s(r: Run) -> float:
 
 def _entry(cid: str, what: str, thesis, ours, unit: str, ok: bool, quote: str, band: str, runs: dict[str, Run], plot: Plot | None, **extra) -> dict:
     fig = plot(cid, runs, what) if plot else None
-    e = {"id": cid, "what": what, "thesis": thesis, "ours": ours, "unit": unit, "rel_error": None, "pass": bool(ok),
-         "thesis_text": quote, "criterion": band, "figure": fig, "runs": {k: r.summary() for k, r in runs.items()}}
+    e = {
+        "id": cid,
+        "what": what,
+        "thesis": thesis,
+        "ours": ours,
+        "unit": unit,
+        "rel_error": None,
+        "pass": bool(ok),
+        "thesis_text": quote,
+        "criterion": band,
+        "figure": fig,
+        "runs": {k: r.summary() for k, r in runs.items()},
+    }
     e.update(extra)
     return e
 
@@ -101,11 +112,20 @@ def fig6_4(plot: Plot | None = None) -> dict:
     a, bc = r.overshoot_a_mm(), r.along_max_mm()
     peak = max(a, bc)
     ok = BAND_FIG64_MM[0] <= peak <= BAND_FIG64_MM[1] and a >= bc
-    return _entry("fig6.4", "independent joint control, Ts1 5 ms, Ts2 1 ms: penetration at A (first contact) and along the boundary (B, C)",
-                  THESIS_A_MM, _r(a), "mm", ok,
-                  "Fig. 6.4: 'At position A, the overshoot … is about 0.6mm … At positions B and C, the position error … is about 0.5mm'",
-                  f"peak in {BAND_FIG64_MM[0]}–{BAND_FIG64_MM[1]} mm and A ≥ B,C (ours: A {a:.3f}, B/C {bc:.3f} mm)", {"Fig. 6.4": r}, plot,
-                  thesis_bc_mm=THESIS_BC_MM, ours_bc_mm=_r(bc))
+    return _entry(
+        "fig6.4",
+        "independent joint control, Ts1 5 ms, Ts2 1 ms: penetration at A (first contact) and along the boundary (B, C)",
+        THESIS_A_MM,
+        _r(a),
+        "mm",
+        ok,
+        "Fig. 6.4: 'At position A, the overshoot … is about 0.6mm … At positions B and C, the position error … is about 0.5mm'",
+        f"peak in {BAND_FIG64_MM[0]}–{BAND_FIG64_MM[1]} mm and A ≥ B,C (ours: A {a:.3f}, B/C {bc:.3f} mm)",
+        {"Fig. 6.4": r},
+        plot,
+        thesis_bc_mm=THESIS_BC_MM,
+        ours_bc_mm=_r(bc),
+    )
 
 
 def fig6_5(plot: Plot | None = None) -> dict:
@@ -113,23 +133,39 @@ def fig6_5(plot: Plot | None = None) -> dict:
     later = paired(replace(FIG64, m2_kg=1.0), FIG64, _contact_s)
     smaller = paired(replace(FIG64, m2_kg=1.0), FIG64, Run.overshoot_a_mm)
     ok = later.above_zero() and smaller.below_zero()
-    return _entry("fig6.5", "M2 = 1 kg (inertia about ×2): rise to the boundary slower, overshoot at A slightly smaller",
-                  "slower, smaller A", f"contact later by {later.text('s', 4)}; A changed by {smaller.text('mm')}",
-                  "", ok, "Fig. 6.5: 'the rising time … is a little slower … However, the overshoot is slightly decreased'",
-                  f"over seeds {SEEDS}, paired: first contact later and A smaller, each by more than two standard errors",
-                  {"M2 0.51 kg": light, "M2 1 kg": heavy}, plot,
-                  contact_later_s={"mean": _r(later.mean, 5), "se": _r(later.se, 5)}, a_change_mm={"mean": _r(smaller.mean, 5), "se": _r(smaller.se, 5)})
+    return _entry(
+        "fig6.5",
+        "M2 = 1 kg (inertia about ×2): rise to the boundary slower, overshoot at A slightly smaller",
+        "slower, smaller A",
+        f"contact later by {later.text('s', 4)}; A changed by {smaller.text('mm')}",
+        "",
+        ok,
+        "Fig. 6.5: 'the rising time … is a little slower … However, the overshoot is slightly decreased'",
+        f"over seeds {SEEDS}, paired: first contact later and A smaller, each by more than two standard errors",
+        {"M2 0.51 kg": light, "M2 1 kg": heavy},
+        plot,
+        contact_later_s={"mean": _r(later.mean, 5), "se": _r(later.se, 5)},
+        a_change_mm={"mean": _r(smaller.mean, 5), "se": _r(smaller.se, 5)},
+    )
 
 
 def fig6_6(plot: Plot | None = None) -> dict:
     dry, cut = run(FIG64), run(FIG66)
     smaller = paired(FIG66, FIG64, Run.overshoot_a_mm)
     ok = smaller.below_zero()
-    return _entry("fig6.6", "cutting force B·RAND·Ẋ, B = 10 N·s/m (eq. 6.18): smaller overshoot at A",
-                  "A smaller", f"A changed by {smaller.text('mm')}", "mm", ok,
-                  "Fig. 6.6: 'the position error at point A is reduced … the cutting force provides additional resistance'",
-                  f"over seeds {SEEDS}, paired: A with cutting smaller than without by more than two standard errors",
-                  {"no cutting (6.4)": dry, "B = 10 (6.6)": cut}, plot, a_change_mm={"mean": _r(smaller.mean, 5), "se": _r(smaller.se, 5)})
+    return _entry(
+        "fig6.6",
+        "cutting force B·RAND·Ẋ, B = 10 N·s/m (eq. 6.18): smaller overshoot at A",
+        "A smaller",
+        f"A changed by {smaller.text('mm')}",
+        "mm",
+        ok,
+        "Fig. 6.6: 'the position error at point A is reduced … the cutting force provides additional resistance'",
+        f"over seeds {SEEDS}, paired: A with cutting smaller than without by more than two standard errors",
+        {"no cutting (6.4)": dry, "B = 10 (6.6)": cut},
+        plot,
+        a_change_mm={"mean": _r(smaller.mean, 5), "se": _r(smaller.se, 5)},
+    )
 
 
 def fig6_7_8(plot: Plot | None = None) -> dict:
@@ -139,11 +175,18 @@ def fig6_7_8(plot: Plot | None = None) -> dict:
     a = [r.overshoot_a_mm() for r in rs]
     speed = [r.tangential_speed_mm_s() for r in rs]
     ok = rough[0] < rough[1] < rough[2] and a[0] < a[1] < a[2] and speed[0] > speed[1] > speed[2]
-    return _entry("fig6.7-6.8", "Ts1 = 5, 10, 20 ms: jerkier along the boundary, larger error at A, slower",
-                  "jerkier, larger A, slower",
-                  f"roughness {rough[0]:.2f}/{rough[1]:.2f}/{rough[2]:.2f}, A {a[0]:.3f}/{a[1]:.3f}/{a[2]:.3f} mm, speed {speed[0]:.2f}/{speed[1]:.2f}/{speed[2]:.2f} mm/s",
-                  "", ok, "Figs. 6.7, 6.8: 'the movement … becomes less smooth along the boundary … the position error becomes higher at position A … The velocity … is also slower'",
-                  "all three monotone in Ts1 (roughness: RMS of the speed along the boundary about its 0.1 s mean, over the mean)", runs, plot)
+    return _entry(
+        "fig6.7-6.8",
+        "Ts1 = 5, 10, 20 ms: jerkier along the boundary, larger error at A, slower",
+        "jerkier, larger A, slower",
+        f"roughness {rough[0]:.2f}/{rough[1]:.2f}/{rough[2]:.2f}, A {a[0]:.3f}/{a[1]:.3f}/{a[2]:.3f} mm, speed {speed[0]:.2f}/{speed[1]:.2f}/{speed[2]:.2f} mm/s",
+        "",
+        ok,
+        "Figs. 6.7, 6.8: 'the movement … becomes less smooth along the boundary … the position error becomes higher at position A … The velocity … is also slower'",
+        "all three monotone in Ts1 (roughness: RMS of the speed along the boundary about its 0.1 s mean, over the mean)",
+        runs,
+        plot,
+    )
 
 
 def is_unstable(r) -> bool:
@@ -169,12 +212,20 @@ def fig6_11(plot: Plot | None = None) -> dict:
     unstable = is_unstable(slow)
     stable = fast.max_mm() < 1.0 and not is_unstable(fast)
     ok = unstable and stable and rho[1] > 1.0 > rho[0]
-    return _entry("fig6.11", "Ts2 = Ts1 = 5 ms unstable, Ts2 = 1 ms stable",
-                  "unstable", f"{'unstable' if unstable else 'stable'}: peak {slow.max_mm():.2f} mm, stopped by '{slow_cause}'; ρ(5 ms) = {rho[1]:.3f}, ρ(1 ms) = {rho[0]:.3f}",
-                  "", ok, "Fig. 6.11: 'in the extreme case when T_s2 = 0.005, which is equal to T_s1, the system becomes unstable'",
-                  "lockstep Ts2 5 ms: peak > zone II width (5 mm) or the position monitor trips, Ts2 1 ms: peak < 1 mm; and ρ(5 ms) > 1 > ρ(1 ms)",
-                  {"Ts2 1 ms (Ts1 5 ms)": fast, "Ts2 = Ts1 = 5 ms": slow}, plot,
-                  spectral_radius={"ts2_1ms": _r(rho[0], 4), "ts2_5ms": _r(rho[1], 4)}, stopped_by={"ts2_1ms": fast_cause, "ts2_5ms": slow_cause})
+    return _entry(
+        "fig6.11",
+        "Ts2 = Ts1 = 5 ms unstable, Ts2 = 1 ms stable",
+        "unstable",
+        f"{'unstable' if unstable else 'stable'}: peak {slow.max_mm():.2f} mm, stopped by '{slow_cause}'; ρ(5 ms) = {rho[1]:.3f}, ρ(1 ms) = {rho[0]:.3f}",
+        "",
+        ok,
+        "Fig. 6.11: 'in the extreme case when T_s2 = 0.005, which is equal to T_s1, the system becomes unstable'",
+        "lockstep Ts2 5 ms: peak > zone II width (5 mm) or the position monitor trips, Ts2 1 ms: peak < 1 mm; and ρ(5 ms) > 1 > ρ(1 ms)",
+        {"Ts2 1 ms (Ts1 5 ms)": fast, "Ts2 = Ts1 = 5 ms": slow},
+        plot,
+        spectral_radius={"ts2_1ms": _r(rho[0], 4), "ts2_5ms": _r(rho[1], 4)},
+        stopped_by={"ts2_1ms": fast_cause, "ts2_5ms": slow_cause},
+    )
 
 
 def fig6_12_14(plot: Plot | None = None) -> dict:
@@ -182,10 +233,18 @@ def fig6_12_14(plot: Plot | None = None) -> dict:
     cart = run(replace(FIG66, strategy=CARTESIAN))
     dec = run(replace(FIG66, strategy={**CARTESIAN, "decoupling": True, "cutting_compensation_n_s_per_m": 5.0}))
     ok = cart.max_mm() < joint.max_mm() and dec.tangential_speed_mm_s() > cart.tangential_speed_mm_s()
-    return _entry("fig6.12-6.14", "Cartesian stiffness and damping (5.31) against independent joints: less error; with decoupling (5.32) faster",
-                  "less error; faster", f"peak {cart.max_mm():.3f} vs {joint.max_mm():.3f} mm; speed {dec.tangential_speed_mm_s():.2f} (decoupled) vs {cart.tangential_speed_mm_s():.2f} mm/s",
-                  "", ok, "Figs. 6.12–6.14: 'position error in Fig. 6.12 is less than that in Fig. 6.4' … 'with feedforward decoupling … The movement … is faster'",
-                  "peak penetration Cartesian < joint, and speed along the boundary decoupled > not", {"joint (6.6)": joint, "Cartesian (6.13)": cart, "Cartesian + decoupling (6.14)": dec}, plot)
+    return _entry(
+        "fig6.12-6.14",
+        "Cartesian stiffness and damping (5.31) against independent joints: less error; with decoupling (5.32) faster",
+        "less error; faster",
+        f"peak {cart.max_mm():.3f} vs {joint.max_mm():.3f} mm; speed {dec.tangential_speed_mm_s():.2f} (decoupled) vs {cart.tangential_speed_mm_s():.2f} mm/s",
+        "",
+        ok,
+        "Figs. 6.12–6.14: 'position error in Fig. 6.12 is less than that in Fig. 6.4' … 'with feedforward decoupling … The movement … is faster'",
+        "peak penetration Cartesian < joint, and speed along the boundary decoupled > not",
+        {"joint (6.6)": joint, "Cartesian (6.13)": cart, "Cartesian + decoupling (6.14)": dec},
+        plot,
+    )
 
 
 def fig6_15(plot: Plot | None = None) -> dict:
@@ -195,14 +254,20 @@ def fig6_15(plot: Plot | None = None) -> dict:
     # Easier to operate: faster along the boundary for the same hand force.
     ease = damp.tangential_speed_mm_s() / max(joint.tangential_speed_mm_s(), 1e-9)
     ok = ease > 2.0
-    return _entry("fig6.15", "modified damping (K_f 0.02/0.01, K_p to 20000, K_d 10 in zone I): easier to move than implicit joint control",
-                  "easier",
-                  f"{ease:.1f}× faster along the boundary ({damp.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s) "
-                  f"at hand force {damp.mean_hand_force_n():.1f} vs {joint.mean_hand_force_n():.1f} N",
-                  "", ok, "Fig. 6.15: 'the manipulator is easier to operate and the position error is also smaller'",
-                  "speed along the boundary over the implicit joint control's > 2 at the same hand (the error is fig6.15-error)",
-                  {"implicit joint (6.6)": joint, "damping, no θ̇_d2 (6.15)": damp, "damping with θ̇_d2": held}, plot,
-                  with_normal_feedforward=held.summary())
+    return _entry(
+        "fig6.15",
+        "modified damping (K_f 0.02/0.01, K_p to 20000, K_d 10 in zone I): easier to move than implicit joint control",
+        "easier",
+        f"{ease:.1f}× faster along the boundary ({damp.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s) "
+        f"at hand force {damp.mean_hand_force_n():.1f} vs {joint.mean_hand_force_n():.1f} N",
+        "",
+        ok,
+        "Fig. 6.15: 'the manipulator is easier to operate and the position error is also smaller'",
+        "speed along the boundary over the implicit joint control's > 2 at the same hand (the error is fig6.15-error)",
+        {"implicit joint (6.6)": joint, "damping, no θ̇_d2 (6.15)": damp, "damping with θ̇_d2": held},
+        plot,
+        with_normal_feedforward=held.summary(),
+    )
 
 
 def fig6_15_error(plot: Plot | None = None) -> dict:
@@ -211,12 +276,19 @@ def fig6_15_error(plot: Plot | None = None) -> dict:
     damp = run(replace(FIG66, strategy=DAMPING))
     held = run(replace(FIG66, strategy={**DAMPING, "normal_feedforward": True}))
     ok = damp.max_mm() < joint.max_mm()
-    return _entry("fig6.15-error", "modified damping: smaller position error than implicit joint control",
-                  "smaller", f"peak {damp.max_mm():.3f} mm vs {joint.max_mm():.3f} mm (with θ̇_d2: {held.max_mm():.3f} mm, but it stalls at {held.tangential_speed_mm_s():.2f} mm/s)",
-                  "mm", ok, "Fig. 6.15: 'the position error is also smaller by performing the modified damping control algorithm'",
-                  "peak penetration damping (no θ̇_d2) < implicit joint. Ours: larger, because the cutter slides ~7× faster along the boundary and the error grows with speed; "
-                  "with θ̇_d2 (5.41) the error is smaller, but eq. 6.17's hand then pushes straight out at the boundary and the cutter stalls",
-                  {"implicit joint (6.6)": joint, "damping, no θ̇_d2": damp, "damping with θ̇_d2": held}, plot)
+    return _entry(
+        "fig6.15-error",
+        "modified damping: smaller position error than implicit joint control",
+        "smaller",
+        f"peak {damp.max_mm():.3f} mm vs {joint.max_mm():.3f} mm (with θ̇_d2: {held.max_mm():.3f} mm, but it stalls at {held.tangential_speed_mm_s():.2f} mm/s)",
+        "mm",
+        ok,
+        "Fig. 6.15: 'the position error is also smaller by performing the modified damping control algorithm'",
+        "peak penetration damping (no θ̇_d2) < implicit joint. Ours: larger, because the cutter slides ~7× faster along the boundary and the error grows with speed; "
+        "with θ̇_d2 (5.41) the error is smaller, but eq. 6.17's hand then pushes straight out at the boundary and the cutter stalls",
+        {"implicit joint (6.6)": joint, "damping, no θ̇_d2": damp, "damping with θ̇_d2": held},
+        plot,
+    )
 
 
 def fig6_16(plot: Plot | None = None) -> dict:
@@ -226,13 +298,19 @@ def fig6_16(plot: Plot | None = None) -> dict:
     mean = paired(integ_case, plain_case, Run.mean_zone3_mm)
     peak = paired(integ_case, plain_case, Run.max_mm)
     ok = mean.below_zero()
-    return _entry("fig6.16", "modified damping with integral action (zone III beyond 0.05 mm, clamped 0.5 N·m): smaller position error",
-                  "smaller", f"mean penetration changed by {mean.text('mm')}; peak by {peak.text('mm', 3)}", "mm", ok,
-                  "Fig. 6.16: 'It can be seen that position error is reduced by the integral gain'",
-                  f"over seeds {SEEDS}, paired: the mean penetration while sliding along the boundary smaller with the integral than "
-                  "without by more than two standard errors",
-                  {"damping (6.15)": plain, "damping + integral (6.16)": integ}, plot,
-                  mean_change_mm={"mean": _r(mean.mean, 5), "se": _r(mean.se, 5)})
+    return _entry(
+        "fig6.16",
+        "modified damping with integral action (zone III beyond 0.05 mm, clamped 0.5 N·m): smaller position error",
+        "smaller",
+        f"mean penetration changed by {mean.text('mm')}; peak by {peak.text('mm', 3)}",
+        "mm",
+        ok,
+        "Fig. 6.16: 'It can be seen that position error is reduced by the integral gain'",
+        f"over seeds {SEEDS}, paired: the mean penetration while sliding along the boundary smaller with the integral than without by more than two standard errors",
+        {"damping (6.15)": plain, "damping + integral (6.16)": integ},
+        plot,
+        mean_change_mm={"mean": _r(mean.mean, 5), "se": _r(mean.se, 5)},
+    )
 
 
 def fig6_17(plot: Plot | None = None) -> dict:
@@ -247,17 +325,26 @@ def fig6_17(plot: Plot | None = None) -> dict:
     error = paired(decoupled, plain, Run.max_mm)
     rough = paired(decoupled, plain, Run.roughness)
     ok = error.below_zero()
-    return _entry("fig6.17", "M2 = 2 kg: modified damping with nonlinear decoupling (5.32) against without: smaller error (and smoother)",
-                  "smaller, smoother", f"peak error changed by {error.text('mm', 3)}; roughness by {rough.text('', 3)}",
-                  "mm", ok, "Fig. 6.17: 'the movement of the manipulator is more smooth and the position error is also smaller by using the decoupling method'",
-                  f"over seeds {SEEDS}, paired: peak penetration decoupled (full f*: friction and mean cutting force; θ̇_d low-passed over "
-                  "20 ms before θ̈_d) smaller than without by more than two standard errors; smoothness reported, not required. Seed 1: "
-                  f"{dec.max_mm():.3f} vs {damp.max_mm():.3f} mm; without the cutting term in f* {no_cut.max_mm():.3f} mm; with the low-pass "
-                  f"at 0 / 10 / 40 ms {filt[0.0]:.3f} / {filt[10.0]:.3f} / {filt[40.0]:.3f} mm",
-                  {"damping, M2 2 kg": damp, "damping-decoupled, M2 2 kg": dec, "decoupled without τ_c*": no_cut}, plot,
-                  smoother=rough.below_zero(), peak_change_mm={"mean": _r(error.mean), "se": _r(error.se)},
-                  roughness_change={"mean": _r(rough.mean), "se": _r(rough.se)},
-                  peak_without_cutting_term_mm=_r(no_cut.max_mm()), peak_by_filter_ms={f"{ms:g}": _r(v) for ms, v in filt.items()})
+    return _entry(
+        "fig6.17",
+        "M2 = 2 kg: modified damping with nonlinear decoupling (5.32) against without: smaller error (and smoother)",
+        "smaller, smoother",
+        f"peak error changed by {error.text('mm', 3)}; roughness by {rough.text('', 3)}",
+        "mm",
+        ok,
+        "Fig. 6.17: 'the movement of the manipulator is more smooth and the position error is also smaller by using the decoupling method'",
+        f"over seeds {SEEDS}, paired: peak penetration decoupled (full f*: friction and mean cutting force; θ̇_d low-passed over "
+        "20 ms before θ̈_d) smaller than without by more than two standard errors; smoothness reported, not required. Seed 1: "
+        f"{dec.max_mm():.3f} vs {damp.max_mm():.3f} mm; without the cutting term in f* {no_cut.max_mm():.3f} mm; with the low-pass "
+        f"at 0 / 10 / 40 ms {filt[0.0]:.3f} / {filt[10.0]:.3f} / {filt[40.0]:.3f} mm",
+        {"damping, M2 2 kg": damp, "damping-decoupled, M2 2 kg": dec, "decoupled without τ_c*": no_cut},
+        plot,
+        smoother=rough.below_zero(),
+        peak_change_mm={"mean": _r(error.mean), "se": _r(error.se)},
+        roughness_change={"mean": _r(rough.mean), "se": _r(rough.se)},
+        peak_without_cutting_term_mm=_r(no_cut.max_mm()),
+        peak_by_filter_ms={f"{ms:g}": _r(v) for ms, v in filt.items()},
+    )
 
 
 def checks() -> list[tuple[str, Callable[..., dict]]]:

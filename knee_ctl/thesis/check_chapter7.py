@@ -31,11 +31,20 @@ def fig7_12(plot=None) -> dict:
     r = run(FIG712)
     peak = r.max_mm()
     ok = BAND_MM[0] <= peak <= BAND_MM[1]
-    return _entry("fig7.12", "20 mm circle (zones 10/20 mm), independent joint control, hand peak 20 N: radius error",
-                  THESIS_MM, _r(peak), "mm", ok,
-                  "7.3.1, Fig. 7.12: 'The radius error is about 0.4mm when the external force is 20N'",
-                  f"peak radius error in {BAND_MM[0]}–{BAND_MM[1]} mm (±50 %)", {"Fig. 7.12": r}, plot,
-                  rel_error=_r(abs(peak - THESIS_MM) / THESIS_MM, 4), mean_hand_force_n=_r(r.mean_hand_force_n(), 2))
+    return _entry(
+        "fig7.12",
+        "20 mm circle (zones 10/20 mm), independent joint control, hand peak 20 N: radius error",
+        THESIS_MM,
+        _r(peak),
+        "mm",
+        ok,
+        "7.3.1, Fig. 7.12: 'The radius error is about 0.4mm when the external force is 20N'",
+        f"peak radius error in {BAND_MM[0]}–{BAND_MM[1]} mm (±50 %)",
+        {"Fig. 7.12": r},
+        plot,
+        rel_error=_r(abs(peak - THESIS_MM) / THESIS_MM, 4),
+        mean_hand_force_n=_r(r.mean_hand_force_n(), 2),
+    )
 
 
 def fig7_21(plot=None) -> dict:
@@ -43,21 +52,36 @@ def fig7_21(plot=None) -> dict:
     damp = run(replace(FIG712, strategy=DAMPING))
     ease = damp.tangential_speed_mm_s() / max(joint.tangential_speed_mm_s(), 1e-9)
     ok = ease > 2.0
-    return _entry("fig7.21", "20 mm circle, modified damping (gains of Fig. 6.15, the force filter of Fig. 7.20) against implicit joint control: easier",
-                  "easier", f"{ease:.1f}× faster along the boundary ({damp.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s)",
-                  "", ok, "7.4, Fig. 7.21: 'by modified damping control the manipulator can be operated more easily'",
-                  "speed along the boundary over the implicit joint control's > 2 at the same hand", {"implicit joint (7.12)": joint, "damping (7.21)": damp}, plot)
+    return _entry(
+        "fig7.21",
+        "20 mm circle, modified damping (gains of Fig. 6.15, the force filter of Fig. 7.20) against implicit joint control: easier",
+        "easier",
+        f"{ease:.1f}× faster along the boundary ({damp.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s)",
+        "",
+        ok,
+        "7.4, Fig. 7.21: 'by modified damping control the manipulator can be operated more easily'",
+        "speed along the boundary over the implicit joint control's > 2 at the same hand",
+        {"implicit joint (7.12)": joint, "damping (7.21)": damp},
+        plot,
+    )
 
 
 def fig7_21_error(plot=None) -> dict:
     joint = run(FIG712)
     damp = run(replace(FIG712, strategy=DAMPING))
     ok = damp.max_mm() < joint.max_mm()
-    return _entry("fig7.21-error", "20 mm circle: modified damping's radius error against implicit joint control's",
-                  "smaller", _r(damp.max_mm()), "mm", ok,
-                  "7.4, Fig. 7.21: '… and also have smaller position error compared to that by implicit force control'",
-                  f"peak radius error damping < implicit joint ({joint.max_mm():.3f} mm). Ours is larger, as in fig6.15-error: the cutter slides several times faster",
-                  {"implicit joint (7.12)": joint, "damping (7.21)": damp}, plot)
+    return _entry(
+        "fig7.21-error",
+        "20 mm circle: modified damping's radius error against implicit joint control's",
+        "smaller",
+        _r(damp.max_mm()),
+        "mm",
+        ok,
+        "7.4, Fig. 7.21: '… and also have smaller position error compared to that by implicit force control'",
+        f"peak radius error damping < implicit joint ({joint.max_mm():.3f} mm). Ours is larger, as in fig6.15-error: the cutter slides several times faster",
+        {"implicit joint (7.12)": joint, "damping (7.21)": damp},
+        plot,
+    )
 
 
 def coupling(plot=None) -> dict:
@@ -68,12 +92,21 @@ def coupling(plot=None) -> dict:
     arm = scenario.build_arm(scenario.load())
     v = float(np.linalg.norm(arm.jacobian(q)[:2, :2] @ np.array(dq[:2])))
     ok = abs(abs(h[0]) - 0.033) < 0.002 and abs(h[1] - 0.011) < 0.001
-    return {"id": "ch7.coupling", "what": "velocity-related (Coriolis/centrifugal) torques at θ2 = 90°, θ̇ = (1, 1) rad/s, from the host's dynamics model",
-            "thesis": 0.033, "ours": _r(abs(h[0]), 4), "unit": "N·m", "rel_error": _r(abs(abs(h[0]) - 0.033) / 0.033, 4), "pass": bool(ok),
-            "thesis_text": "7.3.2: 'velocity-related forces are equal to 0.033Nm and 0.011Nm for joints one and two … the velocity of the manipulator is equal to 0.44 m/sec'",
-            "criterion": f"joint 1 within 0.002 N·m of 0.033, joint 2 within 0.001 of 0.011 (ours {h[1]:.4f}); the speed is ‖J θ̇‖ = {v:.3f} m/s, not 0.44 "
-            "(0.44 = L1 + 2 L2, the links' tip speeds added, not the vector sum)",
-            "figure": None, "ours_joint2_nm": _r(h[1], 4), "speed_m_s": _r(v, 4)}
+    return {
+        "id": "ch7.coupling",
+        "what": "velocity-related (Coriolis/centrifugal) torques at θ2 = 90°, θ̇ = (1, 1) rad/s, from the host's dynamics model",
+        "thesis": 0.033,
+        "ours": _r(abs(h[0]), 4),
+        "unit": "N·m",
+        "rel_error": _r(abs(abs(h[0]) - 0.033) / 0.033, 4),
+        "pass": bool(ok),
+        "thesis_text": "7.3.2: 'velocity-related forces are equal to 0.033Nm and 0.011Nm for joints one and two … the velocity of the manipulator is equal to 0.44 m/sec'",
+        "criterion": f"joint 1 within 0.002 N·m of 0.033, joint 2 within 0.001 of 0.011 (ours {h[1]:.4f}); the speed is ‖J θ̇‖ = {v:.3f} m/s, not 0.44 "
+        "(0.44 = L1 + 2 L2, the links' tip speeds added, not the vector sum)",
+        "figure": None,
+        "ours_joint2_nm": _r(h[1], 4),
+        "speed_m_s": _r(v, 4),
+    }
 
 
 def checks() -> list[tuple[str, Callable[..., dict]]]:

@@ -230,10 +230,7 @@ def interval_map(m: float, kp: float, c: float, dt: float) -> IntervalMap:
 def _geometric(phi: float, what: str) -> float:
     """1 / (1 − φ): the sum 1 + φ + φ² + … of 4.18, 4.32, 4.39, 4.43."""
     if not abs(phi) < 1.0:
-        raise ValueError(
-            f"{what}: the velocity ratio per interval is {phi:.6g}; |φ| ≥ 1, so the motion never dies out"
-            " (no damping and √(K_p/M)·Δt a multiple of π, or no damping and no K_p)"
-        )
+        raise ValueError(f"{what}: the velocity ratio per interval is {phi:.6g}; |φ| ≥ 1, so the motion never dies out (no damping and √(K_p/M)·Δt a multiple of π, or no damping and no K_p)")
     return 1.0 / (1.0 - phi)
 
 
@@ -669,8 +666,7 @@ CORRECTIONS: list[dict[str, str]] = [
         "eq": "4.34",
         "printed": "X(t) = X_0 + (F_s/M) [M/K_p − e^{−a−b*t}/(2b*(a−b*)) + e^{−a+b*t}/(2b*(a+b*))]",
         "corrected": "X(t) = X_0 + (F_s/M) [M/K_p − e^{−(a−b*)t}/(2b*(a−b*)) + e^{−(a+b*)t}/(2b*(a+b*))]",
-        "how": "partial fractions of F_s/(S · M(S + a − b*)(S + a + b*)); X(0) = X_0 and the printed (correct) 4.35 "
-        "is its derivative only with these exponents.",
+        "how": "partial fractions of F_s/(S · M(S + a − b*)(S + a + b*)); X(0) = X_0 and the printed (correct) 4.35 is its derivative only with these exponents.",
     },
     {
         "eq": "4.46",
@@ -702,15 +698,13 @@ CORRECTIONS: list[dict[str, str]] = [
         "eq": "4.78",
         "printed": "φ = tan⁻¹(ξ / √(1 − ξ²))",
         "corrected": "φ = tan⁻¹(√(1 − ξ²) / ξ) = cos⁻¹ ξ",
-        "how": "θ(0) = 0 (4.77) needs sin φ = √(1 − ξ²); the printed φ = sin⁻¹ ξ gives θ(0) = A(1 − ξ/√(1 − ξ²)) ≠ 0; "
-        "the corrected form matches an ODE solution with Coulomb friction (test).",
+        "how": "θ(0) = 0 (4.77) needs sin φ = √(1 − ξ²); the printed φ = sin⁻¹ ξ gives θ(0) = A(1 − ξ/√(1 − ξ²)) ≠ 0; the corrected form matches an ODE solution with Coulomb friction (test).",
     },
     {
         "eq": "4.81",
         "printed": "Jθ̈ + (B + KK_d)θ̇ + KK_pθ = KK_pθ_d + τ_f sgn(θ̇)",
         "corrected": "Jθ̈ + (B + KK_d)θ̇ + KK_pθ = KK_pθ_d − τ_f sgn(θ̇)",
-        "how": "friction opposes the motion: 4.67 has +τ_f sgn θ̇ on the load side, and 4.72–4.73 have −τ_f for θ̇ > 0; "
-        "4.79 (used with this loop in 4.2.1.2) is derived with −τ_f.",
+        "how": "friction opposes the motion: 4.67 has +τ_f sgn θ̇ on the load side, and 4.72–4.73 have −τ_f for θ̇ > 0; 4.79 (used with this loop in 4.2.1.2) is derived with −τ_f.",
     },
 ]
 
@@ -735,8 +729,7 @@ NOTES: list[dict[str, str]] = [
     },
     {
         "where": "4.23",
-        "note": "the second line's sum carries an extra V_0 (M V_0/(K_c + K_d)(1 − e^{…}) Ẋ(nΔt)); the third line drops it "
-        "and the result S = M V_0/(K_c + K_d) is right.",
+        "note": "the second line's sum carries an extra V_0 (M V_0/(K_c + K_d)(1 − e^{…}) Ẋ(nΔt)); the third line drops it and the result S = M V_0/(K_c + K_d) is right.",
     },
     {
         "where": "4.2.3",

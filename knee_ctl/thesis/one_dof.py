@@ -81,18 +81,18 @@ def viscous(case: OneDofCase) -> float:
 
 def _target_json(case: OneDofCase, io: dict) -> str:
     k = round(case.dt_s / case.ts2_s)
-    return json.dumps({
-        "ts2_s": case.ts2_s,
-        "ticks_per_host": k,
-        # θ̇ as the plain one-tick difference, barely filtered: the derivation's ideal derivative.
-        "velocity_filter_hz": 0.45 / case.ts2_s,
-        "velocity_window_s": case.ts2_s,
-        "bounds": {"kp_max": [1e5, 1e5, 1e5], "kd_max": [1e3, 1e3, 1e3], "ki_max": [0, 0, 0],
-                   "effort_max": [13.0, 13.0, 100.0], "watchdog_min_s": 2e-3, "watchdog_max_s": 1.0},
-        "monitor": {"force_limit_n": 1e4, "region": {"centre_m": [0.0, 0.0], "radius_m": 10.0, "z_min_m": -1.0, "z_max_m": 1.0},
-                    "l1_m": 0.12, "l2_m": 1e-3},
-        "io": io,
-    })
+    return json.dumps(
+        {
+            "ts2_s": case.ts2_s,
+            "ticks_per_host": k,
+            # θ̇ as the plain one-tick difference, barely filtered: the derivation's ideal derivative.
+            "velocity_filter_hz": 0.45 / case.ts2_s,
+            "velocity_window_s": case.ts2_s,
+            "bounds": {"kp_max": [1e5, 1e5, 1e5], "kd_max": [1e3, 1e3, 1e3], "ki_max": [0, 0, 0], "effort_max": [13.0, 13.0, 100.0], "watchdog_min_s": 2e-3, "watchdog_max_s": 1.0},
+            "monitor": {"force_limit_n": 1e4, "region": {"centre_m": [0.0, 0.0], "radius_m": 10.0, "z_min_m": -1.0, "z_max_m": 1.0}, "l1_m": 0.12, "l2_m": 1e-3},
+            "io": io,
+        }
+    )
 
 
 def run(case: OneDofCase) -> np.ndarray:
@@ -120,9 +120,18 @@ def run(case: OneDofCase) -> np.ndarray:
         tau_s = length * (-np.sin(theta) * fx + np.cos(theta) * fy)
         in_zone3 = case.theta_d_rad is None and abs(theta) >= case.x2_rad
         dq_d = np.array([case.kf * tau_s if in_zone3 else 0.0, 0.0, 0.0])
-        cmd = Command(seq=seq, state_tick=s.tick, host_time_s=s.time_s, q_d=np.array([theta_d, 0.0, 0.0]), kp=kp, kd=kd, dq_d=dq_d,
-                      flags=CMD["SERVO_ENABLE"] | CMD["DEADMAN"] | (CMD["REARM"] if s.safe else 0),
-                      effort_limit=np.array([13.0, 13.0, 100.0]), watchdog_s=0.5)
+        cmd = Command(
+            seq=seq,
+            state_tick=s.tick,
+            host_time_s=s.time_s,
+            q_d=np.array([theta_d, 0.0, 0.0]),
+            kp=kp,
+            kd=kd,
+            dq_d=dq_d,
+            flags=CMD["SERVO_ENABLE"] | CMD["DEADMAN"] | (CMD["REARM"] if s.safe else 0),
+            effort_limit=np.array([13.0, 13.0, 100.0]),
+            watchdog_s=0.5,
+        )
         sim.step(cmd.to_vector())
     return sim.drain()
 

@@ -110,8 +110,7 @@ def parse_table(text: str, source: str, required: tuple[str, ...]) -> Table:
     missing = [c for c in required if c not in header]
     if missing:
         raise CalibrationError(
-            f"{source}: missing column(s) {', '.join(missing)}; the header must name {', '.join(required)} "
-            f"(forces in gram-weight, ADC codes), found {', '.join(header) or 'nothing'}"
+            f"{source}: missing column(s) {', '.join(missing)}; the header must name {', '.join(required)} (forces in gram-weight, ADC codes), found {', '.join(header) or 'nothing'}"
         )
     index = {c: header.index(c) for c in required}
     values: dict[str, list[float]] = {c: [] for c in required}

@@ -25,8 +25,16 @@ def write(out: Path, inertia: float, viscous: float, ts2_s, kp, kd, delay_sample
 
     out.mkdir(parents=True, exist_ok=True)
     rho = stability_map(inertia, viscous, ts2_s, kp, kd, delay_samples, velocity_filter_hz)
-    result = {"inertia_kg_m2": inertia, "viscous": viscous, "delay_samples": delay_samples, "velocity_filter_hz": velocity_filter_hz,
-              "ts2_s": list(map(float, ts2_s)), "kp": list(map(float, kp)), "kd": list(map(float, kd)), "spectral_radius": rho.tolist()}
+    result = {
+        "inertia_kg_m2": inertia,
+        "viscous": viscous,
+        "delay_samples": delay_samples,
+        "velocity_filter_hz": velocity_filter_hz,
+        "ts2_s": list(map(float, ts2_s)),
+        "kp": list(map(float, kp)),
+        "kd": list(map(float, kd)),
+        "spectral_radius": rho.tolist(),
+    }
     (out / "stability.json").write_text(json.dumps(result) + "\n")
     fig, axes = plt.subplots(1, len(kd), figsize=(4.2 * len(kd), 3.8), dpi=100, squeeze=False)
     for i, k in enumerate(kd):

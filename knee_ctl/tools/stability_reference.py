@@ -198,7 +198,7 @@ class Trajectory:
         of a complex pair's norm, which end points alone would not)."""
         n = len(self.log_norm) - 1
         k = np.arange(n // 2, n + 1, dtype=float)
-        y = self.log_norm[n // 2:]
+        y = self.log_norm[n // 2 :]
         kc = k - k.mean()
         return math.exp(float(np.dot(kc, y - y.mean()) / np.dot(kc, kc)))
 
@@ -220,7 +220,7 @@ def simulate(p: LoopParams, z0: Sequence[float], samples: int = 2000, substeps: 
     filt = alpha is not None
     theta, omega, theta_prev = z0[0], z0[1], z0[2]
     w_prev = z0[3] if filt else 0.0
-    queue = list(z0[3 + filt:])
+    queue = list(z0[3 + filt :])
     m, b, t = p.inertia, p.viscous, p.ts2
     h = t / max(substeps, 1)
 

@@ -208,7 +208,7 @@ def prepare(base: str | Path | None, grid: dict[str, list[Any]], can: str | None
         except ScenarioError as e:
             if "unknown field" in str(e):
                 raise SweepError(f"grid key {key!r}: not a scenario field ({e})") from None
-    cases: list[tuple[dict[str, Any], dict[str, Any]]] = []
+    cases: list[tuple[dict[str, Any], Resolved]] = []
     keys = list(grid)
     for combo in itertools.product(*(grid[k] for k in keys)):
         values = dict(zip(keys, combo, strict=True))
@@ -256,9 +256,7 @@ def run_case(index: int, values: dict[str, Any], resolved: Resolved, duration_s:
 
 
 def _check_run_args(duration_s: Any, workers: Any, scheduler: Any) -> None:
-    if duration_s is not None and (
-        isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) or not (math.isfinite(duration_s) and 0 < duration_s < 1e6)
-    ):
+    if duration_s is not None and (isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) or not (math.isfinite(duration_s) and 0 < duration_s < 1e6)):
         raise SweepError(f"duration_s = {duration_s!r}: give a positive number of seconds", "duration")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise SweepError(f"workers = {workers!r}: give a whole number of processes, at least 1", "workers")
@@ -336,10 +334,7 @@ def sweep(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise SweepError(f"{out}: cannot be created ({e.strerror or e})", "out") from None
-    jobs = [
-        (i, values, resolved, float(resolved.duration_s if duration_s is None else duration_s), str(out / f"case{i:03d}"))
-        for i, (values, resolved) in enumerate(cases)
-    ]
+    jobs = [(i, values, resolved, float(resolved.duration_s if duration_s is None else duration_s), str(out / f"case{i:03d}")) for i, (values, resolved) in enumerate(cases)]
     rows: dict[int, dict[str, Any]] = {}
     t0 = time.perf_counter()
     client = _connect(scheduler, connect_timeout_s) if scheduler is not None else None

@@ -36,8 +36,16 @@ _CMD_INDEX = {name: i for i, name in enumerate(COMMAND_FIELDS)}
 _CMD_SCALARS = tuple((n, _CMD_INDEX[n]) for n in ("layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s", "watchdog_s"))
 _CMD_ARRAYS = tuple(
     (n, slice(_CMD_INDEX[first], _CMD_INDEX[first] + size))
-    for n, first, size in (("q_d", "q_d0", 3), ("dq_d", "dq_d0", 3), ("kp", "kp00", 9), ("kd", "kd00", 9), ("ki", "ki00", 9),
-                           ("integral_limit", "integral_limit0", 3), ("tau_ff", "tau_ff0", 3), ("effort_limit", "effort_limit0", 3))
+    for n, first, size in (
+        ("q_d", "q_d0", 3),
+        ("dq_d", "dq_d0", 3),
+        ("kp", "kp00", 9),
+        ("kd", "kd00", 9),
+        ("ki", "ki00", 9),
+        ("integral_limit", "integral_limit0", 3),
+        ("tau_ff", "tau_ff0", 3),
+        ("effort_limit", "effort_limit0", 3),
+    )
 )
 assert sum(sl.stop - sl.start for _, sl in _CMD_ARRAYS) + len(_CMD_SCALARS) == len(COMMAND_FIELDS), "a Command field is not mapped"
 

@@ -1,5 +1,6 @@
-"""One host cycle, the same in the real-time host, the lockstep simulation and the live view's
-tests: a drawn constraint swapped in between two cycles, the interpreter, the command out.
+"""One host cycle, the same in the real-time host, the lockstep simulation, the thesis's
+reproductions and the host benchmark: a drawn constraint swapped in between two cycles, the
+interpreter, the command out.
 
 The handpiece is not the host's to drive: its own process (or, in lockstep, its own step)
 reads the CAN devices and publishes a ``handpiece`` sample, which the cycle takes as input.
@@ -9,19 +10,25 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from knee_ctl.wire.messages import Command, HandpieceView, StateView
 
-if TYPE_CHECKING:  # the interpreter and the swaps import the configuration; only the types are needed
-    from knee_ctl.control.interpreter import Interpreter
+if TYPE_CHECKING:  # the swaps import the configuration; only the type is needed
     from knee_ctl.control.swaps import ConstraintSwaps
 
 
+class Decides(Protocol):
+    """What a host cycle runs: the interpreter (knee_ctl.control.interpreter), or chapter 4's
+    one-DOF rule (knee_ctl.thesis.one_dof)."""
+
+    def update(self, state: StateView, host_time_s: float, handpiece: HandpieceView | None = None) -> Command: ...
+
+
 def run_cycle(
-    interp: Interpreter,
+    interp: Decides,
     state: StateView,
     host_time_s: float,
     publish: Callable[[np.ndarray], object],

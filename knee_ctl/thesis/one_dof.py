@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.wire.messages import CMD, COL, Command, StateView
+from knee_ctl.control.host_cycle import run_cycle
+from knee_ctl.wire.messages import CMD, COL, Command, HandpieceView, StateView
 
 
 @dataclass(frozen=True)
@@ -95,19 +96,19 @@ def _target_json(case: OneDofCase, io: dict) -> str:
     )
 
 
-def run(case: OneDofCase) -> np.ndarray:
-    """Runs the case; returns the telemetry (one row per tick, ``STATE_COLUMNS``)."""
-    toml_text = rig_toml(case)
-    io = json.loads(_native.parse_one_dof_rig(toml_text))["io"]
-    k = round(case.dt_s / case.ts2_s)
-    if abs(k * case.ts2_s - case.dt_s) > 1e-12:
-        raise ValueError("OneDofCase: dt_s must be a whole multiple of ts2_s")
-    sim = _native.Lockstep(_target_json(case, io), toml_text, json.dumps({"model": "none"}), json.dumps({"b_n_s_per_m": 0.0}), 1, 1)
-    length = tomllib.loads(toml_text)["link"]["length_m"]
-    kp = np.diag([case.kp, 0.0, 0.0])
-    kd = np.diag([case.kd, 0.0, 0.0])
-    for seq in range(1, round(case.duration_s / case.dt_s) + 1):
-        s = StateView(sim.state())
+class OneDofRule:
+    """Chapter 4's interpreter (4.1) for the one-link rig, run by the product's host cycle:
+    X_d = X in zones I–II, X_d = ±X2 in zone III, and in zone III the desired velocity of 4.52
+    from the sensed guiding torque."""
+
+    def __init__(self, case: OneDofCase, length_m: float):
+        self.case, self.length_m = case, length_m
+        self.kp = np.diag([case.kp, 0.0, 0.0])
+        self.kd = np.diag([case.kd, 0.0, 0.0])
+        self.seq = 0
+
+    def update(self, s: StateView, host_time_s: float, handpiece: HandpieceView | None = None) -> Command:
+        case = self.case
         theta = s.q[0]
         # 4.1's interpreter: X_d = X in zones I–II, X_d = ±X2 in zone III.
         if case.theta_d_rad is not None:
@@ -117,22 +118,36 @@ def run(case: OneDofCase) -> np.ndarray:
         # 4.52: the desired velocity from the sensed guiding torque, F_s = L × the force's
         # component along the tip's motion (the sensor turns with the link).
         fx, fy = s.force_n[0], s.force_n[1]
-        tau_s = length * (-np.sin(theta) * fx + np.cos(theta) * fy)
+        tau_s = self.length_m * (-np.sin(theta) * fx + np.cos(theta) * fy)
         in_zone3 = case.theta_d_rad is None and abs(theta) >= case.x2_rad
         dq_d = np.array([case.kf * tau_s if in_zone3 else 0.0, 0.0, 0.0])
-        cmd = Command(
-            seq=seq,
+        self.seq += 1
+        return Command(
+            seq=self.seq,
             state_tick=s.tick,
-            host_time_s=s.time_s,
+            host_time_s=host_time_s,
             q_d=np.array([theta_d, 0.0, 0.0]),
-            kp=kp,
-            kd=kd,
+            kp=self.kp,
+            kd=self.kd,
             dq_d=dq_d,
             flags=CMD["SERVO_ENABLE"] | CMD["DEADMAN"] | (CMD["REARM"] if s.safe else 0),
             effort_limit=np.array([13.0, 13.0, 100.0]),
             watchdog_s=0.5,
         )
-        sim.step(cmd.to_vector())
+
+
+def run(case: OneDofCase) -> np.ndarray:
+    """Runs the case; returns the telemetry (one row per tick, ``STATE_COLUMNS``)."""
+    toml_text = rig_toml(case)
+    io = json.loads(_native.parse_one_dof_rig(toml_text))["io"]
+    k = round(case.dt_s / case.ts2_s)
+    if abs(k * case.ts2_s - case.dt_s) > 1e-12:
+        raise ValueError("OneDofCase: dt_s must be a whole multiple of ts2_s")
+    sim = _native.Lockstep(_target_json(case, io), toml_text, json.dumps({"model": "none"}), json.dumps({"b_n_s_per_m": 0.0}), 1, 1)
+    rule = OneDofRule(case, tomllib.loads(toml_text)["link"]["length_m"])
+    for _ in range(round(case.duration_s / case.dt_s)):
+        s = StateView(sim.state())
+        run_cycle(rule, s, s.time_s, sim.step)
     return sim.drain()
 
 

@@ -35,6 +35,48 @@ def test_run_with_two_processes(tmp_path):
     assert ps.stdout.strip() == "", f"a process of the run is still alive: {ps.stdout}"
 
 
+def test_the_processes_of_a_run_are_one_per_role_and_a_reader_left_attached_does_not_fail_it(tmp_path):
+    """The target, host and handpiece run as their own processes; a reader (here this test's
+    own port) still attached when the run ends changes nothing of how it ends."""
+    import threading
+    import time
+
+    from knee_ctl.config import scenario
+    from knee_ctl.processes.launcher import new_prefix, run
+
+    prefix = new_prefix()
+    result: dict = {}
+
+    def launch():
+        try:
+            result["summary"] = run(scenario.load(), 2.0, tmp_path / "run", prefix=prefix)
+        except Exception as e:  # noqa: BLE001 — reported by the assertion below
+            result["error"] = e
+
+    t = threading.Thread(target=launch)
+    t.start()
+    reader = None
+    deadline = time.monotonic() + 30
+    while reader is None and time.monotonic() < deadline:
+        try:
+            reader = _native.ReaderPort(prefix, "test-reader")
+        except _native.DpmError:
+            time.sleep(0.05)
+    assert reader is not None, "the run's DPM never opened"
+    while reader.latest_state() is None and time.monotonic() < deadline:
+        reader.wait(0.1)
+    roles = subprocess.run(["pgrep", "-af", prefix], capture_output=True, text=True).stdout
+    for module in ("knee_ctl.processes.target", "knee_ctl.processes.host", "knee_ctl.processes.handpiece"):
+        assert module in roles, f"no {module} process in:\n{roles}"
+    t.join(60)
+    assert "error" not in result, result.get("error")
+    s = result["summary"]
+    assert [e["cause"] for e in s["safe_state_entries"]] == ["stop"]
+    assert "shared memory was left" in s["dpm_cleanup"]
+    del reader
+    _native.remove_run_files(prefix)
+
+
 def test_a_bad_scenario_fails_before_anything_starts(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("seed = 1\n[rates]\nts1_ms = 1.0\nts2_us = 2000.0\n")

@@ -159,6 +159,7 @@ def run(
     handpiece: _Proc | None = None
     live: _Proc | None = None
     target: _Proc | None = None
+    cleanup: str | None = None
     summary = None
     error = None
     interrupted = False
@@ -222,7 +223,9 @@ def run(
         try:
             _native.remove_run_files(prefix)
         except _native.DpmError as e:
-            error = error or f"cleaning the shared memory: {e}"
+            # A reader still attached (a tool, a second live view) keeps the run's files; the
+            # next run's start removes them once it is gone. The run itself ended well.
+            cleanup = f"the run's shared memory was left: {e}"
     if host.popen.returncode not in (0, None) and error is None:
         error = f"host exited with code {host.popen.returncode}\n{host.tail()}"
     if target and target.popen.returncode not in (0, None) and error is None:
@@ -234,6 +237,8 @@ def run(
     if summary is None:
         raise RunError("interrupted before the host wrote a summary" if interrupted else "the host ended without a summary")
     summary["interrupted"] = interrupted
+    if cleanup:
+        summary["dpm_cleanup"] = cleanup
     summary["stale_runs_cleaned"] = stale
     report = _last_report(target)
     if report:

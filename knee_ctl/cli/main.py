@@ -42,7 +42,7 @@ def _common(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--duration", type=_positive, default=None, metavar="SECONDS", help="run length (default: the scenario's duration_s)")
     p.add_argument("--out", type=Path, default=Path(default_out), metavar="DIR", help=f"run folder (default: {default_out})")
     _can(p)
-    p.add_argument("--devices", choices=("emulated", "external"), default=None, help="handpiece devices: emulated in the host, or external (real ones, or `knee-ctl devices` in another process)")
+    p.add_argument("--devices", choices=("emulated", "external"), default=None, help="handpiece devices: emulated in the handpiece process, or external (real ones, or `knee-ctl devices` in another process)")
 
 
 def _can(p: argparse.ArgumentParser) -> None:
@@ -293,14 +293,15 @@ def cmd_bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="knee-ctl", description="Active-constraint controller for a hand-guided surgical robot (two processes over shared memory).")
+    ap = argparse.ArgumentParser(prog="knee-ctl", description="Active-constraint controller for a hand-guided surgical robot (one process per role, meeting in iceoryx2 shared memory).")
     ap.add_argument("--version", action="version", version=f"knee-ctl {knee_ctl.__version__}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser(
         "run",
-        help="run the target and host processes in real time on the simulated rig",
+        help="run the target, host and handpiece processes (and the live view) in real time on the simulated rig",
         description=(
-            "Launch the target (Rust inner loop + simulated rig) and the host (interpreter) as two processes joined by iceoryx2 shared memory; "
+            "Launch the target (Rust inner loop + simulated rig), the host (interpreter), the handpiece (CAN) and, with --live, the live view, "
+            "each its own process, meeting only in iceoryx2 shared memory; "
             "stop at the end or on Ctrl-C with the robot in the safe state."
         ),
     )

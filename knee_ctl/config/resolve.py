@@ -318,7 +318,7 @@ def _cpu(name: str, v: Any, auto: int | None) -> int | None:
 
 
 def _realtime(t: s.Realtime, ts2_s: float) -> r.RealtimeConfig:
-    """[realtime]: how the two processes ask the OS for real-time service (falls back with a
+    """[realtime]: how the target and host processes ask the OS for real-time service (falls back with a
     warning where refused). "auto" pins the target to the last CPU and the host to the first
     when there are at least two."""
     n = os.cpu_count() or 1

@@ -404,7 +404,7 @@ Cpu = Annotated[
 
 
 class Realtime(Table, frozen=True, kw_only=True):
-    """How the two processes ask the OS for real-time service; each request falls back with a
+    """How the target and host processes ask the OS for real-time service; each request falls back with a
     warning when the OS refuses it."""
 
     target_fifo_priority: Annotated[int, field("SCHED_FIFO priority of the target loop; 0 for the normal scheduler", "0–99", ge=0, le=99)] = 80

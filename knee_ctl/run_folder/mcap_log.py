@@ -181,7 +181,7 @@ SUMMARY_SCHEMA = _obj(
     "knee_ctl.Summary",
     "summary.json of the run (keys documented in the README); a real-time run adds keys.",
     {
-        "mode": {"type": "string", "enum": ["run", "sim"], "description": "run: two processes in real time; sim: lockstep"},
+        "mode": {"type": "string", "enum": ["run", "sim"], "description": "run: the processes in real time; sim: lockstep"},
         "strategy": {"type": "string", "description": "force-control strategy"},
         "duration_s": _num("time from the first to the last tick, s"),
         "ts1_s": _num("host period Ts1, s"),

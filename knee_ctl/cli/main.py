@@ -42,7 +42,9 @@ def _common(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--duration", type=_positive, default=None, metavar="SECONDS", help="run length (default: the scenario's duration_s)")
     p.add_argument("--out", type=Path, default=Path(default_out), metavar="DIR", help=f"run folder (default: {default_out})")
     _can(p)
-    p.add_argument("--devices", choices=("emulated", "external"), default=None, help="handpiece devices: emulated in the handpiece process, or external (real ones, or `knee-ctl devices` in another process)")
+    p.add_argument(
+        "--devices", choices=("emulated", "external"), default=None, help="handpiece devices: emulated in the handpiece process, or external (real ones, or `knee-ctl devices` in another process)"
+    )
 
 
 def _can(p: argparse.ArgumentParser) -> None:

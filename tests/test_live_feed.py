@@ -238,7 +238,7 @@ def test_the_live_view_refuses_an_empty_token_with_exit_code_7(default_resolved,
 
     config = tmp_path / "scenario.json"
     write_resolved(config, default_resolved)
-    monkeypatch.setattr(live._Stop, "install", classmethod(lambda cls: None))
+    monkeypatch.setattr(live.Stop, "install", classmethod(lambda cls: None))
     monkeypatch.setenv("KNEE_LIVE_TOKEN", "")
     code = live.main(["--config", str(config), "--prefix", "lvnotoken", "--port", "0"])
     out = capsys.readouterr().out

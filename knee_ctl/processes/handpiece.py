@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ from knee_ctl.config.scenario import read_resolved
 from knee_ctl.peripherals import CanOpenError
 from knee_ctl.peripherals.handpiece import Handpiece, sample_flags
 from knee_ctl.processes.cpus import keep_off_the_host_cpu
+from knee_ctl.processes.stop import Stop
 from knee_ctl.wire.messages import StateView
 
 #: Longest wait for a frame between two turns, s: the emulated devices' own frames are due
@@ -33,18 +33,6 @@ from knee_ctl.wire.messages import StateView
 TURN_S = 0.001
 #: The run ends when the target's final state is seen, or after this long without any state.
 TARGET_LOST_S = 5.0
-
-
-class _Stop:
-    requested = False
-
-    @classmethod
-    def install(cls) -> None:
-        def handler(signum, frame):
-            cls.requested = True
-
-        signal.signal(signal.SIGINT, handler)
-        signal.signal(signal.SIGTERM, handler)
 
 
 def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None, period_s: float) -> dict:
@@ -62,7 +50,7 @@ def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None,
     published = 0
     now = 0.0
     try:
-        while not _Stop.requested:
+        while not Stop.requested:
             row = port.latest_state()
             mono = time.monotonic()
             if row is not None:
@@ -93,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
     ap.add_argument("--out", type=Path, default=None, help="run folder (the CAN log is written there)")
     args = ap.parse_args(argv)
-    _Stop.install()
+    Stop.install()
     resolved = read_resolved(args.config)
     keep_off_the_host_cpu("handpiece", resolved.realtime.host_cpu)
     try:

@@ -16,7 +16,6 @@ import argparse
 import gc
 import json
 import os
-import signal
 import sys
 import time
 from pathlib import Path
@@ -27,6 +26,7 @@ from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, build_interpreter, read_resolved
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.control.swaps import ConstraintSwaps
+from knee_ctl.processes.stop import Stop
 from knee_ctl.run_folder.write import HostLog, TelemetryStream, summarize, write_run
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
 
@@ -37,20 +37,6 @@ STARTUP_S = 10.0
 
 class TargetLost(RuntimeError):
     pass
-
-
-class _Stop:
-    """Ctrl-C or SIGTERM: finish the run cleanly instead of dying mid-cycle."""
-
-    requested = False
-
-    @classmethod
-    def install(cls) -> None:
-        def handler(signum, frame):
-            cls.requested = True
-
-        signal.signal(signal.SIGINT, handler)
-        signal.signal(signal.SIGTERM, handler)
 
 
 def _emit(**kw) -> None:
@@ -111,7 +97,7 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
             raise TargetLost(f"no state from the target within {STARTUP_S:.0f} s of start")
         port.wait(0.1)
         row = port.latest_state()
-        if _Stop.requested:
+        if Stop.requested:
             raise KeyboardInterrupt
     first = StateView(row)
     if first.layout_version != LAYOUT_VERSION:
@@ -123,7 +109,7 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
     gc.disable()
     state = first
     try:
-        while not _Stop.requested:
+        while not Stop.requested:
             if not port.wait(TARGET_LOST_S):
                 raise TargetLost(f"no wake-up from the target for {TARGET_LOST_S:.1f} s")
             row = port.latest_state()
@@ -207,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", required=True, type=float, help="seconds of target time (inf: until SIGINT)")
     ap.add_argument("--drawn", action="store_true", help="take constraints drawn in the live view from the DPM's constraint service")
     args = ap.parse_args(argv)
-    _Stop.install()
+    Stop.install()
     resolved = read_resolved(args.config)
     cpu = resolved.realtime.host_cpu
     if cpu is not None:

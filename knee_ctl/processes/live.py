@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 from pathlib import Path
 
@@ -27,6 +26,7 @@ from knee_ctl.live.feed import LiveFeed
 from knee_ctl.live.pump import DpmPump
 from knee_ctl.live.server import LiveServer
 from knee_ctl.processes.cpus import keep_off_the_host_cpu
+from knee_ctl.processes.stop import Stop
 
 #: The longest wait for the target's wake-up in one turn, s.
 TURN_S = 0.05
@@ -36,18 +36,6 @@ LIVE_NICE = 10
 
 class LiveViewError(RuntimeError):
     """The live view could not start (its port taken, no token)."""
-
-
-class _Stop:
-    requested = False
-
-    @classmethod
-    def install(cls) -> None:
-        def handler(signum, frame):
-            cls.requested = True
-
-        signal.signal(signal.SIGINT, handler)
-        signal.signal(signal.SIGTERM, handler)
 
 
 def run_live(resolved: Resolved, prefix: str, port: int, token: str) -> None:
@@ -67,7 +55,7 @@ def run_live(resolved: Resolved, prefix: str, port: int, token: str) -> None:
     print(json.dumps({"ready": prefix}), flush=True)
     pump = DpmPump(reader, feed)
     try:
-        while not (_Stop.requested or pump.final):
+        while not (Stop.requested or pump.final):
             pump.turn(TURN_S)
     finally:
         pump.close()
@@ -80,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
     ap.add_argument("--port", required=True, type=int, help="serve on 127.0.0.1 at this port (0: any free one)")
     args = ap.parse_args(argv)
-    _Stop.install()
+    Stop.install()
     resolved = read_resolved(args.config)
     keep_off_the_host_cpu("live view", resolved.realtime.host_cpu)
     os.nice(LIVE_NICE)  # behind the handpiece as well: a page is the least urgent work of a run

@@ -174,14 +174,14 @@ pub fn clean_stale_runs() -> Result<Vec<String>, String> {
 }
 
 struct Services {
-    command: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, Command, ()>,
-    state: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, State, ()>,
-    telemetry: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, TelemetryBlock, ()>,
+    command: PubSubFactory<Command>,
+    state: PubSubFactory<State>,
+    telemetry: PubSubFactory<TelemetryBlock>,
     wakeup: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
-    hand: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, HandInput, ()>,
-    handpiece: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, HandpieceSample, ()>,
-    cycle: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, HostCycle, ()>,
-    constraint: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, DrawnConstraint, ()>,
+    hand: PubSubFactory<HandInput>,
+    handpiece: PubSubFactory<HandpieceSample>,
+    cycle: PubSubFactory<HostCycle>,
+    constraint: PubSubFactory<DrawnConstraint>,
 }
 
 /// Readers other than the host and the target a run may have (live view, recorder, tools).
@@ -219,40 +219,39 @@ fn service_name(prefix: &str, what: &str) -> Result<ServiceName, String> {
     ServiceName::new(&format!("knee/{prefix}/{what}")).map_err(|e| err("service name", e))
 }
 
+type PubSubFactory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+
+/// A publish–subscribe service's settings: every sample of it is a whole snapshot, and a slow
+/// subscriber loses the oldest of its `buffer` samples (safe overflow), never blocking a writer.
+struct PubSub {
+    name: &'static str,
+    /// Samples a subscriber keeps (1: latest value).
+    buffer: usize,
+    /// Samples a late subscriber receives on connecting.
+    history: usize,
+    publishers: usize,
+    subscribers: usize,
+}
+
+fn pub_sub<T: core::fmt::Debug + ZeroCopySend>(node: &Node<ipc::Service>, prefix: &str, s: PubSub) -> Result<PubSubFactory<T>, String> {
+    node.service_builder(&service_name(prefix, s.name)?)
+        .publish_subscribe::<T>()
+        .subscriber_max_buffer_size(s.buffer)
+        .history_size(s.history)
+        .enable_safe_overflow(true)
+        .max_publishers(s.publishers)
+        .max_subscribers(s.subscribers)
+        .open_or_create()
+        .map_err(|e| err(&format!("{} service", s.name), e))
+}
+
 fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String> {
     // Both sides ask for the same settings, so either may create the services.
-    let command = node
-        .service_builder(&service_name(prefix, "command")?)
-        .publish_subscribe::<Command>()
-        // A few deep, so no command (a rogue's included) is lost unseen between two ticks:
-        // the target validates each and applies the newest valid one.
-        .subscriber_max_buffer_size(COMMAND_BUFFER)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .max_publishers(4)
-        .max_subscribers(2)
-        .open_or_create()
-        .map_err(|e| err("command service", e))?;
-    let state = node
-        .service_builder(&service_name(prefix, "state")?)
-        .publish_subscribe::<State>()
-        .subscriber_max_buffer_size(1)
-        .history_size(1)
-        .enable_safe_overflow(true)
-        .max_publishers(1)
-        .max_subscribers(2 + MAX_READERS)
-        .open_or_create()
-        .map_err(|e| err("state service", e))?;
-    let telemetry = node
-        .service_builder(&service_name(prefix, "telemetry")?)
-        .publish_subscribe::<TelemetryBlock>()
-        .subscriber_max_buffer_size(TELEMETRY_BUFFER)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .max_publishers(1)
-        .max_subscribers(1 + MAX_READERS)
-        .open_or_create()
-        .map_err(|e| err("telemetry service", e))?;
+    // A few deep, so no command (a rogue's included) is lost unseen between two ticks: the
+    // target validates each and applies the newest valid one.
+    let command = pub_sub(node, prefix, PubSub { name: "command", buffer: COMMAND_BUFFER, history: 0, publishers: 4, subscribers: 2 })?;
+    let state = pub_sub(node, prefix, PubSub { name: "state", buffer: 1, history: 1, publishers: 1, subscribers: 2 + MAX_READERS })?;
+    let telemetry = pub_sub(node, prefix, PubSub { name: "telemetry", buffer: TELEMETRY_BUFFER, history: 0, publishers: 1, subscribers: 1 + MAX_READERS })?;
     let wakeup = node
         .service_builder(&service_name(prefix, "wakeup")?)
         .event()
@@ -261,48 +260,12 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
         .open_or_create()
         .map_err(|e| err("wakeup event", e))?;
     // Latest value: the target wants where the hand is now, not where it was.
-    let hand = node
-        .service_builder(&service_name(prefix, "hand")?)
-        .publish_subscribe::<HandInput>()
-        .subscriber_max_buffer_size(1)
-        .history_size(1)
-        .enable_safe_overflow(true)
-        .max_publishers(2)
-        .max_subscribers(2)
-        .open_or_create()
-        .map_err(|e| err("hand service", e))?;
+    let hand = pub_sub(node, prefix, PubSub { name: "hand", buffer: 1, history: 1, publishers: 2, subscribers: 2 })?;
     // Latest value, one publisher: the handpiece process is the only voice of the devices.
-    let handpiece = node
-        .service_builder(&service_name(prefix, "handpiece")?)
-        .publish_subscribe::<HandpieceSample>()
-        .subscriber_max_buffer_size(1)
-        .history_size(1)
-        .enable_safe_overflow(true)
-        .max_publishers(1)
-        .max_subscribers(2 + MAX_READERS)
-        .open_or_create()
-        .map_err(|e| err("handpiece service", e))?;
-    let cycle = node
-        .service_builder(&service_name(prefix, "cycle")?)
-        .publish_subscribe::<HostCycle>()
-        .subscriber_max_buffer_size(1)
-        .history_size(1)
-        .enable_safe_overflow(true)
-        .max_publishers(1)
-        .max_subscribers(MAX_READERS)
-        .open_or_create()
-        .map_err(|e| err("cycle service", e))?;
+    let handpiece = pub_sub(node, prefix, PubSub { name: "handpiece", buffer: 1, history: 1, publishers: 1, subscribers: 2 + MAX_READERS })?;
+    let cycle = pub_sub(node, prefix, PubSub { name: "cycle", buffer: 1, history: 1, publishers: 1, subscribers: MAX_READERS })?;
     // A few deep: a drawing is an event, not a latest value the host may skip.
-    let constraint = node
-        .service_builder(&service_name(prefix, "constraint")?)
-        .publish_subscribe::<DrawnConstraint>()
-        .subscriber_max_buffer_size(4)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .max_publishers(1)
-        .max_subscribers(1)
-        .open_or_create()
-        .map_err(|e| err("constraint service", e))?;
+    let constraint = pub_sub(node, prefix, PubSub { name: "constraint", buffer: 4, history: 0, publishers: 1, subscribers: 1 })?;
     Ok(Services { command, state, telemetry, wakeup, hand, handpiece, cycle, constraint })
 }
 

@@ -41,7 +41,7 @@ def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None,
     hp = Handpiece(peripherals, out)
     print(json.dumps({"ready": prefix}), flush=True)
     # The handpiece's clock is the target's: the newest state's time plus what has passed since
-    # it came (before the first state, the wait from start). The devices' scripts count on it.
+    # it came (0 until the first state). The devices' scripts and the CAN log count on it.
     mono_at_state = time.monotonic()
     state_time_s = 0.0
     state: StateView | None = None

@@ -123,12 +123,11 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
             cmd, compute = run_cycle(interp, state, time.monotonic(), port.publish, handpiece, swaps)
             rec = interp.last
             # For the readers (live view, recorder), after the command is out.
+            drawn_seq, drawn_result = swaps.answer if swaps is not None else (0, 0)
+            swapped = swaps.swaps if swaps is not None else 0
+            port.publish_cycle(rec.zone, cmd.seq, state.tick, state.time_s, rec.distance_m, compute, swapped, rec.rearm, drawn_seq, drawn_result)
             if swaps is not None:
-                drawn_seq, drawn_result = swaps.answer
-                port.publish_cycle(rec.zone, cmd.seq, state.tick, state.time_s, rec.distance_m, compute, swaps.swaps, rec.rearm, drawn_seq, drawn_result)
                 _take_drawn(port, swaps, interp, state)  # built and checked now, swapped in at the next cycle
-            else:
-                port.publish_cycle(rec.zone, cmd.seq, state.tick, state.time_s, rec.distance_m, compute, 0, rec.rearm)
             log.add(state.tick, state.time_s, cmd.seq, compute, rec.zone, rec.distance_m, rec.rearm)
             telemetry.add(port.drain())
             if state.final:

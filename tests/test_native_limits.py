@@ -27,7 +27,12 @@ def test_the_limits_carry_their_units_and_the_documented_values():
 
 @pytest.mark.parametrize(
     ("field", "bound", "past"),
-    [("ts2_s", "ts2_s_min", 0.99), ("ts2_s", "ts2_s_max", 1.01), ("velocity_window_s", "velocity_window_s_max", 1.01)],
+    [
+        ("ts2_s", "ts2_s_min", 0.99),
+        ("ts2_s", "ts2_s_max", 1.01),
+        ("velocity_window_s", "velocity_window_s_max", 1.01),
+        ("handpiece_timeout_s", "handpiece_timeout_s_max", 1.01),
+    ],
 )
 def test_a_value_at_a_bound_passes_and_just_past_it_is_refused(default_resolved, field, bound, past):
     target = msgspec.to_builtins(default_resolved.target)

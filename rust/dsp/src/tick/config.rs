@@ -1,7 +1,8 @@
 //! The target's configuration (from the resolved scenario, as JSON).
 
 use crate::tick::limits::{
-    COMMAND_BOUND_MIN, TICKS_PER_HOST_MIN, TS2_S_MAX, TS2_S_MIN, VELOCITY_FILTER_HZ_ABOVE, VELOCITY_WINDOW_S_ABOVE, VELOCITY_WINDOW_S_MAX, WATCHDOG_S_ABOVE,
+    COMMAND_BOUND_MIN, HANDPIECE_TIMEOUT_S_MAX, HANDPIECE_TIMEOUT_TICKS_MIN, TICKS_PER_HOST_MIN, TS2_S_MAX, TS2_S_MIN, VELOCITY_FILTER_HZ_ABOVE,
+    VELOCITY_WINDOW_S_ABOVE, VELOCITY_WINDOW_S_MAX, WATCHDOG_S_ABOVE,
 };
 use crate::tick::monitor::MonitorConfig;
 use crate::tick::validate::CommandBounds;
@@ -61,8 +62,9 @@ impl TargetConfig {
             return Err(format!("velocity_window_s: must be a positive time up to {:.0} ms", VELOCITY_WINDOW_S_MAX * 1e3));
         }
         if let Some(t) = self.handpiece_timeout_s {
-            if !(t.is_finite() && t >= 2.0 * self.ts2_s && t <= 1.0) {
-                return Err(format!("handpiece_timeout_s = {t}: must be between two inner periods and 1 s"));
+            let lo = HANDPIECE_TIMEOUT_TICKS_MIN as f64 * self.ts2_s;
+            if !(t.is_finite() && t >= lo && t <= HANDPIECE_TIMEOUT_S_MAX) {
+                return Err(format!("handpiece_timeout_s = {t}: must be between {HANDPIECE_TIMEOUT_TICKS_MIN} inner periods and {HANDPIECE_TIMEOUT_S_MAX} s"));
             }
         }
         let b = &self.bounds;

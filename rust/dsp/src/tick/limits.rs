@@ -33,6 +33,11 @@ pub const WATCHDOG_S_ABOVE: f64 = 0.0;
 pub const FORCE_LIMIT_N_ABOVE: f64 = 0.0;
 /// The monitor's region radius and link lengths must be above this, m.
 pub const LENGTH_M_ABOVE: f64 = 0.0;
+/// The handpiece service's timeout: at least this many inner periods (a sample every tick
+/// would still be late by one)...
+pub const HANDPIECE_TIMEOUT_TICKS_MIN: u32 = 2;
+/// ...and at most this, s (a silent handpiece must not go unnoticed for longer).
+pub const HANDPIECE_TIMEOUT_S_MAX: f64 = 1.0;
 /// A hand anchor must lie within this distance of the robot's base on every axis, m (the arm
 /// reaches 0.287 m; anything far beyond is a host bug, not a hand).
 pub const HAND_BOX_HALF_WIDTH_M: f64 = 0.5;
@@ -45,7 +50,7 @@ pub enum Limit {
 }
 
 /// Every limit by its exported name (SI units in the name), in the order above.
-pub const TABLE: [(&str, Limit); 14] = [
+pub const TABLE: [(&str, Limit); 16] = [
     ("ts2_s_min", Limit::Si(TS2_S_MIN)),
     ("ts2_s_max", Limit::Si(TS2_S_MAX)),
     ("ticks_per_host_min", Limit::Count(TICKS_PER_HOST_MIN)),
@@ -58,6 +63,8 @@ pub const TABLE: [(&str, Limit); 14] = [
     ("force_limit_n_above", Limit::Si(FORCE_LIMIT_N_ABOVE)),
     ("region_radius_m_above", Limit::Si(LENGTH_M_ABOVE)),
     ("link_length_m_above", Limit::Si(LENGTH_M_ABOVE)),
+    ("handpiece_timeout_ticks_min", Limit::Count(HANDPIECE_TIMEOUT_TICKS_MIN)),
+    ("handpiece_timeout_s_max", Limit::Si(HANDPIECE_TIMEOUT_S_MAX)),
     ("hand_anchor_m_abs_max", Limit::Si(HAND_BOX_HALF_WIDTH_M)),
     ("dpm_prefix_chars_max", Limit::Count(crate::wire::ports::PREFIX_CHARS_MAX as u32)),
 ];

@@ -1,0 +1,96 @@
+//! One conformance suite for every rig `firmware_sim` defines (each file in `rigs/`, built as
+//! the target builds it): what the target may rely on from any implementation of the `Rig`
+//! trait, simulated or real. Each check runs on every rig; a new rig file is checked by adding
+//! it to the folder.
+
+use firmware_sim::{AnyRig, CuttingConfig, HandConfig};
+use knee_hal::{Rig, RigInputs, RigOutputs, JOINTS};
+
+const TS2_S: f64 = 625e-6;
+const ONE_SECOND: usize = 1600;
+
+/// Every rig file shipped in `rigs/`, by name.
+fn rig_files() -> Vec<(String, String)> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("rigs");
+    let mut files: Vec<(String, String)> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read_to_string(&p).unwrap()))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 2, "the 3-DOF arm and the one-link rig at least: {files:?}");
+    files
+}
+
+fn rig(text: &str, seed: u64) -> AnyRig {
+    AnyRig::from_toml(text, HandConfig::None, CuttingConfig::default(), seed, TS2_S).unwrap()
+}
+
+/// `ticks` ticks with `outputs` written after each read; the inputs read.
+fn drive(r: &mut AnyRig, ticks: usize, outputs: impl Fn(usize) -> RigOutputs) -> Vec<RigInputs> {
+    (0..ticks)
+        .map(|k| {
+            let t = k as f64 * TS2_S;
+            let inputs = r.read(t);
+            r.write(t, &outputs(k));
+            inputs
+        })
+        .collect()
+}
+
+fn for_every_rig(check: impl Fn(&str, &str)) {
+    for (name, text) in rig_files() {
+        check(&name, &text);
+    }
+}
+
+#[test]
+fn the_adc_codes_stay_inside_the_converters_range() {
+    for_every_rig(|name, text| {
+        let mut r = rig(text, 1);
+        let (lo, hi, full) = (r.io().adc_min_code(), r.io().adc_max_code(), r.io().dac_max_code());
+        // Driven hard both ways, and braked: the codes are always what a real converter gives.
+        let inputs =
+            drive(&mut r, ONE_SECOND, |k| RigOutputs { dac_codes: [if k % 400 < 200 { full } else { -full }, 0, 0], brake_on: k > 1200, cutter_on: false });
+        for (k, i) in inputs.iter().enumerate() {
+            assert!(i.adc_codes.iter().all(|c| (lo..=hi).contains(c)), "{name}: tick {k}: ADC codes {:?} outside {lo}..={hi}", i.adc_codes);
+        }
+    });
+}
+
+#[test]
+fn the_brake_holds_the_joints_where_they_are() {
+    for_every_rig(|name, text| {
+        let mut r = rig(text, 1);
+        let inputs = drive(&mut r, ONE_SECOND, |_| RigOutputs::SAFE);
+        let first = inputs[0].encoder_counts;
+        for (k, i) in inputs.iter().enumerate() {
+            assert_eq!(i.encoder_counts, first, "{name}: tick {k}: braked, the encoders moved");
+        }
+    });
+}
+
+#[test]
+fn positive_effort_turns_the_first_joint_the_positive_way() {
+    for_every_rig(|name, text| {
+        let mut r = rig(text, 1);
+        let half = r.io().dac_max_code() / 2;
+        let inputs = drive(&mut r, ONE_SECOND / 4, |_| RigOutputs { dac_codes: [half, 0, 0], brake_on: false, cutter_on: false });
+        let moved = inputs.last().unwrap().encoder_counts[0] - inputs[0].encoder_counts[0];
+        assert!(moved > 0, "{name}: half the DAC's range on joint 1 for 0.25 s moved it {moved} counts");
+    });
+}
+
+#[test]
+fn a_rig_is_a_function_of_its_seed_and_its_outputs() {
+    for_every_rig(|name, text| {
+        let full = rig(text, 7).io().dac_max_code();
+        let outputs = |k: usize| RigOutputs { dac_codes: [((k as i32 * 37) % (2 * full)) - full, 0, 0], brake_on: false, cutter_on: false };
+        let (a, b) = (drive(&mut rig(text, 7), ONE_SECOND, outputs), drive(&mut rig(text, 7), ONE_SECOND, outputs));
+        assert_eq!(a, b, "{name}: two rigs of one seed read differently under the same outputs");
+        let joints = a.iter().flat_map(|i| i.encoder_counts).collect::<Vec<_>>();
+        assert_eq!(joints.len(), ONE_SECOND * JOINTS);
+    });
+}

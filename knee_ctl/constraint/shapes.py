@@ -102,7 +102,9 @@ class Revolved(Shape):
 
     def evaluate_one(self, x: float, y: float, z: float) -> EvaluationOne:
         dx, dy = x - self._c[0], y - self._c[1]
-        r = math.hypot(dx, dy)
+        # The same operations as `evaluate`'s (a correctly rounded sqrt of the same sum), so a
+        # point on a face gets the same φ, and zone, on both paths.
+        r = math.sqrt(dx * dx + dy * dy)
         ux, uy = (dx / r, dy / r) if r > 1e-12 else (1.0, 0.0)
         best, br, bz, en = math.inf, 0.0, 0.0, (0.0, 0.0)
         for ar, az, er, ez, e2, nr, nz in self._edges:
@@ -130,7 +132,7 @@ class Revolved(Shape):
     def evaluate(self, p: np.ndarray) -> Evaluation:
         p = np.atleast_2d(np.asarray(p, dtype=float))
         d = p[:, :2] - self.centre
-        r = np.hypot(d[:, 0], d[:, 1])
+        r = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
         safe = r > 1e-12
         ux = np.where(safe, d[:, 0] / np.where(safe, r, 1.0), 1.0)
         uy = np.where(safe, d[:, 1] / np.where(safe, r, 1.0), 0.0)

@@ -23,7 +23,7 @@ from knee_ctl import _native
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.constraint import ClosedVolume, Constraint
 from knee_ctl.control.kinematics import Arm
-from knee_ctl.live.drawn import DrawError, build_drawn, check_cutter, monitor_margin_m
+from knee_ctl.live.drawn import build_drawn, check_cutter, monitor_margin_m
 
 RESULT = _native.DRAWN_RESULTS
 
@@ -52,15 +52,13 @@ class ConstraintSwaps:
 
     def take(self, seq: int, points_m: np.ndarray, current: Constraint, arm: Arm, cutter_m: np.ndarray) -> None:
         """A drawing from the service, after the cycle's command is out: build and check it."""
+        points = np.asarray(points_m, dtype=float)
         try:
-            volume = build_drawn(np.asarray(points_m, dtype=float), current, self.region, arm, cutter_m, margin_m=self.margin_m)
-        except DrawError:
+            volume = build_drawn(points, current, self.region, arm, cutter_m, margin_m=self.margin_m)
+        except Exception:  # a DrawError, or whatever else a drawing holds: it must not end the run
             self.answer = (seq, RESULT["REFUSED_CURVE"])
             return
-        except Exception:
-            self.answer = (seq, RESULT["REFUSED_CURVE"])
-            return
-        self.pending = (seq, np.asarray(points_m, dtype=float).tolist(), volume)
+        self.pending = (seq, points.tolist(), volume)
 
     def swap_pending(self, interp: Any, state: Any) -> None:
         """Between two cycles: swap in the waiting constraint, unless the cutter has moved into

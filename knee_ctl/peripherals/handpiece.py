@@ -131,6 +131,11 @@ class Handpiece:
         if self.spindle is not None:
             self.spindle.set_load_n(math.hypot(*state.force_n))  # the emulated spindle's current rises with the load
 
+    def reading(self, ps: PeripheralState) -> tuple[int, float, float, int]:
+        """What a ``handpiece`` sample carries of one step's poll `ps`: its flags, the
+        spindle's speed (rpm) and current (A), and the frames taken in so far."""
+        return sample_flags(ps), ps.spindle_speed_rpm, ps.spindle_current_a, self.monitor.frames_received
+
     def wait_frame(self, timeout_s: float) -> None:
         """Block until a frame reaches the monitor's bus or `timeout_s` passes (the next
         ``step`` takes it in): the real-time process answers a frame at once."""

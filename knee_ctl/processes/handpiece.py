@@ -23,7 +23,7 @@ from knee_ctl import _native
 from knee_ctl.config.resolved import PeripheralsConfig
 from knee_ctl.config.scenario import read_resolved
 from knee_ctl.peripherals import CanOpenError
-from knee_ctl.peripherals.handpiece import Handpiece, sample_flags
+from knee_ctl.peripherals.handpiece import Handpiece
 from knee_ctl.processes.cpus import keep_off_the_host_cpu
 from knee_ctl.processes.stop import Stop
 from knee_ctl.wire.messages import StateView
@@ -62,9 +62,10 @@ def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None,
                 break
             now = max(now, state_time_s + (mono - mono_at_state) if state is not None else 0.0)
             ps = hp.step(now, state)
-            flags = sample_flags(ps)
+            reading = hp.reading(ps)
+            flags = reading[0]
             if flags != last_flags or now >= next_due:
-                port.publish(now, flags, ps.spindle_speed_rpm, ps.spindle_current_a, hp.monitor.frames_received)
+                port.publish(now, *reading)
                 published += 1
                 last_flags = flags
                 next_due = now + period_s

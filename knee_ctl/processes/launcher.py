@@ -240,7 +240,7 @@ def run(
     if cleanup:
         summary["dpm_cleanup"] = cleanup
     summary["stale_runs_cleaned"] = stale
-    report = _last_report(target)
+    report = _last(target, "final_tick")
     if report:
         # The target's own view of its loop: HDR histograms over every tick, and what the OS granted.
         timing = report.get("timing_us") or {}
@@ -253,7 +253,7 @@ def run(
     if live is not None and live.popen.returncode not in (0, None):
         # A reader is optional: its failure is reported, and a good run stays good.
         summary["live_view_exit_code"] = live.popen.returncode
-    hp_report = _last_message(handpiece, "handpiece")
+    hp_report = (_last(handpiece, "handpiece") or {}).get("handpiece")
     if hp_report:
         summary["handpiece"] = hp_report  # the handpiece process's own counts
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -262,26 +262,15 @@ def run(
 
 def _error_line(proc: _Proc) -> str:
     """The process's own error message, else its stderr's tail."""
-    while not proc.lines.empty():
-        msg = proc.lines.get_nowait()
-        if "error" in msg:
-            return str(msg["error"])
-    return proc.tail()
+    msg = _last(proc, "error")
+    return str(msg["error"]) if msg else proc.tail()
 
 
-def _last_message(proc: _Proc | None, key: str) -> Any:
+def _last(proc: _Proc | None, key: str) -> dict[str, Any] | None:
+    """The last of the process's JSON lines still unread that holds `key` (the rest are dropped)."""
     found = None
     while proc is not None and not proc.lines.empty():
         msg = proc.lines.get_nowait()
         if key in msg:
-            found = msg[key]
+            found = msg
     return found
-
-
-def _last_report(proc: _Proc | None) -> dict[str, Any] | None:
-    report = None
-    while proc is not None and not proc.lines.empty():
-        msg = proc.lines.get_nowait()
-        if "final_tick" in msg:
-            report = msg
-    return report

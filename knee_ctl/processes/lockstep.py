@@ -17,7 +17,7 @@ import numpy as np
 from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, build_interpreter, native_args
 from knee_ctl.control.host_cycle import run_cycle
-from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece, sample_flags
+from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece
 from knee_ctl.run_folder.write import HostLog, summarize, write_run
 from knee_ctl.wire.messages import Command, HandpieceView, StateView
 
@@ -32,9 +32,9 @@ class HandpieceStep:
     def __call__(self, state: StateView, deliver: Callable[..., object]) -> HandpieceView:
         ps = self.handpiece.step(state.time_s, state)
         self.seq += 1
-        view = HandpieceView(self.seq, state.time_s, sample_flags(ps), ps.spindle_speed_rpm, ps.spindle_current_a, self.handpiece.monitor.frames_received)
-        deliver(view.seq, view.time_s, view.flags, view.spindle_speed_rpm, view.spindle_current_a, view.frames_received)
-        return view
+        reading = self.handpiece.reading(ps)
+        deliver(self.seq, state.time_s, *reading)
+        return HandpieceView(self.seq, state.time_s, *reading)
 
 
 class LockstepWorld:

@@ -113,7 +113,8 @@ impl RunReport {
 
 /// Asks for `opts.setup` (each refusal becomes a warning in the report), then runs the loop
 /// until the host's STOP command, a signal, or `max_ticks`.
-/// Each tick it also hands the rig the newest valid hand sample, if any (a real rig ignores it).
+/// Each tick it also takes the newest valid handpiece sample into the target's own interlock,
+/// and hands the rig the newest valid hand sample, if any (a real rig ignores it).
 pub fn run<R: Rig + OperatorHook>(driver: &mut Driver<R>, ports: &TargetPorts, opts: &RealtimeOptions) -> Result<RunReport, String> {
     let cfg = driver.core().config();
     if cfg.ticks_per_host < REALTIME_TICKS_PER_HOST_MIN {

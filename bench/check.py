@@ -101,6 +101,9 @@ def _host(report: dict[str, Any], out: Path) -> str:
             _dist(d, f"host.{group}.{name}")
             _positive(d.get("p99_fraction_of_ts1"), f"host.{group}.{name}.p99_fraction_of_ts1")
     _dist(h.get("lut_query"), "host.lut_query")
+    sleep = h.get("after_sleep") or {}
+    for part in ("cycle_hot", "cycle_after_sleep", "baseline_hot", "baseline_after_sleep"):
+        _dist(sleep.get(part), f"host.after_sleep.{part}")
     return f"host ({len(strategies.NAMES)} strategies, 2 constraints, the look-up table; against Ts1)"
 
 

@@ -21,6 +21,8 @@ from knee_ctl.wire.messages import COL, STATE_COLUMNS, StateView
 #: States timed per strategy and constraint; warm-up cycles before timing.
 N, N_QUICK = 4000, 1000
 WARM_UP, WARM_UP_QUICK = 200, 50
+#: Cycles timed each after a sleep of Ts1, as the real-time host runs them.
+N_AFTER_SLEEP, N_AFTER_SLEEP_QUICK = 1000, 200
 
 
 def _states(interp, n: int, rng: np.random.Generator) -> list[StateView]:
@@ -51,6 +53,44 @@ def _time(fn, args) -> np.ndarray:
     finally:
         gc.enable()
     return out / 1e3
+
+
+def _time_after_sleep(fn, args, sleep_s: float) -> np.ndarray:
+    """Like `_time`, each call after `sleep_s` of sleep: the real-time host's rhythm, where
+    the caches and the CPU have gone cold between two cycles."""
+    out = np.empty(len(args))
+    gc.disable()
+    try:
+        for i, a in enumerate(args):
+            time.sleep(sleep_s)
+            t = time.perf_counter_ns()
+            fn(a)
+            out[i] = time.perf_counter_ns() - t
+    finally:
+        gc.enable()
+    return out / 1e3
+
+
+def _fixed_work(_state: StateView, m=np.eye(3), v=np.ones(3)) -> None:
+    """The baseline: ten 3×3 matrix-vector products, a fixed few µs of numpy, nothing of knee-ctl."""
+    for _ in range(10):
+        m @ v
+
+
+def _after_sleep(interp, states: list[StateView], ts1_s: float) -> dict[str, Any]:
+    """The cycle after a sleep of Ts1 against a fixed workload after the same sleep, both hot
+    too: what the machine adds to any code woken every Ts1, measured in the same run."""
+    cycle = lambda s: run_cycle(interp, s, 0.0, _nowhere)  # noqa: E731
+    res = {
+        "cycle_hot": dist_us(_time(cycle, states)),
+        "cycle_after_sleep": dist_us(_time_after_sleep(cycle, states, ts1_s)),
+        "baseline_hot": dist_us(_time(_fixed_work, states)),
+        "baseline_after_sleep": dist_us(_time_after_sleep(_fixed_work, states, ts1_s)),
+    }
+    for k in ("p50", "p99"):
+        res[f"{k}_ratio_cycle_after_sleep_to_hot"] = round(res["cycle_after_sleep"][k] / res["cycle_hot"][k], 2)
+        res[f"{k}_ratio_baseline_after_sleep_to_hot"] = round(res["baseline_after_sleep"][k] / res["baseline_hot"][k], 2)
+    return res
 
 
 def _polygon_resolved() -> Resolved:
@@ -91,6 +131,7 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     d = dist_us(_time(lambda s: run_cycle(poly, s, 0.0, _nowhere), pstates))
     d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)
     res["constraints"]["points"] = d
+    res["after_sleep"] = _after_sleep(interp, states[: N_AFTER_SLEEP_QUICK if quick else N_AFTER_SLEEP], base.rates.ts1_s)
     xs = [interp.arm.forward(s.q) for s in states]
     res["lut_query"] = dist_us(_time(lambda x: interp.constraint.query(*x), xs))
     return res

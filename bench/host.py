@@ -71,25 +71,29 @@ def _time_after_sleep(fn, args, sleep_s: float) -> np.ndarray:
     return out / 1e3
 
 
-def _fixed_work(_state: StateView, m=np.eye(3), v=np.ones(3)) -> None:
+_M, _V = np.eye(3), np.ones(3)
+
+
+def _fixed_work(_state: StateView) -> None:
     """The baseline: ten 3×3 matrix-vector products, a fixed few µs of numpy, nothing of knee-ctl."""
     for _ in range(10):
-        m @ v
+        _M @ _V
 
 
 def _after_sleep(interp, states: list[StateView], ts1_s: float) -> dict[str, Any]:
     """The cycle after a sleep of Ts1 against a fixed workload after the same sleep, both hot
     too: what the machine adds to any code woken every Ts1, measured in the same run."""
     cycle = lambda s: run_cycle(interp, s, 0.0, _nowhere)  # noqa: E731
-    res = {
+    dists = {
         "cycle_hot": dist_us(_time(cycle, states)),
         "cycle_after_sleep": dist_us(_time_after_sleep(cycle, states, ts1_s)),
         "baseline_hot": dist_us(_time(_fixed_work, states)),
         "baseline_after_sleep": dist_us(_time_after_sleep(_fixed_work, states, ts1_s)),
     }
+    res: dict[str, Any] = dict(dists)
     for k in ("p50", "p99"):
-        res[f"{k}_ratio_cycle_after_sleep_to_hot"] = round(res["cycle_after_sleep"][k] / res["cycle_hot"][k], 2)
-        res[f"{k}_ratio_baseline_after_sleep_to_hot"] = round(res["baseline_after_sleep"][k] / res["baseline_hot"][k], 2)
+        for what in ("cycle", "baseline"):
+            res[f"{k}_ratio_{what}_after_sleep_to_hot"] = round(dists[f"{what}_after_sleep"][k] / dists[f"{what}_hot"][k], 2)
     return res
 
 

@@ -3,6 +3,7 @@ watch the target's state through a third DPM port, as any iceoryx2 client could.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -21,7 +22,9 @@ from knee_ctl.wire.messages import COL, StateView
 class Run:
     """A target and a host process of one run, and an observer on the run's DPM."""
 
-    def __init__(self, tmp: Path, duration_s: float = 30.0, resolved: scenario.Resolved | None = None):
+    def __init__(self, tmp: Path, duration_s: float = 30.0, resolved: scenario.Resolved | None = None, own_host: bool = False):
+        """With `own_host` no host process starts: the test's own `writer` (a CommandPort) is
+        the run's one command writer."""
         self.prefix = new_prefix()
         self.out = tmp / "run"
         self.out.mkdir(parents=True)
@@ -29,22 +32,33 @@ class Run:
         self.config = self.out / "scenario.json"
         scenario.write_resolved(self.config, self.resolved)
         py = sys.executable
-        self.host = subprocess.Popen(
-            [py, "-m", "knee_ctl.processes.host", "--config", str(self.config), "--prefix", self.prefix, "--out", str(self.out), "--duration", str(duration_s)],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        _wait_ready(self.host)
-        self.procs = [self.host]
-        if self.resolved.peripherals.can != "none":  # as the launcher does: the CAN bus in its own process
+        self.procs: list[subprocess.Popen] = []
+        handpiece = "none"
+        if self.resolved.peripherals.can != "none":  # as the launcher does: the CAN bus in its own process, first
             self.handpiece = subprocess.Popen(
                 [py, "-m", "knee_ctl.processes.handpiece", "--config", str(self.config), "--prefix", self.prefix, "--out", str(self.out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
             )
-            _wait_ready(self.handpiece)
+            handpiece = _wait_ready(self.handpiece)["handpiece"]
             self.procs.append(self.handpiece)
+        if own_host:
+            self.writer = _native.CommandPort(self.prefix, "test-host")
+            self.command_writer = self.writer.publisher_id
+        else:
+            self.host = subprocess.Popen(
+                [py, "-m", "knee_ctl.processes.host", "--config", str(self.config), "--prefix", self.prefix, "--out", str(self.out), "--duration", str(duration_s), "--handpiece-writer", handpiece],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            #: The host's command publisher: the one writer the target takes commands from.
+            self.command_writer = _wait_ready(self.host)["command"]
+            self.procs.insert(0, self.host)
+        gates = ["--command-writer", self.command_writer, "--handpiece-writer", handpiece]
         self.target = subprocess.Popen(
-            [py, "-m", "knee_ctl.processes.target", "--config", str(self.config), "--prefix", self.prefix, "--max-s", str(duration_s + 30)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+            [py, "-m", "knee_ctl.processes.target", "--config", str(self.config), "--prefix", self.prefix, "--max-s", str(duration_s + 30), *gates],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
         )
         _wait_ready(self.target)
         self.procs.append(self.target)
@@ -68,7 +82,9 @@ class Run:
                 return s
         raise AssertionError(f"timed out waiting for {what}")
 
-    def stop(self) -> None:
+    def stop(self) -> dict:
+        """Ends the run's processes; returns the target's final report (its last JSON line)."""
+        report: dict = {}
         for p in self.procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
@@ -78,18 +94,26 @@ class Run:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(5)
+            if p is self.target:
+                for line in p.stdout.read().splitlines():  # type: ignore[union-attr]
+                    if line.startswith("{") and "final_tick" in line:
+                        report = json.loads(line)
             for f in (p.stdout, p.stderr):
                 f.close()  # type: ignore[union-attr]
         del self.observer
+        if hasattr(self, "writer"):
+            del self.writer
         _native.remove_run_files(self.prefix)
+        return report
 
 
-def _wait_ready(p: subprocess.Popen, timeout_s: float = 30.0) -> None:
+def _wait_ready(p: subprocess.Popen, timeout_s: float = 30.0) -> dict[str, str]:
+    """Waits for the process's ready line; returns the publisher ids it names."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         line = p.stdout.readline()  # type: ignore[union-attr]
         if '"ready"' in line:
-            return
+            return json.loads(line).get("publishers") or {}
         if p.poll() is not None:
             raise AssertionError(f"process exited {p.returncode}: {p.stderr.read()[-2000:]}")  # type: ignore[union-attr]
     raise AssertionError("process not ready")

@@ -37,7 +37,13 @@ def _report() -> dict[str, Any]:
         "jitter": [jitter(r) for r in check.JITTER_RATES_HZ],
         "compute_growth": [{"rate_hz": r, "compute": DIST, "plant": DIST, "core": DIST} for r in check.GROWTH_RATES_HZ],
         "dpm": {"knee": DIST, "uds": DIST, "shm_seqlock": DIST, "ratio_uds_p50": 10.0, "ratio_shm_p50": 0.5, "command_age": dict(DIST, bound_us=5625.0), "sent": 100},
-        "host": {"ts1_us": 5000.0, "strategies": dict.fromkeys(strategies.NAMES, timed), "constraints": {"circle": timed, "points": timed}, "lut_query": DIST},
+        "host": {
+            "ts1_us": 5000.0,
+            "strategies": dict.fromkeys(strategies.NAMES, timed),
+            "constraints": {"circle": timed, "points": timed},
+            "lut_query": DIST,
+            "after_sleep": dict.fromkeys(("cycle_hot", "cycle_after_sleep", "baseline_hot", "baseline_after_sleep"), DIST),
+        },
         "sim": {"rtf": 30.0, "rtf_without_can": 40.0, "scipy_rtf": 0.5, "speedup_vs_scipy": 60.0, "speedup_vs_scipy_without_can": 80.0},
         "processes": {
             "deadman": {"runs": 2, "frame_to_safe_us": DIST, "frame_to_safe_ticks": [1.0, 1.0], "ts2_us": 625.0},

@@ -25,7 +25,7 @@ from knee_ctl.peripherals import frames as can_frames
 from knee_ctl.peripherals import read_can_log
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.run_folder.write import load_telemetry
-from knee_ctl.wire.messages import COL, COMMAND_FIELDS, STATE
+from knee_ctl.wire.messages import COL, COMMAND_FIELDS, REJECTIONS, STATE
 
 pytestmark = pytest.mark.realtime
 
@@ -82,44 +82,117 @@ def test_host_stalled_300ms_goes_safe_then_resumes_after_rearm(tmp_path):
         run.stop()
 
 
-def test_rogue_commands_are_refused_and_counted(tmp_path):
+def _invalid_commands(n_each: int) -> list[tuple[str, np.ndarray]]:
+    """Commands the target must refuse, each kind of fault `n_each` times, numbered from 2."""
+    good = np.zeros(len(COMMAND_FIELDS))
+    good[COMMAND_FIELDS.index("layout_version")] = _native.LAYOUT_VERSION
+    good[COMMAND_FIELDS.index("watchdog_s")] = 0.03
+    good[COMMAND_FIELDS.index("flags")] = _native.COMMAND_FLAGS["SERVO_ENABLE"] | _native.COMMAND_FLAGS["DEADMAN"]
+    out = []
+    seq = 1  # after the writer's first, valid command: each takes the next number, as a host's would
+    for kind in ("nan", "huge", "old", "layout", "flags"):
+        for _ in range(n_each):
+            v = good.copy()
+            seq += kind != "old"
+            v[COMMAND_FIELDS.index("seq")] = seq
+            if kind == "nan":
+                v[COMMAND_FIELDS.index("q_d0")] = np.nan
+            elif kind == "huge":
+                v[COMMAND_FIELDS.index("kp00")] = 1e9
+            elif kind == "old":
+                v[COMMAND_FIELDS.index("seq")] = 1  # not after the last accepted one
+            elif kind == "layout":
+                v[COMMAND_FIELDS.index("layout_version")] = 99
+            elif kind == "flags":
+                v[COMMAND_FIELDS.index("flags")] = 1 << 30
+            out.append((kind, v))
+    return out
+
+
+def test_every_command_of_the_runs_writer_is_validated_and_a_flood_is_counted(tmp_path):
+    """The run's own command writer (here the test) sends invalid commands: each is refused and
+    counted. A flood faster than the ticks read it overflows the queue: what was lost unseen
+    is counted from the gaps in seq."""
+    run = Run(tmp_path, own_host=True)
+    try:
+        start = run.state()
+        rejected0, accepted0 = int(start.row[COL["commands_rejected"]]), int(start.row[COL["commands_accepted"]])
+        valid = np.zeros(len(COMMAND_FIELDS))
+        valid[COMMAND_FIELDS.index("layout_version")] = _native.LAYOUT_VERSION
+        valid[COMMAND_FIELDS.index("watchdog_s")] = 0.03
+        valid[COMMAND_FIELDS.index("seq")] = 1
+        run.writer.publish(valid)
+        time.sleep(0.05)
+        sent = 0
+        for _, v in _invalid_commands(5):
+            run.writer.publish(v)
+            sent += 1
+            time.sleep(0.002)
+        time.sleep(0.2)
+        mid = run.state()
+        rejected = int(mid.row[COL["commands_rejected"]]) - rejected0
+        print(f"\n[writer] sent {sent} invalid commands, the target refused {rejected}")
+        assert rejected == sent
+        assert int(mid.row[COL["commands_accepted"]]) == accepted0 + 1, "the valid one was applied"
+        assert mid.row[COL["cmd_seq"]] == 1, "no invalid command was applied"
+        # A flood: 5000 valid commands in a burst, far faster than one per tick.
+        flood = 5000
+        first = int(max(v[COMMAND_FIELDS.index("seq")] for _, v in _invalid_commands(5))) + 1
+        for seq in range(first, first + flood):
+            valid[COMMAND_FIELDS.index("seq")] = seq
+            run.writer.publish(valid)
+        time.sleep(0.3)
+        end = run.state()
+        seen = int(end.row[COL["commands_accepted"]]) + int(end.row[COL["commands_rejected"]]) - int(mid.row[COL["commands_accepted"]]) - int(mid.row[COL["commands_rejected"]])
+    finally:
+        report = run.stop()
+    lost = report["intake"]["commands_lost"]
+    print(f"[flood] {flood} sent: {seen} reached a tick, {lost} lost in the queue and counted")
+    assert seen + lost == flood, "every command is either validated or counted as lost"
+    assert end.row[COL["cmd_seq"]] == first + flood - 1
+
+
+def test_no_process_but_the_runs_own_writes_a_service_and_a_stale_one_is_refused(tmp_path):
+    """A second writer on command or handpiece is refused by iceoryx2 while the run's own lives;
+    a writer that takes a free slot (hand without a live view; command after the host died,
+    with the issue's seq far ahead of the host's and a re-arm) is refused by the target's
+    gates and counted, and never drives the robot."""
     run = Run(tmp_path)
     try:
         run.wait_for(lambda s: not s.safe and s.time_s > 0.5, 15, "an armed robot")
-        start = run.state()
-        rejected0 = int(start.row[COL["commands_rejected"]])
-        rogue = _native.CommandPort(run.prefix, "rogue")
-        good = np.zeros(len(COMMAND_FIELDS))
-        good[COMMAND_FIELDS.index("layout_version")] = _native.LAYOUT_VERSION
-        good[COMMAND_FIELDS.index("watchdog_s")] = 0.03
-        sent = 0
-        for kind in ("nan", "huge", "old", "layout"):
-            for _ in range(5):
-                v = good.copy()
-                v[COMMAND_FIELDS.index("seq")] = 1  # far behind the host's
-                v[COMMAND_FIELDS.index("flags")] = _native.COMMAND_FLAGS["SERVO_ENABLE"] | _native.COMMAND_FLAGS["DEADMAN"]
-                if kind == "nan":
-                    v[COMMAND_FIELDS.index("seq")] = 10**12
-                    v[COMMAND_FIELDS.index("q_d0")] = np.nan
-                elif kind == "huge":
-                    v[COMMAND_FIELDS.index("seq")] = 10**12
-                    v[COMMAND_FIELDS.index("kp00")] = 1e9
-                elif kind == "layout":
-                    v[COMMAND_FIELDS.index("seq")] = 10**12
-                    v[COMMAND_FIELDS.index("layout_version")] = 99
-                rogue.publish(v)
-                sent += 1
-                time.sleep(0.01)
+        for port, args in ((_native.CommandPort, ("forger",)), (_native.HandpiecePort, ("forger",))):
+            with pytest.raises(_native.DpmError, match="one publisher"):
+                port(run.prefix, *args)
+        hand = _native.HandPort(run.prefix, "forger")  # no live view: the slot is free, the target takes none
+        for _ in range(20):
+            hand.publish([0.2, 0.2, 0.0], True)
+            time.sleep(0.003)
+        host_seq = int(run.state().row[COL["cmd_seq"]])
+        os.kill(run.host.pid, signal.SIGKILL)
+        safe = run.wait_for(lambda s: s.safe, 5, "the safe state")
+        rejected0 = int(safe.row[COL["commands_rejected"]])
+        forger = _native.CommandPort(run.prefix, "forger")  # the dead host's slot
+        arm = np.zeros(len(COMMAND_FIELDS))
+        arm[COMMAND_FIELDS.index("layout_version")] = _native.LAYOUT_VERSION
+        arm[COMMAND_FIELDS.index("watchdog_s")] = 0.03
+        arm[COMMAND_FIELDS.index("flags")] = _native.COMMAND_FLAGS["SERVO_ENABLE"] | _native.COMMAND_FLAGS["DEADMAN"] | _native.COMMAND_FLAGS["REARM"]
+        forged = 50
+        for i in range(forged):
+            arm[COMMAND_FIELDS.index("seq")] = host_seq + 10**7 + i
+            forger.publish(arm)
+            time.sleep(0.004)
         time.sleep(0.2)
         end = run.state()
-        rejected = int(end.row[COL["commands_rejected"]]) - rejected0
-        print(f"\n[rogue] sent {sent} invalid commands, the target refused {rejected}")
-        assert rejected == sent
-        assert end.row[COL["cmd_seq"]] < 10**12, "no rogue command was applied"
-        assert not end.safe
-        del rogue
+        del forger, hand
     finally:
-        run.stop()
+        report = run.stop()
+    print(f"\n[forged] {forged} commands from a stale writer: {end.row[COL['commands_rejected']] - rejected0:.0f} refused; the target's gates: {report['intake']}")
+    assert end.safe and end.safe_cause == "watchdog", "the forger never re-armed the robot"
+    assert int(end.row[COL["cmd_seq"]]) == host_seq or int(end.row[COL["cmd_seq"]]) < host_seq + 10**7
+    assert int(end.row[COL["commands_rejected"]]) - rejected0 == forged
+    assert REJECTIONS[int(end.row[COL["last_rejection"]])] == "foreign_publisher"
+    assert report["intake"]["foreign_commands"] == forged
+    assert report["intake"]["foreign_hands"] == 20
 
 
 def _with(resolved: Resolved, **changes) -> Resolved:

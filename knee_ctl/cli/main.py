@@ -137,10 +137,12 @@ def cmd_run(args) -> int:
                 console.print(line, soft_wrap=True, markup=False, highlight=False)
             return 1
         if summary.get("interrupted"):
-            bar.update(task, status="interrupted: robot in the safe state")
+            bar.update(task, status=("stopped by SIGTERM" if summary.get("terminated") else "interrupted") + ": robot in the safe state")
         else:
             bar.update(task, completed=duration, status="done")
     _print_summary(summary, args.out)
+    if summary.get("terminated"):
+        return 143  # 128 + SIGTERM, as a shell reports it
     if summary.get("interrupted") and args.live and args.duration is None:
         return 0  # Ctrl-C is how a live run ends
     return 130 if summary.get("interrupted") else 0

@@ -232,6 +232,9 @@ class _HandRelay:
         self.wake = threading.Event()
         self.stopping = False
         self.error: str | None = None
+        #: Set once the publisher is open (or failed): its id goes to the target's gate.
+        self.opened = threading.Event()
+        self.publisher_id: str | None = None
 
     def request(self, anchor: list[float], on: bool) -> None:
         self.wanted = (anchor, on, time.monotonic())
@@ -246,7 +249,10 @@ class _HandRelay:
             port = _native.HandPort(self.prefix, "knee-live-hand")
         except _native.DpmError as e:
             self.error = str(e)
+            self.opened.set()
             return
+        self.publisher_id = port.publisher_id
+        self.opened.set()
         last = None
         while not self.stopping:
             self.wake.wait(0.1)
@@ -299,6 +305,13 @@ class LiveServer:
             t.start()
             self.threads.append(t)
         return self.url
+
+    def hand_publisher_id(self, timeout_s: float = 10.0) -> str:
+        """The hand publisher's id once its thread has opened it (the launcher hands it to the
+        target, which takes the mouse's hand from this publisher only)."""
+        if not self.hand.opened.wait(timeout_s) or self.hand.publisher_id is None:
+            raise _native.DpmError(f"hand publisher: {self.hand.error or 'not open within the start-up time'}")
+        return self.hand.publisher_id
 
     def stop(self) -> None:
         self.stopping = True

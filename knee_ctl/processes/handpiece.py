@@ -39,7 +39,8 @@ def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None,
     """Runs until the target's final state (or a signal); returns the counts for the report."""
     port = _native.HandpiecePort(prefix)
     hp = Handpiece(peripherals, out)
-    print(json.dumps({"ready": prefix}), flush=True)
+    # The one writer of the handpiece service: the target and the host take samples from it alone.
+    print(json.dumps({"ready": prefix, "publishers": {"handpiece": port.publisher_id}}), flush=True)
     # The handpiece's clock is the target's: the newest state's time plus what has passed since
     # it came (0 until the first state). The devices' scripts and the CAN log count on it.
     mono_at_state = time.monotonic()

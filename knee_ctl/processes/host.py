@@ -43,10 +43,12 @@ def _emit(**kw) -> None:
     print(json.dumps(kw), flush=True)
 
 
-def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, drawn: bool = False) -> dict:
+def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, drawn: bool = False, handpiece_writer: str = "none", constraint_writer: str = "none") -> dict:
     """The host's whole run: subscribe, cycle until the duration, stop the target, write the
-    folder. With `drawn`, constraints drawn in the live view are taken from the DPM."""
-    port = _native.HostPort(prefix)
+    folder. With `drawn`, constraints drawn in the live view are taken from the DPM. The
+    handpiece and constraint services are read from the named writers only (publisher ids
+    from those processes' ready lines; "none": every sample refused)."""
+    port = _native.HostPort(prefix, handpiece=handpiece_writer, constraint=constraint_writer)
     interp = build_interpreter(resolved)
     out.mkdir(parents=True, exist_ok=True)
     # Nothing heard yet from a run's handpiece is nothing alive (the dead-man not held).
@@ -60,7 +62,9 @@ def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, draw
 
 
 def _cycle(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: float, prefix: str, swaps: ConstraintSwaps | None) -> dict:
-    _emit(ready=prefix)  # subscribed: the telemetry will hold every tick from the target's first
+    # Subscribed: the telemetry will hold every tick from the target's first. The command
+    # publisher's id goes to the target, which takes commands from it alone.
+    _emit(ready=prefix, publishers={"command": port.publisher_id})
     log = HostLog()
     stream = TelemetryStream(out)
     telemetry = _Telemetry(stream)
@@ -156,7 +160,7 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
     tel = telemetry.rows()
     host = log.array()
     if swaps is None:
-        summary = summarize("run", resolved, tel, host, interp.constraint, interp.arm, {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix})
+        summary = summarize("run", resolved, tel, host, interp.constraint, interp.arm, {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "host_foreign_samples": port.foreign_counts()})
     else:  # the constraints drawn in the live view, each in force from its swap
         summary = summarize(
             "run",
@@ -165,7 +169,7 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
             host,
             swaps.initial,
             interp.arm,
-            {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "live_constraints": swaps.swaps},
+            {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "host_foreign_samples": port.foreign_counts(), "live_constraints": swaps.swaps},
             swaps=[(t, c) for t, _, c in swaps.history],
         )
     write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)
@@ -191,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, type=Path, help="run folder")
     ap.add_argument("--duration", required=True, type=float, help="seconds of target time (inf: until SIGINT)")
     ap.add_argument("--drawn", action="store_true", help="take constraints drawn in the live view from the DPM's constraint service")
+    ap.add_argument("--handpiece-writer", default="none", help="publisher id (hex) of the run's handpiece process; none: no handpiece")
+    ap.add_argument("--constraint-writer", default="none", help="publisher id (hex) of the run's live view's drawings; none: no drawings")
     args = ap.parse_args(argv)
     Stop.install()
     resolved = read_resolved(args.config)
@@ -201,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         except OSError as e:
             print(f"knee-ctl host: warning: pinning to CPU {cpu} refused ({e.strerror})", file=sys.stderr, flush=True)
     try:
-        summary = run_host(resolved, args.prefix, args.out, args.duration, args.drawn)
+        summary = run_host(resolved, args.prefix, args.out, args.duration, args.drawn, args.handpiece_writer, args.constraint_writer)
     except _native.DpmError as e:
         _emit(error=f"shared memory: {e}")
         return 3

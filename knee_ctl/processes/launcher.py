@@ -1,7 +1,10 @@
 """``knee-ctl run``: launches one process per role and watches them.
 
-The host, the handpiece (when the scenario has a CAN bus) and the target share nothing but
-the run's DPM prefix. Each runs in its own session so that Ctrl-C reaches the launcher alone,
+The host, the handpiece (when the scenario has a CAN bus), the live view (with ``--live``) and
+the target share nothing but the run's DPM prefix. Every writer of a service that steers the
+robot starts before its readers and names its iceoryx2 publisher id in its ready line; the
+launcher hands each id to the readers, which take samples from that publisher alone (the
+services admit one publisher each, so no other process can connect while it lives). Each runs in its own session so that Ctrl-C reaches the launcher alone,
 which then asks the host to finish (the host stops the target, so the last word the robot
 hears is "safe state"; the handpiece ends when it sees the target's final state). At the end
 the launcher removes the run's shared-memory files and reports any process's failure.
@@ -31,6 +34,14 @@ from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
 
 class RunError(RuntimeError):
     """The run failed; the message says which process and why."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (timeout, systemd, docker): the same safe stop as Ctrl-C."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated
 
 
 @dataclass
@@ -95,6 +106,67 @@ def _spawn(name: str, module: str, args: list[str], env: dict[str, str] | None =
     return proc
 
 
+class _Reaper:
+    """The reaper process (``knee_ctl.processes.reaper``): it stops the run and removes its
+    files if this launcher dies without saying ``done``."""
+
+    def __init__(self, popen: subprocess.Popen | None):
+        self.popen = popen
+
+    @classmethod
+    def start(cls, prefix: str) -> _Reaper:
+        try:
+            p = subprocess.Popen(
+                [sys.executable, "-P", "-m", "knee_ctl.processes.reaper", "--prefix", prefix],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                text=True,
+                start_new_session=True,
+                env=_child_env(None),
+            )
+            p.stdout.readline()  # type: ignore[union-attr]  # "ready": its signals are set
+        except OSError:
+            return cls(None)
+        return cls(p)
+
+    def watch(self, proc: _Proc) -> _Proc:
+        if self.popen is not None and self.popen.poll() is None:
+            with contextlib.suppress(OSError):
+                self.popen.stdin.write(f"{proc.name.replace(' ', '-')} {proc.popen.pid}\n")  # type: ignore[union-attr]
+                self.popen.stdin.flush()  # type: ignore[union-attr]
+        return proc
+
+    def release(self) -> None:
+        """The run ended here: the reaper has nothing to do."""
+        if self.popen is None:
+            return
+        with contextlib.suppress(OSError):
+            self.popen.stdin.write("done\n")  # type: ignore[union-attr]
+            self.popen.stdin.close()  # type: ignore[union-attr]
+        try:
+            self.popen.wait(2.0)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait()
+        if self.popen.stdout is not None:
+            self.popen.stdout.close()
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """Ctrl-C and SIGTERM wait while a stop is under way (it is bounded: the host's grace, then
+    the others'); the stop already under way is the one they ask for."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def _stop(proc: _Proc, grace_s: float) -> None:
     if proc.popen.poll() is not None:
         return
@@ -110,7 +182,8 @@ def _stop(proc: _Proc, grace_s: float) -> None:
             continue
 
 
-def _await_ready(proc: _Proc, timeout_s: float = 20.0, on_live: Callable[[str], None] | None = None) -> None:
+def _await_ready(proc: _Proc, timeout_s: float = 20.0, on_live: Callable[[str], None] | None = None) -> dict[str, str]:
+    """Waits for the process's ready line; returns the publisher ids it names."""
     deadline = time.monotonic() + timeout_s
     while True:
         try:
@@ -118,7 +191,7 @@ def _await_ready(proc: _Proc, timeout_s: float = 20.0, on_live: Callable[[str], 
         except queue.Empty:
             msg = None
         if msg and "ready" in msg:
-            return
+            return {str(k): str(v) for k, v in (msg.get("publishers") or {}).items() if v is not None}
         if msg and "live" in msg and on_live:
             on_live(msg["live"])
         if msg and "error" in msg:
@@ -155,7 +228,7 @@ def run(
         host_args += ["--drawn"]
         # Through the environment, not the command line (which every user can read in ps).
         env = {"KNEE_LIVE_TOKEN": secrets.token_urlsafe(18)}
-    host = _spawn("host", "knee_ctl.processes.host", host_args, env)
+    host: _Proc | None = None
     handpiece: _Proc | None = None
     live: _Proc | None = None
     target: _Proc | None = None
@@ -163,26 +236,36 @@ def run(
     summary = None
     error = None
     interrupted = False
+    writers: dict[str, str] = {}  # service → the publisher id of its one writer
+    previous_term = signal.signal(signal.SIGTERM, _on_sigterm) if threading.current_thread() is threading.main_thread() else None
+    reaper = _Reaper.start(prefix)
+    terminated = False
     try:
-        # The host subscribes first, so the telemetry holds every tick from the target's first.
-        _await_ready(host)
+        # Writers before readers: the live view (hand, constraint) and the handpiece before the
+        # host, the host (command) before the target.
         if live_port is not None:
-            live = _spawn("live view", "knee_ctl.processes.live", ["--config", str(config), "--prefix", prefix, "--port", str(live_port)], env)
-            _await_ready(live, on_live=on_live)
+            live = reaper.watch(_spawn("live view", "knee_ctl.processes.live", ["--config", str(config), "--prefix", prefix, "--port", str(live_port)], env))
+            writers |= _await_ready(live, on_live=on_live)
         if resolved.peripherals.can != "none":
-            handpiece = _spawn("handpiece", "knee_ctl.processes.handpiece", ["--config", str(config), "--prefix", prefix, "--out", str(out)])
-            _await_ready(handpiece)
+            handpiece = reaper.watch(_spawn("handpiece", "knee_ctl.processes.handpiece", ["--config", str(config), "--prefix", prefix, "--out", str(out)]))
+            writers |= _await_ready(handpiece)
+        host_args += ["--handpiece-writer", writers.get("handpiece", "none"), "--constraint-writer", writers.get("constraint", "none")]
+        host = reaper.watch(_spawn("host", "knee_ctl.processes.host", host_args, env))
+        # The host subscribes before the target starts, so the telemetry holds every tick.
+        writers |= _await_ready(host)
         # The target stops itself well after the host should have stopped it.
         limit = [] if duration_s is None else ["--max-s", str(duration_s + 30.0)]
-        target = _spawn("target", "knee_ctl.processes.target", ["--config", str(config), "--prefix", prefix, *limit])
+        gates = ["--command-writer", writers["command"], "--hand-writer", writers.get("hand", "none"), "--handpiece-writer", writers.get("handpiece", "none")]
+        target = reaper.watch(_spawn("target", "knee_ctl.processes.target", ["--config", str(config), "--prefix", prefix, *limit, *gates]))
         _await_ready(target)
         while True:
             try:
                 msg = host.lines.get(timeout=0.1)
             except queue.Empty:
                 msg = None
-            except KeyboardInterrupt:
+            except KeyboardInterrupt as e:
                 interrupted = True
+                terminated = terminated or isinstance(e, Terminated)
                 host.popen.send_signal(signal.SIGINT)
                 continue
             if msg:
@@ -201,31 +284,40 @@ def run(
                 # The target goes safe by itself when the handpiece falls silent; end the run.
                 error = f"handpiece exited with code {handpiece.popen.returncode}: {_error_line(handpiece)}"
                 host.popen.send_signal(signal.SIGINT)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         interrupted = True
-        if host.popen.poll() is None:
+        terminated = terminated or isinstance(e, Terminated)
+        if host is not None and host.popen.poll() is None:
             host.popen.send_signal(signal.SIGINT)
             with contextlib.suppress(subprocess.TimeoutExpired):
                 host.popen.wait(10)
     finally:
-        _stop(host, 5.0)
-        # After the host's STOP the target exits by itself, and then the handpiece; give them a
-        # moment, then insist.
-        for proc in (target, handpiece, live):
-            if proc:
-                try:
-                    proc.popen.wait(5.0)
-                except subprocess.TimeoutExpired:
-                    _stop(proc, 3.0)
-        for proc in (host, target, handpiece, live):
-            if proc:
-                proc.close()
-        try:
-            _native.remove_run_files(prefix)
-        except _native.DpmError as e:
-            # A reader still attached (a tool, a second live view) keeps the run's files; the
-            # next run's start removes them once it is gone. The run itself ended well.
-            cleanup = f"the run's shared memory was left: {e}"
+        # A second signal while stopping must not cut the stop short.
+        with _signals_held():
+            if host is not None:
+                _stop(host, 5.0)
+            # After the host's STOP the target exits by itself, and then the handpiece; give them
+            # a moment, then insist. Without a target there is nothing to wait for.
+            for proc in (target, handpiece, live):
+                if proc:
+                    try:
+                        proc.popen.wait(5.0 if target is not None else 0.5)
+                    except subprocess.TimeoutExpired:
+                        _stop(proc, 3.0)
+            for proc in (host, target, handpiece, live):
+                if proc:
+                    proc.close()
+            try:
+                _native.remove_run_files(prefix)
+            except _native.DpmError as e:
+                # A reader still attached (a tool, a second live view) keeps the run's files; the
+                # next run's start removes them once it is gone. The run itself ended well.
+                cleanup = f"the run's shared memory was left: {e}"
+            reaper.release()
+            if previous_term is not None:
+                signal.signal(signal.SIGTERM, previous_term)
+    if host is None:
+        raise RunError(error or "the run was stopped before its processes had started")
     if host.popen.returncode not in (0, None) and error is None:
         error = f"host exited with code {host.popen.returncode}\n{host.tail()}"
     if target and target.popen.returncode not in (0, None) and error is None:
@@ -237,6 +329,8 @@ def run(
     if summary is None:
         raise RunError("interrupted before the host wrote a summary" if interrupted else "the host ended without a summary")
     summary["interrupted"] = interrupted
+    if terminated:
+        summary["terminated"] = True  # by SIGTERM: the CLI exits 143
     if cleanup:
         summary["dpm_cleanup"] = cleanup
     summary["stale_runs_cleaned"] = stale
@@ -250,6 +344,8 @@ def run(
             summary["hand_samples"] = report["hands"]  # the simulated operator's (live view)
         if handpiece:
             summary["handpiece_samples"] = report.get("handpiece")  # as the target took them
+        # What the target's gates refused (not the run's writers) and host commands lost unseen.
+        summary["target_intake"] = report.get("intake")
     if live is not None and live.popen.returncode not in (0, None):
         # A reader is optional: its failure is reported, and a good run stays good.
         summary["live_view_exit_code"] = live.popen.returncode

@@ -52,7 +52,8 @@ def run_live(resolved: Resolved, prefix: str, port: int, token: str) -> None:
     except OSError as e:
         raise LiveViewError(f"port {port} on 127.0.0.1: {e.strerror}; give another with --port, or --port 0 for any free one") from None
     print(json.dumps({"live": server.start()}), flush=True)
-    print(json.dumps({"ready": prefix}), flush=True)
+    # The writers this process owns, for the gates of the target (hand) and the host (constraint).
+    print(json.dumps({"ready": prefix, "publishers": {"hand": server.hand_publisher_id(), "constraint": reader.publisher_id}}), flush=True)
     pump = DpmPump(reader, feed)
     try:
         while not (Stop.requested or pump.final):

@@ -24,12 +24,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", required=True, type=Path, help="resolved scenario (scenario.json)")
     ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
     ap.add_argument("--max-s", type=float, default=None, help="stop on its own after this many seconds of target time")
+    ap.add_argument("--command-writer", required=True, help="publisher id (hex) of the run's host: commands from any other are refused and counted")
+    ap.add_argument("--hand-writer", default="none", help="publisher id (hex) of the live view's hand; none: no mouse hand")
+    ap.add_argument("--handpiece-writer", default="none", help="publisher id (hex) of the run's handpiece process; none: no handpiece")
     args = ap.parse_args(argv)
     resolved = read_resolved(args.config)
     target_json, rig_toml, hand_json, cutting_json, seed = native_args(resolved)
     try:
-        target = _native.Target(target_json, rig_toml, hand_json, cutting_json, seed, args.prefix)
-    except _native.ConfigError as e:
+        target = _native.Target(target_json, rig_toml, hand_json, cutting_json, seed, args.prefix, args.command_writer, args.hand_writer, args.handpiece_writer)
+    except (_native.ConfigError, ValueError) as e:
         print(json.dumps({"error": str(e)}), flush=True)
         return 2
     except _native.DpmError as e:
@@ -60,6 +63,8 @@ def main(argv: list[str] | None = None) -> int:
                 "overruns": report["overruns"],
                 "hands": {"accepted": report["hands_accepted"], "rejected": report["hands_rejected"]},
                 "handpiece": {"accepted": report["handpiece_accepted"], "rejected": report["handpiece_rejected"]},
+                # Refused by the gates (not the run's writers), and the host's commands lost unseen.
+                "intake": {k: report[k] for k in ("foreign_commands", "commands_lost", "foreign_hands", "foreign_handpiece")},
                 "timing_us": report["timing"],
                 "realtime": report["realtime"],
             }

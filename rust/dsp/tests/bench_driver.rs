@@ -7,7 +7,7 @@ use knee_dsp::drive::bench::{jitter, JitterOptions};
 use knee_dsp::drive::driver::{Driver, Part};
 use knee_dsp::tick::monitor::SafeRegion;
 use knee_dsp::wire::layout::command_flags;
-use knee_dsp::wire::ports::{remove_run_files, HostPorts, TargetPorts};
+use knee_dsp::wire::ports::{remove_run_files, Allowed, HostPorts, HostWriters, TargetPorts, TargetWriters};
 use knee_dsp::{Command, TargetCore};
 
 mod common;
@@ -20,8 +20,8 @@ fn the_jitter_benchmark_times_the_driver_the_runs_use() {
         let x = rig.truth().x_m;
         let cfg = common::target_config(SafeRegion { centre_m: [x[0], x[1]], radius_m: 0.05, z_min_m: -0.05, z_max_m: 0.05 });
         let mut driver = Driver::new(TargetCore::new(cfg), rig);
-        let ports = TargetPorts::open(&prefix).unwrap();
-        let observer = HostPorts::open(&prefix, "test-observer").unwrap();
+        let ports = TargetPorts::open(&prefix, TargetWriters { command: Allowed::First, hand: Allowed::First, handpiece: Allowed::Nobody }).unwrap();
+        let observer = HostPorts::open(&prefix, "test-observer", HostWriters { handpiece: Allowed::Nobody, constraint: Allowed::Nobody }).unwrap();
         let mut arm = Command::safe();
         arm.flags = command_flags::SERVO_ENABLE | command_flags::REARM | command_flags::DEADMAN;
         arm.effort_limit = [1.0, 1.0, 10.0];

@@ -3,16 +3,17 @@
 
 use core::time::Duration;
 use knee_dsp::wire::layout::{TelemetryBlock, TELEMETRY_BLOCK};
-use knee_dsp::wire::ports::{remove_run_files, run_files, HostPorts, TargetPorts};
+use knee_dsp::wire::ports::{remove_run_files, run_files, Allowed, CommandWriter, HostPorts, HostWriters, TargetPorts, TargetWriters};
 use knee_dsp::{Command, State};
 
 #[test]
 fn commands_and_states_cross_and_files_are_removed() {
     let prefix = format!("t{}", std::process::id());
     {
-        let target = TargetPorts::open(&prefix).unwrap();
-        let host = HostPorts::open(&prefix, "test-host").unwrap();
-        let other = HostPorts::open(&format!("{prefix}x"), "other-host").unwrap();
+        let host = HostPorts::open(&prefix, "test-host", HostWriters { handpiece: Allowed::Nobody, constraint: Allowed::Nobody }).unwrap();
+        let writers = TargetWriters { command: Allowed::Only(host.command_publisher_id()), hand: Allowed::Nobody, handpiece: Allowed::Nobody };
+        let target = TargetPorts::open(&prefix, writers).unwrap();
+        let other = HostPorts::open(&format!("{prefix}x"), "other-host", HostWriters { handpiece: Allowed::Nobody, constraint: Allowed::Nobody }).unwrap();
         let files = run_files(&prefix).unwrap();
         assert!(!files.is_empty(), "a run's files carry its prefix");
         for f in &files {
@@ -26,8 +27,8 @@ fn commands_and_states_cross_and_files_are_removed() {
         c.seq = 7;
         host.publish(&c).unwrap();
         let mut got = vec![];
-        target.receive_commands(|c| got.push(c.seq)).unwrap();
-        assert_eq!(got, vec![7]);
+        target.receive_commands(|c| got.push(c.map(|c| c.seq))).unwrap();
+        assert_eq!(got, vec![Some(7)]);
 
         let mut s = State::zeroed();
         s.tick = 99;
@@ -51,4 +52,62 @@ fn commands_and_states_cross_and_files_are_removed() {
     let left = run_files(&prefix).unwrap();
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
     remove_run_files(&format!("{prefix}x")).unwrap();
+}
+
+/// Only the run's host commands the target: while it lives no other process can even open a
+/// command publisher, and one that takes the slot once the host is gone is refused by id and
+/// counted, whatever its seq (a forger's seq far ahead must not lock a host out either).
+#[test]
+fn only_the_runs_host_commands_the_target() {
+    let prefix = format!("g{}", std::process::id());
+    {
+        let host = HostPorts::open(&prefix, "test-host", HostWriters { handpiece: Allowed::Nobody, constraint: Allowed::Nobody }).unwrap();
+        let writers = TargetWriters { command: Allowed::Only(host.command_publisher_id()), hand: Allowed::Nobody, handpiece: Allowed::Nobody };
+        let target = TargetPorts::open(&prefix, writers).unwrap();
+        let e = CommandWriter::open(&prefix, "forger").err().expect("a second command publisher must be refused");
+        assert!(e.contains("one publisher"), "{e}");
+        let mut c = Command::safe();
+        c.seq = 1;
+        host.publish(&c).unwrap();
+        drop(host);
+        let forger = CommandWriter::open(&prefix, "forger").unwrap();
+        c.seq = 10_000_001;
+        forger.publish(&c).unwrap();
+        let mut got = vec![];
+        target.receive_commands(|c| got.push(c.map(|c| c.seq))).unwrap();
+        assert_eq!(got, vec![Some(1), None], "the forger's command is handed on as refused");
+        assert_eq!(target.intake_counts().foreign_commands, 1);
+    }
+    remove_run_files(&prefix).unwrap();
+}
+
+/// Every service that carries a writer's word admits one publisher: a second one is refused at
+/// connect on each, whichever port type asks.
+#[test]
+fn every_service_admits_one_writer() {
+    use knee_dsp::wire::ports::{HandWriter, HandpiecePorts, ReaderPorts};
+    let prefix = format!("w{}", std::process::id());
+    {
+        let none = HostWriters { handpiece: Allowed::Nobody, constraint: Allowed::Nobody };
+        let host = HostPorts::open(&prefix, "test-host", none).unwrap();
+        let target = TargetPorts::open(&prefix, TargetWriters { command: Allowed::Only(host.command_publisher_id()), hand: Allowed::Nobody, handpiece: Allowed::Nobody }).unwrap();
+        let handpiece = HandpiecePorts::open(&prefix, "test-handpiece").unwrap();
+        let hand = HandWriter::open(&prefix, "test-hand").unwrap();
+        let drawer = ReaderPorts::open(&prefix, "test-live", true).unwrap();
+        let refusals = [
+            ("command (and cycle)", HostPorts::open(&prefix, "second-host", none).err()),
+            ("command", CommandWriter::open(&prefix, "second-writer").err()),
+            ("state, telemetry, wakeup", TargetPorts::open(&prefix, TargetWriters { command: Allowed::Nobody, hand: Allowed::Nobody, handpiece: Allowed::Nobody }).err()),
+            ("handpiece", HandpiecePorts::open(&prefix, "second-handpiece").err()),
+            ("hand", HandWriter::open(&prefix, "second-hand").err()),
+            ("constraint", ReaderPorts::open(&prefix, "second-live", true).err()),
+        ];
+        for (what, refused) in refusals {
+            assert!(refused.is_some(), "a second writer of {what} was admitted");
+        }
+        // A reader that does not write is welcome.
+        assert!(ReaderPorts::open(&prefix, "a-reader", false).is_ok());
+        drop((host, target, handpiece, hand, drawer));
+    }
+    remove_run_files(&prefix).unwrap();
 }

@@ -9,7 +9,7 @@ use knee_dsp::drive::realtime::{run, RealtimeOptions};
 use knee_dsp::tick::hand_input::{HandInput, HandRejection};
 use knee_dsp::tick::monitor::SafeRegion;
 use knee_dsp::wire::layout::command_flags;
-use knee_dsp::wire::ports::{remove_run_files, HandWriter, HostPorts, TargetPorts};
+use knee_dsp::wire::ports::{remove_run_files, Allowed, HandWriter, HostPorts, HostWriters, TargetPorts, TargetWriters};
 use knee_dsp::{Command, TargetConfig, TargetCore};
 
 mod common;
@@ -31,25 +31,38 @@ fn the_hand_service_carries_the_newest_anchor_into_the_loop() {
     let prefix = format!("h{}", std::process::id());
     {
         let (rig, x0) = spring_rig();
-        let target = TargetPorts::open(&prefix).unwrap();
-        let writer = HandWriter::open(&prefix, "test-hand").unwrap();
-        // Latest value: of three samples the target sees the last.
-        for seq in 1..=3 {
-            writer.publish(&HandInput::new(seq, [0.1, 0.1, seq as f64 * 1e-3], true)).unwrap();
+        {
+            let writer = HandWriter::open(&prefix, "test-hand").unwrap();
+            let only = TargetWriters { command: Allowed::Nobody, hand: Allowed::Only(writer.publisher_id()), handpiece: Allowed::Nobody };
+            let target = TargetPorts::open(&prefix, only).unwrap();
+            // Latest value: of three samples the target sees the last.
+            for seq in 1..=3 {
+                writer.publish(&HandInput::new(seq, [0.1, 0.1, seq as f64 * 1e-3], true)).unwrap();
+            }
+            let got = target.latest_hand().unwrap().unwrap();
+            assert_eq!((got.seq, got.anchor_m[2]), (3, 3e-3));
+            assert!(target.latest_hand().unwrap().is_none());
+            // Another process may not write while the run's writer lives, and one that takes
+            // the slot after it is gone is refused and counted.
+            let e = HandWriter::open(&prefix, "test-intruder").err().expect("a second hand publisher must be refused");
+            assert!(e.contains("one publisher"), "{e}");
+            drop(writer);
+            let intruder = HandWriter::open(&prefix, "test-intruder").unwrap();
+            intruder.publish(&HandInput::new(4, [0.1, 0.1, 0.0], true)).unwrap();
+            assert!(target.latest_hand().unwrap().is_none(), "a stale writer's sample must not reach the loop");
+            assert_eq!(target.intake_counts().foreign_hands, 1);
         }
-        let got = target.latest_hand().unwrap().unwrap();
-        assert_eq!((got.seq, got.anchor_m[2]), (3, 3e-3));
-        assert!(target.latest_hand().unwrap().is_none());
+        // The loop's own writers: the first to send is taken (the thread's).
+        let target = TargetPorts::open(&prefix, TargetWriters { command: Allowed::First, hand: Allowed::First, handpiece: Allowed::Nobody }).unwrap();
 
         // The loop: a valid anchor 10 mm beyond the cutter, then an invalid one that must not land.
         let mut driver = Driver::new(TargetCore::new(config([x0[0], x0[1]])), rig);
-        drop(writer);
         let p = prefix.clone();
         // Paced by the loop's own ticks (read from its state), not by the wall clock, and ended
         // by a STOP command once both samples have been through it.
         let hand_thread = std::thread::spawn(move || {
             let writer = HandWriter::open(&p, "test-hand-2").unwrap();
-            let observer = HostPorts::open(&p, "test-observer").unwrap();
+            let observer = HostPorts::open(&p, "test-observer", HostWriters { handpiece: Allowed::Nobody, constraint: Allowed::Nobody }).unwrap();
             let mut tick = 0;
             let mut wait_until = |t: u64| {
                 while tick < t {

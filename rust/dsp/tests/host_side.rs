@@ -4,15 +4,15 @@
 use knee_dsp::drive::bench::dpm_receive;
 use knee_dsp::wire::host::TelemetryReader;
 use knee_dsp::wire::layout::{TelemetryBlock, TELEMETRY_BLOCK};
-use knee_dsp::wire::ports::{remove_run_files, CommandWriter, HostPorts, TargetPorts};
+use knee_dsp::wire::ports::{remove_run_files, Allowed, CommandWriter, HostPorts, HostWriters, TargetPorts, TargetWriters};
 use knee_dsp::{Command, State};
 
 #[test]
 fn the_reader_returns_every_state_in_order_and_counts_lost_blocks() {
     let prefix = format!("r{}", std::process::id());
     {
-        let target = TargetPorts::open(&prefix).unwrap();
-        let host = HostPorts::open(&prefix, "test-host").unwrap();
+        let target = TargetPorts::open(&prefix, TargetWriters { command: Allowed::First, hand: Allowed::First, handpiece: Allowed::Nobody }).unwrap();
+        let host = HostPorts::open(&prefix, "test-host", HostWriters { handpiece: Allowed::Nobody, constraint: Allowed::Nobody }).unwrap();
         let mut reader = TelemetryReader::default();
         let mut b = TelemetryBlock { layout_version: 1, count: 2, block_seq: 0, states: [State::zeroed(); TELEMETRY_BLOCK] };
         for (seq, ticks) in [(0, [0, 1]), (1, [2, 3]), (3, [6, 7])] {

@@ -53,9 +53,9 @@ impl Link for Host {
         self.hand_seq += 1;
         Ok(Some(HandInput::new(self.hand_seq, [0.13, 0.157, 0.0], self.hand_seq.is_multiple_of(2))))
     }
-    fn receive_commands(&mut self, tick: u64, mut f: impl FnMut(&Command)) -> Result<(), String> {
+    fn receive_commands(&mut self, tick: u64, mut f: impl FnMut(Option<&Command>)) -> Result<(), String> {
         self.cmd.seq = tick + 1;
-        f(&self.cmd);
+        f(Some(&self.cmd));
         Ok(())
     }
     fn publish_state(&mut self, _state: &State) -> Result<(), String> {

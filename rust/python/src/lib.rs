@@ -19,7 +19,7 @@ use knee_dsp::wire::layout::{
     self, command_flags, drawn_result, state_flags, Command, DrawnConstraint, HostCycle, Rejection, SafeCause, COMMAND_FIELDS, DRAWN_MAX_POINTS,
     HOST_CYCLE_LAYOUT_VERSION, STATE_COLUMNS,
 };
-use knee_dsp::wire::ports::{self, CommandWriter, HandWriter, HandpiecePorts, HostPorts, ReaderPorts, TargetPorts};
+use knee_dsp::wire::ports::{self, Allowed, CommandWriter, HandWriter, HandpiecePorts, HostPorts, HostWriters, ReaderPorts, TargetPorts, TargetWriters};
 use knee_dsp::{TargetConfig, TargetCore};
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1};
 use pyo3::prelude::*;
@@ -219,10 +219,25 @@ struct HostPort {
 
 #[pymethods]
 impl HostPort {
+    /// `handpiece` and `constraint` name the one writer taken on each service: a publisher id
+    /// (hex, from that process's ready line), "first" or "none" (every sample refused).
     #[new]
-    #[pyo3(signature = (prefix, role="knee-host"))]
-    fn new(prefix: &str, role: &str) -> PyResult<Self> {
-        Ok(HostPort { inner: HostPorts::open(prefix, role).map_err(errors::dpm)?, telemetry: TelemetryReader::default() })
+    #[pyo3(signature = (prefix, role="knee-host", handpiece="none", constraint="none"))]
+    fn new(prefix: &str, role: &str, handpiece: &str, constraint: &str) -> PyResult<Self> {
+        let writers = HostWriters { handpiece: allowed("handpiece", handpiece)?, constraint: allowed("constraint", constraint)? };
+        Ok(HostPort { inner: HostPorts::open(prefix, role, writers).map_err(errors::dpm)?, telemetry: TelemetryReader::default() })
+    }
+
+    /// The command publisher's id (hex), for the target's `command` writer.
+    #[getter]
+    fn publisher_id(&self) -> String {
+        format!("{:x}", self.inner.command_publisher_id())
+    }
+
+    /// Samples refused on each service read, as {service: count}: not from the run's writer.
+    fn foreign_counts(&self) -> std::collections::BTreeMap<&'static str, u64> {
+        let [state, telemetry, handpiece, constraint] = self.inner.foreign_counts();
+        [("state", state), ("telemetry", telemetry), ("handpiece", handpiece), ("constraint", constraint)].into_iter().collect()
     }
 
     /// Waits up to `timeout_s` for the target's wake-up; True if it came. Ctrl-C still works,
@@ -327,6 +342,12 @@ impl HandpiecePort {
         Ok(HandpiecePort { inner: HandpiecePorts::open(prefix, role).map_err(errors::dpm)?, seq: 0 })
     }
 
+    /// The handpiece publisher's id (hex), for the target's and the host's `handpiece` writer.
+    #[getter]
+    fn publisher_id(&self) -> String {
+        format!("{:x}", self.inner.publisher_id())
+    }
+
     /// Publishes one sample (HANDPIECE_FLAGS bits); returns its sequence number.
     fn publish(&mut self, time_s: f64, flags: u32, spindle_speed_rpm: f64, spindle_current_a: f64, frames_received: u64) -> PyResult<u64> {
         self.seq += 1;
@@ -356,6 +377,12 @@ impl ReaderPort {
     #[pyo3(signature = (prefix, role="knee-reader", draws=false))]
     fn new(prefix: &str, role: &str, draws: bool) -> PyResult<Self> {
         Ok(ReaderPort { inner: ReaderPorts::open(prefix, role, draws).map_err(errors::dpm)?, telemetry: TelemetryReader::default(), seq: 0 })
+    }
+
+    /// The constraint publisher's id (hex) when opened with `draws`, for the host's `constraint` writer.
+    #[getter]
+    fn publisher_id(&self) -> Option<String> {
+        self.inner.constraint_publisher_id().map(|id| format!("{id:x}"))
     }
 
     /// As HostPort.wait: the target's wake-up, every host period.
@@ -424,6 +451,12 @@ impl CommandPort {
         Ok(CommandPort { inner: CommandWriter::open(prefix, role).map_err(errors::dpm)? })
     }
 
+    /// The publisher's id (hex), for the target's `command` writer.
+    #[getter]
+    fn publisher_id(&self) -> String {
+        format!("{:x}", self.inner.publisher_id())
+    }
+
     /// Publishes a COMMAND_FIELDS vector.
     fn publish(&self, command: PyReadonlyArray1<f64>) -> PyResult<()> {
         self.inner.publish(&self::command(&command)?).map_err(errors::dpm)
@@ -446,10 +479,20 @@ impl HandPort {
         Ok(HandPort { inner: HandWriter::open(prefix, role).map_err(errors::dpm)?, hands: HandNumbering::default() })
     }
 
+    /// The publisher's id (hex), for the target's `hand` writer.
+    #[getter]
+    fn publisher_id(&self) -> String {
+        format!("{:x}", self.inner.publisher_id())
+    }
+
     /// Publishes X_E2 (m, base frame) and whether the hand holds the handle.
     fn publish(&mut self, anchor_m: [f64; 3], on_handle: bool) -> PyResult<()> {
         self.inner.publish(&self.hands.next(anchor_m, on_handle)).map_err(errors::dpm)
     }
+}
+
+fn allowed(service: &str, text: &str) -> PyResult<Allowed> {
+    Allowed::parse(text).map_err(|e| errors::value(format!("{service}: {e}")))
 }
 
 /// The target process: the fixed-rate loop over the DPM with the simulated rig.
@@ -461,12 +504,27 @@ struct Target {
 
 #[pymethods]
 impl Target {
-    /// Opens the DPM of run `prefix` (after cleaning what dead processes of it left).
+    /// Opens the DPM of run `prefix` (after cleaning what dead processes of it left), taking
+    /// commands, hand and handpiece samples from one writer each: a publisher id (hex, from
+    /// that process's ready line), "first" or "none" (every sample refused and counted).
     #[new]
-    fn new(target_json: &str, rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64, prefix: &str) -> PyResult<Self> {
+    #[pyo3(signature = (target_json, rig_toml, hand_json, cutting_json, seed, prefix, command, hand="none", handpiece="none"))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        target_json: &str,
+        rig_toml: &str,
+        hand_json: &str,
+        cutting_json: &str,
+        seed: u64,
+        prefix: &str,
+        command: &str,
+        hand: &str,
+        handpiece: &str,
+    ) -> PyResult<Self> {
+        let writers = TargetWriters { command: allowed("command", command)?, hand: allowed("hand", hand)?, handpiece: allowed("handpiece", handpiece)? };
         let (core, rig) = sim_target(target_json, rig_toml, hand_json, cutting_json, seed)?;
         ports::cleanup_dead_nodes(prefix).map_err(errors::dpm)?;
-        Ok(Target { driver: Driver::new(core, rig), ports: TargetPorts::open(prefix).map_err(errors::dpm)? })
+        Ok(Target { driver: Driver::new(core, rig), ports: TargetPorts::open(prefix, writers).map_err(errors::dpm)? })
     }
 
     /// Asks for real-time service (each refusal becomes a warning in the result), then runs
@@ -528,7 +586,9 @@ fn bench_jitter<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let (core, rig) = sim_target(target_json, rig_toml, hand_json, cutting_json, seed)?;
     let cmd = self::command(&command)?;
-    let ports = TargetPorts::open(prefix).map_err(errors::dpm)?;
+    // The synthetic host is in this process: no writer on the DPM is taken.
+    let nobody = TargetWriters { command: Allowed::Nobody, hand: Allowed::Nobody, handpiece: Allowed::Nobody };
+    let ports = TargetPorts::open(prefix, nobody).map_err(errors::dpm)?;
     let opts = JitterOptions { blocks, block_ticks, spin_ns: (spin_us * 1e3) as i64, setup: RealtimeSetup { fifo_priority, cpu, lock_memory } };
     let report = bench::jitter(&mut Driver::new(core, rig), &ports, cmd, &opts).map_err(errors::dpm)?;
     from_json(py, &report.to_json())

@@ -8,7 +8,7 @@ use crate::drive::timing::{apply_realtime, now_ns, release_realtime, sleep_until
 use crate::tick::hand_input::HandInput;
 use crate::tick::handpiece_input::HandpieceSample;
 use crate::wire::layout::{Command, State, TelemetryBlock};
-use crate::wire::ports::TargetPorts;
+use crate::wire::ports::{Allowed, TargetPorts, TargetWriters};
 use hdrhistogram::Histogram;
 use knee_hal::{OperatorHook, Rig};
 
@@ -68,13 +68,13 @@ impl<L: Link> Link for SyntheticHost<L> {
     }
 
     #[inline]
-    fn receive_commands(&mut self, tick: u64, mut f: impl FnMut(&Command)) -> Result<(), String> {
+    fn receive_commands(&mut self, tick: u64, mut f: impl FnMut(Option<&Command>)) -> Result<(), String> {
         self.inner.receive_commands(tick, &mut f)?;
         // The second tick of the period (every tick when a period is one tick).
         if tick % self.ticks_per_host == 1 % self.ticks_per_host {
             self.command.seq += 1;
             self.command.state_tick = tick.saturating_sub(1);
-            f(&self.command);
+            f(Some(&self.command));
         }
         Ok(())
     }
@@ -230,15 +230,17 @@ pub fn jitter<R: Rig + OperatorHook>(driver: &mut Driver<R>, ports: &TargetPorts
 /// `{"ready": true}` on stdout (the sender waits for that line). Returns the latencies, ns.
 pub fn dpm_receive(prefix: &str, n: usize, timeout_s: f64) -> Result<Vec<f64>, String> {
     use std::io::Write;
-    let ports = TargetPorts::open(prefix)?;
+    // The benchmark's sender opens after this subscriber: its publisher is the first to send.
+    let ports = TargetPorts::open(prefix, TargetWriters { command: Allowed::First, hand: Allowed::Nobody, handpiece: Allowed::Nobody })?;
     println!("{{\"ready\": true}}");
     let _ = std::io::stdout().flush();
     let mut lat = Vec::with_capacity(n);
     let end = now_ns() + (timeout_s * 1e9) as i64;
     while lat.len() < n && now_ns() < end {
         ports.receive_commands(|c| {
-            let now = now_ns();
-            lat.push((now - c.state_tick as i64) as f64);
+            if let (Some(c), true) = (c, lat.len() < n) {
+                lat.push((now_ns() - c.state_tick as i64) as f64);
+            }
         })?;
         core::hint::spin_loop();
     }

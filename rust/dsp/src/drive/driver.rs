@@ -8,7 +8,7 @@
 use crate::tick::core::TargetCore;
 use crate::tick::hand_input::{HandInput, HandIntake, HandRejection};
 use crate::tick::handpiece_input::{HandpieceRejection, HandpieceSample};
-use crate::wire::layout::{state_flags, Command, State, TelemetryBlock, LAYOUT_VERSION, TELEMETRY_BLOCK};
+use crate::wire::layout::{state_flags, Command, Rejection, State, TelemetryBlock, LAYOUT_VERSION, TELEMETRY_BLOCK};
 use crate::wire::ports::TargetPorts;
 use knee_hal::{OperatorHook, Rig};
 
@@ -71,8 +71,9 @@ pub trait Link {
     fn latest_handpiece(&mut self) -> Result<Option<HandpieceSample>, String> {
         Ok(None)
     }
-    /// Hands every command received since the last tick to `f`, oldest first.
-    fn receive_commands(&mut self, tick: u64, f: impl FnMut(&Command)) -> Result<(), String>;
+    /// Hands every command received since the last tick to `f`, oldest first: `Some` from the
+    /// run's host, `None` for one from any other writer (refused and counted by the core).
+    fn receive_commands(&mut self, tick: u64, f: impl FnMut(Option<&Command>)) -> Result<(), String>;
     fn publish_state(&mut self, state: &State) -> Result<(), String>;
     fn publish_telemetry(&mut self, block: &TelemetryBlock) -> Result<(), String>;
     /// The host's wake-up, once per host period.
@@ -92,7 +93,7 @@ impl Link for &TargetPorts {
     }
 
     #[inline]
-    fn receive_commands(&mut self, _tick: u64, f: impl FnMut(&Command)) -> Result<(), String> {
+    fn receive_commands(&mut self, _tick: u64, f: impl FnMut(Option<&Command>)) -> Result<(), String> {
         TargetPorts::receive_commands(self, f)
     }
 
@@ -302,8 +303,11 @@ impl<R: Rig + OperatorHook> Driver<R> {
         let core = &mut self.core;
         note(
             &mut error,
-            link.receive_commands(tick, |c| {
-                let _ = core.offer(c, tick, time_s);
+            link.receive_commands(tick, |c| match c {
+                Some(c) => {
+                    let _ = core.offer(c, tick, time_s);
+                }
+                None => core.refuse(Rejection::ForeignPublisher),
             }),
         );
         probe.lap(Part::Offer);
@@ -397,9 +401,9 @@ mod tests {
         fn latest_hand(&mut self) -> Result<Option<HandInput>, String> {
             Ok(self.hand.take())
         }
-        fn receive_commands(&mut self, _tick: u64, mut f: impl FnMut(&Command)) -> Result<(), String> {
+        fn receive_commands(&mut self, _tick: u64, mut f: impl FnMut(Option<&Command>)) -> Result<(), String> {
             if let Some(c) = self.command.take() {
-                f(&c);
+                f(Some(&c));
             }
             Ok(())
         }

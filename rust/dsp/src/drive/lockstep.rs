@@ -25,9 +25,9 @@ impl Link for Slot {
     }
 
     #[inline]
-    fn receive_commands(&mut self, _tick: u64, mut f: impl FnMut(&Command)) -> Result<(), String> {
+    fn receive_commands(&mut self, _tick: u64, mut f: impl FnMut(Option<&Command>)) -> Result<(), String> {
         if let Some(c) = self.command.take() {
-            f(&c);
+            f(Some(&c));
         }
         Ok(())
     }

@@ -6,7 +6,7 @@ use crate::drive::driver::{Beat, Clock, Driver, NoProbe};
 use crate::drive::timing::{apply_realtime, stop_requested, LoopTiming, RealtimeGranted, RealtimeSetup, Ticker};
 use crate::tick::limits::REALTIME_TICKS_PER_HOST_MIN;
 use crate::wire::layout::State;
-use crate::wire::ports::TargetPorts;
+use crate::wire::ports::{IntakeCounts, TargetPorts};
 use knee_hal::{OperatorHook, Rig};
 
 pub use crate::drive::timing::install_stop_signals;
@@ -90,6 +90,10 @@ pub struct RunReport {
     /// Handpiece samples taken and refused (0, 0 for a run without a handpiece).
     pub handpiece_accepted: u64,
     pub handpiece_rejected: u64,
+    /// Samples refused by the ports' gates (not the run's writers).
+    pub intake: IntakeCounts,
+    /// The host's commands lost before a tick read them ([`crate::tick::core::TargetCore::commands_lost`]).
+    pub commands_lost: u64,
     /// What the OS granted of [`RealtimeOptions::setup`], with a warning for each refusal.
     pub granted: RealtimeGranted,
 }
@@ -97,7 +101,8 @@ pub struct RunReport {
 impl RunReport {
     /// The report for the host (without the final state, which goes as a state row):
     /// `timing` (µs distributions), `overruns`, `hands_accepted`, `hands_rejected`,
-    /// `handpiece_accepted`, `handpiece_rejected` and `realtime` (what was granted).
+    /// `handpiece_accepted`, `handpiece_rejected`, the gates' `foreign_commands`,
+    /// `foreign_hands`, `foreign_handpiece`, `commands_lost` and `realtime` (what was granted).
     pub fn to_json(&self) -> serde_json::Value {
         serde_json::json!({
             "timing": self.timing.to_json(),
@@ -106,6 +111,10 @@ impl RunReport {
             "hands_rejected": self.hands_rejected,
             "handpiece_accepted": self.handpiece_accepted,
             "handpiece_rejected": self.handpiece_rejected,
+            "foreign_commands": self.intake.foreign_commands,
+            "commands_lost": self.commands_lost,
+            "foreign_hands": self.intake.foreign_hands,
+            "foreign_handpiece": self.intake.foreign_handpiece,
             "realtime": self.granted.to_json(),
         })
     }
@@ -131,5 +140,6 @@ pub fn run<R: Rig + OperatorHook>(driver: &mut Driver<R>, ports: &TargetPorts, o
     let overruns = clock.overruns();
     let (hands_accepted, hands_rejected) = driver.hand_counts();
     let (handpiece_accepted, handpiece_rejected) = driver.handpiece_counts();
-    Ok(RunReport { final_state, timing, overruns, hands_accepted, hands_rejected, handpiece_accepted, handpiece_rejected, granted })
+    let (intake, commands_lost) = (ports.intake_counts(), driver.core().commands_lost());
+    Ok(RunReport { final_state, timing, overruns, hands_accepted, hands_rejected, handpiece_accepted, handpiece_rejected, intake, commands_lost, granted })
 }

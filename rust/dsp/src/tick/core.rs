@@ -28,6 +28,10 @@ pub struct TargetCore {
     safe_entries: u64,
     accepted: u64,
     rejected: u64,
+    /// Commands refused (not as stale) since the last accepted one, and the host's commands
+    /// that never reached a tick: gaps in the accepted seq that no refused command fills.
+    refused_since_accept: u64,
+    lost: u64,
     last_rejection: Rejection,
     final_tick: bool,
     /// The monitor's verdict on the last tick (a re-arm needs it clear).
@@ -55,6 +59,8 @@ impl TargetCore {
             accepted: 0,
             rejected: 0,
             last_rejection: Rejection::None,
+            refused_since_accept: 0,
+            lost: 0,
             final_tick: false,
             monitor_clear: true,
         }
@@ -93,8 +99,17 @@ impl TargetCore {
         if let Err(r) = validate(cmd, self.last_seq, &self.cfg.bounds) {
             self.rejected += 1;
             self.last_rejection = r;
+            if r != Rejection::StaleSequence {
+                self.refused_since_accept += 1; // it took a number of the host's sequence
+            }
             return Err(r);
         }
+        // The host numbers its commands one by one: a gap no refused command explains was lost
+        // before a tick read it (the queue is a few deep and drops its oldest when full).
+        if let Some(last) = self.last_seq {
+            self.lost += (cmd.seq - last - 1).saturating_sub(self.refused_since_accept);
+        }
+        self.refused_since_accept = 0;
         self.accepted += 1;
         self.last_seq = Some(cmd.seq);
         self.last_fresh_s = time_s;
@@ -119,6 +134,17 @@ impl TargetCore {
             self.integral = Vector3::zeros();
         }
         Ok(())
+    }
+
+    /// The host's commands lost before a tick read them (see [`TargetCore::offer`]).
+    pub fn commands_lost(&self) -> u64 {
+        self.lost
+    }
+
+    /// Counts a command refused before validation (its writer is not the run's host).
+    pub fn refuse(&mut self, why: Rejection) {
+        self.rejected += 1;
+        self.last_rejection = why;
     }
 
     /// Offers a handpiece sample received at target time `time_s`; only a valid one counts.
@@ -305,6 +331,22 @@ pub(crate) mod tests {
         let (out, s) = core.tick(&RigInputs::default(), k + 2, (k + 2) as f64 * ts2);
         assert!(!out.brake_on);
         assert_eq!(s.safe_entries, 1);
+    }
+
+    #[test]
+    fn a_gap_in_the_hosts_seq_that_no_refusal_explains_is_counted_as_lost() {
+        let mut core = TargetCore::new(config());
+        core.offer(&arm_command(1), 0, 0.0).unwrap();
+        let mut bad = arm_command(2);
+        bad.kp[0][0] = f64::NAN;
+        assert!(core.offer(&bad, 1, 0.0).is_err()); // seen and refused: not lost
+        core.offer(&arm_command(5), 2, 0.0).unwrap();
+        assert_eq!(core.commands_lost(), 2, "3 and 4 never arrived");
+        assert_eq!(core.offer(&arm_command(4), 3, 0.0), Err(Rejection::StaleSequence)); // takes no number
+        core.offer(&arm_command(6), 4, 0.0).unwrap();
+        core.refuse(Rejection::ForeignPublisher); // another writer's: not the host's sequence
+        core.offer(&arm_command(7), 5, 0.0).unwrap();
+        assert_eq!(core.commands_lost(), 2);
     }
 
     #[test]

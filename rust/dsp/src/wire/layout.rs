@@ -118,10 +118,12 @@ pub enum Rejection {
     StaleSequence = 6,
     UnknownFlags = 7,
     UnknownFaultCode = 8,
+    /// From a publisher other than the run's host (refused before validation).
+    ForeignPublisher = 9,
 }
 
 impl Rejection {
-    pub const NAMES: [&'static str; 9] = [
+    pub const NAMES: [&'static str; 10] = [
         "none",
         "layout_version",
         "non_finite",
@@ -131,6 +133,7 @@ impl Rejection {
         "stale_sequence",
         "unknown_flags",
         "unknown_fault_code",
+        "foreign_publisher",
     ];
 }
 
@@ -579,7 +582,7 @@ mod layout_tests {
     #[test]
     fn the_name_tables_end_with_the_last_variant() {
         assert_eq!(SafeCause::NAMES.len(), SafeCause::Handpiece as usize + 1);
-        assert_eq!(Rejection::NAMES.len(), Rejection::UnknownFaultCode as usize + 1);
+        assert_eq!(Rejection::NAMES.len(), Rejection::ForeignPublisher as usize + 1);
         assert_eq!(SafeCause::NAMES[SafeCause::HostFault as usize], "host_fault");
         assert_eq!(SafeCause::from_fault_code(SafeCause::Heartbeat as u32), Some(SafeCause::Heartbeat));
         assert_eq!(SafeCause::from_fault_code(SafeCause::Watchdog as u32), None, "only the host's causes");

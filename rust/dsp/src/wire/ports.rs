@@ -33,26 +33,111 @@ fn err(what: &str, e: impl core::fmt::Debug) -> String {
 type Sub<T> = Subscriber<ipc::Service, T, ()>;
 type Pub<T> = Publisher<ipc::Service, T, ()>;
 
-/// Hands every sample received since the last call to `f`, oldest first.
-#[inline]
-fn drain<T: core::fmt::Debug + ZeroCopySend>(sub: &Sub<T>, what: &str, mut f: impl FnMut(&T)) -> Result<(), String> {
-    while let Some(sample) = sub.receive().map_err(|e| err(what, e))? {
-        f(&sample);
-    }
-    Ok(())
-}
-
-/// The newest sample received since the last call, if any.
-#[inline]
-fn latest<T: core::fmt::Debug + ZeroCopySend + Copy>(sub: &Sub<T>, what: &str) -> Result<Option<T>, String> {
-    let mut last = None;
-    drain(sub, what, |s| last = Some(*s))?;
-    Ok(last)
-}
-
 #[inline]
 fn send<T: core::fmt::Debug + ZeroCopySend + Copy>(publisher: &Pub<T>, value: &T, what: &str) -> Result<(), String> {
     publisher.send_copy(*value).map(|_| ()).map_err(|e| err(what, e))
+}
+
+/// Which publisher of a service a subscriber takes samples from. The services that steer the
+/// robot admit one publisher each (iceoryx2's `max_publishers(1)`), so no second writer can
+/// even connect while the run's own is alive; the gate also refuses a publisher that takes a
+/// freed slot later (a stale or forged writer after the run's own has died), by its
+/// iceoryx2-unique id, which the launcher hands down from the writer's process.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Allowed {
+    /// The run's writer, by its [`UniquePublisherId`](iceoryx2::port::publisher::Publisher::id) value.
+    Only(u128),
+    /// Whichever publisher sends first, and only it from then on (the target's state, whose
+    /// publisher starts after its readers; benchmarks and tools).
+    First,
+    /// No publisher: every sample is refused (a run without a live view takes no mouse hand).
+    Nobody,
+}
+
+impl Allowed {
+    /// Parses the launcher's form: a publisher id in hex, `first` or `none`.
+    pub fn parse(text: &str) -> Result<Allowed, String> {
+        match text {
+            "first" => Ok(Allowed::First),
+            "none" => Ok(Allowed::Nobody),
+            hex => u128::from_str_radix(hex, 16)
+                .map(Allowed::Only)
+                .map_err(|_| format!("publisher {hex:?}: give the writer's publisher id in hex (its ready line), `first` or `none`")),
+        }
+    }
+}
+
+/// A subscriber's [`Allowed`] and the samples it refused (cells: the ports are shared by
+/// reference with the loop that reads them).
+#[derive(Debug)]
+struct Gate {
+    allowed: core::cell::Cell<Allowed>,
+    foreign: core::cell::Cell<u64>,
+}
+
+impl Gate {
+    fn new(allowed: Allowed) -> Gate {
+        Gate { allowed: allowed.into(), foreign: 0.into() }
+    }
+
+    #[inline]
+    fn admits(&self, publisher: u128) -> bool {
+        let ok = match self.allowed.get() {
+            Allowed::Only(id) => id == publisher,
+            Allowed::First => {
+                self.allowed.set(Allowed::Only(publisher));
+                true
+            }
+            Allowed::Nobody => false,
+        };
+        if !ok {
+            self.foreign.set(self.foreign.get() + 1);
+        }
+        ok
+    }
+}
+
+/// A subscriber behind its gate.
+struct Gated<T: core::fmt::Debug + ZeroCopySend + 'static> {
+    sub: Sub<T>,
+    gate: Gate,
+}
+
+impl<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> Gated<T> {
+    fn new(sub: Sub<T>, allowed: Allowed) -> Gated<T> {
+        Gated { sub, gate: Gate::new(allowed) }
+    }
+
+    /// Hands every sample received since the last call to `f`, oldest first: `Some` when its
+    /// publisher is admitted, `None` (counted) when not.
+    #[inline]
+    fn drain(&self, what: &str, mut f: impl FnMut(Option<&T>)) -> Result<(), String> {
+        while let Some(sample) = self.sub.receive().map_err(|e| err(what, e))? {
+            if self.gate.admits(sample.header().publisher_id().value()) {
+                f(Some(&sample));
+            } else {
+                f(None);
+            }
+        }
+        Ok(())
+    }
+
+    /// The newest admitted sample since the last call, if any.
+    #[inline]
+    fn latest(&self, what: &str) -> Result<Option<T>, String> {
+        let mut last = None;
+        self.drain(what, |s| {
+            if let Some(s) = s {
+                last = Some(*s);
+            }
+        })?;
+        Ok(last)
+    }
+
+    /// Samples refused so far.
+    fn foreign(&self) -> u64 {
+        self.gate.foreign.get()
+    }
 }
 
 /// Longest run prefix (it names files, and iceoryx2 bounds a file name's length).
@@ -99,24 +184,89 @@ pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize, String> {
 /// Where iceoryx2 keeps a run's files: shared memory and its own bookkeeping.
 const RUN_FILE_DIRS: [&str; 2] = ["/dev/shm", "/tmp/iceoryx2"];
 
-/// Every file of a run (by its prefix) in iceoryx2's directories.
-pub fn run_files(prefix: &str) -> Result<Vec<std::path::PathBuf>, String> {
-    check_prefix(prefix)?;
-    let fp = file_prefix(prefix);
-    let mut found = vec![];
-    let mut stack: Vec<std::path::PathBuf> = RUN_FILE_DIRS.iter().map(Into::into).collect();
-    while let Some(dir) = stack.pop() {
+/// How deep below a root the walk looks (iceoryx2 nests two levels) and how many entries it
+/// reads in all: whatever else lies there, the walk ends.
+const WALK_DEPTH_MAX: usize = 4;
+const WALK_ENTRIES_MAX: usize = 200_000;
+
+/// Regular files under `roots` whose name starts with `file_prefix` and that this user owns.
+/// `/dev/shm` and `/tmp` are writable by every user, and the cleanup may run as root: the walk
+/// never follows a symbolic link (not to a file, not to a folder), never enters a folder
+/// another user owns, and reads a bounded number of entries, so a planted link, loop or
+/// deep tree can neither redirect it nor keep it from ending.
+fn files_of(roots: &[&std::path::Path], file_prefix: &str, mut f: impl FnMut(&std::path::Path, &std::ffi::OsStr)) {
+    use std::os::unix::fs::MetadataExt;
+    let uid = unsafe { libc::geteuid() };
+    let mut budget = WALK_ENTRIES_MAX;
+    let mut stack: Vec<(std::path::PathBuf, usize)> = roots.iter().map(|r| (r.to_path_buf(), 0)).collect();
+    while let Some((dir, depth)) = stack.pop() {
+        // The folder itself must not be a link (a root included) and must be this user's or
+        // root's (the shared /dev/shm and /tmp/iceoryx2 made by another run's user are root's
+        // or sticky and still read-only to us for what is not ours).
+        let Ok(meta) = std::fs::symlink_metadata(&dir) else { continue };
+        if !meta.file_type().is_dir() || (meta.uid() != uid && meta.uid() != 0 && depth > 0) {
+            continue;
+        }
         let Ok(entries) = std::fs::read_dir(&dir) else { continue };
         for e in entries.flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else if e.file_name().to_string_lossy().starts_with(&fp) {
-                found.push(p);
+            if budget == 0 {
+                return;
+            }
+            budget -= 1;
+            let Ok(kind) = e.file_type() else { continue }; // lstat: a link is a link
+            if kind.is_dir() {
+                if depth + 1 < WALK_DEPTH_MAX {
+                    stack.push((e.path(), depth + 1));
+                }
+            } else if kind.is_file() && e.file_name().to_string_lossy().starts_with(file_prefix) && e.metadata().is_ok_and(|m| m.uid() == uid) {
+                f(&e.path(), &e.file_name());
             }
         }
     }
+}
+
+/// Every file of a run (by its prefix) in iceoryx2's directories: see [`files_of`].
+pub fn run_files(prefix: &str) -> Result<Vec<std::path::PathBuf>, String> {
+    run_files_in(&RUN_FILE_DIRS.map(std::path::Path::new), prefix)
+}
+
+/// As [`run_files`], under other roots (tests plant files there).
+pub fn run_files_in(roots: &[&std::path::Path], prefix: &str) -> Result<Vec<std::path::PathBuf>, String> {
+    check_prefix(prefix)?;
+    let mut found = vec![];
+    files_of(roots, &file_prefix(prefix), |p, _| found.push(p.to_path_buf()));
     Ok(found)
+}
+
+/// Removes `files` if each is still a regular file of this user (checked again right before:
+/// a file swapped for a link in between is left alone).
+fn remove_files(files: &[std::path::PathBuf]) -> Result<usize, String> {
+    use std::os::unix::fs::MetadataExt;
+    let uid = unsafe { libc::geteuid() };
+    let mut removed = 0;
+    for f in files {
+        match std::fs::symlink_metadata(f) {
+            Ok(m) if m.file_type().is_file() && m.uid() == uid => {
+                std::fs::remove_file(f).map_err(|e| format!("DPM: removing {}: {e}", f.display()))?;
+                removed += 1;
+            }
+            _ => {}
+        }
+    }
+    Ok(removed)
+}
+
+/// Run prefixes named by files under `roots` (`knee_<prefix>_…`, this user's regular files).
+pub fn run_prefixes_in(roots: &[&std::path::Path]) -> std::collections::BTreeSet<String> {
+    let mut prefixes = std::collections::BTreeSet::new();
+    files_of(roots, "knee_", |_, name| {
+        if let Some((prefix, _)) = name.to_string_lossy().strip_prefix("knee_").and_then(|r| r.split_once('_')) {
+            if check_prefix(prefix).is_ok() {
+                prefixes.insert(prefix.to_string());
+            }
+        }
+    });
+    prefixes
 }
 
 /// After a run, removes what iceoryx2 leaves of it (dead nodes' resources and the run's
@@ -137,35 +287,14 @@ pub fn remove_run_files(prefix: &str) -> Result<usize, String> {
     if alive > 0 {
         return Err(format!("DPM {prefix}: {alive} process(es) of the run are still attached; stop them first"));
     }
-    let files = run_files(prefix)?;
-    for f in &files {
-        std::fs::remove_file(f).map_err(|e| format!("DPM: removing {}: {e}", f.display()))?;
-    }
-    Ok(files.len())
+    remove_files(&run_files(prefix)?)
 }
 
 /// Prefixes of runs whose files are still here but none of whose processes is alive (a
 /// crashed run), after removing their files. Runs with a live process are left alone.
 pub fn clean_stale_runs() -> Result<Vec<String>, String> {
-    let mut prefixes = std::collections::BTreeSet::new();
-    let mut stack: Vec<std::path::PathBuf> = RUN_FILE_DIRS.iter().map(Into::into).collect();
-    while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
-        for e in entries.flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else if let Some(rest) = e.file_name().to_string_lossy().strip_prefix("knee_") {
-                if let Some((prefix, _)) = rest.split_once('_') {
-                    if check_prefix(prefix).is_ok() {
-                        prefixes.insert(prefix.to_string());
-                    }
-                }
-            }
-        }
-    }
     let mut cleaned = vec![];
-    for prefix in prefixes {
+    for prefix in run_prefixes_in(&RUN_FILE_DIRS.map(std::path::Path::new)) {
         if remove_run_files(&prefix).is_ok() {
             cleaned.push(prefix);
         }
@@ -205,7 +334,7 @@ fn node(prefix: &str, role: &str) -> Result<Node<ipc::Service>, String> {
 fn owner_only(prefix: &str) -> Result<(), String> {
     use std::os::unix::fs::PermissionsExt;
     for f in run_files(prefix)? {
-        if let Ok(meta) = std::fs::metadata(&f) {
+        if let Ok(meta) = std::fs::symlink_metadata(&f) {
             let mode = meta.permissions().mode();
             if mode & 0o077 != 0 {
                 std::fs::set_permissions(&f, std::fs::Permissions::from_mode(mode & 0o700)).map_err(|e| format!("DPM: restricting {}: {e}", f.display()))?;
@@ -246,21 +375,23 @@ fn pub_sub<T: core::fmt::Debug + ZeroCopySend>(node: &Node<ipc::Service>, prefix
 }
 
 fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String> {
-    // Both sides ask for the same settings, so either may create the services.
-    // A few deep, so no command (a rogue's included) is lost unseen between two ticks: the
+    // Every side asks for the same settings, so any may create the services. Each service
+    // has one publisher: while the run's own writer is alive no other process can connect one
+    // (iceoryx2 refuses it), and the subscribers' gates refuse any that takes a freed slot.
+    // A few deep, so no command is lost between two ticks (a gap in `seq` is counted): the
     // target validates each and applies the newest valid one.
-    let command = pub_sub(node, prefix, PubSub { name: "command", buffer: COMMAND_BUFFER, history: 0, publishers: 4, subscribers: 2 })?;
+    let command = pub_sub(node, prefix, PubSub { name: "command", buffer: COMMAND_BUFFER, history: 0, publishers: 1, subscribers: 2 })?;
     let state = pub_sub(node, prefix, PubSub { name: "state", buffer: 1, history: 1, publishers: 1, subscribers: 2 + MAX_READERS })?;
     let telemetry = pub_sub(node, prefix, PubSub { name: "telemetry", buffer: TELEMETRY_BUFFER, history: 0, publishers: 1, subscribers: 1 + MAX_READERS })?;
     let wakeup = node
         .service_builder(&service_name(prefix, "wakeup")?)
         .event()
-        .max_notifiers(2)
+        .max_notifiers(1)
         .max_listeners(1 + MAX_READERS)
         .open_or_create()
         .map_err(|e| err("wakeup event", e))?;
     // Latest value: the target wants where the hand is now, not where it was.
-    let hand = pub_sub(node, prefix, PubSub { name: "hand", buffer: 1, history: 1, publishers: 2, subscribers: 2 })?;
+    let hand = pub_sub(node, prefix, PubSub { name: "hand", buffer: 1, history: 1, publishers: 1, subscribers: 2 })?;
     // Latest value, one publisher: the handpiece process is the only voice of the devices.
     let handpiece = pub_sub(node, prefix, PubSub { name: "handpiece", buffer: 1, history: 1, publishers: 1, subscribers: 2 + MAX_READERS })?;
     let cycle = pub_sub(node, prefix, PubSub { name: "cycle", buffer: 1, history: 1, publishers: 1, subscribers: MAX_READERS })?;
@@ -269,50 +400,76 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
     Ok(Services { command, state, telemetry, wakeup, hand, handpiece, cycle, constraint })
 }
 
+/// The writers a target takes samples from, as the launcher hands them down.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TargetWriters {
+    pub command: Allowed,
+    pub hand: Allowed,
+    pub handpiece: Allowed,
+}
+
+/// Samples a target's gates refused.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct IntakeCounts {
+    /// Commands from a publisher other than the run's host.
+    pub foreign_commands: u64,
+    pub foreign_hands: u64,
+    pub foreign_handpiece: u64,
+}
+
 /// The target's ends of the DPM.
 pub struct TargetPorts {
-    command: Subscriber<ipc::Service, Command, ()>,
+    command: Gated<Command>,
     state: Publisher<ipc::Service, State, ()>,
     telemetry: Publisher<ipc::Service, TelemetryBlock, ()>,
     wakeup: Notifier<ipc::Service>,
-    hand: Subscriber<ipc::Service, HandInput, ()>,
-    handpiece: Subscriber<ipc::Service, HandpieceSample, ()>,
+    hand: Gated<HandInput>,
+    handpiece: Gated<HandpieceSample>,
     _services: Services,
     _node: Node<ipc::Service>,
 }
 
 impl TargetPorts {
-    pub fn open(prefix: &str) -> Result<TargetPorts, String> {
+    pub fn open(prefix: &str, writers: TargetWriters) -> Result<TargetPorts, String> {
         let node = node(prefix, "knee-target")?;
         let s = services(&node, prefix)?;
         Ok(TargetPorts {
-            command: s.command.subscriber_builder().buffer_size(COMMAND_BUFFER).create().map_err(|e| err("command subscriber", e))?,
+            command: Gated::new(
+                s.command.subscriber_builder().buffer_size(COMMAND_BUFFER).create().map_err(|e| err("command subscriber", e))?,
+                writers.command,
+            ),
             state: s.state.publisher_builder().create().map_err(|e| err("state publisher", e))?,
             telemetry: s.telemetry.publisher_builder().create().map_err(|e| err("telemetry publisher", e))?,
             wakeup: s.wakeup.notifier_builder().create().map_err(|e| err("wakeup notifier", e))?,
-            hand: s.hand.subscriber_builder().buffer_size(1).create().map_err(|e| err("hand subscriber", e))?,
-            handpiece: s.handpiece.subscriber_builder().buffer_size(1).create().map_err(|e| err("handpiece subscriber", e))?,
+            hand: Gated::new(s.hand.subscriber_builder().buffer_size(1).create().map_err(|e| err("hand subscriber", e))?, writers.hand),
+            handpiece: Gated::new(s.handpiece.subscriber_builder().buffer_size(1).create().map_err(|e| err("handpiece subscriber", e))?, writers.handpiece),
             _services: s,
             _node: node,
         })
     }
 
-    /// The newest handpiece sample, if one arrived since the last call (unvalidated).
+    /// The newest handpiece sample from the run's handpiece process, if one arrived since the
+    /// last call (unvalidated).
     #[inline]
     pub fn latest_handpiece(&self) -> Result<Option<HandpieceSample>, String> {
-        latest(&self.handpiece, "receiving handpiece")
+        self.handpiece.latest("receiving handpiece")
     }
 
-    /// Hands every command received since the last call to `f`, oldest first.
+    /// Hands every command received since the last call to `f`, oldest first: `Some` from the
+    /// run's host, `None` from any other publisher (refused, for the core to count).
     #[inline]
-    pub fn receive_commands(&self, f: impl FnMut(&Command)) -> Result<(), String> {
-        drain(&self.command, "receiving command", f)
+    pub fn receive_commands(&self, f: impl FnMut(Option<&Command>)) -> Result<(), String> {
+        self.command.drain("receiving command", f)
     }
 
-    /// The newest hand sample, if one arrived since the last call (unvalidated).
+    /// The newest hand sample from the run's live view, if one arrived since the last call (unvalidated).
     #[inline]
     pub fn latest_hand(&self) -> Result<Option<HandInput>, String> {
-        latest(&self.hand, "receiving hand")
+        self.hand.latest("receiving hand")
+    }
+
+    pub fn intake_counts(&self) -> IntakeCounts {
+        IntakeCounts { foreign_commands: self.command.foreign(), foreign_hands: self.hand.foreign(), foreign_handpiece: self.handpiece.foreign() }
     }
 
     #[inline]
@@ -332,6 +489,17 @@ impl TargetPorts {
     }
 }
 
+/// The one publisher of a service. iceoryx2 refuses a second while the first lives: the
+/// message says why, for the process that tried.
+fn writer<T: core::fmt::Debug + ZeroCopySend>(factory: &PubSubFactory<T>, what: &str) -> Result<Pub<T>, String> {
+    factory.publisher_builder().create().map_err(|e| match e {
+        iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
+            format!("DPM: {what}: the service already has its one publisher, the run's own; no other process may write it")
+        }
+        e => err(what, e),
+    })
+}
+
 /// A command publisher alone: for tools, benchmarks and fault tests that only write.
 pub struct CommandWriter {
     command: Pub<Command>,
@@ -343,7 +511,12 @@ impl CommandWriter {
     pub fn open(prefix: &str, role: &str) -> Result<CommandWriter, String> {
         let node = node(prefix, role)?;
         let s = services(&node, prefix)?;
-        Ok(CommandWriter { command: s.command.publisher_builder().create().map_err(|e| err("command publisher", e))?, _services: s, _node: node })
+        Ok(CommandWriter { command: writer(&s.command, "command publisher")?, _services: s, _node: node })
+    }
+
+    /// This writer's iceoryx2 publisher id, for the target's gate ([`Allowed::Only`]).
+    pub fn publisher_id(&self) -> u128 {
+        self.command.id().value()
     }
 
     pub fn publish(&self, c: &Command) -> Result<(), String> {
@@ -362,7 +535,12 @@ impl HandWriter {
     pub fn open(prefix: &str, role: &str) -> Result<HandWriter, String> {
         let node = node(prefix, role)?;
         let s = services(&node, prefix)?;
-        Ok(HandWriter { hand: s.hand.publisher_builder().create().map_err(|e| err("hand publisher", e))?, _services: s, _node: node })
+        Ok(HandWriter { hand: writer(&s.hand, "hand publisher")?, _services: s, _node: node })
+    }
+
+    /// This writer's iceoryx2 publisher id, for the target's gate.
+    pub fn publisher_id(&self) -> u128 {
+        self.hand.id().value()
     }
 
     pub fn publish(&self, h: &HandInput) -> Result<(), String> {
@@ -378,48 +556,69 @@ fn wait_on(listener: &Listener<ipc::Service>, timeout: Duration) -> Result<bool,
     }
 }
 
+/// The writers a host takes samples from besides the target (whose state it pins on first).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct HostWriters {
+    pub handpiece: Allowed,
+    pub constraint: Allowed,
+}
+
 /// The host's ends of the DPM.
 pub struct HostPorts {
     command: Pub<Command>,
-    state: Subscriber<ipc::Service, State, ()>,
-    telemetry: Subscriber<ipc::Service, TelemetryBlock, ()>,
+    state: Gated<State>,
+    telemetry: Gated<TelemetryBlock>,
     wakeup: Listener<ipc::Service>,
-    handpiece: Sub<HandpieceSample>,
+    handpiece: Gated<HandpieceSample>,
     cycle: Pub<HostCycle>,
-    constraint: Sub<DrawnConstraint>,
+    constraint: Gated<DrawnConstraint>,
     _services: Services,
     _node: Node<ipc::Service>,
 }
 
 impl HostPorts {
-    pub fn open(prefix: &str, role: &str) -> Result<HostPorts, String> {
+    pub fn open(prefix: &str, role: &str, writers: HostWriters) -> Result<HostPorts, String> {
         let node = node(prefix, role)?;
         let s = services(&node, prefix)?;
         Ok(HostPorts {
-            command: s.command.publisher_builder().create().map_err(|e| err("command publisher", e))?,
-            state: s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?,
-            telemetry: s.telemetry.subscriber_builder().buffer_size(TELEMETRY_BUFFER).create().map_err(|e| err("telemetry subscriber", e))?,
+            command: writer(&s.command, "command publisher")?,
+            state: Gated::new(s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?, Allowed::First),
+            telemetry: Gated::new(
+                s.telemetry.subscriber_builder().buffer_size(TELEMETRY_BUFFER).create().map_err(|e| err("telemetry subscriber", e))?,
+                Allowed::First,
+            ),
             wakeup: s.wakeup.listener_builder().create().map_err(|e| err("wakeup listener", e))?,
-            handpiece: s.handpiece.subscriber_builder().buffer_size(1).create().map_err(|e| err("handpiece subscriber", e))?,
-            cycle: s.cycle.publisher_builder().create().map_err(|e| err("cycle publisher", e))?,
-            constraint: s.constraint.subscriber_builder().buffer_size(4).create().map_err(|e| err("constraint subscriber", e))?,
+            handpiece: Gated::new(s.handpiece.subscriber_builder().buffer_size(1).create().map_err(|e| err("handpiece subscriber", e))?, writers.handpiece),
+            cycle: writer(&s.cycle, "cycle publisher")?,
+            constraint: Gated::new(s.constraint.subscriber_builder().buffer_size(4).create().map_err(|e| err("constraint subscriber", e))?, writers.constraint),
             _services: s,
             _node: node,
         })
     }
 
-    /// The newest handpiece sample, if one arrived since the last call.
+    /// This host's command publisher id, for the target's gate.
+    pub fn command_publisher_id(&self) -> u128 {
+        self.command.id().value()
+    }
+
+    /// The newest handpiece sample from the run's handpiece process, if one arrived since the last call.
     pub fn latest_handpiece(&self) -> Result<Option<HandpieceSample>, String> {
-        latest(&self.handpiece, "receiving handpiece")
+        self.handpiece.latest("receiving handpiece")
     }
 
     pub fn publish_cycle(&self, c: &HostCycle) -> Result<(), String> {
         send(&self.cycle, c, "publishing cycle")
     }
 
-    /// The oldest drawn constraint not yet taken, if any.
+    /// The oldest drawn constraint from the run's live view not yet taken, if any (others are
+    /// refused and counted).
     pub fn take_constraint(&self) -> Result<Option<DrawnConstraint>, String> {
-        Ok(self.constraint.receive().map_err(|e| err("receiving constraint", e))?.map(|s| *s))
+        while let Some(sample) = self.constraint.sub.receive().map_err(|e| err("receiving constraint", e))? {
+            if self.constraint.gate.admits(sample.header().publisher_id().value()) {
+                return Ok(Some(*sample));
+            }
+        }
+        Ok(None)
     }
 
     /// Waits up to `timeout` for the target's wake-up; true if it came. A signal ends the
@@ -428,18 +627,27 @@ impl HostPorts {
         wait_on(&self.wakeup, timeout)
     }
 
-    /// The newest state, if one arrived since the last call.
+    /// The newest state from the run's target, if one arrived since the last call.
     pub fn latest_state(&self) -> Result<Option<State>, String> {
-        latest(&self.state, "receiving state")
+        self.state.latest("receiving state")
     }
 
     pub fn publish(&self, c: &Command) -> Result<(), String> {
         send(&self.command, c, "publishing command")
     }
 
-    /// Every telemetry block received since the last call, oldest first.
-    pub fn drain_telemetry(&self, f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
-        drain(&self.telemetry, "receiving telemetry", f)
+    /// Every telemetry block from the run's target received since the last call, oldest first.
+    pub fn drain_telemetry(&self, mut f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
+        self.telemetry.drain("receiving telemetry", |b| {
+            if let Some(b) = b {
+                f(b)
+            }
+        })
+    }
+
+    /// Samples refused on each service the host reads: state, telemetry, handpiece, constraint.
+    pub fn foreign_counts(&self) -> [u64; 4] {
+        [self.state.foreign(), self.telemetry.foreign(), self.handpiece.foreign(), self.constraint.foreign()]
     }
 }
 
@@ -447,7 +655,7 @@ impl HostPorts {
 /// (for the host's heartbeat to the devices and the spindle command).
 pub struct HandpiecePorts {
     handpiece: Pub<HandpieceSample>,
-    state: Sub<State>,
+    state: Gated<State>,
     _services: Services,
     _node: Node<ipc::Service>,
 }
@@ -457,20 +665,25 @@ impl HandpiecePorts {
         let node = node(prefix, role)?;
         let s = services(&node, prefix)?;
         Ok(HandpiecePorts {
-            handpiece: s.handpiece.publisher_builder().create().map_err(|e| err("handpiece publisher", e))?,
-            state: s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?,
+            handpiece: writer(&s.handpiece, "handpiece publisher")?,
+            state: Gated::new(s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?, Allowed::First),
             _services: s,
             _node: node,
         })
+    }
+
+    /// This process's handpiece publisher id, for the target's and the host's gates.
+    pub fn publisher_id(&self) -> u128 {
+        self.handpiece.id().value()
     }
 
     pub fn publish(&self, h: &HandpieceSample) -> Result<(), String> {
         send(&self.handpiece, h, "publishing handpiece")
     }
 
-    /// The newest state, if one arrived since the last call.
+    /// The newest state from the run's target, if one arrived since the last call.
     pub fn latest_state(&self) -> Result<Option<State>, String> {
-        latest(&self.state, "receiving state")
+        self.state.latest("receiving state")
     }
 }
 
@@ -479,11 +692,11 @@ impl HandpiecePorts {
 /// the host. It never commands the robot, and a reader attached when a run ends does not
 /// change how the run ends.
 pub struct ReaderPorts {
-    state: Sub<State>,
-    telemetry: Sub<TelemetryBlock>,
+    state: Gated<State>,
+    telemetry: Gated<TelemetryBlock>,
     wakeup: Listener<ipc::Service>,
-    cycle: Sub<HostCycle>,
-    handpiece: Sub<HandpieceSample>,
+    cycle: Gated<HostCycle>,
+    handpiece: Gated<HandpieceSample>,
     constraint: Option<Pub<DrawnConstraint>>,
     _services: Services,
     _node: Node<ipc::Service>,
@@ -494,17 +707,16 @@ impl ReaderPorts {
     pub fn open(prefix: &str, role: &str, draws: bool) -> Result<ReaderPorts, String> {
         let node = node(prefix, role)?;
         let s = services(&node, prefix)?;
-        let constraint = if draws {
-            Some(s.constraint.publisher_builder().create().map_err(|e| err("constraint publisher", e))?)
-        } else {
-            None
-        };
+        let constraint = if draws { Some(writer(&s.constraint, "constraint publisher")?) } else { None };
         Ok(ReaderPorts {
-            state: s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?,
-            telemetry: s.telemetry.subscriber_builder().buffer_size(TELEMETRY_BUFFER).create().map_err(|e| err("telemetry subscriber", e))?,
+            state: Gated::new(s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?, Allowed::First),
+            telemetry: Gated::new(
+                s.telemetry.subscriber_builder().buffer_size(TELEMETRY_BUFFER).create().map_err(|e| err("telemetry subscriber", e))?,
+                Allowed::First,
+            ),
             wakeup: s.wakeup.listener_builder().create().map_err(|e| err("wakeup listener", e))?,
-            cycle: s.cycle.subscriber_builder().create().map_err(|e| err("cycle subscriber", e))?,
-            handpiece: s.handpiece.subscriber_builder().create().map_err(|e| err("handpiece subscriber", e))?,
+            cycle: Gated::new(s.cycle.subscriber_builder().create().map_err(|e| err("cycle subscriber", e))?, Allowed::First),
+            handpiece: Gated::new(s.handpiece.subscriber_builder().create().map_err(|e| err("handpiece subscriber", e))?, Allowed::First),
             constraint,
             _services: s,
             _node: node,
@@ -512,7 +724,7 @@ impl ReaderPorts {
     }
 
     pub fn latest_state(&self) -> Result<Option<State>, String> {
-        latest(&self.state, "receiving state")
+        self.state.latest("receiving state")
     }
 
     /// As [`HostPorts::wait_wakeup`].
@@ -521,16 +733,25 @@ impl ReaderPorts {
     }
 
     /// Every telemetry block received since the last call, oldest first.
-    pub fn drain_telemetry(&self, f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
-        drain(&self.telemetry, "receiving telemetry", f)
+    pub fn drain_telemetry(&self, mut f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
+        self.telemetry.drain("receiving telemetry", |b| {
+            if let Some(b) = b {
+                f(b)
+            }
+        })
     }
 
     pub fn latest_cycle(&self) -> Result<Option<HostCycle>, String> {
-        latest(&self.cycle, "receiving cycle")
+        self.cycle.latest("receiving cycle")
     }
 
     pub fn latest_handpiece(&self) -> Result<Option<HandpieceSample>, String> {
-        latest(&self.handpiece, "receiving handpiece")
+        self.handpiece.latest("receiving handpiece")
+    }
+
+    /// This reader's constraint publisher id (None: it does not draw), for the host's gate.
+    pub fn constraint_publisher_id(&self) -> Option<u128> {
+        self.constraint.as_ref().map(|p| p.id().value())
     }
 
     pub fn publish_constraint(&self, c: &DrawnConstraint) -> Result<(), String> {
@@ -538,5 +759,69 @@ impl ReaderPorts {
             Some(p) => send(p, c, "publishing constraint"),
             None => Err("DPM: this reader was opened without the right to draw".into()),
         }
+    }
+}
+
+#[cfg(test)]
+mod cleanup_tests {
+    use super::*;
+    use std::os::unix::fs::symlink;
+    use std::path::Path;
+
+    /// A private root with what a hostile user could plant in /dev/shm or /tmp/iceoryx2.
+    #[test]
+    fn the_walk_finds_only_this_runs_regular_files_and_always_ends() {
+        let root = std::env::temp_dir().join(format!("knee-walk-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let shm = root.join("shm");
+        let outside = root.join("outside");
+        std::fs::create_dir_all(&shm).unwrap();
+        std::fs::create_dir_all(&outside).unwrap();
+        let ours = shm.join("knee_pfx_1234.data");
+        std::fs::write(&ours, b"ours").unwrap();
+        // A link named as ours, to a file that must survive; a link to a folder; a loop.
+        let victim = outside.join("knee_pfx_victim");
+        std::fs::write(&victim, b"not the run's").unwrap();
+        symlink(&victim, shm.join("knee_pfx_link")).unwrap();
+        symlink(&outside, shm.join("to_outside")).unwrap();
+        symlink(&shm, shm.join("loop")).unwrap();
+        // Another run's prefix that starts like ours, a folder and a FIFO named as ours.
+        std::fs::write(shm.join("knee_pfxx_other"), b"").unwrap();
+        std::fs::create_dir(shm.join("knee_pfx_dir")).unwrap();
+        let fifo = std::ffi::CString::new(shm.join("knee_pfx_fifo").to_str().unwrap()).unwrap();
+        assert_eq!(unsafe { libc::mkfifo(fifo.as_ptr(), 0o600) }, 0);
+        // A tree deeper than iceoryx2 ever nests, and a wide one.
+        let mut deep = shm.join("deep");
+        for i in 0..64 {
+            deep = deep.join(format!("d{i}"));
+        }
+        std::fs::create_dir_all(&deep).unwrap();
+        std::fs::write(deep.join("knee_pfx_deep"), b"").unwrap();
+        let nested = shm.join("services");
+        std::fs::create_dir(&nested).unwrap();
+        std::fs::write(nested.join("knee_pfx_svc.service"), b"").unwrap();
+        for i in 0..2000 {
+            std::fs::write(shm.join(format!("noise{i}")), b"").unwrap();
+        }
+        let roots: [&Path; 2] = [&shm, &root.join("absent")];
+        let mut found = run_files_in(&roots, "pfx").unwrap();
+        found.sort();
+        assert_eq!(found, vec![ours.clone(), nested.join("knee_pfx_svc.service")]);
+        assert_eq!(run_prefixes_in(&roots).into_iter().collect::<Vec<_>>(), vec!["pfx".to_string(), "pfxx".to_string()]);
+        // A root that is itself a link is not entered.
+        let linked_root = root.join("linked");
+        symlink(&shm, &linked_root).unwrap();
+        assert!(run_files_in(&[&linked_root], "pfx").unwrap().is_empty());
+        assert_eq!(remove_files(&found).unwrap(), 2);
+        assert!(victim.exists() && !ours.exists());
+        // Swapped for a link between the walk and the removal: left alone.
+        std::fs::write(&ours, b"ours").unwrap();
+        let listed = run_files_in(&roots, "pfx").unwrap();
+        std::fs::remove_file(&ours).unwrap();
+        symlink(&victim, &ours).unwrap();
+        assert_eq!(listed, vec![ours.clone()]);
+        assert_eq!(remove_files(&listed).unwrap(), 0, "the link put in its place is left alone");
+        assert!(victim.exists());
+        std::fs::remove_dir_all(&root).unwrap();
     }
 }

@@ -1,0 +1,77 @@
+"""Signals to a run's launcher, with real processes (the launcher is `knee-ctl run` itself).
+
+SIGTERM, what `timeout`, systemd and docker send, is the same safe stop as Ctrl-C. SIGKILL
+leaves the launcher no say: its reaper process stops the run and removes its files. The
+bounds are generous sanity bounds; the figures are printed (run with -s).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from knee_ctl import _native
+
+pytestmark = pytest.mark.realtime
+
+
+def _launch(out: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "run", "--duration", "30", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _prefix_when_running(launcher: subprocess.Popen[str], out: Path, timeout_s: float = 60.0) -> str:
+    """The run's DPM prefix, once its target is up and a second of it has run."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ps = subprocess.run(["pgrep", "-af", f"knee_ctl.processes.target --config {out}"], capture_output=True, text=True).stdout.split()
+        if "--prefix" in ps:
+            time.sleep(1.0)
+            return ps[ps.index("--prefix") + 1]
+        assert launcher.poll() is None, launcher.communicate()
+        time.sleep(0.05)
+    raise AssertionError("the run's target never started")
+
+
+def _left(prefix: str) -> tuple[list[str], list[str]]:
+    procs = subprocess.run(["pgrep", "-af", prefix], capture_output=True, text=True).stdout.splitlines()
+    return [p for p in procs if "pgrep" not in p], [str(f) for f in _native.run_files(prefix)]
+
+
+def test_sigterm_to_the_launcher_is_the_safe_stop_of_ctrl_c(tmp_path):
+    out = tmp_path / "run"
+    launcher = _launch(out)
+    prefix = _prefix_when_running(launcher, out)
+    launcher.send_signal(signal.SIGTERM)
+    stdout, stderr = launcher.communicate(timeout=60)
+    assert launcher.returncode == 143, stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["terminated"] and summary["interrupted"]
+    assert summary["safe_state_entries"][-1]["cause"] == "stop", "the last word to the robot is the stop"
+    assert "SIGTERM" in stdout + stderr
+    assert "Traceback" not in stdout + stderr
+    assert _left(prefix) == ([], [])
+
+
+def test_sigkill_to_the_launcher_leaves_no_process_and_no_file_of_the_run(tmp_path):
+    out = tmp_path / "run"
+    launcher = _launch(out)
+    prefix = _prefix_when_running(launcher, out)
+    procs, files = _left(prefix)
+    assert any("knee_ctl.processes.host" in p for p in procs) and files
+    t0 = time.monotonic()
+    os.kill(launcher.pid, signal.SIGKILL)
+    launcher.communicate(timeout=10)
+    while _left(prefix) != ([], []) and time.monotonic() - t0 < 20:
+        time.sleep(0.05)
+    gone_s = time.monotonic() - t0
+    print(f"\n[launcher SIGKILL] processes and files of the run gone after {gone_s:.2f} s")
+    assert _left(prefix) == ([], []), _left(prefix)
+    # What the host recorded up to the kill is still a run folder.
+    assert (out / "scenario.json").exists()

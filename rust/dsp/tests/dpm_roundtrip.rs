@@ -90,14 +90,21 @@ fn every_service_admits_one_writer() {
     {
         let none = HostWriters { handpiece: Allowed::Nobody, constraint: Allowed::Nobody };
         let host = HostPorts::open(&prefix, "test-host", none).unwrap();
-        let target = TargetPorts::open(&prefix, TargetWriters { command: Allowed::Only(host.command_publisher_id()), hand: Allowed::Nobody, handpiece: Allowed::Nobody }).unwrap();
+        let target = TargetPorts::open(
+            &prefix,
+            TargetWriters { command: Allowed::Only(host.command_publisher_id()), hand: Allowed::Nobody, handpiece: Allowed::Nobody },
+        )
+        .unwrap();
         let handpiece = HandpiecePorts::open(&prefix, "test-handpiece").unwrap();
         let hand = HandWriter::open(&prefix, "test-hand").unwrap();
         let drawer = ReaderPorts::open(&prefix, "test-live", true).unwrap();
         let refusals = [
             ("command (and cycle)", HostPorts::open(&prefix, "second-host", none).err()),
             ("command", CommandWriter::open(&prefix, "second-writer").err()),
-            ("state, telemetry, wakeup", TargetPorts::open(&prefix, TargetWriters { command: Allowed::Nobody, hand: Allowed::Nobody, handpiece: Allowed::Nobody }).err()),
+            (
+                "state, telemetry, wakeup",
+                TargetPorts::open(&prefix, TargetWriters { command: Allowed::Nobody, hand: Allowed::Nobody, handpiece: Allowed::Nobody }).err(),
+            ),
             ("handpiece", HandpiecePorts::open(&prefix, "second-handpiece").err()),
             ("hand", HandWriter::open(&prefix, "second-hand").err()),
             ("constraint", ReaderPorts::open(&prefix, "second-live", true).err()),

@@ -280,11 +280,24 @@ def test_a_killed_handpiece_process_puts_the_target_in_the_safe_state_by_itself(
         assert safe.safe_cause == "handpiece", safe.safe_cause
         timeout_s = run.resolved.peripherals.service_timeout_s
         print(f"\n[handpiece SIGKILL] safe {(safe.time_s - killed.time_s) * 1e3:.0f} ms later (service timeout {timeout_s * 1e3:.0f} ms)")
+        # A forger on the freed handpiece slot claims the dead-man held and everything alive.
+        forger = _native.HandpiecePort(run.prefix, "forger")
+        f = _native.HANDPIECE_FLAGS
+        held = f["DEADMAN_HELD"] | f["HANDLE_ALIVE"] | f["ESTOP_ALIVE"] | f["SPINDLE_ALIVE"]
+        forged = 0
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            forger.publish(run.state().time_s, held, 0.0, 0.0, 0)
+            forged += 1
+            time.sleep(0.005)
         later = run.wait_for(lambda s: s.time_s > safe.time_s + 0.5, 5, "half a second more")
-        assert later.safe, "no re-arm without a handpiece"
+        assert later.safe and later.safe_cause == "handpiece", "no re-arm without the run's own handpiece"
         assert run.host.poll() is None, "the host keeps running; the target holds the robot safe"
+        del forger
     finally:
-        run.stop()
+        report = run.stop()
+    print(f"[forged handpiece] {forged} samples sent, {report['intake']['foreign_handpiece']} refused by the target's gate")
+    assert report["intake"]["foreign_handpiece"] == forged
 
 
 def test_a_killed_run_leaves_readable_telemetry(tmp_path):

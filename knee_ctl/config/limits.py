@@ -29,6 +29,9 @@ WATCHDOG_S_MAX: Final = 1.0
 KP_MAX: Final = (5000.0, 5000.0, 2e5)
 KD_MAX: Final = (60.0, 60.0, 5000.0)
 KI_MAX: Final = (1e5, 1e5, 1e6)
+#: The wall at the inner rate: the stiffest and most damped the target takes (N/m, N·s/m).
+WALL_STIFFNESS_N_PER_M_MAX: Final = float(_native.LIMITS["wall_stiffness_n_per_m_max"])
+WALL_DAMPING_N_S_PER_M_MAX: Final = float(_native.LIMITS["wall_damping_n_s_per_m_max"])
 
 
 def dac_effort_max(effort_per_volt: tuple[float, float, float] | list[float], dac_full_scale_v: float, dac_bits: int) -> tuple[float, float, float]:

@@ -372,7 +372,7 @@ def _monitor(safety: s.Safety, constraint: Constraint, arm: Arm) -> r.Monitor:
     return r.Monitor(force_limit_n=safety.force_limit_n, region=region, l1_m=arm.l1_m, l2_m=arm.l2_m)
 
 
-def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor, peripherals: r.PeripheralsConfig) -> r.TargetConfig:
+def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor, peripherals: r.PeripheralsConfig, wall: s.Wall) -> r.TargetConfig:
     ts2_s = rates.ts2_s
     effort_max = limits.dac_effort_max(io["effort_per_volt"], io["dac_full_scale_v"], io["dac_bits"])
     for j in range(3):
@@ -386,7 +386,17 @@ def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor
             f"target.velocity_window_us = {tg.velocity_window_us}: must be between Ts2 = {lo_us:g} and {hi_us:g} µs "
             f"({limits.VELOCITY_WINDOW_TICKS_MAX} ticks, at most {limits.VELOCITY_WINDOW_S_MAX * 1e3:g} ms)"
         )
-    bounds = r.Bounds(kp_max=limits.KP_MAX, kd_max=limits.KD_MAX, ki_max=limits.KI_MAX, effort_max=effort_max, watchdog_min_s=limits.WATCHDOG_S_MIN, watchdog_max_s=limits.WATCHDOG_S_MAX)
+    bounds = r.Bounds(
+        kp_max=limits.KP_MAX,
+        kd_max=limits.KD_MAX,
+        ki_max=limits.KI_MAX,
+        effort_max=effort_max,
+        watchdog_min_s=limits.WATCHDOG_S_MIN,
+        watchdog_max_s=limits.WATCHDOG_S_MAX,
+        # A wall the scenario asks for is the most the target takes; without one, none.
+        wall_stiffness_max_n_per_m=wall.stiffness_n_per_m if wall.enabled else 0.0,
+        wall_damping_max_n_s_per_m=wall.damping_n_s_per_m if wall.enabled else 0.0,
+    )
     # The target reads the handpiece service itself (2.4, layer 2) when the run has one.
     handpiece_timeout_s = None if peripherals.can == "none" else peripherals.service_timeout_s
     return r.TargetConfig(
@@ -428,7 +438,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     hand = _hand(sc.hand, (constraint["centre_m"][0], constraint["centre_m"][1]), radius, constraint["shape"])
     monitor = _monitor(sc.safety, volume, arm)
     peripherals = _peripherals(sc.peripherals)
-    target = _target(sc.target, rates, io, monitor, peripherals)
+    target = _target(sc.target, rates, io, monitor, peripherals, sc.wall)
     realtime = _realtime(sc.realtime, rates.ts2_s)
     warnings = []
     if isinstance(hand, r.SpringHandConfig) and hand.force_limit_n >= monitor.force_limit_n:
@@ -459,7 +469,12 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
         hand=hand,
         cutting=r.CuttingConfig(b_n_s_per_m=sc.cutting.b_n_s_per_m),
         target=target,
-        interpreter=r.InterpreterSettings(watchdog_s=sc.target.watchdog_ms * 1e-3, effort_limit=effort_limit, cutter=sc.target.cutter),
+        interpreter=r.InterpreterSettings(
+            watchdog_s=sc.target.watchdog_ms * 1e-3,
+            effort_limit=effort_limit,
+            cutter=sc.target.cutter,
+            wall=r.WallSettings(stiffness_n_per_m=sc.wall.stiffness_n_per_m, damping_n_s_per_m=sc.wall.damping_n_s_per_m) if sc.wall.enabled else None,
+        ),
         realtime=realtime,
         peripherals=peripherals,
         warnings=tuple(warnings),

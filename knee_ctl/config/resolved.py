@@ -132,6 +132,8 @@ class Bounds(Frozen, frozen=True, kw_only=True):
     effort_max: Vec3
     watchdog_min_s: float
     watchdog_max_s: float
+    wall_stiffness_max_n_per_m: float = 0.0
+    wall_damping_max_n_s_per_m: float = 0.0
 
 
 class Region(Frozen, frozen=True, kw_only=True):
@@ -165,10 +167,18 @@ class TargetConfig(Frozen, frozen=True, kw_only=True):
     monitor: Monitor
 
 
+class WallSettings(Frozen, frozen=True, kw_only=True):
+    """[wall], when enabled: what the host puts in every command."""
+
+    stiffness_n_per_m: float
+    damping_n_s_per_m: float
+
+
 class InterpreterSettings(Frozen, frozen=True, kw_only=True):
     watchdog_s: float
     effort_limit: Vec3
     cutter: bool
+    wall: WallSettings | None = None
 
 
 class RealtimeConfig(Frozen, frozen=True, kw_only=True):

@@ -60,6 +60,7 @@ def build_interpreter(resolved: Resolved, constraint: Constraint | None = None) 
         watchdog_s=i.watchdog_s,
         effort_limit=np.array(i.effort_limit),
         cutter=i.cutter,
+        wall=i.wall,
     )
     return Interpreter(build_arm(resolved), constraint or build_constraint(resolved), strategy, config)
 

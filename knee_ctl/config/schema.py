@@ -414,6 +414,20 @@ class Realtime(Table, frozen=True, kw_only=True):
     spin_us: Annotated[float, field("sleep to this long before each deadline, then spin (below 0.9·Ts2)", "µs", ge=0.0)] = 50.0
 
 
+# --- [wall] ----------------------------------------------------------------------------------
+
+
+class Wall(Table, frozen=True, kw_only=True):
+    """[wall]: a unilateral wall the target renders at the inner rate against the host's local
+    model of the boundary (the nearest boundary point and its normal, moved every Ts1), with a
+    passivity observer keeping the contact passive. It adds to any strategy's law; the
+    thesis's strategies run without it."""
+
+    enabled: Annotated[bool, field("render the wall every Ts2", "bool")] = False
+    stiffness_n_per_m: Annotated[float, field("the wall's stiffness along the boundary's normal", "N/m", ge=0.0, le=limits.WALL_STIFFNESS_N_PER_M_MAX)] = 2.0e5
+    damping_n_s_per_m: Annotated[float, field("the wall's damping along the normal (never pulling the cutter back in)", "N·s/m", ge=0.0, le=limits.WALL_DAMPING_N_S_PER_M_MAX)] = 200.0
+
+
 # --- the file --------------------------------------------------------------------------------
 
 
@@ -432,3 +446,4 @@ class Scenario(Table, frozen=True, kw_only=True):
     safety: Safety = Safety()
     peripherals: Peripherals = Peripherals()
     realtime: Realtime = Realtime()
+    wall: Wall = Wall()

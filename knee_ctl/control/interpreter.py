@@ -9,9 +9,11 @@ in with the state, so the real-time host and the lockstep simulation run the sam
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from knee_ctl.config.resolved import WallSettings
 from knee_ctl.constraint import Constraint, Query
 from knee_ctl.control.kinematics import Arm, UnreachableError
 from knee_ctl.strategies import Situation, Strategy
@@ -33,6 +35,8 @@ class InterpreterConfig:
     effort_limit: np.ndarray
     #: Power the cutter while armed.
     cutter: bool
+    #: The wall at the inner rate ([wall]), or None.
+    wall: WallSettings | None = None
 
 
 @dataclass(frozen=True)
@@ -106,9 +110,13 @@ class Interpreter:
         if rearm:
             flags |= CMD["REARM"]
             q_d = q.copy()  # resume without a jump
+        wall = self._wall(x, query)
+        if wall:
+            flags |= CMD["WALL"]
         self.seq += 1
         self.last = CycleRecord(query.zone, query.distance_m, rearm)
         return Command(
+            **wall,
             seq=self.seq,
             state_tick=state.tick,
             host_time_s=host_time_s,
@@ -124,6 +132,25 @@ class Interpreter:
             watchdog_s=self.config.watchdog_s,
             fault_code=fault,
         )
+
+    def _wall(self, x: tuple[float, float, float], query: Query) -> dict[str, Any]:
+        """The local boundary model for the target's wall: the plane through the boundary point
+        nearest the cutter, x + d·n (d the distance inside the boundary, < 0 past it), with the
+        boundary's outward normal n; the target renders the wall against it until the next cycle."""
+        w = self.config.wall
+        if w is None:
+            return {}
+        n = np.asarray(query.normal, dtype=float)
+        norm = float(np.linalg.norm(n))
+        if not np.isfinite(norm) or norm == 0.0:
+            return {}  # no normal here (the centre of a circle): no wall this cycle
+        n = n / norm
+        return {
+            "wall_point_m": np.asarray(x, dtype=float) + query.distance_m * n,
+            "wall_normal": n,
+            "wall_stiffness_n_per_m": w.stiffness_n_per_m,
+            "wall_damping_n_s_per_m": w.damping_n_s_per_m,
+        }
 
     def stop_command(self, state: StateView, host_time_s: float) -> Command:
         """The end of the run: the target goes safe and stops."""

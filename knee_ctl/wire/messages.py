@@ -33,7 +33,7 @@ _Q, _DQ, _FORCE = (_slice3(n) for n in ("q", "dq", "force_n"))
 
 #: Where each Command field goes in the vector, from the compiled layout's field names.
 _CMD_INDEX = {name: i for i, name in enumerate(COMMAND_FIELDS)}
-_CMD_SCALARS = tuple((n, _CMD_INDEX[n]) for n in ("layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s", "watchdog_s"))
+_CMD_SCALARS = tuple((n, _CMD_INDEX[n]) for n in ("layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s", "watchdog_s", "wall_stiffness_n_per_m", "wall_damping_n_s_per_m"))
 _CMD_ARRAYS = tuple(
     (n, slice(_CMD_INDEX[first], _CMD_INDEX[first] + size))
     for n, first, size in (
@@ -43,6 +43,8 @@ _CMD_ARRAYS = tuple(
         ("kd", "kd00", 9),
         ("ki", "ki00", 9),
         ("integral_limit", "integral_limit0", 3),
+        ("wall_point_m", "wall_point_m0", 3),
+        ("wall_normal", "wall_normal0", 3),
         ("tau_ff", "tau_ff0", 3),
         ("effort_limit", "effort_limit0", 3),
     )
@@ -118,6 +120,12 @@ class Command:
     watchdog_s: float = 0.03
     #: With CMD["FAULT"]: the safe-state cause asked for (an index of SAFE_CAUSES).
     fault_code: int = 0
+    #: With CMD["WALL"]: the local boundary model (a plane through the point, m, with its unit
+    #: outward normal) and the wall's stiffness (N/m) and damping (N·s/m) along the normal.
+    wall_point_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    wall_normal: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    wall_stiffness_n_per_m: float = 0.0
+    wall_damping_n_s_per_m: float = 0.0
     layout_version: int = LAYOUT_VERSION
 
     def to_vector(self) -> np.ndarray:

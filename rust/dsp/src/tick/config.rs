@@ -2,7 +2,7 @@
 
 use crate::tick::limits::{
     COMMAND_BOUND_MIN, HANDPIECE_TIMEOUT_S_MAX, HANDPIECE_TIMEOUT_TICKS_MIN, TICKS_PER_HOST_MIN, TS2_S_MAX, TS2_S_MIN, VELOCITY_FILTER_HZ_ABOVE,
-    VELOCITY_WINDOW_S_ABOVE, VELOCITY_WINDOW_S_MAX, WATCHDOG_S_ABOVE,
+    VELOCITY_WINDOW_S_ABOVE, VELOCITY_WINDOW_S_MAX, WALL_DAMPING_N_S_PER_M_MAX, WALL_STIFFNESS_N_PER_M_MAX, WATCHDOG_S_ABOVE,
 };
 use crate::tick::monitor::MonitorConfig;
 use crate::tick::validate::CommandBounds;
@@ -75,6 +75,12 @@ impl TargetConfig {
         }
         if !(b.watchdog_min_s > WATCHDOG_S_ABOVE && b.watchdog_min_s <= b.watchdog_max_s && b.watchdog_max_s.is_finite()) {
             return Err("bounds.watchdog_min_s/watchdog_max_s: need 0 < min ≤ max".into());
+        }
+        if !(0.0..=WALL_STIFFNESS_N_PER_M_MAX).contains(&b.wall_stiffness_max_n_per_m) {
+            return Err(format!("bounds.wall_stiffness_max_n_per_m: must be between 0 and {WALL_STIFFNESS_N_PER_M_MAX:.0} N/m"));
+        }
+        if !(0.0..=WALL_DAMPING_N_S_PER_M_MAX).contains(&b.wall_damping_max_n_s_per_m) {
+            return Err(format!("bounds.wall_damping_max_n_s_per_m: must be between 0 and {WALL_DAMPING_N_S_PER_M_MAX:.0} N·s/m"));
         }
         self.monitor.validate()?;
         self.io.validate()

@@ -10,6 +10,7 @@ use crate::tick::emulation::Sensing;
 use crate::tick::handpiece_input::{HandpieceIntake, HandpieceRejection, HandpieceSample};
 use crate::tick::law;
 use crate::tick::validate::validate;
+use crate::tick::wall::{Links, PassivityObserver, WallModel};
 use crate::wire::layout::{command_flags as cf, state_flags as sf, Command, Rejection, SafeCause, State};
 use knee_hal::{RigInputs, RigOutputs, JOINTS};
 use nalgebra::Vector3;
@@ -38,6 +39,8 @@ pub struct TargetCore {
     monitor_clear: bool,
     /// The handpiece interlock, when the run has one (2.4, layer 2).
     handpiece: Option<HandpieceIntake>,
+    /// The wall's passivity observer (its energy lasts across contacts).
+    wall: PassivityObserver,
 }
 
 impl TargetCore {
@@ -63,6 +66,7 @@ impl TargetCore {
             lost: 0,
             final_tick: false,
             monitor_clear: true,
+            wall: PassivityObserver::default(),
         }
     }
 
@@ -194,8 +198,20 @@ impl TargetCore {
         let drive = !self.safe && cmd.flags & cf::SERVO_ENABLE != 0;
         let mut out = RigOutputs::SAFE;
         let mut effort = [0.0; JOINTS];
+        let wall = if drive && cmd.flags & cf::WALL != 0 {
+            let links = Links { l1_m: self.cfg.monitor.l1_m, l2_m: self.cfg.monitor.l2_m };
+            let model = WallModel {
+                point_m: Vector3::from(cmd.wall_point_m),
+                normal: Vector3::from(cmd.wall_normal),
+                stiffness_n_per_m: cmd.wall_stiffness_n_per_m,
+                damping_n_s_per_m: cmd.wall_damping_n_s_per_m,
+            };
+            self.wall.tick(&links, &model, &m.q, &m.dq, ts2)
+        } else {
+            self.wall.idle()
+        };
         if drive {
-            let tau = law::effort(cmd, &m.q, &m.dq, &mut self.integral, ts2);
+            let tau = law::effort(cmd, &m.q, &m.dq, &mut self.integral, ts2, &wall.tau);
             for j in 0..JOINTS {
                 out.dac_codes[j] = self.sensing.dac_code(j, tau[j]);
                 effort[j] = self.sensing.effort_of_code(j, out.dac_codes[j]);
@@ -242,6 +258,8 @@ impl TargetCore {
         s.commands_rejected = self.rejected;
         s.safe_entries = self.safe_entries;
         s.period_s = ts2;
+        s.wall_force_n = wall.force_n;
+        s.wall_energy_j = wall.energy_j;
         (out, s)
     }
 }
@@ -267,6 +285,8 @@ pub(crate) mod tests {
                 effort_max: [13.0, 13.0, 100.0],
                 watchdog_min_s: 0.002,
                 watchdog_max_s: 1.0,
+                wall_stiffness_max_n_per_m: 5e5,
+                wall_damping_max_n_s_per_m: 2e3,
             },
             monitor: MonitorConfig {
                 force_limit_n: 25.0,

@@ -1,6 +1,8 @@
 //! The inner law (docs/architecture.md §5, eqs. 5.23 and 5.31 with the integral of 5.3.1.2's note):
 //!
-//!   τ = K_p (θ_d − θ) + K_d (θ̇_d − θ̇) + clamp(K_i ∫(θ_d − θ) dt) + τ_ff,   |τ_i| ≤ τ_max,i
+//!   τ = K_p (θ_d − θ) + K_d (θ̇_d − θ̇) + clamp(K_i ∫(θ_d − θ) dt) + τ_ff + τ_wall,   |τ_i| ≤ τ_max,i
+//!
+//! where τ_wall is the wall's share at the inner rate ([`crate::tick::wall`]), zero without one.
 //!
 //! The integral runs only while the host sets `INTEGRAL_ENABLE`; otherwise it is reset, so it
 //! never winds up outside zone III. While its output is at the clamp it stops integrating.
@@ -14,10 +16,10 @@ fn mat(m: &[[f64; 3]; 3]) -> Matrix3<f64> {
 }
 
 /// The law's effort for one tick, and the integrator's new state in `integral`.
-pub fn effort(cmd: &Command, q: &Vector3<f64>, dq: &Vector3<f64>, integral: &mut Vector3<f64>, tick_s: f64) -> Vector3<f64> {
+pub fn effort(cmd: &Command, q: &Vector3<f64>, dq: &Vector3<f64>, integral: &mut Vector3<f64>, tick_s: f64, tau_wall: &Vector3<f64>) -> Vector3<f64> {
     let e = Vector3::from(cmd.q_d) - q;
     let de = Vector3::from(cmd.dq_d) - dq;
-    let mut tau = mat(&cmd.kp) * e + mat(&cmd.kd) * de + Vector3::from(cmd.tau_ff);
+    let mut tau = mat(&cmd.kp) * e + mat(&cmd.kd) * de + Vector3::from(cmd.tau_ff) + tau_wall;
     if cmd.flags & command_flags::INTEGRAL_ENABLE != 0 {
         let ki = mat(&cmd.ki);
         let limit = Vector3::from(cmd.integral_limit);
@@ -54,7 +56,7 @@ mod tests {
         c.q_d = [0.01, -0.02, 0.003];
         c.tau_ff = [0.1, 0.0, -0.5];
         let mut i = Vector3::zeros();
-        let tau = effort(&c, &Vector3::zeros(), &Vector3::new(0.5, 0.0, -0.01), &mut i, 1e-3);
+        let tau = effort(&c, &Vector3::zeros(), &Vector3::new(0.5, 0.0, -0.01), &mut i, 1e-3, &Vector3::zeros());
         // Row 0: 100·0.01 + 10·(−0.02) − 2·0.5 + 0.1 = −0.1
         assert!((tau[0] - (-0.1)).abs() < 1e-12, "{tau}");
         // Row 1: 10·0.01 + 50·(−0.02) = −0.9
@@ -67,7 +69,7 @@ mod tests {
     fn effort_saturates_at_the_limit() {
         let mut c = cmd();
         c.q_d = [1.0, -1.0, 0.0];
-        let tau = effort(&c, &Vector3::zeros(), &Vector3::zeros(), &mut Vector3::zeros(), 1e-3);
+        let tau = effort(&c, &Vector3::zeros(), &Vector3::zeros(), &mut Vector3::zeros(), 1e-3, &Vector3::zeros());
         assert_eq!(tau[0], 10.0);
         assert_eq!(tau[1], -10.0);
     }
@@ -84,18 +86,18 @@ mod tests {
         let mut integ = Vector3::zeros();
         let mut tau = Vector3::zeros();
         for _ in 0..10_000 {
-            tau = effort(&c, &Vector3::zeros(), &Vector3::zeros(), &mut integ, 1e-3);
+            tau = effort(&c, &Vector3::zeros(), &Vector3::zeros(), &mut integ, 1e-3, &Vector3::zeros());
         }
         assert!((tau[0] - 0.5).abs() < 1e-3 + 1e-12, "{tau}");
         assert!(tau[0] <= 0.5);
         assert!(100.0 * integ[0] <= 0.5 + 1e-12, "integrator wound up: {}", integ[0]);
         // Reversing the error unwinds at once (no stored excess).
         c.q_d = [-0.01, 0.0, 0.0];
-        let tau = effort(&c, &Vector3::zeros(), &Vector3::zeros(), &mut integ, 1e-3);
+        let tau = effort(&c, &Vector3::zeros(), &Vector3::zeros(), &mut integ, 1e-3, &Vector3::zeros());
         assert!(tau[0] < 0.5);
         // Disabling the integral resets it.
         c.flags &= !command_flags::INTEGRAL_ENABLE;
-        effort(&c, &Vector3::zeros(), &Vector3::zeros(), &mut integ, 1e-3);
+        effort(&c, &Vector3::zeros(), &Vector3::zeros(), &mut integ, 1e-3, &Vector3::zeros());
         assert_eq!(integ, Vector3::zeros());
     }
 }

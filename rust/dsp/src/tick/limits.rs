@@ -42,6 +42,14 @@ pub const HANDPIECE_TIMEOUT_S_MAX: f64 = 1.0;
 /// reaches 0.287 m; anything far beyond is a host bug, not a hand).
 pub const HAND_BOX_HALF_WIDTH_M: f64 = 0.5;
 
+/// The stiffest wall a command may ask for, N/m (a command's own bound, from the scenario,
+/// is at most this): 1 MN/m is 1 N per µm, beyond any encoder's resolution here.
+pub const WALL_STIFFNESS_N_PER_M_MAX: f64 = 1.0e6;
+/// The most damping a wall may ask for, N·s/m.
+pub const WALL_DAMPING_N_S_PER_M_MAX: f64 = 1.0e4;
+/// A wall's normal must be a unit vector within this: |‖n‖ − 1| at most.
+pub const WALL_NORMAL_UNIT_TOLERANCE: f64 = 1e-6;
+
 /// One limit's value: a count or a quantity in SI units.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Limit {
@@ -50,7 +58,7 @@ pub enum Limit {
 }
 
 /// Every limit by its exported name (SI units in the name), in the order above.
-pub const TABLE: [(&str, Limit); 16] = [
+pub const TABLE: [(&str, Limit); 19] = [
     ("ts2_s_min", Limit::Si(TS2_S_MIN)),
     ("ts2_s_max", Limit::Si(TS2_S_MAX)),
     ("ticks_per_host_min", Limit::Count(TICKS_PER_HOST_MIN)),
@@ -67,6 +75,9 @@ pub const TABLE: [(&str, Limit); 16] = [
     ("handpiece_timeout_s_max", Limit::Si(HANDPIECE_TIMEOUT_S_MAX)),
     ("hand_anchor_m_abs_max", Limit::Si(HAND_BOX_HALF_WIDTH_M)),
     ("dpm_prefix_chars_max", Limit::Count(crate::wire::ports::PREFIX_CHARS_MAX as u32)),
+    ("wall_stiffness_n_per_m_max", Limit::Si(WALL_STIFFNESS_N_PER_M_MAX)),
+    ("wall_damping_n_s_per_m_max", Limit::Si(WALL_DAMPING_N_S_PER_M_MAX)),
+    ("wall_normal_norm_error_max", Limit::Si(WALL_NORMAL_UNIT_TOLERANCE)),
 ];
 
 /// [`TABLE`] as a JSON object (counts as integers, quantities as floats).

@@ -7,3 +7,4 @@ pub mod law;
 pub mod limits;
 pub mod monitor;
 pub mod validate;
+pub mod wall;

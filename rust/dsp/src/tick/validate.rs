@@ -1,5 +1,6 @@
 //! Command validation: the target applies no command that fails these checks (docs/architecture.md §4).
 
+use crate::tick::limits::{WALL_DAMPING_N_S_PER_M_MAX, WALL_NORMAL_UNIT_TOLERANCE, WALL_STIFFNESS_N_PER_M_MAX};
 use crate::wire::layout::{command_flags, Command, Rejection, SafeCause, LAYOUT_VERSION};
 use knee_hal::JOINTS;
 use serde::{Deserialize, Serialize};
@@ -16,6 +17,12 @@ pub struct CommandBounds {
     pub effort_max: [f64; JOINTS],
     pub watchdog_min_s: f64,
     pub watchdog_max_s: f64,
+    /// The stiffest and most damped wall a command may ask for (0: no wall), N/m and N·s/m;
+    /// at most [`WALL_STIFFNESS_N_PER_M_MAX`] and [`WALL_DAMPING_N_S_PER_M_MAX`].
+    #[serde(default)]
+    pub wall_stiffness_max_n_per_m: f64,
+    #[serde(default)]
+    pub wall_damping_max_n_s_per_m: f64,
 }
 
 fn finite3(a: &[f64; 3]) -> bool {
@@ -41,7 +48,11 @@ pub fn validate(cmd: &Command, last_seq: Option<u64>, b: &CommandBounds) -> Resu
     let finite = cmd.host_time_s.is_finite()
         && cmd.watchdog_s.is_finite()
         && [&cmd.q_d, &cmd.dq_d, &cmd.integral_limit, &cmd.tau_ff, &cmd.effort_limit].iter().all(|a| finite3(a))
-        && mats.iter().all(|m| m.iter().all(finite3));
+        && mats.iter().all(|m| m.iter().all(finite3))
+        && finite3(&cmd.wall_point_m)
+        && finite3(&cmd.wall_normal)
+        && cmd.wall_stiffness_n_per_m.is_finite()
+        && cmd.wall_damping_n_s_per_m.is_finite();
     if !finite {
         return Err(Rejection::NonFinite);
     }
@@ -54,6 +65,15 @@ pub fn validate(cmd: &Command, last_seq: Option<u64>, b: &CommandBounds) -> Resu
     }
     if !(cmd.watchdog_s >= b.watchdog_min_s && cmd.watchdog_s <= b.watchdog_max_s) {
         return Err(Rejection::WatchdogOutOfBounds);
+    }
+    if cmd.flags & command_flags::WALL != 0 {
+        let n = cmd.wall_normal;
+        let unit = ((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt() - 1.0).abs() <= WALL_NORMAL_UNIT_TOLERANCE;
+        let k = (0.0..=b.wall_stiffness_max_n_per_m.min(WALL_STIFFNESS_N_PER_M_MAX)).contains(&cmd.wall_stiffness_n_per_m);
+        let d = (0.0..=b.wall_damping_max_n_s_per_m.min(WALL_DAMPING_N_S_PER_M_MAX)).contains(&cmd.wall_damping_n_s_per_m);
+        if !(unit && k && d) {
+            return Err(Rejection::WallOutOfBounds);
+        }
     }
     if let Some(last) = last_seq {
         if cmd.seq <= last {
@@ -75,6 +95,8 @@ mod tests {
             effort_max: [13.0, 13.0, 100.0],
             watchdog_min_s: 0.002,
             watchdog_max_s: 1.0,
+            wall_stiffness_max_n_per_m: 5e5,
+            wall_damping_max_n_s_per_m: 2e3,
         }
     }
 
@@ -131,5 +153,35 @@ mod tests {
         c.flags = command_flags::FAULT;
         c.fault_code = 77;
         assert_eq!(validate(&c, None, &bounds()), Err(Rejection::UnknownFaultCode));
+    }
+
+    #[test]
+    fn a_wall_needs_a_unit_normal_and_gains_within_the_bounds() {
+        let mut c = good();
+        c.flags |= command_flags::WALL;
+        c.wall_normal = [0.0, 1.0, 0.0];
+        c.wall_stiffness_n_per_m = 2e5;
+        c.wall_damping_n_s_per_m = 100.0;
+        assert_eq!(validate(&c, None, &bounds()), Ok(()));
+        for bad in [[0.0, 0.0, 0.0], [0.0, 1.01, 0.0], [f64::NAN, 1.0, 0.0]] {
+            let mut w = c;
+            w.wall_normal = bad;
+            assert!(validate(&w, None, &bounds()).is_err(), "{bad:?}");
+        }
+        let mut w = c;
+        w.wall_stiffness_n_per_m = 6e5; // above this scenario's bound
+        assert_eq!(validate(&w, None, &bounds()), Err(Rejection::WallOutOfBounds));
+        w.wall_stiffness_n_per_m = -1.0;
+        assert_eq!(validate(&w, None, &bounds()), Err(Rejection::WallOutOfBounds));
+        let mut w = c;
+        w.wall_damping_n_s_per_m = 1e9;
+        assert_eq!(validate(&w, None, &bounds()), Err(Rejection::WallOutOfBounds));
+        // Without the WALL bit the model is not used, but it must still be finite.
+        let mut w = c;
+        w.flags &= !command_flags::WALL;
+        w.wall_stiffness_n_per_m = 6e5;
+        assert_eq!(validate(&w, None, &bounds()), Ok(()));
+        w.wall_point_m[0] = f64::INFINITY;
+        assert_eq!(validate(&w, None, &bounds()), Err(Rejection::NonFinite));
     }
 }

@@ -13,7 +13,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use knee_hal::JOINTS;
 
 /// Bumped on any change to [`Command`], [`State`] or [`TelemetryBlock`].
-pub const LAYOUT_VERSION: u32 = 2;
+pub const LAYOUT_VERSION: u32 = 3;
 
 /// Ticks per telemetry sample.
 pub const TELEMETRY_BLOCK: usize = 32;
@@ -36,9 +36,11 @@ pub mod command_flags {
     pub const DEADMAN: u32 = 1 << 6;
     /// The emergency stop is pressed.
     pub const ESTOP: u32 = 1 << 7;
-    pub const ALL: u32 = (1 << 8) - 1;
+    /// Render the unilateral wall of the command's local boundary model every tick.
+    pub const WALL: u32 = 1 << 8;
+    pub const ALL: u32 = (1 << 9) - 1;
     /// Every bit by its name (exported to Python as `COMMAND_FLAGS`).
-    pub const NAMED: [(&str, u32); 8] = [
+    pub const NAMED: [(&str, u32); 9] = [
         ("SERVO_ENABLE", SERVO_ENABLE),
         ("CUTTER", CUTTER),
         ("REARM", REARM),
@@ -47,6 +49,7 @@ pub mod command_flags {
         ("FAULT", FAULT),
         ("DEADMAN", DEADMAN),
         ("ESTOP", ESTOP),
+        ("WALL", WALL),
     ];
 }
 
@@ -120,10 +123,13 @@ pub enum Rejection {
     UnknownFaultCode = 8,
     /// From a publisher other than the run's host (refused before validation).
     ForeignPublisher = 9,
+    /// With the WALL bit: a normal that is not a unit vector, or a stiffness or damping
+    /// outside the bounds.
+    WallOutOfBounds = 10,
 }
 
 impl Rejection {
-    pub const NAMES: [&'static str; 10] = [
+    pub const NAMES: [&'static str; 11] = [
         "none",
         "layout_version",
         "non_finite",
@@ -134,6 +140,7 @@ impl Rejection {
         "unknown_flags",
         "unknown_fault_code",
         "foreign_publisher",
+        "wall_out_of_bounds",
     ];
 }
 
@@ -142,7 +149,7 @@ impl Rejection {
 /// Cartesian stiffness's joint image Jᵀ K J (eq. 5.31) needs no special case.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("knee_ctl.Command.v2")]
+#[type_name("knee_ctl.Command.v3")]
 pub struct Command {
     pub layout_version: u32,
     /// [`command_flags`]
@@ -174,12 +181,19 @@ pub struct Command {
     pub effort_limit: [f64; JOINTS],
     /// Safe state if no fresh command arrives within this time, s.
     pub watchdog_s: f64,
+    /// With the WALL bit: the local boundary model, a plane through this point (base frame, m)...
+    pub wall_point_m: [f64; JOINTS],
+    /// ...with this unit outward normal (toward the region the cutter must not enter).
+    pub wall_normal: [f64; JOINTS],
+    /// The wall's stiffness and damping along the normal, N/m and N·s/m.
+    pub wall_stiffness_n_per_m: f64,
+    pub wall_damping_n_s_per_m: f64,
 }
 
 /// Target → host, every tick (Ts2); also the row of the full-rate telemetry.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("knee_ctl.State.v2")]
+#[type_name("knee_ctl.State.v3")]
 pub struct State {
     pub layout_version: u32,
     /// [`state_flags`]
@@ -222,6 +236,11 @@ pub struct State {
     pub lateness_s: f64,
     /// Compute time of the previous tick (emulation, law, plant, publish), s (0 in lockstep).
     pub compute_s: f64,
+    /// The wall's force along its normal this tick, N (≤ 0: it pushes back; 0 off the wall).
+    pub wall_force_n: f64,
+    /// The passivity observer's energy, J: what the wall has absorbed so far (eq. 7 of
+    /// Hannaford and Ryu); its controller keeps it from going below zero.
+    pub wall_energy_j: f64,
 }
 
 /// Bumped on any change to [`HostCycle`].
@@ -326,7 +345,7 @@ pub struct TelemetryBlock {
 
 /// Names of the f64 vector that carries a [`Command`] across the Python boundary.
 #[rustfmt::skip] // laid out by field group
-pub const COMMAND_FIELDS: [&str; 49] = [
+pub const COMMAND_FIELDS: [&str; 57] = [
     "layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s",
     "q_d0", "q_d1", "q_d2", "dq_d0", "dq_d1", "dq_d2",
     "kp00", "kp01", "kp02", "kp10", "kp11", "kp12", "kp20", "kp21", "kp22",
@@ -335,17 +354,19 @@ pub const COMMAND_FIELDS: [&str; 49] = [
     "integral_limit0", "integral_limit1", "integral_limit2",
     "tau_ff0", "tau_ff1", "tau_ff2", "effort_limit0", "effort_limit1", "effort_limit2",
     "watchdog_s",
+    "wall_point_m0", "wall_point_m1", "wall_point_m2", "wall_normal0", "wall_normal1", "wall_normal2",
+    "wall_stiffness_n_per_m", "wall_damping_n_s_per_m",
 ];
 
 /// Names of the f64 row of a [`State`] (and of each telemetry row).
 #[rustfmt::skip] // laid out by field group
-pub const STATE_COLUMNS: [&str; 40] = [
+pub const STATE_COLUMNS: [&str; 42] = [
     "tick", "time_s", "flags", "safe_cause", "last_rejection",
     "q0", "q1", "q2", "dq0", "dq1", "dq2", "q_d0", "q_d1", "q_d2",
     "effort0", "effort1", "effort2", "force_n0", "force_n1", "force_n2",
     "counts0", "counts1", "counts2", "adc0", "adc1", "adc2", "dac0", "dac1", "dac2",
     "cmd_seq", "cmd_state_tick", "cmd_accepted_tick", "commands_accepted", "commands_rejected",
-    "safe_entries", "overruns", "period_s", "lateness_s", "compute_s", "layout_version",
+    "safe_entries", "overruns", "period_s", "lateness_s", "compute_s", "wall_force_n", "wall_energy_j", "layout_version",
 ];
 
 fn exact_u64(name: &str, v: f64) -> Result<u64, String> {
@@ -381,6 +402,10 @@ impl Command {
             tau_ff: [0.0; JOINTS],
             effort_limit: [0.0; JOINTS],
             watchdog_s: 0.03,
+            wall_point_m: [0.0; JOINTS],
+            wall_normal: [0.0; JOINTS],
+            wall_stiffness_n_per_m: 0.0,
+            wall_damping_n_s_per_m: 0.0,
         }
     }
 
@@ -409,6 +434,10 @@ impl Command {
             tau_ff: a3(42),
             effort_limit: a3(45),
             watchdog_s: v[48],
+            wall_point_m: a3(49),
+            wall_normal: a3(52),
+            wall_stiffness_n_per_m: v[55],
+            wall_damping_n_s_per_m: v[56],
         })
     }
 
@@ -426,6 +455,9 @@ impl Command {
         v.extend(self.tau_ff);
         v.extend(self.effort_limit);
         v.push(self.watchdog_s);
+        v.extend(self.wall_point_m);
+        v.extend(self.wall_normal);
+        v.extend([self.wall_stiffness_n_per_m, self.wall_damping_n_s_per_m]);
         v
     }
 }
@@ -457,6 +489,8 @@ impl State {
             period_s: 0.0,
             lateness_s: 0.0,
             compute_s: 0.0,
+            wall_force_n: 0.0,
+            wall_energy_j: 0.0,
         }
     }
 
@@ -484,6 +518,8 @@ impl State {
         put(self.period_s);
         put(self.lateness_s);
         put(self.compute_s);
+        put(self.wall_force_n);
+        put(self.wall_energy_j);
         put(self.layout_version as f64);
     }
 }
@@ -549,10 +585,10 @@ macro_rules! describe {
 /// The byte layout of every DPM struct, in field order.
 pub fn describe_layout() -> Vec<FieldInfo> {
     let mut v = describe!(Command: layout_version, flags, fault_code, reserved, seq, state_tick, host_time_s, q_d, dq_d, kp, kd, ki,
-        integral_limit, tau_ff, effort_limit, watchdog_s);
+        integral_limit, tau_ff, effort_limit, watchdog_s, wall_point_m, wall_normal, wall_stiffness_n_per_m, wall_damping_n_s_per_m);
     v.extend(describe!(State: layout_version, flags, safe_cause, last_rejection, tick, time_s, q, dq, q_d, effort,
         force_n, encoder_counts, adc_codes, dac_codes, cmd_seq, cmd_state_tick, cmd_accepted_tick, commands_accepted,
-        commands_rejected, safe_entries, overruns, period_s, lateness_s, compute_s));
+        commands_rejected, safe_entries, overruns, period_s, lateness_s, compute_s, wall_force_n, wall_energy_j));
     v.extend(describe!(TelemetryBlock: layout_version, count, block_seq, states));
     v.extend(describe!(HandpieceSample: layout_version, flags, seq, time_s, spindle_speed_rpm, spindle_current_a, frames_received));
     v.extend(describe!(HostCycle: layout_version, zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm, drawn_seq,
@@ -582,7 +618,7 @@ mod layout_tests {
     #[test]
     fn the_name_tables_end_with_the_last_variant() {
         assert_eq!(SafeCause::NAMES.len(), SafeCause::Handpiece as usize + 1);
-        assert_eq!(Rejection::NAMES.len(), Rejection::ForeignPublisher as usize + 1);
+        assert_eq!(Rejection::NAMES.len(), Rejection::WallOutOfBounds as usize + 1);
         assert_eq!(SafeCause::NAMES[SafeCause::HostFault as usize], "host_fault");
         assert_eq!(SafeCause::from_fault_code(SafeCause::Heartbeat as u32), Some(SafeCause::Heartbeat));
         assert_eq!(SafeCause::from_fault_code(SafeCause::Watchdog as u32), None, "only the host's causes");

@@ -20,6 +20,8 @@ pub fn target_config(region: SafeRegion) -> TargetConfig {
             effort_max: [13.0, 13.0, 100.0],
             watchdog_min_s: 0.002,
             watchdog_max_s: 1.0,
+            wall_stiffness_max_n_per_m: 5e5,
+            wall_damping_max_n_s_per_m: 2e3,
         },
         monitor: MonitorConfig { force_limit_n: 25.0, region, l1_m: 0.13, l2_m: 0.157 },
         io: RigParams::default().io,

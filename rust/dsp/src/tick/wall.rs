@@ -1,0 +1,186 @@
+//! The wall at the inner rate: a unilateral spring-damper against the host's local boundary
+//! model (a plane through a point, with its outward normal), rendered every tick, with a
+//! time-domain passivity observer and controller (Hannaford and Ryu, 2002) that keeps the
+//! contact passive whatever the hand does.
+//!
+//! The host moves the plane every Ts1 as the cutter moves (the nearest boundary point and its
+//! normal); the target pushes back along the normal at every Ts2, so the wall's stiffness no
+//! longer waits for the host. With the cutter at x and the plane through p with normal n, the
+//! penetration is δ = n·(x − p) and the wall's force along n is
+//!
+//!   f = −max(0, k δ + b n·ẋ)   for δ > 0, and 0 otherwise,
+//!
+//! never pulling the cutter back toward the wall (the max). The joints get τ = Jᵀ f n (eq.
+//! 5.31's transpose of the Jacobian of eq. 6.4).
+//!
+//! The observer sums the energy flowing into the wall, E ← E − f (n·ẋ) Ts2 (its eq. 7 for a
+//! one-port). Sampled and delayed, a stiff wall can return more than it took; when E would go
+//! below zero the controller adds the damping α = −E / ((n·ẋ)² Ts2) along n for that tick,
+//! dissipating exactly the excess (its eq. 10), so E stays at or above zero.
+
+use nalgebra::{Matrix3, Vector3};
+
+/// The arm's geometry the wall needs: the links of eq. 6.1.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Links {
+    pub l1_m: f64,
+    pub l2_m: f64,
+}
+
+impl Links {
+    /// Eq. 6.1: the cutter in the base frame.
+    #[inline]
+    pub fn forward(&self, q: &Vector3<f64>) -> Vector3<f64> {
+        let ((s1, c1), (s12, c12)) = (q[0].sin_cos(), (q[0] + q[1]).sin_cos());
+        Vector3::new(self.l1_m * c1 + self.l2_m * c12, self.l1_m * s1 + self.l2_m * s12, q[2])
+    }
+
+    /// Eq. 6.4: ẋ = J θ̇.
+    #[inline]
+    pub fn jacobian(&self, q: &Vector3<f64>) -> Matrix3<f64> {
+        let ((s1, c1), (s12, c12)) = (q[0].sin_cos(), (q[0] + q[1]).sin_cos());
+        Matrix3::new(-self.l1_m * s1 - self.l2_m * s12, -self.l2_m * s12, 0.0, self.l1_m * c1 + self.l2_m * c12, self.l2_m * c12, 0.0, 0.0, 0.0, 1.0)
+    }
+}
+
+/// The local boundary model and the wall's gains, as a command carries them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WallModel {
+    pub point_m: Vector3<f64>,
+    /// Unit, outward (toward where the cutter must not go).
+    pub normal: Vector3<f64>,
+    pub stiffness_n_per_m: f64,
+    pub damping_n_s_per_m: f64,
+}
+
+/// What the wall did this tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WallOutput {
+    /// The joints' share of the wall's force, N·m and N.
+    pub tau: Vector3<f64>,
+    /// The force along the normal, N (≤ 0).
+    pub force_n: f64,
+    /// The observer's energy after this tick, J.
+    pub energy_j: f64,
+}
+
+/// The observer's state across ticks.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PassivityObserver {
+    /// Energy the wall has absorbed, J (≥ 0 with the controller on).
+    pub energy_j: f64,
+    /// With the controller off the observer only watches (for the check that shows it is needed).
+    pub controller_off: bool,
+}
+
+impl PassivityObserver {
+    /// One tick of the wall at joint position `q` and velocity `dq`, Ts2 = `dt`.
+    #[inline]
+    pub fn tick(&mut self, links: &Links, wall: &WallModel, q: &Vector3<f64>, dq: &Vector3<f64>, dt: f64) -> WallOutput {
+        let x = links.forward(q);
+        let jac = links.jacobian(q);
+        let n = wall.normal;
+        let v_n = n.dot(&(jac * dq));
+        let depth = n.dot(&(x - wall.point_m));
+        let mut f = if depth > 0.0 {
+            -(wall.stiffness_n_per_m * depth + wall.damping_n_s_per_m * v_n).max(0.0)
+        } else {
+            0.0
+        };
+        // Energy into the wall this tick: −f·v (a wall pushing back on a cutter moving in
+        // takes energy; one pushing it out gives energy back).
+        let mut energy = self.energy_j - f * v_n * dt;
+        if energy < 0.0 && !self.controller_off && v_n.abs() > f64::EPSILON {
+            let alpha = -energy / (v_n * v_n * dt);
+            f -= alpha * v_n;
+            energy = 0.0;
+        }
+        self.energy_j = energy;
+        WallOutput { tau: jac.transpose() * (n * f), force_n: f, energy_j: energy }
+    }
+
+    /// Off the wall (the command has no wall): the stored energy is kept for the next contact.
+    pub fn idle(&self) -> WallOutput {
+        WallOutput { energy_j: self.energy_j, ..WallOutput::default() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const LINKS: Links = Links { l1_m: 0.13, l2_m: 0.157 };
+
+    fn plane_at(x: &Vector3<f64>, k: f64, b: f64) -> WallModel {
+        WallModel { point_m: *x, normal: Vector3::new(1.0, 0.0, 0.0), stiffness_n_per_m: k, damping_n_s_per_m: b }
+    }
+
+    #[test]
+    fn the_jacobian_is_the_derivative_of_the_forward_kinematics() {
+        let q = Vector3::new(0.4, 1.1, 0.01);
+        let h = 1e-7;
+        let j = LINKS.jacobian(&q);
+        for c in 0..3 {
+            let mut dq = Vector3::zeros();
+            dq[c] = h;
+            let d = (LINKS.forward(&(q + dq)) - LINKS.forward(&(q - dq))) / (2.0 * h);
+            assert!((d - j.column(c)).norm() < 1e-6, "column {c}: {d} vs {}", j.column(c));
+        }
+    }
+
+    #[test]
+    fn the_wall_pushes_back_along_its_normal_only_past_the_plane() {
+        let q = Vector3::new(0.4, 1.1, 0.0);
+        let x = LINKS.forward(&q);
+        let mut po = PassivityObserver::default();
+        // 1 mm inside the free side: nothing.
+        let free = po.tick(&LINKS, &plane_at(&(x + Vector3::new(0.001, 0.0, 0.0)), 1e5, 0.0), &q, &Vector3::zeros(), 1e-3);
+        assert_eq!((free.force_n, free.tau), (0.0, Vector3::zeros()));
+        // 0.1 mm past it, at rest: k δ = 10 N back along −n, and τ = Jᵀ f n.
+        let past = po.tick(&LINKS, &plane_at(&(x - Vector3::new(1e-4, 0.0, 0.0)), 1e5, 0.0), &q, &Vector3::zeros(), 1e-3);
+        assert!((past.force_n + 10.0).abs() < 1e-9, "{}", past.force_n);
+        let expect = LINKS.jacobian(&q).transpose() * Vector3::new(-10.0, 0.0, 0.0);
+        assert!((past.tau - expect).norm() < 1e-9);
+    }
+
+    #[test]
+    fn the_wall_never_pulls_the_cutter_back_in() {
+        let q = Vector3::new(0.4, 1.1, 0.0);
+        let x = LINKS.forward(&q);
+        // Just past the wall but leaving it fast: damping would pull; the max stops it.
+        let jac = LINKS.jacobian(&q);
+        let dq = jac.try_inverse().unwrap() * Vector3::new(-0.5, 0.0, 0.0);
+        let out = PassivityObserver::default().tick(&LINKS, &plane_at(&(x - Vector3::new(1e-5, 0.0, 0.0)), 1e5, 500.0), &q, &dq, 1e-3);
+        assert_eq!(out.force_n, 0.0);
+    }
+
+    /// A cutter that enters the wall and leaves it, the wall's force lagging the position by a
+    /// tick as a sampled loop's does: without the controller the wall gives back more than it
+    /// took (E < 0); with it, E never goes below zero.
+    #[test]
+    fn the_observer_catches_a_sampled_wall_giving_energy_and_the_controller_stops_it() {
+        let q0 = Vector3::new(0.4, 1.1, 0.0);
+        let x0 = LINKS.forward(&q0);
+        let jac = LINKS.jacobian(&q0);
+        let wall = plane_at(&x0, 2e5, 0.0);
+        let dt = 1e-3;
+        let run = |controller_off: bool| {
+            let mut po = PassivityObserver { energy_j: 0.0, controller_off };
+            let mut min_e = f64::INFINITY;
+            let mut held = Vector3::zeros(); // last tick's joint position: a one-tick delay
+            for i in 0..200 {
+                let t = i as f64 * dt;
+                let depth = 1e-3 * (std::f64::consts::PI * t / 0.2).sin(); // in and out in 0.2 s
+                let v = 1e-3 * std::f64::consts::PI / 0.2 * (std::f64::consts::PI * t / 0.2).cos();
+                let q = q0 + jac.try_inverse().unwrap() * Vector3::new(depth, 0.0, 0.0);
+                let dq = jac.try_inverse().unwrap() * Vector3::new(v, 0.0, 0.0);
+                let out = po.tick(&LINKS, &wall, if i == 0 { &q } else { &held }, &dq, dt);
+                held = q;
+                min_e = min_e.min(out.energy_j);
+            }
+            min_e
+        };
+        assert!(run(true) < -1e-6, "with the controller off the delayed wall must show as active");
+        assert!(run(false) >= 0.0, "the controller must keep the energy at or above zero");
+    }
+}

@@ -1,0 +1,74 @@
+"""The wall at the inner rate ([wall], rust/dsp/src/tick/wall.rs), in lockstep: the same target,
+interpreter and rig as a real run, on simulated time."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from msgspec.structs import replace
+
+from knee_ctl import _native
+from knee_ctl.config import scenario
+from knee_ctl.processes.lockstep import run_sim
+from knee_ctl.run_folder.write import load_telemetry
+from knee_ctl.wire.messages import CMD, COL, REJECTIONS, StateView
+
+DURATION_S = 4.0
+
+
+def _run(tmp_path, strategy: str, wall: bool):
+    r = scenario.load(None, {"wall": {"enabled": wall}})
+    r = replace(r, strategy=scenario.with_strategy(strategy).strategy)
+    out = tmp_path / f"{strategy}-{wall}"
+    summary = run_sim(r, DURATION_S, out)
+    return summary, load_telemetry(out)
+
+
+@pytest.mark.parametrize("strategy", ["implicit-joint", "implicit-cartesian", "damping"])
+def test_the_wall_keeps_the_cutter_within_a_tenth_of_a_millimetre(tmp_path, strategy):
+    """Eq. 6.17's hand pushing out along the 20 mm circle: with the wall, at most 0.1 mm past
+    the boundary and less than without it, whatever the strategy; the passivity observer's
+    energy never goes below zero, and the wall did work (it was touched)."""
+    without, _ = _run(tmp_path, strategy, False)
+    with_wall, (columns, tel) = _run(tmp_path, strategy, True)
+    print(f"\n[{strategy}] peak penetration {without['max_penetration_mm']:.3f} mm without the wall, {with_wall['max_penetration_mm']:.3f} mm with it")
+    assert with_wall["max_penetration_mm"] <= 0.1
+    assert with_wall["max_penetration_mm"] < without["max_penetration_mm"]
+    assert [e["cause"] for e in with_wall["safe_state_entries"]] == ["stop"]
+    energy = tel[:, columns.index("wall_energy_j")]
+    force = tel[:, columns.index("wall_force_n")]
+    assert energy.min() >= 0.0
+    assert (force < 0).any() and energy.max() > 0.0
+    assert (force <= 0).all(), "the wall only ever pushes back"
+
+
+def test_a_wall_the_scenario_did_not_allow_is_refused_by_the_target():
+    """The target's bounds come from the scenario: without [wall] a command carrying one is
+    refused as wall_out_of_bounds and never applied."""
+    allowed = scenario.load(None, {"wall": {"enabled": True}})
+    refused = scenario.load()
+    interp = scenario.build_interpreter(allowed)
+    sim = _native.Lockstep(*scenario.native_args(refused), refused.rates.host_delay_ticks)
+    state = StateView(sim.state())
+    cmd = interp.update(state, 0.0)
+    assert cmd.flags & CMD["WALL"]
+    sim.step(cmd.to_vector())
+    sim.step(None)
+    after = StateView(sim.state())
+    assert after.row[COL["commands_rejected"]] == 1
+    assert REJECTIONS[int(after.row[COL["last_rejection"]])] == "wall_out_of_bounds"
+
+
+def test_the_interpreter_puts_the_plane_on_the_nearest_boundary_point():
+    """The local model: through x + d·n, d the distance inside the boundary, n outward."""
+    r = scenario.load(None, {"wall": {"enabled": True}})
+    interp = scenario.build_interpreter(r)
+    sim = _native.Lockstep(*scenario.native_args(r), r.rates.host_delay_ticks)
+    state = StateView(sim.state())
+    cmd = interp.update(state, 0.0)
+    x = np.array(interp.arm.forward(state.q))
+    q = interp.constraint.query(*x)
+    np.testing.assert_allclose(np.linalg.norm(cmd.wall_normal), 1.0)
+    np.testing.assert_allclose(cmd.wall_point_m, x + q.distance_m * np.array(q.normal), atol=1e-12)
+    assert interp.constraint.query(*cmd.wall_point_m).distance_m == pytest.approx(0.0, abs=1e-6)
+    assert r.interpreter.wall is not None and cmd.wall_stiffness_n_per_m == r.interpreter.wall.stiffness_n_per_m

@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from knee_ctl import _native
@@ -263,6 +264,8 @@ def _strategy(st: s.Strategy, io: dict[str, Any], rig: dict[str, Any], ts1_s: fl
             force_saturation_n=sat,
             normal_feedforward=st.normal_feedforward,
         )
+    if isinstance(st, s.WallStrategy):
+        return r.WallStrategyConfig(**common)
     return r.ImplicitJointConfig(**common)
 
 
@@ -438,7 +441,9 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     hand = _hand(sc.hand, (constraint["centre_m"][0], constraint["centre_m"][1]), radius, constraint["shape"])
     monitor = _monitor(sc.safety, volume, arm)
     peripherals = _peripherals(sc.peripherals)
-    target = _target(sc.target, rates, io, monitor, peripherals, sc.wall)
+    # The wall strategy is the free zone's gains and the wall: [wall] is on with it.
+    wall = sc.wall if sc.wall.enabled or not isinstance(sc.strategy, s.WallStrategy) else msgspec.structs.replace(sc.wall, enabled=True)
+    target = _target(sc.target, rates, io, monitor, peripherals, wall)
     realtime = _realtime(sc.realtime, rates.ts2_s)
     warnings = []
     if isinstance(hand, r.SpringHandConfig) and hand.force_limit_n >= monitor.force_limit_n:
@@ -473,7 +478,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
             watchdog_s=sc.target.watchdog_ms * 1e-3,
             effort_limit=effort_limit,
             cutter=sc.target.cutter,
-            wall=r.WallSettings(stiffness_n_per_m=sc.wall.stiffness_n_per_m, damping_n_s_per_m=sc.wall.damping_n_s_per_m) if sc.wall.enabled else None,
+            wall=r.WallSettings(stiffness_n_per_m=wall.stiffness_n_per_m, damping_n_s_per_m=wall.damping_n_s_per_m) if wall.enabled else None,
         ),
         realtime=realtime,
         peripherals=peripherals,

@@ -84,7 +84,11 @@ class DampingDecoupledConfig(DampingConfig, tag="damping-decoupled", frozen=True
     pass
 
 
-AnyStrategy = ImplicitJointConfig | ImplicitCartesianConfig | DampingConfig | DampingDecoupledConfig
+class WallStrategyConfig(StrategyConfig, tag="wall", frozen=True, kw_only=True):
+    """The free zone's gains everywhere; the target's wall holds the boundary."""
+
+
+AnyStrategy = ImplicitJointConfig | ImplicitCartesianConfig | DampingConfig | DampingDecoupledConfig | WallStrategyConfig
 
 
 class HandConfig(Frozen, tag_field="model", frozen=True, kw_only=True):

@@ -299,8 +299,16 @@ class DampingDecoupled(Damping, tag="damping-decoupled", frozen=True, kw_only=Tr
     decoupling: Annotated[bool, field('always true: modified damping with decoupling (use name = "damping" without it)', "bool")] = True
 
 
-Strategy = ImplicitJoint | ImplicitCartesian | Damping | DampingDecoupled
-STRATEGY_NAMES = ("implicit-joint", "implicit-cartesian", "damping", "damping-decoupled")
+class WallStrategy(StrategyBase, tag="wall", frozen=True, kw_only=True):
+    """Beyond the thesis: the free zone's gains everywhere, and the boundary held by the wall the
+    target renders at the inner rate ([wall], always on with this strategy)."""
+
+    kp_boundary: Annotated[Gains3, field("not used: the wall holds the boundary", "N·m/rad (N/m for Z)")] = (0.0, 0.0, 0.0)
+    kd_boundary: Annotated[Gains3, field("not used: the wall holds the boundary", "N·m·s/rad (N·s/m for Z)")] = (0.0, 0.0, 0.0)
+
+
+Strategy = ImplicitJoint | ImplicitCartesian | Damping | DampingDecoupled | WallStrategy
+STRATEGY_NAMES = ("implicit-joint", "implicit-cartesian", "damping", "damping-decoupled", "wall")
 
 
 # --- [hand], [cutting] -----------------------------------------------------------------------

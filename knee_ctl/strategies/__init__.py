@@ -9,6 +9,7 @@ from knee_ctl.strategies.damping import Damping
 from knee_ctl.strategies.decoupling import Decoupled
 from knee_ctl.strategies.implicit_cartesian import ImplicitCartesian
 from knee_ctl.strategies.implicit_joint import ImplicitJoint, ImplicitJointGains
+from knee_ctl.strategies.wall import FreeWithWall
 
 #: Each strategy by the name the scenario file gives it, built from the resolved [strategy].
 #: "damping-decoupled" is modified damping with eq. 5.32's decoupling feed-forward (Fig. 6.17);
@@ -19,6 +20,7 @@ BUILDERS: dict[str, Callable[[Any], Strategy]] = {
     ImplicitCartesian.name: ImplicitCartesian.from_config,
     Damping.name: Damping.from_config,
     "damping-decoupled": Damping.from_config,
+    FreeWithWall.name: FreeWithWall.from_config,
 }
 NAMES = tuple(BUILDERS)
 
@@ -42,4 +44,4 @@ def build(config: AnyStrategy) -> Strategy:
     return inner
 
 
-__all__ = ["BUILDERS", "NAMES", "Damping", "Decoupled", "ImplicitCartesian", "ImplicitJoint", "ImplicitJointGains", "LawParameters", "Situation", "Strategy", "build"]
+__all__ = ["BUILDERS", "NAMES", "Damping", "Decoupled", "FreeWithWall", "ImplicitCartesian", "ImplicitJoint", "ImplicitJointGains", "LawParameters", "Situation", "Strategy", "build"]

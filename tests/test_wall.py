@@ -72,3 +72,17 @@ def test_the_interpreter_puts_the_plane_on_the_nearest_boundary_point():
     np.testing.assert_allclose(cmd.wall_point_m, x + q.distance_m * np.array(q.normal), atol=1e-12)
     assert interp.constraint.query(*cmd.wall_point_m).distance_m == pytest.approx(0.0, abs=1e-6)
     assert r.interpreter.wall is not None and cmd.wall_stiffness_n_per_m == r.interpreter.wall.stiffness_n_per_m
+
+
+def test_the_breakaway_force_is_the_sensors_reading_when_the_cutter_starts_to_move():
+    """A ramped hand from rest in zone I: the cutter stays put until the hand beats the rig's
+    stiction, then moves; modified damping (the hand force sets the velocity) gives way
+    sooner than implicit control, as the thesis found (7.3), and both are well above zero."""
+    from knee_ctl.tools.breakaway import breakaway
+
+    implicit = breakaway(scenario.with_strategy("implicit-joint"))
+    damping = breakaway(scenario.with_strategy("damping"))
+    print(f"\n[breakaway] implicit-joint {implicit.force_n} N, damping {damping.force_n} N")
+    assert implicit.force_n is not None and damping.force_n is not None
+    assert 0.2 < damping.force_n < implicit.force_n < 10.0
+    assert implicit.spring_n == pytest.approx(implicit.force_n, rel=0.1), "the sensor reads the hand's spring"

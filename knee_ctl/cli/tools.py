@@ -1,4 +1,4 @@
-"""The ``knee-ctl calibrate`` and ``knee-ctl sweep`` commands.
+"""The ``knee-ctl calibrate``, ``knee-ctl sweep`` and ``knee-ctl breakaway`` commands.
 
 ``knee_ctl.cli.main`` registers them with ``add_commands(sub)``. Options are checked here, at the
 edge: a bad one is answered with a single line on stderr naming the flag (or the grid key,
@@ -113,8 +113,27 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_breakaway(args: argparse.Namespace) -> int:
+    from knee_ctl.config.load import with_strategy
+    from knee_ctl.strategies import NAMES
+    from knee_ctl.tools.breakaway import breakaway
+
+    names = args.strategy or list(NAMES)
+    unknown = [n for n in names if n not in NAMES]
+    if unknown:
+        return _fail("breakaway", f"--strategy {unknown[0]}: not a strategy; give one of {', '.join(NAMES)}")
+    if not 0.0 < args.rate <= 100.0:
+        return _fail("breakaway", f"--rate {args.rate}: give a ramp between 0 and 100 N/s")
+    print("strategy              breakaway force (sensor), N   hand spring, N")
+    for name in names:
+        b = breakaway(with_strategy(name, args.scenario), rate_n_per_s=args.rate)
+        shown = "did not move up to 10 N" if b.force_n is None else f"{b.force_n:.2f}"
+        print(f"{name:<22}{shown:<30}{'' if b.spring_n is None else f'{b.spring_n:.2f}'}")
+    return 0
+
+
 def add_commands(subparsers) -> None:
-    """Adds ``calibrate`` and ``sweep`` to a parser's subparsers."""
+    """Adds ``calibrate``, ``sweep`` and ``breakaway`` to a parser's subparsers."""
     p = subparsers.add_parser(
         "calibrate",
         help="fit the force sensors' models (Appendix B) by least squares; print a rig file's [io.force]",
@@ -160,3 +179,16 @@ def add_commands(subparsers) -> None:
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (needs dask[distributed]; workers must see --out)")
     p.add_argument("--out", type=Path, default=Path("runs/sweep"), metavar="DIR", help="output folder (default: runs/sweep)")
     p.set_defaults(func=cmd_sweep)
+
+    p = subparsers.add_parser(
+        "breakaway",
+        help="the hand force that starts the cutter moving in zone I, per strategy (lockstep)",
+        description=(
+            "Ramp eq. 5.49's spring hand from rest in the free zone, in lockstep, and print the force sensor's reading when "
+            "the cutter has moved 0.1 mm: the breakaway force the thesis reports in 7.3 (3.5 N implicit, 0.5 N modified damping)."
+        ),
+    )
+    p.add_argument("--scenario", type=Path, default=None, metavar="FILE", help="scenario TOML (default: the built-in thesis scenario)")
+    p.add_argument("--strategy", action="append", metavar="NAME", help="a strategy to measure (repeat; default: every one)")
+    p.add_argument("--rate", type=float, default=2.0, metavar="N_PER_S", help="the hand force's ramp, N/s (default 2)")
+    p.set_defaults(func=cmd_breakaway)

@@ -145,8 +145,9 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     finally:
         os.sched_setaffinity(0, before)
     res: dict[str, Any] = {"knee": dist_us(knee), "uds": dist_us(uds), "shm_seqlock": dist_us(shm)}
-    res["ratio_uds_p50"] = round(res["uds"]["p50"] / res["knee"]["p50"], 2)
-    res["ratio_shm_p50"] = round(res["shm_seqlock"]["p50"] / res["knee"]["p50"], 2)
+    # Three significant digits: a ratio far from 1 (a loaded machine's) must not round to 0.
+    res["ratio_uds_p50"] = float(f"{res['uds']['p50'] / res['knee']['p50']:.3g}")
+    res["ratio_shm_p50"] = float(f"{res['shm_seqlock']['p50'] / res['knee']['p50']:.3g}")
     res["command_age"] = _command_age(run_s)
     res["sent"] = n
     return res

@@ -6,10 +6,12 @@ import argparse
 import contextlib
 import json
 import sys
+import tempfile
 from pathlib import Path
 
 import msgspec
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 import knee_ctl
@@ -18,13 +20,38 @@ from knee_ctl.cli.tools import add_commands as add_tool_commands
 from knee_ctl.config.scenario import ScenarioError, load
 from knee_ctl.peripherals import CanOpenError
 
-console = Console(stderr=True)
+#: No emoji codes (a file named `:x:.toml` prints as such); user text is escaped or printed
+#: with markup=False where it is printed.
+console = Console(stderr=True, emoji=False)
 
 
 def error(prefix: str, message: str) -> None:
     """One line on stderr, never wrapped (scripts and tests read it)."""
     console.print(f"[red]{prefix}:[/] ", end="")
     console.print(str(message).replace("\n", " "), soft_wrap=True, markup=False, highlight=False)
+
+
+#: The commands whose --out is a folder they write into.
+OUT_DIR_COMMANDS = ("run", "sim", "bench", "reproduce", "stability", "sweep")
+
+
+def out_dir_problem(out: Path) -> str | None:
+    """None if `out` is a folder that can be written, or can be made where it is; else a
+    one-line reason. Nothing is left behind (the nearest existing folder is probed with a
+    temporary file: permission bits do not tell for root or a read-only mount)."""
+    if out.exists() and not out.is_dir():
+        return f"--out {out}: is a file, not a folder; give a folder (it is made if missing)"
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        return f"--out {out}: {probe} is a file, so no folder can be made there; give another path"
+    try:
+        with tempfile.NamedTemporaryFile(dir=probe):
+            pass
+    except OSError as e:
+        return f"--out {out}: {probe} cannot be written ({e.strerror or e}); give a folder you can write to"
+    return None
 
 
 def _positive(text: str) -> float:
@@ -55,7 +82,7 @@ def _load(args):
     """The scenario with the command line's overrides, all validated at the edge."""
     resolved = load(args.scenario)
     for w in resolved.warnings:
-        console.print(f"[yellow]warning:[/] {w}", soft_wrap=True, highlight=False)
+        console.print(f"[yellow]warning:[/] {escape(str(w))}", soft_wrap=True, highlight=False)
     p = resolved.peripherals
     if getattr(args, "can", None) is not None:
         from knee_ctl.peripherals import CanSpecError, parse_can_spec
@@ -87,7 +114,7 @@ def _progress(duration: float | None) -> Progress:
 
 def _print_summary(summary: dict, out: Path) -> None:
     print(json.dumps(summary, indent=2))
-    console.print(f"[green]run folder:[/] {out}  (summary.json, telemetry.npz, host_cycles.npz, can.asc, xy.png)", soft_wrap=True)
+    console.print(f"[green]run folder:[/] {escape(str(out))}  (summary.json, telemetry.npz, host_cycles.npz, can.asc, xy.png)", soft_wrap=True)
 
 
 def cmd_sim(args) -> int:
@@ -167,7 +194,7 @@ def cmd_devices(args) -> int:
         raise ScenarioError("devices: give a bus other processes can reach with --can (e.g. udp_multicast:239.74.163.2 or socketcan:can0)")
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
-    console.print(f"emulated handle, spindle and e-stop on {spec}; Ctrl-C to stop", soft_wrap=True)
+    console.print(f"emulated handle, spindle and e-stop on {spec}; Ctrl-C to stop", soft_wrap=True, markup=False)
     with contextlib.suppress(KeyboardInterrupt):
         run_devices(resolved.peripherals, spec, args.duration or 1e9, should_stop=lambda: stop["now"])
     return 0
@@ -198,7 +225,7 @@ def cmd_reproduce(args) -> int:
         mark = "[green]pass[/]" if r["pass"] else "[red]FAIL[/]"
         err = "" if r.get("rel_error") is None else f" ({100 * r['rel_error']:.2f} %)"
         thesis, ours = (f"{v:.6g}" if isinstance(v, float) else str(v) for v in (r["thesis"], r["ours"]))
-        console.print(f"{mark} {r['id']}: thesis {thesis}, ours {ours} {r['unit']}{err}", highlight=False)
+        console.print(f"{mark} {r['id']}: thesis {thesis}, ours {ours} {r['unit']}{err}", highlight=False, soft_wrap=True)
     console.print(f"[green]written:[/] {args.out / 'report.json'}, {args.out / 'report.md'} ({time.perf_counter() - t0:.0f} s)")
     return 0 if all(r["pass"] for r in results) else 1
 
@@ -228,7 +255,7 @@ def cmd_stability(args) -> int:
     for i, kd in enumerate(args.kd):
         edge = [f"K_p {kp:g} stable up to Ts2 = {max([t for t, ok in zip(args.ts2_us, rho[:, j, i] < 1, strict=True) if ok], default=0):g} µs" for j, kp in enumerate(args.kp)]
         console.print(f"K_d {kd:g}: " + "; ".join(edge), soft_wrap=True, highlight=False)
-    console.print(f"[green]written:[/] {args.out / 'stability.json'}, {args.out / 'stability.png'}")
+    console.print(f"[green]written:[/] {escape(str(args.out / 'stability.json'))}, {escape(str(args.out / 'stability.png'))}", highlight=False, soft_wrap=True)
     return 0
 
 
@@ -274,7 +301,7 @@ def cmd_schema(args) -> int:
     except OSError as e:
         error("knee-ctl schema", f"--out {args.out}: cannot be written ({e.strerror}); check the folder")
         return 2
-    console.print(f"[green]written:[/] {args.out}")
+    console.print(f"[green]written:[/] {escape(str(args.out))}", highlight=False, soft_wrap=True)
     return 0
 
 
@@ -290,7 +317,7 @@ def cmd_bench(args) -> int:
     with console.status("benchmarking") as status:
         result = run(kinds, args.out, progress=lambda k: status.update(f"benchmark: {k}"), quick=args.quick)
     print(json.dumps({k: v for k, v in result.items() if k in kinds or (args.kind in ("all", "jitter") and k == "compute_growth") or k == "machine"}, indent=1))
-    console.print(f"[green]written:[/] {args.out / 'bench.json'}")
+    console.print(f"[green]written:[/] {escape(str(args.out / 'bench.json'))}", highlight=False, soft_wrap=True)
     return 0
 
 
@@ -406,6 +433,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command in OUT_DIR_COMMANDS and (problem := out_dir_problem(Path(args.out))):
+        error(f"knee-ctl {args.command}", problem)
+        return 2
     try:
         return args.func(args)
     except ScenarioError as e:

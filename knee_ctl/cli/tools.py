@@ -105,7 +105,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return _fail("sweep", f"--{e.option}: {e}")
     from rich.console import Console
 
-    Console(width=None if sys.stdout.isatty() else 160).print(results_table(rows, list(grid)))
+    Console(width=None if sys.stdout.isatty() else 160, emoji=False).print(results_table(rows, list(grid)))
     print(f"written: {Path(args.out) / 'sweep.json'}, {Path(args.out) / 'sweep.csv'}", file=sys.stderr)
     failed = [r for r in rows if r["error"]]
     if failed:

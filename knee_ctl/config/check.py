@@ -16,6 +16,7 @@ import msgspec
 import msgspec.inspect as mi
 
 from knee_ctl.config.errors import ScenarioError
+from knee_ctl.config.input_limits import CONSTRAINT_MAX_POINTS
 
 #: Where the fields are documented (the messages point at it).
 REFERENCE = "the scenario reference (docs/scenario.md)"
@@ -113,6 +114,8 @@ def check(v: Any, t: mi.Type, path: str) -> None:
             raise ScenarioError(f"{path} = {given(v)}: must be a list")
         if t.min_length is not None and len(v) < t.min_length:
             raise ScenarioError(f"{path}: {len(v)} given; give at least {t.min_length}")
+        if t.max_length is not None and len(v) > t.max_length:
+            raise ScenarioError(f"{path}: {len(v)} given; give at most {t.max_length}")
         for i, item in enumerate(v):
             check(item, t.item_type, f"{path}[{i}]")
     elif isinstance(t, mi.NoneType):
@@ -203,6 +206,8 @@ def check_points(v: Any, path: str, dims: tuple[int, ...], least: int) -> None:
         raise ScenarioError(f"{path}: every coordinate must be finite (no nan or inf)")
     if len(v) < least:
         raise ScenarioError(f"{path}: {len(v)} point(s) given; give at least {least}")
+    if len(v) > CONSTRAINT_MAX_POINTS:  # each point costs the constraint's tables time and memory
+        raise ScenarioError(f"{path}: {len(v)} points given; give at most {CONSTRAINT_MAX_POINTS}")
 
 
 T = TypeVar("T")

@@ -11,44 +11,34 @@ from typing import Any
 
 import msgspec
 
+from knee_ctl.config import input_limits as lim
 from knee_ctl.config.check import convert
 from knee_ctl.config.errors import ScenarioError
 from knee_ctl.config.resolve import resolve_rates, resolve_scenario
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.config.schema import Rates, Scenario
 
-#: A scenario file is a page of settings and a few point lists; anything larger or deeper is
-#: not one (and would only cost the parser time and stack).
-MAX_BYTES = 1 << 20
-MAX_DEPTH = 8
-
 
 def default_scenario_text() -> str:
     return resources.files("knee_ctl").joinpath("scenarios/default.toml").read_text()
 
 
-def _depth(v: Any, limit: int) -> int:
-    if limit < 0:
-        return 0
-    if isinstance(v, dict):
-        return 1 + max((_depth(x, limit - 1) for x in v.values()), default=0)
-    if isinstance(v, list):
-        return 1 + max((_depth(x, limit - 1) for x in v), default=0)
-    return 0
-
-
 def parse(text: str, origin: str) -> dict[str, Any]:
-    """TOML text, refused in one line when too large, malformed or too deep."""
-    if len(text.encode()) > MAX_BYTES:
-        raise ScenarioError(f"{origin}: larger than {MAX_BYTES // 1024} KiB; a scenario file is a page of settings, check it is the right file")
+    """TOML text, refused in one line when too large, too deep (counted before parsing),
+    malformed or holding too long an array (bounds: knee_ctl.config.input_limits)."""
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{origin}: not valid TOML ({e}); fix the line it names") from None
-    except RecursionError:
-        raise ScenarioError(f"{origin}: nested too deeply to be a scenario; fix the arrays or tables") from None
-    if _depth(data, MAX_DEPTH + 1) > MAX_DEPTH:
-        raise ScenarioError(f"{origin}: nested deeper than {MAX_DEPTH} levels; no scenario field is, check the arrays")
+        if len(text) > lim.SCENARIO_MAX_BYTES or len(text.encode()) > lim.SCENARIO_MAX_BYTES:
+            raise lim.InputError(f"{origin}: larger than the {lim.SCENARIO_MAX_BYTES // lim.KIB} KiB a scenario file may be; check it is the right file")
+        lim.toml_depth(text, lim.TOML_MAX_DEPTH, origin)
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ScenarioError(f"{origin}: not valid TOML ({lim.one_line(str(e))}); fix the line it names") from None
+        except RecursionError:
+            raise ScenarioError(f"{origin}: nested too deeply to be a scenario; fix the arrays or tables") from None
+        lim.check_tree(data, origin, lim.TOML_MAX_DEPTH, lim.TOML_MAX_ARRAY)
+    except lim.InputError as e:
+        raise ScenarioError(str(e)) from None
     return data
 
 
@@ -57,8 +47,10 @@ def resolve(data: dict[str, Any], base: Path) -> Resolved:
     from `base`)."""
     if not isinstance(data, dict):
         raise ScenarioError("the scenario: must be a table")
-    if _depth(data, MAX_DEPTH + 1) > MAX_DEPTH:
-        raise ScenarioError(f"the scenario: nested deeper than {MAX_DEPTH} levels; no scenario field is, check the arrays")
+    try:
+        lim.check_tree(data, "the scenario", lim.TOML_MAX_DEPTH, lim.TOML_MAX_ARRAY)
+    except lim.InputError as e:
+        raise ScenarioError(str(e)) from None
     if "rates" in data:  # the rates first: every period and bound below depends on them
         resolve_rates(convert(data["rates"], Rates, "rates"))
     return resolve_scenario(convert(data, Scenario), base)
@@ -71,16 +63,19 @@ def load(path: str | Path | None = None, overrides: dict[str, Any] | None = None
         text, origin, base = default_scenario_text(), "built-in default scenario", Path.cwd()
     else:
         p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as e:
-            raise ScenarioError(f"scenario file {p}: cannot be read ({e.strerror}); check the path") from None
-        except UnicodeDecodeError:
-            raise ScenarioError(f"scenario file {p}: is not UTF-8 text; give a TOML file") from None
+        text = read_scenario_text(p)
         origin, base = str(p), p.parent
     data = parse(text, origin)
     data.update(overrides or {})
     return resolve(data, base)
+
+
+def read_scenario_text(p: Path) -> str:
+    """A scenario file's text, its size checked before it is read."""
+    try:
+        return lim.read_text(p, lim.SCENARIO_MAX_BYTES, "scenario file")
+    except lim.InputError as e:
+        raise ScenarioError(str(e)) from None
 
 
 def with_strategy(name: str, path: str | Path | None = None) -> Resolved:
@@ -88,7 +83,7 @@ def with_strategy(name: str, path: str | Path | None = None) -> Resolved:
     their schema defaults (and the gains the two share are kept)."""
     from knee_ctl.config.schema import StrategyBase
 
-    text = default_scenario_text() if path is None else Path(path).read_text()
+    text = default_scenario_text() if path is None else read_scenario_text(Path(path))
     st = dict(parse(text, "scenario")["strategy"])
     shared = set(StrategyBase.__struct_fields__)
     kept = {k: v for k, v in st.items() if k in shared}
@@ -111,10 +106,15 @@ def write_resolved(path: Path, resolved: Resolved) -> None:
 def read_resolved(path: Path) -> Resolved:
     """`scenario.json` read back, checked against the resolved types."""
     try:
-        return msgspec.json.decode(path.read_bytes(), type=Resolved)
+        data = lim.read_bytes(path, lim.RUN_JSON_MAX_BYTES, "resolved scenario")
+        lim.json_depth(data, lim.RUN_JSON_MAX_DEPTH, str(path))
+    except lim.InputError as e:
+        raise ScenarioError(str(e)) from None
+    try:
+        return msgspec.json.decode(data, type=Resolved)
     except msgspec.ValidationError as e:
-        raise ScenarioError(f"{path}: not a resolved scenario of this version ({e}); rerun the scenario to write it again") from None
+        raise ScenarioError(f"{path}: not a resolved scenario of this version ({lim.one_line(str(e))}); rerun the scenario to write it again") from None
     except msgspec.DecodeError as e:
-        raise ScenarioError(f"{path}: not valid JSON ({e}); rerun the scenario to write it again") from None
+        raise ScenarioError(f"{path}: not valid JSON ({lim.one_line(str(e))}); rerun the scenario to write it again") from None
     except OSError as e:
         raise ScenarioError(f"{path}: cannot be read ({e.strerror}); check the path") from None

@@ -55,7 +55,7 @@ def _bounds(t: mi.Type) -> str:
         inner = {_bounds(_unwrap(i)[0]) for i in t.item_types}
         return f"each {inner.pop()}" if len(inner) == 1 and "" not in inner else ""
     if isinstance(t, (mi.ListType, mi.VarTupleType)) and t.min_length is not None:
-        return f"≥ {t.min_length} entries"
+        return f"≥ {t.min_length}" + ("" if t.max_length is None else f", ≤ {t.max_length}") + " entries"
     return ""
 
 

@@ -11,12 +11,14 @@ from __future__ import annotations
 import json
 import math
 import os
+import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.config import input_limits as inputs
 from knee_ctl.config import limits
 from knee_ctl.config import resolved as r
 from knee_ctl.config import schema as s
@@ -45,10 +47,15 @@ def _rig_text(rig: s.Rig, base: Path) -> str:
     if rig.file == "thesis":
         return str(_native.default_rig_toml())
     p = Path(rig.file) if Path(rig.file).is_absolute() else base / rig.file
-    try:
-        return p.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"rig.file = {rig.file!r}: cannot be read ({e}); check the path") from None
+    try:  # bounded here: the Rust parser quotes a bad line whole and recurses into arrays
+        text = inputs.read_text(p, inputs.RIG_MAX_BYTES, "rig file")
+        inputs.toml_depth(text, inputs.TOML_MAX_DEPTH, f"rig file {p}")
+        inputs.check_tree(tomllib.loads(text), f"rig file {p}", inputs.TOML_MAX_DEPTH, inputs.TOML_MAX_ARRAY)
+    except inputs.InputError as e:
+        raise ScenarioError(str(e)) from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"rig file {p}: not valid TOML ({inputs.one_line(str(e))}); fix the line it names") from None
+    return text
 
 
 def circle_points(radius_m: float, n: int = 36) -> np.ndarray:
@@ -409,7 +416,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     try:
         rig: dict[str, Any] = json.loads(_native.parse_rig(rig_toml))
     except _native.ConfigError as e:
-        raise ScenarioError(str(e)) from None
+        raise ScenarioError(inputs.one_line(str(e))) from None
     arm = Arm(rig["arm"]["l1_m"], rig["arm"]["l2_m"])
     q0 = [rig["arm"]["q0_rad"][0], rig["arm"]["q0_rad"][1], rig["z_axis"]["z0_m"]]
     start = arm.forward(q0)

@@ -16,6 +16,7 @@ import msgspec
 from msgspec import Meta
 
 from knee_ctl.config import limits
+from knee_ctl.config.input_limits import CONSTRAINT_MAX_SLICES
 
 
 def field(description: str, unit: str = "", *, message: str | None = None, check: dict[str, Any] | None = None, default_text: str | None = None, **bounds: float) -> Meta:
@@ -161,8 +162,9 @@ class Slices(ConstraintBase, tag="slices", frozen=True, kw_only=True):
         tuple[Slice, ...],
         field(
             "≥ 2 `[[constraint.slices]]`, each with `z_mm` and `points_mm` or `radius_mm`",
-            message="give at least two [[constraint.slices]] tables, each with z_mm and points_mm (or radius_mm)",
+            message=f"give from 2 to {CONSTRAINT_MAX_SLICES} [[constraint.slices]] tables, each with z_mm and points_mm (or radius_mm)",
             min_length=2,
+            max_length=CONSTRAINT_MAX_SLICES,
         ),
     ]
 

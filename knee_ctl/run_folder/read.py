@@ -8,12 +8,14 @@ folder is checked once, at the edge, with a message that names what is missing.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from knee_ctl.config import input_limits as lim
 from knee_ctl.config.errors import ScenarioError
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.control.kinematics import Arm
@@ -41,13 +43,35 @@ def check_run_folder(path: str | Path, also: tuple[str, ...] = ()) -> str | None
     return None
 
 
+def _check_npz(path: Path) -> None:
+    """Each array's declared shape and type, read from its header before any data (a small
+    file may declare, or inflate to, gigabytes)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            for info in zf.infolist():
+                with zf.open(info) as f:
+                    version = np.lib.format.read_magic(f)
+                    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                    shape, _, dtype = read(f)
+                size = int(np.prod(shape, dtype=np.float64)) * dtype.itemsize
+                if size > lim.RUN_TABLE_MAX_BYTES or info.file_size > lim.RUN_TABLE_MAX_BYTES + 4096:
+                    raise RunFolderError(f"{path}: {info.filename} declares {size / lim.MIB:.0f} MiB, more than the {lim.RUN_TABLE_MAX_BYTES // lim.MIB} MiB a run's table may be")
+                if info.filename == "columns.npy" and (len(shape) != 1 or shape[0] > lim.RUN_TABLE_MAX_COLUMNS):
+                    raise RunFolderError(f"{path}: {shape} columns, more than the {lim.RUN_TABLE_MAX_COLUMNS} a run's table may have")
+    except RunFolderError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise RunFolderError(f"{path}: cannot be read as a knee-ctl table ({lim.one_line(str(e))})") from None
+
+
 def _table(path: Path) -> tuple[list[str], np.ndarray]:
+    _check_npz(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             columns = [str(c) for c in z["columns"]]
             data = np.asarray(z["data"], dtype=float)
-    except (OSError, ValueError, KeyError) as e:
-        raise RunFolderError(f"{path}: cannot be read as a knee-ctl table ({e})") from None
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as e:
+        raise RunFolderError(f"{path}: cannot be read as a knee-ctl table ({lim.one_line(str(e))})") from None
     if data.ndim != 2 or data.shape[1] != len(columns):
         raise RunFolderError(f"{path}: data of shape {data.shape} does not match its {len(columns)} columns")
     return columns, data
@@ -55,9 +79,13 @@ def _table(path: Path) -> tuple[list[str], np.ndarray]:
 
 def _json(path: Path) -> dict[str, Any]:
     try:
-        value = json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        raise RunFolderError(f"{path}: cannot be read as JSON ({e})") from None
+        data = lim.read_bytes(path, lim.RUN_JSON_MAX_BYTES, "run file")
+        lim.json_depth(data, lim.RUN_JSON_MAX_DEPTH, str(path))
+        value = json.loads(data)
+    except lim.InputError as e:
+        raise RunFolderError(str(e)) from None
+    except (OSError, ValueError, RecursionError) as e:
+        raise RunFolderError(f"{path}: cannot be read as JSON ({lim.one_line(str(e))})") from None
     if not isinstance(value, dict):
         raise RunFolderError(f"{path}: expected a JSON object")
     return value

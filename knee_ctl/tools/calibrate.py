@@ -47,6 +47,8 @@ from typing import Any
 
 import numpy as np
 
+from knee_ctl.config import input_limits as lim
+
 #: Eq. B.4 as printed: F = K V + v (gw, codes).
 THESIS_B4 = {"k_xy_gw_per_code": [[1.781, -0.046], [-0.089, 1.750]], "offset_xy_gw": [-0.56, 0.67]}
 #: Eq. B.6's two numbers as printed (slope, intercept); see the module docstring for which
@@ -104,8 +106,15 @@ def parse_table(text: str, source: str, required: tuple[str, ...]) -> Table:
     numbered = [(i + 1, line) for i, line in enumerate(text.splitlines()) if line.strip() and not line.lstrip().startswith("#")]
     if not numbered:
         raise CalibrationError(f"{source}: no header line; the first line must name the columns {', '.join(required)}")
+    if len(numbered) - 1 > lim.CALIBRATION_MAX_ROWS:
+        raise CalibrationError(f"{source}: {len(numbered) - 1} rows, more than the {lim.CALIBRATION_MAX_ROWS} a calibration table may hold")
     reader = csv.reader(io.StringIO("\n".join(line for _, line in numbered)))
-    rows = list(reader)
+    try:
+        rows = list(reader)
+    except csv.Error as e:
+        raise CalibrationError(f"{source}: not a CSV table ({lim.one_line(str(e))})") from None
+    if len(rows[0]) > lim.CALIBRATION_MAX_COLUMNS:
+        raise CalibrationError(f"{source}: {len(rows[0])} columns, more than the {lim.CALIBRATION_MAX_COLUMNS} a calibration table may have")
     header = [h.strip() for h in rows[0]]
     missing = [c for c in required if c not in header]
     if missing:
@@ -140,11 +149,9 @@ def read_table(path: str | Path | None, kind: str) -> Table:
         return parse_table(shipped_table(kind), f"thesis {name}", required)
     p = Path(path)
     try:
-        text = p.read_text()
-    except OSError as e:
-        raise CalibrationError(f"{p}: cannot be read ({e.strerror or e}); check the path") from None
-    except UnicodeDecodeError:
-        raise CalibrationError(f"{p}: is not UTF-8 text; give a CSV file") from None
+        text = lim.read_text(p, lim.CALIBRATION_MAX_BYTES, "calibration table")
+    except lim.InputError as e:
+        raise CalibrationError(str(e)) from None
     return parse_table(text, str(p), required)
 
 

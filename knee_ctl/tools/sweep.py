@@ -46,6 +46,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
+from knee_ctl.config import input_limits as lim
 from knee_ctl.config.scenario import Resolved, ScenarioError, default_scenario_text, resolve
 
 #: The summary.json fields each row takes (and the row's name for them).
@@ -81,7 +82,10 @@ def parse_value(text: str) -> Any:
     if not t:
         raise SweepError("empty value")
     try:
+        lim.toml_depth(t, lim.TOML_MAX_DEPTH, repr(t))
         return tomllib.loads(f"v = {t}")["v"]
+    except lim.InputError as e:
+        raise SweepError(str(e)) from None
     except tomllib.TOMLDecodeError:
         if any(c in t for c in "[]{}\"'="):
             raise SweepError(f"{t!r} is not a TOML value") from None
@@ -172,17 +176,13 @@ def load_base(base: str | Path | None) -> tuple[dict[str, Any], Path, str]:
     """(TOML data, base folder for relative paths, name) of the base scenario."""
     if base is None:
         return tomllib.loads(default_scenario_text()), Path.cwd(), "built-in default scenario"
+    from knee_ctl.config.load import parse, read_scenario_text
+
     p = Path(base)
-    try:
-        text = p.read_text()
-    except OSError as e:
-        raise SweepError(f"scenario file {p}: cannot be read ({e.strerror or e}); check the path", "scenario") from None
-    except UnicodeDecodeError:
-        raise SweepError(f"scenario file {p}: is not UTF-8 text; give a TOML file", "scenario") from None
-    try:
-        return tomllib.loads(text), p.parent, str(p)
-    except tomllib.TOMLDecodeError as e:
-        raise SweepError(f"scenario file {p}: not valid TOML ({e})", "scenario") from None
+    try:  # the same bounds as every scenario (knee_ctl.config.input_limits)
+        return parse(read_scenario_text(p), f"scenario file {p}"), p.parent, str(p)
+    except ScenarioError as e:
+        raise SweepError(str(e), "scenario") from None
 
 
 def _label(values: dict[str, Any]) -> str:
@@ -329,7 +329,7 @@ def sweep(
     if scheduler is not None:
         _distributed()  # installed? (before any work)
     cases = prepare(base, grid, can)
-    out = Path(out_dir)
+    out = Path(out_dir).resolve()  # absolute: a Dask worker started in another folder writes here too
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -345,7 +345,7 @@ def sweep(
         from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
         from rich.progress import Progress as Bar
 
-        bar = Bar(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[last]}", markup=False), TimeElapsedColumn(), console=Console(stderr=True))
+        bar = Bar(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[last]}", markup=False), TimeElapsedColumn(), console=Console(stderr=True, emoji=False))
         task = bar.add_task("sweep", total=len(jobs), last="")
         bar.start()
 

@@ -7,7 +7,7 @@
   a distribution over runs, with the VM's stalls in it.
 - **The live view under load.** Two runs with ``--live``: one with no page, one with many
   stream connections opened with no token (a page or a script that reads
-  ``/api/stream``); the host's cycle count, its compute p99 and the safe-state entries of
+  ``/api/stream``: each is refused, 403, or beyond the server's cap, 503); the host's cycle count, its compute p99 and the safe-state entries of
   each, side by side. The live view is its own process, so the connections should cost the
   host nothing; the first run is the baseline.
 """

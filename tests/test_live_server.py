@@ -34,6 +34,18 @@ class _Live:
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
+    yield from _live_run(tmp_path_factory)
+
+
+@pytest.fixture
+def other_live(tmp_path_factory):
+    """A run of its own, for a test that holds the server for long, after the run above has
+    ended (its last test checks its safe-state entries, which a long run on a loaded machine
+    may add to)."""
+    yield from _live_run(tmp_path_factory)
+
+
+def _live_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("live") / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "knee_ctl.cli.main", "run", "--live", "--port", "0", "--duration", "120", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
@@ -60,7 +72,7 @@ def live(tmp_path_factory):
     proc.stderr.close()
 
 
-def _request(server, method, path, body=None, token="", host=None):
+def _request(server, method, path, body=None, token="", host=None, origin=None, raw=None):
     conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=5)
     headers = {"Content-Type": "application/json"}
     token = server.token if token == "" else token
@@ -68,7 +80,9 @@ def _request(server, method, path, body=None, token="", host=None):
         headers["X-Knee-Token"] = token
     if host:
         headers["Host"] = host
-    conn.request(method, path, body=None if body is None else json.dumps(body), headers=headers)
+    if origin:
+        headers["Origin"] = origin
+    conn.request(method, path, body=raw if raw is not None else None if body is None else json.dumps(body), headers=headers)
     r = conn.getresponse()
     data = r.read()
     conn.close()
@@ -76,7 +90,7 @@ def _request(server, method, path, body=None, token="", host=None):
 
 
 def _first_frame(server):
-    with urllib.request.urlopen(f"http://127.0.0.1:{server.port}/api/stream", timeout=10) as s:
+    with urllib.request.urlopen(f"http://127.0.0.1:{server.port}/api/stream?token={server.token}", timeout=10) as s:
         for line in s:
             if line.startswith(b"data: "):
                 return json.loads(line[6:])
@@ -107,6 +121,78 @@ def test_actions_need_the_token_and_the_local_host(live):
     code, body = _request(server, "POST", "/api/hand", {"x_m": 3.0, "y_m": 0.157, "on_handle": True})
     assert code == 400 and b"x_m" in body
     assert _request(server, "POST", "/api/hand", hand)[0] == 200
+
+
+GETS = ("/api/config", "/api/constraint", "/api/cut", "/api/stream")
+POSTS = {"/api/hand": {"x_m": 0.14, "y_m": 0.157, "on_handle": False}, "/api/constraint": {"points_m": [[0.1, 0.1]] * 4}}
+
+
+def _status(server, method, path, **kw):
+    """The status of one request; a stream is read only to its status line."""
+    if path == "/api/stream" and kw.get("token", "") != "" and kw.get("origin") is None:
+        token = kw["token"]
+        with socket.create_connection(("127.0.0.1", server.port), timeout=5) as s:
+            s.sendall(f"GET /api/stream{'' if token is None else '?token=' + token} HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n\r\n".encode())
+            return int(s.recv(64).split()[1])
+    return _request(server, method, path, body=POSTS.get(path) if method == "POST" else None, **kw)[0]
+
+
+def test_every_endpoint_with_the_robots_data_needs_the_token_and_its_own_origin(live):
+    """Each endpoint's refusals: no token, a wrong one (header or ?token=), a foreign Origin
+    (even with the token), a foreign Host. The page itself carries no data of the robot."""
+    server = live
+    foreign = "http://evil.example"
+    refusals = {}
+    for method, paths in (("GET", GETS), ("POST", tuple(POSTS))):
+        for path in paths:
+            refusals[f"{method} {path}"] = got = {
+                "no token": _status(server, method, path, token=None),
+                "wrong token": _status(server, method, path, token="nope"),
+                "foreign Origin": _status(server, method, path, origin=foreign),
+                "foreign Host": _status(server, method, path, host=f"evil.example:{server.port}"),
+            }
+            assert set(got.values()) == {403}, (method, path, got)
+    for path in GETS[:3]:
+        assert _request(server, "GET", f"{path}?token={server.token}", token=None)[0] == 200  # the query's token, as the stream's
+        assert _request(server, "GET", path, origin=f"http://127.0.0.1:{server.port}")[0] == 200
+    assert _status(server, "GET", "/api/stream", token=server.token) == 200
+    assert _request(server, "GET", "/", token=None)[0] == 200
+    print(json.dumps(refusals, indent=1))
+
+
+@pytest.mark.parametrize(
+    "raw",
+    [
+        b'{"x_m": 0.14, "y_m":',
+        b"[" * 100_000,
+        b'{"a":' * 20_000 + b"1" + b"}" * 20_000,
+        b"\x00\xff\xfe garbage",
+        b'"just a string"',
+        b"[1, 2]",
+        b'{"x_m": NaN, "y_m": 0, "on_handle": true}',
+        b'{"x_m": "\xc3\x28"}',
+    ],
+    ids=["truncated", "deep-arrays", "deep-objects", "binary", "string", "array", "nan", "bad-utf8"],
+)
+def test_a_malformed_or_deep_body_gets_a_400_with_a_reason(live, raw):
+    server = live
+    if len(raw) > 64 * 1024:  # beyond the body's bound: refused on its Content-Length
+        raw = raw[: 64 * 1024]
+    code, body = _request(server, "POST", "/api/hand", raw=raw)
+    assert code == 400, (code, body)
+    reason = json.loads(body)["error"]
+    assert reason and "\n" not in reason, reason
+
+
+def test_a_body_shorter_than_its_length_or_too_long_gets_a_reply(live):
+    server = live
+    host = f"127.0.0.1:{server.port}"
+    for length, sent in ((100, b'{"x_m": 1}'), (10**9, b"{}")):
+        with socket.create_connection(("127.0.0.1", server.port), timeout=5) as s:
+            s.sendall(f"POST /api/hand HTTP/1.1\r\nHost: {host}\r\nX-Knee-Token: {server.token}\r\nContent-Type: application/json\r\nContent-Length: {length}\r\n\r\n".encode() + sent)
+            s.shutdown(socket.SHUT_WR)
+            got = s.recv(4096)
+        assert got.startswith(b"HTTP/1.1 400"), got
 
 
 def test_a_drawn_constraint_is_swapped_in_between_cycles_or_refused(live):
@@ -173,3 +259,26 @@ def test_the_host_swapped_the_drawing_in_and_the_run_ends_well(live):
     assert summary["live_constraints"] == 1 and [e["cause"] for e in summary["safe_state_entries"]] == ["stop"]
     assert "live_view_exit_code" not in summary
     assert len(json.loads((live.out / "live_constraints.json").read_text())) == 1
+
+
+def test_connections_are_capped_and_idle_ones_closed(other_live):
+    """LIVE_MAX_CONNECTIONS idle connections are held; one more gets 503 at once; the idle
+    ones are closed by the server after LIVE_IDLE_TIMEOUT_S, and the view answers again."""
+    from knee_ctl.config.input_limits import LIVE_IDLE_TIMEOUT_S, LIVE_MAX_CONNECTIONS
+
+    server = other_live
+    idle = [socket.create_connection(("127.0.0.1", server.port), timeout=LIVE_IDLE_TIMEOUT_S + 10) for _ in range(LIVE_MAX_CONNECTIONS)]
+    try:
+        time.sleep(0.5)  # the server has accepted them all
+        with socket.create_connection(("127.0.0.1", server.port), timeout=5) as s:
+            s.sendall(f"GET /api/config HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\nX-Knee-Token: {server.token}\r\n\r\n".encode())
+            over = s.recv(4096)
+        assert over.startswith(b"HTTP/1.1 503") and b"at most" in over, over
+        t0 = time.monotonic()
+        for s in idle:
+            assert s.recv(1) == b"", "the server closes an idle connection"
+        assert time.monotonic() - t0 < LIVE_IDLE_TIMEOUT_S + 5
+    finally:
+        for s in idle:
+            s.close()
+    assert _request(server, "GET", "/api/config")[0] == 200

@@ -47,7 +47,7 @@ RUN_TABLE_MAX_COLUMNS: Final = 256
 LIVE_BODY_MAX_BYTES: Final = 64 * KIB
 LIVE_JSON_MAX_DEPTH: Final = 8
 LIVE_MAX_CONNECTIONS: Final = 32
-LIVE_IDLE_TIMEOUT_S: Final = 30.0
+LIVE_IDLE_TIMEOUT_S: Final = 10.0
 #: An error message quoting an input is cut to this many characters (one readable line).
 MESSAGE_MAX_CHARS: Final = 240
 

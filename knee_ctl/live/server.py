@@ -13,7 +13,12 @@ GET  /api/cut[?from=N]  the cut region's points from the N-th on (all without fr
 GET  /api/stream       Server-Sent Events, one frame per 1/FRAME_HZ s
 POST /api/hand         {"x_m", "y_m", ["z_m"], "on_handle"}: the mouse's hand (eq. 5.49's X_E2)
 POST /api/constraint   {"points_m": [[x, y], ...]}: a new closed constraint
-A POST needs the run's token in the X-Knee-Token header (else 403).
+Every /api/ request needs the run's token, in the X-Knee-Token header or (for the stream,
+which a browser's EventSource opens without headers) as ?token= (else 403); a request with
+an Origin other than the page's own is refused (403). The server holds at most
+LIVE_MAX_CONNECTIONS connections (more get 503) and closes one idle for LIVE_IDLE_TIMEOUT_S;
+a body is at most LIVE_BODY_MAX_BYTES and LIVE_JSON_MAX_DEPTH deep (bounds:
+knee_ctl.config.input_limits), else 400 with a one-line reason.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import json
 import math
 import threading
 import time
+import urllib.parse
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 
@@ -31,6 +37,7 @@ import msgspec
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.config import input_limits as inputs
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.live.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.live.feed import LiveFeed, SwapRequest
@@ -55,14 +62,44 @@ STATIC = {
     "/live.js": ("live.js", "text/javascript; charset=utf-8"),
     "/live.css": ("live.css", "text/css; charset=utf-8"),
 }
-MAX_BODY = 64 * 1024
+MAX_BODY = inputs.LIVE_BODY_MAX_BYTES
 #: Connections waiting to be accepted (the standard library's default is 5).
 LISTEN_BACKLOG = 128
 
 
 class _Server(ThreadingHTTPServer):
+    """Threads per connection, at most LIVE_MAX_CONNECTIONS at a time: one more is answered
+    503 and closed at once, so a flood of connections cannot hold the process's threads."""
+
     request_queue_size = LISTEN_BACKLOG
     daemon_threads = True
+
+    def __init__(self, *args, **kwargs):
+        self.slots = threading.BoundedSemaphore(inputs.LIVE_MAX_CONNECTIONS)
+        self.refused_connections = 0
+        super().__init__(*args, **kwargs)
+
+    def process_request(self, request, client_address):
+        if not self.slots.acquire(blocking=False):
+            self.refused_connections += 1
+            body = json.dumps({"error": f"the live view serves at most {inputs.LIVE_MAX_CONNECTIONS} connections at a time; close a page"}).encode()
+            head = f"HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nContent-Length: {len(body)}\r\nConnection: close\r\n\r\n"
+            with contextlib.suppress(OSError):
+                request.settimeout(1.0)
+                request.sendall(head.encode() + body)
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self.slots.release()
+            raise
+
+    def process_request_thread(self, request, client_address):
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self.slots.release()
 
 
 class _CutRegion:
@@ -407,6 +444,8 @@ def _handler(live: LiveServer):
     class Handler(BaseHTTPRequestHandler):
         server_version = "knee-ctl-live"
         protocol_version = "HTTP/1.1"
+        #: The socket's timeout: a connection that sends nothing (or reads nothing) this long is closed.
+        timeout = inputs.LIVE_IDLE_TIMEOUT_S
 
         def log_message(self, format, *args):  # the terminal belongs to the progress display
             pass
@@ -437,14 +476,38 @@ def _handler(live: LiveServer):
             the unread body would be taken for the next request (HTTP/1.1 keep-alive)."""
             self._json(code, {"error": error}, close=True)
 
+        def _origin_ok(self) -> bool:
+            # A page from another site may send requests here; the browser names it in Origin.
+            origin = self.headers.get("Origin")
+            return origin is None or origin in (f"http://127.0.0.1:{live.port}", f"http://localhost:{live.port}")
+
+        def _token_ok(self) -> bool:
+            token = self.headers.get("X-Knee-Token")
+            if token is None:
+                query = urllib.parse.parse_qs(self.path.split("?", 1)[1] if "?" in self.path else "")
+                token = (query.get("token") or [""])[0]
+            return hmac.compare_digest(token.encode(), live.token.encode())
+
+        def _guard(self) -> bool:
+            """The checks every request passes (False: refused, the reply sent)."""
+            if not self._host_ok():
+                self._refuse(403, "Host header: open the page at 127.0.0.1 or localhost")
+            elif not self._origin_ok():
+                self._refuse(403, "Origin: requests come only from the live view's own page")
+            elif self.path.startswith("/api/") and not self._token_ok():
+                self._refuse(403, "token: missing or wrong; send X-Knee-Token (or ?token=) as in the URL printed by knee-ctl run --live")
+            else:
+                return True
+            return False
+
         def _has_body(self) -> bool:
             return self.headers.get("Content-Length", "0").strip() not in ("", "0") or "Transfer-Encoding" in self.headers
 
         def do_GET(self):
             if self._has_body():
                 self.close_connection = True  # a GET's body is never read
-            if not self._host_ok():
-                return self._refuse(403, "Host header: open the page at 127.0.0.1 or localhost")
+            if not self._guard():
+                return None
             path = self.path.split("?", 1)[0]
             if path in live.static:
                 body, ctype = live.static[path]
@@ -498,11 +561,10 @@ def _handler(live: LiveServer):
                 live.frames.viewer(-1)
 
         def do_POST(self):
-            if not self._host_ok():
-                return self._refuse(403, "Host header: open the page at 127.0.0.1 or localhost")
-            token = self.headers.get("X-Knee-Token", "")
-            if not hmac.compare_digest(token.encode(), live.token.encode()):
-                return self._refuse(403, "X-Knee-Token: missing or wrong; use the URL with ?token= printed by knee-ctl run --live")
+            if not self._guard():
+                return None
+            if "X-Knee-Token" not in self.headers:  # an action's token comes in its header, not in a link
+                return self._refuse(403, "X-Knee-Token: missing; use the page at the URL printed by knee-ctl run --live")
             if not self.headers.get("Content-Type", "").startswith("application/json"):
                 return self._refuse(415, "Content-Type: send application/json")
             if "Transfer-Encoding" in self.headers:
@@ -514,9 +576,18 @@ def _handler(live: LiveServer):
             if not 0 < n <= MAX_BODY:
                 return self._refuse(400, f"Content-Length: give a JSON body of 1 to {MAX_BODY} bytes")
             try:
-                body = json.loads(self.rfile.read(n))
-            except (json.JSONDecodeError, UnicodeDecodeError):
-                return self._json(400, {"error": "body: not valid JSON"})
+                raw = self.rfile.read(n)
+            except TimeoutError:
+                return self._refuse(408, f"body: fewer than the {n} bytes of Content-Length came within {inputs.LIVE_IDLE_TIMEOUT_S:g} s")
+            if len(raw) < n:
+                return self._refuse(400, f"body: {len(raw)} of the {n} bytes of Content-Length came")
+            try:
+                inputs.json_depth(raw, inputs.LIVE_JSON_MAX_DEPTH, "body")
+                body = json.loads(raw)
+            except inputs.InputError as e:
+                return self._json(400, {"error": str(e)})
+            except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
+                return self._json(400, {"error": f"body: not valid JSON ({inputs.one_line(str(e), 120)})"})
             if not isinstance(body, dict):
                 return self._json(400, {"error": "body: give a JSON object"})
             path = self.path.split("?", 1)[0]

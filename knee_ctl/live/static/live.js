@@ -41,7 +41,7 @@ function message(text, kind) {
 }
 
 async function getJson(path) {
-  const r = await fetch(path, { cache: "no-store" });
+  const r = await fetch(path, { cache: "no-store", headers: { "X-Knee-Token": token } });
   if (!r.ok) throw new Error(`${path}: HTTP ${r.status}`);
   return r.json();
 }
@@ -92,7 +92,7 @@ function onFrame(f) {
 }
 
 function connect() {
-  const es = new EventSource("/api/stream");
+  const es = new EventSource(`/api/stream?token=${encodeURIComponent(token)}`);  // EventSource sends no headers
   es.onopen = () => { $("conn").textContent = "connected"; $("conn").className = "conn on"; };
   es.onmessage = (e) => onFrame(JSON.parse(e.data));
   es.onerror = () => { $("conn").textContent = "disconnected (run ended?)"; $("conn").className = "conn off"; };
@@ -312,6 +312,10 @@ function renderDepth(f) {
 }
 
 (async function start() {
+  if (!token) {  // every request carries the run's token: without it there is nothing to show
+    message("no token in the URL: open the URL knee-ctl run --live printed (it ends in ?token=...)", "error");
+    return;
+  }
   try {
     config = await getJson("/api/config");
     fitView();
@@ -321,7 +325,6 @@ function renderDepth(f) {
     message(`could not load the run: ${e}`, "error");
     return;
   }
-  if (!token) message("no token in the URL: the view is read-only (use the URL knee-ctl printed)", "error");
   connect();
   requestAnimationFrame(render);
 })();

@@ -392,3 +392,49 @@ def test_identify_recovers_the_rig_files_values_within_5_percent():
     est, truth = identify_simulated()
     for key, value in (("j_kg_m2", est.j_kg_m2), ("b_nm_s_per_rad", est.b_nm_s_per_rad), ("tau_f_nm", est.tau_f_nm)):
         assert value == pytest.approx(truth[key], rel=0.05), key
+
+
+def test_identify_at_the_thesis_gain_keeps_the_dac_in_range_and_recovers_the_rig():
+    """K_p = 4000 controller units = 540 N·m/rad (4.2.1): the steps are sized to the DAC."""
+    from knee_ctl.tools.identify import identify_simulated
+
+    said: list[str] = []
+    est, truth = identify_simulated(540.0, progress=said.append)
+    for key, value in (("j_kg_m2", est.j_kg_m2), ("b_nm_s_per_rad", est.b_nm_s_per_rad), ("tau_f_nm", est.tau_f_nm)):
+        assert value == pytest.approx(truth[key], rel=0.05), key
+    assert len(said) == 3 and said[0].startswith("step 1 of 2")
+
+
+def test_identify_refuses_a_gain_it_cannot_step_and_a_log_without_a_step(tmp_path):
+    import numpy as np
+
+    from knee_ctl.cli.main import main
+    from knee_ctl.thesis.one_dof import OneDofCase, run
+    from knee_ctl.tools.identify import IdentifyError, identify_log, identify_simulated
+    from knee_ctl.wire.messages import STATE_COLUMNS
+
+    with pytest.raises(IdentifyError, match="encoder counts"):
+        identify_simulated(5000.0)
+    with pytest.raises(IdentifyError, match="stiction"):
+        identify_simulated(1.0)
+    # A recorded step from rest (the one-link rig's telemetry, written as a run's) is fitted ...
+    case = OneDofCase(kp=100.0, kd=0.0, ts2_s=200e-6, dt_s=2e-3, theta_d_rad=0.1, friction=True, ideal_io=False, duration_s=0.4)
+    tel = run(case)
+    (tmp_path / "step").mkdir()
+    np.savez(tmp_path / "step" / "telemetry.npz", columns=np.array(STATE_COLUMNS), data=tel)
+    est = identify_log(tmp_path / "step", 100.0)
+    assert est.j_kg_m2 == pytest.approx(0.023, rel=0.1)
+    # ... a log whose θ_d does not step, or moves, is refused with the reason.
+    flat = tel.copy()
+    flat[:, STATE_COLUMNS.index("q_d0")] = flat[0, STATE_COLUMNS.index("q0")]
+    (tmp_path / "flat").mkdir()
+    np.savez(tmp_path / "flat" / "telemetry.npz", columns=np.array(STATE_COLUMNS), data=flat)
+    with pytest.raises(IdentifyError, match="does not step"):
+        identify_log(tmp_path / "flat", 100.0)
+    ramp = tel.copy()
+    ramp[:, STATE_COLUMNS.index("q_d0")] = np.linspace(0.0, 0.1, len(ramp))
+    (tmp_path / "ramp").mkdir()
+    np.savez(tmp_path / "ramp" / "telemetry.npz", columns=np.array(STATE_COLUMNS), data=ramp)
+    with pytest.raises(IdentifyError, match="not one step"):
+        identify_log(tmp_path / "ramp", 100.0)
+    assert main(["identify", "--log", str(tmp_path / "flat")]) == 2

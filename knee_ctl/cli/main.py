@@ -260,19 +260,26 @@ def cmd_stability(args) -> int:
 
 
 def cmd_identify(args) -> int:
-    from knee_ctl.tools.identify import identify_log, identify_simulated
+    from knee_ctl.tools.identify import IdentifyError, identify_log, identify_simulated
 
-    if args.log is None:
-        est, truth = identify_simulated(kp=args.kp)
-    else:
-        if not args.log.exists():
-            error("identify", f"--log {args.log}: no such run folder or file")
-            return 2
-        try:
+    def step(text: str) -> None:
+        console.print(f"[dim]identify:[/] {escape(text)}", soft_wrap=True, highlight=False)
+
+    try:
+        if args.log is None:
+            est, truth = identify_simulated(kp=args.kp, progress=step)
+        else:
+            if not args.log.exists():
+                error("identify", f"--log {args.log}: no such run folder or file")
+                return 2
+            step(f"reading {args.log} and fitting eq. 4.78 to its rise")
             est, truth = identify_log(args.log, args.kp), None
-        except (ValueError, OSError, KeyError) as e:
-            error("identify", f"--log {args.log}: {e}")
-            return 2
+    except IdentifyError as e:
+        error("identify", f"--log {args.log}: {e}" if args.log is not None else str(e))
+        return 2
+    except (ValueError, OSError, KeyError) as e:
+        error("identify", f"--log {args.log}: cannot be read ({e})")
+        return 2
     rows = [("J", "kg·m²", est.j_kg_m2, "j_kg_m2"), ("B", "N·m·s/rad", est.b_nm_s_per_rad, "b_nm_s_per_rad"), ("τ_f", "N·m", est.tau_f_nm, "tau_f_nm")]
     for name, unit, v, key in rows:
         extra = f"  (rig file {truth[key]:.4g}: {100 * (v - truth[key]) / truth[key]:+.2f} %)" if truth else ""
@@ -405,7 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="estimate a joint's J, B and Coulomb friction from step responses (4.2.1)",
         description=(
             "Run the step experiments of 4.2.1 (a P loop stepping θ_d) on the simulated one-link rig, or read a recorded run with --log, and fit eq. "
-            "4.78 (J θ̈ + B θ̇ + K_p θ = K_p θ_d − τ_f) by least squares to the rise to the first peak."
+            "4.78 (J θ̈ + B θ̇ + K_p θ = K_p θ_d − τ_f) by least squares to the rise to the first peak. The two steps are sized so that "
+            "K_p·step stays within 90 %% of the DAC's full scale at any K_p; a log without one step response from rest is refused, naming why."
         ),
     )
     p.add_argument("--kp", type=_positive, default=100.0, help="K_p of the step experiment, N·m/rad (default 100)")

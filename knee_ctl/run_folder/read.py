@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from knee_ctl.config import input_limits as lim
@@ -60,7 +61,7 @@ def _check_npz(path: Path) -> None:
                     raise RunFolderError(f"{path}: {shape} columns, more than the {lim.RUN_TABLE_MAX_COLUMNS} a run's table may have")
     except RunFolderError:
         raise
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+    except Exception as e:  # a damaged zip raises any of a dozen types (zlib, struct, zipfile, ...)
         raise RunFolderError(f"{path}: cannot be read as a knee-ctl table ({lim.one_line(str(e))})") from None
 
 
@@ -70,7 +71,7 @@ def _table(path: Path) -> tuple[list[str], np.ndarray]:
         with np.load(path, allow_pickle=False) as z:
             columns = [str(c) for c in z["columns"]]
             data = np.asarray(z["data"], dtype=float)
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as e:
+    except Exception as e:  # as above
         raise RunFolderError(f"{path}: cannot be read as a knee-ctl table ({lim.one_line(str(e))})") from None
     if data.ndim != 2 or data.shape[1] != len(columns):
         raise RunFolderError(f"{path}: data of shape {data.shape} does not match its {len(columns)} columns")
@@ -89,6 +90,34 @@ def _json(path: Path) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise RunFolderError(f"{path}: expected a JSON object")
     return value
+
+
+class _SafeEntry(msgspec.Struct):
+    tick: int
+    time_s: float
+    cause: str
+
+
+class _Summary(msgspec.Struct):
+    """The keys of summary.json the tools read, with their types (others are kept as they are)."""
+
+    mode: str
+    strategy: str
+    duration_s: float
+    max_penetration_mm: float
+    ts2_s: float | None = None
+    mean_free_zone_speed_mm_s: float | None = None
+    overruns: int | None = None
+    commands_rejected: int | None = None
+    layout_version: int | None = None
+    safe_state_entries: list[_SafeEntry] | None = None
+
+
+def _check_summary(summary: dict[str, Any], path: Path) -> None:
+    try:
+        msgspec.convert(summary, _Summary)
+    except msgspec.ValidationError as e:
+        raise RunFolderError(f"{path}: not a knee-ctl summary ({lim.one_line(str(e))})") from None
 
 
 def _scenario(path: Path) -> Resolved:
@@ -122,6 +151,7 @@ class RunFolder:
         if problem:
             raise RunFolderError(problem)
         summary = _json(path / "summary.json")
+        _check_summary(summary, path / "summary.json")
         columns, tel = _table(path / "telemetry.npz")
         if (path / "host_cycles.npz").is_file():
             host_columns, host = _table(path / "host_cycles.npz")

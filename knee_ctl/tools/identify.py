@@ -11,6 +11,7 @@ three are fitted by least squares to both rises at once.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,34 +65,120 @@ def fit(steps: list[tuple[float, np.ndarray, np.ndarray]], kp: float, guess: tup
     return Identified(j, b, tau, float(np.sqrt(np.mean(sol.fun**2))))
 
 
-def identify_simulated(kp: float = 100.0, steps_rad: tuple[float, ...] = (0.04, 0.12), ts2_s: float = 200e-6) -> tuple[Identified, dict]:
+class IdentifyError(ValueError):
+    """The experiment cannot be run at this gain, or the log holds no step response."""
+
+
+#: The largest step tried, rad (the thesis stepped by 0.01 rad; larger steps rise over more samples).
+STEP_MAX_RAD = 0.12
+#: The peak command K_p·step stays below this fraction of the DAC's full scale (the loop must
+#: stay linear: a clipped command is not eq. 4.72's K_p(θ_d − θ)).
+DAC_HEADROOM = 0.9
+#: The small step is this fraction of the large one (two sizes separate τ_f from J and B).
+STEP_RATIO = 1 / 3
+#: The small step must span this many encoder counts, and break away with this margin over stiction.
+STEP_MIN_COUNTS = 50
+STICTION_MARGIN = 2.0
+
+
+def step_sizes(kp: float, rig: dict) -> tuple[float, float]:
+    """The two steps θ_d − θ_0 (rad) the DAC can hold at `kp` (its peak command K_p·step, at
+    the step's instant, within DAC_HEADROOM of full scale) that the encoder resolves and that
+    break away from stiction; IdentifyError when no such pair exists."""
+    from knee_ctl.config.limits import dac_effort_max
+
+    io, link = rig["io"], rig["link"]
+    effort = dac_effort_max(io["effort_per_volt"], io["dac_full_scale_v"], io["dac_bits"])[0]
+    hi = min(STEP_MAX_RAD, DAC_HEADROOM * effort / kp)
+    lo = STEP_RATIO * hi
+    counts = lo * io["encoder_counts_per_unit"][0]
+    if counts < STEP_MIN_COUNTS:
+        kp_max = DAC_HEADROOM * effort * STEP_RATIO * io["encoder_counts_per_unit"][0] / STEP_MIN_COUNTS
+        raise IdentifyError(
+            f"--kp {kp:g}: the largest step the DAC holds ({effort:.3g} N·m full scale) is {hi:.3g} rad, "
+            f"so the small one spans {counts:.0f} encoder counts (need {STEP_MIN_COUNTS}); give K_p ≤ {kp_max:.0f} N·m/rad"
+        )
+    stiction = max(link.get("stiction_nm", 0.0), link["coulomb_nm"]) if link.get("friction", True) else 0.0
+    if kp * lo < STICTION_MARGIN * stiction:
+        kp_min = STICTION_MARGIN * stiction / (STEP_RATIO * STEP_MAX_RAD)
+        raise IdentifyError(f"--kp {kp:g}: the small step's command {kp * lo:.3g} N·m does not break away from stiction ({stiction:g} N·m) with margin; give K_p ≥ {kp_min:.0f} N·m/rad")
+    return lo, hi
+
+
+#: The rise to the first peak (π/ω_d) is sampled at least this many times (Ts2 is shortened for high gains).
+RISE_SAMPLES = 200
+
+
+def identify_simulated(kp: float = 100.0, steps_rad: tuple[float, ...] | None = None, ts2_s: float | None = None, progress: Callable[[str], None] | None = None) -> tuple[Identified, dict]:
     """Runs the step experiments on the simulated one-link rig (its own friction, its own
-    quantised encoder and DAC, no load) and fits them; returns the estimate and the rig's truth."""
+    quantised encoder and DAC, no load) and fits them; returns the estimate and the rig's truth.
+    The steps (default: `step_sizes`) keep the command inside the DAC's range at any gain."""
     import json
 
     from knee_ctl import _native
     from knee_ctl.thesis.one_dof import rig_toml
 
+    say = progress or (lambda _: None)
+    rig = json.loads(_native.parse_one_dof_rig(rig_toml(OneDofCase(kp=kp, kd=0.0, friction=True, ideal_io=False))))
+    steps = steps_rad if steps_rad is not None else step_sizes(kp, rig)
+    if ts2_s is None:  # π/ω_n of the undamped loop, in RISE_SAMPLES ticks, within 20–200 µs
+        ts2_s = min(200e-6, max(20e-6, math.pi * math.sqrt(rig["link"]["inertia_kg_m2"] / kp) / RISE_SAMPLES))
     data = []
-    for step in steps_rad:
+    for k, step in enumerate(steps):
+        say(f"step {k + 1} of {len(steps)}: θ_d = {step:.4g} rad at K_p = {kp:g} N·m/rad (peak command {kp * step:.3g} N·m), Ts2 = {ts2_s * 1e6:.0f} µs")
         case = OneDofCase(kp=kp, kd=0.0, ts2_s=ts2_s, dt_s=10 * ts2_s, theta_d_rad=step, friction=True, ideal_io=False, duration_s=0.4)
         tel = run(case)
         rt, rth = rising_part(tel)
         data.append((step - tel[0, COL["q0"]], rt, rth))
-    rig = json.loads(_native.parse_one_dof_rig(rig_toml(OneDofCase(kp=kp, kd=0.0, friction=True, ideal_io=False))))
     truth = {"j_kg_m2": rig["link"]["inertia_kg_m2"], "b_nm_s_per_rad": rig["link"]["viscous_nm_s_per_rad"], "tau_f_nm": rig["link"]["coulomb_nm"]}
-    return fit(data, kp), truth
+    say(f"fitting eq. 4.78 to {sum(len(t) for _, t, _ in data)} samples of {len(data)} rises")
+    return checked(fit(data, kp), data), truth
+
+
+def checked(est: Identified, steps: list[tuple[float, np.ndarray, np.ndarray]]) -> Identified:
+    """The fit, refused when it cannot describe the data (eq. 4.72 with J, B, τ_f ≥ 0)."""
+    size = min(abs(s) for s, _, _ in steps)
+    if est.tau_f_nm < 0:
+        raise IdentifyError(f"the fit gives a negative Coulomb friction ({est.tau_f_nm:.3g} N·m): the rises do not follow eq. 4.72 (a clipped command, or a load?)")
+    if est.rms_residual_rad > 0.05 * size:
+        raise IdentifyError(f"the fit misses the rises by {est.rms_residual_rad:.3g} rad rms ({100 * est.rms_residual_rad / size:.0f} % of the step): they do not follow eq. 4.72")
+    return est
 
 
 def identify_log(path, kp: float, step_rad: float | None = None) -> Identified:
     """From a recorded run's telemetry (a run folder or telemetry.npz): joint 0's response to
-    the step in θ_d it holds (or `step_rad`)."""
+    the step in θ_d it holds (or `step_rad`). IdentifyError, naming why, when it holds none:
+    no driven tick, θ_d not one step from rest, a joint that does not follow it, too short a
+    rise to fit."""
     from pathlib import Path
 
     from knee_ctl.run_folder.write import load_telemetry
 
     p = Path(path)
     _, tel = load_telemetry(p if p.is_dir() else p.parent)
-    step = step_rad if step_rad is not None else float(tel[-1, COL["q_d0"]] - tel[0, COL["q0"]])
-    rt, rth = rising_part(tel)
-    return fit([(step, rt, rth)], kp)
+    if tel.ndim != 2 or len(tel) < 3:
+        raise IdentifyError(f"the log holds {len(tel)} ticks; a step response needs a run of at least a few hundred")
+    driven = np.nonzero(tel[:, COL["flags"]].astype(np.int64) & STATE["SERVO_ON"])[0]
+    if len(driven) == 0:
+        raise IdentifyError("the log has no driven tick (the servo never came on)")
+    start = int(driven[0])
+    qd, q, t = tel[start:, COL["q_d0"]], tel[start:, COL["q0"]], tel[start:, COL["time_s"]]
+    step = step_rad if step_rad is not None else float(qd[-1] - q[0])
+    if not np.isfinite(step) or abs(step) < 1e-4:
+        raise IdentifyError(f"θ_d does not step: it ends {step:.3g} rad from where the joint started (a step response needs a step of 1e-4 rad or more)")
+    if np.ptp(qd) > 0.01 * abs(step):
+        moved = int(np.argmax(np.abs(qd - qd[0]) > 0.01 * abs(step)))
+        raise IdentifyError(f"θ_d is not one step: it moves by {np.ptp(qd):.3g} rad after the start (first at t = {t[moved]:.3f} s); identify needs a constant θ_d from the first driven tick")
+    speed = np.diff(q[:2]) / np.diff(t[:2]) if len(t) > 1 else np.zeros(1)
+    if abs(float(speed[0])) * 0.01 > 0.01 * abs(step):
+        raise IdentifyError(f"the joint is moving at the step ({float(speed[0]):.3g} rad/s): a step response starts from rest")
+    sign = 1.0 if step > 0 else -1.0
+    flipped = tel.copy()
+    flipped[:, COL["q0"]] *= sign
+    rt, rth = rising_part(flipped)
+    if len(rt) < 10:
+        raise IdentifyError(f"the rise to the first peak has {len(rt)} samples; the fit needs 10 or more (a longer run, a shorter Ts2 or a lower K_p)")
+    if rth[-1] < 0.5 * abs(step):
+        raise IdentifyError(f"the joint does not follow the step: it rises {rth[-1]:.3g} rad of {abs(step):.3g} rad")
+    data = [(abs(step), rt, rth)]
+    return checked(fit(data, kp), data)

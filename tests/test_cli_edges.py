@@ -1,0 +1,69 @@
+"""The command line's edges: --out that cannot be written, user text printed literally (no
+rich markup or emoji codes read into it), the sweep's --out made absolute."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+from pathlib import Path
+
+import pytest
+
+from knee_ctl.cli.main import OUT_DIR_COMMANDS, main
+
+
+def _run(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(argv)
+    return code, out.getvalue(), err.getvalue()
+
+
+ARGS = {"sweep": ["--grid", "rates.ts1_ms=5"], "bench": ["jitter"]}
+
+
+@pytest.mark.parametrize("command", OUT_DIR_COMMANDS)
+@pytest.mark.parametrize("where", ["existing-file", "under-a-file", "unwritable"])
+def test_an_out_that_cannot_be_a_folder_is_refused_in_one_line(tmp_path, command, where):
+    f = tmp_path / "a file"
+    f.write_text("x")
+    out = {"existing-file": f, "under-a-file": f / "sub", "unwritable": Path("/proc/knee-ctl-test")}[where]
+    code, _, err = _run([command, *ARGS.get(command, []), "--out", str(out)])
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and f"--out {out}" in lines[0], err
+    assert f.read_text() == "x", "the file is left as it was"
+
+
+def test_schema_out_at_a_folder_is_refused(tmp_path):
+    code, _, err = _run(["schema", "--out", str(tmp_path)])
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "--out" in err
+
+
+def test_user_text_is_printed_literally(tmp_path):
+    """`:x:` is not an emoji and `[...]` is not markup, in a file name, a field's value or a
+    path written."""
+    name = tmp_path / "[bold]s :x:.toml"  # (a file name cannot hold the closing tag's slash)
+    from knee_ctl.config.scenario import default_scenario_text
+
+    name.write_text(default_scenario_text().replace('can = "virtual"', 'can = "[red]warp:x:[/red]"'))
+    code, _, err = _run(["sim", "--scenario", str(name), "--out", str(tmp_path / "o")])
+    assert code == 2 and "[red]warp:x:[/red]" in err and "❌" not in err, err
+    code, _, err = _run(["sim", "--scenario", str(tmp_path / "[i]missing :x:.toml")])
+    assert code == 2 and "[i]missing :x:.toml" in err and "❌" not in err, err
+    target = tmp_path / "[green]out :smile:.json"
+    code, _, err = _run(["schema", "--out", str(target)])
+    assert code == 0 and target.is_file() and str(target) in err and "😄" not in err, err
+    table = tmp_path / "[b]t :x:.csv"
+    table.write_text("fz_gw,vz_code\n1,[red]:x:\n")
+    code, _, err = _run(["calibrate", "--z-table", str(table)])
+    assert code == 2 and "[b]t :x:.csv" in err and "'[red]:x:'" in err, err
+
+
+def test_sweep_resolves_out_to_an_absolute_path(tmp_path, monkeypatch):
+    from knee_ctl.tools.sweep import sweep
+
+    monkeypatch.chdir(tmp_path)
+    rows = sweep(None, {"rates.ts1_ms": [5]}, 0.05, 1, "rel/sweep")
+    assert Path(rows[0]["run_dir"]).is_absolute() and Path(rows[0]["run_dir"]).parent == tmp_path / "rel" / "sweep"
+    assert os.path.isfile(tmp_path / "rel" / "sweep" / "sweep.json")

@@ -438,3 +438,17 @@ def test_identify_refuses_a_gain_it_cannot_step_and_a_log_without_a_step(tmp_pat
     with pytest.raises(IdentifyError, match="not one step"):
         identify_log(tmp_path / "ramp", 100.0)
     assert main(["identify", "--log", str(tmp_path / "flat")]) == 2
+
+
+def test_stability_plots_one_value_per_axis_and_says_what_its_edge_means(tmp_path):
+    from matplotlib.image import imread
+
+    from knee_ctl.cli.main import main, stability_sentence
+
+    assert main(["stability", "--ts2-us", "625", "--kp", "1350", "--kd", "10.8", "--out", str(tmp_path / "one")]) == 0
+    assert imread(tmp_path / "one" / "stability.png").shape[0] > 100
+    assert main(["stability", "--ts2-us", "5000,100", "--kp", "3000,100", "--kd", "2.7", "--out", str(tmp_path / "two")]) == 0
+    assert stability_sentence([100, 625, 5000], [True, True, False]) == "stable for Ts2 up to 625 µs, unstable from 5000 µs"
+    assert stability_sentence([100, 625], [False, False]).startswith("unstable at every Ts2 tried (100–625 µs)")
+    assert stability_sentence([625], [True]) == "stable at every Ts2 tried (625 µs)"
+    assert stability_sentence([100, 625, 5000], [True, False, True]) == "stable at Ts2 = 100, 5000 µs, unstable at 625 µs"

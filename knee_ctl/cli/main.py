@@ -240,6 +240,21 @@ def _floats(text: str) -> list[float]:
     return v
 
 
+def stability_sentence(ts2_us: list[float], stable) -> str:
+    """Where the loop is stable among the Ts2 values tried, in words."""
+    pairs = sorted(zip(ts2_us, (bool(x) for x in stable), strict=True))
+    ok = [t for t, s in pairs if s]
+    bad = [t for t, s in pairs if not s]
+    tried = f"{pairs[0][0]:g} µs" if len(pairs) == 1 else f"{pairs[0][0]:g}–{pairs[-1][0]:g} µs"
+    if not bad:
+        return f"stable at every Ts2 tried ({tried})"
+    if not ok:
+        return f"unstable at every Ts2 tried ({tried}); lower the gains or try a shorter Ts2"
+    if max(ok) < min(bad):
+        return f"stable for Ts2 up to {max(ok):g} µs, unstable from {min(bad):g} µs"
+    return f"stable at Ts2 = {', '.join(f'{t:g}' for t in ok)} µs, unstable at {', '.join(f'{t:g}' for t in bad)} µs"
+
+
 def cmd_stability(args) -> int:
     from knee_ctl import _native
     from knee_ctl.tools.stability_map import write
@@ -253,8 +268,8 @@ def cmd_stability(args) -> int:
 
     rho = np.array(r["spectral_radius"])
     for i, kd in enumerate(args.kd):
-        edge = [f"K_p {kp:g} stable up to Ts2 = {max([t for t, ok in zip(args.ts2_us, rho[:, j, i] < 1, strict=True) if ok], default=0):g} µs" for j, kp in enumerate(args.kp)]
-        console.print(f"K_d {kd:g}: " + "; ".join(edge), soft_wrap=True, highlight=False)
+        for j, kp in enumerate(args.kp):
+            console.print(f"K_d {kd:g}, K_p {kp:g}: " + stability_sentence(args.ts2_us, rho[:, j, i] < 1), soft_wrap=True, highlight=False)
     console.print(f"[green]written:[/] {escape(str(args.out / 'stability.json'))}, {escape(str(args.out / 'stability.png'))}", highlight=False, soft_wrap=True)
     return 0
 

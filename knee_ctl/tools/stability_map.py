@@ -36,16 +36,45 @@ def write(out: Path, inertia: float, viscous: float, ts2_s, kp, kd, delay_sample
         "spectral_radius": rho.tolist(),
     }
     (out / "stability.json").write_text(json.dumps(result) + "\n")
-    fig, axes = plt.subplots(1, len(kd), figsize=(4.2 * len(kd), 3.8), dpi=100, squeeze=False)
+    _plot(out / "stability.png", plt, rho, ts2_s, kp, kd, inertia, delay_samples)
+    return result
+
+
+def _ticks(values) -> tuple[list[float], list[str]]:
+    """Cell-centre ticks for values on an index axis, at most about 12 labelled (no overlap)."""
+    step = max(1, -(-len(values) // 12))
+    idx = list(range(0, len(values), step))
+    return [i + 0.5 for i in idx], [f"{values[i]:g}" for i in idx]
+
+
+def _plot(path: Path, plt, rho: np.ndarray, ts2_s, kp, kd, inertia: float, delay_samples: int) -> None:
+    """One panel per K_d: a cell per (K_p, Ts2) on index axes (any count, even one, and any
+    spacing; the axes start at 0 and are labelled with the values), the ρ = 1 edge between
+    cells where there are two or more per axis, and ρ in each cell when they are few."""
+    ts2_us = [float(t) * 1e6 for t in ts2_s]
+    kp = [float(k) for k in kp]
+    n_t, n_p = len(ts2_us), len(kp)
+    fig, axes = plt.subplots(1, len(kd), figsize=(max(4.6, 0.45 * n_p + 2.6) * len(kd) + 1.2, max(3.8, 0.3 * n_t + 2.0)), dpi=100, squeeze=False, layout="constrained")
+    im = None
     for i, k in enumerate(kd):
         ax = axes[0, i]
-        im = ax.pcolormesh(np.asarray(kp), np.asarray(ts2_s) * 1e3, rho[:, :, i], cmap="RdYlGn_r", vmin=0.0, vmax=2.0, shading="auto")
-        ax.contour(np.asarray(kp), np.asarray(ts2_s) * 1e3, rho[:, :, i], levels=[1.0], colors="k", linewidths=1.2)
-        ax.set_title(f"K_d = {k:g}", fontsize=9)
+        r = rho[:, :, i]
+        im = ax.pcolormesh(np.arange(n_p + 1), np.arange(n_t + 1), r, cmap="RdYlGn_r", vmin=0.0, vmax=2.0, edgecolors="white", linewidth=0.3)
+        if n_t >= 2 and n_p >= 2 and r.min() < 1.0 < r.max():
+            ax.contour(np.arange(n_p) + 0.5, np.arange(n_t) + 0.5, r, levels=[1.0], colors="k", linewidths=1.2)
+        if n_t * n_p <= 48:
+            for (a, b), v in np.ndenumerate(r):
+                ax.text(b + 0.5, a + 0.5, f"{v:.2f}", ha="center", va="center", fontsize=7)
+        ax.set_xlim(0, n_p)
+        ax.set_ylim(0, n_t)
+        xt, xl = _ticks(kp)
+        yt, yl = _ticks(ts2_us)
+        ax.set_xticks(xt, xl, rotation=45 if n_p > 6 else 0, ha="right" if n_p > 6 else "center", fontsize=8)
+        ax.set_yticks(yt, yl, fontsize=8)
+        ax.set_title(f"K_d = {k:g} N·m·s/rad", fontsize=9)
         ax.set_xlabel("K_p (N·m/rad)")
-        ax.set_ylabel("Ts2 (ms)")
-    fig.colorbar(im, ax=axes.ravel().tolist(), label="spectral radius (black: = 1, the stability edge)")
-    fig.suptitle(f"sampled PD loop, M = {inertia:g}, {delay_samples}-sample delay", fontsize=10)
-    fig.savefig(out / "stability.png")
+        ax.set_ylabel("Ts2 (µs)")
+    fig.colorbar(im, ax=axes.ravel().tolist(), label="spectral radius ρ (< 1 stable; black line: ρ = 1)")
+    fig.suptitle(f"sampled PD loop, M = {inertia:g} kg·m², {delay_samples}-sample delay", fontsize=10)
+    fig.savefig(path)
     plt.close(fig)
-    return result

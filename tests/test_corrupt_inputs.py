@@ -86,7 +86,7 @@ def test_random_scenarios_never_crash_the_loader(section, data):
 
 RIG = str(_native.default_rig_toml())
 TABLE = resources.files("knee_ctl").joinpath("data/calibration/thesis_table_b1_xy.csv").read_text()
-KINDS = ("scenario", "rig", "calibration", "summary.json", "scenario.json", "telemetry.npz")
+KINDS = ("scenario", "rig", "calibration", "summary.json", "scenario.json", "telemetry.npz", "recorded log")
 DAMAGE = ("truncated", "oversized", "deep", "wrong-type", "binary", "huge-array", "nan-inf", "unicode")
 
 
@@ -169,14 +169,15 @@ def test_malformed_inputs_of_every_kind_are_refused_cleanly(tmp_path_factory, ba
         else:
             run = d / "run"
             shutil.copytree(base_run, run)
-            f = run / kind
-            if kind == "telemetry.npz":
+            f = run / ("telemetry.npz" if kind == "recorded log" else kind)
+            if f.suffix == ".npz":
                 raw = f.read_bytes()
                 cut = data.draw(st.integers(0, len(raw) - 1))
                 f.write_bytes(raw[:cut] if how == "truncated" else raw[:cut] + data.draw(st.binary(min_size=1, max_size=200)) + raw[cut + 1 :])
             else:
                 f.write_bytes(_damage(f.read_text(), how, data, lim.RUN_JSON_MAX_BYTES, True))
-            argv, accepted = [data.draw(st.sampled_from(["export", "plot", "report"])), str(run)], None
+            command = ["identify", "--log"] if kind == "recorded log" else [data.draw(st.sampled_from(["export", "plot", "report"]))]
+            argv, accepted = [*command, str(run)], None
         if accepted is True:  # a valid file: no need to run it
             counts["tried"] += 1
             counts["accepted"] += 1

@@ -289,8 +289,7 @@ def cmd_identify(args) -> int:
             if not args.log.exists():
                 error("identify", f"--log {args.log}: no such run folder or file")
                 return 2
-            step(f"reading {args.log} and fitting eq. 4.78 to its rise")
-            est, truth = identify_log(args.log, args.kp), None
+            est, truth = identify_log(args.log, args.kp, progress=step), None
     except IdentifyError as e:
         error("identify", f"--log {args.log}: {e}" if args.log is not None else str(e))
         return 2

@@ -162,7 +162,7 @@ class Slices(ConstraintBase, tag="slices", frozen=True, kw_only=True):
         tuple[Slice, ...],
         field(
             "≥ 2 `[[constraint.slices]]`, each with `z_mm` and `points_mm` or `radius_mm`",
-            message=f"give from 2 to {CONSTRAINT_MAX_SLICES} [[constraint.slices]] tables, each with z_mm and points_mm (or radius_mm)",
+            message=f"give at least two (at most {CONSTRAINT_MAX_SLICES}) [[constraint.slices]] tables, each with z_mm and points_mm (or radius_mm)",
             min_length=2,
             max_length=CONSTRAINT_MAX_SLICES,
         ),

@@ -44,7 +44,7 @@ def check_run_folder(path: str | Path, also: tuple[str, ...] = ()) -> str | None
     return None
 
 
-def _check_npz(path: Path) -> None:
+def check_npz(path: Path) -> None:
     """Each array's declared shape and type, read from its header before any data (a small
     file may declare, or inflate to, gigabytes)."""
     try:
@@ -66,7 +66,7 @@ def _check_npz(path: Path) -> None:
 
 
 def _table(path: Path) -> tuple[list[str], np.ndarray]:
-    _check_npz(path)
+    check_npz(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             columns = [str(c) for c in z["columns"]]

@@ -121,8 +121,10 @@ def identify_simulated(kp: float = 100.0, steps_rad: tuple[float, ...] | None = 
     say = progress or (lambda _: None)
     rig = json.loads(_native.parse_one_dof_rig(rig_toml(OneDofCase(kp=kp, kd=0.0, friction=True, ideal_io=False))))
     steps = steps_rad if steps_rad is not None else step_sizes(kp, rig)
-    if ts2_s is None:  # π/ω_n of the undamped loop, in RISE_SAMPLES ticks, within 20–200 µs
-        ts2_s = min(200e-6, max(20e-6, math.pi * math.sqrt(rig["link"]["inertia_kg_m2"] / kp) / RISE_SAMPLES))
+    if ts2_s is None:  # π/ω_n of the undamped loop, in RISE_SAMPLES ticks, from the target's shortest Ts2 to 200 µs
+        from knee_ctl.config.limits import TS2_S_MIN
+
+        ts2_s = min(200e-6, max(TS2_S_MIN, math.pi * math.sqrt(rig["link"]["inertia_kg_m2"] / kp) / RISE_SAMPLES))
     data = []
     for k, step in enumerate(steps):
         say(f"step {k + 1} of {len(steps)}: θ_d = {step:.4g} rad at K_p = {kp:g} N·m/rad (peak command {kp * step:.3g} N·m), Ts2 = {ts2_s * 1e6:.0f} µs")
@@ -145,17 +147,27 @@ def checked(est: Identified, steps: list[tuple[float, np.ndarray, np.ndarray]]) 
     return est
 
 
-def identify_log(path, kp: float, step_rad: float | None = None) -> Identified:
+def identify_log(path, kp: float, step_rad: float | None = None, progress: Callable[[str], None] | None = None) -> Identified:
     """From a recorded run's telemetry (a run folder or telemetry.npz): joint 0's response to
     the step in θ_d it holds (or `step_rad`). IdentifyError, naming why, when it holds none:
     no driven tick, θ_d not one step from rest, a joint that does not follow it, too short a
     rise to fit."""
     from pathlib import Path
 
+    from knee_ctl.config import input_limits as inputs
+    from knee_ctl.run_folder.read import check_npz
     from knee_ctl.run_folder.write import load_telemetry
 
     p = Path(path)
-    _, tel = load_telemetry(p if p.is_dir() else p.parent)
+    folder = p if p.is_dir() else p.parent
+    if (folder / "telemetry.npz").is_file():
+        check_npz(folder / "telemetry.npz")  # its arrays' declared sizes, before any is read
+    elif (folder / "telemetry.partial").is_file() and (folder / "telemetry.partial").stat().st_size > inputs.RUN_TABLE_MAX_BYTES:
+        raise IdentifyError(f"{folder / 'telemetry.partial'}: larger than the {inputs.RUN_TABLE_MAX_BYTES // inputs.MIB} MiB a run's table may be")
+    try:
+        _, tel = load_telemetry(folder)
+    except Exception as e:  # a damaged file raises any of a dozen types (zlib, zipfile, json, ...)
+        raise IdentifyError(f"{folder}: its telemetry cannot be read ({inputs.one_line(str(e))})") from None
     if tel.ndim != 2 or len(tel) < 3:
         raise IdentifyError(f"the log holds {len(tel)} ticks; a step response needs a run of at least a few hundred")
     driven = np.nonzero(tel[:, COL["flags"]].astype(np.int64) & STATE["SERVO_ON"])[0]
@@ -181,4 +193,6 @@ def identify_log(path, kp: float, step_rad: float | None = None) -> Identified:
     if rth[-1] < 0.5 * abs(step):
         raise IdentifyError(f"the joint does not follow the step: it rises {rth[-1]:.3g} rad of {abs(step):.3g} rad")
     data = [(abs(step), rt, rth)]
+    if progress is not None:
+        progress(f"fitting eq. 4.78 to the rise of {len(rt)} samples after the step of {step:.4g} rad at t = {t[0]:.3f} s")
     return checked(fit(data, kp), data)

@@ -96,7 +96,7 @@ def stability_map(
     ts2_values: npt.NDArray[np.float64],
     kp_values: npt.NDArray[np.float64],
     kd_values: npt.NDArray[np.float64],
-    delay_samples: int = 1,
+    delay_samples: float = 1.0,
     velocity_filter_hz: float | None = None,
 ) -> npt.NDArray[np.float64]: ...
 def bench_dpm_receive(prefix: str, n: int, timeout_s: float) -> npt.NDArray[np.float64]: ...

@@ -32,12 +32,25 @@ def test_the_default_resolves_to_the_thesis_setup(default_resolved):
     assert c["centre_m"] == pytest.approx([0.13, 0.157])
 
 
+def test_a_host_period_that_is_not_a_whole_number_of_ticks_is_kept_on_the_target_clock():
+    """Fig. 6.10's Ts1 = 5 ms over Ts2 = 2 ms: ⌊Ts1/Ts2⌋ = 2 ticks, the target keeps Ts1 itself."""
+    import tomllib
+
+    data = tomllib.loads(default_scenario_text())
+    data["rates"]["ts2_us"] = 2000.0
+    data.setdefault("target", {}).update(velocity_window_us=2000.0, velocity_filter_hz=100.0, compute_delay_ticks=0.5)
+    r = scenario.resolve(data, Path("."))
+    assert (r.rates.ticks_per_host, r.rates.ts1_s, r.rates.whole_ticks) == (2, pytest.approx(5e-3), False)
+    assert r.target.ts1_s == pytest.approx(5e-3) and r.target.compute_delay_ticks == 0.5
+    whole = scenario.resolve(tomllib.loads(default_scenario_text()), Path("."))
+    assert whole.target.ts1_s is None and whole.rates.whole_ticks and whole.target.compute_delay_ticks == 0.0
+
+
 @pytest.mark.parametrize(
     "old, new, message",
     [
         ("radius_mm = 20.0", "radius_mm = nan", "constraint.radius_mm"),
         ("ts2_us = 625.0", "ts2_us = 5000.0", "not shorter than Ts1"),
-        ("ts2_us = 625.0", "ts2_us = 700.0", "whole multiple"),
         ("kp_free = [0.0, 0.0, 0.0]", "kp_fre = [0.0, 0.0, 0.0]", "kp_fre"),
         ('name = "implicit-joint"', 'name = "telepathy"', "strategy.name"),
         ('units = "si"', 'units = "furlongs"', "strategy.units"),

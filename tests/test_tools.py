@@ -235,8 +235,8 @@ def test_sweep_validates_at_the_edge(tmp_path):
         sweep(None, {"rate.ts1_ms": [5.0]}, 0.5, 1, tmp_path)
     with pytest.raises(SweepError, match=r"grid key 'hand\.model\.x': hand\.model is a value"):
         sweep(None, {"hand.model.x": [1]}, 0.5, 1, tmp_path)
-    with pytest.raises(SweepError, match=r"case 1 \(rates\.ts1_ms=7\.0\): rates: Ts1 = 7 ms is not a whole multiple"):
-        sweep(None, {"rates.ts1_ms": [5.0, 7.0]}, 0.5, 1, tmp_path)
+    with pytest.raises(SweepError, match=r"case 1 \(rates\.ts1_ms=0\.5\): rates: Ts2 = 625 µs is not shorter than Ts1 = 0\.5 ms"):
+        sweep(None, {"rates.ts1_ms": [5.0, 0.5]}, 0.5, 1, tmp_path)
     with pytest.raises(SweepError, match=r"grid key 'hand\.force_n': the list of values is empty"):
         sweep(None, {"hand.force_n": []}, 0.5, 1, tmp_path)
     with pytest.raises(SweepError, match="grid: give at least one key"):

@@ -510,7 +510,10 @@ impl Rig for OneDofRig {
         }
     }
 
-    fn write(&mut self, _time_s: f64, outputs: &RigOutputs) {
+    /// The outputs take effect at `time_s`: the plant runs on the previous ones until then
+    /// (the target's computation delay), rounded to the plant's sub-step.
+    fn write(&mut self, time_s: f64, outputs: &RigOutputs) {
+        self.advance_to(time_s);
         self.outputs = *outputs;
     }
 }

@@ -118,7 +118,10 @@ impl Rig for SimRig {
         RigInputs { encoder_counts: sensors::encoder_counts(io, &q), adc_codes: sensors::force_adc_codes(io, q[0] + q[1], &self.hand_force, &noise) }
     }
 
-    fn write(&mut self, _time_s: f64, outputs: &RigOutputs) {
+    /// The outputs take effect at `time_s`: the plant runs on the previous ones until then
+    /// (the target's computation delay), rounded to the plant's sub-step.
+    fn write(&mut self, time_s: f64, outputs: &RigOutputs) {
+        self.advance_to(time_s);
         self.outputs = *outputs;
     }
 }

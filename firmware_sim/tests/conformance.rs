@@ -94,3 +94,28 @@ fn a_rig_is_a_function_of_its_seed_and_its_outputs() {
         assert_eq!(joints.len(), ONE_SECOND * JOINTS);
     });
 }
+
+/// The outputs take effect at the time they are written with: written half a tick after the
+/// read (the target's computation delay), the drive acts for half the tick, so the speed
+/// gained over the tick is about half of that written at the read.
+#[test]
+fn outputs_take_effect_at_the_time_they_are_written() {
+    for_every_rig(|name, text| {
+        let full = rig(text, 1).io().dac_max_code();
+        let push = RigOutputs { dac_codes: [full / 2, 0, 0], brake_on: false, cutter_on: false };
+        let idle = RigOutputs { dac_codes: [0, 0, 0], brake_on: false, cutter_on: false };
+        let moved = |delay: f64| {
+            let mut r = rig(text, 1);
+            r.write(0.0, &idle);
+            let _ = r.read(0.0);
+            r.write(delay * TS2_S, &push);
+            // Two ticks later, the encoder shows the distance travelled: ∝ the time the drive acted.
+            let _ = r.read(TS2_S);
+            let c = r.read(40.0 * TS2_S).encoder_counts[0];
+            c as f64
+        };
+        let (now, half) = (moved(0.0), moved(0.5));
+        assert!(now > 0.0, "{name}: the drive moves the joint ({now} counts)");
+        assert!(half < now && half > 0.3 * now, "{name}: written half a tick late it moves less: {half} vs {now} counts");
+    });
+}

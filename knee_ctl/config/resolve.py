@@ -180,7 +180,9 @@ def _constraint(con: s.Constraint, start: tuple[float, float, float], arm: Arm) 
 
 
 def resolve_rates(rates: s.Rates) -> r.Rates:
-    """[rates] in SI, with Ts1 a whole multiple of Ts2 and the host delay within it."""
+    """[rates] in SI, the host delay within a host period. Ts1 need not be a whole multiple of
+    Ts2: the target then wakes the host at the first tick after each multiple of Ts1 (its
+    own clock), every ⌊Ts1/Ts2⌋ or ⌊Ts1/Ts2⌋ + 1 ticks."""
     ts1_s = rates.ts1_ms * 1e-3
     ts2_s = rates.ts2_us * 1e-6
     equal_rates = rates.allow_equal_rates
@@ -191,12 +193,11 @@ def resolve_rates(rates: s.Rates) -> r.Rates:
             f"rates: Ts2 = {ts2_s * 1e6:g} µs is not shorter than Ts1 = {ts1_s * 1e3:g} ms; the inner loop must run faster than the host (with Ts2 = Ts1 the thesis's Fig. 6.11 goes unstable)"
         )
     k = ts1_s / ts2_s
-    if abs(k - round(k)) > 1e-6:
-        raise ScenarioError(f"rates: Ts1 = {ts1_s * 1e3:g} ms is not a whole multiple of Ts2 = {ts2_s * 1e6:g} µs; choose Ts1 = k·Ts2")
-    ticks = round(k)
+    whole = abs(k - round(k)) <= 1e-6
+    ticks = round(k) if whole else math.floor(k)
     if rates.host_delay_ticks > ticks:
-        raise ScenarioError(f"rates.host_delay_ticks = {rates.host_delay_ticks}: must not exceed Ts1/Ts2 = {ticks}")
-    return r.Rates(ts1_s=ticks * ts2_s, ts2_s=ts2_s, ticks_per_host=ticks, host_delay_ticks=rates.host_delay_ticks, lockstep_only=equal_rates)
+        raise ScenarioError(f"rates.host_delay_ticks = {rates.host_delay_ticks}: must not exceed ⌊Ts1/Ts2⌋ = {ticks}")
+    return r.Rates(ts1_s=ticks * ts2_s if whole else ts1_s, ts2_s=ts2_s, ticks_per_host=ticks, host_delay_ticks=rates.host_delay_ticks, lockstep_only=equal_rates, whole_ticks=whole)
 
 
 def _at_most(name: str, v: float, hi: float) -> float:
@@ -392,6 +393,8 @@ def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor
     return r.TargetConfig(
         ts2_s=ts2_s,
         ticks_per_host=rates.ticks_per_host,
+        ts1_s=None if rates.whole_ticks else rates.ts1_s,
+        compute_delay_ticks=tg.compute_delay_ticks,
         velocity_filter_hz=tg.velocity_filter_hz,
         velocity_window_s=tg.velocity_window_us * 1e-6,
         handpiece_timeout_s=handpiece_timeout_s,

@@ -23,9 +23,11 @@ class Frozen(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
 class Rates(Frozen, frozen=True, kw_only=True):
     ts1_s: float
     ts2_s: float
-    ticks_per_host: int
+    ticks_per_host: int  # ⌊Ts1/Ts2⌋
     host_delay_ticks: int
     lockstep_only: bool
+    #: Ts1 a whole multiple of Ts2 (else the target wakes the host after each multiple of Ts1).
+    whole_ticks: bool = True
 
 
 class StrategyConfig(Frozen, tag_field="name", frozen=True, kw_only=True):
@@ -155,6 +157,10 @@ class TargetConfig(Frozen, frozen=True, kw_only=True):
 
     ts2_s: float
     ticks_per_host: int
+    #: Ts1 on the target's clock when it is not a whole multiple of Ts2 (None: it is).
+    ts1_s: float | None
+    #: The simulated rig's computation delay, a fraction of Ts2 (0 ..= 1).
+    compute_delay_ticks: float
     velocity_filter_hz: float
     velocity_window_s: float
     #: With a handpiece on the run's CAN bus: the target goes safe when no valid `handpiece`

@@ -48,9 +48,11 @@ Angle = Annotated[float, Meta(ge=-360.0, le=360.0)]
 
 
 class Rates(Table, frozen=True, kw_only=True):
-    ts1_ms: Annotated[float, field("Ts1, the host's period; a whole multiple of Ts2", "ms", gt=0.0)] = 5.0
+    ts1_ms: Annotated[
+        float, field("Ts1, the host's period; when not a whole multiple of Ts2, the target wakes the host at the first tick after each multiple of Ts1 on its own clock", "ms", gt=0.0)
+    ] = 5.0
     ts2_us: Annotated[float, field("Ts2, the target's period, shorter than Ts1", "µs", ge=limits.TS2_S_MIN * 1e6, le=limits.TS2_S_MAX * 1e6)] = 625.0
-    host_delay_ticks: Annotated[int, field("lockstep: the tick of the host period at which the command lands (1 = as in the real-time run); at most Ts1/Ts2", "ticks", ge=1)] = 1
+    host_delay_ticks: Annotated[int, field("lockstep: the tick of the host period at which the command lands (1 = as in the real-time run); at most ⌊Ts1/Ts2⌋", "ticks", ge=1)] = 1
     allow_equal_rates: Annotated[bool, field("permit Ts2 = Ts1 (one inner tick per host period) for the lockstep study of Fig. 6.11, which goes unstable; `knee-ctl run` refuses it", "bool")] = False
 
 
@@ -365,6 +367,16 @@ class Target(Table, frozen=True, kw_only=True):
     ] = 625.0
     effort_limit: Annotated[Gains3, field("the law's saturation per joint (at most what the DAC can command)", "N·m, N·m, N")] = (8.0, 8.0, 60.0)
     cutter: Annotated[bool, field("power the cutter while armed", "bool")] = True
+    compute_delay_ticks: Annotated[
+        float,
+        field(
+            "the simulated rig's computation delay: the part of Ts2 from a tick's read to its outputs taking effect "
+            "(0: at once, as the thesis's simulation; 1: at the next tick); `knee-ctl stability` uses the same",
+            "ticks",
+            ge=0.0,
+            le=1.0,
+        ),
+    ] = 0.0
 
 
 class Safety(Table, frozen=True, kw_only=True):

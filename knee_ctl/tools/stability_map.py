@@ -12,12 +12,12 @@ import numpy as np
 from knee_ctl import _native
 
 
-def stability_map(inertia: float, viscous: float, ts2_s, kp, kd, delay_samples: int = 1, velocity_filter_hz: float | None = None) -> np.ndarray:
+def stability_map(inertia: float, viscous: float, ts2_s, kp, kd, delay_samples: float = 1.0, velocity_filter_hz: float | None = None) -> np.ndarray:
     """Spectral radius over the grid, shape (len(ts2_s), len(kp), len(kd)); < 1 is stable."""
     return _native.stability_map(inertia, viscous, np.asarray(ts2_s, float), np.asarray(kp, float), np.asarray(kd, float), delay_samples, velocity_filter_hz)
 
 
-def write(out: Path, inertia: float, viscous: float, ts2_s, kp, kd, delay_samples: int, velocity_filter_hz: float | None) -> dict:
+def write(out: Path, inertia: float, viscous: float, ts2_s, kp, kd, delay_samples: float, velocity_filter_hz: float | None) -> dict:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -45,7 +45,7 @@ def write(out: Path, inertia: float, viscous: float, ts2_s, kp, kd, delay_sample
         ax.set_xlabel("K_p (N·m/rad)")
         ax.set_ylabel("Ts2 (ms)")
     fig.colorbar(im, ax=axes.ravel().tolist(), label="spectral radius (black: = 1, the stability edge)")
-    fig.suptitle(f"sampled PD loop, M = {inertia:g}, {delay_samples}-sample delay", fontsize=10)
+    fig.suptitle(f"sampled PD loop, M = {inertia:g}, {delay_samples:g}-sample delay", fontsize=10)
     fig.savefig(out / "stability.png")
     plt.close(fig)
     return result

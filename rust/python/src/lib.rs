@@ -99,9 +99,11 @@ fn clean_stale_runs() -> PyResult<Vec<String>> {
 }
 
 /// Spectral radius of the sampled PD inner loop (knee_stability) over a grid: float64 array
-/// (len(ts2), len(kp), len(kd)); < 1 is stable. SI units. ConfigError names a bad point.
+/// (len(ts2), len(kp), len(kd)); < 1 is stable. SI units; `delay_samples` the computation
+/// delay in samples, whole or not (0.3: the torque reaches the DAC 0.3 Ts2 after its sample).
+/// ConfigError names a bad point.
 #[pyfunction]
-#[pyo3(signature = (inertia, viscous, ts2_values, kp_values, kd_values, delay_samples=1, velocity_filter_hz=None))]
+#[pyo3(signature = (inertia, viscous, ts2_values, kp_values, kd_values, delay_samples=1.0, velocity_filter_hz=None))]
 #[allow(clippy::too_many_arguments)]
 fn stability_map<'py>(
     py: Python<'py>,
@@ -110,10 +112,10 @@ fn stability_map<'py>(
     ts2_values: PyReadonlyArray1<'py, f64>,
     kp_values: PyReadonlyArray1<'py, f64>,
     kd_values: PyReadonlyArray1<'py, f64>,
-    delay_samples: usize,
+    delay_samples: f64,
     velocity_filter_hz: Option<f64>,
 ) -> PyResult<Bound<'py, PyArray3<f64>>> {
-    let base = knee_stability::LoopParams::new(inertia, viscous, 0.0, 0.0, 1.0).with_delay(delay_samples).with_velocity_filter(velocity_filter_hz);
+    let base = knee_stability::LoopParams::new(inertia, viscous, 0.0, 0.0, 1.0).with_delay_ticks(delay_samples).with_velocity_filter(velocity_filter_hz);
     let (ts2, kp, kd) = (ts2_values.to_vec()?, kp_values.to_vec()?, kd_values.to_vec()?);
     let flat = py.detach(|| knee_stability::map_flat(&base, &ts2, &kp, &kd)).map_err(errors::config)?;
     PyArray1::from_vec(py, flat).reshape([ts2.len(), kp.len(), kd.len()])

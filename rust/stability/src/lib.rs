@@ -8,20 +8,24 @@
 //!                                                  α = 1 − e^{−2π f_c Ts2} (as knee-dsp does);
 //!                                                  without the filter w_k = v_k
 //!     τ_k = −K_p θ_k − K_d w_k                     regulation about θ_d = 0, θ̇_d = 0
-//!     u(t) = τ_{k−d}   for kTs2 ≤ t < (k+1)Ts2     zero-order hold, computation delay d samples
+//!     u(t) = τ_{k−d−1} for kTs2 ≤ t < (k+f)Ts2     zero-order hold, computation delay d + f
+//!     u(t) = τ_{k−d}   for (k+f)Ts2 ≤ t < (k+1)Ts2  samples (d whole, 0 ≤ f < 1)
 //! ```
 //!
 //! `d = 1` is the DSP's case (the torque computed from sample k is written at k + 1), the
-//! default of [`LoopParams::new`]; `d = 0` is the idealised instant law. Between samples the
+//! default of [`LoopParams::new`]; `d = 0` is the idealised instant law; a fraction `f` is the
+//! part of a sample the computation takes before its torque reaches the DAC. Between samples the
 //! plant is integrated exactly ([`plant::zoh`], derivation there), so the loop is the linear
 //! map `z_{k+1} = A_cl z_k` on
 //!
 //! ```text
-//!     z_k = [θ_k, θ̇_k, θ_{k−1}, (w_{k−1} with the filter), q_0 … q_{d−1}]
+//!     z_k = [θ_k, θ̇_k, θ_{k−1}, (w_{k−1} with the filter), q_0 … q_{c−1}]
 //! ```
 //!
-//! where `q_i` is the torque already computed that will be applied over
-//! `[(k+i)Ts2, (k+i+1)Ts2)`. The loop is asymptotically stable iff the spectral radius of
+//! where `q_i = τ_{k−c+i}` are the torques already computed and not yet done with, oldest
+//! first, `c = d` without a fraction and `d + 1` with one. Over a sample the plant sees `q_0`
+//! then, after `fTs2`, the next (`q_1`, or `τ_k` itself when `c = 1`):
+//! `x_{k+1} = Φ(T) x_k + Φ((1−f)T) Γ(fT) u_early + Γ((1−f)T) u_late`. The loop is asymptotically stable iff the spectral radius of
 //! `A_cl` (its eigenvalues by faer) is below 1. [`simulate`] runs the same sampled loop in the
 //! time domain (RK4 of the continuous plant, the law step by step) as an independent check.
 //!
@@ -49,8 +53,10 @@ pub struct LoopParams {
     pub kd: f64,
     /// Ts2, s (> 0).
     pub ts2: f64,
-    /// Computation delay d in samples (0 ..= [`MAX_DELAY_SAMPLES`]); 1 for a DSP.
+    /// Computation delay d in whole samples (0 ..= [`MAX_DELAY_SAMPLES`]); 1 for a DSP.
     pub delay_samples: usize,
+    /// The delay's fraction of a sample beyond `delay_samples`, 0 ≤ f < 1.
+    pub delay_fraction: f64,
     /// Cut-off f_c of the velocity low-pass filter, Hz; `None`: the raw backward difference.
     pub velocity_filter_hz: Option<f64>,
 }
@@ -70,13 +76,38 @@ impl std::error::Error for ParamError {}
 impl LoopParams {
     /// The DSP's loop: one sample of computation delay, no velocity filter.
     pub fn new(inertia: f64, viscous: f64, kp: f64, kd: f64, ts2: f64) -> LoopParams {
-        LoopParams { inertia, viscous, kp, kd, ts2, delay_samples: 1, velocity_filter_hz: None }
+        LoopParams { inertia, viscous, kp, kd, ts2, delay_samples: 1, delay_fraction: 0.0, velocity_filter_hz: None }
     }
 
-    /// With another computation delay (samples).
+    /// With another computation delay (whole samples).
     pub fn with_delay(mut self, delay_samples: usize) -> LoopParams {
         self.delay_samples = delay_samples;
+        self.delay_fraction = 0.0;
         self
+    }
+
+    /// With a computation delay of `delay` samples, whole or not (≥ 0; e.g. 0.3: the torque
+    /// reaches the DAC 0.3 Ts2 after its sample). A delay that is not finite or negative is
+    /// kept as given, for [`LoopParams::validate`] to refuse.
+    pub fn with_delay_ticks(mut self, delay: f64) -> LoopParams {
+        if delay.is_finite() && delay >= 0.0 {
+            let whole = delay.floor();
+            self.delay_samples = whole as usize;
+            self.delay_fraction = delay - whole;
+        } else {
+            self.delay_fraction = delay;
+        }
+        self
+    }
+
+    /// The whole delay in samples, d + f.
+    pub fn delay_ticks(&self) -> f64 {
+        self.delay_samples as f64 + self.delay_fraction
+    }
+
+    /// Torques kept between samples: d, and one more with a fraction.
+    pub fn queue_len(&self) -> usize {
+        self.delay_samples + usize::from(self.delay_fraction > 0.0)
     }
 
     /// With (Some) or without (None) the first-order velocity filter, cut-off in Hz.
@@ -110,6 +141,9 @@ impl LoopParams {
         if self.delay_samples > MAX_DELAY_SAMPLES {
             return Err(ParamError(format!("delay_samples = {}: must be at most {MAX_DELAY_SAMPLES}", self.delay_samples)));
         }
+        if !(self.delay_fraction.is_finite() && (0.0..1.0).contains(&self.delay_fraction)) || self.delay_ticks() > MAX_DELAY_SAMPLES as f64 {
+            return Err(ParamError(format!("delay = {}: must be between 0 and {MAX_DELAY_SAMPLES} samples", self.delay_ticks())));
+        }
         Ok(())
     }
 
@@ -118,9 +152,9 @@ impl LoopParams {
         self.velocity_filter_hz.map(|fc| -(-core::f64::consts::TAU * fc * self.ts2).exp_m1())
     }
 
-    /// Size of the closed-loop state: 3, +1 with the filter, +d.
+    /// Size of the closed-loop state: 3, +1 with the filter, + the queued torques.
     pub fn state_len(&self) -> usize {
-        3 + usize::from(self.velocity_filter_hz.is_some()) + self.delay_samples
+        3 + usize::from(self.velocity_filter_hz.is_some()) + self.queue_len()
     }
 }
 
@@ -128,11 +162,20 @@ impl LoopParams {
 pub fn closed_loop_matrix(p: &LoopParams) -> Result<Mat<f64>, ParamError> {
     p.validate()?;
     let n = p.state_len();
-    let (phi, gamma) = plant::zoh(p.inertia, p.viscous, p.ts2);
+    let (phi, _) = plant::zoh(p.inertia, p.viscous, p.ts2);
+    let f = p.delay_fraction;
+    // The late part of the sample, after the fraction, and the early part carried through it.
+    let (phi_late, gamma_late) = plant::zoh(p.inertia, p.viscous, (1.0 - f) * p.ts2);
+    let gamma_early = if f > 0.0 {
+        let (_, g) = plant::zoh(p.inertia, p.viscous, f * p.ts2);
+        [phi_late[0][0] * g[0] + phi_late[0][1] * g[1], phi_late[1][1] * g[1]]
+    } else {
+        [0.0, 0.0]
+    };
     let (th, om, prev) = (0usize, 1usize, 2usize);
     let filt = p.velocity_filter_hz.map(|_| 3usize);
     let q0 = 3 + usize::from(filt.is_some());
-    let d = p.delay_samples;
+    let c = p.queue_len();
 
     // w_k (the velocity the law uses) as a row over z_k.
     let mut w = vec![0.0; n];
@@ -151,18 +194,24 @@ pub fn closed_loop_matrix(p: &LoopParams) -> Result<Mat<f64>, ParamError> {
     // τ_k = −K_p θ_k − K_d w_k.
     let mut tau: Vec<f64> = w.iter().map(|x| -p.kd * x).collect();
     tau[th] -= p.kp;
-    // The torque applied over this sample: τ_k itself without delay, else the oldest queued.
-    let mut u = vec![0.0; n];
-    if d == 0 {
-        u.copy_from_slice(&tau);
+    // The torques applied over this sample: early (before the fraction, the oldest queued)
+    // and late (the next queued, or τ_k itself when nothing else is queued).
+    let mut late = vec![0.0; n];
+    let mut early = vec![0.0; n];
+    let late_index = if f > 0.0 { 1 } else { 0 };
+    if c > late_index {
+        late[q0 + late_index] = 1.0;
     } else {
-        u[q0] = 1.0;
+        late.copy_from_slice(&tau);
+    }
+    if f > 0.0 {
+        early[q0] = 1.0;
     }
 
     let mut a = Mat::<f64>::zeros(n, n);
     for j in 0..n {
-        a[(th, j)] = gamma[0] * u[j];
-        a[(om, j)] = gamma[1] * u[j];
+        a[(th, j)] = gamma_late[0] * late[j] + gamma_early[0] * early[j];
+        a[(om, j)] = gamma_late[1] * late[j] + gamma_early[1] * early[j];
     }
     a[(th, th)] += phi[0][0];
     a[(th, om)] += phi[0][1];
@@ -173,12 +222,12 @@ pub fn closed_loop_matrix(p: &LoopParams) -> Result<Mat<f64>, ParamError> {
             a[(fi, j)] = w[j];
         }
     }
-    if d > 0 {
-        for i in 0..d - 1 {
+    if c > 0 {
+        for i in 0..c - 1 {
             a[(q0 + i, q0 + i + 1)] = 1.0;
         }
         for j in 0..n {
-            a[(q0 + d - 1, j)] = tau[j];
+            a[(q0 + c - 1, j)] = tau[j];
         }
     }
     Ok(a)

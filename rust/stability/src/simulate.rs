@@ -106,12 +106,24 @@ pub fn run_from(p: &LoopParams, z0: &[f64], samples: usize, substeps: usize) -> 
             None => v,
         };
         let tau = -p.kp * s.theta - p.kd * w;
-        // ... and the DAC holds the torque computed d samples ago (τ itself when d = 0).
+        // ... and the DAC holds the torque computed d samples ago (τ itself when d = 0); with
+        // a fraction f, the one before it for the first f of the sample.
         s.queue.push_back(tau);
-        let u = s.queue.pop_front().expect("queue holds d + 1 torques");
+        let early = if p.delay_fraction > 0.0 { s.queue.pop_front() } else { None };
+        let late = *s.queue.front().expect("queue holds the late torque");
+        if p.delay_fraction == 0.0 {
+            s.queue.pop_front();
+        }
         s.theta_prev = s.theta;
         s.w_prev = w;
-        for _ in 0..substeps.max(1) {
+        let n_sub = substeps.max(1);
+        // The switch from the early to the late torque falls on a sub-step boundary.
+        let switch = (p.delay_fraction * n_sub as f64).round() as usize;
+        for i in 0..n_sub {
+            let u = match early {
+                Some(e) if i < switch => e,
+                _ => late,
+            };
             let (x, y) = (s.theta, s.omega);
             let (k1x, k1v) = (y, accel(y, u));
             let (k2x, k2v) = (y + 0.5 * h * k1v, accel(y + 0.5 * h * k1v, u));

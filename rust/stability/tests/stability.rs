@@ -129,7 +129,7 @@ fn check_against_simulation(p: &LoopParams) {
     if p.velocity_filter_hz.is_some() {
         z0.push(-0.2);
     }
-    z0.extend((0..p.delay_samples).map(|i| 0.05 * (i as f64 + 1.0)));
+    z0.extend((0..p.queue_len()).map(|i| 0.05 * (i as f64 + 1.0)));
     let traj = simulate::run_from(p, &z0, 2000, 20).unwrap();
     let g = traj.growth_per_sample();
     assert!(close(g, rho, 5e-4 * rho.max(0.05)), "{p:?}: simulated growth {g} vs spectral radius {rho}");
@@ -155,6 +155,36 @@ fn agrees_with_the_time_domain_simulation() {
         }
     }
     assert_eq!(checked, 160);
+}
+
+/// A fractional delay (the part of a tick the computation takes before the DAC): the matrix
+/// against the time-domain loop, whose switch falls on a sub-step (20 per sample: fractions
+/// in twentieths are exact).
+#[test]
+fn fractional_delay_agrees_with_the_time_domain_simulation() {
+    for &b in &[0.0, 1.86] {
+        for &ts2 in &[625e-6, 2e-3, 5e-3] {
+            for &delay in &[0.25, 0.5, 0.95, 1.5] {
+                for &filter in &[None, Some(150.0)] {
+                    check_against_simulation(&LoopParams::new(M2, b, KP, KD, ts2).with_delay_ticks(delay).with_velocity_filter(filter));
+                }
+            }
+        }
+    }
+}
+
+/// The fraction's ends: ρ is continuous in the delay, from the instant law (0) to the DSP's
+/// whole tick (1), and grows with it at Fig. 6.10's Ts2 = 2 ms.
+#[test]
+fn fractional_delay_joins_the_whole_delays() {
+    let p = LoopParams::new(M2, 0.0, KP, KD, 2e-3);
+    let at = |d: f64| spectral_radius(&p.with_delay_ticks(d));
+    assert!(close(at(1e-9), spectral_radius(&p.with_delay(0)), 1e-6), "{} vs {}", at(1e-9), spectral_radius(&p.with_delay(0)));
+    assert!(close(at(1.0 - 1e-9), spectral_radius(&p.with_delay(1)), 1e-6));
+    assert!(close(at(1.0), spectral_radius(&p.with_delay(1)), 1e-12));
+    let rhos: Vec<f64> = (0..=10).map(|i| at(i as f64 / 10.0)).collect();
+    assert!(rhos.windows(2).all(|w| w[1] > w[0]), "{rhos:?}");
+    assert!(p.with_delay_ticks(-0.5).validate().is_err() && p.with_delay_ticks(f64::NAN).validate().is_err());
 }
 
 /// Fig. 6.11's message: with the thesis's arm, Ts2 = 0.625 ms is stable and Ts2 = 5 ms is

@@ -309,7 +309,8 @@ impl<R: Rig + OperatorHook> Driver<R> {
         probe.lap(Part::Offer);
         let (outputs, mut state) = self.core.tick(&inputs, tick, time_s);
         probe.lap(Part::Core);
-        self.rig.write(rig_time_s, &outputs);
+        // The outputs reach the rig the computation delay after its read (a fraction of a tick).
+        self.rig.write(rig_time_s + self.core.config().compute_delay_ticks * ts2_s, &outputs);
         probe.lap(Part::Write);
         state.period_s = beat.period_s;
         state.lateness_s = beat.lateness_s;
@@ -323,7 +324,7 @@ impl<R: Rig + OperatorHook> Driver<R> {
             self.telemetry.flush(&mut send);
         }
         // The host's wake-up: at the first tick of each host period, and at the last tick.
-        let period = tick / self.core.config().ticks_per_host as u64;
+        let period = self.core.config().host_period_of(tick);
         if final_tick || self.last_wake_period != Some(period) {
             self.last_wake_period = Some(period);
             note(&mut error, link.wake_host());
@@ -361,6 +362,7 @@ impl<R: Rig + OperatorHook> Driver<R> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::tick::config::TargetConfig;
     use crate::tick::core::tests::{arm_command, config};
     use knee_hal::{HandAnchor, RigInputs, RigOutputs};
 
@@ -368,6 +370,7 @@ mod tests {
     #[derive(Default)]
     struct NoteRig {
         reads_s: Vec<f64>,
+        writes_s: Vec<f64>,
         hands: Vec<HandAnchor>,
     }
     impl Rig for NoteRig {
@@ -375,7 +378,9 @@ mod tests {
             self.reads_s.push(time_s);
             RigInputs::default()
         }
-        fn write(&mut self, _time_s: f64, _outputs: &RigOutputs) {}
+        fn write(&mut self, time_s: f64, _outputs: &RigOutputs) {
+            self.writes_s.push(time_s);
+        }
     }
     impl OperatorHook for NoteRig {
         fn set_operator_hand(&mut self, hand: &HandAnchor) {
@@ -451,6 +456,35 @@ mod tests {
             "the clock's measurements land in the state"
         );
         assert_eq!(d.next_tick(), 7);
+    }
+
+    #[test]
+    fn the_outputs_reach_the_rig_the_computation_delay_after_its_read() {
+        for delay in [0.0, 0.3, 1.0] {
+            let mut d = Driver::new(TargetCore::new(TargetConfig { compute_delay_ticks: delay, ..config() }), NoteRig::default());
+            let ts2 = d.core().config().ts2_s;
+            let mut clock = SimClock::new(0, ts2);
+            d.run(&mut clock, &mut Recorder::default(), &mut NoProbe, Some(3)).unwrap();
+            let shifted: Vec<f64> = d.rig().reads_s.iter().map(|t| t + delay * ts2).collect();
+            assert_eq!(d.rig().writes_s, shifted, "delay {delay} ticks");
+        }
+    }
+
+    #[test]
+    fn a_host_period_that_is_not_a_whole_number_of_ticks_wakes_at_the_first_tick_after_each_multiple() {
+        // Fig. 6.10: Ts2 = 2 ms, Ts1 = 5 ms; the multiples 0, 5, 10, 15, 20 ms fall at or
+        // before ticks 0, 3 (6 ms), 5, 8 (16 ms), 10.
+        let cfg = TargetConfig { ts2_s: 2e-3, ticks_per_host: 2, ts1_s: Some(5e-3), velocity_window_s: 2e-3, ..config() };
+        cfg.validate().unwrap();
+        let mut d = Driver::new(TargetCore::new(cfg), NoteRig::default());
+        let mut link = Recorder::default();
+        let mut clock = SimClock::new(0, 2e-3);
+        d.run(&mut clock, &mut link, &mut NoProbe, Some(11)).unwrap();
+        assert_eq!(link.wakes, vec![0, 3, 5, 8, 10]);
+        let bad = TargetConfig { ts2_s: 2e-3, ticks_per_host: 3, ts1_s: Some(5e-3), velocity_window_s: 2e-3, ..config() };
+        assert!(bad.validate().unwrap_err().contains("ts1_s"));
+        let late = TargetConfig { compute_delay_ticks: 1.5, ..config() };
+        assert!(late.validate().unwrap_err().contains("compute_delay_ticks"));
     }
 
     #[test]

@@ -87,11 +87,19 @@ impl<R: Rig + OperatorHook> Lockstep<R> {
         self.clock.done();
     }
 
-    /// One host period: `ticks_per_host` ticks, with `cmd` offered at the `delay_ticks`-th.
+    /// One host period: the ticks up to and including the next wake-up (`ticks_per_host` of
+    /// them when Ts1 is a whole multiple of Ts2; else ⌊Ts1/Ts2⌋ or one more, as the target's
+    /// clock crosses each multiple of Ts1), with `cmd` offered at the `delay_ticks`-th.
     pub fn step(&mut self, cmd: Option<&Command>) {
-        let k = self.driver.core().config().ticks_per_host;
-        for i in 1..=k {
+        let config = self.driver.core().config();
+        let start = config.host_period_of(self.state.tick);
+        let mut i = 0;
+        loop {
+            i += 1;
             self.run_one(if i == self.delay_ticks { cmd } else { None });
+            if self.driver.core().config().host_period_of(self.state.tick) != start {
+                break;
+            }
         }
     }
 
@@ -146,6 +154,20 @@ mod tests {
         fn write(&mut self, _time_s: f64, _outputs: &RigOutputs) {}
     }
     impl OperatorHook for Still {}
+
+    #[test]
+    fn a_host_period_runs_to_the_next_wake_up_when_ts1_is_not_a_whole_number_of_ticks() {
+        use crate::tick::config::TargetConfig;
+        let cfg = TargetConfig { ts2_s: 2e-3, ticks_per_host: 2, ts1_s: Some(5e-3), velocity_window_s: 2e-3, ..config() };
+        let mut ls = Lockstep::new(TargetCore::new(cfg), Still, 1).unwrap();
+        let ends: Vec<u64> = (0..4)
+            .map(|_| {
+                ls.step(None);
+                ls.state().tick
+            })
+            .collect();
+        assert_eq!(ends, vec![3, 5, 8, 10], "3, 2, 3, 2 ticks: 5 ms on average");
+    }
 
     #[test]
     fn the_command_lands_delay_ticks_into_the_period_and_every_tick_is_kept() {

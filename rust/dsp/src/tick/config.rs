@@ -14,9 +14,20 @@ use serde::{Deserialize, Serialize};
 pub struct TargetConfig {
     /// Inner period Ts2, s.
     pub ts2_s: f64,
-    /// Ticks per host period: Ts1 = ticks_per_host × Ts2. The host's wake-up event fires
-    /// every `ticks_per_host` ticks.
+    /// Whole ticks per host period, ⌊Ts1/Ts2⌋ (the fewest ticks a host period holds). Without
+    /// `ts1_s`, Ts1 = ticks_per_host × Ts2 and the host's wake-up fires every
+    /// `ticks_per_host` ticks.
     pub ticks_per_host: u32,
+    /// Ts1 on the target's own clock, s, when it is not a whole multiple of Ts2: the host's
+    /// wake-up fires at the first tick at or after each multiple of Ts1 (the thesis's PC and
+    /// DSP kept separate clocks, Fig. 6.10's Ts1 = 5 ms over Ts2 = 2 ms). None: ticks_per_host × Ts2.
+    #[serde(default)]
+    pub ts1_s: Option<f64>,
+    /// Computation delay: the part of Ts2 from a tick's read of the rig to its outputs
+    /// reaching the rig, 0 ..= 1 ticks (0: at once, the thesis's simulation; 1: at the next
+    /// tick, a DSP that writes its DAC then). A simulated rig rounds it to its sub-step.
+    #[serde(default)]
+    pub compute_delay_ticks: f64,
     /// Cut-off of the velocity filter, Hz.
     pub velocity_filter_hz: f64,
     /// Span of the encoder-count difference behind θ̇, s.
@@ -31,6 +42,15 @@ pub struct TargetConfig {
 }
 
 impl TargetConfig {
+    /// The host period a tick falls in: ⌊tick Ts2 / Ts1⌋; its first tick wakes the host.
+    pub fn host_period_of(&self, tick: u64) -> u64 {
+        match self.ts1_s {
+            // A tick within a nanosecond-fraction of a multiple counts as on it (float slack).
+            Some(ts1) => ((tick as f64 * self.ts2_s) / ts1 + 1e-9).floor() as u64,
+            None => tick / self.ticks_per_host as u64,
+        }
+    }
+
     pub fn from_json(text: &str) -> Result<TargetConfig, String> {
         let c: TargetConfig = serde_json::from_str(text).map_err(|e| format!("target config: {e}"))?;
         c.validate()?;
@@ -54,6 +74,15 @@ impl TargetConfig {
         // scenario check refuses it for real-time runs.
         if self.ticks_per_host < TICKS_PER_HOST_MIN {
             return Err(format!("ticks_per_host: must be at least {TICKS_PER_HOST_MIN} inner period per host period"));
+        }
+        if let Some(ts1) = self.ts1_s {
+            let k = ts1 / self.ts2_s;
+            if !(ts1.is_finite() && k >= 1.0 && (k.floor() as u32) == self.ticks_per_host) {
+                return Err(format!("ts1_s = {ts1}: must be at least Ts2, with ticks_per_host = ⌊Ts1/Ts2⌋ = {}", self.ticks_per_host));
+            }
+        }
+        if !(self.compute_delay_ticks.is_finite() && (0.0..=1.0).contains(&self.compute_delay_ticks)) {
+            return Err(format!("compute_delay_ticks = {}: must be between 0 and 1 tick", self.compute_delay_ticks));
         }
         if !(self.velocity_filter_hz.is_finite() && self.velocity_filter_hz > VELOCITY_FILTER_HZ_ABOVE) {
             return Err("velocity_filter_hz: must be a positive frequency".into());

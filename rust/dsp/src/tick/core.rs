@@ -231,6 +231,8 @@ pub(crate) mod tests {
         TargetConfig {
             ts2_s: 625e-6,
             ticks_per_host: 8,
+            ts1_s: None,
+            compute_delay_ticks: 0.0,
             velocity_filter_hz: 150.0,
             velocity_window_s: 625e-6,
             handpiece_timeout_s: None,

@@ -10,6 +10,8 @@ pub fn target_config(region: SafeRegion) -> TargetConfig {
     TargetConfig {
         ts2_s: 625e-6,
         ticks_per_host: 8,
+        ts1_s: None,
+        compute_delay_ticks: 0.0,
         velocity_filter_hz: 150.0,
         velocity_window_s: 625e-6,
         handpiece_timeout_s: None,

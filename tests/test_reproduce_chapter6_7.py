@@ -1,6 +1,8 @@
 """Chapter 6's simulations and chapter 7's experiments, reproduced in lockstep (one test per
-report entry). Where ours does not reproduce the thesis, the test is a strict xfail with the
-reason, so a change that makes it agree (or a regression elsewhere) is seen."""
+report entry). Each entry's status is asserted: a check that passes must pass; a known
+difference must still have its cause shown by the run that switches it off; one that does not
+reproduce the thesis is a strict xfail with the reason, so a change that makes it agree (or a
+regression elsewhere) is seen."""
 
 import json
 
@@ -8,18 +10,15 @@ import pytest
 
 from knee_ctl.thesis import check_chapter6 as chapter6
 from knee_ctl.thesis import check_chapter7 as chapter7
+from knee_ctl.thesis.verdict import KINDS
 
-#: Entries whose thesis claim ours does not reproduce, and why (the report says the same).
-DIFFERS = {
-    "fig6.5": "first contact is 3 ms later on every seed, but the change of the overshoot at A is inside the seed-to-seed spread of the hand's random push",
-    "fig6.6": "the change of the overshoot at A with the cutting force is inside the seed-to-seed spread of the hand's random push",
-    "fig6.16": "the integral term (our gain: the thesis's has no unit) lowers the mean error on three seeds of four, within two standard errors",
-    "fig6.17": "decoupling is smoother on every seed, but the fall of the peak error is within two standard errors over four seeds",
-    "fig6.15-error": "ours slides ~7× faster along the boundary than implicit control, and the error grows with speed",
-    "fig7.21-error": "as fig6.15-error, on the 20 mm circle",
-}
-#: Each check runs 1–3 lockstep runs of 2–6 simulated seconds (~0.2 s of wall time each).
-SLOW = {"fig6.7-6.8", "fig6.12-6.14"}
+#: Entries whose thesis claim ours does not reproduce and whose cause is not found (the
+#: report says the same).
+DIFFERS: dict[str, str] = {}
+#: Entries that do not pass, with their cause measured in the same check (status "known difference").
+KNOWN = {"fig6.5", "fig6.6", "fig6.10", "fig6.15-error", "fig7.21-error"}
+#: Direction checks pair 8 or 32 seeds (16–64 lockstep runs, ~0.3 s each): the full suite.
+SLOW = {"fig6.5", "fig6.6", "fig6.7-6.8", "fig6.12-6.14", "fig6.15", "fig6.15-error", "fig6.16", "fig6.17", "fig7.21", "fig7.21-error"}
 
 
 def _params():
@@ -37,9 +36,12 @@ def _params():
 @pytest.mark.parametrize("cid, check", _params())
 def test_reproduces_the_thesis(cid, check):
     r = check()
-    assert {"id", "what", "thesis", "ours", "unit", "pass", "criterion", "thesis_text"} <= set(r)
-    assert r["id"] == cid
+    assert {"id", "what", "thesis", "ours", "unit", "pass", "criterion", "thesis_text", "kind", "tolerance", "tolerance_source", "status"} <= set(r)
+    assert r["id"] == cid and r["kind"] in KINDS and r["tolerance"] and r["tolerance_source"]
     json.dumps(r)
+    if cid in KNOWN:
+        assert not r["pass"] and r["status"] == "known difference", f"{cid}: {r['ours']} — {r.get('difference')}"
+        return
     assert r["pass"], f"{cid}: thesis {r['thesis']}, ours {r['ours']} {r['unit']} — {r['criterion']}"
 
 
@@ -56,22 +58,44 @@ def test_the_instability_detector_tells_stable_from_unstable():
     assert chapter6.is_unstable(unstable)
 
 
-def test_report_has_the_figures_and_the_corrections(tmp_path):
+def test_a_host_period_of_ts1_5_ms_over_ts2_2_ms_alternates_3_and_2_ticks():
+    """Fig. 6.10's rates in lockstep: the host's cycles come at the first tick after each
+    multiple of 5 ms (ticks 0, 3, 5, 8, 10, …), so the host's states are 6, 10, 16, 20 ms old."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from knee_ctl.processes.lockstep import simulate
+    from knee_ctl.thesis.two_link import resolve
+    from knee_ctl.wire.messages import COL
+
+    resolved = resolve(replace(chapter6.FIG66, ts2_us=2000.0))
+    assert resolved.target.ts1_s == pytest.approx(5e-3) and resolved.rates.ticks_per_host == 2
+    tel, _, _ = simulate(resolved, 0.1)
+    ticks = np.unique(tel[:, COL["cmd_seq"]], return_index=True)[1]
+    # The command of each cycle lands one tick after its wake-up: at ticks 1, 4, 6, 9, 11, …
+    assert list(tel[ticks[1:9], COL["tick"]].astype(int)) == [1, 4, 6, 9, 11, 14, 16, 19]
+
+
+def test_report_has_the_figures_the_kinds_and_the_corrections(tmp_path):
     from knee_ctl.thesis.reproduce import run
 
-    results = run(tmp_path, chapters=("chapter7",))
+    results = run(tmp_path, chapters=("chapter7",), quick=True)
     on_disk = json.loads((tmp_path / "report.json").read_text())
     assert [r["id"] for r in on_disk] == [r["id"] for r in results] == [c for c, _ in chapter7.checks()]
     md = (tmp_path / "report.md").read_text()
     assert "| fig7.12 |" in md and "![fig7.12](fig7.12.png)" in md and (tmp_path / "fig7.12.png").stat().st_size > 1000
+    assert "| kind | tolerance | tolerance from | status |" in md and "| matches |" in md and "| direction |" in md
     assert "| 6.10 |" in md and "| 6.16 (V) |" in md
 
 
 @pytest.mark.slow
 def test_the_whole_report(tmp_path):
     from knee_ctl.thesis.reproduce import all_checks, run
+    from knee_ctl.thesis.verdict import strict_ok
 
     results = run(tmp_path)
     assert len(results) == len(all_checks())
-    failed = {r["id"] for r in results if not r["pass"]}
-    assert failed == set(DIFFERS)
+    assert {r["id"] for r in results if r["status"] == "FAIL"} == set(DIFFERS)
+    assert {r["id"] for r in results if r["status"] == "known difference"} == KNOWN
+    assert strict_ok(results) == (not DIFFERS)

@@ -119,3 +119,41 @@ fn outputs_take_effect_at_the_time_they_are_written() {
         assert!(half < now && half > 0.3 * now, "{name}: written half a tick late it moves less: {half} vs {now} counts");
     });
 }
+
+/// The Z bridge against the thesis's own calibration data (Table B.2, which the project keeps
+/// in knee_ctl/data/calibration): the rig's codes for each applied force are the table's
+/// readings, to within the table's scatter (3.05 codes RMS about its own best line). B.6 read as printed (F_z = 0.904 V_z − 3.014)
+/// would put 1000 gw at 1110 codes instead of the table's 901.
+#[test]
+fn the_z_bridge_reads_table_b2() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../knee_ctl/data/calibration/thesis_table_b2_z.csv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let rows: Vec<(f64, f64)> = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with("test"))
+        .map(|l| {
+            // test, fz_gw, vz_code
+            let c: Vec<f64> = l.split(',').map(|x| x.trim().parse::<f64>().unwrap()).collect();
+            (c[1], c[2])
+        })
+        .collect();
+    assert!(rows.len() >= 50, "{} rows", rows.len());
+    for_every_rig(|name, text| {
+        let r = rig(text, 1);
+        let io = r.io();
+        let residuals: Vec<f64> = rows
+            .iter()
+            .map(|&(fz_gw, vz)| {
+                let f = nalgebra::Vector3::new(0.0, 0.0, fz_gw * knee_hal::GRAM_WEIGHT_N);
+                firmware_sim::sensors::force_adc_codes(io, 0.0, &f, &nalgebra::Vector3::zeros())[2] as f64 - vz
+            })
+            .collect();
+        let mean = residuals.iter().sum::<f64>() / residuals.len() as f64;
+        let rms = (residuals.iter().map(|x| x * x).sum::<f64>() / residuals.len() as f64).sqrt();
+        // The table scatters 3.05 codes RMS about its own least-squares line; the ADC rounds.
+        assert!(mean.abs() < 1.0 && rms < 3.5, "{name}: codes − Table B.2: mean {mean:.2}, rms {rms:.2}");
+        // The target's reading of those codes is the applied force (both ends the same model).
+        let fz = io.force.k_z_gw_per_code * 901.0 + io.force.offset_z_gw;
+        assert!((fz - 1000.0).abs() < 1.5, "{name}: 901 codes read as {fz:.1} gw");
+    });
+}

@@ -179,6 +179,7 @@ def cmd_reproduce(args) -> int:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from knee_ctl.thesis.reproduce import all_checks, run
+    from knee_ctl.thesis.verdict import strict_ok
 
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
@@ -195,11 +196,15 @@ def cmd_reproduce(args) -> int:
         bar.advance(task)
         bar.update(task, description="reproduced")
     for r in results:
-        mark = "[green]pass[/]" if r["pass"] else "[red]FAIL[/]"
+        mark = {"pass": "[green]pass[/]", "known difference": "[yellow]known[/]"}.get(r["status"], "[red]FAIL[/]")
         err = "" if r.get("rel_error") is None else f" ({100 * r['rel_error']:.2f} %)"
         thesis, ours = (f"{v:.6g}" if isinstance(v, float) else str(v) for v in (r["thesis"], r["ours"]))
-        console.print(f"{mark} {r['id']}: thesis {thesis}, ours {ours} {r['unit']}{err}", highlight=False)
+        console.print(f"{mark} {r['id']} ({r['kind']}): thesis {thesis}, ours {ours} {r['unit']}{err}", highlight=False)
+    n = {k: sum(r["status"] == k for r in results) for k in ("pass", "known difference", "FAIL")}
+    console.print(f"{len(results)} checks: {n['pass']} pass, {n['known difference']} known differences, {n['FAIL']} fail", highlight=False)
     console.print(f"[green]written:[/] {args.out / 'report.json'}, {args.out / 'report.md'} ({time.perf_counter() - t0:.0f} s)")
+    if args.strict:
+        return 0 if strict_ok(results) else 1
     return 0 if all(r["pass"] for r in results) else 1
 
 
@@ -215,10 +220,15 @@ def _floats(text: str) -> list[float]:
 
 def cmd_stability(args) -> int:
     from knee_ctl import _native
+    from knee_ctl.config.schema import Target
     from knee_ctl.tools.stability_map import write
 
+    delay = Target().compute_delay_ticks if args.delay is None else args.delay
+    if not 0.0 <= delay <= 2.0:
+        error("stability", f"--delay {delay:g}: give a delay from 0 to 2 ticks")
+        return 2
     try:
-        r = write(args.out, args.inertia, args.viscous, [t * 1e-6 for t in args.ts2_us], args.kp, args.kd, args.delay, args.velocity_filter_hz)
+        r = write(args.out, args.inertia, args.viscous, [t * 1e-6 for t in args.ts2_us], args.kp, args.kd, delay, args.velocity_filter_hz)
     except _native.ConfigError as e:
         error("stability", str(e))
         return 2
@@ -228,6 +238,10 @@ def cmd_stability(args) -> int:
     for i, kd in enumerate(args.kd):
         edge = [f"K_p {kp:g} stable up to Ts2 = {max([t for t, ok in zip(args.ts2_us, rho[:, j, i] < 1, strict=True) if ok], default=0):g} µs" for j, kp in enumerate(args.kp)]
         console.print(f"K_d {kd:g}: " + "; ".join(edge), soft_wrap=True, highlight=False)
+        if len(args.kp) * len(args.kd) <= 4:  # a few lines: the radii themselves
+            for j, kp in enumerate(args.kp):
+                radii = ", ".join(f"{t:g} µs {rho[m, j, i]:.3f}" for m, t in enumerate(args.ts2_us))
+                console.print(f"  K_p {kp:g}, K_d {kd:g}, delay {delay:g}: ρ = {radii}", soft_wrap=True, highlight=False)
     console.print(f"[green]written:[/] {args.out / 'stability.json'}, {args.out / 'stability.png'}")
     return 0
 
@@ -354,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run the thesis reproductions in lockstep and write DIR/report.json (id, thesis, ours, unit, pass per check) and DIR/report.md.",
     )
     p.add_argument("--out", type=Path, default=Path("runs/reproduce"), metavar="DIR", help="output folder (default: runs/reproduce)")
+    p.add_argument("--strict", action="store_true", help="exit 0 when every check passes or is a known difference whose cause the run measured (the report names them); else 1")
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser(
         "layout",
@@ -397,7 +412,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ts2-us", type=_floats, default=[100, 200, 300, 400, 500, 625, 750, 1000, 1500, 2000, 3000, 5000], metavar="LIST", help="inner periods, µs, comma-separated")
     p.add_argument("--kp", type=_floats, default=[100, 200, 400, 700, 1000, 1350, 2000, 3000], metavar="LIST", help="K_p values, N·m/rad")
     p.add_argument("--kd", type=_floats, default=[2.7, 10.8], metavar="LIST", help="K_d values, N·m·s/rad")
-    p.add_argument("--delay", type=int, default=1, choices=(0, 1, 2), help="computation delay in samples (default 1, as a DSP)")
+    p.add_argument(
+        "--delay",
+        type=float,
+        default=None,
+        metavar="TICKS",
+        help="computation delay in samples, whole or not, 0 to 2 (default: the scenario's target.compute_delay_ticks, 0, the model the lockstep runs; 1: a DSP that writes at the next tick)",
+    )
     p.add_argument("--velocity-filter-hz", type=float, default=None, help="low-pass on the velocity estimate (default none)")
     p.add_argument("--out", type=Path, default=Path("runs/stability"), metavar="DIR")
     p.set_defaults(func=cmd_stability)

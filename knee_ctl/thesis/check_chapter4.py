@@ -1,9 +1,11 @@
 """Chapter 4's closed-form results against the lockstep simulation of the one-link rig.
 
-Each check runs one :class:`OneDofCase` through the target's real law, emulation and plant,
-and compares the measured figure with ``knee_ctl.thesis.closed_form``. The derivations assume no
-friction and no quantisation, and a continuous derivative; the lockstep run has ideal I/O, no
-Coulomb friction, and a one-tick difference at Ts2 = 50 µs, so agreement within 2 % is asked.
+Each check runs :class:`OneDofCase` s through the target's real law, emulation and plant, and
+compares the measured figure with ``knee_ctl.thesis.closed_form``. The derivations assume no
+friction and no quantisation, and a continuous derivative; the lockstep run has ideal I/O and
+no Coulomb friction. The transient results (4.16–4.43) are convergence tests over Ts2
+(:mod:`knee_ctl.thesis.convergence`); zone III's steady states do not depend on the sampling
+and are asked to 0.1 %.
 """
 
 from __future__ import annotations
@@ -13,49 +15,20 @@ from dataclasses import replace
 import numpy as np
 
 from knee_ctl.thesis import closed_form as th
+from knee_ctl.thesis import convergence
 from knee_ctl.thesis.one_dof import OneDofCase, inertia, run, theta, viscous
+from knee_ctl.thesis.verdict import judge
 
-TOLERANCE = 0.02
+#: Steady states: with θ̇ = 0 the sampled law equals the continuous one, so only the settling
+#: left after the run and floating point remain.
+STEADY_TOLERANCE = 1e-3
+STEADY_SOURCE = "a steady state (θ̇ = 0) does not depend on the sampling; left: the settling's residual after 1.5 s (< 1e-3)"
 
 
-def _entry(cid: str, what: str, thesis: float, ours: float, unit: str, tol: float = TOLERANCE) -> dict:
+def _entry(cid: str, what: str, thesis: float, ours: float, unit: str, tol: float = STEADY_TOLERANCE, source: str = STEADY_SOURCE) -> dict:
     err = abs(ours - thesis) / abs(thesis)
-    return {"id": cid, "what": what, "thesis": thesis, "ours": ours, "unit": unit, "rel_error": err, "pass": bool(err <= tol)}
-
-
-def _mean_velocity(case: OneDofCase, tel: np.ndarray, settle_s: float) -> float:
-    """The slope of θ over whole interpreter periods after `settle_s` (the steady mean speed)."""
-    t, th_ = theta(tel)
-    k = round(case.dt_s / case.ts2_s)
-    i0 = int(np.searchsorted(t, settle_s)) // k * k
-    n = (len(t) - 1 - i0) // k * k
-    return float((th_[i0 + n] - th_[i0]) / (t[i0 + n] - t[i0]))
-
-
-def _critical(case: OneDofCase, kd: float | None) -> OneDofCase:
-    """The case with K_d on eq. 4.50's bound when `kd` is None (critical damping)."""
-    return case if kd is not None else replace(case, kd=th.critical_damping_min_kd(inertia(case), case.kp, viscous(case)))
-
-
-def steady_velocity(cid: str, kp: float, kd: float | None) -> dict:
-    case = _critical(OneDofCase(kp=kp, kd=kd or 0.0, load_nm=1.0, duration_s=1.5), kd)
-    kd = case.kd
-    m, kc = inertia(case), viscous(case)
-    tel = run(case)
-    ours = _mean_velocity(case, tel, 0.5)
-    thesis = th.steady_mean_velocity(case.load_nm, m, kp, kd, case.dt_s, kc)
-    return _entry(cid, f"steady speed under a constant 1 N·m, {th.damping_case(m, kp, kc + kd, rel_tol=1e-9)}-damped (K_p {kp:g}, K_d {kd:.4g})", thesis, ours, "rad/s")
-
-
-def stopping_distance(cid: str, kp: float, kd: float | None) -> dict:
-    case = _critical(OneDofCase(kp=kp, kd=kd or 0.0, v0_rad_s=0.5, duration_s=1.0), kd)
-    kd = case.kd
-    m, kc = inertia(case), viscous(case)
-    tel = run(case)
-    _, th_ = theta(tel)
-    ours = float(th_[-1] - th_[0])
-    thesis = th.stopping_distance(case.v0_rad_s, m, kp, kd, case.dt_s, kc)
-    return _entry(cid, f"distance after release at 0.5 rad/s, {th.damping_case(m, kp, kc + kd, rel_tol=1e-9)}-damped (K_p {kp:g}, K_d {kd:.4g})", thesis, ours, "rad")
+    e = {"id": cid, "what": what, "thesis": thesis, "ours": ours, "unit": unit, "rel_error": err, "pass": bool(err <= tol)}
+    return judge(e, "matches", f"±{100 * tol:g} %", source)
 
 
 def zone3_error(cid: str = "eq4.46") -> dict:
@@ -78,31 +51,37 @@ def zone3_error_modified_damping(cid: str = "eq4.65") -> dict:
     return _entry(cid, "zone III steady error with modified damping, (1 + K_d K_f) F_s/K_p, K_f = 0.5/K_d", thesis, ours, "rad")
 
 
-#: The cancelled zone III error cannot reach 0: the derivation assumes the link stays in zone
-#: III, but with the error cancelled it settles on the boundary itself and dips into zone II
-#: each interval, where the rule does not apply and the load pushes it out again. What is left
-#: is that chatter's mean, a few per cent of the uncancelled error.
-CANCELLED_BOUND = 0.05
-
-
 def zone3_error_cancelled(cid: str = "eq4.65-check") -> dict:
     """The checking rule after eq. 4.65: K_f = −1/K_d in zone III makes the error vanish.
-    Its size is given relative to F_s/K_p, the error without the rule (pass: below
-    CANCELLED_BOUND, see there why not 0)."""
+
+    Under the derivation's condition, the link in zone III throughout. With the error cancelled
+    the equilibrium is X2 itself, the zone's edge, where the printed rule chatters (any dip
+    below X2 is zone II, where the load pushes it out again: 3.4 % of F_s/K_p remains, the
+    ``edge`` figure). So the rule's zone III is taken to begin 10 mrad before X2 (X_d = X2
+    there too), the link starting 10 mrad past X2 at rest, over-damped (ζ ≈ 1.2), the load
+    pushing outward. The error is given relative to F_s/K_p (the error without the rule)."""
     kp, kd = 540.0, 6.75
-    case = OneDofCase(kp=kp, kd=kd, kf=-1.0 / kd, load_nm=1.0, x2_rad=0.05, duration_s=1.5, ideal_io=True)
+    case = OneDofCase(kp=kp, kd=kd, kf=-1.0 / kd, load_nm=1.0, x2_rad=0.05, zone3_from_rad=0.04, q0_rad=0.06, duration_s=1.5, ideal_io=True)
     _, th_ = theta(run(case))
+    _, edge = theta(run(replace(case, zone3_from_rad=None)))
     plain = th.zone3_steady_error(case.load_nm, kp)
     ours = float(np.mean(th_[-2000:]) - case.x2_rad)
-    return {
+    assert case.zone3_from_rad is not None
+    deepest_in = float(case.zone3_from_rad - np.min(th_))
+    stayed = deepest_in <= 0.0
+    e = {
         "id": cid,
-        "what": "zone III steady error with K_f = −1/K_d, as a fraction of F_s/K_p (the thesis: 0; ours settles on the boundary, dipping into zone II where the rule does not apply)",
+        "what": "zone III steady error with K_f = −1/K_d, as a fraction of F_s/K_p, the link kept in zone III (the rule's zone III from 10 mrad before X2)",
         "thesis": 0.0,
         "ours": ours / plain,
         "unit": "of F_s/K_p",
         "rel_error": None,
-        "pass": bool(abs(ours) < CANCELLED_BOUND * plain),
+        "stayed_in_zone3": stayed,
+        "deepest_into_zone2_rad": deepest_in,
+        "at_the_edge_of_fraction": (float(np.mean(edge[-2000:])) - case.x2_rad) / plain,
+        "pass": bool(abs(ours) <= STEADY_TOLERANCE * plain and stayed),
     }
+    return judge(e, "matches", f"|error| ≤ {STEADY_TOLERANCE:g} F_s/K_p, and the link never leaves the rule's zone III", STEADY_SOURCE)
 
 
 def critical_damping(cid: str = "eq4.50") -> dict:
@@ -120,7 +99,7 @@ def critical_damping(cid: str = "eq4.50") -> dict:
         return max(0.0, float(base.x2_rad - np.min(th_)))
 
     at, below = crossing(kd_min), crossing(0.9 * kd_min)
-    return {
+    e = {
         "id": cid,
         "what": f"crossing of the boundary when returning from zone III at K_d = 2√(M K_p) − K_c = {kd_min:.3g} N·m·s/rad (none), and at 0.9× ({below:.2g} rad)",
         "thesis": 0.0,
@@ -130,17 +109,16 @@ def critical_damping(cid: str = "eq4.50") -> dict:
         "crossing_below_bound_rad": below,
         "pass": bool(at < 1e-7 and below > 1e-6),
     }
+    # At ζ = 1 the continuous response does not cross; the sampled one may by O(Ts2²) of the
+    # 50 mrad step. At 0.9× (ζ ≈ 0.9) it crosses by e^(−πζ/√(1−ζ²)) ≈ 1.5e-3 of the step.
+    return judge(e, "matches", "crossing < 1e-7 rad at the bound, > 1e-6 rad at 0.9×", "ζ = 1 does not overshoot; ζ = 0.9 overshoots by e^(−πζ/√(1−ζ²)) of the step (7e-5 rad)")
 
 
 def checks() -> list:
-    """Every chapter-4 check, cheapest first, as (id, function) pairs."""
+    """Every chapter-4 check, as (id, function) pairs: the convergence of each closed form
+    (:mod:`knee_ctl.thesis.convergence`), then zone III's."""
     return [
-        ("eq4.40", lambda: steady_velocity("eq4.40", 0.0, 5.0)),
-        ("eq4.33", lambda: steady_velocity("eq4.33", 540.0, 0.5)),
-        ("eq4.43", lambda: steady_velocity("eq4.43", 60.0, None)),
-        ("eq4.23", lambda: stopping_distance("eq4.23", 0.0, 5.0)),
-        ("eq4.18", lambda: stopping_distance("eq4.18", 540.0, 0.5)),
-        ("eq4.26", lambda: stopping_distance("eq4.26", 60.0, None)),
+        *convergence.checks(),
         ("eq4.46", zone3_error),
         ("eq4.65", zone3_error_modified_damping),
         ("eq4.65-check", zone3_error_cancelled),

@@ -30,6 +30,9 @@ class OneDofCase:
     ts2_s: float = 50e-6  # the inner period (short, so the sampled law is close to the derivation's)
     duration_s: float = 2.0
     x2_rad: float = 100.0  # the zone II/III boundary (far away: zones I–II only)
+    #: Where the rule's zone III begins (default X2). Below X2, a link the rule treats as in
+    #: zone III is held with X_d = X2 as the derivations of 4.46 and 4.65 assume throughout.
+    zone3_from_rad: float | None = None
     load_nm: float = 0.0  # a constant guiding torque (the hanging mass, "constant" model)
     v0_rad_s: float = 0.0  # the link's speed when the loop takes over (release at speed)
     q0_rad: float = 0.0  # where the link starts
@@ -38,6 +41,12 @@ class OneDofCase:
     #: Modified damping in zone III (4.1.2, eq. 4.65): θ̇_d = K_f F_s from the measured force,
     #: rad/s per N·m (0: off; zones I–II keep θ̇_d = 0 in these experiments).
     kf: float = 0.0
+    #: The link's inertia J and viscous friction B (K_c of 4.2), when not the rig file's
+    #: (eq. 4.80: 0.023 kg·m², 1.86 N·m·s/rad); 0 viscous runs an equation derived with K_c = 0.
+    inertia_kg_m2: float | None = None
+    viscous_nm_s_per_rad: float | None = None
+    #: The target's computation delay, a fraction of Ts2 (0: the derivations' instant law).
+    compute_delay_ticks: float = 0.0
     friction: bool = False  # 4.1 assumes no Coulomb friction
     ideal_io: bool = True  # 4.1 assumes no quantisation
 
@@ -62,6 +71,10 @@ def rig_toml(case: OneDofCase) -> str:
     rig["link"]["friction"] = case.friction
     rig["link"]["dq0_rad_s"] = case.v0_rad_s
     rig["link"]["q0_rad"] = case.q0_rad
+    if case.inertia_kg_m2 is not None:
+        rig["link"]["inertia_kg_m2"] = case.inertia_kg_m2
+    if case.viscous_nm_s_per_rad is not None:
+        rig["link"]["viscous_nm_s_per_rad"] = case.viscous_nm_s_per_rad
     load = rig["load"]
     g, length = load["g_m_s2"], rig["link"]["length_m"]
     load.update(model="constant", mass_kg=case.load_nm / (g * length), adds_inertia=case.load_nm > 0, on_s=0.0)
@@ -86,6 +99,7 @@ def _target_json(case: OneDofCase, io: dict) -> str:
         {
             "ts2_s": case.ts2_s,
             "ticks_per_host": k,
+            "compute_delay_ticks": case.compute_delay_ticks,
             # θ̇ as the plain one-tick difference, barely filtered: the derivation's ideal derivative.
             "velocity_filter_hz": 0.45 / case.ts2_s,
             "velocity_window_s": case.ts2_s,
@@ -103,6 +117,7 @@ class OneDofRule:
 
     def __init__(self, case: OneDofCase, length_m: float):
         self.case, self.length_m = case, length_m
+        self.zone3_from = case.x2_rad if case.zone3_from_rad is None else case.zone3_from_rad
         self.kp = np.diag([case.kp, 0.0, 0.0])
         self.kd = np.diag([case.kd, 0.0, 0.0])
         self.seq = 0
@@ -114,12 +129,12 @@ class OneDofRule:
         if case.theta_d_rad is not None:
             theta_d = case.theta_d_rad
         else:
-            theta_d = theta if abs(theta) < case.x2_rad else float(np.sign(theta)) * case.x2_rad
+            theta_d = theta if abs(theta) < self.zone3_from else float(np.sign(theta)) * case.x2_rad
         # 4.52: the desired velocity from the sensed guiding torque, F_s = L × the force's
         # component along the tip's motion (the sensor turns with the link).
         fx, fy = s.force_n[0], s.force_n[1]
         tau_s = self.length_m * (-np.sin(theta) * fx + np.cos(theta) * fy)
-        in_zone3 = case.theta_d_rad is None and abs(theta) >= case.x2_rad
+        in_zone3 = case.theta_d_rad is None and abs(theta) >= self.zone3_from
         dq_d = np.array([case.kf * tau_s if in_zone3 else 0.0, 0.0, 0.0])
         self.seq += 1
         return Command(

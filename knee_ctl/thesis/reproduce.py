@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -11,7 +12,9 @@ from knee_ctl.control.dynamics import CORRECTIONS as DYNAMICS_CORRECTIONS
 from knee_ctl.thesis import check_chapter4 as chapter4
 from knee_ctl.thesis import check_chapter6 as chapter6
 from knee_ctl.thesis import check_chapter7 as chapter7
+from knee_ctl.thesis import convergence
 from knee_ctl.thesis.closed_form import CORRECTIONS
+from knee_ctl.thesis.verdict import strict_ok
 
 CHAPTERS = ("chapter4", "chapter6", "chapter7")
 
@@ -31,7 +34,16 @@ def _fmt(v) -> str:
     return str(v).replace("|", "\\|")
 
 
-def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tuple[str, ...] = CHAPTERS) -> list[dict]:
+def _status(r: dict) -> str:
+    return {"pass": "pass", "known difference": "**known difference**"}.get(r["status"], "**FAIL**")
+
+
+#: Seeds of the direction checks in a quick report (the tests of the report's form); a full
+#: report uses each check's own (8 or 32).
+QUICK_SEEDS = (1, 2, 3, 4)
+
+
+def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tuple[str, ...] = CHAPTERS, quick: bool = False) -> list[dict]:
     from knee_ctl.thesis.figures import plotter
 
     out.mkdir(parents=True, exist_ok=True)
@@ -40,26 +52,51 @@ def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tupl
     for chapter, cid, check in all_checks(chapters):
         if progress:
             progress(cid)
-        r = check() if chapter == "chapter4" else check(plot)
+        kwargs = {"seeds": QUICK_SEEDS} if quick and "seeds" in inspect.signature(check).parameters else {}
+        r = check() if chapter == "chapter4" else check(plot, **kwargs)
+        if quick:
+            r["quick"] = True
         r["chapter"] = chapter
         results.append(r)
     (out / "report.json").write_text(json.dumps(results, indent=1, ensure_ascii=False) + "\n")
-    lines = ["# knee-ctl reproduction report", ""]
+    counts = {k: sum(r["status"] == k for r in results) for k in ("pass", "known difference", "FAIL")}
+    lines = [
+        "# knee-ctl reproduction report",
+        "",
+        f"{len(results)} checks: {counts['pass']} pass, {counts['known difference']} known differences (cause measured), {counts['FAIL']} fail. "
+        f"`knee-ctl reproduce --strict` {'exits 0' if strict_ok(results) else 'exits 1'}.",
+        "",
+        "Each check is one kind: *matches* (within a tolerance fixed before the run, from the models' known differences",
+        "or the printed figure's precision), *direction* (the thesis's qualitative claim: a paired effect over seeds, same",
+        "seed and hand in both, whose 95 % interval must exclude 0 on the thesis's side) or *beats* (ours at most the",
+        "thesis's figure). A check that does not pass is a *known difference* only when the same run switched its",
+        "cause off and got the thesis's result back.",
+        "",
+    ]
     ch4 = [r for r in results if r["chapter"] == "chapter4"]
     if ch4:
         lines += [
             "## Chapter 4",
             "",
-            "Chapter 4's closed forms (knee_ctl/thesis/closed_form.py, corrected where printed wrong) against the",
-            "lockstep simulation of the one-link rig (the target's law, emulation and plant; ideal I/O, no",
-            "Coulomb friction, Ts2 = 50 µs, Δt = 2 ms). Pass: within 2 %.",
+            "Chapter 4's closed forms (knee_ctl/thesis/closed_form.py, the printed equation corrected where the",
+            "print is wrong; a formula derived here in a row of its own) against the lockstep simulation of the",
+            "one-link rig (the target's law, emulation and plant; ideal I/O, no Coulomb friction, Δt = 2 ms), each in",
+            "the case its derivation assumes. The transient results are run at Ts2 = 200, 100, 50 and 25 µs: *ours*",
+            "is the value extrapolated to Ts2 → 0 with the measured order, *error* its distance from the formula.",
             "",
-            "| id | check | thesis (formula) | ours (lockstep) | unit | error | pass |",
-            "| --- | --- | ---: | ---: | --- | ---: | --- |",
+            "| id | check | thesis (formula) | ours (lockstep) | unit | error | error at 200/100/50/25 µs | order | kind | tolerance | tolerance from | status |",
+            "| --- | --- | ---: | ---: | --- | ---: | --- | ---: | --- | --- | --- | --- |",
         ]
         for r in ch4:
-            err = "—" if r["rel_error"] is None else f"{100 * r['rel_error']:.2f} %"
-            lines.append(f"| {r['id']} | {r['what']} | {r['thesis']:.6g} | {r['ours']:.6g} | {r['unit']} | {err} | {'yes' if r['pass'] else 'NO'} |")
+            err = "—" if r["rel_error"] is None else f"{100 * r['rel_error']:.3f} %"
+            steps = "/".join(f"{100 * e:.3g} %" for e in r["errors"]) if "errors" in r else "—"
+            order = "—" if r.get("order") is None else f"{r['order']:.3f}"
+            row = (r["id"], r["what"], r["thesis"], r["ours"], r["unit"], err, steps, order, r["kind"], r["tolerance"], r["tolerance_source"])
+            lines.append("| " + " | ".join(_fmt(c) for c in row) + f" | {_status(r)} |")
+        converging = [r for r in ch4 if "errors" in r]
+        if converging:
+            name = convergence.plot(converging, out / "chapter4_convergence.png")
+            lines += ["", f"![chapter 4 convergence]({name})"]
         lines.append("")
     later = [r for r in results if r["chapter"] != "chapter4"]
     if later:
@@ -72,20 +109,27 @@ def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tupl
             "the figure changes them. Gains: knee_ctl/thesis/two_link.py and chapter6.py (thesis units converted",
             "at the edge; where only a figure gives a profile, our choice is stated there). Nothing is tuned to a",
             "printed figure: a check that does not reproduce the thesis says NO and the criterion column says why.",
-            "Effects small next to the hand's random push (Figs. 6.5, 6.6, 6.16, 6.17) are judged on the paired",
-            "difference over seeds 1–4 (same seed, same hand): the mean must exceed two standard errors. The",
-            "figures show seed 1.",
+            "Direction checks pair seeds (32 for the effects small beside the hand's random push: Figs. 6.5, 6.6,",
+            "6.16, 6.17; 8 for the large ones). The figures show seed 1.",
             "",
-            "| id | check | thesis | ours | unit | criterion | pass |",
-            "| --- | --- | --- | --- | --- | --- | --- |",
+            "| id | check | thesis | ours | unit | criterion | kind | tolerance | tolerance from | status |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         ]
         for r in later:
-            lines.append(f"| {r['id']} | {_fmt(r['what'])} | {_fmt(r['thesis'])} | {_fmt(r['ours'])} | {r['unit']} | {_fmt(r['criterion'])} | {'yes' if r['pass'] else 'NO'} |")
+            cells = (r["id"], r["what"], r["thesis"], r["ours"], r["unit"], r["criterion"], r["kind"], r["tolerance"], r["tolerance_source"])
+            lines.append("| " + " | ".join(_fmt(c) for c in cells) + f" | {_status(r)} |")
         lines += ["", "### Figures", ""]
         for r in later:
             if r.get("figure"):
-                verdict = "pass" if r["pass"] else "NOT reproduced"
+                verdict = {"pass": "pass", "known difference": "known difference"}.get(r["status"], "NOT reproduced")
                 lines += [f"#### {r['id']}", "", f"Thesis: {r['thesis_text']}", "", f"Ours: {_fmt(r['ours'])} {r['unit']} — {verdict}.", "", f"![{r['id']}]({r['figure']})", ""]
+    known = [r for r in results if "difference" in r]
+    if known:
+        lines += ["## Differences and their causes", "", "| id | status | cause | shown by (measured) |", "| --- | --- | --- | --- |"]
+        for r in known:
+            d = r["difference"]
+            lines.append(f"| {r['id']} | {r['status']} | {_fmt(d['cause'])} | {_fmt(d['shown_by'])} ({'shown' if d['shown'] else 'NOT shown'}) |")
+        lines.append("")
     lines += ["## Corrections to the printed equations", "", "| eq. | printed | corrected | how we know |", "| --- | --- | --- | --- |"]
     for c in list(CORRECTIONS) + list(DYNAMICS_CORRECTIONS):
         lines.append(f"| {c['eq']} | {c['printed']} | {c['corrected']} | {c['how']} |")

@@ -83,16 +83,28 @@ class Case:
     cutting_b: float = 0.0
     m2_kg: float = 0.51
     seed: int = 1
+    #: The target's computation delay, a fraction of Ts2: 0 as the thesis's simulation.
+    compute_delay_ticks: float = 0.0
+    #: Where eq. 6.17's hand turns along the boundary, inside the circle by this much (0: at
+    #: the circle, as printed: r ≥ zone III).
+    hand_turn_inside_mm: float = 0.0
+    #: The joints' Coulomb friction and stiction (Table 6.1, 6.2); False: none.
+    friction: bool = True
 
 
-def _rig_file(m2_kg: float, tmp: Path) -> str:
-    """The shipped rig with the second point mass M_2 changed (Figs. 6.5, 6.17)."""
-    if m2_kg == 0.51:
+def _rig_file(m2_kg: float, friction: bool, tmp: Path) -> str:
+    """The shipped rig with the second point mass M_2 changed (Figs. 6.5, 6.17), or without
+    the joints' friction."""
+    if m2_kg == 0.51 and friction:
         return "thesis"
     text = _native.default_rig_toml()
     text, n = re.subn(r"point_mass_kg = \[0\.51, 0\.51\]", f"point_mass_kg = [0.51, {m2_kg!r}]", text)
     assert n == 1, "the shipped rig's point masses moved; update _rig_file"
-    p = tmp / f"rig_m2_{m2_kg:g}.toml"
+    if not friction:
+        text, n1 = re.subn(r"coulomb_nm = \[[^\]]*\]", "coulomb_nm = [0.0, 0.0]", text)
+        text, n2 = re.subn(r"stiction_nm = \[[^\]]*\]", "stiction_nm = [0.0, 0.0]", text)
+        assert n1 == n2 == 1, "the shipped rig's friction moved; update _rig_file"
+    p = tmp / f"rig_m2_{m2_kg:g}_{'f' if friction else 'nf'}.toml"
     p.write_text(text)
     return str(p)
 
@@ -106,13 +118,16 @@ def resolve(case: Case) -> scenario.Resolved:
     data["constraint"].update(radius_mm=case.radius_mm, zone2_width_mm=case.zone2_mm)
     data["strategy"] = dict(case.strategy)
     data["hand"] = {"model": "eq6.17", "force_n": case.hand_force_n, "noise_n": case.hand_noise_n, "start_s": 0.2, "resample_s": case.ts1_ms * 1e-3}
+    if case.hand_turn_inside_mm:
+        data["hand"]["boundary_radius_mm"] = case.radius_mm - case.hand_turn_inside_mm
     data["cutting"] = {"b_n_s_per_m": case.cutting_b}
     data["peripherals"] = {"can": "none"}
     data["safety"] = {"gain_bounds": "ignore", "force_limit_n": 60.0}
     data["target"]["velocity_window_us"] = max(625.0, case.ts2_us)
     data["target"]["velocity_filter_hz"] = min(150.0, 0.4e6 / case.ts2_us)
+    data["target"]["compute_delay_ticks"] = case.compute_delay_ticks
     with tempfile.TemporaryDirectory(prefix="knee-repro-") as tmp:
-        data["rig"] = {"file": _rig_file(case.m2_kg, Path(tmp))}
+        data["rig"] = {"file": _rig_file(case.m2_kg, case.friction, Path(tmp))}
         return scenario.resolve(data, Path(tmp))  # the rig's text is read here
 
 

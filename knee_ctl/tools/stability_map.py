@@ -40,7 +40,8 @@ def write(out: Path, inertia: float, viscous: float, ts2_s, kp, kd, delay_sample
     for i, k in enumerate(kd):
         ax = axes[0, i]
         im = ax.pcolormesh(np.asarray(kp), np.asarray(ts2_s) * 1e3, rho[:, :, i], cmap="RdYlGn_r", vmin=0.0, vmax=2.0, shading="auto")
-        ax.contour(np.asarray(kp), np.asarray(ts2_s) * 1e3, rho[:, :, i], levels=[1.0], colors="k", linewidths=1.2)
+        if len(kp) > 1 and len(ts2_s) > 1:  # a contour needs a 2-D grid
+            ax.contour(np.asarray(kp), np.asarray(ts2_s) * 1e3, rho[:, :, i], levels=[1.0], colors="k", linewidths=1.2)
         ax.set_title(f"K_d = {k:g}", fontsize=9)
         ax.set_xlabel("K_p (N·m/rad)")
         ax.set_ylabel("Ts2 (ms)")

@@ -144,9 +144,10 @@ mod tests {
         let s = sensing();
         let f = s.force(&[38, 1, 0], 0.0) / GRAM_WEIGHT_N;
         assert!((f[0] - (1.781 * 38.0 - 0.046 - 0.56)).abs() < 1e-9);
-        // B.6: F_z = 0.904 V_z − 3.014, less the F¹_x coupling (7.5).
+        // B.6 corrected: V_z = 0.904 F_z − 3.014, i.e. F_z = (V_z + 3.014)/0.904, less the F¹_x
+        // coupling (7.5).
         let f = s.force(&[0, 0, 100], 0.0) / GRAM_WEIGHT_N;
-        assert!((f[2] - (0.904 * 100.0 - 3.014 - 0.5 * -0.56)).abs() < 1e-9);
+        assert!((f[2] - ((100.0 + 3.014) / 0.904 - 0.5 * -0.56)).abs() < 1e-9, "{}", f[2]);
     }
 
     #[test]

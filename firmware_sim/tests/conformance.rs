@@ -157,3 +157,14 @@ fn the_z_bridge_reads_table_b2() {
         assert!((fz - 1000.0).abs() < 1.5, "{name}: 901 codes read as {fz:.1} gw");
     });
 }
+
+/// A rig file's [io] reaches the target as JSON (the host writes the target's configuration)
+/// and must come back bit for bit: the target refuses an io that differs from the rig's.
+#[test]
+fn the_io_scales_survive_the_trip_through_json() {
+    for_every_rig(|name, text| {
+        let io = rig(text, 1).io().clone();
+        let back: knee_hal::IoConfig = serde_json::from_str(&serde_json::to_string(&io).unwrap()).unwrap();
+        assert_eq!(back, io, "{name}: give the scales at most 15 significant digits");
+    });
+}

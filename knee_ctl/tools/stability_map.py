@@ -12,12 +12,12 @@ import numpy as np
 from knee_ctl import _native
 
 
-def stability_map(inertia: float, viscous: float, ts2_s, kp, kd, delay_samples: int = 1, velocity_filter_hz: float | None = None) -> np.ndarray:
+def stability_map(inertia: float, viscous: float, ts2_s, kp, kd, delay_samples: float = 1.0, velocity_filter_hz: float | None = None) -> np.ndarray:
     """Spectral radius over the grid, shape (len(ts2_s), len(kp), len(kd)); < 1 is stable."""
     return _native.stability_map(inertia, viscous, np.asarray(ts2_s, float), np.asarray(kp, float), np.asarray(kd, float), delay_samples, velocity_filter_hz)
 
 
-def write(out: Path, inertia: float, viscous: float, ts2_s, kp, kd, delay_samples: int, velocity_filter_hz: float | None) -> dict:
+def write(out: Path, inertia: float, viscous: float, ts2_s, kp, kd, delay_samples: float, velocity_filter_hz: float | None) -> dict:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -47,7 +47,7 @@ def _ticks(values) -> tuple[list[float], list[str]]:
     return [i + 0.5 for i in idx], [f"{values[i]:g}" for i in idx]
 
 
-def _plot(path: Path, plt, rho: np.ndarray, ts2_s, kp, kd, inertia: float, delay_samples: int) -> None:
+def _plot(path: Path, plt, rho: np.ndarray, ts2_s, kp, kd, inertia: float, delay_samples: float) -> None:
     """One panel per K_d: a cell per (K_p, Ts2) on index axes (any count, even one, and any
     spacing; the axes start at 0 and are labelled with the values), the ρ = 1 edge between
     cells where there are two or more per axis, and ρ in each cell when they are few."""
@@ -75,6 +75,6 @@ def _plot(path: Path, plt, rho: np.ndarray, ts2_s, kp, kd, inertia: float, delay
         ax.set_xlabel("K_p (N·m/rad)")
         ax.set_ylabel("Ts2 (µs)")
     fig.colorbar(im, ax=axes.ravel().tolist(), label="spectral radius ρ (< 1 stable; black line: ρ = 1)")
-    fig.suptitle(f"sampled PD loop, M = {inertia:g} kg·m², {delay_samples}-sample delay", fontsize=10)
+    fig.suptitle(f"sampled PD loop, M = {inertia:g} kg·m², {delay_samples:g}-sample delay", fontsize=10)
     fig.savefig(path)
     plt.close(fig)

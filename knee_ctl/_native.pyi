@@ -6,6 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "CAN_FRAME_FLAGS",
     "COMMAND_FIELDS",
     "COMMAND_FLAGS",
     "DRAWN_MAX_POINTS",
@@ -56,11 +57,14 @@ LIMITS: dict[str, int | float]
 HANDPIECE_FLAGS: dict[str, int]
 DRAWN_MAX_POINTS: int
 DRAWN_RESULTS: dict[str, int]
+CAN_FRAME_FLAGS: dict[str, int]
 
 #: (seq, time_s, flags, spindle_speed_rpm, spindle_current_a, frames_received)
 _HandpieceTuple = tuple[int, float, int, float, float, int]
 #: (zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm, drawn_seq, drawn_result)
 _CycleTuple = tuple[int, int, int, float, float, float, int, bool, int, int]
+#: (seq, time_s, arbitration_id, flags (CAN_FRAME_FLAGS), data)
+_CanTuple = tuple[int, float, int, int, bytes]
 
 class ConfigError(ValueError): ...
 class DpmError(RuntimeError): ...
@@ -134,6 +138,7 @@ class HandpiecePort:
     def __new__(cls, prefix: str, role: str = "knee-handpiece") -> HandpiecePort: ...
     def publish(self, time_s: float, flags: int, spindle_speed_rpm: float, spindle_current_a: float, frames_received: int) -> int: ...
     def latest_state(self) -> npt.NDArray[np.float64] | None: ...
+    def publish_can(self, time_s: float, arbitration_id: int, flags: int, data: bytes) -> int: ...
 
 @final
 class ReaderPort:
@@ -145,6 +150,8 @@ class ReaderPort:
     def latest_state(self) -> npt.NDArray[np.float64] | None: ...
     def latest_cycle(self) -> _CycleTuple | None: ...
     def latest_handpiece(self) -> _HandpieceTuple | None: ...
+    def drain_cycles(self) -> list[_CycleTuple]: ...
+    def drain_can(self) -> list[_CanTuple]: ...
     def publish_constraint(self, points_m: npt.NDArray[np.float64]) -> int: ...
 
 @final

@@ -6,6 +6,23 @@ import numpy as np
 from msgspec.structs import replace
 
 from knee_ctl.processes.lockstep import run_sim, simulate
+from knee_ctl.recording.read import read_recording
+
+
+def _relative(m, epoch_ns: int):
+    """A decoded message with its protobuf timestamps counted from the recording's anchor."""
+    if isinstance(m, dict):
+        return m
+    if m.DESCRIPTOR.full_name == "google.protobuf.Timestamp":
+        return m.seconds * 10**9 + m.nanos - epoch_ns
+    out = {}
+    for fd, v in m.ListFields():
+        many = fd.is_repeated if hasattr(fd, "is_repeated") else fd.label == fd.LABEL_REPEATED
+        if fd.message_type is None:
+            out[fd.name] = list(v) if many else v
+        else:
+            out[fd.name] = [_relative(x, epoch_ns) for x in v] if many else _relative(v, epoch_ns)
+    return out
 
 
 def test_bit_identical_across_two_runs_with_one_seed(default_resolved):
@@ -105,18 +122,30 @@ def test_the_plateau_example_keeps_the_cutter_inside(tmp_path):
 
 def test_two_sims_with_one_seed_write_the_same_files_but_for_the_wall_clock(default_resolved, tmp_path):
     """Every output of a lockstep run is a function of the scenario and the seed: the files of
-    two runs differ only in summary.json's wall-clock fields and the CAN log's date header."""
+    two runs differ only in summary.json's wall-clock fields, the CAN log's date header and
+    the recording's anchor on the wall clock (its messages, and their log times counted from
+    the anchor, are the same)."""
     for name in ("a", "b"):
         run_sim(default_resolved, 1.0, tmp_path / name)
     files = sorted(p.name for p in (tmp_path / "a").iterdir())
     assert files == sorted(p.name for p in (tmp_path / "b").iterdir())
-    assert {"can.asc", "summary.json", "telemetry.npz", "host_cycles.npz", "xy.png"} <= set(files)
+    assert {"can.asc", "run.mcap", "summary.json", "telemetry.npz", "host_cycles.npz", "xy.png"} <= set(files)
     wall_clock = {"wall_s", "real_time_factor"}
     for name in files:
         a, b = (tmp_path / "a" / name).read_bytes(), (tmp_path / "b" / name).read_bytes()
         if name == "summary.json":
             sa, sb = json.loads(a), json.loads(b)
             assert {k: v for k, v in sa.items() if k not in wall_clock} == {k: v for k, v in sb.items() if k not in wall_clock}
+        elif name == "run.mcap":
+            ra, rb = (read_recording(tmp_path / n / name) for n in ("a", "b"))
+            assert ra.complete and rb.complete and ra.topics.keys() == rb.topics.keys()
+            for topic in ra.topics:
+                ta, tb = ra.topics[topic], rb.topics[topic]
+                ma, mb = ([_relative(m, r.epoch_ns) for m in t.messages] for t, r in ((ta, ra), (tb, rb)))
+                assert ma == mb, f"run.mcap {topic}: the messages differ"
+                assert [t - ra.epoch_ns for t in ta.log_times] == [t - rb.epoch_ns for t in tb.log_times], f"run.mcap {topic}: the log times differ"
+            wall = {"epoch_ns_at_tick0", "wall_start_ns"}
+            assert {k: v for k, v in ra.metadata["knee_ctl"].items() if k not in wall} == {k: v for k, v in rb.metadata["knee_ctl"].items() if k not in wall}
         elif name == "can.asc":
             la, lb = a.split(b"\n"), b.split(b"\n")
             assert la[0].startswith(b"date ") and la[1:] == lb[1:], "the CAN log differs beyond its date header"

@@ -83,7 +83,7 @@ def sample_flags(ps: PeripheralState) -> int:
 
 
 class Handpiece:
-    def __init__(self, cfg: PeripheralsConfig, run_dir: Path | None = None):
+    def __init__(self, cfg: PeripheralsConfig, run_dir: Path | None = None, on_frame: Callable[[can.Message], None] | None = None):
         spec = cfg.can
         if spec == "virtual":
             spec = f"virtual:knee-{uuid.uuid4().hex[:12]}"  # a private bus for this run
@@ -96,7 +96,7 @@ class Handpiece:
         self.spindle: EmulatedSpindle | None = None
         if cfg.devices == "emulated":
             self.group, self.spindle = emulated_devices(self._open(spec), cfg)
-        self.recorder = CanRecorder(self._open(spec), run_dir) if run_dir is not None else None
+        self.recorder = CanRecorder(self._open(spec), run_dir, on_frame=on_frame) if run_dir is not None else None
         self._spindle_on: bool | None = None
         self._spindle_sent_s = float("-inf")
 
@@ -149,6 +149,7 @@ class Handpiece:
         self._buses.clear()
 
 
-def open_handpiece(cfg: PeripheralsConfig, run_dir: Path | None) -> Handpiece | None:
-    """The run's handpiece from the resolved scenario's [peripherals], or None without a CAN bus."""
-    return None if cfg.can == "none" else Handpiece(cfg, run_dir)
+def open_handpiece(cfg: PeripheralsConfig, run_dir: Path | None, on_frame: Callable[[can.Message], None] | None = None) -> Handpiece | None:
+    """The run's handpiece from the resolved scenario's [peripherals], or None without a CAN
+    bus; `on_frame` gets every frame the CAN log writes, stamped with the step's time."""
+    return None if cfg.can == "none" else Handpiece(cfg, run_dir, on_frame)

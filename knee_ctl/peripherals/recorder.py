@@ -13,6 +13,7 @@ Adapters that allow a single handle per channel need the host's bus instead (not
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 
@@ -27,8 +28,10 @@ CAN_LOG_NAME = "can.asc"
 class CanRecorder:
     """Writes every frame seen on ``bus`` to ``run_dir/name`` (format by suffix: .asc, .blf, ...)."""
 
-    def __init__(self, bus: can.BusABC, run_dir: str | Path, name: str = CAN_LOG_NAME) -> None:
+    def __init__(self, bus: can.BusABC, run_dir: str | Path, name: str = CAN_LOG_NAME, on_frame: Callable[[can.Message], None] | None = None) -> None:
         self.bus = bus
+        #: Given every frame as it is written (the run's recording takes them from here).
+        self.on_frame = on_frame
         self.path = Path(run_dir) / name
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = can.Logger(self.path)
@@ -44,6 +47,8 @@ class CanRecorder:
             msg.is_rx = not (msg.arbitration_id in self._host_ids and not msg.is_extended_id)
             msg.channel = None  # one bus: the log's channel 1
             self._writer.on_message_received(msg)
+            if self.on_frame is not None:
+                self.on_frame(msg)
         self.frames += len(batch)
         return len(batch)
 

@@ -12,12 +12,17 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.config.load import encode_json
 from knee_ctl.config.scenario import Resolved, build_interpreter, native_args
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece
+from knee_ctl.recording.channels import frame_flags
+from knee_ctl.recording.writer import FILE_NAME as RECORDING_NAME
+from knee_ctl.recording.writer import Recording
 from knee_ctl.run_folder.write import HostLog, summarize, write_run
 from knee_ctl.wire.messages import Command, HandpieceView, StateView
 
@@ -43,19 +48,36 @@ class LockstepWorld:
     product's host cycle; ``simulate``, the reproductions' runs and the live view's tests all
     go through it."""
 
-    def __init__(self, resolved: Resolved, run_dir: Path | None = None):
+    def __init__(self, resolved: Resolved, run_dir: Path | None = None, recording: Recording | None = None):
         target_json, rig_toml, hand_json, cutting_json, seed = native_args(resolved)
         self.sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, resolved.rates.host_delay_ticks)
-        self.handpiece = open_handpiece(resolved.peripherals, run_dir)
+        self.recording = recording
+        self._frames = 0
+        self.handpiece = open_handpiece(resolved.peripherals, run_dir, self._frame if recording is not None else None)
         self._step_handpiece = HandpieceStep(self.handpiece) if self.handpiece else None
         self.state = StateView(self.sim.state())
 
+    def _frame(self, msg: can.Message) -> None:
+        """A frame the CAN log wrote, as the handpiece process would publish it on ``can``."""
+        assert self.recording is not None
+        self._frames += 1
+        self.recording.can_frame(self._frames, msg.timestamp, msg.arbitration_id, frame_flags(msg), bytes(msg.data))
+
     def cycle(self, interp, swaps=None) -> Command:
         """One host period: the newest state, the handpiece's step at its time, the host
-        cycle (its compute takes no simulated time), then the period's ticks."""
+        cycle (its compute takes no simulated time), then the period's ticks. With a
+        recording, it gets what the recorder process reads from the DPM: the handpiece's
+        sample, the cycle's record (compute 0), the period's telemetry."""
         state = self.state = StateView(self.sim.state())
         hp = self._step_handpiece(state, self.sim.set_handpiece) if self._step_handpiece else None
         cmd, _ = run_cycle(interp, state, state.time_s, self.sim.step, hp, swaps)
+        rec = self.recording
+        if rec is not None:
+            if hp is not None:
+                rec.handpiece(hp.seq, hp.time_s, hp.flags, hp.spindle_speed_rpm, hp.spindle_current_a, hp.frames_received)
+            last = interp.last
+            swapped = swaps.swaps if swaps is not None else 0
+            rec.cycle(last.zone, cmd.seq, state.tick, state.time_s, last.distance_m, 0.0, swapped, last.rearm)
         return cmd
 
     def close(self) -> None:
@@ -63,10 +85,11 @@ class LockstepWorld:
             self.handpiece.close(self.state.time_s)
 
 
-def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, StateView], None] | None = None, run_dir: Path | None = None):
+def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, StateView], None] | None = None, run_dir: Path | None = None, recording: Recording | None = None):
     """Runs the scenario for `duration_s` simulated seconds; returns (telemetry, host log,
-    interpreter). With `run_dir`, the CAN log is written there."""
-    world = LockstepWorld(resolved, run_dir)
+    interpreter). With `run_dir`, the CAN log is written there; with `recording`, every
+    tick, cycle, handpiece sample and frame goes to it as the period ends."""
+    world = LockstepWorld(resolved, run_dir, recording)
     interp = build_interpreter(resolved)
     log = HostLog()
     cycles = round(duration_s / resolved.rates.ts1_s)
@@ -80,19 +103,32 @@ def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, S
             log.add(state.tick, state.time_s, cmd.seq, 0.0, rec.zone, rec.distance_m, rec.rearm)
             if progress is not None and i % 50 == 0:
                 progress(state.time_s, state)
-            if i % 2000 == 1999:
+            if recording is not None:
+                chunks.append(world.sim.drain())
+                recording.states(chunks[-1])
+            elif i % 2000 == 1999:
                 chunks.append(world.sim.drain())
     finally:
         world.close()
     world.sim.finish()
     chunks.append(world.sim.drain())
+    if recording is not None:
+        recording.states(chunks[-1])
     return np.vstack(chunks), log.array(), interp
 
 
-def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None) -> dict[str, Any]:
+def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, wall_start_ns: int | None = None) -> dict[str, Any]:
+    """A lockstep run into `out`, recorded in run.mcap. Its log times start at the wall
+    clock's `wall_start_ns` (now when None): the one wall-clock field of the recording."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    tel, host, interp = simulate(resolved, duration_s, progress, run_dir=out)
+    start_ns = time.time_ns() if wall_start_ns is None else wall_start_ns
+    recording = Recording(out / RECORDING_NAME, resolved, "sim")
+    recording.anchor(start_ns, start_ns)
+    try:
+        tel, host, interp = simulate(resolved, duration_s, progress, run_dir=out, recording=recording)
+    finally:
+        recording.close(encode_json(resolved).encode())
     wall = time.perf_counter() - t0
     summary = summarize("sim", resolved, tel, host, interp.constraint, interp.arm, {"wall_s": round(wall, 3), "real_time_factor": round(duration_s / wall, 2)})
     write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)

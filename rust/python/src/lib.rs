@@ -16,7 +16,7 @@ use knee_dsp::tick::handpiece_input::{handpiece_flags, HandpieceSample};
 use knee_dsp::tick::limits;
 use knee_dsp::wire::host::{state_row, state_rows, wait_in_slices, TelemetryReader};
 use knee_dsp::wire::layout::{
-    self, command_flags, drawn_result, state_flags, Command, DrawnConstraint, HostCycle, Rejection, SafeCause, COMMAND_FIELDS, DRAWN_MAX_POINTS,
+    self, can_frame_flags, command_flags, drawn_result, state_flags, CanFrame, Command, DrawnConstraint, HostCycle, Rejection, SafeCause, COMMAND_FIELDS, DRAWN_MAX_POINTS,
     HOST_CYCLE_LAYOUT_VERSION, STATE_COLUMNS,
 };
 use knee_dsp::wire::ports::{self, CommandWriter, HandWriter, HandpiecePorts, HostPorts, ReaderPorts, TargetPorts};
@@ -317,6 +317,7 @@ fn handpiece_tuple(h: &HandpieceSample) -> HandpieceTuple {
 struct HandpiecePort {
     inner: HandpiecePorts,
     seq: u64,
+    can_seq: u64,
 }
 
 #[pymethods]
@@ -324,7 +325,7 @@ impl HandpiecePort {
     #[new]
     #[pyo3(signature = (prefix, role="knee-handpiece"))]
     fn new(prefix: &str, role: &str) -> PyResult<Self> {
-        Ok(HandpiecePort { inner: HandpiecePorts::open(prefix, role).map_err(errors::dpm)?, seq: 0 })
+        Ok(HandpiecePort { inner: HandpiecePorts::open(prefix, role).map_err(errors::dpm)?, seq: 0, can_seq: 0 })
     }
 
     /// Publishes one sample (HANDPIECE_FLAGS bits); returns its sequence number.
@@ -339,7 +340,18 @@ impl HandpiecePort {
     fn latest_state<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
         Ok(self.inner.latest_state().map_err(errors::dpm)?.map(|s| row(py, &s)))
     }
+
+    /// Publishes one frame seen on the bus (CAN_FRAME_FLAGS bits) on the `can` service for
+    /// the readers' log; returns its sequence number.
+    fn publish_can(&mut self, time_s: f64, arbitration_id: u32, flags: u32, data: &[u8]) -> PyResult<u64> {
+        let f = CanFrame::new(self.can_seq + 1, time_s, arbitration_id, flags, data).map_err(errors::value)?;
+        self.inner.publish_can(&f).map_err(errors::dpm)?;
+        self.can_seq += 1;
+        Ok(self.can_seq)
+    }
 }
+
+type CanTuple<'py> = (u64, f64, u32, u32, Bound<'py, pyo3::types::PyBytes>);
 
 /// A reader's ends of run `prefix` (live view, recorder, tools): the state, the telemetry,
 /// the host's cycles and the handpiece; with `draws`, the right to send drawn constraints.
@@ -394,6 +406,29 @@ impl ReaderPort {
     /// The newest handpiece sample if one arrived since the last call (as HostPort's).
     fn latest_handpiece(&self) -> PyResult<Option<HandpieceTuple>> {
         Ok(self.inner.latest_handpiece().map_err(errors::dpm)?.as_ref().map(handpiece_tuple))
+    }
+
+    /// Every host cycle received since the last call, oldest first (tuples as latest_cycle's).
+    #[allow(clippy::type_complexity)]
+    fn drain_cycles(&self) -> PyResult<Vec<(u32, u64, u64, f64, f64, f64, u32, bool, u64, u32)>> {
+        let mut out = Vec::new();
+        self.inner
+            .drain_cycles(|c| out.push((c.zone, c.cmd_seq, c.state_tick, c.time_s, c.distance_m, c.compute_s, c.constraint_swaps, c.rearm != 0, c.drawn_seq, c.drawn_result)))
+            .map_err(errors::dpm)?;
+        Ok(out)
+    }
+
+    /// Every CAN frame received since the last call, oldest first: (seq, time_s,
+    /// arbitration_id, CAN_FRAME_FLAGS bits, data).
+    fn drain_can<'py>(&self, py: Python<'py>) -> PyResult<Vec<CanTuple<'py>>> {
+        let mut out = Vec::new();
+        self.inner
+            .drain_can(|f| {
+                let n = (f.dlc as usize).min(8);
+                out.push((f.seq, f.time_s, f.arbitration_id, f.flags, pyo3::types::PyBytes::new(py, &f.data[..n])));
+            })
+            .map_err(errors::dpm)?;
+        Ok(out)
     }
 
     /// Sends a drawn closed curve ((n, 2) array, m) to the host; returns its sequence number.
@@ -557,6 +592,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("HANDPIECE_FLAGS", flags(py, &handpiece_flags::NAMED)?)?;
     m.add("DRAWN_RESULTS", flags(py, &drawn_result::NAMED)?)?;
     m.add("DRAWN_MAX_POINTS", DRAWN_MAX_POINTS)?;
+    m.add("CAN_FRAME_FLAGS", flags(py, &can_frame_flags::NAMED)?)?;
     m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
     m.add("DpmError", py.get_type::<errors::DpmError>())?;
     m.add_function(wrap_pyfunction!(default_rig_toml, m)?)?;

@@ -227,6 +227,52 @@ pub const HOST_CYCLE_LAYOUT_VERSION: u32 = 1;
 /// Bumped on any change to [`DrawnConstraint`].
 pub const DRAWN_LAYOUT_VERSION: u32 = 1;
 
+/// Bumped on any change to [`CanFrame`].
+pub const CAN_FRAME_LAYOUT_VERSION: u32 = 1;
+
+/// Handpiece process → readers (the recorder): one frame seen on the handpiece's CAN bus,
+/// either direction, stamped on the handpiece's clock (the target's time). A pass-through for
+/// the run's log: the target and the host never read it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("knee_ctl.CanFrame.v1")]
+pub struct CanFrame {
+    pub layout_version: u32,
+    /// Arbitration identifier (11 bits, or 29 with [`can_frame_flags::EXTENDED`]).
+    pub arbitration_id: u32,
+    /// [`can_frame_flags`] bits.
+    pub flags: u32,
+    /// Bytes used of `data` (0 to 8).
+    pub dlc: u32,
+    /// Counts the frames published (1, 2, …): a gap is a frame a reader lost.
+    pub seq: u64,
+    /// Time of the handpiece step that took the frame in, target time, s.
+    pub time_s: f64,
+    pub data: [u8; 8],
+}
+
+/// Bits of [`CanFrame::flags`].
+pub mod can_frame_flags {
+    /// A 29-bit identifier.
+    pub const EXTENDED: u32 = 1;
+    /// Received from a device (clear: sent by the host's node).
+    pub const RX: u32 = 2;
+    /// Every bit by its name (exported to Python as `CAN_FRAME_FLAGS`).
+    pub const NAMED: [(&str, u32); 2] = [("EXTENDED", EXTENDED), ("RX", RX)];
+}
+
+impl CanFrame {
+    /// A frame of at most 8 data bytes (CAN 2.0).
+    pub fn new(seq: u64, time_s: f64, arbitration_id: u32, flags: u32, data: &[u8]) -> Result<CanFrame, String> {
+        if data.len() > 8 {
+            return Err(format!("data: a CAN frame carries at most 8 bytes, got {}", data.len()));
+        }
+        let mut f = CanFrame { layout_version: CAN_FRAME_LAYOUT_VERSION, arbitration_id, flags, dlc: data.len() as u32, seq, time_s, data: [0; 8] };
+        f.data[..data.len()].copy_from_slice(data);
+        Ok(f)
+    }
+}
+
 /// Host → readers (live view, recorder), once per host cycle: what the interpreter decided.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -556,11 +602,12 @@ pub fn describe_layout() -> Vec<FieldInfo> {
         drawn_result, reserved));
     v.extend(describe!(DrawnConstraint: layout_version, count, seq, points_m));
     v.extend(describe!(HandInput: layout_version, on_handle, seq, anchor_m));
+    v.extend(describe!(CanFrame: layout_version, arbitration_id, flags, dlc, seq, time_s, data));
     v
 }
 
 /// Size in bytes of each DPM struct.
-pub fn struct_sizes() -> [(&'static str, usize); 7] {
+pub fn struct_sizes() -> [(&'static str, usize); 8] {
     [
         ("Command", core::mem::size_of::<Command>()),
         ("State", core::mem::size_of::<State>()),
@@ -569,6 +616,7 @@ pub fn struct_sizes() -> [(&'static str, usize); 7] {
         ("HostCycle", core::mem::size_of::<HostCycle>()),
         ("DrawnConstraint", core::mem::size_of::<DrawnConstraint>()),
         ("HandInput", core::mem::size_of::<HandInput>()),
+        ("CanFrame", core::mem::size_of::<CanFrame>()),
     ]
 }
 

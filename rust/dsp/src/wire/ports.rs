@@ -1,18 +1,19 @@
 //! The dual-ported memory over iceoryx2 (docs/architecture.md §4).
 //!
-//! Eight services under a per-run prefix: `command` (host → target), `state` and `telemetry`
+//! Nine services under a per-run prefix: `command` (host → target), `state` and `telemetry`
 //! (target → host and readers), the `wakeup` event, `handpiece` (handpiece process → target,
 //! host and readers: the CAN devices' state, which the target acts on itself), `cycle` (host →
-//! readers: what each host cycle decided), `constraint` (live view → host: a drawn curve) and
+//! readers: what each host cycle decided), `constraint` (live view → host: a drawn curve),
 //! `hand` (live view or script → target: the simulated operator's hand of eq. 5.49, not part
-//! of the robot's command; a real rig ignores it). The prefix is also iceoryx2's file prefix, so the
+//! of the robot's command; a real rig ignores it), and `can` (handpiece process → readers: every
+//! frame on its bus, for the log). The prefix is also iceoryx2's file prefix, so the
 //! shared-memory files of one run carry its name and two runs can never meet. Publish–
 //! subscribe with a buffer of one and safe overflow is "latest value" memory: each sample is a
 //! whole snapshot, so no read is ever torn, and a slow reader never blocks the target.
 
 use crate::tick::hand_input::HandInput;
 use crate::tick::handpiece_input::HandpieceSample;
-use crate::wire::layout::{Command, DrawnConstraint, HostCycle, State, TelemetryBlock};
+use crate::wire::layout::{CanFrame, Command, DrawnConstraint, HostCycle, State, TelemetryBlock};
 use core::time::Duration;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -25,6 +26,12 @@ pub const COMMAND_BUFFER: usize = 8;
 
 /// Telemetry blocks a subscriber can hold before the oldest is dropped (a gap, counted).
 pub const TELEMETRY_BUFFER: usize = 512;
+
+/// Host cycles a reader can hold (a recorder keeps every one; the live view the newest).
+pub const CYCLE_BUFFER: usize = 64;
+
+/// CAN frames a reader can hold before the oldest is dropped (a gap in their `seq`).
+pub const CAN_BUFFER: usize = 512;
 
 fn err(what: &str, e: impl core::fmt::Debug) -> String {
     format!("DPM: {what}: {e:?}")
@@ -182,6 +189,7 @@ struct Services {
     handpiece: PubSubFactory<HandpieceSample>,
     cycle: PubSubFactory<HostCycle>,
     constraint: PubSubFactory<DrawnConstraint>,
+    can: PubSubFactory<CanFrame>,
 }
 
 /// Readers other than the host and the target a run may have (live view, recorder, tools).
@@ -263,10 +271,13 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
     let hand = pub_sub(node, prefix, PubSub { name: "hand", buffer: 1, history: 1, publishers: 2, subscribers: 2 })?;
     // Latest value, one publisher: the handpiece process is the only voice of the devices.
     let handpiece = pub_sub(node, prefix, PubSub { name: "handpiece", buffer: 1, history: 1, publishers: 1, subscribers: 2 + MAX_READERS })?;
-    let cycle = pub_sub(node, prefix, PubSub { name: "cycle", buffer: 1, history: 1, publishers: 1, subscribers: MAX_READERS })?;
+    // A few deep: a recorder logs every cycle, the live view takes the newest.
+    let cycle = pub_sub(node, prefix, PubSub { name: "cycle", buffer: CYCLE_BUFFER, history: 1, publishers: 1, subscribers: MAX_READERS })?;
+    // Every frame on the handpiece's bus, for the readers' log (the bus may allow one reader only).
+    let can = pub_sub(node, prefix, PubSub { name: "can", buffer: CAN_BUFFER, history: 0, publishers: 1, subscribers: MAX_READERS })?;
     // A few deep: a drawing is an event, not a latest value the host may skip.
     let constraint = pub_sub(node, prefix, PubSub { name: "constraint", buffer: 4, history: 0, publishers: 1, subscribers: 1 })?;
-    Ok(Services { command, state, telemetry, wakeup, hand, handpiece, cycle, constraint })
+    Ok(Services { command, state, telemetry, wakeup, hand, handpiece, cycle, constraint, can })
 }
 
 /// The target's ends of the DPM.
@@ -447,6 +458,7 @@ impl HostPorts {
 /// (for the host's heartbeat to the devices and the spindle command).
 pub struct HandpiecePorts {
     handpiece: Pub<HandpieceSample>,
+    can: Pub<CanFrame>,
     state: Sub<State>,
     _services: Services,
     _node: Node<ipc::Service>,
@@ -458,6 +470,7 @@ impl HandpiecePorts {
         let s = services(&node, prefix)?;
         Ok(HandpiecePorts {
             handpiece: s.handpiece.publisher_builder().create().map_err(|e| err("handpiece publisher", e))?,
+            can: s.can.publisher_builder().create().map_err(|e| err("can publisher", e))?,
             state: s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?,
             _services: s,
             _node: node,
@@ -466,6 +479,11 @@ impl HandpiecePorts {
 
     pub fn publish(&self, h: &HandpieceSample) -> Result<(), String> {
         send(&self.handpiece, h, "publishing handpiece")
+    }
+
+    /// One frame seen on the bus, for the readers' log.
+    pub fn publish_can(&self, f: &CanFrame) -> Result<(), String> {
+        send(&self.can, f, "publishing can")
     }
 
     /// The newest state, if one arrived since the last call.
@@ -484,6 +502,7 @@ pub struct ReaderPorts {
     wakeup: Listener<ipc::Service>,
     cycle: Sub<HostCycle>,
     handpiece: Sub<HandpieceSample>,
+    can: Sub<CanFrame>,
     constraint: Option<Pub<DrawnConstraint>>,
     _services: Services,
     _node: Node<ipc::Service>,
@@ -503,8 +522,9 @@ impl ReaderPorts {
             state: s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?,
             telemetry: s.telemetry.subscriber_builder().buffer_size(TELEMETRY_BUFFER).create().map_err(|e| err("telemetry subscriber", e))?,
             wakeup: s.wakeup.listener_builder().create().map_err(|e| err("wakeup listener", e))?,
-            cycle: s.cycle.subscriber_builder().create().map_err(|e| err("cycle subscriber", e))?,
+            cycle: s.cycle.subscriber_builder().buffer_size(CYCLE_BUFFER).create().map_err(|e| err("cycle subscriber", e))?,
             handpiece: s.handpiece.subscriber_builder().create().map_err(|e| err("handpiece subscriber", e))?,
+            can: s.can.subscriber_builder().buffer_size(CAN_BUFFER).create().map_err(|e| err("can subscriber", e))?,
             constraint,
             _services: s,
             _node: node,
@@ -527,6 +547,16 @@ impl ReaderPorts {
 
     pub fn latest_cycle(&self) -> Result<Option<HostCycle>, String> {
         latest(&self.cycle, "receiving cycle")
+    }
+
+    /// Every host cycle received since the last call, oldest first.
+    pub fn drain_cycles(&self, f: impl FnMut(&HostCycle)) -> Result<(), String> {
+        drain(&self.cycle, "receiving cycle", f)
+    }
+
+    /// Every CAN frame received since the last call, oldest first.
+    pub fn drain_can(&self, f: impl FnMut(&CanFrame)) -> Result<(), String> {
+        drain(&self.can, "receiving can", f)
     }
 
     pub fn latest_handpiece(&self) -> Result<Option<HandpieceSample>, String> {

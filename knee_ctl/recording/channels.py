@@ -1,0 +1,188 @@
+"""The recording's channels: topics, schemas and messages.
+
+Every channel's log time is the epoch time of the target's tick the sample belongs to
+(``Recording.log_time_ns``): one clock for the state, the host's cycles, the handpiece's
+samples and the CAN frames. The knee_ctl channels are JSON with a JSON Schema; the scene,
+the joints' frames and the log use Foxglove's well-known protobuf schemas.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import can
+import numpy as np
+
+from knee_ctl.control.kinematics import Arm
+from knee_ctl.peripherals import frames
+from knee_ctl.run_folder.mcap_log import _FLAG_FIELDS, STATE_SCHEMA, _bool, _int, _num, _obj
+from knee_ctl.wire.messages import COL, HANDPIECE, REJECTIONS, SAFE_CAUSES, STATE
+
+STATE_TOPIC = "/knee/state"  # every tick
+CYCLE_TOPIC = "/knee/host_cycle"  # every host cycle
+HANDPIECE_TOPIC = "/knee/handpiece"  # every handpiece sample the recorder saw
+CAN_TOPIC = "/can/frames"  # every frame on the handpiece's bus, raw and named
+CAN_SIGNALS_PREFIX = "/can/"  # /can/<DBC message name>: its decoded signals
+SCENE_TOPIC = "/scene"  # foxglove.SceneUpdate
+TF_TOPIC = "/tf"  # foxglove.FrameTransforms
+LOG_TOPIC = "/log"  # foxglove.Log
+BASE_FRAME = "base"
+
+__all__ = ["STATE_SCHEMA"]  # the per-tick schema is the export's own, shared
+
+# Kept apart from the after-the-fact export's schema names, which describe a different message.
+CYCLE_SCHEMA = _obj(
+    "knee_ctl.HostCycleRecord",
+    "One host cycle as the host published it on the DPM's cycle service: what it decided.",
+    {
+        "state_tick": _int("tick of the state the cycle read"),
+        "time_s": _num("target time of that state, s"),
+        "cmd_seq": _int("sequence number of the command written"),
+        "zone": {"type": "integer", "enum": [0, 1, 2, 3], "description": "zone of the cutter: 1 free, 2 resistive, 3 forbidden (0 before the first cycle)"},
+        "distance_m": _num("signed distance to the zone II/III boundary, m (as the host's look-up returned it)"),
+        "distance_mm": _num("the same in mm, for plots"),
+        "compute_s": _num("the host's compute time for the cycle, s (0 on simulated time)"),
+        "compute_us": _num("the same in µs, for plots"),
+        "constraint_swaps": _int("constraints drawn in the live view and swapped in so far"),
+        "rearm": _bool("the cycle asked the target to re-arm"),
+    },
+)
+
+_HP_BITS = {name.lower(): bit for name, bit in sorted(HANDPIECE.items(), key=lambda kv: kv[1])}
+HANDPIECE_SCHEMA = _obj(
+    "knee_ctl.Handpiece",
+    "One sample of the handpiece service: what the CAN devices said (thesis 2.4).",
+    {
+        "seq": _int("sample number"),
+        "time_s": _num("the handpiece's clock (the target's time), s"),
+        "flags": _int("bits: " + ", ".join(f"{k.upper()} {b}" for k, b in _HP_BITS.items())),
+        **{k: _bool(f"{k.upper()} bit of flags") for k in _HP_BITS},
+        "spindle_speed_rpm": _num("spindle speed, rpm"),
+        "spindle_current_a": _num("spindle current, A"),
+        "frames_received": _int("frames the handpiece process has taken in"),
+    },
+)
+
+CAN_SCHEMA = _obj(
+    "knee_ctl.CanFrame",
+    "One frame on the handpiece's CAN bus (either direction), named by the shipped DBC.",
+    {
+        "seq": _int("frame number as published by the handpiece process (a gap: a frame lost)"),
+        "time_s": _num("time of the handpiece step that took the frame in, target time, s"),
+        "arbitration_id": _int("CAN identifier"),
+        "extended": _bool("29-bit identifier"),
+        "direction": {"type": "string", "enum": ["rx", "tx"], "description": "rx: from a device; tx: sent by the host's node"},
+        "name": {"type": "string", "description": "the DBC's message name ('' when the DBC does not know the identifier)"},
+        "data_hex": {"type": "string", "description": "the data bytes, hex"},
+        "dlc": _int("data length, bytes"),
+    },
+)
+
+
+def signal_schema(message_name: str) -> dict[str, Any]:
+    """The JSON Schema of one DBC message's decoded signals, units from the DBC."""
+    m = frames.database().get_message_by_name(message_name)
+    props: dict[str, Any] = {"time_s": _num("target time of the frame, s")}
+    for s in m.signals:
+        unit = f", {s.unit}" if s.unit else ""
+        props[s.name] = {"type": "number", "description": f"{s.comment or s.name}{unit} (DBC {message_name})"}
+    return _obj(f"knee_ctl.can.{message_name}", f"Signals of the DBC message {message_name} (0x{m.frame_id:X}), decoded by cantools.", props)
+
+
+_DUMPS = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+_BITS = [(k, STATE[b]) for k, b in _FLAG_FIELDS.items()]
+_INT_COLS = [COL[c] for c in ("tick", "flags", "safe_cause", "last_rejection", "counts0", "counts1", "counts2", "adc0", "adc1", "adc2", "dac0", "dac1", "dac2")]
+_INT_COLS += [COL[c] for c in ("cmd_seq", "cmd_state_tick", "cmd_accepted_tick", "commands_accepted", "commands_rejected", "safe_entries", "overruns", "layout_version")]
+_FLOAT_COLS = [COL[c] for c in ("time_s", "q0", "q1", "q2", "dq0", "dq1", "dq2", "q_d0", "q_d1", "q_d2", "effort0", "effort1", "effort2")]
+_FLOAT_COLS += [COL[c] for c in ("force_n0", "force_n1", "force_n2", "period_s", "lateness_s", "compute_s")]
+
+
+def _name(names: list[str], i: int) -> str:
+    return names[i] if 0 <= i < len(names) else f"unknown({i})"
+
+
+def state_messages(rows: np.ndarray, arm: Arm) -> list[bytes]:
+    """One ``knee_ctl.State`` message (JSON bytes) per telemetry row (STATE_COLUMNS)."""
+    if len(rows) == 0:
+        return []
+    ints = rows[:, _INT_COLS].astype(np.int64).tolist()
+    values = rows[:, _FLOAT_COLS]
+    if not np.all(np.isfinite(values)):
+        raise ValueError("a telemetry row holds a non-finite value: the DPM sample is damaged")
+    floats = values.tolist()
+    xyz = arm.forward_many(rows[:, COL["q0"] : COL["q0"] + 3]).tolist()
+    out = []
+    for i, f, p in zip(ints, floats, xyz, strict=True):
+        flags = i[1]
+        msg: dict[str, Any] = {"tick": i[0], "time_s": f[0], "flags": flags}
+        for k, b in _BITS:
+            msg[k] = (flags & b) != 0
+        msg["safe_cause"] = _name(SAFE_CAUSES, i[2])
+        msg["last_rejection"] = _name(REJECTIONS, i[3])
+        msg["q"], msg["dq"], msg["q_d"], msg["effort"], msg["force_n"] = f[1:4], f[4:7], f[7:10], f[10:13], f[13:16]
+        msg["cutter_xyz_m"] = p
+        msg["encoder_counts"], msg["adc_codes"], msg["dac_codes"] = i[4:7], i[7:10], i[10:13]
+        msg["cmd_seq"], msg["cmd_state_tick"], msg["cmd_accepted_tick"] = i[13], i[14], i[15]
+        msg["commands_accepted"], msg["commands_rejected"], msg["safe_entries"], msg["overruns"] = i[16], i[17], i[18], i[19]
+        msg["period_s"], msg["lateness_s"], msg["compute_s"] = f[16], f[17], f[18]
+        msg["layout_version"] = i[20]
+        out.append(_DUMPS(msg).encode())
+    return out
+
+
+def cycle_message(zone: int, cmd_seq: int, state_tick: int, time_s: float, distance_m: float, compute_s: float, constraint_swaps: int, rearm: bool) -> bytes:
+    return _DUMPS(
+        {
+            "state_tick": int(state_tick),
+            "time_s": float(time_s),
+            "cmd_seq": int(cmd_seq),
+            "zone": int(zone),
+            "distance_m": float(distance_m),
+            "distance_mm": float(distance_m) * 1e3,
+            "compute_s": float(compute_s),
+            "compute_us": float(compute_s) * 1e6,
+            "constraint_swaps": int(constraint_swaps),
+            "rearm": bool(rearm),
+        }
+    ).encode()
+
+
+def handpiece_message(seq: int, time_s: float, flags: int, spindle_speed_rpm: float, spindle_current_a: float, frames_received: int) -> bytes:
+    msg: dict[str, Any] = {"seq": int(seq), "time_s": float(time_s), "flags": int(flags)}
+    for k, b in _HP_BITS.items():
+        msg[k] = (int(flags) & b) != 0
+    msg.update(spindle_speed_rpm=float(spindle_speed_rpm), spindle_current_a=float(spindle_current_a), frames_received=int(frames_received))
+    return _DUMPS(msg).encode()
+
+
+def can_messages(seq: int, time_s: float, arbitration_id: int, extended: bool, rx: bool, data: bytes) -> tuple[bytes, str | None, bytes | None]:
+    """The raw frame's message, and its DBC name with its signals decoded by cantools (None
+    for an identifier the DBC does not define or a payload that does not fit: the raw frame
+    still says what came)."""
+    msg = can.Message(arbitration_id=arbitration_id, is_extended_id=extended, data=bytes(data))
+    try:
+        decoded = frames.decode(msg)
+    except frames.FrameError:
+        decoded = None
+    raw = {
+        "seq": int(seq),
+        "time_s": float(time_s),
+        "arbitration_id": int(arbitration_id),
+        "extended": bool(extended),
+        "direction": "rx" if rx else "tx",
+        "name": decoded.name if decoded is not None else "",
+        "data_hex": bytes(data).hex(),
+        "dlc": len(data),
+    }
+    if decoded is None:
+        return _DUMPS(raw).encode(), None, None
+    return _DUMPS(raw).encode(), decoded.name, _DUMPS({"time_s": float(time_s), **decoded.signals}).encode()
+
+
+def frame_flags(msg: can.Message) -> int:
+    """A python-can frame's ``CAN_FRAME_FLAGS`` bits (the CAN log has set ``is_rx``)."""
+    from knee_ctl import _native
+
+    bits = _native.CAN_FRAME_FLAGS
+    return (bits["EXTENDED"] if msg.is_extended_id else 0) | (bits["RX"] if msg.is_rx else 0)

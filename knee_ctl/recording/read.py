@@ -1,0 +1,96 @@
+"""A run.mcap read back with the ``mcap`` library: a finished file, or what a killed run left.
+
+The file is read record by record (``mcap.stream_reader.StreamReader``, CRCs checked), so a
+file cut off in the middle of a chunk yields every whole chunk before the cut; ``complete``
+says whether the file reached its footer. JSON messages are parsed, and protobuf ones
+(Foxglove's well-known schemas) decoded with ``mcap_protobuf``'s decoder from the schema in
+the file itself.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import McapError
+from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap_protobuf.decoder import DecoderFactory
+
+
+@dataclass
+class Topic:
+    """One channel's schema and messages, in log-time order."""
+
+    schema_name: str
+    schema_encoding: str
+    message_encoding: str
+    schema_data: bytes
+    log_times: list[int] = field(default_factory=list)
+    messages: list[Any] = field(default_factory=list)
+
+
+@dataclass
+class Recorded:
+    topics: dict[str, Topic] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+    #: The file reached its footer (a run that ended); False: a killed run's file, read up to
+    #: its last whole chunk.
+    complete: bool = False
+    #: Why the reading stopped early (None for a complete file).
+    cut: str | None = None
+
+    def count(self, topic: str) -> int:
+        return len(self.topics[topic].messages) if topic in self.topics else 0
+
+    @property
+    def epoch_ns(self) -> int:
+        """The epoch time of the target's time 0 (the run's metadata)."""
+        return int(self.metadata["knee_ctl"]["epoch_ns_at_tick0"])
+
+
+def read_recording(path: str | Path, decode: bool = True) -> Recorded:
+    """Every message of `path`; protobuf and JSON decoded when `decode`."""
+    out = Recorded()
+    schemas: dict[int, Schema] = {}
+    chans: dict[int, Channel] = {}
+    decoders: dict[int, Any] = {}
+    factory = DecoderFactory()
+    with open(path, "rb") as f:
+        try:
+            for rec in StreamReader(f, validate_crcs=True).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    chans[rec.id] = rec
+                    s = schemas.get(rec.schema_id)
+                    if rec.topic not in out.topics:
+                        out.topics[rec.topic] = Topic(s.name if s else "", s.encoding if s else "", rec.message_encoding, bytes(s.data) if s else b"")
+                    if decode and rec.message_encoding == "protobuf":
+                        decoders[rec.id] = factory.decoder_for(rec.message_encoding, s)
+                elif isinstance(rec, Message):
+                    c = chans[rec.channel_id]
+                    t = out.topics[c.topic]
+                    t.log_times.append(rec.log_time)
+                    if not decode:
+                        t.messages.append(bytes(rec.data))
+                    elif c.message_encoding == "json":
+                        t.messages.append(json.loads(rec.data))
+                    else:
+                        t.messages.append(decoders[rec.channel_id](rec.data))
+                elif isinstance(rec, Metadata):
+                    out.metadata[rec.name] = dict(rec.metadata)
+                elif isinstance(rec, Attachment):
+                    out.attachments[rec.name] = bytes(rec.data)
+                elif isinstance(rec, Footer):
+                    out.complete = True
+        except (McapError, EOFError, ValueError) as e:
+            out.cut = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+    for t in out.topics.values():
+        order = sorted(range(len(t.log_times)), key=t.log_times.__getitem__)
+        t.log_times = [t.log_times[i] for i in order]
+        t.messages = [t.messages[i] for i in order]
+    return out

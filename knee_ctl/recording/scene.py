@@ -1,0 +1,165 @@
+"""The 3D scene in the base frame (``foxglove.SceneUpdate``) and the joints' frames
+(``foxglove.FrameTransforms``), built from a state row.
+
+The arm is drawn as its two links in the horizontal plane at the cutter's height (eq. 6.1:
+the elbow at l1·(cos θ1, sin θ1), the cutter at the forward kinematics), the cutter as a
+sphere; the constraint's zone II/III boundary and zone I/II surface as the outlines of
+horizontal slices through its monitor region, stacked; the position monitor's region (2.4
+layer 3) as its cylinder; the region cut so far as the voxels the cutter centre passed
+through while the spindle was on.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    CylinderPrimitive,
+    Duration,
+    FrameTransform,
+    FrameTransforms,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Point3,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    SpherePrimitive,
+    Timestamp,
+    Vector3,
+)
+
+from knee_ctl.config.resolved import Resolved
+from knee_ctl.constraint import Constraint
+from knee_ctl.constraint.base import ZONE_BOUNDARY
+from knee_ctl.control.kinematics import Arm
+from knee_ctl.recording.channels import BASE_FRAME
+from knee_ctl.wire.messages import COL, STATE
+
+#: Slices of the constraint drawn between its monitor region's floor and top.
+SLICES = 9
+#: Edge of a voxel of the region cut so far, m.
+CUT_VOXEL_M = 1e-3
+#: The cutter's drawn diameter, m (a 6 mm burr).
+CUTTER_DIAMETER_M = 6e-3
+
+ARM_ID, CUTTER_ID, BOUNDARY_ID, ZONE2_ID, MONITOR_ID, CUT_ID = "arm", "cutter", "boundary", "zone2", "monitor_region", "cut"
+
+_RED = Color(r=0.85, g=0.15, b=0.15, a=1.0)
+_AMBER = Color(r=0.95, g=0.65, b=0.1, a=0.8)
+_GREY = Color(r=0.5, g=0.55, b=0.6, a=1.0)
+_BLUE = Color(r=0.2, g=0.45, b=0.9, a=1.0)
+_MONITOR = Color(r=0.3, g=0.7, b=0.9, a=0.12)
+_CUT = Color(r=0.9, g=0.85, b=0.7, a=0.9)
+
+
+def timestamp(ns: int) -> Timestamp:
+    return Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+
+
+def _pose(x: float = 0.0, y: float = 0.0, z: float = 0.0, yaw: float = 0.0) -> Pose:
+    return Pose(position=Vector3(x=x, y=y, z=z), orientation=Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)))
+
+
+class Scene:
+    """The scene's geometry for one run: the static parts built once, the cut region grown
+    from the states it is shown."""
+
+    def __init__(self, resolved: Resolved, arm: Arm, constraint: Constraint):
+        self.arm = arm
+        reg = constraint.monitor_region()
+        self.boundary: list[Point3] = []
+        self.zone2: list[Point3] = []
+        for z in np.linspace(reg["z_min_m"], reg["z_max_m"], SLICES):
+            for label, line in constraint.outline(float(z)):
+                pts = np.asarray(line)
+                segs = self.boundary if label == ZONE_BOUNDARY else self.zone2
+                for a, b in itertools.pairwise(pts):
+                    segs += [Point3(x=float(a[0]), y=float(a[1]), z=float(z)), Point3(x=float(b[0]), y=float(b[1]), z=float(z))]
+        m = resolved.target.monitor.region
+        self.monitor = (float(m.centre_m[0]), float(m.centre_m[1]), float(m.radius_m), float(m.z_min_m), float(m.z_max_m))
+        self.cut: set[tuple[int, int, int]] = set()
+
+    def take(self, rows: np.ndarray) -> None:
+        """Grows the region cut so far by the ticks in `rows` where the spindle was driven."""
+        on = (rows[:, COL["flags"]].astype(np.int64) & STATE["CUTTER_ON"]) != 0
+        if np.any(on):
+            xyz = self.arm.forward_many(rows[on][:, COL["q0"] : COL["q0"] + 3])
+            self.cut.update(map(tuple, np.floor(xyz / CUT_VOXEL_M).astype(np.int64).tolist()))
+
+    def arm_entities(self, row: np.ndarray, ns: int) -> list[SceneEntity]:
+        q = row[COL["q0"] : COL["q0"] + 3]
+        x, y, z = self.arm.forward(q)
+        ex, ey = self.arm.l1_m * math.cos(q[0]), self.arm.l1_m * math.sin(q[0])
+        links = LinePrimitive(
+            type=LinePrimitiveLineType.LineStrip,
+            thickness=0.004,
+            points=[Point3(x=0.0, y=0.0, z=z), Point3(x=ex, y=ey, z=z), Point3(x=x, y=y, z=z)],
+            color=_GREY,
+        )
+        t = timestamp(ns)
+        d = CUTTER_DIAMETER_M
+        return [
+            SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=ARM_ID, lines=[links]),
+            SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=CUTTER_ID, spheres=[SpherePrimitive(pose=_pose(x, y, z), size=Vector3(x=d, y=d, z=d), color=_BLUE)]),
+        ]
+
+    def static_entities(self, ns: int) -> list[SceneEntity]:
+        """The boundary, the zone II surface, the monitor region: the same all run long,
+        re-sent now and then so a viewer that seeks has them."""
+        t, forever = timestamp(ns), Duration(sec=0, nsec=0)
+        cx, cy, r, z0, z1 = self.monitor
+        return [
+            SceneEntity(
+                timestamp=t, frame_id=BASE_FRAME, id=BOUNDARY_ID, lifetime=forever, lines=[LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=0.0015, points=self.boundary, color=_RED)]
+            ),
+            SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=ZONE2_ID, lifetime=forever, lines=[LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=0.001, points=self.zone2, color=_AMBER)]),
+            SceneEntity(
+                timestamp=t,
+                frame_id=BASE_FRAME,
+                id=MONITOR_ID,
+                lifetime=forever,
+                cylinders=[CylinderPrimitive(pose=_pose(cx, cy, (z0 + z1) / 2), size=Vector3(x=2 * r, y=2 * r, z=z1 - z0), bottom_scale=1.0, top_scale=1.0, color=_MONITOR)],
+            ),
+        ]
+
+    def cut_entity(self, ns: int) -> SceneEntity:
+        v = CUT_VOXEL_M
+        cubes = [CubePrimitive(pose=_pose((i + 0.5) * v, (j + 0.5) * v, (k + 0.5) * v), size=Vector3(x=v, y=v, z=v), color=_CUT) for i, j, k in sorted(self.cut)]
+        return SceneEntity(timestamp=timestamp(ns), frame_id=BASE_FRAME, id=CUT_ID, cubes=cubes)
+
+    def update(self, row: np.ndarray, ns: int, static: bool, cut: bool) -> SceneUpdate:
+        entities = self.arm_entities(row, ns)
+        if static:
+            entities += self.static_entities(ns)
+        if cut:
+            entities.append(self.cut_entity(ns))
+        return SceneUpdate(entities=entities)
+
+    def transforms(self, row: np.ndarray, ns: int) -> FrameTransforms:
+        """base → shoulder (the Z screw, then θ1 about z), shoulder → elbow (l1 along x, then
+        θ2), elbow → cutter (l2 along x)."""
+        q = row[COL["q0"] : COL["q0"] + 3]
+        t = timestamp(ns)
+
+        def tf(parent: str, child: str, x: float, z: float, yaw: float) -> FrameTransform:
+            return FrameTransform(
+                timestamp=t,
+                parent_frame_id=parent,
+                child_frame_id=child,
+                translation=Vector3(x=x, y=0.0, z=z),
+                rotation=Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+            )
+
+        return FrameTransforms(
+            transforms=[
+                tf(BASE_FRAME, "shoulder", 0.0, float(q[2]), float(q[0])),
+                tf("shoulder", "elbow", self.arm.l1_m, 0.0, float(q[1])),
+                tf("elbow", "cutter", self.arm.l2_m, 0.0, 0.0),
+            ]
+        )

@@ -1,0 +1,194 @@
+"""``Recording``: writes a run's ``run.mcap`` while the run goes, and with a port serves the same
+channels live over the Foxglove WebSocket protocol (127.0.0.1 only).
+
+One writer for both ways to run: the recorder process feeds it what it reads from the DPM,
+the lockstep what it steps. Nothing in it reads a clock: the epoch time of the target's tick
+0 is given (``anchor``), and every message's log time is that plus the sample's target time,
+so a lockstep run's messages and their times relative to the anchor are a function of the
+scenario and the seed. Chunks are closed on target time (every ``flush_every_s``), so a run
+killed at any moment leaves every chunk but the one being filled readable.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import foxglove
+import numpy as np
+from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+from foxglove.messages import Log, LogLevel
+
+import knee_ctl
+from knee_ctl.config.resolved import Resolved
+from knee_ctl.config.scenario import build_arm, build_constraint
+from knee_ctl.constraint import Constraint
+from knee_ctl.peripherals import frames
+from knee_ctl.recording import channels as ch
+from knee_ctl.recording.scene import Scene, timestamp
+from knee_ctl.wire.messages import COL, REJECTIONS, SAFE_CAUSES, STATE
+
+FILE_NAME = "run.mcap"
+#: Metadata record naming the run and the anchor of its times.
+METADATA = "knee_ctl"
+#: Scene and joint frames every this many seconds of target time (50 Hz: a viewer's frame rate).
+SCENE_EVERY_S = 0.02
+STATIC_EVERY_S = 1.0
+CUT_EVERY_S = 0.5
+
+
+def _schema(s: dict[str, Any]) -> foxglove.Schema:
+    return foxglove.Schema(name=s["title"], encoding="jsonschema", data=json.dumps(s, ensure_ascii=False).encode())
+
+
+class Recording:
+    """A run's recording into `path`; with `port` (0: any free one) also a Foxglove server."""
+
+    def __init__(self, path: Path, resolved: Resolved, mode: str, port: int | None = None, flush_every_s: float = 0.25, constraint: Constraint | None = None):
+        self.path = Path(path)
+        self.resolved = resolved
+        self.mode = mode
+        self.ts2_s = resolved.rates.ts2_s
+        self.arm = build_arm(resolved)
+        self.scene = Scene(resolved, self.arm, constraint or build_constraint(resolved))
+        self.ctx = foxglove.Context()
+        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0, profile="", chunk_size=4 << 20)
+        self.writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self.ctx, writer_options=options)
+        self.server = foxglove.start_server(name="knee-ctl", host="127.0.0.1", port=port, context=self.ctx) if port is not None else None
+        json_channel = lambda topic, schema: foxglove.Channel(topic, schema=_schema(schema), message_encoding="json", context=self.ctx)  # noqa: E731
+        self.state_ch = json_channel(ch.STATE_TOPIC, ch.STATE_SCHEMA)
+        self.cycle_ch = json_channel(ch.CYCLE_TOPIC, ch.CYCLE_SCHEMA)
+        self.handpiece_ch = json_channel(ch.HANDPIECE_TOPIC, ch.HANDPIECE_SCHEMA)
+        self.can_ch = json_channel(ch.CAN_TOPIC, ch.CAN_SCHEMA)
+        self.signal_ch = {m.name: json_channel(ch.CAN_SIGNALS_PREFIX + m.name, ch.signal_schema(m.name)) for m in frames.database().messages}
+        self.scene_ch = SceneUpdateChannel(ch.SCENE_TOPIC, context=self.ctx)
+        self.tf_ch = FrameTransformsChannel(ch.TF_TOPIC, context=self.ctx)
+        self.log_ch = LogChannel(ch.LOG_TOPIC, context=self.ctx)
+        self.epoch_ns: int | None = None
+        self.flush_every_s = flush_every_s
+        self._next_flush_s = flush_every_s
+        self._pending_can: list[tuple[int, float, int, int, bytes]] = []
+        self._prev: np.ndarray | None = None
+        self._every = {k: max(1, round(v / self.ts2_s)) for k, v in (("scene", SCENE_EVERY_S), ("static", STATIC_EVERY_S), ("cut", CUT_EVERY_S))}
+        self.counts = {"states": 0, "cycles": 0, "handpiece": 0, "can_frames": 0, "logs": 0}
+
+    @property
+    def url(self) -> str | None:
+        """The live server's address (ws://127.0.0.1:PORT), or None without one."""
+        return f"ws://127.0.0.1:{self.server.port}" if self.server is not None else None
+
+    def anchor(self, epoch_ns_at_tick0: int, wall_start_ns: int) -> None:
+        """Sets the epoch time of the target's time 0; the run's metadata is written with it."""
+        self.epoch_ns = int(epoch_ns_at_tick0)
+        r = self.resolved
+        self.writer.write_metadata(
+            METADATA,
+            {
+                "mode": self.mode,
+                "strategy": r.strategy.name,
+                "seed": str(r.seed),
+                "ts1_s": repr(r.rates.ts1_s),
+                "ts2_s": repr(r.rates.ts2_s),
+                "layout_version": str(knee_ctl._native.LAYOUT_VERSION),
+                "epoch_ns_at_tick0": str(self.epoch_ns),
+                "wall_start_ns": str(int(wall_start_ns)),
+                "knee_ctl": knee_ctl.__version__,
+            },
+        )
+        pending, self._pending_can = self._pending_can, []
+        for f in pending:
+            self.can_frame(*f)
+
+    def log_time_ns(self, time_s: float) -> int:
+        assert self.epoch_ns is not None, "anchor() first"
+        return self.epoch_ns + round(time_s * 1e9)
+
+    def states(self, rows: np.ndarray) -> None:
+        """Every tick of `rows` (STATE_COLUMNS), oldest first; the scene, the joints' frames and
+        the log's events follow from them."""
+        if len(rows) == 0:
+            return
+        t0 = self.log_time_ns(0.0)
+        ts2_ns = self.ts2_s * 1e9
+        times = (np.rint(rows[:, COL["tick"]] * ts2_ns).astype(np.int64) + t0).tolist()  # int: an epoch in ns needs 61 bits
+        log = self.state_ch.log
+        for data, ns in zip(ch.state_messages(rows, self.arm), times, strict=True):
+            log(data, log_time=ns)
+        self.counts["states"] += len(rows)
+        self.scene.take(rows)
+        ticks = rows[:, COL["tick"]].astype(np.int64)
+        first = self._prev is None
+        for i in np.nonzero(ticks % self._every["scene"] == 0)[0].tolist() + ([0] if first else []):
+            tick, ns = int(ticks[i]), times[i]
+            static = first or tick % self._every["static"] == 0
+            cut = first or tick % self._every["cut"] == 0
+            self.scene_ch.log(self.scene.update(rows[i], ns, static, cut), log_time=ns)
+            self.tf_ch.log(self.scene.transforms(rows[i], ns), log_time=ns)
+            first = False
+        self._events(rows, times)
+        self._prev = rows[-1]
+        time_s = float(rows[-1, COL["time_s"]])
+        if time_s >= self._next_flush_s:
+            self.writer.flush()  # closes the chunk: what a killed run keeps
+            self._next_flush_s = (time_s // self.flush_every_s + 1) * self.flush_every_s
+
+    def _events(self, rows: np.ndarray, times: list[int]) -> None:
+        """Safe-state entries, re-arms, refused commands, overruns and gaps as log lines."""
+        prev = self._prev if self._prev is not None else rows[0]
+        both = np.vstack([prev[None, :], rows])
+
+        def rises(col: str) -> list[int]:
+            return (np.nonzero(np.diff(both[:, COL[col]]) > 0)[0]).tolist()
+
+        flags = both[:, COL["flags"]].astype(np.int64)
+        safe = (flags & STATE["SAFE"]) != 0
+        for i in rises("safe_entries"):
+            r = rows[i]
+            self.log(times[i], LogLevel.Warning, f"safe state at tick {int(r[COL['tick']])}: {SAFE_CAUSES[int(r[COL['safe_cause']])]}", "target")
+        for i in np.nonzero(safe[:-1] & ~safe[1:])[0].tolist():
+            self.log(times[i], LogLevel.Info, f"re-armed at tick {int(rows[i, COL['tick']])}", "target")
+        for i in rises("commands_rejected"):
+            r = rows[i]
+            self.log(times[i], LogLevel.Warning, f"command refused at tick {int(r[COL['tick']])}: {REJECTIONS[int(r[COL['last_rejection']])]}", "target")
+        for i in rises("overruns"):
+            r = rows[i]
+            self.log(times[i], LogLevel.Warning, f"deadline missed at tick {int(r[COL['tick']])} ({int(r[COL['overruns']])} so far)", "target")
+        steps = np.diff(both[:, COL["tick"]]) - 1 - np.diff(both[:, COL["overruns"]])
+        for i in np.nonzero(steps > 0)[0].tolist():
+            self.log(times[i], LogLevel.Error, f"telemetry gap: {int(steps[i])} ticks missing before tick {int(rows[i, COL['tick']])}", "recorder")
+
+    def log(self, ns: int, level: LogLevel, text: str, name: str) -> None:
+        self.log_ch.log(Log(timestamp=timestamp(ns), level=level, message=text, name=name), log_time=ns)
+        self.counts["logs"] += 1
+
+    def cycle(self, zone: int, cmd_seq: int, state_tick: int, time_s: float, distance_m: float, compute_s: float, constraint_swaps: int, rearm: bool) -> None:
+        ns = self.log_time_ns(0.0) + round(state_tick * self.ts2_s * 1e9)
+        self.cycle_ch.log(ch.cycle_message(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm), log_time=ns)
+        self.counts["cycles"] += 1
+
+    def handpiece(self, seq: int, time_s: float, flags: int, spindle_speed_rpm: float, spindle_current_a: float, frames_received: int) -> None:
+        self.handpiece_ch.log(ch.handpiece_message(seq, time_s, flags, spindle_speed_rpm, spindle_current_a, frames_received), log_time=self.log_time_ns(time_s))
+        self.counts["handpiece"] += 1
+
+    def can_frame(self, seq: int, time_s: float, arbitration_id: int, flags: int, data: bytes) -> None:
+        """One frame (``CAN_FRAME_FLAGS`` bits), held until the anchor is known."""
+        if self.epoch_ns is None:
+            self._pending_can.append((seq, time_s, arbitration_id, flags, data))
+            return
+        bits = knee_ctl._native.CAN_FRAME_FLAGS
+        raw, name, signals = ch.can_messages(seq, time_s, arbitration_id, bool(flags & bits["EXTENDED"]), bool(flags & bits["RX"]), data)
+        ns = self.log_time_ns(time_s)
+        self.can_ch.log(raw, log_time=ns)
+        if name is not None and signals is not None:
+            self.signal_ch[name].log(signals, log_time=ns)
+        self.counts["can_frames"] += 1
+
+    def close(self, scenario_json: bytes | None = None) -> None:
+        """Finishes the file (its summary and indexes) and stops the live server."""
+        if scenario_json is not None and self.epoch_ns is not None:
+            self.writer.attach(log_time=self.epoch_ns, create_time=self.epoch_ns, name="scenario.json", media_type="application/json", data=scenario_json)
+        self.writer.close()
+        if self.server is not None:
+            self.server.stop()

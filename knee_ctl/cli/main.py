@@ -19,6 +19,8 @@ from knee_ctl.config.scenario import ScenarioError, load
 from knee_ctl.peripherals import CanOpenError
 
 console = Console(stderr=True)
+#: The Foxglove app's own default WebSocket port.
+FOXGLOVE_PORT = 8765
 
 
 def error(prefix: str, message: str) -> None:
@@ -87,7 +89,7 @@ def _progress(duration: float | None) -> Progress:
 
 def _print_summary(summary: dict, out: Path) -> None:
     print(json.dumps(summary, indent=2))
-    console.print(f"[green]run folder:[/] {out}  (summary.json, telemetry.npz, host_cycles.npz, can.asc, xy.png)", soft_wrap=True)
+    console.print(f"[green]run folder:[/] {out}  (run.mcap, summary.json, telemetry.npz, host_cycles.npz, can.asc, xy.png)", soft_wrap=True)
 
 
 def cmd_sim(args) -> int:
@@ -107,9 +109,11 @@ def cmd_run(args) -> int:
     from knee_ctl.config.scenario import with_spring_hand
     from knee_ctl.processes.launcher import RunError, run
 
-    if args.port is not None and not args.live:
-        error("knee-ctl run", "--port: only with --live (it is the live view's port); add --live or drop --port")
+    if args.port is not None and not (args.live or args.foxglove):
+        error("knee-ctl run", "--port: only with --live or --foxglove (it is the live view's port, or Foxglove's); add one or drop --port")
         return 2
+    # --port is the live view's with --live, else Foxglove's; Foxglove's own default otherwise.
+    foxglove_port = (args.port if args.port is not None and not args.live else FOXGLOVE_PORT) if args.foxglove else None
     resolved = _load(args)
     if args.live:
         resolved, note = with_spring_hand(resolved)
@@ -129,8 +133,11 @@ def cmd_run(args) -> int:
             console.print(f"[green]live view:[/] {url}", soft_wrap=True, highlight=False)
             console.print("  (the token in the URL lets the page move the robot; Ctrl-C ends the run)", soft_wrap=True, highlight=False)
 
+        def foxglove(url: str) -> None:
+            console.print(f"[green]Foxglove:[/] {url}  (in Foxglove: Open connection → Foxglove WebSocket)", soft_wrap=True, highlight=False)
+
         try:
-            summary = run(resolved, duration, args.out, progress=show, live_port=(args.port or 0) if args.live else None, on_live=live)
+            summary = run(resolved, duration, args.out, progress=show, live_port=(args.port or 0) if args.live else None, on_live=live, foxglove_port=foxglove_port, on_foxglove=foxglove)
         except RunError as e:
             error("knee-ctl run failed", str(e).splitlines()[0])
             for line in str(e).splitlines()[1:]:
@@ -141,6 +148,8 @@ def cmd_run(args) -> int:
         else:
             bar.update(task, completed=duration, status="done")
     _print_summary(summary, args.out)
+    if summary.get("recorder_error"):
+        console.print(f"[yellow]warning:[/] no recording: {summary['recorder_error']}", soft_wrap=True, highlight=False, markup=False)
     if summary.get("interrupted") and args.live and args.duration is None:
         return 0  # Ctrl-C is how a live run ends
     return 130 if summary.get("interrupted") else 0
@@ -316,7 +325,12 @@ def build_parser() -> argparse.ArgumentParser:
             "drag the cutter with the mouse, draw a constraint. With --live the run lasts until Ctrl-C unless --duration is given"
         ),
     )
-    p.add_argument("--port", type=_port, default=None, metavar="N", help="the live view's port (default: any free one; only with --live)")
+    p.add_argument(
+        "--foxglove",
+        action="store_true",
+        help=f"serve the recording's channels live over the Foxglove WebSocket protocol on 127.0.0.1 (port {FOXGLOVE_PORT}, or --port without --live), from the recorder's process",
+    )
+    p.add_argument("--port", type=_port, default=None, metavar="N", help="the live view's port (default: any free one), or without --live Foxglove's (0: any free one)")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser(
         "sim",

@@ -5,7 +5,8 @@ and publishes what they say on the ``handpiece`` service: at once when a frame c
 and every host period otherwise, so the target can tell a quiet service from a quiet hand.
 The target acts on a released dead-man or a pressed e-stop itself; the host reads the same
 sample. From the target's newest state it sends the host heartbeat (with the safe flag) and
-the spindle command, and it writes the CAN log. Nothing here shares a process with the
+the spindle command, and it writes the CAN log; every frame it logs it also publishes on the
+``can`` service for the recorder. Nothing here shares a process with the
 control cycle. It prints ``{"ready": ...}`` once the service is open, and a final
 ``{"handpiece": {...}}`` report. Exit codes: 0 done, 3 shared-memory failure, 6 the CAN bus
 would not open.
@@ -19,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+import can
+
 from knee_ctl import _native
 from knee_ctl.config.resolved import PeripheralsConfig
 from knee_ctl.config.scenario import read_resolved
@@ -26,6 +29,7 @@ from knee_ctl.peripherals import CanOpenError
 from knee_ctl.peripherals.handpiece import Handpiece
 from knee_ctl.processes.cpus import keep_off_the_host_cpu
 from knee_ctl.processes.stop import Stop
+from knee_ctl.recording.channels import frame_flags
 from knee_ctl.wire.messages import StateView
 
 #: Longest wait for a frame between two turns, s: the emulated devices' own frames are due
@@ -38,7 +42,11 @@ TARGET_LOST_S = 5.0
 def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None, period_s: float) -> dict:
     """Runs until the target's final state (or a signal); returns the counts for the report."""
     port = _native.HandpiecePort(prefix)
-    hp = Handpiece(peripherals, out)
+
+    def publish_frame(msg: can.Message) -> None:  # for the recorder: the bus may allow one reader
+        port.publish_can(msg.timestamp, msg.arbitration_id, frame_flags(msg), bytes(msg.data))
+
+    hp = Handpiece(peripherals, out, on_frame=publish_frame)
     print(json.dumps({"ready": prefix}), flush=True)
     # The handpiece's clock is the target's: the newest state's time plus what has passed since
     # it came (0 until the first state). The devices' scripts and the CAN log count on it.

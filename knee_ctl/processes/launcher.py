@@ -137,11 +137,15 @@ def run(
     prefix: str | None = None,
     live_port: int | None = None,
     on_live: Callable[[str], None] | None = None,
+    foxglove_port: int | None = None,
+    on_foxglove: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Runs the scenario with real processes; returns the summary or raises RunError.
 
     `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the live view
-    runs as its own process; `on_live` gets its URL, which carries the run's token."""
+    runs as its own process; `on_live` gets its URL, which carries the run's token. The
+    recorder writes run.mcap; with `foxglove_port` (0: any free port) it also serves Foxglove,
+    and `on_foxglove` gets the server's address."""
     if resolved.rates.lockstep_only:
         raise ScenarioError("rates.allow_equal_rates: Ts2 = Ts1 is for the lockstep study of Fig. 6.11 (knee-ctl sim, knee-ctl reproduce); a real-time run needs Ts2 < Ts1")
     stale = _native.clean_stale_runs()  # what crashed runs left in shared memory
@@ -159,6 +163,8 @@ def run(
     handpiece: _Proc | None = None
     live: _Proc | None = None
     target: _Proc | None = None
+    recorder: _Proc | None = None
+    recorder_error: str | None = None
     cleanup: str | None = None
     summary = None
     error = None
@@ -166,6 +172,8 @@ def run(
     try:
         # The host subscribes first, so the telemetry holds every tick from the target's first.
         _await_ready(host)
+        # Before the target and the handpiece, so it records every tick and every frame.
+        recorder, recorder_error = _start_recorder(config, prefix, out, foxglove_port, on_foxglove)
         if live_port is not None:
             live = _spawn("live view", "knee_ctl.processes.live", ["--config", str(config), "--prefix", prefix, "--port", str(live_port)], env)
             _await_ready(live, on_live=on_live)
@@ -211,13 +219,13 @@ def run(
         _stop(host, 5.0)
         # After the host's STOP the target exits by itself, and then the handpiece; give them a
         # moment, then insist.
-        for proc in (target, handpiece, live):
+        for proc in (target, handpiece, live, recorder):
             if proc:
                 try:
                     proc.popen.wait(5.0)
                 except subprocess.TimeoutExpired:
                     _stop(proc, 3.0)
-        for proc in (host, target, handpiece, live):
+        for proc in (host, target, handpiece, live, recorder):
             if proc:
                 proc.close()
         try:
@@ -253,11 +261,38 @@ def run(
     if live is not None and live.popen.returncode not in (0, None):
         # A reader is optional: its failure is reported, and a good run stays good.
         summary["live_view_exit_code"] = live.popen.returncode
+    _recorder_report(summary, recorder, recorder_error)
     hp_report = (_last(handpiece, "handpiece") or {}).get("handpiece")
     if hp_report:
         summary["handpiece"] = hp_report  # the handpiece process's own counts
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _start_recorder(config: Path, prefix: str, out: Path, port: int | None, on_live: Callable[[str], None] | None) -> tuple[_Proc | None, str | None]:
+    """The recorder, a reader like the live view: if it cannot start, the run goes on without
+    it and the summary says why."""
+    args = ["--config", str(config), "--prefix", prefix, "--out", str(out)] + ([] if port is None else ["--foxglove-port", str(port)])
+    recorder = _spawn("recorder", "knee_ctl.processes.recorder", args)
+    try:
+        _await_ready(recorder, on_live=on_live)
+    except RunError as e:
+        _stop(recorder, 2.0)
+        recorder.close()
+        return None, str(e).splitlines()[0]
+    return recorder, None
+
+
+def _recorder_report(summary: dict[str, Any], recorder: _Proc | None, error: str | None) -> None:
+    """What the recorder recorded, or why it did not: a reader's failure keeps a run good."""
+    if recorder is not None:
+        report = (_last(recorder, "recorder") or {}).get("recorder")
+        if report:
+            summary["recorder"] = report
+        if recorder.popen.returncode not in (0, None):
+            error = f"recorder exited with code {recorder.popen.returncode}: {_error_line(recorder)}"
+    if error:
+        summary["recorder_error"] = error
 
 
 def _error_line(proc: _Proc) -> str:

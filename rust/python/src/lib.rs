@@ -16,8 +16,8 @@ use knee_dsp::tick::handpiece_input::{handpiece_flags, HandpieceSample};
 use knee_dsp::tick::limits;
 use knee_dsp::wire::host::{state_row, state_rows, wait_in_slices, TelemetryReader};
 use knee_dsp::wire::layout::{
-    self, can_frame_flags, command_flags, drawn_result, state_flags, CanFrame, Command, DrawnConstraint, HostCycle, Rejection, SafeCause, COMMAND_FIELDS, DRAWN_MAX_POINTS,
-    HOST_CYCLE_LAYOUT_VERSION, STATE_COLUMNS,
+    self, can_frame_flags, command_flags, drawn_result, state_flags, CanFrame, Command, DrawnConstraint, HostCycle, Rejection, SafeCause, COMMAND_FIELDS,
+    DRAWN_MAX_POINTS, HOST_CYCLE_LAYOUT_VERSION, STATE_COLUMNS,
 };
 use knee_dsp::wire::ports::{self, CommandWriter, HandWriter, HandpiecePorts, HostPorts, ReaderPorts, TargetPorts};
 use knee_dsp::{TargetConfig, TargetCore};
@@ -413,7 +413,9 @@ impl ReaderPort {
     fn drain_cycles(&self) -> PyResult<Vec<(u32, u64, u64, f64, f64, f64, u32, bool, u64, u32)>> {
         let mut out = Vec::new();
         self.inner
-            .drain_cycles(|c| out.push((c.zone, c.cmd_seq, c.state_tick, c.time_s, c.distance_m, c.compute_s, c.constraint_swaps, c.rearm != 0, c.drawn_seq, c.drawn_result)))
+            .drain_cycles(|c| {
+                out.push((c.zone, c.cmd_seq, c.state_tick, c.time_s, c.distance_m, c.compute_s, c.constraint_swaps, c.rearm != 0, c.drawn_seq, c.drawn_result))
+            })
             .map_err(errors::dpm)?;
         Ok(out)
     }

@@ -1,0 +1,120 @@
+"""The recorder process (``python -m knee_ctl.processes.recorder``): the run's ``run.mcap``,
+written as the run goes, and with ``--foxglove-port`` the same channels live to Foxglove.
+
+A reader of the run like the live view: it drains the target's telemetry (every tick), the
+host's cycles (every one: the ``cycle`` service keeps a few for readers), the handpiece's
+samples and the frames the handpiece process saw on the CAN bus (``can``: a python-can bus
+such as ``virtual`` allows one process only, so the handpiece process publishes them), and
+hands them to ``knee_ctl.recording.writer.Recording``. The epoch time of the target's tick 0 is
+taken once, from the wall clock at the first state read right after a wake-up; every log
+time follows from a sample's target time. Its WebSocket server (127.0.0.1) shares no process
+with the control cycle. It prints ``{"live": URL}`` when serving, ``{"ready": ...}``, and a
+final ``{"recorder": counts}``; it ends when the target's final tick is recorded, when the
+target falls silent, or on SIGINT/SIGTERM, and always closes the file. Exit codes: 0 done,
+3 shared-memory failure, 7 the Foxglove server could not start.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from knee_ctl import _native
+from knee_ctl.config.load import encode_json
+from knee_ctl.config.scenario import Resolved, read_resolved
+from knee_ctl.processes.cpus import keep_off_the_host_cpu
+from knee_ctl.processes.stop import Stop
+from knee_ctl.recording.writer import FILE_NAME, Recording
+from knee_ctl.wire.messages import COL, StateView
+
+#: The longest wait for the target's wake-up in one turn, s.
+TURN_S = 0.05
+#: The recorder's niceness: behind the handpiece, ahead of the live view's pages.
+RECORDER_NICE = 5
+#: Without any telemetry for this long after the first, the target is gone.
+TARGET_LOST_S = 5.0
+
+
+def run_recorder(resolved: Resolved, prefix: str, out: Path, port: int | None) -> dict[str, object]:
+    reader = _native.ReaderPort(prefix, "knee-recorder")
+    try:
+        rec = Recording(out / FILE_NAME, resolved, "run", port=port)
+    except RuntimeError as e:  # the SDK's server: a port taken
+        raise RecorderError(f"Foxglove server on 127.0.0.1:{port}: {e}; give another with --port, or --port 0 for any free one") from None
+    if rec.url:
+        print(json.dumps({"live": rec.url}), flush=True)
+    print(json.dumps({"ready": prefix}), flush=True)
+    final = False
+    last_data = time.monotonic()
+    try:
+        while not (Stop.requested or final):
+            woke = reader.wait(TURN_S)
+            if rec.epoch_ns is None:
+                row = reader.latest_state()
+                if row is None or not woke:
+                    continue
+                now = time.time_ns()
+                rec.anchor(now - round(StateView(row).time_s * 1e9), now)
+            rows = reader.drain()
+            # The handpiece's and the host's samples first: they are due before the ticks
+            # that follow them, and a chunk closes after a block of ticks.
+            for f in reader.drain_can():
+                rec.can_frame(*f)
+            hp = reader.latest_handpiece()
+            if hp is not None:
+                rec.handpiece(*hp)
+            for c in reader.drain_cycles():
+                zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm, _drawn_seq, _drawn_result = c
+                rec.cycle(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm)
+            if len(rows):
+                last_data = time.monotonic()
+                rec.states(rows)
+                final = bool(int(rows[-1, COL["flags"]]) & _native.STATE_FLAGS["FINAL"])
+            elif time.monotonic() - last_data > TARGET_LOST_S:
+                break
+        if final:  # the host's last cycles may still be on their way
+            time.sleep(TURN_S)
+            for c in reader.drain_cycles():
+                zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm, _drawn_seq, _drawn_result = c
+                rec.cycle(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm)
+            for f in reader.drain_can():
+                rec.can_frame(*f)
+    finally:
+        rec.close(encode_json(resolved).encode())
+    return {**rec.counts, "final": final, "telemetry_blocks_lost": reader.blocks_lost}
+
+
+class RecorderError(RuntimeError):
+    """The recorder could not start its server."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="knee_ctl.processes.recorder", description=__doc__)
+    ap.add_argument("--config", required=True, type=Path, help="resolved scenario (scenario.json)")
+    ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
+    ap.add_argument("--out", required=True, type=Path, help="run folder (run.mcap is written there)")
+    ap.add_argument("--foxglove-port", type=int, default=None, help="serve the channels to Foxglove on 127.0.0.1 at this port (0: any free one)")
+    args = ap.parse_args(argv)
+    Stop.install()
+    resolved = read_resolved(args.config)
+    keep_off_the_host_cpu("recorder", resolved.realtime.host_cpu)
+    os.nice(RECORDER_NICE)
+    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        counts = run_recorder(resolved, args.prefix, args.out, args.foxglove_port)
+    except _native.DpmError as e:
+        print(json.dumps({"error": f"shared memory: {e}"}), flush=True)
+        return 3
+    except RecorderError as e:
+        print(json.dumps({"error": f"recorder: {e}"}), flush=True)
+        return 7
+    print(json.dumps({"recorder": counts}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -165,6 +165,7 @@ def run(
     target: _Proc | None = None
     recorder: _Proc | None = None
     recorder_error: str | None = None
+    target_start_ns = 0
     cleanup: str | None = None
     summary = None
     error = None
@@ -184,6 +185,7 @@ def run(
         limit = [] if duration_s is None else ["--max-s", str(duration_s + 30.0)]
         target = _spawn("target", "knee_ctl.processes.target", ["--config", str(config), "--prefix", prefix, *limit])
         _await_ready(target)
+        target_start_ns = time.time_ns()  # the run's start on the wall clock: tick 0 follows
         while True:
             try:
                 msg = host.lines.get(timeout=0.1)
@@ -245,6 +247,7 @@ def run(
     if summary is None:
         raise RunError("interrupted before the host wrote a summary" if interrupted else "the host ended without a summary")
     summary["interrupted"] = interrupted
+    summary["target_start_epoch_ns"] = target_start_ns
     if cleanup:
         summary["dpm_cleanup"] = cleanup
     summary["stale_runs_cleaned"] = stale

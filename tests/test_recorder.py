@@ -1,0 +1,128 @@
+"""The recorder: run.mcap written during a real run, read back with the mcap library, after a
+clean end and after kill -KILL; the same channels live over the Foxglove WebSocket protocol."""
+
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from knee_ctl import _native
+from knee_ctl.processes.launcher import run
+from knee_ctl.recording import channels as ch
+from knee_ctl.recording.read import read_recording
+
+pytestmark = pytest.mark.realtime
+
+JSON_TOPICS = {ch.STATE_TOPIC: "knee_ctl.State", ch.CYCLE_TOPIC: "knee_ctl.HostCycleRecord", ch.HANDPIECE_TOPIC: "knee_ctl.Handpiece", ch.CAN_TOPIC: "knee_ctl.CanFrame"}
+PROTO_TOPICS = {ch.SCENE_TOPIC: "foxglove.SceneUpdate", ch.TF_TOPIC: "foxglove.FrameTransforms", ch.LOG_TOPIC: "foxglove.Log"}
+
+
+def test_a_run_records_every_tick_and_cycle_on_one_epoch_clock(tmp_path, default_resolved):
+    summary = run(default_resolved, 2.0, tmp_path)
+    wall_start_ns = summary["target_start_epoch_ns"]
+    counts: dict[str, int] = {}
+    first: dict[str, int] = {}
+    factory = DecoderFactory()
+    validators: dict[str, jsonschema.Draft202012Validator] = {}
+    with open(tmp_path / "run.mcap", "rb") as f:
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[factory])
+        summ = reader.get_summary()
+        assert summ is not None and summ.chunk_indexes, "a chunked, indexed file"
+        assert len(summ.chunk_indexes) >= 4, "chunks closed as the run went"
+        for schema, channel, message in reader.iter_messages():
+            topic = channel.topic
+            counts[topic] = counts.get(topic, 0) + 1
+            first.setdefault(topic, message.log_time)
+            if channel.message_encoding == "json":
+                assert schema.encoding == "jsonschema"
+                v = validators.setdefault(topic, jsonschema.Draft202012Validator(json.loads(schema.data)))
+                v.validate(json.loads(message.data))
+            else:
+                assert (channel.message_encoding, schema.encoding) == ("protobuf", "protobuf")
+                assert factory.decoder_for(channel.message_encoding, schema)(message.data) is not None
+        names = {c.topic: summ.schemas[c.schema_id].name for c in summ.channels.values()}
+    for topic, name in {**JSON_TOPICS, **PROTO_TOPICS}.items():
+        assert names.get(topic) == name, f"{topic}: schema {names.get(topic)!r}"
+    assert counts[ch.STATE_TOPIC] == summary["ticks"]
+    assert counts[ch.CYCLE_TOPIC] == summary["host_cycles"]
+    assert counts[ch.CAN_TOPIC] > 0 and counts[ch.CAN_SIGNALS_PREFIX + "HandleStatus"] > 0, "the handpiece's frames, decoded by the DBC"
+    assert abs(min(first.values()) - wall_start_ns) < 1e9, "log times are epoch times from the run's start"
+    assert summary["recorder"]["final"]
+
+
+def _descendants(pid: int) -> list[int]:
+    try:
+        kids = [int(k) for k in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+    return [k for c in kids for k in (c, *_descendants(c))]
+
+
+def test_kill_of_the_launcher_keeps_the_recording_up_to_its_last_chunk(tmp_path):
+    out = tmp_path / "run"
+    launcher = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "run", "--duration", "30", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    path = out / "run.mcap"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (path.exists() and path.stat().st_size > 400_000):
+        time.sleep(0.2)
+    children = _descendants(launcher.pid)
+    for pid in [launcher.pid, *children]:  # the launcher and every process of the run at once
+        os.kill(pid, signal.SIGKILL)
+    launcher.wait()
+    time.sleep(0.5)
+    _native.clean_stale_runs()
+    rec = read_recording(path)
+    assert not rec.complete, "the file was cut off"
+    states = rec.topics[ch.STATE_TOPIC].messages
+    ticks = [m["tick"] for m in states]
+    steps = {b["tick"] - a["tick"] - (b["overruns"] - a["overruns"]) for a, b in zip(states, states[1:])}
+    assert len(ticks) > 1000 and ticks[0] == 0 and steps == {1}, "every tick up to the last chunk, no gap (but the deadlines the target skipped)"
+    assert rec.count(ch.CYCLE_TOPIC) > len(ticks) / 8 - 20
+    assert rec.count(ch.SCENE_TOPIC) > 0 and rec.count(ch.CAN_TOPIC) > 0
+    assert rec.topics[ch.STATE_TOPIC].log_times[0] - rec.epoch_ns == round(ticks[0] * 625e3)
+
+
+def test_foxglove_clients_receive_the_channels_live(tmp_path, default_resolved):
+    from websockets.sync.client import connect
+
+    urls: list[str] = []
+    result: dict = {}
+    t = threading.Thread(target=lambda: result.update(run(default_resolved, 6.0, tmp_path, foxglove_port=0, on_foxglove=urls.append)))
+    t.start()
+    try:
+        deadline = time.monotonic() + 30
+        while not urls and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert urls and urls[0].startswith("ws://127.0.0.1:")
+        with connect(urls[0], subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+            channels: dict[str, int] = {}
+            while ch.CYCLE_TOPIC not in channels:
+                msg = ws.recv(timeout=10)
+                if isinstance(msg, str) and json.loads(msg).get("op") == "advertise":
+                    channels.update({c["topic"]: c["id"] for c in json.loads(msg)["channels"]})
+            assert {ch.STATE_TOPIC, ch.SCENE_TOPIC, ch.TF_TOPIC} <= channels.keys()
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channels[ch.CYCLE_TOPIC]}]}))
+            got, t0 = [], time.monotonic()
+            while time.monotonic() - t0 < 2.0:
+                msg = ws.recv(timeout=5)
+                if isinstance(msg, bytes) and msg[0] == 0x01:
+                    sub, _log_time = struct.unpack_from("<IQ", msg, 1)
+                    assert sub == 7
+                    got.append(json.loads(msg[13:]))
+            rate = len(got) / (time.monotonic() - t0)
+    finally:
+        t.join(60)
+    rate_expected = 1.0 / default_resolved.rates.ts1_s
+    assert rate_expected / 4 < rate < rate_expected * 2, f"{rate:.0f} messages/s on {ch.CYCLE_TOPIC}, expected about {rate_expected:.0f}"
+    assert all(m["zone"] in (1, 2, 3) for m in got)
+    assert result.get("recorder", {}).get("final")

@@ -66,7 +66,7 @@ def test_the_processes_of_a_run_are_one_per_role_and_a_reader_left_attached_does
     while reader.latest_state() is None and time.monotonic() < deadline:
         reader.wait(0.1)
     roles = subprocess.run(["pgrep", "-af", prefix], capture_output=True, text=True).stdout
-    for module in ("knee_ctl.processes.target", "knee_ctl.processes.host", "knee_ctl.processes.handpiece"):
+    for module in ("knee_ctl.processes.target", "knee_ctl.processes.host", "knee_ctl.processes.handpiece", "knee_ctl.processes.recorder"):
         assert module in roles, f"no {module} process in:\n{roles}"
     t.join(60)
     assert "error" not in result, result.get("error")

@@ -1,6 +1,7 @@
 """The recorder: run.mcap written during a real run, read back with the mcap library, after a
 clean end and after kill -KILL; the same channels live over the Foxglove WebSocket protocol."""
 
+import itertools
 import json
 import os
 import signal
@@ -20,6 +21,9 @@ from knee_ctl import _native
 from knee_ctl.processes.launcher import run
 from knee_ctl.recording import channels as ch
 from knee_ctl.recording.read import read_recording
+from knee_ctl.run_folder.export import export_csv
+from knee_ctl.run_folder.read import RunFolder
+from knee_ctl.run_folder.report import write_report
 
 pytestmark = pytest.mark.realtime
 
@@ -85,11 +89,17 @@ def test_kill_of_the_launcher_keeps_the_recording_up_to_its_last_chunk(tmp_path)
     assert not rec.complete, "the file was cut off"
     states = rec.topics[ch.STATE_TOPIC].messages
     ticks = [m["tick"] for m in states]
-    steps = {b["tick"] - a["tick"] - (b["overruns"] - a["overruns"]) for a, b in zip(states, states[1:])}
+    steps = {b["tick"] - a["tick"] - (b["overruns"] - a["overruns"]) for a, b in itertools.pairwise(states)}
     assert len(ticks) > 1000 and ticks[0] == 0 and steps == {1}, "every tick up to the last chunk, no gap (but the deadlines the target skipped)"
     assert rec.count(ch.CYCLE_TOPIC) > len(ticks) / 8 - 20
     assert rec.count(ch.SCENE_TOPIC) > 0 and rec.count(ch.CAN_TOPIC) > 0
     assert rec.topics[ch.STATE_TOPIC].log_times[0] - rec.epoch_ns == round(ticks[0] * 625e3)
+    # The folder's tools read the recording, and say the run is partial.
+    folder = RunFolder.load(out)
+    assert folder.partial and folder.recorded and len(folder.telemetry) == len(ticks)
+    csv, _ = export_csv(out)
+    assert len(csv.read_text().splitlines()) == len(ticks) + 1
+    assert "Partial run" in write_report(out).read_text()
 
 
 def test_foxglove_clients_receive_the_channels_live(tmp_path, default_resolved):

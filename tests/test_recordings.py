@@ -39,7 +39,7 @@ def copy_of_run(run_dir, tmp_path):
     """A private copy of the run folder as the run left it (without what other tests wrote
     into it), for tests that change or remove a file."""
     dst = tmp_path / "copy"
-    ours = ["run.mcap", "*.csv", "report.html", *(f for f in PLOT_FILES if f != "xy.png")]
+    ours = ["export.mcap", "*.csv", "report.html", *(f for f in PLOT_FILES if f != "xy.png")]
     shutil.copytree(run_dir, dst, ignore=shutil.ignore_patterns(*ours))
     return dst
 
@@ -96,7 +96,7 @@ def _assert_valid(messages, schema):
 
 def test_mcap_holds_every_tick_with_its_values_and_target_times(run_dir):
     path = write_mcap(run_dir)
-    assert path == run_dir / "run.mcap"
+    assert path == run_dir / "export.mcap"
     run = RunFolder.load(run_dir)
     log = read_mcap(path)
     assert set(log.messages) == {STATE_TOPIC, HOST_TOPIC, SUMMARY_TOPIC}
@@ -228,18 +228,18 @@ def test_commands_refuse_a_folder_without_telemetry(command, copy_of_run, capsys
     assert args.func(args) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and str(copy_of_run) in err and "telemetry.npz" in err
-    assert not (copy_of_run / "run.mcap").exists() and not (copy_of_run / "report.html").exists()
+    assert not (copy_of_run / "export.mcap").exists() and not (copy_of_run / "report.html").exists()
 
 
 def test_export_writes_both_by_default_and_one_when_asked(copy_of_run, capsys):
     ap = _parser()
     args = ap.parse_args(["export", str(copy_of_run), "--csv"])
     assert args.func(args) == 0
-    assert not (copy_of_run / "run.mcap").exists() and (copy_of_run / "telemetry.csv").exists()
+    assert not (copy_of_run / "export.mcap").exists() and (copy_of_run / "telemetry.csv").exists()
     args = ap.parse_args(["export", str(copy_of_run)])
     assert args.func(args) == 0
     out = capsys.readouterr().out.split()
-    assert out[-3:] == [str(copy_of_run / f) for f in ("run.mcap", "telemetry.csv", "host_cycles.csv")]
+    assert out[-3:] == [str(copy_of_run / f) for f in ("export.mcap", "telemetry.csv", "host_cycles.csv")]
 
 
 def test_commands_have_help(capsys):

@@ -86,13 +86,13 @@ def add_commands(subparsers) -> None:
         "export",
         help="write a run's log as MCAP (Foxglove, PlotJuggler) and CSV",
         description=(
-            "Write RUN/run.mcap (every tick on /knee/state, every host cycle on /knee/host_cycle, the summary on /knee/summary; "
+            "Write RUN/export.mcap (the tables written after the fact, for folders without the run.mcap recorded during the run: every tick on /knee/state, every host cycle on /knee/host_cycle, the summary on /knee/summary; "
             "JSON with a JSON Schema per channel, units in its descriptions) and RUN/telemetry.csv, RUN/host_cycles.csv (header with units). Without --csv or --mcap, both."
         ),
     )
     p.add_argument("run", type=Path, metavar="RUN", help=_RUN_HELP)
     p.add_argument("--csv", action="store_true", help="write telemetry.csv and host_cycles.csv")
-    p.add_argument("--mcap", action="store_true", help="write run.mcap")
+    p.add_argument("--mcap", action="store_true", help="write export.mcap")
     p.set_defaults(func=cmd_export)
 
     p = subparsers.add_parser(

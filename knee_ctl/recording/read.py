@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -94,3 +95,31 @@ def read_recording(path: str | Path, decode: bool = True) -> Recorded:
         t.log_times = [t.log_times[i] for i in order]
         t.messages = [t.messages[i] for i in order]
     return out
+
+
+def telemetry_table(states: list[dict[str, Any]]) -> np.ndarray:
+    """The ``knee_ctl.State`` messages back as telemetry rows (STATE_COLUMNS), exactly: JSON
+    keeps every float64."""
+    from knee_ctl.wire.messages import REJECTIONS, SAFE_CAUSES, STATE_COLUMNS
+
+    causes = {n: i for i, n in enumerate(SAFE_CAUSES)}
+    rejections = {n: i for i, n in enumerate(REJECTIONS)}
+    vectors = {"q": "q", "dq": "dq", "q_d": "q_d", "effort": "effort", "force_n": "force_n", "counts": "encoder_counts", "adc": "adc_codes", "dac": "dac_codes"}
+    out = np.zeros((len(states), len(STATE_COLUMNS)))
+    for j, col in enumerate(STATE_COLUMNS):
+        stem, last = col[:-1], col[-1:]
+        if col == "safe_cause":
+            out[:, j] = [causes[m[col]] for m in states]
+        elif col == "last_rejection":
+            out[:, j] = [rejections[m[col]] for m in states]
+        elif last.isdigit() and stem in vectors:
+            out[:, j] = [m[vectors[stem]][int(last)] for m in states]
+        else:
+            out[:, j] = [m[col] for m in states]
+    return out
+
+
+def host_table(cycles: list[dict[str, Any]]) -> np.ndarray:
+    """The host-cycle records back as host_cycles rows (``write.HOST_COLUMNS``)."""
+    keys = ("state_tick", "time_s", "cmd_seq", "compute_s", "zone", "distance_m", "rearm")
+    return np.array([[float(m[k]) for k in keys] for m in cycles], dtype=float).reshape(-1, len(keys))

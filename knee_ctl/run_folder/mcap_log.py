@@ -1,4 +1,6 @@
-"""``DIR/run.mcap``: a run's full-rate log in MCAP, the robotics log format that Foxglove and
+"""``DIR/export.mcap``: a run folder's tables written after the fact as MCAP (for folders from
+before the recorder, whose log is telemetry.npz; a run's own log is run.mcap, recorded as it
+went — knee_ctl.recording), the full-rate log in MCAP, the robotics log format that Foxglove and
 PlotJuggler open directly.
 
 Messages are JSON (message encoding ``json``) and each channel carries a JSON Schema (schema
@@ -88,7 +90,8 @@ from knee_ctl.wire.messages import REJECTIONS, SAFE_CAUSES, STATE
 STATE_TOPIC = "/knee/state"
 HOST_TOPIC = "/knee/host_cycle"
 SUMMARY_TOPIC = "/knee/summary"
-FILE_NAME = "run.mcap"
+#: Not run.mcap: that is the recording made during the run, which this export never replaces.
+FILE_NAME = "export.mcap"
 
 _SCHEMA_URI = "https://json-schema.org/draft/2020-12/schema"
 
@@ -298,7 +301,7 @@ def _times_ns(ticks: np.ndarray, ts2_s: float) -> list[int]:
 
 
 def write_mcap(run_dir: str | Path, out: str | Path | None = None) -> Path:
-    """Writes the run folder's telemetry, host cycles and summary to ``run_dir/run.mcap``
+    """Writes the run folder's telemetry, host cycles and summary to ``run_dir/export.mcap``
     (or `out`); returns the path. The file appears only once it is complete."""
     run = RunFolder.load(run_dir)
     path = Path(out) if out is not None else run.path / FILE_NAME

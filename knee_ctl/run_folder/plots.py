@@ -36,7 +36,8 @@ def _new_figure(width_in: float, height_in: float) -> Figure:
 
 def _title(run: RunFolder, what: str) -> str:
     s = run.summary
-    return f"{what} · {s.get('mode', '?')} · {s.get('strategy', '?')} · {float(s.get('duration_s', 0.0)):.1f} s"
+    cut = " · PARTIAL: the run was cut off" if run.partial else ""
+    return f"{what} · {s.get('mode', '?')} · {s.get('strategy', '?')} · {float(s.get('duration_s', 0.0)):.1f} s{cut}"
 
 
 def _note(ax: Axes, text: str) -> None:

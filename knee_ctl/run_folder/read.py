@@ -21,6 +21,8 @@ from knee_ctl.run_folder.write import HOST_COLUMNS
 
 #: What every run folder has; the tools need nothing else, except as noted in ``load``.
 REQUIRED = ("summary.json", "telemetry.npz")
+#: The recording; a folder that has it is read from it (a killed run's folder may have nothing else).
+RECORDING = "run.mcap"
 
 
 class RunFolderError(ValueError):
@@ -84,12 +86,19 @@ class RunFolder:
     host: np.ndarray
     #: The resolved scenario (SI units), or None when the folder has no scenario.json.
     scenario: Resolved | None
+    #: The tables come from run.mcap, the recording (else from the .npz files).
+    recorded: bool = False
+    #: A run that was killed: its recording ends at its last whole chunk, and summary.json
+    #: (when it has none) holds only what the recording says.
+    partial: bool = False
 
     @classmethod
     def load(cls, path: str | Path, need_scenario: bool = False) -> RunFolder:
         """Reads the folder. A missing host_cycles.npz reads as no host cycles; a missing
         scenario.json as None, unless `need_scenario` (kinematics and gains live there)."""
         path = Path(path)
+        if (path / RECORDING).is_file() and path.is_dir():
+            return cls._recorded(path, need_scenario)
         problem = check_run_folder(path, ("scenario.json",) if need_scenario else ())
         if problem:
             raise RunFolderError(problem)
@@ -101,6 +110,45 @@ class RunFolder:
             host_columns, host = list(HOST_COLUMNS), np.zeros((0, len(HOST_COLUMNS)))
         scenario = _scenario(path / "scenario.json") if (path / "scenario.json").is_file() else None
         return cls(path, summary, columns, tel, host_columns, host, scenario)
+
+    @classmethod
+    def _recorded(cls, path: Path, need_scenario: bool) -> RunFolder:
+        """The folder read from its recording, run.mcap: the truth of the run; the .npz files
+        and CSVs are exports of it."""
+        from knee_ctl.recording import channels
+        from knee_ctl.recording.read import host_table, read_recording, telemetry_table
+
+        if need_scenario and not (path / "scenario.json").is_file():
+            raise RunFolderError(f"{path}: not a complete run folder, it has no scenario.json (knee-ctl run or knee-ctl sim writes one)")
+        try:
+            rec = read_recording(path / RECORDING)
+            states = rec.topics[channels.STATE_TOPIC].messages if channels.STATE_TOPIC in rec.topics else []
+            cycles = rec.topics[channels.CYCLE_TOPIC].messages if channels.CYCLE_TOPIC in rec.topics else []
+            tel, host = telemetry_table(states), host_table(cycles)
+        except (OSError, KeyError, ValueError) as e:
+            raise RunFolderError(f"{path / RECORDING}: cannot be read as a knee-ctl recording ({e})") from None
+        partial = not rec.complete
+        scenario = _scenario(path / "scenario.json") if (path / "scenario.json").is_file() else None
+        if (path / "summary.json").is_file():
+            summary = _json(path / "summary.json")
+        elif scenario is not None:  # the run's figures over what it recorded
+            from knee_ctl.config.scenario import build_arm, build_constraint
+            from knee_ctl.run_folder.write import summarize
+
+            summary = summarize(rec.metadata.get("knee_ctl", {}).get("mode", "run"), scenario, tel, host, build_constraint(scenario), build_arm(scenario))
+            partial = True
+        else:
+            meta = rec.metadata.get("knee_ctl", {})
+            summary = {"mode": meta.get("mode", "?"), "strategy": meta.get("strategy", "?"), "ticks": len(tel), "host_cycles": len(host)}
+            if "ts2_s" in meta:
+                summary["ts2_s"] = float(meta["ts2_s"])
+            partial = True
+        if partial:
+            summary = {**summary, "partial": True, "partial_note": f"the run was cut off: its recording ends at tick {int(tel[-1, 0]) if len(tel) else 0} ({rec.cut or 'no summary.json'})"}
+        from knee_ctl.run_folder.write import HOST_COLUMNS
+        from knee_ctl.wire.messages import STATE_COLUMNS
+
+        return cls(path, summary, list(STATE_COLUMNS), tel, list(HOST_COLUMNS), host, scenario, recorded=True, partial=partial)
 
     def col(self, name: str) -> np.ndarray:
         """One telemetry column by name."""

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from knee_ctl.recording.read import read_recording
 from knee_ctl import _native
 from knee_ctl.cli.tools import add_commands
 from knee_ctl.tools import calibrate as cal
@@ -214,6 +215,9 @@ def test_sweep_local_processes(tmp_path):
     rows = sweep(None, GRID, 0.5, 2, tmp_path, progress=lambda done, total, row: seen.append((done, total)))
     _check_rows(rows, tmp_path)
     assert sorted(seen) == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    # Each case records its own run.mcap, named in sweep.json.
+    named = [r["recording"] for r in json.loads((tmp_path / "sweep.json").read_text())["rows"]]
+    assert len(set(named)) == 4 and all(Path(p).is_file() and read_recording(p).count("/knee/state") > 0 for p in named)
     # The grid reaches the runs: a harder push moves the cutter faster through zone I.
     assert rows[1]["mean_free_zone_speed_mm_s"] > rows[0]["mean_free_zone_speed_mm_s"]
 

@@ -86,7 +86,8 @@ def add_commands(subparsers) -> None:
         "export",
         help="write a run's log as MCAP (Foxglove, PlotJuggler) and CSV",
         description=(
-            "Write RUN/export.mcap (the tables written after the fact, for folders without the run.mcap recorded during the run: every tick on /knee/state, every host cycle on /knee/host_cycle, the summary on /knee/summary; "
+            "Write RUN/export.mcap (the tables written after the fact, for folders without the run.mcap recorded during the run: "
+            "every tick on /knee/state, every host cycle on /knee/host_cycle, the summary on /knee/summary; "
             "JSON with a JSON Schema per channel, units in its descriptions) and RUN/telemetry.csv, RUN/host_cycles.csv (header with units). Without --csv or --mcap, both."
         ),
     )

@@ -9,7 +9,7 @@ or value stops the sweep at the edge with the key and case named — and then ru
 ``scheduler="tcp://host:port"``, on an existing Dask cluster. A row per case holds the grid
 values and, from its ``summary.json``, ``max_penetration_mm``, ``mean_free_zone_speed_mm_s``,
 ``safe_state_causes`` (the causes of ``safe_state_entries``, in order) and
-``real_time_factor``, with ``run_dir``, ``error`` (None, or why the run failed; the other
+``real_time_factor``, with ``run_dir``, ``recording`` (the case's run.mcap), ``error`` (None, or why the run failed; the other
 cases go on) and ``warnings`` (the scenario's eq. 4.50/4.51 gain warnings);
 ``out_dir/sweep.json`` and ``out_dir/sweep.csv`` hold them all.
 
@@ -235,14 +235,14 @@ def prepare(base: str | Path | None, grid: dict[str, list[Any]], can: str | None
 def run_case(index: int, values: dict[str, Any], resolved: Resolved, duration_s: float, case_dir: str) -> dict[str, Any]:
     """One case (in a worker process): run, and the row from its summary. An error in the
     run is the row's ``error`` (the other cases go on)."""
-    from knee_ctl.processes.lockstep import run_sim
+    from knee_ctl.processes.lockstep import RECORDING_NAME, run_sim
 
     row: dict[str, Any] = {"case": index, **values, "warnings": list(resolved.warnings)}
     try:
         summary = run_sim(resolved, duration_s, Path(case_dir))
     except Exception as e:  # any failure is reported in the row; the sweep goes on
         row.update(dict.fromkeys(SUMMARY_FIELDS))
-        row.update(run_dir=case_dir, error=f"{type(e).__name__}: {e}")
+        row.update(run_dir=case_dir, recording=None, error=f"{type(e).__name__}: {e}")
         return row
     row.update(
         max_penetration_mm=summary["max_penetration_mm"],
@@ -250,6 +250,7 @@ def run_case(index: int, values: dict[str, Any], resolved: Resolved, duration_s:
         safe_state_causes=[s["cause"] for s in summary["safe_state_entries"]],
         real_time_factor=summary["real_time_factor"],
         run_dir=case_dir,
+        recording=str(Path(case_dir) / RECORDING_NAME),  # the case's own run.mcap
         error=None,
     )
     return row
@@ -386,7 +387,7 @@ def write_results(out: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -
     j, c = out / "sweep.json", out / "sweep.csv"
     j.write_text(json.dumps({**meta, "rows": rows}, indent=1, default=str) + "\n")
     keys = list(meta["grid"])
-    columns = ["case", *keys, *SUMMARY_FIELDS, "run_dir", "error", "warnings"]
+    columns = ["case", *keys, *SUMMARY_FIELDS, "run_dir", "recording", "error", "warnings"]
     with c.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(columns)

@@ -131,7 +131,11 @@ def _processes(report: dict[str, Any], out: Path) -> str:
             _finite((compute or {}).get(k), f"processes.live_load.{part}.host_compute_us.{k}")
     _positive(load["loaded"].get("connections"), "processes.live_load.loaded.connections")
     _positive(load.get("ratio_cycles"), "processes.live_load.ratio_cycles")
-    return f"processes (dead-man over {d['runs']} real run(s); the live view with {load['loaded']['connections']} stream connections against none)"
+    cost = p.get("recorder_cost", {})
+    for part in ("without", "with"):
+        for k in ("tick_lateness_p99_us", "host_compute_p99_us"):
+            _finite((cost.get(part) or {}).get(k), f"processes.recorder_cost.{part}.{k}")
+    return f"processes (dead-man over {d['runs']} real run(s); the live view with {load['loaded']['connections']} stream connections against none; runs with the recorder against without)"
 
 
 #: One check per benchmark kind: a benchmark added to bench.run.KINDS needs one here.

@@ -10,6 +10,9 @@
   ``/api/stream``); the host's cycle count, its compute p99 and the safe-state entries of
   each, side by side. The live view is its own process, so the connections should cost the
   host nothing; the first run is the baseline.
+- **The recorder's cost.** Runs without the recorder and with it (writing run.mcap and
+  serving Foxglove), alternated, in one bench run: the target's tick lateness p99 and the
+  host's cycle compute p99 of each, and what the recorder wrote.
 """
 
 from __future__ import annotations
@@ -117,6 +120,33 @@ def _live_once(out: Path, duration_s: float, connections: int) -> dict[str, Any]
     }
 
 
+def _recorder_once(out: Path, duration_s: float, record: bool) -> dict[str, Any]:
+    summary = launch(scenario.load(), duration_s, out, record=record, foxglove_port=0 if record else None)
+    return {
+        "recorder": record,
+        "tick_lateness_us": summary["tick_lateness_us"],
+        "host_compute_us": summary["host_compute_us"],
+        "host_cycles": summary["host_cycles"],
+        "overruns": summary["overruns"],
+        "recorded": summary.get("recorder"),
+        "mcap_bytes": (out / "run.mcap").stat().st_size if record else 0,
+    }
+
+
+def recorder_cost(out: Path, duration_s: float, pairs: int) -> dict[str, Any]:
+    runs = [_recorder_once(out / "processes" / f"recorder{i}_{int(rec)}", duration_s, rec) for i in range(pairs) for rec in (False, True)]
+
+    def med(record: bool, key: str, field: str) -> float:
+        return float(np.median([r[key][field] for r in runs if r["recorder"] == record]))
+
+    return {
+        "duration_s": duration_s,
+        "runs": runs,
+        "without": {"tick_lateness_p99_us": med(False, "tick_lateness_us", "p99"), "host_compute_p99_us": med(False, "host_compute_us", "p99")},
+        "with": {"tick_lateness_p99_us": med(True, "tick_lateness_us", "p99"), "host_compute_p99_us": med(True, "host_compute_us", "p99")},
+    }
+
+
 def run(out: Path, quick: bool = False) -> dict[str, Any]:
     n = RUNS_QUICK if quick else RUNS
     latencies = [_deadman_once(out / "processes" / f"deadman{i}") for i in range(n)]
@@ -139,5 +169,6 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
             "ratio_compute_p99": round(loaded["host_compute_us"]["p99"] / baseline["host_compute_us"]["p99"], 3),
         },
     }
+    result["recorder_cost"] = recorder_cost(out, LIVE_S_QUICK if quick else LIVE_S, 1 if quick else 3)
     (out / "processes.json").write_text(json.dumps(result, indent=1) + "\n")
     return result

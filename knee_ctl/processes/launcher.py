@@ -139,13 +139,15 @@ def run(
     on_live: Callable[[str], None] | None = None,
     foxglove_port: int | None = None,
     on_foxglove: Callable[[str], None] | None = None,
+    record: bool = True,
 ) -> dict[str, Any]:
     """Runs the scenario with real processes; returns the summary or raises RunError.
 
     `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the live view
     runs as its own process; `on_live` gets its URL, which carries the run's token. The
     recorder writes run.mcap; with `foxglove_port` (0: any free port) it also serves Foxglove,
-    and `on_foxglove` gets the server's address."""
+    and `on_foxglove` gets the server's address. `record` False runs without the recorder
+    (the benchmark of its cost)."""
     if resolved.rates.lockstep_only:
         raise ScenarioError("rates.allow_equal_rates: Ts2 = Ts1 is for the lockstep study of Fig. 6.11 (knee-ctl sim, knee-ctl reproduce); a real-time run needs Ts2 < Ts1")
     stale = _native.clean_stale_runs()  # what crashed runs left in shared memory
@@ -174,7 +176,8 @@ def run(
         # The host subscribes first, so the telemetry holds every tick from the target's first.
         _await_ready(host)
         # Before the target and the handpiece, so it records every tick and every frame.
-        recorder, recorder_error = _start_recorder(config, prefix, out, foxglove_port, on_foxglove)
+        if record:
+            recorder, recorder_error = _start_recorder(config, prefix, out, foxglove_port, on_foxglove)
         if live_port is not None:
             live = _spawn("live view", "knee_ctl.processes.live", ["--config", str(config), "--prefix", prefix, "--port", str(live_port)], env)
             _await_ready(live, on_live=on_live)

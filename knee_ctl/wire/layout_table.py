@@ -84,7 +84,7 @@ def markdown() -> str:
     lines = [
         f"Layout version {v}; little-endian, `#[repr(C)]`, no padding; iceoryx2 type names "
         f"`knee_ctl.Command.v{v}`, `knee_ctl.State.v{v}`, `knee_ctl.TelemetryBlock.v{v}`; the samples of the other services carry "
-        "versions of their own (`knee_ctl.Handpiece.v1`, `knee_ctl.HostCycle.v1`, `knee_ctl.DrawnConstraint.v1`, `knee_ctl.HandInput.v1`).",
+        "versions of their own (`knee_ctl.Handpiece.v1`, `knee_ctl.HostCycle.v1`, `knee_ctl.DrawnConstraint.v1`, `knee_ctl.HandInput.v1`, `knee_ctl.CanFrame.v1`).",
         "",
         "| struct | field | offset | bytes | type | meaning |",
         "| --- | --- | ---: | ---: | --- | --- |",

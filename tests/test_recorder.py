@@ -27,7 +27,13 @@ from knee_ctl.run_folder.report import write_report
 
 pytestmark = pytest.mark.realtime
 
-JSON_TOPICS = {ch.STATE_TOPIC: "knee_ctl.State", ch.CYCLE_TOPIC: "knee_ctl.HostCycleRecord", ch.HANDPIECE_TOPIC: "knee_ctl.Handpiece", ch.CAN_TOPIC: "knee_ctl.CanFrame"}
+JSON_TOPICS = {
+    ch.STATE_TOPIC: "knee_ctl.State",
+    ch.CYCLE_TOPIC: "knee_ctl.HostCycleRecord",
+    ch.COMMAND_TOPIC: "knee_ctl.Command",
+    ch.HANDPIECE_TOPIC: "knee_ctl.Handpiece",
+    ch.CAN_TOPIC: "knee_ctl.CanFrame",
+}
 PROTO_TOPICS = {ch.SCENE_TOPIC: "foxglove.SceneUpdate", ch.TF_TOPIC: "foxglove.FrameTransforms", ch.LOG_TOPIC: "foxglove.Log"}
 
 
@@ -59,6 +65,7 @@ def test_a_run_records_every_tick_and_cycle_on_one_epoch_clock(tmp_path, default
         assert names.get(topic) == name, f"{topic}: schema {names.get(topic)!r}"
     assert counts[ch.STATE_TOPIC] == summary["ticks"]
     assert counts[ch.CYCLE_TOPIC] == summary["host_cycles"]
+    assert counts[ch.COMMAND_TOPIC] >= summary["commands_accepted"], "every command sent, with its gains"
     assert counts[ch.CAN_TOPIC] > 0 and counts[ch.CAN_SIGNALS_PREFIX + "HandleStatus"] > 0, "the handpiece's frames, decoded by the DBC"
     assert abs(min(first.values()) - wall_start_ns) < 1e9, "log times are epoch times from the run's start"
     assert summary["recorder"]["final"]

@@ -78,6 +78,7 @@ class LockstepWorld:
             last = interp.last
             swapped = swaps.swaps if swaps is not None else 0
             rec.cycle(last.zone, cmd.seq, state.tick, state.time_s, last.distance_m, 0.0, swapped, last.rearm)
+            rec.commands(cmd.to_vector()[None, :])
         return cmd
 
     def close(self) -> None:

@@ -3,7 +3,7 @@ written as the run goes, and with ``--foxglove-port`` the same channels live to 
 
 A reader of the run like the live view: it drains the target's telemetry (every tick), the
 host's cycles (every one: the ``cycle`` service keeps a few for readers), the handpiece's
-samples and the frames the handpiece process saw on the CAN bus (``can``: a python-can bus
+samples, the commands as sent (their gains), and the frames the handpiece process saw on the CAN bus (``can``: a python-can bus
 such as ``virtual`` allows one process only, so the handpiece process publishes them), and
 hands them to ``knee_ctl.recording.writer.Recording``. The epoch time of the target's tick 0 is
 taken once, from the wall clock at the first state read right after a wake-up; every log
@@ -70,6 +70,7 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path, port: int | None) -
             for c in reader.drain_cycles():
                 zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm, _drawn_seq, _drawn_result = c
                 rec.cycle(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm)
+            rec.commands(reader.drain_commands())
             if len(rows):
                 last_data = time.monotonic()
                 rec.states(rows)
@@ -83,6 +84,7 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path, port: int | None) -
                 rec.cycle(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm)
             for f in reader.drain_can():
                 rec.can_frame(*f)
+            rec.commands(reader.drain_commands())
     finally:
         rec.close(encode_json(resolved).encode())
     return {**rec.counts, "final": final, "telemetry_blocks_lost": reader.blocks_lost}

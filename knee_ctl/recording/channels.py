@@ -17,10 +17,13 @@ import numpy as np
 from knee_ctl.control.kinematics import Arm
 from knee_ctl.peripherals import frames
 from knee_ctl.run_folder.mcap_log import _FLAG_FIELDS, STATE_SCHEMA, _bool, _int, _num, _obj
-from knee_ctl.wire.messages import COL, HANDPIECE, REJECTIONS, SAFE_CAUSES, STATE
+from knee_ctl.wire.messages import COL, COMMAND_FIELDS, HANDPIECE, REJECTIONS, SAFE_CAUSES, STATE
+
+_CMD = {name: i for i, name in enumerate(COMMAND_FIELDS)}
 
 STATE_TOPIC = "/knee/state"  # every tick
 CYCLE_TOPIC = "/knee/host_cycle"  # every host cycle
+COMMAND_TOPIC = "/knee/command"  # every command the host sent
 HANDPIECE_TOPIC = "/knee/handpiece"  # every handpiece sample the recorder saw
 CAN_TOPIC = "/can/frames"  # every frame on the handpiece's bus, raw and named
 CAN_SIGNALS_PREFIX = "/can/"  # /can/<DBC message name>: its decoded signals
@@ -46,6 +49,38 @@ CYCLE_SCHEMA = _obj(
         "compute_us": _num("the same in µs, for plots"),
         "constraint_swaps": _int("constraints drawn in the live view and swapped in so far"),
         "rearm": _bool("the cycle asked the target to re-arm"),
+    },
+)
+
+
+def _mat(desc: str) -> dict[str, Any]:
+    return {"type": "array", "items": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}, "minItems": 3, "maxItems": 3, "description": desc}
+
+
+def _vec(desc: str) -> dict[str, Any]:
+    return {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3, "description": desc}
+
+
+COMMAND_SCHEMA = _obj(
+    "knee_ctl.Command",
+    "One host → target command as sent on the DPM (the target validates it before it applies it): the set-point and the strategy's gains. Joints [θ1, θ2, z].",
+    {
+        "seq": _int("sequence number"),
+        "state_tick": _int("tick of the state it was computed from"),
+        "host_time_s": _num("host time when written, s (host clock; simulated time in lockstep)"),
+        "flags": _int("command bits"),
+        "fault_code": _int("with the FAULT bit: the safe-state cause asked for"),
+        "q_d": _vec("desired position: rad, rad, m"),
+        "dq_d": _vec("desired velocity: rad/s, rad/s, m/s"),
+        "kp": _mat("K_p, row-major: N·m/rad (N/m for z)"),
+        "kd": _mat("K_d, row-major: N·m·s/rad (N·s/m for z)"),
+        "ki": _mat("K_i, row-major: N·m/(rad·s) (N/(m·s) for z)"),
+        "kp_diag": _vec("K_p's diagonal, for plots: N·m/rad, N·m/rad, N/m"),
+        "kd_diag": _vec("K_d's diagonal, for plots: N·m·s/rad, N·m·s/rad, N·s/m"),
+        "integral_limit": _vec("clamp of the integral term: N·m, N·m, N"),
+        "tau_ff": _vec("feed-forward effort: N·m, N·m, N"),
+        "effort_limit": _vec("saturation of the total effort: N·m, N·m, N"),
+        "watchdog_s": _num("safe state if no fresh command within this time, s"),
     },
 )
 
@@ -146,6 +181,32 @@ def cycle_message(zone: int, cmd_seq: int, state_tick: int, time_s: float, dista
             "rearm": bool(rearm),
         }
     ).encode()
+
+
+def command_message(v: np.ndarray) -> bytes:
+    """A ``knee_ctl.Command`` from one COMMAND_FIELDS vector."""
+    f = v.tolist()
+    m = lambda i: [f[i : i + 3], f[i + 3 : i + 6], f[i + 6 : i + 9]]  # noqa: E731
+    kp, kd = m(_CMD["kp00"]), m(_CMD["kd00"])
+    msg = {
+        "seq": int(f[_CMD["seq"]]),
+        "state_tick": int(f[_CMD["state_tick"]]),
+        "host_time_s": f[_CMD["host_time_s"]],
+        "flags": int(f[_CMD["flags"]]),
+        "fault_code": int(f[_CMD["fault_code"]]),
+        "q_d": f[_CMD["q_d0"] : _CMD["q_d0"] + 3],
+        "dq_d": f[_CMD["dq_d0"] : _CMD["dq_d0"] + 3],
+        "kp": kp,
+        "kd": kd,
+        "ki": m(_CMD["ki00"]),
+        "kp_diag": [kp[i][i] for i in range(3)],
+        "kd_diag": [kd[i][i] for i in range(3)],
+        "integral_limit": f[_CMD["integral_limit0"] : _CMD["integral_limit0"] + 3],
+        "tau_ff": f[_CMD["tau_ff0"] : _CMD["tau_ff0"] + 3],
+        "effort_limit": f[_CMD["effort_limit0"] : _CMD["effort_limit0"] + 3],
+        "watchdog_s": f[_CMD["watchdog_s"]],
+    }
+    return _DUMPS(msg).encode()
 
 
 def handpiece_message(seq: int, time_s: float, flags: int, spindle_speed_rpm: float, spindle_current_a: float, frames_received: int) -> bytes:

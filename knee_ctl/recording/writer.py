@@ -60,6 +60,7 @@ class Recording:
         json_channel = lambda topic, schema: foxglove.Channel(topic, schema=_schema(schema), message_encoding="json", context=self.ctx)  # noqa: E731
         self.state_ch = json_channel(ch.STATE_TOPIC, ch.STATE_SCHEMA)
         self.cycle_ch = json_channel(ch.CYCLE_TOPIC, ch.CYCLE_SCHEMA)
+        self.command_ch = json_channel(ch.COMMAND_TOPIC, ch.COMMAND_SCHEMA)
         self.handpiece_ch = json_channel(ch.HANDPIECE_TOPIC, ch.HANDPIECE_SCHEMA)
         self.can_ch = json_channel(ch.CAN_TOPIC, ch.CAN_SCHEMA)
         self.signal_ch = {m.name: json_channel(ch.CAN_SIGNALS_PREFIX + m.name, ch.signal_schema(m.name)) for m in frames.database().messages}
@@ -72,7 +73,7 @@ class Recording:
         self._pending_can: list[tuple[int, float, int, int, bytes]] = []
         self._prev: np.ndarray | None = None
         self._every = {k: max(1, round(v / self.ts2_s)) for k, v in (("scene", SCENE_EVERY_S), ("static", STATIC_EVERY_S), ("cut", CUT_EVERY_S))}
-        self.counts = {"states": 0, "cycles": 0, "handpiece": 0, "can_frames": 0, "logs": 0}
+        self.counts = {"states": 0, "cycles": 0, "commands": 0, "handpiece": 0, "can_frames": 0, "logs": 0}
 
     @property
     def url(self) -> str | None:
@@ -167,6 +168,14 @@ class Recording:
         ns = self.log_time_ns(0.0) + round(state_tick * self.ts2_s * 1e9)
         self.cycle_ch.log(ch.cycle_message(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm), log_time=ns)
         self.counts["cycles"] += 1
+
+    def commands(self, vectors: np.ndarray) -> None:
+        """Commands as sent (COMMAND_FIELDS rows), each at the time of the state it was computed from."""
+        t0 = self.log_time_ns(0.0)
+        for v in vectors:
+            ns = t0 + round(int(v[ch._CMD["state_tick"]]) * self.ts2_s * 1e9)
+            self.command_ch.log(ch.command_message(v), log_time=ns)
+        self.counts["commands"] += len(vectors)
 
     def handpiece(self, seq: int, time_s: float, flags: int, spindle_speed_rpm: float, spindle_current_a: float, frames_received: int) -> None:
         self.handpiece_ch.log(ch.handpiece_message(seq, time_s, flags, spindle_speed_rpm, spindle_current_a, frames_received), log_time=self.log_time_ns(time_s))

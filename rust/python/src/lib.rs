@@ -420,6 +420,20 @@ impl ReaderPort {
         Ok(out)
     }
 
+    /// Every command sent since the last call, oldest first, one COMMAND_FIELDS row each (as
+    /// sent: the target validates each before it applies one).
+    fn drain_commands<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let mut data = Vec::new();
+        let mut n = 0;
+        self.inner
+            .drain_commands(|c| {
+                data.extend(c.to_vec());
+                n += 1;
+            })
+            .map_err(errors::dpm)?;
+        Ok(PyArray1::from_vec(py, data).reshape([n, COMMAND_FIELDS.len()])?)
+    }
+
     /// Every CAN frame received since the last call, oldest first: (seq, time_s,
     /// arbitration_id, CAN_FRAME_FLAGS bits, data).
     fn drain_can<'py>(&self, py: Python<'py>) -> PyResult<Vec<CanTuple<'py>>> {

@@ -257,7 +257,8 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
     // Both sides ask for the same settings, so either may create the services.
     // A few deep, so no command (a rogue's included) is lost unseen between two ticks: the
     // target validates each and applies the newest valid one.
-    let command = pub_sub(node, prefix, PubSub { name: "command", buffer: COMMAND_BUFFER, history: 0, publishers: 4, subscribers: 2 })?;
+    // Readers (a recorder) may subscribe too: they log what was sent, the target alone acts.
+    let command = pub_sub(node, prefix, PubSub { name: "command", buffer: COMMAND_BUFFER, history: 0, publishers: 4, subscribers: 2 + MAX_READERS })?;
     let state = pub_sub(node, prefix, PubSub { name: "state", buffer: 1, history: 1, publishers: 1, subscribers: 2 + MAX_READERS })?;
     let telemetry = pub_sub(node, prefix, PubSub { name: "telemetry", buffer: TELEMETRY_BUFFER, history: 0, publishers: 1, subscribers: 1 + MAX_READERS })?;
     let wakeup = node
@@ -503,6 +504,7 @@ pub struct ReaderPorts {
     cycle: Sub<HostCycle>,
     handpiece: Sub<HandpieceSample>,
     can: Sub<CanFrame>,
+    command: Sub<Command>,
     constraint: Option<Pub<DrawnConstraint>>,
     _services: Services,
     _node: Node<ipc::Service>,
@@ -525,6 +527,7 @@ impl ReaderPorts {
             cycle: s.cycle.subscriber_builder().buffer_size(CYCLE_BUFFER).create().map_err(|e| err("cycle subscriber", e))?,
             handpiece: s.handpiece.subscriber_builder().create().map_err(|e| err("handpiece subscriber", e))?,
             can: s.can.subscriber_builder().buffer_size(CAN_BUFFER).create().map_err(|e| err("can subscriber", e))?,
+            command: s.command.subscriber_builder().buffer_size(COMMAND_BUFFER).create().map_err(|e| err("command subscriber", e))?,
             constraint,
             _services: s,
             _node: node,
@@ -552,6 +555,11 @@ impl ReaderPorts {
     /// Every host cycle received since the last call, oldest first.
     pub fn drain_cycles(&self, f: impl FnMut(&HostCycle)) -> Result<(), String> {
         drain(&self.cycle, "receiving cycle", f)
+    }
+
+    /// Every command sent since the last call, oldest first (as sent: the target validates).
+    pub fn drain_commands(&self, f: impl FnMut(&Command)) -> Result<(), String> {
+        drain(&self.command, "receiving command", f)
     }
 
     /// Every CAN frame received since the last call, oldest first.

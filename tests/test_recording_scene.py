@@ -1,0 +1,85 @@
+"""The recording's 3D scene and frames, read back from a lockstep run's run.mcap: the geometry in
+the messages is where the telemetry and the scenario say it is."""
+
+import json
+import math
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from knee_ctl.config.scenario import build_arm, build_constraint
+from knee_ctl.processes.lockstep import run_sim
+from knee_ctl.recording import channels as ch
+from knee_ctl.recording.picture import draw_scene
+from knee_ctl.recording.read import read_recording
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory, default_resolved):
+    out = tmp_path_factory.mktemp("sim")
+    run_sim(default_resolved, 2.0, out)
+    return out, read_recording(out / "run.mcap")
+
+
+def test_the_scene_draws_the_arm_and_cutter_where_the_telemetry_says(recorded, default_resolved):
+    _, rec = recorded
+    arm = build_arm(default_resolved)
+    states = dict(zip(rec.topics[ch.STATE_TOPIC].log_times, rec.topics[ch.STATE_TOPIC].messages, strict=True))
+    scenes = rec.topics[ch.SCENE_TOPIC]
+    assert len(scenes.messages) >= 2.0 / 0.02 - 1, "50 Hz of target time"
+    for ns, m in zip(scenes.log_times, scenes.messages, strict=True):
+        q = states[ns]["q"]
+        e = {x.id: x for x in m.entities}
+        p = e["cutter"].spheres[0].pose.position
+        assert np.allclose([p.x, p.y, p.z], arm.forward(q), atol=1e-12)
+        links = [(pt.x, pt.y, pt.z) for pt in e["arm"].lines[0].points]
+        assert np.allclose(links[1][:2], [arm.l1_m * math.cos(q[0]), arm.l1_m * math.sin(q[0])], atol=1e-12), "the elbow (eq. 6.1)"
+        assert np.allclose(links[2], arm.forward(q), atol=1e-12)
+
+
+def test_the_boundary_and_monitor_region_are_the_scenarios(recorded, default_resolved):
+    _, rec = recorded
+    first = {x.id: x for x in rec.topics[ch.SCENE_TOPIC].messages[0].entities}
+    constraint = build_constraint(default_resolved)
+    pts = np.array([[p.x, p.y, p.z] for p in first["boundary"].lines[0].points])
+    assert len(pts) > 100
+    assert np.max(np.abs(constraint.penetration_many(pts))) < 2e-4, "the drawn boundary lies on the zone II/III boundary"
+    inner = np.array([[p.x, p.y, p.z] for p in first["zone2"].lines[0].points])
+    assert np.allclose(constraint.penetration_many(inner), -constraint.zone2_width_m, atol=3e-4), "the zone I/II surface, one zone II width inside"
+    c = first["monitor_region"].cylinders[0]
+    reg = default_resolved.target.monitor.region
+    assert math.isclose(c.size.x / 2, reg.radius_m) and math.isclose(c.size.z, reg.z_max_m - reg.z_min_m)
+    assert math.isclose(c.pose.position.x, reg.centre_m[0]) and math.isclose(c.pose.position.y, reg.centre_m[1])
+
+
+def test_the_joint_frames_compose_to_the_cutter(recorded, default_resolved):
+    _, rec = recorded
+    arm = build_arm(default_resolved)
+    states = dict(zip(rec.topics[ch.STATE_TOPIC].log_times, rec.topics[ch.STATE_TOPIC].messages, strict=True))
+    for ns, m in list(zip(rec.topics[ch.TF_TOPIC].log_times, rec.topics[ch.TF_TOPIC].messages, strict=True))[::10]:
+        x, y, z, yaw = 0.0, 0.0, 0.0, 0.0
+        for t in m.transforms:  # base → shoulder → elbow → cutter, each about z
+            dx, dz = t.translation.x, t.translation.z
+            x, y, z = x + dx * math.cos(yaw), y + dx * math.sin(yaw), z + dz
+            yaw += 2 * math.atan2(t.rotation.z, t.rotation.w)
+        assert np.allclose([x, y, z], arm.forward(states[ns]["q"]), atol=1e-12)
+
+
+def test_the_picture_of_the_scene_matches_the_telemetry(recorded, tmp_path):
+    out, _ = recorded
+    figures = draw_scene(out / "run.mcap", tmp_path / "scene.png")
+    assert (tmp_path / "scene.png").stat().st_size > 20_000
+    assert figures["distance_m"] < 1e-9
+
+
+def test_the_shipped_layout_names_recorded_topics(recorded):
+    _, rec = recorded
+    layout = json.loads(resources.files("knee_ctl").joinpath("data/foxglove/knee_ctl_layout.json").read_text())
+    panels = layout["configById"]
+    assert any(k.startswith("3D!") for k in panels) and any(k.startswith("RosOut!") for k in panels)
+    topics = {p["value"].split(".")[0] for v in panels.values() for p in v.get("paths", [])}
+    topics |= set(panels["3D!knee"]["topics"]) | {panels["RosOut!log"]["topicToRender"]}
+    assert topics <= rec.topics.keys(), f"the layout names topics the recording lacks: {topics - rec.topics.keys()}"
+    fields = {p["value"].split(".", 1)[1].split("[")[0] for v in panels.values() for p in v.get("paths", [])}
+    assert fields <= {k for t in (ch.STATE_TOPIC, ch.CYCLE_TOPIC) for k in rec.topics[t].messages[0]}

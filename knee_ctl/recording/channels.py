@@ -8,10 +8,10 @@ the joints' frames and the log use Foxglove's well-known protobuf schemas.
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 import can
+import msgspec
 import numpy as np
 
 from knee_ctl.control.kinematics import Arm
@@ -125,45 +125,66 @@ def signal_schema(message_name: str) -> dict[str, Any]:
     return _obj(f"knee_ctl.can.{message_name}", f"Signals of the DBC message {message_name} (0x{m.frame_id:X}), decoded by cantools.", props)
 
 
-_DUMPS = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+#: msgspec's encoder: compact, floats in their shortest form that reads back exactly, ~10× the
+#: standard library's speed (the recorder encodes every tick). Non-finite values are refused
+#: before (``state_messages``), as JSON has none.
+_DUMPS = msgspec.json.Encoder().encode
 _BITS = [(k, STATE[b]) for k, b in _FLAG_FIELDS.items()]
-_INT_COLS = [COL[c] for c in ("tick", "flags", "safe_cause", "last_rejection", "counts0", "counts1", "counts2", "adc0", "adc1", "adc2", "dac0", "dac1", "dac2")]
-_INT_COLS += [COL[c] for c in ("cmd_seq", "cmd_state_tick", "cmd_accepted_tick", "commands_accepted", "commands_rejected", "safe_entries", "overruns", "layout_version")]
-_FLOAT_COLS = [COL[c] for c in ("time_s", "q0", "q1", "q2", "dq0", "dq1", "dq2", "q_d0", "q_d1", "q_d2", "effort0", "effort1", "effort2")]
-_FLOAT_COLS += [COL[c] for c in ("force_n0", "force_n1", "force_n2", "period_s", "lateness_s", "compute_s")]
 
 
 def _name(names: list[str], i: int) -> str:
     return names[i] if 0 <= i < len(names) else f"unknown({i})"
 
 
+#: The ``knee_ctl.State`` message's fields in the schema's order (flags by name, then the rest).
+_StateMsg = msgspec.defstruct("StateMsg", [(k, Any) for k in STATE_SCHEMA["properties"]], array_like=False)
+assert list(STATE_SCHEMA["properties"])[3 : 3 + len(_BITS)] == [k for k, _ in _BITS], "the flag fields follow flags"
+
+
 def state_messages(rows: np.ndarray, arm: Arm) -> list[bytes]:
     """One ``knee_ctl.State`` message (JSON bytes) per telemetry row (STATE_COLUMNS)."""
     if len(rows) == 0:
         return []
-    ints = rows[:, _INT_COLS].astype(np.int64).tolist()
-    values = rows[:, _FLOAT_COLS]
-    if not np.all(np.isfinite(values)):
+    if not np.all(np.isfinite(rows)):
         raise ValueError("a telemetry row holds a non-finite value: the DPM sample is damaged")
-    floats = values.tolist()
-    xyz = arm.forward_many(rows[:, COL["q0"] : COL["q0"] + 3]).tolist()
-    out = []
-    for i, f, p in zip(ints, floats, xyz, strict=True):
-        flags = i[1]
-        msg: dict[str, Any] = {"tick": i[0], "time_s": f[0], "flags": flags}
-        for k, b in _BITS:
-            msg[k] = (flags & b) != 0
-        msg["safe_cause"] = _name(SAFE_CAUSES, i[2])
-        msg["last_rejection"] = _name(REJECTIONS, i[3])
-        msg["q"], msg["dq"], msg["q_d"], msg["effort"], msg["force_n"] = f[1:4], f[4:7], f[7:10], f[10:13], f[13:16]
-        msg["cutter_xyz_m"] = p
-        msg["encoder_counts"], msg["adc_codes"], msg["dac_codes"] = i[4:7], i[7:10], i[10:13]
-        msg["cmd_seq"], msg["cmd_state_tick"], msg["cmd_accepted_tick"] = i[13], i[14], i[15]
-        msg["commands_accepted"], msg["commands_rejected"], msg["safe_entries"], msg["overruns"] = i[16], i[17], i[18], i[19]
-        msg["period_s"], msg["lateness_s"], msg["compute_s"] = f[16], f[17], f[18]
-        msg["layout_version"] = i[20]
-        out.append(_DUMPS(msg).encode())
-    return out
+    q = rows[:, COL["q0"] : COL["q0"] + 3]
+    flags = rows[:, COL["flags"]].astype(np.int64)
+
+    def col(name: str) -> list[Any]:
+        return rows[:, COL[name]].tolist()
+
+    def ints(name: str) -> list[int]:
+        return rows[:, COL[name]].astype(np.int64).tolist()
+
+    def vec(stem: str, kind: type = float) -> list[list[Any]]:
+        v = rows[:, COL[f"{stem}0"] : COL[f"{stem}0"] + 3]
+        return (v.astype(np.int64) if kind is int else v).tolist()
+
+    # Field by field over the block (numpy), then one struct a tick: the recorder does this
+    # every tick, so no per-tick dict.
+    columns = [
+        ints("tick"),
+        col("time_s"),
+        flags.tolist(),
+        *[((flags & b) != 0).tolist() for _, b in _BITS],
+        [_name(SAFE_CAUSES, i) for i in ints("safe_cause")],
+        [_name(REJECTIONS, i) for i in ints("last_rejection")],
+        q.tolist(),
+        vec("dq"),
+        vec("q_d"),
+        vec("effort"),
+        vec("force_n"),
+        arm.forward_many(q).tolist(),
+        vec("counts", int),
+        vec("adc", int),
+        vec("dac", int),
+        *[ints(c) for c in ("cmd_seq", "cmd_state_tick", "cmd_accepted_tick", "commands_accepted", "commands_rejected", "safe_entries", "overruns")],
+        col("period_s"),
+        col("lateness_s"),
+        col("compute_s"),
+        ints("layout_version"),
+    ]
+    return [_DUMPS(_StateMsg(*t)) for t in zip(*columns, strict=True)]
 
 
 def cycle_message(zone: int, cmd_seq: int, state_tick: int, time_s: float, distance_m: float, compute_s: float, constraint_swaps: int, rearm: bool) -> bytes:
@@ -180,7 +201,7 @@ def cycle_message(zone: int, cmd_seq: int, state_tick: int, time_s: float, dista
             "constraint_swaps": int(constraint_swaps),
             "rearm": bool(rearm),
         }
-    ).encode()
+    )
 
 
 def command_message(v: np.ndarray) -> bytes:
@@ -206,7 +227,7 @@ def command_message(v: np.ndarray) -> bytes:
         "effort_limit": f[_CMD["effort_limit0"] : _CMD["effort_limit0"] + 3],
         "watchdog_s": f[_CMD["watchdog_s"]],
     }
-    return _DUMPS(msg).encode()
+    return _DUMPS(msg)
 
 
 def handpiece_message(seq: int, time_s: float, flags: int, spindle_speed_rpm: float, spindle_current_a: float, frames_received: int) -> bytes:
@@ -214,7 +235,7 @@ def handpiece_message(seq: int, time_s: float, flags: int, spindle_speed_rpm: fl
     for k, b in _HP_BITS.items():
         msg[k] = (int(flags) & b) != 0
     msg.update(spindle_speed_rpm=float(spindle_speed_rpm), spindle_current_a=float(spindle_current_a), frames_received=int(frames_received))
-    return _DUMPS(msg).encode()
+    return _DUMPS(msg)
 
 
 def can_messages(seq: int, time_s: float, arbitration_id: int, extended: bool, rx: bool, data: bytes) -> tuple[bytes, str | None, bytes | None]:
@@ -237,8 +258,8 @@ def can_messages(seq: int, time_s: float, arbitration_id: int, extended: bool, r
         "dlc": len(data),
     }
     if decoded is None:
-        return _DUMPS(raw).encode(), None, None
-    return _DUMPS(raw).encode(), decoded.name, _DUMPS({"time_s": float(time_s), **decoded.signals}).encode()
+        return _DUMPS(raw), None, None
+    return _DUMPS(raw), decoded.name, _DUMPS({"time_s": float(time_s), **decoded.signals})
 
 
 def frame_flags(msg: can.Message) -> int:

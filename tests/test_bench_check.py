@@ -48,6 +48,11 @@ def _report() -> dict[str, Any]:
                 "ratio_cycles": 1.0,
                 "ratio_compute_p99": 1.0,
             },
+            "recorder_cost": {
+                "duration_s": 3.0,
+                "without": {"tick_lateness_p99_us": 60.0, "host_compute_p99_us": 180.0},
+                "with": {"tick_lateness_p99_us": 60.0, "host_compute_p99_us": 180.0},
+            },
         },
     }
 
@@ -86,6 +91,8 @@ def _broken(edit: str) -> dict[str, Any]:
         r["processes"]["deadman"]["frame_to_safe_ticks"].pop()
     elif edit == "no loaded live run":
         del r["processes"]["live_load"]["loaded"]
+    elif edit == "no run with the recorder":
+        del r["processes"]["recorder_cost"]["with"]
     return r
 
 
@@ -100,6 +107,7 @@ def _broken(edit: str) -> dict[str, Any]:
         ("no sim speed-up", "sim.speedup_vs_scipy"),
         ("a dead-man run unreported", "processes.deadman.frame_to_safe_ticks"),
         ("no loaded live run", "processes.live_load.loaded"),
+        ("no run with the recorder", "processes.recorder_cost.with.tick_lateness_p99_us"),
     ],
 )
 def test_a_gap_fails_and_is_named(tmp_path: Path, edit: str, named: str) -> None:

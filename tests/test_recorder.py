@@ -69,6 +69,9 @@ def test_a_run_records_every_tick_and_cycle_on_one_epoch_clock(tmp_path, default
     assert counts[ch.CAN_TOPIC] > 0 and counts[ch.CAN_SIGNALS_PREFIX + "HandleStatus"] > 0, "the handpiece's frames, decoded by the DBC"
     assert abs(min(first.values()) - wall_start_ns) < 1e9, "log times are epoch times from the run's start"
     assert summary["recorder"]["final"]
+    print(
+        f"run.mcap: {len(summ.chunk_indexes)} chunks; {counts[ch.STATE_TOPIC]} states = ticks {summary['ticks']}; {counts[ch.CYCLE_TOPIC]} cycles = {summary['host_cycles']}; first log time {(min(first.values()) - wall_start_ns) / 1e6:+.1f} ms from the target's start"
+    )
 
 
 def _descendants(pid: int) -> list[int]:
@@ -107,6 +110,7 @@ def test_kill_of_the_launcher_keeps_the_recording_up_to_its_last_chunk(tmp_path)
     csv, _ = export_csv(out)
     assert len(csv.read_text().splitlines()) == len(ticks) + 1
     assert "Partial run" in write_report(out).read_text()
+    print(f"killed: {len(ticks)} ticks recovered (0 to {ticks[-1]}), {rec.count(ch.CYCLE_TOPIC)} cycles; the reader stopped at: {rec.cut}")
 
 
 def test_foxglove_clients_receive_the_channels_live(tmp_path, default_resolved):
@@ -142,4 +146,5 @@ def test_foxglove_clients_receive_the_channels_live(tmp_path, default_resolved):
     rate_expected = 1.0 / default_resolved.rates.ts1_s
     assert rate_expected / 4 < rate < rate_expected * 2, f"{rate:.0f} messages/s on {ch.CYCLE_TOPIC}, expected about {rate_expected:.0f}"
     assert all(m["zone"] in (1, 2, 3) for m in got)
+    print(f"foxglove: {len(got)} messages on {ch.CYCLE_TOPIC} in 2 s, {rate:.0f}/s (Ts1 rate {rate_expected:.0f}/s)")
     assert result.get("recorder", {}).get("final")

@@ -69,9 +69,8 @@ def test_a_run_records_every_tick_and_cycle_on_one_epoch_clock(tmp_path, default
     assert counts[ch.CAN_TOPIC] > 0 and counts[ch.CAN_SIGNALS_PREFIX + "HandleStatus"] > 0, "the handpiece's frames, decoded by the DBC"
     assert abs(min(first.values()) - wall_start_ns) < 1e9, "log times are epoch times from the run's start"
     assert summary["recorder"]["final"]
-    print(
-        f"run.mcap: {len(summ.chunk_indexes)} chunks; {counts[ch.STATE_TOPIC]} states = ticks {summary['ticks']}; {counts[ch.CYCLE_TOPIC]} cycles = {summary['host_cycles']}; first log time {(min(first.values()) - wall_start_ns) / 1e6:+.1f} ms from the target's start"
-    )
+    offset_ms = (min(first.values()) - wall_start_ns) / 1e6
+    print(f"run.mcap: {len(summ.chunk_indexes)} chunks; {counts[ch.STATE_TOPIC]} states, {counts[ch.CYCLE_TOPIC]} cycles; first log time {offset_ms:+.1f} ms from the target's start")
 
 
 def _descendants(pid: int) -> list[int]:

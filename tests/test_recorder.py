@@ -132,13 +132,15 @@ def test_foxglove_clients_receive_the_channels_live(tmp_path, default_resolved):
                     channels.update({c["topic"]: c["id"] for c in json.loads(msg)["channels"]})
             assert {ch.STATE_TOPIC, ch.SCENE_TOPIC, ch.TF_TOPIC} <= channels.keys()
             ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channels[ch.CYCLE_TOPIC]}]}))
-            got, t0 = [], time.monotonic()
-            while time.monotonic() - t0 < 2.0:
-                msg = ws.recv(timeout=5)
+            got: list[dict] = []
+            t0 = None  # the server is up before the target starts: count from the first message
+            while t0 is None or time.monotonic() - t0 < 2.0:
+                msg = ws.recv(timeout=10)
                 if isinstance(msg, bytes) and msg[0] == 0x01:
                     sub, _log_time = struct.unpack_from("<IQ", msg, 1)
                     assert sub == 7
                     got.append(json.loads(msg[13:]))
+                    t0 = t0 or time.monotonic()
             rate = len(got) / (time.monotonic() - t0)
     finally:
         t.join(60)

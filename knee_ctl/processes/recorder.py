@@ -35,6 +35,10 @@ from knee_ctl.wire.messages import COL, StateView
 TURN_S = 0.05
 #: The recorder's niceness: behind the handpiece, ahead of the live view's pages.
 RECORDER_NICE = 5
+#: After a wake-up the recorder waits this long before its work, so that it does not run in
+#: the moment the host computes its cycle (p99 about 0.25 ms here): on a VM whose CPUs share a
+#: core, work on the other CPU slows the host's.
+AFTER_WAKE_S = 0.0008
 #: Without any telemetry for this long after the first, the target is gone.
 TARGET_LOST_S = 5.0
 
@@ -59,6 +63,8 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path, port: int | None) -
                     continue
                 now = time.time_ns()
                 rec.anchor(now - round(StateView(row).time_s * 1e9), now)
+            if woke:
+                time.sleep(AFTER_WAKE_S)
             rows = reader.drain()
             # The handpiece's and the host's samples first: they are due before the ticks
             # that follow them, and a chunk closes after a block of ticks.

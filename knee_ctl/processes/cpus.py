@@ -1,7 +1,7 @@
 """Where the processes other than the host and the target run.
 
 The host's cycle owns its CPU (``realtime.host_cpu``) and the target its own, under SCHED_FIFO
-(``realtime.target_cpu``). The other roles — the handpiece and the live view — keep off the
+(``realtime.target_cpu``). The other roles — the handpiece, the recorder and the live view — keep off the
 host's CPU, so no reader and no page can take time from the interpreter; on the target's CPU
 the target's real-time priority puts them behind every tick.
 """

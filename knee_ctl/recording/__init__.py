@@ -6,5 +6,6 @@ over the Foxglove WebSocket protocol (docs/recordings.md).
 - ``scene``: the 3D scene (``foxglove.SceneUpdate``) and the joints' frames
   (``foxglove.FrameTransforms``) from a state;
 - ``writer``: ``Recording``, the one writer the recorder process and the lockstep both use;
-- ``read``: reads a run.mcap back, a finished one or what a killed run left.
+- ``read``: reads a run.mcap back, a finished one or what a killed run left;
+- ``picture``: the recorded scene drawn with matplotlib from its SceneUpdate messages.
 """

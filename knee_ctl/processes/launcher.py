@@ -210,11 +210,17 @@ def run(
     prefix: str | None = None,
     live_port: int | None = None,
     on_live: Callable[[str], None] | None = None,
+    foxglove_port: int | None = None,
+    on_foxglove: Callable[[str], None] | None = None,
+    record: bool = True,
 ) -> dict[str, Any]:
     """Runs the scenario with real processes; returns the summary or raises RunError.
 
     `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the live view
-    runs as its own process; `on_live` gets its URL, which carries the run's token."""
+    runs as its own process; `on_live` gets its URL, which carries the run's token. The
+    recorder writes run.mcap; with `foxglove_port` (0: any free port) it also serves Foxglove,
+    and `on_foxglove` gets the server's address. `record` False runs without the recorder
+    (the benchmark of its cost)."""
     if resolved.rates.lockstep_only:
         raise ScenarioError("rates.allow_equal_rates: Ts2 = Ts1 is for the lockstep study of Fig. 6.11 (knee-ctl sim, knee-ctl reproduce); a real-time run needs Ts2 < Ts1")
     stale = _native.clean_stale_runs()  # what crashed runs left in shared memory
@@ -232,6 +238,9 @@ def run(
     handpiece: _Proc | None = None
     live: _Proc | None = None
     target: _Proc | None = None
+    recorder: _Proc | None = None
+    recorder_error: str | None = None
+    target_start_ns = 0
     cleanup: str | None = None
     summary = None
     error = None
@@ -241,8 +250,13 @@ def run(
     reaper = _Reaper.start(prefix)
     terminated = False
     try:
-        # Writers before readers: the live view (hand, constraint) and the handpiece before the
-        # host, the host (command) before the target.
+        # Readers before writers' first word, writers before their readers: the recorder first
+        # (it records every tick and every frame), the live view (hand, constraint) and the
+        # handpiece before the host, the host (command) before the target.
+        if record:
+            recorder, recorder_error = _start_recorder(config, prefix, out, foxglove_port, on_foxglove)
+            if recorder is not None:
+                reaper.watch(recorder)
         if live_port is not None:
             live = reaper.watch(_spawn("live view", "knee_ctl.processes.live", ["--config", str(config), "--prefix", prefix, "--port", str(live_port)], env))
             writers |= _await_ready(live, on_live=on_live)
@@ -258,6 +272,7 @@ def run(
         gates = ["--command-writer", writers["command"], "--hand-writer", writers.get("hand", "none"), "--handpiece-writer", writers.get("handpiece", "none")]
         target = reaper.watch(_spawn("target", "knee_ctl.processes.target", ["--config", str(config), "--prefix", prefix, *limit, *gates]))
         _await_ready(target)
+        target_start_ns = time.time_ns()  # the run's start on the wall clock: tick 0 follows
         while True:
             try:
                 msg = host.lines.get(timeout=0.1)
@@ -298,13 +313,13 @@ def run(
                 _stop(host, 5.0)
             # After the host's STOP the target exits by itself, and then the handpiece; give them
             # a moment, then insist. Without a target there is nothing to wait for.
-            for proc in (target, handpiece, live):
+            for proc in (target, handpiece, live, recorder):
                 if proc:
                     try:
                         proc.popen.wait(5.0 if target is not None else 0.5)
                     except subprocess.TimeoutExpired:
                         _stop(proc, 3.0)
-            for proc in (host, target, handpiece, live):
+            for proc in (host, target, handpiece, live, recorder):
                 if proc:
                     proc.close()
             try:
@@ -331,6 +346,7 @@ def run(
     summary["interrupted"] = interrupted
     if terminated:
         summary["terminated"] = True  # by SIGTERM: the CLI exits 143
+    summary["target_start_epoch_ns"] = target_start_ns
     if cleanup:
         summary["dpm_cleanup"] = cleanup
     summary["stale_runs_cleaned"] = stale
@@ -349,11 +365,38 @@ def run(
     if live is not None and live.popen.returncode not in (0, None):
         # A reader is optional: its failure is reported, and a good run stays good.
         summary["live_view_exit_code"] = live.popen.returncode
+    _recorder_report(summary, recorder, recorder_error)
     hp_report = (_last(handpiece, "handpiece") or {}).get("handpiece")
     if hp_report:
         summary["handpiece"] = hp_report  # the handpiece process's own counts
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _start_recorder(config: Path, prefix: str, out: Path, port: int | None, on_live: Callable[[str], None] | None) -> tuple[_Proc | None, str | None]:
+    """The recorder, a reader like the live view: if it cannot start, the run goes on without
+    it and the summary says why."""
+    args = ["--config", str(config), "--prefix", prefix, "--out", str(out)] + ([] if port is None else ["--foxglove-port", str(port)])
+    recorder = _spawn("recorder", "knee_ctl.processes.recorder", args)
+    try:
+        _await_ready(recorder, on_live=on_live)
+    except RunError as e:
+        _stop(recorder, 2.0)
+        recorder.close()
+        return None, str(e).splitlines()[0]
+    return recorder, None
+
+
+def _recorder_report(summary: dict[str, Any], recorder: _Proc | None, error: str | None) -> None:
+    """What the recorder recorded, or why it did not: a reader's failure keeps a run good."""
+    if recorder is not None:
+        report = (_last(recorder, "recorder") or {}).get("recorder")
+        if report:
+            summary["recorder"] = report
+        if recorder.popen.returncode not in (0, None):
+            error = f"recorder exited with code {recorder.popen.returncode}: {_error_line(recorder)}"
+    if error:
+        summary["recorder_error"] = error
 
 
 def _error_line(proc: _Proc) -> str:

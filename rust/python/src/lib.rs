@@ -16,8 +16,8 @@ use knee_dsp::tick::handpiece_input::{handpiece_flags, HandpieceSample};
 use knee_dsp::tick::limits;
 use knee_dsp::wire::host::{state_row, state_rows, wait_in_slices, TelemetryReader};
 use knee_dsp::wire::layout::{
-    self, command_flags, drawn_result, state_flags, Command, DrawnConstraint, HostCycle, Rejection, SafeCause, COMMAND_FIELDS, DRAWN_MAX_POINTS,
-    HOST_CYCLE_LAYOUT_VERSION, STATE_COLUMNS,
+    self, can_frame_flags, command_flags, drawn_result, state_flags, CanFrame, Command, DrawnConstraint, HostCycle, Rejection, SafeCause, COMMAND_FIELDS,
+    DRAWN_MAX_POINTS, HOST_CYCLE_LAYOUT_VERSION, STATE_COLUMNS,
 };
 use knee_dsp::wire::ports::{self, Allowed, CommandWriter, HandWriter, HandpiecePorts, HostPorts, HostWriters, ReaderPorts, TargetPorts, TargetWriters};
 use knee_dsp::{TargetConfig, TargetCore};
@@ -334,6 +334,7 @@ fn handpiece_tuple(h: &HandpieceSample) -> HandpieceTuple {
 struct HandpiecePort {
     inner: HandpiecePorts,
     seq: u64,
+    can_seq: u64,
 }
 
 #[pymethods]
@@ -341,7 +342,7 @@ impl HandpiecePort {
     #[new]
     #[pyo3(signature = (prefix, role="knee-handpiece"))]
     fn new(prefix: &str, role: &str) -> PyResult<Self> {
-        Ok(HandpiecePort { inner: HandpiecePorts::open(prefix, role).map_err(errors::dpm)?, seq: 0 })
+        Ok(HandpiecePort { inner: HandpiecePorts::open(prefix, role).map_err(errors::dpm)?, seq: 0, can_seq: 0 })
     }
 
     /// The handpiece publisher's id (hex), for the target's and the host's `handpiece` writer.
@@ -362,7 +363,18 @@ impl HandpiecePort {
     fn latest_state<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
         Ok(self.inner.latest_state().map_err(errors::dpm)?.map(|s| row(py, &s)))
     }
+
+    /// Publishes one frame seen on the bus (CAN_FRAME_FLAGS bits) on the `can` service for
+    /// the readers' log; returns its sequence number.
+    fn publish_can(&mut self, time_s: f64, arbitration_id: u32, flags: u32, data: &[u8]) -> PyResult<u64> {
+        let f = CanFrame::new(self.can_seq + 1, time_s, arbitration_id, flags, data).map_err(errors::value)?;
+        self.inner.publish_can(&f).map_err(errors::dpm)?;
+        self.can_seq += 1;
+        Ok(self.can_seq)
+    }
 }
+
+type CanTuple<'py> = (u64, f64, u32, u32, Bound<'py, pyo3::types::PyBytes>);
 
 /// A reader's ends of run `prefix` (live view, recorder, tools): the state, the telemetry,
 /// the host's cycles and the handpiece; with `draws`, the right to send drawn constraints.
@@ -423,6 +435,45 @@ impl ReaderPort {
     /// The newest handpiece sample if one arrived since the last call (as HostPort's).
     fn latest_handpiece(&self) -> PyResult<Option<HandpieceTuple>> {
         Ok(self.inner.latest_handpiece().map_err(errors::dpm)?.as_ref().map(handpiece_tuple))
+    }
+
+    /// Every host cycle received since the last call, oldest first (tuples as latest_cycle's).
+    #[allow(clippy::type_complexity)]
+    fn drain_cycles(&self) -> PyResult<Vec<(u32, u64, u64, f64, f64, f64, u32, bool, u64, u32)>> {
+        let mut out = Vec::new();
+        self.inner
+            .drain_cycles(|c| {
+                out.push((c.zone, c.cmd_seq, c.state_tick, c.time_s, c.distance_m, c.compute_s, c.constraint_swaps, c.rearm != 0, c.drawn_seq, c.drawn_result))
+            })
+            .map_err(errors::dpm)?;
+        Ok(out)
+    }
+
+    /// Every command sent since the last call, oldest first, one COMMAND_FIELDS row each (as
+    /// sent: the target validates each before it applies one).
+    fn drain_commands<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let mut data = Vec::new();
+        let mut n = 0;
+        self.inner
+            .drain_commands(|c| {
+                data.extend(c.to_vec());
+                n += 1;
+            })
+            .map_err(errors::dpm)?;
+        PyArray1::from_vec(py, data).reshape([n, COMMAND_FIELDS.len()])
+    }
+
+    /// Every CAN frame received since the last call, oldest first: (seq, time_s,
+    /// arbitration_id, CAN_FRAME_FLAGS bits, data).
+    fn drain_can<'py>(&self, py: Python<'py>) -> PyResult<Vec<CanTuple<'py>>> {
+        let mut out = Vec::new();
+        self.inner
+            .drain_can(|f| {
+                let n = (f.dlc as usize).min(8);
+                out.push((f.seq, f.time_s, f.arbitration_id, f.flags, pyo3::types::PyBytes::new(py, &f.data[..n])));
+            })
+            .map_err(errors::dpm)?;
+        Ok(out)
     }
 
     /// Sends a drawn closed curve ((n, 2) array, m) to the host; returns its sequence number.
@@ -619,6 +670,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("HANDPIECE_FLAGS", flags(py, &handpiece_flags::NAMED)?)?;
     m.add("DRAWN_RESULTS", flags(py, &drawn_result::NAMED)?)?;
     m.add("DRAWN_MAX_POINTS", DRAWN_MAX_POINTS)?;
+    m.add("CAN_FRAME_FLAGS", flags(py, &can_frame_flags::NAMED)?)?;
     m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
     m.add("DpmError", py.get_type::<errors::DpmError>())?;
     m.add_function(wrap_pyfunction!(default_rig_toml, m)?)?;

@@ -1,18 +1,19 @@
 //! The dual-ported memory over iceoryx2 (docs/architecture.md §4).
 //!
-//! Eight services under a per-run prefix: `command` (host → target), `state` and `telemetry`
+//! Nine services under a per-run prefix: `command` (host → target), `state` and `telemetry`
 //! (target → host and readers), the `wakeup` event, `handpiece` (handpiece process → target,
 //! host and readers: the CAN devices' state, which the target acts on itself), `cycle` (host →
-//! readers: what each host cycle decided), `constraint` (live view → host: a drawn curve) and
+//! readers: what each host cycle decided), `constraint` (live view → host: a drawn curve),
 //! `hand` (live view or script → target: the simulated operator's hand of eq. 5.49, not part
-//! of the robot's command; a real rig ignores it). The prefix is also iceoryx2's file prefix, so the
+//! of the robot's command; a real rig ignores it), and `can` (handpiece process → readers: every
+//! frame on its bus, for the log). The prefix is also iceoryx2's file prefix, so the
 //! shared-memory files of one run carry its name and two runs can never meet. Publish–
 //! subscribe with a buffer of one and safe overflow is "latest value" memory: each sample is a
 //! whole snapshot, so no read is ever torn, and a slow reader never blocks the target.
 
 use crate::tick::hand_input::HandInput;
 use crate::tick::handpiece_input::HandpieceSample;
-use crate::wire::layout::{Command, DrawnConstraint, HostCycle, State, TelemetryBlock};
+use crate::wire::layout::{CanFrame, Command, DrawnConstraint, HostCycle, State, TelemetryBlock};
 use core::time::Duration;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -25,6 +26,12 @@ pub const COMMAND_BUFFER: usize = 8;
 
 /// Telemetry blocks a subscriber can hold before the oldest is dropped (a gap, counted).
 pub const TELEMETRY_BUFFER: usize = 512;
+
+/// Host cycles a reader can hold (a recorder keeps every one; the live view the newest).
+pub const CYCLE_BUFFER: usize = 64;
+
+/// CAN frames a reader can hold before the oldest is dropped (a gap in their `seq`).
+pub const CAN_BUFFER: usize = 512;
 
 fn err(what: &str, e: impl core::fmt::Debug) -> String {
     format!("DPM: {what}: {e:?}")
@@ -120,6 +127,17 @@ impl<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> Gated<T> {
             }
         }
         Ok(())
+    }
+
+    /// Hands every admitted sample received since the last call to `f`, oldest first (the
+    /// refused ones are counted).
+    #[inline]
+    fn each(&self, what: &str, mut f: impl FnMut(&T)) -> Result<(), String> {
+        self.drain(what, |s| {
+            if let Some(s) = s {
+                f(s)
+            }
+        })
     }
 
     /// The newest admitted sample since the last call, if any.
@@ -311,6 +329,7 @@ struct Services {
     handpiece: PubSubFactory<HandpieceSample>,
     cycle: PubSubFactory<HostCycle>,
     constraint: PubSubFactory<DrawnConstraint>,
+    can: PubSubFactory<CanFrame>,
 }
 
 /// Readers other than the host and the target a run may have (live view, recorder, tools).
@@ -380,7 +399,8 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
     // (iceoryx2 refuses it), and the subscribers' gates refuse any that takes a freed slot.
     // A few deep, so no command is lost between two ticks (a gap in `seq` is counted): the
     // target validates each and applies the newest valid one.
-    let command = pub_sub(node, prefix, PubSub { name: "command", buffer: COMMAND_BUFFER, history: 0, publishers: 1, subscribers: 2 })?;
+    // Readers (a recorder) may subscribe too: they log what was sent, the target alone acts.
+    let command = pub_sub(node, prefix, PubSub { name: "command", buffer: COMMAND_BUFFER, history: 0, publishers: 1, subscribers: 2 + MAX_READERS })?;
     let state = pub_sub(node, prefix, PubSub { name: "state", buffer: 1, history: 1, publishers: 1, subscribers: 2 + MAX_READERS })?;
     let telemetry = pub_sub(node, prefix, PubSub { name: "telemetry", buffer: TELEMETRY_BUFFER, history: 0, publishers: 1, subscribers: 1 + MAX_READERS })?;
     let wakeup = node
@@ -394,10 +414,13 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
     let hand = pub_sub(node, prefix, PubSub { name: "hand", buffer: 1, history: 1, publishers: 1, subscribers: 2 })?;
     // Latest value, one publisher: the handpiece process is the only voice of the devices.
     let handpiece = pub_sub(node, prefix, PubSub { name: "handpiece", buffer: 1, history: 1, publishers: 1, subscribers: 2 + MAX_READERS })?;
-    let cycle = pub_sub(node, prefix, PubSub { name: "cycle", buffer: 1, history: 1, publishers: 1, subscribers: MAX_READERS })?;
+    // A few deep: a recorder logs every cycle, the live view takes the newest.
+    let cycle = pub_sub(node, prefix, PubSub { name: "cycle", buffer: CYCLE_BUFFER, history: 1, publishers: 1, subscribers: MAX_READERS })?;
+    // Every frame on the handpiece's bus, for the readers' log (the bus may allow one reader only).
+    let can = pub_sub(node, prefix, PubSub { name: "can", buffer: CAN_BUFFER, history: 0, publishers: 1, subscribers: MAX_READERS })?;
     // A few deep: a drawing is an event, not a latest value the host may skip.
     let constraint = pub_sub(node, prefix, PubSub { name: "constraint", buffer: 4, history: 0, publishers: 1, subscribers: 1 })?;
-    Ok(Services { command, state, telemetry, wakeup, hand, handpiece, cycle, constraint })
+    Ok(Services { command, state, telemetry, wakeup, hand, handpiece, cycle, constraint, can })
 }
 
 /// The writers a target takes samples from, as the launcher hands them down.
@@ -637,12 +660,8 @@ impl HostPorts {
     }
 
     /// Every telemetry block from the run's target received since the last call, oldest first.
-    pub fn drain_telemetry(&self, mut f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
-        self.telemetry.drain("receiving telemetry", |b| {
-            if let Some(b) = b {
-                f(b)
-            }
-        })
+    pub fn drain_telemetry(&self, f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
+        self.telemetry.each("receiving telemetry", f)
     }
 
     /// Samples refused on each service the host reads: state, telemetry, handpiece, constraint.
@@ -655,6 +674,7 @@ impl HostPorts {
 /// (for the host's heartbeat to the devices and the spindle command).
 pub struct HandpiecePorts {
     handpiece: Pub<HandpieceSample>,
+    can: Pub<CanFrame>,
     state: Gated<State>,
     _services: Services,
     _node: Node<ipc::Service>,
@@ -666,6 +686,7 @@ impl HandpiecePorts {
         let s = services(&node, prefix)?;
         Ok(HandpiecePorts {
             handpiece: writer(&s.handpiece, "handpiece publisher")?,
+            can: writer(&s.can, "can publisher")?,
             state: Gated::new(s.state.subscriber_builder().create().map_err(|e| err("state subscriber", e))?, Allowed::First),
             _services: s,
             _node: node,
@@ -679,6 +700,11 @@ impl HandpiecePorts {
 
     pub fn publish(&self, h: &HandpieceSample) -> Result<(), String> {
         send(&self.handpiece, h, "publishing handpiece")
+    }
+
+    /// One frame seen on the bus, for the readers' log.
+    pub fn publish_can(&self, f: &CanFrame) -> Result<(), String> {
+        send(&self.can, f, "publishing can")
     }
 
     /// The newest state from the run's target, if one arrived since the last call.
@@ -697,6 +723,8 @@ pub struct ReaderPorts {
     wakeup: Listener<ipc::Service>,
     cycle: Gated<HostCycle>,
     handpiece: Gated<HandpieceSample>,
+    can: Gated<CanFrame>,
+    command: Gated<Command>,
     constraint: Option<Pub<DrawnConstraint>>,
     _services: Services,
     _node: Node<ipc::Service>,
@@ -715,8 +743,10 @@ impl ReaderPorts {
                 Allowed::First,
             ),
             wakeup: s.wakeup.listener_builder().create().map_err(|e| err("wakeup listener", e))?,
-            cycle: Gated::new(s.cycle.subscriber_builder().create().map_err(|e| err("cycle subscriber", e))?, Allowed::First),
+            cycle: Gated::new(s.cycle.subscriber_builder().buffer_size(CYCLE_BUFFER).create().map_err(|e| err("cycle subscriber", e))?, Allowed::First),
             handpiece: Gated::new(s.handpiece.subscriber_builder().create().map_err(|e| err("handpiece subscriber", e))?, Allowed::First),
+            can: Gated::new(s.can.subscriber_builder().buffer_size(CAN_BUFFER).create().map_err(|e| err("can subscriber", e))?, Allowed::First),
+            command: Gated::new(s.command.subscriber_builder().buffer_size(COMMAND_BUFFER).create().map_err(|e| err("command subscriber", e))?, Allowed::First),
             constraint,
             _services: s,
             _node: node,
@@ -733,16 +763,27 @@ impl ReaderPorts {
     }
 
     /// Every telemetry block received since the last call, oldest first.
-    pub fn drain_telemetry(&self, mut f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
-        self.telemetry.drain("receiving telemetry", |b| {
-            if let Some(b) = b {
-                f(b)
-            }
-        })
+    pub fn drain_telemetry(&self, f: impl FnMut(&TelemetryBlock)) -> Result<(), String> {
+        self.telemetry.each("receiving telemetry", f)
     }
 
     pub fn latest_cycle(&self) -> Result<Option<HostCycle>, String> {
         self.cycle.latest("receiving cycle")
+    }
+
+    /// Every host cycle received since the last call, oldest first.
+    pub fn drain_cycles(&self, f: impl FnMut(&HostCycle)) -> Result<(), String> {
+        self.cycle.each("receiving cycle", f)
+    }
+
+    /// Every command sent since the last call, oldest first (as sent: the target validates).
+    pub fn drain_commands(&self, f: impl FnMut(&Command)) -> Result<(), String> {
+        self.command.each("receiving command", f)
+    }
+
+    /// Every CAN frame received since the last call, oldest first.
+    pub fn drain_can(&self, f: impl FnMut(&CanFrame)) -> Result<(), String> {
+        self.can.each("receiving can", f)
     }
 
     pub fn latest_handpiece(&self) -> Result<Option<HandpieceSample>, String> {

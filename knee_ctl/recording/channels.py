@@ -1,0 +1,270 @@
+"""The recording's channels: topics, schemas and messages.
+
+Every channel's log time is the epoch time of the target's tick the sample belongs to
+(``Recording.log_time_ns``): one clock for the state, the host's cycles, the handpiece's
+samples and the CAN frames. The knee_ctl channels are JSON with a JSON Schema; the scene,
+the joints' frames and the log use Foxglove's well-known protobuf schemas.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import can
+import msgspec
+import numpy as np
+
+from knee_ctl.control.kinematics import Arm
+from knee_ctl.peripherals import frames
+from knee_ctl.run_folder.mcap_log import _FLAG_FIELDS, STATE_SCHEMA, _bool, _int, _num, _obj
+from knee_ctl.wire.messages import COL, COMMAND_FIELDS, HANDPIECE, REJECTIONS, SAFE_CAUSES, STATE
+
+_CMD = {name: i for i, name in enumerate(COMMAND_FIELDS)}
+
+STATE_TOPIC = "/knee/state"  # every tick
+CYCLE_TOPIC = "/knee/host_cycle"  # every host cycle
+COMMAND_TOPIC = "/knee/command"  # every command the host sent
+HANDPIECE_TOPIC = "/knee/handpiece"  # every handpiece sample the recorder saw
+CAN_TOPIC = "/can/frames"  # every frame on the handpiece's bus, raw and named
+CAN_SIGNALS_PREFIX = "/can/"  # /can/<DBC message name>: its decoded signals
+SCENE_TOPIC = "/scene"  # foxglove.SceneUpdate
+TF_TOPIC = "/tf"  # foxglove.FrameTransforms
+LOG_TOPIC = "/log"  # foxglove.Log
+BASE_FRAME = "base"
+
+__all__ = ["STATE_SCHEMA"]  # the per-tick schema is the export's own, shared
+
+# Kept apart from the after-the-fact export's schema names, which describe a different message.
+CYCLE_SCHEMA = _obj(
+    "knee_ctl.HostCycleRecord",
+    "One host cycle as the host published it on the DPM's cycle service: what it decided.",
+    {
+        "state_tick": _int("tick of the state the cycle read"),
+        "time_s": _num("target time of that state, s"),
+        "cmd_seq": _int("sequence number of the command written"),
+        "zone": {"type": "integer", "enum": [0, 1, 2, 3], "description": "zone of the cutter: 1 free, 2 resistive, 3 forbidden (0 before the first cycle)"},
+        "distance_m": _num("signed distance to the zone II/III boundary, m (as the host's look-up returned it)"),
+        "distance_mm": _num("the same in mm, for plots"),
+        "compute_s": _num("the host's compute time for the cycle, s (0 on simulated time)"),
+        "compute_us": _num("the same in µs, for plots"),
+        "constraint_swaps": _int("constraints drawn in the live view and swapped in so far"),
+        "rearm": _bool("the cycle asked the target to re-arm"),
+    },
+)
+
+
+def _mat(desc: str) -> dict[str, Any]:
+    return {"type": "array", "items": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}, "minItems": 3, "maxItems": 3, "description": desc}
+
+
+def _vec(desc: str) -> dict[str, Any]:
+    return {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3, "description": desc}
+
+
+COMMAND_SCHEMA = _obj(
+    "knee_ctl.Command",
+    "One host → target command as sent on the DPM (the target validates it before it applies it): the set-point and the strategy's gains. Joints [θ1, θ2, z].",
+    {
+        "seq": _int("sequence number"),
+        "state_tick": _int("tick of the state it was computed from"),
+        "host_time_s": _num("host time when written, s (host clock; simulated time in lockstep)"),
+        "flags": _int("command bits"),
+        "fault_code": _int("with the FAULT bit: the safe-state cause asked for"),
+        "q_d": _vec("desired position: rad, rad, m"),
+        "dq_d": _vec("desired velocity: rad/s, rad/s, m/s"),
+        "kp": _mat("K_p, row-major: N·m/rad (N/m for z)"),
+        "kd": _mat("K_d, row-major: N·m·s/rad (N·s/m for z)"),
+        "ki": _mat("K_i, row-major: N·m/(rad·s) (N/(m·s) for z)"),
+        "kp_diag": _vec("K_p's diagonal, for plots: N·m/rad, N·m/rad, N/m"),
+        "kd_diag": _vec("K_d's diagonal, for plots: N·m·s/rad, N·m·s/rad, N·s/m"),
+        "integral_limit": _vec("clamp of the integral term: N·m, N·m, N"),
+        "tau_ff": _vec("feed-forward effort: N·m, N·m, N"),
+        "effort_limit": _vec("saturation of the total effort: N·m, N·m, N"),
+        "watchdog_s": _num("safe state if no fresh command within this time, s"),
+    },
+)
+
+_HP_BITS = {name.lower(): bit for name, bit in sorted(HANDPIECE.items(), key=lambda kv: kv[1])}
+HANDPIECE_SCHEMA = _obj(
+    "knee_ctl.Handpiece",
+    "One sample of the handpiece service: what the CAN devices said (thesis 2.4).",
+    {
+        "seq": _int("sample number"),
+        "time_s": _num("the handpiece's clock (the target's time), s"),
+        "flags": _int("bits: " + ", ".join(f"{k.upper()} {b}" for k, b in _HP_BITS.items())),
+        **{k: _bool(f"{k.upper()} bit of flags") for k in _HP_BITS},
+        "spindle_speed_rpm": _num("spindle speed, rpm"),
+        "spindle_current_a": _num("spindle current, A"),
+        "frames_received": _int("frames the handpiece process has taken in"),
+    },
+)
+
+CAN_SCHEMA = _obj(
+    "knee_ctl.CanFrame",
+    "One frame on the handpiece's CAN bus (either direction), named by the shipped DBC.",
+    {
+        "seq": _int("frame number as published by the handpiece process (a gap: a frame lost)"),
+        "time_s": _num("time of the handpiece step that took the frame in, target time, s"),
+        "arbitration_id": _int("CAN identifier"),
+        "extended": _bool("29-bit identifier"),
+        "direction": {"type": "string", "enum": ["rx", "tx"], "description": "rx: from a device; tx: sent by the host's node"},
+        "name": {"type": "string", "description": "the DBC's message name ('' when the DBC does not know the identifier)"},
+        "data_hex": {"type": "string", "description": "the data bytes, hex"},
+        "dlc": _int("data length, bytes"),
+    },
+)
+
+
+def signal_schema(message_name: str) -> dict[str, Any]:
+    """The JSON Schema of one DBC message's decoded signals, units from the DBC."""
+    m = frames.database().get_message_by_name(message_name)
+    props: dict[str, Any] = {"time_s": _num("target time of the frame, s")}
+    for s in m.signals:
+        unit = f", {s.unit}" if s.unit else ""
+        props[s.name] = {"type": "number", "description": f"{s.comment or s.name}{unit} (DBC {message_name})"}
+    return _obj(f"knee_ctl.can.{message_name}", f"Signals of the DBC message {message_name} (0x{m.frame_id:X}), decoded by cantools.", props)
+
+
+#: msgspec's encoder: compact, floats in their shortest form that reads back exactly, ~10× the
+#: standard library's speed (the recorder encodes every tick). Non-finite values are refused
+#: before (``state_messages``), as JSON has none.
+_DUMPS = msgspec.json.Encoder().encode
+_BITS = [(k, STATE[b]) for k, b in _FLAG_FIELDS.items()]
+
+
+def _name(names: list[str], i: int) -> str:
+    return names[i] if 0 <= i < len(names) else f"unknown({i})"
+
+
+#: The ``knee_ctl.State`` message's fields in the schema's order (flags by name, then the rest).
+_StateMsg = msgspec.defstruct("StateMsg", [(k, Any) for k in STATE_SCHEMA["properties"]], array_like=False)
+assert list(STATE_SCHEMA["properties"])[3 : 3 + len(_BITS)] == [k for k, _ in _BITS], "the flag fields follow flags"
+
+
+def state_messages(rows: np.ndarray, arm: Arm) -> list[bytes]:
+    """One ``knee_ctl.State`` message (JSON bytes) per telemetry row (STATE_COLUMNS)."""
+    if len(rows) == 0:
+        return []
+    if not np.all(np.isfinite(rows)):
+        raise ValueError("a telemetry row holds a non-finite value: the DPM sample is damaged")
+    q = rows[:, COL["q0"] : COL["q0"] + 3]
+    flags = rows[:, COL["flags"]].astype(np.int64)
+
+    def col(name: str) -> list[Any]:
+        return rows[:, COL[name]].tolist()
+
+    def ints(name: str) -> list[int]:
+        return rows[:, COL[name]].astype(np.int64).tolist()
+
+    def vec(stem: str, kind: type = float) -> list[list[Any]]:
+        v = rows[:, COL[f"{stem}0"] : COL[f"{stem}0"] + 3]
+        return (v.astype(np.int64) if kind is int else v).tolist()
+
+    # Field by field over the block (numpy), then one struct a tick: the recorder does this
+    # every tick, so no per-tick dict.
+    columns = [
+        ints("tick"),
+        col("time_s"),
+        flags.tolist(),
+        *[((flags & b) != 0).tolist() for _, b in _BITS],
+        [_name(SAFE_CAUSES, i) for i in ints("safe_cause")],
+        [_name(REJECTIONS, i) for i in ints("last_rejection")],
+        q.tolist(),
+        vec("dq"),
+        vec("q_d"),
+        vec("effort"),
+        vec("force_n"),
+        arm.forward_many(q).tolist(),
+        vec("counts", int),
+        vec("adc", int),
+        vec("dac", int),
+        *[ints(c) for c in ("cmd_seq", "cmd_state_tick", "cmd_accepted_tick", "commands_accepted", "commands_rejected", "safe_entries", "overruns")],
+        col("period_s"),
+        col("lateness_s"),
+        col("compute_s"),
+        ints("layout_version"),
+    ]
+    return [_DUMPS(_StateMsg(*t)) for t in zip(*columns, strict=True)]
+
+
+def cycle_message(zone: int, cmd_seq: int, state_tick: int, time_s: float, distance_m: float, compute_s: float, constraint_swaps: int, rearm: bool) -> bytes:
+    return _DUMPS(
+        {
+            "state_tick": int(state_tick),
+            "time_s": float(time_s),
+            "cmd_seq": int(cmd_seq),
+            "zone": int(zone),
+            "distance_m": float(distance_m),
+            "distance_mm": float(distance_m) * 1e3,
+            "compute_s": float(compute_s),
+            "compute_us": float(compute_s) * 1e6,
+            "constraint_swaps": int(constraint_swaps),
+            "rearm": bool(rearm),
+        }
+    )
+
+
+def command_message(v: np.ndarray) -> bytes:
+    """A ``knee_ctl.Command`` from one COMMAND_FIELDS vector."""
+    f = v.tolist()
+    m = lambda i: [f[i : i + 3], f[i + 3 : i + 6], f[i + 6 : i + 9]]  # noqa: E731
+    kp, kd = m(_CMD["kp00"]), m(_CMD["kd00"])
+    msg = {
+        "seq": int(f[_CMD["seq"]]),
+        "state_tick": int(f[_CMD["state_tick"]]),
+        "host_time_s": f[_CMD["host_time_s"]],
+        "flags": int(f[_CMD["flags"]]),
+        "fault_code": int(f[_CMD["fault_code"]]),
+        "q_d": f[_CMD["q_d0"] : _CMD["q_d0"] + 3],
+        "dq_d": f[_CMD["dq_d0"] : _CMD["dq_d0"] + 3],
+        "kp": kp,
+        "kd": kd,
+        "ki": m(_CMD["ki00"]),
+        "kp_diag": [kp[i][i] for i in range(3)],
+        "kd_diag": [kd[i][i] for i in range(3)],
+        "integral_limit": f[_CMD["integral_limit0"] : _CMD["integral_limit0"] + 3],
+        "tau_ff": f[_CMD["tau_ff0"] : _CMD["tau_ff0"] + 3],
+        "effort_limit": f[_CMD["effort_limit0"] : _CMD["effort_limit0"] + 3],
+        "watchdog_s": f[_CMD["watchdog_s"]],
+    }
+    return _DUMPS(msg)
+
+
+def handpiece_message(seq: int, time_s: float, flags: int, spindle_speed_rpm: float, spindle_current_a: float, frames_received: int) -> bytes:
+    msg: dict[str, Any] = {"seq": int(seq), "time_s": float(time_s), "flags": int(flags)}
+    for k, b in _HP_BITS.items():
+        msg[k] = (int(flags) & b) != 0
+    msg.update(spindle_speed_rpm=float(spindle_speed_rpm), spindle_current_a=float(spindle_current_a), frames_received=int(frames_received))
+    return _DUMPS(msg)
+
+
+def can_messages(seq: int, time_s: float, arbitration_id: int, extended: bool, rx: bool, data: bytes) -> tuple[bytes, str | None, bytes | None]:
+    """The raw frame's message, and its DBC name with its signals decoded by cantools (None
+    for an identifier the DBC does not define or a payload that does not fit: the raw frame
+    still says what came)."""
+    msg = can.Message(arbitration_id=arbitration_id, is_extended_id=extended, data=bytes(data))
+    try:
+        decoded = frames.decode(msg)
+    except frames.FrameError:
+        decoded = None
+    raw = {
+        "seq": int(seq),
+        "time_s": float(time_s),
+        "arbitration_id": int(arbitration_id),
+        "extended": bool(extended),
+        "direction": "rx" if rx else "tx",
+        "name": decoded.name if decoded is not None else "",
+        "data_hex": bytes(data).hex(),
+        "dlc": len(data),
+    }
+    if decoded is None:
+        return _DUMPS(raw), None, None
+    return _DUMPS(raw), decoded.name, _DUMPS({"time_s": float(time_s), **decoded.signals})
+
+
+def frame_flags(msg: can.Message) -> int:
+    """A python-can frame's ``CAN_FRAME_FLAGS`` bits (the CAN log has set ``is_rx``)."""
+    from knee_ctl import _native
+
+    bits = _native.CAN_FRAME_FLAGS
+    return (bits["EXTENDED"] if msg.is_extended_id else 0) | (bits["RX"] if msg.is_rx else 0)

@@ -182,6 +182,8 @@ def state_messages(rows: np.ndarray, arm: Arm) -> list[bytes]:
         col("period_s"),
         col("lateness_s"),
         col("compute_s"),
+        col("wall_force_n"),
+        col("wall_energy_j"),
         ints("layout_version"),
     ]
     return [_DUMPS(_StateMsg(*t)) for t in zip(*columns, strict=True)]

@@ -47,6 +47,8 @@ STATE_COLUMN_DOCS: dict[str, tuple[str, str]] = {
     "period_s": ("s", "time since the previous tick"),
     "lateness_s": ("s", "time past the deadline at wake-up (0 on simulated time)"),
     "compute_s": ("s", "work of the previous tick (0 on simulated time)"),
+    "wall_force_n": ("N", "the wall's force along its normal (≤ 0; 0 off the wall or without one)"),
+    "wall_energy_j": ("J", "the wall's passivity observer: energy the wall has absorbed (≥ 0)"),
     "layout_version": ("", "DPM layout version"),
 }
 

@@ -44,6 +44,8 @@ overruns               —                   running count of skipped deadlines
 period_s               s                   time since the previous tick
 lateness_s             s                   past the deadline at wake-up (0 on simulated time)
 compute_s              s                   work of the previous tick (0 on simulated time)
+wall_force_n           N                   the wall's force along its normal (≤ 0; 0 without one)
+wall_energy_j          J                   the wall's passivity observer (≥ 0)
 layout_version         —                   DPM layout version
 =====================  ==================  ==========================================
 
@@ -155,6 +157,8 @@ STATE_SCHEMA = _obj(
         "period_s": _num("time since the previous tick, s"),
         "lateness_s": _num("time past the deadline at wake-up, s (0 on simulated time)"),
         "compute_s": _num("work of the previous tick, s (0 on simulated time)"),
+        "wall_force_n": _num("the wall's force along its normal this tick, N (≤ 0; 0 off the wall or without one)"),
+        "wall_energy_j": _num("the wall's passivity observer: energy the wall has absorbed, J (≥ 0)"),
         "layout_version": _int("DPM layout version"),
     },
 )
@@ -224,7 +228,7 @@ _STATE_INTS = [
 ]  # fmt: skip
 _STATE_FLOATS = [
     "time_s", "q0", "q1", "q2", "dq0", "dq1", "dq2", "q_d0", "q_d1", "q_d2", "effort0", "effort1", "effort2",
-    "force_n0", "force_n1", "force_n2", "period_s", "lateness_s", "compute_s",
+    "force_n0", "force_n1", "force_n2", "period_s", "lateness_s", "compute_s", "wall_force_n", "wall_energy_j",
 ]  # fmt: skip
 
 
@@ -271,6 +275,7 @@ def _state_messages(run: RunFolder) -> list[bytes]:
         msg["cmd_seq"], msg["cmd_state_tick"], msg["cmd_accepted_tick"] = i[13], i[14], i[15]
         msg["commands_accepted"], msg["commands_rejected"], msg["safe_entries"], msg["overruns"] = i[16], i[17], i[18], i[19]
         msg["period_s"], msg["lateness_s"], msg["compute_s"] = f[16], f[17], f[18]
+        msg["wall_force_n"], msg["wall_energy_j"] = f[19], f[20]
         msg["layout_version"] = i[20]
         out.append(dumps(msg).encode())
     return out

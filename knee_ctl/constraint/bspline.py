@@ -41,12 +41,11 @@ def densify(points: npt.ArrayLike, per_segment: int) -> tuple[np.ndarray, np.nda
     t = np.arange(per_segment) / per_segment
     basis = np.column_stack((t**3, t**2, t, np.ones_like(t)))
     dbasis = np.column_stack((3 * t**2, 2 * t, np.ones_like(t), np.zeros_like(t)))
-    pts, tan = [], []
-    for i in range(n):
-        c = coefficients(p, i)
-        pts.append(basis @ c)
-        tan.append(dbasis @ c)
-    pts_a, tan_a = np.vstack(pts), np.vstack(tan)
+    # Eq. 5.2 for every segment at once (rows a3, a2, a1, a0 of each): (n, 4, 2).
+    pm, p0, p1, p2 = np.roll(p, 1, axis=0), p, np.roll(p, -1, axis=0), np.roll(p, -2, axis=0)
+    c = np.stack(((-pm + 3 * p0 - 3 * p1 + p2) / 6.0, (pm - 2 * p0 + p1) / 2.0, (-pm + p1) / 2.0, (pm + 4 * p0 + p1) / 6.0), axis=1)
+    pts_a = np.einsum("tk,nkd->ntd", basis, c).reshape(n * per_segment, 2)
+    tan_a = np.einsum("tk,nkd->ntd", dbasis, c).reshape(n * per_segment, 2)
     norm = np.linalg.norm(tan_a, axis=1, keepdims=True)
     if np.any(norm < 1e-12):
         raise ValueError("constraint points: repeated points make the curve's tangent vanish; remove duplicates")

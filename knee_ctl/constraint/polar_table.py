@@ -11,14 +11,18 @@ around the whole curve, where θ* itself jumps by 2π once per turn.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import shapely
 
 from knee_ctl.constraint.bspline import densify
 
 ROWS = 360
+#: The densified curve's samples beyond which fewer are taken per control segment (at least 2).
+DENSE_MAX = 240_000
 TAU = 2.0 * math.pi
 
 
@@ -62,33 +66,64 @@ def nearest_on_segments(p: np.ndarray, a: np.ndarray, ab: np.ndarray) -> tuple[n
 
 
 def distance_to_polyline(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Distance from each point (n, 2) to a closed polyline (m, 2)."""
-    return nearest_on_segments(p, poly, np.roll(poly, -1, axis=0) - poly)[1]
+    """Distance from each point (n, 2) to a closed polyline (m, 2): pairwise for small sizes,
+    through GEOS's R-tree of the segments otherwise (O((n + m) log m))."""
+    p, poly = np.asarray(p, dtype=float), np.asarray(poly, dtype=float)
+    if len(p) * len(poly) <= 2_000_000:
+        return nearest_on_segments(p, poly, np.roll(poly, -1, axis=0) - poly)[1]
+    segments = shapely.linestrings(np.stack((poly, np.roll(poly, -1, axis=0)), axis=1))
+    tree = shapely.STRtree(segments)
+    _, dist = tree.query_nearest(shapely.points(p), return_distance=True, all_matches=False)
+    out: np.ndarray = np.asarray(dist, dtype=float)
+    return out
+
+
+def _ray_crossings(centre: np.ndarray, poly: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The crossings of the table's rays (θ_j = j°) with the closed polyline, found per segment
+    from the rays its angular span covers, so the work grows with the curve, not rays × curve.
+    Returns (ROWS, k) arrays, each row sorted by distance along the ray: the distance (inf past
+    the row's crossings), the segment's index and the crossing's position along it (0–1)."""
+    a = poly - centre
+    e = np.roll(poly, -1, axis=0) - poly
+    ta = np.degrees(np.arctan2(a[:, 1], a[:, 0]))
+    b = a + e
+    sweep = (np.degrees(np.arctan2(b[:, 1], b[:, 0])) - ta + 180.0) % 360.0 - 180.0
+    lo, hi = np.minimum(ta, ta + sweep), np.maximum(ta, ta + sweep)
+    first = np.ceil(lo - 1e-9).astype(np.int64)
+    count = np.maximum(np.floor(hi + 1e-9).astype(np.int64) - first + 1, 0)
+    seg = np.repeat(np.arange(len(poly)), count)
+    start = np.repeat(np.cumsum(count) - count, count)
+    row = (np.repeat(first, count) + np.arange(len(seg)) - start) % ROWS
+    th = np.radians(row.astype(float))
+    ux, uy = np.cos(th), np.sin(th)
+    ex, ey, ax, ay = e[seg, 0], e[seg, 1], a[seg, 0], a[seg, 1]
+    den = ux * ey - uy * ex
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = (ax * ey - ay * ex) / den
+        s = (ax * uy - ay * ux) / den
+    hit = (np.abs(den) > 1e-15) & (s >= -1e-9) & (s <= 1.0 + 1e-9) & (r > 0.0)
+    row, seg, r, s = row[hit], seg[hit], r[hit], np.clip(s[hit], 0.0, 1.0)
+    order = np.lexsort((r, row))
+    row, seg, r, s = row[order], seg[order], r[order], s[order]
+    per_row = np.bincount(row, minlength=ROWS)
+    width = max(1, int(per_row.max(initial=0)))
+    col = np.arange(len(row)) - np.repeat(np.cumsum(per_row) - per_row, per_row)
+    radii = np.full((ROWS, width), np.inf)
+    segs = np.zeros((ROWS, width), dtype=np.int64)
+    along = np.zeros((ROWS, width))
+    radii[row, col], segs[row, col], along[row, col] = r, seg, s
+    return radii, segs, along
 
 
 def _self_crossing(poly: np.ndarray) -> np.ndarray | None:
-    """A point where the closed polyline crosses itself (non-adjacent segments meet), or None."""
-    a = poly
-    e = np.roll(poly, -1, axis=0) - a
-    n = len(poly)
-    for i0 in range(0, n, 256):
-        ai, ei = a[i0 : i0 + 256, None, :], e[i0 : i0 + 256, None, :]
-        d = a[None] - ai
-        den = ei[..., 0] * e[None, :, 1] - ei[..., 1] * e[None, :, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = (d[..., 0] * e[None, :, 1] - d[..., 1] * e[None, :, 0]) / den
-            u = (d[..., 0] * ei[..., 1] - d[..., 1] * ei[..., 0]) / den
-        idx = np.arange(i0, min(i0 + 256, n))[:, None]
-        gap = np.abs(idx - np.arange(n)[None]) % n
-        near = (gap <= 1) | (gap >= n - 1)
-        hit = (np.abs(den) > 1e-18) & (s > 1e-9) & (s < 1 - 1e-9) & (u > 1e-9) & (u < 1 - 1e-9) & ~near
-        # Two passes through one vertex (a crossing exactly at sample points) count too.
-        hit |= (np.linalg.norm(d, axis=2) < 1e-12) & ~near
-        if np.any(hit):
-            i, j = np.argwhere(hit)[0]
-            crossing: np.ndarray = a[i0 + i] + s[i, j] * e[i0 + i]
-            return crossing
-    return None
+    """A point where the closed polyline crosses itself, or None: GEOS's validity check, a
+    sweep over the segments in O(n log n) (a pairwise test is O(n²): 87 s at 1,000 points)."""
+    ring = shapely.LinearRing(poly)
+    if ring.is_simple:
+        return None
+    reason = shapely.is_valid_reason(shapely.Polygon(ring))
+    found = re.search(r"\[\s*(-?[0-9.eE+-]+)\s+(-?[0-9.eE+-]+)", reason)
+    return np.array([float(found.group(1)), float(found.group(2))]) if found else np.array(poly[0], dtype=float)
 
 
 def _winding(centre: np.ndarray, poly: np.ndarray) -> float:
@@ -151,26 +186,23 @@ class PolarTable:
             raise GeometryError(f"{what}: zone II width must be a positive distance")
         if signed_area(p) < 0:
             p = p[::-1].copy()  # counter-clockwise, so the inward normal is the left one
-        outer, tangent = densify(p, per_segment)
+        # A traced contour is dense already: past DENSE_MAX samples, fewer per control segment.
+        outer, tangent = densify(p, max(2, min(per_segment, DENSE_MAX // len(p))))
         if abs(_winding(c, outer)) < 0.5:
             raise GeometryError(f"{what}: the curve does not enclose its centre; give a centre inside the curve")
         crossing = _self_crossing(outer)
         if crossing is not None:
             raise GeometryError(f"{what}: the curve crosses itself near ({crossing[0] * 1e3:.1f}, {crossing[1] * 1e3:.1f}) mm; reorder the points so the curve goes round once without crossing")
         rows = np.radians(np.arange(ROWS, dtype=float))
-        r_hits, along = _ray_hits(c, outer, rows)
+        srt, seg_all, along = _ray_crossings(c, outer)
         # A ray through a vertex meets both segments there: count crossings at distinct radii.
-        order = np.argsort(np.where(np.isfinite(r_hits), r_hits, 1e300), axis=1)
-        srt = np.take_along_axis(np.where(np.isfinite(r_hits), r_hits, 1e300), order, axis=1)
-        distinct = (srt < 1e300) & np.concatenate((np.ones((ROWS, 1), bool), np.diff(srt, axis=1) > 1e-9), axis=1)
+        finite = np.isfinite(srt)
+        distinct = finite & np.concatenate((np.ones((ROWS, 1), bool), np.diff(np.where(finite, srt, 1e300), axis=1) > 1e-9), axis=1)
         n_hits = np.sum(distinct, axis=1)
-        width = max(1, int(np.max(np.sum(srt < 1e300, axis=1))))  # every finite crossing's column
-        seg_all = order[:, :width]
-        f_all = np.take_along_axis(along, seg_all, axis=1)[..., None]
+        f_all = along[..., None]
         # θ* of the outer curve where the ray crosses it, as an angle relative to the ray.
         t_all = (1.0 - f_all) * tangent[seg_all] + f_all * tangent[(seg_all + 1) % len(outer)]
         beta_all = (np.arctan2(t_all[..., 1], t_all[..., 0]) - rows[:, None] + math.pi) % TAU - math.pi
-        srt, distinct = srt[:, :width], distinct[:, :width]
         r_outer = srt[:, 0]
         beta = beta_all[:, 0]
         # Eq. 5.3 with the normal's sign derived rather than printed: for a counter-clockwise
@@ -180,7 +212,7 @@ class PolarTable:
         if np.all(n_hits == 1):
             # Where the curve bends tighter than D the offset curve loops on itself; the zone I/II
             # boundary is the loop-free part nearest the centre, so take the ray's first crossing.
-            r_inner = np.min(_ray_hits(c, inner, rows)[0], axis=1)
+            r_inner = _ray_crossings(c, inner)[0][:, 0]
             if not np.all(np.isfinite(r_inner)) or np.any(r_inner >= r_outer):
                 raise too_wide
             inner_rows = c + r_inner[:, None] * np.column_stack((np.cos(rows), np.sin(rows)))

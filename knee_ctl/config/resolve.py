@@ -89,7 +89,7 @@ def _part(p: s.PartBase | s.ConstraintBase, kind: str, name: str) -> dict[str, A
     return out
 
 
-def _constraint(con: s.Constraint, start: tuple[float, float, float], arm: Arm) -> tuple[dict[str, Any], Constraint, float | None]:
+def _constraint(con: s.Constraint, start: tuple[float, float, float], arm: Arm, base: Path = Path("."), margin_m: float = 3e-3) -> tuple[dict[str, Any], Constraint, float | None]:
     """[constraint]: any type, in its own frame (origin at `centre_mm` and the start height,
     rotated by `rotation_deg`); returns its SI description, the object, and its radius (the
     hand's default boundary radius) where it has one."""
@@ -158,6 +158,17 @@ def _constraint(con: s.Constraint, start: tuple[float, float, float], arm: Arm) 
     elif isinstance(con, s.Composite):
         parts = [_part(p, str(type(p).__struct_config__.tag), f"constraint.parts[{i}]") for i, p in enumerate(con.parts)]
         spec.update(type="solid", op=con.op, parts=parts, frame=frame)
+    elif isinstance(con, s.Mesh):
+        from knee_ctl.constraint.mesh import file_sha256
+
+        path = Path(con.file) if Path(con.file).is_absolute() else base / con.file
+        try:
+            digest = file_sha256(path)
+        except OSError as e:
+            raise ScenarioError(f"constraint.file = {con.file!r}: cannot be read ({e.strerror}); check the path (relative to the scenario file)") from None
+        # The table covers the monitor's reach (2.4 layer 3); the file's hash ties every
+        # process's build to the mesh that was checked here.
+        spec.update(type="mesh", file=str(path.resolve()), sha256=digest, scale_to_m=1e-3 if con.units == "mm" else 1.0, side=con.side, table_margin_m=margin_m, frame=frame)
     else:  # a single primitive: column, cone, hemisphere
         part = _part(con, ctype, "constraint")
         if isinstance(con, s.Column):
@@ -170,8 +181,9 @@ def _constraint(con: s.Constraint, start: tuple[float, float, float], arm: Arm) 
     reg = built.monitor_region()
     for z in np.linspace(reg["z_min_m"], reg["z_max_m"], 5):
         for _, line in built.outline(float(z)):
-            far = [p for p in line if not arm.reachable(p[0], p[1], margin_m=1e-3)]
-            if far:
+            rho = np.hypot(line[:, 0], line[:, 1])
+            far = line[(rho < abs(arm.l1_m - arm.l2_m) + 1e-3) | (rho > arm.l1_m + arm.l2_m - 1e-3)]
+            if len(far):
                 raise ScenarioError(
                     f"constraint: the boundary leaves the arm's reach (for example at ({far[0][0] * 1e3:.1f}, {far[0][1] * 1e3:.1f}) mm; "
                     f"reach is {abs(arm.l1_m - arm.l2_m) * 1e3:.0f}–{(arm.l1_m + arm.l2_m) * 1e3:.0f} mm from the base); move or shrink it"
@@ -414,7 +426,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     q0 = [rig["arm"]["q0_rad"][0], rig["arm"]["q0_rad"][1], rig["z_axis"]["z0_m"]]
     start = arm.forward(q0)
 
-    constraint, volume, radius = _constraint(sc.constraint, start, arm)
+    constraint, volume, radius = _constraint(sc.constraint, start, arm, base, sc.safety.monitor_margin_mm * 1e-3)
     at_start = volume.query(*start)
     if at_start.zone == 3:
         # The first cycle would pull the cutter onto the boundary: a jump.

@@ -228,8 +228,20 @@ class Hemisphere(ConstraintBase, tag="hemisphere", frozen=True, kw_only=True):
     z_mm: HemisphereZ = 0.0
 
 
-Constraint = Circle | Polygon | Slices | Trajectory | Point | Column | Cone | Hemisphere | Dome | Composite
-CONSTRAINT_TYPES = ("circle", "points", "slices", "trajectory", "point", "column", "cone", "hemisphere", "dome", "composite")
+class Mesh(ConstraintBase, tag="mesh", frozen=True, kw_only=True):
+    """A triangle mesh (STL, OBJ, PLY) through a signed-distance table (docs/mesh.md): checked
+    at load (watertight, consistently oriented, bounded), tabled once, cached on disk."""
+
+    file: Annotated[str, field("the mesh file: an STL, OBJ or PLY path (relative to the scenario file)", message="give the path of an STL, OBJ or PLY file")]
+    units: Annotated[Literal["mm", "m"], field('the mesh\'s length unit: `"mm"` or `"m"`')] = "mm"
+    side: Annotated[
+        Literal["inside", "outside"], field('`"inside"`: the region to cut is the mesh\'s inside; `"outside"`: the region kept free is the mesh itself (zone III inside it)')
+    ] = "inside"
+    zone2_width_mm: Annotated[float, field("D, the width of zone II inside the boundary (5.1.1); the table is fine within max(2 mm, D) of the surface", "mm", gt=0.0, le=10.0)]
+
+
+Constraint = Circle | Polygon | Slices | Trajectory | Point | Column | Cone | Hemisphere | Dome | Composite | Mesh
+CONSTRAINT_TYPES = ("circle", "points", "slices", "trajectory", "point", "column", "cone", "hemisphere", "dome", "composite", "mesh")
 PART_KINDS = ("column", "cone", "hemisphere", "ball")
 
 

@@ -1,13 +1,14 @@
 """A constraint from its resolved description (SI units, plain JSON types), as the scenario
 resolves it and a recording stores it; ``build_from_spec`` is the one way back to an object.
 
-Every description has ``type`` ("closed-volume", "trajectory", "point", "solid"),
+Every description has ``type`` ("closed-volume", "trajectory", "point", "solid", "mesh"),
 ``zone2_width_m`` and ``frame`` (None, or ``{"origin_m": [x, y, z], "rotation_deg": [about x,
 about y, about z]}`` placing the constraint's own frame in the base frame, 5.1.1 note 3).
 """
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -66,7 +67,26 @@ def solid_shape(op: str, parts: list[dict[str, Any]], what: str = "constraint") 
     raise GeometryError(f"{what}.op = {op!r}: use union, intersection or difference")
 
 
+#: Constraints built in this process, by their description: a run builds its constraint once
+#: (the scenario's check builds it, the interpreter and the plots take the same object). A
+#: constraint is immutable once built, so sharing it is safe.
+_BUILT: dict[str, Constraint] = {}
+_BUILT_MAX = 8
+
+
 def build_from_spec(c: dict[str, Any], what: str = "constraint") -> Constraint:
+    """The constraint of description `c`, built once per process for each description."""
+    key = json.dumps([c, what], sort_keys=True, default=str)
+    found = _BUILT.get(key)
+    if found is None:
+        found = _build(c, what)
+        if len(_BUILT) >= _BUILT_MAX:
+            _BUILT.pop(next(iter(_BUILT)))
+        _BUILT[key] = found
+    return found
+
+
+def _build(c: dict[str, Any], what: str) -> Constraint:
     kind = c["type"]
     width = c["zone2_width_m"]
     inner: Constraint
@@ -82,6 +102,10 @@ def build_from_spec(c: dict[str, Any], what: str = "constraint") -> Constraint:
         inner = PointConstraint(c["point_m"], c["capture_radius_m"], width, c["free_radius_m"], what=what)
     elif kind == "solid":
         inner = SolidConstraint(solid_shape(c.get("op", "union"), c["parts"], what), width, what=what)
+    elif kind == "mesh":
+        from knee_ctl.constraint.mesh import build_mesh_constraint
+
+        inner = build_mesh_constraint(c, what)
     else:
         raise GeometryError(f"{what}.type = {kind!r}: unknown constraint type")
     frame = c.get("frame")

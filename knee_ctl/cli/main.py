@@ -294,6 +294,41 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_mesh_from_slices(args) -> int:
+    """A closed-volume scenario's boundary as a triangle mesh (marching cubes), for a `mesh` constraint."""
+    from knee_ctl.config.scenario import build_arm, build_constraint
+    from knee_ctl.constraint import GeometryError
+    from knee_ctl.constraint.mesh_from_slices import frame_of, slices_mesh
+
+    if args.out.suffix.lower() not in (".stl", ".obj", ".ply"):
+        error("knee-ctl mesh-from-slices", f"--out {args.out}: give a file name ending .stl, .obj or .ply")
+        return 2
+    if not 0.05 <= args.step_mm <= 2.0:
+        error("knee-ctl mesh-from-slices", f"--step-mm {args.step_mm:g}: give a grid step from 0.05 to 2 mm")
+        return 2
+    resolved = load(args.scenario)
+    spec = resolved.constraint
+    if spec["type"] != "closed-volume":
+        error("knee-ctl mesh-from-slices", f'the scenario\'s constraint is a {spec["shape"]!r}; give one whose [constraint] type is "slices" (or "points", "circle")')
+        return 2
+    a = resolved.rig["arm"]
+    start = build_arm(resolved).forward([a["q0_rad"][0], a["q0_rad"][1], resolved.rig["z_axis"]["z0_m"]])
+    origin, rotation = frame_of(spec, float(start[2]))
+    try:
+        mesh = slices_mesh(build_constraint(resolved), origin, rotation, args.step_mm * 1e-3)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        mesh.export(str(args.out))
+    except GeometryError as e:
+        error("knee-ctl mesh-from-slices", str(e))
+        return 2
+    except OSError as e:
+        error("knee-ctl mesh-from-slices", f"--out {args.out}: cannot be written ({e.strerror}); check the folder")
+        return 2
+    centre = [round(float(c) * 1e3, 3) for c in origin[:2]]
+    console.print(f"written: {args.out} ({len(mesh.faces):,} faces); use it as [constraint] type = \"mesh\", units = \"mm\", centre_mm = {centre}, rotation_deg = [0, 0, 0]", markup=False, highlight=False, soft_wrap=True)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="knee-ctl", description="Active-constraint controller for a hand-guided surgical robot (one process per role, meeting in iceoryx2 shared memory).")
     ap.add_argument("--version", action="version", version=f"knee-ctl {knee_ctl.__version__}")
@@ -371,6 +406,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, metavar="FILE", help="write it to FILE (default: standard output)")
     p.add_argument("--markdown", action="store_true", help="the scenario reference as a Markdown table instead of the JSON Schema")
     p.set_defaults(func=cmd_schema)
+    p = sub.add_parser(
+        "mesh-from-slices",
+        help="turn a scenario's slices constraint into a triangle mesh (STL, OBJ, PLY) for a mesh constraint",
+        description="Marching cubes (scikit-image) on the signed distance of the scenario's closed-volume constraint (its slices, 5.1.1); the mesh is written in mm in the constraint's frame.",
+    )
+    p.add_argument("scenario", type=Path, help="scenario TOML file whose [constraint] is slices (or points, circle)")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE", help="the mesh file: .stl, .obj or .ply")
+    p.add_argument("--step-mm", type=float, default=0.5, help="the marching-cubes grid step, mm (default 0.5)")
+    p.set_defaults(func=cmd_mesh_from_slices)
     add_commands(sub)
     add_tool_commands(sub)
     p = sub.add_parser(

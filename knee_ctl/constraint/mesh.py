@@ -77,7 +77,7 @@ def load_mesh(path: Path, scale_to_m: float, what: str = "constraint") -> Any:
     except Exception as e:
         raise GeometryError(f"{name}: not a readable mesh ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'no detail'}); export it again as STL, OBJ or PLY") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise GeometryError(f"{name}: holds no triangles; export the solid as a triangle mesh")
+        raise GeometryError(f"{name}: not a readable mesh (it holds no triangles); export the solid as an STL, OBJ or PLY triangle mesh")
     if len(mesh.faces) > MAX_FACES:
         raise GeometryError(f"{name}: too many faces ({len(mesh.faces):,}, at most {MAX_FACES:,}); simplify the mesh")
     mesh.apply_scale(scale_to_m)

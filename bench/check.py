@@ -101,7 +101,28 @@ def _host(report: dict[str, Any], out: Path) -> str:
             _dist(d, f"host.{group}.{name}")
             _positive(d.get("p99_fraction_of_ts1"), f"host.{group}.{name}.p99_fraction_of_ts1")
     _dist(h.get("lut_query"), "host.lut_query")
-    return f"host ({len(strategies.NAMES)} strategies, 2 constraints, the look-up table; against Ts1)"
+    _dist(h.get("mesh_query"), "host.mesh_query")
+    if "mesh" not in h.get("constraints", {}):
+        raise Missing("host.constraints.mesh: no figures")
+    return f"host ({len(strategies.NAMES)} strategies, 3 constraints, the look-up table and the mesh's table; against Ts1)"
+
+
+def _build(report: dict[str, Any], out: Path) -> str:
+    b = report.get("build")
+    if not isinstance(b, dict):
+        raise Missing("build: no section")
+    for n, v in (b.get("points_build_s") or {"none": None}).items():
+        _positive(v, f"build.points_build_s.{n}")
+    for faces in ("10000",) if report.get("machine", {}).get("quick") else ("10000", "200000"):
+        m = (b.get("mesh") or {}).get(faces)
+        if not isinstance(m, dict):
+            raise Missing(f"build.mesh.{faces}: no figures")
+        for k in ("cold_s", "cached_s", "table_mb"):
+            _positive(m.get(k), f"build.mesh.{faces}.{k}")
+    acc = b.get("accuracy") or {}
+    for k in ("max_error_mm_within_2mm", "p99_error_mm_within_2mm"):
+        _finite(acc.get(k), f"build.accuracy.{k}")
+    return "build (points constraints by size, mesh tables cold and cached, the table's accuracy)"
 
 
 def _sim(report: dict[str, Any], out: Path) -> str:
@@ -135,7 +156,7 @@ def _processes(report: dict[str, Any], out: Path) -> str:
 
 
 #: One check per benchmark kind: a benchmark added to bench.run.KINDS needs one here.
-CHECKS: dict[str, Callable[[dict[str, Any], Path], str]] = {"jitter": _jitter, "dpm": _dpm, "host": _host, "sim": _sim, "processes": _processes}
+CHECKS: dict[str, Callable[[dict[str, Any], Path], str]] = {"jitter": _jitter, "dpm": _dpm, "host": _host, "sim": _sim, "processes": _processes, "build": _build}
 
 
 def check(out: Path) -> list[str]:

@@ -53,6 +53,16 @@ def _time(fn, args) -> np.ndarray:
     return out / 1e3
 
 
+def _shipped(name: str) -> Resolved:
+    """A shipped example scenario, without its hand."""
+    from importlib import resources
+
+    from knee_ctl.config import scenario
+
+    with resources.as_file(resources.files("knee_ctl").joinpath(f"scenarios/{name}.toml")) as path:
+        return scenario.load(path, {"hand": {"model": "none"}})
+
+
 def _polygon_resolved() -> Resolved:
     """The shipped 12-point tibial-plateau-like example (Fig. 7.14), without its hand."""
     from importlib import resources
@@ -93,4 +103,14 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     res["constraints"]["points"] = d
     xs = [interp.arm.forward(s.q) for s in states]
     res["lut_query"] = dist_us(_time(lambda x: interp.constraint.query(*x), xs))
+    # The pocket example's mesh (a signed-distance table): the whole cycle, and its query alone.
+    mesh = build_interpreter(_shipped("pocket"))
+    mstates = _states(mesh, n, rng)
+    for s in mstates[:warm_up]:
+        run_cycle(mesh, s, 0.0, _nowhere)
+    d = dist_us(_time(lambda s: run_cycle(mesh, s, 0.0, _nowhere), mstates))
+    d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)
+    res["constraints"]["mesh"] = d
+    mxs = [tuple(float(v) for v in mesh.arm.forward(s.q)) for s in mstates]
+    res["mesh_query"] = dist_us(_time(lambda x: mesh.constraint.query(*x), mxs))
     return res

@@ -4,6 +4,7 @@ distance, the cache's checks, the shipped examples in lockstep, and mesh-from-sl
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -53,7 +54,7 @@ def test_refusals_name_the_fault(tmp_path: Path, ball_stl: Path) -> None:
         M.load_mesh(ball_stl, 1.0)  # metres: 16 m across
     big = trimesh.creation.icosphere(subdivisions=8, radius=8.0)  # 1.3 M faces
     big.export(str(tmp_path / "big.stl"))
-    with pytest.raises(GeometryError, match="too large a mesh|too many faces"):
+    with pytest.raises(GeometryError, match=r"too large a mesh|too many faces"):
         M.load_mesh(tmp_path / "big.stl", 1e-3)
 
 
@@ -102,7 +103,7 @@ def test_cache_is_used_and_checked(tmp_path: Path, ball_stl: Path) -> None:
 def test_scenario_refuses_a_bad_mesh(tmp_path: Path) -> None:
     text = (SCENARIOS / "pocket.toml").read_text().replace('file = "meshes/tibial_pocket.stl"', 'file = "missing.stl"')
     (tmp_path / "s.toml").write_text(text)
-    with pytest.raises(ScenarioError, match="constraint.file = 'missing.stl': cannot be read"):
+    with pytest.raises(ScenarioError, match=re.escape("constraint.file = 'missing.stl': cannot be read")):
         scenario.load(tmp_path / "s.toml")
 
 
@@ -110,7 +111,9 @@ def test_scenario_refuses_a_bad_mesh(tmp_path: Path) -> None:
 def test_example_runs_in_lockstep(name: str, tmp_path: Path) -> None:
     out = tmp_path / name
     env = dict(os.environ)
-    r = subprocess.run([sys.executable, "-m", "knee_ctl.cli.main", "sim", "--scenario", str(SCENARIOS / f"{name}.toml"), "--duration", "1", "--out", str(out)], capture_output=True, text=True, env=env, timeout=600)
+    r = subprocess.run(
+        [sys.executable, "-m", "knee_ctl.cli.main", "sim", "--scenario", str(SCENARIOS / f"{name}.toml"), "--duration", "1", "--out", str(out)], capture_output=True, text=True, env=env, timeout=600
+    )
     assert r.returncode == 0, r.stderr
     import json
 
@@ -155,10 +158,12 @@ kd_boundary = [13.5, 10.8, 500.0]
 """
     (tmp_path / "slices.toml").write_text(text)
     out = tmp_path / "slices.stl"
-    r = subprocess.run([sys.executable, "-m", "knee_ctl.cli.main", "mesh-from-slices", str(tmp_path / "slices.toml"), "--out", str(out), "--step-mm", "0.5"], capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [sys.executable, "-m", "knee_ctl.cli.main", "mesh-from-slices", str(tmp_path / "slices.toml"), "--out", str(out), "--step-mm", "0.5"], capture_output=True, text=True, timeout=600
+    )
     assert r.returncode == 0, r.stderr
     slices = scenario.load(tmp_path / "slices.toml")
-    meshed_text = text.split("[[constraint.slices]]")[0].replace('type = "slices"', f'type = "mesh"\nfile = "slices.stl"\ncentre_mm = [130.0, 157.0]') + text[text.index("[strategy]") :]
+    meshed_text = text.split("[[constraint.slices]]")[0].replace('type = "slices"', 'type = "mesh"\nfile = "slices.stl"\ncentre_mm = [130.0, 157.0]') + text[text.index("[strategy]") :]
     (tmp_path / "meshed.toml").write_text(meshed_text)
     meshed = scenario.load(tmp_path / "meshed.toml")
     a, b = build_constraint(slices), build_constraint(meshed)

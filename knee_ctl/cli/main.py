@@ -325,7 +325,12 @@ def cmd_mesh_from_slices(args) -> int:
         error("knee-ctl mesh-from-slices", f"--out {args.out}: cannot be written ({e.strerror}); check the folder")
         return 2
     centre = [round(float(c) * 1e3, 3) for c in origin[:2]]
-    console.print(f"written: {args.out} ({len(mesh.faces):,} faces); use it as [constraint] type = \"mesh\", units = \"mm\", centre_mm = {centre}, rotation_deg = [0, 0, 0]", markup=False, highlight=False, soft_wrap=True)
+    console.print(
+        f'written: {args.out} ({len(mesh.faces):,} faces); use it as [constraint] type = "mesh", units = "mm", centre_mm = {centre}, rotation_deg = [0, 0, 0]',
+        markup=False,
+        highlight=False,
+        soft_wrap=True,
+    )
     return 0
 
 
@@ -368,7 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
             "write DIR/bench.json and histogram plots."
         ),
     )
-    p.add_argument("kind", choices=("jitter", "dpm", "host", "sim", "processes", "all"), help="which benchmark")
+    p.add_argument("kind", choices=("jitter", "dpm", "host", "sim", "processes", "build", "all"), help="which benchmark")
     p.add_argument("--out", type=Path, default=Path("runs/bench"), metavar="DIR", help="output folder (default: runs/bench)")
     p.add_argument("--quick", action="store_true", help="each benchmark at a small size (all of them in under a minute): the same figures from fewer samples")
     p.set_defaults(func=cmd_bench)

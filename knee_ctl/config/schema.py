@@ -234,9 +234,7 @@ class Mesh(ConstraintBase, tag="mesh", frozen=True, kw_only=True):
 
     file: Annotated[str, field("the mesh file: an STL, OBJ or PLY path (relative to the scenario file)", message="give the path of an STL, OBJ or PLY file")]
     units: Annotated[Literal["mm", "m"], field('the mesh\'s length unit: `"mm"` or `"m"`')] = "mm"
-    side: Annotated[
-        Literal["inside", "outside"], field('`"inside"`: the region to cut is the mesh\'s inside; `"outside"`: the region kept free is the mesh itself (zone III inside it)')
-    ] = "inside"
+    side: Annotated[Literal["inside", "outside"], field('`"inside"`: the region to cut is the mesh\'s inside; `"outside"`: the region kept free is the mesh itself (zone III inside it)')] = "inside"
     zone2_width_mm: Annotated[float, field("D, the width of zone II inside the boundary (5.1.1); the table is fine within max(2 mm, D) of the surface", "mm", gt=0.0, le=10.0)]
 
 

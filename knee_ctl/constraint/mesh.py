@@ -12,6 +12,7 @@ inside); `"outside"`: the region kept free is the mesh itself (φ = −signed di
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -80,13 +81,13 @@ def load_mesh(path: Path, scale_to_m: float, what: str = "constraint") -> Any:
         raise GeometryError(f"{name}: not a readable mesh (it holds no triangles); export the solid as an STL, OBJ or PLY triangle mesh")
     if len(mesh.faces) > MAX_FACES:
         raise GeometryError(f"{name}: too many faces ({len(mesh.faces):,}, at most {MAX_FACES:,}); simplify the mesh")
-    mesh.apply_scale(scale_to_m)
+    mesh.apply_scale(scale_to_m)  # type: ignore[no-untyped-call]
     if not np.all(np.isfinite(mesh.vertices)):
         raise GeometryError(f"{name}: has vertices that are not finite numbers; export it again")
     across = float(np.max(mesh.extents))
     if across > MAX_SIZE_M:
         raise GeometryError(f"{name}: {across * 1e3:.0f} mm across, larger than {MAX_SIZE_M * 1e3:.0f} mm; check `units` or use a smaller mesh")
-    open_edges = len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1))
+    open_edges = len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1))  # type: ignore[no-untyped-call]
     if open_edges or not mesh.is_watertight:
         raise GeometryError(f"{name}: has holes ({open_edges} open edges), it is not watertight; close the surface in the planning software")
     if not mesh.is_winding_consistent:
@@ -187,7 +188,7 @@ def _save(path: Path, table: SdfTable, key: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)
+            np.savez(f, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)  # type: ignore[arg-type]
         os.replace(tmp, path)  # whole or not at all, for a reader in another process
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -233,10 +234,8 @@ def table_for(mesh: Any, mesh_sha256: str, margin_m: float, band_m: float, step_
     if table is not None and _spot_check(table, v, f):
         return table, True
     table = build_table(v, f, lo, hi, band_m, step_m, brick)
-    try:
+    with contextlib.suppress(OSError):  # an unwritable cache costs the next run a build, nothing else
         _save(path, table, key)
-    except OSError:
-        pass  # an unwritable cache costs the next run a build, nothing else
     return table, False
 
 
@@ -273,9 +272,9 @@ class MeshConstraint:
         self._h, self._big, self._b = float(t.step), float(t.coarse_step), int(t.brick)
         self._n = t.coarse.shape
         # Flat memoryviews: indexing one gives a Python float at list speed, without a copy.
-        self._coarse = memoryview(np.ascontiguousarray(t.coarse).reshape(-1))
-        self._cells = memoryview(np.ascontiguousarray(t.brick_of_cell).reshape(-1))
-        self._fine = memoryview(np.ascontiguousarray(t.fine).reshape(-1))
+        self._coarse = np.ascontiguousarray(t.coarse).reshape(-1).data
+        self._cells = np.ascontiguousarray(t.brick_of_cell).reshape(-1).data
+        self._fine = np.ascontiguousarray(t.fine).reshape(-1).data
         lo, hi = mesh.bounds
         self._lo, self._hi = t.origin, t.upper
         mid = (lo + hi) / 2
@@ -347,7 +346,8 @@ class MeshConstraint:
             uu = f[fb] * m
             ii = np.minimum(uu.astype(int), m - 1)
             res[fb] = _trilinear(t.fine, ii, uu - ii, b[fb])
-        return res + out
+        total: np.ndarray = res + out
+        return total
 
     # -- the protocol ---------------------------------------------------------------------
 
@@ -381,8 +381,7 @@ class MeshConstraint:
         out: list[tuple[str, np.ndarray]] = []
         section = self.mesh.section(plane_origin=[0.0, 0.0, z], plane_normal=[0.0, 0.0, 1.0])
         if section is not None:
-            for line in section.discrete:
-                out.append((ZONE_BOUNDARY, np.asarray(line)[:, :2]))
+            out.extend((ZONE_BOUNDARY, np.asarray(line)[:, :2]) for line in section.discrete)
         cells = 160
         xs = np.linspace(lo[0], hi[0], cells + 1)
         ys = np.linspace(lo[1], hi[1], cells + 1)

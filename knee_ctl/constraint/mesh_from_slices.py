@@ -30,7 +30,7 @@ def slices_mesh(constraint: Constraint, origin_m: np.ndarray, rotation: np.ndarr
     phi = constraint.penetration_many(grid.reshape(-1, 3)).reshape(grid.shape[:3])
     if not (phi.min() < 0.0 < phi.max()):
         raise GeometryError("mesh-from-slices: the constraint's region is empty on the grid; check the scenario's slices")
-    verts, faces, _, _ = measure.marching_cubes(phi, level=0.0, spacing=(step_m,) * 3, gradient_direction="ascent")
+    verts, faces, _, _ = measure.marching_cubes(phi, level=0.0, spacing=(step_m,) * 3, gradient_direction="ascent")  # type: ignore[no-untyped-call]
     base = verts + np.array([a[0] for a in axes])
     local = (base - origin_m) @ rotation
     mesh = trimesh.Trimesh(local * 1e3, faces, process=True)

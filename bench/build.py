@@ -82,6 +82,7 @@ def accuracy(n: int) -> dict[str, Any]:
     n_table = np.array([inner.query(*p).normal for p in pts[ok].tolist()])
     angle = np.degrees(np.arccos(np.clip(np.sum(n_exact * n_table, axis=1), -1.0, 1.0)))
     width = inner.zone2_width_m
+    decides = (np.abs(exact) < 5e-4) | (np.abs(exact + width) < 5e-4)
     zt = inner.zones_many(pts)
     ze = np.where(exact >= 0, 3, np.where(exact > -width, 2, 1))
     off = zt != ze
@@ -93,7 +94,9 @@ def accuracy(n: int) -> dict[str, Any]:
         "max_error_mm_within_2mm": round(float(err[near].max()) * 1e3, 5),
         "p99_error_mm_within_2mm": round(float(np.percentile(err[near], 99)) * 1e3, 5),
         "max_error_mm_all": round(float(err.max()) * 1e3, 5),
-        "normal_angle_deg_within_2mm": {"max": round(float(angle.max()), 3), "p99": round(float(np.percentile(angle, 99)), 3)},
+        # Where the zone is decided: within 0.5 mm of the zone II/III or the zone I/II boundary.
+        "max_error_mm_near_zone_boundaries": round(float(err[decides].max()) * 1e3, 5),
+        "normal_angle_deg_within_2mm": {"max": round(float(angle.max()), 3), "p99": round(float(np.percentile(angle, 99)), 3), "p50": round(float(np.percentile(angle, 50)), 3)},
         "zone_disagreements": int(off.sum()),
         "zone_disagreements_within_one_step": int(within.sum()),
         "fine_step_mm": step * 1e3,

@@ -25,8 +25,11 @@ WARM_UP, WARM_UP_QUICK = 200, 50
 
 def _states(interp, n: int, rng: np.random.Generator) -> list[StateView]:
     """States along spokes through all three zones, moving in random directions."""
-    cx, cy = interp.constraint.centre
-    r_out = interp.constraint.radii(0.0, 0.0)[1]
+    c = interp.constraint
+    cx, cy = c.monitor_region()["centre_m"]
+    # A polar table's boundary radius on the x axis; a mesh's: its bounding cylinder, scaled
+    # toward the pocket's nearer walls.
+    r_out = c.radii(0.0, 0.0)[1] if hasattr(c, "radii") else 0.7 * c.monitor_region()["radius_m"]
     states = []
     for _ in range(n):
         a = rng.uniform(0, 2 * math.pi)

@@ -37,7 +37,7 @@ def _report() -> dict[str, Any]:
         "jitter": [jitter(r) for r in check.JITTER_RATES_HZ],
         "compute_growth": [{"rate_hz": r, "compute": DIST, "plant": DIST, "core": DIST} for r in check.GROWTH_RATES_HZ],
         "dpm": {"knee": DIST, "uds": DIST, "shm_seqlock": DIST, "ratio_uds_p50": 10.0, "ratio_shm_p50": 0.5, "command_age": dict(DIST, bound_us=5625.0), "sent": 100},
-        "host": {"ts1_us": 5000.0, "strategies": dict.fromkeys(strategies.NAMES, timed), "constraints": {"circle": timed, "points": timed}, "lut_query": DIST},
+        "host": {"ts1_us": 5000.0, "strategies": dict.fromkeys(strategies.NAMES, timed), "constraints": {"circle": timed, "points": timed, "mesh": timed}, "lut_query": DIST, "mesh_query": DIST},
         "sim": {"rtf": 30.0, "rtf_without_can": 40.0, "scipy_rtf": 0.5, "speedup_vs_scipy": 60.0, "speedup_vs_scipy_without_can": 80.0},
         "processes": {
             "deadman": {"runs": 2, "frame_to_safe_us": DIST, "frame_to_safe_ticks": [1.0, 1.0], "ts2_us": 625.0},
@@ -48,6 +48,11 @@ def _report() -> dict[str, Any]:
                 "ratio_cycles": 1.0,
                 "ratio_compute_p99": 1.0,
             },
+        },
+        "build": {
+            "points_build_s": {"100": 0.01, "1000": 0.1},
+            "mesh": {"10000": {"cold_s": 5.0, "cached_s": 0.1, "table_mb": 3.0}},
+            "accuracy": {"max_error_mm_within_2mm": 0.02, "p99_error_mm_within_2mm": 0.004},
         },
     }
 
@@ -64,7 +69,7 @@ def _write(out: Path, report: dict[str, Any], plots: bool = True) -> Path:
 
 def test_a_whole_report_passes(tmp_path: Path) -> None:
     lines = check.check(_write(tmp_path, _report()))
-    assert len(lines) == len(check.CHECKS) == 5
+    assert len(lines) == len(check.CHECKS) == 6
     assert check.main([str(tmp_path)]) == 0
 
 
@@ -86,6 +91,8 @@ def _broken(edit: str) -> dict[str, Any]:
         r["processes"]["deadman"]["frame_to_safe_ticks"].pop()
     elif edit == "no loaded live run":
         del r["processes"]["live_load"]["loaded"]
+    elif edit == "no cached mesh build":
+        del r["build"]["mesh"]["10000"]["cached_s"]
     return r
 
 
@@ -100,6 +107,7 @@ def _broken(edit: str) -> dict[str, Any]:
         ("no sim speed-up", "sim.speedup_vs_scipy"),
         ("a dead-man run unreported", "processes.deadman.frame_to_safe_ticks"),
         ("no loaded live run", "processes.live_load.loaded"),
+        ("no cached mesh build", "build.mesh.10000.cached_s"),
     ],
 )
 def test_a_gap_fails_and_is_named(tmp_path: Path, edit: str, named: str) -> None:

@@ -104,8 +104,8 @@ def _exact(vertices: np.ndarray, faces: np.ndarray, pts: np.ndarray, bound: floa
 
     out = np.empty(len(pts))
     sign = igl.SignedDistanceType.SIGNED_DISTANCE_TYPE_PSEUDONORMAL
-    for s in range(0, len(pts), 1 << 19):
-        out[s : s + (1 << 19)] = igl.signed_distance(np.ascontiguousarray(pts[s : s + (1 << 19)]), vertices, faces, sign_type=sign, lower_bound=-bound, upper_bound=bound)[0]
+    for s in range(0, len(pts), 1 << 22):
+        out[s : s + (1 << 22)] = igl.signed_distance(np.ascontiguousarray(pts[s : s + (1 << 22)]), vertices, faces, sign_type=sign, lower_bound=-bound, upper_bound=bound)[0]
     return out
 
 

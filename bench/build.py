@@ -105,6 +105,7 @@ def accuracy(n: int) -> dict[str, Any]:
 
 def run(out: Path, quick: bool = False) -> dict[str, Any]:
     sizes = (100, 1000) if quick else (100, 1000, 10_000, 100_000)
+    _points_build(12)  # the first build imports GEOS and the rest: not a size's cost
     res: dict[str, Any] = {"points_build_s": {str(n): round(_points_build(n), 3) for n in sizes}, "mesh": {}}
     radius = 3.0 if quick else 10.0
     with tempfile.TemporaryDirectory() as tmp:

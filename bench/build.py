@@ -31,7 +31,7 @@ def _points_build(n: int) -> float:
     return time.perf_counter() - t
 
 
-def _mesh_build(faces: int, radius_mm: float, cache: Path) -> dict[str, Any]:
+def _mesh_build(faces: int, radius_mm: float, cache: Path) -> tuple[dict[str, Any], Any]:
     import trimesh
 
     from knee_ctl.constraint import mesh as M
@@ -49,21 +49,21 @@ def _mesh_build(faces: int, radius_mm: float, cache: Path) -> dict[str, Any]:
         out[label] = round(time.perf_counter() - t, 3)
         assert cached == (label == "cached_s")
     out.update(faces=len(mesh.faces), radius_mm=radius_mm, table_mb=round(table.nbytes / 1e6, 2), bricks=len(table.fine), fine_step_mm=table.step * 1e3)
-    return out
+    return out, M.MeshConstraint(mesh, table, 1e-3, "inside")
 
 
-def accuracy(n: int) -> dict[str, Any]:
-    """The pocket example's table against the exact distance (libigl) at n random points: half
+def pocket() -> Any:
+    """The pocket example's mesh constraint, in its own frame."""
+    here = Path(__file__).resolve().parent.parent / "knee_ctl" / "scenarios"
+    c = scenario.build_constraint(scenario.load(here / "pocket.toml"))
+    return c.inner if hasattr(c, "inner") else c
+
+
+def accuracy(n: int, inner: Any) -> dict[str, Any]:
+    """A mesh constraint's table against the exact distance (libigl) at n random points: half
     through the box, half within about 2 mm of the surface."""
     import igl
 
-    from knee_ctl.constraint import mesh as M
-
-    here = Path(__file__).resolve().parent.parent / "knee_ctl" / "scenarios"
-    resolved = scenario.load(here / "pocket.toml")
-    c = scenario.build_constraint(resolved)
-    inner = c.inner if hasattr(c, "inner") else c
-    assert isinstance(inner, M.MeshConstraint)
     rng = np.random.default_rng(11)
     lo, hi = inner.mesh.bounds
     box = rng.uniform(lo - 3e-3, hi + 3e-3, (n // 2, 3))
@@ -110,6 +110,9 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     radius = 3.0 if quick else 10.0
     with tempfile.TemporaryDirectory() as tmp:
         for faces in (10_000,) if quick else (10_000, 200_000):
-            res["mesh"][str(faces)] = _mesh_build(faces, radius, Path(tmp))
-    res["accuracy"] = accuracy(10_000 if quick else 100_000)
+            res["mesh"][str(faces)], sphere = _mesh_build(faces, radius, Path(tmp))
+            if faces == 10_000:
+                small = sphere
+    # Quick: the small sphere's table just built; else the pocket example's (from its cache).
+    res["accuracy"] = dict(accuracy(10_000, small), mesh="sphere") if quick else dict(accuracy(100_000, pocket()), mesh="tibial_pocket.stl")
     return res

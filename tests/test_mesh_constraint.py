@@ -177,3 +177,49 @@ kd_boundary = [13.5, 10.8, 500.0]
     assert np.max(np.abs(pa[near] - pb[near])) < 0.25e-3
     off = a.zones_many(pts) != b.zones_many(pts)
     assert np.all((np.abs(pa[off]) < 0.5e-3) | (np.abs(pa[off] + 1e-3) < 0.5e-3))
+
+
+def test_a_run_builds_its_constraint_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    from knee_ctl.config.scenario import build_interpreter
+    from knee_ctl.constraint import spec
+
+    built: list[str] = []
+    real = spec._build
+
+    def counting(c: dict[str, object], what: str) -> object:
+        built.append(str(c["type"]))
+        return real(c, what)
+
+    monkeypatch.setattr(spec, "_build", counting)
+    monkeypatch.setattr(spec, "_BUILT", {})
+    resolved = scenario.load(SCENARIOS / "plateau.toml")
+    build_interpreter(resolved)
+    build_constraint(resolved)
+    assert built == ["closed-volume"]
+
+
+def test_a_long_traced_contour_builds_and_a_crossing_is_found() -> None:
+    from knee_ctl.constraint import PolarTable
+
+    n = 20_000
+    a = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    r = 0.02 * (1 + 0.1 * np.sin(7 * a))
+    t = PolarTable.from_points(np.column_stack((r * np.cos(a), r * np.sin(a))), [0.0, 0.0], 2e-3)
+    assert np.allclose(t.r_outer, 0.02 * (1 + 0.1 * np.sin(7 * np.radians(np.arange(360)))), atol=1e-5)
+    # A figure of eight among thousands of points: GEOS's sweep finds where it crosses.
+    eight = np.column_stack((0.02 * np.sin(a), 0.01 * np.sin(2 * a)))
+    with pytest.raises(GeometryError, match=r"crosses itself near \(-?0\.0, -?0\.0\) mm"):
+        PolarTable.from_points(eight, [0.005, 0.0], 1e-3)
+
+
+def test_overlapping_shells_are_refused(tmp_path: Path) -> None:
+    import trimesh
+
+    a = trimesh.creation.icosphere(subdivisions=3, radius=6.0)
+    b = a.copy()
+    b.apply_translation([4.0, 0.0, 0.0])
+    both = trimesh.util.concatenate([a, b])  # watertight and oriented, but crossing itself
+    path = tmp_path / "both.stl"
+    both.export(str(path))
+    with pytest.raises(GeometryError, match="self-intersects or holds overlapping shells"):
+        M.build_mesh_constraint(_spec(path) | {"table_margin_m": 1e-3})

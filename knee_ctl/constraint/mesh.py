@@ -152,6 +152,23 @@ def _digest(arrays: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
+def _check_winding(vertices: np.ndarray, faces: np.ndarray, nodes: np.ndarray, sdf: np.ndarray, step: float) -> None:
+    """A self-intersecting mesh (or one of overlapping shells) is watertight and oriented and
+    still encloses some points twice, or gives them a sign the winding number contradicts: test
+    the coarse nodes (farther than a step from the surface) with libigl's winding number."""
+    import igl
+
+    far = np.abs(sdf) > step
+    w = igl.fast_winding_number(vertices, faces, np.ascontiguousarray(nodes[far]))
+    bad = (w > 1.5) | (w < -0.5) | ((w > 0.5) != (sdf[far] < 0.0))
+    if np.any(bad):
+        p = nodes[far][np.argmax(bad)] * 1e3
+        raise GeometryError(
+            f"constraint.file: the mesh self-intersects or holds overlapping shells (winding number {w[np.argmax(bad)]:.1f} near ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) mm); "
+            "union the shells or remove the crossing in the planning software"
+        )
+
+
 def build_table(vertices: np.ndarray, faces: np.ndarray, lo: np.ndarray, hi: np.ndarray, band_m: float, step_m: float = FINE_STEP_M, brick: int = BRICK) -> SdfTable:
     """Samples the exact signed distance: every coarse node, then the fine nodes of each coarse
     cell the band can reach (φ is 1-Lipschitz: a cell whose corners are all farther than the
@@ -161,6 +178,7 @@ def build_table(vertices: np.ndarray, faces: np.ndarray, lo: np.ndarray, hi: np.
     axes = [lo[i] + big * np.arange(n[i]) for i in range(3)]
     g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     coarse = _exact(vertices, faces, g).reshape(tuple(n))
+    _check_winding(vertices, faces, g, coarse.reshape(-1), big)
     # A cell holds a point of the band only if its centre is within the band plus half its
     # diagonal (φ is 1-Lipschitz).
     centres = np.stack(np.meshgrid(*[a[:-1] + big / 2 for a in axes], indexing="ij"), axis=-1).reshape(-1, 3)

@@ -27,8 +27,11 @@ N_AFTER_SLEEP, N_AFTER_SLEEP_QUICK = 1000, 200
 
 def _states(interp, n: int, rng: np.random.Generator) -> list[StateView]:
     """States along spokes through all three zones, moving in random directions."""
-    cx, cy = interp.constraint.centre
-    r_out = interp.constraint.radii(0.0, 0.0)[1]
+    c = interp.constraint
+    cx, cy = c.monitor_region()["centre_m"]
+    # A polar table's boundary radius on the x axis; a mesh's: its bounding cylinder, scaled
+    # toward the pocket's nearer walls.
+    r_out = c.radii(0.0, 0.0)[1] if hasattr(c, "radii") else 0.7 * c.monitor_region()["radius_m"]
     states = []
     for _ in range(n):
         a = rng.uniform(0, 2 * math.pi)
@@ -97,6 +100,16 @@ def _after_sleep(interp, states: list[StateView], ts1_s: float) -> dict[str, Any
     return res
 
 
+def _shipped(name: str) -> Resolved:
+    """A shipped example scenario, without its hand."""
+    from importlib import resources
+
+    from knee_ctl.config import scenario
+
+    with resources.as_file(resources.files("knee_ctl").joinpath(f"scenarios/{name}.toml")) as path:
+        return scenario.load(path, {"hand": {"model": "none"}})
+
+
 def _polygon_resolved() -> Resolved:
     """The shipped 12-point tibial-plateau-like example (Fig. 7.14), without its hand."""
     from importlib import resources
@@ -138,4 +151,14 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     res["after_sleep"] = _after_sleep(interp, states[: N_AFTER_SLEEP_QUICK if quick else N_AFTER_SLEEP], base.rates.ts1_s)
     xs = [interp.arm.forward(s.q) for s in states]
     res["lut_query"] = dist_us(_time(lambda x: interp.constraint.query(*x), xs))
+    # The pocket example's mesh (a signed-distance table): the whole cycle, and its query alone.
+    mesh = build_interpreter(_shipped("pocket"))
+    mstates = _states(mesh, n, rng)
+    for s in mstates[:warm_up]:
+        run_cycle(mesh, s, 0.0, _nowhere)
+    d = dist_us(_time(lambda s: run_cycle(mesh, s, 0.0, _nowhere), mstates))
+    d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)
+    res["constraints"]["mesh"] = d
+    mxs = [tuple(float(v) for v in mesh.arm.forward(s.q)) for s in mstates]
+    res["mesh_query"] = dist_us(_time(lambda x: mesh.constraint.query(*x), mxs))
     return res

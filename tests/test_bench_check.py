@@ -40,8 +40,9 @@ def _report() -> dict[str, Any]:
         "host": {
             "ts1_us": 5000.0,
             "strategies": dict.fromkeys(strategies.NAMES, timed),
-            "constraints": {"circle": timed, "points": timed},
+            "constraints": {"circle": timed, "points": timed, "mesh": timed},
             "lut_query": DIST,
+            "mesh_query": DIST,
             "after_sleep": dict.fromkeys(("cycle_hot", "cycle_after_sleep", "baseline_hot", "baseline_after_sleep"), DIST),
         },
         "sim": {"rtf": 30.0, "rtf_without_can": 40.0, "scipy_rtf": 0.5, "speedup_vs_scipy": 60.0, "speedup_vs_scipy_without_can": 80.0},
@@ -60,6 +61,11 @@ def _report() -> dict[str, Any]:
                 "with": {"tick_lateness_p99_us": 60.0, "host_compute_p99_us": 180.0},
             },
         },
+        "build": {
+            "points_build_s": {"100": 0.01, "1000": 0.1},
+            "mesh": {"10000": {"cold_s": 5.0, "cached_s": 0.1, "table_mb": 3.0}},
+            "accuracy": {"max_error_mm_within_2mm": 0.02, "p99_error_mm_within_2mm": 0.004},
+        },
     }
 
 
@@ -75,7 +81,7 @@ def _write(out: Path, report: dict[str, Any], plots: bool = True) -> Path:
 
 def test_a_whole_report_passes(tmp_path: Path) -> None:
     lines = check.check(_write(tmp_path, _report()))
-    assert len(lines) == len(check.CHECKS) == 5
+    assert len(lines) == len(check.CHECKS) == 6
     assert check.main([str(tmp_path)]) == 0
 
 
@@ -99,6 +105,8 @@ def _broken(edit: str) -> dict[str, Any]:
         del r["processes"]["live_load"]["loaded"]
     elif edit == "no run with the recorder":
         del r["processes"]["recorder_cost"]["with"]
+    elif edit == "no cached mesh build":
+        del r["build"]["mesh"]["10000"]["cached_s"]
     return r
 
 
@@ -114,6 +122,7 @@ def _broken(edit: str) -> dict[str, Any]:
         ("a dead-man run unreported", "processes.deadman.frame_to_safe_ticks"),
         ("no loaded live run", "processes.live_load.loaded"),
         ("no run with the recorder", "processes.recorder_cost.with.tick_lateness_p99_us"),
+        ("no cached mesh build", "build.mesh.10000.cached_s"),
     ],
 )
 def test_a_gap_fails_and_is_named(tmp_path: Path, edit: str, named: str) -> None:

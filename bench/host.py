@@ -45,27 +45,15 @@ def _states(interp, n: int, rng: np.random.Generator) -> list[StateView]:
     return states
 
 
-def _time(fn, args) -> np.ndarray:
+def _time(fn, args, sleep_s: float = 0.0) -> np.ndarray:
+    """Each call's time, µs. With `sleep_s`, each call after that long a sleep: the real-time
+    host's rhythm, where the caches and the CPU have gone cold between two cycles."""
     out = np.empty(len(args))
     gc.disable()
     try:
         for i, a in enumerate(args):
-            t = time.perf_counter_ns()
-            fn(a)
-            out[i] = time.perf_counter_ns() - t
-    finally:
-        gc.enable()
-    return out / 1e3
-
-
-def _time_after_sleep(fn, args, sleep_s: float) -> np.ndarray:
-    """Like `_time`, each call after `sleep_s` of sleep: the real-time host's rhythm, where
-    the caches and the CPU have gone cold between two cycles."""
-    out = np.empty(len(args))
-    gc.disable()
-    try:
-        for i, a in enumerate(args):
-            time.sleep(sleep_s)
+            if sleep_s:
+                time.sleep(sleep_s)
             t = time.perf_counter_ns()
             fn(a)
             out[i] = time.perf_counter_ns() - t
@@ -89,9 +77,9 @@ def _after_sleep(interp, states: list[StateView], ts1_s: float) -> dict[str, Any
     cycle = lambda s: run_cycle(interp, s, 0.0, _nowhere)  # noqa: E731
     dists = {
         "cycle_hot": dist_us(_time(cycle, states)),
-        "cycle_after_sleep": dist_us(_time_after_sleep(cycle, states, ts1_s)),
+        "cycle_after_sleep": dist_us(_time(cycle, states, ts1_s)),
         "baseline_hot": dist_us(_time(_fixed_work, states)),
-        "baseline_after_sleep": dist_us(_time_after_sleep(_fixed_work, states, ts1_s)),
+        "baseline_after_sleep": dist_us(_time(_fixed_work, states, ts1_s)),
     }
     res: dict[str, Any] = dict(dists)
     for k in ("p50", "p99"):

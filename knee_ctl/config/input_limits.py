@@ -24,10 +24,10 @@ RIG_MAX_BYTES: Final = 256 * KIB
 TOML_MAX_DEPTH: Final = 8
 #: Items in one array of a scenario or rig file (the longest legitimate ones are point lists).
 TOML_MAX_ARRAY: Final = 10_000
-#: Points of one constraint curve or path (points_mm): each costs the constraint's tables
-#: about 20 ms and 1 MB to build (a 500-point curve took 30 s and 0.5 GB to load), so a
-#: curve of many more is refused, not built for minutes. The live view's drawing allows 200.
-CONSTRAINT_MAX_POINTS: Final = 256
+#: Points of one constraint curve or path (points_mm): a contour traced from CT has thousands;
+#: its build grows as n log n (10⁵ points build in under a second, `knee-ctl bench build`),
+#: and a file's array holds at most TOML_MAX_ARRAY of them. The live view's drawing allows 200.
+CONSTRAINT_MAX_POINTS: Final = 100_000
 #: Slices of a `slices` constraint.
 CONSTRAINT_MAX_SLICES: Final = 64
 #: A calibration table (knee_ctl/data/calibration, --x-table, --z-table): CSV.

@@ -189,6 +189,7 @@ class RunFolder:
         scenario = _scenario(path / "scenario.json") if (path / "scenario.json").is_file() else None
         if (path / "summary.json").is_file():
             summary = _json(path / "summary.json")
+            _check_summary(summary, path / "summary.json")
         elif scenario is not None:  # the run's figures over what it recorded
             from knee_ctl.config.scenario import build_arm, build_constraint
             from knee_ctl.run_folder.write import summarize

@@ -98,18 +98,23 @@ def _shipped(name: str) -> Resolved:
         return scenario.load(path, {"hand": {"model": "none"}})
 
 
-def _polygon_resolved() -> Resolved:
-    """The shipped 12-point tibial-plateau-like example (Fig. 7.14), without its hand."""
-    from importlib import resources
-
-    from knee_ctl.config import scenario
-
-    with resources.as_file(resources.files("knee_ctl").joinpath("scenarios/plateau.toml")) as path:
-        return scenario.load(path, {"hand": {"model": "none"}})
-
-
 def _nowhere(command: np.ndarray) -> None:
     """The command's way out in the benchmark (the DPM's send is timed by ``bench dpm``)."""
+
+
+def _cycle(interp, states: list[StateView], warm_up: int, ts1_us: float) -> dict[str, Any]:
+    """The host cycle's compute over `states` after `warm_up` of them, with its p99 against Ts1."""
+    for s in states[:warm_up]:
+        run_cycle(interp, s, 0.0, _nowhere)
+    d: dict[str, Any] = dist_us(_time(lambda s: run_cycle(interp, s, 0.0, _nowhere), states))
+    d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)
+    return d
+
+
+def _query(interp, states: list[StateView]) -> dict[str, float]:
+    """The constraint look-up alone at the states' cutter positions."""
+    xs = [tuple(float(v) for v in interp.arm.forward(s.q)) for s in states]
+    return dist_us(_time(lambda x: interp.constraint.query(*x), xs))
 
 
 def run(out: Path, quick: bool = False) -> dict[str, Any]:
@@ -122,31 +127,16 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     states = _states(interp, n, rng)
     for name in strategies.NAMES:
         # Through the schema: the other strategy's own fields (kpc_free, kf_free, …) come with it.
-        it = build_interpreter(with_strategy(name))
-        for s in states[:warm_up]:
-            run_cycle(it, s, 0.0, _nowhere)  # warm-up
-        d = dist_us(_time(lambda s, it=it: run_cycle(it, s, 0.0, _nowhere), states))
-        d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)
-        res["strategies"][name] = d
+        res["strategies"][name] = _cycle(build_interpreter(with_strategy(name)), states, warm_up, ts1_us)
     res["constraints"]["circle"] = res["strategies"][strategies.NAMES[0]]
-    poly = build_interpreter(_polygon_resolved())
-    pstates = _states(poly, n, rng)
-    for s in pstates[:warm_up]:
-        run_cycle(poly, s, 0.0, _nowhere)
-    d = dist_us(_time(lambda s: run_cycle(poly, s, 0.0, _nowhere), pstates))
-    d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)
-    res["constraints"]["points"] = d
+    # The shipped 12-point tibial-plateau-like curve (Fig. 7.14).
+    poly = build_interpreter(_shipped("plateau"))
+    res["constraints"]["points"] = _cycle(poly, _states(poly, n, rng), warm_up, ts1_us)
     res["after_sleep"] = _after_sleep(interp, states[: N_AFTER_SLEEP_QUICK if quick else N_AFTER_SLEEP], base.rates.ts1_s)
-    xs = [interp.arm.forward(s.q) for s in states]
-    res["lut_query"] = dist_us(_time(lambda x: interp.constraint.query(*x), xs))
+    res["lut_query"] = _query(interp, states)
     # The pocket example's mesh (a signed-distance table): the whole cycle, and its query alone.
     mesh = build_interpreter(_shipped("pocket"))
     mstates = _states(mesh, n, rng)
-    for s in mstates[:warm_up]:
-        run_cycle(mesh, s, 0.0, _nowhere)
-    d = dist_us(_time(lambda s: run_cycle(mesh, s, 0.0, _nowhere), mstates))
-    d["p99_fraction_of_ts1"] = round(d["p99"] / ts1_us, 4)
-    res["constraints"]["mesh"] = d
-    mxs = [tuple(float(v) for v in mesh.arm.forward(s.q)) for s in mstates]
-    res["mesh_query"] = dist_us(_time(lambda x: mesh.constraint.query(*x), mxs))
+    res["constraints"]["mesh"] = _cycle(mesh, mstates, warm_up, ts1_us)
+    res["mesh_query"] = _query(mesh, mstates)
     return res

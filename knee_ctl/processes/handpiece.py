@@ -14,8 +14,6 @@ would not open.
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -24,10 +22,9 @@ import can
 
 from knee_ctl import _native
 from knee_ctl.config.resolved import PeripheralsConfig
-from knee_ctl.config.scenario import read_resolved
 from knee_ctl.peripherals import CanOpenError
 from knee_ctl.peripherals.handpiece import Handpiece
-from knee_ctl.processes.cpus import keep_off_the_host_cpu
+from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
 from knee_ctl.recording.channels import frame_flags
 from knee_ctl.wire.messages import StateView
@@ -48,7 +45,7 @@ def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None,
 
     hp = Handpiece(peripherals, out, on_frame=publish_frame)
     # The one writer of the handpiece service: the target and the host take samples from it alone.
-    print(json.dumps({"ready": prefix, "publishers": {"handpiece": port.publisher_id}}), flush=True)
+    role.emit(ready=prefix, publishers={"handpiece": port.publisher_id})
     # The handpiece's clock is the target's: the newest state's time plus what has passed since
     # it came (0 until the first state). The devices' scripts and the CAN log count on it.
     mono_at_state = time.monotonic()
@@ -86,24 +83,11 @@ def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None,
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="knee_ctl.processes.handpiece", description=__doc__)
-    ap.add_argument("--config", required=True, type=Path, help="resolved scenario (scenario.json)")
-    ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
+    ap = role.parser("knee_ctl.processes.handpiece", __doc__)
     ap.add_argument("--out", type=Path, default=None, help="run folder (the CAN log is written there)")
     args = ap.parse_args(argv)
-    Stop.install()
-    resolved = read_resolved(args.config)
-    keep_off_the_host_cpu("handpiece", resolved.realtime.host_cpu)
-    try:
-        report = run_handpiece(resolved.peripherals, args.prefix, args.out, resolved.rates.ts1_s)
-    except _native.DpmError as e:
-        print(json.dumps({"error": f"shared memory: {e}"}), flush=True)
-        return 3
-    except CanOpenError as e:
-        print(json.dumps({"error": f"CAN: {e}"}), flush=True)
-        return 6
-    print(json.dumps({"handpiece": report}), flush=True)
-    return 0
+    resolved = role.start(args.config, "handpiece")
+    return role.finish(lambda: run_handpiece(resolved.peripherals, args.prefix, args.out, resolved.rates.ts1_s), "handpiece", ((CanOpenError, "CAN", 6),))
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,6 +27,7 @@ from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, build_interpreter, read_resolved
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.control.swaps import ConstraintSwaps
+from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
 from knee_ctl.run_folder.write import HostLog, TelemetryStream, summarize, write_run
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
@@ -37,10 +39,6 @@ STARTUP_S = 10.0
 
 class TargetLost(RuntimeError):
     pass
-
-
-def _emit(**kw) -> None:
-    print(json.dumps(kw), flush=True)
 
 
 def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, drawn: bool = False, handpiece_writer: str = "none", constraint_writer: str = "none") -> dict:
@@ -64,7 +62,7 @@ def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, draw
 def _cycle(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: float, prefix: str, swaps: ConstraintSwaps | None) -> dict:
     # Subscribed: the telemetry will hold every tick from the target's first. The command
     # publisher's id goes to the target, which takes commands from it alone.
-    _emit(ready=prefix, publishers={"command": port.publisher_id})
+    role.emit(ready=prefix, publishers={"command": port.publisher_id})
     log = HostLog()
     stream = TelemetryStream(out)
     telemetry = _Telemetry(stream)
@@ -139,7 +137,7 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
             elapsed = state.time_s - t_start
             if elapsed - last_progress >= 0.25:
                 last_progress = elapsed
-                _emit(t=round(elapsed, 3), zone=rec.zone, distance_mm=round(rec.distance_m * 1e3, 3), safe=state.safe)
+                role.emit(t=round(elapsed, 3), zone=rec.zone, distance_mm=round(rec.distance_m * 1e3, 3), safe=state.safe)
                 gc.collect(0)  # in the slack after the command is out
             if elapsed >= duration_s:
                 break
@@ -159,19 +157,12 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
         raise TargetLost("the target did not confirm the stop")
     tel = telemetry.rows()
     host = log.array()
-    if swaps is None:
-        summary = summarize("run", resolved, tel, host, interp.constraint, interp.arm, {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "host_foreign_samples": port.foreign_counts()})
-    else:  # the constraints drawn in the live view, each in force from its swap
-        summary = summarize(
-            "run",
-            resolved,
-            tel,
-            host,
-            swaps.initial,
-            interp.arm,
-            {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "host_foreign_samples": port.foreign_counts(), "live_constraints": swaps.swaps},
-            swaps=[(t, c) for t, _, c in swaps.history],
-        )
+    extra: dict[str, Any] = {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "host_foreign_samples": port.foreign_counts()}
+    if swaps is not None:  # the constraints drawn in the live view, each in force from its swap
+        extra["live_constraints"] = swaps.swaps
+    initial = swaps.initial if swaps is not None else interp.constraint
+    history = [(t, c) for t, _, c in swaps.history] if swaps is not None else []
+    summary = summarize("run", resolved, tel, host, initial, interp.arm, extra, swaps=history)
     write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)
     return summary
 
@@ -209,15 +200,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         summary = run_host(resolved, args.prefix, args.out, args.duration, args.drawn, args.handpiece_writer, args.constraint_writer)
     except _native.DpmError as e:
-        _emit(error=f"shared memory: {e}")
+        role.emit(error=f"shared memory: {e}")
         return 3
     except TargetLost as e:
-        _emit(error=f"target lost: {e}")
+        role.emit(error=f"target lost: {e}")
         return 4
     except KeyboardInterrupt:
-        _emit(error="interrupted before the target started")
+        role.emit(error="interrupted before the target started")
         return 130
-    _emit(done=True, summary=summary)
+    role.emit(done=True, summary=summary)
     return 0
 
 

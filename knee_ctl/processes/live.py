@@ -14,18 +14,15 @@ failure, 7 the live view could not start (its port, its token).
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import sys
-from pathlib import Path
 
 from knee_ctl import _native
-from knee_ctl.config.scenario import Resolved, build_interpreter, read_resolved
+from knee_ctl.config.scenario import Resolved, build_interpreter
 from knee_ctl.live.feed import LiveFeed
 from knee_ctl.live.pump import DpmPump
 from knee_ctl.live.server import LiveServer
-from knee_ctl.processes.cpus import keep_off_the_host_cpu
+from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
 
 #: The longest wait for the target's wake-up in one turn, s.
@@ -51,9 +48,9 @@ def run_live(resolved: Resolved, prefix: str, port: int, token: str) -> None:
         server = LiveServer(feed, resolved, prefix, token, port, interp.arm)
     except OSError as e:
         raise LiveViewError(f"port {port} on 127.0.0.1: {e.strerror}; give another with --port, or --port 0 for any free one") from None
-    print(json.dumps({"live": server.start()}), flush=True)
+    role.emit(live=server.start())
     # The writers this process owns, for the gates of the target (hand) and the host (constraint).
-    print(json.dumps({"ready": prefix, "publishers": {"hand": server.hand_publisher_id(), "constraint": reader.publisher_id}}), flush=True)
+    role.emit(ready=prefix, publishers={"hand": server.hand_publisher_id(), "constraint": reader.publisher_id})
     pump = DpmPump(reader, feed)
     try:
         while not (Stop.requested or pump.final):
@@ -64,24 +61,12 @@ def run_live(resolved: Resolved, prefix: str, port: int, token: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="knee_ctl.processes.live", description=__doc__)
-    ap.add_argument("--config", required=True, type=Path, help="resolved scenario (scenario.json)")
-    ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
+    ap = role.parser("knee_ctl.processes.live", __doc__)
     ap.add_argument("--port", required=True, type=int, help="serve on 127.0.0.1 at this port (0: any free one)")
     args = ap.parse_args(argv)
-    Stop.install()
-    resolved = read_resolved(args.config)
-    keep_off_the_host_cpu("live view", resolved.realtime.host_cpu)
-    os.nice(LIVE_NICE)  # behind the handpiece as well: a page is the least urgent work of a run
-    try:
-        run_live(resolved, args.prefix, args.port, os.environ.get("KNEE_LIVE_TOKEN", ""))
-    except _native.DpmError as e:
-        print(json.dumps({"error": f"shared memory: {e}"}), flush=True)
-        return 3
-    except LiveViewError as e:
-        print(json.dumps({"error": f"live view: {e}"}), flush=True)
-        return 7
-    return 0
+    # Niced behind the handpiece as well: a page is the least urgent work of a run.
+    resolved = role.start(args.config, "live view", LIVE_NICE)
+    return role.finish(lambda: run_live(resolved, args.prefix, args.port, os.environ.get("KNEE_LIVE_TOKEN", "")), None, ((LiveViewError, "live view", 7),))
 
 
 if __name__ == "__main__":

@@ -16,17 +16,14 @@ target falls silent, or on SIGINT/SIGTERM, and always closes the file. Exit code
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
 import sys
 import time
 from pathlib import Path
 
 from knee_ctl import _native
 from knee_ctl.config.load import encode_json
-from knee_ctl.config.scenario import Resolved, read_resolved
-from knee_ctl.processes.cpus import keep_off_the_host_cpu
+from knee_ctl.config.scenario import Resolved
+from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
 from knee_ctl.recording.writer import FILE_NAME, Recording
 from knee_ctl.wire.messages import COL, StateView
@@ -50,8 +47,8 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path, port: int | None) -
     except RuntimeError as e:  # the SDK's server: a port taken
         raise RecorderError(f"Foxglove server on 127.0.0.1:{port}: {e}; give another with --port, or --port 0 for any free one") from None
     if rec.url:
-        print(json.dumps({"live": rec.url}), flush=True)
-    print(json.dumps({"ready": prefix}), flush=True)
+        role.emit(live=rec.url)
+    role.emit(ready=prefix)
     final = False
     last_data = time.monotonic()
     try:
@@ -101,27 +98,13 @@ class RecorderError(RuntimeError):
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="knee_ctl.processes.recorder", description=__doc__)
-    ap.add_argument("--config", required=True, type=Path, help="resolved scenario (scenario.json)")
-    ap.add_argument("--prefix", required=True, help="the run's DPM prefix")
+    ap = role.parser("knee_ctl.processes.recorder", __doc__)
     ap.add_argument("--out", required=True, type=Path, help="run folder (run.mcap is written there)")
     ap.add_argument("--foxglove-port", type=int, default=None, help="serve the channels to Foxglove on 127.0.0.1 at this port (0: any free one)")
     args = ap.parse_args(argv)
-    Stop.install()
-    resolved = read_resolved(args.config)
-    keep_off_the_host_cpu("recorder", resolved.realtime.host_cpu)
-    os.nice(RECORDER_NICE)
+    resolved = role.start(args.config, "recorder", RECORDER_NICE)
     args.out.mkdir(parents=True, exist_ok=True)
-    try:
-        counts = run_recorder(resolved, args.prefix, args.out, args.foxglove_port)
-    except _native.DpmError as e:
-        print(json.dumps({"error": f"shared memory: {e}"}), flush=True)
-        return 3
-    except RecorderError as e:
-        print(json.dumps({"error": f"recorder: {e}"}), flush=True)
-        return 7
-    print(json.dumps({"recorder": counts}), flush=True)
-    return 0
+    return role.finish(lambda: run_recorder(resolved, args.prefix, args.out, args.foxglove_port), "recorder", ((RecorderError, "recorder", 7),))
 
 
 if __name__ == "__main__":

@@ -38,14 +38,16 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-/// A host in the same process: a new command and a new hand sample every tick; counts what
-/// the target sends.
+/// A host in the same process: a new command and a new hand sample every tick, and every tenth
+/// tick a command from a foreign writer; counts what the target sends.
 struct Host {
     cmd: Command,
     hand_seq: u64,
     states: u64,
     blocks: u64,
     wakes: u64,
+    wall_contacts: u64,
+    last: State,
 }
 
 impl Link for Host {
@@ -56,10 +58,15 @@ impl Link for Host {
     fn receive_commands(&mut self, tick: u64, mut f: impl FnMut(Option<&Command>)) -> Result<(), String> {
         self.cmd.seq = tick + 1;
         f(Some(&self.cmd));
+        if tick % 10 == 0 {
+            f(None);
+        }
         Ok(())
     }
-    fn publish_state(&mut self, _state: &State) -> Result<(), String> {
+    fn publish_state(&mut self, state: &State) -> Result<(), String> {
         self.states += 1;
+        self.wall_contacts += (state.wall_force_n < 0.0) as u64;
+        self.last = *state;
         Ok(())
     }
     fn publish_telemetry(&mut self, _block: &TelemetryBlock) -> Result<(), String> {
@@ -80,14 +87,24 @@ fn a_tick_allocates_nothing() {
     let rig = SimRig::new(params, hand, CuttingConfig { b_n_s_per_m: 10.0 }, 1, 625e-6);
     let core = TargetCore::new(cfg);
     let mut cmd = Command::safe();
-    cmd.flags = command_flags::SERVO_ENABLE | command_flags::REARM | command_flags::CUTTER | command_flags::INTEGRAL_ENABLE | command_flags::DEADMAN;
+    cmd.flags = command_flags::SERVO_ENABLE
+        | command_flags::REARM
+        | command_flags::CUTTER
+        | command_flags::INTEGRAL_ENABLE
+        | command_flags::DEADMAN
+        | command_flags::WALL;
+    // The wall's plane 1 mm behind the cutter's start: it pushes from the first tick.
+    cmd.wall_point_m = [0.129, 0.157, 0.0];
+    cmd.wall_normal = [1.0, 0.0, 0.0];
+    cmd.wall_stiffness_n_per_m = 1e4;
+    cmd.wall_damping_n_s_per_m = 50.0;
     cmd.kp = [[1350.0, 0.0, 0.0], [0.0, 1350.0, 0.0], [0.0, 0.0, 2e4]];
     cmd.ki = [[10.0, 0.0, 0.0], [0.0, 10.0, 0.0], [0.0, 0.0, 10.0]];
     cmd.integral_limit = [1.0; 3];
     cmd.effort_limit = [8.0, 8.0, 60.0];
     cmd.q_d = [0.0, core::f64::consts::FRAC_PI_2, 0.0];
     let mut driver = Driver::new(core, rig);
-    let mut host = Host { cmd, hand_seq: 0, states: 0, blocks: 0, wakes: 0 };
+    let mut host = Host { cmd, hand_seq: 0, states: 0, blocks: 0, wakes: 0, wall_contacts: 0, last: State::zeroed() };
     let mut clock = SimClock::new(0, 625e-6);
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     COUNTING.with(|c| c.set(true));
@@ -103,4 +120,6 @@ fn a_tick_allocates_nothing() {
     assert_eq!(host.states, 1000);
     assert!(host.blocks > 0 && host.wakes == 125, "blocks {} wakes {}", host.blocks, host.wakes);
     assert_eq!(driver.hand_counts(), (1000, 0), "every hand sample went through the intake");
+    assert!(host.wall_contacts > 0, "the wall must have pushed on the cutter");
+    assert_eq!(host.last.commands_rejected, 100, "each foreign command was refused and counted");
 }

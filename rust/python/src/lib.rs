@@ -479,10 +479,10 @@ impl ReaderPort {
     /// Sends a drawn closed curve ((n, 2) array, m) to the host; returns its sequence number.
     fn publish_constraint(&mut self, points_m: numpy::PyReadonlyArray2<f64>) -> PyResult<u64> {
         let a = points_m.as_array();
-        let points: Vec<[f64; 2]> = a.rows().into_iter().map(|r| [r[0], r[1]]).collect();
         if a.ncols() != 2 {
             return Err(errors::value(format!("points_m: need an (n, 2) array, got {:?}", a.shape())));
         }
+        let points: Vec<[f64; 2]> = a.rows().into_iter().map(|r| [r[0], r[1]]).collect();
         self.seq += 1;
         let c = DrawnConstraint::new(self.seq, &points).map_err(errors::value)?;
         self.inner.publish_constraint(&c).map_err(errors::dpm)?;

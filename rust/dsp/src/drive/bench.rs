@@ -244,6 +244,5 @@ pub fn dpm_receive(prefix: &str, n: usize, timeout_s: f64) -> Result<Vec<f64>, S
         })?;
         core::hint::spin_loop();
     }
-    lat.truncate(n); // one drain may bring several commands (a slow start under load)
     Ok(lat)
 }

@@ -39,14 +39,16 @@ pub struct TargetCore {
     monitor_clear: bool,
     /// The handpiece interlock, when the run has one (2.4, layer 2).
     handpiece: Option<HandpieceIntake>,
-    /// The wall's passivity observer (its energy lasts across contacts).
+    /// The wall's passivity observer (its energy lasts across contacts), and the arm it acts through.
     wall: PassivityObserver,
+    links: Links,
 }
 
 impl TargetCore {
     pub fn new(cfg: TargetConfig) -> TargetCore {
         let sensing = Sensing::new(cfg.io.clone(), cfg.velocity_filter_hz, cfg.velocity_window_s, cfg.ts2_s);
         let handpiece = cfg.handpiece_timeout_s.map(HandpieceIntake::new);
+        let links = Links { l1_m: cfg.monitor.l1_m, l2_m: cfg.monitor.l2_m };
         TargetCore {
             handpiece,
             cfg,
@@ -67,6 +69,7 @@ impl TargetCore {
             final_tick: false,
             monitor_clear: true,
             wall: PassivityObserver::default(),
+            links,
         }
     }
 
@@ -199,14 +202,13 @@ impl TargetCore {
         let mut out = RigOutputs::SAFE;
         let mut effort = [0.0; JOINTS];
         let wall = if drive && cmd.flags & cf::WALL != 0 {
-            let links = Links { l1_m: self.cfg.monitor.l1_m, l2_m: self.cfg.monitor.l2_m };
             let model = WallModel {
                 point_m: Vector3::from(cmd.wall_point_m),
                 normal: Vector3::from(cmd.wall_normal),
                 stiffness_n_per_m: cmd.wall_stiffness_n_per_m,
                 damping_n_s_per_m: cmd.wall_damping_n_s_per_m,
             };
-            self.wall.tick(&links, &model, &m.q, &m.dq, ts2)
+            self.wall.tick(&self.links, &model, &m.q, &m.dq, ts2)
         } else {
             self.wall.idle()
         };

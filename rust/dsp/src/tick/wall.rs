@@ -28,18 +28,13 @@ pub struct Links {
 }
 
 impl Links {
-    /// Eq. 6.1: the cutter in the base frame.
+    /// Eq. 6.1's cutter position in the base frame and eq. 6.4's Jacobian (ẋ = J θ̇), from one
+    /// set of sines and cosines.
     #[inline]
-    pub fn forward(&self, q: &Vector3<f64>) -> Vector3<f64> {
+    pub fn kinematics(&self, q: &Vector3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
         let ((s1, c1), (s12, c12)) = (q[0].sin_cos(), (q[0] + q[1]).sin_cos());
-        Vector3::new(self.l1_m * c1 + self.l2_m * c12, self.l1_m * s1 + self.l2_m * s12, q[2])
-    }
-
-    /// Eq. 6.4: ẋ = J θ̇.
-    #[inline]
-    pub fn jacobian(&self, q: &Vector3<f64>) -> Matrix3<f64> {
-        let ((s1, c1), (s12, c12)) = (q[0].sin_cos(), (q[0] + q[1]).sin_cos());
-        Matrix3::new(-self.l1_m * s1 - self.l2_m * s12, -self.l2_m * s12, 0.0, self.l1_m * c1 + self.l2_m * c12, self.l2_m * c12, 0.0, 0.0, 0.0, 1.0)
+        let (x, y) = (self.l1_m * c1 + self.l2_m * c12, self.l1_m * s1 + self.l2_m * s12);
+        (Vector3::new(x, y, q[2]), Matrix3::new(-y, -self.l2_m * s12, 0.0, x, self.l2_m * c12, 0.0, 0.0, 0.0, 1.0))
     }
 }
 
@@ -77,8 +72,7 @@ impl PassivityObserver {
     /// One tick of the wall at joint position `q` and velocity `dq`, Ts2 = `dt`.
     #[inline]
     pub fn tick(&mut self, links: &Links, wall: &WallModel, q: &Vector3<f64>, dq: &Vector3<f64>, dt: f64) -> WallOutput {
-        let x = links.forward(q);
-        let jac = links.jacobian(q);
+        let (x, jac) = links.kinematics(q);
         let n = wall.normal;
         let v_n = n.dot(&(jac * dq));
         let depth = n.dot(&(x - wall.point_m));
@@ -119,11 +113,12 @@ mod tests {
     fn the_jacobian_is_the_derivative_of_the_forward_kinematics() {
         let q = Vector3::new(0.4, 1.1, 0.01);
         let h = 1e-7;
-        let j = LINKS.jacobian(&q);
+        let (_, j) = LINKS.kinematics(&q);
+        let forward = |q: Vector3<f64>| LINKS.kinematics(&q).0;
         for c in 0..3 {
             let mut dq = Vector3::zeros();
             dq[c] = h;
-            let d = (LINKS.forward(&(q + dq)) - LINKS.forward(&(q - dq))) / (2.0 * h);
+            let d = (forward(q + dq) - forward(q - dq)) / (2.0 * h);
             assert!((d - j.column(c)).norm() < 1e-6, "column {c}: {d} vs {}", j.column(c));
         }
     }
@@ -131,7 +126,7 @@ mod tests {
     #[test]
     fn the_wall_pushes_back_along_its_normal_only_past_the_plane() {
         let q = Vector3::new(0.4, 1.1, 0.0);
-        let x = LINKS.forward(&q);
+        let x = LINKS.kinematics(&q).0;
         let mut po = PassivityObserver::default();
         // 1 mm inside the free side: nothing.
         let free = po.tick(&LINKS, &plane_at(&(x + Vector3::new(0.001, 0.0, 0.0)), 1e5, 0.0), &q, &Vector3::zeros(), 1e-3);
@@ -139,16 +134,16 @@ mod tests {
         // 0.1 mm past it, at rest: k δ = 10 N back along −n, and τ = Jᵀ f n.
         let past = po.tick(&LINKS, &plane_at(&(x - Vector3::new(1e-4, 0.0, 0.0)), 1e5, 0.0), &q, &Vector3::zeros(), 1e-3);
         assert!((past.force_n + 10.0).abs() < 1e-9, "{}", past.force_n);
-        let expect = LINKS.jacobian(&q).transpose() * Vector3::new(-10.0, 0.0, 0.0);
+        let expect = LINKS.kinematics(&q).1.transpose() * Vector3::new(-10.0, 0.0, 0.0);
         assert!((past.tau - expect).norm() < 1e-9);
     }
 
     #[test]
     fn the_wall_never_pulls_the_cutter_back_in() {
         let q = Vector3::new(0.4, 1.1, 0.0);
-        let x = LINKS.forward(&q);
+        let x = LINKS.kinematics(&q).0;
         // Just past the wall but leaving it fast: damping would pull; the max stops it.
-        let jac = LINKS.jacobian(&q);
+        let jac = LINKS.kinematics(&q).1;
         let dq = jac.try_inverse().unwrap() * Vector3::new(-0.5, 0.0, 0.0);
         let out = PassivityObserver::default().tick(&LINKS, &plane_at(&(x - Vector3::new(1e-5, 0.0, 0.0)), 1e5, 500.0), &q, &dq, 1e-3);
         assert_eq!(out.force_n, 0.0);
@@ -160,8 +155,8 @@ mod tests {
     #[test]
     fn the_observer_catches_a_sampled_wall_giving_energy_and_the_controller_stops_it() {
         let q0 = Vector3::new(0.4, 1.1, 0.0);
-        let x0 = LINKS.forward(&q0);
-        let jac = LINKS.jacobian(&q0);
+        let x0 = LINKS.kinematics(&q0).0;
+        let jac = LINKS.kinematics(&q0).1;
         let wall = plane_at(&x0, 2e5, 0.0);
         let dt = 1e-3;
         let run = |controller_off: bool| {

@@ -140,6 +140,16 @@ impl<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> Gated<T> {
         })
     }
 
+    /// The oldest admitted sample not yet taken, if any (refused ones on the way are counted).
+    fn next(&self, what: &str) -> Result<Option<T>, String> {
+        while let Some(sample) = self.sub.receive().map_err(|e| err(what, e))? {
+            if self.gate.admits(sample.header().publisher_id().value()) {
+                return Ok(Some(*sample));
+            }
+        }
+        Ok(None)
+    }
+
     /// The newest admitted sample since the last call, if any.
     #[inline]
     fn latest(&self, what: &str) -> Result<Option<T>, String> {
@@ -636,12 +646,7 @@ impl HostPorts {
     /// The oldest drawn constraint from the run's live view not yet taken, if any (others are
     /// refused and counted).
     pub fn take_constraint(&self) -> Result<Option<DrawnConstraint>, String> {
-        while let Some(sample) = self.constraint.sub.receive().map_err(|e| err("receiving constraint", e))? {
-            if self.constraint.gate.admits(sample.header().publisher_id().value()) {
-                return Ok(Some(*sample));
-            }
-        }
-        Ok(None)
+        self.constraint.next("receiving constraint")
     }
 
     /// Waits up to `timeout` for the target's wake-up; true if it came. A signal ends the

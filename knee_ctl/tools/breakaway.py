@@ -19,6 +19,7 @@ from msgspec.structs import replace
 from knee_ctl.config import resolved as r
 from knee_ctl.config.scenario import Resolved, build_interpreter
 from knee_ctl.processes.lockstep import LockstepWorld
+from knee_ctl.wire.messages import StateView
 
 #: The cutter has broken away once it has moved this far from its rest, m.
 MOVED_M = 1e-4
@@ -46,12 +47,10 @@ def breakaway(resolved: Resolved, direction: tuple[float, float] = (1.0, 0.0), r
     world = LockstepWorld(res)
     interp = build_interpreter(res)
     d = np.array([direction[0], direction[1], 0.0]) / math.hypot(*direction)
-    ts1 = res.rates.ts1_s
     rest = None
-    t = 0.0
     try:
         while True:
-            state = world.state
+            state = StateView(world.sim.state())  # the newest, after the last period's ticks
             x = np.array(interp.arm.forward(state.q))
             if state.time_s >= SETTLE_S and rest is None:
                 rest = x
@@ -63,6 +62,5 @@ def breakaway(resolved: Resolved, direction: tuple[float, float] = (1.0, 0.0), r
             if rest is not None and np.linalg.norm(x - rest) >= MOVED_M:
                 return Breakaway(interp.strategy.name, float(np.linalg.norm(state.force_n)), float(SPRING_N_PER_M * np.linalg.norm(anchor - x)), state.time_s)
             world.cycle(interp)
-            t += ts1
     finally:
         world.close()

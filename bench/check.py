@@ -77,10 +77,15 @@ def _jitter(report: dict[str, Any], out: Path) -> str:
     return f"jitter ({len(JITTER_RATES_HZ)} rates, each against the floor loop), compute_growth ({len(GROWTH_RATES_HZ)} rates)"
 
 
+def _section(report: dict[str, Any], key: str) -> dict[str, Any]:
+    section = report.get(key)
+    if not isinstance(section, dict):
+        raise Missing(f"{key}: no section")
+    return section
+
+
 def _dpm(report: dict[str, Any], out: Path) -> str:
-    d = report.get("dpm")
-    if not isinstance(d, dict):
-        raise Missing("dpm: no section")
+    d = _section(report, "dpm")
     for part in ("knee", "uds", "shm_seqlock", "command_age"):
         _dist(d.get(part), f"dpm.{part}")
     for ratio in ("ratio_uds_p50", "ratio_shm_p50"):
@@ -91,9 +96,7 @@ def _dpm(report: dict[str, Any], out: Path) -> str:
 
 
 def _host(report: dict[str, Any], out: Path) -> str:
-    h = report.get("host")
-    if not isinstance(h, dict):
-        raise Missing("host: no section")
+    h = _section(report, "host")
     _positive(h.get("ts1_us"), "host.ts1_us")
     for group, names in (("strategies", strategies.NAMES), ("constraints", ("circle", "points"))):
         for name in names:
@@ -111,9 +114,7 @@ def _host(report: dict[str, Any], out: Path) -> str:
 
 
 def _build(report: dict[str, Any], out: Path) -> str:
-    b = report.get("build")
-    if not isinstance(b, dict):
-        raise Missing("build: no section")
+    b = _section(report, "build")
     for n, v in (b.get("points_build_s") or {"none": None}).items():
         _positive(v, f"build.points_build_s.{n}")
     for faces in ("10000",) if report.get("machine", {}).get("quick") else ("10000", "200000"):
@@ -129,18 +130,14 @@ def _build(report: dict[str, Any], out: Path) -> str:
 
 
 def _sim(report: dict[str, Any], out: Path) -> str:
-    s = report.get("sim")
-    if not isinstance(s, dict):
-        raise Missing("sim: no section")
+    s = _section(report, "sim")
     for k in ("rtf", "rtf_without_can", "scipy_rtf", "speedup_vs_scipy", "speedup_vs_scipy_without_can"):
         _positive(s.get(k), f"sim.{k}")
     return "sim (lockstep against scipy solve_ivp)"
 
 
 def _processes(report: dict[str, Any], out: Path) -> str:
-    p = report.get("processes")
-    if not isinstance(p, dict):
-        raise Missing("processes: no section")
+    p = _section(report, "processes")
     d = p.get("deadman", {})
     _dist(d.get("frame_to_safe_us"), "processes.deadman.frame_to_safe_us")
     if len(d.get("frame_to_safe_ticks", [])) != d.get("runs"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -108,21 +109,24 @@ class Run:
 
 
 def _wait_ready(p: subprocess.Popen, timeout_s: float = 30.0) -> dict[str, str]:
-    """Waits for the process's ready line; returns the publisher ids it names."""
+    """Waits for the process's ready line; returns the publisher ids it names. A process that
+    hangs without a word fails the test at the timeout, not later (select before each read)."""
+    assert p.stdout is not None
     end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        line = p.stdout.readline()  # type: ignore[union-attr]
+    while (left := end - time.monotonic()) > 0:
+        if not select.select([p.stdout], [], [], left)[0]:
+            break
+        line = p.stdout.readline()
         if '"ready"' in line:
             return json.loads(line).get("publishers") or {}
-        if p.poll() is not None:
+        if not line and p.poll() is not None:
             raise AssertionError(f"process exited {p.returncode}: {p.stderr.read()[-2000:]}")  # type: ignore[union-attr]
-    raise AssertionError("process not ready")
+    raise AssertionError(f"process not ready within {timeout_s:.0f} s")
 
 
 def cutter_mm(resolved: scenario.Resolved, s: StateView) -> np.ndarray:
-    a = resolved.rig["arm"]
-    q = s.q
-    return 1e3 * np.array([a["l1_m"] * np.cos(q[0]) + a["l2_m"] * np.cos(q[0] + q[1]), a["l1_m"] * np.sin(q[0]) + a["l2_m"] * np.sin(q[0] + q[1]), q[2]])
+    """The cutter's position, mm (eq. 6.1 as the interpreter computes it)."""
+    return 1e3 * np.array(scenario.build_arm(resolved).forward(s.q))
 
 
 def stop_process(p: subprocess.Popen) -> None:

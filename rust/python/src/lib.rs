@@ -322,6 +322,13 @@ impl HostPort {
     }
 }
 
+/// (zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm, drawn_seq, drawn_result).
+type CycleTuple = (u32, u64, u64, f64, f64, f64, u32, bool, u64, u32);
+
+fn cycle_tuple(c: &HostCycle) -> CycleTuple {
+    (c.zone, c.cmd_seq, c.state_tick, c.time_s, c.distance_m, c.compute_s, c.constraint_swaps, c.rearm != 0, c.drawn_seq, c.drawn_result)
+}
+
 type HandpieceTuple = (u64, f64, u32, f64, f64, u64);
 
 fn handpiece_tuple(h: &HandpieceSample) -> HandpieceTuple {
@@ -423,13 +430,8 @@ impl ReaderPort {
 
     /// The newest host cycle if one arrived since the last call: (zone, cmd_seq, state_tick,
     /// time_s, distance_m, compute_s, constraint_swaps, rearm, drawn_seq, drawn_result).
-    #[allow(clippy::type_complexity)]
-    fn latest_cycle(&self) -> PyResult<Option<(u32, u64, u64, f64, f64, f64, u32, bool, u64, u32)>> {
-        Ok(self
-            .inner
-            .latest_cycle()
-            .map_err(errors::dpm)?
-            .map(|c| (c.zone, c.cmd_seq, c.state_tick, c.time_s, c.distance_m, c.compute_s, c.constraint_swaps, c.rearm != 0, c.drawn_seq, c.drawn_result)))
+    fn latest_cycle(&self) -> PyResult<Option<CycleTuple>> {
+        Ok(self.inner.latest_cycle().map_err(errors::dpm)?.as_ref().map(cycle_tuple))
     }
 
     /// The newest handpiece sample if one arrived since the last call (as HostPort's).
@@ -438,14 +440,9 @@ impl ReaderPort {
     }
 
     /// Every host cycle received since the last call, oldest first (tuples as latest_cycle's).
-    #[allow(clippy::type_complexity)]
-    fn drain_cycles(&self) -> PyResult<Vec<(u32, u64, u64, f64, f64, f64, u32, bool, u64, u32)>> {
+    fn drain_cycles(&self) -> PyResult<Vec<CycleTuple>> {
         let mut out = Vec::new();
-        self.inner
-            .drain_cycles(|c| {
-                out.push((c.zone, c.cmd_seq, c.state_tick, c.time_s, c.distance_m, c.compute_s, c.constraint_swaps, c.rearm != 0, c.drawn_seq, c.drawn_result))
-            })
-            .map_err(errors::dpm)?;
+        self.inner.drain_cycles(|c| out.push(cycle_tuple(c))).map_err(errors::dpm)?;
         Ok(out)
     }
 

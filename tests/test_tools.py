@@ -456,3 +456,44 @@ def test_stability_plots_one_value_per_axis_and_says_what_its_edge_means(tmp_pat
     assert stability_sentence([100, 625], [False, False]).startswith("unstable at every Ts2 tried (100–625 µs)")
     assert stability_sentence([625], [True]) == "stable at every Ts2 tried (625 µs)"
     assert stability_sentence([100, 625, 5000], [True, False, True]) == "stable at Ts2 = 100, 5000 µs, unstable at 625 µs"
+
+
+def test_over_seeds_takes_the_cases_that_differ_in_their_seed_together():
+    from knee_ctl.tools.sweep import over_seeds
+
+    def row(strategy, seed, peak, p99, speed, causes=("stop",)):
+        return {
+            "case": seed,
+            "strategy.name": strategy,
+            "seed": seed,
+            "max_penetration_mm": peak,
+            "p99_boundary_penetration_mm": p99,
+            "boundary_speed_mm_s": speed,
+            "boundary_hand_force_n": 10.0,
+            "safe_state_causes": list(causes),
+            "error": None,
+        }
+
+    rows = [row("a", 1, 0.1, 0.05, 2.0), row("a", 2, 0.3, 0.07, 4.0, ("force", "stop")), row("a", 3, 0.2, 0.06, 3.0), row("b", 1, 0.5, 0.4, 1.0)]
+    rows.append({**row("b", 2, 9.0, 9.0, 9.0), "error": "RuntimeError: x"})  # a failed case counts in no group
+    a, b = over_seeds(rows, ["strategy.name"])
+    assert (a["strategy.name"], a["seeds"], a["peak_penetration_mm"], a["median_peak_penetration_mm"], a["p99_boundary_penetration_mm"]) == ("a", 3, 0.3, 0.2, 0.07)
+    assert a["boundary_speed_mm_s"] == 3.0 and a["unplanned_safe_states"] == 1
+    assert (b["seeds"], b["peak_penetration_mm"]) == (1, 0.5)
+
+
+def test_the_summary_measures_the_slide_along_the_boundary(tmp_path):
+    """Eq. 6.17's hand along the 20 mm circle: the sensor reads its 10 N along the boundary
+    and its outward push of 10 N × RAND, 5 N on average (RAND uniform in (0, 1)); the cutter
+    slides along the boundary, mostly tangentially."""
+    from knee_ctl.processes.lockstep import run_sim
+
+    from knee_ctl.config.scenario import load
+
+    s = run_sim(load(), 4.0, tmp_path / "sim")
+    print(f"\nalong the boundary {s['boundary_time_s']} s: {s['boundary_speed_mm_s']} mm/s, |F| {s['boundary_hand_force_n']} N, outward {s['boundary_hand_force_outward_n']} N")
+    assert s["boundary_time_s"] > 2.0
+    assert s["boundary_hand_force_outward_n"] == pytest.approx(5.0, abs=1.5)
+    assert 10.0 <= s["boundary_hand_force_n"] <= 15.0  # |(10, 10·RAND)|: from 10 to 14.1 N
+    assert s["boundary_speed_mm_s"] > 0.5
+    assert 0.0 < s["p99_boundary_penetration_mm"] <= s["max_penetration_mm"]

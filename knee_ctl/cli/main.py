@@ -305,6 +305,11 @@ def cmd_identify(args) -> int:
     def step(text: str) -> None:
         console.print(f"[dim]identify:[/] {escape(text)}", soft_wrap=True, highlight=False)
 
+    if args.friction:
+        return _identify_friction(args, step)
+    if args.scenario is not None or args.share is not None:
+        error("identify", "--scenario and --share: only with --friction (the step experiment runs on the one-link rig)")
+        return 2
     try:
         if args.log is None:
             est, truth = identify_simulated(kp=args.kp, progress=step)
@@ -324,6 +329,31 @@ def cmd_identify(args) -> int:
         extra = f"  (rig file {truth[key]:.4g}: {100 * (v - truth[key]) / truth[key]:+.2f} %)" if truth else ""
         print(f"{name:4} = {v:.5g} {unit}{extra}")
     print(f"rms residual {est.rms_residual_rad:.3g} rad")
+    return 0
+
+
+def _identify_friction(args, step) -> int:
+    from knee_ctl.config.limits import FRICTION_SHARE_MAX
+    from knee_ctl.tools.identify_friction import IdentifyFrictionError, identify_friction
+
+    if args.log is not None:
+        error("identify", "--log: not with --friction (the friction experiments drive the scenario's rig in lockstep)")
+        return 2
+    share = 0.85 if args.share is None else args.share
+    if not 0.0 <= share <= FRICTION_SHARE_MAX:
+        error("identify", f"--share {share:g}: give a share between 0 and {FRICTION_SHARE_MAX:g} (at 1 or more a joint the hand lets go of would drift)")
+        return 2
+    try:
+        found = identify_friction(_load(args), progress=step)
+    except IdentifyFrictionError as e:
+        error("identify", str(e))
+        return 2
+    print("joint  break-away          sliding             viscous              (rig file: break-away, sliding, viscous)")
+    for j, (est, true) in enumerate(zip(found.joints, found.truth, strict=True)):
+        unit, vunit = ("N·m", "N·m·s/rad") if j < 2 else ("N", "N·s/m")
+        print(f"{j:<7}{est.stiction_effort:<8.4g}{unit:<12}{est.coulomb_effort:<8.4g}{unit:<12}{est.viscous:<9.4g}{vunit:<12}({true.stiction_effort:g}, {true.coulomb_effort:g}, {true.viscous:g})")
+    print()
+    print(found.table(share), end="")
     return 0
 
 
@@ -512,6 +542,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--kp", type=_positive, default=100.0, help="K_p of the step experiment, N·m/rad (default 100)")
     p.add_argument("--log", type=Path, default=None, metavar="RUN", help="a recorded run folder instead of the simulated rig (joint 0, one step)")
+    p.add_argument(
+        "--friction",
+        action="store_true",
+        help="instead: every joint's break-away and sliding friction and viscous damping on the scenario's rig (lockstep), and the [friction_compensation] table to paste",
+    )
+    p.add_argument("--scenario", type=Path, default=None, help="with --friction: the scenario whose rig is measured (default: the built-in one)")
+    p.add_argument("--share", type=float, default=None, help="with --friction: the share the printed table cancels (default 0.85)")
     p.set_defaults(func=cmd_identify)
     p = sub.add_parser(
         "stability",

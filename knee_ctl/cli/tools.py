@@ -75,7 +75,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from knee_ctl.tools.sweep import SweepError, SweepRunError, parse_grid_arg, results_table, sweep
+    from knee_ctl.tools.sweep import SweepError, SweepRunError, over_seeds, over_seeds_table, parse_grid_arg, results_table, sweep
 
     grid: dict[str, list[Any]] = {}
     for text in args.grid or []:
@@ -105,7 +105,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return _fail("sweep", f"--{e.option}: {e}")
     from rich.console import Console
 
-    Console(width=None if sys.stdout.isatty() else 160, emoji=False).print(results_table(rows, list(grid)))
+    console = Console(width=None if sys.stdout.isatty() else 200, emoji=False)
+    console.print(results_table(rows, list(grid)))
+    if "seed" in grid:
+        others = [k for k in grid if k != "seed"]
+        console.print(over_seeds_table(over_seeds(rows, others), others))
     print(f"written: {Path(args.out) / 'sweep.json'}, {Path(args.out) / 'sweep.csv'}", file=sys.stderr)
     failed = [r for r in rows if r["error"]]
     if failed:

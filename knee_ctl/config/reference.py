@@ -81,8 +81,8 @@ def _type_text(t: mi.Type) -> str:
         if isinstance(inner, (mi.ListType, mi.VarTupleType)):
             return "list of [x, y] points" if not isinstance(_unwrap(inner.item_type)[0], mi.TupleType) else "list of lists"
         return f"list of {_type_text(inner)}"
-    if isinstance(t, mi.UnionType):
-        return " or ".join(_type_text(m) for m in t.types)
+    if isinstance(t, mi.UnionType):  # an optional field's None is its default ("none"), not a type to write
+        return " or ".join(_type_text(m) for m in t.types if not isinstance(m, mi.NoneType))
     return type(t).__name__
 
 

@@ -395,7 +395,23 @@ def _monitor(safety: s.Safety, constraint: Constraint, arm: Arm) -> r.Monitor:
     return r.Monitor(force_limit_n=safety.force_limit_n, region=region, l1_m=arm.l1_m, l2_m=arm.l2_m)
 
 
-def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor, peripherals: r.PeripheralsConfig, wall: s.Wall) -> r.TargetConfig:
+def _friction(fc: s.FrictionCompensation) -> r.FrictionModel | None:
+    """[friction_compensation] as the target's model; its two efforts are required when it is on."""
+    if not fc.enabled:
+        return None
+    for key in ("coulomb_effort", "stiction_effort"):
+        if getattr(fc, key) is None:
+            raise ScenarioError(f"friction_compensation.{key}: required with enabled = true; run `knee-ctl identify --friction` on the rig and paste the table it prints")
+    assert fc.coulomb_effort is not None and fc.stiction_effort is not None
+    for j in range(3):
+        if fc.stiction_effort[j] < fc.coulomb_effort[j]:
+            raise ScenarioError(
+                f"friction_compensation.stiction_effort[{j}] = {fc.stiction_effort[j]:g}: below coulomb_effort[{j}] = {fc.coulomb_effort[j]:g}; break-away is at least the sliding friction"
+            )
+    return r.FrictionModel(coulomb_effort=_vec3(fc.coulomb_effort), stiction_effort=_vec3(fc.stiction_effort), velocity_band=_vec3(fc.velocity_band), share=fc.share)
+
+
+def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor, peripherals: r.PeripheralsConfig, wall: s.Wall, friction: r.FrictionModel | None) -> r.TargetConfig:
     ts2_s = rates.ts2_s
     effort_max = limits.dac_effort_max(io["effort_per_volt"], io["dac_full_scale_v"], io["dac_bits"])
     for j in range(3):
@@ -433,6 +449,7 @@ def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor
         bounds=bounds,
         io=io,
         monitor=monitor,
+        friction=friction,
     )
 
 
@@ -465,7 +482,8 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     peripherals = _peripherals(sc.peripherals)
     # The wall strategy is the free zone's gains and the wall: [wall] is on with it.
     wall = sc.wall if sc.wall.enabled or not isinstance(sc.strategy, s.WallStrategy) else msgspec.structs.replace(sc.wall, enabled=True)
-    target = _target(sc.target, rates, io, monitor, peripherals, wall)
+    friction = _friction(sc.friction_compensation)
+    target = _target(sc.target, rates, io, monitor, peripherals, wall, friction)
     realtime = _realtime(sc.realtime, rates.ts2_s)
     warnings = []
     if isinstance(hand, r.SpringHandConfig) and hand.force_limit_n >= monitor.force_limit_n:
@@ -501,6 +519,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
             effort_limit=effort_limit,
             cutter=sc.target.cutter,
             wall=r.WallSettings(stiffness_n_per_m=wall.stiffness_n_per_m, damping_n_s_per_m=wall.damping_n_s_per_m) if wall.enabled else None,
+            friction=friction is not None,
         ),
         realtime=realtime,
         peripherals=peripherals,

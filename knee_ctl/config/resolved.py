@@ -158,6 +158,15 @@ class Monitor(Frozen, frozen=True, kw_only=True):
     l2_m: float
 
 
+class FrictionModel(Frozen, frozen=True, kw_only=True):
+    """The target's FrictionModel (rust/dsp/src/tick/friction.rs), from [friction_compensation]."""
+
+    coulomb_effort: Vec3
+    stiction_effort: Vec3
+    velocity_band: Vec3
+    share: float
+
+
 class TargetConfig(Frozen, frozen=True, kw_only=True):
     """The Rust target's configuration (rust/dsp/src/tick/config.rs), encoded as its JSON."""
 
@@ -175,6 +184,8 @@ class TargetConfig(Frozen, frozen=True, kw_only=True):
     bounds: Bounds
     io: dict[str, Any]  # the rig's [io], as the Rust parser returns it
     monitor: Monitor
+    #: The identified friction the target cancels in part while a command sets FRICTION (None: it refuses the bit).
+    friction: FrictionModel | None = None
 
 
 class WallSettings(Frozen, frozen=True, kw_only=True):
@@ -189,6 +200,8 @@ class InterpreterSettings(Frozen, frozen=True, kw_only=True):
     effort_limit: Vec3
     cutter: bool
     wall: WallSettings | None = None
+    #: Ask the target to cancel part of the friction in zone I ([friction_compensation]).
+    friction: bool = False
 
 
 class RealtimeConfig(Frozen, frozen=True, kw_only=True):

@@ -61,6 +61,7 @@ def build_interpreter(resolved: Resolved, constraint: Constraint | None = None) 
         effort_limit=np.array(i.effort_limit),
         cutter=i.cutter,
         wall=i.wall,
+        friction=i.friction,
     )
     return Interpreter(build_arm(resolved), constraint or build_constraint(resolved), strategy, config)
 

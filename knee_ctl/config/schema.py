@@ -460,6 +460,24 @@ class Wall(Table, frozen=True, kw_only=True):
     damping_n_s_per_m: Annotated[float, field("the wall's damping along the normal (never pulling the cutter back in)", "N·s/m", ge=0.0, le=limits.WALL_DAMPING_N_S_PER_M_MAX)] = 200.0
 
 
+# --- [friction_compensation] ----------------------------------------------------------------
+
+Positive3 = tuple[Annotated[float, Meta(gt=0.0)], Annotated[float, Meta(gt=0.0)], Annotated[float, Meta(gt=0.0)]]
+
+
+class FrictionCompensation(Table, frozen=True, kw_only=True):
+    """[friction_compensation]: beyond the thesis, a free zone that feels free. In zone I the
+    target cancels a share of the rig's identified joint friction (sliding, and stiction by the
+    hand's force at the sensor), leaving the rest to stop a joint the hand lets go of.
+    `knee-ctl identify --friction` measures the model and prints this table."""
+
+    enabled: Annotated[bool, field("cancel part of the joints' friction in zone I", "bool")] = False
+    share: Annotated[float, field("the share of the model cancelled; below 1, so a joint the hand lets go of still stops", "0–1", ge=0.0, le=limits.FRICTION_SHARE_MAX)] = 0.85
+    coulomb_effort: Annotated[Gains3 | None, field("the joints' sliding friction, from `knee-ctl identify --friction`", "N·m, N·m, N")] = None
+    stiction_effort: Annotated[Gains3 | None, field("the joints' break-away level (at least the sliding one), from `knee-ctl identify --friction`", "N·m, N·m, N")] = None
+    velocity_band: Annotated[Positive3, field("below this speed a joint counts as still (stiction by the hand's force), above it as sliding", "rad/s, rad/s, m/s")] = (0.05, 0.05, 0.01)
+
+
 # --- the file --------------------------------------------------------------------------------
 
 
@@ -479,3 +497,4 @@ class Scenario(Table, frozen=True, kw_only=True):
     peripherals: Peripherals = Peripherals()
     realtime: Realtime = Realtime()
     wall: Wall = Wall()
+    friction_compensation: FrictionCompensation = FrictionCompensation()

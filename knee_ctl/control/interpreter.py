@@ -37,6 +37,8 @@ class InterpreterConfig:
     cutter: bool
     #: The wall at the inner rate ([wall]), or None.
     wall: WallSettings | None = None
+    #: Ask the target to cancel part of the joints' friction in zone I ([friction_compensation]).
+    friction: bool = False
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,8 @@ class Interpreter:
         wall = self._wall(x, query)
         if wall:
             flags |= CMD["WALL"]
+        if self.config.friction and query.zone == 1:
+            flags |= CMD["FRICTION"]  # the free zone only: near the boundary friction helps hold it
         self.seq += 1
         self.last = CycleRecord(query.zone, query.distance_m, rearm)
         return Command(

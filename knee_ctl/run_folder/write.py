@@ -106,6 +106,41 @@ def safe_state_entries(tel: np.ndarray) -> list[dict[str, Any]]:
     ]
 
 
+#: "Along the boundary": servo on and within this distance inside the zone II/III boundary, or past it, m.
+BOUNDARY_BAND_M = 1e-3
+#: The step of the finite difference that gives the boundary's normal from the penetration, m.
+_NORMAL_STEP_M = 1e-5
+
+
+def _normals(constraint: Constraint, xyz: np.ndarray) -> np.ndarray:
+    """The boundary's outward unit normal at (n, 3) points: the gradient of the signed
+    distance past it, by central differences."""
+    grad = np.empty_like(xyz)
+    for i in range(3):
+        step = np.zeros(3)
+        step[i] = _NORMAL_STEP_M
+        grad[:, i] = (constraint.penetration_many(xyz + step) - constraint.penetration_many(xyz - step)) / (2 * _NORMAL_STEP_M)
+    norm = np.linalg.norm(grad, axis=1, keepdims=True)
+    return np.divide(grad, norm, out=np.zeros_like(grad), where=norm > 0)
+
+
+def _along_boundary(pen: np.ndarray, near: np.ndarray, v: np.ndarray, force: np.ndarray, normals: np.ndarray, ts2_s: float) -> dict[str, Any]:
+    """How the cutter slid along the boundary (the ticks `near` it): its speed along the
+    boundary (the velocity's tangential part), the hand's force at the sensor (its size and
+    its outward part), and the 99th percentile of the penetration there."""
+    if not np.any(near):
+        return {"boundary_time_s": 0.0, "boundary_speed_mm_s": None, "boundary_hand_force_n": None, "boundary_hand_force_outward_n": None, "p99_boundary_penetration_mm": None}
+    v, f, n = v[near], force[near], normals[near]
+    tangential = v - np.sum(v * n, axis=1, keepdims=True) * n
+    return {
+        "boundary_time_s": round(float(np.sum(near)) * ts2_s, 4),
+        "boundary_speed_mm_s": round(float(np.mean(np.linalg.norm(tangential, axis=1))) * 1e3, 3),
+        "boundary_hand_force_n": round(float(np.mean(np.linalg.norm(f, axis=1))), 3),
+        "boundary_hand_force_outward_n": round(float(np.mean(np.sum(f * n, axis=1))), 3),
+        "p99_boundary_penetration_mm": round(float(max(np.percentile(pen[near], 99), 0.0)) * 1e3, 4),
+    }
+
+
 def summarize(
     mode: str, resolved: Resolved, tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm, extra: dict[str, Any] | None = None, swaps: Sequence[tuple[float, Constraint]] = ()
 ) -> dict[str, Any]:
@@ -117,14 +152,19 @@ def summarize(
     q = tel[:, COL["q0"] : COL["q0"] + 3]
     dq = tel[:, COL["dq0"] : COL["dq0"] + 3]
     xyz = arm.forward_many(q) if n else np.zeros((0, 3))
-    pen, zones = np.zeros(n), np.zeros(n)
+    servo = (tel[:, COL["flags"]].astype(np.int64) & STATE["SERVO_ON"]) != 0 if n else np.zeros(0, bool)
+    pen, zones, normals = np.zeros(n), np.zeros(n), np.zeros((n, 3))
     starts = [-np.inf] + [t for t, _ in swaps]
     for a, b, c in zip(starts, [*starts[1:], np.inf], [constraint] + [c for _, c in swaps], strict=True):
         m = (tel[:, COL["time_s"]] >= a) & (tel[:, COL["time_s"]] < b)
         if np.any(m):
             pen[m], zones[m] = c.penetration_many(xyz[m]), c.zones_many(xyz[m])
-    speed = np.linalg.norm(arm.velocity_many(q, dq), axis=1) if n else np.zeros(0)
-    servo = (tel[:, COL["flags"]].astype(np.int64) & STATE["SERVO_ON"]) != 0 if n else np.zeros(0, bool)
+            m &= servo & (pen >= -BOUNDARY_BAND_M)
+            normals[m] = _normals(c, xyz[m])
+    near = servo & (pen >= -BOUNDARY_BAND_M)
+    velocity = arm.velocity_many(q, dq) if n else np.zeros((0, 3))
+    speed = np.linalg.norm(velocity, axis=1)
+    force = tel[:, COL["force_n0"] : COL["force_n0"] + 3]
     free = (zones == 1) & servo
     ticks = tel[:, COL["tick"]] if n else np.zeros(0)
     overruns = tel[:, COL["overruns"]] if n else np.zeros(0)
@@ -148,6 +188,7 @@ def summarize(
         "host_cycles": len(host),
         "max_penetration_mm": round(float(max(np.max(pen), 0.0)) * 1e3, 4) if n else 0.0,
         "mean_free_zone_speed_mm_s": round(float(np.mean(speed[free])) * 1e3, 3) if np.any(free) else 0.0,
+        **_along_boundary(pen, near, velocity, force, normals, rates.ts2_s),
         "overruns": int(overruns[-1]) if n else 0,
         "missed_host_cycles": missed,
         "safe_state_entries": safe_state_entries(tel),

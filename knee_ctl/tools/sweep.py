@@ -7,11 +7,13 @@ validated by :func:`knee_ctl.config.scenario.resolve` — all of them before any
 or value stops the sweep at the edge with the key and case named — and then run by
 :func:`knee_ctl.processes.lockstep.run_sim` into ``out_dir/caseNNN``, on a local process pool or, with
 ``scheduler="tcp://host:port"``, on an existing Dask cluster. A row per case holds the grid
-values and, from its ``summary.json``, ``max_penetration_mm``, ``mean_free_zone_speed_mm_s``,
+values and, from its ``summary.json``, ``max_penetration_mm``, the penetration's 99th percentile,
+the speed and the hand's force along the boundary, ``mean_free_zone_speed_mm_s``,
 ``safe_state_causes`` (the causes of ``safe_state_entries``, in order) and
 ``real_time_factor``, with ``run_dir``, ``recording`` (the case's run.mcap), ``error`` (None, or why the run failed; the other
 cases go on) and ``warnings`` (the scenario's eq. 4.50/4.51 gain warnings);
-``out_dir/sweep.json`` and ``out_dir/sweep.csv`` hold them all.
+``out_dir/sweep.json`` and ``out_dir/sweep.csv`` hold them all. A grid over ``seed`` also gets
+``over_seeds`` in sweep.json: the cases that differ only in their seed, taken together.
 
 The local pool starts its workers with ``spawn``, so a script that calls :func:`sweep` must
 guard its top level with ``if __name__ == "__main__":`` (the ``knee-ctl`` command and pytest
@@ -50,7 +52,15 @@ from knee_ctl.config import input_limits as lim
 from knee_ctl.config.scenario import Resolved, ScenarioError, default_scenario_text, resolve
 
 #: The summary.json fields each row takes (and the row's name for them).
-SUMMARY_FIELDS = ("max_penetration_mm", "mean_free_zone_speed_mm_s", "safe_state_causes", "real_time_factor")
+SUMMARY_FIELDS = (
+    "max_penetration_mm",
+    "p99_boundary_penetration_mm",
+    "boundary_speed_mm_s",
+    "boundary_hand_force_n",
+    "mean_free_zone_speed_mm_s",
+    "safe_state_causes",
+    "real_time_factor",
+)
 MAX_CASES = 10000
 _KEY = re.compile(r"^[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*$")  # TOML bare keys
 _ADDRESS = re.compile(r"^[a-z][a-z0-9+]*://\[?[A-Za-z0-9_.:-]+\]?:\d{1,5}$")
@@ -244,11 +254,9 @@ def run_case(index: int, values: dict[str, Any], resolved: Resolved, duration_s:
         row.update(dict.fromkeys(SUMMARY_FIELDS))
         row.update(run_dir=case_dir, recording=None, error=f"{type(e).__name__}: {e}")
         return row
+    row.update({k: summary[k] for k in SUMMARY_FIELDS if k in summary})
     row.update(
-        max_penetration_mm=summary["max_penetration_mm"],
-        mean_free_zone_speed_mm_s=summary["mean_free_zone_speed_mm_s"],
         safe_state_causes=[s["cause"] for s in summary["safe_state_entries"]],
-        real_time_factor=summary["real_time_factor"],
         run_dir=case_dir,
         recording=str(Path(case_dir) / RECORDING_NAME),  # the case's own run.mcap
         error=None,
@@ -369,7 +377,7 @@ def sweep(
         if client is not None:
             client.close()
     result = [rows[i] for i in sorted(rows)]
-    meta = {
+    meta: dict[str, Any] = {
         "base_scenario": "built-in default scenario" if base is None else str(base),
         "duration_s": None if duration_s is None else float(duration_s),
         "grid": check_grid(grid),
@@ -377,8 +385,71 @@ def sweep(
         "executor": scheduler or f"local processes ({workers or os.cpu_count() or 1})",
         "wall_s": round(time.perf_counter() - t0, 3),
     }
+    if "seed" in grid:
+        meta["over_seeds"] = over_seeds(result, [k for k in grid if k != "seed"])
     write_results(out, result, meta)
     return result
+
+
+def over_seeds(rows: list[dict[str, Any]], keys: list[str]) -> list[dict[str, Any]]:
+    """The cases that differ only in their seed, taken together: the largest and the median
+    peak penetration, the largest per-seed 99th percentile along the boundary, the mean speed
+    and hand force along it, and the safe-state entries other than the final stop."""
+    import numpy as np
+
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        if not r["error"]:
+            groups.setdefault(json.dumps([r[k] for k in keys], default=str), []).append(r)
+
+    def values(members: list[dict[str, Any]], field: str) -> list[float]:
+        return [m[field] for m in members if m.get(field) is not None]
+
+    out = []
+    for members in groups.values():
+        peaks = values(members, "max_penetration_mm")
+        speeds, forces = values(members, "boundary_speed_mm_s"), values(members, "boundary_hand_force_n")
+        out.append(
+            {
+                **{k: members[0][k] for k in keys},
+                "seeds": len(members),
+                "peak_penetration_mm": max(peaks),
+                "median_peak_penetration_mm": round(float(np.median(peaks)), 4),
+                "p99_boundary_penetration_mm": max(values(members, "p99_boundary_penetration_mm"), default=None),
+                "boundary_speed_mm_s": round(float(np.mean(speeds)), 3) if speeds else None,
+                "boundary_hand_force_n": round(float(np.mean(forces)), 3) if forces else None,
+                "unplanned_safe_states": sum(sum(c != "stop" for c in m["safe_state_causes"]) for m in members),
+            }
+        )
+    return out
+
+
+def over_seeds_table(groups: list[dict[str, Any]], keys: list[str]):
+    """A rich Table of `over_seeds`."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    t = Table(title="over the seeds")
+    for k in keys:
+        t.add_column(k, justify="right")
+    for title in ("seeds", "peak penetration (mm)", "median peak (mm)", "p99 along the boundary (mm)", "speed along it (mm/s)", "hand force along it (N)", "unplanned safe states"):
+        t.add_column(title, justify="right")
+
+    def num(v: Any, fmt: str) -> str:
+        return "–" if v is None else format(v, fmt)
+
+    for g in groups:
+        t.add_row(
+            *(escape(json.dumps(g[k], separators=(",", ":"))) for k in keys),
+            str(g["seeds"]),
+            num(g["peak_penetration_mm"], ".3f"),
+            num(g["median_peak_penetration_mm"], ".3f"),
+            num(g["p99_boundary_penetration_mm"], ".3f"),
+            num(g["boundary_speed_mm_s"], ".1f"),
+            num(g["boundary_hand_force_n"], ".1f"),
+            str(g["unplanned_safe_states"]),
+        )
+    return t
 
 
 def write_results(out: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -> tuple[Path, Path]:
@@ -419,17 +490,21 @@ def results_table(rows: list[dict[str, Any]], keys: list[str]):
     for k in keys:
         t.add_column(k, justify="right")
     t.add_column("max penetration (mm)", justify="right")
+    t.add_column("p99 along the boundary (mm)", justify="right")
+    t.add_column("speed along it (mm/s)", justify="right")
+    t.add_column("hand force along it (N)", justify="right")
     t.add_column("free-zone speed (mm/s)", justify="right")
     t.add_column("safe-state causes")
     t.add_column("× real time", justify="right")
     for r in rows:
         if r["error"]:
-            t.add_row(str(r["case"]), *(_cell(r[k]) for k in keys), "[red]error[/]", "", escape(r["error"]), "")
+            t.add_row(str(r["case"]), *(_cell(r[k]) for k in keys), "[red]error[/]", "", "", "", "", escape(r["error"]), "")
         else:
             t.add_row(
                 str(r["case"]),
                 *(_cell(r[k]) for k in keys),
                 f"{r['max_penetration_mm']:.3f}",
+                *("–" if r.get(k) is None else f"{r[k]:{fmt}}" for k, fmt in (("p99_boundary_penetration_mm", ".3f"), ("boundary_speed_mm_s", ".1f"), ("boundary_hand_force_n", ".1f"))),
                 f"{r['mean_free_zone_speed_mm_s']:.1f}",
                 ", ".join(r["safe_state_causes"]) or "none",
                 f"{r['real_time_factor']:.1f}",

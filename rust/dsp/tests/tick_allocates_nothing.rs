@@ -3,6 +3,7 @@
 
 use firmware_sim::{CuttingConfig, HandConfig, RigParams, SimRig};
 use knee_dsp::drive::driver::{Clock, Driver, Link, NoProbe, SimClock};
+use knee_dsp::tick::friction::FrictionModel;
 use knee_dsp::tick::hand_input::HandInput;
 use knee_dsp::tick::monitor::SafeRegion;
 use knee_dsp::wire::layout::command_flags;
@@ -82,7 +83,9 @@ impl Link for Host {
 #[test]
 fn a_tick_allocates_nothing() {
     let params = RigParams::default();
-    let cfg = common::target_config(SafeRegion { centre_m: [0.13, 0.157], radius_m: 0.023, z_min_m: -0.03, z_max_m: 0.03 });
+    let mut cfg = common::target_config(SafeRegion { centre_m: [0.13, 0.157], radius_m: 0.023, z_min_m: -0.03, z_max_m: 0.03 });
+    cfg.friction =
+        Some(FrictionModel { coulomb_effort: [0.38, 0.38, 3.0], stiction_effort: [0.45, 0.45, 3.5], velocity_band: [0.05, 0.05, 0.01], share: 0.85 });
     let hand = HandConfig::Eq617 { force_n: 10.0, noise_n: 10.0, centre_m: [0.13, 0.157], boundary_radius_m: 0.02, start_s: 0.0, resample_s: 0.001 };
     let rig = SimRig::new(params, hand, CuttingConfig { b_n_s_per_m: 10.0 }, 1, 625e-6);
     let core = TargetCore::new(cfg);
@@ -92,7 +95,8 @@ fn a_tick_allocates_nothing() {
         | command_flags::CUTTER
         | command_flags::INTEGRAL_ENABLE
         | command_flags::DEADMAN
-        | command_flags::WALL;
+        | command_flags::WALL
+        | command_flags::FRICTION;
     // The wall's plane 1 mm behind the cutter's start: it pushes from the first tick.
     cmd.wall_point_m = [0.129, 0.157, 0.0];
     cmd.wall_normal = [1.0, 0.0, 0.0];

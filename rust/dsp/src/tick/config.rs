@@ -1,5 +1,6 @@
 //! The target's configuration (from the resolved scenario, as JSON).
 
+use crate::tick::friction::FrictionModel;
 use crate::tick::limits::{
     COMMAND_BOUND_MIN, HANDPIECE_TIMEOUT_S_MAX, HANDPIECE_TIMEOUT_TICKS_MIN, TICKS_PER_HOST_MIN, TS2_S_MAX, TS2_S_MIN, VELOCITY_FILTER_HZ_ABOVE,
     VELOCITY_WINDOW_S_ABOVE, VELOCITY_WINDOW_S_MAX, WALL_DAMPING_N_S_PER_M_MAX, WALL_STIFFNESS_N_PER_M_MAX, WATCHDOG_S_ABOVE,
@@ -37,6 +38,10 @@ pub struct TargetConfig {
     #[serde(default)]
     pub handpiece_timeout_s: Option<f64>,
     pub bounds: CommandBounds,
+    /// The rig's identified friction, cancelled in part while a command sets FRICTION
+    /// ([`crate::tick::friction`]). None: the target refuses the bit.
+    #[serde(default)]
+    pub friction: Option<FrictionModel>,
     pub monitor: MonitorConfig,
     pub io: IoConfig,
 }
@@ -110,6 +115,9 @@ impl TargetConfig {
         }
         if !(0.0..=WALL_DAMPING_N_S_PER_M_MAX).contains(&b.wall_damping_max_n_s_per_m) {
             return Err(format!("bounds.wall_damping_max_n_s_per_m: must be between 0 and {WALL_DAMPING_N_S_PER_M_MAX:.0} N·s/m"));
+        }
+        if let Some(f) = &self.friction {
+            f.validate()?;
         }
         self.monitor.validate()?;
         self.io.validate()

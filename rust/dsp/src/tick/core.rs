@@ -103,7 +103,9 @@ impl TargetCore {
 
     /// Offers a command received from the host; it is applied only if valid.
     pub fn offer(&mut self, cmd: &Command, tick: u64, time_s: f64) -> Result<(), Rejection> {
-        if let Err(r) = validate(cmd, self.last_seq, &self.cfg.bounds) {
+        let friction_unknown = cmd.flags & cf::FRICTION != 0 && self.cfg.friction.is_none();
+        let verdict = validate(cmd, self.last_seq, &self.cfg.bounds).and(if friction_unknown { Err(Rejection::FrictionNotConfigured) } else { Ok(()) });
+        if let Err(r) = verdict {
             self.rejected += 1;
             self.last_rejection = r;
             if r != Rejection::StaleSequence {
@@ -201,19 +203,32 @@ impl TargetCore {
         let drive = !self.safe && cmd.flags & cf::SERVO_ENABLE != 0;
         let mut out = RigOutputs::SAFE;
         let mut effort = [0.0; JOINTS];
-        let wall = if drive && cmd.flags & cf::WALL != 0 {
-            let model = WallModel {
-                point_m: Vector3::from(cmd.wall_point_m),
-                normal: Vector3::from(cmd.wall_normal),
-                stiffness_n_per_m: cmd.wall_stiffness_n_per_m,
-                damping_n_s_per_m: cmd.wall_damping_n_s_per_m,
-            };
-            self.wall.tick(&self.links, &model, &m.q, &m.dq, ts2)
+        let walled = drive && cmd.flags & cf::WALL != 0;
+        let friction = if drive && cmd.flags & cf::FRICTION != 0 {
+            self.cfg.friction.as_ref()
         } else {
-            self.wall.idle()
+            None
+        };
+        // Eq. 6.1 and 6.4 once a tick, for whichever of the two needs them.
+        let kinematics = (walled || friction.is_some()).then(|| self.links.kinematics(&m.q));
+        let wall = match kinematics {
+            Some((x, jac)) if walled => {
+                let model = WallModel {
+                    point_m: Vector3::from(cmd.wall_point_m),
+                    normal: Vector3::from(cmd.wall_normal),
+                    stiffness_n_per_m: cmd.wall_stiffness_n_per_m,
+                    damping_n_s_per_m: cmd.wall_damping_n_s_per_m,
+                };
+                self.wall.tick(&model, &x, &jac, &m.dq, ts2)
+            }
+            _ => self.wall.idle(),
         };
         if drive {
-            let tau = law::effort(cmd, &m.q, &m.dq, &mut self.integral, ts2, &wall.tau);
+            let mut extra = wall.tau;
+            if let (Some(model), Some((_, jac))) = (friction, kinematics) {
+                extra += model.effort(&jac, &m.dq, &m.force_n);
+            }
+            let tau = law::effort(cmd, &m.q, &m.dq, &mut self.integral, ts2, &extra);
             for j in 0..JOINTS {
                 out.dac_codes[j] = self.sensing.dac_code(j, tau[j]);
                 effort[j] = self.sensing.effort_of_code(j, out.dac_codes[j]);
@@ -292,6 +307,7 @@ pub(crate) mod tests {
                 wall_stiffness_max_n_per_m: 5e5,
                 wall_damping_max_n_s_per_m: 2e3,
             },
+            friction: None,
             monitor: MonitorConfig {
                 force_limit_n: 25.0,
                 // Large enough for the zero-count inputs these tests use (q = 0: the arm stretched along x).
@@ -475,6 +491,29 @@ pub(crate) mod tests {
         core.tick(&RigInputs::default(), 2, 0.00125);
         core.offer(&arm_command(3), 3, 0.001875).unwrap();
         assert!(!core.is_safe());
+    }
+
+    #[test]
+    fn the_friction_bit_needs_a_model_and_with_one_moves_nothing_at_rest() {
+        use crate::tick::friction::FrictionModel;
+        let mut asked = arm_command(1);
+        asked.flags |= cf::FRICTION;
+        asked.kp = [[0.0; 3]; 3];
+        let mut core = TargetCore::new(config());
+        assert_eq!(core.offer(&asked, 0, 0.0), Err(Rejection::FrictionNotConfigured));
+        assert!(core.is_safe(), "refused: never applied");
+        let mut cfg = config();
+        cfg.friction =
+            Some(FrictionModel { coulomb_effort: [0.38, 0.38, 3.0], stiction_effort: [0.45, 0.45, 3.5], velocity_band: [0.05, 0.05, 0.01], share: 0.9 });
+        let mut core = TargetCore::new(cfg);
+        core.offer(&asked, 0, 0.0).unwrap();
+        let (out, s) = core.tick(&RigInputs::default(), 1, 0.000625);
+        assert!(!out.brake_on);
+        // No hand force (the ADC's zero codes read as the sensor's offsets, well under a
+        // newton) and no motion: the compensation stays below what would break a joint away.
+        for j in 0..2 {
+            assert!(s.effort[j].abs() < 0.45 * 0.9, "joint {j}: {}", s.effort[j]);
+        }
     }
 
     #[test]

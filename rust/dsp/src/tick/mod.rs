@@ -1,6 +1,7 @@
 pub mod config;
 pub mod core;
 pub mod emulation;
+pub mod friction;
 pub mod hand_input;
 pub mod handpiece_input;
 pub mod law;

@@ -69,10 +69,10 @@ pub struct PassivityObserver {
 }
 
 impl PassivityObserver {
-    /// One tick of the wall at joint position `q` and velocity `dq`, Ts2 = `dt`.
+    /// One tick of the wall with the cutter at `x` (eq. 6.1), the Jacobian `jac` (eq. 6.4) and
+    /// joint velocity `dq`, Ts2 = `dt`.
     #[inline]
-    pub fn tick(&mut self, links: &Links, wall: &WallModel, q: &Vector3<f64>, dq: &Vector3<f64>, dt: f64) -> WallOutput {
-        let (x, jac) = links.kinematics(q);
+    pub fn tick(&mut self, wall: &WallModel, x: &Vector3<f64>, jac: &Matrix3<f64>, dq: &Vector3<f64>, dt: f64) -> WallOutput {
         let n = wall.normal;
         let v_n = n.dot(&(jac * dq));
         let depth = n.dot(&(x - wall.point_m));
@@ -105,6 +105,12 @@ mod tests {
 
     const LINKS: Links = Links { l1_m: 0.13, l2_m: 0.157 };
 
+    /// The observer's tick with the arm at `q` (its kinematics from `LINKS`).
+    fn tick_at(po: &mut PassivityObserver, wall: &WallModel, q: &Vector3<f64>, dq: &Vector3<f64>, dt: f64) -> WallOutput {
+        let (x, jac) = LINKS.kinematics(q);
+        po.tick(wall, &x, &jac, dq, dt)
+    }
+
     fn plane_at(x: &Vector3<f64>, k: f64, b: f64) -> WallModel {
         WallModel { point_m: *x, normal: Vector3::new(1.0, 0.0, 0.0), stiffness_n_per_m: k, damping_n_s_per_m: b }
     }
@@ -129,10 +135,10 @@ mod tests {
         let x = LINKS.kinematics(&q).0;
         let mut po = PassivityObserver::default();
         // 1 mm inside the free side: nothing.
-        let free = po.tick(&LINKS, &plane_at(&(x + Vector3::new(0.001, 0.0, 0.0)), 1e5, 0.0), &q, &Vector3::zeros(), 1e-3);
+        let free = tick_at(&mut po, &plane_at(&(x + Vector3::new(0.001, 0.0, 0.0)), 1e5, 0.0), &q, &Vector3::zeros(), 1e-3);
         assert_eq!((free.force_n, free.tau), (0.0, Vector3::zeros()));
         // 0.1 mm past it, at rest: k δ = 10 N back along −n, and τ = Jᵀ f n.
-        let past = po.tick(&LINKS, &plane_at(&(x - Vector3::new(1e-4, 0.0, 0.0)), 1e5, 0.0), &q, &Vector3::zeros(), 1e-3);
+        let past = tick_at(&mut po, &plane_at(&(x - Vector3::new(1e-4, 0.0, 0.0)), 1e5, 0.0), &q, &Vector3::zeros(), 1e-3);
         assert!((past.force_n + 10.0).abs() < 1e-9, "{}", past.force_n);
         let expect = LINKS.kinematics(&q).1.transpose() * Vector3::new(-10.0, 0.0, 0.0);
         assert!((past.tau - expect).norm() < 1e-9);
@@ -145,7 +151,7 @@ mod tests {
         // Just past the wall but leaving it fast: damping would pull; the max stops it.
         let jac = LINKS.kinematics(&q).1;
         let dq = jac.try_inverse().unwrap() * Vector3::new(-0.5, 0.0, 0.0);
-        let out = PassivityObserver::default().tick(&LINKS, &plane_at(&(x - Vector3::new(1e-5, 0.0, 0.0)), 1e5, 500.0), &q, &dq, 1e-3);
+        let out = tick_at(&mut PassivityObserver::default(), &plane_at(&(x - Vector3::new(1e-5, 0.0, 0.0)), 1e5, 500.0), &q, &dq, 1e-3);
         assert_eq!(out.force_n, 0.0);
     }
 
@@ -169,7 +175,7 @@ mod tests {
                 let v = 1e-3 * std::f64::consts::PI / 0.2 * (std::f64::consts::PI * t / 0.2).cos();
                 let q = q0 + jac.try_inverse().unwrap() * Vector3::new(depth, 0.0, 0.0);
                 let dq = jac.try_inverse().unwrap() * Vector3::new(v, 0.0, 0.0);
-                let out = po.tick(&LINKS, &wall, if i == 0 { &q } else { &held }, &dq, dt);
+                let out = tick_at(&mut po, &wall, if i == 0 { &q } else { &held }, &dq, dt);
                 held = q;
                 min_e = min_e.min(out.energy_j);
             }

@@ -38,9 +38,11 @@ pub mod command_flags {
     pub const ESTOP: u32 = 1 << 7;
     /// Render the unilateral wall of the command's local boundary model every tick.
     pub const WALL: u32 = 1 << 8;
-    pub const ALL: u32 = (1 << 9) - 1;
+    /// Cancel part of the rig's friction from the target's identified model (the free zone).
+    pub const FRICTION: u32 = 1 << 9;
+    pub const ALL: u32 = (1 << 10) - 1;
     /// Every bit by its name (exported to Python as `COMMAND_FLAGS`).
-    pub const NAMED: [(&str, u32); 9] = [
+    pub const NAMED: [(&str, u32); 10] = [
         ("SERVO_ENABLE", SERVO_ENABLE),
         ("CUTTER", CUTTER),
         ("REARM", REARM),
@@ -50,6 +52,7 @@ pub mod command_flags {
         ("DEADMAN", DEADMAN),
         ("ESTOP", ESTOP),
         ("WALL", WALL),
+        ("FRICTION", FRICTION),
     ];
 }
 
@@ -126,10 +129,12 @@ pub enum Rejection {
     /// With the WALL bit: a normal that is not a unit vector, or a stiffness or damping
     /// outside the bounds.
     WallOutOfBounds = 10,
+    /// The FRICTION bit, to a target whose configuration has no friction model.
+    FrictionNotConfigured = 11,
 }
 
 impl Rejection {
-    pub const NAMES: [&'static str; 11] = [
+    pub const NAMES: [&'static str; 12] = [
         "none",
         "layout_version",
         "non_finite",
@@ -141,6 +146,7 @@ impl Rejection {
         "unknown_fault_code",
         "foreign_publisher",
         "wall_out_of_bounds",
+        "friction_not_configured",
     ];
 }
 
@@ -666,7 +672,7 @@ mod layout_tests {
     #[test]
     fn the_name_tables_end_with_the_last_variant() {
         assert_eq!(SafeCause::NAMES.len(), SafeCause::Handpiece as usize + 1);
-        assert_eq!(Rejection::NAMES.len(), Rejection::WallOutOfBounds as usize + 1);
+        assert_eq!(Rejection::NAMES.len(), Rejection::FrictionNotConfigured as usize + 1);
         assert_eq!(SafeCause::NAMES[SafeCause::HostFault as usize], "host_fault");
         assert_eq!(SafeCause::from_fault_code(SafeCause::Heartbeat as u32), Some(SafeCause::Heartbeat));
         assert_eq!(SafeCause::from_fault_code(SafeCause::Watchdog as u32), None, "only the host's causes");

@@ -25,6 +25,7 @@ pub fn target_config(region: SafeRegion) -> TargetConfig {
             wall_stiffness_max_n_per_m: 5e5,
             wall_damping_max_n_s_per_m: 2e3,
         },
+        friction: None,
         monitor: MonitorConfig { force_limit_n: 25.0, region, l1_m: 0.13, l2_m: 0.157 },
         io: RigParams::default().io,
     }

@@ -14,11 +14,14 @@ from knee_ctl.thesis.verdict import KINDS
 
 #: Entries whose thesis claim ours does not reproduce and whose cause is not found (the
 #: report says the same).
-DIFFERS: dict[str, str] = {}
+DIFFERS: dict[str, str] = {
+    "fig6.9": "our integral lowers A at Ts1 = 20 ms as much as at 5 ms: it runs in the target every Ts2 tick (the host sets only its enable), "
+    "so the thesis's slow update does not void it; no switch gives the thesis's integral back",
+}
 #: Entries that do not pass, with their cause measured in the same check (status "known difference").
-KNOWN = {"fig6.5", "fig6.6", "fig6.10", "fig6.15-error", "fig7.21-error"}
+KNOWN = {"fig6.5", "fig6.6", "fig6.10", "fig6.15-error", "fig7.21-error", "fig7.23-error"}
 #: Direction checks pair 8 or 32 seeds (16–64 lockstep runs, ~0.3 s each): the full suite.
-SLOW = {"fig6.5", "fig6.6", "fig6.7-6.8", "fig6.12-6.14", "fig6.15", "fig6.15-error", "fig6.16", "fig6.17", "fig7.21", "fig7.21-error"}
+SLOW = {"fig6.5", "fig6.6", "fig6.7-6.8", "fig6.9", "fig6.12-6.14", "fig6.15", "fig6.15-error", "fig6.16", "fig6.17", "fig7.21", "fig7.21-error", "fig7.23-error"}
 
 
 def _params():
@@ -99,3 +102,50 @@ def test_the_whole_report(tmp_path):
     assert {r["id"] for r in results if r["status"] == "FAIL"} == set(DIFFERS)
     assert {r["id"] for r in results if r["status"] == "known difference"} == KNOWN
     assert strict_ok(results) == (not DIFFERS)
+
+
+def test_a_bound_check_fails_when_ours_is_over_the_bound():
+    """The beats checks (Figs. 7.14–7.15, 7.28, 7.29–7.30): the same runs against a bound below
+    their peaks is a FAIL, and a run the target stopped is one whatever its peak."""
+    over = chapter7.bound_check("x", "cone", chapter7.FIG728, 0.3, "q", (1, 2), None)
+    assert over["kind"] == "beats" and over["status"] == "FAIL" and over["ours"] > 0.3
+    under = chapter7.bound_check("x", "cone", chapter7.FIG728, chapter7.CUT_WITHIN_MM, "q", (1, 2), None)
+    assert under["status"] == "pass"
+    tripped = chapter7.bound_check("x", "7.16", chapter7.FIG716, 1e3, "q", (1,), None)
+    assert tripped["stopped_seeds"] == [1] and tripped["status"] == "FAIL"
+
+
+def test_the_about_bands_come_from_the_print_alone():
+    """'about 0.4 mm' and 'about 0.5 mm' at 'about 20 N', each to one significant figure."""
+    assert chapter7.about_band_mm(0.4) == (0.2625, 0.5625) == chapter7.BAND_MM
+    assert chapter7.about_band_mm(0.5) == (0.3375, 0.6875) == chapter7.RECT_BAND_MM
+
+
+def test_the_rectangle_fails_outside_its_band(monkeypatch):
+    monkeypatch.setattr(chapter7, "RECT_BAND_MM", (0.0, 0.1))
+    assert chapter7.fig7_13()["status"] == "FAIL"
+
+
+def test_the_cartesian_gain_checks_fail_without_their_effect(monkeypatch):
+    """Figs. 7.16–7.19 and the safeguards: with Fig. 7.18's gains put in for Fig. 7.16's there is
+    no drop to cure, and both checks fail."""
+    monkeypatch.setattr(chapter7, "FIG716", chapter7.FIG718)
+    assert chapter7.fig7_16_19(seeds=(1, 2, 3, 4))["status"] == "FAIL"
+    assert chapter7.safeguards(seeds=(1, 2, 3, 4))["status"] == "FAIL"
+
+
+def test_the_stability_bound_is_twice_the_largest_static_deflection():
+    """Figs. 6.10–6.11's threshold: 2·√(F² + N²)/k_min, from the gains and the hand alone."""
+    from dataclasses import replace
+
+    b = chapter6.stable_bound_mm()
+    assert b == pytest.approx(chapter6.STABLE_BOUND_MM) and 1.0 < b < 1.5
+    assert chapter6.stable_bound_mm(replace(chapter6.FIG66, hand_force_n=20.0, hand_noise_n=20.0)) == pytest.approx(2.0 * b)
+
+
+def test_the_slow_rate_integral_check_needs_a_slower_cutter(monkeypatch):
+    """fig6.9's speed part: with no integral in the claim's case there is nothing to slow the
+    cutter, and the check fails on that part alone (its A part is then no reduction)."""
+    monkeypatch.setattr(chapter6, "FIG69", chapter6.FIG68)
+    r = chapter6.fig6_9(seeds=(1, 2, 3, 4))
+    assert r["status"] == "FAIL" and r["speed_change_mm_s"]["mean"] == 0.0 and r["a_change_mm"]["mean"] == 0.0

@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.config import scenario
 from knee_ctl.control.dynamics import ArmDynamics
 from knee_ctl.thesis.two_link import DAMPING_GAINS, JOINT_GAINS, Case, Run, cartesian_gains, resolve, run
 from knee_ctl.thesis.verdict import Effect, Kind, effect, judge
@@ -221,10 +222,66 @@ def fig6_7_8(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_TS1) -> di
     )
 
 
+def stable_bound_mm(case: Case = FIG66) -> float:
+    """The most a stable loop can penetrate under the hand: twice the static deflection of
+    eq. 6.17's largest push, √(F² + N²) (RAND < 1), on the zone III spring's softest direction at
+    the start (θ2 = 90°): K_c = J⁻ᵀ K_p J⁻¹ with Fig. 6.3's zone III K_p, its smallest eigenvalue.
+    A stable second-order loop's response to a step force never exceeds twice its static
+    deflection; the joints' friction and zone II's lower gains only lower it. Fixed from the
+    gains and the hand, before any run."""
+    arm = scenario.build_arm(scenario.load())
+    j = np.asarray(arm.jacobian([0.0, np.pi / 2, 0.0]))[:2, :2]
+    kp = np.diag(JOINT_GAINS["kp_boundary"][:2]) * 0.135
+    jinv = np.linalg.inv(j)
+    k_min = float(np.min(np.linalg.eigvalsh(jinv.T @ kp @ jinv)))
+    f_max = float(np.hypot(case.hand_force_n, case.hand_noise_n))
+    return 2.0 * f_max / k_min * 1e3
+
+
+#: 1.24 mm for 6.2's hand (10 N, 10 N) on 1350 N·m/rad per joint (K_c's softest 22.8 kN/m).
+STABLE_BOUND_MM = stable_bound_mm()
+STABILITY_SOURCE = (
+    f"the definition of stability: bounded within twice the static deflection of the hand's largest push on zone III's softest stiffness "
+    f"({STABLE_BOUND_MM:.2f} mm, from the gains and the hand before any run); ρ from the same model as the lockstep (delay, velocity filter), per joint"
+)
+
+
+#: Fig. 6.8's rates (Ts1 = 20 ms), Fig. 6.9 adds the integral action to them.
+FIG68 = replace(FIG66, ts1_ms=20.0)
+FIG69 = replace(FIG68, strategy={**JOINT_GAINS, **INTEGRAL})
+
+
+def fig6_9(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
+    """Fig. 6.9: at the slow host rate the integral action does not reduce the error at A, and
+    the cutter moves slower (the integral adds resistance). Two parts: the speed's paired effect
+    below 0; A's not below 0 (a reduction the interval could show, and does not)."""
+    base, integ = run(FIG68), run(FIG69)
+    slower = paired(FIG69, FIG68, Run.tangential_speed_mm_s, seeds)
+    a = paired(FIG69, FIG68, Run.overshoot_a_mm, seeds)
+    # The thesis's reason, the slow update: the same integral at Ts1 = 5 ms for comparison (our
+    # integral runs in the target every Ts2 tick; the host sets only whether it is on).
+    a_fast = paired(replace(FIG66, strategy=FIG69.strategy), FIG66, Run.overshoot_a_mm, seeds)
+    return _entry(
+        "fig6.9",
+        "Ts1 = 20 ms (Fig. 6.8) with integral action (K_i, τ_i 0.1 s, clamped 0.5 N·m, beyond 0.05 mm): A not reduced, slower",
+        "A not reduced, slower",
+        f"speed along the boundary {slower.text('mm/s', 2)}; A changed by {a.text('mm', 4)}; seed 1 {integ.tangential_speed_mm_s():.2f} vs {base.tangential_speed_mm_s():.2f} mm/s",
+        "",
+        slower.below_zero() and not a.below_zero(),
+        "Fig. 6.9: 'the position error at point A is not reduced. The velocity of the manipulator, however, becomes even slower, because the integral gain increases the resistance force'",
+        f"speed integral − none below 0, and A integral − none not below 0 (paired 95 % intervals). At Ts1 = 5 ms the same integral changes A by {a_fast.text('mm', 4)}",
+        {"Ts1 20 ms (6.8)": base, "Ts1 20 ms + integral (6.9)": integ},
+        plot,
+        speed_change_mm_s=slower.record(),
+        a_change_mm=a.record(),
+        a_change_at_ts1_5ms_mm=a_fast.record(),
+    )
+
+
 def is_unstable(r) -> bool:
-    """Fig. 6.11's detector: the penetration grows past the zone II width, or the target's
-    position monitor stops the robot."""
-    return r.max_mm() > FIG64.zone2_mm or r.safe_cause == "position"
+    """Fig. 6.11's detector: the penetration exceeds what a stable loop could reach
+    (:func:`stable_bound_mm`), or the target's position monitor stops the robot."""
+    return r.max_mm() > stable_bound_mm(r.case) or r.safe_cause == "position"
 
 
 def lockstep_filter_hz(ts2_s: float) -> float:
@@ -264,7 +321,7 @@ def fig6_10(plot: Plot | None = None) -> dict:
     runs = {f"delay {d:g} tick": run(replace(case, compute_delay_ticks=float(d))) for d in (0, 1)}
     r0, r1 = runs["delay 0 tick"], runs["delay 1 tick"]
     rho0, rho1 = joint_radii(2e-3, 0), joint_radii(2e-3, 1)
-    stable = r0.max_mm() < 1.0 and not is_unstable(r0)
+    stable = not is_unstable(r0)
     ok = stable and max(rho0) < 1.0
     # Joint 2's K_d (7.3.1's 80 units; Fig. 6.3's simulation gains are only drawn) against the
     # 2 ms tick: K_d Ts2 / M = 1.64. Lower, the sampled loop is stable.
@@ -272,7 +329,7 @@ def fig6_10(plot: Plot | None = None) -> dict:
     soft_case = replace(case, strategy={**JOINT_GAINS, "kd_boundary": [kd2[0], kd2[1], JOINT_GAINS["kd_boundary"][2]]})
     soft = run(soft_case)
     rho_soft = spectral_radius(2e-3, 0, kd2)
-    soft_stable = soft.max_mm() < 1.0 and not is_unstable(soft) and rho_soft < 1.0
+    soft_stable = not is_unstable(soft) and rho_soft < 1.0
     mid = run(replace(case, strategy={**JOINT_GAINS, "kd_boundary": [80.0, 60.0, JOINT_GAINS["kd_boundary"][2]]}))
     runs["joint 2 K_d 40 units"] = soft
     return _entry(
@@ -284,12 +341,12 @@ def fig6_10(plot: Plot | None = None) -> dict:
         "",
         ok,
         "Fig. 6.10: the response with T_s2 = 0.002 s (T_s1 = 0.005 s) stays stable",
-        "at delay 0: lockstep peak < 1 mm without the monitor tripping, and ρ < 1 on both joints",
+        f"at delay 0: lockstep peak ≤ {STABLE_BOUND_MM:.2f} mm (twice the static deflection of the hand's largest push) without the monitor tripping, and ρ < 1 on both joints",
         runs,
         plot,
         kind="matches",
-        tolerance="stable: ρ < 1 and the lockstep stays within 1 mm",
-        source="the definition of stability; ρ from the same model as the lockstep (delay, velocity filter), per joint",
+        tolerance=f"stable: ρ < 1 and the lockstep stays within {STABLE_BOUND_MM:.2f} mm",
+        source=STABILITY_SOURCE,
         difference={
             "cause": "joint 2's zone III K_d (80 units, 7.3.1's; Fig. 6.3's simulation gains are only drawn) is too much for a 2 ms tick on its 0.0132 kg·m² "
             "(K_d Ts2/M = 1.64): its sampled loop has ρ > 1 even without delay",
@@ -306,7 +363,7 @@ def fig6_11(plot: Plot | None = None) -> dict:
     """Instability, two ways. (1) Lockstep at Ts1 = 5 ms with Ts2 = Ts1 = 5 ms (the thesis's
     extreme case: one inner tick per host period, the command landing one tick after the state
     it used; `rates.allow_equal_rates`, lockstep only) against Ts2 = 1 ms: unstable = the
-    penetration grows past the zone II width / the position monitor stops the robot. (2) The
+    penetration exceeds what a stable loop could reach (:func:`stable_bound_mm`) / the position monitor stops the robot. (2) The
     sampled loop's spectral radius (:func:`spectral_radius`) at 5 ms and 1 ms, with no
     computation delay (the lockstep's and the thesis's) and with one tick: > 1 is unstable."""
     case = replace(FIG66, duration_s=2.0)
@@ -315,10 +372,10 @@ def fig6_11(plot: Plot | None = None) -> dict:
     fast_cause, slow_cause = fast.safe_cause, slow.safe_cause
     rho = {d: (spectral_radius(1e-3, d), spectral_radius(5e-3, d)) for d in (0, 1)}
     unstable = is_unstable(slow)
-    stable = fast.max_mm() < 1.0 and not is_unstable(fast)
+    stable = not is_unstable(fast)
     ok = unstable and stable and rho[0][1] > 1.0 > rho[0][0]
     # With one tick of delay the same gains lose joint 2 at 1 ms already (ρ > 1).
-    agree_at_one_tick = (rho[1][0] < 1.0) == (fast1.max_mm() < 1.0 and not is_unstable(fast1)) and (rho[1][1] > 1.0) == is_unstable(slow1)
+    agree_at_one_tick = (rho[1][0] < 1.0) == (not is_unstable(fast1)) and (rho[1][1] > 1.0) == is_unstable(slow1)
     return _entry(
         "fig6.11",
         "Ts2 = Ts1 = 5 ms unstable, Ts2 = 1 ms stable",
@@ -329,13 +386,13 @@ def fig6_11(plot: Plot | None = None) -> dict:
         "",
         ok,
         "Fig. 6.11: 'in the extreme case when T_s2 = 0.005, which is equal to T_s1, the system becomes unstable'",
-        "at the thesis's delay (0): lockstep Ts2 5 ms: peak > zone II width (5 mm) or the position monitor trips, Ts2 1 ms: peak < 1 mm; and ρ(5 ms) > 1 > ρ(1 ms) "
+        f"at the thesis's delay (0): lockstep Ts2 5 ms: peak > {STABLE_BOUND_MM:.2f} mm or the position monitor trips, Ts2 1 ms: peak ≤ {STABLE_BOUND_MM:.2f} mm; and ρ(5 ms) > 1 > ρ(1 ms) "
         f"(ρ: the larger joint's). At one tick of delay reported: ρ and the lockstep {'agree' if agree_at_one_tick else 'DISAGREE'} at both Ts2",
         {"Ts2 1 ms (Ts1 5 ms)": fast, "Ts2 = Ts1 = 5 ms": slow, "Ts2 1 ms, delay 1 tick": fast1, "Ts2 = Ts1, delay 1 tick": slow1},
         plot,
         kind="matches",
-        tolerance="stable: ρ < 1 and the lockstep stays within 1 mm; unstable: ρ > 1 and the lockstep leaves zone II or trips",
-        source="the definition of stability; the detector is tested on a stable and an unstable run",
+        tolerance=f"stable: ρ < 1 and the lockstep within {STABLE_BOUND_MM:.2f} mm; unstable: ρ > 1 and the lockstep beyond it or tripped",
+        source=STABILITY_SOURCE + "; the detector is tested on a stable and an unstable run",
         spectral_radius={"delay_0": {"ts2_1ms": _r(rho[0][0], 4), "ts2_5ms": _r(rho[0][1], 4)}, "delay_1": {"ts2_1ms": _r(rho[1][0], 4), "ts2_5ms": _r(rho[1][1], 4)}},
         stopped_by={"ts2_1ms": fast_cause, "ts2_5ms": slow_cause, "ts2_1ms_delay_1": fast1.safe_cause, "ts2_5ms_delay_1": slow1.safe_cause},
         one_tick_model_agrees_with_lockstep=agree_at_one_tick,
@@ -440,7 +497,8 @@ def error_at_matched_speed(cid: str, joint_case: Case, damp_case: Case, seeds: t
         quote,
         "peak penetration damping − implicit joint below 0 at the same hand (paired 95 % interval). With θ̇_d2 (5.41), seed 1: "
         f"{held.max_mm():.3f} mm at {held.tangential_speed_mm_s():.2f} mm/s (implicit joint {joint.max_mm():.3f} mm at {joint.tangential_speed_mm_s():.2f} mm/s): "
-        f"it stalls; without the joints' friction it slides ({held_free.max_mm():.3f} mm at {held_free.tangential_speed_mm_s():.2f} mm/s, implicit joint "
+        f"{'it stalls' if held.tangential_speed_mm_s() < 1.0 else 'it slides'}; "
+        f"without the joints' friction it slides ({held_free.max_mm():.3f} mm at {held_free.tangential_speed_mm_s():.2f} mm/s, implicit joint "
         f"{joint_free.max_mm():.3f} mm at {joint_free.tangential_speed_mm_s():.2f}), and with the hand turning along the boundary 0.05 mm inside it "
         f"({held_turn.max_mm():.3f} mm at {held_turn.tangential_speed_mm_s():.2f} mm/s)",
         {"implicit joint": joint, "damping, same hand": damp, f"damping, hand ×{scale:.2f} (same speed)": slow, "damping with θ̇_d2": held},
@@ -530,6 +588,7 @@ def checks() -> list[tuple[str, Callable[..., dict]]]:
         ("fig6.5", fig6_5),
         ("fig6.6", fig6_6),
         ("fig6.7-6.8", fig6_7_8),
+        ("fig6.9", fig6_9),
         ("fig6.10", fig6_10),
         ("fig6.11", fig6_11),
         ("fig6.12-6.14", fig6_12_14),

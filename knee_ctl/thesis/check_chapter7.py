@@ -17,15 +17,31 @@ import numpy as np
 
 from knee_ctl.config import scenario
 from knee_ctl.control.dynamics import ArmDynamics
-from knee_ctl.thesis.check_chapter6 import DAMPING, SEEDS_LARGE, _entry, _r, error_at_matched_speed, paired
-from knee_ctl.thesis.two_link import Case, Run, run
-from knee_ctl.thesis.verdict import judge
+from knee_ctl.thesis.check_chapter6 import DAMPING, DIRECTION_SOURCE, SEEDS_LARGE, _entry, _r, error_at_matched_speed, paired
+from knee_ctl.thesis.two_link import Case, Cone, Contour, Dome, Run, cartesian_gains, run
+from knee_ctl.thesis.verdict import Effect, judge
 
 F20 = 20.0 / math.sqrt(2.0)
 FIG712 = Case(radius_mm=20.0, zone2_mm=10.0, hand_force_n=F20, hand_noise_n=F20, duration_s=6.0)
 THESIS_MM = 0.4
-#: The thesis's "about 0.4 mm" to its printed precision (one significant figure: 0.35–0.45).
-BAND_MM = (0.35, 0.45)
+#: The push the thesis's surgeon gave, "about 20 N", to one significant figure: 15–25 N.
+FORCE_SPREAD = (0.75, 1.25)
+
+
+def about_band_mm(printed_mm: float) -> tuple[float, float]:
+    """An "about X mm when the external force is 20 N": X to one significant figure (± half
+    its last digit) at the surgeon's "about 20 N" to one significant figure (15–25 N). The zone
+    III error is the spring's deflection, linear in the push (4.46: F_s/K_p), so the push's
+    spread scales the band: [(X − h)·0.75, (X + h)·1.25]."""
+    half = 0.05 if printed_mm < 1.0 else 0.5
+    return (round((printed_mm - half) * FORCE_SPREAD[0], 4), round((printed_mm + half) * FORCE_SPREAD[1], 4))
+
+
+BAND_MM = about_band_mm(THESIS_MM)
+ABOUT_SOURCE = (
+    "the printed figure to one significant figure at the surgeon's 'about 20 N' to one (15–25 N): the zone III error is the spring's deflection, "
+    "linear in the push (4.46), so [(X − 0.05)·0.75, (X + 0.05)·1.25]; fixed from the print before the run"
+)
 
 
 def fig7_12(plot=None) -> dict:
@@ -40,12 +56,12 @@ def fig7_12(plot=None) -> dict:
         "mm",
         ok,
         "7.3.1, Fig. 7.12: 'The radius error is about 0.4mm when the external force is 20N'",
-        f"peak radius error in {BAND_MM[0]}–{BAND_MM[1]} mm",
+        f"peak radius error in {BAND_MM[0]:g}–{BAND_MM[1]:g} mm",
         {"Fig. 7.12": r},
         plot,
         kind="matches",
-        tolerance=f"{BAND_MM[0]}–{BAND_MM[1]} mm",
-        source="the printed 'about 0.4 mm' to its one significant figure (the thesis's surgeon and our eq. 6.17 hand at 20 N differ, so no tighter)",
+        tolerance=f"{BAND_MM[0]:g}–{BAND_MM[1]:g} mm",
+        source=ABOUT_SOURCE,
         rel_error=_r(abs(peak - THESIS_MM) / THESIS_MM, 4),
         mean_hand_force_n=_r(r.mean_hand_force_n(), 2),
     )
@@ -109,5 +125,257 @@ def coupling(plot=None) -> dict:
     return judge(e, "matches", "±0.0005 N·m on each joint", "the printed figures' precision (three decimals)")
 
 
+#: 7.6: "Position error can be effectively controlled within 0.5 mm when the external force is
+#: equal to 20N" (over 7.3–7.4's experiments, the tibial shape of Figs. 7.14–7.15 among them).
+WITHIN_MM = 0.5
+#: 7.5: "the total cutting error is less than 1 mm" (the cuts of Figs. 7.24–7.27) and "the overall
+#: cutting error of animal bones by the rig is less than 1 mm" (the dome among them, Fig. 7.35).
+CUT_WITHIN_MM = 1.0
+BOUND_SOURCE = "the thesis's printed bound; ours is the largest peak over 8 hands (seeds), a bound having to hold for every hand, not one"
+
+
+def worst_peak(case: Case, seeds: tuple[int, ...]) -> tuple[float, int, list[float]]:
+    """The largest peak penetration over the seeds, the seed that gave it, and every seed's."""
+    peaks = [run(replace(case, seed=k)).max_mm() for k in seeds]
+    i = int(np.argmax(peaks))
+    return float(peaks[i]), seeds[i], peaks
+
+
+def bound_check(cid: str, what: str, case: Case, bound_mm: float, quote: str, seeds: tuple[int, ...], plot, **extra) -> dict:
+    worst, seed, peaks = worst_peak(case, seeds)
+    r = run(case)
+    stopped = [k for k in seeds if run(replace(case, seed=k)).safe_cause != "none"]
+    return _entry(
+        cid,
+        what,
+        bound_mm,
+        _r(worst),
+        "mm",
+        worst < bound_mm and not stopped,
+        quote,
+        f"the largest peak penetration over {len(seeds)} seeds (seed {seed}) < {bound_mm:g} mm, and no run stopped by the target "
+        f"(peaks {min(peaks):.3f}–{max(peaks):.3f} mm, mean {np.mean(peaks):.3f}; {r.tangential_speed_mm_s():.1f} mm/s along the boundary on seed 1)",
+        {f"seed {case.seed}": r},
+        plot,
+        kind="beats",
+        tolerance=f"< {bound_mm:g} mm on every seed",
+        source=BOUND_SOURCE,
+        peaks_mm=[_r(x) for x in peaks],
+        stopped_seeds=stopped,
+        **extra,
+    )
+
+
+#: Fig. 7.14's defined points are only drawn: ours are a stated choice, the dozen points about
+#: two condyles of knee_ctl/scenarios/plateau.toml (12–29 mm from the centre, the cutter's start),
+#: fitted by the B-spline of 5.1 and tabled; zone II 4 mm (the contour's nearest lobe is 12 mm out,
+#: so 7.12's 10 mm would leave zone I 2 mm wide). The hand turns along the boundary at 11 mm, from
+#: where its random outward push carries the cutter into every lobe; gains of Fig. 6.3 (7.3.1).
+PLATEAU_POINTS_MM = ((-28.0, -4.0), (-22.0, -14.0), (-10.0, -18.0), (0.0, -12.0), (10.0, -18.0), (22.0, -14.0), (28.0, -4.0), (24.0, 8.0), (12.0, 14.0), (0.0, 12.0), (-12.0, 14.0), (-24.0, 8.0))
+FIG714 = replace(FIG712, shape=Contour(PLATEAU_POINTS_MM, 4.0), hand_turn_mm=11.0)
+
+
+def fig7_14_15(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
+    return bound_check(
+        "fig7.14-7.15",
+        "tibial shape (a B-spline through defined points, tabled), independent joint control, hand peak 20 N: position error",
+        FIG714,
+        WITHIN_MM,
+        "7.3.1, Figs. 7.14–7.15 (no figure in the text); 7.6: 'Position error can be effectively controlled within 0.5 mm when the external force is equal to 20N'",
+        seeds,
+        plot,
+    )
+
+
+def fig7_23(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
+    damp_case = replace(FIG714, strategy=DAMPING)
+    joint, damp = run(FIG714), run(damp_case)
+    faster = paired(damp_case, FIG714, Run.tangential_speed_mm_s, seeds)
+    return _entry(
+        "fig7.23",
+        "tibial shape of Fig. 7.14, modified damping (Fig. 6.15's gains, Fig. 7.20's filter) against implicit joint control: easier",
+        "easier",
+        f"speed along the boundary {faster.text('mm/s', 2)}; seed 1 {damp.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s",
+        "",
+        faster.above_zero(),
+        "7.4: 'by modified damping control the manipulator can be operated more easily … Results of Fig. 7.22 and Fig. 7.23 have drawn the same conclusion'",
+        "speed along the boundary (angle about the centre × 11 mm) damping − implicit joint above 0 at the same hand (paired 95 % interval)",
+        {"implicit joint (7.15)": joint, "damping (7.23)": damp},
+        plot,
+        speed_change_mm_s=faster.record(),
+    )
+
+
+def fig7_23_error(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
+    return error_at_matched_speed(
+        "fig7.23-error",
+        FIG714,
+        replace(FIG714, strategy=DAMPING),
+        seeds,
+        plot,
+        "7.4: '… and also have smaller position error … Results of Fig. 7.22 and Fig. 7.23 have drawn the same conclusion'",
+        "tibial shape: modified damping's position error against implicit joint control's",
+    )
+
+
+#: Fig. 7.13's rectangle "with 40 mm length": a 40 mm square about the start, its sides' points
+#: 5 mm apart (the B-spline of 5.1 rounds each corner within ~1 mm), zone II 10 mm and the gains
+#: of Fig. 7.12 (7.3.1: "Control gains are given the same as for Fig. 7.12"); the hand turns
+#: along the boundary at 20 mm, the sides' distance.
+SQUARE_POINTS_MM = tuple(
+    [(-20.0 + 5.0 * i, -20.0) for i in range(8)] + [(20.0, -20.0 + 5.0 * i) for i in range(8)] + [(20.0 - 5.0 * i, 20.0) for i in range(8)] + [(-20.0, 20.0 - 5.0 * i) for i in range(8)]
+)
+FIG713 = replace(FIG712, shape=Contour(SQUARE_POINTS_MM, 10.0), hand_turn_mm=20.0)
+THESIS_RECT_MM = 0.5
+RECT_BAND_MM = about_band_mm(THESIS_RECT_MM)
+
+
+def fig7_13(plot=None) -> dict:
+    r = run(FIG713)
+    peak = r.max_mm()
+    return _entry(
+        "fig7.13",
+        "40 mm rectangle (a B-spline through its sides' points), independent joint control, hand peak 20 N: largest error in zone III",
+        THESIS_RECT_MM,
+        _r(peak),
+        "mm",
+        RECT_BAND_MM[0] <= peak <= RECT_BAND_MM[1] and r.safe_cause == "none",
+        "7.3.1, Fig. 7.13: 'The maximum position error in zone III is about 0.5mm when the external force is 20N'",
+        f"peak penetration in {RECT_BAND_MM[0]:g}–{RECT_BAND_MM[1]:g} mm, the target not stopped ('{r.safe_cause}')",
+        {"Fig. 7.13": r},
+        plot,
+        kind="matches",
+        tolerance=f"{RECT_BAND_MM[0]:g}–{RECT_BAND_MM[1]:g} mm",
+        source=ABOUT_SOURCE,
+        rel_error=_r(abs(peak - THESIS_RECT_MM) / THESIS_RECT_MM, 4),
+    )
+
+
+#: Fig. 7.28's cone: its sizes are only drawn; ours, tip down on the start's axis, 25 mm in radius
+#: 5 mm above the start and 0 at 15 mm below (the cutter's height sees an 18.75 mm circle, the
+#: wall 51° from vertical, so its normal has a vertical part the Z axis must hold), zone II 5 mm.
+FIG728 = replace(FIG712, shape=Cone(25.0, 0.0, (-15.0, 5.0), 5.0), hand_turn_mm=15.0)
+#: Figs. 7.29–7.30's dome: knee_ctl/scenarios/dome.toml's (a column 20 mm in radius, a hemisphere
+#: of 12 mm on its floor 4 mm below the start, its axis 16 mm to +x); the hand pushes +x from
+#: 3 mm behind the start into the dome's flank, then along a 12 mm circle about its own centre.
+FIG730 = replace(FIG712, shape=Dome((16.0, 0.0), 20.0, (-4.0, 16.0), 12.0, 2.0), hand_centre_offset_mm=(-3.0, 0.0), hand_turn_mm=12.0)
+
+
+def fig7_28(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
+    return bound_check(
+        "fig7.28",
+        "cone (tip down, the wall 51° from vertical), independent joint control, hand peak 20 N: error past the cone's wall",
+        FIG728,
+        CUT_WITHIN_MM,
+        "7.5.1, Fig. 7.28 (no figure in the text); 7.5: 'the total cutting error is less than 1 mm'",
+        seeds,
+        plot,
+    )
+
+
+def fig7_29_30(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
+    return bound_check(
+        "fig7.29-7.30",
+        "dome (a column less a hemisphere on its floor), independent joint control, hand peak 20 N into the dome's flank: error past the dome",
+        FIG730,
+        CUT_WITHIN_MM,
+        "7.5.1, Figs. 7.29–7.30 (no figure in the text); 7.5.2: 'the overall cutting error of animal bones by the rig is less than 1 mm'",
+        seeds,
+        plot,
+    )
+
+
+#: The thesis's controller units (eq. 4.71's DAC unit, 0.135 N·m) per radian; its Cartesian gains
+#: are in the same units per metre (chapter 6's CARTESIAN: 1e5 N/m ≈ 7.4e5 units).
+UNIT = 0.135
+
+
+def thesis_cartesian(kpc_tangent: float, kdc_tangent: float, safeguards: bool = False) -> dict:
+    """7.3.2's Cartesian design on the 20 mm circle (thesis units): K_pc diag(1.2e5, kpc_tangent)
+    in zone III, 1.2e5·I·d/D in zone II; K_dc 5000·I·d/D in zone II, diag(5000, kdc_tangent) in
+    zone III. Without `safeguards`, 7.3.2's lessons as our strategy builds them in (the tangential
+    K_dc at least half the normal, no joint with both gains tiny) are off: the printed gains."""
+    g = cartesian_gains(1.2e5 * UNIT, (5000.0 * UNIT, kdc_tangent * UNIT), kpc_tangent * UNIT)
+    if not safeguards:
+        g.update(damping_ratio_min=0.0, kp_floor=[0.0, 0.0], kd_floor=[0.0, 0.0])
+    return g
+
+
+FIG716 = replace(FIG712, strategy=thesis_cartesian(1e2, 10.0))
+FIG717 = replace(FIG712, strategy=thesis_cartesian(1.2e5, 10.0))
+FIG718 = replace(FIG712, strategy=thesis_cartesian(1e2, 5000.0))
+FIG719 = replace(FIG712, strategy=thesis_cartesian(1e2, 2500.0))
+
+
+def fig7_16_19(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
+    """7.3.2's gains: a K_dc much smaller along the tangent than the normal (Fig. 7.16) drops the
+    stiffness along the boundary ("slippery" movement, the error jumps); an isotropic K_pc does not
+    cure it (7.17); a K_dc of equal (7.18) or near (7.19) components does. The error's jump is
+    measured as the peak penetration, as every error check here (a trip of the position monitor
+    is the escape's end)."""
+    runs = {k: run(c) for k, c in (("7.16", FIG716), ("7.17", FIG717), ("7.18", FIG718), ("7.19", FIG719))}
+    e18 = paired(FIG718, FIG716, Run.max_mm, seeds)
+    e19 = paired(FIG719, FIG716, Run.max_mm, seeds)
+    e17 = paired(FIG717, FIG718, Run.max_mm, seeds)
+    speed17 = paired(FIG717, FIG718, Run.tangential_speed_mm_s, seeds)
+    ok = e18.below_zero() and e19.below_zero() and e17.above_zero()
+    stops = {k: r.safe_cause for k, r in runs.items()}
+    return _entry(
+        "fig7.16-7.19",
+        "Cartesian stiffness on the 20 mm circle: K_dc diag(5000, 10) drops the stiffness along the boundary (7.16), an isotropic K_pc does not cure it (7.17), "
+        "K_dc diag(5000, 5000) or (5000, 2500) does (7.18, 7.19)",
+        "7.18, 7.19 less; 7.17 more",
+        f"peak 7.18 − 7.16 {e18.text('mm', 3)}; 7.19 − 7.16 {e19.text('mm', 3)}; 7.17 − 7.18 {e17.text('mm', 3)} (speed along the boundary {speed17.text('mm/s', 1)}); "
+        f"seed 1 peaks {' / '.join(f'{r.max_mm():.3f}' for r in runs.values())} mm, stopped by {' / '.join(stops.values())}",
+        "mm",
+        ok,
+        "7.3.2: 'a resistance drop and thus a slippery movement occurs around position B' (7.16) … 'a drop in stiffness still happens at positions C and E' (7.17) … "
+        "'the stiffness along the boundary remains almost the same' (7.18) … 'confirmed by further experiments' (7.19)",
+        "peak penetration, paired 95 % intervals: 7.18 − 7.16 and 7.19 − 7.16 below 0, 7.17 − 7.18 above 0; the printed gains (thesis units × 0.135), our safeguards off",
+        {f"Fig. {k}": r for k, r in runs.items()},
+        plot,
+        peak_change_mm={"7.18-7.16": e18.record(), "7.19-7.16": e19.record(), "7.17-7.18": e17.record()},
+        speed_change_7_17_vs_7_18_mm_s=speed17.record(),
+        stopped_by=stops,
+    )
+
+
+def safeguards(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
+    """7.3.2's recommendations as our implicit-Cartesian strategy builds them in (the tangential
+    K_dc at least half the normal; no joint with both K_p and K_d below a floor), on Fig. 7.16's
+    printed gains: the error against the same gains without them."""
+    guarded_case = replace(FIG716, strategy=thesis_cartesian(1e2, 10.0, safeguards=True))
+    bare, guarded = run(FIG716), run(guarded_case)
+    less: Effect = paired(guarded_case, FIG716, Run.max_mm, seeds)
+    return _entry(
+        "ch7.safeguards",
+        "7.3.2's Cartesian gain safeguards (tangential K_dc ≥ ½ normal, no joint with both gains tiny) on Fig. 7.16's gains: smaller error",
+        "smaller",
+        f"peak with − without {less.text('mm', 3)}; seed 1 {guarded.max_mm():.3f} vs {bare.max_mm():.3f} mm (stopped by '{guarded.safe_cause}' / '{bare.safe_cause}')",
+        "mm",
+        less.below_zero() and guarded.safe_cause == "none",
+        "7.3.2: 'one solution is not to give very small values to both proportional and derivative gains for a joint motor at the same time' … "
+        "'values of components of the Cartesian damping matrix K_dc should not have too big a difference'",
+        "peak penetration with the safeguards − without, below 0 (paired 95 % interval), and the guarded run not stopped",
+        {"7.16's gains": bare, "7.16's gains, safeguards on": guarded},
+        plot,
+        source=DIRECTION_SOURCE,
+        peak_change_mm=less.record(),
+    )
+
+
 def checks() -> list[tuple[str, Callable[..., dict]]]:
-    return [("ch7.coupling", coupling), ("fig7.12", fig7_12), ("fig7.21", fig7_21), ("fig7.21-error", fig7_21_error)]
+    return [
+        ("ch7.coupling", coupling),
+        ("fig7.12", fig7_12),
+        ("fig7.13", fig7_13),
+        ("fig7.14-7.15", fig7_14_15),
+        ("fig7.16-7.19", fig7_16_19),
+        ("ch7.safeguards", safeguards),
+        ("fig7.21", fig7_21),
+        ("fig7.21-error", fig7_21_error),
+        ("fig7.23", fig7_23),
+        ("fig7.23-error", fig7_23_error),
+        ("fig7.28", fig7_28),
+        ("fig7.29-7.30", fig7_29_30),
+    ]

@@ -21,19 +21,23 @@ def plotter(out: Path):
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
         r0 = next(iter(runs.values()))
         a = np.linspace(0, 2 * np.pi, 400)
-        for rad, style in ((r0.radius_mm, "k-"), (r0.radius_mm - r0.case.zone2_mm, "k:")):
-            ax1.plot(rad * np.cos(a), rad * np.sin(a), style, lw=0.8)
+        if r0.outline_mm:
+            for line in r0.outline_mm:
+                ax1.plot(line[:, 0], line[:, 1], "k-", lw=0.8)
+        else:
+            for rad, style in ((r0.radius_mm, "k-"), (r0.radius_mm - r0.case.zone2_mm, "k:")):
+                ax1.plot(rad * np.cos(a), rad * np.sin(a), style, lw=0.8)
         for label, r in runs.items():
             ax1.plot(r.xy_mm[:, 0], r.xy_mm[:, 1], lw=0.9, label=label)
             ax2.plot(r.t, r.penetration_mm, lw=0.8, label=label)
         ax1.set_aspect("equal")
         ax1.set_xlabel("x − centre, mm")
         ax1.set_ylabel("y − centre, mm")
-        ax1.set_title("path (boundary solid, zone I/II dotted)", fontsize=9)
+        ax1.set_title("path (boundary solid, zone I/II dotted)" if not r0.outline_mm else "path (zone II/III boundary at the start height)", fontsize=9)
         ax2.axhline(0.0, color="k", lw=0.6)
         ax2.set_ylim(-1.0, max(1.0, min(5.0, max(r.max_mm() for r in runs.values()) * 1.2)))
         ax2.set_xlabel("time, s")
-        ax2.set_ylabel("r − R (penetration into zone III), mm")
+        ax2.set_ylabel("penetration into zone III, mm")
         ax2.legend(fontsize=7)
         fig.suptitle(f"{cid}: {title}", fontsize=9)
         fig.tight_layout()

@@ -70,6 +70,74 @@ def cartesian_gains(kpc_normal_n_m: float, kdc_n_s_m: tuple[float, float], kpc_t
     }
 
 
+#: The cutter's start (θ1 = 0, θ2 = 90°: x = L1, y = L2 of the shipped rig), mm, base frame: the
+#: centre of every constraint here but the dome's (7.3: "its centre is given at the initial
+#: position of the cutter").
+START_MM = (130.0, 157.0)
+
+
+@dataclass(frozen=True)
+class Contour:
+    """A closed contour through defined points, fitted by the B-spline of eqs. 5.1–5.2 and
+    tabled (5.1): the tibial shape of Fig. 7.14, the rectangle of Fig. 7.13; points relative to
+    the start, mm."""
+
+    points_mm: tuple[tuple[float, float], ...]
+    zone2_mm: float
+
+    def table(self) -> dict[str, Any]:
+        return {"type": "points", "centre_mm": "start", "points_mm": [list(p) for p in self.points_mm], "zone2_width_mm": self.zone2_mm, "z_range_mm": [-25.0, 25.0], "delta_r_mm": 0.2}
+
+
+@dataclass(frozen=True)
+class Cone:
+    """Fig. 7.28: a cone on a vertical axis through the start, tip down; heights relative to the
+    start's, mm."""
+
+    radius_top_mm: float
+    radius_bottom_mm: float
+    z_range_mm: tuple[float, float]
+    zone2_mm: float
+
+    def table(self) -> dict[str, Any]:
+        return {
+            "type": "cone",
+            "centre_mm": "start",
+            "radius_top_mm": self.radius_top_mm,
+            "radius_bottom_mm": self.radius_bottom_mm,
+            "z_range_mm": list(self.z_range_mm),
+            "zone2_width_mm": self.zone2_mm,
+            "delta_r_mm": 0.2,
+        }
+
+
+@dataclass(frozen=True)
+class Dome:
+    """Figs. 7.29–7.30: a circular column less a hemisphere standing on its floor (the dome);
+    the axis `axis_offset_mm` from the start, heights relative to the start's, mm."""
+
+    axis_offset_mm: tuple[float, float]
+    radius_mm: float
+    z_range_mm: tuple[float, float]
+    dome_radius_mm: float
+    zone2_mm: float
+
+    def table(self) -> dict[str, Any]:
+        centre = [START_MM[0] + self.axis_offset_mm[0], START_MM[1] + self.axis_offset_mm[1]]
+        return {
+            "type": "dome",
+            "centre_mm": centre,
+            "radius_mm": self.radius_mm,
+            "z_range_mm": list(self.z_range_mm),
+            "dome_radius_mm": self.dome_radius_mm,
+            "zone2_width_mm": self.zone2_mm,
+            "delta_r_mm": 0.2,
+        }
+
+
+Shape = Contour | Cone | Dome
+
+
 @dataclass(frozen=True)
 class Case:
     strategy: dict[str, Any] = field(default_factory=lambda: dict(JOINT_GAINS))
@@ -85,11 +153,18 @@ class Case:
     seed: int = 1
     #: The target's computation delay, a fraction of Ts2: 0 as the thesis's simulation.
     compute_delay_ticks: float = 0.0
-    #: Where eq. 6.17's hand turns along the boundary, inside the circle by this much (0: at
-    #: the circle, as printed: r ≥ zone III).
+    #: Where eq. 6.17's hand turns along the boundary, inside the circle (or a shape's
+    #: `hand_turn_mm`) by this much (0: at the circle, as printed: r ≥ zone III).
     hand_turn_inside_mm: float = 0.0
     #: The joints' Coulomb friction and stiction (Table 6.1, 6.2); False: none.
     friction: bool = True
+    #: A constraint other than the circle (radius_mm, zone2_mm unused then); the penetration is
+    #: its signed distance past the zone II/III boundary.
+    shape: Shape | None = None
+    #: Eq. 6.17's hand for a shape: the centre it pushes out from, relative to the start, and the
+    #: radius about it where it turns along the boundary, mm.
+    hand_centre_offset_mm: tuple[float, float] = (0.0, 0.0)
+    hand_turn_mm: float = 10.0
 
 
 def _rig_file(m2_kg: float, friction: bool, tmp: Path) -> str:
@@ -115,11 +190,16 @@ def resolve(case: Case) -> scenario.Resolved:
     data["rates"] = {"ts1_ms": case.ts1_ms, "ts2_us": case.ts2_us, "host_delay_ticks": 1}
     if case.ts2_us == 1000.0 * case.ts1_ms:
         data["rates"]["allow_equal_rates"] = True  # Fig. 6.11's extreme case, lockstep only
-    data["constraint"].update(radius_mm=case.radius_mm, zone2_width_mm=case.zone2_mm)
     data["strategy"] = dict(case.strategy)
     data["hand"] = {"model": "eq6.17", "force_n": case.hand_force_n, "noise_n": case.hand_noise_n, "start_s": 0.2, "resample_s": case.ts1_ms * 1e-3}
-    if case.hand_turn_inside_mm:
-        data["hand"]["boundary_radius_mm"] = case.radius_mm - case.hand_turn_inside_mm
+    if case.shape is None:
+        data["constraint"].update(radius_mm=case.radius_mm, zone2_width_mm=case.zone2_mm)
+        if case.hand_turn_inside_mm:
+            data["hand"]["boundary_radius_mm"] = case.radius_mm - case.hand_turn_inside_mm
+    else:
+        data["constraint"] = case.shape.table()
+        c = case.hand_centre_offset_mm
+        data["hand"].update(centre_mm=[START_MM[0] + c[0], START_MM[1] + c[1]], boundary_radius_mm=case.hand_turn_mm - case.hand_turn_inside_mm)
     data["cutting"] = {"b_n_s_per_m": case.cutting_b}
     data["peripherals"] = {"can": "none"}
     data["safety"] = {"gain_bounds": "ignore", "force_limit_n": 60.0}
@@ -142,9 +222,15 @@ class Run:
     #: Why the target went to the safe state during the run, other than at the start and the
     #: end of the run ("startup", "stop"); "none" if it did not.
     safe_cause: str = "none"
+    #: A shape's signed distance past its zone II/III boundary, mm (None: the circle's r − R).
+    shape_penetration_mm: np.ndarray | None = None
+    #: A shape's zone II/III outline at the start height, relative to the centre, mm.
+    outline_mm: tuple[np.ndarray, ...] = ()
 
     @property
     def penetration_mm(self) -> np.ndarray:
+        if self.shape_penetration_mm is not None:
+            return self.shape_penetration_mm
         return self.r_mm - self.radius_mm
 
     @property
@@ -247,4 +333,11 @@ def _simulate(case: Case) -> Run:
     causes = [SAFE_CAUSES[int(c)] for c in np.unique(tel[is_safe, COL["safe_cause"]])]
     during = [c for c in causes if c not in ("startup", "stop", "none")]
     cause = during[0] if during else "none"
-    return Run(case, tel[:, COL["time_s"]], xy, np.hypot(xy[:, 0], xy[:, 1]), tel[:, COL["force_n0"] : COL["force_n0"] + 3], case.radius_mm, cause)
+    force = tel[:, COL["force_n0"] : COL["force_n0"] + 3]
+    r_mm = np.hypot(xy[:, 0], xy[:, 1])
+    if case.shape is None:
+        return Run(case, tel[:, COL["time_s"]], xy, r_mm, force, case.radius_mm, cause)
+    pen = np.asarray(interp.constraint.penetration_many(xyz)) * 1e3
+    lines = tuple((np.asarray(line) - c) * 1e3 for label, line in interp.constraint.outline(float(xyz[0, 2])) if label == "zone II/III")
+    # Along the boundary: the angle about the hand's centre times its turning radius.
+    return Run(case, tel[:, COL["time_s"]], xy, r_mm, force, case.hand_turn_mm, cause, pen, lines)

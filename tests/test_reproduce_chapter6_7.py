@@ -149,3 +149,18 @@ def test_the_slow_rate_integral_check_needs_a_slower_cutter(monkeypatch):
     monkeypatch.setattr(chapter6, "FIG69", chapter6.FIG68)
     r = chapter6.fig6_9(seeds=(1, 2, 3, 4))
     assert r["status"] == "FAIL" and r["speed_change_mm_s"]["mean"] == 0.0 and r["a_change_mm"]["mean"] == 0.0
+
+
+def test_the_host_period_stability_check_fails_on_an_unstable_run(monkeypatch):
+    """ch6.ts1-stable: with a bound no stable run could meet, every Ts1 is flagged and it fails."""
+    monkeypatch.setattr(chapter6, "stable_bound_mm", lambda case=None: 0.05)
+    r = chapter6.ts1_stable(seeds=(1, 2))
+    assert r["status"] == "FAIL" and r["kind"] == "matches"
+
+
+def test_the_cartesian_ease_check_fails_without_the_cartesian_design(monkeypatch):
+    """ch6.cartesian-easier: the joint design against itself has no effect, and fails."""
+    from knee_ctl.thesis.two_link import JOINT_GAINS
+
+    monkeypatch.setattr(chapter6, "CARTESIAN", JOINT_GAINS)
+    assert chapter6.cartesian_easier(seeds=(1, 2, 3))["status"] == "FAIL"

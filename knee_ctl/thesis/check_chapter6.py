@@ -447,6 +447,52 @@ def fig6_15(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -> d
     )
 
 
+def cartesian_easier(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
+    """6.3 (5): the Cartesian design is "easier to be moved along the boundary" than independent
+    joint control (Fig. 6.12–6.13 against 6.4–6.6; the same runs as fig6.12-6.14)."""
+    cart_case = replace(FIG66, strategy=CARTESIAN)
+    joint, cart = run(FIG66), run(cart_case)
+    faster = paired(cart_case, FIG66, Run.tangential_speed_mm_s, seeds)
+    return _entry(
+        "ch6.cartesian-easier",
+        "Cartesian stiffness and damping (5.31) against independent joints: easier to move along the boundary",
+        "easier",
+        f"speed along the boundary {faster.text('mm/s', 2)}; seed 1 {cart.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s",
+        "",
+        faster.above_zero(),
+        "6.3 (5): 'by using Cartesian stiffness design, the manipulator is easier to be moved along the boundary and the position error is smaller compared to that of independent joint control'",
+        "speed along the boundary Cartesian − joint above 0 at the same hand (paired 95 % interval); the error is fig6.12-6.14",
+        {"joint (6.6)": joint, "Cartesian (6.13)": cart},
+        plot,
+        speed_change_mm_s=faster.record(),
+    )
+
+
+def ts1_stable(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
+    """6.3 (1): "T_s1 is not critical to the stability of the system": at Ts1 = 5, 10 and 20 ms
+    (Figs. 6.6–6.8, the runs of fig6.7-6.8) every seed stays within the stability bound."""
+    peaks = {t: [run(replace(FIG66, ts1_ms=t, seed=k)) for k in seeds] for t in (5.0, 10.0, 20.0)}
+    worst = {t: max(r.max_mm() for r in rs) for t, rs in peaks.items()}
+    unstable = {t: [r.case.seed for r in rs if is_unstable(r)] for t, rs in peaks.items()}
+    ok = not any(unstable.values())
+    return _entry(
+        "ch6.ts1-stable",
+        "Ts1 = 5, 10, 20 ms with Ts2 = 1 ms: stable at every host period",
+        "stable",
+        f"largest peak over {len(seeds)} seeds {worst[5.0]:.3f} / {worst[10.0]:.3f} / {worst[20.0]:.3f} mm; unstable seeds {unstable[5.0]} / {unstable[10.0]} / {unstable[20.0]}",
+        "mm",
+        ok,
+        "6.3 (1): 'The sampling interval of the interpreter … T_s1, is not critical to the stability of the system. However, a slow T_s1 will cause the movement to become jerky'",
+        f"no seed at any Ts1 beyond {STABLE_BOUND_MM:.2f} mm or stopped by the position monitor (:func:`is_unstable`)",
+        {f"Ts1 {t:g} ms": rs[0] for t, rs in peaks.items()},
+        plot,
+        kind="matches",
+        tolerance=f"stable: every run within {STABLE_BOUND_MM:.2f} mm, none tripped",
+        source=STABILITY_SOURCE,
+        worst_peak_mm={f"{t:g}ms": _r(v) for t, v in worst.items()},
+    )
+
+
 def matched_speed_scale(claim: Case, baseline: Case, iterations: int = 8) -> float:
     """The factor on the claim's hand (force and noise of eq. 6.17) that makes its mean speed
     along the boundary the baseline's (seed 1, bisection on a log scale)."""
@@ -591,7 +637,9 @@ def checks() -> list[tuple[str, Callable[..., dict]]]:
         ("fig6.9", fig6_9),
         ("fig6.10", fig6_10),
         ("fig6.11", fig6_11),
+        ("ch6.ts1-stable", ts1_stable),
         ("fig6.12-6.14", fig6_12_14),
+        ("ch6.cartesian-easier", cartesian_easier),
         ("fig6.15", fig6_15),
         ("fig6.15-error", fig6_15_error),
         ("fig6.16", fig6_16),

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -53,7 +54,10 @@ def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tupl
         if progress:
             progress(cid)
         kwargs = {"seeds": QUICK_SEEDS} if quick and "seeds" in inspect.signature(check).parameters else {}
+        start = time.perf_counter()
         r = check() if chapter == "chapter4" else check(plot, **kwargs)
+        # Wall time, with the runs shared with earlier checks already cached.
+        r["runtime_s"] = round(time.perf_counter() - start, 2)
         if quick:
             r["quick"] = True
         r["chapter"] = chapter

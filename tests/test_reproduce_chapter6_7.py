@@ -15,8 +15,8 @@ from knee_ctl.thesis.verdict import KINDS
 #: Entries whose thesis claim ours does not reproduce and whose cause is not found (the
 #: report says the same).
 DIFFERS: dict[str, str] = {
-    "fig6.9": "our integral lowers A at Ts1 = 20 ms as much as at 5 ms: it runs in the target every Ts2 tick (the host sets only its enable), "
-    "so the thesis's slow update does not void it; no switch gives the thesis's integral back",
+    "fig6.9": "our integral lowers A at Ts1 = 20 ms as much as at 5 ms, and so does one summed by the host every 20 ms (the thesis's "
+    "'slow updating rate'): the cause of the thesis's unreduced A is not found",
 }
 #: Entries that do not pass, with their cause measured in the same check (status "known difference").
 KNOWN = {"fig6.5", "fig6.6", "fig6.10", "fig6.15-error", "fig7.21-error", "fig7.23-error"}
@@ -90,6 +90,9 @@ def test_report_has_the_figures_the_kinds_and_the_corrections(tmp_path):
     assert "| fig7.12 |" in md and "![fig7.12](fig7.12.png)" in md and (tmp_path / "fig7.12.png").stat().st_size > 1000
     assert "| kind | tolerance | tolerance from | status |" in md and "| matches |" in md and "| direction |" in md
     assert "| 6.10 |" in md and "| 6.16 (V) |" in md
+    # A shape's figure draws its outline (the dome: the column and the hemisphere).
+    assert "![fig7.29-7.30](fig7.29-7.30.png)" in md and (tmp_path / "fig7.29-7.30.png").stat().st_size > 1000
+    assert all(isinstance(r["runtime_s"], float) for r in on_disk)
 
 
 @pytest.mark.slow

@@ -133,6 +133,34 @@ def test_integral_only_in_zone_three_beyond_its_distance_and_clamped(name):
     assert deep.ki == pytest.approx(np.diag([100.0, 100.0, 0.0])) and deep.integral_limit == pytest.approx([0.3, 0.3, 1.0])
 
 
+def test_the_host_rate_integral_sums_the_seen_error_every_host_period_and_clamps():
+    """integral_at = "host" (Fig. 6.9's slow-rate integral): no INTEGRAL_ENABLE; τ_ff = K_i Σ e·Ts1
+    with e = J⁻¹(boundary point − x), held at its clamp, reset outside its zone."""
+    from knee_ctl.strategies import build
+
+    r = resolved_with("implicit-joint", ki=[100.0, 100.0, 0.0], integral_distance_m=0.0005, integral_limit=[0.3, 0.3, 1.0], integral_at="host")
+    strat = build(r.strategy)
+    interp = scenario.build_interpreter(r)
+    base = situation(interp, 3)
+    x = np.array(base.x)
+    bp = x + np.array([-0.001, 0.0005, 0.0])  # the boundary point, 1 mm back in x
+    s = Situation(**{**base.__dict__, "query": Query(3, 1.2, -0.001, (1.0, 0.0, 0.0), tuple(bp), tuple(bp))})
+    e = np.linalg.solve(s.jacobian, bp - x)
+    ts1 = r.strategy.ts1_s
+    first, second = strat.parameters(s), strat.parameters(s)
+    assert not first.integral_enable and first.ki == pytest.approx(np.zeros((3, 3)))
+    assert first.tau_ff == pytest.approx(np.diag([100.0, 100.0, 0.0]) @ e * ts1)
+    assert second.tau_ff == pytest.approx(2 * first.tau_ff)
+    for _ in range(100_000):
+        held = strat.parameters(s).tau_ff
+        if np.any(np.abs(held[:2]) >= 0.29):
+            break
+    assert np.all(np.abs(held) <= np.array([0.3, 0.3, 1.0]) + 1e-12)
+    out = Situation(**{**base.__dict__, "query": Query(2, 0.5, 0.002, (1.0, 0.0, 0.0), tuple(x), tuple(x))})
+    assert strat.parameters(out).tau_ff == pytest.approx(np.zeros(3))
+    assert strat.parameters(s).tau_ff == pytest.approx(first.tau_ff), "reset outside zone III: it starts again"
+
+
 def test_decoupling_feedforward_is_h_plus_f_at_steady_desired_velocity():
     from knee_ctl.control.dynamics import ArmDynamics
     from knee_ctl.strategies import Decoupled, build

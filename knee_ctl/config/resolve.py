@@ -242,6 +242,7 @@ def _strategy(st: s.Strategy, io: dict[str, Any], rig: dict[str, Any], ts1_s: fl
         "ki": joint(st.ki),
         "integral_limit": _vec3(st.integral_limit),
         "integral_distance_m": st.integral_distance_mm * 1e-3,
+        "integral_at": st.integral_at,
         # Eq. 5.32's decoupling feed-forward (M*θ̈_d + h* + f* + c*), from the host's model of the rig
         # (knee_ctl.control.dynamics); always on for "damping-decoupled", optional for the others (Fig. 6.14).
         "decoupling": st.decoupling,

@@ -41,6 +41,8 @@ class StrategyConfig(Frozen, tag_field="name", frozen=True, kw_only=True):
     ki: Vec3
     integral_limit: Vec3
     integral_distance_m: float
+    #: "target": the law's integrator every Ts2; "host": the interpreter's, every Ts1, as feed-forward.
+    integral_at: str
     # Eq. 5.32's decoupling feed-forward from the host's model of the rig.
     decoupling: bool
     friction_compensation: float

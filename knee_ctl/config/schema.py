@@ -265,6 +265,13 @@ class StrategyBase(Table, tag_field="name", frozen=True, kw_only=True):
     ki: Annotated[Gains3, field("integral gain, zone III only", "N·m/(rad·s) per joint")] = (0.0, 0.0, 0.0)
     integral_limit: Annotated[Gains3, field("clamp of the integral term's output", "N·m, N·m, N")] = (0.5, 0.5, 5.0)
     integral_distance_mm: Annotated[float, field("integral action only this far into zone III (5.3.1.2 note, Fig. 6.9)", "mm", ge=0.0)] = 0.2
+    integral_at: Annotated[
+        Literal["target", "host"],
+        field(
+            'where the integral runs: `"target"`, the law\'s integrator every Ts2; `"host"`, summed by the interpreter every Ts1 '
+            "from the state it saw and sent as feed-forward (the slow-rate integral of Fig. 6.9)"
+        ),
+    ] = "target"
     decoupling: Annotated[
         bool,
         field(

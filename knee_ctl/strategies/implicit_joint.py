@@ -34,6 +34,10 @@ class ImplicitJointGains:
     ki: np.ndarray
     integral_limit: np.ndarray
     integral_distance_m: float
+    #: "target": the law's integrator every Ts2 (INTEGRAL_ENABLE); "host": summed here every
+    #: `host_period_s` from the state the interpreter saw, and sent as feed-forward.
+    integral_at: str = "target"
+    host_period_s: float = 0.0
 
 
 class ImplicitJoint:
@@ -56,6 +60,8 @@ class ImplicitJoint:
                 ki=arr("ki"),
                 integral_limit=arr("integral_limit"),
                 integral_distance_m=s.integral_distance_m,
+                integral_at=s.integral_at,
+                host_period_s=s.ts1_s,
             )
         )
 
@@ -63,6 +69,7 @@ class ImplicitJoint:
         self.g = gains
         self._ki = np.diag(gains.ki)
         self._integral = bool(np.any(gains.ki > 0))
+        self._host_sum = np.zeros(3)  # ∫ e dt of the host-rate integral, rad·s (m·s for Z)
 
     def profile(self, zone: int, depth: float, outward: bool) -> tuple[np.ndarray, np.ndarray]:
         """Fig. 5.7: the diagonal gains at a depth through zone II and a direction."""
@@ -83,6 +90,8 @@ class ImplicitJoint:
         q = s.query
         kp, kd = self.profile(q.zone, q.depth, s.outward_speed > 0.0)
         integral = self._integral and q.zone == 3 and -q.distance_m > self.g.integral_distance_m
+        if self.g.integral_at == "host":
+            return LawParameters(kp=np.diag(kp), kd=np.diag(kd), tau_ff=self.host_integral(s, integral))
         return LawParameters(
             kp=np.diag(kp),
             kd=np.diag(kd),
@@ -90,3 +99,28 @@ class ImplicitJoint:
             integral_limit=self.g.integral_limit,
             integral_enable=integral,
         )
+
+    def host_integral(self, s: Situation, on: bool) -> np.ndarray:
+        """The integral of 5.3.1.2's note summed at the host's rate (Fig. 6.9: "if the updating
+        rate of the control gains is slow, adding of integral gain … will not improve the
+        performance"): e = θ_d − θ from the state this cycle saw (θ_d the boundary point, the
+        joint error by J⁻¹ of the Cartesian one), Σ e·Ts1, K_i times it clamped as the target's
+        integrator (the sum holds while the output is at its clamp), reset when off. Held for
+        the whole host period as feed-forward torque."""
+        if not on:
+            self._host_sum = np.zeros(3)
+            return np.zeros(3)
+        e_x = np.array(s.query.boundary_point) - np.array(s.x)
+        try:
+            e = np.linalg.solve(s.jacobian, e_x)
+        except np.linalg.LinAlgError:
+            return self._ki @ self._host_sum
+        limit = np.asarray(self.g.integral_limit, dtype=float)
+        candidate = self._host_sum + e * self.g.host_period_s
+        u = self._ki @ candidate
+        if np.all(np.abs(u) <= limit):
+            self._host_sum = candidate
+        else:
+            u = self._ki @ self._host_sum
+        out: np.ndarray = np.clip(u, -limit, limit)
+        return out

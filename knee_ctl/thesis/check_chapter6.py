@@ -47,9 +47,13 @@ Plot = Callable[[str, dict[str, Run], str], str]
 #: effects of Figs. 6.5, 6.6, 6.16 and 6.17 are small beside the spread of eq. 6.17's random
 #: push, so they get 32; the large ones (Cartesian, modified damping's speed) 8.
 SEEDS = tuple(range(1, 33))
-#: Fig. 6.8's further rise of the error at A from Ts1 10 to 20 ms is ~0.02 mm against a
-#: seed-to-seed spread of ~0.075 mm: it needs ~80 pairs to resolve, so 96.
-SEEDS_TS1 = tuple(range(1, 97))
+#: Fig. 6.8's further rise of the error at A from Ts1 10 to 20 ms: a pilot of 32 pairs (seeds
+#: 1–32) gave ~0.02 mm against a spread of the paired differences of ~0.075 mm, its interval
+#: reaching 0. The pairs for 80 % power at the two-sided 5 % level follow from the pilot alone:
+#: n = ((z₀.₉₇₅ + z₀.₈₀) σ/δ)² = ((1.960 + 0.842) · 0.075/0.02)² = 110.4 → 111, on fresh seeds
+#: (33–143): the pilot's seeds, which decided that more were needed, are not reused.
+PILOT_SPREAD_MM, PILOT_EFFECT_MM = 0.075, 0.02
+SEEDS_TS1 = tuple(range(33, 33 + int(np.ceil(((1.959964 + 0.841621) * PILOT_SPREAD_MM / PILOT_EFFECT_MM) ** 2))))
 SEEDS_LARGE = tuple(range(1, 9))
 DIRECTION_SOURCE = "the thesis's qualitative claim; the paired effect's 95 % t-interval must exclude 0 on its side"
 
@@ -261,6 +265,11 @@ def fig6_9(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
     # The thesis's reason, the slow update: the same integral at Ts1 = 5 ms for comparison (our
     # integral runs in the target every Ts2 tick; the host sets only whether it is on).
     a_fast = paired(replace(FIG66, strategy=FIG69.strategy), FIG66, Run.overshoot_a_mm, seeds)
+    # The thesis's cause switched on: the integral summed by the interpreter every Ts1 from the
+    # state it saw (strategy.integral_at = "host"), not by the target every Ts2.
+    host_case = replace(FIG68, strategy={**FIG69.strategy, "integral_at": "host"})
+    a_host = paired(host_case, FIG68, Run.overshoot_a_mm, seeds)
+    slower_host = paired(host_case, FIG68, Run.tangential_speed_mm_s, seeds)
     return _entry(
         "fig6.9",
         "Ts1 = 20 ms (Fig. 6.8) with integral action (K_i, τ_i 0.1 s, clamped 0.5 N·m, beyond 0.05 mm): A not reduced, slower",
@@ -269,12 +278,15 @@ def fig6_9(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
         "",
         slower.below_zero() and not a.below_zero(),
         "Fig. 6.9: 'the position error at point A is not reduced. The velocity of the manipulator, however, becomes even slower, because the integral gain increases the resistance force'",
-        f"speed integral − none below 0, and A integral − none not below 0 (paired 95 % intervals). At Ts1 = 5 ms the same integral changes A by {a_fast.text('mm', 4)}",
+        f"speed integral − none below 0, and A integral − none not below 0 (paired 95 % intervals). At Ts1 = 5 ms the same integral changes A by {a_fast.text('mm', 4)}; "
+        f"summed by the host every 20 ms instead (the thesis's slow update), A by {a_host.text('mm', 4)}, speed by {slower_host.text('mm/s', 2)}",
         {"Ts1 20 ms (6.8)": base, "Ts1 20 ms + integral (6.9)": integ},
         plot,
         speed_change_mm_s=slower.record(),
         a_change_mm=a.record(),
         a_change_at_ts1_5ms_mm=a_fast.record(),
+        a_change_host_rate_integral_mm=a_host.record(),
+        speed_change_host_rate_integral_mm_s=slower_host.record(),
     )
 
 
@@ -470,7 +482,7 @@ def cartesian_easier(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LA
 
 def ts1_stable(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     """6.3 (1): "T_s1 is not critical to the stability of the system": at Ts1 = 5, 10 and 20 ms
-    (Figs. 6.6–6.8, the runs of fig6.7-6.8) every seed stays within the stability bound."""
+    (Figs. 6.6–6.8's cases) every seed stays within the stability bound."""
     peaks = {t: [run(replace(FIG66, ts1_ms=t, seed=k)) for k in seeds] for t in (5.0, 10.0, 20.0)}
     worst = {t: max(r.max_mm() for r in rs) for t, rs in peaks.items()}
     unstable = {t: [r.case.seed for r in rs if is_unstable(r)] for t, rs in peaks.items()}

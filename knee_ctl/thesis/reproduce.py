@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -53,7 +54,10 @@ def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tupl
         if progress:
             progress(cid)
         kwargs = {"seeds": QUICK_SEEDS} if quick and "seeds" in inspect.signature(check).parameters else {}
+        start = time.perf_counter()
         r = check() if chapter == "chapter4" else check(plot, **kwargs)
+        # Wall time, with the runs shared with earlier checks already cached.
+        r["runtime_s"] = round(time.perf_counter() - start, 2)
         if quick:
             r["quick"] = True
         r["chapter"] = chapter
@@ -105,12 +109,14 @@ def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tupl
             "",
             "The two-link arm of Table 6.1 (the shipped rig: Coulomb friction 0.38 N·m and stiction 0.45 N·m per joint,",
             "encoders, DAC, force sensor with noise) in lockstep with the host's interpreter, on the circle of 6.2",
-            "(5/10 mm) or 7.3 (10/20 mm), with the eq. 6.17 hand, from θ1 = 0, θ2 = 90°; Ts1 = 5 ms, Ts2 = 1 ms unless",
+            "(5/10 mm) or 7.3 (10/20 mm), or chapter 7's rectangle, tibial contour, cone and dome (their sizes, only drawn",
+            "in the thesis, stated in check_chapter7.py), with the eq. 6.17 hand, from θ1 = 0, θ2 = 90°; Ts1 = 5 ms, Ts2 = 1 ms unless",
             "the figure changes them. Gains: knee_ctl/thesis/two_link.py and chapter6.py (thesis units converted",
             "at the edge; where only a figure gives a profile, our choice is stated there). Nothing is tuned to a",
             "printed figure: a check that does not reproduce the thesis says NO and the criterion column says why.",
-            "Direction checks pair seeds (32 for the effects small beside the hand's random push: Figs. 6.5, 6.6,",
-            "6.16, 6.17; 8 for the large ones). The figures show seed 1.",
+            "Direction checks pair seeds (32 for the effects small beside the hand's random push: Figs. 6.5, 6.6, 6.9,",
+            "6.16, 6.17; 111 fresh ones, sized from a 32-seed pilot, for Fig. 6.8; 8 for the large ones). Bounds (beats) hold",
+            "on each of 8 seeds. The figures show seed 1.",
             "",
             "| id | check | thesis | ours | unit | criterion | kind | tolerance | tolerance from | status |",
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",

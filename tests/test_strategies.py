@@ -178,3 +178,39 @@ def test_decoupling_feedforward_is_h_plus_f_at_steady_desired_velocity():
     # A step in θ̇_d becomes a bounded M θ̈_d, and τ_ff stays within half the effort limit.
     s2 = situation(interp, 1, dq=dq, force=(15.0, 0.0, 0.0))
     assert np.all(np.abs(strat.parameters(s2).tau_ff) <= 0.5 * np.array(r.strategy.effort_limit) + 1e-12)
+
+
+def test_the_wall_strategy_damps_only_the_normal_and_only_moving_out():
+    """FreeWithWall: the free gains, plus Jᵀ b n nᵀ J moving out (b rising through zone II,
+    none in zone I or moving in); the damping's force J K_d q̇ for a tangential velocity is zero."""
+    interp = scenario.build_interpreter(resolved_with("wall"))
+    st = interp.strategy
+    free = np.diag(st.kd)
+    n = np.array([1.0, 0.0, 0.0])
+    out = situation(interp, 3, normal=n, dq=(0.0, 0.0, 0.0))
+    j = out.jacobian
+    dq_out = np.linalg.solve(j, np.array([0.01, 0.0, 0.0]))
+    law = st.parameters(situation(interp, 3, normal=n, dq=tuple(dq_out)))
+    extra = law.kd - np.diag(free)
+    assert np.allclose(extra, st.normal_damping * np.outer(n @ j, n @ j))
+    tangential = np.linalg.solve(j, np.array([0.0, 0.01, 0.0]))
+    assert np.allclose(np.linalg.solve(j.T, extra @ tangential), 0.0, atol=1e-12), "no damping along the boundary"
+    assert np.allclose(st.parameters(situation(interp, 1, normal=n, dq=tuple(dq_out))).kd, np.diag(free))
+    assert np.allclose(st.parameters(situation(interp, 3, normal=n, dq=tuple(-dq_out))).kd, np.diag(free)), "moving in: free"
+    half = st.parameters(situation(interp, 2, normal=n, depth=0.5, dq=tuple(dq_out))).kd - np.diag(free)
+    assert np.allclose(half, 0.5 * extra)
+
+
+def test_with_the_wall_the_desired_velocity_loses_its_outward_part_past_zone_one():
+    """Modified damping with [wall]: in zones II–III the interpreter drops the outward part
+    of J θ̇_d (the wall holds the boundary), keeping the tangential part; without [wall] the
+    command is the strategy's own."""
+    walled = scenario.build_interpreter(replace(resolved_with("damping"), interpreter=replace(resolved_with("damping").interpreter, wall=scenario.load(None, {"wall": {"enabled": True}}).interpreter.wall)))
+    jac = walled.arm.jacobian(np.array(walled.arm.inverse((0.15, 0.15, 0.0), elbow=1.0)))
+    n = (1.0, 0.0, 0.0)
+    query = Query(2, 0.9, 0.001, n, (0.151, 0.15, 0.0), (0.151, 0.15, 0.0))
+    dq_d = np.linalg.solve(jac, np.array([0.02, 0.01, 0.0]))
+    kept = walled._along_the_wall(jac, dq_d, query)
+    assert np.allclose(jac @ kept, [0.0, 0.01, 0.0])
+    inward = np.linalg.solve(jac, np.array([-0.02, 0.01, 0.0]))
+    assert np.allclose(walled._along_the_wall(jac, inward, query), inward)

@@ -486,9 +486,8 @@ def test_the_summary_measures_the_slide_along_the_boundary(tmp_path):
     """Eq. 6.17's hand along the 20 mm circle: the sensor reads its 10 N along the boundary
     and its outward push of 10 N × RAND, 5 N on average (RAND uniform in (0, 1)); the cutter
     slides along the boundary, mostly tangentially."""
-    from knee_ctl.processes.lockstep import run_sim
-
     from knee_ctl.config.scenario import load
+    from knee_ctl.processes.lockstep import run_sim
 
     s = run_sim(load(), 4.0, tmp_path / "sim")
     print(f"\nalong the boundary {s['boundary_time_s']} s: {s['boundary_speed_mm_s']} mm/s, |F| {s['boundary_hand_force_n']} N, outward {s['boundary_hand_force_outward_n']} N")

@@ -86,3 +86,19 @@ def test_the_breakaway_force_is_the_sensors_reading_when_the_cutter_starts_to_mo
     assert implicit.force_n is not None and damping.force_n is not None
     assert 0.2 < damping.force_n < implicit.force_n < 10.0
     assert implicit.spring_n == pytest.approx(implicit.force_n, rel=0.1), "the sensor reads the hand's spring"
+
+
+def test_the_plane_is_taken_where_the_cutter_will_be_half_a_host_period_on():
+    """The host's local model holds for a whole period while the cutter slides: the plane is
+    the tangent at the boundary point nearest x + v·Ts1/2, not at x."""
+    r = scenario.load(None, {"wall": {"enabled": True}})
+    interp = scenario.build_interpreter(r)
+    assert interp.config.wall is not None and interp.config.wall.lead_s == pytest.approx(r.rates.ts1_s / 2)
+    centre = np.array([*r.constraint["centre_m"][:2], 0.0])
+    x = centre + np.array([0.0199, 0.0, 0.0])  # 0.1 mm inside the 20 mm circle, on its +x side
+    v = np.array([0.0, 0.1, 0.0])  # sliding counter-clockwise at 100 mm/s
+    model = interp._wall(tuple(x), v, interp.constraint.query(*x))
+    ahead = x + v * interp.config.wall.lead_s
+    expect_n = (ahead - centre) / np.linalg.norm(ahead - centre)
+    assert np.allclose(model["wall_normal"], expect_n, atol=1e-3)  # the polar table's circle; without the lead n_y = 0
+    assert np.allclose(model["wall_point_m"], centre + 0.02 * expect_n, atol=1e-5)  # 10 µm; the lead moves it 250 µm

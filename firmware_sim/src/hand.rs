@@ -23,6 +23,11 @@ pub enum HandConfig {
         boundary_radius_m: f64,
         start_s: f64,
         resample_s: f64,
+        /// It turns along the boundary this far inside `boundary_radius_m`, m (0: at it, as
+        /// eq. 6.17 reads). A wall that holds the cutter a hair inside the radius would
+        /// otherwise keep the hand pushing straight out.
+        #[serde(default)]
+        along_within_m: f64,
     },
     /// Eq. 5.49: the operator's hand as a spring toward the hand position X_E2, with a damper,
     /// F_s = −K_E2 (X − X_E2) − B_E2 Ẋ, limited to `force_limit_n` in magnitude (5.2 note 3).
@@ -40,7 +45,10 @@ impl HandConfig {
     pub fn validate(&self) -> Result<(), String> {
         match self {
             HandConfig::None => Ok(()),
-            HandConfig::Eq617 { force_n, noise_n, centre_m, boundary_radius_m, start_s, resample_s } => {
+            HandConfig::Eq617 { force_n, noise_n, centre_m, boundary_radius_m, start_s, resample_s, along_within_m } => {
+                if !(along_within_m.is_finite() && *along_within_m >= 0.0 && along_within_m < boundary_radius_m) {
+                    return Err(format!("hand.along_within_m = {along_within_m}: must be zero or positive and below hand.boundary_radius_m"));
+                }
                 let fields = [
                     ("hand.force_n", *force_n),
                     ("hand.noise_n", *noise_n),
@@ -119,7 +127,7 @@ impl Hand {
                     f
                 }
             }
-            HandConfig::Eq617 { force_n, noise_n, centre_m, boundary_radius_m, start_s, resample_s } => {
+            HandConfig::Eq617 { force_n, noise_n, centre_m, boundary_radius_m, start_s, resample_s, along_within_m } => {
                 if t_s < start_s {
                     return Vector3::zeros();
                 }
@@ -133,7 +141,7 @@ impl Hand {
                     return Vector3::new(force_n, 0.0, 0.0);
                 }
                 let (ux, uy) = (dx / r, dy / r);
-                if r >= boundary_radius_m {
+                if r >= boundary_radius_m - along_within_m {
                     Vector3::new(-force_n * uy + noise_n * self.rand * ux, force_n * ux + noise_n * self.rand * uy, 0.0)
                 } else {
                     Vector3::new(force_n * ux, force_n * uy, 0.0)
@@ -176,6 +184,19 @@ mod tests {
         h.set_anchor(&HandAnchor { x_m: [0.13, 0.257, 0.0], on_handle: true });
         let f = h.force(0.0, &Vector3::new(0.13, 0.157, 0.0), &Vector3::zeros(), &mut rng);
         assert!((f.norm() - 15.0).abs() < 1e-9 && f[1] > 0.0, "{f}");
+    }
+
+    #[test]
+    fn the_scripted_hand_turns_along_the_boundary_at_its_radius_or_within_it() {
+        let config = |along_within_m| HandConfig::Eq617 { force_n: 10.0, noise_n: 0.0, centre_m: [0.0, 0.0], boundary_radius_m: 0.02, start_s: 0.0, resample_s: 0.005, along_within_m };
+        let x = Vector3::new(0.0199, 0.0, 0.0); // 0.1 mm inside the radius
+        let mut rng = Pcg64::new(1, 1);
+        let straight_out = Hand::new(config(0.0)).force(0.0, &x, &Vector3::zeros(), &mut rng);
+        assert!((straight_out - Vector3::new(10.0, 0.0, 0.0)).norm() < 1e-12, "{straight_out}");
+        let along = Hand::new(config(2e-4)).force(0.0, &x, &Vector3::zeros(), &mut rng);
+        assert!((along - Vector3::new(0.0, 10.0, 0.0)).norm() < 1e-12, "counter-clockwise along: {along}");
+        assert!(config(0.02).validate().unwrap_err().contains("hand.along_within_m"));
+        assert!(config(-1e-3).validate().unwrap_err().contains("hand.along_within_m"));
     }
 
     #[test]

@@ -139,7 +139,15 @@ mod tests {
 
     #[test]
     fn same_seed_same_world() {
-        let hand = HandConfig::Eq617 { force_n: 10.0, noise_n: 10.0, centre_m: [0.13, 0.157], boundary_radius_m: 0.02, start_s: 0.0, resample_s: 0.001 };
+        let hand = HandConfig::Eq617 {
+            force_n: 10.0,
+            noise_n: 10.0,
+            centre_m: [0.13, 0.157],
+            boundary_radius_m: 0.02,
+            start_s: 0.0,
+            resample_s: 0.001,
+            along_within_m: 0.0,
+        };
         let run = |seed| {
             let mut rig = SimRig::new(RigParams::default(), hand.clone(), CuttingConfig::default(), seed, 625e-6);
             rig.write(0.0, &RigOutputs { dac_codes: [0; 3], brake_on: false, cutter_on: false });

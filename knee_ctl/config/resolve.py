@@ -286,7 +286,12 @@ def _strategy(st: s.Strategy, io: dict[str, Any], rig: dict[str, Any], ts1_s: fl
             normal_feedforward=st.normal_feedforward,
         )
     if isinstance(st, s.WallStrategy):
-        return r.WallStrategyConfig(**common)
+        # Its joint image Jᵀ b n nᵀ J is largest, b (l1 + l2)², with the arm stretched along n.
+        reach = rig["arm"]["l1_m"] + rig["arm"]["l2_m"]
+        b_max = min(limits.KD_MAX[0], limits.KD_MAX[1]) / reach**2
+        if st.normal_damping_n_s_per_m > b_max:
+            raise ScenarioError(f"strategy.normal_damping_n_s_per_m = {st.normal_damping_n_s_per_m:g}: its joint image would pass the target's K_d bound; give at most {b_max:.0f} N·s/m")
+        return r.WallStrategyConfig(**common, normal_damping_n_s_per_m=st.normal_damping_n_s_per_m)
     return r.ImplicitJointConfig(**common)
 
 
@@ -303,7 +308,11 @@ def _hand(h: s.Hand, centre: tuple[float, float], radius: float | None, shape: s
             hr = radius
         else:
             raise ScenarioError(f"hand.boundary_radius_mm: eq. 6.17 needs the radius at which the hand turns along the boundary, and a {shape} constraint has no single radius; give it")
-        return r.ScriptedHandConfig(force_n=h.force_n, noise_n=h.noise_n, centre_m=(float(hc[0]), float(hc[1])), boundary_radius_m=hr, start_s=h.start_s, resample_s=h.resample_s)
+        if h.along_within_mm * 1e-3 >= hr:
+            raise ScenarioError(f"hand.along_within_mm = {h.along_within_mm:g}: must be below the radius where the hand turns ({hr * 1e3:g} mm)")
+        return r.ScriptedHandConfig(
+            force_n=h.force_n, noise_n=h.noise_n, centre_m=(float(hc[0]), float(hc[1])), boundary_radius_m=hr, start_s=h.start_s, resample_s=h.resample_s, along_within_m=h.along_within_mm * 1e-3
+        )
     return r.NoHandConfig()
 
 
@@ -519,7 +528,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
             watchdog_s=sc.target.watchdog_ms * 1e-3,
             effort_limit=effort_limit,
             cutter=sc.target.cutter,
-            wall=r.WallSettings(stiffness_n_per_m=wall.stiffness_n_per_m, damping_n_s_per_m=wall.damping_n_s_per_m) if wall.enabled else None,
+            wall=r.WallSettings(stiffness_n_per_m=wall.stiffness_n_per_m, damping_n_s_per_m=wall.damping_n_s_per_m, lead_s=0.5 * rates.ts1_s) if wall.enabled else None,
             friction=friction is not None,
         ),
         realtime=realtime,

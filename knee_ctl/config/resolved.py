@@ -89,7 +89,9 @@ class DampingDecoupledConfig(DampingConfig, tag="damping-decoupled", frozen=True
 
 
 class WallStrategyConfig(StrategyConfig, tag="wall", frozen=True, kw_only=True):
-    """The free zone's gains everywhere; the target's wall holds the boundary."""
+    """The free zone's gains everywhere, damping along the normal moving out; the target's wall holds the boundary."""
+
+    normal_damping_n_s_per_m: float
 
 
 AnyStrategy = ImplicitJointConfig | ImplicitCartesianConfig | DampingConfig | DampingDecoupledConfig | WallStrategyConfig
@@ -114,6 +116,7 @@ class ScriptedHandConfig(HandConfig, tag="eq6.17", frozen=True, kw_only=True):
     boundary_radius_m: float
     start_s: float
     resample_s: float
+    along_within_m: float = 0.0
 
 
 class SpringHandConfig(HandConfig, tag="spring", frozen=True, kw_only=True):
@@ -195,6 +198,9 @@ class WallSettings(Frozen, frozen=True, kw_only=True):
 
     stiffness_n_per_m: float
     damping_n_s_per_m: float
+    #: The plane is taken where the cutter will be this much later (half a host period, s):
+    #: it holds until the next command, and the cutter slides on meanwhile.
+    lead_s: float = 0.0
 
 
 class InterpreterSettings(Frozen, frozen=True, kw_only=True):

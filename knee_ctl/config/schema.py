@@ -326,6 +326,9 @@ class WallStrategy(StrategyBase, tag="wall", frozen=True, kw_only=True):
 
     kp_boundary: Annotated[Gains3, field("not used: the wall holds the boundary", "N·m/rad (N/m for Z)")] = (0.0, 0.0, 0.0)
     kd_boundary: Annotated[Gains3, field("not used: the wall holds the boundary", "N·m·s/rad (N·s/m for Z)")] = (0.0, 0.0, 0.0)
+    normal_damping_n_s_per_m: Annotated[
+        float, field("damping along the boundary's normal only, rising through zone II moving out (none moving in or along it), so the cutter meets the wall slowly", "N·s/m", ge=0.0, le=5000.0)
+    ] = 500.0
 
 
 Strategy = ImplicitJoint | ImplicitCartesian | Damping | DampingDecoupled | WallStrategy
@@ -352,6 +355,7 @@ class ScriptedHand(HandBase, tag="eq6.17", frozen=True, kw_only=True):
     resample_s: Annotated[float, field("RAND is redrawn this often", "s", gt=0.0)] = 0.005
     centre_mm: Annotated[tuple[float, float], field("the centre it circles (base frame)", "mm", default_text="the constraint's")] | None = None
     boundary_radius_mm: Annotated[float, field("the radius where it turns along the boundary", "mm", gt=0.0, default_text="the circle's, column's or dome's")] | None = None
+    along_within_mm: Annotated[float, field("it turns along the boundary this far inside that radius (0: at it, as eq. 6.17 reads; a wall holds the cutter a hair inside)", "mm", ge=0.0)] = 0.0
 
 
 #: The spring hand of eq. 5.49 that `knee-ctl run --live` uses when the scenario has none:

@@ -87,6 +87,8 @@ class Interpreter:
         query = self.constraint.query(*x)
         situation = Situation(q=q, dq=dq, x=x, v=jac @ dq, jacobian=jac, force_n=state.force_n, query=query)
         law = self.strategy.parameters(situation)
+        if self.config.wall is not None and query.zone >= 2:
+            law.dq_d = self._along_the_wall(jac, law.dq_d, query)
         q_d = self.desired_position(q, x, query)
 
         flags = CMD["SERVO_ENABLE"]
@@ -112,7 +114,7 @@ class Interpreter:
         if rearm:
             flags |= CMD["REARM"]
             q_d = q.copy()  # resume without a jump
-        wall = self._wall(x, query)
+        wall = self._wall(x, situation.v, query)
         if wall:
             flags |= CMD["WALL"]
         if self.config.friction and query.zone == 1:
@@ -137,13 +139,34 @@ class Interpreter:
             fault_code=fault,
         )
 
-    def _wall(self, x: tuple[float, float, float], query: Query) -> dict[str, Any]:
+    @staticmethod
+    def _along_the_wall(jac: np.ndarray, dq_d: np.ndarray, query: Query) -> np.ndarray:
+        """With the wall, past the zone I/II surface: the desired velocity without its outward
+        part along the boundary's normal. The wall holds the boundary; a law that still asks
+        to move out into it (modified damping's eq. 5.35 in zone II) only loads the joints
+        against the wall, and their efforts saturate with the tangential motion lost."""
+        n = np.asarray(query.normal, dtype=float)
+        norm = float(np.linalg.norm(n))
+        if not np.isfinite(norm) or norm == 0.0 or abs(np.linalg.det(jac)) < 1e-6:
+            return dq_d
+        n = n / norm
+        v = jac @ dq_d
+        outward = float(v @ n)
+        return dq_d if outward <= 0.0 else np.linalg.solve(jac, v - outward * n)
+
+    def _wall(self, x: tuple[float, float, float], v: np.ndarray, query: Query) -> dict[str, Any]:
         """The local boundary model for the target's wall: the plane through the boundary point
         nearest the cutter, x + d·n (d the distance inside the boundary, < 0 past it), with the
-        boundary's outward normal n; the target renders the wall against it until the next cycle."""
+        boundary's outward normal n; the target renders the wall against it until the next cycle.
+        The point is the one nearest where the cutter will be half a host period on (moving at
+        v), so a cutter sliding along a curved boundary meets the plane's error at the period's
+        ends only, a quarter of what a plane at its start would give."""
         w = self.config.wall
         if w is None:
             return {}
+        if w.lead_s > 0.0:
+            ahead = np.asarray(x, dtype=float) + np.asarray(v, dtype=float) * w.lead_s
+            x, query = (float(ahead[0]), float(ahead[1]), float(ahead[2])), self.constraint.query(*ahead)
         n = np.asarray(query.normal, dtype=float)
         norm = float(np.linalg.norm(n))
         if not np.isfinite(norm) or norm == 0.0:

@@ -86,7 +86,15 @@ fn a_tick_allocates_nothing() {
     let mut cfg = common::target_config(SafeRegion { centre_m: [0.13, 0.157], radius_m: 0.023, z_min_m: -0.03, z_max_m: 0.03 });
     cfg.friction =
         Some(FrictionModel { coulomb_effort: [0.38, 0.38, 3.0], stiction_effort: [0.45, 0.45, 3.5], velocity_band: [0.05, 0.05, 0.01], share: 0.85 });
-    let hand = HandConfig::Eq617 { force_n: 10.0, noise_n: 10.0, centre_m: [0.13, 0.157], boundary_radius_m: 0.02, start_s: 0.0, resample_s: 0.001 };
+    let hand = HandConfig::Eq617 {
+        force_n: 10.0,
+        noise_n: 10.0,
+        centre_m: [0.13, 0.157],
+        boundary_radius_m: 0.02,
+        start_s: 0.0,
+        resample_s: 0.001,
+        along_within_m: 0.0,
+    };
     let rig = SimRig::new(params, hand, CuttingConfig { b_n_s_per_m: 10.0 }, 1, 625e-6);
     let core = TargetCore::new(cfg);
     let mut cmd = Command::safe();

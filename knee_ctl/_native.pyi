@@ -41,6 +41,9 @@ __all__ = [
     "remove_run_files",
     "run_files",
     "stability_map",
+    "wall_max_stable_stiffness",
+    "wall_spectral_radius",
+    "wall_stability_map",
 ]
 
 LAYOUT_VERSION: int
@@ -103,6 +106,16 @@ def stability_map(
     delay_samples: float = 1.0,
     velocity_filter_hz: float | None = None,
 ) -> npt.NDArray[np.float64]: ...
+def wall_stability_map(
+    axis: tuple[float, float, float, float],
+    sampling: tuple[float, float, float | None, int],
+    stiffness_values: npt.NDArray[np.float64],
+    damping_values: npt.NDArray[np.float64],
+) -> npt.NDArray[np.float64]: ...
+def wall_spectral_radius(axis: tuple[float, float, float, float], sampling: tuple[float, float, float | None, int], stiffness_n_per_m: float, damping_n_s_per_m: float) -> float: ...
+def wall_max_stable_stiffness(
+    axis: tuple[float, float, float, float], sampling: tuple[float, float, float | None, int], damping_n_s_per_m: float, stiffness_max_n_per_m: float, steps: int = 200
+) -> tuple[str, float | None]: ...
 def bench_dpm_receive(prefix: str, n: int, timeout_s: float) -> npt.NDArray[np.float64]: ...
 
 @final

@@ -121,6 +121,58 @@ fn stability_map<'py>(
     PyArray1::from_vec(py, flat).reshape([ts2.len(), kp.len(), kd.len()])
 }
 
+/// The wall's loop along its normal (knee_stability::wall) from the binding's tuples:
+/// axis = (m_n kg, b_n N·s/m, k_s N/m, b_s N·s/m), sampling = (Ts2 s, delay ticks, filter Hz
+/// or None, velocity window samples).
+fn wall_loop(axis: (f64, f64, f64, f64), sampling: (f64, f64, Option<f64>, usize)) -> knee_stability::wall::WallLoop {
+    use knee_stability::wall::{NormalAxis, Sampling, WallLoop};
+    WallLoop {
+        axis: NormalAxis { mass_kg: axis.0, viscous_n_s_per_m: axis.1, strategy_stiffness_n_per_m: axis.2, strategy_damping_n_s_per_m: axis.3 },
+        sampling: Sampling { ts2_s: sampling.0, delay_ticks: sampling.1, velocity_filter_hz: sampling.2, velocity_window_samples: sampling.3 },
+    }
+}
+
+/// Spectral radius of the wall's sampled loop over (stiffness, damping): float64 array
+/// (len(stiffness), len(damping)); < 1 is stable. ConfigError names a bad point.
+#[pyfunction]
+fn wall_stability_map<'py>(
+    py: Python<'py>,
+    axis: (f64, f64, f64, f64),
+    sampling: (f64, f64, Option<f64>, usize),
+    stiffness_values: PyReadonlyArray1<'py, f64>,
+    damping_values: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (k, b) = (stiffness_values.to_vec()?, damping_values.to_vec()?);
+    let wall = wall_loop(axis, sampling);
+    let flat = py.detach(|| wall.map_flat(&k, &b)).map_err(errors::config)?;
+    PyArray1::from_vec(py, flat).reshape([k.len(), b.len()])
+}
+
+/// Spectral radius of the wall's sampled loop at one (stiffness N/m, damping N·s/m).
+#[pyfunction]
+fn wall_spectral_radius(axis: (f64, f64, f64, f64), sampling: (f64, f64, Option<f64>, usize), stiffness_n_per_m: f64, damping_n_s_per_m: f64) -> PyResult<f64> {
+    wall_loop(axis, sampling).spectral_radius(stiffness_n_per_m, damping_n_s_per_m).map_err(errors::config)
+}
+
+/// The largest stable wall stiffness at one damping, scanning [0, stiffness_max] in `steps`
+/// and bisecting: ("below", k N/m), ("throughout", None) or ("nowhere", None).
+#[pyfunction]
+#[pyo3(signature = (axis, sampling, damping_n_s_per_m, stiffness_max_n_per_m, steps=200))]
+fn wall_max_stable_stiffness(
+    axis: (f64, f64, f64, f64),
+    sampling: (f64, f64, Option<f64>, usize),
+    damping_n_s_per_m: f64,
+    stiffness_max_n_per_m: f64,
+    steps: usize,
+) -> PyResult<(&'static str, Option<f64>)> {
+    use knee_stability::wall::StiffnessLimit;
+    Ok(match wall_loop(axis, sampling).max_stable_stiffness(damping_n_s_per_m, stiffness_max_n_per_m, steps).map_err(errors::config)? {
+        StiffnessLimit::Below(k) => ("below", Some(k)),
+        StiffnessLimit::Throughout => ("throughout", None),
+        StiffnessLimit::Nowhere => ("nowhere", None),
+    })
+}
+
 /// The DPM's byte layout: (struct, field, offset, size, Rust type) for every field, in order.
 #[pyfunction]
 fn dpm_layout() -> Vec<(&'static str, &'static str, usize, usize, &'static str)> {
@@ -679,6 +731,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(dpm_layout, m)?)?;
     m.add_function(wrap_pyfunction!(bench_jitter, m)?)?;
     m.add_function(wrap_pyfunction!(stability_map, m)?)?;
+    m.add_function(wrap_pyfunction!(wall_stability_map, m)?)?;
+    m.add_function(wrap_pyfunction!(wall_spectral_radius, m)?)?;
+    m.add_function(wrap_pyfunction!(wall_max_stable_stiffness, m)?)?;
     m.add_function(wrap_pyfunction!(bench_dpm_receive, m)?)?;
     m.add_function(wrap_pyfunction!(dpm_struct_sizes, m)?)?;
     m.add_function(wrap_pyfunction!(remove_run_files, m)?)?;

@@ -3,7 +3,9 @@
 //! One joint `M θ̈ + B θ̇ = τ` is driven by a PD law sampled every `Ts2`:
 //!
 //! ```text
-//!     v_k = (θ_k − θ_{k−1}) / Ts2                  backward difference of the sampled position
+//!     v_k = (θ_k − θ_{k−N}) / (N Ts2)              difference of the sampled position over a
+//!                                                  window of N samples (knee-dsp's
+//!                                                  velocity_window_s; N = 1 by default)
 //!     w_k = w_{k−1} + α (v_k − w_{k−1})            optional first-order low-pass, cut-off f_c,
 //!                                                  α = 1 − e^{−2π f_c Ts2} (as knee-dsp does);
 //!                                                  without the filter w_k = v_k
@@ -19,7 +21,7 @@
 //! map `z_{k+1} = A_cl z_k` on
 //!
 //! ```text
-//!     z_k = [θ_k, θ̇_k, θ_{k−1}, (w_{k−1} with the filter), q_0 … q_{c−1}]
+//!     z_k = [θ_k, θ̇_k, θ_{k−1} … θ_{k−N}, (w_{k−1} with the filter), q_0 … q_{c−1}]
 //! ```
 //!
 //! where `q_i = τ_{k−c+i}` are the torques already computed and not yet done with, oldest
@@ -34,11 +36,15 @@
 
 pub mod plant;
 pub mod simulate;
+pub mod wall;
 
 use faer::Mat;
 
 /// The largest computation delay accepted, in samples.
 pub const MAX_DELAY_SAMPLES: usize = 64;
+
+/// The longest velocity window accepted, in samples (knee-dsp's ring holds 63).
+pub const MAX_VELOCITY_WINDOW_SAMPLES: usize = 63;
 
 /// One joint and its sampled PD law.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -59,6 +65,8 @@ pub struct LoopParams {
     pub delay_fraction: f64,
     /// Cut-off f_c of the velocity low-pass filter, Hz; `None`: the raw backward difference.
     pub velocity_filter_hz: Option<f64>,
+    /// N, the samples the velocity's difference spans (1 ..= [`MAX_VELOCITY_WINDOW_SAMPLES`]).
+    pub velocity_window_samples: usize,
 }
 
 /// A parameter out of its domain; the message names it.
@@ -76,7 +84,14 @@ impl std::error::Error for ParamError {}
 impl LoopParams {
     /// The DSP's loop: one sample of computation delay, no velocity filter.
     pub fn new(inertia: f64, viscous: f64, kp: f64, kd: f64, ts2: f64) -> LoopParams {
-        LoopParams { inertia, viscous, kp, kd, ts2, delay_samples: 1, delay_fraction: 0.0, velocity_filter_hz: None }
+        LoopParams { inertia, viscous, kp, kd, ts2, delay_samples: 1, delay_fraction: 0.0, velocity_filter_hz: None, velocity_window_samples: 1 }
+    }
+
+    /// With the velocity taken as the difference over `samples` samples (1: the backward
+    /// difference of one sample).
+    pub fn with_velocity_window(mut self, samples: usize) -> LoopParams {
+        self.velocity_window_samples = samples;
+        self
     }
 
     /// With another computation delay (whole samples).
@@ -138,6 +153,9 @@ impl LoopParams {
         if let Some(fc) = self.velocity_filter_hz {
             check("velocity_filter_hz", fc, true)?;
         }
+        if !(1..=MAX_VELOCITY_WINDOW_SAMPLES).contains(&self.velocity_window_samples) {
+            return Err(ParamError(format!("velocity_window_samples = {}: must be from 1 to {MAX_VELOCITY_WINDOW_SAMPLES}", self.velocity_window_samples)));
+        }
         if self.delay_samples > MAX_DELAY_SAMPLES {
             return Err(ParamError(format!("delay_samples = {}: must be at most {MAX_DELAY_SAMPLES}", self.delay_samples)));
         }
@@ -152,9 +170,10 @@ impl LoopParams {
         self.velocity_filter_hz.map(|fc| -(-core::f64::consts::TAU * fc * self.ts2).exp_m1())
     }
 
-    /// Size of the closed-loop state: 3, +1 with the filter, + the queued torques.
+    /// Size of the closed-loop state: 2 + N past positions, +1 with the filter, + the queued
+    /// torques.
     pub fn state_len(&self) -> usize {
-        3 + usize::from(self.velocity_filter_hz.is_some()) + self.queue_len()
+        2 + self.velocity_window_samples + usize::from(self.velocity_filter_hz.is_some()) + self.queue_len()
     }
 }
 
@@ -172,23 +191,26 @@ pub fn closed_loop_matrix(p: &LoopParams) -> Result<Mat<f64>, ParamError> {
     } else {
         [0.0, 0.0]
     };
+    // θ_{k−1} … θ_{k−N} at prev … oldest.
     let (th, om, prev) = (0usize, 1usize, 2usize);
-    let filt = p.velocity_filter_hz.map(|_| 3usize);
-    let q0 = 3 + usize::from(filt.is_some());
+    let win = p.velocity_window_samples;
+    let oldest = prev + win - 1;
+    let filt = p.velocity_filter_hz.map(|_| prev + win);
+    let q0 = prev + win + usize::from(filt.is_some());
     let c = p.queue_len();
 
-    // w_k (the velocity the law uses) as a row over z_k.
+    // w_k (the velocity the law uses) as a row over z_k: v_k = (θ_k − θ_{k−N}) / (N Ts2).
     let mut w = vec![0.0; n];
-    let inv_t = 1.0 / p.ts2;
+    let inv_t = 1.0 / (win as f64 * p.ts2);
     match (filt, p.filter_alpha()) {
         (Some(fi), Some(alpha)) => {
             w[th] = alpha * inv_t;
-            w[prev] = -alpha * inv_t;
+            w[oldest] = -alpha * inv_t;
             w[fi] = 1.0 - alpha;
         }
         _ => {
             w[th] = inv_t;
-            w[prev] = -inv_t;
+            w[oldest] = -inv_t;
         }
     }
     // τ_k = −K_p θ_k − K_d w_k.
@@ -217,6 +239,10 @@ pub fn closed_loop_matrix(p: &LoopParams) -> Result<Mat<f64>, ParamError> {
     a[(th, om)] += phi[0][1];
     a[(om, om)] += phi[1][1];
     a[(prev, th)] = 1.0;
+    // The window shifts by one sample.
+    for i in 1..win {
+        a[(prev + i, prev + i - 1)] = 1.0;
+    }
     if let Some(fi) = filt {
         for j in 0..n {
             a[(fi, j)] = w[j];

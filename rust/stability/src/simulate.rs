@@ -42,15 +42,16 @@ impl Trajectory {
 struct LoopState {
     theta: f64,
     omega: f64,
-    theta_prev: f64,
+    /// θ_{k−1} … θ_{k−N}, newest first.
+    theta_prev: VecDeque<f64>,
     w_prev: f64,
     queue: VecDeque<f64>,
 }
 
 impl LoopState {
     fn norm(&self) -> f64 {
-        let mut s = self.theta * self.theta + self.omega * self.omega + self.theta_prev * self.theta_prev + self.w_prev * self.w_prev;
-        for q in &self.queue {
+        let mut s = self.theta * self.theta + self.omega * self.omega + self.w_prev * self.w_prev;
+        for q in self.theta_prev.iter().chain(&self.queue) {
             s += q * q;
         }
         s.sqrt()
@@ -59,26 +60,27 @@ impl LoopState {
     fn scale(&mut self, f: f64) {
         self.theta *= f;
         self.omega *= f;
-        self.theta_prev *= f;
         self.w_prev *= f;
-        for q in self.queue.iter_mut() {
+        for q in self.theta_prev.iter_mut().chain(self.queue.iter_mut()) {
             *q *= f;
         }
     }
 }
 
-/// Runs `samples` periods of the sampled loop from θ = `theta0` (rad) at rest (θ_{−1} = θ₀,
-/// filter and queued torques zero), integrating the plant with `substeps` RK4 steps per
+/// Runs `samples` periods of the sampled loop from θ = `theta0` (rad) at rest (θ_{−1} … θ_{−N}
+/// = θ₀, filter and queued torques zero), integrating the plant with `substeps` RK4 steps per
 /// period.
 pub fn run(p: &LoopParams, theta0: f64, samples: usize, substeps: usize) -> Result<Trajectory, ParamError> {
     let mut z0 = vec![0.0; p.state_len()];
     z0[0] = theta0;
-    z0[2] = theta0;
+    for v in &mut z0[2..2 + p.velocity_window_samples] {
+        *v = theta0;
+    }
     run_from(p, &z0, samples, substeps)
 }
 
-/// As [`run`], from the state `z0` in the crate's order: `[θ, θ̇, θ_{k−1}, (w_{k−1} with the
-/// filter), q_0 … q_{d−1}]` (rad, rad/s, rad, rad/s, N·m).
+/// As [`run`], from the state `z0` in the crate's order: `[θ, θ̇, θ_{k−1} … θ_{k−N}, (w_{k−1}
+/// with the filter), q_0 … q_{d−1}]` (rad, rad/s, rad, rad/s, N·m).
 pub fn run_from(p: &LoopParams, z0: &[f64], samples: usize, substeps: usize) -> Result<Trajectory, ParamError> {
     p.validate()?;
     if z0.len() != p.state_len() || z0.iter().any(|v| !v.is_finite()) || z0.iter().all(|&v| v == 0.0) {
@@ -86,12 +88,13 @@ pub fn run_from(p: &LoopParams, z0: &[f64], samples: usize, substeps: usize) -> 
     }
     let alpha = p.filter_alpha();
     let filt = usize::from(alpha.is_some());
+    let win = p.velocity_window_samples;
     let mut s = LoopState {
         theta: z0[0],
         omega: z0[1],
-        theta_prev: z0[2],
-        w_prev: if filt == 1 { z0[3] } else { 0.0 },
-        queue: z0[3 + filt..].iter().copied().collect::<VecDeque<f64>>(),
+        theta_prev: z0[2..2 + win].iter().copied().collect(),
+        w_prev: if filt == 1 { z0[2 + win] } else { 0.0 },
+        queue: z0[2 + win + filt..].iter().copied().collect::<VecDeque<f64>>(),
     };
     let h = p.ts2 / substeps.max(1) as f64;
     let accel = |omega: f64, tau: f64| (tau - p.viscous * omega) / p.inertia;
@@ -100,7 +103,8 @@ pub fn run_from(p: &LoopParams, z0: &[f64], samples: usize, substeps: usize) -> 
     log_norm.push(s.norm().ln());
     for _ in 0..samples {
         // The DSP samples θ, estimates θ̇, computes τ ...
-        let v = (s.theta - s.theta_prev) / p.ts2;
+        let oldest = *s.theta_prev.back().expect("the window holds N ≥ 1 positions");
+        let v = (s.theta - oldest) / (win as f64 * p.ts2);
         let w = match alpha {
             Some(a) => s.w_prev + a * (v - s.w_prev),
             None => v,
@@ -114,7 +118,8 @@ pub fn run_from(p: &LoopParams, z0: &[f64], samples: usize, substeps: usize) -> 
         if p.delay_fraction == 0.0 {
             s.queue.pop_front();
         }
-        s.theta_prev = s.theta;
+        s.theta_prev.pop_back();
+        s.theta_prev.push_front(s.theta);
         s.w_prev = w;
         let n_sub = substeps.max(1);
         // The switch from the early to the late torque falls on a sub-step boundary.

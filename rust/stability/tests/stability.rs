@@ -125,7 +125,8 @@ fn stability_is_lost_as_ts2_grows() {
 fn check_against_simulation(p: &LoopParams) {
     let rho = spectral_radius(p);
     // A perturbed state that excites every mode: θ, θ̇, θ_{k−1}, (w), queued torques.
-    let mut z0 = vec![1e-3, 0.3, -2e-3];
+    let mut z0 = vec![1e-3, 0.3];
+    z0.extend((0..p.velocity_window_samples).map(|i| -2e-3 + 7e-4 * i as f64));
     if p.velocity_filter_hz.is_some() {
         z0.push(-0.2);
     }
@@ -155,6 +156,24 @@ fn agrees_with_the_time_domain_simulation() {
         }
     }
     assert_eq!(checked, 160);
+}
+
+/// A velocity difference over N samples (knee-dsp's velocity window: 6 samples at 100 µs for
+/// its 625 µs default): the matrix against the time-domain loop.
+#[test]
+fn velocity_window_agrees_with_the_time_domain_simulation() {
+    for &win in &[2usize, 3, 6] {
+        for &(ts2, delay, filter) in &[(100e-6, 0.0, Some(150.0)), (625e-6, 0.5, None), (100e-6, 1.0, Some(400.0))] {
+            let p = LoopParams::new(M2, 0.0, KP, KD, ts2).with_delay_ticks(delay).with_velocity_filter(filter).with_velocity_window(win);
+            assert_eq!(p.state_len(), 2 + win + usize::from(filter.is_some()) + p.queue_len());
+            check_against_simulation(&p);
+        }
+    }
+    // One sample is the backward difference; a window outside 1 ..= 63 is refused by name.
+    let p = LoopParams::new(M2, 0.0, KP, KD, 625e-6);
+    assert_eq!(spectral_radius(&p.with_velocity_window(1)), spectral_radius(&p));
+    assert!(p.with_velocity_window(0).validate().unwrap_err().0.starts_with("velocity_window_samples"));
+    assert!(p.with_velocity_window(64).validate().is_err());
 }
 
 /// A fractional delay (the part of a tick the computation takes before the DAC): the matrix

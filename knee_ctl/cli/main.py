@@ -256,6 +256,10 @@ def _floats(text: str) -> list[float]:
     return v
 
 
+#: The joint map's default inner periods, µs.
+JOINT_TS2_US = [100.0, 200.0, 300.0, 400.0, 500.0, 625.0, 750.0, 1000.0, 1500.0, 2000.0, 3000.0, 5000.0]
+
+
 def stability_sentence(ts2_us: list[float], stable) -> str:
     """Where the loop is stable among the Ts2 values tried, in words."""
     pairs = sorted(zip(ts2_us, (bool(x) for x in stable), strict=True))
@@ -271,11 +275,53 @@ def stability_sentence(ts2_us: list[float], stable) -> str:
     return f"stable at Ts2 = {', '.join(f'{t:g}' for t in ok)} µs, unstable at {', '.join(f'{t:g}' for t in bad)} µs"
 
 
+def cmd_stability_wall(args) -> int:
+    """--wall: ρ of the wall's sampled loop over (k, b) at the scenario's Ts2 (or --ts2-us) and
+    computation delay (or --delay), at the lightest boundary point."""
+    from knee_ctl.tools import wall_stability as ws
+
+    resolved = _load(args)
+    if args.delay is not None:
+        if not 0.0 <= args.delay <= 1.0:
+            error("stability", f"--delay {args.delay:g}: the target's computation delay is 0 to 1 tick")
+            return 2
+        resolved = msgspec.structs.replace(resolved, target=msgspec.structs.replace(resolved.target, compute_delay_ticks=args.delay))
+    ts2_s = [t * 1e-6 for t in args.ts2_us] if args.ts2_us is not None else [resolved.rates.ts2_s]
+    if (fc := resolved.target.velocity_filter_hz) > 0.5 / min(ts2_s):
+        error("stability", f"--ts2-us: the velocity filter's {fc:g} Hz must be at most half the inner rate; give Ts2 of at most {0.5 / fc * 1e6:g} µs")
+        return 2
+    r = ws.write(args.out, resolved, ts2_s, args.stiffness_max, args.damping_max)
+    a, g = r["axis"], r["scenario_gains"]
+    console.print(
+        f"lightest boundary point ({r['boundary_points']} sampled): m_n = {a['mass_kg']:.4f} kg (range {r['mass_kg_range'][0]:.3f}–{r['mass_kg_range'][1]:.3f} kg); "
+        f"the strategy adds k_s = {a['strategy_stiffness_n_per_m']:.4g} N/m, b_s = {a['strategy_damping_n_s_per_m']:.4g} N·s/m; delay {r['delay_ticks']:g} tick",
+        soft_wrap=True,
+        highlight=False,
+    )
+    for row in r["per_ts2"]:
+        lim = row["max_stable_stiffness_at_scenario_damping"]
+        edge = {"below": f"{(lim['stiffness_n_per_m'] or 0.0):.4g} N/m", "throughout": f"above {args.stiffness_max:g} N/m", "nowhere": "none"}[lim["kind"]]
+        console.print(
+            f"Ts2 {row['ts2_s'] * 1e6:g} µs: ρ = {row['rho_at_scenario_gains']:.4f} at the scenario's k = {g['stiffness_n_per_m']:g} N/m, b = {g['damping_n_s_per_m']:g} N·s/m "
+            f"(default gains: {row['rho_at_default_gains']:.4f}); largest stable k at b = {g['damping_n_s_per_m']:g}: {edge}",
+            soft_wrap=True,
+            highlight=False,
+        )
+    console.print(f"[green]written:[/] {escape(str(args.out / 'stability.json'))}, {escape(str(args.out / 'stability.png'))}", highlight=False, soft_wrap=True)
+    return 0
+
+
 def cmd_stability(args) -> int:
     from knee_ctl import _native
     from knee_ctl.config.schema import Target
     from knee_ctl.tools.stability_map import write
 
+    if args.wall:
+        return cmd_stability_wall(args)
+    if args.scenario is not None:
+        error("stability", "--scenario: used with --wall only (the joint map takes --inertia, --viscous and the gains)")
+        return 2
+    args.ts2_us = args.ts2_us if args.ts2_us is not None else JOINT_TS2_US
     delay = Target().compute_delay_ticks if args.delay is None else args.delay
     if not 0.0 <= delay <= 2.0:
         error("stability", f"--delay {delay:g}: give a delay from 0 to 2 ticks")
@@ -515,15 +561,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_identify)
     p = sub.add_parser(
         "stability",
-        help="map the inner loop's stability over (Ts2, K_p, K_d)",
+        help="map the inner loop's stability over (Ts2, K_p, K_d), or with --wall the wall's over (k, b)",
         description=(
             "Eigenvalues of the sampled PD loop with its computation delay (Rust, faer) for a joint of given inertia; "
-            "writes DIR/stability.json and DIR/stability.png. Defaults: joint 2 of Table 6.1 (M = 0.0132 kg·m²)."
+            "writes DIR/stability.json and DIR/stability.png. Defaults: joint 2 of Table 6.1 (M = 0.0132 kg·m²). "
+            "With --wall: the wall rendered at the inner rate along its normal, at the scenario's lightest boundary point "
+            "(m_n = 1/(nᵀ J M⁻¹ Jᵀ n)) with the strategy's zone-III gains, over the wall's stiffness and damping, "
+            "at the scenario's Ts2 (or --ts2-us) and target.compute_delay_ticks (or --delay); the scenario's and the default gains marked "
+            "(docs/wall.md, Stability of the wall)."
         ),
     )
+    p.add_argument("--wall", action="store_true", help="map the wall's gains (k, b) instead of a joint's (K_p, K_d)")
+    p.add_argument("--scenario", type=Path, default=None, help="with --wall: the scenario TOML file (default: the built-in one)")
+    p.add_argument("--stiffness-max", type=_positive, default=1.0e6, metavar="N_PER_M", help="with --wall: the map's largest k, N/m (default 1e6, the target's bound)")
+    p.add_argument("--damping-max", type=_positive, default=1000.0, metavar="N_S_PER_M", help="with --wall: the map's largest b, N·s/m (default 1000)")
     p.add_argument("--inertia", type=_positive, default=0.0132, help="joint inertia, kg·m² (default 0.0132)")
     p.add_argument("--viscous", type=float, default=0.0, help="viscous friction, N·m·s/rad (default 0)")
-    p.add_argument("--ts2-us", type=_floats, default=[100, 200, 300, 400, 500, 625, 750, 1000, 1500, 2000, 3000, 5000], metavar="LIST", help="inner periods, µs, comma-separated")
+    p.add_argument("--ts2-us", type=_floats, default=None, metavar="LIST", help="inner periods, µs, comma-separated (default: 100 to 5000; with --wall the scenario's Ts2)")
     p.add_argument("--kp", type=_floats, default=[100, 200, 400, 700, 1000, 1350, 2000, 3000], metavar="LIST", help="K_p values, N·m/rad")
     p.add_argument("--kd", type=_floats, default=[2.7, 10.8], metavar="LIST", help="K_d values, N·m·s/rad")
     p.add_argument(

@@ -386,6 +386,25 @@ def _gain_bounds(safety: s.Safety, strategy: r.StrategyConfig, rig: dict[str, An
     return found if safety.gain_bounds == "warn" else []
 
 
+def _wall_stability(wall: s.Wall, volume: Constraint, strategy: r.AnyStrategy, rig: dict[str, Any], target: r.TargetConfig) -> None:
+    """[wall]'s gains against the stability of the wall's sampled loop at the scenario's Ts2 and
+    computation delay, at the lightest boundary point (docs/wall.md, "Stability of the wall"):
+    one spectral radius; refused, naming the field and the largest stable value, at ρ ≥ 1."""
+    if not wall.enabled:
+        return
+    from knee_ctl import strategies
+    from knee_ctl.tools import wall_stability as ws
+
+    try:
+        axis = ws.worst_axis(rig, volume, strategies.build(strategy))
+    except ValueError:
+        return  # no boundary point within reach: nothing for the wall to push against
+    sampling = ws.Sampling(ts2_s=target.ts2_s, delay_ticks=target.compute_delay_ticks, velocity_filter_hz=target.velocity_filter_hz, velocity_window_s=target.velocity_window_s)
+    problem = ws.check_wall(axis, sampling, wall.stiffness_n_per_m, wall.damping_n_s_per_m)
+    if problem is not None:
+        raise ScenarioError(problem)
+
+
 def _monitor(safety: s.Safety, constraint: Constraint, arm: Arm) -> r.Monitor:
     """[safety]: the target's own checks (2.4 layers 1 and 3) — the force limit, and the position
     monitor's region: the constraint's bounding cylinder, `monitor_margin_mm` beyond it."""
@@ -466,6 +485,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     # The wall strategy is the free zone's gains and the wall: [wall] is on with it.
     wall = sc.wall if sc.wall.enabled or not isinstance(sc.strategy, s.WallStrategy) else msgspec.structs.replace(sc.wall, enabled=True)
     target = _target(sc.target, rates, io, monitor, peripherals, wall)
+    _wall_stability(wall, volume, strategy, rig, target)
     realtime = _realtime(sc.realtime, rates.ts2_s)
     warnings = []
     if isinstance(hand, r.SpringHandConfig) and hand.force_limit_n >= monitor.force_limit_n:

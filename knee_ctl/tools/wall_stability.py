@@ -206,7 +206,8 @@ def check_wall(axis: NormalAxis, sampling: Sampling, stiffness_n_per_m: float, d
     lim = max_stable_stiffness(axis, sampling, damping_n_s_per_m, max(stiffness_n_per_m, limits.WALL_STIFFNESS_N_PER_M_MAX))
     if lim.kind == "below" and lim.stiffness_n_per_m is not None and lim.stiffness_n_per_m > 0:
         k_ok = math.floor(lim.stiffness_n_per_m * 0.999)
-        return f"wall.stiffness_n_per_m = {stiffness_n_per_m:g}: the wall's sampled loop is unstable {where}; the largest stable stiffness at wall.damping_n_s_per_m = {damping_n_s_per_m:g} is {k_ok:g} N/m; lower it to that or below"
+        fix = f"the largest stable stiffness at wall.damping_n_s_per_m = {damping_n_s_per_m:g} is {k_ok:g} N/m; lower it to that or below"
+        return f"wall.stiffness_n_per_m = {stiffness_n_per_m:g}: the wall's sampled loop is unstable {where}; {fix}"
     # No stiffness is stable at this damping: suggest the damping that allows the most.
     best = best_damping(axis, sampling)
     hint = f"; give wall.damping_n_s_per_m = {best[0]:.4g} (stable up to {best[1]:.4g} N/m)" if best is not None else ""

@@ -59,6 +59,22 @@ def test_a_wall_the_scenario_did_not_allow_is_refused_by_the_target():
     assert REJECTIONS[int(after.row[COL["last_rejection"]])] == "wall_out_of_bounds"
 
 
+def test_a_wall_at_the_scenarios_own_bound_is_accepted_whatever_its_digits():
+    """The target's bound is the scenario's [wall] value read back from JSON: it must be the
+    same f64 the command carries (479201.40409469604 read 1 ULP low without serde_json's
+    float_roundtrip, and every command was refused as wall_out_of_bounds)."""
+    for k in (479201.40409469604, 123456.78901234567, 2.0e5):
+        r = scenario.load(None, {"wall": {"enabled": True, "stiffness_n_per_m": k, "damping_n_s_per_m": 200.00000000000003}, "rates": {"ts2_us": 100.0}})
+        interp = scenario.build_interpreter(r)
+        sim = _native.Lockstep(*scenario.native_args(r), r.rates.host_delay_ticks)
+        cmd = interp.update(StateView(sim.state()), 0.0)
+        assert cmd.wall_stiffness_n_per_m == k
+        sim.step(cmd.to_vector())
+        sim.step(None)
+        after = StateView(sim.state())
+        assert after.row[COL["commands_rejected"]] == 0, f"k = {k!r}: {REJECTIONS[int(after.row[COL['last_rejection']])]}"
+
+
 def test_the_interpreter_puts_the_plane_on_the_nearest_boundary_point():
     """The local model: through x + d·n, d the distance inside the boundary, n outward."""
     r = scenario.load(None, {"wall": {"enabled": True}})

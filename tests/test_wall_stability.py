@@ -201,9 +201,8 @@ def test_the_map_predicts_whether_the_wall_holds_the_cutter_still(tmp_path, ts2_
     t, f, e = tel[:, COL["time_s"]], tel[:, COL["wall_force_n"]], tel[:, COL["wall_energy_j"]]
     last = f[t > t[-1] - 0.4]
     contact, spread = float(np.mean(last < 0)), float(last.std())
-    print(
-        f"\n[wall lockstep] Ts2 {ts2_us:g} µs, delay {delay_ticks:g}: k {k:.0f} N/m (×{factor} of {k_max:.0f}), ρ {rho:.4f}: in contact {contact:.2f} of the last 0.4 s, force {last.mean():.2f} ± {spread:.2f} N"
-    )
+    where = f"Ts2 {ts2_us:g} µs, delay {delay_ticks:g}: k {k:.0f} N/m (×{factor} of {k_max:.0f}), ρ {rho:.4f}"
+    print(f"\n[wall lockstep] {where}: in contact {contact:.2f} of the last 0.4 s, force {last.mean():.2f} ± {spread:.2f} N")
     assert e[np.argmax(f < 0) :].min() > 0.0
     stable = rho < 1.0
     assert stable == (factor < 1.0)

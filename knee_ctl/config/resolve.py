@@ -204,7 +204,10 @@ def resolve_rates(rates: s.Rates) -> r.Rates:
     Ts2: the target then wakes the host at the first tick after each multiple of Ts1 (its
     own clock), every ⌊Ts1/Ts2⌋ or ⌊Ts1/Ts2⌋ + 1 ticks."""
     ts1_s = rates.ts1_ms * 1e-3
-    ts2_s = rates.ts2_us * 1e-6
+    # Divided, not multiplied: a whole number of µs is then the f64 nearest its value in
+    # seconds, as the target's bounds are written (20 × 1e-6 is one ULP below 20 µs, and the
+    # target reads it exactly).
+    ts2_s = rates.ts2_us / 1e6
     equal_rates = rates.allow_equal_rates
     if equal_rates and abs(ts2_s - ts1_s) > 1e-12:
         raise ScenarioError("rates.allow_equal_rates: only for Ts2 = Ts1 (Fig. 6.11's study); remove it or set ts2_us = 1000 × ts1_ms")
@@ -447,7 +450,7 @@ def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor
         ts1_s=None if rates.whole_ticks else rates.ts1_s,
         compute_delay_ticks=tg.compute_delay_ticks,
         velocity_filter_hz=tg.velocity_filter_hz,
-        velocity_window_s=tg.velocity_window_us * 1e-6,
+        velocity_window_s=tg.velocity_window_us / 1e6,
         handpiece_timeout_s=handpiece_timeout_s,
         bounds=bounds,
         io=io,

@@ -204,7 +204,10 @@ def resolve_rates(rates: s.Rates) -> r.Rates:
     Ts2: the target then wakes the host at the first tick after each multiple of Ts1 (its
     own clock), every ⌊Ts1/Ts2⌋ or ⌊Ts1/Ts2⌋ + 1 ticks."""
     ts1_s = rates.ts1_ms * 1e-3
-    ts2_s = rates.ts2_us * 1e-6
+    # Divided, not multiplied: a whole number of µs is then the f64 nearest its value in
+    # seconds, as the target's bounds are written (20 × 1e-6 is one ULP below 20 µs, and the
+    # target reads it exactly).
+    ts2_s = rates.ts2_us / 1e6
     equal_rates = rates.allow_equal_rates
     if equal_rates and abs(ts2_s - ts1_s) > 1e-12:
         raise ScenarioError("rates.allow_equal_rates: only for Ts2 = Ts1 (Fig. 6.11's study); remove it or set ts2_us = 1000 × ts1_ms")
@@ -396,6 +399,25 @@ def _gain_bounds(safety: s.Safety, strategy: r.StrategyConfig, rig: dict[str, An
     return found if safety.gain_bounds == "warn" else []
 
 
+def _wall_stability(wall: s.Wall, volume: Constraint, strategy: r.AnyStrategy, rig: dict[str, Any], target: r.TargetConfig) -> None:
+    """[wall]'s gains against the stability of the wall's sampled loop at the scenario's Ts2 and
+    computation delay, at the lightest boundary point (docs/wall.md, "Stability of the wall"):
+    one spectral radius; refused, naming the field and the largest stable value, at ρ ≥ 1."""
+    if not wall.enabled:
+        return
+    from knee_ctl import strategies
+    from knee_ctl.tools import wall_stability as ws
+
+    try:
+        axis = ws.worst_axis(rig, volume, strategies.build(strategy))
+    except ValueError:
+        return  # no boundary point within reach: nothing for the wall to push against
+    sampling = ws.Sampling(ts2_s=target.ts2_s, delay_ticks=target.compute_delay_ticks, velocity_filter_hz=target.velocity_filter_hz, velocity_window_s=target.velocity_window_s)
+    problem = ws.check_wall(axis, sampling, wall.stiffness_n_per_m, wall.damping_n_s_per_m)
+    if problem is not None:
+        raise ScenarioError(problem)
+
+
 def _monitor(safety: s.Safety, constraint: Constraint, arm: Arm) -> r.Monitor:
     """[safety]: the target's own checks (2.4 layers 1 and 3) — the force limit, and the position
     monitor's region: the constraint's bounding cylinder, `monitor_margin_mm` beyond it."""
@@ -454,7 +476,7 @@ def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor
         ts1_s=None if rates.whole_ticks else rates.ts1_s,
         compute_delay_ticks=tg.compute_delay_ticks,
         velocity_filter_hz=tg.velocity_filter_hz,
-        velocity_window_s=tg.velocity_window_us * 1e-6,
+        velocity_window_s=tg.velocity_window_us / 1e6,
         handpiece_timeout_s=handpiece_timeout_s,
         bounds=bounds,
         io=io,
@@ -494,6 +516,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     wall = sc.wall if sc.wall.enabled or not isinstance(sc.strategy, s.WallStrategy) else msgspec.structs.replace(sc.wall, enabled=True)
     friction = _friction(sc.friction_compensation)
     target = _target(sc.target, rates, io, monitor, peripherals, wall, friction)
+    _wall_stability(wall, volume, strategy, rig, target)
     realtime = _realtime(sc.realtime, rates.ts2_s)
     warnings = []
     if isinstance(hand, r.SpringHandConfig) and hand.force_limit_n >= monitor.force_limit_n:

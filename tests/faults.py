@@ -23,9 +23,9 @@ from knee_ctl.wire.messages import COL, StateView
 class Run:
     """A target and a host process of one run, and an observer on the run's DPM."""
 
-    def __init__(self, tmp: Path, duration_s: float = 30.0, resolved: scenario.Resolved | None = None, own_host: bool = False):
+    def __init__(self, tmp: Path, duration_s: float = 30.0, resolved: scenario.Resolved | None = None, own_host: bool = False, recorder: bool = False):
         """With `own_host` no host process starts: the test's own `writer` (a CommandPort) is
-        the run's one command writer."""
+        the run's one command writer. With `recorder`, the recorder process writes run.mcap."""
         self.prefix = new_prefix()
         self.out = tmp / "run"
         self.out.mkdir(parents=True)
@@ -35,6 +35,12 @@ class Run:
         py = sys.executable
         self.procs: list[subprocess.Popen] = []
         handpiece = "none"
+        if recorder:  # as the launcher does: the recorder first, so it records every tick
+            self.recorder = subprocess.Popen(
+                [py, "-m", "knee_ctl.processes.recorder", "--config", str(self.config), "--prefix", self.prefix, "--out", str(self.out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+            )
+            _wait_ready(self.recorder)
+            self.procs.append(self.recorder)
         if self.resolved.peripherals.can != "none":  # as the launcher does: the CAN bus in its own process, first
             self.handpiece = subprocess.Popen(
                 [py, "-m", "knee_ctl.processes.handpiece", "--config", str(self.config), "--prefix", self.prefix, "--out", str(self.out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True

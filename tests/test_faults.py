@@ -301,15 +301,18 @@ def test_a_killed_handpiece_process_puts_the_target_in_the_safe_state_by_itself(
 
 
 def test_a_killed_run_leaves_readable_telemetry(tmp_path):
-    run = Run(tmp_path)
+    """Every process of the run killed at once: the recorder's run.mcap keeps the ticks up to
+    its last whole chunk (the host writes no file while it cycles)."""
+    run = Run(tmp_path, recorder=True)
     try:
         run.wait_for(lambda s: s.time_s > 1.5, 15, "1.5 s of run")
-        os.kill(run.host.pid, signal.SIGKILL)
-        os.kill(run.target.pid, signal.SIGKILL)
-        run.host.wait(10)
-        run.target.wait(10)
+        for p in (run.recorder, run.host, run.target):
+            os.kill(p.pid, signal.SIGKILL)
+        for p in (run.recorder, run.host, run.target):
+            p.wait(10)
     finally:
         run.stop()
+    assert not (run.out / "telemetry.npz").exists() and not (run.out / "telemetry.partial").exists()
     columns, tel = load_telemetry(run.out)
     assert columns == list(_native.STATE_COLUMNS)
     assert len(tel) > 1000, "at least a second of ticks up to the kill"

@@ -12,7 +12,9 @@ import threading
 import time
 from pathlib import Path
 
+import can
 import jsonschema
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
@@ -24,6 +26,7 @@ from knee_ctl.recording.read import read_recording
 from knee_ctl.run_folder.export import export_csv
 from knee_ctl.run_folder.read import RunFolder
 from knee_ctl.run_folder.report import write_report
+from knee_ctl.wire.messages import COL
 
 pytestmark = pytest.mark.realtime
 
@@ -69,6 +72,17 @@ def test_a_run_records_every_tick_and_cycle_on_one_epoch_clock(tmp_path, default
     assert counts[ch.CAN_TOPIC] > 0 and counts[ch.CAN_SIGNALS_PREFIX + "HandleStatus"] > 0, "the handpiece's frames, decoded by the DBC"
     assert abs(min(first.values()) - wall_start_ns) < 1e9, "log times are epoch times from the run's start"
     assert summary["recorder"]["final"]
+    # The folder's tables and CAN log are derived from the recording, at the run's counts.
+    with np.load(tmp_path / "telemetry.npz") as z:
+        ticks = z["data"][:, COL["tick"]].astype(int).tolist()
+    with np.load(tmp_path / "host_cycles.npz") as z:
+        host = z["data"]
+    with can.LogReader(tmp_path / "can.asc") as logged:
+        frames = list(logged)
+    assert len(ticks) == summary["ticks"] and len(host) == summary["host_cycles"] and len(frames) == counts[ch.CAN_TOPIC]
+    assert ticks == [m["tick"] for m in read_recording(tmp_path / "run.mcap", topics={ch.STATE_TOPIC}).topics[ch.STATE_TOPIC].messages]
+    assert summary["derived"] == {"telemetry_rows": len(ticks), "host_cycles": len(host), "can_frames": len(frames), "recording_complete": True}
+    assert not (tmp_path / "telemetry.partial").exists(), "the host writes no file while it cycles"
     offset_ms = (min(first.values()) - wall_start_ns) / 1e6
     print(f"run.mcap: {len(summ.chunk_indexes)} chunks; {counts[ch.STATE_TOPIC]} states, {counts[ch.CYCLE_TOPIC]} cycles; first log time {offset_ms:+.1f} ms from the target's start")
 
@@ -149,3 +163,4 @@ def test_foxglove_clients_receive_the_channels_live(tmp_path, default_resolved):
     assert all(m["zone"] in (1, 2, 3) for m in got)
     print(f"foxglove: {len(got)} messages on {ch.CYCLE_TOPIC} in 2 s, {rate:.0f}/s (Ts1 rate {rate_expected:.0f}/s)")
     assert result.get("recorder", {}).get("final")
+

@@ -248,3 +248,45 @@ def test_commands_have_help(capsys):
             _parser().parse_args([command, "--help"])
         assert e.value.code == 0
         assert "RUN" in capsys.readouterr().out
+
+
+def test_the_tables_and_the_can_log_are_the_recordings(run_dir, default_resolved):
+    """run.mcap is the truth: telemetry.npz, host_cycles.npz and can.asc hold exactly what it
+    holds (read here with the mcap library itself), which is what the simulation stepped."""
+    import can
+    from mcap.reader import make_reader
+
+    from knee_ctl.processes.lockstep import simulate
+    from knee_ctl.recording import channels as ch
+    from knee_ctl.wire.messages import COL, STATE_COLUMNS
+
+    topics: dict[str, list[dict]] = {}
+    with open(run_dir / "run.mcap", "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=[ch.STATE_TOPIC, ch.CYCLE_TOPIC, ch.CAN_TOPIC], log_time_order=False):
+            topics.setdefault(channel.topic, []).append(json.loads(message.data))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    with np.load(run_dir / "telemetry.npz") as z:
+        assert list(z["columns"]) == STATE_COLUMNS
+        tel = z["data"]
+    with np.load(run_dir / "host_cycles.npz") as z:
+        host = z["data"]
+    states, cycles = topics[ch.STATE_TOPIC], topics[ch.CYCLE_TOPIC]
+    assert len(tel) == len(states) == summary["ticks"] and len(host) == len(cycles) == summary["host_cycles"]
+    assert tel[:, COL["tick"]].astype(int).tolist() == [m["tick"] for m in states]
+    for stem, field in (("q", "q"), ("dq", "dq"), ("effort", "effort"), ("force_n", "force_n"), ("counts", "encoder_counts")):
+        assert np.array_equal(tel[:, COL[f"{stem}0"] : COL[f"{stem}0"] + 3], [m[field] for m in states]), stem
+    assert np.array_equal(tel[:, COL["wall_energy_j"]], [m["wall_energy_j"] for m in states])
+    assert host[:, 2].astype(int).tolist() == [m["cmd_seq"] for m in cycles] and np.array_equal(host[:, 5], [m["distance_m"] for m in cycles])
+    # ... and what the simulation itself stepped, to the bit (a second run: one seed, one result).
+    sim_tel, sim_host, _ = simulate(default_resolved, 2.0)
+    assert np.array_equal(tel, sim_tel) and np.array_equal(host, sim_host)
+
+    frames = topics[ch.CAN_TOPIC]
+    with can.LogReader(run_dir / "can.asc") as reader:
+        logged = list(reader)
+    assert len(logged) == len(frames) > 100
+    t0 = frames[0]["time_s"]  # the log's times count from its first frame
+    for m, f in zip(logged, frames, strict=True):
+        assert (m.arbitration_id, m.is_extended_id, m.is_rx, bytes(m.data)) == (f["arbitration_id"], f["extended"], f["direction"] == "rx", bytes.fromhex(f["data_hex"]))
+        assert abs(m.timestamp - (f["time_s"] - t0)) < 1e-6, "ASC keeps µs"
+    assert not (run_dir / "telemetry.partial").exists()

@@ -96,7 +96,8 @@ class Handpiece:
         self.spindle: EmulatedSpindle | None = None
         if cfg.devices == "emulated":
             self.group, self.spindle = emulated_devices(self._open(spec), cfg)
-        self.recorder = CanRecorder(self._open(spec), run_dir, on_frame=on_frame) if run_dir is not None else None
+        # A listener of its own: the CAN log (with a folder) and the frames' tap (the recording).
+        self.recorder = CanRecorder(self._open(spec), run_dir, on_frame=on_frame) if run_dir is not None or on_frame is not None else None
         self._spindle_on: bool | None = None
         self._spindle_sent_s = float("-inf")
 

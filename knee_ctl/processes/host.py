@@ -2,8 +2,9 @@
 
 It waits on the target's wake-up event (the target's clock is the master), reads the newest
 state and the newest ``handpiece`` sample (the handpiece process owns the CAN bus), runs the
-interpreter, writes one command, and drains the full-rate telemetry. At the
-end it stops the target, collects the last telemetry and writes the run folder. It prints
+interpreter, writes one command, and drains the full-rate telemetry (for its summary). At the
+end it stops the target, collects the last telemetry and writes the summary and the XY plot
+(the tables and the CAN log are derived from the recorder's run.mcap by the launcher). It prints
 JSON progress lines on stdout for the launcher. After each command it publishes the cycle's
 record for the readers; with ``--drawn`` it takes constraints drawn in the live view (its own
 process) from the DPM, checks them itself and swaps them in between two cycles. Exit codes: 0 done, 3 shared-memory failure,
@@ -29,7 +30,7 @@ from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.control.swaps import ConstraintSwaps
 from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
-from knee_ctl.run_folder.write import HostLog, TelemetryStream, summarize, write_run
+from knee_ctl.run_folder.write import HostLog, summarize, write_run
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
 
 #: No wake-up for this long means the target is gone (the VMs here stall for up to ~0.1 s).
@@ -63,29 +64,19 @@ def _cycle(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: f
     # Subscribed: the telemetry will hold every tick from the target's first. The command
     # publisher's id goes to the target, which takes commands from it alone.
     role.emit(ready=prefix, publishers={"command": port.publisher_id})
-    log = HostLog()
-    stream = TelemetryStream(out)
-    telemetry = _Telemetry(stream)
-    try:
-        summary = _loop(resolved, port, interp, handpiece, out, duration_s, prefix, log, telemetry, swaps)
-    except BaseException:
-        stream.close(remove=False)  # keep what was recorded
-        raise
-    stream.close(remove=True)
-    return summary
+    return _loop(resolved, port, interp, handpiece, out, duration_s, prefix, HostLog(), _Telemetry(), swaps)
 
 
 class _Telemetry:
-    """The run's telemetry: kept for the summary, and streamed to disk as it comes."""
+    """The run's telemetry, kept in memory for the summary. No file: the recorder's run.mcap
+    is the run's log (it survives a kill), and the tables are derived from it at the end."""
 
-    def __init__(self, stream: TelemetryStream):
-        self.stream = stream
+    def __init__(self) -> None:
         self.chunks: list[np.ndarray] = []
 
     def add(self, rows: np.ndarray) -> None:
         if len(rows):
             self.chunks.append(rows)
-            self.stream.append(rows, time.monotonic())
 
     def rows(self) -> np.ndarray:
         return np.vstack(self.chunks)
@@ -163,7 +154,7 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
     initial = swaps.initial if swaps is not None else interp.constraint
     history = [(t, c) for t, _, c in swaps.history] if swaps is not None else []
     summary = summarize("run", resolved, tel, host, initial, interp.arm, extra, swaps=history)
-    write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)
+    write_run(out, summary, resolved, tel, interp.constraint, interp.arm)
     return summary
 
 

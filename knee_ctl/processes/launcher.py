@@ -261,7 +261,9 @@ def run(
             live = reaper.watch(_spawn("live view", "knee_ctl.processes.live", ["--config", str(config), "--prefix", prefix, "--port", str(live_port)], env))
             writers |= _await_ready(live, on_live=on_live)
         if resolved.peripherals.can != "none":
-            handpiece = reaper.watch(_spawn("handpiece", "knee_ctl.processes.handpiece", ["--config", str(config), "--prefix", prefix, "--out", str(out)]))
+            # Recorded, the handpiece writes no CAN log: can.asc is derived from run.mcap at the end.
+            can_log = [] if recorder is not None else ["--out", str(out)]
+            handpiece = reaper.watch(_spawn("handpiece", "knee_ctl.processes.handpiece", ["--config", str(config), "--prefix", prefix, *can_log]))
             writers |= _await_ready(handpiece)
         host_args += ["--handpiece-writer", writers.get("handpiece", "none"), "--constraint-writer", writers.get("constraint", "none")]
         host = reaper.watch(_spawn("host", "knee_ctl.processes.host", host_args, env))
@@ -366,6 +368,8 @@ def run(
         # A reader is optional: its failure is reported, and a good run stays good.
         summary["live_view_exit_code"] = live.popen.returncode
     _recorder_report(summary, recorder, recorder_error)
+    if recorder is not None:
+        _derive(summary, out, resolved.peripherals.can != "none")
     hp_report = (_last(handpiece, "handpiece") or {}).get("handpiece")
     if hp_report:
         summary["handpiece"] = hp_report  # the handpiece process's own counts
@@ -397,6 +401,19 @@ def _recorder_report(summary: dict[str, Any], recorder: _Proc | None, error: str
             error = f"recorder exited with code {recorder.popen.returncode}: {_error_line(recorder)}"
     if error:
         summary["recorder_error"] = error
+
+
+def _derive(summary: dict[str, Any], out: Path, can_log: bool) -> None:
+    """The tables and can.asc from run.mcap, here, after the recorder has closed it: in no
+    process of the run (none writes files beside the control cycle)."""
+    from knee_ctl.run_folder.derived import derive_run_files
+
+    try:
+        d = derive_run_files(out, can_log)
+    except Exception as e:  # a damaged recording: the run itself stays good, the summary says why
+        summary["derived_error"] = f"{type(e).__name__}: {e}"
+        return
+    summary["derived"] = {"telemetry_rows": d.telemetry_rows, "host_cycles": d.host_cycles, "can_frames": d.can_frames, "recording_complete": d.complete}
 
 
 def _error_line(proc: _Proc) -> str:

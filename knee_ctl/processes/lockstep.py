@@ -23,6 +23,7 @@ from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece
 from knee_ctl.recording.channels import frame_flags
 from knee_ctl.recording.writer import FILE_NAME as RECORDING_NAME
 from knee_ctl.recording.writer import Recording
+from knee_ctl.run_folder.derived import derive_run_files
 from knee_ctl.run_folder.write import HostLog, summarize, write_run
 from knee_ctl.wire.messages import Command, HandpieceView, StateView
 
@@ -53,7 +54,8 @@ class LockstepWorld:
         self.sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, resolved.rates.host_delay_ticks)
         self.recording = recording
         self._frames = 0
-        self.handpiece = open_handpiece(resolved.peripherals, run_dir, self._frame if recording is not None else None)
+        # Recorded, the frames go to the recording alone: can.asc is derived from it at the end.
+        self.handpiece = open_handpiece(resolved.peripherals, run_dir if recording is None else None, self._frame if recording is not None else None)
         self._step_handpiece = HandpieceStep(self.handpiece) if self.handpiece else None
         self.state = StateView(self.sim.state())
 
@@ -119,8 +121,9 @@ def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, S
 
 
 def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, wall_start_ns: int | None = None) -> dict[str, Any]:
-    """A lockstep run into `out`, recorded in run.mcap. Its log times start at the wall
-    clock's `wall_start_ns` (now when None): the one wall-clock field of the recording."""
+    """A lockstep run into `out`, recorded in run.mcap, from which the folder's tables and
+    can.asc are then derived. Its log times start at the wall clock's `wall_start_ns` (now
+    when None): the one wall-clock field of the recording."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     start_ns = time.time_ns() if wall_start_ns is None else wall_start_ns
@@ -132,5 +135,6 @@ def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, wal
         recording.close(encode_json(resolved).encode())
     wall = time.perf_counter() - t0
     summary = summarize("sim", resolved, tel, host, interp.constraint, interp.arm, {"wall_s": round(wall, 3), "real_time_factor": round(duration_s / wall, 2)})
-    write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)
+    write_run(out, summary, resolved, tel, interp.constraint, interp.arm)
+    derive_run_files(out, can_log=resolved.peripherals.can != "none")  # the tables and can.asc, from run.mcap
     return summary

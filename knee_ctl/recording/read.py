@@ -10,6 +10,7 @@ the file itself.
 from __future__ import annotations
 
 import json
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,8 +54,9 @@ class Recorded:
         return int(self.metadata["knee_ctl"]["epoch_ns_at_tick0"])
 
 
-def read_recording(path: str | Path, decode: bool = True) -> Recorded:
-    """Every message of `path`; protobuf and JSON decoded when `decode`."""
+def read_recording(path: str | Path, decode: bool = True, topics: Collection[str] | None = None) -> Recorded:
+    """Every message of `path` (of `topics` only, when given); protobuf and JSON decoded when
+    `decode`."""
     out = Recorded()
     schemas: dict[int, Schema] = {}
     chans: dict[int, Channel] = {}
@@ -68,12 +70,16 @@ def read_recording(path: str | Path, decode: bool = True) -> Recorded:
                 elif isinstance(rec, Channel):
                     chans[rec.id] = rec
                     s = schemas.get(rec.schema_id)
+                    if topics is not None and rec.topic not in topics:
+                        continue
                     if rec.topic not in out.topics:
                         out.topics[rec.topic] = Topic(s.name if s else "", s.encoding if s else "", rec.message_encoding, bytes(s.data) if s else b"")
                     if decode and rec.message_encoding == "protobuf":
                         decoders[rec.id] = factory.decoder_for(rec.message_encoding, s)
                 elif isinstance(rec, Message):
                     c = chans[rec.channel_id]
+                    if topics is not None and c.topic not in topics:
+                        continue
                     t = out.topics[c.topic]
                     t.log_times.append(rec.log_time)
                     if not decode:

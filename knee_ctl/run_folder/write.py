@@ -1,10 +1,11 @@
-"""The run folder: telemetry, host cycles, the summary and the XY plot.
+"""The run folder: the summary and the XY plot; the telemetry's and host cycles' tables.
 
 Layout of DIR:
 - ``summary.json``: the figures of the run (see ``summarize``);
 - ``telemetry.npz``: every tick's state; ``columns`` names the columns of ``data`` (the
   target's ``STATE_COLUMNS``, units as in the DPM table of docs/dpm.md);
 - ``host_cycles.npz``: one row per host cycle, columns named in ``columns``;
+  in a recorded run both are derived from ``run.mcap`` (``knee_ctl.run_folder.derived``);
 - ``scenario.json``: the resolved scenario (SI units) that produced the run;
 - ``xy.png``: the cutter's trace over the zones.
 """
@@ -24,41 +25,24 @@ from knee_ctl.control.kinematics import Arm
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, SAFE_CAUSES, STATE, STATE_COLUMNS
 
 PARTIAL = "telemetry.partial"
-
-
-class TelemetryStream:
-    """Appends telemetry rows to DIR/telemetry.partial as the run goes, so a run killed at any
-    moment leaves what it had recorded: a JSON header line (the columns), then float64 rows."""
-
-    def __init__(self, out: Path, flush_every_s: float = 0.25):
-        out.mkdir(parents=True, exist_ok=True)
-        self.path = out / PARTIAL
-        self.file = open(self.path, "wb")  # noqa: SIM115 - the writer owns the file until close()
-        self.file.write((json.dumps({"columns": STATE_COLUMNS, "dtype": "<f8"}) + "\n").encode())
-        self.file.flush()
-        self.flush_every_s = flush_every_s
-        self._last_flush = 0.0
-
-    def append(self, rows: np.ndarray, now_s: float) -> None:
-        if len(rows):
-            self.file.write(np.ascontiguousarray(rows, dtype="<f8").tobytes())
-        if now_s - self._last_flush >= self.flush_every_s:
-            self.file.flush()
-            self._last_flush = now_s
-
-    def close(self, remove: bool) -> None:
-        self.file.close()
-        if remove:
-            self.path.unlink(missing_ok=True)
+TELEMETRY_TABLE = "telemetry.npz"
+HOST_TABLE = "host_cycles.npz"
 
 
 def load_telemetry(run_dir: Path) -> tuple[list[str], np.ndarray]:
-    """A run's telemetry: the final telemetry.npz, or what telemetry.partial holds of a run that
-    was killed (whole rows only)."""
-    npz = run_dir / "telemetry.npz"
+    """A run's telemetry: the final telemetry.npz, else its recording (a killed run's run.mcap,
+    up to its last whole chunk), else what telemetry.partial holds of a killed run from before
+    the recorder (whole rows only)."""
+    npz = run_dir / TELEMETRY_TABLE
     if npz.exists():
         with np.load(npz) as d:
             return [str(c) for c in d["columns"]], d["data"]
+    if (run_dir / "run.mcap").is_file():
+        from knee_ctl.recording import channels
+        from knee_ctl.recording.read import read_recording, telemetry_table
+
+        rec = read_recording(run_dir / "run.mcap", topics={channels.STATE_TOPIC})
+        return list(STATE_COLUMNS), telemetry_table(rec.topics[channels.STATE_TOPIC].messages if channels.STATE_TOPIC in rec.topics else [])
     raw = (run_dir / PARTIAL).read_bytes()
     header, _, body = raw.partition(b"\n")
     columns = json.loads(header)["columns"]
@@ -172,13 +156,12 @@ def summarize(
     return summary
 
 
-def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm) -> None:
+def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.ndarray, constraint: Constraint, arm: Arm) -> None:
+    """summary.json, scenario.json and xy.png (the tables of a recorded run are derived from its run.mcap)."""
     from knee_ctl.config.load import write_resolved
     from knee_ctl.run_folder.trace_plot import plot_xy
 
     out.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out / "telemetry.npz", columns=np.array(STATE_COLUMNS), data=tel)
-    np.savez_compressed(out / "host_cycles.npz", columns=np.array(HOST_COLUMNS), data=host)
     write_resolved(out / "scenario.json", resolved)
     plot_xy(out / "xy.png", tel, constraint, arm, summary)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -1,0 +1,102 @@
+"""The run folder's tables and CAN log, derived from its recording: ``run.mcap`` is the truth.
+
+At the end of a recorded run (the real-time launcher, after the recorder has closed the file;
+``knee-ctl sim``, after its recording is closed) the files beside run.mcap are written from it:
+
+- ``telemetry.npz`` from ``/knee/state`` (every tick; ``STATE_COLUMNS``, exactly: JSON keeps
+  every float64), for numpy users;
+- ``host_cycles.npz`` from ``/knee/host_cycle`` (``HOST_COLUMNS``);
+- ``can.asc`` from ``/can/frames`` with python-can's own ``ASCWriter``, for Vector tools and
+  ``python -m can.player``.
+
+Nothing else writes them in a recorded run, so they cannot disagree with the recording. Never
+in the host's or the target's process: derivation reads and writes files.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+import numpy as np
+
+from knee_ctl.peripherals.recorder import CAN_LOG_NAME
+from knee_ctl.recording import channels as ch
+from knee_ctl.recording.read import host_table, read_recording, telemetry_table
+from knee_ctl.recording.writer import FILE_NAME
+from knee_ctl.run_folder.write import HOST_COLUMNS, HOST_TABLE, TELEMETRY_TABLE
+from knee_ctl.wire.messages import STATE_COLUMNS
+
+#: What derivation reads of the recording (the scene and the rest are not decoded).
+TOPICS = frozenset({ch.STATE_TOPIC, ch.CYCLE_TOPIC, ch.CAN_TOPIC})
+
+
+@dataclass(frozen=True)
+class Derived:
+    """What was written: rows of each table and frames of the CAN log (None: no CAN bus in the
+    recording, so no can.asc), and whether the recording reached its footer."""
+
+    telemetry_rows: int
+    host_cycles: int
+    can_frames: int | None
+    complete: bool
+
+
+def can_messages(frames: list[dict]) -> list[can.Message]:
+    """``/can/frames`` messages as python-can frames, as the handpiece's CAN log had them."""
+    return [
+        can.Message(
+            timestamp=float(m["time_s"]), arbitration_id=int(m["arbitration_id"]), is_extended_id=bool(m["extended"]), is_rx=m["direction"] == "rx", data=bytes.fromhex(m["data_hex"]), channel=None
+        )
+        for m in frames
+    ]
+
+
+def _replace(path: Path, write) -> None:
+    """Writes through a temporary beside `path`: the file appears only once complete."""
+    tmp = path.with_name(path.name + ".partial")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_can_log(path: Path, messages: list[can.Message]) -> None:
+    def write(tmp: Path) -> None:
+        writer = can.ASCWriter(tmp)
+        try:
+            for msg in messages:
+                writer.on_message_received(msg)
+        finally:
+            writer.stop()
+
+    _replace(path, write)
+
+
+def write_table(path: Path, columns: list[str], data: np.ndarray) -> None:
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:  # a file object: np.savez would add ".npz" to the name
+            np.savez_compressed(f, columns=np.array(columns), data=data)
+
+    _replace(path, write)
+
+
+def derive_run_files(run_dir: str | Path, can_log: bool) -> Derived:
+    """Writes telemetry.npz, host_cycles.npz and, with `can_log` (the run had a CAN bus),
+    can.asc into `run_dir` from its run.mcap; returns what they hold."""
+    run_dir = Path(run_dir)
+    rec = read_recording(run_dir / FILE_NAME, topics=TOPICS)
+    states = rec.topics[ch.STATE_TOPIC].messages if ch.STATE_TOPIC in rec.topics else []
+    cycles = rec.topics[ch.CYCLE_TOPIC].messages if ch.CYCLE_TOPIC in rec.topics else []
+    tel, host = telemetry_table(states), host_table(cycles)
+    write_table(run_dir / TELEMETRY_TABLE, STATE_COLUMNS, tel)
+    write_table(run_dir / HOST_TABLE, HOST_COLUMNS, host)
+    frames: int | None = None
+    if can_log:
+        messages = can_messages(rec.topics[ch.CAN_TOPIC].messages if ch.CAN_TOPIC in rec.topics else [])
+        write_can_log(run_dir / CAN_LOG_NAME, messages)
+        frames = len(messages)
+    return Derived(len(tel), len(host), frames, rec.complete)

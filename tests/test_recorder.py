@@ -164,3 +164,77 @@ def test_foxglove_clients_receive_the_channels_live(tmp_path, default_resolved):
     print(f"foxglove: {len(got)} messages on {ch.CYCLE_TOPIC} in 2 s, {rate:.0f}/s (Ts1 rate {rate_expected:.0f}/s)")
     assert result.get("recorder", {}).get("final")
 
+
+def test_a_constraint_drawn_in_the_live_view_becomes_the_recorded_scenes_boundary(tmp_path, default_resolved):
+    """A real run with the live view: a curve drawn over its API mid-run, swapped in by the
+    host; the recorder (its own process, reading the drawing from the DPM) draws the new
+    boundary in /scene from the swap on, and the scenario's before."""
+    import math
+    import urllib.request
+
+    from knee_ctl.config.scenario import build_arm, build_constraint
+    from knee_ctl.live.drawn import drawn_volume
+    from knee_ctl.processes.launcher import new_prefix
+
+    prefix = new_prefix()
+    urls: list[str] = []
+    result: dict = {}
+    errors: list[BaseException] = []
+
+    def go() -> None:
+        try:
+            result.update(run(default_resolved, 4.0, tmp_path, prefix=prefix, live_port=0, on_live=urls.append))
+        except BaseException as e:  # reported below
+            errors.append(e)
+
+    t = threading.Thread(target=go)
+    t.start()
+    answers = []
+    try:
+        deadline = time.monotonic() + 30
+        while not urls and time.monotonic() < deadline:
+            time.sleep(0.05)
+        base, token = urls[0].split("/?token=")
+        observer = _native.ReaderPort(prefix, "test-observer")
+        arm, centre = build_arm(default_resolved), np.array(default_resolved.constraint["centre_m"])
+        while len(answers) < 3 and (not answers or answers[-1][0] != 200):
+            row = None
+            while row is None or row[COL["time_s"]] < 0.2:
+                observer.wait(0.1)
+                row = observer.latest_state()
+            # About the cutter, wide enough for zone II (10 mm), inside the monitor's margin.
+            d = np.array(arm.forward(row[COL["q0"] : COL["q0"] + 3]))[:2] - centre
+            cx, cy = centre + 0.3 * d
+            radius_m = max(0.7 * float(np.hypot(*d)) + 4e-3, 0.014)
+            body = {"points_m": [[cx + radius_m * math.cos(a), cy + radius_m * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 6, endpoint=False)]}
+            req = urllib.request.Request(base + "/api/constraint", data=json.dumps(body).encode(), headers={"Content-Type": "application/json", "X-Knee-Token": token}, method="POST")
+            try:
+                with urllib.request.urlopen(req, timeout=10) as r:
+                    answers.append((r.status, json.loads(r.read())))
+            except urllib.error.HTTPError as e:
+                answers.append((e.code, json.loads(e.read())))
+        del observer
+    finally:
+        t.join(60)
+    assert not errors, errors
+    assert answers[-1][0] == 200, answers
+    assert result["live_constraints"] == 1
+    drawn = json.loads((tmp_path / "live_constraints.json").read_text())
+    t_swap_ns = round(drawn[0]["time_s"] * 1e9)
+    old = build_constraint(default_resolved)
+    new = drawn_volume(np.array(drawn[0]["points_m"]), old)
+    rec = read_recording(tmp_path / "run.mcap")
+    scenes = []
+    for ns, m in zip(rec.topics[ch.SCENE_TOPIC].log_times, rec.topics[ch.SCENE_TOPIC].messages, strict=True):
+        entities = {x.id: x for x in m.entities}
+        if "boundary" in entities:
+            scenes.append((ns - rec.epoch_ns, np.array([[p.x, p.y, p.z] for p in entities["boundary"].lines[0].points])))
+    before = [b for ns, b in scenes if ns < t_swap_ns]
+    after = [(ns, b) for ns, b in scenes if ns >= t_swap_ns]
+    assert before and len(after) >= 2
+    assert all(np.max(np.abs(old.penetration_many(b))) < 2e-4 for b in before), "the scenario's boundary until the swap"
+    assert after[0][0] - t_swap_ns <= 0.02e9, "in the first scene message after the swap, not at the next 1 s re-send"
+    for _, b in after:
+        assert np.max(np.abs(new.penetration_many(b))) < 2e-4 and np.max(np.abs(old.penetration_many(b))) > 2e-3, "the drawn constraint's boundary"
+    assert any("in force" in m.message for m in rec.topics[ch.LOG_TOPIC].messages)
+    print(f"drawn constraint in force at t = {drawn[0]['time_s']:.3f} s; first scene with it {(after[0][0] - t_swap_ns) / 1e6:.1f} ms later")

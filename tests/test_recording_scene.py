@@ -83,3 +83,52 @@ def test_the_shipped_layout_names_recorded_topics(recorded):
     assert topics <= rec.topics.keys(), f"the layout names topics the recording lacks: {topics - rec.topics.keys()}"
     fields = {p["value"].split(".", 1)[1].split("[")[0] for v in panels.values() for p in v.get("paths", [])}
     assert fields <= {k for t in (ch.STATE_TOPIC, ch.CYCLE_TOPIC) for k in rec.topics[t].messages[0]}
+
+
+def _boundary(m):
+    e = {x.id: x for x in m.entities}
+    return np.array([[p.x, p.y, p.z] for p in e["boundary"].lines[0].points]) if "boundary" in e else None
+
+
+def test_a_constraint_drawn_during_the_run_becomes_the_scenes_boundary(tmp_path, default_resolved):
+    """A drawing the host swaps in mid-run: from the swap on, the /scene boundary is the new
+    constraint's (at once, not at the next 1 s re-send), and before it the scenario's."""
+    from knee_ctl.config.scenario import build_interpreter
+    from knee_ctl.control.swaps import RESULT, ConstraintSwaps
+    from knee_ctl.processes.lockstep import LockstepWorld
+    from knee_ctl.recording.writer import Recording
+
+    r = default_resolved
+    rec = Recording(tmp_path / "run.mcap", r, "sim")
+    rec.anchor(0, 0)
+    world = LockstepWorld(r, None, rec)
+    interp = build_interpreter(r)
+    old = interp.constraint
+    swaps = ConstraintSwaps.for_run(r, old)
+    try:
+        for i in range(round(1.5 / r.rates.ts1_s)):
+            world.cycle(interp, swaps)
+            rec.states(world.sim.drain())
+            if i == 61:  # mid-way between two 1 s re-sends of the static entities
+                x = interp.arm.forward(world.state.q)
+                cx, cy = (np.asarray(x[:2]) + r.constraint["centre_m"]) / 2  # about the cutter, inside the scenario's
+                hexagon = np.array([[cx + 0.012 * math.cos(a), cy + 0.012 * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 6, endpoint=False)])
+                swaps.take(3, hexagon, interp.constraint, interp.arm, x)
+    finally:
+        world.close()
+        rec.close()
+    assert swaps.answer == (3, RESULT["IN_FORCE"]) and swaps.swaps == 1
+    t_swap_ns = round(swaps.history[0][0] * 1e9)
+    new = interp.constraint
+    back = read_recording(tmp_path / "run.mcap")
+    scenes = [(ns, b) for ns, m in zip(back.topics[ch.SCENE_TOPIC].log_times, back.topics[ch.SCENE_TOPIC].messages, strict=True) if (b := _boundary(m)) is not None]
+    before = [b for ns, b in scenes if ns < t_swap_ns]
+    after = [(ns, b) for ns, b in scenes if ns >= t_swap_ns]
+    assert before and len(after) >= 2
+    assert all(np.max(np.abs(old.penetration_many(b))) < 2e-4 for b in before), "the scenario's boundary until the swap"
+    assert after[0][0] - t_swap_ns <= 0.02e9, "the new boundary in the first scene message after the swap"
+    for _, b in after:
+        assert np.max(np.abs(new.penetration_many(b))) < 2e-4, "the drawn constraint's boundary from the swap on"
+        assert np.max(np.abs(old.penetration_many(b))) > 2e-3, "not the scenario's"
+    logs = [m.message for m in back.topics[ch.LOG_TOPIC].messages]
+    assert any("drawn constraint 3 in force" in t for t in logs), logs

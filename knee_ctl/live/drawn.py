@@ -56,6 +56,18 @@ def monitor_margin_m(resolved: Resolved, scenario_constraint: Constraint) -> flo
     return max(0.0, resolved.target.monitor.region.radius_m - scenario_constraint.monitor_region()["radius_m"])
 
 
+def drawn_volume(points_m: np.ndarray, current: Constraint) -> ClosedVolume:
+    """The drawn curve's constraint, unchecked: a prism over `current`'s z-range with its zone
+    II width, about the polygon's centroid (the recorder rebuilds the one the host swapped in
+    from the same drawing with it). DrawError when the curve describes no volume."""
+    centre = _centroid(points_m)
+    extent = current.monitor_region()  # the current constraint's own z-range (no margin)
+    try:
+        return ClosedVolume.prism(points_m, centre, current.zone2_width_m, (extent["z_min_m"], extent["z_max_m"]), what="drawn constraint")
+    except GeometryError as e:
+        raise DrawError(str(e)) from None
+
+
 def build_drawn(points_m: np.ndarray, current: Constraint, region: dict, arm: Arm, cutter_m, *, margin_m: float) -> ClosedVolume:
     """The drawn curve (B-spline control points, m) as a prism over the current constraint's
     z-range with its zone II width, about the polygon's centroid. `region` is the target's
@@ -63,12 +75,7 @@ def build_drawn(points_m: np.ndarray, current: Constraint, region: dict, arm: Ar
     reaches beyond the scenario's constraint (`monitor_margin_m`): the drawn boundary must stay
     that far inside it, as the scenario's own does, so that zone III does not begin where the
     monitor trips."""
-    centre = _centroid(points_m)
-    extent = current.monitor_region()  # the current constraint's own z-range (no margin)
-    try:
-        volume = ClosedVolume.prism(points_m, centre, current.zone2_width_m, (extent["z_min_m"], extent["z_max_m"]), what="drawn constraint")
-    except GeometryError as e:
-        raise DrawError(str(e)) from None
+    volume = drawn_volume(points_m, current)
     outer = volume.slices[0][1].outer_curve
     rc = np.array(region["centre_m"])
     reach = np.hypot(outer[:, 0] - rc[0], outer[:, 1] - rc[1])

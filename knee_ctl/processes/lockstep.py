@@ -58,6 +58,7 @@ class LockstepWorld:
         self.handpiece = open_handpiece(resolved.peripherals, run_dir if recording is None else None, self._frame if recording is not None else None)
         self._step_handpiece = HandpieceStep(self.handpiece) if self.handpiece else None
         self.state = StateView(self.sim.state())
+        self._swaps = 0  # constraints swapped in so far, as the recording has drawn them
 
     def _frame(self, msg: can.Message) -> None:
         """A frame the CAN log wrote, as the handpiece process would publish it on ``can``."""
@@ -80,6 +81,9 @@ class LockstepWorld:
             last = interp.last
             swapped = swaps.swaps if swaps is not None else 0
             rec.cycle(last.zone, cmd.seq, state.tick, state.time_s, last.distance_m, 0.0, swapped, last.rearm)
+            if swaps is not None and swapped > self._swaps:  # the cycle began with a swap
+                rec.constraint_swapped(state.time_s, interp.constraint, swaps.answer[0])
+                self._swaps = swapped
             rec.commands(cmd.to_vector()[None, :])
         return cmd
 

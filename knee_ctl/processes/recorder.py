@@ -4,7 +4,8 @@ written as the run goes, and with ``--foxglove-port`` the same channels live to 
 A reader of the run like the live view: it drains the target's telemetry (every tick), the
 host's cycles (every one: the ``cycle`` service keeps a few for readers), the handpiece's
 samples, the commands as sent (their gains), and the frames the handpiece process saw on the CAN bus (``can``: a python-can bus
-such as ``virtual`` allows one process only, so the handpiece process publishes them), and
+such as ``virtual`` allows one process only, so the handpiece process publishes them), and the
+drawings sent to the host (``constraint``: the scene draws the one a swap put in force), and
 hands them to ``knee_ctl.recording.writer.Recording``. The epoch time of the target's tick 0 is
 taken once, from the wall clock at the first state read right after a wake-up; every log
 time follows from a sample's target time. Its WebSocket server (127.0.0.1) shares no process
@@ -20,13 +21,19 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+from foxglove.messages import LogLevel
+
 from knee_ctl import _native
 from knee_ctl.config.load import encode_json
 from knee_ctl.config.scenario import Resolved
+from knee_ctl.live.drawn import DrawError, drawn_volume
 from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
 from knee_ctl.recording.writer import FILE_NAME, Recording
 from knee_ctl.wire.messages import COL, StateView
+
+RESULT = _native.DRAWN_RESULTS
 
 #: The longest wait for the target's wake-up in one turn, s.
 TURN_S = 0.05
@@ -40,8 +47,49 @@ AFTER_WAKE_S = 0.0008
 TARGET_LOST_S = 5.0
 
 
+class DrawnInForce:
+    """The drawings sent to the host (the ``constraint`` service), and the one each of the
+    host's swaps put in force: the recorder rebuilds it as the host did (``drawn_volume``) for
+    the scene."""
+
+    KEEP = 16  # drawings kept by seq: the host answers one within a cycle or two
+
+    def __init__(self, rec: Recording):
+        self.rec = rec
+        self.drawings: dict[int, np.ndarray] = {}
+        self.swaps = 0
+
+    def take(self, reader: _native.ReaderPort) -> None:
+        while (d := reader.take_drawing()) is not None:
+            self.drawings[d[0]] = d[1]
+            for seq in sorted(self.drawings)[: -self.KEEP]:
+                del self.drawings[seq]
+
+    def cycle(self, swaps: int, drawn_seq: int, drawn_result: int, time_s: float) -> None:
+        if swaps > self.swaps and drawn_result == RESULT["IN_FORCE"]:
+            points = self.drawings.get(drawn_seq)
+            if points is None:
+                self.rec.log(
+                    self.rec.log_time_ns(time_s), LogLevel.Warning, f"drawn constraint {drawn_seq} in force, but its drawing never reached the recorder: the scene keeps the old one", "recorder"
+                )
+            else:
+                try:
+                    self.rec.constraint_swapped(time_s, drawn_volume(points, self.rec.constraint), drawn_seq)
+                except DrawError as e:  # the host built it, so this is not expected; the recording goes on
+                    self.rec.log(self.rec.log_time_ns(time_s), LogLevel.Warning, f"drawn constraint {drawn_seq}: {e}", "recorder")
+        self.swaps = max(self.swaps, swaps)
+
+
+def _open_reader(prefix: str) -> _native.ReaderPort:
+    """The recorder's ends, with the drawings when the service admits it (one such reader)."""
+    try:
+        return _native.ReaderPort(prefix, "knee-recorder", drawings=True)
+    except _native.DpmError:
+        return _native.ReaderPort(prefix, "knee-recorder")
+
+
 def run_recorder(resolved: Resolved, prefix: str, out: Path, port: int | None) -> dict[str, object]:
-    reader = _native.ReaderPort(prefix, "knee-recorder")
+    reader = _open_reader(prefix)
     try:
         rec = Recording(out / FILE_NAME, resolved, "run", port=port)
     except RuntimeError as e:  # the SDK's server: a port taken
@@ -49,6 +97,7 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path, port: int | None) -
     if rec.url:
         role.emit(live=rec.url)
     role.emit(ready=prefix)
+    drawn = DrawnInForce(rec)
     final = False
     last_data = time.monotonic()
     try:
@@ -70,9 +119,9 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path, port: int | None) -
             hp = reader.latest_handpiece()
             if hp is not None:
                 rec.handpiece(*hp)
+            drawn.take(reader)  # before the cycles: a drawing reaches the host no later
             for c in reader.drain_cycles():
-                zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm, _drawn_seq, _drawn_result = c
-                rec.cycle(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm)
+                _cycle(rec, drawn, c)
             rec.commands(reader.drain_commands())
             if len(rows):
                 last_data = time.monotonic()
@@ -82,15 +131,21 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path, port: int | None) -
                 break
         if final:  # the host's last cycles may still be on their way
             time.sleep(TURN_S)
+            drawn.take(reader)
             for c in reader.drain_cycles():
-                zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm, _drawn_seq, _drawn_result = c
-                rec.cycle(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm)
+                _cycle(rec, drawn, c)
             for f in reader.drain_can():
                 rec.can_frame(*f)
             rec.commands(reader.drain_commands())
     finally:
         rec.close(encode_json(resolved).encode())
     return {**rec.counts, "final": final, "telemetry_blocks_lost": reader.blocks_lost}
+
+
+def _cycle(rec: Recording, drawn: DrawnInForce, c: tuple) -> None:
+    zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm, drawn_seq, drawn_result = c
+    rec.cycle(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm)
+    drawn.cycle(swaps, drawn_seq, drawn_result, time_s)
 
 
 class RecorderError(RuntimeError):

@@ -66,24 +66,37 @@ def _pose(x: float = 0.0, y: float = 0.0, z: float = 0.0, yaw: float = 0.0) -> P
     return Pose(position=Vector3(x=x, y=y, z=z), orientation=Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)))
 
 
+def _outlines(constraint: Constraint) -> tuple[list[Point3], list[Point3]]:
+    """The zone II/III boundary's and the zone I/II surface's slices, as line-list points."""
+    reg = constraint.monitor_region()
+    boundary: list[Point3] = []
+    zone2: list[Point3] = []
+    for z in np.linspace(reg["z_min_m"], reg["z_max_m"], SLICES):
+        for label, line in constraint.outline(float(z)):
+            pts = np.asarray(line)
+            segs = boundary if label == ZONE_BOUNDARY else zone2
+            for a, b in itertools.pairwise(pts):
+                segs += [Point3(x=float(a[0]), y=float(a[1]), z=float(z)), Point3(x=float(b[0]), y=float(b[1]), z=float(z))]
+    return boundary, zone2
+
+
 class Scene:
     """The scene's geometry for one run: the static parts built once, the cut region grown
     from the states it is shown."""
 
     def __init__(self, resolved: Resolved, arm: Arm, constraint: Constraint):
         self.arm = arm
-        reg = constraint.monitor_region()
-        self.boundary: list[Point3] = []
-        self.zone2: list[Point3] = []
-        for z in np.linspace(reg["z_min_m"], reg["z_max_m"], SLICES):
-            for label, line in constraint.outline(float(z)):
-                pts = np.asarray(line)
-                segs = self.boundary if label == ZONE_BOUNDARY else self.zone2
-                for a, b in itertools.pairwise(pts):
-                    segs += [Point3(x=float(a[0]), y=float(a[1]), z=float(z)), Point3(x=float(b[0]), y=float(b[1]), z=float(z))]
+        self.constraint = constraint
+        self.boundary, self.zone2 = _outlines(constraint)
         m = resolved.target.monitor.region
         self.monitor = (float(m.centre_m[0]), float(m.centre_m[1]), float(m.radius_m), float(m.z_min_m), float(m.z_max_m))
         self.cut: set[tuple[int, int, int]] = set()
+
+    def set_constraint(self, constraint: Constraint) -> None:
+        """A constraint swapped in during the run (drawn in the live view): its boundary and
+        zone I/II surface replace the old ones in the static entities from now on."""
+        self.constraint = constraint
+        self.boundary, self.zone2 = _outlines(constraint)
 
     def take(self, rows: np.ndarray) -> None:
         """Grows the region cut so far by the ticks in `rows` where the spindle was driven."""

@@ -72,6 +72,9 @@ class Recording:
         self._next_flush_s = flush_every_s
         self._pending_can: list[tuple[int, float, int, int, bytes]] = []
         self._prev: np.ndarray | None = None
+        #: Constraints swapped in, each from its tick on: (tick, constraint), oldest first. Their
+        #: cycle may come before the ticks up to the swap do, so each waits for its tick.
+        self._swapped: list[tuple[int, Constraint]] = []
         self._every = {k: max(1, round(v / self.ts2_s)) for k, v in (("scene", SCENE_EVERY_S), ("static", STATIC_EVERY_S), ("cut", CUT_EVERY_S))}
         self.counts = {"states": 0, "cycles": 0, "commands": 0, "handpiece": 0, "can_frames": 0, "logs": 0}
 
@@ -123,7 +126,11 @@ class Recording:
         first = self._prev is None
         for i in np.nonzero(ticks % self._every["scene"] == 0)[0].tolist() + ([0] if first else []):
             tick, ns = int(ticks[i]), times[i]
-            static = first or tick % self._every["static"] == 0
+            swapped = False
+            while self._swapped and self._swapped[0][0] <= tick:
+                self.scene.set_constraint(self._swapped.pop(0)[1])
+                swapped = True  # the new boundary at once, not at the next re-send
+            static = first or swapped or tick % self._every["static"] == 0
             cut = first or tick % self._every["cut"] == 0
             self.scene_ch.log(self.scene.update(rows[i], ns, static, cut), log_time=ns)
             self.tf_ch.log(self.scene.transforms(rows[i], ns), log_time=ns)
@@ -159,6 +166,17 @@ class Recording:
         steps = np.diff(both[:, COL["tick"]]) - 1 - np.diff(both[:, COL["overruns"]])
         for i in np.nonzero(steps > 0)[0].tolist():
             self.log(times[i], LogLevel.Error, f"telemetry gap: {int(steps[i])} ticks missing before tick {int(rows[i, COL['tick']])}", "recorder")
+
+    @property
+    def constraint(self) -> Constraint:
+        """The constraint in force after the swaps told so far."""
+        return self._swapped[-1][1] if self._swapped else self.scene.constraint
+
+    def constraint_swapped(self, time_s: float, constraint: Constraint, drawn_seq: int) -> None:
+        """The host swapped in a drawn constraint at target time `time_s`: the scene's boundary
+        and zone I/II surface are the new one's from the first scene message at or after it."""
+        self._swapped.append((round(time_s / self.ts2_s), constraint))
+        self.log(self.log_time_ns(time_s), LogLevel.Info, f"drawn constraint {drawn_seq} in force from t = {time_s:.4f} s", "host")
 
     def log(self, ns: int, level: LogLevel, text: str, name: str) -> None:
         self.log_ch.log(Log(timestamp=timestamp(ns), level=level, message=text, name=name), log_time=ns)

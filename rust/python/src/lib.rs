@@ -395,9 +395,24 @@ struct ReaderPort {
 #[pymethods]
 impl ReaderPort {
     #[new]
-    #[pyo3(signature = (prefix, role="knee-reader", draws=false))]
-    fn new(prefix: &str, role: &str, draws: bool) -> PyResult<Self> {
-        Ok(ReaderPort { inner: ReaderPorts::open(prefix, role, draws).map_err(errors::dpm)?, telemetry: TelemetryReader::default(), seq: 0 })
+    #[pyo3(signature = (prefix, role="knee-reader", draws=false, drawings=false))]
+    fn new(prefix: &str, role: &str, draws: bool, drawings: bool) -> PyResult<Self> {
+        let mut inner = ReaderPorts::open(prefix, role, draws).map_err(errors::dpm)?;
+        if drawings {
+            inner.watch_drawings().map_err(errors::dpm)?;
+        }
+        Ok(ReaderPort { inner, telemetry: TelemetryReader::default(), seq: 0 })
+    }
+
+    /// Opened with `drawings`: the oldest drawing sent to the host not yet taken, as
+    /// HostPort.take_constraint's (seq, (n, 2) points, m), or None.
+    fn take_drawing<'py>(&self, py: Python<'py>) -> PyResult<Option<(u64, Bound<'py, PyArray2<f64>>)>> {
+        let Some(c) = self.inner.take_drawing().map_err(errors::dpm)? else {
+            return Ok(None);
+        };
+        let points = c.points().map_err(errors::dpm)?;
+        let n = points.len();
+        Ok(Some((c.seq, PyArray1::from_vec(py, points.iter().flatten().copied().collect()).reshape([n, 2])?)))
     }
 
     /// The constraint publisher's id (hex) when opened with `draws`, for the host's `constraint` writer.

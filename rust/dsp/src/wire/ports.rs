@@ -429,7 +429,8 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
     // Every frame on the handpiece's bus, for the readers' log (the bus may allow one reader only).
     let can = pub_sub(node, prefix, PubSub { name: "can", buffer: CAN_BUFFER, history: 0, publishers: 1, subscribers: MAX_READERS })?;
     // A few deep: a drawing is an event, not a latest value the host may skip.
-    let constraint = pub_sub(node, prefix, PubSub { name: "constraint", buffer: 4, history: 0, publishers: 1, subscribers: 1 })?;
+    // Two readers: the host, which may swap it in, and the recorder, which draws the one in force.
+    let constraint = pub_sub(node, prefix, PubSub { name: "constraint", buffer: 4, history: 0, publishers: 1, subscribers: 2 })?;
     Ok(Services { command, state, telemetry, wakeup, hand, handpiece, cycle, constraint, can })
 }
 
@@ -731,6 +732,7 @@ pub struct ReaderPorts {
     can: Gated<CanFrame>,
     command: Gated<Command>,
     constraint: Option<Pub<DrawnConstraint>>,
+    drawings: Option<Gated<DrawnConstraint>>,
     _services: Services,
     _node: Node<ipc::Service>,
 }
@@ -753,9 +755,26 @@ impl ReaderPorts {
             can: Gated::new(s.can.subscriber_builder().buffer_size(CAN_BUFFER).create().map_err(|e| err("can subscriber", e))?, Allowed::First),
             command: Gated::new(s.command.subscriber_builder().buffer_size(COMMAND_BUFFER).create().map_err(|e| err("command subscriber", e))?, Allowed::First),
             constraint,
+            drawings: None,
             _services: s,
             _node: node,
         })
+    }
+
+    /// Subscribes to the drawings sent to the host (the recorder: it draws the constraint the
+    /// host swaps in); the service admits one such reader beside the host.
+    pub fn watch_drawings(&mut self) -> Result<(), String> {
+        let sub = self._services.constraint.subscriber_builder().buffer_size(4).create().map_err(|e| err("constraint subscriber", e))?;
+        self.drawings = Some(Gated::new(sub, Allowed::First));
+        Ok(())
+    }
+
+    /// The oldest drawing not yet taken (None also when not watching).
+    pub fn take_drawing(&self) -> Result<Option<DrawnConstraint>, String> {
+        match &self.drawings {
+            Some(d) => d.next("receiving constraint"),
+            None => Ok(None),
+        }
     }
 
     pub fn latest_state(&self) -> Result<Option<State>, String> {

@@ -152,3 +152,24 @@ def test_two_sims_with_one_seed_write_the_same_files_but_for_the_wall_clock(defa
             assert len(la) > 100, "the log holds the handpiece's frames"
         else:
             assert a == b, f"{name} differs between two runs with one seed"
+
+
+def test_the_recording_does_not_depend_on_the_blocks_its_ticks_come_in(default_resolved, tmp_path):
+    """knee-ctl sim hands the recording its ticks in blocks (its costs per call paid per
+    block); the recorder process gets whatever the DPM delivered. Every topic's messages and
+    log times are the same for blocks of one host period, of 0.1 s and of an odd 0.37 s."""
+    from knee_ctl.recording.writer import Recording
+
+    got = []
+    for i, block_s in enumerate((default_resolved.rates.ts1_s, 0.1, 0.37)):
+        rec = Recording(tmp_path / f"{i}.mcap", default_resolved, "sim")
+        rec.anchor(0, 0)
+        try:
+            simulate(default_resolved, 1.3, recording=rec, record_every_s=block_s)
+        finally:
+            rec.close()
+        back = read_recording(tmp_path / f"{i}.mcap")
+        got.append({topic: ([_relative(m, 0) for m in t.messages], t.log_times) for topic, t in back.topics.items()})
+    assert got[0].keys() == got[1].keys() == got[2].keys() and got[0]["/scene"][0]
+    for topic in got[0]:
+        assert got[0][topic] == got[1][topic] == got[2][topic], f"{topic} depends on the blocks"

@@ -27,6 +27,11 @@ from knee_ctl.run_folder.derived import derive_run_files
 from knee_ctl.run_folder.write import HostLog, summarize, write_run
 from knee_ctl.wire.messages import Command, HandpieceView, StateView
 
+#: The recording gets the ticks in blocks of this much simulated time: its costs per call (the
+#: scene's frames, the events, numpy's per-call overhead) are then paid per block, not per
+#: host period. What it writes does not depend on the blocks.
+RECORD_EVERY_S = 0.1
+
 
 class HandpieceStep:
     """The handpiece's turn in lockstep: the real-time process's step on simulated time."""
@@ -73,8 +78,14 @@ class LockstepWorld:
         sample, the cycle's record (compute 0), the period's telemetry."""
         state = self.state = StateView(self.sim.state())
         hp = self._step_handpiece(state, self.sim.set_handpiece) if self._step_handpiece else None
-        cmd, _ = run_cycle(interp, state, state.time_s, self.sim.step, hp, swaps)
         rec = self.recording
+        sent: list[np.ndarray] = []
+
+        def step(vector: np.ndarray) -> None:  # the command as sent is the one recorded
+            sent.append(vector)
+            self.sim.step(vector)
+
+        cmd, _ = run_cycle(interp, state, state.time_s, step if rec is not None else self.sim.step, hp, swaps)
         if rec is not None:
             if hp is not None:
                 rec.handpiece(hp.seq, hp.time_s, hp.flags, hp.spindle_speed_rpm, hp.spindle_current_a, hp.frames_received)
@@ -84,7 +95,7 @@ class LockstepWorld:
             if swaps is not None and swapped > self._swaps:  # the cycle began with a swap
                 rec.constraint_swapped(state.time_s, interp.constraint, swaps.answer[0])
                 self._swaps = swapped
-            rec.commands(cmd.to_vector()[None, :])
+            rec.commands(np.vstack(sent))
         return cmd
 
     def close(self) -> None:
@@ -92,14 +103,23 @@ class LockstepWorld:
             self.handpiece.close(self.state.time_s)
 
 
-def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, StateView], None] | None = None, run_dir: Path | None = None, recording: Recording | None = None):
+def simulate(
+    resolved: Resolved,
+    duration_s: float,
+    progress: Callable[[float, StateView], None] | None = None,
+    run_dir: Path | None = None,
+    recording: Recording | None = None,
+    record_every_s: float = RECORD_EVERY_S,
+):
     """Runs the scenario for `duration_s` simulated seconds; returns (telemetry, host log,
     interpreter). With `run_dir`, the CAN log is written there; with `recording`, every
-    tick, cycle, handpiece sample and frame goes to it as the period ends."""
+    cycle, handpiece sample and frame goes to it as it happens, and the ticks in blocks of
+    `record_every_s`."""
     world = LockstepWorld(resolved, run_dir, recording)
     interp = build_interpreter(resolved)
     log = HostLog()
     cycles = round(duration_s / resolved.rates.ts1_s)
+    drain_every = max(1, round(record_every_s / resolved.rates.ts1_s)) if recording is not None else 2000
     chunks = []
     try:
         for i in range(cycles):
@@ -110,11 +130,10 @@ def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, S
             log.add(state.tick, state.time_s, cmd.seq, 0.0, rec.zone, rec.distance_m, rec.rearm)
             if progress is not None and i % 50 == 0:
                 progress(state.time_s, state)
-            if recording is not None:
+            if i % drain_every == drain_every - 1:
                 chunks.append(world.sim.drain())
-                recording.states(chunks[-1])
-            elif i % 2000 == 1999:
-                chunks.append(world.sim.drain())
+                if recording is not None:
+                    recording.states(chunks[-1])
     finally:
         world.close()
     world.sim.finish()

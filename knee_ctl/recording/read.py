@@ -9,17 +9,21 @@ the file itself.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
+
+#: msgspec's JSON decoder: the standard library's values (floats correctly rounded, so every
+#: float64 reads back exactly) at a few times its speed; a run holds a message per tick.
+_json = msgspec.json.Decoder().decode
 
 
 @dataclass
@@ -85,7 +89,7 @@ def read_recording(path: str | Path, decode: bool = True, topics: Collection[str
                     if not decode:
                         t.messages.append(bytes(rec.data))
                     elif c.message_encoding == "json":
-                        t.messages.append(json.loads(rec.data))
+                        t.messages.append(_json(rec.data))
                     else:
                         t.messages.append(decoders[rec.channel_id](rec.data))
                 elif isinstance(rec, Metadata):
@@ -119,7 +123,8 @@ def telemetry_table(states: list[dict[str, Any]]) -> np.ndarray:
         elif col == "last_rejection":
             out[:, j] = [rejections[m[col]] for m in states]
         elif last.isdigit() and stem in vectors:
-            out[:, j] = [m[vectors[stem]][int(last)] for m in states]
+            if last == "0" and len(states):  # the vector's three columns at once (they follow each other)
+                out[:, j : j + 3] = [m[vectors[stem]] for m in states]
         else:
             out[:, j] = [m[col] for m in states]
     return out

@@ -117,14 +117,17 @@ class Recording:
         t0 = self.log_time_ns(0.0)
         ts2_ns = self.ts2_s * 1e9
         times = (np.rint(rows[:, COL["tick"]] * ts2_ns).astype(np.int64) + t0).tolist()  # int: an epoch in ns needs 61 bits
-        log = self.state_ch.log
+        log = self.state_ch.base.log  # the SDK's own call: its wrapper's type checks cost a µs a tick
         for data, ns in zip(ch.state_messages(rows, self.arm), times, strict=True):
-            log(data, log_time=ns)
+            log(data, ns, None)
         self.counts["states"] += len(rows)
-        self.scene.take(rows)
         ticks = rows[:, COL["tick"]].astype(np.int64)
         first = self._prev is None
-        for i in np.nonzero(ticks % self._every["scene"] == 0)[0].tolist() + ([0] if first else []):
+        frames = np.nonzero(ticks % self._every["scene"] == 0)[0].tolist()
+        taken = 0
+        for i in sorted({0, *frames}) if first else frames:
+            self.scene.take(rows[taken : i + 1])  # the region cut up to this tick, whatever the block
+            taken = i + 1
             tick, ns = int(ticks[i]), times[i]
             swapped = False
             while self._swapped and self._swapped[0][0] <= tick:
@@ -135,6 +138,7 @@ class Recording:
             self.scene_ch.log(self.scene.update(rows[i], ns, static, cut), log_time=ns)
             self.tf_ch.log(self.scene.transforms(rows[i], ns), log_time=ns)
             first = False
+        self.scene.take(rows[taken:])
         self._events(rows, times)
         self._prev = rows[-1]
         time_s = float(rows[-1, COL["time_s"]])

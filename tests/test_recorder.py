@@ -97,19 +97,31 @@ def _descendants(pid: int) -> list[int]:
 
 def test_kill_of_the_launcher_keeps_the_recording_up_to_its_last_chunk(tmp_path):
     out = tmp_path / "run"
+    launched_ns = time.time_ns()
     launcher = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "run", "--duration", "30", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     path = out / "run.mcap"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (path.exists() and path.stat().st_size > 400_000):
         time.sleep(0.2)
     children = _descendants(launcher.pid)
+    killed_ns = time.time_ns()
     for pid in [launcher.pid, *children]:  # the launcher and every process of the run at once
         os.kill(pid, signal.SIGKILL)
     launcher.wait()
     time.sleep(0.5)
     _native.clean_stale_runs()
-    rec = read_recording(path)
+    rec = read_recording(path)  # every message up to the cut decoded (a message that does not raises)
     assert not rec.complete, "the file was cut off"
+    assert not (out / "telemetry.npz").exists(), "nothing derived: the launcher was killed"
+    for topic, name in {**JSON_TOPICS, **PROTO_TOPICS}.items():
+        t = rec.topics[topic]
+        assert t.schema_name == name and (t.schema_encoding, t.message_encoding) == (("jsonschema", "json") if topic in JSON_TOPICS else ("protobuf", "protobuf")), topic
+    validator = jsonschema.Draft202012Validator(json.loads(rec.topics[ch.STATE_TOPIC].schema_data))
+    for m in rec.topics[ch.STATE_TOPIC].messages[::97]:
+        validator.validate(m)
+    wall_start_ns = int(rec.metadata["knee_ctl"]["wall_start_ns"])
+    assert launched_ns < wall_start_ns < killed_ns
+    assert abs(min(t.log_times[0] for t in rec.topics.values() if t.log_times) - wall_start_ns) < 1e9, "log times are epoch times from the run's start"
     states = rec.topics[ch.STATE_TOPIC].messages
     ticks = [m["tick"] for m in states]
     steps = {b["tick"] - a["tick"] - (b["overruns"] - a["overruns"]) for a, b in itertools.pairwise(states)}

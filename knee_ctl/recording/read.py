@@ -86,12 +86,7 @@ def read_recording(path: str | Path, decode: bool = True, topics: Collection[str
                         continue
                     t = out.topics[c.topic]
                     t.log_times.append(rec.log_time)
-                    if not decode:
-                        t.messages.append(bytes(rec.data))
-                    elif c.message_encoding == "json":
-                        t.messages.append(_json(rec.data))
-                    else:
-                        t.messages.append(decoders[rec.channel_id](rec.data))
+                    t.messages.append((rec.channel_id, bytes(rec.data)))
                 elif isinstance(rec, Metadata):
                     out.metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, Attachment):
@@ -100,6 +95,15 @@ def read_recording(path: str | Path, decode: bool = True, topics: Collection[str
                     out.complete = True
         except (McapError, EOFError, ValueError) as e:
             out.cut = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+    # Decoded after the stream: a message that does not decode is an error (ValueError and
+    # the decoders' own), never taken for the cut of a killed run.
+    for t in out.topics.values():
+        if not decode:
+            t.messages = [data for _, data in t.messages]
+        elif t.message_encoding == "json":
+            t.messages = [_json(data) for _, data in t.messages]
+        else:
+            t.messages = [decoders[cid](data) for cid, data in t.messages]
     for t in out.topics.values():
         order = sorted(range(len(t.log_times)), key=t.log_times.__getitem__)
         t.log_times = [t.log_times[i] for i in order]

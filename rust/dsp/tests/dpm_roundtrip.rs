@@ -2,8 +2,8 @@
 //! a wrong prefix sees nothing, and the shared-memory files go when the ports do.
 
 use core::time::Duration;
-use knee_dsp::wire::layout::{TelemetryBlock, TELEMETRY_BLOCK};
-use knee_dsp::wire::ports::{remove_run_files, run_files, Allowed, CommandWriter, HostPorts, HostWriters, TargetPorts, TargetWriters};
+use knee_dsp::wire::layout::{DrawnConstraint, TelemetryBlock, TELEMETRY_BLOCK};
+use knee_dsp::wire::ports::{remove_run_files, run_files, Allowed, CommandWriter, HostPorts, HostWriters, ReaderPorts, TargetPorts, TargetWriters};
 use knee_dsp::{Command, State};
 
 #[test]
@@ -115,6 +115,33 @@ fn every_service_admits_one_writer() {
         // A reader that does not write is welcome.
         assert!(ReaderPorts::open(&prefix, "a-reader", false).is_ok());
         drop((host, target, handpiece, hand, drawer));
+    }
+    remove_run_files(&prefix).unwrap();
+}
+
+/// A drawing reaches the host and the one reader that watches the drawings (the recorder,
+/// which draws the constraint in force); a second watcher is refused, a reader that does not
+/// watch sees none.
+#[test]
+fn a_drawing_reaches_the_host_and_one_watching_reader() {
+    let prefix = format!("d{}", std::process::id());
+    {
+        let drawer = ReaderPorts::open(&prefix, "test-live", true).unwrap();
+        let id = drawer.constraint_publisher_id().unwrap();
+        let host = HostPorts::open(&prefix, "test-host", HostWriters { handpiece: Allowed::Nobody, constraint: Allowed::Only(id) }).unwrap();
+        let mut recorder = ReaderPorts::open(&prefix, "test-recorder", false).unwrap();
+        recorder.watch_drawings().unwrap();
+        let mut second = ReaderPorts::open(&prefix, "second-recorder", false).unwrap();
+        assert!(second.watch_drawings().is_err(), "a second watcher of the drawings was admitted");
+        let plain = ReaderPorts::open(&prefix, "a-reader", false).unwrap();
+        let square = [[0.1, 0.1], [0.12, 0.1], [0.12, 0.12], [0.1, 0.12]];
+        drawer.publish_constraint(&DrawnConstraint::new(5, &square).unwrap()).unwrap();
+        let at_host = host.take_constraint().unwrap().unwrap();
+        let at_recorder = recorder.take_drawing().unwrap().unwrap();
+        assert_eq!((at_host.seq, at_recorder.seq), (5, 5));
+        assert_eq!(at_recorder.points().unwrap(), &square[..]);
+        assert!(plain.take_drawing().unwrap().is_none());
+        drop((drawer, host, recorder, second, plain));
     }
     remove_run_files(&prefix).unwrap();
 }

@@ -131,7 +131,7 @@ def _build(report: dict[str, Any], out: Path) -> str:
 
 def _sim(report: dict[str, Any], out: Path) -> str:
     s = _section(report, "sim")
-    for k in ("rtf", "rtf_without_can", "scipy_rtf", "speedup_vs_scipy", "speedup_vs_scipy_without_can"):
+    for k in ("rtf", "rtf_without_can", "rtf_recording", "scipy_rtf", "speedup_vs_scipy", "speedup_vs_scipy_without_can"):
         _positive(s.get(k), f"sim.{k}")
     return "sim (lockstep against scipy solve_ivp)"
 

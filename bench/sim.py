@@ -8,6 +8,7 @@ and an ODE solve over every Ts2 with the torque held.
 from __future__ import annotations
 
 import math
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ import numpy as np
 from bench.common import default_resolved
 from knee_ctl.config.resolved import Resolved, ScriptedHandConfig
 from knee_ctl.processes.lockstep import simulate
+from knee_ctl.recording.writer import Recording
 
 
 def scipy_reference(resolved: Resolved, duration_s: float) -> float:
@@ -103,6 +105,21 @@ def _knee_wall(resolved: Resolved, seconds: float) -> float:
     return time.perf_counter() - t0
 
 
+def _recorded_wall(resolved: Resolved, seconds: float) -> float:
+    """As ``knee-ctl sim`` steps it: recorded into a run.mcap as it goes (the files derived
+    after the run are not timed: they are not the lockstep's)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = Recording(Path(tmp) / "run.mcap", resolved, "sim")
+        rec.anchor(0, 0)
+        try:
+            t0 = time.perf_counter()
+            simulate(resolved, seconds, recording=rec)
+            wall = time.perf_counter() - t0
+        finally:
+            rec.close()
+    return wall
+
+
 def run(out: Path, quick: bool = False) -> dict[str, Any]:
     # Simulated seconds. The scipy reference is tens of times slower, so it simulates less; the
     # quick run still reaches the hand's push on the boundary (the stiff part of its ODE), and
@@ -110,6 +127,7 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     knee_s, scipy_s = (5.0, 0.5) if quick else (10.0, 1.0)
     resolved = default_resolved()
     knee_wall = _knee_wall(resolved, knee_s)
+    recorded_wall = _recorded_wall(resolved, knee_s)
     # The same scenario without the CAN handpiece (python-can and cantools in the host cycle),
     # as a parameter sweep would run it; the scipy reference has no handpiece either.
     bare = msgspec.structs.replace(resolved, peripherals=msgspec.structs.replace(resolved.peripherals, can="none"))
@@ -119,9 +137,12 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     return {
         "rtf": round(rtf, 2),
         "rtf_without_can": round(bare_rtf, 2),
+        # knee-ctl sim's: with the recording; its cost per tick of target time.
+        "rtf_recording": round(knee_s / recorded_wall, 2),
+        "recording_cost_us_per_tick": round((recorded_wall - knee_wall) / (knee_s / resolved.rates.ts2_s) * 1e6, 1),
         "scipy_rtf": round(ref_rtf, 4),
         "speedup_vs_scipy": round(rtf / ref_rtf, 1),
         "speedup_vs_scipy_without_can": round(bare_rtf / ref_rtf, 1),
         "simulated_s": {"knee": knee_s, "scipy": scipy_s},
-        "wall_s": {"knee": round(knee_wall, 3), "knee_without_can": round(bare_wall, 3), "scipy": round(ref_wall, 3)},
+        "wall_s": {"knee": round(knee_wall, 3), "knee_recording": round(recorded_wall, 3), "knee_without_can": round(bare_wall, 3), "scipy": round(ref_wall, 3)},
     }

@@ -45,7 +45,7 @@ def _report() -> dict[str, Any]:
             "mesh_query": DIST,
             "after_sleep": dict.fromkeys(("cycle_hot", "cycle_after_sleep", "baseline_hot", "baseline_after_sleep"), DIST),
         },
-        "sim": {"rtf": 30.0, "rtf_without_can": 40.0, "scipy_rtf": 0.5, "speedup_vs_scipy": 60.0, "speedup_vs_scipy_without_can": 80.0},
+        "sim": {"rtf": 30.0, "rtf_without_can": 40.0, "rtf_recording": 15.0, "scipy_rtf": 0.5, "speedup_vs_scipy": 60.0, "speedup_vs_scipy_without_can": 80.0},
         "processes": {
             "deadman": {"runs": 2, "frame_to_safe_us": DIST, "frame_to_safe_ticks": [1.0, 1.0], "ts2_us": 625.0},
             "live_load": {

@@ -24,7 +24,7 @@ from knee_ctl.recording.channels import frame_flags
 from knee_ctl.recording.writer import FILE_NAME as RECORDING_NAME
 from knee_ctl.recording.writer import Recording
 from knee_ctl.run_folder.derived import derive_run_files
-from knee_ctl.run_folder.write import HostLog, summarize, write_run
+from knee_ctl.run_folder.write import HostLog, measure, summarize, write_run
 from knee_ctl.wire.messages import Command, HandpieceView, StateView
 
 #: The recording gets the ticks in blocks of this much simulated time: its costs per call (the
@@ -157,7 +157,8 @@ def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, wal
     finally:
         recording.close(encode_json(resolved).encode())
     wall = time.perf_counter() - t0
-    summary = summarize("sim", resolved, tel, host, interp.constraint, interp.arm, {"wall_s": round(wall, 3), "real_time_factor": round(duration_s / wall, 2)})
-    write_run(out, summary, resolved, tel, interp.constraint, interp.arm)
+    measured = measure(tel, interp.constraint, interp.arm)
+    summary = summarize("sim", resolved, tel, host, interp.constraint, interp.arm, {"wall_s": round(wall, 3), "real_time_factor": round(duration_s / wall, 2)}, measured=measured)
+    write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
     derive_run_files(out, can_log=resolved.peripherals.can != "none")  # the tables and can.asc, from run.mcap
     return summary

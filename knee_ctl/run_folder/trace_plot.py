@@ -16,10 +16,11 @@ from knee_ctl.control.kinematics import Arm
 from knee_ctl.wire.messages import COL
 
 
-def plot_xy(path: Path, tel: np.ndarray, constraint: Constraint, arm: Arm, summary: dict[str, Any]) -> None:
+def plot_xy(path: Path, tel: np.ndarray, constraint: Constraint, arm: Arm, summary: dict[str, Any], penetration_m: np.ndarray | None = None) -> None:
     """Left: the cutter's XY trace over the zones, coloured by its distance past the boundary
     (Figs. 6.4, 7.14), in the slice at the cutter's median height. Right: that distance
-    against time."""
+    against time. `penetration_m`: every tick's distance, as the summary measured it (against
+    the constraint in force then); else measured here against `constraint`."""
     from matplotlib.colors import ListedColormap
 
     reg = constraint.monitor_region()
@@ -40,7 +41,7 @@ def plot_xy(path: Path, tel: np.ndarray, constraint: Constraint, arm: Arm, summa
         ax.plot((line[:, 0] - cx) * 1e3, (line[:, 1] - cy) * 1e3, color=colour, lw=lw, label=None if label in shown else f"{label} boundary")
         shown.add(label)
     if len(tel):
-        pen_mm = constraint.penetration_many(xyz) * 1e3
+        pen_mm = (constraint.penetration_many(xyz) if penetration_m is None else penetration_m) * 1e3
         vmax = max(0.1, float(np.max(pen_mm)))
         sc = ax.scatter((xyz[:, 0] - cx) * 1e3, (xyz[:, 1] - cy) * 1e3, c=np.clip(pen_mm, 0, None), s=2, cmap="inferno_r", vmin=0.0, vmax=vmax)
         fig.colorbar(sc, ax=ax, label="distance past the boundary (mm)", shrink=0.8)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -90,23 +91,51 @@ def safe_state_entries(tel: np.ndarray) -> list[dict[str, Any]]:
     ]
 
 
-def summarize(
-    mode: str, resolved: Resolved, tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm, extra: dict[str, Any] | None = None, swaps: Sequence[tuple[float, Constraint]] = ()
-) -> dict[str, Any]:
-    """The run's summary.json. `swaps`: constraints swapped in during the run (the live view),
-    as (target time s, constraint); each tick is measured against the one in force then."""
-    rates = resolved.rates
-    k = rates.ticks_per_host
+@dataclass(frozen=True)
+class Measured:
+    """Every tick's cutter position (m), distance past the zone II/III boundary (m) and zone,
+    each against the constraint in force at that tick: computed once for the summary and the
+    XY plot (over a long run the look-ups are most of the run folder's writing)."""
+
+    xyz_m: np.ndarray
+    penetration_m: np.ndarray
+    zones: np.ndarray
+
+
+def measure(tel: np.ndarray, constraint: Constraint, arm: Arm, swaps: Sequence[tuple[float, Constraint]] = ()) -> Measured:
+    """`swaps`: constraints swapped in during the run (the live view), as (target time s, constraint)."""
     n = len(tel)
-    q = tel[:, COL["q0"] : COL["q0"] + 3]
-    dq = tel[:, COL["dq0"] : COL["dq0"] + 3]
-    xyz = arm.forward_many(q) if n else np.zeros((0, 3))
+    xyz = arm.forward_many(tel[:, COL["q0"] : COL["q0"] + 3]) if n else np.zeros((0, 3))
     pen, zones = np.zeros(n), np.zeros(n)
     starts = [-np.inf] + [t for t, _ in swaps]
     for a, b, c in zip(starts, [*starts[1:], np.inf], [constraint] + [c for _, c in swaps], strict=True):
         m = (tel[:, COL["time_s"]] >= a) & (tel[:, COL["time_s"]] < b)
         if np.any(m):
             pen[m], zones[m] = c.penetration_many(xyz[m]), c.zones_many(xyz[m])
+    return Measured(xyz, pen, zones)
+
+
+def summarize(
+    mode: str,
+    resolved: Resolved,
+    tel: np.ndarray,
+    host: np.ndarray,
+    constraint: Constraint,
+    arm: Arm,
+    extra: dict[str, Any] | None = None,
+    swaps: Sequence[tuple[float, Constraint]] = (),
+    measured: Measured | None = None,
+) -> dict[str, Any]:
+    """The run's summary.json. `swaps`: constraints swapped in during the run (the live view),
+    as (target time s, constraint); each tick is measured against the one in force then
+    (`measured`, when given, is that measurement)."""
+    rates = resolved.rates
+    k = rates.ticks_per_host
+    n = len(tel)
+    q = tel[:, COL["q0"] : COL["q0"] + 3]
+    dq = tel[:, COL["dq0"] : COL["dq0"] + 3]
+    m = measured or measure(tel, constraint, arm, swaps)
+    pen, zones = m.penetration_m, m.zones
     speed = np.linalg.norm(arm.velocity_many(q, dq), axis=1) if n else np.zeros(0)
     servo = (tel[:, COL["flags"]].astype(np.int64) & STATE["SERVO_ON"]) != 0 if n else np.zeros(0, bool)
     free = (zones == 1) & servo
@@ -156,12 +185,12 @@ def summarize(
     return summary
 
 
-def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.ndarray, constraint: Constraint, arm: Arm) -> None:
+def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.ndarray, constraint: Constraint, arm: Arm, measured: Measured | None = None) -> None:
     """summary.json, scenario.json and xy.png (the tables of a recorded run are derived from its run.mcap)."""
     from knee_ctl.config.load import write_resolved
     from knee_ctl.run_folder.trace_plot import plot_xy
 
     out.mkdir(parents=True, exist_ok=True)
     write_resolved(out / "scenario.json", resolved)
-    plot_xy(out / "xy.png", tel, constraint, arm, summary)
+    plot_xy(out / "xy.png", tel, constraint, arm, summary, None if measured is None else measured.penetration_m)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -16,6 +16,7 @@ in the host's or the target's process: derivation reads and writes files.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,8 +36,8 @@ TOPICS = frozenset({ch.STATE_TOPIC, ch.CYCLE_TOPIC, ch.CAN_TOPIC})
 
 @dataclass(frozen=True)
 class Derived:
-    """What was written: rows of each table and frames of the CAN log (None: no CAN bus in the
-    recording, so no can.asc), and whether the recording reached its footer."""
+    """What was written: rows of each table and frames of the CAN log (None: the run had no CAN
+    bus, so no can.asc), and whether the recording reached its footer."""
 
     telemetry_rows: int
     host_cycles: int
@@ -54,7 +55,7 @@ def can_messages(frames: list[dict]) -> list[can.Message]:
     ]
 
 
-def _replace(path: Path, write) -> None:
+def _replace(path: Path, write: Callable[[Path], None]) -> None:
     """Writes through a temporary beside `path`: the file appears only once complete."""
     tmp = path.with_name(path.name + ".partial")
     try:

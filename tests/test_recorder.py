@@ -12,7 +12,9 @@ import threading
 import time
 from pathlib import Path
 
+import can
 import jsonschema
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
@@ -24,6 +26,7 @@ from knee_ctl.recording.read import read_recording
 from knee_ctl.run_folder.export import export_csv
 from knee_ctl.run_folder.read import RunFolder
 from knee_ctl.run_folder.report import write_report
+from knee_ctl.wire.messages import COL
 
 pytestmark = pytest.mark.realtime
 
@@ -69,6 +72,17 @@ def test_a_run_records_every_tick_and_cycle_on_one_epoch_clock(tmp_path, default
     assert counts[ch.CAN_TOPIC] > 0 and counts[ch.CAN_SIGNALS_PREFIX + "HandleStatus"] > 0, "the handpiece's frames, decoded by the DBC"
     assert abs(min(first.values()) - wall_start_ns) < 1e9, "log times are epoch times from the run's start"
     assert summary["recorder"]["final"]
+    # The folder's tables and CAN log are derived from the recording, at the run's counts.
+    with np.load(tmp_path / "telemetry.npz") as z:
+        ticks = z["data"][:, COL["tick"]].astype(int).tolist()
+    with np.load(tmp_path / "host_cycles.npz") as z:
+        host = z["data"]
+    with can.LogReader(tmp_path / "can.asc") as logged:
+        frames = list(logged)
+    assert len(ticks) == summary["ticks"] and len(host) == summary["host_cycles"] and len(frames) == counts[ch.CAN_TOPIC]
+    assert ticks == [m["tick"] for m in read_recording(tmp_path / "run.mcap", topics={ch.STATE_TOPIC}).topics[ch.STATE_TOPIC].messages]
+    assert summary["derived"] == {"telemetry_rows": len(ticks), "host_cycles": len(host), "can_frames": len(frames), "recording_complete": True}
+    assert not (tmp_path / "telemetry.partial").exists(), "the host writes no file while it cycles"
     offset_ms = (min(first.values()) - wall_start_ns) / 1e6
     print(f"run.mcap: {len(summ.chunk_indexes)} chunks; {counts[ch.STATE_TOPIC]} states, {counts[ch.CYCLE_TOPIC]} cycles; first log time {offset_ms:+.1f} ms from the target's start")
 
@@ -83,19 +97,31 @@ def _descendants(pid: int) -> list[int]:
 
 def test_kill_of_the_launcher_keeps_the_recording_up_to_its_last_chunk(tmp_path):
     out = tmp_path / "run"
+    launched_ns = time.time_ns()
     launcher = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "run", "--duration", "30", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     path = out / "run.mcap"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (path.exists() and path.stat().st_size > 400_000):
         time.sleep(0.2)
     children = _descendants(launcher.pid)
+    killed_ns = time.time_ns()
     for pid in [launcher.pid, *children]:  # the launcher and every process of the run at once
         os.kill(pid, signal.SIGKILL)
     launcher.wait()
     time.sleep(0.5)
     _native.clean_stale_runs()
-    rec = read_recording(path)
+    rec = read_recording(path)  # every message up to the cut decoded (a message that does not raises)
     assert not rec.complete, "the file was cut off"
+    assert not (out / "telemetry.npz").exists(), "nothing derived: the launcher was killed"
+    for topic, name in {**JSON_TOPICS, **PROTO_TOPICS}.items():
+        t = rec.topics[topic]
+        assert t.schema_name == name and (t.schema_encoding, t.message_encoding) == (("jsonschema", "json") if topic in JSON_TOPICS else ("protobuf", "protobuf")), topic
+    validator = jsonschema.Draft202012Validator(json.loads(rec.topics[ch.STATE_TOPIC].schema_data))
+    for m in rec.topics[ch.STATE_TOPIC].messages[::97]:
+        validator.validate(m)
+    wall_start_ns = int(rec.metadata["knee_ctl"]["wall_start_ns"])
+    assert launched_ns < wall_start_ns < killed_ns
+    assert abs(min(t.log_times[0] for t in rec.topics.values() if t.log_times) - wall_start_ns) < 1e9, "log times are epoch times from the run's start"
     states = rec.topics[ch.STATE_TOPIC].messages
     ticks = [m["tick"] for m in states]
     steps = {b["tick"] - a["tick"] - (b["overruns"] - a["overruns"]) for a, b in itertools.pairwise(states)}
@@ -149,3 +175,78 @@ def test_foxglove_clients_receive_the_channels_live(tmp_path, default_resolved):
     assert all(m["zone"] in (1, 2, 3) for m in got)
     print(f"foxglove: {len(got)} messages on {ch.CYCLE_TOPIC} in 2 s, {rate:.0f}/s (Ts1 rate {rate_expected:.0f}/s)")
     assert result.get("recorder", {}).get("final")
+
+
+def test_a_constraint_drawn_in_the_live_view_becomes_the_recorded_scenes_boundary(tmp_path, default_resolved):
+    """A real run with the live view: a curve drawn over its API mid-run, swapped in by the
+    host; the recorder (its own process, reading the drawing from the DPM) draws the new
+    boundary in /scene from the swap on, and the scenario's before."""
+    import math
+    import urllib.request
+
+    from knee_ctl.config.scenario import build_arm, build_constraint
+    from knee_ctl.live.drawn import drawn_volume
+    from knee_ctl.processes.launcher import new_prefix
+
+    prefix = new_prefix()
+    urls: list[str] = []
+    result: dict = {}
+    errors: list[BaseException] = []
+
+    def go() -> None:
+        try:
+            result.update(run(default_resolved, 4.0, tmp_path, prefix=prefix, live_port=0, on_live=urls.append))
+        except BaseException as e:  # reported below
+            errors.append(e)
+
+    t = threading.Thread(target=go)
+    t.start()
+    answers = []
+    try:
+        deadline = time.monotonic() + 30
+        while not urls and time.monotonic() < deadline:
+            time.sleep(0.05)
+        base, token = urls[0].split("/?token=")
+        observer = _native.ReaderPort(prefix, "test-observer")
+        arm, centre = build_arm(default_resolved), np.array(default_resolved.constraint["centre_m"])
+        while len(answers) < 3 and (not answers or answers[-1][0] != 200):
+            row = None
+            while row is None or row[COL["time_s"]] < 0.2:
+                observer.wait(0.1)
+                row = observer.latest_state()
+            # About the cutter, wide enough for zone II (10 mm), inside the monitor's margin.
+            d = np.array(arm.forward(row[COL["q0"] : COL["q0"] + 3]))[:2] - centre
+            cx, cy = centre + 0.3 * d
+            radius_m = max(0.7 * float(np.hypot(*d)) + 4e-3, 0.014)
+            body = {"points_m": [[cx + radius_m * math.cos(a), cy + radius_m * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 6, endpoint=False)]}
+            req = urllib.request.Request(base + "/api/constraint", data=json.dumps(body).encode(), headers={"Content-Type": "application/json", "X-Knee-Token": token}, method="POST")
+            try:
+                with urllib.request.urlopen(req, timeout=10) as r:
+                    answers.append((r.status, json.loads(r.read())))
+            except urllib.error.HTTPError as e:
+                answers.append((e.code, json.loads(e.read())))
+        del observer
+    finally:
+        t.join(60)
+    assert not errors, errors
+    assert answers[-1][0] == 200, answers
+    assert result["live_constraints"] == 1
+    drawn = json.loads((tmp_path / "live_constraints.json").read_text())
+    t_swap_ns = round(drawn[0]["time_s"] * 1e9)
+    old = build_constraint(default_resolved)
+    new = drawn_volume(np.array(drawn[0]["points_m"]), old)
+    rec = read_recording(tmp_path / "run.mcap")
+    scenes = []
+    for ns, m in zip(rec.topics[ch.SCENE_TOPIC].log_times, rec.topics[ch.SCENE_TOPIC].messages, strict=True):
+        entities = {x.id: x for x in m.entities}
+        if "boundary" in entities:
+            scenes.append((ns - rec.epoch_ns, np.array([[p.x, p.y, p.z] for p in entities["boundary"].lines[0].points])))
+    before = [b for ns, b in scenes if ns < t_swap_ns]
+    after = [(ns, b) for ns, b in scenes if ns >= t_swap_ns]
+    assert before and len(after) >= 2
+    assert all(np.max(np.abs(old.penetration_many(b))) < 2e-4 for b in before), "the scenario's boundary until the swap"
+    assert after[0][0] - t_swap_ns <= 0.02e9, "in the first scene message after the swap, not at the next 1 s re-send"
+    for _, b in after:
+        assert np.max(np.abs(new.penetration_many(b))) < 2e-4 and np.max(np.abs(old.penetration_many(b))) > 2e-3, "the drawn constraint's boundary"
+    assert any("in force" in m.message for m in rec.topics[ch.LOG_TOPIC].messages)
+    print(f"drawn constraint in force at t = {drawn[0]['time_s']:.3f} s; first scene with it {(after[0][0] - t_swap_ns) / 1e6:.1f} ms later")

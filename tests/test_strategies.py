@@ -205,7 +205,9 @@ def test_with_the_wall_the_desired_velocity_loses_its_outward_part_past_zone_one
     """Modified damping with [wall]: in zones II–III the interpreter drops the outward part
     of J θ̇_d (the wall holds the boundary), keeping the tangential part; without [wall] the
     command is the strategy's own."""
-    walled = scenario.build_interpreter(replace(resolved_with("damping"), interpreter=replace(resolved_with("damping").interpreter, wall=scenario.load(None, {"wall": {"enabled": True}}).interpreter.wall)))
+    damping = resolved_with("damping")
+    wall = scenario.load(None, {"wall": {"enabled": True}}).interpreter.wall
+    walled = scenario.build_interpreter(replace(damping, interpreter=replace(damping.interpreter, wall=wall)))
     jac = walled.arm.jacobian(np.array(walled.arm.inverse((0.15, 0.15, 0.0), elbow=1.0)))
     n = (1.0, 0.0, 0.0)
     query = Query(2, 0.9, 0.001, n, (0.151, 0.15, 0.0), (0.151, 0.15, 0.0))

@@ -23,8 +23,14 @@ from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece
 from knee_ctl.recording.channels import frame_flags
 from knee_ctl.recording.writer import FILE_NAME as RECORDING_NAME
 from knee_ctl.recording.writer import Recording
-from knee_ctl.run_folder.write import HostLog, summarize, write_run
+from knee_ctl.run_folder.derived import derive_run_files
+from knee_ctl.run_folder.write import HostLog, measure, summarize, write_run
 from knee_ctl.wire.messages import Command, HandpieceView, StateView
+
+#: The recording gets the ticks in blocks of this much simulated time: its costs per call (the
+#: scene's frames, the events, numpy's per-call overhead) are then paid per block, not per
+#: host period. What it writes does not depend on the blocks.
+RECORD_EVERY_S = 0.1
 
 
 class HandpieceStep:
@@ -53,9 +59,11 @@ class LockstepWorld:
         self.sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, resolved.rates.host_delay_ticks)
         self.recording = recording
         self._frames = 0
-        self.handpiece = open_handpiece(resolved.peripherals, run_dir, self._frame if recording is not None else None)
+        # Recorded, the frames go to the recording alone: can.asc is derived from it at the end.
+        self.handpiece = open_handpiece(resolved.peripherals, run_dir if recording is None else None, self._frame if recording is not None else None)
         self._step_handpiece = HandpieceStep(self.handpiece) if self.handpiece else None
         self.state = StateView(self.sim.state())
+        self._swaps = 0  # constraints swapped in so far, as the recording has drawn them
 
     def _frame(self, msg: can.Message) -> None:
         """A frame the CAN log wrote, as the handpiece process would publish it on ``can``."""
@@ -70,15 +78,24 @@ class LockstepWorld:
         sample, the cycle's record (compute 0), the period's telemetry."""
         state = self.state = StateView(self.sim.state())
         hp = self._step_handpiece(state, self.sim.set_handpiece) if self._step_handpiece else None
-        cmd, _ = run_cycle(interp, state, state.time_s, self.sim.step, hp, swaps)
         rec = self.recording
+        sent: list[np.ndarray] = []
+
+        def step(vector: np.ndarray) -> None:  # the command as sent is the one recorded
+            sent.append(vector)
+            self.sim.step(vector)
+
+        cmd, _ = run_cycle(interp, state, state.time_s, step if rec is not None else self.sim.step, hp, swaps)
         if rec is not None:
             if hp is not None:
                 rec.handpiece(hp.seq, hp.time_s, hp.flags, hp.spindle_speed_rpm, hp.spindle_current_a, hp.frames_received)
             last = interp.last
             swapped = swaps.swaps if swaps is not None else 0
             rec.cycle(last.zone, cmd.seq, state.tick, state.time_s, last.distance_m, 0.0, swapped, last.rearm)
-            rec.commands(cmd.to_vector()[None, :])
+            if swaps is not None and swapped > self._swaps:  # the cycle began with a swap
+                rec.constraint_swapped(state.time_s, interp.constraint, swaps.answer[0])
+                self._swaps = swapped
+            rec.commands(np.vstack(sent))
         return cmd
 
     def close(self) -> None:
@@ -86,14 +103,23 @@ class LockstepWorld:
             self.handpiece.close(self.state.time_s)
 
 
-def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, StateView], None] | None = None, run_dir: Path | None = None, recording: Recording | None = None):
+def simulate(
+    resolved: Resolved,
+    duration_s: float,
+    progress: Callable[[float, StateView], None] | None = None,
+    run_dir: Path | None = None,
+    recording: Recording | None = None,
+    record_every_s: float = RECORD_EVERY_S,
+):
     """Runs the scenario for `duration_s` simulated seconds; returns (telemetry, host log,
     interpreter). With `run_dir`, the CAN log is written there; with `recording`, every
-    tick, cycle, handpiece sample and frame goes to it as the period ends."""
+    cycle, handpiece sample and frame goes to it as it happens, and the ticks in blocks of
+    `record_every_s`."""
     world = LockstepWorld(resolved, run_dir, recording)
     interp = build_interpreter(resolved)
     log = HostLog()
     cycles = round(duration_s / resolved.rates.ts1_s)
+    drain_every = max(1, round(record_every_s / resolved.rates.ts1_s)) if recording is not None else 2000
     chunks = []
     try:
         for i in range(cycles):
@@ -104,11 +130,10 @@ def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, S
             log.add(state.tick, state.time_s, cmd.seq, 0.0, rec.zone, rec.distance_m, rec.rearm)
             if progress is not None and i % 50 == 0:
                 progress(state.time_s, state)
-            if recording is not None:
+            if i % drain_every == drain_every - 1:
                 chunks.append(world.sim.drain())
-                recording.states(chunks[-1])
-            elif i % 2000 == 1999:
-                chunks.append(world.sim.drain())
+                if recording is not None:
+                    recording.states(chunks[-1])
     finally:
         world.close()
     world.sim.finish()
@@ -119,8 +144,9 @@ def simulate(resolved: Resolved, duration_s: float, progress: Callable[[float, S
 
 
 def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, wall_start_ns: int | None = None) -> dict[str, Any]:
-    """A lockstep run into `out`, recorded in run.mcap. Its log times start at the wall
-    clock's `wall_start_ns` (now when None): the one wall-clock field of the recording."""
+    """A lockstep run into `out`, recorded in run.mcap, from which the folder's tables and
+    can.asc are then derived. Its log times start at the wall clock's `wall_start_ns` (now
+    when None): the one wall-clock field of the recording."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     start_ns = time.time_ns() if wall_start_ns is None else wall_start_ns
@@ -131,6 +157,8 @@ def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, wal
     finally:
         recording.close(encode_json(resolved).encode())
     wall = time.perf_counter() - t0
-    summary = summarize("sim", resolved, tel, host, interp.constraint, interp.arm, {"wall_s": round(wall, 3), "real_time_factor": round(duration_s / wall, 2)})
-    write_run(out, summary, resolved, tel, host, interp.constraint, interp.arm)
+    measured = measure(tel, interp.constraint, interp.arm)
+    summary = summarize("sim", resolved, tel, host, interp.constraint, interp.arm, {"wall_s": round(wall, 3), "real_time_factor": round(duration_s / wall, 2)}, measured=measured)
+    write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
+    derive_run_files(out, can_log=resolved.peripherals.can != "none")  # the tables and can.asc, from run.mcap
     return summary

@@ -9,16 +9,21 @@ the file itself.
 
 from __future__ import annotations
 
-import json
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
+
+#: msgspec's JSON decoder: the standard library's values (floats correctly rounded, so every
+#: float64 reads back exactly) at a few times its speed; a run holds a message per tick.
+_json = msgspec.json.Decoder().decode
 
 
 @dataclass
@@ -53,8 +58,9 @@ class Recorded:
         return int(self.metadata["knee_ctl"]["epoch_ns_at_tick0"])
 
 
-def read_recording(path: str | Path, decode: bool = True) -> Recorded:
-    """Every message of `path`; protobuf and JSON decoded when `decode`."""
+def read_recording(path: str | Path, decode: bool = True, topics: Collection[str] | None = None) -> Recorded:
+    """Every message of `path` (of `topics` only, when given); protobuf and JSON decoded when
+    `decode`."""
     out = Recorded()
     schemas: dict[int, Schema] = {}
     chans: dict[int, Channel] = {}
@@ -68,20 +74,19 @@ def read_recording(path: str | Path, decode: bool = True) -> Recorded:
                 elif isinstance(rec, Channel):
                     chans[rec.id] = rec
                     s = schemas.get(rec.schema_id)
+                    if topics is not None and rec.topic not in topics:
+                        continue
                     if rec.topic not in out.topics:
                         out.topics[rec.topic] = Topic(s.name if s else "", s.encoding if s else "", rec.message_encoding, bytes(s.data) if s else b"")
                     if decode and rec.message_encoding == "protobuf":
                         decoders[rec.id] = factory.decoder_for(rec.message_encoding, s)
                 elif isinstance(rec, Message):
                     c = chans[rec.channel_id]
+                    if topics is not None and c.topic not in topics:
+                        continue
                     t = out.topics[c.topic]
                     t.log_times.append(rec.log_time)
-                    if not decode:
-                        t.messages.append(bytes(rec.data))
-                    elif c.message_encoding == "json":
-                        t.messages.append(json.loads(rec.data))
-                    else:
-                        t.messages.append(decoders[rec.channel_id](rec.data))
+                    t.messages.append((rec.channel_id, bytes(rec.data)))
                 elif isinstance(rec, Metadata):
                     out.metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, Attachment):
@@ -90,6 +95,15 @@ def read_recording(path: str | Path, decode: bool = True) -> Recorded:
                     out.complete = True
         except (McapError, EOFError, ValueError) as e:
             out.cut = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+    # Decoded after the stream: a message that does not decode is an error (ValueError and
+    # the decoders' own), never taken for the cut of a killed run.
+    for t in out.topics.values():
+        if not decode:
+            t.messages = [data for _, data in t.messages]
+        elif t.message_encoding == "json":
+            t.messages = [_json(data) for _, data in t.messages]
+        else:
+            t.messages = [decoders[cid](data) for cid, data in t.messages]
     for t in out.topics.values():
         order = sorted(range(len(t.log_times)), key=t.log_times.__getitem__)
         t.log_times = [t.log_times[i] for i in order]
@@ -113,7 +127,8 @@ def telemetry_table(states: list[dict[str, Any]]) -> np.ndarray:
         elif col == "last_rejection":
             out[:, j] = [rejections[m[col]] for m in states]
         elif last.isdigit() and stem in vectors:
-            out[:, j] = [m[vectors[stem]][int(last)] for m in states]
+            if last == "0" and len(states):  # the vector's three columns at once (they follow each other)
+                out[:, j : j + 3] = [m[vectors[stem]] for m in states]
         else:
             out[:, j] = [m[col] for m in states]
     return out

@@ -72,6 +72,9 @@ class Recording:
         self._next_flush_s = flush_every_s
         self._pending_can: list[tuple[int, float, int, int, bytes]] = []
         self._prev: np.ndarray | None = None
+        #: Constraints swapped in, each from its tick on: (tick, constraint), oldest first. Their
+        #: cycle may come before the ticks up to the swap do, so each waits for its tick.
+        self._swapped: list[tuple[int, Constraint]] = []
         self._every = {k: max(1, round(v / self.ts2_s)) for k, v in (("scene", SCENE_EVERY_S), ("static", STATIC_EVERY_S), ("cut", CUT_EVERY_S))}
         self.counts = {"states": 0, "cycles": 0, "commands": 0, "handpiece": 0, "can_frames": 0, "logs": 0}
 
@@ -114,20 +117,28 @@ class Recording:
         t0 = self.log_time_ns(0.0)
         ts2_ns = self.ts2_s * 1e9
         times = (np.rint(rows[:, COL["tick"]] * ts2_ns).astype(np.int64) + t0).tolist()  # int: an epoch in ns needs 61 bits
-        log = self.state_ch.log
+        log = self.state_ch.base.log  # the SDK's own call: its wrapper's type checks cost a µs a tick
         for data, ns in zip(ch.state_messages(rows, self.arm), times, strict=True):
-            log(data, log_time=ns)
+            log(data, ns, None)
         self.counts["states"] += len(rows)
-        self.scene.take(rows)
         ticks = rows[:, COL["tick"]].astype(np.int64)
         first = self._prev is None
-        for i in np.nonzero(ticks % self._every["scene"] == 0)[0].tolist() + ([0] if first else []):
+        frames = np.nonzero(ticks % self._every["scene"] == 0)[0].tolist()
+        taken = 0
+        for i in sorted({0, *frames}) if first else frames:
+            self.scene.take(rows[taken : i + 1])  # the region cut up to this tick, whatever the block
+            taken = i + 1
             tick, ns = int(ticks[i]), times[i]
-            static = first or tick % self._every["static"] == 0
+            swapped = False
+            while self._swapped and self._swapped[0][0] <= tick:
+                self.scene.set_constraint(self._swapped.pop(0)[1])
+                swapped = True  # the new boundary at once, not at the next re-send
+            static = first or swapped or tick % self._every["static"] == 0
             cut = first or tick % self._every["cut"] == 0
             self.scene_ch.log(self.scene.update(rows[i], ns, static, cut), log_time=ns)
             self.tf_ch.log(self.scene.transforms(rows[i], ns), log_time=ns)
             first = False
+        self.scene.take(rows[taken:])
         self._events(rows, times)
         self._prev = rows[-1]
         time_s = float(rows[-1, COL["time_s"]])
@@ -159,6 +170,17 @@ class Recording:
         steps = np.diff(both[:, COL["tick"]]) - 1 - np.diff(both[:, COL["overruns"]])
         for i in np.nonzero(steps > 0)[0].tolist():
             self.log(times[i], LogLevel.Error, f"telemetry gap: {int(steps[i])} ticks missing before tick {int(rows[i, COL['tick']])}", "recorder")
+
+    @property
+    def constraint(self) -> Constraint:
+        """The constraint in force after the swaps told so far."""
+        return self._swapped[-1][1] if self._swapped else self.scene.constraint
+
+    def constraint_swapped(self, time_s: float, constraint: Constraint, drawn_seq: int) -> None:
+        """The host swapped in a drawn constraint at target time `time_s`: the scene's boundary
+        and zone I/II surface are the new one's from the first scene message at or after it."""
+        self._swapped.append((round(time_s / self.ts2_s), constraint))
+        self.log(self.log_time_ns(time_s), LogLevel.Info, f"drawn constraint {drawn_seq} in force from t = {time_s:.4f} s", "host")
 
     def log(self, ns: int, level: LogLevel, text: str, name: str) -> None:
         self.log_ch.log(Log(timestamp=timestamp(ns), level=level, message=text, name=name), log_time=ns)

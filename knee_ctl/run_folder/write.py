@@ -1,10 +1,11 @@
-"""The run folder: telemetry, host cycles, the summary and the XY plot.
+"""The run folder: the summary and the XY plot; the telemetry's and host cycles' tables.
 
 Layout of DIR:
 - ``summary.json``: the figures of the run (see ``summarize``);
 - ``telemetry.npz``: every tick's state; ``columns`` names the columns of ``data`` (the
   target's ``STATE_COLUMNS``, units as in the DPM table of docs/dpm.md);
 - ``host_cycles.npz``: one row per host cycle, columns named in ``columns``;
+  in a recorded run both are derived from ``run.mcap`` (``knee_ctl.run_folder.derived``);
 - ``scenario.json``: the resolved scenario (SI units) that produced the run;
 - ``xy.png``: the cutter's trace over the zones.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,41 +26,24 @@ from knee_ctl.control.kinematics import Arm
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, SAFE_CAUSES, STATE, STATE_COLUMNS
 
 PARTIAL = "telemetry.partial"
-
-
-class TelemetryStream:
-    """Appends telemetry rows to DIR/telemetry.partial as the run goes, so a run killed at any
-    moment leaves what it had recorded: a JSON header line (the columns), then float64 rows."""
-
-    def __init__(self, out: Path, flush_every_s: float = 0.25):
-        out.mkdir(parents=True, exist_ok=True)
-        self.path = out / PARTIAL
-        self.file = open(self.path, "wb")  # noqa: SIM115 - the writer owns the file until close()
-        self.file.write((json.dumps({"columns": STATE_COLUMNS, "dtype": "<f8"}) + "\n").encode())
-        self.file.flush()
-        self.flush_every_s = flush_every_s
-        self._last_flush = 0.0
-
-    def append(self, rows: np.ndarray, now_s: float) -> None:
-        if len(rows):
-            self.file.write(np.ascontiguousarray(rows, dtype="<f8").tobytes())
-        if now_s - self._last_flush >= self.flush_every_s:
-            self.file.flush()
-            self._last_flush = now_s
-
-    def close(self, remove: bool) -> None:
-        self.file.close()
-        if remove:
-            self.path.unlink(missing_ok=True)
+TELEMETRY_TABLE = "telemetry.npz"
+HOST_TABLE = "host_cycles.npz"
 
 
 def load_telemetry(run_dir: Path) -> tuple[list[str], np.ndarray]:
-    """A run's telemetry: the final telemetry.npz, or what telemetry.partial holds of a run that
-    was killed (whole rows only)."""
-    npz = run_dir / "telemetry.npz"
+    """A run's telemetry: the final telemetry.npz, else its recording (a killed run's run.mcap,
+    up to its last whole chunk), else what telemetry.partial holds of a killed run from before
+    the recorder (whole rows only)."""
+    npz = run_dir / TELEMETRY_TABLE
     if npz.exists():
         with np.load(npz) as d:
             return [str(c) for c in d["columns"]], d["data"]
+    if (run_dir / "run.mcap").is_file():
+        from knee_ctl.recording import channels
+        from knee_ctl.recording.read import read_recording, telemetry_table
+
+        rec = read_recording(run_dir / "run.mcap", topics={channels.STATE_TOPIC})
+        return list(STATE_COLUMNS), telemetry_table(rec.topics[channels.STATE_TOPIC].messages if channels.STATE_TOPIC in rec.topics else [])
     raw = (run_dir / PARTIAL).read_bytes()
     header, _, body = raw.partition(b"\n")
     columns = json.loads(header)["columns"]
@@ -141,26 +126,56 @@ def _along_boundary(pen: np.ndarray, near: np.ndarray, v: np.ndarray, force: np.
     }
 
 
-def summarize(
-    mode: str, resolved: Resolved, tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm, extra: dict[str, Any] | None = None, swaps: Sequence[tuple[float, Constraint]] = ()
-) -> dict[str, Any]:
-    """The run's summary.json. `swaps`: constraints swapped in during the run (the live view),
-    as (target time s, constraint); each tick is measured against the one in force then."""
-    rates = resolved.rates
-    k = rates.ticks_per_host
+@dataclass(frozen=True)
+class Measured:
+    """Every tick's cutter position (m), distance past the zone II/III boundary (m) and zone,
+    each against the constraint in force at that tick: computed once for the summary and the
+    XY plot (over a long run the look-ups are most of the run folder's writing)."""
+
+    xyz_m: np.ndarray
+    penetration_m: np.ndarray
+    zones: np.ndarray
+    #: The boundary's outward unit normal at the ticks within BOUNDARY_BAND_M of it or past it (zero elsewhere).
+    normals: np.ndarray
+
+
+def measure(tel: np.ndarray, constraint: Constraint, arm: Arm, swaps: Sequence[tuple[float, Constraint]] = ()) -> Measured:
+    """`swaps`: constraints swapped in during the run (the live view), as (target time s, constraint)."""
     n = len(tel)
-    q = tel[:, COL["q0"] : COL["q0"] + 3]
-    dq = tel[:, COL["dq0"] : COL["dq0"] + 3]
-    xyz = arm.forward_many(q) if n else np.zeros((0, 3))
-    servo = (tel[:, COL["flags"]].astype(np.int64) & STATE["SERVO_ON"]) != 0 if n else np.zeros(0, bool)
+    xyz = arm.forward_many(tel[:, COL["q0"] : COL["q0"] + 3]) if n else np.zeros((0, 3))
     pen, zones, normals = np.zeros(n), np.zeros(n), np.zeros((n, 3))
     starts = [-np.inf] + [t for t, _ in swaps]
     for a, b, c in zip(starts, [*starts[1:], np.inf], [constraint] + [c for _, c in swaps], strict=True):
         m = (tel[:, COL["time_s"]] >= a) & (tel[:, COL["time_s"]] < b)
         if np.any(m):
             pen[m], zones[m] = c.penetration_many(xyz[m]), c.zones_many(xyz[m])
-            m &= servo & (pen >= -BOUNDARY_BAND_M)
-            normals[m] = _normals(c, xyz[m])
+            near = m & (pen >= -BOUNDARY_BAND_M)
+            normals[near] = _normals(c, xyz[near])
+    return Measured(xyz, pen, zones, normals)
+
+
+def summarize(
+    mode: str,
+    resolved: Resolved,
+    tel: np.ndarray,
+    host: np.ndarray,
+    constraint: Constraint,
+    arm: Arm,
+    extra: dict[str, Any] | None = None,
+    swaps: Sequence[tuple[float, Constraint]] = (),
+    measured: Measured | None = None,
+) -> dict[str, Any]:
+    """The run's summary.json. `swaps`: constraints swapped in during the run (the live view),
+    as (target time s, constraint); each tick is measured against the one in force then
+    (`measured`, when given, is that measurement)."""
+    rates = resolved.rates
+    k = rates.ticks_per_host
+    n = len(tel)
+    q = tel[:, COL["q0"] : COL["q0"] + 3]
+    dq = tel[:, COL["dq0"] : COL["dq0"] + 3]
+    m = measured or measure(tel, constraint, arm, swaps)
+    pen, zones = m.penetration_m, m.zones
+    servo = (tel[:, COL["flags"]].astype(np.int64) & STATE["SERVO_ON"]) != 0 if n else np.zeros(0, bool)
     near = servo & (pen >= -BOUNDARY_BAND_M)
     velocity = arm.velocity_many(q, dq) if n else np.zeros((0, 3))
     speed = np.linalg.norm(velocity, axis=1)
@@ -188,7 +203,7 @@ def summarize(
         "host_cycles": len(host),
         "max_penetration_mm": round(float(max(np.max(pen), 0.0)) * 1e3, 4) if n else 0.0,
         "mean_free_zone_speed_mm_s": round(float(np.mean(speed[free])) * 1e3, 3) if np.any(free) else 0.0,
-        **_along_boundary(pen, near, velocity, force, normals, rates.ts2_s),
+        **_along_boundary(pen, near, velocity, force, m.normals, rates.ts2_s),
         "overruns": int(overruns[-1]) if n else 0,
         "missed_host_cycles": missed,
         "safe_state_entries": safe_state_entries(tel),
@@ -213,13 +228,12 @@ def summarize(
     return summary
 
 
-def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.ndarray, host: np.ndarray, constraint: Constraint, arm: Arm) -> None:
+def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.ndarray, constraint: Constraint, arm: Arm, measured: Measured | None = None) -> None:
+    """summary.json, scenario.json and xy.png (the tables of a recorded run are derived from its run.mcap)."""
     from knee_ctl.config.load import write_resolved
     from knee_ctl.run_folder.trace_plot import plot_xy
 
     out.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out / "telemetry.npz", columns=np.array(STATE_COLUMNS), data=tel)
-    np.savez_compressed(out / "host_cycles.npz", columns=np.array(HOST_COLUMNS), data=host)
     write_resolved(out / "scenario.json", resolved)
-    plot_xy(out / "xy.png", tel, constraint, arm, summary)
+    plot_xy(out / "xy.png", tel, constraint, arm, summary, None if measured is None else measured.penetration_m)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

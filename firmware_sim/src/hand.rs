@@ -188,7 +188,15 @@ mod tests {
 
     #[test]
     fn the_scripted_hand_turns_along_the_boundary_at_its_radius_or_within_it() {
-        let config = |along_within_m| HandConfig::Eq617 { force_n: 10.0, noise_n: 0.0, centre_m: [0.0, 0.0], boundary_radius_m: 0.02, start_s: 0.0, resample_s: 0.005, along_within_m };
+        let config = |along_within_m| HandConfig::Eq617 {
+            force_n: 10.0,
+            noise_n: 0.0,
+            centre_m: [0.0, 0.0],
+            boundary_radius_m: 0.02,
+            start_s: 0.0,
+            resample_s: 0.005,
+            along_within_m,
+        };
         let x = Vector3::new(0.0199, 0.0, 0.0); // 0.1 mm inside the radius
         let mut rng = Pcg64::new(1, 1);
         let straight_out = Hand::new(config(0.0)).force(0.0, &x, &Vector3::zeros(), &mut rng);

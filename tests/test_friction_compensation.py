@@ -59,8 +59,7 @@ def test_the_free_zone_breaks_away_at_half_a_newton_with_compensation(identified
 def _push_then_let_go(resolved, push_n: float = 1.0, push_s: float = 0.5, after_s: float = 0.6):
     """A spring hand pushes the resting cutter along x with `push_n` for `push_s`, then leaves
     the handle; returns the cutter's positions (m) at each host cycle after the release."""
-    res = replace(resolved, hand=r.SpringHandConfig(stiffness_n_per_m=2000.0, damping_n_s_per_m=0.0, force_limit_n=5.0), peripherals=replace(resolved.peripherals, can="none"))
-    res = replace(res, target=replace(res.target, handpiece_timeout_s=None))
+    res = scenario.with_bare_hand(resolved, r.SpringHandConfig(stiffness_n_per_m=2000.0, damping_n_s_per_m=0.0, force_limit_n=5.0))
     world = LockstepWorld(res)
     interp = build_interpreter(res)
     after = []
@@ -96,7 +95,7 @@ def test_a_cutter_the_hand_lets_go_of_stops_and_a_resting_one_stays(identified, 
 def test_with_no_hand_the_compensation_moves_nothing(identified):
     """3 s at rest, no hand, the sensor's noise on: the joints do not move a count."""
     res = _compensated(0.95, identified)
-    res = replace(res, hand=r.NoHandConfig(), peripherals=replace(res.peripherals, can="none"), target=replace(res.target, handpiece_timeout_s=None))
+    res = scenario.with_bare_hand(res, r.NoHandConfig())
     world = LockstepWorld(res)
     interp = build_interpreter(res)
     try:
@@ -153,7 +152,7 @@ def test_the_shipped_wall_scenarios_table_is_what_identify_measures(identified):
 
     shipped = scenario.load(str(resources.files("knee_ctl").joinpath("scenarios", "wall.toml")))
     model = shipped.target.friction
-    assert model is not None and shipped.interpreter.friction
+    assert model is not None and build_interpreter(shipped).config.friction
     for j, est in enumerate(identified.joints):
         assert model.coulomb_effort[j] == pytest.approx(est.coulomb_effort, rel=1e-3)
         assert model.stiction_effort[j] == pytest.approx(est.stiction_effort, rel=1e-3)

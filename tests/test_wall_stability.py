@@ -159,9 +159,9 @@ def _press(r, k: float, b: float, towards: np.ndarray, force_n: float = 10.0, du
     `force_n`, the wall at (k, b) (past the scenario check, to run what it would refuse):
     every tick's telemetry."""
     hand = rr.SpringHandConfig(stiffness_n_per_m=200.0, damping_n_s_per_m=0.0, force_limit_n=force_n + 5.0)
-    target = replace(r.target, handpiece_timeout_s=None, bounds=replace(r.target.bounds, wall_stiffness_max_n_per_m=k, wall_damping_max_n_s_per_m=b))
-    interp_settings = replace(r.interpreter, wall=rr.WallSettings(stiffness_n_per_m=k, damping_n_s_per_m=b))
-    res = replace(r, hand=hand, peripherals=replace(r.peripherals, can="none"), target=target, interpreter=interp_settings)
+    bare = scenario.with_bare_hand(r, hand)
+    target = replace(bare.target, bounds=replace(bare.target.bounds, wall_stiffness_max_n_per_m=k, wall_damping_max_n_s_per_m=b))
+    res = replace(bare, target=target, interpreter=replace(bare.interpreter, wall=rr.WallSettings(stiffness_n_per_m=k, damping_n_s_per_m=b)))
     world = LockstepWorld(res)
     interp = scenario.build_interpreter(res)
     rows = []

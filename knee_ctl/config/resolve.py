@@ -552,7 +552,6 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
             effort_limit=effort_limit,
             cutter=sc.target.cutter,
             wall=r.WallSettings(stiffness_n_per_m=wall.stiffness_n_per_m, damping_n_s_per_m=wall.damping_n_s_per_m, lead_s=0.5 * rates.ts1_s) if wall.enabled else None,
-            friction=friction is not None,
         ),
         realtime=realtime,
         peripherals=peripherals,

@@ -208,8 +208,6 @@ class InterpreterSettings(Frozen, frozen=True, kw_only=True):
     effort_limit: Vec3
     cutter: bool
     wall: WallSettings | None = None
-    #: Ask the target to cancel part of the friction in zone I ([friction_compensation]).
-    friction: bool = False
 
 
 class RealtimeConfig(Frozen, frozen=True, kw_only=True):

@@ -40,6 +40,17 @@ def with_spring_hand(resolved: Resolved) -> tuple[Resolved, str | None]:
     )
 
 
+def with_bare_hand(resolved: Resolved, hand: r.AnyHand) -> Resolved:
+    """The scenario with `hand` and no CAN handpiece (the dead-man counts as held, on both
+    ends): the set-up of the lockstep experiments that drive the hand themselves."""
+    return msgspec.structs.replace(
+        resolved,
+        hand=hand,
+        peripherals=msgspec.structs.replace(resolved.peripherals, can="none"),
+        target=msgspec.structs.replace(resolved.target, handpiece_timeout_s=None),
+    )
+
+
 def build_constraint(resolved: Resolved) -> Constraint:
     """The constraint of a resolved scenario (any type), rebuilt from its SI description."""
     return build_from_spec(resolved.constraint)
@@ -61,7 +72,7 @@ def build_interpreter(resolved: Resolved, constraint: Constraint | None = None) 
         effort_limit=np.array(i.effort_limit),
         cutter=i.cutter,
         wall=i.wall,
-        friction=i.friction,
+        friction=resolved.target.friction is not None,  # the target has a model to use
     )
     return Interpreter(build_arm(resolved), constraint or build_constraint(resolved), strategy, config)
 
@@ -94,6 +105,7 @@ __all__ = [
     "native_args",
     "read_resolved",
     "resolve",
+    "with_bare_hand",
     "with_spring_hand",
     "with_strategy",
     "write_resolved",

@@ -14,10 +14,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from msgspec.structs import replace
 
 from knee_ctl.config import resolved as r
-from knee_ctl.config.scenario import Resolved, build_interpreter
+from knee_ctl.config.scenario import Resolved, build_interpreter, with_bare_hand
 from knee_ctl.processes.lockstep import LockstepWorld
 from knee_ctl.wire.messages import StateView
 
@@ -42,8 +41,7 @@ class Breakaway:
 def breakaway(resolved: Resolved, direction: tuple[float, float] = (1.0, 0.0), rate_n_per_s: float = 2.0, max_n: float = 10.0) -> Breakaway:
     """Ramps the hand's force along `direction` (base frame, unit) from rest in zone I."""
     hand = r.SpringHandConfig(stiffness_n_per_m=SPRING_N_PER_M, damping_n_s_per_m=0.0, force_limit_n=max_n + 1.0)
-    # No handpiece: the dead-man counts as held, on both ends.
-    res = replace(resolved, hand=hand, peripherals=replace(resolved.peripherals, can="none"), target=replace(resolved.target, handpiece_timeout_s=None))
+    res = with_bare_hand(resolved, hand)
     world = LockstepWorld(res)
     interp = build_interpreter(res)
     d = np.array([direction[0], direction[1], 0.0]) / math.hypot(*direction)

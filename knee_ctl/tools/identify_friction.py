@@ -21,7 +21,7 @@ import numpy as np
 from msgspec.structs import replace
 
 from knee_ctl.config import resolved as r
-from knee_ctl.config.scenario import Resolved
+from knee_ctl.config.scenario import Resolved, with_bare_hand
 from knee_ctl.processes.lockstep import LockstepWorld
 from knee_ctl.wire.messages import CMD, COL, Command, HandpieceView, StateView
 
@@ -113,12 +113,8 @@ def _rig_truth(rig: dict) -> tuple[JointFriction, JointFriction, JointFriction]:
 def identify_friction(resolved: Resolved, progress: Callable[[str], None] | None = None) -> FrictionIdentified:
     """Runs both experiments on every joint of `resolved`'s rig, without a hand or a handpiece."""
     say = progress or (lambda _: None)
-    res = replace(
-        resolved,
-        hand=r.NoHandConfig(),
-        peripherals=replace(resolved.peripherals, can="none"),
-        target=replace(resolved.target, handpiece_timeout_s=None, friction=None),
-    )
+    bare = with_bare_hand(resolved, r.NoHandConfig())
+    res = replace(bare, target=replace(bare.target, friction=None))
     world = LockstepWorld(res)
     exp = _Experiment(res)
     ts1 = res.rates.ts1_s

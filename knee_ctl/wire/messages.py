@@ -29,7 +29,7 @@ def _slice3(name: str) -> slice:
     return slice(i, i + 3)
 
 
-_Q, _DQ, _FORCE, _EFFORT = (_slice3(n) for n in ("q", "dq", "force_n", "effort"))
+_Q, _DQ, _FORCE = (_slice3(n) for n in ("q", "dq", "force_n"))
 
 #: Where each Command field goes in the vector, from the compiled layout's field names.
 _CMD_INDEX = {name: i for i, name in enumerate(COMMAND_FIELDS)}
@@ -95,11 +95,6 @@ class StateView:
     @property
     def force_n(self) -> np.ndarray:
         return self.row[_FORCE]
-
-    @property
-    def effort(self) -> np.ndarray:
-        """The effort the DAC applied this tick, N·m, N·m, N."""
-        return self.row[_EFFORT]
 
     @property
     def layout_version(self) -> int:

@@ -103,9 +103,7 @@ impl TargetCore {
 
     /// Offers a command received from the host; it is applied only if valid.
     pub fn offer(&mut self, cmd: &Command, tick: u64, time_s: f64) -> Result<(), Rejection> {
-        let friction_unknown = cmd.flags & cf::FRICTION != 0 && self.cfg.friction.is_none();
-        let verdict = validate(cmd, self.last_seq, &self.cfg.bounds).and(if friction_unknown { Err(Rejection::FrictionNotConfigured) } else { Ok(()) });
-        if let Err(r) = verdict {
+        if let Err(r) = validate(cmd, self.last_seq, &self.cfg.bounds, self.cfg.friction.is_some()) {
             self.rejected += 1;
             self.last_rejection = r;
             if r != Rejection::StaleSequence {

@@ -64,7 +64,7 @@ impl FrictionModel {
         Vector3::from_fn(|j, _| {
             let (c, s) = (self.coulomb_effort[j], self.stiction_effort[j]);
             let moving = (dq[j].abs() / self.velocity_band[j]).min(1.0);
-            let sliding = if dq[j] == 0.0 { 0.0 } else { c * dq[j].signum() };
+            let sliding = c * dq[j].signum(); // weighed by `moving`, 0 at rest
             let linear = (1.0 - g) * s;
             let still = if linear > 0.0 { s * (tau_hand[j] / linear).clamp(-1.0, 1.0) } else { 0.0 };
             g * (moving * sliding + (1.0 - moving) * still)

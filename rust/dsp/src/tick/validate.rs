@@ -33,8 +33,9 @@ fn gains_ok(m: &[[f64; 3]; 3], max: &[f64; 3]) -> bool {
     (0..3).all(|i| m[i][i] >= 0.0 && (0..3).all(|j| m[i][j].abs() <= max[i]))
 }
 
-/// Checks `cmd` against the bounds and the last accepted sequence number.
-pub fn validate(cmd: &Command, last_seq: Option<u64>, b: &CommandBounds) -> Result<(), Rejection> {
+/// Checks `cmd` against the bounds and the last accepted sequence number; `friction_model`:
+/// the target has a friction model for the FRICTION bit to use.
+pub fn validate(cmd: &Command, last_seq: Option<u64>, b: &CommandBounds, friction_model: bool) -> Result<(), Rejection> {
     if cmd.layout_version != LAYOUT_VERSION {
         return Err(Rejection::LayoutVersion);
     }
@@ -75,6 +76,9 @@ pub fn validate(cmd: &Command, last_seq: Option<u64>, b: &CommandBounds) -> Resu
             return Err(Rejection::WallOutOfBounds);
         }
     }
+    if cmd.flags & command_flags::FRICTION != 0 && !friction_model {
+        return Err(Rejection::FrictionNotConfigured);
+    }
     if let Some(last) = last_seq {
         if cmd.seq <= last {
             return Err(Rejection::StaleSequence);
@@ -110,49 +114,53 @@ mod tests {
 
     #[test]
     fn a_good_command_passes() {
-        assert_eq!(validate(&good(), Some(9), &bounds()), Ok(()));
+        assert_eq!(validate(&good(), Some(9), &bounds(), false), Ok(()));
     }
 
     #[test]
     fn nan_and_inf_are_refused() {
         let mut c = good();
         c.kd[2][1] = f64::NAN;
-        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::NonFinite));
+        assert_eq!(validate(&c, None, &bounds(), false), Err(Rejection::NonFinite));
         let mut c = good();
         c.q_d[0] = f64::INFINITY;
-        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::NonFinite));
+        assert_eq!(validate(&c, None, &bounds(), false), Err(Rejection::NonFinite));
     }
 
     #[test]
     fn out_of_bound_gains_and_limits_are_refused() {
         let mut c = good();
         c.kp[1][0] = 6000.0;
-        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::GainOutOfBounds));
+        assert_eq!(validate(&c, None, &bounds(), false), Err(Rejection::GainOutOfBounds));
         let mut c = good();
         c.kd[0][0] = -1.0;
-        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::GainOutOfBounds));
+        assert_eq!(validate(&c, None, &bounds(), false), Err(Rejection::GainOutOfBounds));
         let mut c = good();
         c.effort_limit[2] = 1000.0;
-        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::EffortLimitOutOfBounds));
+        assert_eq!(validate(&c, None, &bounds(), false), Err(Rejection::EffortLimitOutOfBounds));
         let mut c = good();
         c.watchdog_s = 10.0;
-        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::WatchdogOutOfBounds));
+        assert_eq!(validate(&c, None, &bounds(), false), Err(Rejection::WatchdogOutOfBounds));
     }
 
     #[test]
     fn stale_sequence_and_wrong_layout_are_refused() {
-        assert_eq!(validate(&good(), Some(10), &bounds()), Err(Rejection::StaleSequence));
-        assert_eq!(validate(&good(), Some(11), &bounds()), Err(Rejection::StaleSequence));
+        assert_eq!(validate(&good(), Some(10), &bounds(), false), Err(Rejection::StaleSequence));
+        assert_eq!(validate(&good(), Some(11), &bounds(), false), Err(Rejection::StaleSequence));
         let mut c = good();
         c.layout_version = 99;
-        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::LayoutVersion));
+        assert_eq!(validate(&c, None, &bounds(), false), Err(Rejection::LayoutVersion));
         let mut c = good();
         c.flags = 1 << 20;
-        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::UnknownFlags));
+        assert_eq!(validate(&c, None, &bounds(), false), Err(Rejection::UnknownFlags));
         let mut c = good();
         c.flags = command_flags::FAULT;
         c.fault_code = 77;
-        assert_eq!(validate(&c, None, &bounds()), Err(Rejection::UnknownFaultCode));
+        assert_eq!(validate(&c, None, &bounds(), false), Err(Rejection::UnknownFaultCode));
+        let mut c = good();
+        c.flags = command_flags::FRICTION;
+        assert_eq!(validate(&c, None, &bounds(), false), Err(Rejection::FrictionNotConfigured));
+        assert_eq!(validate(&c, None, &bounds(), true), Ok(()));
     }
 
     #[test]
@@ -162,26 +170,26 @@ mod tests {
         c.wall_normal = [0.0, 1.0, 0.0];
         c.wall_stiffness_n_per_m = 2e5;
         c.wall_damping_n_s_per_m = 100.0;
-        assert_eq!(validate(&c, None, &bounds()), Ok(()));
+        assert_eq!(validate(&c, None, &bounds(), false), Ok(()));
         for bad in [[0.0, 0.0, 0.0], [0.0, 1.01, 0.0], [f64::NAN, 1.0, 0.0]] {
             let mut w = c;
             w.wall_normal = bad;
-            assert!(validate(&w, None, &bounds()).is_err(), "{bad:?}");
+            assert!(validate(&w, None, &bounds(), false).is_err(), "{bad:?}");
         }
         let mut w = c;
         w.wall_stiffness_n_per_m = 6e5; // above this scenario's bound
-        assert_eq!(validate(&w, None, &bounds()), Err(Rejection::WallOutOfBounds));
+        assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::WallOutOfBounds));
         w.wall_stiffness_n_per_m = -1.0;
-        assert_eq!(validate(&w, None, &bounds()), Err(Rejection::WallOutOfBounds));
+        assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::WallOutOfBounds));
         let mut w = c;
         w.wall_damping_n_s_per_m = 1e9;
-        assert_eq!(validate(&w, None, &bounds()), Err(Rejection::WallOutOfBounds));
+        assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::WallOutOfBounds));
         // Without the WALL bit the model is not used, but it must still be finite.
         let mut w = c;
         w.flags &= !command_flags::WALL;
         w.wall_stiffness_n_per_m = 6e5;
-        assert_eq!(validate(&w, None, &bounds()), Ok(()));
+        assert_eq!(validate(&w, None, &bounds(), false), Ok(()));
         w.wall_point_m[0] = f64::INFINITY;
-        assert_eq!(validate(&w, None, &bounds()), Err(Rejection::NonFinite));
+        assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::NonFinite));
     }
 }

@@ -142,7 +142,8 @@ def test_the_stability_bound_is_twice_the_largest_static_deflection():
     from dataclasses import replace
 
     b = chapter6.stable_bound_mm()
-    assert b == pytest.approx(chapter6.STABLE_BOUND_MM) and 1.0 < b < 1.5
+    # By hand: 2·√(10² + 10²) N over K_c's softest 22.82 kN/m (1350 N·m/rad per joint at θ2 = 90°).
+    assert b == pytest.approx(2 * 14.142 / 22.82e3 * 1e3, rel=1e-3)
     assert chapter6.stable_bound_mm(replace(chapter6.FIG66, hand_force_n=20.0, hand_noise_n=20.0)) == pytest.approx(2.0 * b)
 
 

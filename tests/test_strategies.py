@@ -151,10 +151,14 @@ def test_the_host_rate_integral_sums_the_seen_error_every_host_period_and_clamps
     assert not first.integral_enable and first.ki == pytest.approx(np.zeros((3, 3)))
     assert first.tau_ff == pytest.approx(np.diag([100.0, 100.0, 0.0]) @ e * ts1)
     assert second.tau_ff == pytest.approx(2 * first.tau_ff)
+    prev = first.tau_ff
     for _ in range(100_000):
         held = strat.parameters(s).tau_ff
-        if np.any(np.abs(held[:2]) >= 0.29):
+        if np.array_equal(held, prev):
             break
+        prev = held
+    assert np.array_equal(held, prev), "the sum holds once the next step would pass the clamp"
+    assert np.any(np.abs(held[:2]) >= 0.29), "it got there: within a step of the 0.3 N·m clamp"
     assert np.all(np.abs(held) <= np.array([0.3, 0.3, 1.0]) + 1e-12)
     out = Situation(**{**base.__dict__, "query": Query(2, 0.5, 0.002, (1.0, 0.0, 0.0), tuple(x), tuple(x))})
     assert strat.parameters(out).tau_ff == pytest.approx(np.zeros(3))

@@ -64,6 +64,12 @@ class LockstepWorld:
         self._step_handpiece = HandpieceStep(self.handpiece) if self.handpiece else None
         self.state = StateView(self.sim.state())
         self._swaps = 0  # constraints swapped in so far, as the recording has drawn them
+        self._sent = np.zeros(0)  # the last command vector sent
+
+    def _send(self, vector: np.ndarray) -> None:
+        """The period's command to the target, kept for the recording (the one recorded is the one sent)."""
+        self._sent = vector
+        self.sim.step(vector)
 
     def _frame(self, msg: can.Message) -> None:
         """A frame the CAN log wrote, as the handpiece process would publish it on ``can``."""
@@ -79,13 +85,7 @@ class LockstepWorld:
         state = self.state = StateView(self.sim.state())
         hp = self._step_handpiece(state, self.sim.set_handpiece) if self._step_handpiece else None
         rec = self.recording
-        sent: list[np.ndarray] = []
-
-        def step(vector: np.ndarray) -> None:  # the command as sent is the one recorded
-            sent.append(vector)
-            self.sim.step(vector)
-
-        cmd, _ = run_cycle(interp, state, state.time_s, step if rec is not None else self.sim.step, hp, swaps)
+        cmd, _ = run_cycle(interp, state, state.time_s, self._send if rec is not None else self.sim.step, hp, swaps)
         if rec is not None:
             if hp is not None:
                 rec.handpiece(hp.seq, hp.time_s, hp.flags, hp.spindle_speed_rpm, hp.spindle_current_a, hp.frames_received)
@@ -95,7 +95,7 @@ class LockstepWorld:
             if swaps is not None and swapped > self._swaps:  # the cycle began with a swap
                 rec.constraint_swapped(state.time_s, interp.constraint, swaps.answer[0])
                 self._swaps = swapped
-            rec.commands(np.vstack(sent))
+            rec.commands(self._sent[None, :])
         return cmd
 
     def close(self) -> None:
@@ -143,13 +143,13 @@ def simulate(
     return np.vstack(chunks), log.array(), interp
 
 
-def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, wall_start_ns: int | None = None) -> dict[str, Any]:
+def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None) -> dict[str, Any]:
     """A lockstep run into `out`, recorded in run.mcap, from which the folder's tables and
-    can.asc are then derived. Its log times start at the wall clock's `wall_start_ns` (now
-    when None): the one wall-clock field of the recording."""
+    can.asc are then derived. Its log times start at the wall clock now: the one wall-clock
+    field of the recording."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    start_ns = time.time_ns() if wall_start_ns is None else wall_start_ns
+    start_ns = time.time_ns()
     recording = Recording(out / RECORDING_NAME, resolved, "sim")
     recording.anchor(start_ns, start_ns)
     try:

@@ -114,15 +114,7 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path, port: int | None) -
             rows = reader.drain()
             # The handpiece's and the host's samples first: they are due before the ticks
             # that follow them, and a chunk closes after a block of ticks.
-            for f in reader.drain_can():
-                rec.can_frame(*f)
-            hp = reader.latest_handpiece()
-            if hp is not None:
-                rec.handpiece(*hp)
-            drawn.take(reader)  # before the cycles: a drawing reaches the host no later
-            for c in reader.drain_cycles():
-                _cycle(rec, drawn, c)
-            rec.commands(reader.drain_commands())
+            _take_side(reader, rec, drawn)
             if len(rows):
                 last_data = time.monotonic()
                 rec.states(rows)
@@ -131,15 +123,24 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path, port: int | None) -
                 break
         if final:  # the host's last cycles may still be on their way
             time.sleep(TURN_S)
-            drawn.take(reader)
-            for c in reader.drain_cycles():
-                _cycle(rec, drawn, c)
-            for f in reader.drain_can():
-                rec.can_frame(*f)
-            rec.commands(reader.drain_commands())
+            _take_side(reader, rec, drawn)
     finally:
         rec.close(encode_json(resolved).encode())
     return {**rec.counts, "final": final, "telemetry_blocks_lost": reader.blocks_lost}
+
+
+def _take_side(reader, rec: Recording, drawn: DrawnInForce) -> None:
+    """Everything but the ticks since the last turn: the CAN frames, the newest handpiece
+    sample, the drawings, the host's cycles and its commands."""
+    for f in reader.drain_can():
+        rec.can_frame(*f)
+    hp = reader.latest_handpiece()
+    if hp is not None:
+        rec.handpiece(*hp)
+    drawn.take(reader)  # before the cycles: a drawing reaches the host no later
+    for c in reader.drain_cycles():
+        _cycle(rec, drawn, c)
+    rec.commands(reader.drain_commands())
 
 
 def _cycle(rec: Recording, drawn: DrawnInForce, c: tuple) -> None:

@@ -58,9 +58,8 @@ class Recorded:
         return int(self.metadata["knee_ctl"]["epoch_ns_at_tick0"])
 
 
-def read_recording(path: str | Path, decode: bool = True, topics: Collection[str] | None = None) -> Recorded:
-    """Every message of `path` (of `topics` only, when given); protobuf and JSON decoded when
-    `decode`."""
+def read_recording(path: str | Path, topics: Collection[str] | None = None) -> Recorded:
+    """Every message of `path` (of `topics` only, when given), protobuf and JSON decoded."""
     out = Recorded()
     schemas: dict[int, Schema] = {}
     chans: dict[int, Channel] = {}
@@ -78,7 +77,7 @@ def read_recording(path: str | Path, decode: bool = True, topics: Collection[str
                         continue
                     if rec.topic not in out.topics:
                         out.topics[rec.topic] = Topic(s.name if s else "", s.encoding if s else "", rec.message_encoding, bytes(s.data) if s else b"")
-                    if decode and rec.message_encoding == "protobuf":
+                    if rec.message_encoding == "protobuf":
                         decoders[rec.id] = factory.decoder_for(rec.message_encoding, s)
                 elif isinstance(rec, Message):
                     c = chans[rec.channel_id]
@@ -98,9 +97,7 @@ def read_recording(path: str | Path, decode: bool = True, topics: Collection[str
     # Decoded after the stream: a message that does not decode is an error (ValueError and
     # the decoders' own), never taken for the cut of a killed run.
     for t in out.topics.values():
-        if not decode:
-            t.messages = [data for _, data in t.messages]
-        elif t.message_encoding == "json":
+        if t.message_encoding == "json":
             t.messages = [_json(data) for _, data in t.messages]
         else:
             t.messages = [decoders[cid](data) for cid, data in t.messages]

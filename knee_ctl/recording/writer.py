@@ -5,7 +5,7 @@ One writer for both ways to run: the recorder process feeds it what it reads fro
 the lockstep what it steps. Nothing in it reads a clock: the epoch time of the target's tick
 0 is given (``anchor``), and every message's log time is that plus the sample's target time,
 so a lockstep run's messages and their times relative to the anchor are a function of the
-scenario and the seed. Chunks are closed on target time (every ``flush_every_s``), so a run
+scenario and the seed. Chunks are closed on target time (every ``FLUSH_EVERY_S``), so a run
 killed at any moment leaves every chunk but the one being filled readable.
 """
 
@@ -39,6 +39,10 @@ STATIC_EVERY_S = 1.0
 CUT_EVERY_S = 0.5
 
 
+#: A chunk is closed every this much target time, s: a killed run loses at most the last.
+FLUSH_EVERY_S = 0.25
+
+
 def _schema(s: dict[str, Any]) -> foxglove.Schema:
     return foxglove.Schema(name=s["title"], encoding="jsonschema", data=json.dumps(s, ensure_ascii=False).encode())
 
@@ -46,13 +50,13 @@ def _schema(s: dict[str, Any]) -> foxglove.Schema:
 class Recording:
     """A run's recording into `path`; with `port` (0: any free one) also a Foxglove server."""
 
-    def __init__(self, path: Path, resolved: Resolved, mode: str, port: int | None = None, flush_every_s: float = 0.25, constraint: Constraint | None = None):
+    def __init__(self, path: Path, resolved: Resolved, mode: str, port: int | None = None):
         self.path = Path(path)
         self.resolved = resolved
         self.mode = mode
         self.ts2_s = resolved.rates.ts2_s
         self.arm = build_arm(resolved)
-        self.scene = Scene(resolved, self.arm, constraint or build_constraint(resolved))
+        self.scene = Scene(resolved, self.arm, build_constraint(resolved))
         self.ctx = foxglove.Context()
         options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0, profile="", chunk_size=4 << 20)
         self.writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self.ctx, writer_options=options)
@@ -68,8 +72,7 @@ class Recording:
         self.tf_ch = FrameTransformsChannel(ch.TF_TOPIC, context=self.ctx)
         self.log_ch = LogChannel(ch.LOG_TOPIC, context=self.ctx)
         self.epoch_ns: int | None = None
-        self.flush_every_s = flush_every_s
-        self._next_flush_s = flush_every_s
+        self._next_flush_s = FLUSH_EVERY_S
         self._pending_can: list[tuple[int, float, int, int, bytes]] = []
         self._prev: np.ndarray | None = None
         #: Constraints swapped in, each from its tick on: (tick, constraint), oldest first. Their
@@ -144,7 +147,7 @@ class Recording:
         time_s = float(rows[-1, COL["time_s"]])
         if time_s >= self._next_flush_s:
             self.writer.flush()  # closes the chunk: what a killed run keeps
-            self._next_flush_s = (time_s // self.flush_every_s + 1) * self.flush_every_s
+            self._next_flush_s = (time_s // FLUSH_EVERY_S + 1) * FLUSH_EVERY_S
 
     def _events(self, rows: np.ndarray, times: list[int]) -> None:
         """Safe-state entries, re-arms, refused commands, overruns and gaps as log lines."""

@@ -36,8 +36,8 @@ class ImplicitJointGains:
     integral_distance_m: float
     #: "target": the law's integrator every Ts2 (INTEGRAL_ENABLE); "host": summed here every
     #: `host_period_s` from the state the interpreter saw, and sent as feed-forward.
-    integral_at: str = "target"
-    host_period_s: float = 0.0
+    integral_at: str
+    host_period_s: float
 
 
 class ImplicitJoint:

@@ -18,7 +18,8 @@ import numpy as np
 from knee_ctl import _native
 from knee_ctl.config import scenario
 from knee_ctl.control.dynamics import ArmDynamics
-from knee_ctl.thesis.two_link import DAMPING_GAINS, JOINT_GAINS, Case, Run, cartesian_gains, resolve, run
+from knee_ctl.thesis.closed_form import K_NM_PER_UNIT, si_gain
+from knee_ctl.thesis.two_link import DAMPING_GAINS, JOINT_GAINS, Case, Run, cartesian_gains, resolve, run, velocity_filter_hz
 from knee_ctl.thesis.verdict import Effect, Kind, effect, judge
 
 #: 6.2's independent joint control (Fig. 6.4): no cutting force, Ts1 5 ms, Ts2 1 ms.
@@ -105,13 +106,19 @@ def _r(x: float, n: int = 3) -> float:
     return round(float(x), n)
 
 
+#: Figs. 6.4–6.6 without the joints' Coulomb friction and stiction (Table 6.1's 0.38 N·m, 6.2's
+#: 0.45 N·m): with them the arm is held against the hand's push, it arrives slowly and A is
+#: the static deflection (A ≈ B, C), which neither more inertia nor the cutting force lowers.
+FRICTIONLESS = replace(FIG64, friction=False)
+
+
 def fig6_4(plot: Plot | None = None) -> dict:
     r = run(FIG64)
     a, bc = r.overshoot_a_mm(), r.along_max_mm()
     ok = a <= THESIS_A_MM and bc <= THESIS_BC_MM
     # The factor of two, one difference switched off: the joints' Coulomb friction and
     # stiction hold the arm against the hand's push.
-    free = run(replace(FIG64, friction=False))
+    free = run(FRICTIONLESS)
     a_free, bc_free = free.overshoot_a_mm(), free.along_max_mm()
     return _entry(
         "fig6.4",
@@ -133,12 +140,6 @@ def fig6_4(plot: Plot | None = None) -> dict:
         ours_over_thesis={"a": _r(a / THESIS_A_MM), "bc": _r(bc / THESIS_BC_MM)},
         without_friction_mm={"a": _r(a_free), "bc": _r(bc_free)},
     )
-
-
-#: Figs. 6.4–6.6 without the joints' Coulomb friction and stiction (Table 6.1's 0.38 N·m, 6.2's
-#: 0.45 N·m): with them the arm is held against the hand's push, it arrives slowly and A is
-#: the static deflection (A ≈ B, C), which neither more inertia nor the cutting force lowers.
-FRICTIONLESS = replace(FIG64, friction=False)
 
 
 def fig6_5(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
@@ -235,7 +236,7 @@ def stable_bound_mm(case: Case = FIG66) -> float:
     gains and the hand, before any run."""
     arm = scenario.build_arm(scenario.load())
     j = np.asarray(arm.jacobian([0.0, np.pi / 2, 0.0]))[:2, :2]
-    kp = np.diag(JOINT_GAINS["kp_boundary"][:2]) * 0.135
+    kp = np.diag(JOINT_GAINS["kp_boundary"][:2]) * K_NM_PER_UNIT
     jinv = np.linalg.inv(j)
     k_min = float(np.min(np.linalg.eigvalsh(jinv.T @ kp @ jinv)))
     f_max = float(np.hypot(case.hand_force_n, case.hand_noise_n))
@@ -296,11 +297,6 @@ def is_unstable(r) -> bool:
     return r.max_mm() > stable_bound_mm(r.case) or r.safe_cause == "position"
 
 
-def lockstep_filter_hz(ts2_s: float) -> float:
-    """The velocity low-pass the reproductions' target runs at `ts2_s` (two_link.resolve)."""
-    return min(150.0, 0.4 / ts2_s)
-
-
 def joint_radii(ts2_s: float, delay_samples: float, kd_units: tuple[float, float] = (80.0, 80.0)) -> tuple[float, float]:
     """ρ of each joint's sampled loop (rust/stability, what `knee-ctl stability` computes): the
     joint's own inertia at θ2 = 90° (the diagonal of 6.12), the zone III gains of Fig. 6.3
@@ -309,8 +305,8 @@ def joint_radii(ts2_s: float, delay_samples: float, kd_units: tuple[float, float
     the lockstep target by default and the thesis's simulation; 1: a DSP writing it at the next)."""
     model = ArmDynamics.from_rig(resolve(FIG64).rig)
     m = model.mass_matrix([0.0, np.pi / 2, 0.0])
-    kp = JOINT_GAINS["kp_boundary"][0] * 0.135
-    out = [float(_native.stability_map(float(m[j, j]), 0.0, np.array([ts2_s]), np.array([kp]), np.array([kd_units[j] * 0.135]), delay_samples, lockstep_filter_hz(ts2_s))[0, 0, 0]) for j in (0, 1)]
+    kp = si_gain(JOINT_GAINS["kp_boundary"][0])
+    out = [float(_native.stability_map(float(m[j, j]), 0.0, np.array([ts2_s]), np.array([kp]), np.array([si_gain(kd_units[j])]), delay_samples, velocity_filter_hz(ts2_s))[0, 0, 0]) for j in (0, 1)]
     return out[0], out[1]
 
 
@@ -332,7 +328,7 @@ def fig6_10(plot: Plot | None = None) -> dict:
     case = replace(FIG66, ts2_us=2000.0, duration_s=4.0)
     runs = {f"delay {d:g} tick": run(replace(case, compute_delay_ticks=float(d))) for d in (0, 1)}
     r0, r1 = runs["delay 0 tick"], runs["delay 1 tick"]
-    rho0, rho1 = joint_radii(2e-3, 0), joint_radii(2e-3, 1)
+    rho0, rho1 = joint_radii(2e-3, THESIS_DELAY_SAMPLES), joint_radii(2e-3, 1)
     stable = not is_unstable(r0)
     ok = stable and max(rho0) < 1.0
     # Joint 2's K_d (7.3.1's 80 units; Fig. 6.3's simulation gains are only drawn) against the
@@ -340,7 +336,7 @@ def fig6_10(plot: Plot | None = None) -> dict:
     kd2 = (80.0, 40.0)
     soft_case = replace(case, strategy={**JOINT_GAINS, "kd_boundary": [kd2[0], kd2[1], JOINT_GAINS["kd_boundary"][2]]})
     soft = run(soft_case)
-    rho_soft = spectral_radius(2e-3, 0, kd2)
+    rho_soft = spectral_radius(2e-3, THESIS_DELAY_SAMPLES, kd2)
     soft_stable = not is_unstable(soft) and rho_soft < 1.0
     mid = run(replace(case, strategy={**JOINT_GAINS, "kd_boundary": [80.0, 60.0, JOINT_GAINS["kd_boundary"][2]]}))
     runs["joint 2 K_d 40 units"] = soft
@@ -362,7 +358,7 @@ def fig6_10(plot: Plot | None = None) -> dict:
         difference={
             "cause": "joint 2's zone III K_d (80 units, 7.3.1's; Fig. 6.3's simulation gains are only drawn) is too much for a 2 ms tick on its 0.0132 kg·m² "
             "(K_d Ts2/M = 1.64): its sampled loop has ρ > 1 even without delay",
-            "shown_by": f"joint 2's K_d at 40 units: ρ {rho_soft:.3f}, lockstep peak {soft.max_mm():.3f} mm (at 60 units ρ is {spectral_radius(2e-3, 0, (80.0, 60.0)):.3f} "
+            "shown_by": f"joint 2's K_d at 40 units: ρ {rho_soft:.3f}, lockstep peak {soft.max_mm():.3f} mm (at 60 units ρ is {spectral_radius(2e-3, THESIS_DELAY_SAMPLES, (80.0, 60.0)):.3f} "
             f"but the lockstep still rings to {mid.max_mm():.2f} mm: the zone II gains and friction are not in the linear model)",
             "shown": bool(soft_stable),
         },
@@ -382,7 +378,7 @@ def fig6_11(plot: Plot | None = None) -> dict:
     fast, slow = run(case), run(replace(case, ts2_us=5000.0))
     fast1, slow1 = run(replace(case, compute_delay_ticks=1.0)), run(replace(case, ts2_us=5000.0, compute_delay_ticks=1.0))
     fast_cause, slow_cause = fast.safe_cause, slow.safe_cause
-    rho = {d: (spectral_radius(1e-3, d), spectral_radius(5e-3, d)) for d in (0, 1)}
+    rho = {d: (spectral_radius(1e-3, d), spectral_radius(5e-3, d)) for d in (THESIS_DELAY_SAMPLES, 1)}
     unstable = is_unstable(slow)
     stable = not is_unstable(fast)
     ok = unstable and stable and rho[0][1] > 1.0 > rho[0][0]

@@ -18,6 +18,7 @@ import numpy as np
 from knee_ctl.config import scenario
 from knee_ctl.control.dynamics import ArmDynamics
 from knee_ctl.thesis.check_chapter6 import DAMPING, DIRECTION_SOURCE, SEEDS_LARGE, _entry, _r, error_at_matched_speed, paired
+from knee_ctl.thesis.closed_form import K_NM_PER_UNIT
 from knee_ctl.thesis.two_link import Case, Cone, Contour, Dome, Run, cartesian_gains, run
 from knee_ctl.thesis.verdict import Effect, judge
 
@@ -134,17 +135,14 @@ CUT_WITHIN_MM = 1.0
 BOUND_SOURCE = "the thesis's printed bound; ours is the largest peak over 8 hands (seeds), a bound having to hold for every hand, not one"
 
 
-def worst_peak(case: Case, seeds: tuple[int, ...]) -> tuple[float, int, list[float]]:
-    """The largest peak penetration over the seeds, the seed that gave it, and every seed's."""
-    peaks = [run(replace(case, seed=k)).max_mm() for k in seeds]
-    i = int(np.argmax(peaks))
-    return float(peaks[i]), seeds[i], peaks
-
-
 def bound_check(cid: str, what: str, case: Case, bound_mm: float, quote: str, seeds: tuple[int, ...], plot, **extra) -> dict:
-    worst, seed, peaks = worst_peak(case, seeds)
+    """The largest peak penetration over the seeds below `bound_mm`, and no run stopped."""
+    runs = [run(replace(case, seed=k)) for k in seeds]
+    peaks = [x.max_mm() for x in runs]
+    i = int(np.argmax(peaks))
+    worst, seed = float(peaks[i]), seeds[i]
     r = run(case)
-    stopped = [k for k in seeds if run(replace(case, seed=k)).safe_cause != "none"]
+    stopped = [k for k, x in zip(seeds, runs, strict=True) if x.safe_cause != "none"]
     return _entry(
         cid,
         what,
@@ -287,7 +285,7 @@ def fig7_29_30(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
 
 #: The thesis's controller units (eq. 4.71's DAC unit, 0.135 N·m) per radian; its Cartesian gains
 #: are in the same units per metre (chapter 6's CARTESIAN: 1e5 N/m ≈ 7.4e5 units).
-UNIT = 0.135
+UNIT = K_NM_PER_UNIT
 
 
 def thesis_cartesian(kpc_tangent: float, kdc_tangent: float, safeguards: bool = False) -> dict:

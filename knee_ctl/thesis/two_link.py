@@ -184,6 +184,12 @@ def _rig_file(m2_kg: float, friction: bool, tmp: Path) -> str:
     return str(p)
 
 
+def velocity_filter_hz(ts2_s: float) -> float:
+    """The velocity low-pass of the reproductions' target at `ts2_s`: the default 150 Hz, and
+    below 0.4 of the inner rate at long Ts2 (the stability model of Figs. 6.10–6.11 uses it)."""
+    return min(150.0, 0.4 / ts2_s)
+
+
 def resolve(case: Case) -> scenario.Resolved:
     data = tomllib.loads(scenario.default_scenario_text())
     data["seed"] = case.seed
@@ -204,7 +210,7 @@ def resolve(case: Case) -> scenario.Resolved:
     data["peripherals"] = {"can": "none"}
     data["safety"] = {"gain_bounds": "ignore", "force_limit_n": 60.0}
     data["target"]["velocity_window_us"] = max(625.0, case.ts2_us)
-    data["target"]["velocity_filter_hz"] = min(150.0, 0.4e6 / case.ts2_us)
+    data["target"]["velocity_filter_hz"] = velocity_filter_hz(case.ts2_us * 1e-6)
     data["target"]["compute_delay_ticks"] = case.compute_delay_ticks
     with tempfile.TemporaryDirectory(prefix="knee-repro-") as tmp:
         data["rig"] = {"file": _rig_file(case.m2_kg, case.friction, Path(tmp))}

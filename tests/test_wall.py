@@ -113,8 +113,100 @@ def test_the_plane_is_taken_where_the_cutter_will_be_half_a_host_period_on():
     centre = np.array([*r.constraint["centre_m"][:2], 0.0])
     x = centre + np.array([0.0199, 0.0, 0.0])  # 0.1 mm inside the 20 mm circle, on its +x side
     v = np.array([0.0, 0.1, 0.0])  # sliding counter-clockwise at 100 mm/s
-    model = interp._wall(tuple(x), v, interp.constraint.query(*x))
+    q = np.array(interp.arm.inverse(tuple(x), elbow=1.0))
+    dq = np.linalg.solve(interp.arm.jacobian(q), v)
+    _, x_ahead, query = interp._ahead(q, dq, tuple(x), interp.constraint.query(*x))
+    model = interp._wall(x_ahead, query)
     ahead = x + v * interp.config.wall.lead_s
+    assert np.allclose(x_ahead, ahead, atol=1e-6), "the arm's own motion, to first order"
     expect_n = (ahead - centre) / np.linalg.norm(ahead - centre)
     assert np.allclose(model["wall_normal"], expect_n, atol=1e-3)  # the polar table's circle; without the lead n_y = 0
     assert np.allclose(model["wall_point_m"], centre + 0.02 * expect_n, atol=1e-5)  # 10 µm; the lead moves it 250 µm
+
+
+def test_the_wall_takes_up_the_hands_measured_push_at_its_plane(tmp_path):
+    """Eq. 5.39's feed-forward at the inner rate ([wall] hand_force_share): a spring alone
+    holds eq. 6.17's outward push F only F/k past the plane; taking up the measured push moves
+    the spring's rest point F/k in, so along the boundary the cutter stays on the plane. The
+    push is taken, not imagined: the wall's force tracks the sensor's outward reading."""
+    runs = {}
+    for share in (0.0, 1.0):
+        r = scenario.load("knee_ctl/scenarios/wall.toml", {"wall": {"enabled": True, "stiffness_n_per_m": 2e5, "hand_force_share": share}})  # whole tables replace
+        assert r.target.wall_hand_force_share == share
+        out = tmp_path / f"share-{share:g}"
+        runs[share] = (run_sim(r, 2.0, out), load_telemetry(out))
+    spring, taken = runs[0.0][0], runs[1.0][0]
+    print(f"\n[wall share] p99 along the boundary {spring['p99_boundary_penetration_mm']} mm with the spring alone, {taken['p99_boundary_penetration_mm']} mm taking up the push")
+    assert taken["p99_boundary_penetration_mm"] < 0.5 * spring["p99_boundary_penetration_mm"]
+    assert taken["max_penetration_mm"] < spring["max_penetration_mm"]
+    columns, tel = runs[1.0][1]
+    force = tel[:, columns.index("wall_force_n")]
+    assert (force <= 0).all() and tel[:, columns.index("wall_energy_j")].min() >= 0.0
+    pressed = force < -1.0
+    assert pressed.mean() > 0.2, "the cutter spent time against the wall"
+
+
+def test_a_share_beyond_one_is_refused_naming_the_field():
+    """Taking up more than the whole push would drive the cutter off a plane the hand is not
+    pushing it into: the scenario refuses it at the edge, and the target's own check too."""
+    import json
+
+    from knee_ctl.config.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"wall\.hand_force_share"):
+        scenario.load(None, {"wall": {"enabled": True, "hand_force_share": 1.5}})
+    r = scenario.load(None, {"wall": {"enabled": True}})
+    bad = json.loads(scenario.native_args(r)[0])
+    bad["wall_hand_force_share"] = 1.5
+    with pytest.raises(ValueError, match="wall_hand_force_share"):
+        _native.Lockstep(json.dumps(bad), *scenario.native_args(r)[1:], r.rates.host_delay_ticks)
+
+
+def _sliding_state(interp, x: np.ndarray, v: np.ndarray) -> StateView:
+    """A state row with the cutter at x moving at v (the servo on, nothing else set)."""
+    row = np.zeros(len(COL))
+    q = np.array(interp.arm.inverse(tuple(x), elbow=1.0))
+    row[[COL["q0"], COL["q1"], COL["q2"]]] = q
+    row[[COL["dq0"], COL["dq1"], COL["dq2"]]] = np.linalg.solve(interp.arm.jacobian(q), v)
+    return StateView(row)
+
+
+@pytest.mark.parametrize("wall", [False, True])
+def test_with_the_wall_the_set_point_is_taken_half_a_host_period_on(wall):
+    """θ_d holds for the whole period like the plane: with the wall it is the boundary point
+    nearest where the cutter will be half a period on, so zone III's stiffness does not drag a
+    sliding cutter back to where the cycle saw it; without the wall, 5.2.1 as printed."""
+    r = scenario.load(None, {"wall": {"enabled": wall}})
+    interp = scenario.build_interpreter(r)
+    centre = np.array([*r.constraint["centre_m"][:2], 0.0])
+    x = centre + np.array([0.0201, 0.0, 0.0])  # 0.1 mm past the 20 mm circle
+    v = np.array([0.0, 0.1, 0.0])  # sliding along it at 100 mm/s
+    cmd = interp.update(_sliding_state(interp, x, v), 0.0)
+    at = np.array(interp.arm.forward(cmd.q_d))
+    seen = centre + 0.02 * (x - centre) / np.linalg.norm(x - centre)
+    ahead = x + v * r.rates.ts1_s / 2
+    expect = centre + 0.02 * (ahead - centre) / np.linalg.norm(ahead - centre) if wall else seen
+    assert np.linalg.norm(at - expect) < 1e-5, f"θ_d at {at}, expected {expect}"
+    assert np.linalg.norm(expect - seen) > 2e-4 or not wall, "the lead moves it by 0.25 mm here"
+
+
+def test_with_the_wall_the_law_sees_zone_IIs_last_delta_r_as_the_boundary():
+    """The wall holds the cutter on its plane at the boundary, not past it: within 5.2.1's Δr
+    the strategy applies its boundary design (here the Cartesian one: soft along the tangent),
+    while the recorded zone stays the geometric one. Without the wall, zone II's isotropic
+    gains there as printed."""
+    gains = {}
+    for wall in (False, True):
+        r = scenario.load(None, {"wall": {"enabled": wall}})
+        r = replace(r, strategy=scenario.with_strategy("implicit-cartesian").strategy)
+        interp = scenario.build_interpreter(r)
+        centre = np.array([*r.constraint["centre_m"][:2], 0.0])
+        x = centre + np.array([0.02 - 1e-4, 0.0, 0.0])  # 0.1 mm inside, within Δr = 0.2 mm
+        cmd = interp.update(_sliding_state(interp, x, np.zeros(3)), 0.0)
+        assert interp.last.zone == 2
+        jac = interp.arm.jacobian(np.array(interp.arm.inverse(tuple(x), elbow=1.0)))[:2, :2]
+        k_cart = np.linalg.inv(jac.T) @ cmd.kp[:2, :2] @ np.linalg.inv(jac)  # back to x–y
+        gains[wall] = (k_cart[0, 0], k_cart[1, 1])  # normal (x here) and tangent (y)
+    (kn0, kt0), (kn1, kt1) = gains[False], gains[True]
+    assert kt0 == pytest.approx(kn0, rel=1e-6), "zone II without the wall: isotropic"
+    assert kt1 < 0.5 * kn1, "with the wall, on the boundary: soft along the tangent"

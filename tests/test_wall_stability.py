@@ -133,7 +133,7 @@ def test_the_cli_writes_the_map_with_the_gains_marked(tmp_path):
 # --- the map against the lockstep loop ------------------------------------------------------
 
 
-def _frictionless_wall_scenario(tmp_path: Path, ts2_us: float = 625.0, delay_ticks: float = 0.0):
+def _frictionless_wall_scenario(tmp_path: Path, ts2_us: float = 625.0, delay_ticks: float = 0.0, share: float = 1.0):
     """The wall strategy on the thesis's rig without Coulomb friction and stiction (the model
     has none: a sticking arm would hold any wall still, stable or not), at a Ts2 and delay; the
     wall soft enough to load (each run sets its own gains past the check). No normal damping:
@@ -147,7 +147,7 @@ def _frictionless_wall_scenario(tmp_path: Path, ts2_us: float = 625.0, delay_tic
         {
             "strategy": {"name": "wall", "kp_free": [0.0, 0.0, 0.0], "kd_free": [2.7, 2.7, 300.0], "normal_damping_n_s_per_m": 0.0},
             "rig": {"file": str(rig)},
-            "wall": {"enabled": True, "stiffness_n_per_m": 5e4},
+            "wall": {"enabled": True, "stiffness_n_per_m": 5e4, "hand_force_share": share},
             "rates": {"ts2_us": ts2_us},
             "target": {"compute_delay_ticks": delay_ticks},
         },
@@ -180,19 +180,20 @@ def _press(r, k: float, b: float, towards: np.ndarray, force_n: float = 10.0, du
 
 @pytest.mark.parametrize("factor", [0.8, 1.2])
 @pytest.mark.parametrize(
-    "ts2_us, delay_ticks",
-    # 625 µs: the default target (a one-tick velocity window); 100 µs: a 6-tick window; and the
-    # computation delay's fraction of a tick, half and whole.
-    [(625.0, 0.0), (100.0, 0.0), (625.0, 0.5), (100.0, 1.0)],
+    "ts2_us, delay_ticks, share",
+    # 625 µs: the default target (a one-tick velocity window); 100 µs: a 6-tick window; the
+    # computation delay's fraction of a tick, half and whole; and the wall with and without
+    # its take-up of the hand's measured push (which enters as a force, so the map is the same).
+    [(625.0, 0.0, 1.0), (625.0, 0.0, 0.0), (100.0, 0.0, 1.0), (625.0, 0.5, 1.0), (100.0, 1.0, 0.0)],
 )
-def test_the_map_predicts_whether_the_wall_holds_the_cutter_still(tmp_path, ts2_us, delay_ticks, factor):
+def test_the_map_predicts_whether_the_wall_holds_the_cutter_still(tmp_path, ts2_us, delay_ticks, share, factor):
     """Pressing at the lightest boundary point with k at 0.8 and 1.2 × the largest stable
     stiffness at b = 200 N·s/m: where the map says stable the cutter stays on the wall (in
     contact every tick of the last 0.4 s, the force within a few newtons of the hand's); where
     it says unstable the wall's oscillation grows until the cutter bounces off it. The
     passivity controller never acts here (the observer's energy stays above zero after the
     first contact), so it is the bare loop that is seen."""
-    r = _frictionless_wall_scenario(tmp_path, ts2_us, delay_ticks)
+    r = _frictionless_wall_scenario(tmp_path, ts2_us, delay_ticks, share)
     axis = _axis(r)
     s = ws.sampling_of(r)
     k_max = ws.max_stable_stiffness(axis, s, 200.0).stiffness_n_per_m
@@ -203,7 +204,7 @@ def test_the_map_predicts_whether_the_wall_holds_the_cutter_still(tmp_path, ts2_
     t, f, e = tel[:, COL["time_s"]], tel[:, COL["wall_force_n"]], tel[:, COL["wall_energy_j"]]
     last = f[t > t[-1] - 0.4]
     contact, spread = float(np.mean(last < 0)), float(last.std())
-    where = f"Ts2 {ts2_us:g} µs, delay {delay_ticks:g}: k {k:.0f} N/m (×{factor} of {k_max:.0f}), ρ {rho:.4f}"
+    where = f"Ts2 {ts2_us:g} µs, delay {delay_ticks:g}, share {share:g}: k {k:.0f} N/m (×{factor} of {k_max:.0f}), ρ {rho:.4f}"
     print(f"\n[wall lockstep] {where}: in contact {contact:.2f} of the last 0.4 s, force {last.mean():.2f} ± {spread:.2f} N")
     assert e[np.argmax(f < 0) :].min() > 0.0
     stable = rho < 1.0

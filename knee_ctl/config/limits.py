@@ -32,6 +32,8 @@ KI_MAX: Final = (1e5, 1e5, 1e6)
 #: The wall at the inner rate: the stiffest and most damped the target takes (N/m, N·s/m).
 WALL_STIFFNESS_N_PER_M_MAX: Final = float(_native.LIMITS["wall_stiffness_n_per_m_max"])
 WALL_DAMPING_N_S_PER_M_MAX: Final = float(_native.LIMITS["wall_damping_n_s_per_m_max"])
+#: The largest share of the hand's measured outward push the wall takes up at its plane.
+WALL_HAND_FORCE_SHARE_MAX: Final = float(_native.LIMITS["wall_hand_force_share_max"])
 #: Friction compensation: the largest share of the identified friction the target cancels.
 FRICTION_SHARE_MAX: Final = float(_native.LIMITS["friction_share_max"])
 

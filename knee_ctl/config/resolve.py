@@ -482,6 +482,7 @@ def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor
         io=io,
         monitor=monitor,
         friction=friction,
+        wall_hand_force_share=wall.hand_force_share if wall.enabled else 0.0,
     )
 
 

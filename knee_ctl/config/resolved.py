@@ -191,6 +191,8 @@ class TargetConfig(Frozen, frozen=True, kw_only=True):
     monitor: Monitor
     #: The identified friction the target cancels in part while a command sets FRICTION (None: it refuses the bit).
     friction: FrictionModel | None = None
+    #: The share of the hand's measured outward push the wall takes up at its plane ([wall]; 0 without a wall).
+    wall_hand_force_share: float = 0.0
 
 
 class WallSettings(Frozen, frozen=True, kw_only=True):

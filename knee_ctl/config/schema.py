@@ -469,6 +469,15 @@ class Wall(Table, frozen=True, kw_only=True):
     enabled: Annotated[bool, field("render the wall every Ts2", "bool")] = False
     stiffness_n_per_m: Annotated[float, field("the wall's stiffness along the boundary's normal", "N/m", ge=0.0, le=limits.WALL_STIFFNESS_N_PER_M_MAX)] = 2.0e5
     damping_n_s_per_m: Annotated[float, field("the wall's damping along the normal (never pulling the cutter back in)", "N·s/m", ge=0.0, le=limits.WALL_DAMPING_N_S_PER_M_MAX)] = 200.0
+    hand_force_share: Annotated[
+        float,
+        field(
+            "the share of the hand's measured outward push the wall takes up at its plane (eq. 5.39 at the inner rate): 1 holds a steady push on the plane, 0 leaves it to the spring (F/k past)",
+            "0–1",
+            ge=0.0,
+            le=limits.WALL_HAND_FORCE_SHARE_MAX,
+        ),
+    ] = 1.0
 
 
 # --- [friction_compensation] ----------------------------------------------------------------

@@ -8,7 +8,7 @@ in with the state, so the real-time host and the lockstep simulation run the sam
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -85,11 +85,12 @@ class Interpreter:
         x = self.arm.forward(q)
         jac = self.arm.jacobian(q)
         query = self.constraint.query(*x)
-        situation = Situation(q=q, dq=dq, x=x, v=jac @ dq, jacobian=jac, force_n=state.force_n, query=query)
+        situation = Situation(q=q, dq=dq, x=x, v=jac @ dq, jacobian=jac, force_n=state.force_n, query=self._on_the_wall(query))
         law = self.strategy.parameters(situation)
+        ahead = self._ahead(q, dq, x, query)
         if self.config.wall is not None and query.zone >= 2:
             law.dq_d = self._along_the_wall(jac, law.dq_d, query)
-        q_d = self.desired_position(q, x, query)
+        q_d = self.desired_position(*ahead)
 
         flags = CMD["SERVO_ENABLE"]
         fault = 0
@@ -114,7 +115,7 @@ class Interpreter:
         if rearm:
             flags |= CMD["REARM"]
             q_d = q.copy()  # resume without a jump
-        wall = self._wall(x, situation.v, query)
+        wall = self._wall(ahead[1], ahead[2])
         if wall:
             flags |= CMD["WALL"]
         if self.config.friction and query.zone == 1:
@@ -139,6 +140,18 @@ class Interpreter:
             fault_code=fault,
         )
 
+    def _on_the_wall(self, query: Query) -> Query:
+        """The query as the strategy's law sees it. With the wall, zone II's last Δr counts as
+        the boundary (5.2.1's Δr, within which θ_d already snaps to it): the wall holds the
+        cutter there, on its plane at the boundary rather than past it, and the law must apply
+        its boundary design (soft along the tangent, the hand force split along the boundary)
+        where the cutter actually slides. Without this a wall-held cutter flickers between
+        zone II's isotropic gains and zone III's, and slides slower than without the wall.
+        Without the wall the thesis's zones stand as printed."""
+        if self.config.wall is None or query.zone != 2 or query.distance_m > self.config.delta_r_m:
+            return query
+        return replace(query, zone=3, depth=1.0, boundary_point=query.radial_point)
+
     @staticmethod
     def _along_the_wall(jac: np.ndarray, dq_d: np.ndarray, query: Query) -> np.ndarray:
         """With the wall, past the zone I/II surface: the desired velocity without its outward
@@ -154,19 +167,32 @@ class Interpreter:
         outward = float(v @ n)
         return dq_d if outward <= 0.0 else np.linalg.solve(jac, v - outward * n)
 
-    def _wall(self, x: tuple[float, float, float], v: np.ndarray, query: Query) -> dict[str, Any]:
+    def _ahead(self, q: np.ndarray, dq: np.ndarray, x: tuple[float, float, float], query: Query) -> tuple[np.ndarray, tuple[float, float, float], Query]:
+        """Where the cutter will be half a host period on, (θ, x, its query), for what the
+        command holds for the whole period while the cutter slides on: with the wall, its plane
+        and the set-point θ_d. A set-point taken where the cycle saw the cutter pulls it back
+        along the boundary by K_p times the distance slid since, on average half a period's
+        worth (at 20 mm/s and Ts1 = 5 ms, 0.05 mm against zone III's stiffness: about 2 N of a
+        10 N push); taken half a period on, that drag averages out, as the plane's curvature
+        error meets the cutter at the period's ends only. Without the wall, the thesis's
+        strategies run as printed: (θ, x, query) as seen."""
+        w = self.config.wall
+        if w is None or w.lead_s <= 0.0:
+            return q, x, query
+        q_ahead = np.asarray(q, dtype=float) + np.asarray(dq, dtype=float) * w.lead_s
+        x_ahead = self.arm.forward(q_ahead)
+        return q_ahead, x_ahead, self.constraint.query(*x_ahead)
+
+    def _wall(self, x: tuple[float, float, float], query: Query) -> dict[str, Any]:
         """The local boundary model for the target's wall: the plane through the boundary point
         nearest the cutter, x + d·n (d the distance inside the boundary, < 0 past it), with the
         boundary's outward normal n; the target renders the wall against it until the next cycle.
-        The point is the one nearest where the cutter will be half a host period on (moving at
-        v), so a cutter sliding along a curved boundary meets the plane's error at the period's
-        ends only, a quarter of what a plane at its start would give."""
+        `x` is where the cutter will be half a host period on (:meth:`_ahead`), so a cutter
+        sliding along a curved boundary meets the plane's error at the period's ends only, a
+        quarter of what a plane at its start would give."""
         w = self.config.wall
         if w is None:
             return {}
-        if w.lead_s > 0.0:
-            ahead = np.asarray(x, dtype=float) + np.asarray(v, dtype=float) * w.lead_s
-            x, query = (float(ahead[0]), float(ahead[1]), float(ahead[2])), self.constraint.query(*ahead)
         n = np.asarray(query.normal, dtype=float)
         norm = float(np.linalg.norm(n))
         if not np.isfinite(norm) or norm == 0.0:

@@ -3,7 +3,7 @@
 use crate::tick::friction::FrictionModel;
 use crate::tick::limits::{
     COMMAND_BOUND_MIN, HANDPIECE_TIMEOUT_S_MAX, HANDPIECE_TIMEOUT_TICKS_MIN, TICKS_PER_HOST_MIN, TS2_S_MAX, TS2_S_MIN, VELOCITY_FILTER_HZ_ABOVE,
-    VELOCITY_WINDOW_S_ABOVE, VELOCITY_WINDOW_S_MAX, WALL_DAMPING_N_S_PER_M_MAX, WALL_STIFFNESS_N_PER_M_MAX, WATCHDOG_S_ABOVE,
+    VELOCITY_WINDOW_S_ABOVE, VELOCITY_WINDOW_S_MAX, WALL_DAMPING_N_S_PER_M_MAX, WALL_HAND_FORCE_SHARE_MAX, WALL_STIFFNESS_N_PER_M_MAX, WATCHDOG_S_ABOVE,
 };
 use crate::tick::monitor::MonitorConfig;
 use crate::tick::validate::CommandBounds;
@@ -42,6 +42,10 @@ pub struct TargetConfig {
     /// ([`crate::tick::friction`]). None: the target refuses the bit.
     #[serde(default)]
     pub friction: Option<FrictionModel>,
+    /// The share of the hand's measured outward force (along the wall's normal) the wall takes
+    /// up at its plane, 0 ..= 1 ([`crate::tick::wall`]); 0: a plain spring-damper.
+    #[serde(default)]
+    pub wall_hand_force_share: f64,
     pub monitor: MonitorConfig,
     pub io: IoConfig,
 }
@@ -115,6 +119,9 @@ impl TargetConfig {
         }
         if !(0.0..=WALL_DAMPING_N_S_PER_M_MAX).contains(&b.wall_damping_max_n_s_per_m) {
             return Err(format!("bounds.wall_damping_max_n_s_per_m: must be between 0 and {WALL_DAMPING_N_S_PER_M_MAX:.0} N·s/m"));
+        }
+        if !(0.0..=WALL_HAND_FORCE_SHARE_MAX).contains(&self.wall_hand_force_share) {
+            return Err(format!("wall_hand_force_share = {}: must be between 0 and {WALL_HAND_FORCE_SHARE_MAX}", self.wall_hand_force_share));
         }
         if let Some(f) = &self.friction {
             f.validate()?;

@@ -216,8 +216,9 @@ impl TargetCore {
                     normal: Vector3::from(cmd.wall_normal),
                     stiffness_n_per_m: cmd.wall_stiffness_n_per_m,
                     damping_n_s_per_m: cmd.wall_damping_n_s_per_m,
+                    hand_force_share: self.cfg.wall_hand_force_share,
                 };
-                self.wall.tick(&model, &x, &jac, &m.dq, ts2)
+                self.wall.tick(&model, &x, &jac, &m.dq, &m.force_n, ts2)
             }
             _ => self.wall.idle(),
         };
@@ -306,6 +307,7 @@ pub(crate) mod tests {
                 wall_damping_max_n_s_per_m: 2e3,
             },
             friction: None,
+            wall_hand_force_share: 0.0,
             monitor: MonitorConfig {
                 force_limit_n: 25.0,
                 // Large enough for the zero-count inputs these tests use (q = 0: the arm stretched along x).

@@ -49,6 +49,10 @@ pub const WALL_STIFFNESS_N_PER_M_MAX: f64 = 1.0e6;
 pub const WALL_DAMPING_N_S_PER_M_MAX: f64 = 1.0e4;
 /// A wall's normal must be a unit vector within this: |‖n‖ − 1| at most.
 pub const WALL_NORMAL_UNIT_TOLERANCE: f64 = 1e-6;
+/// The largest share of the hand's measured outward force the wall takes up at its plane
+/// ([`crate::tick::wall`]): at 1 a still hand's push is held with the cutter on the plane; more
+/// would push the cutter back from the plane against a hand that is not moving it.
+pub const WALL_HAND_FORCE_SHARE_MAX: f64 = 1.0;
 /// The largest share of the identified friction the target cancels: it leaves at least 5 % of
 /// the sliding friction to stop a joint the hand lets go of (a share of 1 would drift on any
 /// error of the model).
@@ -64,7 +68,7 @@ pub enum Limit {
 }
 
 /// Every limit by its exported name (SI units in the name), in the order above.
-pub const TABLE: [(&str, Limit); 21] = [
+pub const TABLE: [(&str, Limit); 22] = [
     ("ts2_s_min", Limit::Si(TS2_S_MIN)),
     ("ts2_s_max", Limit::Si(TS2_S_MAX)),
     ("ticks_per_host_min", Limit::Count(TICKS_PER_HOST_MIN)),
@@ -84,6 +88,7 @@ pub const TABLE: [(&str, Limit); 21] = [
     ("wall_stiffness_n_per_m_max", Limit::Si(WALL_STIFFNESS_N_PER_M_MAX)),
     ("wall_damping_n_s_per_m_max", Limit::Si(WALL_DAMPING_N_S_PER_M_MAX)),
     ("wall_normal_norm_error_max", Limit::Si(WALL_NORMAL_UNIT_TOLERANCE)),
+    ("wall_hand_force_share_max", Limit::Si(WALL_HAND_FORCE_SHARE_MAX)),
     ("friction_share_max", Limit::Si(FRICTION_SHARE_MAX)),
     ("friction_velocity_band_above", Limit::Si(FRICTION_VELOCITY_BAND_ABOVE)),
 ];

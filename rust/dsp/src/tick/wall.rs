@@ -6,12 +6,18 @@
 //! The host moves the plane every Ts1 as the cutter moves (the nearest boundary point and its
 //! normal); the target pushes back along the normal at every Ts2, so the wall's stiffness no
 //! longer waits for the host. With the cutter at x and the plane through p with normal n, the
-//! penetration is δ = n·(x − p) and the wall's force along n is
+//! penetration is δ = n·(x − p). With F the hand's force as the sensor measures it (eq. 7.2,
+//! 7.5) and F_out = max(0, n·F) its outward part, the wall's force along n is
 //!
-//!   f = −max(0, k δ + b n·ẋ)   for δ > 0, and 0 otherwise,
+//!   f = −max(0, s F_out + k δ + b n·ẋ)   where s F_out + k δ > 0 (or δ > 0), and 0 otherwise,
 //!
-//! never pulling the cutter back toward the wall (the max). The joints get τ = Jᵀ f n (eq.
-//! 5.31's transpose of the Jacobian of eq. 6.4).
+//! never pulling the cutter back toward the wall (the max). The share s of the measured push is
+//! eq. 5.39's feed-forward −Jᵀ F_n at the inner rate: a spring alone holds a push F only
+//! F/k past the plane (0.08 mm at 20 N against the stiffest stable 250 kN/m), while with s = 1
+//! the spring's rest point moves F_out/k inward, so a steady push is held with the cutter on
+//! the plane and the spring only meets what the push does faster than a tick. The stiffness
+//! the loop sees is still k: the measured force enters as a force, not through δ. The joints
+//! get τ = Jᵀ f n (eq. 5.31's transpose of the Jacobian of eq. 6.4).
 //!
 //! The observer sums the energy flowing into the wall, E ← E − f (n·ẋ) Ts2 (its eq. 7 for a
 //! one-port). Sampled and delayed, a stiff wall can return more than it took; when E would go
@@ -46,6 +52,8 @@ pub struct WallModel {
     pub normal: Vector3<f64>,
     pub stiffness_n_per_m: f64,
     pub damping_n_s_per_m: f64,
+    /// The share s of the hand's measured outward force taken up at the plane, 0 ..= 1.
+    pub hand_force_share: f64,
 }
 
 /// What the wall did this tick.
@@ -69,15 +77,16 @@ pub struct PassivityObserver {
 }
 
 impl PassivityObserver {
-    /// One tick of the wall with the cutter at `x` (eq. 6.1), the Jacobian `jac` (eq. 6.4) and
-    /// joint velocity `dq`, Ts2 = `dt`.
+    /// One tick of the wall with the cutter at `x` (eq. 6.1), the Jacobian `jac` (eq. 6.4),
+    /// joint velocity `dq` and the measured hand force `hand_n` (base frame), Ts2 = `dt`.
     #[inline]
-    pub fn tick(&mut self, wall: &WallModel, x: &Vector3<f64>, jac: &Matrix3<f64>, dq: &Vector3<f64>, dt: f64) -> WallOutput {
+    pub fn tick(&mut self, wall: &WallModel, x: &Vector3<f64>, jac: &Matrix3<f64>, dq: &Vector3<f64>, hand_n: &Vector3<f64>, dt: f64) -> WallOutput {
         let n = wall.normal;
         let v_n = n.dot(&(jac * dq));
         let depth = n.dot(&(x - wall.point_m));
-        let mut f = if depth > 0.0 {
-            -(wall.stiffness_n_per_m * depth + wall.damping_n_s_per_m * v_n).max(0.0)
+        let push = wall.hand_force_share * n.dot(hand_n).max(0.0) + wall.stiffness_n_per_m * depth;
+        let mut f = if push > 0.0 || depth > 0.0 {
+            -(push + wall.damping_n_s_per_m * v_n).max(0.0)
         } else {
             0.0
         };
@@ -108,11 +117,11 @@ mod tests {
     /// The observer's tick with the arm at `q` (its kinematics from `LINKS`).
     fn tick_at(po: &mut PassivityObserver, wall: &WallModel, q: &Vector3<f64>, dq: &Vector3<f64>, dt: f64) -> WallOutput {
         let (x, jac) = LINKS.kinematics(q);
-        po.tick(wall, &x, &jac, dq, dt)
+        po.tick(wall, &x, &jac, dq, &Vector3::zeros(), dt)
     }
 
     fn plane_at(x: &Vector3<f64>, k: f64, b: f64) -> WallModel {
-        WallModel { point_m: *x, normal: Vector3::new(1.0, 0.0, 0.0), stiffness_n_per_m: k, damping_n_s_per_m: b }
+        WallModel { point_m: *x, normal: Vector3::new(1.0, 0.0, 0.0), stiffness_n_per_m: k, damping_n_s_per_m: b, hand_force_share: 0.0 }
     }
 
     #[test]
@@ -142,6 +151,28 @@ mod tests {
         assert!((past.force_n + 10.0).abs() < 1e-9, "{}", past.force_n);
         let expect = LINKS.kinematics(&q).1.transpose() * Vector3::new(-10.0, 0.0, 0.0);
         assert!((past.tau - expect).norm() < 1e-9);
+    }
+
+    /// Eq. 5.39 at the inner rate: a steady outward push is held with the cutter on the plane
+    /// (the spring's rest point moved F/k in), in proportion to the share; an inward pull, or a
+    /// push along the plane, is none of the wall's business.
+    #[test]
+    fn the_wall_takes_up_its_share_of_the_measured_push_at_the_plane() {
+        let q = Vector3::new(0.4, 1.1, 0.0);
+        let (x, jac) = LINKS.kinematics(&q);
+        let at = |share: f64, depth: f64, hand: Vector3<f64>| {
+            let wall = WallModel { hand_force_share: share, ..plane_at(&(x - Vector3::new(depth, 0.0, 0.0)), 2e5, 0.0) };
+            PassivityObserver::default().tick(&wall, &x, &jac, &Vector3::zeros(), &hand, 1e-3).force_n
+        };
+        let out = Vector3::new(20.0, 5.0, 0.0); // 20 N outward, 5 N along the plane
+        assert!((at(1.0, 0.0, out) + 20.0).abs() < 1e-9, "the whole push, on the plane");
+        assert!((at(0.5, 0.0, out) + 10.0).abs() < 1e-9, "half of it at s = 0.5");
+        // 0.05 mm short of the plane the spring's rest point (0.1 mm in at 20 N) is passed:
+        // 20 N − k·0.05 mm = 10 N.
+        assert!((at(1.0, -5e-5, out) + 10.0).abs() < 1e-9);
+        assert_eq!(at(1.0, -2e-4, out), 0.0, "beyond F/k inside, the wall is not there");
+        assert_eq!(at(1.0, 0.0, Vector3::new(-20.0, 5.0, 0.0)), 0.0, "a pull inward is not resisted");
+        assert!((at(0.0, 1e-4, out) + 20.0).abs() < 1e-9, "without the share, the spring alone: k δ");
     }
 
     #[test]

@@ -26,6 +26,7 @@ pub fn target_config(region: SafeRegion) -> TargetConfig {
             wall_damping_max_n_s_per_m: 2e3,
         },
         friction: None,
+        wall_hand_force_share: 0.0,
         monitor: MonitorConfig { force_limit_n: 25.0, region, l1_m: 0.13, l2_m: 0.157 },
         io: RigParams::default().io,
     }

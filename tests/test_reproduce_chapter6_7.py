@@ -14,12 +14,9 @@ from knee_ctl.thesis.verdict import KINDS
 
 #: Entries whose thesis claim ours does not reproduce and whose cause is not found (the
 #: report says the same).
-DIFFERS: dict[str, str] = {
-    "fig6.9": "our integral lowers A at Ts1 = 20 ms as much as at 5 ms, and so does one summed by the host every 20 ms (the thesis's "
-    "'slow updating rate'): the cause of the thesis's unreduced A is not found",
-}
+DIFFERS: dict[str, str] = {}
 #: Entries that do not pass, with their cause measured in the same check (status "known difference").
-KNOWN = {"fig6.5", "fig6.6", "fig6.10", "fig6.15-error", "fig7.21-error", "fig7.23-error"}
+KNOWN = {"fig6.5", "fig6.6", "fig6.9", "fig6.10", "fig6.15-error", "fig7.21-error", "fig7.23-error"}
 #: Direction checks pair 8 or 32 seeds (16–64 lockstep runs, ~0.3 s each): the full suite.
 SLOW = {"fig6.5", "fig6.6", "fig6.7-6.8", "fig6.9", "fig6.12-6.14", "fig6.15", "fig6.15-error", "fig6.16", "fig6.17", "fig7.21", "fig7.21-error", "fig7.23-error"}
 
@@ -153,6 +150,23 @@ def test_the_slow_rate_integral_check_needs_a_slower_cutter(monkeypatch):
     monkeypatch.setattr(chapter6, "FIG69", chapter6.FIG68)
     r = chapter6.fig6_9(seeds=(1, 2, 3, 4))
     assert r["status"] == "FAIL" and r["speed_change_mm_s"]["mean"] == 0.0 and r["a_change_mm"]["mean"] == 0.0
+    assert r["speed_change_interpreter_delay_mm_s"]["mean"] == 0.0 and not r["difference"]["shown"]
+
+
+def test_the_interpreter_delay_lands_the_command_a_whole_host_period_late():
+    """fig6.9's cause: with host_delay_ticks = Ts1/Ts2 the command computed from the state at a
+    wake-up acts from the next wake-up on (Ts1 later), not from the tick after it."""
+    import numpy as np
+
+    from knee_ctl.processes.lockstep import simulate
+    from knee_ctl.thesis.two_link import resolve
+    from knee_ctl.wire.messages import COL
+
+    case = chapter6.interpreter_delayed(chapter6.FIG68)
+    assert case.host_delay_ticks == 20
+    tel, _, _ = simulate(resolve(case), 0.2)
+    ticks = np.unique(tel[:, COL["cmd_seq"]], return_index=True)[1]
+    assert list(tel[ticks[1:5], COL["tick"]].astype(int)) == [20, 40, 60, 80]
 
 
 def test_the_host_period_stability_check_fails_on_an_unstable_run(monkeypatch):

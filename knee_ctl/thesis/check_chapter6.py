@@ -256,21 +256,57 @@ FIG68 = replace(FIG66, ts1_ms=20.0)
 FIG69 = replace(FIG68, strategy={**JOINT_GAINS, **INTEGRAL})
 
 
+def interpreter_delayed(case: Case) -> Case:
+    """`case` with the thesis's simulation's interpreter delay: its command acts a whole Ts1
+    after the state it was computed from (6.2, Figs. 6.7–6.8: "there is also a time delay of
+    T_s1 of the interpreter program"; 6.3 (3): "… will not improve the performance because of
+    the time delay"), the lockstep's command landing at the last tick of the host period
+    (``host_delay_ticks`` = Ts1/Ts2). Ours otherwise lands it one tick after, as the
+    real-time run."""
+    return replace(case, host_delay_ticks=round(case.ts1_ms * 1e3 / case.ts2_us))
+
+
+def _a_after_contact_ms(r: Run) -> float:
+    """When A (:meth:`Run.overshoot_a_mm`) is reached, ms after the first contact."""
+    i = r.contact_index
+    if i is None:
+        return float("nan")
+    j = int(np.searchsorted(r.t, r.t[i] + 0.3))
+    return float(r.t[i + int(np.argmax(r.penetration_mm[i:j]))] - r.t[i]) * 1e3
+
+
 def fig6_9(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
     """Fig. 6.9: at the slow host rate the integral action does not reduce the error at A, and
     the cutter moves slower (the integral adds resistance). Two parts: the speed's paired effect
-    below 0; A's not below 0 (a reduction the interval could show, and does not)."""
+    below 0; A's not below 0 (a reduction the interval could show, and does not).
+
+    A known difference, the interpreter's delay: with the command landing a tick after the
+    state it used, the zone III gains act at once, the hand pushes the arm in slowly and A comes
+    late in the 0.3 s window, where the integral has acted. With the thesis's delay of a whole
+    Ts1 (:func:`interpreter_delayed`) the zone III gains come late, A is the overshoot a few ms
+    after contact, over before the interpreter has seen zone III, and the integral cannot lower
+    it."""
     base, integ = run(FIG68), run(FIG69)
     slower = paired(FIG69, FIG68, Run.tangential_speed_mm_s, seeds)
     a = paired(FIG69, FIG68, Run.overshoot_a_mm, seeds)
-    # The thesis's reason, the slow update: the same integral at Ts1 = 5 ms for comparison (our
-    # integral runs in the target every Ts2 tick; the host sets only whether it is on).
+    # The same integral at Ts1 = 5 ms for comparison (our integral runs in the target every Ts2
+    # tick; the host sets only whether it is on).
     a_fast = paired(replace(FIG66, strategy=FIG69.strategy), FIG66, Run.overshoot_a_mm, seeds)
-    # The thesis's cause switched on: the integral summed by the interpreter every Ts1 from the
-    # state it saw (strategy.integral_at = "host"), not by the target every Ts2.
+    # Summed by the interpreter every Ts1 from the state it saw (strategy.integral_at = "host"),
+    # not by the target every Ts2: not the cause (A is still lowered).
     host_case = replace(FIG68, strategy={**FIG69.strategy, "integral_at": "host"})
     a_host = paired(host_case, FIG68, Run.overshoot_a_mm, seeds)
     slower_host = paired(host_case, FIG68, Run.tangential_speed_mm_s, seeds)
+    # The cause: the thesis's interpreter delay of a whole Ts1, switched on in claim and baseline.
+    base_d, integ_d = interpreter_delayed(FIG68), interpreter_delayed(FIG69)
+    a_delay = paired(integ_d, base_d, Run.overshoot_a_mm, seeds)
+    slower_delay = paired(integ_d, base_d, Run.tangential_speed_mm_s, seeds)
+    # With the same delay at Ts1 = 5 ms the integral lowers A: it is the slow update with its delay.
+    fast_d = interpreter_delayed(FIG66)
+    a_fast_delay = paired(replace(fast_d, strategy=FIG69.strategy), fast_d, Run.overshoot_a_mm, seeds)
+    base_dr, integ_dr = run(base_d), run(integ_d)
+    # When A comes: late in the window with one tick, at contact with the thesis's delay.
+    when = {k: float(np.median([_a_after_contact_ms(run(replace(c, seed=n))) for n in seeds])) for k, c in (("tick", FIG68), ("ts1", base_d))}
     return _entry(
         "fig6.9",
         "Ts1 = 20 ms (Fig. 6.8) with integral action (K_i, τ_i 0.1 s, clamped 0.5 N·m, beyond 0.05 mm): A not reduced, slower",
@@ -280,14 +316,30 @@ def fig6_9(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
         slower.below_zero() and not a.below_zero(),
         "Fig. 6.9: 'the position error at point A is not reduced. The velocity of the manipulator, however, becomes even slower, because the integral gain increases the resistance force'",
         f"speed integral − none below 0, and A integral − none not below 0 (paired 95 % intervals). At Ts1 = 5 ms the same integral changes A by {a_fast.text('mm', 4)}; "
-        f"summed by the host every 20 ms instead (the thesis's slow update), A by {a_host.text('mm', 4)}, speed by {slower_host.text('mm/s', 2)}",
-        {"Ts1 20 ms (6.8)": base, "Ts1 20 ms + integral (6.9)": integ},
+        f"summed by the host every 20 ms instead, A by {a_host.text('mm', 4)}, speed by {slower_host.text('mm/s', 2)}. A comes {when['tick']:.0f} ms after the first contact "
+        f"(median over the seeds; seed 1 {base.overshoot_a_mm():.3f} mm); with the thesis's interpreter delay {when['ts1']:.0f} ms (seed 1 {base_dr.overshoot_a_mm():.3f} mm, "
+        f"{integ_dr.overshoot_a_mm():.3f} mm with the integral)",
+        {"Ts1 20 ms (6.8)": base, "Ts1 20 ms + integral (6.9)": integ, "6.8, delay Ts1": base_dr, "6.9, delay Ts1": integ_dr},
         plot,
+        difference={
+            "cause": "the interpreter's delay: ours acts on its command a tick after the state it used, the thesis's simulation a whole Ts1 later "
+            "(its text for Figs. 6.7–6.9 and 6.3 (3)). With one tick the zone III gains act at once, the arm is pushed in slowly by the hand and A comes late "
+            "in the window, where the integral has had time to act; with Ts1 they come late, A is the overshoot at contact, over before the "
+            "interpreter has seen zone III and switched the integral on",
+            "shown_by": f"with the command acting Ts1 after its state (host_delay_ticks = Ts1/Ts2 = {base_d.host_delay_ticks}) in claim and baseline: "
+            f"A changed by {a_delay.text('mm', 4)}, speed by {slower_delay.text('mm/s', 2)}; A {when['ts1']:.0f} ms after contact against {when['tick']:.0f} ms "
+            f"(medians); at Ts1 = 5 ms with its own delay the integral changes A by {a_fast_delay.text('mm', 4)}",
+            "shown": slower_delay.below_zero() and not a_delay.below_zero(),
+        },
+        a_after_contact_median_ms={"one_tick": _r(when["tick"], 1), "interpreter_delay": _r(when["ts1"], 1)},
         speed_change_mm_s=slower.record(),
         a_change_mm=a.record(),
         a_change_at_ts1_5ms_mm=a_fast.record(),
         a_change_host_rate_integral_mm=a_host.record(),
         speed_change_host_rate_integral_mm_s=slower_host.record(),
+        a_change_interpreter_delay_mm=a_delay.record(),
+        speed_change_interpreter_delay_mm_s=slower_delay.record(),
+        a_change_at_ts1_5ms_interpreter_delay_mm=a_fast_delay.record(),
     )
 
 

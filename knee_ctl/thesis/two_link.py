@@ -165,6 +165,9 @@ class Case:
     #: radius about it where it turns along the boundary, mm.
     hand_centre_offset_mm: tuple[float, float] = (0.0, 0.0)
     hand_turn_mm: float = 10.0
+    #: The tick of the host period at which the interpreter's command lands (1: the next tick,
+    #: as the real-time run; ⌊Ts1/Ts2⌋: a whole host period of delay).
+    host_delay_ticks: int = 1
 
 
 def _rig_file(m2_kg: float, friction: bool, tmp: Path) -> str:
@@ -193,7 +196,7 @@ def velocity_filter_hz(ts2_s: float) -> float:
 def resolve(case: Case) -> scenario.Resolved:
     data = tomllib.loads(scenario.default_scenario_text())
     data["seed"] = case.seed
-    data["rates"] = {"ts1_ms": case.ts1_ms, "ts2_us": case.ts2_us, "host_delay_ticks": 1}
+    data["rates"] = {"ts1_ms": case.ts1_ms, "ts2_us": case.ts2_us, "host_delay_ticks": case.host_delay_ticks}
     if case.ts2_us == 1000.0 * case.ts1_ms:
         data["rates"]["allow_equal_rates"] = True  # Fig. 6.11's extreme case, lockstep only
     data["strategy"] = dict(case.strategy)

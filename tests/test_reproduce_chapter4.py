@@ -1,8 +1,10 @@
 """Chapter 4's closed forms against the lockstep simulation of the one-link rig: each
 transient result converges to its formula as Ts2 falls, at first order; zone III's steady
-states hold to 0.1 %; and the same convergence holds at random physical parameters."""
+states hold within the budget derived before the run (and a wrong value is caught); and the
+same convergence holds at random physical parameters."""
 
 import math
+from dataclasses import replace
 
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
@@ -28,6 +30,37 @@ def test_the_convergence_test_can_fail():
     off = cv.Converged(good.ts2_s, good.values, good.thesis * 1.01)
     assert good.ok() and not off.ok()
     assert abs(good.order - 1.0) < 0.05
+
+
+def test_the_steady_budget_is_the_rigs_quantisation():
+    """The budget by hand: a 24-bit DAC on ±10 V at 1.35 N·m/V is 1.609e-6 N·m a code; the
+    force A/D's ½ code on the tangential bridge row (0.089, 1.750 gw) at L = 0.12 m is
+    1.082e-3 N·m, times |K_d K_f| (0.5 for eq4.65, 1 for the checking rule); over F_s = 1 N·m."""
+    from knee_ctl.thesis import check_chapter4 as c4
+
+    case = OneDofCase(kp=540.0, kd=6.75, kf=0.5 / 6.75, load_nm=1.0, x2_rad=0.05, duration_s=1.5)
+    b = c4.steady_budget(case)
+    assert b.dac == pytest.approx(10.0 / 2**23 * 1.35, rel=1e-12)
+    assert b.force_adc == pytest.approx(0.5 * 0.12 * 0.5 * (0.089 + 1.750) * 9.80665e-3, rel=1e-12)
+    assert b.encoder < 1e-8 and b.settling < 1e-12
+    # Too short a run to settle: the budget says so instead of passing anything.
+    assert c4.steady_budget(replace(case, duration_s=0.3)).settling == math.inf
+
+
+def test_the_steady_checks_catch_a_wrong_value(monkeypatch):
+    """A closed form off by less than the old fixed 0.1 % (1e-4 for 4.46, 1e-3 for 4.65), and
+    the checking rule with K_f K_d = −0.99 instead of −1, each fail."""
+    from knee_ctl.thesis import check_chapter4 as c4
+
+    assert c4.zone3_error()["status"] == "pass" and c4.zone3_error_modified_damping()["status"] == "pass"
+    good46, good65 = th.zone3_steady_error, th.zone3_steady_error_modified_damping
+    monkeypatch.setattr(th, "zone3_steady_error", lambda f, kp: good46(f, kp) * (1 + 1e-4))
+    monkeypatch.setattr(th, "zone3_steady_error_modified_damping", lambda f, kp, kd, kf: good65(f, kp, kd, kf) * (1 + 1e-3))
+    assert c4.zone3_error()["status"] == "FAIL"
+    assert c4.zone3_error_modified_damping()["status"] == "FAIL"
+    monkeypatch.undo()
+    wrong = c4.zone3_error_cancelled(kf_kd=-0.99)
+    assert wrong["status"] == "FAIL" and wrong["stayed_in_zone3"]
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])

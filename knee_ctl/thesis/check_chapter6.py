@@ -483,26 +483,59 @@ def fig6_12_14(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -
     )
 
 
+def easier(
+    cid: str,
+    what: str,
+    baseline: tuple[str, Case],
+    claim: tuple[str, Case],
+    quote: str,
+    criterion: str,
+    seeds: tuple[int, ...],
+    plot: Plot | None,
+    note: str = "",
+    more_runs: dict[str, Run] | None = None,
+    **extra,
+) -> dict:
+    """The "easier to move" checks (Figs. 6.15, 7.21, 7.23, 6.3 (5)): the claim's strategy
+    against the baseline's at the same hand, the paired effect on the mean speed along the
+    boundary above 0. `baseline` and `claim` are (label in the figure, case); `note` follows
+    seed 1's speeds in the entry's text."""
+    (base_label, base_case), (claim_label, claim_case) = baseline, claim
+    base, easy = run(base_case), run(claim_case)
+    faster = paired(claim_case, base_case, Run.tangential_speed_mm_s, seeds)
+    ease = easy.tangential_speed_mm_s() / max(base.tangential_speed_mm_s(), 1e-9)
+    return _entry(
+        cid,
+        what,
+        "easier",
+        f"speed along the boundary {faster.text('mm/s', 2)}; seed 1 {ease:.1f}× ({easy.tangential_speed_mm_s():.2f} vs {base.tangential_speed_mm_s():.2f} mm/s){note}",
+        "",
+        faster.above_zero(),
+        quote,
+        criterion,
+        {base_label: base, claim_label: easy, **(more_runs or {})},
+        plot,
+        speed_change_mm_s=faster.record(),
+        **extra,
+    )
+
+
 def fig6_15(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     damp_case = replace(FIG66, strategy=DAMPING)
     joint, damp = run(FIG66), run(damp_case)
     held = run(replace(FIG66, strategy={**DAMPING, "normal_feedforward": True}))
     # Easier to operate: faster along the boundary for the same hand.
-    faster = paired(damp_case, FIG66, Run.tangential_speed_mm_s, seeds)
-    ease = damp.tangential_speed_mm_s() / max(joint.tangential_speed_mm_s(), 1e-9)
-    return _entry(
+    return easier(
         "fig6.15",
         "modified damping (K_f 0.02/0.01, K_p to 20000, K_d 10 in zone I): easier to move than implicit joint control",
-        "easier",
-        f"speed along the boundary {faster.text('mm/s', 2)}; seed 1 {ease:.1f}× ({damp.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s) "
-        f"at hand force {damp.mean_hand_force_n():.1f} vs {joint.mean_hand_force_n():.1f} N",
-        "",
-        faster.above_zero(),
+        ("implicit joint (6.6)", FIG66),
+        ("damping, no θ̇_d2 (6.15)", damp_case),
         "Fig. 6.15: 'the manipulator is easier to operate and the position error is also smaller'",
         "speed along the boundary damping − implicit joint above 0 at the same hand (paired 95 % interval); the error is fig6.15-error",
-        {"implicit joint (6.6)": joint, "damping, no θ̇_d2 (6.15)": damp, "damping with θ̇_d2": held},
+        seeds,
         plot,
-        speed_change_mm_s=faster.record(),
+        note=f" at hand force {damp.mean_hand_force_n():.1f} vs {joint.mean_hand_force_n():.1f} N",
+        more_runs={"damping with θ̇_d2": held},
         with_normal_feedforward=held.summary(),
     )
 
@@ -510,21 +543,15 @@ def fig6_15(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -> d
 def cartesian_easier(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     """6.3 (5): the Cartesian design is "easier to be moved along the boundary" than independent
     joint control (Fig. 6.12–6.13 against 6.4–6.6; the same runs as fig6.12-6.14)."""
-    cart_case = replace(FIG66, strategy=CARTESIAN)
-    joint, cart = run(FIG66), run(cart_case)
-    faster = paired(cart_case, FIG66, Run.tangential_speed_mm_s, seeds)
-    return _entry(
+    return easier(
         "ch6.cartesian-easier",
         "Cartesian stiffness and damping (5.31) against independent joints: easier to move along the boundary",
-        "easier",
-        f"speed along the boundary {faster.text('mm/s', 2)}; seed 1 {cart.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s",
-        "",
-        faster.above_zero(),
+        ("joint (6.6)", FIG66),
+        ("Cartesian (6.13)", replace(FIG66, strategy=CARTESIAN)),
         "6.3 (5): 'by using Cartesian stiffness design, the manipulator is easier to be moved along the boundary and the position error is smaller compared to that of independent joint control'",
         "speed along the boundary Cartesian − joint above 0 at the same hand (paired 95 % interval); the error is fig6.12-6.14",
-        {"joint (6.6)": joint, "Cartesian (6.13)": cart},
+        seeds,
         plot,
-        speed_change_mm_s=faster.record(),
     )
 
 

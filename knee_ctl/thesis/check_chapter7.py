@@ -17,7 +17,7 @@ import numpy as np
 
 from knee_ctl.config import scenario
 from knee_ctl.control.dynamics import ArmDynamics
-from knee_ctl.thesis.check_chapter6 import DAMPING, DIRECTION_SOURCE, SEEDS_LARGE, _entry, _r, error_at_matched_speed, paired
+from knee_ctl.thesis.check_chapter6 import DAMPING, DIRECTION_SOURCE, SEEDS_LARGE, _entry, _r, easier, error_at_matched_speed, paired
 from knee_ctl.thesis.closed_form import K_NM_PER_UNIT
 from knee_ctl.thesis.two_link import Case, Cone, Contour, Dome, Run, cartesian_gains, run
 from knee_ctl.thesis.verdict import Effect, judge
@@ -69,22 +69,15 @@ def fig7_12(plot=None) -> dict:
 
 
 def fig7_21(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
-    damp_case = replace(FIG712, strategy=DAMPING)
-    joint, damp = run(FIG712), run(damp_case)
-    faster = paired(damp_case, FIG712, Run.tangential_speed_mm_s, seeds)
-    ease = damp.tangential_speed_mm_s() / max(joint.tangential_speed_mm_s(), 1e-9)
-    return _entry(
+    return easier(
         "fig7.21",
         "20 mm circle, modified damping (gains of Fig. 6.15, the force filter of Fig. 7.20) against implicit joint control: easier",
-        "easier",
-        f"speed along the boundary {faster.text('mm/s', 2)}; seed 1 {ease:.1f}× ({damp.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s)",
-        "",
-        faster.above_zero(),
+        ("implicit joint (7.12)", FIG712),
+        ("damping (7.21)", replace(FIG712, strategy=DAMPING)),
         "7.4, Fig. 7.21: 'by modified damping control the manipulator can be operated more easily'",
         "speed along the boundary damping − implicit joint above 0 at the same hand (paired 95 % interval)",
-        {"implicit joint (7.12)": joint, "damping (7.21)": damp},
+        seeds,
         plot,
-        speed_change_mm_s=faster.record(),
     )
 
 
@@ -186,21 +179,15 @@ def fig7_14_15(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
 
 
 def fig7_23(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
-    damp_case = replace(FIG714, strategy=DAMPING)
-    joint, damp = run(FIG714), run(damp_case)
-    faster = paired(damp_case, FIG714, Run.tangential_speed_mm_s, seeds)
-    return _entry(
+    return easier(
         "fig7.23",
         "tibial shape of Fig. 7.14, modified damping (Fig. 6.15's gains, Fig. 7.20's filter) against implicit joint control: easier",
-        "easier",
-        f"speed along the boundary {faster.text('mm/s', 2)}; seed 1 {damp.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s",
-        "",
-        faster.above_zero(),
+        ("implicit joint (7.15)", FIG714),
+        ("damping (7.23)", replace(FIG714, strategy=DAMPING)),
         "7.4: 'by modified damping control the manipulator can be operated more easily … Results of Fig. 7.22 and Fig. 7.23 have drawn the same conclusion'",
         "speed along the boundary (angle about the centre × 11 mm) damping − implicit joint above 0 at the same hand (paired 95 % interval)",
-        {"implicit joint (7.15)": joint, "damping (7.23)": damp},
+        seeds,
         plot,
-        speed_change_mm_s=faster.record(),
     )
 
 

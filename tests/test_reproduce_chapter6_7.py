@@ -18,7 +18,7 @@ DIFFERS: dict[str, str] = {}
 #: Entries that do not pass, with their cause measured in the same check (status "known difference").
 KNOWN = {"fig6.5", "fig6.6", "fig6.9", "fig6.10", "fig6.15-error", "fig7.21-error", "fig7.23-error"}
 #: Direction checks pair 8 or 32 seeds (16–64 lockstep runs, ~0.3 s each): the full suite.
-SLOW = {"fig6.5", "fig6.6", "fig6.7-6.8", "fig6.9", "fig6.12-6.14", "fig6.15", "fig6.15-error", "fig6.16", "fig6.17", "fig7.21", "fig7.21-error", "fig7.23-error"}
+SLOW = {"fig6.5", "fig6.6", "fig6.7-6.8", "fig6.9", "ch6.ts1-delay", "fig6.12-6.14", "fig6.15", "fig6.15-error", "fig6.16", "fig6.17", "fig7.21", "fig7.21-error", "fig7.23-error"}
 
 
 def _params():
@@ -182,3 +182,10 @@ def test_the_cartesian_ease_check_fails_without_the_cartesian_design(monkeypatch
 
     monkeypatch.setattr(chapter6, "CARTESIAN", JOINT_GAINS)
     assert chapter6.cartesian_easier(seeds=(1, 2, 3))["status"] == "FAIL"
+
+
+def test_the_interpreter_delay_check_fails_without_the_delay(monkeypatch):
+    """ch6.ts1-delay: with the delay switched off the two cases are one, and it fails."""
+    monkeypatch.setattr(chapter6, "interpreter_delayed", lambda case: case)
+    r = chapter6.ts1_delay(seeds=(1, 2, 3))
+    assert r["status"] == "FAIL" and r["roughness_change"]["mean"] == 0.0

@@ -343,6 +343,31 @@ def fig6_9(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
     )
 
 
+def ts1_delay(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
+    """6.3 (1): a slow Ts1 makes the movement jerky, "further worsened by a time delay of T_s1
+    in the interpreter program": Fig. 6.8's case (Ts1 = 20 ms) with the command acting a whole
+    Ts1 after its state (:func:`interpreter_delayed`) against a tick after it."""
+    delayed = interpreter_delayed(FIG68)
+    rough = paired(delayed, FIG68, Run.roughness, seeds)
+    a = paired(delayed, FIG68, Run.overshoot_a_mm, seeds)
+    speed = paired(delayed, FIG68, Run.tangential_speed_mm_s, seeds)
+    return _entry(
+        "ch6.ts1-delay",
+        "Ts1 = 20 ms with the interpreter's command acting Ts1 after its state, against one tick after: jerkier",
+        "jerkier",
+        f"roughness {rough.text('', 3)}; A {a.text('mm', 3)}, speed {speed.text('mm/s', 2)}",
+        "",
+        rough.above_zero(),
+        "6.3 (1): 'a slow T_s1 will cause the movement to become jerky in operation. The effect is further worsened by a time delay of T_s1 in the interpreter program'",
+        "roughness (as fig6.7-6.8) delayed − not above 0 (paired 95 % interval); A and the speed reported",
+        {"Ts1 20 ms (6.8)": run(FIG68), "Ts1 20 ms, delay Ts1": run(delayed)},
+        plot,
+        roughness_change=rough.record(),
+        a_change_mm=a.record(),
+        speed_change_mm_s=speed.record(),
+    )
+
+
 def is_unstable(r) -> bool:
     """Fig. 6.11's detector: the penetration exceeds what a stable loop could reach
     (:func:`stable_bound_mm`), or the target's position monitor stops the robot."""
@@ -722,6 +747,7 @@ def checks() -> list[tuple[str, Callable[..., dict]]]:
         ("fig6.6", fig6_6),
         ("fig6.7-6.8", fig6_7_8),
         ("fig6.9", fig6_9),
+        ("ch6.ts1-delay", ts1_delay),
         ("fig6.10", fig6_10),
         ("fig6.11", fig6_11),
         ("ch6.ts1-stable", ts1_stable),

@@ -256,21 +256,57 @@ FIG68 = replace(FIG66, ts1_ms=20.0)
 FIG69 = replace(FIG68, strategy={**JOINT_GAINS, **INTEGRAL})
 
 
+def interpreter_delayed(case: Case) -> Case:
+    """`case` with the thesis's simulation's interpreter delay: its command acts a whole Ts1
+    after the state it was computed from (6.2, Figs. 6.7–6.8: "there is also a time delay of
+    T_s1 of the interpreter program"; 6.3 (3): "… will not improve the performance because of
+    the time delay"), the lockstep's command landing at the last tick of the host period
+    (``host_delay_ticks`` = Ts1/Ts2). Ours otherwise lands it one tick after, as the
+    real-time run."""
+    return replace(case, host_delay_ticks=round(case.ts1_ms * 1e3 / case.ts2_us))
+
+
+def _a_after_contact_ms(r: Run) -> float:
+    """When A (:meth:`Run.overshoot_a_mm`) is reached, ms after the first contact."""
+    i = r.contact_index
+    if i is None:
+        return float("nan")
+    j = int(np.searchsorted(r.t, r.t[i] + 0.3))
+    return float(r.t[i + int(np.argmax(r.penetration_mm[i:j]))] - r.t[i]) * 1e3
+
+
 def fig6_9(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
     """Fig. 6.9: at the slow host rate the integral action does not reduce the error at A, and
     the cutter moves slower (the integral adds resistance). Two parts: the speed's paired effect
-    below 0; A's not below 0 (a reduction the interval could show, and does not)."""
+    below 0; A's not below 0 (a reduction the interval could show, and does not).
+
+    A known difference, the interpreter's delay: with the command landing a tick after the
+    state it used, the zone III gains act at once, the hand pushes the arm in slowly and A comes
+    late in the 0.3 s window, where the integral has acted. With the thesis's delay of a whole
+    Ts1 (:func:`interpreter_delayed`) the zone III gains come late, A is the overshoot a few ms
+    after contact, over before the interpreter has seen zone III, and the integral cannot lower
+    it."""
     base, integ = run(FIG68), run(FIG69)
     slower = paired(FIG69, FIG68, Run.tangential_speed_mm_s, seeds)
     a = paired(FIG69, FIG68, Run.overshoot_a_mm, seeds)
-    # The thesis's reason, the slow update: the same integral at Ts1 = 5 ms for comparison (our
-    # integral runs in the target every Ts2 tick; the host sets only whether it is on).
+    # The same integral at Ts1 = 5 ms for comparison (our integral runs in the target every Ts2
+    # tick; the host sets only whether it is on).
     a_fast = paired(replace(FIG66, strategy=FIG69.strategy), FIG66, Run.overshoot_a_mm, seeds)
-    # The thesis's cause switched on: the integral summed by the interpreter every Ts1 from the
-    # state it saw (strategy.integral_at = "host"), not by the target every Ts2.
+    # Summed by the interpreter every Ts1 from the state it saw (strategy.integral_at = "host"),
+    # not by the target every Ts2: not the cause (A is still lowered).
     host_case = replace(FIG68, strategy={**FIG69.strategy, "integral_at": "host"})
     a_host = paired(host_case, FIG68, Run.overshoot_a_mm, seeds)
     slower_host = paired(host_case, FIG68, Run.tangential_speed_mm_s, seeds)
+    # The cause: the thesis's interpreter delay of a whole Ts1, switched on in claim and baseline.
+    base_d, integ_d = interpreter_delayed(FIG68), interpreter_delayed(FIG69)
+    a_delay = paired(integ_d, base_d, Run.overshoot_a_mm, seeds)
+    slower_delay = paired(integ_d, base_d, Run.tangential_speed_mm_s, seeds)
+    # With the same delay at Ts1 = 5 ms the integral lowers A: it is the slow update with its delay.
+    fast_d = interpreter_delayed(FIG66)
+    a_fast_delay = paired(replace(fast_d, strategy=FIG69.strategy), fast_d, Run.overshoot_a_mm, seeds)
+    base_dr, integ_dr = run(base_d), run(integ_d)
+    # When A comes: late in the window with one tick, at contact with the thesis's delay.
+    when = {k: float(np.median([_a_after_contact_ms(run(replace(c, seed=n))) for n in seeds])) for k, c in (("tick", FIG68), ("ts1", base_d))}
     return _entry(
         "fig6.9",
         "Ts1 = 20 ms (Fig. 6.8) with integral action (K_i, τ_i 0.1 s, clamped 0.5 N·m, beyond 0.05 mm): A not reduced, slower",
@@ -280,14 +316,55 @@ def fig6_9(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
         slower.below_zero() and not a.below_zero(),
         "Fig. 6.9: 'the position error at point A is not reduced. The velocity of the manipulator, however, becomes even slower, because the integral gain increases the resistance force'",
         f"speed integral − none below 0, and A integral − none not below 0 (paired 95 % intervals). At Ts1 = 5 ms the same integral changes A by {a_fast.text('mm', 4)}; "
-        f"summed by the host every 20 ms instead (the thesis's slow update), A by {a_host.text('mm', 4)}, speed by {slower_host.text('mm/s', 2)}",
-        {"Ts1 20 ms (6.8)": base, "Ts1 20 ms + integral (6.9)": integ},
+        f"summed by the host every 20 ms instead, A by {a_host.text('mm', 4)}, speed by {slower_host.text('mm/s', 2)}. A comes {when['tick']:.0f} ms after the first contact "
+        f"(median over the seeds; seed 1 {base.overshoot_a_mm():.3f} mm); with the thesis's interpreter delay {when['ts1']:.0f} ms (seed 1 {base_dr.overshoot_a_mm():.3f} mm, "
+        f"{integ_dr.overshoot_a_mm():.3f} mm with the integral)",
+        {"Ts1 20 ms (6.8)": base, "Ts1 20 ms + integral (6.9)": integ, "6.8, delay Ts1": base_dr, "6.9, delay Ts1": integ_dr},
         plot,
+        difference={
+            "cause": "the interpreter's delay: ours acts on its command a tick after the state it used, the thesis's simulation a whole Ts1 later "
+            "(its text for Figs. 6.7–6.9 and 6.3 (3)). With one tick the zone III gains act at once, the arm is pushed in slowly by the hand and A comes late "
+            "in the window, where the integral has had time to act; with Ts1 they come late, A is the overshoot at contact, over before the "
+            "interpreter has seen zone III and switched the integral on",
+            "shown_by": f"with the command acting Ts1 after its state (host_delay_ticks = Ts1/Ts2 = {base_d.host_delay_ticks}) in claim and baseline: "
+            f"A changed by {a_delay.text('mm', 4)}, speed by {slower_delay.text('mm/s', 2)}; A {when['ts1']:.0f} ms after contact against {when['tick']:.0f} ms "
+            f"(medians); at Ts1 = 5 ms with its own delay the integral changes A by {a_fast_delay.text('mm', 4)}",
+            "shown": slower_delay.below_zero() and not a_delay.below_zero(),
+        },
+        a_after_contact_median_ms={"one_tick": _r(when["tick"], 1), "interpreter_delay": _r(when["ts1"], 1)},
         speed_change_mm_s=slower.record(),
         a_change_mm=a.record(),
         a_change_at_ts1_5ms_mm=a_fast.record(),
         a_change_host_rate_integral_mm=a_host.record(),
         speed_change_host_rate_integral_mm_s=slower_host.record(),
+        a_change_interpreter_delay_mm=a_delay.record(),
+        speed_change_interpreter_delay_mm_s=slower_delay.record(),
+        a_change_at_ts1_5ms_interpreter_delay_mm=a_fast_delay.record(),
+    )
+
+
+def ts1_delay(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
+    """6.3 (1): a slow Ts1 makes the movement jerky, "further worsened by a time delay of T_s1
+    in the interpreter program": Fig. 6.8's case (Ts1 = 20 ms) with the command acting a whole
+    Ts1 after its state (:func:`interpreter_delayed`) against a tick after it."""
+    delayed = interpreter_delayed(FIG68)
+    rough = paired(delayed, FIG68, Run.roughness, seeds)
+    a = paired(delayed, FIG68, Run.overshoot_a_mm, seeds)
+    speed = paired(delayed, FIG68, Run.tangential_speed_mm_s, seeds)
+    return _entry(
+        "ch6.ts1-delay",
+        "Ts1 = 20 ms with the interpreter's command acting Ts1 after its state, against one tick after: jerkier",
+        "jerkier",
+        f"roughness {rough.text('', 3)}; A {a.text('mm', 3)}, speed {speed.text('mm/s', 2)}",
+        "",
+        rough.above_zero(),
+        "6.3 (1): 'a slow T_s1 will cause the movement to become jerky in operation. The effect is further worsened by a time delay of T_s1 in the interpreter program'",
+        "roughness (as fig6.7-6.8) delayed − not above 0 (paired 95 % interval); A and the speed reported",
+        {"Ts1 20 ms (6.8)": run(FIG68), "Ts1 20 ms, delay Ts1": run(delayed)},
+        plot,
+        roughness_change=rough.record(),
+        a_change_mm=a.record(),
+        speed_change_mm_s=speed.record(),
     )
 
 
@@ -431,26 +508,59 @@ def fig6_12_14(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -
     )
 
 
+def easier(
+    cid: str,
+    what: str,
+    baseline: tuple[str, Case],
+    claim: tuple[str, Case],
+    quote: str,
+    criterion: str,
+    seeds: tuple[int, ...],
+    plot: Plot | None,
+    note: str = "",
+    more_runs: dict[str, Run] | None = None,
+    **extra,
+) -> dict:
+    """The "easier to move" checks (Figs. 6.15, 7.21, 7.23, 6.3 (5)): the claim's strategy
+    against the baseline's at the same hand, the paired effect on the mean speed along the
+    boundary above 0. `baseline` and `claim` are (label in the figure, case); `note` follows
+    seed 1's speeds in the entry's text."""
+    (base_label, base_case), (claim_label, claim_case) = baseline, claim
+    base, easy = run(base_case), run(claim_case)
+    faster = paired(claim_case, base_case, Run.tangential_speed_mm_s, seeds)
+    ease = easy.tangential_speed_mm_s() / max(base.tangential_speed_mm_s(), 1e-9)
+    return _entry(
+        cid,
+        what,
+        "easier",
+        f"speed along the boundary {faster.text('mm/s', 2)}; seed 1 {ease:.1f}× ({easy.tangential_speed_mm_s():.2f} vs {base.tangential_speed_mm_s():.2f} mm/s){note}",
+        "",
+        faster.above_zero(),
+        quote,
+        criterion,
+        {base_label: base, claim_label: easy, **(more_runs or {})},
+        plot,
+        speed_change_mm_s=faster.record(),
+        **extra,
+    )
+
+
 def fig6_15(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     damp_case = replace(FIG66, strategy=DAMPING)
     joint, damp = run(FIG66), run(damp_case)
     held = run(replace(FIG66, strategy={**DAMPING, "normal_feedforward": True}))
     # Easier to operate: faster along the boundary for the same hand.
-    faster = paired(damp_case, FIG66, Run.tangential_speed_mm_s, seeds)
-    ease = damp.tangential_speed_mm_s() / max(joint.tangential_speed_mm_s(), 1e-9)
-    return _entry(
+    return easier(
         "fig6.15",
         "modified damping (K_f 0.02/0.01, K_p to 20000, K_d 10 in zone I): easier to move than implicit joint control",
-        "easier",
-        f"speed along the boundary {faster.text('mm/s', 2)}; seed 1 {ease:.1f}× ({damp.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s) "
-        f"at hand force {damp.mean_hand_force_n():.1f} vs {joint.mean_hand_force_n():.1f} N",
-        "",
-        faster.above_zero(),
+        ("implicit joint (6.6)", FIG66),
+        ("damping, no θ̇_d2 (6.15)", damp_case),
         "Fig. 6.15: 'the manipulator is easier to operate and the position error is also smaller'",
         "speed along the boundary damping − implicit joint above 0 at the same hand (paired 95 % interval); the error is fig6.15-error",
-        {"implicit joint (6.6)": joint, "damping, no θ̇_d2 (6.15)": damp, "damping with θ̇_d2": held},
+        seeds,
         plot,
-        speed_change_mm_s=faster.record(),
+        note=f" at hand force {damp.mean_hand_force_n():.1f} vs {joint.mean_hand_force_n():.1f} N",
+        more_runs={"damping with θ̇_d2": held},
         with_normal_feedforward=held.summary(),
     )
 
@@ -458,21 +568,15 @@ def fig6_15(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -> d
 def cartesian_easier(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     """6.3 (5): the Cartesian design is "easier to be moved along the boundary" than independent
     joint control (Fig. 6.12–6.13 against 6.4–6.6; the same runs as fig6.12-6.14)."""
-    cart_case = replace(FIG66, strategy=CARTESIAN)
-    joint, cart = run(FIG66), run(cart_case)
-    faster = paired(cart_case, FIG66, Run.tangential_speed_mm_s, seeds)
-    return _entry(
+    return easier(
         "ch6.cartesian-easier",
         "Cartesian stiffness and damping (5.31) against independent joints: easier to move along the boundary",
-        "easier",
-        f"speed along the boundary {faster.text('mm/s', 2)}; seed 1 {cart.tangential_speed_mm_s():.2f} vs {joint.tangential_speed_mm_s():.2f} mm/s",
-        "",
-        faster.above_zero(),
+        ("joint (6.6)", FIG66),
+        ("Cartesian (6.13)", replace(FIG66, strategy=CARTESIAN)),
         "6.3 (5): 'by using Cartesian stiffness design, the manipulator is easier to be moved along the boundary and the position error is smaller compared to that of independent joint control'",
         "speed along the boundary Cartesian − joint above 0 at the same hand (paired 95 % interval); the error is fig6.12-6.14",
-        {"joint (6.6)": joint, "Cartesian (6.13)": cart},
+        seeds,
         plot,
-        speed_change_mm_s=faster.record(),
     )
 
 
@@ -643,6 +747,7 @@ def checks() -> list[tuple[str, Callable[..., dict]]]:
         ("fig6.6", fig6_6),
         ("fig6.7-6.8", fig6_7_8),
         ("fig6.9", fig6_9),
+        ("ch6.ts1-delay", ts1_delay),
         ("fig6.10", fig6_10),
         ("fig6.11", fig6_11),
         ("ch6.ts1-stable", ts1_stable),

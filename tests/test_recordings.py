@@ -146,6 +146,21 @@ def test_mcap_without_scenario_leaves_out_the_cutter_position(copy_of_run):
     _assert_valid(log.messages[STATE_TOPIC][:200], mcap_log.STATE_SCHEMA)
 
 
+def test_the_exports_states_are_the_recorders(copy_of_run):
+    """One builder of ``knee_ctl.State``: a folder from before the recorder (its tables, no
+    run.mcap) exported after the fact holds the messages the recorder wrote for the same ticks,
+    field for field and in the same order."""
+    from knee_ctl.recording import channels as ch
+    from knee_ctl.recording.read import read_recording
+
+    recorded = read_recording(copy_of_run / "run.mcap", topics={ch.STATE_TOPIC}).topics[ch.STATE_TOPIC].messages
+    (copy_of_run / "run.mcap").unlink()
+    assert not RunFolder.load(copy_of_run).recorded
+    exported = read_mcap(write_mcap(copy_of_run)).messages[STATE_TOPIC]
+    assert len(exported) == len(recorded) > 3000
+    assert [list(m.items()) for m in exported] == [list(m.items()) for m in recorded]
+
+
 def test_csv_has_a_header_with_units_and_a_row_per_tick(run_dir):
     tel_csv, host_csv = export_csv(run_dir)
     run = RunFolder.load(run_dir)

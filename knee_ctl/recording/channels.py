@@ -16,7 +16,7 @@ import numpy as np
 
 from knee_ctl.control.kinematics import Arm
 from knee_ctl.peripherals import frames
-from knee_ctl.run_folder.mcap_log import _FLAG_FIELDS, STATE_SCHEMA, _bool, _int, _num, _obj
+from knee_ctl.run_folder.mcap_log import _FLAG_FIELDS, STATE_SCHEMA, _bool, _int, _num, _obj, _rows, _vec3
 from knee_ctl.wire.messages import COL, COMMAND_FIELDS, HANDPIECE, REJECTIONS, SAFE_CAUSES, STATE
 
 _CMD = {name: i for i, name in enumerate(COMMAND_FIELDS)}
@@ -57,10 +57,6 @@ def _mat(desc: str) -> dict[str, Any]:
     return {"type": "array", "items": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}, "minItems": 3, "maxItems": 3, "description": desc}
 
 
-def _vec(desc: str) -> dict[str, Any]:
-    return {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3, "description": desc}
-
-
 COMMAND_SCHEMA = _obj(
     "knee_ctl.Command",
     "One host → target command as sent on the DPM (the target validates it before it applies it): the set-point and the strategy's gains. Joints [θ1, θ2, z].",
@@ -70,16 +66,16 @@ COMMAND_SCHEMA = _obj(
         "host_time_s": _num("host time when written, s (host clock; simulated time in lockstep)"),
         "flags": _int("command bits"),
         "fault_code": _int("with the FAULT bit: the safe-state cause asked for"),
-        "q_d": _vec("desired position: rad, rad, m"),
-        "dq_d": _vec("desired velocity: rad/s, rad/s, m/s"),
+        "q_d": _vec3("desired position: rad, rad, m"),
+        "dq_d": _vec3("desired velocity: rad/s, rad/s, m/s"),
         "kp": _mat("K_p, row-major: N·m/rad (N/m for z)"),
         "kd": _mat("K_d, row-major: N·m·s/rad (N·s/m for z)"),
         "ki": _mat("K_i, row-major: N·m/(rad·s) (N/(m·s) for z)"),
-        "kp_diag": _vec("K_p's diagonal, for plots: N·m/rad, N·m/rad, N/m"),
-        "kd_diag": _vec("K_d's diagonal, for plots: N·m·s/rad, N·m·s/rad, N·s/m"),
-        "integral_limit": _vec("clamp of the integral term: N·m, N·m, N"),
-        "tau_ff": _vec("feed-forward effort: N·m, N·m, N"),
-        "effort_limit": _vec("saturation of the total effort: N·m, N·m, N"),
+        "kp_diag": _vec3("K_p's diagonal, for plots: N·m/rad, N·m/rad, N/m"),
+        "kd_diag": _vec3("K_d's diagonal, for plots: N·m·s/rad, N·m·s/rad, N·s/m"),
+        "integral_limit": _vec3("clamp of the integral term: N·m, N·m, N"),
+        "tau_ff": _vec3("feed-forward effort: N·m, N·m, N"),
+        "effort_limit": _vec3("saturation of the total effort: N·m, N·m, N"),
         "watchdog_s": _num("safe state if no fresh command within this time, s"),
     },
 )
@@ -127,7 +123,7 @@ def signal_schema(message_name: str) -> dict[str, Any]:
 
 #: msgspec's encoder: compact, floats in their shortest form that reads back exactly, ~10× the
 #: standard library's speed (the recorder encodes every tick). Non-finite values are refused
-#: before (``state_messages``), as JSON has none.
+#: before, or made null (``state_messages``), as JSON has none.
 _DUMPS = msgspec.json.Encoder().encode
 _BITS = [(k, STATE[b]) for k, b in _FLAG_FIELDS.items()]
 
@@ -136,29 +132,38 @@ def _name(names: list[str], i: int) -> str:
     return names[i] if 0 <= i < len(names) else f"unknown({i})"
 
 
-#: The ``knee_ctl.State`` message's fields in the schema's order (flags by name, then the rest).
+#: The ``knee_ctl.State`` message's fields in the schema's order (flags by name, then the rest);
+#: without an arm (a run folder with no scenario.json), no cutter position.
 _StateMsg = msgspec.defstruct("StateMsg", [(k, Any) for k in STATE_SCHEMA["properties"]], array_like=False)
+_StateMsgNoArm = msgspec.defstruct("StateMsgNoArm", [(k, Any) for k in STATE_SCHEMA["properties"] if k != "cutter_xyz_m"], array_like=False)
 assert list(STATE_SCHEMA["properties"])[3 : 3 + len(_BITS)] == [k for k, _ in _BITS], "the flag fields follow flags"
 
 
-def state_messages(rows: np.ndarray, arm: Arm) -> list[bytes]:
-    """One ``knee_ctl.State`` message (JSON bytes) per telemetry row (STATE_COLUMNS)."""
+def state_messages(rows: np.ndarray, arm: Arm | None, nulls: bool = False) -> list[bytes]:
+    """One ``knee_ctl.State`` message (JSON bytes) per telemetry row (STATE_COLUMNS), with the
+    cutter's position when there is an `arm`. A non-finite value is refused (the DPM sample is
+    damaged), or with `nulls` (the export of a run folder, which writes what the folder holds)
+    written as null, which the schema then refuses."""
     if len(rows) == 0:
         return []
-    if not np.all(np.isfinite(rows)):
+    finite = bool(np.all(np.isfinite(rows)))
+    if not finite and not nulls:
         raise ValueError("a telemetry row holds a non-finite value: the DPM sample is damaged")
     q = rows[:, COL["q0"] : COL["q0"] + 3]
     flags = rows[:, COL["flags"]].astype(np.int64)
 
+    def floats(v: np.ndarray) -> list[Any]:
+        return v.tolist() if finite else _rows(v)
+
     def col(name: str) -> list[Any]:
-        return rows[:, COL[name]].tolist()
+        return floats(rows[:, COL[name]])
 
     def ints(name: str) -> list[int]:
         return rows[:, COL[name]].astype(np.int64).tolist()
 
     def vec(stem: str, kind: type = float) -> list[list[Any]]:
         v = rows[:, COL[f"{stem}0"] : COL[f"{stem}0"] + 3]
-        return (v.astype(np.int64) if kind is int else v).tolist()
+        return v.astype(np.int64).tolist() if kind is int else floats(v)
 
     # Field by field over the block (numpy), then one struct a tick: the recorder does this
     # every tick, so no per-tick dict.
@@ -169,12 +174,12 @@ def state_messages(rows: np.ndarray, arm: Arm) -> list[bytes]:
         *[((flags & b) != 0).tolist() for _, b in _BITS],
         [_name(SAFE_CAUSES, i) for i in ints("safe_cause")],
         [_name(REJECTIONS, i) for i in ints("last_rejection")],
-        q.tolist(),
+        floats(q),
         vec("dq"),
         vec("q_d"),
         vec("effort"),
         vec("force_n"),
-        arm.forward_many(q).tolist(),
+        *([floats(arm.forward_many(q))] if arm is not None else []),
         vec("counts", int),
         vec("adc", int),
         vec("dac", int),
@@ -186,7 +191,8 @@ def state_messages(rows: np.ndarray, arm: Arm) -> list[bytes]:
         col("wall_energy_j"),
         ints("layout_version"),
     ]
-    return [_DUMPS(_StateMsg(*t)) for t in zip(*columns, strict=True)]
+    msg = _StateMsg if arm is not None else _StateMsgNoArm
+    return [_DUMPS(msg(*t)) for t in zip(*columns, strict=True)]
 
 
 def cycle_message(zone: int, cmd_seq: int, state_tick: int, time_s: float, distance_m: float, compute_s: float, constraint_swaps: int, rearm: bool) -> bytes:

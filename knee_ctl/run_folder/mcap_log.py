@@ -87,7 +87,7 @@ from mcap.writer import CompressionType, Writer
 import knee_ctl
 from knee_ctl.run_folder.columns import FLAG_BITS
 from knee_ctl.run_folder.read import RunFolder
-from knee_ctl.wire.messages import REJECTIONS, SAFE_CAUSES, STATE
+from knee_ctl.wire.messages import REJECTIONS, SAFE_CAUSES, STATE, STATE_COLUMNS
 
 STATE_TOPIC = "/knee/state"
 HOST_TOPIC = "/knee/host_cycle"
@@ -222,15 +222,6 @@ SUMMARY_SCHEMA = _obj(
 
 SCHEMAS = {STATE_TOPIC: STATE_SCHEMA, HOST_TOPIC: HOST_SCHEMA, SUMMARY_TOPIC: SUMMARY_SCHEMA}
 
-_STATE_INTS = [
-    "tick", "flags", "safe_cause", "last_rejection", "counts0", "counts1", "counts2", "adc0", "adc1", "adc2", "dac0", "dac1", "dac2",
-    "cmd_seq", "cmd_state_tick", "cmd_accepted_tick", "commands_accepted", "commands_rejected", "safe_entries", "overruns", "layout_version",
-]  # fmt: skip
-_STATE_FLOATS = [
-    "time_s", "q0", "q1", "q2", "dq0", "dq1", "dq2", "q_d0", "q_d1", "q_d2", "effort0", "effort1", "effort2",
-    "force_n0", "force_n1", "force_n2", "period_s", "lateness_s", "compute_s", "wall_force_n", "wall_energy_j",
-]  # fmt: skip
-
 
 def _rows(values: np.ndarray) -> list[list[Any]]:
     """Rows as Python floats, with None where a value is not finite (JSON has no NaN)."""
@@ -240,45 +231,6 @@ def _rows(values: np.ndarray) -> list[list[Any]]:
     obj = values.astype(object)
     obj[~finite] = None
     return obj.tolist()
-
-
-def _name(names: list[str], i: int) -> str:
-    return names[i] if 0 <= i < len(names) else f"unknown({i})"
-
-
-def _state_messages(run: RunFolder) -> list[bytes]:
-    ints = run.cols(*_STATE_INTS).astype(np.int64).tolist()
-    floats = _rows(run.cols(*_STATE_FLOATS))
-    arm = run.arm()
-    xyz = _rows(arm.forward_many(run.cols("q0", "q1", "q2"))) if arm is not None and len(run.telemetry) else None
-    bits = [(k, STATE[b]) for k, b in _FLAG_FIELDS.items()]
-    dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
-    out = []
-    for r in range(len(ints)):
-        i, f = ints[r], floats[r]
-        flags = i[1]
-        msg: dict[str, Any] = {"tick": i[0], "time_s": f[0], "flags": flags}
-        for k, b in bits:
-            msg[k] = (flags & b) != 0
-        msg["safe_cause"] = _name(SAFE_CAUSES, i[2])
-        msg["last_rejection"] = _name(REJECTIONS, i[3])
-        msg["q"] = f[1:4]
-        msg["dq"] = f[4:7]
-        msg["q_d"] = f[7:10]
-        msg["effort"] = f[10:13]
-        msg["force_n"] = f[13:16]
-        if xyz is not None:
-            msg["cutter_xyz_m"] = xyz[r]
-        msg["encoder_counts"] = i[4:7]
-        msg["adc_codes"] = i[7:10]
-        msg["dac_codes"] = i[10:13]
-        msg["cmd_seq"], msg["cmd_state_tick"], msg["cmd_accepted_tick"] = i[13], i[14], i[15]
-        msg["commands_accepted"], msg["commands_rejected"], msg["safe_entries"], msg["overruns"] = i[16], i[17], i[18], i[19]
-        msg["period_s"], msg["lateness_s"], msg["compute_s"] = f[16], f[17], f[18]
-        msg["wall_force_n"], msg["wall_energy_j"] = f[19], f[20]
-        msg["layout_version"] = i[20]
-        out.append(dumps(msg).encode())
-    return out
 
 
 def _host_messages(run: RunFolder) -> list[bytes]:
@@ -308,6 +260,8 @@ def _times_ns(ticks: np.ndarray, ts2_s: float) -> list[int]:
 def write_mcap(run_dir: str | Path, out: str | Path | None = None) -> Path:
     """Writes the run folder's telemetry, host cycles and summary to ``run_dir/export.mcap``
     (or `out`); returns the path. The file appears only once it is complete."""
+    from knee_ctl.recording.channels import state_messages  # the recorder's; it reads this module's schema
+
     run = RunFolder.load(run_dir)
     path = Path(out) if out is not None else run.path / FILE_NAME
     ts2_s = run.ts2_s
@@ -315,7 +269,7 @@ def write_mcap(run_dir: str | Path, out: str | Path | None = None) -> Path:
     state_times = _times_ns(ticks, ts2_s)
     host_times = _times_ns(run.host_col("state_tick"), ts2_s) if len(run.host) else []
     host_seqs = run.host_col("seq").astype(np.int64).tolist() if len(run.host) else []
-    state_msgs = _state_messages(run)
+    state_msgs = state_messages(run.cols(*STATE_COLUMNS), run.arm(), nulls=True)
     host_msgs = _host_messages(run)
     summary_msg = json.dumps(_finite(run.summary), allow_nan=False, separators=(",", ":")).encode()
     end_ns = state_times[-1] if state_times else 0

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import itertools
 import socket
+import subprocess
+import sys
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -400,3 +402,11 @@ def test_devices_and_monitor_over_udp_multicast_on_this_machine():
         s = _wait_for("the handle's heartbeat lost", at(0.25), lambda s: not s.handle_alive)
         assert s.cause == "handle_heartbeat_lost" and s.estop_alive
         assert host.frames_unknown == 0 and host.frames_bad == 0  # own echoes were dropped, not miscounted
+
+
+def test_the_handpiece_process_does_not_import_the_recording():
+    """The handpiece process owns the bus and publishes its frames; run.mcap, Foxglove and the
+    run folder's tools are the recorder's, and none of them is loaded with it."""
+    code = "import sys, knee_ctl.processes.handpiece; print(sorted(m for m in sys.modules if m.startswith(('knee_ctl.recording', 'knee_ctl.run_folder', 'mcap', 'foxglove'))))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert r.stdout.strip() == "[]"

@@ -26,8 +26,7 @@ from knee_ctl.peripherals import CanOpenError
 from knee_ctl.peripherals.handpiece import Handpiece
 from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
-from knee_ctl.recording.channels import frame_flags
-from knee_ctl.wire.messages import StateView
+from knee_ctl.wire.messages import StateView, frame_flags
 
 #: Longest wait for a frame between two turns, s: the emulated devices' own frames are due
 #: on this grid, and the heartbeat and spindle follow the target's state this often.

@@ -20,12 +20,11 @@ from knee_ctl.config.load import encode_json
 from knee_ctl.config.scenario import Resolved, build_interpreter, native_args
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece
-from knee_ctl.recording.channels import frame_flags
 from knee_ctl.recording.writer import FILE_NAME as RECORDING_NAME
 from knee_ctl.recording.writer import Recording
 from knee_ctl.run_folder.derived import derive_run_files
 from knee_ctl.run_folder.write import HostLog, measure, summarize, write_run
-from knee_ctl.wire.messages import Command, HandpieceView, StateView
+from knee_ctl.wire.messages import Command, HandpieceView, StateView, frame_flags
 
 #: The recording gets the ticks in blocks of this much simulated time: its costs per call (the
 #: scene's frames, the events, numpy's per-call overhead) are then paid per block, not per

@@ -268,11 +268,3 @@ def can_messages(seq: int, time_s: float, arbitration_id: int, extended: bool, r
     if decoded is None:
         return _DUMPS(raw), None, None
     return _DUMPS(raw), decoded.name, _DUMPS({"time_s": float(time_s), **decoded.signals})
-
-
-def frame_flags(msg: can.Message) -> int:
-    """A python-can frame's ``CAN_FRAME_FLAGS`` bits (the CAN log has set ``is_rx``)."""
-    from knee_ctl import _native
-
-    bits = _native.CAN_FRAME_FLAGS
-    return (bits["EXTENDED"] if msg.is_extended_id else 0) | (bits["RX"] if msg.is_rx else 0)

@@ -28,7 +28,7 @@ from knee_ctl.constraint import Constraint
 from knee_ctl.peripherals import frames
 from knee_ctl.recording import channels as ch
 from knee_ctl.recording.scene import Scene, timestamp
-from knee_ctl.wire.messages import COL, REJECTIONS, SAFE_CAUSES, STATE
+from knee_ctl.wire.messages import CAN_FRAME, COL, REJECTIONS, SAFE_CAUSES, STATE
 
 FILE_NAME = "run.mcap"
 #: Metadata record naming the run and the anchor of its times.
@@ -211,8 +211,7 @@ class Recording:
         if self.epoch_ns is None:
             self._pending_can.append((seq, time_s, arbitration_id, flags, data))
             return
-        bits = knee_ctl._native.CAN_FRAME_FLAGS
-        raw, name, signals = ch.can_messages(seq, time_s, arbitration_id, bool(flags & bits["EXTENDED"]), bool(flags & bits["RX"]), data)
+        raw, name, signals = ch.can_messages(seq, time_s, arbitration_id, bool(flags & CAN_FRAME["EXTENDED"]), bool(flags & CAN_FRAME["RX"]), data)
         ns = self.log_time_ns(time_s)
         self.can_ch.log(raw, log_time=ns)
         if name is not None and signals is not None:

@@ -7,10 +7,14 @@ Both travel as flat float64 vectors whose order is fixed by the Rust layout
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from knee_ctl import _native
+
+if TYPE_CHECKING:
+    import can
 
 LAYOUT_VERSION: int = _native.LAYOUT_VERSION
 COMMAND_FIELDS: list[str] = list(_native.COMMAND_FIELDS)
@@ -197,3 +201,12 @@ class HandpieceView:
     @property
     def safe_to_cut(self) -> bool:
         return self.safe_to_move and self.spindle_alive and not self.spindle_fault
+
+
+#: Bits of a frame's flags on the ``can`` service (the Rust layout's).
+CAN_FRAME = _native.CAN_FRAME_FLAGS
+
+
+def frame_flags(msg: can.Message) -> int:
+    """A python-can frame's ``CAN_FRAME_FLAGS`` bits (the CAN log has set ``is_rx``)."""
+    return (CAN_FRAME["EXTENDED"] if msg.is_extended_id else 0) | (CAN_FRAME["RX"] if msg.is_rx else 0)

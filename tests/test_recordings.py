@@ -161,6 +161,20 @@ def test_the_exports_states_are_the_recorders(copy_of_run):
     assert [list(m.items()) for m in exported] == [list(m.items()) for m in recorded]
 
 
+def test_a_run_folders_file_appears_whole_or_not_at_all(tmp_path):
+    from knee_ctl.run_folder.write import write_atomically
+
+    def fail(tmp):
+        tmp.write_text("half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError):
+        write_atomically(tmp_path / "report.html", fail)
+    assert list(tmp_path.iterdir()) == []
+    assert write_atomically(tmp_path / "report.html", lambda tmp: tmp.write_text("whole")) == tmp_path / "report.html"
+    assert [p.name for p in tmp_path.iterdir()] == ["report.html"] and (tmp_path / "report.html").read_text() == "whole"
+
+
 def test_csv_has_a_header_with_units_and_a_row_per_tick(run_dir):
     tel_csv, host_csv = export_csv(run_dir)
     run = RunFolder.load(run_dir)

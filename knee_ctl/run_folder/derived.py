@@ -15,8 +15,6 @@ in the host's or the target's process: derivation reads and writes files.
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +25,7 @@ from knee_ctl.peripherals.recorder import CAN_LOG_NAME
 from knee_ctl.recording import channels as ch
 from knee_ctl.recording.read import host_table, read_recording, telemetry_table
 from knee_ctl.recording.writer import FILE_NAME
-from knee_ctl.run_folder.write import HOST_COLUMNS, HOST_TABLE, TELEMETRY_TABLE
+from knee_ctl.run_folder.write import HOST_COLUMNS, HOST_TABLE, TELEMETRY_TABLE, write_atomically
 from knee_ctl.wire.messages import STATE_COLUMNS
 
 #: What derivation reads of the recording (the scene and the rest are not decoded).
@@ -55,16 +53,6 @@ def can_messages(frames: list[dict]) -> list[can.Message]:
     ]
 
 
-def _replace(path: Path, write: Callable[[Path], None]) -> None:
-    """Writes through a temporary beside `path`: the file appears only once complete."""
-    tmp = path.with_name(path.name + ".partial")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def write_can_log(path: Path, messages: list[can.Message]) -> None:
     def write(tmp: Path) -> None:
         writer = can.ASCWriter(tmp)
@@ -74,7 +62,7 @@ def write_can_log(path: Path, messages: list[can.Message]) -> None:
         finally:
             writer.stop()
 
-    _replace(path, write)
+    write_atomically(path, write)
 
 
 def write_table(path: Path, columns: list[str], data: np.ndarray) -> None:
@@ -82,7 +70,7 @@ def write_table(path: Path, columns: list[str], data: np.ndarray) -> None:
         with open(tmp, "wb") as f:  # a file object: np.savez would add ".npz" to the name
             np.savez_compressed(f, columns=np.array(columns), data=data)
 
-    _replace(path, write)
+    write_atomically(path, write)
 
 
 def derive_run_files(run_dir: str | Path, can_log: bool) -> Derived:

@@ -9,13 +9,13 @@ in Python's shortest form that reads back to the same float64, so nothing is los
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from knee_ctl.run_folder.columns import HOST_COLUMN_DOCS, INTEGER_HOST_COLUMNS, INTEGER_STATE_COLUMNS, STATE_COLUMN_DOCS, unit
 from knee_ctl.run_folder.read import RunFolder
+from knee_ctl.run_folder.write import write_atomically
 
 
 def header(columns: list[str], docs: dict[str, tuple[str, str]]) -> list[str]:
@@ -34,15 +34,13 @@ def write_csv(path: Path, columns: list[str], data: np.ndarray, docs: dict[str, 
     for j, w in enumerate(whole):
         if w:
             cells[:, j] = data[:, j].astype(np.int64)
-    tmp = path.with_name(path.name + ".partial")
-    try:
+
+    def write(tmp: Path) -> None:
         with open(tmp, "w", encoding="ascii", newline="") as f:
             f.write(",".join(header(columns, docs)) + "\r\n")
             f.writelines(",".join(map(repr, row)) + "\r\n" for row in cells.tolist())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+
+    return write_atomically(path, write)
 
 
 def export_csv(run_dir: str | Path) -> list[Path]:

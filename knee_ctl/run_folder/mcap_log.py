@@ -75,7 +75,6 @@ which the schema then refuses.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -87,6 +86,7 @@ from mcap.writer import CompressionType, Writer
 import knee_ctl
 from knee_ctl.run_folder.columns import FLAG_BITS
 from knee_ctl.run_folder.read import RunFolder
+from knee_ctl.run_folder.write import write_atomically
 from knee_ctl.wire.messages import REJECTIONS, SAFE_CAUSES, STATE, STATE_COLUMNS
 
 STATE_TOPIC = "/knee/state"
@@ -274,8 +274,7 @@ def write_mcap(run_dir: str | Path, out: str | Path | None = None) -> Path:
     summary_msg = json.dumps(_finite(run.summary), allow_nan=False, separators=(",", ":")).encode()
     end_ns = state_times[-1] if state_times else 0
 
-    tmp = path.with_name(path.name + ".partial")
-    try:
+    def write(tmp: Path) -> None:
         with open(tmp, "wb") as f:
             w = Writer(f, compression=CompressionType.ZSTD)
             w.start(profile="", library=f"knee-ctl {knee_ctl.__version__}")
@@ -300,10 +299,8 @@ def write_mcap(run_dir: str | Path, out: str | Path | None = None) -> Path:
             s = run.summary
             w.add_metadata("knee_ctl", {k: str(s[k]) for k in ("mode", "strategy", "seed", "ts1_s", "ts2_s", "layout_version") if k in s})
             w.finish()
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+
+    return write_atomically(path, write)
 
 
 @dataclass

@@ -10,7 +10,6 @@ from __future__ import annotations
 import base64
 import html
 import json
-import os
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ import msgspec
 
 import knee_ctl
 from knee_ctl.run_folder.read import RunFolder
+from knee_ctl.run_folder.write import write_atomically
 
 #: What each plot shows, under it on the page.
 CAPTIONS = {
@@ -140,11 +140,5 @@ def write_report(run_dir: str | Path) -> Path:
 
     run = RunFolder.load(run_dir, need_scenario=True)
     plots = plot_run(run.path)
-    path = run.path / "report.html"
-    tmp = path.with_name(path.name + ".partial")
-    try:
-        tmp.write_text(render(run, plots), encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    page = render(run, plots)
+    return write_atomically(run.path / "report.html", lambda tmp: tmp.write_text(page, encoding="utf-8"))

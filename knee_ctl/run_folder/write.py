@@ -13,7 +13,8 @@ Layout of DIR:
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+import os
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,18 @@ from knee_ctl.wire.messages import COL, LAYOUT_VERSION, SAFE_CAUSES, STATE, STAT
 PARTIAL = "telemetry.partial"
 TELEMETRY_TABLE = "telemetry.npz"
 HOST_TABLE = "host_cycles.npz"
+
+
+def write_atomically(path: Path, write: Callable[[Path], object]) -> Path:
+    """Writes `path` through `write` on a temporary beside it: the file appears only once it
+    is complete (a reader never sees half of it, a failed write leaves nothing behind)."""
+    tmp = path.with_name(path.name + ".partial")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
 
 
 def load_telemetry(run_dir: Path) -> tuple[list[str], np.ndarray]:

@@ -49,8 +49,12 @@ class Recorded:
     #: Why the reading stopped early (None for a complete file).
     cut: str | None = None
 
+    def messages(self, topic: str) -> list[Any]:
+        """The topic's messages, in log-time order ([] when the file has none of them)."""
+        return self.topics[topic].messages if topic in self.topics else []
+
     def count(self, topic: str) -> int:
-        return len(self.topics[topic].messages) if topic in self.topics else 0
+        return len(self.messages(topic))
 
     @property
     def epoch_ns(self) -> int:

@@ -78,14 +78,12 @@ def derive_run_files(run_dir: str | Path, can_log: bool) -> Derived:
     can.asc into `run_dir` from its run.mcap; returns what they hold."""
     run_dir = Path(run_dir)
     rec = read_recording(run_dir / FILE_NAME, topics=TOPICS)
-    states = rec.topics[ch.STATE_TOPIC].messages if ch.STATE_TOPIC in rec.topics else []
-    cycles = rec.topics[ch.CYCLE_TOPIC].messages if ch.CYCLE_TOPIC in rec.topics else []
-    tel, host = telemetry_table(states), host_table(cycles)
+    tel, host = telemetry_table(rec.messages(ch.STATE_TOPIC)), host_table(rec.messages(ch.CYCLE_TOPIC))
     write_table(run_dir / TELEMETRY_TABLE, STATE_COLUMNS, tel)
     write_table(run_dir / HOST_TABLE, HOST_COLUMNS, host)
     frames: int | None = None
     if can_log:
-        messages = can_messages(rec.topics[ch.CAN_TOPIC].messages if ch.CAN_TOPIC in rec.topics else [])
+        messages = can_messages(rec.messages(ch.CAN_TOPIC))
         write_can_log(run_dir / CAN_LOG_NAME, messages)
         frames = len(messages)
     return Derived(len(tel), len(host), frames, rec.complete)

@@ -180,9 +180,7 @@ class RunFolder:
             raise RunFolderError(f"{path}: not a complete run folder, it has no scenario.json (knee-ctl run or knee-ctl sim writes one)")
         try:
             rec = read_recording(path / RECORDING, topics={channels.STATE_TOPIC, channels.CYCLE_TOPIC})  # the tables' two; not the scene
-            states = rec.topics[channels.STATE_TOPIC].messages if channels.STATE_TOPIC in rec.topics else []
-            cycles = rec.topics[channels.CYCLE_TOPIC].messages if channels.CYCLE_TOPIC in rec.topics else []
-            tel, host = telemetry_table(states), host_table(cycles)
+            tel, host = telemetry_table(rec.messages(channels.STATE_TOPIC)), host_table(rec.messages(channels.CYCLE_TOPIC))
         except (OSError, KeyError, ValueError) as e:
             raise RunFolderError(f"{path / RECORDING}: cannot be read as a knee-ctl recording ({e})") from None
         partial = not rec.complete

@@ -56,7 +56,7 @@ def load_telemetry(run_dir: Path) -> tuple[list[str], np.ndarray]:
         from knee_ctl.recording.read import read_recording, telemetry_table
 
         rec = read_recording(run_dir / "run.mcap", topics={channels.STATE_TOPIC})
-        return list(STATE_COLUMNS), telemetry_table(rec.topics[channels.STATE_TOPIC].messages if channels.STATE_TOPIC in rec.topics else [])
+        return list(STATE_COLUMNS), telemetry_table(rec.messages(channels.STATE_TOPIC))
     raw = (run_dir / PARTIAL).read_bytes()
     header, _, body = raw.partition(b"\n")
     columns = json.loads(header)["columns"]

@@ -34,10 +34,14 @@ def _new_figure(width_in: float, height_in: float) -> Figure:
     return fig
 
 
-def _title(run: RunFolder, what: str) -> str:
+def _save(fig: Figure, run: RunFolder, what: str, path: Path) -> Path:
+    """Titles the figure with `what` and the run (mode, strategy, duration), and writes it to `path`."""
     s = run.summary
     cut = " · PARTIAL: the run was cut off" if run.partial else ""
-    return f"{what} · {s.get('mode', '?')} · {s.get('strategy', '?')} · {float(s.get('duration_s', 0.0)):.1f} s{cut}"
+    fig.suptitle(f"{what} · {s.get('mode', '?')} · {s.get('strategy', '?')} · {float(s.get('duration_s', 0.0)):.1f} s{cut}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
 
 
 def _note(ax: Axes, text: str) -> None:
@@ -75,10 +79,7 @@ def plot_force_displacement(run: RunFolder, path: Path) -> Path:
             ax2.tick_params(axis="y", colors=MOVE_COLOUR)
             ax.set_title(f"{axis} axis", fontsize=9, loc="left")
         axes[-1].set_xlabel("time (s)")
-    fig.suptitle(_title(run, "hand force and cutter displacement (Figs. 7.11–7.13)"), fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return _save(fig, run, "hand force and cutter displacement (Figs. 7.11–7.13)", path)
 
 
 def plot_gains_profile(run: RunFolder, path: Path) -> Path:
@@ -118,10 +119,7 @@ def plot_gains_profile(run: RunFolder, path: Path) -> Path:
             sec = ax.secondary_yaxis("right", functions=(lambda v: v / per_unit, lambda u: u * per_unit))
             sec.set_ylabel(f"{what} (controller units, eq. 4.71)", fontsize=8)
         ax_kd.set_xlabel(f"depth into zone II from the zone I/II boundary (mm; zone II is {width_mm:g} mm wide)")
-    fig.suptitle(_title(run, "gains against position, joint 1 (Fig. 5.7)"), fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return _save(fig, run, "gains against position, joint 1 (Fig. 5.7)", path)
 
 
 def _histogram(ax: Axes, values_s: np.ndarray, what: str, mode: str) -> None:
@@ -159,10 +157,7 @@ def plot_timing(run: RunFolder, path: Path) -> Path:
         _note(axes[2], "no host_cycles.npz in the run folder")
     else:
         _histogram(axes[2], run.host_col("compute_s"), "host compute per cycle", mode)
-    fig.suptitle(_title(run, "timing"), fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return _save(fig, run, "timing", path)
 
 
 def ensure_xy(run: RunFolder) -> Path:

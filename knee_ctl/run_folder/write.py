@@ -13,7 +13,8 @@ Layout of DIR:
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+import os
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,18 @@ TELEMETRY_TABLE = "telemetry.npz"
 HOST_TABLE = "host_cycles.npz"
 
 
+def write_atomically(path: Path, write: Callable[[Path], object]) -> Path:
+    """Writes `path` through `write` on a temporary beside it: the file appears only once it
+    is complete (a reader never sees half of it, a failed write leaves nothing behind)."""
+    tmp = path.with_name(path.name + ".partial")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def load_telemetry(run_dir: Path) -> tuple[list[str], np.ndarray]:
     """A run's telemetry: the final telemetry.npz, else its recording (a killed run's run.mcap,
     up to its last whole chunk), else what telemetry.partial holds of a killed run from before
@@ -43,7 +56,7 @@ def load_telemetry(run_dir: Path) -> tuple[list[str], np.ndarray]:
         from knee_ctl.recording.read import read_recording, telemetry_table
 
         rec = read_recording(run_dir / "run.mcap", topics={channels.STATE_TOPIC})
-        return list(STATE_COLUMNS), telemetry_table(rec.topics[channels.STATE_TOPIC].messages if channels.STATE_TOPIC in rec.topics else [])
+        return list(STATE_COLUMNS), telemetry_table(rec.messages(channels.STATE_TOPIC))
     raw = (run_dir / PARTIAL).read_bytes()
     header, _, body = raw.partition(b"\n")
     columns = json.loads(header)["columns"]

@@ -9,6 +9,8 @@ from msgspec.structs import replace
 
 from knee_ctl import _native
 from knee_ctl.config import scenario
+from knee_ctl.config.load import default_scenario_text, parse
+from knee_ctl.config.schema import StrategyBase
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.run_folder.write import load_telemetry
 from knee_ctl.wire.messages import CMD, COL, REJECTIONS, StateView
@@ -17,8 +19,12 @@ DURATION_S = 4.0
 
 
 def _run(tmp_path, strategy: str, wall: bool):
-    r = scenario.load(None, {"wall": {"enabled": wall}})
-    r = replace(r, strategy=scenario.with_strategy(strategy).strategy)
+    """The default scenario with `strategy` and eq. 6.17's hand turning along the boundary
+    0.2 mm inside it (a wall holds the cutter on the boundary, where the printed hand would push
+    straight out and never along), with or without the wall."""
+    shared = {k: v for k, v in parse(default_scenario_text(), "default")["strategy"].items() if k in StrategyBase.__struct_fields__}
+    hand = {**parse(default_scenario_text(), "default")["hand"], "along_within_mm": 0.2}
+    r = scenario.load(None, {"wall": {"enabled": wall}, "hand": hand, "strategy": {**shared, "name": strategy}})
     out = tmp_path / f"{strategy}-{wall}"
     summary = run_sim(r, DURATION_S, out)
     return summary, load_telemetry(out)
@@ -27,13 +33,18 @@ def _run(tmp_path, strategy: str, wall: bool):
 @pytest.mark.parametrize("strategy", ["implicit-joint", "implicit-cartesian", "damping"])
 def test_the_wall_keeps_the_cutter_within_a_tenth_of_a_millimetre(tmp_path, strategy):
     """Eq. 6.17's hand pushing out along the 20 mm circle: with the wall, at most 0.1 mm past
-    the boundary and less than without it, whatever the strategy; the passivity observer's
-    energy never goes below zero, and the wall did work (it was touched)."""
+    the boundary and less than without it, whatever the strategy, and still sliding along it
+    (a wall that stalled the cutter would pass the first two); the passivity observer's energy
+    never goes below zero, and the wall did work (it was touched)."""
     without, _ = _run(tmp_path, strategy, False)
     with_wall, (columns, tel) = _run(tmp_path, strategy, True)
-    print(f"\n[{strategy}] peak penetration {without['max_penetration_mm']:.3f} mm without the wall, {with_wall['max_penetration_mm']:.3f} mm with it")
+    print(
+        f"\n[{strategy}] peak penetration {without['max_penetration_mm']:.3f} mm without the wall, {with_wall['max_penetration_mm']:.3f} mm with it; "
+        f"along the boundary {without['boundary_speed_mm_s']:.1f} and {with_wall['boundary_speed_mm_s']:.1f} mm/s"
+    )
     assert with_wall["max_penetration_mm"] <= 0.1
     assert with_wall["max_penetration_mm"] < without["max_penetration_mm"]
+    assert with_wall["boundary_speed_mm_s"] > 0.8 * without["boundary_speed_mm_s"]
     assert [e["cause"] for e in with_wall["safe_state_entries"]] == ["stop"]
     energy = tel[:, columns.index("wall_energy_j")]
     force = tel[:, columns.index("wall_force_n")]
@@ -113,12 +124,13 @@ def test_the_plane_is_taken_where_the_cutter_will_be_half_a_host_period_on():
     centre = np.array([*r.constraint["centre_m"][:2], 0.0])
     x = centre + np.array([0.0199, 0.0, 0.0])  # 0.1 mm inside the 20 mm circle, on its +x side
     v = np.array([0.0, 0.1, 0.0])  # sliding counter-clockwise at 100 mm/s
-    q = np.array(interp.arm.inverse(tuple(x), elbow=1.0))
-    dq = np.linalg.solve(interp.arm.jacobian(q), v)
-    _, x_ahead, query = interp._ahead(q, dq, tuple(x), interp.constraint.query(*x))
+    x_ahead, query = interp._ahead(tuple(x), v, interp.constraint.query(*x))
     model = interp._wall(x_ahead, query)
     ahead = x + v * interp.config.wall.lead_s
-    assert np.allclose(x_ahead, ahead, atol=1e-6), "the arm's own motion, to first order"
+    assert np.allclose(x_ahead, ahead, atol=1e-9), "v is all tangential here"
+    # Moving out as well as along: only the tangential part leads (the plane does not run out).
+    x_out, _ = interp._ahead(tuple(x), v + np.array([0.05, 0.0, 0.0]), interp.constraint.query(*x))
+    assert np.allclose(x_out, ahead, atol=1e-9)
     expect_n = (ahead - centre) / np.linalg.norm(ahead - centre)
     assert np.allclose(model["wall_normal"], expect_n, atol=1e-3)  # the polar table's circle; without the lead n_y = 0
     assert np.allclose(model["wall_point_m"], centre + 0.02 * expect_n, atol=1e-5)  # 10 µm; the lead moves it 250 µm
@@ -162,9 +174,11 @@ def test_a_share_beyond_one_is_refused_naming_the_field():
         _native.Lockstep(json.dumps(bad), *scenario.native_args(r)[1:], r.rates.host_delay_ticks)
 
 
-def _sliding_state(interp, x: np.ndarray, v: np.ndarray) -> StateView:
-    """A state row with the cutter at x moving at v (the servo on, nothing else set)."""
+def _sliding_state(interp, x: np.ndarray, v: np.ndarray, wall_force_n: float = 0.0) -> StateView:
+    """A state row with the cutter at x moving at v, the wall pushing with `wall_force_n`
+    (the servo on, nothing else set)."""
     row = np.zeros(len(COL))
+    row[COL["wall_force_n"]] = wall_force_n
     q = np.array(interp.arm.inverse(tuple(x), elbow=1.0))
     row[[COL["q0"], COL["q1"], COL["q2"]]] = q
     row[[COL["dq0"], COL["dq1"], COL["dq2"]]] = np.linalg.solve(interp.arm.jacobian(q), v)
@@ -186,27 +200,46 @@ def test_with_the_wall_the_set_point_is_taken_half_a_host_period_on(wall):
     seen = centre + 0.02 * (x - centre) / np.linalg.norm(x - centre)
     ahead = x + v * r.rates.ts1_s / 2
     expect = centre + 0.02 * (ahead - centre) / np.linalg.norm(ahead - centre) if wall else seen
-    assert np.linalg.norm(at - expect) < 1e-5, f"θ_d at {at}, expected {expect}"
-    assert np.linalg.norm(expect - seen) > 2e-4 or not wall, "the lead moves it by 0.25 mm here"
+    assert np.linalg.norm(at - expect) < 1e-5, f"θ_d at {at}, expected {expect} (the lead moves it 0.25 mm here)"
+    # Off the boundary (zone II beyond Δr) θ_d stays where the hand left the cutter, wall or not.
+    inside = centre + np.array([0.015, 0.0, 0.0])
+    state = _sliding_state(interp, inside, v)
+    np.testing.assert_array_equal(interp.update(state, 0.0).q_d, state.q)
 
 
-def test_with_the_wall_the_law_sees_zone_IIs_last_delta_r_as_the_boundary():
-    """The wall holds the cutter on its plane at the boundary, not past it: within 5.2.1's Δr
-    the strategy applies its boundary design (here the Cartesian one: soft along the tangent),
-    while the recorded zone stays the geometric one. Without the wall, zone II's isotropic
-    gains there as printed."""
+def test_with_the_wall_the_law_sees_zone_IIs_last_delta_r_as_the_boundary_where_the_wall_holds_it():
+    """The wall holds the cutter on its plane at the boundary, not past it: within 5.2.1's Δr,
+    while the wall pushes, the strategy applies its boundary design (here the Cartesian one:
+    soft along the tangent), while the recorded zone stays the geometric one. Without the wall,
+    or off it (the way back in), zone II's isotropic gains there as printed."""
     gains = {}
-    for wall in (False, True):
+    for wall, pushing in ((False, -5.0), (True, 0.0), (True, -5.0)):
         r = scenario.load(None, {"wall": {"enabled": wall}})
         r = replace(r, strategy=scenario.with_strategy("implicit-cartesian").strategy)
         interp = scenario.build_interpreter(r)
         centre = np.array([*r.constraint["centre_m"][:2], 0.0])
         x = centre + np.array([0.02 - 1e-4, 0.0, 0.0])  # 0.1 mm inside, within Δr = 0.2 mm
-        cmd = interp.update(_sliding_state(interp, x, np.zeros(3)), 0.0)
+        cmd = interp.update(_sliding_state(interp, x, np.zeros(3), pushing), 0.0)
         assert interp.last.zone == 2
         jac = interp.arm.jacobian(np.array(interp.arm.inverse(tuple(x), elbow=1.0)))[:2, :2]
         k_cart = np.linalg.inv(jac.T) @ cmd.kp[:2, :2] @ np.linalg.inv(jac)  # back to x–y
-        gains[wall] = (k_cart[0, 0], k_cart[1, 1])  # normal (x here) and tangent (y)
-    (kn0, kt0), (kn1, kt1) = gains[False], gains[True]
-    assert kt0 == pytest.approx(kn0, rel=1e-6), "zone II without the wall: isotropic"
-    assert kt1 < 0.5 * kn1, "with the wall, on the boundary: soft along the tangent"
+        gains[wall, pushing] = (k_cart[0, 0], k_cart[1, 1])  # normal (x here) and tangent (y)
+    for key in ((False, -5.0), (True, 0.0)):
+        kn, kt = gains[key]
+        assert kt == pytest.approx(kn, rel=1e-6), f"{key}: zone II, isotropic"
+    kn, kt = gains[True, -5.0]
+    assert kt < 0.5 * kn, "held by the wall, on the boundary: soft along the tangent"
+
+
+def test_with_the_wall_modified_damping_leaves_the_normal_push_to_it():
+    """5.41's θ̇_d2 (the torque −Jᵀ F_n through K_d) and the wall's take-up of the measured
+    push are the same cancellation: with both the cutter would be held F/k inside the plane.
+    The scenario turns 5.41 off, and says so; with the take-up at 0, 5.41 stays."""
+    shared = {k: v for k, v in parse(default_scenario_text(), "default")["strategy"].items() if k in StrategyBase.__struct_fields__}
+    damping = {**shared, "name": "damping"}
+    assert scenario.load(None, {"strategy": damping}).strategy.normal_feedforward, "5.41 is on by default"
+    both = scenario.load(None, {"strategy": damping, "wall": {"enabled": True}})
+    assert not both.strategy.normal_feedforward
+    assert any(w.startswith("strategy.normal_feedforward") for w in both.warnings)
+    kept = scenario.load(None, {"strategy": damping, "wall": {"enabled": True, "hand_force_share": 0.0}})
+    assert kept.strategy.normal_feedforward and not kept.warnings

@@ -525,6 +525,16 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
             f"hand.force_limit_n = {hand.force_limit_n:g} N reaches safety.force_limit_n = {monitor.force_limit_n:g} N: "
             "a hard pull will put the robot in the safe state (cause force); lower it to feel the constraint instead"
         )
+    if wall.enabled and wall.hand_force_share > 0.0 and isinstance(strategy, r.DampingConfig) and strategy.normal_feedforward:
+        # 5.41's θ̇_d2 is the torque −Jᵀ F_n through the law's K_d; the wall's take-up is the
+        # same −F_n at the inner rate. Both would cancel the push twice and hold the cutter
+        # F/k inside the plane.
+        strategy = msgspec.structs.replace(strategy, normal_feedforward=False)
+        warnings.append(
+            "strategy.normal_feedforward: off with [wall] hand_force_share > 0, which takes up the hand's outward push in the target "
+            "(eq. 5.39 at the inner rate); with both the push is cancelled twice. Set strategy.normal_feedforward = false, "
+            "or wall.hand_force_share = 0 to keep 5.41"
+        )
     warnings = _gain_bounds(sc.safety, strategy, rig, q0) + warnings
     for key, lim in (("kp_boundary", limits.KP_MAX), ("kd_boundary", limits.KD_MAX), ("kp_free", limits.KP_MAX), ("kd_free", limits.KD_MAX)):
         gains = getattr(strategy, key)

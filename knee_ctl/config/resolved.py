@@ -200,8 +200,9 @@ class WallSettings(Frozen, frozen=True, kw_only=True):
 
     stiffness_n_per_m: float
     damping_n_s_per_m: float
-    #: The plane is taken where the cutter will be this much later (half a host period, s):
-    #: it holds until the next command, and the cutter slides on meanwhile.
+    #: The plane, and θ_d where it lies on the boundary, are taken where the cutter will be
+    #: this much later sliding along the boundary (half a host period, s): the command holds
+    #: until the next one, and the cutter slides on meanwhile.
     lead_s: float = 0.0
 
 

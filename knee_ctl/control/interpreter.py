@@ -71,7 +71,7 @@ class Interpreter:
         elif query.distance_m <= self.config.delta_r_m:
             target = query.radial_point
         else:
-            # Zones I–II: stay where the hand left the cutter.
+            # Zones I–II: stay where the hand left the cutter (q as seen, with the wall too).
             return q.copy()
         try:
             return np.array(self.arm.inverse(target, elbow=q[1]))
@@ -85,12 +85,13 @@ class Interpreter:
         x = self.arm.forward(q)
         jac = self.arm.jacobian(q)
         query = self.constraint.query(*x)
-        situation = Situation(q=q, dq=dq, x=x, v=jac @ dq, jacobian=jac, force_n=state.force_n, query=self._on_the_wall(query))
+        v = jac @ dq
+        situation = Situation(q=q, dq=dq, x=x, v=v, jacobian=jac, force_n=state.force_n, query=self._on_the_wall(query, state))
         law = self.strategy.parameters(situation)
-        ahead = self._ahead(q, dq, x, query)
+        x_ahead, query_ahead = self._ahead(x, v, query)
         if self.config.wall is not None and query.zone >= 2:
             law.dq_d = self._along_the_wall(jac, law.dq_d, query)
-        q_d = self.desired_position(*ahead)
+        q_d = self.desired_position(q, x_ahead, query_ahead)
 
         flags = CMD["SERVO_ENABLE"]
         fault = 0
@@ -115,7 +116,7 @@ class Interpreter:
         if rearm:
             flags |= CMD["REARM"]
             q_d = q.copy()  # resume without a jump
-        wall = self._wall(ahead[1], ahead[2])
+        wall = self._wall(x_ahead, query_ahead)
         if wall:
             flags |= CMD["WALL"]
         if self.config.friction and query.zone == 1:
@@ -140,15 +141,17 @@ class Interpreter:
             fault_code=fault,
         )
 
-    def _on_the_wall(self, query: Query) -> Query:
-        """The query as the strategy's law sees it. With the wall, zone II's last Δr counts as
-        the boundary (5.2.1's Δr, within which θ_d already snaps to it): the wall holds the
-        cutter there, on its plane at the boundary rather than past it, and the law must apply
-        its boundary design (soft along the tangent, the hand force split along the boundary)
-        where the cutter actually slides. Without this a wall-held cutter flickers between
-        zone II's isotropic gains and zone III's, and slides slower than without the wall.
-        Without the wall the thesis's zones stand as printed."""
-        if self.config.wall is None or query.zone != 2 or query.distance_m > self.config.delta_r_m:
+    def _on_the_wall(self, query: Query, state: StateView) -> Query:
+        """The query as the strategy's law sees it. With the wall, where it holds the cutter
+        within 5.2.1's Δr inside the boundary (it pushed in the state seen, and θ_d already
+        snaps onto the boundary there), zone II counts as the boundary: the wall holds the
+        cutter on its plane, not past it, and the law must apply its boundary design (the
+        Cartesian strategy's soft tangent, modified damping's split of the hand force) where the
+        cutter slides. Without this a wall-held cutter flickers between zone II's isotropic
+        gains and zone III's, and slides slower than without the wall. Off the wall, zone II's
+        direction rule (Fig. 5.7) stands, so the way back in stays easy; without the wall the
+        thesis's zones stand as printed. The distance stays the geometric one (≥ 0)."""
+        if self.config.wall is None or query.zone != 2 or query.distance_m > self.config.delta_r_m or not state.wall_force_n < 0.0:
             return query
         return replace(query, zone=3, depth=1.0, boundary_point=query.radial_point)
 
@@ -167,21 +170,25 @@ class Interpreter:
         outward = float(v @ n)
         return dq_d if outward <= 0.0 else np.linalg.solve(jac, v - outward * n)
 
-    def _ahead(self, q: np.ndarray, dq: np.ndarray, x: tuple[float, float, float], query: Query) -> tuple[np.ndarray, tuple[float, float, float], Query]:
-        """Where the cutter will be half a host period on, (θ, x, its query), for what the
-        command holds for the whole period while the cutter slides on: with the wall, its plane
-        and the set-point θ_d. A set-point taken where the cycle saw the cutter pulls it back
-        along the boundary by K_p times the distance slid since, on average half a period's
-        worth (at 20 mm/s and Ts1 = 5 ms, 0.05 mm against zone III's stiffness: about 2 N of a
-        10 N push); taken half a period on, that drag averages out, as the plane's curvature
-        error meets the cutter at the period's ends only. Without the wall, the thesis's
-        strategies run as printed: (θ, x, query) as seen."""
+    def _ahead(self, x: tuple[float, float, float], v: np.ndarray, query: Query) -> tuple[tuple[float, float, float], Query]:
+        """With the wall: where the cutter will be half a host period on sliding along the
+        boundary (x + v_t Ts1/2, v_t the velocity's tangential part), and its query. The command
+        holds for the whole period while the cutter slides on, so the wall's plane and, where θ_d
+        lies on the boundary, θ_d are taken there: a plane taken where the cycle saw the cutter
+        meets a curved boundary's error at the period's end, and a set-point taken there drags
+        a sliding cutter back by K_p times the distance slid since (at 20 mm/s and Ts1 = 5 ms,
+        0.05 mm against zone III's stiffness: about 2 N of a 10 N push). The normal part is
+        left out: it would lead the set-point out into the wall. Without the wall, the thesis's
+        strategies run as printed: (x, query) as seen."""
         w = self.config.wall
         if w is None or w.lead_s <= 0.0:
-            return q, x, query
-        q_ahead = np.asarray(q, dtype=float) + np.asarray(dq, dtype=float) * w.lead_s
-        x_ahead = self.arm.forward(q_ahead)
-        return q_ahead, x_ahead, self.constraint.query(*x_ahead)
+            return x, query
+        n = np.asarray(query.normal, dtype=float)
+        norm = float(np.linalg.norm(n))
+        v_t = v - float(v @ n) * n / norm**2 if np.isfinite(norm) and norm > 0.0 else v
+        a = np.asarray(x, dtype=float) + v_t * w.lead_s
+        ahead = (float(a[0]), float(a[1]), float(a[2]))
+        return ahead, self.constraint.query(*ahead)
 
     def _wall(self, x: tuple[float, float, float], query: Query) -> dict[str, Any]:
         """The local boundary model for the target's wall: the plane through the boundary point

@@ -18,7 +18,9 @@ constraint's zone II/III outline) where m_n is smallest.
 Left out of the model: the passivity controller (it is what holds an unstable wall in check,
 by taking its energy), friction (Coulomb, stiction; it dissipates), the DAC's and encoder's
 quantisation, the tangential coupling of the strategy's gains, and the wall's max (the model is
-the wall while it pushes).
+the wall while it pushes). The wall's take-up of the measured hand push (``hand_force_share``)
+is a force, not a function of δ or v: it moves where the spring starts, not the loop, so it is
+not in the model either.
 """
 
 from __future__ import annotations

@@ -101,6 +101,11 @@ class StateView:
         return self.row[_FORCE]
 
     @property
+    def wall_force_n(self) -> float:
+        """The wall's force along its normal this tick, N (< 0 while it pushes, 0 off it)."""
+        return float(self.row[COL["wall_force_n"]])
+
+    @property
     def layout_version(self) -> int:
         return int(self.row[COL["layout_version"]])
 

@@ -14,7 +14,9 @@
 //!
 //! and the target's computation delay, velocity window and filter. The passivity controller
 //! is not in the model: it is what keeps an unstable wall from running away, at the price of
-//! the wall's stiffness (the map says which gains need it).
+//! the wall's stiffness (the map says which gains need it). Nor is the wall's take-up of the
+//! measured hand push: a force from the sensor, not a function of δ or v, it moves where the
+//! spring starts (up to its reach inside the plane), not the loop.
 
 use crate::{try_spectral_radius, LoopParams, ParamError};
 

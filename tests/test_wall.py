@@ -124,16 +124,38 @@ def test_the_plane_is_taken_where_the_cutter_will_be_half_a_host_period_on():
     centre = np.array([*r.constraint["centre_m"][:2], 0.0])
     x = centre + np.array([0.0199, 0.0, 0.0])  # 0.1 mm inside the 20 mm circle, on its +x side
     v = np.array([0.0, 0.1, 0.0])  # sliding counter-clockwise at 100 mm/s
-    x_ahead, query = interp._ahead(tuple(x), v, interp.constraint.query(*x))
-    model = interp._wall(x_ahead, query)
+    x_ahead, query, step = interp._ahead(tuple(x), v, interp.constraint.query(*x))
+    model = interp._wall(x_ahead, query, step)
     ahead = x + v * interp.config.wall.lead_s
     assert np.allclose(x_ahead, ahead, atol=1e-9), "v is all tangential here"
     # Moving out as well as along: only the tangential part leads (the plane does not run out).
-    x_out, _ = interp._ahead(tuple(x), v + np.array([0.05, 0.0, 0.0]), interp.constraint.query(*x))
-    assert np.allclose(x_out, ahead, atol=1e-9)
     expect_n = (ahead - centre) / np.linalg.norm(ahead - centre)
     assert np.allclose(model["wall_normal"], expect_n, atol=1e-3)  # the polar table's circle; without the lead n_y = 0
     assert np.allclose(model["wall_point_m"], centre + 0.02 * expect_n, atol=1e-5)  # 10 µm; the lead moves it 250 µm
+    x_out, _, _ = interp._ahead(tuple(x), v + np.array([0.05, 0.0, 0.0]), interp.constraint.query(*x))
+    assert np.allclose(x_out, ahead, atol=1e-9)
+
+
+def test_the_plane_is_moved_in_to_the_boundary_at_the_periods_ends():
+    """The plane holds for a period while the cutter slides over a stretch of the boundary: on
+    the inside of the circle the tangent lies outside the boundary at the stretch's ends by the
+    sagitta, so the plane is moved in by it (here 2.5 mm each way: 0.156 mm); standing still, not at all."""
+    r = scenario.load(None, {"wall": {"enabled": True}})
+    interp = scenario.build_interpreter(r)
+    centre = np.array([*r.constraint["centre_m"][:2], 0.0])
+    x = centre + np.array([0.0199, 0.0, 0.0])
+    for speed in (0.0, 1.0):
+        v = np.array([0.0, speed, 0.0])
+        x_ahead, query, step = interp._ahead(tuple(x), v, interp.constraint.query(*x))
+        model = interp._wall(x_ahead, query, step)
+        n = np.asarray(model["wall_normal"])
+        tangent_point = centre + 0.02 * n
+        s = float(np.linalg.norm(step))
+        sagitta = 0.02 * (1.0 - np.cos(np.arctan(s / 0.02)))
+        inward = float(n @ (tangent_point - np.asarray(model["wall_point_m"])))
+        print(f"\n[plane] {speed} m/s: step {s * 1e3:.2f} mm, moved in {inward * 1e3:.4f} mm (sagitta {sagitta * 1e3:.4f} mm)")
+        assert inward == pytest.approx(sagitta, abs=1e-5), "the polar table's circle is good to about 10 µm"
+    assert s == pytest.approx(r.rates.ts1_s / 2) and sagitta > 1.5e-4
 
 
 def test_the_wall_takes_up_the_hands_measured_push_at_its_plane(tmp_path):

@@ -88,7 +88,7 @@ class Interpreter:
         v = jac @ dq
         situation = Situation(q=q, dq=dq, x=x, v=v, jacobian=jac, force_n=state.force_n, query=self._on_the_wall(query, state))
         law = self.strategy.parameters(situation)
-        x_ahead, query_ahead = self._ahead(x, v, query)
+        x_ahead, query_ahead, step = self._ahead(x, v, query)
         if self.config.wall is not None and query.zone >= 2:
             law.dq_d = self._along_the_wall(jac, law.dq_d, query)
         q_d = self.desired_position(q, x_ahead, query_ahead)
@@ -116,7 +116,7 @@ class Interpreter:
         if rearm:
             flags |= CMD["REARM"]
             q_d = q.copy()  # resume without a jump
-        wall = self._wall(x_ahead, query_ahead)
+        wall = self._wall(x_ahead, query_ahead, step)
         if wall:
             flags |= CMD["WALL"]
         if self.config.friction and query.zone == 1:
@@ -170,7 +170,7 @@ class Interpreter:
         outward = float(v @ n)
         return dq_d if outward <= 0.0 else np.linalg.solve(jac, v - outward * n)
 
-    def _ahead(self, x: tuple[float, float, float], v: np.ndarray, query: Query) -> tuple[tuple[float, float, float], Query]:
+    def _ahead(self, x: tuple[float, float, float], v: np.ndarray, query: Query) -> tuple[tuple[float, float, float], Query, np.ndarray]:
         """With the wall: where the cutter will be half a host period on sliding along the
         boundary (x + v_t Ts1/2, v_t the velocity's tangential part), and its query. The command
         holds for the whole period while the cutter slides on, so the wall's plane and, where θ_d
@@ -178,25 +178,31 @@ class Interpreter:
         meets a curved boundary's error at the period's end, and a set-point taken there drags
         a sliding cutter back by K_p times the distance slid since (at 20 mm/s and Ts1 = 5 ms,
         0.05 mm against zone III's stiffness: about 2 N of a 10 N push). The normal part is
-        left out: it would lead the set-point out into the wall. Without the wall, the thesis's
-        strategies run as printed: (x, query) as seen."""
+        left out: it would lead the set-point out into the wall. Also the step v_t Ts1/2, the
+        slide from the period's start to its middle. Without the wall, the thesis's strategies
+        run as printed: (x, query) as seen, and no step."""
         w = self.config.wall
         if w is None or w.lead_s <= 0.0:
-            return x, query
+            return x, query, np.zeros(3)
         n = np.asarray(query.normal, dtype=float)
         norm = float(np.linalg.norm(n))
         v_t = v - float(v @ n) * n / norm**2 if np.isfinite(norm) and norm > 0.0 else v
-        a = np.asarray(x, dtype=float) + v_t * w.lead_s
+        step = v_t * w.lead_s
+        a = np.asarray(x, dtype=float) + step
         ahead = (float(a[0]), float(a[1]), float(a[2]))
-        return ahead, self.constraint.query(*ahead)
+        return ahead, self.constraint.query(*ahead), step
 
-    def _wall(self, x: tuple[float, float, float], query: Query) -> dict[str, Any]:
-        """The local boundary model for the target's wall: the plane through the boundary point
-        nearest the cutter, x + d·n (d the distance inside the boundary, < 0 past it), with the
-        boundary's outward normal n; the target renders the wall against it until the next cycle.
-        `x` is where the cutter will be half a host period on (:meth:`_ahead`), so a cutter
-        sliding along a curved boundary meets the plane's error at the period's ends only, a
-        quarter of what a plane at its start would give."""
+    def _wall(self, x: tuple[float, float, float], query: Query, step: np.ndarray) -> dict[str, Any]:
+        """The local boundary model for the target's wall: the plane with the boundary's outward
+        normal n at the point nearest the cutter, x + d·n (d the distance inside the boundary,
+        < 0 past it); the target renders the wall against it until the next cycle. `x` is
+        where the cutter will be half a host period on (:meth:`_ahead`) and `step` the slide to
+        there, so the plane's error on a curved boundary is at the period's two ends, x ∓ step.
+        The plane is moved in to the boundary points nearest those ends where they lie inside
+        it (a convex stretch, the inside of a circle: its sagitta, (|step|²/2R), 0.08 mm at
+        181 mm/s over half of Ts1 = 20 ms on the 20 mm circle), so no point of the boundary the
+        cutter slides over in the period lies inside the plane; where the boundary bends the
+        other way the tangent plane is already inside it and is kept."""
         w = self.config.wall
         if w is None:
             return {}
@@ -205,8 +211,17 @@ class Interpreter:
         if not np.isfinite(norm) or norm == 0.0:
             return {}  # no normal here (the centre of a circle): no wall this cycle
         n = n / norm
+        point = np.asarray(x, dtype=float) + query.distance_m * n
+        inward = 0.0
+        if np.any(step):
+            for end in (point - step, point + step):
+                e = self.constraint.query(*end)
+                n_e = np.asarray(e.normal, dtype=float)
+                norm_e = float(np.linalg.norm(n_e))
+                if np.isfinite(norm_e) and norm_e > 0.0:
+                    inward = min(inward, float(n @ (end + e.distance_m * n_e / norm_e - point)))
         return {
-            "wall_point_m": np.asarray(x, dtype=float) + query.distance_m * n,
+            "wall_point_m": point + inward * n,
             "wall_normal": n,
             "wall_stiffness_n_per_m": w.stiffness_n_per_m,
             "wall_damping_n_s_per_m": w.damping_n_s_per_m,

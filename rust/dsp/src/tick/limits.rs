@@ -56,7 +56,7 @@ pub const WALL_HAND_FORCE_SHARE_MAX: f64 = 1.0;
 /// The farthest inside its plane the take-up moves the wall's rest point, m: min(s F_out, k ×
 /// this) / k. A soft wall (or k = 0) must not reach across the workspace to cancel a push far
 /// from the boundary; at 250 kN/m it still takes up 75 N.
-pub const WALL_TAKE_UP_REACH_M: f64 = 0.3e-3;
+pub const WALL_TAKE_UP_REACH_M_MAX: f64 = 0.3e-3;
 /// The largest share of the identified friction the target cancels: it leaves at least 5 % of
 /// the sliding friction to stop a joint the hand lets go of (a share of 1 would drift on any
 /// error of the model).
@@ -93,7 +93,7 @@ pub const TABLE: [(&str, Limit); 23] = [
     ("wall_damping_n_s_per_m_max", Limit::Si(WALL_DAMPING_N_S_PER_M_MAX)),
     ("wall_normal_norm_error_max", Limit::Si(WALL_NORMAL_UNIT_TOLERANCE)),
     ("wall_hand_force_share_max", Limit::Si(WALL_HAND_FORCE_SHARE_MAX)),
-    ("wall_take_up_reach_m", Limit::Si(WALL_TAKE_UP_REACH_M)),
+    ("wall_take_up_reach_m_max", Limit::Si(WALL_TAKE_UP_REACH_M_MAX)),
     ("friction_share_max", Limit::Si(FRICTION_SHARE_MAX)),
     ("friction_velocity_band_above", Limit::Si(FRICTION_VELOCITY_BAND_ABOVE)),
 ];

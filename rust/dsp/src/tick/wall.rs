@@ -10,7 +10,7 @@
 //! 7.5) and F_out = max(0, n·F) its outward part, the wall's force along n is
 //!
 //!   f = −max(0, u + k δ + b n·ẋ)   where u + k δ > 0 (or δ > 0), and 0 otherwise,
-//!   u = min(s F_out, k r)   (r = WALL_TAKE_UP_REACH_M),
+//!   u = min(s F_out, k r)   (r = WALL_TAKE_UP_REACH_M_MAX),
 //!
 //! never pulling the cutter back toward the wall (the max). The share s of the measured push is
 //! eq. 5.39's feed-forward −Jᵀ F_n at the inner rate: a spring alone holds a push F only
@@ -26,7 +26,7 @@
 //! below zero the controller adds the damping α = −E / ((n·ẋ)² Ts2) along n for that tick,
 //! dissipating exactly the excess (its eq. 10), so E stays at or above zero.
 
-use crate::tick::limits::WALL_TAKE_UP_REACH_M;
+use crate::tick::limits::WALL_TAKE_UP_REACH_M_MAX;
 use nalgebra::{Matrix3, Vector3};
 
 /// The arm's geometry the wall needs: the links of eq. 6.1.
@@ -87,7 +87,7 @@ impl PassivityObserver {
         let n = wall.normal;
         let v_n = n.dot(&(jac * dq));
         let depth = n.dot(&(x - wall.point_m));
-        let take_up = (wall.hand_force_share * n.dot(hand_n).max(0.0)).min(wall.stiffness_n_per_m * WALL_TAKE_UP_REACH_M);
+        let take_up = (wall.hand_force_share * n.dot(hand_n).max(0.0)).min(wall.stiffness_n_per_m * WALL_TAKE_UP_REACH_M_MAX);
         let push = take_up + wall.stiffness_n_per_m * depth;
         let mut f = if push > 0.0 || depth > 0.0 {
             -(push + wall.damping_n_s_per_m * v_n).max(0.0)
@@ -178,8 +178,8 @@ mod tests {
         assert_eq!(at(1.0, 0.0, Vector3::new(-20.0, 5.0, 0.0)), 0.0, "a pull inward is not resisted");
         assert!((at(0.0, 1e-4, out) + 20.0).abs() < 1e-9, "without the share, the spring alone: k δ");
         // The reach: k r = 60 N at 200 kN/m, so a 100 N push moves the rest point r in, no more.
-        assert!((at(1.0, 0.0, Vector3::new(100.0, 0.0, 0.0)) + 2e5 * WALL_TAKE_UP_REACH_M).abs() < 1e-9);
-        assert_eq!(at(1.0, -WALL_TAKE_UP_REACH_M - 1e-6, Vector3::new(100.0, 0.0, 0.0)), 0.0);
+        assert!((at(1.0, 0.0, Vector3::new(100.0, 0.0, 0.0)) + 2e5 * WALL_TAKE_UP_REACH_M_MAX).abs() < 1e-9);
+        assert_eq!(at(1.0, -WALL_TAKE_UP_REACH_M_MAX - 1e-6, Vector3::new(100.0, 0.0, 0.0)), 0.0);
         // k = 0: no reach, no take-up anywhere (a soft wall does not cancel pushes across the workspace).
         let soft = WallModel { hand_force_share: 1.0, ..plane_at(&(x + Vector3::new(0.01, 0.0, 0.0)), 0.0, 0.0) };
         assert_eq!(PassivityObserver::default().tick(&soft, &x, &jac, &Vector3::zeros(), &out, 1e-3).force_n, 0.0);

@@ -16,7 +16,7 @@
 //! eq. 5.39's feed-forward −Jᵀ F_n at the inner rate: a spring alone holds a push F only
 //! F/k past the plane (0.08 mm at 20 N against 250 kN/m, near the stiffest the stability map
 //! allows at 625 µs), while with s = 1
-//! the spring's rest point moves F_out/k inward, so a steady push is held with the cutter on
+//! the spring's rest point moves u/k inward, so a steady push is held with the cutter on
 //! the plane and the spring only meets what the push does faster than a tick. The stiffness
 //! the loop sees is still k: the measured force enters as a force, not through δ. The joints
 //! get τ = Jᵀ f n (eq. 5.31's transpose of the Jacobian of eq. 6.4).

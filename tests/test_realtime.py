@@ -71,7 +71,11 @@ def test_the_processes_of_a_run_are_one_per_role_and_a_reader_left_attached_does
     t.join(60)
     assert "error" not in result, result.get("error")
     s = result["summary"]
-    assert [e["cause"] for e in s["safe_state_entries"]] == ["stop"]
+    causes = [e["cause"] for e in s["safe_state_entries"]]
+    # It ends in the stop. Before it, only a watchdog the host re-arms from may show: a stall
+    # of the shared VM longer than the watchdog (it happened once in CI, with other work on
+    # both cores), which is the watchdog working, not the reader.
+    assert causes[-1] == "stop" and set(causes[:-1]) <= {"watchdog"}, causes
     assert "shared memory was left" in s["dpm_cleanup"]
     del reader
     _native.remove_run_files(prefix)

@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from msgspec.structs import replace
 
 from knee_ctl import _native
 from knee_ctl.config import scenario
 from knee_ctl.config.load import default_scenario_text, parse
-from knee_ctl.config.schema import StrategyBase
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.run_folder.write import load_telemetry
 from knee_ctl.wire.messages import CMD, COL, REJECTIONS, StateView
@@ -22,9 +20,8 @@ def _run(tmp_path, strategy: str, wall: bool):
     """The default scenario with `strategy` and eq. 6.17's hand turning along the boundary
     0.2 mm inside it (a wall holds the cutter on the boundary, where the printed hand would push
     straight out and never along), with or without the wall."""
-    shared = {k: v for k, v in parse(default_scenario_text(), "default")["strategy"].items() if k in StrategyBase.__struct_fields__}
     hand = {**parse(default_scenario_text(), "default")["hand"], "along_within_mm": 0.2}
-    r = scenario.load(None, {"wall": {"enabled": wall}, "hand": hand, "strategy": {**shared, "name": strategy}})
+    r = scenario.with_strategy(strategy, overrides={"wall": {"enabled": wall}, "hand": hand})
     out = tmp_path / f"{strategy}-{wall}"
     summary = run_sim(r, DURATION_S, out)
     return summary, load_telemetry(out)
@@ -236,8 +233,7 @@ def test_with_the_wall_the_law_sees_zone_IIs_last_delta_r_as_the_boundary_where_
     or off it (the way back in), zone II's isotropic gains there as printed."""
     gains = {}
     for wall, pushing in ((False, -5.0), (True, 0.0), (True, -5.0)):
-        r = scenario.load(None, {"wall": {"enabled": wall}})
-        r = replace(r, strategy=scenario.with_strategy("implicit-cartesian").strategy)
+        r = scenario.with_strategy("implicit-cartesian", overrides={"wall": {"enabled": wall}})
         interp = scenario.build_interpreter(r)
         centre = np.array([*r.constraint["centre_m"][:2], 0.0])
         x = centre + np.array([0.02 - 1e-4, 0.0, 0.0])  # 0.1 mm inside, within Δr = 0.2 mm
@@ -257,11 +253,9 @@ def test_with_the_wall_modified_damping_leaves_the_normal_push_to_it():
     """5.41's θ̇_d2 (the torque −Jᵀ F_n through K_d) and the wall's take-up of the measured
     push are the same cancellation: with both the cutter would be held F/k inside the plane.
     The scenario turns 5.41 off, and says so; with the take-up at 0, 5.41 stays."""
-    shared = {k: v for k, v in parse(default_scenario_text(), "default")["strategy"].items() if k in StrategyBase.__struct_fields__}
-    damping = {**shared, "name": "damping"}
-    assert scenario.load(None, {"strategy": damping}).strategy.normal_feedforward, "5.41 is on by default"
-    both = scenario.load(None, {"strategy": damping, "wall": {"enabled": True}})
+    assert scenario.with_strategy("damping").strategy.normal_feedforward, "5.41 is on by default"
+    both = scenario.with_strategy("damping", overrides={"wall": {"enabled": True}})
     assert not both.strategy.normal_feedforward
     assert any(w.startswith("strategy.normal_feedforward") for w in both.warnings)
-    kept = scenario.load(None, {"strategy": damping, "wall": {"enabled": True, "hand_force_share": 0.0}})
+    kept = scenario.with_strategy("damping", overrides={"wall": {"enabled": True, "hand_force_share": 0.0}})
     assert kept.strategy.normal_feedforward and not kept.warnings

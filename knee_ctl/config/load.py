@@ -78,16 +78,17 @@ def read_scenario_text(p: Path) -> str:
         raise ScenarioError(str(e)) from None
 
 
-def with_strategy(name: str, path: str | Path | None = None) -> Resolved:
+def with_strategy(name: str, path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Resolved:
     """The scenario with its [strategy] renamed to `name`: the other strategy's own fields take
-    their schema defaults (and the gains the two share are kept)."""
+    their schema defaults (and the gains the two share are kept); `overrides` replace other
+    whole tables, as in :func:`load`."""
     from knee_ctl.config.schema import StrategyBase
 
     text = default_scenario_text() if path is None else read_scenario_text(Path(path))
     st = dict(parse(text, "scenario")["strategy"])
     shared = set(StrategyBase.__struct_fields__)
     kept = {k: v for k, v in st.items() if k in shared}
-    return load(path, {"strategy": {**kept, "name": name}})
+    return load(path, {**(overrides or {}), "strategy": {**kept, "name": name}})
 
 
 _encoder = msgspec.json.Encoder()

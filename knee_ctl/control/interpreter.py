@@ -161,11 +161,9 @@ class Interpreter:
         part along the boundary's normal. The wall holds the boundary; a law that still asks
         to move out into it (modified damping's eq. 5.35 in zone II) only loads the joints
         against the wall, and their efforts saturate with the tangential motion lost."""
-        n = np.asarray(query.normal, dtype=float)
-        norm = float(np.linalg.norm(n))
-        if not np.isfinite(norm) or norm == 0.0 or abs(np.linalg.det(jac)) < 1e-6:
+        n = _unit_normal(query)
+        if n is None or abs(np.linalg.det(jac)) < 1e-6:
             return dq_d
-        n = n / norm
         v = jac @ dq_d
         outward = float(v @ n)
         return dq_d if outward <= 0.0 else np.linalg.solve(jac, v - outward * n)
@@ -184,10 +182,8 @@ class Interpreter:
         w = self.config.wall
         if w is None or w.lead_s <= 0.0:
             return x, query, np.zeros(3)
-        n = np.asarray(query.normal, dtype=float)
-        norm = float(np.linalg.norm(n))
-        v_t = v - float(v @ n) * n / norm**2 if np.isfinite(norm) and norm > 0.0 else v
-        step = v_t * w.lead_s
+        n = _unit_normal(query)
+        step = (v if n is None else v - float(v @ n) * n) * w.lead_s
         a = np.asarray(x, dtype=float) + step
         ahead = (float(a[0]), float(a[1]), float(a[2]))
         return ahead, self.constraint.query(*ahead), step
@@ -206,20 +202,17 @@ class Interpreter:
         w = self.config.wall
         if w is None:
             return {}
-        n = np.asarray(query.normal, dtype=float)
-        norm = float(np.linalg.norm(n))
-        if not np.isfinite(norm) or norm == 0.0:
+        n = _unit_normal(query)
+        if n is None:
             return {}  # no normal here (the centre of a circle): no wall this cycle
-        n = n / norm
         point = np.asarray(x, dtype=float) + query.distance_m * n
         inward = 0.0
         if np.any(step):
             for end in (point - step, point + step):
                 e = self.constraint.query(*end)
-                n_e = np.asarray(e.normal, dtype=float)
-                norm_e = float(np.linalg.norm(n_e))
-                if np.isfinite(norm_e) and norm_e > 0.0:
-                    inward = min(inward, float(n @ (end + e.distance_m * n_e / norm_e - point)))
+                n_e = _unit_normal(e)
+                if n_e is not None:
+                    inward = min(inward, float(n @ (end + e.distance_m * n_e - point)))
         return {
             "wall_point_m": point + inward * n,
             "wall_normal": n,
@@ -241,3 +234,11 @@ class Interpreter:
             kd=z,
             watchdog_s=self.config.watchdog_s,
         )
+
+
+def _unit_normal(query: Query) -> np.ndarray | None:
+    """The query's outward normal as a unit vector, or None where it has none (the centre of a
+    circle, a non-finite table entry)."""
+    n = np.asarray(query.normal, dtype=float)
+    norm = float(np.linalg.norm(n))
+    return n / norm if np.isfinite(norm) and norm > 0.0 else None

@@ -27,6 +27,7 @@ from knee_ctl.run_folder.export import export_csv
 from knee_ctl.run_folder.read import RunFolder
 from knee_ctl.run_folder.report import write_report
 from knee_ctl.wire.messages import COL
+from scenes import assert_the_boundary_swapped, boundaries
 
 pytestmark = pytest.mark.realtime
 
@@ -236,17 +237,6 @@ def test_a_constraint_drawn_in_the_live_view_becomes_the_recorded_scenes_boundar
     old = build_constraint(default_resolved)
     new = drawn_volume(np.array(drawn[0]["points_m"]), old)
     rec = read_recording(tmp_path / "run.mcap")
-    scenes = []
-    for ns, m in zip(rec.topics[ch.SCENE_TOPIC].log_times, rec.topics[ch.SCENE_TOPIC].messages, strict=True):
-        entities = {x.id: x for x in m.entities}
-        if "boundary" in entities:
-            scenes.append((ns - rec.epoch_ns, np.array([[p.x, p.y, p.z] for p in entities["boundary"].lines[0].points])))
-    before = [b for ns, b in scenes if ns < t_swap_ns]
-    after = [(ns, b) for ns, b in scenes if ns >= t_swap_ns]
-    assert before and len(after) >= 2
-    assert all(np.max(np.abs(old.penetration_many(b))) < 2e-4 for b in before), "the scenario's boundary until the swap"
-    assert after[0][0] - t_swap_ns <= 0.02e9, "in the first scene message after the swap, not at the next 1 s re-send"
-    for _, b in after:
-        assert np.max(np.abs(new.penetration_many(b))) < 2e-4 and np.max(np.abs(old.penetration_many(b))) > 2e-3, "the drawn constraint's boundary"
+    later_s = assert_the_boundary_swapped(boundaries(rec, rec.epoch_ns), t_swap_ns, old, new)
     assert any("in force" in m.message for m in rec.topics[ch.LOG_TOPIC].messages)
-    print(f"drawn constraint in force at t = {drawn[0]['time_s']:.3f} s; first scene with it {(after[0][0] - t_swap_ns) / 1e6:.1f} ms later")
+    print(f"drawn constraint in force at t = {drawn[0]['time_s']:.3f} s; first scene with it {later_s * 1e3:.1f} ms later")

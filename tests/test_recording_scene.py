@@ -13,6 +13,7 @@ from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.recording import channels as ch
 from knee_ctl.recording.picture import draw_scene
 from knee_ctl.recording.read import read_recording
+from scenes import assert_the_boundary_swapped, boundaries, line_points
 
 
 @pytest.fixture(scope="module")
@@ -42,10 +43,10 @@ def test_the_boundary_and_monitor_region_are_the_scenarios(recorded, default_res
     _, rec = recorded
     first = {x.id: x for x in rec.topics[ch.SCENE_TOPIC].messages[0].entities}
     constraint = build_constraint(default_resolved)
-    pts = np.array([[p.x, p.y, p.z] for p in first["boundary"].lines[0].points])
+    pts = line_points(first["boundary"])
     assert len(pts) > 100
     assert np.max(np.abs(constraint.penetration_many(pts))) < 2e-4, "the drawn boundary lies on the zone II/III boundary"
-    inner = np.array([[p.x, p.y, p.z] for p in first["zone2"].lines[0].points])
+    inner = line_points(first["zone2"])
     assert np.allclose(constraint.penetration_many(inner), -constraint.zone2_width_m, atol=3e-4), "the zone I/II surface, one zone II width inside"
     c = first["monitor_region"].cylinders[0]
     reg = default_resolved.target.monitor.region
@@ -85,11 +86,6 @@ def test_the_shipped_layout_names_recorded_topics(recorded):
     assert fields <= {k for t in (ch.STATE_TOPIC, ch.CYCLE_TOPIC) for k in rec.topics[t].messages[0]}
 
 
-def _boundary(m):
-    e = {x.id: x for x in m.entities}
-    return np.array([[p.x, p.y, p.z] for p in e["boundary"].lines[0].points]) if "boundary" in e else None
-
-
 def test_a_constraint_drawn_during_the_run_becomes_the_scenes_boundary(tmp_path, default_resolved):
     """A drawing the host swaps in mid-run: from the swap on, the /scene boundary is the new
     constraint's (at once, not at the next 1 s re-send), and before it the scenario's."""
@@ -121,14 +117,6 @@ def test_a_constraint_drawn_during_the_run_becomes_the_scenes_boundary(tmp_path,
     t_swap_ns = round(swaps.history[0][0] * 1e9)
     new = interp.constraint
     back = read_recording(tmp_path / "run.mcap")
-    scenes = [(ns, b) for ns, m in zip(back.topics[ch.SCENE_TOPIC].log_times, back.topics[ch.SCENE_TOPIC].messages, strict=True) if (b := _boundary(m)) is not None]
-    before = [b for ns, b in scenes if ns < t_swap_ns]
-    after = [(ns, b) for ns, b in scenes if ns >= t_swap_ns]
-    assert before and len(after) >= 2
-    assert all(np.max(np.abs(old.penetration_many(b))) < 2e-4 for b in before), "the scenario's boundary until the swap"
-    assert after[0][0] - t_swap_ns <= 0.02e9, "the new boundary in the first scene message after the swap"
-    for _, b in after:
-        assert np.max(np.abs(new.penetration_many(b))) < 2e-4, "the drawn constraint's boundary from the swap on"
-        assert np.max(np.abs(old.penetration_many(b))) > 2e-3, "not the scenario's"
+    assert_the_boundary_swapped(boundaries(back), t_swap_ns, old, new)
     logs = [m.message for m in back.topics[ch.LOG_TOPIC].messages]
     assert any("drawn constraint 3 in force" in t for t in logs), logs

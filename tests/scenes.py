@@ -23,15 +23,20 @@ def boundaries(rec, epoch_ns: int = 0) -> list[tuple[int, np.ndarray]]:
     return out
 
 
-def assert_the_boundary_swapped(scenes: list[tuple[int, np.ndarray]], t_swap_ns: int, old, new) -> float:
-    """The scene's boundary is `old`'s until the swap at `t_swap_ns` and `new`'s (not `old`'s)
-    from the first scene message after it on (at once, not at the next 1 s re-send); returns
-    how long after the swap that first message came, s."""
+def assert_the_boundary_swapped(rec, epoch_ns: int, t_swap_ns: int, old, new) -> float:
+    """The scene's boundary is `old`'s until the swap at `t_swap_ns` (the recording's time less
+    `epoch_ns`) and `new`'s (not `old`'s) from then on, sent at once: at most one scene
+    message (one built before the swap reached the recorder) comes between the swap and the
+    new boundary, not the fifty to the next 1 s re-send. Counted in messages, not timed, so a
+    stall of the machine changes nothing. Returns how long after the swap the new boundary
+    came, s (for the log)."""
+    scenes = boundaries(rec, epoch_ns)
     before = [b for ns, b in scenes if ns < t_swap_ns]
     after = [(ns, b) for ns, b in scenes if ns >= t_swap_ns]
     assert before and len(after) >= 2
     assert all(np.max(np.abs(old.penetration_many(b))) < 2e-4 for b in before), "the scenario's boundary until the swap"
-    assert after[0][0] - t_swap_ns <= 0.02e9, "the new boundary in the first scene message after the swap, not at the next 1 s re-send"
+    between = [ns for ns in rec.topics[ch.SCENE_TOPIC].log_times if t_swap_ns <= ns - epoch_ns < after[0][0]]
+    assert len(between) <= 1, f"{len(between)} scene messages between the swap and its boundary: not sent at once"
     for _, b in after:
         assert np.max(np.abs(new.penetration_many(b))) < 2e-4, "the drawn constraint's boundary from the swap on"
         assert np.max(np.abs(old.penetration_many(b))) > 2e-3, "not the scenario's"

@@ -27,7 +27,7 @@ from knee_ctl.run_folder.export import export_csv
 from knee_ctl.run_folder.read import RunFolder
 from knee_ctl.run_folder.report import write_report
 from knee_ctl.wire.messages import COL
-from scenes import assert_the_boundary_swapped, boundaries
+from scenes import assert_the_boundary_swapped
 
 pytestmark = pytest.mark.realtime
 
@@ -237,6 +237,6 @@ def test_a_constraint_drawn_in_the_live_view_becomes_the_recorded_scenes_boundar
     old = build_constraint(default_resolved)
     new = drawn_volume(np.array(drawn[0]["points_m"]), old)
     rec = read_recording(tmp_path / "run.mcap")
-    later_s = assert_the_boundary_swapped(boundaries(rec, rec.epoch_ns), t_swap_ns, old, new)
+    later_s = assert_the_boundary_swapped(rec, rec.epoch_ns, t_swap_ns, old, new)
     assert any("in force" in m.message for m in rec.topics[ch.LOG_TOPIC].messages)
     print(f"drawn constraint in force at t = {drawn[0]['time_s']:.3f} s; first scene with it {later_s * 1e3:.1f} ms later")

@@ -13,7 +13,7 @@ from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.recording import channels as ch
 from knee_ctl.recording.picture import draw_scene
 from knee_ctl.recording.read import read_recording
-from scenes import assert_the_boundary_swapped, boundaries, line_points
+from scenes import assert_the_boundary_swapped, line_points
 
 
 @pytest.fixture(scope="module")
@@ -117,6 +117,6 @@ def test_a_constraint_drawn_during_the_run_becomes_the_scenes_boundary(tmp_path,
     t_swap_ns = round(swaps.history[0][0] * 1e9)
     new = interp.constraint
     back = read_recording(tmp_path / "run.mcap")
-    assert_the_boundary_swapped(boundaries(back), t_swap_ns, old, new)
+    assert_the_boundary_swapped(back, 0, t_swap_ns, old, new)
     logs = [m.message for m in back.topics[ch.LOG_TOPIC].messages]
     assert any("drawn constraint 3 in force" in t for t in logs), logs

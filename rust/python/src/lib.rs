@@ -186,7 +186,7 @@ fn dpm_struct_sizes() -> Vec<(&'static str, usize)> {
 }
 
 /// The lockstep simulation: target ticks and the simulated rig on simulated time.
-#[pyclass(unsendable, module = "knee_ctl._native")]
+#[pyclass(module = "knee_ctl._native")]
 struct Lockstep {
     inner: CoreLockstep<AnyRig>,
     hands: HandNumbering,

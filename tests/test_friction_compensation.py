@@ -4,18 +4,22 @@ never drifts. Lockstep: the same target, interpreter and rig as a real run."""
 
 from __future__ import annotations
 
+from importlib import resources
+
 import numpy as np
 import pytest
 from msgspec.structs import replace
 
 from knee_ctl.config import resolved as r
 from knee_ctl.config import scenario
-from knee_ctl.config.scenario import ScenarioError, build_interpreter
+from knee_ctl.config.scenario import ScenarioError, build_constraint, build_interpreter
 from knee_ctl.processes.lockstep import LockstepWorld
 from knee_ctl.strategies import NAMES
 from knee_ctl.tools.breakaway import breakaway
 from knee_ctl.tools.identify_friction import identify_friction
 from knee_ctl.wire.messages import CMD, StateView
+
+WALL_SCENARIO = str(resources.files("knee_ctl").joinpath("scenarios", "wall.toml"))
 
 
 @pytest.fixture(scope="module")
@@ -23,15 +27,18 @@ def identified():
     return identify_friction(scenario.load())
 
 
-def _compensated(share: float, identified, strategy: str = "implicit-joint"):
+def _table(share: float, identified) -> dict:
     j = identified.joints
-    table = {
+    return {
         "enabled": True,
         "share": share,
         "coulomb_effort": [x.coulomb_effort for x in j],
         "stiction_effort": [x.stiction_effort for x in j],
     }
-    base = scenario.load(None, {"friction_compensation": table})
+
+
+def _compensated(share: float, identified, strategy: str = "implicit-joint"):
+    base = scenario.load(None, {"friction_compensation": _table(share, identified)})
     return replace(base, strategy=scenario.with_strategy(strategy).strategy)
 
 
@@ -56,9 +63,11 @@ def test_the_free_zone_breaks_away_at_half_a_newton_with_compensation(identified
     assert with_fc.force_n is not None and with_fc.force_n <= 0.5
 
 
-def _push_then_let_go(resolved, push_n: float = 1.0, push_s: float = 0.5, after_s: float = 0.6):
-    """A spring hand pushes the resting cutter along x with `push_n` for `push_s`, then leaves
-    the handle; returns the cutter's positions (m) at each host cycle after the release."""
+def _push_then_let_go(resolved, pull=lambda x: np.array([5e-4, 0.0, 0.0]), push_s: float = 0.5, after_s: float = 0.6, free_zone: bool = True):
+    """A spring hand (2000 N/m, at most 5 N) pulls the resting cutter at x by the stretch
+    `pull(x)` (m; 1 N along x by default) for `push_s`, then leaves the handle; returns the
+    cutter's positions (m) at each host cycle after the release. `free_zone`: the whole run
+    stays in zone I."""
     res = scenario.with_bare_hand(resolved, r.SpringHandConfig(stiffness_n_per_m=2000.0, damping_n_s_per_m=0.0, force_limit_n=5.0))
     world = LockstepWorld(res)
     interp = build_interpreter(res)
@@ -68,11 +77,11 @@ def _push_then_let_go(resolved, push_n: float = 1.0, push_s: float = 0.5, after_
             state = StateView(world.sim.state())
             x = np.array(interp.arm.forward(state.q))
             pushing = 0.2 <= state.time_s < 0.2 + push_s
-            world.sim.set_hand(tuple(x + np.array([push_n / 2000.0, 0.0, 0.0])), pushing)
+            world.sim.set_hand(tuple(x + pull(x)), pushing)
             if state.time_s >= 0.2 + push_s:
                 after.append(x)
             world.cycle(interp)
-            assert interp.last is not None and interp.last.zone == 1, "the experiment stays in the free zone"
+            assert interp.last is not None and (interp.last.zone == 1 or not free_zone), "the experiment stays in the free zone"
     finally:
         world.close()
     return np.array(after)
@@ -90,6 +99,34 @@ def test_a_cutter_the_hand_lets_go_of_stops_and_a_resting_one_stays(identified, 
     settled = after[round(0.3 / res.rates.ts1_s) :]
     assert np.ptp(settled, axis=0).max() < 1e-6, "still moving 0.3 s after the release"
     assert np.linalg.norm(after[1] - after[0]) > 0, "it was moving when released"
+
+
+def test_on_the_wall_a_cutter_the_hand_lets_go_of_stops_and_stays():
+    """With the wall the compensation works in every zone, since the wall holds the boundary.
+    The shipped wall scenario (its table is identify's, below), the `wall` strategy (the
+    free zone's gains everywhere): a hand that carries the cutter out to the 20 mm circle and
+    slides it along, pressing out, then lets go. The cutter is still within 0.3 s, as in
+    zone I, and no further than 0.1 mm past the boundary."""
+    res = scenario.with_strategy("wall", WALL_SCENARIO)
+    boundary = build_constraint(res)
+    centre = np.array([*res.constraint["centre_m"], 0.0])
+
+    def pull(x):
+        rel = (x - centre) * np.array([1.0, 1.0, 0.0])
+        out = rel / np.linalg.norm(rel) if np.linalg.norm(rel) > 1e-6 else np.array([1.0, 0.0, 0.0])
+        along = np.array([-out[1], out[0], 0.0])
+        # Out at 5 N to the wall; there 4.4 N along it and 1.5 N out against it.
+        return 2.5e-3 * out if boundary.penetration_many(x[None, :])[0] < -1e-3 else 2.2e-3 * along + 0.75e-3 * out
+
+    after = _push_then_let_go(res, pull, push_s=1.5, free_zone=False)
+    past = boundary.penetration_many(after)
+    coast = np.linalg.norm(after[-1] - after[0]) * 1e3
+    print(f"\nreleased {past[0] * 1e3:+.3f} mm past the boundary; coasted {coast:.3f} mm and came to rest {past[-1] * 1e3:+.3f} mm past it")
+    assert abs(past[0]) < 0.1e-3, "the hand had the cutter on the wall"
+    assert np.linalg.norm(after[1] - after[0]) > 0, "it was moving when released"
+    settled = after[round(0.3 / res.rates.ts1_s) :]
+    assert np.ptp(settled, axis=0).max() < 1e-6, "still moving 0.3 s after the release"
+    assert past.max() < 0.1e-3
 
 
 def test_with_no_hand_the_compensation_moves_nothing(identified):
@@ -112,8 +149,11 @@ def test_with_no_hand_the_compensation_moves_nothing(identified):
         world.close()
 
 
-def test_the_host_asks_for_it_in_zone_one_only(identified):
+@pytest.mark.parametrize("wall", [False, True])
+def test_the_host_asks_for_it_in_zone_one_only_unless_the_wall_holds_the_boundary(identified, wall):
     res = _compensated(0.85, identified)
+    if wall:
+        res = scenario.load(None, {"friction_compensation": _table(0.85, identified), "wall": {"enabled": True}})
     interp = build_interpreter(res)
     world = LockstepWorld(res)
     try:
@@ -130,7 +170,7 @@ def test_the_host_asks_for_it_in_zone_one_only(identified):
     row[list(range(5, 8))] = interp.arm.inverse((target[0], target[1], x[2]), elbow=state.q[1])
     cmd = interp.update(StateView(row), 0.0)
     assert interp.last is not None and interp.last.zone == 2
-    assert not cmd.flags & CMD["FRICTION"]
+    assert bool(cmd.flags & CMD["FRICTION"]) == wall
 
 
 @pytest.mark.parametrize(
@@ -148,9 +188,7 @@ def test_a_bad_table_is_refused_naming_the_field(table, field):
 
 
 def test_the_shipped_wall_scenarios_table_is_what_identify_measures(identified):
-    from importlib import resources
-
-    shipped = scenario.load(str(resources.files("knee_ctl").joinpath("scenarios", "wall.toml")))
+    shipped = scenario.load(WALL_SCENARIO)
     model = shipped.target.friction
     assert model is not None and build_interpreter(shipped).config.friction
     for j, est in enumerate(identified.joints):

@@ -3,6 +3,9 @@ interpreter and rig as a real run, on simulated time."""
 
 from __future__ import annotations
 
+from importlib import resources
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -48,6 +51,26 @@ def test_the_wall_keeps_the_cutter_within_a_tenth_of_a_millimetre(tmp_path, stra
     assert energy.min() >= 0.0
     assert (force < 0).any() and energy.max() > 0.0
     assert (force <= 0).all(), "the wall only ever pushes back"
+
+
+WALL_SCENARIO = str(resources.files("knee_ctl").joinpath("scenarios", "wall.toml"))
+
+
+@pytest.mark.parametrize("strategy", ["implicit-joint", "implicit-cartesian", "damping"])
+def test_with_its_friction_compensation_the_wall_slides_no_slower_than_without_it(tmp_path, strategy):
+    """The issue's goal on the shipped wall scenario, whose friction compensation works in
+    every zone when the wall holds the boundary (zone I only without it): eq. 6.17's hand at a
+    20 N peak, and the cutter slides along the boundary at least as fast with the wall as
+    without, and within 0.1 mm."""
+    tables = parse(Path(WALL_SCENARIO).read_text(), "wall.toml")
+    runs = {}
+    for wall in (False, True):
+        overrides = {"hand": {**tables["hand"], "noise_n": 20.0}, "wall": {**tables["wall"], "enabled": wall}}
+        runs[wall] = run_sim(scenario.with_strategy(strategy, WALL_SCENARIO, overrides), DURATION_S, tmp_path / f"{strategy}-{wall}")
+    without, with_wall = runs[False], runs[True]
+    print(f"\n[{strategy}] along the boundary {without['boundary_speed_mm_s']:.1f} mm/s without the wall, {with_wall['boundary_speed_mm_s']:.1f} with it; peak {with_wall['max_penetration_mm']:.3f} mm")
+    assert with_wall["boundary_speed_mm_s"] >= without["boundary_speed_mm_s"]
+    assert with_wall["max_penetration_mm"] <= 0.1
 
 
 def test_a_wall_the_scenario_did_not_allow_is_refused_by_the_target():

@@ -154,11 +154,11 @@ def _frictionless_wall_scenario(tmp_path: Path, ts2_us: float = 625.0, delay_tic
     )
 
 
-def _press(r, k: float, b: float, towards: np.ndarray, force_n: float = 10.0, duration_s: float = 1.5) -> np.ndarray:
-    """Eq. 5.49's spring hand pressing the cutter from the start toward `towards` with about
-    `force_n`, the wall at (k, b) (past the scenario check, to run what it would refuse):
-    every tick's telemetry."""
-    hand = rr.SpringHandConfig(stiffness_n_per_m=200.0, damping_n_s_per_m=0.0, force_limit_n=force_n + 5.0)
+def _press(r, k: float, b: float, towards: np.ndarray, force_n: float = 10.0, duration_s: float = 1.5, hand_n_per_m: float = 200.0) -> np.ndarray:
+    """Eq. 5.49's spring hand (`hand_n_per_m`, its anchor fixed) pressing the cutter from the
+    start toward `towards` with about `force_n`, the wall at (k, b) (past the scenario check,
+    to run what it would refuse): every tick's telemetry."""
+    hand = rr.SpringHandConfig(stiffness_n_per_m=hand_n_per_m, damping_n_s_per_m=0.0, force_limit_n=force_n + 5.0)
     bare = scenario.with_bare_hand(r, hand)
     target = replace(bare.target, bounds=replace(bare.target.bounds, wall_stiffness_max_n_per_m=k, wall_damping_max_n_s_per_m=b))
     res = replace(bare, target=target, interpreter=replace(bare.interpreter, wall=rr.WallSettings(stiffness_n_per_m=k, damping_n_s_per_m=b)))
@@ -168,7 +168,7 @@ def _press(r, k: float, b: float, towards: np.ndarray, force_n: float = 10.0, du
     try:
         start = np.array(interp.arm.forward(StateView(world.sim.state()).q))
         d = np.array([towards[0] - start[0], towards[1] - start[1], 0.0])
-        anchor = start + d / np.linalg.norm(d) * (np.linalg.norm(d) + force_n / 200.0)
+        anchor = start + d / np.linalg.norm(d) * (np.linalg.norm(d) + force_n / hand_n_per_m)
         while StateView(world.sim.state()).time_s < duration_s:
             world.sim.set_hand(tuple(anchor), True)
             world.cycle(interp)
@@ -210,3 +210,23 @@ def test_the_map_predicts_whether_the_wall_holds_the_cutter_still(tmp_path, ts2_
     stable = rho < 1.0
     assert stable == (factor < 1.0)
     assert (contact == 1.0 and spread < 4.0) == stable, f"ρ {rho:.4f}: contact {contact:.2f}, spread {spread:.2f} N"
+
+
+@pytest.mark.parametrize("hand_n_per_m", [2e4, 2e5])
+def test_the_take_up_holds_a_stiff_hand_on_the_wall(tmp_path, hand_n_per_m):
+    """The take-up feeds the sensed push back a tick late, so a stiff hand closes a loop the
+    map does not model. A spring to a fixed anchor is the stiffest a hand can be (one of
+    infinite mass behind its grip; a human grasp is a few kN/m): at 10 and 100 times that
+    the wall at 0.8 × the map's edge still holds the cutter, in contact every tick of the last
+    0.4 s, with the observer's energy never below zero (its controller acts here)."""
+    r = _frictionless_wall_scenario(tmp_path, 625.0, 0.0, 1.0)
+    axis = _axis(r)
+    k_max = ws.max_stable_stiffness(axis, ws.sampling_of(r), 200.0).stiffness_n_per_m
+    assert k_max is not None
+    tel = _press(r, 0.8 * k_max, 200.0, np.array(axis.point_m), hand_n_per_m=hand_n_per_m)
+    t, f, e = tel[:, COL["time_s"]], tel[:, COL["wall_force_n"]], tel[:, COL["wall_energy_j"]]
+    last = f[t > t[-1] - 0.4]
+    print(f"\n[stiff hand] {hand_n_per_m:.0f} N/m: in contact {np.mean(last < 0):.2f} of the last 0.4 s, force {last.mean():.2f} ± {last.std():.2f} N")
+    assert np.all(last < 0), "the cutter left the wall"
+    assert last.std() < 4.0
+    assert e[np.argmax(f < 0) :].min() >= 0.0

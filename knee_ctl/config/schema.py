@@ -488,10 +488,12 @@ Positive3 = tuple[Annotated[float, Meta(gt=0.0)], Annotated[float, Meta(gt=0.0)]
 class FrictionCompensation(Table, frozen=True, kw_only=True):
     """[friction_compensation]: beyond the thesis, a free zone that feels free. In zone I the
     target cancels a share of the rig's identified joint friction (sliding, and stiction by the
-    hand's force at the sensor), leaving the rest to stop a joint the hand lets go of.
+    hand's force at the sensor), leaving the rest to stop a joint the hand lets go of. With
+    [wall] it does so in every zone: the wall holds the boundary, so friction need not, and the
+    cutter slides along the wall as freely as in zone I.
     `knee-ctl identify --friction` measures the model and prints this table."""
 
-    enabled: Annotated[bool, field("cancel part of the joints' friction in zone I", "bool")] = False
+    enabled: Annotated[bool, field("cancel part of the joints' friction in zone I (in every zone with [wall])", "bool")] = False
     share: Annotated[float, field("the share of the model cancelled; below 1, so a joint the hand lets go of still stops", "0–1", ge=0.0, le=limits.FRICTION_SHARE_MAX)] = 0.85
     coulomb_effort: Annotated[Gains3 | None, field("the joints' sliding friction, from `knee-ctl identify --friction`", "N·m, N·m, N")] = None
     stiction_effort: Annotated[Gains3 | None, field("the joints' break-away level (at least the sliding one), from `knee-ctl identify --friction`", "N·m, N·m, N")] = None

@@ -119,8 +119,11 @@ class Interpreter:
         wall = self._wall(x_ahead, query_ahead, step)
         if wall:
             flags |= CMD["WALL"]
-        if self.config.friction and query.zone == 1:
-            flags |= CMD["FRICTION"]  # the free zone only: near the boundary friction helps hold it
+        if self.config.friction and (query.zone == 1 or wall):
+            # Without the wall, the free zone only: near the boundary friction helps hold it.
+            # With it the target holds the boundary, and the joints' friction would only slow
+            # the slide along the wall (docs/wall.md, "Friction on the wall").
+            flags |= CMD["FRICTION"]
         self.seq += 1
         self.last = CycleRecord(query.zone, query.distance_m, rearm)
         return Command(

@@ -10,7 +10,7 @@ use crate::tick::emulation::Sensing;
 use crate::tick::handpiece_input::{HandpieceIntake, HandpieceRejection, HandpieceSample};
 use crate::tick::law;
 use crate::tick::validate::validate;
-use crate::tick::wall::{Links, PassivityObserver, WallModel};
+use crate::tick::wall::{self, Links, PassivityObserver, WallModel};
 use crate::wire::layout::{command_flags as cf, state_flags as sf, Command, Rejection, SafeCause, State};
 use knee_hal::{RigInputs, RigOutputs, JOINTS};
 use nalgebra::Vector3;
@@ -223,11 +223,17 @@ impl TargetCore {
             _ => self.wall.idle(),
         };
         if drive {
-            let mut extra = wall.tau;
+            let mut tau = law::host_law(cmd, &m.q, &m.dq, &mut self.integral, ts2);
             if let (Some(model), Some((_, jac))) = (friction, kinematics) {
-                extra += model.effort(&jac, &m.dq, &m.force_n);
+                // On the wall, the push it takes up is held by the wall, not by the joints'
+                // stiction: only the rest of the hand's force may break a still joint away.
+                let hand = if wall.taken_up_n > 0.0 { m.force_n - Vector3::from(cmd.wall_normal) * wall.taken_up_n } else { m.force_n };
+                tau += model.effort(&jac, &m.dq, &hand);
             }
-            let tau = law::effort(cmd, &m.q, &m.dq, &mut self.integral, ts2, &extra);
+            if let Some((_, jac)) = kinematics.filter(|_| wall.force_n < 0.0) {
+                tau = wall::without_outward_push(&jac, &Vector3::from(cmd.wall_normal), &tau);
+            }
+            let tau = law::limited(cmd, &(tau + wall.tau));
             for j in 0..JOINTS {
                 out.dac_codes[j] = self.sensing.dac_code(j, tau[j]);
                 effort[j] = self.sensing.effort_of_code(j, out.dac_codes[j]);
@@ -514,6 +520,41 @@ pub(crate) mod tests {
         for j in 0..2 {
             assert!(s.effort[j].abs() < 0.45 * 0.9, "joint {j}: {}", s.effort[j]);
         }
+    }
+
+    /// While the wall pushes, the law's own push out into it is taken up at the plane: the
+    /// effort's outward force is the wall's alone. Off the wall the law acts whole.
+    #[test]
+    fn on_the_wall_the_laws_outward_push_is_taken_up() {
+        let counts_per_rad = RigParams::default().io.encoder_counts_per_unit[1];
+        let q = Vector3::new(0.0, std::f64::consts::FRAC_PI_2, 0.0);
+        let inputs = RigInputs { encoder_counts: [0, (q[1] * counts_per_rad).round() as i64, 0], ..RigInputs::default() };
+        let links = Links { l1_m: 0.13, l2_m: 0.157 };
+        let (x, jac) = links.kinematics(&q);
+        let mut cfg = config();
+        cfg.monitor.region.centre_m = [x[0], x[1]];
+        // The law pulls joint 1 on by 0.01 rad: 1 N·m, a push along the cutter's path.
+        let mut cmd = arm_command(1);
+        cmd.kp = [[100.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]];
+        cmd.q_d = [0.01, q[1], 0.0];
+        let law_force = jac.transpose().lu().solve(&Vector3::new(1.0, 0.0, 0.0)).unwrap();
+        let n = law_force.normalize();
+        let force_along_n = |s: &State| n.dot(&jac.transpose().lu().solve(&Vector3::from(s.effort)).unwrap());
+        let mut core = TargetCore::new(cfg.clone());
+        core.offer(&cmd, 0, 0.0).unwrap();
+        let (_, off) = core.tick(&inputs, 1, 0.000625);
+        assert!((force_along_n(&off) - law_force.norm()).abs() < 0.1, "off the wall the law acts whole: {}", force_along_n(&off));
+        // A wall the cutter is 0.01 mm past, its normal along the law's push.
+        cmd.seq = 2;
+        cmd.flags |= cf::WALL;
+        cmd.wall_point_m = (x - n * 1e-5).into();
+        cmd.wall_normal = n.into();
+        cmd.wall_stiffness_n_per_m = 1e5;
+        let mut core = TargetCore::new(cfg);
+        core.offer(&cmd, 0, 0.0).unwrap();
+        let (_, on) = core.tick(&inputs, 1, 0.000625);
+        assert!(on.wall_force_n < -0.5, "the wall pushes: {}", on.wall_force_n);
+        assert!((force_along_n(&on) - on.wall_force_n).abs() < 0.1, "{} N along n, the wall's {} N", force_along_n(&on), on.wall_force_n);
     }
 
     #[test]

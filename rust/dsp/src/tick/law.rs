@@ -3,6 +3,9 @@
 //!   τ = K_p (θ_d − θ) + K_d (θ̇_d − θ̇) + clamp(K_i ∫(θ_d − θ) dt) + τ_ff + τ_wall,   |τ_i| ≤ τ_max,i
 //!
 //! where τ_wall is the wall's share at the inner rate ([`crate::tick::wall`]), zero without one.
+//! The target adds its friction compensation to the host's part ([`host_law`]) and, while the
+//! wall pushes, takes that sum's outward push up at the plane
+//! ([`crate::tick::wall::without_outward_push`]) before τ_wall and the limit ([`limited`]).
 //!
 //! The integral runs only while the host sets `INTEGRAL_ENABLE`; otherwise it is reset, so it
 //! never winds up outside zone III. While its output is at the clamp it stops integrating.
@@ -17,9 +20,15 @@ fn mat(m: &[[f64; 3]; 3]) -> Matrix3<f64> {
 
 /// The law's effort for one tick, and the integrator's new state in `integral`.
 pub fn effort(cmd: &Command, q: &Vector3<f64>, dq: &Vector3<f64>, integral: &mut Vector3<f64>, tick_s: f64, tau_wall: &Vector3<f64>) -> Vector3<f64> {
+    limited(cmd, &(host_law(cmd, q, dq, integral, tick_s) + tau_wall))
+}
+
+/// The host's part, K_p e + K_d ė + clamp(K_i ∫e dt) + τ_ff, before the target adds its own
+/// (the wall, friction compensation) and before the effort limit.
+pub fn host_law(cmd: &Command, q: &Vector3<f64>, dq: &Vector3<f64>, integral: &mut Vector3<f64>, tick_s: f64) -> Vector3<f64> {
     let e = Vector3::from(cmd.q_d) - q;
     let de = Vector3::from(cmd.dq_d) - dq;
-    let mut tau = mat(&cmd.kp) * e + mat(&cmd.kd) * de + Vector3::from(cmd.tau_ff) + tau_wall;
+    let mut tau = mat(&cmd.kp) * e + mat(&cmd.kd) * de + Vector3::from(cmd.tau_ff);
     if cmd.flags & command_flags::INTEGRAL_ENABLE != 0 {
         let ki = mat(&cmd.ki);
         let limit = Vector3::from(cmd.integral_limit);
@@ -34,6 +43,12 @@ pub fn effort(cmd: &Command, q: &Vector3<f64>, dq: &Vector3<f64>, integral: &mut
     } else {
         *integral = Vector3::zeros();
     }
+    tau
+}
+
+/// |τ_i| ≤ τ_max,i, the command's effort limit.
+#[inline]
+pub fn limited(cmd: &Command, tau: &Vector3<f64>) -> Vector3<f64> {
     Vector3::from_fn(|i, _| tau[i].clamp(-cmd.effort_limit[i], cmd.effort_limit[i]))
 }
 

@@ -21,6 +21,11 @@
 //! the loop sees is still k: the measured force enters as a force, not through δ. The joints
 //! get τ = Jᵀ f n (eq. 5.31's transpose of the Jacobian of eq. 6.4).
 //!
+//! The other pushes the target knows are its own: the host's law and the friction
+//! compensation. While the wall pushes (f < 0), their outward part along n is taken up too
+//! ([`without_outward_push`]): joint-space damping, for one, pushes a cutter sliding at
+//! 200 mm/s out into the wall by some 20 N through its cross-coupling.
+//!
 //! The observer sums the energy flowing into the wall, E ← E − f (n·ẋ) Ts2 (its eq. 7 for a
 //! one-port). Sampled and delayed, a stiff wall can return more than it took; when E would go
 //! below zero the controller adds the damping α = −E / ((n·ẋ)² Ts2) along n for that tick,
@@ -68,6 +73,9 @@ pub struct WallOutput {
     pub force_n: f64,
     /// The observer's energy after this tick, J.
     pub energy_j: f64,
+    /// The part of the hand's measured outward push the wall took up this tick, N (≥ 0, along
+    /// the normal): the push the joints need not break away against.
+    pub taken_up_n: f64,
 }
 
 /// The observer's state across ticks.
@@ -103,12 +111,37 @@ impl PassivityObserver {
             energy = 0.0;
         }
         self.energy_j = energy;
-        WallOutput { tau: jac.transpose() * (n * f), force_n: f, energy_j: energy }
+        let taken_up_n = if f < 0.0 { take_up } else { 0.0 };
+        WallOutput { tau: jac.transpose() * (n * f), force_n: f, energy_j: energy, taken_up_n }
     }
 
     /// Off the wall (the command has no wall): the stored energy is kept for the next contact.
     pub fn idle(&self) -> WallOutput {
         WallOutput { energy_j: self.energy_j, ..WallOutput::default() }
+    }
+}
+
+/// The joint effort `tau` without its outward push along the wall's normal `n`: while the
+/// wall holds the cutter, the law's own push out into it (the strategy's gains pulling toward a
+/// set-point out there, joint-space damping's cross-coupling at speed, the friction
+/// compensation) is taken up at the plane as the hand's measured push is, so the spring only
+/// meets what no one knew ahead. Only the outward part goes: pushes back in, and everything
+/// along the boundary, stay. The force is F = J⁻ᵀ τ (eq. 5.31); at a singular arm `tau` stays.
+#[inline]
+pub fn without_outward_push(jac: &Matrix3<f64>, n: &Vector3<f64>, tau: &Vector3<f64>) -> Vector3<f64> {
+    // |det J| = l1 l2 |sin θ2|: near the stretched arm J⁻ᵀ τ, and the push it takes away, blow up.
+    const SINGULAR_DET_M2: f64 = 1e-6; // as the host's interpreter treats it
+    if jac.determinant().abs() < SINGULAR_DET_M2 {
+        return *tau;
+    }
+    let Some(force) = jac.transpose().lu().solve(tau) else {
+        return *tau;
+    };
+    let outward = n.dot(&force);
+    if outward > 0.0 {
+        tau - jac.transpose() * (n * outward)
+    } else {
+        *tau
     }
 }
 
@@ -183,6 +216,28 @@ mod tests {
         // k = 0: no reach, no take-up anywhere (a soft wall does not cancel pushes across the workspace).
         let soft = WallModel { hand_force_share: 1.0, ..plane_at(&(x + Vector3::new(0.01, 0.0, 0.0)), 0.0, 0.0) };
         assert_eq!(PassivityObserver::default().tick(&soft, &x, &jac, &Vector3::zeros(), &out, 1e-3).force_n, 0.0);
+    }
+
+    #[test]
+    fn only_the_outward_push_of_the_law_is_taken_up() {
+        let q = Vector3::new(0.3, 1.4, 0.0);
+        let (_, jac) = LINKS.kinematics(&q);
+        let n = Vector3::new(0.6, 0.8, 0.0);
+        let t = Vector3::new(-0.8, 0.6, 0.0);
+        let force = |tau: &Vector3<f64>| jac.transpose().lu().solve(tau).unwrap();
+        // 5 N out and 3 N along: the 5 N go, the 3 N stay.
+        let tau = jac.transpose() * (n * 5.0 + t * 3.0);
+        let f = force(&without_outward_push(&jac, &n, &tau));
+        assert!((f - t * 3.0).norm() < 1e-9, "{f}");
+        // A push back in is left alone.
+        let tau = jac.transpose() * (n * -5.0 + t * 3.0);
+        assert_eq!(without_outward_push(&jac, &n, &tau), tau);
+        // At and near a singular arm (θ2 = 0) nothing is changed.
+        let tau = Vector3::new(1.0, 0.5, 0.0);
+        for q2 in [0.0, 1e-5] {
+            let (_, singular) = LINKS.kinematics(&Vector3::new(0.3, q2, 0.0));
+            assert_eq!(without_outward_push(&singular, &n, &tau), tau);
+        }
     }
 
     #[test]

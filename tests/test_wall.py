@@ -12,6 +12,7 @@ import pytest
 from knee_ctl import _native
 from knee_ctl.config import scenario
 from knee_ctl.config.load import default_scenario_text, parse
+from knee_ctl.control.interpreter import BEND_CHORD_M_MIN
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.run_folder.write import load_telemetry
 from knee_ctl.wire.messages import CMD, COL, REJECTIONS, StateView
@@ -156,26 +157,39 @@ def test_the_plane_is_taken_where_the_cutter_will_be_half_a_host_period_on():
     assert np.allclose(x_out, ahead, atol=1e-9)
 
 
-def test_the_plane_is_moved_in_to_the_boundary_at_the_periods_ends():
-    """The plane holds for a period while the cutter slides over a stretch of the boundary: on
-    the inside of the circle the tangent lies outside the boundary at the stretch's ends by the
-    sagitta, so the plane is moved in by it (here 2.5 mm each way: 0.156 mm); standing still, not at all."""
+@pytest.mark.parametrize("speed", [0.0, 0.01, 0.2, 1.0])
+def test_the_model_bends_with_the_boundary_along_the_slide(speed):
+    """The model holds for a period while the cutter slides over a stretch of the boundary: it
+    carries the bend of the 20 mm circle along the slide (κ = 1/R, > 0 on its inside, the
+    tangent along the slide), so the circle the target renders stays on the boundary over the
+    whole stretch, where the tangent plane was outside it by the sagitta (0.156 mm at 1 m/s).
+    Standing still, or sliding too little to measure a bend over, it is the plane."""
     r = scenario.load(None, {"wall": {"enabled": True}})
     interp = scenario.build_interpreter(r)
     centre = np.array([*r.constraint["centre_m"][:2], 0.0])
     x = centre + np.array([0.0199, 0.0, 0.0])
-    for speed in (0.0, 1.0):
-        v = np.array([0.0, speed, 0.0])
-        x_ahead, query, step = interp._ahead(tuple(x), v, interp.constraint.query(*x))
-        model = interp._wall(x_ahead, query, step)
-        n = np.asarray(model["wall_normal"])
-        tangent_point = centre + 0.02 * n
-        s = float(np.linalg.norm(step))
-        sagitta = 0.02 * (1.0 - np.cos(np.arctan(s / 0.02)))
-        inward = float(n @ (tangent_point - np.asarray(model["wall_point_m"])))
-        print(f"\n[plane] {speed} m/s: step {s * 1e3:.2f} mm, moved in {inward * 1e3:.4f} mm (sagitta {sagitta * 1e3:.4f} mm)")
-        assert inward == pytest.approx(sagitta, abs=1e-5), "the polar table's circle is good to about 10 µm"
-    assert s == pytest.approx(r.rates.ts1_s / 2) and sagitta > 1.5e-4
+    v = np.array([0.0, speed, 0.0])
+    x_ahead, query, step = interp._ahead(tuple(x), v, interp.constraint.query(*x))
+    model = interp._wall(x_ahead, query, step)
+    n, t, kappa = (np.asarray(model[k]) for k in ("wall_normal", "wall_tangent", "wall_curvature_per_m"))
+    s = float(np.linalg.norm(step))
+    print(f"\n[model] {speed} m/s: step {s * 1e3:.3f} mm, κ {float(kappa):.2f} 1/m")
+    if 2 * s < BEND_CHORD_M_MIN:
+        assert kappa == 0.0 and not np.any(t)
+        return
+    assert float(kappa) == pytest.approx(1 / 0.02, rel=0.05)
+    assert abs(float(t @ n)) < 1e-9 and float(t @ v) > 0
+    # The rendered circle against the boundary over the period's slide, and the plane's error.
+    p = np.asarray(model["wall_point_m"])
+    worst_circle = worst_plane = 0.0
+    for a in np.linspace(-1.0, 1.0, 21):
+        e = p + a * step
+        b = e + interp.constraint.query(*e).distance_m * np.asarray(interp.constraint.query(*e).normal)
+        u, w = float(t @ (b - p)), float(n @ (b - p))
+        circle = (kappa * (u * u + w * w) + 2 * w) / (1 + np.hypot(kappa * u, 1 + kappa * w))
+        worst_circle, worst_plane = max(worst_circle, abs(circle)), max(worst_plane, abs(w))
+    print(f"[model] the boundary within {worst_circle * 1e6:.1f} µm of the circle, {worst_plane * 1e6:.1f} µm of the plane")
+    assert worst_circle < 0.2 * worst_plane + 2e-6
 
 
 def test_the_wall_takes_up_the_hands_measured_push_at_its_plane(tmp_path):

@@ -34,6 +34,8 @@ WALL_STIFFNESS_N_PER_M_MAX: Final = float(_native.LIMITS["wall_stiffness_n_per_m
 WALL_DAMPING_N_S_PER_M_MAX: Final = float(_native.LIMITS["wall_damping_n_s_per_m_max"])
 #: The largest share of the hand's measured outward push the wall takes up at its plane.
 WALL_HAND_FORCE_SHARE_MAX: Final = float(_native.LIMITS["wall_hand_force_share_max"])
+#: The sharpest bend of the wall's local model, 1/m (a radius of at least 1 mm).
+WALL_CURVATURE_PER_M_MAX: Final = float(_native.LIMITS["wall_curvature_per_m_max"])
 #: Friction compensation: the largest share of the identified friction the target cancels.
 FRICTION_SHARE_MAX: Final = float(_native.LIMITS["friction_share_max"])
 

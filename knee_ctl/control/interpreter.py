@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from knee_ctl.config import limits
 from knee_ctl.config.resolved import WallSettings
 from knee_ctl.constraint import Constraint, Query
 from knee_ctl.control.kinematics import Arm, UnreachableError
@@ -192,16 +193,16 @@ class Interpreter:
         return ahead, self.constraint.query(*ahead), step
 
     def _wall(self, x: tuple[float, float, float], query: Query, step: np.ndarray) -> dict[str, Any]:
-        """The local boundary model for the target's wall: the plane with the boundary's outward
-        normal n at the point nearest the cutter, x + d·n (d the distance inside the boundary,
-        < 0 past it); the target renders the wall against it until the next cycle. `x` is
-        where the cutter will be half a host period on (:meth:`_ahead`) and `step` the slide to
-        there, so the plane's error on a curved boundary is at the period's two ends, x ∓ step.
-        The plane is moved in to the boundary points nearest those ends where they lie inside
-        it (a convex stretch, the inside of a circle: its sagitta, (|step|²/2R), 0.08 mm at
-        181 mm/s over half of Ts1 = 20 ms on the 20 mm circle), so no point of the boundary the
-        cutter slides over in the period lies inside the plane; where the boundary bends the
-        other way the tangent plane is already inside it and is kept."""
+        """The local boundary model for the target's wall: the boundary point nearest the
+        cutter, p = x + d·n (d the distance inside the boundary, < 0 past it), its outward
+        normal n, and how the boundary bends along the slide: the tangent t and curvature κ of
+        the circle through p (normal n there) nearest the boundary points at the period's two
+        ends, x ∓ step (:func:`_bend`). The target renders that circle until the next cycle, so
+        the model follows a curved boundary however far the cutter slides in the period; a
+        plane's error grew with the square of the slide (on the 20 mm circle, 0.12 mm at
+        220 mm/s over Ts1 = 20 ms). `x` is where the cutter will be half a host period on
+        (:meth:`_ahead`) and `step` the slide to there. No slide, or one too short to measure
+        a bend over, gives the tangent plane."""
         w = self.config.wall
         if w is None:
             return {}
@@ -209,16 +210,19 @@ class Interpreter:
         if n is None:
             return {}  # no normal here (the centre of a circle): no wall this cycle
         point = np.asarray(x, dtype=float) + query.distance_m * n
-        inward = 0.0
-        if np.any(step):
+        ends = []
+        if np.linalg.norm(step) * 2.0 >= BEND_CHORD_M_MIN:
             for end in (point - step, point + step):
                 e = self.constraint.query(*end)
                 n_e = _unit_normal(e)
                 if n_e is not None:
-                    inward = min(inward, float(n @ (end + e.distance_m * n_e - point)))
+                    ends.append(end + e.distance_m * n_e)
+        tangent, curvature = _bend(point, n, ends) if len(ends) == 2 else (np.zeros(3), 0.0)
         return {
-            "wall_point_m": point + inward * n,
+            "wall_point_m": point,
             "wall_normal": n,
+            "wall_tangent": tangent,
+            "wall_curvature_per_m": curvature,
             "wall_stiffness_n_per_m": w.stiffness_n_per_m,
             "wall_damping_n_s_per_m": w.damping_n_s_per_m,
         }
@@ -237,6 +241,30 @@ class Interpreter:
             kd=z,
             watchdog_s=self.config.watchdog_s,
         )
+
+
+#: The shortest chord over which the host measures the boundary's bend, m: over a shorter one
+#: the boundary points' own error (the look-up table's, the projection's) is most of the sagitta,
+#: and a plane is within (chord/2)²/2R of the boundary anyway (0.06 µm on the 20 mm circle).
+BEND_CHORD_M_MIN = 1e-4
+
+
+def _bend(point: np.ndarray, n: np.ndarray, ends: list[np.ndarray]) -> tuple[np.ndarray, float]:
+    """The unit tangent t along the chord between the boundary points `ends` and the curvature
+    κ (1/m, > 0 where the boundary bends toward the cutter's side) of the circle through
+    `point` with normal `n` there that passes nearest them: with u = t·(e − p), w = n·(e − p),
+    such a circle is κ (u² + w²) + 2w = 0, so κ = −2 Σ w (u² + w²) / Σ (u² + w²)² (least
+    squares), clamped to ±LIMITS["wall_curvature_per_m_max"]."""
+    chord = ends[1] - ends[0]
+    along = chord - float(chord @ n) * n
+    length = float(np.linalg.norm(along))
+    if length < BEND_CHORD_M_MIN:
+        return np.zeros(3), 0.0
+    t = along / length
+    uw = [(float(t @ (e - point)), float(n @ (e - point))) for e in ends]
+    den = sum((u * u + w * w) ** 2 for u, w in uw)
+    kappa = -2.0 * sum(w * (u * u + w * w) for u, w in uw) / den
+    return t, float(np.clip(kappa, -limits.WALL_CURVATURE_PER_M_MAX, limits.WALL_CURVATURE_PER_M_MAX))
 
 
 def _unit_normal(query: Query) -> np.ndarray | None:

@@ -37,7 +37,7 @@ _Q, _DQ, _FORCE = (_slice3(n) for n in ("q", "dq", "force_n"))
 
 #: Where each Command field goes in the vector, from the compiled layout's field names.
 _CMD_INDEX = {name: i for i, name in enumerate(COMMAND_FIELDS)}
-_CMD_SCALARS = tuple((n, _CMD_INDEX[n]) for n in ("layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s", "watchdog_s", "wall_stiffness_n_per_m", "wall_damping_n_s_per_m"))
+_CMD_SCALARS = tuple((n, _CMD_INDEX[n]) for n in ("layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s", "watchdog_s", "wall_stiffness_n_per_m", "wall_damping_n_s_per_m", "wall_curvature_per_m"))
 _CMD_ARRAYS = tuple(
     (n, slice(_CMD_INDEX[first], _CMD_INDEX[first] + size))
     for n, first, size in (
@@ -49,6 +49,7 @@ _CMD_ARRAYS = tuple(
         ("integral_limit", "integral_limit0", 3),
         ("wall_point_m", "wall_point_m0", 3),
         ("wall_normal", "wall_normal0", 3),
+        ("wall_tangent", "wall_tangent0", 3),
         ("tau_ff", "tau_ff0", 3),
         ("effort_limit", "effort_limit0", 3),
     )
@@ -129,12 +130,16 @@ class Command:
     watchdog_s: float = 0.03
     #: With CMD["FAULT"]: the safe-state cause asked for (an index of SAFE_CAUSES).
     fault_code: int = 0
-    #: With CMD["WALL"]: the local boundary model (a plane through the point, m, with its unit
-    #: outward normal) and the wall's stiffness (N/m) and damping (N·s/m) along the normal.
+    #: With CMD["WALL"]: the local boundary model (the boundary through the point, m, with its
+    #: unit outward normal there, bending along the unit tangent with the curvature, 1/m: > 0
+    #: toward the cutter's side, 0 a plane) and the wall's stiffness (N/m) and damping (N·s/m)
+    #: along the normal.
     wall_point_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     wall_normal: np.ndarray = field(default_factory=lambda: np.zeros(3))
     wall_stiffness_n_per_m: float = 0.0
     wall_damping_n_s_per_m: float = 0.0
+    wall_tangent: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    wall_curvature_per_m: float = 0.0
     layout_version: int = LAYOUT_VERSION
 
     def to_vector(self) -> np.ndarray:

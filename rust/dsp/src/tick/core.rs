@@ -214,6 +214,8 @@ impl TargetCore {
                 let model = WallModel {
                     point_m: Vector3::from(cmd.wall_point_m),
                     normal: Vector3::from(cmd.wall_normal),
+                    tangent: Vector3::from(cmd.wall_tangent),
+                    curvature_per_m: cmd.wall_curvature_per_m,
                     stiffness_n_per_m: cmd.wall_stiffness_n_per_m,
                     damping_n_s_per_m: cmd.wall_damping_n_s_per_m,
                     hand_force_share: self.cfg.wall_hand_force_share,
@@ -227,11 +229,11 @@ impl TargetCore {
             if let (Some(model), Some((_, jac))) = (friction, kinematics) {
                 // On the wall, the push it takes up is held by the wall, not by the joints'
                 // stiction: only the rest of the hand's force may break a still joint away.
-                let hand = if wall.taken_up_n > 0.0 { m.force_n - Vector3::from(cmd.wall_normal) * wall.taken_up_n } else { m.force_n };
+                let hand = if wall.taken_up_n > 0.0 { m.force_n - wall.normal * wall.taken_up_n } else { m.force_n };
                 tau += model.effort(&jac, &m.dq, &hand);
             }
             if let Some((_, jac)) = kinematics.filter(|_| wall.force_n < 0.0) {
-                tau = wall::without_outward_push(&jac, &Vector3::from(cmd.wall_normal), &tau);
+                tau = wall::without_outward_push(&jac, &wall.normal, &tau);
             }
             let tau = law::limited(cmd, &(tau + wall.tau));
             for j in 0..JOINTS {

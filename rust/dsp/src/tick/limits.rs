@@ -49,6 +49,9 @@ pub const WALL_STIFFNESS_N_PER_M_MAX: f64 = 1.0e6;
 pub const WALL_DAMPING_N_S_PER_M_MAX: f64 = 1.0e4;
 /// A wall's normal must be a unit vector within this: |‖n‖ − 1| at most.
 pub const WALL_NORMAL_UNIT_TOLERANCE: f64 = 1e-6;
+/// The sharpest bend a wall's local model may have, 1/m: a radius of at least 1 mm, beyond
+/// the take-up's reach (below), so the circle's centre is never within it.
+pub const WALL_CURVATURE_PER_M_MAX: f64 = 1000.0;
 /// The largest share of the hand's measured outward force the wall takes up at its plane
 /// ([`crate::tick::wall`]): at 1 a still hand's push is held with the cutter on the plane; more
 /// would push the cutter back from the plane against a hand that is not moving it.
@@ -72,7 +75,7 @@ pub enum Limit {
 }
 
 /// Every limit by its exported name (SI units in the name), in the order above.
-pub const TABLE: [(&str, Limit); 23] = [
+pub const TABLE: [(&str, Limit); 24] = [
     ("ts2_s_min", Limit::Si(TS2_S_MIN)),
     ("ts2_s_max", Limit::Si(TS2_S_MAX)),
     ("ticks_per_host_min", Limit::Count(TICKS_PER_HOST_MIN)),
@@ -94,6 +97,7 @@ pub const TABLE: [(&str, Limit); 23] = [
     ("wall_normal_norm_error_max", Limit::Si(WALL_NORMAL_UNIT_TOLERANCE)),
     ("wall_hand_force_share_max", Limit::Si(WALL_HAND_FORCE_SHARE_MAX)),
     ("wall_take_up_reach_m_max", Limit::Si(WALL_TAKE_UP_REACH_M_MAX)),
+    ("wall_curvature_per_m_max", Limit::Si(WALL_CURVATURE_PER_M_MAX)),
     ("friction_share_max", Limit::Si(FRICTION_SHARE_MAX)),
     ("friction_velocity_band_above", Limit::Si(FRICTION_VELOCITY_BAND_ABOVE)),
 ];

@@ -1,6 +1,6 @@
 //! Command validation: the target applies no command that fails these checks (docs/architecture.md §4).
 
-use crate::tick::limits::{WALL_DAMPING_N_S_PER_M_MAX, WALL_NORMAL_UNIT_TOLERANCE, WALL_STIFFNESS_N_PER_M_MAX};
+use crate::tick::limits::{WALL_CURVATURE_PER_M_MAX, WALL_DAMPING_N_S_PER_M_MAX, WALL_NORMAL_UNIT_TOLERANCE, WALL_STIFFNESS_N_PER_M_MAX};
 use crate::wire::layout::{command_flags, Command, Rejection, SafeCause, LAYOUT_VERSION};
 use knee_hal::JOINTS;
 use serde::{Deserialize, Serialize};
@@ -53,7 +53,9 @@ pub fn validate(cmd: &Command, last_seq: Option<u64>, b: &CommandBounds, frictio
         && finite3(&cmd.wall_point_m)
         && finite3(&cmd.wall_normal)
         && cmd.wall_stiffness_n_per_m.is_finite()
-        && cmd.wall_damping_n_s_per_m.is_finite();
+        && cmd.wall_damping_n_s_per_m.is_finite()
+        && finite3(&cmd.wall_tangent)
+        && cmd.wall_curvature_per_m.is_finite();
     if !finite {
         return Err(Rejection::NonFinite);
     }
@@ -68,11 +70,15 @@ pub fn validate(cmd: &Command, last_seq: Option<u64>, b: &CommandBounds, frictio
         return Err(Rejection::WatchdogOutOfBounds);
     }
     if cmd.flags & command_flags::WALL != 0 {
-        let n = cmd.wall_normal;
-        let unit = ((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt() - 1.0).abs() <= WALL_NORMAL_UNIT_TOLERANCE;
+        let unit = |a: &[f64; 3]| ((a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt() - 1.0).abs() <= WALL_NORMAL_UNIT_TOLERANCE;
+        let (n, t) = (cmd.wall_normal, cmd.wall_tangent);
         let k = (0.0..=b.wall_stiffness_max_n_per_m.min(WALL_STIFFNESS_N_PER_M_MAX)).contains(&cmd.wall_stiffness_n_per_m);
         let d = (0.0..=b.wall_damping_max_n_s_per_m.min(WALL_DAMPING_N_S_PER_M_MAX)).contains(&cmd.wall_damping_n_s_per_m);
-        if !(unit && k && d) {
+        // A bend needs its direction: a unit tangent normal to n. A plane needs none.
+        let kappa = cmd.wall_curvature_per_m;
+        let bend = kappa.abs() <= WALL_CURVATURE_PER_M_MAX
+            && (kappa == 0.0 || (unit(&t) && (n[0] * t[0] + n[1] * t[1] + n[2] * t[2]).abs() <= WALL_NORMAL_UNIT_TOLERANCE));
+        if !(unit(&n) && k && d && bend) {
             return Err(Rejection::WallOutOfBounds);
         }
     }
@@ -184,6 +190,23 @@ mod tests {
         let mut w = c;
         w.wall_damping_n_s_per_m = 1e9;
         assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::WallOutOfBounds));
+        // A bend: at most the sharpest allowed, along a unit tangent normal to n.
+        let mut w = c;
+        w.wall_curvature_per_m = 50.0;
+        assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::WallOutOfBounds), "a bend with no tangent");
+        w.wall_tangent = [1.0, 0.0, 0.0];
+        assert_eq!(validate(&w, None, &bounds(), false), Ok(()));
+        w.wall_curvature_per_m = -50.0;
+        assert_eq!(validate(&w, None, &bounds(), false), Ok(()));
+        for bad in [[0.0, 1.0, 0.0], [0.8, 0.6, 0.0], [2.0, 0.0, 0.0]] {
+            w.wall_tangent = bad;
+            assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::WallOutOfBounds), "{bad:?}");
+        }
+        w.wall_tangent = [1.0, 0.0, 0.0];
+        w.wall_curvature_per_m = WALL_CURVATURE_PER_M_MAX * 1.01;
+        assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::WallOutOfBounds));
+        w.wall_curvature_per_m = f64::NAN;
+        assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::NonFinite));
         // Without the WALL bit the model is not used, but it must still be finite.
         let mut w = c;
         w.flags &= !command_flags::WALL;

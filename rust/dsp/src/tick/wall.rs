@@ -58,10 +58,36 @@ pub struct WallModel {
     pub point_m: Vector3<f64>,
     /// Unit, outward (toward where the cutter must not go).
     pub normal: Vector3<f64>,
+    /// Unit, normal to `normal`: the direction the boundary bends along (zero for a plane).
+    pub tangent: Vector3<f64>,
+    /// κ, 1/m: > 0 bending toward the cutter (the inside of a circle), 0 a plane.
+    pub curvature_per_m: f64,
     pub stiffness_n_per_m: f64,
     pub damping_n_s_per_m: f64,
     /// The share s of the hand's measured outward force taken up at the plane, 0 ..= 1.
     pub hand_force_share: f64,
+}
+
+impl WallModel {
+    /// The cutter's penetration δ past the boundary and the boundary's outward normal there.
+    /// A plane: δ = n·(x − p) and n. Bent: the circle through p with normal n and curvature κ
+    /// in the plane of n and t (swept along n × t). With u = t·(x − p), w = n·(x − p) and
+    /// s = √(κ²u² + (1 + κw)²), its distance and normal are
+    ///
+    ///   δ = (κ (u² + w²) + 2w) / (1 + s),   n_x = (κ u t + (1 + κ w) n) / s,
+    ///
+    /// the circle's |x − c| − 1/κ written so that κ → 0 is the plane (and either sign works).
+    #[inline]
+    pub fn local(&self, x: &Vector3<f64>) -> (f64, Vector3<f64>) {
+        let k = self.curvature_per_m;
+        let d = x - self.point_m;
+        let (u, w) = (self.tangent.dot(&d), self.normal.dot(&d));
+        let s = ((k * u).powi(2) + (1.0 + k * w).powi(2)).sqrt();
+        let depth = (k * (u * u + w * w) + 2.0 * w) / (1.0 + s);
+        // At the circle's centre (only ever deep inside or past it) the normal stays n.
+        let normal = if s > 1e-9 { (self.tangent * (k * u) + self.normal * (1.0 + k * w)) / s } else { self.normal };
+        (depth, normal)
+    }
 }
 
 /// What the wall did this tick.
@@ -76,6 +102,8 @@ pub struct WallOutput {
     /// The part of the hand's measured outward push the wall took up this tick, N (≥ 0, along
     /// the normal): the push the joints need not break away against.
     pub taken_up_n: f64,
+    /// The boundary's outward normal at the cutter this tick, along which the wall pushed.
+    pub normal: Vector3<f64>,
 }
 
 /// The observer's state across ticks.
@@ -92,9 +120,8 @@ impl PassivityObserver {
     /// joint velocity `dq` and the measured hand force `hand_n` (base frame), Ts2 = `dt`.
     #[inline]
     pub fn tick(&mut self, wall: &WallModel, x: &Vector3<f64>, jac: &Matrix3<f64>, dq: &Vector3<f64>, hand_n: &Vector3<f64>, dt: f64) -> WallOutput {
-        let n = wall.normal;
+        let (depth, n) = wall.local(x);
         let v_n = n.dot(&(jac * dq));
-        let depth = n.dot(&(x - wall.point_m));
         let take_up = (wall.hand_force_share * n.dot(hand_n).max(0.0)).min(wall.stiffness_n_per_m * WALL_TAKE_UP_REACH_M_MAX);
         let push = take_up + wall.stiffness_n_per_m * depth;
         let mut f = if push > 0.0 || depth > 0.0 {
@@ -112,7 +139,7 @@ impl PassivityObserver {
         }
         self.energy_j = energy;
         let taken_up_n = if f < 0.0 { take_up } else { 0.0 };
-        WallOutput { tau: jac.transpose() * (n * f), force_n: f, energy_j: energy, taken_up_n }
+        WallOutput { tau: jac.transpose() * (n * f), force_n: f, energy_j: energy, taken_up_n, normal: n }
     }
 
     /// Off the wall (the command has no wall): the stored energy is kept for the next contact.
@@ -158,7 +185,15 @@ mod tests {
     }
 
     fn plane_at(x: &Vector3<f64>, k: f64, b: f64) -> WallModel {
-        WallModel { point_m: *x, normal: Vector3::new(1.0, 0.0, 0.0), stiffness_n_per_m: k, damping_n_s_per_m: b, hand_force_share: 0.0 }
+        WallModel {
+            point_m: *x,
+            normal: Vector3::new(1.0, 0.0, 0.0),
+            tangent: Vector3::zeros(),
+            curvature_per_m: 0.0,
+            stiffness_n_per_m: k,
+            damping_n_s_per_m: b,
+            hand_force_share: 0.0,
+        }
     }
 
     #[test]
@@ -216,6 +251,33 @@ mod tests {
         // k = 0: no reach, no take-up anywhere (a soft wall does not cancel pushes across the workspace).
         let soft = WallModel { hand_force_share: 1.0, ..plane_at(&(x + Vector3::new(0.01, 0.0, 0.0)), 0.0, 0.0) };
         assert_eq!(PassivityObserver::default().tick(&soft, &x, &jac, &Vector3::zeros(), &out, 1e-3).force_n, 0.0);
+    }
+
+    /// A bent model is the circle itself, on either side: points on it are at δ = 0 with the
+    /// radial normal; δ is the signed distance to it; κ = 0 is the plane.
+    #[test]
+    fn a_bent_model_is_the_circle_of_its_curvature() {
+        let (n, t) = (Vector3::new(0.0, 1.0, 0.0), Vector3::new(1.0, 0.0, 0.0));
+        let p = Vector3::new(0.1, 0.2, 0.0);
+        let r = 0.02;
+        for (kappa, centre) in [(1.0 / r, p - n * r), (-1.0 / r, p + n * r)] {
+            let m = WallModel { curvature_per_m: kappa, tangent: t, normal: n, point_m: p, ..plane_at(&p, 1e5, 0.0) };
+            for angle in [-0.6f64, -0.1, 0.0, 0.3, 1.2] {
+                // The radial direction out of the allowed side: away from the centre inside a
+                // circle (κ > 0), toward it outside one (κ < 0).
+                let radial = (t * angle.sin() + n * angle.cos()) * kappa.signum();
+                for off in [-1e-3, 0.0, 2e-4] {
+                    let x = centre + radial * kappa.signum() * r + radial * off;
+                    let (depth, normal) = m.local(&x);
+                    assert!((depth - off).abs() < 1e-12, "κ {kappa}, angle {angle}, off {off}: δ {depth}");
+                    assert!((normal - radial).norm() < 1e-9, "κ {kappa}, angle {angle}: n {normal}");
+                }
+            }
+        }
+        let plane = WallModel { tangent: t, normal: n, point_m: p, ..plane_at(&p, 1e5, 0.0) };
+        let x = p + Vector3::new(0.05, 3e-4, 0.01);
+        let (depth, normal) = plane.local(&x);
+        assert!((depth - 3e-4).abs() < 1e-15 && normal == n, "{depth} {normal}");
     }
 
     #[test]

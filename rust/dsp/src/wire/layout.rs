@@ -13,7 +13,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use knee_hal::JOINTS;
 
 /// Bumped on any change to [`Command`], [`State`] or [`TelemetryBlock`].
-pub const LAYOUT_VERSION: u32 = 3;
+pub const LAYOUT_VERSION: u32 = 4;
 
 /// Ticks per telemetry sample.
 pub const TELEMETRY_BLOCK: usize = 32;
@@ -155,7 +155,7 @@ impl Rejection {
 /// Cartesian stiffness's joint image Jᵀ K J (eq. 5.31) needs no special case.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("knee_ctl.Command.v3")]
+#[type_name("knee_ctl.Command.v4")]
 pub struct Command {
     pub layout_version: u32,
     /// [`command_flags`]
@@ -187,19 +187,26 @@ pub struct Command {
     pub effort_limit: [f64; JOINTS],
     /// Safe state if no fresh command arrives within this time, s.
     pub watchdog_s: f64,
-    /// With the WALL bit: the local boundary model, a plane through this point (base frame, m)...
+    /// With the WALL bit: the local boundary model, the boundary through this point (base
+    /// frame, m)...
     pub wall_point_m: [f64; JOINTS],
-    /// ...with this unit outward normal (toward the region the cutter must not enter).
+    /// ...with this unit outward normal there (toward the region the cutter must not enter)...
     pub wall_normal: [f64; JOINTS],
     /// The wall's stiffness and damping along the normal, N/m and N·s/m.
     pub wall_stiffness_n_per_m: f64,
     pub wall_damping_n_s_per_m: f64,
+    /// ...bending along this unit tangent (normal to `wall_normal`)...
+    pub wall_tangent: [f64; JOINTS],
+    /// ...with this curvature, 1/m: > 0 toward the cutter's side (the inside of a circle), < 0
+    /// away from it, 0 a plane (then the tangent may be zero). The target renders the circle of
+    /// that curvature, swept along the normal to both (a cylinder), or the plane.
+    pub wall_curvature_per_m: f64,
 }
 
 /// Target → host, every tick (Ts2); also the row of the full-rate telemetry.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("knee_ctl.State.v3")]
+#[type_name("knee_ctl.State.v4")]
 pub struct State {
     pub layout_version: u32,
     /// [`state_flags`]
@@ -385,7 +392,7 @@ impl DrawnConstraint {
 /// Target → host: [`TELEMETRY_BLOCK`] consecutive states, so the host records every tick.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("knee_ctl.TelemetryBlock.v2")]
+#[type_name("knee_ctl.TelemetryBlock.v4")]
 pub struct TelemetryBlock {
     pub layout_version: u32,
     /// Valid entries in `states` (the last block of a run may be partial).
@@ -397,7 +404,7 @@ pub struct TelemetryBlock {
 
 /// Names of the f64 vector that carries a [`Command`] across the Python boundary.
 #[rustfmt::skip] // laid out by field group
-pub const COMMAND_FIELDS: [&str; 57] = [
+pub const COMMAND_FIELDS: [&str; 61] = [
     "layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s",
     "q_d0", "q_d1", "q_d2", "dq_d0", "dq_d1", "dq_d2",
     "kp00", "kp01", "kp02", "kp10", "kp11", "kp12", "kp20", "kp21", "kp22",
@@ -408,6 +415,7 @@ pub const COMMAND_FIELDS: [&str; 57] = [
     "watchdog_s",
     "wall_point_m0", "wall_point_m1", "wall_point_m2", "wall_normal0", "wall_normal1", "wall_normal2",
     "wall_stiffness_n_per_m", "wall_damping_n_s_per_m",
+    "wall_tangent0", "wall_tangent1", "wall_tangent2", "wall_curvature_per_m",
 ];
 
 /// Names of the f64 row of a [`State`] (and of each telemetry row).
@@ -458,6 +466,8 @@ impl Command {
             wall_normal: [0.0; JOINTS],
             wall_stiffness_n_per_m: 0.0,
             wall_damping_n_s_per_m: 0.0,
+            wall_tangent: [0.0; JOINTS],
+            wall_curvature_per_m: 0.0,
         }
     }
 
@@ -490,6 +500,8 @@ impl Command {
             wall_normal: a3(52),
             wall_stiffness_n_per_m: v[55],
             wall_damping_n_s_per_m: v[56],
+            wall_tangent: a3(57),
+            wall_curvature_per_m: v[60],
         })
     }
 
@@ -510,6 +522,8 @@ impl Command {
         v.extend(self.wall_point_m);
         v.extend(self.wall_normal);
         v.extend([self.wall_stiffness_n_per_m, self.wall_damping_n_s_per_m]);
+        v.extend(self.wall_tangent);
+        v.push(self.wall_curvature_per_m);
         v
     }
 }
@@ -603,6 +617,16 @@ mod tests {
         assert!(Command::from_slice(&v).is_err());
     }
 
+    /// docs/dpm.md names the three structs' iceoryx2 types by the layout version.
+    #[test]
+    fn the_type_names_carry_the_layout_version() {
+        // SAFETY: type_name only returns the derive's string.
+        let names = unsafe { [<Command as ZeroCopySend>::type_name(), <State as ZeroCopySend>::type_name(), <TelemetryBlock as ZeroCopySend>::type_name()] };
+        for (name, structure) in names.iter().zip(["Command", "State", "TelemetryBlock"]) {
+            assert_eq!(*name, format!("knee_ctl.{structure}.v{LAYOUT_VERSION}"));
+        }
+    }
+
     #[test]
     fn state_row_fills_every_column() {
         let mut row = vec![-1.0; STATE_COLUMNS.len()];
@@ -637,7 +661,8 @@ macro_rules! describe {
 /// The byte layout of every DPM struct, in field order.
 pub fn describe_layout() -> Vec<FieldInfo> {
     let mut v = describe!(Command: layout_version, flags, fault_code, reserved, seq, state_tick, host_time_s, q_d, dq_d, kp, kd, ki,
-        integral_limit, tau_ff, effort_limit, watchdog_s, wall_point_m, wall_normal, wall_stiffness_n_per_m, wall_damping_n_s_per_m);
+        integral_limit, tau_ff, effort_limit, watchdog_s, wall_point_m, wall_normal, wall_stiffness_n_per_m, wall_damping_n_s_per_m,
+        wall_tangent, wall_curvature_per_m);
     v.extend(describe!(State: layout_version, flags, safe_cause, last_rejection, tick, time_s, q, dq, q_d, effort,
         force_n, encoder_counts, adc_codes, dac_codes, cmd_seq, cmd_state_tick, cmd_accepted_tick, commands_accepted,
         commands_rejected, safe_entries, overruns, period_s, lateness_s, compute_s, wall_force_n, wall_energy_j));

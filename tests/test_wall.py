@@ -69,7 +69,9 @@ def test_with_its_friction_compensation_the_wall_slides_no_slower_than_without_i
         overrides = {"hand": {**tables["hand"], "noise_n": 20.0}, "wall": {**tables["wall"], "enabled": wall}}
         runs[wall] = run_sim(scenario.with_strategy(strategy, WALL_SCENARIO, overrides), DURATION_S, tmp_path / f"{strategy}-{wall}")
     without, with_wall = runs[False], runs[True]
-    print(f"\n[{strategy}] along the boundary {without['boundary_speed_mm_s']:.1f} mm/s without the wall, {with_wall['boundary_speed_mm_s']:.1f} with it; peak {with_wall['max_penetration_mm']:.3f} mm")
+    print(
+        f"\n[{strategy}] along the boundary {without['boundary_speed_mm_s']:.1f} mm/s without the wall, {with_wall['boundary_speed_mm_s']:.1f} with it; peak {with_wall['max_penetration_mm']:.3f} mm"
+    )
     assert with_wall["boundary_speed_mm_s"] >= without["boundary_speed_mm_s"]
     assert with_wall["max_penetration_mm"] <= 0.1
 

@@ -175,10 +175,10 @@ class Interpreter:
     def _ahead(self, x: tuple[float, float, float], v: np.ndarray, query: Query) -> tuple[tuple[float, float, float], Query, np.ndarray]:
         """With the wall: where the cutter will be half a host period on sliding along the
         boundary (x + v_t Ts1/2, v_t the velocity's tangential part), and its query. The command
-        holds for the whole period while the cutter slides on, so the wall's plane and, where θ_d
-        lies on the boundary, θ_d are taken there: a plane taken where the cycle saw the cutter
-        meets a curved boundary's error at the period's end, and a set-point taken there drags
-        a sliding cutter back by K_p times the distance slid since (at 20 mm/s and Ts1 = 5 ms,
+        holds for the whole period while the cutter slides on, so the wall's model (its point
+        and the bend measured either side of it) and, where θ_d lies on the boundary, θ_d are
+        taken there: a set-point taken where the cycle saw the cutter drags a sliding cutter
+        back by K_p times the distance slid since (at 20 mm/s and Ts1 = 5 ms,
         0.05 mm against zone III's stiffness: about 2 N of a 10 N push). The normal part is
         left out: it would lead the set-point out into the wall. Also the step v_t Ts1/2, the
         slide from the period's start to its middle. Without the wall, the thesis's strategies

@@ -37,7 +37,9 @@ _Q, _DQ, _FORCE = (_slice3(n) for n in ("q", "dq", "force_n"))
 
 #: Where each Command field goes in the vector, from the compiled layout's field names.
 _CMD_INDEX = {name: i for i, name in enumerate(COMMAND_FIELDS)}
-_CMD_SCALARS = tuple((n, _CMD_INDEX[n]) for n in ("layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s", "watchdog_s", "wall_stiffness_n_per_m", "wall_damping_n_s_per_m", "wall_curvature_per_m"))
+_CMD_SCALARS = tuple(
+    (n, _CMD_INDEX[n]) for n in ("layout_version", "flags", "fault_code", "seq", "state_tick", "host_time_s", "watchdog_s", "wall_stiffness_n_per_m", "wall_damping_n_s_per_m", "wall_curvature_per_m")
+)
 _CMD_ARRAYS = tuple(
     (n, slice(_CMD_INDEX[first], _CMD_INDEX[first] + size))
     for n, first, size in (

@@ -85,7 +85,11 @@ impl WallModel {
         let s = ((k * u).powi(2) + (1.0 + k * w).powi(2)).sqrt();
         let depth = (k * (u * u + w * w) + 2.0 * w) / (1.0 + s);
         // At the circle's centre (only ever deep inside or past it) the normal stays n.
-        let normal = if s > 1e-9 { (self.tangent * (k * u) + self.normal * (1.0 + k * w)) / s } else { self.normal };
+        let normal = if s > 1e-9 {
+            (self.tangent * (k * u) + self.normal * (1.0 + k * w)) / s
+        } else {
+            self.normal
+        };
         (depth, normal)
     }
 }

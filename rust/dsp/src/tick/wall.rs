@@ -1,13 +1,15 @@
 //! The wall at the inner rate: a unilateral spring-damper against the host's local boundary
-//! model (a plane through a point, with its outward normal), rendered every tick, with a
-//! time-domain passivity observer and controller (Hannaford and Ryu, 2002) that keeps the
-//! contact passive whatever the hand does.
+//! model (a point with its outward normal, and the boundary's bend along the slide: a circle,
+//! or a plane), rendered every tick, with a time-domain passivity observer and controller
+//! (Hannaford and Ryu, 2002) that keeps the contact passive whatever the hand does.
 //!
-//! The host moves the plane every Ts1 as the cutter moves (the nearest boundary point and its
-//! normal); the target pushes back along the normal at every Ts2, so the wall's stiffness no
-//! longer waits for the host. With the cutter at x and the plane through p with normal n, the
-//! penetration is δ = n·(x − p). With F the hand's force as the sensor measures it (eq. 7.2,
-//! 7.5) and F_out = max(0, n·F) its outward part, the wall's force along n is
+//! The host moves the model every Ts1 as the cutter moves (the nearest boundary point, its
+//! normal and the curvature either side of it); the target pushes back along the normal at
+//! every Ts2, so the wall's stiffness no longer waits for the host. With the cutter at x, the
+//! penetration δ past the model and the normal n at the cutter come from
+//! [`WallModel::local`] (for a plane through p, δ = n·(x − p)). With F the hand's force as the
+//! sensor measures it (eq. 7.2, 7.5) and F_out = max(0, n·F) its outward part, the wall's force
+//! along n is
 //!
 //!   f = −max(0, u + k δ + b n·ẋ)   where u + k δ > 0 (or δ > 0), and 0 otherwise,
 //!   u = min(s F_out, k r)   (r = WALL_TAKE_UP_REACH_M_MAX),

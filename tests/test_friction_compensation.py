@@ -129,6 +129,37 @@ def test_on_the_wall_a_cutter_the_hand_lets_go_of_stops_and_stays():
     assert past.max() < 0.1e-3
 
 
+def test_on_the_wall_a_hand_pushing_straight_out_does_not_slide_the_cutter():
+    """With the compensation working on the wall, a still joint's branch and the take-up of
+    the law's outward push must not turn a push into the wall into a slide along it. A spring
+    hand pressing the cutter straight out against the 20 mm circle at 5 N: the cutter, on the
+    wall, creeps less than 10 µm along it over the last 0.5 s."""
+    res = scenario.with_bare_hand(scenario.with_strategy("wall", WALL_SCENARIO), r.SpringHandConfig(stiffness_n_per_m=2000.0, damping_n_s_per_m=0.0, force_limit_n=5.0))
+    boundary = build_constraint(res)
+    centre = np.array([*res.constraint["centre_m"], 0.0])
+    world = LockstepWorld(res)
+    interp = build_interpreter(res)
+    held = []
+    try:
+        while world.state.time_s < 2.0:
+            state = StateView(world.sim.state())
+            x = np.array(interp.arm.forward(state.q))
+            rel = (x - centre) * np.array([1.0, 1.0, 0.0])
+            out = rel / np.linalg.norm(rel) if np.linalg.norm(rel) > 1e-6 else np.array([1.0, 0.0, 0.0])
+            world.sim.set_hand(tuple(x + 2.5e-3 * out), state.time_s >= 0.2)
+            if state.time_s >= 1.5:
+                held.append(x)
+            world.cycle(interp)
+    finally:
+        world.close()
+    held = np.array(held)
+    past = boundary.penetration_many(held)
+    creep = float(np.linalg.norm(held[-1] - held[0]))
+    print(f"\npressed out at 5 N: {past.mean() * 1e3:+.3f} mm past the boundary, creeping {creep * 1e3:.4f} mm in 0.5 s")
+    assert np.all(np.abs(past) < 0.1e-3), "the cutter is on the wall"
+    assert creep < 10e-6
+
+
 def test_with_no_hand_the_compensation_moves_nothing(identified):
     """3 s at rest, no hand, the sensor's noise on: the joints do not move a count."""
     res = _compensated(0.95, identified)

@@ -109,7 +109,7 @@ def test_a_wall_at_the_scenarios_own_bound_is_accepted_whatever_its_digits():
         assert after.row[COL["commands_rejected"]] == 0, f"k = {k!r}: {REJECTIONS[int(after.row[COL['last_rejection']])]}"
 
 
-def test_the_interpreter_puts_the_plane_on_the_nearest_boundary_point():
+def test_the_interpreter_puts_the_model_on_the_nearest_boundary_point():
     """The local model: through x + d·n, d the distance inside the boundary, n outward."""
     r = scenario.load(None, {"wall": {"enabled": True}})
     interp = scenario.build_interpreter(r)
@@ -138,7 +138,7 @@ def test_the_breakaway_force_is_the_sensors_reading_when_the_cutter_starts_to_mo
     assert implicit.spring_n == pytest.approx(implicit.force_n, rel=0.1), "the sensor reads the hand's spring"
 
 
-def test_the_plane_is_taken_where_the_cutter_will_be_half_a_host_period_on():
+def test_the_model_is_taken_where_the_cutter_will_be_half_a_host_period_on():
     """The host's local model holds for a whole period while the cutter slides: the plane is
     the tangent at the boundary point nearest x + v·Ts1/2, not at x."""
     r = scenario.load(None, {"wall": {"enabled": True}})

@@ -32,7 +32,7 @@ KI_MAX: Final = (1e5, 1e5, 1e6)
 #: The wall at the inner rate: the stiffest and most damped the target takes (N/m, N·s/m).
 WALL_STIFFNESS_N_PER_M_MAX: Final = float(_native.LIMITS["wall_stiffness_n_per_m_max"])
 WALL_DAMPING_N_S_PER_M_MAX: Final = float(_native.LIMITS["wall_damping_n_s_per_m_max"])
-#: The largest share of the hand's measured outward push the wall takes up at its plane.
+#: The largest share of the hand's measured outward push the wall takes up at its surface.
 WALL_HAND_FORCE_SHARE_MAX: Final = float(_native.LIMITS["wall_hand_force_share_max"])
 #: The sharpest bend of the wall's local model, 1/m (a radius of at least 1 mm).
 WALL_CURVATURE_PER_M_MAX: Final = float(_native.LIMITS["wall_curvature_per_m_max"])

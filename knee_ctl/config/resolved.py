@@ -191,7 +191,7 @@ class TargetConfig(Frozen, frozen=True, kw_only=True):
     monitor: Monitor
     #: The identified friction the target cancels in part while a command sets FRICTION (None: it refuses the bit).
     friction: FrictionModel | None = None
-    #: The share of the hand's measured outward push the wall takes up at its plane ([wall]; 0 without a wall).
+    #: The share of the hand's measured outward push the wall takes up at its surface ([wall]; 0 without a wall).
     wall_hand_force_share: float = 0.0
 
 
@@ -200,7 +200,7 @@ class WallSettings(Frozen, frozen=True, kw_only=True):
 
     stiffness_n_per_m: float
     damping_n_s_per_m: float
-    #: The plane, and θ_d where it lies on the boundary, are taken where the cutter will be
+    #: The wall's model, and θ_d where it lies on the boundary, are taken where the cutter will be
     #: this much later sliding along the boundary (half a host period, s): the command holds
     #: until the next one, and the cutter slides on meanwhile.
     lead_s: float = 0.0

@@ -472,7 +472,7 @@ class Wall(Table, frozen=True, kw_only=True):
     hand_force_share: Annotated[
         float,
         field(
-            "the share of the hand's measured outward push the wall takes up at its plane (eq. 5.39 at the inner rate): 1 holds a steady push on the plane, 0 leaves it to the spring (F/k past)",
+            "the share of the hand's measured outward push the wall takes up at its surface (eq. 5.39 at the inner rate): 1 holds a steady push on the surface, 0 leaves it to the spring (F/k past)",
             "0–1",
             ge=0.0,
             le=limits.WALL_HAND_FORCE_SHARE_MAX,

@@ -197,10 +197,11 @@ class Interpreter:
         cutter, p = x + d·n (d the distance inside the boundary, < 0 past it), its outward
         normal n, and how the boundary bends along the slide: the tangent t and curvature κ of
         the circle through p (normal n there) nearest the boundary points at the period's two
-        ends, x ∓ step (:func:`_bend`). The target renders that circle until the next cycle, so
-        the model follows a curved boundary however far the cutter slides in the period; a
-        plane's error grew with the square of the slide (on the 20 mm circle, 0.12 mm at
-        220 mm/s over Ts1 = 20 ms). `x` is where the cutter will be half a host period on
+        ends, those nearest p ∓ step (:func:`_bend`). The target renders that circle until the
+        next cycle, so on a boundary of constant curvature the model stays on it however far
+        the cutter slides in the period (elsewhere its error is the change of curvature over
+        the slide); a plane's error grew with the square of the slide (on the 20 mm circle,
+        0.12 mm at 220 mm/s over Ts1 = 20 ms). `x` is where the cutter will be half a host period on
         (:meth:`_ahead`) and `step` the slide to there. No slide, or one too short to measure
         a bend over, gives the tangent plane."""
         w = self.config.wall
@@ -252,18 +253,21 @@ BEND_CHORD_M_MIN = 1e-4
 def _bend(point: np.ndarray, n: np.ndarray, ends: list[np.ndarray]) -> tuple[np.ndarray, float]:
     """The unit tangent t along the chord between the boundary points `ends` and the curvature
     κ (1/m, > 0 where the boundary bends toward the cutter's side) of the circle through
-    `point` with normal `n` there that passes nearest them: with u = t·(e − p), w = n·(e − p),
-    such a circle is κ (u² + w²) + 2w = 0, so κ = −2 Σ w (u² + w²) / Σ (u² + w²)² (least
-    squares), clamped to ±LIMITS["wall_curvature_per_m_max"]."""
+    `point` with normal `n` there that passes nearest them: with a = t·(e − p), w = n·(e − p),
+    such a circle is κ (a² + w²) + 2w = 0, so κ = −2 Σ w (a² + w²) / Σ (a² + w²)² (least
+    squares), clamped to ±LIMITS["wall_curvature_per_m_max"]. Ends it cannot measure a bend
+    between (too close, or not finite) give the plane: no tangent and κ = 0."""
     chord = ends[1] - ends[0]
     along = chord - float(chord @ n) * n
     length = float(np.linalg.norm(along))
-    if length < BEND_CHORD_M_MIN:
+    if not length >= BEND_CHORD_M_MIN:  # also a non-finite end (a bad table entry): the plane
         return np.zeros(3), 0.0
     t = along / length
-    uw = [(float(t @ (e - point)), float(n @ (e - point))) for e in ends]
-    den = sum((u * u + w * w) ** 2 for u, w in uw)
-    kappa = -2.0 * sum(w * (u * u + w * w) for u, w in uw) / den
+    ab = [(float(t @ (e - point)), float(n @ (e - point))) for e in ends]
+    den = sum((a * a + w * w) ** 2 for a, w in ab)
+    kappa = -2.0 * sum(w * (a * a + w * w) for a, w in ab) / den
+    if not np.isfinite(kappa):
+        return np.zeros(3), 0.0
     return t, float(np.clip(kappa, -limits.WALL_CURVATURE_PER_M_MAX, limits.WALL_CURVATURE_PER_M_MAX))
 
 

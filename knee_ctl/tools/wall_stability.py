@@ -8,9 +8,11 @@ seen by a force along n, M(q) of eq. 6.12 with the Z axis)::
 
 — a force f along n accelerates the cutter along n by exactly ``nᵀ J M⁻¹ Jᵀ n · f``, whatever it
 does along the tangent, so for the wall alone the normal motion is this one mass. Past the
-plane the strategy's zone-III joint gains act too, from the same measured θ and θ̇, and the
+plane the strategy's zone-III joint stiffness acts too, from the same measured θ, and the
 rig's viscous friction; they are seen along n as ``nᵀ J⁻ᵀ K J⁻¹ n`` (the force along n per unit
-displacement, or velocity, along n). The wall ``−(k δ + b v)`` then closes the sampled loop of
+displacement, or velocity, along n). The strategy's damping b_s is computed the same way but
+left out of the loop: the target takes up the law's outward push while the wall pushes, so b_s
+damps the cutter moving out but not rebounding in, and the map takes the worse case. The wall ``−(k δ + b v)`` then closes the sampled loop of
 ``knee_stability`` (ZOH, the target's computation delay, its velocity window and filter), in
 Rust with faer. The worst case is the lightest: the boundary point (sampled along the
 constraint's zone II/III outline) where m_n is smallest.
@@ -58,8 +60,14 @@ class NormalAxis:
     strategy_stiffness_n_per_m: float
     strategy_damping_n_s_per_m: float
 
-    def native(self) -> tuple[float, float, float, float]:
-        return (self.mass_kg, self.viscous_n_s_per_m, self.strategy_stiffness_n_per_m, self.strategy_damping_n_s_per_m)
+    def natives(self) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
+        """The loop with the strategy's damping along n and without it. While the wall pushes,
+        the target takes up the law's outward push (rust/dsp/src/tick/wall.rs,
+        without_outward_push), so b_s damps a cutter moving out but not one rebounding in; which
+        of the two is worse depends on the delay (a delayed damping can destabilise), so the map
+        asks for both."""
+        with_b = (self.mass_kg, self.viscous_n_s_per_m, self.strategy_stiffness_n_per_m, self.strategy_damping_n_s_per_m)
+        return with_b, (*with_b[:3], 0.0)
 
 
 @dataclass(frozen=True)
@@ -191,12 +199,17 @@ def _elbow(rig: dict[str, Any]) -> float:
 
 
 def spectral_radius(axis: NormalAxis, sampling: Sampling, stiffness_n_per_m: float, damping_n_s_per_m: float) -> float:
-    return _native.wall_spectral_radius(axis.native(), sampling.native(), stiffness_n_per_m, damping_n_s_per_m)
+    """The larger of the loop's two spectral radii, with the strategy's damping and without."""
+    return max(_native.wall_spectral_radius(a, sampling.native(), stiffness_n_per_m, damping_n_s_per_m) for a in axis.natives())
 
 
 def max_stable_stiffness(axis: NormalAxis, sampling: Sampling, damping_n_s_per_m: float, stiffness_max_n_per_m: float = limits.WALL_STIFFNESS_N_PER_M_MAX, steps: int = 200) -> StiffnessLimit:
-    kind, k = _native.wall_max_stable_stiffness(axis.native(), sampling.native(), damping_n_s_per_m, stiffness_max_n_per_m, steps)
-    return StiffnessLimit(kind, k)
+    """The largest stiffness stable both with the strategy's damping and without it."""
+    found = [StiffnessLimit(*_native.wall_max_stable_stiffness(a, sampling.native(), damping_n_s_per_m, stiffness_max_n_per_m, steps)) for a in axis.natives()]
+    if any(f.kind == "nowhere" for f in found):
+        return StiffnessLimit("nowhere", None)
+    below = [f.stiffness_n_per_m for f in found if f.kind == "below" and f.stiffness_n_per_m is not None]
+    return StiffnessLimit("below", min(below)) if below else StiffnessLimit("throughout", None)
 
 
 def check_wall(axis: NormalAxis, sampling: Sampling, stiffness_n_per_m: float, damping_n_s_per_m: float) -> str | None:
@@ -246,7 +259,8 @@ class WallMap:
 
 
 def wall_map(axis: NormalAxis, sampling: Sampling, ts2_s: list[float], stiffness: np.ndarray, damping: np.ndarray) -> WallMap:
-    grids = [_native.wall_stability_map(axis.native(), sampling.at(t).native(), np.asarray(stiffness, float), np.asarray(damping, float)) for t in ts2_s]
+    k, b = np.asarray(stiffness, float), np.asarray(damping, float)
+    grids = [np.maximum(*(np.asarray(_native.wall_stability_map(a, sampling.at(t).native(), k, b)) for a in axis.natives())) for t in ts2_s]
     return WallMap(
         axis=axis,
         sampling=sampling,

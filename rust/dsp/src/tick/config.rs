@@ -43,7 +43,7 @@ pub struct TargetConfig {
     #[serde(default)]
     pub friction: Option<FrictionModel>,
     /// The share of the hand's measured outward force (along the wall's normal) the wall takes
-    /// up at its plane, 0 ..= 1 ([`crate::tick::wall`]); 0: a plain spring-damper.
+    /// up at its surface, 0 ..= 1 ([`crate::tick::wall`]); 0: a plain spring-damper.
     #[serde(default)]
     pub wall_hand_force_share: f64,
     pub monitor: MonitorConfig,

@@ -18,7 +18,10 @@ fn mat(m: &[[f64; 3]; 3]) -> Matrix3<f64> {
     Matrix3::from_fn(|i, j| m[i][j])
 }
 
-/// The law's effort for one tick, and the integrator's new state in `integral`.
+/// The law's effort for one tick with the wall's share, and the integrator's new state in
+/// `integral` (the tests' shorthand; the tick adds the friction compensation and the take-up
+/// between [`host_law`] and [`limited`]).
+#[cfg(test)]
 pub fn effort(cmd: &Command, q: &Vector3<f64>, dq: &Vector3<f64>, integral: &mut Vector3<f64>, tick_s: f64, tau_wall: &Vector3<f64>) -> Vector3<f64> {
     limited(cmd, &(host_law(cmd, q, dq, integral, tick_s) + tau_wall))
 }

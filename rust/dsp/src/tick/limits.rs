@@ -49,16 +49,20 @@ pub const WALL_STIFFNESS_N_PER_M_MAX: f64 = 1.0e6;
 pub const WALL_DAMPING_N_S_PER_M_MAX: f64 = 1.0e4;
 /// A wall's normal must be a unit vector within this: |‖n‖ − 1| at most.
 pub const WALL_NORMAL_UNIT_TOLERANCE: f64 = 1e-6;
-/// The sharpest bend a wall's local model may have, 1/m: a radius of at least 1 mm, beyond
-/// the take-up's reach (below), so the circle's centre is never within it.
+/// The sharpest bend a wall's local model may have, 1/m: a radius of at least 1 mm, more than
+/// three times the take-up's reach (below), so where the take-up acts the circle is well
+/// defined (beyond its centre the model is the plane, [`crate::tick::wall::WallModel::local`]).
 pub const WALL_CURVATURE_PER_M_MAX: f64 = 1000.0;
-/// The largest share of the hand's measured outward force the wall takes up at its plane
+/// A wall's model point lies within this distance of the robot's base on every axis, m (the
+/// arm reaches 0.287 m, as for a hand's anchor).
+pub const WALL_POINT_M_ABS_MAX: f64 = HAND_BOX_HALF_WIDTH_M;
+/// The largest share of the hand's measured outward force the wall takes up at its surface
 /// ([`crate::tick::wall`]): at 1 a still hand's push is held with the cutter on the plane; more
 /// would push the cutter back from the plane against a hand that is not moving it.
 pub const WALL_HAND_FORCE_SHARE_MAX: f64 = 1.0;
 /// The farthest inside its plane the take-up moves the wall's rest point, m: min(s F_out, k ×
 /// this) / k. A soft wall (or k = 0) must not reach across the workspace to cancel a push far
-/// from the boundary; at 250 kN/m it still takes up 75 N.
+/// from the boundary; at 200 kN/m it still takes up 60 N.
 pub const WALL_TAKE_UP_REACH_M_MAX: f64 = 0.3e-3;
 /// The largest share of the identified friction the target cancels: it leaves at least 5 % of
 /// the sliding friction to stop a joint the hand lets go of (a share of 1 would drift on any
@@ -75,7 +79,7 @@ pub enum Limit {
 }
 
 /// Every limit by its exported name (SI units in the name), in the order above.
-pub const TABLE: [(&str, Limit); 24] = [
+pub const TABLE: [(&str, Limit); 25] = [
     ("ts2_s_min", Limit::Si(TS2_S_MIN)),
     ("ts2_s_max", Limit::Si(TS2_S_MAX)),
     ("ticks_per_host_min", Limit::Count(TICKS_PER_HOST_MIN)),
@@ -98,6 +102,7 @@ pub const TABLE: [(&str, Limit); 24] = [
     ("wall_hand_force_share_max", Limit::Si(WALL_HAND_FORCE_SHARE_MAX)),
     ("wall_take_up_reach_m_max", Limit::Si(WALL_TAKE_UP_REACH_M_MAX)),
     ("wall_curvature_per_m_max", Limit::Si(WALL_CURVATURE_PER_M_MAX)),
+    ("wall_point_m_abs_max", Limit::Si(WALL_POINT_M_ABS_MAX)),
     ("friction_share_max", Limit::Si(FRICTION_SHARE_MAX)),
     ("friction_velocity_band_above", Limit::Si(FRICTION_VELOCITY_BAND_ABOVE)),
 ];

@@ -1,6 +1,6 @@
 //! Command validation: the target applies no command that fails these checks (docs/architecture.md §4).
 
-use crate::tick::limits::{WALL_CURVATURE_PER_M_MAX, WALL_DAMPING_N_S_PER_M_MAX, WALL_NORMAL_UNIT_TOLERANCE, WALL_STIFFNESS_N_PER_M_MAX};
+use crate::tick::limits::{WALL_CURVATURE_PER_M_MAX, WALL_DAMPING_N_S_PER_M_MAX, WALL_NORMAL_UNIT_TOLERANCE, WALL_POINT_M_ABS_MAX, WALL_STIFFNESS_N_PER_M_MAX};
 use crate::wire::layout::{command_flags, Command, Rejection, SafeCause, LAYOUT_VERSION};
 use knee_hal::JOINTS;
 use serde::{Deserialize, Serialize};
@@ -74,11 +74,16 @@ pub fn validate(cmd: &Command, last_seq: Option<u64>, b: &CommandBounds, frictio
         let (n, t) = (cmd.wall_normal, cmd.wall_tangent);
         let k = (0.0..=b.wall_stiffness_max_n_per_m.min(WALL_STIFFNESS_N_PER_M_MAX)).contains(&cmd.wall_stiffness_n_per_m);
         let d = (0.0..=b.wall_damping_max_n_s_per_m.min(WALL_DAMPING_N_S_PER_M_MAX)).contains(&cmd.wall_damping_n_s_per_m);
-        // A bend needs its direction: a unit tangent normal to n. A plane needs none.
+        // A bend needs its direction: a unit tangent normal to n. A plane needs none (zero).
         let kappa = cmd.wall_curvature_per_m;
-        let bend = kappa.abs() <= WALL_CURVATURE_PER_M_MAX
-            && (kappa == 0.0 || (unit(&t) && (n[0] * t[0] + n[1] * t[1] + n[2] * t[2]).abs() <= WALL_NORMAL_UNIT_TOLERANCE));
-        if !(unit(&n) && k && d && bend) {
+        let tangent = if t == [0.0; 3] {
+            kappa == 0.0
+        } else {
+            unit(&t) && (n[0] * t[0] + n[1] * t[1] + n[2] * t[2]).abs() <= WALL_NORMAL_UNIT_TOLERANCE
+        };
+        let bend = kappa.abs() <= WALL_CURVATURE_PER_M_MAX && tangent;
+        let near = cmd.wall_point_m.iter().all(|c| c.abs() <= WALL_POINT_M_ABS_MAX);
+        if !(unit(&n) && k && d && bend && near) {
             return Err(Rejection::WallOutOfBounds);
         }
     }
@@ -202,6 +207,18 @@ mod tests {
             w.wall_tangent = bad;
             assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::WallOutOfBounds), "{bad:?}");
         }
+        // A plane may carry its tangent, but not one that is neither zero nor unit.
+        w.wall_curvature_per_m = 0.0;
+        w.wall_tangent = [1.0, 0.0, 0.0];
+        assert_eq!(validate(&w, None, &bounds(), false), Ok(()));
+        w.wall_tangent = [1e200, 0.0, 0.0];
+        assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::WallOutOfBounds));
+        // The model's point must be in the robot's workspace.
+        let mut far = c;
+        far.wall_point_m = [0.0, -WALL_POINT_M_ABS_MAX * 1.01, 0.0];
+        assert_eq!(validate(&far, None, &bounds(), false), Err(Rejection::WallOutOfBounds));
+        far.wall_point_m = [1e306, 0.0, 0.0];
+        assert_eq!(validate(&far, None, &bounds(), false), Err(Rejection::WallOutOfBounds));
         w.wall_tangent = [1.0, 0.0, 0.0];
         w.wall_curvature_per_m = WALL_CURVATURE_PER_M_MAX * 1.01;
         assert_eq!(validate(&w, None, &bounds(), false), Err(Rejection::WallOutOfBounds));

@@ -16,7 +16,7 @@
 //!
 //! never pulling the cutter back toward the wall (the max). The share s of the measured push is
 //! eq. 5.39's feed-forward −Jᵀ F_n at the inner rate: a spring alone holds a push F only
-//! F/k past the plane (0.08 mm at 20 N against 250 kN/m, near the stiffest the stability map
+//! F/k past the plane (0.1 mm at 20 N against 200 kN/m, near the stiffest the stability map
 //! allows at 625 µs), while with s = 1
 //! the spring's rest point moves u/k inward, so a steady push is held with the cutter on
 //! the plane and the spring only meets what the push does faster than a tick. The stiffness
@@ -73,26 +73,27 @@ pub struct WallModel {
 impl WallModel {
     /// The cutter's penetration δ past the boundary and the boundary's outward normal there.
     /// A plane: δ = n·(x − p) and n. Bent: the circle through p with normal n and curvature κ
-    /// in the plane of n and t (swept along n × t). With u = t·(x − p), w = n·(x − p) and
-    /// s = √(κ²u² + (1 + κw)²), its distance and normal are
+    /// in the plane of n and t (swept along n × t). With a = t·(x − p), w = n·(x − p) and
+    /// h = √(κ²a² + (1 + κw)²), its distance and normal are
     ///
-    ///   δ = (κ (u² + w²) + 2w) / (1 + s),   n_x = (κ u t + (1 + κ w) n) / s,
+    ///   δ = (κ (a² + w²) + 2w) / (1 + h),   n_x = (κ a t + (1 + κ w) n) / h,
     ///
-    /// the circle's |x − c| − 1/κ written so that κ → 0 is the plane (and either sign works).
+    /// the circle's signed distance (|x − c| − 1/κ for κ > 0, 1/|κ| − |x − c| for κ < 0) written
+    /// so that κ → 0 is the plane. Beyond the circle's centre along n (1 + κw ≤ 0) the circle
+    /// no longer says which way is out, so the model is the plane there: for κ > 0 that is more
+    /// than a radius inside (no push), for κ < 0 more than a radius past, pushed back along −n.
     #[inline]
     pub fn local(&self, x: &Vector3<f64>) -> (f64, Vector3<f64>) {
         let k = self.curvature_per_m;
         let d = x - self.point_m;
-        let (u, w) = (self.tangent.dot(&d), self.normal.dot(&d));
-        let s = ((k * u).powi(2) + (1.0 + k * w).powi(2)).sqrt();
-        let depth = (k * (u * u + w * w) + 2.0 * w) / (1.0 + s);
-        // At the circle's centre (only ever deep inside or past it) the normal stays n.
-        let normal = if s > 1e-9 {
-            (self.tangent * (k * u) + self.normal * (1.0 + k * w)) / s
-        } else {
-            self.normal
-        };
-        (depth, normal)
+        let w = self.normal.dot(&d);
+        if k == 0.0 || 1.0 + k * w <= 0.0 {
+            return (w, self.normal);
+        }
+        let a = self.tangent.dot(&d);
+        let h = ((k * a).powi(2) + (1.0 + k * w).powi(2)).sqrt();
+        let depth = (k * (a * a + w * w) + 2.0 * w) / (1.0 + h);
+        (depth, (self.tangent * (k * a) + self.normal * (1.0 + k * w)) / h)
     }
 }
 
@@ -162,9 +163,14 @@ impl PassivityObserver {
 /// along the boundary, stay. The force is F = J⁻ᵀ τ (eq. 5.31); at a singular arm `tau` stays.
 #[inline]
 pub fn without_outward_push(jac: &Matrix3<f64>, n: &Vector3<f64>, tau: &Vector3<f64>) -> Vector3<f64> {
-    // |det J| = l1 l2 |sin θ2|: near the stretched arm J⁻ᵀ τ, and the push it takes away, blow up.
-    const SINGULAR_DET_M2: f64 = 1e-6; // as the host's interpreter treats it
-    if jac.determinant().abs() < SINGULAR_DET_M2 {
+    // Near the stretched arm J⁻ᵀ τ, and the torque that takes its outward part away, blow up:
+    // at θ2 = 0.02 rad 0.1 N·m becomes 12 N·m. |det J| over the product of J's column lengths
+    // (the sine of the angle between them; about l1 |sin θ2| / |x| for eq. 6.4) bounds the
+    // blow-up scale-free: below 0.1 the law is left whole. The thesis's circle sits at 0.64.
+    const CONDITION_MIN: f64 = 0.1;
+    let columns: f64 = (0..3).map(|i| jac.column(i).norm()).product();
+    let condition = jac.determinant().abs() / columns;
+    if condition.is_nan() || condition < CONDITION_MIN {
         return *tau;
     }
     let Some(force) = jac.transpose().lu().solve(tau) else {
@@ -268,16 +274,25 @@ mod tests {
         let r = 0.02;
         for (kappa, centre) in [(1.0 / r, p - n * r), (-1.0 / r, p + n * r)] {
             let m = WallModel { curvature_per_m: kappa, tangent: t, normal: n, point_m: p, ..plane_at(&p, 1e5, 0.0) };
-            for angle in [-0.6f64, -0.1, 0.0, 0.3, 1.2] {
-                // The radial direction out of the allowed side: away from the centre inside a
-                // circle (κ > 0), toward it outside one (κ < 0).
-                let radial = (t * angle.sin() + n * angle.cos()) * kappa.signum();
+            for angle in [-1.2f64, -0.6, -0.1, 0.0, 0.3, 1.2] {
+                // The outward normal at the circle's point at this angle from p (its near half):
+                // away from the centre inside a circle (κ > 0), toward it outside one (κ < 0).
+                let out = t * angle.sin() + n * angle.cos();
+                let on = centre + out * (kappa.signum() * r);
                 for off in [-1e-3, 0.0, 2e-4] {
-                    let x = centre + radial * kappa.signum() * r + radial * off;
-                    let (depth, normal) = m.local(&x);
+                    let (depth, normal) = m.local(&(on + out * off));
                     assert!((depth - off).abs() < 1e-12, "κ {kappa}, angle {angle}, off {off}: δ {depth}");
-                    assert!((normal - radial).norm() < 1e-9, "κ {kappa}, angle {angle}: n {normal}");
+                    assert!((normal - out).norm() < 1e-9, "κ {kappa}, angle {angle}: n {normal}");
                 }
+            }
+        }
+        // Beyond the centre along n the model is the plane: inside a circle (κ > 0) more than a
+        // radius in, no push; outside one (κ < 0) more than a radius past, pushed back along −n.
+        for (kappa, w) in [(1.0 / r, -1.5 * r), (1.0 / r, -2.5 * r), (-1.0 / r, 1.5 * r), (-1.0 / r, 2.5 * r)] {
+            let m = WallModel { curvature_per_m: kappa, tangent: t, normal: n, point_m: p, ..plane_at(&p, 1e5, 0.0) };
+            for a in [0.0, 0.3 * r, 3.0 * r] {
+                let (depth, normal) = m.local(&(p + n * w + t * a));
+                assert!((depth - w).abs() < 1e-12 && normal == n, "κ {kappa}, w {w}, a {a}: {depth} {normal}");
             }
         }
         let plane = WallModel { tangent: t, normal: n, point_m: p, ..plane_at(&p, 1e5, 0.0) };
@@ -300,11 +315,23 @@ mod tests {
         // A push back in is left alone.
         let tau = jac.transpose() * (n * -5.0 + t * 3.0);
         assert_eq!(without_outward_push(&jac, &n, &tau), tau);
-        // At and near a singular arm (θ2 = 0) nothing is changed.
+        // At and near a singular arm (θ2 = 0) nothing is changed, and the largest change it
+        // makes just above the cut-off stays within 15 times the torque.
         let tau = Vector3::new(1.0, 0.5, 0.0);
-        for q2 in [0.0, 1e-5] {
+        for q2 in [0.0, 1e-5, 0.02, 0.1] {
             let (_, singular) = LINKS.kinematics(&Vector3::new(0.3, q2, 0.0));
-            assert_eq!(without_outward_push(&singular, &n, &tau), tau);
+            assert_eq!(without_outward_push(&singular, &n, &tau), tau, "θ2 = {q2}");
+        }
+        for q2 in [0.2f64, 0.4, 1.0] {
+            let (_, jac) = LINKS.kinematics(&Vector3::new(0.3, q2, 0.0));
+            for angle in 0..24 {
+                let a = angle as f64 * std::f64::consts::PI / 12.0;
+                let n = Vector3::new(a.cos(), a.sin(), 0.0);
+                for tau in [Vector3::new(0.1, 0.0, 0.0), Vector3::new(0.0, 0.1, 0.0), Vector3::new(0.1, -0.1, 0.0)] {
+                    let changed = (without_outward_push(&jac, &n, &tau) - tau).norm();
+                    assert!(changed <= 15.0 * tau.norm(), "θ2 {q2}, n at {a:.2}: {changed} for {}", tau.norm());
+                }
+            }
         }
     }
 

@@ -198,7 +198,8 @@ impl TargetCore {
             self.enter_safe(cause);
         }
         let cmd = &self.active;
-        let drive = !self.safe && cmd.flags & cf::SERVO_ENABLE != 0;
+        let mut drive = !self.safe && cmd.flags & cf::SERVO_ENABLE != 0;
+        let mut unfit = false; // the law's effort was not a number
         let mut out = RigOutputs::SAFE;
         let mut effort = [0.0; JOINTS];
         let walled = drive && cmd.flags & cf::WALL != 0;
@@ -240,15 +241,25 @@ impl TargetCore {
                 tau = wall::without_outward_push(&jac, &wall.normal, &tau);
             }
             let tau = law::limited(cmd, &(tau + wall.tau));
-            for j in 0..JOINTS {
-                out.dac_codes[j] = self.sensing.dac_code(j, tau[j]);
-                effort[j] = self.sensing.effort_of_code(j, out.dac_codes[j]);
+            if tau.iter().all(|t| t.is_finite()) {
+                for j in 0..JOINTS {
+                    out.dac_codes[j] = self.sensing.dac_code(j, tau[j]);
+                    effort[j] = self.sensing.effort_of_code(j, out.dac_codes[j]);
+                }
+                out.brake_on = false;
+                out.cutter_on = cmd.flags & cf::CUTTER != 0;
+            } else {
+                drive = false; // `out` stays safe: the brake, no effort, no cutter
+                unfit = true;
             }
-            out.brake_on = false;
-            out.cutter_on = cmd.flags & cf::CUTTER != 0;
-        } else {
+        }
+        if unfit {
+            self.enter_safe(SafeCause::Effort);
+        }
+        if !drive {
             self.integral = Vector3::zeros();
         }
+        let cmd = &self.active;
         let mut flags = 0;
         if self.safe {
             flags |= sf::SAFE;
@@ -561,6 +572,27 @@ pub(crate) mod tests {
         let (_, on) = core.tick(&inputs, 1, 0.000625);
         assert!(on.wall_force_n < -0.5, "the wall pushes: {}", on.wall_force_n);
         assert!((force_along_n(&on) - on.wall_force_n).abs() < 0.1, "{} N along n, the wall's {} N", force_along_n(&on), on.wall_force_n);
+    }
+
+    /// A valid command whose law overflows (gains at their bounds, a set-point at the edge of
+    /// f64) gives no effort to apply: the target goes safe, the brake on, and does not
+    /// re-arm on the same command.
+    #[test]
+    fn an_effort_that_is_not_a_number_ends_in_the_safe_state() {
+        let mut cmd = arm_command(1);
+        cmd.kp = [[5000.0, 5000.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]];
+        cmd.q_d = [1e308, -1e308, 0.0]; // finite, so valid; 5000 × ±1e308 is ±inf, their sum NaN
+        let mut core = TargetCore::new(config());
+        core.offer(&cmd, 0, 0.0).unwrap();
+        let (out, s) = core.tick(&RigInputs::default(), 1, 0.000625);
+        assert_eq!(out, RigOutputs::SAFE);
+        assert_eq!(s.safe_cause, SafeCause::Effort as u32);
+        assert_ne!(s.flags & sf::SAFE, 0);
+        assert_eq!(s.flags & sf::SERVO_ON, 0);
+        assert_eq!(s.effort, [0.0; JOINTS]);
+        assert_eq!(s.safe_entries, 1);
+        let (out, _) = core.tick(&RigInputs::default(), 2, 0.00125);
+        assert_eq!(out, RigOutputs::SAFE, "latched");
     }
 
     #[test]

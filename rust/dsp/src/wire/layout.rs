@@ -95,12 +95,15 @@ pub enum SafeCause {
     Heartbeat = 9,
     /// The `handpiece` service went quiet for longer than its timeout (or never spoke).
     Handpiece = 10,
+    /// The effort the law gave was not a number (a valid command can still overflow: gains at
+    /// their bounds times a set-point far from the arm); nothing was applied.
+    Effort = 11,
 }
 
 impl SafeCause {
     /// Indexed by the discriminant (the names Python and docs/dpm.md use).
-    pub const NAMES: [&'static str; 11] =
-        ["none", "startup", "watchdog", "stop", "host_fault", "deadman", "estop", "force", "position", "heartbeat", "handpiece"];
+    pub const NAMES: [&'static str; 12] =
+        ["none", "startup", "watchdog", "stop", "host_fault", "deadman", "estop", "force", "position", "heartbeat", "handpiece", "effort"];
     /// The causes a host may ask for with the FAULT bit.
     const HOST_FAULTS: [SafeCause; 6] =
         [SafeCause::HostFault, SafeCause::Deadman, SafeCause::EStop, SafeCause::Force, SafeCause::Position, SafeCause::Heartbeat];
@@ -696,7 +699,7 @@ mod layout_tests {
 
     #[test]
     fn the_name_tables_end_with_the_last_variant() {
-        assert_eq!(SafeCause::NAMES.len(), SafeCause::Handpiece as usize + 1);
+        assert_eq!(SafeCause::NAMES.len(), SafeCause::Effort as usize + 1);
         assert_eq!(Rejection::NAMES.len(), Rejection::FrictionNotConfigured as usize + 1);
         assert_eq!(SafeCause::NAMES[SafeCause::HostFault as usize], "host_fault");
         assert_eq!(SafeCause::from_fault_code(SafeCause::Heartbeat as u32), Some(SafeCause::Heartbeat));

@@ -63,11 +63,12 @@ def test_the_free_zone_breaks_away_at_half_a_newton_with_compensation(identified
     assert with_fc.force_n is not None and with_fc.force_n <= 0.5
 
 
-def _push_then_let_go(resolved, pull=lambda x: np.array([5e-4, 0.0, 0.0]), push_s: float = 0.5, after_s: float = 0.6, free_zone: bool = True):
+def _push_then_let_go(resolved, pull=lambda x: np.array([5e-4, 0.0, 0.0]), push_s: float = 0.5, after_s: float = 0.6, free_zone: bool = True, record_from_s: float | None = None):
     """A spring hand (2000 N/m, at most 5 N) pulls the resting cutter at x by the stretch
-    `pull(x)` (m; 1 N along x by default) for `push_s`, then leaves the handle; returns the
-    cutter's positions (m) at each host cycle after the release. `free_zone`: the whole run
-    stays in zone I."""
+    `pull(x)` (m; 1 N along x by default) for `push_s` from 0.2 s, then leaves the handle;
+    returns the cutter's positions (m) at each host cycle from `record_from_s` (by default the
+    release). `free_zone`: the whole run stays in zone I."""
+    record_from_s = 0.2 + push_s if record_from_s is None else record_from_s
     res = scenario.with_bare_hand(resolved, r.SpringHandConfig(stiffness_n_per_m=2000.0, damping_n_s_per_m=0.0, force_limit_n=5.0))
     world = LockstepWorld(res)
     interp = build_interpreter(res)
@@ -78,7 +79,7 @@ def _push_then_let_go(resolved, pull=lambda x: np.array([5e-4, 0.0, 0.0]), push_
             x = np.array(interp.arm.forward(state.q))
             pushing = 0.2 <= state.time_s < 0.2 + push_s
             world.sim.set_hand(tuple(x + pull(x)), pushing)
-            if state.time_s >= 0.2 + push_s:
+            if state.time_s >= record_from_s:
                 after.append(x)
             world.cycle(interp)
             assert interp.last is not None and (interp.last.zone == 1 or not free_zone), "the experiment stays in the free zone"
@@ -109,11 +110,10 @@ def test_on_the_wall_a_cutter_the_hand_lets_go_of_stops_and_stays():
     zone I, and no further than 0.1 mm past the boundary."""
     res = scenario.with_strategy("wall", WALL_SCENARIO)
     boundary = build_constraint(res)
-    centre = np.array([*res.constraint["centre_m"], 0.0])
+    outward = _outward(res)
 
     def pull(x):
-        rel = (x - centre) * np.array([1.0, 1.0, 0.0])
-        out = rel / np.linalg.norm(rel) if np.linalg.norm(rel) > 1e-6 else np.array([1.0, 0.0, 0.0])
+        out = outward(x)
         along = np.array([-out[1], out[0], 0.0])
         # Out at 5 N to the wall; there 4.4 N along it and 1.5 N out against it.
         return 2.5e-3 * out if boundary.penetration_many(x[None, :])[0] < -1e-3 else 2.2e-3 * along + 0.75e-3 * out
@@ -130,34 +130,30 @@ def test_on_the_wall_a_cutter_the_hand_lets_go_of_stops_and_stays():
 
 
 def test_on_the_wall_a_hand_pushing_straight_out_does_not_slide_the_cutter():
-    """With the compensation working on the wall, a still joint's branch and the take-up of
-    the law's outward push must not turn a push into the wall into a slide along it. A spring
-    hand pressing the cutter straight out against the 20 mm circle at 5 N: the cutter, on the
-    wall, creeps less than 10 µm along it over the last 0.5 s."""
-    res = scenario.with_bare_hand(scenario.with_strategy("wall", WALL_SCENARIO), r.SpringHandConfig(stiffness_n_per_m=2000.0, damping_n_s_per_m=0.0, force_limit_n=5.0))
-    boundary = build_constraint(res)
-    centre = np.array([*res.constraint["centre_m"], 0.0])
-    world = LockstepWorld(res)
-    interp = build_interpreter(res)
-    held = []
-    try:
-        while world.state.time_s < 2.0:
-            state = StateView(world.sim.state())
-            x = np.array(interp.arm.forward(state.q))
-            rel = (x - centre) * np.array([1.0, 1.0, 0.0])
-            out = rel / np.linalg.norm(rel) if np.linalg.norm(rel) > 1e-6 else np.array([1.0, 0.0, 0.0])
-            world.sim.set_hand(tuple(x + 2.5e-3 * out), state.time_s >= 0.2)
-            if state.time_s >= 1.5:
-                held.append(x)
-            world.cycle(interp)
-    finally:
-        world.close()
-    held = np.array(held)
-    past = boundary.penetration_many(held)
+    """With the compensation working on the wall, a still joint's compensation of a push into
+    the wall must not turn it into a slide along it. A spring hand pressing the cutter straight
+    out against the 20 mm circle at 5 N: the cutter, on the wall, creeps less than 10 µm along
+    it over the last 0.5 s."""
+    res = scenario.with_strategy("wall", WALL_SCENARIO)
+    outward = _outward(res)
+    held = _push_then_let_go(res, lambda x: 2.5e-3 * outward(x), push_s=1.8, after_s=0.0, free_zone=False, record_from_s=1.5)
+    past = build_constraint(res).penetration_many(held)
     creep = float(np.linalg.norm(held[-1] - held[0]))
     print(f"\npressed out at 5 N: {past.mean() * 1e3:+.3f} mm past the boundary, creeping {creep * 1e3:.4f} mm in 0.5 s")
     assert np.all(np.abs(past) < 0.1e-3), "the cutter is on the wall"
     assert creep < 10e-6
+
+
+def _outward(res):
+    """The 20 mm circle's outward direction in the XY plane at the cutter's x."""
+    centre = np.array([*res.constraint["centre_m"], 0.0])
+
+    def out(x: np.ndarray) -> np.ndarray:
+        rel = (x - centre) * np.array([1.0, 1.0, 0.0])
+        norm = np.linalg.norm(rel)
+        return rel / norm if norm > 1e-6 else np.array([1.0, 0.0, 0.0])
+
+    return out
 
 
 def test_with_no_hand_the_compensation_moves_nothing(identified):

@@ -228,14 +228,7 @@ impl TargetCore {
         if drive {
             let mut tau = law::host_law(cmd, &m.q, &m.dq, &mut self.integral, ts2);
             if let (Some(model), Some((_, jac))) = (friction, kinematics) {
-                // On the wall, the push it takes up is held by the wall, not by the joints'
-                // stiction: only the rest of the hand's force may break a still joint away.
-                let hand = if wall.taken_up_n > 0.0 {
-                    m.force_n - wall.normal * wall.taken_up_n
-                } else {
-                    m.force_n
-                };
-                tau += model.effort(&jac, &m.dq, &hand);
+                tau += model.effort(&jac, &m.dq, &m.force_n);
             }
             if let Some((_, jac)) = kinematics.filter(|_| wall.force_n < 0.0) {
                 tau = wall::without_outward_push(&jac, &wall.normal, &tau);

@@ -106,9 +106,6 @@ pub struct WallOutput {
     pub force_n: f64,
     /// The observer's energy after this tick, J.
     pub energy_j: f64,
-    /// The part of the hand's measured outward push the wall took up this tick, N (≥ 0, along
-    /// the normal): the push the joints need not break away against.
-    pub taken_up_n: f64,
     /// The boundary's outward normal at the cutter this tick, along which the wall pushed.
     pub normal: Vector3<f64>,
 }
@@ -145,8 +142,7 @@ impl PassivityObserver {
             energy = 0.0;
         }
         self.energy_j = energy;
-        let taken_up_n = if f < 0.0 { take_up } else { 0.0 };
-        WallOutput { tau: jac.transpose() * (n * f), force_n: f, energy_j: energy, taken_up_n, normal: n }
+        WallOutput { tau: jac.transpose() * (n * f), force_n: f, energy_j: energy, normal: n }
     }
 
     /// Off the wall (the command has no wall): the stored energy is kept for the next contact.

@@ -17,12 +17,15 @@ import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.config.load import encode_json
+from knee_ctl.config.resolved import MaterialCuttingConfig
 from knee_ctl.config.scenario import Resolved, build_interpreter, native_args
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece
 from knee_ctl.recording.writer import FILE_NAME as RECORDING_NAME
 from knee_ctl.recording.writer import Recording
 from knee_ctl.run_folder.derived import derive_run_files
+from knee_ctl.run_folder.workpiece import CUTTING_TABLE, cut_row, cut_summary, write_cutting, write_workpiece
+from knee_ctl.run_folder.workpiece import FILE_NAME as WORKPIECE_NAME
 from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_WRITE, HostLog, measure, summarize, write_run
 from knee_ctl.wire.messages import Command, HandpieceView, StateView, frame_flags
 
@@ -62,6 +65,8 @@ class LockstepWorld:
         self.handpiece = open_handpiece(resolved.peripherals, run_dir if recording is None else None, self._frame if recording is not None else None)
         self._step_handpiece = HandpieceStep(self.handpiece) if self.handpiece else None
         self.state = StateView(self.sim.state())
+        # The workpiece as the run starts (None without one): the cut is measured against it at the end.
+        self.workpiece_start = self.sim.workpiece()
         self._swaps = 0  # constraints swapped in so far, as the recording has drawn them
         self._sent = np.zeros(0)  # the last command vector sent
 
@@ -109,20 +114,26 @@ def simulate(
     run_dir: Path | None = None,
     recording: Recording | None = None,
     record_every_s: float = RECORD_EVERY_S,
+    cut_dir: Path | None = None,
 ):
     """Runs the scenario for `duration_s` simulated seconds; returns (telemetry, host log,
     interpreter). With `run_dir`, the CAN log is written there; with `recording`, every
     cycle, handpiece sample and frame goes to it as it happens, and the ticks in blocks of
-    `record_every_s`."""
+    `record_every_s`; with `cut_dir`, a material model's workpiece at the run's start and end
+    goes to workpiece.npz there, and its cutting force and removal rate every host period
+    (the simulation's truth at the period's state) to cutting.npz (run_folder.workpiece)."""
     world = LockstepWorld(resolved, run_dir, recording)
     interp = build_interpreter(resolved)
     log = HostLog()
     cycles = round(duration_s / resolved.rates.ts1_s)
     drain_every = max(1, round(record_every_s / resolved.rates.ts1_s)) if recording is not None else 2000
     chunks = []
+    cutting: list[tuple[float, ...]] | None = [] if cut_dir is not None and world.workpiece_start is not None else None
     try:
         for i in range(cycles):
             cmd = world.cycle(interp)
+            if cutting is not None:
+                cutting.append(cut_row(world.sim.truth()))
             state, rec = world.state, interp.last
             assert rec is not None  # a cycle always leaves its record
             # The log's compute time 0.0 keeps runs bit-identical.
@@ -139,6 +150,11 @@ def simulate(
     chunks.append(world.sim.drain())
     if recording is not None:
         recording.states(chunks[-1])
+    if cut_dir is not None and cutting is not None and world.workpiece_start is not None:
+        final = world.sim.workpiece()
+        assert final is not None
+        write_workpiece(cut_dir / WORKPIECE_NAME, world.workpiece_start, final)
+        write_cutting(cut_dir / CUTTING_TABLE, cutting)
     return np.vstack(chunks), log.array(), interp
 
 
@@ -152,8 +168,9 @@ def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, sta
     start_ns = time.time_ns()
     recording = Recording(out / RECORDING_NAME, resolved, "sim")
     recording.anchor(start_ns, start_ns)
+    material = isinstance(resolved.cutting, MaterialCuttingConfig)
     try:
-        tel, host, interp = simulate(resolved, duration_s, progress, run_dir=out, recording=recording)
+        tel, host, interp = simulate(resolved, duration_s, progress, run_dir=out, recording=recording, cut_dir=out if material else None)
         say("closing run.mcap")
     finally:
         recording.close(encode_json(resolved).encode())
@@ -161,6 +178,8 @@ def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, sta
     say(STAGE_MEASURE)
     measured = measure(tel, interp.constraint, interp.arm)
     summary = summarize("sim", resolved, tel, host, interp.constraint, interp.arm, {"wall_s": round(wall, 3), "real_time_factor": round(duration_s / wall, 2)}, measured=measured)
+    if material:
+        summary["cut"] = cut_summary(resolved, interp.constraint, out / WORKPIECE_NAME)
     say(STAGE_WRITE)
     write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
     say(STAGE_DERIVE)

@@ -16,7 +16,7 @@ import numpy as np
 
 from knee_ctl.config import scenario
 from knee_ctl.config.input_limits import TOML_MAX_ARRAY
-from knee_ctl.config.scenario import build_interpreter
+from knee_ctl.control.build import build_interpreter
 
 
 def _points_build(n: int) -> float:

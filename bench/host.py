@@ -14,7 +14,8 @@ import numpy as np
 
 from bench.common import default_resolved, dist_us
 from knee_ctl import _native, strategies
-from knee_ctl.config.scenario import Resolved, build_interpreter, with_strategy
+from knee_ctl.config.scenario import Resolved, with_strategy
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.wire.messages import COL, STATE_COLUMNS, StateView
 

@@ -1,4 +1,4 @@
-"""The host's dynamics model (knee_ctl.control.dynamics) against an independent Lagrangian and 6.16."""
+"""The host's dynamics model (knee_ctl.arm.dynamics) against an independent Lagrangian and 6.16."""
 
 import itertools
 import re
@@ -6,8 +6,8 @@ import re
 import numpy as np
 import pytest
 
+from knee_ctl.arm.dynamics import ArmDynamics
 from knee_ctl.config import scenario
-from knee_ctl.control.dynamics import ArmDynamics
 from knee_ctl.strategies import Decoupled, build
 
 

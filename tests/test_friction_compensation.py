@@ -12,7 +12,8 @@ from msgspec.structs import replace
 
 from knee_ctl.config import resolved as r
 from knee_ctl.config import scenario
-from knee_ctl.config.scenario import ScenarioError, build_constraint, build_interpreter
+from knee_ctl.config.scenario import ScenarioError, build_constraint
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.processes.lockstep import LockstepWorld
 from knee_ctl.strategies import NAMES
 from knee_ctl.tools.breakaway import breakaway

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from knee_ctl import _native
-from knee_ctl.config.scenario import build_interpreter
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.wire.messages import CMD, COL, COMMAND_FIELDS, STATE_COLUMNS, HandpieceView, StateView
 
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from knee_ctl.control.kinematics import Arm, UnreachableError
+from knee_ctl.arm.kinematics import Arm, UnreachableError
 
 ARM = Arm(0.13, 0.157)
 

@@ -14,7 +14,8 @@ import pytest
 from msgspec.structs import replace
 
 from knee_ctl import _native
-from knee_ctl.config.scenario import build_arm, build_constraint, build_interpreter, native_args, with_spring_hand, write_resolved
+from knee_ctl.config.scenario import build_arm, build_constraint, native_args, with_spring_hand, write_resolved
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.control.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.control.swaps import RESULT, ConstraintSwaps
 from knee_ctl.live import server as server_mod

@@ -18,6 +18,7 @@ from knee_ctl.constraint import GeometryError
 from knee_ctl.constraint import mesh as M
 from knee_ctl.constraint.base import zones_from_phi
 from knee_ctl.constraint.table_cache import TableCache
+from knee_ctl.control.build import build_interpreter
 
 ROOT = Path(__file__).resolve().parent.parent
 MESHES = ROOT / "knee_ctl" / "scenarios" / "meshes"
@@ -210,7 +211,7 @@ kd_boundary = [13.5, 10.8, 500.0]
 
 
 def test_a_run_builds_its_constraint_once(monkeypatch: pytest.MonkeyPatch) -> None:
-    from knee_ctl.config.scenario import build_interpreter
+
     from knee_ctl.constraint import spec
 
     built: list[str] = []

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from knee_ctl.config.scenario import build_arm, build_constraint
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.recording import channels as ch
 from knee_ctl.recording.picture import draw_scene
@@ -89,7 +90,7 @@ def test_the_shipped_layout_names_recorded_topics(recorded):
 def test_a_constraint_drawn_during_the_run_becomes_the_scenes_boundary(tmp_path, default_resolved):
     """A drawing the host swaps in mid-run: from the swap on, the /scene boundary is the new
     constraint's (at once, not at the next 1 s re-send), and before it the scenario's."""
-    from knee_ctl.config.scenario import build_interpreter
+
     from knee_ctl.control.swaps import RESULT, ConstraintSwaps
     from knee_ctl.processes.lockstep import LockstepWorld
     from knee_ctl.recording.writer import Recording

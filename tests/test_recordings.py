@@ -14,9 +14,11 @@ import pytest
 
 from knee_ctl.cli.run_folder import add_commands
 from knee_ctl.processes.lockstep import run_sim
+from knee_ctl.recording import json_schemas
+from knee_ctl.recording.json_schemas import HOST_TOPIC, STATE_TOPIC, SUMMARY_TOPIC
 from knee_ctl.run_folder import mcap_log
 from knee_ctl.run_folder.export import export_csv
-from knee_ctl.run_folder.mcap_log import HOST_TOPIC, STATE_TOPIC, SUMMARY_TOPIC, read_mcap, write_mcap
+from knee_ctl.run_folder.mcap_log import read_mcap, write_mcap
 from knee_ctl.run_folder.plots import PLOT_FILES, plot_run, plot_timing
 from knee_ctl.run_folder.read import RunFolder
 from knee_ctl.run_folder.report import write_report
@@ -127,7 +129,7 @@ def test_mcap_holds_every_tick_with_its_values_and_target_times(run_dir):
 
 def test_mcap_messages_follow_their_schemas_and_the_docstring_names_every_field(run_dir):
     log = read_mcap(write_mcap(run_dir))
-    for topic, schema in mcap_log.SCHEMAS.items():
+    for topic, schema in json_schemas.SCHEMAS.items():
         assert log.schemas[topic] == schema
         _assert_valid(log.messages[topic], schema)
         for name, prop in schema["properties"].items():
@@ -135,7 +137,7 @@ def test_mcap_messages_follow_their_schemas_and_the_docstring_names_every_field(
             if topic != SUMMARY_TOPIC:
                 assert name in mcap_log.__doc__, f"{topic}.{name} is not documented"
     broken = dict(log.messages[STATE_TOPIC][5], q=[None, 0.0, 0.0])
-    assert _schema_errors(broken, mcap_log.STATE_SCHEMA), "a non-finite value (null) must fail the schema"
+    assert _schema_errors(broken, json_schemas.STATE_SCHEMA), "a non-finite value (null) must fail the schema"
 
 
 def test_mcap_without_scenario_leaves_out_the_cutter_position(copy_of_run):
@@ -143,7 +145,7 @@ def test_mcap_without_scenario_leaves_out_the_cutter_position(copy_of_run):
     log = read_mcap(write_mcap(copy_of_run))
     assert "cutter_xyz_m" not in log.messages[STATE_TOPIC][0]
     assert "scenario.json" not in log.attachments
-    _assert_valid(log.messages[STATE_TOPIC][:200], mcap_log.STATE_SCHEMA)
+    _assert_valid(log.messages[STATE_TOPIC][:200], json_schemas.STATE_SCHEMA)
 
 
 def test_the_exports_states_are_the_recorders(copy_of_run):

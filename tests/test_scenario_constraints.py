@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 
 from knee_ctl.config import scenario
-from knee_ctl.config.scenario import ScenarioError, build_constraint, build_interpreter, default_scenario_text
+from knee_ctl.config.scenario import ScenarioError, build_constraint, default_scenario_text
 from knee_ctl.constraint import ClosedVolume, Placed, SolidConstraint, Trajectory
+from knee_ctl.control.build import build_interpreter
 from test_interpreter import state_at
 
 START = (0.13, 0.157)

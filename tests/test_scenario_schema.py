@@ -18,8 +18,9 @@ import pytest
 
 from knee_ctl.config import limits, scenario
 from knee_ctl.config.reference import BEGIN, END, json_schema, markdown, with_reference
-from knee_ctl.config.scenario import Resolved, ScenarioError, build_interpreter, read_resolved, with_strategy, write_resolved
+from knee_ctl.config.scenario import Resolved, ScenarioError, read_resolved, with_strategy, write_resolved
 from knee_ctl.config.schema import Scenario
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.strategies import NAMES
 
 ROOT = Path(__file__).parent.parent

@@ -7,7 +7,8 @@ import msgspec
 import numpy as np
 import pytest
 
-from knee_ctl.config.scenario import SPRING_HAND, Resolved, ScenarioError, build_interpreter, encode_json, load, with_spring_hand
+from knee_ctl.config.scenario import SPRING_HAND, Resolved, ScenarioError, encode_json, load, with_spring_hand
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.processes.lockstep import LockstepWorld
 from knee_ctl.wire.messages import StateView
 

@@ -113,8 +113,8 @@ def test_the_coupled_radius_predicts_the_arm_lockstep_and_the_per_joint_one_does
     import tomllib
 
     from knee_ctl import _native
+    from knee_ctl.arm.dynamics import ArmDynamics
     from knee_ctl.control import coupled_stability as sc
-    from knee_ctl.control.dynamics import ArmDynamics
 
     kp, kd = 1350.0, 10.8
     arm = ArmDynamics.from_rig(tomllib.loads(_arm_rig_without_friction()))

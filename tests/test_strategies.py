@@ -9,6 +9,7 @@ from msgspec.structs import replace
 
 from knee_ctl.config import scenario
 from knee_ctl.constraint import Query
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.strategies import Damping, ImplicitCartesian, Situation
 from knee_ctl.strategies.damping import dead_zone_saturation
@@ -29,7 +30,7 @@ def situation(interp, zone: int, normal=(1.0, 0.0, 0.0), force=(0.0, 0.0, 0.0), 
 
 def test_cartesian_gains_are_jt_k_j_in_the_boundary_frame():
     r = resolved_with("implicit-cartesian")
-    interp = scenario.build_interpreter(r)
+    interp = build_interpreter(r)
     strat = ImplicitCartesian.from_config(r.strategy)
     a = math.radians(30)
     s = situation(interp, 3, normal=(math.cos(a), math.sin(a), 0.0))
@@ -50,7 +51,7 @@ def test_cartesian_safeguards_of_7_3_2():
     strat = ImplicitCartesian.from_config(r.strategy)
     _, _, kdn, kdt = strat.cartesian_gains(3, 1.2, True)
     assert kdt >= 0.5 * kdn, "the tangential damping is kept close to the normal one"
-    interp = scenario.build_interpreter(r)
+    interp = build_interpreter(r)
     law = strat.parameters(situation(interp, 1))
     assert np.all(np.diag(law.kd)[:2] >= 3.0), "no joint with both gains tiny"
 
@@ -63,7 +64,7 @@ def test_dead_zone_and_saturation_of_fig_7_20():
 
 def test_damping_follows_the_hand_and_only_along_the_boundary_in_zone_three():
     r = resolved_with("damping", normal_feedforward=False)
-    interp = scenario.build_interpreter(r)
+    interp = build_interpreter(r)
     strat = Damping.from_config(r.strategy)
     f = np.array([5.0, 5.0, 0.0])
     free = strat.parameters(situation(interp, 1, force=f))
@@ -99,7 +100,7 @@ def test_the_checking_rule_of_4_65_in_three_dof():
     """After eq. 4.65: in zone III with the hand pushing out, K_f = −1/K_d on the normal force.
     In 3 DOF that is θ̇_d2 = −K_d⁻¹ Jᵀ F_n (5.41): K_d θ̇_d2 cancels the hand's normal torque."""
     r = resolved_with("damping", normal_feedforward=True)
-    interp = scenario.build_interpreter(r)
+    interp = build_interpreter(r)
     strat = Damping.from_config(r.strategy)
     f = np.array([6.0, 3.0, 0.0])
     s3 = situation(interp, 3, normal=(1.0, 0.0, 0.0), force=f)
@@ -119,7 +120,7 @@ def test_integral_only_in_zone_three_beyond_its_distance_and_clamped(name):
 
     r = resolved_with(name, ki=[100.0, 100.0, 0.0], integral_distance_m=0.0005, integral_limit=[0.3, 0.3, 1.0])
     strat = build(r.strategy)
-    interp = scenario.build_interpreter(r)
+    interp = build_interpreter(r)
 
     def law(zone, distance):
         s = situation(interp, zone)
@@ -140,7 +141,7 @@ def test_the_host_rate_integral_sums_the_seen_error_every_host_period_and_clamps
 
     r = resolved_with("implicit-joint", ki=[100.0, 100.0, 0.0], integral_distance_m=0.0005, integral_limit=[0.3, 0.3, 1.0], integral_at="host")
     strat = build(r.strategy)
-    interp = scenario.build_interpreter(r)
+    interp = build_interpreter(r)
     base = situation(interp, 3)
     x = np.array(base.x)
     bp = x + np.array([-0.001, 0.0005, 0.0])  # the boundary point, 1 mm back in x
@@ -166,13 +167,13 @@ def test_the_host_rate_integral_sums_the_seen_error_every_host_period_and_clamps
 
 
 def test_decoupling_feedforward_is_h_plus_f_at_steady_desired_velocity():
-    from knee_ctl.control.dynamics import ArmDynamics
+    from knee_ctl.arm.dynamics import ArmDynamics
     from knee_ctl.strategies import Decoupled, build
 
     r = resolved_with("damping-decoupled")
     strat = build(r.strategy)
     assert isinstance(strat, Decoupled)
-    interp = scenario.build_interpreter(r)
+    interp = build_interpreter(r)
     model = ArmDynamics.from_rig(r.rig)
     dq = np.array([0.3, -0.2, 0.0])
     s = situation(interp, 1, dq=dq)
@@ -187,7 +188,7 @@ def test_decoupling_feedforward_is_h_plus_f_at_steady_desired_velocity():
 def test_the_wall_strategy_damps_only_the_normal_and_only_moving_out():
     """FreeWithWall: the free gains, plus Jᵀ b n nᵀ J moving out (b rising through zone II,
     none in zone I or moving in); the damping's force J K_d q̇ for a tangential velocity is zero."""
-    interp = scenario.build_interpreter(resolved_with("wall"))
+    interp = build_interpreter(resolved_with("wall"))
     st = interp.strategy
     free = np.diag(st.kd)
     n = np.array([1.0, 0.0, 0.0])
@@ -211,7 +212,7 @@ def test_with_the_wall_the_desired_velocity_loses_its_outward_part_past_zone_one
     command is the strategy's own."""
     damping = resolved_with("damping")
     wall = scenario.load(None, {"wall": {"enabled": True}}).interpreter.wall
-    walled = scenario.build_interpreter(replace(damping, interpreter=replace(damping.interpreter, wall=wall)))
+    walled = build_interpreter(replace(damping, interpreter=replace(damping.interpreter, wall=wall)))
     jac = walled.arm.jacobian(np.array(walled.arm.inverse((0.15, 0.15, 0.0), elbow=1.0)))
     n = (1.0, 0.0, 0.0)
     query = Query(2, 0.9, 0.001, n, (0.151, 0.15, 0.0), (0.151, 0.15, 0.0))

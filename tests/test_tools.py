@@ -466,7 +466,7 @@ ARM_RIG = tomllib.loads(_native.default_rig_toml())
 
 
 def _arm():
-    from knee_ctl.control.dynamics import ArmDynamics
+    from knee_ctl.arm.dynamics import ArmDynamics
 
     return ArmDynamics.from_rig(ARM_RIG)
 

@@ -12,6 +12,7 @@ import pytest
 from knee_ctl import _native
 from knee_ctl.config import scenario
 from knee_ctl.config.load import default_scenario_text, parse
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.control.interpreter import BEND_CHORD_M_MIN
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.run_folder.write import load_telemetry
@@ -81,7 +82,7 @@ def test_a_wall_the_scenario_did_not_allow_is_refused_by_the_target():
     refused as wall_out_of_bounds and never applied."""
     allowed = scenario.load(None, {"wall": {"enabled": True}})
     refused = scenario.load()
-    interp = scenario.build_interpreter(allowed)
+    interp = build_interpreter(allowed)
     sim = _native.Lockstep(*scenario.native_args(refused), refused.rates.host_delay_ticks)
     state = StateView(sim.state())
     cmd = interp.update(state, 0.0)
@@ -99,7 +100,7 @@ def test_a_wall_at_the_scenarios_own_bound_is_accepted_whatever_its_digits():
     float_roundtrip, and every command was refused as wall_out_of_bounds)."""
     for k in (479201.40409469604, 123456.78901234567, 2.0e5):
         r = scenario.load(None, {"wall": {"enabled": True, "stiffness_n_per_m": k, "damping_n_s_per_m": 200.00000000000003}, "rates": {"ts2_us": 100.0}})
-        interp = scenario.build_interpreter(r)
+        interp = build_interpreter(r)
         sim = _native.Lockstep(*scenario.native_args(r), r.rates.host_delay_ticks)
         cmd = interp.update(StateView(sim.state()), 0.0)
         assert cmd.wall_stiffness_n_per_m == k
@@ -112,7 +113,7 @@ def test_a_wall_at_the_scenarios_own_bound_is_accepted_whatever_its_digits():
 def test_the_interpreter_puts_the_model_on_the_nearest_boundary_point():
     """The local model: through x + d·n, d the distance inside the boundary, n outward."""
     r = scenario.load(None, {"wall": {"enabled": True}})
-    interp = scenario.build_interpreter(r)
+    interp = build_interpreter(r)
     sim = _native.Lockstep(*scenario.native_args(r), r.rates.host_delay_ticks)
     state = StateView(sim.state())
     cmd = interp.update(state, 0.0)
@@ -142,7 +143,7 @@ def test_the_model_is_taken_where_the_cutter_will_be_half_a_host_period_on():
     """The host's local model holds for a whole period while the cutter slides: the plane is
     the tangent at the boundary point nearest x + v·Ts1/2, not at x."""
     r = scenario.load(None, {"wall": {"enabled": True}})
-    interp = scenario.build_interpreter(r)
+    interp = build_interpreter(r)
     assert interp.config.wall is not None and interp.config.wall.lead_s == pytest.approx(r.rates.ts1_s / 2)
     centre = np.array([*r.constraint["centre_m"][:2], 0.0])
     x = centre + np.array([0.0199, 0.0, 0.0])  # 0.1 mm inside the 20 mm circle, on its +x side
@@ -167,7 +168,7 @@ def test_the_model_bends_with_the_boundary_along_the_slide(speed):
     whole stretch, where the tangent plane was outside it by the sagitta (0.156 mm at 1 m/s).
     Standing still, or sliding too little to measure a bend over, it is the plane."""
     r = scenario.load(None, {"wall": {"enabled": True}})
-    interp = scenario.build_interpreter(r)
+    interp = build_interpreter(r)
     centre = np.array([*r.constraint["centre_m"][:2], 0.0])
     x = centre + np.array([0.0199, 0.0, 0.0])
     v = np.array([0.0, speed, 0.0])
@@ -249,7 +250,7 @@ def test_with_the_wall_the_set_point_is_taken_half_a_host_period_on(wall):
     nearest where the cutter will be half a period on, so zone III's stiffness does not drag a
     sliding cutter back to where the cycle saw it; without the wall, 5.2.1 as printed."""
     r = scenario.load(None, {"wall": {"enabled": wall}})
-    interp = scenario.build_interpreter(r)
+    interp = build_interpreter(r)
     centre = np.array([*r.constraint["centre_m"][:2], 0.0])
     x = centre + np.array([0.0201, 0.0, 0.0])  # 0.1 mm past the 20 mm circle
     v = np.array([0.0, 0.1, 0.0])  # sliding along it at 100 mm/s
@@ -273,7 +274,7 @@ def test_with_the_wall_the_law_sees_zone_IIs_last_delta_r_as_the_boundary_where_
     gains = {}
     for wall, pushing in ((False, -5.0), (True, 0.0), (True, -5.0)):
         r = scenario.with_strategy("implicit-cartesian", overrides={"wall": {"enabled": wall}})
-        interp = scenario.build_interpreter(r)
+        interp = build_interpreter(r)
         centre = np.array([*r.constraint["centre_m"][:2], 0.0])
         x = centre + np.array([0.02 - 1e-4, 0.0, 0.0])  # 0.1 mm inside, within Δr = 0.2 mm
         cmd = interp.update(_sliding_state(interp, x, np.zeros(3), pushing), 0.0)

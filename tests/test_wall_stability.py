@@ -14,11 +14,12 @@ import pytest
 from msgspec.structs import replace
 
 from knee_ctl import _native
+from knee_ctl.arm.dynamics import ArmDynamics
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.config import resolved as rr
 from knee_ctl.config import scenario
 from knee_ctl.config.errors import ScenarioError
-from knee_ctl.control.dynamics import ArmDynamics
-from knee_ctl.control.kinematics import Arm
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.processes.lockstep import LockstepWorld
 from knee_ctl.tools import wall_stability as ws
 from knee_ctl.wire.messages import COL, StateView
@@ -163,7 +164,7 @@ def _press(r, k: float, b: float, towards: np.ndarray, force_n: float = 10.0, du
     target = replace(bare.target, bounds=replace(bare.target.bounds, wall_stiffness_max_n_per_m=k, wall_damping_max_n_s_per_m=b))
     res = replace(bare, target=target, interpreter=replace(bare.interpreter, wall=rr.WallSettings(stiffness_n_per_m=k, damping_n_s_per_m=b)))
     world = LockstepWorld(res)
-    interp = scenario.build_interpreter(res)
+    interp = build_interpreter(res)
     rows = []
     try:
         start = np.array(interp.arm.forward(StateView(world.sim.state()).q))

@@ -401,8 +401,8 @@ def cmd_stability(args) -> int:
 
     import numpy as np
 
+    from knee_ctl.arm.dynamics import ArmDynamics
     from knee_ctl.control import coupled_stability as sc
-    from knee_ctl.control.dynamics import ArmDynamics
 
     ts2_s = [t * 1e-6 for t in args.ts2_us]
     theta2_deg = args.theta2_deg if args.theta2_deg is not None else list(sc.THETA2_DEG)

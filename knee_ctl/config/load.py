@@ -16,7 +16,7 @@ from knee_ctl.config import input_limits as lim
 from knee_ctl.config.check import convert
 from knee_ctl.config.errors import ScenarioError
 from knee_ctl.config.resolve import resolve_rates, resolve_scenario
-from knee_ctl.config.resolved import Resolved
+from knee_ctl.config.resolved import Resolved, encode_json
 from knee_ctl.config.schema import DEFAULT_TAGS, Rates, Scenario
 
 
@@ -96,18 +96,10 @@ def with_strategy(name: str, path: str | Path | None = None, overrides: dict[str
     return load(path, {**(overrides or {}), "strategy": {**kept, "name": name}})
 
 
-_encoder = msgspec.json.Encoder()
-
-
-def encode_json(obj: Any) -> str:
-    """A resolved part as the JSON the Rust target and scenario.json use."""
-    return _encoder.encode(obj).decode()
-
-
 def write_resolved(path: Path, resolved: Resolved) -> str:
     """`scenario.json`: the resolved scenario, indented for reading. Returns the SHA-256 of the
     bytes written: the launcher gives it to each process it starts, which reads the file back."""
-    data = msgspec.json.format(_encoder.encode(resolved), indent=1)
+    data = msgspec.json.format(encode_json(resolved).encode(), indent=1)
     path.write_bytes(data)
     return hashlib.sha256(data).hexdigest()
 

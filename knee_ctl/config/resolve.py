@@ -19,14 +19,16 @@ import msgspec
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.config import input_limits as inputs
 from knee_ctl.config import limits
 from knee_ctl.config import resolved as r
 from knee_ctl.config import schema as s
+from knee_ctl.config.can_spec import CanSpecError, parse_can_spec
 from knee_ctl.config.errors import ScenarioError
+from knee_ctl.config.resolved import encode_json
 from knee_ctl.constraint import Constraint, GeometryError
 from knee_ctl.constraint.spec import build_from_spec, dome_parts
-from knee_ctl.control.kinematics import Arm
 
 #: Controller units per DAC volt: the thesis's DAC input ±100 spans ±10 V.
 UNITS_PER_VOLT = 10.0
@@ -247,7 +249,7 @@ def _strategy(st: s.Strategy, io: dict[str, Any], rig: dict[str, Any], ts1_s: fl
         "integral_distance_m": st.integral_distance_mm * 1e-3,
         "integral_at": st.integral_at,
         # Eq. 5.32's decoupling feed-forward (M*θ̈_d + h* + f* + c*), from the host's model of the rig
-        # (knee_ctl.control.dynamics); always on for "damping-decoupled", optional for the others (Fig. 6.14).
+        # (knee_ctl.arm.dynamics); always on for "damping-decoupled", optional for the others (Fig. 6.14).
         "decoupling": st.decoupling,
         "friction_compensation": st.friction_compensation,
         "cutting_compensation_n_s_per_m": st.cutting_compensation_n_s_per_m,
@@ -403,8 +405,6 @@ def _cutting(c: s.Cutting, arm: Arm, start: tuple[float, float, float]) -> tuple
         contact_stiffness_n_per_m=c.contact_stiffness_n_per_m,
         contact_damping_n_s_per_m=c.contact_damping_n_s_per_m,
     )
-    from knee_ctl.config.load import encode_json
-
     text = encode_json(cfg)
     try:
         grid: dict[str, Any] = _native.workpiece_grid(text)
@@ -452,8 +452,6 @@ def _cutting(c: s.Cutting, arm: Arm, start: tuple[float, float, float]) -> tuple
 
 def _peripherals(p: s.Peripherals) -> r.PeripheralsConfig:
     """[peripherals]: the handpiece's CAN bus and, for the simulated rig, its emulated devices."""
-    from knee_ctl.peripherals import CanSpecError, parse_can_spec
-
     if p.can not in ("none", "virtual"):
         try:
             parse_can_spec(p.can)
@@ -502,7 +500,7 @@ def _realtime(t: s.Realtime, ts2_s: float) -> r.RealtimeConfig:
 
 def joint_inertias(rig: dict[str, Any], q: list[float]) -> list[float]:
     """The diagonal of M(q) (eq. 6.12) and the Z axis's mass: each joint's own inertia."""
-    from knee_ctl.control.dynamics import ArmDynamics
+    from knee_ctl.arm.dynamics import ArmDynamics
 
     return [float(x) for x in np.diag(ArmDynamics.from_rig(rig).mass_matrix(q))]
 
@@ -681,8 +679,6 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
         for j in range(3):
             if gains[j] > lim[j]:
                 raise ScenarioError(f"strategy.{key}[{j}] = {gains[j]:g} (SI): above the target's bound {lim[j]:g}; lower it")
-    from knee_ctl.config.load import encode_json
-
     try:
         _native.check_target_config(encode_json(target))
     except _native.ConfigError as e:

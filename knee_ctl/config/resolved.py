@@ -48,7 +48,7 @@ class StrategyConfig(Frozen, tag_field="name", frozen=True, kw_only=True):
     friction_compensation: float
     cutting_compensation_n_s_per_m: float
     decoupling_filter_s: float
-    model: dict[str, Any]  # the rig as the Rust parser returns it (knee_ctl.control.dynamics reads it)
+    model: dict[str, Any]  # the rig as the Rust parser returns it (knee_ctl.arm.dynamics reads it)
     ts1_s: float
     effort_limit: Vec3
 
@@ -331,7 +331,7 @@ class Resolved(Frozen, frozen=True, kw_only=True):
     duration_s: float
     rates: Rates
     rig_toml: str
-    rig: dict[str, Any]  # the rig as the Rust parser returns it (knee_ctl.control.dynamics reads it)
+    rig: dict[str, Any]  # the rig as the Rust parser returns it (knee_ctl.arm.dynamics reads it)
     constraint: dict[str, Any]  # the constraint's SI description, for knee_ctl.constraint.spec.build_from_spec
     strategy: AnyStrategy
     hand: AnyHand
@@ -343,3 +343,11 @@ class Resolved(Frozen, frozen=True, kw_only=True):
     warnings: tuple[str, ...]
     #: The material model's plan (None with eq. 6.18).
     plan: PlanConfig | None = None
+
+
+_ENCODER = msgspec.json.Encoder()
+
+
+def encode_json(obj: Any) -> str:
+    """A resolved part as the JSON the Rust target and scenario.json use."""
+    return _ENCODER.encode(obj).decode()

@@ -8,18 +8,16 @@ bounds), checked by :mod:`knee_ctl.config.check`, resolved to SI by
 from __future__ import annotations
 
 import msgspec
-import numpy as np
 
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.config import resolved as r
 from knee_ctl.config.errors import ScenarioError
-from knee_ctl.config.load import default_scenario_text, encode_json, load, read_resolved, resolve, with_strategy, write_resolved
+from knee_ctl.config.load import default_scenario_text, load, read_resolved, resolve, with_strategy, write_resolved
 from knee_ctl.config.resolve import UNITS_PER_VOLT, joint_inertias
-from knee_ctl.config.resolved import Resolved
+from knee_ctl.config.resolved import Resolved, encode_json
 from knee_ctl.config.schema import CONSTRAINT_TYPES, PART_KINDS, SPRING_DAMPING_N_S_PER_M, SPRING_FORCE_LIMIT_N, SPRING_STIFFNESS_N_PER_M
 from knee_ctl.constraint import Constraint
 from knee_ctl.constraint.spec import build_from_spec
-from knee_ctl.control.interpreter import Interpreter, InterpreterConfig
-from knee_ctl.control.kinematics import Arm
 
 #: The spring hand of eq. 5.49 that `knee-ctl run --live` uses when the scenario has none.
 SPRING_HAND = r.SpringHandConfig(stiffness_n_per_m=SPRING_STIFFNESS_N_PER_M, damping_n_s_per_m=SPRING_DAMPING_N_S_PER_M, force_limit_n=SPRING_FORCE_LIMIT_N)
@@ -61,22 +59,6 @@ def build_arm(resolved: Resolved) -> Arm:
     return Arm(a["l1_m"], a["l2_m"])
 
 
-def build_interpreter(resolved: Resolved, constraint: Constraint | None = None) -> Interpreter:
-    from knee_ctl import strategies
-
-    strategy = strategies.build(resolved.strategy)
-    i = resolved.interpreter
-    config = InterpreterConfig(
-        delta_r_m=resolved.constraint["delta_r_m"],
-        watchdog_s=i.watchdog_s,
-        effort_limit=np.array(i.effort_limit),
-        cutter=i.cutter,
-        wall=i.wall,
-        friction=resolved.target.friction is not None,  # the target has a model to use
-    )
-    return Interpreter(build_arm(resolved), constraint or build_constraint(resolved), strategy, config)
-
-
 def native_args(resolved: Resolved) -> tuple[str, str, str, str, int]:
     """(target JSON, rig TOML, hand JSON, cutting JSON, seed) for the Rust side."""
     return (
@@ -97,7 +79,6 @@ __all__ = [
     "ScenarioError",
     "build_arm",
     "build_constraint",
-    "build_interpreter",
     "default_scenario_text",
     "encode_json",
     "joint_inertias",

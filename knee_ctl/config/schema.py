@@ -275,9 +275,7 @@ class StrategyBase(Table, tag_field="name", frozen=True, kw_only=True):
     ] = "target"
     decoupling: Annotated[
         bool,
-        field(
-            "add eq. 5.32's feed-forward τ_ff = M*θ̈_d + h* + f* from the host's model of the rig (`knee_ctl/control/dynamics.py`), every Ts1", "bool", default_text="false (true for damping-decoupled)"
-        ),
+        field("add eq. 5.32's feed-forward τ_ff = M*θ̈_d + h* + f* from the host's model of the rig (`knee_ctl/arm/dynamics.py`), every Ts1", "bool", default_text="false (true for damping-decoupled)"),
     ] = False
     friction_compensation: Annotated[float, field("decoupling: the fraction of the rig's friction (viscous and Coulomb) that f* cancels", "0–1", ge=0.0, le=1.0)] = 1.0
     cutting_compensation_n_s_per_m: Annotated[float, field("decoupling: the mean cutting resistance f* cancels (B/2 for eq. 6.18's B × RAND)", "N·s/m", ge=0.0, le=1000.0)] = 0.0

@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.control.dynamics import ArmDynamics
-from knee_ctl.control.kinematics import Arm
+from knee_ctl.arm.dynamics import ArmDynamics
+from knee_ctl.arm.kinematics import Arm
 
 #: The configurations scanned by default, θ2 in degrees (0: stretched, where M is lightest).
 THETA2_DEG = tuple(float(x) for x in np.arange(0.0, 181.0, 5.0))

@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.constraint import ClosedVolume, Constraint, GeometryError
-from knee_ctl.control.kinematics import Arm
 
 #: At most this many clicked points.
 MAX_POINTS = 200

@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
+from knee_ctl.arm.kinematics import Arm, UnreachableError
 from knee_ctl.config import limits
 from knee_ctl.config.resolved import WallSettings
 from knee_ctl.constraint import Constraint, Query
-from knee_ctl.control.kinematics import Arm, UnreachableError
 from knee_ctl.strategies import Situation, Strategy
 from knee_ctl.wire.messages import CMD, SAFE_CAUSES, Command, HandpieceView, StateView
 

@@ -20,10 +20,10 @@ import msgspec
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.constraint import ClosedVolume, Constraint
 from knee_ctl.control.drawn import build_drawn, check_cutter, monitor_margin_m
-from knee_ctl.control.kinematics import Arm
 
 RESULT = _native.DRAWN_RESULTS
 

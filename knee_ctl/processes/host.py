@@ -26,8 +26,9 @@ import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.config.resolved import MaterialCuttingConfig
-from knee_ctl.config.scenario import Resolved, build_interpreter
+from knee_ctl.config.scenario import Resolved
 from knee_ctl.constraint import table_cache
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.control.swaps import ConstraintSwaps
 from knee_ctl.processes import role

@@ -18,7 +18,8 @@ import os
 import sys
 
 from knee_ctl import _native
-from knee_ctl.config.scenario import Resolved, build_interpreter
+from knee_ctl.config.scenario import Resolved
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.live.feed import LiveFeed
 from knee_ctl.live.pump import DpmPump
 from knee_ctl.live.server import LiveServer

@@ -16,9 +16,9 @@ import can
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.config.load import encode_json
-from knee_ctl.config.resolved import MaterialCuttingConfig
-from knee_ctl.config.scenario import Resolved, build_interpreter, native_args
+from knee_ctl.config.resolved import MaterialCuttingConfig, encode_json
+from knee_ctl.config.scenario import Resolved, native_args
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece
 from knee_ctl.recording.writer import FILE_NAME as RECORDING_NAME

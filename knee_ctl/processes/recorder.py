@@ -27,7 +27,7 @@ import numpy as np
 from foxglove.messages import LogLevel
 
 from knee_ctl import _native
-from knee_ctl.config.load import encode_json
+from knee_ctl.config.resolved import encode_json
 from knee_ctl.config.scenario import Resolved
 from knee_ctl.control.drawn import DrawError, drawn_volume
 from knee_ctl.processes import role

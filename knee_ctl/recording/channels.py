@@ -14,9 +14,9 @@ import can
 import msgspec
 import numpy as np
 
-from knee_ctl.control.kinematics import Arm
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.peripherals import frames
-from knee_ctl.run_folder.mcap_log import _FLAG_FIELDS, STATE_SCHEMA, _bool, _int, _num, _obj, _rows, _vec3
+from knee_ctl.recording.json_schemas import FLAG_FIELDS, STATE_SCHEMA, boolean, integer, json_rows, num, obj, vec3
 from knee_ctl.wire.messages import COL, COMMAND_FIELDS, HANDPIECE, REJECTIONS, SAFE_CAUSES, STATE
 
 _CMD = {name: i for i, name in enumerate(COMMAND_FIELDS)}
@@ -35,20 +35,20 @@ BASE_FRAME = "base"
 __all__ = ["STATE_SCHEMA"]  # the per-tick schema is the export's own, shared
 
 # Kept apart from the after-the-fact export's schema names, which describe a different message.
-CYCLE_SCHEMA = _obj(
+CYCLE_SCHEMA = obj(
     "knee_ctl.HostCycleRecord",
     "One host cycle as the host published it on the DPM's cycle service: what it decided.",
     {
-        "state_tick": _int("tick of the state the cycle read"),
-        "time_s": _num("target time of that state, s"),
-        "cmd_seq": _int("sequence number of the command written"),
+        "state_tick": integer("tick of the state the cycle read"),
+        "time_s": num("target time of that state, s"),
+        "cmd_seq": integer("sequence number of the command written"),
         "zone": {"type": "integer", "enum": [0, 1, 2, 3], "description": "zone of the cutter: 1 free, 2 resistive, 3 forbidden (0 before the first cycle)"},
-        "distance_m": _num("signed distance to the zone II/III boundary, m (as the host's look-up returned it)"),
-        "distance_mm": _num("the same in mm, for plots"),
-        "compute_s": _num("the host's compute time for the cycle, s (0 on simulated time)"),
-        "compute_us": _num("the same in µs, for plots"),
-        "constraint_swaps": _int("constraints drawn in the live view and swapped in so far"),
-        "rearm": _bool("the cycle asked the target to re-arm"),
+        "distance_m": num("signed distance to the zone II/III boundary, m (as the host's look-up returned it)"),
+        "distance_mm": num("the same in mm, for plots"),
+        "compute_s": num("the host's compute time for the cycle, s (0 on simulated time)"),
+        "compute_us": num("the same in µs, for plots"),
+        "constraint_swaps": integer("constraints drawn in the live view and swapped in so far"),
+        "rearm": boolean("the cycle asked the target to re-arm"),
     },
 )
 
@@ -57,56 +57,56 @@ def _mat(desc: str) -> dict[str, Any]:
     return {"type": "array", "items": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}, "minItems": 3, "maxItems": 3, "description": desc}
 
 
-COMMAND_SCHEMA = _obj(
+COMMAND_SCHEMA = obj(
     "knee_ctl.Command",
     "One host → target command as sent on the DPM (the target validates it before it applies it): the set-point and the strategy's gains. Joints [θ1, θ2, z].",
     {
-        "seq": _int("sequence number"),
-        "state_tick": _int("tick of the state it was computed from"),
-        "host_time_s": _num("host time when written, s (host clock; simulated time in lockstep)"),
-        "flags": _int("command bits"),
-        "fault_code": _int("with the FAULT bit: the safe-state cause asked for"),
-        "q_d": _vec3("desired position: rad, rad, m"),
-        "dq_d": _vec3("desired velocity: rad/s, rad/s, m/s"),
+        "seq": integer("sequence number"),
+        "state_tick": integer("tick of the state it was computed from"),
+        "host_time_s": num("host time when written, s (host clock; simulated time in lockstep)"),
+        "flags": integer("command bits"),
+        "fault_code": integer("with the FAULT bit: the safe-state cause asked for"),
+        "q_d": vec3("desired position: rad, rad, m"),
+        "dq_d": vec3("desired velocity: rad/s, rad/s, m/s"),
         "kp": _mat("K_p, row-major: N·m/rad (N/m for z)"),
         "kd": _mat("K_d, row-major: N·m·s/rad (N·s/m for z)"),
         "ki": _mat("K_i, row-major: N·m/(rad·s) (N/(m·s) for z)"),
-        "kp_diag": _vec3("K_p's diagonal, for plots: N·m/rad, N·m/rad, N/m"),
-        "kd_diag": _vec3("K_d's diagonal, for plots: N·m·s/rad, N·m·s/rad, N·s/m"),
-        "integral_limit": _vec3("clamp of the integral term: N·m, N·m, N"),
-        "tau_ff": _vec3("feed-forward effort: N·m, N·m, N"),
-        "effort_limit": _vec3("saturation of the total effort: N·m, N·m, N"),
-        "watchdog_s": _num("safe state if no fresh command within this time, s"),
+        "kp_diag": vec3("K_p's diagonal, for plots: N·m/rad, N·m/rad, N/m"),
+        "kd_diag": vec3("K_d's diagonal, for plots: N·m·s/rad, N·m·s/rad, N·s/m"),
+        "integral_limit": vec3("clamp of the integral term: N·m, N·m, N"),
+        "tau_ff": vec3("feed-forward effort: N·m, N·m, N"),
+        "effort_limit": vec3("saturation of the total effort: N·m, N·m, N"),
+        "watchdog_s": num("safe state if no fresh command within this time, s"),
     },
 )
 
 _HP_BITS = {name.lower(): bit for name, bit in sorted(HANDPIECE.items(), key=lambda kv: kv[1])}
-HANDPIECE_SCHEMA = _obj(
+HANDPIECE_SCHEMA = obj(
     "knee_ctl.Handpiece",
     "One sample of the handpiece service: what the CAN devices said (thesis 2.4).",
     {
-        "seq": _int("sample number"),
-        "time_s": _num("the handpiece's clock (the target's time), s"),
-        "flags": _int("bits: " + ", ".join(f"{k.upper()} {b}" for k, b in _HP_BITS.items())),
-        **{k: _bool(f"{k.upper()} bit of flags") for k in _HP_BITS},
-        "spindle_speed_rpm": _num("spindle speed, rpm"),
-        "spindle_current_a": _num("spindle current, A"),
-        "frames_received": _int("frames the handpiece process has taken in"),
+        "seq": integer("sample number"),
+        "time_s": num("the handpiece's clock (the target's time), s"),
+        "flags": integer("bits: " + ", ".join(f"{k.upper()} {b}" for k, b in _HP_BITS.items())),
+        **{k: boolean(f"{k.upper()} bit of flags") for k in _HP_BITS},
+        "spindle_speed_rpm": num("spindle speed, rpm"),
+        "spindle_current_a": num("spindle current, A"),
+        "frames_received": integer("frames the handpiece process has taken in"),
     },
 )
 
-CAN_SCHEMA = _obj(
+CAN_SCHEMA = obj(
     "knee_ctl.CanFrame",
     "One frame on the handpiece's CAN bus (either direction), named by the shipped DBC.",
     {
-        "seq": _int("frame number as published by the handpiece process (a gap: a frame lost)"),
-        "time_s": _num("time of the handpiece step that took the frame in, target time, s"),
-        "arbitration_id": _int("CAN identifier"),
-        "extended": _bool("29-bit identifier"),
+        "seq": integer("frame number as published by the handpiece process (a gap: a frame lost)"),
+        "time_s": num("time of the handpiece step that took the frame in, target time, s"),
+        "arbitration_id": integer("CAN identifier"),
+        "extended": boolean("29-bit identifier"),
         "direction": {"type": "string", "enum": ["rx", "tx"], "description": "rx: from a device; tx: sent by the host's node"},
         "name": {"type": "string", "description": "the DBC's message name ('' when the DBC does not know the identifier)"},
         "data_hex": {"type": "string", "description": "the data bytes, hex"},
-        "dlc": _int("data length, bytes"),
+        "dlc": integer("data length, bytes"),
     },
 )
 
@@ -114,18 +114,18 @@ CAN_SCHEMA = _obj(
 def signal_schema(message_name: str) -> dict[str, Any]:
     """The JSON Schema of one DBC message's decoded signals, units from the DBC."""
     m = frames.database().get_message_by_name(message_name)
-    props: dict[str, Any] = {"time_s": _num("target time of the frame, s")}
+    props: dict[str, Any] = {"time_s": num("target time of the frame, s")}
     for s in m.signals:
         unit = f", {s.unit}" if s.unit else ""
         props[s.name] = {"type": "number", "description": f"{s.comment or s.name}{unit} (DBC {message_name})"}
-    return _obj(f"knee_ctl.can.{message_name}", f"Signals of the DBC message {message_name} (0x{m.frame_id:X}), decoded by cantools.", props)
+    return obj(f"knee_ctl.can.{message_name}", f"Signals of the DBC message {message_name} (0x{m.frame_id:X}), decoded by cantools.", props)
 
 
 #: msgspec's encoder: compact, floats in their shortest form that reads back exactly, ~10× the
 #: standard library's speed (the recorder encodes every tick). Non-finite values are refused
 #: before, or made null (``state_messages``), as JSON has none.
 _DUMPS = msgspec.json.Encoder().encode
-_BITS = [(k, STATE[b]) for k, b in _FLAG_FIELDS.items()]
+_BITS = [(k, STATE[b]) for k, b in FLAG_FIELDS.items()]
 
 
 def _name(names: list[str], i: int) -> str:
@@ -153,7 +153,7 @@ def state_messages(rows: np.ndarray, arm: Arm | None, nulls: bool = False) -> li
     flags = rows[:, COL["flags"]].astype(np.int64)
 
     def floats(v: np.ndarray) -> list[Any]:
-        return v.tolist() if finite else _rows(v)
+        return v.tolist() if finite else json_rows(v)
 
     def col(name: str) -> list[Any]:
         return floats(rows[:, COL[name]])

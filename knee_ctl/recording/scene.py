@@ -35,10 +35,10 @@ from foxglove.messages import (
     Vector3,
 )
 
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.constraint import Constraint
 from knee_ctl.constraint.base import ZONE_BOUNDARY
-from knee_ctl.control.kinematics import Arm
 from knee_ctl.recording.channels import BASE_FRAME
 from knee_ctl.wire.messages import COL, STATE
 

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from knee_ctl.run_folder.columns import HOST_COLUMN_DOCS, INTEGER_HOST_COLUMNS, INTEGER_STATE_COLUMNS, STATE_COLUMN_DOCS, unit
 from knee_ctl.run_folder.read import RunFolder
 from knee_ctl.run_folder.write import write_atomically
+from knee_ctl.wire.columns import HOST_COLUMN_DOCS, INTEGER_HOST_COLUMNS, INTEGER_STATE_COLUMNS, STATE_COLUMN_DOCS, unit
 
 
 def header(columns: list[str], docs: dict[str, tuple[str, str]]) -> list[str]:

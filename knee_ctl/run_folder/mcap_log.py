@@ -84,160 +84,20 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 import knee_ctl
-from knee_ctl.run_folder.columns import FLAG_BITS
+from knee_ctl.recording.json_schemas import HOST_TOPIC, SCHEMAS, STATE_TOPIC, SUMMARY_TOPIC, json_rows
 from knee_ctl.run_folder.read import RunFolder
 from knee_ctl.run_folder.write import write_atomically
-from knee_ctl.wire.messages import REJECTIONS, SAFE_CAUSES, STATE, STATE_COLUMNS
+from knee_ctl.wire.messages import STATE_COLUMNS
 
-STATE_TOPIC = "/knee/state"
-HOST_TOPIC = "/knee/host_cycle"
-SUMMARY_TOPIC = "/knee/summary"
 #: Not run.mcap: that is the recording made during the run, which this export never replaces.
 FILE_NAME = "export.mcap"
-
-_SCHEMA_URI = "https://json-schema.org/draft/2020-12/schema"
-
-
-def _num(desc: str) -> dict[str, Any]:
-    return {"type": "number", "description": desc}
-
-
-def _int(desc: str) -> dict[str, Any]:
-    return {"type": "integer", "description": desc}
-
-
-def _bool(desc: str) -> dict[str, Any]:
-    return {"type": "boolean", "description": desc}
-
-
-def _vec3(desc: str, kind: str = "number") -> dict[str, Any]:
-    return {"type": "array", "items": {"type": kind}, "minItems": 3, "maxItems": 3, "description": desc}
-
-
-def _obj(title: str, desc: str, props: dict[str, Any], required: list[str] | None = None, extra: bool = False) -> dict[str, Any]:
-    return {
-        "$schema": _SCHEMA_URI,
-        "title": title,
-        "description": desc,
-        "type": "object",
-        "properties": props,
-        "required": list(props) if required is None else required,
-        "additionalProperties": extra,
-    }
-
-
-_FLAG_FIELDS = {name.lower(): name for name, _ in sorted(STATE.items(), key=lambda kv: kv[1])}
-
-STATE_SCHEMA = _obj(
-    "knee_ctl.State",
-    "One tick of the target (the DSP role), every Ts2. Joint vectors are [θ1, θ2, z].",
-    {
-        "tick": _int("tick number: Ts2 periods since the start"),
-        "time_s": _num("target time, tick × Ts2, s"),
-        "flags": _int(f"state bits: {FLAG_BITS}"),
-        **{k: _bool(f"{bit} bit of flags") for k, bit in _FLAG_FIELDS.items()},
-        "safe_cause": {"type": "string", "enum": SAFE_CAUSES, "description": "why the target is in the safe state (none when it is not)"},
-        "last_rejection": {"type": "string", "enum": REJECTIONS, "description": "fault of the last command the target refused (none: no refusal yet)"},
-        "q": _vec3("joint position from the encoders: θ1 rad, θ2 rad, z m"),
-        "dq": _vec3("joint velocity (filtered count difference): rad/s, rad/s, m/s"),
-        "q_d": _vec3("desired position in force: rad, rad, m"),
-        "effort": _vec3("effort sent, after DAC quantisation: N·m, N·m, N"),
-        "force_n": _vec3("calibrated hand force in the base frame: N along x, y, z"),
-        "cutter_xyz_m": _vec3("cutter position by forward kinematics (eq. 6.1) of q, base frame: m, m, m"),
-        "encoder_counts": _vec3("raw encoder counts per joint", "integer"),
-        "adc_codes": _vec3("raw 12-bit ADC codes of the force bridges V_x, V_y, V_z", "integer"),
-        "dac_codes": _vec3("raw 12-bit DAC codes per joint", "integer"),
-        "cmd_seq": _int("sequence number of the command in force (0: none yet)"),
-        "cmd_state_tick": _int("tick of the state the command in force was computed from"),
-        "cmd_accepted_tick": _int("tick at which the command in force was accepted"),
-        "commands_accepted": _int("commands accepted so far"),
-        "commands_rejected": _int("commands refused so far"),
-        "safe_entries": _int("entries into the safe state so far"),
-        "overruns": _int("deadlines skipped so far"),
-        "period_s": _num("time since the previous tick, s"),
-        "lateness_s": _num("time past the deadline at wake-up, s (0 on simulated time)"),
-        "compute_s": _num("work of the previous tick, s (0 on simulated time)"),
-        "wall_force_n": _num("the wall's force along its normal this tick, N (≤ 0; 0 off the wall or without one)"),
-        "wall_energy_j": _num("the wall's passivity observer: energy the wall has absorbed, J (≥ 0)"),
-        "layout_version": _int("DPM layout version"),
-    },
-)
-STATE_SCHEMA["required"].remove("cutter_xyz_m")
-
-HOST_SCHEMA = _obj(
-    "knee_ctl.HostCycle",
-    "One cycle of the host (the PC role), every Ts1: what it read and what it decided.",
-    {
-        "state_tick": _int("tick of the state the cycle read"),
-        "state_time_s": _num("time of that state, s"),
-        "seq": _int("sequence number of the command written"),
-        "compute_s": _num("host compute of the cycle, s (0 on simulated time)"),
-        "zone": {"type": "integer", "enum": [1, 2, 3], "description": "zone of the cutter: 1 free, 2 resistive, 3 forbidden"},
-        "distance_m": _num("distance inside the zone II/III boundary, m (negative: penetration into zone III)"),
-        "rearm": _bool("the cycle asked the target to re-arm after an automatic safe state"),
-    },
-)
-
-
-def _pct(desc: str) -> dict[str, Any]:
-    n = {"type": ["number", "null"]}
-    return {"type": "object", "description": desc, "properties": {"p50": n, "p99": n, "max": n}}
-
-
-SUMMARY_SCHEMA = _obj(
-    "knee_ctl.Summary",
-    "summary.json of the run (keys documented in the README); a real-time run adds keys.",
-    {
-        "mode": {"type": "string", "enum": ["run", "sim"], "description": "run: the processes in real time; sim: lockstep"},
-        "strategy": {"type": "string", "description": "force-control strategy"},
-        "duration_s": _num("time from the first to the last tick, s"),
-        "ts1_s": _num("host period Ts1, s"),
-        "ts2_s": _num("target period Ts2, s"),
-        "seed": _int("seed of the hand's noise"),
-        "ticks": _int("ticks logged"),
-        "host_cycles": _int("host cycles logged"),
-        "max_penetration_mm": _num("largest distance past the zone II/III boundary, mm"),
-        "mean_free_zone_speed_mm_s": _num("mean cutter speed in zone I while driven, mm/s"),
-        "overruns": _int("target deadlines skipped"),
-        "missed_host_cycles": _int("host periods with no command"),
-        "safe_state_entries": {
-            "type": "array",
-            "description": "each entry into the safe state after start-up",
-            "items": {"type": "object", "properties": {"tick": {"type": "integer"}, "time_s": {"type": "number"}, "cause": {"type": "string", "enum": SAFE_CAUSES}}},
-        },
-        "telemetry_gaps": _int("ticks missing from the log"),
-        "layout_version": _int("DPM layout version"),
-        "commands_accepted": _int("commands the target accepted"),
-        "commands_rejected": _int("commands the target refused"),
-        "commands_in_force": _int("distinct commands that were in force"),
-        "time_in_zone_s": {"type": "object", "description": "time spent in each zone, s", "additionalProperties": {"type": "number"}},
-        "host_compute_us": _pct("host compute per cycle, µs"),
-        "tick_lateness_us": _pct("tick lateness, µs (real-time runs)"),
-        "tick_compute_us": _pct("tick compute, µs (real-time runs)"),
-        "command_age_ms": _pct("age of the command in force, ms (real-time runs)"),
-    },
-    required=["mode", "strategy", "duration_s", "ts1_s", "ts2_s", "ticks", "host_cycles", "max_penetration_mm"],
-    extra=True,
-)
-
-SCHEMAS = {STATE_TOPIC: STATE_SCHEMA, HOST_TOPIC: HOST_SCHEMA, SUMMARY_TOPIC: SUMMARY_SCHEMA}
-
-
-def _rows(values: np.ndarray) -> list[list[Any]]:
-    """Rows as Python floats, with None where a value is not finite (JSON has no NaN)."""
-    finite = np.isfinite(values)
-    if finite.all():
-        return values.tolist()
-    obj = values.astype(object)
-    obj[~finite] = None
-    return obj.tolist()
 
 
 def _host_messages(run: RunFolder) -> list[bytes]:
     if len(run.host) == 0:
         return []
     ints = np.column_stack([run.host_col(c) for c in ("state_tick", "seq", "zone", "rearm")]).astype(np.int64).tolist()
-    floats = _rows(np.column_stack([run.host_col(c) for c in ("state_time_s", "compute_s", "distance_m")]))
+    floats = json_rows(np.column_stack([run.host_col(c) for c in ("state_time_s", "compute_s", "distance_m")]))
     dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
     return [dumps({"state_tick": i[0], "state_time_s": f[0], "seq": i[1], "compute_s": f[1], "zone": i[2], "distance_m": f[2], "rearm": i[3] != 0}).encode() for i, f in zip(ints, floats, strict=True)]
 

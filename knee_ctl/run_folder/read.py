@@ -16,10 +16,10 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.config import input_limits as lim
 from knee_ctl.config.errors import ScenarioError
 from knee_ctl.config.resolved import Resolved
-from knee_ctl.control.kinematics import Arm
 from knee_ctl.run_folder.write import HOST_COLUMNS
 
 #: What every run folder has; the tools need nothing else, except as noted in ``load``.

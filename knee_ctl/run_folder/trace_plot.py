@@ -11,8 +11,8 @@ import numpy as np
 # machine) the end of every run would otherwise wait for.
 from matplotlib.figure import Figure
 
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.constraint import Constraint
-from knee_ctl.control.kinematics import Arm
 from knee_ctl.wire.messages import COL
 
 

@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.constraint import Constraint
-from knee_ctl.control.kinematics import Arm
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, SAFE_CAUSES, STATE, STATE_COLUMNS
 
 PARTIAL = "telemetry.partial"

@@ -28,7 +28,7 @@ NAMES = tuple(BUILDERS)
 def build(config: AnyStrategy) -> Strategy:
     inner = BUILDERS[config.name](config)
     if config.decoupling:  # always true for "damping-decoupled" (the scenario sees to it)
-        from knee_ctl.control.dynamics import ArmDynamics
+        from knee_ctl.arm.dynamics import ArmDynamics
 
         d = Decoupled(
             inner,

@@ -3,7 +3,7 @@
     τ = K_p(θ_d − θ) + K_d(θ̇_d − θ̇) + M*(θ) θ̈_d + h*(θ, θ̇) + f*(θ, θ̇) + c*(θ)      (5.32)
 
 The inner law already has the first two terms; the host computes the rest every Ts1 from its
-model of the arm (knee_ctl.control.dynamics) and sends it as τ_ff, held by the target for the cycle.
+model of the arm (knee_ctl.arm.dynamics) and sends it as τ_ff, held by the target for the cycle.
 With a perfect model the error obeys M ë + K_d ė + K_p e = Jᵀ F_s (5.33): the joints no longer
 drag each other (h), and friction no longer resists the hand (f). θ̈_d is the change of the
 wrapped strategy's θ̇_d over one cycle, clamped, so a step in θ̇_d (a zone change) does not
@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from knee_ctl.control.dynamics import ArmDynamics
+from knee_ctl.arm.dynamics import ArmDynamics
 from knee_ctl.strategies.base import LawParameters, Situation, Strategy
 
 #: θ̈_d is clamped to this (rad/s², rad/s², m/s²), so a step in θ̇_d is not a torque spike.

@@ -16,8 +16,8 @@ from dataclasses import replace
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.arm.dynamics import ArmDynamics
 from knee_ctl.config import scenario
-from knee_ctl.control.dynamics import ArmDynamics
 from knee_ctl.thesis.closed_form import K_NM_PER_UNIT, si_gain
 from knee_ctl.thesis.two_link import DAMPING_GAINS, JOINT_GAINS, Case, Run, cartesian_gains, resolve, run, velocity_filter_hz
 from knee_ctl.thesis.verdict import Effect, Kind, effect, judge

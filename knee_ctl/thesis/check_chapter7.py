@@ -15,8 +15,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from knee_ctl.arm.dynamics import ArmDynamics
 from knee_ctl.config import scenario
-from knee_ctl.control.dynamics import ArmDynamics
 from knee_ctl.thesis.check_chapter6 import DAMPING, DIRECTION_SOURCE, SEEDS_LARGE, _entry, _r, easier, error_at_matched_speed, paired
 from knee_ctl.thesis.closed_form import K_NM_PER_UNIT
 from knee_ctl.thesis.two_link import Case, Cone, Contour, Dome, Run, cartesian_gains, run

@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from knee_ctl.control.dynamics import CORRECTIONS as DYNAMICS_CORRECTIONS
+from knee_ctl.arm.dynamics import CORRECTIONS as DYNAMICS_CORRECTIONS
 from knee_ctl.thesis import check_chapter4 as chapter4
 from knee_ctl.thesis import check_chapter6 as chapter6
 from knee_ctl.thesis import check_chapter7 as chapter7

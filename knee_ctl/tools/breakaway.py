@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from knee_ctl.config import resolved as r
-from knee_ctl.config.scenario import Resolved, build_interpreter, with_bare_hand
+from knee_ctl.config.scenario import Resolved, with_bare_hand
+from knee_ctl.control.build import build_interpreter
 from knee_ctl.processes.lockstep import LockstepWorld
 from knee_ctl.wire.messages import StateView
 

@@ -103,8 +103,8 @@ class StiffnessLimit:
 
 def normal_axis(rig: dict[str, Any], q: np.ndarray, point_m: np.ndarray, normal: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> NormalAxis:
     """m_n, b_n and the strategy's (k_s, b_s) along ``normal`` at joint position ``q``."""
-    from knee_ctl.control.dynamics import ArmDynamics
-    from knee_ctl.control.kinematics import Arm
+    from knee_ctl.arm.dynamics import ArmDynamics
+    from knee_ctl.arm.kinematics import Arm
 
     dyn = ArmDynamics.from_rig(rig)
     j = Arm(dyn.l1_m, dyn.l2_m).jacobian(q)
@@ -132,8 +132,8 @@ def boundary_axes(rig: dict[str, Any], constraint: Any, strategy: Any, elbow: fl
     heights through its monitor region, within the arm's reach. ``strategy`` is the built
     strategy (its zone-III gains are asked at each point, or with ``only_lightest`` at the
     lightest point alone, the one answer then)."""
-    from knee_ctl.control.dynamics import ArmDynamics
-    from knee_ctl.control.kinematics import Arm
+    from knee_ctl.arm.dynamics import ArmDynamics
+    from knee_ctl.arm.kinematics import Arm
 
     a = rig["arm"]
     arm = Arm(a["l1_m"], a["l2_m"])

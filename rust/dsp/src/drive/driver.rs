@@ -11,8 +11,6 @@ use crate::tick::core::TargetCore;
 use crate::tick::hand_input::{HandIntake, HandRejection};
 use crate::tick::handpiece_input::HandpieceRejection;
 use crate::wire::layout::{state_flags, Command, HandInput, HandpieceSample, Rejection, SafeCause, State, TelemetryBlock, LAYOUT_VERSION, TELEMETRY_BLOCK};
-#[cfg(feature = "dpm")]
-use crate::wire::ports::TargetPorts;
 use knee_hal::{Rig, RigFault, RigInputs, RigOutputs};
 
 /// One tick as the clock gives it: its index and the clock's own measurements.
@@ -81,40 +79,6 @@ pub trait Link {
     fn publish_telemetry(&mut self, block: &TelemetryBlock) -> Result<(), String>;
     /// The host's wake-up, once per host period.
     fn wake_host(&mut self) -> Result<(), String>;
-}
-
-/// The DPM: the target's ends of the iceoryx2 services.
-#[cfg(feature = "dpm")]
-impl Link for &TargetPorts {
-    #[inline]
-    fn latest_hand(&mut self) -> Result<Option<HandInput>, String> {
-        TargetPorts::latest_hand(self)
-    }
-
-    #[inline]
-    fn latest_handpiece(&mut self) -> Result<Option<HandpieceSample>, String> {
-        TargetPorts::latest_handpiece(self)
-    }
-
-    #[inline]
-    fn receive_commands(&mut self, _tick: u64, f: impl FnMut(Option<&Command>)) -> Result<(), String> {
-        TargetPorts::receive_commands(self, f)
-    }
-
-    #[inline]
-    fn publish_state(&mut self, state: &State) -> Result<(), String> {
-        TargetPorts::publish_state(self, state)
-    }
-
-    #[inline]
-    fn publish_telemetry(&mut self, block: &TelemetryBlock) -> Result<(), String> {
-        TargetPorts::publish_telemetry(self, block)
-    }
-
-    #[inline]
-    fn wake_host(&mut self) -> Result<(), String> {
-        TargetPorts::wake_host(self)
-    }
 }
 
 /// The parts of a tick, in the order [`Driver::step`] runs them.

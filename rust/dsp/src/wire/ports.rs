@@ -11,6 +11,7 @@
 //! subscribe with a buffer of one and safe overflow is "latest value" memory: each sample is a
 //! whole snapshot, so no read is ever torn, and a slow reader never blocks the target.
 
+use crate::drive::driver::Link;
 use crate::wire::layout::{CanFrame, Command, DrawnConstraint, HandInput, HandpieceSample, HostCycle, State, TelemetryBlock};
 use core::time::Duration;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
@@ -826,6 +827,39 @@ impl ReaderPorts {
             Some(p) => send(p, c, "publishing constraint"),
             None => Err("DPM: this reader was opened without the right to draw".into()),
         }
+    }
+}
+
+/// The DPM as the tick driver's link: the target's ends of the iceoryx2 services.
+impl Link for &TargetPorts {
+    #[inline]
+    fn latest_hand(&mut self) -> Result<Option<HandInput>, String> {
+        TargetPorts::latest_hand(self)
+    }
+
+    #[inline]
+    fn latest_handpiece(&mut self) -> Result<Option<HandpieceSample>, String> {
+        TargetPorts::latest_handpiece(self)
+    }
+
+    #[inline]
+    fn receive_commands(&mut self, _tick: u64, f: impl FnMut(Option<&Command>)) -> Result<(), String> {
+        TargetPorts::receive_commands(self, f)
+    }
+
+    #[inline]
+    fn publish_state(&mut self, state: &State) -> Result<(), String> {
+        TargetPorts::publish_state(self, state)
+    }
+
+    #[inline]
+    fn publish_telemetry(&mut self, block: &TelemetryBlock) -> Result<(), String> {
+        TargetPorts::publish_telemetry(self, block)
+    }
+
+    #[inline]
+    fn wake_host(&mut self) -> Result<(), String> {
+        TargetPorts::wake_host(self)
     }
 }
 

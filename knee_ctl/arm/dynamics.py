@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from knee_ctl.control.kinematics import Vector
+from knee_ctl.arm.kinematics import Vector
 
 #: Misprints in chapter 6's dynamics: printed form, corrected form, how we know.
 CORRECTIONS: list[dict[str, str]] = [

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from knee_ctl.config import scenario
-from knee_ctl.config.input_limits import TOML_MAX_ARRAY
+from knee_ctl.config.input_bounds import TOML_MAX_ARRAY
 from knee_ctl.control.build import build_interpreter
 
 
@@ -166,7 +166,7 @@ def accuracy(n: int, inner: Any) -> dict[str, Any]:
 
 
 def run(out: Path, quick: bool = False) -> dict[str, Any]:
-    # Up to the most points a scenario's array may hold (config.input_limits): 10⁵ is refused.
+    # Up to the most points a scenario's array may hold (config.input_bounds): 10⁵ is refused.
     sizes = (100, 1000) if quick else (100, 1000, TOML_MAX_ARRAY)
     _points_build(12)  # the first build imports GEOS and the rest: not a size's cost
     res: dict[str, Any] = {"points_build_s": {str(n): round(_points_build(n), 3) for n in sizes}, "mesh": {}}

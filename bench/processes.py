@@ -29,7 +29,7 @@ import numpy as np
 from bench.common import dist_us
 from knee_ctl.config import scenario
 from knee_ctl.peripherals import frames
-from knee_ctl.peripherals.recorder import read_can_log
+from knee_ctl.peripherals.can_log import read_can_log
 from knee_ctl.processes.launcher import run as launch
 from knee_ctl.run_folder.read import RunFolder
 from knee_ctl.wire.messages import COL, SAFE_CAUSES, STATE

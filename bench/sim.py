@@ -19,7 +19,7 @@ import numpy as np
 from bench.common import default_resolved
 from knee_ctl.config.resolved import Resolved, ScriptedHandConfig
 from knee_ctl.processes.lockstep import simulate
-from knee_ctl.recording.writer import Recording
+from knee_ctl.recording.mcap_writer import Recording
 
 
 def scipy_reference(resolved: Resolved, duration_s: float) -> float:

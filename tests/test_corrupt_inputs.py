@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 
 from knee_ctl import _native
 from knee_ctl.cli.main import main
-from knee_ctl.config import input_limits as lim
+from knee_ctl.config import input_bounds as lim
 from knee_ctl.config import scenario
 from knee_ctl.config.scenario import ScenarioError, default_scenario_text
 

@@ -281,7 +281,7 @@ def test_the_host_swapped_the_drawing_in_and_the_run_ends_well(other_live):
 def test_connections_are_capped_and_idle_ones_closed(other_live):
     """LIVE_MAX_CONNECTIONS idle connections are held; one more gets 503 at once; the idle
     ones are closed by the server after LIVE_IDLE_TIMEOUT_S, and the view answers again."""
-    from knee_ctl.config.input_limits import LIVE_IDLE_TIMEOUT_S, LIVE_MAX_CONNECTIONS
+    from knee_ctl.config.input_bounds import LIVE_IDLE_TIMEOUT_S, LIVE_MAX_CONNECTIONS
 
     server = other_live
     idle = [socket.create_connection(("127.0.0.1", server.port), timeout=LIVE_IDLE_TIMEOUT_S + 10) for _ in range(LIVE_MAX_CONNECTIONS)]

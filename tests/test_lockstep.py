@@ -6,7 +6,7 @@ import numpy as np
 from msgspec.structs import replace
 
 from knee_ctl.processes.lockstep import run_sim, simulate
-from knee_ctl.recording.read import read_recording
+from knee_ctl.recording.mcap_reader import read_recording
 from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_WRITE
 
 
@@ -84,7 +84,7 @@ def test_deadman_release_reaches_the_safe_state_within_two_ticks_of_its_frame(de
     target, reading the handpiece service itself, is safe within two ticks of that time
     (whatever the host's command says). Times come from the CAN log, stamped on simulated time."""
     from knee_ctl.peripherals import frames
-    from knee_ctl.peripherals.recorder import read_can_log
+    from knee_ctl.peripherals.can_log import read_can_log
     from knee_ctl.wire.messages import COL, SAFE_CAUSES, STATE
 
     ts2 = default_resolved.rates.ts2_s
@@ -161,7 +161,7 @@ def test_the_recording_does_not_depend_on_the_blocks_its_ticks_come_in(default_r
     """knee-ctl sim hands the recording its ticks in blocks (its costs per call paid per
     block); the recorder process gets whatever the DPM delivered. Every topic's messages and
     log times are the same for blocks of one host period, of 0.1 s and of an odd 0.37 s."""
-    from knee_ctl.recording.writer import Recording
+    from knee_ctl.recording.mcap_writer import Recording
 
     got = []
     for i, block_s in enumerate((default_resolved.rates.ts1_s, 0.1, 0.37)):

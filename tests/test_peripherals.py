@@ -22,7 +22,7 @@ import pytest
 
 from knee_ctl.peripherals import (
     CAUSES,
-    CanRecorder,
+    CanLogWriter,
     CanSpecError,
     DeviceGroup,
     EmulatedEStop,
@@ -314,7 +314,7 @@ def test_spindle_loss_forbids_cutting_but_not_moving(make_bus):
 
 def test_the_can_log_holds_every_frame_both_ways_in_bus_order_and_reads_back(make_bus, tmp_path):
     spy = make_bus()  # what the test sees, to compare with the log
-    with CanRecorder(make_bus(), tmp_path / "run") as recorder:
+    with CanLogWriter(make_bus(), tmp_path / "run") as recorder:
         bench = Bench(make_bus, [handle([(0.0, True), (0.1, False)]), estop(), lambda bus: EmulatedSpindle(bus)])
         bench.host.command_spindle(True, 8000)
         for t in ticks(0.0, 0.2):

@@ -22,7 +22,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from knee_ctl import _native
 from knee_ctl.processes.launcher import run
 from knee_ctl.recording import channels as ch
-from knee_ctl.recording.read import read_recording
+from knee_ctl.recording.mcap_reader import read_recording
 from knee_ctl.run_folder.export import export_csv
 from knee_ctl.run_folder.read import RunFolder
 from knee_ctl.run_folder.report import write_report

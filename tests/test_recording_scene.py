@@ -12,8 +12,8 @@ from knee_ctl.config.scenario import build_arm, build_constraint
 from knee_ctl.control.build import build_interpreter
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.recording import channels as ch
+from knee_ctl.recording.mcap_reader import read_recording
 from knee_ctl.recording.picture import draw_scene
-from knee_ctl.recording.read import read_recording
 from scenes import assert_the_boundary_swapped, line_points
 
 
@@ -93,7 +93,7 @@ def test_a_constraint_drawn_during_the_run_becomes_the_scenes_boundary(tmp_path,
 
     from knee_ctl.control.swaps import RESULT, ConstraintSwaps
     from knee_ctl.processes.lockstep import LockstepWorld
-    from knee_ctl.recording.writer import Recording
+    from knee_ctl.recording.mcap_writer import Recording
 
     r = default_resolved
     rec = Recording(tmp_path / "run.mcap", r, "sim")

@@ -16,9 +16,9 @@ from knee_ctl.cli.run_folder import add_commands
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.recording import json_schemas
 from knee_ctl.recording.json_schemas import HOST_TOPIC, STATE_TOPIC, SUMMARY_TOPIC
-from knee_ctl.run_folder import mcap_log
+from knee_ctl.run_folder import export_mcap
 from knee_ctl.run_folder.export import export_csv
-from knee_ctl.run_folder.mcap_log import read_mcap, write_mcap
+from knee_ctl.run_folder.export_mcap import read_mcap, write_mcap
 from knee_ctl.run_folder.plots import PLOT_FILES, plot_run, plot_timing
 from knee_ctl.run_folder.read import RunFolder
 from knee_ctl.run_folder.report import write_report
@@ -135,7 +135,7 @@ def test_mcap_messages_follow_their_schemas_and_the_docstring_names_every_field(
         for name, prop in schema["properties"].items():
             assert prop.get("description"), f"{topic}.{name} has no description"
             if topic != SUMMARY_TOPIC:
-                assert name in mcap_log.__doc__, f"{topic}.{name} is not documented"
+                assert name in export_mcap.__doc__, f"{topic}.{name} is not documented"
     broken = dict(log.messages[STATE_TOPIC][5], q=[None, 0.0, 0.0])
     assert _schema_errors(broken, json_schemas.STATE_SCHEMA), "a non-finite value (null) must fail the schema"
 
@@ -153,7 +153,7 @@ def test_the_exports_states_are_the_recorders(copy_of_run):
     run.mcap) exported after the fact holds the messages the recorder wrote for the same ticks,
     field for field and in the same order."""
     from knee_ctl.recording import channels as ch
-    from knee_ctl.recording.read import read_recording
+    from knee_ctl.recording.mcap_reader import read_recording
 
     recorded = read_recording(copy_of_run / "run.mcap", topics={ch.STATE_TOPIC}).topics[ch.STATE_TOPIC].messages
     (copy_of_run / "run.mcap").unlink()

@@ -16,7 +16,7 @@ import msgspec
 import msgspec.inspect as mi
 import pytest
 
-from knee_ctl.config import limits, scenario
+from knee_ctl.config import scenario, target_limits
 from knee_ctl.config.reference import BEGIN, END, json_schema, markdown, with_reference
 from knee_ctl.config.scenario import Resolved, ScenarioError, read_resolved, with_strategy, write_resolved
 from knee_ctl.config.schema import Scenario
@@ -86,7 +86,7 @@ def test_the_json_schema_accepts_the_shipped_scenarios_and_refuses_bad_ones():
         ("strategy", "kp_fre", [0, 0, 0]),
         ("constraint", "radius_mm", "twenty"),
         ("strategy", "inward_factor", 1.5),
-        ("rates", "ts2_us", limits.TS2_S_MAX * 1e6 * 2),
+        ("rates", "ts2_us", target_limits.TS2_S_MAX * 1e6 * 2),
     ]:
         bad = json.loads(json.dumps(base))
         bad[section][key] = value
@@ -105,15 +105,15 @@ def test_the_schema_command_prints_the_json_schema_and_the_reference(tmp_path):
 def test_the_target_bounds_come_from_the_limits_module():
     r = scenario.load()
     b = r.target.bounds
-    assert (b.kp_max, b.kd_max, b.ki_max) == (limits.KP_MAX, limits.KD_MAX, limits.KI_MAX)
-    assert (b.watchdog_min_s, b.watchdog_max_s) == (limits.WATCHDOG_S_MIN, limits.WATCHDOG_S_MAX)
+    assert (b.kp_max, b.kd_max, b.ki_max) == (target_limits.KP_MAX, target_limits.KD_MAX, target_limits.KI_MAX)
+    assert (b.watchdog_min_s, b.watchdog_max_s) == (target_limits.WATCHDOG_S_MIN, target_limits.WATCHDOG_S_MAX)
     # Nowhere else in the package spells them out.
     for p in (ROOT / "knee_ctl").rglob("*.py"):
-        if p.name != "limits.py":
+        if p.name != "target_limits.py":
             text = p.read_text(encoding="utf-8")
             assert "5000.0, 5000.0, 2e5" not in text and "20e-6" not in text, p
     # The schema's Ts2 bounds are the target's: just inside them loads, just outside is refused by name.
-    for ts2_us, ok in ((limits.TS2_S_MIN * 1e6, True), (limits.TS2_S_MIN * 1e6 * 0.5, False)):
+    for ts2_us, ok in ((target_limits.TS2_S_MIN * 1e6, True), (target_limits.TS2_S_MIN * 1e6 * 0.5, False)):
         overrides = {
             "rates": {"ts1_ms": ts2_us * 8e-3, "ts2_us": ts2_us},
             "target": {"velocity_window_us": ts2_us, "velocity_filter_hz": 100.0},
@@ -123,7 +123,7 @@ def test_the_target_bounds_come_from_the_limits_module():
         if ok:
             assert scenario.load(None, overrides).rates.ts2_s == pytest.approx(ts2_us * 1e-6)
         else:
-            with pytest.raises(ScenarioError, match=re.escape(f"rates.ts2_us = {ts2_us}: must be at least {limits.TS2_S_MIN * 1e6:g}")):
+            with pytest.raises(ScenarioError, match=re.escape(f"rates.ts2_us = {ts2_us}: must be at least {target_limits.TS2_S_MIN * 1e6:g}")):
                 scenario.load(None, overrides)
 
 

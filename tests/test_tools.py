@@ -19,7 +19,7 @@ from hypothesis import strategies as hs
 
 from knee_ctl import _native
 from knee_ctl.cli.tools import add_commands
-from knee_ctl.recording.read import read_recording
+from knee_ctl.recording.mcap_reader import read_recording
 from knee_ctl.tools import calibrate as cal
 from knee_ctl.tools import stability_reference as st
 from knee_ctl.tools.sweep import SweepError, SweepRunError, parse_grid_arg, parse_value, split_values, sweep

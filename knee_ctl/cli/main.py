@@ -472,7 +472,7 @@ def cmd_identify(args) -> int:
 
 
 def _identify_friction(args, step) -> int:
-    from knee_ctl.config.limits import FRICTION_SHARE_MAX
+    from knee_ctl.config.target_limits import FRICTION_SHARE_MAX
     from knee_ctl.tools.identify_friction import IdentifyFrictionError, identify_friction
 
     if args.log is not None:

@@ -57,7 +57,7 @@ def _export(args: argparse.Namespace) -> list[Path]:
     both = not (args.csv or args.mcap)
     written: list[Path] = []
     if args.mcap or both:
-        from knee_ctl.run_folder.mcap_log import write_mcap
+        from knee_ctl.run_folder.export_mcap import write_mcap
 
         written.append(write_mcap(args.run))
     if args.csv or both:

@@ -16,7 +16,7 @@ import msgspec
 import msgspec.inspect as mi
 
 from knee_ctl.config.errors import ScenarioError
-from knee_ctl.config.input_limits import CONSTRAINT_MAX_POINTS
+from knee_ctl.config.input_bounds import CONSTRAINT_MAX_POINTS
 
 #: Where the fields are documented (the messages point at it).
 REFERENCE = "the scenario reference (docs/scenario.md)"

@@ -12,7 +12,7 @@ from typing import Any
 
 import msgspec
 
-from knee_ctl.config import input_limits as lim
+from knee_ctl.config import input_bounds as lim
 from knee_ctl.config.check import convert
 from knee_ctl.config.errors import ScenarioError
 from knee_ctl.config.resolve import resolve_rates, resolve_scenario
@@ -26,7 +26,7 @@ def default_scenario_text() -> str:
 
 def parse(text: str, origin: str) -> dict[str, Any]:
     """TOML text, refused in one line when too large, too deep (counted before parsing),
-    malformed or holding too long an array (bounds: knee_ctl.config.input_limits)."""
+    malformed or holding too long an array (bounds: knee_ctl.config.input_bounds)."""
     try:
         if len(text) > lim.SCENARIO_MAX_BYTES or len(text.encode()) > lim.SCENARIO_MAX_BYTES:
             raise lim.InputError(f"{origin}: larger than the {lim.SCENARIO_MAX_BYTES // lim.KIB} KiB a scenario file may be; check it is the right file")

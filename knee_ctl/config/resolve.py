@@ -20,10 +20,10 @@ import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.arm.kinematics import Arm
-from knee_ctl.config import input_limits as inputs
-from knee_ctl.config import limits
+from knee_ctl.config import input_bounds as inputs
 from knee_ctl.config import resolved as r
 from knee_ctl.config import schema as s
+from knee_ctl.config import target_limits
 from knee_ctl.config.can_spec import CanSpecError, parse_can_spec
 from knee_ctl.config.errors import ScenarioError
 from knee_ctl.config.resolved import encode_json
@@ -293,7 +293,7 @@ def _strategy(st: s.Strategy, io: dict[str, Any], rig: dict[str, Any], ts1_s: fl
     if isinstance(st, s.WallStrategy):
         # Its joint image Jᵀ b n nᵀ J is largest, b (l1 + l2)², with the arm stretched along n.
         reach = rig["arm"]["l1_m"] + rig["arm"]["l2_m"]
-        b_max = min(limits.KD_MAX[0], limits.KD_MAX[1]) / reach**2
+        b_max = min(target_limits.KD_MAX[0], target_limits.KD_MAX[1]) / reach**2
         if st.normal_damping_n_s_per_m > b_max:
             raise ScenarioError(f"strategy.normal_damping_n_s_per_m = {st.normal_damping_n_s_per_m:g}: its joint image would pass the target's K_d bound; give at most {b_max:.0f} N·s/m")
         return r.WallStrategyConfig(**common, normal_damping_n_s_per_m=st.normal_damping_n_s_per_m)
@@ -574,25 +574,25 @@ def _friction(fc: s.FrictionCompensation) -> r.FrictionModel | None:
 
 def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor, peripherals: r.PeripheralsConfig, wall: s.Wall, friction: r.FrictionModel | None) -> r.TargetConfig:
     ts2_s = rates.ts2_s
-    effort_max = limits.dac_effort_max(io["effort_per_volt"], io["dac_full_scale_v"], io["dac_bits"])
+    effort_max = target_limits.dac_effort_max(io["effort_per_volt"], io["dac_full_scale_v"], io["dac_bits"])
     for j in range(3):
         if tg.effort_limit[j] > effort_max[j]:
             raise ScenarioError(f"target.effort_limit[{j}] = {tg.effort_limit[j]:g}: exceeds what the DAC can command ({effort_max[j]:.2f})")
     if tg.velocity_filter_hz > 0.5 / ts2_s:
         raise ScenarioError(f"target.velocity_filter_hz = {tg.velocity_filter_hz}: must be at most {0.5 / ts2_s:g} (half the inner rate, 1/(2·Ts2))")
-    lo_us, hi_us = ts2_s * 1e6, min(limits.VELOCITY_WINDOW_S_MAX, limits.VELOCITY_WINDOW_TICKS_MAX * ts2_s) * 1e6
+    lo_us, hi_us = ts2_s * 1e6, min(target_limits.VELOCITY_WINDOW_S_MAX, target_limits.VELOCITY_WINDOW_TICKS_MAX * ts2_s) * 1e6
     if not lo_us <= tg.velocity_window_us <= hi_us:
         raise ScenarioError(
             f"target.velocity_window_us = {tg.velocity_window_us}: must be between Ts2 = {lo_us:g} and {hi_us:g} µs "
-            f"({limits.VELOCITY_WINDOW_TICKS_MAX} ticks, at most {limits.VELOCITY_WINDOW_S_MAX * 1e3:g} ms)"
+            f"({target_limits.VELOCITY_WINDOW_TICKS_MAX} ticks, at most {target_limits.VELOCITY_WINDOW_S_MAX * 1e3:g} ms)"
         )
     bounds = r.Bounds(
-        kp_max=limits.KP_MAX,
-        kd_max=limits.KD_MAX,
-        ki_max=limits.KI_MAX,
+        kp_max=target_limits.KP_MAX,
+        kd_max=target_limits.KD_MAX,
+        ki_max=target_limits.KI_MAX,
         effort_max=effort_max,
-        watchdog_min_s=limits.WATCHDOG_S_MIN,
-        watchdog_max_s=limits.WATCHDOG_S_MAX,
+        watchdog_min_s=target_limits.WATCHDOG_S_MIN,
+        watchdog_max_s=target_limits.WATCHDOG_S_MAX,
         # A wall the scenario asks for is the most the target takes; without one, none.
         wall_stiffness_max_n_per_m=wall.stiffness_n_per_m if wall.enabled else 0.0,
         wall_damping_max_n_s_per_m=wall.damping_n_s_per_m if wall.enabled else 0.0,
@@ -674,7 +674,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
             "or wall.hand_force_share = 0 to keep 5.41"
         )
     warnings = _gain_bounds(sc.safety, strategy, rig, q0) + warnings
-    for key, lim in (("kp_boundary", limits.KP_MAX), ("kd_boundary", limits.KD_MAX), ("kp_free", limits.KP_MAX), ("kd_free", limits.KD_MAX)):
+    for key, lim in (("kp_boundary", target_limits.KP_MAX), ("kd_boundary", target_limits.KD_MAX), ("kp_free", target_limits.KP_MAX), ("kd_free", target_limits.KD_MAX)):
         gains = getattr(strategy, key)
         for j in range(3):
             if gains[j] > lim[j]:

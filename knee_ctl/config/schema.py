@@ -16,8 +16,8 @@ import msgspec
 from msgspec import Meta
 
 from knee_ctl import _native
-from knee_ctl.config import limits
-from knee_ctl.config.input_limits import CONSTRAINT_MAX_SLICES
+from knee_ctl.config import target_limits
+from knee_ctl.config.input_bounds import CONSTRAINT_MAX_SLICES
 
 
 def field(description: str, unit: str = "", *, message: str | None = None, check: dict[str, Any] | None = None, default_text: str | None = None, **bounds: float) -> Meta:
@@ -53,7 +53,7 @@ class Rates(Table, frozen=True, kw_only=True):
     ts1_ms: Annotated[
         float, field("Ts1, the host's period; when not a whole multiple of Ts2, the target wakes the host at the first tick after each multiple of Ts1 on its own clock", "ms", gt=0.0)
     ] = 5.0
-    ts2_us: Annotated[float, field("Ts2, the target's period, shorter than Ts1", "µs", ge=limits.TS2_S_MIN * 1e6, le=limits.TS2_S_MAX * 1e6)] = 625.0
+    ts2_us: Annotated[float, field("Ts2, the target's period, shorter than Ts1", "µs", ge=target_limits.TS2_S_MIN * 1e6, le=target_limits.TS2_S_MAX * 1e6)] = 625.0
     host_delay_ticks: Annotated[int, field("lockstep: the tick of the host period at which the command lands (1 = as in the real-time run); at most ⌊Ts1/Ts2⌋", "ticks", ge=1)] = 1
     allow_equal_rates: Annotated[bool, field("permit Ts2 = Ts1 (one inner tick per host period) for the lockstep study of Fig. 6.11, which goes unstable; `knee-ctl run` refuses it", "bool")] = False
 
@@ -547,10 +547,10 @@ DEFAULT_TAGS: dict[str, tuple[str, str]] = {"cutting": ("model", "eq6.18")}
 
 
 class Target(Table, frozen=True, kw_only=True):
-    watchdog_ms: Annotated[float, field("no fresh command for this long: safe state", "ms", ge=limits.WATCHDOG_S_MIN * 1e3, le=limits.WATCHDOG_S_MAX * 1e3)] = 30.0
+    watchdog_ms: Annotated[float, field("no fresh command for this long: safe state", "ms", ge=target_limits.WATCHDOG_S_MIN * 1e3, le=target_limits.WATCHDOG_S_MAX * 1e3)] = 30.0
     velocity_filter_hz: Annotated[float, field("cut-off of θ̇'s first-order filter (below half the inner rate)", "Hz", gt=0.0)] = 150.0
     velocity_window_us: Annotated[
-        float, field(f"θ̇ is the count difference over this span, then the filter (Ts2 to {limits.VELOCITY_WINDOW_TICKS_MAX}·Ts2)", "µs", le=limits.VELOCITY_WINDOW_S_MAX * 1e6)
+        float, field(f"θ̇ is the count difference over this span, then the filter (Ts2 to {target_limits.VELOCITY_WINDOW_TICKS_MAX}·Ts2)", "µs", le=target_limits.VELOCITY_WINDOW_S_MAX * 1e6)
     ] = 625.0
     effort_limit: Annotated[Gains3, field("the law's saturation per joint (at most what the DAC can command)", "N·m, N·m, N")] = (8.0, 8.0, 60.0)
     cutter: Annotated[bool, field("power the cutter while armed", "bool")] = True
@@ -623,15 +623,15 @@ class Wall(Table, frozen=True, kw_only=True):
     thesis's strategies run without it."""
 
     enabled: Annotated[bool, field("render the wall every Ts2", "bool")] = False
-    stiffness_n_per_m: Annotated[float, field("the wall's stiffness along the boundary's normal", "N/m", ge=0.0, le=limits.WALL_STIFFNESS_N_PER_M_MAX)] = 2.0e5
-    damping_n_s_per_m: Annotated[float, field("the wall's damping along the normal (never pulling the cutter back in)", "N·s/m", ge=0.0, le=limits.WALL_DAMPING_N_S_PER_M_MAX)] = 200.0
+    stiffness_n_per_m: Annotated[float, field("the wall's stiffness along the boundary's normal", "N/m", ge=0.0, le=target_limits.WALL_STIFFNESS_N_PER_M_MAX)] = 2.0e5
+    damping_n_s_per_m: Annotated[float, field("the wall's damping along the normal (never pulling the cutter back in)", "N·s/m", ge=0.0, le=target_limits.WALL_DAMPING_N_S_PER_M_MAX)] = 200.0
     hand_force_share: Annotated[
         float,
         field(
             "the share of the hand's measured outward push the wall takes up at its surface (eq. 5.39 at the inner rate): 1 holds a steady push on the surface, 0 leaves it to the spring (F/k past)",
             "0–1",
             ge=0.0,
-            le=limits.WALL_HAND_FORCE_SHARE_MAX,
+            le=target_limits.WALL_HAND_FORCE_SHARE_MAX,
         ),
     ] = 1.0
 
@@ -650,7 +650,7 @@ class FrictionCompensation(Table, frozen=True, kw_only=True):
     `knee-ctl identify --friction` measures the model and prints this table."""
 
     enabled: Annotated[bool, field("cancel part of the joints' friction in zone I (in every zone with [wall])", "bool")] = False
-    share: Annotated[float, field("the share of the model cancelled; below 1, so a joint the hand lets go of still stops", "0–1", ge=0.0, le=limits.FRICTION_SHARE_MAX)] = 0.85
+    share: Annotated[float, field("the share of the model cancelled; below 1, so a joint the hand lets go of still stops", "0–1", ge=0.0, le=target_limits.FRICTION_SHARE_MAX)] = 0.85
     coulomb_effort: Annotated[Gains3 | None, field("the joints' sliding friction, from `knee-ctl identify --friction`", "N·m, N·m, N")] = None
     stiction_effort: Annotated[Gains3 | None, field("the joints' break-away level (at least the sliding one), from `knee-ctl identify --friction`", "N·m, N·m, N")] = None
     velocity_band: Annotated[Positive3, field("below this speed a joint counts as still (stiction by the hand's force), above it as sliding", "rad/s, rad/s, m/s")] = (0.05, 0.05, 0.01)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from knee_ctl.arm.kinematics import Arm, UnreachableError
-from knee_ctl.config import limits
+from knee_ctl.config import target_limits
 from knee_ctl.config.resolved import WallSettings
 from knee_ctl.constraint import Constraint, Query
 from knee_ctl.strategies import Situation, Strategy
@@ -281,7 +281,7 @@ def _bend(point: np.ndarray, n: np.ndarray, ends: list[np.ndarray]) -> tuple[np.
     kappa = -2.0 * sum(w * (a * a + w * w) for a, w in ab) / den
     if not np.isfinite(kappa):
         return np.zeros(3), 0.0
-    return t, float(np.clip(kappa, -limits.WALL_CURVATURE_PER_M_MAX, limits.WALL_CURVATURE_PER_M_MAX))
+    return t, float(np.clip(kappa, -target_limits.WALL_CURVATURE_PER_M_MAX, target_limits.WALL_CURVATURE_PER_M_MAX))
 
 
 def _unit_normal(query: Query) -> np.ndarray | None:

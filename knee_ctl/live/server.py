@@ -18,7 +18,7 @@ which a browser's EventSource opens without headers) as ?token= (else 403); a re
 an Origin other than the page's own is refused (403). The server holds at most
 LIVE_MAX_CONNECTIONS connections (more get 503) and closes one idle for LIVE_IDLE_TIMEOUT_S;
 a body is at most LIVE_BODY_MAX_BYTES and LIVE_JSON_MAX_DEPTH deep (bounds:
-knee_ctl.config.input_limits), else 400 with a one-line reason.
+knee_ctl.config.input_bounds), else 400 with a one-line reason.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ import msgspec
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.config import input_limits as inputs
+from knee_ctl.config import input_bounds as inputs
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.control.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.live.feed import LiveFeed, SwapRequest

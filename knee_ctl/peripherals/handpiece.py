@@ -21,7 +21,7 @@ import can
 
 from knee_ctl.config.resolved import PeripheralsConfig
 from knee_ctl.peripherals import (
-    CanRecorder,
+    CanLogWriter,
     DeviceGroup,
     EmulatedEStop,
     EmulatedHandle,
@@ -97,7 +97,7 @@ class Handpiece:
         if cfg.devices == "emulated":
             self.group, self.spindle = emulated_devices(self._open(spec), cfg)
         # A listener of its own: the CAN log (with a folder) and the frames' tap (the recording).
-        self.recorder = CanRecorder(self._open(spec), run_dir, on_frame=on_frame) if run_dir is not None or on_frame is not None else None
+        self.recorder = CanLogWriter(self._open(spec), run_dir, on_frame=on_frame) if run_dir is not None or on_frame is not None else None
         self._spindle_on: bool | None = None
         self._spindle_sent_s = float("-inf")
 

@@ -21,8 +21,8 @@ from knee_ctl.config.scenario import Resolved, native_args
 from knee_ctl.control.build import build_interpreter
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece
-from knee_ctl.recording.writer import FILE_NAME as RECORDING_NAME
-from knee_ctl.recording.writer import Recording
+from knee_ctl.recording.mcap_writer import FILE_NAME as RECORDING_NAME
+from knee_ctl.recording.mcap_writer import Recording
 from knee_ctl.run_folder.derived import derive_run_files
 from knee_ctl.run_folder.workpiece import CUTTING_TABLE, cut_row, cut_summary, write_cutting, write_workpiece
 from knee_ctl.run_folder.workpiece import FILE_NAME as WORKPIECE_NAME

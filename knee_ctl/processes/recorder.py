@@ -8,7 +8,7 @@ host's cycles (every one: the ``cycle`` service keeps a few for readers), the ha
 samples, the commands as sent (their gains), and the frames the handpiece process saw on the CAN bus (``can``: a python-can bus
 such as ``virtual`` allows one process only, so the handpiece process publishes them), and the
 drawings sent to the host (``constraint``: the scene draws the one a swap put in force), and
-hands them to ``knee_ctl.recording.writer.Recording``. The epoch time of the target's tick 0 is
+hands them to ``knee_ctl.recording.mcap_writer.Recording``. The epoch time of the target's tick 0 is
 taken once, from the wall clock at the first state read right after a wake-up; every log
 time follows from a sample's target time. Its WebSocket server (127.0.0.1) shares no process
 with the control cycle. It prints ``{"live": URL}`` when serving, ``{"ready": ...}``, and a
@@ -32,7 +32,7 @@ from knee_ctl.config.scenario import Resolved
 from knee_ctl.control.drawn import DrawError, drawn_volume
 from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
-from knee_ctl.recording.writer import FILE_NAME, Recording
+from knee_ctl.recording.mcap_writer import FILE_NAME, Recording
 from knee_ctl.wire.messages import COL, StateView
 
 RESULT = _native.DRAWN_RESULTS

@@ -3,7 +3,7 @@
 :mod:`knee_ctl.recording.channels` use too: one description per field, with its unit.
 
 A leaf module: the recorder writing run.mcap and the export writing export.mcap after the fact
-(:mod:`knee_ctl.run_folder.mcap_log`, whose docstring tables every field) read the same schemas.
+(:mod:`knee_ctl.run_folder.export_mcap`, whose docstring tables every field) read the same schemas.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from knee_ctl.recording import channels as ch
-from knee_ctl.recording.read import read_recording
+from knee_ctl.recording.mcap_reader import read_recording
 
 
 def _points(line) -> np.ndarray:

@@ -5,7 +5,7 @@ viewer, a spreadsheet or a browser.
 - ``trace_plot``: the XY trace over the zones, drawn when the run is written;
 - ``read``: reads and checks a run folder (``RunFolder``, ``RunFolderError``);
 - ``columns``: the unit of every telemetry and host-cycle column;
-- ``mcap_log``: ``DIR/export.mcap``, the tables written after the fact (``write_mcap``, ``read_mcap``); the
+- ``export_mcap``: ``DIR/export.mcap``, the tables written after the fact (``write_mcap``, ``read_mcap``); the
   run's own log is ``DIR/run.mcap``, recorded during the run (``knee_ctl.recording``), which ``read`` reads first;
 - ``export``: ``DIR/telemetry.csv`` and ``DIR/host_cycles.csv`` (``export_csv``);
 - ``plots``: the thesis's plots of a run as PNGs in DIR (``plot_run``).
@@ -24,8 +24,8 @@ _HOME = {
     "RunFolder": "read",
     "RunFolderError": "read",
     "check_run_folder": "read",
-    "write_mcap": "mcap_log",
-    "read_mcap": "mcap_log",
+    "write_mcap": "export_mcap",
+    "read_mcap": "export_mcap",
     "export_csv": "export",
     "plot_run": "plots",
 }

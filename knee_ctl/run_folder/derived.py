@@ -21,10 +21,10 @@ from pathlib import Path
 import can
 import numpy as np
 
-from knee_ctl.peripherals.recorder import CAN_LOG_NAME
+from knee_ctl.peripherals.can_log import CAN_LOG_NAME
 from knee_ctl.recording import channels as ch
-from knee_ctl.recording.read import host_table, read_recording, telemetry_table
-from knee_ctl.recording.writer import FILE_NAME
+from knee_ctl.recording.mcap_reader import host_table, read_recording, telemetry_table
+from knee_ctl.recording.mcap_writer import FILE_NAME
 from knee_ctl.run_folder.write import HOST_COLUMNS, HOST_TABLE, TELEMETRY_TABLE, write_atomically
 from knee_ctl.wire.messages import STATE_COLUMNS
 

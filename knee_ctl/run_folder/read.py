@@ -17,7 +17,7 @@ import msgspec
 import numpy as np
 
 from knee_ctl.arm.kinematics import Arm
-from knee_ctl.config import input_limits as lim
+from knee_ctl.config import input_bounds as lim
 from knee_ctl.config.errors import ScenarioError
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.run_folder.write import HOST_COLUMNS
@@ -174,7 +174,7 @@ class RunFolder:
         """The folder read from its recording, run.mcap: the truth of the run; the .npz files
         and CSVs are exports of it."""
         from knee_ctl.recording import channels
-        from knee_ctl.recording.read import host_table, read_recording, telemetry_table
+        from knee_ctl.recording.mcap_reader import host_table, read_recording, telemetry_table
 
         if need_scenario and not (path / "scenario.json").is_file():
             raise RunFolderError(f"{path}: not a complete run folder, it has no scenario.json (knee-ctl run or knee-ctl sim writes one)")

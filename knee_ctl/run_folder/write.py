@@ -57,7 +57,7 @@ def load_telemetry(run_dir: Path) -> tuple[list[str], np.ndarray]:
             return [str(c) for c in d["columns"]], d["data"]
     if (run_dir / "run.mcap").is_file():
         from knee_ctl.recording import channels
-        from knee_ctl.recording.read import read_recording, telemetry_table
+        from knee_ctl.recording.mcap_reader import read_recording, telemetry_table
 
         rec = read_recording(run_dir / "run.mcap", topics={channels.STATE_TOPIC})
         return list(STATE_COLUMNS), telemetry_table(rec.messages(channels.STATE_TOPIC))

@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from knee_ctl.config import input_limits as lim
+from knee_ctl.config import input_bounds as lim
 
 #: Eq. B.4 as printed: F = K V + v (gw, codes).
 THESIS_B4 = {"k_xy_gw_per_code": [[1.781, -0.046], [-0.089, 1.750]], "offset_xy_gw": [-0.56, 0.67]}

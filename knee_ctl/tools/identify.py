@@ -85,7 +85,7 @@ def step_sizes(kp: float, rig: dict) -> tuple[float, float]:
     """The two steps θ_d − θ_0 (rad) the DAC can hold at `kp` (its peak command K_p·step, at
     the step's instant, within DAC_HEADROOM of full scale) that the encoder resolves and that
     break away from stiction; IdentifyError when no such pair exists."""
-    from knee_ctl.config.limits import dac_effort_max
+    from knee_ctl.config.target_limits import dac_effort_max
 
     io, link = rig["io"], rig["link"]
     effort = dac_effort_max(io["effort_per_volt"], io["dac_full_scale_v"], io["dac_bits"])[0]
@@ -122,7 +122,7 @@ def identify_simulated(kp: float = 100.0, steps_rad: tuple[float, ...] | None = 
     rig = json.loads(_native.parse_one_dof_rig(rig_toml(OneDofCase(kp=kp, kd=0.0, friction=True, ideal_io=False))))
     steps = steps_rad if steps_rad is not None else step_sizes(kp, rig)
     if ts2_s is None:  # π/ω_n of the undamped loop, in RISE_SAMPLES ticks, from the target's shortest Ts2 to 200 µs
-        from knee_ctl.config.limits import TS2_S_MIN
+        from knee_ctl.config.target_limits import TS2_S_MIN
 
         ts2_s = min(200e-6, max(TS2_S_MIN, math.pi * math.sqrt(rig["link"]["inertia_kg_m2"] / kp) / RISE_SAMPLES))
     data = []
@@ -154,7 +154,7 @@ def identify_log(path, kp: float, step_rad: float | None = None, progress: Calla
     rise to fit."""
     from pathlib import Path
 
-    from knee_ctl.config import input_limits as inputs
+    from knee_ctl.config import input_bounds as inputs
     from knee_ctl.run_folder.read import check_npz
     from knee_ctl.run_folder.write import load_telemetry
 

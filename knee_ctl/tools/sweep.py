@@ -48,7 +48,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
-from knee_ctl.config import input_limits as lim
+from knee_ctl.config import input_bounds as lim
 from knee_ctl.config.scenario import Resolved, ScenarioError, default_scenario_text, resolve
 
 #: The summary.json fields each row takes (and the row's name for them).
@@ -189,7 +189,7 @@ def load_base(base: str | Path | None) -> tuple[dict[str, Any], Path, str]:
     from knee_ctl.config.load import parse, read_scenario_text
 
     p = Path(base)
-    try:  # the same bounds as every scenario (knee_ctl.config.input_limits)
+    try:  # the same bounds as every scenario (knee_ctl.config.input_bounds)
         return parse(read_scenario_text(p), f"scenario file {p}"), p.parent, str(p)
     except ScenarioError as e:
         raise SweepError(str(e), "scenario") from None

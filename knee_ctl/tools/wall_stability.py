@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from knee_ctl import _native
-from knee_ctl.config import limits
+from knee_ctl.config import target_limits
 
 #: A wall is refused when its loop's spectral radius reaches this (1: the edge of stability).
 WALL_RHO_MAX = 1.0
@@ -82,7 +82,7 @@ class Sampling:
     @property
     def velocity_window_samples(self) -> int:
         # As knee-dsp's Sensing: the window rounded to whole ticks, 1 to 63.
-        return min(max(round(self.velocity_window_s / self.ts2_s), 1), limits.VELOCITY_WINDOW_TICKS_MAX)
+        return min(max(round(self.velocity_window_s / self.ts2_s), 1), target_limits.VELOCITY_WINDOW_TICKS_MAX)
 
     def native(self) -> tuple[float, float, float | None, int]:
         return (self.ts2_s, self.delay_ticks, self.velocity_filter_hz, self.velocity_window_samples)
@@ -203,7 +203,7 @@ def spectral_radius(axis: NormalAxis, sampling: Sampling, stiffness_n_per_m: flo
     return max(_native.wall_spectral_radius(a, sampling.native(), stiffness_n_per_m, damping_n_s_per_m) for a in axis.natives())
 
 
-def max_stable_stiffness(axis: NormalAxis, sampling: Sampling, damping_n_s_per_m: float, stiffness_max_n_per_m: float = limits.WALL_STIFFNESS_N_PER_M_MAX, steps: int = 200) -> StiffnessLimit:
+def max_stable_stiffness(axis: NormalAxis, sampling: Sampling, damping_n_s_per_m: float, stiffness_max_n_per_m: float = target_limits.WALL_STIFFNESS_N_PER_M_MAX, steps: int = 200) -> StiffnessLimit:
     """The largest stiffness stable both with the strategy's damping and without it."""
     found = [StiffnessLimit(*_native.wall_max_stable_stiffness(a, sampling.native(), damping_n_s_per_m, stiffness_max_n_per_m, steps)) for a in axis.natives()]
     if any(f.kind == "nowhere" for f in found):
@@ -222,7 +222,7 @@ def check_wall(axis: NormalAxis, sampling: Sampling, stiffness_n_per_m: float, d
         f"(spectral radius {rho:.4f} ≥ {WALL_RHO_MAX:g} at Ts2 = {sampling.ts2_s * 1e6:g} µs, delay {sampling.delay_ticks:g} tick, "
         f"the lightest boundary point m_n = {axis.mass_kg:.3f} kg at ({axis.point_m[0] * 1e3:.1f}, {axis.point_m[1] * 1e3:.1f}) mm; docs/wall.md)"
     )
-    lim = max_stable_stiffness(axis, sampling, damping_n_s_per_m, max(stiffness_n_per_m, limits.WALL_STIFFNESS_N_PER_M_MAX))
+    lim = max_stable_stiffness(axis, sampling, damping_n_s_per_m, max(stiffness_n_per_m, target_limits.WALL_STIFFNESS_N_PER_M_MAX))
     if lim.kind == "below" and lim.stiffness_n_per_m is not None and lim.stiffness_n_per_m > 0:
         k_ok = math.floor(lim.stiffness_n_per_m * 0.999)
         fix = f"the largest stable stiffness at wall.damping_n_s_per_m = {damping_n_s_per_m:g} is {k_ok:g} N/m; lower it to that or below"
@@ -237,9 +237,9 @@ def best_damping(axis: NormalAxis, sampling: Sampling, count: int = 60) -> tuple
     """(b, its largest stable k) for the b, among ``count`` from 1 N·s/m to the [wall] bound,
     that allows the stiffest wall; None if none does."""
     best = None
-    for b in np.geomspace(1.0, limits.WALL_DAMPING_N_S_PER_M_MAX, count):
+    for b in np.geomspace(1.0, target_limits.WALL_DAMPING_N_S_PER_M_MAX, count):
         lim = max_stable_stiffness(axis, sampling, float(b))
-        k = limits.WALL_STIFFNESS_N_PER_M_MAX if lim.kind == "throughout" else lim.stiffness_n_per_m
+        k = target_limits.WALL_STIFFNESS_N_PER_M_MAX if lim.kind == "throughout" else lim.stiffness_n_per_m
         if k is not None and (best is None or k > best[1]):
             best = (float(b), float(k))
     return best

@@ -27,7 +27,7 @@ from knee_ctl.peripherals.bus import drain
 CAN_LOG_NAME = "can.asc"
 
 
-class CanRecorder:
+class CanLogWriter:
     """Writes every frame seen on ``bus`` to ``run_dir/name`` (format by suffix: .asc, .blf, ...);
     with `run_dir` None, no file: the frames only go to `on_frame`."""
 
@@ -65,7 +65,7 @@ class CanRecorder:
         if self._writer is not None:
             self._writer.stop()
 
-    def __enter__(self) -> CanRecorder:
+    def __enter__(self) -> CanLogWriter:
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
@@ -73,6 +73,6 @@ class CanRecorder:
 
 
 def read_can_log(path: str | Path) -> list[can.Message]:
-    """Every frame in a log written by CanRecorder, in order (timestamps relative to the first)."""
+    """Every frame in a log written by CanLogWriter, in order (timestamps relative to the first)."""
     with can.LogReader(path) as reader:
         return list(reader)

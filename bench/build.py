@@ -16,6 +16,8 @@ import numpy as np
 
 from knee_ctl.config import scenario
 from knee_ctl.config.input_bounds import TOML_MAX_ARRAY
+from knee_ctl.constraint.frame import Placed
+from knee_ctl.constraint.mesh import MeshConstraint
 from knee_ctl.control.build import build_interpreter
 
 
@@ -87,12 +89,16 @@ def trust(seconds: float = 10.0) -> dict[str, Any]:
         M.VERIFY_NODES = nodes
     tel, _, interp = simulate(resolved, seconds)
     placed = interp.constraint
+    assert isinstance(placed, Placed)  # a mesh constraint is placed in its frame
+    inner, to_local = placed.inner, placed.to_local
+    assert isinstance(inner, MeshConstraint)
+    table_penetration_many = inner.table_penetration_many
 
     class TableJudge:  # the former measure: the table's own distance
         zone2_width_m = placed.zone2_width_m
 
         def penetration_many(self, xyz: np.ndarray) -> np.ndarray:
-            out: np.ndarray = placed.inner.table_penetration_many(placed.to_local(xyz))
+            out: np.ndarray = table_penetration_many(to_local(xyz))
             return out
 
         def zones_many(self, xyz: np.ndarray) -> np.ndarray:

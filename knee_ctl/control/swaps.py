@@ -13,6 +13,7 @@ host's next ``cycle`` sample (``answer``); nothing here can raise into the loop.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -50,7 +51,7 @@ class ConstraintSwaps:
     def swaps(self) -> int:
         return len(self.history)
 
-    def take(self, seq: int, points_m: np.ndarray, current: Constraint, arm: Arm, cutter_m: np.ndarray) -> None:
+    def take(self, seq: int, points_m: np.ndarray, current: Constraint, arm: Arm, cutter_m: Sequence[float] | np.ndarray) -> None:
         """A drawing from the service, after the cycle's command is out: build and check it."""
         points = np.asarray(points_m, dtype=float)
         try:

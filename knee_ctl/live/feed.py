@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from knee_ctl.constraint import Constraint
+
 #: Host compute times kept for the page's p99 (2.5 s at Ts1 = 5 ms).
 COMPUTE_RING = 512
 #: Host-cycle state rows kept for the frame builder's cut region (10 s at Ts1 = 5 ms).
@@ -25,32 +27,32 @@ ROW_QUEUE = 2048
 
 @dataclass
 class SwapRequest:
-    volume: object
-    points_m: list
+    volume: Constraint
+    points_m: list[list[float]]
     done: threading.Event = field(default_factory=threading.Event)
     ok: bool = False
     message: str = ""
 
 
 class LiveFeed:
-    def __init__(self, constraint):
+    def __init__(self, constraint: Constraint):
         #: (state row, zone, distance_m, compute_s, cycle number), the newest cycle's.
-        self.cycle = None
+        self.cycle: tuple[np.ndarray, int, float, float, int] | None = None
         #: Every cycle's state row, for the frame builder to trace the cut region from.
-        self.rows: collections.deque = collections.deque(maxlen=ROW_QUEUE)
+        self.rows: collections.deque[np.ndarray] = collections.deque(maxlen=ROW_QUEUE)
         self.compute_s = np.zeros(COMPUTE_RING)
         self.cycles = 0
         self.initial = constraint
         self.constraint = constraint
         self.constraint_version = 0
         #: Constraints swapped in: (target time s, control points m, the volume).
-        self.history: list[tuple[float, list, object]] = []
+        self.history: list[tuple[float, list[list[float]], Constraint]] = []
         self.pending: SwapRequest | None = None
         self._swap_lock = threading.Lock()
 
     # The host loop's side.
 
-    def after_cycle(self, row, zone: int, distance_m: float, compute_s: float) -> None:
+    def after_cycle(self, row: np.ndarray, zone: int, distance_m: float, compute_s: float) -> None:
         self.compute_s[self.cycles % COMPUTE_RING] = compute_s
         self.cycles += 1
         self.rows.append(row)

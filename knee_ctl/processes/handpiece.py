@@ -17,6 +17,7 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import can
 
@@ -35,7 +36,7 @@ TURN_S = 0.001
 TARGET_LOST_S = 5.0
 
 
-def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None, period_s: float) -> dict:
+def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None, period_s: float) -> dict[str, Any]:
     """Runs until the target's final state (or a signal); returns the counts for the report."""
     port = _native.HandpiecePort(prefix)
 

@@ -27,9 +27,10 @@ import numpy as np
 from knee_ctl import _native
 from knee_ctl.config.resolved import MaterialCuttingConfig
 from knee_ctl.config.scenario import Resolved
-from knee_ctl.constraint import table_cache
+from knee_ctl.constraint import Constraint, table_cache
 from knee_ctl.control.build import build_interpreter
 from knee_ctl.control.host_cycle import run_cycle
+from knee_ctl.control.interpreter import Interpreter
 from knee_ctl.control.swaps import ConstraintSwaps
 from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
@@ -47,7 +48,7 @@ class TargetLost(RuntimeError):
     pass
 
 
-def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, drawn: bool = False, handpiece_writer: str = "none", constraint_writer: str = "none") -> dict:
+def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, drawn: bool = False, handpiece_writer: str = "none", constraint_writer: str = "none") -> dict[str, Any]:
     """The host's whole run: subscribe, cycle until the duration, stop the target, write the
     folder. With `drawn`, constraints drawn in the live view are taken from the DPM. The
     handpiece and constraint services are read from the named writers only (publisher ids
@@ -68,7 +69,9 @@ def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, draw
             (out / "live_constraints.json").write_text(json.dumps([{"time_s": t, "points_m": p} for t, p, _ in swaps.history], indent=1) + "\n")
 
 
-def _cycle(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: float, prefix: str, swaps: ConstraintSwaps | None) -> dict:
+def _cycle(
+    resolved: Resolved, port: _native.HostPort, interp: Interpreter, handpiece: HandpieceView | None, out: Path, duration_s: float, prefix: str, swaps: ConstraintSwaps | None
+) -> dict[str, Any]:
     # Subscribed: the telemetry will hold every tick from the target's first. The command
     # publisher's id goes to the target, which takes commands from it alone.
     role.emit(ready=prefix, publishers={"command": port.publisher_id})
@@ -90,7 +93,18 @@ class _Telemetry:
         return np.vstack(self.chunks)
 
 
-def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: float, prefix: str, log: HostLog, telemetry: _Telemetry, swaps: ConstraintSwaps | None) -> dict:
+def _loop(
+    resolved: Resolved,
+    port: _native.HostPort,
+    interp: Interpreter,
+    handpiece: HandpieceView | None,
+    out: Path,
+    duration_s: float,
+    prefix: str,
+    log: HostLog,
+    telemetry: _Telemetry,
+    swaps: ConstraintSwaps | None,
+) -> dict[str, Any]:
     deadline = time.monotonic() + STARTUP_S
     row = None
     while row is None:
@@ -123,6 +137,7 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
                     handpiece = HandpieceView.from_tuple(newest)
             cmd, compute = run_cycle(interp, state, time.monotonic(), port.publish, handpiece, swaps)
             rec = interp.last
+            assert rec is not None  # a cycle always leaves its record
             # For the readers (live view, recorder), after the command is out.
             drawn_seq, drawn_result = swaps.answer if swaps is not None else (0, 0)
             swapped = swaps.swaps if swaps is not None else 0
@@ -174,7 +189,7 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
     return summary
 
 
-def _cut(resolved: Resolved, constraint, out: Path, swapped: bool) -> dict[str, Any]:
+def _cut(resolved: Resolved, constraint: Constraint, out: Path, swapped: bool) -> dict[str, Any]:
     """The cut against the scenario's constraint, from the workpiece.npz the target process
     writes once its loop has ended (it owns the simulated rig); or why there is none."""
     path = out / WORKPIECE_NAME
@@ -187,7 +202,7 @@ def _cut(resolved: Resolved, constraint, out: Path, swapped: bool) -> dict[str, 
         return {"error": f"{WORKPIECE_NAME}: {type(e).__name__}: {e}"}
 
 
-def _take_drawn(port, swaps: ConstraintSwaps, interp, state: StateView) -> None:
+def _take_drawn(port: _native.HostPort, swaps: ConstraintSwaps, interp: Interpreter, state: StateView) -> None:
     """A drawing from the live view, if one came: the host builds and checks it itself. A
     sample that is not a drawing at all is ignored: the live view is a reader, not control."""
     try:

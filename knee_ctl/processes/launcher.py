@@ -29,9 +29,10 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import msgspec
@@ -50,14 +51,14 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM (timeout, systemd, docker): the same safe stop as Ctrl-C."""
 
 
-def _on_sigterm(signum, frame) -> None:
+def _on_sigterm(signum: int, frame: FrameType | None) -> None:
     raise Terminated
 
 
 @dataclass
 class _Proc:
     name: str
-    popen: subprocess.Popen
+    popen: subprocess.Popen[str]
     lines: queue.Queue[dict[str, Any]] = field(default_factory=queue.Queue)
     stderr: list[str] = field(default_factory=list)
     readers: list[threading.Thread] = field(default_factory=list)
@@ -208,7 +209,7 @@ class _Reaper:
     """The reaper process (``knee_ctl.processes.reaper``): it stops the run and removes its
     files if this launcher dies without saying ``done``."""
 
-    def __init__(self, popen: subprocess.Popen | None):
+    def __init__(self, popen: subprocess.Popen[str] | None):
         self.popen = popen
         #: Watched like the roles (its stdout is not read after its ready line).
         self.proc = None if popen is None else _Proc("reaper", popen)
@@ -254,7 +255,7 @@ class _Reaper:
 
 
 @contextlib.contextmanager
-def _signals_held():
+def _signals_held() -> Iterator[None]:
     """Ctrl-C and SIGTERM wait while a stop is under way (it is bounded: the host's grace, then
     the others'); the stop already under way is the one they ask for."""
     if threading.current_thread() is not threading.main_thread():
@@ -560,7 +561,7 @@ def _run(
     if watch.failures:
         summary["failures"] = watch.failures  # the CLI exits 1 and names each
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
+    return dict(summary)
 
 
 def _release(*procs: _Proc | None) -> None:

@@ -19,7 +19,9 @@ from knee_ctl import _native
 from knee_ctl.config.resolved import MaterialCuttingConfig, encode_json
 from knee_ctl.config.scenario import Resolved, native_args
 from knee_ctl.control.build import build_interpreter
-from knee_ctl.control.host_cycle import run_cycle
+from knee_ctl.control.host_cycle import Decides, run_cycle
+from knee_ctl.control.interpreter import Interpreter
+from knee_ctl.control.swaps import ConstraintSwaps
 from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece
 from knee_ctl.recording.mcap_writer import FILE_NAME as RECORDING_NAME
 from knee_ctl.recording.mcap_writer import Recording
@@ -81,7 +83,7 @@ class LockstepWorld:
         self._frames += 1
         self.recording.can_frame(self._frames, msg.timestamp, msg.arbitration_id, frame_flags(msg), bytes(msg.data))
 
-    def cycle(self, interp, swaps=None) -> Command:
+    def cycle(self, interp: Decides, swaps: ConstraintSwaps | None = None) -> Command:
         """One host period: the newest state, the handpiece's step at its time, the host
         cycle (its compute takes no simulated time), then the period's ticks. With a
         recording, it gets what the recorder process reads from the DPM: the handpiece's
@@ -91,9 +93,12 @@ class LockstepWorld:
         rec = self.recording
         cmd, _ = run_cycle(interp, state, state.time_s, self._send if rec is not None else self.sim.step, hp, swaps)
         if rec is not None:
+            if not isinstance(interp, Interpreter):
+                raise TypeError("a recorded lockstep records the interpreter's cycles: record none for another rule")
             if hp is not None:
                 rec.handpiece(hp.seq, hp.time_s, hp.flags, hp.spindle_speed_rpm, hp.spindle_current_a, hp.frames_received)
             last = interp.last
+            assert last is not None  # a cycle always leaves its record
             swapped = swaps.swaps if swaps is not None else 0
             rec.cycle(last.zone, cmd.seq, state.tick, state.time_s, last.distance_m, 0.0, swapped, last.rearm)
             if swaps is not None and swapped > self._swaps:  # the cycle began with a swap
@@ -115,7 +120,7 @@ def simulate(
     recording: Recording | None = None,
     record_every_s: float = RECORD_EVERY_S,
     cut_dir: Path | None = None,
-):
+) -> tuple[np.ndarray, np.ndarray, Interpreter]:
     """Runs the scenario for `duration_s` simulated seconds; returns (telemetry, host log,
     interpreter). With `run_dir`, the CAN log is written there; with `recording`, every
     cycle, handpiece sample and frame goes to it as it happens, and the ticks in blocks of
@@ -158,7 +163,7 @@ def simulate(
     return np.vstack(chunks), log.array(), interp
 
 
-def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, stage: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run_sim(resolved: Resolved, duration_s: float, out: Path, progress: Callable[[float, StateView], None] | None = None, stage: Callable[[str], None] | None = None) -> dict[str, Any]:
     """A lockstep run into `out`, recorded in run.mcap, from which the folder's tables and
     can.asc are then derived. Its log times start at the wall clock now: the one wall-clock
     field of the recording. `stage` hears what the end of the run is doing."""

@@ -22,6 +22,7 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from foxglove.messages import LogLevel
@@ -134,7 +135,7 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
     return {**rec.counts, "final": final, "telemetry_blocks_lost": reader.blocks_lost}
 
 
-def _take_side(reader, rec: Recording, drawn: DrawnInForce) -> None:
+def _take_side(reader: _native.ReaderPort, rec: Recording, drawn: DrawnInForce) -> None:
     """Everything but the ticks since the last turn: the CAN frames, the newest handpiece
     sample, the drawings, the host's cycles and its commands."""
     for f in reader.drain_can():
@@ -148,7 +149,7 @@ def _take_side(reader, rec: Recording, drawn: DrawnInForce) -> None:
     rec.commands(reader.drain_commands())
 
 
-def _cycle(rec: Recording, drawn: DrawnInForce, c: tuple) -> None:
+def _cycle(rec: Recording, drawn: DrawnInForce, c: tuple[Any, ...]) -> None:
     zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm, drawn_seq, drawn_result = c
     rec.cycle(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, swaps, rearm)
     drawn.cycle(swaps, drawn_seq, drawn_result, time_s)

@@ -159,7 +159,8 @@ def state_messages(rows: np.ndarray, arm: Arm | None, nulls: bool = False) -> li
         return floats(rows[:, COL[name]])
 
     def ints(name: str) -> list[int]:
-        return rows[:, COL[name]].astype(np.int64).tolist()
+        out: list[int] = rows[:, COL[name]].astype(np.int64).tolist()
+        return out
 
     def vec(stem: str, kind: type = float) -> list[list[Any]]:
         v = rows[:, COL[f"{stem}0"] : COL[f"{stem}0"] + 3]
@@ -215,7 +216,10 @@ def cycle_message(zone: int, cmd_seq: int, state_tick: int, time_s: float, dista
 def command_message(v: np.ndarray) -> bytes:
     """A ``knee_ctl.Command`` from one COMMAND_FIELDS vector."""
     f = v.tolist()
-    m = lambda i: [f[i : i + 3], f[i + 3 : i + 6], f[i + 6 : i + 9]]  # noqa: E731
+
+    def m(i: int) -> list[list[float]]:
+        return [f[i : i + 3], f[i + 3 : i + 6], f[i + 6 : i + 9]]
+
     kp, kd = m(_CMD["kp00"]), m(_CMD["kd00"])
     msg = {
         "seq": int(f[_CMD["seq"]]),

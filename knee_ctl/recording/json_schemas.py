@@ -151,7 +151,9 @@ def json_rows(values: np.ndarray) -> list[list[Any]]:
     """Rows as Python floats, with None where a value is not finite (JSON has no NaN)."""
     finite = np.isfinite(values)
     if finite.all():
-        return values.tolist()
+        out: list[list[Any]] = values.tolist()
+        return out
     obj = values.astype(object)
     obj[~finite] = None
-    return obj.tolist()
+    rows_: list[list[Any]] = obj.tolist()
+    return rows_

@@ -64,7 +64,10 @@ class Recording:
         options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0, profile="", chunk_size=4 << 20)
         self.writer = None if self.path is None else foxglove.open_mcap(self.path, allow_overwrite=True, context=self.ctx, writer_options=options)
         self.server = foxglove.start_server(name="knee-ctl", host="127.0.0.1", port=port, context=self.ctx) if port is not None else None
-        json_channel = lambda topic, schema: foxglove.Channel(topic, schema=_schema(schema), message_encoding="json", context=self.ctx)  # noqa: E731
+
+        def json_channel(topic: str, schema: dict[str, Any]) -> foxglove.Channel:
+            return foxglove.Channel(topic, schema=_schema(schema), message_encoding="json", context=self.ctx)
+
         self.state_ch = json_channel(ch.STATE_TOPIC, ch.STATE_SCHEMA)
         self.cycle_ch = json_channel(ch.CYCLE_TOPIC, ch.CYCLE_SCHEMA)
         self.command_ch = json_channel(ch.COMMAND_TOPIC, ch.COMMAND_SCHEMA)

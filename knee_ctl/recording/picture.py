@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -15,7 +16,7 @@ from knee_ctl.recording import channels as ch
 from knee_ctl.recording.mcap_reader import read_recording
 
 
-def _points(line) -> np.ndarray:
+def _points(line: Any) -> np.ndarray:  # a decoded foxglove LinePrimitive
     return np.array([[p.x, p.y, p.z] for p in line.points])
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -43,7 +44,7 @@ class Derived:
     complete: bool
 
 
-def can_messages(frames: list[dict]) -> list[can.Message]:
+def can_messages(frames: list[dict[str, Any]]) -> list[can.Message]:
     """``/can/frames`` messages as python-can frames, as the handpiece's CAN log had them."""
     return [
         can.Message(

@@ -114,7 +114,8 @@ def _finite(value: Any) -> Any:
 
 
 def _times_ns(ticks: np.ndarray, ts2_s: float) -> list[int]:
-    return np.rint(ticks * (ts2_s * 1e9)).astype(np.int64).tolist()
+    times: list[int] = np.rint(ticks * (ts2_s * 1e9)).astype(np.int64).tolist()
+    return times
 
 
 def write_mcap(run_dir: str | Path, out: str | Path | None = None) -> Path:

@@ -9,6 +9,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from knee_ctl.config.load import read_resolved
 from knee_ctl.config.scenario import build_arm, build_constraint
 from knee_ctl.run_folder.derived import derive_run_files
@@ -18,11 +20,10 @@ from knee_ctl.run_folder.write import HOST_TABLE, TELEMETRY_TABLE, summarize, wr
 NEEDS = ("scenario.json", "run.mcap")
 
 
-def _table(path: Path):
-    import numpy as np
-
+def _table(path: Path) -> np.ndarray:
     with np.load(path) as d:
-        return d["data"]
+        data: np.ndarray = d["data"]
+        return data
 
 
 def salvage_summary(out: Path, cause: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:

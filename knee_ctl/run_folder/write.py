@@ -122,7 +122,8 @@ def _normals(constraint: Constraint, xyz: np.ndarray) -> np.ndarray:
     pen = constraint.penetration_many((xyz[None, :, :] + steps[:, None, :]).reshape(-1, 3)).reshape(6, len(xyz))
     grad = ((pen[:3] - pen[3:]) / (2 * _NORMAL_STEP_M)).T
     norm = np.linalg.norm(grad, axis=1, keepdims=True)
-    return np.divide(grad, norm, out=np.zeros_like(grad), where=norm > 0)
+    unit: np.ndarray = np.divide(grad, norm, out=np.zeros_like(grad), where=norm > 0)
+    return unit
 
 
 def _along_boundary(pen: np.ndarray, near: np.ndarray, v: np.ndarray, force: np.ndarray, normals: np.ndarray, ts2_s: float) -> dict[str, Any]:

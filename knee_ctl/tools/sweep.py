@@ -245,7 +245,8 @@ def prepare(base: str | Path | None, grid: dict[str, list[Any]], can: str | None
 def run_case(index: int, values: dict[str, Any], resolved: Resolved, duration_s: float, case_dir: str) -> dict[str, Any]:
     """One case (in a worker process): run, and the row from its summary. An error in the
     run is the row's ``error`` (the other cases go on)."""
-    from knee_ctl.processes.lockstep import RECORDING_NAME, run_sim
+    from knee_ctl.processes.lockstep import run_sim
+    from knee_ctl.recording.mcap_writer import FILE_NAME as RECORDING_NAME
 
     row: dict[str, Any] = {"case": index, **values, "warnings": list(resolved.warnings)}
     try:

@@ -39,8 +39,11 @@ def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None,
     """Runs until the target's final state (or a signal); returns the counts for the report."""
     port = _native.HandpiecePort(prefix)
 
+    frames = [0]  # published, for the recording's losses
+
     def publish_frame(msg: can.Message) -> None:  # for the recorder: the bus may allow one reader
         port.publish_can(msg.timestamp, msg.arbitration_id, frame_flags(msg), bytes(msg.data))
+        frames[0] += 1
 
     hp = Handpiece(peripherals, out, on_frame=publish_frame)
     # The one writer of the handpiece service: the target and the host take samples from it alone.
@@ -78,7 +81,7 @@ def run_handpiece(peripherals: PeripheralsConfig, prefix: str, out: Path | None,
     finally:
         hp.close(now)
     m = hp.monitor
-    return {"samples_published": published, "frames_received": m.frames_received, "frames_unknown": m.frames_unknown, "frames_bad": m.frames_bad}
+    return {"samples_published": published, "frames_published": frames[0], "frames_received": m.frames_received, "frames_unknown": m.frames_unknown, "frames_bad": m.frames_bad}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -156,7 +156,8 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
         raise TargetLost("the target did not confirm the stop")
     tel = telemetry.rows()
     host = log.array()
-    extra: dict[str, Any] = {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "host_foreign_samples": port.foreign_counts()}
+    # commands_sent: the last seq (numbered from 1), so that the recording's losses can be counted.
+    extra: dict[str, Any] = {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "host_foreign_samples": port.foreign_counts(), "commands_sent": interp.seq}
     if swaps is not None:  # the constraints drawn in the live view, each in force from its swap
         extra["live_constraints"] = swaps.swaps
     if table_cache.WARNINGS:  # a cached table refused here: this process's stderr is shown only when it fails

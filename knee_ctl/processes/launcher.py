@@ -32,14 +32,18 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 
 from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
 from knee_ctl.processes.cpus import CpuHeld, claim_cpus
+from knee_ctl.recording.losses import Published, channels, loss_line, recording_losses
 from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE
+
+if TYPE_CHECKING:
+    from knee_ctl.run_folder.derived import Derived
 
 
 class RunError(RuntimeError):
@@ -385,7 +389,7 @@ def _run(
     interrupted = False
     writers: dict[str, str] = {}  # service → the publisher id of its one writer
     host_event: dict[str, Any] | None = None
-    derived: dict[str, Any] | None = None  # what _derive wrote, once it has
+    derived: Derived | str | None = None  # what _derive wrote (or why it could not), once it has
     previous_term = signal.signal(signal.SIGTERM, _on_sigterm) if threading.current_thread() is threading.main_thread() else None
     reaper = _Reaper.start(prefix)
     watch = _Watch()
@@ -514,13 +518,31 @@ def _run(
         error = f"target exited with code {target.popen.returncode}\n{target.tail()}"
     if handpiece and handpiece.popen.returncode not in (0, None) and error is None:
         error = f"handpiece exited with code {handpiece.popen.returncode}: {_error_line(handpiece)}"
+    report = _last(target, "final_tick")
+    hp_report = (_last(handpiece, "handpiece") or {}).get("handpiece")
+    can_bus = resolved.peripherals.can != "none"
+
+    def recording(host_summary: dict[str, Any] | None) -> dict[str, Any]:
+        """The tables from run.mcap and what the recording lost, channel by channel."""
+        nonlocal derived
+        if derived is None:
+            if progress:
+                progress({"stage": STAGE_DERIVE})
+            derived = _derive(out, can_bus)
+        fields = _recording_fields(derived, Published.from_reports(report, host_summary, hp_report), can_bus)
+        if (line := loss_line(fields)) is not None:
+            print(f"knee-ctl run: {line}", file=sys.stderr, flush=True)
+        return fields
+
     if error or summary is None:
         error = error or ("interrupted before the host wrote a summary" if interrupted else "the host ended without a summary")
         if summary is not None:  # the host's, with what the launcher saw: the run still failed
             summary |= {"process_events": watch.events, "failures": watch.failures or [error.splitlines()[0]]}
+            if recorder is not None:
+                summary |= recording(summary)
             (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         elif recorder is not None:
-            error += _salvage(out, error.splitlines()[0], watch)
+            error += _salvage(out, error.splitlines()[0], watch, Published.from_reports(report, None, hp_report))
         raise RunError(error)
     summary["interrupted"] = interrupted
     if terminated:
@@ -531,7 +553,6 @@ def _run(
     summary["stale_runs_cleaned"] = stale
     if cpu_notes:
         summary["cpu_notes"] = cpu_notes
-    report = _last(target, "final_tick")
     if report:
         # The target's own view of its loop: HDR histograms over every tick, and what the OS granted.
         timing = report.get("timing_us") or {}
@@ -548,12 +569,7 @@ def _run(
         summary["live_view_exit_code"] = live.popen.returncode
     _recorder_report(summary, recorder, recorder_error)
     if recorder is not None:
-        if derived is None:
-            if progress:
-                progress({"stage": STAGE_DERIVE})
-            derived = _derive(out, resolved.peripherals.can != "none")
-        summary.update(derived)
-    hp_report = (_last(handpiece, "handpiece") or {}).get("handpiece")
+        summary.update(recording(summary))
     if hp_report:
         summary["handpiece"] = hp_report  # the handpiece process's own counts
     summary["process_events"] = watch.events
@@ -570,12 +586,12 @@ def _release(*procs: _Proc | None) -> None:
             p.released = True
 
 
-def _salvage(out: Path, cause: str, watch: _Watch) -> str:
+def _salvage(out: Path, cause: str, watch: _Watch, published: Published) -> str:
     """The summary the host did not write, from run.mcap; the line that says so."""
     from knee_ctl.run_folder.salvage import salvage_summary
 
     try:
-        summary = salvage_summary(out, cause, {"process_events": watch.events, "failures": watch.failures})
+        summary = salvage_summary(out, cause, {"process_events": watch.events, "failures": watch.failures}, published)
     except Exception as e:  # noqa: BLE001 (a recording too damaged to read: the error above still stands)
         return f"\nno summary could be built from run.mcap: {type(e).__name__}: {e}"
     return f"\nsummary.json written from run.mcap up to the fault ({summary['duration_s']:.2f} s), marked incomplete"
@@ -607,17 +623,24 @@ def _recorder_report(summary: dict[str, Any], recorder: _Proc | None, error: str
         summary["recorder_error"] = error
 
 
-def _derive(out: Path, can_log: bool) -> dict[str, Any]:
+def _derive(out: Path, can_log: bool) -> Derived | str:
     """The tables and can.asc from run.mcap, here, after the recorder has closed it: in no
-    process of the run (none writes files beside the control cycle). Returns the summary's
-    `derived` (or `derived_error`)."""
+    process of the run (none writes files beside the control cycle). Returns what was written,
+    or why nothing could be."""
     from knee_ctl.run_folder.derived import derive_run_files
 
     try:
-        d = derive_run_files(out, can_log)
+        return derive_run_files(out, can_log)
     except Exception as e:  # noqa: BLE001 (a damaged recording: the run itself stays good, the summary says why)
-        return {"derived_error": f"{type(e).__name__}: {e}"}
-    return {"derived": {"telemetry_rows": d.telemetry_rows, "host_cycles": d.host_cycles, "can_frames": d.can_frames, "recording_complete": d.complete}}
+        return f"{type(e).__name__}: {e}"
+
+
+def _recording_fields(d: Derived | str, published: Published, can_bus: bool) -> dict[str, Any]:
+    """The summary's `derived` (or `derived_error`), `recording_complete` and `recording_losses`."""
+    if isinstance(d, str):
+        return {"derived_error": d, "recording_complete": False}
+    losses = recording_losses(d.seen, published, d.complete, channels(can_bus))
+    return {"derived": d.summary() | {"recording_complete": losses["recording_complete"]}, **losses}
 
 
 #: How long the recorder may take to close run.mcap once the target has stopped, s, before the
@@ -625,7 +648,7 @@ def _derive(out: Path, can_log: bool) -> dict[str, Any]:
 RECORDER_CLOSE_S = 3.0
 
 
-def _derive_once_recorded(recorder: _Proc, out: Path, can_log: bool, progress: Callable[[dict[str, Any]], None] | None) -> dict[str, Any] | None:
+def _derive_once_recorded(recorder: _Proc, out: Path, can_log: bool, progress: Callable[[dict[str, Any]], None] | None) -> Derived | str | None:
     """_derive as soon as the recorder has exited well (it ends at the target's final tick);
     None if it has not within RECORDER_CLOSE_S, or failed: then the end of the run derives."""
     try:

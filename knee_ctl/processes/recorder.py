@@ -114,6 +114,9 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
                     continue
                 now = time.time_ns()
                 rec.anchor(now - round(StateView(row).time_s * 1e9), now)
+                # The target's silence counts from its first state: a start slower than
+                # TARGET_LOST_S (a loaded machine) is no silence, and ended the recording.
+                last_data = time.monotonic()
             if woke:
                 time.sleep(AFTER_WAKE_S)
             rows = reader.drain()

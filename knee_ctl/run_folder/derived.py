@@ -23,24 +23,32 @@ import numpy as np
 
 from knee_ctl.peripherals.recorder import CAN_LOG_NAME
 from knee_ctl.recording import channels as ch
-from knee_ctl.recording.read import host_table, read_recording, telemetry_table
+from knee_ctl.recording.losses import Seen, seen_numbers
+from knee_ctl.recording.read import Recorded, host_table, read_recording, telemetry_table
 from knee_ctl.recording.writer import FILE_NAME
 from knee_ctl.run_folder.write import HOST_COLUMNS, HOST_TABLE, TELEMETRY_TABLE, write_atomically
-from knee_ctl.wire.messages import STATE_COLUMNS
+from knee_ctl.wire.messages import COL, STATE, STATE_COLUMNS
 
 #: What derivation reads of the recording (the scene and the rest are not decoded).
-TOPICS = frozenset({ch.STATE_TOPIC, ch.CYCLE_TOPIC, ch.CAN_TOPIC})
+#: The commands and the handpiece's samples are read for their numbers (what was lost).
+TOPICS = frozenset({ch.STATE_TOPIC, ch.CYCLE_TOPIC, ch.CAN_TOPIC, ch.COMMAND_TOPIC, ch.HANDPIECE_TOPIC})
 
 
 @dataclass(frozen=True)
 class Derived:
     """What was written: rows of each table and frames of the CAN log (None: the run had no CAN
-    bus, so no can.asc), and whether the recording reached its footer."""
+    bus, so no can.asc), whether the recording reached its footer, and each channel's numbers
+    as written (``losses.Seen``, by the summary's channel names)."""
 
     telemetry_rows: int
     host_cycles: int
     can_frames: int | None
     complete: bool
+    seen: dict[str, Seen]
+
+    def summary(self) -> dict[str, int | None]:
+        """The summary's `derived`: what each table and the CAN log hold."""
+        return {"telemetry_rows": self.telemetry_rows, "host_cycles": self.host_cycles, "can_frames": self.can_frames}
 
 
 def can_messages(frames: list[dict]) -> list[can.Message]:
@@ -86,4 +94,20 @@ def derive_run_files(run_dir: str | Path, can_log: bool) -> Derived:
         messages = can_messages(rec.messages(ch.CAN_TOPIC))
         write_can_log(run_dir / CAN_LOG_NAME, messages)
         frames = len(messages)
-    return Derived(len(tel), len(host), frames, rec.complete)
+    return Derived(len(tel), len(host), frames, rec.complete, _seen(rec, tel))
+
+
+def _seen(rec: Recorded, tel: np.ndarray) -> dict[str, Seen]:
+    """Each channel's numbers as written; the target skips a tick number at each overrun."""
+    ticks = tel[:, COL["tick"]]
+    skipped = int(tel[-1, COL["overruns"]] - tel[0, COL["overruns"]]) if len(tel) else 0
+    state = seen_numbers(ticks, skipped)
+    if len(tel) and int(tel[-1, COL["flags"]]) & STATE["FINAL"]:
+        state = Seen(state.recorded, state.holes, state.last, ended=True)
+    return {
+        "state": state,
+        "host_cycle": seen_numbers([m["cmd_seq"] for m in rec.messages(ch.CYCLE_TOPIC)]),
+        "command": seen_numbers([m["seq"] for m in rec.messages(ch.COMMAND_TOPIC)]),
+        "can": seen_numbers([m["seq"] for m in rec.messages(ch.CAN_TOPIC)]),
+        "handpiece": seen_numbers([m["seq"] for m in rec.messages(ch.HANDPIECE_TOPIC)]),
+    }

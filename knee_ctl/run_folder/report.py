@@ -87,8 +87,28 @@ def _headline(summary: dict[str, Any]) -> str:
         ("safe-state entries", len(summary.get("safe_state_entries") or []), ""),
         ("commands rejected", summary.get("commands_rejected"), ""),
         ("overruns", summary.get("overruns"), ""),
+        ("recording", None if "recording_complete" not in summary else "complete" if summary["recording_complete"] else "incomplete", ""),
     ]
     return "".join(f"<div>{_e(name)}<b>{_e(' '.join(filter(None, (_text(v), unit))))}</b></div>" for name, v, unit in items if v is not None)
+
+
+def _losses(summary: dict[str, Any]) -> str:
+    """The recording's channels: written, published by their writer, and lost (or at least)."""
+    losses = summary.get("recording_losses")
+    if not isinstance(losses, dict):
+        return ""
+
+    def lost(e: dict[str, Any]) -> str:
+        if "lost" in e:
+            return str(e["lost"])
+        if "lost_at_least" in e:
+            return f"at least {e['lost_at_least']}"
+        return f"{e.get('overwritten')} overwritten (newest-sample service)"
+
+    rows = "".join(
+        f"<tr><th>{_e(name)}</th><td>{_e(_text(e.get('recorded')))}</td><td>{_e(_text(e.get('published')))}</td><td>{_e(lost(e))}</td></tr>" for name, e in losses.items() if isinstance(e, dict)
+    )
+    return f"<h2>Recording</h2><table><tr><th>channel</th><th>written</th><th>published</th><th>lost</th></tr>{rows}</table>"
 
 
 def _image(path: Path) -> str:
@@ -120,6 +140,7 @@ def render(run: RunFolder, plots: list[Path]) -> str:
         f'<p class="sub">Run folder {_e(run.path.resolve())} · report written {_e(written)} by knee-ctl {_e(knee_ctl.__version__)}</p>',
         *([f"<p><strong>Partial run:</strong> {_e(s.get('partial_note', 'the run was cut off'))}.</p>"] if run.partial else []),
         f'<div class="headline">{_headline(s)}</div>',
+        _losses(s),
         "<h2>Summary</h2>",
         "<p>summary.json as the run wrote it (tables from run.mcap, the recording, when the folder has it); the keys are described in the README (Run folder).</p>",
         f"<table>{summary_rows}</table>",

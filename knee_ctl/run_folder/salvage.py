@@ -11,6 +11,7 @@ from typing import Any
 
 from knee_ctl.config.load import read_resolved
 from knee_ctl.config.scenario import build_arm, build_constraint
+from knee_ctl.recording.losses import Published, channels, recording_losses
 from knee_ctl.run_folder.derived import derive_run_files
 from knee_ctl.run_folder.write import HOST_TABLE, TELEMETRY_TABLE, summarize, write_atomically
 
@@ -25,10 +26,11 @@ def _table(path: Path):
         return d["data"]
 
 
-def salvage_summary(out: Path, cause: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+def salvage_summary(out: Path, cause: str, extra: dict[str, Any] | None = None, published: Published | None = None) -> dict[str, Any]:
     """Writes `out`/summary.json from its run.mcap (the tables too), marked `complete: false`
-    with `incomplete_cause` and `extra`'s fields; returns it. Raises OSError or ValueError when
-    the folder has no recording to build it from."""
+    with `incomplete_cause` and `extra`'s fields; returns it. `published`: what the writers
+    that lived said they sent (the recording's losses are exact for those, lower bounds for
+    the rest). Raises OSError or ValueError when the folder has no recording to build it from."""
     missing = [f for f in NEEDS if not (out / f).is_file()]
     if missing:
         raise ValueError(f"{out}: no {' or '.join(missing)} to build a summary from")
@@ -39,7 +41,9 @@ def salvage_summary(out: Path, cause: str, extra: dict[str, Any] | None = None) 
     summary["complete"] = False
     summary["incomplete_cause"] = cause
     summary.update(extra or {})
-    summary["derived"] = {"telemetry_rows": derived.telemetry_rows, "host_cycles": derived.host_cycles, "can_frames": derived.can_frames, "recording_complete": derived.complete}
+    losses = recording_losses(derived.seen, published or Published(), derived.complete, channels(resolved.peripherals.can != "none"))
+    summary["derived"] = derived.summary() | {"recording_complete": losses["recording_complete"]}
+    summary.update(losses)
     write_atomically(out / "summary.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))
     return summary
 

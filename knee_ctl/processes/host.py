@@ -170,7 +170,11 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
     if isinstance(resolved.cutting, MaterialCuttingConfig):
         summary["cut"] = _cut(resolved, initial, out, bool(history))
     role.emit(stage=STAGE_WRITE)
-    write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
+    try:
+        write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
+    except OSError as e:  # a full disk: the summary still reaches the launcher, which says so
+        summary["write_error"] = f"{out}: {e.strerror or e} ({Path(e.filename).name if e.filename else 'the run folder'})"
+        print(f"knee-ctl host: the run folder could not be written: {summary['write_error']}", file=sys.stderr, flush=True)
     return summary
 
 

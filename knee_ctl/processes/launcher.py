@@ -40,7 +40,7 @@ from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
 from knee_ctl.processes.cpus import CpuHeld, claim_cpus
 from knee_ctl.recording.losses import Published, channels, loss_line, recording_losses
-from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE
+from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, write_atomically
 
 if TYPE_CHECKING:
     from knee_ctl.run_folder.derived import Derived
@@ -74,6 +74,8 @@ class _Proc:
     seen: set[str] = field(default_factory=set)
     #: The signal the process says stopped it (its last line's "signal").
     caught: str | None = None
+    #: Its last line that held each key, as read (``_last`` takes the queue's, once).
+    latest: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def signal(self, sig: signal.Signals) -> None:
         self.asked.add(sig.name)
@@ -89,6 +91,8 @@ class _Proc:
                     msg = {"text": line.rstrip()}
                 if isinstance(msg, dict) and isinstance(msg.get("signal"), str):
                     self.caught = msg["signal"]  # the signal that stopped it, in its own last line
+                if isinstance(msg, dict):
+                    self.latest.update(dict.fromkeys(msg, msg))
                 self.lines.put(msg)
 
         def err() -> None:
@@ -457,11 +461,17 @@ def _run(
                 # The target exits cleanly only on the host's STOP (or its own limit, which the
                 # host reports); the readers follow its final state.
                 event = watch.check(proc, clean_end_ok=proc is target or (target_ended and proc is not reaper.proc))
-                if event is None or event["expected"]:
+                if proc is None or event is None or event["expected"]:
                     continue
                 if proc is target and error is None:
                     error = f"target {event['event']}\n{target.tail()}"
                     _stop(host, 3.0)
+                elif proc is recorder and error is None and proc.popen.poll() == RECORDING_STOPPED:
+                    # Its disk filled (or a write failed): the run would go on unrecorded, so it
+                    # ends, the robot in the safe state, and the summary says what was lost.
+                    error = str(proc.latest.get("error", {}).get("error", "recording stopped"))
+                    _release(*roles())
+                    host.signal(signal.SIGINT)
                 elif handpiece is not None and proc is handpiece and error is None and handpiece.popen.poll() is not None:
                     # The target goes safe by itself when the handpiece falls silent; end the run.
                     error = f"handpiece {event['event']}: {_error_line(handpiece)}"
@@ -529,7 +539,7 @@ def _run(
             if progress:
                 progress({"stage": STAGE_DERIVE})
             derived = _derive(out, can_bus)
-        fields = _recording_fields(derived, Published.from_reports(report, host_summary, hp_report), can_bus)
+        fields = _recording_fields(out, derived, Published.from_reports(report, host_summary, hp_report), can_bus)
         if (line := loss_line(fields)) is not None:
             print(f"knee-ctl run: {line}", file=sys.stderr, flush=True)
         return fields
@@ -540,7 +550,7 @@ def _run(
             summary |= {"process_events": watch.events, "failures": watch.failures or [error.splitlines()[0]]}
             if recorder is not None:
                 summary |= recording(summary)
-            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            error += _write_summary(out, summary)
         elif recorder is not None:
             error += _salvage(out, error.splitlines()[0], watch, Published.from_reports(report, None, hp_report))
         raise RunError(error)
@@ -575,8 +585,25 @@ def _run(
     summary["process_events"] = watch.events
     if watch.failures:
         summary["failures"] = watch.failures  # the CLI exits 1 and names each
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if note := _write_summary(out, summary):
+        raise RunError(f"{(watch.failures or ['the run'])[0]}{note}")
     return summary
+
+
+#: The small summary printed when summary.json cannot be written: what the run was and lost.
+SMALL_SUMMARY = ("mode", "duration_s", "ticks", "max_penetration_mm", "failures", "recording_complete", "recording_losses", "recorder", "derived_error", "write_error")
+
+
+def _write_summary(out: Path, summary: dict[str, Any]) -> str:
+    """summary.json; when it cannot be written (a full disk), the small summary on stdout as one
+    JSON line instead, and the text to add to the run's error line (else "")."""
+    try:
+        write_atomically(out / "summary.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))
+    except OSError as e:
+        small = {k: summary[k] for k in SMALL_SUMMARY if k in summary} | {"safe_state_entries": (summary.get("safe_state_entries") or [])[-1:]}
+        print(json.dumps({"summary": small}), flush=True)
+        return f"; summary.json could not be written ({e.strerror or e}): its essentials are printed on stdout"
+    return ""
 
 
 def _release(*procs: _Proc | None) -> None:
@@ -635,13 +662,23 @@ def _derive(out: Path, can_log: bool) -> Derived | str:
         return f"{type(e).__name__}: {e}"
 
 
-def _recording_fields(d: Derived | str, published: Published, can_bus: bool) -> dict[str, Any]:
-    """The summary's `derived` (or `derived_error`), `recording_complete` and `recording_losses`."""
+def _recording_fields(out: Path, d: Derived | str, published: Published, can_bus: bool) -> dict[str, Any]:
+    """The summary's `derived` (or `derived_error`), `recording_complete` and `recording_losses`;
+    when the tables could not be written (a full disk), the losses are read from run.mcap alone."""
     if isinstance(d, str):
-        return {"derived_error": d, "recording_complete": False}
+        from knee_ctl.run_folder.derived import recording_seen
+
+        try:
+            seen, complete = recording_seen(out)
+        except Exception as e:  # noqa: BLE001 (no recording to read: nothing shows it whole)
+            return {"derived_error": d, "recording_complete": False, "recording_error": f"{type(e).__name__}: {e}"}
+        return {"derived_error": d, **recording_losses(seen, published, complete, channels(can_bus))}
     losses = recording_losses(d.seen, published, d.complete, channels(can_bus))
     return {"derived": d.summary() | {"recording_complete": losses["recording_complete"]}, **losses}
 
+
+#: The recorder's exit code when its recording stopped before the run's end (a full disk).
+RECORDING_STOPPED = 8
 
 #: How long the recorder may take to close run.mcap once the target has stopped, s, before the
 #: tables wait for the end of the run instead.

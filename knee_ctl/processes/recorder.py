@@ -13,12 +13,17 @@ taken once, from the wall clock at the first state read right after a wake-up; e
 time follows from a sample's target time. Its WebSocket server (127.0.0.1) shares no process
 with the control cycle. It prints ``{"live": URL}`` when serving, ``{"ready": ...}``, and a
 final ``{"recorder": counts}``; it ends when the target's final tick is recorded, when the
-target falls silent, or on SIGINT/SIGTERM, and always closes the file. Exit codes: 0 done,
-3 shared-memory failure, 7 the Foxglove server could not start.
+target falls silent, or on SIGINT/SIGTERM, and always closes the file. When the file's disk
+has less than ``DISK_RESERVE_BYTES`` left (another process filled it), it stops writing and
+closes the file while there is room for its footer and the run's end (the summary, the
+tables), counts in hand; a write that failed all the same leaves the file cut at its last whole
+chunk, which the reader recovers. Exit codes: 0 done, 3 shared-memory failure, 7 the
+Foxglove server could not start, 8 the recording stopped: its disk filled or a write failed.
 """
 
 from __future__ import annotations
 
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -49,6 +54,11 @@ VIEWER_NICE = 10
 AFTER_WAKE_S = 0.0008
 #: Without any telemetry for this long after the first, the target is gone.
 TARGET_LOST_S = 5.0
+#: The recording stops when its disk has less than this left: the footer, the summary and the
+#: tables derived at the end need a few MB (the run's start asked for far more: launcher.space_problem).
+DISK_RESERVE_BYTES = 8_000_000
+#: How often the disk's free space is looked at, s (a statvfs: a few µs).
+DISK_CHECK_S = 0.1
 
 
 class DrawnInForce:
@@ -105,6 +115,8 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
     drawn = DrawnInForce(rec)
     final = False
     last_data = time.monotonic()
+    stopped: str | None = None  # why the recording stopped before the run's end
+    next_disk_check = 0.0
     try:
         while not (Stop.requested or final):
             woke = reader.wait(TURN_S)
@@ -129,12 +141,24 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
                 final = bool(int(rows[-1, COL["flags"]]) & _native.STATE_FLAGS["FINAL"])
             elif time.monotonic() - last_data > TARGET_LOST_S:
                 break
+            if out is not None and time.monotonic() >= next_disk_check:
+                next_disk_check = time.monotonic() + DISK_CHECK_S
+                if (free := shutil.disk_usage(out).free) < DISK_RESERVE_BYTES:
+                    stopped = f"the disk of {out} is full ({free / 1e6:.1f} MB left, under the {DISK_RESERVE_BYTES / 1e6:.0f} MB kept for the run's end)"
+                    break
         if final:  # the host's last cycles may still be on their way
             time.sleep(TURN_S)
             _take_side(reader, rec, drawn)
     finally:
-        rec.close(encode_json(resolved).encode())
-    return {**rec.counts, "final": final, "telemetry_blocks_lost": reader.blocks_lost}
+        try:
+            rec.close(encode_json(resolved).encode())
+        except RuntimeError as e:  # the SDK's write failed (ENOSPC): the file ends at its last whole chunk
+            stopped = f"{stopped or 'a write failed'}; run.mcap is cut at its last whole chunk ({e})"
+    counts: dict[str, object] = {**rec.counts, "final": final, "telemetry_blocks_lost": reader.blocks_lost}
+    if stopped is not None:
+        role.emit(recorder=counts | {"stopped": stopped})
+        raise RecordingStopped(stopped)
+    return counts
 
 
 def _take_side(reader, rec: Recording, drawn: DrawnInForce) -> None:
@@ -161,6 +185,10 @@ class RecorderError(RuntimeError):
     """The recorder could not start its server."""
 
 
+class RecordingStopped(RuntimeError):
+    """The recording stopped before the run's end: its disk filled, or a write failed."""
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = role.parser("knee_ctl.processes.recorder", __doc__)
     ap.add_argument("--out", type=Path, default=None, help="run folder (run.mcap is written there); without it, only --foxglove-port: the viewer's process")
@@ -173,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     resolved = role.start(args.config, "foxglove" if viewer else "recorder", VIEWER_NICE if viewer else RECORDER_NICE, args.config_sha256)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-    return role.finish(lambda: run_recorder(resolved, args.prefix, args.out, args.foxglove_port), "recorder", ((RecorderError, "recorder", 7),))
+    return role.finish(lambda: run_recorder(resolved, args.prefix, args.out, args.foxglove_port), "recorder", ((RecorderError, "recorder", 7), (RecordingStopped, "recording stopped", 8)))
 
 
 if __name__ == "__main__":

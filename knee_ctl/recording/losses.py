@@ -109,7 +109,7 @@ def recording_losses(seen: dict[str, Seen], published: Published, file_complete:
 def loss_line(losses: dict[str, Any]) -> str | None:
     """One line naming every channel that lost messages, or None when none did."""
     parts = []
-    for name, e in losses["recording_losses"].items():
+    for name, e in losses.get("recording_losses", {}).items():
         if e.get("lost"):
             parts.append(f"{name} {e['lost']} of {e['published']}")
         elif e.get("lost_at_least"):

@@ -228,9 +228,11 @@ class Recording:
 
     def close(self, scenario_json: bytes | None = None) -> None:
         """Finishes the file (its summary and indexes) and stops the live server."""
-        if self.writer is not None:
-            if scenario_json is not None and self.epoch_ns is not None:
-                self.writer.attach(log_time=self.epoch_ns, create_time=self.epoch_ns, name="scenario.json", media_type="application/json", data=scenario_json)
-            self.writer.close()
-        if self.server is not None:
-            self.server.stop()
+        try:
+            if self.writer is not None:
+                if scenario_json is not None and self.epoch_ns is not None:
+                    self.writer.attach(log_time=self.epoch_ns, create_time=self.epoch_ns, name="scenario.json", media_type="application/json", data=scenario_json)
+                self.writer.close()  # RuntimeError when a write failed (a full disk)
+        finally:
+            if self.server is not None:
+                self.server.stop()

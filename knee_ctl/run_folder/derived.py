@@ -85,8 +85,7 @@ def derive_run_files(run_dir: str | Path, can_log: bool) -> Derived:
     """Writes telemetry.npz, host_cycles.npz and, with `can_log` (the run had a CAN bus),
     can.asc into `run_dir` from its run.mcap; returns what they hold."""
     run_dir = Path(run_dir)
-    rec = read_recording(run_dir / FILE_NAME, topics=TOPICS)
-    tel, host = telemetry_table(rec.messages(ch.STATE_TOPIC)), host_table(rec.messages(ch.CYCLE_TOPIC))
+    rec, tel, host = _read(run_dir)
     write_table(run_dir / TELEMETRY_TABLE, STATE_COLUMNS, tel)
     write_table(run_dir / HOST_TABLE, HOST_COLUMNS, host)
     frames: int | None = None
@@ -95,6 +94,18 @@ def derive_run_files(run_dir: str | Path, can_log: bool) -> Derived:
         write_can_log(run_dir / CAN_LOG_NAME, messages)
         frames = len(messages)
     return Derived(len(tel), len(host), frames, rec.complete, _seen(rec, tel))
+
+
+def _read(run_dir: Path) -> tuple[Recorded, np.ndarray, np.ndarray]:
+    rec = read_recording(run_dir / FILE_NAME, topics=TOPICS)
+    return rec, telemetry_table(rec.messages(ch.STATE_TOPIC)), host_table(rec.messages(ch.CYCLE_TOPIC))
+
+
+def recording_seen(run_dir: str | Path) -> tuple[dict[str, Seen], bool]:
+    """Each channel's numbers in `run_dir`'s run.mcap and whether it reached its footer,
+    writing nothing (for a folder whose tables could not be written: a full disk)."""
+    rec, tel, _ = _read(Path(run_dir))
+    return _seen(rec, tel), rec.complete
 
 
 def _seen(rec: Recorded, tel: np.ndarray) -> dict[str, Seen]:

@@ -53,7 +53,7 @@ def ensure_summary(out: Path) -> str | None:
     killed), writes one, marked incomplete; returns a one-line note of it, else None."""
     if (out / "summary.json").exists() or any(not (out / f).is_file() for f in NEEDS):
         return None
-    cause = "the run's launcher ended without a summary (killed?); built afterwards from run.mcap up to its last whole chunk"
+    cause = "the run's launcher ended without a summary (killed, or its disk was full); built afterwards from run.mcap up to its last whole chunk"
     try:
         salvage_summary(out, cause)
     except (OSError, ValueError) as e:

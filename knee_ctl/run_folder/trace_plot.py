@@ -68,4 +68,4 @@ def plot_xy(path: Path, tel: np.ndarray, constraint: Constraint, arm: Arm, summa
         fontsize=10,
     )
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, format="png")  # the path may be a temporary without the suffix

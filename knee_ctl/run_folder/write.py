@@ -251,5 +251,6 @@ def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.nd
 
     out.mkdir(parents=True, exist_ok=True)
     write_resolved(out / "scenario.json", resolved)
-    plot_xy(out / "xy.png", tel, constraint, arm, summary, None if measured is None else measured.penetration_m)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    # Each file whole or not at all: a full disk leaves no empty xy.png behind.
+    write_atomically(out / "xy.png", lambda tmp: plot_xy(tmp, tel, constraint, arm, summary, None if measured is None else measured.penetration_m))
+    write_atomically(out / "summary.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))

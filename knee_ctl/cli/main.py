@@ -218,7 +218,19 @@ def cmd_run(args) -> int:
             console.print(f"[green]Foxglove:[/] {url}  (in Foxglove: Open connection → Foxglove WebSocket)", soft_wrap=True, highlight=False)
 
         try:
-            summary = run(resolved, duration, args.out, progress=show, live_port=(args.port or 0) if args.live else None, on_live=live, foxglove_port=foxglove_port, on_foxglove=foxglove)
+            summary = run(
+                resolved,
+                duration,
+                args.out,
+                progress=show,
+                live_port=(args.port or 0) if args.live else None,
+                on_live=live,
+                foxglove_port=foxglove_port,
+                on_foxglove=foxglove,
+                # Foxglove's default port gives way to a free one when another run holds it;
+                # a port given with --port is that port or a one-line refusal.
+                foxglove_any_if_taken=args.port is None or bool(args.live),
+            )
         except RunError as e:
             error("knee-ctl run failed", str(e).splitlines()[0])
             for line in str(e).splitlines()[1:]:
@@ -601,7 +613,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--foxglove",
         action="store_true",
-        help=f"serve the recording's channels live over the Foxglove WebSocket protocol on 127.0.0.1 (port {FOXGLOVE_PORT}, or --port without --live), from the recorder's process",
+        help=f"serve the recording's channels live over the Foxglove WebSocket protocol on 127.0.0.1 (port {FOXGLOVE_PORT}, any free one if taken; or --port without --live), from its own process",
     )
     p.add_argument("--port", type=_port, default=None, metavar="N", help="the live view's port (default: any free one), or without --live Foxglove's (0: any free one)")
     p.set_defaults(func=cmd_run)

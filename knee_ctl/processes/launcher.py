@@ -301,6 +301,8 @@ def _await_ready(proc: _Proc, timeout_s: float = 20.0, on_live: Callable[[str], 
             return {str(k): str(v) for k, v in (msg.get("publishers") or {}).items() if v is not None}
         if msg and "live" in msg and on_live:
             on_live(msg["live"])
+        if msg and isinstance(msg.get("note"), str):
+            print(f"knee-ctl run: note: {msg['note']}", file=sys.stderr, flush=True)
         if msg and "error" in msg:
             raise RunError(f"{proc.name} refused to start: {msg['error']}")
         if proc.popen.poll() is not None:
@@ -320,14 +322,16 @@ def run(
     foxglove_port: int | None = None,
     on_foxglove: Callable[[str], None] | None = None,
     record: bool = True,
+    foxglove_any_if_taken: bool = False,
 ) -> dict[str, Any]:
     """Runs the scenario with real processes; returns the summary or raises RunError.
 
-    `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the live view
-    runs as its own process; `on_live` gets its URL, which carries the run's token. The
-    recorder writes run.mcap; with `foxglove_port` (0: any free port) a viewer process of its
-    own serves the same channels to Foxglove, and `on_foxglove` gets the server's address. `record` False runs without the recorder
-    (the benchmark of its cost)."""
+        `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the live view
+        runs as its own process; `on_live` gets its URL, which carries the run's token. The
+        recorder writes run.mcap; with `foxglove_port` (0: any free port) a viewer process of its
+        own serves the same channels to Foxglove, and `on_foxglove` gets the server's address
+    (`foxglove_any_if_taken`: a taken `foxglove_port`, the default one, gives way to any free one). `record` False runs without the recorder
+        (the benchmark of its cost)."""
     if resolved.rates.lockstep_only:
         raise ScenarioError("rates.allow_equal_rates: Ts2 = Ts1 is for the lockstep study of Fig. 6.11 (knee-ctl sim, knee-ctl reproduce); a real-time run needs Ts2 < Ts1")
     stale = _native.clean_stale_runs()  # what crashed runs left in shared memory
@@ -346,7 +350,8 @@ def run(
     for note in cpus.notes:
         print(f"knee-ctl run: note: {note}", file=sys.stderr, flush=True)
     try:
-        return _run(resolved, duration_s, out, progress, prefix, live_port, on_live, foxglove_port, on_foxglove, record, stale, cpus.notes)
+        fox = None if foxglove_port is None else (foxglove_port, foxglove_any_if_taken)
+        return _run(resolved, duration_s, out, progress, prefix, live_port, on_live, fox, on_foxglove, record, stale, cpus.notes)
     finally:
         cpus.release()
 
@@ -359,7 +364,7 @@ def _run(
     prefix: str,
     live_port: int | None,
     on_live: Callable[[str], None] | None,
-    foxglove_port: int | None,
+    foxglove: tuple[int, bool] | None,
     on_foxglove: Callable[[str], None] | None,
     record: bool,
     stale: list[str],
@@ -408,10 +413,10 @@ def _run(
                 # Nothing has moved yet: a run whose recording cannot start would lose all it measures.
                 raise RunError(f"{recorder_error}; nothing was started")
             reaper.watch(recorder)
-        if foxglove_port is not None:
+        if foxglove is not None:
             # Foxglove's clients get a process of their own: however many connect, and however
             # slow they read, the file is not theirs to slow.
-            viewer, viewer_error = _start_recorder(config_args, prefix, None, foxglove_port, on_foxglove)
+            viewer, viewer_error = _start_recorder(config_args, prefix, None, foxglove[0], on_foxglove, foxglove[1])
             if viewer is None:
                 raise RunError(f"{viewer_error}; nothing was started")
             reaper.watch(viewer)
@@ -624,10 +629,12 @@ def _salvage(out: Path, cause: str, watch: _Watch, published: Published) -> str:
     return f"\nsummary.json written from run.mcap up to the fault ({summary['duration_s']:.2f} s), marked incomplete"
 
 
-def _start_recorder(config_args: list[str], prefix: str, out: Path | None, port: int | None, on_live: Callable[[str], None] | None) -> tuple[_Proc | None, str | None]:
+def _start_recorder(config_args: list[str], prefix: str, out: Path | None, port: int | None, on_live: Callable[[str], None] | None, any_if_taken: bool = False) -> tuple[_Proc | None, str | None]:
     """The recorder (`out`: it writes run.mcap there), or the Foxglove viewer (`out` None: the
-    same channels served on `port`): readers of the run; one that cannot start is reported."""
+    same channels served on `port`; `any_if_taken`: any free one if it is taken): readers of
+    the run; one that cannot start is reported."""
     args = [*config_args, "--prefix", prefix] + ([] if out is None else ["--out", str(out)]) + ([] if port is None else ["--foxglove-port", str(port)])
+    args += ["--any-port-if-taken"] if any_if_taken else []
     recorder = _spawn("recorder" if out is not None else "foxglove viewer", "knee_ctl.processes.recorder", args)
     try:
         _await_ready(recorder, on_live=on_live)

@@ -102,15 +102,20 @@ def _open_reader(prefix: str) -> _native.ReaderPort:
         return _native.ReaderPort(prefix, "knee-recorder")
 
 
-def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | None) -> dict[str, object]:
-    """`out` None: the Foxglove viewer's process (serves `port`, writes nothing)."""
+def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | None, any_if_taken: bool = False) -> dict[str, object]:
+    """`out` None: the Foxglove viewer's process (serves `port`, writes nothing). `any_if_taken`:
+    a `port` another process holds (a second run, the default port) gives way to any free one."""
     reader = _open_reader(prefix)
+    note = None
     try:
         rec = Recording(None if out is None else out / FILE_NAME, resolved, "run", port=port)
     except RuntimeError as e:  # the SDK's server: a port taken
-        raise RecorderError(f"Foxglove server on 127.0.0.1:{port}: {e}; give another with --port, or --port 0 for any free one") from None
+        if not (any_if_taken and port):
+            raise RecorderError(f"Foxglove server on 127.0.0.1:{port}: {e}; give another with --port, or --port 0 for any free one") from None
+        rec = Recording(None if out is None else out / FILE_NAME, resolved, "run", port=0)
+        note = f"Foxglove's port {port} is taken (another run?); this run's is {rec.server.port if rec.server else '?'}"
     if rec.url:
-        role.emit(live=rec.url)
+        role.emit(live=rec.url, **({"note": note} if note else {}))
     role.emit(ready=prefix)
     drawn = DrawnInForce(rec)
     final = False
@@ -193,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = role.parser("knee_ctl.processes.recorder", __doc__)
     ap.add_argument("--out", type=Path, default=None, help="run folder (run.mcap is written there); without it, only --foxglove-port: the viewer's process")
     ap.add_argument("--foxglove-port", type=int, default=None, help="serve the channels to Foxglove on 127.0.0.1 at this port (0: any free one)")
+    ap.add_argument("--any-port-if-taken", action="store_true", help="a --foxglove-port that is taken gives way to any free one (said in the live line's note)")
     args = ap.parse_args(argv)
     if args.out is None and args.foxglove_port is None:
         ap.error("give --out (the recording), --foxglove-port (the viewer), or both")
@@ -201,7 +207,9 @@ def main(argv: list[str] | None = None) -> int:
     resolved = role.start(args.config, "foxglove" if viewer else "recorder", VIEWER_NICE if viewer else RECORDER_NICE, args.config_sha256)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-    return role.finish(lambda: run_recorder(resolved, args.prefix, args.out, args.foxglove_port), "recorder", ((RecorderError, "recorder", 7), (RecordingStopped, "recording stopped", 8)))
+    return role.finish(
+        lambda: run_recorder(resolved, args.prefix, args.out, args.foxglove_port, args.any_port_if_taken), "recorder", ((RecorderError, "recorder", 7), (RecordingStopped, "recording stopped", 8))
+    )
 
 
 if __name__ == "__main__":

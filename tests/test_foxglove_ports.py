@@ -47,7 +47,7 @@ def test_two_concurrent_foxglove_runs_each_serve_their_own_port(tmp_path):
     scenario = _unpinned(tmp_path)
     runs = [_start(scenario, tmp_path / f"run{i}") for i in range(2)]
     outputs = [p.communicate(timeout=180) for p in runs]
-    for p, (stdout, stderr) in zip(runs, outputs, strict=True):
+    for p, (_, stderr) in zip(runs, outputs, strict=True):
         assert p.returncode == 0, stderr[-3000:]
     ports = [_ports(o + e) for o, e in outputs]
     assert all(len(p) >= 1 for p in ports), outputs

@@ -278,19 +278,34 @@ def test_the_host_swapped_the_drawing_in_and_the_run_ends_well(other_live):
     assert len(json.loads((live.out / "live_constraints.json").read_text())) == 1
 
 
+def _raw(server, head: str) -> bytes:
+    with socket.create_connection(("127.0.0.1", server.port), timeout=5) as s:
+        s.sendall(f"{head}Host: 127.0.0.1:{server.port}\r\nConnection: close\r\n\r\n".encode())
+        got = b""
+        while chunk := s.recv(65536):
+            got += chunk
+    return got
+
+
 def test_connections_are_capped_and_idle_ones_closed(other_live):
-    """LIVE_MAX_CONNECTIONS idle connections are held; one more gets 503 at once; the idle
-    ones are closed by the server after LIVE_IDLE_TIMEOUT_S, and the view answers again."""
+    """LIVE_MAX_CONNECTIONS idle connections are held; one more without the run's token gets
+    503 at once, while the page's own requests (the token in its header, its query, or the
+    Referer of its style sheet and script) still get in; the idle ones are closed by the
+    server after LIVE_IDLE_TIMEOUT_S, and the view answers again."""
     from knee_ctl.config.input_limits import LIVE_IDLE_TIMEOUT_S, LIVE_MAX_CONNECTIONS
 
     server = other_live
     idle = [socket.create_connection(("127.0.0.1", server.port), timeout=LIVE_IDLE_TIMEOUT_S + 10) for _ in range(LIVE_MAX_CONNECTIONS)]
     try:
         time.sleep(0.5)  # the server has accepted them all
-        with socket.create_connection(("127.0.0.1", server.port), timeout=5) as s:
-            s.sendall(f"GET /api/config HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\nX-Knee-Token: {server.token}\r\n\r\n".encode())
-            over = s.recv(4096)
+        over = _raw(server, "GET /api/config HTTP/1.1\r\n")
         assert over.startswith(b"HTTP/1.1 503") and b"at most" in over, over
+        assert _raw(server, f"GET /api/config HTTP/1.1\r\nX-Knee-Token: wrong{server.token}\r\n").startswith(b"HTTP/1.1 503"), "a wrong token is none"
+        # The page itself: its document, its script (the token in the Referer), its API calls.
+        page = _raw(server, f"GET /?token={server.token} HTTP/1.1\r\n")
+        script = _raw(server, f"GET /live.js HTTP/1.1\r\nReferer: http://127.0.0.1:{server.port}/?token={server.token}\r\n")
+        api = _raw(server, f"GET /api/config HTTP/1.1\r\nX-Knee-Token: {server.token}\r\n")
+        assert all(r.startswith(b"HTTP/1.1 200") for r in (page, script, api)), (page[:80], script[:80], api[:80])
         t0 = time.monotonic()
         for s in idle:
             assert s.recv(1) == b"", "the server closes an idle connection"

@@ -17,6 +17,9 @@ Every /api/ request needs the run's token, in the X-Knee-Token header or (for th
 which a browser's EventSource opens without headers) as ?token= (else 403); a request with
 an Origin other than the page's own is refused (403). The server holds at most
 LIVE_MAX_CONNECTIONS connections (more get 503) and closes one idle for LIVE_IDLE_TIMEOUT_S;
+beyond them, a connection whose first request carries the run's token (the page's own: in
+X-Knee-Token, ?token= or, for its style sheet and script, the Referer's ?token=) takes one of
+TOKEN_SLOTS more, so connections that hold the cap without the token never lock the page out;
 a body is at most LIVE_BODY_MAX_BYTES and LIVE_JSON_MAX_DEPTH deep (bounds:
 knee_ctl.config.input_limits), else 400 with a one-line reason.
 """
@@ -27,6 +30,7 @@ import contextlib
 import hmac
 import json
 import math
+import socket
 import threading
 import time
 import urllib.parse
@@ -65,6 +69,31 @@ STATIC = {
 MAX_BODY = inputs.LIVE_BODY_MAX_BYTES
 #: Connections waiting to be accepted (the standard library's default is 5).
 LISTEN_BACKLOG = 128
+#: Beyond LIVE_MAX_CONNECTIONS: connections kept for requests that carry the run's token, and
+#: how many over-cap connections may be looked at (their first request head, up to
+#: PEEK_BYTES, for PEEK_S at most) for it at once.
+TOKEN_SLOTS = 8
+PEEK_SLOTS = 64
+PEEK_S = 0.5
+PEEK_BYTES = 8192
+
+
+def _head_tokens(head: bytes) -> list[str]:
+    """The tokens a request head offers: X-Knee-Token, ?token= in its target or its Referer."""
+    lines = head.split(b"\r\n\r\n", 1)[0].decode("latin-1").split("\r\n")
+    found = []
+    parts = lines[0].split(" ")
+    urls = [parts[1]] if len(parts) >= 2 else []
+    for line in lines[1:]:
+        name, _, value = line.partition(":")
+        if name.strip().lower() == "x-knee-token":
+            found.append(value.strip())
+        elif name.strip().lower() == "referer":
+            urls.append(value.strip())
+    for url in urls:
+        query = urllib.parse.parse_qs(urllib.parse.urlsplit(url).query)
+        found += query.get("token", [])
+    return found
 
 
 class _Server(ThreadingHTTPServer):
@@ -74,20 +103,62 @@ class _Server(ThreadingHTTPServer):
     request_queue_size = LISTEN_BACKLOG
     daemon_threads = True
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args, token: str = "", **kwargs):
         self.slots = threading.BoundedSemaphore(inputs.LIVE_MAX_CONNECTIONS)
+        self.token_slots = threading.BoundedSemaphore(TOKEN_SLOTS)
+        self.peek_slots = threading.BoundedSemaphore(PEEK_SLOTS)
+        self.token = token
         self.refused_connections = 0
         super().__init__(*args, **kwargs)
 
+    def _refuse_over_cap(self, request) -> None:
+        self.refused_connections += 1
+        body = json.dumps({"error": f"the live view serves at most {inputs.LIVE_MAX_CONNECTIONS} connections at a time; close a page"}).encode()
+        head = f"HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nContent-Length: {len(body)}\r\nConnection: close\r\n\r\n"
+        with contextlib.suppress(OSError):
+            request.settimeout(1.0)
+            request.sendall(head.encode() + body)
+        self.shutdown_request(request)
+
+    def _carries_token(self, request) -> bool:
+        """The connection's first request head (peeked: left in the socket for the handler)
+        offers the run's token."""
+        head = b""
+        end = time.monotonic() + PEEK_S
+        with contextlib.suppress(OSError):
+            while b"\r\n\r\n" not in head and len(head) < PEEK_BYTES and (left := end - time.monotonic()) > 0:
+                request.settimeout(left)
+                more = request.recv(PEEK_BYTES, socket.MSG_PEEK)
+                if len(more) <= len(head):  # closed, or nothing new yet: wait a moment
+                    if not more:
+                        return False
+                    time.sleep(0.01)
+                head = more
+        return bool(self.token) and any(hmac.compare_digest(t.encode(), self.token.encode()) for t in _head_tokens(head))
+
+    def _over_cap(self, request, client_address) -> None:
+        """A connection beyond the cap: served in a token slot if it carries the token."""
+        try:
+            if self._carries_token(request) and self.token_slots.acquire(blocking=False):
+                try:
+                    request.settimeout(None)
+                    self.finish_request(request, client_address)
+                except Exception:  # noqa: BLE001 (as the standard library's handle_error: the connection ends)
+                    pass
+                finally:
+                    self.token_slots.release()
+                    self.shutdown_request(request)
+                return
+            self._refuse_over_cap(request)
+        finally:
+            self.peek_slots.release()
+
     def process_request(self, request, client_address):
         if not self.slots.acquire(blocking=False):
-            self.refused_connections += 1
-            body = json.dumps({"error": f"the live view serves at most {inputs.LIVE_MAX_CONNECTIONS} connections at a time; close a page"}).encode()
-            head = f"HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nContent-Length: {len(body)}\r\nConnection: close\r\n\r\n"
-            with contextlib.suppress(OSError):
-                request.settimeout(1.0)
-                request.sendall(head.encode() + body)
-            self.shutdown_request(request)
+            if not self.peek_slots.acquire(blocking=False):
+                self._refuse_over_cap(request)
+                return
+            threading.Thread(target=self._over_cap, args=(request, client_address), name="live-over-cap", daemon=True).start()
             return
         try:
             super().process_request(request, client_address)
@@ -328,7 +399,7 @@ class LiveServer:
         self.static = {p: (resources.files("knee_ctl.live").joinpath("static", f).read_bytes(), t) for p, (f, t) in STATIC.items()}
         self.draw_lock = threading.Lock()
         self.stopping = False
-        self.httpd = _Server(("127.0.0.1", port), _handler(self))
+        self.httpd = _Server(("127.0.0.1", port), _handler(self), token=token)
         self.port = self.httpd.server_address[1]
         self.threads: list[threading.Thread] = []
 

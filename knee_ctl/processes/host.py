@@ -34,7 +34,7 @@ from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
 from knee_ctl.run_folder.workpiece import FILE_NAME as WORKPIECE_NAME
 from knee_ctl.run_folder.workpiece import WAIT_S, cut_summary, wait_for
-from knee_ctl.run_folder.write import STAGE_MEASURE, STAGE_WRITE, HostLog, measure, summarize, write_run
+from knee_ctl.run_folder.write import STAGE_MEASURE, STAGE_STOP, STAGE_WRITE, HostLog, measure, summarize, write_run
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
 
 #: No wake-up for this long means the target is gone (the VMs here stall for up to ~0.1 s).
@@ -142,7 +142,7 @@ def _loop(resolved: Resolved, port, interp, handpiece, out: Path, duration_s: fl
     finally:
         gc.enable()
     # Stop: the target goes safe, publishes its final state and flushes the telemetry.
-    role.emit(stage="stopping the target")
+    role.emit(stage=STAGE_STOP)
     final = None
     give_up = time.monotonic() + 2.0
     while final is None and time.monotonic() < give_up:

@@ -40,7 +40,7 @@ from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
 from knee_ctl.processes.cpus import CpuHeld, claim_cpus
 from knee_ctl.recording.losses import Published, channels, loss_line, recording_losses
-from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, write_atomically
+from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_STOP, write_atomically
 
 if TYPE_CHECKING:
     from knee_ctl.run_folder.derived import Derived
@@ -76,6 +76,8 @@ class _Proc:
     caught: str | None = None
     #: Its last line that held each key, as read (``_last`` takes the queue's, once).
     latest: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: The stages it has said it reached (the host's STAGE_STOP: the target's end is asked for).
+    stages: set[str] = field(default_factory=set)
 
     def signal(self, sig: signal.Signals) -> None:
         self.asked.add(sig.name)
@@ -93,6 +95,8 @@ class _Proc:
                     self.caught = msg["signal"]  # the signal that stopped it, in its own last line
                 if isinstance(msg, dict):
                     self.latest.update(dict.fromkeys(msg, msg))
+                    if isinstance(msg.get("stage"), str):
+                        self.stages.add(msg["stage"])
                 self.lines.put(msg)
 
         def err() -> None:
@@ -137,6 +141,13 @@ class _Watch:
         if not expected:
             print(f"knee-ctl run: {proc.name} {event} at {e['time_s']:.2f} s, unasked", file=sys.stderr, flush=True)
         return e
+
+    def check_stop(self, proc: _Proc | None) -> dict[str, Any] | None:
+        """A stop (SIGSTOP) of `proc` while it runs, else None; its end is left for `check`."""
+        if proc is None or proc.popen.poll() is not None or "stopped" in proc.seen or not _is_stopped(proc.popen.pid):
+            return None
+        proc.seen.add("stopped")
+        return self._add(proc, "stopped (SIGSTOP or SIGTSTP)", expected=False)
 
     def check(self, proc: _Proc | None, clean_end_ok: bool = False) -> dict[str, Any] | None:
         """A new event of `proc` (its end, a stop, or a signal it caught), or None.
@@ -462,10 +473,11 @@ def _run(
                     # tables here while the host measures and draws (the other core).
                     derived = _derive_once_recorded(recorder, out, resolved.peripherals.can != "none", progress)
             target_ended = target.popen.poll() is not None
+            watch.check_stop(host)  # its end is the loop's end, below; a stop is seen here
             for proc in (target, handpiece, live, recorder, viewer, reaper.proc):
                 # The target exits cleanly only on the host's STOP (or its own limit, which the
                 # host reports); the readers follow its final state.
-                event = watch.check(proc, clean_end_ok=proc is target or (target_ended and proc is not reaper.proc))
+                event = watch.check(proc, clean_end_ok=(_stop_asked(host, target_ended) if proc is target else target_ended and proc is not reaper.proc))
                 if proc is None or event is None or event["expected"]:
                     continue
                 if proc is target and error is None:
@@ -533,8 +545,8 @@ def _run(
         error = f"target exited with code {target.popen.returncode}\n{target.tail()}"
     if handpiece and handpiece.popen.returncode not in (0, None) and error is None:
         error = f"handpiece exited with code {handpiece.popen.returncode}: {_error_line(handpiece)}"
-    report = _last(target, "final_tick")
-    hp_report = (_last(handpiece, "handpiece") or {}).get("handpiece")
+    report = target.latest.get("final_tick") if target is not None else None  # read as they came: _error_line may have taken the queue
+    hp_report = (handpiece.latest.get("handpiece") or {}).get("handpiece") if handpiece is not None else None
     can_bus = resolved.peripherals.can != "none"
 
     def recording(host_summary: dict[str, Any] | None) -> dict[str, Any]:
@@ -609,6 +621,15 @@ def _write_summary(out: Path, summary: dict[str, Any]) -> str:
         print(json.dumps({"summary": small}), flush=True)
         return f"; summary.json could not be written ({e.strerror or e}): its essentials are printed on stdout"
     return ""
+
+
+def _stop_asked(host: _Proc, target_ended: bool) -> bool:
+    """The host has said it is stopping the target (its line may trail the target's exit by a
+    moment: it is waited for, briefly). A target that ends before is one nobody asked to end."""
+    deadline = time.monotonic() + (0.5 if target_ended else 0.0)
+    while STAGE_STOP not in host.stages and time.monotonic() < deadline and host.popen.poll() is None:
+        time.sleep(0.01)
+    return STAGE_STOP in host.stages or host.released
 
 
 def _release(*procs: _Proc | None) -> None:

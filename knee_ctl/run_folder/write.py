@@ -28,6 +28,8 @@ from knee_ctl.wire.messages import COL, LAYOUT_VERSION, SAFE_CAUSES, STATE, STAT
 
 PARTIAL = "telemetry.partial"
 #: What the end of a run is doing, for the progress display (``knee-ctl run`` and ``sim``).
+#: The host's line before its STOP: the target's end is the host's asking from then on.
+STAGE_STOP = "stopping the target"
 STAGE_MEASURE = "measuring every tick against the constraint"
 STAGE_WRITE = "writing summary.json and xy.png"
 STAGE_DERIVE = "deriving telemetry.npz, host_cycles.npz and can.asc from run.mcap"

@@ -169,7 +169,9 @@ class _Watch:
             return self._add(proc, f"killed by {name}", expected=proc.released or name in proc.asked)
         if proc.caught is not None:
             return self._add(proc, f"stopped by {proc.caught} (exit code {rc})", expected=proc.caught in proc.asked)
-        return self._add(proc, f"exited with code {rc}", expected=rc == 0 and (proc.released or clean_end_ok))
+        expected = rc == 0 and (proc.released or clean_end_ok)
+        # A clean exit nobody asked for: a signal its own loop took as a stop (the target's).
+        return self._add(proc, f"exited with code {rc}" + (" before it was asked to end" if rc == 0 and not expected else ""), expected=expected)
 
     @property
     def failures(self) -> list[str]:
@@ -569,7 +571,8 @@ def _run(
                 summary |= recording(summary)
             error += _write_summary(out, summary)
         elif recorder is not None:
-            error += _salvage(out, error.splitlines()[0], watch, Published.from_reports(report, None, hp_report))
+            # The cause: the first end or stop nobody asked for (the rest follow from it).
+            error += _salvage(out, (watch.failures or error.splitlines())[0], watch, Published.from_reports(report, None, hp_report))
         raise RunError(error)
     summary["interrupted"] = interrupted
     if terminated:

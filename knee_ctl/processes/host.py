@@ -36,7 +36,7 @@ from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
 from knee_ctl.run_folder.workpiece import FILE_NAME as WORKPIECE_NAME
 from knee_ctl.run_folder.workpiece import WAIT_S, cut_summary, wait_for
-from knee_ctl.run_folder.write import STAGE_MEASURE, STAGE_WRITE, HostLog, measure, summarize, write_run
+from knee_ctl.run_folder.write import STAGE_MEASURE, STAGE_STOP, STAGE_WRITE, HostLog, measure, summarize, write_run
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
 
 #: No wake-up for this long means the target is gone (the VMs here stall for up to ~0.1 s).
@@ -158,7 +158,7 @@ def _loop(
     finally:
         gc.enable()
     # Stop: the target goes safe, publishes its final state and flushes the telemetry.
-    role.emit(stage="stopping the target")
+    role.emit(stage=STAGE_STOP)
     final = None
     give_up = time.monotonic() + 2.0
     while final is None and time.monotonic() < give_up:
@@ -172,7 +172,8 @@ def _loop(
         raise TargetLost("the target did not confirm the stop")
     tel = telemetry.rows()
     host = log.array()
-    extra: dict[str, Any] = {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "host_foreign_samples": port.foreign_counts()}
+    # commands_sent: the last seq (numbered from 1), so that the recording's losses can be counted.
+    extra: dict[str, Any] = {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "host_foreign_samples": port.foreign_counts(), "commands_sent": interp.seq}
     if swaps is not None:  # the constraints drawn in the live view, each in force from its swap
         extra["live_constraints"] = swaps.swaps
     if table_cache.WARNINGS:  # a cached table refused here: this process's stderr is shown only when it fails
@@ -185,7 +186,11 @@ def _loop(
     if isinstance(resolved.cutting, MaterialCuttingConfig):
         summary["cut"] = _cut(resolved, initial, out, bool(history))
     role.emit(stage=STAGE_WRITE)
-    write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
+    try:
+        write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
+    except OSError as e:  # a full disk: the summary still reaches the launcher, which says so
+        summary["write_error"] = f"{out}: {e.strerror or e} ({Path(e.filename).name if e.filename else 'the run folder'})"
+        print(f"knee-ctl host: the run folder could not be written: {summary['write_error']}", file=sys.stderr, flush=True)
     return summary
 
 

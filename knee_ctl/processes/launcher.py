@@ -33,14 +33,18 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 
 from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
 from knee_ctl.processes.cpus import CpuHeld, claim_cpus
-from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE
+from knee_ctl.recording.losses import Published, channels, loss_line, recording_losses
+from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_STOP, write_atomically
+
+if TYPE_CHECKING:
+    from knee_ctl.run_folder.derived import Derived
 
 
 class RunError(RuntimeError):
@@ -71,6 +75,10 @@ class _Proc:
     seen: set[str] = field(default_factory=set)
     #: The signal the process says stopped it (its last line's "signal").
     caught: str | None = None
+    #: Its last line that held each key, as read (``_last`` takes the queue's, once).
+    latest: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: The stages it has said it reached (the host's STAGE_STOP: the target's end is asked for).
+    stages: set[str] = field(default_factory=set)
 
     def signal(self, sig: signal.Signals) -> None:
         self.asked.add(sig.name)
@@ -86,6 +94,10 @@ class _Proc:
                     msg = {"text": line.rstrip()}
                 if isinstance(msg, dict) and isinstance(msg.get("signal"), str):
                     self.caught = msg["signal"]  # the signal that stopped it, in its own last line
+                if isinstance(msg, dict):
+                    self.latest.update(dict.fromkeys(msg, msg))
+                    if isinstance(msg.get("stage"), str):
+                        self.stages.add(msg["stage"])
                 self.lines.put(msg)
 
         def err() -> None:
@@ -131,6 +143,13 @@ class _Watch:
             print(f"knee-ctl run: {proc.name} {event} at {e['time_s']:.2f} s, unasked", file=sys.stderr, flush=True)
         return e
 
+    def check_stop(self, proc: _Proc | None) -> dict[str, Any] | None:
+        """A stop (SIGSTOP) of `proc` while it runs, else None; its end is left for `check`."""
+        if proc is None or proc.popen.poll() is not None or "stopped" in proc.seen or not _is_stopped(proc.popen.pid):
+            return None
+        proc.seen.add("stopped")
+        return self._add(proc, "stopped (SIGSTOP or SIGTSTP)", expected=False)
+
     def check(self, proc: _Proc | None, clean_end_ok: bool = False) -> dict[str, Any] | None:
         """A new event of `proc` (its end, a stop, or a signal it caught), or None.
         `clean_end_ok`: an exit with code 0 and no signal is its part in the run's end (the
@@ -151,7 +170,9 @@ class _Watch:
             return self._add(proc, f"killed by {name}", expected=proc.released or name in proc.asked)
         if proc.caught is not None:
             return self._add(proc, f"stopped by {proc.caught} (exit code {rc})", expected=proc.caught in proc.asked)
-        return self._add(proc, f"exited with code {rc}", expected=rc == 0 and (proc.released or clean_end_ok))
+        expected = rc == 0 and (proc.released or clean_end_ok)
+        # A clean exit nobody asked for: a signal its own loop took as a stop (the target's).
+        return self._add(proc, f"exited with code {rc}" + (" before it was asked to end" if rc == 0 and not expected else ""), expected=expected)
 
     @property
     def failures(self) -> list[str]:
@@ -294,6 +315,8 @@ def _await_ready(proc: _Proc, timeout_s: float = 20.0, on_live: Callable[[str], 
             return {str(k): str(v) for k, v in (msg.get("publishers") or {}).items() if v is not None}
         if msg and "live" in msg and on_live:
             on_live(msg["live"])
+        if msg and isinstance(msg.get("note"), str):
+            print(f"knee-ctl run: note: {msg['note']}", file=sys.stderr, flush=True)
         if msg and "error" in msg:
             raise RunError(f"{proc.name} refused to start: {msg['error']}")
         if proc.popen.poll() is not None:
@@ -313,14 +336,16 @@ def run(
     foxglove_port: int | None = None,
     on_foxglove: Callable[[str], None] | None = None,
     record: bool = True,
+    foxglove_any_if_taken: bool = False,
 ) -> dict[str, Any]:
     """Runs the scenario with real processes; returns the summary or raises RunError.
 
-    `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the live view
-    runs as its own process; `on_live` gets its URL, which carries the run's token. The
-    recorder writes run.mcap; with `foxglove_port` (0: any free port) a viewer process of its
-    own serves the same channels to Foxglove, and `on_foxglove` gets the server's address. `record` False runs without the recorder
-    (the benchmark of its cost)."""
+        `duration_s` None runs until Ctrl-C. With `live_port` (0: any free port) the live view
+        runs as its own process; `on_live` gets its URL, which carries the run's token. The
+        recorder writes run.mcap; with `foxglove_port` (0: any free port) a viewer process of its
+        own serves the same channels to Foxglove, and `on_foxglove` gets the server's address
+    (`foxglove_any_if_taken`: a taken `foxglove_port`, the default one, gives way to any free one). `record` False runs without the recorder
+        (the benchmark of its cost)."""
     if resolved.rates.lockstep_only:
         raise ScenarioError("rates.allow_equal_rates: Ts2 = Ts1 is for the lockstep study of Fig. 6.11 (knee-ctl sim, knee-ctl reproduce); a real-time run needs Ts2 < Ts1")
     stale = _native.clean_stale_runs()  # what crashed runs left in shared memory
@@ -339,7 +364,8 @@ def run(
     for note in cpus.notes:
         print(f"knee-ctl run: note: {note}", file=sys.stderr, flush=True)
     try:
-        return _run(resolved, duration_s, out, progress, prefix, live_port, on_live, foxglove_port, on_foxglove, record, stale, cpus.notes)
+        fox = None if foxglove_port is None else (foxglove_port, foxglove_any_if_taken)
+        return _run(resolved, duration_s, out, progress, prefix, live_port, on_live, fox, on_foxglove, record, stale, cpus.notes)
     finally:
         cpus.release()
 
@@ -352,7 +378,7 @@ def _run(
     prefix: str,
     live_port: int | None,
     on_live: Callable[[str], None] | None,
-    foxglove_port: int | None,
+    foxglove: tuple[int, bool] | None,
     on_foxglove: Callable[[str], None] | None,
     record: bool,
     stale: list[str],
@@ -386,7 +412,7 @@ def _run(
     interrupted = False
     writers: dict[str, str] = {}  # service → the publisher id of its one writer
     host_event: dict[str, Any] | None = None
-    derived: dict[str, Any] | None = None  # what _derive wrote, once it has
+    derived: Derived | str | None = None  # what _derive wrote (or why it could not), once it has
     previous_term = signal.signal(signal.SIGTERM, _on_sigterm) if threading.current_thread() is threading.main_thread() else None
     reaper = _Reaper.start(prefix)
     watch = _Watch()
@@ -401,10 +427,10 @@ def _run(
                 # Nothing has moved yet: a run whose recording cannot start would lose all it measures.
                 raise RunError(f"{recorder_error}; nothing was started")
             reaper.watch(recorder)
-        if foxglove_port is not None:
+        if foxglove is not None:
             # Foxglove's clients get a process of their own: however many connect, and however
             # slow they read, the file is not theirs to slow.
-            viewer, viewer_error = _start_recorder(config_args, prefix, None, foxglove_port, on_foxglove)
+            viewer, viewer_error = _start_recorder(config_args, prefix, None, foxglove[0], on_foxglove, foxglove[1])
             if viewer is None:
                 raise RunError(f"{viewer_error}; nothing was started")
             reaper.watch(viewer)
@@ -450,15 +476,22 @@ def _run(
                     # tables here while the host measures and draws (the other core).
                     derived = _derive_once_recorded(recorder, out, resolved.peripherals.can != "none", progress)
             target_ended = target.popen.poll() is not None
+            watch.check_stop(host)  # its end is the loop's end, below; a stop is seen here
             for proc in (target, handpiece, live, recorder, viewer, reaper.proc):
                 # The target exits cleanly only on the host's STOP (or its own limit, which the
                 # host reports); the readers follow its final state.
-                event = watch.check(proc, clean_end_ok=proc is target or (target_ended and proc is not reaper.proc))
-                if event is None or event["expected"]:
+                event = watch.check(proc, clean_end_ok=(_stop_asked(host, target_ended) if proc is target else target_ended and proc is not reaper.proc))
+                if proc is None or event is None or event["expected"]:
                     continue
                 if proc is target and error is None:
                     error = f"target {event['event']}\n{target.tail()}"
                     _stop(host, 3.0)
+                elif proc is recorder and error is None and proc.popen.poll() == RECORDING_STOPPED:
+                    # Its disk filled (or a write failed): the run would go on unrecorded, so it
+                    # ends, the robot in the safe state, and the summary says what was lost.
+                    error = str(proc.latest.get("error", {}).get("error", "recording stopped"))
+                    _release(*roles())
+                    host.signal(signal.SIGINT)
                 elif handpiece is not None and proc is handpiece and error is None and handpiece.popen.poll() is not None:
                     # The target goes safe by itself when the handpiece falls silent; end the run.
                     error = f"handpiece {event['event']}: {_error_line(handpiece)}"
@@ -515,13 +548,32 @@ def _run(
         error = f"target exited with code {target.popen.returncode}\n{target.tail()}"
     if handpiece and handpiece.popen.returncode not in (0, None) and error is None:
         error = f"handpiece exited with code {handpiece.popen.returncode}: {_error_line(handpiece)}"
+    report = target.latest.get("final_tick") if target is not None else None  # read as they came: _error_line may have taken the queue
+    hp_report = (handpiece.latest.get("handpiece") or {}).get("handpiece") if handpiece is not None else None
+    can_bus = resolved.peripherals.can != "none"
+
+    def recording(host_summary: dict[str, Any] | None) -> dict[str, Any]:
+        """The tables from run.mcap and what the recording lost, channel by channel."""
+        nonlocal derived
+        if derived is None:
+            if progress:
+                progress({"stage": STAGE_DERIVE})
+            derived = _derive(out, can_bus)
+        fields = _recording_fields(out, derived, Published.from_reports(report, host_summary, hp_report), can_bus)
+        if (line := loss_line(fields)) is not None:
+            print(f"knee-ctl run: {line}", file=sys.stderr, flush=True)
+        return fields
+
     if error or summary is None:
         error = error or ("interrupted before the host wrote a summary" if interrupted else "the host ended without a summary")
         if summary is not None:  # the host's, with what the launcher saw: the run still failed
             summary |= {"process_events": watch.events, "failures": watch.failures or [error.splitlines()[0]]}
-            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            if recorder is not None:
+                summary |= recording(summary)
+            error += _write_summary(out, summary)
         elif recorder is not None:
-            error += _salvage(out, error.splitlines()[0], watch)
+            # The cause: the first end or stop nobody asked for (the rest follow from it).
+            error += _salvage(out, (watch.failures or error.splitlines())[0], watch, Published.from_reports(report, None, hp_report))
         raise RunError(error)
     summary["interrupted"] = interrupted
     if terminated:
@@ -532,7 +584,6 @@ def _run(
     summary["stale_runs_cleaned"] = stale
     if cpu_notes:
         summary["cpu_notes"] = cpu_notes
-    report = _last(target, "final_tick")
     if report:
         # The target's own view of its loop: HDR histograms over every tick, and what the OS granted.
         timing = report.get("timing_us") or {}
@@ -549,19 +600,40 @@ def _run(
         summary["live_view_exit_code"] = live.popen.returncode
     _recorder_report(summary, recorder, recorder_error)
     if recorder is not None:
-        if derived is None:
-            if progress:
-                progress({"stage": STAGE_DERIVE})
-            derived = _derive(out, resolved.peripherals.can != "none")
-        summary.update(derived)
-    hp_report = (_last(handpiece, "handpiece") or {}).get("handpiece")
+        summary.update(recording(summary))
     if hp_report:
         summary["handpiece"] = hp_report  # the handpiece process's own counts
     summary["process_events"] = watch.events
     if watch.failures:
         summary["failures"] = watch.failures  # the CLI exits 1 and names each
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if note := _write_summary(out, summary):
+        raise RunError(f"{(watch.failures or ['the run'])[0]}{note}")
     return dict(summary)
+
+
+#: The small summary printed when summary.json cannot be written: what the run was and lost.
+SMALL_SUMMARY = ("mode", "duration_s", "ticks", "max_penetration_mm", "failures", "recording_complete", "recording_losses", "recorder", "derived_error", "write_error")
+
+
+def _write_summary(out: Path, summary: dict[str, Any]) -> str:
+    """summary.json; when it cannot be written (a full disk), the small summary on stdout as one
+    JSON line instead, and the text to add to the run's error line (else "")."""
+    try:
+        write_atomically(out / "summary.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))
+    except OSError as e:
+        small = {k: summary[k] for k in SMALL_SUMMARY if k in summary} | {"safe_state_entries": (summary.get("safe_state_entries") or [])[-1:]}
+        print(json.dumps({"summary": small}), flush=True)
+        return f"; summary.json could not be written ({e.strerror or e}): its essentials are printed on stdout"
+    return ""
+
+
+def _stop_asked(host: _Proc, target_ended: bool) -> bool:
+    """The host has said it is stopping the target (its line may trail the target's exit by a
+    moment: it is waited for, briefly). A target that ends before is one nobody asked to end."""
+    deadline = time.monotonic() + (0.5 if target_ended else 0.0)
+    while STAGE_STOP not in host.stages and time.monotonic() < deadline and host.popen.poll() is None:
+        time.sleep(0.01)
+    return STAGE_STOP in host.stages or host.released
 
 
 def _release(*procs: _Proc | None) -> None:
@@ -571,21 +643,23 @@ def _release(*procs: _Proc | None) -> None:
             p.released = True
 
 
-def _salvage(out: Path, cause: str, watch: _Watch) -> str:
+def _salvage(out: Path, cause: str, watch: _Watch, published: Published) -> str:
     """The summary the host did not write, from run.mcap; the line that says so."""
     from knee_ctl.run_folder.salvage import salvage_summary
 
     try:
-        summary = salvage_summary(out, cause, {"process_events": watch.events, "failures": watch.failures})
+        summary = salvage_summary(out, cause, {"process_events": watch.events, "failures": watch.failures}, published)
     except Exception as e:  # noqa: BLE001 (a recording too damaged to read: the error above still stands)
         return f"\nno summary could be built from run.mcap: {type(e).__name__}: {e}"
     return f"\nsummary.json written from run.mcap up to the fault ({summary['duration_s']:.2f} s), marked incomplete"
 
 
-def _start_recorder(config_args: list[str], prefix: str, out: Path | None, port: int | None, on_live: Callable[[str], None] | None) -> tuple[_Proc | None, str | None]:
+def _start_recorder(config_args: list[str], prefix: str, out: Path | None, port: int | None, on_live: Callable[[str], None] | None, any_if_taken: bool = False) -> tuple[_Proc | None, str | None]:
     """The recorder (`out`: it writes run.mcap there), or the Foxglove viewer (`out` None: the
-    same channels served on `port`): readers of the run; one that cannot start is reported."""
+    same channels served on `port`; `any_if_taken`: any free one if it is taken): readers of
+    the run; one that cannot start is reported."""
     args = [*config_args, "--prefix", prefix] + ([] if out is None else ["--out", str(out)]) + ([] if port is None else ["--foxglove-port", str(port)])
+    args += ["--any-port-if-taken"] if any_if_taken else []
     recorder = _spawn("recorder" if out is not None else "foxglove viewer", "knee_ctl.processes.recorder", args)
     try:
         _await_ready(recorder, on_live=on_live)
@@ -608,25 +682,42 @@ def _recorder_report(summary: dict[str, Any], recorder: _Proc | None, error: str
         summary["recorder_error"] = error
 
 
-def _derive(out: Path, can_log: bool) -> dict[str, Any]:
+def _derive(out: Path, can_log: bool) -> Derived | str:
     """The tables and can.asc from run.mcap, here, after the recorder has closed it: in no
-    process of the run (none writes files beside the control cycle). Returns the summary's
-    `derived` (or `derived_error`)."""
+    process of the run (none writes files beside the control cycle). Returns what was written,
+    or why nothing could be."""
     from knee_ctl.run_folder.derived import derive_run_files
 
     try:
-        d = derive_run_files(out, can_log)
+        return derive_run_files(out, can_log)
     except Exception as e:  # noqa: BLE001 (a damaged recording: the run itself stays good, the summary says why)
-        return {"derived_error": f"{type(e).__name__}: {e}"}
-    return {"derived": {"telemetry_rows": d.telemetry_rows, "host_cycles": d.host_cycles, "can_frames": d.can_frames, "recording_complete": d.complete}}
+        return f"{type(e).__name__}: {e}"
 
+
+def _recording_fields(out: Path, d: Derived | str, published: Published, can_bus: bool) -> dict[str, Any]:
+    """The summary's `derived` (or `derived_error`), `recording_complete` and `recording_losses`;
+    when the tables could not be written (a full disk), the losses are read from run.mcap alone."""
+    if isinstance(d, str):
+        from knee_ctl.run_folder.derived import recording_seen
+
+        try:
+            seen, complete = recording_seen(out)
+        except Exception as e:  # noqa: BLE001 (no recording to read: nothing shows it whole)
+            return {"derived_error": d, "recording_complete": False, "recording_error": f"{type(e).__name__}: {e}"}
+        return {"derived_error": d, **recording_losses(seen, published, complete, channels(can_bus))}
+    losses = recording_losses(d.seen, published, d.complete, channels(can_bus))
+    return {"derived": d.summary() | {"recording_complete": losses["recording_complete"]}, **losses}
+
+
+#: The recorder's exit code when its recording stopped before the run's end (a full disk).
+RECORDING_STOPPED = 8
 
 #: How long the recorder may take to close run.mcap once the target has stopped, s, before the
 #: tables wait for the end of the run instead.
 RECORDER_CLOSE_S = 3.0
 
 
-def _derive_once_recorded(recorder: _Proc, out: Path, can_log: bool, progress: Callable[[dict[str, Any]], None] | None) -> dict[str, Any] | None:
+def _derive_once_recorded(recorder: _Proc, out: Path, can_log: bool, progress: Callable[[dict[str, Any]], None] | None) -> Derived | str | None:
     """_derive as soon as the recorder has exited well (it ends at the target's final tick);
     None if it has not within RECORDER_CLOSE_S, or failed: then the end of the run derives."""
     try:

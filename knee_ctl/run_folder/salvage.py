@@ -13,6 +13,7 @@ import numpy as np
 
 from knee_ctl.config.load import read_resolved
 from knee_ctl.config.scenario import build_arm, build_constraint
+from knee_ctl.recording.losses import Published, channels, recording_losses
 from knee_ctl.run_folder.derived import derive_run_files
 from knee_ctl.run_folder.write import HOST_TABLE, TELEMETRY_TABLE, summarize, write_atomically
 
@@ -26,10 +27,11 @@ def _table(path: Path) -> np.ndarray:
         return data
 
 
-def salvage_summary(out: Path, cause: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+def salvage_summary(out: Path, cause: str, extra: dict[str, Any] | None = None, published: Published | None = None) -> dict[str, Any]:
     """Writes `out`/summary.json from its run.mcap (the tables too), marked `complete: false`
-    with `incomplete_cause` and `extra`'s fields; returns it. Raises OSError or ValueError when
-    the folder has no recording to build it from."""
+    with `incomplete_cause` and `extra`'s fields; returns it. `published`: what the writers
+    that lived said they sent (the recording's losses are exact for those, lower bounds for
+    the rest). Raises OSError or ValueError when the folder has no recording to build it from."""
     missing = [f for f in NEEDS if not (out / f).is_file()]
     if missing:
         raise ValueError(f"{out}: no {' or '.join(missing)} to build a summary from")
@@ -40,7 +42,9 @@ def salvage_summary(out: Path, cause: str, extra: dict[str, Any] | None = None) 
     summary["complete"] = False
     summary["incomplete_cause"] = cause
     summary.update(extra or {})
-    summary["derived"] = {"telemetry_rows": derived.telemetry_rows, "host_cycles": derived.host_cycles, "can_frames": derived.can_frames, "recording_complete": derived.complete}
+    losses = recording_losses(derived.seen, published or Published(), derived.complete, channels(resolved.peripherals.can != "none"))
+    summary["derived"] = derived.summary() | {"recording_complete": losses["recording_complete"]}
+    summary.update(losses)
     write_atomically(out / "summary.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))
     return summary
 
@@ -50,7 +54,7 @@ def ensure_summary(out: Path) -> str | None:
     killed), writes one, marked incomplete; returns a one-line note of it, else None."""
     if (out / "summary.json").exists() or any(not (out / f).is_file() for f in NEEDS):
         return None
-    cause = "the run's launcher ended without a summary (killed?); built afterwards from run.mcap up to its last whole chunk"
+    cause = "the run's launcher ended without a summary (killed, or its disk was full); built afterwards from run.mcap up to its last whole chunk"
     try:
         salvage_summary(out, cause)
     except (OSError, ValueError) as e:

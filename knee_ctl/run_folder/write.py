@@ -28,6 +28,8 @@ from knee_ctl.wire.messages import COL, LAYOUT_VERSION, SAFE_CAUSES, STATE, STAT
 
 PARTIAL = "telemetry.partial"
 #: What the end of a run is doing, for the progress display (``knee-ctl run`` and ``sim``).
+#: The host's line before its STOP: the target's end is the host's asking from then on.
+STAGE_STOP = "stopping the target"
 STAGE_MEASURE = "measuring every tick against the constraint"
 STAGE_WRITE = "writing summary.json and xy.png"
 STAGE_DERIVE = "deriving telemetry.npz, host_cycles.npz and can.asc from run.mcap"
@@ -252,5 +254,6 @@ def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.nd
 
     out.mkdir(parents=True, exist_ok=True)
     write_resolved(out / "scenario.json", resolved)
-    plot_xy(out / "xy.png", tel, constraint, arm, summary, None if measured is None else measured.penetration_m)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    # Each file whole or not at all: a full disk leaves no empty xy.png behind.
+    write_atomically(out / "xy.png", lambda tmp: plot_xy(tmp, tel, constraint, arm, summary, None if measured is None else measured.penetration_m))
+    write_atomically(out / "summary.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))

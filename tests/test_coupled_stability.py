@@ -235,3 +235,82 @@ def test_the_configuration_decides_and_the_lockstep_agrees(ts2, theta2_deg):
     assert abs(rho - 1.0) > 0.05
     assert (growth > 3.0 and effort > 12.9) == (rho > 1.0), f"ρ {rho:.3f}: error ×{growth:.3g}, effort {effort:.3g} N·m"
     assert (growth < 0.5) == (rho < 1.0), f"ρ {rho:.3f}: error ×{growth:.3g}"
+
+
+# Safety: scenario validation against the coupled analysis (knee_ctl/tools/zone_stability.py)
+
+
+def _scenario(ts2_us: float, mode: str | None = None, kd_scale: float = 1.0):
+    """The default scenario at another Ts2, its zone III K_d scaled, with a coupled_stability mode."""
+    from knee_ctl.config import scenario
+    from knee_ctl.config.load import default_scenario_text, parse
+
+    st = dict(parse(default_scenario_text(), "scenario")["strategy"])
+    st["kd_boundary"] = [kd_scale * k for k in st["kd_boundary"]]
+    overrides: dict = {"rates": {"ts2_us": ts2_us}, "target": {"velocity_window_us": ts2_us}, "strategy": st}
+    if mode is not None:
+        overrides["safety"] = {"coupled_stability": mode}
+    return scenario.load(None, overrides)
+
+
+def test_unstable_zone_iii_gains_warn_refuse_or_pass_by_the_scenarios_choice():
+    from knee_ctl.config.scenario import ScenarioError
+    from knee_ctl.tools import zone_stability as zs
+
+    # The default scenario at 625 µs is stable; at 1 ms the same gains are not (its circle
+    # keeps θ2 near 78°, where the coupled ρ is 1.09).
+    ok = _scenario(625.0)
+    assert not any(w.startswith("strategy: zone III") for w in ok.warnings)
+    found = zs.of_resolved(ok)
+    assert found is not None and found.spectral_radius < 1.0 and found.configurations > 50
+    slow = _scenario(1000.0)
+    lines = [w for w in slow.warnings if w.startswith("strategy: zone III")]
+    assert len(lines) == 1 and "spectral radius 1.0" in lines[0] and "Ts2 = 1000 µs" in lines[0] and "scale strategy.kd_boundary" in lines[0], lines
+    with pytest.raises(ScenarioError, match=r'^strategy: zone III.*\(or set safety.coupled_stability = "warn"\)$'):
+        _scenario(1000.0, "refuse")
+    assert not any(w.startswith("strategy: zone III") for w in _scenario(1000.0, "ignore").warnings)
+    # The fix it names is stable: the K_d scale it gives passes, even when refusing.
+    scale = float(re.search(r"by (\d\.\d\d) or less", lines[0]).group(1))
+    fixed = _scenario(1000.0, "refuse", kd_scale=scale)
+    w = zs.of_resolved(fixed)
+    assert w is not None and w.spectral_radius < 1.0
+
+
+def test_the_scenario_check_is_the_coupled_radius_at_its_worst_configuration():
+    """The check's worst radius is the binding's at the configuration it names, with the gains
+    the target gets there (joint-space: the boundary's K_p, K_d), and the worst of a scan."""
+    from knee_ctl.constraint.spec import build_from_spec
+    from knee_ctl.tools import zone_stability as zs
+
+    r = _scenario(1000.0, "ignore")
+    found = zs.of_resolved(r)
+    assert found is not None
+    st = r.strategy
+    kp, kd = np.diag(st.kp_boundary), np.diag(st.kd_boundary)
+    t = r.target
+    m = ARM.mass_matrix(list(found.q_rad))
+    rho = float(sc.radii(m[None], ARM.viscous, kp[None], kd[None], t.ts2_s, t.compute_delay_ticks, t.velocity_filter_hz)[0])
+    assert rho == pytest.approx(found.spectral_radius, rel=1e-9)
+    # Nowhere on the boundary is worse: a finer scan of θ2 over the configurations it tried.
+    thetas = [q[1] for _, _, q in zs.boundary_configurations(r.rig, build_from_spec(r.constraint), 200)]
+    scan = sc.radii(
+        np.array([ARM.mass_matrix([0.0, th, 0.0]) for th in thetas]),
+        ARM.viscous,
+        np.broadcast_to(kp, (len(thetas), 3, 3)),
+        np.broadcast_to(kd, (len(thetas), 3, 3)),
+        t.ts2_s,
+        t.compute_delay_ticks,
+        t.velocity_filter_hz,
+    )
+    assert float(scan.max()) <= found.spectral_radius * (1 + 5e-3)
+
+
+def test_the_wall_map_follows_the_same_rule(tmp_path, capsys):
+    from knee_ctl.cli.main import main
+
+    assert main(["stability", "--wall", "--ts2-us", "625,1000", "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "stability.json").read_text())["per_ts2"]
+    c625, c1000 = (row["coupled_zone_iii"] for row in rows)
+    assert c625["stable"] and c625["message"] is None and c625["spectral_radius"] < 1.0
+    assert not c1000["stable"] and c1000["message"].startswith("strategy: zone III") and c1000["spectral_radius"] > 1.0
+    assert "unstable (safety.coupled_stability's rule" in capsys.readouterr().err

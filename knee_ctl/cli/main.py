@@ -363,6 +363,8 @@ def cmd_stability_wall(args) -> int:
         return 2
     r = ws.write(args.out, resolved, ts2_s, args.stiffness_max, args.damping_max)
     a, g = r["axis"], r["scenario_gains"]
+    import math
+
     console.print(
         f"lightest boundary point ({r['boundary_points']} sampled): m_n = {a['mass_kg']:.4f} kg (range {r['mass_kg_range'][0]:.3f}–{r['mass_kg_range'][1]:.3f} kg); "
         f"the strategy adds k_s = {a['strategy_stiffness_n_per_m']:.4g} N/m, b_s = {a['strategy_damping_n_s_per_m']:.4g} N·s/m; delay {r['delay_ticks']:g} tick",
@@ -378,6 +380,14 @@ def cmd_stability_wall(args) -> int:
             soft_wrap=True,
             highlight=False,
         )
+        if (c := row["coupled_zone_iii"]) is not None:
+            verdict = "stable" if c["stable"] else f"[red]unstable[/] (safety.coupled_stability's rule: at its own Ts2 the scenario warns, or is refused): {escape(c['message'])}"
+            console.print(
+                f"  coupled arm, the strategy's zone III gains over {c['configurations']} boundary configurations: worst ρ = {c['spectral_radius']:.4f} "
+                f"at θ2 = {math.degrees(c['q_rad'][1]):.0f}°, {verdict}",
+                soft_wrap=True,
+                highlight=False,
+            )
     console.print(f"[green]written:[/] {escape(str(args.out / 'stability.json'))}, {escape(str(args.out / 'stability.png'))}", highlight=False, soft_wrap=True)
     return 0
 

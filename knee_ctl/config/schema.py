@@ -575,6 +575,9 @@ class Safety(Table, frozen=True, kw_only=True):
     monitor_margin_mm: Annotated[float, field("the independent position monitor's region reaches this far beyond the constraint (2.4 layer 3)", "mm", gt=0.0, le=100.0)] = 3.0
     gain_bounds: Annotated[Literal["warn", "refuse", "ignore"], field("eqs. 4.50/4.51 on the boundary gains")] = "warn"
     resonance_hz: Annotated[float, field("the mechanism's lowest resonance, for eq. 4.51", "Hz", gt=0.0)] = 120.0
+    coupled_stability: Annotated[Literal["warn", "refuse", "ignore"], field("zone III's gains against the coupled arm's sampled loop at every boundary configuration within reach (docs/tools.md)")] = (
+        "warn"
+    )
 
 
 Script = Annotated[

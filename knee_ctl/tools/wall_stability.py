@@ -289,9 +289,14 @@ def write(out: Path, resolved: Any, ts2_s: list[float], stiffness_max_n_per_m: f
     damping = np.linspace(0.0, damping_max_n_s_per_m, cells)
     m = wall_map(axis, sampling, ts2_s, stiffness, damping)
     per_ts2 = []
+    from knee_ctl.tools import zone_stability as zs
+
     for t in ts2_s:
         s = sampling.at(t)
         lim = max_stable_stiffness(axis, s, b0, stiffness_max_n_per_m)
+        # The rule the scenario's check applies (safety.coupled_stability): the strategy's
+        # zone-III gains in the coupled arm's loop at every boundary configuration.
+        coupled = zs.zone_iii(resolved.rig, _constraint(resolved), _strategy(resolved), t, s.delay_ticks, s.velocity_filter_hz, s.velocity_window_s)
         per_ts2.append(
             {
                 "ts2_s": t,
@@ -299,6 +304,16 @@ def write(out: Path, resolved: Any, ts2_s: list[float], stiffness_max_n_per_m: f
                 "rho_at_scenario_gains": spectral_radius(axis, s, k0, b0),
                 "rho_at_default_gains": spectral_radius(axis, s, DEFAULT_STIFFNESS_N_PER_M, DEFAULT_DAMPING_N_S_PER_M),
                 "max_stable_stiffness_at_scenario_damping": {"kind": lim.kind, "stiffness_n_per_m": lim.stiffness_n_per_m},
+                "coupled_zone_iii": None
+                if coupled is None
+                else {
+                    "spectral_radius": coupled.spectral_radius,
+                    "stable": coupled.spectral_radius < zs.RHO_MAX,
+                    "point_m": coupled.point_m,
+                    "q_rad": coupled.q_rad,
+                    "configurations": coupled.configurations,
+                    "message": None if coupled.spectral_radius < zs.RHO_MAX else coupled.message(),
+                },
             }
         )
     masses = [a.mass_kg for a in axes_all]

@@ -549,16 +549,28 @@ def _wall_stability(wall: s.Wall, volume: Constraint, strategy: r.AnyStrategy, r
         raise ScenarioError(problem)
 
 
-def _coupled_stability(safety: s.Safety, volume: Constraint, strategy: r.AnyStrategy, rig: dict[str, Any], target: r.TargetConfig) -> list[str]:
+#: The coupled check's results by its inputs: runs that differ only in seed, hand or duration
+#: (the thesis's checks, sweeps) share one computation.
+_COUPLED_CACHE: dict[str, Any] = {}
+
+
+def _coupled_stability(safety: s.Safety, spec: dict[str, Any], volume: Constraint, strategy: r.AnyStrategy, rig: dict[str, Any], target: r.TargetConfig) -> list[str]:
     """Zone III's gains against the coupled arm's sampled loop at every boundary configuration
     within reach (knee_ctl/tools/zone_stability.py): a warning, or with `coupled_stability` =
     "refuse" the scenario refused, at ρ ≥ 1."""
     if safety.coupled_stability == "ignore":
         return []
     from knee_ctl import strategies
+    from knee_ctl.config.load import encode_json
     from knee_ctl.tools import zone_stability as zs
 
-    found = zs.zone_iii(rig, volume, strategies.build(strategy), target.ts2_s, target.compute_delay_ticks, target.velocity_filter_hz, target.velocity_window_s)
+    sampling = (target.ts2_s, target.compute_delay_ticks, target.velocity_filter_hz, target.velocity_window_s)
+    key = json.dumps([rig, spec, encode_json(strategy), sampling], sort_keys=True, default=str)
+    if key not in _COUPLED_CACHE:
+        if len(_COUPLED_CACHE) >= 64:
+            _COUPLED_CACHE.pop(next(iter(_COUPLED_CACHE)))
+        _COUPLED_CACHE[key] = zs.zone_iii(rig, volume, strategies.build(strategy), *sampling)
+    found = _COUPLED_CACHE[key]
     if found is None or found.spectral_radius < zs.RHO_MAX:
         return []
     if safety.coupled_stability == "refuse":
@@ -692,7 +704,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
             "(eq. 5.39 at the inner rate); with both the push is cancelled twice. Set strategy.normal_feedforward = false, "
             "or wall.hand_force_share = 0 to keep 5.41"
         )
-    warnings = _gain_bounds(sc.safety, strategy, rig, q0) + _coupled_stability(sc.safety, volume, strategy, rig, target) + warnings
+    warnings = _gain_bounds(sc.safety, strategy, rig, q0) + _coupled_stability(sc.safety, constraint, volume, strategy, rig, target) + warnings
     for key, lim in (("kp_boundary", limits.KP_MAX), ("kd_boundary", limits.KD_MAX), ("kp_free", limits.KP_MAX), ("kd_free", limits.KD_MAX)):
         gains = getattr(strategy, key)
         for j in range(3):

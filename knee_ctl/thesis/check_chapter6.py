@@ -12,12 +12,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
+from functools import cache
 
 import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.config import scenario
 from knee_ctl.control.dynamics import ArmDynamics
+from knee_ctl.thesis import held
 from knee_ctl.thesis.closed_form import K_NM_PER_UNIT, si_gain
 from knee_ctl.thesis.two_link import DAMPING_GAINS, JOINT_GAINS, Case, Run, cartesian_gains, resolve, run, velocity_filter_hz
 from knee_ctl.thesis.verdict import Effect, Kind, effect, judge
@@ -392,15 +394,71 @@ def spectral_radius(ts2_s: float, delay_samples: float, kd_units: tuple[float, f
     return max(joint_radii(ts2_s, delay_samples, kd_units))
 
 
-def coupled_radius(ts2_s: float, delay_samples: float, kd_units: tuple[float, float] = (80.0, 80.0)) -> float:
+def coupled_radius(ts2_s: float, delay_samples: float, kd_units: tuple[float, float] = (80.0, 80.0), kp_units: float | None = None) -> float:
     """Ours, the coupled arm's (``knee_stability::coupled``): both joints sharing M(q) at
-    θ2 = 90°, with :func:`joint_radii`'s gains, filter and delay."""
+    θ2 = 90°, with :func:`joint_radii`'s gains (or K_p `kp_units` on both), filter and delay."""
     from knee_ctl.control.coupled_stability import joint_space_radii
 
-    model = ArmDynamics.from_rig(resolve(FIG64).rig)
-    kp = si_gain(JOINT_GAINS["kp_boundary"][0])
+    model = _thesis_arm()
+    kp = si_gain(JOINT_GAINS["kp_boundary"][0] if kp_units is None else kp_units)
     kd = (si_gain(kd_units[0]), si_gain(kd_units[1]))
     return float(joint_space_radii(model, [np.pi / 2], (kp, kp), kd, ts2_s, delay_samples, velocity_filter_hz(ts2_s))[0])
+
+
+@cache
+def _thesis_arm() -> ArmDynamics:
+    return ArmDynamics.from_rig(resolve(FIG64).rig)
+
+
+def _thesis_inertias() -> tuple[float, float]:
+    m = _thesis_arm().mass_matrix([0.0, np.pi / 2, 0.0])
+    return float(m[0, 0]), float(m[1, 1])
+
+
+def per_joint_model(ts2_s: float, delay_samples: float, kd_units: tuple[float, float] = (80.0, 80.0)) -> list[tuple[float, held.Held]]:
+    """The thesis's per-joint radii, each against its own model: (ρ, the held one-link run of
+    that joint's inertia) for joints 1 and 2."""
+    rho = joint_radii(ts2_s, delay_samples, kd_units)
+    kp = si_gain(JOINT_GAINS["kp_boundary"][0])
+    return [(rho[j], held.one_joint(m, ts2_s, kp, si_gain(kd_units[j]), rho[j], delay_samples, velocity_filter_hz(ts2_s))) for j, m in enumerate(_thesis_inertias())]
+
+
+def coupled_model(ts2_s: float, delay_samples: float, kd_units: tuple[float, float] = (80.0, 80.0), kp_units: float | None = None) -> tuple[float, held.Held]:
+    """Ours coupled against its own model: (ρ, the held frictionless two-link run at θ2 = 90°)."""
+    rho = coupled_radius(ts2_s, delay_samples, kd_units, kp_units)
+    kp = si_gain(JOINT_GAINS["kp_boundary"][0] if kp_units is None else kp_units)
+    kd = np.diag([si_gain(kd_units[0]), si_gain(kd_units[1])])
+    return rho, held.two_link(ts2_s, np.diag([kp, kp]), kd, rho, delay=delay_samples, fc=velocity_filter_hz(ts2_s))
+
+
+#: The K_d range of the 2 ms scan (controller units): 7.3.1's 80 down to 10.
+KD_SCAN_UNITS = tuple(float(k) for k in range(10, 81))
+#: The K_p values tried for what would make 2 ms stable (units), from the thesis's 10000 down.
+KP_SCAN_UNITS = tuple(float(k) for k in range(10000, 999, -500))
+#: Ts2 values tried for the longest stable inner period at the thesis's gains (µs).
+TS2_SCAN_US = tuple(float(t) for t in range(625, 2001, 25))
+
+
+def least_coupled_radius(ts2_s: float, kp_units: float) -> tuple[float, float]:
+    """(least ρ, its K_d in units) over KD_SCAN_UNITS on both joints, coupled, without delay."""
+    r = [(coupled_radius(ts2_s, THESIS_DELAY_SAMPLES, (k, k), kp_units), k) for k in KD_SCAN_UNITS]
+    return min(r)
+
+
+def what_would_make_2ms_stable() -> dict:
+    """With the thesis's K_p no K_d of the scan makes 2 ms stable coupled: the least ρ, the
+    largest K_p of KP_SCAN_UNITS with a stable K_d, and the longest Ts2 at the thesis's gains."""
+    rho, kd = least_coupled_radius(2e-3, JOINT_GAINS["kp_boundary"][0])
+    kp_ok = next(((kp, *least) for kp in KP_SCAN_UNITS if (least := least_coupled_radius(2e-3, kp))[0] < 1.0), None)
+    ts2_ok = max((t for t in TS2_SCAN_US if coupled_radius(t * 1e-6, THESIS_DELAY_SAMPLES) < 1.0), default=None)
+    return {
+        "least_rho_at_thesis_kp": _r(rho, 4),
+        "its_kd_units": kd,
+        "largest_stable_kp_units": None if kp_ok is None else kp_ok[0],
+        "rho_there": None if kp_ok is None else _r(kp_ok[1], 4),
+        "kd_there_units": None if kp_ok is None else kp_ok[2],
+        "longest_stable_ts2_us_at_thesis_gains": ts2_ok,
+    }
 
 
 #: The thesis's simulation computed the law and applied it in the same step (no computation
@@ -412,28 +470,44 @@ def fig6_10(plot: Plot | None = None) -> dict:
     """Fig. 6.10: Ts2 = 2 ms with Ts1 = 5 ms is stable. 5 ms is not a whole number of 2 ms
     ticks: the target wakes the host at the first tick after each multiple of Ts1 on its own
     clock (every 3 or 2 ticks). In lockstep at the thesis's delay (0) and at one tick, and
-    the sampled loop's spectral radius at both."""
+    the sampled loop's spectral radius at both.
+
+    Ours is not stable. The known difference rests on the coupled analysis and measured runs:
+    at 2 ms zone III's gains are unstable in the coupled loop (no K_d of 10–80 units is
+    stable with K_p 10000 units), its own model (the frictionless arm held by the same gains)
+    grows as it says, and with the gains the coupled analysis finds stable the held arm
+    decays and the full lockstep stays within the stable bound."""
     case = replace(FIG66, ts2_us=2000.0, duration_s=4.0)
     runs = {f"delay {d:g} tick": run(replace(case, compute_delay_ticks=float(d))) for d in (0, 1)}
     r0, r1 = runs["delay 0 tick"], runs["delay 1 tick"]
     rho0, rho1 = joint_radii(2e-3, THESIS_DELAY_SAMPLES), joint_radii(2e-3, 1)
     stable = not is_unstable(r0)
     ok = stable and max(rho0) < 1.0
-    # Joint 2's K_d (7.3.1's 80 units; Fig. 6.3's simulation gains are only drawn) against the
-    # 2 ms tick: K_d Ts2 / M = 1.64. Lower, the sampled loop is stable.
-    kd2 = (80.0, 40.0)
-    soft_case = replace(case, strategy={**JOINT_GAINS, "kd_boundary": [kd2[0], kd2[1], JOINT_GAINS["kd_boundary"][2]]})
-    soft = run(soft_case)
-    rho_soft = spectral_radius(2e-3, THESIS_DELAY_SAMPLES, kd2)
-    soft_stable = not is_unstable(soft) and rho_soft < 1.0
-    mid = run(replace(case, strategy={**JOINT_GAINS, "kd_boundary": [80.0, 60.0, JOINT_GAINS["kd_boundary"][2]]}))
-    runs["joint 2 K_d 40 units"] = soft
+    # The coupled loop at the thesis's gains, against its model; and what would be stable.
+    rho_c, held_c = coupled_model(2e-3, THESIS_DELAY_SAMPLES)
+    would = what_would_make_2ms_stable()
+    kp_fix, kd_fix = would["largest_stable_kp_units"], would["kd_there_units"]
+    shown = False
+    shown_by = "no K_p of the scan has a stable K_d at 2 ms"
+    if kp_fix is not None:
+        rho_fix, held_fix = coupled_model(2e-3, THESIS_DELAY_SAMPLES, (kd_fix, kd_fix), kp_fix)
+        fix_case = replace(case, strategy={**JOINT_GAINS, "kp_boundary": [kp_fix, kp_fix, JOINT_GAINS["kp_boundary"][2]], "kd_boundary": [kd_fix, kd_fix, JOINT_GAINS["kd_boundary"][2]]})
+        fixed = run(fix_case)
+        runs[f"zone III {kp_fix:g}/{kd_fix:g} units (coupled-stable)"] = fixed
+        shown = held_c.agrees(rho_c) and rho_c > 1.0 and held_fix.agrees(rho_fix) and rho_fix < 1.0 and not is_unstable(fixed)
+        shown_by = (
+            f"coupled ρ {rho_c:.3f} at the thesis's gains: the frictionless arm held by them {held_c.text()}; "
+            f"at K_p {kp_fix:g}, K_d {kd_fix:g} units coupled ρ {rho_fix:.3f}: the held arm {held_fix.text()}, and the full lockstep peaks at {fixed.max_mm():.3f} mm "
+            f"(stable bound {stable_bound_mm(fix_case):.2f} mm), stopped by '{fixed.safe_cause}'"
+        )
     return _entry(
         "fig6.10",
         "Ts2 = 2 ms, Ts1 = 5 ms (not a whole number of ticks): stable, without computation delay (the thesis's simulation); one tick of delay reported",
         "stable",
-        f"delay 0: peak {r0.max_mm():.3f} mm, stopped by '{r0.safe_cause}', ρ joint 1/2 = {rho0[0]:.3f}/{rho0[1]:.3f}; "
-        f"delay 1 tick: peak {r1.max_mm():.2f} mm, stopped by '{r1.safe_cause}', ρ = {rho1[0]:.3f}/{rho1[1]:.3f}",
+        f"delay 0: peak {r0.max_mm():.3f} mm, stopped by '{r0.safe_cause}', ρ joint 1/2 = {rho0[0]:.3f}/{rho0[1]:.3f} (per joint), coupled {rho_c:.3f}; "
+        f"delay 1 tick: peak {r1.max_mm():.2f} mm, stopped by '{r1.safe_cause}', ρ = {rho1[0]:.3f}/{rho1[1]:.3f}; "
+        f"with K_p 10000 units no K_d from 10 to 80 is stable coupled (least ρ {would['least_rho_at_thesis_kp']:.3f} at {would['its_kd_units']:g}); "
+        f"stable: K_p ≤ {kp_fix:g} units (K_d {kd_fix:g}, ρ {would['rho_there']}) or, at the thesis's gains, Ts2 ≤ {would['longest_stable_ts2_us_at_thesis_gains']:g} µs",
         "",
         ok,
         "Fig. 6.10: the response with T_s2 = 0.002 s (T_s1 = 0.005 s) stays stable",
@@ -444,18 +518,16 @@ def fig6_10(plot: Plot | None = None) -> dict:
         tolerance=f"stable: ρ < 1 and the lockstep stays within {STABLE_BOUND_MM:.2f} mm",
         source=STABILITY_SOURCE,
         difference={
-            "cause": "joint 2's zone III K_d (80 units, 7.3.1's; Fig. 6.3's simulation gains are only drawn) is too much for a 2 ms tick on its 0.0132 kg·m² "
-            "(K_d Ts2/M = 1.64): its sampled loop has ρ > 1 even without delay",
-            "shown_by": f"joint 2's K_d at 40 units: ρ {rho_soft:.3f}, lockstep peak {soft.max_mm():.3f} mm (at 60 units ρ is {spectral_radius(2e-3, THESIS_DELAY_SAMPLES, (80.0, 60.0)):.3f} "
-            f"but the lockstep still rings to {mid.max_mm():.2f} mm: the zone II gains and friction are not in the linear model)",
-            "shown": bool(soft_stable),
+            "cause": f"the coupled arm's zone III loop is unstable at a 2 ms tick: both joints carry the same gains, so its modes have the inertias of eig(M) "
+            f"(the lighter 0.0064 kg·m², not M22's 0.0132): ρ {rho_c:.3f} at K_p 10000/K_d 80 units, and no K_d from 10 to 80 units is stable with that K_p "
+            f"(least ρ {would['least_rho_at_thesis_kp']:.3f} at {would['its_kd_units']:g} units)",
+            "shown_by": shown_by,
+            "shown": bool(shown),
         },
-        spectral_radius={"delay_0": [_r(x, 4) for x in rho0], "delay_1": [_r(x, 4) for x in rho1], "delay_0_joint2_kd40": _r(rho_soft, 4)},
-        coupled_spectral_radius={
-            "delay_0": _r(coupled_radius(2e-3, THESIS_DELAY_SAMPLES), 4),
-            "delay_1": _r(coupled_radius(2e-3, 1), 4),
-            "delay_0_joint2_kd40": _r(coupled_radius(2e-3, THESIS_DELAY_SAMPLES, kd2), 4),
-        },
+        spectral_radius={"delay_0": [_r(x, 4) for x in rho0], "delay_1": [_r(x, 4) for x in rho1]},
+        coupled_spectral_radius={"delay_0": _r(rho_c, 4), "delay_1": _r(coupled_radius(2e-3, 1), 4)},
+        coupled_model={"rho": _r(rho_c, 4), "held_arm": held_c.text(), "agrees": held_c.agrees(rho_c)},
+        what_would_be_stable=would,
         unstable_at_one_tick=is_unstable(r1),
     )
 
@@ -466,7 +538,13 @@ def fig6_11(plot: Plot | None = None) -> dict:
     it used; `rates.allow_equal_rates`, lockstep only) against Ts2 = 1 ms: unstable = the
     penetration exceeds what a stable loop could reach (:func:`stable_bound_mm`) / the position monitor stops the robot. (2) The
     sampled loop's spectral radius (:func:`spectral_radius`) at 5 ms and 1 ms, with no
-    computation delay (the lockstep's and the thesis's) and with one tick: > 1 is unstable."""
+    computation delay (the lockstep's and the thesis's) and with one tick: > 1 is unstable.
+
+    Both analyses are checked, each against its own model (:mod:`knee_ctl.thesis.held`): the
+    thesis's per-joint radii against one link of each joint's inertia held by the same gains,
+    ours coupled against the frictionless two-link arm held by them; each must agree on growth
+    or decay at both Ts2. The coupled analysis finds 1 ms unstable too: the full lockstep's
+    stability there is the friction's and the zone logic's."""
     case = replace(FIG66, duration_s=2.0)
     fast, slow = run(case), run(replace(case, ts2_us=5000.0))
     fast1, slow1 = run(replace(case, compute_delay_ticks=1.0)), run(replace(case, ts2_us=5000.0, compute_delay_ticks=1.0))
@@ -474,13 +552,21 @@ def fig6_11(plot: Plot | None = None) -> dict:
     rho = {d: (spectral_radius(1e-3, d), spectral_radius(5e-3, d)) for d in (THESIS_DELAY_SAMPLES, 1)}
     unstable = is_unstable(slow)
     stable = not is_unstable(fast)
-    ok = unstable and stable and rho[0][1] > 1.0 > rho[0][0]
-    # Reported, not judged: the coupled arm's radii (the lighter mode of eig(M)) and the 1 ms run
-    # without the joints' friction, which the zone logic still bounds.
-    coupled = (coupled_radius(1e-3, THESIS_DELAY_SAMPLES), coupled_radius(5e-3, THESIS_DELAY_SAMPLES))
+    per_joint = {ts: per_joint_model(ts, THESIS_DELAY_SAMPLES) for ts in (1e-3, 5e-3)}
+    coupled_runs = {ts: coupled_model(ts, THESIS_DELAY_SAMPLES) for ts in (1e-3, 5e-3)}
+    per_joint_agrees = all(h.agrees(r) for v in per_joint.values() for r, h in v)
+    coupled_agrees = all(h.agrees(r) for r, h in coupled_runs.values())
+    ok = unstable and stable and rho[0][1] > 1.0 > rho[0][0] and per_joint_agrees and coupled_agrees
+    coupled = (coupled_runs[1e-3][0], coupled_runs[5e-3][0])
     fast_nf = run(replace(case, friction=False))
     # With one tick of delay the same gains lose joint 2 at 1 ms already (ρ > 1).
     agree_at_one_tick = (rho[1][0] < 1.0) == (not is_unstable(fast1)) and (rho[1][1] > 1.0) == is_unstable(slow1)
+
+    def models(ts: float) -> str:
+        joints = "; ".join(f"joint {j + 1} ρ {r:.3f}: {h.text()}" for j, (r, h) in enumerate(per_joint[ts]))
+        rc, hc = coupled_runs[ts]
+        return f"Ts2 {ts * 1e3:g} ms: per joint {joints}; coupled ρ {rc:.3f}: the held arm {hc.text()}"
+
     return _entry(
         "fig6.11",
         "Ts2 = Ts1 = 5 ms unstable, Ts2 = 1 ms stable",
@@ -488,19 +574,23 @@ def fig6_11(plot: Plot | None = None) -> dict:
         f"Ts2 5 ms: peak {slow.max_mm():.2f} mm, stopped by '{slow_cause}' (one tick of delay: {slow1.max_mm():.2f} mm, '{slow1.safe_cause}'); "
         f"Ts2 1 ms: peak {fast.max_mm():.3f} mm (one tick: {fast1.max_mm():.3f} mm); "
         f"ρ(5 ms) = {rho[0][1]:.3f}, ρ(1 ms) = {rho[0][0]:.3f} without delay; {rho[1][1]:.3f} and {rho[1][0]:.3f} with one tick (the thesis's per-joint analysis); "
-        f"coupled arm without delay ρ(5 ms) = {coupled[1]:.3f}, ρ(1 ms) = {coupled[0]:.3f}; Ts2 1 ms without the joints' friction: peak {fast_nf.max_mm():.3f} mm, stopped by '{fast_nf.safe_cause}'",
+        f"coupled arm without delay ρ(5 ms) = {coupled[1]:.3f}, ρ(1 ms) = {coupled[0]:.3f} (1 ms unstable without friction: the lockstep without the joints' friction "
+        f"peaks at {fast_nf.max_mm():.3f} mm, stopped by '{fast_nf.safe_cause}', the zone logic bounding it); each analysis against its own model: {models(1e-3)}; {models(5e-3)}",
         "",
         ok,
         "Fig. 6.11: 'in the extreme case when T_s2 = 0.005, which is equal to T_s1, the system becomes unstable'",
         f"at the thesis's delay (0): lockstep Ts2 5 ms: peak > {STABLE_BOUND_MM:.2f} mm or the position monitor trips, Ts2 1 ms: peak ≤ {STABLE_BOUND_MM:.2f} mm; and ρ(5 ms) > 1 > ρ(1 ms) "
-        f"(ρ: the larger joint's). At one tick of delay reported: ρ and the lockstep {'agree' if agree_at_one_tick else 'DISAGREE'} at both Ts2",
+        f"(ρ: the larger joint's); and each analysis agrees with its own held model on growth or decay at both Ts2 (per joint {'agree' if per_joint_agrees else 'DISAGREE'}, "
+        f"coupled {'agree' if coupled_agrees else 'DISAGREE'}). At one tick of delay reported: ρ and the lockstep {'agree' if agree_at_one_tick else 'DISAGREE'} at both Ts2",
         {"Ts2 1 ms (Ts1 5 ms)": fast, "Ts2 = Ts1 = 5 ms": slow, "Ts2 1 ms, delay 1 tick": fast1, "Ts2 = Ts1, delay 1 tick": slow1},
         plot,
         kind="matches",
-        tolerance=f"stable: ρ < 1 and the lockstep within {STABLE_BOUND_MM:.2f} mm; unstable: ρ > 1 and the lockstep beyond it or tripped",
-        source=STABILITY_SOURCE + "; the detector is tested on a stable and an unstable run",
+        tolerance=f"stable: ρ < 1 and the lockstep within {STABLE_BOUND_MM:.2f} mm; unstable: ρ > 1 and the lockstep beyond it or tripped; "
+        "each ρ's held model grows (error ×3 and the effort at its limit) where ρ > 1 and decays (inside half its start) where ρ < 1",
+        source=STABILITY_SOURCE + "; the detector is tested on a stable and an unstable run; the held models: knee_ctl/thesis/held.py",
         spectral_radius={"delay_0": {"ts2_1ms": _r(rho[0][0], 4), "ts2_5ms": _r(rho[0][1], 4)}, "delay_1": {"ts2_1ms": _r(rho[1][0], 4), "ts2_5ms": _r(rho[1][1], 4)}},
         coupled_spectral_radius={"delay_0": {"ts2_1ms": _r(coupled[0], 4), "ts2_5ms": _r(coupled[1], 4)}},
+        own_models={f"ts2_{ts * 1e3:g}ms": {"per_joint": [h.text() for _, h in per_joint[ts]], "coupled": coupled_runs[ts][1].text()} for ts in (1e-3, 5e-3)},
         peak_without_friction_mm={"ts2_1ms": _r(fast_nf.max_mm(), 4)},
         stopped_by={"ts2_1ms": fast_cause, "ts2_5ms": slow_cause, "ts2_1ms_delay_1": fast1.safe_cause, "ts2_5ms_delay_1": slow1.safe_cause},
         one_tick_model_agrees_with_lockstep=agree_at_one_tick,

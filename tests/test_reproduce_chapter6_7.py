@@ -14,9 +14,14 @@ from knee_ctl.thesis.verdict import KINDS
 
 #: Entries whose thesis claim ours does not reproduce and whose cause is not found (the
 #: report says the same).
-DIFFERS: dict[str, str] = {}
+DIFFERS: dict[str, str] = {
+    "fig7.16-7.19": "the directions are the thesis's, but 7.16's printed gains run away to the position monitor (saturated, every seed) and 7.17 slides at 190 mm/s: not the thesis's regime",
+    "fig6.16": "on the peak, which the figure shows, the integral does not lower the error (only the mean); the peak comes while sliding on most seeds and "
+    "is not lowered without the hand's noise either: cause not found",
+    "ch7.safeguards": "its baseline, 7.16's printed gains, runs away to the position monitor (saturated, every seed): not the thesis's regime",
+}
 #: Entries that do not pass, with their cause measured in the same check (status "known difference").
-KNOWN = {"fig6.5", "fig6.6", "fig6.9", "fig6.10", "fig6.15-error", "fig7.21-error", "fig7.23-error"}
+KNOWN = {"fig6.4", "fig6.5", "fig6.6", "fig6.9", "fig6.10", "fig6.15-error", "fig7.21-error", "fig7.23-error"}
 #: Direction checks pair 8 or 32 seeds (16–64 lockstep runs, ~0.3 s each): the full suite.
 SLOW = {"fig6.5", "fig6.6", "fig6.7-6.8", "fig6.9", "ch6.ts1-delay", "fig6.12-6.14", "fig6.15", "fig6.15-error", "fig6.16", "fig6.17", "fig7.21", "fig7.21-error", "fig7.23-error"}
 

@@ -114,14 +114,41 @@ def _r(x: float, n: int = 3) -> float:
 FRICTIONLESS = replace(FIG64, friction=False)
 
 
+def push_ratio_range(case: Case = FIG64) -> tuple[float, float]:
+    """Eq. 6.17's push is √(F² + (N·RAND)²), RAND in [0, 1): from F to √(F² + N²). Ours and the
+    thesis's run each met one push at A; the deflection is linear in it (4.46: F/K_p), so
+    ours over the thesis's can be anywhere from F/√(F² + N²) to √(F² + N²)/F."""
+    hi = float(np.hypot(case.hand_force_n, case.hand_noise_n)) / case.hand_force_n
+    return 1.0 / hi, hi
+
+
+def fig6_4_band_mm(printed_mm: float, case: Case = FIG64) -> tuple[float, float]:
+    """ "About X mm": X to one significant figure (± 0.05 mm), times the push's ratio range
+    (:func:`push_ratio_range`). Fixed from the print and the hand before any run."""
+    lo, hi = push_ratio_range(case)
+    return round((printed_mm - 0.05) * lo, 4), round((printed_mm + 0.05) * hi, 4)
+
+
+FIG64_BAND_A_MM, FIG64_BAND_BC_MM = fig6_4_band_mm(THESIS_A_MM), fig6_4_band_mm(THESIS_BC_MM)
+
+
 def fig6_4(plot: Plot | None = None) -> dict:
+    """Fig. 6.4 as a *matches*: "about 0.6 mm" at A and "about 0.5 mm" at B, C, each within a
+    band fixed before the run (:func:`fig6_4_band_mm`). Ours is about half: a known difference
+    only when switching our difference off brings it into the band."""
     r = run(FIG64)
     a, bc = r.overshoot_a_mm(), r.along_max_mm()
-    ok = a <= THESIS_A_MM and bc <= THESIS_BC_MM
+
+    def within(x: float, band: tuple[float, float]) -> bool:
+        return band[0] <= x <= band[1]
+
+    ok = within(a, FIG64_BAND_A_MM) and within(bc, FIG64_BAND_BC_MM)
     # The factor of two, one difference switched off: the joints' Coulomb friction and
-    # stiction hold the arm against the hand's push.
+    # stiction as our rig models them hold the arm against the hand's push.
     free = run(FRICTIONLESS)
     a_free, bc_free = free.overshoot_a_mm(), free.along_max_mm()
+    free_ok = within(a_free, FIG64_BAND_A_MM) and within(bc_free, FIG64_BAND_BC_MM)
+    band = f"A in {FIG64_BAND_A_MM[0]:g}–{FIG64_BAND_A_MM[1]:g} mm, B/C in {FIG64_BAND_BC_MM[0]:g}–{FIG64_BAND_BC_MM[1]:g} mm"
     return _entry(
         "fig6.4",
         "independent joint control, Ts1 5 ms, Ts2 1 ms: penetration at A (first contact) and along the boundary (B, C)",
@@ -130,13 +157,20 @@ def fig6_4(plot: Plot | None = None) -> dict:
         "mm",
         ok,
         "Fig. 6.4: 'At position A, the overshoot … is about 0.6mm … At positions B and C, the position error … is about 0.5mm'",
-        f"ours at most the thesis's: A {a:.3f} ≤ 0.6 mm ({100 * a / THESIS_A_MM:.0f} %), B/C {bc:.3f} ≤ 0.5 mm ({100 * bc / THESIS_BC_MM:.0f} %). "
+        f"{band}: ours A {a:.3f} ({100 * a / THESIS_A_MM:.0f} %), B/C {bc:.3f} mm ({100 * bc / THESIS_BC_MM:.0f} %). "
         f"Without the joints' friction: A {a_free:.3f}, B/C {bc_free:.3f} mm ({100 * a_free / THESIS_A_MM:.0f} %, {100 * bc_free / THESIS_BC_MM:.0f} %)",
         {"Fig. 6.4": r, "no joint friction": free},
         plot,
-        kind="beats",
-        tolerance="A ≤ 0.6 mm and B, C ≤ 0.5 mm",
-        source="the thesis's printed figures; its gain profile (Fig. 6.3) is only drawn and ours is a stated choice, so equality is not claimed",
+        kind="matches",
+        tolerance=band,
+        source="the printed figures to one significant figure (± 0.05 mm), times the ratio of two of eq. 6.17's pushes, √(F² + (N·RAND)²) from 10 to 14.1 N "
+        "(0.707–1.414: ours and the thesis's each met one at A, and the deflection is linear in it, 4.46); fixed from the print and the hand before the run",
+        difference={
+            "cause": "the joints' Coulomb friction (0.38 N·m) and stiction (0.45 N·m) as our rig models them hold the arm against the hand's push: it arrives slowly "
+            "and A is the static deflection, about half the thesis's",
+            "shown_by": f"the same run without them: A {a_free:.3f}, B/C {bc_free:.3f} mm, {'within' if free_ok else 'NOT within'} the band",
+            "shown": bool(free_ok),
+        },
         thesis_bc_mm=THESIS_BC_MM,
         ours_bc_mm=_r(bc),
         ours_over_thesis={"a": _r(a / THESIS_A_MM), "bc": _r(bc / THESIS_BC_MM)},
@@ -718,15 +752,21 @@ def ts1_stable(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -
     )
 
 
-def matched_speed_scale(claim: Case, baseline: Case, iterations: int = 8) -> float:
+#: The seeds the matched-speed hand scale is tuned on: none of them is a check's (1–32, and
+#: 33–143 for Fig. 6.8), so the peak errors compared at that scale are held out.
+TUNING_SEEDS = (901, 902)
+
+
+def matched_speed_scale(claim: Case, baseline: Case, iterations: int = 7, seeds: tuple[int, ...] = TUNING_SEEDS) -> float:
     """The factor on the claim's hand (force and noise of eq. 6.17) that makes its mean speed
-    along the boundary the baseline's (seed 1, bisection on a log scale)."""
-    goal = run(baseline).tangential_speed_mm_s()
+    along the boundary the baseline's, both averaged over `seeds` (bisection on a log scale
+    from 0.05 to 1: 7 halvings leave it within 2.4 %)."""
+    goal = float(np.mean([run(replace(baseline, seed=k)).tangential_speed_mm_s() for k in seeds]))
     lo, hi = 0.05, 1.0
     for _ in range(iterations):
         mid = float(np.sqrt(lo * hi))
         c = replace(claim, hand_force_n=claim.hand_force_n * mid, hand_noise_n=claim.hand_noise_n * mid)
-        if run(c).tangential_speed_mm_s() > goal:
+        if np.mean([run(replace(c, seed=k)).tangential_speed_mm_s() for k in seeds]) > goal:
             hi = mid
         else:
             lo = mid
@@ -735,8 +775,12 @@ def matched_speed_scale(claim: Case, baseline: Case, iterations: int = 8) -> flo
 
 def error_at_matched_speed(cid: str, joint_case: Case, damp_case: Case, seeds: tuple[int, ...], plot: Plot | None, quote: str, what: str) -> dict:
     """Modified damping's peak error against implicit joint control's, at the same hand (the
-    literal claim) and at the same speed along the boundary (the hand scaled down for modified
-    damping, which otherwise slides several times faster: the error grows with speed)."""
+    literal claim: it fails) and at the same speed along the boundary (the hand scaled down
+    for modified damping, which otherwise slides several times faster: the error grows with
+    speed). The scale is tuned on TUNING_SEEDS and the comparison made on the check's seeds,
+    which it never saw."""
+    if set(seeds) & set(TUNING_SEEDS):
+        raise ValueError(f"{cid}: the check's seeds must not include the tuning seeds {TUNING_SEEDS}")
     scale = matched_speed_scale(damp_case, joint_case)
     slow_case = replace(damp_case, hand_force_n=damp_case.hand_force_n * scale, hand_noise_n=damp_case.hand_noise_n * scale)
     held_case = replace(damp_case, strategy={**damp_case.strategy, "normal_feedforward": True})
@@ -762,7 +806,8 @@ def error_at_matched_speed(cid: str, joint_case: Case, damp_case: Case, seeds: t
         cid,
         what,
         "smaller",
-        f"same hand: peak {same_force.text('mm', 3)}; same speed (hand ×{scale:.3f}): peak {same_speed.text('mm', 3)}, speed {speeds.text('mm/s', 2)}",
+        f"the thesis's claim at the same hand {'holds' if same_force.below_zero() else 'FAILS'}: peak {same_force.text('mm', 3)}; "
+        f"same speed (hand ×{scale:.3f}, tuned on seeds {', '.join(map(str, TUNING_SEEDS))}; the pairs held out): peak {same_speed.text('mm', 3)}, speed {speeds.text('mm/s', 2)}",
         "mm",
         same_force.below_zero(),
         quote,
@@ -775,11 +820,14 @@ def error_at_matched_speed(cid: str, joint_case: Case, damp_case: Case, seeds: t
         {"implicit joint": joint, "damping, same hand": damp, f"damping, hand ×{scale:.2f} (same speed)": slow, "damping with θ̇_d2": held},
         plot,
         difference={
-            "cause": "modified damping slides several times faster along the boundary at the same hand, and the error grows with speed",
-            "shown_by": f"the hand scaled by {scale:.3f} for modified damping, so both slide at the same speed: peak {same_speed.text('mm', 3)}",
+            "cause": "the thesis's claim at the same hand fails: modified damping slides several times faster along the boundary at the same hand, and the error grows with speed",
+            "shown_by": f"the hand scaled by {scale:.3f} for modified damping (tuned on seeds {', '.join(map(str, TUNING_SEEDS))} so that both slide at the same speed), "
+            f"on the held-out seeds: peak {same_speed.text('mm', 3)}, speed {speeds.text('mm/s', 2)}",
             "shown": same_speed.below_zero(),
         },
         hand_scale_for_matched_speed=_r(scale, 4),
+        hand_scale_tuned_on_seeds=list(TUNING_SEEDS),
+        thesis_claim_at_same_hand="holds" if same_force.below_zero() else "fails",
         peak_change_same_hand_mm=same_force.record(),
         peak_change_same_speed_mm=same_speed.record(),
         speed_change_same_speed_mm_s=speeds.record(),
@@ -801,24 +849,37 @@ def fig6_15_error(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE
 
 
 def fig6_16(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
+    """Fig. 6.16 shows the position error over the run: judged on its peak. Two candidate
+    causes of a peak not reduced are measured and reported: the peak coming at the first
+    contact, before the integral (on beyond 0.05 mm, τ_i 0.1 s) builds up (the peak while
+    sliding, from 0.3 s after contact, is compared too), and the hand's random push changing
+    faster than the integral acts (the same runs without eq. 6.17's noise)."""
     plain_case = replace(FIG66, strategy=DAMPING)
     integ_case = replace(FIG66, strategy={**DAMPING, **INTEGRAL})
     plain, integ = run(plain_case), run(integ_case)
     mean = paired(integ_case, plain_case, Run.mean_zone3_mm, seeds)
     peak = paired(integ_case, plain_case, Run.max_mm, seeds)
+    sliding = paired(integ_case, plain_case, Run.along_max_mm, seeds)
+    at_contact = sum(run(replace(plain_case, seed=k)).overshoot_a_mm() >= run(replace(plain_case, seed=k)).max_mm() - 1e-9 for k in seeds)
+    quiet_plain, quiet_integ = run(replace(plain_case, hand_noise_n=0.0)), run(replace(integ_case, hand_noise_n=0.0))
     return _entry(
         "fig6.16",
         "modified damping with integral action (zone III beyond 0.05 mm, clamped 0.5 N·m): smaller position error",
         "smaller",
-        f"mean penetration changed by {mean.text('mm')}; peak by {peak.text('mm', 3)}",
+        f"peak penetration changed by {peak.text('mm', 3)} (the baseline's peak at first contact on {at_contact} of {len(seeds)} seeds); "
+        f"peak while sliding (from 0.3 s after contact) by {sliding.text('mm', 3)}; without the hand's noise the peak {quiet_plain.max_mm():.4f} → {quiet_integ.max_mm():.4f} mm; "
+        f"mean penetration by {mean.text('mm')}",
         "mm",
-        mean.below_zero(),
+        peak.below_zero(),
         "Fig. 6.16: 'It can be seen that position error is reduced by the integral gain'",
-        "the mean penetration while sliding along the boundary, integral − none, below 0 (paired 95 % interval); the peak reported",
+        "the peak penetration (what the figure shows), integral − none, below 0 (paired 95 % interval); the peak while sliding, the noiseless pair and the mean reported",
         {"damping (6.15)": plain, "damping + integral (6.16)": integ},
         plot,
-        mean_change_mm=mean.record(),
         peak_change_mm=peak.record(),
+        sliding_peak_change_mm=sliding.record(),
+        mean_change_mm=mean.record(),
+        peak_at_contact_seeds=int(at_contact),
+        noiseless_peak_mm={"without": _r(quiet_plain.max_mm(), 4), "with": _r(quiet_integ.max_mm(), 4)},
     )
 
 

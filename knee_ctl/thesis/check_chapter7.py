@@ -292,6 +292,40 @@ FIG718 = replace(FIG712, strategy=thesis_cartesian(1e2, 5000.0))
 FIG719 = replace(FIG712, strategy=thesis_cartesian(1e2, 2500.0))
 
 
+#: "Speeds of the thesis's order": within a factor of ten of the hand-guided speed 7.5.1 gives
+#: ("when the speed of the manipulator was 6 mm/sec."; 7.5.2 cuts at 6 and 12 mm/s), along the
+#: boundary, on every seed.
+THESIS_SPEED_MM_S = 6.0
+SPEED_ORDER = (THESIS_SPEED_MM_S / 10.0, THESIS_SPEED_MM_S * 10.0)
+REGIME_SOURCE = (
+    "the regime the thesis's figures show: the robot never in the safe state (the position monitor or another cause), no arm joint's effort at its limit, "
+    f"and the speed along the boundary within a factor of ten of 7.5.1's 6 mm/s ({SPEED_ORDER[0]:g}–{SPEED_ORDER[1]:g} mm/s), on every seed"
+)
+
+
+def regime(cases: dict[str, Case], seeds: tuple[int, ...]) -> dict:
+    """Whether each case's runs over `seeds` are in the regime the thesis describes
+    (REGIME_SOURCE): the seeds stopped, the seeds saturated, the speeds' range."""
+    out = {}
+    for name, case in cases.items():
+        rs = [run(replace(case, seed=k)) for k in seeds]
+        speeds = [r.tangential_speed_mm_s() for r in rs]
+        stopped = sum(r.safe_cause != "none" for r in rs)
+        saturated = sum(r.saturated_share > 0.0 for r in rs)
+        in_order = all(SPEED_ORDER[0] <= v <= SPEED_ORDER[1] for v in speeds)
+        out[name] = {"stopped_seeds": stopped, "saturated_seeds": saturated, "speed_mm_s": [_r(min(speeds), 2), _r(max(speeds), 2)], "in_regime": stopped == 0 and saturated == 0 and in_order}
+    return out
+
+
+def regime_text(reg: dict) -> str:
+    parts = []
+    for name, g in reg.items():
+        lo, hi = g["speed_mm_s"]
+        state = "in the thesis's regime" if g["in_regime"] else "NOT in the thesis's regime"
+        parts.append(f"{name}: {state} ({g['stopped_seeds']} seeds stopped, {g['saturated_seeds']} saturated, {lo:g}–{hi:g} mm/s)")
+    return "; ".join(parts)
+
+
 def fig7_16_19(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     """7.3.2's gains: a K_dc much smaller along the tangent than the normal (Fig. 7.16) drops the
     stiffness along the boundary ("slippery" movement, the error jumps); an isotropic K_pc does not
@@ -303,7 +337,9 @@ def fig7_16_19(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     e19 = paired(FIG719, FIG716, Run.max_mm, seeds)
     e17 = paired(FIG717, FIG718, Run.max_mm, seeds)
     speed17 = paired(FIG717, FIG718, Run.tangential_speed_mm_s, seeds)
-    ok = e18.below_zero() and e19.below_zero() and e17.above_zero()
+    reg = regime({"7.16": FIG716, "7.17": FIG717, "7.18": FIG718, "7.19": FIG719}, seeds)
+    directions = e18.below_zero() and e19.below_zero() and e17.above_zero()
+    ok = directions and all(g["in_regime"] for g in reg.values())
     stops = {k: r.safe_cause for k, r in runs.items()}
     return _entry(
         "fig7.16-7.19",
@@ -311,14 +347,19 @@ def fig7_16_19(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
         "K_dc diag(5000, 5000) or (5000, 2500) does (7.18, 7.19)",
         "7.18, 7.19 less; 7.17 more",
         f"peak 7.18 − 7.16 {e18.text('mm', 3)}; 7.19 − 7.16 {e19.text('mm', 3)}; 7.17 − 7.18 {e17.text('mm', 3)} (speed along the boundary {speed17.text('mm/s', 1)}); "
-        f"seed 1 peaks {' / '.join(f'{r.max_mm():.3f}' for r in runs.values())} mm, stopped by {' / '.join(stops.values())}",
+        f"seed 1 peaks {' / '.join(f'{r.max_mm():.3f}' for r in runs.values())} mm, stopped by {' / '.join(stops.values())}; "
+        f"directions {'as the thesis' if directions else 'NOT as the thesis'}; {regime_text(reg)}",
         "mm",
         ok,
         "7.3.2: 'a resistance drop and thus a slippery movement occurs around position B' (7.16) … 'a drop in stiffness still happens at positions C and E' (7.17) … "
         "'the stiffness along the boundary remains almost the same' (7.18) … 'confirmed by further experiments' (7.19)",
-        "peak penetration, paired 95 % intervals: 7.18 − 7.16 and 7.19 − 7.16 below 0, 7.17 − 7.18 above 0; the printed gains (thesis units × 0.135), our safeguards off",
+        "peak penetration, paired 95 % intervals: 7.18 − 7.16 and 7.19 − 7.16 below 0, 7.17 − 7.18 above 0; and every run in the thesis's regime "
+        f"(no safe state, no saturation, {SPEED_ORDER[0]:g}–{SPEED_ORDER[1]:g} mm/s along the boundary); the printed gains (thesis units × 0.135), our safeguards off",
         {f"Fig. {k}": r for k, r in runs.items()},
         plot,
+        tolerance="95 % interval of each paired effect excludes 0 on the thesis's side; each run in the thesis's regime",
+        source=DIRECTION_SOURCE + "; " + REGIME_SOURCE,
+        regime=reg,
         peak_change_mm={"7.18-7.16": e18.record(), "7.19-7.16": e19.record(), "7.17-7.18": e17.record()},
         speed_change_7_17_vs_7_18_mm_s=speed17.record(),
         stopped_by=stops,
@@ -332,19 +373,23 @@ def safeguards(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     guarded_case = replace(FIG716, strategy=thesis_cartesian(1e2, 10.0, safeguards=True))
     bare, guarded = run(FIG716), run(guarded_case)
     less: Effect = paired(guarded_case, FIG716, Run.max_mm, seeds)
+    reg = regime({"7.16's gains": FIG716, "7.16's gains, safeguards on": guarded_case}, seeds)
     return _entry(
         "ch7.safeguards",
         "7.3.2's Cartesian gain safeguards (tangential K_dc ≥ ½ normal, no joint with both gains tiny) on Fig. 7.16's gains: smaller error",
         "smaller",
-        f"peak with − without {less.text('mm', 3)}; seed 1 {guarded.max_mm():.3f} vs {bare.max_mm():.3f} mm (stopped by '{guarded.safe_cause}' / '{bare.safe_cause}')",
+        f"peak with − without {less.text('mm', 3)}; seed 1 {guarded.max_mm():.3f} vs {bare.max_mm():.3f} mm (stopped by '{guarded.safe_cause}' / '{bare.safe_cause}'); {regime_text(reg)}",
         "mm",
-        less.below_zero() and guarded.safe_cause == "none",
+        less.below_zero() and all(g["in_regime"] for g in reg.values()),
         "7.3.2: 'one solution is not to give very small values to both proportional and derivative gains for a joint motor at the same time' … "
         "'values of components of the Cartesian damping matrix K_dc should not have too big a difference'",
-        "peak penetration with the safeguards − without, below 0 (paired 95 % interval), and the guarded run not stopped",
+        "peak penetration with the safeguards − without, below 0 (paired 95 % interval), and both in the thesis's regime "
+        f"(no safe state, no saturation, {SPEED_ORDER[0]:g}–{SPEED_ORDER[1]:g} mm/s along the boundary, every seed)",
         {"7.16's gains": bare, "7.16's gains, safeguards on": guarded},
         plot,
-        source=DIRECTION_SOURCE,
+        tolerance="95 % interval of the paired effect excludes 0 on the thesis's side; each run in the thesis's regime",
+        source=DIRECTION_SOURCE + "; " + REGIME_SOURCE,
+        regime=reg,
         peak_change_mm=less.record(),
     )
 

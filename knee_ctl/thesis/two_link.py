@@ -235,6 +235,8 @@ class Run:
     shape_penetration_mm: np.ndarray | None = None
     #: A shape's zone II/III outline at the start height, relative to the centre, mm.
     outline_mm: tuple[np.ndarray, ...] = ()
+    #: The share of ticks with an arm joint's effort at its limit (saturated).
+    saturated_share: float = 0.0
 
     @property
     def penetration_mm(self) -> np.ndarray:
@@ -344,9 +346,11 @@ def _simulate(case: Case) -> Run:
     cause = during[0] if during else "none"
     force = tel[:, COL["force_n0"] : COL["force_n0"] + 3]
     r_mm = np.hypot(xy[:, 0], xy[:, 1])
+    effort = np.abs(tel[:, COL["effort0"] : COL["effort0"] + 2])
+    saturated = float(np.mean(np.any(effort >= 0.999 * np.asarray(resolved.interpreter.effort_limit[:2]), axis=1)))
     if case.shape is None:
-        return Run(case, tel[:, COL["time_s"]], xy, r_mm, force, case.radius_mm, cause)
+        return Run(case, tel[:, COL["time_s"]], xy, r_mm, force, case.radius_mm, cause, saturated_share=saturated)
     pen = np.asarray(interp.constraint.penetration_many(xyz)) * 1e3
     lines = tuple((np.asarray(line) - c) * 1e3 for label, line in interp.constraint.outline(float(xyz[0, 2])) if label == "zone II/III")
     # Along the boundary: the angle about the hand's centre times its turning radius.
-    return Run(case, tel[:, COL["time_s"]], xy, r_mm, force, case.hand_turn_mm, cause, pen, lines)
+    return Run(case, tel[:, COL["time_s"]], xy, r_mm, force, case.hand_turn_mm, cause, pen, lines, saturated)

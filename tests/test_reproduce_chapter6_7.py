@@ -120,15 +120,19 @@ def test_a_bound_check_fails_when_ours_is_over_the_bound():
     assert tripped["stopped_seeds"] == [1] and tripped["status"] == "FAIL"
 
 
-def test_the_about_bands_come_from_the_print_alone():
-    """'about 0.4 mm' and 'about 0.5 mm' at 'about 20 N', each to one significant figure."""
-    assert chapter7.about_band_mm(0.4) == (0.2625, 0.5625) == chapter7.BAND_MM
-    assert chapter7.about_band_mm(0.5) == (0.3375, 0.6875) == chapter7.RECT_BAND_MM
+def test_the_print_bands_come_from_the_print_alone():
+    """'about 0.4 mm' and 'about 0.5 mm', each to its one figure; the rectangle against the
+    circle on the same seeds: 0.1 ± 0.1 mm."""
+    assert chapter7.PRINT_HALF_MM == 0.05
+    r = chapter7.fig7_13(seeds=(1, 2, 3))
+    assert r["tolerance"].startswith("0–0.2 mm") and r["difference_change_mm"]["seeds"] == 3
 
 
-def test_the_rectangle_fails_outside_its_band(monkeypatch):
-    monkeypatch.setattr(chapter7, "RECT_BAND_MM", (0.0, 0.1))
-    assert chapter7.fig7_13()["status"] == "FAIL"
+def test_the_circle_and_the_rectangle_fail_outside_their_bands(monkeypatch):
+    monkeypatch.setattr(chapter7, "THESIS_RECT_MM", 0.9)
+    assert chapter7.fig7_13(seeds=(1, 2, 3))["status"] == "FAIL"
+    monkeypatch.setattr(chapter7, "THESIS_MM", 0.6)
+    assert chapter7.fig7_12(seeds=(1, 2, 3))["status"] == "FAIL"
 
 
 def test_the_cartesian_gain_checks_fail_without_their_effect(monkeypatch):

@@ -6,6 +6,7 @@ regression elsewhere) is seen."""
 
 import json
 
+import numpy as np
 import pytest
 
 from knee_ctl.thesis import check_chapter6 as chapter6
@@ -198,3 +199,20 @@ def test_the_interpreter_delay_check_fails_without_the_delay(monkeypatch):
     monkeypatch.setattr(chapter6, "interpreter_delayed", lambda case: case)
     r = chapter6.ts1_delay(seeds=(1, 2, 3))
     assert r["status"] == "FAIL" and r["roughness_change"]["mean"] == 0.0
+
+
+def test_appendix_b_matches_the_print_within_tolerances_from_the_data():
+    """B.4 within twice each coefficient's bootstrap standard error (from Table B.1 alone), B.6
+    to its printed digits; a tolerance from the data fails a coefficient moved past it."""
+    from knee_ctl.thesis import check_appendix_b as appendix_b
+    from knee_ctl.tools import calibrate as cal
+
+    b4, b6 = appendix_b.b4(), appendix_b.b6()
+    assert b4["status"] == "pass" and b6["status"] == "pass" and b4["kind"] == b6["kind"] == "matches"
+    se = np.array(b4["bootstrap_se"]["k"])
+    assert (se > 1e-3).all() and (se < 1e-2).all()
+    assert 3.0 < b4["residual_rms_gw"][0] < 3.5 and 4.7 < b4["residual_rms_gw"][1] < 5.2
+    moved = {**cal.THESIS_B4, "k_xy_gw_per_code": [[1.781 + 0.02, -0.046], [-0.089, 1.750]]}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(cal, "THESIS_B4", moved)
+        assert appendix_b.b4()["status"] == "FAIL"

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from knee_ctl.control.dynamics import CORRECTIONS as DYNAMICS_CORRECTIONS
+from knee_ctl.thesis import check_appendix_b as appendix_b
 from knee_ctl.thesis import check_chapter4 as chapter4
 from knee_ctl.thesis import check_chapter6 as chapter6
 from knee_ctl.thesis import check_chapter7 as chapter7
@@ -17,13 +18,13 @@ from knee_ctl.thesis import convergence
 from knee_ctl.thesis.closed_form import CORRECTIONS
 from knee_ctl.thesis.verdict import strict_ok
 
-CHAPTERS = ("chapter4", "chapter6", "chapter7")
+CHAPTERS = ("chapter4", "chapter6", "chapter7", "appendixB")
 
 
 def all_checks(chapters: tuple[str, ...] = CHAPTERS) -> list[tuple[str, str, Callable]]:
     """(chapter, id, function) for every check, in report order."""
     out = []
-    for name, mod in (("chapter4", chapter4), ("chapter6", chapter6), ("chapter7", chapter7)):
+    for name, mod in (("chapter4", chapter4), ("chapter6", chapter6), ("chapter7", chapter7), ("appendixB", appendix_b)):
         if name in chapters:
             out += [(name, cid, f) for cid, f in mod.checks()]
     return out
@@ -105,7 +106,7 @@ def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tupl
     later = [r for r in results if r["chapter"] != "chapter4"]
     if later:
         lines += [
-            "## Chapters 6 and 7",
+            "## Chapters 6 and 7, and Appendix B",
             "",
             "The two-link arm of Table 6.1 (the shipped rig: Coulomb friction 0.38 N·m and stiction 0.45 N·m per joint,",
             "encoders, DAC, force sensor with noise) in lockstep with the host's interpreter, on the circle of 6.2",

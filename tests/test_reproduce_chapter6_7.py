@@ -19,6 +19,7 @@ DIFFERS: dict[str, str] = {
     "fig7.16-7.19": "the directions are the thesis's, but 7.16's printed gains run away to the position monitor (saturated, every seed) and 7.17 slides at 190 mm/s: not the thesis's regime",
     "fig6.16": "on the peak, which the figure shows, the integral does not lower the error (only the mean); the peak comes while sliding on most seeds and "
     "is not lowered without the hand's noise either: cause not found",
+    "fig7.11": "the Y error along the 20 mm line is about 0.4 mm at 20 N / 4 N, five times the thesis's 0.08 mm bound: cause not found",
     "ch7.safeguards": "its baseline, 7.16's printed gains, runs away to the position monitor (saturated, every seed): not the thesis's regime",
 }
 #: Entries that do not pass, with their cause measured in the same check (status "known difference").

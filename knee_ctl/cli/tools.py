@@ -120,7 +120,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_breakaway(args: argparse.Namespace) -> int:
     from knee_ctl.config.load import with_strategy
     from knee_ctl.strategies import NAMES
-    from knee_ctl.tools.breakaway import breakaway
+    from knee_ctl.tools.breakaway import DIRECTIONS_DEG, every_direction, worst
 
     names = args.strategy or list(NAMES)
     unknown = [n for n in names if n not in NAMES]
@@ -128,11 +128,18 @@ def cmd_breakaway(args: argparse.Namespace) -> int:
         return _fail("breakaway", f"--strategy {unknown[0]}: not a strategy; give one of {', '.join(NAMES)}")
     if not 0.0 < args.rate <= 100.0:
         return _fail("breakaway", f"--rate {args.rate}: give a ramp between 0 and 100 N/s")
-    print("strategy              breakaway force (sensor), N   hand spring, N")
+    if not 1 <= args.directions <= 36:
+        return _fail("breakaway", f"--directions {args.directions}: give 1 to 36 (evenly spaced from +x; default 6)")
+
+    directions = DIRECTIONS_DEG if args.directions == 6 else tuple(360.0 * i / args.directions for i in range(args.directions))
+    print(f"strategy              worst breakaway force (sensor), N   direction   over {len(directions)} directions, N")
     for name in names:
-        b = breakaway(with_strategy(name, args.scenario), rate_n_per_s=args.rate)
+        found = every_direction(with_strategy(name, args.scenario), directions, rate_n_per_s=args.rate)
+        b = worst(found)
         shown = "did not move up to 10 N" if b.force_n is None else f"{b.force_n:.2f}"
-        print(f"{name:<22}{shown:<30}{'' if b.spring_n is None else f'{b.spring_n:.2f}'}")
+        moved = [f.force_n for f in found if f.force_n is not None]
+        spread = f"{min(moved):.2f}–{max(moved):.2f}" if moved else "none moved"
+        print(f"{name:<22}{shown:<36}{b.direction_deg:>5.0f}°      {spread}")
     return 0
 
 
@@ -195,4 +202,5 @@ def add_commands(subparsers) -> None:
     p.add_argument("--scenario", type=Path, default=None, metavar="FILE", help="scenario TOML (default: the built-in thesis scenario)")
     p.add_argument("--strategy", action="append", metavar="NAME", help="a strategy to measure (repeat; default: every one)")
     p.add_argument("--rate", type=float, default=2.0, metavar="N_PER_S", help="the hand force's ramp, N/s (default 2)")
+    p.add_argument("--directions", type=int, default=6, metavar="N", help="ramp along N directions evenly spaced from +x and report the worst (default 6)")
     p.set_defaults(func=cmd_breakaway)

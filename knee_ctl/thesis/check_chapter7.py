@@ -19,7 +19,7 @@ from knee_ctl.config import scenario
 from knee_ctl.control.dynamics import ArmDynamics
 from knee_ctl.thesis.check_chapter6 import DAMPING, DIRECTION_SOURCE, SEEDS_LARGE, _entry, _r, easier, error_at_matched_speed, paired
 from knee_ctl.thesis.closed_form import K_NM_PER_UNIT
-from knee_ctl.thesis.two_link import Case, Cone, Contour, Dome, Run, cartesian_gains, run
+from knee_ctl.thesis.two_link import Case, Cone, Contour, Dome, Line, Run, cartesian_gains, run
 from knee_ctl.thesis.verdict import Effect, judge
 
 F20 = 20.0 / math.sqrt(2.0)
@@ -251,6 +251,42 @@ def fig7_13(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     )
 
 
+#: Fig. 7.11's "20mm horizontal motion constraint": a 20 mm line from the start along +x, its
+#: walls 0.01 mm either side (the line itself the boundary, to the lattice's resolution), zone II
+#: 0.008 mm; the gains of Fig. 7.12 (K_p 10000, K_d 80 units); the hand pushes about 20 N along X
+#: and 4 N along Y ("the external force is about 20N and 4N along X and Y axes"): eq. 6.17's
+#: push of 20.4 N from 400 mm behind and 80 mm below the start, without noise, so every seed is
+#: the same run.
+FIG711 = replace(FIG712, shape=Line(20.0, 0.02, 0.008), hand_centre_offset_mm=(-400.0, -80.0), hand_turn_mm=1000.0, hand_force_n=20.4, hand_noise_n=0.0)
+THESIS_Y_MM = 0.08
+
+
+def fig7_11(plot=None) -> dict:
+    r = run(FIG711)
+    y, x = np.abs(r.xy_mm[:, 1]), r.xy_mm[:, 0]
+    along = float(y[x <= FIG711.shape.length_mm - 1.0].max()) if isinstance(FIG711.shape, Line) else float(y.max())
+    peak = float(y.max())
+    fx, fy = float(np.max(r.force_n[:, 0])), float(np.max(np.abs(r.force_n[:, 1])))
+    return _entry(
+        "fig7.11",
+        "20 mm line along X (its walls 0.01 mm from it), independent joint control (10000/80 units), hand about 20 N along X and 4 N along Y: the Y error",
+        THESIS_Y_MM,
+        _r(peak),
+        "mm",
+        peak <= THESIS_Y_MM and r.safe_cause == "none",
+        "7.3.1, Fig. 7.11: 'Position error in Y axis is less than 0.08mm when the external force is about 20N and 4N along X and Y axes, respectively'",
+        f"the largest |Y| ≤ {THESIS_Y_MM:g} mm, not stopped ('{r.safe_cause}'): ours {peak:.3f} mm ({along:.3f} mm before the last 1 mm of the line), "
+        f"at hand forces up to {fx:.1f} N along X and {fy:.1f} N along Y",
+        {"Fig. 7.11": r},
+        plot,
+        kind="beats",
+        tolerance=f"|Y| ≤ {THESIS_Y_MM:g} mm",
+        source="the thesis's printed bound",
+        y_error_before_the_end_mm=_r(along),
+        hand_force_max_n={"x": _r(fx, 2), "y": _r(fy, 2)},
+    )
+
+
 #: Fig. 7.28's cone: its sizes are only drawn; ours, tip down on the start's axis, 25 mm in radius
 #: 5 mm above the start and 0 at 15 mm below (the cutter's height sees an 18.75 mm circle, the
 #: wall 51° from vertical, so its normal has a vertical part the Z axis must hold), zone II 5 mm.
@@ -412,6 +448,7 @@ def safeguards(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
 def checks() -> list[tuple[str, Callable[..., dict]]]:
     return [
         ("ch7.coupling", coupling),
+        ("fig7.11", fig7_11),
         ("fig7.12", fig7_12),
         ("fig7.13", fig7_13),
         ("fig7.14-7.15", fig7_14_15),

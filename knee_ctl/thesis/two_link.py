@@ -135,7 +135,29 @@ class Dome:
         }
 
 
-Shape = Contour | Cone | Dome
+@dataclass(frozen=True)
+class Line:
+    """Fig. 7.11: a straight motion constraint from the start along +x, `length_mm` long (a
+    trajectory whose walls are `width_mm`/2 either side of the line, ends capped), mm."""
+
+    length_mm: float
+    width_mm: float
+    zone2_mm: float
+
+    def table(self) -> dict[str, Any]:
+        return {
+            "type": "trajectory",
+            "centre_mm": "start",
+            "points_mm": [[0.0, 0.0], [self.length_mm, 0.0]],
+            "width_mm": self.width_mm,
+            "length_limit_mm": self.length_mm,
+            "smooth": False,
+            "zone2_width_mm": self.zone2_mm,
+            "delta_r_mm": 0.05,
+        }
+
+
+Shape = Contour | Cone | Dome | Line
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,8 @@ class Breakaway:
     #: The hand's spring force then (K × anchor lead), N.
     spring_n: float | None
     time_s: float | None
+    #: The ramp's direction in the base frame, degrees.
+    direction_deg: float = 0.0
 
 
 def breakaway(resolved: Resolved, direction: tuple[float, float] = (1.0, 0.0), rate_n_per_s: float = 2.0, max_n: float = 10.0) -> Breakaway:
@@ -54,11 +56,30 @@ def breakaway(resolved: Resolved, direction: tuple[float, float] = (1.0, 0.0), r
                 rest = x
             ramp = 0.0 if rest is None else rate_n_per_s * (state.time_s - SETTLE_S)
             if ramp > max_n:
-                return Breakaway(interp.strategy.name, None, None, None)
+                return Breakaway(interp.strategy.name, None, None, None, _deg(d))
             anchor = (rest if rest is not None else x) + d * ramp / SPRING_N_PER_M
             world.sim.set_hand(tuple(anchor), True)
             if rest is not None and np.linalg.norm(x - rest) >= MOVED_M:
-                return Breakaway(interp.strategy.name, float(np.linalg.norm(state.force_n)), float(SPRING_N_PER_M * np.linalg.norm(anchor - x)), state.time_s)
+                return Breakaway(interp.strategy.name, float(np.linalg.norm(state.force_n)), float(SPRING_N_PER_M * np.linalg.norm(anchor - x)), state.time_s, _deg(d))
             world.cycle(interp)
     finally:
         world.close()
+
+
+#: The directions of :func:`every_direction`, degrees in the base frame: six, 60° apart (each
+#: joint's stiction is met with both signs and at both of the arm's lever arms).
+DIRECTIONS_DEG = (0.0, 60.0, 120.0, 180.0, 240.0, 300.0)
+
+
+def _deg(d: np.ndarray) -> float:
+    return round(math.degrees(math.atan2(d[1], d[0])) % 360.0, 6)
+
+
+def every_direction(resolved: Resolved, directions_deg: tuple[float, ...] = DIRECTIONS_DEG, rate_n_per_s: float = 2.0, max_n: float = 10.0) -> list[Breakaway]:
+    """:func:`breakaway` along each direction, in order."""
+    return [breakaway(resolved, (math.cos(math.radians(a)), math.sin(math.radians(a))), rate_n_per_s, max_n) for a in directions_deg]
+
+
+def worst(found: list[Breakaway]) -> Breakaway:
+    """The direction that takes the most force (one that never moved is the worst)."""
+    return max(found, key=lambda b: math.inf if b.force_n is None else b.force_n)

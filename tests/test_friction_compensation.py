@@ -221,3 +221,17 @@ def test_the_shipped_wall_scenarios_table_is_what_identify_measures(identified):
     for j, est in enumerate(identified.joints):
         assert model.coulomb_effort[j] == pytest.approx(est.coulomb_effort, rel=1e-3)
         assert model.stiction_effort[j] == pytest.approx(est.stiction_effort, rel=1e-3)
+
+
+def test_breakaway_reports_the_worst_of_its_directions():
+    """Each direction is its own ramp (the +x one is breakaway's default), and the worst is the
+    largest force, or a direction that never moved."""
+    from knee_ctl.tools.breakaway import Breakaway, every_direction, worst
+
+    res = scenario.with_strategy("damping")
+    found = every_direction(res, (0.0, 60.0))
+    assert [b.direction_deg for b in found] == [0.0, 60.0]
+    assert found[0].force_n == pytest.approx(breakaway(res).force_n)
+    assert worst(found).force_n == max(b.force_n for b in found)
+    stuck = Breakaway("x", None, None, None, 120.0)
+    assert worst([*found, stuck]) is stuck

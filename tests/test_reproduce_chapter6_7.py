@@ -6,6 +6,7 @@ regression elsewhere) is seen."""
 
 import json
 
+import numpy as np
 import pytest
 
 from knee_ctl.thesis import check_chapter6 as chapter6
@@ -14,9 +15,15 @@ from knee_ctl.thesis.verdict import KINDS
 
 #: Entries whose thesis claim ours does not reproduce and whose cause is not found (the
 #: report says the same).
-DIFFERS: dict[str, str] = {}
+DIFFERS: dict[str, str] = {
+    "fig7.16-7.19": "the directions are the thesis's, but 7.16's printed gains run away to the position monitor (saturated, every seed) and 7.17 slides at 190 mm/s: not the thesis's regime",
+    "fig6.16": "on the peak, which the figure shows, the integral does not lower the error (only the mean); the peak comes while sliding on most seeds and "
+    "is not lowered without the hand's noise either: cause not found",
+    "fig7.11": "the Y error along the 20 mm line is about 0.4 mm at 20 N / 4 N, five times the thesis's 0.08 mm bound: cause not found",
+    "ch7.safeguards": "its baseline, 7.16's printed gains, runs away to the position monitor (saturated, every seed): not the thesis's regime",
+}
 #: Entries that do not pass, with their cause measured in the same check (status "known difference").
-KNOWN = {"fig6.5", "fig6.6", "fig6.9", "fig6.10", "fig6.15-error", "fig7.21-error", "fig7.23-error"}
+KNOWN = {"fig6.4", "fig6.5", "fig6.6", "fig6.9", "fig6.10", "fig6.15-error", "fig7.21-error", "fig7.23-error"}
 #: Direction checks pair 8 or 32 seeds (16–64 lockstep runs, ~0.3 s each): the full suite.
 SLOW = {"fig6.5", "fig6.6", "fig6.7-6.8", "fig6.9", "ch6.ts1-delay", "fig6.12-6.14", "fig6.15", "fig6.15-error", "fig6.16", "fig6.17", "fig7.21", "fig7.21-error", "fig7.23-error"}
 
@@ -115,15 +122,19 @@ def test_a_bound_check_fails_when_ours_is_over_the_bound():
     assert tripped["stopped_seeds"] == [1] and tripped["status"] == "FAIL"
 
 
-def test_the_about_bands_come_from_the_print_alone():
-    """'about 0.4 mm' and 'about 0.5 mm' at 'about 20 N', each to one significant figure."""
-    assert chapter7.about_band_mm(0.4) == (0.2625, 0.5625) == chapter7.BAND_MM
-    assert chapter7.about_band_mm(0.5) == (0.3375, 0.6875) == chapter7.RECT_BAND_MM
+def test_the_print_bands_come_from_the_print_alone():
+    """'about 0.4 mm' and 'about 0.5 mm', each to its one figure; the rectangle against the
+    circle on the same seeds: 0.1 ± 0.1 mm."""
+    assert chapter7.PRINT_HALF_MM == 0.05
+    r = chapter7.fig7_13(seeds=(1, 2, 3))
+    assert r["tolerance"].startswith("0–0.2 mm") and r["difference_change_mm"]["seeds"] == 3
 
 
-def test_the_rectangle_fails_outside_its_band(monkeypatch):
-    monkeypatch.setattr(chapter7, "RECT_BAND_MM", (0.0, 0.1))
-    assert chapter7.fig7_13()["status"] == "FAIL"
+def test_the_circle_and_the_rectangle_fail_outside_their_bands(monkeypatch):
+    monkeypatch.setattr(chapter7, "THESIS_RECT_MM", 0.9)
+    assert chapter7.fig7_13(seeds=(1, 2, 3))["status"] == "FAIL"
+    monkeypatch.setattr(chapter7, "THESIS_MM", 0.6)
+    assert chapter7.fig7_12(seeds=(1, 2, 3))["status"] == "FAIL"
 
 
 def test_the_cartesian_gain_checks_fail_without_their_effect(monkeypatch):
@@ -189,3 +200,20 @@ def test_the_interpreter_delay_check_fails_without_the_delay(monkeypatch):
     monkeypatch.setattr(chapter6, "interpreter_delayed", lambda case: case)
     r = chapter6.ts1_delay(seeds=(1, 2, 3))
     assert r["status"] == "FAIL" and r["roughness_change"]["mean"] == 0.0
+
+
+def test_appendix_b_matches_the_print_within_tolerances_from_the_data():
+    """B.4 within twice each coefficient's bootstrap standard error (from Table B.1 alone), B.6
+    to its printed digits; a tolerance from the data fails a coefficient moved past it."""
+    from knee_ctl.calibration import force_sensor as cal
+    from knee_ctl.thesis import check_appendix_b as appendix_b
+
+    b4, b6 = appendix_b.b4(), appendix_b.b6()
+    assert b4["status"] == "pass" and b6["status"] == "pass" and b4["kind"] == b6["kind"] == "matches"
+    se = np.array(b4["bootstrap_se"]["k"])
+    assert (se > 1e-3).all() and (se < 1e-2).all()
+    assert 3.0 < b4["residual_rms_gw"][0] < 3.5 and 4.7 < b4["residual_rms_gw"][1] < 5.2
+    moved = {**cal.THESIS_B4, "k_xy_gw_per_code": [[1.781 + 0.02, -0.046], [-0.089, 1.750]]}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(cal, "THESIS_B4", moved)
+        assert appendix_b.b4()["status"] == "FAIL"

@@ -82,8 +82,12 @@ def replace_sampling(s: ws.Sampling, **kw) -> ws.Sampling:
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
-def test_every_shipped_scenario_passes_with_the_wall_at_its_defaults(path):
-    r = scenario.load(path, {"wall": {"enabled": True}})
+def test_every_shipped_scenario_can_turn_its_wall_on(path):
+    """Its [wall] as it stands (the defaults where it has none), enabled: stable with its gains."""
+    import tomllib
+
+    wall = tomllib.loads(path.read_text()).get("wall", {})
+    r = scenario.load(path, {"wall": {**wall, "enabled": True}})
     assert r.interpreter.wall is not None
 
 

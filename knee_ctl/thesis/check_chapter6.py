@@ -12,12 +12,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
+from functools import cache
 
 import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.arm.dynamics import ArmDynamics
 from knee_ctl.config import scenario
+from knee_ctl.thesis import held
 from knee_ctl.thesis.closed_form import K_NM_PER_UNIT, si_gain
 from knee_ctl.thesis.two_link import DAMPING_GAINS, JOINT_GAINS, Case, Run, cartesian_gains, resolve, run, velocity_filter_hz
 from knee_ctl.thesis.verdict import Effect, Kind, effect, judge
@@ -112,14 +114,41 @@ def _r(x: float, n: int = 3) -> float:
 FRICTIONLESS = replace(FIG64, friction=False)
 
 
+def push_ratio_range(case: Case = FIG64) -> tuple[float, float]:
+    """Eq. 6.17's push is √(F² + (N·RAND)²), RAND in [0, 1): from F to √(F² + N²). Ours and the
+    thesis's run each met one push at A; the deflection is linear in it (4.46: F/K_p), so
+    ours over the thesis's can be anywhere from F/√(F² + N²) to √(F² + N²)/F."""
+    hi = float(np.hypot(case.hand_force_n, case.hand_noise_n)) / case.hand_force_n
+    return 1.0 / hi, hi
+
+
+def fig6_4_band_mm(printed_mm: float, case: Case = FIG64) -> tuple[float, float]:
+    """ "About X mm": X to one significant figure (± 0.05 mm), times the push's ratio range
+    (:func:`push_ratio_range`). Fixed from the print and the hand before any run."""
+    lo, hi = push_ratio_range(case)
+    return round((printed_mm - 0.05) * lo, 4), round((printed_mm + 0.05) * hi, 4)
+
+
+FIG64_BAND_A_MM, FIG64_BAND_BC_MM = fig6_4_band_mm(THESIS_A_MM), fig6_4_band_mm(THESIS_BC_MM)
+
+
 def fig6_4(plot: Plot | None = None) -> dict:
+    """Fig. 6.4 as a *matches*: "about 0.6 mm" at A and "about 0.5 mm" at B, C, each within a
+    band fixed before the run (:func:`fig6_4_band_mm`). Ours is about half: a known difference
+    only when switching our difference off brings it into the band."""
     r = run(FIG64)
     a, bc = r.overshoot_a_mm(), r.along_max_mm()
-    ok = a <= THESIS_A_MM and bc <= THESIS_BC_MM
+
+    def within(x: float, band: tuple[float, float]) -> bool:
+        return band[0] <= x <= band[1]
+
+    ok = within(a, FIG64_BAND_A_MM) and within(bc, FIG64_BAND_BC_MM)
     # The factor of two, one difference switched off: the joints' Coulomb friction and
-    # stiction hold the arm against the hand's push.
+    # stiction as our rig models them hold the arm against the hand's push.
     free = run(FRICTIONLESS)
     a_free, bc_free = free.overshoot_a_mm(), free.along_max_mm()
+    free_ok = within(a_free, FIG64_BAND_A_MM) and within(bc_free, FIG64_BAND_BC_MM)
+    band = f"A in {FIG64_BAND_A_MM[0]:g}–{FIG64_BAND_A_MM[1]:g} mm, B/C in {FIG64_BAND_BC_MM[0]:g}–{FIG64_BAND_BC_MM[1]:g} mm"
     return _entry(
         "fig6.4",
         "independent joint control, Ts1 5 ms, Ts2 1 ms: penetration at A (first contact) and along the boundary (B, C)",
@@ -128,13 +157,20 @@ def fig6_4(plot: Plot | None = None) -> dict:
         "mm",
         ok,
         "Fig. 6.4: 'At position A, the overshoot … is about 0.6mm … At positions B and C, the position error … is about 0.5mm'",
-        f"ours at most the thesis's: A {a:.3f} ≤ 0.6 mm ({100 * a / THESIS_A_MM:.0f} %), B/C {bc:.3f} ≤ 0.5 mm ({100 * bc / THESIS_BC_MM:.0f} %). "
+        f"{band}: ours A {a:.3f} ({100 * a / THESIS_A_MM:.0f} %), B/C {bc:.3f} mm ({100 * bc / THESIS_BC_MM:.0f} %). "
         f"Without the joints' friction: A {a_free:.3f}, B/C {bc_free:.3f} mm ({100 * a_free / THESIS_A_MM:.0f} %, {100 * bc_free / THESIS_BC_MM:.0f} %)",
         {"Fig. 6.4": r, "no joint friction": free},
         plot,
-        kind="beats",
-        tolerance="A ≤ 0.6 mm and B, C ≤ 0.5 mm",
-        source="the thesis's printed figures; its gain profile (Fig. 6.3) is only drawn and ours is a stated choice, so equality is not claimed",
+        kind="matches",
+        tolerance=band,
+        source="the printed figures to one significant figure (± 0.05 mm), times the ratio of two of eq. 6.17's pushes, √(F² + (N·RAND)²) from 10 to 14.1 N "
+        "(0.707–1.414: ours and the thesis's each met one at A, and the deflection is linear in it, 4.46); fixed from the print and the hand before the run",
+        difference={
+            "cause": "the joints' Coulomb friction (0.38 N·m) and stiction (0.45 N·m) as our rig models them hold the arm against the hand's push: it arrives slowly "
+            "and A is the static deflection, about half the thesis's",
+            "shown_by": f"the same run without them: A {a_free:.3f}, B/C {bc_free:.3f} mm, {'within' if free_ok else 'NOT within'} the band",
+            "shown": bool(free_ok),
+        },
         thesis_bc_mm=THESIS_BC_MM,
         ours_bc_mm=_r(bc),
         ours_over_thesis={"a": _r(a / THESIS_A_MM), "bc": _r(bc / THESIS_BC_MM)},
@@ -392,15 +428,71 @@ def spectral_radius(ts2_s: float, delay_samples: float, kd_units: tuple[float, f
     return max(joint_radii(ts2_s, delay_samples, kd_units))
 
 
-def coupled_radius(ts2_s: float, delay_samples: float, kd_units: tuple[float, float] = (80.0, 80.0)) -> float:
+def coupled_radius(ts2_s: float, delay_samples: float, kd_units: tuple[float, float] = (80.0, 80.0), kp_units: float | None = None) -> float:
     """Ours, the coupled arm's (``knee_stability::coupled``): both joints sharing M(q) at
-    θ2 = 90°, with :func:`joint_radii`'s gains, filter and delay."""
+    θ2 = 90°, with :func:`joint_radii`'s gains (or K_p `kp_units` on both), filter and delay."""
     from knee_ctl.control.coupled_stability import joint_space_radii
 
-    model = ArmDynamics.from_rig(resolve(FIG64).rig)
-    kp = si_gain(JOINT_GAINS["kp_boundary"][0])
+    model = _thesis_arm()
+    kp = si_gain(JOINT_GAINS["kp_boundary"][0] if kp_units is None else kp_units)
     kd = (si_gain(kd_units[0]), si_gain(kd_units[1]))
     return float(joint_space_radii(model, [np.pi / 2], (kp, kp), kd, ts2_s, delay_samples, velocity_filter_hz(ts2_s))[0])
+
+
+@cache
+def _thesis_arm() -> ArmDynamics:
+    return ArmDynamics.from_rig(resolve(FIG64).rig)
+
+
+def _thesis_inertias() -> tuple[float, float]:
+    m = _thesis_arm().mass_matrix([0.0, np.pi / 2, 0.0])
+    return float(m[0, 0]), float(m[1, 1])
+
+
+def per_joint_model(ts2_s: float, delay_samples: float, kd_units: tuple[float, float] = (80.0, 80.0)) -> list[tuple[float, held.Held]]:
+    """The thesis's per-joint radii, each against its own model: (ρ, the held one-link run of
+    that joint's inertia) for joints 1 and 2."""
+    rho = joint_radii(ts2_s, delay_samples, kd_units)
+    kp = si_gain(JOINT_GAINS["kp_boundary"][0])
+    return [(rho[j], held.one_joint(m, ts2_s, kp, si_gain(kd_units[j]), rho[j], delay_samples, velocity_filter_hz(ts2_s))) for j, m in enumerate(_thesis_inertias())]
+
+
+def coupled_model(ts2_s: float, delay_samples: float, kd_units: tuple[float, float] = (80.0, 80.0), kp_units: float | None = None) -> tuple[float, held.Held]:
+    """Ours coupled against its own model: (ρ, the held frictionless two-link run at θ2 = 90°)."""
+    rho = coupled_radius(ts2_s, delay_samples, kd_units, kp_units)
+    kp = si_gain(JOINT_GAINS["kp_boundary"][0] if kp_units is None else kp_units)
+    kd = np.diag([si_gain(kd_units[0]), si_gain(kd_units[1])])
+    return rho, held.two_link(ts2_s, np.diag([kp, kp]), kd, rho, delay=delay_samples, fc=velocity_filter_hz(ts2_s))
+
+
+#: The K_d range of the 2 ms scan (controller units): 7.3.1's 80 down to 10.
+KD_SCAN_UNITS = tuple(float(k) for k in range(10, 81))
+#: The K_p values tried for what would make 2 ms stable (units), from the thesis's 10000 down.
+KP_SCAN_UNITS = tuple(float(k) for k in range(10000, 999, -500))
+#: Ts2 values tried for the longest stable inner period at the thesis's gains (µs).
+TS2_SCAN_US = tuple(float(t) for t in range(625, 2001, 25))
+
+
+def least_coupled_radius(ts2_s: float, kp_units: float) -> tuple[float, float]:
+    """(least ρ, its K_d in units) over KD_SCAN_UNITS on both joints, coupled, without delay."""
+    r = [(coupled_radius(ts2_s, THESIS_DELAY_SAMPLES, (k, k), kp_units), k) for k in KD_SCAN_UNITS]
+    return min(r)
+
+
+def what_would_make_2ms_stable() -> dict:
+    """With the thesis's K_p no K_d of the scan makes 2 ms stable coupled: the least ρ, the
+    largest K_p of KP_SCAN_UNITS with a stable K_d, and the longest Ts2 at the thesis's gains."""
+    rho, kd = least_coupled_radius(2e-3, JOINT_GAINS["kp_boundary"][0])
+    kp_ok = next(((kp, *least) for kp in KP_SCAN_UNITS if (least := least_coupled_radius(2e-3, kp))[0] < 1.0), None)
+    ts2_ok = max((t for t in TS2_SCAN_US if coupled_radius(t * 1e-6, THESIS_DELAY_SAMPLES) < 1.0), default=None)
+    return {
+        "least_rho_at_thesis_kp": _r(rho, 4),
+        "its_kd_units": kd,
+        "largest_stable_kp_units": None if kp_ok is None else kp_ok[0],
+        "rho_there": None if kp_ok is None else _r(kp_ok[1], 4),
+        "kd_there_units": None if kp_ok is None else kp_ok[2],
+        "longest_stable_ts2_us_at_thesis_gains": ts2_ok,
+    }
 
 
 #: The thesis's simulation computed the law and applied it in the same step (no computation
@@ -412,28 +504,44 @@ def fig6_10(plot: Plot | None = None) -> dict:
     """Fig. 6.10: Ts2 = 2 ms with Ts1 = 5 ms is stable. 5 ms is not a whole number of 2 ms
     ticks: the target wakes the host at the first tick after each multiple of Ts1 on its own
     clock (every 3 or 2 ticks). In lockstep at the thesis's delay (0) and at one tick, and
-    the sampled loop's spectral radius at both."""
+    the sampled loop's spectral radius at both.
+
+    Ours is not stable. The known difference rests on the coupled analysis and measured runs:
+    at 2 ms zone III's gains are unstable in the coupled loop (no K_d of 10–80 units is
+    stable with K_p 10000 units), its own model (the frictionless arm held by the same gains)
+    grows as it says, and with the gains the coupled analysis finds stable the held arm
+    decays and the full lockstep stays within the stable bound."""
     case = replace(FIG66, ts2_us=2000.0, duration_s=4.0)
     runs = {f"delay {d:g} tick": run(replace(case, compute_delay_ticks=float(d))) for d in (0, 1)}
     r0, r1 = runs["delay 0 tick"], runs["delay 1 tick"]
     rho0, rho1 = joint_radii(2e-3, THESIS_DELAY_SAMPLES), joint_radii(2e-3, 1)
     stable = not is_unstable(r0)
     ok = stable and max(rho0) < 1.0
-    # Joint 2's K_d (7.3.1's 80 units; Fig. 6.3's simulation gains are only drawn) against the
-    # 2 ms tick: K_d Ts2 / M = 1.64. Lower, the sampled loop is stable.
-    kd2 = (80.0, 40.0)
-    soft_case = replace(case, strategy={**JOINT_GAINS, "kd_boundary": [kd2[0], kd2[1], JOINT_GAINS["kd_boundary"][2]]})
-    soft = run(soft_case)
-    rho_soft = spectral_radius(2e-3, THESIS_DELAY_SAMPLES, kd2)
-    soft_stable = not is_unstable(soft) and rho_soft < 1.0
-    mid = run(replace(case, strategy={**JOINT_GAINS, "kd_boundary": [80.0, 60.0, JOINT_GAINS["kd_boundary"][2]]}))
-    runs["joint 2 K_d 40 units"] = soft
+    # The coupled loop at the thesis's gains, against its model; and what would be stable.
+    rho_c, held_c = coupled_model(2e-3, THESIS_DELAY_SAMPLES)
+    would = what_would_make_2ms_stable()
+    kp_fix, kd_fix = would["largest_stable_kp_units"], would["kd_there_units"]
+    shown = False
+    shown_by = "no K_p of the scan has a stable K_d at 2 ms"
+    if kp_fix is not None:
+        rho_fix, held_fix = coupled_model(2e-3, THESIS_DELAY_SAMPLES, (kd_fix, kd_fix), kp_fix)
+        fix_case = replace(case, strategy={**JOINT_GAINS, "kp_boundary": [kp_fix, kp_fix, JOINT_GAINS["kp_boundary"][2]], "kd_boundary": [kd_fix, kd_fix, JOINT_GAINS["kd_boundary"][2]]})
+        fixed = run(fix_case)
+        runs[f"zone III {kp_fix:g}/{kd_fix:g} units (coupled-stable)"] = fixed
+        shown = held_c.agrees(rho_c) and rho_c > 1.0 and held_fix.agrees(rho_fix) and rho_fix < 1.0 and not is_unstable(fixed)
+        shown_by = (
+            f"coupled ρ {rho_c:.3f} at the thesis's gains: the frictionless arm held by them {held_c.text()}; "
+            f"at K_p {kp_fix:g}, K_d {kd_fix:g} units coupled ρ {rho_fix:.3f}: the held arm {held_fix.text()}, and the full lockstep peaks at {fixed.max_mm():.3f} mm "
+            f"(stable bound {stable_bound_mm(fix_case):.2f} mm), stopped by '{fixed.safe_cause}'"
+        )
     return _entry(
         "fig6.10",
         "Ts2 = 2 ms, Ts1 = 5 ms (not a whole number of ticks): stable, without computation delay (the thesis's simulation); one tick of delay reported",
         "stable",
-        f"delay 0: peak {r0.max_mm():.3f} mm, stopped by '{r0.safe_cause}', ρ joint 1/2 = {rho0[0]:.3f}/{rho0[1]:.3f}; "
-        f"delay 1 tick: peak {r1.max_mm():.2f} mm, stopped by '{r1.safe_cause}', ρ = {rho1[0]:.3f}/{rho1[1]:.3f}",
+        f"delay 0: peak {r0.max_mm():.3f} mm, stopped by '{r0.safe_cause}', ρ joint 1/2 = {rho0[0]:.3f}/{rho0[1]:.3f} (per joint), coupled {rho_c:.3f}; "
+        f"delay 1 tick: peak {r1.max_mm():.2f} mm, stopped by '{r1.safe_cause}', ρ = {rho1[0]:.3f}/{rho1[1]:.3f}; "
+        f"with K_p 10000 units no K_d from 10 to 80 is stable coupled (least ρ {would['least_rho_at_thesis_kp']:.3f} at {would['its_kd_units']:g}); "
+        f"stable: K_p ≤ {kp_fix:g} units (K_d {kd_fix:g}, ρ {would['rho_there']}) or, at the thesis's gains, Ts2 ≤ {would['longest_stable_ts2_us_at_thesis_gains']:g} µs",
         "",
         ok,
         "Fig. 6.10: the response with T_s2 = 0.002 s (T_s1 = 0.005 s) stays stable",
@@ -444,18 +552,16 @@ def fig6_10(plot: Plot | None = None) -> dict:
         tolerance=f"stable: ρ < 1 and the lockstep stays within {STABLE_BOUND_MM:.2f} mm",
         source=STABILITY_SOURCE,
         difference={
-            "cause": "joint 2's zone III K_d (80 units, 7.3.1's; Fig. 6.3's simulation gains are only drawn) is too much for a 2 ms tick on its 0.0132 kg·m² "
-            "(K_d Ts2/M = 1.64): its sampled loop has ρ > 1 even without delay",
-            "shown_by": f"joint 2's K_d at 40 units: ρ {rho_soft:.3f}, lockstep peak {soft.max_mm():.3f} mm (at 60 units ρ is {spectral_radius(2e-3, THESIS_DELAY_SAMPLES, (80.0, 60.0)):.3f} "
-            f"but the lockstep still rings to {mid.max_mm():.2f} mm: the zone II gains and friction are not in the linear model)",
-            "shown": bool(soft_stable),
+            "cause": f"the coupled arm's zone III loop is unstable at a 2 ms tick: both joints carry the same gains, so its modes have the inertias of eig(M) "
+            f"(the lighter 0.0064 kg·m², not M22's 0.0132): ρ {rho_c:.3f} at K_p 10000/K_d 80 units, and no K_d from 10 to 80 units is stable with that K_p "
+            f"(least ρ {would['least_rho_at_thesis_kp']:.3f} at {would['its_kd_units']:g} units)",
+            "shown_by": shown_by,
+            "shown": bool(shown),
         },
-        spectral_radius={"delay_0": [_r(x, 4) for x in rho0], "delay_1": [_r(x, 4) for x in rho1], "delay_0_joint2_kd40": _r(rho_soft, 4)},
-        coupled_spectral_radius={
-            "delay_0": _r(coupled_radius(2e-3, THESIS_DELAY_SAMPLES), 4),
-            "delay_1": _r(coupled_radius(2e-3, 1), 4),
-            "delay_0_joint2_kd40": _r(coupled_radius(2e-3, THESIS_DELAY_SAMPLES, kd2), 4),
-        },
+        spectral_radius={"delay_0": [_r(x, 4) for x in rho0], "delay_1": [_r(x, 4) for x in rho1]},
+        coupled_spectral_radius={"delay_0": _r(rho_c, 4), "delay_1": _r(coupled_radius(2e-3, 1), 4)},
+        coupled_model={"rho": _r(rho_c, 4), "held_arm": held_c.text(), "agrees": held_c.agrees(rho_c)},
+        what_would_be_stable=would,
         unstable_at_one_tick=is_unstable(r1),
     )
 
@@ -466,7 +572,13 @@ def fig6_11(plot: Plot | None = None) -> dict:
     it used; `rates.allow_equal_rates`, lockstep only) against Ts2 = 1 ms: unstable = the
     penetration exceeds what a stable loop could reach (:func:`stable_bound_mm`) / the position monitor stops the robot. (2) The
     sampled loop's spectral radius (:func:`spectral_radius`) at 5 ms and 1 ms, with no
-    computation delay (the lockstep's and the thesis's) and with one tick: > 1 is unstable."""
+    computation delay (the lockstep's and the thesis's) and with one tick: > 1 is unstable.
+
+    Both analyses are checked, each against its own model (:mod:`knee_ctl.thesis.held`): the
+    thesis's per-joint radii against one link of each joint's inertia held by the same gains,
+    ours coupled against the frictionless two-link arm held by them; each must agree on growth
+    or decay at both Ts2. The coupled analysis finds 1 ms unstable too: the full lockstep's
+    stability there is the friction's and the zone logic's."""
     case = replace(FIG66, duration_s=2.0)
     fast, slow = run(case), run(replace(case, ts2_us=5000.0))
     fast1, slow1 = run(replace(case, compute_delay_ticks=1.0)), run(replace(case, ts2_us=5000.0, compute_delay_ticks=1.0))
@@ -474,13 +586,21 @@ def fig6_11(plot: Plot | None = None) -> dict:
     rho = {d: (spectral_radius(1e-3, d), spectral_radius(5e-3, d)) for d in (THESIS_DELAY_SAMPLES, 1)}
     unstable = is_unstable(slow)
     stable = not is_unstable(fast)
-    ok = unstable and stable and rho[0][1] > 1.0 > rho[0][0]
-    # Reported, not judged: the coupled arm's radii (the lighter mode of eig(M)) and the 1 ms run
-    # without the joints' friction, which the zone logic still bounds.
-    coupled = (coupled_radius(1e-3, THESIS_DELAY_SAMPLES), coupled_radius(5e-3, THESIS_DELAY_SAMPLES))
+    per_joint = {ts: per_joint_model(ts, THESIS_DELAY_SAMPLES) for ts in (1e-3, 5e-3)}
+    coupled_runs = {ts: coupled_model(ts, THESIS_DELAY_SAMPLES) for ts in (1e-3, 5e-3)}
+    per_joint_agrees = all(h.agrees(r) for v in per_joint.values() for r, h in v)
+    coupled_agrees = all(h.agrees(r) for r, h in coupled_runs.values())
+    ok = unstable and stable and rho[0][1] > 1.0 > rho[0][0] and per_joint_agrees and coupled_agrees
+    coupled = (coupled_runs[1e-3][0], coupled_runs[5e-3][0])
     fast_nf = run(replace(case, friction=False))
     # With one tick of delay the same gains lose joint 2 at 1 ms already (ρ > 1).
     agree_at_one_tick = (rho[1][0] < 1.0) == (not is_unstable(fast1)) and (rho[1][1] > 1.0) == is_unstable(slow1)
+
+    def models(ts: float) -> str:
+        joints = "; ".join(f"joint {j + 1} ρ {r:.3f}: {h.text()}" for j, (r, h) in enumerate(per_joint[ts]))
+        rc, hc = coupled_runs[ts]
+        return f"Ts2 {ts * 1e3:g} ms: per joint {joints}; coupled ρ {rc:.3f}: the held arm {hc.text()}"
+
     return _entry(
         "fig6.11",
         "Ts2 = Ts1 = 5 ms unstable, Ts2 = 1 ms stable",
@@ -488,19 +608,23 @@ def fig6_11(plot: Plot | None = None) -> dict:
         f"Ts2 5 ms: peak {slow.max_mm():.2f} mm, stopped by '{slow_cause}' (one tick of delay: {slow1.max_mm():.2f} mm, '{slow1.safe_cause}'); "
         f"Ts2 1 ms: peak {fast.max_mm():.3f} mm (one tick: {fast1.max_mm():.3f} mm); "
         f"ρ(5 ms) = {rho[0][1]:.3f}, ρ(1 ms) = {rho[0][0]:.3f} without delay; {rho[1][1]:.3f} and {rho[1][0]:.3f} with one tick (the thesis's per-joint analysis); "
-        f"coupled arm without delay ρ(5 ms) = {coupled[1]:.3f}, ρ(1 ms) = {coupled[0]:.3f}; Ts2 1 ms without the joints' friction: peak {fast_nf.max_mm():.3f} mm, stopped by '{fast_nf.safe_cause}'",
+        f"coupled arm without delay ρ(5 ms) = {coupled[1]:.3f}, ρ(1 ms) = {coupled[0]:.3f} (1 ms unstable without friction: the lockstep without the joints' friction "
+        f"peaks at {fast_nf.max_mm():.3f} mm, stopped by '{fast_nf.safe_cause}', the zone logic bounding it); each analysis against its own model: {models(1e-3)}; {models(5e-3)}",
         "",
         ok,
         "Fig. 6.11: 'in the extreme case when T_s2 = 0.005, which is equal to T_s1, the system becomes unstable'",
         f"at the thesis's delay (0): lockstep Ts2 5 ms: peak > {STABLE_BOUND_MM:.2f} mm or the position monitor trips, Ts2 1 ms: peak ≤ {STABLE_BOUND_MM:.2f} mm; and ρ(5 ms) > 1 > ρ(1 ms) "
-        f"(ρ: the larger joint's). At one tick of delay reported: ρ and the lockstep {'agree' if agree_at_one_tick else 'DISAGREE'} at both Ts2",
+        f"(ρ: the larger joint's); and each analysis agrees with its own held model on growth or decay at both Ts2 (per joint {'agree' if per_joint_agrees else 'DISAGREE'}, "
+        f"coupled {'agree' if coupled_agrees else 'DISAGREE'}). At one tick of delay reported: ρ and the lockstep {'agree' if agree_at_one_tick else 'DISAGREE'} at both Ts2",
         {"Ts2 1 ms (Ts1 5 ms)": fast, "Ts2 = Ts1 = 5 ms": slow, "Ts2 1 ms, delay 1 tick": fast1, "Ts2 = Ts1, delay 1 tick": slow1},
         plot,
         kind="matches",
-        tolerance=f"stable: ρ < 1 and the lockstep within {STABLE_BOUND_MM:.2f} mm; unstable: ρ > 1 and the lockstep beyond it or tripped",
-        source=STABILITY_SOURCE + "; the detector is tested on a stable and an unstable run",
+        tolerance=f"stable: ρ < 1 and the lockstep within {STABLE_BOUND_MM:.2f} mm; unstable: ρ > 1 and the lockstep beyond it or tripped; "
+        "each ρ's held model grows (error ×3 and the effort at its limit) where ρ > 1 and decays (inside half its start) where ρ < 1",
+        source=STABILITY_SOURCE + "; the detector is tested on a stable and an unstable run; the held models: knee_ctl/thesis/held.py",
         spectral_radius={"delay_0": {"ts2_1ms": _r(rho[0][0], 4), "ts2_5ms": _r(rho[0][1], 4)}, "delay_1": {"ts2_1ms": _r(rho[1][0], 4), "ts2_5ms": _r(rho[1][1], 4)}},
         coupled_spectral_radius={"delay_0": {"ts2_1ms": _r(coupled[0], 4), "ts2_5ms": _r(coupled[1], 4)}},
+        own_models={f"ts2_{ts * 1e3:g}ms": {"per_joint": [h.text() for _, h in per_joint[ts]], "coupled": coupled_runs[ts][1].text()} for ts in (1e-3, 5e-3)},
         peak_without_friction_mm={"ts2_1ms": _r(fast_nf.max_mm(), 4)},
         stopped_by={"ts2_1ms": fast_cause, "ts2_5ms": slow_cause, "ts2_1ms_delay_1": fast1.safe_cause, "ts2_5ms_delay_1": slow1.safe_cause},
         one_tick_model_agrees_with_lockstep=agree_at_one_tick,
@@ -628,15 +752,21 @@ def ts1_stable(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -
     )
 
 
-def matched_speed_scale(claim: Case, baseline: Case, iterations: int = 8) -> float:
+#: The seeds the matched-speed hand scale is tuned on: none of them is a check's (1–32, and
+#: 33–143 for Fig. 6.8), so the peak errors compared at that scale are held out.
+TUNING_SEEDS = (901, 902)
+
+
+def matched_speed_scale(claim: Case, baseline: Case, iterations: int = 7, seeds: tuple[int, ...] = TUNING_SEEDS) -> float:
     """The factor on the claim's hand (force and noise of eq. 6.17) that makes its mean speed
-    along the boundary the baseline's (seed 1, bisection on a log scale)."""
-    goal = run(baseline).tangential_speed_mm_s()
+    along the boundary the baseline's, both averaged over `seeds` (bisection on a log scale
+    from 0.05 to 1: 7 halvings leave it within 2.4 %)."""
+    goal = float(np.mean([run(replace(baseline, seed=k)).tangential_speed_mm_s() for k in seeds]))
     lo, hi = 0.05, 1.0
     for _ in range(iterations):
         mid = float(np.sqrt(lo * hi))
         c = replace(claim, hand_force_n=claim.hand_force_n * mid, hand_noise_n=claim.hand_noise_n * mid)
-        if run(c).tangential_speed_mm_s() > goal:
+        if np.mean([run(replace(c, seed=k)).tangential_speed_mm_s() for k in seeds]) > goal:
             hi = mid
         else:
             lo = mid
@@ -645,8 +775,12 @@ def matched_speed_scale(claim: Case, baseline: Case, iterations: int = 8) -> flo
 
 def error_at_matched_speed(cid: str, joint_case: Case, damp_case: Case, seeds: tuple[int, ...], plot: Plot | None, quote: str, what: str) -> dict:
     """Modified damping's peak error against implicit joint control's, at the same hand (the
-    literal claim) and at the same speed along the boundary (the hand scaled down for modified
-    damping, which otherwise slides several times faster: the error grows with speed)."""
+    literal claim: it fails) and at the same speed along the boundary (the hand scaled down
+    for modified damping, which otherwise slides several times faster: the error grows with
+    speed). The scale is tuned on TUNING_SEEDS and the comparison made on the check's seeds,
+    which it never saw."""
+    if set(seeds) & set(TUNING_SEEDS):
+        raise ValueError(f"{cid}: the check's seeds must not include the tuning seeds {TUNING_SEEDS}")
     scale = matched_speed_scale(damp_case, joint_case)
     slow_case = replace(damp_case, hand_force_n=damp_case.hand_force_n * scale, hand_noise_n=damp_case.hand_noise_n * scale)
     held_case = replace(damp_case, strategy={**damp_case.strategy, "normal_feedforward": True})
@@ -672,7 +806,8 @@ def error_at_matched_speed(cid: str, joint_case: Case, damp_case: Case, seeds: t
         cid,
         what,
         "smaller",
-        f"same hand: peak {same_force.text('mm', 3)}; same speed (hand ×{scale:.3f}): peak {same_speed.text('mm', 3)}, speed {speeds.text('mm/s', 2)}",
+        f"the thesis's claim at the same hand {'holds' if same_force.below_zero() else 'FAILS'}: peak {same_force.text('mm', 3)}; "
+        f"same speed (hand ×{scale:.3f}, tuned on seeds {', '.join(map(str, TUNING_SEEDS))}; the pairs held out): peak {same_speed.text('mm', 3)}, speed {speeds.text('mm/s', 2)}",
         "mm",
         same_force.below_zero(),
         quote,
@@ -685,11 +820,14 @@ def error_at_matched_speed(cid: str, joint_case: Case, damp_case: Case, seeds: t
         {"implicit joint": joint, "damping, same hand": damp, f"damping, hand ×{scale:.2f} (same speed)": slow, "damping with θ̇_d2": held},
         plot,
         difference={
-            "cause": "modified damping slides several times faster along the boundary at the same hand, and the error grows with speed",
-            "shown_by": f"the hand scaled by {scale:.3f} for modified damping, so both slide at the same speed: peak {same_speed.text('mm', 3)}",
+            "cause": "the thesis's claim at the same hand fails: modified damping slides several times faster along the boundary at the same hand, and the error grows with speed",
+            "shown_by": f"the hand scaled by {scale:.3f} for modified damping (tuned on seeds {', '.join(map(str, TUNING_SEEDS))} so that both slide at the same speed), "
+            f"on the held-out seeds: peak {same_speed.text('mm', 3)}, speed {speeds.text('mm/s', 2)}",
             "shown": same_speed.below_zero(),
         },
         hand_scale_for_matched_speed=_r(scale, 4),
+        hand_scale_tuned_on_seeds=list(TUNING_SEEDS),
+        thesis_claim_at_same_hand="holds" if same_force.below_zero() else "fails",
         peak_change_same_hand_mm=same_force.record(),
         peak_change_same_speed_mm=same_speed.record(),
         speed_change_same_speed_mm_s=speeds.record(),
@@ -711,24 +849,37 @@ def fig6_15_error(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE
 
 
 def fig6_16(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS) -> dict:
+    """Fig. 6.16 shows the position error over the run: judged on its peak. Two candidate
+    causes of a peak not reduced are measured and reported: the peak coming at the first
+    contact, before the integral (on beyond 0.05 mm, τ_i 0.1 s) builds up (the peak while
+    sliding, from 0.3 s after contact, is compared too), and the hand's random push changing
+    faster than the integral acts (the same runs without eq. 6.17's noise)."""
     plain_case = replace(FIG66, strategy=DAMPING)
     integ_case = replace(FIG66, strategy={**DAMPING, **INTEGRAL})
     plain, integ = run(plain_case), run(integ_case)
     mean = paired(integ_case, plain_case, Run.mean_zone3_mm, seeds)
     peak = paired(integ_case, plain_case, Run.max_mm, seeds)
+    sliding = paired(integ_case, plain_case, Run.along_max_mm, seeds)
+    at_contact = sum(run(replace(plain_case, seed=k)).overshoot_a_mm() >= run(replace(plain_case, seed=k)).max_mm() - 1e-9 for k in seeds)
+    quiet_plain, quiet_integ = run(replace(plain_case, hand_noise_n=0.0)), run(replace(integ_case, hand_noise_n=0.0))
     return _entry(
         "fig6.16",
         "modified damping with integral action (zone III beyond 0.05 mm, clamped 0.5 N·m): smaller position error",
         "smaller",
-        f"mean penetration changed by {mean.text('mm')}; peak by {peak.text('mm', 3)}",
+        f"peak penetration changed by {peak.text('mm', 3)} (the baseline's peak at first contact on {at_contact} of {len(seeds)} seeds); "
+        f"peak while sliding (from 0.3 s after contact) by {sliding.text('mm', 3)}; without the hand's noise the peak {quiet_plain.max_mm():.4f} → {quiet_integ.max_mm():.4f} mm; "
+        f"mean penetration by {mean.text('mm')}",
         "mm",
-        mean.below_zero(),
+        peak.below_zero(),
         "Fig. 6.16: 'It can be seen that position error is reduced by the integral gain'",
-        "the mean penetration while sliding along the boundary, integral − none, below 0 (paired 95 % interval); the peak reported",
+        "the peak penetration (what the figure shows), integral − none, below 0 (paired 95 % interval); the peak while sliding, the noiseless pair and the mean reported",
         {"damping (6.15)": plain, "damping + integral (6.16)": integ},
         plot,
-        mean_change_mm=mean.record(),
         peak_change_mm=peak.record(),
+        sliding_peak_change_mm=sliding.record(),
+        mean_change_mm=mean.record(),
+        peak_at_contact_seeds=int(at_contact),
+        noiseless_peak_mm={"without": _r(quiet_plain.max_mm(), 4), "with": _r(quiet_integ.max_mm(), 4)},
     )
 
 

@@ -19,52 +19,54 @@ from knee_ctl.arm.dynamics import ArmDynamics
 from knee_ctl.config import scenario
 from knee_ctl.thesis.check_chapter6 import DAMPING, DIRECTION_SOURCE, SEEDS_LARGE, _entry, _r, easier, error_at_matched_speed, paired
 from knee_ctl.thesis.closed_form import K_NM_PER_UNIT
-from knee_ctl.thesis.two_link import Case, Cone, Contour, Dome, Run, cartesian_gains, run
+from knee_ctl.thesis.two_link import Case, Cone, Contour, Dome, Line, Run, cartesian_gains, run
 from knee_ctl.thesis.verdict import Effect, judge
 
 F20 = 20.0 / math.sqrt(2.0)
 FIG712 = Case(radius_mm=20.0, zone2_mm=10.0, hand_force_n=F20, hand_noise_n=F20, duration_s=6.0)
 THESIS_MM = 0.4
-#: The push the thesis's surgeon gave, "about 20 N", to one significant figure: 15–25 N.
-FORCE_SPREAD = (0.75, 1.25)
-
-
-def about_band_mm(printed_mm: float) -> tuple[float, float]:
-    """An "about X mm when the external force is 20 N": X to one significant figure (± half
-    its last digit) at the surgeon's "about 20 N" to one significant figure (15–25 N). The zone
-    III error is the spring's deflection, linear in the push (4.46: F_s/K_p), so the push's
-    spread scales the band: [(X − h)·0.75, (X + h)·1.25]."""
-    half = 0.05 if printed_mm < 1.0 else 0.5
-    return (round((printed_mm - half) * FORCE_SPREAD[0], 4), round((printed_mm + half) * FORCE_SPREAD[1], 4))
-
-
-BAND_MM = about_band_mm(THESIS_MM)
-ABOUT_SOURCE = (
-    "the printed figure to one significant figure at the surgeon's 'about 20 N' to one (15–25 N): the zone III error is the spring's deflection, "
-    "linear in the push (4.46), so [(X − 0.05)·0.75, (X + 0.05)·1.25]; fixed from the print before the run"
+#: "About 0.4 mm when the external force is 20 N" to the print's one figure: ± 0.05 mm. Our
+#: hand peaks at 20 N, the force the thesis reads the error at, so the push adds no spread; the
+#: seeds' spread is the mean's 95 % interval, which must lie inside.
+PRINT_HALF_MM = 0.05
+PRINT_SOURCE = (
+    "the printed figure to its one figure (± 0.05 mm), at our hand's 20 N peak (the force the thesis reads the error at); "
+    "the mean over the seeds, its 95 % t-interval inside the band; fixed from the print before the run"
 )
 
 
-def fig7_12(plot=None) -> dict:
-    r = run(FIG712)
-    peak = r.max_mm()
-    ok = BAND_MM[0] <= peak <= BAND_MM[1]
+def _peaks(case: Case, seeds: tuple[int, ...]) -> list[Run]:
+    return [run(replace(case, seed=k)) for k in seeds]
+
+
+def _mean_interval(values: list[float]) -> tuple[float, float, float]:
+    e = Effect(tuple(range(len(values))), tuple(values))
+    lo, hi = e.interval
+    return e.mean, lo, hi
+
+
+def fig7_12(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
+    rs = _peaks(FIG712, seeds)
+    mean, lo, hi = _mean_interval([r.max_mm() for r in rs])
+    band = (round(THESIS_MM - PRINT_HALF_MM, 4), round(THESIS_MM + PRINT_HALF_MM, 4))
+    ok = band[0] <= lo and hi <= band[1] and all(r.safe_cause == "none" for r in rs)
     return _entry(
         "fig7.12",
         "20 mm circle (zones 10/20 mm), independent joint control, hand peak 20 N: radius error",
         THESIS_MM,
-        _r(peak),
+        _r(mean),
         "mm",
         ok,
         "7.3.1, Fig. 7.12: 'The radius error is about 0.4mm when the external force is 20N'",
-        f"peak radius error in {BAND_MM[0]:g}–{BAND_MM[1]:g} mm",
-        {"Fig. 7.12": r},
+        f"mean peak radius error {mean:.3f} mm (95 % [{lo:.3f}, {hi:.3f}], {len(seeds)} seeds) inside {band[0]:g}–{band[1]:g} mm, no seed stopped",
+        {"Fig. 7.12": rs[0]},
         plot,
         kind="matches",
-        tolerance=f"{BAND_MM[0]:g}–{BAND_MM[1]:g} mm",
-        source=ABOUT_SOURCE,
-        rel_error=_r(abs(peak - THESIS_MM) / THESIS_MM, 4),
-        mean_hand_force_n=_r(r.mean_hand_force_n(), 2),
+        tolerance=f"{band[0]:g}–{band[1]:g} mm (the mean's 95 % interval inside)",
+        source=PRINT_SOURCE,
+        rel_error=_r(abs(mean - THESIS_MM) / THESIS_MM, 4),
+        peak_mm_by_seed=[_r(r.max_mm()) for r in rs],
+        mean_hand_force_n=_r(rs[0].mean_hand_force_n(), 2),
     )
 
 
@@ -212,27 +214,76 @@ SQUARE_POINTS_MM = tuple(
 )
 FIG713 = replace(FIG712, shape=Contour(SQUARE_POINTS_MM, 10.0), hand_turn_mm=20.0)
 THESIS_RECT_MM = 0.5
-RECT_BAND_MM = about_band_mm(THESIS_RECT_MM)
 
 
-def fig7_13(plot=None) -> dict:
-    r = run(FIG713)
-    peak = r.max_mm()
+def fig7_13(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
+    """Fig. 7.13 against Fig. 7.12 on the same seeds: the thesis ran both with the same gains and
+    push (7.3.1), so the pair's difference cancels what the two share, and with it the model's
+    known differences (the joints' friction, the drawn gain profile, the hand): what is left is
+    the rectangle's corners. Thesis: 0.5 − 0.4 = 0.1 mm, each to its one figure, so 0 to 0.2 mm.
+    The absolute figure is reported against its own print band."""
+    rect, circ = _peaks(FIG713, seeds), _peaks(FIG712, seeds)
+    diff = Effect(tuple(seeds), tuple(a.max_mm() - b.max_mm() for a, b in zip(rect, circ, strict=True)))
+    dlo, dhi = diff.interval
+    band = (round(THESIS_RECT_MM - THESIS_MM - 2 * PRINT_HALF_MM, 4) + 0.0, round(THESIS_RECT_MM - THESIS_MM + 2 * PRINT_HALF_MM, 4))
+    mean, lo, hi = _mean_interval([r.max_mm() for r in rect])
+    own = (round(THESIS_RECT_MM - PRINT_HALF_MM, 4), round(THESIS_RECT_MM + PRINT_HALF_MM, 4))
+    ok = band[0] <= dlo and dhi <= band[1] and all(r.safe_cause == "none" for r in rect)
     return _entry(
         "fig7.13",
-        "40 mm rectangle (a B-spline through its sides' points), independent joint control, hand peak 20 N: largest error in zone III",
-        THESIS_RECT_MM,
-        _r(peak),
+        "40 mm rectangle (a B-spline through its sides' points), independent joint control, hand peak 20 N: largest error in zone III, against Fig. 7.12's circle on the same seeds",
+        _r(THESIS_RECT_MM - THESIS_MM),
+        _r(diff.mean),
         "mm",
-        RECT_BAND_MM[0] <= peak <= RECT_BAND_MM[1] and r.safe_cause == "none",
-        "7.3.1, Fig. 7.13: 'The maximum position error in zone III is about 0.5mm when the external force is 20N'",
-        f"peak penetration in {RECT_BAND_MM[0]:g}–{RECT_BAND_MM[1]:g} mm, the target not stopped ('{r.safe_cause}')",
-        {"Fig. 7.13": r},
+        ok,
+        "7.3.1, Fig. 7.13: 'The maximum position error in zone III is about 0.5mm when the external force is 20N' (Fig. 7.12: 'about 0.4mm')",
+        f"peak rectangle − circle {diff.text('mm', 3)} inside {band[0]:g}–{band[1]:g} mm, no seed stopped; the rectangle's own mean peak {mean:.3f} mm "
+        f"(95 % [{lo:.3f}, {hi:.3f}]) is {'inside' if own[0] <= lo and hi <= own[1] else 'OUTSIDE'} its print's {own[0]:g}–{own[1]:g} mm",
+        {"Fig. 7.13": rect[0]},
         plot,
         kind="matches",
-        tolerance=f"{RECT_BAND_MM[0]:g}–{RECT_BAND_MM[1]:g} mm",
-        source=ABOUT_SOURCE,
-        rel_error=_r(abs(peak - THESIS_RECT_MM) / THESIS_RECT_MM, 4),
+        tolerance=f"{band[0]:g}–{band[1]:g} mm (the paired difference's 95 % interval inside)",
+        source="the two printed figures to one figure each (± 0.05 mm): their difference 0.1 ± 0.1 mm; paired seeds, so the two figures' shared differences "
+        "from the thesis's rig cancel; fixed from the print before the run",
+        rel_error=_r(abs(mean - THESIS_RECT_MM) / THESIS_RECT_MM, 4),
+        difference_change_mm=diff.record(),
+        rectangle_peak_mm={"mean": _r(mean), "ci95": [_r(lo), _r(hi)], "print_band": list(own)},
+    )
+
+
+#: Fig. 7.11's "20mm horizontal motion constraint": a 20 mm line from the start along +x, its
+#: walls 0.01 mm either side (the line itself the boundary, to the lattice's resolution), zone II
+#: 0.008 mm; the gains of Fig. 7.12 (K_p 10000, K_d 80 units); the hand pushes about 20 N along X
+#: and 4 N along Y ("the external force is about 20N and 4N along X and Y axes"): eq. 6.17's
+#: push of 20.4 N from 400 mm behind and 80 mm below the start, without noise, so every seed is
+#: the same run.
+FIG711 = replace(FIG712, shape=Line(20.0, 0.02, 0.008), hand_centre_offset_mm=(-400.0, -80.0), hand_turn_mm=1000.0, hand_force_n=20.4, hand_noise_n=0.0)
+THESIS_Y_MM = 0.08
+
+
+def fig7_11(plot=None) -> dict:
+    r = run(FIG711)
+    y, x = np.abs(r.xy_mm[:, 1]), r.xy_mm[:, 0]
+    along = float(y[x <= FIG711.shape.length_mm - 1.0].max()) if isinstance(FIG711.shape, Line) else float(y.max())
+    peak = float(y.max())
+    fx, fy = float(np.max(r.force_n[:, 0])), float(np.max(np.abs(r.force_n[:, 1])))
+    return _entry(
+        "fig7.11",
+        "20 mm line along X (its walls 0.01 mm from it), independent joint control (10000/80 units), hand about 20 N along X and 4 N along Y: the Y error",
+        THESIS_Y_MM,
+        _r(peak),
+        "mm",
+        peak <= THESIS_Y_MM and r.safe_cause == "none",
+        "7.3.1, Fig. 7.11: 'Position error in Y axis is less than 0.08mm when the external force is about 20N and 4N along X and Y axes, respectively'",
+        f"the largest |Y| ≤ {THESIS_Y_MM:g} mm, not stopped ('{r.safe_cause}'): ours {peak:.3f} mm ({along:.3f} mm before the last 1 mm of the line), "
+        f"at hand forces up to {fx:.1f} N along X and {fy:.1f} N along Y",
+        {"Fig. 7.11": r},
+        plot,
+        kind="beats",
+        tolerance=f"|Y| ≤ {THESIS_Y_MM:g} mm",
+        source="the thesis's printed bound",
+        y_error_before_the_end_mm=_r(along),
+        hand_force_max_n={"x": _r(fx, 2), "y": _r(fy, 2)},
     )
 
 
@@ -292,6 +343,40 @@ FIG718 = replace(FIG712, strategy=thesis_cartesian(1e2, 5000.0))
 FIG719 = replace(FIG712, strategy=thesis_cartesian(1e2, 2500.0))
 
 
+#: "Speeds of the thesis's order": within a factor of ten of the hand-guided speed 7.5.1 gives
+#: ("when the speed of the manipulator was 6 mm/sec."; 7.5.2 cuts at 6 and 12 mm/s), along the
+#: boundary, on every seed.
+THESIS_SPEED_MM_S = 6.0
+SPEED_ORDER = (THESIS_SPEED_MM_S / 10.0, THESIS_SPEED_MM_S * 10.0)
+REGIME_SOURCE = (
+    "the regime the thesis's figures show: the robot never in the safe state (the position monitor or another cause), no arm joint's effort at its limit, "
+    f"and the speed along the boundary within a factor of ten of 7.5.1's 6 mm/s ({SPEED_ORDER[0]:g}–{SPEED_ORDER[1]:g} mm/s), on every seed"
+)
+
+
+def regime(cases: dict[str, Case], seeds: tuple[int, ...]) -> dict:
+    """Whether each case's runs over `seeds` are in the regime the thesis describes
+    (REGIME_SOURCE): the seeds stopped, the seeds saturated, the speeds' range."""
+    out = {}
+    for name, case in cases.items():
+        rs = [run(replace(case, seed=k)) for k in seeds]
+        speeds = [r.tangential_speed_mm_s() for r in rs]
+        stopped = sum(r.safe_cause != "none" for r in rs)
+        saturated = sum(r.saturated_share > 0.0 for r in rs)
+        in_order = all(SPEED_ORDER[0] <= v <= SPEED_ORDER[1] for v in speeds)
+        out[name] = {"stopped_seeds": stopped, "saturated_seeds": saturated, "speed_mm_s": [_r(min(speeds), 2), _r(max(speeds), 2)], "in_regime": stopped == 0 and saturated == 0 and in_order}
+    return out
+
+
+def regime_text(reg: dict) -> str:
+    parts = []
+    for name, g in reg.items():
+        lo, hi = g["speed_mm_s"]
+        state = "in the thesis's regime" if g["in_regime"] else "NOT in the thesis's regime"
+        parts.append(f"{name}: {state} ({g['stopped_seeds']} seeds stopped, {g['saturated_seeds']} saturated, {lo:g}–{hi:g} mm/s)")
+    return "; ".join(parts)
+
+
 def fig7_16_19(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     """7.3.2's gains: a K_dc much smaller along the tangent than the normal (Fig. 7.16) drops the
     stiffness along the boundary ("slippery" movement, the error jumps); an isotropic K_pc does not
@@ -303,7 +388,9 @@ def fig7_16_19(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     e19 = paired(FIG719, FIG716, Run.max_mm, seeds)
     e17 = paired(FIG717, FIG718, Run.max_mm, seeds)
     speed17 = paired(FIG717, FIG718, Run.tangential_speed_mm_s, seeds)
-    ok = e18.below_zero() and e19.below_zero() and e17.above_zero()
+    reg = regime({"7.16": FIG716, "7.17": FIG717, "7.18": FIG718, "7.19": FIG719}, seeds)
+    directions = e18.below_zero() and e19.below_zero() and e17.above_zero()
+    ok = directions and all(g["in_regime"] for g in reg.values())
     stops = {k: r.safe_cause for k, r in runs.items()}
     return _entry(
         "fig7.16-7.19",
@@ -311,14 +398,19 @@ def fig7_16_19(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
         "K_dc diag(5000, 5000) or (5000, 2500) does (7.18, 7.19)",
         "7.18, 7.19 less; 7.17 more",
         f"peak 7.18 − 7.16 {e18.text('mm', 3)}; 7.19 − 7.16 {e19.text('mm', 3)}; 7.17 − 7.18 {e17.text('mm', 3)} (speed along the boundary {speed17.text('mm/s', 1)}); "
-        f"seed 1 peaks {' / '.join(f'{r.max_mm():.3f}' for r in runs.values())} mm, stopped by {' / '.join(stops.values())}",
+        f"seed 1 peaks {' / '.join(f'{r.max_mm():.3f}' for r in runs.values())} mm, stopped by {' / '.join(stops.values())}; "
+        f"directions {'as the thesis' if directions else 'NOT as the thesis'}; {regime_text(reg)}",
         "mm",
         ok,
         "7.3.2: 'a resistance drop and thus a slippery movement occurs around position B' (7.16) … 'a drop in stiffness still happens at positions C and E' (7.17) … "
         "'the stiffness along the boundary remains almost the same' (7.18) … 'confirmed by further experiments' (7.19)",
-        "peak penetration, paired 95 % intervals: 7.18 − 7.16 and 7.19 − 7.16 below 0, 7.17 − 7.18 above 0; the printed gains (thesis units × 0.135), our safeguards off",
+        "peak penetration, paired 95 % intervals: 7.18 − 7.16 and 7.19 − 7.16 below 0, 7.17 − 7.18 above 0; and every run in the thesis's regime "
+        f"(no safe state, no saturation, {SPEED_ORDER[0]:g}–{SPEED_ORDER[1]:g} mm/s along the boundary); the printed gains (thesis units × 0.135), our safeguards off",
         {f"Fig. {k}": r for k, r in runs.items()},
         plot,
+        tolerance="95 % interval of each paired effect excludes 0 on the thesis's side; each run in the thesis's regime",
+        source=DIRECTION_SOURCE + "; " + REGIME_SOURCE,
+        regime=reg,
         peak_change_mm={"7.18-7.16": e18.record(), "7.19-7.16": e19.record(), "7.17-7.18": e17.record()},
         speed_change_7_17_vs_7_18_mm_s=speed17.record(),
         stopped_by=stops,
@@ -332,19 +424,23 @@ def safeguards(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     guarded_case = replace(FIG716, strategy=thesis_cartesian(1e2, 10.0, safeguards=True))
     bare, guarded = run(FIG716), run(guarded_case)
     less: Effect = paired(guarded_case, FIG716, Run.max_mm, seeds)
+    reg = regime({"7.16's gains": FIG716, "7.16's gains, safeguards on": guarded_case}, seeds)
     return _entry(
         "ch7.safeguards",
         "7.3.2's Cartesian gain safeguards (tangential K_dc ≥ ½ normal, no joint with both gains tiny) on Fig. 7.16's gains: smaller error",
         "smaller",
-        f"peak with − without {less.text('mm', 3)}; seed 1 {guarded.max_mm():.3f} vs {bare.max_mm():.3f} mm (stopped by '{guarded.safe_cause}' / '{bare.safe_cause}')",
+        f"peak with − without {less.text('mm', 3)}; seed 1 {guarded.max_mm():.3f} vs {bare.max_mm():.3f} mm (stopped by '{guarded.safe_cause}' / '{bare.safe_cause}'); {regime_text(reg)}",
         "mm",
-        less.below_zero() and guarded.safe_cause == "none",
+        less.below_zero() and all(g["in_regime"] for g in reg.values()),
         "7.3.2: 'one solution is not to give very small values to both proportional and derivative gains for a joint motor at the same time' … "
         "'values of components of the Cartesian damping matrix K_dc should not have too big a difference'",
-        "peak penetration with the safeguards − without, below 0 (paired 95 % interval), and the guarded run not stopped",
+        "peak penetration with the safeguards − without, below 0 (paired 95 % interval), and both in the thesis's regime "
+        f"(no safe state, no saturation, {SPEED_ORDER[0]:g}–{SPEED_ORDER[1]:g} mm/s along the boundary, every seed)",
         {"7.16's gains": bare, "7.16's gains, safeguards on": guarded},
         plot,
-        source=DIRECTION_SOURCE,
+        tolerance="95 % interval of the paired effect excludes 0 on the thesis's side; each run in the thesis's regime",
+        source=DIRECTION_SOURCE + "; " + REGIME_SOURCE,
+        regime=reg,
         peak_change_mm=less.record(),
     )
 
@@ -352,6 +448,7 @@ def safeguards(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
 def checks() -> list[tuple[str, Callable[..., dict]]]:
     return [
         ("ch7.coupling", coupling),
+        ("fig7.11", fig7_11),
         ("fig7.12", fig7_12),
         ("fig7.13", fig7_13),
         ("fig7.14-7.15", fig7_14_15),

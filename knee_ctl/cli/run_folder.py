@@ -54,7 +54,7 @@ def _guarded(command: str, also: tuple[str, ...], work: Callable[[argparse.Names
 
 
 def _export(args: argparse.Namespace) -> list[Path]:
-    both = not (args.csv or args.mcap)
+    both = not (args.csv or args.mcap or args.mesh)
     written: list[Path] = []
     if args.mcap or both:
         from knee_ctl.run_folder.mcap_log import write_mcap
@@ -64,6 +64,10 @@ def _export(args: argparse.Namespace) -> list[Path]:
         from knee_ctl.run_folder.export import export_csv
 
         written += export_csv(args.run)
+    if args.mesh or (both and (Path(args.run) / "workpiece.npz").is_file()):
+        from knee_ctl.run_folder.export import export_cut_mesh
+
+        written.append(export_cut_mesh(args.run, args.mesh or "ply"))
     return written
 
 
@@ -92,12 +96,15 @@ def add_commands(subparsers) -> None:
         description=(
             "Write RUN/export.mcap (the tables written after the fact, for folders without the run.mcap recorded during the run: "
             "every tick on /knee/state, every host cycle on /knee/host_cycle, the summary on /knee/summary; "
-            "JSON with a JSON Schema per channel, units in its descriptions) and RUN/telemetry.csv, RUN/host_cycles.csv (header with units). Without --csv or --mcap, both."
+            "JSON with a JSON Schema per channel, units in its descriptions) and RUN/telemetry.csv, RUN/host_cycles.csv (header with units); "
+            "for a run that cut a workpiece, RUN/cut.ply or RUN/cut.stl: the surface it left, in mm in the base frame, the PLY with each vertex's deviation from the plan (deviation_mm, "
+            "> 0 past it), a flag for the cut surface (cut) and a colour. Without --csv, --mcap or --mesh, all that the folder has."
         ),
     )
     p.add_argument("run", type=Path, metavar="RUN", help=_RUN_HELP)
     p.add_argument("--csv", action="store_true", help="write telemetry.csv and host_cycles.csv")
     p.add_argument("--mcap", action="store_true", help="write export.mcap")
+    p.add_argument("--mesh", choices=("ply", "stl"), help="write the cut's surface as cut.ply (with the deviation per vertex) or cut.stl")
     p.set_defaults(func=cmd_export)
 
     p = subparsers.add_parser(

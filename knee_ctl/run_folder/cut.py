@@ -314,12 +314,13 @@ def lattice_for(spec: dict[str, Any]) -> float:
     return min(LATTICE_M, width / 4) if width else LATTICE_M
 
 
-def measure_cut(initial: Grid, final: Grid, constraint: Constraint, compensation: Compensation, lattice_m: float = LATTICE_M) -> dict[str, Any]:
+def measure_cut(initial: Grid, final: Grid, constraint: Constraint, compensation: Compensation, lattice_m: float = LATTICE_M, faces_out: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
     """The cut of a run: `initial` and `final` are the workpiece's grid at its start and end,
     `constraint` the one the cutter's point obeyed, `compensation` the cutter's solid about it,
     `lattice_m` the spacing at which its distance is evaluated (rounded to whole voxels, at
     least one, never coarser than it). Returns the ``cut`` figures (mm, mm³) and, under ``measure``, how it was
-    measured."""
+    measured. With `faces_out`, the cut surface's face centres (``points_m``, (n, 3)) and their
+    signed distance past the plan (``past_m``) are put in it (for the exported mesh)."""
     if initial.materials.shape != final.materials.shape or not np.allclose(initial.origin_m, final.origin_m) or initial.voxel_m != final.voxel_m:
         raise ValueError("the initial and final workpiece grids differ in shape, origin or voxel size")
     h = initial.voxel_m
@@ -396,6 +397,8 @@ def measure_cut(initial: Grid, final: Grid, constraint: Constraint, compensation
     else:
         inside = lat.upsample(pen, lo, hi) <= (compensation.radius_m if compensation.kind == "ball" else 0.0)
 
+    if faces_out is not None:
+        faces_out.update(points_m=faces, past_m=d_faces)
     planned = was_c & inside
     hit = removed_c & inside
     d_plus = np.maximum(d_faces, 0.0) * 1e3

@@ -50,3 +50,29 @@ def export_csv(run_dir: str | Path) -> list[Path]:
         write_csv(run.path / "telemetry.csv", run.columns, run.telemetry, STATE_COLUMN_DOCS, INTEGER_STATE_COLUMNS),
         write_csv(run.path / "host_cycles.csv", run.host_columns, run.host, HOST_COLUMN_DOCS, INTEGER_HOST_COLUMNS),
     ]
+
+
+def export_cut_mesh(run_dir: str | Path, fmt: str = "ply") -> Path:
+    """Writes the cut's surface, ``cut.ply`` (with the deviation from the plan per vertex) or
+    ``cut.stl``, from the run folder's workpiece.npz, measured against the plan as the summary's
+    ``cut`` is (scenario.json's constraint and cutter); returns its path."""
+    from knee_ctl.config.resolved import MaterialCuttingConfig
+    from knee_ctl.config.scenario import build_constraint
+    from knee_ctl.run_folder.cut_mesh import cut_mesh, write_mesh
+    from knee_ctl.run_folder.read import RunFolderError, _scenario
+    from knee_ctl.run_folder.workpiece import FILE_NAME, plan_measure, read_workpiece
+
+    path = Path(run_dir)
+    if not (path / FILE_NAME).is_file():
+        raise RunFolderError(f'{path}: has no {FILE_NAME} (only a run with [cutting] model = "material" keeps its workpiece)')
+    if not (path / "scenario.json").is_file():
+        raise RunFolderError(f"{path}: not a complete run folder, it has no scenario.json (knee-ctl run or knee-ctl sim writes one)")
+    resolved = _scenario(path / "scenario.json")
+    if not isinstance(resolved.cutting, MaterialCuttingConfig):
+        raise RunFolderError(f"{path}: its scenario.json has no material cutting model, so its {FILE_NAME} has no plan to be measured against")
+    try:
+        initial, final, _ = read_workpiece(path / FILE_NAME)
+    except (KeyError, ValueError) as e:
+        raise RunFolderError(f"{path / FILE_NAME}: cannot be read as a workpiece ({e})") from None
+    mesh, _ = cut_mesh(initial, final, *plan_measure(resolved, build_constraint(resolved)))
+    return write_mesh(mesh, path / f"cut.{fmt}")

@@ -107,6 +107,20 @@ def wait_for(path: Path, timeout_s: float = WAIT_S) -> bool:
     return True
 
 
+def plan_measure(resolved: Resolved, constraint: Constraint) -> tuple[Constraint, Compensation, float]:
+    """What the cut is measured against: with plan = "centre", the constraint the centre obeyed,
+    `constraint`, and the cutter's compensation; with "surface", the stated surface itself
+    (the centre obeyed its offset) and none. With the lattice's spacing for it."""
+    cutting = resolved.cutting
+    assert isinstance(cutting, MaterialCuttingConfig)
+    plan = resolved.plan
+    if plan is not None and plan.stated == "surface" and plan.constraint is not None:
+        from knee_ctl.constraint.spec import build_from_spec
+
+        return build_from_spec(plan.constraint), Compensation("none"), lattice_for(plan.constraint)
+    return constraint, Compensation.for_cutter(cutting.cutter), lattice_for(resolved.constraint)
+
+
 def cut_summary(resolved: Resolved, constraint: Constraint, path: Path, note: str | None = None) -> dict[str, Any]:
     """The summary's ``cut`` object from the run folder's workpiece.npz: the cut against the
     plan (with plan = "centre", the constraint the centre obeyed, `constraint`, grown by the
@@ -116,13 +130,7 @@ def cut_summary(resolved: Resolved, constraint: Constraint, path: Path, note: st
     initial, final, stats = read_workpiece(path)
     t0 = time.perf_counter()
     plan = resolved.plan
-    if plan is not None and plan.stated == "surface" and plan.constraint is not None:
-        # The plan is the stated surface itself; the centre obeyed its offset.
-        from knee_ctl.constraint.spec import build_from_spec
-
-        cut = measure_cut(initial, final, build_from_spec(plan.constraint), Compensation("none"), lattice_for(plan.constraint))
-    else:
-        cut = measure_cut(initial, final, constraint, Compensation.for_cutter(cutting.cutter), lattice_for(resolved.constraint))
+    cut = measure_cut(initial, final, *plan_measure(resolved, constraint))
     cut["measure"]["plan"] = "surface" if plan is not None and plan.stated == "surface" else "centre"
     cut["measure"]["seconds"] = round(time.perf_counter() - t0, 3)
     out = {

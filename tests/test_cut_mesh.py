@@ -144,3 +144,28 @@ def test_write_mesh_refuses_another_format(tmp_path):
 def test_summary_and_mesh_agree_with_the_folders_summary(groove):
     out, summary = groove
     assert json.loads((out / "summary.json").read_text())["cut"]["overcut_max_mm"] == summary["cut"]["overcut_max_mm"]
+
+
+def test_the_report_shows_the_cut_with_the_summarys_figures(groove):
+    """cut.png: drawn from the cut surface's faces, its figures (in its PNG text, and in the
+    report's caption) the summary's; the page embeds it."""
+    import re
+
+    from knee_ctl.run_folder.cut_plot import drawn_figures
+    from knee_ctl.run_folder.report import write_report
+
+    out, summary = groove
+    page = write_report(out).read_text()
+    png = out / "cut.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 30_000
+    c = summary["cut"]
+    drawn = drawn_figures(png)
+    assert drawn is not None
+    assert int(drawn["faces"]) == round(c["cut_surface_mm2"] / c["measure"]["voxel_mm"] ** 2)
+    for k in ("overcut_max_mm", "overcut_rms_mm", "overcut_p95_mm"):
+        assert float(drawn[k]) == pytest.approx(c[k], abs=1e-4), k
+    caption = re.search(r"<figcaption>cut\.png: ([^<]*)</figcaption>", page)
+    assert caption is not None
+    numbers = [float(x) for x in re.findall(r"(?:max|rms|p95) ([0-9.]+) mm", caption.group(1))]
+    assert numbers == pytest.approx([c["overcut_max_mm"], c["overcut_rms_mm"], c["overcut_p95_mm"]], abs=1e-4)
+    assert page.count('<img src="data:image/png;base64,') == 5  # xy, force, gains, timing and the cut

@@ -26,8 +26,9 @@ import numpy as np
 from knee_ctl.constraint import Constraint
 from knee_ctl.run_folder.cut import Compensation, Grid, measure_cut
 
-#: The colour scale's half-range, mm: 7.5's 1 mm, the error the thesis holds the cut to.
-COLOUR_RANGE_MM = 1.0
+#: The colour scale's half-range, mm: at most 7.5's 1 mm (the error the thesis holds the cut
+#: to), at least 0.2 mm (a voxel at the default size); between, the largest deviation's.
+COLOUR_RANGE_MM = (0.2, 1.0)
 #: The never-cut surface's colour (RGBA).
 UNCUT_RGBA = (200, 200, 200, 255)
 FORMATS = ("ply", "stl")
@@ -44,16 +45,25 @@ class CutMesh:
     deviation_m: np.ndarray
 
     def colours(self) -> np.ndarray:
-        """RGBA per vertex: the cut surface on a diverging scale over ±COLOUR_RANGE_MM (blue
-        inside the plan, white on it, red past it), the uncut surface grey."""
-        return deviation_colours(self.deviation_m * 1e3, self.cut)
+        """RGBA per vertex: the cut surface on a diverging scale (blue inside the plan, white on
+        it, red past it; ``colour_range_mm``), the uncut surface grey."""
+        d = self.deviation_m * 1e3
+        return deviation_colours(d, self.cut, colour_range_mm(d[self.cut]))
 
 
-def deviation_colours(deviation_mm: np.ndarray, cut: np.ndarray) -> np.ndarray:
-    """RGBA (uint8) per value: matplotlib's ``coolwarm`` over ±COLOUR_RANGE_MM; grey where not `cut`."""
+def colour_range_mm(deviation_mm: np.ndarray) -> float:
+    """The colour scale's half-range for these deviations: the largest magnitude, rounded up
+    to 0.05 mm, within COLOUR_RANGE_MM (the mesh and the report's picture use the same)."""
+    big = float(np.max(np.abs(deviation_mm))) if len(deviation_mm) else 0.0
+    lo, hi = COLOUR_RANGE_MM
+    return float(min(max(np.ceil(big / 0.05 - 1e-9) * 0.05, lo), hi))
+
+
+def deviation_colours(deviation_mm: np.ndarray, cut: np.ndarray, range_mm: float) -> np.ndarray:
+    """RGBA (uint8) per value: matplotlib's ``coolwarm`` over ±`range_mm`; grey where not `cut`."""
     from matplotlib import colormaps
 
-    t = np.clip(0.5 + 0.5 * np.asarray(deviation_mm) / COLOUR_RANGE_MM, 0.0, 1.0)
+    t = np.clip(0.5 + 0.5 * np.asarray(deviation_mm) / range_mm, 0.0, 1.0)
     rgba = (colormaps["coolwarm"](t) * 255).round().astype(np.uint8)
     rgba[~np.asarray(cut, dtype=bool)] = UNCUT_RGBA
     return rgba

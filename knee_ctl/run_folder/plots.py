@@ -6,7 +6,9 @@
   against time, per axis X and Y (Figs. 7.11–7.13);
 - ``gains_profile.png``: the strategy's K_p and K_d of joint 1 against the depth through
   zone II, moving out and coming back in (Fig. 5.7);
-- ``timing.png``: histograms of tick lateness, tick compute and host compute per cycle.
+- ``timing.png``: histograms of tick lateness, tick compute and host compute per cycle;
+- ``cut.png``, for a run with a workpiece: the cut surface coloured by its distance past the
+  plan, from above and from the side, and its histogram (``knee_ctl.run_folder.cut_plot``).
 
 Figures are drawn on matplotlib's Agg canvas directly, without pyplot's global state, so
 plotting in a process that also shows windows (or in a test) changes nothing there.
@@ -179,12 +181,35 @@ def ensure_xy(run: RunFolder) -> Path:
 PLOT_FILES = ("xy.png", "force_displacement.png", "gains_profile.png", "timing.png")
 
 
+def plot_cut_of(run: RunFolder, path: Path) -> Path:
+    """cut.png (``knee_ctl.run_folder.cut_plot``): the cut against the plan the summary measured it against."""
+    from knee_ctl.config.resolved import MaterialCuttingConfig
+    from knee_ctl.config.scenario import build_constraint
+    from knee_ctl.run_folder.cut_plot import cut_faces, plot_cut
+    from knee_ctl.run_folder.workpiece import FILE_NAME, plan_measure, read_workpiece
+
+    if run.scenario is None or not isinstance(run.scenario.cutting, MaterialCuttingConfig):
+        raise RunFolderError(f"{run.path}: its scenario.json has no material cutting model, so its {FILE_NAME} has no plan to be measured against")
+    try:
+        initial, final, _ = read_workpiece(run.path / FILE_NAME)
+    except (KeyError, ValueError) as e:
+        raise RunFolderError(f"{run.path / FILE_NAME}: cannot be read as a workpiece ({e})") from None
+    faces = cut_faces(initial, final, *plan_measure(run.scenario, build_constraint(run.scenario)))
+    s = run.summary
+    title = f"the cut against the plan (7.5) · {s.get('mode', '?')} · {s.get('strategy', '?')} · {float(s.get('duration_s', 0.0)):.1f} s"
+    return plot_cut(initial, final, faces, path, title)
+
+
 def plot_run(run_dir: str | Path) -> list[Path]:
-    """Writes the run's plots into its folder (it needs scenario.json); returns their paths."""
+    """Writes the run's plots into its folder (it needs scenario.json); returns their paths.
+    A run with a workpiece gets cut.png after PLOT_FILES."""
     run = RunFolder.load(run_dir, need_scenario=True)
-    return [
+    paths = [
         ensure_xy(run),
         plot_force_displacement(run, run.path / "force_displacement.png"),
         plot_gains_profile(run, run.path / "gains_profile.png"),
         plot_timing(run, run.path / "timing.png"),
     ]
+    if (run.path / "workpiece.npz").is_file():
+        paths.append(plot_cut_of(run, run.path / "cut.png"))
+    return paths

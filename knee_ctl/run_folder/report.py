@@ -26,6 +26,10 @@ CAPTIONS = {
     "force_displacement.png": "Hand force and cutter displacement from the start against time, X and Y (Figs. 7.11–7.13).",
     "gains_profile.png": "The strategy's gains of joint 1 against the depth through zone II, moving out and coming back in (Fig. 5.7).",
     "timing.png": "Tick lateness, tick compute and host compute per cycle (zero on simulated time).",
+    "cut.png": (
+        "The cut against the plan (7.5): the cut surface from above and from the side, each pixel the largest distance past the plan behind it "
+        "(blue inside the plan, white on it, red past it; the material left grey), and the distance's histogram over the cut surface."
+    ),
 }
 
 _CSS = """
@@ -91,9 +95,18 @@ def _headline(summary: dict[str, Any]) -> str:
     return "".join(f"<div>{_e(name)}<b>{_e(' '.join(filter(None, (_text(v), unit))))}</b></div>" for name, v, unit in items if v is not None)
 
 
+def _cut_caption(path: Path) -> str:
+    """cut.png's caption, with the figures it was drawn with (its PNG text)."""
+    from knee_ctl.run_folder.cut_plot import drawn_figures
+
+    f = drawn_figures(path) or {}
+    figures = f" Over the {int(f['faces']):,} faces of the cut surface: over-cut max {f['overcut_max_mm']} mm, rms {f['overcut_rms_mm']} mm, p95 {f['overcut_p95_mm']} mm." if f else ""
+    return CAPTIONS["cut.png"] + figures
+
+
 def _image(path: Path) -> str:
     data = base64.b64encode(path.read_bytes()).decode("ascii")
-    caption = CAPTIONS.get(path.name, path.name)
+    caption = _cut_caption(path) if path.name == "cut.png" else CAPTIONS.get(path.name, path.name)
     return f'<figure><img src="data:image/png;base64,{data}" alt="{_e(caption)}"><figcaption>{_e(path.name)}: {_e(caption)}</figcaption></figure>'
 
 

@@ -21,13 +21,13 @@ from knee_ctl.config.resolved import MaterialCuttingConfig
 from knee_ctl.config.scenario import Resolved, build_interpreter, native_args
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.peripherals.handpiece import Handpiece, open_handpiece
+from knee_ctl.recording.writer import BONE_EVERY_S, Recording
 from knee_ctl.recording.writer import FILE_NAME as RECORDING_NAME
-from knee_ctl.recording.writer import Recording
 from knee_ctl.run_folder.derived import derive_run_files
 from knee_ctl.run_folder.workpiece import CUTTING_TABLE, cut_row, cut_summary, write_cutting, write_workpiece
 from knee_ctl.run_folder.workpiece import FILE_NAME as WORKPIECE_NAME
 from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_WRITE, HostLog, measure, summarize, write_run
-from knee_ctl.wire.messages import Command, HandpieceView, StateView, frame_flags
+from knee_ctl.wire.messages import COL, Command, HandpieceView, StateView, frame_flags
 
 #: The recording gets the ticks in blocks of this much simulated time: its costs per call (the
 #: scene's frames, the events, numpy's per-call overhead) are then paid per block, not per
@@ -129,11 +129,28 @@ def simulate(
     drain_every = max(1, round(record_every_s / resolved.rates.ts1_s)) if recording is not None else 2000
     chunks = []
     cutting: list[tuple[float, ...]] | None = [] if cut_dir is not None and world.workpiece_start is not None else None
+    # The workpiece in the recording's scene: its mesh at the start, then its changes at 5 Hz
+    # (a copy of the grid only when the rig says material went since the last).
+    bone = recording is not None and cutting is not None and world.workpiece_start is not None
+    bone_every = max(1, round(BONE_EVERY_S / resolved.rates.ts1_s))
+    bone_removed = 0.0
+    if bone:
+        assert recording is not None and world.workpiece_start is not None
+        w = world.workpiece_start
+        recording.bone_start(np.asarray(w["materials"]), np.asarray(w["origin_m"], dtype=float), float(w["voxel_m"]))  # type: ignore[arg-type]
     try:
         for i in range(cycles):
             cmd = world.cycle(interp)
             if cutting is not None:
                 cutting.append(cut_row(world.sim.truth()))
+                if recording is not None:
+                    recording.cutting(cutting[-1])
+                if bone and i % bone_every == bone_every - 1 and cutting[-1][-1] != bone_removed:
+                    assert recording is not None
+                    bone_removed = cutting[-1][-1]
+                    now = world.sim.workpiece()
+                    assert now is not None
+                    recording.bone_now(world.state.time_s, np.asarray(now["materials"]))
             state, rec = world.state, interp.last
             assert rec is not None  # a cycle always leaves its record
             # The log's compute time 0.0 keeps runs bit-identical.
@@ -158,6 +175,14 @@ def simulate(
     return np.vstack(chunks), log.array(), interp
 
 
+def _final_bone(recording: Recording, time_s: float, faces: dict[str, Any]) -> None:
+    """The workpiece as the run left it into the scene, coloured by the cut's distance past the plan."""
+    from knee_ctl.run_folder.cut_mesh import mesh_of
+
+    mesh = mesh_of(faces["final"], faces)
+    recording.bone_final(time_s, mesh.vertices_m, mesh.triangles, mesh.colours())
+
+
 def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, stage: Callable[[str], None] | None = None) -> dict[str, Any]:
     """A lockstep run into `out`, recorded in run.mcap, from which the folder's tables and
     can.asc are then derived. Its log times start at the wall clock now: the one wall-clock
@@ -169,17 +194,27 @@ def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, sta
     recording = Recording(out / RECORDING_NAME, resolved, "sim")
     recording.anchor(start_ns, start_ns)
     material = isinstance(resolved.cutting, MaterialCuttingConfig)
+    cut: dict[str, Any] | None = None
+    measuring_s = 0.0  # the cut's measure is not the run's: left out of its wall time
     try:
         tel, host, interp = simulate(resolved, duration_s, progress, run_dir=out, recording=recording, cut_dir=out if material else None)
+        if material:
+            # Measured before the recording closes: the scene's last bone is coloured by it.
+            say(STAGE_MEASURE)
+            t1 = time.perf_counter()
+            faces: dict[str, Any] = {}
+            cut = cut_summary(resolved, interp.constraint, out / WORKPIECE_NAME, faces_out=faces)
+            _final_bone(recording, float(tel[-1, COL["time_s"]]) if len(tel) else 0.0, faces)
+            measuring_s = time.perf_counter() - t1
         say("closing run.mcap")
     finally:
         recording.close(encode_json(resolved).encode())
-    wall = time.perf_counter() - t0
+    wall = time.perf_counter() - t0 - measuring_s
     say(STAGE_MEASURE)
     measured = measure(tel, interp.constraint, interp.arm)
     summary = summarize("sim", resolved, tel, host, interp.constraint, interp.arm, {"wall_s": round(wall, 3), "real_time_factor": round(duration_s / wall, 2)}, measured=measured)
-    if material:
-        summary["cut"] = cut_summary(resolved, interp.constraint, out / WORKPIECE_NAME)
+    if cut is not None:
+        summary["cut"] = cut
     say(STAGE_WRITE)
     write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
     say(STAGE_DERIVE)

@@ -28,6 +28,8 @@ HANDPIECE_TOPIC = "/knee/handpiece"  # every handpiece sample the recorder saw
 CAN_TOPIC = "/can/frames"  # every frame on the handpiece's bus, raw and named
 CAN_SIGNALS_PREFIX = "/can/"  # /can/<DBC message name>: its decoded signals
 SCENE_TOPIC = "/scene"  # foxglove.SceneUpdate
+BONE_TOPIC = "/scene/bone"  # foxglove.SceneUpdate: the workpiece's mesh (lockstep, material model)
+CUTTING_TOPIC = "/knee/cutting"  # every host period, a lockstep run with the material model
 TF_TOPIC = "/tf"  # foxglove.FrameTransforms
 LOG_TOPIC = "/log"  # foxglove.Log
 BASE_FRAME = "base"
@@ -79,6 +81,37 @@ COMMAND_SCHEMA = _obj(
         "watchdog_s": _num("safe state if no fresh command within this time, s"),
     },
 )
+
+CUTTING_SCHEMA = _obj(
+    "knee_ctl.Cutting",
+    "The material's force on the cutter and the removal rate, the simulation's truth at a host period's state (the lockstep's; the real-time run's stays in the target process).",
+    {
+        "time_s": _num("target time, s"),
+        "cutting_force_n": _vec3("the material's force on the cutter, base frame, N (its tooth-passing ripple sampled at this instant)"),
+        "cutting_force_magnitude_n": _num("its magnitude, N"),
+        "removal_rate_m3_per_s": _num("the volume removed per second, m³/s"),
+        "removal_rate_mm3_per_s": _num("the same in mm³/s, for plots"),
+        "removed_m3": _num("the volume removed so far, m³"),
+        "removed_mm3": _num("the same in mm³, for plots"),
+    },
+)
+
+
+def cutting_message(row: tuple[float, ...]) -> bytes:
+    """A ``knee_ctl.Cutting`` from one row of the cutting table (run_folder.workpiece.CUTTING_COLUMNS)."""
+    t, f0, f1, f2, f, rate, removed = (float(x) for x in row)
+    return _DUMPS(
+        {
+            "time_s": t,
+            "cutting_force_n": [f0, f1, f2],
+            "cutting_force_magnitude_n": f,
+            "removal_rate_m3_per_s": rate,
+            "removal_rate_mm3_per_s": rate * 1e9,
+            "removed_m3": removed,
+            "removed_mm3": removed * 1e9,
+        }
+    )
+
 
 _HP_BITS = {name.lower(): bit for name, bit in sorted(HANDPIECE.items(), key=lambda kv: kv[1])}
 HANDPIECE_SCHEMA = _obj(

@@ -27,6 +27,7 @@ from knee_ctl.config.scenario import build_arm, build_constraint
 from knee_ctl.constraint import Constraint
 from knee_ctl.peripherals import frames
 from knee_ctl.recording import channels as ch
+from knee_ctl.recording.bone import BoneMesh, final_message
 from knee_ctl.recording.scene import Scene, timestamp
 from knee_ctl.wire.messages import CAN_FRAME, COL, REJECTIONS, SAFE_CAUSES, STATE
 
@@ -37,6 +38,10 @@ METADATA = "knee_ctl"
 SCENE_EVERY_S = 0.02
 STATIC_EVERY_S = 1.0
 CUT_EVERY_S = 0.5
+#: The workpiece's mesh: its changes every this much target time (5 Hz), and all of it every
+#: BONE_ALL_EVERY_S (for a viewer that seeks).
+BONE_EVERY_S = 0.2
+BONE_ALL_EVERY_S = 2.0
 
 
 #: A chunk is closed every this much target time, s: a killed run loses at most the last.
@@ -82,7 +87,11 @@ class Recording:
         #: cycle may come before the ticks up to the swap do, so each waits for its tick.
         self._swapped: list[tuple[int, Constraint]] = []
         self._every = {k: max(1, round(v / self.ts2_s)) for k, v in (("scene", SCENE_EVERY_S), ("static", STATIC_EVERY_S), ("cut", CUT_EVERY_S))}
-        self.counts = {"states": 0, "cycles": 0, "commands": 0, "handpiece": 0, "can_frames": 0, "logs": 0}
+        self.cutting_ch = json_channel(ch.CUTTING_TOPIC, ch.CUTTING_SCHEMA)
+        self.bone_ch = SceneUpdateChannel(ch.BONE_TOPIC, context=self.ctx)
+        self.bone: BoneMesh | None = None
+        self._bone_all_s = 0.0
+        self.counts = {"states": 0, "cycles": 0, "commands": 0, "handpiece": 0, "can_frames": 0, "logs": 0, "cutting": 0, "bone_updates": 0}
 
     @property
     def url(self) -> str | None:
@@ -225,6 +234,39 @@ class Recording:
         if name is not None and signals is not None:
             self.signal_ch[name].log(signals, log_time=ns)
         self.counts["can_frames"] += 1
+
+    def cutting(self, row: tuple[float, ...]) -> None:
+        """One row of the cutting table (the lockstep's, every host period) on /knee/cutting."""
+        self.cutting_ch.log(ch.cutting_message(row), log_time=self.log_time_ns(float(row[0])))
+        self.counts["cutting"] += 1
+
+    def bone_start(self, materials: np.ndarray, origin_m: np.ndarray, voxel_m: float) -> None:
+        """The workpiece at time 0: its whole surface in the scene."""
+        self.bone = BoneMesh(np.asarray(materials, dtype=np.uint8), np.asarray(origin_m, dtype=float), voxel_m)
+        ns = self.log_time_ns(0.0)
+        self.bone_ch.log(self.bone.update_message(self.bone.tiles(), ns), log_time=ns)
+        self.counts["bone_updates"] += 1
+
+    def bone_now(self, time_s: float, materials: np.ndarray) -> None:
+        """The workpiece at `time_s`: the tiles whose blocks changed, re-meshed; every
+        BONE_ALL_EVERY_S all of them."""
+        assert self.bone is not None, "bone_start() first"
+        tiles = self.bone.update(np.asarray(materials, dtype=np.uint8))
+        everything = time_s >= self._bone_all_s + BONE_ALL_EVERY_S
+        if everything:
+            self._bone_all_s = time_s
+        if tiles or everything:
+            ns = self.log_time_ns(time_s)
+            self.bone_ch.log(self.bone.update_message(tiles, ns, everything), log_time=ns)
+            self.counts["bone_updates"] += 1
+
+    def bone_final(self, time_s: float, vertices_m: np.ndarray, triangles: np.ndarray, rgba: np.ndarray) -> None:
+        """The workpiece as the run left it, coloured per vertex (the cut's deviation), in place
+        of the tiles."""
+        ns = self.log_time_ns(time_s)
+        tiles = self.bone.tiles() if self.bone is not None else set()
+        self.bone_ch.log(final_message(vertices_m, triangles, rgba, tiles, ns), log_time=ns)
+        self.counts["bone_updates"] += 1
 
     def close(self, scenario_json: bytes | None = None) -> None:
         """Finishes the file (its summary and indexes) and stops the live server."""

@@ -102,6 +102,12 @@ def cut_mesh(initial: Grid, final: Grid, constraint: Constraint, compensation: C
     measures it (the same constraint, compensation and lattice); and the cut figures."""
     faces: dict[str, np.ndarray] = {}
     figures = measure_cut(initial, final, constraint, compensation, lattice_m, faces_out=faces)
+    return mesh_of(final, faces), figures
+
+
+def mesh_of(final: Grid, faces: dict[str, np.ndarray]) -> CutMesh:
+    """The final surface, its cut vertices given the distance past the plan at `faces`
+    (``measure_cut``'s ``faces_out``: ``points_m`` and ``past_m``)."""
     idx, tris, verts = surface(final)
     cut = np.zeros(len(idx), dtype=bool)
     dev = np.zeros(len(idx))
@@ -114,7 +120,7 @@ def cut_mesh(initial: Grid, final: Grid, constraint: Constraint, compensation: C
         hit = fk[order[pos]] == vk
         cut[hit] = True
         dev[hit] = faces["past_m"][order[pos[hit]]]
-    return CutMesh(verts, tris, cut, dev), figures
+    return CutMesh(verts, tris, cut, dev)
 
 
 def write_mesh(mesh: CutMesh, path: Path) -> Path:

@@ -121,16 +121,20 @@ def plan_measure(resolved: Resolved, constraint: Constraint) -> tuple[Constraint
     return constraint, Compensation.for_cutter(cutting.cutter), lattice_for(resolved.constraint)
 
 
-def cut_summary(resolved: Resolved, constraint: Constraint, path: Path, note: str | None = None) -> dict[str, Any]:
+def cut_summary(resolved: Resolved, constraint: Constraint, path: Path, note: str | None = None, faces_out: dict[str, Any] | None = None) -> dict[str, Any]:
     """The summary's ``cut`` object from the run folder's workpiece.npz: the cut against the
     plan (with plan = "centre", the constraint the centre obeyed, `constraint`, grown by the
-    cutter; with "surface", the stated surface) and the cutting force over the run."""
+    cutter; with "surface", the stated surface) and the cutting force over the run. With
+    `faces_out`, the cut surface's faces and their distance past the plan go into it
+    (``measure_cut``'s), and the final grid under ``final``."""
     cutting = resolved.cutting
     assert isinstance(cutting, MaterialCuttingConfig)
     initial, final, stats = read_workpiece(path)
     t0 = time.perf_counter()
     plan = resolved.plan
-    cut = measure_cut(initial, final, *plan_measure(resolved, constraint))
+    cut = measure_cut(initial, final, *plan_measure(resolved, constraint), faces_out=faces_out)
+    if faces_out is not None:
+        faces_out["final"] = final
     cut["measure"]["plan"] = "surface" if plan is not None and plan.stated == "surface" else "centre"
     cut["measure"]["seconds"] = round(time.perf_counter() - t0, 3)
     out = {

@@ -1,0 +1,180 @@
+"""The workpiece in the scene: its surface as triangle meshes (``foxglove.TriangleListPrimitive``),
+re-meshed only where the cutter changed it, and at the end coloured by the cut's distance past
+the plan.
+
+The grid is cut into blocks of ``BLOCK``³ marching-cubes cells (the rig's change blocks are 8³
+voxels too); a cell joins 2³ voxel centres, so a voxel touches the cells on either side of it
+and a change re-meshes the blocks those cells lie in, nothing else. Blocks are gathered into
+tiles of ``TILE``³ blocks, one scene entity each (``bone/i,j,k``): an update sends the tiles
+whose blocks changed, and the whole bone now and then so that a viewer that seeks has it. The
+grid is padded by an empty voxel on every side, so the surface closes where the grid ends.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from foxglove.messages import Color, Duration, Point3, SceneEntity, SceneEntityDeletion, SceneEntityDeletionType, SceneUpdate, TriangleListPrimitive
+
+from knee_ctl.recording.channels import BASE_FRAME
+
+#: Marching-cubes cells per block edge.
+BLOCK = 8
+#: Blocks per tile edge (a tile is one scene entity).
+TILE = 4
+BONE_PREFIX = "bone/"
+FINAL_ID = "bone/final"
+#: The materials' colours while the run goes (by the voxel on the material's side).
+MATERIAL_RGBA = {1: (0.93, 0.9, 0.78, 1.0), 2: (0.96, 0.94, 0.86, 1.0), 3: (0.85, 0.72, 0.55, 1.0)}
+_OTHER = (0.8, 0.8, 0.8, 1.0)
+
+Mesh = tuple[np.ndarray, np.ndarray, np.ndarray]  # vertices (n, 3) m, triangles (m, 3), material (n,)
+
+
+def _timestamp(ns: int):  # as scene.timestamp, without the import cycle
+    from knee_ctl.recording.scene import timestamp
+
+    return timestamp(ns)
+
+
+class BoneMesh:
+    """The surface of a workpiece's grid, kept per block. `materials` is the grid at the start
+    (uint8 codes, 0 empty), voxel (i, j, k) the cube from `origin_m` + (i, j, k) `voxel_m`."""
+
+    def __init__(self, materials: np.ndarray, origin_m: np.ndarray, voxel_m: float):
+        self.origin_m = np.asarray(origin_m, dtype=float).reshape(3)
+        self.voxel_m = float(voxel_m)
+        self.shape = tuple(int(n) for n in materials.shape)
+        # The padded grid: index u is voxel u − 1; cells' lower corners run over [0, n + 1).
+        self.padded = np.zeros(tuple(n + 2 for n in self.shape), dtype=np.uint8)
+        self.padded[1:-1, 1:-1, 1:-1] = materials
+        self.blocks_shape = tuple(-(-(n + 1) // BLOCK) for n in self.shape)
+        self.meshes: dict[tuple[int, int, int], Mesh] = {}
+        self._built: dict[tuple[int, int, int], SceneEntity] = {}
+        self.remeshed = 0
+        self._mesh_all()
+
+    def _mesh_all(self) -> None:
+        """Every block at once: one marching cubes over the grid (its per-call cost is most of a
+        block's), each triangle given to the block of the cell it lies in (its centroid's)."""
+        from skimage.measure import marching_cubes
+
+        solid = self.padded != 0
+        if not solid.any():
+            return
+        verts, tris, _, _ = marching_cubes(solid.astype(np.float32), level=0.5, gradient_direction="ascent", allow_degenerate=False)
+        cell = np.floor(verts[tris].mean(axis=1)).astype(np.int64)
+        block = cell // BLOCK
+        nb = np.array(self.blocks_shape, dtype=np.int64)
+        key = (block[:, 0] * nb[1] + block[:, 1]) * nb[2] + block[:, 2]
+        order = np.argsort(key, kind="stable")
+        keys, starts = np.unique(key[order], return_index=True)
+        ends = np.append(starts[1:], len(order))
+        for k, a, e in zip(keys.tolist(), starts.tolist(), ends.tolist(), strict=True):
+            t = tris[order[a:e]]
+            used, local = np.unique(t, return_inverse=True)
+            b = (k // (nb[1] * nb[2]), (k // nb[2]) % nb[1], k % nb[2])
+            self.meshes[b] = self._block_mesh(verts[used], local.reshape(-1, 3))
+
+    def _block_mesh(self, u: np.ndarray, tris: np.ndarray) -> Mesh:
+        """A block's mesh from vertices at padded indices `u`: base-frame positions and each
+        vertex's material (it lies halfway between a solid voxel and an empty one: the solid one's)."""
+        a, c = np.floor(u).astype(int), np.ceil(u).astype(int)
+        ma, mc = self.padded[a[:, 0], a[:, 1], a[:, 2]], self.padded[c[:, 0], c[:, 1], c[:, 2]]
+        return self.origin_m + (u - 1 + 0.5) * self.voxel_m, tris.astype(np.int64), np.where(ma != 0, ma, mc)
+
+    def _mesh_block(self, b: tuple[int, int, int]) -> None:
+        from skimage.measure import marching_cubes
+
+        lo = np.array(b) * BLOCK
+        sl = tuple(slice(int(lo[a]), int(lo[a]) + BLOCK + 1) for a in range(3))
+        codes = self.padded[sl]
+        solid = codes != 0
+        self.remeshed += 1
+        if not solid.any() or solid.all() or min(codes.shape) < 2:
+            self.meshes.pop(b, None)
+            return
+        verts, tris, _, _ = marching_cubes(solid.astype(np.float32), level=0.5, gradient_direction="ascent", allow_degenerate=False)
+        if len(tris) == 0:
+            self.meshes.pop(b, None)
+            return
+        self.meshes[b] = self._block_mesh(verts + lo, tris)
+
+    def update(self, materials: np.ndarray) -> set[tuple[int, int, int]]:
+        """Takes the grid as it is now; re-meshes the blocks whose cells it changed and returns
+        the tiles that hold them."""
+        inner = self.padded[1:-1, 1:-1, 1:-1]
+        changed = np.argwhere(inner != materials)
+        if len(changed) == 0:
+            return set()
+        inner[...] = materials
+        u = changed + 1
+        # The cells holding voxel u have their lower corner at u − o, o in {0, 1}³.
+        corners = np.vstack([(u - np.array(o)) // BLOCK for o in np.ndindex(2, 2, 2)])
+        blocks = {tuple(int(x) for x in row) for row in np.unique(corners, axis=0)}
+        for b in blocks:
+            if all(0 <= b[a] < self.blocks_shape[a] for a in range(3)):
+                self._mesh_block(b)  # type: ignore[arg-type]
+        return {(b[0] // TILE, b[1] // TILE, b[2] // TILE) for b in blocks}
+
+    def tiles(self) -> set[tuple[int, int, int]]:
+        return {(b[0] // TILE, b[1] // TILE, b[2] // TILE) for b in self.meshes}
+
+    def tile_mesh(self, t: tuple[int, int, int]) -> Mesh | None:
+        parts = [m for b, m in sorted(self.meshes.items()) if (b[0] // TILE, b[1] // TILE, b[2] // TILE) == t]
+        if not parts:
+            return None
+        offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+        return np.vstack([p[0] for p in parts]), np.vstack([p[1] + o for p, o in zip(parts, offsets, strict=True)]), np.concatenate([p[2] for p in parts])
+
+    def vertex_count(self) -> int:
+        return sum(len(m[0]) for m in self.meshes.values())
+
+    def entities(self, changed: set[tuple[int, int, int]], ns: int, everything: bool = False) -> tuple[list[SceneEntity], list[SceneEntityDeletion]]:
+        """The `changed` tiles' entities, built now in their materials' colours (a tile left
+        without a surface is deleted); with `everything`, every tile's, the others as they were
+        last built (an entity is built once per change: a point costs µs to make)."""
+        t, forever = _timestamp(ns), Duration(sec=0, nsec=0)
+        gone = []
+        for tile in sorted(changed):
+            mesh = self.tile_mesh(tile)
+            if mesh is None:
+                self._built.pop(tile, None)
+                gone.append(SceneEntityDeletion(timestamp=t, type=SceneEntityDeletionType.MatchingId, id=tile_id(tile)))
+                continue
+            verts, tris, mat = mesh
+            kinds = np.unique(mat)
+            if len(kinds) == 1:  # one material: one colour for the tile
+                tri = _triangles(verts, tris, None, _colour(int(kinds[0])))
+            else:
+                tri = _triangles(verts, tris, [_colour(m) for m in mat.tolist()])
+            self._built[tile] = SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=tile_id(tile), lifetime=forever, triangles=[tri])
+        keys = sorted(self._built) if everything else sorted(k for k in changed if k in self._built)
+        return [self._built[k] for k in keys], gone
+
+    def update_message(self, changed: set[tuple[int, int, int]], ns: int, everything: bool = False) -> SceneUpdate:
+        entities, deletions = self.entities(changed, ns, everything)
+        return SceneUpdate(entities=entities, deletions=deletions)
+
+
+def _colour(material: int) -> Color:
+    r, g, b, a = MATERIAL_RGBA.get(material, _OTHER)
+    return Color(r=r, g=g, b=b, a=a)
+
+
+def _triangles(verts: np.ndarray, tris: np.ndarray, colours: list[Color] | None, colour: Color | None = None) -> TriangleListPrimitive:
+    points = [Point3(x=x, y=y, z=z) for x, y, z in verts.tolist()]
+    return TriangleListPrimitive(points=points, color=colour, colors=colours, indices=tris.reshape(-1).tolist())
+
+
+def tile_id(tile: tuple[int, int, int]) -> str:
+    return f"{BONE_PREFIX}{tile[0]},{tile[1]},{tile[2]}"
+
+
+def final_message(vertices_m: np.ndarray, triangles: np.ndarray, rgba: np.ndarray, tiles: set[tuple[int, int, int]], ns: int) -> SceneUpdate:
+    """The bone as the run left it, coloured per vertex (by the cut's distance past the plan):
+    one entity, FINAL_ID, replacing the `tiles` shown during the run (deleted by id)."""
+    t, forever = _timestamp(ns), Duration(sec=0, nsec=0)
+    colours = [Color(r=r / 255, g=g / 255, b=b / 255, a=a / 255) for r, g, b, a in rgba.tolist()]
+    entity = SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=FINAL_ID, lifetime=forever, triangles=[_triangles(vertices_m, triangles, colours)])
+    deletions = [SceneEntityDeletion(timestamp=t, type=SceneEntityDeletionType.MatchingId, id=tile_id(x)) for x in sorted(tiles)]
+    return SceneUpdate(entities=[entity], deletions=deletions)

@@ -148,3 +148,21 @@ def test_the_bone_in_lockstep_is_a_function_of_the_scenario_and_seed(groove, tmp
     for a, b in zip(again.messages[:n], first.messages[:n], strict=True):
         assert [e.id for e in a.entities] == [e.id for e in b.entities]
         assert [len(e.triangles[0].points) for e in a.entities] == [len(e.triangles[0].points) for e in b.entities]
+
+
+def test_the_bone_as_a_viewer_holds_it_is_the_grids_surface(groove, tmp_path):
+    """Mid-run, the tiles held (entities applied, deletions taken) are the surface of the grid
+    the rig had then, to the update before; at the end, the final surface alone."""
+    from knee_ctl.recording.picture import bone_at, draw_bone
+
+    out, _, rec = groove
+    end = bone_at(rec, 1e9)
+    assert list(end) == [FINAL_ID]
+    _, final, _ = read_workpiece(out / "workpiece.npz")
+    _, tris, _ = surface(final)
+    counts = draw_bone(out / "run.mcap", tmp_path / "bone.png", 6.0, ((130.0, 178.0), (150.0, 164.0), (-3.0, 2.5)))
+    assert counts[f"{(rec.topics[ch.BONE_TOPIC].log_times[-1] - rec.epoch_ns) / 1e9:.2f}"] == len(tris)
+    initial, _, _ = read_workpiece(out / "workpiece.npz")
+    _, tris0, _ = surface(initial)
+    assert len(tris0) < counts["6.00"] <= len(tris)  # the groove's walls, part cut
+    assert (tmp_path / "bone.png").stat().st_size > 30_000

@@ -73,5 +73,84 @@ def draw_scene(path: str | Path, out: str | Path, at_fraction: float = 0.75) -> 
     return {"t_s": t, "scene_x_m": float(scene_xyz[0]), "scene_y_m": float(scene_xyz[1]), "scene_z_m": float(scene_xyz[2]), "distance_m": d}
 
 
+def bone_at(rec, t_s: float) -> dict[str, object]:
+    """The workpiece's entities on /scene/bone as a viewer holds them at target time `t_s`:
+    each entity's newest, less those deleted since."""
+    msgs, times = rec.topics[ch.BONE_TOPIC].messages, rec.topics[ch.BONE_TOPIC].log_times
+    held: dict[str, object] = {}
+    for m, ns in zip(msgs, times, strict=True):
+        if (ns - rec.epoch_ns) / 1e9 > t_s + 1e-9:
+            break
+        for d in m.deletions:
+            held.pop(d.id, None)
+        for e in m.entities:
+            held[e.id] = e
+    return held
+
+
+def _triangles_of(entities: dict[str, object]) -> tuple[np.ndarray, np.ndarray]:
+    """Every triangle (n, 3, 3) m of the entities and its colour (n, 4): its vertices' mean, or the primitive's."""
+    tris, colours = [], []
+    for e in entities.values():
+        for t in e.triangles:  # type: ignore[attr-defined]
+            pts = np.array([[q.x, q.y, q.z] for q in t.points])
+            idx = np.array(t.indices, dtype=np.int64).reshape(-1, 3)
+            tris.append(pts[idx])
+            if len(t.colors):
+                c = np.array([[q.r, q.g, q.b, q.a] for q in t.colors])
+                colours.append(c[idx].mean(axis=1))
+            else:
+                colours.append(np.tile([t.color.r, t.color.g, t.color.b, t.color.a], (len(idx), 1)))
+    if not tris:
+        return np.zeros((0, 3, 3)), np.zeros((0, 4))
+    return np.vstack(tris), np.vstack(colours)
+
+
+def draw_bone(path: str | Path, out: str | Path, during_s: float, box_mm: tuple[tuple[float, float], ...]) -> dict[str, int]:
+    """The workpiece from the recording's /scene/bone: as a viewer holds it at `during_s` and
+    at the end (coloured by the cut's deviation), the triangles within `box_mm` ((x0, x1),
+    (y0, y1), (z0, z1)) drawn; returns the triangles held at each time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # type: ignore[import-untyped]
+
+    rec = read_recording(path)
+    end_s = (rec.topics[ch.BONE_TOPIC].log_times[-1] - rec.epoch_ns) / 1e9
+    fig = plt.figure(figsize=(13, 6))
+    counts: dict[str, int] = {}
+    lo, hi = np.array([b[0] for b in box_mm]) / 1e3, np.array([b[1] for b in box_mm]) / 1e3
+    for n, (t_s, what) in enumerate(((during_s, "during the run: tiles re-meshed where the cutter removed material"), (end_s, "at the end: coloured by the distance past the plan"))):
+        tris, colours = _triangles_of(bone_at(rec, t_s))
+        counts[f"{t_s:.2f}"] = len(tris)
+        c = tris.mean(axis=1)
+        keep = np.all((c >= lo) & (c <= hi), axis=1)
+        ax = fig.add_subplot(1, 2, n + 1, projection="3d")
+        # Shaded by a light from above and to the side (a viewer's lighting: the colours alone
+        # show no relief).
+        t = tris[keep]
+        normal = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-30)
+        light = np.array([-0.4, -0.5, 1.0]) / np.linalg.norm([-0.4, -0.5, 1.0])
+        shade = 0.45 + 0.55 * np.clip(normal @ light, 0.0, 1.0)
+        rgba = colours[keep].copy()
+        rgba[:, :3] *= shade[:, None]
+        poly = Poly3DCollection(t * 1e3, facecolors=rgba, edgecolors="none", linewidths=0)
+        ax.add_collection3d(poly)
+        for a, (x0, x1) in enumerate(box_mm):
+            (ax.set_xlim, ax.set_ylim, ax.set_zlim)[a](x0, x1)
+        ax.set_box_aspect([x1 - x0 for x0, x1 in box_mm])
+        ax.view_init(elev=50, azim=-60)
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+        ax.set_zlabel("z (mm)")
+        ax.set_title(f"/scene/bone at t = {t_s:.2f} s, {what}\n({len(tris):,} triangles held, {int(keep.sum()):,} drawn)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return counts
+
+
 if __name__ == "__main__":
     print(draw_scene(sys.argv[1], sys.argv[2]))

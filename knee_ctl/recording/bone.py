@@ -54,25 +54,38 @@ class BoneMesh:
         self._mesh_all()
 
     def _mesh_all(self) -> None:
-        """Every block at once: one marching cubes over the grid (its per-call cost is most of a
-        block's), each triangle given to the block of the cell it lies in (its centroid's)."""
+        """Every block at once."""
+        self._mesh_box(np.zeros(3, dtype=np.int64), np.array(self.blocks_shape, dtype=np.int64), None)
+
+    def _mesh_box(self, lo: np.ndarray, hi: np.ndarray, only: set[tuple[int, int, int]] | None) -> None:
+        """The blocks in [lo, hi) (block indices) meshed by one marching cubes over them (its
+        per-call cost is most of a block's), each triangle given to the block of the cell it
+        lies in (its centroid's); with `only`, just those blocks are replaced (the others in the
+        box are as they were)."""
         from skimage.measure import marching_cubes
 
-        solid = self.padded != 0
-        if not solid.any():
+        v0 = lo * BLOCK
+        sub = self.padded[tuple(slice(int(v0[a]), int(hi[a]) * BLOCK + 1) for a in range(3))] != 0
+        if only is not None:
+            for b in only:
+                self.meshes.pop(b, None)
+            self.remeshed += len(only)
+        if min(sub.shape) < 2 or not sub.any() or sub.all():
             return
-        verts, tris, _, _ = marching_cubes(solid.astype(np.float32), level=0.5, gradient_direction="ascent", allow_degenerate=False)
-        cell = np.floor(verts[tris].mean(axis=1)).astype(np.int64)
-        block = cell // BLOCK
+        verts, tris, _, _ = marching_cubes(sub.astype(np.float32), level=0.5, gradient_direction="ascent", allow_degenerate=False)
+        verts = verts + v0
+        block = np.floor(verts[tris].mean(axis=1)).astype(np.int64) // BLOCK
         nb = np.array(self.blocks_shape, dtype=np.int64)
         key = (block[:, 0] * nb[1] + block[:, 1]) * nb[2] + block[:, 2]
         order = np.argsort(key, kind="stable")
         keys, starts = np.unique(key[order], return_index=True)
         ends = np.append(starts[1:], len(order))
         for k, a, e in zip(keys.tolist(), starts.tolist(), ends.tolist(), strict=True):
+            b = (k // (nb[1] * nb[2]), (k // nb[2]) % nb[1], k % nb[2])
+            if only is not None and b not in only:
+                continue
             t = tris[order[a:e]]
             used, local = np.unique(t, return_inverse=True)
-            b = (k // (nb[1] * nb[2]), (k // nb[2]) % nb[1], k % nb[2])
             self.meshes[b] = self._block_mesh(verts[used], local.reshape(-1, 3))
 
     def _block_mesh(self, u: np.ndarray, tris: np.ndarray) -> Mesh:
@@ -82,38 +95,28 @@ class BoneMesh:
         ma, mc = self.padded[a[:, 0], a[:, 1], a[:, 2]], self.padded[c[:, 0], c[:, 1], c[:, 2]]
         return self.origin_m + (u - 1 + 0.5) * self.voxel_m, tris.astype(np.int64), np.where(ma != 0, ma, mc)
 
-    def _mesh_block(self, b: tuple[int, int, int]) -> None:
-        from skimage.measure import marching_cubes
-
-        lo = np.array(b) * BLOCK
-        sl = tuple(slice(int(lo[a]), int(lo[a]) + BLOCK + 1) for a in range(3))
-        codes = self.padded[sl]
-        solid = codes != 0
-        self.remeshed += 1
-        if not solid.any() or solid.all() or min(codes.shape) < 2:
-            self.meshes.pop(b, None)
-            return
-        verts, tris, _, _ = marching_cubes(solid.astype(np.float32), level=0.5, gradient_direction="ascent", allow_degenerate=False)
-        if len(tris) == 0:
-            self.meshes.pop(b, None)
-            return
-        self.meshes[b] = self._block_mesh(verts + lo, tris)
-
     def update(self, materials: np.ndarray) -> set[tuple[int, int, int]]:
         """Takes the grid as it is now; re-meshes the blocks whose cells it changed and returns
         the tiles that hold them."""
         inner = self.padded[1:-1, 1:-1, 1:-1]
-        changed = np.argwhere(inner != materials)
-        if len(changed) == 0:
+        diff = inner != materials
+        if not diff.any():
             return set()
+        # The changed voxels, found in their box (argwhere over the whole grid costs more).
+        box = [np.nonzero(diff.any(axis=tuple(b for b in range(3) if b != a)))[0] for a in range(3)]
+        lo = np.array([x[0] for x in box])
+        crop = tuple(slice(int(x[0]), int(x[-1]) + 1) for x in box)
+        u = np.argwhere(diff[crop]) + lo + 1
         inner[...] = materials
-        u = changed + 1
         # The cells holding voxel u have their lower corner at u − o, o in {0, 1}³.
+        nb = np.array(self.blocks_shape, dtype=np.int64)
         corners = np.vstack([(u - np.array(o)) // BLOCK for o in np.ndindex(2, 2, 2)])
-        blocks = {tuple(int(x) for x in row) for row in np.unique(corners, axis=0)}
-        for b in blocks:
-            if all(0 <= b[a] < self.blocks_shape[a] for a in range(3)):
-                self._mesh_block(b)  # type: ignore[arg-type]
+        corners = corners[np.all((corners >= 0) & (corners < nb), axis=1)]
+        keys = np.unique((corners[:, 0] * nb[1] + corners[:, 1]) * nb[2] + corners[:, 2])
+        corners = np.column_stack((keys // (nb[1] * nb[2]), (keys // nb[2]) % nb[1], keys % nb[2]))
+        blocks = {(int(x), int(y), int(z)) for x, y, z in corners.tolist()}
+        # One marching cubes over the changed blocks' box (the cutter's neighbourhood since the last look).
+        self._mesh_box(corners.min(axis=0), corners.max(axis=0) + 1, blocks)
         return {(b[0] // TILE, b[1] // TILE, b[2] // TILE) for b in blocks}
 
     def tiles(self) -> set[tuple[int, int, int]]:

@@ -25,7 +25,7 @@ DIFFERS: dict[str, str] = {
 #: Entries that do not pass, with their cause measured in the same check (status "known difference").
 KNOWN = {"fig6.4", "fig6.5", "fig6.6", "fig6.9", "fig6.10", "fig6.15-error", "fig7.21-error", "fig7.23-error"}
 #: Direction checks pair 8 or 32 seeds (16–64 lockstep runs, ~0.3 s each): the full suite.
-SLOW = {"fig6.5", "fig6.6", "fig6.7-6.8", "fig6.9", "ch6.ts1-delay", "fig6.12-6.14", "fig6.15", "fig6.15-error", "fig6.16", "fig6.17", "fig7.21", "fig7.21-error", "fig7.23-error"}
+SLOW = {"ch7.kf-limit", "fig6.5", "fig6.6", "fig6.7-6.8", "fig6.9", "ch6.ts1-delay", "fig6.12-6.14", "fig6.15", "fig6.15-error", "fig6.16", "fig6.17", "fig7.21", "fig7.21-error", "fig7.23-error"}
 
 
 def _params():

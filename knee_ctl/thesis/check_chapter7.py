@@ -17,6 +17,7 @@ import numpy as np
 
 from knee_ctl.config import scenario
 from knee_ctl.control.dynamics import ArmDynamics
+from knee_ctl.thesis import kf_limit
 from knee_ctl.thesis.check_chapter6 import DAMPING, DIRECTION_SOURCE, SEEDS_LARGE, _entry, _r, easier, error_at_matched_speed, paired
 from knee_ctl.thesis.closed_form import K_NM_PER_UNIT
 from knee_ctl.thesis.two_link import Case, Cone, Contour, Dome, Line, Run, cartesian_gains, run
@@ -445,6 +446,42 @@ def safeguards(plot=None, seeds: tuple[int, ...] = SEEDS_LARGE) -> dict:
     )
 
 
+#: 7.4's limit: "when K_f is given over 0.94 and the upper limit of the force signal f_2 equals
+#: 1500, vibration occurs" ((mm/s)/gw, gw), the cutter "firmly held by hand".
+THESIS_KF_LIMIT, THESIS_F2_GW = 0.94, 1500.0
+#: A firm grip, assumed (the thesis gives none): eq. 5.49's hand from 2 to 20 kN/m, damped at
+#: 20 and 50 N·s/m; the check asks that the thesis's limit lie between our limits at the two.
+FIRM_GRIPS = (kf_limit.Grip(2000.0, 20.0), kf_limit.Grip(20000.0, 50.0))
+
+
+def kf_limit_check(plot=None) -> dict:
+    soft, stiff = (kf_limit.limit(THESIS_F2_GW, g) for g in FIRM_GRIPS)
+    ok = soft is not None and stiff is not None and stiff <= THESIS_KF_LIMIT <= soft
+    at_1000 = kf_limit.limit(1000.0, FIRM_GRIPS[1])
+
+    def shown(v: float | None) -> str:
+        return "none up to 9.8" if v is None else f"{v:.3g}"
+
+    return _entry(
+        "ch7.kf-limit",
+        "modified damping, the cutter held firmly (eq. 5.49's hand 1 mm off, 2–20 kN/m): the least K_f that vibrates, f_2 = 1500 gw",
+        THESIS_KF_LIMIT,
+        f"{shown(stiff)}–{shown(soft)}",
+        "(mm/s)/gw",
+        ok,
+        "7.4: 'when K_f is given over 0.94 and the upper limit of the force signal f_2 equals 1500, vibration occurs' (the cutter firmly held by hand or pushed against steel)",
+        f"the thesis's {THESIS_KF_LIMIT:g} between our limits at the stiffest and the softest firm grip ({shown(stiff)} at 20 kN/m, {shown(soft)} at 2 kN/m); "
+        f"at f_2 = 1000 gw and 20 kN/m ours is {shown(at_1000)} (the thesis: 0.057); vibration = the sensed force swinging more than {kf_limit.VIBRATION_N:g} N peak to peak "
+        "over the last 0.5 s, or a safe state",
+        {},
+        None,  # no path to draw: the cutter is held still
+        kind="matches",
+        tolerance="the thesis's limit within our limits over a firm grip of 2–20 kN/m",
+        source="the grip's stiffness is not given: 2–20 kN/m (a hand holding firmly, assumed) brackets it; the limit bisected on a log scale to a factor 1.18; fixed before the run",
+        kf_limit_units={"grip_2kN_per_m": soft, "grip_20kN_per_m": stiff, "f2_1000_grip_20kN_per_m": at_1000},
+    )
+
+
 def checks() -> list[tuple[str, Callable[..., dict]]]:
     return [
         ("ch7.coupling", coupling),
@@ -458,6 +495,7 @@ def checks() -> list[tuple[str, Callable[..., dict]]]:
         ("fig7.21-error", fig7_21_error),
         ("fig7.23", fig7_23),
         ("fig7.23-error", fig7_23_error),
+        ("ch7.kf-limit", kf_limit_check),
         ("fig7.28", fig7_28),
         ("fig7.29-7.30", fig7_29_30),
     ]

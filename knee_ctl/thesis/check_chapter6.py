@@ -752,9 +752,9 @@ def ts1_stable(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -
     )
 
 
-#: The seeds the matched-speed hand scale is tuned on: none of them is a check's (1–32, and
-#: 33–143 for Fig. 6.8), so the peak errors compared at that scale are held out.
-TUNING_SEEDS = (901, 902)
+#: The seed the matched-speed hand scale is tuned on: none of the checks' (1–32, and 33–143
+#: for Fig. 6.8), so the peak errors compared at that scale are held out.
+TUNING_SEEDS = (901,)
 
 
 def matched_speed_scale(claim: Case, baseline: Case, iterations: int = 7, seeds: tuple[int, ...] = TUNING_SEEDS) -> float:
@@ -807,7 +807,7 @@ def error_at_matched_speed(cid: str, joint_case: Case, damp_case: Case, seeds: t
         what,
         "smaller",
         f"the thesis's claim at the same hand {'holds' if same_force.below_zero() else 'FAILS'}: peak {same_force.text('mm', 3)}; "
-        f"same speed (hand ×{scale:.3f}, tuned on seeds {', '.join(map(str, TUNING_SEEDS))}; the pairs held out): peak {same_speed.text('mm', 3)}, speed {speeds.text('mm/s', 2)}",
+        f"same speed (hand ×{scale:.3f}, tuned on seed(s) {', '.join(map(str, TUNING_SEEDS))}; the pairs held out): peak {same_speed.text('mm', 3)}, speed {speeds.text('mm/s', 2)}",
         "mm",
         same_force.below_zero(),
         quote,
@@ -821,7 +821,7 @@ def error_at_matched_speed(cid: str, joint_case: Case, damp_case: Case, seeds: t
         plot,
         difference={
             "cause": "the thesis's claim at the same hand fails: modified damping slides several times faster along the boundary at the same hand, and the error grows with speed",
-            "shown_by": f"the hand scaled by {scale:.3f} for modified damping (tuned on seeds {', '.join(map(str, TUNING_SEEDS))} so that both slide at the same speed), "
+            "shown_by": f"the hand scaled by {scale:.3f} for modified damping (tuned on seed(s) {', '.join(map(str, TUNING_SEEDS))} so that both slide at the same speed), "
             f"on the held-out seeds: peak {same_speed.text('mm', 3)}, speed {speeds.text('mm/s', 2)}",
             "shown": same_speed.below_zero(),
         },

@@ -454,10 +454,12 @@ THESIS_KF_LIMIT, THESIS_F2_GW = 0.94, 1500.0
 FIRM_GRIPS = (kf_limit.Grip(2000.0, 20.0), kf_limit.Grip(20000.0, 50.0))
 
 
-def kf_limit_check(plot=None) -> dict:
-    soft, stiff = (kf_limit.limit(THESIS_F2_GW, g) for g in FIRM_GRIPS)
+def kf_limit_check(plot=None, quick: bool = False) -> dict:
+    """With `quick` (a quick report) the bisection stops at a factor 1.9 instead of 1.18."""
+    n = 3 if quick else 5
+    soft, stiff = (kf_limit.limit(THESIS_F2_GW, g, n) for g in FIRM_GRIPS)
     ok = soft is not None and stiff is not None and stiff <= THESIS_KF_LIMIT <= soft
-    at_1000 = kf_limit.limit(1000.0, FIRM_GRIPS[1])
+    at_1000 = kf_limit.limit(1000.0, FIRM_GRIPS[1], n)
 
     def shown(v: float | None) -> str:
         return "none up to 9.8" if v is None else f"{v:.3g}"
@@ -477,7 +479,8 @@ def kf_limit_check(plot=None) -> dict:
         None,  # no path to draw: the cutter is held still
         kind="matches",
         tolerance="the thesis's limit within our limits over a firm grip of 2–20 kN/m",
-        source="the grip's stiffness is not given: 2–20 kN/m (a hand holding firmly, assumed) brackets it; the limit bisected on a log scale to a factor 1.18; fixed before the run",
+        source="the grip's stiffness is not given: 2–20 kN/m (a hand holding firmly, assumed) brackets it; "
+        "the limit bisected on a log scale to a factor 1.18 (1.9 in a quick report); fixed before the run",
         kf_limit_units={"grip_2kN_per_m": soft, "grip_20kN_per_m": stiff, "f2_1000_grip_20kN_per_m": at_1000},
     )
 

@@ -54,7 +54,10 @@ def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tupl
     for chapter, cid, check in all_checks(chapters):
         if progress:
             progress(cid)
-        kwargs = {"seeds": QUICK_SEEDS} if quick and "seeds" in inspect.signature(check).parameters else {}
+        params = inspect.signature(check).parameters
+        kwargs: dict = {"seeds": QUICK_SEEDS} if quick and "seeds" in params else {}
+        if quick and "quick" in params:
+            kwargs["quick"] = True
         start = time.perf_counter()
         r = check() if chapter == "chapter4" else check(plot, **kwargs)
         # Wall time, with the runs shared with earlier checks already cached.

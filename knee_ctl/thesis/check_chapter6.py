@@ -752,9 +752,10 @@ def ts1_stable(plot: Plot | None = None, seeds: tuple[int, ...] = SEEDS_LARGE) -
     )
 
 
-#: The seed the matched-speed hand scale is tuned on: none of the checks' (1–32, and 33–143
-#: for Fig. 6.8), so the peak errors compared at that scale are held out.
-TUNING_SEEDS = (901,)
+#: The seeds the matched-speed hand scale is tuned on: none of the checks' (1–32, and 33–143
+#: for Fig. 6.8), so the peak errors compared at that scale are held out. Two: tuned on one
+#: (901 alone), the tibial contour's held-out speeds still differed by +0.96 mm/s [+0.45, +1.47].
+TUNING_SEEDS = (901, 902)
 
 
 def matched_speed_scale(claim: Case, baseline: Case, iterations: int = 7, seeds: tuple[int, ...] = TUNING_SEEDS) -> float:
@@ -823,7 +824,8 @@ def error_at_matched_speed(cid: str, joint_case: Case, damp_case: Case, seeds: t
             "cause": "the thesis's claim at the same hand fails: modified damping slides several times faster along the boundary at the same hand, and the error grows with speed",
             "shown_by": f"the hand scaled by {scale:.3f} for modified damping (tuned on seed(s) {', '.join(map(str, TUNING_SEEDS))} so that both slide at the same speed), "
             f"on the held-out seeds: peak {same_speed.text('mm', 3)}, speed {speeds.text('mm/s', 2)}",
-            "shown": same_speed.below_zero(),
+            # The cause is shown only where the speeds did match on the held-out seeds.
+            "shown": same_speed.below_zero() and not (speeds.below_zero() or speeds.above_zero()),
         },
         hand_scale_for_matched_speed=_r(scale, 4),
         hand_scale_tuned_on_seeds=list(TUNING_SEEDS),

@@ -205,8 +205,8 @@ def test_the_interpreter_delay_check_fails_without_the_delay(monkeypatch):
 def test_appendix_b_matches_the_print_within_tolerances_from_the_data():
     """B.4 within twice each coefficient's bootstrap standard error (from Table B.1 alone), B.6
     to its printed digits; a tolerance from the data fails a coefficient moved past it."""
-    from knee_ctl.thesis import check_appendix_b as appendix_b
     from knee_ctl.tools import calibrate as cal
+    from knee_ctl.tools import calibrate_check as appendix_b
 
     b4, b6 = appendix_b.b4(), appendix_b.b6()
     assert b4["status"] == "pass" and b6["status"] == "pass" and b4["kind"] == b6["kind"] == "matches"

@@ -277,10 +277,12 @@ def cmd_reproduce(args) -> int:
 
     from knee_ctl.thesis.reproduce import all_checks, run
     from knee_ctl.thesis.verdict import strict_ok
+    from knee_ctl.tools import calibrate_check
 
+    appendix = [("appendixB", cid, f) for cid, f in calibrate_check.checks()]
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=_rich_console()) as bar:
-        task = bar.add_task("reproducing", total=len(all_checks()))
+        task = bar.add_task("reproducing", total=len(all_checks()) + len(appendix))
         started: list[str] = []
 
         def step(cid: str) -> None:
@@ -289,7 +291,7 @@ def cmd_reproduce(args) -> int:
             started.append(cid)
             bar.update(task, description=f"reproducing {cid}")
 
-        results = run(args.out, progress=step)
+        results = run(args.out, progress=step, extra=appendix)
         bar.advance(task)
         bar.update(task, description="reproduced")
     for r in results:

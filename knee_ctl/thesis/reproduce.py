@@ -10,7 +10,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 from knee_ctl.control.dynamics import CORRECTIONS as DYNAMICS_CORRECTIONS
-from knee_ctl.thesis import check_appendix_b as appendix_b
 from knee_ctl.thesis import check_chapter4 as chapter4
 from knee_ctl.thesis import check_chapter6 as chapter6
 from knee_ctl.thesis import check_chapter7 as chapter7
@@ -18,13 +17,13 @@ from knee_ctl.thesis import convergence
 from knee_ctl.thesis.closed_form import CORRECTIONS
 from knee_ctl.thesis.verdict import strict_ok
 
-CHAPTERS = ("chapter4", "chapter6", "chapter7", "appendixB")
+CHAPTERS = ("chapter4", "chapter6", "chapter7")
 
 
 def all_checks(chapters: tuple[str, ...] = CHAPTERS) -> list[tuple[str, str, Callable]]:
     """(chapter, id, function) for every check, in report order."""
     out = []
-    for name, mod in (("chapter4", chapter4), ("chapter6", chapter6), ("chapter7", chapter7), ("appendixB", appendix_b)):
+    for name, mod in (("chapter4", chapter4), ("chapter6", chapter6), ("chapter7", chapter7)):
         if name in chapters:
             out += [(name, cid, f) for cid, f in mod.checks()]
     return out
@@ -45,13 +44,15 @@ def _status(r: dict) -> str:
 QUICK_SEEDS = (1, 2, 3, 4)
 
 
-def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tuple[str, ...] = CHAPTERS, quick: bool = False) -> list[dict]:
+def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tuple[str, ...] = CHAPTERS, quick: bool = False, extra: list[tuple[str, str, Callable]] | None = None) -> list[dict]:
+    """`extra`: further (chapter, id, function) checks after the chapters' (the CLI adds
+    Appendix B's from knee_ctl/tools, a room above this one)."""
     from knee_ctl.thesis.figures import plotter
 
     out.mkdir(parents=True, exist_ok=True)
     plot = plotter(out)
     results = []
-    for chapter, cid, check in all_checks(chapters):
+    for chapter, cid, check in all_checks(chapters) + list(extra or []):
         if progress:
             progress(cid)
         params = inspect.signature(check).parameters

@@ -1,4 +1,4 @@
-"""Appendix B's force-sensor calibration (``knee-ctl calibrate``, :mod:`knee_ctl.tools.calibrate`)
+"""The reproduction's Appendix B checks: the force-sensor calibration (``knee-ctl calibrate``, :mod:`knee_ctl.tools.calibrate`)
 against the printed eqs. B.4 and B.6, from Tables B.1 and B.2 as shipped.
 
 B.4's six coefficients are *matches* with a tolerance per coefficient fixed from the data before
@@ -6,7 +6,9 @@ the comparison: twice the coefficient's bootstrap standard error over Table B.1'
 thesis's procedure refitted on 1000 resamples, a fixed generator), or half the printed last
 digit where that is larger. B.6's two numbers are matched to their printed digits (the table
 gives them exactly; the printed form's sides are swapped, :data:`knee_ctl.tools.calibrate.NOTES`).
-The fit's residuals are reported beside the rig's assumed force-sensor noise.
+The fit's residuals are reported beside the rig's assumed force-sensor noise. They live here,
+beside the tool they check (knee_ctl/thesis is below knee_ctl/tools); ``knee-ctl reproduce``
+adds them to the report as its Appendix B.
 """
 
 from __future__ import annotations

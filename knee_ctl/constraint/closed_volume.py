@@ -215,8 +215,19 @@ class ClosedVolume:
         return out
 
     def _signed_xy(self, table: PolarTable, pts: np.ndarray) -> np.ndarray:
-        """Exact signed distance to the slice's densified outer curve: what a surgeon would measure."""
-        return self._signed_many(table, pts[:, :2])[0]
+        """Exact signed distance to the slice's densified outer curve: what a surgeon would measure.
+        Points that share (x, y) (a lattice's column through the slices' z range, which is
+        what measuring a cut asks) are measured once: the distance in the plane is the same."""
+        xy = np.ascontiguousarray(pts[:, :2])
+        if len(xy) < 64:
+            return self._signed_many(table, xy)[0]
+        # Rows compared by their bits (-0.0 and 0.0 apart, which only costs a duplicate).
+        keys = xy.view(np.dtype((np.void, xy.dtype.itemsize * 2))).ravel()
+        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        if len(first) > 0.8 * len(xy):
+            return self._signed_many(table, xy)[0]
+        out: np.ndarray = self._signed_many(table, xy[first])[0][inverse.ravel()]
+        return out
 
     def penetration_many(self, xyz: np.ndarray) -> np.ndarray:
         """Distance past the zone II/III boundary for (n, 3) points, m (negative inside).

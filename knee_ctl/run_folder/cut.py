@@ -158,9 +158,7 @@ class _Lattice:
 
     def _block_mask(self, keep: np.ndarray) -> np.ndarray:
         """A mask of blocks of BLOCK nodes as a node mask."""
-        ix, iy, iz = (np.arange(n) // BLOCK for n in self.shape)
-        out: np.ndarray = keep[ix[:, None, None], iy[None, :, None], iz[None, None, :]]
-        return out
+        return _expand(keep, BLOCK, self.shape)
 
     def _bound(self, constraint: Constraint, field: np.ndarray, size: int, among: np.ndarray, band: tuple[float, float]) -> np.ndarray:
         """Evaluates the centres of the blocks of `size` nodes that hold nodes of `among`, writes
@@ -171,7 +169,6 @@ class _Lattice:
         last = [np.minimum(f + size, k) - 1 for f, k in zip(first, n, strict=True)]
         centre = [(f + g) / 2.0 for f, g in zip(first, last, strict=True)]
         half = [(g - f) / 2.0 * self.spacing for f, g in zip(first, last, strict=True)]
-        ix, iy, iz = (np.arange(k) // size for k in n)
         # The blocks holding nodes of `among`: padded to whole blocks and reduced over each.
         padded = np.zeros(nb * size, dtype=bool)
         padded[: n[0], : n[1], : n[2]] = among
@@ -184,12 +181,24 @@ class _Lattice:
         self.evaluations += len(c)
         straddle = np.zeros(nb, dtype=bool)
         straddle[bi] = (pen_c[bi] + rho >= band[0]) & (pen_c[bi] - rho <= band[1])
-        # The bound at the nodes of `among`.
-        d2 = sum(((np.arange(n[a]) - centre[a][(ix, iy, iz)[a]]) * self.spacing).reshape([-1 if b == a else 1 for b in range(3)]) ** 2 for a in range(3))
-        pc = pen_c[ix[:, None, None], iy[None, :, None], iz[None, None, :]]
-        dist = np.sqrt(d2)
-        field[among] = np.where(pc < band[0], pc + dist, pc - dist)[among]
-        out: np.ndarray = among & straddle[ix[:, None, None], iy[None, :, None], iz[None, None, :]]
+        # The bound at the nodes of `among`: the centre's value, plus the distance from it below
+        # the band, less it above. The squared offsets along each axis, summed per node.
+        sq = [((np.arange(n[a]) - centre[a][np.arange(n[a]) // size]) * self.spacing) ** 2 for a in range(3)]
+        if among.all():
+            # In place, a pass or two each over the lattice: pc + dist below, pc + (−dist) above.
+            dist = np.sqrt(sq[0][:, None, None] + sq[1][None, :, None] + sq[2][None, None, :])
+            dist *= _expand(np.where(pen_c < band[0], 1.0, -1.0), size, self.shape)
+            field[...] = _expand(pen_c, size, self.shape)
+            field += dist
+            return _expand(straddle, size, self.shape)
+        idx = np.nonzero(among)
+        b = tuple(i // size for i in idx)
+        dist = np.sqrt(sq[0][idx[0]] + sq[1][idx[1]] + sq[2][idx[2]])
+        pc = pen_c[b]
+        field[idx] = np.where(pc < band[0], pc + dist, pc - dist)
+        out = np.zeros(self.shape, dtype=bool)
+        meets = straddle[b]
+        out[tuple(i[meets] for i in idx)] = True
         return out
 
     def block_of_points(self, p: np.ndarray) -> np.ndarray:
@@ -202,22 +211,19 @@ class _Lattice:
 
     def interpolate(self, field: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Trilinear interpolation of a node field at base-frame points (n, 3) (clamped to the lattice)."""
-        f = (p - self.origin) / self.spacing
-        hi = np.array(self.shape) - 1
-        f = np.clip(f, 0.0, hi)
-        i = np.minimum(np.floor(f).astype(int), np.maximum(hi - 1, 0))
+        n = np.array(self.shape)
+        f = np.clip((p - self.origin) / self.spacing, 0.0, n - 1)
+        i = np.minimum(f.astype(np.intp), np.maximum(n - 2, 0))
         t = f - i
-        out = np.zeros(len(p))
-        for dx in (0, 1):
-            wx = t[:, 0] if dx else 1 - t[:, 0]
-            ix = np.minimum(i[:, 0] + dx, hi[0])
-            for dy in (0, 1):
-                wy = t[:, 1] if dy else 1 - t[:, 1]
-                iy = np.minimum(i[:, 1] + dy, hi[1])
-                for dz in (0, 1):
-                    wz = t[:, 2] if dz else 1 - t[:, 2]
-                    iz = np.minimum(i[:, 2] + dz, hi[2])
-                    out += wx * wy * wz * field[ix, iy, iz]
+        # The eight corners through the flat array (an axis of one node has no second corner).
+        step = np.array([n[1] * n[2], n[2], 1]) * (n > 1)
+        flat = np.ascontiguousarray(field).ravel()
+        base = i @ step
+        c = [flat[base + dx * step[0] + dy * step[1] + dz * step[2]] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)]
+        tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
+        cz = [c[2 * j] * (1 - tz) + c[2 * j + 1] * tz for j in range(4)]
+        cy = [cz[0] * (1 - ty) + cz[1] * ty, cz[2] * (1 - ty) + cz[3] * ty]
+        out: np.ndarray = cy[0] * (1 - tx) + cy[1] * tx
         return out
 
     def upsample(self, field: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -237,14 +243,22 @@ class _Lattice:
         return out
 
 
+def _expand(blocks: np.ndarray, size: int, shape: tuple[int, ...]) -> np.ndarray:
+    """A per-block array as a per-node one: each block's value at its `size`³ nodes."""
+    nb = blocks.shape
+    out = np.empty((nb[0], size, nb[1], size, nb[2], size), dtype=blocks.dtype)
+    out[...] = blocks[:, None, :, None, :, None]
+    return out.reshape(nb[0] * size, nb[1] * size, nb[2] * size)[: shape[0], : shape[1], : shape[2]]
+
+
 def _bbox(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """The index box [lo, hi) of a boolean array's True entries, or None."""
-    if not mask.any():
+    # Two passes over the array: its columns' extent in x and y, and its layers' in z.
+    xy: np.ndarray = np.any(mask, axis=2)
+    if not xy.any():
         return None
     lo, hi = [], []
-    for axis in range(3):
-        other = tuple(a for a in range(3) if a != axis)
-        idx = np.nonzero(mask.any(axis=other))[0]
+    for idx in (np.nonzero(xy.any(axis=1))[0], np.nonzero(xy.any(axis=0))[0], np.nonzero(mask.any(axis=(0, 1)))[0]):
         lo.append(idx[0])
         hi.append(idx[-1] + 1)
     return np.array(lo), np.array(hi)
@@ -260,18 +274,29 @@ def _down_min(pen: np.ndarray, steps: int) -> np.ndarray:
     return out
 
 
-def _past(lat: _Lattice, pen: np.ndarray, faces: np.ndarray, comp: Compensation) -> np.ndarray:
-    """The distance past the plan at the faces (m): pen − R for the ball; for the end mill the
-    least of the flutes' reach of C over the flat end's disc; pen for none."""
+def _reach(lat: _Lattice, pen: np.ndarray, comp: Compensation) -> np.ndarray:
+    """The field the faces and the region are read from: for the end mill, the flutes' reach of
+    C (the minimum of pen down each column over L); pen for the others."""
+    return _down_min(pen, math.ceil(comp.length_m / lat.spacing)) if comp.kind == "end-mill" else pen
+
+
+def _past(lat: _Lattice, e: np.ndarray, faces: np.ndarray, comp: Compensation) -> np.ndarray:
+    """The distance past the plan at the faces (m), from `e` (:func:`_reach`): pen − R for the
+    ball; for the end mill the least of the flutes' reach of C over the flat end's disc; pen
+    for none."""
     if comp.kind == "ball":
-        out: np.ndarray = lat.interpolate(pen, faces) - comp.radius_m
+        out: np.ndarray = lat.interpolate(e, faces) - comp.radius_m
         return out
     if comp.kind != "end-mill":
-        return lat.interpolate(pen, faces)
-    e = _down_min(pen, math.ceil(comp.length_m / lat.spacing))
-    d = np.full(len(faces), np.inf)
-    for o in disc_offsets(comp.radius_m):
-        d = np.minimum(d, lat.interpolate(e, faces - o))
+        return lat.interpolate(e, faces)
+    # The disc's centre first: where it reads 0 or less, so does the least over the disc, and
+    # the face lies within the plan (d⁺ = 0) whatever the other samples read.
+    offsets = disc_offsets(comp.radius_m)
+    d = lat.interpolate(e, faces - offsets[0])
+    out_of = np.nonzero(d > 0.0)[0]
+    p = faces[out_of]
+    for o in offsets[1:]:
+        d[out_of] = np.minimum(d[out_of], lat.interpolate(e, p - o))
     return d
 
 
@@ -324,9 +349,8 @@ def measure_cut(initial: Grid, final: Grid, constraint: Constraint, compensation
         raise ValueError("the initial and final workpiece grids differ in shape, origin or voxel size")
     h = initial.voxel_m
     dims = np.array(initial.materials.shape)
-    was = initial.materials != 0
-    now = final.materials != 0
-    removed = was & ~now
+    # The whole grid is read once here (tens of MB); the rest works on the crop around the cut.
+    removed = (initial.materials != 0) & (final.materials == 0)
     voxel_mm3 = (h * 1e3) ** 3
     # What A can reach: the constraint's monitored cylinder grown by the cutter, within the grid and the material.
     reg = constraint.monitor_region()
@@ -338,19 +362,19 @@ def measure_cut(initial: Grid, final: Grid, constraint: Constraint, compensation
     hi = np.clip(np.ceil((box_hi - initial.origin_m) / h).astype(int), 0, dims)
     boxes = []
     if np.all(hi > lo):
-        inner = _bbox(was[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]])
+        inner = _bbox(initial.materials[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] != 0)
         if inner is not None:
             boxes.append((lo + inner[0], lo + inner[1]))
     cut_box = _bbox(removed)
     if cut_box is not None:
         boxes.append(cut_box)
-    result: dict[str, Any] = {"removed_mm3": round(float(removed.sum()) * voxel_mm3, 3)}
+    result: dict[str, Any] = {"removed_mm3": round(float(np.count_nonzero(removed)) * voxel_mm3, 3)}
     if not boxes:
         return {**result, "planned_mm3": 0.0, "coverage": None, "overcut_max_mm": 0.0, "overcut_rms_mm": 0.0, "overcut_p95_mm": 0.0, "overcut_mm3": 0.0, "undercut_mm3": 0.0, "cut_surface_mm2": 0.0}
     lo = np.maximum(np.min([b[0] for b in boxes], axis=0) - 1, 0)  # a voxel more: the cut surface's far side
     hi = np.minimum(np.max([b[1] for b in boxes], axis=0) + 1, dims)
     crop = tuple(slice(int(lo[a]), int(hi[a])) for a in range(3))
-    was_c, now_c, removed_c = was[crop], now[crop], removed[crop]
+    was_c, now_c, removed_c = initial.materials[crop] != 0, final.materials[crop] != 0, removed[crop]
     faces = initial.centres(_faces(removed_c, now_c) + lo)
 
     # The lattice over the crop, reaching beyond it by the cutter (the faces' samples) and two nodes.
@@ -364,7 +388,8 @@ def measure_cut(initial: Grid, final: Grid, constraint: Constraint, compensation
     band = (compensation.radius_m - sp, compensation.radius_m + 2 * sp) if compensation.kind == "ball" else (-sp, (compensation.radius_m if compensation.kind == "end-mill" else 0.0) + 2 * sp)
     nb = (np.array(lat.shape) + BLOCK - 1) // BLOCK
     pen, done = lat.evaluate(constraint, band, np.zeros(nb, dtype=bool))
-    d_faces = _past(lat, pen, faces, compensation)
+    e = _reach(lat, pen, compensation)
+    d_faces = _past(lat, e, faces, compensation)
     # A face farther past the plan than the band reaches may read a bound: its neighbourhood,
     # as far as the cutter reaches from it, is made exact and it is read again.
     far = d_faces > band[1] - band[0] - 3 * sp if compensation.kind == "end-mill" else d_faces > sp
@@ -373,28 +398,33 @@ def measure_cut(initial: Grid, final: Grid, constraint: Constraint, compensation
         keep.reshape(-1)[np.unique(lat.block_of_points(faces[far]))] = True
         keep = _grow(keep, math.ceil((compensation.radius_m + lat.spacing) / (BLOCK * lat.spacing)) + 1, math.ceil((compensation.reach_m + lat.spacing) / (BLOCK * lat.spacing)) + 1)
         pen, done = lat.evaluate(constraint, band, keep, pen, done)
-        d_faces[far] = _past(lat, pen, faces[far], compensation)
+        e = _reach(lat, pen, compensation)
+        d_faces[far] = _past(lat, e, faces[far], compensation)
 
     # The region the cutter may enter, at the voxels.
     if compensation.kind == "end-mill":
-        e = _down_min(pen, math.ceil(compensation.length_m / lat.spacing))
         # The disc sideways: in each layer, within R of the flutes' reach of C.
         pad = np.array([math.ceil(compensation.radius_m / h) + 1] * 2 + [0])
         e_vox = lat.upsample(e, lo - pad, hi + pad)
         chimney = e_vox <= 0.0
         inside_p = np.zeros(chimney.shape, dtype=bool)
+        previous: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         for k in range(chimney.shape[2]):
             layer = chimney[:, :, k]
             if layer.all():
                 inside_p[:, :, k] = True
             elif layer.any():
                 # From the nearest voxel within the flutes' reach of C, less its depth inside: the
-                # distance to that reach's surface, not to the voxel's centre.
-                dist, (ni, nj) = ndimage.distance_transform_edt(~layer, sampling=h, return_indices=True)
+                # distance to that reach's surface, not to the voxel's centre. A layer like the
+                # last (a prism's walls) has the same distances and nearest voxels.
+                if previous is None or not np.array_equal(previous[0], layer):
+                    dist, (ni, nj) = ndimage.distance_transform_edt(~layer, sampling=h, return_indices=True)
+                    previous = (layer, dist, ni, nj)
+                _, dist, ni, nj = previous
                 inside_p[:, :, k] = dist + e_vox[ni, nj, k] <= compensation.radius_m
         inside = inside_p[pad[0] : pad[0] + (hi - lo)[0], pad[1] : pad[1] + (hi - lo)[1], :]
     else:
-        inside = lat.upsample(pen, lo, hi) <= (compensation.radius_m if compensation.kind == "ball" else 0.0)
+        inside = lat.upsample(e, lo, hi) <= (compensation.radius_m if compensation.kind == "ball" else 0.0)
 
     planned = was_c & inside
     hit = removed_c & inside

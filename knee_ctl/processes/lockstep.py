@@ -133,7 +133,7 @@ def simulate(
         for i in range(cycles):
             cmd = world.cycle(interp)
             if cutting is not None:
-                cutting.append(cut_row(world.sim.truth()))
+                cutting.append(cut_row(world.sim.cutting_row()))
             state, rec = world.state, interp.last
             assert rec is not None  # a cycle always leaves its record
             # The log's compute time 0.0 keeps runs bit-identical.

@@ -19,6 +19,7 @@ real-time run has none: its truth never leaves the target process during the loo
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -63,12 +64,13 @@ def write_workpiece(path: Path, initial: dict[str, Any], final: dict[str, Any]) 
     return write_atomically(path, write)
 
 
-def cut_row(truth: dict[str, Any] | None) -> tuple[float, ...]:
-    """One row of the cutting table (CUTTING_COLUMNS) from the binding's truth."""
-    if truth is None:
+def cut_row(row: tuple[float, float, float, float, float, float] | None) -> tuple[float, ...]:
+    """One row of the cutting table (CUTTING_COLUMNS) from the binding's ``cutting_row()``
+    (time, force x y z, removal rate, removed): the force's magnitude added."""
+    if row is None:
         raise ValueError("the rig has no truth: a cutting table needs a simulated rig")
-    f = [float(x) for x in truth["cutting_force_n"]]
-    return (float(truth["time_s"]), *f, float(np.linalg.norm(f)), float(truth["removal_rate_m3_per_s"]), float(truth["removed_m3"]))
+    t, fx, fy, fz, rate, removed = row
+    return (t, fx, fy, fz, math.sqrt(fx * fx + fy * fy + fz * fz), rate, removed)
 
 
 def write_cutting(path: Path, rows: list[tuple[float, ...]]) -> Path:

@@ -352,6 +352,17 @@ impl Lockstep {
     fn workpiece<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
         workpiece_dict(py, self.inner.rig())
     }
+
+    /// The cutting part of the ground truth as one row (None without truth): time (s), the
+    /// cutting force (N, base frame, x y z), the removal rate (m³/s) and the volume removed
+    /// (m³). What the lockstep's cutting table takes every host period, without the dict.
+    fn cutting_row(&self) -> Option<(f64, f64, f64, f64, f64, f64)> {
+        use knee_hal::Rig;
+        self.inner
+            .rig()
+            .ground_truth()
+            .map(|t| (t.time_s, t.cutting_force_n[0], t.cutting_force_n[1], t.cutting_force_n[2], t.removal_rate_m3_per_s, t.removed_m3))
+    }
 }
 
 /// A reference carried into `py.detach`, which runs its closure on this same thread: the

@@ -174,7 +174,20 @@ def _cut(report: dict[str, Any], out: Path) -> str:
             _positive(d.get(k), f"cut.cases.{name}.{k}")
     for k in ("write_s", "read_s", "mb"):
         _positive((c.get("workpiece_npz") or {}).get(k), f"cut.workpiece_npz.{k}")
-    return f"cut (the cut against its plan on a {c['grid'].get('size_mm')} mm grid: {', '.join(cases)}; workpiece.npz written and read)"
+    voxels = (c.get("tick") or {}).get("voxels") or {}
+    for h in ("0.2", "0.1"):  # the cutting tick against the bare one, at both voxel sizes
+        for k in ("bare_p50_us", "bare_p99_us", "p50_us", "p99_us", "grid_mb", "removed_mm3"):
+            _positive((voxels.get(h) or {}).get(k), f"cut.tick.voxels.{h}.{k}")
+        for k in ("added_p50_us", "added_p99_us"):
+            _finite((voxels.get(h) or {}).get(k), f"cut.tick.voxels.{h}.{k}")
+    _positive((c.get("grid_memory") or {}).get("mb"), "cut.grid_memory.mb")
+    lock = c.get("lockstep") or {}
+    for k in ("rtf_cutting", "rtf_without_cutting", "rtf_cutting_recorded", "rtf_without_cutting_recorded", "cutting_cost", "cutting_cost_recorded"):
+        _positive(lock.get(k), f"cut.lockstep.{k}")
+    return (
+        f"cut (the cut against its plan on a {c['grid'].get('size_mm')} mm grid: {', '.join(cases)}; workpiece.npz written and read; "
+        f"the cutting tick at 0.2 and 0.1 mm against the bare one; the 80 × 80 × 60 mm grid's memory; the groove's lockstep with and without cutting)"
+    )
 
 
 #: One check per benchmark kind: a benchmark added to bench.run.KINDS needs one here.

@@ -78,6 +78,13 @@ def _report() -> dict[str, Any]:
             "grid": {"size_mm": [40.0, 40.0, 30.0], "voxel_mm": 0.2, "voxels": 6000000, "mb": 6.0},
             "cases": {name: {"seconds": 0.7, "distance_evaluations": 100000, "lattice_mm": 0.2, "removed_mm3": 200.0, "overcut_max_mm": 0.1, "coverage": 0.9} for name in ("groove", "pocket")},
             "workpiece_npz": {"write_s": 0.1, "read_s": 0.05, "mb": 0.02},
+            "tick": {
+                "voxels": {
+                    h: {"bare_p50_us": 3.0, "bare_p99_us": 3.5, "p50_us": 8.0, "p99_us": 16.0, "added_p50_us": 5.0, "added_p99_us": 12.5, "grid_mb": 4.0, "removed_mm3": 500.0} for h in ("0.2", "0.1")
+                }
+            },
+            "grid_memory": {"mb": 48.0},
+            "lockstep": {"rtf_cutting": 12.0, "rtf_without_cutting": 13.0, "rtf_cutting_recorded": 7.0, "rtf_without_cutting_recorded": 7.5, "cutting_cost": 1.08, "cutting_cost_recorded": 1.07},
         },
     }
 
@@ -112,6 +119,10 @@ def _broken(edit: str) -> dict[str, Any]:
         r["compute_growth"].pop()
     elif edit == "no cut case":
         del r["cut"]["cases"]["pocket"]
+    elif edit == "no fine cutting tick":
+        del r["cut"]["tick"]["voxels"]["0.1"]["added_p99_us"]
+    elif edit == "no lockstep without cutting":
+        del r["cut"]["lockstep"]["rtf_without_cutting"]
     elif edit == "no sim speed-up":
         del r["sim"]["speedup_vs_scipy"]
     elif edit == "no end of run":
@@ -142,6 +153,8 @@ def _broken(edit: str) -> dict[str, Any]:
         ("no run with the recorder", "processes.recorder_cost.with.tick_lateness_p99_us"),
         ("no cached mesh build", "build.mesh.10000.cached_s"),
         ("no cut case", "cut.cases.pocket"),
+        ("no fine cutting tick", "cut.tick.voxels.0.1.added_p99_us"),
+        ("no lockstep without cutting", "cut.lockstep.rtf_without_cutting"),
     ],
 )
 def test_a_gap_fails_and_is_named(tmp_path: Path, edit: str, named: str) -> None:

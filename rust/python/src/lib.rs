@@ -3,6 +3,7 @@
 //! (`knee-stability`). A pass-through: each function converts its arguments, calls one of
 //! theirs and maps the errors ([`errors`]).
 
+mod bench_cutting;
 mod errors;
 
 use core::time::Duration;
@@ -803,6 +804,16 @@ fn bench_dpm_receive<'py>(py: Python<'py>, prefix: &str, n: usize, timeout_s: f6
     Ok(PyArray1::from_vec(py, bench::dpm_receive(prefix, n, timeout_s).map_err(errors::dpm)?))
 }
 
+/// What cutting costs the simulated rig's tick (`knee-ctl bench cut`): `ticks` ticks of the 5 mm
+/// end mill milling a foam block `depth_m` deep at `voxel_m` on a raster at `speed_m_per_s`,
+/// against the same rig without a workpiece, stepped in turn. Returns each rig's tick times
+/// (µs, in tick order), the grid's bytes and the volume removed (m³).
+#[pyfunction]
+fn bench_cutting_tick(voxel_m: f64, depth_m: f64, speed_m_per_s: f64, ticks: usize) -> PyResult<(Vec<f64>, Vec<f64>, usize, f64)> {
+    let r = bench_cutting::race(voxel_m, depth_m, speed_m_per_s, ticks).map_err(errors::config)?;
+    Ok((r.bare_us, r.cutting_us, r.grid_bytes, r.removed_m3))
+}
+
 /// The jitter benchmark at the rate in `target_json`: `blocks` pairs of blocks of
 /// `block_ticks` ticks, the floor loop then the target's loop (the shipped driver, a
 /// synthetic host re-offering `command` every host period), in this thread with the given
@@ -877,6 +888,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_files, m)?)?;
     m.add_function(wrap_pyfunction!(dpm_layout, m)?)?;
     m.add_function(wrap_pyfunction!(bench_jitter, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_cutting_tick, m)?)?;
     m.add_function(wrap_pyfunction!(stability_map, m)?)?;
     m.add_function(wrap_pyfunction!(coupled_spectral_radii, m)?)?;
     m.add_function(wrap_pyfunction!(wall_stability_map, m)?)?;

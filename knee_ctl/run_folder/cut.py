@@ -406,13 +406,15 @@ def measure_cut(initial: Grid, final: Grid, constraint: Constraint, compensation
         # The disc sideways: in each layer, within R of the flutes' reach of C.
         pad = np.array([math.ceil(compensation.radius_m / h) + 1] * 2 + [0])
         e_vox = lat.upsample(e, lo - pad, hi + pad)
-        chimney = e_vox <= 0.0
-        inside_p = np.zeros(chimney.shape, dtype=bool)
+        # Layer by layer, each layer contiguous (z first): k is the grid's fastest axis.
+        e_k = np.ascontiguousarray(np.moveaxis(e_vox, 2, 0))
+        chimney = e_k <= 0.0
+        inside_k = np.zeros(chimney.shape, dtype=bool)
         previous: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
-        for k in range(chimney.shape[2]):
-            layer = chimney[:, :, k]
+        for k in range(chimney.shape[0]):
+            layer = chimney[k]
             if layer.all():
-                inside_p[:, :, k] = True
+                inside_k[k] = True
             elif layer.any():
                 # From the nearest voxel within the flutes' reach of C, less its depth inside: the
                 # distance to that reach's surface, not to the voxel's centre. A layer like the
@@ -421,7 +423,8 @@ def measure_cut(initial: Grid, final: Grid, constraint: Constraint, compensation
                     dist, (ni, nj) = ndimage.distance_transform_edt(~layer, sampling=h, return_indices=True)
                     previous = (layer, dist, ni, nj)
                 _, dist, ni, nj = previous
-                inside_p[:, :, k] = dist + e_vox[ni, nj, k] <= compensation.radius_m
+                inside_k[k] = dist + e_k[k][ni, nj] <= compensation.radius_m
+        inside_p = np.moveaxis(inside_k, 0, 2)
         inside = inside_p[pad[0] : pad[0] + (hi - lo)[0], pad[1] : pad[1] + (hi - lo)[1], :]
     else:
         inside = lat.upsample(e, lo, hi) <= (compensation.radius_m if compensation.kind == "ball" else 0.0)

@@ -543,6 +543,11 @@ def _run(
             summary["handpiece_samples"] = report.get("handpiece")  # as the target took them
         # What the target's gates refused (not the run's writers) and host commands lost unseen.
         summary["target_intake"] = report.get("intake")
+        if "workpiece" in report or "workpiece_error" in report:
+            from knee_ctl.run_folder.workpiece import settle_cut
+
+            # The material model's cut: the host's, or from the file the target wrote, or why not.
+            summary["cut"] = settle_cut(summary.get("cut"), report, resolved)
     if live is not None and live.popen.returncode not in (0, None):
         # A reader is optional: its failure is reported, and a good run stays good.
         summary["live_view_exit_code"] = live.popen.returncode

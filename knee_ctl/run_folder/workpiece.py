@@ -138,3 +138,23 @@ def cut_summary(resolved: Resolved, constraint: Constraint, path: Path, note: st
     if note:
         out["note"] = note
     return out
+
+
+def settle_cut(cut: dict[str, Any] | None, final_line: dict[str, Any], resolved: Resolved) -> dict[str, Any] | None:
+    """The real-time run's ``cut`` once the target's final line is in: the host's measure if it
+    made one; else the cut measured from the workpiece.npz the target says it wrote (it may
+    have come after the host stopped waiting); else why there is none, in the target's words
+    (``workpiece_error``) rather than the host's timeout."""
+    if cut is not None and "error" not in cut:
+        return cut
+    if final_line.get("workpiece_error"):
+        return {"error": f"the target could not write {FILE_NAME}: {final_line['workpiece_error']}"}
+    path = final_line.get("workpiece")
+    if isinstance(path, str) and Path(path).is_file():
+        from knee_ctl.config.scenario import build_constraint
+
+        try:
+            return cut_summary(resolved, build_constraint(resolved), Path(path))
+        except (OSError, ValueError, KeyError) as e:
+            return {"error": f"{FILE_NAME}: {type(e).__name__}: {e}"}
+    return cut

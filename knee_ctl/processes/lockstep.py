@@ -147,7 +147,7 @@ def simulate(
         for i in range(cycles):
             cmd = world.cycle(interp)
             if cutting is not None:
-                cutting.append(cut_row(world.sim.truth()))
+                cutting.append(cut_row(world.sim.cutting_row()))
                 if recording is not None:
                     recording.cutting(cutting[-1])
                 if bone and i % bone_every == bone_every - 1 and cutting[-1][-1] != bone_removed:

@@ -19,6 +19,7 @@ real-time run has none: its truth never leaves the target process during the loo
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -63,12 +64,13 @@ def write_workpiece(path: Path, initial: dict[str, Any], final: dict[str, Any]) 
     return write_atomically(path, write)
 
 
-def cut_row(truth: dict[str, Any] | None) -> tuple[float, ...]:
-    """One row of the cutting table (CUTTING_COLUMNS) from the binding's truth."""
-    if truth is None:
+def cut_row(row: tuple[float, float, float, float, float, float] | None) -> tuple[float, ...]:
+    """One row of the cutting table (CUTTING_COLUMNS) from the binding's ``cutting_row()``
+    (time, force x y z, removal rate, removed): the force's magnitude added."""
+    if row is None:
         raise ValueError("the rig has no truth: a cutting table needs a simulated rig")
-    f = [float(x) for x in truth["cutting_force_n"]]
-    return (float(truth["time_s"]), *f, float(np.linalg.norm(f)), float(truth["removal_rate_m3_per_s"]), float(truth["removed_m3"]))
+    t, fx, fy, fz, rate, removed = row
+    return (t, fx, fy, fz, math.sqrt(fx * fx + fy * fy + fz * fz), rate, removed)
 
 
 def write_cutting(path: Path, rows: list[tuple[float, ...]]) -> Path:
@@ -148,3 +150,23 @@ def cut_summary(resolved: Resolved, constraint: Constraint, path: Path, note: st
     if note:
         out["note"] = note
     return out
+
+
+def settle_cut(cut: dict[str, Any] | None, final_line: dict[str, Any], resolved: Resolved) -> dict[str, Any] | None:
+    """The real-time run's ``cut`` once the target's final line is in: the host's measure if it
+    made one; else the cut measured from the workpiece.npz the target says it wrote (it may
+    have come after the host stopped waiting); else why there is none, in the target's words
+    (``workpiece_error``) rather than the host's timeout."""
+    if cut is not None and "error" not in cut:
+        return cut
+    if final_line.get("workpiece_error"):
+        return {"error": f"the target could not write {FILE_NAME}: {final_line['workpiece_error']}"}
+    path = final_line.get("workpiece")
+    if isinstance(path, str) and Path(path).is_file():
+        from knee_ctl.config.scenario import build_constraint
+
+        try:
+            return cut_summary(resolved, build_constraint(resolved), Path(path))
+        except (OSError, ValueError, KeyError) as e:
+            return {"error": f"{FILE_NAME}: {type(e).__name__}: {e}"}
+    return cut

@@ -37,6 +37,7 @@ from knee_ctl.config.scenario import Resolved
 from knee_ctl.control.drawn import DrawError, drawn_volume
 from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
+from knee_ctl.recording.gate import OriginGate
 from knee_ctl.recording.writer import FILE_NAME, Recording
 from knee_ctl.wire.messages import COL, StateView
 
@@ -106,16 +107,20 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
     """`out` None: the Foxglove viewer's process (serves `port`, writes nothing). `any_if_taken`:
     a `port` another process holds (a second run, the default port) gives way to any free one."""
     reader = _open_reader(prefix)
-    note = None
-    try:
-        rec = Recording(None if out is None else out / FILE_NAME, resolved, "run", port=port)
-    except RuntimeError as e:  # the SDK's server: a port taken
-        if not (any_if_taken and port):
-            raise RecorderError(f"Foxglove server on 127.0.0.1:{port}: {e}; give another with --port, or --port 0 for any free one") from None
-        rec = Recording(None if out is None else out / FILE_NAME, resolved, "run", port=0)
-        note = f"Foxglove's port {port} is taken (another run?); this run's is {rec.server.port if rec.server else '?'}"
-    if rec.url:
-        role.emit(live=rec.url, **({"note": note} if note else {}))
+    # The SDK's server on a free loopback port, behind the gate on `port` (Origin, Host, a place
+    # for a viewer however many hold the streams).
+    rec = Recording(None if out is None else out / FILE_NAME, resolved, "run", port=None if port is None else 0)
+    gate, note = None, None
+    if port is not None and rec.server is not None:
+        try:
+            gate = OriginGate(rec.server.port, port)
+        except OSError as e:  # a port taken
+            if not (any_if_taken and port):
+                rec.close()
+                raise RecorderError(f"Foxglove server on 127.0.0.1:{port}: {e.strerror or e}; give another with --port, or --port 0 for any free one") from None
+            gate = OriginGate(rec.server.port, 0)
+            note = f"Foxglove's port {port} is taken (another run?); this run's is {gate.port}"
+        role.emit(live=gate.url, **({"note": note} if note else {}))
     role.emit(ready=prefix)
     drawn = DrawnInForce(rec)
     final = False
@@ -155,11 +160,15 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
             time.sleep(TURN_S)
             _take_side(reader, rec, drawn)
     finally:
+        if gate is not None:
+            gate.stop()
         try:
             rec.close(encode_json(resolved).encode())
         except RuntimeError as e:  # the SDK's write failed (ENOSPC): the file ends at its last whole chunk
             stopped = f"{stopped or 'a write failed'}; run.mcap is cut at its last whole chunk ({e})"
     counts: dict[str, object] = {**rec.counts, "final": final, "telemetry_blocks_lost": reader.blocks_lost}
+    if gate is not None:  # the viewer's: what its gate refused, and clients that gave their place
+        counts |= {"refused": gate.refused, "evicted": gate.evicted}
     if stopped is not None:
         role.emit(recorder=counts | {"stopped": stopped})
         raise RecordingStopped(stopped)

@@ -85,6 +85,9 @@ def test_every_signal_to_every_role_is_named_and_the_recording_says_what_it_lost
         if sig == signal.SIGKILL:
             assert summary["complete"] is False and "launcher" in cause and not complete
         return
+    if role == "reaper" and sig == signal.SIGTERM:
+        assert rc == 0, "the reaper ignores SIGTERM: it waits for its launcher's word"
+        return
     assert rc == 1, (rc, stderr[-2000:])
     name = {"viewer": "foxglove viewer"}.get(role, role)
     assert name in cause, (cause, summary.get("process_events"))

@@ -53,6 +53,10 @@ VIEWER_NICE = 10
 #: the moment the host computes its cycle (p99 about 0.25 ms here): on a VM whose CPUs share a
 #: core, work on the other CPU slows the host's.
 AFTER_WAKE_S = 0.0008
+#: After the target's final state, the host's last cycles and its STOP commands (repeated until
+#: it has seen that state) are taken until none comes for AFTER_FINAL_QUIET_S, at most AFTER_FINAL_S.
+AFTER_FINAL_QUIET_S = 0.25
+AFTER_FINAL_S = 2.0
 #: Without any telemetry for this long after the first, the target is gone.
 TARGET_LOST_S = 5.0
 #: The recording stops when its disk has less than this left: the footer, the summary and the
@@ -156,9 +160,14 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
                 if (free := shutil.disk_usage(out).free) < DISK_RESERVE_BYTES:
                     stopped = f"the disk of {out} is full ({free / 1e6:.1f} MB left, under the {DISK_RESERVE_BYTES / 1e6:.0f} MB kept for the run's end)"
                     break
-        if final:  # the host's last cycles may still be on their way
-            time.sleep(TURN_S)
-            _take_side(reader, rec, drawn)
+        if final:  # the host's last cycles and STOP commands may still be on their way
+            quiet_since, give_up = time.monotonic(), time.monotonic() + AFTER_FINAL_S
+            while time.monotonic() - quiet_since < AFTER_FINAL_QUIET_S and time.monotonic() < give_up:
+                time.sleep(TURN_S)
+                before = rec.counts["cycles"] + rec.counts["commands"]
+                _take_side(reader, rec, drawn)
+                if rec.counts["cycles"] + rec.counts["commands"] > before:
+                    quiet_since = time.monotonic()
     finally:
         if gate is not None:
             gate.stop()

@@ -177,8 +177,32 @@ def _cut(report: dict[str, Any], out: Path) -> str:
     return f"cut (the cut against its plan on a {c['grid'].get('size_mm')} mm grid: {', '.join(cases)}; workpiece.npz written and read)"
 
 
+def _memory(report: dict[str, Any], out: Path) -> str:
+    from bench.memory import ROLES
+
+    m = _section(report, "memory")
+    procs = m.get("processes") or {}
+    for role in ROLES:
+        d = procs.get(role)
+        if not isinstance(d, dict) or (d.get("samples") or 0) < 3:
+            raise Missing(f"memory.processes.{role}: no resident-set samples over the run")
+        _finite(d.get("slope_mb_s"), f"memory.processes.{role}.slope_mb_s")
+        _positive(d.get("rss_mb_end"), f"memory.processes.{role}.rss_mb_end")
+    growth = ", ".join(f"{r} {procs[r]['slope_mb_s']:+.3f} MB/s" for r in ROLES)
+    return f"memory (each process's resident set over a {m.get('run_s')} s run: {growth})"
+
+
 #: One check per benchmark kind: a benchmark added to bench.run.KINDS needs one here.
-CHECKS: dict[str, Callable[[dict[str, Any], Path], str]] = {"jitter": _jitter, "dpm": _dpm, "host": _host, "sim": _sim, "processes": _processes, "build": _build, "cut": _cut}
+CHECKS: dict[str, Callable[[dict[str, Any], Path], str]] = {
+    "jitter": _jitter,
+    "dpm": _dpm,
+    "host": _host,
+    "sim": _sim,
+    "processes": _processes,
+    "build": _build,
+    "cut": _cut,
+    "memory": _memory,
+}
 
 
 def check(out: Path) -> list[str]:

@@ -10,12 +10,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-KINDS = ("jitter", "dpm", "host", "sim", "processes", "build", "cut")
+KINDS = ("jitter", "dpm", "host", "sim", "processes", "build", "cut", "memory")
 
 
 def run(kinds: list[str], out: Path, progress: Callable[[str], None] | None = None, quick: bool = False) -> dict[str, Any]:
     """Runs `kinds` (quick: each at a small size, the same figures from fewer samples)."""
-    from bench import build, cut, dpm, host, jitter, processes, sim
+    from bench import build, cut, dpm, host, jitter, memory, processes, sim
 
     out.mkdir(parents=True, exist_ok=True)
     path = out / "bench.json"
@@ -38,5 +38,7 @@ def run(kinds: list[str], out: Path, progress: Callable[[str], None] | None = No
             result["build"] = build.run(out, quick)
         elif kind == "cut":
             result["cut"] = cut.run(out, quick)
+        elif kind == "memory":
+            result["memory"] = memory.run(out, quick)
         path.write_text(json.dumps(result, indent=1) + "\n")
     return result

@@ -79,6 +79,10 @@ def _report() -> dict[str, Any]:
             "cases": {name: {"seconds": 0.7, "distance_evaluations": 100000, "lattice_mm": 0.2, "removed_mm3": 200.0, "overcut_max_mm": 0.1, "coverage": 0.9} for name in ("groove", "pocket")},
             "workpiece_npz": {"write_s": 0.1, "read_s": 0.05, "mb": 0.02},
         },
+        "memory": {
+            "run_s": 15.0,
+            "processes": {r: {"samples": 20, "rss_mb_start": 80.0, "rss_mb_end": 80.5, "slope_mb_s": 0.01, "window_s": 10.0} for r in ("host", "target", "handpiece", "recorder", "viewer")},
+        },
     }
 
 
@@ -94,7 +98,7 @@ def _write(out: Path, report: dict[str, Any], plots: bool = True) -> Path:
 
 def test_a_whole_report_passes(tmp_path: Path) -> None:
     lines = check.check(_write(tmp_path, _report()))
-    assert len(lines) == len(check.CHECKS) == 7
+    assert len(lines) == len(check.CHECKS) == 8
     assert check.main([str(tmp_path)]) == 0
 
 
@@ -122,6 +126,8 @@ def _broken(edit: str) -> dict[str, Any]:
         del r["processes"]["live_load"]["loaded"]
     elif edit == "no run with the recorder":
         del r["processes"]["recorder_cost"]["with"]
+    elif edit == "no viewer's memory":
+        del r["memory"]["processes"]["viewer"]
     elif edit == "no cached mesh build":
         del r["build"]["mesh"]["10000"]["cached_s"]
     return r
@@ -142,6 +148,7 @@ def _broken(edit: str) -> dict[str, Any]:
         ("no run with the recorder", "processes.recorder_cost.with.tick_lateness_p99_us"),
         ("no cached mesh build", "build.mesh.10000.cached_s"),
         ("no cut case", "cut.cases.pocket"),
+        ("no viewer's memory", "memory.processes.viewer"),
     ],
 )
 def test_a_gap_fails_and_is_named(tmp_path: Path, edit: str, named: str) -> None:

@@ -632,7 +632,7 @@ def build_parser() -> argparse.ArgumentParser:
             "write DIR/bench.json and histogram plots."
         ),
     )
-    p.add_argument("kind", choices=("jitter", "dpm", "host", "sim", "processes", "build", "cut", "all"), help="which benchmark")
+    p.add_argument("kind", choices=("jitter", "dpm", "host", "sim", "processes", "build", "cut", "memory", "all"), help="which benchmark")
     p.add_argument("--out", type=Path, default=Path("runs/bench"), metavar="DIR", help="output folder (default: runs/bench)")
     p.add_argument("--quick", action="store_true", help="each benchmark at a small size (all of them in under a minute): the same figures from fewer samples")
     p.set_defaults(func=cmd_bench)

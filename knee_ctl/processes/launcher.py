@@ -18,6 +18,7 @@ without its summary, the launcher builds one from run.mcap, marked incomplete.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import json
 import math
@@ -46,6 +47,10 @@ if TYPE_CHECKING:
     from knee_ctl.run_folder.derived import Derived
 
 
+#: Lines of each child's stderr the launcher keeps.
+STDERR_LINES = 200
+
+
 class RunError(RuntimeError):
     """The run failed; the message says which process and why."""
 
@@ -63,7 +68,9 @@ class _Proc:
     name: str
     popen: subprocess.Popen
     lines: queue.Queue[dict[str, Any]] = field(default_factory=queue.Queue)
-    stderr: list[str] = field(default_factory=list)
+    #: Its stderr's last lines (bounded: a process that writes a line a tick for an hour, as
+    #: the Foxglove SDK logs a failed write, must not fill the launcher's memory).
+    stderr: collections.deque[str] = field(default_factory=lambda: collections.deque(maxlen=STDERR_LINES))
     readers: list[threading.Thread] = field(default_factory=list)
     #: Signals the launcher sent it (an end by one of them is one the launcher asked for).
     asked: set[str] = field(default_factory=set)
@@ -116,7 +123,7 @@ class _Proc:
                 f.close()
 
     def tail(self) -> str:
-        return "\n".join(self.stderr[-15:])
+        return "\n".join(list(self.stderr)[-15:])
 
 
 def _is_stopped(pid: int) -> bool:

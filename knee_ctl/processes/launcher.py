@@ -40,6 +40,7 @@ import msgspec
 from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
 from knee_ctl.processes.cpus import CpuHeld, claim_cpus
+from knee_ctl.processes.squat import squat_line
 from knee_ctl.recording.losses import Published, channels, loss_line, recording_losses
 from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_STOP, write_atomically
 
@@ -372,6 +373,12 @@ def run(
     try:
         fox = None if foxglove_port is None else (foxglove_port, foxglove_any_if_taken)
         return _run(resolved, duration_s, out, progress, prefix, live_port, on_live, fox, on_foxglove, record, stale, cpus.notes)
+    except RunError as e:
+        # A writer of the run refused its slot: a process that is none of the run's took it
+        # (its processes are stopped by now, so every live node of the prefix is another's).
+        if (squat := squat_line(prefix, {os.getpid()})) is not None:
+            raise RunError(f"{squat} ({str(e).split(':', 1)[0]})") from None
+        raise
     finally:
         cpus.release()
 

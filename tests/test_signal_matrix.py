@@ -52,10 +52,7 @@ def test_every_signal_to_every_role_is_named_and_the_recording_says_what_it_lost
     # Unpinned: the machine's other runs may hold the target's CPU (a pinned run is refused it).
     argv = ["run", "--scenario", str(_unpinned(tmp_path)), "--duration", "5", "--out", str(out), *extra]
     launcher = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    prefix = _prefix_when_running(launcher, out)
-    deadline = time.monotonic() + 60
-    while not ((out / "run.mcap").exists() and (out / "run.mcap").stat().st_size > 60_000) and time.monotonic() < deadline:
-        time.sleep(0.1)  # the run under way: its recording holds a second or so
+    prefix = _prefix_when_running(launcher, out)  # the run under way: its recording holds a second or so
     pid = _pid(role, out, prefix, launcher)
     os.kill(pid, sig)
     if sig == signal.SIGSTOP:

@@ -23,7 +23,17 @@ pytestmark = pytest.mark.realtime
 
 
 def _launch(out: Path) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "run", "--duration", "30", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", *_unpinned_run(out), "--duration", "30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _unpinned_run(out: Path) -> list[str]:
+    """`run` of the default scenario with its loops pinned to no CPU, into `out`: the signals
+    are the test, and another run on this machine may hold the CPUs a pinned run needs
+    (test_cpu_claims tests that)."""
+    from test_foxglove_ports import _unpinned
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return ["run", "--scenario", str(_unpinned(out.parent)), "--out", str(out)]
 
 
 def _prefix_when_running(launcher: subprocess.Popen[str], out: Path, timeout_s: float = 60.0) -> str:
@@ -31,8 +41,9 @@ def _prefix_when_running(launcher: subprocess.Popen[str], out: Path, timeout_s: 
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         ps = subprocess.run(["pgrep", "-af", f"knee_ctl.processes.target --config {out}"], capture_output=True, text=True).stdout.split()
-        if "--prefix" in ps:
-            time.sleep(1.0)
+        mcap = out / "run.mcap"
+        if "--prefix" in ps and mcap.exists() and mcap.stat().st_size > 60_000:
+            time.sleep(1.0)  # the host cycling: its recording holds a second or so
             return ps[ps.index("--prefix") + 1]
         assert launcher.poll() is None, launcher.communicate()
         time.sleep(0.05)
@@ -110,7 +121,7 @@ def test_a_child_the_launcher_did_not_stop_is_named_and_the_run_fails(tmp_path, 
     """A role's death or stop that the launcher did not ask for: named on stderr and in the
     summary's process_events (role, what, time), and the run's exit code is 1."""
     out = tmp_path / "run"
-    launcher = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", "run", "--duration", "4", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    launcher = subprocess.Popen([sys.executable, "-m", "knee_ctl.cli.main", *_unpinned_run(out), "--duration", "4"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     prefix = _prefix_when_running(launcher, out)
     pid = _reaper_pid(prefix) if role == "reaper" else _pid_of(role, out)
     os.kill(pid, sig)

@@ -86,6 +86,10 @@ def _report() -> dict[str, Any]:
             "grid_memory": {"mb": 48.0},
             "lockstep": {"rtf_cutting": 12.0, "rtf_without_cutting": 13.0, "rtf_cutting_recorded": 7.0, "rtf_without_cutting_recorded": 7.5, "cutting_cost": 1.08, "cutting_cost_recorded": 1.07},
         },
+        "memory": {
+            "run_s": 15.0,
+            "processes": {r: {"samples": 20, "rss_mb_start": 80.0, "rss_mb_end": 80.5, "slope_mb_s": 0.01, "window_s": 10.0} for r in ("host", "target", "handpiece", "recorder", "viewer")},
+        },
     }
 
 
@@ -101,7 +105,7 @@ def _write(out: Path, report: dict[str, Any], plots: bool = True) -> Path:
 
 def test_a_whole_report_passes(tmp_path: Path) -> None:
     lines = check.check(_write(tmp_path, _report()))
-    assert len(lines) == len(check.CHECKS) == 7
+    assert len(lines) == len(check.CHECKS) == 8
     assert check.main([str(tmp_path)]) == 0
 
 
@@ -133,6 +137,8 @@ def _broken(edit: str) -> dict[str, Any]:
         del r["processes"]["live_load"]["loaded"]
     elif edit == "no run with the recorder":
         del r["processes"]["recorder_cost"]["with"]
+    elif edit == "no viewer's memory":
+        del r["memory"]["processes"]["viewer"]
     elif edit == "no cached mesh build":
         del r["build"]["mesh"]["10000"]["cached_s"]
     return r
@@ -155,6 +161,7 @@ def _broken(edit: str) -> dict[str, Any]:
         ("no cut case", "cut.cases.pocket"),
         ("no fine cutting tick", "cut.tick.voxels.0.1.added_p99_us"),
         ("no lockstep without cutting", "cut.lockstep.rtf_without_cutting"),
+        ("no viewer's memory", "memory.processes.viewer"),
     ],
 )
 def test_a_gap_fails_and_is_named(tmp_path: Path, edit: str, named: str) -> None:

@@ -18,6 +18,7 @@ without its summary, the launcher builds one from run.mcap, marked incomplete.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import json
 import math
@@ -40,11 +41,16 @@ import msgspec
 from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
 from knee_ctl.processes.cpus import CpuHeld, claim_cpus
+from knee_ctl.processes.squat import squat_line
 from knee_ctl.recording.losses import Published, channels, loss_line, recording_losses
 from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_STOP, write_atomically
 
 if TYPE_CHECKING:
     from knee_ctl.run_folder.derived import Derived
+
+
+#: Lines of each child's stderr the launcher keeps.
+STDERR_LINES = 200
 
 
 class RunError(RuntimeError):
@@ -64,7 +70,9 @@ class _Proc:
     name: str
     popen: subprocess.Popen[str]
     lines: queue.Queue[dict[str, Any]] = field(default_factory=queue.Queue)
-    stderr: list[str] = field(default_factory=list)
+    #: Its stderr's last lines (bounded: a process that writes a line a tick for an hour, as
+    #: the Foxglove SDK logs a failed write, must not fill the launcher's memory).
+    stderr: collections.deque[str] = field(default_factory=lambda: collections.deque(maxlen=STDERR_LINES))
     readers: list[threading.Thread] = field(default_factory=list)
     #: Signals the launcher sent it (an end by one of them is one the launcher asked for).
     asked: set[str] = field(default_factory=set)
@@ -117,7 +125,7 @@ class _Proc:
                 f.close()
 
     def tail(self) -> str:
-        return "\n".join(self.stderr[-15:])
+        return "\n".join(list(self.stderr)[-15:])
 
 
 def _is_stopped(pid: int) -> bool:
@@ -366,6 +374,12 @@ def run(
     try:
         fox = None if foxglove_port is None else (foxglove_port, foxglove_any_if_taken)
         return _run(resolved, duration_s, out, progress, prefix, live_port, on_live, fox, on_foxglove, record, stale, cpus.notes)
+    except RunError as e:
+        # A writer of the run refused its slot: a process that is none of the run's took it
+        # (its processes are stopped by now, so every live node of the prefix is another's).
+        if (squat := squat_line(prefix, {os.getpid()})) is not None:
+            raise RunError(f"{squat} ({str(e).split(':', 1)[0]})") from None
+        raise
     finally:
         cpus.release()
 

@@ -40,7 +40,7 @@ def at_rate(resolved: Resolved, rate_hz: float, ts1_s: float = 0.005) -> Resolve
 def arming_command(resolved: Resolved) -> np.ndarray:
     """A realistic command: the boundary gains, holding the start position, armed."""
     rig = resolved.rig
-    q0 = np.array([rig["arm"]["q0_rad"][0], rig["arm"]["q0_rad"][1], rig["z_axis"]["z0_m"]])
+    q0 = np.array(rig.q0)
     s = resolved.strategy
     c = Command(
         seq=1,

@@ -27,10 +27,10 @@ def scipy_reference(resolved: Resolved, duration_s: float) -> float:
     from scipy.integrate import solve_ivp
 
     rig, s, c, h = resolved.rig, resolved.strategy, resolved.constraint, resolved.hand
-    l1, l2 = rig["arm"]["l1_m"], rig["arm"]["l2_m"]
-    m1, m2 = rig["arm"]["link_mass_kg"]
-    pm1, pm2 = rig["arm"]["point_mass_kg"]
-    cf = np.array(rig["arm"]["coulomb_nm"])
+    l1, l2 = rig.arm.l1_m, rig.arm.l2_m
+    m1, m2 = rig.arm.link_mass_kg
+    pm1, pm2 = rig.arm.point_mass_kg
+    cf = np.array(rig.arm.coulomb_nm)
     alpha = (pm1 + pm2 + m1 / 3 + m2) * l1**2 + (pm2 + m2 / 3) * l2**2
     beta = (pm2 + m2 / 2) * l1 * l2
     delta = (pm2 + m2 / 3) * l2**2
@@ -64,7 +64,7 @@ def scipy_reference(resolved: Resolved, duration_s: float) -> float:
         acc = np.linalg.solve(M, tau + jac(q).T @ f - hv - cf * np.tanh(dq / 1e-3))
         return np.concatenate((dq, acc))
 
-    y = np.array([rig["arm"]["q0_rad"][0], rig["arm"]["q0_rad"][1], 0.0, 0.0])
+    y = np.array([rig.arm.q0_rad[0], rig.arm.q0_rad[1], 0.0, 0.0])
     t = 0.0
     wall0 = time.perf_counter()
     for _ in range(round(duration_s / ts1)):

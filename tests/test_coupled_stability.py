@@ -25,6 +25,7 @@ from scipy.linalg import expm
 
 from knee_ctl import _native
 from knee_ctl.arm.dynamics import ArmDynamics
+from knee_ctl.arm.rig_model import decode_rig
 from knee_ctl.control import coupled_stability as sc
 
 
@@ -38,7 +39,7 @@ def _rig_text(theta2_rad: float = math.pi / 2) -> str:
     return text
 
 
-RIG = tomllib.loads(_rig_text())
+RIG = decode_rig(_native.parse_rig(_rig_text()))
 ARM = ArmDynamics.from_rig(RIG)
 
 
@@ -132,8 +133,8 @@ OFFSET_RAD = 3e-4  # ten encoder counts
 
 def _dac_hold_rad(kp: np.ndarray) -> float:
     """The largest static error the DAC's half-step (on each joint) leaves under K_p, rad."""
-    io = RIG["io"]
-    step = 2 * io["dac_full_scale_v"] / 2 ** io["dac_bits"] * np.asarray(io["effort_per_volt"][:2])
+    io = RIG.io
+    step = 2 * io.dac_full_scale_v / 2**io.dac_bits * np.asarray(io.effort_per_volt[:2])
     return float(np.linalg.norm(np.linalg.inv(kp), 2) * np.linalg.norm(step / 2))
 
 

@@ -4,6 +4,7 @@ target's computation delay as a fraction of a tick on both sides."""
 import numpy as np
 import pytest
 
+from knee_ctl.arm.rig_model import decode_rig
 from knee_ctl.thesis.one_dof import OneDofCase, run, theta
 from knee_ctl.tools.stability_map import stability_map
 
@@ -110,14 +111,13 @@ def _arm_error_growth(ts2_s: float, kp: float, kd: float, duration_s: float = 0.
 @pytest.mark.parametrize("ts2_s", [1e-3, 625e-6, 2e-3])
 def test_the_coupled_radius_predicts_the_arm_lockstep_and_the_per_joint_one_does_not(ts2_s):
     import math
-    import tomllib
 
     from knee_ctl import _native
     from knee_ctl.arm.dynamics import ArmDynamics
     from knee_ctl.control import coupled_stability as sc
 
     kp, kd = 1350.0, 10.8
-    arm = ArmDynamics.from_rig(tomllib.loads(_arm_rig_without_friction()))
+    arm = ArmDynamics.from_rig(decode_rig(_native.parse_rig(_arm_rig_without_friction())))
     m = sc.mass_matrices(arm, [math.pi / 2])
     coupled = float(sc.joint_space_radii(arm, [math.pi / 2], (kp, kp), (kd, kd), ts2_s, 0.0, 150.0)[0])
     per_joint = max(float(_native.stability_map(float(m[0, j, j]), 0.0, np.array([ts2_s]), np.array([kp]), np.array([kd]), 0.0, 150.0)[0, 0, 0]) for j in (0, 1))

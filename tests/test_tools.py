@@ -18,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as hs
 
 from knee_ctl import _native
+from knee_ctl.arm.rig_model import decode_rig
 from knee_ctl.calibration import force_sensor as cal
 from knee_ctl.cli.tools import add_commands
 from knee_ctl.recording.mcap_reader import read_recording
@@ -462,7 +463,7 @@ def test_stability_plots_one_value_per_axis_and_says_what_its_edge_means(tmp_pat
 
 # The coupled arm's sampled loop (knee_stability::coupled through the binding)
 
-ARM_RIG = tomllib.loads(_native.default_rig_toml())
+ARM_RIG = decode_rig(_native.parse_rig(_native.default_rig_toml()))
 
 
 def _arm():

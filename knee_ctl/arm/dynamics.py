@@ -18,11 +18,11 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from knee_ctl.arm.kinematics import Vector
+from knee_ctl.arm.rig_model import RigModel
 
 #: Misprints in chapter 6's dynamics: printed form, corrected form, how we know.
 CORRECTIONS: list[dict[str, str]] = [
@@ -67,16 +67,16 @@ class ArmDynamics:
     coulomb: tuple[float, float, float]
 
     @classmethod
-    def from_rig(cls, rig: dict[str, Any]) -> ArmDynamics:
-        a, z = rig["arm"], rig["z_axis"]
+    def from_rig(cls, rig: RigModel) -> ArmDynamics:
+        a, z = rig.arm, rig.z_axis
         return cls(
-            l1_m=float(a["l1_m"]),
-            l2_m=float(a["l2_m"]),
-            link_mass_kg=(float(a["link_mass_kg"][0]), float(a["link_mass_kg"][1])),
-            point_mass_kg=(float(a["point_mass_kg"][0]), float(a["point_mass_kg"][1])),
-            z_mass_kg=float(z["moving_mass_kg"]),
-            viscous=(float(a["viscous_nm_s_per_rad"][0]), float(a["viscous_nm_s_per_rad"][1]), float(z["viscous_n_s_per_m"])),
-            coulomb=(float(a["coulomb_nm"][0]), float(a["coulomb_nm"][1]), float(z["coulomb_n"])),
+            l1_m=a.l1_m,
+            l2_m=a.l2_m,
+            link_mass_kg=a.link_mass_kg,
+            point_mass_kg=a.point_mass_kg,
+            z_mass_kg=z.moving_mass_kg,
+            viscous=(a.viscous_nm_s_per_rad[0], a.viscous_nm_s_per_rad[1], z.viscous_n_s_per_m),
+            coulomb=(a.coulomb_nm[0], a.coulomb_nm[1], z.coulomb_n),
         )
 
     @functools.cached_property

@@ -419,16 +419,16 @@ def cmd_stability(args) -> int:
     if not 0.0 <= delay <= 2.0:
         error("stability", f"--delay {delay:g}: give a delay from 0 to 2 ticks")
         return 2
-    import tomllib
 
     import numpy as np
 
     from knee_ctl.arm.dynamics import ArmDynamics
+    from knee_ctl.arm.rig_model import decode_rig
     from knee_ctl.control import coupled_stability as sc
 
     ts2_s = [t * 1e-6 for t in args.ts2_us]
     theta2_deg = args.theta2_deg if args.theta2_deg is not None else list(sc.THETA2_DEG)
-    arm = ArmDynamics.from_rig(tomllib.loads(_native.default_rig_toml()))
+    arm = ArmDynamics.from_rig(decode_rig(_native.parse_rig(_native.default_rig_toml())))
     try:
         worst, where = sc.worst_map(arm, ts2_s, args.kp, args.kd, delay, args.velocity_filter_hz, theta2_deg)
         coupled = {
@@ -575,8 +575,7 @@ def cmd_mesh_from_slices(args) -> int:
     if spec["type"] != "closed-volume":
         error("knee-ctl mesh-from-slices", f'the scenario\'s constraint is a {spec["shape"]!r}; give one whose [constraint] type is "slices" (or "points", "circle")')
         return 2
-    a = resolved.rig["arm"]
-    start = build_arm(resolved).forward([a["q0_rad"][0], a["q0_rad"][1], resolved.rig["z_axis"]["z0_m"]])
+    start = build_arm(resolved).forward(resolved.rig.q0)
     origin, rotation = frame_of(spec, float(start[2]))
     try:
         mesh = slices_mesh(build_constraint(resolved), origin, rotation, args.step_mm * 1e-3)

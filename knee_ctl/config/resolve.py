@@ -20,6 +20,7 @@ import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.arm.kinematics import Arm
+from knee_ctl.arm.rig_model import IoScales, RigModel, decode_rig
 from knee_ctl.config import input_bounds as inputs
 from knee_ctl.config import resolved as r
 from knee_ctl.config import schema as s
@@ -231,8 +232,8 @@ def _at_most(name: str, v: float, hi: float) -> float:
     return v
 
 
-def _strategy(st: s.Strategy, io: dict[str, Any], rig: dict[str, Any], ts1_s: float, effort_limit: r.Vec3) -> r.AnyStrategy:
-    per_unit = np.array(io["effort_per_volt"], dtype=float) / UNITS_PER_VOLT  # effort per controller unit (eq. 4.71)
+def _strategy(st: s.Strategy, io: IoScales, rig: RigModel, ts1_s: float, effort_limit: r.Vec3) -> r.AnyStrategy:
+    per_unit = np.array(io.effort_per_volt, dtype=float) / UNITS_PER_VOLT  # effort per controller unit (eq. 4.71)
     scale = per_unit if st.units == "controller" else np.ones(3)
 
     def joint(v: tuple[float, float, float]) -> r.Vec3:
@@ -292,7 +293,7 @@ def _strategy(st: s.Strategy, io: dict[str, Any], rig: dict[str, Any], ts1_s: fl
         )
     if isinstance(st, s.WallStrategy):
         # Its joint image Jᵀ b n nᵀ J is largest, b (l1 + l2)², with the arm stretched along n.
-        reach = rig["arm"]["l1_m"] + rig["arm"]["l2_m"]
+        reach = rig.arm.l1_m + rig.arm.l2_m
         b_max = min(target_limits.KD_MAX[0], target_limits.KD_MAX[1]) / reach**2
         if st.normal_damping_n_s_per_m > b_max:
             raise ScenarioError(f"strategy.normal_damping_n_s_per_m = {st.normal_damping_n_s_per_m:g}: its joint image would pass the target's K_d bound; give at most {b_max:.0f} N·s/m")
@@ -498,14 +499,14 @@ def _realtime(t: s.Realtime, ts2_s: float) -> r.RealtimeConfig:
     )
 
 
-def joint_inertias(rig: dict[str, Any], q: list[float]) -> list[float]:
+def joint_inertias(rig: RigModel, q: list[float]) -> list[float]:
     """The diagonal of M(q) (eq. 6.12) and the Z axis's mass: each joint's own inertia."""
     from knee_ctl.arm.dynamics import ArmDynamics
 
     return [float(x) for x in np.diag(ArmDynamics.from_rig(rig).mass_matrix(q))]
 
 
-def _gain_bounds(safety: s.Safety, strategy: r.StrategyConfig, rig: dict[str, Any], q0: list[float]) -> list[str]:
+def _gain_bounds(safety: s.Safety, strategy: r.StrategyConfig, rig: RigModel, q0: list[float]) -> list[str]:
     """Eq. 4.50 (K_d ≥ 2√(M K_p) − K_c, no oscillation) and eq. 4.51 (K_p ≤ M ω_r²/4, the loop's
     natural frequency below half the mechanism's resonance) for the boundary gains of each
     joint, with M the joint's inertia at the start configuration. `gain_bounds` = "warn"
@@ -513,7 +514,7 @@ def _gain_bounds(safety: s.Safety, strategy: r.StrategyConfig, rig: dict[str, An
     from knee_ctl.thesis.closed_form import critical_damping_min_kd, resonance_max_kp
 
     omega_r = 2 * math.pi * safety.resonance_hz
-    viscous = rig["arm"]["viscous_nm_s_per_rad"] + [rig["z_axis"]["viscous_n_s_per_m"]]
+    viscous = [*rig.arm.viscous_nm_s_per_rad, rig.z_axis.viscous_n_s_per_m]
     found = []
     for j, m in enumerate(joint_inertias(rig, q0)):
         kp, kd = strategy.kp_boundary[j], strategy.kd_boundary[j]
@@ -528,7 +529,7 @@ def _gain_bounds(safety: s.Safety, strategy: r.StrategyConfig, rig: dict[str, An
     return found if safety.gain_bounds == "warn" else []
 
 
-def _wall_stability(wall: s.Wall, volume: Constraint, strategy: r.AnyStrategy, rig: dict[str, Any], target: r.TargetConfig) -> None:
+def _wall_stability(wall: s.Wall, volume: Constraint, strategy: r.AnyStrategy, rig: RigModel, target: r.TargetConfig) -> None:
     """[wall]'s gains against the stability of the wall's sampled loop at the scenario's Ts2 and
     computation delay, at the lightest boundary point (docs/wall.md, "Stability of the wall"):
     one spectral radius; refused, naming the field and the largest stable value, at ρ ≥ 1."""
@@ -552,7 +553,7 @@ def _wall_stability(wall: s.Wall, volume: Constraint, strategy: r.AnyStrategy, r
 _COUPLED_CACHE: dict[str, Any] = {}
 
 
-def _coupled_stability(safety: s.Safety, spec: dict[str, Any], volume: Constraint, strategy: r.AnyStrategy, rig: dict[str, Any], target: r.TargetConfig) -> list[str]:
+def _coupled_stability(safety: s.Safety, spec: dict[str, Any], volume: Constraint, strategy: r.AnyStrategy, rig: RigModel, target: r.TargetConfig) -> list[str]:
     """Zone III's gains against the coupled arm's sampled loop at every boundary configuration
     within reach (knee_ctl/tools/zone_stability.py): a warning, or with `coupled_stability` =
     "refuse" the scenario refused, at ρ ≥ 1."""
@@ -600,9 +601,9 @@ def _friction(fc: s.FrictionCompensation) -> r.FrictionModel | None:
     return r.FrictionModel(coulomb_effort=_vec3(fc.coulomb_effort), stiction_effort=_vec3(fc.stiction_effort), velocity_band=_vec3(fc.velocity_band), share=fc.share)
 
 
-def _target(tg: s.Target, rates: r.Rates, io: dict[str, Any], monitor: r.Monitor, peripherals: r.PeripheralsConfig, wall: s.Wall, friction: r.FrictionModel | None) -> r.TargetConfig:
+def _target(tg: s.Target, rates: r.Rates, io: IoScales, monitor: r.Monitor, peripherals: r.PeripheralsConfig, wall: s.Wall, friction: r.FrictionModel | None) -> r.TargetConfig:
     ts2_s = rates.ts2_s
-    effort_max = target_limits.dac_effort_max(io["effort_per_volt"], io["dac_full_scale_v"], io["dac_bits"])
+    effort_max = target_limits.dac_effort_max(io.effort_per_volt, io.dac_full_scale_v, io.dac_bits)
     for j in range(3):
         if tg.effort_limit[j] > effort_max[j]:
             raise ScenarioError(f"target.effort_limit[{j}] = {tg.effort_limit[j]:g}: exceeds what the DAC can command ({effort_max[j]:.2f})")
@@ -649,11 +650,13 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     rates = resolve_rates(sc.rates)
     rig_toml = _rig_text(sc.rig, base)
     try:
-        rig: dict[str, Any] = json.loads(_native.parse_rig(rig_toml))
+        rig = decode_rig(_native.parse_rig(rig_toml))
     except _native.ConfigError as e:
         raise ScenarioError(inputs.one_line(str(e))) from None
-    arm = Arm(rig["arm"]["l1_m"], rig["arm"]["l2_m"])
-    q0 = [rig["arm"]["q0_rad"][0], rig["arm"]["q0_rad"][1], rig["z_axis"]["z0_m"]]
+    except msgspec.ValidationError as e:
+        raise ScenarioError(f"rig.file = {sc.rig.file!r}: its driver describes a robot this host cannot model ({e}); a scenario needs a three-axis arm rig (as thesis-3dof)") from None
+    arm = Arm(rig.arm.l1_m, rig.arm.l2_m)
+    q0 = list(rig.q0)
     start = arm.forward(q0)
 
     plan = None
@@ -672,7 +675,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
             f"constraint: the cutter's start ({start[0] * 1e3:.1f}, {start[1] * 1e3:.1f}, {start[2] * 1e3:.1f}) mm is in zone III, "
             f"{-at_start.distance_m * 1e3:.2f} mm past the boundary; move the constraint (centre_mm, points_mm) so that the start is inside it"
         )
-    io = rig["io"]
+    io = rig.io
     effort_limit = _vec3(sc.target.effort_limit)
     strategy = _strategy(sc.strategy, io, rig, rates.ts1_s, effort_limit)
     hand = _hand(sc.hand, (constraint["centre_m"][0], constraint["centre_m"][1]), radius, constraint["shape"])

@@ -12,6 +12,8 @@ from typing import Any, Literal
 
 import msgspec
 
+from knee_ctl.arm.rig_model import IoScales, RigModel
+
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
 
@@ -48,7 +50,7 @@ class StrategyConfig(Frozen, tag_field="name", frozen=True, kw_only=True):
     friction_compensation: float
     cutting_compensation_n_s_per_m: float
     decoupling_filter_s: float
-    model: dict[str, Any]  # the rig as the Rust parser returns it (knee_ctl.arm.dynamics reads it)
+    model: RigModel  # the host's model of the rig (knee_ctl.arm.dynamics reads it)
     ts1_s: float
     effort_limit: Vec3
 
@@ -280,7 +282,7 @@ class TargetConfig(Frozen, frozen=True, kw_only=True):
     #: sample is fresher than this, s (None: no handpiece; peripherals.service_timeout_ms).
     handpiece_timeout_s: float | None
     bounds: Bounds
-    io: dict[str, Any]  # the rig's [io], as the Rust parser returns it
+    io: IoScales  # the rig's [io], as its driver describes it
     monitor: Monitor
     #: The identified friction the target cancels in part while a command sets FRICTION (None: it refuses the bit).
     friction: FrictionModel | None = None
@@ -331,7 +333,7 @@ class Resolved(Frozen, frozen=True, kw_only=True):
     duration_s: float
     rates: Rates
     rig_toml: str
-    rig: dict[str, Any]  # the rig as the Rust parser returns it (knee_ctl.arm.dynamics reads it)
+    rig: RigModel  # the host's model of the rig, as its driver describes it
     constraint: dict[str, Any]  # the constraint's SI description, for knee_ctl.constraint.spec.build_from_spec
     strategy: AnyStrategy
     hand: AnyHand

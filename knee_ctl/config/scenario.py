@@ -55,8 +55,7 @@ def build_constraint(resolved: Resolved) -> Constraint:
 
 
 def build_arm(resolved: Resolved) -> Arm:
-    a = resolved.rig["arm"]
-    return Arm(a["l1_m"], a["l2_m"])
+    return Arm(resolved.rig.arm.l1_m, resolved.rig.arm.l2_m)
 
 
 def native_args(resolved: Resolved) -> tuple[str, str, str, str, int]:

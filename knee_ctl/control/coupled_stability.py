@@ -7,13 +7,13 @@ so θ2 from 0 to 180° covers every configuration the arm can take for joint-spa
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.arm.dynamics import ArmDynamics
 from knee_ctl.arm.kinematics import Arm
+from knee_ctl.arm.rig_model import RigModel
 
 #: The configurations scanned by default, θ2 in degrees (0: stretched, where M is lightest).
 THETA2_DEG = tuple(float(x) for x in np.arange(0.0, 181.0, 5.0))
@@ -24,10 +24,9 @@ def mass_matrices(arm: ArmDynamics, theta2_rad: float | Sequence[float] | np.nda
     return np.array([arm.mass_matrix([0.0, float(t), 0.0])[:2, :2] for t in np.atleast_1d(theta2_rad)])
 
 
-def cartesian_gains(rig: dict[str, Any], q: np.ndarray, k_xy: np.ndarray) -> np.ndarray:
+def cartesian_gains(rig: RigModel, q: np.ndarray, k_xy: np.ndarray) -> np.ndarray:
     """A Cartesian gain matrix (2×2, N/m or N·s/m) as the joints feel it at q: ``Jᵀ K J``."""
-    a = rig["arm"]
-    j = np.asarray(Arm(float(a["l1_m"]), float(a["l2_m"])).jacobian(q))[:2, :2]
+    j = np.asarray(Arm(rig.arm.l1_m, rig.arm.l2_m).jacobian(q))[:2, :2]
     out: np.ndarray = j.T @ np.asarray(k_xy, float) @ j
     return out
 

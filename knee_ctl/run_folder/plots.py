@@ -101,7 +101,7 @@ def plot_gains_profile(run: RunFolder, path: Path) -> Path:
     else:
         strategy = ImplicitJoint.from_config(config)
         width_mm = float(run.scenario.constraint["zone2_width_m"]) * 1e3
-        per_unit = float(run.scenario.rig["io"]["effort_per_volt"][0]) / UNITS_PER_VOLT  # N·m per controller unit
+        per_unit = run.scenario.rig.io.effort_per_volt[0] / UNITS_PER_VOLT  # N·m per controller unit
         # Each zone drawn on its own, so the jumps at the boundaries show as jumps.
         spans = {1: (-0.25, 0.0), 2: (0.0, 1.0), 3: (1.0, 1.25)}
         for outward, style, label in ((True, "-", "moving out"), (False, "--", "coming back in")):

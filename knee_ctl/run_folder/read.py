@@ -239,8 +239,4 @@ class RunFolder:
         """The arm's kinematics from scenario.json's rig, or None without a scenario."""
         if self.scenario is None:
             return None
-        try:
-            a = self.scenario.rig["arm"]
-            return Arm(float(a["l1_m"]), float(a["l2_m"]))
-        except (KeyError, TypeError, ValueError) as e:
-            raise RunFolderError(f"{self.path / 'scenario.json'}: no usable rig.arm.l1_m / l2_m ({e})") from None
+        return Arm(self.scenario.rig.arm.l1_m, self.scenario.rig.arm.l2_m)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from msgspec.structs import replace
 
+from knee_ctl.arm.rig_model import RigModel
 from knee_ctl.config import resolved as r
 from knee_ctl.config.scenario import Resolved, with_bare_hand
 from knee_ctl.processes.lockstep import LockstepWorld
@@ -104,10 +105,10 @@ class _Experiment:
         )
 
 
-def _rig_truth(rig: dict) -> tuple[JointFriction, JointFriction, JointFriction]:
-    a, z = rig["arm"], rig["z_axis"]
-    arm = tuple(JointFriction(a["stiction_nm"][j], a["coulomb_nm"][j], a["viscous_nm_s_per_rad"][j]) for j in range(2))
-    return (arm[0], arm[1], JointFriction(z["stiction_n"], z["coulomb_n"], z["viscous_n_s_per_m"]))
+def _rig_truth(rig: RigModel) -> tuple[JointFriction, JointFriction, JointFriction]:
+    a, z = rig.arm, rig.z_axis
+    arm = tuple(JointFriction(a.stiction_nm[j], a.coulomb_nm[j], a.viscous_nm_s_per_rad[j]) for j in range(2))
+    return (arm[0], arm[1], JointFriction(z.stiction_n, z.coulomb_n, z.viscous_n_s_per_m))
 
 
 def identify_friction(resolved: Resolved, progress: Callable[[str], None] | None = None) -> FrictionIdentified:

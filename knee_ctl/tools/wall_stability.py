@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.arm.rig_model import RigModel
 from knee_ctl.config import target_limits
 
 #: A wall is refused when its loop's spectral radius reaches this (1: the edge of stability).
@@ -101,7 +102,7 @@ class StiffnessLimit:
     stiffness_n_per_m: float | None
 
 
-def normal_axis(rig: dict[str, Any], q: np.ndarray, point_m: np.ndarray, normal: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> NormalAxis:
+def normal_axis(rig: RigModel, q: np.ndarray, point_m: np.ndarray, normal: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> NormalAxis:
     """m_n, b_n and the strategy's (k_s, b_s) along ``normal`` at joint position ``q``."""
     from knee_ctl.arm.dynamics import ArmDynamics
     from knee_ctl.arm.kinematics import Arm
@@ -127,7 +128,7 @@ def normal_axis(rig: dict[str, Any], q: np.ndarray, point_m: np.ndarray, normal:
     )
 
 
-def boundary_axes(rig: dict[str, Any], constraint: Any, strategy: Any, elbow: float, points_per_outline: int = POINTS_PER_OUTLINE, only_lightest: bool = False) -> list[NormalAxis]:
+def boundary_axes(rig: RigModel, constraint: Any, strategy: Any, elbow: float, points_per_outline: int = POINTS_PER_OUTLINE, only_lightest: bool = False) -> list[NormalAxis]:
     """The normal axis at points along the constraint's zone II/III outline, at ``HEIGHTS``
     heights through its monitor region, within the arm's reach. ``strategy`` is the built
     strategy (its zone-III gains are asked at each point, or with ``only_lightest`` at the
@@ -135,8 +136,7 @@ def boundary_axes(rig: dict[str, Any], constraint: Any, strategy: Any, elbow: fl
     from knee_ctl.arm.dynamics import ArmDynamics
     from knee_ctl.arm.kinematics import Arm
 
-    a = rig["arm"]
-    arm = Arm(a["l1_m"], a["l2_m"])
+    arm = Arm(rig.arm.l1_m, rig.arm.l2_m)
     dyn = ArmDynamics.from_rig(rig)
     reg = constraint.monitor_region()
     lo, hi = float(reg["z_min_m"]), float(reg["z_max_m"])
@@ -164,7 +164,7 @@ def boundary_axes(rig: dict[str, Any], constraint: Any, strategy: Any, elbow: fl
     return [_with_gains(rig, constraint, strategy, p, n, q, jac) for _, p, n, q, jac in found]
 
 
-def _with_gains(rig: dict[str, Any], constraint: Any, strategy: Any, p: np.ndarray, n: np.ndarray, q: np.ndarray, jac: np.ndarray) -> NormalAxis:
+def _with_gains(rig: RigModel, constraint: Any, strategy: Any, p: np.ndarray, n: np.ndarray, q: np.ndarray, jac: np.ndarray) -> NormalAxis:
     """The normal axis at one boundary point, with the strategy's zone-III gains there as they
     are while the cutter presses out (a gain that acts only moving out, such as the wall
     strategy's normal damping, is in force then)."""
@@ -189,13 +189,13 @@ def sampling_of(resolved: Any) -> Sampling:
     return Sampling(ts2_s=t.ts2_s, delay_ticks=t.compute_delay_ticks, velocity_filter_hz=t.velocity_filter_hz, velocity_window_s=t.velocity_window_s)
 
 
-def worst_axis(rig: dict[str, Any], constraint: Any, strategy: Any, points_per_outline: int = 40) -> NormalAxis:
+def worst_axis(rig: RigModel, constraint: Any, strategy: Any, points_per_outline: int = 40) -> NormalAxis:
     """The lightest normal axis over the boundary (coarser than the map's: the scenario check)."""
     return lightest(boundary_axes(rig, constraint, strategy, _elbow(rig), points_per_outline, only_lightest=True))
 
 
-def _elbow(rig: dict[str, Any]) -> float:
-    return 1.0 if rig["arm"]["q0_rad"][1] >= 0 else -1.0
+def _elbow(rig: RigModel) -> float:
+    return 1.0 if rig.arm.q0_rad[1] >= 0 else -1.0
 
 
 def spectral_radius(axis: NormalAxis, sampling: Sampling, stiffness_n_per_m: float, damping_n_s_per_m: float) -> float:

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.arm.rig_model import RigModel
 from knee_ctl.config import target_limits
 
 #: Gains are unstable at this radius (1: the edge of stability).
@@ -60,13 +61,12 @@ class ZoneStability:
         )
 
 
-def boundary_configurations(rig: dict[str, Any], constraint: Any, points_per_outline: int = POINTS_PER_OUTLINE) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def boundary_configurations(rig: RigModel, constraint: Any, points_per_outline: int = POINTS_PER_OUTLINE) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """(point, outward normal, q just past it) along the zone II/III outline within reach."""
     from knee_ctl.arm.kinematics import Arm
 
-    a = rig["arm"]
-    arm = Arm(a["l1_m"], a["l2_m"])
-    elbow = 1.0 if a["q0_rad"][1] >= 0 else -1.0
+    arm = Arm(rig.arm.l1_m, rig.arm.l2_m)
+    elbow = 1.0 if rig.arm.q0_rad[1] >= 0 else -1.0
     reg = constraint.monitor_region()
     out = []
     for z in np.linspace(float(reg["z_min_m"]), float(reg["z_max_m"]), HEIGHTS + 2)[1:-1]:
@@ -86,7 +86,7 @@ def boundary_configurations(rig: dict[str, Any], constraint: Any, points_per_out
     return out
 
 
-def zone_iii(rig: dict[str, Any], constraint: Any, strategy: Any, ts2_s: float, delay_ticks: float, velocity_filter_hz: float | None, velocity_window_s: float) -> ZoneStability | None:
+def zone_iii(rig: RigModel, constraint: Any, strategy: Any, ts2_s: float, delay_ticks: float, velocity_filter_hz: float | None, velocity_window_s: float) -> ZoneStability | None:
     """The worst coupled radius over the boundary's configurations with the built strategy's
     zone-III gains there; None when no boundary point is within reach."""
     from knee_ctl.arm.dynamics import ArmDynamics

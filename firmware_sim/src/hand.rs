@@ -1,5 +1,6 @@
 //! The surgeon's hand and the cutting resistance.
 
+use crate::mill::{MillConfig, MillHand};
 use crate::workpiece::MaterialCutting;
 use knee_hal::HandAnchor;
 use nalgebra::Vector3;
@@ -40,6 +41,9 @@ pub enum HandConfig {
         damping_n_s_per_m: f64,
         force_limit_n: f64,
     },
+    /// The milling hand ([`crate::mill`]): passes over a planned region, layer by layer, a
+    /// spring to a point that moves along the path at the feed.
+    Mill(MillConfig),
 }
 
 impl HandConfig {
@@ -88,6 +92,7 @@ impl HandConfig {
                 }
                 Ok(())
             }
+            HandConfig::Mill(m) => m.validate(),
         }
     }
 }
@@ -99,11 +104,22 @@ pub struct Hand {
     next_draw_s: f64,
     /// X_E2 and "on the handle" of the spring hand (eq. 5.49).
     anchor: HandAnchor,
+    /// The milling hand's path and progress, made here: the tick allocates nothing.
+    mill: Option<MillHand>,
 }
 
 impl Hand {
     pub fn new(config: HandConfig) -> Hand {
-        Hand { config, rand: 0.0, next_draw_s: f64::NEG_INFINITY, anchor: HandAnchor::default() }
+        let mill = match &config {
+            HandConfig::Mill(m) => Some(MillHand::new(m.clone())),
+            _ => None,
+        };
+        Hand { config, rand: 0.0, next_draw_s: f64::NEG_INFINITY, anchor: HandAnchor::default(), mill }
+    }
+
+    /// The milling hand's state (None for the other models).
+    pub fn mill(&self) -> Option<&MillHand> {
+        self.mill.as_ref()
     }
 
     /// Moves the spring hand's anchor X_E2 (the caller has validated it); other models ignore it.
@@ -113,8 +129,11 @@ impl Hand {
 
     /// The hand's force (N, base frame) on the cutter at `x` (m) moving at `v` (m/s) at time `t_s`.
     pub fn force(&mut self, t_s: f64, x: &Vector3<f64>, v: &Vector3<f64>, rng: &mut Pcg64) -> Vector3<f64> {
+        if let Some(m) = &mut self.mill {
+            return m.force(t_s, x, v, rng);
+        }
         match self.config {
-            HandConfig::None => Vector3::zeros(),
+            HandConfig::None | HandConfig::Mill(_) => Vector3::zeros(),
             HandConfig::Spring { stiffness_n_per_m, damping_n_s_per_m, force_limit_n } => {
                 if !self.anchor.on_handle {
                     return Vector3::zeros();

@@ -10,6 +10,7 @@
 pub mod drivers;
 pub mod files;
 pub mod hand;
+pub mod mill;
 pub mod one_dof;
 pub mod params;
 pub mod plant;
@@ -20,6 +21,7 @@ pub mod workpiece;
 pub use drivers::{register, registry, SIMULATED_ARM, SIMULATED_ONE_LINK};
 pub use files::{one_dof_rig_json, rig_json, sim_rig, truth_json};
 pub use hand::{CuttingConfig, HandConfig};
+pub use mill::MillConfig;
 pub use one_dof::{OneDofDetail, OneDofParams, OneDofRig, THESIS_1DOF_TOML};
 pub use params::{RigParams, DEFAULT_RIG_TOML};
 pub use rig::{CutTruth, RigTruth, SimRig};

@@ -86,6 +86,16 @@ impl SimRig {
     /// As [`SimRig::new`], with the cutting model's error (naming its field) instead of a panic.
     pub fn try_new(params: RigParams, hand: HandConfig, cutting: CuttingConfig, seed: u64, tick_s: f64) -> Result<SimRig, String> {
         cutting.validate()?;
+        hand.validate()?;
+        if let (HandConfig::Mill(m), CuttingConfig::Material(c)) = (&hand, &cutting) {
+            let d = c.cutter.diameter_m();
+            if m.step_over_m >= d {
+                return Err(format!(
+                    "hand.step_over_m = {}: must be under the cutter's diameter ({d} m), or the raster leaves ridges uncut between its lines",
+                    m.step_over_m
+                ));
+            }
+        }
         let plant = Plant::new(&params);
         let step_s = tick_s / params.plant.substeps_per_tick as f64;
         // Independent streams, so adding noise to one never changes the others.
@@ -110,6 +120,11 @@ impl SimRig {
             tally: CuttingTally::default(),
             params,
         })
+    }
+
+    /// The simulated hand (the milling hand's progress along its path, for tests).
+    pub fn hand(&self) -> &Hand {
+        &self.hand
     }
 
     /// The material model's workpiece (None for eq. 6.18): the grid as cut so far.

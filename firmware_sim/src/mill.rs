@@ -28,6 +28,10 @@ pub struct MillConfig {
     pub half_size_m: [f64; 2],
     #[serde(default)]
     pub round: bool,
+    /// The half-sizes at the last layer, interpolated linearly between (a cone's taper); the
+    /// same as `half_size_m` when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bottom_half_size_m: Option<[f64; 2]>,
     /// The height the first layer starts from (the material's top) and the depth below it
     /// that the last layer reaches.
     pub top_m: f64,
@@ -99,6 +103,11 @@ impl MillConfig {
                 return Err(format!("{name} = {v}: must be zero or positive"));
             }
         }
+        if let Some([bx, by]) = self.bottom_half_size_m {
+            if !(bx.is_finite() && by.is_finite() && bx > 0.0 && by > 0.0) {
+                return Err(format!("hand.bottom_half_size_m = [{bx}, {by}]: must be positive"));
+            }
+        }
         if !(LAYER_M.0..=LAYER_M.1).contains(&self.layer_m) {
             return Err(format!("hand.layer_m = {}: must be 0.0005-0.002 m (layers of 0.5-2 mm)", self.layer_m));
         }
@@ -128,7 +137,8 @@ impl MillConfig {
     /// The raster's lines across y, from one edge to the other, the first and last
     /// `margin_m` past them, at most `step_over_m` apart.
     fn rows(&self) -> usize {
-        let span = 2.0 * (self.half_size_m[1] + self.margin_m);
+        let widest = self.half_size_m[1].max(self.bottom_half_size_m.map_or(0.0, |b| b[1]));
+        let span = 2.0 * (widest + self.margin_m);
         (span / self.step_over_m - 1e-9).ceil().max(1.0) as usize + 1
     }
 
@@ -143,12 +153,16 @@ impl MillConfig {
     pub fn path(&self) -> Vec<Vector3<f64>> {
         let (layers, rows) = (self.layers(), self.rows());
         let [cx, cy] = self.centre_m;
-        let (hx, hy) = (self.half_size_m[0] + self.margin_m, self.half_size_m[1] + self.margin_m);
-        let dy = 2.0 * hy / (rows - 1) as f64;
+        let bottom = self.bottom_half_size_m.unwrap_or(self.half_size_m);
         let mut out = Vec::with_capacity(self.waypoint_count());
         let mut forward = true;
         for k in 0..layers {
             let z = self.top_m - (self.layer_m * (k + 1) as f64).min(self.depth_m);
+            // This layer's region: the top's, tapering to the bottom's by depth.
+            let s = if layers > 1 { k as f64 / (layers - 1) as f64 } else { 0.0 };
+            let half = |a: usize| self.half_size_m[a] + s * (bottom[a] - self.half_size_m[a]) + self.margin_m;
+            let (hx, hy) = (half(0), half(1));
+            let dy = 2.0 * hy / (rows - 1) as f64;
             for j in 0..rows {
                 let j = if k % 2 == 0 { j } else { rows - 1 - j };
                 let y = -hy + j as f64 * dy;
@@ -269,6 +283,7 @@ mod tests {
             centre_m: [0.15, 0.157],
             half_size_m: [0.01, 0.005],
             round: false,
+            bottom_half_size_m: None,
             top_m: 0.0,
             depth_m: 0.003,
             layer_m: 0.002,
@@ -309,6 +324,13 @@ mod tests {
         for q in r.path() {
             let (dx, dy) = (q[0] - 0.15, q[1] - 0.157);
             assert!(dx.hypot(dy) <= 0.011 + 1e-9, "{q}");
+        }
+        // A taper: the last layer's lines within its smaller disc grown by the margin.
+        let cone = MillConfig { bottom_half_size_m: Some([0.004, 0.004]), ..r };
+        let p = cone.path();
+        assert_eq!(p.len(), r.path().len());
+        for q in p.iter().filter(|q| (q[2] + 0.003).abs() < 1e-12) {
+            assert!((q[0] - 0.15).hypot(q[1] - 0.157) <= 0.005 + 1e-9, "{q}");
         }
     }
 
@@ -383,6 +405,7 @@ mod tests {
         bad(|c| c.top_m = f64::NAN, "hand.top_m = NaN: must be a finite number");
         bad(|c| c.half_size_m[1] = -1.0, "hand.half_size_m");
         bad(|c| c.noise_n = -1.0, "hand.noise_n");
+        bad(|c| c.bottom_half_size_m = Some([0.0, 0.01]), "hand.bottom_half_size_m");
         let parsed: MillConfig = serde_json::from_str(&serde_json::to_string(&config()).unwrap()).unwrap();
         assert_eq!(parsed, config());
     }

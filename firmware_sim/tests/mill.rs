@@ -15,6 +15,7 @@ fn mill() -> MillConfig {
         centre_m: [0.142, 0.157],
         half_size_m: [0.006, 0.004],
         round: false,
+        bottom_half_size_m: None,
         top_m: -0.0005,
         depth_m: 0.001,
         layer_m: 0.001,

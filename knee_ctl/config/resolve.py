@@ -298,7 +298,35 @@ def _strategy(st: s.Strategy, io: dict[str, Any], rig: dict[str, Any], ts1_s: fl
     return r.ImplicitJointConfig(**common)
 
 
-def _hand(h: s.Hand, centre: tuple[float, float], radius: float | None, shape: str) -> r.AnyHand:
+def _mill_hand(h: s.MillHand, centre: tuple[float, float], start_z: float) -> r.MillHandConfig:
+    """The milling hand in SI; its top relative to the start height, as the constraint's z."""
+    if h.lag_mm <= h.margin_mm:
+        raise ScenarioError(f"hand.lag_mm = {h.lag_mm:g}: must exceed hand.margin_mm = {h.margin_mm:g} (else the hand waits forever where the constraint holds the cutter short of a line's end)")
+    hc = (h.centre_mm[0] * 1e-3, h.centre_mm[1] * 1e-3) if h.centre_mm is not None else centre
+    return r.MillHandConfig(
+        centre_m=(float(hc[0]), float(hc[1])),
+        half_size_m=(h.half_size_mm[0] * 1e-3, h.half_size_mm[1] * 1e-3),
+        round=h.round,
+        bottom_half_size_m=None if h.bottom_half_size_mm is None else (h.bottom_half_size_mm[0] * 1e-3, h.bottom_half_size_mm[1] * 1e-3),
+        top_m=start_z + h.top_mm * 1e-3,
+        depth_m=h.depth_mm * 1e-3,
+        layer_m=h.layer_mm * 1e-3,
+        step_over_m=h.step_over_mm * 1e-3,
+        feed_m_per_s=h.feed_mm_s * 1e-3,
+        margin_m=h.margin_mm * 1e-3,
+        stiffness_n_per_m=h.stiffness_n_per_m,
+        damping_n_s_per_m=h.damping_n_s_per_m,
+        force_limit_n=h.force_limit_n,
+        lag_m=h.lag_mm * 1e-3,
+        noise_n=h.noise_n,
+        resample_s=h.resample_s,
+        start_s=h.start_s,
+    )
+
+
+def _hand(h: s.Hand, centre: tuple[float, float], radius: float | None, shape: str, start_z: float = 0.0) -> r.AnyHand:
+    if isinstance(h, s.MillHand):
+        return _mill_hand(h, centre, start_z)
     if isinstance(h, s.SpringHand):  # and its alias eq5.49
         # Eq. 5.49: a spring-damper toward the hand position X_E2, which the live view's
         # mouse (or a script) sets at run time over the `hand` service.
@@ -649,7 +677,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     io = rig["io"]
     effort_limit = _vec3(sc.target.effort_limit)
     strategy = _strategy(sc.strategy, io, rig, rates.ts1_s, effort_limit)
-    hand = _hand(sc.hand, (constraint["centre_m"][0], constraint["centre_m"][1]), radius, constraint["shape"])
+    hand = _hand(sc.hand, (constraint["centre_m"][0], constraint["centre_m"][1]), radius, constraint["shape"], float(start[2]))
     monitor = _monitor(sc.safety, volume, arm)
     peripherals = _peripherals(sc.peripherals)
     # The wall strategy is the free zone's gains and the wall: [wall] is on with it.
@@ -660,6 +688,11 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     realtime = _realtime(sc.realtime, rates.ts2_s)
     cutting, cutting_warnings = _cutting(sc.cutting, arm, (float(start[0]), float(start[1]), float(start[2])))
     warnings = list(cutting_warnings)
+    if isinstance(hand, r.MillHandConfig) and isinstance(cutting, r.MaterialCuttingConfig) and hand.step_over_m >= cutting.cutter.diameter_m:
+        raise ScenarioError(
+            f"hand.step_over_mm = {hand.step_over_m * 1e3:g}: must be under the cutter's diameter "
+            f"(cutting.cutter.diameter_mm = {cutting.cutter.diameter_m * 1e3:g}), or the raster leaves ridges uncut between its lines"
+        )
     if isinstance(hand, r.SpringHandConfig) and hand.force_limit_n >= monitor.force_limit_n:
         warnings.append(
             f"hand.force_limit_n = {hand.force_limit_n:g} N reaches safety.force_limit_n = {monitor.force_limit_n:g} N: "

@@ -127,7 +127,29 @@ class SpringHandConfig(HandConfig, tag="spring", frozen=True, kw_only=True):
     force_limit_n: float
 
 
-AnyHand = NoHandConfig | ScriptedHandConfig | SpringHandConfig
+class MillHandConfig(HandConfig, tag="mill", frozen=True, kw_only=True):
+    """The milling hand (firmware_sim/src/mill.rs), base frame, SI."""
+
+    centre_m: Vec2
+    half_size_m: Vec2
+    round: bool
+    bottom_half_size_m: Vec2 | None
+    top_m: float
+    depth_m: float
+    layer_m: float
+    step_over_m: float
+    feed_m_per_s: float
+    margin_m: float
+    stiffness_n_per_m: float
+    damping_n_s_per_m: float
+    force_limit_n: float
+    lag_m: float
+    noise_n: float
+    resample_s: float
+    start_s: float
+
+
+AnyHand = NoHandConfig | ScriptedHandConfig | SpringHandConfig | MillHandConfig
 
 
 class CuttingConfig(Frozen, tag_field="model", frozen=True, kw_only=True):

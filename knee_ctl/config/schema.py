@@ -380,8 +380,36 @@ class SpringHandEq549(SpringHand, tag="eq5.49", frozen=True, kw_only=True):
     """`model = "eq5.49"`: the same spring hand by its equation's number."""
 
 
-Hand = NoHand | ScriptedHand | SpringHand | SpringHandEq549
-HAND_MODELS = ("none", "eq6.17", "spring", "eq5.49")
+Positive2 = tuple[Annotated[float, Meta(gt=0.0)], Annotated[float, Meta(gt=0.0)]]
+
+
+class MillHand(HandBase, tag="mill", frozen=True, kw_only=True):
+    """The milling hand (firmware_sim/src/mill.rs): a surgeon who cuts "little by little" (7.6),
+    in passes over a region, layer by layer, each a raster whose lines push past the region's
+    edge by a margin so that the constraint stops the cutter; a spring to a point that moves
+    along the path at the feed and waits while the cutter lags behind it."""
+
+    half_size_mm: Annotated[Positive2, field("the region's half-sizes in x and y (base frame): a box, or with round the ellipse in it", "mm")]
+    depth_mm: Annotated[float, field("the depth below top_mm that the last layer reaches", "mm", gt=0.0, le=100.0)]
+    centre_mm: Annotated[tuple[float, float], field("the region's centre (base frame)", "mm", default_text="the constraint's")] | None = None
+    round: Annotated[bool, field("the region is the ellipse inscribed in the box (a disc when the half-sizes are equal)")] = False
+    bottom_half_size_mm: Annotated[Positive2, field("the half-sizes at the last layer, linear between (a cone's taper)", "mm", default_text="half_size_mm")] | None = None
+    top_mm: Annotated[float, field("where the first layer starts, relative to the start height (the material's top)", "mm", ge=-100.0, le=100.0)] = 0.0
+    layer_mm: Annotated[float, field("each layer's depth (the last may be shallower)", "mm", ge=0.5, le=2.0)] = 1.0
+    step_over_mm: Annotated[float, field("the raster's lines' spacing; under the cutter's diameter", "mm", gt=0.0, le=20.0)] = 3.0
+    feed_mm_s: Annotated[float, field("the path's speed (7.5's working feed is 6–12 mm/s)", "mm/s", ge=1.0, le=20.0)] = 8.0
+    margin_mm: Annotated[float, field("how far past the region's edge the lines reach: the constraint stops the cutter", "mm", ge=0.0, le=20.0)] = 1.0
+    stiffness_n_per_m: Annotated[float, field("the spring to the path's point", "N/m", gt=0.0, le=1e5)] = 2000.0
+    damping_n_s_per_m: Annotated[float, field("the damper, on the cutter's velocity", "N·s/m", ge=0.0, le=1e4)] = 5.0
+    force_limit_n: Annotated[float, field("the spring's force is at most this", "N", gt=0.0, le=200.0)] = 15.0
+    lag_mm: Annotated[float, field("the path's point waits while the cutter is this far behind it along the path; above margin_mm", "mm", gt=0.0, le=50.0)] = 3.0
+    noise_n: Annotated[float, field("each axis's noise is this × a uniform draw in (−1, 1)", "N", ge=0.0, le=50.0)] = 0.5
+    resample_s: Annotated[float, field("the noise is redrawn this often", "s", gt=0.0)] = 0.005
+    start_s: Annotated[float, field("the hand takes the handle", "s", ge=0.0)] = 0.2
+
+
+Hand = NoHand | ScriptedHand | SpringHand | SpringHandEq549 | MillHand
+HAND_MODELS = ("none", "eq6.17", "spring", "eq5.49", "mill")
 
 
 #: The material model's bounds and defaults, from the simulated rig (firmware_sim/src/workpiece/),

@@ -46,12 +46,21 @@ pub struct MillConfig {
     pub stiffness_n_per_m: f64,
     pub damping_n_s_per_m: f64,
     pub force_limit_n: f64,
-    /// The path's point waits while the cutter is more than this behind it along the path.
+    /// The path's point waits while the cutter is more than this behind it along the path...
     pub lag_m: f64,
+    /// ...for at most this long at a time: a cutter that stays behind is held by the
+    /// constraint (the raster's corners past a curved boundary), not slowed by the material,
+    /// and the hand moves on.
+    #[serde(default = "default_wait")]
+    pub wait_s: f64,
     /// Each axis's noise is `noise_n` × a uniform draw in (−1, 1), redrawn every `resample_s`.
     pub noise_n: f64,
     pub resample_s: f64,
     pub start_s: f64,
+}
+
+fn default_wait() -> f64 {
+    1.0
 }
 
 impl MillConfig {
@@ -71,6 +80,7 @@ impl MillConfig {
             ("hand.damping_n_s_per_m", self.damping_n_s_per_m),
             ("hand.force_limit_n", self.force_limit_n),
             ("hand.lag_m", self.lag_m),
+            ("hand.wait_s", self.wait_s),
             ("hand.noise_n", self.noise_n),
             ("hand.resample_s", self.resample_s),
             ("hand.start_s", self.start_s),
@@ -94,6 +104,7 @@ impl MillConfig {
             }
         }
         for (name, v) in [
+            ("hand.wait_s", self.wait_s),
             ("hand.margin_m", self.margin_m),
             ("hand.damping_n_s_per_m", self.damping_n_s_per_m),
             ("hand.noise_n", self.noise_n),
@@ -197,6 +208,8 @@ pub struct MillHand {
     segment: usize,
     along_m: f64,
     last_t_s: f64,
+    /// How long the point has waited for the cutter this time.
+    waited_s: f64,
     noise: Vector3<f64>,
     next_draw_s: f64,
 }
@@ -204,7 +217,7 @@ pub struct MillHand {
 impl MillHand {
     pub fn new(config: MillConfig) -> MillHand {
         let path = config.path();
-        MillHand { config, path, origin: None, segment: 0, along_m: 0.0, last_t_s: 0.0, noise: Vector3::zeros(), next_draw_s: f64::NEG_INFINITY }
+        MillHand { config, path, origin: None, segment: 0, along_m: 0.0, last_t_s: 0.0, waited_s: 0.0, noise: Vector3::zeros(), next_draw_s: f64::NEG_INFINITY }
     }
 
     fn ends(&self, segment: usize) -> (Vector3<f64>, Vector3<f64>) {
@@ -244,8 +257,10 @@ impl MillHand {
             self.noise = Vector3::from_fn(|_, _| c.noise_n * (2.0 * rng.random::<f64>() - 1.0));
             self.next_draw_s = t_s + c.resample_s;
         }
-        // The point advances at the feed unless the cutter lags behind it along the path.
-        let mut step = c.feed_m_per_s * (t_s - self.last_t_s).max(0.0);
+        // The point advances at the feed unless the cutter lags behind it along the path (for
+        // at most wait_s at a time).
+        let dt = (t_s - self.last_t_s).max(0.0);
+        let mut step = c.feed_m_per_s * dt;
         self.last_t_s = t_s;
         while step > 0.0 && self.segment < self.path.len() {
             let (a, b) = self.ends(self.segment);
@@ -253,7 +268,10 @@ impl MillHand {
             let len = d.norm();
             let p = if len < 1e-12 { b } else { a + d * (self.along_m / len) };
             let lag = if len < 1e-12 { 0.0 } else { (p - x).dot(&d) / len };
-            if lag > c.lag_m {
+            if lag <= c.lag_m {
+                self.waited_s = 0.0;
+            } else if self.waited_s < c.wait_s {
+                self.waited_s += dt;
                 break;
             }
             let left = len - self.along_m;
@@ -294,6 +312,7 @@ mod tests {
             damping_n_s_per_m: 0.0,
             force_limit_n: 15.0,
             lag_m: 0.004,
+            wait_s: 10.0,
             noise_n: 0.0,
             resample_s: 0.005,
             start_s: 0.0,
@@ -356,6 +375,16 @@ mod tests {
         h.force(4.0, &x, &Vector3::zeros(), &mut rng);
         h.force(4.1, &x, &Vector3::zeros(), &mut rng);
         assert!(h.target().0[0] > 0.1435, "{}", h.target().0);
+        // Held back for longer than wait_s (by a constraint, not the material), the point moves on.
+        let mut h2 = MillHand::new(MillConfig { wait_s: 0.5, ..config() });
+        let stuck = x0;
+        let mut t = 0.0;
+        while t < 3.0 {
+            h2.force(t, &stuck, &Vector3::zeros(), &mut rng);
+            t += 0.01;
+        }
+        let p2 = h2.target().0;
+        assert!((p2 - stuck).norm() > 0.006, "it moved on: {p2}");
         // The force is limited, and noise is seeded.
         let far = Vector3::new(0.3, 0.151, -0.002);
         assert!((h.force(4.2, &far, &Vector3::zeros(), &mut rng).norm() - 15.0).abs() < 1e-9);
@@ -405,6 +434,7 @@ mod tests {
         bad(|c| c.top_m = f64::NAN, "hand.top_m = NaN: must be a finite number");
         bad(|c| c.half_size_m[1] = -1.0, "hand.half_size_m");
         bad(|c| c.noise_n = -1.0, "hand.noise_n");
+        bad(|c| c.wait_s = -1.0, "hand.wait_s");
         bad(|c| c.bottom_half_size_m = Some([0.0, 0.01]), "hand.bottom_half_size_m");
         let parsed: MillConfig = serde_json::from_str(&serde_json::to_string(&config()).unwrap()).unwrap();
         assert_eq!(parsed, config());

@@ -91,6 +91,29 @@ fn cutting_ticks_allocate_nothing() {
 }
 
 #[test]
+fn the_milling_hands_ticks_allocate_nothing() {
+    // Its path is made with the rig: the ticks that follow it, past its waits, allocate nothing.
+    let json =
+        r#"{"model": "material", "voxel_m": 0.0003, "workpiece": {"shape": "block", "size_m": [0.03, 0.03, 0.01], "position_m": [0.14, 0.157, -0.0005]}}"#;
+    let cutting: CuttingConfig = serde_json::from_str(json).unwrap();
+    let hand = r#"{"model": "mill", "centre_m": [0.14, 0.157], "half_size_m": [0.005, 0.003], "top_m": -0.0005, "depth_m": 0.002,
+        "layer_m": 0.001, "step_over_m": 0.003, "feed_m_per_s": 0.01, "margin_m": 0.0005, "stiffness_n_per_m": 5000.0,
+        "damping_n_s_per_m": 10.0, "force_limit_n": 20.0, "lag_m": 0.002, "wait_s": 0.2, "noise_n": 0.5, "resample_s": 0.005, "start_s": 0.0}"#;
+    let hand: HandConfig = serde_json::from_str(hand).unwrap();
+    let mut rig = SimRig::new(RigParams::default(), hand, cutting, 1, TS2_S);
+    let (removed, n, _) = counted(|| {
+        for k in 0..8000usize {
+            let t = k as f64 * TS2_S;
+            rig.read(t).unwrap();
+            rig.write(t, &RigOutputs { dac_codes: [0; 3], brake_on: false, cutter_on: true }).unwrap();
+        }
+        rig.workpiece().unwrap().removed_total_m3()
+    });
+    assert!(removed > 1e-9, "it cut ({removed} m³)");
+    assert_eq!(n, 0, "{n} allocations in the ticks");
+}
+
+#[test]
 fn a_grid_over_the_budget_is_refused_before_it_is_allocated() {
     let mut c = MaterialCutting::new(serde_json::from_str(r#"{"shape": "block", "size_m": [0.08, 0.08, 0.06], "position_m": [0.0, 0.0, 0.0]}"#).unwrap());
     c.voxel_m = 0.1e-3;

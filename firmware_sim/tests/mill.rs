@@ -26,6 +26,7 @@ fn mill() -> MillConfig {
         damping_n_s_per_m: 10.0,
         force_limit_n: 20.0,
         lag_m: 0.002,
+        wait_s: 1.0,
         noise_n: 0.5,
         resample_s: 0.005,
         start_s: 0.0,

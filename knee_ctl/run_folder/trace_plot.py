@@ -59,7 +59,8 @@ def plot_xy(path: Path, tel: np.ndarray, constraint: Constraint, arm: Arm, summa
     ax.set_title(f"slice at z = {z * 1e3:.1f} mm; zones I, II, III: green, sand, red", fontsize=8)
     ax.set_xlabel("x − x₀ (mm)")
     ax.set_ylabel("y − y₀ (mm)")
-    ax.legend(loc="upper right", fontsize=7)
+    if shown:  # a slice at or past a floor has no outline to name
+        ax.legend(loc="upper right", fontsize=7)
     ax2.set_xlabel("time (s)")
     ax2.set_ylabel("distance past the zone II/III boundary (mm)")
     ax2.grid(alpha=0.3)

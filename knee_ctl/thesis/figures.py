@@ -46,4 +46,5 @@ def plotter(out: Path):
         plt.close(fig)
         return name
 
+    plot.out = out  # type: ignore[attr-defined]  # for checks that draw figures of their own
     return plot

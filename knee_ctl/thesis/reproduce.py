@@ -13,17 +13,19 @@ from knee_ctl.control.dynamics import CORRECTIONS as DYNAMICS_CORRECTIONS
 from knee_ctl.thesis import check_chapter4 as chapter4
 from knee_ctl.thesis import check_chapter6 as chapter6
 from knee_ctl.thesis import check_chapter7 as chapter7
+from knee_ctl.thesis import check_cuts as cuts
 from knee_ctl.thesis import convergence
 from knee_ctl.thesis.closed_form import CORRECTIONS
 from knee_ctl.thesis.verdict import strict_ok
 
-CHAPTERS = ("chapter4", "chapter6", "chapter7")
+#: "cuts": 7.5–7.6's cuts with the material model (check_cuts.py).
+CHAPTERS = ("chapter4", "chapter6", "chapter7", "cuts")
 
 
 def all_checks(chapters: tuple[str, ...] = CHAPTERS) -> list[tuple[str, str, Callable]]:
     """(chapter, id, function) for every check, in report order."""
     out = []
-    for name, mod in (("chapter4", chapter4), ("chapter6", chapter6), ("chapter7", chapter7)):
+    for name, mod in (("chapter4", chapter4), ("chapter6", chapter6), ("chapter7", chapter7), ("cuts", cuts)):
         if name in chapters:
             out += [(name, cid, f) for cid, f in mod.checks()]
     return out
@@ -53,15 +55,20 @@ def run(out: Path, progress: Callable[[str], None] | None = None, chapters: tupl
     for chapter, cid, check in all_checks(chapters):
         if progress:
             progress(cid)
-        kwargs = {"seeds": QUICK_SEEDS} if quick and "seeds" in inspect.signature(check).parameters else {}
+        params = inspect.signature(check).parameters
+        kwargs: dict = {"seeds": QUICK_SEEDS} if quick and "seeds" in params else {}
+        if quick and "quick" in params:  # a check with a smaller case of its own
+            kwargs["quick"] = True
         start = time.perf_counter()
-        r = check() if chapter == "chapter4" else check(plot, **kwargs)
+        got = check() if chapter == "chapter4" else check(plot, **kwargs)
         # Wall time, with the runs shared with earlier checks already cached.
-        r["runtime_s"] = round(time.perf_counter() - start, 2)
-        if quick:
-            r["quick"] = True
-        r["chapter"] = chapter
-        results.append(r)
+        runtime = round(time.perf_counter() - start, 2)
+        for r in got if isinstance(got, list) else [got]:  # a check may judge several cases
+            r["runtime_s"] = runtime
+            if quick:
+                r["quick"] = True
+            r["chapter"] = chapter
+            results.append(r)
     (out / "report.json").write_text(json.dumps(results, indent=1, ensure_ascii=False) + "\n")
     counts = {k: sum(r["status"] == k for r in results) for k in ("pass", "known difference", "FAIL")}
     lines = [

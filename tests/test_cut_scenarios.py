@@ -10,7 +10,6 @@ import pytest
 
 from knee_ctl.thesis.cuts import FOAM_SHAPES, run_cut, scenario_data
 
-
 #: The share of the plan cut, at least: what the hand leaves is the terraces of its layers on a
 #: curved plan and the lines the constraint stops short of a concave boundary; under implicit
 #: force control zone II's gains also hold the cutter back from the boundary against this
@@ -43,3 +42,15 @@ def test_a_small_foam_cut_under_implicit_force_control_is_within_a_millimetre(sh
 @pytest.mark.parametrize("shape", FOAM_SHAPES)
 def test_the_shipped_foam_cut_is_within_a_millimetre(shape, tmp_path):
     _check(run_cut(scenario_data(shape), tmp_path), DAMPING_COVERAGE)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ("bone_dome", "bone_tibial"))
+def test_the_bone_cuts_are_within_a_millimetre_and_never_bounce_back(name, tmp_path):
+    """Fig. 7.35's cuts on the procedural femur and tibia (7.5.2: 'less than 1 mm')."""
+    from knee_ctl.config.scenario import load
+    from knee_ctl.processes.lockstep import run_sim
+    from knee_ctl.thesis.cuts import scenario_path
+
+    res = load(scenario_path("circle").parent / f"{name}.toml")
+    _check(run_sim(res, res.duration_s, tmp_path), IMPLICIT_COVERAGE)

@@ -318,6 +318,7 @@ def _mill_hand(h: s.MillHand, centre: tuple[float, float], start_z: float) -> r.
         damping_n_s_per_m=h.damping_n_s_per_m,
         force_limit_n=h.force_limit_n,
         lag_m=h.lag_mm * 1e-3,
+        wait_s=h.wait_s,
         noise_n=h.noise_n,
         resample_s=h.resample_s,
         start_s=h.start_s,

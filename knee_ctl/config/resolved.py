@@ -144,6 +144,7 @@ class MillHandConfig(HandConfig, tag="mill", frozen=True, kw_only=True):
     damping_n_s_per_m: float
     force_limit_n: float
     lag_m: float
+    wait_s: float
     noise_n: float
     resample_s: float
     start_s: float

@@ -403,6 +403,7 @@ class MillHand(HandBase, tag="mill", frozen=True, kw_only=True):
     damping_n_s_per_m: Annotated[float, field("the damper, on the cutter's velocity", "N·s/m", ge=0.0, le=1e4)] = 5.0
     force_limit_n: Annotated[float, field("the spring's force is at most this", "N", gt=0.0, le=200.0)] = 15.0
     lag_mm: Annotated[float, field("the path's point waits while the cutter is this far behind it along the path; above margin_mm", "mm", gt=0.0, le=50.0)] = 3.0
+    wait_s: Annotated[float, field("it waits at most this long at a time (a cutter that stays behind is held by the constraint, not slowed by the material)", "s", ge=0.0, le=60.0)] = 1.0
     noise_n: Annotated[float, field("each axis's noise is this × a uniform draw in (−1, 1)", "N", ge=0.0, le=50.0)] = 0.5
     resample_s: Annotated[float, field("the noise is redrawn this often", "s", gt=0.0)] = 0.005
     start_s: Annotated[float, field("the hand takes the handle", "s", ge=0.0)] = 0.2

@@ -28,7 +28,7 @@ def test_the_bones_resistance_rises_drops_at_break_through_and_is_higher_at_12_m
     _ok(cuts.bone_shape(seeds=SEEDS))
     _ok(cuts.bone_speed(seeds=SEEDS))
     tr = cuts.trace("bone", 6.0, 1)
-    print("6 mm/s, N at 0-0.2, 0.4-0.8, 1.2-1.6, 2.5-3.5 mm:", [round(cuts._band(tr, a, b), 2) for a, b in ((0, 0.2), (0.4, 0.8), (1.2, 1.6), (2.5, 3.5))])
+    print("6 mm/s, N at 0-0.2, 0.4-0.8, 1.2-1.6, 2-3 mm:", [round(cuts._band(tr, a, b), 2) for a, b in ((0, 0.2), (0.4, 0.8), (1.2, 1.6), (2.0, 3.0))])
 
 
 def test_the_hardest_tissue_at_working_speed_stays_under_9_n():

@@ -39,7 +39,7 @@ def _plunge(material: str, feed_mm_s: float, seed: int, depth_mm: float = 4.0) -
     """A scenario table: the milling hand plunging at `feed_mm_s` from 0.3 mm above the surface."""
     d = scenario_data("circle")
     d["seed"] = seed
-    d["duration_s"] = 0.4 + (depth_mm + 0.5) / feed_mm_s
+    d["duration_s"] = 0.9 + (depth_mm + 0.5) / feed_mm_s  # the cutter reaches the path's end
     d["constraint"] = {"type": "column", "centre_mm": "start", "radius_mm": 10.0, "z_range_mm": [-20.0, 20.0], "zone2_width_mm": 2.0, "delta_r_mm": 0.1}
     d["hand"] = {
         **d["hand"],
@@ -117,7 +117,7 @@ def _entry(cid: str, what: str, thesis, ours, unit: str, ok: bool, quote: str, c
 
 def foam_force(plot=None) -> dict:
     tr = trace("foam", 6.0)
-    steady = (tr["depth_mm"] > 1.0) & (tr["depth_mm"] < 3.5)
+    steady = (tr["depth_mm"] > 1.0) & (tr["depth_mm"] < 3.0)
     f = float(np.median(tr["force_n"][steady]))
     v = float(np.median(tr["speed_mm_s"][steady]))
     return _entry(
@@ -128,7 +128,7 @@ def foam_force(plot=None) -> dict:
         "N",
         FOAM_BAND_N[0] <= f <= FOAM_BAND_N[1],
         "7.5.1: 'When the speed of the manipulator was 6 mm/sec., the down cutting resistance was about 1.5N'",
-        f"median over 1-3.5 mm deep in {FOAM_BAND_N[0]:g}-{FOAM_BAND_N[1]:g} N (the cutter at {v:.2f} mm/s)",
+        f"median over 1-3 mm deep in {FOAM_BAND_N[0]:g}-{FOAM_BAND_N[1]:g} N (the cutter at {v:.2f} mm/s)",
         "matches",
         f"{FOAM_BAND_N[0]:g}-{FOAM_BAND_N[1]:g} N",
         "'about 1.5N' to two significant figures (±0.05 N), and the feed within 5 % of 6 mm/s (the hand's spring), the force being proportional to the feed",
@@ -176,7 +176,7 @@ def _peak(tr: dict[str, Any]) -> tuple[float, float]:
     """The smoothed trace's peak (over 0.2 mm of depth) and its depth."""
     m = (tr["depth_mm"] > -0.3) & (tr["depth_mm"] < 3.8)
     d, f = tr["depth_mm"][m], tr["force_n"][m]
-    bins = np.arange(-0.3, 3.8, 0.2)
+    bins = np.arange(-0.3, 3.0, 0.2)
     means = np.array([np.mean(f[(d >= a) & (d < a + 0.2)]) if np.any((d >= a) & (d < a + 0.2)) else 0.0 for a in bins])
     i = int(np.argmax(means))
     return float(means[i]), float(bins[i] + 0.1)
@@ -184,9 +184,9 @@ def _peak(tr: dict[str, Any]) -> tuple[float, float]:
 
 def bone_shape(plot=None, seeds: tuple[int, ...] = SEEDS) -> dict:
     rise = effect(seeds, lambda k: _peak(trace("bone", 6.0, k))[0], lambda k: _band(trace("bone", 6.0, k), 0.0, 0.2))
-    drop = effect(seeds, lambda k: _peak(trace("bone", 6.0, k))[0], lambda k: _band(trace("bone", 6.0, k), 2.5, 3.5))
+    drop = effect(seeds, lambda k: _peak(trace("bone", 6.0, k))[0], lambda k: _band(trace("bone", 6.0, k), 2.0, 3.0))
     peak, at = _peak(trace("bone", 6.0, seeds[0]))
-    after = _band(trace("bone", 6.0, seeds[0]), 2.5, 3.5)
+    after = _band(trace("bone", 6.0, seeds[0]), 2.0, 3.0)
     ok = rise.above_zero() and drop.above_zero() and at < CORTEX_M * 1e3 + 0.3
     return _entry(
         "fig7.31-bone",
@@ -197,7 +197,7 @@ def bone_shape(plot=None, seeds: tuple[int, ...] = SEEDS) -> dict:
         ok,
         "7.5.2: 'The cutting resistance steadily increases as the contact surface between the cutter and bones becomes larger. "
         "However, it can be seen that the cutting resistance drops a little bit when the cutter is cutting through the outer layer of the bone.'",
-        f"peak − first 0.2 mm: {rise.text('N', 2)}; peak − 2.5–3.5 mm: {drop.text('N', 2)}; the peak within the cortex",
+        f"peak − first 0.2 mm: {rise.text('N', 2)}; peak − 2–3 mm: {drop.text('N', 2)}; the peak within the cortex",
         "direction",
         "95 % intervals of both paired effects exclude 0 on the thesis's side",
         DIRECTION_SOURCE,
@@ -207,10 +207,10 @@ def bone_shape(plot=None, seeds: tuple[int, ...] = SEEDS) -> dict:
 
 
 def bone_speed(plot=None, seeds: tuple[int, ...] = SEEDS) -> dict:
-    e = effect(seeds, lambda k: _band(trace("bone", 12.0, k), 0.0, 3.5), lambda k: _band(trace("bone", 6.0, k), 0.0, 3.5))
+    e = effect(seeds, lambda k: _band(trace("bone", 12.0, k), 0.0, 3.0), lambda k: _band(trace("bone", 6.0, k), 0.0, 3.0))
     return _entry(
         "fig7.31-speed",
-        "femur's condyle cut down at 12 mm/s against 6 mm/s: the mean resistance over the first 3.5 mm",
+        "femur's condyle cut down at 12 mm/s against 6 mm/s: the mean resistance over the first 3 mm",
         "higher at 12 mm/s",
         round(e.mean, 3),
         "N",

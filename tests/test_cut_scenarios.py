@@ -54,3 +54,13 @@ def test_the_bone_cuts_are_within_a_millimetre_and_never_bounce_back(name, tmp_p
 
     res = load(scenario_path("circle").parent / f"{name}.toml")
     _check(run_sim(res, res.duration_s, tmp_path), IMPLICIT_COVERAGE)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shape", ("circle", "tibial"))
+def test_the_wall_at_20_n_over_cuts_under_0_3_mm(shape):
+    from knee_ctl.thesis.cuts import with_wall
+
+    summary = run_cut(with_wall(scenario_data(shape, small=True)))
+    assert summary["cut"]["overcut_max_mm"] < 0.3, summary["cut"]
+    assert [e["cause"] for e in summary["safe_state_entries"]] == ["stop"]

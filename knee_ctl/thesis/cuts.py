@@ -106,3 +106,21 @@ def run_cut(data: dict[str, Any], out: Path | None = None) -> dict[str, Any]:
         return run_sim(res, res.duration_s, out)
     with tempfile.TemporaryDirectory(prefix="knee-cut-") as tmp:
         return run_sim(res, res.duration_s, Path(tmp))
+
+
+#: Beyond the thesis: the wall strategy (the free zone's gains, the boundary held by the wall
+#: at the inner rate) with the hand pulling 7 mm past the boundary, its spring limited to 20 N:
+#: 7.6's "external force equal to 20N" on every line's end.
+WALL_STRATEGY: dict[str, Any] = {**IMPLICIT_JOINT, "name": "wall"}
+WALL: dict[str, Any] = {"enabled": True, "stiffness_n_per_m": 200000.0, "damping_n_s_per_m": 200.0, "hand_force_share": 1.0}
+
+
+def with_wall(d: dict[str, Any], push_n: float = 20.0) -> dict[str, Any]:
+    """The scenario table under the wall strategy, the hand pushing `push_n` at the boundary."""
+    d = copy.deepcopy(d)
+    d["strategy"] = {k: v for k, v in WALL_STRATEGY.items() if k != "inward_factor"}
+    d["wall"] = dict(WALL)
+    margin_mm = push_n / d["hand"]["stiffness_n_per_m"] * 1e3 + 0.3  # the spring's pull reaches its limit
+    d["hand"].update({"margin_mm": margin_mm, "lag_mm": margin_mm + 1.0, "force_limit_n": push_n})
+    d["duration_s"] *= 3.0  # the lines reach that far past the region: a longer path
+    return d

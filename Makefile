@@ -13,10 +13,10 @@ RUST_SOURCES := $(shell find rust firmware_sim -name '*.rs' -o -name '*.toml' 2>
 .PHONY: demo sim test test-rust test-python test-slow test-all bench bench-quick lint build clean
 
 demo: $(NATIVE)
-	$(VENV)/bin/knee-ctl run --duration 10 --out runs/demo
+	$(VENV)/bin/knee-ctl run --duration 10
 
 sim: $(NATIVE)
-	$(VENV)/bin/knee-ctl sim --duration 10 --out runs/sim
+	$(VENV)/bin/knee-ctl sim --duration 10
 
 # The quick benchmarks run before pytest (so pytest's summary closes the run): a benchmark
 # that no longer runs fails the tests, rather than rotting until someone benchmarks.
@@ -41,7 +41,7 @@ test-all: test-rust $(NATIVE)
 build: $(NATIVE)
 
 bench: $(NATIVE)
-	$(VENV)/bin/knee-ctl bench all --out runs/bench
+	$(VENV)/bin/knee-ctl bench all --out runs/bench --force
 
 # Every benchmark at a small size (under a minute), then a check that the report has each one.
 bench-quick: $(NATIVE)

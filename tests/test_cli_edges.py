@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -97,3 +98,51 @@ def test_the_progress_bar_shows_a_run_of_under_a_second_as_such(duration, shown)
         task = bar.add_task("sim", total=duration, status="")
         bar.update(task, completed=duration, status="writing summary.json and xy.png")
     assert shown in text.getvalue() and "writing summary.json and xy.png" in text.getvalue(), text.getvalue()
+
+
+@pytest.mark.parametrize("command", OUT_DIR_COMMANDS)
+def test_an_out_holding_an_earlier_run_is_refused_unless_forced(tmp_path, command):
+    out = tmp_path / "earlier"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    code, _, err = _run([command, *ARGS.get(command, []), "--out", str(out)])
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and f"--out {out}" in lines[0] and "--force" in lines[0], err
+    assert (out / "summary.json").read_text() == "{}" and [p.name for p in out.iterdir()] == ["summary.json"], "nothing of the earlier run is touched"
+
+
+def test_force_writes_over_an_earlier_run(tmp_path):
+    out = tmp_path / "earlier"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    code, _, err = _run(["sim", "--duration", "0.05", "--out", str(out), "--force"])
+    assert code == 0, err
+    assert (out / "summary.json").read_text() != "{}"
+
+
+def test_the_default_out_is_a_fresh_folder_named_by_time_and_scenario(tmp_path, monkeypatch):
+    from knee_ctl.cli.main import fresh_out
+
+    monkeypatch.chdir(tmp_path)
+    code, _, err = _run(["sim", "--duration", "0.05", "--scenario", str(Path(__file__).parent.parent / "knee_ctl" / "scenarios" / "wall.toml")])
+    assert code == 0, err
+    (made,) = (tmp_path / "runs").iterdir()
+    assert re.fullmatch(r"\d{8}-\d{6}-sim-wall", made.name) and (made / "summary.json").is_file()
+    assert f"sim folder: runs/{made.name}" in " ".join(err.split())
+    # Two in the same second get two folders.
+    first = fresh_out("sim", None)
+    first.mkdir(parents=True)
+    second = fresh_out("sim", None)
+    assert second != first and second.name.startswith(first.name) and second.name.endswith("-2")
+
+
+@pytest.mark.parametrize("duration", [0.5, 10.0, 2.25])
+def test_the_progress_total_is_the_duration(duration):
+    from rich.console import Console
+
+    from knee_ctl.cli.main import _progress
+
+    out = Console(file=io.StringIO(), width=120, force_terminal=False)
+    with _progress(duration, out) as bar:
+        bar.add_task("sim", total=duration, completed=duration, status="done")
+    assert f"/{duration:g} s" in out.file.getvalue()

@@ -101,6 +101,36 @@ def out_dir_problem(out: Path) -> str | None:
     return None
 
 
+def fresh_out(command: str, scenario: Path | None, root: Path = Path("runs")) -> Path:
+    """A folder no run has used: runs/<date>-<time>-<command>-<scenario>, with -2, -3, ... when
+    two start in the same second."""
+    import time
+
+    stem = "".join(c if c.isalnum() or c in "-_." else "_" for c in (scenario.stem if scenario is not None else "default"))
+    base = root / f"{time.strftime('%Y%m%d-%H%M%S')}-{command}-{stem}"
+    out, n = base, 1
+    while out.exists():
+        n += 1
+        out = base.with_name(f"{base.name}-{n}")
+    return out
+
+
+def out_dir_taken(out: Path) -> str | None:
+    """A one-line refusal if `out` already holds files (an earlier run's): writing into it would
+    replace them without a word. An empty folder is taken as given."""
+    if out.is_dir() and any(out.iterdir()):
+        held = sorted(p.name for p in out.iterdir())
+        shown = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
+        return f"--out {out}: already holds files ({shown}); give a new folder, leave out --out for a fresh one under runs/, or add --force to write over them"
+    return None
+
+
+def _out(p: argparse.ArgumentParser, what: str = "run folder") -> None:
+    """--out and --force of a command that writes a folder: by default a fresh one under runs/."""
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help=f"{what} (default: a fresh folder under runs/ named by the time and the scenario, printed)")
+    p.add_argument("--force", action="store_true", help="write into --out even if it already holds files (they are replaced)")
+
+
 def _positive(text: str) -> float:
     try:
         v = float(text)
@@ -111,10 +141,10 @@ def _positive(text: str) -> float:
     return v
 
 
-def _common(p: argparse.ArgumentParser, default_out: str) -> None:
+def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", type=Path, default=None, help="scenario TOML file (default: the built-in thesis scenario)")
     p.add_argument("--duration", type=_positive, default=None, metavar="SECONDS", help="run length (default: the scenario's duration_s)")
-    p.add_argument("--out", type=Path, default=Path(default_out), metavar="DIR", help=f"run folder (default: {default_out})")
+    _out(p)
     _can(p)
     p.add_argument(
         "--devices", choices=("emulated", "external"), default=None, help="handpiece devices: emulated in the handpiece process, or external (real ones, or `knee-ctl devices` in another process)"
@@ -589,7 +619,7 @@ def build_parser() -> argparse.ArgumentParser:
             "stop at the end or on Ctrl-C with the robot in the safe state."
         ),
     )
-    _common(p, "runs/run")
+    _common(p)
     p.add_argument(
         "--live",
         action="store_true",
@@ -610,7 +640,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the same scenario in lockstep on simulated time",
         description="Step the same interpreter, law, sensor emulation and plant in one process on simulated time; bit-reproducible for a seed.",
     )
-    _common(p, "runs/sim")
+    _common(p)
     p.set_defaults(func=cmd_sim)
     p = sub.add_parser(
         "bench",
@@ -621,7 +651,7 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("kind", choices=("jitter", "dpm", "host", "sim", "processes", "build", "cut", "all"), help="which benchmark")
-    p.add_argument("--out", type=Path, default=Path("runs/bench"), metavar="DIR", help="output folder (default: runs/bench)")
+    _out(p, "output folder")
     p.add_argument("--quick", action="store_true", help="each benchmark at a small size (all of them in under a minute): the same figures from fewer samples")
     p.set_defaults(func=cmd_bench)
     p = sub.add_parser(
@@ -640,7 +670,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="check our system against the thesis (chapter 4's equations, chapter 6's simulations, chapter 7's experiments)",
         description="Run the thesis reproductions in lockstep and write DIR/report.json (id, thesis, ours, unit, pass per check) and DIR/report.md.",
     )
-    p.add_argument("--out", type=Path, default=Path("runs/reproduce"), metavar="DIR", help="output folder (default: runs/reproduce)")
+    _out(p, "output folder")
     p.add_argument("--strict", action="store_true", help="exit 0 when every check passes or is a known difference whose cause the run measured (the report names them); else 1")
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser(
@@ -725,16 +755,20 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LIST",
         help="the coupled arm's elbow angles scanned for the worst radius, degrees 0 to 180 (default 0 to 180 by 5; 90: the thesis's configuration)",
     )
-    p.add_argument("--out", type=Path, default=Path("runs/stability"), metavar="DIR")
+    _out(p, "output folder")
     p.set_defaults(func=cmd_stability)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in OUT_DIR_COMMANDS and (problem := out_dir_problem(Path(args.out))):
-        error(f"knee-ctl {args.command}", problem)
-        return 2
+    if args.command in OUT_DIR_COMMANDS:
+        if args.out is None:
+            args.out = fresh_out(args.command, getattr(args, "scenario", None))
+            console.print(f"[green]{args.command} folder:[/] {escape(str(args.out))}", soft_wrap=True, highlight=False)
+        if (problem := out_dir_problem(Path(args.out)) or (None if args.force else out_dir_taken(Path(args.out)))) is not None:
+            error(f"knee-ctl {args.command}", problem)
+            return 2
     from knee_ctl.peripherals.bus import CanOpenError
 
     try:

@@ -181,7 +181,8 @@ def add_commands(subparsers) -> None:
     p.add_argument("--duration", default=None, metavar="S", help="simulated seconds per case (default: the scenario's duration_s)")
     p.add_argument("--workers", default=None, metavar="N", help="parallel processes (default: one per CPU; ignored with --scheduler)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (needs dask[distributed]; workers must see --out)")
-    p.add_argument("--out", type=Path, default=Path("runs/sweep"), metavar="DIR", help="output folder (default: runs/sweep)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default: a fresh folder under runs/ named by the time and the scenario, printed)")
+    p.add_argument("--force", action="store_true", help="write into --out even if it already holds files (they are replaced)")
     p.set_defaults(func=cmd_sweep)
 
     p = subparsers.add_parser(

@@ -87,7 +87,7 @@ def test_a_reader_that_goes_away_gets_no_traceback(command):
     assert "Traceback" not in r.stderr and "BrokenPipe" not in r.stderr, r.stderr
 
 
-@pytest.mark.parametrize("duration, shown", [(0.5, "0.5/0.5 s"), (10.0, "10.0/10 s"), (2.25, "2.2/2.25 s")])
+@pytest.mark.parametrize("duration, shown", [(0.05, "0.05/0.05 s"), (0.5, "0.5/0.5 s"), (10.0, "10.0/10 s"), (2.25, "2.2/2.25 s")])
 def test_the_progress_bar_shows_a_run_of_under_a_second_as_such(duration, shown):
     from rich.console import Console
 
@@ -134,15 +134,3 @@ def test_the_default_out_is_a_fresh_folder_named_by_time_and_scenario(tmp_path, 
     first.mkdir(parents=True)
     second = fresh_out("sim", None)
     assert second != first and second.name.startswith(first.name) and second.name.endswith("-2")
-
-
-@pytest.mark.parametrize("duration", [0.5, 10.0, 2.25])
-def test_the_progress_total_is_the_duration(duration):
-    from rich.console import Console
-
-    from knee_ctl.cli.main import _progress
-
-    out = Console(file=io.StringIO(), width=120, force_terminal=False)
-    with _progress(duration, out) as bar:
-        bar.add_task("sim", total=duration, completed=duration, status="done")
-    assert f"/{duration:g} s" in out.file.getvalue()

@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
+import math
 import os
 import sys
 from functools import cache
@@ -41,6 +43,9 @@ class _Console:
 
 
 console = _Console()
+log = logging.getLogger("knee_ctl.cli")
+#: -v's level: each step a command takes (the run's processes' steps too).
+STEP = logging.INFO - 5
 #: The Foxglove app's own default WebSocket port.
 FOXGLOVE_PORT = 8765
 
@@ -71,7 +76,10 @@ class _Version(argparse.Action):
 
 
 def error(prefix: str, message: str) -> None:
-    """One line on stderr, never wrapped (scripts and tests read it)."""
+    """One line on stderr, never wrapped (scripts and tests read it); -q does not hide it."""
+    if _rich_console().quiet:
+        print(f"{prefix}: {' '.join(str(message).splitlines())}", file=sys.stderr, flush=True)
+        return
     console.print(f"[red]{prefix}:[/] ", end="")
     console.print(str(message).replace("\n", " "), soft_wrap=True, markup=False, highlight=False)
 
@@ -131,6 +139,22 @@ def _out(p: argparse.ArgumentParser, what: str = "run folder") -> None:
     p.add_argument("--force", action="store_true", help="write into --out even if it already holds files (they are replaced)")
 
 
+def _positive_in(unit: str, most: float = 1e6):
+    """An option's type: a positive number below `most`, the message naming its unit."""
+
+    def positive(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number ({unit})") from None
+        if not (v > 0 and v < most):
+            raise argparse.ArgumentTypeError(f"{text}: give a positive number, {unit}")
+        return v
+
+    positive.__name__ = f"positive number, {unit}"  # argparse names the type by it
+    return positive
+
+
 def _positive(text: str) -> float:
     try:
         v = float(text)
@@ -160,12 +184,17 @@ def _load(args):
     import msgspec
 
     resolved = load(args.scenario)
+    log.log(
+        STEP, "scenario %s: strategy %s, Ts1 %g ms, Ts2 %g µs, %g s", args.scenario or "built-in", resolved.strategy.name, resolved.rates.ts1_s * 1e3, resolved.rates.ts2_s * 1e6, resolved.duration_s
+    )
     for w in resolved.warnings:
-        console.print(f"[yellow]warning:[/] {escape(str(w))}", soft_wrap=True, highlight=False)
+        log.warning("%s", w)
     p = resolved.peripherals
     if getattr(args, "can", None) is not None:
         from knee_ctl.peripherals import CanSpecError, parse_can_spec
 
+        if args.can.split(":", 1)[0] == "virtual" and args.can != "virtual":
+            raise ScenarioError(f"--can {args.can}: a virtual bus has no channel (it lives inside one process); give virtual, or udp_multicast:239.74.163.2 or socketcan:can0 to reach other processes")
         if args.can not in ("none", "virtual"):
             try:
                 parse_can_spec(args.can)
@@ -182,21 +211,34 @@ def _progress(duration: float | None, out: Console | None = None) -> Progress:
 
     out = out or _rich_console()
     if duration is None:  # until Ctrl-C: no bar to fill
-        return Progress(TextColumn("[bold]{task.description}"), TextColumn("{task.completed:7.1f} s"), TextColumn("{task.fields[status]}"), TimeElapsedColumn(), console=out, transient=False)
+        return Progress(
+            TextColumn("[bold]{task.description}"), TextColumn("{task.completed:7.1f} s"), TextColumn("{task.fields[status]}"), TimeElapsedColumn(), console=out, transient=False, disable=out.quiet
+        )
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
-        # :g, so that a run of 0.5 s reads 0.5, not 0 (and one of 10 s, 10).
-        TextColumn("{task.completed:5.1f}/{task.total:g} s"),
+        # :g, so that a run of 0.5 s reads 0.5, not 0 (and one of 10 s, 10); the time run with
+        # as many decimals as the total needs (0.05 s: 0.05/0.05, not 0.1/0.05).
+        TextColumn(f"{{task.completed:5.{max(1, -math.floor(math.log10(duration)))}f}}/{{task.total:g}} s"),
         TextColumn("{task.fields[status]}"),
         TimeElapsedColumn(),
         console=out,
         transient=False,
+        disable=out.quiet,
     )
 
 
-def _print_summary(summary: dict, out: Path) -> None:
-    print(json.dumps(summary, indent=2))
+def _always(text: str) -> None:
+    """A line the user needs even with -q (the URL to open)."""
+    print(text, file=sys.stderr, flush=True)
+
+
+def _print_json(value: Any) -> None:
+    print(json.dumps(value, indent=1, ensure_ascii=False))
+
+
+def _print_summary(summary: dict, out: Path, as_json: bool = False) -> None:
+    print(json.dumps({**summary, "run_folder": str(out)} if as_json else summary, indent=2))
     console.print(f"[green]run folder:[/] {escape(str(out))}  (run.mcap, summary.json, telemetry.npz, host_cycles.npz, can.asc, xy.png)", soft_wrap=True)
 
 
@@ -209,7 +251,7 @@ def cmd_sim(args) -> int:
         task = bar.add_task("sim", total=duration, status="")
         summary = run_sim(resolved, duration, args.out, progress=lambda t, s: bar.update(task, completed=t), stage=lambda text: bar.update(task, completed=duration, status=text))
         bar.update(task, completed=duration, status="done")
-    _print_summary(summary, args.out)
+    _print_summary(summary, args.out, args.json)
     return 0
 
 
@@ -226,8 +268,7 @@ def cmd_run(args) -> int:
     if args.live:
         resolved, note = with_spring_hand(resolved)
         if note:
-            console.print("[yellow]note:[/] ", end="")
-            console.print(note, soft_wrap=True, highlight=False, markup=False)
+            log.info("note: %s", note)
     # --live runs until Ctrl-C unless a duration is given.
     duration = args.duration or (None if args.live else resolved.duration_s)
     with _progress(duration) as bar:
@@ -241,11 +282,11 @@ def cmd_run(args) -> int:
             bar.update(task, completed=msg["t"] if duration is None else min(msg["t"], duration), status=status)
 
         def live(url: str) -> None:
-            console.print(f"[green]live view:[/] {url}", soft_wrap=True, highlight=False)
-            console.print("  (the token in the URL lets the page move the robot; Ctrl-C ends the run)", soft_wrap=True, highlight=False)
+            _always(f"live view: {url}")
+            _always("  (the token in the URL lets the page move the robot; Ctrl-C ends the run)")
 
         def foxglove(url: str) -> None:
-            console.print(f"[green]Foxglove:[/] {url}  (in Foxglove: Open connection → Foxglove WebSocket)", soft_wrap=True, highlight=False)
+            _always(f"Foxglove: {url}  (in Foxglove: Open connection → Foxglove WebSocket)")
 
         try:
             summary = run(resolved, duration, args.out, progress=show, live_port=(args.port or 0) if args.live else None, on_live=live, foxglove_port=foxglove_port, on_foxglove=foxglove)
@@ -258,10 +299,9 @@ def cmd_run(args) -> int:
             bar.update(task, status=("stopped by SIGTERM" if summary.get("terminated") else "interrupted") + ": robot in the safe state")
         else:
             bar.update(task, completed=duration, status="done")
-    _print_summary(summary, args.out)
+    _print_summary(summary, args.out, args.json)
     if summary.get("recorder_error"):
-        console.print("[yellow]warning:[/] ", end="")
-        console.print(f"no recording: {summary['recorder_error']}", soft_wrap=True, highlight=False, markup=False)
+        log.warning("no recording: %s", summary["recorder_error"])
     if summary.get("failures"):
         for line in summary["failures"]:
             error("knee-ctl run", f"{line} (summary.json: process_events)")
@@ -290,11 +330,11 @@ def cmd_devices(args) -> int:
 
     resolved = _load(args)
     spec = resolved.peripherals.can
-    if spec in ("none", "virtual"):
+    if spec in ("none", "virtual") or spec.startswith("virtual:"):
         raise ScenarioError("devices: give a bus other processes can reach with --can (e.g. udp_multicast:239.74.163.2 or socketcan:can0)")
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
-    console.print(f"emulated handle, spindle and e-stop on {spec}; Ctrl-C to stop", soft_wrap=True, markup=False)
+    log.info("emulated handle, spindle and e-stop on %s; Ctrl-C to stop", spec)
     with contextlib.suppress(KeyboardInterrupt):
         run_devices(resolved.peripherals, spec, args.duration or 1e9, should_stop=lambda: stop["now"])
     return 0
@@ -309,7 +349,7 @@ def cmd_reproduce(args) -> int:
     from knee_ctl.thesis.verdict import strict_ok
 
     t0 = time.perf_counter()
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=_rich_console()) as bar:
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=_rich_console(), disable=_rich_console().quiet) as bar:
         task = bar.add_task("reproducing", total=len(all_checks()))
         started: list[str] = []
 
@@ -330,6 +370,8 @@ def cmd_reproduce(args) -> int:
     n = {k: sum(r["status"] == k for r in results) for k in ("pass", "known difference", "FAIL")}
     console.print(f"{len(results)} checks: {n['pass']} pass, {n['known difference']} known differences, {n['FAIL']} fail", highlight=False)
     console.print(f"[green]written:[/] {args.out / 'report.json'}, {args.out / 'report.md'} ({time.perf_counter() - t0:.0f} s)")
+    if args.json:
+        _print_json({"checks": results, "counts": n, "report": str(args.out / "report.json")})
     if args.strict:
         return 0 if strict_ok(results) else 1
     return 0 if all(r["pass"] for r in results) else 1
@@ -409,6 +451,8 @@ def cmd_stability_wall(args) -> int:
             highlight=False,
         )
     console.print(f"[green]written:[/] {escape(str(args.out / 'stability.json'))}, {escape(str(args.out / 'stability.png'))}", highlight=False, soft_wrap=True)
+    if args.json:
+        _print_json(r)
     return 0
 
 
@@ -465,6 +509,8 @@ def cmd_stability(args) -> int:
                 radii = ", ".join(f"{t:g} µs {worst[m, j, i]:.3f} at θ2 {where[m, j, i]:g}°" for m, t in enumerate(args.ts2_us))
                 console.print(f"  K_p {kp:g}, K_d {kd:g}, delay {delay:g}: ρ coupled, worst = {radii}", soft_wrap=True, highlight=False)
     console.print(f"[green]written:[/] {escape(str(args.out / 'stability.json'))}, {escape(str(args.out / 'stability.png'))}", highlight=False, soft_wrap=True)
+    if args.json:
+        _print_json(json.loads((args.out / "stability.json").read_text()))
     return 0
 
 
@@ -472,7 +518,7 @@ def cmd_identify(args) -> int:
     from knee_ctl.tools.identify import IdentifyError, identify_log, identify_simulated
 
     def step(text: str) -> None:
-        console.print(f"[dim]identify:[/] {escape(text)}", soft_wrap=True, highlight=False)
+        log.log(STEP, "identify: %s", text)
 
     if args.friction:
         return _identify_friction(args, step)
@@ -494,6 +540,9 @@ def cmd_identify(args) -> int:
         error("identify", f"--log {args.log}: cannot be read ({e})")
         return 2
     rows = [("J", "kg·m²", est.j_kg_m2, "j_kg_m2"), ("B", "N·m·s/rad", est.b_nm_s_per_rad, "b_nm_s_per_rad"), ("τ_f", "N·m", est.tau_f_nm, "tau_f_nm")]
+    if args.json:
+        _print_json({**{key: v for _, _, v, key in rows}, "rms_residual_rad": est.rms_residual_rad, "rig_file": truth})
+        return 0
     for name, unit, v, key in rows:
         extra = f"  (rig file {truth[key]:.4g}: {100 * (v - truth[key]) / truth[key]:+.2f} %)" if truth else ""
         print(f"{name:4} = {v:.5g} {unit}{extra}")
@@ -517,6 +566,17 @@ def _identify_friction(args, step) -> int:
     except IdentifyFrictionError as e:
         error("identify", str(e))
         return 2
+    if args.json:
+        _print_json(
+            {
+                "joints": [
+                    {"joint": j, "unit": "N·m, N·m·s/rad" if j < 2 else "N, N·s/m", "break_away": est.stiction_effort, "sliding": est.coulomb_effort, "viscous": est.viscous}
+                    for j, est in enumerate(found.joints)
+                ],
+                "table_toml": found.table(share),
+            }
+        )
+        return 0
     print("joint  break-away          sliding             viscous              (rig file: break-away, sliding, viscous)")
     for j, (est, true) in enumerate(zip(found.joints, found.truth, strict=True)):
         unit, vunit = ("N·m", "N·m·s/rad") if j < 2 else ("N", "N·s/m")
@@ -527,6 +587,18 @@ def _identify_friction(args, step) -> int:
 
 
 def cmd_layout(args) -> int:
+    if args.json:
+        from knee_ctl import _native
+
+        sizes = dict(_native.dpm_struct_sizes())
+        _print_json(
+            {
+                "layout_version": _native.LAYOUT_VERSION,
+                "struct_bytes": sizes,
+                "fields": [{"struct": st, "field": name, "offset_bytes": off, "size_bytes": size, "type": ty} for st, name, off, size, ty in _native.dpm_layout()],
+            }
+        )
+        return 0
     from knee_ctl.wire.layout_table import markdown
 
     print(markdown())
@@ -537,6 +609,9 @@ def cmd_schema(args) -> int:
     """The scenario file's JSON Schema (for TOML editors) or, with --markdown, its reference."""
     from knee_ctl.config.reference import json_schema, markdown
 
+    if args.markdown and args.json:
+        error("knee-ctl schema", "--markdown and --json: give one (the JSON Schema is the default output)")
+        return 2
     text = markdown() if args.markdown else json.dumps(json_schema(), indent=1, ensure_ascii=False) + "\n"
     if args.out is None:
         print(text, end="")
@@ -559,8 +634,8 @@ def cmd_bench(args) -> int:
     from bench.run import KINDS, run
 
     kinds = list(KINDS) if args.kind == "all" else [args.kind]
-    with console.status("benchmarking") as status:
-        result = run(kinds, args.out, progress=lambda k: status.update(f"benchmark: {k}"), quick=args.quick)
+    with contextlib.nullcontext(None) if _rich_console().quiet else console.status("benchmarking") as status:
+        result = run(kinds, args.out, progress=lambda k: status and status.update(f"benchmark: {k}"), quick=args.quick)
     print(json.dumps({k: v for k, v in result.items() if k in kinds or (args.kind in ("all", "jitter") and k == "compute_growth") or k == "machine"}, indent=1))
     console.print(f"[green]written:[/] {escape(str(args.out / 'bench.json'))}", highlight=False, soft_wrap=True)
     return 0
@@ -597,6 +672,9 @@ def cmd_mesh_from_slices(args) -> int:
         error("knee-ctl mesh-from-slices", f"--out {args.out}: cannot be written ({e.strerror}); check the folder")
         return 2
     centre = [round(float(c) * 1e3, 3) for c in origin[:2]]
+    if args.json:
+        _print_json({"mesh": str(args.out), "faces": len(mesh.faces), "units": "mm", "centre_mm": centre, "rotation_deg": [0, 0, 0], "step_mm": args.step_mm})
+        return 0
     console.print(
         f'written: {args.out} ({len(mesh.faces):,} faces); use it as [constraint] type = "mesh", units = "mm", centre_mm = {centre}, rotation_deg = [0, 0, 0]',
         markup=False,
@@ -709,7 +787,7 @@ def build_parser() -> argparse.ArgumentParser:
             "K_p·step stays within 90 %% of the DAC's full scale at any K_p; a log without one step response from rest is refused, naming why."
         ),
     )
-    p.add_argument("--kp", type=_positive, default=100.0, help="K_p of the step experiment, N·m/rad (default 100)")
+    p.add_argument("--kp", type=_positive_in("N·m/rad"), default=100.0, help="K_p of the step experiment, N·m/rad (default 100)")
     p.add_argument("--log", type=Path, default=None, metavar="RUN", help="a recorded run folder instead of the simulated rig (joint 0, one step)")
     p.add_argument(
         "--friction",
@@ -733,9 +811,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--wall", action="store_true", help="map the wall's gains (k, b) instead of a joint's (K_p, K_d)")
     p.add_argument("--scenario", type=Path, default=None, help="with --wall: the scenario TOML file (default: the built-in one)")
-    p.add_argument("--stiffness-max", type=_positive, default=1.0e6, metavar="N_PER_M", help="with --wall: the map's largest k, N/m (default 1e6, the target's bound)")
-    p.add_argument("--damping-max", type=_positive, default=1000.0, metavar="N_S_PER_M", help="with --wall: the map's largest b, N·s/m (default 1000)")
-    p.add_argument("--inertia", type=_positive, default=0.0132, help="joint inertia, kg·m² (default 0.0132)")
+    p.add_argument("--stiffness-max", type=_positive_in("N/m", 1e9), default=1.0e6, metavar="N_PER_M", help="with --wall: the map's largest k, N/m (default 1e6, the target's bound)")
+    p.add_argument("--damping-max", type=_positive_in("N·s/m", 1e9), default=1000.0, metavar="N_S_PER_M", help="with --wall: the map's largest b, N·s/m (default 1000)")
+    p.add_argument("--inertia", type=_positive_in("kg·m²"), default=0.0132, help="joint inertia, kg·m² (default 0.0132)")
     p.add_argument("--viscous", type=float, default=0.0, help="viscous friction, N·m·s/rad (default 0)")
     p.add_argument("--ts2-us", type=_floats, default=None, metavar="LIST", help="inner periods, µs, comma-separated (default: 100 to 5000; with --wall the scenario's Ts2)")
     p.add_argument("--kp", type=_floats, default=[100, 200, 400, 700, 1000, 1350, 2000, 3000], metavar="LIST", help="K_p values, N·m/rad")
@@ -757,11 +835,55 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _out(p, "output folder")
     p.set_defaults(func=cmd_stability)
+    for name, command in sub.choices.items():
+        command.add_argument("-v", "--verbose", action="count", default=0, help="say each step (-vv: debug detail too)")
+        command.add_argument("-q", "--quiet", action="store_true", help="only errors and the result (no progress, notes or warnings)")
+        if name in JSON_COMMANDS and not any("--json" in a.option_strings for a in command._actions):
+            command.add_argument("--json", action="store_true", help="print the result as JSON on standard output (units in the keys)")
     return ap
 
 
+#: The commands that print a result, and so take --json (devices prints none: it serves a bus).
+JSON_COMMANDS = ("run", "sim", "bench", "reproduce", "layout", "schema", "mesh-from-slices", "export", "plot", "report", "calibrate", "sweep", "breakaway", "identify", "stability")
+
+
+def _unknown_command(argv: list[str], commands: list[str]) -> str | None:
+    """'did you mean' for a misspelled command, before argparse's list of every choice."""
+    import difflib
+
+    first = next((a for a in argv if not a.startswith("-")), None)
+    if first is None or first in commands or any(a in ("-h", "--help", "--version") for a in argv[: argv.index(first)]):
+        return None
+    close = difflib.get_close_matches(first, commands, n=3, cutoff=0.6)
+    hint = f"did you mean {' or '.join(repr(c) for c in close)}?" if close else "`knee-ctl --help` lists the commands"
+    return f"{first!r} is not a knee-ctl command; {hint}"
+
+
+def _complete(parser: argparse.ArgumentParser) -> None:
+    """Shell completion (argcomplete): only when the shell asks, so a command pays nothing."""
+    if "_ARGCOMPLETE" not in os.environ:
+        return
+    try:
+        import argcomplete
+    except ModuleNotFoundError:
+        return  # completion is the optional [completion] extra
+    argcomplete.autocomplete(parser)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    _complete(parser)
+    argv = sys.argv[1:] if argv is None else argv
+    sub = next(a for a in parser._actions if a.dest == "command")
+    if (unknown := _unknown_command(argv, list(sub.choices or ()))) is not None:
+        print(f"knee-ctl: {unknown}", file=sys.stderr)
+        return 2
+    args = parser.parse_args(argv)
+    from knee_ctl.log import configure, level_of
+
+    configure("knee-ctl", level_of(args.verbose, args.quiet))
+    _rich_console().quiet = args.quiet
+    log.log(STEP, "knee-ctl %s %s", args.command, " ".join(argv[1:]))
     if args.command in OUT_DIR_COMMANDS:
         if args.out is None:
             args.out = fresh_out(args.command, getattr(args, "scenario", None))

@@ -9,6 +9,7 @@ written gives exit code 1. The paths written go to stdout, one a line, so they c
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -45,6 +46,9 @@ def _guarded(command: str, also: tuple[str, ...], work: Callable[[argparse.Names
         except OSError as e:
             _fail(command, f"cannot write into {args.run}: {e.strerror or e} ({e.filename or args.run})")
             return 1
+        if getattr(args, "json", False):
+            print(json.dumps({"written": [str(p) for p in written]}, indent=1))
+            return 0
         for path in written:
             print(path)
         return 0

@@ -98,19 +98,23 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except ValueError:
         return _fail("sweep", f"--workers: {args.workers!r} is not a whole number")
     try:
-        rows = sweep(args.scenario, grid, duration, workers, args.out, scheduler=args.scheduler, progress=True)
+        rows = sweep(args.scenario, grid, duration, workers, args.out, scheduler=args.scheduler, progress=not args.quiet)
     except SweepRunError as e:
         return _fail("sweep", f"--{e.option}: {e}", 1)
     except SweepError as e:
         return _fail("sweep", f"--{e.option}: {e}")
-    from rich.console import Console
+    if args.json:
+        print(json.dumps({"cases": rows, "sweep_json": str(Path(args.out) / "sweep.json")}, indent=1, default=str))
+    else:
+        from rich.console import Console
 
-    console = Console(width=None if sys.stdout.isatty() else 200, emoji=False)
-    console.print(results_table(rows, list(grid)))
-    if "seed" in grid:
-        others = [k for k in grid if k != "seed"]
-        console.print(over_seeds_table(over_seeds(rows, others), others))
-    print(f"written: {Path(args.out) / 'sweep.json'}, {Path(args.out) / 'sweep.csv'}", file=sys.stderr)
+        console = Console(width=None if sys.stdout.isatty() else 200, emoji=False)
+        console.print(results_table(rows, list(grid)))
+        if "seed" in grid:
+            others = [k for k in grid if k != "seed"]
+            console.print(over_seeds_table(over_seeds(rows, others), others))
+    if not args.quiet:
+        print(f"written: {Path(args.out) / 'sweep.json'}, {Path(args.out) / 'sweep.csv'}", file=sys.stderr)
     failed = [r for r in rows if r["error"]]
     if failed:
         return _fail("sweep", f"{len(failed)} of {len(rows)} cases failed; the first, case {failed[0]['case']}: {failed[0]['error']}", 1)
@@ -128,6 +132,10 @@ def cmd_breakaway(args: argparse.Namespace) -> int:
         return _fail("breakaway", f"--strategy {unknown[0]}: not a strategy; give one of {', '.join(NAMES)}")
     if not 0.0 < args.rate <= 100.0:
         return _fail("breakaway", f"--rate {args.rate}: give a ramp between 0 and 100 N/s")
+    if args.json:
+        found = [(name, breakaway(with_strategy(name, args.scenario), rate_n_per_s=args.rate)) for name in names]
+        print(json.dumps([{"strategy": name, "breakaway_force_n": b.force_n, "hand_spring_n": b.spring_n} for name, b in found], indent=1))
+        return 0
     print("strategy              breakaway force (sensor), N   hand spring, N")
     for name in names:
         b = breakaway(with_strategy(name, args.scenario), rate_n_per_s=args.rate)

@@ -18,14 +18,16 @@ import contextlib
 import errno
 import hashlib
 import hmac
+import logging
 import os
 import secrets
 import stat
-import sys
 from pathlib import Path
 from types import TracebackType
 
 from knee_ctl.constraint.polar_table import GeometryError
+
+log = logging.getLogger(__name__)
 
 MAGIC = b"knee-ctl mesh table, HMAC-SHA256\n"
 KEY_DIR = "key"
@@ -51,7 +53,7 @@ class Untrusted(Exception):
 def warn(message: str) -> None:
     """One line on stderr, as the project's processes warn, and kept for the summary."""
     WARNINGS.append(message)
-    print(f"knee-ctl: warning: {message}", file=sys.stderr, flush=True)
+    log.warning("%s", message)
 
 
 def _mode(st: os.stat_result) -> str:

@@ -12,11 +12,13 @@ pins with a lock file (``claim_cpus``), held for the run.
 from __future__ import annotations
 
 import fcntl
+import logging
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
+
+log = logging.getLogger(__name__)
 
 
 def keep_off_the_host_cpu(role: str, host_cpu: int | None) -> None:
@@ -27,7 +29,7 @@ def keep_off_the_host_cpu(role: str, host_cpu: int | None) -> None:
     try:
         os.sched_setaffinity(0, cpus - {host_cpu})
     except OSError as e:
-        print(f"knee-ctl {role}: warning: keeping off the host's CPU {host_cpu} refused ({e.strerror})", file=sys.stderr, flush=True)
+        log.warning("keeping off the host's CPU %s refused (%s)", host_cpu, e.strerror)
 
 
 class CpuHeld(RuntimeError):

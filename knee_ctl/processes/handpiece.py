@@ -85,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = role.parser("knee_ctl.processes.handpiece", __doc__)
     ap.add_argument("--out", type=Path, default=None, help="run folder (the CAN log is written there)")
     args = ap.parse_args(argv)
+    from knee_ctl.log import configure
+
+    configure("knee-ctl handpiece")  # the level the command line chose, inherited
     resolved = role.start(args.config, "handpiece", sha256=args.config_sha256)
     return role.finish(lambda: run_handpiece(resolved.peripherals, args.prefix, args.out, resolved.rates.ts1_s), "handpiece", ((CanOpenError, "CAN", 6),))
 

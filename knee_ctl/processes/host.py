@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import logging
 import os
 import sys
 import time
@@ -36,6 +37,8 @@ from knee_ctl.run_folder.workpiece import FILE_NAME as WORKPIECE_NAME
 from knee_ctl.run_folder.workpiece import WAIT_S, cut_summary, wait_for
 from knee_ctl.run_folder.write import STAGE_MEASURE, STAGE_WRITE, HostLog, measure, summarize, write_run
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
+
+log = logging.getLogger(__name__)
 
 #: No wake-up for this long means the target is gone (the VMs here stall for up to ~0.1 s).
 TARGET_LOST_S = 2.0
@@ -209,6 +212,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--constraint-writer", default="none", help="publisher id (hex) of the run's live view's drawings; none: no drawings")
     role.add_config_sha256(ap)
     args = ap.parse_args(argv)
+    from knee_ctl.log import configure
+
+    configure("knee-ctl host")  # the level the command line chose, inherited
     Stop.install()
     resolved = role.read_config(args.config, args.config_sha256)
     cpu = resolved.realtime.host_cpu
@@ -216,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             os.sched_setaffinity(0, {cpu})
         except OSError as e:
-            print(f"knee-ctl host: warning: pinning to CPU {cpu} refused ({e.strerror})", file=sys.stderr, flush=True)
+            log.warning("pinning to CPU %s refused (%s)", cpu, e.strerror)
     try:
         summary = run_host(resolved, args.prefix, args.out, args.duration, args.drawn, args.handpiece_writer, args.constraint_writer)
     except _native.DpmError as e:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import math
 import os
 import queue
@@ -40,6 +41,8 @@ from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
 from knee_ctl.processes.cpus import CpuHeld, claim_cpus
 from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE
+
+log = logging.getLogger(__name__)
 
 
 class RunError(RuntimeError):
@@ -127,7 +130,7 @@ class _Watch:
         e = {"role": proc.name, "event": event, "time_s": round(time.monotonic() - self.t0, 3), "expected": expected}
         self.events.append(e)
         if not expected:
-            print(f"knee-ctl run: {proc.name} {event} at {e['time_s']:.2f} s, unasked", file=sys.stderr, flush=True)
+            log.warning("%s %s at %.2f s, unasked", proc.name, event, e["time_s"])
         return e
 
     def check(self, proc: _Proc | None, clean_end_ok: bool = False) -> dict[str, Any] | None:
@@ -336,7 +339,7 @@ def run(
     if target_cpu != resolved.realtime.target_cpu:
         resolved = msgspec.structs.replace(resolved, realtime=msgspec.structs.replace(resolved.realtime, target_cpu=target_cpu))
     for note in cpus.notes:
-        print(f"knee-ctl run: note: {note}", file=sys.stderr, flush=True)
+        log.info("note: %s", note)
     try:
         return _run(resolved, duration_s, out, progress, prefix, live_port, on_live, foxglove_port, on_foxglove, record, stale, cpus.notes)
     finally:

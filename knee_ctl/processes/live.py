@@ -64,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = role.parser("knee_ctl.processes.live", __doc__)
     ap.add_argument("--port", required=True, type=int, help="serve on 127.0.0.1 at this port (0: any free one)")
     args = ap.parse_args(argv)
+    from knee_ctl.log import configure
+
+    configure("knee-ctl live")  # the level the command line chose, inherited
     # Niced behind the handpiece as well: a page is the least urgent work of a run.
     resolved = role.start(args.config, "live view", LIVE_NICE, args.config_sha256)
     return role.finish(lambda: run_live(resolved, args.prefix, args.port, os.environ.get("KNEE_LIVE_TOKEN", "")), None, ((LiveViewError, "live view", 7),))

@@ -163,6 +163,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="run folder (run.mcap is written there); without it, only --foxglove-port: the viewer's process")
     ap.add_argument("--foxglove-port", type=int, default=None, help="serve the channels to Foxglove on 127.0.0.1 at this port (0: any free one)")
     args = ap.parse_args(argv)
+    from knee_ctl.log import configure
+
+    configure("knee-ctl recorder")  # the level the command line chose, inherited
     if args.out is None and args.foxglove_port is None:
         ap.error("give --out (the recording), --foxglove-port (the viewer), or both")
     viewer = args.out is None

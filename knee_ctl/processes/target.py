@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,8 @@ from knee_ctl.processes import role
 from knee_ctl.run_folder.workpiece import FILE_NAME as WORKPIECE_NAME
 from knee_ctl.run_folder.workpiece import write_workpiece
 from knee_ctl.wire.messages import StateView
+
+log = logging.getLogger(__name__)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,6 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workpiece", type=Path, default=None, help=f"where the material model's workpiece goes after the loop (default: {WORKPIECE_NAME} beside --config)")
     role.add_config_sha256(ap)
     args = ap.parse_args(argv)
+    from knee_ctl.log import configure
+
+    configure("knee-ctl target")  # the level the command line chose, inherited
     resolved = role.read_config(args.config, args.config_sha256)
     target_json, rig_toml, hand_json, cutting_json, seed = native_args(resolved)
     try:
@@ -64,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"error": str(e)}), flush=True)
         return 3
     for w in report["realtime"]["warnings"]:
-        print(f"knee-ctl target: warning: {w}", file=sys.stderr, flush=True)
+        log.warning("%s", w)
     workpiece = _write_workpiece(target, start, args.workpiece or args.config.parent / WORKPIECE_NAME)
     s = StateView(report["final_state"])
     print(

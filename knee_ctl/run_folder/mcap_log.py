@@ -211,7 +211,7 @@ SUMMARY_SCHEMA = _obj(
         "commands_rejected": _int("commands the target refused"),
         "commands_in_force": _int("distinct commands that were in force"),
         "time_in_zone_s": {"type": "object", "description": "time spent in each zone, s", "additionalProperties": {"type": "number"}},
-        "host_compute_us": _pct("host compute per cycle, µs"),
+        "host_compute_us": {**_pct("host compute per cycle, µs (real-time runs; null in lockstep, which has no host clock)"), "type": ["object", "null"]},
         "tick_lateness_us": _pct("tick lateness, µs (real-time runs)"),
         "tick_compute_us": _pct("tick compute, µs (real-time runs)"),
         "command_age_ms": _pct("age of the command in force, ms (real-time runs)"),

@@ -229,7 +229,8 @@ def summarize(
         "commands_rejected": int(tel[-1, COL["commands_rejected"]]) if n else 0,
         "commands_in_force": len(np.unique(seqs[seqs > 0])),
         "time_in_zone_s": {f"zone{z}": round(float(np.sum(zones == z)) * rates.ts2_s, 4) for z in (1, 2, 3)},
-        "host_compute_us": _percentiles_us(host[:, 3]) if len(host) else _percentiles_us(np.zeros(0)),
+        # Measured only in real time: lockstep has no host clock to time a cycle by.
+        "host_compute_us": (_percentiles_us(host[:, 3]) if len(host) else _percentiles_us(np.zeros(0))) if mode == "run" else None,
     }
     if mode == "run" and n:
         summary["tick_lateness_us"] = _percentiles_us(tel[:, COL["lateness_s"]])

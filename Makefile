@@ -66,7 +66,7 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet "maturin>=1.9,<2.0" "numpy>=1.26" "matplotlib>=3.8" "rich>=13" \
 		"python-can[multicast]==4.6.1" "cantools>=45.1,<46" "mcap>=1.6" "foxglove-sdk==0.30.3" "mcap-protobuf-support>=0.6,<0.7" "msgspec>=0.22,<0.24" \
 		"pytest>=8" "pytest-timeout>=2.3" "hypothesis>=6.100" "selenium>=4.20" "jsonschema>=4.23,<5" "websockets>=13" "ruff==0.17.5" "mypy==2.4.1" "scipy-stubs>=1.17.1,<2" "scipy>=1.11" "dask[distributed]>=2026.11" \
-		"trimesh>=4.5" "shapely>=2.0" "scikit-image>=0.24" "rtree>=1.3" "libigl>=2.5" "platformdirs>=4"
+		"trimesh>=4.5" "shapely>=2.0" "scikit-image>=0.24" "rtree>=1.3" "libigl>=2.5" "platformdirs>=4" "argcomplete>=3.1"
 	touch $@
 
 $(NATIVE): $(STAMP) $(RUST_SOURCES) pyproject.toml

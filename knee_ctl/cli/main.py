@@ -896,11 +896,21 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except ScenarioError as e:
-        error("scenario error", str(e))
+        from knee_ctl.config.errors import problems_of
+
+        for line in problems_of(e):  # each problem of the file its own line
+            error("scenario error", line)
         return 2
     except CanOpenError as e:
         error("CAN error", str(e))
         return 2
+    except ModuleNotFoundError as e:
+        from knee_ctl.extras import MODULE_EXTRA, missing
+
+        if (e.name or "").split(".")[0] not in MODULE_EXTRA:
+            raise
+        error(f"knee-ctl {args.command}", missing(e, f"knee-ctl {args.command}" + (" with this scenario" if getattr(args, "scenario", None) else "")))
+        return 1
     except KeyboardInterrupt:
         console.print("[yellow]interrupted[/]")
         return 130

@@ -41,7 +41,9 @@ def _guarded(command: str, also: tuple[str, ...], work: Callable[[argparse.Names
             _fail(command, str(e))
             return 2
         except ModuleNotFoundError as e:
-            _fail(command, f"needs the Python package {e.name!r}, which is not installed (pip install {e.name})")
+            from knee_ctl.extras import missing
+
+            _fail(command, missing(e, f"knee-ctl {command}"))
             return 1
         except OSError as e:
             _fail(command, f"cannot write into {args.run}: {e.strerror or e} ({e.filename or args.run})")

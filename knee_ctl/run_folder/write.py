@@ -13,6 +13,7 @@ Layout of DIR:
 from __future__ import annotations
 
 import json
+import logging
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -248,9 +249,15 @@ def summarize(
 def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.ndarray, constraint: Constraint, arm: Arm, measured: Measured | None = None) -> None:
     """summary.json, scenario.json and xy.png (the tables of a recorded run are derived from its run.mcap)."""
     from knee_ctl.config.load import write_resolved
-    from knee_ctl.run_folder.trace_plot import plot_xy
 
     out.mkdir(parents=True, exist_ok=True)
     write_resolved(out / "scenario.json", resolved)
-    plot_xy(out / "xy.png", tel, constraint, arm, summary, None if measured is None else measured.penetration_m)
+    try:
+        from knee_ctl.run_folder.trace_plot import plot_xy
+    except ModuleNotFoundError as e:  # a headless install: the run is whole without its picture
+        from knee_ctl.extras import missing
+
+        logging.getLogger(__name__).warning("%s", missing(e, "xy.png"))
+    else:
+        plot_xy(out / "xy.png", tel, constraint, arm, summary, None if measured is None else measured.penetration_m)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -187,7 +187,8 @@ def test_malformed_inputs_of_every_kind_are_refused_cleanly(tmp_path_factory, ba
         counts["tried"] += 1
         if code == 0 and accepted is None:
             counts["accepted"] += 1
-        elif code == 2 and len(lines) == 1 and "Traceback" not in err:
+        # One line, or one line per problem of a scenario file (all are reported at once).
+        elif code == 2 and (len(lines) == 1 or all(ln.startswith("scenario error: ") for ln in lines)) and "Traceback" not in err:
             counts["refused cleanly"] += 1
         else:
             counts["anything else"] += 1

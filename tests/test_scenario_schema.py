@@ -186,3 +186,39 @@ def test_the_resolved_scenario_is_frozen_and_round_trips_through_scenario_json(t
     with pytest.raises(ScenarioError, match=re.escape(f"{path}: not a resolved scenario") + ".*rates.ts1_s"):
         read_resolved(path)
     assert isinstance(msgspec.json.decode(msgspec.json.encode(default_resolved), type=Resolved), Resolved)
+
+
+def test_every_problem_of_a_file_is_reported_at_once(tmp_path):
+    """One pass names each problem on its own line, with close matches for a misspelt key."""
+    from knee_ctl.config.errors import ScenarioErrors
+    from knee_ctl.config.scenario import default_scenario_text, load
+
+    text = default_scenario_text().replace("ts1_ms", "ts1_mss", 1).replace("kd_free", "kd_fre", 1).replace("seed = ", "seed = -", 1)
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    with pytest.raises(ScenarioErrors) as e:
+        load(f)
+    problems = e.value.problems
+    assert any("ts1_mss" in p and "did you mean ts1_ms" in p for p in problems), problems
+    assert any("kd_fre" in p and "did you mean kd_free" in p for p in problems), problems
+    assert len(problems) >= 3 and all("\n" not in p for p in problems), problems
+
+
+def test_the_json_schema_picks_a_member_by_its_tag():
+    """A tagged table is `if`/`then` on its tag, so a validator names the wrong field of the
+    member the tag names rather than "not valid under any of the given schemas"."""
+    jsonschema = pytest.importorskip("jsonschema")
+    import tomllib
+
+    from knee_ctl.config.reference import json_schema
+    from knee_ctl.config.scenario import default_scenario_text
+
+    schema = json_schema()
+    constraint = schema["definitions"]["Scenario"]["properties"]["constraint"]
+    assert "anyOf" not in constraint and all("if" in c and "then" in c for c in constraint["allOf"])
+    data = tomllib.loads(default_scenario_text())
+    jsonschema.validate(data, schema)
+    data["constraint"] = {**data["constraint"], "radius_mm": "wide"}
+    errors = list(jsonschema.Draft7Validator(schema).iter_errors(data))
+    assert errors and all("not valid under any" not in err.message for err in errors), [err.message for err in errors]
+    assert any(list(err.absolute_path)[-1:] == ["radius_mm"] for err in errors), [(list(err.absolute_path), err.message) for err in errors]

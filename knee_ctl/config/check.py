@@ -8,6 +8,7 @@ nor what to do; these say both, in one line.
 
 from __future__ import annotations
 
+import difflib
 import functools
 import math
 from typing import Any, TypeVar
@@ -15,7 +16,7 @@ from typing import Any, TypeVar
 import msgspec
 import msgspec.inspect as mi
 
-from knee_ctl.config.errors import ScenarioError
+from knee_ctl.config.errors import ScenarioError, ScenarioErrors, problems_of
 from knee_ctl.config.input_limits import CONSTRAINT_MAX_POINTS
 
 #: Where the fields are documented (the messages point at it).
@@ -180,17 +181,26 @@ def check_struct(v: Any, t: mi.StructType, path: str) -> None:
             raise ScenarioError(f"the scenario = {given(v)}: must be a table of settings")
         raise ScenarioError(f"{path} = {given(v)}: must be a table; write it as [{path}] with its fields")
     known = {f.encode_name for f in t.fields} | ({t.tag_field} if t.tag_field else set())
-    unknown = sorted(str(k) for k in set(v) - known)
-    if unknown:
-        where = f"[{path}]" if path else "the top level"
-        raise ScenarioError(f"{where} has unknown field(s) {', '.join(unknown)}; check the spelling against {REFERENCE}")
-    for f in t.fields:
+    problems: list[str] = []
+    where = f"[{path}]" if path else "the top level"
+    for k in sorted(str(k) for k in set(v) - known):
+        close = difflib.get_close_matches(k, sorted(known), n=2, cutoff=0.6)
+        hint = f" (did you mean {' or '.join(close)}?)" if close else ""
+        problems.append(f"{where} has unknown field(s) {k}; check the spelling against {REFERENCE}{hint}")
+    for f in t.fields:  # every field, so that one pass reports every problem of the file
         name = f"{path}.{f.encode_name}" if path else f.encode_name
         if f.encode_name not in v:
             if f.required:
-                raise ScenarioError(f"{name}: missing; add it to the scenario file")
+                problems.append(f"{name}: missing; add it to the scenario file")
             continue
-        check(v[f.encode_name], f.type, name)
+        try:
+            check(v[f.encode_name], f.type, name)
+        except ScenarioError as e:
+            problems += problems_of(e)
+    if len(problems) == 1:
+        raise ScenarioError(problems[0])
+    if problems:
+        raise ScenarioErrors(problems)
 
 
 def check_points(v: Any, path: str, dims: tuple[int, ...], least: int) -> None:

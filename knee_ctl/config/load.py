@@ -14,7 +14,7 @@ import msgspec
 
 from knee_ctl.config import input_limits as lim
 from knee_ctl.config.check import convert
-from knee_ctl.config.errors import ScenarioError
+from knee_ctl.config.errors import ScenarioError, ScenarioErrors, problems_of
 from knee_ctl.config.resolve import resolve_rates, resolve_scenario
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.config.schema import DEFAULT_TAGS, Rates, Scenario
@@ -56,9 +56,17 @@ def resolve(data: dict[str, Any], base: Path) -> Resolved:
         given = data.get(table)
         if isinstance(given, dict) and tag not in given:
             data = {**data, table: {tag: kind, **given}}
+    problems: list[str] = []
     if "rates" in data:  # the rates first: every period and bound below depends on them
-        resolve_rates(convert(data["rates"], Rates, "rates"))
-    return resolve_scenario(convert(data, Scenario), base)
+        try:
+            resolve_rates(convert(data["rates"], Rates, "rates"))
+        except ScenarioError as e:
+            problems += problems_of(e)
+    try:
+        return resolve_scenario(convert(data, Scenario), base)
+    except ScenarioError as e:  # with the rates' problems: every problem of the file at once
+        problems += [p for p in problems_of(e) if p not in problems]
+    raise ScenarioError(problems[0]) if len(problems) == 1 else ScenarioErrors(problems)
 
 
 def load(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Resolved:

@@ -247,6 +247,46 @@ def _draft7(node: Any) -> Any:
     return out
 
 
+def _tag_of(refs: list[str], defs: dict[str, Any]) -> tuple[str, list[str]] | None:
+    """The field that tells a tagged union's members apart (each member's own single value),
+    and the values, or None if `refs` are not such a union."""
+    members = [defs.get(r.rsplit("/", 1)[-1], {}) for r in refs]
+    common = set.intersection(*(set(m.get("properties", {})) for m in members)) if members else set()
+    for field in sorted(common):
+        values = [m["properties"][field].get("enum") for m in members]
+        if all(isinstance(v, list) and len(v) == 1 for v in values):
+            return field, [v[0] for v in values]
+    return None
+
+
+def _if_then(node: Any, defs: dict[str, Any]) -> Any:
+    """A tagged union's `anyOf` as `if`/`then` on its tag (`type`, `name`, `model`, `kind`): an
+    editor then points at the field that is wrong in the member the tag names, not at "not valid
+    under any of the given schemas". The tag itself is checked against every member's value."""
+    if isinstance(node, list):
+        return [_if_then(x, defs) for x in node]
+    if not isinstance(node, dict):
+        return node
+    out = {k: _if_then(v, defs) for k, v in node.items()}
+    members = out.get("anyOf")
+    if isinstance(members, list) and members and all(set(m) == {"$ref"} for m in members):
+        found = _tag_of([m["$ref"] for m in members], defs)
+        if found is not None:
+            field, values = found
+            del out["anyOf"]
+            defaulted = {kind for tag, kind in DEFAULT_TAGS.values() if tag == field}
+            out["type"] = "object"
+            out["properties"] = {field: {"enum": values, "description": f"which kind of table this is: {', '.join(map(str, values))}"}}
+            if not defaulted & set(values):
+                out["required"] = [field]
+            out["allOf"] = [
+                # A kind whose tag may be left out is also the one meant when it is.
+                {"if": {"properties": {field: {"const": v}}} if v in defaulted else {"properties": {field: {"const": v}}, "required": [field]}, "then": m}
+                for v, m in zip(values, members, strict=True)
+            ]
+    return out
+
+
 def json_schema() -> dict[str, Any]:
     """The JSON Schema of a scenario file (draft-07)."""
     raw = msgspec.json.schema(Scenario)
@@ -261,6 +301,7 @@ def json_schema() -> dict[str, Any]:
             if unit and "description" in prop:
                 prop["description"] = f"{prop['description']} [{unit}]"
     schema = _draft7(json.loads(json.dumps(raw)))  # tuples to lists
+    schema = _if_then(schema, schema.get("definitions", {}))
     return {
         "$schema": "http://json-schema.org/draft-07/schema#",
         "$id": "https://knee-ctl.invalid/scenario.schema.json",

@@ -201,3 +201,29 @@ def test_the_thesis_page_lists_every_chapter4_correction():
     assert m, "docs/thesis.md lists chapter 4's corrections"
     listed = [e.strip() for e in m.group(2).replace("\n", " ").split(",")]
     assert int(m.group(1)) == len(CORRECTIONS) and listed == [c["eq"] for c in CORRECTIONS], (m.group(1), listed)
+
+
+def _make_lines(text: str) -> dict[str, str]:
+    """The `make X   # ...` lines of a page's shell blocks, by target."""
+    return {m[1]: m[0].strip() for m in re.finditer(r"^make ([a-z-]+) +#.*$", text, re.M)}
+
+
+def _recipe(target: str) -> str:
+    m = re.search(rf"^{re.escape(target)}:.*\n((?:\t.*\n)+)", (ROOT / "Makefile").read_text(), re.M)
+    assert m, f"the Makefile has no {target} target"
+    return m[1]
+
+
+def test_running_md_says_what_the_readme_and_the_makefile_say():
+    """docs/running.md's quick start, its `make X` runs `knee-ctl ...` sentences and its figures
+    are the README's and the Makefile's."""
+    running = _page("running.md")
+    readme_lines, running_lines = _make_lines(README), _make_lines(running)
+    for target in ("demo", "test"):
+        assert running_lines.get(target) == readme_lines.get(target), f"`make {target}` is described differently in docs/running.md and the README"
+    quoted = re.findall(r"`make ([a-z-]+)` runs `(knee-ctl [^`]+)`", running)
+    assert quoted, "docs/running.md quotes no `make X` runs `knee-ctl ...`"
+    for target, command in quoted:
+        assert f"$(VENV)/bin/{command}\n" in _recipe(target), f"docs/running.md says make {target} runs {command}; the Makefile's recipe is {_recipe(target)!r}"
+    ranges = [re.findall(r"`max_penetration_mm` ([0-9.]+–[0-9.]+)[^,]*, ([0-9.]+) in lockstep", t) for t in (README, running)]
+    assert ranges[0] and ranges[0][0] in ranges[1], f"the default scenario's penetration: README {ranges[0]}, docs/running.md {ranges[1]}"

@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,8 @@ h1 { font-size: 1.5em; margin-bottom: .2em; } h2 { font-size: 1.15em; margin-top
 .headline { display: flex; flex-wrap: wrap; gap: .8em; margin: 1em 0; }
 .headline div { background: #f4f1ea; border-radius: 6px; padding: .5em .9em; }
 .headline b { display: block; font-size: 1.3em; }
+.headline span { display: block; font-size: .85em; color: #555; max-width: 16em; }
+.headline .within { border-left: 4px solid #2e7d32; } .headline .over { border-left: 4px solid #c62828; background: #fbeaea; }
 table { border-collapse: collapse; width: 100%; }
 td, th { text-align: left; vertical-align: top; padding: .25em .6em; border-bottom: 1px solid #eee; }
 th { width: 30%; font-weight: 600; font-family: ui-monospace, monospace; font-size: .92em; }
@@ -79,16 +82,62 @@ def _cell(v: Any) -> str:
     return f'<details><summary>{_e(type(v).__name__)} of {len(v)}</summary><pre class="wrap">{_e(json.dumps(v))}</pre></details>'
 
 
+@dataclass(frozen=True)
+class Verdict:
+    """A headline figure, the threshold it is held to and why, and the plain verdict."""
+
+    name: str
+    shown: str
+    threshold: str
+    ok: bool | None  # None: nothing to judge (the figure is context)
+
+    @property
+    def word(self) -> str:
+        return {True: "within", False: "over", None: "context"}[self.ok]
+
+
+def _share(count: Any, of: Any) -> float | None:
+    return None if not isinstance(count, (int, float)) or not isinstance(of, (int, float)) or of <= 0 else 100.0 * count / of
+
+
+#: Each headline figure's threshold: the thesis's worst penetration (Figs. 6.4, 7.12), a host
+#: that misses at most 1 % of its periods, a target that overruns at most 0.1 % of its ticks, and
+#: none of what should never happen (a refused command, a lost tick, an unplanned safe state).
+MAX_PENETRATION_MM = 0.6
+MISSED_HOST_PCT = 1.0
+OVERRUN_PCT = 0.1
+
+
+def verdicts(summary: dict[str, Any]) -> list[Verdict]:
+    """The headline's figures with their verdicts (a missing figure is left out)."""
+    out: list[Verdict] = []
+    pen = summary.get("max_penetration_mm")
+    if isinstance(pen, (int, float)):
+        out.append(Verdict("max penetration", f"{pen:g} mm", f"≤ {MAX_PENETRATION_MM:g} mm (the thesis's worst, Figs. 6.4, 7.12)", pen <= MAX_PENETRATION_MM))
+    missed = _share(summary.get("missed_host_cycles"), summary.get("host_cycles"))
+    if missed is not None:
+        out.append(Verdict("missed host cycles", f"{summary['missed_host_cycles']} ({missed:.2f} %)", f"≤ {MISSED_HOST_PCT:g} % of the host's periods", missed <= MISSED_HOST_PCT))
+    over = _share(summary.get("overruns"), summary.get("ticks"))
+    if over is not None:
+        out.append(Verdict("overruns", f"{summary['overruns']} ({over:.3f} %)", f"≤ {OVERRUN_PCT:g} % of the ticks", over <= OVERRUN_PCT))
+    for key, name, what in (("commands_rejected", "commands rejected", "0 (the target refuses only a malformed or stale command)"), ("telemetry_gaps", "telemetry gaps", "0 (every tick logged)")):
+        v = summary.get(key)
+        if isinstance(v, int):
+            out.append(Verdict(name, str(v), what, v == 0))
+    entries = summary.get("safe_state_entries")
+    if isinstance(entries, list):
+        causes = ", ".join(sorted({str(e.get("cause")) for e in entries if isinstance(e, dict)}))
+        out.append(Verdict("safe-state entries", f"{len(entries)}" + (f" ({causes})" if causes else ""), "0, or each one a cause the scenario scripted (e-stop, hand off)", None if entries else True))
+    speed, duration = summary.get("mean_free_zone_speed_mm_s"), summary.get("duration_s")
+    if isinstance(speed, (int, float)):
+        out.append(Verdict("free-zone speed", f"{speed:g} mm/s", "context: how fast the hand moved the cutter in zone I", None))
+    if isinstance(duration, (int, float)):
+        out.append(Verdict("duration", f"{duration:g} s", "context", None))
+    return out
+
+
 def _headline(summary: dict[str, Any]) -> str:
-    items = [
-        ("max penetration", summary.get("max_penetration_mm"), "mm"),
-        ("free-zone speed", summary.get("mean_free_zone_speed_mm_s"), "mm/s"),
-        ("duration", summary.get("duration_s"), "s"),
-        ("safe-state entries", len(summary.get("safe_state_entries") or []), ""),
-        ("commands rejected", summary.get("commands_rejected"), ""),
-        ("overruns", summary.get("overruns"), ""),
-    ]
-    return "".join(f"<div>{_e(name)}<b>{_e(' '.join(filter(None, (_text(v), unit))))}</b></div>" for name, v, unit in items if v is not None)
+    return "".join(f'<div class="{v.word}">{_e(v.name)}<b>{_e(v.shown)}</b><span>{_e(v.word)}: {_e(v.threshold)}</span></div>' for v in verdicts(summary))
 
 
 def _image(path: Path) -> str:
@@ -119,9 +168,10 @@ def render(run: RunFolder, plots: list[Path]) -> str:
         f"<h1>{_e(title)}</h1>",
         f'<p class="sub">Run folder {_e(run.path.resolve())} · report written {_e(written)} by knee-ctl {_e(knee_ctl.__version__)}</p>',
         *([f"<p><strong>Partial run:</strong> {_e(s.get('partial_note', 'the run was cut off'))}.</p>"] if run.partial else []),
+        "<p>Each figure against its threshold: <b>within</b> it, <b>over</b> it (look into it), or context.</p>",
         f'<div class="headline">{_headline(s)}</div>',
         "<h2>Summary</h2>",
-        "<p>summary.json as the run wrote it (tables from run.mcap, the recording, when the folder has it); the keys are described in the README (Run folder).</p>",
+        "<p>summary.json as the run wrote it (tables from run.mcap, the recording, when the folder has it); the keys are described in docs/running.md, section Run folder.</p>",
         f"<table>{summary_rows}</table>",
         "<h2>Plots</h2>",
         *(_image(p) for p in plots),

@@ -49,3 +49,17 @@ def test_an_unscripted_safe_state_is_for_the_reader_to_judge_and_a_penetration_p
     v = _of({**BASE, "safe_state_entries": [{"tick": 5, "time_s": 0.1, "cause": "watchdog"}], "max_penetration_mm": 0.9})
     assert v["safe-state entries"].ok is None and "watchdog" in v["safe-state entries"].shown
     assert v["max penetration"].ok is False
+
+
+@given(st.floats(0.2, 2.0), st.floats(100.0, 400.0))
+def test_the_force_overlay_keeps_the_hand_and_drops_the_ripple(hand_hz, ripple_hz):
+    """force_displacement.png's overlay: a hand's slow push passes, a fast ripple does not."""
+    import numpy as np
+
+    from knee_ctl.run_folder.plots import lowpass
+
+    t = np.arange(0.0, 4.0, 625e-6)
+    hand, ripple = np.sin(2 * np.pi * hand_hz * t), np.sin(2 * np.pi * ripple_hz * t)
+    out = lowpass(hand + ripple, t)
+    inner = slice(len(t) // 8, -len(t) // 8)  # away from the ends
+    assert np.max(np.abs(out[inner] - hand[inner])) < 0.05

@@ -51,6 +51,26 @@ def _note(ax: Axes, text: str) -> None:
     ax.set_yticks([])
 
 
+#: The overlay's cut-off: a hand moves below 3–5 Hz (6.2), so 5 Hz keeps the hand's force and
+#: drops the noise, the cutting and the inner loop's ripple that make the raw trace a solid band.
+HAND_LOWPASS_HZ = 5.0
+LOWPASS_TEXT = f"low-passed: 2nd-order Butterworth, {HAND_LOWPASS_HZ:g} Hz, zero-phase (forward and back)"
+
+
+def lowpass(x: np.ndarray, t: np.ndarray, cutoff_hz: float = HAND_LOWPASS_HZ) -> np.ndarray:
+    """`x` sampled at times `t`, low-passed without delay (filtfilt of a 2nd-order Butterworth);
+    a series too short to filter, or one sampled too slowly for the cut-off, is returned as is."""
+    from scipy.signal import butter, filtfilt
+
+    if len(x) < 16:
+        return np.asarray(x, dtype=float)
+    fs = 1.0 / float(np.median(np.diff(t)))
+    if not np.isfinite(fs) or cutoff_hz >= 0.5 * fs:
+        return np.asarray(x, dtype=float)
+    b, a = butter(2, cutoff_hz / (0.5 * fs))
+    return np.asarray(filtfilt(b, a, np.asarray(x, dtype=float)), dtype=float)
+
+
 def plot_force_displacement(run: RunFolder, path: Path) -> Path:
     """Figs. 7.11–7.13: per axis, the measured hand force (N) and the cutter's displacement
     from its start position (mm, forward kinematics of the encoder angles) against time."""
@@ -68,7 +88,10 @@ def plot_force_displacement(run: RunFolder, path: Path) -> Path:
         moved_mm = (xyz[:, :2] - xyz[0, :2]) * 1e3
         for k, ax in enumerate(axes):
             axis = "XY"[k]
-            ax.plot(t, run.col(f"force_n{k}"), lw=0.6, color=FORCE_COLOUR)
+            force = run.col(f"force_n{k}")
+            ax.plot(t, force, lw=0.5, color=FORCE_COLOUR, alpha=0.3, label="hand force, every tick")
+            ax.plot(t, lowpass(force, t), lw=1.3, color=FORCE_COLOUR, label=LOWPASS_TEXT)
+            ax.legend(loc="upper left", fontsize=7, frameon=False)
             ax.set_ylabel(f"hand force F{axis.lower()} (N)", color=FORCE_COLOUR)
             ax.tick_params(axis="y", colors=FORCE_COLOUR)
             ax.axhline(0.0, color="#999999", lw=0.5)

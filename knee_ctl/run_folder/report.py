@@ -24,7 +24,9 @@ from knee_ctl.run_folder.write import write_atomically
 #: What each plot shows, under it on the page.
 CAPTIONS = {
     "xy.png": "The cutter's XY trace over the zones, coloured by its distance past the zone II/III boundary, and that distance against time (Figs. 6.4, 7.14).",
-    "force_displacement.png": "Hand force and cutter displacement from the start against time, X and Y (Figs. 7.11–7.13); the force faint at every tick and, solid, low-passed at 5 Hz (2nd-order Butterworth, zero-phase).",
+    "force_displacement.png": (
+        "Hand force and cutter displacement from the start against time, X and Y (Figs. 7.11–7.13); the force faint at every tick and, solid, low-passed at 5 Hz (2nd-order Butterworth, zero-phase)."
+    ),
     "gains_profile.png": "The strategy's gains of joint 1 against the depth through zone II, moving out and coming back in (Fig. 5.7).",
     "timing.png": "Tick lateness, tick compute and host compute per cycle (zero on simulated time).",
 }

@@ -28,6 +28,7 @@ from knee_ctl.constraint import Constraint
 from knee_ctl.peripherals import frames
 from knee_ctl.recording import channels as ch
 from knee_ctl.recording.scene import Scene, timestamp
+from knee_ctl.recording.subprotocols import SubprotocolBridge
 from knee_ctl.wire.messages import CAN_FRAME, COL, REJECTIONS, SAFE_CAUSES, STATE
 
 FILE_NAME = "run.mcap"
@@ -63,7 +64,16 @@ class Recording:
         self.ctx = foxglove.Context()
         options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0, profile="", chunk_size=4 << 20)
         self.writer = None if self.path is None else foxglove.open_mcap(self.path, allow_overwrite=True, context=self.ctx, writer_options=options)
-        self.server = foxglove.start_server(name="knee-ctl", host="127.0.0.1", port=port, context=self.ctx) if port is not None else None
+        # The SDK's server on a private port, behind a bridge on the asked one that takes both
+        # names of the protocol (knee_ctl.recording.subprotocols).
+        self.bridge: SubprotocolBridge | None = None
+        self.server = foxglove.start_server(name="knee-ctl", host="127.0.0.1", port=0, context=self.ctx) if port is not None else None
+        if self.server is not None and port is not None:
+            try:
+                self.bridge = SubprotocolBridge(self.server.port, port)
+            except RuntimeError:
+                self.server.stop()
+                raise
         json_channel = lambda topic, schema: foxglove.Channel(topic, schema=_schema(schema), message_encoding="json", context=self.ctx)  # noqa: E731
         self.state_ch = json_channel(ch.STATE_TOPIC, ch.STATE_SCHEMA)
         self.cycle_ch = json_channel(ch.CYCLE_TOPIC, ch.CYCLE_SCHEMA)
@@ -87,7 +97,7 @@ class Recording:
     @property
     def url(self) -> str | None:
         """The live server's address (ws://127.0.0.1:PORT), or None without one."""
-        return f"ws://127.0.0.1:{self.server.port}" if self.server is not None else None
+        return f"ws://127.0.0.1:{self.bridge.port}" if self.bridge is not None else None
 
     def anchor(self, epoch_ns_at_tick0: int, wall_start_ns: int) -> None:
         """Sets the epoch time of the target's time 0; the run's metadata is written with it."""
@@ -232,5 +242,7 @@ class Recording:
             if scenario_json is not None and self.epoch_ns is not None:
                 self.writer.attach(log_time=self.epoch_ns, create_time=self.epoch_ns, name="scenario.json", media_type="application/json", data=scenario_json)
             self.writer.close()
+        if self.bridge is not None:
+            self.bridge.stop()
         if self.server is not None:
             self.server.stop()

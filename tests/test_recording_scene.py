@@ -60,7 +60,7 @@ def test_the_joint_frames_compose_to_the_cutter(recorded, default_resolved):
     states = dict(zip(rec.topics[ch.STATE_TOPIC].log_times, rec.topics[ch.STATE_TOPIC].messages, strict=True))
     for ns, m in list(zip(rec.topics[ch.TF_TOPIC].log_times, rec.topics[ch.TF_TOPIC].messages, strict=True))[::10]:
         x, y, z, yaw = 0.0, 0.0, 0.0, 0.0
-        for t in m.transforms:  # base → shoulder → elbow → cutter, each about z
+        for t in m.transforms:  # base → carriage → shoulder → elbow → cutter, each about z
             dx, dz = t.translation.x, t.translation.z
             x, y, z = x + dx * math.cos(yaw), y + dx * math.sin(yaw), z + dz
             yaw += 2 * math.atan2(t.rotation.z, t.rotation.w)
@@ -138,3 +138,27 @@ def test_an_outline_is_drawn_with_its_own_vertices_within_the_tolerance():
     assert np.array_equal(shown[0], shown[-1]), "still closed"
     assert {tuple(p) for p in shown} <= {tuple(p) for p in line}, "the drawing's vertices are the polyline's own"
     assert np.max(SegmentChain(shown, closed=False).nearest(line)[1]) <= DRAW_TOLERANCE_M * (1 + 1e-9)
+
+
+def test_the_shipped_urdf_is_the_rigs_and_its_links_are_the_tf_frames(recorded, default_resolved):
+    """thesis_arm.urdf is what knee_ctl.recording.urdf makes of the built-in rig; its joints
+    chain the /tf frames in the order published, with the rig's link lengths."""
+    import xml.etree.ElementTree as ET
+
+    from knee_ctl.recording.urdf import LINKS, arm_urdf
+
+    shipped = resources.files("knee_ctl").joinpath("data/foxglove/thesis_arm.urdf").read_text()
+    assert shipped == arm_urdf(default_resolved), "regenerate it: python -m knee_ctl.recording.urdf > knee_ctl/data/foxglove/thesis_arm.urdf"
+    robot = ET.fromstring(shipped)
+    assert [link.get("name") for link in robot.findall("link")] == list(LINKS)
+    chain = [(j.find("parent").get("link"), j.find("child").get("link")) for j in robot.findall("joint")]
+    _, rec = recorded
+    published = [(t.parent_frame_id, t.child_frame_id) for t in rec.topics[ch.TF_TOPIC].messages[0].transforms]
+    assert chain == published
+    x = {j.get("name"): float(j.find("origin").get("xyz").split()[0]) for j in robot.findall("joint")}
+    a = default_resolved.rig["arm"]
+    assert math.isclose(x["theta2"], a["l1_m"]) and math.isclose(x["tool"], a["l2_m"])
+    # The recording carries it too, for the layout's URDF layer (its topic source).
+    assert rec.topics[ch.ROBOT_DESCRIPTION_TOPIC].messages[0]["data"] == shipped
+    layout = json.loads(resources.files("knee_ctl").joinpath("data/foxglove/knee_ctl_layout.json").read_text())
+    assert layout["configById"]["3D!knee"]["layers"]["urdf"]["topic"] == ch.ROBOT_DESCRIPTION_TOPIC

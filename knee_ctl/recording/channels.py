@@ -30,6 +30,15 @@ CAN_SIGNALS_PREFIX = "/can/"  # /can/<DBC message name>: its decoded signals
 SCENE_TOPIC = "/scene"  # foxglove.SceneUpdate
 TF_TOPIC = "/tf"  # foxglove.FrameTransforms
 LOG_TOPIC = "/log"  # foxglove.Log
+ROBOT_DESCRIPTION_TOPIC = "/robot_description"  # the arm's URDF (knee_ctl.recording.urdf), with the static scene
+#: The URDF's message, as ROS's std_msgs/String: the name a viewer's URDF layer looks for.
+ROBOT_DESCRIPTION_SCHEMA = {
+    "title": "std_msgs/String",
+    "description": "the arm's URDF (knee_ctl/data/foxglove/thesis_arm.urdf for the built-in rig)",
+    "type": "object",
+    "properties": {"data": {"type": "string", "description": "URDF XML"}},
+    "required": ["data"],
+}
 BASE_FRAME = "base"
 
 __all__ = ["STATE_SCHEMA"]  # the per-tick schema is the export's own, shared

@@ -170,8 +170,8 @@ class Scene:
         return SceneUpdate(entities=entities)
 
     def transforms(self, row: np.ndarray, ns: int) -> FrameTransforms:
-        """base → shoulder (the Z screw, then θ1 about z), shoulder → elbow (l1 along x, then
-        θ2), elbow → cutter (l2 along x)."""
+        """The URDF's frames (knee_ctl.recording.urdf): base → carriage (the Z screw), carriage →
+        shoulder (θ1 about z), shoulder → elbow (l1 along x, then θ2), elbow → cutter (l2 along x)."""
         q = row[COL["q0"] : COL["q0"] + 3]
         t = timestamp(ns)
 
@@ -186,7 +186,8 @@ class Scene:
 
         return FrameTransforms(
             transforms=[
-                tf(BASE_FRAME, "shoulder", 0.0, float(q[2]), float(q[0])),
+                tf(BASE_FRAME, "carriage", 0.0, float(q[2]), 0.0),
+                tf("carriage", "shoulder", 0.0, 0.0, float(q[0])),
                 tf("shoulder", "elbow", self.arm.l1_m, 0.0, float(q[1])),
                 tf("elbow", "cutter", self.arm.l2_m, 0.0, 0.0),
             ]

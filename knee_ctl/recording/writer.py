@@ -29,6 +29,7 @@ from knee_ctl.peripherals import frames
 from knee_ctl.recording import channels as ch
 from knee_ctl.recording.scene import Scene, timestamp
 from knee_ctl.recording.subprotocols import SubprotocolBridge
+from knee_ctl.recording.urdf import arm_urdf
 from knee_ctl.wire.messages import CAN_FRAME, COL, REJECTIONS, SAFE_CAUSES, STATE
 
 FILE_NAME = "run.mcap"
@@ -84,6 +85,8 @@ class Recording:
         self.scene_ch = SceneUpdateChannel(ch.SCENE_TOPIC, context=self.ctx)
         self.tf_ch = FrameTransformsChannel(ch.TF_TOPIC, context=self.ctx)
         self.log_ch = LogChannel(ch.LOG_TOPIC, context=self.ctx)
+        self.urdf_ch = json_channel(ch.ROBOT_DESCRIPTION_TOPIC, ch.ROBOT_DESCRIPTION_SCHEMA)
+        self._urdf = json.dumps({"data": arm_urdf(resolved)})
         self.epoch_ns: int | None = None
         self._next_flush_s = FLUSH_EVERY_S
         self._pending_can: list[tuple[int, float, int, int, bytes]] = []
@@ -157,6 +160,8 @@ class Recording:
             static = first or swapped or tick % self._every["static"] == 0
             cut = first or tick % self._every["cut"] == 0
             self.scene_ch.log(self.scene.update(rows[i], ns, static, cut), log_time=ns)
+            if static:  # with the boundary: a viewer that seeks has the arm's model too
+                self.urdf_ch.log(self._urdf, log_time=ns)
             self.tf_ch.log(self.scene.transforms(rows[i], ns), log_time=ns)
             first = False
         self.scene.take(rows[taken:])

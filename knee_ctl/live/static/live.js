@@ -277,7 +277,8 @@ function panels(f) {
   pos.dataset.xMm = (f.x_m[0] * 1e3).toFixed(3);
   pos.dataset.yMm = (f.x_m[1] * 1e3).toFixed(3);
   pos.textContent = `x = ${(f.x_m[0] * 1e3).toFixed(2)}, y = ${(f.x_m[1] * 1e3).toFixed(2)} mm`;
-  $("cutter").textContent = f.cutter_on ? "spindle on" : "spindle off";
+  // The spindle's own state, and whether anyone holds it: "on" alone read as cutting with no hand.
+  $("cutter").textContent = !f.cutter_on ? "spindle off" : f.hand.on_handle ? "spindle on" : "spindle on, no hand on the handle";
   const fn = Math.hypot(f.force_n[0], f.force_n[1], f.force_n[2]);
   $("force").textContent = `${fn.toFixed(2)} N`;
   $("force-xyz").textContent = `(${f.force_n.map((v) => v.toFixed(1)).join(", ")}) N`;
@@ -291,7 +292,10 @@ function panels(f) {
   $("t-period").textContent = `${fmt(t.tick_period, 1)} µs`;
   $("t-late").textContent = `${fmt(t.tick_lateness, 1)} µs`;
   $("t-tick").textContent = `${fmt(t.tick_compute, 1)} µs`;
-  $("t-over").textContent = `${t.overruns}`;
+  // Against the report's threshold (at most 0.1 % of the ticks), so a climbing count has a scale.
+  const ticks = config.ts2_s ? Math.max(1, Math.round(f.t / config.ts2_s)) : 0;
+  const share = ticks ? (100 * t.overruns) / ticks : null;
+  $("t-over").textContent = share === null ? `${t.overruns}` : `${t.overruns} (${share.toFixed(3)} % of ticks; ≤ 0.1 % is within)`;
   $("t-fps").textContent = `${fps.toFixed(0)} /s`;
 }
 

@@ -20,11 +20,13 @@ MODULE_EXTRA = {
 }
 
 
-def missing(e: ModuleNotFoundError, what: str) -> str:
-    """One line for `what` failing on a module not installed: the extra to install, or the
-    package itself when it is not an extra's."""
+def missing(e: ModuleNotFoundError, what: str = "") -> str:
+    """One line for `what` (a file, "this scenario"; nothing: the command the caller names)
+    failing on a module not installed: the extra to install, or the package itself when it is
+    not an extra's."""
     top = (e.name or "").split(".")[0]
     extra = MODULE_EXTRA.get(top)
+    who = f"{what} needs" if what else "needs"
     if extra is None:
-        return f"{what} needs the Python module {top!r}, which is not installed (reinstall knee-ctl, or pip install {top})"
-    return f"{what} needs the [{extra}] extra ({top} is not installed): pip install 'knee-ctl[{extra}]'"
+        return f"{who} the Python module {top!r}, which is not installed (reinstall knee-ctl, or pip install {top})"
+    return f"{who} the [{extra}] extra ({top} is not installed): pip install 'knee-ctl[{extra}]'"

@@ -31,12 +31,12 @@ def test_a_sim_without_plots_is_whole_but_its_picture(tmp_path):
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["ticks"] > 0 and not (tmp_path / "run" / "xy.png").exists()
     r = _without(["matplotlib"], ["plot", str(tmp_path / "run")], tmp_path)
     lines = r.stderr.strip().splitlines()
-    assert r.returncode == 1 and len(lines) == 1 and "knee-ctl plot needs the [plots] extra" in lines[0], r.stderr
+    assert r.returncode == 1 and len(lines) == 1 and "knee-ctl plot: needs the [plots] extra" in lines[0], r.stderr
 
 
 def test_a_mesh_scenario_without_the_mesh_extra_names_it(tmp_path):
     r = _without(["trimesh", "igl"], ["sim", "--duration", "0.05", "--scenario", str(ROOT / "knee_ctl" / "scenarios" / "pocket.toml"), "--out", str(tmp_path / "run")], tmp_path)
-    assert r.returncode == 1 and "needs the [mesh] extra" in r.stderr and "knee-ctl[mesh]" in r.stderr, r.stderr
+    assert r.returncode == 1 and "knee-ctl sim: this scenario needs the [mesh] extra" in r.stderr and "knee-ctl[mesh]" in r.stderr, r.stderr
 
 
 def _names(requirements: list[str]) -> set[str]:

@@ -909,7 +909,7 @@ def main(argv: list[str] | None = None) -> int:
 
         if (e.name or "").split(".")[0] not in MODULE_EXTRA:
             raise
-        error(f"knee-ctl {args.command}", missing(e, f"knee-ctl {args.command}" + (" with this scenario" if getattr(args, "scenario", None) else "")))
+        error(f"knee-ctl {args.command}", missing(e, "this scenario" if getattr(args, "scenario", None) else ""))
         return 1
     except KeyboardInterrupt:
         console.print("[yellow]interrupted[/]")

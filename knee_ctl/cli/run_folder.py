@@ -43,7 +43,7 @@ def _guarded(command: str, also: tuple[str, ...], work: Callable[[argparse.Names
         except ModuleNotFoundError as e:
             from knee_ctl.extras import missing
 
-            _fail(command, missing(e, f"knee-ctl {command}"))
+            _fail(command, missing(e))
             return 1
         except OSError as e:
             _fail(command, f"cannot write into {args.run}: {e.strerror or e} ({e.filename or args.run})")

@@ -33,7 +33,7 @@ def test_the_scene_draws_the_arm_and_cutter_where_the_telemetry_says(recorded, d
         q = states[ns]["q"]
         e = {x.id: x for x in m.entities}
         p = e["cutter"].spheres[0].pose.position
-        assert np.allclose([p.x, p.y, p.z], arm.forward(q), atol=1e-12)
+        assert e["cutter"].frame_id == "cutter" and (p.x, p.y, p.z) == (0.0, 0.0, 0.0), "the cutter hangs on its /tf frame"
         links = [(pt.x, pt.y, pt.z) for pt in e["arm"].lines[0].points]
         assert np.allclose(links[1][:2], [arm.l1_m * math.cos(q[0]), arm.l1_m * math.sin(q[0])], atol=1e-12), "the elbow (eq. 6.1)"
         assert np.allclose(links[2], arm.forward(q), atol=1e-12)

@@ -6,6 +6,7 @@ the telemetry says. ``python -m knee_ctl.recording.picture RUN/run.mcap OUT.png`
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -17,6 +18,17 @@ from knee_ctl.recording.read import read_recording
 
 def _points(line) -> np.ndarray:
     return np.array([[p.x, p.y, p.z] for p in line.points])
+
+
+def frame_origin(transforms) -> np.ndarray:
+    """The last child frame's origin in the base frame, composing a chain of FrameTransforms
+    that each translate along their parent's x and z and turn about z (the arm's)."""
+    x = y = z = yaw = 0.0
+    for t in transforms.transforms:
+        dx, dz = t.translation.x, t.translation.z
+        x, y, z = x + dx * math.cos(yaw), y + dx * math.sin(yaw), z + dz
+        yaw += 2 * math.atan2(t.rotation.z, t.rotation.w)
+    return np.array([x, y, z])
 
 
 def draw_scene(path: str | Path, out: str | Path, at_fraction: float = 0.75) -> dict[str, float]:
@@ -37,8 +49,9 @@ def draw_scene(path: str | Path, out: str | Path, at_fraction: float = 0.75) -> 
     st = rec.topics[ch.STATE_TOPIC]
     j = st.log_times.index(times[k])
     tel_xyz = np.array(st.messages[j]["cutter_xyz_m"])
-    cutter = entities["cutter"].spheres[0].pose.position  # type: ignore[attr-defined]
-    scene_xyz = np.array([cutter.x, cutter.y, cutter.z])
+    # The sphere hangs on the cutter's /tf frame: composed from the joints' frames at that time.
+    tf = rec.topics[ch.TF_TOPIC]
+    scene_xyz = frame_origin(tf.messages[tf.log_times.index(times[k])])
 
     fig = plt.figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")

@@ -48,6 +48,8 @@ SLICES = 9
 CUT_VOXEL_M = 1e-3
 #: The cutter's drawn diameter, m (a 6 mm burr).
 CUTTER_DIAMETER_M = 6e-3
+#: The cutter's /tf frame (the URDF's tool link), on which the scene hangs its sphere.
+CUTTER_FRAME = "cutter"
 #: How far a drawn outline may stray from the slice's own polyline, m: a hundredth of the
 #: boundary line's width.
 DRAW_TOLERANCE_M = 1.5e-5
@@ -134,7 +136,8 @@ class Scene:
         d = CUTTER_DIAMETER_M
         return [
             SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=ARM_ID, lines=[links]),
-            SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=CUTTER_ID, spheres=[SpherePrimitive(pose=_pose(x, y, z), size=Vector3(x=d, y=d, z=d), color=_BLUE)]),
+            # Hung on its /tf frame: a viewer places it where the joints' frames put the cutter.
+            SceneEntity(timestamp=t, frame_id=CUTTER_FRAME, id=CUTTER_ID, spheres=[SpherePrimitive(pose=_pose(0.0, 0.0, 0.0), size=Vector3(x=d, y=d, z=d), color=_BLUE)]),
         ]
 
     def static_entities(self, ns: int) -> list[SceneEntity]:
@@ -189,6 +192,6 @@ class Scene:
                 tf(BASE_FRAME, "carriage", 0.0, float(q[2]), 0.0),
                 tf("carriage", "shoulder", 0.0, 0.0, float(q[0])),
                 tf("shoulder", "elbow", self.arm.l1_m, 0.0, float(q[1])),
-                tf("elbow", "cutter", self.arm.l2_m, 0.0, 0.0),
+                tf("elbow", CUTTER_FRAME, self.arm.l2_m, 0.0, 0.0),
             ]
         )

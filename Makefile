@@ -13,10 +13,10 @@ RUST_SOURCES := $(shell find rust firmware_sim -name '*.rs' -o -name '*.toml' 2>
 .PHONY: demo sim test test-rust test-python test-slow test-all bench bench-quick lint build clean
 
 demo: $(NATIVE)
-	$(VENV)/bin/knee-ctl run --duration 10 --out runs/demo
+	$(VENV)/bin/knee-ctl run --duration 10
 
 sim: $(NATIVE)
-	$(VENV)/bin/knee-ctl sim --duration 10 --out runs/sim
+	$(VENV)/bin/knee-ctl sim --duration 10
 
 # The quick benchmarks run before pytest (so pytest's summary closes the run): a benchmark
 # that no longer runs fails the tests, rather than rotting until someone benchmarks.
@@ -41,7 +41,7 @@ test-all: test-rust $(NATIVE)
 build: $(NATIVE)
 
 bench: $(NATIVE)
-	$(VENV)/bin/knee-ctl bench all --out runs/bench
+	$(VENV)/bin/knee-ctl bench all --out runs/bench --force
 
 # Every benchmark at a small size (under a minute), then a check that the report has each one.
 bench-quick: $(NATIVE)
@@ -66,7 +66,7 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet "maturin>=1.9,<2.0" "numpy>=1.26" "matplotlib>=3.8" "rich>=13" \
 		"python-can[multicast]==4.6.1" "cantools>=45.1,<46" "mcap>=1.6" "foxglove-sdk==0.30.3" "mcap-protobuf-support>=0.6,<0.7" "msgspec>=0.22,<0.24" \
 		"pytest>=8" "pytest-timeout>=2.3" "hypothesis>=6.100" "selenium>=4.20" "jsonschema>=4.23,<5" "websockets>=13" "ruff==0.17.5" "mypy==2.4.1" "scipy-stubs>=1.17.1,<2" "scipy>=1.11" "dask[distributed]>=2026.11" \
-		"trimesh>=4.5" "shapely>=2.0" "scikit-image>=0.24" "rtree>=1.3" "libigl>=2.5" "platformdirs>=4"
+		"trimesh>=4.5" "shapely>=2.0" "scikit-image>=0.24" "rtree>=1.3" "libigl>=2.5" "platformdirs>=4" "argcomplete>=3.1"
 	touch $@
 
 $(NATIVE): $(STAMP) $(RUST_SOURCES) pyproject.toml

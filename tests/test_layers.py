@@ -32,6 +32,11 @@ KNOWN = {
 }
 
 
+#: The package's own modules beside the rooms, below every room: they import no room of
+#: knee_ctl (``__main__`` is the entry point, the CLI's alias, above them all).
+LEAVES = ("log", "extras")
+
+
 def _rank() -> dict[str, int]:
     return {room: i for i, layer in enumerate(LAYERS) for room in layer}
 
@@ -54,7 +59,7 @@ def arrows() -> set[tuple[str, str, str]]:
                 names = [a.name for a in node.names]
             for name in names:
                 bits = name.split(".")
-                if bits[0] != "knee_ctl" or len(bits) < 2 or bits[1] in (room, "_native", "__version__"):
+                if bits[0] != "knee_ctl" or len(bits) < 2 or bits[1] in (room, "_native", "__version__") or bits[1] in LEAVES:
                     continue
                 if rank[bits[1]] >= rank[room]:
                     found.add((room, bits[1], f"knee_ctl/{'/'.join(parts)}"))
@@ -128,6 +133,13 @@ def test_the_circle_finder_finds_a_circle():
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert circles(graph) == [["a", "b", "c"]]
     assert module_imports()["knee_ctl.control.build"] >= {"knee_ctl.control.interpreter", "knee_ctl.config.scenario"}
+
+
+def test_the_package_leaves_import_no_room():
+    for name in LEAVES:
+        tree = ast.parse((PACKAGE / f"{name}.py").read_text())
+        imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module} | {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        assert not {m for m in imported if m.startswith("knee_ctl.")}, f"knee_ctl/{name}.py imports a room: {sorted(imported)}"
 
 
 def test_every_room_has_a_layer():

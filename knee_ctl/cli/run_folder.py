@@ -9,6 +9,7 @@ written gives exit code 1. The paths written go to stdout, one a line, so they c
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -40,11 +41,16 @@ def _guarded(command: str, also: tuple[str, ...], work: Callable[[argparse.Names
             _fail(command, str(e))
             return 2
         except ModuleNotFoundError as e:
-            _fail(command, f"needs the Python package {e.name!r}, which is not installed (pip install {e.name})")
+            from knee_ctl.extras import missing
+
+            _fail(command, missing(e))
             return 1
         except OSError as e:
             _fail(command, f"cannot write into {args.run}: {e.strerror or e} ({e.filename or args.run})")
             return 1
+        if getattr(args, "json", False):
+            print(json.dumps({"written": [str(p) for p in written]}, indent=1))
+            return 0
         for path in written:
             print(path)
         return 0

@@ -98,19 +98,23 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except ValueError:
         return _fail("sweep", f"--workers: {args.workers!r} is not a whole number")
     try:
-        rows = sweep(args.scenario, grid, duration, workers, args.out, scheduler=args.scheduler, progress=True)
+        rows = sweep(args.scenario, grid, duration, workers, args.out, scheduler=args.scheduler, progress=not args.quiet)
     except SweepRunError as e:
         return _fail("sweep", f"--{e.option}: {e}", 1)
     except SweepError as e:
         return _fail("sweep", f"--{e.option}: {e}")
-    from rich.console import Console
+    if args.json:
+        print(json.dumps({"cases": rows, "sweep_json": str(Path(args.out) / "sweep.json")}, indent=1, default=str))
+    else:
+        from rich.console import Console
 
-    console = Console(width=None if sys.stdout.isatty() else 200, emoji=False)
-    console.print(results_table(rows, list(grid)))
-    if "seed" in grid:
-        others = [k for k in grid if k != "seed"]
-        console.print(over_seeds_table(over_seeds(rows, others), others))
-    print(f"written: {Path(args.out) / 'sweep.json'}, {Path(args.out) / 'sweep.csv'}", file=sys.stderr)
+        console = Console(width=None if sys.stdout.isatty() else 200, emoji=False)
+        console.print(results_table(rows, list(grid)))
+        if "seed" in grid:
+            others = [k for k in grid if k != "seed"]
+            console.print(over_seeds_table(over_seeds(rows, others), others))
+    if not args.quiet:
+        print(f"written: {Path(args.out) / 'sweep.json'}, {Path(args.out) / 'sweep.csv'}", file=sys.stderr)
     failed = [r for r in rows if r["error"]]
     if failed:
         return _fail("sweep", f"{len(failed)} of {len(rows)} cases failed; the first, case {failed[0]['case']}: {failed[0]['error']}", 1)
@@ -132,6 +136,16 @@ def cmd_breakaway(args: argparse.Namespace) -> int:
         return _fail("breakaway", f"--directions {args.directions}: give 1 to 36 (evenly spaced from +x; default 6)")
 
     directions = DIRECTIONS_DEG if args.directions == 6 else tuple(360.0 * i / args.directions for i in range(args.directions))
+    if args.json:
+        rows = []
+        for name in names:
+            found = every_direction(with_strategy(name, args.scenario), directions, rate_n_per_s=args.rate)
+            b = worst(found)
+            rows.append(
+                {"strategy": name, "worst_breakaway_force_n": b.force_n, "worst_direction_deg": b.direction_deg, "breakaway_force_n_by_direction": {f"{f.direction_deg:g}": f.force_n for f in found}}
+            )
+        print(json.dumps(rows, indent=1))
+        return 0
     print(f"strategy              worst breakaway force (sensor), N   direction   over {len(directions)} directions, N")
     for name in names:
         found = every_direction(with_strategy(name, args.scenario), directions, rate_n_per_s=args.rate)
@@ -188,7 +202,8 @@ def add_commands(subparsers) -> None:
     p.add_argument("--duration", default=None, metavar="S", help="simulated seconds per case (default: the scenario's duration_s)")
     p.add_argument("--workers", default=None, metavar="N", help="parallel processes (default: one per CPU; ignored with --scheduler)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (needs dask[distributed]; workers must see --out)")
-    p.add_argument("--out", type=Path, default=Path("runs/sweep"), metavar="DIR", help="output folder (default: runs/sweep)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default: a fresh folder under runs/ named by the time and the scenario, printed)")
+    p.add_argument("--force", action="store_true", help="write into --out even if it already holds files (they are replaced)")
     p.set_defaults(func=cmd_sweep)
 
     p = subparsers.add_parser(

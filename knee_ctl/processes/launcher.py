@@ -21,6 +21,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import json
+import logging
 import math
 import os
 import queue
@@ -51,6 +52,8 @@ if TYPE_CHECKING:
 
 #: Lines of each child's stderr the launcher keeps.
 STDERR_LINES = 200
+
+log = logging.getLogger(__name__)
 
 
 class RunError(RuntimeError):
@@ -148,7 +151,7 @@ class _Watch:
         e = {"role": proc.name, "event": event, "time_s": round(time.monotonic() - self.t0, 3), "expected": expected}
         self.events.append(e)
         if not expected:
-            print(f"knee-ctl run: {proc.name} {event} at {e['time_s']:.2f} s, unasked", file=sys.stderr, flush=True)
+            log.warning("%s %s at %.2f s, unasked", proc.name, event, e["time_s"])
         return e
 
     def check_stop(self, proc: _Proc | None) -> dict[str, Any] | None:
@@ -370,7 +373,7 @@ def run(
     if target_cpu != resolved.realtime.target_cpu:
         resolved = msgspec.structs.replace(resolved, realtime=msgspec.structs.replace(resolved.realtime, target_cpu=target_cpu))
     for note in cpus.notes:
-        print(f"knee-ctl run: note: {note}", file=sys.stderr, flush=True)
+        log.info("note: %s", note)
     try:
         fox = None if foxglove_port is None else (foxglove_port, foxglove_any_if_taken)
         return _run(resolved, duration_s, out, progress, prefix, live_port, on_live, fox, on_foxglove, record, stale, cpus.notes)

@@ -219,6 +219,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--foxglove-port", type=int, default=None, help="serve the channels to Foxglove on 127.0.0.1 at this port (0: any free one)")
     ap.add_argument("--any-port-if-taken", action="store_true", help="a --foxglove-port that is taken gives way to any free one (said in the live line's note)")
     args = ap.parse_args(argv)
+    from knee_ctl.log import configure
+
+    configure("knee-ctl recorder")  # the level the command line chose, inherited
     if args.out is None and args.foxglove_port is None:
         ap.error("give --out (the recording), --foxglove-port (the viewer), or both")
     viewer = args.out is None

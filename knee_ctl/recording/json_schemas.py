@@ -135,7 +135,7 @@ SUMMARY_SCHEMA = obj(
         "commands_rejected": integer("commands the target refused"),
         "commands_in_force": integer("distinct commands that were in force"),
         "time_in_zone_s": {"type": "object", "description": "time spent in each zone, s", "additionalProperties": {"type": "number"}},
-        "host_compute_us": percentiles("host compute per cycle, µs"),
+        "host_compute_us": {**percentiles("host compute per cycle, µs (real-time runs; null in lockstep, which has no host clock)"), "type": ["object", "null"]},
         "tick_lateness_us": percentiles("tick lateness, µs (real-time runs)"),
         "tick_compute_us": percentiles("tick compute, µs (real-time runs)"),
         "command_age_ms": percentiles("age of the command in force, ms (real-time runs)"),

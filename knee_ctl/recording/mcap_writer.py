@@ -29,6 +29,8 @@ from knee_ctl.peripherals import frames
 from knee_ctl.recording import channels as ch
 from knee_ctl.recording.bone import BoneMesh, final_message
 from knee_ctl.recording.scene import Scene, timestamp
+from knee_ctl.recording.subprotocols import SubprotocolBridge
+from knee_ctl.recording.urdf import arm_urdf
 from knee_ctl.wire.messages import CAN_FRAME, COL, REJECTIONS, SAFE_CAUSES, STATE
 
 FILE_NAME = "run.mcap"
@@ -68,7 +70,16 @@ class Recording:
         self.ctx = foxglove.Context()
         options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0, profile="", chunk_size=4 << 20)
         self.writer = None if self.path is None else foxglove.open_mcap(self.path, allow_overwrite=True, context=self.ctx, writer_options=options)
-        self.server = foxglove.start_server(name="knee-ctl", host="127.0.0.1", port=port, context=self.ctx) if port is not None else None
+        # The SDK's server on a private port, behind a bridge on the asked one that takes both
+        # names of the protocol (knee_ctl.recording.subprotocols).
+        self.bridge: SubprotocolBridge | None = None
+        self.server = foxglove.start_server(name="knee-ctl", host="127.0.0.1", port=0, context=self.ctx) if port is not None else None
+        if self.server is not None and port is not None:
+            try:
+                self.bridge = SubprotocolBridge(self.server.port, port)
+            except RuntimeError:
+                self.server.stop()
+                raise
 
         def json_channel(topic: str, schema: dict[str, Any]) -> foxglove.Channel:
             return foxglove.Channel(topic, schema=_schema(schema), message_encoding="json", context=self.ctx)
@@ -82,6 +93,8 @@ class Recording:
         self.scene_ch = SceneUpdateChannel(ch.SCENE_TOPIC, context=self.ctx)
         self.tf_ch = FrameTransformsChannel(ch.TF_TOPIC, context=self.ctx)
         self.log_ch = LogChannel(ch.LOG_TOPIC, context=self.ctx)
+        self.urdf_ch = json_channel(ch.ROBOT_DESCRIPTION_TOPIC, ch.ROBOT_DESCRIPTION_SCHEMA)
+        self._urdf = json.dumps({"data": arm_urdf(resolved)})
         self.epoch_ns: int | None = None
         self._next_flush_s = FLUSH_EVERY_S
         self._pending_can: list[tuple[int, float, int, int, bytes]] = []
@@ -99,7 +112,7 @@ class Recording:
     @property
     def url(self) -> str | None:
         """The live server's address (ws://127.0.0.1:PORT), or None without one."""
-        return f"ws://127.0.0.1:{self.server.port}" if self.server is not None else None
+        return f"ws://127.0.0.1:{self.bridge.port}" if self.bridge is not None else None
 
     def anchor(self, epoch_ns_at_tick0: int, wall_start_ns: int) -> None:
         """Sets the epoch time of the target's time 0; the run's metadata is written with it."""
@@ -159,6 +172,8 @@ class Recording:
             static = first or swapped or tick % self._every["static"] == 0
             cut = first or tick % self._every["cut"] == 0
             self.scene_ch.log(self.scene.update(rows[i], ns, static, cut), log_time=ns)
+            if static:  # with the boundary: a viewer that seeks has the arm's model too
+                self.urdf_ch.log(self._urdf, log_time=ns)
             self.tf_ch.log(self.scene.transforms(rows[i], ns), log_time=ns)
             first = False
         self.scene.take(rows[taken:])
@@ -279,5 +294,7 @@ class Recording:
                     self.writer.attach(log_time=self.epoch_ns, create_time=self.epoch_ns, name="scenario.json", media_type="application/json", data=scenario_json)
                 self.writer.close()  # RuntimeError when a write failed (a full disk)
         finally:
+            if self.bridge is not None:
+                self.bridge.stop()
             if self.server is not None:
                 self.server.stop()

@@ -13,6 +13,7 @@ Layout of DIR:
 from __future__ import annotations
 
 import json
+import logging
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -232,7 +233,8 @@ def summarize(
         "commands_rejected": int(tel[-1, COL["commands_rejected"]]) if n else 0,
         "commands_in_force": len(np.unique(seqs[seqs > 0])),
         "time_in_zone_s": {f"zone{z}": round(float(np.sum(zones == z)) * rates.ts2_s, 4) for z in (1, 2, 3)},
-        "host_compute_us": _percentiles_us(host[:, 3]) if len(host) else _percentiles_us(np.zeros(0)),
+        # Measured only in real time: lockstep has no host clock to time a cycle by.
+        "host_compute_us": (_percentiles_us(host[:, 3]) if len(host) else _percentiles_us(np.zeros(0))) if mode == "run" else None,
     }
     if mode == "run" and n:
         summary["tick_lateness_us"] = _percentiles_us(tel[:, COL["lateness_s"]])
@@ -250,10 +252,16 @@ def summarize(
 def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.ndarray, constraint: Constraint, arm: Arm, measured: Measured | None = None) -> None:
     """summary.json, scenario.json and xy.png (the tables of a recorded run are derived from its run.mcap)."""
     from knee_ctl.config.load import write_resolved
-    from knee_ctl.run_folder.trace_plot import plot_xy
 
     out.mkdir(parents=True, exist_ok=True)
     write_resolved(out / "scenario.json", resolved)
-    # Each file whole or not at all: a full disk leaves no empty xy.png behind.
-    write_atomically(out / "xy.png", lambda tmp: plot_xy(tmp, tel, constraint, arm, summary, None if measured is None else measured.penetration_m))
+    try:
+        from knee_ctl.run_folder.trace_plot import plot_xy
+    except ModuleNotFoundError as e:  # a headless install: the run is whole without its picture
+        from knee_ctl.extras import missing
+
+        logging.getLogger(__name__).warning("%s", missing(e, "xy.png"))
+    else:
+        # Each file whole or not at all: a full disk leaves no empty xy.png behind.
+        write_atomically(out / "xy.png", lambda tmp: plot_xy(tmp, tel, constraint, arm, summary, None if measured is None else measured.penetration_m))
     write_atomically(out / "summary.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))

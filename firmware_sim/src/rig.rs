@@ -5,7 +5,7 @@ use crate::params::RigParams;
 use crate::plant::{Load, Plant};
 use crate::sensors;
 use crate::workpiece::Workpiece;
-use knee_hal::{CuttingStats, GroundTruth, HandAnchor, IoConfig, Rig, RigFault, RigInputs, RigOutputs, WorkpieceView};
+use knee_hal::{CuttingStats, GroundTruth, HandAnchor, IoConfig, Rig, RigFault, RigInputs, RigOutputs, WorkpiecePose, WorkpieceView};
 use nalgebra::Vector3;
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -92,7 +92,11 @@ impl SimRig {
         let mut cut_rng = Pcg64::new(seed as u128, 0xc07);
         let workpiece = match &cutting {
             CuttingConfig::Eq618 { .. } => None,
-            CuttingConfig::Material(m) => Some(Workpiece::new(m, cut_rng.random::<f64>() * core::f64::consts::TAU)?),
+            // Where the workpiece truly is: drawn from a stream of its own, so that a drawn
+            // displacement changes no other draw.
+            CuttingConfig::Material(m) => {
+                Some(Workpiece::new(&m.true_world(&mut Pcg64::new(seed as u128, 0x2e915)), cut_rng.random::<f64>() * core::f64::consts::TAU)?)
+            }
         };
         Ok(SimRig {
             plant,
@@ -249,6 +253,7 @@ impl Rig for SimRig {
             materials: w.grid().bytes(),
             removed_m3: w.removed_total_m3(),
             cutting: self.tally.stats(),
+            pose: w.pose().map(|p| WorkpiecePose { position_m: p.position_m, rotation_rad: p.rotation_rad }),
         })
     }
 }

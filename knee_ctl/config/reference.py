@@ -155,8 +155,8 @@ def _members(t: mi.Type) -> list[mi.StructType]:
     t = _unwrap(t)[0]
     if isinstance(t, mi.StructType):
         return [t]
-    if isinstance(t, mi.UnionType):
-        return [m for m in (_unwrap(x)[0] for x in t.types) if isinstance(m, mi.StructType)]
+    if isinstance(t, mi.UnionType):  # an optional table's kinds are a union inside `| None`
+        return [m for x in t.types for m in _members(x)]
     return []
 
 

@@ -384,6 +384,23 @@ def _offset_for_cutter(con: s.Constraint, cutter: s.Cutter) -> s.Constraint:
     raise ScenarioError(f'cutting.plan = "surface": the host offsets circle, column, trajectory and dome constraints by the cutter, not a {kind}; state it for the cutter\'s centre (plan = "centre")')
 
 
+def _displacement(d: s.Displacement | None) -> r.AnyDisplacement | None:
+    """[cutting.displacement] in SI: radians and metres."""
+    if d is None:
+        return None
+    if isinstance(d, s.GivenDisplacement):
+        rot, tr = np.radians(d.rotation_deg), np.asarray(d.translation_mm) * 1e-3
+        for name, v, most in (("rotation_deg", float(np.degrees(np.linalg.norm(rot))), 20.0), ("translation_mm", float(np.linalg.norm(tr) * 1e3), 20.0)):
+            if v > most:
+                raise ScenarioError(f"cutting.displacement.{name}: its size is {v:.2f}, over {most:g}; a displacement is a clamp's, not another bone's: make it smaller")
+        return r.GivenDisplacementConfig(rotation_rad=_vec3(rot), translation_m=_vec3(tr))
+    return r.DrawnDisplacementConfig(max_rotation_rad=float(np.radians(d.max_rotation_deg)), max_translation_m=d.max_translation_mm * 1e-3)
+
+
+def _vec3(v: Any) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
 def _cutting(c: s.Cutting, arm: Arm, start: tuple[float, float, float]) -> tuple[r.AnyCutting, list[str]]:
     """[cutting] in SI, with the material model's checks between fields: the grid's memory
     (before anything is made), the workpiece within the arm's reach and clear of the cutter's
@@ -402,6 +419,7 @@ def _cutting(c: s.Cutting, arm: Arm, start: tuple[float, float, float]) -> tuple
         lookahead_m=c.lookahead_mm * 1e-3,
         contact_stiffness_n_per_m=c.contact_stiffness_n_per_m,
         contact_damping_n_s_per_m=c.contact_damping_n_s_per_m,
+        displacement=_displacement(c.displacement),
     )
     from knee_ctl.config.load import encode_json
 

@@ -169,6 +169,27 @@ class TibiaConfig(WorkpieceConfig, tag="tibia", frozen=True, kw_only=True):
 AnyWorkpiece = BlockConfig | FemurConfig | TibiaConfig
 
 
+class DisplacementConfig(Frozen, tag_field="kind", frozen=True, kw_only=True):
+    """Where the workpiece truly is, relative to its nominal pose: the rig applies it."""
+
+
+class GivenDisplacementConfig(DisplacementConfig, tag="given", frozen=True, kw_only=True):
+    """Turned by `rotation_rad` (a rotation vector) about the workpiece's origin, then moved by `translation_m` in the base frame."""
+
+    rotation_rad: Vec3
+    translation_m: Vec3
+
+
+class DrawnDisplacementConfig(DisplacementConfig, tag="drawn", frozen=True, kw_only=True):
+    """Drawn by the rig from its seed within these bounds."""
+
+    max_rotation_rad: float
+    max_translation_m: float
+
+
+AnyDisplacement = GivenDisplacementConfig | DrawnDisplacementConfig
+
+
 class CutterConfig(Frozen, tag_field="kind", frozen=True, kw_only=True):
     diameter_m: float
     flutes: int
@@ -212,6 +233,7 @@ class MaterialCuttingConfig(CuttingConfig, tag="material", frozen=True, kw_only=
     lookahead_m: float
     contact_stiffness_n_per_m: float
     contact_damping_n_s_per_m: float
+    displacement: AnyDisplacement | None = None
 
 
 AnyCutting = Eq618CuttingConfig | MaterialCuttingConfig

@@ -536,6 +536,36 @@ class MaterialCutting(CuttingBase, tag="material", frozen=True, kw_only=True):
     contact_damping_n_s_per_m: Annotated[float, field("the stopped cutter's contact damping (an estimate)", "N·s/m", **_bounds("contact_damping_n_s_per_m"))] = float(
         _CUT_DEFAULTS["contact_damping_n_s_per_m"]
     )
+    displacement: Annotated[Displacement, field("where the workpiece truly is: the `[cutting.displacement]` table", default_text="none: where the plan assumes")] | None = None
+
+
+class DisplacementBase(Table, tag_field="kind", frozen=True, kw_only=True):
+    """[cutting.displacement]: where the workpiece truly is; its [cutting.workpiece] pose is the nominal one, the plan's (docs/registration.md)."""
+
+
+DisplacementDeg = Annotated[float, Meta(ge=-20.0, le=20.0)]
+DisplacementMm = Annotated[float, Meta(ge=-20.0, le=20.0)]
+
+
+class GivenDisplacement(DisplacementBase, tag="given", frozen=True, kw_only=True):
+    """This displacement: turned about the workpiece's own origin by a rotation vector, then moved in the base frame."""
+
+    rotation_deg: Annotated[tuple[DisplacementDeg, DisplacementDeg, DisplacementDeg], field("the rotation vector (its direction the axis, its size the angle; at most 20 in size)", "deg")] = (
+        0.0,
+        0.0,
+        0.0,
+    )
+    translation_mm: Annotated[tuple[DisplacementMm, DisplacementMm, DisplacementMm], field("the move in the base frame (at most 20 in size)", "mm")] = (0.0, 0.0, 0.0)
+
+
+class DrawnDisplacement(DisplacementBase, tag="drawn", frozen=True, kw_only=True):
+    """Drawn from the run's seed by the rig: each part's direction uniform on the sphere, its size uniform up to its bound."""
+
+    max_rotation_deg: Annotated[float, field("the largest rotation about the workpiece's origin", "deg", ge=0.0, le=20.0)] = 5.0
+    max_translation_mm: Annotated[float, field("the largest move", "mm", ge=0.0, le=20.0)] = 5.0
+
+
+Displacement = GivenDisplacement | DrawnDisplacement
 
 
 Cutting = Eq618Cutting | MaterialCutting

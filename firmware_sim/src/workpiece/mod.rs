@@ -15,12 +15,14 @@
 //! smoothly, so the force's velocity (which changes within a tick) is what the sub-steps need.
 
 pub mod cutter;
+pub mod displacement;
 pub mod force;
 pub mod grid;
 pub mod material;
 pub mod shapes;
 
 pub use cutter::{CutterConfig, Shape};
+pub use displacement::Displacement;
 pub use force::{Contact, Facet};
 pub use grid::{Grid, GridSpec, MEMORY_BUDGET_BYTES};
 pub use material::{Material, SpecificEnergies, MATERIALS};
@@ -149,6 +151,11 @@ pub struct MaterialCutting {
     /// The contact's damping, N·s/m (an estimate: near critical for the arm's 0.6–1.5 kg).
     #[serde(default = "default_damping")]
     pub contact_damping_n_s_per_m: f64,
+    /// Where the workpiece truly is: `workpiece`'s pose is the nominal one (the plan's), and
+    /// this displacement (given, or drawn from the rig's seed) moves it. None: it is where the
+    /// plan assumes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub displacement: Option<Displacement>,
 }
 
 impl MaterialCutting {
@@ -165,13 +172,28 @@ impl MaterialCutting {
             lookahead_m: default_lookahead(),
             contact_stiffness_n_per_m: default_stiffness(),
             contact_damping_n_s_per_m: default_damping(),
+            displacement: None,
         }
+    }
+
+    /// The world as it truly is: the workpiece at its displaced pose (drawn from `rng` if the
+    /// displacement is drawn), with no displacement left to apply.
+    pub fn true_world<R: rand::Rng>(&self, rng: &mut R) -> MaterialCutting {
+        let mut m = self.clone();
+        if let Some(d) = m.displacement.take() {
+            let (r, t) = d.resolve(rng);
+            m.workpiece = displacement::with_pose(&self.workpiece, displacement::displaced_pose(self.workpiece.pose(), r, t));
+        }
+        m
     }
 
     /// Every field checked, and the grid's memory against the budget before anything is
     /// allocated. Errors name the field (`cutting.…`) and the fix.
     pub fn validate(&self) -> Result<(), String> {
         self.workpiece.validate()?;
+        if let Some(d) = &self.displacement {
+            d.validate()?;
+        }
         self.cutter.validate()?;
         self.workpiece.grid_spec(self.voxel_m)?;
         self.validate_cutting()
@@ -237,6 +259,8 @@ pub struct Workpiece {
     facets: Vec<Facet>,
     engaged: usize,
     contact: Option<Contact>,
+    /// The pose the workpiece was voxelised at (its true one); None for voxels made elsewhere.
+    pose: Option<shapes::Pose>,
 }
 
 impl Workpiece {
@@ -244,8 +268,13 @@ impl Workpiece {
     /// `ripple_phase` is the tooth-passing ripple's phase ψ (rad; the rig draws it from its seed).
     pub fn new(config: &MaterialCutting, ripple_phase: f64) -> Result<Workpiece, String> {
         config.validate()?;
+        if config.displacement.is_some() {
+            return Err("cutting.displacement: the workpiece's true pose is not resolved; make it with MaterialCutting::true_world first".to_string());
+        }
         let spec = config.workpiece.grid_spec(config.voxel_m)?;
-        Ok(Workpiece::with_grid(config.workpiece.voxelise(spec), config, ripple_phase))
+        let mut w = Workpiece::with_grid(config.workpiece.voxelise(spec), config, ripple_phase);
+        w.pose = Some(config.workpiece.pose());
+        Ok(w)
     }
 
     /// A workpiece of voxels made elsewhere (the host's voxelisation of a closed mesh, through
@@ -277,7 +306,14 @@ impl Workpiece {
             facets,
             engaged: 0,
             contact: None,
+            pose: None,
         }
+    }
+
+    /// The pose the workpiece was voxelised at: where it truly is (None for voxels made
+    /// elsewhere).
+    pub fn pose(&self) -> Option<shapes::Pose> {
+        self.pose
     }
 
     /// One tick with the cutter at `at` (base frame, m) moving at `v` (m/s): while the

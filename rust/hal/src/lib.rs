@@ -105,6 +105,16 @@ pub struct WorkpieceView<'a> {
     pub removed_m3: f64,
     /// The cutting force over the run so far.
     pub cutting: CuttingStats,
+    /// Where the workpiece truly is in the base frame (a simulator's truth, for scoring only);
+    /// None where it is not known.
+    pub pose: Option<WorkpiecePose>,
+}
+
+/// A workpiece's pose: its frame's origin, and R = Rz(γ) Ry(β) Rx(α) for [α, β, γ].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WorkpiecePose {
+    pub position_m: [f64; 3],
+    pub rotation_rad: [f64; 3],
 }
 
 /// The material's cutting force on the cutter over a run: in every plant step in which the

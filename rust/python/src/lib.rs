@@ -83,7 +83,9 @@ fn check_cutting(cutting_json: &str) -> PyResult<()> {
 
 /// A rig's workpiece as a dict (None without one): `materials` (an (nx, ny, nz) uint8 array of
 /// material codes, 0 empty), `origin_m`, `voxel_m`, `removed_m3` and the cutting force's
-/// `peak_force_n`, `mean_force_n` and `cutting_time_s`. For scoring the cut, never for control.
+/// `peak_force_n`, `mean_force_n` and `cutting_time_s`; `true_position_m` and
+/// `true_rotation_rad` where the rig knows where the workpiece truly is. For scoring the cut
+/// and the registration, never for control.
 fn workpiece_dict<'py>(py: Python<'py>, rig: &BoxedRig) -> PyResult<Option<Bound<'py, PyAny>>> {
     use knee_hal::Rig;
     let Some(w) = rig.workpiece_view() else {
@@ -97,6 +99,10 @@ fn workpiece_dict<'py>(py: Python<'py>, rig: &BoxedRig) -> PyResult<Option<Bound
     d.set_item("peak_force_n", w.cutting.peak_force_n)?;
     d.set_item("mean_force_n", w.cutting.mean_force_n)?;
     d.set_item("cutting_time_s", w.cutting.cutting_time_s)?;
+    if let Some(p) = w.pose {
+        d.set_item("true_position_m", p.position_m.to_vec())?;
+        d.set_item("true_rotation_rad", p.rotation_rad.to_vec())?;
+    }
     Ok(Some(d.into_any()))
 }
 

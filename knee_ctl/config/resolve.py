@@ -384,6 +384,23 @@ def _offset_for_cutter(con: s.Constraint, cutter: s.Cutter) -> s.Constraint:
     raise ScenarioError(f'cutting.plan = "surface": the host offsets circle, column, trajectory and dome constraints by the cutter, not a {kind}; state it for the cutter\'s centre (plan = "centre")')
 
 
+def _registration(g: s.Registration | None, cutting: r.AnyCutting) -> r.RegistrationConfig | None:
+    """[registration] in SI; it registers a bone, so it needs the material model's femur or tibia."""
+    if g is None:
+        return None
+    if not isinstance(cutting, r.MaterialCuttingConfig) or isinstance(cutting.workpiece, r.BlockConfig):
+        raise ScenarioError('registration: needs a bone to touch; set [cutting] model = "material" with a [cutting.workpiece] kind = "femur" or "tibia", or remove [registration]')
+    return r.RegistrationConfig(
+        landmarks=g.landmarks,
+        surface_points=g.surface_points,
+        probe_radius_m=g.probe_radius_mm * 1e-3,
+        landmark_sigma_m=g.landmark_sigma_mm * 1e-3,
+        noise_m=g.noise_mm * 1e-3,
+        fit_rms_max_m=g.fit_rms_max_mm * 1e-3,
+        checkpoint_max_m=g.checkpoint_max_mm * 1e-3,
+    )
+
+
 def _displacement(d: s.Displacement | None) -> r.AnyDisplacement | None:
     """[cutting.displacement] in SI: radians and metres."""
     if d is None:
@@ -395,10 +412,6 @@ def _displacement(d: s.Displacement | None) -> r.AnyDisplacement | None:
                 raise ScenarioError(f"cutting.displacement.{name}: its size is {v:.2f}, over {most:g}; a displacement is a clamp's, not another bone's: make it smaller")
         return r.GivenDisplacementConfig(rotation_rad=_vec3(rot), translation_m=_vec3(tr))
     return r.DrawnDisplacementConfig(max_rotation_rad=float(np.radians(d.max_rotation_deg)), max_translation_m=d.max_translation_mm * 1e-3)
-
-
-def _vec3(v: Any) -> tuple[float, float, float]:
-    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def _cutting(c: s.Cutting, arm: Arm, start: tuple[float, float, float]) -> tuple[r.AnyCutting, list[str]]:
@@ -726,4 +739,5 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
         peripherals=peripherals,
         warnings=tuple(warnings),
         plan=plan,
+        registration=_registration(sc.registration, cutting),
     )

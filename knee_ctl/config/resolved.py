@@ -346,6 +346,18 @@ class PeripheralsConfig(Frozen, frozen=True, kw_only=True):
     spindle_rpm: float
 
 
+class RegistrationConfig(Frozen, frozen=True, kw_only=True):
+    """The registration before cutting (SI): touches, the probe, and the bounds that pass."""
+
+    landmarks: int
+    surface_points: int
+    probe_radius_m: float
+    landmark_sigma_m: float
+    noise_m: float
+    fit_rms_max_m: float
+    checkpoint_max_m: float
+
+
 class Resolved(Frozen, frozen=True, kw_only=True):
     """A whole resolved scenario."""
 
@@ -365,3 +377,5 @@ class Resolved(Frozen, frozen=True, kw_only=True):
     warnings: tuple[str, ...]
     #: The material model's plan (None with eq. 6.18).
     plan: PlanConfig | None = None
+    #: The registration before cutting (None: the bone is where the plan assumes).
+    registration: RegistrationConfig | None = None

@@ -691,6 +691,18 @@ class FrictionCompensation(Table, frozen=True, kw_only=True):
 # --- the file --------------------------------------------------------------------------------
 
 
+class Registration(Table, frozen=True, kw_only=True):
+    """[registration]: before cutting, touch the bone, fit the plan to it, check it (docs/registration.md); the cutter is armed only if it passes. Needs the material model with a femur or tibia."""
+
+    landmarks: Annotated[int, field("landmarks touched first, paired with the plan's", "integer", ge=3, le=6)] = 4
+    surface_points: Annotated[int, field("surface points touched after them, for ICP", "integer", ge=6, le=40)] = 20
+    probe_radius_mm: Annotated[float, field("the probe's ball tip: its centre is what the encoders give", "mm", ge=0.25, le=5.0)] = 1.0
+    landmark_sigma_mm: Annotated[float, field("how far from a landmark the eye finds it (one standard deviation, along the surface)", "mm", ge=0.0, le=5.0)] = 1.0
+    noise_mm: Annotated[float, field("added noise on each touch, per axis (one standard deviation), beyond the encoders' counts", "mm", ge=0.0, le=1.0)] = 0.0
+    fit_rms_max_mm: Annotated[float, field("the largest RMS of the surface points off the fitted bone that passes", "mm", gt=0.0, le=1.0)] = 0.3
+    checkpoint_max_mm: Annotated[float, field("the largest distance of the checkpoint from where the fit puts it that passes", "mm", gt=0.0, le=1.0)] = 1.0
+
+
 class Scenario(Table, frozen=True, kw_only=True):
     """A scenario file. TOML, SI units unless a field's name says otherwise."""
 
@@ -708,3 +720,4 @@ class Scenario(Table, frozen=True, kw_only=True):
     realtime: Realtime = Realtime()
     wall: Wall = Wall()
     friction_compensation: FrictionCompensation = FrictionCompensation()
+    registration: Registration | None = None  # none: the bone is where the plan assumes

@@ -115,15 +115,26 @@ def simulate(
     recording: Recording | None = None,
     record_every_s: float = RECORD_EVERY_S,
     cut_dir: Path | None = None,
+    registered: dict[str, Any] | None = None,
 ):
     """Runs the scenario for `duration_s` simulated seconds; returns (telemetry, host log,
     interpreter). With `run_dir`, the CAN log is written there; with `recording`, every
     cycle, handpiece sample and frame goes to it as it happens, and the ticks in blocks of
     `record_every_s`; with `cut_dir`, a material model's workpiece at the run's start and end
     goes to workpiece.npz there, and its cutting force and removal rate every host period
-    (the simulation's truth at the period's state) to cutting.npz (run_folder.workpiece)."""
+    (the simulation's truth at the period's state) to cutting.npz (run_folder.workpiece).
+    With [registration], the bone is registered before the first cycle (the plan moved by the
+    fit, or the cutter disarmed); `registered`, if given, gets its outcome and the plan where
+    the bone truly is, for scoring."""
     world = LockstepWorld(resolved, run_dir, recording)
     interp = build_interpreter(resolved)
+    if resolved.registration is not None and world.workpiece_start is not None:
+        from knee_ctl.registration.procedure import apply_to_host, register_run, true_plan
+
+        outcome = register_run(resolved, world.workpiece_start, interp.constraint)
+        if registered is not None:
+            registered.update(outcome=outcome, true_plan=true_plan(interp.constraint, resolved.cutting, world.workpiece_start))
+        apply_to_host(interp, outcome)
     log = HostLog()
     cycles = round(duration_s / resolved.rates.ts1_s)
     drain_every = max(1, round(record_every_s / resolved.rates.ts1_s)) if recording is not None else 2000
@@ -169,8 +180,9 @@ def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, sta
     recording = Recording(out / RECORDING_NAME, resolved, "sim")
     recording.anchor(start_ns, start_ns)
     material = isinstance(resolved.cutting, MaterialCuttingConfig)
+    registered: dict[str, Any] = {}
     try:
-        tel, host, interp = simulate(resolved, duration_s, progress, run_dir=out, recording=recording, cut_dir=out if material else None)
+        tel, host, interp = simulate(resolved, duration_s, progress, run_dir=out, recording=recording, cut_dir=out if material else None, registered=registered)
         say("closing run.mcap")
     finally:
         recording.close(encode_json(resolved).encode())
@@ -178,8 +190,11 @@ def run_sim(resolved: Resolved, duration_s: float, out: Path, progress=None, sta
     say(STAGE_MEASURE)
     measured = measure(tel, interp.constraint, interp.arm)
     summary = summarize("sim", resolved, tel, host, interp.constraint, interp.arm, {"wall_s": round(wall, 3), "real_time_factor": round(duration_s / wall, 2)}, measured=measured)
+    if registered:
+        summary["registration"] = registered["outcome"].summary
     if material:
-        summary["cut"] = cut_summary(resolved, interp.constraint, out / WORKPIECE_NAME)
+        # With a registration, the cut is scored against the plan where the bone truly is.
+        summary["cut"] = cut_summary(resolved, registered["true_plan"] if registered else interp.constraint, out / WORKPIECE_NAME)
     say(STAGE_WRITE)
     write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
     say(STAGE_DERIVE)

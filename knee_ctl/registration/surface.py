@@ -34,12 +34,20 @@ class Surface:
         return Surface(p, n, cKDTree(p))
 
     @staticmethod
-    def from_grid(materials: Any, origin_m: Any, voxel_m: float, to_bone: Rigid | None = None) -> Surface:
+    def from_grid(materials: Any, origin_m: Any, voxel_m: float, to_bone: Rigid | None = None, below_top_m: float | None = None) -> Surface:
         """The surface of a grid's material (codes > 0; voxel (i, j, k) the cube from origin +
-        (i, j, k) h), in the base frame or, with `to_bone`, moved into the bone's frame."""
+        (i, j, k) h), in the base frame or, with `to_bone`, moved into the bone's frame. With
+        `below_top_m`, only the grid's layers within that of its top (the exposed bone: the
+        rest costs marching cubes its time and is never touched); the cut closes it flat."""
         from skimage.measure import marching_cubes
 
-        solid = (np.asarray(materials) > 0).astype(np.float32)
+        solid = np.asarray(materials) > 0
+        if below_top_m is not None:
+            filled = np.flatnonzero(solid.any(axis=(0, 1)))
+            k0 = max(0, int(filled[-1]) + 1 - int(np.ceil(below_top_m / voxel_m))) if len(filled) else 0
+            solid = solid[:, :, k0:]
+            origin_m = np.asarray(origin_m, dtype=float) + np.array([0.0, 0.0, k0 * voxel_m])
+        solid = solid.astype(np.float32)
         # Pad by a voxel of empty so that a solid reaching the grid's side is closed there.
         verts, _faces, normals, _ = marching_cubes(np.pad(solid, 1), level=0.5)
         # Its normals point out of the solid (values above the level); voxel centres are at +½ h.

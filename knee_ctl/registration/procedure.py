@@ -1,0 +1,137 @@
+"""Registration in a run: before cutting, the bone is touched, the fit is made and checked, and
+the host either moves the plan by the fitted transform or keeps the cutter disarmed.
+
+Two sides, kept apart. The world's (the simulated rig's grid at the bone's true pose, which
+only the simulator has): the touches, made by :mod:`knee_ctl.registration.touches` as the
+scripted probe makes them, and the scoring against the true pose. The host's: the bone model
+(the plan's, voxelised at the nominal pose by the rig's own code, as a CT segmentation would
+give it), the fit, the checks against the scenario's bounds, and what follows from them.
+
+The safety rule: the cutter is armed only by a registration that passed. A refused one leaves
+the interpreter's cutter bit off for the run (:func:`apply_to_host`), whatever the handpiece
+asks."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from dataclasses import replace as dc_replace
+from typing import Any
+
+import numpy as np
+from msgspec.structs import replace
+
+from knee_ctl.registration.fit import FitLimits, RegistrationError, checkpoint_error, register, target_error
+from knee_ctl.registration.study import KEPT_M
+from knee_ctl.registration.surface import Surface
+from knee_ctl.registration.touches import ProbeModel, approach, capture, landmark_touches, reachable, spread
+from knee_ctl.registration.transform import Points, Rigid
+
+#: How much of the bone, from its top, the incision exposes to the probe.
+EXPOSED_M = 25e-3
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What the registration decided: `passed`, or `reason` (one line); `correction` the
+    base-frame motion of the plan (fitted pose after the nominal's inverse)."""
+
+    passed: bool
+    reason: str | None
+    correction: Rigid | None
+    summary: dict[str, Any]
+
+
+def bone_model(cutting: Any) -> tuple[Rigid, Surface]:
+    """The plan's bone: its nominal pose and its surface in its own frame, voxelised by the
+    rig at the nominal pose (no displacement)."""
+    from knee_ctl.registration.study import voxelise
+
+    nominal = Rigid.from_pose(cutting.workpiece.position_m, cutting.workpiece.rotation_rad)
+    w = voxelise(replace(cutting, displacement=None))
+    return nominal, Surface.from_grid(w["materials"], w["origin_m"], float(w["voxel_m"]), to_bone=nominal.inverse(), below_top_m=KEPT_M)
+
+
+def register_run(resolved: Any, world: dict[str, Any], constraint: Any) -> Outcome:
+    """The registration phase of a run. `world` is the rig's workpiece at the start (its grid
+    and true pose: the world's side only); `constraint` the plan as stated (nominal)."""
+    reg = resolved.registration
+    nominal, model = bone_model(resolved.cutting)
+    probe = ProbeModel(radius_m=reg.probe_radius_m, landmark_sigma_m=reg.landmark_sigma_m, noise_m=reg.noise_m)
+    rng = np.random.default_rng([resolved.seed, 0x2E9])
+
+    # The world's side: where the touches land.
+    truth = Surface.from_grid(world["materials"], world["origin_m"], float(world["voxel_m"]), below_top_m=KEPT_M)
+    true = Rigid.from_pose(world["true_position_m"], world["true_rotation_rad"])
+    targets = _planned_cut(model, nominal, constraint)
+    # The exposed bone: its upper 25 mm, reachable from above or the side.
+    eligible = reachable(model) & (model.points_m[:, 2] > float(model.points_m[:, 2].max()) - EXPOSED_M)
+    sites = spread(model, reg.landmarks + reg.surface_points + 1, rng, eligible)
+    lm_sites, sf_sites, cp_site = sites[: reg.landmarks], sites[reg.landmarks : -1], sites[-1]
+    lm_touched = landmark_touches(true, lm_sites, model, probe, rng)
+    local = np.vstack([sf_sites, cp_site])
+    _, idx = model.tree.query(local)
+    centres = approach(truth, nominal.apply(local), -np.asarray(nominal.rotation.apply(model.normals[idx])), probe.radius_m)
+    touched = capture(centres, truth, probe, rng)
+
+    # The host's side: the fit from the touches and the model alone.
+    _, lm_idx = model.tree.query(lm_sites)
+    planned_lm = lm_sites + probe.radius_m * model.normals[lm_idx]
+    out: dict[str, Any] = {"landmarks": reg.landmarks, "points": reg.surface_points, "probe_radius_mm": reg.probe_radius_m * 1e3, "true": true.to_json()}
+    try:
+        fit = register(model, planned_lm, lm_touched, touched[:-1], probe.radius_m, FitLimits())
+    except RegistrationError as e:
+        return Outcome(False, str(e), None, {**out, "passed": False, "refused": str(e)})
+    foot, _ = model.closest(fit.transform.inverse().apply(touched[-1:]), probe.radius_m)
+    cp = checkpoint_error(fit.transform, foot[0], touched[-1])
+    tre_max, tre_rms = target_error(fit.transform, true, targets)
+    summary = {
+        **out,
+        "used": len(fit.used),
+        "rejected": [{"index": i, "distance_mm": round(d * 1e3, 3), "why": why} for i, d, why in fit.rejected],
+        "fit_rms_mm": round(fit.fit_rms_m * 1e3, 4),
+        "landmark_rms_mm": round(fit.landmark_rms_m * 1e3, 4),
+        "checkpoint_mm": round(cp * 1e3, 4),
+        "tre_max_mm": round(tre_max * 1e3, 4),
+        "tre_rms_mm": round(tre_rms * 1e3, 4),
+        "tre_over": f"{len(targets)} points of the bone's surface inside the plan",
+        "estimated": fit.transform.to_json(),
+    }
+    reason = None
+    if fit.fit_rms_m > reg.fit_rms_max_m:
+        reason = f"registration: the fit's RMS is {fit.fit_rms_m * 1e3:.3f} mm, over registration.fit_rms_max_mm = {reg.fit_rms_max_m * 1e3:g}; touch the bone again"
+    elif cp > reg.checkpoint_max_m:
+        reason = f"registration: the checkpoint lies {cp * 1e3:.3f} mm from where the fit puts it, over registration.checkpoint_max_mm = {reg.checkpoint_max_m * 1e3:g}; register again"
+    if reason is not None:
+        return Outcome(False, reason, None, {**summary, "passed": False, "refused": reason})
+    return Outcome(True, None, nominal.inverse().then(fit.transform), {**summary, "passed": True})
+
+
+def _planned_cut(model: Surface, nominal: Rigid, constraint: Any) -> Points:
+    """The bone's surface samples (bone frame) inside the plan (zones I-II of the nominal
+    constraint): the surface the cut changes, over which the TRE is taken. All samples if the
+    plan reaches none."""
+    zones = np.asarray(constraint.zones_many(nominal.apply(model.points_m)))
+    inside = model.points_m[zones <= 2]
+    return inside if len(inside) >= 10 else model.points_m
+
+
+def placed(constraint: Any, motion: Rigid) -> Any:
+    """The constraint moved rigidly in the base frame by `motion`."""
+    from knee_ctl.constraint.frame import Placed
+
+    return Placed(constraint, motion.translation_m, motion.rotation.as_matrix())
+
+
+def apply_to_host(interp: Any, outcome: Outcome) -> None:
+    """Between cycles, before the first: the plan moved by the fit, or the cutter disarmed."""
+    if outcome.passed and outcome.correction is not None:
+        interp.constraint = placed(interp.constraint, outcome.correction)
+    else:
+        interp.config = dc_replace(interp.config, cutter=False)
+
+
+def true_plan(constraint: Any, cutting: Any, world: dict[str, Any]) -> Any:
+    """The plan where the bone really is, for scoring the cut (the world's side)."""
+    nominal = Rigid.from_pose(cutting.workpiece.position_m, cutting.workpiece.rotation_rad)
+    true = Rigid.from_pose(world["true_position_m"], world["true_rotation_rad"])
+    return placed(constraint, nominal.inverse().then(true))

@@ -1,0 +1,85 @@
+"""Registration in a lockstep run: before the first cycle the bone is touched where it truly
+is, the host fits the plan to it from the touches and the bone model alone, and either moves
+the constraint by the fit or keeps the cutter disarmed (the safety rule); the summary gets
+the registration's figures and the cut is scored against the plan where the bone truly is."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from knee_ctl import _native
+from knee_ctl.config.scenario import ScenarioError, load
+from knee_ctl.processes.lockstep import run_sim, simulate
+from knee_ctl.registration import Rigid
+from knee_ctl.wire.messages import COL
+
+CUTTER_ON = _native.STATE_FLAGS["CUTTER_ON"]
+
+#: An adult tibia under the cutter's start, its plateau 8 mm below it, displaced by the rig.
+TIBIA = {
+    "model": "material",
+    "voxel_mm": 0.2,
+    "workpiece": {"kind": "tibia", "position_mm": [150.0, 157.0, -8.0], "shaft_length_mm": 0.0},
+    "displacement": {"kind": "given", "rotation_deg": [2.0, -3.0, 2.5], "translation_mm": [3.0, -2.5, 1.5]},
+}
+
+
+def _scenario(**registration) -> dict:
+    return {"duration_s": 0.05, "cutting": TIBIA, "registration": registration, "peripherals": {"can": "none"}}
+
+
+@pytest.fixture(scope="module")
+def registered(tmp_path_factory):
+    out = tmp_path_factory.mktemp("registered")
+    res = load(None, _scenario())
+    return res, run_sim(res, res.duration_s, out)
+
+
+def test_a_registered_run_finds_the_bone_within_half_a_millimetre(registered):
+    _, summary = registered
+    reg = summary["registration"]
+    assert reg["passed"] and reg["points"] == 20 and reg["landmarks"] == 4
+    assert reg["tre_max_mm"] < 0.5 and reg["tre_rms_mm"] <= reg["tre_max_mm"]
+    assert reg["fit_rms_mm"] < 0.3 and reg["checkpoint_mm"] < 1.0
+    est, true = (np.asarray(reg[k]["matrix"]) for k in ("estimated", "true"))
+    assert np.abs(est[:3, 3] - true[:3, 3]).max() < 0.5e-3
+    # The cut is scored (against the plan where the bone is); the cutter was armed.
+    assert "cut" in summary
+
+
+def test_the_run_moves_the_plan_by_the_fit():
+    res = load(None, _scenario())
+    registered: dict = {}
+    _, _, interp = simulate(res, 0.01, registered=registered)
+    outcome = registered["outcome"]
+    assert outcome.passed and interp.config.cutter
+    # The constraint in force is the plan moved by the fit: a point of the plan's frame maps
+    # where the fitted correction puts it.
+    c = outcome.correction
+    assert isinstance(c, Rigid) and interp.constraint.__class__.__name__ == "Placed"
+    np.testing.assert_allclose(interp.constraint.origin, c.translation_m, atol=1e-12)
+
+
+def test_a_refused_registration_keeps_the_cutter_disarmed():
+    """The safety rule: a fit outside the scenario's bounds is refused in one line, and the
+    cutter is never powered in the run, whatever the handpiece asks."""
+    res = load(None, _scenario(fit_rms_max_mm=0.001))
+    registered: dict = {}
+    tel, _, interp = simulate(res, 0.2, registered=registered)
+    outcome = registered["outcome"]
+    assert not outcome.passed and outcome.reason.startswith("registration: the fit's RMS is ")
+    assert "registration.fit_rms_max_mm = 0.001" in outcome.reason and "\n" not in outcome.reason
+    assert not interp.config.cutter
+    assert not np.any(tel[:, COL["flags"]].astype(int) & CUTTER_ON)
+
+
+def test_the_cutter_runs_when_registration_passes():
+    res = load(None, _scenario())
+    tel, _, _ = simulate(res, 0.2, registered={})
+    assert np.any(tel[:, COL["flags"]].astype(int) & CUTTER_ON)
+
+
+def test_registration_needs_a_bone():
+    with pytest.raises(ScenarioError, match=r"^registration: needs a bone to touch"):
+        load(None, {"registration": {}})

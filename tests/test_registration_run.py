@@ -83,3 +83,28 @@ def test_the_cutter_runs_when_registration_passes():
 def test_registration_needs_a_bone():
     with pytest.raises(ScenarioError, match=r"^registration: needs a bone to touch"):
         load(None, {"registration": {}})
+
+
+def test_a_bump_after_the_fit_is_found_stale_at_the_checkpoint_and_redone():
+    """A loose clamp: the bone moves 2 mm after the first fit. Its checkpoint, touched after
+    the fit, lies about 2 mm from where the fit puts it: refused (the cutter stays disarmed),
+    and the registration is redone on the bone where it now is, which passes."""
+    res = load(None, _scenario(bump_translation_mm=[2.0, 0.0, 0.0]))
+    registered: dict = {}
+    _, _, interp = simulate(res, 0.01, registered=registered)
+    outcome = registered["outcome"]
+    first, redone = outcome.summary["attempts"]
+    assert not first["passed"] and first["refused"].startswith("registration: the checkpoint lies ")
+    assert 1.0 < first["checkpoint_mm"] < 3.0
+    assert outcome.summary["stale_detected"]
+    assert redone["passed"] and redone["tre_max_mm"] < 0.5 and redone["checkpoint_mm"] < 1.0
+    assert outcome.passed and interp.config.cutter
+
+
+def test_a_stale_registration_leaves_the_cutter_disarmed_until_redone_passes():
+    """The same bump, with a bound the redone fit cannot meet: the cutter is never armed."""
+    res = load(None, _scenario(bump_translation_mm=[2.0, 0.0, 0.0], fit_rms_max_mm=0.001))
+    registered: dict = {}
+    _, _, interp = simulate(res, 0.01, registered=registered)
+    assert all(not a["passed"] for a in registered["outcome"].summary["attempts"])
+    assert not interp.config.cutter

@@ -398,6 +398,8 @@ def _registration(g: s.Registration | None, cutting: r.AnyCutting) -> r.Registra
         noise_m=g.noise_mm * 1e-3,
         fit_rms_max_m=g.fit_rms_max_mm * 1e-3,
         checkpoint_max_m=g.checkpoint_max_mm * 1e-3,
+        bump_translation_m=None if g.bump_translation_mm is None else _vec3(np.asarray(g.bump_translation_mm) * 1e-3),
+        bump_rotation_rad=None if g.bump_rotation_deg is None else _vec3(np.radians(g.bump_rotation_deg)),
     )
 
 

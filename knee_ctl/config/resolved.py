@@ -356,6 +356,9 @@ class RegistrationConfig(Frozen, frozen=True, kw_only=True):
     noise_m: float
     fit_rms_max_m: float
     checkpoint_max_m: float
+    #: A scripted bump after the first fit: the bone then lies where [cutting.displacement] puts it.
+    bump_translation_m: Vec3 | None = None
+    bump_rotation_rad: Vec3 | None = None
 
 
 class Resolved(Frozen, frozen=True, kw_only=True):

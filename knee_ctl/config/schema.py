@@ -701,6 +701,14 @@ class Registration(Table, frozen=True, kw_only=True):
     noise_mm: Annotated[float, field("added noise on each touch, per axis (one standard deviation), beyond the encoders' counts", "mm", ge=0.0, le=1.0)] = 0.0
     fit_rms_max_mm: Annotated[float, field("the largest RMS of the surface points off the fitted bone that passes", "mm", gt=0.0, le=1.0)] = 0.3
     checkpoint_max_mm: Annotated[float, field("the largest distance of the checkpoint from where the fit puts it that passes", "mm", gt=0.0, le=1.0)] = 1.0
+    bump_translation_mm: (
+        Annotated[
+            tuple[DisplacementMm, DisplacementMm, DisplacementMm],
+            field("a scripted bump (a loose clamp): the bone moves by this after the first fit, before its checkpoint", "mm", default_text="none"),
+        ]
+        | None
+    ) = None
+    bump_rotation_deg: Annotated[tuple[DisplacementDeg, DisplacementDeg, DisplacementDeg], field("the bump's rotation vector about the bone's origin", "deg", default_text="none")] | None = None
 
 
 class Scenario(Table, frozen=True, kw_only=True):

@@ -19,9 +19,10 @@ from typing import Any
 
 import numpy as np
 from msgspec.structs import replace
+from scipy.spatial.transform import Rotation
 
 from knee_ctl.registration.fit import FitLimits, RegistrationError, checkpoint_error, register, target_error
-from knee_ctl.registration.study import KEPT_M
+from knee_ctl.registration.study import KEPT_M, voxelise
 from knee_ctl.registration.surface import Surface
 from knee_ctl.registration.touches import ProbeModel, approach, capture, landmark_touches, reachable, spread
 from knee_ctl.registration.transform import Points, Rigid
@@ -44,8 +45,6 @@ class Outcome:
 def bone_model(cutting: Any) -> tuple[Rigid, Surface]:
     """The plan's bone: its nominal pose and its surface in its own frame, voxelised by the
     rig at the nominal pose (no displacement)."""
-    from knee_ctl.registration.study import voxelise
-
     nominal = Rigid.from_pose(cutting.workpiece.position_m, cutting.workpiece.rotation_rad)
     w = voxelise(replace(cutting, displacement=None))
     return nominal, Surface.from_grid(w["materials"], w["origin_m"], float(w["voxel_m"]), to_bone=nominal.inverse(), below_top_m=KEPT_M)
@@ -53,37 +52,72 @@ def bone_model(cutting: Any) -> tuple[Rigid, Surface]:
 
 def register_run(resolved: Any, world: dict[str, Any], constraint: Any) -> Outcome:
     """The registration phase of a run. `world` is the rig's workpiece at the start (its grid
-    and true pose: the world's side only); `constraint` the plan as stated (nominal)."""
+    and true pose: the world's side only); `constraint` the plan as stated (nominal).
+
+    With a scripted bump (a loose clamp), the bone moves after the first fit and before its
+    checkpoint is touched: the checkpoint finds the registration stale, the cutter stays
+    disarmed, and the registration is redone on the bone where it now is."""
     reg = resolved.registration
     nominal, model = bone_model(resolved.cutting)
     probe = ProbeModel(radius_m=reg.probe_radius_m, landmark_sigma_m=reg.landmark_sigma_m, noise_m=reg.noise_m)
     rng = np.random.default_rng([resolved.seed, 0x2E9])
-
-    # The world's side: where the touches land.
-    truth = Surface.from_grid(world["materials"], world["origin_m"], float(world["voxel_m"]), below_top_m=KEPT_M)
-    true = Rigid.from_pose(world["true_position_m"], world["true_rotation_rad"])
     targets = _planned_cut(model, nominal, constraint)
+    # The world's side: the bone where it is at the start of the run.
+    now = (Rigid.from_pose(world["true_position_m"], world["true_rotation_rad"]), Surface.from_grid(world["materials"], world["origin_m"], float(world["voxel_m"]), below_top_m=KEPT_M))
+    attempts = []
+    if reg.bump_translation_m is not None or reg.bump_rotation_rad is not None:
+        # Before the bump it lay where the bump's inverse puts it.
+        turn = Rotation.from_rotvec(reg.bump_rotation_rad or (0.0, 0.0, 0.0))
+        move = np.asarray(reg.bump_translation_m or (0.0, 0.0, 0.0))
+        pose = now[0]
+        before = Rigid(turn.inv() * pose.rotation, tuple(float(v) for v in np.asarray(pose.translation_m) - move))  # type: ignore[arg-type]
+        w = voxelise(replace(resolved.cutting, displacement=None, workpiece=_at(resolved.cutting.workpiece, before)))
+        attempts.append(_attempt(reg, probe, rng, model, nominal, targets, (before, Surface.from_grid(w["materials"], w["origin_m"], float(w["voxel_m"]), below_top_m=KEPT_M)), now))
+    attempts.append(_attempt(reg, probe, rng, model, nominal, targets, now, now))
+    last = attempts[-1]
+    summary = {**last.summary, "attempts": [a.summary for a in attempts]}
+    if len(attempts) > 1:
+        summary["stale_detected"] = not attempts[0].passed
+    return Outcome(last.passed, last.reason, last.correction, summary)
+
+
+def _at(workpiece: Any, pose: Rigid) -> Any:
+    p, r = pose.pose()
+    return replace(workpiece, position_m=p, rotation_rad=r)
+
+
+def _attempt(reg: Any, probe: ProbeModel, rng: np.random.Generator, model: Surface, nominal: Rigid, targets: Points, touched_on: tuple[Rigid, Surface], checked_on: tuple[Rigid, Surface]) -> Outcome:
+    """One registration: the touches on the bone as `touched_on` has it, the checkpoint on it
+    as `checked_on` has it (the world's side), the fit and its checks (the host's), the TRE
+    against `checked_on`'s pose, where the bone is when the cut begins."""
+    true, truth = touched_on
     # The exposed bone: its upper 25 mm, reachable from above or the side.
     eligible = reachable(model) & (model.points_m[:, 2] > float(model.points_m[:, 2].max()) - EXPOSED_M)
     sites = spread(model, reg.landmarks + reg.surface_points + 1, rng, eligible)
-    lm_sites, sf_sites, cp_site = sites[: reg.landmarks], sites[reg.landmarks : -1], sites[-1]
+    lm_sites, sf_sites, cp_site = sites[: reg.landmarks], sites[reg.landmarks : -1], sites[-1:]
     lm_touched = landmark_touches(true, lm_sites, model, probe, rng)
-    local = np.vstack([sf_sites, cp_site])
-    _, idx = model.tree.query(local)
-    centres = approach(truth, nominal.apply(local), -np.asarray(nominal.rotation.apply(model.normals[idx])), probe.radius_m)
-    touched = capture(centres, truth, probe, rng)
+
+    _, idx = model.tree.query(sf_sites)
+    centres, met = approach(truth, nominal.apply(sf_sites), -np.asarray(nominal.rotation.apply(model.normals[idx])), probe.radius_m)
+    # A probe that met nothing captured nothing: named, and not used.
+    missed = [f"surface point {i}: the probe met nothing where the plan puts the bone; not used" for i in np.flatnonzero(~met)]
+    touched = capture(centres[met], truth, probe, rng)
+    # The checkpoint is a divot in the bone, away from the cut: the ball seats in it, its
+    # centre a radius out along the surface's normal, wherever the bone now is.
+    _, cp_idx = model.tree.query(cp_site)
+    cp_planned = cp_site[0] + probe.radius_m * model.normals[int(np.asarray(cp_idx).reshape(-1)[0])]
+    checkpoint = checked_on[0].apply(cp_planned[None, :])[0] + rng.normal(scale=probe.noise_m or 1e-12, size=3)
 
     # The host's side: the fit from the touches and the model alone.
     _, lm_idx = model.tree.query(lm_sites)
     planned_lm = lm_sites + probe.radius_m * model.normals[lm_idx]
-    out: dict[str, Any] = {"landmarks": reg.landmarks, "points": reg.surface_points, "probe_radius_mm": reg.probe_radius_m * 1e3, "true": true.to_json()}
+    out: dict[str, Any] = {"landmarks": reg.landmarks, "points": reg.surface_points, "missed": missed, "probe_radius_mm": reg.probe_radius_m * 1e3, "true": checked_on[0].to_json()}
     try:
-        fit = register(model, planned_lm, lm_touched, touched[:-1], probe.radius_m, FitLimits())
+        fit = register(model, planned_lm, lm_touched, touched, probe.radius_m, FitLimits())
     except RegistrationError as e:
         return Outcome(False, str(e), None, {**out, "passed": False, "refused": str(e)})
-    foot, _ = model.closest(fit.transform.inverse().apply(touched[-1:]), probe.radius_m)
-    cp = checkpoint_error(fit.transform, foot[0], touched[-1])
-    tre_max, tre_rms = target_error(fit.transform, true, targets)
+    cp = checkpoint_error(fit.transform, cp_planned, checkpoint)
+    tre_max, tre_rms = target_error(fit.transform, checked_on[0], targets)
     summary = {
         **out,
         "used": len(fit.used),
@@ -100,7 +134,10 @@ def register_run(resolved: Any, world: dict[str, Any], constraint: Any) -> Outco
     if fit.fit_rms_m > reg.fit_rms_max_m:
         reason = f"registration: the fit's RMS is {fit.fit_rms_m * 1e3:.3f} mm, over registration.fit_rms_max_mm = {reg.fit_rms_max_m * 1e3:g}; touch the bone again"
     elif cp > reg.checkpoint_max_m:
-        reason = f"registration: the checkpoint lies {cp * 1e3:.3f} mm from where the fit puts it, over registration.checkpoint_max_mm = {reg.checkpoint_max_m * 1e3:g}; register again"
+        reason = (
+            f"registration: the checkpoint lies {cp * 1e3:.3f} mm from where the fit puts it, over registration.checkpoint_max_mm = {reg.checkpoint_max_m * 1e3:g} "
+            "(the bone moved, or the fit is wrong); register again"
+        )
     if reason is not None:
         return Outcome(False, reason, None, {**summary, "passed": False, "refused": reason})
     return Outcome(True, None, nominal.inverse().then(fit.transform), {**summary, "passed": True})

@@ -95,8 +95,9 @@ def one_seed(bone: Bone, case: StudyCase, seed: int, world: tuple[Rigid, Surface
     _, idx = bone.model.tree.query(local)
     aim = bone.nominal.apply(local)
     inward = -np.asarray(bone.nominal.rotation.apply(bone.model.normals[idx]))
-    centres = approach(truth, aim, inward, case.probe.radius_m)
-    touched = capture(centres, truth, case.probe, rng)
+    centres, met = approach(truth, aim, inward, case.probe.radius_m)
+    met[-1] = True  # the checkpoint is a divot, seated wherever the bone is
+    touched = capture(np.where(met[:, None], centres, aim), truth, case.probe, rng)[met]
     out: dict[str, Any] = {"seed": seed, "true": true.to_json()}
     try:
         fit = register(bone.model, _model_landmarks(bone, lm_sites, case), landmarks, touched[:-1], case.probe.radius_m, FitLimits())
@@ -107,7 +108,7 @@ def one_seed(bone: Bone, case: StudyCase, seed: int, world: tuple[Rigid, Surface
         **out,
         "fit_rms_mm": fit.fit_rms_m * 1e3,
         "landmark_rms_mm": fit.landmark_rms_m * 1e3,
-        "checkpoint_mm": checkpoint_error(fit.transform, _checkpoint_on_model(bone, fit.transform, touched[-1], case), touched[-1]) * 1e3,
+        "checkpoint_mm": checkpoint_error(fit.transform, _divot(bone, cp_site, case), true.apply(_divot(bone, cp_site, case)[None, :])[0]) * 1e3,
         "tre_max_mm": tre_max * 1e3,
         "tre_rms_mm": tre_rms * 1e3,
         "used": len(fit.used),
@@ -179,12 +180,10 @@ def _model_landmarks(bone: Bone, sites: Points, case: StudyCase) -> Points:
     return np.asarray(sites + case.probe.radius_m * bone.model.normals[idx])
 
 
-def _checkpoint_on_model(bone: Bone, fitted: Rigid, touched: Points, case: StudyCase) -> Points:
-    """A checkpoint's distance is to the fitted bone's surface where it was touched (the
-    probe's centre a radius out from it), bone frame."""
-    local = fitted.inverse().apply(np.asarray(touched).reshape(1, 3))
-    foot, _ = bone.model.closest(local, case.probe.radius_m)
-    return np.asarray(foot[0])
+def _divot(bone: Bone, site: Points, case: StudyCase) -> Points:
+    """The checkpoint, a divot at `site`: where the ball's centre seats in it, bone frame."""
+    _, idx = bone.model.tree.query(site.reshape(1, 3))
+    return np.asarray(site.reshape(3) + case.probe.radius_m * bone.model.normals[int(np.asarray(idx).reshape(-1)[0])])
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:

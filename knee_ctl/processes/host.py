@@ -53,6 +53,13 @@ def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, draw
     from those processes' ready lines; "none": every sample refused)."""
     port = _native.HostPort(prefix, handpiece=handpiece_writer, constraint=constraint_writer)
     interp = build_interpreter(resolved)
+    if resolved.registration is not None:
+        # The real-time run does not register the bone yet: with [registration] the plan is not
+        # known to be where the bone is, so the cutter is never armed (the registration's rule).
+        from knee_ctl.registration.procedure import disarm
+
+        disarm(interp)
+        print("knee-ctl host: warning: registration: the real-time run does not register the bone; the cutter stays disarmed (register in lockstep: knee-ctl sim)", file=sys.stderr, flush=True)
     out.mkdir(parents=True, exist_ok=True)
     # A workpiece.npz left by an earlier run in this folder is not this run's (the target,
     # started after the host, writes its own once its loop has ended).

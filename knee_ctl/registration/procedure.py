@@ -164,7 +164,12 @@ def apply_to_host(interp: Any, outcome: Outcome) -> None:
     if outcome.passed and outcome.correction is not None:
         interp.constraint = placed(interp.constraint, outcome.correction)
     else:
-        interp.config = dc_replace(interp.config, cutter=False)
+        disarm(interp)
+
+
+def disarm(interp: Any) -> None:
+    """The interpreter never sets the cutter bit again in this run."""
+    interp.config = dc_replace(interp.config, cutter=False)
 
 
 def true_plan(constraint: Any, cutting: Any, world: dict[str, Any]) -> Any:

@@ -108,3 +108,17 @@ def test_a_stale_registration_leaves_the_cutter_disarmed_until_redone_passes():
     _, _, interp = simulate(res, 0.01, registered=registered)
     assert all(not a["passed"] for a in registered["outcome"].summary["attempts"])
     assert not interp.config.cutter
+
+
+def test_knee_ctl_sweep_varies_the_registrations_points_and_tabulates_its_figures(tmp_path):
+    from importlib import resources
+    from pathlib import Path
+
+    from knee_ctl.tools.sweep import sweep
+
+    scenario = Path(str(resources.files("knee_ctl").joinpath("scenarios/register_tibia.toml")))
+    rows = sweep(scenario, {"registration.surface_points": [10, 20]}, 0.02, 1, tmp_path)
+    shown = [{k: v for k, v in r.items() if k.startswith("registration") or k == "error"} for r in rows]
+    assert [r["registration_points"] for r in rows] == [10, 20], shown
+    assert all(r["error"] is None and r["registration_passed"] and r["registration_tre_max_mm"] < 1.0 for r in rows), shown
+    assert "registration_tre_max_mm" in (tmp_path / "sweep.csv").read_text().splitlines()[0]

@@ -61,6 +61,8 @@ SUMMARY_FIELDS = (
     "safe_state_causes",
     "real_time_factor",
 )
+#: With [registration], each row's registration figures too (their summary keys, prefixed).
+REGISTRATION_FIELDS = ("passed", "points", "fit_rms_mm", "checkpoint_mm", "tre_max_mm", "tre_rms_mm")
 MAX_CASES = 10000
 _KEY = re.compile(r"^[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*$")  # TOML bare keys
 _ADDRESS = re.compile(r"^[a-z][a-z0-9+]*://\[?[A-Za-z0-9_.:-]+\]?:\d{1,5}$")
@@ -255,6 +257,8 @@ def run_case(index: int, values: dict[str, Any], resolved: Resolved, duration_s:
         row.update(run_dir=case_dir, recording=None, error=f"{type(e).__name__}: {e}")
         return row
     row.update({k: summary[k] for k in SUMMARY_FIELDS if k in summary})
+    if "registration" in summary:
+        row.update({f"registration_{k}": summary["registration"].get(k) for k in REGISTRATION_FIELDS})
     row.update(
         safe_state_causes=[s["cause"] for s in summary["safe_state_entries"]],
         run_dir=case_dir,
@@ -458,7 +462,8 @@ def write_results(out: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -
     j, c = out / "sweep.json", out / "sweep.csv"
     j.write_text(json.dumps({**meta, "rows": rows}, indent=1, default=str) + "\n")
     keys = list(meta["grid"])
-    columns = ["case", *keys, *SUMMARY_FIELDS, "run_dir", "recording", "error", "warnings"]
+    registered = [f"registration_{k}" for k in REGISTRATION_FIELDS] if any("registration_passed" in row for row in rows) else []
+    columns = ["case", *keys, *SUMMARY_FIELDS, *registered, "run_dir", "recording", "error", "warnings"]
     with c.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(columns)

@@ -15,6 +15,7 @@ from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
+from knee_ctl.cli.registration import add_commands as add_registration_commands
 from knee_ctl.cli.run_folder import add_commands
 from knee_ctl.cli.tools import add_commands as add_tool_commands
 from knee_ctl.config.errors import ScenarioError
@@ -670,6 +671,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_mesh_from_slices)
     add_commands(sub)
     add_tool_commands(sub)
+    add_registration_commands(sub)
     p = sub.add_parser(
         "identify",
         help="estimate a joint's J, B and Coulomb friction from step responses (4.2.1)",

@@ -75,9 +75,9 @@ def register_run(resolved: Any, world: dict[str, Any], constraint: Any) -> Outco
         attempts.append(_attempt(reg, probe, rng, model, nominal, targets, (before, Surface.from_grid(w["materials"], w["origin_m"], float(w["voxel_m"]), below_top_m=KEPT_M)), now))
     attempts.append(_attempt(reg, probe, rng, model, nominal, targets, now, now))
     last = attempts[-1]
-    summary = {**last.summary, "attempts": [a.summary for a in attempts]}
+    summary = dict(last.summary)
     if len(attempts) > 1:
-        summary["stale_detected"] = not attempts[0].passed
+        summary.update(attempts=[a.summary for a in attempts], stale_detected=not attempts[0].passed)
     return Outcome(last.passed, last.reason, last.correction, summary)
 
 

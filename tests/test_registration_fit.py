@@ -59,7 +59,12 @@ def test_a_known_transform_is_recovered_within_noise(rot, tr, noise_mm, seed):
     rng = np.random.default_rng(seed)
     lm = true.apply(LANDMARKS) + rng.normal(scale=1e-3 / np.sqrt(3), size=LANDMARKS.shape)
     pts = _touch(true, _sites(20, seed), noise_mm * 1e-3, seed + 1)
-    fit = register(SURFACE, LANDMARKS, lm, pts)
+    try:
+        fit = register(SURFACE, LANDMARKS, lm, pts)
+    except RegistrationError as e:
+        # Random sites may cluster: then the fit must say it is poorly fixed, never pass wrong.
+        assert "poorly fixed" in str(e), e
+        return
     tre_max, _ = target_error(fit.transform, true, SURFACE.points_m)
     # The samples' planes (samples 0.01-0.3 mm apart) and the noise's share.
     assert tre_max < 0.1e-3 + 6 * noise_mm * 1e-3, (tre_max, fit)
@@ -140,6 +145,15 @@ def test_points_that_disagree_with_the_shape_are_refused():
     pts = TRUE.apply(_sites(20, 8)) + rng.normal(scale=2e-3, size=(20, 3))  # millimetres of scatter
     with pytest.raises(RegistrationError, match=r"^ICP: \d+ inliers left of \d+, under the 6 it needs"):
         register(SURFACE, LANDMARKS, TRUE.apply(LANDMARKS), pts, limits=FitLimits(outlier_factor=0.2, outlier_floor_m=1e-5))
+
+
+def test_points_that_leave_the_fit_poorly_fixed_are_refused():
+    """Seed 132's 20 random sites fit the bone at a pose 0.45 mm wrong with a residual of
+    microns: refused, not passed."""
+    rng = np.random.default_rng(132)
+    lm = TRUE.apply(LANDMARKS) + rng.normal(scale=1e-3 / np.sqrt(3), size=LANDMARKS.shape)
+    with pytest.raises(RegistrationError, match=r"^ICP: the surface points leave the fit poorly fixed \(its weakest direction 0\.00\d+, under 0\.005\)"):
+        register(SURFACE, LANDMARKS, lm, TRUE.apply(_sites(20, 132)))
 
 
 def test_a_point_array_of_the_wrong_shape_is_refused():

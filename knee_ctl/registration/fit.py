@@ -45,7 +45,12 @@ class FitLimits:
     #: between neighbours, so the last steps circle within a few µm).
     converged_m: float = 1e-6
     jitter_m: float = 1e-5
-    max_iterations: int = 200
+    max_iterations: int = 1000
+    #: The weakest direction the surface points fix, against their normals' rotations and
+    #: translations (the smallest eigenvalue of the point-to-plane normal matrix, lengths in
+    #: their RMS radius; 1 fixes every direction fully): under this, points that fit well may
+    #: still sit at a wrong pose.
+    min_constraint: float = 0.005
 
 
 @dataclass(frozen=True)
@@ -160,6 +165,12 @@ def register(
 
     local = t.inverse().apply(sub)
     _, signed = surface.closest(local, probe_radius_m)
+    weakest = _weakest_direction(surface, local[inliers])
+    if weakest < lim.min_constraint:
+        raise RegistrationError(
+            f"ICP: the surface points leave the fit poorly fixed (its weakest direction {weakest:.4f}, under {lim.min_constraint:g}): "
+            "they fit well at more than one pose; touch points spread over more of the bone"
+        )
     rejected += [(int(keep[i]), float(abs(signed[i])), f"{abs(signed[i]) * 1e3:.2f} mm off the fitted surface: an outlier") for i in np.flatnonzero(~inliers)]
     return Fit(
         transform=t,
@@ -169,6 +180,16 @@ def register(
         used=tuple(int(keep[i]) for i in np.flatnonzero(inliers)),
         rejected=tuple(sorted(rejected)),
     )
+
+
+def _weakest_direction(surface: Surface, local: Points) -> float:
+    """How well points on a surface fix a rigid pose: the smallest eigenvalue of the normal
+    matrix of the point-to-plane residual, rows ((p - c) x n / L, n), over the point count."""
+    _, idx = surface.tree.query(local)
+    n = surface.normals[idx]
+    d = local - local.mean(axis=0)
+    rows = np.hstack([np.cross(d, n) / np.sqrt(np.mean(np.sum(d**2, axis=1))), n])
+    return float(np.linalg.eigvalsh(rows.T @ rows / len(rows))[0])
 
 
 def _moved(a: Rigid, b: Rigid, points: Points) -> float:

@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "knee_ctl"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("wire", "constraint", "arm", "scenarios", "data"),  # messages, geometry, the arm's model: no knee_ctl below them
     ("config",),  # the scenario: schema, limits, resolved types
-    ("peripherals", "strategies", "calibration"),  # the CAN handpiece; the force-control strategies; the sensor calibration
+    ("peripherals", "strategies", "calibration", "registration"),  # the CAN handpiece; the strategies; the sensor calibration; the bone's registration
     ("control",),  # kinematics, the interpreter, the host cycle
     ("live", "recording"),  # the browser's view; the recording's channels and files
     ("run_folder",),  # what a run leaves: summary, tables, plots, reports

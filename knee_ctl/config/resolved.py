@@ -194,6 +194,27 @@ class TibiaConfig(WorkpieceConfig, tag="tibia", frozen=True, kw_only=True):
 AnyWorkpiece = BlockConfig | FemurConfig | TibiaConfig
 
 
+class DisplacementConfig(Frozen, tag_field="kind", frozen=True, kw_only=True):
+    """Where the workpiece truly is, relative to its nominal pose: the rig applies it."""
+
+
+class GivenDisplacementConfig(DisplacementConfig, tag="given", frozen=True, kw_only=True):
+    """Turned by `rotation_rad` (a rotation vector) about the workpiece's origin, then moved by `translation_m` in the base frame."""
+
+    rotation_rad: Vec3
+    translation_m: Vec3
+
+
+class DrawnDisplacementConfig(DisplacementConfig, tag="drawn", frozen=True, kw_only=True):
+    """Drawn by the rig from its seed within these bounds."""
+
+    max_rotation_rad: float
+    max_translation_m: float
+
+
+AnyDisplacement = GivenDisplacementConfig | DrawnDisplacementConfig
+
+
 class CutterConfig(Frozen, tag_field="kind", frozen=True, kw_only=True):
     diameter_m: float
     flutes: int
@@ -237,6 +258,7 @@ class MaterialCuttingConfig(CuttingConfig, tag="material", frozen=True, kw_only=
     lookahead_m: float
     contact_stiffness_n_per_m: float
     contact_damping_n_s_per_m: float
+    displacement: AnyDisplacement | None = None
 
 
 AnyCutting = Eq618CuttingConfig | MaterialCuttingConfig
@@ -349,6 +371,21 @@ class PeripheralsConfig(Frozen, frozen=True, kw_only=True):
     spindle_rpm: float
 
 
+class RegistrationConfig(Frozen, frozen=True, kw_only=True):
+    """The registration before cutting (SI): touches, the probe, and the bounds that pass."""
+
+    landmarks: int
+    surface_points: int
+    probe_radius_m: float
+    landmark_sigma_m: float
+    noise_m: float
+    fit_rms_max_m: float
+    checkpoint_max_m: float
+    #: A scripted bump after the first fit: the bone then lies where [cutting.displacement] puts it.
+    bump_translation_m: Vec3 | None = None
+    bump_rotation_rad: Vec3 | None = None
+
+
 class Resolved(Frozen, frozen=True, kw_only=True):
     """A whole resolved scenario."""
 
@@ -368,6 +405,8 @@ class Resolved(Frozen, frozen=True, kw_only=True):
     warnings: tuple[str, ...]
     #: The material model's plan (None with eq. 6.18).
     plan: PlanConfig | None = None
+    #: The registration before cutting (None: the bone is where the plan assumes).
+    registration: RegistrationConfig | None = None
 
 
 _ENCODER = msgspec.json.Encoder()

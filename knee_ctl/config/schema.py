@@ -563,6 +563,36 @@ class MaterialCutting(CuttingBase, tag="material", frozen=True, kw_only=True):
     contact_damping_n_s_per_m: Annotated[float, field("the stopped cutter's contact damping (an estimate)", "N·s/m", **_bounds("contact_damping_n_s_per_m"))] = float(
         _CUT_DEFAULTS["contact_damping_n_s_per_m"]
     )
+    displacement: Annotated[Displacement, field("where the workpiece truly is: the `[cutting.displacement]` table", default_text="none: where the plan assumes")] | None = None
+
+
+class DisplacementBase(Table, tag_field="kind", frozen=True, kw_only=True):
+    """[cutting.displacement]: where the workpiece truly is; its [cutting.workpiece] pose is the nominal one, the plan's (docs/registration.md)."""
+
+
+DisplacementDeg = Annotated[float, Meta(ge=-20.0, le=20.0)]
+DisplacementMm = Annotated[float, Meta(ge=-20.0, le=20.0)]
+
+
+class GivenDisplacement(DisplacementBase, tag="given", frozen=True, kw_only=True):
+    """This displacement: turned about the workpiece's own origin by a rotation vector, then moved in the base frame."""
+
+    rotation_deg: Annotated[tuple[DisplacementDeg, DisplacementDeg, DisplacementDeg], field("the rotation vector (its direction the axis, its size the angle; at most 20 in size)", "deg")] = (
+        0.0,
+        0.0,
+        0.0,
+    )
+    translation_mm: Annotated[tuple[DisplacementMm, DisplacementMm, DisplacementMm], field("the move in the base frame (at most 20 in size)", "mm")] = (0.0, 0.0, 0.0)
+
+
+class DrawnDisplacement(DisplacementBase, tag="drawn", frozen=True, kw_only=True):
+    """Drawn from the run's seed by the rig: each part's direction uniform on the sphere, its size uniform up to its bound."""
+
+    max_rotation_deg: Annotated[float, field("the largest rotation about the workpiece's origin", "deg", ge=0.0, le=20.0)] = 5.0
+    max_translation_mm: Annotated[float, field("the largest move", "mm", ge=0.0, le=20.0)] = 5.0
+
+
+Displacement = GivenDisplacement | DrawnDisplacement
 
 
 Cutting = Eq618Cutting | MaterialCutting
@@ -691,6 +721,26 @@ class FrictionCompensation(Table, frozen=True, kw_only=True):
 # --- the file --------------------------------------------------------------------------------
 
 
+class Registration(Table, frozen=True, kw_only=True):
+    """[registration]: before cutting, touch the bone, fit the plan to it, check it (docs/registration.md); the cutter is armed only if it passes. Needs the material model with a femur or tibia."""
+
+    landmarks: Annotated[int, field("landmarks touched first, paired with the plan's", "integer", ge=3, le=6)] = 4
+    surface_points: Annotated[int, field("surface points touched after them, for ICP", "integer", ge=6, le=40)] = 20
+    probe_radius_mm: Annotated[float, field("the probe's ball tip: its centre is what the encoders give", "mm", ge=0.25, le=5.0)] = 1.0
+    landmark_sigma_mm: Annotated[float, field("how far from a landmark the eye finds it (one standard deviation, along the surface)", "mm", ge=0.0, le=5.0)] = 1.0
+    noise_mm: Annotated[float, field("added noise on each touch, per axis (one standard deviation), beyond the encoders' counts", "mm", ge=0.0, le=1.0)] = 0.0
+    fit_rms_max_mm: Annotated[float, field("the largest RMS of the surface points off the fitted bone that passes", "mm", gt=0.0, le=1.0)] = 0.3
+    checkpoint_max_mm: Annotated[float, field("the largest distance of the checkpoint from where the fit puts it that passes", "mm", gt=0.0, le=1.0)] = 1.0
+    bump_translation_mm: (
+        Annotated[
+            tuple[DisplacementMm, DisplacementMm, DisplacementMm],
+            field("a scripted bump (a loose clamp): the bone moves by this after the first fit, before its checkpoint", "mm", default_text="none"),
+        ]
+        | None
+    ) = None
+    bump_rotation_deg: Annotated[tuple[DisplacementDeg, DisplacementDeg, DisplacementDeg], field("the bump's rotation vector about the bone's origin", "deg", default_text="none")] | None = None
+
+
 class Scenario(Table, frozen=True, kw_only=True):
     """A scenario file. TOML, SI units unless a field's name says otherwise."""
 
@@ -708,3 +758,4 @@ class Scenario(Table, frozen=True, kw_only=True):
     realtime: Realtime = Realtime()
     wall: Wall = Wall()
     friction_compensation: FrictionCompensation = FrictionCompensation()
+    registration: Registration | None = None  # none: the bone is where the plan assumes

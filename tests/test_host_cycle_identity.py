@@ -1,0 +1,110 @@
+"""The host cycle's commands stay bit-identical when its code is made faster: digests of the
+command vectors the interpreter sends on fixed states, and of a wall run's telemetry in
+lockstep, against those of the straightforward code they were taken from. A change that moves
+any bit of any command (an order of summation, a normal renormalised once more) fails here;
+one that changes behaviour on purpose must say so and take new digests
+(``python tests/test_host_cycle_identity.py``)."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from knee_ctl import _native
+from knee_ctl.config import scenario
+from knee_ctl.control.build import build_interpreter
+from knee_ctl.processes.lockstep import simulate
+from knee_ctl.run_folder.write import HOST_COLUMNS
+from knee_ctl.wire.messages import COL, STATE_COLUMNS, StateView
+
+#: sha256 of the command vectors, per case (the cases below).
+DIGESTS = {
+    "wall-circle": "b1b7914629462a68888174e4969f3c78a52bae0c268ecee572e97d946a2b5cab",
+    "wall-plateau": "0c9392f996319fc185babad7eb9e40d6236327258abd80c3898960710fbc4491",
+    "wall-scenario": "d6fcb5809e20fd067a81b5b5aa349a8dddc96b1cadaac1f7e04904ca09075419",
+    "implicit-joint-circle": "c854382153df886977c4debb7cdafc99fe4139f1ce3239f09935bd4ee5df1be9",
+    "damping-plateau-wall": "a255913cdfc0ac4db24bb330b3aa249212f6c66a30042c15432b32767ca31749",
+    "lockstep-wall": "740610e3df7538480e26a5e902e151a6e33a7287a595f1fc23564f96a3651e9c",
+}
+N_STATES = 600
+
+
+def _shipped(name: str) -> str:
+    return str(resources.files("knee_ctl").joinpath("scenarios", f"{name}.toml"))
+
+
+def _cases() -> dict[str, scenario.Resolved]:
+    none = {"hand": {"model": "none"}}
+    return {
+        "wall-circle": scenario.with_strategy("wall", overrides=none),
+        "wall-plateau": scenario.with_strategy("wall", _shipped("plateau"), none),
+        "wall-scenario": scenario.load(_shipped("wall"), none),
+        "implicit-joint-circle": scenario.with_strategy("implicit-joint", overrides=none),
+        "damping-plateau-wall": scenario.with_strategy("damping", _shipped("plateau"), {**none, "wall": {"enabled": True}}),
+    }
+
+
+def _states(interp, n: int) -> list[StateView]:
+    """States on spokes through all three zones, moving in random directions, a third of them
+    with the wall pushing (the law's view of zone II on the wall)."""
+    rng = np.random.default_rng(11)
+    c = interp.constraint
+    cx, cy = c.monitor_region()["centre_m"]
+    r_out = c.radii(0.0, 0.0)[1]
+    z0, z1 = c.z_low, c.z_high
+    out = []
+    for i in range(n):
+        a = rng.uniform(0, 2 * math.pi)
+        r = rng.uniform(0.0, 1.15) * r_out
+        z = rng.uniform(z0 - 0.002, z1 + 0.002) if i % 5 == 0 else 0.5 * (z0 + z1)
+        q = interp.arm.inverse((cx + r * math.cos(a), cy + r * math.sin(a), z), elbow=1.0)
+        row = np.zeros(len(STATE_COLUMNS))
+        row[COL["q0"] : COL["q0"] + 3] = q
+        row[COL["dq0"] : COL["dq0"] + 3] = rng.normal(0, 0.2, 3)
+        row[COL["force_n0"] : COL["force_n0"] + 3] = rng.normal(0, 5.0, 3)
+        row[COL["wall_force_n"]] = -1.0 if i % 3 == 0 else 0.0
+        row[COL["layout_version"]] = _native.LAYOUT_VERSION
+        out.append(StateView(row))
+    return out
+
+
+def _digest(rows: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(rows, dtype=np.float64).tobytes()).hexdigest()
+
+
+def _commands(resolved: scenario.Resolved) -> str:
+    interp = build_interpreter(resolved)
+    return _digest(np.array([interp.update(s, 0.005 * i).to_vector() for i, s in enumerate(_states(interp, N_STATES))]))
+
+
+def _lockstep() -> str:
+    r = scenario.load(_shipped("wall"))
+    tel, host, _ = simulate(r, 0.5)
+    # Everything but the clocks' readings (the tick's period, lateness and compute, the host's).
+    keep = [i for i, c in enumerate(STATE_COLUMNS) if c not in ("period_s", "lateness_s", "compute_s")]
+    host_keep = [i for i, c in enumerate(HOST_COLUMNS) if c != "compute_s"]
+    return _digest(np.concatenate((tel[:, keep].ravel(), host[:, host_keep].ravel())))
+
+
+def _all() -> dict[str, str]:
+    out = {name: _commands(r) for name, r in _cases().items()}
+    out["lockstep-wall"] = _lockstep()
+    return out
+
+
+@pytest.mark.parametrize("case", sorted(set(DIGESTS) - {"lockstep-wall"}))
+def test_the_commands_on_fixed_states_are_bit_identical(case):
+    assert _commands(_cases()[case]) == DIGESTS[case], f"{case}: the host cycle's commands changed"
+
+
+def test_a_wall_runs_telemetry_in_lockstep_is_bit_identical():
+    assert _lockstep() == DIGESTS["lockstep-wall"], "the wall run's telemetry or host log changed"
+
+
+if __name__ == "__main__":
+    for k, v in _all().items():
+        print(f'    "{k}": "{v}",')

@@ -9,13 +9,17 @@ from __future__ import annotations
 
 import hashlib
 import math
+from dataclasses import replace
 from importlib import resources
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from knee_ctl import _native
 from knee_ctl.config import scenario
+from knee_ctl.constraint import ClosedVolume, PolarTable, Query
 from knee_ctl.control.build import build_interpreter
 from knee_ctl.processes.lockstep import simulate
 from knee_ctl.run_folder.write import HOST_COLUMNS
@@ -108,3 +112,42 @@ def test_a_wall_runs_telemetry_in_lockstep_is_bit_identical():
 if __name__ == "__main__":
     for k, v in _all().items():
         print(f'    "{k}": "{v}",')
+
+
+def _volumes() -> dict[str, ClosedVolume]:
+    """A prism (one table), slices of two tables (interpolated between), and the kidney's
+    multi-intersection rows (5.1.1 note 1)."""
+    t = np.linspace(0, 2 * math.pi, 24, endpoint=False)
+    small = PolarTable.from_points(np.column_stack((0.02 * np.cos(t), 0.015 * np.sin(t))), (0.0, 0.0), 0.004)
+    large = PolarTable.from_points(np.column_stack((0.03 * np.cos(t), 0.025 * np.sin(t) + 0.002 * np.cos(3 * t))), (0.0, 0.0), 0.004)
+    kidney = build_interpreter(scenario.load(_shipped("kidney"), {"hand": {"model": "none"}})).constraint
+    assert isinstance(kidney, ClosedVolume) and kidney.multi
+    return {
+        "prism": ClosedVolume.prism(large.outer_curve[::8] * 0.9, (0.0, 0.0), 0.004, (-0.02, 0.02)),
+        "slices": ClosedVolume([(-0.02, small), (0.0, large), (0.02, small)], 0.004),
+        "kidney": kidney,
+    }
+
+
+VOLUMES = _volumes()
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    name=st.sampled_from(sorted(VOLUMES)),
+    a=st.floats(0.0, 2 * math.pi),
+    r=st.floats(0.0, 1.3),
+    z=st.floats(-1.2, 1.2),
+)
+def test_the_bends_boundary_sample_is_the_querys_distance_and_normal(name, a, r, z):
+    """The closed volume's short form for the wall's bend gives its query's distance and
+    normal to the bit, in all three zones, through the floor and ceiling and between slices;
+    and its Query, built past the dataclass's __init__, is the one __init__ builds."""
+    v = VOLUMES[name]
+    cx, cy = v.centre
+    span = v.monitor_region()["radius_m"]
+    x, y, zz = cx + r * span * math.cos(a), cy + r * span * math.sin(a), 0.5 * (v.z_low + v.z_high) + z * 0.5 * (v.z_high - v.z_low)
+    q = v.query(x, y, zz)
+    assert v.boundary_sample(x, y, zz) == (q.distance_m, q.normal)
+    assert q == Query(q.zone, q.depth, q.distance_m, q.normal, q.boundary_point, q.radial_point, q.desired_point)
+    assert replace(q, zone=3).zone == 3 and q.desired_point is None

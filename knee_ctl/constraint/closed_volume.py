@@ -14,10 +14,21 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, MonitorRegion, Query, region
+from knee_ctl.constraint.base import ZONE_BOUNDARY, ZONE_INNER, MonitorRegion, Query, Vec3, region
 from knee_ctl.constraint.polar_table import ROWS, GeometryError, PolarTable
 
 __all__ = ["ClosedVolume", "Query"]
+
+_new = object.__new__
+
+
+def _query(zone: int, depth: float, distance: float, normal: Vec3, point: Vec3, radial: Vec3) -> Query:
+    """Query(zone, depth, distance, normal, point, radial), built without the frozen
+    dataclass's __init__ (a guarded set per field): a fifth of a query's time in the host's
+    cycle otherwise. The instance is the same: its fields, equality and replace() are Query's."""
+    q: Query = _new(Query)
+    q.__dict__.update(zone=zone, depth=depth, distance_m=distance, normal=normal, boundary_point=point, radial_point=radial, desired_point=None)
+    return q
 
 
 def _nearest_on_curve(p: np.ndarray, table: PolarTable) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -53,6 +64,8 @@ class ClosedVolume:
         if self.z_high - self.z_low <= 2 * zone2_width_m:
             raise GeometryError("constraint: the z range is no deeper than two zone II widths; widen it or narrow zone II")
         self.multi = any(t.multi is not None for _, t in slices)
+        #: One table for every slice (a prism): radii() is then that table's look-up at any z.
+        self._one = slices[0][1] if all(t is slices[0][1] for _, t in slices) else None
 
     @classmethod
     def prism(cls, points_m: npt.ArrayLike, centre_m: npt.ArrayLike, zone2_width_m: float, z_range_m: Sequence[float], what: str = "constraint") -> ClosedVolume:
@@ -78,6 +91,8 @@ class ClosedVolume:
 
     def radii(self, theta: float, z: float) -> tuple[float, float, float]:
         """(R*, R°, β) at angle θ and height z: eqs. 5.7–5.9 in each slice, linear between."""
+        if self._one is not None:
+            return self._one.lookup(theta)  # _slice_pair's f is 0 between equal slices
         a, b, f = self._slice_pair(z)
         ra = a.lookup(theta)
         if f == 0.0:
@@ -120,7 +135,27 @@ class ClosedVolume:
             radial = (cx + r_out * dx / r, cy + r_out * dy / r, z)
         else:
             radial = (cx + r_out * math.cos(theta), cy + r_out * math.sin(theta), z)
-        return Query(zone, depth, distance, normal, point, radial)
+        return _query(zone, depth, distance, normal, point, radial)
+
+    def boundary_sample(self, x: float, y: float, z: float) -> tuple[float, Vec3]:
+        """query(x, y, z)'s distance and normal alone, the same numbers by the same steps (the
+        wall's bend samples the boundary twice a cycle and needs no more of it): without the
+        nearest point's projection (5.10–5.16) and the Query."""
+        if self.multi:
+            q = self._query_multi(x, y, z)
+            return q.distance_m, q.normal
+        cx, cy = self.centre
+        dx, dy = x - cx, y - cy
+        r = math.hypot(dx, dy)
+        theta = math.atan2(dy, dx)
+        r_in, r_out, beta = self.radii(theta, z)
+        depth_xy = (r - r_in) / (r_out - r_in)
+        d_floor, d_ceil = z - self.z_low, self.z_high - z
+        d_z = min(d_floor, d_ceil)
+        if 1.0 - d_z / self.zone2_width_m > depth_xy:
+            return d_z, (0.0, 0.0, -1.0 if d_floor < d_ceil else 1.0)
+        tangent = theta + beta
+        return r_out - r, (math.sin(tangent), -math.cos(tangent), 0.0)
 
     def _signed_many(self, table: PolarTable, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Signed distance to one slice's outer curve (< 0 inside), nearest points, tangents."""

@@ -8,6 +8,8 @@ in with the state, so the real-time host and the lockstep simulation run the sam
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -17,6 +19,7 @@ from knee_ctl.arm.kinematics import Arm, UnreachableError
 from knee_ctl.config import target_limits
 from knee_ctl.config.resolved import WallSettings
 from knee_ctl.constraint import Constraint, Query
+from knee_ctl.constraint.base import Vec3
 from knee_ctl.strategies import Situation, Strategy
 from knee_ctl.wire.messages import CMD, SAFE_CAUSES, Command, HandpieceView, StateView
 
@@ -68,6 +71,16 @@ class Interpreter:
         #: Since the safe state began, the dead-man was seen released on a live handle.
         self._released_while_safe = False
 
+    def _sample(self, x: float, y: float, z: float) -> tuple[float, Vec3]:
+        """The boundary's distance and normal at a point (the bend's ends need no more): the
+        constraint's own short form where it has one (looked up each time: a drawn constraint
+        is swapped in between cycles), else its query's."""
+        short = getattr(self.constraint, "boundary_sample", None)
+        if short is not None:
+            return short(x, y, z)  # type: ignore[no-any-return]
+        q = self.constraint.query(x, y, z)
+        return q.distance_m, q.normal
+
     def desired_position(self, q: np.ndarray, x: tuple[float, float, float], query: Query) -> np.ndarray:
         """5.2: θ_d for the cutter at x (joint position q). A constraint that prescribes its own
         desired position (a trajectory's nearest path point clamped to its ends, 5.2.2; a point
@@ -97,9 +110,11 @@ class Interpreter:
         v = jac @ dq
         situation = Situation(q=q, dq=dq, x=x, v=v, jacobian=jac, force_n=state.force_n, query=self._on_the_wall(query, state))
         law = self.strategy.parameters(situation)
-        x_ahead, query_ahead, step = self._ahead(x, v, query)
+        # The normal of the cycle's own query, taken once for the slide and the desired velocity.
+        n = _unit_normal(query) if self.config.wall is not None else None
+        x_ahead, query_ahead, step = self._ahead(x, v, query, n)
         if self.config.wall is not None and query.zone >= 2:
-            law.dq_d = self._along_the_wall(jac, law.dq_d, query)
+            law.dq_d = self._along_the_wall(jac, law.dq_d, query, n)
         q_d = self.desired_position(q, x_ahead, query_ahead)
 
         flags = CMD["SERVO_ENABLE"]
@@ -173,19 +188,23 @@ class Interpreter:
         return replace(query, zone=3, depth=1.0, boundary_point=query.radial_point)
 
     @staticmethod
-    def _along_the_wall(jac: np.ndarray, dq_d: np.ndarray, query: Query) -> np.ndarray:
+    def _along_the_wall(jac: np.ndarray, dq_d: np.ndarray, query: Query, n: Vec3 | None = None) -> np.ndarray:
         """With the wall, past the zone I/II surface: the desired velocity without its outward
         part along the boundary's normal. The wall holds the boundary; a law that still asks
         to move out into it (modified damping's eq. 5.35 in zone II) only loads the joints
-        against the wall, and their efforts saturate with the tangential motion lost."""
-        n = _unit_normal(query)
-        if n is None or abs(np.linalg.det(jac)) < 1e-6:
+        against the wall, and their efforts saturate with the tangential motion lost. `n`: the
+        query's unit normal, where the caller has it already."""
+        if n is None:
+            n = _unit_normal(query)
+        # det J of eq. 6.4's block form (the z row and column are the identity's): the planar
+        # 2×2 block's, without the LU factorisation a general 3×3 determinant takes.
+        if n is None or abs(float(jac[0, 0] * jac[1, 1] - jac[0, 1] * jac[1, 0])) < 1e-6:
             return dq_d
         v = jac @ dq_d
-        outward = float(v @ n)
-        return dq_d if outward <= 0.0 else np.linalg.solve(jac, v - outward * n)
+        outward = _dot(v.tolist(), n)
+        return dq_d if outward <= 0.0 else np.linalg.solve(jac, v - outward * np.array(n))
 
-    def _ahead(self, x: tuple[float, float, float], v: np.ndarray, query: Query) -> tuple[tuple[float, float, float], Query, np.ndarray]:
+    def _ahead(self, x: Vec3, v: np.ndarray, query: Query, n: Vec3 | None = None) -> tuple[Vec3, Query, np.ndarray]:
         """With the wall: where the cutter will be half a host period on sliding along the
         boundary (x + v_t Ts1/2, v_t the velocity's tangential part), and its query. The command
         holds for the whole period while the cutter slides on, so the wall's model (its point
@@ -195,17 +214,24 @@ class Interpreter:
         0.05 mm against zone III's stiffness: about 2 N of a 10 N push). The normal part is
         left out: it would lead the set-point out into the wall. Also the step v_t Ts1/2, the
         slide from the period's start to its middle. Without the wall, the thesis's strategies
-        run as printed: (x, query) as seen, and no step."""
+        run as printed: (x, query) as seen, and no step. `n`: the query's unit normal, where
+        the caller has it already. In plain floats: numpy's per-call cost on 3-vectors is most
+        of the cycle's, and the sums below are the same, term for term, as its dot products."""
         w = self.config.wall
         if w is None or w.lead_s <= 0.0:
             return x, query, np.zeros(3)
-        n = _unit_normal(query)
-        step = (v if n is None else v - float(v @ n) * n) * w.lead_s
-        a = np.asarray(x, dtype=float) + step
-        ahead = (float(a[0]), float(a[1]), float(a[2]))
-        return ahead, self.constraint.query(*ahead), step
+        if n is None:
+            n = _unit_normal(query)
+        v0, v1, v2 = v.tolist()
+        if n is not None:
+            vn = v0 * n[0] + v1 * n[1] + v2 * n[2]
+            v0, v1, v2 = v0 - vn * n[0], v1 - vn * n[1], v2 - vn * n[2]
+        lead = w.lead_s
+        s0, s1, s2 = v0 * lead, v1 * lead, v2 * lead
+        ahead = (float(x[0]) + s0, float(x[1]) + s1, float(x[2]) + s2)
+        return ahead, self.constraint.query(*ahead), np.array((s0, s1, s2))
 
-    def _wall(self, x: tuple[float, float, float], query: Query, step: np.ndarray) -> dict[str, Any]:
+    def _wall(self, x: Vec3, query: Query, step: np.ndarray) -> dict[str, Any]:
         """The local boundary model for the target's wall: the boundary point nearest the
         cutter, p = x + d·n (d the distance inside the boundary, < 0 past it), its outward
         normal n, and how the boundary bends along the slide: the tangent t and curvature κ of
@@ -223,19 +249,20 @@ class Interpreter:
         n = _unit_normal(query)
         if n is None:
             return {}  # no normal here (the centre of a circle): no wall this cycle
-        point = np.asarray(x, dtype=float) + query.distance_m * n
+        point = _along(x, query.distance_m, n)
         ends = []
-        if np.linalg.norm(step) * 2.0 >= BEND_CHORD_M_MIN:
-            for end in (point - step, point + step):
-                e = self.constraint.query(*end)
-                n_e = _unit_normal(e)
+        s = step.tolist()
+        if math.sqrt(_dot(s, s)) * 2.0 >= BEND_CHORD_M_MIN:
+            for end in (_along(point, -1.0, s), _along(point, 1.0, s)):
+                distance, normal = self._sample(*end)
+                n_e = _unit(normal)
                 if n_e is not None:
-                    ends.append(end + e.distance_m * n_e)
-        tangent, curvature = _bend(point, n, ends) if len(ends) == 2 else (np.zeros(3), 0.0)
+                    ends.append(_along(end, distance, n_e))
+        tangent, curvature = _bend(point, n, ends) if len(ends) == 2 else ((0.0, 0.0, 0.0), 0.0)
         return {
-            "wall_point_m": point,
-            "wall_normal": n,
-            "wall_tangent": tangent,
+            "wall_point_m": np.array(point),
+            "wall_normal": np.array(n),
+            "wall_tangent": np.array(tangent),
             "wall_curvature_per_m": curvature,
             "wall_stiffness_n_per_m": w.stiffness_n_per_m,
             "wall_damping_n_s_per_m": w.damping_n_s_per_m,
@@ -263,30 +290,50 @@ class Interpreter:
 BEND_CHORD_M_MIN = 1e-4
 
 
-def _bend(point: np.ndarray, n: np.ndarray, ends: list[np.ndarray]) -> tuple[np.ndarray, float]:
+def _bend(point: Vec3, n: Vec3, ends: list[Vec3]) -> tuple[Vec3, float]:
     """The unit tangent t along the chord between the boundary points `ends` and the curvature
     κ (1/m, > 0 where the boundary bends toward the cutter's side) of the circle through
     `point` with normal `n` there that passes nearest them: with a = t·(e − p), w = n·(e − p),
     such a circle is κ (a² + w²) + 2w = 0, so κ = −2 Σ w (a² + w²) / Σ (a² + w²)² (least
     squares), clamped to ±LIMITS["wall_curvature_per_m_max"]. Ends it cannot measure a bend
     between (too close, or not finite) give the plane: no tangent and κ = 0."""
-    chord = ends[1] - ends[0]
-    along = chord - float(chord @ n) * n
-    length = float(np.linalg.norm(along))
+    chord = _along(ends[1], -1.0, ends[0])
+    along = _along(chord, -_dot(chord, n), n)
+    length = math.sqrt(_dot(along, along))
     if not length >= BEND_CHORD_M_MIN:  # also a non-finite end (a bad table entry): the plane
-        return np.zeros(3), 0.0
-    t = along / length
-    ab = [(float(t @ (e - point)), float(n @ (e - point))) for e in ends]
+        return (0.0, 0.0, 0.0), 0.0
+    t = (along[0] / length, along[1] / length, along[2] / length)
+    ab = [(_dot(t, d), _dot(n, d)) for d in (_along(e, -1.0, point) for e in ends)]
     den = sum((a * a + w * w) ** 2 for a, w in ab)
     kappa = -2.0 * sum(w * (a * a + w * w) for a, w in ab) / den
-    if not np.isfinite(kappa):
-        return np.zeros(3), 0.0
-    return t, float(np.clip(kappa, -target_limits.WALL_CURVATURE_PER_M_MAX, target_limits.WALL_CURVATURE_PER_M_MAX))
+    if not math.isfinite(kappa):
+        return (0.0, 0.0, 0.0), 0.0
+    limit = target_limits.WALL_CURVATURE_PER_M_MAX
+    return t, min(max(kappa, -limit), limit)
 
 
-def _unit_normal(query: Query) -> np.ndarray | None:
+# 3-vectors as plain floats: on three numbers numpy's per-call cost is several times the
+# arithmetic. Each sum runs left to right, as numpy's dot product of three does, so the
+# results are the same to the bit (tests/test_host_cycle_identity.py).
+
+
+def _dot(a: Sequence[float], b: Sequence[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _along(p: Sequence[float], d: float, n: Sequence[float]) -> Vec3:
+    """p + d·n."""
+    return (p[0] + d * n[0], p[1] + d * n[1], p[2] + d * n[2])
+
+
+def _unit_normal(query: Query) -> Vec3 | None:
     """The query's outward normal as a unit vector, or None where it has none (the centre of a
     circle, a non-finite table entry)."""
-    n = np.asarray(query.normal, dtype=float)
-    norm = float(np.linalg.norm(n))
-    return n / norm if np.isfinite(norm) and norm > 0.0 else None
+    return _unit(query.normal)
+
+
+def _unit(normal: Sequence[float]) -> Vec3 | None:
+    nx, ny, nz = normal
+    nx, ny, nz = float(nx), float(ny), float(nz)
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    return (nx / norm, ny / norm, nz / norm) if math.isfinite(norm) and norm > 0.0 else None

@@ -57,6 +57,9 @@ _CMD_ARRAYS = tuple(
     )
 )
 assert sum(sl.stop - sl.start for _, sl in _CMD_ARRAYS) + len(_CMD_SCALARS) == len(COMMAND_FIELDS), "a Command field is not mapped"
+#: The Command's fields in the vector's order, each with whether it is an array: the vector is
+#: then one list of floats made into an array at once (a slice assignment per field cost more).
+_CMD_ORDER = tuple(sorted([(i, n, False) for n, i in _CMD_SCALARS] + [(sl.start, n, True) for n, sl in _CMD_ARRAYS]))
 
 
 class StateView:
@@ -145,11 +148,17 @@ class Command:
     layout_version: int = LAYOUT_VERSION
 
     def to_vector(self) -> np.ndarray:
-        v = np.empty(len(COMMAND_FIELDS))
-        for name, i in _CMD_SCALARS:
-            v[i] = getattr(self, name)
-        for name, sl in _CMD_ARRAYS:
-            v[sl] = np.ravel(getattr(self, name))
+        fields = self.__dict__
+        out: list[float] = []
+        for _, name, is_array in _CMD_ORDER:
+            x = fields[name]
+            if is_array:
+                out.extend(x.ravel().tolist() if isinstance(x, np.ndarray) else np.ravel(x).tolist())
+            else:
+                out.append(x)
+        v = np.array(out, dtype=float)
+        if len(v) != len(COMMAND_FIELDS):
+            raise ValueError(f"command: {len(v)} values for the layout's {len(COMMAND_FIELDS)}; give q_d, dq_d, tau_ff, … 3 values and kp, kd, ki 3×3")
         return v
 
 

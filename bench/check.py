@@ -110,7 +110,16 @@ def _host(report: dict[str, Any], out: Path) -> str:
     _dist(h.get("mesh_query"), "host.mesh_query")
     if "mesh" not in h.get("constraints", {}):
         raise Missing("host.constraints.mesh: no figures")
-    return f"host ({len(strategies.NAMES)} strategies, 3 constraints, the look-up table and the mesh's table; against Ts1)"
+    # The goal's figures: the wall strategy's and the 1,000-point constraint's p99 against Ts1.
+    _dist(h.get("constraints", {}).get("points_1000"), "host.constraints.points_1000")
+    goal = h.get("goal") or {}
+    _positive(goal.get("limit_fraction_of_ts1"), "host.goal.limit_fraction_of_ts1")
+    _positive(goal.get("baseline_after_sleep_p99_fraction_of_ts1"), "host.goal.baseline_after_sleep_p99_fraction_of_ts1")
+    for name in ("wall", "points_1000"):
+        _positive((goal.get("p99_fraction_of_ts1") or {}).get(name), f"host.goal.p99_fraction_of_ts1.{name}")
+        if not isinstance((goal.get("met") or {}).get(name), bool):
+            raise Missing(f"host.goal.met.{name}: no figure")
+    return f"host ({len(strategies.NAMES)} strategies, 4 constraints, the look-up table and the mesh's table; against Ts1, the wall's and 1,000 points' p99 against the goal)"
 
 
 def _build(report: dict[str, Any], out: Path) -> str:

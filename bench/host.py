@@ -6,14 +6,16 @@ from __future__ import annotations
 
 import gc
 import math
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bench.common import default_resolved, dist_us
+from bench.common import contour_scenario, default_resolved, dist_us
 from knee_ctl import _native, strategies
+from knee_ctl.config import scenario
 from knee_ctl.config.scenario import Resolved, with_strategy
 from knee_ctl.control.build import build_interpreter
 from knee_ctl.control.host_cycle import run_cycle
@@ -24,6 +26,10 @@ N, N_QUICK = 4000, 1000
 WARM_UP, WARM_UP_QUICK = 200, 50
 #: Cycles timed each after a sleep of Ts1, as the real-time host runs them.
 N_AFTER_SLEEP, N_AFTER_SLEEP_QUICK = 1000, 200
+#: The host's goal: the cycle's p99 compute within this share of Ts1, for the wall strategy
+#: and for a points constraint of POINTS_GOAL control points.
+GOAL_FRACTION_OF_TS1 = 0.02
+POINTS_GOAL = 1000
 
 
 def _states(interp, n: int, rng: np.random.Generator) -> list[StateView]:
@@ -93,8 +99,6 @@ def _shipped(name: str) -> Resolved:
     """A shipped example scenario, without its hand."""
     from importlib import resources
 
-    from knee_ctl.config import scenario
-
     with resources.as_file(resources.files("knee_ctl").joinpath(f"scenarios/{name}.toml")) as path:
         return scenario.load(path, {"hand": {"model": "none"}})
 
@@ -133,6 +137,11 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     # The shipped 12-point tibial-plateau-like curve (Fig. 7.14).
     poly = build_interpreter(_shipped("plateau"))
     res["constraints"]["points"] = _cycle(poly, _states(poly, n, rng), warm_up, ts1_us)
+    # A traced contour of 1,000 control points (the default scenario's strategy).
+    with tempfile.TemporaryDirectory() as tmp:
+        traced = scenario.load(contour_scenario(Path(tmp) / "contour.toml", POINTS_GOAL), {"hand": {"model": "none"}})
+    dense = build_interpreter(traced)
+    res["constraints"][f"points_{POINTS_GOAL}"] = _cycle(dense, _states(dense, n, rng), warm_up, ts1_us)
     res["after_sleep"] = _after_sleep(interp, states[: N_AFTER_SLEEP_QUICK if quick else N_AFTER_SLEEP], base.rates.ts1_s)
     res["lut_query"] = _query(interp, states)
     # The pocket example's mesh (a signed-distance table): the whole cycle, and its query alone.
@@ -140,4 +149,19 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     mstates = _states(mesh, n, rng)
     res["constraints"]["mesh"] = _cycle(mesh, mstates, warm_up, ts1_us)
     res["mesh_query"] = _query(mesh, mstates)
+    res["goal"] = _goal(res)
     return res
+
+
+def _goal(res: dict[str, Any]) -> dict[str, Any]:
+    """The goal's figures: the p99 compute as a share of Ts1 for the wall strategy and the
+    1,000-point constraint, against the goal's share, with the machine's own p99 after a sleep
+    of Ts1 (the fixed workload's) beside them: on a loaded machine that is the floor."""
+    shares = {"wall": res["strategies"]["wall"]["p99_fraction_of_ts1"], f"points_{POINTS_GOAL}": res["constraints"][f"points_{POINTS_GOAL}"]["p99_fraction_of_ts1"]}
+    return {
+        "limit_fraction_of_ts1": GOAL_FRACTION_OF_TS1,
+        "p99_fraction_of_ts1": shares,
+        "p50_us": {"wall": res["strategies"]["wall"]["p50"], f"points_{POINTS_GOAL}": res["constraints"][f"points_{POINTS_GOAL}"]["p50"]},
+        "met": {k: bool(v <= GOAL_FRACTION_OF_TS1) for k, v in shares.items()},
+        "baseline_after_sleep_p99_fraction_of_ts1": round(res["after_sleep"]["baseline_after_sleep"]["p99"] / res["ts1_us"], 4),
+    }

@@ -40,7 +40,14 @@ def _report() -> dict[str, Any]:
         "host": {
             "ts1_us": 5000.0,
             "strategies": dict.fromkeys(strategies.NAMES, timed),
-            "constraints": {"circle": timed, "points": timed, "mesh": timed},
+            "constraints": {"circle": timed, "points": timed, "points_1000": timed, "mesh": timed},
+            "goal": {
+                "limit_fraction_of_ts1": 0.02,
+                "p99_fraction_of_ts1": {"wall": 0.01, "points_1000": 0.01},
+                "p50_us": {"wall": 20.0, "points_1000": 20.0},
+                "met": {"wall": True, "points_1000": True},
+                "baseline_after_sleep_p99_fraction_of_ts1": 0.01,
+            },
             "lut_query": DIST,
             "mesh_query": DIST,
             "after_sleep": dict.fromkeys(("cycle_hot", "cycle_after_sleep", "baseline_hot", "baseline_after_sleep"), DIST),
@@ -139,6 +146,10 @@ def _broken(edit: str) -> dict[str, Any]:
         del r["processes"]["recorder_cost"]["with"]
     elif edit == "no viewer's memory":
         del r["memory"]["processes"]["viewer"]
+    elif edit == "no wall goal":
+        del r["host"]["goal"]["p99_fraction_of_ts1"]["wall"]
+    elif edit == "no 1,000-point constraint":
+        del r["host"]["constraints"]["points_1000"]
     elif edit == "no cached mesh build":
         del r["build"]["mesh"]["10000"]["cached_s"]
     return r
@@ -158,6 +169,8 @@ def _broken(edit: str) -> dict[str, Any]:
         ("no loaded live run", "processes.live_load.loaded"),
         ("no run with the recorder", "processes.recorder_cost.with.tick_lateness_p99_us"),
         ("no cached mesh build", "build.mesh.10000.cached_s"),
+        ("no wall goal", "host.goal.p99_fraction_of_ts1.wall"),
+        ("no 1,000-point constraint", "host.constraints.points_1000"),
         ("no cut case", "cut.cases.pocket"),
         ("no fine cutting tick", "cut.tick.voxels.0.1.added_p99_us"),
         ("no lockstep without cutting", "cut.lockstep.rtf_without_cutting"),

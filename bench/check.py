@@ -110,6 +110,10 @@ def _host(report: dict[str, Any], out: Path) -> str:
     _dist(h.get("mesh_query"), "host.mesh_query")
     if "mesh" not in h.get("constraints", {}):
         raise Missing("host.constraints.mesh: no figures")
+    real = h.get("real_run") or {}
+    _dist(real.get("host_compute_us"), "host.real_run.host_compute_us")
+    _dist(real.get("baseline_after_sleep"), "host.real_run.baseline_after_sleep")
+    _positive(real.get("ratio_p99_host_to_baseline"), "host.real_run.ratio_p99_host_to_baseline")
     # The goal's figures: the wall strategy's and the 1,000-point constraint's p99 against Ts1.
     _dist(h.get("constraints", {}).get("points_1000"), "host.constraints.points_1000")
     goal = h.get("goal") or {}

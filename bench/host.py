@@ -7,6 +7,7 @@ from __future__ import annotations
 import gc
 import math
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,8 @@ N_AFTER_SLEEP, N_AFTER_SLEEP_QUICK = 1000, 200
 #: and for a points constraint of POINTS_GOAL control points.
 GOAL_FRACTION_OF_TS1 = 0.02
 POINTS_GOAL = 1000
+#: The real-time run beside the benchmark, s.
+REAL_RUN_S, REAL_RUN_S_QUICK = 10.0, 3.0
 
 
 def _states(interp, n: int, rng: np.random.Generator) -> list[StateView]:
@@ -149,8 +152,45 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     mstates = _states(mesh, n, rng)
     res["constraints"]["mesh"] = _cycle(mesh, mstates, warm_up, ts1_us)
     res["mesh_query"] = _query(mesh, mstates)
+    res["real_run"] = _real_run(out, REAL_RUN_S_QUICK if quick else REAL_RUN_S, base.rates.ts1_s)
     res["goal"] = _goal(res)
     return res
+
+
+def _real_run(out: Path, duration_s: float, ts1_s: float) -> dict[str, Any]:
+    """A real-time run with the wall strategy (its processes, the DPM, the host sleeping Ts1
+    between cycles), its host cycle's compute from its summary, against the fixed workload timed
+    after a sleep of Ts1 in this process all through the same run: the machine's cost of waking
+    any code every Ts1 beside the host's whole cycle, the VM's share separated from ours."""
+    from knee_ctl.processes.launcher import run as launch
+
+    stop = threading.Event()
+    times: list[float] = []
+
+    def baseline() -> None:
+        while not stop.is_set():
+            time.sleep(ts1_s)
+            t = time.perf_counter_ns()
+            _fixed_work(None)  # type: ignore[arg-type]  # the workload reads no state
+            times.append((time.perf_counter_ns() - t) / 1e3)
+
+    thread = threading.Thread(target=baseline, daemon=True)
+    thread.start()
+    try:
+        summary = launch(with_strategy("wall"), duration_s, out / "host_real_run", record=False)
+    finally:
+        stop.set()
+        thread.join()
+    host, base = summary["host_compute_us"], dist_us(np.array(times))
+    return {
+        "duration_s": duration_s,
+        "host_cycles": summary["host_cycles"],
+        "host_compute_us": host,
+        "baseline_after_sleep": base,
+        "ratio_p50_host_to_baseline": round(host["p50"] / base["p50"], 2),
+        "ratio_p99_host_to_baseline": round(host["p99"] / base["p99"], 2),
+        "host_p99_fraction_of_ts1": round(host["p99"] / (ts1_s * 1e6), 4),
+    }
 
 
 def _goal(res: dict[str, Any]) -> dict[str, Any]:

@@ -41,6 +41,15 @@ def _report() -> dict[str, Any]:
             "ts1_us": 5000.0,
             "strategies": dict.fromkeys(strategies.NAMES, timed),
             "constraints": {"circle": timed, "points": timed, "points_1000": timed, "mesh": timed},
+            "real_run": {
+                "duration_s": 3.0,
+                "host_cycles": 600,
+                "host_compute_us": DIST,
+                "baseline_after_sleep": DIST,
+                "ratio_p50_host_to_baseline": 3.0,
+                "ratio_p99_host_to_baseline": 3.0,
+                "host_p99_fraction_of_ts1": 0.04,
+            },
             "goal": {
                 "limit_fraction_of_ts1": 0.02,
                 "p99_fraction_of_ts1": {"wall": 0.01, "points_1000": 0.01},
@@ -146,6 +155,8 @@ def _broken(edit: str) -> dict[str, Any]:
         del r["processes"]["recorder_cost"]["with"]
     elif edit == "no viewer's memory":
         del r["memory"]["processes"]["viewer"]
+    elif edit == "no real run's baseline":
+        del r["host"]["real_run"]["baseline_after_sleep"]
     elif edit == "no wall goal":
         del r["host"]["goal"]["p99_fraction_of_ts1"]["wall"]
     elif edit == "no 1,000-point constraint":
@@ -170,6 +181,7 @@ def _broken(edit: str) -> dict[str, Any]:
         ("no run with the recorder", "processes.recorder_cost.with.tick_lateness_p99_us"),
         ("no cached mesh build", "build.mesh.10000.cached_s"),
         ("no wall goal", "host.goal.p99_fraction_of_ts1.wall"),
+        ("no real run's baseline", "host.real_run.baseline_after_sleep"),
         ("no 1,000-point constraint", "host.constraints.points_1000"),
         ("no cut case", "cut.cases.pocket"),
         ("no fine cutting tick", "cut.tick.voxels.0.1.added_p99_us"),

@@ -259,10 +259,11 @@ class Interpreter:
                 if n_e is not None:
                     ends.append(_along(end, distance, n_e))
         tangent, curvature = _bend(point, n, ends) if len(ends) == 2 else ((0.0, 0.0, 0.0), 0.0)
+        model = np.array((point, n, tangent))  # one array, its rows the three vectors
         return {
-            "wall_point_m": np.array(point),
-            "wall_normal": np.array(n),
-            "wall_tangent": np.array(tangent),
+            "wall_point_m": model[0],
+            "wall_normal": model[1],
+            "wall_tangent": model[2],
             "wall_curvature_per_m": curvature,
             "wall_stiffness_n_per_m": w.stiffness_n_per_m,
             "wall_damping_n_s_per_m": w.damping_n_s_per_m,
@@ -297,19 +298,25 @@ def _bend(point: Vec3, n: Vec3, ends: list[Vec3]) -> tuple[Vec3, float]:
     such a circle is κ (a² + w²) + 2w = 0, so κ = −2 Σ w (a² + w²) / Σ (a² + w²)² (least
     squares), clamped to ±LIMITS["wall_curvature_per_m_max"]. Ends it cannot measure a bend
     between (too close, or not finite) give the plane: no tangent and κ = 0."""
-    chord = _along(ends[1], -1.0, ends[0])
-    along = _along(chord, -_dot(chord, n), n)
-    length = math.sqrt(_dot(along, along))
+    (e0, e1), (n0, n1, n2) = ends, n
+    c0, c1, c2 = e1[0] - e0[0], e1[1] - e0[1], e1[2] - e0[2]
+    cn = c0 * n0 + c1 * n1 + c2 * n2
+    a0, a1, a2 = c0 - cn * n0, c1 - cn * n1, c2 - cn * n2  # the chord along the boundary
+    length = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     if not length >= BEND_CHORD_M_MIN:  # also a non-finite end (a bad table entry): the plane
         return (0.0, 0.0, 0.0), 0.0
-    t = (along[0] / length, along[1] / length, along[2] / length)
-    ab = [(_dot(t, d), _dot(n, d)) for d in (_along(e, -1.0, point) for e in ends)]
-    den = sum((a * a + w * w) ** 2 for a, w in ab)
-    kappa = -2.0 * sum(w * (a * a + w * w) for a, w in ab) / den
+    t0, t1, t2 = a0 / length, a1 / length, a2 / length
+    den = num = 0.0  # each sum from 0.0, as sum() runs (so a −0.0 comes out as it did)
+    for e in ends:
+        d0, d1, d2 = e[0] - point[0], e[1] - point[1], e[2] - point[2]
+        a, w = t0 * d0 + t1 * d1 + t2 * d2, n0 * d0 + n1 * d1 + n2 * d2
+        den += (a * a + w * w) ** 2
+        num += w * (a * a + w * w)
+    kappa = -2.0 * num / den
     if not math.isfinite(kappa):
         return (0.0, 0.0, 0.0), 0.0
     limit = target_limits.WALL_CURVATURE_PER_M_MAX
-    return t, min(max(kappa, -limit), limit)
+    return (t0, t1, t2), min(max(kappa, -limit), limit)
 
 
 # 3-vectors as plain floats: on three numbers numpy's per-call cost is several times the

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from knee_ctl import _native
-from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_WRITE
+from knee_ctl.run_folder.write import STAGE_CUT, STAGE_DERIVE, STAGE_MEASURE, STAGE_WRITE
 
 pytestmark = pytest.mark.realtime
 
@@ -83,12 +83,12 @@ def test_the_processes_of_a_run_are_one_per_role_and_a_reader_left_attached_does
     del reader
     _native.remove_run_files(prefix)
     # After the ticks, the progress display hears each stage of the end of the run, in order;
-    # the tables are derived while the host measures and writes, once the recorder has closed
-    # run.mcap (or, if it was slow to, at the end).
+    # the tables are derived while the host measures the cut, once the recorder has closed
+    # run.mcap (or, if it was slow to, at the end), and every tick is measured from them.
     stages = [m["stage"] for m in said if "stage" in m]
     assert stages in (
-        ["stopping the target", STAGE_MEASURE, STAGE_DERIVE, STAGE_WRITE, "stopping the processes"],
-        ["stopping the target", STAGE_MEASURE, STAGE_WRITE, "stopping the processes", STAGE_DERIVE],
+        ["stopping the target", STAGE_CUT, STAGE_DERIVE, "stopping the processes", STAGE_MEASURE, STAGE_WRITE],
+        ["stopping the target", STAGE_CUT, "stopping the processes", STAGE_DERIVE, STAGE_MEASURE, STAGE_WRITE],
     ), stages
     assert s["derived"]["telemetry_rows"] == s["ticks"] and s["derived"]["recording_complete"]
     assert all("stage" in m for m in said[said.index({"stage": "stopping the target"}) :]), "no tick's progress after the stop"

@@ -2,9 +2,10 @@
 
 It waits on the target's wake-up event (the target's clock is the master), reads the newest
 state and the newest ``handpiece`` sample (the handpiece process owns the CAN bus), runs the
-interpreter, writes one command, and drains the full-rate telemetry (for its summary). At the
-end it stops the target, collects the last telemetry and writes the summary and the XY plot
-(the tables and the CAN log are derived from the recorder's run.mcap by the launcher). It prints
+interpreter, writes one command, and drains the full-rate telemetry into its running figures
+(``run_folder.running``: bounded, whatever the run's length). At the end it stops the target,
+collects the last telemetry and hands its figures to the launcher, which measures every tick
+from the tables derived from the recorder's run.mcap and writes the summary and the XY plot. It prints
 JSON progress lines on stdout for the launcher. After each command it publishes the cycle's
 record for the readers; with ``--drawn`` it takes constraints drawn in the live view (its own
 process) from the DPM, checks them itself and swaps them in between two cycles. Exit codes: 0 done, 3 shared-memory failure,
@@ -34,9 +35,10 @@ from knee_ctl.control.interpreter import Interpreter
 from knee_ctl.control.swaps import ConstraintSwaps
 from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
+from knee_ctl.run_folder.running import Running, rss_mb
 from knee_ctl.run_folder.workpiece import FILE_NAME as WORKPIECE_NAME
 from knee_ctl.run_folder.workpiece import WAIT_S, cut_summary, wait_for
-from knee_ctl.run_folder.write import STAGE_MEASURE, STAGE_STOP, STAGE_WRITE, HostLog, measure, summarize, write_run
+from knee_ctl.run_folder.write import STAGE_CUT, STAGE_STOP
 from knee_ctl.wire.messages import COL, LAYOUT_VERSION, HandpieceView, StateView
 
 #: No wake-up for this long means the target is gone (the VMs here stall for up to ~0.1 s).
@@ -75,22 +77,31 @@ def _cycle(
     # Subscribed: the telemetry will hold every tick from the target's first. The command
     # publisher's id goes to the target, which takes commands from it alone.
     role.emit(ready=prefix, publishers={"command": port.publisher_id})
-    return _loop(resolved, port, interp, handpiece, out, duration_s, prefix, HostLog(), _Telemetry(), swaps)
+    return _loop(resolved, port, interp, handpiece, out, duration_s, prefix, _Drained(Running(resolved.rates.ticks_per_host, resolved.rates.ts2_s)), swaps)
 
 
-class _Telemetry:
-    """The run's telemetry, kept in memory for the summary. No file: the recorder's run.mcap
-    is the run's log (it survives a kill), and the tables are derived from it at the end."""
+#: Drained blocks held before they are folded into the running figures (about 0.3 s of them).
+FOLD_BLOCKS = 64
 
-    def __init__(self) -> None:
-        self.chunks: list[np.ndarray] = []
+
+class _Drained:
+    """The telemetry's blocks as drained, folded into the running figures in the loop's slack
+    (with the progress line) or when FOLD_BLOCKS have come: never more than that is held."""
+
+    def __init__(self, running: Running) -> None:
+        self.running = running
+        self.blocks: list[np.ndarray] = []
 
     def add(self, rows: np.ndarray) -> None:
         if len(rows):
-            self.chunks.append(rows)
+            self.blocks.append(rows)
+            if len(self.blocks) >= FOLD_BLOCKS:
+                self.fold()
 
-    def rows(self) -> np.ndarray:
-        return np.vstack(self.chunks)
+    def fold(self) -> None:
+        if self.blocks:
+            self.running.ticks(np.vstack(self.blocks))
+            self.blocks.clear()
 
 
 def _loop(
@@ -101,8 +112,7 @@ def _loop(
     out: Path,
     duration_s: float,
     prefix: str,
-    log: HostLog,
-    telemetry: _Telemetry,
+    telemetry: _Drained,
     swaps: ConstraintSwaps | None,
 ) -> dict[str, Any]:
     deadline = time.monotonic() + STARTUP_S
@@ -123,6 +133,7 @@ def _loop(
     gc.freeze()  # everything built so far stays out of the collector's way
     gc.disable()
     state = first
+    rss_start = rss_mb()
     try:
         while not Stop.requested:
             if not port.wait(TARGET_LOST_S):
@@ -144,7 +155,7 @@ def _loop(
             port.publish_cycle(rec.zone, cmd.seq, state.tick, state.time_s, rec.distance_m, compute, swapped, rec.rearm, drawn_seq, drawn_result)
             if swaps is not None:
                 _take_drawn(port, swaps, interp, state)  # built and checked now, swapped in at the next cycle
-            log.add(state.tick, state.time_s, cmd.seq, compute, rec.zone, rec.distance_m, rec.rearm)
+            telemetry.running.cycle(state.tick, compute)
             telemetry.add(port.drain())
             if state.final:
                 raise TargetLost("the target stopped on its own")
@@ -152,11 +163,14 @@ def _loop(
             if elapsed - last_progress >= 0.25:
                 last_progress = elapsed
                 role.emit(t=round(elapsed, 3), zone=rec.zone, distance_mm=round(rec.distance_m * 1e3, 3), safe=state.safe)
+                telemetry.fold()
                 gc.collect(0)  # in the slack after the command is out
             if elapsed >= duration_s:
                 break
     finally:
         gc.enable()
+    # The loop's own growth (the test of a long run's memory compares it over durations).
+    rss = {"loop_start": rss_start, "loop_end": rss_mb()}
     # Stop: the target goes safe, publishes its final state and flushes the telemetry.
     role.emit(stage=STAGE_STOP)
     final = None
@@ -170,27 +184,23 @@ def _loop(
             final = part[-1]
     if final is None:
         raise TargetLost("the target did not confirm the stop")
-    tel = telemetry.rows()
-    host = log.array()
+    telemetry.fold()
+    running = telemetry.running
     # commands_sent: the last seq (numbered from 1), so that the recording's losses can be counted.
     extra: dict[str, Any] = {"telemetry_blocks_lost": port.blocks_lost, "dpm_prefix": prefix, "host_foreign_samples": port.foreign_counts(), "commands_sent": interp.seq}
     if swaps is not None:  # the constraints drawn in the live view, each in force from its swap
         extra["live_constraints"] = swaps.swaps
     if table_cache.WARNINGS:  # a cached table refused here: this process's stderr is shown only when it fails
         extra["mesh_table_warnings"] = list(table_cache.WARNINGS)
-    initial = swaps.initial if swaps is not None else interp.constraint
-    history = [(t, c) for t, _, c in swaps.history] if swaps is not None else []
-    role.emit(stage=STAGE_MEASURE)
-    measured = measure(tel, initial, interp.arm, history)
-    summary = summarize("run", resolved, tel, host, initial, interp.arm, extra, measured=measured)
+    # What only the host can count; the launcher adds every tick's measure from the tables.
+    summary: dict[str, Any] = {"mode": "run", **running.figures(), **extra, "host_rss_mb": rss}
+    role.emit(stage=STAGE_CUT)
     if isinstance(resolved.cutting, MaterialCuttingConfig):
-        summary["cut"] = _cut(resolved, initial, out, bool(history))
-    role.emit(stage=STAGE_WRITE)
-    try:
-        write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
-    except OSError as e:  # a full disk: the summary still reaches the launcher, which says so
-        summary["write_error"] = f"{out}: {e.strerror or e} ({Path(e.filename).name if e.filename else 'the run folder'})"
-        print(f"knee-ctl host: the run folder could not be written: {summary['write_error']}", file=sys.stderr, flush=True)
+        initial = swaps.initial if swaps is not None else interp.constraint
+        summary["cut"] = _cut(resolved, initial, out, bool(swaps is not None and swaps.history))
+    # The swaps' drawings go to live_constraints.json (below), from which the launcher rebuilds
+    # the constraint in force at each tick; the approximate percentiles serve a run unrecorded.
+    summary["host_approximate"] = running.approximate()
     return summary
 
 

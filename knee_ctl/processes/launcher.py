@@ -43,7 +43,7 @@ from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
 from knee_ctl.processes.cpus import CpuHeld, claim_cpus
 from knee_ctl.processes.squat import squat_line
 from knee_ctl.recording.losses import Published, channels, loss_line, recording_losses
-from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_STOP, write_atomically
+from knee_ctl.run_folder.write import STAGE_CUT, STAGE_DERIVE, STAGE_MEASURE, STAGE_STOP, STAGE_WRITE, write_atomically
 
 if TYPE_CHECKING:
     from knee_ctl.run_folder.derived import Derived
@@ -485,9 +485,9 @@ def _run(
                     error = error or f"host: {msg['error']}"
                 elif ("t" in msg or "stage" in msg) and progress:
                     progress(msg)
-                if msg.get("stage") == STAGE_MEASURE and recorder is not None and derived is None:
+                if msg.get("stage") == STAGE_CUT and recorder is not None and derived is None:
                     # The target has stopped, so the recorder is closing run.mcap: derive the
-                    # tables here while the host measures and draws (the other core).
+                    # tables here while the host measures the cut (the other core).
                     derived = _derive_once_recorded(recorder, out, resolved.peripherals.can != "none", progress)
             target_ended = target.popen.poll() is not None
             watch.check_stop(host)  # its end is the loop's end, below; a stop is seen here
@@ -584,6 +584,7 @@ def _run(
             summary |= {"process_events": watch.events, "failures": watch.failures or [error.splitlines()[0]]}
             if recorder is not None:
                 summary |= recording(summary)
+            summary = _complete(out, resolved, summary, recorder is not None, progress)
             error += _write_summary(out, summary)
         elif recorder is not None:
             # The cause: the first end or stop nobody asked for (the rest follow from it).
@@ -620,6 +621,7 @@ def _run(
     _recorder_report(summary, recorder, recorder_error)
     if recorder is not None:
         summary.update(recording(summary))
+    summary = _complete(out, resolved, summary, recorder is not None, progress)
     if hp_report:
         summary["handpiece"] = hp_report  # the handpiece process's own counts
     summary["process_events"] = watch.events
@@ -653,6 +655,24 @@ def _stop_asked(host: _Proc, target_ended: bool) -> bool:
     while STAGE_STOP not in host.stages and time.monotonic() < deadline and host.popen.poll() is None:
         time.sleep(0.01)
     return STAGE_STOP in host.stages or host.released
+
+
+def _complete(out: Path, resolved: Resolved, summary: dict[str, Any], recorded: bool, progress: Callable[[dict[str, Any]], None] | None) -> dict[str, Any]:
+    """The host's summary with every tick measured from the run's tables, and xy.png (here,
+    after the run: the host keeps no telemetry); or, when they cannot be read, why not."""
+    from knee_ctl.run_folder.complete import APPROXIMATE, complete_summary
+
+    if progress:
+        progress({"stage": STAGE_MEASURE})
+    try:
+        done = complete_summary(out, resolved, summary, recorded)
+    except Exception as e:  # noqa: BLE001 (a recording too damaged to read: the host's counts still stand)
+        line = f"{type(e).__name__}: {e}"
+        print(f"knee-ctl run: the ticks could not be measured from run.mcap: {line}", file=sys.stderr, flush=True)
+        return {k: v for k, v in summary.items() if k != APPROXIMATE} | {"measure_error": line}
+    if progress:
+        progress({"stage": STAGE_WRITE})
+    return done
 
 
 def _release(*procs: _Proc | None) -> None:

@@ -102,6 +102,17 @@ def _read(run_dir: Path) -> tuple[Recorded, np.ndarray, np.ndarray]:
     return rec, telemetry_table(rec.messages(ch.STATE_TOPIC)), host_table(rec.messages(ch.CYCLE_TOPIC))
 
 
+def run_tables(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """The run's telemetry and host cycles: the derived tables, else (they could not be
+    written: a full disk) the same tables read from run.mcap."""
+    run_dir = Path(run_dir)
+    if (run_dir / TELEMETRY_TABLE).is_file() and (run_dir / HOST_TABLE).is_file():
+        with np.load(run_dir / TELEMETRY_TABLE) as t, np.load(run_dir / HOST_TABLE) as h:
+            return t["data"], h["data"]
+    _, tel, host = _read(run_dir)
+    return tel, host
+
+
 def recording_seen(run_dir: str | Path) -> tuple[dict[str, Seen], bool]:
     """Each channel's numbers in `run_dir`'s run.mcap and whether it reached its footer,
     writing nothing (for a folder whose tables could not be written: a full disk)."""

@@ -30,6 +30,8 @@ PARTIAL = "telemetry.partial"
 #: What the end of a run is doing, for the progress display (``knee-ctl run`` and ``sim``).
 #: The host's line before its STOP: the target's end is the host's asking from then on.
 STAGE_STOP = "stopping the target"
+#: The host's line once the target's final state is in: the launcher derives the tables then.
+STAGE_CUT = "measuring the cut"
 STAGE_MEASURE = "measuring every tick against the constraint"
 STAGE_WRITE = "writing summary.json and xy.png"
 STAGE_DERIVE = "deriving telemetry.npz, host_cycles.npz and can.asc from run.mcap"

@@ -190,6 +190,16 @@ def _cut(report: dict[str, Any], out: Path) -> str:
     )
 
 
+#: The most the host's resident set may grow over the memory run, MB/s: a bound, not a timing
+#: (a host that keeps every tick grows by about 0.57 MB/s, 2 GB an hour; a bounded one by
+#: the allocator's noise).
+HOST_SLOPE_MAX_MB_S = 0.1
+
+
+class Unbounded(Missing):
+    """A process's memory grows with the run; the message names it and by how much."""
+
+
 def _memory(report: dict[str, Any], out: Path) -> str:
     from bench.memory import ROLES
 
@@ -201,6 +211,9 @@ def _memory(report: dict[str, Any], out: Path) -> str:
             raise Missing(f"memory.processes.{role}: no resident-set samples over the run")
         _finite(d.get("slope_mb_s"), f"memory.processes.{role}.slope_mb_s")
         _positive(d.get("rss_mb_end"), f"memory.processes.{role}.rss_mb_end")
+    slope = procs["host"]["slope_mb_s"]
+    if slope > HOST_SLOPE_MAX_MB_S:
+        raise Unbounded(f"memory.processes.host.slope_mb_s = {slope:+.3f} MB/s: the host's memory grows with the run (bound {HOST_SLOPE_MAX_MB_S} MB/s); a buffer of the run is unbounded")
     growth = ", ".join(f"{r} {procs[r]['slope_mb_s']:+.3f} MB/s" for r in ROLES)
     return f"memory (each process's resident set over a {m.get('run_s')} s run: {growth})"
 

@@ -139,6 +139,8 @@ def _broken(edit: str) -> dict[str, Any]:
         del r["processes"]["recorder_cost"]["with"]
     elif edit == "no viewer's memory":
         del r["memory"]["processes"]["viewer"]
+    elif edit == "a host that keeps every tick":
+        r["memory"]["processes"]["host"]["slope_mb_s"] = 0.567  # as measured before its memory was bounded
     elif edit == "no cached mesh build":
         del r["build"]["mesh"]["10000"]["cached_s"]
     return r
@@ -162,6 +164,7 @@ def _broken(edit: str) -> dict[str, Any]:
         ("no fine cutting tick", "cut.tick.voxels.0.1.added_p99_us"),
         ("no lockstep without cutting", "cut.lockstep.rtf_without_cutting"),
         ("no viewer's memory", "memory.processes.viewer"),
+        ("a host that keeps every tick", "memory.processes.host.slope_mb_s = +0.567 MB/s"),
     ],
 )
 def test_a_gap_fails_and_is_named(tmp_path: Path, edit: str, named: str) -> None:

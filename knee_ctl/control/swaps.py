@@ -36,8 +36,9 @@ class ConstraintSwaps:
     initial: Constraint
     region: dict[str, Any]
     margin_m: float
-    #: Constraints swapped in: (target time s, the curve's points m, the constraint).
-    history: list[tuple[float, list[list[float]], Constraint]] = field(default_factory=list)
+    #: Constraints swapped in: (target time s, the curve's points m). Not the constraints
+    #: themselves (each a table): the run's end rebuilds them from the points.
+    history: list[tuple[float, list[list[float]]]] = field(default_factory=list)
     #: A checked drawing waiting for the next cycle: (seq, points, constraint).
     pending: tuple[int, list[list[float]], ClosedVolume] | None = None
     #: The last answer: (seq of the drawing, a DRAWN_RESULTS code).
@@ -75,5 +76,5 @@ class ConstraintSwaps:
             self.answer = (seq, RESULT["REFUSED_CUTTER"])
             return
         interp.constraint = volume
-        self.history.append((state.time_s, points, volume))
+        self.history.append((state.time_s, points))
         self.answer = (seq, RESULT["IN_FORCE"])

@@ -68,7 +68,7 @@ def run_host(resolved: Resolved, prefix: str, out: Path, duration_s: float, draw
         return _cycle(resolved, port, interp, handpiece, out, duration_s, prefix, swaps)
     finally:
         if swaps and swaps.history:
-            (out / "live_constraints.json").write_text(json.dumps([{"time_s": t, "points_m": p} for t, p, _ in swaps.history], indent=1) + "\n")
+            (out / "live_constraints.json").write_text(json.dumps([{"time_s": t, "points_m": p} for t, p in swaps.history], indent=1) + "\n")
 
 
 def _cycle(

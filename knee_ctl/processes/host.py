@@ -80,7 +80,8 @@ def _cycle(
     return _loop(resolved, port, interp, handpiece, out, duration_s, prefix, _Drained(Running(resolved.rates.ticks_per_host, resolved.rates.ts2_s)), swaps)
 
 
-#: Drained blocks held before they are folded into the running figures (about 0.3 s of them).
+#: Drained blocks held at most before they are folded into the running figures (64 blocks of
+#: 32 ticks, 1.3 s; the progress line folds them every 0.25 s before that).
 FOLD_BLOCKS = 64
 
 

@@ -485,6 +485,9 @@ def _run(
                     error = error or f"host: {msg['error']}"
                 elif ("t" in msg or "stage" in msg) and progress:
                     progress(msg)
+                if msg.get("stage") == STAGE_STOP:
+                    # The end's plotting imports (about 1 s) while the launcher waits on the others.
+                    threading.Thread(target=_import_the_end, daemon=True).start()
                 if msg.get("stage") == STAGE_CUT and recorder is not None and derived is None:
                     # The target has stopped, so the recorder is closing run.mcap: derive the
                     # tables here while the host measures the cut (the other core).
@@ -655,6 +658,11 @@ def _stop_asked(host: _Proc, target_ended: bool) -> bool:
     while STAGE_STOP not in host.stages and time.monotonic() < deadline and host.popen.poll() is None:
         time.sleep(0.01)
     return STAGE_STOP in host.stages or host.released
+
+
+def _import_the_end() -> None:
+    import knee_ctl.run_folder.complete
+    import knee_ctl.run_folder.trace_plot  # noqa: F401 (matplotlib's Figure, for xy.png)
 
 
 def _complete(out: Path, resolved: Resolved, summary: dict[str, Any], recorded: bool, progress: Callable[[dict[str, Any]], None] | None) -> dict[str, Any]:

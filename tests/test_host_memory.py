@@ -105,3 +105,18 @@ def test_a_long_run_s_host_does_not_grow_with_its_length(tmp_path) -> None:
     long = _host_growth_mb(tmp_path, 30.0)
     print(f"\nhost RSS growth over its loop: 5 s run {short:+.2f} MB, 30 s run {long:+.2f} MB")
     assert long - short < 4.0, (short, long)
+
+
+@pytest.mark.realtime
+def test_a_run_without_a_recording_has_the_host_s_figures(tmp_path) -> None:
+    """No recorder (its cost's benchmark): the summary's counts are the host's, its percentiles
+    the host's histograms', and it says that nothing was measured against the constraint."""
+    from knee_ctl.processes.launcher import run
+
+    resolved = scenario.load(overrides={"realtime": {"target_cpu": "none", "host_cpu": "none"}})
+    s = run(resolved, 2.0, tmp_path / "run", record=False)
+    assert s["ticks"] > 0 and s["host_cycles"] > 0 and s["safe_state_entries"][-1]["cause"] == "stop"
+    for name in ("tick_lateness_us", "tick_compute_us", "host_compute_us"):
+        d = s[name]
+        assert 0 <= d["p50"] <= d["p99"] <= d["max"] + 1.0, (name, d)
+    assert "no recording" in s["measured"] and "max_penetration_mm" not in s and "host_approximate" not in s

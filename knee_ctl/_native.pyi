@@ -1,6 +1,6 @@
 """Type stubs of the Rust extension (rust/python/src/lib.rs)."""
 
-from typing import final
+from typing import Any, final
 
 import numpy as np
 import numpy.typing as npt
@@ -20,6 +20,7 @@ __all__ = [
     "STATE_COLUMNS",
     "STATE_FLAGS",
     "TELEMETRY_BLOCK",
+    "WORKPIECE_MAX_BLOCKS",
     "CommandPort",
     "ConfigError",
     "DpmError",
@@ -50,6 +51,7 @@ __all__ = [
     "wall_spectral_radius",
     "wall_stability_map",
     "workpiece_grid",
+    "workpiece_initial",
 ]
 
 LAYOUT_VERSION: int
@@ -66,6 +68,7 @@ LIMITS: dict[str, int | float]
 CUTTING_LIMITS: dict[str, object]
 HANDPIECE_FLAGS: dict[str, int]
 DRAWN_MAX_POINTS: int
+WORKPIECE_MAX_BLOCKS: int
 DRAWN_RESULTS: dict[str, int]
 CAN_FRAME_FLAGS: dict[str, int]
 
@@ -87,6 +90,7 @@ def one_dof_rig_toml() -> str: ...
 def check_target_config(target_json: str) -> None: ...
 def check_cutting(cutting_json: str) -> None: ...
 def workpiece_grid(cutting_json: str) -> dict[str, object]: ...
+def workpiece_initial(cutting_json: str) -> dict[str, Any]: ...
 def run_files(prefix: str) -> list[str]: ...
 def remove_run_files(prefix: str) -> int: ...
 def clean_stale_runs() -> list[str]: ...
@@ -196,6 +200,7 @@ class ReaderPort:
     def drain_cycles(self) -> list[_CycleTuple]: ...
     def drain_commands(self) -> npt.NDArray[np.float64]: ...
     def drain_can(self) -> list[_CanTuple]: ...
+    def drain_workpiece(self) -> list[dict[str, Any]]: ...
     def publish_constraint(self, points_m: npt.NDArray[np.float64]) -> int: ...
     def take_drawing(self) -> tuple[int, npt.NDArray[np.float64]] | None: ...
 

@@ -251,6 +251,17 @@ impl Rig for SimRig {
             cutting: self.tally.stats(),
         })
     }
+
+    /// The grid's changed 8³ blocks, a few at a time (the rest stay marked for the next call).
+    fn take_workpiece_blocks(&mut self, blocks: &mut [[u32; 3]], voxels: &mut [[u8; knee_hal::WORKPIECE_BLOCK_VOXELS]]) -> Option<usize> {
+        let grid = self.workpiece.as_mut()?.grid_mut();
+        let n = blocks.len().min(voxels.len());
+        let n = grid.take_changed_blocks_upto(&mut blocks[..n]);
+        for (b, v) in blocks[..n].iter().zip(voxels.iter_mut()) {
+            grid.copy_block(*b, v);
+        }
+        Some(n)
+    }
 }
 
 #[cfg(test)]

@@ -6,8 +6,10 @@ number of clients can slow or starve the file.
 A reader of the run like the live view: it drains the target's telemetry (every tick), the
 host's cycles (every one: the ``cycle`` service keeps a few for readers), the handpiece's
 samples, the commands as sent (their gains), and the frames the handpiece process saw on the CAN bus (``can``: a python-can bus
-such as ``virtual`` allows one process only, so the handpiece process publishes them), and the
-drawings sent to the host (``constraint``: the scene draws the one a swap put in force), and
+such as ``virtual`` allows one process only, so the handpiece process publishes them), the
+drawings sent to the host (``constraint``: the scene draws the one a swap put in force), and,
+with the material model's workpiece, its changed blocks (``workpiece``: the target sends them
+at 5 Hz between its ticks; the bone on ``/scene/bone`` re-meshed where they changed), and
 hands them to ``knee_ctl.recording.mcap_writer.Recording``. The epoch time of the target's tick 0 is
 taken once, from the wall clock at the first state read right after a wake-up; every log
 time follows from a sample's target time. Its WebSocket server (127.0.0.1) shares no process
@@ -23,6 +25,7 @@ Foxglove server could not start, 8 the recording stopped: its disk filled or a w
 
 from __future__ import annotations
 
+import json
 import shutil
 import sys
 import time
@@ -34,10 +37,11 @@ from foxglove.messages import LogLevel
 
 from knee_ctl import _native
 from knee_ctl.config.resolved import encode_json
-from knee_ctl.config.scenario import Resolved
+from knee_ctl.config.scenario import Resolved, native_args
 from knee_ctl.control.drawn import DrawError, drawn_volume
 from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
+from knee_ctl.recording.bone import BlockFeed, BoneMesh
 from knee_ctl.recording.gate import OriginGate
 from knee_ctl.recording.mcap_writer import FILE_NAME, Recording
 from knee_ctl.wire.messages import COL, StateView
@@ -108,6 +112,36 @@ def _open_reader(prefix: str) -> _native.ReaderPort:
         return _native.ReaderPort(prefix, "knee-recorder")
 
 
+def _bone_feed(resolved: Resolved) -> tuple[BlockFeed, BoneMesh] | None:
+    """The material model's workpiece as the run starts, and its mesh, made before the run
+    does (None for eq. 6.18): the rig's own voxelisation of the scenario's workpiece."""
+    cutting_json = native_args(resolved)[3]
+    if json.loads(cutting_json).get("model") != "material":
+        return None
+    w = _native.workpiece_initial(cutting_json)
+    feed = BlockFeed(w["materials"], np.asarray(w["origin_m"]), float(w["voxel_m"]))
+    mesh = BoneMesh(feed.materials, feed.origin_m, feed.voxel_m)
+    # Its entities built now, stamped with the wall clock before the run (their log time is
+    # the run's start): at the first state the recorder has the host's cycles to keep up with.
+    mesh.entities(mesh.tiles(), time.time_ns())
+    return feed, mesh
+
+
+def _take_bone(reader: _native.ReaderPort, rec: Recording, feed: BlockFeed | None) -> int:
+    """The workpiece's samples since the last turn; the scene's bone at each set's time.
+    Returns how many samples came."""
+    if feed is None or rec.bone is None:
+        return 0
+    samples = reader.drain_workpiece()
+    for sample in samples:
+        feed.apply(sample)
+        # Each whole set at its own time, however late this turn: the scene's 5 Hz is the target's.
+        if feed.due():
+            rec.bone_now(feed.time_s, feed.materials)
+            feed.pending = False
+    return len(samples)
+
+
 def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | None, any_if_taken: bool = False) -> dict[str, object]:
     """`out` None: the Foxglove viewer's process (serves `port`, writes nothing). `any_if_taken`:
     a `port` another process holds (a second run, the default port) gives way to any free one."""
@@ -126,6 +160,8 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
             gate = OriginGate(rec.server.port, 0)
             note = f"Foxglove's port {port} is taken (another run?); this run's is {gate.port}"
         role.emit(live=gate.url, **({"note": note} if note else {}))
+    bone = _bone_feed(resolved)
+    feed = None if bone is None else bone[0]
     role.emit(ready=prefix)
     drawn = DrawnInForce(rec)
     final = False
@@ -141,6 +177,8 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
                     continue
                 now = time.time_ns()
                 rec.anchor(now - round(StateView(row).time_s * 1e9), now)
+                if bone is not None:
+                    rec.bone_start(bone[1].padded[1:-1, 1:-1, 1:-1], bone[0].origin_m, bone[0].voxel_m, bone[1])
                 # The target's silence counts from its first state: a start slower than
                 # TARGET_LOST_S (a loaded machine) is no silence, and ended the recording.
                 last_data = time.monotonic()
@@ -150,6 +188,7 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
             # The handpiece's and the host's samples first: they are due before the ticks
             # that follow them, and a chunk closes after a block of ticks.
             _take_side(reader, rec, drawn)
+            _take_bone(reader, rec, feed)
             if len(rows):
                 last_data = time.monotonic()
                 rec.states(rows)
@@ -167,7 +206,8 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
                 time.sleep(TURN_S)
                 before = rec.counts["cycles"] + rec.counts["commands"]
                 _take_side(reader, rec, drawn)
-                if rec.counts["cycles"] + rec.counts["commands"] > before:
+                # The workpiece's last blocks: the target sends them once its loop has ended.
+                if rec.counts["cycles"] + rec.counts["commands"] > before or _take_bone(reader, rec, feed):
                     quiet_since = time.monotonic()
     finally:
         if gate is not None:
@@ -177,6 +217,8 @@ def run_recorder(resolved: Resolved, prefix: str, out: Path | None, port: int | 
         except RuntimeError as e:  # the SDK's write failed (ENOSPC): the file ends at its last whole chunk
             stopped = f"{stopped or 'a write failed'}; run.mcap is cut at its last whole chunk ({e})"
     counts: dict[str, object] = {**rec.counts, "final": final, "telemetry_blocks_lost": reader.blocks_lost}
+    if feed is not None:
+        counts |= {"workpiece_samples": feed.seq, "workpiece_samples_lost": feed.lost, "workpiece_blocks": feed.blocks}
     if gate is not None:  # the viewer's: what its gate refused, and clients that gave their place
         counts |= {"refused": gate.refused, "evicted": gate.evicted}
     if stopped is not None:

@@ -176,3 +176,49 @@ def final_message(vertices_m: np.ndarray, triangles: np.ndarray, rgba: np.ndarra
     entity = SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=FINAL_ID, lifetime=forever, triangles=[_triangles(vertices_m, triangles, colours)])
     deletions = [SceneEntityDeletion(timestamp=t, type=SceneEntityDeletionType.MatchingId, id=tile_id(x)) for x in sorted(tiles)]
     return SceneUpdate(entities=[entity], deletions=deletions)
+
+
+class BlockFeed:
+    """The workpiece as the target's ``workpiece`` service leaves it (the real-time run, where
+    the rig is another process's): the grid at the start, made from the scenario as the rig
+    made it, with each sample's 8³ blocks written over it. A block arrives whole as it is now,
+    so a lost sample (a gap in ``seq``, counted) is mended by the block's next one."""
+
+    def __init__(self, materials: np.ndarray, origin_m: np.ndarray, voxel_m: float):
+        self.materials = np.array(materials, dtype=np.uint8, copy=True)
+        self.origin_m = np.asarray(origin_m, dtype=float).reshape(3)
+        self.voxel_m = float(voxel_m)
+        self.seq = 0
+        self.lost = 0
+        self.blocks = 0
+        self.time_s = 0.0
+        self.removed_m3 = 0.0
+        #: Samples applied since the grid was last shown, and whether blocks of them are still to come.
+        self.pending = False
+        self.more = False
+
+    def apply(self, sample: dict[str, object]) -> None:
+        """One sample of ``ReaderPort.drain_workpiece``; ValueError when it is not this grid's."""
+        dims = tuple(int(n) for n in sample["dims"])  # type: ignore[attr-defined]
+        if dims != self.materials.shape:
+            raise ValueError(f"workpiece sample of a {dims} grid, this run's is {self.materials.shape}")
+        seq = int(sample["seq"])  # type: ignore[call-overload]
+        if self.seq and seq > self.seq + 1:
+            self.lost += seq - self.seq - 1
+        self.seq = max(self.seq, seq)
+        blocks = np.asarray(sample["blocks"], dtype=np.int64)
+        voxels = np.asarray(sample["voxels"], dtype=np.uint8)
+        n = np.array(self.materials.shape)
+        for b, vox in zip(blocks.tolist(), voxels, strict=True):
+            lo = np.array(b) * BLOCK
+            e = np.minimum(BLOCK, n - lo)
+            self.materials[lo[0] : lo[0] + e[0], lo[1] : lo[1] + e[1], lo[2] : lo[2] + e[2]] = vox[: e[0], : e[1], : e[2]]
+        self.blocks += len(blocks)
+        self.time_s = max(self.time_s, float(sample["time_s"]))  # type: ignore[arg-type]
+        self.removed_m3 = float(sample["removed_m3"])  # type: ignore[arg-type]
+        self.more = bool(sample["more"])
+        self.pending = True
+
+    def due(self) -> bool:
+        """A whole set of changes has arrived since the grid was last shown."""
+        return self.pending and not self.more

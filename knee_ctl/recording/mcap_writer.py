@@ -243,11 +243,12 @@ class Recording:
         self.cutting_ch.log(ch.cutting_message(row), log_time=self.log_time_ns(float(row[0])))
         self.counts["cutting"] += 1
 
-    def bone_start(self, materials: np.ndarray, origin_m: np.ndarray, voxel_m: float) -> None:
-        """The workpiece at time 0: its whole surface in the scene."""
-        self.bone = BoneMesh(np.asarray(materials, dtype=np.uint8), np.asarray(origin_m, dtype=float), voxel_m)
+    def bone_start(self, materials: np.ndarray, origin_m: np.ndarray, voxel_m: float, mesh: BoneMesh | None = None) -> None:
+        """The workpiece at time 0: its whole surface in the scene (`mesh`: meshed, and its
+        entities built, before the run: a real-time reader has no time for it at the start)."""
+        self.bone = mesh if mesh is not None else BoneMesh(np.asarray(materials, dtype=np.uint8), np.asarray(origin_m, dtype=float), voxel_m)
         ns = self.log_time_ns(0.0)
-        self.bone_ch.log(self.bone.update_message(self.bone.tiles(), ns), log_time=ns)
+        self.bone_ch.log(self.bone.update_message(set() if mesh is not None else self.bone.tiles(), ns, everything=mesh is not None), log_time=ns)
         self.counts["bone_updates"] += 1
 
     def bone_now(self, time_s: float, materials: np.ndarray) -> None:

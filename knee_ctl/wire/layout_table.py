@@ -75,6 +75,17 @@ _DOCS = {
     ("HandInput", "on_handle"): "1 holds the handle, 0 off",
     ("HandInput", "seq"): "strictly increasing; stale numbers are refused",
     ("HandInput", "anchor_m"): "X_E2 of eq. 5.49, base frame, m",
+    ("WorkpieceBlocks", "layout_version"): "1 (its own version)",
+    ("WorkpieceBlocks", "count"): f"blocks used, at most {_native.WORKPIECE_MAX_BLOCKS}",
+    ("WorkpieceBlocks", "seq"): "increments by one per sample: a gap is a sample lost",
+    ("WorkpieceBlocks", "time_s"): "s, target time of the tick after which the blocks were taken",
+    ("WorkpieceBlocks", "removed_m3"): "m³ removed so far",
+    ("WorkpieceBlocks", "origin_m"): "the grid's lowest corner, base frame, m",
+    ("WorkpieceBlocks", "voxel_m"): "m, the voxels' edge",
+    ("WorkpieceBlocks", "dims"): "voxels along x, y, z",
+    ("WorkpieceBlocks", "more"): "1: blocks taken before `time_s` follow in the next samples",
+    ("WorkpieceBlocks", "blocks"): "(bi, bj, bk) of each 8³ block: voxels 8bi..8bi + 8, …",
+    ("WorkpieceBlocks", "voxels"): "each block's 512 material codes (0 empty), (i, j, k) at (i·8 + j)·8 + k; past the grid 0",
 }
 
 
@@ -84,7 +95,7 @@ def markdown() -> str:
     lines = [
         f"Layout version {v}; little-endian, `#[repr(C)]`, no padding; iceoryx2 type names "
         f"`knee_ctl.Command.v{v}`, `knee_ctl.State.v{v}`, `knee_ctl.TelemetryBlock.v{v}`; the samples of the other services carry "
-        "versions of their own (`knee_ctl.Handpiece.v1`, `knee_ctl.HostCycle.v1`, `knee_ctl.DrawnConstraint.v1`, `knee_ctl.HandInput.v1`, `knee_ctl.CanFrame.v1`).",
+        "versions of their own (`knee_ctl.Handpiece.v1`, `knee_ctl.HostCycle.v1`, `knee_ctl.DrawnConstraint.v1`, `knee_ctl.HandInput.v1`, `knee_ctl.CanFrame.v1`, `knee_ctl.WorkpieceBlocks.v1`).",
         "",
         "| struct | field | offset | bytes | type | meaning |",
         "| --- | --- | ---: | ---: | --- | --- |",

@@ -16,7 +16,7 @@ pub const VOXEL_DEFAULT_M: f64 = 0.2e-3;
 pub const VOXEL_MIN_M: f64 = 0.05e-3;
 pub const VOXEL_MAX_M: f64 = 1e-3;
 /// Edge of a change-tracking block, voxels.
-pub const BLOCK: usize = 8;
+pub const BLOCK: usize = knee_hal::WORKPIECE_BLOCK;
 
 /// Where a grid lies and how fine it is.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -314,6 +314,47 @@ impl Grid {
         }
     }
 
+    /// Takes up to `out.len()` of the blocks changed since they were last taken, lowest index
+    /// first, into `out`, clearing only their bits (the rest wait for the next call: a feed
+    /// of bounded samples). Returns how many; allocates nothing.
+    pub fn take_changed_blocks_upto(&mut self, out: &mut [[u32; 3]]) -> usize {
+        let [_, by, bz] = self.blocks;
+        let mut n = 0;
+        for (w, word) in self.changed.iter_mut().enumerate() {
+            while *word != 0 && n < out.len() {
+                let b = w * 64 + word.trailing_zeros() as usize;
+                out[n] = [(b / (by * bz)) as u32, ((b / bz) % by) as u32, (b % bz) as u32];
+                n += 1;
+                *word &= *word - 1;
+            }
+            if n == out.len() {
+                break;
+            }
+        }
+        n
+    }
+
+    /// Whether any block changed since its bits were last taken.
+    pub fn any_changed(&self) -> bool {
+        self.changed.iter().any(|&w| w != 0)
+    }
+
+    /// The voxels of block (bi, bj, bk) into `out`, (i, j, k) at (i·8 + j)·8 + k within the
+    /// block; those past the grid's end read 0.
+    pub fn copy_block(&self, b: [u32; 3], out: &mut [u8; BLOCK * BLOCK * BLOCK]) {
+        let [nx, ny, nz] = self.spec.dims;
+        let [i0, j0, k0] = [b[0] as usize * BLOCK, b[1] as usize * BLOCK, b[2] as usize * BLOCK];
+        out.fill(0);
+        let kn = BLOCK.min(nz.saturating_sub(k0));
+        for di in 0..BLOCK.min(nx.saturating_sub(i0)) {
+            for dj in 0..BLOCK.min(ny.saturating_sub(j0)) {
+                let src = ((i0 + di) * ny + j0 + dj) * nz + k0;
+                let dst = (di * BLOCK + dj) * BLOCK;
+                out[dst..dst + kn].copy_from_slice(&self.data[src..src + kn]);
+            }
+        }
+    }
+
     /// The voxels of a z extent [z0, z1] (clamped to the grid): whole ones between two ends
     /// that it covers in part. For [`Grid::column_integral_at`].
     #[inline]
@@ -564,5 +605,40 @@ mod tests {
         assert!(Grid::from_bytes(*g.spec(), vec![0; 3]).err().unwrap().contains("3 bytes"));
         let copy = Grid::from_bytes(*g.spec(), g.bytes().to_vec()).unwrap();
         assert_eq!(copy.count(Material::Foam), g.count(Material::Foam));
+    }
+
+    #[test]
+    fn changed_blocks_are_taken_a_few_at_a_time_with_their_voxels() {
+        let mut g = block(0.2e-3, [6e-3, 6e-3, 4e-3]);
+        let mut removed = [0u64; MATERIALS];
+        for i in [0, 9, 17, 25] {
+            g.clear(i, 3, 0, 19, &mut removed);
+        }
+        let mut out = [[0u32; 3]; 3];
+        let mut all = Vec::new();
+        loop {
+            let n = g.take_changed_blocks_upto(&mut out);
+            all.extend_from_slice(&out[..n]);
+            if n < out.len() {
+                break;
+            }
+        }
+        assert!(!g.any_changed());
+        let mut expected = Vec::new();
+        for bi in [0u32, 1, 2, 3] {
+            for bk in 0..2u32 {
+                expected.push([bi, 0, bk]);
+            }
+        }
+        assert_eq!(all, expected);
+        let mut vox = [9u8; 512];
+        g.copy_block([1, 0, 0], &mut vox);
+        let [_, ny, nz] = g.spec().dims;
+        for (n, &v) in vox.iter().enumerate() {
+            let (i, j, k) = (8 + n / 64, (n / 8) % 8, n % 8);
+            assert_eq!(v, g.bytes()[(i * ny + j) * nz + k], "voxel {i} {j} {k}");
+        }
+        g.copy_block([3, 3, 2], &mut vox);
+        assert!(vox[(7 * 8 + 7) * 8 + 7] == 0, "past the grid's end reads 0");
     }
 }

@@ -219,4 +219,7 @@ impl<R: Rig> Rig for FaultRig<R> {
     fn workpiece_view(&self) -> Option<WorkpieceView<'_>> {
         self.inner.workpiece_view()
     }
+    fn take_workpiece_blocks(&mut self, blocks: &mut [[u32; 3]], voxels: &mut [[u8; knee_hal::WORKPIECE_BLOCK_VOXELS]]) -> Option<usize> {
+        self.inner.take_workpiece_blocks(blocks, voxels)
+    }
 }

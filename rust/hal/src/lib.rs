@@ -167,7 +167,20 @@ pub trait Rig {
     fn workpiece_view(&self) -> Option<WorkpieceView<'_>> {
         None
     }
+
+    /// A simulated workpiece's changes, for a viewer: up to `blocks.len()` of the 8³ voxel
+    /// blocks changed since last taken, their indices into `blocks` and their voxels into
+    /// `voxels` (see [`WORKPIECE_BLOCK`]); returns how many. Bounded and allocation-free, so a
+    /// target may call it between two ticks. None without a workpiece.
+    fn take_workpiece_blocks(&mut self, _blocks: &mut [[u32; 3]], _voxels: &mut [[u8; WORKPIECE_BLOCK_VOXELS]]) -> Option<usize> {
+        None
+    }
 }
+
+/// Voxels along a workpiece change block's edge ([`Rig::take_workpiece_blocks`]).
+pub const WORKPIECE_BLOCK: usize = 8;
+/// Voxels in a change block, (i, j, k) at (i·8 + j)·8 + k.
+pub const WORKPIECE_BLOCK_VOXELS: usize = WORKPIECE_BLOCK * WORKPIECE_BLOCK * WORKPIECE_BLOCK;
 
 /// A boxed rig (one chosen by name from a [`registry::RigRegistry`]) is a rig.
 impl<R: Rig + ?Sized> Rig for Box<R> {
@@ -201,6 +214,9 @@ impl<R: Rig + ?Sized> Rig for Box<R> {
     }
     fn workpiece_view(&self) -> Option<WorkpieceView<'_>> {
         (**self).workpiece_view()
+    }
+    fn take_workpiece_blocks(&mut self, blocks: &mut [[u32; 3]], voxels: &mut [[u8; WORKPIECE_BLOCK_VOXELS]]) -> Option<usize> {
+        (**self).take_workpiece_blocks(blocks, voxels)
     }
 }
 

@@ -101,6 +101,42 @@ fn workpiece_dict<'py>(py: Python<'py>, rig: &BoxedRig) -> PyResult<Option<Bound
     Ok(Some(d.into_any()))
 }
 
+fn workpiece_sample<'py>(py: Python<'py>, w: &layout::WorkpieceBlocks) -> PyResult<Bound<'py, PyDict>> {
+    if w.layout_version != layout::WORKPIECE_LAYOUT_VERSION || w.count as usize > layout::WORKPIECE_MAX_BLOCKS {
+        return Err(errors::dpm(format!("workpiece: layout_version {} with {} blocks refused", w.layout_version, w.count)));
+    }
+    let n = w.count as usize;
+    let d = PyDict::new(py);
+    d.set_item("seq", w.seq)?;
+    d.set_item("time_s", w.time_s)?;
+    d.set_item("removed_m3", w.removed_m3)?;
+    d.set_item("origin_m", w.origin_m.to_vec())?;
+    d.set_item("voxel_m", w.voxel_m)?;
+    d.set_item("dims", w.dims.to_vec())?;
+    d.set_item("more", w.more != 0)?;
+    d.set_item("blocks", PyArray1::from_vec(py, w.blocks[..n].iter().flatten().map(|&x| x as i64).collect()).reshape([n, 3])?)?;
+    d.set_item("voxels", PyArray1::from_slice(py, w.voxels[..n].as_flattened()).reshape([n, 8, 8, 8])?)?;
+    Ok(d)
+}
+
+/// The material model's workpiece as a run starts, made from the cutting JSON as the
+/// simulated rig makes it (a reader's starting grid, which the `workpiece` service's changes
+/// then update): the dict of `Target.workpiece` without the tally. ConfigError names a bad field.
+#[pyfunction]
+fn workpiece_initial<'py>(py: Python<'py>, cutting_json: &str) -> PyResult<Bound<'py, PyAny>> {
+    let cutting: firmware_sim::CuttingConfig = serde_json::from_str(cutting_json).map_err(|e| errors::config(format!("cutting: {e}")))?;
+    let firmware_sim::CuttingConfig::Material(m) = cutting else {
+        return Err(errors::config("cutting: eq. 6.18's model has no workpiece grid"));
+    };
+    let w = firmware_sim::workpiece::Workpiece::new(&m, 0.0).map_err(errors::config)?;
+    let spec = w.grid().spec();
+    let d = PyDict::new(py);
+    d.set_item("materials", PyArray1::from_slice(py, w.grid().bytes()).reshape(spec.dims)?)?;
+    d.set_item("origin_m", spec.origin_m.to_vec())?;
+    d.set_item("voxel_m", spec.voxel_m)?;
+    Ok(d.into_any())
+}
+
 /// The rig drivers the target knows: (name, summary) pairs.
 #[pyfunction]
 fn rig_drivers() -> Vec<(&'static str, &'static str)> {
@@ -659,6 +695,29 @@ impl ReaderPort {
         Ok(out)
     }
 
+    /// Every workpiece sample received since the last call, oldest first, as dicts: `seq`,
+    /// `time_s`, `removed_m3`, `origin_m`, `voxel_m`, `dims`, `more` (blocks taken before
+    /// `time_s` follow in the next samples), `blocks` ((n, 3) block indices) and `voxels`
+    /// ((n, 8, 8, 8) uint8 codes, voxel (i, j, k) of block b at 8b + (i, j, k); past the grid 0).
+    fn drain_workpiece<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        let mut out = Vec::new();
+        let mut failed = None;
+        self.inner
+            .drain_workpiece(|w| {
+                if failed.is_some() {
+                    return;
+                }
+                if let Err(e) = workpiece_sample(py, w).map(|d| out.push(d)) {
+                    failed = Some(e);
+                }
+            })
+            .map_err(errors::dpm)?;
+        match failed {
+            Some(e) => Err(e),
+            None => Ok(out),
+        }
+    }
+
     /// Sends a drawn closed curve ((n, 2) array, m) to the host; returns its sequence number.
     fn publish_constraint(&mut self, points_m: numpy::PyReadonlyArray2<f64>) -> PyResult<u64> {
         let a = points_m.as_array();
@@ -873,6 +932,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("HANDPIECE_FLAGS", flags(py, &handpiece_flags::NAMED)?)?;
     m.add("DRAWN_RESULTS", flags(py, &drawn_result::NAMED)?)?;
     m.add("DRAWN_MAX_POINTS", DRAWN_MAX_POINTS)?;
+    m.add("WORKPIECE_MAX_BLOCKS", layout::WORKPIECE_MAX_BLOCKS)?;
     m.add("CAN_FRAME_FLAGS", flags(py, &can_frame_flags::NAMED)?)?;
     m.add("CUTTING_LIMITS", from_json(py, &firmware_sim::workpiece::limits_json())?)?;
     m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
@@ -885,6 +945,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check_target_config, m)?)?;
     m.add_function(wrap_pyfunction!(check_cutting, m)?)?;
     m.add_function(wrap_pyfunction!(workpiece_grid, m)?)?;
+    m.add_function(wrap_pyfunction!(workpiece_initial, m)?)?;
     m.add_function(wrap_pyfunction!(run_files, m)?)?;
     m.add_function(wrap_pyfunction!(dpm_layout, m)?)?;
     m.add_function(wrap_pyfunction!(bench_jitter, m)?)?;

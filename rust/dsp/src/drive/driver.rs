@@ -79,6 +79,11 @@ pub trait Link {
     fn publish_telemetry(&mut self, block: &TelemetryBlock) -> Result<(), String>;
     /// The host's wake-up, once per host period.
     fn wake_host(&mut self) -> Result<(), String>;
+    /// After a tick's work and its compute time are done, before the next deadline: bounded
+    /// work that is not the control cycle's (the workpiece's changes for the readers). A
+    /// failure here is the link's to count: it never reaches the control cycle.
+    #[inline]
+    fn between_ticks<R: Rig>(&mut self, _rig: &mut R, _state: &State) {}
 }
 
 /// The parts of a tick, in the order [`Driver::step`] runs them.
@@ -259,6 +264,11 @@ impl<R: Rig> Driver<R> {
         &self.rig
     }
 
+    /// The rig, for the work a link does between ticks and after the run.
+    pub fn rig_mut(&mut self) -> &mut R {
+        &mut self.rig
+    }
+
     /// The index after the last tick run (where a new clock starts).
     pub fn next_tick(&self) -> u64 {
         self.next_tick
@@ -400,6 +410,7 @@ impl<R: Rig> Driver<R> {
             let beat = clock.wait();
             let state = self.step(&beat, link, probe);
             clock.done();
+            link.between_ticks(&mut self.rig, &state);
             n += 1;
             last = Some(state);
             if state.flags & state_flags::FINAL != 0 {

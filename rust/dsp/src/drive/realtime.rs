@@ -6,7 +6,7 @@ use crate::drive::driver::{Beat, Clock, Driver, NoProbe, RigFaults};
 use crate::drive::timing::{apply_realtime, stop_requested, LoopTiming, RealtimeGranted, RealtimeSetup, Ticker};
 use crate::tick::limits::REALTIME_TICKS_PER_HOST_MIN;
 use crate::wire::layout::{SafeCause, State};
-use crate::wire::ports::{IntakeCounts, TargetPorts};
+use crate::wire::ports::{IntakeCounts, TargetPorts, WorkpieceCounts};
 use knee_hal::Rig;
 
 pub use crate::drive::timing::install_stop_signals;
@@ -98,6 +98,8 @@ pub struct RunReport {
     pub rig_faults: RigFaults,
     /// What the OS granted of [`RealtimeOptions::setup`], with a warning for each refusal.
     pub granted: RealtimeGranted,
+    /// The workpiece's changes sent to the readers (all zero without a workpiece).
+    pub workpiece: WorkpieceCounts,
 }
 
 impl RunReport {
@@ -118,6 +120,7 @@ impl RunReport {
             "foreign_hands": self.intake.foreign_hands,
             "foreign_handpiece": self.intake.foreign_handpiece,
             "realtime": self.granted.to_json(),
+            "workpiece_feed": {"samples": self.workpiece.samples, "blocks": self.workpiece.blocks, "errors": self.workpiece.errors, "first_error": self.workpiece.first_error},
             "rig_faults": {
                 "count": self.rig_faults.count,
                 "first": self.rig_faults.first.map(|(tick, f)| serde_json::json!({"tick": tick, "fault": f.describe(), "cause": SafeCause::NAMES[SafeCause::of_rig(&f) as usize]})),
@@ -146,6 +149,12 @@ pub fn run<R: Rig>(driver: &mut Driver<R>, ports: &TargetPorts, opts: &RealtimeO
     let run = driver.run(&mut clock, &mut &*ports, &mut NoProbe, None);
     driver.deactivate(); // the final tick did; a failed run did not reach one
     let final_state = run?;
+    // What the last samples did not carry, now the loop has ended; paced so that a reader
+    // polling every few tens of ms keeps its buffer.
+    while ports.feed_workpiece(driver.rig_mut(), &final_state, true) {
+        std::thread::sleep(core::time::Duration::from_millis(2));
+    }
+    let workpiece = ports.workpiece_counts();
     let overruns = clock.overruns();
     let (hands_accepted, hands_rejected) = driver.hand_counts();
     let (handpiece_accepted, handpiece_rejected) = driver.handpiece_counts();
@@ -163,5 +172,6 @@ pub fn run<R: Rig>(driver: &mut Driver<R>, ports: &TargetPorts, opts: &RealtimeO
         commands_lost,
         rig_faults,
         granted,
+        workpiece,
     })
 }

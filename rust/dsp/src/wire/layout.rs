@@ -12,8 +12,9 @@
 use iceoryx2::prelude::ZeroCopySend;
 use knee_hal::JOINTS;
 
-/// Bumped on any change to [`Command`], [`State`] or [`TelemetryBlock`].
-pub const LAYOUT_VERSION: u32 = 5;
+/// Bumped on any change to [`Command`], [`State`] or [`TelemetryBlock`], and to the set of
+/// services (6: the `workpiece` service).
+pub const LAYOUT_VERSION: u32 = 6;
 
 /// Ticks per telemetry sample.
 pub const TELEMETRY_BLOCK: usize = 32;
@@ -196,7 +197,7 @@ impl Rejection {
 /// Cartesian stiffness's joint image Jᵀ K J (eq. 5.31) needs no special case.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "dpm", derive(ZeroCopySend), type_name("knee_ctl.Command.v5"))]
+#[cfg_attr(feature = "dpm", derive(ZeroCopySend), type_name("knee_ctl.Command.v6"))]
 pub struct Command {
     pub layout_version: u32,
     /// [`command_flags`]
@@ -247,7 +248,7 @@ pub struct Command {
 /// Target → host, every tick (Ts2); also the row of the full-rate telemetry.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "dpm", derive(ZeroCopySend), type_name("knee_ctl.State.v5"))]
+#[cfg_attr(feature = "dpm", derive(ZeroCopySend), type_name("knee_ctl.State.v6"))]
 pub struct State {
     pub layout_version: u32,
     /// [`state_flags`]
@@ -430,10 +431,63 @@ impl DrawnConstraint {
     }
 }
 
+/// Bumped on any change to [`WorkpieceBlocks`].
+pub const WORKPIECE_LAYOUT_VERSION: u32 = 1;
+
+/// Change blocks a [`WorkpieceBlocks`] sample carries (32 KiB of voxels).
+pub const WORKPIECE_MAX_BLOCKS: usize = 64;
+
+/// Target → readers (the recorder, the live view), between ticks at 5 Hz while material goes:
+/// the simulated workpiece's 8³ voxel blocks changed since the last sample, each whole as it
+/// is now, so a later sample of a block supersedes a lost one. Never read for control.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(feature = "dpm", derive(ZeroCopySend), type_name("knee_ctl.WorkpieceBlocks.v1"))]
+pub struct WorkpieceBlocks {
+    pub layout_version: u32,
+    /// Blocks used of `blocks` and `voxels`.
+    pub count: u32,
+    /// Increments by one per sample: a gap is a sample a reader lost.
+    pub seq: u64,
+    /// Target time of the tick after which the blocks were taken, s.
+    pub time_s: f64,
+    /// The material removed so far, m³.
+    pub removed_m3: f64,
+    /// The grid's lowest corner in the base frame, m, and its voxels' edge, m.
+    pub origin_m: [f64; 3],
+    pub voxel_m: f64,
+    /// Voxels along x, y, z.
+    pub dims: [u32; 3],
+    /// 1: blocks changed before this sample's time are still to come in the next samples.
+    pub more: u32,
+    /// Block (bi, bj, bk) holds voxels 8bi..8bi + 8, …
+    pub blocks: [[u32; 3]; WORKPIECE_MAX_BLOCKS],
+    /// Each block's voxel codes (0 empty), (i, j, k) at (i·8 + j)·8 + k; past the grid's end 0.
+    pub voxels: [[u8; knee_hal::WORKPIECE_BLOCK_VOXELS]; WORKPIECE_MAX_BLOCKS],
+}
+
+impl WorkpieceBlocks {
+    pub fn zeroed() -> WorkpieceBlocks {
+        WorkpieceBlocks {
+            layout_version: WORKPIECE_LAYOUT_VERSION,
+            count: 0,
+            seq: 0,
+            time_s: 0.0,
+            removed_m3: 0.0,
+            origin_m: [0.0; 3],
+            voxel_m: 0.0,
+            dims: [0; 3],
+            more: 0,
+            blocks: [[0; 3]; WORKPIECE_MAX_BLOCKS],
+            voxels: [[0; knee_hal::WORKPIECE_BLOCK_VOXELS]; WORKPIECE_MAX_BLOCKS],
+        }
+    }
+}
+
 /// Target → host: [`TELEMETRY_BLOCK`] consecutive states, so the host records every tick.
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
-#[cfg_attr(feature = "dpm", derive(ZeroCopySend), type_name("knee_ctl.TelemetryBlock.v5"))]
+#[cfg_attr(feature = "dpm", derive(ZeroCopySend), type_name("knee_ctl.TelemetryBlock.v6"))]
 pub struct TelemetryBlock {
     pub layout_version: u32,
     /// Valid entries in `states` (the last block of a run may be partial).
@@ -812,11 +866,12 @@ pub fn describe_layout() -> Vec<FieldInfo> {
     v.extend(describe!(DrawnConstraint: layout_version, count, seq, points_m));
     v.extend(describe!(HandInput: layout_version, on_handle, seq, anchor_m));
     v.extend(describe!(CanFrame: layout_version, arbitration_id, flags, dlc, seq, time_s, data));
+    v.extend(describe!(WorkpieceBlocks: layout_version, count, seq, time_s, removed_m3, origin_m, voxel_m, dims, more, blocks, voxels));
     v
 }
 
 /// Size in bytes of each DPM struct.
-pub fn struct_sizes() -> [(&'static str, usize); 8] {
+pub fn struct_sizes() -> [(&'static str, usize); 9] {
     [
         ("Command", core::mem::size_of::<Command>()),
         ("State", core::mem::size_of::<State>()),
@@ -826,6 +881,7 @@ pub fn struct_sizes() -> [(&'static str, usize); 8] {
         ("DrawnConstraint", core::mem::size_of::<DrawnConstraint>()),
         ("HandInput", core::mem::size_of::<HandInput>()),
         ("CanFrame", core::mem::size_of::<CanFrame>()),
+        ("WorkpieceBlocks", core::mem::size_of::<WorkpieceBlocks>()),
     ]
 }
 

@@ -1,24 +1,29 @@
 //! The dual-ported memory over iceoryx2 (docs/architecture.md §4).
 //!
-//! Nine services under a per-run prefix: `command` (host → target), `state` and `telemetry`
+//! Ten services under a per-run prefix: `command` (host → target), `state` and `telemetry`
 //! (target → host and readers), the `wakeup` event, `handpiece` (handpiece process → target,
 //! host and readers: the CAN devices' state, which the target acts on itself), `cycle` (host →
 //! readers: what each host cycle decided), `constraint` (live view → host: a drawn curve),
 //! `hand` (live view or script → target: the simulated operator's hand of eq. 5.49, not part
 //! of the robot's command; a real rig ignores it), and `can` (handpiece process → readers: every
-//! frame on its bus, for the log). The prefix is also iceoryx2's file prefix, so the
+//! frame on its bus, for the log), and `workpiece` (target → readers: the simulated workpiece's
+//! changed blocks, between ticks). The prefix is also iceoryx2's file prefix, so the
 //! shared-memory files of one run carry its name and two runs can never meet. Publish–
 //! subscribe with a buffer of one and safe overflow is "latest value" memory: each sample is a
 //! whole snapshot, so no read is ever torn, and a slow reader never blocks the target.
 
 use crate::drive::driver::Link;
-use crate::wire::layout::{CanFrame, Command, DrawnConstraint, HandInput, HandpieceSample, HostCycle, State, TelemetryBlock};
+use crate::wire::layout::{
+    CanFrame, Command, DrawnConstraint, HandInput, HandpieceSample, HostCycle, State, TelemetryBlock, WorkpieceBlocks, WORKPIECE_MAX_BLOCKS,
+};
+use core::cell::RefCell;
 use core::time::Duration;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use knee_hal::Rig;
 
 /// Commands the target can receive between two ticks.
 pub const COMMAND_BUFFER: usize = 8;
@@ -31,6 +36,12 @@ pub const CYCLE_BUFFER: usize = 64;
 
 /// CAN frames a reader can hold before the oldest is dropped (a gap in their `seq`).
 pub const CAN_BUFFER: usize = 512;
+
+/// Workpiece samples a reader can hold (33 KiB each) before the oldest is dropped.
+pub const WORKPIECE_BUFFER: usize = 16;
+
+/// The workpiece's changes go out this often while material goes, target time, s (5 Hz).
+pub const WORKPIECE_EVERY_S: f64 = 0.2;
 
 fn err(what: &str, e: impl core::fmt::Debug) -> String {
     format!("DPM: {what}: {e:?}")
@@ -340,6 +351,7 @@ struct Services {
     cycle: PubSubFactory<HostCycle>,
     constraint: PubSubFactory<DrawnConstraint>,
     can: PubSubFactory<CanFrame>,
+    workpiece: PubSubFactory<WorkpieceBlocks>,
 }
 
 /// Readers other than the host and the target a run may have (live view, recorder, Foxglove
@@ -433,7 +445,10 @@ fn services(node: &Node<ipc::Service>, prefix: &str) -> Result<Services, String>
     // Three readers: the host, which may swap it in, and the recorder and the Foxglove viewer,
     // which draw the one in force.
     let constraint = pub_sub(node, prefix, PubSub { name: "constraint", buffer: 4, history: 0, publishers: 1, subscribers: 3 })?;
-    Ok(Services { command, state, telemetry, wakeup, hand, handpiece, cycle, constraint, can })
+    // The simulated workpiece's changed blocks, for the readers' scene; a slow reader loses
+    // the oldest (a gap in `seq`), never the target's tick.
+    let workpiece = pub_sub(node, prefix, PubSub { name: "workpiece", buffer: WORKPIECE_BUFFER, history: 0, publishers: 1, subscribers: MAX_READERS })?;
+    Ok(Services { command, state, telemetry, wakeup, hand, handpiece, cycle, constraint, can, workpiece })
 }
 
 /// The writers a target takes samples from, as the launcher hands them down.
@@ -461,8 +476,29 @@ pub struct TargetPorts {
     wakeup: Notifier<ipc::Service>,
     hand: Gated<HandInput>,
     handpiece: Gated<HandpieceSample>,
+    workpiece: Publisher<ipc::Service, WorkpieceBlocks, ()>,
+    feed: RefCell<WorkpieceFeed>,
     _services: Services,
     _node: Node<ipc::Service>,
+}
+
+/// The workpiece's feed: its sample, made once, and where it stands.
+struct WorkpieceFeed {
+    sample: Box<WorkpieceBlocks>,
+    next_s: f64,
+    /// Blocks taken before the last sample's time still wait (a full sample went out).
+    more: bool,
+    counts: WorkpieceCounts,
+}
+
+/// What the workpiece's feed sent over a run.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct WorkpieceCounts {
+    pub samples: u64,
+    pub blocks: u64,
+    /// Samples that could not be sent (the first error's text); the run goes on.
+    pub errors: u64,
+    pub first_error: Option<String>,
 }
 
 impl TargetPorts {
@@ -479,6 +515,8 @@ impl TargetPorts {
             wakeup: s.wakeup.notifier_builder().create().map_err(|e| err("wakeup notifier", e))?,
             hand: Gated::new(s.hand.subscriber_builder().buffer_size(1).create().map_err(|e| err("hand subscriber", e))?, writers.hand),
             handpiece: Gated::new(s.handpiece.subscriber_builder().buffer_size(1).create().map_err(|e| err("handpiece subscriber", e))?, writers.handpiece),
+            workpiece: writer(&s.workpiece, "workpiece publisher")?,
+            feed: RefCell::new(WorkpieceFeed { sample: Box::new(WorkpieceBlocks::zeroed()), next_s: 0.0, more: false, counts: WorkpieceCounts::default() }),
             _services: s,
             _node: node,
         })
@@ -522,6 +560,57 @@ impl TargetPorts {
     #[inline]
     pub fn wake_host(&self) -> Result<(), String> {
         self.wakeup.notify().map(|_| ()).map_err(|e| err("notifying host", e))
+    }
+
+    /// Between two ticks: every [`WORKPIECE_EVERY_S`] of target time, and at once while
+    /// blocks wait, at most one sample of the rig's changed blocks (none without a workpiece
+    /// or without changes). Bounded: [`WORKPIECE_MAX_BLOCKS`] blocks copied; allocates nothing.
+    /// With `flush`, due whatever the time (after the loop). Returns whether blocks still wait.
+    pub fn feed_workpiece<R: Rig>(&self, rig: &mut R, state: &State, flush: bool) -> bool {
+        let mut feed = self.feed.borrow_mut();
+        if !(flush || feed.more || state.time_s >= feed.next_s) {
+            return false;
+        }
+        if !feed.more {
+            feed.next_s = state.time_s + WORKPIECE_EVERY_S;
+        }
+        let f = &mut *feed;
+        let s = &mut *f.sample;
+        let n = rig.take_workpiece_blocks(&mut s.blocks, &mut s.voxels).unwrap_or_default();
+        f.more = n == WORKPIECE_MAX_BLOCKS;
+        if n == 0 {
+            return false;
+        }
+        if let Some(w) = rig.workpiece_view() {
+            s.origin_m = w.origin_m;
+            s.voxel_m = w.voxel_m;
+            s.dims = [w.dims[0] as u32, w.dims[1] as u32, w.dims[2] as u32];
+            s.removed_m3 = w.removed_m3;
+        }
+        s.count = n as u32;
+        s.seq += 1;
+        s.time_s = state.time_s;
+        s.more = f.more as u32;
+        let sent = self
+            .workpiece
+            .loan_uninit()
+            .map_err(|e| err("loaning workpiece", e))
+            .and_then(|l| l.write_payload(*s).send().map_err(|e| err("publishing workpiece", e)));
+        match sent {
+            Ok(_) => {
+                f.counts.samples += 1;
+                f.counts.blocks += n as u64;
+            }
+            Err(e) => {
+                f.counts.errors += 1;
+                f.counts.first_error.get_or_insert(e);
+            }
+        }
+        f.more
+    }
+
+    pub fn workpiece_counts(&self) -> WorkpieceCounts {
+        self.feed.borrow().counts.clone()
     }
 }
 
@@ -733,6 +822,7 @@ pub struct ReaderPorts {
     handpiece: Gated<HandpieceSample>,
     can: Gated<CanFrame>,
     command: Gated<Command>,
+    workpiece: Gated<WorkpieceBlocks>,
     constraint: Option<Pub<DrawnConstraint>>,
     drawings: Option<Gated<DrawnConstraint>>,
     _services: Services,
@@ -756,6 +846,10 @@ impl ReaderPorts {
             handpiece: Gated::new(s.handpiece.subscriber_builder().create().map_err(|e| err("handpiece subscriber", e))?, Allowed::First),
             can: Gated::new(s.can.subscriber_builder().buffer_size(CAN_BUFFER).create().map_err(|e| err("can subscriber", e))?, Allowed::First),
             command: Gated::new(s.command.subscriber_builder().buffer_size(COMMAND_BUFFER).create().map_err(|e| err("command subscriber", e))?, Allowed::First),
+            workpiece: Gated::new(
+                s.workpiece.subscriber_builder().buffer_size(WORKPIECE_BUFFER).create().map_err(|e| err("workpiece subscriber", e))?,
+                Allowed::First,
+            ),
             constraint,
             drawings: None,
             _services: s,
@@ -813,6 +907,11 @@ impl ReaderPorts {
         self.can.each("receiving can", f)
     }
 
+    /// Every workpiece sample received since the last call, oldest first.
+    pub fn drain_workpiece(&self, f: impl FnMut(&WorkpieceBlocks)) -> Result<(), String> {
+        self.workpiece.each("receiving workpiece", f)
+    }
+
     pub fn latest_handpiece(&self) -> Result<Option<HandpieceSample>, String> {
         self.handpiece.latest("receiving handpiece")
     }
@@ -860,6 +959,11 @@ impl Link for &TargetPorts {
     #[inline]
     fn wake_host(&mut self) -> Result<(), String> {
         TargetPorts::wake_host(self)
+    }
+
+    #[inline]
+    fn between_ticks<R: Rig>(&mut self, rig: &mut R, state: &State) {
+        self.feed_workpiece(rig, state, false);
     }
 }
 

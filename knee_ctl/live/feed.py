@@ -14,6 +14,7 @@ from __future__ import annotations
 import collections
 import threading
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -23,6 +24,8 @@ from knee_ctl.constraint import Constraint
 COMPUTE_RING = 512
 #: Host-cycle state rows kept for the frame builder's cut region (10 s at Ts1 = 5 ms).
 ROW_QUEUE = 2048
+#: Workpiece samples kept for the frame builder (a few seconds at 5 Hz; each is whole blocks).
+WORKPIECE_QUEUE = 256
 
 
 @dataclass
@@ -40,6 +43,8 @@ class LiveFeed:
         self.cycle: tuple[np.ndarray, int, float, float, int] | None = None
         #: Every cycle's state row, for the frame builder to trace the cut region from.
         self.rows: collections.deque[np.ndarray] = collections.deque(maxlen=ROW_QUEUE)
+        #: The target's workpiece samples (``ReaderPort.drain_workpiece``), for the cut region.
+        self.workpiece: collections.deque[dict[str, Any]] = collections.deque(maxlen=WORKPIECE_QUEUE)
         self.compute_s = np.zeros(COMPUTE_RING)
         self.cycles = 0
         self.initial = constraint

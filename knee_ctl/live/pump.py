@@ -36,6 +36,7 @@ class DpmPump:
         if row is not None:
             self.row = row
             self.final = StateView(row).final
+        self.feed.workpiece.extend(self.port.drain_workpiece())
         cycle = self.port.latest_cycle()
         if cycle is not None and self.row is not None:
             zone, _seq, _tick, time_s, distance_m, compute_s, _swaps, _rearm, drawn_seq, drawn_result = cycle

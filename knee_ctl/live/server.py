@@ -9,7 +9,7 @@ many, shares a process with the host's cycle.
 GET  /                 the page (index.html, live.js, live.css)
 GET  /api/config       fixed facts of the run (monitor region, z-range, hand model)
 GET  /api/constraint   the constraint in force: zone boundaries at the cutter's height
-GET  /api/cut[?from=N]  the cut region's points from the N-th on (all without from)
+GET  /api/cut[?from=N]  the cut region from its N-th entry on (all without from): the cutter's path, or with a workpiece the material removed (config.cut_kind)
 GET  /api/stream       Server-Sent Events, one frame per 1/FRAME_HZ s
 POST /api/hand         {"x_m", "y_m", ["z_m"], "on_handle"}: the mouse's hand (eq. 5.49's X_E2)
 POST /api/constraint   {"points_m": [[x, y], ...]}: a new closed constraint
@@ -43,6 +43,7 @@ import numpy as np
 from knee_ctl import _native
 from knee_ctl.config import input_bounds as inputs
 from knee_ctl.config.resolved import Resolved
+from knee_ctl.config.scenario import native_args
 from knee_ctl.control.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.live.feed import LiveFeed, SwapRequest
 from knee_ctl.wire.messages import COL, STATE, StateView
@@ -56,6 +57,10 @@ CUT_STEP_M = 0.25e-3
 CUT_MAX_POINTS = 50_000
 #: The cut region's points are kept JSON-encoded, joined in blocks of this many as they fill.
 CUT_BLOCK = 1024
+#: The material removed is shown in cells of about this edge (a whole number of voxels), m.
+CUT_CELL_M = 0.5e-3
+#: Edge of the workpiece's change blocks, voxels (the target's `workpiece` samples).
+BLOCK = 8
 #: How long a drawn constraint waits for the host's answer, s.
 SWAP_WAIT_S = 2.0
 #: The hand's anchor must lie within this distance of the robot's base (the target's own box).
@@ -198,6 +203,13 @@ class _CutRegion:
         if n % CUT_BLOCK == 0:
             self.blocks.append(b",".join(self.encoded[n - CUT_BLOCK : n]))
 
+    def add_cells(self, cells) -> None:
+        """Cells of the material removed, [x, y, depth] (m); a cell comes again as it deepens."""
+        for c in cells:
+            if len(self.encoded) >= CUT_MAX_POINTS:
+                return
+            self._add(c)
+
     def add_samples(self, xyz, on) -> None:
         """The cutter's positions (m) at successive host cycles, and whether the spindle ran."""
         for p, o in zip(xyz, on, strict=True):
@@ -249,12 +261,58 @@ class _CutRegion:
         return out
 
 
+class _RemovedRegion:
+    """The cut region as Fig. 7.34 draws it, from the material really removed: the target's
+    ``workpiece`` samples (whole 8³ blocks) against the grid as the run started, and per cell of
+    about CUT_CELL_M in the XY plane (a whole number of voxels) the depth reached below the
+    workpiece's top there at the start: the bottom of the lowest removed voxel."""
+
+    def __init__(self, materials: np.ndarray, origin_m, voxel_m: float):
+        self.initial = np.asarray(materials, dtype=np.uint8)
+        self.origin_m = np.asarray(origin_m, dtype=float).reshape(3)
+        self.h = float(voxel_m)
+        self.per_cell = max(1, round(CUT_CELL_M / self.h))
+        self.cell_m = self.per_cell * self.h
+        nx, ny, nz = self.initial.shape
+        solid = self.initial != 0
+        k_top = nz - 1 - np.argmax(solid[:, :, ::-1], axis=2)
+        self.top_z = np.where(solid.any(axis=2), self.origin_m[2] + (k_top + 1) * self.h, np.nan)
+        self.depth = np.zeros((-(-nx // self.per_cell), -(-ny // self.per_cell)))
+
+    def apply(self, sample: dict) -> list[list[float]]:
+        """One sample's blocks; returns [x, y, depth] (m) for each cell whose depth grew."""
+        n = np.array(self.initial.shape)
+        cells_i, cells_j, depths = [], [], []
+        for b, vox in zip(np.asarray(sample["blocks"]).tolist(), np.asarray(sample["voxels"]), strict=True):
+            lo = np.array(b) * BLOCK
+            e = np.minimum(BLOCK, n - lo)
+            was = self.initial[lo[0] : lo[0] + e[0], lo[1] : lo[1] + e[1], lo[2] : lo[2] + e[2]]
+            gone = (was != 0) & (vox[: e[0], : e[1], : e[2]] == 0)
+            if not gone.any():
+                continue
+            di, dj, dk = np.nonzero(gone)
+            i, j = lo[0] + di, lo[1] + dj
+            cells_i.append(i // self.per_cell)
+            cells_j.append(j // self.per_cell)
+            depths.append(self.top_z[i, j] - (self.origin_m[2] + (lo[2] + dk) * self.h))
+        if not depths:
+            return []
+        ci, cj, d = np.concatenate(cells_i), np.concatenate(cells_j), np.concatenate(depths)
+        before = self.depth.copy()
+        np.maximum.at(self.depth, (ci, cj), d)
+        grew = np.argwhere(self.depth > before + 1e-12)
+        centre = self.origin_m[:2] + (grew + 0.5) * self.cell_m
+        return [[round(float(x), 6), round(float(y), 6), round(float(self.depth[a, b]), 6)] for (x, y), (a, b) in zip(centre, grew, strict=True)]
+
+
 class _Frames:
     """The frame builder: the newest cycle → one JSON frame, and the cut region."""
 
-    def __init__(self, feed: LiveFeed, arm, hand):
+    def __init__(self, feed: LiveFeed, arm, hand, removed: _RemovedRegion | None = None):
         self.feed, self.arm, self.hand = feed, arm, hand
         self.cut = _CutRegion()
+        #: With the material model's workpiece, the cut region is the material removed.
+        self.removed = removed
         self.frame: bytes | None = None
         self.seq = 0
         self.ready = threading.Condition()
@@ -269,6 +327,11 @@ class _Frames:
             self.viewers += delta
 
     def _trace_cut(self) -> None:
+        if self.removed is not None:
+            self.feed.rows.clear()
+            while self.feed.workpiece:
+                self.cut.add_cells(self.removed.apply(self.feed.workpiece.popleft()))
+            return
         rows = []
         queue = self.feed.rows
         while queue:
@@ -384,6 +447,15 @@ class _HandRelay:
                 port.publish(last[0], False)
 
 
+def _removed_region(resolved: Resolved) -> _RemovedRegion | None:
+    """The material model's workpiece as the run starts (None for eq. 6.18's cutting)."""
+    cutting_json = native_args(resolved)[3]
+    if json.loads(cutting_json).get("model") != "material":
+        return None
+    w = _native.workpiece_initial(cutting_json)
+    return _RemovedRegion(w["materials"], w["origin_m"], float(w["voxel_m"]))
+
+
 class LiveServer:
     """The live view of one run. `start()` returns the URL (with the token)."""
 
@@ -395,7 +467,7 @@ class LiveServer:
         #: A drawn boundary stays this far inside the monitor's region (as the scenario's does).
         self.margin_m = monitor_margin_m(resolved, feed.initial)
         self.hand = _HandRelay(prefix)
-        self.frames = _Frames(feed, arm, self.hand)
+        self.frames = _Frames(feed, arm, self.hand, _removed_region(resolved))
         self.static = {p: (resources.files("knee_ctl.live").joinpath("static", f).read_bytes(), t) for p, (f, t) in STATIC.items()}
         self.draw_lock = threading.Lock()
         self.stopping = False
@@ -454,6 +526,10 @@ class LiveServer:
             "ts2_s": self.resolved.rates.ts2_s,
             "frame_hz": FRAME_HZ,
             "reach_m": [abs(self.arm.l1_m - self.arm.l2_m), self.arm.l1_m + self.arm.l2_m],
+            # The cut region's kind: the cutter's path ("path", points [x, y, z]) or the
+            # material removed ("removed", cells of cut_cell_m: [x, y, depth reached]).
+            "cut_kind": "path" if self.frames.removed is None else "removed",
+            "cut_cell_m": None if self.frames.removed is None else self.frames.removed.cell_m,
         }
 
     def constraint(self) -> dict:

@@ -231,8 +231,21 @@ function render() {
     ctx.beginPath(); ctx.arc(c[0], c[1], config.draw_radius_m * mapping.pxPerM, 0, 2 * Math.PI);
     ctx.setLineDash([2, 4]); ctx.strokeStyle = "#1b4fd1"; ctx.lineWidth = 1; ctx.stroke(); ctx.setLineDash([]);
   }
-  // The region already cut: the cutter's path with the spindle on.
-  if (cut.length) {
+  // The region already cut (Fig. 7.34): with a workpiece, the material really removed, each
+  // cell shaded by the depth reached (a cell comes again as it deepens, drawn over).
+  if (cut.length && config.cut_kind === "removed") {
+    const side = Math.max(1, config.cut_cell_m * mapping.pxPerM);
+    let deepest = 0;
+    for (const p of cut) deepest = Math.max(deepest, p[2]);
+    for (const p of cut) {
+      const q = toPx(p[0], p[1]), f = deepest > 0 ? p[2] / deepest : 0;
+      ctx.fillStyle = `rgb(${Math.round(225 - 135 * f)}, ${Math.round(200 - 140 * f)}, ${Math.round(160 - 120 * f)})`;
+      ctx.fillRect(q[0] - side / 2, q[1] - side / 2, side, side);
+    }
+    ctx.fillStyle = "#333"; ctx.font = "12px sans-serif";
+    ctx.fillText(`cut: depth reached ${(deepest * 1e3).toFixed(2)} mm`, 8, view.height - 8);
+  } else if (cut.length) {
+    // Without one: the cutter's path with the spindle on.
     ctx.strokeStyle = "rgba(90, 60, 40, 0.45)"; ctx.lineWidth = Math.max(2, 2e-3 * mapping.pxPerM);
     ctx.lineCap = "round"; ctx.lineJoin = "round";
     polygon(cut, false); ctx.stroke();

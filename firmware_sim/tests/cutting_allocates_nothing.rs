@@ -1,5 +1,6 @@
 //! The rig's tick with the material model — removal, the reading ahead of the cutter, the
-//! stopped cutter's contact, the plant's sub-steps under the force — allocates nothing; and a
+//! stopped cutter's contact, the plant's sub-steps under the force — allocates nothing, nor does
+//! taking the workpiece's changed blocks between ticks; and a
 //! grid over the memory budget is refused before anything large is allocated.
 
 use firmware_sim::{CuttingConfig, HandConfig, MaterialCutting, RigParams, SimRig};
@@ -70,6 +71,11 @@ fn cutting_ticks_allocate_nothing() {
             let cutting: CuttingConfig = serde_json::from_str(&json).unwrap();
             let hand = HandConfig::Spring { stiffness_n_per_m: 3000.0, damping_n_s_per_m: 20.0, force_limit_n: 40.0 };
             let mut rig = SimRig::new(RigParams::default(), hand, cutting, 1, TS2_S);
+            // The workpiece's changes as a target takes them between ticks (every 0.2 s), into
+            // a sample made before the loop.
+            let mut blocks = vec![[0u32; 3]; 64];
+            let mut voxels = vec![[0u8; knee_hal::WORKPIECE_BLOCK_VOXELS]; 64];
+            let mut taken = 0;
             let (removed, n, _) = counted(|| {
                 for k in 0..4000usize {
                     let t = k as f64 * TS2_S;
@@ -81,11 +87,20 @@ fn cutting_ticks_allocate_nothing() {
                     let spindle = !(1600..2400).contains(&k);
                     rig.write(t, &RigOutputs { dac_codes: [0; 3], brake_on: false, cutter_on: spindle }).unwrap();
                     std::hint::black_box(rig.cut_truth());
+                    if k % 320 == 319 {
+                        while let Some(n) = rig.take_workpiece_blocks(&mut blocks, &mut voxels) {
+                            taken += n;
+                            if n < blocks.len() {
+                                break;
+                            }
+                        }
+                    }
                 }
                 rig.workpiece().unwrap().removed_total_m3()
             });
             assert!(removed > 1e-9, "{workpiece} {cutter}: it cut ({removed} m³)");
-            assert_eq!(n, 0, "{workpiece} {cutter}: {n} allocations in the ticks");
+            assert_eq!(n, 0, "{workpiece} {cutter}: {n} allocations in the ticks and the taking of their changes");
+            assert!(taken > 0, "{workpiece} {cutter}: changed blocks were taken");
         }
     }
 }

@@ -245,7 +245,7 @@ impl Workpiece {
     pub fn new(config: &MaterialCutting, ripple_phase: f64) -> Result<Workpiece, String> {
         config.validate()?;
         let spec = config.workpiece.grid_spec(config.voxel_m)?;
-        Ok(Workpiece::with_grid(config.workpiece.voxelise(spec), config, ripple_phase))
+        Ok(Workpiece::with_grid(config.workpiece.voxelise(spec)?, config, ripple_phase))
     }
 
     /// A workpiece of voxels made elsewhere (the host's voxelisation of a closed mesh, through

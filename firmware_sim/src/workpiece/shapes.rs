@@ -113,7 +113,19 @@ pub enum WorkpieceConfig {
         #[serde(default)]
         rotation_rad: [f64; 3],
     },
+    /// Voxels made elsewhere (the host's voxelisation of a closed mesh): `file` holds the
+    /// grid's bytes in its layout (nx·ny·nz material codes, voxel (i, j, k) at (i·ny + j)·nz + k),
+    /// the box from `origin_m` in the base frame, voxels of `voxel_m` (the cutting's own).
+    Grid {
+        file: String,
+        origin_m: [f64; 3],
+        voxel_m: f64,
+        dims: [usize; 3],
+    },
 }
+
+/// A grid's pose: placed by its origin, never turned (the voxeliser applied the rotation).
+const NO_ROTATION: [f64; 3] = [0.0; 3];
 
 impl WorkpieceConfig {
     pub fn pose(&self) -> Pose {
@@ -121,6 +133,7 @@ impl WorkpieceConfig {
             WorkpieceConfig::Block { position_m, rotation_rad, .. } => (position_m, rotation_rad),
             WorkpieceConfig::Femur { position_m, rotation_rad, .. } => (position_m, rotation_rad),
             WorkpieceConfig::Tibia { position_m, rotation_rad, .. } => (position_m, rotation_rad),
+            WorkpieceConfig::Grid { origin_m, .. } => (origin_m, &NO_ROTATION),
         };
         Pose { position_m: *p, rotation_rad: *r }
     }
@@ -159,6 +172,15 @@ impl WorkpieceConfig {
                 }
                 Ok(())
             }
+            WorkpieceConfig::Grid { file, dims, .. } => {
+                if file.is_empty() {
+                    return Err("cutting.workpiece.file: give the file of the grid's bytes".into());
+                }
+                if dims.contains(&0) {
+                    return Err(format!("cutting.workpiece.dims = {dims:?}: every side needs at least one voxel"));
+                }
+                Ok(())
+            }
         }
     }
 
@@ -171,6 +193,10 @@ impl WorkpieceConfig {
             }
             WorkpieceConfig::Femur { scale, shaft_length_m, .. } => femur(scale, shaft_length_m),
             WorkpieceConfig::Tibia { scale, shaft_length_m, .. } => tibia(scale, shaft_length_m),
+            WorkpieceConfig::Grid { voxel_m, dims, .. } => {
+                let half = Vector3::new(dims[0] as f64, dims[1] as f64, dims[2] as f64) * (0.5 * voxel_m);
+                Solid { add: vec![Primitive::Box { centre: half, half }], subtract: vec![] }
+            }
         }
     }
 
@@ -195,12 +221,31 @@ impl WorkpieceConfig {
     /// The grid over the workpiece's base-frame box at `voxel_m` (errors: the voxel size out
     /// of range, or the memory over the budget, naming `cutting.voxel_m`).
     pub fn grid_spec(&self, voxel_m: f64) -> Result<GridSpec, String> {
+        if let WorkpieceConfig::Grid { origin_m, voxel_m: h, dims, .. } = *self {
+            if h != voxel_m {
+                return Err(format!("cutting.workpiece.voxel_m = {h}: the grid's voxels must be the cutting's ({voxel_m} m)"));
+            }
+            let spec = GridSpec { origin_m, voxel_m, dims };
+            let (lo, hi) = self.base_bounds();
+            // The budget and the voxel size's bounds, as for a shape (the same lines).
+            GridSpec::covering(&lo, &hi.add_scalar(-0.25 * voxel_m), voxel_m, "cutting.voxel_m")?;
+            return Ok(spec);
+        }
         let (lo, hi) = self.base_bounds();
         GridSpec::covering(&lo, &hi, voxel_m, "cutting.voxel_m")
     }
 
-    /// The voxelised workpiece: each voxel holds the material at its centre.
-    pub fn voxelise(&self, spec: GridSpec) -> Grid {
+    /// The voxelised workpiece: each voxel holds the material at its centre (a grid's: its
+    /// file's bytes, checked for size and codes; errors name `cutting.workpiece.file`).
+    pub fn voxelise(&self, spec: GridSpec) -> Result<Grid, String> {
+        if let WorkpieceConfig::Grid { file, .. } = self {
+            let bytes = std::fs::read(file).map_err(|e| format!("cutting.workpiece.file = {file:?}: {e}; give the grid's bytes the host wrote"))?;
+            return Grid::from_bytes(spec, bytes).map_err(|e| format!("cutting.workpiece.file = {file:?}: {e}"));
+        }
+        Ok(self.voxelise_shape(spec))
+    }
+
+    fn voxelise_shape(&self, spec: GridSpec) -> Grid {
         let solid = self.solid();
         let pose = self.pose();
         let r_t = pose.rotation().transpose();
@@ -252,6 +297,7 @@ impl WorkpieceConfig {
                     |p| shell(solid.distance(&pose.to_local(&r_t, p))).code(),
                 )
             }
+            WorkpieceConfig::Grid { .. } => unreachable!("a grid's voxels are read, not made"),
         }
     }
 }
@@ -425,6 +471,28 @@ fn tibia(s: f64, shaft_length_m: f64) -> Solid {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_grid_made_elsewhere_is_read_from_its_file_and_checked() {
+        let dir = std::env::temp_dir().join(format!("knee-grid-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("grid.raw");
+        let dims = [5usize, 4, 3];
+        let bytes: Vec<u8> = (0..60).map(|n| (n % 4) as u8).collect();
+        std::fs::write(&file, &bytes).unwrap();
+        let w = WorkpieceConfig::Grid { file: file.to_string_lossy().into_owned(), origin_m: [0.1, 0.15, -0.01], voxel_m: 0.5e-3, dims };
+        w.validate().unwrap();
+        let spec = w.grid_spec(0.5e-3).unwrap();
+        assert_eq!((spec.dims, spec.origin_m), (dims, [0.1, 0.15, -0.01]));
+        assert_eq!(w.voxelise(spec).unwrap().bytes(), &bytes[..]);
+        std::fs::write(&file, &bytes[..59]).unwrap();
+        let e = w.voxelise(spec).err().expect("refused");
+        assert!(e.starts_with("cutting.workpiece.file") && e.contains("59 bytes"), "{e}");
+        assert!(w.grid_spec(0.4e-3).unwrap_err().starts_with("cutting.workpiece.voxel_m"));
+        let huge = WorkpieceConfig::Grid { file: "x".into(), origin_m: [0.0; 3], voxel_m: 0.1e-3, dims: [800, 800, 600] };
+        assert!(huge.grid_spec(0.1e-3).unwrap_err().contains("over the 64 MiB budget"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     use super::*;
 
     fn femur_config(rotation_rad: [f64; 3]) -> WorkpieceConfig {
@@ -436,7 +504,7 @@ mod tests {
         let w = WorkpieceConfig::Block { size_m: [0.02, 0.01, 0.004], material: BlockMaterial::Foam, position_m: [0.1, 0.2, -0.001], rotation_rad: [0.0; 3] };
         let (lo, hi) = w.base_bounds();
         assert!((lo - Vector3::new(0.09, 0.195, -0.005)).norm() < 1e-12 && (hi - Vector3::new(0.11, 0.205, -0.001)).norm() < 1e-12, "{lo} {hi}");
-        let g = w.voxelise(w.grid_spec(0.5e-3).unwrap());
+        let g = w.voxelise(w.grid_spec(0.5e-3).unwrap()).unwrap();
         assert_eq!(g.spec().dims, [40, 20, 8]);
         assert_eq!(g.count(Material::Foam), 40 * 20 * 8);
         // Turned a quarter about z: the same voxels, now 10 × 20 mm.
@@ -446,7 +514,7 @@ mod tests {
             position_m: [0.1, 0.2, -0.001],
             rotation_rad: [0.0, 0.0, core::f64::consts::FRAC_PI_2],
         };
-        let g = w.voxelise(w.grid_spec(0.5e-3).unwrap());
+        let g = w.voxelise(w.grid_spec(0.5e-3).unwrap()).unwrap();
         assert_eq!(g.spec().dims, [20, 40, 8]);
         assert_eq!(g.count(Material::Foam), 40 * 20 * 8);
     }
@@ -455,7 +523,7 @@ mod tests {
     fn the_femur_has_a_cortical_shell_of_the_given_thickness_over_cancellous_bone() {
         let w = femur_config([0.0; 3]);
         let h = 0.25e-3;
-        let g = w.voxelise(w.grid_spec(h).unwrap());
+        let g = w.voxelise(w.grid_spec(h).unwrap()).unwrap();
         let (cortical, cancellous) = (g.volume_m3(Material::Cortical), g.volume_m3(Material::Cancellous));
         assert!(cortical > 0.0 && cancellous > cortical, "{cortical} {cancellous}");
         // Down a column through the lateral condyle's top: empty, then 2 mm of cortex, then
@@ -479,7 +547,7 @@ mod tests {
         let w =
             WorkpieceConfig::Tibia { scale: 0.5, cortical_thickness_m: 0.0015, shaft_length_m: 0.005, position_m: [0.0; 3], rotation_rad: [0.3, -0.2, 0.5] };
         let spec = w.grid_spec(0.4e-3).unwrap();
-        let fast = w.voxelise(spec);
+        let fast = w.voxelise(spec).unwrap();
         let solid = w.solid();
         let pose = w.pose();
         let r_t = pose.rotation().transpose();

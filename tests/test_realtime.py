@@ -142,9 +142,21 @@ def test_the_target_process_writes_the_workpiece_after_its_loop_and_the_host_mea
 
     out = tmp_path / "run"
     (out).mkdir()
-    np.savez(out / FILE_NAME, stale=np.zeros(1))  # an earlier run's: not this one's
+    np.savez(out / FILE_NAME, stale=np.zeros(1))  # an earlier run's: not this one's (--force: the folder is reused)
     proc = subprocess.run(
-        [sys.executable, "-m", "knee_ctl.cli.main", "run", "--scenario", str(Path(__file__).parent.parent / "knee_ctl" / "scenarios" / "cut_groove.toml"), "--duration", "3", "--out", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "knee_ctl.cli.main",
+            "run",
+            "--scenario",
+            str(Path(__file__).parent.parent / "knee_ctl" / "scenarios" / "cut_groove.toml"),
+            "--duration",
+            "3",
+            "--out",
+            str(out),
+            "--force",
+        ],
         capture_output=True,
         text=True,
         timeout=180,

@@ -81,6 +81,8 @@ pub fn with_pose(workpiece: &WorkpieceConfig, pose: Pose) -> WorkpieceConfig {
         WorkpieceConfig::Block { position_m, rotation_rad, .. } => (position_m, rotation_rad),
         WorkpieceConfig::Femur { position_m, rotation_rad, .. } => (position_m, rotation_rad),
         WorkpieceConfig::Tibia { position_m, rotation_rad, .. } => (position_m, rotation_rad),
+        // Refused with a displacement by `MaterialCutting::validate`: its voxels are fixed.
+        WorkpieceConfig::Grid { .. } => return w,
     };
     *p = pose.position_m;
     *r = pose.rotation_rad;

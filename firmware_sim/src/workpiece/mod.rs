@@ -190,6 +190,9 @@ impl MaterialCutting {
     /// Every field checked, and the grid's memory against the budget before anything is
     /// allocated. Errors name the field (`cutting.…`) and the fix.
     pub fn validate(&self) -> Result<(), String> {
+        if self.displacement.is_some() && matches!(self.workpiece, WorkpieceConfig::Grid { .. }) {
+            return Err("cutting.displacement: a grid workpiece (a voxelised mesh) lies where its voxels were made; displace a block, femur or tibia, or leave the displacement out".into());
+        }
         self.workpiece.validate()?;
         if let Some(d) = &self.displacement {
             d.validate()?;
@@ -272,7 +275,7 @@ impl Workpiece {
             return Err("cutting.displacement: the workpiece's true pose is not resolved; make it with MaterialCutting::true_world first".to_string());
         }
         let spec = config.workpiece.grid_spec(config.voxel_m)?;
-        let mut w = Workpiece::with_grid(config.workpiece.voxelise(spec), config, ripple_phase);
+        let mut w = Workpiece::with_grid(config.workpiece.voxelise(spec)?, config, ripple_phase);
         w.pose = Some(config.workpiece.pose());
         Ok(w)
     }

@@ -111,7 +111,9 @@ def _host(report: dict[str, Any], out: Path) -> str:
     if "mesh" not in h.get("constraints", {}):
         raise Missing("host.constraints.mesh: no figures")
     real = h.get("real_run") or {}
-    _dist(real.get("host_compute_us"), "host.real_run.host_compute_us")
+    compute = real.get("host_compute_us")  # as the run's summary.json gives it: p50, p99, max
+    for k in ("p50", "p99", "max"):
+        _finite((compute or {}).get(k), f"host.real_run.host_compute_us.{k}")
     _dist(real.get("baseline_after_sleep"), "host.real_run.baseline_after_sleep")
     _positive(real.get("ratio_p99_host_to_baseline"), "host.real_run.ratio_p99_host_to_baseline")
     # The goal's figures: the wall strategy's and the 1,000-point constraint's p99 against Ts1.

@@ -101,11 +101,14 @@ def test_report_has_the_figures_the_kinds_and_the_corrections(tmp_path):
 
 @pytest.mark.slow
 def test_the_whole_report(tmp_path):
-    from knee_ctl.thesis.reproduce import all_checks, run
+    from knee_ctl.thesis.reproduce import CHAPTERS, all_checks, run
     from knee_ctl.thesis.verdict import strict_ok
 
-    results = run(tmp_path)
-    assert len(results) == len(all_checks())
+    # The cuts chapter's checks are held by tests/test_reproduce_cuts.py and the shipped cuts by
+    # tests/test_cut_scenarios.py; here, every other chapter's verdicts as the report gives them.
+    chapters = tuple(c for c in CHAPTERS if c != "cuts")
+    results = run(tmp_path, chapters=chapters)
+    assert len(results) == len(all_checks(chapters))
     assert {r["id"] for r in results if r["status"] == "FAIL"} == set(DIFFERS)
     assert {r["id"] for r in results if r["status"] == "known difference"} == KNOWN
     assert strict_ok(results) == (not DIFFERS)

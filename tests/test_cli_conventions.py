@@ -26,7 +26,8 @@ CASES = {
     "sim": (["sim", "--duration", "0.05", "--out", "{OUT}"], None),
     "bench": (["bench", "jitter", "--quick", "--out", "{OUT}"], SLOW),
     "devices": (["devices", "--can", "udp_multicast:239.74.163.9", "--duration", "0.2"], None),
-    "reproduce": (["reproduce", "--out", "{OUT}"], SLOW),
+    "reproduce": (["reproduce", "--chapter", "chapter4", "--out", "{OUT}"], None),
+    "registration-study": (["registration-study", "--seeds", "1", "--points", "10", "--out", "{OUT}"], None),
     "layout": (["layout"], None),
     "schema": (["schema"], None),
     "mesh-from-slices": (["mesh-from-slices", str(SCENARIOS / "default.toml"), "--out", "{OUT}.stl", "--step-mm", "2"], None),
@@ -156,3 +157,10 @@ def _open(fd: int) -> bool:
     except OSError:
         return False
     return True
+
+
+def test_the_clis_chapters_are_the_reports():
+    from knee_ctl.cli.main import _chapters
+    from knee_ctl.thesis.reproduce import CHAPTERS
+
+    assert _chapters() == CHAPTERS

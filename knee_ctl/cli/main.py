@@ -358,12 +358,13 @@ def cmd_reproduce(args) -> int:
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from knee_ctl.thesis.reproduce import all_checks, run
+    from knee_ctl.thesis.reproduce import CHAPTERS, all_checks, run
     from knee_ctl.thesis.verdict import strict_ok
 
+    chapters = tuple(args.chapter) if args.chapter else CHAPTERS
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=_rich_console(), disable=_rich_console().quiet) as bar:
-        task = bar.add_task("reproducing", total=len(all_checks()))
+        task = bar.add_task("reproducing", total=len(all_checks(chapters)))
         started: list[str] = []
 
         def step(cid: str) -> None:
@@ -372,7 +373,7 @@ def cmd_reproduce(args) -> int:
             started.append(cid)
             bar.update(task, description=f"reproducing {cid}")
 
-        results = run(args.out, progress=step)
+        results = run(args.out, progress=step, chapters=chapters, quick=args.quick)
         bar.advance(task)
         bar.update(task, description="reproduced")
     for r in results:
@@ -388,6 +389,11 @@ def cmd_reproduce(args) -> int:
     if args.strict:
         return 0 if strict_ok(results) else 1
     return 0 if all(r["pass"] for r in results) else 1
+
+
+def _chapters() -> tuple[str, ...]:
+    # The report's chapters, named here without importing the reproductions (a fast --help).
+    return ("chapter4", "chapter6", "chapter7", "cuts", "appendixB")
 
 
 def _floats(text: str) -> list[float]:
@@ -772,6 +778,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _out(p, "output folder")
     p.add_argument("--strict", action="store_true", help="exit 0 when every check passes or is a known difference whose cause the run measured (the report names them); else 1")
+    p.add_argument("--chapter", action="append", choices=_chapters(), default=None, metavar="NAME", help=f"only this chapter's checks (again for more; one of {', '.join(_chapters())}; default: all)")
+    p.add_argument("--quick", action="store_true", help="the quick case: 4 seeds where a check pairs seeds, the cuts at a third of their size (for a first look; the full report is the one to quote)")
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser(
         "layout",
@@ -867,7 +875,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: The commands that print a result, and so take --json (devices prints none: it serves a bus).
-JSON_COMMANDS = ("run", "sim", "bench", "reproduce", "layout", "schema", "mesh-from-slices", "export", "plot", "report", "calibrate", "sweep", "breakaway", "identify", "stability")
+JSON_COMMANDS = (
+    "run",
+    "sim",
+    "bench",
+    "reproduce",
+    "registration-study",
+    "layout",
+    "schema",
+    "mesh-from-slices",
+    "export",
+    "plot",
+    "report",
+    "calibrate",
+    "sweep",
+    "breakaway",
+    "identify",
+    "stability",
+)
 
 
 def _unknown_command(argv: list[str], commands: list[str]) -> str | None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import time
 from pathlib import Path
@@ -52,13 +53,16 @@ def cmd_registration_study(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "registration_study.json").write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
     write_plot(out, args.out / "registration_tre.png")
+    if getattr(args, "json", False):
+        print(json.dumps(out))
+        return 0
     for row in out["cases"]:
         s = row["summary"]
         print(
             f"{row['surface_points']:3d} points, noise {row['noise_mm']:.3f} mm: TRE max p95 {s['tre_max_p95_mm']:.3f} mm, median {s['tre_max_median_mm']:.3f} mm; "
             f"fit RMS median {s['fit_rms_median_mm']:.3f} mm; checkpoint max {s['checkpoint_max_mm']:.3f} mm; refused {s['refused']} of {s['seeds']}"
         )
-    print(f"written: {args.out / 'registration_study.json'}, {args.out / 'registration_tre.png'} ({time.monotonic() - t0:.0f} s)", file=sys.stderr)
+    logging.getLogger(__name__).info("written: %s, %s (%.0f s)", args.out / "registration_study.json", args.out / "registration_tre.png", time.monotonic() - t0)
     return 0
 
 

@@ -9,6 +9,7 @@ surface against the true pose."""
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -119,7 +120,6 @@ def one_seed(bone: Bone, case: StudyCase, seed: int, world: tuple[Rigid, Surface
 
 def run_study(cutting: Any, seeds: int, landmarks: int, points: list[int], noise_mm: list[float], progress: bool = False) -> dict[str, Any]:
     """Every (points, noise) case over the same seeds (each seed's true world made once)."""
-    import sys
 
     base = StudyCase(landmarks=landmarks)
     bone = Bone(cutting, base)
@@ -131,7 +131,7 @@ def run_study(cutting: Any, seeds: int, landmarks: int, points: list[int], noise
             case = replace_case(base, surface_points=n, probe=ProbeModel(noise_m=z * 1e-3))
             rows[(n, z)].append(one_seed(bone, case, seed, world))
         if progress:
-            print(f"seed {seed + 1}/{seeds}", file=sys.stderr)
+            logging.getLogger(__name__).info("seed %d/%d", seed + 1, seeds)
     return {
         "method": "the fit on simulated touches (knee_ctl.registration.touches), the bone voxelised by the rig at each seed's true pose",
         "landmarks": landmarks,

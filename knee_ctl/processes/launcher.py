@@ -654,11 +654,17 @@ def _write_summary(out: Path, summary: dict[str, Any]) -> str:
     return ""
 
 
+#: How long the host's "stopping the target" line is waited for once the target has ended (s).
+STOP_LINE_WAIT_S = 5.0
+
+
 def _stop_asked(host: _Proc, target_ended: bool) -> bool:
-    """The host has said it is stopping the target (its line may trail the target's exit by a
-    moment: it is waited for, briefly). A target that ends before is one nobody asked to end."""
-    deadline = time.monotonic() + (0.5 if target_ended else 0.0)
-    while STAGE_STOP not in host.stages and time.monotonic() < deadline and host.popen.poll() is None:
+    """The host has said it is stopping the target. Its line may trail the target's exit: it
+    is read from a pipe by a thread, which a loaded VM can hold back for a while (and after the
+    host has exited, its last lines are still in the pipe), so it is waited for, up to
+    STOP_LINE_WAIT_S. A target that ends before it is one nobody asked to end."""
+    deadline = time.monotonic() + (STOP_LINE_WAIT_S if target_ended else 0.0)
+    while STAGE_STOP not in host.stages and time.monotonic() < deadline:
         time.sleep(0.01)
     return STAGE_STOP in host.stages or host.released
 

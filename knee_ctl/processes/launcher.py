@@ -517,7 +517,9 @@ def _run(
                     error = f"handpiece {event['event']}: {_error_line(handpiece)}"
                     _release(*roles())
                     host.signal(signal.SIGINT)
-            if host.popen.poll() is not None and host.lines.empty():
+            # Its last lines (the summary among them) are read from the pipe by a thread, which a
+            # loaded VM can hold back past the host's exit: the loop ends once they are all taken.
+            if host.popen.poll() is not None and host.lines.empty() and not any(t.is_alive() for t in host.readers):
                 break
     except KeyboardInterrupt as e:
         interrupted = True

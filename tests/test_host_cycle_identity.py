@@ -25,14 +25,15 @@ from knee_ctl.processes.lockstep import simulate
 from knee_ctl.run_folder.write import HOST_COLUMNS
 from knee_ctl.wire.messages import COL, STATE_COLUMNS, StateView
 
-#: sha256 of the command vectors, per case (the cases below).
+#: sha256 of the command vectors, per case (the cases below). Each command carries the DPM's
+#: layout version, so they are taken again when it changes (last: layout 6).
 DIGESTS = {
-    "wall-circle": "b1b7914629462a68888174e4969f3c78a52bae0c268ecee572e97d946a2b5cab",
-    "wall-plateau": "0c9392f996319fc185babad7eb9e40d6236327258abd80c3898960710fbc4491",
-    "wall-scenario": "d6fcb5809e20fd067a81b5b5aa349a8dddc96b1cadaac1f7e04904ca09075419",
-    "implicit-joint-circle": "c854382153df886977c4debb7cdafc99fe4139f1ce3239f09935bd4ee5df1be9",
-    "damping-plateau-wall": "a255913cdfc0ac4db24bb330b3aa249212f6c66a30042c15432b32767ca31749",
-    "lockstep-wall": "740610e3df7538480e26a5e902e151a6e33a7287a595f1fc23564f96a3651e9c",
+    "wall-circle": "e619842a00eb90b62a05c09f0d4832044e23bfc810793239d22c19f389344936",
+    "wall-plateau": "6c5bbfc7d0369b2f0374b09a1cac246b4077ca59b0d86d0fb92edf06a04cc708",
+    "wall-scenario": "49e8575d37ac7662e1a52529a5634caf920749accd84dcddd66fc48777aa6f26",
+    "implicit-joint-circle": "b12211de6d46f9aaa450eb471f00fbe6ee714fa6a078e3231abdc32ab57c0287",
+    "damping-plateau-wall": "b5d44dc73d8a6a579c512ac1ac6b1a23bc694d5fe98b406858541ed9b6b6c4e3",
+    "lockstep-wall": "bb0c469ab0c6d37316a3b399a0ad4d11dd41ac5efdd151ad883f246a390fcb8f",
 }
 N_STATES = 600
 

@@ -7,6 +7,7 @@
 //! removes, [`workpiece`]); and the one-link rig of chapter 4 ([`one_dof`]). No pyo3 and no
 //! iceoryx2 here.
 
+pub mod bench_cutting;
 pub mod drivers;
 pub mod files;
 pub mod hand;

@@ -6,70 +6,15 @@
 //!
 //!   cargo test --release -p firmware-sim --test bench_cutting -- --ignored --nocapture
 
-use firmware_sim::{CuttingConfig, HandConfig, RigParams, SimRig, Workpiece};
-use knee_hal::{HandAnchor, Rig, RigOutputs};
+use firmware_sim::bench_cutting::{block, race, raster, TS2_S};
+use firmware_sim::{CuttingConfig, Workpiece};
 use nalgebra::Vector3;
 use std::time::Instant;
 
-const TS2_S: f64 = 625e-6;
 const SPEED: f64 = 0.012;
-
-/// The raster the hand's anchor follows from the cutter's start (0.13, 0.157): to the
-/// corner, then 28 mm lines 3 mm apart (a step-over under the 5 mm diameter).
-fn raster(t: f64) -> [f64; 2] {
-    let corner = [0.116, 0.148];
-    let lead = ((corner[0] - 0.13f64).powi(2) + (corner[1] - 0.157f64).powi(2)).sqrt();
-    let s = t * SPEED;
-    if s < lead {
-        let f = s / lead;
-        return [0.13 + f * (corner[0] - 0.13), 0.157 + f * (corner[1] - 0.157)];
-    }
-    let (line, over) = (0.028, 0.003);
-    let s = s - lead;
-    let period = line + over;
-    let n = (s / period).floor();
-    let r = s - n * period;
-    let y = corner[1] + n * over + (r - line).max(0.0);
-    let along = r.min(line);
-    let x = if n as i64 % 2 == 0 { corner[0] + along } else { corner[0] + line - along };
-    [x, y]
-}
-
-fn rig(cutting: CuttingConfig) -> SimRig {
-    let hand = HandConfig::Spring { stiffness_n_per_m: 4000.0, damping_n_s_per_m: 20.0, force_limit_n: 60.0 };
-    SimRig::new(RigParams::default(), hand, cutting, 1, TS2_S)
-}
-
-fn block(voxel_m: f64, depth_m: f64) -> CuttingConfig {
-    let json = format!(
-        r#"{{"model": "material", "voxel_m": {voxel_m}, "workpiece": {{"shape": "block", "size_m": [0.04, 0.04, 0.02], "position_m": [0.13, 0.157, {depth_m}]}}}}"#
-    );
-    serde_json::from_str(&json).unwrap()
-}
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
-
-/// Steps the rigs in turn along the raster, the spindle running; each rig's tick times, µs.
-fn race(rigs: &mut [SimRig], ticks: usize) -> Vec<Vec<f64>> {
-    let mut times = vec![Vec::with_capacity(ticks); rigs.len()];
-    for k in 0..ticks {
-        let t = k as f64 * TS2_S;
-        let [x, y] = raster(t);
-        for (r, times) in rigs.iter_mut().zip(&mut times) {
-            let z = r.truth().x_m[2];
-            r.set_operator_hand(&HandAnchor { x_m: [x, y, z], on_handle: true });
-            let start = Instant::now();
-            r.read(t).unwrap();
-            r.write(t, &RigOutputs { dac_codes: [0; 3], brake_on: false, cutter_on: true }).unwrap();
-            times.push(start.elapsed().as_secs_f64() * 1e6);
-        }
-    }
-    for t in &mut times {
-        t.sort_by(f64::total_cmp);
-    }
-    times
 }
 
 #[test]
@@ -81,19 +26,21 @@ fn cutting_tick_cost() {
     for (name, voxel_m, depth_m) in
         [("0.2 mm, 2 mm deep", 0.2e-3, 0.002), ("0.1 mm, 2 mm deep", 0.1e-3, 0.002), ("0.2 mm, 8 mm deep", 0.2e-3, 0.008), ("0.1 mm, 8 mm deep", 0.1e-3, 0.008)]
     {
-        let mut rigs = [rig(CuttingConfig::eq618(0.0)), rig(block(voxel_m, depth_m))];
-        let times = race(&mut rigs, ticks);
+        let r = race(voxel_m, depth_m, SPEED, ticks).unwrap();
+        let mut times = [r.bare_us, r.cutting_us];
+        for t in &mut times {
+            t.sort_by(f64::total_cmp);
+        }
         let (b50, b99) = (percentile(&times[0], 0.5), percentile(&times[0], 0.99));
-        let w = rigs[1].workpiece().unwrap();
         let (p50, p99) = (percentile(&times[1], 0.5), percentile(&times[1], 0.99));
-        let mb = w.grid().spec().bytes() as f64 / 1e6;
+        let mb = r.grid_bytes as f64 / 1e6;
         println!("{:<20} {b50:>8.1} {b99:>8.1} {:>9.1}", "  (no workpiece)", times[0][ticks - 1]);
         println!(
             "{name:<20} {p50:>8.1} {p99:>8.1} {:>9.1} {:>10.1} {:>10.1} {mb:>9.1} {:>12.0}",
             times[1][ticks - 1],
             p50 - b50,
             p99 - b99,
-            w.removed_total_m3() * 1e9
+            r.removed_m3 * 1e9
         );
     }
 }
@@ -110,7 +57,7 @@ fn voxelising_cost() {
         let json = format!(r#"{{"model": "material", "workpiece": {workpiece}}}"#);
         let cutting: CuttingConfig = serde_json::from_str(&json).unwrap();
         let start = Instant::now();
-        let r = rig(cutting);
+        let r = firmware_sim::bench_cutting::rig(cutting);
         let w = r.workpiece().unwrap();
         let spec = w.grid().spec();
         println!("{name:<28} at 0.2 mm: {:?} voxels, {:.1} MB, built in {:.2} s", spec.dims, spec.bytes() as f64 / 1e6, start.elapsed().as_secs_f64());
@@ -125,12 +72,14 @@ fn workpiece_tick_alone() {
     let ticks = (0.23 / SPEED / TS2_S) as usize;
     println!("{ticks} ticks of the workpiece alone, the cutter on the raster at 12 mm/s, 2 mm deep:");
     for voxel_m in [0.2e-3, 0.1e-3] {
-        let CuttingConfig::Material(m) = block(voxel_m, 0.002) else { unreachable!() };
+        let CuttingConfig::Material(m) = block(voxel_m, 0.002).unwrap() else {
+            unreachable!()
+        };
         let mut w = Workpiece::new(&m, 0.0).unwrap();
         let mut times = Vec::with_capacity(ticks);
         let mut last = Vector3::new(0.13, 0.157, 0.0);
         for k in 0..ticks {
-            let [x, y] = raster(k as f64 * TS2_S);
+            let [x, y] = raster(k as f64 * TS2_S * SPEED);
             let p = Vector3::new(x, y, 0.0);
             let v = (p - last) / TS2_S;
             let start = Instant::now();

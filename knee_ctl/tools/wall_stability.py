@@ -135,30 +135,16 @@ def boundary_axes(rig: RigModel, constraint: Any, strategy: Any, elbow: float, p
     lightest point alone, the one answer then)."""
     from knee_ctl.arm.dynamics import ArmDynamics
     from knee_ctl.arm.kinematics import Arm
+    from knee_ctl.tools.zone_stability import boundary_points
 
     arm = Arm(rig.arm.l1_m, rig.arm.l2_m)
     dyn = ArmDynamics.from_rig(rig)
-    reg = constraint.monitor_region()
-    lo, hi = float(reg["z_min_m"]), float(reg["z_max_m"])
     found = []  # (m_n, point, normal, q, J)
-    for z in np.linspace(lo, hi, HEIGHTS + 2)[1:-1]:
-        for kind, line in constraint.outline(float(z)):
-            if kind != "zone II/III" or len(line) == 0:
-                continue
-            pts = np.asarray(line, float)
-            for p in pts[:: max(1, len(pts) // points_per_outline)]:
-                p3 = np.array([p[0], p[1], p[2] if len(p) > 2 else z])
-                if not arm.reachable(p3[0], p3[1], 1e-3):
-                    continue
-                n = np.asarray(constraint.query(*p3).normal, float)
-                if not np.isfinite(n).all() or np.linalg.norm(n) < 0.5:
-                    continue
-                n = n / np.linalg.norm(n)
-                q = np.array(arm.inverse(p3 + 1e-5 * n, elbow))  # just past the boundary: zone III
-                jac = arm.jacobian(q)
-                if abs(np.linalg.det(jac[:2, :2])) < 1e-4:
-                    continue  # near the outstretched arm, where m_n along the singular direction is unbounded
-                found.append((1.0 / float(n @ jac @ np.linalg.solve(dyn.mass_matrix(q), jac.T @ n)), p3, n, q, jac))
+    for p3, n, q in boundary_points(arm, constraint, elbow, HEIGHTS, points_per_outline):
+        jac = arm.jacobian(q)
+        if abs(np.linalg.det(jac[:2, :2])) < 1e-4:
+            continue  # near the outstretched arm, where m_n along the singular direction is unbounded
+        found.append((1.0 / float(n @ jac @ np.linalg.solve(dyn.mass_matrix(q), jac.T @ n)), p3, n, q, jac))
     if only_lightest and found:
         found = [min(found, key=lambda f: f[0])]
     return [_with_gains(rig, constraint, strategy, p, n, q, jac) for _, p, n, q, jac in found]

@@ -61,15 +61,13 @@ class ZoneStability:
         )
 
 
-def boundary_configurations(rig: RigModel, constraint: Any, points_per_outline: int = POINTS_PER_OUTLINE) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(point, outward normal, q just past it) along the zone II/III outline within reach."""
-    from knee_ctl.arm.kinematics import Arm
-
-    arm = Arm(rig.arm.l1_m, rig.arm.l2_m)
-    elbow = 1.0 if rig.arm.q0_rad[1] >= 0 else -1.0
+def boundary_points(arm: Any, constraint: Any, elbow: float, heights: int, points_per_outline: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(point, outward unit normal, q just past it in zone III) at points along the zone II/III
+    outline, at `heights` heights through the monitor region, within `arm`'s reach: where the
+    coupled zone-III check and the wall's stability map both look."""
     reg = constraint.monitor_region()
     out = []
-    for z in np.linspace(float(reg["z_min_m"]), float(reg["z_max_m"]), HEIGHTS + 2)[1:-1]:
+    for z in np.linspace(float(reg["z_min_m"]), float(reg["z_max_m"]), heights + 2)[1:-1]:
         for kind, line in constraint.outline(float(z)):
             if kind != "zone II/III" or len(line) == 0:
                 continue
@@ -84,6 +82,14 @@ def boundary_configurations(rig: RigModel, constraint: Any, points_per_outline: 
                 n = n / np.linalg.norm(n)
                 out.append((p3, n, np.array(arm.inverse(p3 + 1e-5 * n, elbow))))
     return out
+
+
+def boundary_configurations(rig: RigModel, constraint: Any, points_per_outline: int = POINTS_PER_OUTLINE) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(point, outward normal, q just past it) along the zone II/III outline within reach."""
+    from knee_ctl.arm.kinematics import Arm
+
+    elbow = 1.0 if rig.arm.q0_rad[1] >= 0 else -1.0
+    return boundary_points(Arm(rig.arm.l1_m, rig.arm.l2_m), constraint, elbow, HEIGHTS, points_per_outline)
 
 
 def zone_iii(rig: RigModel, constraint: Any, strategy: Any, ts2_s: float, delay_ticks: float, velocity_filter_hz: float | None, velocity_window_s: float) -> ZoneStability | None:

@@ -3,7 +3,6 @@
 //! (`knee-stability`). A pass-through: each function converts its arguments, calls one of
 //! theirs and maps the errors ([`errors`]).
 
-mod bench_cutting;
 mod errors;
 
 use core::time::Duration;
@@ -875,7 +874,7 @@ fn bench_dpm_receive<'py>(py: Python<'py>, prefix: &str, n: usize, timeout_s: f6
 /// (µs, in tick order), the grid's bytes and the volume removed (m³).
 #[pyfunction]
 fn bench_cutting_tick(voxel_m: f64, depth_m: f64, speed_m_per_s: f64, ticks: usize) -> PyResult<(Vec<f64>, Vec<f64>, usize, f64)> {
-    let r = bench_cutting::race(voxel_m, depth_m, speed_m_per_s, ticks).map_err(errors::config)?;
+    let r = firmware_sim::bench_cutting::race(voxel_m, depth_m, speed_m_per_s, ticks).map_err(errors::config)?;
     Ok((r.bare_us, r.cutting_us, r.grid_bytes, r.removed_m3))
 }
 

@@ -1,18 +1,20 @@
-//! What cutting costs the simulated rig's tick, for `knee-ctl bench cut`: the 5 mm end mill
-//! milling a foam block on a raster (28 mm lines 3 mm apart, a step-over under its diameter),
-//! the hand's spring anchor dragged along it at a given feed, against the same rig without a
-//! workpiece, the two stepped in turn in one run so that they share the machine's load (as
-//! `firmware_sim/tests/bench_cutting.rs` does, which prints the same race at more depths).
+//! What cutting costs the simulated rig's tick, the one race `knee-ctl bench cut` (through the
+//! binding) and `tests/bench_cutting.rs` both run: the 5 mm end mill milling a foam block on a
+//! raster (28 mm lines 3 mm apart, a step-over under its diameter), the hand's spring anchor
+//! dragged along it at a given feed, against the same rig without a workpiece, the two stepped
+//! in turn in one run so that they share the machine's load. Timings are returned, never judged.
 
-use firmware_sim::{CuttingConfig, HandConfig, RigParams, SimRig};
+use crate::{CuttingConfig, HandConfig, RigParams, SimRig};
 use knee_hal::{HandAnchor, Rig, RigOutputs};
 use std::time::Instant;
 
-const TS2_S: f64 = 625e-6;
-const START: [f64; 2] = [0.13, 0.157];
+/// The race's tick, s.
+pub const TS2_S: f64 = 625e-6;
+/// The cutter's start in the base frame (x, y), m.
+pub const START: [f64; 2] = [0.13, 0.157];
 
 /// The raster's point `s` metres along it from the cutter's start: to its corner, then the lines.
-fn raster(s: f64) -> [f64; 2] {
+pub fn raster(s: f64) -> [f64; 2] {
     let corner = [0.116, 0.148];
     let lead = ((corner[0] - START[0]).powi(2) + (corner[1] - START[1]).powi(2)).sqrt();
     if s < lead {
@@ -29,7 +31,20 @@ fn raster(s: f64) -> [f64; 2] {
     [x, y]
 }
 
-fn rig(cutting: CuttingConfig) -> SimRig {
+/// The foam block the raster mills: 40 × 40 × 20 mm, its top `depth_m` above the cutter's
+/// point, its voxels `voxel_m`, checked.
+pub fn block(voxel_m: f64, depth_m: f64) -> Result<CuttingConfig, String> {
+    let json = format!(
+        r#"{{"model": "material", "voxel_m": {voxel_m}, "workpiece": {{"shape": "block", "size_m": [0.04, 0.04, 0.02], "position_m": [{}, {}, {depth_m}]}}}}"#,
+        START[0], START[1]
+    );
+    let cutting: CuttingConfig = serde_json::from_str(&json).map_err(|e| format!("cutting: {e}"))?;
+    cutting.validate()?;
+    Ok(cutting)
+}
+
+/// The rig the race steps: the shipped parameters, the hand a stiff spring to its anchor.
+pub fn rig(cutting: CuttingConfig) -> SimRig {
     let hand = HandConfig::Spring { stiffness_n_per_m: 4000.0, damping_n_s_per_m: 20.0, force_limit_n: 60.0 };
     SimRig::new(RigParams::default(), hand, cutting, 1, TS2_S)
 }
@@ -43,15 +58,10 @@ pub struct Race {
     pub removed_m3: f64,
 }
 
-/// `ticks` ticks of Ts2 of both rigs, the block's top `depth_m` above the cutter's point, its
-/// voxels `voxel_m`, the anchor's feed `speed_m_per_s`, the spindle running.
+/// `ticks` ticks of Ts2 of both rigs (the block's as [`block`] makes it), the anchor's feed
+/// `speed_m_per_s`, the spindle running.
 pub fn race(voxel_m: f64, depth_m: f64, speed_m_per_s: f64, ticks: usize) -> Result<Race, String> {
-    let json = format!(
-        r#"{{"model": "material", "voxel_m": {voxel_m}, "workpiece": {{"shape": "block", "size_m": [0.04, 0.04, 0.02], "position_m": [0.13, 0.157, {depth_m}]}}}}"#
-    );
-    let cutting: CuttingConfig = serde_json::from_str(&json).map_err(|e| format!("cutting: {e}"))?;
-    cutting.validate()?;
-    let mut rigs = [rig(CuttingConfig::eq618(0.0)), rig(cutting)];
+    let mut rigs = [rig(CuttingConfig::eq618(0.0)), rig(block(voxel_m, depth_m)?)];
     let mut times = [Vec::with_capacity(ticks), Vec::with_capacity(ticks)];
     for k in 0..ticks {
         let t = k as f64 * TS2_S;

@@ -69,5 +69,16 @@ def configure(prog: str, level: int | None = None) -> None:
     os.environ[ENV] = str(level)  # the run's processes inherit it
 
 
+def reset() -> None:
+    """Undoes :func:`configure`: the package's records go to the root logger again (tests)."""
+    global _handler
+    root = logging.getLogger(ROOT)
+    if _handler is not None:
+        root.removeHandler(_handler)
+        _handler = None
+    root.propagate = True
+    root.setLevel(logging.NOTSET)
+
+
 STEP = logging.INFO - 5
 logging.addLevelName(STEP, "STEP")

@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import logging
 import math
 import os
 import re
@@ -20,6 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from knee_ctl import log as knee_log
 from knee_ctl.constraint import GeometryError
 from knee_ctl.constraint import mesh as M
 from knee_ctl.constraint import spec as constraint_spec
@@ -29,6 +31,16 @@ ROOT = Path(__file__).resolve().parent.parent
 POCKET = ROOT / "knee_ctl" / "scenarios" / "pocket.toml"
 MARGIN, BAND = 1.5e-3, 1e-3  # a small ball and a thin band: a rebuild takes about a second
 WARNING = re.compile(r"^knee-ctl: warning: mesh table (\S+\.npz): (.+); not used, rebuilt and replaced$")
+
+
+@pytest.fixture(autouse=True)
+def _warnings_on_stderr(monkeypatch: pytest.MonkeyPatch) -> Any:
+    """The package's log on stderr, as every process and command sets it (knee_ctl.log), so the
+    warning is read where a user reads it; undone after the test."""
+    monkeypatch.setenv(knee_log.ENV, str(logging.INFO))
+    knee_log.configure("knee-ctl", logging.INFO)
+    yield
+    knee_log.reset()
 
 
 @pytest.fixture(scope="module")

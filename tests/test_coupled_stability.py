@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import tomllib
 
 import numpy as np
 import pytest
@@ -27,19 +26,9 @@ from knee_ctl import _native
 from knee_ctl.arm.dynamics import ArmDynamics
 from knee_ctl.arm.rig_model import decode_rig
 from knee_ctl.control import coupled_stability as sc
+from knee_ctl.thesis import held
 
-
-def _rig_text(theta2_rad: float = math.pi / 2) -> str:
-    """The shipped rig without the joints' Coulomb friction and stiction, started at θ2."""
-    text = _native.default_rig_toml()
-    text, n1 = re.subn(r"coulomb_nm = \[[^\]]*\]", "coulomb_nm = [0.0, 0.0]", text)
-    text, n2 = re.subn(r"stiction_nm = \[[^\]]*\]", "stiction_nm = [0.0, 0.0]", text)
-    text, n3 = re.subn(r"q0_rad = \[[^\]]*\]", f"q0_rad = [0.0, {theta2_rad!r}]", text)
-    assert n1 == n2 == n3 == 1, "the shipped rig's friction or start moved; update this test"
-    return text
-
-
-RIG = decode_rig(_native.parse_rig(_rig_text()))
+RIG = decode_rig(_native.parse_rig(held.frictionless_arm_toml()))
 ARM = ArmDynamics.from_rig(RIG)
 
 
@@ -128,7 +117,7 @@ def test_equal_gains_are_the_per_joint_model_at_the_inertias_of_eig_m(theta2, ts
     assert coupled == pytest.approx(modes, rel=2e-4)
 
 
-OFFSET_RAD = 3e-4  # ten encoder counts
+OFFSET_RAD = held.OFFSET_RAD  # ten encoder counts
 
 
 def _dac_hold_rad(kp: np.ndarray) -> float:
@@ -141,54 +130,10 @@ def _dac_hold_rad(kp: np.ndarray) -> float:
 def _lockstep_growth(theta2: float, ts2: float, kp: np.ndarray, kd: np.ndarray, delay: float, fc: float | None, duration_s: float = 0.4) -> tuple[float, float]:
     """The two-link lockstep without the joints' friction, held by a constant command at the
     start (θ1 = 0, θ2) with the gain matrices kp, kd (2×2), started OFFSET_RAD off it on both
-    joints: max |q − q_d| over the last 20 ticks against the offset, and the largest |effort|."""
-    from knee_ctl.control.host_cycle import run_cycle
-    from knee_ctl.wire.messages import CMD, COL, Command, StateView
-
-    rig = _rig_text(theta2)
-    io = json.loads(_native.parse_rig(rig))["io"]
-    a = tomllib.loads(rig)["arm"]
-    ticks_per_host = max(1, round(5e-3 / ts2))
-    target = {
-        "ts2_s": ts2,
-        "ticks_per_host": ticks_per_host,
-        "compute_delay_ticks": delay,
-        "velocity_filter_hz": fc,
-        "velocity_window_s": ts2,
-        "bounds": {"kp_max": [1e5, 1e5, 1e5], "kd_max": [1e3, 1e3, 1e3], "ki_max": [0, 0, 0], "effort_max": [13.0, 13.0, 100.0], "watchdog_min_s": 2e-3, "watchdog_max_s": 1.0},
-        "monitor": {"force_limit_n": 1e4, "region": {"centre_m": [0.0, 0.0], "radius_m": 10.0, "z_min_m": -1.0, "z_max_m": 1.0}, "l1_m": a["l1_m"], "l2_m": a["l2_m"]},
-        "io": io,
-    }
-    sim = _native.Lockstep(json.dumps(target), rig, json.dumps({"model": "none"}), json.dumps({"b_n_s_per_m": 0.0}), 1, 1)
-    q_d = np.array(a["q0_rad"] + [0.0]) + np.array([OFFSET_RAD, -OFFSET_RAD, 0.0])
-    kp3, kd3 = np.zeros((3, 3)), np.zeros((3, 3))
-    kp3[:2, :2], kd3[:2, :2] = kp, kd
-
-    class Hold:
-        seq = 0
-
-        def update(self, s: StateView, host_time_s: float, handpiece=None) -> Command:
-            self.seq += 1
-            return Command(
-                seq=self.seq,
-                state_tick=s.tick,
-                host_time_s=host_time_s,
-                q_d=q_d,
-                kp=kp3,
-                kd=kd3,
-                dq_d=np.zeros(3),
-                flags=CMD["SERVO_ENABLE"] | CMD["DEADMAN"] | (CMD["REARM"] if s.safe else 0),
-                effort_limit=np.array([13.0, 13.0, 100.0]),
-                watchdog_s=0.5,
-            )
-
-    rule = Hold()
-    for _ in range(round(duration_s / (ticks_per_host * ts2))):
-        s = StateView(sim.state())
-        run_cycle(rule, s, s.time_s, sim.step)
-    tel = sim.drain()
-    err = np.abs(tel[-20:, [COL["q0"], COL["q1"]]] - q_d[:2])
-    return float(err.max()) / OFFSET_RAD, float(np.abs(tel[:, [COL["effort0"], COL["effort1"]]]).max())
+    joints (knee_ctl.thesis.held): max |q − q_d| over the last 20 ticks against the offset, and
+    the largest |effort|."""
+    h = held.two_link(ts2, kp, kd, theta2_rad=theta2, delay=delay, fc=fc, duration_s=duration_s)
+    return h.growth, h.effort_nm
 
 
 @settings(max_examples=20)

@@ -39,73 +39,13 @@ def test_the_map_predicts_whether_the_lockstep_loop_settles(ts2_s, delay):
 # 150 Hz velocity filter. Per joint (the thesis's analysis) every case is stable; the arm is not.
 
 
-def _arm_rig_without_friction() -> str:
-    import re
-
-    from knee_ctl import _native
-
-    text = _native.default_rig_toml()
-    text, n1 = re.subn(r"coulomb_nm = \[[^\]]*\]", "coulomb_nm = [0.0, 0.0]", text)
-    text, n2 = re.subn(r"stiction_nm = \[[^\]]*\]", "stiction_nm = [0.0, 0.0]", text)
-    assert n1 == n2 == 1, "the shipped rig's friction moved; update this test"
-    return text
-
-
-OFFSET_RAD = 3e-4
-
-
 def _arm_error_growth(ts2_s: float, kp: float, kd: float, duration_s: float = 0.4) -> tuple[float, float]:
-    """max |q − q_d| over the run's last 20 ticks against the offset it started with, and the
-    largest |effort| of the run (N·m)."""
-    import json
-    import tomllib
+    """The frictionless arm held by one command (knee_ctl.thesis.held): max |q − q_d| over the
+    run's last 20 ticks against the offset it started with, and the largest |effort| (N·m)."""
+    from knee_ctl.thesis import held
 
-    from knee_ctl import _native
-    from knee_ctl.control.host_cycle import run_cycle
-    from knee_ctl.wire.messages import CMD, COL, Command, StateView
-
-    rig = _arm_rig_without_friction()
-    io = json.loads(_native.parse_rig(rig))["io"]
-    a = tomllib.loads(rig)["arm"]
-    ticks_per_host = max(1, round(5e-3 / ts2_s))
-    target = {
-        "ts2_s": ts2_s,
-        "ticks_per_host": ticks_per_host,
-        "compute_delay_ticks": 0.0,
-        "velocity_filter_hz": 150.0,
-        "velocity_window_s": ts2_s,
-        "bounds": {"kp_max": [1e5, 1e5, 1e5], "kd_max": [1e3, 1e3, 1e3], "ki_max": [0, 0, 0], "effort_max": [13.0, 13.0, 100.0], "watchdog_min_s": 2e-3, "watchdog_max_s": 1.0},
-        "monitor": {"force_limit_n": 1e4, "region": {"centre_m": [0.0, 0.0], "radius_m": 10.0, "z_min_m": -1.0, "z_max_m": 1.0}, "l1_m": a["l1_m"], "l2_m": a["l2_m"]},
-        "io": io,
-    }
-    sim = _native.Lockstep(json.dumps(target), rig, json.dumps({"model": "none"}), json.dumps({"b_n_s_per_m": 0.0}), 1, 1)
-    q_d = np.array(a["q0_rad"] + [0.0]) + np.array([OFFSET_RAD, -OFFSET_RAD, 0.0])
-
-    class Hold:
-        seq = 0
-
-        def update(self, s: StateView, host_time_s: float, handpiece=None) -> Command:
-            self.seq += 1
-            return Command(
-                seq=self.seq,
-                state_tick=s.tick,
-                host_time_s=host_time_s,
-                q_d=q_d,
-                kp=np.diag([kp, kp, 0.0]),
-                kd=np.diag([kd, kd, 0.0]),
-                dq_d=np.zeros(3),
-                flags=CMD["SERVO_ENABLE"] | CMD["DEADMAN"] | (CMD["REARM"] if s.safe else 0),
-                effort_limit=np.array([13.0, 13.0, 100.0]),
-                watchdog_s=0.5,
-            )
-
-    rule = Hold()
-    for _ in range(round(duration_s / (ticks_per_host * ts2_s))):
-        s = StateView(sim.state())
-        run_cycle(rule, s, s.time_s, sim.step)
-    tel = sim.drain()
-    err = np.abs(tel[-20:, [COL["q0"], COL["q1"]]] - q_d[:2])
-    return float(err.max()) / OFFSET_RAD, float(np.abs(tel[:, [COL["effort0"], COL["effort1"]]]).max())
+    h = held.two_link(ts2_s, np.diag([kp, kp]), np.diag([kd, kd]), fc=150.0, duration_s=duration_s)
+    return h.growth, h.effort_nm
 
 
 @pytest.mark.parametrize("ts2_s", [1e-3, 625e-6, 2e-3])
@@ -115,9 +55,10 @@ def test_the_coupled_radius_predicts_the_arm_lockstep_and_the_per_joint_one_does
     from knee_ctl import _native
     from knee_ctl.arm.dynamics import ArmDynamics
     from knee_ctl.control import coupled_stability as sc
+    from knee_ctl.thesis import held
 
     kp, kd = 1350.0, 10.8
-    arm = ArmDynamics.from_rig(decode_rig(_native.parse_rig(_arm_rig_without_friction())))
+    arm = ArmDynamics.from_rig(decode_rig(_native.parse_rig(held.frictionless_arm_toml())))
     m = sc.mass_matrices(arm, [math.pi / 2])
     coupled = float(sc.joint_space_radii(arm, [math.pi / 2], (kp, kp), (kd, kd), ts2_s, 0.0, 150.0)[0])
     per_joint = max(float(_native.stability_map(float(m[0, j, j]), 0.0, np.array([ts2_s]), np.array([kp]), np.array([kd]), 0.0, 150.0)[0, 0, 0]) for j in (0, 1))

@@ -127,10 +127,16 @@ def _hold(target: str, rig: str, q_d: np.ndarray, kp: np.ndarray, kd: np.ndarray
     return Held(float(err.max()) / OFFSET_RAD, float(effort), duration_s)
 
 
-def two_link(ts2_s: float, kp: np.ndarray, kd: np.ndarray, rho: float, theta2_rad: float = math.pi / 2, delay: float = 0.0, fc: float | None = None) -> Held:
+def two_link(
+    ts2_s: float, kp: np.ndarray, kd: np.ndarray, rho: float | None = None, theta2_rad: float = math.pi / 2, delay: float = 0.0, fc: float | None = None, *, duration_s: float | None = None
+) -> Held:
     """The coupled analysis's model: the frictionless two-link arm at θ2 held by 2×2 joint gains
     kp, kd (N·m/rad, N·m·s/rad), started OFFSET_RAD off the command on both joints (opposite
-    signs); `rho` sets the run's length."""
+    signs); the run lasts `duration_s`, or as long as the radius `rho` needs to show."""
+    if duration_s is None:
+        if rho is None:
+            raise ValueError("two_link: give the radius rho or the run's duration_s")
+        duration_s = duration_for(rho, ts2_s)
     rig = frictionless_arm_toml(theta2_rad)
     io = json.loads(_native.parse_rig(rig))["io"]
     a = tomllib.loads(rig)["arm"]
@@ -138,7 +144,7 @@ def two_link(ts2_s: float, kp: np.ndarray, kd: np.ndarray, rho: float, theta2_ra
     q_d = np.array([*a["q0_rad"], 0.0]) + np.array([OFFSET_RAD, -OFFSET_RAD, 0.0])
     kp3, kd3 = np.zeros((3, 3)), np.zeros((3, 3))
     kp3[:2, :2], kd3[:2, :2] = kp, kd
-    return _hold(_target(ts2_s, k, delay, fc, io, a["l1_m"], a["l2_m"]), rig, q_d, kp3, kd3, [0, 1], k * ts2_s, duration_for(rho, ts2_s))
+    return _hold(_target(ts2_s, k, delay, fc, io, a["l1_m"], a["l2_m"]), rig, q_d, kp3, kd3, [0, 1], k * ts2_s, duration_s)
 
 
 def one_joint(inertia_kg_m2: float, ts2_s: float, kp: float, kd: float, rho: float, delay: float = 0.0, fc: float | None = None) -> Held:

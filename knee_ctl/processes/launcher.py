@@ -500,7 +500,12 @@ def _run(
             for proc in (target, handpiece, live, recorder, viewer, reaper.proc):
                 # The target exits cleanly only on the host's STOP (or its own limit, which the
                 # host reports); the readers follow its final state.
-                event = watch.check(proc, clean_end_ok=(_stop_asked(host, target_ended) if proc is target else target_ended and proc is not reaper.proc))
+                if proc is target:
+                    # Asked only once, at its end: the wait for the host's line is paid once.
+                    clean = target_ended and "end" not in target.seen and _stop_asked(host, True)
+                else:
+                    clean = target_ended and proc is not reaper.proc
+                event = watch.check(proc, clean_end_ok=clean)
                 if proc is None or event is None or event["expected"]:
                     continue
                 if proc is target and error is None:

@@ -70,6 +70,24 @@ def test_sigterm_to_the_launcher_is_the_safe_stop_of_ctrl_c(tmp_path):
     assert _left(prefix) == ([], [])
 
 
+def test_a_burst_of_ctrl_c_wherever_it_lands_still_ends_with_the_hosts_summary(tmp_path):
+    """Ctrl-C pressed again and again: each lands wherever the launcher is in its loop (reading
+    the host, drawing progress, watching the roles), and the run still ends as one Ctrl-C ends it."""
+    out = tmp_path / "run"
+    launcher = _launch(out)
+    prefix = _prefix_when_running(launcher, out)
+    for _ in range(20):
+        launcher.send_signal(signal.SIGINT)
+        time.sleep(0.013)
+    stdout, stderr = launcher.communicate(timeout=90)
+    assert launcher.returncode == 130, stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] and summary.get("complete") is not False, "the host's summary, not one salvaged from the recording"
+    assert summary["safe_state_entries"][-1]["cause"] == "stop"
+    assert "Traceback" not in stdout + stderr
+    assert _left(prefix) == ([], [])
+
+
 def test_sigkill_to_the_launcher_leaves_no_process_and_no_file_of_the_run(tmp_path):
     out = tmp_path / "run"
     launcher = _launch(out)

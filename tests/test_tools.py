@@ -3,7 +3,6 @@ Python reference of the sampled inner loop's stability."""
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -20,17 +19,15 @@ from hypothesis import strategies as hs
 from knee_ctl import _native
 from knee_ctl.arm.rig_model import decode_rig
 from knee_ctl.calibration import force_sensor as cal
-from knee_ctl.cli.tools import add_commands
+from knee_ctl.cli.main import main as cli_main
 from knee_ctl.recording.mcap_reader import read_recording
 from knee_ctl.tools import stability_reference as st
 from knee_ctl.tools.sweep import SweepError, SweepRunError, parse_grid_arg, parse_value, split_values, sweep
 
 
 def run_cli(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="knee-ctl")
-    add_commands(ap.add_subparsers(dest="command", required=True))
-    args = ap.parse_args(argv)
-    return args.func(args)
+    """The command as a user runs it: the whole parser, its common flags and its checks of --out."""
+    return cli_main(argv)
 
 
 def one_line(err: str) -> str:

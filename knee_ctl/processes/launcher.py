@@ -471,61 +471,63 @@ def _run(
         target_start_ns = time.time_ns()  # the run's start on the wall clock: tick 0 follows
         while True:
             try:
-                msg = host.lines.get(timeout=0.1)
-            except queue.Empty:
-                msg = None
+                try:
+                    msg = host.lines.get(timeout=0.1)
+                except queue.Empty:
+                    msg = None
+                if msg:
+                    if "done" in msg:
+                        summary = msg["summary"]
+                        _release(*roles())  # the run's end: the others follow the target's final state
+                    elif "error" in msg:
+                        error = error or f"host: {msg['error']}"
+                    elif ("t" in msg or "stage" in msg) and progress:
+                        progress(msg)
+                    if msg.get("stage") == STAGE_STOP:
+                        # The end's plotting imports (about 1 s) while the launcher waits on the others.
+                        threading.Thread(target=_import_the_end, daemon=True).start()
+                    if msg.get("stage") == STAGE_CUT and recorder is not None and derived is None:
+                        # The target has stopped, so the recorder is closing run.mcap: derive the
+                        # tables here while the host measures the cut (the other core).
+                        derived = _derive_once_recorded(recorder, out, resolved.peripherals.can != "none", progress)
+                target_ended = target.popen.poll() is not None
+                watch.check_stop(host)  # its end is the loop's end, below; a stop is seen here
+                for proc in (target, handpiece, live, recorder, viewer, reaper.proc):
+                    # The target exits cleanly only on the host's STOP (or its own limit, which the
+                    # host reports); the readers follow its final state.
+                    if proc is target:
+                        # Asked only once, at its end: the wait for the host's line is paid once.
+                        clean = target_ended and "end" not in target.seen and _stop_asked(host, True)
+                    else:
+                        clean = target_ended and proc is not reaper.proc
+                    event = watch.check(proc, clean_end_ok=clean)
+                    if proc is None or event is None or event["expected"]:
+                        continue
+                    if proc is target and error is None:
+                        error = f"target {event['event']}\n{target.tail()}"
+                        _stop(host, 3.0)
+                    elif proc is recorder and error is None and proc.popen.poll() == RECORDING_STOPPED:
+                        # Its disk filled (or a write failed): the run would go on unrecorded, so it
+                        # ends, the robot in the safe state, and the summary says what was lost.
+                        error = str(proc.latest.get("error", {}).get("error", "recording stopped"))
+                        _release(*roles())
+                        host.signal(signal.SIGINT)
+                    elif handpiece is not None and proc is handpiece and error is None and handpiece.popen.poll() is not None:
+                        # The target goes safe by itself when the handpiece falls silent; end the run.
+                        error = f"handpiece {event['event']}: {_error_line(handpiece)}"
+                        _release(*roles())
+                        host.signal(signal.SIGINT)
+                # Its last lines (the summary among them) are read from the pipe by a thread, which a
+                # loaded VM can hold back past the host's exit: the loop ends once they are all taken.
+                if host.popen.poll() is not None and host.lines.empty() and not any(t.is_alive() for t in host.readers):
+                    break
             except KeyboardInterrupt as e:
+                # Ctrl-C (or SIGTERM) anywhere in a turn: the host is asked to end the run and the
+                # loop goes on, so the summary it writes on its way out is still read.
                 interrupted = True
                 terminated = terminated or isinstance(e, Terminated)
                 _release(*roles())
                 host.signal(signal.SIGINT)
-                continue
-            if msg:
-                if "done" in msg:
-                    summary = msg["summary"]
-                    _release(*roles())  # the run's end: the others follow the target's final state
-                elif "error" in msg:
-                    error = error or f"host: {msg['error']}"
-                elif ("t" in msg or "stage" in msg) and progress:
-                    progress(msg)
-                if msg.get("stage") == STAGE_STOP:
-                    # The end's plotting imports (about 1 s) while the launcher waits on the others.
-                    threading.Thread(target=_import_the_end, daemon=True).start()
-                if msg.get("stage") == STAGE_CUT and recorder is not None and derived is None:
-                    # The target has stopped, so the recorder is closing run.mcap: derive the
-                    # tables here while the host measures the cut (the other core).
-                    derived = _derive_once_recorded(recorder, out, resolved.peripherals.can != "none", progress)
-            target_ended = target.popen.poll() is not None
-            watch.check_stop(host)  # its end is the loop's end, below; a stop is seen here
-            for proc in (target, handpiece, live, recorder, viewer, reaper.proc):
-                # The target exits cleanly only on the host's STOP (or its own limit, which the
-                # host reports); the readers follow its final state.
-                if proc is target:
-                    # Asked only once, at its end: the wait for the host's line is paid once.
-                    clean = target_ended and "end" not in target.seen and _stop_asked(host, True)
-                else:
-                    clean = target_ended and proc is not reaper.proc
-                event = watch.check(proc, clean_end_ok=clean)
-                if proc is None or event is None or event["expected"]:
-                    continue
-                if proc is target and error is None:
-                    error = f"target {event['event']}\n{target.tail()}"
-                    _stop(host, 3.0)
-                elif proc is recorder and error is None and proc.popen.poll() == RECORDING_STOPPED:
-                    # Its disk filled (or a write failed): the run would go on unrecorded, so it
-                    # ends, the robot in the safe state, and the summary says what was lost.
-                    error = str(proc.latest.get("error", {}).get("error", "recording stopped"))
-                    _release(*roles())
-                    host.signal(signal.SIGINT)
-                elif handpiece is not None and proc is handpiece and error is None and handpiece.popen.poll() is not None:
-                    # The target goes safe by itself when the handpiece falls silent; end the run.
-                    error = f"handpiece {event['event']}: {_error_line(handpiece)}"
-                    _release(*roles())
-                    host.signal(signal.SIGINT)
-            # Its last lines (the summary among them) are read from the pipe by a thread, which a
-            # loaded VM can hold back past the host's exit: the loop ends once they are all taken.
-            if host.popen.poll() is not None and host.lines.empty() and not any(t.is_alive() for t in host.readers):
-                break
     except KeyboardInterrupt as e:
         interrupted = True
         terminated = terminated or isinstance(e, Terminated)

@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import Any
 
 from knee_ctl.config import input_bounds as lim
+from knee_ctl.config.errors import problems_of
 from knee_ctl.config.scenario import Resolved, ScenarioError, default_scenario_text, resolve
 
 #: The summary.json fields each row takes (and the row's name for them).
@@ -233,8 +234,11 @@ def prepare(base: str | Path | None, grid: dict[str, list[Any]], can: str | None
             try:
                 resolve(copy.deepcopy(data), base_dir)
             except ScenarioError as base_e:
-                if str(base_e) == str(e):  # the base itself is at fault, whatever the grid says
-                    raise SweepError(f"{origin}: {e}", "scenario") from None
+                # A problem of the base that the case still has is the base's fault, whatever
+                # the grid says (the grid may add others, such as a table it half fills).
+                kept = [q for q in problems_of(e) if q in set(problems_of(base_e))]
+                if kept:
+                    raise SweepError(f"{origin}: {'; '.join(kept)}", "scenario") from None
             raise SweepError(f"case {len(cases)} ({_label(values)}): {e}") from None
         cases.append((values, resolved))
     return cases

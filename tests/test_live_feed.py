@@ -18,9 +18,11 @@ from knee_ctl.config.scenario import build_arm, build_constraint, native_args, w
 from knee_ctl.control.build import build_interpreter
 from knee_ctl.control.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.control.swaps import RESULT, ConstraintSwaps
+from knee_ctl.live import frames as frames_mod
 from knee_ctl.live import server as server_mod
 from knee_ctl.live.feed import LiveFeed
-from knee_ctl.live.server import CUT_BLOCK, CUT_MAX_POINTS, CUT_STEP_M, LiveServer, _CutRegion
+from knee_ctl.live.frames import CUT_BLOCK, CUT_MAX_POINTS, CUT_STEP_M, CutRegion
+from knee_ctl.live.server import LiveServer
 from knee_ctl.run_folder.write import HOST_COLUMNS, summarize
 from knee_ctl.wire.messages import COL, STATE, STATE_COLUMNS, StateView
 
@@ -154,7 +156,7 @@ def test_a_drawn_boundary_stays_the_monitor_margin_inside_the_monitor_region(def
 
 
 def test_the_cut_region_keeps_a_point_every_step_of_travel_at_any_speed():
-    cut = _CutRegion()
+    cut = CutRegion()
     # 5 mm between two host cycles (1 m/s at Ts1 = 5 ms), spindle on, then off, then on elsewhere.
     xs = [0.10 + 5e-3 * i for i in range(10)]
     cut.add_samples([(x, 0.15, 0.0) for x in xs], [True] * 10)
@@ -175,7 +177,7 @@ def test_the_cut_region_keeps_a_point_every_step_of_travel_at_any_speed():
 
 
 def test_the_cut_region_is_served_from_its_encoding_made_as_it_grew(monkeypatch):
-    cut = _CutRegion()
+    cut = CutRegion()
     step = 40 * CUT_STEP_M  # 40 points per sample
     samples = [(1e-3 * (i % 2), i * step, 0.0) for i in range(CUT_MAX_POINTS // 40 + 10)]
     cut.add_samples(samples, [True] * len(samples))
@@ -185,7 +187,7 @@ def test_the_cut_region_is_served_from_its_encoding_made_as_it_grew(monkeypatch)
     def no_encoding(*a, **k):
         raise AssertionError("the cut region was encoded again for a request")
 
-    monkeypatch.setattr(server_mod.json, "dumps", no_encoding)
+    monkeypatch.setattr(frames_mod.json, "dumps", no_encoding)
     for start in (0, 1, CUT_BLOCK, 12_345, CUT_MAX_POINTS - 1, CUT_MAX_POINTS):
         parts = cut.body(start)
         reply = json.loads(b"".join(parts))

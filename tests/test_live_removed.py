@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from knee_ctl.config.scenario import load
-from knee_ctl.live.server import BLOCK, _removed_region, _RemovedRegion
+from knee_ctl.live.frames import BLOCK, RemovedRegion, removed_region
 
 H = 0.2e-3
 
@@ -34,7 +34,7 @@ def _sample(now: np.ndarray, blocks: list[tuple[int, int, int]]) -> dict:
 
 def test_the_depth_reached_is_below_the_top_the_workpiece_had_there():
     g = _grid()
-    r = _RemovedRegion(g, [0.01, 0.02, -0.004], H)
+    r = RemovedRegion(g, [0.01, 0.02, -0.004], H)
     assert r.per_cell == round(0.5e-3 / H) and r.cell_m == pytest.approx(r.per_cell * H)
     now = g.copy()
     now[2, 3, 15:17] = 0  # 2 voxels below the low top (17 voxels high)
@@ -52,7 +52,7 @@ def test_the_depth_reached_is_below_the_top_the_workpiece_had_there():
 def test_a_block_at_the_grids_end_and_material_never_there_are_not_cut():
     g = np.zeros((10, 9, 12), dtype=np.uint8)
     g[:, :, :6] = 3
-    r = _RemovedRegion(g, [0, 0, 0], H)
+    r = RemovedRegion(g, [0, 0, 0], H)
     now = g.copy()
     now[9, 8, 5] = 0
     cells = r.apply(_sample(now, [(1, 1, 0)]))
@@ -62,9 +62,9 @@ def test_a_block_at_the_grids_end_and_material_never_there_are_not_cut():
 
 def test_a_material_scenario_shows_the_material_removed_and_eq_618s_the_path():
     scenarios = Path(str(resources.files("knee_ctl").joinpath("scenarios")))
-    r = _removed_region(load(scenarios / "cut_groove.toml"))
+    r = removed_region(load(scenarios / "cut_groove.toml"))
     assert r is not None and r.initial.any() and not np.isnan(r.top_z).all()
-    assert _removed_region(load(scenarios / "default.toml")) is None
+    assert removed_region(load(scenarios / "default.toml")) is None
 
 
 def test_a_live_run_shows_the_groove_the_mouse_cut_as_the_workpiece_has_it(tmp_path):
@@ -141,7 +141,7 @@ def test_a_live_run_shows_the_groove_the_mouse_cut_as_the_workpiece_has_it(tmp_p
         proc.stderr.close()
     assert cut, "nothing cut"
     initial, final, _ = read_workpiece(out / "workpiece.npz")
-    region = _RemovedRegion(initial.materials, initial.origin_m, initial.voxel_m)
+    region = RemovedRegion(initial.materials, initial.origin_m, initial.voxel_m)
     shown = {}
     for x, y, d in cut:
         shown[(round((x - region.origin_m[0]) / region.cell_m - 0.5), round((y - region.origin_m[1]) / region.cell_m - 0.5))] = d

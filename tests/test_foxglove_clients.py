@@ -64,12 +64,17 @@ def test_two_hundred_foxglove_clients_do_not_cost_the_recording_a_message(tmp_pa
     deadline = time.monotonic() + 60
     while not url and time.monotonic() < deadline and p.poll() is None:
         time.sleep(0.1)
-    assert url, "".join(lines)[-2000:]
-    connected = asyncio.run(_greedy_clients(url[0], CLIENTS, hold_s=6.0))
-    p.wait(120)
-    reader.join(10)
-    if p.stderr is not None:
-        p.stderr.close()
+    try:
+        assert url, "".join(lines)[-2000:]
+        connected = asyncio.run(_greedy_clients(url[0], CLIENTS, hold_s=6.0))
+        p.wait(120)
+        reader.join(10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
+        if p.stderr is not None:
+            p.stderr.close()  # whatever the end: a pipe left open is another test's warning
     assert p.returncode == 0, "".join(lines)[-2000:]
     summary = json.loads((out / "summary.json").read_text())
     rec, derived = summary["recorder"], summary["derived"]

@@ -57,12 +57,14 @@ def viewer(tmp_path_factory):
     while not (mcap.exists() and mcap.stat().st_size > 60_000) and time.monotonic() < deadline:
         time.sleep(0.1)  # the run under way (a Ctrl-C before the host has started is another test's)
     yield url[0], tmp / "run"
-    p.send_signal(2)
-    code = p.wait(60)
-    reader.join(10)
+    try:
+        p.send_signal(2)
+        code = p.wait(60)
+        reader.join(10)
+    finally:
+        if p.stderr is not None:
+            p.stderr.close()  # whatever the end: a pipe left open is another test's warning
     assert code in (0, 130), "".join(lines)[-3000:]  # Ctrl-C, or the run had ended
-    if p.stderr is not None:
-        p.stderr.close()
 
 
 def _advertised(url: str, origin: str | None = None) -> list[dict]:

@@ -154,15 +154,18 @@ def test_no_room_imports_a_room_above_it_but_the_known_ones():
 
 
 #: The target crate's modules, bottom to top (docs/architecture.md): the layout of the DPM's
-#: samples, the tick (no transport), the one tick driver with its lockstep clock, the iceoryx2
-#: ports (the `dpm` feature), and what runs over them: the real-time clock, the benchmarks and
+#: samples, the tick (no transport), the one tick driver with its lockstep clock, a run's
+#: files, the iceoryx2 services and the roles' ports over them (the `dpm` feature), and what
+#: runs over those: the real-time clock, the benchmarks and
 #: the host's ends.
 RUST_LAYERS: tuple[tuple[str, ...], ...] = (
     ("wire::layout",),
     ("tick",),
     ("drive::timing",),
     ("drive::driver",),
-    ("drive::lockstep", "wire::ports"),
+    ("drive::lockstep", "wire::run_files"),
+    ("wire::services",),
+    ("wire::ports",),
     ("drive::realtime", "wire::host"),
     ("drive::bench",),
 )

@@ -8,13 +8,17 @@ from __future__ import annotations
 import json
 import math
 import threading
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.config.scenario import native_args
 from knee_ctl.live.feed import LiveFeed
+from knee_ctl.live.hand_relay import HandRelay
 from knee_ctl.wire.messages import COL, STATE, StateView
 
 FRAME_HZ = 50.0
@@ -37,7 +41,7 @@ class CutRegion:
     as it is added, and every CUT_BLOCK of them joined once, so that serving the region is a
     few slices and short joins whatever its size (no long hold of the GIL per request)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.points: list[list[float]] = []
         self.encoded: list[bytes] = []
         self.blocks: list[bytes] = []  # blocks[k]: b",".join(encoded[k*CUT_BLOCK:(k+1)*CUT_BLOCK])
@@ -47,7 +51,7 @@ class CutRegion:
     def __len__(self) -> int:
         return len(self.encoded)
 
-    def _add(self, p) -> None:
+    def _add(self, p: Sequence[float]) -> None:
         pt = [round(float(v), 6) for v in p]
         self.points.append(pt)
         self.encoded.append(json.dumps(pt, separators=(",", ":")).encode())
@@ -55,14 +59,14 @@ class CutRegion:
         if n % CUT_BLOCK == 0:
             self.blocks.append(b",".join(self.encoded[n - CUT_BLOCK : n]))
 
-    def add_cells(self, cells) -> None:
+    def add_cells(self, cells: Iterable[Sequence[float]]) -> None:
         """Cells of the material removed, [x, y, depth] (m); a cell comes again as it deepens."""
         for c in cells:
             if len(self.encoded) >= CUT_MAX_POINTS:
                 return
             self._add(c)
 
-    def add_samples(self, xyz, on) -> None:
+    def add_samples(self, xyz: Iterable[Sequence[float]], on: Iterable[bool]) -> None:
         """The cutter's positions (m) at successive host cycles, and whether the spindle ran."""
         for p, o in zip(xyz, on, strict=True):
             p = (float(p[0]), float(p[1]), float(p[2]))
@@ -119,7 +123,7 @@ class RemovedRegion:
     about CUT_CELL_M in the XY plane (a whole number of voxels) the depth reached below the
     workpiece's top there at the start: the bottom of the lowest removed voxel."""
 
-    def __init__(self, materials: np.ndarray, origin_m, voxel_m: float):
+    def __init__(self, materials: np.ndarray, origin_m: Sequence[float] | np.ndarray, voxel_m: float) -> None:
         self.initial = np.asarray(materials, dtype=np.uint8)
         self.origin_m = np.asarray(origin_m, dtype=float).reshape(3)
         self.h = float(voxel_m)
@@ -131,7 +135,7 @@ class RemovedRegion:
         self.top_z = np.where(solid.any(axis=2), self.origin_m[2] + (k_top + 1) * self.h, np.nan)
         self.depth = np.zeros((-(-nx // self.per_cell), -(-ny // self.per_cell)))
 
-    def apply(self, sample: dict) -> list[list[float]]:
+    def apply(self, sample: dict[str, Any]) -> list[list[float]]:
         """One sample's blocks; returns [x, y, depth] (m) for each cell whose depth grew."""
         n = np.array(self.initial.shape)
         cells_i, cells_j, depths = [], [], []
@@ -160,7 +164,7 @@ class RemovedRegion:
 class Frames:
     """The frame builder: the newest cycle → one JSON frame, and the cut region."""
 
-    def __init__(self, feed: LiveFeed, arm, hand, removed: RemovedRegion | None = None):
+    def __init__(self, feed: LiveFeed, arm: Arm, hand: HandRelay, removed: RemovedRegion | None = None) -> None:
         self.feed, self.arm, self.hand = feed, arm, hand
         self.cut = CutRegion()
         #: With the material model's workpiece, the cut region is the material removed.

@@ -31,12 +31,26 @@ import threading
 import time
 import urllib.parse
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 from knee_ctl.config import input_bounds as inputs
+from knee_ctl.live.frames import Frames
 
-if TYPE_CHECKING:
-    from knee_ctl.live.server import LiveServer
+
+class Answers(Protocol):
+    """What the handler asks of the live view (knee_ctl.live.server.LiveServer)."""
+
+    port: int
+    token: str
+    stopping: bool
+    frames: Frames
+    static: dict[str, tuple[bytes, str]]
+
+    def config(self) -> dict[str, Any]: ...
+    def constraint(self) -> dict[str, Any]: ...
+    def set_hand(self, body: dict[str, Any]) -> tuple[int, dict[str, Any]]: ...
+    def set_constraint(self, body: dict[str, Any]) -> tuple[int, dict[str, Any]]: ...
+
 
 MAX_BODY = inputs.LIVE_BODY_MAX_BYTES
 #: Connections waiting to be accepted (the standard library's default is 5).
@@ -75,7 +89,7 @@ class CappedServer(ThreadingHTTPServer):
     request_queue_size = LISTEN_BACKLOG
     daemon_threads = True
 
-    def __init__(self, *args, token: str = "", **kwargs):
+    def __init__(self, *args: Any, token: str = "", **kwargs: Any) -> None:
         self.slots = threading.BoundedSemaphore(inputs.LIVE_MAX_CONNECTIONS)
         self.token_slots = threading.BoundedSemaphore(TOKEN_SLOTS)
         self.peek_slots = threading.BoundedSemaphore(PEEK_SLOTS)
@@ -83,7 +97,7 @@ class CappedServer(ThreadingHTTPServer):
         self.refused_connections = 0
         super().__init__(*args, **kwargs)
 
-    def _refuse_over_cap(self, request) -> None:
+    def _refuse_over_cap(self, request: socket.socket) -> None:
         self.refused_connections += 1
         body = json.dumps({"error": f"the live view serves at most {inputs.LIVE_MAX_CONNECTIONS} connections at a time; close a page"}).encode()
         head = f"HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nContent-Length: {len(body)}\r\nConnection: close\r\n\r\n"
@@ -92,7 +106,7 @@ class CappedServer(ThreadingHTTPServer):
             request.sendall(head.encode() + body)
         self.shutdown_request(request)
 
-    def _carries_token(self, request) -> bool:
+    def _carries_token(self, request: socket.socket) -> bool:
         """The connection's first request head (peeked: left in the socket for the handler)
         offers the run's token."""
         head = b""
@@ -108,7 +122,7 @@ class CappedServer(ThreadingHTTPServer):
                 head = more
         return bool(self.token) and any(hmac.compare_digest(t.encode(), self.token.encode()) for t in head_tokens(head))
 
-    def _over_cap(self, request, client_address) -> None:
+    def _over_cap(self, request: socket.socket, client_address: Any) -> None:
         """A connection beyond the cap: served in a token slot if it carries the token."""
         try:
             if self._carries_token(request) and self.token_slots.acquire(blocking=False):
@@ -125,7 +139,7 @@ class CappedServer(ThreadingHTTPServer):
         finally:
             self.peek_slots.release()
 
-    def process_request(self, request, client_address):
+    def process_request(self, request: Any, client_address: Any) -> None:
         if not self.slots.acquire(blocking=False):
             if not self.peek_slots.acquire(blocking=False):
                 self._refuse_over_cap(request)
@@ -138,21 +152,21 @@ class CappedServer(ThreadingHTTPServer):
             self.slots.release()
             raise
 
-    def process_request_thread(self, request, client_address):
+    def process_request_thread(self, request: Any, client_address: Any) -> None:
         try:
             super().process_request_thread(request, client_address)
         finally:
             self.slots.release()
 
 
-def handler_for(live: LiveServer):
+def handler_for(live: Answers) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
         server_version = "knee-ctl-live"
         protocol_version = "HTTP/1.1"
         #: The socket's timeout: a connection that sends nothing (or reads nothing) this long is closed.
         timeout = inputs.LIVE_IDLE_TIMEOUT_S
 
-        def log_message(self, format, *args):  # the terminal belongs to the progress display
+        def log_message(self, format: str, *args: Any) -> None:  # the terminal belongs to the progress display
             pass
 
         def _host_ok(self) -> bool:
@@ -173,7 +187,7 @@ def handler_for(live: LiveServer):
             for p in parts:
                 self.wfile.write(p)
 
-        def _json(self, code: int, obj, close: bool = False) -> None:
+        def _json(self, code: int, obj: Any, close: bool = False) -> None:
             self._send(code, json.dumps(obj).encode(), "application/json", close)
 
         def _refuse(self, code: int, error: str) -> None:
@@ -208,7 +222,7 @@ def handler_for(live: LiveServer):
         def _has_body(self) -> bool:
             return self.headers.get("Content-Length", "0").strip() not in ("", "0") or "Transfer-Encoding" in self.headers
 
-        def do_GET(self):
+        def do_GET(self) -> None:
             if self._has_body():
                 self.close_connection = True  # a GET's body is never read
             if not self._guard():
@@ -265,7 +279,7 @@ def handler_for(live: LiveServer):
             finally:
                 live.frames.viewer(-1)
 
-        def do_POST(self):
+        def do_POST(self) -> None:
             if not self._guard():
                 return None
             if "X-Knee-Token" not in self.headers:  # an action's token comes in its header, not in a link

@@ -11,11 +11,13 @@ import math
 import threading
 import time
 from importlib import resources
+from typing import Any
 
 import msgspec
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.arm.kinematics import Arm
 from knee_ctl.config.resolved import Resolved
 from knee_ctl.control.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.live.feed import LiveFeed, SwapRequest
@@ -39,7 +41,7 @@ STATIC = {
 class LiveServer:
     """The live view of one run. `start()` returns the URL (with the token)."""
 
-    def __init__(self, feed: LiveFeed, resolved: Resolved, prefix: str, token: str, port: int, arm):
+    def __init__(self, feed: LiveFeed, resolved: Resolved, prefix: str, token: str, port: int, arm: Arm) -> None:
         if not token:
             raise ValueError("live view: the token must not be empty")
         self.feed, self.resolved, self.token, self.arm = feed, resolved, token, arm
@@ -92,7 +94,7 @@ class LiveServer:
 
     # What the handlers answer.
 
-    def config(self) -> dict:
+    def config(self) -> dict[str, Any]:
         c = self.feed.constraint
         extent = c.monitor_region()
         hand = msgspec.to_builtins(self.resolved.hand)
@@ -112,7 +114,7 @@ class LiveServer:
             "cut_cell_m": None if self.frames.removed is None else self.frames.removed.cell_m,
         }
 
-    def constraint(self) -> dict:
+    def constraint(self) -> dict[str, Any]:
         c = self.feed.constraint
         extent = c.monitor_region()
         z_range = [extent["z_min_m"], extent["z_max_m"]]
@@ -130,7 +132,7 @@ class LiveServer:
         cyc = self.feed.cycle
         return None if cyc is None else [float(v) for v in self.arm.forward(StateView(cyc[0]).q)]
 
-    def set_hand(self, body: dict) -> tuple[int, dict]:
+    def set_hand(self, body: dict[str, Any]) -> tuple[int, dict[str, Any]]:
         on = body.get("on_handle")
         if not isinstance(on, bool):
             return 400, {"error": "on_handle: give true (the hand holds the handle) or false"}
@@ -152,7 +154,7 @@ class LiveServer:
         self.hand.request(anchor, on)
         return 200, {"ok": True}
 
-    def set_constraint(self, body: dict) -> tuple[int, dict]:
+    def set_constraint(self, body: dict[str, Any]) -> tuple[int, dict[str, Any]]:
         try:
             points = parse_points(body.get("points_m"))
         except DrawError as e:

@@ -15,7 +15,8 @@
 //!   - [`tick::core`]: the tick itself;
 //! - [`wire`]: the DPM: [`wire::layout`], every `#[repr(C)]` sample and its layout version
 //!   (the tick depends on it, never the reverse), and, with the `dpm` feature,
-//!   [`wire::ports`], the iceoryx2 services and each role's ends of them;
+//!   [`wire::run_files`] (a run's prefix and its files), [`wire::services`] (the iceoryx2
+//!   services and the publisher gate) and [`wire::ports`] (each role's ends of them);
 //! - [`drive`]: the only places that own a clock: [`drive::driver`], the one tick driver
 //!   (side inputs → read → offer → tick → write → publish) that every mode runs, with a clock
 //!   and a link for each: [`drive::lockstep`] (simulated time, an in-process slot) and, with

@@ -10,7 +10,8 @@ use knee_dsp::drive::bench::{jitter, JitterOptions};
 use knee_dsp::drive::driver::{Driver, Part};
 use knee_dsp::tick::monitor::SafeRegion;
 use knee_dsp::wire::layout::command_flags;
-use knee_dsp::wire::ports::{remove_run_files, Allowed, HostPorts, HostWriters, TargetPorts, TargetWriters};
+use knee_dsp::wire::ports::{Allowed, HostPorts, HostWriters, TargetPorts, TargetWriters};
+use knee_dsp::wire::run_files::remove_run_files;
 use knee_dsp::{Command, TargetCore};
 
 mod common;

@@ -6,7 +6,8 @@
 
 use core::time::Duration;
 use knee_dsp::wire::layout::{DrawnConstraint, TelemetryBlock, TELEMETRY_BLOCK};
-use knee_dsp::wire::ports::{remove_run_files, run_files, Allowed, CommandWriter, HostPorts, HostWriters, ReaderPorts, TargetPorts, TargetWriters};
+use knee_dsp::wire::ports::{Allowed, CommandWriter, HostPorts, HostWriters, ReaderPorts, TargetPorts, TargetWriters};
+use knee_dsp::wire::run_files::{remove_run_files, run_files};
 use knee_dsp::{Command, State};
 
 #[test]

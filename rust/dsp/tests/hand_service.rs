@@ -13,7 +13,8 @@ use knee_dsp::tick::hand_input::HandRejection;
 use knee_dsp::tick::monitor::SafeRegion;
 use knee_dsp::wire::layout::command_flags;
 use knee_dsp::wire::layout::HandInput;
-use knee_dsp::wire::ports::{remove_run_files, Allowed, HandWriter, HostPorts, HostWriters, TargetPorts, TargetWriters};
+use knee_dsp::wire::ports::{Allowed, HandWriter, HostPorts, HostWriters, TargetPorts, TargetWriters};
+use knee_dsp::wire::run_files::remove_run_files;
 use knee_dsp::{Command, TargetConfig, TargetCore};
 
 mod common;

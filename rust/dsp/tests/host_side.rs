@@ -7,7 +7,8 @@
 use knee_dsp::drive::bench::dpm_receive;
 use knee_dsp::wire::host::TelemetryReader;
 use knee_dsp::wire::layout::{TelemetryBlock, TELEMETRY_BLOCK};
-use knee_dsp::wire::ports::{remove_run_files, Allowed, CommandWriter, HostPorts, HostWriters, TargetPorts, TargetWriters};
+use knee_dsp::wire::ports::{Allowed, CommandWriter, HostPorts, HostWriters, TargetPorts, TargetWriters};
+use knee_dsp::wire::run_files::remove_run_files;
 use knee_dsp::{Command, State};
 
 #[test]

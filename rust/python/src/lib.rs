@@ -18,7 +18,8 @@ use knee_dsp::wire::layout::{
     self, can_frame_flags, command_flags, drawn_result, handpiece_flags, state_flags, CanFrame, Command, DrawnConstraint, HandpieceSample, HostCycle,
     Rejection, SafeCause, COMMAND_FIELDS, DRAWN_MAX_POINTS, HOST_CYCLE_LAYOUT_VERSION, STATE_COLUMNS,
 };
-use knee_dsp::wire::ports::{self, Allowed, CommandWriter, HandWriter, HandpiecePorts, HostPorts, HostWriters, ReaderPorts, TargetPorts, TargetWriters};
+use knee_dsp::wire::ports::{Allowed, CommandWriter, HandWriter, HandpiecePorts, HostPorts, HostWriters, ReaderPorts, TargetPorts, TargetWriters};
+use knee_dsp::wire::run_files as dpm_files;
 use knee_dsp::{TargetConfig, TargetCore};
 use knee_hal::registry::{BoxedRig, RigRegistry, RigRequest, SimWorld};
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray3, PyUntypedArrayMethods};
@@ -183,19 +184,19 @@ fn check_target_config(target_json: &str) -> PyResult<()> {
 /// The shared-memory files of a run, by its prefix.
 #[pyfunction]
 fn run_files(prefix: &str) -> PyResult<Vec<String>> {
-    Ok(ports::run_files(prefix).map_err(errors::dpm)?.into_iter().map(|p| p.display().to_string()).collect())
+    Ok(dpm_files::run_files(prefix).map_err(errors::dpm)?.into_iter().map(|p| p.display().to_string()).collect())
 }
 
 /// Removes a finished run's shared-memory files; fails while a process of it is alive.
 #[pyfunction]
 fn remove_run_files(prefix: &str) -> PyResult<usize> {
-    ports::remove_run_files(prefix).map_err(errors::dpm)
+    dpm_files::remove_run_files(prefix).map_err(errors::dpm)
 }
 
 /// Removes the shared memory of crashed runs (no process of theirs alive); returns their prefixes.
 #[pyfunction]
 fn clean_stale_runs() -> PyResult<Vec<String>> {
-    ports::clean_stale_runs().map_err(errors::dpm)
+    dpm_files::clean_stale_runs().map_err(errors::dpm)
 }
 
 /// Spectral radius of the sampled PD inner loop (knee_stability) over a grid: float64 array
@@ -823,7 +824,7 @@ impl Target {
     ) -> PyResult<Self> {
         let writers = TargetWriters { command: allowed("command", command)?, hand: allowed("hand", hand)?, handpiece: allowed("handpiece", handpiece)? };
         let (core, rig) = target_and_rig(target_json, rig_toml, hand_json, cutting_json, seed)?;
-        ports::cleanup_dead_nodes(prefix).map_err(errors::dpm)?;
+        dpm_files::cleanup_dead_nodes(prefix).map_err(errors::dpm)?;
         let driver = Driver::new(core, rig).map_err(errors::config)?;
         Ok(Target { driver, ports: TargetPorts::open(prefix, writers).map_err(errors::dpm)? })
     }

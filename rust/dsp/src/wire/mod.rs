@@ -3,3 +3,7 @@ pub mod host;
 pub mod layout;
 #[cfg(feature = "dpm")]
 pub mod ports;
+#[cfg(feature = "dpm")]
+pub mod run_files;
+#[cfg(feature = "dpm")]
+pub mod services;

@@ -496,8 +496,10 @@ def _run(
                     # The target exits cleanly only on the host's STOP (or its own limit, which the
                     # host reports); the readers follow its final state.
                     if proc is target:
-                        # Asked only once, at its end: the wait for the host's line is paid once.
-                        clean = target_ended and "end" not in target.seen and _stop_asked(host, True)
+                        # Whether the host has said it is stopping the target is looked up every
+                        # turn (the target may exit between the poll above and the check below);
+                        # once the target has ended, the host's line is waited for, once.
+                        clean = "end" not in target.seen and _stop_asked(host, target_ended)
                     else:
                         clean = target_ended and proc is not reaper.proc
                     event = watch.check(proc, clean_end_ok=clean)

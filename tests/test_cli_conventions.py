@@ -160,7 +160,7 @@ def _open(fd: int) -> bool:
 
 
 def test_the_clis_chapters_are_the_reports():
-    from knee_ctl.cli.main import _chapters
+    from knee_ctl.cli.thesis import chapters as _chapters
     from knee_ctl.thesis.reproduce import CHAPTERS
 
     assert _chapters() == CHAPTERS

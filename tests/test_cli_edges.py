@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from knee_ctl.cli.main import OUT_DIR_COMMANDS, main
+from knee_ctl.cli.common import OUT_DIR_COMMANDS
+from knee_ctl.cli.main import main
 
 
 def _run(argv: list[str]) -> tuple[int, str, str]:
@@ -91,7 +92,7 @@ def test_a_reader_that_goes_away_gets_no_traceback(command):
 def test_the_progress_bar_shows_a_run_of_under_a_second_as_such(duration, shown):
     from rich.console import Console
 
-    from knee_ctl.cli.main import _progress
+    from knee_ctl.cli.common import progress_bar as _progress
 
     text = io.StringIO()
     with _progress(duration, Console(file=text, width=120, force_terminal=False)) as bar:
@@ -121,7 +122,7 @@ def test_force_writes_over_an_earlier_run(tmp_path):
 
 
 def test_the_default_out_is_a_fresh_folder_named_by_time_and_scenario(tmp_path, monkeypatch):
-    from knee_ctl.cli.main import fresh_out
+    from knee_ctl.cli.common import fresh_out
 
     monkeypatch.chdir(tmp_path)
     code, _, err = _run(["sim", "--duration", "0.05", "--scenario", str(Path(__file__).parent.parent / "knee_ctl" / "scenarios" / "wall.toml")])

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from knee_ctl.cli.main import FOXGLOVE_PORT
+from knee_ctl.cli.common import FOXGLOVE_PORT
 
 pytestmark = pytest.mark.realtime
 

@@ -447,7 +447,8 @@ def test_identify_refuses_a_gain_it_cannot_step_and_a_log_without_a_step(tmp_pat
 def test_stability_plots_one_value_per_axis_and_says_what_its_edge_means(tmp_path):
     from matplotlib.image import imread
 
-    from knee_ctl.cli.main import main, stability_sentence
+    from knee_ctl.cli.main import main
+    from knee_ctl.cli.thesis import stability_sentence
 
     assert main(["stability", "--ts2-us", "625", "--kp", "1350", "--kd", "10.8", "--out", str(tmp_path / "one")]) == 0
     assert imread(tmp_path / "one" / "stability.png").shape[0] > 100

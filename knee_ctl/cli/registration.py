@@ -10,29 +10,19 @@ import sys
 import time
 from pathlib import Path
 
+from knee_ctl.cli.common import comma_list
+
 #: The study's bone when no scenario is given: an adult tibia, the plateau 3 mm below the
 #: cutter's start height, within the arm's reach.
 TIBIA = {"model": "material", "voxel_mm": 0.2, "workpiece": {"kind": "tibia", "position_mm": [150.0, 157.0, -3.0]}}
 
 
 def _ints(text: str) -> list[int]:
-    try:
-        out = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: give whole numbers separated by commas, e.g. 6,10,20") from None
-    if not out or min(out) < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: give at least one positive whole number")
-    return out
+    return comma_list(text, int, lambda x: x >= 1, "whole numbers (e.g. 6,10,20)", "at least one positive whole number")
 
 
 def _floats(text: str) -> list[float]:
-    try:
-        out = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: give numbers separated by commas, e.g. 0,0.05") from None
-    if not out or min(out) < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: give at least one number, none negative")
-    return out
+    return comma_list(text, float, lambda x: x >= 0, "numbers (e.g. 0,0.05)", "at least one number, none negative")
 
 
 def cmd_registration_study(args: argparse.Namespace) -> int:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-CORTICAL, CANCELLOUS = 2, 3
+FOAM, CORTICAL, CANCELLOUS = 1, 2, 3
 #: The column lines' offset from the voxels' centres, in voxels: irrational, so that a line
 #: meets a mesh's edges and vertices (on round numbers, as CAD writes them) with probability 0.
 JITTER = np.array([np.sqrt(2.0), np.sqrt(3.0)]) * 1e-7
@@ -86,14 +86,44 @@ def _crossings(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, h: f
     return (ci * n[1] + cj)[inside], z[inside]
 
 
-def voxelise(mesh: Any, voxel_m: float, cortical_thickness_m: float) -> VoxelGrid:
-    """The mesh (closed, in metres, in the base frame) as the rig's grid at `voxel_m`."""
+def layout(lo: np.ndarray, hi: np.ndarray, voxel_m: float) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """The grid over the box lo–hi at `voxel_m`: its origin on the voxel lattice, an empty voxel
+    all round, and its dims (what the rig's memory budget is checked against before any voxel
+    is made)."""
     h = float(voxel_m)
-    lo, hi = np.asarray(mesh.bounds[0], dtype=float), np.asarray(mesh.bounds[1], dtype=float)
-    origin = np.floor(lo / h) * h - h  # an empty voxel all round
-    n = tuple(int(x) for x in np.ceil((hi - origin) / h).astype(int) + 1)
+    origin = np.floor(np.asarray(lo, dtype=float) / h) * h - h
+    n = np.ceil((np.asarray(hi, dtype=float) - origin) / h).astype(int) + 1
+    return origin, (int(n[0]), int(n[1]), int(n[2]))
+
+
+#: The shell's distance transform is taken over slabs of this many x-layers (and a margin of
+#: the shell's depth either side): its working memory is a slab's, not the grid's 20 bytes a voxel.
+SLAB = 32
+
+
+def depth_within(solid: np.ndarray, h: float, most_m: float) -> np.ndarray:
+    """Each voxel's depth below the surface (m: the distance from its centre to the nearest
+    empty voxel's, less half a voxel), exact up to `most_m` and at least `most_m` beyond."""
+    margin = int(np.ceil(most_m / h + 0.5)) + 1
+    depth = np.empty(solid.shape, dtype=np.float32)
+    nx = solid.shape[0]
+    for a in range(0, nx, SLAB):
+        b = min(a + SLAB, nx)
+        lo, hi = max(a - margin, 0), min(b + margin, nx)
+        # Within the slab and its margin the nearest empty voxel up to `margin` voxels away is
+        # seen; one farther is not, which only makes the depth larger than `most_m`, as it is.
+        d = ndimage.distance_transform_edt(solid[lo:hi], sampling=h)
+        depth[a:b] = d[a - lo : b - lo] - h / 2
+    return depth
+
+
+def voxelise(mesh: Any, voxel_m: float, cortical_thickness_m: float | None, code: int = CANCELLOUS) -> VoxelGrid:
+    """The mesh (closed, in metres, in the base frame) as the rig's grid at `voxel_m`: a
+    cortical shell `cortical_thickness_m` deep over a cancellous interior, or (None) all of
+    one material `code`."""
+    h = float(voxel_m)
+    origin, n = layout(mesh.bounds[0], mesh.bounds[1], h)
     cols, z = _crossings(np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64), origin, h, (n[0], n[1]))
-    solid = np.zeros(n, dtype=bool)
     order = np.lexsort((z, cols))
     cols, z = cols[order], z[order]
     # Even-odd per column: the k of each crossing (the voxel centres above it), paired.
@@ -105,8 +135,27 @@ def voxelise(mesh: Any, voxel_m: float, cortical_thickness_m: float) -> VoxelGri
     sign = np.where(rank % 2 == 0, 1, -1).astype(np.int8)
     even = np.repeat(counts % 2 == 0, counts)  # an odd count (a line grazing an edge after all): left empty
     np.add.at(fill, (cols[even], kz[even]), sign[even])
-    solid = (np.cumsum(fill, axis=1)[:, : n[2]] > 0).reshape(n)
+    np.cumsum(fill, axis=1, out=fill)  # 0 or 1 along each column: in place, a byte a voxel
+    solid = (fill[:, : n[2]] > 0).reshape(n)
+    del fill
     materials = np.zeros(n, dtype=np.uint8)
-    depth = ndimage.distance_transform_edt(solid, sampling=h) - h / 2
-    materials[solid] = np.where(depth[solid] <= cortical_thickness_m, CORTICAL, CANCELLOUS)
+    if cortical_thickness_m is None:
+        materials[solid] = code
+    else:
+        deep = depth_within(solid, h, cortical_thickness_m) > cortical_thickness_m
+        materials[solid] = CORTICAL
+        materials[solid & deep] = CANCELLOUS
     return VoxelGrid(materials, origin, h)
+
+
+def place(path: Path, scale_to_m: float, position_m: tuple[float, float, float], rotation_rad: tuple[float, float, float]) -> Any:
+    """The checked mesh in metres, placed in the base frame: turned by R = R_z R_y R_x about its
+    file's origin, then moved to `position_m` (the rig's pose convention)."""
+    from scipy.spatial.transform import Rotation
+
+    mesh = load_workpiece_mesh(path, scale_to_m)
+    t = np.eye(4)
+    t[:3, :3] = Rotation.from_euler("xyz", list(rotation_rad)).as_matrix()
+    t[:3, 3] = position_m
+    mesh.apply_transform(t)
+    return mesh

@@ -13,7 +13,7 @@ import math
 import os
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 import numpy as np
@@ -30,6 +30,9 @@ from knee_ctl.config.errors import ScenarioError
 from knee_ctl.config.resolved import encode_json
 from knee_ctl.constraint import Constraint, GeometryError
 from knee_ctl.constraint.spec import build_from_spec, dome_parts
+
+if TYPE_CHECKING:
+    from knee_ctl.config.workpiece_cache import MeshWorkpiece
 
 #: Controller units per DAC volt: the thesis's DAC input ±100 spans ±10 V.
 UNITS_PER_VOLT = 10.0
@@ -351,7 +354,7 @@ def _hand(h: s.Hand, centre: tuple[float, float], radius: float | None, shape: s
     return r.NoHandConfig()
 
 
-def _workpiece(w: s.Workpiece) -> r.AnyWorkpiece:
+def _workpiece(w: s.BlockWorkpiece | s.FemurWorkpiece | s.TibiaWorkpiece) -> r.AnyWorkpiece:
     pose = {"position_m": _vec3([x * 1e-3 for x in w.position_mm]), "rotation_rad": _vec3([math.radians(a) for a in w.rotation_deg])}
     if isinstance(w, s.BlockWorkpiece):
         return r.BlockConfig(size_m=_vec3([x * 1e-3 for x in w.size_mm]), material=w.material, position_m=pose["position_m"], rotation_rad=pose["rotation_rad"])
@@ -420,7 +423,7 @@ def _registration(g: s.Registration | None, cutting: r.AnyCutting) -> r.Registra
     """[registration] in SI; it registers a bone, so it needs the material model's femur or tibia."""
     if g is None:
         return None
-    if not isinstance(cutting, r.MaterialCuttingConfig) or isinstance(cutting.workpiece, r.BlockConfig):
+    if not isinstance(cutting, r.MaterialCuttingConfig) or isinstance(cutting.workpiece, r.BlockConfig | r.GridConfig):
         raise ScenarioError('registration: needs a bone to touch; set [cutting] model = "material" with a [cutting.workpiece] kind = "femur" or "tibia", or remove [registration]')
     return r.RegistrationConfig(
         landmarks=g.landmarks,
@@ -448,15 +451,64 @@ def _displacement(d: s.Displacement | None) -> r.AnyDisplacement | None:
     return r.DrawnDisplacementConfig(max_rotation_rad=float(np.radians(d.max_rotation_deg)), max_translation_m=d.max_translation_mm * 1e-3)
 
 
-def _cutting(c: s.Cutting, arm: Arm, start: tuple[float, float, float]) -> tuple[r.AnyCutting, list[str]]:
+def _mesh_workpiece(w: s.MeshWorkpiece, base: Path, voxel_m: float) -> MeshWorkpiece:
+    """[cutting.workpiece] kind = "mesh": the checked mesh placed in the base frame and its
+    grid's layout, nothing voxelised yet (the budget and the reach are checked first)."""
+    from knee_ctl.config.mesh_workpiece import CANCELLOUS, CORTICAL, FOAM, layout, place
+    from knee_ctl.config.workpiece_cache import MeshWorkpiece
+
+    path = Path(w.file) if Path(w.file).is_absolute() else base / w.file
+    try:
+        mesh = place(path, 1e-3 if w.units == "mm" else 1.0, tuple(x * 1e-3 for x in w.position_mm), tuple(math.radians(a) for a in w.rotation_deg))  # type: ignore[arg-type]
+    except GeometryError as e:
+        raise ScenarioError(str(e)) from None
+    origin, dims = layout(mesh.bounds[0], mesh.bounds[1], voxel_m)
+    code = {"foam": FOAM, "cortical": CORTICAL, "cancellous": CANCELLOUS, "bone": CANCELLOUS}[w.material]
+    return MeshWorkpiece(mesh, voxel_m, w.shell_thickness_mm * 1e-3 if w.material == "bone" else None, code, origin, dims)
+
+
+def _mesh_grid(w: s.MeshWorkpiece, placed: MeshWorkpiece) -> Path:
+    """The placed mesh's voxels, made or from the cache, in the file the rig reads; refused
+    when they hold nothing, or the shell leaves no cancellous interior."""
+    from knee_ctl.config.mesh_workpiece import CANCELLOUS, depth_within
+    from knee_ctl.config.workpiece_cache import materialise
+
+    try:
+        grid, path, _ = materialise(placed)
+    except GeometryError as e:
+        raise ScenarioError(str(e)) from None
+    solid = grid.materials != 0
+    if not solid.any():
+        raise ScenarioError(f"cutting.voxel_mm = {placed.voxel_m * 1e3:g}: the mesh {w.file!r} holds no voxel's centre (it is thinner than a voxel); use finer voxels or a larger mesh")
+    if placed.cortical_m is not None and not (grid.materials == CANCELLOUS).any():
+        deepest = float(depth_within(solid, placed.voxel_m, placed.cortical_m).max())
+        raise ScenarioError(
+            f"cutting.workpiece.shell_thickness_mm = {w.shell_thickness_mm:g}: the mesh is at most {max(deepest, 0.0) * 1e3:.2f} mm deep below its surface "
+            f'(at {placed.voxel_m * 1e3:g} mm voxels), so the shell fills it; make the shell thinner than that, or set material = "cortical"'
+        )
+    return path
+
+
+def _cutting(c: s.Cutting, arm: Arm, start: tuple[float, float, float], base: Path = Path(".")) -> tuple[r.AnyCutting, list[str]]:
     """[cutting] in SI, with the material model's checks between fields: the grid's memory
     (before anything is made), the workpiece within the arm's reach and clear of the cutter's
-    start. Returns it and its warnings."""
+    start; a mesh's voxels are made after them. Returns it and its warnings."""
     if isinstance(c, s.Eq618Cutting):
         return r.Eq618CuttingConfig(b_n_s_per_m=c.b_n_s_per_m), []
     m = c.materials
+    w = c.workpiece
+    workpiece: r.AnyWorkpiece
+    if isinstance(w, s.MeshWorkpiece):
+        from knee_ctl.constraint.mesh import cache_dir
+
+        placed = _mesh_workpiece(w, base, c.voxel_mm * 1e-3)
+        # The file it will be (the cache's); the checks below need only its layout.
+        workpiece = r.GridConfig(file=str(cache_dir() / f"workpiece-{placed.key}.raw"), origin_m=_vec3(placed.origin_m), voxel_m=placed.voxel_m, dims=placed.dims)
+    else:
+        placed, workpiece = None, _workpiece(w)
+    position_mm = [round(x, 3) for x in w.position_mm]
     cfg = r.MaterialCuttingConfig(
-        workpiece=_workpiece(c.workpiece),
+        workpiece=workpiece,
         cutter=_cutter(c.cutter),
         voxel_m=c.voxel_mm * 1e-3,
         spindle_rpm=c.cutter.rpm,
@@ -487,7 +539,7 @@ def _cutting(c: s.Cutting, arm: Arm, start: tuple[float, float, float]) -> tuple
     inner, outer = abs(arm.l1_m - arm.l2_m), arm.l1_m + arm.l2_m
     if near > outer or far < inner:
         raise ScenarioError(
-            f"cutting.workpiece.position_mm = {[round(x * 1e3, 3) for x in cfg.workpiece.position_m]}: the workpiece "
+            f"cutting.workpiece.position_mm = {position_mm}: the workpiece "
             f"(x {lo[0] * 1e3:.1f}–{hi[0] * 1e3:.1f}, y {lo[1] * 1e3:.1f}–{hi[1] * 1e3:.1f} mm) lies outside the arm's reach "
             f"({inner * 1e3:.0f}–{outer * 1e3:.0f} mm from the base); move it within reach"
         )
@@ -502,7 +554,7 @@ def _cutting(c: s.Cutting, arm: Arm, start: tuple[float, float, float]) -> tuple
         what = f"the cutter at its start ({p[0] * 1e3:.1f}, {p[1] * 1e3:.1f}, {p[2] * 1e3:.1f}) mm"
         if isinstance(cfg.workpiece, r.BlockConfig) and not any(cfg.workpiece.rotation_rad):
             raise ScenarioError(
-                f"cutting.workpiece.position_mm = {[round(x * 1e3, 3) for x in cfg.workpiece.position_m]}: {what} lies in the block "
+                f"cutting.workpiece.position_mm = {position_mm}: {what} lies in the block "
                 "(the stopped spindle's material is a stiff contact that would throw it out); place the block clear of the start"
             )
         warnings.append(f"cutting.workpiece: {what} may touch the workpiece (its box); if it does, the stopped spindle's contact throws it out — place the workpiece clear of the start")
@@ -510,6 +562,8 @@ def _cutting(c: s.Cutting, arm: Arm, start: tuple[float, float, float]) -> tuple
         _native.check_cutting(text)  # the rig's own checks, as it will make them
     except _native.ConfigError as e:
         raise ScenarioError(inputs.one_line(str(e))) from None
+    if isinstance(w, s.MeshWorkpiece) and placed is not None:
+        cfg = msgspec.structs.replace(cfg, workpiece=msgspec.structs.replace(workpiece, file=str(_mesh_grid(w, placed))))
     return cfg, warnings
 
 
@@ -749,7 +803,7 @@ def resolve_scenario(sc: s.Scenario, base: Path) -> r.Resolved:
     target = _target(sc.target, rates, io, monitor, peripherals, wall, friction)
     _wall_stability(wall, volume, strategy, rig, target)
     realtime = _realtime(sc.realtime, rates.ts2_s)
-    cutting, cutting_warnings = _cutting(sc.cutting, arm, (float(start[0]), float(start[1]), float(start[2])))
+    cutting, cutting_warnings = _cutting(sc.cutting, arm, (float(start[0]), float(start[1]), float(start[2])), base)
     warnings = list(cutting_warnings)
     if isinstance(hand, r.MillHandConfig) and isinstance(cutting, r.MaterialCuttingConfig) and hand.step_over_m >= cutting.cutter.diameter_m:
         raise ScenarioError(

@@ -191,7 +191,18 @@ class TibiaConfig(WorkpieceConfig, tag="tibia", frozen=True, kw_only=True):
     shaft_length_m: float
 
 
-AnyWorkpiece = BlockConfig | FemurConfig | TibiaConfig
+class GridConfig(Frozen, tag_field="shape", tag="grid", frozen=True, kw_only=True):
+    """Voxels made by the host (a closed mesh's, config/mesh_workpiece.py): `file` holds the
+    grid's bytes in the rig's layout, the box from `origin_m` (the mesh already placed: no pose
+    of its own), voxels of `voxel_m`, `dims` of them along x, y, z."""
+
+    file: str
+    origin_m: Vec3
+    voxel_m: float
+    dims: tuple[int, int, int]
+
+
+AnyWorkpiece = BlockConfig | FemurConfig | TibiaConfig | GridConfig
 
 
 class DisplacementConfig(Frozen, tag_field="kind", frozen=True, kw_only=True):

@@ -438,7 +438,9 @@ class WorkpieceBase(Table, tag_field="kind", frozen=True, kw_only=True):
 
     position_mm: Annotated[
         tuple[PoseRange, PoseRange, PoseRange],
-        field("the workpiece frame's origin in the base frame (block: the centre of its top face; femur: between the condyles at their tops; tibia: the plateau's centre)", "mm"),
+        field(
+            "the workpiece frame's origin in the base frame (block: the centre of its top face; femur: between the condyles at their tops; tibia: the plateau's centre; mesh: its file's origin)", "mm"
+        ),
     ]
     rotation_deg: Annotated[tuple[Angle, Angle, Angle], field("the workpiece's rotation about x, y, z (R = R_z R_y R_x)", "deg", message="give angles in degrees between -360 and 360")] = (
         0.0,
@@ -482,8 +484,20 @@ class TibiaWorkpiece(WorkpieceBase, tag="tibia", frozen=True, kw_only=True):
     shaft_length_mm: ShaftMm = 30.0
 
 
-Workpiece = BlockWorkpiece | FemurWorkpiece | TibiaWorkpiece
-WORKPIECE_KINDS = ("block", "femur", "tibia")
+class MeshWorkpiece(WorkpieceBase, tag="mesh", frozen=True, kw_only=True):
+    """Any closed triangle mesh (STL, OBJ, PLY) placed by the pose from its file's frame, voxelised before the first tick: a cortical shell over cancellous bone, or one material (docs/bone.md)."""
+
+    file: Annotated[str, field("the mesh file: an STL, OBJ or PLY path (relative to the scenario file); closed (watertight)", message="give the path of an STL, OBJ or PLY file")]
+    units: Annotated[Literal["mm", "m"], field('the mesh\'s length unit: `"mm"` or `"m"`')] = "mm"
+    material: Annotated[
+        Literal["bone", "foam", "cortical", "cancellous"],
+        field('`"bone"`: a cortical shell of `shell_thickness_mm` over a cancellous interior; or the whole of one material'),
+    ] = "bone"
+    shell_thickness_mm: Annotated[float, field("the cortical shell's thickness below the mesh's surface (bone only)", "mm", gt=0.0, le=_CUT["cortical_max_m"] * 1e3 * _CUT["scale"][1])] = 1.5
+
+
+Workpiece = BlockWorkpiece | FemurWorkpiece | TibiaWorkpiece | MeshWorkpiece
+WORKPIECE_KINDS = ("block", "femur", "tibia", "mesh")
 
 DiameterMm = Annotated[float, field("the cutter's diameter", "mm", default_text="`5` (end-mill), `6` (ball)", **_mm("diameter_m"))]
 Flutes = Annotated[int, field("the cutting edges: the tooth-passing ripple is at rpm × flutes / 60", "integer", ge=_CUT["flutes"][0], le=_CUT["flutes"][1])]

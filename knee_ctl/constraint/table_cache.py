@@ -196,14 +196,17 @@ class TableCache:
             raise Untrusted("it fails authentication (its HMAC-SHA256 was not made with this user's key over these bytes)")
         return payload
 
-    def write(self, name: str, payload: bytes) -> None:
+    def write(self, name: str, payload: bytes, signed: bool = True) -> None:
         """`payload` signed, under a private temporary name, then renamed over `name`: a reader
-        sees the old file or the new one whole, and a link at `name` is replaced, not followed."""
+        sees the old file or the new one whole, and a link at `name` is replaced, not followed.
+        Unsigned (`signed=False`): the bytes alone, for a reader that is handed them fresh (the
+        rig's grid file, written at every run from a verified copy), never read back here."""
         tmp = f".{name}.{secrets.token_hex(8)}.tmp"
         fd = os.open(tmp, _CREATE, 0o600, dir_fd=self._fd)
         try:
             with os.fdopen(fd, "wb") as f:
-                f.write(MAGIC + self._tag(payload))
+                if signed:
+                    f.write(MAGIC + self._tag(payload))
                 f.write(payload)
             os.replace(tmp, name, src_dir_fd=self._fd, dst_dir_fd=self._fd)
         except BaseException:

@@ -7,6 +7,10 @@ into a binary STL in millimetres. Run: python -m knee_ctl.scenarios.make_meshes 
   over it up to 6 mm above the start. The region to cut (side = "inside").
 - resected_bone.stl: a bone-like solid, a shaft (radius 10 mm) widening into two condyles, with
   a planned resection plane 8 mm from the origin along +z. The bone is kept (side = "outside").
+- tibial_plateau.ply: a proximal tibia to mill (`[cutting.workpiece] kind = "mesh"`): the
+  tibial contour (plateau.toml's points, × 1.3: 73 mm wide) as a flat plateau at z = 0 with a
+  rounded rim (2 mm), tapering over 25 mm into a round shaft (radius 14 mm) down to z = −40 mm.
+  Lofted rings rather than marching cubes: 1,920 triangles, 37 kB.
 """
 
 from __future__ import annotations
@@ -92,6 +96,60 @@ def mesh_of(sdf: Callable[[np.ndarray], np.ndarray], lo: tuple[float, float, flo
     return mesh
 
 
+#: The tibial contour (plateau.toml's points, mm) and the plateau mesh's profile (mm).
+TIBIAL_POINTS = ((-28, -4), (-22, -14), (-10, -18), (0, -12), (10, -18), (22, -14), (28, -4), (24, 8), (12, 14), (0, 12), (-12, 14), (-24, 8))
+PLATEAU_SCALE = 1.3
+PLATEAU_RIM = 2.0
+PLATEAU_TAPER = 25.0
+PLATEAU_SHAFT_RADIUS = 14.0
+PLATEAU_DEPTH = 40.0
+
+
+def tibial_plateau(sections: int = 64) -> object:
+    """The lofted plateau: rings of `sections` points, each the contour's polar radius (a periodic
+    spline through its points' radii, star-shaped about the origin) blended into the shaft's
+    circle, capped by fans at the top and bottom."""
+    import trimesh
+    from scipy.interpolate import CubicSpline
+
+    pts = np.array(TIBIAL_POINTS, dtype=float) * PLATEAU_SCALE
+    ang, rad = np.arctan2(pts[:, 1], pts[:, 0]), np.hypot(pts[:, 0], pts[:, 1])
+    order = np.argsort(ang)
+    ang, rad = ang[order], rad[order]
+    spline = CubicSpline(np.r_[ang, ang[0] + 2 * np.pi], np.r_[rad, rad[0]], bc_type="periodic")
+    theta = np.linspace(-np.pi, np.pi, sections, endpoint=False)
+    contour = spline(theta)
+    rings = []
+    rim = np.linspace(0.0, np.pi / 2, 5)  # the rim's quarter circle, from the top face down
+    depths = list(PLATEAU_RIM * (1 - np.cos(rim)))
+    inset = list(PLATEAU_RIM * (1 - np.sin(rim)))
+    for d in np.linspace(PLATEAU_RIM, PLATEAU_RIM + PLATEAU_TAPER, 9)[1:]:
+        depths.append(float(d))
+        inset.append(0.0)
+    depths += [PLATEAU_DEPTH - 5.0, PLATEAU_DEPTH]
+    inset += [0.0, 0.0]
+    for d, i in zip(depths, inset, strict=True):
+        b = float(np.clip((d - PLATEAU_RIM) / PLATEAU_TAPER, 0.0, 1.0))
+        b = 0.5 - 0.5 * np.cos(np.pi * b)  # a smooth taper
+        r = (1 - b) * contour + b * PLATEAU_SHAFT_RADIUS - i
+        rings.append(np.column_stack((r * np.cos(theta), r * np.sin(theta), np.full(sections, -d))))
+    verts = np.vstack([*rings, [[0.0, 0.0, 0.0], [0.0, 0.0, -PLATEAU_DEPTH]]])
+    top, bottom = len(verts) - 2, len(verts) - 1
+    faces = []
+    for k in range(len(rings) - 1):
+        for j in range(sections):
+            a, b2 = k * sections + j, k * sections + (j + 1) % sections
+            faces += [(a, a + sections, b2), (b2, a + sections, b2 + sections)]
+    last = (len(rings) - 1) * sections
+    for j in range(sections):
+        faces += [(top, j, (j + 1) % sections), (bottom, last + (j + 1) % sections, last + j)]
+    mesh = trimesh.Trimesh(verts, np.array(faces), process=True)
+    if mesh.volume < 0:
+        mesh.invert()
+    assert mesh.is_watertight and mesh.is_winding_consistent, "the loft left a hole"
+    return mesh
+
+
 def make(out: Path = HERE) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     shapes = {
@@ -104,7 +162,9 @@ def make(out: Path = HERE) -> list[Path]:
         path = out / name
         mesh.export(str(path))  # type: ignore[attr-defined]
         written.append(path)
-    return written
+    path = out / "tibial_plateau.ply"
+    tibial_plateau().export(str(path))  # type: ignore[attr-defined]
+    return [*written, path]
 
 
 def main(argv: list[str] | None = None) -> None:

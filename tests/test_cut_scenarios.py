@@ -46,16 +46,22 @@ def test_the_shipped_foam_cut_is_within_a_millimetre(shape, tmp_path):
     _check(run_cut(scenario_data(shape), tmp_path), DAMPING_COVERAGE)
 
 
+#: bone_mesh's flat plateau has no eminence above the start height: in the run's 75 s its first
+#: layer removes less of the plan than bone_tibial's tibia (measured 0.28, docs/bone.md).
+MESH_COVERAGE = 0.25
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ("bone_dome", "bone_tibial"))
-def test_the_bone_cuts_are_within_a_millimetre_and_never_bounce_back(name, tmp_path):
-    """Fig. 7.35's cuts on the procedural femur and tibia (7.5.2: 'less than 1 mm')."""
+@pytest.mark.parametrize(("name", "coverage"), (("bone_dome", IMPLICIT_COVERAGE), ("bone_tibial", IMPLICIT_COVERAGE), ("bone_mesh", MESH_COVERAGE)))
+def test_the_bone_cuts_are_within_a_millimetre_and_never_bounce_back(name, coverage, tmp_path, monkeypatch):
+    """Fig. 7.35's cuts on the procedural femur and tibia, and on a tibia from a mesh (7.5.2: 'less than 1 mm')."""
     from knee_ctl.config.scenario import load
     from knee_ctl.processes.lockstep import run_sim
     from knee_ctl.thesis.cuts import scenario_path
 
+    monkeypatch.setenv("KNEE_CTL_CACHE_DIR", str(tmp_path / "cache"))  # the mesh's voxels: this test's own cache
     res = load(scenario_path("circle").parent / f"{name}.toml")
-    _check(run_sim(res, res.duration_s, tmp_path), IMPLICIT_COVERAGE)
+    _check(run_sim(res, res.duration_s, tmp_path), coverage)
 
 
 @pytest.mark.slow

@@ -9,10 +9,11 @@ import math
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from knee_ctl.config.mesh_workpiece import CANCELLOUS, CORTICAL, load_workpiece_mesh, voxelise
+from knee_ctl.constraint.mesh import exact_signed_distance
 from knee_ctl.constraint.polar_table import GeometryError
 
 
@@ -34,6 +35,7 @@ def test_a_sphere_voxelises_to_its_volume_and_its_shell():
 
 
 @settings(max_examples=8, deadline=None)
+@example(size=(0.015625, 0.015625, 0.005), angle=1.5e-05, h=0.0002)  # centres within 10 nm of a face
 @given(
     size=st.tuples(st.floats(3e-3, 20e-3), st.floats(3e-3, 20e-3), st.floats(3e-3, 10e-3)),
     angle=st.floats(0.0, math.pi),
@@ -49,12 +51,14 @@ def test_a_rotated_box_voxelises_to_its_volume(size, angle, h):
     # The volume to the voxels on its surface: at most half a voxel's depth over its area.
     assert abs(solid.sum() * h**3 - box.volume) <= box.area * h / 2
     # 2,000 voxels drawn at random, against the box's exact signed distance at their centres
-    # (but for a centre on a face, as an unrotated box's may be).
+    # (but for a centre on a face, as an unrotated box's may be). The distance is libigl's with
+    # the pseudonormal sign, the constraints' own: trimesh's signs a centre 7 nm above a face
+    # tilted by 1.5e-5 rad as inside.
     rng = np.random.default_rng(0)
     idx = np.column_stack([rng.integers(0, n, 2000) for n in solid.shape])
-    sd = trimesh.proximity.signed_distance(box, g.origin_m + (idx + 0.5) * h)  # > 0 inside
+    sd = exact_signed_distance(box, g.origin_m + (idx + 0.5) * h)  # < 0 inside
     clear = np.abs(sd) > 1e-9
-    assert np.array_equal(solid[tuple(idx[clear].T)], sd[clear] > 0)
+    assert np.array_equal(solid[tuple(idx[clear].T)], sd[clear] < 0)
 
 
 def test_a_mesh_that_is_not_closed_is_refused_naming_the_field(tmp_path):

@@ -20,6 +20,7 @@ measured as the Euclidean distance transform to the nearest empty voxel less hal
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,6 +55,11 @@ def load_workpiece_mesh(path: Path, scale_to_m: float) -> Any:
     return load_mesh(path, scale_to_m, what="cutting.workpiece")
 
 
+#: (triangle, column) pairs tried at once: the crossings' working memory is bounded (about
+#: 150 bytes a pair) however large the mesh's triangles are against the voxels.
+PAIRS = 1 << 19
+
+
 def _crossings(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, h: float, n: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """The z of every crossing of the surface with the vertical lines through the columns'
     centres: (flat column index, z), unsorted."""
@@ -67,6 +73,22 @@ def _crossings(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, h: f
     count = span[:, 0] * span[:, 1]
     keep = count > 0
     tri, c, lo, span, count = tri[keep], c[keep], lo[keep], span[keep], count[keep]
+    # Batches of whole triangles, each of about PAIRS pairs (one triangle's may be more).
+    ends = np.searchsorted(np.cumsum(count), np.arange(1, int(count.sum()) // PAIRS + 2) * PAIRS, side="right")
+    cols, zs = [], []
+    start = 0
+    for end in [*np.unique(np.clip(ends, 1, len(tri))).tolist(), len(tri)]:
+        if end > start:
+            cc, zz = _batch(tri[start:end], c[start:end], lo[start:end], span[start:end], count[start:end], n)
+            cols.append(cc)
+            zs.append(zz)
+            start = end
+    if not cols:
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+    return np.concatenate(cols), np.concatenate(zs)
+
+
+def _batch(tri: np.ndarray, c: np.ndarray, lo: np.ndarray, span: np.ndarray, count: np.ndarray, n: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     owner = np.repeat(np.arange(len(tri)), count)
     k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
     ci = lo[owner, 0] + k // span[owner, 1]
@@ -101,11 +123,11 @@ def layout(lo: np.ndarray, hi: np.ndarray, voxel_m: float) -> tuple[np.ndarray, 
 SLAB = 32
 
 
-def depth_within(solid: np.ndarray, h: float, most_m: float) -> np.ndarray:
+def _slabs(solid: np.ndarray, h: float, most_m: float) -> Iterator[tuple[slice, np.ndarray]]:
     """Each voxel's depth below the surface (m: the distance from its centre to the nearest
-    empty voxel's, less half a voxel), exact up to `most_m` and at least `most_m` beyond."""
+    empty voxel's, less half a voxel), slab by slab, exact up to `most_m` and at least
+    `most_m` beyond."""
     margin = int(np.ceil(most_m / h + 0.5)) + 1
-    depth = np.empty(solid.shape, dtype=np.float32)
     nx = solid.shape[0]
     for a in range(0, nx, SLAB):
         b = min(a + SLAB, nx)
@@ -113,8 +135,20 @@ def depth_within(solid: np.ndarray, h: float, most_m: float) -> np.ndarray:
         # Within the slab and its margin the nearest empty voxel up to `margin` voxels away is
         # seen; one farther is not, which only makes the depth larger than `most_m`, as it is.
         d = ndimage.distance_transform_edt(solid[lo:hi], sampling=h)
-        depth[a:b] = d[a - lo : b - lo] - h / 2
-    return depth
+        yield slice(a, b), d[a - lo : b - lo] - h / 2
+
+
+def deeper_than(solid: np.ndarray, h: float, depth_m: float) -> np.ndarray:
+    """Where the voxels lie deeper than `depth_m` below the surface."""
+    out = np.zeros(solid.shape, dtype=bool)
+    for at, depth in _slabs(solid, h, depth_m):
+        out[at] = depth > depth_m
+    return out
+
+
+def deepest(solid: np.ndarray, h: float, most_m: float) -> float:
+    """The deepest voxel's depth below the surface (m), exact when it is at most `most_m`."""
+    return max((float(depth.max(initial=0.0)) for _, depth in _slabs(solid, h, most_m)), default=0.0)
 
 
 def voxelise(mesh: Any, voxel_m: float, cortical_thickness_m: float | None, code: int = CANCELLOUS) -> VoxelGrid:
@@ -142,9 +176,8 @@ def voxelise(mesh: Any, voxel_m: float, cortical_thickness_m: float | None, code
     if cortical_thickness_m is None:
         materials[solid] = code
     else:
-        deep = depth_within(solid, h, cortical_thickness_m) > cortical_thickness_m
         materials[solid] = CORTICAL
-        materials[solid & deep] = CANCELLOUS
+        materials[deeper_than(solid, h, cortical_thickness_m)] = CANCELLOUS  # deeper is solid
     return VoxelGrid(materials, origin, h)
 
 

@@ -470,7 +470,7 @@ def _mesh_workpiece(w: s.MeshWorkpiece, base: Path, voxel_m: float) -> MeshWorkp
 def _mesh_grid(w: s.MeshWorkpiece, placed: MeshWorkpiece) -> Path:
     """The placed mesh's voxels, made or from the cache, in the file the rig reads; refused
     when they hold nothing, or the shell leaves no cancellous interior."""
-    from knee_ctl.config.mesh_workpiece import CANCELLOUS, depth_within
+    from knee_ctl.config.mesh_workpiece import CANCELLOUS, deepest
     from knee_ctl.config.workpiece_cache import materialise
 
     try:
@@ -481,9 +481,9 @@ def _mesh_grid(w: s.MeshWorkpiece, placed: MeshWorkpiece) -> Path:
     if not solid.any():
         raise ScenarioError(f"cutting.voxel_mm = {placed.voxel_m * 1e3:g}: the mesh {w.file!r} holds no voxel's centre (it is thinner than a voxel); use finer voxels or a larger mesh")
     if placed.cortical_m is not None and not (grid.materials == CANCELLOUS).any():
-        deepest = float(depth_within(solid, placed.voxel_m, placed.cortical_m).max())
+        most = deepest(solid, placed.voxel_m, placed.cortical_m)
         raise ScenarioError(
-            f"cutting.workpiece.shell_thickness_mm = {w.shell_thickness_mm:g}: the mesh is at most {max(deepest, 0.0) * 1e3:.2f} mm deep below its surface "
+            f"cutting.workpiece.shell_thickness_mm = {w.shell_thickness_mm:g}: the mesh is at most {most * 1e3:.2f} mm deep below its surface "
             f'(at {placed.voxel_m * 1e3:g} mm voxels), so the shell fills it; make the shell thinner than that, or set material = "cortical"'
         )
     return path

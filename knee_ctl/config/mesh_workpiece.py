@@ -57,7 +57,7 @@ def load_workpiece_mesh(path: Path, scale_to_m: float) -> Any:
 
 #: (triangle, column) pairs tried at once: the crossings' working memory is bounded (about
 #: 150 bytes a pair) however large the mesh's triangles are against the voxels.
-PAIRS = 1 << 19
+PAIRS = 1 << 17
 
 
 def _crossings(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, h: float, n: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +120,7 @@ def layout(lo: np.ndarray, hi: np.ndarray, voxel_m: float) -> tuple[np.ndarray, 
 
 #: The shell's distance transform is taken over slabs of this many x-layers (and a margin of
 #: the shell's depth either side): its working memory is a slab's, not the grid's 20 bytes a voxel.
-SLAB = 32
+SLAB = 16
 
 
 def _slabs(solid: np.ndarray, h: float, most_m: float) -> Iterator[tuple[slice, np.ndarray]]:

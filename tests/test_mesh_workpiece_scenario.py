@@ -222,3 +222,10 @@ def test_knee_ctl_sim_refuses_an_open_mesh_with_exit_2_and_one_line(tmp_path):
     lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
     assert code == 2 and len(lines) == 1 and "cutting.workpiece.file = " in lines[0] and "close the surface" in lines[0], err.getvalue()
     assert not (tmp_path / "run" / "summary.json").exists()
+
+
+def test_the_registration_study_refuses_a_mesh_workpiece_with_exit_2(tmp_path):
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main(["registration-study", "--scenario", str(SCENARIOS / "bone_mesh.toml"), "--out", str(tmp_path / "study")])
+    assert code == 2 and "a femur or tibia workpiece (the bone to register)" in err.getvalue(), err.getvalue()

@@ -45,7 +45,7 @@ def cmd_registration_study(args: argparse.Namespace) -> int:
     except ScenarioError as e:
         print(f"knee-ctl registration-study: {e}", file=sys.stderr)
         return 2
-    if not isinstance(res.cutting, r.MaterialCuttingConfig) or res.cutting.workpiece.__class__ is r.BlockConfig:
+    if not isinstance(res.cutting, r.MaterialCuttingConfig) or isinstance(res.cutting.workpiece, r.BlockConfig | r.GridConfig):
         print("knee-ctl registration-study: the scenario's [cutting] must be the material model with a femur or tibia workpiece (the bone to register)", file=sys.stderr)
         return 2
     t0 = time.monotonic()

@@ -229,3 +229,17 @@ def test_the_registration_study_refuses_a_mesh_workpiece_with_exit_2(tmp_path):
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
         code = main(["registration-study", "--scenario", str(SCENARIOS / "bone_mesh.toml"), "--out", str(tmp_path / "study")])
     assert code == 2 and "a femur or tibia workpiece (the bone to register)" in err.getvalue(), err.getvalue()
+
+
+def test_a_cache_folder_open_to_others_refuses_the_run_and_one_that_cannot_be_made_is_warned_of(cache, monkeypatch, tmp_path, caplog):
+    cache.mkdir(mode=0o700)
+    cache.chmod(0o777)
+    with pytest.raises(ScenarioError, match=r"^mesh table cache .*: writable by group or others \(mode 0777\); run `chmod go-w"):
+        load(None, mesh_cutting(0.5))
+    blocked = tmp_path / "a file"
+    blocked.write_bytes(b"")
+    monkeypatch.setenv("KNEE_CTL_CACHE_DIR", str(blocked / "cache"))  # under a file: no folder can be made
+    with caplog.at_level(logging.WARNING, logger="knee_ctl"):
+        w, materials = _grid(load(None, mesh_cutting(0.5)))
+    assert "the grid is made for this run and not kept" in " ".join(r.getMessage() for r in caplog.records)
+    assert not Path(w.file).is_relative_to(blocked) and materials.any()

@@ -35,6 +35,7 @@ import numpy as np
 
 from knee_ctl.config.mesh_workpiece import CANCELLOUS, CORTICAL, VoxelGrid, voxelise
 from knee_ctl.constraint.mesh import _exact, cache_dir
+from knee_ctl.constraint.polar_table import GeometryError
 from knee_ctl.constraint.table_cache import TableCache, Untrusted, warn
 
 VERSION = 1
@@ -164,7 +165,10 @@ def materialise(w: MeshWorkpiece, cache: Path | None = None) -> tuple[VoxelGrid,
             grid = _make(w)
             with contextlib.suppress(OSError):  # an unwritable cache costs the next run the voxelising, nothing else
                 store.write(name, payload(w, grid))
-        store.write(rig_name, grid.to_bytes(), signed=False)
+        try:
+            store.write(rig_name, grid.to_bytes(), signed=False)
+        except OSError as e:
+            raise GeometryError(f"cutting.workpiece: the grid's file {folder / rig_name} cannot be written ({e.strerror or e}); free space there or set KNEE_CTL_CACHE_DIR to another folder") from None
     return grid, folder / rig_name, hit
 
 

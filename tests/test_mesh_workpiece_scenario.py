@@ -243,3 +243,20 @@ def test_a_cache_folder_open_to_others_refuses_the_run_and_one_that_cannot_be_ma
         w, materials = _grid(load(None, mesh_cutting(0.5)))
     assert "the grid is made for this run and not kept" in " ".join(r.getMessage() for r in caplog.records)
     assert not Path(w.file).is_relative_to(blocked) and materials.any()
+
+
+@pytest.mark.parametrize("suffix", ["stl", "obj"])
+def test_the_same_mesh_as_stl_or_obj_or_in_metres_is_the_same_grid(tmp_path, suffix):
+    """The loader's formats and units: the shipped PLY written again as STL or OBJ, and in
+    metres, voxelises to the same bytes."""
+    ply = load(None, mesh_cutting(0.5))
+    mesh = trimesh.load_mesh(PLATEAU, process=False)
+    other = tmp_path / f"plateau.{suffix}"
+    mesh.export(other)
+    metres = tmp_path / f"plateau_m.{suffix}"
+    mesh.copy().apply_scale(1e-3).export(metres)
+    for res in (load(None, mesh_cutting(0.5, file=str(other))), load(None, mesh_cutting(0.5, file=str(metres), units="m"))):
+        w, materials = _grid(res)
+        assert w.dims == ply.cutting.workpiece.dims and np.allclose(w.origin_m, ply.cutting.workpiece.origin_m)
+        # The same voxels but where a centre lies within float rounding of the surface.
+        assert np.count_nonzero(materials != _grid(ply)[1]) <= 0.0001 * materials.size

@@ -168,6 +168,13 @@ def _slab(tmp_path: Path) -> Path:
     return p
 
 
+def _too_large_a_file(tmp_path: Path) -> Path:
+    p = tmp_path / "huge.ply"
+    with p.open("wb") as f:  # sparse: the size is refused from fstat before a byte is read
+        f.truncate(200_000_001)
+    return p
+
+
 def _too_many_faces(tmp_path: Path) -> Path:
     p = tmp_path / "huge.stl"
     p.write_bytes(b"\0" * 80 + (2_000_000).to_bytes(4, "little"))
@@ -181,6 +188,7 @@ def _too_many_faces(tmp_path: Path) -> Path:
         (lambda t: t / "missing.stl", {}, "cutting.workpiece.file = ", "cannot be read (No such file or directory); check the path"),
         (lambda t: t / "bone.step", {}, "cutting.workpiece.file = ", "export the mesh as one of them"),
         (_too_many_faces, {}, "cutting.workpiece.file = ", "too many faces (2,000,000 in its header, at most 1,000,000); simplify the mesh"),
+        (_too_large_a_file, {}, "cutting.workpiece.file = ", "200 MB is too large a mesh (at most 1,000,000 faces); simplify it"),
         (lambda t: PLATEAU, {"units": "m"}, "cutting.workpiece.file = ", "larger than 400 mm; check `units`"),
         (lambda t: PLATEAU, {"position_mm": [600.0, 0.0, 0.0]}, "cutting.workpiece.position_mm = [600.0, 0.0, 0.0]", "outside the arm's reach (27–287 mm from the base); move it within reach"),
         (
@@ -260,3 +268,33 @@ def test_the_same_mesh_as_stl_or_obj_or_in_metres_is_the_same_grid(tmp_path, suf
         assert w.dims == ply.cutting.workpiece.dims and np.allclose(w.origin_m, ply.cutting.workpiece.origin_m)
         # The same voxels but where a centre lies within float rounding of the surface.
         assert np.count_nonzero(materials != _grid(ply)[1]) <= 0.0001 * materials.size
+
+
+@settings(max_examples=6, deadline=None)
+@given(share=st.floats(0.01, 0.5), seed=st.integers(0, 2**32 - 1))
+def test_voxels_forged_anywhere_are_found_by_the_check_against_the_mesh(share, seed):
+    """A share of at least 1 % of the voxels changed (to empty, cortex or cancellous bone, at
+    random) escapes 8,192 voxels drawn afresh with probability at most 0.99^8192 ≈ 1e-36."""
+    mesh = place(PLATEAU, 1e-3, tuple(x * 1e-3 for x in POSITION_MM), (0.0, 0.0, 0.0))
+    origin, dims = layout(mesh.bounds[0], mesh.bounds[1], 0.5e-3)
+    w = MeshWorkpiece(mesh, 0.5e-3, 1.5e-3, CANCELLOUS, origin, dims)
+    truth = _truth(w)
+    assert verify(truth, w)[0] == 0
+    rng = np.random.default_rng(seed)
+    forged = truth.copy().reshape(-1)
+    at = rng.choice(forged.size, int(share * forged.size), replace=False)
+    other = np.array([[CORTICAL, CANCELLOUS], [0, 0], [0, CANCELLOUS], [0, CORTICAL]], dtype=np.uint8)  # by code: the two others
+    forged[at] = other[forged[at], rng.integers(0, 2, len(at))]
+    assert np.count_nonzero(forged != truth.reshape(-1)) == len(at)
+    assert verify(forged.reshape(dims), w)[0] > 0
+
+
+_TRUTH: dict[str, np.ndarray] = {}
+
+
+def _truth(w: MeshWorkpiece) -> np.ndarray:
+    from knee_ctl.config.mesh_workpiece import voxelise
+
+    if w.key not in _TRUTH:
+        _TRUTH[w.key] = voxelise(w.mesh, w.voxel_m, w.cortical_m).materials
+    return _TRUTH[w.key]

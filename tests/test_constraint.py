@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from knee_ctl.config.resolve import circle_points as _circle_points
+from knee_ctl.config.resolve_constraint import circle_points as _circle_points
 from knee_ctl.constraint import ClosedVolume, GeometryError, PolarTable
 
 R, D = 0.020, 0.010

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path
 
-from knee_ctl.config.resolve import circle_points as _circle_points
+from knee_ctl.config.resolve_constraint import circle_points as _circle_points
 from knee_ctl.constraint import ClosedVolume, GeometryError, Placed, PointConstraint, PolarTable, SolidConstraint, Trajectory, shapes
 from knee_ctl.constraint.base import rotation_matrix
 from knee_ctl.constraint.polar_table import distance_to_polyline

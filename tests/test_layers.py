@@ -26,9 +26,9 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 
 #: Today's arrows against the layers: (from, to, the module that imports). Remove each as it is cut.
 KNOWN = {
-    ("config", "thesis", "knee_ctl/config/resolve.py"),
-    ("config", "strategies", "knee_ctl/config/resolve.py"),
-    ("config", "tools", "knee_ctl/config/resolve.py"),
+    ("config", "thesis", "knee_ctl/config/feasibility.py"),
+    ("config", "strategies", "knee_ctl/config/feasibility.py"),
+    ("config", "tools", "knee_ctl/config/feasibility.py"),
 }
 
 

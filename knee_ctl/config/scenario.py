@@ -12,10 +12,11 @@ import msgspec
 from knee_ctl.arm.kinematics import Arm
 from knee_ctl.config import resolved as r
 from knee_ctl.config.errors import ScenarioError
+from knee_ctl.config.feasibility import joint_inertias
 from knee_ctl.config.load import default_scenario_text, load, read_resolved, resolve, with_strategy, write_resolved
-from knee_ctl.config.resolve import UNITS_PER_VOLT, joint_inertias
 from knee_ctl.config.resolved import Resolved, encode_json
 from knee_ctl.config.schema import CONSTRAINT_TYPES, PART_KINDS, SPRING_DAMPING_N_S_PER_M, SPRING_FORCE_LIMIT_N, SPRING_STIFFNESS_N_PER_M
+from knee_ctl.config.units import UNITS_PER_VOLT
 from knee_ctl.constraint import Constraint
 from knee_ctl.constraint.spec import build_from_spec
 

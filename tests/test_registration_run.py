@@ -33,11 +33,11 @@ def _scenario(**registration) -> dict:
 def registered(tmp_path_factory):
     out = tmp_path_factory.mktemp("registered")
     res = load(None, _scenario())
-    return res, run_sim(res, res.duration_s, out)
+    return res, run_sim(res, res.duration_s, out), out
 
 
 def test_a_registered_run_finds_the_bone_within_half_a_millimetre(registered):
-    _, summary = registered
+    _, summary, _ = registered
     reg = summary["registration"]
     assert reg["passed"] and reg["points"] == 20 and reg["landmarks"] == 4
     assert reg["tre_max_mm"] < 0.5 and reg["tre_rms_mm"] <= reg["tre_max_mm"]
@@ -122,3 +122,44 @@ def test_knee_ctl_sweep_varies_the_registrations_points_and_tabulates_its_figure
     assert [r["registration_points"] for r in rows] == [10, 20], shown
     assert all(r["error"] is None and r["registration_passed"] and r["registration_tre_max_mm"] < 1.0 for r in rows), shown
     assert "registration_tre_max_mm" in (tmp_path / "sweep.csv").read_text().splitlines()[0]
+
+
+def test_the_report_shows_the_registration_and_where_its_error_falls_on_the_plan(registered):
+    from knee_ctl.run_folder.registration_plot import FILE_NAME, error_field
+    from knee_ctl.run_folder.report import verdicts, write_report
+
+    res, summary, out = registered
+    page = write_report(out).read_text()
+    assert (out / FILE_NAME).is_file() and FILE_NAME in page
+    shown = {v.name: v for v in verdicts(summary)}
+    assert shown["registration"].ok is True and shown["registration"].shown.startswith("passed")
+    assert shown["TRE max"].shown == f"{summary['registration']['tre_max_mm']:g} mm"
+    # The map is the fit's error against the truth: at the plan's surface points (inside the
+    # region it draws) it reaches the summary's figures, which come from the same two poses.
+    reg = summary["registration"]
+    est, true = (np.asarray(reg[k]["matrix"]) for k in ("estimated", "true"))
+    w = res.cutting.workpiece
+    nominal = Rigid.from_pose(w.position_m, w.rotation_rad)
+    here = error_field(est, true, nominal, np.array([[0.15, 0.157, -0.008]]))[0]
+    assert 0.0 < here * 1e3 < 2.0 * reg["tre_max_mm"] + 0.1
+
+
+def test_the_error_field_is_a_rigid_motions_error():
+    from scipy.spatial.transform import Rotation
+
+    from knee_ctl.run_folder.registration_plot import error_field
+
+    nominal = Rigid.from_pose((0.1, 0.2, -0.01), (0.0, 0.0, 0.3))
+    true = nominal.to_json()["matrix"]
+    pts = np.random.default_rng(3).uniform(-0.05, 0.05, (200, 3)) + np.array([0.1, 0.2, -0.01])
+    # A translation of the fit is the same error everywhere.
+    offset = np.array([0.3e-3, -0.4e-3, 0.0])
+    shifted = Rigid(nominal.rotation, tuple(np.asarray(nominal.translation_m) + offset))
+    e = error_field(np.asarray(shifted.to_json()["matrix"]), np.asarray(true), nominal, pts)
+    assert np.allclose(e, 0.5e-3, atol=1e-12)
+    # A turn of the fit about the bone's origin: no error there, growing as the distance from its axis.
+    turned = Rigid(Rotation.from_rotvec([0.0, 0.0, 1e-3]) * nominal.rotation, nominal.translation_m)
+    e = error_field(np.asarray(turned.to_json()["matrix"]), np.asarray(true), nominal, pts)
+    radial = np.hypot(*(pts[:, :2] - np.array([0.1, 0.2])).T)
+    assert np.allclose(e, 2 * np.sin(0.5e-3) * radial, rtol=1e-6, atol=1e-12)
+    assert error_field(np.asarray(turned.to_json()["matrix"]), np.asarray(true), nominal, np.array([[0.1, 0.2, 0.0]]))[0] < 1e-12

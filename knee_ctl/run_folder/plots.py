@@ -225,7 +225,8 @@ def plot_cut_of(run: RunFolder, path: Path) -> Path:
 
 def plot_run(run_dir: str | Path) -> list[Path]:
     """Writes the run's plots into its folder (it needs scenario.json); returns their paths.
-    A run with a workpiece gets cut.png after PLOT_FILES."""
+    A run with a workpiece gets cut.png after PLOT_FILES, and one that registered its bone
+    registration.png."""
     run = RunFolder.load(run_dir, need_scenario=True)
     paths = [
         ensure_xy(run),
@@ -235,4 +236,8 @@ def plot_run(run_dir: str | Path) -> list[Path]:
     ]
     if (run.path / "workpiece.npz").is_file():
         paths.append(plot_cut_of(run, run.path / "cut.png"))
+    from knee_ctl.run_folder.registration_plot import FILE_NAME, plot_registration
+
+    if (registered := plot_registration(run, run.path / FILE_NAME)) is not None:
+        paths.append(registered)
     return paths

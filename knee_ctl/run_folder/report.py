@@ -29,6 +29,10 @@ CAPTIONS = {
     ),
     "gains_profile.png": "The strategy's gains of joint 1 against the depth through zone II, moving out and coming back in (Fig. 5.7).",
     "timing.png": "Tick lateness, tick compute and host compute per cycle (zero on simulated time).",
+    "registration.png": (
+        "Where the registration's error falls on the plan: the target registration error |T̂ N⁻¹ x − T N⁻¹ x| (the fitted pose T̂ against the true one T, "
+        "which only the simulator knows) over the plan's region at its floor, the plan's outline over it, and along the depth at its centre."
+    ),
     "cut.png": (
         "The cut against the plan (7.5): the cut surface from above and from the side, each pixel the largest distance past the plan behind it "
         "(blue inside the plan, white on it, red past it; the material left grey), and the distance's histogram over the cut surface."
@@ -139,6 +143,15 @@ def verdicts(summary: dict[str, Any]) -> list[Verdict]:
         out.append(Verdict("free-zone speed", f"{speed:g} mm/s", "context: how fast the hand moved the cutter in zone I", None))
     if isinstance(duration, (int, float)):
         out.append(Verdict("duration", f"{duration:g} s", "context", None))
+    reg = summary.get("registration")
+    if isinstance(reg, dict) and isinstance(reg.get("passed"), bool):
+        shown = f"passed, {reg.get('used', reg.get('points'))} points" if reg["passed"] else "refused"
+        out.append(Verdict("registration", shown, str(reg.get("refused") or "the fit within its RMS bound and the checkpoint within its own; else the cutter stays disarmed"), reg["passed"]))
+        for key, name in (("checkpoint_mm", "checkpoint"), ("tre_max_mm", "TRE max")):
+            v = reg.get(key)
+            if isinstance(v, (int, float)):
+                what = "context: the checkpoint's distance from where the fit puts it" if key == "checkpoint_mm" else "context: the fit's worst error over the plan's surface, against the true pose"
+                out.append(Verdict(name, f"{v:g} mm", what, None))
     complete = summary.get("recording_complete")
     if isinstance(complete, bool):
         out.append(Verdict("recording", "complete" if complete else "incomplete", "complete: every message of every channel in run.mcap", complete))

@@ -133,7 +133,7 @@ def test_two_sims_with_one_seed_write_the_same_files_but_for_the_wall_clock(defa
     files = sorted(p.name for p in (tmp_path / "a").iterdir())
     assert files == sorted(p.name for p in (tmp_path / "b").iterdir())
     assert {"can.asc", "run.mcap", "summary.json", "telemetry.npz", "host_cycles.npz", "xy.png"} <= set(files)
-    wall_clock = {"wall_s", "real_time_factor"}
+    wall_clock = {"wall_s", "real_time_factor", "command_wall_s", "command_real_time_factor"}
     for name in files:
         a, b = (tmp_path / "a" / name).read_bytes(), (tmp_path / "b" / name).read_bytes()
         if name == "summary.json":

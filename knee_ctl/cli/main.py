@@ -13,6 +13,7 @@ import logging
 import math
 import os
 import sys
+import time
 from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
@@ -244,13 +245,17 @@ def _print_summary(summary: dict, out: Path, as_json: bool = False) -> None:
 
 
 def cmd_sim(args) -> int:
-    from knee_ctl.processes.lockstep import run_sim
+    from knee_ctl.processes.lockstep import process_age_s, run_sim
 
+    age = process_age_s()  # the summary's command_wall_s counts from the process's start
+    started = time.perf_counter() - age if age is not None else None
     resolved = _load(args)
     duration = args.duration or resolved.duration_s
     with _progress(duration) as bar:
         task = bar.add_task("sim", total=duration, status="")
-        summary = run_sim(resolved, duration, args.out, progress=lambda t, s: bar.update(task, completed=t), stage=lambda text: bar.update(task, completed=duration, status=text))
+        summary = run_sim(
+            resolved, duration, args.out, progress=lambda t, s: bar.update(task, completed=t), stage=lambda text: bar.update(task, completed=duration, status=text), command_start=started
+        )
         bar.update(task, completed=duration, status="done")
     _print_summary(summary, args.out, args.json)
     return 0

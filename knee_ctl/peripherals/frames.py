@@ -52,13 +52,34 @@ def database() -> Database:
 def encode(name: str, signals: Mapping[str, Value]) -> can.Message:
     """A classic 11-bit CAN frame for ``name``; cantools refuses values outside the DBC's ranges."""
     message = database().get_message_by_name(name)
-    data = message.encode(dict(signals), scaling=True, strict=True)
     return can.Message(
         arbitration_id=message.frame_id,
         is_extended_id=message.is_extended_frame,
         is_fd=False,
-        data=data,
+        data=_encoded(name, tuple(signals.items())),
     )
+
+
+# The codings are kept per payload: the handpiece's frames repeat (a heartbeat, a steady
+# spindle, the handle's state), cantools takes tens of µs a frame, and a frame's bytes are a
+# function of its signals alone (and the signals of its bytes). A refusal is never kept.
+_CODED = 4096
+
+
+@functools.lru_cache(maxsize=_CODED)
+def _encoded(name: str, signals: tuple[tuple[str, Value], ...]) -> bytes:
+    return bytes(database().get_message_by_name(name).encode(dict(signals), scaling=True, strict=True))
+
+
+@functools.lru_cache(maxsize=_CODED)
+def _decoded(arbitration_id: int, data: bytes) -> tuple[str, tuple[tuple[str, Value], ...]]:
+    message = database().get_message_by_frame_id(arbitration_id)
+    try:
+        signals = message.decode(data, decode_choices=False, scaling=True)
+    except cantools.database.DecodeError as e:
+        raise FrameError(f"{message.name} (0x{arbitration_id:03X}): {e}") from e
+    assert isinstance(signals, dict)  # one frame decoded: a dict of signals
+    return message.name, tuple(signals.items())  # type: ignore[arg-type]  # decode_choices=False: numbers only
 
 
 def decode(msg: can.Message) -> Frame | None:
@@ -75,11 +96,8 @@ def decode(msg: can.Message) -> Frame | None:
         return None
     if message.is_extended_frame != msg.is_extended_id:
         return None
-    try:
-        signals = message.decode(bytes(msg.data), decode_choices=False, scaling=True)
-    except cantools.database.DecodeError as e:
-        raise FrameError(f"{message.name} (0x{msg.arbitration_id:03X}): {e}") from e
-    return Frame(message.name, dict(signals))  # type: ignore[arg-type]  # decode_choices=False: numbers only
+    name, signals = _decoded(msg.arbitration_id, bytes(msg.data))
+    return Frame(name, dict(signals))
 
 
 def period_s(name: str) -> float:

@@ -7,6 +7,7 @@ host cycle on the same state and sample; then the period's ticks with the comman
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,13 +29,16 @@ from knee_ctl.recording.mcap_writer import FILE_NAME as RECORDING_NAME
 from knee_ctl.run_folder.derived import derive_run_files
 from knee_ctl.run_folder.workpiece import CUTTING_TABLE, cut_row, cut_summary, write_cutting, write_workpiece
 from knee_ctl.run_folder.workpiece import FILE_NAME as WORKPIECE_NAME
-from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_WRITE, HostLog, measure, summarize, write_run
+from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_WRITE, HostLog, measure, summarize, write_run, write_summary
 from knee_ctl.wire.messages import COL, Command, HandpieceView, StateView, frame_flags
 
 #: The recording gets the ticks in blocks of this much simulated time: its costs per call (the
 #: scene's frames, the events, numpy's per-call overhead) are then paid per block, not per
 #: host period. What it writes does not depend on the blocks.
 RECORD_EVERY_S = 0.1
+#: The commands sent go to the recording in blocks of this many (encoded at once, in Rust);
+#: the topic's messages and log times are those of one call a command.
+COMMANDS_EVERY = 20
 
 
 class HandpieceStep:
@@ -71,6 +75,7 @@ class LockstepWorld:
         self.workpiece_start = self.sim.workpiece()
         self._swaps = 0  # constraints swapped in so far, as the recording has drawn them
         self._sent = np.zeros(0)  # the last command vector sent
+        self._unrecorded: list[np.ndarray] = []  # commands sent, for the recording's next block
 
     def _send(self, vector: np.ndarray) -> None:
         """The period's command to the target, kept for the recording (the one recorded is the one sent)."""
@@ -104,10 +109,18 @@ class LockstepWorld:
             if swaps is not None and swapped > self._swaps:  # the cycle began with a swap
                 rec.constraint_swapped(state.time_s, interp.constraint, swaps.answer[0])
                 self._swaps = swapped
-            rec.commands(self._sent[None, :])
+            self._unrecorded.append(self._sent)
+            if len(self._unrecorded) >= COMMANDS_EVERY:
+                self._record_commands()
         return cmd
 
+    def _record_commands(self) -> None:
+        if self.recording is not None and self._unrecorded:
+            self.recording.commands(np.vstack(self._unrecorded))
+        self._unrecorded = []
+
     def close(self) -> None:
+        self._record_commands()
         if self.handpiece:
             self.handpiece.close(self.state.time_s)
 
@@ -199,13 +212,36 @@ def _final_bone(recording: Recording, time_s: float, faces: dict[str, Any]) -> N
     recording.bone_final(time_s, mesh.vertices_m, mesh.triangles, mesh.colours())
 
 
-def run_sim(resolved: Resolved, duration_s: float, out: Path, progress: Callable[[float, StateView], None] | None = None, stage: Callable[[str], None] | None = None) -> dict[str, Any]:
+def process_age_s() -> float | None:
+    """Seconds since this process started (Linux's /proc, to 10 ms): the interpreter's start
+    and the imports included. None where /proc does not say."""
+    try:
+        with open("/proc/self/stat", encoding="ascii") as f:
+            after_name = f.read().rsplit(")", 1)[1].split()
+        start_ticks = int(after_name[19])  # field 22, starttime, in clock ticks since boot
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def run_sim(
+    resolved: Resolved,
+    duration_s: float,
+    out: Path,
+    progress: Callable[[float, StateView], None] | None = None,
+    stage: Callable[[str], None] | None = None,
+    command_start: float | None = None,
+) -> dict[str, Any]:
     """A lockstep run into `out`, recorded in run.mcap, from which the folder's tables and
     can.asc are then derived. Its log times start at the wall clock now: the one wall-clock
-    field of the recording. `stage` hears what the end of the run is doing."""
+    field of the recording. `stage` hears what the end of the run is doing. The summary's
+    `wall_s` and `real_time_factor` time the run and its recording; `command_wall_s` and
+    `command_real_time_factor` the whole command, from `command_start` (a ``perf_counter``
+    time: ``knee-ctl sim`` gives its process's start) or this call, to the last file written."""
     say = stage or (lambda _: None)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    command_start = t0 if command_start is None else command_start
     start_ns = time.time_ns()
     recording = Recording(out / RECORDING_NAME, resolved, "sim")
     recording.anchor(start_ns, start_ns)
@@ -240,4 +276,7 @@ def run_sim(resolved: Resolved, duration_s: float, out: Path, progress: Callable
     write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
     say(STAGE_DERIVE)
     derive_run_files(out, can_log=resolved.peripherals.can != "none")  # the tables and can.asc, from run.mcap
+    command_s = time.perf_counter() - command_start
+    summary.update(command_wall_s=round(command_s, 3), command_real_time_factor=round(duration_s / command_s, 2))
+    write_summary(out, summary)
     return summary

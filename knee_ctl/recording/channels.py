@@ -14,6 +14,7 @@ import can
 import msgspec
 import numpy as np
 
+from knee_ctl import _native
 from knee_ctl.arm.kinematics import Arm
 from knee_ctl.peripherals import frames
 from knee_ctl.recording.json_schemas import FLAG_FIELDS, STATE_SCHEMA, boolean, integer, json_rows, num, obj, vec3
@@ -181,16 +182,70 @@ _StateMsgNoArm = msgspec.defstruct("StateMsgNoArm", [(k, Any) for k in STATE_SCH
 assert list(STATE_SCHEMA["properties"])[3 : 3 + len(_BITS)] == [k for k, _ in _BITS], "the flag fields follow flags"
 
 
+#: A field of a message encoded in bulk (``_native.json_rows``): key, kind, the table's
+#: columns, bit mask, scale, names.
+FieldSpec = tuple[str, str, list[int], int, float, list[str]]
+
+
+def field(key: str, kind: str, cols: list[int], mask: int = 0, scale: float = 1.0, names: list[str] | None = None) -> FieldSpec:
+    return (key, kind, cols, mask, scale, names or [])
+
+
+def _state_fields(cutter: int | None) -> list[FieldSpec]:
+    """The ``knee_ctl.State`` message's fields in the schema's order, as columns of a telemetry
+    block (STATE_COLUMNS, then with an arm the cutter's x, y, z from column `cutter` on)."""
+
+    def three(stem: str) -> list[int]:
+        return [COL[f"{stem}0"] + i for i in range(3)]
+
+    f = [
+        field("tick", "int", [COL["tick"]]),
+        field("time_s", "float", [COL["time_s"]]),
+        field("flags", "int", [COL["flags"]]),
+        *[field(k, "bit", [COL["flags"]], mask=b) for k, b in _BITS],
+        field("safe_cause", "name", [COL["safe_cause"]], names=SAFE_CAUSES),
+        field("last_rejection", "name", [COL["last_rejection"]], names=REJECTIONS),
+        field("q", "floats", three("q")),
+        field("dq", "floats", three("dq")),
+        field("q_d", "floats", three("q_d")),
+        field("effort", "floats", three("effort")),
+        field("force_n", "floats", three("force_n")),
+        *([field("cutter_xyz_m", "floats", [cutter, cutter + 1, cutter + 2])] if cutter is not None else []),
+        field("encoder_counts", "ints", three("counts")),
+        field("adc_codes", "ints", three("adc")),
+        field("dac_codes", "ints", three("dac")),
+        *[field(c, "int", [COL[c]]) for c in ("cmd_seq", "cmd_state_tick", "cmd_accepted_tick", "commands_accepted", "commands_rejected", "safe_entries", "overruns")],
+        *[field(c, "float", [COL[c]]) for c in ("period_s", "lateness_s", "compute_s", "wall_force_n", "wall_energy_j")],
+        field("layout_version", "int", [COL["layout_version"]]),
+    ]
+    keys = [k for k in STATE_SCHEMA["properties"] if cutter is not None or k != "cutter_xyz_m"]
+    assert [x[0] for x in f] == keys, "the bulk fields follow the schema's"
+    return f
+
+
+_STATE_FIELDS = {True: _state_fields(len(COL)), False: _state_fields(None)}
+
+
 def state_messages(rows: np.ndarray, arm: Arm | None, nulls: bool = False) -> list[bytes]:
     """One ``knee_ctl.State`` message (JSON bytes) per telemetry row (STATE_COLUMNS), with the
     cutter's position when there is an `arm`. A non-finite value is refused (the DPM sample is
     damaged), or with `nulls` (the export of a run folder, which writes what the folder holds)
-    written as null, which the schema then refuses."""
+    written as null, which the schema then refuses. Finite rows are encoded in bulk in Rust
+    (the recorder's every tick: a fraction of a µs a row); the export's nulls field by field."""
     if len(rows) == 0:
         return []
     finite = bool(np.all(np.isfinite(rows)))
     if not finite and not nulls:
         raise ValueError("a telemetry row holds a non-finite value: the DPM sample is damaged")
+    if finite:
+        table = rows if arm is None else np.hstack([rows, arm.forward_many(rows[:, COL["q0"] : COL["q0"] + 3])])
+        return _native.json_rows(np.ascontiguousarray(table, dtype=np.float64), _STATE_FIELDS[arm is not None])
+    return _state_messages_python(rows, arm)
+
+
+def _state_messages_python(rows: np.ndarray, arm: Arm | None) -> list[bytes]:
+    """``state_messages`` field by field (msgspec): non-finite values written as null."""
+    finite = bool(np.all(np.isfinite(rows)))
     q = rows[:, COL["q0"] : COL["q0"] + 3]
     flags = rows[:, COL["flags"]].astype(np.int64)
 
@@ -253,6 +308,45 @@ def cycle_message(zone: int, cmd_seq: int, state_tick: int, time_s: float, dista
             "rearm": bool(rearm),
         }
     )
+
+
+def _command_fields() -> list[FieldSpec]:
+    """The ``knee_ctl.Command`` message's fields (``command_message``'s) as COMMAND_FIELDS columns."""
+
+    def three(stem: str, step: int = 1) -> list[int]:
+        return [_CMD[f"{stem}0"] + i * step for i in range(3)]
+
+    def mat(stem: str) -> list[int]:
+        return [_CMD[f"{stem}00"] + i for i in range(9)]
+
+    return [
+        *[field(k, "int", [_CMD[k]]) for k in ("seq", "state_tick")],
+        field("host_time_s", "float", [_CMD["host_time_s"]]),
+        *[field(k, "int", [_CMD[k]]) for k in ("flags", "fault_code")],
+        field("q_d", "floats", three("q_d")),
+        field("dq_d", "floats", three("dq_d")),
+        field("kp", "mat3", mat("kp")),
+        field("kd", "mat3", mat("kd")),
+        field("ki", "mat3", mat("ki")),
+        field("kp_diag", "floats", [_CMD["kp00"] + 4 * i for i in range(3)]),
+        field("kd_diag", "floats", [_CMD["kd00"] + 4 * i for i in range(3)]),
+        field("integral_limit", "floats", three("integral_limit")),
+        field("tau_ff", "floats", three("tau_ff")),
+        field("effort_limit", "floats", three("effort_limit")),
+        field("watchdog_s", "float", [_CMD["watchdog_s"]]),
+    ]
+
+
+_COMMAND_FIELDS = _command_fields()
+
+
+def command_messages(vectors: np.ndarray) -> list[bytes]:
+    """``command_message`` of every COMMAND_FIELDS row of `vectors`, encoded in bulk in Rust."""
+    if len(vectors) == 0:
+        return []
+    if not np.all(np.isfinite(vectors)):
+        raise ValueError("a command vector holds a non-finite value: the DPM sample is damaged")
+    return _native.json_rows(np.ascontiguousarray(vectors, dtype=np.float64), _COMMAND_FIELDS)
 
 
 def command_message(v: np.ndarray) -> bytes:

@@ -68,7 +68,9 @@ class Recording:
         self.arm = build_arm(resolved)
         self.scene = Scene(resolved, self.arm, build_constraint(resolved))
         self.ctx = foxglove.Context()
-        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0, profile="", chunk_size=4 << 20)
+        # LZ4: a tick's message costs about a µs to compress against zstd's several (the
+        # recording's largest cost after the SDK's log call), for a file about 1.5× zstd's.
+        options = MCAPWriteOptions(compression=MCAPCompression.Lz4, compression_threads=0, profile="", chunk_size=4 << 20)
         self.writer = None if self.path is None else foxglove.open_mcap(self.path, allow_overwrite=True, context=self.ctx, writer_options=options)
         # The SDK's server on a private port, behind a bridge on the asked one that takes both
         # names of the protocol (knee_ctl.recording.subprotocols).
@@ -232,9 +234,10 @@ class Recording:
     def commands(self, vectors: np.ndarray) -> None:
         """Commands as sent (COMMAND_FIELDS rows), each at the time of the state it was computed from."""
         t0 = self.log_time_ns(0.0)
-        for v in vectors:
-            ns = t0 + round(int(v[ch._CMD["state_tick"]]) * self.ts2_s * 1e9)
-            self.command_ch.log(ch.command_message(v), log_time=ns)
+        log = self.command_ch.base.log  # the SDK's own call, as for the state
+        ticks = vectors[:, ch._CMD["state_tick"]].astype(np.int64).tolist() if len(vectors) else []
+        for data, tick in zip(ch.command_messages(vectors), ticks, strict=True):
+            log(data, t0 + round(tick * self.ts2_s * 1e9), None)
         self.counts["commands"] += len(vectors)
 
     def handpiece(self, seq: int, time_s: float, flags: int, spindle_speed_rpm: float, spindle_current_a: float, frames_received: int) -> None:

@@ -266,4 +266,9 @@ def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.nd
     else:
         # Each file whole or not at all: a full disk leaves no empty xy.png behind.
         write_atomically(out / "xy.png", lambda tmp: plot_xy(tmp, tel, constraint, arm, summary, None if measured is None else measured.penetration_m))
+    write_summary(out, summary)
+
+
+def write_summary(out: Path, summary: dict[str, Any]) -> None:
+    """summary.json, whole or not at all."""
     write_atomically(out / "summary.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))

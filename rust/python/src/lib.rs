@@ -4,6 +4,7 @@
 //! theirs and maps the errors ([`errors`]).
 
 mod errors;
+mod json_encode;
 
 use core::time::Duration;
 use knee_dsp::drive::bench::{self, JitterOptions};
@@ -21,9 +22,9 @@ use knee_dsp::wire::layout::{
 use knee_dsp::wire::ports::{self, Allowed, CommandWriter, HandWriter, HandpiecePorts, HostPorts, HostWriters, ReaderPorts, TargetPorts, TargetWriters};
 use knee_dsp::{TargetConfig, TargetCore};
 use knee_hal::registry::{BoxedRig, RigRegistry, RigRequest, SimWorld};
-use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict};
 
 /// JSON from the Rust side as Python objects (dicts, lists, numbers).
 fn from_json<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
@@ -40,6 +41,26 @@ fn rows<'py>(py: Python<'py>, states: &[layout::State]) -> PyResult<Bound<'py, P
 
 fn command(v: &PyReadonlyArray1<f64>) -> PyResult<Command> {
     Command::from_slice(v.as_slice()?).map_err(errors::value)
+}
+
+/// One JSON object per row of `rows` (a 2-D float table), its fields as `fields` describes
+/// them ([`json_encode::FieldSpec`]): the recording's messages of a block, encoded at once.
+#[pyfunction]
+fn json_rows<'py>(py: Python<'py>, rows: PyReadonlyArray2<'py, f64>, fields: Vec<json_encode::FieldSpec>) -> PyResult<Vec<Bound<'py, PyBytes>>> {
+    let table = rows.as_array();
+    let fields = json_encode::fields(fields, table.ncols()).map_err(errors::value)?;
+    let mut out = Vec::with_capacity(1024);
+    let mut row = vec![0.0; table.ncols()];
+    let mut messages = Vec::with_capacity(table.nrows());
+    for r in table.rows() {
+        for (dst, src) in row.iter_mut().zip(r.iter()) {
+            *dst = *src;
+        }
+        out.clear();
+        json_encode::encode(&mut out, &row, &fields);
+        messages.push(PyBytes::new(py, &out));
+    }
+    Ok(messages)
 }
 
 /// The rigs this extension's target knows, by the name a rig file gives in `driver`. A rig
@@ -942,6 +963,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("CUTTING_LIMITS", from_json(py, &firmware_sim::workpiece::limits_json())?)?;
     m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
     m.add("DpmError", py.get_type::<errors::DpmError>())?;
+    m.add_function(wrap_pyfunction!(json_rows, m)?)?;
     m.add_function(wrap_pyfunction!(default_rig_toml, m)?)?;
     m.add_function(wrap_pyfunction!(parse_rig, m)?)?;
     m.add_function(wrap_pyfunction!(rig_drivers, m)?)?;

@@ -151,6 +151,12 @@ def _sim(report: dict[str, Any], out: Path) -> str:
     end = s.get("end_of_run") or {}
     for k in ("measure_s", "measure_pairwise_s", "measure_speedup", "contour_sim_0_5_s_command_s"):
         _positive(end.get(k), f"sim.end_of_run.{k}")
+    rec = s.get("recording") or {}
+    for k in ("state_encode_us_per_tick", "state_encode_python_us_per_tick", "state_encode_speedup"):
+        _positive(rec.get(k), f"sim.recording.{k}")
+    command = s.get("command") or {}
+    for k in ("real_time_factor", "command_real_time_factor", "command_wall_s"):
+        _positive(command.get(k), f"sim.command.{k}")
     return "sim (lockstep against scipy solve_ivp; the end of a run's measure against the pairwise one)"
 
 

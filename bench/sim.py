@@ -120,6 +120,54 @@ def _recorded_wall(resolved: Resolved, seconds: float) -> float:
     return wall
 
 
+def state_encoding(resolved: Resolved, seconds: float) -> dict[str, float]:
+    """The recording's ``/knee/state`` messages of `seconds` of a lockstep's ticks, encoded in
+    blocks of 0.1 s as the recording does: in bulk (``_native.json_rows``, what it runs)
+    against the Python encoder (msgspec, field by field: the baseline it replaced), on the
+    same rows; the messages read back the same (``tests/test_recording_bulk.py``)."""
+    from knee_ctl.config.scenario import build_arm
+    from knee_ctl.recording import channels as ch
+
+    tel, _, _ = simulate(resolved, seconds)
+    arm = build_arm(resolved)
+    block = max(1, round(0.1 / resolved.rates.ts2_s))
+    timed = {}
+    for label, encode in (("bulk", ch.state_messages), ("python", ch._state_messages_python)):
+        t0 = time.perf_counter()
+        for i in range(0, len(tel), block):
+            encode(tel[i : i + block], arm)
+        timed[label] = (time.perf_counter() - t0) / len(tel) * 1e6
+    return {
+        "state_encode_us_per_tick": round(timed["bulk"], 2),
+        "state_encode_python_us_per_tick": round(timed["python"], 2),
+        "state_encode_speedup": round(timed["python"] / timed["bulk"], 1),
+    }
+
+
+def sim_command(seconds: float) -> dict[str, float]:
+    """``knee-ctl sim --duration `seconds``` on the default scenario as a whole command (its
+    process started, imports, the run recorded, the folder's files written): its summary's
+    real_time_factor (the run and its recording) and command_real_time_factor (all of it)."""
+    import json
+    import subprocess
+    import sys
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "knee_ctl.cli.main", "sim", "--duration", str(seconds), "--out", str(Path(tmp) / "run"), "-q"], capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if done.returncode != 0:
+            raise RuntimeError(f"knee-ctl sim failed: {done.stderr.strip().splitlines()[-1:]}")
+        summary = json.loads((Path(tmp) / "run" / "summary.json").read_text())
+    return {
+        "seconds": seconds,
+        "real_time_factor": summary["real_time_factor"],
+        "command_real_time_factor": summary["command_real_time_factor"],
+        "command_wall_s": summary["command_wall_s"],
+        "measured_outside_s": round(wall, 2),
+    }
+
+
 class _Pairwise:
     """The measure before the index: every point against every segment (the baseline)."""
 
@@ -203,4 +251,6 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
         "wall_s": {"knee": round(knee_wall, 3), "knee_recording": round(recorded_wall, 3), "knee_without_can": round(bare_wall, 3), "scipy": round(ref_wall, 3)},
         # The pairwise baseline takes about 1 ms a tick: the quick run measures 1 s of ticks.
         "end_of_run": end_of_run(resolved, 1.0 if quick else knee_s, out),
+        "recording": state_encoding(resolved, 2.0 if quick else knee_s),
+        "command": sim_command(knee_s),
     }

@@ -69,6 +69,8 @@ def _report() -> dict[str, Any]:
             "speedup_vs_scipy": 60.0,
             "speedup_vs_scipy_without_can": 80.0,
             "end_of_run": {"measure_s": 0.3, "measure_pairwise_s": 20.0, "measure_speedup": 66.7, "contour_sim_0_5_s_command_s": 4.0},
+            "recording": {"state_encode_us_per_tick": 0.8, "state_encode_python_us_per_tick": 7.0, "state_encode_speedup": 8.8},
+            "command": {"seconds": 5.0, "real_time_factor": 12.0, "command_real_time_factor": 1.2, "command_wall_s": 4.2, "measured_outside_s": 4.3},
         },
         "processes": {
             "deadman": {"runs": 2, "frame_to_safe_us": DIST, "frame_to_safe_ticks": [1.0, 1.0], "ts2_us": 625.0},
@@ -147,6 +149,10 @@ def _broken(edit: str) -> dict[str, Any]:
         del r["sim"]["speedup_vs_scipy"]
     elif edit == "no end of run":
         del r["sim"]["end_of_run"]["measure_pairwise_s"]
+    elif edit == "no python state encoder":
+        del r["sim"]["recording"]["state_encode_python_us_per_tick"]
+    elif edit == "no whole command":
+        r["sim"]["command"]["command_real_time_factor"] = None
     elif edit == "a dead-man run unreported":
         r["processes"]["deadman"]["frame_to_safe_ticks"].pop()
     elif edit == "no loaded live run":
@@ -178,6 +184,8 @@ def _broken(edit: str) -> dict[str, Any]:
         ("a rate missing", "compute_growth: rates"),
         ("no sim speed-up", "sim.speedup_vs_scipy"),
         ("no end of run", "sim.end_of_run.measure_pairwise_s"),
+        ("no python state encoder", "sim.recording.state_encode_python_us_per_tick"),
+        ("no whole command", "sim.command.command_real_time_factor"),
         ("a dead-man run unreported", "processes.deadman.frame_to_safe_ticks"),
         ("no loaded live run", "processes.live_load.loaded"),
         ("no run with the recorder", "processes.recorder_cost.with.tick_lateness_p99_us"),

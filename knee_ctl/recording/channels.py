@@ -226,19 +226,22 @@ def _state_fields(cutter: int | None) -> list[FieldSpec]:
 _STATE_FIELDS = {True: _state_fields(len(COL)), False: _state_fields(None)}
 
 
-def state_messages(rows: np.ndarray, arm: Arm | None, nulls: bool = False) -> list[bytes]:
+def state_messages(rows: np.ndarray, arm: Arm | None, nulls: bool = False, cutter_xyz: np.ndarray | None = None) -> list[bytes]:
     """One ``knee_ctl.State`` message (JSON bytes) per telemetry row (STATE_COLUMNS), with the
     cutter's position when there is an `arm`. A non-finite value is refused (the DPM sample is
     damaged), or with `nulls` (the export of a run folder, which writes what the folder holds)
     written as null, which the schema then refuses. Finite rows are encoded in bulk in Rust
-    (the recorder's every tick: a fraction of a µs a row); the export's nulls field by field."""
+    (the recorder's every tick: a fraction of a µs a row); the export's nulls field by field.
+    `cutter_xyz`: the arm's forward kinematics of the rows, when the caller has it already."""
     if len(rows) == 0:
         return []
     finite = bool(np.all(np.isfinite(rows)))
     if not finite and not nulls:
         raise ValueError("a telemetry row holds a non-finite value: the DPM sample is damaged")
     if finite:
-        table = rows if arm is None else np.hstack([rows, arm.forward_many(rows[:, COL["q0"] : COL["q0"] + 3])])
+        if arm is not None and cutter_xyz is None:
+            cutter_xyz = arm.forward_many(rows[:, COL["q0"] : COL["q0"] + 3])
+        table = rows if arm is None else np.hstack([rows, cutter_xyz])
         return _native.json_rows(np.ascontiguousarray(table, dtype=np.float64), _STATE_FIELDS[arm is not None])
     return _state_messages_python(rows, arm)
 

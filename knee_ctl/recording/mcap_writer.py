@@ -156,16 +156,19 @@ class Recording:
         ts2_ns = self.ts2_s * 1e9
         times = (np.rint(rows[:, COL["tick"]] * ts2_ns).astype(np.int64) + t0).tolist()  # int: an epoch in ns needs 61 bits
         log = self.state_ch.base.log  # the SDK's own call: its wrapper's type checks cost a µs a tick
-        for data, ns in zip(ch.state_messages(rows, self.arm), times, strict=True):
+        xyz = self.arm.forward_many(rows[:, COL["q0"] : COL["q0"] + 3])  # the messages' and the scene's
+        for data, ns in zip(ch.state_messages(rows, self.arm, cutter_xyz=xyz), times, strict=True):
             log(data, ns, None)
         self.counts["states"] += len(rows)
         ticks = rows[:, COL["tick"]].astype(np.int64)
         first = self._prev is None
         frames = np.nonzero(ticks % self._every["scene"] == 0)[0].tolist()
+        entered, voxels = self.scene.cut_voxels(rows, xyz)
+        shown = sorted({0, *frames}) if first else frames
         taken = 0
-        for i in sorted({0, *frames}) if first else frames:
-            self.scene.take(rows[taken : i + 1])  # the region cut up to this tick, whatever the block
-            taken = i + 1
+        for i, upto in zip(shown, np.searchsorted(entered, shown, side="right").tolist(), strict=True):
+            self.scene.cut.update(voxels[taken:upto])  # the region cut up to this tick, whatever the block
+            taken = upto
             tick, ns = int(ticks[i]), times[i]
             swapped = False
             while self._swapped and self._swapped[0][0] <= tick:
@@ -178,7 +181,7 @@ class Recording:
                 self.urdf_ch.log(self._urdf, log_time=ns)
             self.tf_ch.log(self.scene.transforms(rows[i], ns), log_time=ns)
             first = False
-        self.scene.take(rows[taken:])
+        self.scene.cut.update(voxels[taken:])
         self._events(rows, times)
         self._prev = rows[-1]
         time_s = float(rows[-1, COL["time_s"]])

@@ -115,12 +115,16 @@ class Scene:
         self.constraint = constraint
         self.boundary, self.zone2 = _outlines(constraint)
 
-    def take(self, rows: np.ndarray) -> None:
-        """Grows the region cut so far by the ticks in `rows` where the spindle was driven."""
-        on = (rows[:, COL["flags"]].astype(np.int64) & STATE["CUTTER_ON"]) != 0
-        if np.any(on):
-            xyz = self.arm.forward_many(rows[on][:, COL["q0"] : COL["q0"] + 3])
-            self.cut.update(map(tuple, np.floor(xyz / CUT_VOXEL_M).astype(np.int64).tolist()))
+    @staticmethod
+    def cut_voxels(rows: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
+        """The voxels the cutter passed through where the spindle was driven in `rows` (`xyz`:
+        their cutter positions): the row at which each is entered, and the voxel. Ticks in a
+        row mostly share one: only the changes are kept (the region is a set)."""
+        at = np.nonzero((rows[:, COL["flags"]].astype(np.int64) & STATE["CUTTER_ON"]) != 0)[0]
+        voxels = np.floor(xyz[at] / CUT_VOXEL_M).astype(np.int64)
+        changed = np.ones(len(at), dtype=bool)
+        changed[1:] = np.any(voxels[1:] != voxels[:-1], axis=1)
+        return at[changed], list(map(tuple, voxels[changed].tolist()))
 
     def arm_entities(self, row: np.ndarray, ns: int) -> list[SceneEntity]:
         q = row[COL["q0"] : COL["q0"] + 3]

@@ -239,9 +239,9 @@ def state_messages(rows: np.ndarray, arm: Arm | None, nulls: bool = False, cutte
     if not finite and not nulls:
         raise ValueError("a telemetry row holds a non-finite value: the DPM sample is damaged")
     if finite:
-        if arm is not None and cutter_xyz is None:
-            cutter_xyz = arm.forward_many(rows[:, COL["q0"] : COL["q0"] + 3])
-        table = rows if arm is None else np.hstack([rows, cutter_xyz])
+        if arm is not None:
+            xyz = arm.forward_many(rows[:, COL["q0"] : COL["q0"] + 3]) if cutter_xyz is None else cutter_xyz
+        table = rows if arm is None else np.hstack([rows, xyz])
         return _native.json_rows(np.ascontiguousarray(table, dtype=np.float64), _STATE_FIELDS[arm is not None])
     return _state_messages_python(rows, arm)
 

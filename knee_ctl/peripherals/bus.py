@@ -6,9 +6,12 @@ Examples: ``virtual:knee`` (in-process, for tests and lockstep), ``udp_multicast
 
 from __future__ import annotations
 
+import queue
+import time
 from typing import Any
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from knee_ctl.config.can_spec import EXAMPLES, CanSpecError, parse_can_spec
 from knee_ctl.peripherals.loopback_multicast import LoopbackUdpMulticastBus
@@ -33,12 +36,48 @@ def open_bus(spec: str, *, receive_own_messages: bool = False, **bus_kwargs: Any
     try:
         if interface == "udp_multicast":
             return LoopbackUdpMulticastBus(channel, **bus_kwargs)
+        if interface == "virtual":
+            return CopyingVirtualBus(channel=channel, receive_own_messages=receive_own_messages, **bus_kwargs)
         return can.Bus(interface=interface, channel=channel, receive_own_messages=receive_own_messages, **bus_kwargs)
     except can.CanInterfaceNotImplementedError as e:
         hint = " (install python-can[multicast], which brings msgpack)" if interface == "udp_multicast" else ""
         raise CanOpenError(f"--can {spec}: python-can cannot use {interface} here: {e}{hint}") from e
     except (can.CanError, OSError) as e:
         raise CanOpenError(f"--can {spec}: could not open the bus: {e}") from e
+
+
+class CopyingVirtualBus(VirtualBus):
+    """python-can's virtual bus, each receiver's copy of a frame made field by field instead of
+    by ``copy.deepcopy`` (a sixth of its cost; a lockstep's handpiece sends a few frames a host
+    period to two or three receivers): the same fields, the same queues, the same order."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        all_sent = True
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            copy = can.Message(
+                timestamp=timestamp,
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                channel=self.channel_id,
+                dlc=msg.dlc,
+                data=bytes(msg.data),  # a bytearray of its own
+                is_fd=msg.is_fd,
+                is_rx=bus_queue is not self.queue,
+                bitrate_switch=msg.bitrate_switch,
+                error_state_indicator=msg.error_state_indicator,
+            )
+            try:
+                bus_queue.put(copy, block=True, timeout=timeout)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
 
 
 def drain(bus: can.BusABC, max_frames: int) -> list[can.Message]:

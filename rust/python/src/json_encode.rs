@@ -70,14 +70,17 @@ pub fn fields(spec: Vec<FieldSpec>, ncols: usize) -> Result<Vec<Field>, String> 
 }
 
 fn float(out: &mut Vec<u8>, x: f64) {
-    // Vec's writer cannot fail; a non-finite value becomes null (the caller refuses those first).
-    let _ = serde_json::to_writer(&mut *out, &x);
+    if x.is_finite() {
+        out.extend_from_slice(zmij::Buffer::new().format_finite(x).as_bytes());
+    } else {
+        out.extend_from_slice(b"null"); // JSON has none (the caller refuses those first)
+    }
 }
 
 fn int(out: &mut Vec<u8>, x: f64) {
     #[allow(clippy::cast_possible_truncation)] // the integer columns hold integers; as numpy's astype
     let i = x as i64;
-    let _ = serde_json::to_writer(&mut *out, &i);
+    out.extend_from_slice(itoa::Buffer::new().format(i).as_bytes());
 }
 
 fn array(out: &mut Vec<u8>, row: &[f64], cols: &[usize], each: fn(&mut Vec<u8>, f64)) {

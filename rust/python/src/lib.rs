@@ -47,17 +47,15 @@ fn command(v: &PyReadonlyArray1<f64>) -> PyResult<Command> {
 /// them ([`json_encode::FieldSpec`]): the recording's messages of a block, encoded at once.
 #[pyfunction]
 fn json_rows<'py>(py: Python<'py>, rows: PyReadonlyArray2<'py, f64>, fields: Vec<json_encode::FieldSpec>) -> PyResult<Vec<Bound<'py, PyBytes>>> {
-    let table = rows.as_array();
-    let fields = json_encode::fields(fields, table.ncols()).map_err(errors::value)?;
+    let ncols = rows.shape()[1];
+    let fields = json_encode::fields(fields, ncols).map_err(errors::value)?;
+    let table = rows.as_slice()?; // C-contiguous (the caller's np.ascontiguousarray)
     let mut out = Vec::with_capacity(1024);
-    let mut row = vec![0.0; table.ncols()];
-    let mut messages = Vec::with_capacity(table.nrows());
-    for r in table.rows() {
-        for (dst, src) in row.iter_mut().zip(r.iter()) {
-            *dst = *src;
-        }
+    let nrows = rows.shape()[0];
+    let mut messages = Vec::with_capacity(nrows);
+    for r in 0..nrows {
         out.clear();
-        json_encode::encode(&mut out, &row, &fields);
+        json_encode::encode(&mut out, &table[r * ncols..(r + 1) * ncols], &fields);
         messages.push(PyBytes::new(py, &out));
     }
     Ok(messages)

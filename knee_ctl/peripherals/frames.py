@@ -90,13 +90,18 @@ def decode(msg: can.Message) -> Frame | None:
     """
     if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
         return None
+    return decode_data(msg.arbitration_id, msg.is_extended_id, bytes(msg.data))
+
+
+def decode_data(arbitration_id: int, is_extended_id: bool, data: bytes) -> Frame | None:
+    """``decode`` of a classic data frame given by its identifier and bytes."""
     try:
-        message = database().get_message_by_frame_id(msg.arbitration_id)
+        message = database().get_message_by_frame_id(arbitration_id)
     except KeyError:
         return None
-    if message.is_extended_frame != msg.is_extended_id:
+    if message.is_extended_frame != is_extended_id:
         return None
-    name, signals = _decoded(msg.arbitration_id, bytes(msg.data))
+    name, signals = _decoded(arbitration_id, data)
     return Frame(name, dict(signals))
 
 

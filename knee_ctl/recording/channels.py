@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import can
 import msgspec
 import numpy as np
 
@@ -393,9 +392,8 @@ def can_messages(seq: int, time_s: float, arbitration_id: int, extended: bool, r
     """The raw frame's message, and its DBC name with its signals decoded by cantools (None
     for an identifier the DBC does not define or a payload that does not fit: the raw frame
     still says what came)."""
-    msg = can.Message(arbitration_id=arbitration_id, is_extended_id=extended, data=bytes(data))
     try:
-        decoded = frames.decode(msg)
+        decoded = frames.decode_data(arbitration_id, extended, bytes(data))
     except frames.FrameError:
         decoded = None
     raw = {

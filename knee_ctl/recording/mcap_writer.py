@@ -231,7 +231,7 @@ class Recording:
 
     def cycle(self, zone: int, cmd_seq: int, state_tick: int, time_s: float, distance_m: float, compute_s: float, constraint_swaps: int, rearm: bool) -> None:
         ns = self.log_time_ns(0.0) + round(state_tick * self.ts2_s * 1e9)
-        self.cycle_ch.log(ch.cycle_message(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm), log_time=ns)
+        self.cycle_ch.base.log(ch.cycle_message(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm), ns, None)
         self.counts["cycles"] += 1
 
     def commands(self, vectors: np.ndarray) -> None:
@@ -244,7 +244,7 @@ class Recording:
         self.counts["commands"] += len(vectors)
 
     def handpiece(self, seq: int, time_s: float, flags: int, spindle_speed_rpm: float, spindle_current_a: float, frames_received: int) -> None:
-        self.handpiece_ch.log(ch.handpiece_message(seq, time_s, flags, spindle_speed_rpm, spindle_current_a, frames_received), log_time=self.log_time_ns(time_s))
+        self.handpiece_ch.base.log(ch.handpiece_message(seq, time_s, flags, spindle_speed_rpm, spindle_current_a, frames_received), self.log_time_ns(time_s), None)
         self.counts["handpiece"] += 1
 
     def can_frame(self, seq: int, time_s: float, arbitration_id: int, flags: int, data: bytes) -> None:
@@ -254,14 +254,14 @@ class Recording:
             return
         raw, name, signals = ch.can_messages(seq, time_s, arbitration_id, bool(flags & CAN_FRAME["EXTENDED"]), bool(flags & CAN_FRAME["RX"]), data)
         ns = self.log_time_ns(time_s)
-        self.can_ch.log(raw, log_time=ns)
+        self.can_ch.base.log(raw, ns, None)  # the SDK's own calls, as for the state
         if name is not None and signals is not None:
-            self.signal_ch[name].log(signals, log_time=ns)
+            self.signal_ch[name].base.log(signals, ns, None)
         self.counts["can_frames"] += 1
 
     def cutting(self, row: tuple[float, ...]) -> None:
         """One row of the cutting table (the lockstep's, every host period) on /knee/cutting."""
-        self.cutting_ch.log(ch.cutting_message(row), log_time=self.log_time_ns(float(row[0])))
+        self.cutting_ch.base.log(ch.cutting_message(row), self.log_time_ns(float(row[0])), None)
         self.counts["cutting"] += 1
 
     def bone_start(self, materials: np.ndarray, origin_m: np.ndarray, voxel_m: float, mesh: BoneMesh | None = None) -> None:

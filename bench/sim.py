@@ -98,26 +98,27 @@ def scipy_reference(resolved: Resolved, duration_s: float) -> float:
     return time.perf_counter() - wall0
 
 
-def _knee_wall(resolved: Resolved, seconds: float) -> float:
+def _knee_wall(resolved: Resolved, seconds: float) -> tuple[float, float]:
+    """Wall and CPU seconds of the lockstep (the CPU's: what a loaded VM's waits leave out)."""
     simulate(resolved, 0.2)  # warm-up: imports and first calls
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     simulate(resolved, seconds)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
-def _recorded_wall(resolved: Resolved, seconds: float) -> float:
+def _recorded_wall(resolved: Resolved, seconds: float) -> tuple[float, float]:
     """As ``knee-ctl sim`` steps it: recorded into a run.mcap as it goes (the files derived
-    after the run are not timed: they are not the lockstep's)."""
+    after the run are not timed: they are not the lockstep's). Wall and CPU seconds."""
     with tempfile.TemporaryDirectory() as tmp:
         rec = Recording(Path(tmp) / "run.mcap", resolved, "sim")
         rec.anchor(0, 0)
         try:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             simulate(resolved, seconds, recording=rec)
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         finally:
             rec.close()
-    return wall
+    return wall, cpu
 
 
 def state_encoding(resolved: Resolved, seconds: float) -> dict[str, float]:
@@ -230,12 +231,12 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     # the lockstep runs long enough that building the scenario does not dominate its speed.
     knee_s, scipy_s = (5.0, 0.5) if quick else (10.0, 1.0)
     resolved = default_resolved()
-    knee_wall = _knee_wall(resolved, knee_s)
-    recorded_wall = _recorded_wall(resolved, knee_s)
+    knee_wall, knee_cpu = _knee_wall(resolved, knee_s)
+    recorded_wall, recorded_cpu = _recorded_wall(resolved, knee_s)
     # The same scenario without the CAN handpiece (python-can and cantools in the host cycle),
     # as a parameter sweep would run it; the scipy reference has no handpiece either.
     bare = msgspec.structs.replace(resolved, peripherals=msgspec.structs.replace(resolved.peripherals, can="none"))
-    bare_wall = _knee_wall(bare, knee_s)
+    bare_wall, _ = _knee_wall(bare, knee_s)
     ref_wall = scipy_reference(resolved, scipy_s)
     rtf, bare_rtf, ref_rtf = knee_s / knee_wall, knee_s / bare_wall, scipy_s / ref_wall
     return {
@@ -244,6 +245,12 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
         # knee-ctl sim's: with the recording; its cost per tick of target time.
         "rtf_recording": round(knee_s / recorded_wall, 2),
         "recording_cost_us_per_tick": round((recorded_wall - knee_wall) / (knee_s / resolved.rates.ts2_s) * 1e6, 1),
+        # The same in CPU seconds: on a VM shared with other work, the wall clock also counts the waits.
+        "cpu": {
+            "rtf": round(knee_s / knee_cpu, 2),
+            "rtf_recording": round(knee_s / recorded_cpu, 2),
+            "recording_cost_us_per_tick": round((recorded_cpu - knee_cpu) / (knee_s / resolved.rates.ts2_s) * 1e6, 1),
+        },
         "scipy_rtf": round(ref_rtf, 4),
         "speedup_vs_scipy": round(rtf / ref_rtf, 1),
         "speedup_vs_scipy_without_can": round(bare_rtf / ref_rtf, 1),

@@ -139,6 +139,8 @@ def test_two_sims_with_one_seed_write_the_same_files_but_for_the_wall_clock(defa
         if name == "summary.json":
             sa, sb = json.loads(a), json.loads(b)
             assert {k: v for k, v in sa.items() if k not in wall_clock} == {k: v for k, v in sb.items() if k not in wall_clock}
+            for x in (sa, sb):  # the whole command holds the run and its recording
+                assert x["command_wall_s"] >= x["wall_s"] > 0 and x["command_real_time_factor"] <= x["real_time_factor"]
         elif name == "run.mcap":
             ra, rb = (read_recording(tmp_path / n / name) for n in ("a", "b"))
             assert ra.complete and rb.complete and ra.topics.keys() == rb.topics.keys()
@@ -176,3 +178,20 @@ def test_the_recording_does_not_depend_on_the_blocks_its_ticks_come_in(default_r
     assert got[0].keys() == got[1].keys() == got[2].keys() and got[0]["/scene"][0]
     for topic in got[0]:
         assert got[0][topic] == got[1][topic] == got[2][topic], f"{topic} depends on the blocks"
+
+
+def test_the_whole_commands_time_counts_from_its_process_start(tmp_path):
+    """``knee-ctl sim``'s command_wall_s counts its process from the start (the interpreter and
+    the imports before the run): more than the run's own wall_s, and no more than the process
+    took as seen from outside."""
+    import subprocess
+    import sys
+    import time
+
+    t0 = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "knee_ctl", "sim", "--duration", "0.2", "--out", str(tmp_path / "run"), "-q"], capture_output=True, text=True, timeout=300)
+    outside = time.perf_counter() - t0
+    assert done.returncode == 0, done.stderr
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["wall_s"] < s["command_wall_s"] <= outside + 0.01  # /proc's start time is to 10 ms
+    assert 0 < s["command_real_time_factor"] < s["real_time_factor"]

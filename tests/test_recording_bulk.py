@@ -72,3 +72,18 @@ def test_a_non_finite_row_is_refused_or_written_as_null():
 def test_a_bad_field_is_named():
     with pytest.raises(ValueError, match='"x": column 9 past the table'):
         _native.json_rows(np.zeros((1, 3)), [ch.field("x", "int", [9])])
+
+
+_counts = st.integers(0, 2**40)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), _counts, _counts, _floats, _floats, _floats, _counts, st.booleans()), min_size=1, max_size=5))
+def test_cycle_messages_in_bulk_read_back_as_one_by_one(cycles):
+    _same(ch.cycle_messages(np.array(cycles, dtype=float)), [ch.cycle_message(*c) for c in cycles])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(_counts, _floats, st.integers(0, 2**16 - 1), _floats, _floats, _counts), min_size=1, max_size=5))
+def test_handpiece_messages_in_bulk_read_back_as_one_by_one(samples):
+    _same(ch.handpiece_messages(np.array(samples, dtype=float)), [ch.handpiece_message(*h) for h in samples])

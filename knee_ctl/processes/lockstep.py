@@ -36,9 +36,10 @@ from knee_ctl.wire.messages import COL, Command, HandpieceView, StateView, frame
 #: scene's frames, the events, numpy's per-call overhead) are then paid per block, not per
 #: host period. What it writes does not depend on the blocks.
 RECORD_EVERY_S = 0.1
-#: The commands sent go to the recording in blocks of this many (encoded at once, in Rust);
-#: the topic's messages and log times are those of one call a command.
-COMMANDS_EVERY = 20
+#: The handpiece's samples, the host's cycles and the commands sent go to the recording in
+#: blocks of this many host periods (encoded at once, in Rust); each topic's messages and log
+#: times are those of one call a period.
+RECORD_PERIODS = 20
 
 
 class HandpieceStep:
@@ -75,7 +76,10 @@ class LockstepWorld:
         self.workpiece_start = self.sim.workpiece()
         self._swaps = 0  # constraints swapped in so far, as the recording has drawn them
         self._sent = np.zeros(0)  # the last command vector sent
-        self._unrecorded: list[np.ndarray] = []  # commands sent, for the recording's next block
+        # What the recording gets of each host period, held for its next block.
+        self._handpieces: list[tuple[float, ...]] = []
+        self._cycles: list[tuple[float, ...]] = []
+        self._commands: list[np.ndarray] = []
 
     def _send(self, vector: np.ndarray) -> None:
         """The period's command to the target, kept for the recording (the one recorded is the one sent)."""
@@ -101,26 +105,32 @@ class LockstepWorld:
             if not isinstance(interp, Interpreter):
                 raise TypeError("a recorded lockstep records the interpreter's cycles: record none for another rule")
             if hp is not None:
-                rec.handpiece(hp.seq, hp.time_s, hp.flags, hp.spindle_speed_rpm, hp.spindle_current_a, hp.frames_received)
+                self._handpieces.append((hp.seq, hp.time_s, hp.flags, hp.spindle_speed_rpm, hp.spindle_current_a, hp.frames_received))
             last = interp.last
             assert last is not None  # a cycle always leaves its record
             swapped = swaps.swaps if swaps is not None else 0
-            rec.cycle(last.zone, cmd.seq, state.tick, state.time_s, last.distance_m, 0.0, swapped, last.rearm)
+            self._cycles.append((last.zone, cmd.seq, state.tick, state.time_s, last.distance_m, 0.0, swapped, last.rearm))
             if swaps is not None and swapped > self._swaps:  # the cycle began with a swap
                 rec.constraint_swapped(state.time_s, interp.constraint, swaps.answer[0])
                 self._swaps = swapped
-            self._unrecorded.append(self._sent)
-            if len(self._unrecorded) >= COMMANDS_EVERY:
-                self._record_commands()
+            self._commands.append(self._sent)
+            if len(self._commands) >= RECORD_PERIODS:
+                self._record_periods()
         return cmd
 
-    def _record_commands(self) -> None:
-        if self.recording is not None and self._unrecorded:
-            self.recording.commands(np.vstack(self._unrecorded))
-        self._unrecorded = []
+    def _record_periods(self) -> None:
+        """The host periods' samples, cycles and commands so far to the recording, a block each."""
+        if self.recording is not None:
+            if self._handpieces:
+                self.recording.handpieces(np.array(self._handpieces, dtype=float))
+            if self._cycles:
+                self.recording.cycles(np.array(self._cycles, dtype=float))
+            if self._commands:
+                self.recording.commands(np.vstack(self._commands))
+        self._handpieces, self._cycles, self._commands = [], [], []
 
     def close(self) -> None:
-        self._record_commands()
+        self._record_periods()
         if self.handpiece:
             self.handpiece.close(self.state.time_s)
 

@@ -344,11 +344,37 @@ _COMMAND_FIELDS = _command_fields()
 
 def command_messages(vectors: np.ndarray) -> list[bytes]:
     """``command_message`` of every COMMAND_FIELDS row of `vectors`, encoded in bulk in Rust."""
-    if len(vectors) == 0:
+    return _bulk(vectors, _COMMAND_FIELDS, "a command vector")
+
+
+#: A host cycle as a row of a block (``cycle_messages``): ``Recording.cycle``'s arguments in order.
+CYCLE_COLUMNS = ("zone", "cmd_seq", "state_tick", "time_s", "distance_m", "compute_s", "constraint_swaps", "rearm")
+_CY = {name: i for i, name in enumerate(CYCLE_COLUMNS)}
+_CYCLE_FIELDS = [
+    field("state_tick", "int", [_CY["state_tick"]]),
+    field("time_s", "float", [_CY["time_s"]]),
+    field("cmd_seq", "int", [_CY["cmd_seq"]]),
+    field("zone", "int", [_CY["zone"]]),
+    field("distance_m", "float", [_CY["distance_m"]]),
+    field("distance_mm", "float", [_CY["distance_m"]], scale=1e3),
+    field("compute_s", "float", [_CY["compute_s"]]),
+    field("compute_us", "float", [_CY["compute_s"]], scale=1e6),
+    field("constraint_swaps", "int", [_CY["constraint_swaps"]]),
+    field("rearm", "bit", [_CY["rearm"]], mask=1),
+]
+
+
+def cycle_messages(rows: np.ndarray) -> list[bytes]:
+    """``cycle_message`` of every CYCLE_COLUMNS row, encoded in bulk in Rust."""
+    return _bulk(rows, _CYCLE_FIELDS, "a host cycle")
+
+
+def _bulk(rows: np.ndarray, fields: list[FieldSpec], what: str) -> list[bytes]:
+    if len(rows) == 0:
         return []
-    if not np.all(np.isfinite(vectors)):
-        raise ValueError("a command vector holds a non-finite value: the DPM sample is damaged")
-    return _native.json_rows(np.ascontiguousarray(vectors, dtype=np.float64), _COMMAND_FIELDS)
+    if not np.all(np.isfinite(rows)):
+        raise ValueError(f"{what} holds a non-finite value: the DPM sample is damaged")
+    return _native.json_rows(np.ascontiguousarray(rows, dtype=np.float64), fields)
 
 
 def command_message(v: np.ndarray) -> bytes:
@@ -386,6 +412,25 @@ def handpiece_message(seq: int, time_s: float, flags: int, spindle_speed_rpm: fl
         msg[k] = (int(flags) & b) != 0
     msg.update(spindle_speed_rpm=float(spindle_speed_rpm), spindle_current_a=float(spindle_current_a), frames_received=int(frames_received))
     return _DUMPS(msg)
+
+
+#: A handpiece sample as a row of a block (``handpiece_messages``): ``Recording.handpiece``'s arguments in order.
+HANDPIECE_COLUMNS = ("seq", "time_s", "flags", "spindle_speed_rpm", "spindle_current_a", "frames_received")
+_HPC = {name: i for i, name in enumerate(HANDPIECE_COLUMNS)}
+_HANDPIECE_FIELDS = [
+    field("seq", "int", [_HPC["seq"]]),
+    field("time_s", "float", [_HPC["time_s"]]),
+    field("flags", "int", [_HPC["flags"]]),
+    *[field(k, "bit", [_HPC["flags"]], mask=b) for k, b in _HP_BITS.items()],
+    field("spindle_speed_rpm", "float", [_HPC["spindle_speed_rpm"]]),
+    field("spindle_current_a", "float", [_HPC["spindle_current_a"]]),
+    field("frames_received", "int", [_HPC["frames_received"]]),
+]
+
+
+def handpiece_messages(rows: np.ndarray) -> list[bytes]:
+    """``handpiece_message`` of every HANDPIECE_COLUMNS row, encoded in bulk in Rust."""
+    return _bulk(rows, _HANDPIECE_FIELDS, "a handpiece sample")
 
 
 def can_messages(seq: int, time_s: float, arbitration_id: int, extended: bool, rx: bool, data: bytes) -> tuple[bytes, str | None, bytes | None]:

@@ -234,6 +234,23 @@ class Recording:
         self.cycle_ch.base.log(ch.cycle_message(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm), ns, None)
         self.counts["cycles"] += 1
 
+    def cycles(self, rows: np.ndarray) -> None:
+        """Host cycles in a block (``channels.CYCLE_COLUMNS`` rows): ``cycle`` of each, encoded at once."""
+        t0 = self.log_time_ns(0.0)
+        log = self.cycle_ch.base.log
+        ticks = rows[:, ch.CYCLE_COLUMNS.index("state_tick")].astype(np.int64).tolist() if len(rows) else []
+        for data, tick in zip(ch.cycle_messages(rows), ticks, strict=True):
+            log(data, t0 + round(tick * self.ts2_s * 1e9), None)
+        self.counts["cycles"] += len(rows)
+
+    def handpieces(self, rows: np.ndarray) -> None:
+        """Handpiece samples in a block (``channels.HANDPIECE_COLUMNS`` rows): ``handpiece`` of each, encoded at once."""
+        log = self.handpiece_ch.base.log
+        times = rows[:, ch.HANDPIECE_COLUMNS.index("time_s")].tolist() if len(rows) else []
+        for data, time_s in zip(ch.handpiece_messages(rows), times, strict=True):
+            log(data, self.log_time_ns(time_s), None)
+        self.counts["handpiece"] += len(rows)
+
     def commands(self, vectors: np.ndarray) -> None:
         """Commands as sent (COMMAND_FIELDS rows), each at the time of the state it was computed from."""
         t0 = self.log_time_ns(0.0)

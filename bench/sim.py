@@ -98,26 +98,75 @@ def scipy_reference(resolved: Resolved, duration_s: float) -> float:
     return time.perf_counter() - wall0
 
 
-def _knee_wall(resolved: Resolved, seconds: float) -> float:
+def _knee_wall(resolved: Resolved, seconds: float) -> tuple[float, float]:
+    """Wall and CPU seconds of the lockstep (the CPU's: what a loaded VM's waits leave out)."""
     simulate(resolved, 0.2)  # warm-up: imports and first calls
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     simulate(resolved, seconds)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
-def _recorded_wall(resolved: Resolved, seconds: float) -> float:
+def _recorded_wall(resolved: Resolved, seconds: float) -> tuple[float, float]:
     """As ``knee-ctl sim`` steps it: recorded into a run.mcap as it goes (the files derived
-    after the run are not timed: they are not the lockstep's)."""
+    after the run are not timed: they are not the lockstep's). Wall and CPU seconds."""
     with tempfile.TemporaryDirectory() as tmp:
         rec = Recording(Path(tmp) / "run.mcap", resolved, "sim")
         rec.anchor(0, 0)
         try:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             simulate(resolved, seconds, recording=rec)
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         finally:
             rec.close()
-    return wall
+    return wall, cpu
+
+
+def state_encoding(resolved: Resolved, seconds: float) -> dict[str, float]:
+    """The recording's ``/knee/state`` messages of `seconds` of a lockstep's ticks, encoded in
+    blocks of 0.1 s as the recording does: in bulk (``_native.json_rows``, what it runs)
+    against the Python encoder (msgspec, field by field: the baseline it replaced), on the
+    same rows; the messages read back the same (``tests/test_recording_bulk.py``)."""
+    from knee_ctl.config.scenario import build_arm
+    from knee_ctl.recording import channels as ch
+
+    tel, _, _ = simulate(resolved, seconds)
+    arm = build_arm(resolved)
+    block = max(1, round(0.1 / resolved.rates.ts2_s))
+    timed = {}
+    for label, encode in (("bulk", ch.state_messages), ("python", ch._state_messages_python)):
+        t0 = time.perf_counter()
+        for i in range(0, len(tel), block):
+            encode(tel[i : i + block], arm)
+        timed[label] = (time.perf_counter() - t0) / len(tel) * 1e6
+    return {
+        "state_encode_us_per_tick": round(timed["bulk"], 2),
+        "state_encode_python_us_per_tick": round(timed["python"], 2),
+        "state_encode_speedup": round(timed["python"] / timed["bulk"], 1),
+    }
+
+
+def sim_command(seconds: float) -> dict[str, float]:
+    """``knee-ctl sim --duration `seconds``` on the default scenario as a whole command (its
+    process started, imports, the run recorded, the folder's files written): its summary's
+    real_time_factor (the run and its recording) and command_real_time_factor (all of it)."""
+    import json
+    import subprocess
+    import sys
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "knee_ctl.cli.main", "sim", "--duration", str(seconds), "--out", str(Path(tmp) / "run"), "-q"], capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if done.returncode != 0:
+            raise RuntimeError(f"knee-ctl sim failed: {done.stderr.strip().splitlines()[-1:]}")
+        summary = json.loads((Path(tmp) / "run" / "summary.json").read_text())
+    return {
+        "seconds": seconds,
+        "real_time_factor": summary["real_time_factor"],
+        "command_real_time_factor": summary["command_real_time_factor"],
+        "command_wall_s": summary["command_wall_s"],
+        "measured_outside_s": round(wall, 2),
+    }
 
 
 class _Pairwise:
@@ -182,12 +231,12 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
     # the lockstep runs long enough that building the scenario does not dominate its speed.
     knee_s, scipy_s = (5.0, 0.5) if quick else (10.0, 1.0)
     resolved = default_resolved()
-    knee_wall = _knee_wall(resolved, knee_s)
-    recorded_wall = _recorded_wall(resolved, knee_s)
+    knee_wall, knee_cpu = _knee_wall(resolved, knee_s)
+    recorded_wall, recorded_cpu = _recorded_wall(resolved, knee_s)
     # The same scenario without the CAN handpiece (python-can and cantools in the host cycle),
     # as a parameter sweep would run it; the scipy reference has no handpiece either.
     bare = msgspec.structs.replace(resolved, peripherals=msgspec.structs.replace(resolved.peripherals, can="none"))
-    bare_wall = _knee_wall(bare, knee_s)
+    bare_wall, _ = _knee_wall(bare, knee_s)
     ref_wall = scipy_reference(resolved, scipy_s)
     rtf, bare_rtf, ref_rtf = knee_s / knee_wall, knee_s / bare_wall, scipy_s / ref_wall
     return {
@@ -196,6 +245,12 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
         # knee-ctl sim's: with the recording; its cost per tick of target time.
         "rtf_recording": round(knee_s / recorded_wall, 2),
         "recording_cost_us_per_tick": round((recorded_wall - knee_wall) / (knee_s / resolved.rates.ts2_s) * 1e6, 1),
+        # The same in CPU seconds: on a VM shared with other work, the wall clock also counts the waits.
+        "cpu": {
+            "rtf": round(knee_s / knee_cpu, 2),
+            "rtf_recording": round(knee_s / recorded_cpu, 2),
+            "recording_cost_us_per_tick": round((recorded_cpu - knee_cpu) / (knee_s / resolved.rates.ts2_s) * 1e6, 1),
+        },
         "scipy_rtf": round(ref_rtf, 4),
         "speedup_vs_scipy": round(rtf / ref_rtf, 1),
         "speedup_vs_scipy_without_can": round(bare_rtf / ref_rtf, 1),
@@ -203,4 +258,6 @@ def run(out: Path, quick: bool = False) -> dict[str, Any]:
         "wall_s": {"knee": round(knee_wall, 3), "knee_recording": round(recorded_wall, 3), "knee_without_can": round(bare_wall, 3), "scipy": round(ref_wall, 3)},
         # The pairwise baseline takes about 1 ms a tick: the quick run measures 1 s of ticks.
         "end_of_run": end_of_run(resolved, 1.0 if quick else knee_s, out),
+        "recording": state_encoding(resolved, 2.0 if quick else knee_s),
+        "command": sim_command(knee_s),
     }

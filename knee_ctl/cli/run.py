@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import time
 from pathlib import Path
 
 from knee_ctl.cli.common import (
@@ -26,13 +27,17 @@ from knee_ctl.config.errors import ScenarioError
 
 
 def cmd_sim(args) -> int:
-    from knee_ctl.processes.lockstep import run_sim
+    from knee_ctl.processes.lockstep import process_age_s, run_sim
 
+    age = process_age_s()  # the summary's command_wall_s counts from the process's start
+    started = time.perf_counter() - age if age is not None else None
     resolved = scenario_of(args)
     duration = args.duration or resolved.duration_s
     with progress_bar(duration) as bar:
         task = bar.add_task("sim", total=duration, status="")
-        summary = run_sim(resolved, duration, args.out, progress=lambda t, s: bar.update(task, completed=t), stage=lambda text: bar.update(task, completed=duration, status=text))
+        summary = run_sim(
+            resolved, duration, args.out, progress=lambda t, s: bar.update(task, completed=t), stage=lambda text: bar.update(task, completed=duration, status=text), command_start=started
+        )
         bar.update(task, completed=duration, status="done")
     print_summary(summary, args.out, args.json)
     return 0

@@ -7,6 +7,7 @@ host cycle on the same state and sample; then the period's ticks with the comman
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,13 +29,17 @@ from knee_ctl.recording.mcap_writer import FILE_NAME as RECORDING_NAME
 from knee_ctl.run_folder.derived import derive_run_files
 from knee_ctl.run_folder.workpiece import CUTTING_TABLE, cut_row, cut_summary, write_cutting, write_workpiece
 from knee_ctl.run_folder.workpiece import FILE_NAME as WORKPIECE_NAME
-from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_WRITE, HostLog, measure, summarize, write_run
+from knee_ctl.run_folder.write import STAGE_DERIVE, STAGE_MEASURE, STAGE_WRITE, HostLog, measure, summarize, write_run, write_summary
 from knee_ctl.wire.messages import COL, Command, HandpieceView, StateView, frame_flags
 
 #: The recording gets the ticks in blocks of this much simulated time: its costs per call (the
 #: scene's frames, the events, numpy's per-call overhead) are then paid per block, not per
 #: host period. What it writes does not depend on the blocks.
 RECORD_EVERY_S = 0.1
+#: The handpiece's samples, the host's cycles and the commands sent go to the recording in
+#: blocks of this many host periods (encoded at once, in Rust); each topic's messages and log
+#: times are those of one call a period.
+RECORD_PERIODS = 20
 
 
 class HandpieceStep:
@@ -71,6 +76,10 @@ class LockstepWorld:
         self.workpiece_start = self.sim.workpiece()
         self._swaps = 0  # constraints swapped in so far, as the recording has drawn them
         self._sent = np.zeros(0)  # the last command vector sent
+        # What the recording gets of each host period, held for its next block.
+        self._handpieces: list[tuple[float, ...]] = []
+        self._cycles: list[tuple[float, ...]] = []
+        self._commands: list[np.ndarray] = []
 
     def _send(self, vector: np.ndarray) -> None:
         """The period's command to the target, kept for the recording (the one recorded is the one sent)."""
@@ -96,18 +105,32 @@ class LockstepWorld:
             if not isinstance(interp, Interpreter):
                 raise TypeError("a recorded lockstep records the interpreter's cycles: record none for another rule")
             if hp is not None:
-                rec.handpiece(hp.seq, hp.time_s, hp.flags, hp.spindle_speed_rpm, hp.spindle_current_a, hp.frames_received)
+                self._handpieces.append((hp.seq, hp.time_s, hp.flags, hp.spindle_speed_rpm, hp.spindle_current_a, hp.frames_received))
             last = interp.last
             assert last is not None  # a cycle always leaves its record
             swapped = swaps.swaps if swaps is not None else 0
-            rec.cycle(last.zone, cmd.seq, state.tick, state.time_s, last.distance_m, 0.0, swapped, last.rearm)
+            self._cycles.append((last.zone, cmd.seq, state.tick, state.time_s, last.distance_m, 0.0, swapped, last.rearm))
             if swaps is not None and swapped > self._swaps:  # the cycle began with a swap
                 rec.constraint_swapped(state.time_s, interp.constraint, swaps.answer[0])
                 self._swaps = swapped
-            rec.commands(self._sent[None, :])
+            self._commands.append(self._sent)
+            if len(self._commands) >= RECORD_PERIODS:
+                self._record_periods()
         return cmd
 
+    def _record_periods(self) -> None:
+        """The host periods' samples, cycles and commands so far to the recording, a block each."""
+        if self.recording is not None:
+            if self._handpieces:
+                self.recording.handpieces(np.array(self._handpieces, dtype=float))
+            if self._cycles:
+                self.recording.cycles(np.array(self._cycles, dtype=float))
+            if self._commands:
+                self.recording.commands(np.vstack(self._commands))
+        self._handpieces, self._cycles, self._commands = [], [], []
+
     def close(self) -> None:
+        self._record_periods()
         if self.handpiece:
             self.handpiece.close(self.state.time_s)
 
@@ -199,13 +222,36 @@ def _final_bone(recording: Recording, time_s: float, faces: dict[str, Any]) -> N
     recording.bone_final(time_s, mesh.vertices_m, mesh.triangles, mesh.colours())
 
 
-def run_sim(resolved: Resolved, duration_s: float, out: Path, progress: Callable[[float, StateView], None] | None = None, stage: Callable[[str], None] | None = None) -> dict[str, Any]:
+def process_age_s() -> float | None:
+    """Seconds since this process started (Linux's /proc, to 10 ms): the interpreter's start
+    and the imports included. None where /proc does not say."""
+    try:
+        with open("/proc/self/stat", encoding="ascii") as f:
+            after_name = f.read().rsplit(")", 1)[1].split()
+        start_ticks = int(after_name[19])  # field 22, starttime, in clock ticks since boot
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def run_sim(
+    resolved: Resolved,
+    duration_s: float,
+    out: Path,
+    progress: Callable[[float, StateView], None] | None = None,
+    stage: Callable[[str], None] | None = None,
+    command_start: float | None = None,
+) -> dict[str, Any]:
     """A lockstep run into `out`, recorded in run.mcap, from which the folder's tables and
     can.asc are then derived. Its log times start at the wall clock now: the one wall-clock
-    field of the recording. `stage` hears what the end of the run is doing."""
+    field of the recording. `stage` hears what the end of the run is doing. The summary's
+    `wall_s` and `real_time_factor` time the run and its recording; `command_wall_s` and
+    `command_real_time_factor` the whole command, from `command_start` (a ``perf_counter``
+    time: ``knee-ctl sim`` gives its process's start) or this call, to the last file written."""
     say = stage or (lambda _: None)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    command_start = t0 if command_start is None else command_start
     start_ns = time.time_ns()
     recording = Recording(out / RECORDING_NAME, resolved, "sim")
     recording.anchor(start_ns, start_ns)
@@ -240,4 +286,7 @@ def run_sim(resolved: Resolved, duration_s: float, out: Path, progress: Callable
     write_run(out, summary, resolved, tel, interp.constraint, interp.arm, measured)
     say(STAGE_DERIVE)
     derive_run_files(out, can_log=resolved.peripherals.can != "none")  # the tables and can.asc, from run.mcap
+    command_s = time.perf_counter() - command_start
+    summary.update(command_wall_s=round(command_s, 3), command_real_time_factor=round(duration_s / command_s, 2))
+    write_summary(out, summary)
     return summary

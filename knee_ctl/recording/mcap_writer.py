@@ -68,7 +68,9 @@ class Recording:
         self.arm = build_arm(resolved)
         self.scene = Scene(resolved, self.arm, build_constraint(resolved))
         self.ctx = foxglove.Context()
-        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0, profile="", chunk_size=4 << 20)
+        # LZ4: a tick's message costs about a µs to compress against zstd's several (the
+        # recording's largest cost after the SDK's log call), for a file about 1.5× zstd's.
+        options = MCAPWriteOptions(compression=MCAPCompression.Lz4, compression_threads=0, profile="", chunk_size=4 << 20)
         self.writer = None if self.path is None else foxglove.open_mcap(self.path, allow_overwrite=True, context=self.ctx, writer_options=options)
         # The SDK's server on a private port, behind a bridge on the asked one that takes both
         # names of the protocol (knee_ctl.recording.subprotocols).
@@ -154,16 +156,19 @@ class Recording:
         ts2_ns = self.ts2_s * 1e9
         times = (np.rint(rows[:, COL["tick"]] * ts2_ns).astype(np.int64) + t0).tolist()  # int: an epoch in ns needs 61 bits
         log = self.state_ch.base.log  # the SDK's own call: its wrapper's type checks cost a µs a tick
-        for data, ns in zip(ch.state_messages(rows, self.arm), times, strict=True):
+        xyz = self.arm.forward_many(rows[:, COL["q0"] : COL["q0"] + 3])  # the messages' and the scene's
+        for data, ns in zip(ch.state_messages(rows, self.arm, cutter_xyz=xyz), times, strict=True):
             log(data, ns, None)
         self.counts["states"] += len(rows)
         ticks = rows[:, COL["tick"]].astype(np.int64)
         first = self._prev is None
         frames = np.nonzero(ticks % self._every["scene"] == 0)[0].tolist()
+        entered, voxels = self.scene.cut_voxels(rows, xyz)
+        shown = sorted({0, *frames}) if first else frames
         taken = 0
-        for i in sorted({0, *frames}) if first else frames:
-            self.scene.take(rows[taken : i + 1])  # the region cut up to this tick, whatever the block
-            taken = i + 1
+        for i, upto in zip(shown, np.searchsorted(entered, shown, side="right").tolist(), strict=True):
+            self.scene.cut.update(voxels[taken:upto])  # the region cut up to this tick, whatever the block
+            taken = upto
             tick, ns = int(ticks[i]), times[i]
             swapped = False
             while self._swapped and self._swapped[0][0] <= tick:
@@ -176,7 +181,7 @@ class Recording:
                 self.urdf_ch.log(self._urdf, log_time=ns)
             self.tf_ch.log(self.scene.transforms(rows[i], ns), log_time=ns)
             first = False
-        self.scene.take(rows[taken:])
+        self.scene.cut.update(voxels[taken:])
         self._events(rows, times)
         self._prev = rows[-1]
         time_s = float(rows[-1, COL["time_s"]])
@@ -226,19 +231,37 @@ class Recording:
 
     def cycle(self, zone: int, cmd_seq: int, state_tick: int, time_s: float, distance_m: float, compute_s: float, constraint_swaps: int, rearm: bool) -> None:
         ns = self.log_time_ns(0.0) + round(state_tick * self.ts2_s * 1e9)
-        self.cycle_ch.log(ch.cycle_message(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm), log_time=ns)
+        self.cycle_ch.base.log(ch.cycle_message(zone, cmd_seq, state_tick, time_s, distance_m, compute_s, constraint_swaps, rearm), ns, None)
         self.counts["cycles"] += 1
+
+    def cycles(self, rows: np.ndarray) -> None:
+        """Host cycles in a block (``channels.CYCLE_COLUMNS`` rows): ``cycle`` of each, encoded at once."""
+        t0 = self.log_time_ns(0.0)
+        log = self.cycle_ch.base.log
+        ticks = rows[:, ch.CYCLE_COLUMNS.index("state_tick")].astype(np.int64).tolist() if len(rows) else []
+        for data, tick in zip(ch.cycle_messages(rows), ticks, strict=True):
+            log(data, t0 + round(tick * self.ts2_s * 1e9), None)
+        self.counts["cycles"] += len(rows)
+
+    def handpieces(self, rows: np.ndarray) -> None:
+        """Handpiece samples in a block (``channels.HANDPIECE_COLUMNS`` rows): ``handpiece`` of each, encoded at once."""
+        log = self.handpiece_ch.base.log
+        times = rows[:, ch.HANDPIECE_COLUMNS.index("time_s")].tolist() if len(rows) else []
+        for data, time_s in zip(ch.handpiece_messages(rows), times, strict=True):
+            log(data, self.log_time_ns(time_s), None)
+        self.counts["handpiece"] += len(rows)
 
     def commands(self, vectors: np.ndarray) -> None:
         """Commands as sent (COMMAND_FIELDS rows), each at the time of the state it was computed from."""
         t0 = self.log_time_ns(0.0)
-        for v in vectors:
-            ns = t0 + round(int(v[ch._CMD["state_tick"]]) * self.ts2_s * 1e9)
-            self.command_ch.log(ch.command_message(v), log_time=ns)
+        log = self.command_ch.base.log  # the SDK's own call, as for the state
+        ticks = vectors[:, ch._CMD["state_tick"]].astype(np.int64).tolist() if len(vectors) else []
+        for data, tick in zip(ch.command_messages(vectors), ticks, strict=True):
+            log(data, t0 + round(tick * self.ts2_s * 1e9), None)
         self.counts["commands"] += len(vectors)
 
     def handpiece(self, seq: int, time_s: float, flags: int, spindle_speed_rpm: float, spindle_current_a: float, frames_received: int) -> None:
-        self.handpiece_ch.log(ch.handpiece_message(seq, time_s, flags, spindle_speed_rpm, spindle_current_a, frames_received), log_time=self.log_time_ns(time_s))
+        self.handpiece_ch.base.log(ch.handpiece_message(seq, time_s, flags, spindle_speed_rpm, spindle_current_a, frames_received), self.log_time_ns(time_s), None)
         self.counts["handpiece"] += 1
 
     def can_frame(self, seq: int, time_s: float, arbitration_id: int, flags: int, data: bytes) -> None:
@@ -248,14 +271,14 @@ class Recording:
             return
         raw, name, signals = ch.can_messages(seq, time_s, arbitration_id, bool(flags & CAN_FRAME["EXTENDED"]), bool(flags & CAN_FRAME["RX"]), data)
         ns = self.log_time_ns(time_s)
-        self.can_ch.log(raw, log_time=ns)
+        self.can_ch.base.log(raw, ns, None)  # the SDK's own calls, as for the state
         if name is not None and signals is not None:
-            self.signal_ch[name].log(signals, log_time=ns)
+            self.signal_ch[name].base.log(signals, ns, None)
         self.counts["can_frames"] += 1
 
     def cutting(self, row: tuple[float, ...]) -> None:
         """One row of the cutting table (the lockstep's, every host period) on /knee/cutting."""
-        self.cutting_ch.log(ch.cutting_message(row), log_time=self.log_time_ns(float(row[0])))
+        self.cutting_ch.base.log(ch.cutting_message(row), self.log_time_ns(float(row[0])), None)
         self.counts["cutting"] += 1
 
     def bone_start(self, materials: np.ndarray, origin_m: np.ndarray, voxel_m: float, mesh: BoneMesh | None = None) -> None:

@@ -4,6 +4,7 @@
 //! theirs and maps the errors ([`errors`]).
 
 mod errors;
+mod json_encode;
 
 use core::time::Duration;
 use knee_dsp::drive::bench::{self, JitterOptions};
@@ -22,9 +23,9 @@ use knee_dsp::wire::ports::{Allowed, CommandWriter, HandWriter, HandpiecePorts, 
 use knee_dsp::wire::run_files as dpm_files;
 use knee_dsp::{TargetConfig, TargetCore};
 use knee_hal::registry::{BoxedRig, RigRegistry, RigRequest, SimWorld};
-use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict};
 
 /// JSON from the Rust side as Python objects (dicts, lists, numbers).
 fn from_json<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
@@ -41,6 +42,24 @@ fn rows<'py>(py: Python<'py>, states: &[layout::State]) -> PyResult<Bound<'py, P
 
 fn command(v: &PyReadonlyArray1<f64>) -> PyResult<Command> {
     Command::from_slice(v.as_slice()?).map_err(errors::value)
+}
+
+/// One JSON object per row of `rows` (a 2-D float table), its fields as `fields` describes
+/// them ([`json_encode::FieldSpec`]): the recording's messages of a block, encoded at once.
+#[pyfunction]
+fn json_rows<'py>(py: Python<'py>, rows: PyReadonlyArray2<'py, f64>, fields: Vec<json_encode::FieldSpec>) -> PyResult<Vec<Bound<'py, PyBytes>>> {
+    let ncols = rows.shape()[1];
+    let fields = json_encode::fields(fields, ncols).map_err(errors::value)?;
+    let table = rows.as_slice()?; // C-contiguous (the caller's np.ascontiguousarray)
+    let mut out = Vec::with_capacity(1024);
+    let nrows = rows.shape()[0];
+    let mut messages = Vec::with_capacity(nrows);
+    for r in 0..nrows {
+        out.clear();
+        json_encode::encode(&mut out, &table[r * ncols..(r + 1) * ncols], &fields);
+        messages.push(PyBytes::new(py, &out));
+    }
+    Ok(messages)
 }
 
 /// The rigs this extension's target knows, by the name a rig file gives in `driver`. A rig
@@ -943,6 +962,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("CUTTING_LIMITS", from_json(py, &firmware_sim::workpiece::limits_json())?)?;
     m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
     m.add("DpmError", py.get_type::<errors::DpmError>())?;
+    m.add_function(wrap_pyfunction!(json_rows, m)?)?;
     m.add_function(wrap_pyfunction!(default_rig_toml, m)?)?;
     m.add_function(wrap_pyfunction!(parse_rig, m)?)?;
     m.add_function(wrap_pyfunction!(rig_drivers, m)?)?;

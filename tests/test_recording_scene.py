@@ -13,7 +13,7 @@ from knee_ctl.control.build import build_interpreter
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.recording import channels as ch
 from knee_ctl.recording.mcap_reader import read_recording
-from knee_ctl.recording.picture import draw_scene
+from knee_ctl.recording.picture import draw_scene, frame_origins
 from scenes import assert_the_boundary_swapped, line_points
 
 
@@ -29,15 +29,24 @@ def test_the_scene_draws_the_arm_and_cutter_where_the_telemetry_says(recorded, d
     arm = build_arm(default_resolved)
     states = dict(zip(rec.topics[ch.STATE_TOPIC].log_times, rec.topics[ch.STATE_TOPIC].messages, strict=True))
     scenes = rec.topics[ch.SCENE_TOPIC]
+    tfs = dict(zip(rec.topics[ch.TF_TOPIC].log_times, rec.topics[ch.TF_TOPIC].messages, strict=True))
     assert len(scenes.messages) >= 2.0 / 0.02 - 1, "50 Hz of target time"
     for ns, m in zip(scenes.log_times, scenes.messages, strict=True):
         q = states[ns]["q"]
         e = {x.id: x for x in m.entities}
         p = e["cutter"].spheres[0].pose.position
         assert e["cutter"].frame_id == "cutter" and (p.x, p.y, p.z) == (0.0, 0.0, 0.0), "the cutter hangs on its /tf frame"
-        links = [(pt.x, pt.y, pt.z) for pt in e["arm"].lines[0].points]
-        assert np.allclose(links[1][:2], [arm.l1_m * math.cos(q[0]), arm.l1_m * math.sin(q[0])], atol=1e-12), "the elbow (eq. 6.1)"
-        assert np.allclose(links[2], arm.forward(q), atol=1e-12)
+        assert "arm" not in e, "the links are solid parts on their frames, not a line"
+        frames = frame_origins(tfs[ns])
+        assert np.allclose(frames["elbow"][:2], [arm.l1_m * math.cos(q[0]), arm.l1_m * math.sin(q[0])], atol=1e-12), "the elbow (eq. 6.1)"
+        assert np.allclose(frames["cutter"], arm.forward(q), atol=1e-12)
+    # The links: boxes of the rig's lengths from the shoulder and from the elbow, each along its
+    # frame's x, so that the frames above carry them to the elbow and to the cutter.
+    first = {x.id: x for x in scenes.messages[0].entities}
+    for eid, frame, length in (("upper_arm", "shoulder", arm.l1_m), ("forearm", "elbow", arm.l2_m)):
+        box = first[eid].cubes[0]
+        assert first[eid].frame_id == frame and math.isclose(box.size.x, length) and math.isclose(box.pose.position.x, length / 2), eid
+        assert (box.pose.position.y, box.pose.position.z) == (0.0, 0.0)
 
 
 def test_the_boundary_and_monitor_region_are_the_scenarios(recorded, default_resolved):

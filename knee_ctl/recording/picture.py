@@ -21,15 +21,22 @@ def _points(line: Any) -> np.ndarray:  # a decoded foxglove LinePrimitive
     return np.array([[p.x, p.y, p.z] for p in line.points])
 
 
-def frame_origin(transforms: Any) -> np.ndarray:  # a decoded foxglove FrameTransforms
-    """The last child frame's origin in the base frame, composing a chain of FrameTransforms
-    that each translate along their parent's x and z and turn about z (the arm's)."""
+def frame_origins(transforms: Any) -> dict[str, np.ndarray]:  # a decoded foxglove FrameTransforms
+    """Each child frame's origin in the base frame, composing a chain of FrameTransforms that
+    each translate along their parent's x and z and turn about z (the arm's)."""
     x = y = z = yaw = 0.0
+    out: dict[str, np.ndarray] = {}
     for t in transforms.transforms:
         dx, dz = t.translation.x, t.translation.z
         x, y, z = x + dx * math.cos(yaw), y + dx * math.sin(yaw), z + dz
         yaw += 2 * math.atan2(t.rotation.z, t.rotation.w)
-    return np.array([x, y, z])
+        out[t.child_frame_id] = np.array([x, y, z])
+    return out
+
+
+def frame_origin(transforms: Any) -> np.ndarray:
+    """The last child frame's origin in the base frame (see ``frame_origins``)."""
+    return list(frame_origins(transforms).values())[-1]
 
 
 def draw_scene(path: str | Path, out: str | Path, at_fraction: float = 0.75) -> dict[str, float]:
@@ -52,7 +59,8 @@ def draw_scene(path: str | Path, out: str | Path, at_fraction: float = 0.75) -> 
     tel_xyz = np.array(st.messages[j]["cutter_xyz_m"])
     # The sphere hangs on the cutter's /tf frame: composed from the joints' frames at that time.
     tf = rec.topics[ch.TF_TOPIC]
-    scene_xyz = frame_origin(tf.messages[tf.log_times.index(times[k])])
+    frames = frame_origins(tf.messages[tf.log_times.index(times[k])])
+    scene_xyz = frames["cutter"]
 
     fig = plt.figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
@@ -70,8 +78,9 @@ def draw_scene(path: str | Path, out: str | Path, at_fraction: float = 0.75) -> 
     if "cut" in entities and entities["cut"].cubes:  # type: ignore[attr-defined]
         cut = np.array([[q.pose.position.x, q.pose.position.y, q.pose.position.z] for q in entities["cut"].cubes]) * mm  # type: ignore[attr-defined]
         ax.scatter(cut[:, 0], cut[:, 1], cut[:, 2], s=2, color="#b8a878", alpha=0.5, label=f"cut so far ({len(cut)} voxels of 1 mm)")
-    arm = _points(entities["arm"].lines[0]) * mm  # type: ignore[attr-defined]
-    ax.plot(arm[:, 0], arm[:, 1], arm[:, 2], "-o", color="#555", lw=3, ms=4, label="arm links (base, elbow, cutter)")
+    # The links hang on the shoulder's and the elbow's frames, each along its frame's x.
+    arm = np.array([frames[f] for f in ("shoulder", "elbow", "cutter") if f in frames]) * mm
+    ax.plot(arm[:, 0], arm[:, 1], arm[:, 2], "-o", color="#555", lw=3, ms=4, label="arm links (shoulder, elbow, cutter), from their /tf frames")
     ax.scatter(*(scene_xyz * mm), s=120, color="#1f5fd0", label="cutter (SceneUpdate)")
     ax.scatter(*(tel_xyz * mm), s=30, marker="x", color="k", label="cutter from /knee/state (telemetry)")
     ax.set_xlabel("x (mm)")

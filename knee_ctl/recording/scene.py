@@ -1,9 +1,11 @@
 """The 3D scene in the base frame (``foxglove.SceneUpdate``) and the joints' frames
 (``foxglove.FrameTransforms``), built from a state row.
 
-The arm is drawn as its two links in the horizontal plane at the cutter's height (eq. 6.1:
-the elbow at l1·(cos θ1, sin θ1), the cutter at the forward kinematics), the cutter as a
-sphere; the constraint's zone II/III boundary and zone I/II surface as the outlines of
+The arm is drawn as solid parts hung on the joints' /tf frames (the URDF's): the Z column's
+carriage, the upper arm (a box of length l1 from the shoulder, the elbow joint at its end) and
+the forearm (a box of length l2 from the elbow), so that a viewer moves them as the frames move
+(eq. 6.1: the elbow at l1·(cos θ1, sin θ1), the cutter at the forward kinematics); the cutter as
+a sphere on its own frame; the constraint's zone II/III boundary and zone I/II surface as the outlines of
 horizontal slices through its monitor region, stacked; the position monitor's region (2.4
 layer 3) as its cylinder; the region cut so far as the voxels the cutter centre passed
 through while the spindle was on.
@@ -54,7 +56,12 @@ CUTTER_FRAME = "cutter"
 #: boundary line's width.
 DRAW_TOLERANCE_M = 1.5e-5
 
-ARM_ID, CUTTER_ID, BOUNDARY_ID, ZONE2_ID, MONITOR_ID, CUT_ID = "arm", "cutter", "boundary", "zone2", "monitor_region", "cut"
+CUTTER_ID, BOUNDARY_ID, ZONE2_ID, MONITOR_ID, CUT_ID = "cutter", "boundary", "zone2", "monitor_region", "cut"
+#: The arm's parts: (entity id, the /tf frame it hangs on).
+CARRIAGE_ID, UPPER_ARM_ID, FOREARM_ID = "carriage", "upper_arm", "forearm"
+#: The links' cross-section (width, height) and the joints' diameter, m: drawn, not the rig's.
+LINK_SECTION_M = (0.03, 0.02)
+JOINT_DIAMETER_M = 0.04
 
 _RED = Color(r=0.85, g=0.15, b=0.15, a=1.0)
 _AMBER = Color(r=0.95, g=0.65, b=0.1, a=0.8)
@@ -127,29 +134,36 @@ class Scene:
         return at[changed], list(map(tuple, voxels[changed].tolist()))
 
     def arm_entities(self, row: np.ndarray, ns: int) -> list[SceneEntity]:
-        q = row[COL["q0"] : COL["q0"] + 3]
-        x, y, z = self.arm.forward(q)
-        ex, ey = self.arm.l1_m * math.cos(q[0]), self.arm.l1_m * math.sin(q[0])
-        links = LinePrimitive(
-            type=LinePrimitiveLineType.LineStrip,
-            thickness=0.004,
-            points=[Point3(x=0.0, y=0.0, z=z), Point3(x=ex, y=ey, z=z), Point3(x=x, y=y, z=z)],
-            color=_GREY,
-        )
-        t = timestamp(ns)
+        """What moves: the cutter, hung on its /tf frame (a viewer places it, and the arm's parts,
+        where the joints' frames put them; see ``link_entities``)."""
         d = CUTTER_DIAMETER_M
+        return [SceneEntity(timestamp=timestamp(ns), frame_id=CUTTER_FRAME, id=CUTTER_ID, spheres=[SpherePrimitive(pose=_pose(0.0, 0.0, 0.0), size=Vector3(x=d, y=d, z=d), color=_BLUE)])]
+
+    def link_entities(self, ns: int) -> list[SceneEntity]:
+        """The arm's parts, each fixed in its joint's /tf frame: the carriage on the Z column,
+        the upper arm from the shoulder (θ1) to the elbow, the forearm from the elbow (θ2) to
+        the cutter. Fixed in their frames, they are sent with the static parts."""
+        t, forever = timestamp(ns), Duration(sec=0, nsec=0)
+        w, h = LINK_SECTION_M
+        j = JOINT_DIAMETER_M
+        joint = CylinderPrimitive(pose=_pose(0.0, 0.0, 0.0), size=Vector3(x=j, y=j, z=1.5 * h), bottom_scale=1.0, top_scale=1.0, color=_GREY)
+
+        def link(length: float) -> CubePrimitive:
+            return CubePrimitive(pose=_pose(length / 2, 0.0, 0.0), size=Vector3(x=length, y=w, z=h), color=_GREY)
+
         return [
-            SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=ARM_ID, lines=[links]),
-            # Hung on its /tf frame: a viewer places it where the joints' frames put the cutter.
-            SceneEntity(timestamp=t, frame_id=CUTTER_FRAME, id=CUTTER_ID, spheres=[SpherePrimitive(pose=_pose(0.0, 0.0, 0.0), size=Vector3(x=d, y=d, z=d), color=_BLUE)]),
+            SceneEntity(timestamp=t, frame_id="carriage", id=CARRIAGE_ID, lifetime=forever, cylinders=[joint]),
+            SceneEntity(timestamp=t, frame_id="shoulder", id=UPPER_ARM_ID, lifetime=forever, cubes=[link(self.arm.l1_m)]),
+            SceneEntity(timestamp=t, frame_id="elbow", id=FOREARM_ID, lifetime=forever, cubes=[link(self.arm.l2_m)], cylinders=[joint]),
         ]
 
     def static_entities(self, ns: int) -> list[SceneEntity]:
-        """The boundary, the zone II surface, the monitor region: the same all run long,
-        re-sent now and then so a viewer that seeks has them."""
+        """The arm's parts, the boundary, the zone II surface, the monitor region: the same all
+        run long (the parts in their frames), re-sent now and then so a viewer that seeks has them."""
         t, forever = timestamp(ns), Duration(sec=0, nsec=0)
         cx, cy, r, z0, z1 = self.monitor
         return [
+            *self.link_entities(ns),
             SceneEntity(
                 timestamp=t, frame_id=BASE_FRAME, id=BOUNDARY_ID, lifetime=forever, lines=[LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=0.0015, points=self.boundary, color=_RED)]
             ),

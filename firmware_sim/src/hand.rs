@@ -1,6 +1,7 @@
 //! The surgeon's hand and the cutting resistance.
 
 use crate::mill::{MillConfig, MillHand};
+use crate::probe::{ProbeConfig, ProbeHand};
 use crate::workpiece::MaterialCutting;
 use knee_hal::HandAnchor;
 use nalgebra::Vector3;
@@ -106,6 +107,9 @@ pub struct Hand {
     anchor: HandAnchor,
     /// The milling hand's path and progress, made here: the tick allocates nothing.
     mill: Option<MillHand>,
+    /// A touch of the probing hand ([`crate::probe`]): while it lasts it is the hand on the
+    /// handle, and the scenario's hand takes over once it is done.
+    probe: Option<ProbeHand>,
 }
 
 impl Hand {
@@ -114,12 +118,22 @@ impl Hand {
             HandConfig::Mill(m) => Some(MillHand::new(m.clone())),
             _ => None,
         };
-        Hand { config, rand: 0.0, next_draw_s: f64::NEG_INFINITY, anchor: HandAnchor::default(), mill }
+        Hand { config, rand: 0.0, next_draw_s: f64::NEG_INFINITY, anchor: HandAnchor::default(), mill, probe: None }
     }
 
     /// The milling hand's state (None for the other models).
     pub fn mill(&self) -> Option<&MillHand> {
         self.mill.as_ref()
+    }
+
+    /// The probing hand makes this touch from now on (the caller has validated it).
+    pub fn set_probe(&mut self, touch: ProbeConfig) {
+        self.probe = Some(ProbeHand::new(touch));
+    }
+
+    /// The probing hand's touch, while it lasts and after (None before the first).
+    pub fn probe(&self) -> Option<&ProbeHand> {
+        self.probe.as_ref()
     }
 
     /// Moves the spring hand's anchor X_E2 (the caller has validated it); other models ignore it.
@@ -129,6 +143,9 @@ impl Hand {
 
     /// The hand's force (N, base frame) on the cutter at `x` (m) moving at `v` (m/s) at time `t_s`.
     pub fn force(&mut self, t_s: f64, x: &Vector3<f64>, v: &Vector3<f64>, rng: &mut Pcg64) -> Vector3<f64> {
+        if let Some(p) = self.probe.as_mut().filter(|p| !p.done()) {
+            return p.force(t_s, x, v, rng);
+        }
         if let Some(m) = &mut self.mill {
             return m.force(t_s, x, v, rng);
         }

@@ -253,6 +253,18 @@ impl Rig for SimRig {
         self.hand.set_anchor(hand);
     }
 
+    /// The probing hand's next touch, checked here (its errors name the field).
+    fn set_probe(&mut self, touch_json: &str) -> Result<(), String> {
+        let touch: crate::probe::ProbeConfig = serde_json::from_str(touch_json).map_err(|e| format!("probe: {e}"))?;
+        touch.validate()?;
+        self.hand.set_probe(touch);
+        Ok(())
+    }
+
+    fn probe_state(&self) -> Option<(bool, bool)> {
+        self.hand.probe().map(|p| (p.done(), p.met()))
+    }
+
     fn ground_truth(&self) -> Option<GroundTruth> {
         Some(self.truth())
     }

@@ -422,7 +422,17 @@ def _registration(g: s.Registration | None, cutting: r.AnyCutting) -> r.Registra
         return None
     if not isinstance(cutting, r.MaterialCuttingConfig) or isinstance(cutting.workpiece, r.BlockConfig):
         raise ScenarioError('registration: needs a bone to touch; set [cutting] model = "material" with a [cutting.workpiece] kind = "femur" or "tibia", or remove [registration]')
+    if g.touches == "arm":
+        cutter = cutting.cutter
+        if not isinstance(cutter, r.BallConfig) or abs(cutter.radius_m - g.probe_radius_mm * 1e-3) > 1e-9:
+            raise ScenarioError(
+                f'registration.touches = "arm": the cutter\'s tip is the probe, so it must be a ball of radius registration.probe_radius_mm = {g.probe_radius_mm:g} mm; '
+                f'set [cutting.cutter] kind = "ball", diameter_mm = {2 * g.probe_radius_mm:g}, or touches = "computed"'
+            )
+        if g.bump_translation_mm is not None or g.bump_rotation_deg is not None:
+            raise ScenarioError('registration.bump_translation_mm / bump_rotation_deg: the arm touches the rig\'s bone, which does not move during a run; use touches = "computed" for a bump')
     return r.RegistrationConfig(
+        touches=g.touches,
         landmarks=g.landmarks,
         surface_points=g.surface_points,
         probe_radius_m=g.probe_radius_mm * 1e-3,

@@ -384,6 +384,8 @@ class RegistrationConfig(Frozen, frozen=True, kw_only=True):
     #: A scripted bump after the first fit: the bone then lies where [cutting.displacement] puts it.
     bump_translation_m: Vec3 | None = None
     bump_rotation_rad: Vec3 | None = None
+    #: "computed" (modelled touches) or "arm" (the rig's probing hand, captured by the host's rule).
+    touches: str = "computed"
 
 
 class Resolved(Frozen, frozen=True, kw_only=True):

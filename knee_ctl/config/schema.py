@@ -724,6 +724,10 @@ class FrictionCompensation(Table, frozen=True, kw_only=True):
 class Registration(Table, frozen=True, kw_only=True):
     """[registration]: before cutting, touch the bone, fit the plan to it, check it (docs/registration.md); the cutter is armed only if it passes. Needs the material model with a femur or tibia."""
 
+    touches: Annotated[
+        Literal["computed", "arm"],
+        field('`"computed"`: each touch modelled from the bone where it is; `"arm"`: made by the rig\'s probing hand, captured by the host\'s contact rule (a ball cutter of radius probe_radius_mm)'),
+    ] = "computed"
     landmarks: Annotated[int, field("landmarks touched first, paired with the plan's", "integer", ge=3, le=6)] = 4
     surface_points: Annotated[int, field("surface points touched after them, for ICP", "integer", ge=6, le=40)] = 20
     probe_radius_mm: Annotated[float, field("the probe's ball tip: its centre is what the encoders give", "mm", ge=0.25, le=5.0)] = 1.0

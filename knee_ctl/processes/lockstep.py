@@ -129,14 +129,23 @@ def simulate(
     goes to workpiece.npz there, and its cutting force and removal rate every host period
     (the simulation's truth at the period's state) to cutting.npz (run_folder.workpiece).
     With [registration], the bone is registered before the first cycle (the plan moved by the
-    fit, or the cutter disarmed); `registered`, if given, gets its outcome and the plan where
-    the bone truly is, for scoring."""
+    fit, or the cutter disarmed); with touches = "arm" the rig's probing hand makes the touches
+    in host periods before `duration_s` begins (their ticks are not in the telemetry).
+    `registered`, if given, gets its outcome and the plan where the bone truly is, for scoring."""
     world = LockstepWorld(resolved, run_dir, recording)
     interp = build_interpreter(resolved)
     if resolved.registration is not None and world.workpiece_start is not None:
         from knee_ctl.registration.procedure import apply_to_host, register_run, true_plan
 
-        outcome = register_run(resolved, world.workpiece_start, interp.constraint)
+        arm = None
+        if resolved.registration.touches == "arm":
+            from knee_ctl.registration.probing import touch_by_arm
+
+            # The rig's probing hand makes the touches in the run's own host periods, before the first cut.
+            def arm(aims: np.ndarray, dirs: np.ndarray, host_dirs: np.ndarray, safe_z_m: float) -> Any:
+                return touch_by_arm(world, interp, resolved.rates.ts1_s, aims, dirs, host_dirs, safe_z_m)
+
+        outcome = register_run(resolved, world.workpiece_start, interp.constraint, arm)
         if registered is not None:
             registered.update(outcome=outcome, true_plan=true_plan(interp.constraint, resolved.cutting, world.workpiece_start))
         apply_to_host(interp, outcome)

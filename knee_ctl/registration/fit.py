@@ -46,6 +46,9 @@ class FitLimits:
     converged_m: float = 1e-6
     jitter_m: float = 1e-5
     max_iterations: int = 1000
+    #: From this iteration on the inliers stay as they are: a point on the outlier threshold
+    #: would otherwise drop in and out each iteration and keep the fit circling.
+    settle_inliers_after: int = 100
     #: The weakest direction the surface points fix, against their normals' rotations and
     #: translations (the smallest eigenvalue of the point-to-plane normal matrix, lengths in
     #: their RMS radius; 1 fixes every direction fully): under this, points that fit well may
@@ -146,11 +149,12 @@ def register(
     t, sub = t0, pts[keep]
     inliers = np.ones(len(sub), dtype=bool)
     history = [t]
-    for _ in range(lim.max_iterations):
+    for it in range(lim.max_iterations):
         local = t.inverse().apply(sub)
         foot, signed = surface.closest(local, probe_radius_m)
         dev = np.abs(signed)
-        inliers = dev <= max(lim.outlier_factor * float(np.median(dev)), lim.outlier_floor_m)
+        if it < lim.settle_inliers_after:
+            inliers = dev <= max(lim.outlier_factor * float(np.median(dev)), lim.outlier_floor_m)
         if inliers.sum() < MIN_SURFACE:
             raise RegistrationError(f"ICP: {int(inliers.sum())} inliers left of {len(sub)}, under the {MIN_SURFACE} it needs; the points disagree with the bone's shape: touch them again")
         # The correction in the bone's frame: the local points onto their feet.

@@ -13,6 +13,7 @@ asks."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from dataclasses import replace as dc_replace
 from typing import Any
@@ -22,13 +23,18 @@ from msgspec.structs import replace
 from scipy.spatial.transform import Rotation
 
 from knee_ctl.registration.fit import FitLimits, RegistrationError, checkpoint_error, register, target_error
+from knee_ctl.registration.probing import SAFE_HEIGHT_M, Touched
 from knee_ctl.registration.study import KEPT_M, voxelise
 from knee_ctl.registration.surface import Surface
-from knee_ctl.registration.touches import ProbeModel, approach, capture, landmark_touches, reachable, spread
+from knee_ctl.registration.touches import ProbeModel, approach, capture, landmark_sites, landmark_touches, reachable, spread
 from knee_ctl.registration.transform import Points, Rigid
 
 #: How much of the bone, from its top, the incision exposes to the probe.
 EXPOSED_M = 25e-3
+
+#: The arm's touches: (aims, the hand's approach directions, the host's, safe height; base frame, m)
+#: to what was captured.
+Arm = Callable[[Points, Points, Points, float], Touched]
 
 
 @dataclass(frozen=True)
@@ -50,9 +56,11 @@ def bone_model(cutting: Any) -> tuple[Rigid, Surface]:
     return nominal, Surface.from_grid(w["materials"], w["origin_m"], float(w["voxel_m"]), to_bone=nominal.inverse(), below_top_m=KEPT_M)
 
 
-def register_run(resolved: Any, world: dict[str, Any], constraint: Any) -> Outcome:
+def register_run(resolved: Any, world: dict[str, Any], constraint: Any, arm: Arm | None = None) -> Outcome:
     """The registration phase of a run. `world` is the rig's workpiece at the start (its grid
-    and true pose: the world's side only); `constraint` the plan as stated (nominal).
+    and true pose: the world's side only); `constraint` the plan as stated (nominal). With
+    `arm` (registration.touches = "arm"), the touches are made by the rig's probing hand and
+    captured by the host's contact rule; without, computed (touches.py).
 
     With a scripted bump (a loose clamp), the bone moves after the first fit and before its
     checkpoint is touched: the checkpoint finds the registration stale, the cutter stays
@@ -73,7 +81,7 @@ def register_run(resolved: Any, world: dict[str, Any], constraint: Any) -> Outco
         before = Rigid(turn.inv() * pose.rotation, tuple(float(v) for v in np.asarray(pose.translation_m) - move))  # type: ignore[arg-type]
         w = voxelise(replace(resolved.cutting, displacement=None, workpiece=_at(resolved.cutting.workpiece, before)))
         attempts.append(_attempt(reg, probe, rng, model, nominal, targets, (before, Surface.from_grid(w["materials"], w["origin_m"], float(w["voxel_m"]), below_top_m=KEPT_M)), now))
-    attempts.append(_attempt(reg, probe, rng, model, nominal, targets, now, now))
+    attempts.append(_attempt(reg, probe, rng, model, nominal, targets, now, now, arm))
     last = attempts[-1]
     summary = dict(last.summary)
     if len(attempts) > 1:
@@ -86,7 +94,9 @@ def _at(workpiece: Any, pose: Rigid) -> Any:
     return replace(workpiece, position_m=p, rotation_rad=r)
 
 
-def _attempt(reg: Any, probe: ProbeModel, rng: np.random.Generator, model: Surface, nominal: Rigid, targets: Points, touched_on: tuple[Rigid, Surface], checked_on: tuple[Rigid, Surface]) -> Outcome:
+def _attempt(
+    reg: Any, probe: ProbeModel, rng: np.random.Generator, model: Surface, nominal: Rigid, targets: Points, touched_on: tuple[Rigid, Surface], checked_on: tuple[Rigid, Surface], arm: Arm | None = None
+) -> Outcome:
     """One registration: the touches on the bone as `touched_on` has it, the checkpoint on it
     as `checked_on` has it (the world's side), the fit and its checks (the host's), the TRE
     against `checked_on`'s pose, where the bone is when the cut begins."""
@@ -95,28 +105,61 @@ def _attempt(reg: Any, probe: ProbeModel, rng: np.random.Generator, model: Surfa
     eligible = reachable(model) & (model.points_m[:, 2] > float(model.points_m[:, 2].max()) - EXPOSED_M)
     sites = spread(model, reg.landmarks + reg.surface_points + 1, rng, eligible)
     lm_sites, sf_sites, cp_site = sites[: reg.landmarks], sites[reg.landmarks : -1], sites[-1:]
-    lm_touched = landmark_touches(true, lm_sites, model, probe, rng)
-
     _, idx = model.tree.query(sf_sites)
-    centres, met = approach(truth, nominal.apply(sf_sites), -np.asarray(nominal.rotation.apply(model.normals[idx])), probe.radius_m)
+    _, cp_idx = model.tree.query(cp_site)
+    cp_normal = model.normals[int(np.asarray(cp_idx).reshape(-1)[0])]
+    cp_planned = cp_site[0] + probe.radius_m * cp_normal
+    made: dict[str, Any] = {"touches": "computed"}
+    cp_missed = False
+    if arm is None:
+        lm_touched = landmark_touches(true, lm_sites, model, probe, rng)
+        centres, met = approach(truth, nominal.apply(sf_sites), -np.asarray(nominal.rotation.apply(model.normals[idx])), probe.radius_m)
+        touched = capture(centres[met], truth, probe, rng)
+        # The checkpoint is a divot in the bone, away from the cut: the ball seats in it, its
+        # centre a radius out along the surface's normal, wherever the bone now is.
+        checkpoint = checked_on[0].apply(cp_planned[None, :])[0] + rng.normal(scale=probe.noise_m or 1e-12, size=3)
+    else:
+        # The world's side: the hand comes in on each landmark where the eye finds it on the
+        # bone, on each surface point where the plan puts it, and on the checkpoint's divot,
+        # each along its surface's inward normal; its centre is aimed a radius out.
+        # Each comes in along the surface's normal smoothed over its neighbours (a sample's own
+        # is a voxel face's, off by up to 45°).
+        lm_p, _ = landmark_sites(lm_sites, model, probe, rng)
+        lm_n, sf_n, cp_n = model.normal_at(lm_p), model.normal_at(sf_sites), model.normal_at(cp_site)
+        rot = true.rotation
+        aims = np.vstack([true.apply(lm_p + probe.radius_m * lm_n), nominal.apply(sf_sites + probe.radius_m * sf_n), true.apply(cp_site + probe.radius_m * cp_n)])
+        dirs = -np.vstack([rot.apply(lm_n), nominal.rotation.apply(sf_n), rot.apply(cp_n)])
+        # The host knows each approach as the plan has it: the model's normal at the planned site.
+        host_dirs = -np.asarray(nominal.rotation.apply(np.vstack([model.normal_at(lm_sites), sf_n, cp_n])))
+        safe_z = float(nominal.apply(model.points_m)[:, 2].max()) + SAFE_HEIGHT_M
+        got = arm(aims, dirs, host_dirs, safe_z)
+        # The host's side: what its rule captured, plus the scenario's added noise.
+        c = got.centres_m + (rng.normal(scale=probe.noise_m, size=got.centres_m.shape) if probe.noise_m > 0 else 0.0)
+        n_lm, n_sf = reg.landmarks, reg.surface_points
+        lm_touched = c[:n_lm][got.met[:n_lm]]
+        met = got.met[n_lm : n_lm + n_sf]
+        touched = c[n_lm : n_lm + n_sf][met]
+        checkpoint, cp_missed = c[-1], not bool(got.met[-1])
+        made = got.figures
     # A probe that met nothing captured nothing: named, and not used.
     missed = [f"surface point {i}: the probe met nothing where the plan puts the bone; not used" for i in np.flatnonzero(~met)]
-    touched = capture(centres[met], truth, probe, rng)
-    # The checkpoint is a divot in the bone, away from the cut: the ball seats in it, its
-    # centre a radius out along the surface's normal, wherever the bone now is.
-    _, cp_idx = model.tree.query(cp_site)
-    cp_planned = cp_site[0] + probe.radius_m * model.normals[int(np.asarray(cp_idx).reshape(-1)[0])]
-    checkpoint = checked_on[0].apply(cp_planned[None, :])[0] + rng.normal(scale=probe.noise_m or 1e-12, size=3)
 
     # The host's side: the fit from the touches and the model alone.
     _, lm_idx = model.tree.query(lm_sites)
     planned_lm = lm_sites + probe.radius_m * model.normals[lm_idx]
-    out: dict[str, Any] = {"landmarks": reg.landmarks, "points": reg.surface_points, "missed": missed, "probe_radius_mm": reg.probe_radius_m * 1e3, "true": checked_on[0].to_json()}
+    out: dict[str, Any] = {"landmarks": reg.landmarks, "points": reg.surface_points, "missed": missed, "probe_radius_mm": reg.probe_radius_m * 1e3, "true": checked_on[0].to_json(), **made}
     try:
         fit = register(model, planned_lm, lm_touched, touched, probe.radius_m, FitLimits())
+        if cp_missed:
+            raise RegistrationError("registration: the probe met nothing at the checkpoint (the bone is not where the fit can check it); register again")
     except RegistrationError as e:
         return Outcome(False, str(e), None, {**out, "passed": False, "refused": str(e)})
-    cp = checkpoint_error(fit.transform, cp_planned, checkpoint)
+    if arm is None:
+        cp = checkpoint_error(fit.transform, cp_planned, checkpoint)
+    else:
+        # The rig's bone has no divot to seat the ball: the arm's checkpoint is a point on the
+        # surface, checked by its distance from the fitted bone (along the normal).
+        cp = float(abs(model.closest(fit.transform.inverse().apply(checkpoint.reshape(1, 3)), probe.radius_m)[1][0]))
     tre_max, tre_rms = target_error(fit.transform, checked_on[0], targets)
     summary = {
         **out,

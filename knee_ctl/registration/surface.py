@@ -70,3 +70,10 @@ class Surface:
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         signed = np.einsum("ij,ij->i", points_m - c, n) - radius_m
         return points_m - signed[:, None] * n, signed
+
+    def normal_at(self, points_m: Points, k: int = 12) -> Points:
+        """The unit outward normal at each point (bone frame): its `k` nearest samples' mean,
+        smoothed over the voxels' rough normals as in `closest`."""
+        _, idx = self.tree.query(points_m, k=min(k, len(self.points_m)))
+        n = self.normals[idx.reshape(len(points_m), -1)].sum(axis=1)
+        return np.asarray(n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12))

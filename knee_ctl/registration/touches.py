@@ -100,13 +100,19 @@ def capture(centres_m: Points, true_surface_base: Surface, probe: ProbeModel, rn
     return np.asarray(p)
 
 
-def landmark_touches(true: Rigid, planned_bone: Points, model: Surface, probe: ProbeModel, rng: np.random.Generator) -> Points:
-    """Landmarks touched where the eye finds them: off by `landmark_sigma_m` along the surface
-    (then onto the model's nearest sample), the probe's centre `radius_m` out along its
-    normal, base frame."""
+def landmark_sites(planned_bone: Points, model: Surface, probe: ProbeModel, rng: np.random.Generator) -> tuple[Points, Points]:
+    """Where the eye finds each landmark: off by `landmark_sigma_m` along the surface, then onto
+    the model's nearest sample; its point and outward normal, bone frame."""
     _, idx = model.tree.query(planned_bone)
     n = model.normals[idx]
     e = rng.normal(scale=probe.landmark_sigma_m, size=planned_bone.shape)
     e -= np.einsum("ij,ij->i", e, n)[:, None] * n
     _, j = model.tree.query(planned_bone + e)
-    return true.apply(model.points_m[j] + probe.radius_m * model.normals[j])
+    return model.points_m[j], model.normals[j]
+
+
+def landmark_touches(true: Rigid, planned_bone: Points, model: Surface, probe: ProbeModel, rng: np.random.Generator) -> Points:
+    """Landmarks touched where the eye finds them (`landmark_sites`), the probe's centre
+    `radius_m` out along its normal, base frame."""
+    p, n = landmark_sites(planned_bone, model, probe, rng)
+    return true.apply(p + probe.radius_m * n)

@@ -167,6 +167,18 @@ pub trait Rig {
     /// The default ignores it, as a real rig does.
     fn set_operator_hand(&mut self, _hand: &HandAnchor) {}
 
+    /// A simulated rig's probing hand makes this touch (JSON, the simulator's form) from the
+    /// next tick on; a real rig has a real surgeon and refuses it.
+    fn set_probe(&mut self, _touch_json: &str) -> Result<(), String> {
+        Err("probe: this rig has no simulated probing hand".into())
+    }
+
+    /// The probing hand's touch: None before the first (or on a real rig), else whether it is
+    /// done and whether its approach met something.
+    fn probe_state(&self) -> Option<(bool, bool)> {
+        None
+    }
+
     /// A simulated rig's ground truth; a real rig has none.
     fn ground_truth(&self) -> Option<GroundTruth> {
         None
@@ -218,6 +230,12 @@ impl<R: Rig + ?Sized> Rig for Box<R> {
     #[inline]
     fn set_operator_hand(&mut self, hand: &HandAnchor) {
         (**self).set_operator_hand(hand)
+    }
+    fn set_probe(&mut self, touch_json: &str) -> Result<(), String> {
+        (**self).set_probe(touch_json)
+    }
+    fn probe_state(&self) -> Option<(bool, bool)> {
+        (**self).probe_state()
     }
     fn ground_truth(&self) -> Option<GroundTruth> {
         (**self).ground_truth()

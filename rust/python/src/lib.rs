@@ -361,6 +361,19 @@ impl Lockstep {
         self.inner.set_hand(&self.hands.next(anchor_m, on_handle)).map_err(|e| errors::value(e.message()))
     }
 
+    /// The simulated probing hand's next touch (`touch_json`: aim, direction, speeds, push;
+    /// docs/registration.md) from the next tick on; ValueError names a bad field.
+    fn set_probe(&mut self, touch_json: &str) -> PyResult<()> {
+        use knee_hal::Rig;
+        self.inner.rig_mut().set_probe(touch_json).map_err(errors::value)
+    }
+
+    /// The probing hand's touch: None before the first, else (done, met).
+    fn probe_state(&self) -> Option<(bool, bool)> {
+        use knee_hal::Rig;
+        self.inner.rig().probe_state()
+    }
+
     /// The handpiece's sample (the `handpiece` service's fields) from the next tick on,
     /// through the target's checks (ValueError names what is wrong; nothing changes then).
     fn set_handpiece(&mut self, seq: u64, time_s: f64, flags: u32, spindle_speed_rpm: f64, spindle_current_a: f64, frames_received: u64) -> PyResult<()> {

@@ -80,6 +80,11 @@ impl<R: Rig> Lockstep<R> {
         self.driver.rig()
     }
 
+    /// The rig between host periods (a simulated rig's probing hand is given its touch here).
+    pub fn rig_mut(&mut self) -> &mut R {
+        self.driver.rig_mut()
+    }
+
     fn run_one(&mut self, cmd: Option<&Command>) {
         self.slot.command = cmd.copied();
         let beat = self.clock.wait();

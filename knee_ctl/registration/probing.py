@@ -172,29 +172,39 @@ def touch_by_arm(
     from dataclasses import replace
 
     interp.constraint, interp.config = Free(), replace(interp.config, cutter=False)
-    t0, n, chunks = world.state.time_s, 0, []
+    t0, chunks = world.state.time_s, []
+    home = np.asarray(interp.arm.forward(world.state.q), dtype=float)
     out = np.full((len(aims_m), 3), np.nan)
     met = np.zeros(len(aims_m), dtype=bool)
     caps = []
+
+    def one(h: ProbingHand, aim: Any, u: Any, cap: Capture) -> None:
+        """One touch, to its end (or its time cap), each period's state fed to `cap`."""
+        world.sim.set_probe(h.touch_json(aim, u, safe_z_m))
+        cap_s = h.time_cap_s(interp.arm.forward(world.state.q), aim, safe_z_m)
+        start, n = world.state.time_s, 0
+        while True:
+            world.cycle(interp)
+            s = world.state
+            cap.feed(s.q, s.dq, s.force_n, ts1)
+            done = world.sim.probe_state()
+            if (done is not None and done[0]) or s.time_s - start > cap_s:
+                return
+            n += 1
+            if n % 2000 == 0:  # the ticks' states, kept apart from the cut's telemetry
+                chunks.append(world.sim.drain())
+
     try:
         for i, (aim, u, hu) in enumerate(zip(aims_m, directions, host_directions, strict=True)):
-            world.sim.set_probe(hand.touch_json(aim, u, safe_z_m))
             cap = Capture(rule, interp.arm, np.asarray(hu, dtype=float))
-            cap_s = hand.time_cap_s(interp.arm.forward(world.state.q), aim, safe_z_m)
-            start = world.state.time_s
-            while True:
-                world.cycle(interp)
-                s = world.state
-                cap.feed(s.q, s.dq, s.force_n, ts1)
-                done = world.sim.probe_state()
-                if (done is not None and done[0]) or s.time_s - start > cap_s:
-                    break
-                n += 1
-                if n % 2000 == 0:  # the ticks' states, kept apart from the cut's telemetry
-                    chunks.append(world.sim.drain())
+            one(hand, aim, u, cap)
             if cap.point_m is not None:
                 out[i], met[i] = cap.point_m, True
             caps.append(cap)
+        # Then back to where the cutter was, for the cut: a touch whose start point is there,
+        # coming in 1 mm upward through the air, and back down.
+        up = np.array([0.0, 0.0, 1.0])
+        one(replace(hand, clearance_m=1e-3, beyond_m=1e-3), home + 1e-3 * up, up, Capture(rule, interp.arm, up))
     finally:
         interp.constraint, interp.config = saved
         chunks.append(world.sim.drain())

@@ -105,7 +105,8 @@ def test_the_rule_does_not_fire_in_free_air(touched):
 
 
 def test_the_rule_fires_on_force_with_the_tip_at_rest():
-    """The rule on its own: the force must hold over its hold time with the tip at rest."""
+    """The rule on its own: a risen force must hold over its hold time with the tip's approach
+    at rest."""
     res = load(None, _scenario())
     arm = build_interpreter(res).arm
     q = np.array([0.5, 1.2, -0.01])
@@ -114,13 +115,18 @@ def test_the_rule_fires_on_force_with_the_tip_at_rest():
     cap.feed(q, np.array([0.0, 0.0, -5e-3]), [0.0, 0.0, -5.0], 0.005)  # the approach: 5 N at 5 mm/s
     cap.feed(q, np.zeros(3), [0.0, 0.0, -10.0], 0.005)
     assert cap.point_m is None  # one period is under the 20 ms hold
-    cap.feed(q, np.array([0.0, 0.0, -1e-3]), [0.0, 0.0, -10.0], 0.005)  # still moving
+    cap.feed(q, np.array([0.0, 0.0, -3e-3]), [0.0, 0.0, -10.0], 0.005)  # still coming in at 3 mm/s
     for _ in range(3):
         cap.feed(q, np.zeros(3), [0.0, 0.0, -10.0], 0.005)
     assert cap.point_m is None
     cap.feed(q, np.zeros(3), [0.0, 0.0, -10.0], 0.005)
     assert cap.point_m is not None
     np.testing.assert_allclose(cap.point_m, arm.forward(q))
+    # Sliding along the bone (the contact has no friction), pressed in: it fires.
+    slide = Capture(ContactRule(), arm, down)
+    for fz in (-5.0, -10.0, -10.0, -10.0, -10.0):
+        slide.feed(q, np.array([0.02, 0.0, -1e-4]), [0.0, 0.0, fz], 0.005)
+    assert slide.point_m is not None and slide.speed_m_per_s < 2e-3
     # Under the force, a steady force at rest (stiction holding the cutter), or a pull outward
     # (the hand turning back): none of them fires.
     for forces in ([-5.0, -6.0, -7.0, -7.5], [-9.0] * 10, [-5.0, 0.0, 5.0, 10.0, 12.0, 12.0, 12.0, 12.0]):

@@ -31,20 +31,21 @@ SAFE_HEIGHT_M = 15e-3
 class ContactRule:
     """A point is captured when the force sensor's reading along the touch's approach (the
     hand pushing in) has risen by at least `rise_n` over the last `rise_s` to at least
-    `force_n`, while the tip's speed is under `speed_m_per_s`,
-    all for `hold_s` (whole host periods): the force rises as the speed falls against the
-    stiff contact. Force at rest alone is not contact: the joints' stiction (0.45 N·m each,
-    several newtons at the tip in some poses; the screw's 3.5 N) holds a cutter short of
-    where the hand pulls it, in free air, at a steady or falling force. In free air the
-    hand's push balances the law's damping and the friction (about 5 N on Z at the
-    approach's 5 mm/s: 3 N of Coulomb friction, 300 N·s/m of damping); against the bone it
-    reaches the hand's 12 N at rest. Along the approach: where the hand turns back in free air
-    the cutter stops as its pull rises, but the pull is outward."""
+    `force_n`, while the tip's speed along the approach is under `speed_m_per_s`, all for
+    `hold_s` (whole host periods): the force rises as the approach's speed falls against the
+    stiff contact. Along the approach: the contact has no friction, so on a slope the ball
+    slides along the bone under the push, on it all the while. Force at rest alone is not
+    contact: the joints' stiction (0.45 N·m each, several newtons at the tip in some poses;
+    the screw's 3.5 N) holds a cutter short of where the hand pulls it, in free air, at a
+    steady or falling force; and where the hand turns back the cutter stops while its pull
+    rises, outward. In free air the hand's push balances the law's damping and the friction
+    (about 5 N on Z at the approach's 5 mm/s: 3 N of Coulomb friction, 300 N·s/m of damping);
+    against the bone it reaches the hand's 12 N."""
 
     force_n: float = 8.0
     rise_n: float = 2.0
     rise_s: float = 0.25
-    speed_m_per_s: float = 0.5e-3
+    speed_m_per_s: float = 2e-3
     hold_s: float = 0.02
 
     def to_json(self) -> dict[str, float]:
@@ -108,7 +109,7 @@ class Capture:
             return
         self.t_s += period_s
         f = float(np.dot(force_n, self.direction))
-        speed = float(np.linalg.norm(self.arm.jacobian(q) @ np.asarray(dq)))
+        speed = abs(float(np.dot(self.arm.jacobian(q) @ np.asarray(dq), self.direction)))
         self.recent.append((self.t_s, f))
         while self.recent[0][0] < self.t_s - self.rule.rise_s:
             self.recent.popleft()

@@ -142,7 +142,8 @@ def _attempt(
         checkpoint, cp_missed = c[-1], not bool(got.met[-1])
         made = got.figures
     # A probe that met nothing captured nothing: named, and not used.
-    missed = [f"surface point {i}: the probe met nothing where the plan puts the bone; not used" for i in np.flatnonzero(~met)]
+    why = "the probe met nothing where the plan puts the bone" if arm is None else "the contact rule captured nothing (it met nothing, or slid along the bone)"
+    missed = [f"surface point {i}: {why}; not used" for i in np.flatnonzero(~met)]
 
     # The host's side: the fit from the touches and the model alone.
     _, lm_idx = model.tree.query(lm_sites)

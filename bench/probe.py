@@ -46,7 +46,7 @@ def measure(scenario: Path) -> dict[str, Any]:
     got = kept["touched"]
     w = lockstep.LockstepWorld(res).workpiece_start
     assert w is not None
-    truth = Surface.from_grid(w["materials"], w["origin_m"], float(w["voxel_m"]), below_top_m=KEPT_M)
+    truth = Surface.from_grid(w["materials"], w["origin_m"], float(w["voxel_m"]), below_top_m=KEPT_M)  # type: ignore[arg-type]
     _, signed = truth.closest(got.centres_m[got.met], res.registration.probe_radius_m)
     s = registered["outcome"].summary
     return {

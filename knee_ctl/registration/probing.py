@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -170,8 +170,6 @@ def touch_by_arm(
     Returns the captured centres (base frame) and whether each touch captured one."""
     hand, rule = hand or ProbingHand(), rule or ContactRule()
     saved = interp.constraint, interp.config
-    from dataclasses import replace
-
     interp.constraint, interp.config = Free(), replace(interp.config, cutter=False)
     t0, chunks = world.state.time_s, []
     home = np.asarray(interp.arm.forward(world.state.q), dtype=float)

@@ -145,9 +145,10 @@ def simulate(
             def arm(aims: np.ndarray, dirs: np.ndarray, host_dirs: np.ndarray, safe_z_m: float) -> Any:
                 return touch_by_arm(world, interp, resolved.rates.ts1_s, aims, dirs, host_dirs, safe_z_m)
 
+        t0 = time.perf_counter()
         outcome = register_run(resolved, world.workpiece_start, interp.constraint, arm)
         if registered is not None:
-            registered.update(outcome=outcome, true_plan=true_plan(interp.constraint, resolved.cutting, world.workpiece_start))
+            registered.update(outcome=outcome, true_plan=true_plan(interp.constraint, resolved.cutting, world.workpiece_start), wall_s=time.perf_counter() - t0)
         apply_to_host(interp, outcome)
     log = HostLog()
     cycles = round(duration_s / resolved.rates.ts1_s)
@@ -237,12 +238,13 @@ def run_sim(resolved: Resolved, duration_s: float, out: Path, progress: Callable
         say("closing run.mcap")
     finally:
         recording.close(encode_json(resolved).encode())
-    wall = time.perf_counter() - t0 - measuring_s
+    # The registration's wall time is its own: the real-time factor is the cut's.
+    wall = time.perf_counter() - t0 - measuring_s - registered.get("wall_s", 0.0)
     say(STAGE_MEASURE)
     measured = measure(tel, interp.constraint, interp.arm)
     summary = summarize("sim", resolved, tel, host, interp.constraint, interp.arm, {"wall_s": round(wall, 3), "real_time_factor": round(duration_s / wall, 2)}, measured=measured)
     if registered:
-        summary["registration"] = registered["outcome"].summary
+        summary["registration"] = {**registered["outcome"].summary, "wall_s": round(registered["wall_s"], 3)}
     if cut is not None:
         summary["cut"] = cut
     say(STAGE_WRITE)

@@ -14,7 +14,7 @@ from typing import Any
 
 from bench.common import arming_command, at_rate, default_resolved, plot_histograms, strip
 from knee_ctl import _native
-from knee_ctl.config.scenario import Resolved, native_args
+from knee_ctl.config.scenario import Resolved, native_world
 
 
 def measure(resolved: Resolved, rate_hz: float, seconds: float, blocks: int = 8) -> dict[str, Any]:
@@ -22,14 +22,9 @@ def measure(resolved: Resolved, rate_hz: float, seconds: float, blocks: int = 8)
     block_ticks = max(100, int(seconds * rate_hz / (2 * blocks)))
     rt = r.realtime
     prefix = f"bench-{os.getpid()}-{int(rate_hz)}"
-    target_json, rig_toml, hand_json, cutting_json, seed = native_args(r)
     # Nested distributions (lateness, period, compute per loop; the parts of a tick) by name.
     res: dict[str, Any] = _native.bench_jitter(
-        target_json,
-        rig_toml,
-        hand_json,
-        cutting_json,
-        seed,
+        native_world(r),
         prefix,
         arming_command(r),
         blocks,

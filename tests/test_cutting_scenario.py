@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from knee_ctl import _native
 from knee_ctl.cli.main import main
 from knee_ctl.config import resolved as r
-from knee_ctl.config.scenario import ScenarioError, load, native_args
+from knee_ctl.config.resolved import encode_json
+from knee_ctl.config.scenario import ScenarioError, load, native_world
 
 BLOCK = {"kind": "block", "size_mm": [60.0, 20.0, 10.0], "position_mm": [165.0, 157.0, 2.0]}
 
@@ -29,7 +30,7 @@ def material(**over) -> dict:
 def test_cutting_without_a_model_is_eq_6_18_as_before():
     res = load(None, {"cutting": {"b_n_s_per_m": 10.0}})
     assert isinstance(res.cutting, r.Eq618CuttingConfig) and res.cutting.b_n_s_per_m == 10.0
-    assert json.loads(native_args(res)[3]) == {"model": "eq6.18", "b_n_s_per_m": 10.0}
+    assert json.loads(encode_json(res.cutting)) == {"model": "eq6.18", "b_n_s_per_m": 10.0}
     assert isinstance(load(None).cutting, r.Eq618CuttingConfig)
 
 
@@ -40,7 +41,7 @@ def test_the_material_model_resolves_to_si_and_the_rig_takes_its_json():
     assert c.voxel_m == pytest.approx(0.25e-3) and c.spindle_rpm == 12000.0 and c.cutter.flutes == 4
     assert c.workpiece.position_m == pytest.approx((0.165, 0.157, 0.002)) and c.cutter.diameter_m == pytest.approx(4e-3)
     assert c.specific_energy_j_per_m3.foam == pytest.approx(6e7)
-    text = native_args(res)[3]
+    text = encode_json(res.cutting)
     _native.check_cutting(text)  # the rig's own checks pass
     assert json.loads(text)["workpiece"]["shape"] == "block"
     # The defaults are the rig's (one table: _native.CUTTING_LIMITS).
@@ -124,7 +125,7 @@ def test_the_scenario_refuses_exactly_what_the_rig_refuses(size, voxel, y):
             with pytest.raises(_native.ConfigError, match="budget"):
                 _native.check_cutting(text)
         return
-    _native.check_cutting(native_args(res)[3])
+    _native.check_cutting(encode_json(res.cutting))
 
 
 def test_the_one_link_rig_refuses_the_material_model():
@@ -132,7 +133,7 @@ def test_the_one_link_rig_refuses_the_material_model():
     one = Path(_native.__file__).parent.parent / "firmware_sim" / "rigs" / "thesis_1dof.toml"
     rig = one.read_text() if one.exists() else _native.one_dof_rig_toml()
     with pytest.raises(_native.ConfigError, match="one-link rig has no cutter"):
-        _native.Lockstep(native_args(res)[0], rig, json.dumps({"model": "none"}), native_args(res)[3], 1, 1)
+        _native.Lockstep(json.dumps({**json.loads(native_world(res)), "rig_toml": rig, "hand": {"model": "none"}, "seed": 1}), 1)
 
 
 @pytest.mark.parametrize(

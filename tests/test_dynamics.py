@@ -95,7 +95,7 @@ def test_host_model_predicts_the_simulated_plants_accelerations():
     data["hand"] = {"model": "none"}
     data["peripherals"] = {"can": "none"}
     r = scenario.resolve(data, Path.cwd())
-    sim = _native.Lockstep(*scenario.native_args(r), 1)
+    sim = _native.Lockstep(scenario.native_world(r), 1)
     model = ArmDynamics.from_rig(r.rig)
     rng = np.random.default_rng(7)
     z = np.zeros((3, 3))

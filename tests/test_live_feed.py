@@ -14,7 +14,7 @@ import pytest
 from msgspec.structs import replace
 
 from knee_ctl import _native
-from knee_ctl.config.scenario import build_arm, build_constraint, native_args, with_spring_hand, write_resolved
+from knee_ctl.config.scenario import build_arm, build_constraint, native_world, with_spring_hand, write_resolved
 from knee_ctl.control.build import build_interpreter
 from knee_ctl.control.drawn import DrawError, build_drawn, monitor_margin_m, parse_points
 from knee_ctl.control.swaps import RESULT, ConstraintSwaps
@@ -35,7 +35,7 @@ def _hexagon(cx, cy, r):
 def parts(default_resolved):
     r, _ = with_spring_hand(default_resolved)
     interp = build_interpreter(r)
-    sim = _native.Lockstep(*native_args(r), r.rates.host_delay_ticks)
+    sim = _native.Lockstep(native_world(r), r.rates.host_delay_ticks)
     row = sim.state()
     return r, interp, row, StateView(row)
 

@@ -195,3 +195,18 @@ def test_the_whole_commands_time_counts_from_its_process_start(tmp_path):
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["wall_s"] < s["command_wall_s"] <= outside + 0.01  # /proc's start time is to 10 ms
     assert 0 < s["command_real_time_factor"] < s["real_time_factor"]
+
+
+def test_the_rig_takes_its_world_in_one_payload_and_names_a_bad_part():
+    import pytest
+
+    from knee_ctl import _native
+    from knee_ctl.config.scenario import load, native_world
+
+    r = load(None)
+    world = json.loads(native_world(r))
+    assert set(world) == {"target", "rig_toml", "hand", "cutting", "seed"}
+    _native.Lockstep(json.dumps(world), 1)
+    for bad, named in (({**world, "extra": 1}, "extra"), ({k: v for k, v in world.items() if k != "seed"}, "seed"), ({**world, "seed": "one"}, "seed"), ({**world, "target": {}}, "target")):
+        with pytest.raises(_native.ConfigError, match=named):
+            _native.Lockstep(json.dumps(bad), 1)

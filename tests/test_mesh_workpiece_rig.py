@@ -13,14 +13,15 @@ import pytest
 
 from knee_ctl import _native
 from knee_ctl.config.mesh_workpiece import load_workpiece_mesh, voxelise
-from knee_ctl.config.scenario import load, native_args
+from knee_ctl.config.resolved import encode_json
+from knee_ctl.config.scenario import load, native_world
 
 SCENARIOS = Path(str(resources.files("knee_ctl").joinpath("scenarios")))
 
 
 def _cutting(grid_file: Path, g, voxel_m: float) -> str:
     groove = load(SCENARIOS / "cut_groove.toml")
-    c = json.loads(native_args(groove)[3])
+    c = json.loads(encode_json(groove.cutting))
     c["voxel_m"] = voxel_m
     c["workpiece"] = {"shape": "grid", "file": str(grid_file), "origin_m": [float(v) for v in g.origin_m], "voxel_m": voxel_m, "dims": list(g.materials.shape)}
     return json.dumps(c)
@@ -38,8 +39,8 @@ def test_the_rig_holds_the_voxels_of_a_shipped_mesh_as_the_host_made_them(tmp_pa
     assert np.array_equal(w["materials"], g.materials) and np.allclose(w["origin_m"], g.origin_m)
     # The simulated rig itself (the lockstep's, as the target builds it).
     groove = load(SCENARIOS / "cut_groove.toml")
-    target_json, rig_toml, hand_json, _, seed = native_args(groove)
-    rig = _native.Lockstep(target_json, rig_toml, hand_json, cutting, seed, 1)
+    world = json.loads(native_world(groove))
+    rig = _native.Lockstep(json.dumps({**world, "cutting": json.loads(cutting)}), 1)
     held = rig.workpiece()
     assert held is not None and np.array_equal(held["materials"], g.materials) and held["removed_m3"] == 0.0
 

@@ -24,7 +24,8 @@ from knee_ctl import _native
 from knee_ctl.cli.main import main
 from knee_ctl.config import resolved as r
 from knee_ctl.config.mesh_workpiece import CANCELLOUS, CORTICAL, FOAM, layout, place
-from knee_ctl.config.scenario import ScenarioError, load, native_args
+from knee_ctl.config.resolved import encode_json
+from knee_ctl.config.scenario import ScenarioError, load
 from knee_ctl.config.workpiece_cache import MeshWorkpiece, materialise, verify
 from knee_ctl.constraint.mesh import exact_signed_distance
 from knee_ctl.constraint.table_cache import TableCache
@@ -81,7 +82,7 @@ def test_the_shipped_mesh_voxelises_to_its_volume_and_its_shell_in_the_rigs_file
     shell = (materials == CORTICAL).sum() * h**3
     assert abs(shell - mesh.area * 1.5e-3) < mesh.area * h
     # The rig holds the same voxels (its own reading of the file, as the lockstep builds it).
-    initial = _native.workpiece_initial(native_args(res)[3])
+    initial = _native.workpiece_initial(encode_json(res.cutting))
     assert np.array_equal(initial["materials"], materials) and np.allclose(initial["origin_m"], w.origin_m)
 
 

@@ -53,11 +53,10 @@ def test_bad_milling_hands_are_refused_in_one_line_naming_the_field(hand, starts
 def test_the_rig_reads_the_milling_hand_the_host_sends():
     """The hand's JSON is the rig's MillConfig (unknown fields refused there): a lockstep made from it runs."""
     from knee_ctl import _native
-    from knee_ctl.config.scenario import native_args
+    from knee_ctl.config.scenario import native_world
 
     res = resolve(_data(), SCENARIO.parent)
-    target_json, rig_toml, hand_json, cutting_json, seed = native_args(res)
-    sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, 1)
+    sim = _native.Lockstep(native_world(res), 1)
     assert sim is not None
     with pytest.raises(Exception, match="unknown field"):
-        _native.Lockstep(target_json, rig_toml, hand_json.replace('"lag_m"', '"lag_mm"'), cutting_json, seed, 1)
+        _native.Lockstep(native_world(res).replace('"lag_m"', '"lag_mm"'), 1)

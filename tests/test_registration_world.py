@@ -11,7 +11,7 @@ import pytest
 
 from knee_ctl import _native
 from knee_ctl.config import resolved as r
-from knee_ctl.config.scenario import ScenarioError, load, native_args
+from knee_ctl.config.scenario import ScenarioError, load, native_world
 from knee_ctl.registration import Rigid, displaced
 
 TIBIA = {"kind": "tibia", "scale": 0.5, "shaft_length_mm": 5.0, "position_mm": [150.0, 157.0, -10.0], "rotation_deg": [0.0, 0.0, 10.0]}
@@ -25,7 +25,7 @@ def _cutting(displacement: dict | None) -> dict:
 
 
 def _truth(res) -> dict:
-    w = _native.Lockstep(*native_args(res), 1).workpiece()
+    w = _native.Lockstep(native_world(res), 1).workpiece()
     assert w is not None
     return w
 
@@ -35,7 +35,7 @@ def test_a_given_displacement_is_si_and_the_rig_puts_the_bone_there():
     c = res.cutting
     assert isinstance(c, r.MaterialCuttingConfig) and isinstance(c.displacement, r.GivenDisplacementConfig)
     assert c.displacement.translation_m == pytest.approx((0.003, -0.002, 0.001))
-    assert json.loads(native_args(res)[3])["displacement"]["kind"] == "given"
+    assert json.loads(native_world(res))["cutting"]["displacement"]["kind"] == "given"
     w = _truth(res)
     nominal = Rigid.from_pose(c.workpiece.position_m, c.workpiece.rotation_rad)
     want = displaced(nominal, [1.0, -2.0, 3.0], [3.0, -2.0, 1.0])

@@ -83,7 +83,7 @@ def test_a_wall_the_scenario_did_not_allow_is_refused_by_the_target():
     allowed = scenario.load(None, {"wall": {"enabled": True}})
     refused = scenario.load()
     interp = build_interpreter(allowed)
-    sim = _native.Lockstep(*scenario.native_args(refused), refused.rates.host_delay_ticks)
+    sim = _native.Lockstep(scenario.native_world(refused), refused.rates.host_delay_ticks)
     state = StateView(sim.state())
     cmd = interp.update(state, 0.0)
     assert cmd.flags & CMD["WALL"]
@@ -101,7 +101,7 @@ def test_a_wall_at_the_scenarios_own_bound_is_accepted_whatever_its_digits():
     for k in (479201.40409469604, 123456.78901234567, 2.0e5):
         r = scenario.load(None, {"wall": {"enabled": True, "stiffness_n_per_m": k, "damping_n_s_per_m": 200.00000000000003}, "rates": {"ts2_us": 100.0}})
         interp = build_interpreter(r)
-        sim = _native.Lockstep(*scenario.native_args(r), r.rates.host_delay_ticks)
+        sim = _native.Lockstep(scenario.native_world(r), r.rates.host_delay_ticks)
         cmd = interp.update(StateView(sim.state()), 0.0)
         assert cmd.wall_stiffness_n_per_m == k
         sim.step(cmd.to_vector())
@@ -114,7 +114,7 @@ def test_the_interpreter_puts_the_model_on_the_nearest_boundary_point():
     """The local model: through x + d·n, d the distance inside the boundary, n outward."""
     r = scenario.load(None, {"wall": {"enabled": True}})
     interp = build_interpreter(r)
-    sim = _native.Lockstep(*scenario.native_args(r), r.rates.host_delay_ticks)
+    sim = _native.Lockstep(scenario.native_world(r), r.rates.host_delay_ticks)
     state = StateView(sim.state())
     cmd = interp.update(state, 0.0)
     x = np.array(interp.arm.forward(state.q))
@@ -227,10 +227,10 @@ def test_a_share_beyond_one_is_refused_naming_the_field():
     with pytest.raises(ScenarioError, match=r"wall\.hand_force_share"):
         scenario.load(None, {"wall": {"enabled": True, "hand_force_share": 1.5}})
     r = scenario.load(None, {"wall": {"enabled": True}})
-    bad = json.loads(scenario.native_args(r)[0])
-    bad["wall_hand_force_share"] = 1.5
+    bad = json.loads(scenario.native_world(r))
+    bad["target"]["wall_hand_force_share"] = 1.5
     with pytest.raises(ValueError, match="wall_hand_force_share"):
-        _native.Lockstep(json.dumps(bad), *scenario.native_args(r)[1:], r.rates.host_delay_ticks)
+        _native.Lockstep(json.dumps(bad), r.rates.host_delay_ticks)
 
 
 def _sliding_state(interp, x: np.ndarray, v: np.ndarray, wall_force_n: float = 0.0) -> StateView:

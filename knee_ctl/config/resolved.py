@@ -423,6 +423,18 @@ class Resolved(Frozen, frozen=True, kw_only=True):
 _ENCODER = msgspec.json.Encoder()
 
 
+class NativeWorld(Frozen, frozen=True, kw_only=True):
+    """The world a target runs in, as the Rust side takes it in one payload (its
+    `NativeWorld`): the target's configuration, the rig file's text, the simulated operator's
+    hand, the cutting model and the seed."""
+
+    target: TargetConfig
+    rig_toml: str
+    hand: AnyHand
+    cutting: AnyCutting
+    seed: int
+
+
 def encode_json(obj: Any) -> str:
     """A resolved part as the JSON the Rust target and scenario.json use."""
     return _ENCODER.encode(obj).decode()

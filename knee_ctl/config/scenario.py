@@ -7,6 +7,8 @@ bounds), checked by :mod:`knee_ctl.config.check`, resolved to SI by
 
 from __future__ import annotations
 
+from typing import Any
+
 import msgspec
 
 from knee_ctl.arm.kinematics import Arm
@@ -59,15 +61,11 @@ def build_arm(resolved: Resolved) -> Arm:
     return Arm(resolved.rig.arm.l1_m, resolved.rig.arm.l2_m)
 
 
-def native_args(resolved: Resolved) -> tuple[str, str, str, str, int]:
-    """(target JSON, rig TOML, hand JSON, cutting JSON, seed) for the Rust side."""
-    return (
-        encode_json(resolved.target),
-        resolved.rig_toml,
-        encode_json(resolved.hand),
-        encode_json(resolved.cutting),
-        int(resolved.seed),
-    )
+def native_world(resolved: Resolved, **changes: Any) -> str:
+    """The world of `resolved` for the Rust side, one JSON payload (``r.NativeWorld``); `changes`
+    replace its parts (target, rig_toml, hand, cutting, seed), as a test or a tool does."""
+    world = r.NativeWorld(target=resolved.target, rig_toml=resolved.rig_toml, hand=resolved.hand, cutting=resolved.cutting, seed=int(resolved.seed))
+    return encode_json(msgspec.structs.replace(world, **changes) if changes else world)
 
 
 __all__ = [
@@ -83,7 +81,7 @@ __all__ = [
     "encode_json",
     "joint_inertias",
     "load",
-    "native_args",
+    "native_world",
     "read_resolved",
     "resolve",
     "with_bare_hand",

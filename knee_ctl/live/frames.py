@@ -15,8 +15,7 @@ import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.arm.kinematics import Arm
-from knee_ctl.config.resolved import Resolved
-from knee_ctl.config.scenario import native_args
+from knee_ctl.config.resolved import Resolved, encode_json
 from knee_ctl.live.feed import LiveFeed
 from knee_ctl.live.hand_relay import HandRelay
 from knee_ctl.wire.messages import COL, STATE, StateView
@@ -251,7 +250,7 @@ class Frames:
 
 def removed_region(resolved: Resolved) -> RemovedRegion | None:
     """The material model's workpiece as the run starts (None for eq. 6.18's cutting)."""
-    cutting_json = native_args(resolved)[3]
+    cutting_json = encode_json(resolved.cutting)
     if json.loads(cutting_json).get("model") != "material":
         return None
     w = _native.workpiece_initial(cutting_json)

@@ -18,7 +18,7 @@ import numpy as np
 
 from knee_ctl import _native
 from knee_ctl.config.resolved import MaterialCuttingConfig, encode_json
-from knee_ctl.config.scenario import Resolved, native_args
+from knee_ctl.config.scenario import Resolved, native_world
 from knee_ctl.control.build import build_interpreter
 from knee_ctl.control.host_cycle import Decides, run_cycle
 from knee_ctl.control.interpreter import Interpreter
@@ -64,8 +64,7 @@ class LockstepWorld:
     go through it."""
 
     def __init__(self, resolved: Resolved, run_dir: Path | None = None, recording: Recording | None = None):
-        target_json, rig_toml, hand_json, cutting_json, seed = native_args(resolved)
-        self.sim = _native.Lockstep(target_json, rig_toml, hand_json, cutting_json, seed, resolved.rates.host_delay_ticks)
+        self.sim = _native.Lockstep(native_world(resolved), resolved.rates.host_delay_ticks)
         self.recording = recording
         self._frames = 0
         # Recorded, the frames go to the recording alone: can.asc is derived from it at the end.

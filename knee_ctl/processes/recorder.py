@@ -37,7 +37,7 @@ from foxglove.messages import LogLevel
 
 from knee_ctl import _native
 from knee_ctl.config.resolved import encode_json
-from knee_ctl.config.scenario import Resolved, native_args
+from knee_ctl.config.scenario import Resolved
 from knee_ctl.control.drawn import DrawError, drawn_volume
 from knee_ctl.processes import role
 from knee_ctl.processes.stop import Stop
@@ -115,7 +115,7 @@ def _open_reader(prefix: str) -> _native.ReaderPort:
 def _bone_feed(resolved: Resolved) -> tuple[BlockFeed, BoneMesh] | None:
     """The material model's workpiece as the run starts, and its mesh, made before the run
     does (None for eq. 6.18): the rig's own voxelisation of the scenario's workpiece."""
-    cutting_json = native_args(resolved)[3]
+    cutting_json = encode_json(resolved.cutting)
     if json.loads(cutting_json).get("model") != "material":
         return None
     w = _native.workpiece_initial(cutting_json)

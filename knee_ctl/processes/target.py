@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from knee_ctl import _native
-from knee_ctl.config.scenario import native_args
+from knee_ctl.config.scenario import native_world
 from knee_ctl.processes import role
 from knee_ctl.run_folder.workpiece import FILE_NAME as WORKPIECE_NAME
 from knee_ctl.run_folder.workpiece import write_workpiece
@@ -44,9 +44,8 @@ def main(argv: list[str] | None = None) -> int:
 
     configure("knee-ctl target")  # the level the command line chose, inherited
     resolved = role.read_config(args.config, args.config_sha256)
-    target_json, rig_toml, hand_json, cutting_json, seed = native_args(resolved)
     try:
-        target = _native.Target(target_json, rig_toml, hand_json, cutting_json, seed, args.prefix, args.command_writer, args.hand_writer, args.handpiece_writer)
+        target = _native.Target(native_world(resolved), args.prefix, args.command_writer, args.hand_writer, args.handpiece_writer)
     except (_native.ConfigError, ValueError) as e:
         print(json.dumps({"error": str(e)}), flush=True)
         return 2

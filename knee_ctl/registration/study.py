@@ -41,11 +41,10 @@ class StudyCase:
 def voxelise(cutting: Any) -> dict[str, Any]:
     """The rig's voxels of a material-model cutting config (resolved), made by the rig."""
     from knee_ctl import _native
-    from knee_ctl.config.scenario import encode_json, load, native_args
+    from knee_ctl.config.scenario import load, native_world
 
     res = load(None)
-    args = native_args(res)
-    sim = _native.Lockstep(args[0], args[1], args[2], encode_json(cutting), 1, 1)
+    sim = _native.Lockstep(native_world(res, cutting=cutting, seed=1), 1)
     w = sim.workpiece()
     if w is None:
         raise ValueError("the rig made no workpiece")

@@ -70,12 +70,31 @@ fn rigs() -> RigRegistry {
     registry
 }
 
-/// The target core and the rig of a run (the one its rig file names), from the host's
-/// configuration texts.
-fn target_and_rig(target_json: &str, rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64) -> PyResult<(TargetCore, BoxedRig)> {
+/// The parts of the world a target runs in, as the one payload names them
+/// (`knee_ctl.config.resolved.NativeWorld`, the only schema of it on the Python side).
+const WORLD_FIELDS: [&str; 5] = ["target", "rig_toml", "hand", "cutting", "seed"];
+
+/// The target and its rig from one payload: the target's configuration, the rig file's text,
+/// the simulated operator's hand, the cutting model and the seed (the rig the rig file names).
+/// A part missing, unknown or
+/// of the wrong kind is a ConfigError naming it (`world.<part>`); each part is then read by
+/// its own parser, the target's and the rig's, as a file of its own.
+fn target_and_rig(world_json: &str) -> PyResult<(TargetCore, BoxedRig)> {
     use knee_hal::Rig;
-    let cfg = TargetConfig::from_json(target_json).map_err(errors::config)?;
-    let request = RigRequest { rig_toml, tick_s: cfg.ts2_s, seed, world: SimWorld { hand_json, cutting_json } };
+    let world: serde_json::Value = serde_json::from_str(world_json).map_err(|e| errors::config(format!("world: not JSON ({e})")))?;
+    let serde_json::Value::Object(mut world) = world else {
+        return Err(errors::config(format!("world: give an object of {}", WORLD_FIELDS.join(", "))));
+    };
+    if let Some(extra) = world.keys().find(|k| !WORLD_FIELDS.contains(&k.as_str())) {
+        return Err(errors::config(format!("world.{extra}: unknown part; the world has {}", WORLD_FIELDS.join(", "))));
+    }
+    let mut part = |name: &str| world.remove(name).ok_or_else(|| errors::config(format!("world.{name}: missing")));
+    let (target, rig_toml, hand, cutting, seed) = (part("target")?, part("rig_toml")?, part("hand")?, part("cutting")?, part("seed")?);
+    let rig_toml = rig_toml.as_str().ok_or_else(|| errors::config("world.rig_toml: give the rig file's text"))?;
+    let seed = seed.as_u64().ok_or_else(|| errors::config("world.seed: give a whole number from 0 to 2^64 - 1"))?;
+    let (target_json, hand_json, cutting_json) = (target.to_string(), hand.to_string(), cutting.to_string());
+    let cfg = TargetConfig::from_json(&target_json).map_err(|e| errors::config(format!("world.target: {e}")))?;
+    let request = RigRequest { rig_toml, tick_s: cfg.ts2_s, seed, world: SimWorld { hand_json: &hand_json, cutting_json: &cutting_json } };
     let rig = rigs().build(&request).map_err(errors::config)?;
     Ok((TargetCore::new(cfg.for_rig(rig.io()).map_err(errors::config)?), rig))
 }
@@ -357,8 +376,8 @@ struct Lockstep {
 #[pymethods]
 impl Lockstep {
     #[new]
-    fn new(target_json: &str, rig_toml: &str, hand_json: &str, cutting_json: &str, seed: u64, host_delay_ticks: u32) -> PyResult<Self> {
-        let (core, rig) = target_and_rig(target_json, rig_toml, hand_json, cutting_json, seed)?;
+    fn new(world_json: &str, host_delay_ticks: u32) -> PyResult<Self> {
+        let (core, rig) = target_and_rig(world_json)?;
         Ok(Lockstep { inner: CoreLockstep::new(core, rig, host_delay_ticks).map_err(errors::config)?, hands: HandNumbering::default() })
     }
 
@@ -828,21 +847,10 @@ impl Target {
     /// commands, hand and handpiece samples from one writer each: a publisher id (hex, from
     /// that process's ready line), "first" or "none" (every sample refused and counted).
     #[new]
-    #[pyo3(signature = (target_json, rig_toml, hand_json, cutting_json, seed, prefix, command, hand="none", handpiece="none"))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        target_json: &str,
-        rig_toml: &str,
-        hand_json: &str,
-        cutting_json: &str,
-        seed: u64,
-        prefix: &str,
-        command: &str,
-        hand: &str,
-        handpiece: &str,
-    ) -> PyResult<Self> {
+    #[pyo3(signature = (world_json, prefix, command, hand="none", handpiece="none"))]
+    fn new(world_json: &str, prefix: &str, command: &str, hand: &str, handpiece: &str) -> PyResult<Self> {
         let writers = TargetWriters { command: allowed("command", command)?, hand: allowed("hand", hand)?, handpiece: allowed("handpiece", handpiece)? };
-        let (core, rig) = target_and_rig(target_json, rig_toml, hand_json, cutting_json, seed)?;
+        let (core, rig) = target_and_rig(world_json)?;
         dpm_files::cleanup_dead_nodes(prefix).map_err(errors::dpm)?;
         let driver = Driver::new(core, rig).map_err(errors::config)?;
         Ok(Target { driver, ports: TargetPorts::open(prefix, writers).map_err(errors::dpm)? })
@@ -898,22 +906,18 @@ fn bench_cutting_tick(voxel_m: f64, depth_m: f64, speed_m_per_s: f64, ticks: usi
     Ok((r.bare_us, r.cutting_us, r.grid_bytes, r.removed_m3))
 }
 
-/// The jitter benchmark at the rate in `target_json`: `blocks` pairs of blocks of
+/// The jitter benchmark at the rate of `world_json`'s target: `blocks` pairs of blocks of
 /// `block_ticks` ticks, the floor loop then the target's loop (the shipped driver, a
 /// synthetic host re-offering `command` every host period), in this thread with the given
 /// real-time setup (released afterwards). Returns µs distributions for both loops, their
 /// missed deadlines, the compute of each part of a tick (`plant` and `core` among `parts`)
 /// and what the OS granted.
 #[pyfunction]
-#[pyo3(signature = (target_json, rig_toml, hand_json, cutting_json, seed, prefix, command, blocks, block_ticks, spin_us, fifo_priority=None, cpu=None, lock_memory=false))]
+#[pyo3(signature = (world_json, prefix, command, blocks, block_ticks, spin_us, fifo_priority=None, cpu=None, lock_memory=false))]
 #[allow(clippy::too_many_arguments)]
 fn bench_jitter<'py>(
     py: Python<'py>,
-    target_json: &str,
-    rig_toml: &str,
-    hand_json: &str,
-    cutting_json: &str,
-    seed: u64,
+    world_json: &str,
     prefix: &str,
     command: PyReadonlyArray1<f64>,
     blocks: u32,
@@ -923,7 +927,7 @@ fn bench_jitter<'py>(
     cpu: Option<usize>,
     lock_memory: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let (core, rig) = target_and_rig(target_json, rig_toml, hand_json, cutting_json, seed)?;
+    let (core, rig) = target_and_rig(world_json)?;
     let cmd = self::command(&command)?;
     // The synthetic host is in this process: no writer on the DPM is taken.
     let nobody = TargetWriters { command: Allowed::Nobody, hand: Allowed::Nobody, handpiece: Allowed::Nobody };

@@ -437,6 +437,11 @@ class NativeWorld(Frozen, frozen=True, kw_only=True):
     seed: int
 
 
+#: The world's parts (NativeWorld's) of a rig that a rule drives alone, as the thesis's
+#: reproductions and tools do: no operator's hand, eq. 6.18's cutting with no resistance, seed 1.
+BARE_WORLD: dict[str, Any] = {"hand": {"model": "none"}, "cutting": {"b_n_s_per_m": 0.0}, "seed": 1}
+
+
 def encode_json(obj: Any) -> str:
     """A resolved part as the JSON the Rust target and scenario.json use."""
     return _ENCODER.encode(obj).decode()

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.config.resolved import BARE_WORLD
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.wire.messages import CMD, COL, Command, StateView
 
@@ -116,7 +117,7 @@ class _Hold:
 
 
 def _hold(target: str, rig: str, q_d: np.ndarray, kp: np.ndarray, kd: np.ndarray, joints: list[int], period_s: float, duration_s: float) -> Held:
-    sim = _native.Lockstep(target, rig, json.dumps({"model": "none"}), json.dumps({"b_n_s_per_m": 0.0}), 1, 1)
+    sim = _native.Lockstep(json.dumps({"target": json.loads(target), "rig_toml": rig, **BARE_WORLD}), 1)
     rule = _Hold(q_d, kp, kd)
     for _ in range(max(1, round(duration_s / period_s))):
         s = StateView(sim.state())

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from knee_ctl import _native
+from knee_ctl.config.resolved import BARE_WORLD
 from knee_ctl.control.host_cycle import run_cycle
 from knee_ctl.wire.messages import CMD, COL, Command, HandpieceView, StateView
 
@@ -158,7 +159,7 @@ def run(case: OneDofCase) -> np.ndarray:
     k = round(case.dt_s / case.ts2_s)
     if abs(k * case.ts2_s - case.dt_s) > 1e-12:
         raise ValueError("OneDofCase: dt_s must be a whole multiple of ts2_s")
-    sim = _native.Lockstep(_target_json(case, io), toml_text, json.dumps({"model": "none"}), json.dumps({"b_n_s_per_m": 0.0}), 1, 1)
+    sim = _native.Lockstep(json.dumps({"target": json.loads(_target_json(case, io)), "rig_toml": toml_text, **BARE_WORLD}), 1)
     rule = OneDofRule(case, tomllib.loads(toml_text)["link"]["length_m"])
     for _ in range(round(case.duration_s / case.dt_s)):
         s = StateView(sim.state())

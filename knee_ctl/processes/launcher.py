@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import functools
 import json
 import logging
 import math
@@ -161,10 +162,11 @@ class _Watch:
         proc.seen.add("stopped")
         return self._add(proc, "stopped (SIGSTOP or SIGTSTP)", expected=False)
 
-    def check(self, proc: _Proc | None, clean_end_ok: bool = False) -> dict[str, Any] | None:
+    def check(self, proc: _Proc | None, clean_end_ok: bool | Callable[[], bool] = False) -> dict[str, Any] | None:
         """A new event of `proc` (its end, a stop, or a signal it caught), or None.
         `clean_end_ok`: an exit with code 0 and no signal is its part in the run's end (the
-        target's after the host's STOP; a reader's after the target's final state)."""
+        target's after the host's STOP; a reader's after the target's final state); a callable
+        is asked only once the exit is seen, so that what it asks is known by then."""
         if proc is None:
             return None
         rc = proc.popen.poll()
@@ -181,7 +183,7 @@ class _Watch:
             return self._add(proc, f"killed by {name}", expected=proc.released or name in proc.asked)
         if proc.caught is not None:
             return self._add(proc, f"stopped by {proc.caught} (exit code {rc})", expected=proc.caught in proc.asked)
-        expected = rc == 0 and (proc.released or clean_end_ok)
+        expected = rc == 0 and (proc.released or (clean_end_ok() if callable(clean_end_ok) else clean_end_ok))
         # A clean exit nobody asked for: a signal its own loop took as a stop (the target's).
         return self._add(proc, f"exited with code {rc}" + (" before it was asked to end" if rc == 0 and not expected else ""), expected=expected)
 
@@ -495,11 +497,12 @@ def _run(
                 for proc in (target, handpiece, live, recorder, viewer, reaper.proc):
                     # The target exits cleanly only on the host's STOP (or its own limit, which the
                     # host reports); the readers follow its final state.
+                    clean: bool | Callable[[], bool]
                     if proc is target:
-                        # Whether the host has said it is stopping the target is looked up every
-                        # turn (the target may exit between the poll above and the check below);
-                        # once the target has ended, the host's line is waited for, once.
-                        clean = "end" not in target.seen and _stop_asked(host, target_ended)
+                        # Asked once the check has seen the target's exit (it may come between
+                        # the poll above and the check): the host's "stopping" line may trail
+                        # it in its pipe, so it is waited for then, once.
+                        clean = functools.partial(_stop_asked, host, True)
                     else:
                         clean = target_ended and proc is not reaper.proc
                     event = watch.check(proc, clean_end_ok=clean)

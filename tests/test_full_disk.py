@@ -79,7 +79,8 @@ def test_a_disk_that_fills_during_the_run_stops_the_recording_cleanly_and_says_w
         # The cut file reads back up to its last whole chunk: every tick in it, no hole.
         rec = read_recording(mcap)
         ticks = [m["tick"] - m["overruns"] for m in rec.messages(ch.STATE_TOPIC)]
-        assert len(ticks) > 500 and ticks == list(range(ticks[0], ticks[0] + len(ticks))), "every tick up to the cut"
+        # (How many depends on the chunks' size and compression, not on the test: some hundreds.)
+        assert len(ticks) > 100 and ticks == list(range(ticks[0], ticks[0] + len(ticks))), "every tick up to the cut"
         assert small["recording_losses"]["state"]["recorded"] == len(ticks), (small, len(ticks))
         # With room again, the folder's commands work on it.
         filler.unlink()

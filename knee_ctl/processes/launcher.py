@@ -97,6 +97,12 @@ class _Proc:
         with contextlib.suppress(ProcessLookupError):
             self.popen.send_signal(sig)
 
+    def ask_to_end(self) -> None:
+        """SIGINT, once: the role's own handler takes it as its stop. A second one could land
+        in its interpreter's shutdown, where Python's default handler is back and kills it."""
+        if "SIGINT" not in self.asked:
+            self.signal(signal.SIGINT)
+
     def start_readers(self) -> None:
         def out() -> None:
             for line in self.popen.stdout:  # type: ignore[union-attr]
@@ -492,19 +498,24 @@ def _run(
                         # The target has stopped, so the recorder is closing run.mcap: derive the
                         # tables here while the host measures the cut (the other core).
                         derived = _derive_once_recorded(recorder, out, resolved.peripherals.can != "none", progress)
-                target_ended = target.popen.poll() is not None
+                target_has_ended = functools.partial(_has_ended, target)
                 watch.check_stop(host)  # its end is the loop's end, below; a stop is seen here
                 for proc in (target, handpiece, live, recorder, viewer, reaper.proc):
                     # The target exits cleanly only on the host's STOP (or its own limit, which the
                     # host reports); the readers follow its final state.
                     clean: bool | Callable[[], bool]
                     if proc is target:
-                        # Asked once the check has seen the target's exit (it may come between
-                        # the poll above and the check): the host's "stopping" line may trail
-                        # it in its pipe, so it is waited for then, once.
+                        # Asked once the check has seen the target's exit, which may come at any
+                        # moment of the turn: the host's "stopping" line may trail it in its
+                        # pipe, so it is waited for then, once.
                         clean = functools.partial(_stop_asked, host, True)
+                    elif proc is not reaper.proc:
+                        # A reader follows the target's final state: asked, too, once its exit is
+                        # seen (the target may have ended during this turn, even while the check
+                        # of its own end waited for the host's line).
+                        clean = target_has_ended
                     else:
-                        clean = target_ended and proc is not reaper.proc
+                        clean = False
                     event = watch.check(proc, clean_end_ok=clean)
                     if proc is None or event is None or event["expected"]:
                         continue
@@ -516,12 +527,12 @@ def _run(
                         # ends, the robot in the safe state, and the summary says what was lost.
                         error = str(proc.latest.get("error", {}).get("error", "recording stopped"))
                         _release(*roles())
-                        host.signal(signal.SIGINT)
+                        host.ask_to_end()
                     elif handpiece is not None and proc is handpiece and error is None and handpiece.popen.poll() is not None:
                         # The target goes safe by itself when the handpiece falls silent; end the run.
                         error = f"handpiece {event['event']}: {_error_line(handpiece)}"
                         _release(*roles())
-                        host.signal(signal.SIGINT)
+                        host.ask_to_end()
                 # Its last lines (the summary among them) are read from the pipe by a thread, which a
                 # loaded VM can hold back past the host's exit: the loop ends once they are all taken.
                 if host.popen.poll() is not None and host.lines.empty() and not any(t.is_alive() for t in host.readers):
@@ -532,13 +543,13 @@ def _run(
                 interrupted = True
                 terminated = terminated or isinstance(e, Terminated)
                 _release(*roles())
-                host.signal(signal.SIGINT)
+                host.ask_to_end()
     except KeyboardInterrupt as e:
         interrupted = True
         terminated = terminated or isinstance(e, Terminated)
         _release(*roles())
         if host is not None and host.popen.poll() is None:
-            host.signal(signal.SIGINT)
+            host.ask_to_end()
             with contextlib.suppress(subprocess.TimeoutExpired):
                 host.popen.wait(10)
     finally:
@@ -670,6 +681,10 @@ def _write_summary(out: Path, summary: dict[str, Any]) -> str:
 
 #: How long the host's "stopping the target" line is waited for once the target has ended (s).
 STOP_LINE_WAIT_S = 5.0
+
+
+def _has_ended(proc: _Proc) -> bool:
+    return proc.popen.poll() is not None
 
 
 def _stop_asked(host: _Proc, target_ended: bool) -> bool:

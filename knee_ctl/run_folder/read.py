@@ -229,7 +229,7 @@ class RunFolder:
     @property
     def ts2_s(self) -> float:
         """The inner period Ts2, s."""
-        if "ts2_s" in self.summary:
+        if self.summary.get("ts2_s") is not None:  # a number (the summary's schema); null: the scenario's
             return float(self.summary["ts2_s"])
         if self.scenario is not None:
             return self.scenario.rates.ts2_s

@@ -173,6 +173,7 @@ def test_an_arm_refusal_keeps_the_cutter_disarmed():
     assert not interp.config.cutter and not np.any(tel[:, COL["flags"]].astype(int) & CUTTER_ON)
 
 
+@pytest.mark.slow  # the shipped scenario's whole touch sequence (about 350 s of simulated probing): make test-slow
 def test_the_displaced_register_tibia_passes_by_the_arm(tmp_path):
     res = load(SCENARIO, None)
     assert res.registration is not None and res.registration.touches == "arm"

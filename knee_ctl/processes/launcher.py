@@ -498,7 +498,6 @@ def _run(
                         # The target has stopped, so the recorder is closing run.mcap: derive the
                         # tables here while the host measures the cut (the other core).
                         derived = _derive_once_recorded(recorder, out, resolved.peripherals.can != "none", progress)
-                target_has_ended = functools.partial(_has_ended, target)
                 watch.check_stop(host)  # its end is the loop's end, below; a stop is seen here
                 for proc in (target, handpiece, live, recorder, viewer, reaper.proc):
                     # The target exits cleanly only on the host's STOP (or its own limit, which the
@@ -510,10 +509,9 @@ def _run(
                         # pipe, so it is waited for then, once.
                         clean = functools.partial(_stop_asked, host, True)
                     elif proc is not reaper.proc:
-                        # A reader follows the target's final state: asked, too, once its exit is
-                        # seen (the target may have ended during this turn, even while the check
-                        # of its own end waited for the host's line).
-                        clean = target_has_ended
+                        # A reader follows the target's final state, which the host's stop brings
+                        # (before the target's process exits): asked, too, once its exit is seen.
+                        clean = functools.partial(_follows_the_stop, host, target)
                     else:
                         clean = False
                     event = watch.check(proc, clean_end_ok=clean)
@@ -683,8 +681,11 @@ def _write_summary(out: Path, summary: dict[str, Any]) -> str:
 STOP_LINE_WAIT_S = 5.0
 
 
-def _has_ended(proc: _Proc) -> bool:
-    return proc.popen.poll() is not None
+def _follows_the_stop(host: _Proc, target: _Proc) -> bool:
+    """A reader's clean exit is its part in the run's end: the target has ended, or the host
+    has said it is stopping it (the target's final state, which the readers follow, comes
+    before the target's process exits; the host's line may trail, and is waited for)."""
+    return target.popen.poll() is not None or _stop_asked(host, True)
 
 
 def _stop_asked(host: _Proc, target_ended: bool) -> bool:

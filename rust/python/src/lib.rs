@@ -74,11 +74,11 @@ fn rigs() -> RigRegistry {
 /// (`knee_ctl.config.resolved.NativeWorld`, the only schema of it on the Python side).
 const WORLD_FIELDS: [&str; 5] = ["target", "rig_toml", "hand", "cutting", "seed"];
 
-/// The target and its rig from one payload: the target's configuration, the rig file's text,
-/// the simulated operator's hand, the cutting model and the seed (the rig the rig file names).
-/// A part missing, unknown or
-/// of the wrong kind is a ConfigError naming it (`world.<part>`); each part is then read by
-/// its own parser, the target's and the rig's, as a file of its own.
+/// The target and its rig (the one the rig file names) from one payload: the target's
+/// configuration, the rig file's text, the simulated operator's hand, the cutting model and the
+/// seed. A part missing, unknown or of the wrong kind is a ConfigError naming it
+/// (`world.<part>`); each part is then read by its own parser, the target's and the rig's, as
+/// a file of its own.
 fn target_and_rig(world_json: &str) -> PyResult<(TargetCore, BoxedRig)> {
     use knee_hal::Rig;
     let world: serde_json::Value = serde_json::from_str(world_json).map_err(|e| errors::config(format!("world: not JSON ({e})")))?;

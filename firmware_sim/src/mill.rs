@@ -5,6 +5,7 @@
 //! the path at the feed; the point waits while the cutter lags behind it by more than
 //! `lag_m` along the path, so that hard material slows the hand as it slows a surgeon.
 
+use crate::params;
 use nalgebra::Vector3;
 use rand::Rng;
 use rand_pcg::Pcg64;
@@ -86,9 +87,7 @@ impl MillConfig {
             ("hand.start_s", self.start_s),
         ];
         for (name, v) in fields {
-            if !v.is_finite() {
-                return Err(format!("{name} = {v}: must be a finite number"));
-            }
+            params::finite(name, v)?;
         }
         let positive = [
             ("hand.half_size_m", self.half_size_m[0].min(self.half_size_m[1])),
@@ -99,9 +98,7 @@ impl MillConfig {
             ("hand.resample_s", self.resample_s),
         ];
         for (name, v) in positive {
-            if v <= 0.0 {
-                return Err(format!("{name} = {v}: must be positive"));
-            }
+            params::positive(name, v)?;
         }
         for (name, v) in [
             ("hand.wait_s", self.wait_s),
@@ -110,9 +107,7 @@ impl MillConfig {
             ("hand.noise_n", self.noise_n),
             ("hand.start_s", self.start_s),
         ] {
-            if v < 0.0 {
-                return Err(format!("{name} = {v}: must be zero or positive"));
-            }
+            params::non_negative(name, v)?;
         }
         if let Some([bx, by]) = self.bottom_half_size_m {
             if !(bx.is_finite() && by.is_finite() && bx > 0.0 && by > 0.0) {

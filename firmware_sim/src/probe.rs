@@ -8,6 +8,7 @@
 //! limited to `push_n` on the approach and to `carry_force_n` while it carries; its tremor is
 //! `noise_n` × a uniform draw in (−1, 1) per axis, redrawn every `resample_s`.
 
+use crate::params::{finite, non_negative, positive};
 use nalgebra::Vector3;
 use rand::Rng;
 use rand_pcg::Pcg64;
@@ -73,9 +74,7 @@ impl ProbeConfig {
             fields.push(("probe.direction", self.direction[i]));
         }
         for (name, v) in fields {
-            if !v.is_finite() {
-                return Err(format!("{name} = {v}: must be a finite number"));
-            }
+            finite(name, v)?;
         }
         let n = Vector3::from(self.direction).norm();
         if (n - 1.0).abs() > 1e-6 {
@@ -100,9 +99,7 @@ impl ProbeConfig {
             ("probe.stiffness_n_per_m", self.stiffness_n_per_m),
             ("probe.resample_s", self.resample_s),
         ] {
-            if v <= 0.0 {
-                return Err(format!("{name} = {v}: must be positive"));
-            }
+            positive(name, v)?;
         }
         for (name, v) in [
             ("probe.damping_n_s_per_m", self.damping_n_s_per_m),
@@ -110,9 +107,7 @@ impl ProbeConfig {
             ("probe.dwell_s", self.dwell_s),
             ("probe.noise_n", self.noise_n),
         ] {
-            if v < 0.0 {
-                return Err(format!("{name} = {v}: must be zero or positive"));
-            }
+            non_negative(name, v)?;
         }
         Ok(())
     }

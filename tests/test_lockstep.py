@@ -198,14 +198,17 @@ def test_the_whole_commands_time_counts_from_its_process_start(tmp_path):
 
 
 def test_the_rig_takes_its_world_in_one_payload_and_names_a_bad_part():
+    import msgspec
     import pytest
 
     from knee_ctl import _native
+    from knee_ctl.config.resolved import NativeWorld
     from knee_ctl.config.scenario import load, native_world
 
     r = load(None)
     world = json.loads(native_world(r))
-    assert set(world) == {"target", "rig_toml", "hand", "cutting", "seed"}
+    # The payload's one schema is NativeWorld's; the binding takes exactly its parts.
+    assert set(world) == {f.name for f in msgspec.structs.fields(NativeWorld)}
     _native.Lockstep(json.dumps(world), 1)
     for bad, named in (({**world, "extra": 1}, "extra"), ({k: v for k, v in world.items() if k != "seed"}, "seed"), ({**world, "seed": "one"}, "seed"), ({**world, "target": {}}, "target")):
         with pytest.raises(_native.ConfigError, match=named):

@@ -298,5 +298,5 @@ def run_sim(
     derive_run_files(out, can_log=resolved.peripherals.can != "none")  # the tables and can.asc, from run.mcap
     command_s = time.perf_counter() - command_start
     summary.update(command_wall_s=round(command_s, 3), command_real_time_factor=round(duration_s / command_s, 2))
-    write_summary(out, summary)
+    write_summary(out, summary)  # once, last: a summary.json on disk is the whole run's
     return summary

@@ -252,7 +252,9 @@ def summarize(
 
 
 def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.ndarray, constraint: Constraint, arm: Arm, measured: Measured | None = None) -> None:
-    """summary.json, scenario.json and xy.png (the tables of a recorded run are derived from its run.mcap)."""
+    """scenario.json and xy.png (drawn with `summary`'s figures); summary.json is the caller's to
+    write, last, once it holds the whole command's time (the tables of a recorded run are
+    derived from its run.mcap)."""
     from knee_ctl.config.load import write_resolved
 
     out.mkdir(parents=True, exist_ok=True)
@@ -266,7 +268,6 @@ def write_run(out: Path, summary: dict[str, Any], resolved: Resolved, tel: np.nd
     else:
         # Each file whole or not at all: a full disk leaves no empty xy.png behind.
         write_atomically(out / "xy.png", lambda tmp: plot_xy(tmp, tel, constraint, arm, summary, None if measured is None else measured.penetration_m))
-    write_summary(out, summary)
 
 
 def write_summary(out: Path, summary: dict[str, Any]) -> None:

@@ -45,3 +45,35 @@ def test_a_clean_exit_nobody_asked_for_is_named_as_such():
         p.popen.wait(10)
         event = _Watch().check(p, clean_end_ok=lambda: False)
     assert event is not None and not event["expected"] and event["event"] == "exited with code 0 before it was asked to end"
+
+
+def test_a_reader_that_follows_a_target_stopped_by_a_signal_is_not_the_cause(monkeypatch):
+    """The target's final state comes before its process exits, whoever ended it: a reader
+    (the handpiece) that followed it and exited first is its part in the end, so the cause the
+    run names is the target's signal, not the reader."""
+    import signal
+    import threading
+
+    from knee_ctl.processes import launcher
+
+    monkeypatch.setattr(launcher, "STOP_LINE_WAIT_S", 3.0)
+    watch = _Watch()
+    with _child("import sys; sys.stdin.readline()") as host, _child("import sys; sys.stdin.readline()") as target, _child("pass") as reader:
+        reader.name = "handpiece"
+        reader.popen.wait(10)
+        threading.Timer(0.3, target.popen.send_signal, (signal.SIGTERM,)).start()  # its exit trails the reader's
+        event = watch.check(reader, clean_end_ok=lambda: launcher._follows_the_stop(host, target))
+        assert event is not None and event["expected"], event
+        target.popen.wait(10)
+        assert watch.check(target, clean_end_ok=lambda: launcher._stop_asked(host, True)) is not None
+        assert watch.failures and watch.failures[0].startswith("target killed by SIGTERM"), watch.failures
+
+
+def test_a_reader_that_exits_while_the_target_goes_on_is_named(monkeypatch):
+    from knee_ctl.processes import launcher
+
+    monkeypatch.setattr(launcher, "STOP_LINE_WAIT_S", 0.3)
+    with _child("import sys; sys.stdin.readline()") as host, _child("import sys; sys.stdin.readline()") as target, _child("pass") as reader:
+        reader.popen.wait(10)
+        event = _Watch().check(reader, clean_end_ok=lambda: launcher._follows_the_stop(host, target))
+    assert event is not None and not event["expected"] and "before it was asked to end" in event["event"]

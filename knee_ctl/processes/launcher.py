@@ -683,9 +683,17 @@ STOP_LINE_WAIT_S = 5.0
 
 def _follows_the_stop(host: _Proc, target: _Proc) -> bool:
     """A reader's clean exit is its part in the run's end: the target has ended, or the host
-    has said it is stopping it (the target's final state, which the readers follow, comes
-    before the target's process exits; the host's line may trail, and is waited for)."""
-    return target.popen.poll() is not None or _stop_asked(host, True)
+    has said it is stopping it. The target's final state, which the readers follow, comes
+    before the target's process exits, whoever ended it (a signal to the target, too), and the
+    host's line may trail: both are waited for, up to STOP_LINE_WAIT_S. A reader that exits
+    while the target goes on is one nobody asked to end."""
+    deadline = time.monotonic() + STOP_LINE_WAIT_S
+    while True:
+        if target.popen.poll() is not None or STAGE_STOP in host.stages or host.released:
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
 
 
 def _stop_asked(host: _Proc, target_ended: bool) -> bool:

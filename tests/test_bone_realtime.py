@@ -36,6 +36,7 @@ def groove(tmp_path_factory):
     return out, json.loads((out / "summary.json").read_text()), read_recording(out / "run.mcap")
 
 
+@pytest.mark.slow
 def test_the_recorder_took_every_sample_of_the_workpiece(groove):
     _out, summary, _rec = groove
     r = summary["recorder"]
@@ -45,6 +46,7 @@ def test_the_recorder_took_every_sample_of_the_workpiece(groove):
     assert 2 <= r["bone_updates"] <= r["workpiece_samples"] + 1
 
 
+@pytest.mark.slow
 def test_the_bone_is_in_the_scene_from_the_start_and_changes_at_5_hz(groove):
     _out, summary, rec = groove
     bone = rec.topics[ch.BONE_TOPIC]
@@ -61,6 +63,7 @@ def test_the_bone_is_in_the_scene_from_the_start_and_changes_at_5_hz(groove):
     assert min(sizes) < len(bone.messages[0].entities) / 4
 
 
+@pytest.mark.slow
 def test_the_last_bone_is_the_surface_of_the_workpiece_the_target_left(groove):
     out, _summary, rec = groove
     _, final, _ = read_workpiece(out / "workpiece.npz")

@@ -66,12 +66,23 @@ def _cli(argv: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "knee_ctl", *argv], capture_output=True, text=True, timeout=600, cwd=cwd, env=env)
 
 
+#: Commands whose case takes seconds (a run, a lockstep, a plot's imports), and those that take
+#: one: `make test` checks sim's and plot's -q and the middle ones' -q, the slow tests every flag.
+HEAVY = {"run", "sim", "reproduce", "registration-study", "plot", "report", "sweep"}
+MIDDLE = {"devices", "mesh-from-slices", "export", "breakaway", "identify", "stability"}
+QUICK_OF_HEAVY = {("sim", "-q"), ("plot", "-q")}
+
+
 def _params():
     for name, (_, mark) in CASES.items():
         for flag in ("-q", "-v", "--json"):
             if flag == "--json" and name not in JSON_COMMANDS:
                 continue
-            yield pytest.param(name, flag, marks=[mark] if mark else [], id=f"{name}{flag}")
+            marks = [mark] if mark else []
+            heavy = name in HEAVY and (name, flag) not in QUICK_OF_HEAVY
+            if (heavy or (name in MIDDLE and flag != "-q")) and SLOW not in marks:
+                marks.append(SLOW)
+            yield pytest.param(name, flag, marks=marks, id=f"{name}{flag}")
 
 
 @pytest.mark.parametrize("name, flag", list(_params()))
@@ -88,6 +99,7 @@ def test_quiet_verbose_and_json_on_each_command(tmp_path, run_folder, name, flag
         assert isinstance(value, (dict, list)) and value
 
 
+@pytest.mark.slow
 def test_json_keys_carry_units(tmp_path, run_folder):
     """A number's key names its unit (_mm, _s, _n, ...) or is a count; spot-checked on the
     commands whose results are physical."""

@@ -62,6 +62,7 @@ def test_user_text_is_printed_literally(tmp_path):
     assert code == 2 and "[b]t :x:.csv" in err and "'[red]:x:'" in err, err
 
 
+@pytest.mark.slow
 def test_sweep_resolves_out_to_an_absolute_path(tmp_path, monkeypatch):
     from knee_ctl.tools.sweep import sweep
 

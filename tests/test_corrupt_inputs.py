@@ -144,6 +144,7 @@ def base_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_malformed_inputs_of_every_kind_are_refused_cleanly(tmp_path_factory, base_run, capsys):
     counts: Counter = Counter()
     others: list[str] = []

@@ -80,6 +80,7 @@ def _linear_growth(mass: np.ndarray, kp: np.ndarray, kd: np.ndarray, ts2: float,
     return float(math.exp(np.polyfit(np.arange(len(half)), half, 1)[0]))
 
 
+@pytest.mark.slow
 @settings(max_examples=40)
 @given(
     theta1=hs.floats(-1.0, 1.0),

@@ -64,6 +64,7 @@ def test_a_lock_folder_others_can_write_is_refused(tmp_path, monkeypatch):
         claim_cpus(1, 0, "run A")
 
 
+@pytest.mark.slow
 @pytest.mark.realtime
 def test_a_second_run_at_once_is_refused_while_the_first_holds_its_cpus(tmp_path):
     if len(os.sched_getaffinity(0)) != 2:

@@ -129,6 +129,7 @@ def test_the_fast_measure_reads_as_the_exact_one_on_any_slot(kind, comp, h, dx, 
     _compare(measure_cut(g, final, con, comp, lattice_for(spec)), exact(g, final, con, comp), h)
 
 
+@pytest.mark.slow
 @settings(max_examples=20, deadline=None)
 @given(xy=st.lists(st.tuples(st.floats(-6e-3, 6e-3), st.floats(-6e-3, 6e-3)), min_size=1, max_size=12), layers=st.integers(1, 40))
 def test_a_closed_volume_measures_a_column_once_as_it_measures_each_point(xy, layers):

@@ -100,6 +100,7 @@ def groove(tmp_path_factory):
     return out, run_sim(resolved, resolved.duration_s, out)
 
 
+@pytest.mark.slow
 def test_export_writes_the_grooves_surface_with_the_summarys_deviation(groove, capsys):
     out, summary = groove
     assert main(["export", str(out), "--mesh", "ply"]) == 0
@@ -120,6 +121,7 @@ def test_export_writes_the_grooves_surface_with_the_summarys_deviation(groove, c
     assert len(stl.faces) == len(mesh.faces) and stl.volume == pytest.approx(mesh.volume, rel=1e-4)
 
 
+@pytest.mark.slow
 def test_export_without_flags_writes_the_mesh_of_a_folder_that_has_a_workpiece(groove, capsys):
     out, _ = groove
     (out / "cut.ply").unlink(missing_ok=True)
@@ -142,11 +144,13 @@ def test_write_mesh_refuses_another_format(tmp_path):
         write_mesh(mesh, tmp_path / "cut.obj")
 
 
+@pytest.mark.slow
 def test_summary_and_mesh_agree_with_the_folders_summary(groove):
     out, summary = groove
     assert json.loads((out / "summary.json").read_text())["cut"]["overcut_max_mm"] == summary["cut"]["overcut_max_mm"]
 
 
+@pytest.mark.slow
 def test_the_report_shows_the_cut_with_the_summarys_figures(groove):
     """cut.png: drawn from the cut surface's faces, its figures (in its PNG text, and in the
     report's caption) the summary's; the page embeds it."""

@@ -30,11 +30,13 @@ def _check(summary: dict, coverage: float) -> None:
     assert [e["cause"] for e in summary["safe_state_entries"]] == ["stop"], summary["safe_state_entries"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", FOAM_SHAPES)
 def test_a_small_foam_cut_under_modified_damping_is_within_a_millimetre(shape):
     _check(run_cut(scenario_data(shape, "damping", small=True)), DAMPING_COVERAGE)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", ("circle", "dome"))
 def test_a_small_foam_cut_under_implicit_force_control_is_within_a_millimetre(shape):
     _check(run_cut(scenario_data(shape, "implicit-joint", small=True)), IMPLICIT_COVERAGE)

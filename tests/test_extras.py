@@ -24,6 +24,7 @@ def _without(modules: list[str], argv: list[str], cwd: Path) -> subprocess.Compl
     return subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300, cwd=cwd)
 
 
+@pytest.mark.slow
 def test_a_sim_without_plots_is_whole_but_its_picture(tmp_path):
     r = _without(["matplotlib"], ["sim", "--duration", "0.05", "--out", str(tmp_path / "run")], tmp_path)
     assert r.returncode == 0, r.stderr

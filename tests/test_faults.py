@@ -64,6 +64,7 @@ def test_host_killed_target_goes_safe_within_its_watchdog(tmp_path):
         run.stop()
 
 
+@pytest.mark.slow
 def test_host_stalled_300ms_goes_safe_then_resumes_after_rearm(tmp_path):
     run = Run(tmp_path)
     try:
@@ -152,6 +153,7 @@ def test_every_command_of_the_runs_writer_is_validated_and_a_flood_is_counted(tm
     assert end.row[COL["cmd_seq"]] == first + flood - 1
 
 
+@pytest.mark.slow
 def test_no_process_but_the_runs_own_writes_a_service_and_a_stale_one_is_refused(tmp_path):
     """A second writer on command or handpiece is refused by iceoryx2 while the run's own lives;
     a writer that takes a free slot (hand without a live view; command after the host died,
@@ -213,6 +215,7 @@ def _run_cli(tmp_path, resolved: Resolved, duration: float):
         return None, e
 
 
+@pytest.mark.slow
 def test_deadman_release_at_2s_goes_safe_cuts_the_cutter_and_is_logged(tmp_path):
     r = _with(scenario.load(), peripherals__deadman=[[0.0, True], [2.0, False]])
     summary, err = _run_cli(tmp_path, r, 3.0)
@@ -233,6 +236,7 @@ def test_deadman_release_at_2s_goes_safe_cuts_the_cutter_and_is_logged(tmp_path)
     assert latency_ms >= 0.0
 
 
+@pytest.mark.slow
 def test_a_40N_push_trips_the_force_limit(tmp_path):
     r = _with(scenario.load(), hand__force_n=40.0)
     summary, err = _run_cli(tmp_path, r, 2.0)
@@ -242,6 +246,7 @@ def test_a_40N_push_trips_the_force_limit(tmp_path):
     print(f"\n[40 N push] force trip at {summary['safe_state_entries'][0]['time_s']:.3f} s")
 
 
+@pytest.mark.slow
 def test_the_next_run_starts_cleanly_after_a_killed_target(tmp_path):
     run = Run(tmp_path)
     run.wait_for(lambda s: s.time_s > 0.5, 15, "a running target")
@@ -267,6 +272,7 @@ def test_the_next_run_starts_cleanly_after_a_killed_target(tmp_path):
     assert _native.run_files(run.prefix) == [], "the next start cleaned them"
 
 
+@pytest.mark.slow
 def test_a_killed_handpiece_process_puts_the_target_in_the_safe_state_by_itself(tmp_path):
     """The target reads the handpiece service every tick: when the handpiece process dies,
     the service goes quiet and the target goes safe within its timeout, whatever the host's
@@ -300,6 +306,7 @@ def test_a_killed_handpiece_process_puts_the_target_in_the_safe_state_by_itself(
     assert report["intake"]["foreign_handpiece"] == forged
 
 
+@pytest.mark.slow
 def test_a_killed_run_leaves_readable_telemetry(tmp_path):
     """Every process of the run killed at once: the recorder's run.mcap keeps the ticks up to
     its last whole chunk (the host writes no file while it cycles)."""
@@ -334,6 +341,7 @@ def test_lockstep_force_and_position_trips(tmp_path):
     assert s["safe_state_entries"][0]["cause"] == "position"
 
 
+@pytest.mark.slow
 def test_a_dead_device_heartbeat_goes_safe(tmp_path):
     """The handpiece devices in their own process on a cross-process bus; SIGKILL them and the
     lost heartbeats take the robot to the safe state."""
@@ -364,6 +372,7 @@ def fault_rig_toml(kind: str, at_s: float) -> str:
     return f'{text}\n[fault_injection]\ninner_driver = "simulated-arm"\n[[fault_injection.fault]]\nkind = "{kind}"\nat_s = {at_s}\n{joint}'
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("kind", "cause"), [("encoder", "encoder"), ("amplifier", "amplifier"), ("communication", "rig_communication"), ("late-read", "rig_late")])
 def test_a_rig_fault_takes_the_target_process_to_the_safe_state_in_its_tick(tmp_path, kind, cause):
     """The fault-injection rig (a rig outside the simulator, chosen by name in the rig file)

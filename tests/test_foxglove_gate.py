@@ -77,6 +77,7 @@ def _advertised(url: str, origin: str | None = None) -> list[dict]:
     raise AssertionError("no advertise")
 
 
+@pytest.mark.slow
 def test_a_page_from_another_site_is_refused(viewer):
     url, _ = viewer
     with pytest.raises(InvalidStatus) as e:
@@ -84,12 +85,14 @@ def test_a_page_from_another_site_is_refused(viewer):
     assert e.value.response.status_code == 403 and b"Origin" in e.value.response.body
 
 
+@pytest.mark.slow
 def test_the_foxglove_app_and_a_client_that_is_no_browser_get_in(viewer):
     url, _ = viewer
     assert any(c["topic"] == "/knee/state" for c in _advertised(url))
     assert any(c["topic"] == "/knee/state" for c in _advertised(url, origin="https://app.foxglove.dev"))
 
 
+@pytest.mark.slow
 def test_a_foreign_host_is_refused(viewer):
     url, _ = viewer
     port = int(url.rsplit(":", 1)[1])
@@ -98,6 +101,7 @@ def test_a_foreign_host_is_refused(viewer):
         assert s.recv(4096).startswith(b"HTTP/1.1 403")
 
 
+@pytest.mark.slow
 def test_a_viewer_gets_in_while_every_place_is_held_by_clients_that_do_not_read(viewer):
     url, _ = viewer
     with contextlib.ExitStack() as held:

@@ -43,6 +43,7 @@ def _ports(text: str) -> list[int]:
     return [int(m) for m in re.findall(r"ws://127\.0\.0\.1:(\d+)", text)]
 
 
+@pytest.mark.slow
 def test_two_concurrent_foxglove_runs_each_serve_their_own_port(tmp_path):
     scenario = _unpinned(tmp_path)
     runs = [_start(scenario, tmp_path / f"run{i}") for i in range(2)]
@@ -56,6 +57,7 @@ def test_two_concurrent_foxglove_runs_each_serve_their_own_port(tmp_path):
     print(f"\n[two --foxglove runs] ports {ports[0][0]} and {ports[1][0]}; {notes[0] if notes else 'no collision: 8765 was not free for either'}")
 
 
+@pytest.mark.slow
 def test_the_default_port_taken_gives_way_to_a_free_one_with_a_note(tmp_path):
     with socket.socket() as busy:
         busy.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

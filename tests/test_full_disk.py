@@ -55,6 +55,7 @@ def test_a_disk_too_small_for_the_run_refuses_it_in_one_line(tmp_path):
     print(f"\n[2 MB tmpfs] {next(line for line in r.stderr.splitlines() if 'MB free' in line)}")
 
 
+@pytest.mark.slow
 def test_a_disk_that_fills_during_the_run_stops_the_recording_cleanly_and_says_what_was_lost(tmp_path):
     with _tmpfs(tmp_path / "disk", "64m") as disk:
         out = disk / "run"

@@ -107,6 +107,7 @@ def test_a_long_run_s_host_does_not_grow_with_its_length(tmp_path) -> None:
     assert long - short < 4.0, (short, long)
 
 
+@pytest.mark.slow
 @pytest.mark.realtime
 def test_a_run_without_a_recording_has_the_host_s_figures(tmp_path) -> None:
     """No recorder (its cost's benchmark): the summary's counts are the host's, its percentiles

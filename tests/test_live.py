@@ -98,6 +98,7 @@ def _post(base, path, body, token=None):
         return e.code, json.loads(e.read())
 
 
+@pytest.mark.slow  # a real run driven in headless Chromium
 def test_drag_the_cutter_and_draw_a_constraint_in_a_browser(tmp_path):
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By

@@ -67,6 +67,7 @@ def test_a_material_scenario_shows_the_material_removed_and_eq_618s_the_path():
     assert removed_region(load(scenarios / "default.toml")) is None
 
 
+@pytest.mark.slow
 def test_a_live_run_shows_the_groove_the_mouse_cut_as_the_workpiece_has_it(tmp_path):
     """Real processes: the groove's run with --live, the mouse's hand (POST /api/hand) drags the
     cutter along the path; /api/cut's cells, each at its last depth, are the material the

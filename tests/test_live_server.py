@@ -260,6 +260,7 @@ def test_the_cut_region_is_served_whole_or_from_a_point(live):
     assert _request(server, "GET", "/api/cut?from=x")[0] == 400
 
 
+@pytest.mark.slow
 def test_the_host_swapped_the_drawing_in_and_the_run_ends_well(other_live):
     """A run of its own (no other test's drawing is needed): one drawing swapped in, then
     Ctrl-C ends the run with the live view attached; the host wrote the swap."""
@@ -287,6 +288,7 @@ def _raw(server, head: str) -> bytes:
     return got
 
 
+@pytest.mark.slow
 def test_connections_are_capped_and_idle_ones_closed(other_live):
     """LIVE_MAX_CONNECTIONS idle connections are held; one more without the run's token gets
     503 at once, while the page's own requests (the token in its header, its query, or the

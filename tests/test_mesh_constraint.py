@@ -86,6 +86,7 @@ def test_a_damaged_file_is_refused_for_what_it_is_before_it_is_parsed(tmp_path: 
         M.load_mesh(tmp_path / "claims.ply", 1e-3)
 
 
+@pytest.mark.slow
 def test_table_against_exact_distance(tmp_path: Path, ball_stl: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("KNEE_CTL_CACHE_DIR", str(tmp_path / "cache"))
     c = M.build_mesh_constraint(_spec(ball_stl))
@@ -109,6 +110,7 @@ def test_table_against_exact_distance(tmp_path: Path, ball_stl: Path, monkeypatc
             assert np.dot(q.normal, radial) > 0.99
 
 
+@pytest.mark.slow
 def test_cache_is_used_and_checked(tmp_path: Path, ball_stl: Path) -> None:
     cache = tmp_path / "cache"
     mesh = M.load_mesh(ball_stl, 1e-3)
@@ -138,6 +140,7 @@ def test_scenario_refuses_a_bad_mesh(tmp_path: Path) -> None:
         scenario.load(tmp_path / "s.toml")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["pocket", "bone"])
 def test_example_runs_in_lockstep(name: str, tmp_path: Path) -> None:
     out = tmp_path / name
@@ -166,6 +169,7 @@ def test_shipped_meshes_are_the_scripts() -> None:
         assert np.max(np.abs(sdf(np.asarray(mesh.vertices)))) < 0.1
 
 
+@pytest.mark.slow
 def test_mesh_from_slices_agrees(tmp_path: Path) -> None:
     text = """
 [constraint]

@@ -54,6 +54,7 @@ def _grid(res) -> tuple[r.GridConfig, np.ndarray]:
     return w, np.fromfile(w.file, dtype=np.uint8).reshape(w.dims)
 
 
+@pytest.mark.slow
 def test_the_shipped_mesh_voxelises_to_its_volume_and_its_shell_in_the_rigs_file():
     res = load(SCENARIOS / "bone_mesh.toml")
     w, materials = _grid(res)
@@ -233,6 +234,7 @@ def test_knee_ctl_sim_refuses_an_open_mesh_with_exit_2_and_one_line(tmp_path):
     assert not (tmp_path / "run" / "summary.json").exists()
 
 
+@pytest.mark.slow
 def test_the_registration_study_refuses_a_mesh_workpiece_with_exit_2(tmp_path):
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):

@@ -6,7 +6,10 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
 
+
+@pytest.mark.slow
 def test_the_stub_matches_the_extension():
     r = subprocess.run([sys.executable, "-m", "mypy.stubtest", "knee_ctl._native"], capture_output=True, text=True, timeout=240)
     assert r.returncode == 0, r.stdout + r.stderr

@@ -69,6 +69,7 @@ def chains(draw):
     return v, draw(st.booleans()) and len(v) >= 3
 
 
+@pytest.mark.slow
 @settings(max_examples=120, deadline=None)
 @given(chains(), st.data())
 def test_the_index_finds_the_brute_forces_distance(chain, data):
@@ -127,6 +128,7 @@ def _volume_points(data, reach_m: float, z: tuple[float, float]) -> np.ndarray:
     return np.column_stack((xy, rng.uniform(z[0] - 0.01, z[1] + 0.01, 300)))
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(star_points(), st.data())
 def test_a_closed_volume_measures_as_the_brute_force(points, data):

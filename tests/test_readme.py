@@ -4,6 +4,8 @@ scenario reference names every field, every command is documented, every link re
 import re
 from pathlib import Path
 
+import pytest
+
 from knee_ctl.cli.main import build_parser
 from knee_ctl.wire.layout_table import markdown
 
@@ -74,6 +76,7 @@ def test_the_readme_is_a_front_door():
     assert size < README_MAX_BYTES, f"README.md is {size} bytes; move detail into docs/ (at most {README_MAX_BYTES})"
 
 
+@pytest.mark.slow
 def test_every_scenario_field_is_documented():
     """Each field the shipped scenarios give, for every shipped scenario and every strategy, is
     named in the scenario reference (docs/scenario.md, generated from the schema), in the row

@@ -37,6 +37,7 @@ def test_run_with_two_processes(tmp_path):
     assert ps.stdout.strip() == "", f"a process of the run is still alive: {ps.stdout}"
 
 
+@pytest.mark.slow
 def test_the_processes_of_a_run_are_one_per_role_and_a_reader_left_attached_does_not_fail_it(tmp_path):
     """The target, host and handpiece run as their own processes; a reader (here this test's
     own port) still attached when the run ends changes nothing of how it ends."""
@@ -103,6 +104,7 @@ def test_a_bad_scenario_fails_before_anything_starts(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_a_dead_target_fails_the_run_with_a_clear_message(tmp_path):
     """SIGKILL the target mid-run: knee-ctl run reports it and exits non-zero; nothing is left."""
     import os
@@ -133,6 +135,7 @@ def test_a_dead_target_fails_the_run_with_a_clear_message(tmp_path):
     assert _native.run_files(prefix) == []
 
 
+@pytest.mark.slow
 def test_the_target_process_writes_the_workpiece_after_its_loop_and_the_host_measures_the_cut(tmp_path):
     """The workpiece lives in the target process (the simulated rig's): once its loop has ended
     it writes workpiece.npz beside the configuration, and the host's summary measures the cut."""

@@ -41,6 +41,7 @@ JSON_TOPICS = {
 PROTO_TOPICS = {ch.SCENE_TOPIC: "foxglove.SceneUpdate", ch.TF_TOPIC: "foxglove.FrameTransforms", ch.LOG_TOPIC: "foxglove.Log"}
 
 
+@pytest.mark.slow
 def test_a_run_records_every_tick_and_cycle_on_one_epoch_clock(tmp_path, default_resolved):
     summary = run(default_resolved, 2.0, tmp_path)
     wall_start_ns = summary["target_start_epoch_ns"]
@@ -96,6 +97,7 @@ def _descendants(pid: int) -> list[int]:
     return [k for c in kids for k in (c, *_descendants(c))]
 
 
+@pytest.mark.slow
 def test_kill_of_the_launcher_keeps_the_recording_up_to_its_last_chunk(tmp_path):
     out = tmp_path / "run"
     launched_ns = time.time_ns()
@@ -141,6 +143,7 @@ def test_kill_of_the_launcher_keeps_the_recording_up_to_its_last_chunk(tmp_path)
     print(f"killed: {len(ticks)} ticks recovered (0 to {ticks[-1]}), {rec.count(ch.CYCLE_TOPIC)} cycles; the reader stopped at: {rec.cut}")
 
 
+@pytest.mark.slow
 def test_foxglove_clients_receive_the_channels_live(tmp_path, default_resolved):
     from websockets.sync.client import connect
 
@@ -180,6 +183,7 @@ def test_foxglove_clients_receive_the_channels_live(tmp_path, default_resolved):
     assert result.get("recorder", {}).get("final")
 
 
+@pytest.mark.slow
 def test_a_constraint_drawn_in_the_live_view_becomes_the_recorded_scenes_boundary(tmp_path, default_resolved):
     """A real run with the live view: a curve drawn over its API mid-run, swapped in by the
     host; the recorder (its own process, reading the drawing from the DPM) draws the new

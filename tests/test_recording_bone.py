@@ -81,6 +81,7 @@ def groove(tmp_path_factory):
     return out, summary, read_recording(out / "run.mcap")
 
 
+@pytest.mark.slow
 def test_the_bone_is_in_the_scene_from_the_start_and_changes_at_5_hz(groove):
     out, _summary, rec = groove
     bone = rec.topics[ch.BONE_TOPIC]
@@ -102,6 +103,7 @@ def test_the_bone_is_in_the_scene_from_the_start_and_changes_at_5_hz(groove):
     assert min(sizes) < len(first.entities) / 4
 
 
+@pytest.mark.slow
 def test_the_last_bone_is_the_final_surface_coloured_by_the_cuts_deviation(groove):
     out, summary, rec = groove
     last = rec.topics[ch.BONE_TOPIC].messages[-1]
@@ -120,6 +122,7 @@ def test_the_last_bone_is_the_final_surface_coloured_by_the_cuts_deviation(groov
     assert (~grey).sum() == round(c["cut_surface_mm2"] / c["measure"]["voxel_mm"] ** 2)
 
 
+@pytest.mark.slow
 def test_the_cutting_force_and_removal_rate_are_channels(groove):
     out, summary, rec = groove
     msgs = rec.messages(ch.CUTTING_TOPIC)
@@ -134,6 +137,7 @@ def test_the_cutting_force_and_removal_rate_are_channels(groove):
     assert msgs[-1]["removed_mm3"] == pytest.approx(summary["cut"]["removed_mm3"], rel=0.01)
 
 
+@pytest.mark.slow
 def test_the_bone_in_lockstep_is_a_function_of_the_scenario_and_seed(groove, tmp_path):
     """Another run of the same scenario records the same bone at the same target times."""
     _out, _, rec = groove
@@ -150,6 +154,7 @@ def test_the_bone_in_lockstep_is_a_function_of_the_scenario_and_seed(groove, tmp
         assert [len(e.triangles[0].points) for e in a.entities] == [len(e.triangles[0].points) for e in b.entities]
 
 
+@pytest.mark.slow
 def test_the_bone_as_a_viewer_holds_it_is_the_grids_surface(groove, tmp_path):
     """Mid-run, the tiles held (entities applied, deletions taken) are the surface of the grid
     the rig had then, to the update before; at the end, the final surface alone."""

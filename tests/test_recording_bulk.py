@@ -49,6 +49,7 @@ def test_state_messages_in_bulk_read_back_as_the_python_encoders(rows, with_arm)
     _same(ch.state_messages(rows, arm), ch._state_messages_python(rows, arm))
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(st.integers(1, 5).flatmap(lambda n: arrays(np.float64, (n, len(COMMAND_FIELDS)), elements=_ints)), st.data())
 def test_command_messages_in_bulk_read_back_as_one_by_one(vectors, data):

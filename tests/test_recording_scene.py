@@ -77,6 +77,7 @@ def test_the_joint_frames_compose_to_the_cutter(recorded, default_resolved):
         assert np.allclose([x, y, z], arm.forward(states[ns]["q"]), atol=1e-12)
 
 
+@pytest.mark.slow
 def test_the_picture_of_the_scene_matches_the_telemetry(recorded, tmp_path):
     out, _ = recorded
     figures = draw_scene(out / "run.mcap", tmp_path / "scene.png")

@@ -43,6 +43,7 @@ def test_paired_landmarks_give_the_transform_exactly():
     assert target_error(t, TRUE, SURFACE.points_m)[0] < 1e-12
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(
     rot=st.lists(st.floats(-5.0, 5.0), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) <= 5.0),

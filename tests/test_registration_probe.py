@@ -77,6 +77,7 @@ def touched():
     return res, truth, aims, got
 
 
+@pytest.mark.slow
 def test_a_touched_point_lies_on_the_true_surface_within_the_bound(touched):
     _, truth, aims, got = touched
     assert got.met[:4].all(), got.met
@@ -90,11 +91,13 @@ def test_a_touched_point_lies_on_the_true_surface_within_the_bound(touched):
     assert got.seconds > 0 and got.figures["captured"] == 4
 
 
+@pytest.mark.slow
 def test_a_touch_that_meets_nothing_captures_nothing(touched):
     _, _, _, got = touched
     assert not got.met[4] and np.isnan(got.centres_m[4]).all()
 
 
+@pytest.mark.slow
 def test_the_rule_does_not_fire_in_free_air(touched):
     """The touch in the air is a whole touch in free air: carried up, over and down, settled,
     50 mm of approach, the turn back and the retract. The rule never fires, though the force
@@ -142,6 +145,7 @@ def registered(tmp_path_factory):
     return res, run_sim(res, res.duration_s, tmp_path_factory.mktemp("probed"))
 
 
+@pytest.mark.slow
 def test_an_arm_registered_run_passes_and_keeps_its_fields(registered):
     _, summary = registered
     reg = summary["registration"]
@@ -155,6 +159,7 @@ def test_an_arm_registered_run_passes_and_keeps_its_fields(registered):
     assert "cut" in summary
 
 
+@pytest.mark.slow
 def test_the_cutter_stays_off_while_probing_and_runs_once_passed():
     res = load(None, _scenario())
     registered: dict = {}
@@ -165,6 +170,7 @@ def test_the_cutter_stays_off_while_probing_and_runs_once_passed():
     assert tel[0, COL["time_s"]] >= registered["outcome"].summary["touch_s"] - 0.01
 
 
+@pytest.mark.slow
 def test_an_arm_refusal_keeps_the_cutter_disarmed():
     res = load(None, _scenario(fit_rms_max_mm=0.001))
     registered: dict = {}

@@ -36,6 +36,7 @@ def registered(tmp_path_factory):
     return res, run_sim(res, res.duration_s, out), out
 
 
+@pytest.mark.slow
 def test_a_registered_run_finds_the_bone_within_half_a_millimetre(registered):
     _, summary, _ = registered
     reg = summary["registration"]
@@ -48,6 +49,7 @@ def test_a_registered_run_finds_the_bone_within_half_a_millimetre(registered):
     assert "cut" in summary
 
 
+@pytest.mark.slow
 def test_the_run_moves_the_plan_by_the_fit():
     res = load(None, _scenario())
     registered: dict = {}
@@ -61,6 +63,7 @@ def test_the_run_moves_the_plan_by_the_fit():
     np.testing.assert_allclose(interp.constraint.origin, c.translation_m, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_a_refused_registration_keeps_the_cutter_disarmed():
     """The safety rule: a fit outside the scenario's bounds is refused in one line, and the
     cutter is never powered in the run, whatever the handpiece asks."""
@@ -74,6 +77,7 @@ def test_a_refused_registration_keeps_the_cutter_disarmed():
     assert not np.any(tel[:, COL["flags"]].astype(int) & CUTTER_ON)
 
 
+@pytest.mark.slow
 def test_the_cutter_runs_when_registration_passes():
     res = load(None, _scenario())
     tel, _, _ = simulate(res, 0.2, registered={})
@@ -85,6 +89,7 @@ def test_registration_needs_a_bone():
         load(None, {"registration": {}})
 
 
+@pytest.mark.slow
 def test_a_bump_after_the_fit_is_found_stale_at_the_checkpoint_and_redone():
     """A loose clamp: the bone moves 2 mm after the first fit. Its checkpoint, touched after
     the fit, lies about 2 mm from where the fit puts it: refused (the cutter stays disarmed),
@@ -101,6 +106,7 @@ def test_a_bump_after_the_fit_is_found_stale_at_the_checkpoint_and_redone():
     assert outcome.passed and interp.config.cutter
 
 
+@pytest.mark.slow
 def test_a_stale_registration_leaves_the_cutter_disarmed_until_redone_passes():
     """The same bump, with a bound the redone fit cannot meet: the cutter is never armed."""
     res = load(None, _scenario(bump_translation_mm=[2.0, 0.0, 0.0], fit_rms_max_mm=0.001))
@@ -110,6 +116,7 @@ def test_a_stale_registration_leaves_the_cutter_disarmed_until_redone_passes():
     assert not interp.config.cutter
 
 
+@pytest.mark.slow
 def test_knee_ctl_sweep_varies_the_registrations_points_and_tabulates_its_figures(tmp_path):
     from importlib import resources
     from pathlib import Path
@@ -124,6 +131,7 @@ def test_knee_ctl_sweep_varies_the_registrations_points_and_tabulates_its_figure
     assert "registration_tre_max_mm" in (tmp_path / "sweep.csv").read_text().splitlines()[0]
 
 
+@pytest.mark.slow
 def test_the_report_shows_the_registration_and_where_its_error_falls_on_the_plan(registered):
     from knee_ctl.run_folder.registration_plot import FILE_NAME, error_field
     from knee_ctl.run_folder.report import verdicts, write_report

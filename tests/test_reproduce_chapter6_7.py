@@ -25,7 +25,26 @@ DIFFERS: dict[str, str] = {
 #: Entries that do not pass, with their cause measured in the same check (status "known difference").
 KNOWN = {"fig6.4", "fig6.5", "fig6.6", "fig6.9", "fig6.10", "fig6.15-error", "fig7.21-error", "fig7.23-error"}
 #: Direction checks pair 8 or 32 seeds (16–64 lockstep runs, ~0.3 s each): the full suite.
-SLOW = {"ch7.kf-limit", "fig6.5", "fig6.6", "fig6.7-6.8", "fig6.9", "ch6.ts1-delay", "fig6.12-6.14", "fig6.15", "fig6.15-error", "fig6.16", "fig6.17", "fig7.21", "fig7.21-error", "fig7.23-error"}
+SLOW = {
+    "ch7.kf-limit",
+    "ch7.safeguards",
+    "ch6.ts1-stable",
+    "fig6.5",
+    "fig6.6",
+    "fig6.7-6.8",
+    "fig6.9",
+    "ch6.ts1-delay",
+    "fig6.12-6.14",
+    "fig6.15",
+    "fig6.15-error",
+    "fig6.16",
+    "fig6.17",
+    "fig7.16-7.19",
+    "fig7.21",
+    "fig7.21-error",
+    "fig7.23-error",
+    "fig7.29-7.30",
+}
 
 
 def _params():
@@ -84,6 +103,7 @@ def test_a_host_period_of_ts1_5_ms_over_ts2_2_ms_alternates_3_and_2_ticks():
     assert list(tel[ticks[1:9], COL["tick"]].astype(int)) == [1, 4, 6, 9, 11, 14, 16, 19]
 
 
+@pytest.mark.slow
 def test_report_has_the_figures_the_kinds_and_the_corrections(tmp_path):
     from knee_ctl.thesis.reproduce import run
 
@@ -140,6 +160,7 @@ def test_the_circle_and_the_rectangle_fail_outside_their_bands(monkeypatch):
     assert chapter7.fig7_12(seeds=(1, 2, 3))["status"] == "FAIL"
 
 
+@pytest.mark.slow
 def test_the_cartesian_gain_checks_fail_without_their_effect(monkeypatch):
     """Figs. 7.16–7.19 and the safeguards: with Fig. 7.18's gains put in for Fig. 7.16's there is
     no drop to cure, and both checks fail."""

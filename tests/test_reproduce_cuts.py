@@ -20,10 +20,12 @@ def _ok(r: dict) -> None:
     assert r["pass"] and r["status"] == "pass", r
 
 
+@pytest.mark.slow
 def test_the_foam_resists_a_6_mm_s_down_cut_with_about_1_5_n():
     _ok(cuts.foam_force())
 
 
+@pytest.mark.slow
 def test_the_bones_resistance_rises_drops_at_break_through_and_is_higher_at_12_mm_s():
     _ok(cuts.bone_shape(seeds=SEEDS))
     _ok(cuts.bone_speed(seeds=SEEDS))
@@ -31,10 +33,12 @@ def test_the_bones_resistance_rises_drops_at_break_through_and_is_higher_at_12_m
     print("6 mm/s, N at 0-0.2, 0.4-0.8, 1.2-1.6, 2-3 mm:", [round(cuts._band(tr, a, b), 2) for a, b in ((0, 0.2), (0.4, 0.8), (1.2, 1.6), (2.0, 3.0))])
 
 
+@pytest.mark.slow
 def test_the_hardest_tissue_at_working_speed_stays_under_9_n():
     _ok(cuts.nine_newtons(seeds=SEEDS))
 
 
+@pytest.mark.slow  # it runs the 9 N rule's cuts again under a lowered rule
 def test_the_checks_fail_outside_their_tolerance(monkeypatch):
     monkeypatch.setattr(cuts, "FOAM_BAND_N", (0.1, 0.2))
     assert cuts.foam_force()["status"] == "FAIL"

@@ -70,6 +70,7 @@ def test_sigterm_to_the_launcher_is_the_safe_stop_of_ctrl_c(tmp_path):
     assert _left(prefix) == ([], [])
 
 
+@pytest.mark.slow
 def test_a_burst_of_ctrl_c_wherever_it_lands_still_ends_with_the_hosts_summary(tmp_path):
     """Ctrl-C pressed again and again: each lands wherever the launcher is in its loop (reading
     the host, drawing progress, watching the roles), and the run still ends as one Ctrl-C ends it."""
@@ -88,6 +89,7 @@ def test_a_burst_of_ctrl_c_wherever_it_lands_still_ends_with_the_hosts_summary(t
     assert _left(prefix) == ([], [])
 
 
+@pytest.mark.slow
 def test_sigkill_to_the_launcher_leaves_no_process_and_no_file_of_the_run(tmp_path):
     out = tmp_path / "run"
     launcher = _launch(out)
@@ -125,6 +127,7 @@ def _reaper_pid(prefix: str) -> int:
     return int(ps[0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("role", "sig", "named"),
     [
@@ -156,6 +159,7 @@ def test_a_child_the_launcher_did_not_stop_is_named_and_the_run_fails(tmp_path, 
     print(f"\n[{role} {sig.name}] exit {launcher.returncode}: {summary['failures']}")
 
 
+@pytest.mark.slow
 def test_a_killed_host_still_leaves_a_summary_from_the_recording(tmp_path):
     out = tmp_path / "run"
     launcher = _launch(out)

@@ -89,6 +89,7 @@ def test_every_strategy_keeps_the_cutter_inside(name, tmp_path):
     assert [e["cause"] for e in s["safe_state_entries"]] == ["stop"]
 
 
+@pytest.mark.slow
 def test_modified_damping_is_more_accurate_than_implicit_control(tmp_path):
     """6.2.2 / 7.4: modified damping keeps the cutter nearer the boundary than implicit control."""
     implicit = run_sim(copy.deepcopy(scenario.load()), 4.0, tmp_path / "implicit")

@@ -391,6 +391,7 @@ def _exact_past_boundary_mm(run: Path, resolved: Any) -> tuple[np.ndarray, np.nd
     return -trimesh.proximity.signed_distance(mesh, local) * 1e3, local
 
 
+@pytest.mark.slow
 def test_a_planted_table_is_refused_end_to_end(pocket_cache: dict[str, Any], tmp_path: Path) -> None:
     """knee-ctl sim with the tester's forgery planted, signed with the key: the run refuses it in
     one line, rebuilds, and its max_penetration_mm is the mesh's exact figure; the table's
@@ -422,6 +423,7 @@ def test_a_planted_table_is_refused_end_to_end(pocket_cache: dict[str, Any], tmp
     print(f"max_penetration_mm {summary['max_penetration_mm']} (trimesh on the mesh: {past.max():.4f}; the genuine table: {table_mm.max():.4f}; largest tick difference within 2 mm {worst:.4f})")
 
 
+@pytest.mark.slow
 def test_a_table_that_steers_cannot_make_the_summary_lie(pocket_cache: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A forgery that shifts the whole table (coarse nodes too) used as if it had escaped the
     check (no nodes drawn): the cutter goes millimetres past the boundary, as the forged table

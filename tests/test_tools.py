@@ -210,6 +210,7 @@ def _check_rows(rows: list[dict], out: Path) -> None:
     assert all(r["safe_state_causes"].endswith("stop") for r in table)
 
 
+@pytest.mark.slow
 def test_sweep_local_processes(tmp_path):
     seen = []
     rows = sweep(None, GRID, 0.5, 2, tmp_path, progress=lambda done, total, row: seen.append((done, total)))
@@ -222,6 +223,7 @@ def test_sweep_local_processes(tmp_path):
     assert rows[1]["mean_free_zone_speed_mm_s"] > rows[0]["mean_free_zone_speed_mm_s"]
 
 
+@pytest.mark.slow
 def test_sweep_on_a_dask_cluster(tmp_path):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:

@@ -32,6 +32,7 @@ def _run(tmp_path, strategy: str, wall: bool):
     return summary, load_telemetry(out)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["implicit-joint", "implicit-cartesian", "damping"])
 def test_the_wall_keeps_the_cutter_within_a_tenth_of_a_millimetre(tmp_path, strategy):
     """Eq. 6.17's hand pushing out along the 20 mm circle: with the wall, at most 0.1 mm past
@@ -58,6 +59,7 @@ def test_the_wall_keeps_the_cutter_within_a_tenth_of_a_millimetre(tmp_path, stra
 WALL_SCENARIO = str(resources.files("knee_ctl").joinpath("scenarios", "wall.toml"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["implicit-joint", "implicit-cartesian", "damping"])
 def test_with_its_friction_compensation_the_wall_slides_no_slower_than_without_it(tmp_path, strategy):
     """The issue's goal on the shipped wall scenario, whose friction compensation works in
@@ -195,6 +197,7 @@ def test_the_model_bends_with_the_boundary_along_the_slide(speed):
     assert worst_circle < 0.2 * worst_plane + 2e-6
 
 
+@pytest.mark.slow
 def test_the_wall_takes_up_the_hands_measured_push_at_its_plane(tmp_path):
     """Eq. 5.39's feed-forward at the inner rate ([wall] hand_force_share): a spring alone
     holds eq. 6.17's outward push F only F/k past the plane; taking up the measured push moves

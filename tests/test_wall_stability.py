@@ -81,7 +81,8 @@ def replace_sampling(s: ws.Sampling, **kw) -> ws.Sampling:
     return ws.Sampling(**{**s.__dict__, **kw})
 
 
-@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+# bone.toml builds its mesh's distance table first (seconds): with the slow tests.
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.stem == "bone" else p for p in SCENARIOS], ids=lambda p: p.stem)
 def test_every_shipped_scenario_can_turn_its_wall_on(path):
     """Its [wall] as it stands (the defaults where it has none), enabled: stable with its gains."""
     import tomllib

@@ -13,8 +13,9 @@ grid is padded by an empty voxel on every side, so the surface closes where the 
 from __future__ import annotations
 
 import numpy as np
-from foxglove.messages import Color, Duration, Point3, SceneEntity, SceneEntityDeletion, SceneEntityDeletionType, SceneUpdate, TriangleListPrimitive
+from foxglove.messages import Color, Duration, SceneEntity, SceneEntityDeletion, SceneEntityDeletionType
 
+from knee_ctl.recording import scene_bytes
 from knee_ctl.recording.channels import BASE_FRAME
 from knee_ctl.recording.scene import timestamp
 
@@ -44,7 +45,7 @@ class BoneMesh:
         self.padded[1:-1, 1:-1, 1:-1] = materials
         self.blocks_shape = tuple(-(-(n + 1) // BLOCK) for n in self.shape)
         self.meshes: dict[tuple[int, int, int], Mesh] = {}
-        self._built: dict[tuple[int, int, int], SceneEntity] = {}
+        self._built: dict[tuple[int, int, int], bytes] = {}  # each tile's encoded entity
         self.remeshed = 0
         self._mesh_all()
 
@@ -56,7 +57,8 @@ class BoneMesh:
         """The blocks in [lo, hi) (block indices) meshed by one marching cubes over them (its
         per-call cost is most of a block's), each triangle given to the block of the cell it
         lies in (its centroid's); with `only`, just those blocks are replaced (the others in the
-        box are as they were)."""
+        box are as they were). The triangles are split into blocks at once, not block by block:
+        a block's vertices are those its triangles use, in index order."""
         from skimage.measure import marching_cubes
 
         v0 = lo * BLOCK
@@ -73,22 +75,29 @@ class BoneMesh:
         nb = np.array(self.blocks_shape, dtype=np.int64)
         key = (block[:, 0] * nb[1] + block[:, 1]) * nb[2] + block[:, 2]
         order = np.argsort(key, kind="stable")
-        keys, starts = np.unique(key[order], return_index=True)
+        tkey, tris = key[order], tris[order]
+        keys, starts = np.unique(tkey, return_index=True)
         ends = np.append(starts[1:], len(order))
-        for k, a, e in zip(keys.tolist(), starts.tolist(), ends.tolist(), strict=True):
+        # Each (block, vertex) pair once, sorted: a block's vertices, and each corner's index among them.
+        nv = len(verts)
+        pairs, corner = np.unique(np.repeat(tkey, 3) * nv + tris.reshape(-1), return_inverse=True)
+        vstarts = np.searchsorted(pairs // nv, keys)
+        vends = np.append(vstarts[1:], len(pairs))
+        used = pairs % nv
+        positions, materials = self._vertices(verts)
+        for k, a, e, va, ve in zip(keys.tolist(), starts.tolist(), ends.tolist(), vstarts.tolist(), vends.tolist(), strict=True):
             b = (k // (nb[1] * nb[2]), (k // nb[2]) % nb[1], k % nb[2])
             if only is not None and b not in only:
                 continue
-            t = tris[order[a:e]]
-            used, local = np.unique(t, return_inverse=True)
-            self.meshes[b] = self._block_mesh(verts[used], local.reshape(-1, 3))
+            u = used[va:ve]
+            self.meshes[b] = (positions[u], (corner[3 * a : 3 * e] - va).reshape(-1, 3), materials[u])
 
-    def _block_mesh(self, u: np.ndarray, tris: np.ndarray) -> Mesh:
-        """A block's mesh from vertices at padded indices `u`: base-frame positions and each
-        vertex's material (it lies halfway between a solid voxel and an empty one: the solid one's)."""
+    def _vertices(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Vertices at padded indices `u`: base-frame positions and each vertex's material (it
+        lies halfway between a solid voxel and an empty one: the solid one's)."""
         a, c = np.floor(u).astype(int), np.ceil(u).astype(int)
         ma, mc = self.padded[a[:, 0], a[:, 1], a[:, 2]], self.padded[c[:, 0], c[:, 1], c[:, 2]]
-        return self.origin_m + (u - 1 + 0.5) * self.voxel_m, tris.astype(np.int64), np.where(ma != 0, ma, mc)
+        return self.origin_m + (u - 1 + 0.5) * self.voxel_m, np.where(ma != 0, ma, mc)
 
     def update(self, materials: np.ndarray) -> set[tuple[int, int, int]]:
         """Takes the grid as it is now; re-meshes the blocks whose cells it changed and returns
@@ -118,7 +127,8 @@ class BoneMesh:
         return {(b[0] // TILE, b[1] // TILE, b[2] // TILE) for b in self.meshes}
 
     def tile_mesh(self, t: tuple[int, int, int]) -> Mesh | None:
-        parts = [m for b, m in sorted(self.meshes.items()) if (b[0] // TILE, b[1] // TILE, b[2] // TILE) == t]
+        """The tile's blocks' meshes as one, the blocks in index order."""
+        parts = [m for b in np.ndindex(TILE, TILE, TILE) if (m := self.meshes.get((t[0] * TILE + b[0], t[1] * TILE + b[1], t[2] * TILE + b[2]))) is not None]
         if not parts:
             return None
         offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
@@ -127,10 +137,10 @@ class BoneMesh:
     def vertex_count(self) -> int:
         return sum(len(m[0]) for m in self.meshes.values())
 
-    def entities(self, changed: set[tuple[int, int, int]], ns: int, everything: bool = False) -> tuple[list[SceneEntity], list[SceneEntityDeletion]]:
-        """The `changed` tiles' entities, built now in their materials' colours (a tile left
-        without a surface is deleted); with `everything`, every tile's, the others as they were
-        last built (an entity is built once per change: a point costs µs to make)."""
+    def entities(self, changed: set[tuple[int, int, int]], ns: int, everything: bool = False) -> tuple[list[bytes], list[SceneEntityDeletion]]:
+        """The `changed` tiles' entities (encoded), built now in their materials' colours (a
+        tile left without a surface is deleted); with `everything`, every tile's, the others as
+        they were last built (an entity is built once per change)."""
         t, forever = timestamp(ns), Duration(sec=0, nsec=0)
         gone = []
         for tile in sorted(changed):
@@ -142,16 +152,18 @@ class BoneMesh:
             verts, tris, mat = mesh
             kinds = np.unique(mat)
             if len(kinds) == 1:  # one material: one colour for the tile
-                tri = _triangles(verts, tris, None, _colour(int(kinds[0])))
+                tri = scene_bytes.triangle_list(verts, tris, _colour(int(kinds[0])))
             else:
-                tri = _triangles(verts, tris, [_colour(m) for m in mat.tolist()])
-            self._built[tile] = SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=tile_id(tile), lifetime=forever, triangles=[tri])
+                tri = scene_bytes.triangle_list(verts, tris, rgba=_RGBA[mat])
+            shell = SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=tile_id(tile), lifetime=forever)
+            self._built[tile] = scene_bytes.entity(shell, [tri])
         keys = sorted(self._built) if everything else sorted(k for k in changed if k in self._built)
         return [self._built[k] for k in keys], gone
 
-    def update_message(self, changed: set[tuple[int, int, int]], ns: int, everything: bool = False) -> SceneUpdate:
+    def update_message(self, changed: set[tuple[int, int, int]], ns: int, everything: bool = False) -> bytes:
+        """The ``SceneUpdate`` of `entities`, encoded."""
         entities, deletions = self.entities(changed, ns, everything)
-        return SceneUpdate(entities=entities, deletions=deletions)
+        return scene_bytes.scene_update(entities, deletions)
 
 
 def _colour(material: int) -> Color:
@@ -159,23 +171,23 @@ def _colour(material: int) -> Color:
     return Color(r=r, g=g, b=b, a=a)
 
 
-def _triangles(verts: np.ndarray, tris: np.ndarray, colours: list[Color] | None, colour: Color | None = None) -> TriangleListPrimitive:
-    points = [Point3(x=x, y=y, z=z) for x, y, z in verts.tolist()]
-    return TriangleListPrimitive(points=points, color=colour, colors=colours, indices=tris.reshape(-1).tolist())
+#: Each material code's colour, as rows of (r, g, b, a).
+_RGBA = np.array([MATERIAL_RGBA.get(m, _OTHER) for m in range(256)], dtype=float)
 
 
 def tile_id(tile: tuple[int, int, int]) -> str:
     return f"{BONE_PREFIX}{tile[0]},{tile[1]},{tile[2]}"
 
 
-def final_message(vertices_m: np.ndarray, triangles: np.ndarray, rgba: np.ndarray, tiles: set[tuple[int, int, int]], ns: int) -> SceneUpdate:
-    """The bone as the run left it, coloured per vertex (by the cut's distance past the plan):
-    one entity, FINAL_ID, replacing the `tiles` shown during the run (deleted by id)."""
+def final_message(vertices_m: np.ndarray, triangles: np.ndarray, rgba: np.ndarray, tiles: set[tuple[int, int, int]], ns: int) -> bytes:
+    """The bone as the run left it, coloured per vertex (by the cut's distance past the plan;
+    `rgba` 0-255): one entity, FINAL_ID, replacing the `tiles` shown during the run (deleted
+    by id); the ``SceneUpdate`` encoded."""
     t, forever = timestamp(ns), Duration(sec=0, nsec=0)
-    colours = [Color(r=r / 255, g=g / 255, b=b / 255, a=a / 255) for r, g, b, a in rgba.tolist()]
-    entity = SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=FINAL_ID, lifetime=forever, triangles=[_triangles(vertices_m, triangles, colours)])
+    shell = SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=FINAL_ID, lifetime=forever)
+    entity = scene_bytes.entity(shell, [scene_bytes.triangle_list(vertices_m, triangles, rgba=np.asarray(rgba, dtype=float) / 255)])
     deletions = [SceneEntityDeletion(timestamp=t, type=SceneEntityDeletionType.MatchingId, id=tile_id(x)) for x in sorted(tiles)]
-    return SceneUpdate(entities=[entity], deletions=deletions)
+    return scene_bytes.scene_update([entity], deletions)
 
 
 class BlockFeed:

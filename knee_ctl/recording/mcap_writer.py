@@ -19,7 +19,7 @@ import foxglove
 import numpy as np
 from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
-from foxglove.messages import Log, LogLevel
+from foxglove.messages import Log, LogLevel, SceneUpdate
 
 import knee_ctl
 from knee_ctl.config.resolved import Resolved
@@ -106,7 +106,8 @@ class Recording:
         self._swapped: list[tuple[int, Constraint]] = []
         self._every = {k: max(1, round(v / self.ts2_s)) for k, v in (("scene", SCENE_EVERY_S), ("static", STATIC_EVERY_S), ("cut", CUT_EVERY_S))}
         self.cutting_ch = json_channel(ch.CUTTING_TOPIC, ch.CUTTING_SCHEMA)
-        self.bone_ch = SceneUpdateChannel(ch.BONE_TOPIC, context=self.ctx)
+        # The bone's meshes are encoded in bulk (recording.scene_bytes): logged as bytes of the SDK's schema.
+        self.bone_ch = foxglove.Channel(ch.BONE_TOPIC, schema=SceneUpdate.get_schema(), message_encoding="protobuf", context=self.ctx)
         self.bone: BoneMesh | None = None
         self._bone_all_s = 0.0
         self.counts = {"states": 0, "cycles": 0, "commands": 0, "handpiece": 0, "can_frames": 0, "logs": 0, "cutting": 0, "bone_updates": 0}

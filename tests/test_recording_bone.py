@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from knee_ctl.config.scenario import load
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.recording import channels as ch
-from knee_ctl.recording.bone import BLOCK, FINAL_ID, BoneMesh
+from knee_ctl.recording.bone import BLOCK, FINAL_ID, BoneMesh, _changed
 from knee_ctl.recording.mcap_reader import read_recording
 from knee_ctl.run_folder.cut import Grid
 from knee_ctl.run_folder.cut_mesh import surface
@@ -71,6 +71,18 @@ def test_re_meshing_the_changed_blocks_gives_the_whole_grids_surface(seed, cuts)
         blocks = {tuple(b) for b in np.unique(np.vstack([(u - np.array(o)) // BLOCK for o in np.ndindex(2, 2, 2)]), axis=0)}
         assert bone.remeshed - before <= len(blocks)
         assert_same_surface(bone, Grid(now.copy(), g.origin_m, g.voxel_m))
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(1, 70), changes=st.lists(st.tuples(st.integers(0, 69), st.integers(0, 255)), max_size=12))
+def test_the_changed_voxels_are_found_word_by_word_and_in_the_tail(n, changes):
+    """The word-wise comparison finds every changed voxel, in the last partial word too."""
+    rng = np.random.default_rng(n)
+    was = rng.integers(0, 4, size=n).astype(np.uint8)
+    now = was.copy()
+    for i, v in changes:
+        now[i % n] = v
+    assert np.array_equal(_changed(was, now), np.flatnonzero(was != now))
 
 
 @pytest.fixture(scope="module")

@@ -43,6 +43,7 @@ class BoneMesh:
         # The padded grid: index u is voxel u − 1; cells' lower corners run over [0, n + 1).
         self.padded = np.zeros(tuple(n + 2 for n in self.shape), dtype=np.uint8)
         self.padded[1:-1, 1:-1, 1:-1] = materials
+        self._grid = np.array(materials, dtype=np.uint8, order="C")  # the grid unpadded, for `_changed`
         self.blocks_shape = tuple(-(-(n + 1) // BLOCK) for n in self.shape)
         self.meshes: dict[tuple[int, int, int], Mesh] = {}
         self._built: dict[tuple[int, int, int], bytes] = {}  # each tile's encoded entity
@@ -102,16 +103,15 @@ class BoneMesh:
     def update(self, materials: np.ndarray) -> set[tuple[int, int, int]]:
         """Takes the grid as it is now; re-meshes the blocks whose cells it changed and returns
         the tiles that hold them."""
-        inner = self.padded[1:-1, 1:-1, 1:-1]
-        diff = inner != materials
-        if not diff.any():
+        now = np.ascontiguousarray(materials, dtype=np.uint8)
+        if now.shape != self.shape:
+            raise ValueError(f"materials: a {now.shape} grid, this mesh's is {self.shape}")
+        changed = _changed(self._grid.reshape(-1), now.reshape(-1))
+        if len(changed) == 0:
             return set()
-        # The changed voxels, found in their box (argwhere over the whole grid costs more).
-        box = [np.nonzero(diff.any(axis=tuple(b for b in range(3) if b != a)))[0] for a in range(3)]
-        lo = np.array([x[0] for x in box])
-        crop = tuple(slice(int(x[0]), int(x[-1]) + 1) for x in box)
-        u = np.argwhere(diff[crop]) + lo + 1
-        inner[...] = materials
+        self._grid.reshape(-1)[changed] = now.reshape(-1)[changed]
+        u = np.column_stack(np.unravel_index(changed, self.shape)) + 1
+        self.padded[u[:, 0], u[:, 1], u[:, 2]] = now.reshape(-1)[changed]
         # The cells holding voxel u have their lower corner at u − o, o in {0, 1}³.
         nb = np.array(self.blocks_shape, dtype=np.int64)
         corners = np.vstack([(u - np.array(o)) // BLOCK for o in np.ndindex(2, 2, 2)])
@@ -164,6 +164,18 @@ class BoneMesh:
         """The ``SceneUpdate`` of `entities`, encoded."""
         entities, deletions = self.entities(changed, ns, everything)
         return scene_bytes.scene_update(entities, deletions)
+
+
+def _changed(was: np.ndarray, now: np.ndarray) -> np.ndarray:
+    """The flat indices where two uint8 grids differ, in order: compared 8 voxels to a word
+    first (a cut changes a few thousand voxels of 10⁶, and a byte-wise pass over the whole
+    grid and its box cost ms)."""
+    n8 = len(was) // 8 * 8
+    words = np.flatnonzero(was[:n8].view(np.uint64) != now[:n8].view(np.uint64))
+    idx = (words[:, None] * 8 + np.arange(8)).reshape(-1)
+    idx = np.concatenate([idx, np.arange(n8, len(was))])
+    out: np.ndarray = idx[was[idx] != now[idx]]
+    return out
 
 
 def _colour(material: int) -> Color:

@@ -72,7 +72,8 @@ class BoneMesh:
             return
         verts, tris, _, _ = marching_cubes(sub.astype(np.float32), level=0.5, gradient_direction="ascent", allow_degenerate=False)
         verts = verts + v0
-        block = np.floor(verts[tris].mean(axis=1)).astype(np.int64) // BLOCK
+        # The centroid as numpy's mean would sum it, without the (m, 3, 3) gather.
+        block = np.floor((verts[tris[:, 0]] + verts[tris[:, 1]] + verts[tris[:, 2]]) / 3).astype(np.int64) // BLOCK
         nb = np.array(self.blocks_shape, dtype=np.int64)
         key = (block[:, 0] * nb[1] + block[:, 1]) * nb[2] + block[:, 2]
         order = np.argsort(key, kind="stable")
@@ -84,14 +85,17 @@ class BoneMesh:
         pairs, corner = np.unique(np.repeat(tkey, 3) * nv + tris.reshape(-1), return_inverse=True)
         vstarts = np.searchsorted(pairs // nv, keys)
         vends = np.append(vstarts[1:], len(pairs))
-        used = pairs % nv
+        # Every block's vertices, materials and triangles (local indices) at once; a block's
+        # mesh is a slice of them.
         positions, materials = self._vertices(verts)
-        for k, a, e, va, ve in zip(keys.tolist(), starts.tolist(), ends.tolist(), vstarts.tolist(), vends.tolist(), strict=True):
-            b = (k // (nb[1] * nb[2]), (k // nb[2]) % nb[1], k % nb[2])
+        used = pairs % nv
+        points, kinds = positions[used], materials[used]
+        local = corner.reshape(-1, 3) - np.repeat(vstarts, ends - starts)[:, None]
+        index = zip(*(x.tolist() for x in (keys // (nb[1] * nb[2]), (keys // nb[2]) % nb[1], keys % nb[2])), strict=True)
+        for b, a, e, va, ve in zip(index, starts.tolist(), ends.tolist(), vstarts.tolist(), vends.tolist(), strict=True):
             if only is not None and b not in only:
                 continue
-            u = used[va:ve]
-            self.meshes[b] = (positions[u], (corner[3 * a : 3 * e] - va).reshape(-1, 3), materials[u])
+            self.meshes[b] = (points[va:ve], local[a:e], kinds[va:ve])
 
     def _vertices(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Vertices at padded indices `u`: base-frame positions and each vertex's material (it
@@ -128,11 +132,17 @@ class BoneMesh:
 
     def tile_mesh(self, t: tuple[int, int, int]) -> Mesh | None:
         """The tile's blocks' meshes as one, the blocks in index order."""
-        parts = [m for b in np.ndindex(TILE, TILE, TILE) if (m := self.meshes.get((t[0] * TILE + b[0], t[1] * TILE + b[1], t[2] * TILE + b[2]))) is not None]
-        if not parts:
-            return None
-        offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
-        return np.vstack([p[0] for p in parts]), np.vstack([p[1] + o for p, o in zip(parts, offsets, strict=True)]), np.concatenate([p[2] for p in parts])
+        return _joined([m for b in np.ndindex(TILE, TILE, TILE) if (m := self.meshes.get((t[0] * TILE + b[0], t[1] * TILE + b[1], t[2] * TILE + b[2]))) is not None])
+
+    def _tile_meshes(self, tiles: set[tuple[int, int, int]]) -> dict[tuple[int, int, int], Mesh | None]:
+        """``tile_mesh`` of each of `tiles`: many at once by one pass over the blocks."""
+        if len(tiles) < 8:
+            return {t: self.tile_mesh(t) for t in tiles}
+        parts: dict[tuple[int, int, int], list[Mesh]] = {t: [] for t in tiles}
+        for b in sorted(self.meshes):
+            if (got := parts.get((b[0] // TILE, b[1] // TILE, b[2] // TILE))) is not None:
+                got.append(self.meshes[b])
+        return {t: _joined(p) for t, p in parts.items()}
 
     def vertex_count(self) -> int:
         return sum(len(m[0]) for m in self.meshes.values())
@@ -143,8 +153,9 @@ class BoneMesh:
         they were last built (an entity is built once per change)."""
         t, forever = timestamp(ns), Duration(sec=0, nsec=0)
         gone = []
+        meshes = self._tile_meshes(changed)
         for tile in sorted(changed):
-            mesh = self.tile_mesh(tile)
+            mesh = meshes[tile]
             if mesh is None:
                 self._built.pop(tile, None)
                 gone.append(SceneEntityDeletion(timestamp=t, type=SceneEntityDeletionType.MatchingId, id=tile_id(tile)))
@@ -164,6 +175,14 @@ class BoneMesh:
         """The ``SceneUpdate`` of `entities`, encoded."""
         entities, deletions = self.entities(changed, ns, everything)
         return scene_bytes.scene_update(entities, deletions)
+
+
+def _joined(parts: list[Mesh]) -> Mesh | None:
+    """Block meshes as one (their vertices in turn, triangles re-indexed), or None for none."""
+    if not parts:
+        return None
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    return np.vstack([p[0] for p in parts]), np.vstack([p[1] + o for p, o in zip(parts, offsets, strict=True)]), np.concatenate([p[2] for p in parts])
 
 
 def _changed(was: np.ndarray, now: np.ndarray) -> np.ndarray:

@@ -33,8 +33,13 @@ def _varint(n: int) -> bytes:
     return bytes(out)
 
 
+def _head(field: int, payload: bytes) -> bytes:
+    """A length-delimited field's tag and length: the payload follows (joined once, not copied per level)."""
+    return _tag(field, _LEN) + _varint(len(payload))
+
+
 def _field(field: int, payload: bytes) -> bytes:
-    return _tag(field, _LEN) + _varint(len(payload)) + payload
+    return _head(field, payload) + payload
 
 
 def _doubles(field: int, rows: np.ndarray) -> bytes:
@@ -51,6 +56,8 @@ def _doubles(field: int, rows: np.ndarray) -> bytes:
     body = out[:, 2:].reshape(n, k, 9)
     body[:, :, 0] = (np.arange(1, k + 1) << 3) | _FIXED64
     body[:, :, 1:] = rows.view(np.uint8).reshape(n, k, 8)
+    if present.all():  # the common case (a vertex on no coordinate plane): every byte kept
+        return out.tobytes()
     keep = np.ones((n, 2 + 9 * k), dtype=bool)
     keep[:, 2:] = np.repeat(present, 9, axis=1)
     return out[keep].tobytes()
@@ -59,23 +66,23 @@ def _doubles(field: int, rows: np.ndarray) -> bytes:
 def triangle_list(vertices_m: np.ndarray, triangles: np.ndarray, colour: Color | None = None, rgba: np.ndarray | None = None) -> bytes:
     """A ``TriangleListPrimitive``: `vertices_m` (n, 3), `triangles` (m, 3) indices into them,
     one `colour` or a colour per vertex (`rgba` (n, 4), 0-1)."""
-    out = _doubles(_POINTS, np.asarray(vertices_m, dtype=float).reshape(-1, 3))
+    parts = [_doubles(_POINTS, np.asarray(vertices_m, dtype=float).reshape(-1, 3))]
     if colour is not None:
-        out += _field(_COLOR, colour.encode())
+        parts.append(_field(_COLOR, colour.encode()))
     if rgba is not None:
-        out += _doubles(_COLORS, np.asarray(rgba, dtype=float).reshape(-1, 4))
+        parts.append(_doubles(_COLORS, np.asarray(rgba, dtype=float).reshape(-1, 4)))
     idx = np.asarray(triangles).reshape(-1).astype("<u4").tobytes()
     if idx:
-        out += _field(_INDICES, idx)
-    return out
+        parts += [_head(_INDICES, idx), idx]
+    return b"".join(parts)
 
 
 def entity(shell: SceneEntity, triangle_lists: list[bytes]) -> bytes:
     """`shell` (a ``SceneEntity`` without triangles) with `triangle_lists` as its triangles:
     the field after every other the shell may hold but ``texts`` and ``models``."""
-    return shell.encode() + b"".join(_field(_TRIANGLES, t) for t in triangle_lists)
+    return b"".join([shell.encode(), *(x for t in triangle_lists for x in (_head(_TRIANGLES, t), t))])
 
 
 def scene_update(entities: list[bytes], deletions: list[SceneEntityDeletion]) -> bytes:
     """A ``SceneUpdate`` of encoded entities (``entity``) and deletions."""
-    return b"".join(_field(_DELETIONS, d.encode()) for d in deletions) + b"".join(_field(_ENTITIES, e) for e in entities)
+    return b"".join([*(_field(_DELETIONS, d.encode()) for d in deletions), *(x for e in entities for x in (_head(_ENTITIES, e), e))])

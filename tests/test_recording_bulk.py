@@ -87,3 +87,9 @@ def test_cycle_messages_in_bulk_read_back_as_one_by_one(cycles):
 @given(st.lists(st.tuples(_counts, _floats, st.integers(0, 2**16 - 1), _floats, _floats, _counts), min_size=1, max_size=5))
 def test_handpiece_messages_in_bulk_read_back_as_one_by_one(samples):
     _same(ch.handpiece_messages(np.array(samples, dtype=float)), [ch.handpiece_message(*h) for h in samples])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 5).flatmap(lambda n: arrays(np.float64, (n, 7), elements=_floats)))
+def test_cutting_messages_in_bulk_read_back_as_one_by_one(rows):
+    _same(ch.cutting_messages(rows), [ch.cutting_message(tuple(r)) for r in rows])

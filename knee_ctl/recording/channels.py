@@ -377,6 +377,23 @@ def _bulk(rows: np.ndarray, fields: list[FieldSpec], what: str) -> list[bytes]:
     return _native.json_rows(np.ascontiguousarray(rows, dtype=np.float64), fields)
 
 
+#: ``cutting_message``'s fields as columns of the cutting table, for the bulk encoding.
+_CUTTING_FIELDS = [
+    field("time_s", "float", [0]),
+    field("cutting_force_n", "floats", [1, 2, 3]),
+    field("cutting_force_magnitude_n", "float", [4]),
+    field("removal_rate_m3_per_s", "float", [5]),
+    field("removal_rate_mm3_per_s", "float", [5], scale=1e9),
+    field("removed_m3", "float", [6]),
+    field("removed_mm3", "float", [6], scale=1e9),
+]
+
+
+def cutting_messages(rows: np.ndarray) -> list[bytes]:
+    """``cutting_message`` of every row of the cutting table, encoded in bulk in Rust."""
+    return _bulk(rows, _CUTTING_FIELDS, "a cutting row")
+
+
 def command_message(v: np.ndarray) -> bytes:
     """A ``knee_ctl.Command`` from one COMMAND_FIELDS vector."""
     f = v.tolist()

@@ -106,6 +106,7 @@ class Recording:
         self._swapped: list[tuple[int, Constraint]] = []
         self._every = {k: max(1, round(v / self.ts2_s)) for k, v in (("scene", SCENE_EVERY_S), ("static", STATIC_EVERY_S), ("cut", CUT_EVERY_S))}
         self.cutting_ch = json_channel(ch.CUTTING_TOPIC, ch.CUTTING_SCHEMA)
+        self._cutting: list[tuple[float, ...]] = []  # rows held for `_cut_rows`
         # The bone's meshes are encoded in bulk (recording.scene_bytes): logged as bytes of the SDK's schema.
         self.bone_ch = foxglove.Channel(ch.BONE_TOPIC, schema=SceneUpdate.get_schema(), message_encoding="protobuf", context=self.ctx)
         self.bone: BoneMesh | None = None
@@ -184,6 +185,7 @@ class Recording:
             first = False
         self.scene.cut.update(voxels[taken:])
         self._events(rows, times)
+        self._cut_rows()
         self._prev = rows[-1]
         time_s = float(rows[-1, COL["time_s"]])
         if time_s >= self._next_flush_s and self.writer is not None:
@@ -278,9 +280,19 @@ class Recording:
         self.counts["can_frames"] += 1
 
     def cutting(self, row: tuple[float, ...]) -> None:
-        """One row of the cutting table (the lockstep's, every host period) on /knee/cutting."""
-        self.cutting_ch.base.log(ch.cutting_message(row), self.log_time_ns(float(row[0])), None)
-        self.counts["cutting"] += 1
+        """One row of the cutting table (the lockstep's, every host period) on /knee/cutting:
+        held, and encoded at once with the rest at the next block of states (or the close)."""
+        self._cutting.append(row)
+
+    def _cut_rows(self) -> None:
+        """The cutting rows held, logged each at its own time."""
+        if not self._cutting:
+            return
+        rows, self._cutting = np.array(self._cutting, dtype=float), []
+        log, t0 = self.cutting_ch.base.log, self.log_time_ns(0.0)
+        for data, t in zip(ch.cutting_messages(rows), np.rint(rows[:, 0] * 1e9).astype(np.int64).tolist(), strict=True):
+            log(data, t0 + t, None)
+        self.counts["cutting"] += len(rows)
 
     def bone_start(self, materials: np.ndarray, origin_m: np.ndarray, voxel_m: float, mesh: BoneMesh | None = None) -> None:
         """The workpiece at time 0: its whole surface in the scene (`mesh`: meshed, and its
@@ -314,6 +326,8 @@ class Recording:
     def close(self, scenario_json: bytes | None = None) -> None:
         """Finishes the file (its summary and indexes) and stops the live server."""
         try:
+            if self.epoch_ns is not None:
+                self._cut_rows()
             if self.writer is not None:
                 if scenario_json is not None and self.epoch_ns is not None:
                     self.writer.attach(log_time=self.epoch_ns, create_time=self.epoch_ns, name="scenario.json", media_type="application/json", data=scenario_json)

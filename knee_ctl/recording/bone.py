@@ -116,9 +116,19 @@ class BoneMesh:
         self._grid.reshape(-1)[changed] = now.reshape(-1)[changed]
         u = np.column_stack(np.unravel_index(changed, self.shape)) + 1
         self.padded[u[:, 0], u[:, 1], u[:, 2]] = now.reshape(-1)[changed]
-        # The cells holding voxel u have their lower corner at u − o, o in {0, 1}³.
+        # The cells holding voxel u have their lower corner at u − o, o in {0, 1}³: in block
+        # u // BLOCK, and on an axis where u is a multiple of BLOCK the block before too. The
+        # voxels' distinct (block, axes) first, by a flag each (thousands of voxels, tens of blocks).
         nb = np.array(self.blocks_shape, dtype=np.int64)
-        corners = np.vstack([(u - np.array(o)) // BLOCK for o in np.ndindex(2, 2, 2)])
+        base, edge = u // BLOCK, (u % BLOCK == 0).astype(np.int64)
+        code = ((base[:, 0] * nb[1] + base[:, 1]) * nb[2] + base[:, 2]) * 8 + edge @ np.array([4, 2, 1])
+        seen = np.zeros(int(nb.prod()) * 8, dtype=bool)
+        seen[code] = True
+        code = np.flatnonzero(seen)
+        k, e = code // 8, code % 8
+        base = np.column_stack((k // (nb[1] * nb[2]), (k // nb[2]) % nb[1], k % nb[2]))
+        edge = np.column_stack((e >> 2, (e >> 1) & 1, e & 1))
+        corners = np.vstack([base - np.array(o) * edge for o in np.ndindex(2, 2, 2)])
         corners = corners[np.all((corners >= 0) & (corners < nb), axis=1)]
         keys = np.unique((corners[:, 0] * nb[1] + corners[:, 1]) * nb[2] + corners[:, 2])
         corners = np.column_stack((keys // (nb[1] * nb[2]), (keys // nb[2]) % nb[1], keys % nb[2]))

@@ -283,17 +283,17 @@ fn clear_piece(grid: &mut Grid, shape: &Shape, from: Option<&Vector3<f64>>, to: 
             (Some(s), None) | (None, Some(s)) => s,
             (None, None) => continue,
         };
-        let Some((i0, i1)) = grid.index_range(0, reach.0 - h, reach.1 + h) else {
-            continue;
-        };
         match *shape {
             Shape::EndMill { length, .. } => {
                 let (cols_now, cols_before) = (columns_in(grid, now), columns_in(grid, before));
                 // Most rows at most ticks: the same columns at both ends, the same layers, and
-                // no column centre in the bulge: nothing new.
+                // no column centre in the bulge: nothing new (checked before the row's reach).
                 if same_layers && cols_now == cols_before && Span(grid.index_range(0, reach.0 - bulge, reach.1 + bulge)) == cols_now {
                     continue;
                 }
+                let Some((i0, i1)) = grid.index_range(0, reach.0 - h, reach.1 + h) else {
+                    continue;
+                };
                 // Columns in both discs: the flutes span the same layers in each, so they gain
                 // the layers the ends moved into. Every other column: its exact sweep, less
                 // what it held at `from`.
@@ -322,6 +322,9 @@ fn clear_piece(grid: &mut Grid, shape: &Shape, from: Option<&Vector3<f64>>, to: 
                 }
             }
             Shape::Ball { .. } => {
+                let Some((i0, i1)) = grid.index_range(0, reach.0 - h, reach.1 + h) else {
+                    continue;
+                };
                 for i in i0..=i1 {
                     let x = grid.centre_coord(0, i);
                     let held = from.and_then(|f| ball_column(x, y, f, r));

@@ -85,6 +85,20 @@ def test_the_changed_voxels_are_found_word_by_word_and_in_the_tail(n, changes):
     assert np.array_equal(_changed(was, now), np.flatnonzero(was != now))
 
 
+def test_the_tiles_meshes_built_at_once_are_those_built_one_by_one():
+    """Many tiles' meshes gathered by one pass over the blocks are each tile's own."""
+    m = np.ones((70, 70, 40), dtype=np.uint8)
+    m[20:30, 10:25, 30:] = 0
+    m[:35] = 3
+    bone = BoneMesh(m, np.zeros(3), 0.2e-3)
+    tiles = bone.tiles()
+    assert len(tiles) >= 8
+    at_once = bone._tile_meshes(tiles)
+    for t in tiles:
+        one = bone.tile_mesh(t)
+        assert one is not None and all(np.array_equal(a, b) for a, b in zip(at_once[t], one, strict=True))
+
+
 @pytest.fixture(scope="module")
 def groove(tmp_path_factory):
     out = tmp_path_factory.mktemp("groove_bone")

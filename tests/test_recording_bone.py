@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from knee_ctl.config.scenario import load
 from knee_ctl.processes.lockstep import run_sim
 from knee_ctl.recording import channels as ch
-from knee_ctl.recording.bone import BLOCK, FINAL_ID, BoneMesh
+from knee_ctl.recording.bone import BLOCK, FINAL_ID, BoneMesh, _changed
 from knee_ctl.recording.mcap_reader import read_recording
 from knee_ctl.run_folder.cut import Grid
 from knee_ctl.run_folder.cut_mesh import surface
@@ -71,6 +71,32 @@ def test_re_meshing_the_changed_blocks_gives_the_whole_grids_surface(seed, cuts)
         blocks = {tuple(b) for b in np.unique(np.vstack([(u - np.array(o)) // BLOCK for o in np.ndindex(2, 2, 2)]), axis=0)}
         assert bone.remeshed - before <= len(blocks)
         assert_same_surface(bone, Grid(now.copy(), g.origin_m, g.voxel_m))
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(1, 70), changes=st.lists(st.tuples(st.integers(0, 69), st.integers(0, 255)), max_size=12))
+def test_the_changed_voxels_are_found_word_by_word_and_in_the_tail(n, changes):
+    """The word-wise comparison finds every changed voxel, in the last partial word too."""
+    rng = np.random.default_rng(n)
+    was = rng.integers(0, 4, size=n).astype(np.uint8)
+    now = was.copy()
+    for i, v in changes:
+        now[i % n] = v
+    assert np.array_equal(_changed(was, now), np.flatnonzero(was != now))
+
+
+def test_the_tiles_meshes_built_at_once_are_those_built_one_by_one():
+    """Many tiles' meshes gathered by one pass over the blocks are each tile's own."""
+    m = np.ones((70, 70, 40), dtype=np.uint8)
+    m[20:30, 10:25, 30:] = 0
+    m[:35] = 3
+    bone = BoneMesh(m, np.zeros(3), 0.2e-3)
+    tiles = bone.tiles()
+    assert len(tiles) >= 8
+    at_once = bone._tile_meshes(tiles)
+    for t in tiles:
+        one = bone.tile_mesh(t)
+        assert one is not None and all(np.array_equal(a, b) for a, b in zip(at_once[t], one, strict=True))
 
 
 @pytest.fixture(scope="module")

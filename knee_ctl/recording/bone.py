@@ -13,8 +13,9 @@ grid is padded by an empty voxel on every side, so the surface closes where the 
 from __future__ import annotations
 
 import numpy as np
-from foxglove.messages import Color, Duration, Point3, SceneEntity, SceneEntityDeletion, SceneEntityDeletionType, SceneUpdate, TriangleListPrimitive
+from foxglove.messages import Color, Duration, SceneEntity, SceneEntityDeletion, SceneEntityDeletionType
 
+from knee_ctl.recording import scene_bytes
 from knee_ctl.recording.channels import BASE_FRAME
 from knee_ctl.recording.scene import timestamp
 
@@ -42,9 +43,10 @@ class BoneMesh:
         # The padded grid: index u is voxel u − 1; cells' lower corners run over [0, n + 1).
         self.padded = np.zeros(tuple(n + 2 for n in self.shape), dtype=np.uint8)
         self.padded[1:-1, 1:-1, 1:-1] = materials
+        self._grid = np.array(materials, dtype=np.uint8, order="C")  # the grid unpadded, for `_changed`
         self.blocks_shape = tuple(-(-(n + 1) // BLOCK) for n in self.shape)
         self.meshes: dict[tuple[int, int, int], Mesh] = {}
-        self._built: dict[tuple[int, int, int], SceneEntity] = {}
+        self._built: dict[tuple[int, int, int], bytes] = {}  # each tile's encoded entity
         self.remeshed = 0
         self._mesh_all()
 
@@ -56,7 +58,8 @@ class BoneMesh:
         """The blocks in [lo, hi) (block indices) meshed by one marching cubes over them (its
         per-call cost is most of a block's), each triangle given to the block of the cell it
         lies in (its centroid's); with `only`, just those blocks are replaced (the others in the
-        box are as they were)."""
+        box are as they were). The triangles are split into blocks at once, not block by block:
+        a block's vertices are those its triangles use, in index order."""
         from skimage.measure import marching_cubes
 
         v0 = lo * BLOCK
@@ -69,43 +72,63 @@ class BoneMesh:
             return
         verts, tris, _, _ = marching_cubes(sub.astype(np.float32), level=0.5, gradient_direction="ascent", allow_degenerate=False)
         verts = verts + v0
-        block = np.floor(verts[tris].mean(axis=1)).astype(np.int64) // BLOCK
+        # The centroid as numpy's mean would sum it, without the (m, 3, 3) gather.
+        block = np.floor((verts[tris[:, 0]] + verts[tris[:, 1]] + verts[tris[:, 2]]) / 3).astype(np.int64) // BLOCK
         nb = np.array(self.blocks_shape, dtype=np.int64)
         key = (block[:, 0] * nb[1] + block[:, 1]) * nb[2] + block[:, 2]
         order = np.argsort(key, kind="stable")
-        keys, starts = np.unique(key[order], return_index=True)
+        tkey, tris = key[order], tris[order]
+        keys, starts = np.unique(tkey, return_index=True)
         ends = np.append(starts[1:], len(order))
-        for k, a, e in zip(keys.tolist(), starts.tolist(), ends.tolist(), strict=True):
-            b = (k // (nb[1] * nb[2]), (k // nb[2]) % nb[1], k % nb[2])
+        # Each (block, vertex) pair once, sorted: a block's vertices, and each corner's index among them.
+        nv = len(verts)
+        pairs, corner = np.unique(np.repeat(tkey, 3) * nv + tris.reshape(-1), return_inverse=True)
+        vstarts = np.searchsorted(pairs // nv, keys)
+        vends = np.append(vstarts[1:], len(pairs))
+        # Every block's vertices, materials and triangles (local indices) at once; a block's
+        # mesh is a slice of them.
+        positions, materials = self._vertices(verts)
+        used = pairs % nv
+        points, kinds = positions[used], materials[used]
+        local = corner.reshape(-1, 3) - np.repeat(vstarts, ends - starts)[:, None]
+        index = zip(*(x.tolist() for x in (keys // (nb[1] * nb[2]), (keys // nb[2]) % nb[1], keys % nb[2])), strict=True)
+        for b, a, e, va, ve in zip(index, starts.tolist(), ends.tolist(), vstarts.tolist(), vends.tolist(), strict=True):
             if only is not None and b not in only:
                 continue
-            t = tris[order[a:e]]
-            used, local = np.unique(t, return_inverse=True)
-            self.meshes[b] = self._block_mesh(verts[used], local.reshape(-1, 3))
+            self.meshes[b] = (points[va:ve], local[a:e], kinds[va:ve])
 
-    def _block_mesh(self, u: np.ndarray, tris: np.ndarray) -> Mesh:
-        """A block's mesh from vertices at padded indices `u`: base-frame positions and each
-        vertex's material (it lies halfway between a solid voxel and an empty one: the solid one's)."""
+    def _vertices(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Vertices at padded indices `u`: base-frame positions and each vertex's material (it
+        lies halfway between a solid voxel and an empty one: the solid one's)."""
         a, c = np.floor(u).astype(int), np.ceil(u).astype(int)
         ma, mc = self.padded[a[:, 0], a[:, 1], a[:, 2]], self.padded[c[:, 0], c[:, 1], c[:, 2]]
-        return self.origin_m + (u - 1 + 0.5) * self.voxel_m, tris.astype(np.int64), np.where(ma != 0, ma, mc)
+        return self.origin_m + (u - 1 + 0.5) * self.voxel_m, np.where(ma != 0, ma, mc)
 
     def update(self, materials: np.ndarray) -> set[tuple[int, int, int]]:
         """Takes the grid as it is now; re-meshes the blocks whose cells it changed and returns
         the tiles that hold them."""
-        inner = self.padded[1:-1, 1:-1, 1:-1]
-        diff = inner != materials
-        if not diff.any():
+        now = np.ascontiguousarray(materials, dtype=np.uint8)
+        if now.shape != self.shape:
+            raise ValueError(f"materials: a {now.shape} grid, this mesh's is {self.shape}")
+        changed = _changed(self._grid.reshape(-1), now.reshape(-1))
+        if len(changed) == 0:
             return set()
-        # The changed voxels, found in their box (argwhere over the whole grid costs more).
-        box = [np.nonzero(diff.any(axis=tuple(b for b in range(3) if b != a)))[0] for a in range(3)]
-        lo = np.array([x[0] for x in box])
-        crop = tuple(slice(int(x[0]), int(x[-1]) + 1) for x in box)
-        u = np.argwhere(diff[crop]) + lo + 1
-        inner[...] = materials
-        # The cells holding voxel u have their lower corner at u − o, o in {0, 1}³.
+        self._grid.reshape(-1)[changed] = now.reshape(-1)[changed]
+        u = np.column_stack(np.unravel_index(changed, self.shape)) + 1
+        self.padded[u[:, 0], u[:, 1], u[:, 2]] = now.reshape(-1)[changed]
+        # The cells holding voxel u have their lower corner at u − o, o in {0, 1}³: in block
+        # u // BLOCK, and on an axis where u is a multiple of BLOCK the block before too. The
+        # voxels' distinct (block, axes) first, by a flag each (thousands of voxels, tens of blocks).
         nb = np.array(self.blocks_shape, dtype=np.int64)
-        corners = np.vstack([(u - np.array(o)) // BLOCK for o in np.ndindex(2, 2, 2)])
+        base, edge = u // BLOCK, (u % BLOCK == 0).astype(np.int64)
+        code = ((base[:, 0] * nb[1] + base[:, 1]) * nb[2] + base[:, 2]) * 8 + edge @ np.array([4, 2, 1])
+        seen = np.zeros(int(nb.prod()) * 8, dtype=bool)
+        seen[code] = True
+        code = np.flatnonzero(seen)
+        k, e = code // 8, code % 8
+        base = np.column_stack((k // (nb[1] * nb[2]), (k // nb[2]) % nb[1], k % nb[2]))
+        edge = np.column_stack((e >> 2, (e >> 1) & 1, e & 1))
+        corners = np.vstack([base - np.array(o) * edge for o in np.ndindex(2, 2, 2)])
         corners = corners[np.all((corners >= 0) & (corners < nb), axis=1)]
         keys = np.unique((corners[:, 0] * nb[1] + corners[:, 1]) * nb[2] + corners[:, 2])
         corners = np.column_stack((keys // (nb[1] * nb[2]), (keys // nb[2]) % nb[1], keys % nb[2]))
@@ -118,23 +141,31 @@ class BoneMesh:
         return {(b[0] // TILE, b[1] // TILE, b[2] // TILE) for b in self.meshes}
 
     def tile_mesh(self, t: tuple[int, int, int]) -> Mesh | None:
-        parts = [m for b, m in sorted(self.meshes.items()) if (b[0] // TILE, b[1] // TILE, b[2] // TILE) == t]
-        if not parts:
-            return None
-        offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
-        return np.vstack([p[0] for p in parts]), np.vstack([p[1] + o for p, o in zip(parts, offsets, strict=True)]), np.concatenate([p[2] for p in parts])
+        """The tile's blocks' meshes as one, the blocks in index order."""
+        return _joined([m for b in np.ndindex(TILE, TILE, TILE) if (m := self.meshes.get((t[0] * TILE + b[0], t[1] * TILE + b[1], t[2] * TILE + b[2]))) is not None])
+
+    def _tile_meshes(self, tiles: set[tuple[int, int, int]]) -> dict[tuple[int, int, int], Mesh | None]:
+        """``tile_mesh`` of each of `tiles`: many at once by one pass over the blocks."""
+        if len(tiles) < 8:
+            return {t: self.tile_mesh(t) for t in tiles}
+        parts: dict[tuple[int, int, int], list[Mesh]] = {t: [] for t in tiles}
+        for b in sorted(self.meshes):
+            if (got := parts.get((b[0] // TILE, b[1] // TILE, b[2] // TILE))) is not None:
+                got.append(self.meshes[b])
+        return {t: _joined(p) for t, p in parts.items()}
 
     def vertex_count(self) -> int:
         return sum(len(m[0]) for m in self.meshes.values())
 
-    def entities(self, changed: set[tuple[int, int, int]], ns: int, everything: bool = False) -> tuple[list[SceneEntity], list[SceneEntityDeletion]]:
-        """The `changed` tiles' entities, built now in their materials' colours (a tile left
-        without a surface is deleted); with `everything`, every tile's, the others as they were
-        last built (an entity is built once per change: a point costs µs to make)."""
+    def entities(self, changed: set[tuple[int, int, int]], ns: int, everything: bool = False) -> tuple[list[bytes], list[SceneEntityDeletion]]:
+        """The `changed` tiles' entities (encoded), built now in their materials' colours (a
+        tile left without a surface is deleted); with `everything`, every tile's, the others as
+        they were last built (an entity is built once per change)."""
         t, forever = timestamp(ns), Duration(sec=0, nsec=0)
         gone = []
+        meshes = self._tile_meshes(changed)
         for tile in sorted(changed):
-            mesh = self.tile_mesh(tile)
+            mesh = meshes[tile]
             if mesh is None:
                 self._built.pop(tile, None)
                 gone.append(SceneEntityDeletion(timestamp=t, type=SceneEntityDeletionType.MatchingId, id=tile_id(tile)))
@@ -142,16 +173,38 @@ class BoneMesh:
             verts, tris, mat = mesh
             kinds = np.unique(mat)
             if len(kinds) == 1:  # one material: one colour for the tile
-                tri = _triangles(verts, tris, None, _colour(int(kinds[0])))
+                tri = scene_bytes.triangle_list(verts, tris, _colour(int(kinds[0])))
             else:
-                tri = _triangles(verts, tris, [_colour(m) for m in mat.tolist()])
-            self._built[tile] = SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=tile_id(tile), lifetime=forever, triangles=[tri])
+                tri = scene_bytes.triangle_list(verts, tris, rgba=_RGBA[mat])
+            shell = SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=tile_id(tile), lifetime=forever)
+            self._built[tile] = scene_bytes.entity(shell, [tri])
         keys = sorted(self._built) if everything else sorted(k for k in changed if k in self._built)
         return [self._built[k] for k in keys], gone
 
-    def update_message(self, changed: set[tuple[int, int, int]], ns: int, everything: bool = False) -> SceneUpdate:
+    def update_message(self, changed: set[tuple[int, int, int]], ns: int, everything: bool = False) -> bytes:
+        """The ``SceneUpdate`` of `entities`, encoded."""
         entities, deletions = self.entities(changed, ns, everything)
-        return SceneUpdate(entities=entities, deletions=deletions)
+        return scene_bytes.scene_update(entities, deletions)
+
+
+def _joined(parts: list[Mesh]) -> Mesh | None:
+    """Block meshes as one (their vertices in turn, triangles re-indexed), or None for none."""
+    if not parts:
+        return None
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    return np.vstack([p[0] for p in parts]), np.vstack([p[1] + o for p, o in zip(parts, offsets, strict=True)]), np.concatenate([p[2] for p in parts])
+
+
+def _changed(was: np.ndarray, now: np.ndarray) -> np.ndarray:
+    """The flat indices where two uint8 grids differ, in order: compared 8 voxels to a word
+    first (a cut changes a few thousand voxels of 10⁶, and a byte-wise pass over the whole
+    grid and its box cost ms)."""
+    n8 = len(was) // 8 * 8
+    words = np.flatnonzero(was[:n8].view(np.uint64) != now[:n8].view(np.uint64))
+    idx = (words[:, None] * 8 + np.arange(8)).reshape(-1)
+    idx = np.concatenate([idx, np.arange(n8, len(was))])
+    out: np.ndarray = idx[was[idx] != now[idx]]
+    return out
 
 
 def _colour(material: int) -> Color:
@@ -159,23 +212,23 @@ def _colour(material: int) -> Color:
     return Color(r=r, g=g, b=b, a=a)
 
 
-def _triangles(verts: np.ndarray, tris: np.ndarray, colours: list[Color] | None, colour: Color | None = None) -> TriangleListPrimitive:
-    points = [Point3(x=x, y=y, z=z) for x, y, z in verts.tolist()]
-    return TriangleListPrimitive(points=points, color=colour, colors=colours, indices=tris.reshape(-1).tolist())
+#: Each material code's colour, as rows of (r, g, b, a).
+_RGBA = np.array([MATERIAL_RGBA.get(m, _OTHER) for m in range(256)], dtype=float)
 
 
 def tile_id(tile: tuple[int, int, int]) -> str:
     return f"{BONE_PREFIX}{tile[0]},{tile[1]},{tile[2]}"
 
 
-def final_message(vertices_m: np.ndarray, triangles: np.ndarray, rgba: np.ndarray, tiles: set[tuple[int, int, int]], ns: int) -> SceneUpdate:
-    """The bone as the run left it, coloured per vertex (by the cut's distance past the plan):
-    one entity, FINAL_ID, replacing the `tiles` shown during the run (deleted by id)."""
+def final_message(vertices_m: np.ndarray, triangles: np.ndarray, rgba: np.ndarray, tiles: set[tuple[int, int, int]], ns: int) -> bytes:
+    """The bone as the run left it, coloured per vertex (by the cut's distance past the plan;
+    `rgba` 0-255): one entity, FINAL_ID, replacing the `tiles` shown during the run (deleted
+    by id); the ``SceneUpdate`` encoded."""
     t, forever = timestamp(ns), Duration(sec=0, nsec=0)
-    colours = [Color(r=r / 255, g=g / 255, b=b / 255, a=a / 255) for r, g, b, a in rgba.tolist()]
-    entity = SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=FINAL_ID, lifetime=forever, triangles=[_triangles(vertices_m, triangles, colours)])
+    shell = SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=FINAL_ID, lifetime=forever)
+    entity = scene_bytes.entity(shell, [scene_bytes.triangle_list(vertices_m, triangles, rgba=np.asarray(rgba, dtype=float) / 255)])
     deletions = [SceneEntityDeletion(timestamp=t, type=SceneEntityDeletionType.MatchingId, id=tile_id(x)) for x in sorted(tiles)]
-    return SceneUpdate(entities=[entity], deletions=deletions)
+    return scene_bytes.scene_update([entity], deletions)
 
 
 class BlockFeed:

@@ -1,7 +1,7 @@
-# knee-ctl: `make demo` runs the default scenario on the simulated rig in real time;
-# `make test` runs every test but the slow ones (cargo test, the quick benchmarks, pytest), `make
-# test-slow` the slow ones; `make lint` the formatters, linters and type checkers. All set
-# everything up on first use.
+# knee-ctl: `make demo` runs the default scenario on the simulated rig in real time; `make
+# test-all` runs every test: `make test` (cargo test and pytest but the slow tests, in under five
+# minutes) then `make test-slow` (the quick benchmarks and the slow tests); `make lint` the
+# formatters, linters and type checkers. All set everything up on first use.
 
 PYTHON ?= python3
 VENV := .venv
@@ -18,9 +18,8 @@ demo: $(NATIVE)
 sim: $(NATIVE)
 	$(VENV)/bin/knee-ctl sim --duration 10
 
-# The quick benchmarks run before pytest (so pytest's summary closes the run): a benchmark
-# that no longer runs fails the tests, rather than rotting until someone benchmarks.
-test: test-rust bench-quick test-python
+# What a developer runs after each change: every test but the slow ones.
+test: test-rust test-python
 
 # Release profile, so the test build shares its compiled dependencies with the extension.
 # The tick, the layout, the driver and the lockstep also build and test without iceoryx2.
@@ -31,12 +30,14 @@ test-rust:
 test-python: $(NATIVE)
 	$(PY) -m pytest
 
-# The tests marked slow (the thesis's long reproductions), which `make test` leaves out; CI runs them.
-test-slow: $(NATIVE)
+# The quick benchmarks, then the tests marked slow (over about 2 s each: real runs, long
+# lockstep runs, the thesis's reproductions), which `make test` leaves out. The benchmarks run
+# here so that one that no longer runs fails the tests, rather than rotting until someone benchmarks.
+test-slow: $(NATIVE) bench-quick
 	$(PY) -m pytest -m slow
 
-test-all: test-rust $(NATIVE)
-	$(PY) -m pytest -m ''
+# Every test: what CI runs after make lint.
+test-all: test test-slow
 
 build: $(NATIVE)
 

@@ -60,14 +60,14 @@ def test_every_cli_command_is_documented():
 def test_ci_calls_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text()
     makefile = (ROOT / "Makefile").read_text()
-    assert "make test" in ci and "make test" in README and "make demo" in README
-    # The slow tests, which make test leaves out, run in CI too.
-    assert re.search(r"^make test-slow$", ci, re.M) and "make test-slow" in README
-    assert re.search(r"^test-slow: .*\n\t\$\(PY\) -m pytest -m slow$", makefile, re.M), "make test-slow runs the slow tests"
-    # The README's wording of the two commands is true to the Makefile.
+    # CI runs the README's every-test command, which is make test and then the slow tests.
+    assert re.search(r"^make test-all$", ci, re.M) and "make test-all" in README and "make demo" in README
+    assert re.search(r"^test-all: test test-slow$", makefile, re.M), "make test-all is make test then make test-slow"
+    assert re.search(r"^test-slow: .*bench-quick\n\t\$\(PY\) -m pytest -m slow$", makefile, re.M), "make test-slow runs the quick benchmarks and the slow tests"
+    # The README's wording of the commands is true to the Makefile.
     assert re.search(r"^demo: .*\n\t\$\(VENV\)/bin/knee-ctl run ", makefile, re.M), "make demo runs knee-ctl run"
-    assert re.search(r"^test: test-rust bench-quick test-python$", makefile, re.M), "make test runs cargo test, the quick benchmarks and pytest"
-    assert "cargo test" in README and "pytest" in README and "bench all --quick" in README
+    assert re.search(r"^test: test-rust test-python$", makefile, re.M), "make test runs cargo test and pytest"
+    assert "cargo test" in README and "pytest" in README and "bench all --quick" in README and "make test-slow" in README
     assert "make lint" in ci and "make lint" in README
 
 

@@ -1,6 +1,6 @@
 //! The surgeon's hand and the cutting resistance.
 
-use crate::mill::{MillConfig, MillHand};
+use crate::mill::{MillConfig, MillHand, Placement};
 use crate::probe::{ProbeConfig, ProbeHand};
 use crate::workpiece::MaterialCutting;
 use knee_hal::HandAnchor;
@@ -129,6 +129,14 @@ impl Hand {
     /// The probing hand makes this touch from now on (the caller has validated it).
     pub fn set_probe(&mut self, touch: ProbeConfig) {
         self.probe = Some(ProbeHand::new(touch));
+    }
+
+    /// The milling hand's path moved by `placement` (a registration's), before it starts.
+    pub fn place_mill(&mut self, placement: &Placement) -> Result<(), String> {
+        match self.mill.as_mut() {
+            Some(m) => m.place(placement),
+            None => Err("placement: only the milling hand (hand.model = \"mill\") follows a placed plan".into()),
+        }
     }
 
     /// The probing hand's touch, while it lasts and after (None before the first).

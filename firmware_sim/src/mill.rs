@@ -193,6 +193,45 @@ impl MillConfig {
     }
 }
 
+/// A rigid motion of the milling path in the base frame, x ↦ R x + t: the plan's placement by
+/// a registration, which the surgeon follows on the navigation display (docs/registration.md).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Placement {
+    /// R, row by row: a rotation (orthonormal, determinant +1).
+    pub rotation: [[f64; 3]; 3],
+    pub translation_m: [f64; 3],
+}
+
+impl Placement {
+    /// The most a placement may move the path: a registration corrects millimetres and
+    /// degrees, not a different bone.
+    pub const MAX_TRANSLATION_M: f64 = 0.05;
+
+    pub fn validate(&self) -> Result<(), String> {
+        let r = nalgebra::Matrix3::from_fn(|i, j| self.rotation[i][j]);
+        if !r.iter().chain(self.translation_m.iter()).all(|v| v.is_finite()) {
+            return Err("placement: rotation and translation_m must be finite numbers".into());
+        }
+        let off = (r.transpose() * r - nalgebra::Matrix3::identity()).abs().max();
+        if off > 1e-6 || r.determinant() < 0.0 {
+            return Err(format!(
+                "placement.rotation: not a rotation (RᵀR is {off:.2e} off the identity, det {:.6}); give an orthonormal matrix, determinant +1",
+                r.determinant()
+            ));
+        }
+        let t = Vector3::from(self.translation_m).norm();
+        if t > Self::MAX_TRANSLATION_M {
+            return Err(format!("placement.translation_m: {t} m, over {} m; a registration moves the plan by millimetres", Self::MAX_TRANSLATION_M));
+        }
+        Ok(())
+    }
+
+    pub fn apply(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        nalgebra::Matrix3::from_fn(|i, j| self.rotation[i][j]) * p + Vector3::from(self.translation_m)
+    }
+}
+
 /// The milling hand's state. The path is made at construction: the tick allocates nothing.
 pub struct MillHand {
     config: MillConfig,
@@ -213,6 +252,22 @@ impl MillHand {
     pub fn new(config: MillConfig) -> MillHand {
         let path = config.path();
         MillHand { config, path, origin: None, segment: 0, along_m: 0.0, last_t_s: 0.0, waited_s: 0.0, noise: Vector3::zeros(), next_draw_s: f64::NEG_INFINITY }
+    }
+
+    /// The path moved rigidly by `placement` (validated here), before the hand takes the
+    /// handle: the raster follows the plan where the registration put it.
+    pub fn place(&mut self, placement: &Placement) -> Result<(), String> {
+        placement.validate()?;
+        if self.origin.is_some() {
+            return Err("placement: the milling hand has taken the handle; place its path before the cut begins".into());
+        }
+        self.path = self.config.path().iter().map(|p| placement.apply(p)).collect();
+        Ok(())
+    }
+
+    /// The path the hand follows (base frame, m), placed if it was.
+    pub fn path(&self) -> &[Vector3<f64>] {
+        &self.path
     }
 
     fn ends(&self, segment: usize) -> (Vector3<f64>, Vector3<f64>) {
@@ -410,6 +465,31 @@ mod tests {
         }
         let expect = c.path_length_m() / c.feed_m_per_s;
         assert!(h.target().1 && (t - expect).abs() < 0.05 * expect, "{t} s, path {expect} s");
+    }
+
+    #[test]
+    fn a_placed_path_is_the_path_moved_rigidly_and_only_before_the_hand_starts() {
+        let c = config();
+        let (s, k) = (0.05f64.sin(), 0.05f64.cos());
+        let p = Placement { rotation: [[k, -s, 0.0], [s, k, 0.0], [0.0, 0.0, 1.0]], translation_m: [0.003, -0.002, 0.004] };
+        let mut h = MillHand::new(c.clone());
+        h.place(&p).unwrap();
+        assert_eq!(h.path().len(), c.path().len());
+        for (a, b) in c.path().iter().zip(h.path()) {
+            let want = Vector3::new(k * a[0] - s * a[1] + 0.003, s * a[0] + k * a[1] - 0.002, a[2] + 0.004);
+            assert!((b - want).norm() < 1e-12, "{b} vs {want}");
+        }
+        // The hand's target is on the placed path.
+        assert!((h.target().0 - h.path()[0]).norm() < 1e-12);
+        let mut rng = Pcg64::new(1, 1);
+        h.force(0.0, &c.path()[0], &Vector3::zeros(), &mut rng);
+        assert!(h.place(&p).unwrap_err().contains("taken the handle"));
+        let shear = Placement { rotation: [[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], ..p };
+        assert!(MillHand::new(c.clone()).place(&shear).unwrap_err().starts_with("placement.rotation: not a rotation"));
+        let mirror = Placement { rotation: [[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], ..p };
+        assert!(MillHand::new(c.clone()).place(&mirror).unwrap_err().starts_with("placement.rotation"));
+        let far = Placement { translation_m: [0.1, 0.0, 0.0], ..p };
+        assert!(MillHand::new(c).place(&far).unwrap_err().starts_with("placement.translation_m"));
     }
 
     #[test]

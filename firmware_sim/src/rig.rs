@@ -261,6 +261,12 @@ impl Rig for SimRig {
         Ok(())
     }
 
+    /// The milling hand's path moved by a registration's placement (JSON), checked here.
+    fn place_hand(&mut self, placement_json: &str) -> Result<(), String> {
+        let p: crate::mill::Placement = serde_json::from_str(placement_json).map_err(|e| format!("placement: {e}"))?;
+        self.hand.place_mill(&p)
+    }
+
     fn probe_state(&self) -> Option<(bool, bool)> {
         self.hand.probe().map(|p| (p.done(), p.met()))
     }

@@ -151,13 +151,14 @@ def simulate(
     goes to workpiece.npz there, and its cutting force and removal rate every host period
     (the simulation's truth at the period's state) to cutting.npz (run_folder.workpiece).
     With [registration], the bone is registered before the first cycle (the plan moved by the
-    fit, or the cutter disarmed); with touches = "arm" the rig's probing hand makes the touches
+    fit and a milling hand's path with it, or the cutter disarmed); with touches = "arm" the rig's probing hand makes the touches
     in host periods before `duration_s` begins (their ticks are not in the telemetry).
-    `registered`, if given, gets its outcome and the plan where the bone truly is, for scoring."""
+    `registered`, if given, gets its outcome and the plan where the bone truly is, for scoring
+    (a displaced bone without [registration]: that plan alone, its nominal plan cut)."""
     world = LockstepWorld(resolved, run_dir, recording)
     interp = build_interpreter(resolved)
     if resolved.registration is not None and world.workpiece_start is not None:
-        from knee_ctl.registration.procedure import apply_to_host, register_run, true_plan
+        from knee_ctl.registration.procedure import apply_to_host, place_hand, register_run, true_plan
 
         arm = None
         if resolved.registration.touches == "arm":
@@ -172,6 +173,12 @@ def simulate(
         if registered is not None:
             registered.update(outcome=outcome, true_plan=true_plan(interp.constraint, resolved.cutting, world.workpiece_start), wall_s=time.perf_counter() - t0)
         apply_to_host(interp, outcome)
+        place_hand(world.sim, resolved.hand, outcome)
+    elif registered is not None and isinstance(resolved.cutting, MaterialCuttingConfig) and resolved.cutting.displacement is not None and world.workpiece_start is not None:
+        from knee_ctl.registration.procedure import true_plan
+
+        # Displaced and not registered: the nominal plan is cut, and scored where the bone is.
+        registered.update(true_plan=true_plan(interp.constraint, resolved.cutting, world.workpiece_start))
     log = HostLog()
     cycles = round(duration_s / resolved.rates.ts1_s)
     drain_every = max(1, round(record_every_s / resolved.rates.ts1_s)) if recording is not None else 2000
@@ -275,8 +282,8 @@ def run_sim(
             say(STAGE_MEASURE)
             t1 = time.perf_counter()
             faces: dict[str, Any] = {}
-            # With a registration, the cut is scored against the plan where the bone truly is.
-            plan = registered["true_plan"] if registered else interp.constraint
+            # A displaced bone's cut, registered or not, is scored against the plan where it truly is.
+            plan = registered.get("true_plan", interp.constraint)
             cut = cut_summary(resolved, plan, out / WORKPIECE_NAME, faces_out=faces)
             _final_bone(recording, float(tel[-1, COL["time_s"]]) if len(tel) else 0.0, faces)
             measuring_s = time.perf_counter() - t1
@@ -288,7 +295,7 @@ def run_sim(
     say(STAGE_MEASURE)
     measured = measure(tel, interp.constraint, interp.arm)
     summary = summarize("sim", resolved, tel, host, interp.constraint, interp.arm, {"wall_s": round(wall, 3), "real_time_factor": round(duration_s / wall, 2)}, measured=measured)
-    if registered:
+    if "outcome" in registered:
         summary["registration"] = {**registered["outcome"].summary, "wall_s": round(registered["wall_s"], 3)}
     if cut is not None:
         summary["cut"] = cut

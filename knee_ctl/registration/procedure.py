@@ -13,6 +13,7 @@ asks."""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from dataclasses import replace as dc_replace
@@ -111,9 +112,10 @@ def _attempt(
     cp_planned = cp_site[0] + probe.radius_m * cp_normal
     made: dict[str, Any] = {"touches": "computed"}
     cp_missed = False
+    blocked = np.zeros(reg.surface_points, dtype=bool)
     if arm is None:
         lm_touched = landmark_touches(true, lm_sites, model, probe, rng)
-        centres, met = approach(truth, nominal.apply(sf_sites), -np.asarray(nominal.rotation.apply(model.normals[idx])), probe.radius_m)
+        centres, met, blocked = approach(truth, nominal.apply(sf_sites), -np.asarray(nominal.rotation.apply(model.normals[idx])), probe.radius_m)
         touched = capture(centres[met], truth, probe, rng)
         # The checkpoint is a divot in the bone, away from the cut: the ball seats in it, its
         # centre a radius out along the surface's normal, wherever the bone now is.
@@ -143,7 +145,8 @@ def _attempt(
         made = got.figures
     # A probe that met nothing captured nothing: named, and not used.
     why = "the probe met nothing where the plan puts the bone" if arm is None else "the contact rule captured nothing (it met nothing, or slid along the bone)"
-    missed = [f"surface point {i}: {why}; not used" for i in np.flatnonzero(~met)]
+    over = "its way in meets the bone before its aim (an overhang, where the bone truly is)"
+    missed = [f"surface point {i}: {over if blocked[i] else why}; not used" for i in np.flatnonzero(~met)]
 
     # The host's side: the fit from the touches and the model alone.
     _, lm_idx = model.tree.query(lm_sites)
@@ -209,6 +212,20 @@ def apply_to_host(interp: Any, outcome: Outcome) -> None:
         interp.constraint = placed(interp.constraint, outcome.correction)
     else:
         disarm(interp)
+
+
+def place_hand(sim: Any, hand: Any, outcome: Outcome) -> bool:
+    """The world's side of a passed registration: the simulated surgeon's milling hand follows
+    the plan where the fit put it (its raster moved by the correction, as the navigation display
+    shows it), before it takes the handle. Other hands are left as they are; returns whether it
+    moved one."""
+    from knee_ctl.config.resolved import MillHandConfig
+
+    if not (outcome.passed and outcome.correction is not None and isinstance(hand, MillHandConfig)):
+        return False
+    c = outcome.correction
+    sim.place_hand(json.dumps({"rotation": c.rotation.as_matrix().tolist(), "translation_m": list(c.translation_m)}))
+    return True
 
 
 def disarm(interp: Any) -> None:

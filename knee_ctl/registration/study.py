@@ -95,7 +95,7 @@ def one_seed(bone: Bone, case: StudyCase, seed: int, world: tuple[Rigid, Surface
     _, idx = bone.model.tree.query(local)
     aim = bone.nominal.apply(local)
     inward = -np.asarray(bone.nominal.rotation.apply(bone.model.normals[idx]))
-    centres, met = approach(truth, aim, inward, case.probe.radius_m)
+    centres, met, _ = approach(truth, aim, inward, case.probe.radius_m)
     met[-1] = True  # the checkpoint is a divot, seated wherever the bone is
     touched = capture(np.where(met[:, None], centres, aim), truth, case.probe, rng)[met]
     out: dict[str, Any] = {"seed": seed, "true": true.to_json()}

@@ -51,24 +51,29 @@ def reachable(surface: Surface, min_up: float = -0.2) -> np.ndarray:
     return np.asarray(surface.normals[:, 2] >= min_up)
 
 
-def approach(true_surface_base: Surface, aims_m: Points, directions: Points, radius_m: float, clearance_m: float = 10e-3) -> tuple[Points, np.ndarray]:
+def approach(true_surface_base: Surface, aims_m: Points, directions: Points, radius_m: float, clearance_m: float = 10e-3) -> tuple[Points, np.ndarray, np.ndarray]:
     """Each probe's centre brought from `clearance_m` outside its aim along its (unit) direction
     of approach until the ball meets the surface (base frame): steps under the radius until
     the signed distance is the radius, then bisection. The clearance exceeds the bone's
-    largest displacement (5 mm and 5 degrees at 60 mm), so no probe starts inside it. A probe
+    largest displacement (5 mm and 5 degrees at 60 mm) along the surface's normal. A probe
     that travels twice the clearance past its aim without meeting the bone touched nothing:
-    its row is NaN and its flag False."""
+    its row is NaN and its `met` False. So is one whose start lies inside the bone where it
+    truly is (its `blocked` True): a site under an overhang, approached along a voxel's
+    normal tilted toward it, whose way in the displacement has moved the overhang across;
+    the probe would meet the overhang, not the site."""
 
     def gap(p: Points) -> float:
         return float(true_surface_base.closest(p.reshape(1, 3), radius_m)[1][0])
 
     out = np.full((len(aims_m), 3), np.nan)
     met = np.zeros(len(aims_m), dtype=bool)
+    blocked = np.zeros(len(aims_m), dtype=bool)
     travel = radius_m + 3 * clearance_m
     for i, (aim, u) in enumerate(zip(aims_m, directions, strict=True)):
         start = aim - (radius_m + clearance_m) * u
         if gap(start) <= 0:
-            raise ValueError(f"the probe aimed at {np.round(aim * 1e3, 1).tolist()} mm starts inside the bone")
+            blocked[i] = True
+            continue
         hi, lo, s = 0.0, None, 0.0
         while s < travel:
             s += 0.5 * radius_m
@@ -83,7 +88,7 @@ def approach(true_surface_base: Surface, aims_m: Points, directions: Points, rad
             hi, lo = (mid, lo) if gap(start + mid * u) > 0 else (hi, mid)
         out[i] = start + 0.5 * (hi + lo) * u
         met[i] = True
-    return out, met
+    return out, met, blocked
 
 
 def capture(centres_m: Points, true_surface_base: Surface, probe: ProbeModel, rng: np.random.Generator) -> Points:

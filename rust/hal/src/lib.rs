@@ -173,6 +173,12 @@ pub trait Rig {
         Err("probe: this rig has no simulated probing hand".into())
     }
 
+    /// A simulated rig's milling hand follows its path moved rigidly by this placement (JSON,
+    /// the simulator's form: a registration's); a real rig's surgeon follows the display.
+    fn place_hand(&mut self, _placement_json: &str) -> Result<(), String> {
+        Err("placement: this rig has no simulated milling hand".into())
+    }
+
     /// The probing hand's touch: None before the first (or on a real rig), else whether it is
     /// done and whether its approach met something.
     fn probe_state(&self) -> Option<(bool, bool)> {
@@ -233,6 +239,9 @@ impl<R: Rig + ?Sized> Rig for Box<R> {
     }
     fn set_probe(&mut self, touch_json: &str) -> Result<(), String> {
         (**self).set_probe(touch_json)
+    }
+    fn place_hand(&mut self, placement_json: &str) -> Result<(), String> {
+        (**self).place_hand(placement_json)
     }
     fn probe_state(&self) -> Option<(bool, bool)> {
         (**self).probe_state()

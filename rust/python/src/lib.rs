@@ -407,6 +407,14 @@ impl Lockstep {
         self.inner.rig_mut().set_probe(touch_json).map_err(errors::value)
     }
 
+    /// The simulated milling hand's path moved by a registration's placement
+    /// (`placement_json`: rotation row by row, translation_m) before the cut; ValueError names
+    /// a bad field, or a hand that is not the milling hand.
+    fn place_hand(&mut self, placement_json: &str) -> PyResult<()> {
+        use knee_hal::Rig;
+        self.inner.rig_mut().place_hand(placement_json).map_err(errors::value)
+    }
+
     /// The probing hand's touch: None before the first, else (done, met).
     fn probe_state(&self) -> Option<(bool, bool)> {
         use knee_hal::Rig;

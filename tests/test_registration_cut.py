@@ -94,8 +94,8 @@ def test_a_passed_registration_moves_the_milling_hands_path_before_it_starts():
 #: A displaced tibia within the scenario's bounds (5 mm and 5°), given rather than drawn so that
 #: the raster's first lines, on the plan's −y side, already lie on bone outside the true plan.
 GIVEN = {"kind": "given", "rotation_deg": [0.0, 0.0, 3.0], "translation_mm": [0.0, 4.0, 0.0]}
-#: 14 s: the hand's 15 mm descent and its first lines through the plateau (cutting from ~12 s).
-SHORT_S = 14.0
+#: 18 s: the hand's 15 mm descent and its first lines through the plateau (cutting from ~13 s).
+SHORT_S = 18.0
 
 
 def _cut(data: dict, out: Path) -> tuple[dict, dict]:
@@ -111,10 +111,10 @@ def _cut(data: dict, out: Path) -> tuple[dict, dict]:
 
 @pytest.mark.slow
 def test_registration_buys_a_cut_within_a_millimetre_where_the_nominal_plan_overcuts(tmp_path):
-    """The same displaced bone, cut for 14 s with and without the registration, each scored
+    """The same displaced bone, cut for 18 s with and without the registration, each scored
     against the plan where the bone truly is: registered, the over-cut stays under 7.5's 1 mm;
     without, the hand mills the nominal plan into the bone, millimetres past the true one
-    (measured 0.12 mm against 3.13 mm)."""
+    (measured 0.12 mm against 3.05 mm)."""
     over = {"cutting": {"displacement": GIVEN}, "peripherals": {"can": "none"}}
     a, kept = _cut(_data(**over), tmp_path / "registered")
     b, nominal = _cut(_data(**over, registration=None), tmp_path / "nominal")

@@ -72,11 +72,11 @@ def test_the_binding_refuses_a_placement_that_is_no_rotation_or_too_far_naming_t
         other.sim.place_hand(json.dumps({**far, "translation_m": [0.0, 0.0, 0.0]}))
 
 
-def test_a_passed_registration_moves_the_milling_hands_path_before_it_starts():
+def test_a_passed_registration_moves_the_milling_hands_path():
     """A tiny run in free air: the hand's path placed by a turn of 3° about the square's centre
     and 3 mm, 2 mm along x, y leaves the cutter where the unplaced path leaves it, moved so
-    (within 0.2 mm: the joints' stiction holds each short of its path's end alike). Once the
-    hand has the handle its path is fixed; a refused registration places nothing."""
+    (within 0.2 mm: the joints' stiction holds each short of its path's end alike). Placed
+    again, the hand starts its pass over; a refused registration places nothing."""
     res = resolve(_free(), SCENARIO.parent)
     plain, placed = LockstepWorld(res), LockstepWorld(res)
     turn, centre, shift = Rotation.from_euler("z", 3.0, degrees=True), np.array([0.13, 0.157, 0.0]), np.array([0.003, 0.002, 0.0])
@@ -84,11 +84,15 @@ def test_a_passed_registration_moves_the_milling_hands_path_before_it_starts():
     assert place_hand(placed.sim, res.hand, _passed(turn, (float(t[0]), float(t[1]), float(t[2]))))
     assert not place_hand(plain.sim, res.hand, Outcome(False, "refused", None, {}))
     a = _cutter_after(plain, build_interpreter(res), 2.0)
-    b = _cutter_after(placed, build_interpreter(res), 2.0)
+    interp = build_interpreter(res)
+    b = _cutter_after(placed, interp, 2.0)
     want = turn.apply(a - centre) + centre + shift
     assert np.linalg.norm(b - want) < 0.2e-3, (a, b, want)
-    with pytest.raises(ValueError, match="taken the handle"):
-        place_hand(placed.sim, res.hand, _passed(Rotation.identity(), (0.0, 0.0, 0.0)))
+    # Placed again (back where the plan was), the hand starts its pass over and ends where
+    # the unplaced one did.
+    assert place_hand(placed.sim, res.hand, _passed(Rotation.identity(), (0.0, 0.0, 0.0)))
+    again = _cutter_after(placed, interp, 3.0)
+    assert np.linalg.norm(again - a) < 0.2e-3, (a, again)
 
 
 #: A displaced tibia within the scenario's bounds (5 mm and 5°), given rather than drawn so that

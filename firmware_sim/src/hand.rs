@@ -131,7 +131,7 @@ impl Hand {
         self.probe = Some(ProbeHand::new(touch));
     }
 
-    /// The milling hand's path moved by `placement` (a registration's), before it starts.
+    /// The milling hand's path moved by `placement` (a registration's); its pass starts over.
     pub fn place_mill(&mut self, placement: &Placement) -> Result<(), String> {
         match self.mill.as_mut() {
             Some(m) => m.place(placement),

@@ -254,14 +254,17 @@ impl MillHand {
         MillHand { config, path, origin: None, segment: 0, along_m: 0.0, last_t_s: 0.0, waited_s: 0.0, noise: Vector3::zeros(), next_draw_s: f64::NEG_INFINITY }
     }
 
-    /// The path moved rigidly by `placement` (validated here), before the hand takes the
-    /// handle: the raster follows the plan where the registration put it.
+    /// The path moved rigidly by `placement` (validated here): the raster follows the plan
+    /// where the registration put it. The hand starts its pass again from wherever the cutter
+    /// then is, as a surgeon starts over on a plan that moved (and as after the arm's touches,
+    /// in whose gaps the hand may already have taken the handle).
     pub fn place(&mut self, placement: &Placement) -> Result<(), String> {
         placement.validate()?;
-        if self.origin.is_some() {
-            return Err("placement: the milling hand has taken the handle; place its path before the cut begins".into());
-        }
         self.path = self.config.path().iter().map(|p| placement.apply(p)).collect();
+        self.origin = None;
+        self.segment = 0;
+        self.along_m = 0.0;
+        self.waited_s = 0.0;
         Ok(())
     }
 
@@ -468,7 +471,7 @@ mod tests {
     }
 
     #[test]
-    fn a_placed_path_is_the_path_moved_rigidly_and_only_before_the_hand_starts() {
+    fn a_placed_path_is_the_path_moved_rigidly_and_the_hand_starts_it_over() {
         let c = config();
         let (s, k) = (0.05f64.sin(), 0.05f64.cos());
         let p = Placement { rotation: [[k, -s, 0.0], [s, k, 0.0], [0.0, 0.0, 1.0]], translation_m: [0.003, -0.002, 0.004] };
@@ -481,9 +484,17 @@ mod tests {
         }
         // The hand's target is on the placed path.
         assert!((h.target().0 - h.path()[0]).norm() < 1e-12);
+        // Placed again along its pass, it starts over from where the cutter then is.
         let mut rng = Pcg64::new(1, 1);
-        h.force(0.0, &c.path()[0], &Vector3::zeros(), &mut rng);
-        assert!(h.place(&p).unwrap_err().contains("taken the handle"));
+        let x = c.path()[0];
+        for i in 0..200 {
+            h.force(i as f64 * 0.01, &x, &Vector3::zeros(), &mut rng);
+        }
+        assert!(h.segment > 0 || h.along_m > 0.0);
+        let moved = Placement { translation_m: [0.001, 0.0, 0.0], ..p };
+        h.place(&moved).unwrap();
+        assert!(h.origin.is_none() && h.segment == 0 && h.along_m == 0.0);
+        assert!((h.path()[0] - moved.apply(&c.path()[0])).norm() < 1e-12);
         let shear = Placement { rotation: [[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], ..p };
         assert!(MillHand::new(c.clone()).place(&shear).unwrap_err().starts_with("placement.rotation: not a rotation"));
         let mirror = Placement { rotation: [[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], ..p };

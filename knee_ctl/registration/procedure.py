@@ -217,8 +217,8 @@ def apply_to_host(interp: Any, outcome: Outcome) -> None:
 def place_hand(sim: Any, hand: Any, outcome: Outcome) -> bool:
     """The world's side of a passed registration: the simulated surgeon's milling hand follows
     the plan where the fit put it (its raster moved by the correction, as the navigation display
-    shows it), before it takes the handle. Other hands are left as they are; returns whether it
-    moved one."""
+    shows it), its pass starting from where the cutter then is. Other hands are left as they
+    are; returns whether it moved one."""
     from knee_ctl.config.resolved import MillHandConfig
 
     if not (outcome.passed and outcome.correction is not None and isinstance(hand, MillHandConfig)):

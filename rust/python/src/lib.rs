@@ -408,8 +408,8 @@ impl Lockstep {
     }
 
     /// The simulated milling hand's path moved by a registration's placement
-    /// (`placement_json`: rotation row by row, translation_m) before the cut; ValueError names
-    /// a bad field, or a hand that is not the milling hand.
+    /// (`placement_json`: rotation row by row, translation_m), its pass started over; ValueError
+    /// names a bad field, or a hand that is not the milling hand.
     fn place_hand(&mut self, placement_json: &str) -> PyResult<()> {
         use knee_hal::Rig;
         self.inner.rig_mut().place_hand(placement_json).map_err(errors::value)

@@ -130,7 +130,7 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     )
     p.add_argument("kind", choices=("jitter", "dpm", "host", "sim", "processes", "build", "cut", "memory", "all"), help="which benchmark")
     add_out(p, "output folder")
-    p.add_argument("--quick", action="store_true", help="each benchmark at a small size (all of them in under a minute): the same figures from fewer samples")
+    p.add_argument("--quick", action="store_true", help="each benchmark at a small size (all of them in about two minutes on a 2-core VM): the same figures from fewer samples")
     p.set_defaults(func=cmd_bench)
     p = sub.add_parser(
         "layout",

@@ -77,3 +77,30 @@ def test_a_reader_that_exits_while_the_target_goes_on_is_named(monkeypatch):
         reader.popen.wait(10)
         event = _Watch().check(reader, clean_end_ok=lambda: launcher._follows_the_stop(host, target))
     assert event is not None and not event["expected"] and "before it was asked to end" in event["event"]
+
+
+def test_a_host_that_lost_its_target_is_named_after_the_target_it_followed():
+    """A target stopped by a signal writes its final state, which the host follows out (exit
+    TARGET_LOST), before the target's own process has exited: the host's end is seen first, but
+    the cause the run names is the target's, whose last line gave the signal."""
+    from knee_ctl.processes.launcher import TARGET_LOST
+
+    watch = _Watch()
+    code = f"import sys; sys.exit({TARGET_LOST})"
+    host = _Proc("host", subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    host.popen.wait(10)
+    assert watch.check(host, follows={TARGET_LOST: "target"})["follows"] == "target"
+    with _child('import json; print(json.dumps({"final_tick": 1, "signal": "SIGTERM"}), flush=True)') as target:
+        target.start_readers()
+        target.popen.wait(10)
+        target.close()
+        event = watch.check(target, clean_end_ok=True)
+    host.popen.communicate(timeout=10)
+    assert event is not None and event["event"] == "stopped by SIGTERM (exit code 0)" and not event["expected"]
+    assert [f.split(" at ")[0] for f in watch.failures] == ["target stopped by SIGTERM (exit code 0)", f"host exited with code {TARGET_LOST}"]
+    # A host that lost a target nobody stopped unasked is the cause itself.
+    alone = _Watch()
+    lost = _Proc("host", subprocess.Popen([sys.executable, "-c", code]))
+    lost.popen.wait(10)
+    alone.check(lost, follows={TARGET_LOST: "target"})
+    assert alone.failures[0].startswith(f"host exited with code {TARGET_LOST}")

@@ -269,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     except TargetLost as e:
         role.emit(error=f"target lost: {e}")
-        return 4
+        return role.TARGET_LOST
     except KeyboardInterrupt:
         role.emit(error="interrupted before the target started")
         return 130

@@ -43,6 +43,7 @@ import msgspec
 from knee_ctl import _native
 from knee_ctl.config.scenario import Resolved, ScenarioError, write_resolved
 from knee_ctl.processes.cpus import CpuHeld, claim_cpus
+from knee_ctl.processes.role import TARGET_LOST
 from knee_ctl.processes.squat import squat_line
 from knee_ctl.recording.losses import Published, channels, loss_line, recording_losses
 from knee_ctl.run_folder.write import STAGE_CUT, STAGE_DERIVE, STAGE_MEASURE, STAGE_STOP, STAGE_WRITE, write_atomically
@@ -154,8 +155,10 @@ class _Watch:
         self.t0 = time.monotonic()
         self.events: list[dict[str, Any]] = []
 
-    def _add(self, proc: _Proc, event: str, expected: bool) -> dict[str, Any]:
-        e = {"role": proc.name, "event": event, "time_s": round(time.monotonic() - self.t0, 3), "expected": expected}
+    def _add(self, proc: _Proc, event: str, expected: bool, follows: str | None = None) -> dict[str, Any]:
+        e: dict[str, Any] = {"role": proc.name, "event": event, "time_s": round(time.monotonic() - self.t0, 3), "expected": expected}
+        if follows is not None:
+            e["follows"] = follows
         self.events.append(e)
         if not expected:
             log.warning("%s %s at %.2f s, unasked", proc.name, event, e["time_s"])
@@ -168,11 +171,13 @@ class _Watch:
         proc.seen.add("stopped")
         return self._add(proc, "stopped (SIGSTOP or SIGTSTP)", expected=False)
 
-    def check(self, proc: _Proc | None, clean_end_ok: bool | Callable[[], bool] = False) -> dict[str, Any] | None:
+    def check(self, proc: _Proc | None, clean_end_ok: bool | Callable[[], bool] = False, follows: dict[int, str] | None = None) -> dict[str, Any] | None:
         """A new event of `proc` (its end, a stop, or a signal it caught), or None.
         `clean_end_ok`: an exit with code 0 and no signal is its part in the run's end (the
         target's after the host's STOP; a reader's after the target's final state); a callable
-        is asked only once the exit is seen, so that what it asks is known by then."""
+        is asked only once the exit is seen, so that what it asks is known by then. `follows`:
+        exit codes that say another role's end came first (the host's TARGET_LOST), whose
+        event is then named after that role's."""
         if proc is None:
             return None
         rc = proc.popen.poll()
@@ -191,11 +196,18 @@ class _Watch:
             return self._add(proc, f"stopped by {proc.caught} (exit code {rc})", expected=proc.caught in proc.asked)
         expected = rc == 0 and (proc.released or (clean_end_ok() if callable(clean_end_ok) else clean_end_ok))
         # A clean exit nobody asked for: a signal its own loop took as a stop (the target's).
-        return self._add(proc, f"exited with code {rc}" + (" before it was asked to end" if rc == 0 and not expected else ""), expected=expected)
+        return self._add(proc, f"exited with code {rc}" + (" before it was asked to end" if rc == 0 and not expected else ""), expected=expected, follows=(follows or {}).get(rc))
 
     @property
     def failures(self) -> list[str]:
-        return [f"{e['role']} {e['event']} at {e['time_s']:.2f} s" for e in self.events if not e["expected"]]
+        """The ends and stops nobody asked for, the run's cause first: an end that says it
+        follows another role's (the host's when its target ended) comes after that role's,
+        which the launcher may see later (a signalled target writes its final state, which the
+        host follows, before its process exits)."""
+        unasked = [e for e in self.events if not e["expected"]]
+        roles = {e["role"] for e in unasked}
+        ordered = sorted(unasked, key=lambda e: e.get("follows") in roles)
+        return [f"{e['role']} {e['event']} at {e['time_s']:.2f} s" for e in ordered]
 
 
 #: What a run writes per second of it, at most (measured: run.mcap about 0.32 MB/s for the
@@ -556,7 +568,7 @@ def _run(
         # A second signal while stopping must not cut the stop short.
         with _signals_held():
             # The host's own end first: a death before the launcher's stop is the run's failure.
-            host_event = watch.check(host)
+            host_event = watch.check(host, follows={TARGET_LOST: "target"})
             if host is not None:
                 _stop(host, 5.0)
             # After the host's STOP the target exits by itself, and then the handpiece; give them

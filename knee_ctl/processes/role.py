@@ -18,6 +18,10 @@ from knee_ctl.config.scenario import Resolved, ScenarioError, read_resolved
 from knee_ctl.processes.cpus import keep_off_the_host_cpu
 from knee_ctl.processes.stop import Stop
 
+#: The host's exit code when its target ended or fell silent under it: its end follows the
+#: target's, and the launcher names the target's first.
+TARGET_LOST = 4
+
 
 def emit(**kw: Any) -> None:
     print(json.dumps(kw), flush=True)

@@ -88,6 +88,9 @@ def main(argv: list[str] | None = None) -> int:
                 "realtime": report["realtime"],
                 # The material model's workpiece.npz (or why it could not be written), after the loop.
                 **workpiece,
+                # The signal that stopped the loop, if one did: the launcher tells a stop it asked
+                # for from one it did not by it.
+                "signal": report["stop_signal"],
             }
         ),
         flush=True,

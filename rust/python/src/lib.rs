@@ -881,7 +881,8 @@ impl Target {
     /// until the host stops it, SIGINT/SIGTERM, or `max_ticks`. Returns a dict: `final_state`
     /// (a STATE_COLUMNS row), `timing` (µs distributions of lateness, period and compute),
     /// `overruns`, `hands_accepted` and `hands_rejected` (the simulated operator's hand
-    /// samples over the `hand` service) and `realtime` (what was granted, with warnings).
+    /// samples over the `hand` service), `realtime` (what was granted, with warnings) and
+    /// `stop_signal` (SIGINT or SIGTERM when a signal stopped the loop, else None).
     #[pyo3(signature = (spin_us=50.0, max_ticks=None, fifo_priority=None, cpu=None, lock_memory=false))]
     fn run<'py>(
         &mut self,
@@ -897,6 +898,7 @@ impl Target {
         let report = realtime::run(&mut self.driver, &self.ports, &opts).map_err(errors::dpm)?;
         let d = from_json(py, &report.to_json())?;
         d.set_item("final_state", row(py, &report.final_state))?;
+        d.set_item("stop_signal", realtime::stop_signal())?;
         Ok(d)
     }
 

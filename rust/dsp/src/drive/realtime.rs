@@ -9,7 +9,7 @@ use crate::wire::layout::{SafeCause, State};
 use crate::wire::ports::{IntakeCounts, TargetPorts, WorkpieceCounts};
 use knee_hal::Rig;
 
-pub use crate::drive::timing::install_stop_signals;
+pub use crate::drive::timing::{install_stop_signals, stop_signal};
 
 pub struct RealtimeOptions {
     /// Spin this long before each deadline instead of sleeping, ns.

@@ -1,12 +1,16 @@
 //! Real-time plumbing: the absolute-deadline ticker, the process's real-time setup, and HDR
 //! histograms of the loop's timing.
 
-use core::sync::atomic::{AtomicBool, Ordering};
+use core::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use hdrhistogram::Histogram;
 
 static STOP_REQUESTED: AtomicBool = AtomicBool::new(false);
+/// The first signal that asked for the stop (0 before one): the launcher tells a stop it
+/// asked for from one it did not by the name the target's last line gives.
+static STOP_SIGNAL: AtomicI32 = AtomicI32::new(0);
 
-extern "C" fn on_signal(_: libc::c_int) {
+extern "C" fn on_signal(signum: libc::c_int) {
+    let _ = STOP_SIGNAL.compare_exchange(0, signum, Ordering::SeqCst, Ordering::SeqCst);
     STOP_REQUESTED.store(true, Ordering::SeqCst);
 }
 
@@ -24,6 +28,15 @@ pub fn install_stop_signals() {
 
 pub fn stop_requested() -> bool {
     STOP_REQUESTED.load(Ordering::SeqCst)
+}
+
+/// The name of the signal that asked for the stop (SIGINT or SIGTERM), None if none did.
+pub fn stop_signal() -> Option<&'static str> {
+    match STOP_SIGNAL.load(Ordering::SeqCst) {
+        libc::SIGINT => Some("SIGINT"),
+        libc::SIGTERM => Some("SIGTERM"),
+        _ => None,
+    }
 }
 
 #[inline]
